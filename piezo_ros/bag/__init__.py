@@ -1,0 +1,1 @@
+"""piezo_ros.bag (see docs/CONTRACTS.md)."""

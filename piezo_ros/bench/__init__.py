@@ -1,0 +1,1 @@
+"""piezo_ros.bench (see docs/CONTRACTS.md)."""

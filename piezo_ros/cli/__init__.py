@@ -1,0 +1,1 @@
+"""piezo_ros.cli (see docs/CONTRACTS.md)."""

@@ -1,0 +1,1 @@
+"""piezo_ros.control (see docs/CONTRACTS.md)."""

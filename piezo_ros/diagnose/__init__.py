@@ -1,0 +1,1 @@
+"""piezo_ros.diagnose (see docs/CONTRACTS.md)."""

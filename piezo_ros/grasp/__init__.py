@@ -1,0 +1,1 @@
+"""piezo_ros.grasp (see docs/CONTRACTS.md)."""

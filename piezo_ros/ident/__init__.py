@@ -1,0 +1,1 @@
+"""piezo_ros.ident (see docs/CONTRACTS.md)."""

@@ -1,0 +1,1 @@
+"""piezo_ros.nodes (see docs/CONTRACTS.md)."""

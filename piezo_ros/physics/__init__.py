@@ -1,0 +1,1 @@
+"""piezo_ros.physics (see docs/CONTRACTS.md)."""
