@@ -21,7 +21,7 @@ $(STAMP): requirements.txt requirements-build.txt requirements-test.txt tools/re
 	@touch $@
 
 build: $(STAMP)
-	@source tools/venv_env.sh && colcon --log-base log build --base-paths . msg_defs \
+	@source tools/venv_env.sh && colcon --log-base log build --symlink-install --base-paths . msg_defs \
 	    --build-base build --install-base install --event-handlers console_direct- summary- >log/colcon-build.txt 2>&1 \
 	    || { tail -40 log/colcon-build.txt; exit 1; }
 	@echo "colcon build: piezo_msgs and piezo_ros installed in install/"
