@@ -1,0 +1,14 @@
+# The stage graph: plant (time master, lock-step) <- controller <- reference, in namespace /stage.
+# Read by `piezo-ros launch bringup_stage.yaml` and by launch/stage.launch.py.
+description: ch. 4 nanopositioning stage under PID, 2 Hz 10 um sine
+namespace: stage
+parameters:                     # given to every node (after its params file)
+  plant: ch4_stage
+nodes:
+  - executable: plant_node
+    params_file: plant_params.yaml
+    required: true
+  - executable: controller_node
+    params_file: controller_params.yaml
+  - executable: reference_node
+    params_file: reference_params.yaml

@@ -1,0 +1,323 @@
+"""The candidate library: one plant block per vocabulary effect, added to the nominal model.
+
+Each candidate knows its parameters (names, SI units, bounds), where to start the fit from the
+located evidence, and how to put its block into a :class:`ChainModel`.  Like a PySINDy feature
+library the candidates are plain objects in a tuple that tests parametrise over.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from piezo_ros.diagnose.model import ChainModel
+
+__all__ = [
+    "CANDIDATES",
+    "VOCABULARY",
+    "Candidate",
+    "Evidence",
+    "candidate_by_name",
+    "make_library",
+]
+
+VOCABULARY = (
+    "hysteresis", "creep", "resonance", "time_delay", "sensor_drift", "saturation",
+    "dead_zone", "gain_mismatch", "contact_stiffness",
+)  # fmt: skip
+
+@dataclass(frozen=True, eq=False)
+class Evidence:
+    """What the locate step measured, used for bounds and starts (SI units)."""
+
+    sample_time: float
+    duration: float
+    x_min: float
+    x_max: float
+    y_min: float
+    y_max: float
+    n_inputs: int
+    peaks_hz: tuple[float, ...] = ()
+    lag_s: float = 0.0
+    stiffness: float = 1.0e6
+
+    @property
+    def x_span(self) -> float:
+        return max(self.x_max - self.x_min, 1e-12)
+
+    @property
+    def y_span(self) -> float:
+        return max(self.y_max - self.y_min, 1e-15)
+
+
+@runtime_checkable
+class Candidate(Protocol):
+    """A vocabulary effect as a parametrised plant block."""
+
+    name: str
+    param_names: tuple[str, ...]
+    units: tuple[str, ...]
+    stage: str  # "input": changes the actuator side; "output": acts after the linear dynamics
+
+    def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def initial_guess(self, ev: Evidence) -> np.ndarray: ...
+
+    def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel: ...
+
+    def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]: ...
+
+
+def _arr(*rows: object) -> np.ndarray:
+    return np.atleast_2d(np.array(rows, dtype=float))
+
+
+class GainMismatch:
+    """Amplifier/actuator gain error: x -> g x (symmetric in the branches)."""
+
+    name = "gain_mismatch"
+    param_names = ("gain_ratio",)
+    units = ("1",)
+    stage = "input"
+
+    def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
+        return np.array([0.2]), np.array([5.0])
+
+    def initial_guess(self, ev: Evidence) -> np.ndarray:
+        return _arr([1.0])
+
+    def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
+        return model.replace(amp_gain=model.amp_gain * float(theta[0]))
+
+    def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
+        return {"gain_ratio": float(theta[0]), "amplifier_gain": model.amp_gain * float(theta[0])}
+
+
+class Hysteresis:
+    """Rate-independent Bouc-Wen loop per input and a gain: x -> g x - h(g x)   (2.1)-(2.2), n=1."""
+
+    name = "hysteresis"
+    stage = "input"
+
+    def __init__(self, n_inputs: int = 1, span: float = 1.0) -> None:
+        self.n_inputs = n_inputs
+        self.span = span
+        names = ["gain_ratio"]
+        units = ["1"]
+        for j in range(n_inputs):
+            sfx = f"_{j}" if n_inputs > 1 else ""
+            names += [f"alpha{sfx}", f"beta{sfx}", f"gamma{sfx}"]
+            units += ["1", "1/V", "1/V"]
+        self.param_names = tuple(names)
+        self.units = tuple(units)
+
+    def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
+        a = ev.x_span / 2
+        lo = [0.2] + [-0.5, 0.0, -30.0 / a] * self.n_inputs
+        hi = [5.0] + [1.5, 30.0 / a, 30.0 / a] * self.n_inputs
+        return np.array(lo), np.array(hi)
+
+    def initial_guess(self, ev: Evidence) -> np.ndarray:
+        a = ev.x_span / 2
+        rows = []
+        for al, be, ga in ((0.1, 1.0 / a, 0.3 / a), (0.1, 1.0 / a, -0.3 / a), (0.3, 3.0 / a, 0.0),
+                           (-0.1, 1.0 / a, 0.0)):
+            rows.append([1.0] + [al, be, ga] * self.n_inputs)
+        return np.array(rows)
+
+    def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
+        return model.replace(amp_gain=model.amp_gain * float(theta[0]),
+                             bouc_wen=tuple(float(v) for v in theta[1:]))
+
+    def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
+        return dict(zip(self.param_names, map(float, theta)))
+
+
+class Creep:
+    """Slow after-motion following the input history: y -> y + k lowpass_tau(y)."""
+
+    name = "creep"
+    param_names = ("gain", "time_constant")
+    units = ("1", "s")
+    stage = "output"
+
+    def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
+        return np.array([-0.5, 5 * ev.sample_time]), np.array([1.0, 2.0 * ev.duration])
+
+    def initial_guess(self, ev: Evidence) -> np.ndarray:
+        taus = np.geomspace(20 * ev.sample_time, 0.5 * ev.duration, 5)
+        return np.array([[k, t] for t in taus for k in (0.05,)])
+
+    def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
+        return model.replace(creep=(float(theta[0]), float(theta[1])))
+
+    def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
+        return {"gain": float(theta[0]), "time_constant": float(theta[1])}
+
+
+class Resonance:
+    """An unmodelled lightly damped mode: y -> y + c (H(q) - 1) y, H a unit-gain 2nd order."""
+
+    name = "resonance"
+    param_names = ("frequency", "damping_ratio", "participation")
+    units = ("Hz", "1", "1")
+    stage = "output"
+
+    def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
+        return (np.array([2.0 / ev.duration, 0.002, 0.0]),
+                np.array([0.45 / ev.sample_time, 0.3, 3.0]))
+
+    def initial_guess(self, ev: Evidence) -> np.ndarray:
+        peaks = ev.peaks_hz or (0.05 / ev.sample_time,)
+        return np.array([[f, z, 0.3] for f in peaks[:3] for z in (0.02, 0.1)])
+
+    def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
+        return model.replace(mode=(float(theta[0]), float(theta[1]), float(theta[2])))
+
+    def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
+        return dict(zip(self.param_names, map(float, theta)))
+
+
+class TimeDelay:
+    """A transport delay on the command [s] (shifts the input cross-correlation)."""
+
+    name = "time_delay"
+    param_names = ("delay",)
+    units = ("s",)
+    stage = "input"
+
+    def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
+        return np.array([0.0]), np.array([60 * ev.sample_time])
+
+    def initial_guess(self, ev: Evidence) -> np.ndarray:
+        grid = [ev.lag_s] + [k * ev.sample_time for k in (0.5, 1.5, 3, 6, 12, 25)]
+        return np.array([[max(g, 0.0)] for g in grid])
+
+    def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
+        return model.replace(delay=model.delay + max(float(theta[0]), 0.0))
+
+    def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
+        return {"delay": float(theta[0])}
+
+
+class SensorDrift:
+    """Measurement drift following time only: y -> y + rate t + offset."""
+
+    name = "sensor_drift"
+    param_names = ("rate", "offset")
+    units = ("m/s", "m")
+    stage = "output"
+
+    def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
+        r = 10 * ev.y_span / ev.duration
+        return np.array([-r, -ev.y_span]), np.array([r, ev.y_span])
+
+    def initial_guess(self, ev: Evidence) -> np.ndarray:
+        return _arr([0.0, 0.0])
+
+    def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
+        return model.replace(drift=model.drift + float(theta[0]), offset=model.offset + float(theta[1]))
+
+    def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
+        return {"rate": float(theta[0]), "offset": float(theta[1])}
+
+
+class Saturation:
+    """Amplifier output limits [V]: the actuator clips (command-level dependent)."""
+
+    name = "saturation"
+    param_names = ("lower_limit", "upper_limit")
+    units = ("V", "V")
+    stage = "input"
+
+    def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
+        s = ev.x_span
+        return (np.array([ev.x_min - 0.05 * s, ev.x_min + 0.5 * s]),
+                np.array([ev.x_max - 0.5 * s, ev.x_max + 0.05 * s]))
+
+    def initial_guess(self, ev: Evidence) -> np.ndarray:
+        s = ev.x_span
+        lo_free, hi_free = ev.x_min - 0.04 * s, ev.x_max + 0.04 * s
+        out = []
+        for q in (0.03, 0.1, 0.2, 0.35):
+            out += [[lo_free, ev.x_max - q * s], [ev.x_min + q * s, hi_free],
+                    [ev.x_min + q * s, ev.x_max - q * s]]
+        return np.array(out)
+
+    def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
+        lo, hi = float(theta[0]), float(theta[1])
+        if model.limits is not None:
+            lo, hi = max(lo, model.limits[0]), min(hi, model.limits[1])
+        return model.replace(limits=(lo, max(hi, lo)))
+
+    def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
+        return {"lower_limit": float(theta[0]), "upper_limit": float(theta[1])}
+
+
+class DeadZone:
+    """A band around zero actuator voltage that does not move the stage [V half-width]."""
+
+    name = "dead_zone"
+    param_names = ("half_width",)
+    units = ("V",)
+    stage = "input"
+
+    def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
+        return np.array([0.0]), np.array([0.4 * ev.x_span])
+
+    def initial_guess(self, ev: Evidence) -> np.ndarray:
+        return np.array([[f * ev.x_span] for f in (0.005, 0.02, 0.05, 0.12)])
+
+    def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
+        return model.replace(dead_zone=model.dead_zone + max(float(theta[0]), 0.0))
+
+    def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
+        return {"half_width": float(theta[0])}
+
+
+class ContactStiffness:
+    """An object met at ``position``: beyond it the motion is compressed by the contact spring."""
+
+    name = "contact_stiffness"
+    param_names = ("position", "compliance_ratio")
+    units = ("m", "1")
+    stage = "output"
+
+    def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
+        return np.array([ev.y_min, 0.03]), np.array([ev.y_max, 0.97])
+
+    def initial_guess(self, ev: Evidence) -> np.ndarray:
+        return np.array([[ev.y_min + q * ev.y_span, r] for q in (0.4, 0.6, 0.8, 0.92)
+                         for r in (0.3, 0.7)])
+
+    def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
+        return model.replace(contact=(float(theta[0]), float(theta[1])))
+
+    def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
+        ratio = float(theta[1])
+        return {"position": float(theta[0]), "compliance_ratio": ratio,
+                "stiffness": model.stiffness * (1.0 / ratio - 1.0)}
+
+
+CANDIDATES: tuple[Candidate, ...] = (
+    Hysteresis(), Creep(), Resonance(), TimeDelay(), SensorDrift(), Saturation(), DeadZone(),
+    GainMismatch(), ContactStiffness(),
+)  # fmt: skip
+
+
+def make_library(ev: Evidence) -> tuple[Candidate, ...]:
+    """The library sized for one diagnosis (hysteresis radii follow the actuator span)."""
+    return tuple(Hysteresis(ev.n_inputs, ev.x_span) if c.name == "hysteresis" else c
+                 for c in CANDIDATES)
+
+
+def candidate_by_name(name: str, ev: Evidence | None = None) -> Candidate:
+    """The library entry for a vocabulary name (hysteresis sized by ``ev``)."""
+    if name == "hysteresis":
+        return Hysteresis(ev.n_inputs, ev.x_span) if ev is not None else Hysteresis()
+    for cand in CANDIDATES:
+        if cand.name == name:
+            return cand
+    msg = f"unknown effect {name!r}; vocabulary: {', '.join(VOCABULARY)}"
+    raise KeyError(msg)

@@ -1,0 +1,315 @@
+"""The diagnosis model: the plant family as a fast, vectorised block chain.
+
+Why a chain of our own next to ``physics.Plant``: fitting calls the free-run simulation hundreds
+of times per candidate, so every block here is a whole-record numpy operation (``lfilter``, a
+log-depth scan for the play operators) and the chain is a frozen value that candidates copy with
+one block changed.  ``piezo_ros.diagnose.patch`` converts it to a ``PlantDescription``.
+
+Signal path (command u [V] -> measured position y [m]), the block order of the physics core::
+
+    u -> delay -> amplifier gain, limits (saturation) -> dead zone -> hysteresis
+      -> linear dynamics (MISO, ZOH) -> creep -> extra mode (resonance) -> contact
+      -> sensor (gain, drift, offset)
+
+Sample k of y depends on u_0..u_{k-1} (strictly proper ZOH model), as in ``Plant.simulate``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import linalg, signal
+
+from piezo_ros.errors import ModelError
+
+__all__ = [
+    "ChainModel",
+    "DiscreteLinear",
+    "bouc_wen",
+    "dead_zone",
+    "fractional_delay",
+    "play_operators",
+]
+
+
+def play_operators(x: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """Backlash (play) operators of the given radii on x, shape (len(radii), N).
+
+    y_k = clip(y_{k-1}, x_k - r, x_k + r), y_{-1} = 0 (Prandtl-Ishlinskii operators, ch. 2).
+    A composition of clips is a clip, so the recursion is an associative scan: log2(N) numpy
+    passes instead of a Python loop over samples.
+    """
+    x = np.asarray(x, dtype=float)
+    r = np.asarray(radii, dtype=float)[:, None]
+    lo = x[None, :] - r
+    hi = x[None, :] + r
+    n = x.size
+    shift = 1
+    while shift < n:
+        new_lo = np.clip(lo[:, :-shift], lo[:, shift:], hi[:, shift:])
+        new_hi = np.clip(hi[:, :-shift], lo[:, shift:], hi[:, shift:])
+        lo[:, shift:] = new_lo
+        hi[:, shift:] = new_hi
+        shift *= 2
+    return np.clip(0.0, lo, hi)
+
+
+def bouc_wen(x: np.ndarray, alpha: float, beta: float, gamma: float) -> np.ndarray:
+    """Rate-independent Bouc-Wen loop h (n = 1) driven by x, in the units of x.
+
+    h_k = h_{k-1} + alpha*dx - beta*|dx|*h_{k-1} - gamma*dx*|h_{k-1}|   (2.2), discretised on dx.
+    Returns h; the block output is x - h (the book's d*u - h with d folded into the gain).
+    """
+    dx = np.diff(np.asarray(x, dtype=float), prepend=float(x[0]))
+    out = [0.0] * dx.size
+    hk = 0.0
+    a, b, g = float(alpha), float(beta), float(gamma)
+    for k, d in enumerate(dx.tolist()):
+        hk += a * d - (b * abs(d) * hk if d else 0.0) - g * d * abs(hk)
+        out[k] = hk
+    return np.array(out)
+
+
+def dead_zone(x: np.ndarray, half_width: float) -> np.ndarray:
+    """Symmetric dead zone: zero for |x| <= w, x - w*sign(x) outside."""
+    return np.sign(x) * np.maximum(np.abs(x) - half_width, 0.0)
+
+
+def fractional_delay(x: np.ndarray, delay_samples: float) -> np.ndarray:
+    """x delayed by a non-negative, possibly fractional number of samples (linear interpolation).
+
+    Samples before the record start hold x[0] (the plant rested at the first command).
+    """
+    if delay_samples <= 0.0:
+        return x
+    n = int(math.floor(delay_samples))
+    frac = delay_samples - n
+    pad = np.concatenate([np.full((n + 1,) + x.shape[1:], x[0]), x])
+    shifted = pad[1 : 1 + x.shape[0]]
+    before = pad[: x.shape[0]]
+    return (1.0 - frac) * shifted + frac * before
+
+
+def _lfilter_steady(b: np.ndarray, a: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """lfilter started in the steady state of the first input sample."""
+    try:
+        zi = signal.lfilter_zi(b, a) * x[0]
+    except (ValueError, np.linalg.LinAlgError):
+        zi = np.zeros(max(len(a), len(b)) - 1)
+    return signal.lfilter(b, a, x, zi=zi)[0]
+
+
+@dataclass(frozen=True, eq=False)
+class DiscreteLinear:
+    """MISO discrete transfer functions with a common denominator: A(q) y = sum_j B_j(q) u_j.
+
+    ``b`` has shape (n_inputs, nb+1) in powers of q^-1 with b[:, 0] == 0 (no feed-through);
+    ``a`` = [1, a_1, ..., a_na].  ``sample_time`` [s].
+    """
+
+    b: np.ndarray
+    a: np.ndarray
+    sample_time: float
+
+    def __post_init__(self) -> None:
+        b = np.atleast_2d(np.asarray(self.b, dtype=float))
+        a = np.asarray(self.a, dtype=float).ravel()
+        if a.size < 1 or a[0] == 0.0 or not np.all(np.isfinite(a)) or not np.all(np.isfinite(b)):
+            msg = f"linear model: a = {a!r}, b = {b!r}, must be finite with a[0] != 0"
+            raise ModelError(msg)
+        if not self.sample_time > 0.0:
+            msg = f"linear model: sample_time = {self.sample_time!r}, must be > 0"
+            raise ModelError(msg)
+        object.__setattr__(self, "b", b / a[0])
+        object.__setattr__(self, "a", a / a[0])
+
+    @property
+    def n_inputs(self) -> int:
+        return int(self.b.shape[0])
+
+    def dc_gains(self) -> np.ndarray:
+        """Static gain per input [m/V] (inf for an integrator)."""
+        den = float(np.sum(self.a))
+        return np.sum(self.b, axis=1) / den if den != 0.0 else np.full(self.n_inputs, np.inf)
+
+    def is_stable(self) -> bool:
+        return bool(np.all(np.abs(np.roots(self.a)) < 1.0)) if self.a.size > 1 else True
+
+    def simulate(self, u: np.ndarray) -> np.ndarray:
+        """Output for input u (N, n_inputs), started in steady state for u[0]."""
+        out = np.zeros(u.shape[0])
+        for j in range(self.n_inputs):
+            out += _lfilter_steady(self.b[j], self.a, u[:, j])
+        return out
+
+    def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Observable canonical form (A, B, C) of the common-denominator MISO model."""
+        na = self.a.size - 1
+        nb = self.b.shape[1] - 1
+        n = max(na, nb)
+        a = np.concatenate([self.a[1:], np.zeros(n - na)])
+        bm = np.zeros((n, self.n_inputs))
+        bm[: min(nb, n), :] = self.b[:, 1 : n + 1].T
+        am = np.zeros((n, n))
+        am[:, 0] = -a
+        am[: n - 1, 1:] = np.eye(n - 1)
+        cm = np.zeros((1, n))
+        cm[0, 0] = 1.0
+        return am, bm, cm
+
+    def to_continuous(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Inverse ZOH: continuous (A, B, C) with the same samples (matrix logarithm)."""
+        ad, bd, c = self.state_space()
+        n = ad.shape[0]
+        ac = linalg.logm(ad) / self.sample_time
+        if np.iscomplexobj(ac):
+            if np.max(np.abs(ac.imag)) > 1e-6 * max(1.0, float(np.max(np.abs(ac.real)))):
+                msg = "linear model has a pole on the negative real axis: no continuous equivalent"
+                raise ModelError(msg)
+            ac = ac.real
+        m = ad - np.eye(n)
+        bc = np.linalg.solve(m, ac @ bd) if np.linalg.cond(m) < 1e12 else bd / self.sample_time
+        return ac, bc, c
+
+    @classmethod
+    def from_continuous(
+        cls, a: np.ndarray, b: np.ndarray, c: np.ndarray, sample_time: float
+    ) -> DiscreteLinear:
+        """ZOH discretisation of a continuous MISO state-space model (D = 0)."""
+        n_in = b.shape[1]
+        ad, bd, cd, _, _ = signal.cont2discrete(
+            (a, b, c, np.zeros((1, n_in))), sample_time, method="zoh"
+        )
+        nums = []
+        den = None
+        for j in range(n_in):
+            num, den = signal.ss2tf(ad, bd, cd, np.zeros((1, n_in)), input=j)
+            nums.append(np.real(num[0]))
+        assert den is not None
+        width = max(len(x) for x in nums)
+        bmat = np.array([np.pad(x, (width - len(x), 0)) for x in nums])
+        return cls(bmat, np.real(den), sample_time)
+
+    @classmethod
+    def from_tf(cls, num: np.ndarray, den: np.ndarray, sample_time: float) -> DiscreteLinear:
+        """SISO continuous transfer function (num, den in s) -> ZOH discrete."""
+        a, b, c, _ = signal.tf2ss(num, den)
+        return cls.from_continuous(a, b, c, sample_time)
+
+    def resampled(self, sample_time: float) -> DiscreteLinear:
+        """The same continuous plant discretised at another sample time."""
+        if math.isclose(sample_time, self.sample_time, rel_tol=1e-9):
+            return self
+        a, b, c = self.to_continuous()
+        return DiscreteLinear.from_continuous(a, b, c, sample_time)
+
+
+def _tustin_mode(freq_hz: float, zeta: float, sample_time: float) -> tuple[np.ndarray, np.ndarray]:
+    """Unit-DC-gain second-order mode w^2/(s^2 + 2 zeta w s + w^2), Tustin prewarped at w."""
+    w = 2.0 * math.pi * freq_hz
+    fs = 1.0 / sample_time
+    wd = 2.0 * fs * math.tan(min(w / (2.0 * fs), 0.49 * math.pi))
+    b, a = signal.bilinear([wd * wd], [1.0, 2.0 * zeta * wd, wd * wd], fs=fs)
+    return np.asarray(b), np.asarray(a)
+
+
+@dataclass(frozen=True, eq=False)
+class ChainModel:
+    """The nominal or patched plant as a block chain (SI units; see the module docstring).
+
+    ``amp_gain`` [V/V] multiplies the delayed command; ``limits`` [V] clip the amplifier output;
+    ``dead_zone`` [V] half-width; ``pi_radii`` [V] / ``pi_weights`` [1] (n_inputs, m) add
+    sum_i w_i (play_{r_i}(x) - x) (a Prandtl-Ishlinskii model whose r=0 weight is 1 - sum w);
+    ``bouc_wen`` (alpha [1], beta [1/V], gamma [1/V]) per input, flattened, subtracts a
+    Bouc-Wen loop (2.2); ``creep`` (k [1], tau [s]) adds
+    k * lowpass_tau(y); ``mode`` (f [Hz], zeta [1], c [1]) maps y -> y + c (H(q) - 1) y;
+    ``contact`` (position [m], ratio [1]) compresses y above position by ratio;
+    ``sensor_gain`` [1], ``drift`` [m/s], ``offset`` [m] act on the measurement.
+    """
+
+    linear: DiscreteLinear
+    delay: float = 0.0
+    amp_gain: float = 1.0
+    limits: tuple[float, float] | None = None
+    dead_zone: float = 0.0
+    pi_radii: tuple[float, ...] = ()
+    pi_weights: np.ndarray = field(default_factory=lambda: np.zeros((1, 0)))
+    bouc_wen: tuple[float, ...] | None = None
+    creep: tuple[float, float] | None = None
+    mode: tuple[float, float, float] | None = None
+    contact: tuple[float, float] | None = None
+    sensor_gain: float = 1.0
+    drift: float = 0.0
+    offset: float = 0.0
+    stiffness: float = 1.0e6
+
+    @property
+    def sample_time(self) -> float:
+        return self.linear.sample_time
+
+    @property
+    def n_inputs(self) -> int:
+        return self.linear.n_inputs
+
+    def replace(self, **changes: object) -> ChainModel:
+        """A copy with some blocks changed (dataclasses.replace)."""
+        return dataclasses.replace(self, **changes)
+
+    def resampled(self, sample_time: float) -> ChainModel:
+        return self.replace(linear=self.linear.resampled(sample_time))
+
+    def actuator(self, u: np.ndarray) -> np.ndarray:
+        """The input side up to the linear dynamics: (N, n_inputs) -> (N, n_inputs) [V]."""
+        x = np.asarray(u, dtype=float).reshape(u.shape[0], -1)
+        if self.delay > 0.0:
+            x = fractional_delay(x, self.delay / self.sample_time)
+        x = self.amp_gain * x
+        if self.limits is not None:
+            x = np.clip(x, self.limits[0], self.limits[1])
+        if self.dead_zone > 0.0:
+            x = dead_zone(x, self.dead_zone)
+        if self.bouc_wen is not None:
+            bw = np.asarray(self.bouc_wen, dtype=float).reshape(-1, 3)
+            x = np.column_stack([x[:, j] - bouc_wen(x[:, j], *bw[j % bw.shape[0]])
+                                 for j in range(x.shape[1])])
+        if len(self.pi_radii) and np.any(self.pi_weights):
+            radii = np.asarray(self.pi_radii)
+            cols = []
+            for j in range(x.shape[1]):
+                p = play_operators(x[:, j], radii)
+                cols.append(x[:, j] + self.pi_weights[j] @ (p - x[:, j][None, :]))
+            x = np.column_stack(cols)
+        return x
+
+    def output_side(self, y: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """The blocks after the linear dynamics, applied to its output y [m]."""
+        if self.creep is not None and self.creep[0] != 0.0:
+            k, tau = self.creep
+            alpha = math.exp(-self.sample_time / tau)
+            y = y + k * _lfilter_steady(np.array([1.0 - alpha]), np.array([1.0, -alpha]), y)
+        if self.mode is not None and self.mode[2] != 0.0:
+            f, zeta, c = self.mode
+            b, a = _tustin_mode(f, zeta, self.sample_time)
+            y = y + c * (_lfilter_steady(b, a, y) - y)
+        if self.contact is not None:
+            pos, ratio = self.contact
+            y = np.where(y > pos, pos + (y - pos) * ratio, y)
+        return self.sensor_gain * y + self.drift * t + self.offset
+
+    def simulate(self, u: np.ndarray) -> np.ndarray:
+        """Noise-free measured position [m] for commands u (N,) or (N, n_inputs) [V]."""
+        u2 = np.asarray(u, dtype=float).reshape(np.shape(u)[0], -1)
+        if u2.shape[1] != self.n_inputs:
+            msg = f"model has {self.n_inputs} inputs, command has {u2.shape[1]} columns"
+            raise ModelError(msg)
+        y = self.linear.simulate(self.actuator(u2))
+        t = np.arange(u2.shape[0]) * self.sample_time
+        return self.output_side(y, t)
+
+    def settle_samples(self, fraction: float = 1e-3) -> int:
+        """Samples until the linear (and creep) impulse response decays below ``fraction``."""
+        r = np.max(np.abs(np.roots(self.linear.a))) if self.linear.a.size > 1 else 0.0
+        n = 0 if r <= 0.0 else int(math.ceil(math.log(fraction) / math.log(min(r, 1 - 1e-9))))
+        return max(n, 1)

@@ -1,0 +1,174 @@
+"""Fit candidates on the training span, score them on the held-out span, select greedily.
+
+Scoring is the free-run simulation error on samples the fit did not see.  A candidate is
+accepted only when its held-out gain is significant against the noise floor; nothing
+significant means no effect.  Parameter uncertainties come from the Jacobian at the optimum.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import optimize
+
+from piezo_ros.diagnose.align import Recording
+from piezo_ros.diagnose.candidates import Candidate, Evidence
+from piezo_ros.diagnose.model import ChainModel
+
+__all__ = ["CandidateFit", "Scorer", "SelectionSettings", "fit_candidate", "select_effects"]
+
+
+@dataclass(frozen=True)
+class SelectionSettings:
+    """Thresholds of the greedy selection (fractions of the noise floor squared)."""
+
+    max_effects: int = 2
+    accept_abs: float = 0.3
+    accept_rel: float = 0.25
+    second_rel_initial: float = 0.04
+    penalty_per_param: float = 0.015
+    max_fit_samples: int = 120_000
+    max_nfev: int = 60
+
+
+@dataclass(eq=False)
+class Scorer:
+    """Simulation errors of a model on one recording's fit and held-out spans."""
+
+    rec: Recording
+    fit_mask: np.ndarray
+    hold_mask: np.ndarray
+    scale: float
+
+    def error(self, model: ChainModel) -> np.ndarray:
+        with np.errstate(all="ignore"):
+            e = self.rec.y - model.simulate(self.rec.u)
+        return np.where(np.isfinite(e), e, 1e3 * self.scale)
+
+    def mse(self, e: np.ndarray) -> tuple[float, float]:
+        return float(np.mean(e[self.fit_mask] ** 2)), float(np.mean(e[self.hold_mask] ** 2))
+
+
+@dataclass(eq=False)
+class CandidateFit:
+    """One fitted candidate: parameters, their 1-sigma uncertainty, and the errors [m^2]."""
+
+    candidate: Candidate
+    theta: np.ndarray
+    sigma: np.ndarray
+    model: ChainModel
+    fit_mse: float
+    hold_mse: float
+    error: np.ndarray = field(repr=False)
+
+
+def fit_candidate(
+    cand: Candidate, base: ChainModel, scorer: Scorer, ev: Evidence, settings: SelectionSettings
+) -> CandidateFit:
+    """Least squares of the candidate's parameters on the training span, from several starts."""
+    rec = scorer.rec
+    fit_idx = np.flatnonzero(scorer.fit_mask)
+    if fit_idx.size > settings.max_fit_samples:
+        fit_idx = fit_idx[: settings.max_fit_samples]
+    stop = int(fit_idx[-1]) + 1
+    u, y, t = rec.u[:stop], rec.y[:stop], rec.t[:stop]
+    cached: np.ndarray | None = None
+    if cand.stage == "output":
+        cached = base.linear.simulate(base.actuator(u))
+
+    def predict(theta: np.ndarray) -> np.ndarray:
+        m = cand.apply(base, theta)
+        if cached is not None:
+            return m.output_side(cached, t)
+        return m.simulate(u)
+
+    def resid(theta: np.ndarray) -> np.ndarray:
+        with np.errstate(all="ignore"):
+            r = (y - predict(theta))[fit_idx] / scorer.scale
+        return np.where(np.isfinite(r), np.clip(r, -1e6, 1e6), 1e6)
+
+    lo, hi = cand.bounds(ev)
+    span = hi - lo
+    starts = np.atleast_2d(cand.initial_guess(ev))
+    starts = np.clip(starts, lo + 1e-6 * span, hi - 1e-6 * span)
+    costs = [float(np.sum(resid(s) ** 2)) for s in starts]
+    order = np.argsort(costs)[: 2 if len(starts) > 1 else 1]
+    best = None
+    for i in order:
+        try:
+            sol = optimize.least_squares(resid, starts[i], bounds=(lo, hi), x_scale="jac",
+                                         method="trf", max_nfev=settings.max_nfev * starts.shape[1])
+        except (ValueError, np.linalg.LinAlgError):
+            continue
+        if best is None or sol.cost < best.cost:
+            best = sol
+    if best is None:
+        theta, sigma = starts[order[0]], np.full(starts.shape[1], np.inf)
+    else:
+        theta = best.x
+        sigma = _sigma(best.jac, best.fun, scorer.scale)
+    model = cand.apply(base, theta)
+    e = scorer.error(model)
+    fit_mse, hold_mse = scorer.mse(e)
+    return CandidateFit(cand, theta, sigma, model, fit_mse, hold_mse, e)
+
+
+def _sigma(jac: np.ndarray, fun: np.ndarray, scale: float) -> np.ndarray:
+    """1-sigma parameter uncertainty from the Jacobian of the normalised residual."""
+    n, p = jac.shape
+    s2 = float(np.sum(fun**2)) / max(n - p, 1)
+    try:
+        cov = np.linalg.pinv(jac.T @ jac) * s2
+    except np.linalg.LinAlgError:
+        return np.full(p, np.inf)
+    return np.sqrt(np.clip(np.diag(cov), 0.0, None))
+
+
+@dataclass(eq=False)
+class Step:
+    """One accepted effect with the error before and after it and the runner-up's gain."""
+
+    fit: CandidateFit
+    fit_mse_before: float
+    hold_mse_before: float
+    runner_up_gain: float
+    all_fits: list[CandidateFit]
+
+
+def select_effects(
+    base: ChainModel, scorer: Scorer, ev: Evidence, library: Sequence[Candidate], floor: float,
+    settings: SelectionSettings, progress: Callable[[str], None] | None = None,
+) -> list[Step]:
+    """Greedy forward selection: at each step the best penalised held-out candidate, if significant."""
+    current = base
+    e0 = scorer.error(base)
+    fit_mse, hold_mse = scorer.mse(e0)
+    excess0 = max(hold_mse - floor**2, 0.0)
+    remaining = list(library)
+    steps: list[Step] = []
+    f2 = floor**2
+    for _ in range(settings.max_effects):
+        fits = []
+        for cand in remaining:
+            if progress is not None:
+                progress(cand.name)
+            fits.append(fit_candidate(cand, current, scorer, ev, settings))
+        if not fits:
+            break
+        scores = [f.hold_mse + settings.penalty_per_param * f2 * len(f.theta) for f in fits]
+        order = np.argsort(scores)
+        best = fits[int(order[0])]
+        gain = hold_mse - best.hold_mse
+        runner = hold_mse - fits[int(order[1])].hold_mse if len(fits) > 1 else 0.0
+        ok = gain > settings.accept_abs * f2 and gain > settings.accept_rel * max(hold_mse - f2, 0.0)
+        ok = ok and best.fit_mse < fit_mse
+        if steps:
+            ok = ok and gain > settings.second_rel_initial * excess0
+        if not ok:
+            break
+        steps.append(Step(best, fit_mse, hold_mse, runner, fits))
+        current = best.model
+        fit_mse, hold_mse = best.fit_mse, best.hold_mse
+        remaining = [c for c in remaining if c.name != best.candidate.name]
+    return steps

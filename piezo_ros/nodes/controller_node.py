@@ -1,0 +1,400 @@
+"""controller_node: one command per received measurement, from a pure piezo_ros.control core.
+
+Subscribes ``reference`` (sensor_msgs/JointState: ``position[0]`` [m]; a finite ``effort[0]``
+is a force set-point [N] and switches to force mode), ``joint_states`` (the measured position)
+and, in force mode, ``force_estimate`` (geometry_msgs/WrenchStamped).  Publishes ``command``
+(std_msgs/Float64 [V]) and ``controller_state`` (piezo_msgs/ControllerState).  ``algorithm`` and
+``gains`` change at run time without a command jump (the new controller starts from the last
+command and measurement).  A wall-clock watchdog holds a safe command and reports when no
+measurement arrives for ``watchdog_periods`` sample periods (at least
+``watchdog_min_timeout``); NaN/inf and out-of-order inputs are rejected with a logged error.
+"""
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from collections.abc import Mapping
+from typing import Any
+
+import yaml
+from geometry_msgs.msg import WrenchStamped
+from piezo_msgs.msg import ControllerState
+from rclpy.clock import Clock, ClockType
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from piezo_ros.errors import ConfigError, PiezoError
+from piezo_ros.nodes._common import (
+    SAMPLE_QOS,
+    ParameterizedNode,
+    ParamSpec,
+    finite,
+    make_event_callbacks,
+    resolve_config_file,
+    run_node,
+    set_stamp,
+)
+from piezo_ros.timebase import stamp_to_ns
+
+__all__ = ["ControllerNode", "ReferenceBuffer", "main", "parse_gains"]
+
+_ALGORITHMS = ("pid", "dsmc", "iodsmc", "mpoidsmc", "mpdtsmc", "dsmpc")
+
+
+def parse_gains(text: str) -> dict[str, Any]:
+    """YAML flow mapping (``"{kp: 0.1, ki: 20}"``) -> dict; empty text -> {}."""
+    if not text.strip():
+        return {}
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        msg = f"not valid YAML ({getattr(exc, 'problem', exc)})"
+        raise ConfigError(msg) from None
+    if not isinstance(data, Mapping):
+        msg = "must be a YAML mapping, e.g. \"{kp: 0.1, ki: 20.0}\""
+        raise ConfigError(msg)
+    return {str(k): v for k, v in data.items()}
+
+
+def _check_gains(text: str) -> str | None:
+    try:
+        parse_gains(text)
+    except ConfigError as exc:
+        return str(exc)
+    return None
+
+
+PARAMS = (
+    ParamSpec("algorithm", "pid", "position controller", choices=_ALGORITHMS),
+    ParamSpec("gains", "", "YAML mapping overriding the algorithm's gains from `config`, e.g. "
+              "\"{kp: 0.0, ki: 2000.0}\"", check=_check_gains),
+    ParamSpec("force_algorithm", "force_pid", "controller used in force mode",
+              choices=("force_pid", "pid")),
+    ParamSpec("force_gains", "", "YAML mapping overriding the force controller's gains",
+              check=_check_gains),
+    ParamSpec("config", "", "controller YAML (model + gains per algorithm, config/controller_*.yaml); "
+              "empty = model from `plant`", read_only=True),
+    ParamSpec("plant", "ch4_stage", "plant preset or YAML path the model comes from when `config` "
+              "is empty", read_only=True),
+    ParamSpec("watchdog_periods", 100, "sample periods without a measurement before the watchdog "
+              "holds", lo=1, hi=10**9),
+    ParamSpec("watchdog_min_timeout", 0.25, "lower bound of the watchdog timeout (wall time; "
+              "lock-step runs slower than real time)", "s", lo=1.0e-3, hi=3600.0),
+    ParamSpec("watchdog_action", "hold_last", "hold_last: keep the last command (the plant holds "
+              "it); safe_command: publish safe_command", choices=("hold_last", "safe_command")),
+    ParamSpec("safe_command", 0.0, "command published when the watchdog trips with "
+              "watchdog_action = safe_command", "V", lo=-1.0e4, hi=1.0e4),
+    ParamSpec("stuck_samples", 0, "identical consecutive measurements that count as a stuck "
+              "sensor, 0 = off", lo=0, hi=10**9),
+    ParamSpec("reference_buffer", 20000, "set-points kept for stamp matching", lo=2, hi=10**7),
+)
+
+
+class ReferenceBuffer:
+    """Stamped set-points; for a measurement at t, the newest with stamp <= t (CONTRACTS.md)."""
+
+    def __init__(self, maxlen: int) -> None:
+        self._buf: deque[tuple[int, float, float]] = deque(maxlen=maxlen)
+
+    def __len__(self) -> int:
+        return len(self._buf)
+
+    @property
+    def newest_stamp(self) -> int | None:
+        return self._buf[-1][0] if self._buf else None
+
+    def push(self, t_ns: int, position: float, force: float) -> str | None:
+        """Add a set-point; reason string if rejected (older than the newest)."""
+        if self._buf and t_ns < self._buf[-1][0]:
+            return f"stamp {t_ns} ns older than the newest set-point {self._buf[-1][0]} ns"
+        if self._buf and t_ns == self._buf[-1][0]:
+            self._buf[-1] = (t_ns, position, force)
+        else:
+            self._buf.append((t_ns, position, force))
+        return None
+
+    def lookup(self, t_ns: int, period_ns: int) -> tuple[float, float, float]:
+        """(position, force, next position) for time t; NaNs when empty.  Drops older entries."""
+        buf = self._buf
+        if not buf:
+            return math.nan, math.nan, math.nan
+        while len(buf) > 1 and buf[1][0] <= t_ns:
+            buf.popleft()
+        first = buf[0]
+        if first[0] > t_ns:
+            last = buf[-1]          # everything is in the future: newest received
+            return last[1], last[2], last[1]
+        nxt = buf[1] if len(buf) > 1 and buf[1][0] <= t_ns + period_ns else first
+        return first[1], first[2], nxt[1]
+
+
+class ControllerNode(ParameterizedNode):
+    """Adapter: measurement callback -> Controller.update -> command + state."""
+
+    PARAMS = PARAMS
+
+    def __init__(self) -> None:
+        super().__init__("controller_node")
+        v = self.values()
+        self._model, self._config_gains = self._load_model(v["config"], v["plant"])
+        self._T = float(self._model.sample_time)
+        self._period_ns = int(round(self._T * 1e9))
+        self._y_last = math.nan
+        self._f_last = math.nan
+        self._u = 0.0
+        self._force_mode = False
+        self._pos_ctrl = self._build(v["algorithm"], v["gains"])
+        self._force_ctrl: Any = None
+        self._apply(set(self._specs) - {"algorithm", "gains", "force_algorithm", "force_gains"})
+
+        self._refs = ReferenceBuffer(v["reference_buffer"])
+        self._t_last_ns: int | None = None
+        self._last_meas_wall: float | None = None
+        self._tripped = False
+        self._stuck_count = 0
+        self.rejected_references = 0
+        self.rejected_measurements = 0
+        self.samples = 0
+        self.watchdog_trips = 0
+
+        self._cmd = Float64()
+        self._state = ControllerState()
+        self._pub_cmd = self.create_publisher(
+            Float64, "command", SAMPLE_QOS,
+            event_callbacks=make_event_callbacks(self, "command", publisher=True))
+        self._pub_state = self.create_publisher(ControllerState, "controller_state", SAMPLE_QOS)
+        self.create_subscription(
+            JointState, "joint_states", self._on_measurement, SAMPLE_QOS,
+            event_callbacks=make_event_callbacks(self, "joint_states", publisher=False))
+        self.create_subscription(
+            JointState, "reference", self._on_reference, SAMPLE_QOS,
+            event_callbacks=make_event_callbacks(self, "reference", publisher=False))
+        self.create_subscription(
+            WrenchStamped, "force_estimate", self._on_force, SAMPLE_QOS,
+            event_callbacks=make_event_callbacks(self, "force_estimate", publisher=False))
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(max(self._watchdog_timeout / 4.0, 1e-3), self._watchdog, clock=wall)
+        self.get_logger().info(
+            f"{v['algorithm']} on model {self._model.name!r}, T = {self._T * 1e6:.1f} us, "
+            f"limits [{self._model.u_min:g}, {self._model.u_max:g}] V, "
+            f"watchdog {self._watchdog_timeout * 1e3:.0f} ms")
+
+    # ---------------------------------------------------------------- configuration
+    @staticmethod
+    def _load_model(config: str, plant: str) -> tuple[Any, dict[str, dict[str, Any]]]:
+        from piezo_ros.control import ControllerModel, load_controller_config
+
+        if config:
+            return load_controller_config(resolve_config_file(config))
+        from piezo_ros.nodes.plant_node import load_plant_description
+
+        return ControllerModel.from_plant(load_plant_description(plant)), {}
+
+    def _build(self, algorithm: str, gains_text: str) -> Any:
+        from piezo_ros.control import ControllerKind, make_controller
+
+        kind = ControllerKind.parse(algorithm)
+        gains = {**self._config_gains.get(kind.value, {}), **parse_gains(gains_text)}
+        try:
+            return make_controller(kind, self._model, gains or None)
+        except PiezoError as exc:
+            msg = f"{algorithm} gains {gains!r}: {exc}"
+            raise ConfigError(msg) from None
+        except (TypeError, ValueError) as exc:
+            msg = f"{algorithm} gains {gains!r}: {exc}"
+            raise ConfigError(msg) from None
+
+    def _cross_check(self, values: Mapping[str, Any]) -> str | None:
+        if not hasattr(self, "_model"):
+            return None  # start-up: __init__ builds (and reports) the controller itself
+        try:
+            self._build(values["algorithm"], values["gains"])
+            if values["force_gains"] or self._force_ctrl is not None:
+                self._build(values["force_algorithm"], values["force_gains"])
+        except ConfigError as exc:
+            return str(exc)
+        return None
+
+    def _apply(self, changed: set[str]) -> None:
+        v = self.values()
+        self._watchdog_timeout = max(v["watchdog_periods"] * self._T, v["watchdog_min_timeout"])
+        self._watchdog_action = v["watchdog_action"]
+        self._safe_command = v["safe_command"]
+        self._stuck_samples = v["stuck_samples"]
+        self._algorithm = v["algorithm"]
+        self._force_algorithm = v["force_algorithm"]
+        if changed & {"algorithm", "gains"}:
+            self._pos_ctrl = self._swap(self._build(v["algorithm"], v["gains"]), self._y_last)
+            self.get_logger().info(f"switched to {v['algorithm']} (gains {v['gains'] or 'from config'})")
+        if changed & {"force_algorithm", "force_gains"} and self._force_ctrl is not None:
+            self._force_ctrl = self._swap(
+                self._build(v["force_algorithm"], v["force_gains"]), self._f_last)
+
+    def _swap(self, ctrl: Any, y: float) -> Any:
+        """Seed a new controller from the last measurement and command: no jump."""
+        if math.isfinite(y):
+            ctrl.reset(y, self._u)
+        else:
+            ctrl.reset(0.0, self._u)
+        return ctrl
+
+    # ---------------------------------------------------------------- inputs
+    def _on_reference(self, msg: JointState) -> None:
+        pos = msg.position[0] if len(msg.position) else math.nan
+        force = msg.effort[0] if len(msg.effort) else math.nan
+        if not finite(pos) and not finite(force):
+            self.rejected_references += 1
+            self.get_logger().error(
+                f"reference rejected: position {pos!r} not finite (set-point ignored, "
+                f"{self.rejected_references} rejected)", throttle_duration_sec=1.0)
+            return
+        t_ns = stamp_to_ns(msg.header.stamp)
+        reason = self._refs.push(t_ns, float(pos), float(force) if finite(force) else math.nan)
+        if reason is not None:
+            self.rejected_references += 1
+            self.get_logger().error(f"reference rejected: out of order, {reason}",
+                                    throttle_duration_sec=1.0)
+
+    def _on_force(self, msg: WrenchStamped) -> None:
+        f = msg.wrench.force.x
+        self._f_last = float(f) if finite(f) else math.nan
+
+    def _on_measurement(self, msg: JointState) -> None:
+        now = time.monotonic()
+        t_ns = stamp_to_ns(msg.header.stamp)
+        if self._t_last_ns is not None and t_ns <= self._t_last_ns:
+            self.rejected_measurements += 1
+            self.get_logger().error(
+                f"measurement stamp {t_ns} ns not after the previous {self._t_last_ns} ns; ignored",
+                throttle_duration_sec=1.0)
+            return
+        self._t_last_ns = t_ns
+        self._last_meas_wall = now
+        y = msg.position[0] if len(msg.position) else math.nan
+        y = float(y) if finite(y) else math.nan
+        if self._tripped:
+            self._tripped = False
+            self.get_logger().info("measurements resumed; control continues from the last command")
+            self._reseed_active(y)
+        stuck = self._update_stuck(y)
+        r, f_ref, r_next = self._refs.lookup(t_ns, self._period_ns)
+        self._select_mode(f_ref)
+        if self._force_mode:
+            ctrl, meas, ref, ref_next = self._force_ctrl, self._f_last, f_ref, f_ref
+        else:
+            ctrl, meas, ref, ref_next = self._pos_ctrl, y, r, r_next
+        if stuck:
+            out = None
+            u = self._hold_command()
+            status = f"watchdog: measurement stuck for {self._stuck_count} samples"
+        else:
+            out = ctrl.update(ref, meas, ref_next)
+            u = float(out.u)
+            status = out.status
+            if out.holding and not math.isfinite(meas):
+                self.get_logger().error(f"measurement {meas!r} not finite; holding {u:.6g} V",
+                                        throttle_duration_sec=1.0)
+            elif out.holding and len(self._refs) == 0:
+                status = "hold: no reference yet"
+        self._y_last = y
+        self._u = u
+        self.samples += 1
+        self._cmd.data = u
+        self._pub_cmd.publish(self._cmd)
+        self._publish_state(msg.header.stamp, ref, meas, u, out, stuck, status)
+
+    def _update_stuck(self, y: float) -> bool:
+        if self._stuck_samples <= 0:
+            return False
+        if math.isfinite(y) and y == self._y_last:
+            self._stuck_count += 1
+        else:
+            if self._stuck_count >= self._stuck_samples:
+                self.get_logger().info("measurement changes again; control resumes")
+                self._reseed_active(y)
+            self._stuck_count = 0
+        if self._stuck_count == self._stuck_samples:
+            self.get_logger().error(
+                f"measurement stuck at {y:.9g} m for {self._stuck_count} samples; holding")
+        return self._stuck_count >= self._stuck_samples
+
+    def _select_mode(self, f_ref: float) -> None:
+        want_force = math.isfinite(f_ref)
+        if want_force == self._force_mode:
+            return
+        v = self.values()
+        if want_force:
+            if self._force_ctrl is None:
+                self._force_ctrl = self._build(v["force_algorithm"], v["force_gains"])
+            self._force_ctrl = self._swap(self._force_ctrl, self._f_last)
+            self.get_logger().info("force set-point received: force mode")
+        else:
+            self._pos_ctrl = self._swap(self._pos_ctrl, self._y_last)
+            self.get_logger().info("position set-point received: position mode")
+        self._force_mode = want_force
+
+    def _reseed_active(self, y: float) -> None:
+        if self._force_mode and self._force_ctrl is not None:
+            self._swap(self._force_ctrl, self._f_last)
+        else:
+            self._swap(self._pos_ctrl, y)
+
+    def _hold_command(self) -> float:
+        if self._watchdog_action == "safe_command":
+            return self._safe_command
+        return self._u
+
+    # ---------------------------------------------------------------- watchdog
+    def _watchdog(self) -> None:
+        if self._last_meas_wall is None or self._tripped:
+            return
+        silent = time.monotonic() - self._last_meas_wall
+        if silent < self._watchdog_timeout:
+            return
+        self._tripped = True
+        self.watchdog_trips += 1
+        u = self._hold_command()
+        status = f"watchdog: no measurement for {silent:.3f} s"
+        self.get_logger().warning(f"{status}; holding {u:.6g} V")
+        if self._watchdog_action == "safe_command" and u != self._u:
+            # hold_last publishes nothing: the plant already holds it, and in lock-step an
+            # extra command would advance the plant by a sample.
+            self._u = u
+            self._cmd.data = u
+            self._pub_cmd.publish(self._cmd)
+        stamp = self._state.header.stamp
+        self._publish_state(stamp, math.nan, self._y_last, self._u, None, True, status)
+
+    # ---------------------------------------------------------------- outputs
+    def _publish_state(self, stamp: Any, ref: float, meas: float, u: float, out: Any,
+                       holding: bool, status: str) -> None:
+        s = self._state
+        s.header.stamp = stamp
+        s.algorithm = self._force_algorithm if self._force_mode else self._algorithm
+        s.reference = float(ref)
+        s.measurement = float(meas)
+        s.command = float(u)
+        if out is not None:
+            s.error = float(out.error)
+            s.sliding_variable = float(out.sliding_variable)
+            s.equivalent_control = float(out.equivalent)
+            s.switching_control = float(out.switching)
+            s.disturbance_estimate = float(out.disturbance)
+            s.saturated = bool(out.saturated)
+            s.holding = bool(out.holding)
+        else:
+            s.error = float(meas - ref) if math.isfinite(meas - ref) else math.nan
+            s.saturated = False
+            s.holding = holding
+        s.status = status
+        self._pub_state.publish(s)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``ros2 run piezo_ros controller_node``."""
+    return run_node(ControllerNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,265 @@
+"""force_observer_node: the gripping-force estimate (sensor fused with the (10.42) model estimate).
+
+Subscribes ``joint_states`` (measured tip position), ``force`` (geometry_msgs/WrenchStamped, the
+force sensor; optional) and ``controller_state`` (the command that acted, by stamp).  For each
+sample it publishes ``force_estimate`` (geometry_msgs/WrenchStamped, ``wrench.force.x`` [N], same
+stamp as the sample) and ``force_observer_state`` (piezo_msgs/ForceEstimate: estimate, variance,
+model force, sensor force, contact, sensor_ok, sensor_fault).  A faulty sensor (NaN, stuck,
+drifting, outliers) is flagged and left out: the estimate falls back to the model.  With
+``force_sensor: false``, or while no node publishes ``force``, it runs on the model alone.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Mapping
+from typing import Any
+
+from geometry_msgs.msg import WrenchStamped
+from piezo_msgs.msg import ControllerState, ForceEstimate
+from rclpy.clock import Clock, ClockType
+from sensor_msgs.msg import JointState
+
+from piezo_ros.errors import ConfigError, PiezoError
+from piezo_ros.grasp import ForceObserver, ForceObserverParams, SensorFault
+from piezo_ros.nodes._common import (
+    SAMPLE_QOS,
+    ParameterizedNode,
+    ParamSpec,
+    finite,
+    make_event_callbacks,
+    run_node,
+)
+from piezo_ros.timebase import stamp_to_ns
+
+__all__ = ["ForceObserverNode", "main"]
+
+# parameters that map 1:1 onto ForceObserverParams fields (changeable at run time)
+_TUNABLE = (
+    ParamSpec("sensor_std", 0.5e-3, "1-sigma force-sensor noise (0 = from the plant preset)", "N", lo=0.0, hi=1.0),
+    ParamSpec("model_std", 3.0e-3, "1-sigma error of the model-based estimate (10.42)", "N", lo=1e-9, hi=1.0),
+    ParamSpec("contact_force", 3.5e-3, "contact detected above this estimate (f0, Table 11.2)", "N",
+              lo=1e-9, hi=10.0),
+    ParamSpec("release_force", 1.5e-3, "contact released below this estimate", "N", lo=0.0, hi=10.0),
+    ParamSpec("contact_samples", 3, "consecutive samples for a contact change", lo=1, hi=100000),
+    ParamSpec("bias_time_constant", 0.2, "time constant of the out-of-contact model bias", "s",
+              lo=1e-4, hi=1e4),
+    ParamSpec("bias_lookback", 0.1, "on contact the bias rolls back this far", "s", lo=0.0, hi=10.0),
+    ParamSpec("stuck_samples", 40, "identical consecutive readings that flag a stuck sensor", lo=1, hi=10**7),
+    ParamSpec("outlier_sigma", 8.0, "reading rejected beyond this many sensor sigmas of its prediction",
+              lo=1e-3, hi=1e6),
+    ParamSpec("outlier_count", 5, "rejections within fault_window that flag the sensor", lo=1, hi=10**7),
+    ParamSpec("fault_window", 400, "window of the outlier count", "samples", lo=1, hi=10**7),
+    ParamSpec("drift_time_constant", 0.2, "low-pass of the sensor-model residual", "s", lo=1e-4, hi=1e4),
+    ParamSpec("drift_limit", 1.5e-3, "residual that flags drift out of contact", "N", lo=1e-9, hi=10.0),
+    ParamSpec("drift_limit_contact", 6.0e-3, "residual that flags drift in contact", "N", lo=1e-9, hi=10.0),
+    ParamSpec("fault_hold_samples", 400, "a fault stays flagged this long after its last evidence",
+              "samples", lo=1, hi=10**7),
+)
+PARAMS = (
+    ParamSpec("plant", "ch11_gripper", "plant preset or YAML path: free-motion model, tip stiffness, "
+              "sensor noise", read_only=True),
+    ParamSpec("tip_stiffness", 0.0, "tip stiffness 1/s_p of (10.42) (0 = from the plant preset)", "N/m",
+              lo=0.0, hi=1e9, read_only=True),
+    ParamSpec("inverse_dynamics", False, "apply the full G^-1 of (10.42) (backward differences) instead "
+              "of its DC part", read_only=True),
+    ParamSpec("force_sensor", True, "use the force sensor (false = model only)"),
+    *_TUNABLE,
+)
+
+
+class ForceObserverNode(ParameterizedNode):
+    """Adapter: joint_states + force + controller_state -> ForceObserver.update -> two messages."""
+
+    PARAMS = PARAMS
+
+    def __init__(self) -> None:
+        super().__init__("force_observer_node")
+        v = self.values()
+        self._base = self._base_params(v)
+        self._obs = ForceObserver(self._params_from(v))
+        self._pending: tuple[int, float, Any] | None = None      # joint_states waiting for its force
+        self._forces: deque[tuple[int, float]] = deque(maxlen=64)
+        self._commands: deque[tuple[int, float]] = deque(maxlen=64)
+        self._u = 0.0
+        self._fault = self._obs.sensor_fault
+        self._contact = False
+        self._force_publishers = 0
+        self.samples = 0
+        self.rejected = 0
+        self._est_msg = WrenchStamped()
+        self._state_msg = ForceEstimate()
+        self._pub_est = self.create_publisher(
+            WrenchStamped, "force_estimate", SAMPLE_QOS,
+            event_callbacks=make_event_callbacks(self, "force_estimate", publisher=True))
+        self._pub_state = self.create_publisher(ForceEstimate, "force_observer_state", SAMPLE_QOS)
+        self.create_subscription(JointState, "joint_states", self._on_joint_states, SAMPLE_QOS,
+                                 event_callbacks=make_event_callbacks(self, "joint_states", publisher=False))
+        self._sub_force = self.create_subscription(
+            WrenchStamped, "force", self._on_force, SAMPLE_QOS,
+            event_callbacks=make_event_callbacks(self, "force", publisher=False))
+        self.create_subscription(ControllerState, "controller_state", self._on_controller_state, SAMPLE_QOS)
+        self.create_timer(0.2, self._poll_publishers, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        p = self._obs.params
+        self.get_logger().info(
+            f"model from {v['plant']!r}: tip stiffness {p.tip_stiffness:g} N/m, sensor sigma "
+            f"{p.sensor_std * 1e3:.3f} mN, model sigma {p.model_std * 1e3:.3f} mN, force sensor "
+            f"{'on' if v['force_sensor'] else 'off (model only)'}")
+
+    # ---------------------------------------------------------------- configuration
+    def _base_params(self, v: Mapping[str, Any]) -> ForceObserverParams:
+        from piezo_ros.nodes.plant_node import load_plant_description
+
+        desc = load_plant_description(v["plant"])
+        extra: dict[str, Any] = {"source": f"plant {v['plant']}"}
+        if v["tip_stiffness"] > 0:
+            extra["tip_stiffness"] = v["tip_stiffness"]
+        params = ForceObserverParams.from_plant(desc, **extra)
+        if v["inverse_dynamics"]:
+            params = _with_dynamics(params, desc)
+        return params
+
+    def _params_from(self, v: Mapping[str, Any]) -> ForceObserverParams:
+        from dataclasses import replace
+
+        changes = {s.name: v[s.name] for s in _TUNABLE}
+        if changes["sensor_std"] <= 0:
+            changes["sensor_std"] = self._base.sensor_std
+        changes["sensor_present"] = bool(v["force_sensor"]) and self._base.sensor_present
+        changes["source"] = "force_observer_node parameters"
+        return replace(self._base, **changes)
+
+    def _cross_check(self, values: Mapping[str, Any]) -> str | None:
+        if not hasattr(self, "_base"):
+            return None
+        try:
+            self._params_from(values)
+        except (ConfigError, ValueError) as exc:
+            return str(exc)
+        return None
+
+    def _apply(self, changed: set[str]) -> None:
+        params = self._params_from(self.values())
+        self._obs.params = params
+        self.get_logger().info(f"parameters changed: {', '.join(sorted(changed))}")
+        if "force_sensor" in changed:
+            self._obs.reset(command=self._u)
+
+    # ---------------------------------------------------------------- inputs
+    def _poll_publishers(self) -> None:
+        n = self._sub_force.get_publisher_count()
+        if n != self._force_publishers:
+            self.get_logger().info(f"force topic: {n} publisher(s)" + ("" if n else "; model only"))
+        self._force_publishers = n
+
+    def _on_controller_state(self, msg: ControllerState) -> None:
+        if finite(msg.command):
+            self._commands.append((stamp_to_ns(msg.header.stamp), float(msg.command)))
+
+    def _command_before(self, t_ns: int) -> float:
+        """The command that acted over the interval ending at t: the newest stamped before t."""
+        for stamp, u in reversed(self._commands):
+            if stamp < t_ns:
+                self._u = u
+                break
+        return self._u
+
+    def _on_force(self, msg: WrenchStamped) -> None:
+        t_ns = stamp_to_ns(msg.header.stamp)
+        f = msg.wrench.force.x
+        f = float(f) if finite(f) else math.nan
+        pending = self._pending
+        if pending is not None and pending[0] == t_ns:
+            self._pending = None
+            self._process(pending, f)
+        else:
+            self._forces.append((t_ns, f))
+
+    def _on_joint_states(self, msg: JointState) -> None:
+        t_ns = stamp_to_ns(msg.header.stamp)
+        x = msg.position[0] if len(msg.position) else math.nan
+        if not finite(x):
+            self.rejected += 1
+            self.get_logger().error(f"joint_states position {x!r} not finite; sample skipped "
+                                    f"({self.rejected} skipped)", throttle_duration_sec=1.0)
+            return
+        if self._pending is not None:              # the previous sample's force never came
+            prev, self._pending = self._pending, None
+            self._process(prev, math.nan)
+        sample = (t_ns, float(x), msg.header)
+        if not (self._obs.params.sensor_present and self._force_publishers > 0):
+            self._process(sample, math.nan)
+            return
+        for stamp, f in reversed(self._forces):
+            if stamp == t_ns:
+                self._process(sample, f)
+                return
+        self._pending = sample
+
+    # ---------------------------------------------------------------- one sample
+    def _process(self, sample: tuple[int, float, Any], force: float) -> None:
+        t_ns, x, header = sample
+        u = self._command_before(t_ns)
+        reading = force if self._obs.params.sensor_present and self._force_publishers > 0 else None
+        est = self._obs.update(x, u, reading)
+        self.samples += 1
+        if est.sensor_fault is not self._fault:
+            if est.sensor_fault is SensorFault.NONE:
+                self.get_logger().info("force sensor trusted again")
+            elif est.sensor_fault is SensorFault.ABSENT:
+                self.get_logger().info("force sensor absent: model-based estimate only")
+            else:
+                self.get_logger().error(
+                    f"force sensor flagged {est.sensor_fault.value}: reading {est.sensor_force!r} N not used; "
+                    f"model estimate {est.model_force * 1e3:.3f} mN")
+            self._fault = est.sensor_fault
+        if est.contact != self._contact:
+            self.get_logger().info(f"contact {'detected' if est.contact else 'released'}: "
+                                   f"estimate {est.force * 1e3:.3f} mN")
+            self._contact = est.contact
+        m = self._est_msg
+        m.header = header
+        m.wrench.force.x = float(est.force)
+        self._pub_est.publish(m)
+        s = self._state_msg
+        s.header = header
+        s.force = float(est.force)
+        s.variance = float(est.variance)
+        s.model_force = float(est.model_force)
+        s.sensor_force = float(est.sensor_force) if reading is not None else math.nan
+        s.contact = bool(est.contact)
+        s.sensor_ok = bool(est.sensor_ok)
+        s.sensor_fault = est.sensor_fault.value
+        self._pub_state.publish(s)
+
+
+def _with_dynamics(params: ForceObserverParams, desc: Any) -> ForceObserverParams:
+    """Natural frequency and damping of the slowest complex pole pair of the plant's linear part."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from piezo_ros.physics import linear_model
+
+    _, den = linear_model(desc)
+    poles = np.roots(den)
+    pairs = [p for p in poles if p.imag > 0]
+    if not pairs:
+        slow = min(abs(p.real) for p in poles)
+        return replace(params, natural_frequency=float(slow), damping_ratio=0.0)
+    p = min(pairs, key=abs)
+    wn = float(abs(p))
+    return replace(params, natural_frequency=wn, damping_ratio=float(-p.real / wn))
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``ros2 run piezo_ros force_observer_node``."""
+    try:
+        return run_node(ForceObserverNode, args)
+    except PiezoError as exc:  # configuration errors before spinning
+        print(f"[ERROR] [force_observer_node]: {exc}")
+        return 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

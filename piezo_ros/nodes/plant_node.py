@@ -1,0 +1,357 @@
+"""plant_node: the simulated piezo stage or gripper, and the time master of the graph.
+
+Subscribes ``command`` (std_msgs/Float64, volts at the amplifier input), publishes
+``joint_states`` (position [m], velocity [m/s]), ``force`` (geometry_msgs/WrenchStamped, only
+for a plant with a force sensor or contact model), ``/clock`` and ``plant_status``
+(diagnostic_msgs/DiagnosticArray).  In lock-step mode the plant advances one sample per
+received command (timing out and holding the last command, with a warning, when none
+arrives); in free-running mode a wall-clock timer advances it and the last command is held
+(zero-order hold), as real hardware does.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import WrenchStamped
+from rclpy.clock import Clock, ClockType
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from piezo_ros.errors import ConfigError
+from piezo_ros.nodes._common import (
+    CLOCK_QOS,
+    SAMPLE_QOS,
+    STATUS_QOS,
+    ParameterizedNode,
+    ParamSpec,
+    finite,
+    make_event_callbacks,
+    run_node,
+    set_stamp,
+)
+from piezo_ros.timebase import s_to_ns
+
+__all__ = ["PlantNode", "load_plant_description", "main"]
+
+PARAMS = (
+    ParamSpec("plant", "ch4_stage", "plant preset name (config/plant_<name>.yaml) or YAML path",
+              read_only=True),
+    ParamSpec("mode", "lockstep", "lockstep: one sample per command; free_running: wall-clock timer",
+              choices=("lockstep", "free_running"), read_only=True),
+    ParamSpec("rate", 0.0, "sample rate, 0 = the plant description's sample time", "Hz",
+              lo=0.0, hi=1.0e6, read_only=True),
+    ParamSpec("lockstep_timeout", 0.5,
+              "wall time to wait for a command before holding the last one (free-running: "
+              "command silence reported after this long)", "s", lo=1.0e-4, hi=3600.0),
+    ParamSpec("seed", 0, "seed of the sensor noise", lo=0, hi=2**31 - 1, read_only=True),
+    ParamSpec("publish_clock", True, "publish /clock (the plant is the time master)"),
+    ParamSpec("joint_name", "axis", "joint name in joint_states", read_only=True),
+    ParamSpec("frame_id", "stage", "frame_id of joint_states and force headers", read_only=True),
+    ParamSpec("max_samples", 0, "stop advancing and exit after this many samples, 0 = never",
+              lo=0, hi=2**62),
+    ParamSpec("status_period", 0.5, "period of plant_status (also sent on every new event)", "s",
+              lo=0.01, hi=3600.0),
+    ParamSpec("safe_after_timeouts", 0,
+              "consecutive timeouts before safe_command replaces the held command, 0 = hold the "
+              "last command", lo=0, hi=2**31 - 1),
+    ParamSpec("safe_command", 0.0, "command applied after safe_after_timeouts timeouts", "V",
+              lo=-1.0e4, hi=1.0e4),
+    ParamSpec("wait_for_peers", True,
+              "lock-step: publish sample 0 only once joint_states has a subscriber and command a "
+              "publisher"),
+)
+
+
+def load_plant_description(name: str, rate: float = 0.0) -> Any:
+    """Preset name or YAML path -> PlantDescription, with the sample time set from ``rate``."""
+    from piezo_ros.physics import load_plant, load_preset
+
+    desc = load_plant(name) if name.endswith((".yaml", ".yml")) or "/" in name else load_preset(name)
+    if rate > 0.0:
+        desc = dataclasses.replace(desc, sample_time=1.0 / rate)
+    return desc
+
+
+class PlantNode(ParameterizedNode):
+    """Adapter: command callback / timer -> ``Plant.step`` -> messages."""
+
+    PARAMS = PARAMS
+
+    def __init__(self) -> None:
+        super().__init__("plant_node")
+        from piezo_ros.physics import Plant
+
+        v = self.values()
+        self._desc = load_plant_description(v["plant"], v["rate"])
+        self._T = float(self._desc.sample_time)
+        self._plant = Plant(self._desc, seed=v["seed"])
+        self._mode = v["mode"]
+        self._apply(set(self._specs))
+        self._has_force = (getattr(self._desc, "force_sensor", None) is not None
+                           or getattr(self._desc, "contact", None) is not None)
+
+        # Counters (reported in plant_status).
+        self.k = 0                      # index of the sample published last
+        self._u = 0.0                   # last valid command [V]
+        self._u_applied = 0.0
+        self._saturated = False
+        self.saturated_samples = 0
+        self.rejected_commands = 0
+        self.timeouts = 0
+        self._consecutive_timeouts = 0
+        self.late_samples = 0
+        self._last_command_wall = time.monotonic()
+        self._silent = False
+        self._events: list[str] = []
+        self.done = False
+        self._started = False
+
+        # Messages allocated once, refilled per sample.
+        self._js = JointState()
+        self._js.header.frame_id = self._frame_id
+        self._js.name = [self._joint_name]
+        self._wrench = WrenchStamped()
+        self._wrench.header.frame_id = self._frame_id
+        self._clock_msg = ClockMsg()
+
+        self._pub_js = self.create_publisher(
+            JointState, "joint_states", SAMPLE_QOS,
+            event_callbacks=make_event_callbacks(self, "joint_states", publisher=True))
+        self._pub_force = (self.create_publisher(
+            WrenchStamped, "force", SAMPLE_QOS,
+            event_callbacks=make_event_callbacks(self, "force", publisher=True))
+            if self._has_force else None)
+        self._pub_clock = self.create_publisher(ClockMsg, "/clock", CLOCK_QOS)
+        self._pub_status = self.create_publisher(DiagnosticArray, "plant_status", STATUS_QOS)
+        self._sub_cmd = self.create_subscription(
+            Float64, "command", self._on_command, SAMPLE_QOS,
+            event_callbacks=make_event_callbacks(self, "command", publisher=False))
+
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self._status_timer = self.create_timer(self._status_period, self._publish_status, clock=wall)
+        if self._mode == "lockstep":
+            self._y_next = None
+            self._published_at = time.monotonic()
+            self._supervise_timer = self.create_timer(
+                min(0.005, self._timeout / 4.0), self._supervise, clock=wall)
+        else:
+            self._t0_wall = time.monotonic()
+            self._free_timer = self.create_timer(self._T, self._free_tick, clock=wall)
+        self.get_logger().info(
+            f"plant {self._desc.name!r}: {self._mode}, T = {self._T * 1e6:.1f} us, "
+            f"seed {v['seed']}, force {'on' if self._has_force else 'off'}")
+
+    # ---------------------------------------------------------------- parameters
+    def _apply(self, changed: set[str]) -> None:
+        v = self.values()
+        self._timeout = v["lockstep_timeout"]
+        self._publish_clock = v["publish_clock"]
+        self._joint_name = v["joint_name"]
+        self._frame_id = v["frame_id"]
+        self._max_samples = v["max_samples"]
+        self._status_period = v["status_period"]
+        self._safe_after = v["safe_after_timeouts"]
+        self._safe_command = v["safe_command"]
+        self._wait_for_peers = v["wait_for_peers"]
+        if "status_period" in changed and hasattr(self, "_status_timer"):
+            self._status_timer.timer_period_ns = int(self._status_period * 1e9)
+
+    # ---------------------------------------------------------------- inputs
+    def _valid_command(self, msg: Float64) -> float | None:
+        u = msg.data
+        if not finite(u):
+            self.rejected_commands += 1
+            self.get_logger().error(
+                f"command {u!r} rejected (not finite); holding {self._u:.6g} V")
+            self._event(f"rejected command {u!r}")
+            return None
+        return float(u)
+
+    def _on_command(self, msg: Float64) -> None:
+        self._last_command_wall = time.monotonic()
+        if self._silent:
+            self._silent = False
+            self.get_logger().info("commands resumed")
+        u = self._valid_command(msg)
+        if u is not None:
+            self._u = u
+        self._consecutive_timeouts = 0
+        if self._mode == "lockstep" and self._started and not self.done:
+            self._advance(self._u)
+
+    # ---------------------------------------------------------------- lock-step
+    def _peers_ready(self) -> bool:
+        if not self._wait_for_peers:
+            return True
+        return (self._pub_js.get_subscription_count() > 0
+                and self._sub_cmd.get_publisher_count() > 0)
+
+    def _supervise(self) -> None:
+        now = time.monotonic()
+        if self.done:
+            return
+        if not self._started:
+            if not self._peers_ready():
+                self._published_at = now
+                return
+            if now - self._published_at < 0.3:   # let the reverse match settle
+                return
+            self._started = True
+            self._y_next = self._plant.peek()
+            self._publish_sample(self._y_next)
+            self._published_at = time.monotonic()
+            return
+        if now - self._published_at >= self._timeout:
+            self.timeouts += 1
+            self._consecutive_timeouts += 1
+            u = self._held_command()
+            self.get_logger().warning(
+                f"no command for sample {self.k} within {self._timeout:g} s; "
+                f"holding {u:.6g} V (timeout {self.timeouts})")
+            self._event(f"timeout at sample {self.k}")
+            self._advance(u)
+
+    def _held_command(self) -> float:
+        if self._safe_after > 0 and self._consecutive_timeouts >= self._safe_after:
+            return self._safe_command
+        return self._u
+
+    def _advance(self, u: float) -> None:
+        out = self._plant.step(u)
+        self._note_output(out)
+        if self._max_samples and self.k + 1 >= self._max_samples:
+            self._finish()
+            return
+        self.k += 1
+        self._y_next = self._plant.peek()
+        self._publish_sample(self._y_next)
+        self._published_at = time.monotonic()
+
+    # ---------------------------------------------------------------- free-running
+    def _free_tick(self) -> None:
+        if self.done:
+            return
+        now = time.monotonic()
+        due = int((now - self._t0_wall) / self._T)   # samples 0..due are due by now
+        if self._max_samples:
+            due = min(due, self._max_samples - 1)
+        n = due - self.k + (0 if self._started else 1)
+        if n <= 0:
+            return
+        if n > 1:
+            self.late_samples += n - 1
+        silent = now - self._last_command_wall > self._timeout
+        if silent and not self._silent:
+            self._silent = True
+            self.timeouts += 1
+            self.get_logger().warning(
+                f"no command for {self._timeout:g} s; holding {self._held_command():.6g} V")
+            self._event("command timeout")
+        for _ in range(n):
+            if self._started:
+                self.k += 1
+            self._started = True
+            u = self._held_command() if self._silent else self._u
+            out = self._plant.step(u)
+            self._note_output(out)
+            self._publish_sample(out)
+        if self._max_samples and self.k + 1 >= self._max_samples:
+            self._finish()
+
+    # ---------------------------------------------------------------- outputs
+    def _note_output(self, out: Any) -> None:
+        self._u_applied = float(out.u_applied)
+        sat = bool(out.saturated)
+        was = self._saturated
+        self._saturated = sat
+        if sat:
+            self.saturated_samples += 1
+            if not was:
+                self.get_logger().warning(
+                    f"command {self._u:.6g} V beyond the amplifier limits; clamped to "
+                    f"{self._u_applied:.6g} V")
+                self._event(f"saturated at sample {self.k}")
+
+    def _publish_sample(self, out: Any) -> None:
+        t_ns = s_to_ns(self.k * self._T)
+        if self._publish_clock:
+            set_stamp(self._clock_msg.clock, t_ns)
+            self._pub_clock.publish(self._clock_msg)
+        js = self._js
+        set_stamp(js.header.stamp, t_ns)
+        js.position = [float(out.position)]
+        js.velocity = [float(out.velocity)]
+        self._pub_js.publish(js)
+        if self._pub_force is not None:
+            w = self._wrench
+            w.header.stamp = js.header.stamp
+            f = float(out.force)
+            w.wrench.force.x = f if math.isfinite(f) else 0.0
+            self._pub_force.publish(w)
+
+    def _event(self, text: str) -> None:
+        self._events.append(text)
+        del self._events[:-5]
+        self._publish_status()
+
+    def _finish(self) -> None:
+        self.done = True
+        self.get_logger().info(f"max_samples = {self._max_samples} reached; stopping")
+        self._publish_status()
+
+    def status_values(self) -> dict[str, str]:
+        """The figures reported in plant_status (strings, as KeyValue wants)."""
+        holding = self._consecutive_timeouts > 0 or self._silent
+        return {
+            "mode": self._mode,
+            "sample": str(self.k),
+            "t": f"{self.k * self._T:.9f}",
+            "command": f"{self._u:.9g}",
+            "u_applied": f"{self._u_applied:.9g}",
+            "saturated": str(self._saturated).lower(),
+            "saturated_samples": str(self.saturated_samples),
+            "rejected_commands": str(self.rejected_commands),
+            "timeouts": str(self.timeouts),
+            "holding": str(holding).lower(),
+            "late_samples": str(self.late_samples),
+            "done": str(self.done).lower(),
+            "events": "; ".join(self._events),
+        }
+
+    def _publish_status(self) -> None:
+        vals = self.status_values()
+        st = DiagnosticStatus()
+        st.name = f"plant_node: {self._desc.name}"
+        st.hardware_id = str(self._desc.name)
+        problems = []
+        if self._saturated:
+            problems.append("saturated")
+        if vals["holding"] == "true":
+            problems.append("holding last command (timeout)")
+        if self.rejected_commands:
+            problems.append(f"{self.rejected_commands} commands rejected")
+        st.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
+        st.message = ", ".join(problems) if problems else "ok"
+        st.values = [KeyValue(key=k, value=val) for k, val in vals.items()]
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.status = [st]
+        self._pub_status.publish(arr)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``ros2 run piezo_ros plant_node``."""
+    try:
+        return run_node(PlantNode, args)
+    except ConfigError as exc:  # raised before rclpy.init (e.g. --help of a broken config)
+        print(f"plant_node: {exc}")
+        return 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,285 @@
+"""recorder_node: ``ros2 bag record`` for pip-only installs (rosbags writer, raw subscriptions).
+
+Subscribes the given topics, or by default every topic under this package's namespaces
+(/stage, /gripper) plus /clock, including topics that appear later, with raw (serialized)
+subscriptions whose QoS matches the publishers' and deep queues. Writes rosbag2: MCAP by
+default, SQLite3 on request, metadata version 9. At most ``max_flush_interval`` seconds of
+data are lost to a SIGKILL (MCAP chunk closed and flushed / SQLite committed that often);
+SIGINT and SIGTERM close the bag with complete metadata. Logs the message counts at shutdown
+and an error when two types are advertised on one topic.
+"""
+from __future__ import annotations
+
+import importlib
+import os
+import signal
+import sys
+import time
+from datetime import datetime, timezone
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+
+from piezo_ros.bag.writer import BagWriter, make_qos
+from piezo_ros.errors import BagError, PiezoError
+from piezo_ros.nodes._common import ParameterizedNode, ParamSpec
+
+__all__ = ["DEFAULT_NAMESPACES", "RecorderNode", "main"]
+
+DEFAULT_NAMESPACES = ("/stage", "/gripper")
+DEFAULT_EXTRA = ("/clock",)
+NODE_NAME = "recorder"
+
+
+def _output_check(value: str) -> str | None:
+    if value and Path(value).exists():
+        return "exists already; the recorder never overwrites a bag"
+    return None
+
+
+class RecorderNode(ParameterizedNode):
+    """Record raw messages into a rosbag2 bag; ``housekeeping()`` flushes and discovers."""
+
+    PARAMS = (
+        ParamSpec("output", "", "bag directory to create ('' = piezo_<UTC time> in the cwd)",
+                  read_only=True, check=_output_check),
+        ParamSpec("storage", "mcap", "storage plugin", choices=("mcap", "sqlite3"),
+                  read_only=True),
+        ParamSpec("max_flush_interval", 1.0,
+                  "longest time between flushes: the most a SIGKILL can lose", unit="s",
+                  lo=0.01, hi=60.0),
+        ParamSpec("queue_depth", 1000, "subscription history depth (deep: no loss at kHz rates)",
+                  lo=1, hi=100000, read_only=True),
+        ParamSpec("discovery_period", 0.5, "how often the graph is polled for new topics",
+                  unit="s", lo=0.05, hi=60.0),
+        ParamSpec("executor", "events", "executor driving the callbacks",
+                  choices=("events", "single"), read_only=True),
+    )  # fmt: skip
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        self.declare_parameter(
+            "topics",
+            [""],
+            ParameterDescriptor(
+                name="topics",
+                type=ParameterType.PARAMETER_STRING_ARRAY,
+                description="topics to record (empty = every topic under /stage, /gripper and "
+                "/clock, also those appearing later)",
+                read_only=True,
+            ),
+        )
+        values = self.values()
+        self.topics = tuple(t for t in self.get_parameter("topics").value if t)
+        bad = [t for t in self.topics if not t.startswith("/")]
+        if bad:
+            msg = f"node {NODE_NAME!r}: parameter topics = {bad!r}: names must be absolute (/...)"
+            raise BagError(msg)
+        output = values["output"] or datetime.now(timezone.utc).strftime("piezo_%Y%m%d_%H%M%S")
+        self.output = Path(output)
+        self.depth = int(values["queue_depth"])
+        self.discovery_period = float(values["discovery_period"])
+        self.writer = BagWriter(
+            self.output,
+            storage=values["storage"],
+            max_flush_interval=float(values["max_flush_interval"]),
+        ).open()
+        self._subs: dict[str, Any] = {}
+        self._types: dict[str, str] = {}
+        self._warned: set[tuple[str, ...]] = set()
+        self._last_discovery = 0.0
+        self._closed = False
+        self.get_logger().info(
+            f"recording to {self.output} ({values['storage']}, flush every "
+            f"{values['max_flush_interval']:g} s): "
+            + (", ".join(self.topics) if self.topics else
+               "all topics under " + ", ".join(DEFAULT_NAMESPACES) + " and /clock")
+        )
+        self.discover()
+
+    # ----------------------------------------------------------------- parameters
+    def _apply(self, changed: set[str]) -> None:
+        values = self.values()
+        if "max_flush_interval" in changed:
+            self.writer.max_flush_interval = float(values["max_flush_interval"])
+        if "discovery_period" in changed:
+            self.discovery_period = float(values["discovery_period"])
+
+    # ----------------------------------------------------------------- discovery
+    def wanted(self, topic: str) -> bool:
+        """Whether ``topic`` is to be recorded."""
+        if self.topics:
+            return topic in self.topics
+        if topic in DEFAULT_EXTRA:
+            return True
+        return any(topic.startswith(ns + "/") for ns in DEFAULT_NAMESPACES)
+
+    def discover(self) -> None:
+        """Subscribe every wanted topic now in the graph; log type conflicts once."""
+        self._last_discovery = time.monotonic()
+        for topic, types in self.get_topic_names_and_types():
+            if not self.wanted(topic):
+                continue
+            if len(types) > 1 or (topic in self._types and types[0] != self._types[topic]):
+                key = (topic, *sorted(types))
+                if key not in self._warned:
+                    self._warned.add(key)
+                    keep = self._types.get(topic, types[0])
+                    self.get_logger().error(
+                        f"type mismatch on {topic}: advertised as {', '.join(types)}; "
+                        f"recording only {keep}"
+                    )
+            if topic not in self._subs and types:
+                self._subscribe(topic, types[0])
+
+    def _qos_for(self, topic: str) -> tuple[QoSProfile, list[Any]]:
+        infos = self.get_publishers_info_by_topic(topic)
+        profiles = [i.qos_profile for i in infos]
+        reliable = bool(profiles) and all(
+            p.reliability == ReliabilityPolicy.RELIABLE for p in profiles
+        )
+        latched = bool(profiles) and all(
+            p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in profiles
+        )
+        qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=self.depth,
+            reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+        )
+        offered = [
+            make_qos(
+                reliable=p.reliability == ReliabilityPolicy.RELIABLE,
+                transient_local=p.durability == DurabilityPolicy.TRANSIENT_LOCAL,
+                depth=int(p.depth),
+            )
+            for p in profiles
+        ]
+        return qos, offered
+
+    def _subscribe(self, topic: str, type_name: str) -> None:
+        try:
+            pkg, kind, name = type_name.split("/")
+            msg_cls = getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+        except (ValueError, ImportError, AttributeError) as err:
+            key = (topic, "import", type_name)
+            if key not in self._warned:
+                self._warned.add(key)
+                self.get_logger().error(f"cannot record {topic}: type {type_name}: {err}")
+            return
+        qos, offered = self._qos_for(topic)
+        try:
+            self.writer.add_topic(topic, type_name, qos=offered)
+        except BagError as err:
+            key = (topic, "add", type_name)
+            if key not in self._warned:
+                self._warned.add(key)
+                self.get_logger().error(f"cannot record {topic}: {err}")
+            return
+        self._types[topic] = type_name
+        self._subs[topic] = self.create_subscription(
+            msg_cls, topic, partial(self._on_message, topic), qos, raw=True
+        )
+        self.get_logger().info(
+            f"recording {topic} [{type_name}] "
+            f"({'reliable' if qos.reliability == ReliabilityPolicy.RELIABLE else 'best effort'}"
+            f", depth {self.depth})"
+        )
+
+    # ----------------------------------------------------------------- data
+    def _on_message(self, topic: str, data: bytes) -> None:
+        if not self._closed:
+            self.writer.write_raw(topic, time.time_ns(), data)
+
+    def housekeeping(self) -> None:
+        """Flush when due; poll the graph for new topics when due."""
+        now = time.monotonic()
+        if not self._closed:
+            self.writer.maybe_flush(now)
+        if now - self._last_discovery >= self.discovery_period:
+            self.discover()
+
+    def close(self) -> None:
+        """Close the bag (index, footer, metadata.yaml) and log the counts."""
+        if self._closed:
+            return
+        self._closed = True
+        self.writer.close()
+        counts = ", ".join(f"{t}: {n}" for t, n in sorted(self.writer.counts.items())) or "none"
+        total = sum(self.writer.counts.values())
+        text = f"closed {self.output}: {total} messages ({counts})"
+        try:
+            self.get_logger().info(text)
+        except Exception:  # noqa: BLE001 - logging may already be shut down
+            print(f"[INFO] [{NODE_NAME}]: {text}", file=sys.stderr, flush=True)
+
+    def destroy_node(self) -> None:
+        """Close the bag before the node goes."""
+        try:
+            self.close()
+        finally:
+            super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Jazzy pattern: init, spin (spin_once + housekeeping), always close, destroy, shut down."""
+    argv = list(sys.argv if args is None else args)
+    if any(a in ("-h", "--help") for a in argv[1:argv.index("--ros-args")
+                                                 if "--ros-args" in argv else None]):
+        from piezo_ros.nodes._common import param_table  # noqa: PLC0415
+
+        print(__doc__)
+        print(param_table(RecorderNode.PARAMS))
+        print("topics  string[]  []  (see above)")
+        return 0
+    # Our own SIGINT/SIGTERM handlers: the loop ends, the bag is closed and the counts are
+    # logged while the context is still valid (rclpy's handler would shut it down first).
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    stop: list[int] = []
+
+    def _stop(signum: int, _frame: object) -> None:
+        stop.append(signum)
+
+    previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    node: RecorderNode | None = None
+    code = 0
+    try:
+        node = RecorderNode()
+        kind = node.values()["executor"]
+        if kind == "single" or os.environ.get("PIEZO_EXECUTOR") == "single":
+            executor: Any = SingleThreadedExecutor()
+        else:
+            from rclpy.experimental import EventsExecutor  # noqa: PLC0415
+
+            executor = EventsExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not stop:
+            executor.spin_once(timeout_sec=0.05)
+            node.housekeeping()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (PiezoError, OSError) as exc:
+        print(f"[ERROR] [{NODE_NAME}]: {exc}", file=sys.stderr, flush=True)
+        code = 1
+    finally:
+        if node is not None:
+            try:
+                node.close()
+            except PiezoError as exc:
+                print(f"[ERROR] [{NODE_NAME}]: {exc}", file=sys.stderr, flush=True)
+                code = 1
+            node.destroy_node()
+        rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,192 @@
+"""reference_node: stamped set-points from the pure generators of piezo_ros.control.references.
+
+Publishes ``reference`` (sensor_msgs/JointState) with one set-point per plant sample, each
+stamped with the sample time it is meant for and sent ``lead_time`` ahead of it
+(CONTRACTS.md), so the controller always finds the set-point for the measurement it handles.
+Time follows ``/clock`` (the plant is the time master); ``time_source: wall`` uses the wall
+clock instead.  ``signal: force`` puts the set-point in ``effort[0]`` [N] (force mode).
+"""
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+import yaml
+from rclpy.clock import Clock, ClockType
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+
+from piezo_ros.errors import ConfigError
+from piezo_ros.nodes._common import (
+    SAMPLE_QOS,
+    ParameterizedNode,
+    ParamSpec,
+    make_event_callbacks,
+    resolve_config_file,
+    run_node,
+    set_stamp,
+)
+from piezo_ros.timebase import ns_to_s, s_to_ns, stamp_to_ns
+
+__all__ = ["ReferenceNode", "build_reference", "main", "parse_params"]
+
+try:  # the generators' own list (book_sine, table, ... included)
+    from piezo_ros.control.references import REFERENCE_KINDS as KINDS
+except ImportError:  # pragma: no cover - control core not importable
+    KINDS = ("csv", "multisine", "ramp", "sine", "step", "triangle")
+
+
+def parse_params(text: str) -> dict[str, Any]:
+    """YAML flow mapping of generator parameters -> dict ({} for empty text)."""
+    if not text.strip():
+        return {}
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        msg = f"not valid YAML ({getattr(exc, 'problem', exc)})"
+        raise ConfigError(msg) from None
+    if not isinstance(data, Mapping):
+        msg = "must be a YAML mapping, e.g. \"{amplitude: 1.0e-5, frequency: 2.0}\""
+        raise ConfigError(msg)
+    return {str(k): v for k, v in data.items()}
+
+
+def build_reference(kind: str, params: Mapping[str, Any]) -> Callable[[float], float]:
+    """The control helper's generator; a relative CSV path is looked up in config/ too."""
+    from piezo_ros.control.references import make_reference
+
+    kw = dict(params)
+    if kind == "csv":
+        for key in ("path", "file", "csv_path"):
+            if key in kw and isinstance(kw[key], str):
+                kw[key] = str(resolve_config_file(kw[key]))
+    try:
+        return make_reference(kind, **kw)
+    except ConfigError:
+        raise
+    except (TypeError, ValueError, OSError) as exc:
+        msg = f"reference {kind} {dict(params)!r}: {exc}"
+        raise ConfigError(msg) from None
+
+
+def _check_params(text: str) -> str | None:
+    try:
+        parse_params(text)
+    except ConfigError as exc:
+        return str(exc)
+    return None
+
+
+PARAMS = (
+    ParamSpec("kind", "sine", "trajectory", choices=KINDS),
+    ParamSpec("params", "{amplitude: 1.0e-5, frequency: 2.0, offset: 1.0e-5}",
+              "YAML mapping of the generator's parameters (SI: m, Hz, s)", check=_check_params),
+    ParamSpec("signal", "position", "position: set-point in position[0] [m]; force: in "
+              "effort[0] [N] (force mode)", choices=("position", "force")),
+    ParamSpec("lead_time", 0.005, "publish each set-point this long before its stamp", "s",
+              lo=0.0, hi=10.0),
+    ParamSpec("rate", 0.0, "set-point rate, 0 = the plant's sample rate", "Hz", lo=0.0, hi=1.0e6,
+              read_only=True),
+    ParamSpec("plant", "ch4_stage", "plant preset or YAML path giving the sample time when "
+              "rate = 0", read_only=True),
+    ParamSpec("time_source", "clock", "clock: follow /clock; wall: the wall clock from start",
+              choices=("clock", "wall"), read_only=True),
+    ParamSpec("duration", 0.0, "stop publishing after this trajectory time, 0 = never", "s",
+              lo=0.0, hi=1.0e9),
+    ParamSpec("joint_name", "axis", "joint name in the set-point message", read_only=True),
+)
+
+
+class ReferenceNode(ParameterizedNode):
+    """Adapter: /clock -> every set-point due within lead_time -> reference."""
+
+    PARAMS = PARAMS
+
+    def __init__(self) -> None:
+        super().__init__("reference_node")
+        v = self.values()
+        if v["rate"] > 0.0:
+            self._T = 1.0 / v["rate"]
+        else:
+            from piezo_ros.nodes.plant_node import load_plant_description
+
+            self._T = float(load_plant_description(v["plant"]).sample_time)
+        self._apply(set(self._specs))
+        self._next_k: int | None = None
+        self.published = 0
+        self._msg = JointState()
+        self._msg.name = [v["joint_name"]]
+        self._pub = self.create_publisher(
+            JointState, "reference", SAMPLE_QOS,
+            event_callbacks=make_event_callbacks(self, "reference", publisher=True))
+        if v["time_source"] == "clock":
+            # Best effort, as rclpy's own time source: compatible with any /clock publisher;
+            # a missed /clock only makes the next batch larger.
+            from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+            self.create_subscription(ClockMsg, "/clock", self._on_clock,
+                                     QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+        else:
+            self._t0 = time.monotonic()
+            self.create_timer(0.002, self._on_wall, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(
+            f"{v['kind']} {v['params']} ({v['signal']}), T = {self._T * 1e6:.1f} us, "
+            f"lead {v['lead_time'] * 1e3:g} ms")
+
+    def _cross_check(self, values: Mapping[str, Any]) -> str | None:
+        try:
+            build_reference(values["kind"], parse_params(values["params"]))
+        except ConfigError as exc:
+            return str(exc)
+        return None
+
+    def _apply(self, changed: set[str]) -> None:
+        v = self.values()
+        if changed & {"kind", "params"}:
+            self._ref = build_reference(v["kind"], parse_params(v["params"]))
+            if hasattr(self, "_pub"):
+                self.get_logger().info(f"trajectory now {v['kind']} {v['params']}")
+        self._lead = v["lead_time"]
+        self._force = v["signal"] == "force"
+        self._duration = v["duration"]
+
+    def _on_clock(self, msg: ClockMsg) -> None:
+        self._publish_until(ns_to_s(stamp_to_ns(msg.clock)))
+
+    def _on_wall(self) -> None:
+        self._publish_until(time.monotonic() - self._t0)
+
+    def _publish_until(self, t_now: float) -> None:
+        """Publish every set-point with stamp <= t_now + lead_time not yet sent."""
+        if self._next_k is None:
+            self._next_k = max(0, math.ceil(t_now / self._T - 1e-9))
+        k_last = math.floor((t_now + self._lead) / self._T + 1e-9)
+        if self._duration > 0.0:
+            k_last = min(k_last, math.floor(self._duration / self._T + 1e-9))
+        if k_last < self._next_k:
+            return
+        ks = np.arange(self._next_k, k_last + 1)
+        values = np.atleast_1d(np.asarray(self._ref(ks * self._T), dtype=float))
+        msg = self._msg
+        for k, r in zip(ks.tolist(), values.tolist()):
+            set_stamp(msg.header.stamp, s_to_ns(k * self._T))
+            if self._force:
+                msg.position = [math.nan]
+                msg.effort = [r]
+            else:
+                msg.position = [r]
+            self._pub.publish(msg)
+            self.published += 1
+        self._next_k = k_last + 1
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``ros2 run piezo_ros reference_node``."""
+    return run_node(ReferenceNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,261 @@
+"""PlantDescription: the whole plant as one frozen dataclass, read from and written to YAML.
+
+Errors name the file, the YAML line (when known), the dotted key, the value and the rule:
+``config/plant_x.yaml:7: amplifier.gain = -1.0, must be > 0``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from piezo_ros.errors import ConfigError
+from piezo_ros.physics._validate import (
+    check_keys,
+    config_error,
+    get_float,
+    get_mapping,
+    rebuild,
+    require,
+)
+from piezo_ros.physics.blocks import (
+    Amplifier,
+    Contact,
+    Creep,
+    DeadZone,
+    Delay,
+    LinearDynamics,
+    Sensor,
+)
+from piezo_ros.physics.hysteresis import Hysteresis, hysteresis_from_mapping, hysteresis_to_mapping
+
+__all__ = [
+    "PlantDescription",
+    "load_plant",
+    "load_preset",
+    "plant_from_mapping",
+    "plant_to_mapping",
+    "preset_names",
+    "preset_path",
+    "save_plant",
+]
+
+_CODE = "<python>"
+_KEYS = ("name", "source", "sample_time", "amplifier", "dead_zone", "hysteresis", "dynamics",
+         "creep", "delay", "sensor", "force_sensor", "contact")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class PlantDescription:
+    """A simulated piezo plant: blocks in signal-chain order (docs/physics.md).
+
+    command u -> amplifier (clamp, x gain) -> delay -> dead zone -> hysteresis ->
+    linear dynamics + creep (+ contact force fed back) -> sensor / force_sensor.
+    """
+
+    name: str
+    sample_time: float
+    amplifier: Amplifier
+    dynamics: LinearDynamics
+    sensor: Sensor
+    dead_zone: DeadZone | None = None
+    hysteresis: Hysteresis | None = None
+    creep: Creep | None = None
+    delay: Delay | None = None
+    force_sensor: Sensor | None = None
+    contact: Contact | None = None
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        require(isinstance(self.name, str) and bool(self.name), _CODE, "name", self.name,
+                "must be a non-empty string")
+        require(isinstance(self.source, str), _CODE, "source", self.source, "must be a string")
+        require(math.isfinite(self.sample_time) and self.sample_time > 0, _CODE, "sample_time",
+                self.sample_time, "must be > 0")
+        if self.delay is not None:
+            n = self.delay.time / self.sample_time
+            require(abs(n - round(n)) <= 1e-6 * max(1.0, n), _CODE, "delay.time", self.delay.time,
+                    f"must be a whole number of samples (sample_time = {self.sample_time!r})")
+        if self.contact is not None:
+            require(self.dynamics.relative_degree() >= 2, _CODE, "contact", "<contact>",
+                    "needs dynamics of relative degree >= 2 (velocity must not jump with u)")
+            require(self.dynamics.dc_gain() != 0.0, _CODE, "contact", "<contact>",
+                    "needs dynamics with a non-zero DC gain")
+
+    @property
+    def delay_samples(self) -> int:
+        """Input delay in whole samples."""
+        return 0 if self.delay is None else self.delay.samples(self.sample_time)
+
+
+def _opt(data: Mapping[str, Any], key: str, reader: Any, source: str) -> Any:
+    value = data.get(key)
+    return None if value is None else reader(value, source, key)
+
+
+def plant_from_mapping(mapping: Any, source: str = "<mapping>") -> PlantDescription:
+    """Build a PlantDescription from a YAML-like mapping (unknown keys rejected)."""
+    data = get_mapping(mapping, source, "")
+    check_keys(data, _KEYS, source, "")
+    name = data.get("name")
+    if not isinstance(name, str) or not name:
+        raise config_error(source, "name", name, "must be a non-empty string")
+    cite = data.get("source", "")
+    if not isinstance(cite, str):
+        raise config_error(source, "source", cite, "must be a string")
+    for key in ("amplifier", "dynamics", "sensor"):
+        if data.get(key) is None:
+            raise config_error(source, key, data.get(key), "is required (a mapping)")
+    kwargs: dict[str, Any] = {
+        "name": name,
+        "source": cite,
+        "sample_time": get_float(data, "sample_time", source, ""),
+        "amplifier": Amplifier.from_mapping(data["amplifier"], source, "amplifier"),
+        "dynamics": LinearDynamics.from_mapping(data["dynamics"], source, "dynamics"),
+        "sensor": Sensor.from_mapping(data["sensor"], source, "sensor"),
+        "dead_zone": _opt(data, "dead_zone", DeadZone.from_mapping, source),
+        "hysteresis": _opt(data, "hysteresis", hysteresis_from_mapping, source),
+        "creep": _opt(data, "creep", Creep.from_mapping, source),
+        "delay": _opt(data, "delay", Delay.from_mapping, source),
+        "force_sensor": _opt(data, "force_sensor", Sensor.from_mapping, source),
+        "contact": _opt(data, "contact", Contact.from_mapping, source),
+    }
+    try:
+        return PlantDescription(**kwargs)
+    except ConfigError as err:
+        raise rebuild(err, source, "") from None
+
+
+def plant_to_mapping(desc: PlantDescription) -> dict[str, Any]:
+    """YAML-ready mapping; ``plant_from_mapping(plant_to_mapping(d)) == d``."""
+    def block(b: Any) -> Any:
+        return None if b is None else b.to_mapping()
+
+    return {
+        "name": desc.name,
+        "source": desc.source,
+        "sample_time": float(desc.sample_time),
+        "amplifier": desc.amplifier.to_mapping(),
+        "dead_zone": block(desc.dead_zone),
+        "hysteresis": None if desc.hysteresis is None else hysteresis_to_mapping(desc.hysteresis),
+        "dynamics": desc.dynamics.to_mapping(),
+        "creep": block(desc.creep),
+        "delay": block(desc.delay),
+        "sensor": desc.sensor.to_mapping(),
+        "force_sensor": block(desc.force_sensor),
+        "contact": block(desc.contact),
+    }
+
+
+# --------------------------------------------------------------------------- YAML files
+
+def _key_lines(node: yaml.Node | None, prefix: str, out: dict[str, int]) -> None:
+    """Dotted key -> 1-based line, from the composed YAML node tree (cheap: no re-parse)."""
+    if isinstance(node, yaml.MappingNode):
+        for key_node, value_node in node.value:
+            key = f"{prefix}.{key_node.value}" if prefix else str(key_node.value)
+            out[key] = key_node.start_mark.line + 1
+            _key_lines(value_node, key, out)
+    elif isinstance(node, yaml.SequenceNode):
+        for i, item in enumerate(node.value):
+            key = f"{prefix}[{i}]"
+            out[key] = item.start_mark.line + 1
+            _key_lines(item, key, out)
+
+
+def _with_line(err: ConfigError, lines: Mapping[str, int]) -> ConfigError:
+    key = getattr(err, "key", None)
+    if not key:
+        return err
+    probe = key
+    while probe and probe not in lines:  # a missing key: point at its parent
+        probe = re.sub(r"(\.[^.\[\]]+|\[\d+\])$", "", probe) if re.search(r"[.\[]", probe) else ""
+    if not probe:
+        return err
+    msg = str(err).replace(f"{err.source}: ", f"{err.source}:{lines[probe]}: ", 1)  # type: ignore[attr-defined]
+    new = ConfigError(msg)
+    for attr in ("source", "key", "value", "rule"):
+        setattr(new, attr, getattr(err, attr, None))
+    new.line = lines[probe]  # type: ignore[attr-defined]
+    return new
+
+
+def load_plant(path: str | Path) -> PlantDescription:
+    """Read a plant YAML file; ConfigError (with file, line, key, value, rule) when invalid."""
+    path = Path(path)
+    source = str(path)
+    text = path.read_text(encoding="utf-8")
+    try:
+        data = yaml.safe_load(text)
+        lines: dict[str, int] = {}
+        _key_lines(yaml.compose(text, Loader=yaml.SafeLoader), "", lines)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f":{mark.line + 1}" if mark is not None else ""
+        msg = f"{source}{where}: invalid YAML ({getattr(exc, 'problem', None) or exc})"
+        raise ConfigError(msg) from None
+    try:
+        return plant_from_mapping(data, source)
+    except ConfigError as err:
+        raise _with_line(err, lines) from None
+
+
+def save_plant(desc: PlantDescription, path: str | Path) -> None:
+    """Write ``desc`` as YAML (floats written with repr: exact round trip)."""
+    header = f"# plant description {desc.name!r} written by piezo_ros.physics.save_plant\n"
+    text = yaml.safe_dump(plant_to_mapping(desc), sort_keys=False, default_flow_style=None,
+                          width=100)
+    Path(path).write_text(header + text, encoding="utf-8")
+
+
+# --------------------------------------------------------------------------- presets
+
+def _preset_dirs() -> list[Path]:
+    """Installed share dir first (when ament_index finds the package), then the source tree."""
+    dirs: list[Path] = []
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        dirs.append(Path(get_package_share_directory("piezo_ros")) / "config")
+    except Exception:  # noqa: BLE001 - not installed, or no ament_index: use the source tree
+        pass
+    dirs.append(Path(__file__).resolve().parents[2] / "config")
+    return dirs
+
+
+def preset_names() -> list[str]:
+    """Names ``<name>`` of the available ``config/plant_<name>.yaml`` presets."""
+    names: set[str] = set()
+    for d in _preset_dirs():
+        if d.is_dir():
+            names.update(p.stem[len("plant_"):] for p in d.glob("plant_*.yaml"))
+    # node parameter files (config/plant_params.yaml, ...) share the prefix: not presets
+    names = {n for n in names if n != "params" and not n.endswith("_params")}
+    return sorted(names)
+
+
+def preset_path(name: str) -> Path:
+    """Path of preset ``name`` (share dir first, then source tree)."""
+    if not re.fullmatch(r"[A-Za-z0-9_]+", name or ""):
+        raise ConfigError(f"preset name {name!r}: must be letters, digits and '_'")
+    for d in _preset_dirs():
+        p = d / f"plant_{name}.yaml"
+        if p.is_file():
+            return p
+    raise ConfigError(f"preset {name!r}: not found (available: {', '.join(preset_names())})")
+
+
+def load_preset(name: str) -> PlantDescription:
+    """Load ``config/plant_<name>.yaml`` by name."""
+    return load_plant(preset_path(name))
+
+
+def replace(desc: PlantDescription, **changes: Any) -> PlantDescription:
+    """``dataclasses.replace`` re-exported for convenience (validation runs again)."""
+    return dataclasses.replace(desc, **changes)

@@ -1,0 +1,385 @@
+"""Rate-independent hysteresis operators of Xu & Tan (2016) ch. 2, in volts -> volts.
+
+All three map the actuator voltage v to an equivalent voltage w that drives the linear
+dynamics (the Hammerstein cascade of Fig. 1.5b):
+
+* Bouc-Wen, n = 1: w = v - h with (2.2) divided by d (h = h_book / d, in volts):
+  dh = alpha dv - beta |dv| h - gamma dv |h|. Between samples the command is held, so v
+  jumps at the sample instants; because (2.2) is rate-independent, h after a jump is the exact
+  solution along the jump (piecewise exponential in the path length |dv|), not an Euler step.
+* Prandtl-Ishlinskii: w = sum_i weights[i] * play_{r_i}[v] with the play operator (2.4)-(2.5).
+* Modified PI (2.10): w = sum_j dz_weights[j] S_{d_j}[ PI[v] ] with the one-sided dead-zone
+  (2.8); its analytic inverse is (2.11)-(2.18).
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Union
+
+import numpy as np
+
+from piezo_ros._typing import Float1D
+from piezo_ros.errors import ConfigError
+from piezo_ros.physics._validate import (
+    check_keys,
+    config_error,
+    get_float,
+    get_float_tuple,
+    get_mapping,
+    rebuild,
+    require,
+)
+
+__all__ = [
+    "BoucWen",
+    "Hysteresis",
+    "InverseModifiedPI",
+    "ModifiedPI",
+    "PrandtlIshlinskii",
+    "bouc_wen_h",
+    "bouc_wen_update",
+    "dead_zone_superposition",
+    "hysteresis_from_mapping",
+    "hysteresis_to_mapping",
+    "play_operator",
+]
+
+_CODE = "<python>"
+
+
+# --------------------------------------------------------------------------- Bouc-Wen
+
+def _bw_segment(h0: float, p: float, s: float, alpha: float, beta: float, gamma: float) -> float:
+    """h after a monotone path of length p >= 0 in direction s (+1/-1), exact for n = 1."""
+    sigma = s if h0 == 0.0 else math.copysign(1.0, h0)
+    if sigma == s or alpha == 0.0:
+        lam = beta + gamma * s * sigma
+        hs = s * alpha / lam
+        return hs + (h0 - hs) * math.exp(-lam * p)
+    lam1 = beta - gamma  # h opposite to the motion: relaxes towards s*alpha/(beta-gamma)
+    hs1 = s * alpha / lam1
+    p0 = math.log((h0 - hs1) / (-hs1)) / lam1  # path length at which h crosses 0
+    if p <= p0:
+        return hs1 + (h0 - hs1) * math.exp(-lam1 * p)
+    lam2 = beta + gamma
+    hs2 = s * alpha / lam2
+    return hs2 * (1.0 - math.exp(-lam2 * (p - p0)))
+
+
+def bouc_wen_update(h: float, dv: float, alpha: float, beta: float, gamma: float) -> float:
+    """Exact h after the input jumps by ``dv`` [V] (the ZOH step of (2.2), n = 1)."""
+    if dv == 0.0:
+        return h
+    s = 1.0 if dv > 0 else -1.0
+    return _bw_segment(h, abs(dv), s, alpha, beta, gamma)
+
+
+def bouc_wen_h(v: Float1D, v_prev: float, h0: float, alpha: float, beta: float,
+               gamma: float) -> Float1D:
+    """h_k after each input sample v_k (vectorised over time).
+
+    Within a monotone run of v the solution is closed form in the cumulative path length, so
+    only the run boundaries are visited in Python; the samples are evaluated with numpy.
+    """
+    v = np.asarray(v, dtype=float)
+    n = v.size
+    if n == 0:
+        return np.empty(0)
+    dv = np.diff(v, prepend=v_prev)
+    sgn = np.sign(dv)
+    nz = np.flatnonzero(sgn)
+    if nz.size == 0:
+        return np.full(n, float(h0))
+    # forward-fill zero increments with the previous direction (they leave h unchanged)
+    idx = np.zeros(n, dtype=np.intp)
+    idx[nz] = nz
+    np.maximum.accumulate(idx, out=idx)
+    s_full = sgn[idx]
+    s_full[: nz[0]] = sgn[nz[0]]
+    change = np.empty(n, dtype=bool)
+    change[0] = True
+    change[1:] = s_full[1:] != s_full[:-1]
+    starts = np.flatnonzero(change)
+    run_id = np.cumsum(change) - 1
+    path = np.cumsum(np.abs(dv))
+    base = np.concatenate(([0.0], path))[starts]  # path before each run
+    ends = np.append(starts[1:], n) - 1
+    run_len = path[ends] - base
+    s_run = s_full[starts]
+    # per-run parameters, sequential only over runs (2 per period of a sine)
+    n_runs = starts.size
+    h_start = np.empty(n_runs)
+    lam1 = np.empty(n_runs)
+    hs1 = np.empty(n_runs)
+    p0 = np.empty(n_runs)
+    lam2 = np.empty(n_runs)
+    hs2 = np.empty(n_runs)
+    h = float(h0)
+    for r in range(n_runs):
+        s = float(s_run[r])
+        h_start[r] = h
+        sigma = s if h == 0.0 else math.copysign(1.0, h)
+        if sigma == s or alpha == 0.0:
+            lam = beta + gamma * s * sigma
+            lam1[r] = lam
+            hs1[r] = s * alpha / lam
+            p0[r] = math.inf
+            lam2[r] = lam
+            hs2[r] = hs1[r]
+        else:
+            lam1[r] = beta - gamma
+            hs1[r] = s * alpha / lam1[r]
+            p0[r] = math.log((h - hs1[r]) / (-hs1[r])) / lam1[r]
+            lam2[r] = beta + gamma
+            hs2[r] = s * alpha / lam2[r]
+        h = _bw_segment(h, float(run_len[r]), s, alpha, beta, gamma)
+    p = path - base[run_id]
+    p0_k = p0[run_id]
+    first = p <= p0_k
+    out = np.where(
+        first,
+        hs1[run_id] + (h_start[run_id] - hs1[run_id]) * np.exp(-lam1[run_id] * p),
+        hs2[run_id] * (1.0 - np.exp(-lam2[run_id] * np.where(first, 0.0, p - p0_k))),
+    )
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class BoucWen:
+    """Bouc-Wen hysteresis (2.1)-(2.2), n = 1, in actuator volts: w = v - h.
+
+    ``alpha`` is dimensionless, ``beta`` and ``gamma`` are per volt; bounded loops need
+    beta > |gamma|. Map from the book: alpha, beta, gamma unchanged, h = h_book / d.
+    """
+
+    alpha: float
+    beta: float
+    gamma: float
+
+    def __post_init__(self) -> None:
+        require(self.alpha >= 0, _CODE, "alpha", self.alpha, "must be >= 0")
+        require(self.beta > abs(self.gamma), _CODE, "beta", self.beta,
+                f"must be > |gamma| = {abs(self.gamma)!r} (bounded loop)")
+
+    def bound(self) -> float:
+        """Largest |h| reachable from h = 0 [V]: alpha / (beta - |gamma|) (the outer limit)."""
+        return self.alpha / (self.beta - abs(self.gamma))
+
+    def apply(self, v: Float1D, v_prev: float | None = None, h0: float = 0.0) -> Float1D:
+        """w = v - h for an input sequence starting from rest at ``v_prev`` (default v[0])."""
+        v = np.asarray(v, dtype=float)
+        start = float(v[0]) if v_prev is None and v.size else float(v_prev or 0.0)
+        return v - bouc_wen_h(v, start, h0, self.alpha, self.beta, self.gamma)
+
+
+# --------------------------------------------------------------------------- PI family
+
+def play_operator(v: Sequence[float] | Float1D, r: float, y0: float) -> Float1D:
+    """Play (backlash) operator (2.4)-(2.5): y_k = max(v_k - r, min(v_k + r, y_{k-1}))."""
+    vals = np.asarray(v, dtype=float).tolist()
+    out = [0.0] * len(vals)
+    y = float(y0)
+    for k, vk in enumerate(vals):
+        lo = vk - r
+        if y < lo:
+            y = lo
+        else:
+            hi = vk + r
+            if y > hi:
+                y = hi
+        out[k] = y
+    return np.asarray(out)
+
+
+def dead_zone_superposition(y: Any, thresholds: Sequence[float], weights: Sequence[float]) -> Any:
+    """(2.9): z = sum_j w_j S_{d_j}[y] with S_0[y] = y and S_d[y] = max(y - d, 0), d > 0."""
+    arr = np.asarray(y, dtype=float)
+    z = np.zeros_like(arr)
+    for d, w in zip(thresholds, weights):
+        z = z + w * (arr if d == 0.0 else np.maximum(arr - d, 0.0))
+    return float(z) if np.ndim(z) == 0 else z
+
+
+def _check_increasing_from_zero(values: tuple[float, ...], key: str) -> None:
+    require(len(values) >= 1, _CODE, key, list(values), "must have >= 1 entry")
+    require(values[0] == 0.0, _CODE, f"{key}[0]", values[0], "must be 0 (the linear term)")
+    for i in range(1, len(values)):
+        require(values[i] > values[i - 1], _CODE, f"{key}[{i}]", values[i],
+                f"must be > {key}[{i - 1}] = {values[i - 1]!r} (strictly increasing)")
+
+
+def _check_cumsum(weights: tuple[float, ...], key: str, n: int, n_key: str) -> None:
+    require(len(weights) == n, _CODE, key, list(weights), f"must have as many entries as {n_key} ({n})")
+    acc = 0.0
+    for i, w in enumerate(weights):
+        acc += w
+        require(acc > 0, _CODE, f"{key}[{i}]", w,
+                "makes a cumulative weight sum <= 0 (slopes must stay positive, (2.13)/(2.17))")
+
+
+def _inverse_weights(w: tuple[float, ...]) -> tuple[float, ...]:
+    """(2.12)-(2.13) and (2.16)-(2.17): weights of the inverse operator."""
+    out = [1.0 / w[0]]
+    acc_prev = w[0]
+    for i in range(1, len(w)):
+        acc = acc_prev + w[i]
+        out.append(-w[i] / (acc * acc_prev))
+        acc_prev = acc
+    return tuple(out)
+
+
+def _inverse_thresholds(r: tuple[float, ...], w: tuple[float, ...]) -> tuple[float, ...]:
+    """(2.14) and (2.18): r*_i = sum_{j<=i} w_j (r_i - r_j)."""
+    return tuple(sum(w[j] * (r[i] - r[j]) for j in range(i + 1)) for i in range(len(r)))
+
+
+@dataclass(frozen=True, slots=True)
+class PrandtlIshlinskii:
+    """Prandtl-Ishlinskii operator: w = sum_i weights[i] play_{thresholds[i]}[v, y0_i].
+
+    ``thresholds`` [V] start at 0 and increase; ``initial_states`` [V] default to zeros.
+    """
+
+    thresholds: tuple[float, ...]
+    weights: tuple[float, ...]
+    initial_states: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        _check_increasing_from_zero(self.thresholds, "thresholds")
+        _check_cumsum(self.weights, "weights", len(self.thresholds), "thresholds")
+        if self.initial_states:
+            require(len(self.initial_states) == len(self.thresholds), _CODE, "initial_states",
+                    list(self.initial_states),
+                    f"must be empty or have {len(self.thresholds)} entries")
+
+    def states0(self) -> list[float]:
+        """Initial play outputs (zeros when not given)."""
+        return list(self.initial_states) if self.initial_states else [0.0] * len(self.thresholds)
+
+    def plays(self, v: Float1D, states: Sequence[float] | None = None) -> np.ndarray:
+        """Play outputs, shape (len(v), n_thresholds)."""
+        y0 = self.states0() if states is None else list(states)
+        cols = [play_operator(v, r, y) for r, y in zip(self.thresholds, y0)]
+        return np.column_stack(cols) if cols else np.zeros((len(v), 0))
+
+    def apply(self, v: Float1D, states: Sequence[float] | None = None) -> Float1D:
+        """Operator output for an input sequence."""
+        return self.plays(v, states) @ np.asarray(self.weights)
+
+    def inverse(self) -> PrandtlIshlinskii:
+        """The analytic inverse (2.12)-(2.15), itself a PI operator."""
+        r, w = self.thresholds, self.weights
+        y0 = self.states0()
+        n = len(r)
+        y0s = tuple(sum(w[j] for j in range(i + 1)) * y0[i] + sum(w[j] * y0[j] for j in range(i + 1, n))
+                    for i in range(n))
+        return PrandtlIshlinskii(_inverse_thresholds(r, w), _inverse_weights(w), y0s)
+
+
+@dataclass(frozen=True, slots=True)
+class ModifiedPI:
+    """Modified PI (2.10): w = sum_j dz_weights[j] S_{dz_thresholds[j]}[ PI[v] ].
+
+    The one-sided dead-zone superposition makes loops asymmetric; see :meth:`inverse`.
+    """
+
+    thresholds: tuple[float, ...]
+    weights: tuple[float, ...]
+    dz_thresholds: tuple[float, ...]
+    dz_weights: tuple[float, ...]
+    initial_states: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        _check_increasing_from_zero(self.thresholds, "thresholds")
+        _check_cumsum(self.weights, "weights", len(self.thresholds), "thresholds")
+        _check_increasing_from_zero(self.dz_thresholds, "dz_thresholds")
+        _check_cumsum(self.dz_weights, "dz_weights", len(self.dz_thresholds), "dz_thresholds")
+        if self.initial_states:
+            require(len(self.initial_states) == len(self.thresholds), _CODE, "initial_states",
+                    list(self.initial_states),
+                    f"must be empty or have {len(self.thresholds)} entries")
+
+    @property
+    def pi(self) -> PrandtlIshlinskii:
+        """The play-operator part."""
+        return PrandtlIshlinskii(self.thresholds, self.weights, self.initial_states)
+
+    def states0(self) -> list[float]:
+        """Initial play outputs."""
+        return self.pi.states0()
+
+    def dead_zone(self, y: Any) -> Any:
+        """The dead-zone superposition (2.9) applied to the PI output."""
+        return dead_zone_superposition(y, self.dz_thresholds, self.dz_weights)
+
+    def apply(self, v: Float1D, states: Sequence[float] | None = None) -> Float1D:
+        """Operator output (2.10) for an input sequence."""
+        return self.dead_zone(self.pi.apply(v, states))
+
+    def inverse(self) -> InverseModifiedPI:
+        """The analytic inverse (2.11): PI^-1 applied after the inverse dead-zone (2.16)-(2.18)."""
+        return InverseModifiedPI(
+            pi=self.pi.inverse(),
+            dz_thresholds=_inverse_thresholds(self.dz_thresholds, self.dz_weights),
+            dz_weights=_inverse_weights(self.dz_weights),
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class InverseModifiedPI:
+    """(2.11): v = PI*[ sum_j dz_weights[j] S_{dz_thresholds[j]}[w] ] (feedforward use)."""
+
+    pi: PrandtlIshlinskii
+    dz_thresholds: tuple[float, ...]
+    dz_weights: tuple[float, ...]
+
+    def apply(self, w: Float1D, states: Sequence[float] | None = None) -> Float1D:
+        """Voltage sequence that makes the forward operator output ``w``."""
+        y = dead_zone_superposition(np.asarray(w, dtype=float), self.dz_thresholds, self.dz_weights)
+        return self.pi.apply(y, states)
+
+
+Hysteresis = Union[BoucWen, PrandtlIshlinskii, ModifiedPI]
+
+_TYPES: dict[str, type] = {
+    "bouc_wen": BoucWen,
+    "prandtl_ishlinskii": PrandtlIshlinskii,
+    "modified_pi": ModifiedPI,
+}
+_FLOATS = {"alpha", "beta", "gamma"}
+
+
+def hysteresis_from_mapping(data: Any, source: str = _CODE, prefix: str = "hysteresis") -> Hysteresis:
+    """Read ``{type: bouc_wen|prandtl_ishlinskii|modified_pi, ...}``."""
+    mapping = get_mapping(data, source, prefix)
+    kind = mapping.get("type")
+    if kind not in _TYPES:
+        raise config_error(source, f"{prefix}.type", kind, f"must be one of {sorted(_TYPES)}")
+    cls = _TYPES[kind]
+    names = list(cls.__dataclass_fields__)  # type: ignore[attr-defined]
+    check_keys(mapping, ["type", *names], source, prefix)
+    kwargs: dict[str, Any] = {}
+    for name in names:
+        f = cls.__dataclass_fields__[name]  # type: ignore[attr-defined]
+        if name in _FLOATS:
+            kwargs[name] = get_float(mapping, name, source, prefix)
+        elif f.default == ():
+            kwargs[name] = get_float_tuple(mapping, name, source, prefix, ())
+        else:
+            kwargs[name] = get_float_tuple(mapping, name, source, prefix)
+    try:
+        return cls(**kwargs)  # type: ignore[no-any-return]
+    except ConfigError as err:
+        raise rebuild(err, source, prefix) from None
+
+
+def hysteresis_to_mapping(h: Hysteresis) -> dict[str, Any]:
+    """The inverse of :func:`hysteresis_from_mapping`."""
+    kind = {v: k for k, v in _TYPES.items()}[type(h)]
+    out: dict[str, Any] = {"type": kind}
+    for name in type(h).__dataclass_fields__:  # type: ignore[attr-defined]
+        value = getattr(h, name)
+        out[name] = [float(x) for x in value] if isinstance(value, tuple) else float(value)
+    return out

@@ -1,0 +1,128 @@
+"""Test support for node tests: start installed executables, drive them from an in-test node."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+
+def executable(name: str) -> str:
+    """<prefix>/lib/piezo_ros/<name>, resolved as ros2run does."""
+    from ament_index_python.packages import get_package_prefix
+
+    path = os.path.join(get_package_prefix("piezo_ros"), "lib", "piezo_ros", name)
+    assert os.access(path, os.X_OK), path
+    return path
+
+
+class NodeProcess:
+    """An installed node executable as a child process, output in a log file."""
+
+    def __init__(self, exe: str, params: Mapping[str, Any], namespace: str, log: Path,
+                 name: str | None = None) -> None:
+        args = [executable(exe), "--ros-args", "-r", f"__ns:={namespace}"]
+        if name:
+            args += ["-r", f"__node:={name}"]
+        for k, v in params.items():
+            text = yaml.safe_dump(v, default_flow_style=True).strip().removesuffix("...").strip()
+            args += ["-p", f"{k}:={text}"]
+        self.log = log
+        self._fh = log.open("w")
+        self.proc = subprocess.Popen(args, stdout=self._fh, stderr=subprocess.STDOUT,
+                                     start_new_session=True)
+
+    def text(self) -> str:
+        self._fh.flush()
+        return self.log.read_text()
+
+    def wait_log(self, needle: str, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if needle in self.text():
+                return True
+            time.sleep(0.05)
+        return False
+
+    def stop(self, timeout: float = 10.0) -> int:
+        """SIGINT, wait; SIGKILL the group if it does not go.  Returns the exit code."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait(5)
+        self._fh.close()
+        return self.proc.returncode
+
+
+@contextmanager
+def node_process(exe: str, params: Mapping[str, Any], namespace: str, log: Path,
+                 name: str | None = None) -> Iterator[NodeProcess]:
+    """A NodeProcess that is always stopped, even when the test fails."""
+    p = NodeProcess(exe, params, namespace, log, name)
+    try:
+        yield p
+    finally:
+        if p.proc.poll() is None:
+            try:
+                p.stop()
+            except Exception:  # noqa: BLE001
+                os.killpg(p.proc.pid, signal.SIGKILL)
+        if not p._fh.closed:
+            p._fh.close()
+
+
+class Harness:
+    """An in-test rclpy node with its own Context and SingleThreadedExecutor."""
+
+    def __init__(self, name: str, namespace: str) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx)
+        self.node = rclpy.create_node(name, namespace=namespace, context=self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, pred: Callable[[], bool], timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if pred():
+                return True
+            self.executor.spin_once(timeout_sec=0.01)
+        return pred()
+
+    def spin_for(self, seconds: float) -> None:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def close(self) -> None:
+        import rclpy
+
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+@contextmanager
+def harness(name: str, namespace: str) -> Iterator[Harness]:
+    h = Harness(name, namespace)
+    try:
+        yield h
+    finally:
+        h.close()
+
+
+def status_values(msg: Any) -> dict[str, str]:
+    """KeyValues of the first DiagnosticStatus of a DiagnosticArray."""
+    return {kv.key: kv.value for kv in msg.status[0].values}

@@ -1,0 +1,171 @@
+"""ForceObserver: fusion against an independent weighted least-squares solution, the (10.42) model
+estimate against the toy gripper's true force, and each sensor-fault detector on synthetic data."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from test_grasp_sim import ToyGripper
+
+from piezo_ros.errors import ConfigError
+from piezo_ros.grasp import ForceObserver, ForceObserverParams, SensorFault, fuse
+
+T, TAU, G0 = 5e-4, 2e-3, 13.8e-6
+
+
+def _params(**kw: object) -> ForceObserverParams:
+    return ForceObserverParams.from_continuous([G0 / TAU], [1.0, 1.0 / TAU], T, tip_stiffness=1e3, **kw)
+
+
+def test_fuse_equals_weighted_least_squares(rng: np.random.Generator) -> None:
+    """The fused value/variance equal the GLS estimate of a constant from two readings."""
+    for _ in range(50):
+        z = rng.normal(0, 0.02, 2)
+        v = rng.uniform(1e-8, 1e-5, 2)
+        a = np.ones((2, 1)) / np.sqrt(v)[:, None]           # whitened design matrix
+        sol, *_ = np.linalg.lstsq(a, z / np.sqrt(v), rcond=None)
+        cov = np.linalg.inv(a.T @ a)
+        f, var = fuse(z[0], v[0], z[1], v[1])
+        assert f == pytest.approx(sol[0], rel=1e-10, abs=1e-15)
+        assert var == pytest.approx(cov[0, 0], rel=1e-10)
+
+
+def test_fused_estimate_variance_matches_monte_carlo(rng: np.random.Generator) -> None:
+    """Empirical variance of the fused estimate of two noisy readings matches the stated variance."""
+    ss, sm = 0.5e-3, 3e-3
+    f = np.array([fuse(0.01 + ss * rng.standard_normal(), ss**2, 0.01 + sm * rng.standard_normal(), sm**2)[0]
+                  for _ in range(20000)])
+    expected = 1.0 / (1 / ss**2 + 1 / sm**2)
+    assert np.var(f) == pytest.approx(expected, rel=0.05)
+
+
+def test_observer_uses_fusion_when_sensor_is_healthy() -> None:
+    """Each published estimate equals fuse(sensor, model) with the configured variances."""
+    p = _params()
+    obs = ForceObserver(p)
+    g = ToyGripper(seed=3)
+    u = 0.0
+    for k in range(3000):
+        y = g.measure()
+        est = obs.update(y.position, u, y.force)
+        ref, var = fuse(y.force, p.sensor_std**2, est.model_force, p.model_std**2)
+        assert est.sensor_ok
+        assert est.force == pytest.approx(ref, abs=1e-15)
+        assert est.variance == pytest.approx(var)
+        u = min(7.0, k * 0.003)
+        g.step(u)
+
+
+def test_model_estimate_tracks_true_contact_force_without_sensor() -> None:
+    """Sensor absent: the (10.42) estimate k_tip (x1 - x) follows the toy's true contact force."""
+    obs = ForceObserver(_params(sensor_present=False))
+    g = ToyGripper(seed=4)
+    u, err, contact_at = 0.0, [], None
+    for k in range(6000):
+        y = g.measure()
+        est = obs.update(y.position, u, None)
+        assert not est.sensor_ok
+        assert est.sensor_fault is SensorFault.ABSENT
+        assert est.variance == pytest.approx(obs.params.model_std**2)
+        if est.contact and contact_at is None:
+            contact_at = y.force_true
+        if k > 4000:
+            err.append(est.force - y.force_true)
+        u = min(6.5, k * 0.002)
+        g.step(u)
+    # the free model is exact, so the error is position noise times k_tip (0.115 mN) plus the bias lag
+    assert np.sqrt(np.mean(np.square(err))) < 0.4e-3
+    assert contact_at is not None and contact_at == pytest.approx(3.5e-3, abs=1.5e-3)
+
+
+def _feed(obs: ForceObserver, readings: np.ndarray) -> list:
+    return [obs.update(0.0, 0.0, float(r)) for r in readings]
+
+
+def test_healthy_sensor_raises_no_fault(rng: np.random.Generator) -> None:
+    """20 000 samples of N(0, 0.5 mN) noise: no fault, no rejection (false-alarm check)."""
+    out = _feed(ForceObserver(_params()), rng.normal(0.0, 0.5e-3, 20000))
+    assert all(e.sensor_fault is SensorFault.NONE for e in out)
+    assert sum(e.rejected for e in out) == 0
+
+
+def test_nan_reading_is_flagged_and_not_passed_on(rng: np.random.Generator) -> None:
+    obs = ForceObserver(_params())
+    _feed(obs, rng.normal(0, 0.5e-3, 100))
+    est = obs.update(0.0, 0.0, math.nan)
+    assert est.sensor_fault is SensorFault.NAN and not est.sensor_ok
+    assert math.isfinite(est.force) and est.force == est.model_force
+
+
+def test_stuck_sensor_flagged_after_stuck_samples(rng: np.random.Generator) -> None:
+    """A frozen reading is flagged exactly stuck_samples readings after it first repeats."""
+    p = _params(stuck_samples=40)
+    obs = ForceObserver(p)
+    _feed(obs, rng.normal(0, 0.5e-3, 200))
+    out = _feed(obs, np.full(100, 0.0123))
+    flags = [e.sensor_fault is SensorFault.STUCK for e in out]
+    assert flags.index(True) == 40           # reading 0 sets the value, 1..40 repeat it
+    assert not any(e.sensor_ok for e in out[40:])
+    assert all(e.force == e.model_force for e in out[40:])
+
+
+def test_drifting_sensor_flagged_when_low_passed_residual_crosses_limit(rng: np.random.Generator) -> None:
+    """A ramp drift a*t: the EMA of the residual lags by tau, so it crosses the limit where
+    a (t - tau (1 - exp(-t/tau))) = limit; detection must come within 10 ms of that instant."""
+    p = _params(drift_time_constant=0.2, drift_limit=1.5e-3)
+    obs = ForceObserver(p)
+    n0 = 400
+    _feed(obs, rng.normal(0, 0.5e-3, n0))
+    a = 5e-3                                       # 5 mN/s
+    t = np.arange(1, 4000) * T
+    out = _feed(obs, a * t + rng.normal(0, 0.5e-3, len(t)))
+    k = [e.sensor_fault is SensorFault.DRIFTING for e in out].index(True)
+    tau = p.drift_time_constant
+    tt = np.linspace(0, 2, 200001)
+    t_cross = tt[np.argmax(a * (tt - tau * (1 - np.exp(-tt / tau))) >= p.drift_limit)]
+    assert t[k] == pytest.approx(t_cross, abs=0.01)
+    assert not out[k].sensor_ok
+
+
+def test_outliers_rejected_then_sensor_flagged(rng: np.random.Generator) -> None:
+    """Spikes of 20 mN every 25 samples: each is rejected (not fused); the 5th within the
+    window flags the sensor."""
+    p = _params(outlier_count=5, fault_window=400)
+    obs = ForceObserver(p)
+    _feed(obs, rng.normal(0, 0.5e-3, 200))
+    x = rng.normal(0, 0.5e-3, 400)
+    spikes = np.arange(10, 400, 25)
+    x[spikes] += 20e-3
+    out = _feed(obs, x)
+    assert all(out[i].rejected for i in spikes)
+    assert sum(e.rejected for e in out) == len(spikes)
+    flagged = [e.sensor_fault is SensorFault.OUTLIERS for e in out]
+    assert flagged.index(True) == spikes[4]
+    assert all(abs(out[i].force) < 5e-3 for i in spikes)   # the spike never reaches the estimate
+
+
+def test_fault_clears_after_hold_samples(rng: np.random.Generator) -> None:
+    p = _params(fault_hold_samples=100)
+    obs = ForceObserver(p)
+    _feed(obs, rng.normal(0, 0.5e-3, 50))
+    obs.update(0.0, 0.0, math.nan)
+    out = _feed(obs, rng.normal(0, 0.5e-3, 150))
+    ok = [e.sensor_ok for e in out]
+    assert not any(ok[:99]) and all(ok[100:])
+
+
+@pytest.mark.parametrize(("key", "value", "rule"), [
+    ("tip_stiffness", -1.0, "must be > 0"),
+    ("release_force", 5e-3, "must be in"),
+    ("stuck_samples", 0, "integer >= 1"),
+    ("model_den", (2.0, 1.0), "must start with 1.0"),
+])
+def test_params_errors_name_source_key_and_rule(key: str, value: object, rule: str) -> None:
+    with pytest.raises(ConfigError, match=rf"obs\.yaml: {key} = .*{rule}"):
+        ForceObserverParams(**{key: value, "source": "obs.yaml"})
+
+
+def test_params_from_mapping_rejects_unknown_key() -> None:
+    with pytest.raises(ConfigError, match=r"f\.yaml: bogus = 1, unknown key"):
+        ForceObserverParams.from_mapping({"bogus": 1}, "f.yaml")

@@ -1,0 +1,224 @@
+"""Bringup YAML, `piezo-ros launch` (start, SIGINT stop, crash report) and launch/*.launch.py."""
+from __future__ import annotations
+
+import importlib.util
+import os
+import re
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import CONFIG, REPO
+from piezo_ros.cli.piezo_ros import load_bringup, main
+from piezo_ros.errors import ConfigError
+
+
+def _load_launch_module(path: Path):
+    spec = importlib.util.spec_from_file_location(path.stem.replace(".", "_"), path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+# ---------------------------------------------------------------- bringup parsing
+def test_stage_bringup_resolves_params_files_and_common_parameters():
+    """bringup_stage.yaml: three nodes in /stage, files found in config/, common params merged."""
+    b = load_bringup(CONFIG / "bringup_stage.yaml")
+    assert [n.executable for n in b.nodes] == ["plant_node", "controller_node", "reference_node"]
+    assert {n.namespace for n in b.nodes} == {"stage"}
+    for n in b.nodes:
+        assert n.params_files and all(Path(f).is_file() for f in n.params_files)
+        assert n.parameters["plant"] == "ch4_stage"
+    assert b.nodes[0].required and not b.nodes[1].required
+
+
+def test_ros_args_order_files_before_inline_values(tmp_path):
+    """Inline parameters come after --params-file, so they override the file (as launch_ros)."""
+    f = tmp_path / "p.yaml"
+    f.write_text("/**:\n  ros__parameters:\n    seed: 1\n")
+    bu = tmp_path / "b.yaml"
+    bu.write_text(textwrap.dedent(f"""
+        namespace: ns1
+        parameters: {{seed: 2}}
+        nodes:
+          - executable: plant_node
+            name: p1
+            params_file: {f}
+            parameters: {{seed: 3, plant: "a b"}}
+            remappings: {{command: cmd2}}
+    """))
+    (spec,) = load_bringup(bu).nodes
+    args = spec.ros_args()
+    assert args[:3] == ["--ros-args", "-r", "__node:=p1"]
+    assert args.index("--params-file") < args.index("seed:=3")
+    assert "seed:=2" not in args          # the node's own value wins over the common one
+    assert "command:=cmd2" in args and "__ns:=/ns1" in args
+    assert "plant:=a b" in args
+
+
+@pytest.mark.parametrize(("text", "match"), [
+    ("nodes: []", r"nodes = \[\], must be a non-empty list"),
+    ("nodes:\n  - {executable: plant_node, colour: red}", r"nodes\[0\]: unknown key\(s\) colour"),
+    ("nodes:\n  - {name: x}", r"nodes\[0\] = .* must be a mapping with key 'executable'"),
+    ("nodes:\n  - {executable: a, params_file: missing.yaml}", r"params_file = 'missing.yaml': no such file"),
+    ("nodes:\n  - {executable: a}\n  - {executable: a}", r"duplicate node name"),
+    ("nodes: [\n  {executable: a", r"line \d+ not valid YAML"),
+    ("speed: 3\nnodes: [{executable: a}]", r"unknown key\(s\) speed"),
+])
+def test_bad_bringup_names_file_key_and_rule(tmp_path, text, match):
+    """Every malformed bringup is one ConfigError that names the file and the key."""
+    p = tmp_path / "bad.yaml"
+    p.write_text(text)
+    with pytest.raises(ConfigError, match=match) as info:
+        load_bringup(p)
+    assert str(p) in str(info.value)
+
+
+def test_cli_launch_bad_file_is_one_line_exit_2(tmp_path, capsys):
+    """`piezo-ros launch missing.yaml`: exit 2 and one line on stderr."""
+    assert main(["launch", str(tmp_path / "missing.yaml")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no such bringup file" in err[0]
+
+
+def test_launch_file_imports_without_launch_and_matches_piezo_ros(monkeypatch):
+    """launch/stage.launch.py imports with `launch` absent and yields the same graph."""
+    monkeypatch.setitem(sys.modules, "launch", None)      # import launch -> ImportError
+    monkeypatch.setitem(sys.modules, "launch_ros", None)
+    path = REPO / "launch" / "stage.launch.py"
+    module = _load_launch_module(path)
+    kws = module.node_kwargs("bringup_stage.yaml")
+    ref = load_bringup(CONFIG / "bringup_stage.yaml").nodes
+    assert [k["executable"] for k in kws] == [n.executable for n in ref]
+    for k, n in zip(kws, ref):
+        assert k["package"] == "piezo_ros"
+        assert k["name"] == n.name and k["namespace"] == n.namespace
+        assert k["parameters"] == [*n.params_files, dict(n.parameters)]
+    with pytest.raises(ImportError):
+        module.generate_launch_description()
+
+
+def test_every_launch_file_parses():
+    """Each launch/*.launch.py compiles and defines generate_launch_description."""
+    files = sorted((REPO / "launch").glob("*.launch.py"))
+    assert files
+    for f in files:
+        module = _load_launch_module(f)
+        assert callable(module.generate_launch_description)
+
+
+# ---------------------------------------------------------------- the launcher, for real
+class _Launcher:
+    """`piezo-ros launch` as a subprocess whose output is collected; always cleaned up."""
+
+    def __init__(self, bringup: Path) -> None:
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "piezo_ros.cli.piezo_ros", "launch", str(bringup),
+             "--stop-timeout", "5"],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO,
+            start_new_session=True)
+        self.lines: list[str] = []
+        self._t = threading.Thread(target=self._read, daemon=True)
+        self._t.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip())
+
+    def wait_for(self, pattern: str, timeout: float) -> re.Match[str]:
+        deadline = time.monotonic() + timeout
+        rx = re.compile(pattern)
+        while time.monotonic() < deadline:
+            for line in list(self.lines):
+                m = rx.search(line)
+                if m:
+                    return m
+            time.sleep(0.05)
+        raise AssertionError(f"no line matching {pattern!r} in:\n" + "\n".join(self.lines))
+
+    def child_pids(self) -> list[int]:
+        return [int(m.group(1)) for line in self.lines
+                if (m := re.search(r"\[launch\] started .* \(pid (\d+)\)", line))]
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            self.proc.wait(10)
+        for pid in self.child_pids():
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # a zombie (reaped later by the launcher) counts as gone
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except OSError:
+        return False
+
+
+def _bringup(tmp_path: Path, extra: str = "") -> Path:
+    p = tmp_path / "bringup.yaml"
+    p.write_text(textwrap.dedent("""
+        namespace: launchtest
+        nodes:
+          - executable: reference_node
+            name: ref_a
+            parameters: {time_source: wall, rate: 1000.0, use_sim_time: false}
+          - executable: reference_node
+            name: ref_b
+            parameters: {time_source: wall, rate: 500.0, use_sim_time: false}
+    """) + extra)
+    return p
+
+
+@pytest.mark.ros
+def test_launch_starts_every_node_and_sigint_stops_all_with_exit_0(tmp_path):
+    """Two nodes start as their own processes; SIGINT to the launcher stops both; exit 0."""
+    la = _Launcher(_bringup(tmp_path))
+    try:
+        la.wait_for(r"\[launchtest/ref_a\] .*sine", 45)
+        la.wait_for(r"\[launchtest/ref_b\] .*sine", 45)
+        pids = la.child_pids()
+        assert len(pids) == 2 and all(_alive(p) for p in pids)
+        assert la.proc.pid not in pids
+        la.proc.send_signal(signal.SIGINT)
+        assert la.proc.wait(30) == 0, "\n".join(la.lines)
+        assert not any(_alive(p) for p in pids)
+        assert not any("ERROR" in line for line in la.lines), "\n".join(la.lines)
+    finally:
+        la.close()
+
+
+@pytest.mark.ros
+def test_launch_reports_a_crashed_node_and_keeps_the_others(tmp_path):
+    """A node that exits with an error is reported by name and code; the rest keep running."""
+    extra = textwrap.indent(textwrap.dedent("""
+        - executable: reference_node
+          name: ref_bad
+          parameters: {kind: no_such_kind, use_sim_time: false}
+    """), "  ")
+    la = _Launcher(_bringup(tmp_path, extra))
+    try:
+        la.wait_for(r"\[launch\] ERROR: ref_bad \(pid \d+\) crashed: exit code 1", 45)
+        la.wait_for(r"\[launchtest/ref_bad\] .*kind = 'no_such_kind'", 5)
+        pids = la.child_pids()
+        alive = [p for p in pids if _alive(p)]
+        assert len(alive) == 2
+        la.proc.send_signal(signal.SIGINT)
+        assert la.proc.wait(30) == 1      # a crash happened: non-zero exit
+        assert not any(_alive(p) for p in pids)
+    finally:
+        la.close()

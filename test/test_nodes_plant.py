@@ -1,0 +1,147 @@
+"""The real plant_node process, driven over DDS in lock-step from an in-test node.
+
+One process start covers: samples equal ``Plant.simulate`` of the same commands (same seed),
+a NaN command rejected and the last valid one held, a command beyond the amplifier limits
+clamped and reported, and the lock-step timeout holding the last command.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from nodes_support import harness, node_process, status_values
+
+pytestmark = pytest.mark.ros
+
+PRESET = "ch4_stage"
+SEED = 7
+N = 400          # samples driven by the test
+TIMEOUT = 0.25   # [s] lockstep_timeout
+N_IDLE = 3       # timeouts waited for at the end
+NS = "/plant_test"
+
+
+def _command(k: int, v_max: float) -> float:
+    """The test's command for sample k: a ramp with a NaN, an inf and two over-limit values."""
+    if k == 100:
+        return math.nan
+    if k == 101:
+        return math.inf
+    if k in (200, 201):
+        return v_max + 40.0
+    return 0.02 * (k % 150)
+
+
+@pytest.fixture(scope="module")
+def lockstep_run(tmp_path_factory):
+    """Drive N samples, then go silent for N_IDLE timeouts; return everything observed."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+
+    from piezo_ros.nodes._common import CLOCK_QOS, SAMPLE_QOS, STATUS_QOS
+    from piezo_ros.physics import load_preset
+
+    desc = load_preset(PRESET)
+    log = tmp_path_factory.mktemp("plant") / "plant.log"
+    params = {"plant": PRESET, "seed": SEED, "mode": "lockstep", "lockstep_timeout": TIMEOUT,
+              "status_period": 0.1}
+    samples: list[tuple[int, float, float]] = []
+    clocks: list[int] = []
+    sent: list[float] = []
+    statuses: list[dict[str, str]] = []
+    with node_process("plant_node", params, NS, log) as plant, harness("driver", NS) as h:
+        pub = h.node.create_publisher(Float64, "command", SAMPLE_QOS)
+        msg = Float64()
+
+        def on_sample(m: JointState) -> None:
+            t_ns = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+            samples.append((t_ns, m.position[0], m.velocity[0]))
+            k = len(samples) - 1
+            if k < N:
+                msg.data = _command(k, desc.amplifier.v_max)
+                sent.append(msg.data)
+                pub.publish(msg)
+
+        h.node.create_subscription(JointState, "joint_states", on_sample, SAMPLE_QOS)
+        h.node.create_subscription(
+            Clock, "/clock", lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec),
+            CLOCK_QOS)
+        h.node.create_subscription(DiagnosticArray, "plant_status",
+                                   lambda m: statuses.append(status_values(m)), STATUS_QOS)
+        ok = h.spin_until(lambda: len(samples) >= N + 1 + N_IDLE, timeout=45.0)
+        assert ok, f"got {len(samples)} samples\n{plant.text()}"
+        h.spin_until(lambda: int(statuses[-1]["timeouts"]) >= N_IDLE if statuses else False, 3.0)
+        log_text = plant.text()
+        code = plant.stop()
+    return {"desc": desc, "samples": samples, "clocks": clocks, "sent": sent,
+            "statuses": statuses, "log": log_text, "exit": code}
+
+
+def _held(sent: list[float]) -> np.ndarray:
+    """The commands the plant should have applied: non-finite ones replaced by the last valid."""
+    out, last = [], 0.0
+    for u in sent:
+        if math.isfinite(u):
+            last = u
+        out.append(last)
+    return np.asarray(out)
+
+
+def test_lockstep_samples_equal_simulate_of_the_same_commands(lockstep_run):
+    """Published positions and velocities == Plant.simulate(applied commands, same seed)."""
+    from piezo_ros.physics import Plant
+
+    r = lockstep_run
+    n = len(r["samples"])
+    u = _held(r["sent"])
+    u_full = np.concatenate([u, np.full(n - len(u), u[-1])])    # timeouts hold the last one
+    sim = Plant(r["desc"], seed=SEED).simulate(u_full)
+    pos = np.array([s[1] for s in r["samples"]])
+    vel = np.array([s[2] for s in r["samples"]])
+    scale = np.max(np.abs(sim.position))
+    assert scale > 1e-7                                     # the stage really moved
+    np.testing.assert_allclose(pos, sim.position[:n], rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(vel, sim.velocity[:n], rtol=0,
+                               atol=1e-12 * np.max(np.abs(sim.velocity)))
+
+
+def test_stamps_and_clock_are_k_times_the_sample_time(lockstep_run):
+    """Sample k is stamped round(k T) ns and /clock carries the same times, in order."""
+    r = lockstep_run
+    T = r["desc"].sample_time
+    stamps = [s[0] for s in r["samples"]]
+    assert stamps == [round(k * T * 1e9) for k in range(len(stamps))]
+    clocks = r["clocks"][: len(stamps)]
+    assert len(clocks) >= len(stamps) - 1      # the last /clock may still be in flight
+    assert clocks == stamps[: len(clocks)]
+
+
+def test_nan_and_inf_commands_rejected_and_logged(lockstep_run):
+    """Both non-finite commands are counted, logged as errors, and the node keeps running."""
+    r = lockstep_run
+    final = r["statuses"][-1]
+    assert final["rejected_commands"] == "2"
+    assert r["log"].count("rejected (not finite)") == 2
+    assert "[ERROR]" in r["log"]
+    assert r["exit"] == 0
+
+
+def test_over_limit_command_is_clamped_and_reported(lockstep_run):
+    """Two samples above v_max: saturated_samples = 2, a warning, and a WARN status on the way."""
+    r = lockstep_run
+    assert r["statuses"][-1]["saturated_samples"] == "2"
+    assert "beyond the amplifier limits; clamped to" in r["log"]
+    assert any(s["saturated"] == "true" for s in r["statuses"])
+
+
+def test_lockstep_timeout_holds_the_last_command(lockstep_run):
+    """Silence after N commands: the plant advances once per timeout, holding, and says so."""
+    r = lockstep_run
+    final = r["statuses"][-1]
+    assert int(final["timeouts"]) >= N_IDLE
+    assert final["holding"] == "true"
+    assert f"holding {r['sent'][-1]:.6g} V" in r["log"]
