@@ -3,9 +3,15 @@
   ros__parameters:
     use_sim_time: true          # the plant publishes /clock
     algorithm: pid              # pid | dsmc | iodsmc | mpoidsmc | mpdtsmc | dsmpc
-    gains: ""                   # YAML mapping overriding the gains from `config`
+    gains:                      # YAML mappings per algorithm; "" = `config` or the algorithm's defaults
+      pid: ""                   # e.g. "{kp: 0.0, ki: 4000.0, kd: 0.0}" [V/m]
+      dsmc: ""
+      iodsmc: ""
+      mpoidsmc: ""
+      mpdtsmc: ""
+      dsmpc: ""
+      force_pid: ""             # [V/N]; needed before force set-points are accepted
     force_algorithm: force_pid
-    force_gains: ""
     config: ""                  # config/controller_*.yaml (model + gains); "" = model from `plant`
     plant: ch4_stage
     watchdog_periods: 100       # sample periods without a measurement before holding

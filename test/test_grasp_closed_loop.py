@@ -20,7 +20,8 @@ from piezo_ros.grasp import (
 
 T, TAU, G0 = 5e-4, 2e-3, 13.8e-6
 NUM, DEN = [G0 / TAU], [1.0, 1.0 / TAU]
-DSMC = {"lambda_p": 4000.0, "lambda_i": 1.0, "ks": 0.0, "eps": 1e-6, "reaching": "s_next_zero"}  # Table 11.2
+DSMC = {"lambda_p": 4000.0, "lambda_i": 1.0, "ks": 0.0, "eps": 1e-6, "reaching": "s_next_zero",
+        "model": "arx"}  # Table 11.2 lambdas; arx = the exact first-order ZOH model of the toy
 FORCE_PID = {"kp": 1.0, "ki": 3.0, "kd": 0.6}   # Table 11.2: 0.0010, 0.0030, 0.0006 V/mN in SI [V/N]
 
 

@@ -19,7 +19,15 @@ from typing import TYPE_CHECKING, BinaryIO
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterator
 
-__all__ = ["MCAP_MAGIC", "RawConnection", "StorageScan", "scan_mcap", "scan_sqlite3"]
+__all__ = [
+    "MCAP_MAGIC",
+    "RawConnection",
+    "StorageScan",
+    "read_mcap_summary",
+    "read_sqlite3_topics",
+    "scan_mcap",
+    "scan_sqlite3",
+]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _U16 = struct.Struct("<H")
@@ -165,6 +173,7 @@ class _McapState:
                 msgtype=name,
                 msgdef=msgdef,
                 msgdef_format=fmt if fmt in ("ros2msg", "ros2idl") else "",
+                digest=meta.get("topic_type_hash", ""),
                 qos=meta.get("offered_qos_profiles", ""),
                 serialization_format=encoding or "cdr",
             ),
@@ -260,6 +269,9 @@ def _message(
         msg = "message record too short"
         raise _Bad(msg)
     cid, _seq, log_time, _pub = _MSG_HEAD.unpack_from(body, 0)
+    if log_time >= 1 << 63:
+        msg = f"log time {log_time} out of range"
+        raise _Bad(msg)
     return cid, log_time, (bytes(body[_MSG_HEAD.size :]) if want_data else b"")
 
 
@@ -284,17 +296,78 @@ def _chunk(
     if crc and crc32(raw) != crc:
         msg = "chunk checksum mismatch"
         raise _Bad(msg)
-    inner = _Buf(memoryview(raw))
+    pos, end = 0, len(raw)
     try:
-        for _pos, op, rec in _records(inner):
+        while pos < end:
+            if pos + 9 > end:
+                msg = "record header cut short"
+                raise _Bad(msg)
+            op = raw[pos]
+            start = pos + 9
+            stop = start + _U64.unpack_from(raw, pos + 1)[0]
+            if stop > end:
+                msg = f"record of {stop - start} bytes runs past the chunk's end"
+                raise _Bad(msg)
             if op == 0x05:
-                yield _message(rec, scan, want_data)
+                if stop - start < _MSG_HEAD.size:
+                    msg = "message record too short"
+                    raise _Bad(msg)
+                cid, _seq, log_time, _pub = _MSG_HEAD.unpack_from(raw, start)
+                if log_time >= 1 << 63:
+                    msg = f"log time {log_time} out of range"
+                    raise _Bad(msg)
+                yield cid, log_time, (raw[start + _MSG_HEAD.size : stop] if want_data else b"")
             elif op == 0x03:
+                state.schema(memoryview(raw)[start:stop])
+            elif op == 0x04:
+                state.channel(memoryview(raw)[start:stop])
+            pos = stop
+    except (_Bad, struct.error, ValueError) as err:
+        scan.problem(f"corrupt chunk at byte {offset}: {err}; rest of the chunk skipped")
+
+
+def read_mcap_summary(path: Path, scan: StorageScan) -> bool:
+    """Connections from a closed MCAP's summary section (no scan); False if there is none."""
+    try:
+        with path.open("rb") as fh:
+            size = fh.seek(0, 2)
+            if size < 8 + 9 + 37:
+                return False
+            fh.seek(0)
+            if fh.read(8) != MCAP_MAGIC:
+                return False
+            fh.seek(size - 37)
+            footer = fh.read(37)
+            if footer[-8:] != MCAP_MAGIC or footer[0] != 0x02:
+                return False
+            summary_start = _U64.unpack_from(footer, 9)[0]
+            if not 8 < summary_start < size - 37:
+                return False
+            fh.seek(summary_start)
+            body = _Buf(fh.read(size - 37 - summary_start))
+    except OSError:
+        return False
+    state = _McapState(StorageScan(path))
+    try:
+        for _pos, op, rec in _records(body):
+            if op == 0x03:
                 state.schema(rec)
             elif op == 0x04:
                 state.channel(rec)
-    except (_Bad, struct.error, ValueError) as err:
-        scan.problem(f"corrupt chunk at byte {offset}: {err}; rest of the chunk skipped")
+    except (_Bad, struct.error, ValueError):
+        return False
+    if not state.scan.connections:
+        return False
+    scan.connections.update(state.scan.connections)
+    return True
+
+
+def read_sqlite3_topics(path: Path, scan: StorageScan) -> bool:
+    """Connections from the topics table only (no message rows read)."""
+    gen = scan_sqlite3(path, scan, want_data=False, topics_only=True)
+    for _ in gen:
+        pass
+    return bool(scan.connections) and not scan.problems
 
 
 # --------------------------------------------------------------------------- SQLite3
@@ -316,13 +389,14 @@ def _open_sqlite(path: Path, scan: StorageScan) -> tuple[sqlite3.Connection, Pat
 
 
 def scan_sqlite3(
-    path: Path, scan: StorageScan, *, want_data: bool = True
+    path: Path, scan: StorageScan, *, want_data: bool = True, topics_only: bool = False
 ) -> Iterator[tuple[int, int, bytes | memoryview]]:
     """Yield ``(topic_id, timestamp_ns, data)`` rows in timestamp order; fill connections."""
     tmp: Path | None = None
     conn: sqlite3.Connection | None = None
     try:
         conn, tmp = _open_sqlite(path, scan)
+        conn.text_factory = lambda raw: raw.decode("utf-8", errors="replace")
         cur = conn.cursor()
         tables = {r[0] for r in cur.execute("SELECT name FROM sqlite_master WHERE type='table'")}
         if not {"topics", "messages"} <= tables:
@@ -351,13 +425,22 @@ def scan_sqlite3(
                 qos=str(rec.get("offered_qos_profiles") or ""),
                 serialization_format=str(rec["serialization_format"] or "cdr"),
             )
+        if topics_only:
+            return
         what = "topic_id, timestamp, data" if want_data else "topic_id, timestamp, ''"
+        bad_rows = 0
         for topic_id, stamp, data in cur.execute(
             f"SELECT {what} FROM messages ORDER BY timestamp, id"  # noqa: S608
         ):
-            yield int(topic_id), int(stamp), data
+            if not (isinstance(topic_id, int) and isinstance(stamp, int) and 0 <= stamp < 1 << 63
+                    and isinstance(data, (bytes, str))):
+                bad_rows += 1
+                continue
+            yield topic_id, stamp, data if isinstance(data, bytes) else b""
+        if bad_rows:
+            scan.problem(f"{bad_rows} message row(s) with impossible values skipped")
         scan.finished_cleanly = True
-    except sqlite3.Error as err:
+    except (sqlite3.Error, ValueError, TypeError, OverflowError) as err:
         scan.problem(f"database error: {err}; stopped there")
     except OSError as err:
         scan.problem(f"cannot read: {err.strerror or err}")

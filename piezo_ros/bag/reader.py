@@ -13,7 +13,15 @@ import numpy as np
 import yaml
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
-from piezo_ros.bag._storage import MCAP_MAGIC, RawConnection, StorageScan, scan_mcap, scan_sqlite3
+from piezo_ros.bag._storage import (
+    MCAP_MAGIC,
+    RawConnection,
+    StorageScan,
+    read_mcap_summary,
+    read_sqlite3_topics,
+    scan_mcap,
+    scan_sqlite3,
+)
 from piezo_ros.bag.selector import Selector, SelectorError, parse_selector
 from piezo_ros.bag.typestore import make_typestore
 from piezo_ros.errors import BagError
@@ -162,11 +170,26 @@ class Bag:
                         self.problems.append(text)
 
     def _plain_file(self, file: Path, scan: StorageScan) -> Path:
-        if self.compression_mode != "file":
+        """A file-compressed storage file (``x.mcap.zstd``) decompressed into a temp file."""
+        if self.compression_mode != "file" and file.suffix != ".zstd":
             return file
-        msg = f"{file.name}: file-compressed bags ({self.compression_format}) are not supported"
-        scan.problem(msg)
-        return file
+        import atexit  # noqa: PLC0415
+        import shutil  # noqa: PLC0415
+        import tempfile  # noqa: PLC0415
+
+        try:
+            from backports import zstd  # noqa: PLC0415
+        except ImportError:  # Python >= 3.14
+            from compression import zstd  # type: ignore[import-not-found,no-redef]  # noqa: PLC0415
+        tmp = Path(tempfile.mkdtemp(prefix="piezo_bag_"))
+        atexit.register(shutil.rmtree, tmp, True)
+        plain = tmp / file.with_suffix("").name
+        try:
+            with zstd.open(file, "rb") as src, plain.open("wb") as dst:
+                shutil.copyfileobj(src, dst)
+        except Exception as err:  # noqa: BLE001 - a damaged archive raises anything
+            scan.problem(f"cannot decompress ({self.compression_format or 'zstd'}): {err}")
+        return plain
 
     def _maybe_decompress(self, data: bytes | memoryview, scan: StorageScan) -> bytes | memoryview:
         if self.compression_mode != "message" or not data:
@@ -193,7 +216,21 @@ class Bag:
         return conn
 
     def scan_connections(self) -> None:
-        """Read the whole bag once without message data to learn every connection."""
+        """Learn every connection: from the MCAP summary or SQLite topics table when the
+        file is intact, else by reading the whole file once without message data."""
+        if self.compression_mode != "file" and not any(f.suffix == ".zstd" for f in self.files):
+            quick = read_mcap_summary if self.storage_id == "mcap" else read_sqlite3_topics
+            found: list[tuple[int, StorageScan]] = []
+            for index, file in enumerate(self.files):
+                scan = StorageScan(file)
+                if not quick(file, scan):
+                    break
+                found.append((index, scan))
+            else:
+                for index, scan in found:
+                    for conn in scan.connections.values():
+                        self._remember(index, conn)
+                return
         for _ in self.raw_messages(want_data=False):
             pass
 
@@ -350,7 +387,10 @@ def open_bag(path: str | Path, *, typestore: Typestore | None = None) -> Bag:
                 if missing:
                     problems.append(f"{path.name}: storage file(s) missing: {', '.join(missing)}")
         if not files:
-            files = sorted(p for p in path.iterdir() if p.suffix in (".mcap", ".db3") and p.is_file())
+            files = sorted(
+                p for p in path.iterdir()
+                if p.is_file() and (p.suffix in (".mcap", ".db3") or p.name.endswith((".mcap.zstd", ".db3.zstd")))
+            )
     if not files:
         msg = f"{path}: not a rosbag2 bag (no metadata.yaml and no .mcap/.db3 file)"
         raise BagError(msg)
@@ -379,8 +419,10 @@ def _storage_id(file: Path, info: dict[str, Any] | None) -> str:
     declared = str((info or {}).get("storage_identifier", "") or "")
     if declared:
         return declared
-    if file.suffix == ".db3":
+    if file.suffix == ".db3" or file.name.endswith(".db3.zstd"):
         return "sqlite3"
+    if file.name.endswith(".mcap.zstd"):
+        return "mcap"
     try:
         with file.open("rb") as fh:
             head = fh.read(16)
@@ -493,6 +535,9 @@ def read_series(
         if meta is None:
             names = ", ".join(sorted(topics)) or "none"
             msg = f"{sel}: topic {sel.topic!r} is not in {bag.path} (topics: {names})"
+            if not bag.complete:
+                msg += "; the bag is damaged: " + "; ".join(bag.problems[:2])
+                raise BagError(msg)
             raise SelectorError(msg)
         if not meta.decodable:
             msg = f"{sel}: cannot decode {sel.topic} in {bag.path}: {meta.reason}"

@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-__all__ = ["bench_lockstep", "bench_pingpong", "build_parser", "main"]
+__all__ = ["bench_dds", "bench_lockstep_graph", "bench_pingpong_single", "build_parser", "main"]
 
 PRESET = "ch4_stage"
 
@@ -57,16 +57,6 @@ finally:
 """
 
 
-def _executor(kind: str, ctx: Any) -> Any:
-    import rclpy.executors
-
-    if kind == "events":
-        from rclpy.experimental import EventsExecutor
-
-        return EventsExecutor(context=ctx)
-    return rclpy.executors.SingleThreadedExecutor(context=ctx)
-
-
 def _stop(proc: subprocess.Popen[Any]) -> None:
     import signal
 
@@ -89,115 +79,193 @@ def _wait_matched(ex: Any, pub: Any, sub: Any, timeout: float = 30.0) -> None:
     raise RuntimeError(msg)
 
 
-def bench_pingpong(n: int, repeats: int, executor: str = "events") -> dict[str, Any]:
-    """Round trips/s of a bare rclpy ping-pong between two processes (median of repeats)."""
-    import rclpy
-    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-    from std_msgs.msg import Float64
+class _PingPong:
+    """Ping side of a bare rclpy ping-pong with a pong process (std_msgs/Float64)."""
 
-    proc = subprocess.Popen([sys.executable, "-c", _PONG, executor], stdout=subprocess.PIPE,
-                            text=True)
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    try:
-        node = rclpy.create_node("bench_ping", context=ctx)
+    def __init__(self, node: Any, executor: str) -> None:
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from std_msgs.msg import Float64
+
+        self.proc = subprocess.Popen([sys.executable, "-c", _PONG, executor],
+                                     stdout=subprocess.PIPE, text=True)
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST)
-        pub = node.create_publisher(Float64, "bench_ping", qos)
-        state = {"got": 0, "run": True}
-        msg = Float64()
+        self.pub = node.create_publisher(Float64, "/bench_ping", qos)
+        self.sub = node.create_subscription(Float64, "/bench_pong", self._on_pong, qos)
+        self.msg = Float64()
+        self.got = 0
+        self.run = False
 
-        def on_pong(m: Float64) -> None:
-            state["got"] += 1
-            if state["run"]:
-                msg.data = m.data + 1.0
-                pub.publish(msg)
+    def _on_pong(self, m: Any) -> None:
+        self.got += 1
+        if self.run:
+            self.msg.data = m.data + 1.0
+            self.pub.publish(self.msg)
 
-        sub = node.create_subscription(Float64, "bench_pong", on_pong, qos)
-        ex = _executor(executor, ctx)
+    def measure(self, ex: Any, n: int) -> float:
+        self.got = 0
+        self.run = True
+        t0 = time.perf_counter()
+        self.pub.publish(self.msg)
+        while self.got < n:
+            ex.spin_once(timeout_sec=1.0)
+        rate = n / (time.perf_counter() - t0)
+        self.run = False
+        _drain(ex, 0.1)
+        return rate
+
+
+class _LockstepDriver:
+    """Minimal controller for the real plant_node: one command per sample, counted."""
+
+    def __init__(self, node: Any, n_total: int, preset: str) -> None:
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64
+
+        from piezo_ros.nodes._common import SAMPLE_QOS
+
+        ns = node.get_namespace()
+        self.proc = subprocess.Popen(
+            [_plant_exe(), "--ros-args", "-p", f"plant:={preset}", "-p", "mode:=lockstep",
+             "-p", f"max_samples:={n_total}", "-p", "lockstep_timeout:=30.0", "-r", f"__ns:={ns}"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        self.pub = node.create_publisher(Float64, "command", SAMPLE_QOS)
+        self.sub = node.create_subscription(JointState, "joint_states", self._on_sample, SAMPLE_QOS)
+        self.cmd = Float64()
+        self.got = 0
+        self.gaps = 0          # samples whose stamp is not the previous + T (would mean a bug)
+        self.last_ns: int | None = None
+        self.step_ns: int | None = None
+        self.paused = False
+        self.pending = False
+
+    def _on_sample(self, m: Any) -> None:
+        t_ns = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+        if self.last_ns is not None:
+            d = t_ns - self.last_ns
+            if self.step_ns is None:
+                self.step_ns = d
+            elif abs(d - self.step_ns) > 1:
+                self.gaps += 1
+        self.last_ns = t_ns
+        self.got += 1
+        if self.paused:
+            self.pending = True
+            return
+        self._reply()
+
+    def _reply(self) -> None:
+        self.cmd.data = 5.0 + 4.0 * ((self.got // 500) % 2)   # a square wave [V]
+        self.pub.publish(self.cmd)
+
+    def measure(self, ex: Any, n: int) -> float:
+        self.paused = False
+        if self.pending:
+            self.pending = False
+            self._reply()
+        start = self.got
+        t0 = time.perf_counter()
+        while self.got - start < n:
+            ex.spin_once(timeout_sec=1.0)
+            if self.proc.poll() is not None:
+                err = self.proc.stderr.read() if self.proc.stderr else ""
+                msg = f"plant_node exited during the benchmark: {err[-2000:]}"
+                raise RuntimeError(msg)
+        rate = n / (time.perf_counter() - t0)
+        self.paused = True       # hold the loop (well inside lockstep_timeout) while pinging
+        _drain(ex, 0.05)
+        return rate
+
+
+def _drain(ex: Any, seconds: float) -> None:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        ex.spin_once(timeout_sec=0.01)
+
+
+def bench_dds(n: int, repeats: int, preset: str = PRESET) -> dict[str, Any]:
+    """Ping-pong (EventsExecutor and SingleThreadedExecutor pongs) and lock-step, interleaved.
+
+    All three peers run for the whole measurement and repeats alternate, so a load change on
+    the shared machine hits both sides of the ratio alike; the ratio is the median of the
+    per-repeat ratios.
+    """
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    peers: list[Any] = []
+    try:
+        node = rclpy.create_node("bench_driver", namespace="/bench", context=ctx)
+        pp = _PingPong(node, "events")
+        peers.append(pp)
+        ex = EventsExecutor(context=ctx)
         ex.add_node(node)
-        assert proc.stdout is not None
-        proc.stdout.readline()
-        _wait_matched(ex, pub, sub)
-        time.sleep(0.3)
-        rates = []
+        ls = _LockstepDriver(node, repeats * n + 10 * n, preset)
+        peers.append(ls)
+        assert pp.proc.stdout is not None
+        pp.proc.stdout.readline()
+        _wait_matched(ex, pp.pub, pp.sub)
+        _wait_matched(ex, ls.pub, ls.sub, timeout=60.0)
+        while ls.got < 1000:                                     # warm-up
+            ex.spin_once(timeout_sec=1.0)
+        pp.measure(ex, min(n, 1000))
+        pp_rates, ls_rates, ratios = [], [], []
         for _ in range(repeats):
-            state["got"] = 0
-            state["run"] = True
-            t0 = time.perf_counter()
-            pub.publish(msg)
-            while state["got"] < n:
-                ex.spin_once(timeout_sec=1.0)
-            rates.append(n / (time.perf_counter() - t0))
-            # let the one still in flight die out before the next repeat
-            state["run"] = False
-            deadline = time.monotonic() + 0.2
-            while time.monotonic() < deadline:
-                ex.spin_once(timeout_sec=0.01)
+            a = pp.measure(ex, n)
+            b = ls.measure(ex, n)
+            pp_rates.append(a)
+            ls_rates.append(b)
+            ratios.append(b / a)
+        gaps = ls.gaps
         ex.shutdown()
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=ctx)
-        _stop(proc)
-    return {"median": statistics.median(rates), "runs": rates}
+        for p in peers:
+            _stop(p.proc)
+    return {
+        "pingpong_roundtrips_per_s": statistics.median(pp_rates),
+        "pingpong_runs": pp_rates,
+        "lockstep_samples_per_s": statistics.median(ls_rates),
+        "lockstep_runs": ls_rates,
+        "lockstep_ratio": statistics.median(ratios),
+        "lockstep_ratio_runs": ratios,
+        "lockstep_stamp_gaps": gaps,
+    }
+
+
+def bench_pingpong_single(n: int, repeats: int) -> float:
+    """Ping-pong with SingleThreadedExecutor on both sides (TOOLCHAIN.md's 3 200/s figure)."""
+    import rclpy
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    pp = None
+    try:
+        node = rclpy.create_node("bench_ping_st", namespace="/bench_st", context=ctx)
+        pp = _PingPong(node, "single")
+        ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        assert pp.proc.stdout is not None
+        pp.proc.stdout.readline()
+        _wait_matched(ex, pp.pub, pp.sub)
+        time.sleep(0.3)
+        rates = [pp.measure(ex, n) for _ in range(repeats)]
+        ex.shutdown()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+        if pp is not None:
+            _stop(pp.proc)
+    return statistics.median(rates)
 
 
 def _plant_exe() -> str:
     from piezo_ros.cli.piezo_ros import get_executable_path
 
     return get_executable_path("plant_node")
-
-
-def bench_lockstep(n: int, repeats: int, preset: str = PRESET) -> dict[str, Any]:
-    """Samples/s of the real plant_node in lock-step with a minimal controller in this process."""
-    import rclpy
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64
-
-    from piezo_ros.nodes._common import SAMPLE_QOS
-
-    total = repeats * n + 1000
-    proc = subprocess.Popen([_plant_exe(), "--ros-args", "-p", f"plant:={preset}",
-                             "-p", "mode:=lockstep", "-p", f"max_samples:={total + 10}",
-                             "-p", "lockstep_timeout:=2.0", "-r", "__ns:=/bench"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    try:
-        node = rclpy.create_node("bench_controller", namespace="/bench", context=ctx)
-        pub = node.create_publisher(Float64, "command", SAMPLE_QOS)
-        state = {"got": 0}
-        cmd = Float64()
-
-        def on_sample(m: JointState) -> None:
-            state["got"] += 1
-            cmd.data = 5.0 + 4.0 * ((state["got"] // 500) % 2)   # a square wave [V]
-            pub.publish(cmd)
-
-        sub = node.create_subscription(JointState, "joint_states", on_sample, SAMPLE_QOS)
-        from rclpy.experimental import EventsExecutor
-
-        ex = EventsExecutor(context=ctx)
-        ex.add_node(node)
-        _wait_matched(ex, pub, sub, timeout=60.0)
-        rates = []
-        warm = 1000
-        while state["got"] < warm:
-            ex.spin_once(timeout_sec=1.0)
-            if proc.poll() is not None:
-                raise RuntimeError(f"plant_node exited: {proc.stderr.read() if proc.stderr else ''}")
-        for _ in range(repeats):
-            start = state["got"]
-            t0 = time.perf_counter()
-            while state["got"] - start < n:
-                ex.spin_once(timeout_sec=1.0)
-            rates.append(n / (time.perf_counter() - t0))
-        ex.shutdown()
-        node.destroy_node()
-    finally:
-        rclpy.try_shutdown(context=ctx)
-        _stop(proc)
-    return {"median": statistics.median(rates), "runs": rates}
 
 
 def bench_lockstep_graph(n: int, preset: str = PRESET) -> float:
@@ -213,7 +281,7 @@ def bench_lockstep_graph(n: int, preset: str = PRESET) -> float:
                               "-p", "lockstep_timeout:=2.0"],
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     ctrl = subprocess.Popen([get_executable_path("controller_node"), "--ros-args", *common,
-                             "-p", "algorithm:=pid", "-p", "gains:={kp: 0.0, ki: 5000.0, kd: 0.0}",
+                             "-p", "algorithm:=pid",
                              "-p", "use_sim_time:=true"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     ctx = rclpy.Context()
@@ -276,16 +344,10 @@ def main(argv: list[str] | None = None) -> int:
         out.update(sim)
     except Exception as exc:  # noqa: BLE001 - report what could be measured
         out["core_sim_error"] = f"{type(exc).__name__}: {exc}"
-    pp = bench_pingpong(n, reps, "events")
-    out["pingpong_roundtrips_per_s"] = pp["median"]
-    out["pingpong_runs"] = pp["runs"]
-    pps = bench_pingpong(n, reps, "single")
-    out["pingpong_single_threaded_roundtrips_per_s"] = pps["median"]
-    ls = bench_lockstep(n, reps)
-    out["lockstep_samples_per_s"] = ls["median"]
-    out["lockstep_runs"] = ls["runs"]
-    out["lockstep_ratio"] = ls["median"] / pp["median"]
+    out.update(bench_dds(n, reps))
     out["lockstep_goal_ratio"] = 0.8
+    out["pingpong_single_threaded_roundtrips_per_s"] = bench_pingpong_single(n, reps)
+    pp = {"median": out["pingpong_roundtrips_per_s"]}
     try:
         out["lockstep_graph_samples_per_s"] = bench_lockstep_graph(n)
         out["lockstep_graph_ratio"] = out["lockstep_graph_samples_per_s"] / pp["median"]

@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 
 from piezo_ros.control._base import Controller, ControllerBase, ControllerKind, params_from_mapping
+from piezo_ros.control.delay import DelayCompensated
 from piezo_ros.control.iodsmc import (
     DSMCParams,
     DSMPCParams,
@@ -42,10 +43,11 @@ PARAMS_CLASSES: dict[ControllerKind, type] = {
 def _arx_for(model: ControllerModel, which: str) -> tuple[np.ndarray, np.ndarray]:
     if which == "arx":
         return model.alpha, np.asarray(model.arx_b, dtype=float)
+    num, den = model.second_order()
     if which == "zoh":
-        a, b = zoh_arx(model.num, model.den, model.sample_time)
+        a, b = zoh_arx(num, den, model.sample_time)
         return -np.asarray(a), np.asarray(b)
-    return euler_arx(model.num, model.den, model.sample_time)
+    return euler_arx(num, den, model.sample_time)
 
 
 def default_params(kind: ControllerKind | str, model: ControllerModel) -> dict[str, Any]:
@@ -81,6 +83,13 @@ def make_controller(kind: ControllerKind | str, model: ControllerModel,
         if kind in (ControllerKind.PID, ControllerKind.FORCE_PID):
             params = {**default_params(kind, model), **dict(params or {})}
         p = params_from_mapping(cls, params, source=f"{kind.value} parameters")
+    inner = _build(kind, model, p)
+    if model.delay_steps > 0 and kind is not ControllerKind.FORCE_PID:
+        return DelayCompensated(inner, model.alpha, model.arx_b, model.delay_steps)
+    return inner
+
+
+def _build(kind: ControllerKind, model: ControllerModel, p: Any) -> ControllerBase:
     lo, hi = model.u_min, model.u_max
     if kind in (ControllerKind.PID, ControllerKind.FORCE_PID):
         return IncrementalPID(p, lo, hi, kind=kind)
@@ -97,7 +106,17 @@ def make_controller(kind: ControllerKind | str, model: ControllerModel,
         return InputOutputSMC(kind, alpha, b, sliding="pid", gains=(p.kp, p.ki, p.kd),
                               ks=p.ks, eps=p.eps, reaching="delta_s_zero", u_min=lo, u_max=hi,
                               horizon=p.horizon, weight=p.weight)
-    a, b, c = model.state_space()
+    if kind is ControllerKind.MPOIDSMC:
+        second = len(model.den) == 3 and len(model.num) == 1
+        use_arx = p.model == "arx" or (p.model == "auto" and not second)
+        if use_arx:
+            # (5.9)-(5.16), (5.37) on the exact input-output state: PI surface, Delta s = 0,
+            # predictive first move with beta = Omega b_1 (= Omega C B).
+            return InputOutputSMC(kind, model.alpha, model.arx_b, sliding="pi",
+                                  gains=(p.g, p.k_i), ks=0.0, eps=1.0, reaching="delta_s_zero",
+                                  u_min=lo, u_max=hi, horizon=p.horizon if p.predictive else 0,
+                                  weight=p.weight)
+    a, b, c = model.second_order_state_space()
     if kind is ControllerKind.MPDTSMC:
         return StateSMC(p, a, b, c, model.sample_time, lo, hi)
     return OutputIntegralSMC(p, a, b, c, model.sample_time, lo, hi)

@@ -118,6 +118,8 @@ class ControllerModel:
     arx_a, arx_b : discrete ARX (a_1..a_n), (b_1..b_m), one-sample input delay (7.12).
     u_min, u_max : command limits [V] (book ch. 4/5: -2 .. 10 V at the D/A).
     name, source : labels (preset name, file or citation).
+    delay_steps : int >= 0, input delay in samples beyond the ZOH sample (u_k acts on
+      y_{k+1+d}); the controllers then run on a Smith-predicted output (docs/control.md).
     """
 
     sample_time: float
@@ -129,9 +131,14 @@ class ControllerModel:
     u_max: float = 10.0
     name: str = "model"
     source: str = ""
+    delay_steps: int = 0
 
     def __post_init__(self) -> None:
         src = self.source or "ControllerModel"
+        if int(self.delay_steps) != self.delay_steps or int(self.delay_steps) < 0:
+            msg = f"{src}: delay_steps = {self.delay_steps!r}, must be an integer >= 0"
+            raise ConfigError(msg)
+        object.__setattr__(self, "delay_steps", int(self.delay_steps))
         if not (math.isfinite(self.sample_time) and self.sample_time > 0.0):
             msg = f"{src}: sample_time = {self.sample_time!r}, must be > 0 [s]"
             raise ConfigError(msg)
@@ -159,12 +166,12 @@ class ControllerModel:
                                sample_time: float, *, u_min: float = -10.0, u_max: float = 10.0,
                                name: str = "model", source: str = "",
                                arx: tuple[Sequence[float], Sequence[float]] | None = None,
-                               ) -> ControllerModel:
+                               delay_steps: int = 0) -> ControllerModel:
         """From a continuous G(s) [m/V]; the ARX part is its exact ZOH unless given."""
         a, b = zoh_arx(num, den, sample_time) if arx is None else (tuple(arx[0]), tuple(arx[1]))
         return cls(sample_time=float(sample_time), num=tuple(num), den=tuple(den),
                    arx_a=tuple(a), arx_b=tuple(b), u_min=float(u_min), u_max=float(u_max),
-                   name=name, source=source)
+                   name=name, source=source, delay_steps=delay_steps)
 
     @classmethod
     def from_plant(cls, desc: Any, sample_time: float | None = None) -> ControllerModel:
@@ -178,9 +185,14 @@ class ControllerModel:
         num, den = linear_model(desc)
         dt = float(desc.sample_time if sample_time is None else sample_time)
         u_min, u_max = _command_limits(desc)
-        return cls.from_transfer_function(num, den, dt, u_min=u_min, u_max=u_max,
+        delay = getattr(desc, "delay", None)
+        steps = int(round(float(getattr(delay, "time", 0.0) or 0.0) / dt)) if delay else 0
+        num_t = tuple(float(v) for v in np.atleast_1d(num))
+        den_t = tuple(float(v) for v in np.atleast_1d(den))
+        return cls.from_transfer_function(num_t, den_t, dt, u_min=u_min, u_max=u_max,
                                           name=str(getattr(desc, "name", "plant")),
-                                          source=f"from_plant({getattr(desc, 'name', '?')})")
+                                          source=f"from_plant({getattr(desc, 'name', '?')})",
+                                          delay_steps=steps)
 
     # -- derived quantities -------------------------------------------------------------
     @property
@@ -208,6 +220,29 @@ class ControllerModel:
             return np.zeros(0)
         return np.roots(np.asarray(self.arx_b, dtype=float))
 
+    def second_order(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """Dominant second-order G(s) = K w^2/(s^2 + 2 z w s + w^2) with the full DC gain.
+
+        The ch. 4/5 laws need a two-state model; a higher-order model is reduced to its
+        slowest pole pair (modal truncation, DC gain kept).
+        """
+        if len(self.den) == 3 and len(self.num) == 1:
+            return self.num, self.den
+        poles = np.roots(np.asarray(self.den, dtype=float))
+        order = np.argsort(np.abs(poles))
+        pair = poles[order[:2]]
+        if len(pair) < 2:
+            msg = f"{self.name}: a first-order model has no second-order reduction"
+            raise ModelError(msg)
+        den2 = np.real(np.poly(pair))
+        num2 = self.dc_gain * den2[-1]
+        return (float(num2),), tuple(float(v) for v in den2)
+
+    def second_order_state_space(self) -> tuple[Float2D, Float1D, Float1D]:
+        """(A, B, C) of :meth:`second_order`, ZOH, state [x, x']."""
+        num, den = self.second_order()
+        return zoh_state_space(num, den, self.sample_time)
+
     def replace(self, **changes: Any) -> ControllerModel:
         """A copy with some fields changed (validated again)."""
         data = {f: getattr(self, f) for f in self.__slots__}  # type: ignore[attr-defined]
@@ -216,27 +251,19 @@ class ControllerModel:
 
 
 def _command_limits(desc: Any) -> tuple[float, float]:
-    """Command range from a PlantDescription's amplifier, tolerant of its field names."""
+    """Command range at the amplifier input (physics Amplifier.v_min/v_max), else +-10 V."""
     amp = getattr(desc, "amplifier", None)
-    for lo_name, hi_name in (("u_min", "u_max"), ("input_min", "input_max"),
-                             ("command_min", "command_max")):
+    for lo_name, hi_name in (("v_min", "v_max"), ("u_min", "u_max")):
         lo = getattr(amp, lo_name, None)
         hi = getattr(amp, hi_name, None)
         if lo is not None and hi is not None and float(lo) < float(hi):
             return float(lo), float(hi)
-    gain = float(getattr(amp, "gain", 1.0) or 1.0)
-    for lo_name, hi_name in (("v_min", "v_max"), ("output_min", "output_max"),
-                             ("limit_min", "limit_max")):
-        lo = getattr(amp, lo_name, None)
-        hi = getattr(amp, hi_name, None)
-        if lo is not None and hi is not None and float(lo) < float(hi):
-            return float(lo) / gain, float(hi) / gain
     return -10.0, 10.0
 
 
 # -- YAML ---------------------------------------------------------------------------------
 
-_MODEL_KEYS = {"name", "sample_time", "continuous", "arx", "limits", "source"}
+_MODEL_KEYS = {"name", "sample_time", "continuous", "arx", "limits", "source", "delay_steps"}
 
 
 def model_from_mapping(data: Mapping[str, Any], source: str = "<mapping>") -> ControllerModel:
@@ -265,6 +292,9 @@ def model_from_mapping(data: Mapping[str, Any], source: str = "<mapping>") -> Co
     except (TypeError, ValueError):
         msg = f"{source}: sample_time = {data['sample_time']!r}, must be a number [s]"
         raise ConfigError(msg) from None
+    if not (math.isfinite(dt) and dt > 0.0):
+        msg = f"{source}: sample_time = {data['sample_time']!r}, must be > 0 [s]"
+        raise ConfigError(msg)
     num = _floats("continuous.num", cont["num"], source)
     den = _floats("continuous.den", cont["den"], source)
     arx = data.get("arx")
@@ -278,8 +308,11 @@ def model_from_mapping(data: Mapping[str, Any], source: str = "<mapping>") -> Co
         return ControllerModel.from_transfer_function(
             num, den, dt, u_min=float(limits.get("u_min", -10.0)),
             u_max=float(limits.get("u_max", 10.0)), name=str(data.get("name", "model")),
-            source=str(data.get("source", source)), arx=arx_ab)
-    except ModelError as exc:
+            source=str(data.get("source", source)), arx=arx_ab,
+            delay_steps=data.get("delay_steps", 0))
+    except ConfigError:
+        raise
+    except (ModelError, TypeError, ValueError) as exc:
         msg = f"{source}: {exc}"
         raise ConfigError(msg) from None
 
@@ -292,6 +325,7 @@ def model_to_mapping(model: ControllerModel) -> dict[str, Any]:
         "continuous": {"num": list(model.num), "den": list(model.den)},
         "arx": {"a": list(model.arx_a), "b": list(model.arx_b)},
         "limits": {"u_min": model.u_min, "u_max": model.u_max},
+        "delay_steps": model.delay_steps,
         "source": model.source,
     }
 
@@ -326,9 +360,10 @@ def load_controller_config(path: str | Path) -> tuple[ControllerModel, dict[str,
     if not isinstance(data, Mapping) or "model" not in data:
         msg = f"{path}: must be a mapping with a 'model' section"
         raise ConfigError(msg)
-    unknown = sorted(set(data) - {"model", "controllers", "experiment"})
+    unknown = sorted(set(data) - {"model", "controllers", "experiment", "variants"})
     if unknown:
-        msg = f"{path}: unknown key(s) {', '.join(unknown)}; allowed: controllers, experiment, model"
+        msg = (f"{path}: unknown key(s) {', '.join(unknown)}; "
+               "allowed: controllers, experiment, model, variants")
         raise ConfigError(msg)
     model = model_from_mapping(data["model"], source=f"{path}: model")
     gains = data.get("controllers", {}) or {}

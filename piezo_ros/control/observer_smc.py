@@ -86,6 +86,9 @@ class MPOIDSMCParams:
     predictive : True = MPOIDSMC (5.38), False = OIDSMC (5.16).
     horizon, weight : N and w of (5.34) in SI (book w = 2e5 in um units -> 2e-7 SI).
     observer_poles : eig(A - H C); ko [m], delta_o [m] : SMO switching gain and layer (5.43).
+    model : "observer" (the book: second-order model + sliding-mode observer), "arx" (the
+      state is the exact input-output state of the ARX model, as in ch. 7; for high-order
+      plants), "auto" (observer for a delay-free second-order model, else arx).
     """
 
     g: float = 1.0
@@ -96,8 +99,12 @@ class MPOIDSMCParams:
     observer_poles: tuple[float, ...] = (-0.15, -0.15)
     ko: tuple[float, ...] = field(default=(0.0, 0.0))
     delta_o: float = 1.0e-7
+    model: str = "auto"
 
     def __post_init__(self) -> None:
+        if self.model not in ("auto", "observer", "arx"):
+            msg = f"model = {self.model!r}, must be one of auto, observer, arx"
+            raise ConfigError(msg)
         object.__setattr__(self, "g", check_positive("g", self.g))
         object.__setattr__(self, "k_i", check_positive("k_i", self.k_i, True))
         object.__setattr__(self, "predictive", bool(self.predictive))

@@ -113,6 +113,9 @@ def align(
         msg = f"{where}output {output.name!r}: all stamps are equal, cannot estimate a sample rate"
         raise DiagnosisError(msg)
     T = float(np.median(dts))
+    T_ns = round(T * 1e9)
+    if T_ns > 0 and abs(T_ns * 1e-9 - T) < 1e-6 * T:
+        T = T_ns * 1e-9  # stamps are int nanoseconds: snap the rate to them
     t0 = float(ty[0])
     n = int(round((ty[-1] - t0) / T)) + 1
     if n > 50 * ty.size:

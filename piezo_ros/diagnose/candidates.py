@@ -107,31 +107,40 @@ class Hysteresis:
         units = ["1"]
         for j in range(n_inputs):
             sfx = f"_{j}" if n_inputs > 1 else ""
-            names += [f"alpha{sfx}", f"beta{sfx}", f"gamma{sfx}"]
-            units += ["1", "1/V", "1/V"]
+            names += [f"alpha{sfx}", f"beta{sfx}", f"gamma_ratio{sfx}"]
+            units += ["1", "1/V", "1"]
         self.param_names = tuple(names)
         self.units = tuple(units)
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
         a = ev.x_span / 2
-        lo = [0.2] + [-0.5, 0.0, -30.0 / a] * self.n_inputs
-        hi = [5.0] + [1.5, 30.0 / a, 30.0 / a] * self.n_inputs
+        lo = [0.2] + [0.0, 1e-3 / a, -0.95] * self.n_inputs
+        hi = [5.0] + [1.5, 30.0 / a, 0.95] * self.n_inputs
         return np.array(lo), np.array(hi)
 
     def initial_guess(self, ev: Evidence) -> np.ndarray:
         a = ev.x_span / 2
         rows = []
-        for al, be, ga in ((0.1, 1.0 / a, 0.3 / a), (0.1, 1.0 / a, -0.3 / a), (0.3, 3.0 / a, 0.0),
-                           (-0.1, 1.0 / a, 0.0)):
+        for al, be, ga in ((0.1, 1.0 / a, 0.3), (0.1, 1.0 / a, -0.3), (0.3, 3.0 / a, 0.0),
+                           (0.02, 1.0 / a, 0.0), (0.25, 2.0 / a, 0.35), (0.5, 2.0 / a, 0.35)):
+            # the linear part already holds the loop's mean slope: start with it compensated
+            rows.append([1.0 / (1.0 - 0.5 * al)] + [al, be, ga] * self.n_inputs)
             rows.append([1.0] + [al, be, ga] * self.n_inputs)
         return np.array(rows)
 
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
+        bw = np.asarray(theta[1:], dtype=float).reshape(-1, 3).copy()
+        bw[:, 2] = bw[:, 2] * bw[:, 1]  # gamma = ratio * beta keeps beta > |gamma| (bounded loop)
         return model.replace(amp_gain=model.amp_gain * float(theta[0]),
-                             bouc_wen=tuple(float(v) for v in theta[1:]))
+                             bouc_wen=tuple(bw.ravel().tolist()))
 
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
-        return dict(zip(self.param_names, map(float, theta)))
+        out = dict(zip(self.param_names, map(float, theta)))
+        bw = np.asarray(theta[1:], dtype=float).reshape(-1, 3)
+        for j in range(bw.shape[0]):
+            sfx = f"_{j}" if bw.shape[0] > 1 else ""
+            out[f"gamma{sfx}"] = float(bw[j, 2] * bw[j, 1])
+        return out
 
 
 class Creep:
@@ -285,7 +294,7 @@ class ContactStiffness:
     stage = "output"
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
-        return np.array([ev.y_min, 0.03]), np.array([ev.y_max, 0.97])
+        return np.array([ev.y_min, 0.15]), np.array([ev.y_max, 0.97])
 
     def initial_guess(self, ev: Evidence) -> np.ndarray:
         return np.array([[ev.y_min + q * ev.y_span, r] for q in (0.4, 0.6, 0.8, 0.92)

@@ -170,6 +170,9 @@ def _excitation(rng: np.random.Generator, n: int, T: float, amp: float) -> np.nd
     s = base + tri + steps + w
     ramp = np.clip(t / (0.05 * dur), 0, 1)
     s = s * ramp
+    # the fit span (first 55 %) reaches the same extremes as the held-out span
+    k = int(0.55 * n)
+    s = np.clip(s, np.min(s[:k]), np.max(s[:k]))
     return amp * s / max(np.max(np.abs(s)), 1e-12)
 
 
@@ -202,13 +205,13 @@ def _with_effect(m: ChainModel, eff: str, s: float, draw: dict[str, float], span
         return m.replace(drift=m.drift + draw["sign"] * s * 0.5 * (y_hi - y_lo) / dur)
     if eff == "saturation":
         x_lo, x_hi = draw["x_lo"], draw["x_hi"]
-        hi = x_hi - 0.45 * s * (x_hi - x_lo)
-        lo = x_lo + 0.45 * s * (x_hi - x_lo) if draw["both"] > 0.5 else x_lo - span_x
+        hi = x_hi - 0.4 * s * (x_hi - x_lo)
+        lo = x_lo + 0.4 * s * (x_hi - x_lo) if draw["both"] > 0.5 else x_lo - span_x
         return m.replace(limits=(lo, hi))
     if eff == "dead_zone":
         return m.replace(dead_zone=m.dead_zone + 0.15 * s * span_x / 2)
     if eff == "contact_stiffness":
-        pos = draw["y_hi"] - s * 0.6 * (draw["y_hi"] - 0.5 * (y_lo + y_hi))
+        pos = draw["y_hi"] - 0.6 * s * (draw["y_hi"] - 0.5 * (y_lo + y_hi))
         return m.replace(contact=(pos, draw["ratio"]))
     raise KeyError(eff)
 

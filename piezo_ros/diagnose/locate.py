@@ -34,17 +34,23 @@ def _welch(x: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
     return signal.welch(x - np.mean(x), fs=fs, nperseg=nper)
 
 
-def hf_noise_rms(x: np.ndarray, fs: float, band: tuple[float, float] = (0.65, 0.95)) -> float:
-    """White-noise RMS from the median Welch PSD in a band near Nyquist (fractions of fs/2)."""
+def hf_noise_rms(x: np.ndarray, fs: float,
+                 bands: tuple[tuple[float, float], ...] = ((0.5, 0.65), (0.65, 0.8), (0.8, 0.95)),
+                 ) -> float:
+    """White-noise RMS from the Welch PSD near Nyquist (band edges as fractions of fs/2).
+
+    The median PSD of each band is converted to a white-noise RMS; the smallest band wins, so
+    harmonics of a deterministic error (clipping, steps) that leak into one band do not count.
+    """
     if x.size < 64:
         return float(np.std(x))
     f, p = _welch(x, fs)
     nyq = fs / 2.0
-    sel = (f >= band[0] * nyq) & (f <= band[1] * nyq)
-    if not np.any(sel):
+    levels = [float(np.median(p[sel])) for lo, hi in bands
+              if np.any(sel := (f >= lo * nyq) & (f <= hi * nyq))]
+    if not levels:
         return float(np.std(x))
-    # median of a chi-square average sits slightly below its mean; Welch averages many segments
-    return float(np.sqrt(np.median(p[sel]) * nyq))
+    return float(np.sqrt(min(levels) * nyq))
 
 
 def spectral_peaks(e: np.ndarray, fs: float, noise_rms: float, n: int = 3) -> tuple[float, ...]:

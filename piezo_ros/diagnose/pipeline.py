@@ -25,6 +25,10 @@ __all__ = ["Diagnoser", "diagnose"]
 
 Progress = Callable[[str], None]
 
+# Blocks the nominal identification may add to the linear model (linear effects such as creep,
+# an extra mode or a delay are already absorbed by the linear order).
+NOMINAL_BLOCKS = ("hysteresis", "saturation", "dead_zone", "contact_stiffness", "sensor_drift")
+
 
 def _masks(rec: Recording, burn: int, fraction: float) -> tuple[np.ndarray, np.ndarray, int]:
     split = split_index(rec.n, burn, fraction)
@@ -116,8 +120,9 @@ class Diagnoser:
         y_model = sim.y - e
         ev = _evidence(model, sim, e, floor, y_model)
         notes: list[str] = []
-        steps = select_effects(model, scorer, ev, make_library(ev), floor, self.settings,
-                               lambda n: self._tick(f"nominal: {n}"))
+        library = tuple(c for c in make_library(ev) if c.name in NOMINAL_BLOCKS)
+        steps = select_effects(model, scorer, ev, library, floor, self.settings,
+                               lambda n: self._tick(f"nominal: {n}"), joint_linear=True)
         for st in steps:
             model = st.fit.model
             notes.append(st.fit.candidate.name)
@@ -194,7 +199,7 @@ class Diagnoser:
             if "stiffness" in params:
                 units["stiffness"] = "N/m"
             for k in params:
-                units.setdefault(k, "V" if k.startswith("radius") else "1")
+                units.setdefault(k, "1/V" if k.startswith("gamma") else "1")
             effects.append(Effect(
                 f.candidate.name, conf, params, sig, units, _evidence_text(st, ev, floor),
                 FitSummary(_rms(st.fit_mse_before), _rms(f.fit_mse), _rms(st.hold_mse_before),

@@ -14,7 +14,7 @@ from scipy import optimize
 
 from piezo_ros.diagnose.align import Recording
 from piezo_ros.diagnose.candidates import Candidate, Evidence
-from piezo_ros.diagnose.model import ChainModel
+from piezo_ros.diagnose.model import ChainModel, DiscreteLinear
 
 __all__ = ["CandidateFit", "Scorer", "SelectionSettings", "fit_candidate", "select_effects"]
 
@@ -114,6 +114,57 @@ def fit_candidate(
     return CandidateFit(cand, theta, sigma, model, fit_mse, hold_mse, e)
 
 
+def refit_with_linear(fit: CandidateFit, base: ChainModel, scorer: Scorer, ev: Evidence,
+                      settings: SelectionSettings) -> CandidateFit:
+    """Refine the candidate's parameters jointly with the linear coefficients (nominal stage).
+
+    Why: a linear model fitted to data with, say, hysteresis is distorted, and the block alone
+    cannot undo that; the free-run error of the joint model is minimised instead.
+    """
+    cand = fit.candidate
+    rec = scorer.rec
+    fit_idx = np.flatnonzero(scorer.fit_mask)[: settings.max_fit_samples]
+    stop = int(fit_idx[-1]) + 1
+    u, y = rec.u[:stop], rec.y[:stop]
+    lin = base.linear
+    na, nb, n_in = lin.a.size - 1, lin.b.shape[1] - 1, lin.n_inputs
+    pc = fit.theta.size
+    lo_c, hi_c = cand.bounds(ev)
+
+    def build(theta: np.ndarray) -> ChainModel:
+        a = np.concatenate([[1.0], theta[:na]])
+        b = np.zeros((n_in, nb + 1))
+        b[:, 1:] = theta[na : na + n_in * nb].reshape(n_in, nb)
+        m = base.replace(linear=DiscreteLinear(b, a, lin.sample_time))
+        return cand.apply(m, theta[na + n_in * nb :])
+
+    def resid(theta: np.ndarray) -> np.ndarray:
+        with np.errstate(all="ignore"):
+            r = (y - build(theta).simulate(u))[fit_idx] / scorer.scale
+        return np.where(np.isfinite(r), np.clip(r, -1e6, 1e6), 1e6)
+
+    theta0 = np.concatenate([lin.a[1:], lin.b[:, 1:].ravel(), fit.theta])
+    lo = np.concatenate([np.full(theta0.size - pc, -np.inf), lo_c])
+    hi = np.concatenate([np.full(theta0.size - pc, np.inf), hi_c])
+    with np.errstate(invalid="ignore"):
+        theta0 = np.clip(theta0, np.where(np.isfinite(lo), lo + 1e-9 * np.abs(lo), lo),
+                         np.where(np.isfinite(hi), hi - 1e-9 * np.abs(hi), hi))
+    try:
+        sol = optimize.least_squares(resid, theta0, bounds=(lo, hi), x_scale="jac",
+                                     method="trf", max_nfev=8 * theta0.size)
+    except (ValueError, np.linalg.LinAlgError):
+        return fit
+    model = build(sol.x)
+    if not model.linear.is_stable():
+        return fit
+    e = scorer.error(model)
+    fit_mse, hold_mse = scorer.mse(e)
+    if fit_mse >= fit.fit_mse:
+        return fit
+    sigma = _sigma(sol.jac, sol.fun, scorer.scale)[-pc:]
+    return CandidateFit(cand, sol.x[-pc:], sigma, model, fit_mse, hold_mse, e)
+
+
 def _sigma(jac: np.ndarray, fun: np.ndarray, scale: float) -> np.ndarray:
     """1-sigma parameter uncertainty from the Jacobian of the normalised residual."""
     n, p = jac.shape
@@ -139,6 +190,7 @@ class Step:
 def select_effects(
     base: ChainModel, scorer: Scorer, ev: Evidence, library: Sequence[Candidate], floor: float,
     settings: SelectionSettings, progress: Callable[[str], None] | None = None,
+    joint_linear: bool = False,
 ) -> list[Step]:
     """Greedy forward selection: at each step the best penalised held-out candidate, if significant."""
     current = base
@@ -153,7 +205,10 @@ def select_effects(
         for cand in remaining:
             if progress is not None:
                 progress(cand.name)
-            fits.append(fit_candidate(cand, current, scorer, ev, settings))
+            fc = fit_candidate(cand, current, scorer, ev, settings)
+            if joint_linear and cand.stage == "input":
+                fc = refit_with_linear(fc, current, scorer, ev, settings)
+            fits.append(fc)
         if not fits:
             break
         scores = [f.hold_mse + settings.penalty_per_param * f2 * len(f.theta) for f in fits]

@@ -23,10 +23,11 @@ __all__ = ["GraspRun", "measure", "run_grasp"]
 
 
 def measure(plant: Any) -> Any:
-    """Sample k of the plant before command k acts (``measure()`` if offered, else a stepped copy)."""
-    fn = getattr(plant, "measure", None)
-    if fn is not None:
-        return fn()
+    """Sample k of the plant before command k acts (``peek()``/``measure()`` if offered, else a stepped copy)."""
+    for name in ("peek", "measure"):
+        fn = getattr(plant, name, None)
+        if fn is not None:
+            return fn()
     return copy.deepcopy(plant).step(0.0)
 
 

@@ -29,7 +29,7 @@ from piezo_ros.grasp._validate import check, from_mapping, in_range, positive
 if TYPE_CHECKING:
     from collections.abc import Mapping, Sequence
 
-__all__ = ["ForceEstimate", "ForceObserver", "ForceObserverParams", "fuse"]
+__all__ = ["ForceEstimate", "ForceObserver", "ForceObserverParams", "dominant_mode", "fuse"]
 
 
 def fuse(sensor: float, sensor_var: float, model: float, model_var: float) -> tuple[float, float]:
@@ -139,12 +139,18 @@ class ForceObserverParams:
                    model_den=tuple(float(v) for v in dend), **kwargs)
 
     @classmethod
-    def from_plant(cls, desc: Any, **kwargs: Any) -> ForceObserverParams:
-        """Free-motion model, tip stiffness and sensor noise from a physics ``PlantDescription``."""
+    def from_plant(cls, desc: Any, *, inverse_dynamics: bool = True, **kwargs: Any) -> ForceObserverParams:
+        """Free-motion model, tip stiffness and sensor noise from a physics ``PlantDescription``.
+
+        ``inverse_dynamics`` takes G of (10.42) from the slowest pole pair of the plant's linear part, so
+        the estimate follows fast contact transients (bounces) that the quasi-static form misses.
+        """
         from piezo_ros.physics import linear_model
 
         num, den = linear_model(desc)
         kw: dict[str, Any] = {}
+        if inverse_dynamics:
+            kw["natural_frequency"], kw["damping_ratio"] = dominant_mode(den)
         sensor = getattr(desc, "force_sensor", None)
         if sensor is not None and getattr(sensor, "noise_std", 0.0) > 0:
             kw["sensor_std"] = float(sensor.noise_std)
@@ -155,6 +161,18 @@ class ForceObserverParams:
             kw["tip_stiffness"] = stiffness
         kw.update(kwargs)
         return cls.from_continuous(num, den, float(desc.sample_time), **kw)
+
+
+def dominant_mode(den: Sequence[float]) -> tuple[float, float]:
+    """(natural frequency [rad/s], damping ratio) of the slowest complex pole pair of a continuous
+    denominator; (0, 0) = quasi-static G^-1 = 1 when all poles are real."""
+    poles = np.roots(np.asarray(den, float))
+    pairs = [p for p in poles if p.imag > 0]
+    if not pairs:
+        return 0.0, 0.0
+    p = min(pairs, key=abs)
+    wn = float(abs(p))
+    return wn, float(-p.real / wn)
 
 
 def _tip_stiffness(desc: Any) -> float | None:
@@ -217,6 +235,7 @@ class ForceObserver:
         self._last_reading: float | None = None
         self._stuck_count = 0
         self._anchor: float | None = None               # last accepted reading (outlier predictor)
+        self._anchor_model = 0.0                        # the model estimate at that sample
         self._diffs: deque[float] = deque(maxlen=8)
         self._consecutive_rejects = 0
         self._reject_times: deque[int] = deque()
@@ -226,6 +245,18 @@ class ForceObserver:
         self._fault_until = -1
         self._k = 0
         self._first_position = position
+
+    def set_params(self, params: ForceObserverParams) -> None:
+        """Swap in new thresholds keeping the state (a changed model or sensor presence resets)."""
+        old = self.params
+        self.params = params
+        self._alpha_bias = min(1.0, params.sample_time / params.bias_time_constant)
+        self._alpha_drift = min(1.0, params.sample_time / params.drift_time_constant)
+        if (old.model_num, old.model_den, old.sample_time, old.sensor_present) != (
+                params.model_num, params.model_den, params.sample_time, params.sensor_present):
+            self._b = np.asarray(params.model_num, float)
+            self._a = np.asarray(params.model_den, float)
+            self.reset(command=self._u[0])
 
     @property
     def contact(self) -> bool:
@@ -313,11 +344,13 @@ class ForceObserver:
         if self._stuck_count >= p.stuck_samples:
             self._raise(k, SensorFault.STUCK)
             return False, False
-        # outliers: prediction = last accepted reading + median recent slope
+        # outliers: the sensor-model residual is continuous (the model follows fast contact transients through
+        # the measured position), so a reading is predicted by the last accepted one plus the model's change
+        # since then, plus the median recent drift of the residual
         rejected = False
         if self._anchor is not None:
             slope = float(np.median(self._diffs)) if self._diffs else 0.0
-            predicted = self._anchor + slope
+            predicted = self._anchor + (model - self._anchor_model) + slope
             if abs(reading - predicted) > p.outlier_sigma * p.sensor_std:
                 rejected = True
         while self._reject_times and self._reject_times[0] <= k - p.fault_window:
@@ -328,12 +361,12 @@ class ForceObserver:
             if len(self._reject_times) >= p.outlier_count:
                 self._raise(k, SensorFault.OUTLIERS)
             if self._consecutive_rejects >= 3:                       # a real level change: re-anchor
-                self._anchor, self._consecutive_rejects = reading, 0
+                self._anchor, self._anchor_model, self._consecutive_rejects = reading, model, 0
                 self._diffs.clear()
         else:
             if self._anchor is not None:
-                self._diffs.append(reading - self._anchor)
-            self._anchor = reading
+                self._diffs.append((reading - model) - (self._anchor - self._anchor_model))
+            self._anchor, self._anchor_model = reading, model
             self._consecutive_rejects = 0
             # drifting: the sensor walks away from the model (which reads zero out of contact)
             if not self._residual_init:

@@ -123,7 +123,7 @@ def select_arx(u: Float1D, y: Float1D, orders: Iterable[tuple[int, int]] | None 
     The data are cut into 20 blocks; even blocks are fitted, odd blocks (their first
     ``holdout / 0.5`` part) are held out.  criterion "holdout": smallest free-run NRMSE on the
     held-out blocks, each simulated from its measured start (a simulation score, not a one-step
-    R^2), smallest model within 2 % of the best; "aic": smallest N log(var) + 2 (n + m + 1).
+    R^2), smallest model within 5 % of the best; "aic": smallest N log(var) + 2 (n + m + 1).
     """
     u = np.asarray(u, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -185,8 +185,8 @@ def select_arx(u: Float1D, y: Float1D, orders: Iterable[tuple[int, int]] | None 
             msg = "select_arx: every candidate model is unstable on the held-out data"
             raise IdentificationError(msg)
         best_score = min(c.holdout_nrmse for c in finite)
-        # Parsimony: the smallest model within 2 % of the best score.
-        ok = [c for c in finite if c.holdout_nrmse <= best_score * 1.02 + 1e-12]
+        # Parsimony: the smallest model within 5 % of the best score.
+        ok = [c for c in finite if c.holdout_nrmse <= best_score * 1.05 + 1e-12]
         best = min(ok, key=lambda c: (c.n + c.m, c.holdout_nrmse))
     else:
         best = min(cands, key=lambda c: c.aic)

@@ -8,6 +8,7 @@ nodes apply accepted values in a post-set callback.
 from __future__ import annotations
 
 import math
+import signal
 import sys
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -24,6 +25,7 @@ from rcl_interfaces.msg import (
 )
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rclpy.parameter import Parameter
 from rclpy.qos import (
     DurabilityPolicy,
@@ -354,11 +356,18 @@ def run_node(node_cls: type[ParameterizedNode], args: Sequence[str] | None = Non
     node: ParameterizedNode | None = None
     code = 0
     try:
-        rclpy.init(args=argv)
+        # Our own SIGINT handling: rclpy's handler shuts the context down under a running
+        # callback (publish then fails with a traceback); a KeyboardInterrupt between or inside
+        # callbacks ends the loop cleanly instead.
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # noqa: BLE001 - RCLInvalidROSArgsError and friends: one line
         print(f"[ERROR] [{node_cls.__name__}]: bad ROS arguments: {exc}".splitlines()[0],
               file=sys.stderr, flush=True)
         return 2
+    def _terminate(_signum: int, _frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, _terminate)   # SIGTERM ends as cleanly as Ctrl-C
     try:
         node = node_cls()
         if os.environ.get("PIEZO_EXECUTOR", "events") == "single":

@@ -67,12 +67,12 @@ def _check_gains(text: str) -> str | None:
 
 PARAMS = (
     ParamSpec("algorithm", "pid", "position controller", choices=_ALGORITHMS),
-    ParamSpec("gains", "", "YAML mapping overriding the algorithm's gains from `config`, e.g. "
-              "\"{kp: 0.0, ki: 2000.0}\"", check=_check_gains),
+    *(ParamSpec(f"gains.{a}", "",
+                f"YAML mapping of {a} parameters overriding `config` (\"\" = config or the "
+                "algorithm's defaults)", check=_check_gains)
+      for a in (*_ALGORITHMS, "force_pid")),
     ParamSpec("force_algorithm", "force_pid", "controller used in force mode",
-              choices=("force_pid", "pid")),
-    ParamSpec("force_gains", "", "YAML mapping overriding the force controller's gains",
-              check=_check_gains),
+              choices=("force_pid",)),
     ParamSpec("config", "", "controller YAML (model + gains per algorithm, config/controller_*.yaml); "
               "empty = model from `plant`", read_only=True),
     ParamSpec("plant", "ch4_stage", "plant preset or YAML path the model comes from when `config` "
@@ -144,9 +144,9 @@ class ControllerNode(ParameterizedNode):
         self._f_last = math.nan
         self._u = 0.0
         self._force_mode = False
-        self._pos_ctrl = self._build(v["algorithm"], v["gains"])
+        self._pos_ctrl = self._build(v["algorithm"], v)
         self._force_ctrl: Any = None
-        self._apply(set(self._specs) - {"algorithm", "gains", "force_algorithm", "force_gains"})
+        self._apply({n for n in self._specs if n != "algorithm" and not n.startswith("gains.")})
 
         self._refs = ReferenceBuffer(v["reference_buffer"])
         self._t_last_ns: int | None = None
@@ -174,7 +174,8 @@ class ControllerNode(ParameterizedNode):
             WrenchStamped, "force_estimate", self._on_force, SAMPLE_QOS,
             event_callbacks=make_event_callbacks(self, "force_estimate", publisher=False))
         wall = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(max(self._watchdog_timeout / 4.0, 1e-3), self._watchdog, clock=wall)
+        self._watchdog_timer = self.create_timer(
+            max(self._watchdog_timeout / 4.0, 1e-3), self._watchdog, clock=wall)
         self.get_logger().info(
             f"{v['algorithm']} on model {self._model.name!r}, T = {self._T * 1e6:.1f} us, "
             f"limits [{self._model.u_min:g}, {self._model.u_max:g}] V, "
@@ -189,13 +190,15 @@ class ControllerNode(ParameterizedNode):
             return load_controller_config(resolve_config_file(config))
         from piezo_ros.nodes.plant_node import load_plant_description
 
-        return ControllerModel.from_plant(load_plant_description(plant)), {}
+        model = ControllerModel.from_plant(load_plant_description(plant))
+        return model, {}
 
-    def _build(self, algorithm: str, gains_text: str) -> Any:
+    def _build(self, algorithm: str, values: Mapping[str, Any]) -> Any:
         from piezo_ros.control import ControllerKind, make_controller
 
         kind = ControllerKind.parse(algorithm)
-        gains = {**self._config_gains.get(kind.value, {}), **parse_gains(gains_text)}
+        gains = {**self._config_gains.get(kind.value, {}),
+                 **parse_gains(values[f"gains.{kind.value}"])}
         try:
             return make_controller(kind, self._model, gains or None)
         except PiezoError as exc:
@@ -209,9 +212,9 @@ class ControllerNode(ParameterizedNode):
         if not hasattr(self, "_model"):
             return None  # start-up: __init__ builds (and reports) the controller itself
         try:
-            self._build(values["algorithm"], values["gains"])
-            if values["force_gains"] or self._force_ctrl is not None:
-                self._build(values["force_algorithm"], values["force_gains"])
+            self._build(values["algorithm"], values)
+            if values["gains.force_pid"] or self._force_ctrl is not None:
+                self._build(values["force_algorithm"], values)
         except ConfigError as exc:
             return str(exc)
         return None
@@ -219,17 +222,20 @@ class ControllerNode(ParameterizedNode):
     def _apply(self, changed: set[str]) -> None:
         v = self.values()
         self._watchdog_timeout = max(v["watchdog_periods"] * self._T, v["watchdog_min_timeout"])
+        if hasattr(self, "_watchdog_timer"):
+            self._watchdog_timer.timer_period_ns = int(max(self._watchdog_timeout / 4.0, 1e-3) * 1e9)
         self._watchdog_action = v["watchdog_action"]
         self._safe_command = v["safe_command"]
         self._stuck_samples = v["stuck_samples"]
         self._algorithm = v["algorithm"]
         self._force_algorithm = v["force_algorithm"]
-        if changed & {"algorithm", "gains"}:
-            self._pos_ctrl = self._swap(self._build(v["algorithm"], v["gains"]), self._y_last)
-            self.get_logger().info(f"switched to {v['algorithm']} (gains {v['gains'] or 'from config'})")
-        if changed & {"force_algorithm", "force_gains"} and self._force_ctrl is not None:
-            self._force_ctrl = self._swap(
-                self._build(v["force_algorithm"], v["force_gains"]), self._f_last)
+        if changed & {"algorithm", f"gains.{v['algorithm']}"}:
+            self._pos_ctrl = self._swap(self._build(v["algorithm"], v), self._y_last)
+            self.get_logger().info(
+                f"now {v['algorithm']} ({v['gains.' + v['algorithm']] or 'config/default gains'}),"
+                f" continuing from {self._u:.6g} V")
+        if changed & {"force_algorithm", "gains.force_pid"} and self._force_ctrl is not None:
+            self._force_ctrl = self._swap(self._build(v["force_algorithm"], v), self._f_last)
 
     def _swap(self, ctrl: Any, y: float) -> Any:
         """Seed a new controller from the last measurement and command: no jump."""
@@ -326,7 +332,12 @@ class ControllerNode(ParameterizedNode):
         v = self.values()
         if want_force:
             if self._force_ctrl is None:
-                self._force_ctrl = self._build(v["force_algorithm"], v["force_gains"])
+                try:
+                    self._force_ctrl = self._build(v["force_algorithm"], v)
+                except ConfigError as exc:
+                    self.get_logger().error(f"force set-point ignored: {exc}",
+                                            throttle_duration_sec=1.0)
+                    return
             self._force_ctrl = self._swap(self._force_ctrl, self._f_last)
             self.get_logger().info("force set-point received: force mode")
         else:

@@ -61,8 +61,8 @@ PARAMS = (
               "sensor noise", read_only=True),
     ParamSpec("tip_stiffness", 0.0, "tip stiffness 1/s_p of (10.42) (0 = from the plant preset)", "N/m",
               lo=0.0, hi=1e9, read_only=True),
-    ParamSpec("inverse_dynamics", False, "apply the full G^-1 of (10.42) (backward differences) instead "
-              "of its DC part", read_only=True),
+    ParamSpec("inverse_dynamics", True, "apply the full G^-1 of (10.42) (backward differences, the plant's "
+              "slowest mode) instead of its DC part", read_only=True),
     ParamSpec("force_sensor", True, "use the force sensor (false = model only)"),
     *_TUNABLE,
 )
@@ -114,10 +114,7 @@ class ForceObserverNode(ParameterizedNode):
         extra: dict[str, Any] = {"source": f"plant {v['plant']}"}
         if v["tip_stiffness"] > 0:
             extra["tip_stiffness"] = v["tip_stiffness"]
-        params = ForceObserverParams.from_plant(desc, **extra)
-        if v["inverse_dynamics"]:
-            params = _with_dynamics(params, desc)
-        return params
+        return ForceObserverParams.from_plant(desc, inverse_dynamics=v["inverse_dynamics"], **extra)
 
     def _params_from(self, v: Mapping[str, Any]) -> ForceObserverParams:
         from dataclasses import replace
@@ -140,10 +137,8 @@ class ForceObserverNode(ParameterizedNode):
 
     def _apply(self, changed: set[str]) -> None:
         params = self._params_from(self.values())
-        self._obs.params = params
+        self._obs.set_params(params)
         self.get_logger().info(f"parameters changed: {', '.join(sorted(changed))}")
-        if "force_sensor" in changed:
-            self._obs.reset(command=self._u)
 
     # ---------------------------------------------------------------- inputs
     def _poll_publishers(self) -> None:
@@ -231,25 +226,6 @@ class ForceObserverNode(ParameterizedNode):
         s.sensor_ok = bool(est.sensor_ok)
         s.sensor_fault = est.sensor_fault.value
         self._pub_state.publish(s)
-
-
-def _with_dynamics(params: ForceObserverParams, desc: Any) -> ForceObserverParams:
-    """Natural frequency and damping of the slowest complex pole pair of the plant's linear part."""
-    from dataclasses import replace
-
-    import numpy as np
-
-    from piezo_ros.physics import linear_model
-
-    _, den = linear_model(desc)
-    poles = np.roots(den)
-    pairs = [p for p in poles if p.imag > 0]
-    if not pairs:
-        slow = min(abs(p.real) for p in poles)
-        return replace(params, natural_frequency=float(slow), damping_ratio=0.0)
-    p = min(pairs, key=abs)
-    wn = float(abs(p))
-    return replace(params, natural_frequency=wn, damping_ratio=float(-p.real / wn))
 
 
 def main(args: list[str] | None = None) -> int:

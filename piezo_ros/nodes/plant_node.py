@@ -115,6 +115,10 @@ class PlantNode(ParameterizedNode):
         self._js = JointState()
         self._js.header.frame_id = self._frame_id
         self._js.name = [self._joint_name]
+        self._js.position = [0.0]
+        self._js.velocity = [0.0]
+        self._js_pos = self._js.position      # array('d'): refilled in place (saves ~5 us)
+        self._js_vel = self._js.velocity
         self._wrench = WrenchStamped()
         self._wrench.header.frame_id = self._frame_id
         self._clock_msg = ClockMsg()
@@ -279,13 +283,15 @@ class PlantNode(ParameterizedNode):
 
     def _publish_sample(self, out: Any) -> None:
         t_ns = s_to_ns(self.k * self._T)
-        if self._publish_clock:
+        # /clock first, so sim-time nodes see t_k before sample k; skipped while nobody
+        # listens (the count is a cheap local lookup, the publish is not).
+        if self._publish_clock and self._pub_clock.get_subscription_count():
             set_stamp(self._clock_msg.clock, t_ns)
             self._pub_clock.publish(self._clock_msg)
         js = self._js
         set_stamp(js.header.stamp, t_ns)
-        js.position = [float(out.position)]
-        js.velocity = [float(out.velocity)]
+        self._js_pos[0] = out.position
+        self._js_vel[0] = out.velocity
         self._pub_js.publish(js)
         if self._pub_force is not None:
             w = self._wrench

@@ -28,7 +28,7 @@ from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 
 from piezo_ros.bag.writer import BagWriter, make_qos
 from piezo_ros.errors import BagError, PiezoError
-from piezo_ros.nodes._common import ParameterizedNode, ParamSpec
+from piezo_ros.nodes._common import ParameterizedNode, ParamSpec, make_event_callbacks
 
 __all__ = ["DEFAULT_NAMESPACES", "RecorderNode", "main"]
 
@@ -184,7 +184,12 @@ class RecorderNode(ParameterizedNode):
             return
         self._types[topic] = type_name
         self._subs[topic] = self.create_subscription(
-            msg_cls, topic, partial(self._on_message, topic), qos, raw=True
+            msg_cls,
+            topic,
+            partial(self._on_message, topic),
+            qos,
+            raw=True,
+            event_callbacks=make_event_callbacks(self, topic, publisher=False),
         )
         self.get_logger().info(
             f"recording {topic} [{type_name}] "

@@ -6,9 +6,10 @@ YAML file); the raised :class:`ConfigError` also carries ``source``, ``key``, ``
 """
 from __future__ import annotations
 
+import functools
 import math
 import re
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 from piezo_ros.errors import ConfigError
@@ -16,6 +17,7 @@ from piezo_ros.errors import ConfigError
 __all__ = [
     "MISSING",
     "check_keys",
+    "checked",
     "config_error",
     "get_float",
     "get_float_tuple",
@@ -115,9 +117,32 @@ def require(ok: bool, source: str, key: str, value: Any, rule: str) -> None:
         raise config_error(source, key, value, rule)
 
 
+def checked(prefix: str) -> Callable[[Callable[[Any], None]], Callable[[Any], None]]:
+    """Decorate ``__post_init__``: its errors show ``<python>: <prefix>.<key>``.
+
+    The relative key is kept (``rel_key``) so that ``from_mapping`` can re-issue the error
+    with the real file and the key's position in it (:func:`rebuild`).
+    """
+    def deco(fn: Callable[[Any], None]) -> Callable[[Any], None]:
+        @functools.wraps(fn)
+        def wrapper(self: Any) -> None:
+            try:
+                fn(self)
+            except ConfigError as err:
+                key = getattr(err, "key", None)
+                if key is None:
+                    raise
+                new = config_error(getattr(err, "source", "<python>"), _join(prefix, key),
+                                   getattr(err, "value", _MISSING), getattr(err, "rule", str(err)))
+                new.rel_key = key  # type: ignore[attr-defined]
+                raise new from None
+        return wrapper
+    return deco
+
+
 def rebuild(err: ConfigError, source: str, prefix: str) -> ConfigError:
     """Re-issue a ``__post_init__`` error with the real file and the dotted key prefix."""
-    key = getattr(err, "key", None)
+    key = getattr(err, "rel_key", None) or getattr(err, "key", None)
     if key is None:
         return err
     return config_error(source, _join(prefix, key), getattr(err, "value", _MISSING),

@@ -18,6 +18,7 @@ from piezo_ros.errors import ConfigError
 from piezo_ros.physics._validate import (
     MISSING,
     check_keys,
+    checked,
     config_error,
     get_float,
     get_float_tuple,
@@ -37,6 +38,7 @@ __all__ = [
     "Sensor",
     "block_from_mapping",
     "block_to_mapping",
+    "field_units",
 ]
 
 _T = TypeVar("_T")
@@ -112,6 +114,7 @@ class Amplifier(_Block):
     gain: float = _f("V/V", "amplifier voltage gain (actuator volts per command volt)", 1.0)
     _prefix = "amplifier"
 
+    @checked("amplifier")
     def __post_init__(self) -> None:
         require(self.gain > 0, _CODE, "gain", self.gain, "must be > 0")
         require(self.v_max > self.v_min, _CODE, "v_max", self.v_max,
@@ -130,6 +133,7 @@ class DeadZone(_Block):
     upper: float = _f("V", "upper edge of the dead band (actuator volts)")
     _prefix = "dead_zone"
 
+    @checked("dead_zone")
     def __post_init__(self) -> None:
         require(self.upper >= self.lower, _CODE, "upper", self.upper,
                 f"must be >= lower = {self.lower!r}")
@@ -149,6 +153,7 @@ class Delay(_Block):
     time: float = _f("s", "input delay, a multiple of the sample time", 0.0)
     _prefix = "delay"
 
+    @checked("delay")
     def __post_init__(self) -> None:
         require(self.time >= 0, _CODE, "time", self.time, "must be >= 0")
 
@@ -170,6 +175,7 @@ class Creep(_Block):
     time_constants: tuple[float, ...] = _f("s", "time constant of each term", kind="floats")
     _prefix = "creep"
 
+    @checked("creep")
     def __post_init__(self) -> None:
         require(len(self.gains) >= 1, _CODE, "gains", list(self.gains), "must have >= 1 term")
         require(len(self.time_constants) == len(self.gains), _CODE, "time_constants",
@@ -201,6 +207,7 @@ class Sensor(_Block):
     quantisation: float = _f("m or N", "quantisation step (0: none)", 0.0)
     _prefix = "sensor"
 
+    @checked("sensor")
     def __post_init__(self) -> None:
         require(self.gain != 0, _CODE, "gain", self.gain, "must be != 0")
         require(self.noise_std >= 0, _CODE, "noise_std", self.noise_std, "must be >= 0")
@@ -229,6 +236,7 @@ class Contact(_Block):
     damping: float = _f("N s/m", "contact damping", 0.0)
     _prefix = "contact"
 
+    @checked("contact")
     def __post_init__(self) -> None:
         require(self.stiffness > 0, _CODE, "stiffness", self.stiffness, "must be > 0")
         require(self.damping >= 0, _CODE, "damping", self.damping, "must be >= 0")
@@ -242,8 +250,9 @@ class Mode(_Block):
     dc_gain: float = _f("m/V", "static gain of the mode (per actuator volt)")
     natural_frequency: float = _f("Hz", "undamped natural frequency")
     damping_ratio: float = _f("-", "damping ratio zeta")
-    _prefix = "dynamics.modes[0]"
+    _prefix = "mode"
 
+    @checked("mode")
     def __post_init__(self) -> None:
         require(self.natural_frequency > 0, _CODE, "natural_frequency", self.natural_frequency,
                 "must be > 0")
@@ -274,6 +283,7 @@ class LinearDynamics:
     num: tuple[float, ...] = ()
     den: tuple[float, ...] = ()
 
+    @checked("dynamics")
     def __post_init__(self) -> None:
         if self.modes:
             require(not self.num and not self.den, _CODE, "num", list(self.num),

@@ -5,7 +5,6 @@ Errors name the file, the YAML line (when known), the dotted key, the value and 
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 import re
 from collections.abc import Mapping
@@ -83,8 +82,6 @@ class PlantDescription:
             require(abs(n - round(n)) <= 1e-6 * max(1.0, n), _CODE, "delay.time", self.delay.time,
                     f"must be a whole number of samples (sample_time = {self.sample_time!r})")
         if self.contact is not None:
-            require(self.dynamics.relative_degree() >= 2, _CODE, "contact", "<contact>",
-                    "needs dynamics of relative degree >= 2 (velocity must not jump with u)")
             require(self.dynamics.dc_gain() != 0.0, _CODE, "contact", "<contact>",
                     "needs dynamics with a non-zero DC gain")
 
@@ -186,10 +183,20 @@ def _with_line(err: ConfigError, lines: Mapping[str, int]) -> ConfigError:
     return new
 
 
+def _display(path: Path) -> str:
+    """The path as errors show it: relative to the working directory when inside it."""
+    if path.is_absolute():
+        try:
+            return str(path.relative_to(Path.cwd()))
+        except ValueError:
+            return str(path)
+    return str(path)
+
+
 def load_plant(path: str | Path) -> PlantDescription:
     """Read a plant YAML file; ConfigError (with file, line, key, value, rule) when invalid."""
     path = Path(path)
-    source = str(path)
+    source = _display(path)
     text = path.read_text(encoding="utf-8")
     try:
         data = yaml.safe_load(text)
@@ -255,7 +262,3 @@ def load_preset(name: str) -> PlantDescription:
     """Load ``config/plant_<name>.yaml`` by name."""
     return load_plant(preset_path(name))
 
-
-def replace(desc: PlantDescription, **changes: Any) -> PlantDescription:
-    """``dataclasses.replace`` re-exported for convenience (validation runs again)."""
-    return dataclasses.replace(desc, **changes)

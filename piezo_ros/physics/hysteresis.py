@@ -24,6 +24,7 @@ from piezo_ros._typing import Float1D
 from piezo_ros.errors import ConfigError
 from piezo_ros.physics._validate import (
     check_keys,
+    checked,
     config_error,
     get_float,
     get_float_tuple,
@@ -47,6 +48,26 @@ __all__ = [
 ]
 
 _CODE = "<python>"
+
+
+class _MappingIO:
+    """``from_mapping`` / ``to_mapping`` for the hysteresis blocks (``type`` key optional)."""
+
+    __slots__ = ()
+
+    @classmethod
+    def from_mapping(cls, data: Any, source: str = _CODE, prefix: str = "hysteresis") -> Any:
+        """Read this operator from a mapping; a ``type`` key, if given, must name it."""
+        mapping = dict(get_mapping(data, source, prefix))
+        name = _NAMES[cls]
+        mapping.setdefault("type", name)
+        if mapping["type"] != name:
+            raise config_error(source, f"{prefix}.type", mapping["type"], f"must be {name!r}")
+        return hysteresis_from_mapping(mapping, source, prefix)
+
+    def to_mapping(self) -> dict[str, Any]:
+        """The inverse of :meth:`from_mapping` (with the ``type`` key)."""
+        return hysteresis_to_mapping(self)  # type: ignore[arg-type]
 
 
 # --------------------------------------------------------------------------- Bouc-Wen
@@ -147,7 +168,7 @@ def bouc_wen_h(v: Float1D, v_prev: float, h0: float, alpha: float, beta: float,
 
 
 @dataclass(frozen=True, slots=True)
-class BoucWen:
+class BoucWen(_MappingIO):
     """Bouc-Wen hysteresis (2.1)-(2.2), n = 1, in actuator volts: w = v - h.
 
     ``alpha`` is dimensionless, ``beta`` and ``gamma`` are per volt; bounded loops need
@@ -158,6 +179,7 @@ class BoucWen:
     beta: float
     gamma: float
 
+    @checked("hysteresis")
     def __post_init__(self) -> None:
         require(self.alpha >= 0, _CODE, "alpha", self.alpha, "must be >= 0")
         require(self.beta > abs(self.gamma), _CODE, "beta", self.beta,
@@ -236,7 +258,7 @@ def _inverse_thresholds(r: tuple[float, ...], w: tuple[float, ...]) -> tuple[flo
 
 
 @dataclass(frozen=True, slots=True)
-class PrandtlIshlinskii:
+class PrandtlIshlinskii(_MappingIO):
     """Prandtl-Ishlinskii operator: w = sum_i weights[i] play_{thresholds[i]}[v, y0_i].
 
     ``thresholds`` [V] start at 0 and increase; ``initial_states`` [V] default to zeros.
@@ -246,6 +268,7 @@ class PrandtlIshlinskii:
     weights: tuple[float, ...]
     initial_states: tuple[float, ...] = ()
 
+    @checked("hysteresis")
     def __post_init__(self) -> None:
         _check_increasing_from_zero(self.thresholds, "thresholds")
         _check_cumsum(self.weights, "weights", len(self.thresholds), "thresholds")
@@ -279,7 +302,7 @@ class PrandtlIshlinskii:
 
 
 @dataclass(frozen=True, slots=True)
-class ModifiedPI:
+class ModifiedPI(_MappingIO):
     """Modified PI (2.10): w = sum_j dz_weights[j] S_{dz_thresholds[j]}[ PI[v] ].
 
     The one-sided dead-zone superposition makes loops asymmetric; see :meth:`inverse`.
@@ -291,6 +314,7 @@ class ModifiedPI:
     dz_weights: tuple[float, ...]
     initial_states: tuple[float, ...] = ()
 
+    @checked("hysteresis")
     def __post_init__(self) -> None:
         _check_increasing_from_zero(self.thresholds, "thresholds")
         _check_cumsum(self.weights, "weights", len(self.thresholds), "thresholds")
@@ -348,6 +372,7 @@ _TYPES: dict[str, type] = {
     "prandtl_ishlinskii": PrandtlIshlinskii,
     "modified_pi": ModifiedPI,
 }
+_NAMES: dict[type, str] = {v: k for k, v in _TYPES.items()}
 _FLOATS = {"alpha", "beta", "gamma"}
 
 
@@ -377,7 +402,7 @@ def hysteresis_from_mapping(data: Any, source: str = _CODE, prefix: str = "hyste
 
 def hysteresis_to_mapping(h: Hysteresis) -> dict[str, Any]:
     """The inverse of :func:`hysteresis_from_mapping`."""
-    kind = {v: k for k, v in _TYPES.items()}[type(h)]
+    kind = _NAMES[type(h)]
     out: dict[str, Any] = {"type": kind}
     for name in type(h).__dataclass_fields__:  # type: ignore[attr-defined]
         value = getattr(h, name)

@@ -21,6 +21,7 @@ __all__ = [
     "dc_gain",
     "discretise_parts",
     "linear_model",
+    "ss_to_tf",
     "zoh",
 ]
 
@@ -60,6 +61,12 @@ def continuous_parts(desc: PlantDescription) -> list[tuple[str, np.ndarray, np.n
     parts: list[tuple[str, np.ndarray, np.ndarray, np.ndarray]] = []
     for num, den in desc.dynamics.tfs():
         a, b, c, _ = signal.tf2ss(np.asarray(num, dtype=float), np.asarray(den, dtype=float))
+        # companion forms of SI models span ~1e7 in scale: balance the states (exact similarity
+        # by powers of 2) so that the ZOH matrices and the step recursion stay well conditioned
+        _, (scale, _) = linalg.matrix_balance(a, permute=False, separate=True)
+        a = a * scale[None, :] / scale[:, None]
+        b = b / scale[:, None]
+        c = c * scale[None, :]
         parts.append(("dynamics", np.atleast_2d(a), np.atleast_2d(b), np.atleast_2d(c)))
     if desc.creep is not None:
         for g, tau in zip(desc.creep.gains, desc.creep.time_constants):
@@ -68,15 +75,35 @@ def continuous_parts(desc: PlantDescription) -> list[tuple[str, np.ndarray, np.n
     return parts
 
 
+def ss_to_tf(ad: np.ndarray, bd: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Discrete TF of a strictly proper SISO (ad, bd, c) from its Markov parameters.
+
+    ``scipy.signal.ss2tf`` forms the numerator as a difference of two characteristic
+    polynomials and loses up to ~1e-9 of the DC gain on badly scaled companion forms; here
+    b_j = h_j + sum_{i<j} a_i h_{j-i} with h_k = c ad^(k-1) bd, which has no cancellation.
+    """
+    n = ad.shape[0]
+    den = np.real(np.poly(ad))
+    h = np.empty(n)
+    x = bd[:, 0].copy()
+    for k in range(n):
+        h[k] = float(c[0] @ x)
+        x = ad @ x
+    num = np.zeros(n + 1)
+    for j in range(1, n + 1):
+        num[j] = h[j - 1] + sum(den[i] * h[j - 1 - i] for i in range(1, j))
+    return num, den
+
+
 def discretise_parts(desc: PlantDescription) -> list[DiscreteBlock]:
     """ZOH of every part at ``desc.sample_time`` (called once per Plant)."""
     out: list[DiscreteBlock] = []
     for kind, a, b, c in continuous_parts(desc):
         ad, bd = zoh(a, b, desc.sample_time)
-        num, den = signal.ss2tf(ad, bd, c, np.zeros((1, 1)))
-        vnum, vden = signal.ss2tf(ad, bd, c @ a, np.zeros((1, 1)))
-        out.append(DiscreteBlock(kind, a, b, c, ad, bd, np.ravel(num), np.ravel(den),
-                                 np.ravel(vnum), np.ravel(vden), float((c @ b)[0, 0])))
+        num, den = ss_to_tf(ad, bd, c)
+        vnum, vden = ss_to_tf(ad, bd, c @ a)
+        out.append(DiscreteBlock(kind, a, b, c, ad, bd, num, den, vnum, vden,
+                                 float((c @ b)[0, 0])))
     return out
 
 

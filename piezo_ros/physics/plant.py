@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -71,7 +72,12 @@ class SimResult:
 
 
 class _Linear:
-    """Linear part (+ contact) as plain-float state-space; shared by step and simulate loops."""
+    """Linear part (+ contact) as plain-float state-space; shared by step and simulate loops.
+
+    In contact the force is affine in state and held input, F = f_x x + f_w w + f_0 (f_w != 0
+    only for a relative-degree-1 tip with contact damping), so each regime is one LTI system
+    discretised exactly; the regime of an interval is chosen at its start.
+    """
 
     def __init__(self, desc: PlantDescription) -> None:
         self.blocks = discretise_parts(desc)
@@ -84,40 +90,78 @@ class _Linear:
         self.c = c[0].tolist()
         self.cv = (c @ a)[0].tolist()
         self.cb = float((c @ b)[0, 0])
+        self.cbf = 0.0
         self.contact = desc.contact
         if desc.contact is not None:
             ct = desc.contact
             c_dyn = c * mask
-            self.cv_dyn = (c_dyn @ a)[0].tolist()
             b_f = -(b * mask[:, None]) / (ct.tip_stiffness * desc.dynamics.dc_gain())
-            row = ct.stiffness * c + ct.damping * (c_dyn @ a)
-            a_c = a + b_f @ row
-            b2 = np.hstack([b, -b_f * ct.stiffness])
+            kappa = 1.0 / (1.0 - ct.damping * float((c_dyn @ b_f)[0, 0]))
+            f_x = kappa * (ct.stiffness * c + ct.damping * (c_dyn @ a))  # (1, n)
+            self.f_x = f_x[0].tolist()
+            self.f_w = kappa * ct.damping * float((c_dyn @ b)[0, 0])
+            self.f_0 = -kappa * ct.stiffness * ct.object_position
+            self.cbf = float((c @ b_f)[0, 0])
+            a_c = a + b_f @ f_x
+            b2 = np.hstack([b + b_f * self.f_w, b_f * self.f_0])
             adc, bdc = zoh(a_c, b2, t)
             self.adc = adc.tolist()
             self.bdc_w = bdc[:, 0].tolist()
-            self.bdc_e = (bdc[:, 1] * ct.object_position).tolist()
+            self.bdc_e = bdc[:, 1].tolist()
 
-    def measure(self, x: list[float], w_prev: float) -> tuple[float, float, float, bool]:
-        """(position, velocity, contact force, in contact) of state x."""
-        pos = sum(ci * xi for ci, xi in zip(self.c, x))
-        vel = sum(ci * xi for ci, xi in zip(self.cv, x)) + self.cb * w_prev
+        self._compile()
+
+    def _compile(self) -> None:
+        """Straight-line float code for this plant's matrices (3-4x faster than generic loops).
+
+        The coefficients are inlined with repr (exact); step and simulate call the same code.
+        """
+        xs = [f"x{i}" for i in range(self.n)]
+        head = ", ".join(xs) + ","
+
+        def comb(coefs: list[float]) -> str:
+            terms = [f"{c!r} * {x}" for c, x in zip(coefs, xs) if c != 0.0]
+            return " + ".join(terms) if terms else "0.0"
+
+        src = [f"def pos(x):\n    {head} = x\n    return {comb(self.c)}",
+               f"def vel(x):\n    {head} = x\n    return {comb(self.cv)}",
+               "def free(x, w):\n    " + f"{head} = x\n    return (" + ", ".join(
+                   f"{comb(row)} + {b!r} * w" for row, b in zip(self.ad, self.bd)) + ",)"]
+        if self.contact is not None:
+            src.append(f"def fx(x):\n    {head} = x\n    return {comb(self.f_x)}")
+            src.append("def cont(x, w):\n    " + f"{head} = x\n    return (" + ", ".join(
+                f"{comb(row)} + {bw!r} * w + {be!r}"
+                for row, bw, be in zip(self.adc, self.bdc_w, self.bdc_e)) + ",)")
+        scope: dict[str, object] = {}
+        exec("\n".join(src), scope)  # noqa: S102 - code built above from floats only
+        self._pos = scope["pos"]
+        self._vel = scope["vel"]
+        self._free = scope["free"]
+        self._fx = scope.get("fx")
+        self._cont = scope.get("cont")
+
+    def _force(self, x: Sequence[float], w: float) -> tuple[float, float, bool]:
+        """(position, contact force, in contact) for state x under held input w."""
+        pos = self._pos(x)  # type: ignore[operator]
         ct = self.contact
-        if ct is None:
-            return pos, vel, 0.0, False
-        pen = pos - ct.object_position
-        if pen <= 0.0:
-            return pos, vel, 0.0, False
-        f = ct.stiffness * pen + ct.damping * sum(ci * xi for ci, xi in zip(self.cv_dyn, x))
-        return (pos, vel, f, True) if f > 0.0 else (pos, vel, 0.0, False)
+        if ct is None or pos <= ct.object_position:
+            return pos, 0.0, False
+        f = self._fx(x) + self.f_w * w + self.f_0  # type: ignore[misc]
+        return (pos, f, True) if f > 0.0 else (pos, 0.0, False)
 
-    def advance(self, x: list[float], w: float, in_contact: bool) -> list[float]:
+    def measure(self, x: Sequence[float], w_prev: float) -> tuple[float, float, float, bool]:
+        """(position, velocity, contact force, in contact) at a sample (left limit: w_prev)."""
+        pos, f, touching = self._force(x, w_prev)
+        vel = self._vel(x) + self.cb * w_prev  # type: ignore[operator]
+        if touching:
+            vel += self.cbf * f  # non-zero only for a relative-degree-1 tip
+        return pos, vel, f, touching
+
+    def advance(self, x: Sequence[float], w: float) -> tuple[float, ...]:
         """x_{k+1} from x_k under the held input w (exact ZOH of the active regime)."""
-        if in_contact:
-            return [sum(aij * xj for aij, xj in zip(row, x)) + bw * w + be
-                    for row, bw, be in zip(self.adc, self.bdc_w, self.bdc_e)]
-        return [sum(aij * xj for aij, xj in zip(row, x)) + bi * w
-                for row, bi in zip(self.ad, self.bd)]
+        if self.contact is not None and self._force(x, w)[2]:
+            return self._cont(x, w)  # type: ignore[misc,no-any-return]
+        return self._free(x, w)  # type: ignore[operator,no-any-return]
 
 
 class Plant:
@@ -245,7 +289,7 @@ class Plant:
             msg = f"command must be finite, got {u!r}"
             raise ValueError(msg)
         desc = self._desc
-        y, fy, pos, force, vel, touching = self._measure()
+        y, fy, pos, force, vel, _ = self._measure()
         t = self.t
         ua = desc.amplifier.clamp(u)
         v = desc.amplifier.gain * ua
@@ -255,7 +299,7 @@ class Plant:
         ve = v if desc.dead_zone is None else float(desc.dead_zone.apply(v))
         w = self._hysteresis(ve)
         self._v_eff_prev = ve
-        self._x = self._lin.advance(self._x, w, touching)
+        self._x = self._lin.advance(self._x, w)
         self._w_prev = w
         self._u_last = ua
         self._k += 1
@@ -285,7 +329,7 @@ class Plant:
             raise ValueError(msg)
         if not np.all(np.isfinite(u)):
             bad = int(np.flatnonzero(~np.isfinite(u))[0])
-            msg = f"u must be finite, u[{bad}] = {u[bad]!r}"
+            msg = f"u must be finite, u[{bad}] = {float(u[bad])!r}"
             raise ValueError(msg)
         n = u.size
         amp = desc.amplifier
@@ -324,9 +368,9 @@ class Plant:
         x = [0.0] * lin.n
         w_prev = 0.0
         for k, wk in enumerate(w.tolist()):
-            p, v, f, touching = lin.measure(x, w_prev)
+            p, v, f, _ = lin.measure(x, w_prev)
             pos[k], vel[k], force[k] = p, v, f
-            x = lin.advance(x, wk, touching)
+            x = lin.advance(x, wk)
             w_prev = wk
         return np.asarray(pos), np.asarray(vel), np.asarray(force)
 

@@ -1,0 +1,36 @@
+# The gripper graph of ch. 11: plant (time master, lock-step) <- controller (incremental DSMC
+# (11.9) for position, incremental PID (11.14) for force) <- supervisor (11.15), with the force
+# observer (10.42) and the recorder, in namespace /gripper. `piezo-ros launch bringup_gripper.yaml`
+# starts it; `python -m piezo_ros.demo` starts the same graph and drives the grasp service.
+description: ch. 11 microgripper grasp-hold-release of a 300 um copper wire
+namespace: gripper
+parameters:                     # given to every node (after its params file)
+  plant: ch11_gripper_demo      # config/plant_ch11_gripper_demo.yaml (see docs/grasp.md)
+nodes:
+  - executable: plant_node
+    params_file: plant_params.yaml
+    parameters: {frame_id: gripper, joint_name: tip, seed: 1}
+    required: true
+  - executable: controller_node
+    params_file: controller_params.yaml
+    # the supervisor relays each sample after its set-points: the controller runs on the relayed
+    # samples, so plant -> observer -> supervisor -> controller -> plant is one lock-step chain
+    remappings: {joint_states: joint_states_sync}
+    parameters:
+      algorithm: dsmc
+      # Table 11.2: lambda_P = 4000, lambda_I = 1; reaching s(k+1) = 0 as (11.4); ks = 0 (the
+      # boundary layer eps = 7000 of the book's units makes sat() linear and tiny here)
+      gains: "{lambda_p: 4000.0, lambda_i: 1.0, reaching: s_next_zero}"
+      force_algorithm: force_pid
+      # Table 11.2: K_P 0.0010, K_I 0.0030, K_D 0.0006 V/mN = 1.0, 3.0, 0.6 V/N
+      force_gains: "{kp: 1.0, ki: 3.0, kd: 0.6}"
+  - executable: force_observer_node
+    params_file: force_observer_params.yaml
+  - executable: supervisor_node
+    params_file: supervisor_params.yaml
+    parameters: {relay_topic: joint_states_sync}
+  - executable: recorder_node
+    parameters:
+      topics: [/gripper/joint_states, /gripper/force, /gripper/reference, /gripper/controller_state,
+               /gripper/force_estimate, /gripper/force_observer_state, /gripper/grasp_status,
+               /gripper/plant_status]

@@ -1,0 +1,28 @@
+# supervisor_node defaults (SI units; Table 11.2 of Xu & Tan 2016 where the book gives a value).
+/**:
+  ros__parameters:
+    use_sim_time: true           # the plant publishes /clock
+    sample_time: 0.0005          # [s] 2 kHz (Table 11.2)
+    scheme: switching            # switching | monitoring (ch. 11, Table 11.3)
+    contact_force: 0.0035        # [N] f0 (Table 11.2)
+    grip_force: 0.02             # [N] f_grip (Table 11.2)
+    hold_time: 2.7               # [s] (Table 11.2); 0 = hold until a release request
+    approach_speed: 5.0e-5       # [m/s] v_r (not printed in the book; assumed)
+    abort_speed: 1.0e-4          # [m/s]
+    home_position: 0.0           # [m]
+    max_travel: 2.5e-4           # [m] closing this far without contact aborts
+    force_limit: 0.03            # [N] safety limit
+    force_limit_samples: 2
+    contact_samples: 2
+    settle_tolerance: 0.002      # [N]
+    settle_time: 0.02            # [s]
+    home_tolerance: 1.0e-6       # [m]
+    home_timeout: 0.5            # [s]
+    lead_samples: 1              # set-points stamped up to this many samples ahead
+    relay_topic: ""              # e.g. joint_states_sync: relay each sample after its set-points
+    pair_timeout: 0.02           # [s] wall time to wait for the force of a sample
+    force_source: force_estimate # force_estimate | force
+    liveness_timeout: 1.0        # [s] wall time without plant/controller/observer messages -> abort
+    status_rate: 50.0            # [Hz] grasp_status rate besides every phase change
+    recover_window: 0.5          # [s] wall time listening at start to reconstruct the phase
+    auto_grasp: ""               # "" | switching | monitoring

@@ -1,0 +1,216 @@
+"""Benchmark of piezo-diagnose: >= 40 concealed cases, run time vs length, the FSM real data.
+
+    python -m piezo_ros.bench.diagnose [--cases N] [--lengths 10000,50000] [--no-fsm]
+      -> bench_output/diagnose.json
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from piezo_ros.diagnose import (Recording, TimeSeries, align, case_kinds, diagnose, make_case)
+from piezo_ros.diagnose.ident import fit_arx
+from piezo_ros.diagnose.model import ChainModel
+
+__all__ = ["fsm_pair", "main", "run_cases", "write_bag"]
+
+FSM = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "fsm"
+OUT = Path("bench_output") / "diagnose.json"
+FSM_BASELINES = {  # data README (Floren et al., ISMA-USD 2024): test NRMSE [%] per output
+    "bla_28th_order_300mV": [4.54, 7.02, 5.35],
+    "single_linear_all_amplitudes": [11.5, 18.0, 13.2],
+    "nonlinear_lfr_300mV": [3.50, 5.43, 3.64],
+}
+
+
+def write_bag(path: str | Path, commands: Sequence[tuple[str, TimeSeries]], output_topic: str,
+              t_stamp: np.ndarray, t_log: np.ndarray, positions: np.ndarray) -> Path:
+    """A rosbag2 (MCAP) with Float64 command topics (log-timed) and a stamped JointState."""
+    from piezo_ros.bag import BagWriter
+    from piezo_ros.timebase import s_to_ns, split_ns
+
+    path = Path(path)
+    with BagWriter(path) as w:
+        ts = w.typestore
+        F64 = ts.types["std_msgs/msg/Float64"]
+        JS = ts.types["sensor_msgs/msg/JointState"]
+        Hdr = ts.types["std_msgs/msg/Header"]
+        Time = ts.types["builtin_interfaces/msg/Time"]
+        for topic, _ in commands:
+            w.add_topic(topic, "std_msgs/msg/Float64")
+        w.add_topic(output_topic, "sensor_msgs/msg/JointState")
+        events = []
+        for topic, s in commands:
+            events += [(float(tl), 0, topic, float(v)) for tl, v in zip(s.t_log, s.values)]
+        pos2 = positions.reshape(positions.shape[0], -1)
+        for i, (tl, tsv) in enumerate(zip(t_log, t_stamp)):
+            events.append((float(tl), 1, output_topic, (float(tsv), pos2[i])))
+        events.sort(key=lambda e: (e[0], e[1]))
+        empty = np.zeros(0)
+        for tl, kind, topic, payload in events:
+            if kind == 0:
+                w.write(topic, s_to_ns(tl), F64(data=payload))
+            else:
+                sec, nsec = split_ns(s_to_ns(payload[0]))
+                msg = JS(header=Hdr(stamp=Time(sec=sec, nanosec=nsec), frame_id=""), name=[],
+                         position=np.asarray(payload[1], dtype=np.float64), velocity=empty,
+                         effort=empty)
+                w.write(topic, s_to_ns(tl), msg)
+    return path
+
+
+def write_case_bags(case, directory: str | Path) -> tuple[Path, Path]:  # noqa: ANN001
+    """The case's sim and real runs as bags (``/stage/command``, ``/stage/joint_states``)."""
+    d = Path(directory)
+    out = []
+    for name, ser in (("sim", case.sim_series), ("real", case.real_series)):
+        p = ser["position"]
+        out.append(write_bag(d / name, [("/stage/command", ser["command"])], "/stage/joint_states",
+                             p.t, p.t_log, p.values))
+    return out[0], out[1]
+
+
+def fsm_pair(n_real: int = 3, order: int = 10) -> tuple[Recording, Recording, dict]:
+    """FSM mirror: sim = ARX(order) identified on the 100 mV set, driven by the 200 mV inputs;
+    real = the 200 mV measurements (output 0).  Realisations are concatenated."""
+    u1 = np.load(FSM / "u_100mV_train.npy")
+    y1 = np.load(FSM / "y_100mV_train.npy")
+    u2 = np.load(FSM / "u_200mV_train.npy")
+    y2 = np.load(FSM / "y_200mV_train.npy")
+    fs = 6400.0
+    T = 1.0 / fs
+
+    def cat(a: np.ndarray, r: int) -> np.ndarray:
+        return np.concatenate([a[:, :, i, :].transpose(2, 0, 1).reshape(-1, a.shape[1])
+                               for i in range(r)])
+
+    u_id, y_id = cat(u1, u1.shape[2]), cat(y1, y1.shape[2])[:, 0]
+    n_id = u_id.shape[0]
+    rec_id = Recording(np.arange(n_id) * T, u_id, y_id, np.ones(n_id, bool), T, name="fsm100")
+    lin = fit_arx(rec_id, order, order, n_id)
+    model = ChainModel(lin)
+    u_r, y_r = cat(u2, n_real), cat(y2, n_real)[:, 0]
+    n = u_r.shape[0]
+    t = np.arange(n) * T
+    y_sim = model.simulate(u_r)
+    sim = Recording(t, u_r, y_sim, np.ones(n, bool), T, name="fsm-sim")
+    real = Recording(t, u_r, y_r, np.ones(n, bool), T, name="fsm-real")
+    return sim, real, {"arx_order": order, "samples": n, "sample_rate_hz": fs}
+
+
+def _nrmse(e: np.ndarray, y: np.ndarray) -> float:
+    return float(100 * np.sqrt(np.mean(e**2)) / np.std(y))
+
+
+def run_fsm() -> dict:
+    sim, real, info = fsm_pair()
+    res = diagnose(sim, real, max_order=10)
+    a = res.arrays
+    k0 = int(round(res.split_time / res.sample_time))
+    hold = slice(k0, None)
+    info.update({
+        "effects": res.names, "mismatch": res.mismatch, "noise_floor_m": res.noise_floor,
+        "holdout_rmse_before_m": res.summary.holdout_rmse_before,
+        "holdout_rmse_after_m": res.summary.holdout_rmse_after,
+        "holdout_nrmse_before_pct": _nrmse(a["e_before"][hold], a["y"][hold]),
+        "holdout_nrmse_after_pct": _nrmse(a["e_after"][hold], a["y"][hold]),
+        "holdout_reduction": 1 - (res.summary.holdout_rmse_after / res.summary.holdout_rmse_before) ** 2,
+        "elapsed_s": res.elapsed_s, "output": 0, "published_baselines_test_nrmse_pct": FSM_BASELINES,
+        "credit": "Floren et al., ISMA-USD 2024 (CC BY 4.0), CubeSpec FSM data",
+    })
+    return info
+
+
+def run_cases(n: int, progress: bool = False, n_samples: int = 12_000) -> dict:
+    """Diagnose ``n`` generated cases; accuracy, false alarms, reductions, after/noise ratios."""
+    rows = []
+    for i, (seed, kind) in enumerate(case_kinds(n)):
+        case = make_case(seed, kind, n=n_samples)
+        sim, real = case.recordings()
+        t0 = time.perf_counter()
+        res = diagnose(sim, real)
+        dt = time.perf_counter() - t0
+        truth = list(case.truth)
+        got = res.names
+        s = res.summary
+        red = 1 - (s.holdout_rmse_after / s.holdout_rmse_before) ** 2 if s.holdout_rmse_before else 0
+        row = {"seed": seed, "kind": kind, "truth": truth, "found": got,
+               "top1": (not truth and not got) or (bool(truth) and bool(got) and got[0] in truth),
+               "top2": (not truth and not got) or (bool(truth) and set(truth) <= set(got[:2])
+                                                  if len(truth) > 1 else bool(got) and truth[0] in got[:2]),
+               "exact": sorted(truth) == sorted(got),
+               "noise_rms": case.noise_rms, "noise_floor": res.noise_floor,
+               "holdout_before": s.holdout_rmse_before, "holdout_after": s.holdout_rmse_after,
+               "holdout_reduction": red, "after_over_noise": s.holdout_rmse_after / case.noise_rms,
+               "after_over_floor": s.holdout_rmse_after / res.noise_floor,
+               "target_ratio": case.target_ratio, "closed_loop": case.closed_loop, "seconds": dt}
+        rows.append(row)
+        if progress:
+            print(f"[{i + 1}/{n}] {kind:32s} truth={truth} found={got} "
+                  f"{s.holdout_rmse_before * 1e9:.1f}->{s.holdout_rmse_after * 1e9:.1f} nm "
+                  f"({dt:.1f}s)", file=sys.stderr, flush=True)
+    eff = [r for r in rows if r["truth"]]
+    none = [r for r in rows if not r["truth"]]
+    return {
+        "n_cases": len(rows),
+        "top1_accuracy": float(np.mean([r["top1"] for r in eff])) if eff else None,
+        "top2_accuracy": float(np.mean([r["top2"] for r in eff])) if eff else None,
+        "exact_set_accuracy": float(np.mean([r["exact"] for r in rows])),
+        "false_alarm_rate_none": float(np.mean([bool(r["found"]) for r in none])) if none else None,
+        "median_holdout_reduction": float(np.median([r["holdout_reduction"] for r in eff])),
+        "median_after_over_noise_floor": float(np.median([r["after_over_floor"] for r in eff])),
+        "share_after_within_1p5_floor": float(np.mean([r["after_over_floor"] <= 1.5 for r in eff])),
+        "median_seconds_per_case": float(np.median([r["seconds"] for r in rows])),
+        "samples_per_case": n_samples,
+        "goals": {"top1": 0.95, "false_alarms": 0.05, "median_reduction": 0.8,
+                  "after_over_floor": 1.5},
+        "cases": rows,
+    }
+
+
+def run_scaling(lengths: Sequence[int]) -> list[dict]:
+    """Run time of one diagnosis (creep case, 5 kHz) against the record length."""
+    out = []
+    for n in lengths:
+        case = make_case(4242, "open:creep", n=n, messy=False)
+        sim, real = case.recordings()
+        t0 = time.perf_counter()
+        res = diagnose(sim, real)
+        out.append({"samples": n, "seconds": time.perf_counter() - t0, "found": res.names,
+                    "record_seconds": n * 2e-4})
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m piezo_ros.bench.diagnose", description=__doc__)
+    p.add_argument("--cases", type=int, default=45, help="number of generated cases (default 45)")
+    p.add_argument("--lengths", default="10000,50000,200000,500000",
+                   help="record lengths for the timing table (comma separated)")
+    p.add_argument("--no-fsm", action="store_true", help="skip the FSM real-data run")
+    p.add_argument("--output", default=str(OUT), help=f"JSON path (default {OUT})")
+    args = p.parse_args(argv)
+    t0 = time.perf_counter()
+    result = {"cases": run_cases(args.cases, progress=True)}
+    lengths = [int(x) for x in args.lengths.split(",") if x.strip()]
+    result["scaling"] = run_scaling(lengths)
+    if not args.no_fsm and FSM.exists():
+        result["fsm"] = run_fsm()
+    result["total_seconds"] = time.perf_counter() - t0
+    out = Path(args.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2, default=float), encoding="utf-8")
+    c = result["cases"]
+    print(f"top1 {c['top1_accuracy']:.2%} top2 {c['top2_accuracy']:.2%} false alarms "
+          f"{c['false_alarm_rate_none']:.2%} median reduction {c['median_holdout_reduction']:.2%} "
+          f"-> {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,275 @@
+"""piezo-ident: fit the controllers' models from a recording of command and position.
+
+    piezo-ident RECORDING [-o model.yaml] [--plot bode.png] [--command SEL] [--position SEL]
+
+RECORDING is a rosbag2 directory (read with piezo_ros.bag.read_series) or a CSV file with a
+time, a command [V] and a position [m] column.  Writes a controller-model YAML
+(piezo_ros.control.load_controller_model reads it) and, on request, a Bode plot of the measured
+frequency response against both fitted models.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from piezo_ros.errors import PiezoError
+
+__all__ = ["build_parser", "load_csv_recording", "load_recording", "main", "run"]
+
+DEFAULT_COMMAND = "/stage/command.data"
+DEFAULT_POSITION = "/stage/joint_states.position[0]"
+DEFAULT_U_MIN = -10.0
+DEFAULT_U_MAX = 10.0
+DEFAULT_MAX_ORDER = 6
+
+
+class _Fail(Exception):
+    """A user-facing failure: one line, exit code 1."""
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        msg = f"{text!r} is not a number"
+        raise argparse.ArgumentTypeError(msg) from None
+    if not (math.isfinite(v) and v > 0):
+        msg = f"{text!r} must be a finite number > 0"
+        raise argparse.ArgumentTypeError(msg)
+    return v
+
+
+def _finite_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        msg = f"{text!r} is not a number"
+        raise argparse.ArgumentTypeError(msg) from None
+    if not math.isfinite(v):
+        msg = f"{text!r} must be finite"
+        raise argparse.ArgumentTypeError(msg)
+    return v
+
+
+def _nonneg_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        msg = f"{text!r} is not an integer"
+        raise argparse.ArgumentTypeError(msg) from None
+    if v < 0:
+        msg = f"{text!r} must be >= 0"
+        raise argparse.ArgumentTypeError(msg)
+    return v
+
+
+def _band(text: str) -> tuple[float, float]:
+    parts = text.split(",")
+    if len(parts) != 2:
+        msg = f"{text!r}: expected LOW,HIGH in Hz"
+        raise argparse.ArgumentTypeError(msg)
+    lo, hi = (_positive_float(p) for p in parts)
+    if lo >= hi:
+        msg = f"{text!r}: LOW must be < HIGH"
+        raise argparse.ArgumentTypeError(msg)
+    return lo, hi
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argparse parser (also used by the docs and tests)."""
+    p = argparse.ArgumentParser(
+        prog="piezo-ident",
+        description="Fit a second-order model (swept sine / FRF) and an ARX model with order "
+                    "selection from a recording of command [V] and position [m]; write the "
+                    "controller-model YAML and a Bode plot of data against model.")
+    p.add_argument("recording", type=Path, help="rosbag2 directory or CSV file")
+    p.add_argument("-o", "--output", type=Path, default=None,
+                   help="controller-model YAML to write (default: print only)")
+    p.add_argument("--plot", type=Path, default=None, help="Bode plot PNG to write")
+    p.add_argument("--command", default=DEFAULT_COMMAND,
+                   help=f"bag selector of the command [V] (default {DEFAULT_COMMAND})")
+    p.add_argument("--position", default=DEFAULT_POSITION,
+                   help=f"bag selector of the position [m] (default {DEFAULT_POSITION})")
+    p.add_argument("--time-column", default="t", help="CSV: time column name or index (default t)")
+    p.add_argument("--command-column", default="command",
+                   help="CSV: command column name or index (default command)")
+    p.add_argument("--position-column", default="position",
+                   help="CSV: position column name or index (default position)")
+    p.add_argument("--position-scale", type=_positive_float, default=1.0,
+                   help="multiply positions by this to get metres (e.g. 1e-6 for um; default 1)")
+    p.add_argument("--align", choices=("auto", "index", "time"), default="auto",
+                   help="bag: pair command k with position k (index; lock-step recordings) or "
+                        "interpolate both onto the position times (time); auto = index when "
+                        "the counts match (default auto)")
+    p.add_argument("--delay", type=_nonneg_int, default=0,
+                   help="input delay in samples beyond one (default 0)")
+    p.add_argument("--band", type=_band, default=None,
+                   help="frequency band LOW,HIGH [Hz] for the second-order fit "
+                        "(default: lowest frequency to 1.4 x the resonance)")
+    p.add_argument("--max-order", type=_nonneg_int, default=DEFAULT_MAX_ORDER,
+                   help=f"largest ARX order n tried, m <= n (default {DEFAULT_MAX_ORDER})")
+    p.add_argument("--criterion", choices=("holdout", "aic"), default="holdout",
+                   help="ARX order selection (default holdout: free-run error on held-out blocks)")
+    p.add_argument("--u-min", type=_finite_float, default=DEFAULT_U_MIN,
+                   help=f"command lower limit [V] written to the model (default {DEFAULT_U_MIN})")
+    p.add_argument("--u-max", type=_finite_float, default=DEFAULT_U_MAX,
+                   help=f"command upper limit [V] written to the model (default {DEFAULT_U_MAX})")
+    p.add_argument("--sample-time", type=_positive_float, default=None,
+                   help="controller sample time [s] (default: the recording's)")
+    p.add_argument("--name", default="identified", help="model name written to the YAML")
+    return p
+
+
+def load_csv_recording(path: Path, time_col: str, u_col: str, y_col: str
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t [s], u [V], y) from a CSV with a header row (names) or without (indices)."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise _Fail(f"cannot read {path}: {exc.strerror}") from None
+    rows = [ln.split(",") for ln in text.splitlines() if ln.strip() and not ln.startswith("#")]
+    if len(rows) < 2:
+        raise _Fail(f"{path}: no data rows")
+    header: list[str] | None = None
+    try:
+        float(rows[0][0])
+    except ValueError:
+        header = [h.strip() for h in rows[0]]
+        rows = rows[1:]
+
+    def col(spec: str) -> int:
+        if spec.isdigit():
+            return int(spec)
+        if header is None or spec not in header:
+            have = ", ".join(header) if header else "no header"
+            raise _Fail(f"{path}: no column {spec!r} (columns: {have})")
+        return header.index(spec)
+    idx = [col(time_col), col(u_col), col(y_col)]
+    try:
+        data = np.array([[float(r[i]) for i in idx] for r in rows])
+    except (ValueError, IndexError):
+        raise _Fail(f"{path}: a row is not numeric in columns {idx}") from None
+    return data[:, 0], data[:, 1], data[:, 2]
+
+
+def load_recording(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray, float]:
+    """Uniformly sampled (u, y [m], dt) from the bag or CSV named in ``args``."""
+    from piezo_ros.ident import resample_uniform
+
+    path: Path = args.recording
+    if not path.exists():
+        raise _Fail(f"{path}: no such file or directory")
+    if path.is_file() and path.suffix.lower() == ".csv":
+        t, u, y = load_csv_recording(path, args.time_column, args.command_column,
+                                     args.position_column)
+        y = y * args.position_scale
+        tg, ug, dt = resample_uniform(t, u)
+        _, yg, _ = resample_uniform(t, y, dt)
+        n = min(ug.size, yg.size)
+        return ug[:n], yg[:n], dt
+    from piezo_ros.bag import read_series
+
+    series = read_series(path, [args.command, args.position])
+    s_u, s_y = list(series.values())
+    if s_u.values.size < 64 or s_y.values.size < 64:
+        raise _Fail(f"{path}: too few samples ({s_u.values.size} commands, "
+                    f"{s_y.values.size} positions; need >= 64)")
+    y_t = np.asarray(s_y.t, dtype=float)
+    y_v = np.asarray(s_y.values, dtype=float).ravel() * args.position_scale
+    u_v = np.asarray(s_u.values, dtype=float).ravel()
+    dt = float(np.median(np.diff(y_t)))
+    align = args.align
+    if align == "auto":
+        align = "index" if abs(u_v.size - y_v.size) <= max(2, y_v.size // 100) else "time"
+    if align == "index":
+        n = min(u_v.size, y_v.size)
+        return u_v[:n], y_v[:n], dt
+    # time: both on the log clock (commands carry no stamp); command k holds until k+1
+    u_tl = np.asarray(s_u.t_log, dtype=float)
+    y_tl = np.asarray(s_y.t_log, dtype=float)
+    idx = np.searchsorted(u_tl, y_tl, side="right") - 1
+    ok = idx >= 0
+    return u_v[idx[ok]], y_v[ok], dt
+
+
+def _bode_png(path: Path, result: Any, dt: float) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from piezo_ros.ident import zoh_frequency_response
+
+    f = result.frf.freq
+    h = result.frf.h
+    so = result.second_order
+    h_so = zoh_frequency_response(so.num, so.den, dt, f)
+    z = np.exp(2j * np.pi * f * dt)
+    a = np.concatenate([[1.0], result.arx.a])
+    b = np.concatenate([[0.0], result.arx.b])
+    h_arx = np.polyval(b[::-1], 1 / z) / np.polyval(a[::-1], 1 / z)
+    fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(7, 6))
+    for hh, label, style in ((h, "data (H1)", "k."), (h_so, "2nd order", "C0-"),
+                             (h_arx, f"ARX({result.arx.n},{result.arx.m})", "C1--")):
+        ax1.semilogx(f, 20 * np.log10(np.abs(hh) * 1e6), style, label=label, ms=2)
+        ax2.semilogx(f, np.unwrap(np.angle(hh)) * 180 / np.pi, style, ms=2)
+    ax1.set_ylabel("magnitude [dB re 1 um/V]")
+    ax2.set_ylabel("phase [deg]")
+    ax2.set_xlabel("frequency [Hz]")
+    ax1.legend()
+    ax1.set_title(f"piezo-ident: fn = {so.natural_frequency_hz:.1f} Hz, zeta = {so.damping:.4f}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def run(args: argparse.Namespace) -> int:
+    """The work behind main(); raises _Fail or PiezoError on bad input."""
+    from piezo_ros.control import save_controller_model
+    from piezo_ros.ident import identify
+
+    if args.u_min >= args.u_max:
+        raise _Fail(f"--u-min {args.u_min} must be < --u-max {args.u_max}")
+    u, y, dt = load_recording(args)
+    if args.delay:
+        u, y = u[:-args.delay], y[args.delay:]
+    orders = [(n, m) for n in range(1, max(args.max_order, 1) + 1) for m in range(1, n + 1)]
+    result = identify(u, y, dt, band_hz=args.band, arx_orders=orders, criterion=args.criterion)
+    model = result.to_controller_model(u_min=args.u_min, u_max=args.u_max,
+                                       sample_time=args.sample_time, name=args.name,
+                                       source=f"piezo-ident {args.recording}")
+    if args.delay:
+        model = model.replace(delay_steps=args.delay)
+    print(f"{args.recording}: {u.size} samples at {1.0 / dt:.1f} Hz")
+    print(result.summary())
+    if args.output is not None:
+        save_controller_model(model, args.output)
+        print(f"wrote {args.output}")
+    if args.plot is not None:
+        _bode_png(args.plot, result, dt)
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``piezo-ident``; returns the exit code (0 ok, 1 failed, 2 usage)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return run(args)
+    except _Fail as exc:
+        print(f"piezo-ident: error: {exc}", file=sys.stderr)
+    except PiezoError as exc:
+        print(f"piezo-ident: error: {exc}", file=sys.stderr)
+    except (OSError, ValueError) as exc:
+        print(f"piezo-ident: error: {exc}", file=sys.stderr)
+    return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

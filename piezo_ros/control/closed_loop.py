@@ -1,0 +1,93 @@
+"""Closed-loop runs of a controller on the physics core's Plant (benchmarks and tests).
+
+Timing as in the lock-step plant node: sample k is measured at t_k before u_k acts; the
+controller gets r(t_k), y_k and the preview r(t_{k+1}); u_k is held over [t_k, t_k + T).
+"""
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from piezo_ros._typing import Float1D
+from piezo_ros.control._base import ControllerBase
+from piezo_ros.control.factory import switch_controller
+
+__all__ = ["ClosedLoopResult", "run_closed_loop"]
+
+
+@dataclass(frozen=True)
+class ClosedLoopResult:
+    """Arrays of one sample per period (axis 0 is time), SI."""
+
+    t: Float1D
+    reference: Float1D
+    position: Float1D
+    position_true: Float1D
+    u: Float1D
+    sliding_variable: Float1D
+    saturated: Float1D
+    holding: Float1D
+    compute_time_s: Float1D
+
+    @property
+    def error(self) -> Float1D:
+        """Measured position - reference [m] (what the book's experiments report)."""
+        return self.position - self.reference
+
+    @property
+    def error_true(self) -> Float1D:
+        """True position - reference [m] (no sensor noise)."""
+        return self.position_true - self.reference
+
+
+def run_closed_loop(plant: Any, controller: ControllerBase, reference: Callable[[Any], Any],
+                    duration: float, *, u0: float = 0.0,
+                    switch: tuple[float, ControllerBase] | None = None,
+                    reference_override: Callable[[int, float], float] | None = None,
+                    ) -> ClosedLoopResult:
+    """Run ``controller`` on ``plant`` (physics.Plant, already reset) for ``duration`` [s].
+
+    ``switch = (t_s, new_controller)`` hands over bumplessly at t_s; ``reference_override(k, r)``
+    may replace a set-point (e.g. NaN injection in tests).
+    """
+    dt = float(plant.sample_time)
+    n = int(round(duration / dt))
+    t = np.arange(n + 1) * dt + float(plant.t)
+    r_all = np.asarray(reference(t), dtype=float)
+    out_y = np.empty(n)
+    out_yt = np.empty(n)
+    out_u = np.empty(n)
+    out_s = np.empty(n)
+    out_sat = np.zeros(n)
+    out_hold = np.zeros(n)
+    out_tc = np.empty(n)
+    first = plant.peek()
+    controller.reset(first.position, u0)
+    k_switch = -1 if switch is None else int(round(switch[0] / dt))
+    ctrl = controller
+    perf = time.perf_counter
+    for k in range(n):
+        meas = plant.peek()
+        y = meas.position
+        if k == k_switch and switch is not None:
+            ctrl = switch_controller(ctrl, switch[1], y)
+        r = r_all[k]
+        if reference_override is not None:
+            r = reference_override(k, r)
+        t0 = perf()
+        o = ctrl.update(r, y, r_all[k + 1])
+        out_tc[k] = perf() - t0
+        plant.step(o.u)
+        out_y[k] = y
+        out_yt[k] = meas.position_true
+        out_u[k] = o.u
+        out_s[k] = o.sliding_variable
+        out_sat[k] = o.saturated
+        out_hold[k] = o.holding
+    return ClosedLoopResult(t=t[:n], reference=r_all[:n], position=out_y, position_true=out_yt,
+                            u=out_u, sliding_variable=out_s, saturated=out_sat,
+                            holding=out_hold, compute_time_s=out_tc)

@@ -1,0 +1,423 @@
+"""supervisor_node: the grasp-hold-release state machine (Xu & Tan 2016, eq. (11.15)) as a node.
+
+Subscribes ``joint_states`` (measured position; one supervisor step per sample), the force
+(``force_estimate`` by default, or the raw ``force``), ``controller_state`` and
+``force_observer_state`` (liveness, and the evidence for a restart).  Publishes ``reference``
+(sensor_msgs/JointState, stamped ``lead_samples`` ahead: ``position[0]`` in position mode,
+``effort[0]`` = f_grip in force mode, ``name[0] = "hold"`` to keep the command constant in the
+monitoring scheme's hold) and ``grasp_status`` (piezo_msgs/GraspStatus, on every phase change or
+event and at ``status_rate``).  Service ``grasp`` (piezo_msgs/srv/Grasp): grasp | release | abort.
+
+A force above ``force_limit`` aborts to opening; so does a lost plant, controller or force
+observer (no message for ``liveness_timeout`` of wall time while grasping).  On start it listens
+for ``recover_window`` seconds and resumes the phase the other nodes' topics show (a restarted
+supervisor does not start over blindly).
+"""
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import fields
+from typing import Any
+
+import numpy as np
+from geometry_msgs.msg import WrenchStamped
+from piezo_msgs.msg import ControllerState, ForceEstimate, GraspStatus
+from piezo_msgs.srv import Grasp
+from rclpy.clock import Clock, ClockType
+from sensor_msgs.msg import JointState
+
+from piezo_ros.errors import ConfigError
+from piezo_ros.grasp import (
+    ControlMode,
+    GraspParams,
+    GraspPhase,
+    GraspScheme,
+    GraspSupervisor,
+    Observed,
+    reconstruct_phase,
+)
+from piezo_ros.nodes._common import (
+    SAMPLE_QOS,
+    STATUS_QOS,
+    ParameterizedNode,
+    ParamSpec,
+    finite,
+    make_event_callbacks,
+    run_node,
+    set_stamp,
+)
+from piezo_ros.timebase import ns_to_s, s_to_ns, stamp_to_ns
+
+__all__ = ["SupervisorNode", "main"]
+
+_D = GraspParams()
+# 1:1 with GraspParams fields
+_GRASP = (
+    ParamSpec("sample_time", _D.sample_time, "sample period of the plant (2 kHz, Table 11.2)", "s",
+              lo=1e-6, hi=1.0, read_only=True),
+    ParamSpec("scheme", _D.scheme.value, "grasp scheme (ch. 11)", choices=tuple(s.value for s in GraspScheme)),
+    ParamSpec("contact_force", _D.contact_force, "f0: switch to contact above this force (Table 11.2)", "N",
+              lo=1e-9, hi=10.0),
+    ParamSpec("grip_force", _D.grip_force, "f_grip: gripping force (Table 11.2)", "N", lo=1e-9, hi=10.0),
+    ParamSpec("hold_time", _D.hold_time, "duration of the gripping force (Table 11.2); 0 = until release",
+              "s", lo=0.0, hi=3600.0),
+    ParamSpec("approach_speed", _D.approach_speed, "v_r of the closing and opening ramps", "m/s",
+              lo=1e-9, hi=0.1),
+    ParamSpec("abort_speed", _D.abort_speed, "opening speed after an abort", "m/s", lo=1e-9, hi=0.1),
+    ParamSpec("home_position", _D.home_position, "where the opening ends", "m", lo=-1e-2, hi=1e-2),
+    ParamSpec("max_travel", _D.max_travel, "closing this far without contact aborts", "m", lo=1e-9, hi=1e-1),
+    ParamSpec("force_limit", _D.force_limit, "safety limit: a force above it aborts to opening", "N",
+              lo=1e-9, hi=10.0),
+    ParamSpec("force_limit_samples", _D.force_limit_samples, "consecutive samples above the limit",
+              lo=1, hi=100000),
+    ParamSpec("contact_samples", _D.contact_samples, "consecutive samples with |f| >= f0", lo=1, hi=100000),
+    ParamSpec("settle_tolerance", _D.settle_tolerance, "|f - f_grip| counted as settled", "N", lo=1e-9, hi=10.0),
+    ParamSpec("settle_time", _D.settle_time, "settled this long -> hold (switching)", "s", lo=0.0, hi=60.0),
+    ParamSpec("home_tolerance", _D.home_tolerance, "opening ends within this of home", "m", lo=1e-12, hi=1e-2),
+    ParamSpec("home_timeout", _D.home_timeout, "or this long after the ramp reached home", "s", lo=1e-3, hi=600.0),
+)
+PARAMS = (
+    *_GRASP,
+    ParamSpec("lead_samples", 1, "set-points are stamped up to this many samples ahead", lo=1, hi=1000),
+    ParamSpec("relay_topic", "", "republish each joint_states sample here after its set-points are out "
+              "(remap the controller's joint_states to it: the whole graph then runs in lock-step); "
+              "\"\" = no relay", read_only=True),
+    ParamSpec("pair_timeout", 0.02, "wait this long (wall) for the force of a sample before stepping "
+              "with the last one", "s", lo=0.0, hi=10.0),
+    ParamSpec("force_source", "force_estimate", "force topic used for the switching decisions",
+              choices=("force_estimate", "force"), read_only=True),
+    ParamSpec("liveness_timeout", 1.0, "no joint_states / controller_state / force for this long "
+              "(wall time) while grasping aborts", "s", lo=0.01, hi=3600.0),
+    ParamSpec("status_rate", 50.0, "grasp_status rate besides every phase change (sim time)", "Hz",
+              lo=0.1, hi=100000.0),
+    ParamSpec("recover_window", 0.5, "listen this long at start to reconstruct the phase (wall time)", "s",
+              lo=0.0, hi=60.0, read_only=True),
+    ParamSpec("auto_grasp", "", "start a grasp with this scheme once running (\"\" = wait for the "
+              "service)", choices=("", "switching", "monitoring"), read_only=True),
+)
+
+
+class SupervisorNode(ParameterizedNode):
+    """Adapter: joint_states -> GraspSupervisor.update -> reference + grasp_status."""
+
+    PARAMS = PARAMS
+
+    def __init__(self) -> None:
+        super().__init__("supervisor_node")
+        v = self.values()
+        self._sup = GraspSupervisor(self._grasp_params(v))
+        self._lead = v["lead_samples"]
+        self._T_ns = s_to_ns(v["sample_time"])
+        self._liveness = v["liveness_timeout"]
+        self._status_period_ns = s_to_ns(1.0 / v["status_rate"])
+        self._t_ns: int | None = None
+        self._x = math.nan
+        self._f = math.nan
+        self._last_ref_ns = -1
+        self._last_status_ns = -(10**18)
+        self._last_event = ""
+        self._recovering = v["recover_window"] > 0
+        self._auto = v["auto_grasp"]
+        self._t_start_wall = time.monotonic()
+        now = time.monotonic()
+        self._seen = {"joint_states": now, "controller_state": now, "force": now}
+        self._heard = {"joint_states": False, "controller_state": False, "force": False}
+        self._lost: set[str] = set()
+        self._active_since: float | None = None
+        self._obs: dict[str, Any] = {"refs": deque(maxlen=400)}
+        self._ref = JointState()
+        self._status = GraspStatus()
+        self._pending: tuple[int, JointState, float] | None = None   # sample waiting for its force
+        self._forces: deque[tuple[int, float]] = deque(maxlen=64)
+        self._pair_timeout = v["pair_timeout"]
+        self._hold_fallback = False
+        self._hold_x = 0.0
+        self._hold_check: dict[str, Any] = {}
+        self._relay = None
+        if v["relay_topic"]:
+            self._relay = self.create_publisher(JointState, v["relay_topic"], SAMPLE_QOS)
+
+        self._pub_ref = self.create_publisher(
+            JointState, "reference", SAMPLE_QOS,
+            event_callbacks=make_event_callbacks(self, "reference", publisher=True))
+        self._pub_status = self.create_publisher(GraspStatus, "grasp_status", STATUS_QOS)
+        self.create_subscription(JointState, "joint_states", self._on_joint_states, SAMPLE_QOS,
+                                 event_callbacks=make_event_callbacks(self, "joint_states", publisher=False))
+        self.create_subscription(WrenchStamped, v["force_source"], self._on_force, SAMPLE_QOS,
+                                 event_callbacks=make_event_callbacks(self, v["force_source"], publisher=False))
+        self.create_subscription(ControllerState, "controller_state", self._on_controller_state, SAMPLE_QOS)
+        self.create_subscription(ForceEstimate, "force_observer_state", self._on_observer_state, SAMPLE_QOS)
+        self.create_subscription(GraspStatus, "grasp_status", self._on_status, STATUS_QOS)
+        self.create_service(Grasp, "grasp", self._on_grasp)
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(0.05, self._tick, clock=wall)
+        self.create_timer(0.005, self._flush_pending, clock=wall)
+        p = self._sup.params
+        self.get_logger().info(
+            f"{p.scheme.value}: f0 {p.contact_force * 1e3:g} mN, f_grip {p.grip_force * 1e3:g} mN, hold "
+            f"{p.hold_time:g} s, v_r {p.approach_speed * 1e6:g} um/s, limit {p.force_limit * 1e3:g} mN")
+
+    # ---------------------------------------------------------------- configuration
+    @staticmethod
+    def _grasp_params(v: Mapping[str, Any]) -> GraspParams:
+        names = {f.name for f in fields(GraspParams)} - {"source"}
+        data = {s.name: v[s.name] for s in _GRASP if s.name in names}
+        return GraspParams.from_mapping(data, "supervisor_node parameters")
+
+    def _cross_check(self, values: Mapping[str, Any]) -> str | None:
+        try:
+            self._grasp_params(values)
+        except ConfigError as exc:
+            return str(exc)
+        return None
+
+    def _apply(self, changed: set[str]) -> None:
+        v = self.values()
+        params = self._grasp_params(v)
+        self._sup.params = params          # takes effect with the next grasp request
+        self._liveness = v["liveness_timeout"]
+        self._status_period_ns = s_to_ns(1.0 / v["status_rate"])
+        self._lead = v["lead_samples"]
+        self.get_logger().info(f"parameters changed: {', '.join(sorted(changed))} (next grasp)")
+
+    # ---------------------------------------------------------------- inputs
+    def _on_force(self, msg: WrenchStamped) -> None:
+        f = msg.wrench.force.x
+        self._seen["force"] = time.monotonic()
+        self._heard["force"] = True
+        if not finite(f):
+            self.get_logger().error(f"force {f!r} not finite; keeping {self._f!r}", throttle_duration_sec=1.0)
+            f = self._f
+        t_ns = stamp_to_ns(msg.header.stamp)
+        pending = self._pending
+        if pending is not None and pending[0] == t_ns:
+            self._pending = None
+            self._f = float(f)
+            self._run_sample(pending[0], pending[1])
+        else:
+            self._forces.append((t_ns, float(f)))
+
+    def _on_controller_state(self, msg: ControllerState) -> None:
+        self._seen["controller_state"] = time.monotonic()
+        self._heard["controller_state"] = True
+        o = self._obs
+        o["algorithm"] = msg.algorithm
+        o["holding"] = bool(msg.holding) and "hold requested" in msg.status
+        hc = self._hold_check
+        if hc and not self._hold_fallback and stamp_to_ns(msg.header.stamp) >= hc["from_ns"]:
+            hc["n"] += 1
+            hc["ok"] = hc["ok"] or "hold requested" in msg.status
+            if hc["n"] >= 10 and not hc["ok"]:
+                self._hold_fallback = True
+                self.get_logger().warning(
+                    "the controller ignores hold set-points (docs/CONTRACTS.md 'Hold request'); holding "
+                    f"the position measured at f_grip ({hc['x'] * 1e6:.3f} um) instead of the command")
+        if msg.algorithm != "force_pid" and finite(msg.reference):
+            o["refs"].append((ns_to_s(stamp_to_ns(msg.header.stamp)), float(msg.reference)))
+
+    def _on_observer_state(self, msg: ForceEstimate) -> None:
+        self._obs["contact"] = bool(msg.contact)
+        if finite(msg.force):
+            self._obs["force"] = float(msg.force)
+
+    def _on_status(self, msg: GraspStatus) -> None:
+        if self._recovering:   # only another publisher's status can arrive while we are silent
+            self._obs["status"] = (msg.phase, msg.scheme, msg.time_in_phase, stamp_to_ns(msg.header.stamp))
+
+    def _on_joint_states(self, msg: JointState) -> None:
+        self._seen["joint_states"] = time.monotonic()
+        self._heard["joint_states"] = True
+        x = msg.position[0] if len(msg.position) else math.nan
+        if not finite(x):
+            self.get_logger().error(f"joint_states position {x!r} not finite; sample skipped",
+                                    throttle_duration_sec=1.0)
+            if self._relay is not None:            # the controller holds on it; the lock-step goes on
+                self._relay.publish(msg)
+            return
+        t_ns = stamp_to_ns(msg.header.stamp)
+        if self._t_ns is not None and t_ns <= self._t_ns:
+            self.get_logger().error(f"joint_states stamp {t_ns} ns not after {self._t_ns} ns; ignored",
+                                    throttle_duration_sec=1.0)
+            if self._relay is not None:
+                self._relay.publish(msg)
+            return
+        if self._pending is not None:             # the previous sample's force never came
+            prev, self._pending = self._pending, None
+            self._run_sample(prev[0], prev[1])
+        for stamp, f in reversed(self._forces):
+            if stamp == t_ns:
+                self._f = f
+                self._run_sample(t_ns, msg)
+                return
+        if self._pair_timeout <= 0 or self._recovering or not self._heard["force"]:
+            self._run_sample(t_ns, msg)
+            return
+        self._pending = (t_ns, msg, time.monotonic())
+
+    def _flush_pending(self) -> None:
+        p = self._pending
+        if p is not None and time.monotonic() - p[2] >= self._pair_timeout:
+            self._pending = None
+            self._run_sample(p[0], p[1])
+
+    def _run_sample(self, t_ns: int, msg: JointState) -> None:
+        """One supervisor step for sample t (force of the same stamp if it came), then the relay."""
+        self._t_ns, self._x = t_ns, float(msg.position[0])
+        if not self._recovering:
+            if self._auto and self._sup.phase is GraspPhase.IDLE:
+                res = self._sup.request("grasp", t=ns_to_s(t_ns), position=self._x, scheme=self._auto)
+                self.get_logger().info(f"auto grasp ({self._auto}): {res.message}")
+                self._auto = ""
+            self._step(t_ns)
+        if self._relay is not None:
+            self._relay.publish(msg)
+
+    # ---------------------------------------------------------------- one sample
+    def _step(self, t_ns: int) -> None:
+        t = ns_to_s(t_ns)
+        out = self._sup.update(t, self._x, self._f)
+        if out.event != self._last_event:
+            if out.event.startswith("abort"):
+                self.get_logger().error(f"[{out.phase.value}] {out.event}")
+            else:
+                self.get_logger().info(f"[{out.phase.value}] {out.event}")
+        if out.changed:
+            self._hold_check = {}
+            if out.mode is ControlMode.HOLD:
+                self._hold_check = {"from_ns": t_ns + 2 * self._T_ns, "n": 0, "ok": False, "x": self._x}
+                self._hold_x = self._x
+        # set-points for every sample from t to t + lead T not yet published (the controller uses,
+        # for sample k, the newest set-point stamped <= t_k, and the next one for its r_next)
+        first = max(self._last_ref_ns + self._T_ns, t_ns) if self._last_ref_ns >= 0 else t_ns
+        last = t_ns + self._lead * self._T_ns
+        stamp = first
+        while stamp <= last:
+            self._publish_reference(stamp, out.mode)
+            stamp += self._T_ns
+        if out.changed or out.event != self._last_event or t_ns - self._last_status_ns >= self._status_period_ns:
+            self._publish_status(t_ns + self._lead * self._T_ns, out)
+            self._last_status_ns = t_ns
+        self._last_event = out.event
+
+    def _publish_reference(self, stamp_ns: int, mode: ControlMode) -> None:
+        m = self._ref
+        set_stamp(m.header.stamp, stamp_ns)
+        if mode is ControlMode.POSITION:
+            m.name = ["tip"]
+            m.position = [float(self._sup.position_target_at(ns_to_s(stamp_ns)))]
+            m.effort = []
+        elif mode is ControlMode.FORCE:
+            m.name = ["tip"]
+            m.position = [self._x]
+            m.effort = [float(self._sup.active_params.grip_force)]
+        elif self._hold_fallback:
+            m.name = ["tip"]
+            m.position = [float(self._hold_x)]
+            m.effort = []
+        else:
+            m.name = ["hold"]
+            m.position = [math.nan]
+            m.effort = [math.nan]
+        self._pub_ref.publish(m)
+        self._last_ref_ns = stamp_ns
+
+    def _publish_status(self, stamp_ns: int, out: Any) -> None:
+        s = self._status
+        set_stamp(s.header.stamp, stamp_ns)
+        s.phase = out.phase.value
+        s.scheme = out.scheme.value
+        s.time_in_phase = float(out.time_in_phase)
+        s.position_target = float(out.position_target)
+        s.force_target = float(out.force_target)
+        s.force = float(self._f)
+        s.control_mode = out.mode.value
+        s.event = out.event
+        self._pub_status.publish(s)
+
+    # ---------------------------------------------------------------- service
+    def _on_grasp(self, request: Any, response: Any) -> Any:
+        if self._recovering:
+            response.accepted, response.message = False, "refused: still reconstructing the phase after start"
+            return response
+        if self._t_ns is None:
+            response.accepted, response.message = False, "refused: no joint_states received yet"
+            return response
+        res = self._sup.request(request.action, t=ns_to_s(self._t_ns), position=self._x,
+                                scheme=request.scheme or None,
+                                force_target=request.force_target if request.force_target > 0 else None,
+                                hold_time=request.hold_time if request.hold_time >= 0 else None)
+        response.accepted, response.message = res.accepted, res.message
+        self.get_logger().info(f"grasp service {request.action!r}: {res.message}")
+        return response
+
+    # ---------------------------------------------------------------- wall-clock checks
+    def _tick(self) -> None:
+        now = time.monotonic()
+        if self._recovering:
+            if now - self._t_start_wall >= self.get_parameter("recover_window").value:
+                self._recover()
+            return
+        if not self._sup.phase.active or self._t_ns is None:
+            self._lost.clear()
+            self._active_since = None
+            return
+        if self._active_since is None:        # a grasp just started: give every source a full timeout
+            self._active_since = now
+        for key, seen in self._seen.items():
+            silent = now - max(seen, self._active_since)
+            if silent >= self._liveness and key not in self._lost:
+                self._lost.add(key)
+                what = {"joint_states": "plant", "controller_state": "controller",
+                        "force": "force observer"}[key]
+                self._sup.abort(f"{what} lost: no {key} for {silent:.2f} s", t=ns_to_s(self._t_ns),
+                                position=self._x)
+                self.get_logger().error(f"[{self._sup.phase.value}] {self._sup.event}")
+                out = self._sup.update(ns_to_s(self._t_ns), self._x, self._f)
+                self._publish_status(self._t_ns + self._lead * self._T_ns, out)
+                self._last_event = out.event
+            elif silent < self._liveness and key in self._lost:
+                self._lost.discard(key)
+                self.get_logger().info(f"{key} resumed")
+
+    def _recover(self) -> None:
+        self._recovering = False
+        o = self._obs
+        status = o.get("status")
+        refs = list(o["refs"])
+        slope = None
+        if len(refs) >= 5:
+            t, r = np.array(refs).T
+            if np.ptp(t) > 0:
+                slope = float(np.polyfit(t - t[0], r, 1)[0])
+        age = math.inf
+        if status is not None and self._t_ns is not None:
+            age = max(0.0, ns_to_s(self._t_ns - status[3]))
+        obs = Observed(status_phase=status[0] if status else None, status_scheme=status[1] if status else None,
+                       status_time_in_phase=status[2] if status else 0.0, status_age=age,
+                       controller_algorithm=o.get("algorithm"), controller_holding=o.get("holding"),
+                       reference_slope=slope, force=o.get("force", self._f if finite(self._f) else None),
+                       contact=o.get("contact"), position=self._x)
+        p = self._sup.params
+        rec = reconstruct_phase(obs, contact_force=p.contact_force, home_position=p.home_position,
+                                home_tolerance=p.home_tolerance)
+        heard_any = any(self._heard.values())
+        if not heard_any or (rec.phase is GraspPhase.IDLE and status is None and not o.get("algorithm")):
+            self.get_logger().info("fresh start: idle")
+            return
+        if rec.phase is not GraspPhase.IDLE or status is not None:
+            t = ns_to_s(self._t_ns) if self._t_ns is not None else 0.0
+            self._sup.restore(rec.phase, t=t, position=self._x if finite(self._x) else p.home_position,
+                              scheme=rec.scheme, time_in_phase=rec.time_in_phase, reason=rec.reason)
+        self.get_logger().warning(f"{rec.reason}")
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``ros2 run piezo_ros supervisor_node``."""
+    return run_node(SupervisorNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,105 @@
+"""piezo_ros.diagnose core: blocks against independent references, effects recovered on cases."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from piezo_ros.diagnose import VOCABULARY, ChainModel, DiscreteLinear, align, diagnose, make_case
+from piezo_ros.diagnose.cases import ChainStepper
+from piezo_ros.diagnose.model import play_operators
+
+
+def test_play_operator_scan_matches_the_sample_loop(rng: np.random.Generator) -> None:
+    """The log-depth scan equals y_k = clip(y_{k-1}, x_k - r, x_k + r) computed sample by sample."""
+    x = np.cumsum(rng.normal(size=3000))
+    radii = np.array([0.3, 1.0, 4.0])
+    ref = np.zeros((3, x.size))
+    for i, r in enumerate(radii):
+        yk = 0.0
+        for k, xk in enumerate(x):
+            yk = min(max(yk, xk - r), xk + r)
+            ref[i, k] = yk
+    np.testing.assert_allclose(play_operators(x, radii), ref, atol=1e-12)
+
+
+def test_zoh_model_matches_scipy_and_resamples_exactly() -> None:
+    """DiscreteLinear.from_tf equals scipy's cont2discrete step response; d2c -> c2d round-trips."""
+    w, z, g, T = 2 * np.pi * 300, 0.2, 2e-6, 2e-4
+    lin = DiscreteLinear.from_tf([g * w * w], [1, 2 * z * w, w * w], T)
+    num, den, _ = signal.cont2discrete(([g * w * w], [1, 2 * z * w, w * w]), T, method="zoh")
+    u = np.r_[0.0, np.ones(400)][:, None]
+    ref = signal.lfilter(np.ravel(num), den, u[:, 0])
+    np.testing.assert_allclose(lin.simulate(u), ref, atol=1e-15)
+    np.testing.assert_allclose(lin.dc_gains(), [g], rtol=1e-9)
+    back = lin.resampled(1.6e-4).resampled(T)
+    np.testing.assert_allclose(back.b, lin.b, atol=1e-12)
+    np.testing.assert_allclose(back.a, lin.a, atol=1e-10)
+
+
+def test_stepper_matches_vectorised_chain(rng: np.random.Generator) -> None:
+    """Second implementation: the closed-loop stepper reproduces ChainModel.simulate."""
+    lin = DiscreteLinear.from_tf([1e-7 * 4e6], [1, 800, 4e6], 2e-4)
+    m = ChainModel(lin, delay=3.4e-4, amp_gain=10.0, limits=(-30.0, 40.0), dead_zone=1.0,
+                   bouc_wen=(0.2, 0.03, 0.01), creep=(0.1, 0.05), mode=(700.0, 0.03, 0.8),
+                   contact=(2e-6, 0.5), sensor_gain=1.01, drift=1e-7, offset=2e-9)
+    u = np.r_[0.0, np.cumsum(rng.normal(0, 0.2, 1999))]
+    st = ChainStepper(m)
+    y = np.empty(u.size)
+    for k, uk in enumerate(u):
+        y[k] = st.output()
+        st.apply(uk)
+    np.testing.assert_allclose(y, m.simulate(u), atol=1e-13, rtol=1e-9)
+
+
+def test_messy_recordings_are_aligned_to_the_true_rate() -> None:
+    """Different start times and rates, drops and log-time offsets: the grid comes out right."""
+    case = make_case(3, "open:sensor_drift", n=6000)
+    sim, real = case.recordings()
+    assert sim.sample_time == pytest.approx(case.sim_model.sample_time, rel=1e-9)
+    assert real.sample_time == pytest.approx(case.real_model.sample_time, rel=1e-9)
+    assert real.n_dropped == np.sum(~real.valid) and real.n_dropped > 0
+    assert sim.t[0] == 0.0 and real.t[0] == 0.0
+
+
+@pytest.mark.parametrize("effect", VOCABULARY)
+def test_each_effect_is_named_first(effect: str) -> None:
+    """An open-loop case with one concealed effect (1-10x noise) is diagnosed with that name."""
+    case = make_case(21, f"open:{effect}", n=8000)
+    res = diagnose(*case.recordings())
+    assert res.mismatch
+    assert res.names[0] == effect
+    assert res.summary.holdout_rmse_after < 0.6 * res.summary.holdout_rmse_before
+
+
+@pytest.mark.parametrize("seed", [5, 6, 7])
+def test_none_stays_none(seed: int) -> None:
+    """Real plant equal to the sim plant: no mismatch, no invented effect."""
+    res = diagnose(*make_case(seed, "none", n=8000).recordings())
+    assert not res.mismatch and res.effects == ()
+    assert res.summary.holdout_rmse_before < 1.5 * res.noise_floor
+
+
+def test_closed_loop_concealed_creep_is_found() -> None:
+    """Under feedback the commands differ; replaying the real command exposes the creep."""
+    case = make_case(8, "closed:creep", n=8000)
+    res = diagnose(*case.recordings())
+    assert res.names[:1] == ["creep"]
+    tau = res.effects[0].parameters["time_constant"]
+    assert tau == pytest.approx(case.real_model.creep[1], rel=0.3)
+
+
+def test_two_missing_effects_are_both_reported() -> None:
+    """A pair of concealed effects yields both names."""
+    res = diagnose(*make_case(9, "pair:resonance+sensor_drift", n=8000).recordings())
+    assert sorted(res.names) == ["resonance", "sensor_drift"]
+
+
+def test_align_rejects_a_too_short_record() -> None:
+    """Unusable input raises DiagnosisError naming the series."""
+    from piezo_ros.diagnose import TimeSeries
+    from piezo_ros.errors import DiagnosisError
+
+    t = np.arange(50) * 1e-3
+    with pytest.raises(DiagnosisError, match="need >= 200"):
+        align([TimeSeries(t, t)], TimeSeries(t, t, name="/y"), "real")

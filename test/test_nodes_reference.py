@@ -1,0 +1,142 @@
+"""The real reference_node process following an in-test /clock.
+
+Set-points are stamped k T, carry exactly ``make_reference(kind, **params)(k T)``, are sent
+``lead_time`` ahead of the clock (not earlier), and the trajectory can be switched at run time
+(sine -> triangle -> csv -> force), an invalid combination being rejected with a reason.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from nodes_support import harness, node_process
+
+pytestmark = pytest.mark.ros
+
+NS = "/ref_test"
+RATE = 1000.0      # [Hz]
+LEAD = 0.005       # [s]
+SINE = "{amplitude: 2.0e-6, frequency: 5.0, offset: 1.0e-6}"
+TRI = "{amplitude: 3.0e-6, frequency: 10.0}"
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    """Publish /clock in steps of T; record the set-points and when they arrived."""
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    from piezo_ros.nodes._common import CLOCK_QOS, SAMPLE_QOS
+
+    tmp = tmp_path_factory.mktemp("ref")
+    csv = tmp / "traj.csv"
+    csv.write_text("t,x_um\n0.0,0.0\n0.1,5.0\n0.2,5.0\n")
+    params = {"kind": "sine", "params": SINE, "rate": RATE, "lead_time": LEAD,
+              "use_sim_time": True}
+    got: list[tuple[int, float, float]] = []
+    rec: dict = {"horizon_checks": [], "results": {}}
+    with node_process("reference_node", params, NS, tmp / "ref.log") as ref, \
+            harness("clock_master", NS) as h:
+        pub = h.node.create_publisher(Clock, "/clock", CLOCK_QOS)
+
+        def on_ref(m: JointState) -> None:
+            t_ns = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+            eff = m.effort[0] if len(m.effort) else math.nan
+            got.append((t_ns, m.position[0], eff))
+
+        sub = h.node.create_subscription(JointState, "reference", on_ref, SAMPLE_QOS)
+        client = AsyncParameterClient(h.node, f"{NS}/reference_node")
+        assert h.spin_until(lambda: pub.get_subscription_count() > 0
+                            and sub.get_publisher_count() > 0
+                            and client.services_are_ready(), 30.0), ref.text()
+        h.spin_for(0.3)
+        T = 1.0 / RATE
+        clk = Clock()
+
+        def tick(k: int) -> None:
+            clk.clock.sec, clk.clock.nanosec = divmod(round(k * T * 1e9), 10**9)
+            pub.publish(clk)
+            want = round((k * T + LEAD) / T)          # newest stamp index that is due
+            h.spin_until(lambda: got and got[-1][0] >= round(want * T * 1e9), 2.0)
+            h.spin_for(0.003)
+            rec["horizon_checks"].append((want, round(got[-1][0] / (T * 1e9)) if got else None))
+
+        def switch(*pairs):
+            fut = client.set_parameters_atomically([Parameter(n, value=v) for n, v in pairs])
+            assert h.spin_until(fut.done, 10.0)
+            return fut.result().result
+
+        k = 0
+        segments = []
+        for name, pairs in (("sine", ()),
+                            ("triangle", (("kind", "triangle"), ("params", TRI))),
+                            ("csv", (("kind", "csv"),
+                                     ("params", f"{{path: {csv}, column: x_um, scale: 1.0e-6}}"))),
+                            ("force", (("signal", "force"), ("kind", "step"),
+                                       ("params", "{amplitude: 0.002, time: 0.0}")))):
+            if pairs:
+                res = switch(*pairs)
+                assert res.successful, res.reason
+            segments.append((name, k, len(got)))
+            for _ in range(40):
+                tick(k)
+                k += 1
+        rec["results"]["bad"] = switch(("kind", "ramp"), ("params", "{amplitude: 1.0}"))
+        rec["results"]["bad_yaml"] = switch(("params", "{amplitude: "))
+        rec["log"] = ref.text()
+        rec["exit"] = ref.stop()
+    rec["got"], rec["segments"], rec["csv"], rec["T"] = got, segments, csv, 1.0 / RATE
+    return rec
+
+
+def test_stamps_are_contiguous_multiples_of_the_sample_time(run):
+    """One set-point per sample, stamped round(k T) ns, none missing or repeated."""
+    stamps = [g[0] for g in run["got"]]
+    T = run["T"]
+    assert stamps == [round(k * T * 1e9) for k in range(len(stamps))]
+
+
+def test_setpoints_are_published_lead_time_ahead_not_earlier(run):
+    """After /clock t, exactly the set-points up to t + lead_time have been sent."""
+    for want, newest in run["horizon_checks"]:
+        assert newest == want
+
+
+def test_values_equal_the_pure_generators(run):
+    """Each segment carries make_reference(kind, **params)(k T) (to rounding)."""
+    from piezo_ros.control.references import make_reference
+
+    T = run["T"]
+    got = run["got"]
+    gens = {
+        "sine": make_reference("sine", amplitude=2.0e-6, frequency=5.0, offset=1.0e-6),
+        "triangle": make_reference("triangle", amplitude=3.0e-6, frequency=10.0),
+        "csv": make_reference("csv", path=str(run["csv"]), column="x_um", scale=1.0e-6),
+        "force": make_reference("step", amplitude=0.002, time=0.0),
+    }
+    segs = run["segments"]
+    for i, (name, _k0, start) in enumerate(segs):
+        end = segs[i + 1][2] if i + 1 < len(segs) else len(got)
+        part = got[start:end]
+        assert len(part) >= 30, name
+        t = np.round(np.array([g[0] for g in part]) / (T * 1e9)) * T   # k T, as the node
+        if name == "force":
+            assert all(math.isnan(g[1]) for g in part)
+            np.testing.assert_allclose([g[2] for g in part], gens[name](t), rtol=1e-14, atol=0)
+        else:
+            np.testing.assert_allclose([g[1] for g in part], gens[name](t), rtol=1e-14, atol=0)
+    # the switch took effect at the first set-point published after it
+    assert np.ptp([g[1] for g in got[segs[2][2]:segs[3][2]]]) > 1e-7
+
+
+def test_invalid_trajectory_rejected_with_reason_and_node_keeps_running(run):
+    """ramp without slope and broken YAML: rejected with a reason; clean exit afterwards."""
+    bad = run["results"]["bad"]
+    assert not bad.successful and "ramp" in bad.reason
+    assert not run["results"]["bad_yaml"].successful
+    assert "not valid YAML" in run["results"]["bad_yaml"].reason
+    assert run["exit"] == 0
