@@ -7,6 +7,7 @@ parameters:                     # given to every node (after its params file)
 nodes:
   - executable: plant_node
     params_file: plant_params.yaml
+    parameters: {wait_for_nodes: "controller_node,reference_node"}   # sample 0 once all are up
     required: true
   - executable: controller_node
     params_file: controller_params.yaml

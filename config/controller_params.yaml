@@ -11,7 +11,10 @@
       mpdtsmc: ""
       dsmpc: ""
       force_pid: ""             # [V/N]; needed before force set-points are accepted
+    # (a string `gains: "{...}"` given inline, e.g. in a bringup file, is the start-up
+    #  shorthand for `algorithm`; gains.<algorithm> wins key by key)
     force_algorithm: force_pid
+    force_gains: ""             # start-up shorthand for force_algorithm
     config: ""                  # config/controller_*.yaml (model + gains); "" = model from `plant`
     plant: ch4_stage
     watchdog_periods: 100       # sample periods without a measurement before holding

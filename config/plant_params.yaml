@@ -14,3 +14,4 @@
     safe_after_timeouts: 0      # 0 = hold the last command for ever
     safe_command: 0.0           # [V]
     wait_for_peers: true        # lock-step starts once a controller is connected
+    wait_for_nodes: ""          # and these nodes are up, e.g. "controller_node,reference_node"

@@ -65,12 +65,13 @@ class Graph:
 
     def __init__(self, bringup: Path, overrides: dict[str, dict[str, Any]], log_dir: Path,
                  echo: bool = False) -> None:
-        from piezo_ros.cli.piezo_ros import get_executable_path, load_bringup
+        from piezo_ros.cli.piezo_ros import _set_pdeathsig, get_executable_path, load_bringup
 
         self.spec = load_bringup(bringup)
         self.log_dir = log_dir
         self.procs: list[tuple[str, subprocess.Popen[bytes], Any]] = []
         self._exe = get_executable_path
+        self._preexec = _set_pdeathsig          # a node dies with the demo, even on SIGKILL
         self.overrides = overrides
         self.echo = echo
 
@@ -82,7 +83,8 @@ class Graph:
             cmd = [self._exe(spec.executable), *spec.ros_args()]
             log = open(self.log_dir / f"{spec.name}.log", "wb")  # noqa: SIM115 - closed in stop()
             popen = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,  # noqa: S603
-                                     stdin=subprocess.DEVNULL, start_new_session=True)
+                                     stdin=subprocess.DEVNULL, start_new_session=True,
+                                     preexec_fn=self._preexec)  # noqa: PLW1509
             self.procs.append((spec.name, popen, log))
             if self.echo:
                 print(f"  started {spec.name} (pid {popen.pid})", flush=True)
@@ -152,7 +154,7 @@ class Driver:
         """Every subscriber of the graph is matched (so the recorder misses nothing)."""
         n = self.node
         return (self.client.service_is_ready()
-                and n.count_subscribers(f"/{NS}/joint_states") >= 4
+                and n.count_subscribers(f"/{NS}/joint_states") >= 3
                 and n.count_subscribers(f"/{NS}/force_estimate") >= 3
                 and n.count_subscribers(f"/{NS}/controller_state") >= 3
                 and n.count_subscribers(f"/{NS}/reference") >= 2

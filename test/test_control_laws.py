@@ -167,3 +167,68 @@ def test_kind_parse():
     assert ControllerKind.parse("force_pid") is ControllerKind.FORCE_PID
     with pytest.raises(ConfigError, match="unknown controller algorithm 'lqr'"):
         ControllerKind.parse("lqr")
+
+
+def test_smith_predictor_makes_a_delayed_exact_plant_track_exactly():
+    """Plant = ARX with 2 extra samples of input delay; IODSMC on the delay-free model inside
+    DelayCompensated tracks a ramp with a constant disturbance to machine precision."""
+    model = MODEL.replace(delay_steps=2)
+    ctrl = make_controller("iodsmc", model, {"ks": 0.0})
+    assert type(ctrl).__name__ == "DelayCompensated"
+    n, d = 500, 2
+    r = ramp_ref(n)
+    ys = [0.0, 0.0, 0.0]
+    us = [0.0] * (2 + d + 1)
+    ctrl.reset(0.0, 0.0)
+    errs = []
+    for k in range(n - 1):
+        out = ctrl.update(r[k], ys[-1], r[k + 1])
+        us.append(out.u)
+        y_next = (ALPHA[0] * ys[-1] + ALPHA[1] * ys[-2]
+                  + B[0] * us[-1 - d] + B[1] * us[-2 - d] + 2e-8)
+        ys.append(y_next)
+        errs.append(ys[-2] - r[k])
+        assert out.error == pytest.approx(ys[-2] - r[k], abs=1e-18)
+    assert np.max(np.abs(errs[-100:])) < 1e-14     # no d-sample lag: the preview is extrapolated
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=25, deadline=None)
+@given(kind=st.sampled_from(["pid", "dsmc", "iodsmc", "dsmpc", "mpoidsmc", "mpdtsmc"]),
+       y=st.floats(-5e-6, 60e-6), u_last=st.floats(-2.0, 10.0))
+def test_at_rest_every_law_keeps_the_last_command(kind, y, u_last):
+    """Bumpless start for any operating point: y = r = r_next and a fresh reset -> u = u_last."""
+    ctrl = make_controller(kind, MODEL, None)
+    ctrl.reset(y, u_last)
+    assert ctrl.update(y, y, y).u == pytest.approx(u_last, abs=1e-9)
+
+
+@settings(max_examples=50, deadline=None)
+@given(s=st.floats(-1e3, 1e3), w=st.floats(1e-9, 1e3))
+def test_sat_properties(s, w):
+    v = sat(s, w)
+    assert -1.0 <= v <= 1.0
+    assert v == pytest.approx(s / w) if abs(s) <= w else v == math.copysign(1.0, s)
+
+
+def test_smith_predictor_does_not_extrapolate_a_step():
+    """At a set-point jump the preview is not extrapolated (no d x step kick)."""
+    from piezo_ros.control.delay import DelayCompensated
+
+    seen = []
+    inner = make_controller("pid", MODEL, {"kp": 0.0, "ki": 1.0, "kd": 0.0})
+    original = inner.update
+
+    def spy(r, y, r_next=None):
+        seen.append((r, r_next))
+        return original(r, y, r_next)
+
+    inner.update = spy  # type: ignore[method-assign]
+    ctrl = DelayCompensated(inner, MODEL.alpha, MODEL.arx_b, 3)
+    ctrl.reset(0.0, 0.0)
+    ctrl.update(0.0, 0.0, 1e-6)          # the jump: passed through unchanged
+    ctrl.update(1e-6, 0.0, 1e-6)
+    assert seen == [(0.0, 1e-6), (1e-6, 1e-6)]

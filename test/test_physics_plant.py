@@ -282,3 +282,29 @@ def test_contact_force_includes_damping_while_moving(tip: LinearDynamics) -> Non
     np.testing.assert_allclose(res.force_true[touching], expect[touching], rtol=1e-12,
                                atol=1e-15)
     assert np.max(np.abs(ct.damping * res.velocity[touching])) > 1e-5  # damping really acts
+
+
+def test_copied_and_pickled_plants_continue_identically(rng: np.random.Generator) -> None:
+    """deepcopy (used by grasp.closed_loop) and pickle keep state, noise stream and contact."""
+    import copy
+    import pickle
+
+    plant = Plant(VARIANTS["contact"], seed=2)
+    u = _command(300, rng)
+    for x in u[:150]:
+        plant.step(x)
+    twins = [copy.deepcopy(plant), pickle.loads(pickle.dumps(plant))]  # noqa: S301 - own object
+    ref = [plant.step(x) for x in u[150:]]
+    for twin in twins:
+        assert [twin.step(x) for x in u[150:]] == ref
+
+
+@pytest.mark.parametrize("variant", sorted(VARIANTS))
+def test_every_block_round_trips_through_yaml(variant: str, tmp_path) -> None:  # noqa: ANN001
+    """save_plant / load_plant and plant_to_mapping / plant_from_mapping are exact inverses."""
+    from piezo_ros.physics import load_plant, plant_from_mapping, plant_to_mapping, save_plant
+
+    desc = VARIANTS[variant]
+    assert plant_from_mapping(plant_to_mapping(desc)) == desc
+    save_plant(desc, tmp_path / "p.yaml")
+    assert load_plant(tmp_path / "p.yaml") == desc

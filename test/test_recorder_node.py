@@ -49,8 +49,12 @@ def wait_matched(pubs, timeout=20.0):
     time.sleep(0.3)
 
 
+best_effort = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
+                         reliability=ReliabilityPolicy.BEST_EFFORT)
 for phase in plan["phases"]:
-    pubs = [node.create_publisher(TYPES[t], topic, qos) for topic, t in phase["topics"]]
+    lossy = set(phase.get("best_effort", []))
+    pubs = [node.create_publisher(TYPES[t], topic, best_effort if topic in lossy else qos)
+            for topic, t in phase["topics"]]
     wait_for = phase.get("wait_for", [topic for topic, _ in phase["topics"]])
     wait_matched([p for p, (topic, _) in zip(pubs, phase["topics"]) if topic in wait_for])
     n, rate = phase["count"], phase["rate"]
@@ -160,18 +164,20 @@ def test_records_every_message_at_kilohertz_and_closes_on_sigint(tmp_path: Path)
 
 
 def test_sigterm_closes_sqlite3_bag_and_a_type_mismatch_is_logged(tmp_path: Path) -> None:
-    """Explicit topics, SQLite3; two processes advertise /stage/mixed with different types."""
+    """Explicit topics, SQLite3; two processes advertise /stage/mixed with different types;
+    /stage/lossy is published best effort."""
     n = 1500
     bag = tmp_path / "mixed"
     plan_a = {"name": "pub_a", "phases": [
-        {"topics": [["/stage/command", "Float64"], ["/stage/mixed", "Float64"]],
-         "count": n, "rate": 1500.0}], "linger": 1.5}  # fmt: skip
+        {"topics": [["/stage/command", "Float64"], ["/stage/mixed", "Float64"],
+                    ["/stage/lossy", "Float64"]],
+         "best_effort": ["/stage/lossy"], "count": n, "rate": 1500.0}], "linger": 1.5}  # fmt: skip
     plan_b = {"name": "pub_b", "phases": [
         {"topics": [["/stage/mixed", "String"]], "count": 0, "rate": 1.0, "wait_for": []}],
         "linger": 4.0}  # fmt: skip
     with processes() as start:
         rec = start(_recorder(bag, "storage:=sqlite3",
-                              "topics:=['/stage/command', '/stage/mixed']"),
+                              "topics:=['/stage/command', '/stage/mixed', '/stage/lossy']"),
                     tmp_path / "recorder.log")
         pub_a = start(_publisher(tmp_path, plan_a), tmp_path / "a.log")
         pub_b = start(_publisher(tmp_path, plan_b), tmp_path / "b.log")
@@ -186,6 +192,12 @@ def test_sigterm_closes_sqlite3_bag_and_a_type_mismatch_is_logged(tmp_path: Path
     assert info.storage_id == "sqlite3"
     counts = {t.name: t.count for t in info.topics}
     assert counts["/stage/command"] == n
+    # A best-effort publisher is matched with a best-effort subscription (a reliable one would
+    # receive nothing); best effort may drop a few on a loaded machine.
+    assert counts["/stage/lossy"] >= 0.9 * n
+    topics = open_bag(bag).topics()
+    assert "reliability: best_effort" in topics["/stage/lossy"].qos
+    assert "best effort" in log
 
 
 def test_sigkill_leaves_everything_flushed_readable(tmp_path: Path) -> None:

@@ -10,7 +10,6 @@ import re
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
 from rosbags.typesys.base import Nodetype
 
 from piezo_ros.errors import BagError

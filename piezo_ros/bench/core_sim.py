@@ -17,8 +17,14 @@ from typing import Any
 
 import numpy as np
 
-from piezo_ros.physics import BoucWen, Plant, bouc_wen_h, bouc_wen_update, hysteresis_loop_width
-from piezo_ros.physics import load_preset
+from piezo_ros.physics import (
+    BoucWen,
+    Plant,
+    bouc_wen_h,
+    bouc_wen_update,
+    hysteresis_loop_width,
+    load_preset,
+)
 
 __all__ = ["bench_simulate", "main"]
 

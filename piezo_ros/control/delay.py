@@ -5,14 +5,22 @@ d samples (D/A-A/D pipeline, the ch7_stage preset) they would act on stale data,
 controller is given y*_k = y_k + yhat_k - yhat_{k-d}: the measurement plus the delay-free model's
 response to the commands still "in the pipe".  With an exact model y* is the delay-free output
 (Smith 1957); a model error only enters through the d-sample difference.
+
+y* leads y by d samples, so the inner law is given the set-points d samples ahead.  The
+interface only carries r_k and r_{k+1}; they are extrapolated linearly (r_{k+d} = r_k + d dr)
+while the reference is smooth (the last two increments agree to 50 %), which removes the
+d-sample lag on ramps and sines; at a jump the set-point is used as is (no extrapolated kick).
 """
 from __future__ import annotations
 
 from collections.abc import Sequence
+from operator import mul
 
 from piezo_ros.control._base import ControllerBase, ControlOutput
 
 __all__ = ["DelayCompensated"]
+
+_new_output = tuple.__new__
 
 
 class DelayCompensated(ControllerBase):
@@ -31,6 +39,7 @@ class DelayCompensated(ControllerBase):
         self._bl = [float(v) for v in b]
         self._yh: list[float] = []     # yhat_k, yhat_{k-1}, ..., (len = max(n, d) + 1)
         self._uh: list[float] = []     # u_{k-1}, ..., u_{k-m}
+        self._dr_prev = 0.0
 
     @property
     def u_last(self) -> float:
@@ -44,22 +53,28 @@ class DelayCompensated(ControllerBase):
         dc = sum(self._bl) / (1.0 - sum(self._al)) if abs(1.0 - sum(self._al)) > 1e-12 else 0.0
         self._yh = [dc * u0] * (max(len(self._al), self.delay) + 1)
         self._uh = [u0] * len(self._bl)
+        self._dr_prev = 0.0
         self._seeded = True
 
     def update(self, r: float, y: float, r_next: float | None = None) -> ControlOutput:
         """Control on the Smith-predicted output; the model then advances with the command."""
         if not self._seeded:
             self.reset(y, self.inner.u_last)
-        y_star = y + self._yh[0] - self._yh[self.delay]
-        out = self.inner.update(r, y_star, r_next)
+        yh = self._yh
+        rn = r if r_next is None else r_next
+        dr = rn - r
+        if abs(dr - self._dr_prev) <= 0.5 * abs(dr) and dr == dr:
+            shift = self.delay * dr                  # smooth: preview d samples further
+        else:
+            shift = 0.0
+        self._dr_prev = dr if dr == dr else 0.0
+        out = self.inner.update(r + shift, y + yh[0] - yh[self.delay], rn + shift)
+        uh = self._uh
+        uh.insert(0, out[0])
+        uh.pop()
         # advance the delay-free model with the applied command: yhat_{k+1}
-        acc = 0.0
-        for a_i, y_i in zip(self._al, self._yh):
-            acc += a_i * y_i
-        self._uh = [out.u, *self._uh[:-1]]
-        for b_j, u_j in zip(self._bl, self._uh):
-            acc += b_j * u_j
-        self._yh = [acc, *self._yh[:-1]]
-        if out.holding:
+        yh.insert(0, sum(map(mul, self._al, yh)) + sum(map(mul, self._bl, uh)))
+        yh.pop()
+        if out[7]:   # holding: error already reported against the raw input
             return out
-        return out._replace(error=y - r)
+        return _new_output(ControlOutput, (out[0], y - r, *out[2:]))

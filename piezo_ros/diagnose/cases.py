@@ -15,6 +15,7 @@ import numpy as np
 from piezo_ros.diagnose.align import Recording, TimeSeries, align
 from piezo_ros.diagnose.candidates import VOCABULARY
 from piezo_ros.diagnose.model import ChainModel, DiscreteLinear, _tustin_mode
+from piezo_ros.physics import bouc_wen_update
 
 __all__ = ["CASE_KINDS", "Case", "ChainStepper", "case_kinds", "make_case"]
 
@@ -111,7 +112,7 @@ class ChainStepper:
             al, be, ga = m.bouc_wen[:3]
             dx = 0.0 if self.x_prev is None else x - self.x_prev
             self.x_prev = x
-            self.h = self.h + al * dx - be * abs(dx) * self.h - ga * dx * abs(self.h)
+            self.h = bouc_wen_update(self.h, dx, al, be, ga)
             x = x - self.h
         if len(m.pi_radii):
             r = np.asarray(m.pi_radii)

@@ -57,19 +57,18 @@ def play_operators(x: np.ndarray, radii: np.ndarray) -> np.ndarray:
 
 
 def bouc_wen(x: np.ndarray, alpha: float, beta: float, gamma: float) -> np.ndarray:
-    """Rate-independent Bouc-Wen loop h (n = 1) driven by x, in the units of x.
+    """Rate-independent Bouc-Wen loop h (n = 1) driven by x, in the units of x, from rest at x[0].
 
-    h_k = h_{k-1} + alpha*dx - beta*|dx|*h_{k-1} - gamma*dx*|h_{k-1}|   (2.2), discretised on dx.
+    dh = alpha dx - beta |dx| h - gamma dx |h|   (2.2), solved exactly along each held step
+    (``piezo_ros.physics.bouc_wen_h``), so a patch simulated by ``physics.Plant`` matches.
     Returns h; the block output is x - h (the book's d*u - h with d folded into the gain).
     """
-    dx = np.diff(np.asarray(x, dtype=float), prepend=float(x[0]))
-    out = [0.0] * dx.size
-    hk = 0.0
-    a, b, g = float(alpha), float(beta), float(gamma)
-    for k, d in enumerate(dx.tolist()):
-        hk += a * d - (b * abs(d) * hk if d else 0.0) - g * d * abs(hk)
-        out[k] = hk
-    return np.array(out)
+    from piezo_ros.physics import bouc_wen_h
+
+    x = np.asarray(x, dtype=float)
+    if x.size == 0:
+        return np.zeros(0)
+    return np.asarray(bouc_wen_h(x, float(x[0]), 0.0, float(alpha), float(beta), float(gamma)))
 
 
 def dead_zone(x: np.ndarray, half_width: float) -> np.ndarray:

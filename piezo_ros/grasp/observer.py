@@ -224,6 +224,7 @@ class ForceObserver:
         self._x1 = deque([dc * command] * n, maxlen=n)    # x1[0] = x1_{k-1}, ...
         self._y = deque([0.0, 0.0], maxlen=2)             # (x1 - x) history for G^-1
         self._bias: float | None = None
+        self._last_raw: float | None = None
         # bias values of the last bias_lookback seconds: on contact the bias rolls back to the value it had
         # before the force began to rise (it would otherwise have learnt part of the rising force)
         self._bias_hist: deque[float] = deque(maxlen=max(1, int(round(p.bias_lookback / p.sample_time))))
@@ -284,7 +285,8 @@ class ForceObserver:
         """Advance one sample.
 
         position : measured tip position x_k [m]; command : the command u_{k-1} that acted over the last
-        sample interval [V]; sensor_force : force-sensor reading [N] (None/NaN when absent or missing).
+        sample interval [V]; sensor_force : force-sensor reading [N]; None = no sensor reading at all
+        (fault ``absent``), NaN = a non-finite reading (fault ``nan``).
         """
         p = self.params
         k = self._k
@@ -302,6 +304,7 @@ class ForceObserver:
             raw += p.tip_stiffness * (2 * p.damping_ratio / w * dy + ddy / (w * w))
         raw += p.piezo_force_gain * (command - u_prev)               # (10.42): (d_p/s_p)[u(t) - u(t-T)]
         self._y.appendleft(y)
+        self._last_raw = raw
         if self._bias is None:
             self._bias = raw
         if not self._contact:                                        # learn the lumped bias out of contact
@@ -310,7 +313,13 @@ class ForceObserver:
         model = raw - self._bias
 
         reading = float("nan") if sensor_force is None else float(sensor_force)
-        accepted, rejected = self._screen(k, reading, model)
+        if sensor_force is None and p.sensor_present:        # no reading at all (no sensor publishing)
+            self._fault = SensorFault.ABSENT
+            accepted, rejected = False, False
+        else:
+            if self._fault is SensorFault.ABSENT and p.sensor_present:
+                self._fault = SensorFault.NONE
+            accepted, rejected = self._screen(k, reading, model)
         if accepted:
             force, var = fuse(reading, p.sensor_std ** 2, model, p.model_std ** 2)
         else:
@@ -395,3 +404,8 @@ class ForceObserver:
             self._release_count = self._release_count + 1 if force < p.release_force else 0
             if self._release_count >= p.contact_samples:
                 self._contact, self._contact_count = False, 0
+                # released: the true force is ~0 again, so the model restarts from zero (its hysteresis
+                # error changed while in contact) and the drift residual restarts with it
+                if self._last_raw is not None:
+                    self._bias = self._last_raw
+                self._residual_init = False

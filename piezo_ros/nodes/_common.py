@@ -43,6 +43,7 @@ __all__ = [
     "STATUS_QOS",
     "ParamSpec",
     "ParameterizedNode",
+    "TopicTypeGuard",
     "config_dir",
     "finite",
     "make_event_callbacks",
@@ -50,6 +51,7 @@ __all__ = [
     "resolve_config_file",
     "run_node",
     "set_stamp",
+    "type_name",
 ]
 
 # Samples (joint_states, command, reference, force): reliable and deep, so a burst after a VM
@@ -301,6 +303,48 @@ def make_event_callbacks(node: Node, topic: str, *, publisher: bool) -> Any:
     return cls(incompatible_qos=on_qos, incompatible_type=on_type)
 
 
+def type_name(msg_cls: type) -> str:
+    """ROS type name of a message class: ``std_msgs/msg/Float64``."""
+    return f"{msg_cls.__module__.split('.')[0]}/msg/{msg_cls.__name__}"
+
+
+class TopicTypeGuard:
+    """Logs an error for every other endpoint on our topics with a different message type.
+
+    Fast DDS does not raise rclpy's ``incompatible_type`` event, so the graph is checked on a
+    wall-clock timer instead (one graph query per topic and period); each offending endpoint is
+    reported once.  QoS mismatches come through the event callbacks (make_event_callbacks).
+    """
+
+    def __init__(self, node: Node, topics: Mapping[str, type], period: float = 1.0) -> None:
+        from rclpy.clock import Clock, ClockType
+
+        self._node = node
+        self._topics = {node.resolve_topic_name(t): type_name(c) for t, c in topics.items()}
+        self._seen: set[tuple[str, str, str, str]] = set()
+        self.mismatches = 0
+        self._timer = node.create_timer(period, self.check,
+                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def check(self) -> None:
+        node = self._node
+        for topic, expected in self._topics.items():
+            for role, infos in (("publishes", node.get_publishers_info_by_topic(topic)),
+                                ("subscribes to", node.get_subscriptions_info_by_topic(topic))):
+                for info in infos:
+                    if info.topic_type == expected:
+                        continue
+                    who = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+                    key = (topic, role, who, info.topic_type)
+                    if key in self._seen:
+                        continue
+                    self._seen.add(key)
+                    self.mismatches += 1
+                    node.get_logger().error(
+                        f"type mismatch on {topic!r}: {who} {role} it as {info.topic_type}, "
+                        f"this node uses {expected}; no messages will pass")
+
+
 def config_dir() -> Path:
     """The package's config/ directory: the source tree's, else the installed share/."""
     here = Path(__file__).resolve().parents[2] / "config"
@@ -357,17 +401,20 @@ def run_node(node_cls: type[ParameterizedNode], args: Sequence[str] | None = Non
     code = 0
     try:
         # Our own SIGINT handling: rclpy's handler shuts the context down under a running
-        # callback (publish then fails with a traceback); a KeyboardInterrupt between or inside
-        # callbacks ends the loop cleanly instead.
+        # callback (publish then fails with a traceback); a flag checked by the loop instead.
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # noqa: BLE001 - RCLInvalidROSArgsError and friends: one line
         print(f"[ERROR] [{node_cls.__name__}]: bad ROS arguments: {exc}".splitlines()[0],
               file=sys.stderr, flush=True)
         return 2
-    def _terminate(_signum: int, _frame: Any) -> None:
-        raise KeyboardInterrupt
+    stop = {"requested": False}
 
-    signal.signal(signal.SIGTERM, _terminate)   # SIGTERM ends as cleanly as Ctrl-C
+    def _request_stop(_signum: int, _frame: Any) -> None:
+        # Only a flag: an exception raised here could land inside a callback, where the
+        # executor reports it as a FATAL error.  The loop below checks it every 0.1 s.
+        stop["requested"] = True
+
+    old_handlers = {sig: signal.signal(sig, _request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         node = node_cls()
         if os.environ.get("PIEZO_EXECUTOR", "events") == "single":
@@ -377,7 +424,7 @@ def run_node(node_cls: type[ParameterizedNode], args: Sequence[str] | None = Non
 
             executor = EventsExecutor()
         executor.add_node(node)
-        while rclpy.ok() and not getattr(node, "done", False):
+        while rclpy.ok() and not stop["requested"] and not getattr(node, "done", False):
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -389,4 +436,6 @@ def run_node(node_cls: type[ParameterizedNode], args: Sequence[str] | None = Non
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        for sig, handler in old_handlers.items():
+            signal.signal(sig, handler)
     return code

@@ -18,6 +18,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import yaml
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from piezo_msgs.msg import ControllerState
 from rclpy.clock import Clock, ClockType
@@ -27,8 +28,10 @@ from std_msgs.msg import Float64
 from piezo_ros.errors import ConfigError, PiezoError
 from piezo_ros.nodes._common import (
     SAMPLE_QOS,
+    STATUS_QOS,
     ParameterizedNode,
     ParamSpec,
+    TopicTypeGuard,
     finite,
     make_event_callbacks,
     resolve_config_file,
@@ -71,8 +74,13 @@ PARAMS = (
                 f"YAML mapping of {a} parameters overriding `config` (\"\" = config or the "
                 "algorithm's defaults)", check=_check_gains)
       for a in (*_ALGORITHMS, "force_pid")),
+    ParamSpec("gains", "", "start-up shorthand: YAML mapping for the starting `algorithm` "
+              "(gains.<algorithm> overrides it key by key; at run time set gains.<algorithm>)",
+              check=_check_gains, read_only=True),
     ParamSpec("force_algorithm", "force_pid", "controller used in force mode",
               choices=("force_pid",)),
+    ParamSpec("force_gains", "", "start-up shorthand: YAML mapping for `force_algorithm` "
+              "(gains.force_pid overrides it)", check=_check_gains, read_only=True),
     ParamSpec("config", "", "controller YAML (model + gains per algorithm, config/controller_*.yaml); "
               "empty = model from `plant`", read_only=True),
     ParamSpec("plant", "ch4_stage", "plant preset or YAML path the model comes from when `config` "
@@ -144,6 +152,8 @@ class ControllerNode(ParameterizedNode):
         self._f_last = math.nan
         self._u = 0.0
         self._force_mode = False
+        # the start-up shorthands bind to the algorithms named at start-up
+        self._shorthand = {v["algorithm"]: v["gains"], v["force_algorithm"]: v["force_gains"]}
         self._pos_ctrl = self._build(v["algorithm"], v)
         self._force_ctrl: Any = None
         self._apply({n for n in self._specs if n != "algorithm" and not n.startswith("gains.")})
@@ -173,6 +183,12 @@ class ControllerNode(ParameterizedNode):
         self.create_subscription(
             WrenchStamped, "force_estimate", self._on_force, SAMPLE_QOS,
             event_callbacks=make_event_callbacks(self, "force_estimate", publisher=False))
+        self._type_guard = TopicTypeGuard(self, {
+            "command": Float64, "joint_states": JointState, "reference": JointState,
+            "force_estimate": WrenchStamped, "controller_state": ControllerState})
+        # plant_status is transient-local: a (re)started controller learns the command the
+        # plant holds and starts from it, so a restart gives no command jump.
+        self.create_subscription(DiagnosticArray, "plant_status", self._on_plant_status, STATUS_QOS)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._watchdog_timer = self.create_timer(
             max(self._watchdog_timeout / 4.0, 1e-3), self._watchdog, clock=wall)
@@ -197,7 +213,9 @@ class ControllerNode(ParameterizedNode):
         from piezo_ros.control import ControllerKind, make_controller
 
         kind = ControllerKind.parse(algorithm)
+        # config file < start-up shorthand (gains / force_gains) < gains.<algorithm>
         gains = {**self._config_gains.get(kind.value, {}),
+                 **parse_gains(self._shorthand.get(kind.value, "")),
                  **parse_gains(values[f"gains.{kind.value}"])}
         try:
             return make_controller(kind, self._model, gains or None)
@@ -213,7 +231,8 @@ class ControllerNode(ParameterizedNode):
             return None  # start-up: __init__ builds (and reports) the controller itself
         try:
             self._build(values["algorithm"], values)
-            if values["gains.force_pid"] or self._force_ctrl is not None:
+            if (values["gains.force_pid"] or values["force_gains"]
+                    or self._force_ctrl is not None):
                 self._build(values["force_algorithm"], values)
         except ConfigError as exc:
             return str(exc)
@@ -262,6 +281,21 @@ class ControllerNode(ParameterizedNode):
             self.get_logger().error(f"reference rejected: out of order, {reason}",
                                     throttle_duration_sec=1.0)
 
+    def _on_plant_status(self, msg: DiagnosticArray) -> None:
+        if self.samples or not msg.status:
+            return
+        values = {kv.key: kv.value for kv in msg.status[0].values}
+        for key in ("u_applied", "command"):
+            try:
+                u = float(values.get(key, "nan"))
+            except ValueError:
+                continue
+            if math.isfinite(u):
+                if u != self._u:
+                    self.get_logger().info(f"plant holds {u:.6g} V: starting from it")
+                self._u = u
+                return
+
     def _on_force(self, msg: WrenchStamped) -> None:
         f = msg.wrench.force.x
         self._f_last = float(f) if finite(f) else math.nan
@@ -283,6 +317,8 @@ class ControllerNode(ParameterizedNode):
             self._tripped = False
             self.get_logger().info("measurements resumed; control continues from the last command")
             self._reseed_active(y)
+        elif self.samples == 0 and math.isfinite(y):
+            self._reseed_active(y)          # bumpless start from the plant's held command
         stuck = self._update_stuck(y)
         r, f_ref, r_next = self._refs.lookup(t_ns, self._period_ns)
         self._select_mode(f_ref)

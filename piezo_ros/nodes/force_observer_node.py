@@ -36,7 +36,7 @@ __all__ = ["ForceObserverNode", "main"]
 
 # parameters that map 1:1 onto ForceObserverParams fields (changeable at run time)
 _TUNABLE = (
-    ParamSpec("sensor_std", 0.5e-3, "1-sigma force-sensor noise (0 = from the plant preset)", "N", lo=0.0, hi=1.0),
+    ParamSpec("sensor_std", 0.0, "1-sigma force-sensor noise (0 = from the plant preset)", "N", lo=0.0, hi=1.0),
     ParamSpec("model_std", 3.0e-3, "1-sigma error of the model-based estimate (10.42)", "N", lo=1e-9, hi=1.0),
     ParamSpec("contact_force", 3.5e-3, "contact detected above this estimate (f0, Table 11.2)", "N",
               lo=1e-9, hi=10.0),
@@ -73,8 +73,8 @@ class ForceObserverNode(ParameterizedNode):
 
     PARAMS = PARAMS
 
-    def __init__(self) -> None:
-        super().__init__("force_observer_node")
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("force_observer_node", **kwargs)
         v = self.values()
         self._base = self._base_params(v)
         self._obs = ForceObserver(self._params_from(v))

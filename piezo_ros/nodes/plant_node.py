@@ -29,6 +29,7 @@ from piezo_ros.nodes._common import (
     STATUS_QOS,
     ParameterizedNode,
     ParamSpec,
+    TopicTypeGuard,
     finite,
     make_event_callbacks,
     run_node,
@@ -64,6 +65,10 @@ PARAMS = (
     ParamSpec("wait_for_peers", True,
               "lock-step: publish sample 0 only once joint_states has a subscriber and command a "
               "publisher"),
+    ParamSpec("wait_for_nodes", "",
+              "lock-step: comma-separated node names (relative to the plant's namespace, or "
+              "absolute) that must be up before sample 0, e.g. 'controller_node,reference_node'",
+              read_only=True),
 )
 
 
@@ -136,6 +141,10 @@ class PlantNode(ParameterizedNode):
             Float64, "command", self._on_command, SAMPLE_QOS,
             event_callbacks=make_event_callbacks(self, "command", publisher=False))
 
+        topics: dict[str, type] = {"command": Float64, "joint_states": JointState}
+        if self._has_force:
+            topics["force"] = WrenchStamped
+        self._type_guard = TopicTypeGuard(self, topics)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._status_timer = self.create_timer(self._status_period, self._publish_status, clock=wall)
         if self._mode == "lockstep":
@@ -162,6 +171,9 @@ class PlantNode(ParameterizedNode):
         self._safe_after = v["safe_after_timeouts"]
         self._safe_command = v["safe_command"]
         self._wait_for_peers = v["wait_for_peers"]
+        ns = self.get_namespace().rstrip("/")
+        self._wait_for_nodes = [n if n.startswith("/") else f"{ns}/{n}"
+                                for n in (x.strip() for x in v["wait_for_nodes"].split(",")) if n]
         if "status_period" in changed and hasattr(self, "_status_timer"):
             self._status_timer.timer_period_ns = int(self._status_period * 1e9)
 
@@ -190,6 +202,11 @@ class PlantNode(ParameterizedNode):
 
     # ---------------------------------------------------------------- lock-step
     def _peers_ready(self) -> bool:
+        if self._wait_for_nodes:
+            up = {f"{ns.rstrip('/')}/{name}" for name, ns in self.get_node_names_and_namespaces()}
+            missing = [n for n in self._wait_for_nodes if n not in up]
+            if missing:
+                return False
         if not self._wait_for_peers:
             return True
         return (self._pub_js.get_subscription_count() > 0

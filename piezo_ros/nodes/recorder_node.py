@@ -21,11 +21,17 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
+from rclpy.exceptions import (
+    NameValidationException,
+    ParameterException,
+    ParameterUninitializedException,
+)
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 
+from piezo_ros.bag.selector import SelectorError, parse_selector
 from piezo_ros.bag.writer import BagWriter, make_qos
 from piezo_ros.errors import BagError, PiezoError
 from piezo_ros.nodes._common import ParameterizedNode, ParamSpec, make_event_callbacks
@@ -35,6 +41,13 @@ __all__ = ["DEFAULT_NAMESPACES", "RecorderNode", "main"]
 DEFAULT_NAMESPACES = ("/stage", "/gripper")
 DEFAULT_EXTRA = ("/clock",)
 NODE_NAME = "recorder"
+
+
+def _valid_topic(name: str) -> bool:
+    try:
+        return parse_selector(name).path == () and str(parse_selector(name)) == name
+    except SelectorError:
+        return False
 
 
 def _output_check(value: str) -> str | None:
@@ -76,10 +89,15 @@ class RecorderNode(ParameterizedNode):
             ),
         )
         values = self.values()
-        self.topics = tuple(t for t in self.get_parameter("topics").value if t)
-        bad = [t for t in self.topics if not t.startswith("/")]
+        try:
+            topics = self.get_parameter("topics").value or []
+        except ParameterUninitializedException:  # `topics:=[]` from the command line
+            topics = []
+        self.topics = tuple(t for t in topics if t)
+        bad = [t for t in self.topics if not _valid_topic(t)]
         if bad:
-            msg = f"node {NODE_NAME!r}: parameter topics = {bad!r}: names must be absolute (/...)"
+            msg = (f"node {NODE_NAME!r}: parameter topics = {bad!r}: "
+                   "must be absolute ROS topic names like /stage/command")
             raise BagError(msg)
         output = values["output"] or datetime.now(timezone.utc).strftime("piezo_%Y%m%d_%H%M%S")
         self.output = Path(output)
@@ -245,7 +263,12 @@ def main(args: list[str] | None = None) -> int:
         return 0
     # Our own SIGINT/SIGTERM handlers: the loop ends, the bag is closed and the counts are
     # logged while the context is still valid (rclpy's handler would shut it down first).
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # noqa: BLE001 - malformed --ros-args: one line, no traceback
+        print(f"[ERROR] [{NODE_NAME}]: bad ROS arguments: {exc}".splitlines()[0],
+              file=sys.stderr, flush=True)
+        return 2
     stop: list[int] = []
 
     def _stop(signum: int, _frame: object) -> None:
@@ -269,7 +292,7 @@ def main(args: list[str] | None = None) -> int:
             node.housekeeping()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (PiezoError, OSError) as exc:
+    except (PiezoError, OSError, ParameterException, NameValidationException) as exc:
         print(f"[ERROR] [{NODE_NAME}]: {exc}", file=sys.stderr, flush=True)
         code = 1
     finally:

@@ -24,6 +24,7 @@ from piezo_ros.nodes._common import (
     SAMPLE_QOS,
     ParameterizedNode,
     ParamSpec,
+    TopicTypeGuard,
     make_event_callbacks,
     resolve_config_file,
     run_node,
@@ -122,6 +123,7 @@ class ReferenceNode(ParameterizedNode):
         self._pub = self.create_publisher(
             JointState, "reference", SAMPLE_QOS,
             event_callbacks=make_event_callbacks(self, "reference", publisher=True))
+        self._type_guard = TopicTypeGuard(self, {"reference": JointState})
         if v["time_source"] == "clock":
             # Best effort, as rclpy's own time source: compatible with any /clock publisher;
             # a missed /clock only makes the next batch larger.

@@ -105,8 +105,8 @@ class SupervisorNode(ParameterizedNode):
 
     PARAMS = PARAMS
 
-    def __init__(self) -> None:
-        super().__init__("supervisor_node")
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("supervisor_node", **kwargs)
         v = self.values()
         self._sup = GraspSupervisor(self._grasp_params(v))
         self._lead = v["lead_samples"]

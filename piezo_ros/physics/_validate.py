@@ -22,6 +22,7 @@ __all__ = [
     "get_float",
     "get_float_tuple",
     "get_mapping",
+    "as_tuples",
     "rebuild",
     "require",
 ]
@@ -150,3 +151,18 @@ def rebuild(err: ConfigError, source: str, prefix: str) -> ConfigError:
 
 
 MISSING = _MISSING
+
+
+def as_tuples(obj: Any, *names: str, floats: bool = True) -> None:
+    """Coerce sequence fields of a frozen dataclass to tuples (lists, numpy arrays accepted).
+
+    Keeps instances hashable and ``==`` well defined whatever the caller passed.
+    """
+    for name in names:
+        value = getattr(obj, name)
+        if not isinstance(value, tuple) or (floats and not all(type(v) is float for v in value)):
+            try:
+                items = tuple(float(v) for v in value) if floats else tuple(value)
+            except (TypeError, ValueError):
+                raise config_error("<python>", name, value, "must be a list of numbers") from None
+            object.__setattr__(obj, name, items)

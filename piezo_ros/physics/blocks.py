@@ -17,6 +17,7 @@ import numpy as np
 from piezo_ros.errors import ConfigError
 from piezo_ros.physics._validate import (
     MISSING,
+    as_tuples,
     check_keys,
     checked,
     config_error,
@@ -177,6 +178,7 @@ class Creep(_Block):
 
     @checked("creep")
     def __post_init__(self) -> None:
+        as_tuples(self, "gains", "time_constants")
         require(len(self.gains) >= 1, _CODE, "gains", list(self.gains), "must have >= 1 term")
         require(len(self.time_constants) == len(self.gains), _CODE, "time_constants",
                 list(self.time_constants), f"must have as many terms as gains ({len(self.gains)})")
@@ -285,6 +287,8 @@ class LinearDynamics:
 
     @checked("dynamics")
     def __post_init__(self) -> None:
+        as_tuples(self, "num", "den")
+        as_tuples(self, "modes", floats=False)
         if self.modes:
             require(not self.num and not self.den, _CODE, "num", list(self.num),
                     "give either modes or num/den, not both")

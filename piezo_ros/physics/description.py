@@ -85,6 +85,15 @@ class PlantDescription:
             require(self.dynamics.dc_gain() != 0.0, _CODE, "contact", "<contact>",
                     "needs dynamics with a non-zero DC gain")
 
+    @classmethod
+    def from_mapping(cls, data: Any, source: str = "<mapping>") -> PlantDescription:
+        """Same as :func:`plant_from_mapping`."""
+        return plant_from_mapping(data, source)
+
+    def to_mapping(self) -> dict[str, Any]:
+        """Same as :func:`plant_to_mapping`."""
+        return plant_to_mapping(self)
+
     @property
     def delay_samples(self) -> int:
         """Input delay in whole samples."""

@@ -23,6 +23,7 @@ import numpy as np
 from piezo_ros._typing import Float1D
 from piezo_ros.errors import ConfigError
 from piezo_ros.physics._validate import (
+    as_tuples,
     check_keys,
     checked,
     config_error,
@@ -101,8 +102,10 @@ def bouc_wen_h(v: Float1D, v_prev: float, h0: float, alpha: float, beta: float,
                gamma: float) -> Float1D:
     """h_k after each input sample v_k (vectorised over time).
 
-    Within a monotone run of v the solution is closed form in the cumulative path length, so
-    only the run boundaries are visited in Python; the samples are evaluated with numpy.
+    Within a monotone run of v, h is closed form in the cumulative path length P:
+    h = A + B exp(-L (P - O)) on each of at most two segments per run (before and after h
+    crosses zero). Python visits only the runs (two per period of a sine); numpy evaluates
+    the samples with one exp. Zero increments form runs of their own that leave h unchanged.
     """
     v = np.asarray(v, dtype=float)
     n = v.size
@@ -110,61 +113,52 @@ def bouc_wen_h(v: Float1D, v_prev: float, h0: float, alpha: float, beta: float,
         return np.empty(0)
     dv = np.diff(v, prepend=v_prev)
     sgn = np.sign(dv)
-    nz = np.flatnonzero(sgn)
-    if nz.size == 0:
-        return np.full(n, float(h0))
-    # forward-fill zero increments with the previous direction (they leave h unchanged)
-    idx = np.zeros(n, dtype=np.intp)
-    idx[nz] = nz
-    np.maximum.accumulate(idx, out=idx)
-    s_full = sgn[idx]
-    s_full[: nz[0]] = sgn[nz[0]]
     change = np.empty(n, dtype=bool)
     change[0] = True
-    change[1:] = s_full[1:] != s_full[:-1]
+    np.not_equal(sgn[1:], sgn[:-1], out=change[1:])
     starts = np.flatnonzero(change)
-    run_id = np.cumsum(change) - 1
+    run_id = np.cumsum(change)
+    run_id -= 1
     path = np.cumsum(np.abs(dv))
     base = np.concatenate(([0.0], path))[starts]  # path before each run
-    ends = np.append(starts[1:], n) - 1
-    run_len = path[ends] - base
-    s_run = s_full[starts]
-    # per-run parameters, sequential only over runs (2 per period of a sine)
+    run_end = np.append(path[starts[1:] - 1], path[-1]) if starts.size > 1 else path[-1:]
     n_runs = starts.size
-    h_start = np.empty(n_runs)
-    lam1 = np.empty(n_runs)
-    hs1 = np.empty(n_runs)
-    p0 = np.empty(n_runs)
-    lam2 = np.empty(n_runs)
-    hs2 = np.empty(n_runs)
+    # two segments per run: (A, B, L, O) with h = A + B exp(-L (P - O)); thr = switch path
+    seg_a = np.zeros(2 * n_runs)
+    seg_b = np.zeros(2 * n_runs)
+    seg_l = np.zeros(2 * n_runs)
+    seg_o = np.zeros(2 * n_runs)
+    thr = np.full(n_runs, math.inf)
+    s_runs = sgn[starts].tolist()
+    bases = base.tolist()
+    lengths = (run_end - base).tolist()
     h = float(h0)
     for r in range(n_runs):
-        s = float(s_run[r])
-        h_start[r] = h
+        s = s_runs[r]
+        i = 2 * r
+        seg_o[i] = bases[r]
+        if s == 0.0:  # held input: h constant
+            seg_a[i] = h
+            continue
         sigma = s if h == 0.0 else math.copysign(1.0, h)
         if sigma == s or alpha == 0.0:
             lam = beta + gamma * s * sigma
-            lam1[r] = lam
-            hs1[r] = s * alpha / lam
-            p0[r] = math.inf
-            lam2[r] = lam
-            hs2[r] = hs1[r]
+            hs = s * alpha / lam
+            seg_a[i], seg_b[i], seg_l[i] = hs, h - hs, lam
         else:
-            lam1[r] = beta - gamma
-            hs1[r] = s * alpha / lam1[r]
-            p0[r] = math.log((h - hs1[r]) / (-hs1[r])) / lam1[r]
-            lam2[r] = beta + gamma
-            hs2[r] = s * alpha / lam2[r]
-        h = _bw_segment(h, float(run_len[r]), s, alpha, beta, gamma)
-    p = path - base[run_id]
-    p0_k = p0[run_id]
-    first = p <= p0_k
-    out = np.where(
-        first,
-        hs1[run_id] + (h_start[run_id] - hs1[run_id]) * np.exp(-lam1[run_id] * p),
-        hs2[run_id] * (1.0 - np.exp(-lam2[run_id] * np.where(first, 0.0, p - p0_k))),
-    )
-    return out
+            lam1 = beta - gamma
+            hs1 = s * alpha / lam1
+            p0 = math.log((h - hs1) / (-hs1)) / lam1
+            lam2 = beta + gamma
+            hs2 = s * alpha / lam2
+            seg_a[i], seg_b[i], seg_l[i] = hs1, h - hs1, lam1
+            seg_a[i + 1], seg_b[i + 1], seg_l[i + 1] = hs2, -hs2, lam2
+            seg_o[i + 1] = bases[r] + p0
+            thr[r] = bases[r] + p0
+        h = _bw_segment(h, lengths[r], s, alpha, beta, gamma)
+    seg = 2 * run_id
+    seg += path > thr[run_id]
+    return seg_a[seg] + seg_b[seg] * np.exp(-seg_l[seg] * (path - seg_o[seg]))
 
 
 @dataclass(frozen=True, slots=True)
@@ -270,6 +264,7 @@ class PrandtlIshlinskii(_MappingIO):
 
     @checked("hysteresis")
     def __post_init__(self) -> None:
+        as_tuples(self, "thresholds", "weights", "initial_states")
         _check_increasing_from_zero(self.thresholds, "thresholds")
         _check_cumsum(self.weights, "weights", len(self.thresholds), "thresholds")
         if self.initial_states:
@@ -316,6 +311,7 @@ class ModifiedPI(_MappingIO):
 
     @checked("hysteresis")
     def __post_init__(self) -> None:
+        as_tuples(self, "thresholds", "weights", "initial_states", "dz_thresholds", "dz_weights")
         _check_increasing_from_zero(self.thresholds, "thresholds")
         _check_cumsum(self.weights, "weights", len(self.thresholds), "thresholds")
         _check_increasing_from_zero(self.dz_thresholds, "dz_thresholds")

@@ -140,6 +140,16 @@ class _Linear:
         self._fx = scope.get("fx")
         self._cont = scope.get("cont")
 
+    _COMPILED = ("_pos", "_vel", "_free", "_fx", "_cont")
+
+    def __getstate__(self) -> dict[str, object]:
+        """Pickle / deepcopy without the generated functions (rebuilt on load)."""
+        return {k: v for k, v in self.__dict__.items() if k not in self._COMPILED}
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__dict__.update(state)
+        self._compile()
+
     def _force(self, x: Sequence[float], w: float) -> tuple[float, float, bool]:
         """(position, contact force, in contact) for state x under held input w."""
         pos = self._pos(x)  # type: ignore[operator]

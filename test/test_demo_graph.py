@@ -1,0 +1,92 @@
+"""`make demo` in a short run: the real node processes (plant, controller, force observer,
+supervisor, recorder) grasp, hold and release the wire with both schemes; the assertions are on
+the summary the demo computes from its bag, and on the bag itself."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.CompletedProcess[str], Path]:
+    out = tmp_path_factory.mktemp("demo")
+    proc = subprocess.Popen([sys.executable, "-m", "piezo_ros.demo", "--short", "--output", str(out)],
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    try:
+        stdout, _ = proc.communicate(timeout=150)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGINT)          # the demo stops its graph in a finally
+        try:
+            stdout, _ = proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            stdout, _ = proc.communicate()
+        pytest.fail(f"demo did not finish in 150 s:\n{stdout[-3000:]}")
+    return subprocess.CompletedProcess(proc.args, proc.returncode, stdout, ""), out
+
+
+@pytest.mark.ros
+def test_demo_exits_zero_and_writes_summary_shape(demo) -> None:
+    res, out = demo
+    assert res.returncode == 0, res.stdout[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary) >= {"bag", "schemes"}
+    assert set(summary["schemes"]) == {"switching", "monitoring"}
+    for m in summary["schemes"].values():
+        for key in ("position_rmse_m", "force_rmse_n", "overall_time_s", "max_command_jump_v"):
+            assert isinstance(m[key], float), key
+    assert "Table 11.3" in res.stdout
+    for scheme in ("switching", "monitoring"):
+        png = out / f"grasp_{scheme}.png"
+        assert png.stat().st_size > 10_000 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.ros
+def test_demo_switching_scheme_meets_the_goals(demo) -> None:
+    """Switching: position RMSE <= 0.20 um and force RMSE <= 0.75 mN (Table 11.3: 0.202 um,
+    0.747 mN), better force RMSE than monitoring, no command jump at a switch larger than the
+    largest per-sample change inside a phase, force never above f_grip + 20 %."""
+    _, out = demo
+    sch = json.loads((out / "summary.json").read_text())["schemes"]
+    sw, mon = sch["switching"], sch["monitoring"]
+    assert sw["position_rmse_m"] <= 0.20e-6
+    assert sw["force_rmse_n"] <= 0.75e-3
+    assert sw["force_rmse_n"] < mon["force_rmse_n"]
+    for m in (sw, mon):
+        assert m["max_command_jump_v"] <= m["max_in_phase_step_v"]
+        assert m["max_force_n"] <= 1.2 * 20e-3
+        # short run: 60 um at 100 um/s closing + 0.6 s hold + 60 um opening = 1.8 s (+ settling)
+        assert 1.6 < m["overall_time_s"] < 2.3
+        names = [p[0] for p in m["phases"]]
+        assert [p for p in names if p not in ("idle", "open")] == ["closing", "contact", "hold", "opening"]
+        assert names[-1] == "open"
+
+
+@pytest.mark.ros
+def test_demo_bag_has_every_sample(demo) -> None:
+    """The recorder lost nothing: one joint_states, force, controller_state and force estimate
+    per plant sample over the run, stamps on the 0.5 ms grid."""
+    from piezo_ros.bag import read_series
+
+    _, out = demo
+    bag = json.loads((out / "summary.json").read_text())["bag"]
+    s = read_series(bag, ["/gripper/joint_states.position[0]", "/gripper/force.wrench.force.x",
+                          "/gripper/controller_state.command", "/gripper/force_estimate.wrench.force.x"])
+    t = s["/gripper/joint_states.position[0]"].t
+    assert np.allclose(np.diff(t), 5e-4, atol=1e-9)
+    n = len(t)
+    assert n > 7000                                   # two grasps of ~1.8 s at 2 kHz
+    assert len(s["/gripper/force.wrench.force.x"].t) == n
+    # the graph is stopped while the newest sample is still on its way through observer and controller
+    assert 0 <= n - len(s["/gripper/force_estimate.wrench.force.x"].t) <= 2
+    assert 0 <= n - len(s["/gripper/controller_state.command"].t) <= 2

@@ -1,0 +1,166 @@
+"""The stage graph (plant + controller + reference) started by `piezo-ros launch`, in lock-step.
+
+One launch covers: one command per measurement and no timeouts while the controller runs;
+tracking as good as the same loop run offline on the pure cores; the controller killed
+(SIGKILL) -> the launcher reports it, the plant holds the last command after its timeout and
+says so; a restarted controller resumes from the held command (no jump); SIGINT then stops
+the rest.
+"""
+from __future__ import annotations
+
+import math
+import os
+import re
+import signal
+import textwrap
+import time
+
+import numpy as np
+import pytest
+
+from conftest import CONFIG
+from nodes_support import harness, node_process, status_values
+from test_launch_bringup import _alive, _Launcher
+
+pytestmark = pytest.mark.ros
+
+NS = "graph_test"
+TIMEOUT = 0.3
+
+
+def _rms_offline(n: int, t_from: float) -> float:
+    """The same closed loop with the pure cores: PID defaults, the bringup's sine, seed 0."""
+    from piezo_ros.control import ControllerModel, make_controller
+    from piezo_ros.control.references import make_reference
+    from piezo_ros.physics import Plant, load_preset
+
+    desc = load_preset("ch4_stage")
+    plant = Plant(desc, seed=0)
+    ctrl = make_controller("pid", ControllerModel.from_plant(desc), None)
+    ref = make_reference("sine", amplitude=1.0e-5, frequency=2.0, offset=1.0e-5)
+    T = desc.sample_time
+    err = []
+    for k in range(n):
+        y = plant.peek().position
+        o = ctrl.update(ref(k * T), y, ref((k + 1) * T))
+        plant.step(o.u)
+        if k * T >= t_from:
+            err.append(y - ref(k * T))
+    return float(np.sqrt(np.mean(np.square(err))))
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from piezo_msgs.msg import ControllerState
+
+    from piezo_ros.nodes._common import SAMPLE_QOS, STATUS_QOS
+
+    tmp = tmp_path_factory.mktemp("graph")
+    bringup = tmp / "bringup.yaml"
+    text = (CONFIG / "bringup_stage.yaml").read_text().replace("namespace: stage", f"namespace: {NS}")
+    text = text.replace('parameters: {wait_for_nodes: "controller_node,reference_node"}',
+                        f"parameters: {{lockstep_timeout: {TIMEOUT}, status_period: 0.1, "
+                        'wait_for_nodes: "controller_node,reference_node,observer"}')
+    assert f"lockstep_timeout: {TIMEOUT}" in text     # the plant also waits for this test
+    bringup.write_text(text)
+    rec: dict = {"states": [], "status": []}
+    la = _Launcher(bringup)
+    try:
+        with harness("observer", f"/{NS}") as h:
+            h.node.create_subscription(ControllerState, "controller_state",
+                                       lambda m: rec["states"].append(m), SAMPLE_QOS)
+            h.node.create_subscription(DiagnosticArray, "plant_status",
+                                       lambda m: rec["status"].append(status_values(m)), STATUS_QOS)
+            # Phase 1: run until 1.5 s of simulated time.
+            assert h.spin_until(lambda: rec["states"] and rec["states"][-1].header.stamp.sec >= 1
+                                and rec["states"][-1].header.stamp.nanosec >= 5e8, 60.0), \
+                "\n".join(la.lines[-30:])
+            h.spin_for(0.3)
+            rec["phase1_status"] = dict(rec["status"][-1])
+            rec["phase1_states"] = len(rec["states"])
+            # Phase 2: SIGKILL the controller.
+            pid = int(la.wait_for(r"\[launch\] started .*controller_node \(pid (\d+)\)", 1).group(1))
+            os.kill(pid, signal.SIGKILL)
+            la.wait_for(r"\[launch\] ERROR: controller_node .* crashed: killed by SIGKILL", 10)
+            h.spin_for(0.5)                       # everything it sent has arrived (reliable)
+            u_before = rec["states"][-1].command
+            h.spin_until(lambda: int(rec["status"][-1]["timeouts"]) >= 3, 10.0)
+            rec["killed_status"] = dict(rec["status"][-1])
+            rec["u_before_kill"] = u_before
+            # Phase 3: restart the controller by hand, as an operator would.
+            n_states = len(rec["states"])
+            with node_process("controller_node", {"plant": "ch4_stage", "use_sim_time": True},
+                              f"/{NS}", tmp / "ctrl2.log") as ctrl2:
+                h.spin_until(lambda: len(rec["states"]) > n_states + 20, 40.0)
+                h.spin_for(0.15)
+                rec["resumed_status"] = dict(rec["status"][-1])
+                h.spin_until(lambda: len(rec["states"]) > n_states + 1000, 40.0)
+                rec["restart_states"] = rec["states"][n_states:]
+                rec["ctrl2_log"] = ctrl2.text()
+                h.spin_for(0.2)
+                rec["restart_status"] = dict(rec["status"][-1])
+                assert ctrl2.stop() == 0
+        pids = la.child_pids()
+        la.proc.send_signal(signal.SIGINT)
+        rec["launch_exit"] = la.proc.wait(30)
+        time.sleep(0.2)
+        rec["alive_after"] = [p for p in pids if _alive(p)]
+        rec["lines"] = list(la.lines)
+    finally:
+        la.close()
+    return rec
+
+
+def test_one_command_per_measurement_and_no_timeouts(run):
+    """While the controller runs, every plant sample got its command in time."""
+    st = run["phase1_status"]
+    assert st["timeouts"] == "0"
+    assert st["rejected_commands"] == "0"
+    stamps = [s.header.stamp.sec * 10**9 + s.header.stamp.nanosec for s in run["states"][: run["phase1_states"]]]
+    d = np.diff(stamps)
+    assert np.all(d == 500_000)                 # one controller sample per plant sample, in order
+
+
+def test_tracking_matches_the_offline_loop(run):
+    """RMS error over 0.5..1.5 s within 20 % (+2 nm) of the pure-core loop."""
+    states = [s for s in run["states"][: run["phase1_states"]]
+              if 0.5 <= s.header.stamp.sec + s.header.stamp.nanosec * 1e-9 < 1.5]
+    err = np.array([s.measurement - s.reference for s in states])
+    assert len(err) == 2000 and np.all(np.isfinite(err))
+    rms = float(np.sqrt(np.mean(err**2)))
+    ref = _rms_offline(3000, 0.5)
+    assert rms <= 1.2 * ref + 2e-9, (rms, ref)
+    assert rms >= 0.8 * ref - 2e-9, (rms, ref)
+
+
+def test_killed_controller_is_reported_and_plant_holds(run):
+    """SIGKILL: the launcher names it; the plant times out, holds the last command, reports."""
+    st = run["killed_status"]
+    assert int(st["timeouts"]) >= 3
+    assert st["holding"] == "true"
+    # the last command may have left just before its controller_state: allow one sample's step
+    u = np.array([s.command for s in run["states"][: run["phase1_states"]]])
+    step = 3 * np.max(np.abs(np.diff(u[-500:])))
+    assert abs(float(st["u_applied"]) - run["u_before_kill"]) <= step
+
+
+def test_restarted_controller_resumes_without_jump(run):
+    """The new controller starts from the held command; the plant stops timing out."""
+    states = run["restart_states"]
+    u = np.array([s.command for s in states])
+    held = float(run["killed_status"]["u_applied"])
+    assert "starting from it" in run["ctrl2_log"]
+    assert abs(u[0] - held) < 0.05, (u[0], held)
+    assert np.max(np.abs(np.diff(u))) < 0.05
+    t1 = int(run["resumed_status"]["timeouts"])
+    t2 = int(run["restart_status"]["timeouts"])
+    assert t2 <= t1 + 1 and run["restart_status"]["holding"] == "false"
+
+
+def test_sigint_stops_the_rest_and_reports_the_crash(run):
+    """After the crash, SIGINT stops plant and reference; exit code 1 (a node crashed)."""
+    assert run["launch_exit"] == 1
+    assert run["alive_after"] == []
+    crash = [ln for ln in run["lines"] if re.search(r"crashed", ln)]
+    assert len(crash) == 1 and "controller_node" in crash[0]
