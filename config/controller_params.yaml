@@ -23,3 +23,5 @@
     safe_command: 0.0           # [V]
     stuck_samples: 0            # identical consecutive measurements = stuck sensor; 0 = off
     reference_buffer: 20000
+    position_limit: 1.0e-3      # [m] |set-point| above this is rejected
+    force_limit: 1.0            # [N]

@@ -111,6 +111,25 @@ def test_writer_killed_with_sigkill_keeps_everything_flushed(tmp_path: Path, sto
     np.testing.assert_array_equal(values, np.arange(values.size, dtype=float))
 
 
+def test_sqlite_writer_killed_mid_transaction_reads_the_committed_rows(tmp_path: Path) -> None:
+    """Enough uncommitted rows to spill SQLite's cache: a hot journal is left behind.
+
+    Reading rolls it back in a temporary copy (the bag itself is not modified) and gives
+    exactly the committed rows.
+    """
+    path = tmp_path / "hot"
+    script = KILL_SCRIPT.format(repo=str(REPO), path=str(path), storage="sqlite3",
+                                flushed=2000, unflushed=80000)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=60, check=False)
+    assert proc.returncode == -9, proc.stderr.decode()[-2000:]
+    journal = path / "hot.db3-journal"
+    assert journal.exists() and journal.stat().st_size > 0
+    before = {p.name: p.read_bytes() for p in path.iterdir()}
+    out = read_series(path, ["/stage/command"], allow_partial=True)["/stage/command"]
+    np.testing.assert_array_equal(out.values, np.arange(2000, dtype=float))
+    assert {p.name: p.read_bytes() for p in path.iterdir()} == before
+
+
 def test_maybe_flush_flushes_only_after_the_interval(tmp_path: Path) -> None:
     """maybe_flush(now) is a no-op before max_flush_interval has passed, a flush after."""
     w = BagWriter(tmp_path / "b", max_flush_interval=0.5).open()

@@ -71,9 +71,11 @@ def test_mpoidsmc_improves_on_oidsmc_as_in_the_book(cases):
 
 
 def test_closed_loop_hysteresis_under_one_percent():
-    """ch. 4: 14.4 % open loop -> 0.56 % closed loop (MPDTSMC, 0.5 Hz, 0-80 um)."""
+    """ch. 4: 14.4 % open loop -> 0.56 % closed loop (MPDTSMC, 0.5 Hz sine within reach)."""
     h = hysteresis_case(quick=True)
     assert h["open_loop_width"] == pytest.approx(0.144, abs=0.01)
+    assert h["closed_loop_saturated_samples"] == 0          # tracking, not sitting on a limit
+    assert h["closed_loop_rmse_m"] < 0.01 * h["closed_loop_range_m"]
     assert h["closed_loop_width"] < 0.01
 
 
@@ -173,3 +175,16 @@ def test_every_kind_runs_on_the_ch7_plant_with_delay():
         assert res.saturated.sum() == 0, kind
         assert rmse(res.error[400:]) < 8e-6, kind
     assert ControllerKind.parse("iodsmc") is ControllerKind.IODSMC
+
+
+def test_loop_width_metric_agrees_with_the_physics_metric():
+    """Two implementations of h/H on the open-loop ch. 4 loop (0.5 Hz, 0-10 V)."""
+    from piezo_ros.control import hysteresis_width
+    from piezo_ros.physics import hysteresis_loop_width
+
+    desc = load_preset("ch4_stage")
+    t = np.arange(8000) * desc.sample_time
+    u = 5.0 - 5.0 * np.cos(np.pi * t)
+    y = Plant(desc, seed=0).simulate(u).position_true
+    assert hysteresis_width(u[4000:], y[4000:]) == pytest.approx(
+        hysteresis_loop_width(u[4000:], y[4000:]), rel=0.03)

@@ -74,19 +74,22 @@ def test_demo_switching_scheme_meets_the_goals(demo) -> None:
 
 @pytest.mark.ros
 def test_demo_bag_has_every_sample(demo) -> None:
-    """The recorder lost nothing: one joint_states, force, controller_state and force estimate
-    per plant sample over the run, stamps on the 0.5 ms grid."""
+    """The recorder lost nothing: from the moment every topic is recorded (the plant starts before
+    the recorder has subscribed) each plant sample has its joint_states, force, force estimate and
+    controller_state, all on the 0.5 ms grid; only the newest sample may still be in flight."""
     from piezo_ros.bag import read_series
 
     _, out = demo
     bag = json.loads((out / "summary.json").read_text())["bag"]
-    s = read_series(bag, ["/gripper/joint_states.position[0]", "/gripper/force.wrench.force.x",
-                          "/gripper/controller_state.command", "/gripper/force_estimate.wrench.force.x"])
-    t = s["/gripper/joint_states.position[0]"].t
-    assert np.allclose(np.diff(t), 5e-4, atol=1e-9)
-    n = len(t)
-    assert n > 7000                                   # two grasps of ~1.8 s at 2 kHz
-    assert len(s["/gripper/force.wrench.force.x"].t) == n
-    # the graph is stopped while the newest sample is still on its way through observer and controller
-    assert 0 <= n - len(s["/gripper/force_estimate.wrench.force.x"].t) <= 2
-    assert 0 <= n - len(s["/gripper/controller_state.command"].t) <= 2
+    sel = ["/gripper/joint_states.position[0]", "/gripper/force.wrench.force.x",
+           "/gripper/controller_state.command", "/gripper/force_estimate.wrench.force.x"]
+    s = read_series(bag, sel)
+    stamps = {k: np.round(v.t / 5e-4).astype(np.int64) for k, v in s.items()}
+    t = stamps[sel[0]]
+    assert np.all(np.diff(t) == 1)                    # joint_states: every sample, in order
+    start = max(int(v[0]) for v in stamps.values())
+    end = int(t[-1]) - 2
+    assert end - start > 7000                         # two grasps of ~1.8 s at 2 kHz
+    for key, v in stamps.items():
+        window = v[(v >= start) & (v <= end)]
+        assert np.array_equal(window, np.arange(start, end + 1)), key

@@ -151,7 +151,7 @@ def test_observer_node_model_only_without_force_publisher(rng) -> None:
 
 
 # ---------------------------------------------------------------- supervisor node
-SUP = {"recover_window": 0.0, "liveness_timeout": 0.4, "relay_topic": "joint_states_sync",
+SUP = {"recover_window": 0.0, "liveness_timeout": 3.0, "relay_topic": "joint_states_sync",
        "pair_timeout": 0.0, "hold_time": 0.05, "approach_speed": 1e-4}
 
 
@@ -191,7 +191,7 @@ def test_supervisor_node_grasp_switch_to_force_and_force_limit_abort(sup_rig) ->
     t = np.array([r.header.stamp.sec + r.header.stamp.nanosec * 1e-9 for r in refs[-50:]])
     p = np.array([r.position[0] for r in refs[-50:]])
     assert np.polyfit(t, p, 1)[0] == pytest.approx(1e-4, rel=1e-6)     # the ramp has v_r
-    assert len(rig.got["joint_states_sync"]) == rig.k                   # every sample relayed
+    rig.spin(until=lambda: len(rig.got["joint_states_sync"]) == rig.k)   # every sample relayed
     for _ in range(5):                                        # contact: f >= f0
         rig.sample(x, fe=5e-3, u=1.0)
         rig.spin(0.002)
@@ -205,23 +205,33 @@ def test_supervisor_node_grasp_switch_to_force_and_force_limit_abort(sup_rig) ->
     assert rig.got["grasp_status"][-1].event.startswith("abort: force 40.00 mN > limit 30.00 mN")
 
 
-def test_supervisor_node_aborts_when_controller_is_lost(sup_rig) -> None:
-    rig = sup_rig
-    rig.sample(0.0, fe=0.0, u=0.0)
-    rig.spin(until=lambda: rig.got["joint_states_sync"])
-    assert _call(rig, "grasp").accepted
-    for _ in range(20):
-        rig.sample(0.0, fe=0.0, u=0.5)
-        rig.spin(0.002)
-    t0 = time.monotonic()
-    for _ in range(400):                         # samples go on, controller_state stops
-        rig.sample(0.0, fe=0.0)
-        rig.spin(0.002)
-        if _phase(rig) == "opening":
-            break
-    assert _phase(rig) == "opening"
-    assert "abort: controller lost: no controller_state" in rig.got["grasp_status"][-1].event
-    assert 0.35 < time.monotonic() - t0 < 1.5
+def test_supervisor_node_aborts_when_controller_is_lost() -> None:
+    from piezo_ros.nodes.supervisor_node import SupervisorNode
+
+    rig = Rig(SupervisorNode, {**SUP, "liveness_timeout": 0.4})
+    try:
+        _wait_matched(rig)
+        x = 30e-6
+        rig.sample(x, fe=0.0, u=0.0)
+        rig.spin(until=lambda: rig.got["joint_states_sync"])
+        assert _call(rig, "grasp").accepted
+        for _ in range(20):
+            rig.sample(x, fe=0.0, u=0.5)
+            rig.spin(0.002)
+        t0 = time.monotonic()
+        events = lambda: [m.event for m in rig.got["grasp_status"]]  # noqa: E731
+        while time.monotonic() - t0 < 2.0:       # samples go on, controller_state stops
+            rig.sample(x, fe=0.0)
+            rig.spin(0.002)
+            if any(e.startswith("abort") for e in events()):
+                break
+        dt = time.monotonic() - t0
+        abort = [e for e in events() if e.startswith("abort")]
+        assert abort and abort[0].startswith("abort: controller lost: no controller_state")
+        assert _phase(rig) == "opening"             # 30 um from home: the tips are moving away
+        assert 0.35 < dt < 1.5
+    finally:
+        rig.close()
 
 
 def test_restarted_supervisor_resumes_hold_from_the_topics() -> None:

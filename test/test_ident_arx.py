@@ -67,3 +67,30 @@ def test_bad_input_is_reported():
         select_arx(np.array([1.0, np.nan] * 100), np.zeros(200))
     with pytest.raises(IdentificationError, match="criterion"):
         select_arx(np.zeros(200), np.zeros(200), criterion="bic")
+
+
+@pytest.mark.parametrize(("preset", "dt", "expected"), [
+    ("ch4_stage", 5e-4, 0),        # no delay block
+    ("ch7_stage", 5e-4, 1),        # 0.5 ms pipeline delay = 1 sample at 2 kHz
+    ("ch7_stage", 2.5e-4, 2),      # = 2 samples at the preset's 4 kHz
+])
+def test_estimate_delay_on_the_plant_presets(preset, dt, expected):
+    import dataclasses
+
+    from piezo_ros.ident import estimate_delay
+    from piezo_ros.physics import Plant, load_preset
+
+    desc = dataclasses.replace(load_preset(preset), sample_time=dt)
+    # 1 V: the ch. 7 strain gauge's 0.113 um noise needs a larger sweep than the book's 0.1 V
+    _, u = swept_sine(1.0, 0.45 / dt, 4.0, dt, 1.0, offset=2.0)
+    y = Plant(desc, seed=2).simulate(u).position
+    assert estimate_delay(u, y) == expected
+
+
+def test_estimate_delay_refuses_a_noise_dominated_record(rng):
+    from piezo_ros.errors import IdentificationError
+    from piezo_ros.ident import estimate_delay
+
+    u = rng.normal(size=4000)
+    with pytest.raises(IdentificationError, match="too little excitation"):
+        estimate_delay(u, rng.normal(size=4000))

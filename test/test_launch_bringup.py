@@ -222,3 +222,57 @@ def test_launch_reports_a_crashed_node_and_keeps_the_others(tmp_path):
         assert not any(_alive(p) for p in pids)
     finally:
         la.close()
+
+
+# ---------------------------------------------------------------- property-based
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_yaml_values = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=True) | st.text(max_size=12),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=10), inner, max_size=4),
+    max_leaves=12)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(doc=st.dictionaries(st.sampled_from(["nodes", "namespace", "parameters", "x"]), _yaml_values,
+                           max_size=4))
+def test_bringup_loader_only_ever_raises_config_error(tmp_path, doc):
+    """Any YAML document: a Bringup or one ConfigError naming the file, never another error."""
+    import yaml
+
+    p = tmp_path / "fuzz.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    try:
+        b = load_bringup(p)
+    except ConfigError as exc:
+        assert str(p) in str(exc)
+    else:
+        assert b.nodes and all(n.executable for n in b.nodes)
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(text=st.text(max_size=60))
+def test_bringup_loader_survives_arbitrary_text(tmp_path, text):
+    """Arbitrary bytes-as-text: a Bringup or a ConfigError."""
+    p = tmp_path / "fuzz.yaml"
+    p.write_text(text)
+    try:
+        load_bringup(p)
+    except ConfigError:
+        pass
+
+
+@settings(max_examples=200, deadline=None)
+@given(text=st.text(max_size=60))
+def test_gain_and_reference_parsers_raise_only_config_error(text):
+    """parse_gains / parse_params: a dict or a ConfigError for any string."""
+    from piezo_ros.nodes.controller_node import parse_gains
+    from piezo_ros.nodes.reference_node import parse_params
+
+    for parse in (parse_gains, parse_params):
+        try:
+            out = parse(text)
+        except ConfigError:
+            continue
+        assert isinstance(out, dict)

@@ -23,6 +23,7 @@ SAFE = 1.5          # [V] watchdog safe command
 PID2 = "{kp: 0.0, ki: 3000.0, kd: 0.0}"
 SWITCH_GAINS_AT = 150
 SWITCH_ALGO_AT = 300
+HOLD_AT, HOLD_END = 380, 400
 SILENCE_AT = 450
 N_TOTAL = 550
 
@@ -70,9 +71,17 @@ def run(tmp_path_factory):
             return m
 
         for k in range(N_REF):
+            if k == HOLD_AT:                      # CONTRACTS.md hold request, 20 samples
+                hold = ref_msg(round(k * T * 1e9), math.nan)
+                hold.name = ["hold"]
+                hold.effort = [math.nan]
+                pub_r.publish(hold)
+            if HOLD_AT <= k < HOLD_END:
+                continue
             pub_r.publish(ref_msg(round(k * T * 1e9), _ref(k * T)))
-        pub_r.publish(ref_msg(round(5 * T * 1e9), 1.0))             # out of order: rejected
+        pub_r.publish(ref_msg(round(5 * T * 1e9), 3.0e-6))          # out of order: rejected
         pub_r.publish(ref_msg(round(N_REF * T * 1e9), math.nan))     # NaN: rejected
+        pub_r.publish(ref_msg(round(N_REF * T * 1e9), 0.5))          # 0.5 m: beyond the limit
         h.spin_for(0.5)
 
         def set_params(*pairs: tuple[str, object]) -> list:
@@ -112,16 +121,34 @@ def run(tmp_path_factory):
                 rec["param_results"]["bad_gain"] = set_params(("gains.iodsmc", "{no_such: 1}"))
                 rec["watchdog_periods_after"] = get_param("watchdog_periods")
                 rec["algorithm_after"] = get_param("algorithm")
-                rec["param_results"]["timeout"] = set_params(("watchdog_min_timeout", 0.3))
             if k == SILENCE_AT:
+                # a short watchdog only for this phase: a loaded machine may pause the test
+                rec["param_results"]["timeout"] = set_params(("watchdog_min_timeout", 0.3))
                 n_cmd, n_state = len(cmds), len(rec["states"])
                 h.spin_for(1.0)                              # > 0.3 s without a measurement
                 rec["events"]["watchdog_cmds"] = cmds[n_cmd:]
                 rec["events"]["watchdog_states"] = rec["states"][n_state:]
+                rec["param_results"]["timeout_back"] = set_params(("watchdog_min_timeout", 2.0))
             sample(k)
+        # A stuck sensor: the same reading again and again (stuck_samples = 5).
+        rec["param_results"]["stuck"] = set_params(("stuck_samples", 5))
+        y_stuck = plant.peek().position
+        n_state = len(rec["states"])
+        stuck_cmds = []
+        for j in range(8):
+            m = JointState()
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(round((N_TOTAL + j) * T * 1e9), 10**9)
+            m.position = [y_stuck]
+            n0 = len(cmds)
+            pub_y.publish(m)
+            assert h.spin_until(lambda: len(cmds) > n0, 10.0)
+            stuck_cmds.append(cmds[n0])
+        h.spin_for(0.1)
+        rec["stuck_cmds"] = stuck_cmds
+        rec["stuck_states"] = rec["states"][n_state:]
         # A NaN measurement: hold, logged, node alive.
         m = JointState()
-        m.header.stamp.sec, m.header.stamp.nanosec = divmod(round(N_TOTAL * T * 1e9), 10**9)
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(round((N_TOTAL + 8) * T * 1e9), 10**9)
         m.position = [math.nan]
         n0 = len(cmds)
         pub_y.publish(m)
@@ -152,7 +179,11 @@ def _replica(rec):
         if k == SILENCE_AT:
             u_last = SAFE
             ctrl.reset(y, SAFE)
-        o = ctrl.update(_ref(k * T), y, _ref((k + 1) * T))
+        if HOLD_AT <= k < HOLD_END:
+            o = ctrl.update(math.nan, y)
+        else:
+            r_next = _ref((k + 1) * T) if not HOLD_AT <= k + 1 < HOLD_END else _ref(k * T)
+            o = ctrl.update(_ref(k * T), y, r_next)
         u_last = o.u
         out.append(o.u)
     return np.asarray(out)
@@ -189,14 +220,15 @@ def test_bad_parameter_updates_rejected_with_reason_old_value_kept(run):
     assert not pr["bad_gain"][0].successful and "no_such" in pr["bad_gain"][0].reason
     assert run["watchdog_periods_after"] == 1
     assert run["algorithm_after"] == "iodsmc"
-    assert pr["timeout"][0].successful
+    assert pr["timeout"][0].successful and pr["timeout_back"][0].successful
 
 
-def test_references_nan_and_out_of_order_rejected_and_logged(run):
-    """Two bad set-points -> two logged errors; the good ones were used (commands matched)."""
+def test_references_nan_out_of_order_and_out_of_range_rejected(run):
+    """Out-of-order, NaN and out-of-range set-points: logged errors; the good ones were used."""
     log = run["log"]
     assert "reference rejected: out of order" in log
     assert "reference rejected: position nan not finite" in log
+    assert "reference rejected: position 0.5 m / force nan N beyond the limits" in log
 
 
 def test_watchdog_holds_safe_command_and_reports(run):
@@ -213,9 +245,34 @@ def test_watchdog_holds_safe_command_and_reports(run):
     assert abs(u[SILENCE_AT] - SAFE) <= 3 * typical + 1e-3
 
 
+def test_hold_request_keeps_the_command_and_resumes_without_jump(run):
+    """name[0] = "hold": constant command, holding + "hold requested", no error, smooth resume."""
+    u = np.asarray(run["u"])
+    assert np.all(u[HOLD_AT:HOLD_END] == u[HOLD_AT - 1])
+    held = [s for s in run["states"] if s.status == "hold requested"]
+    assert len(held) == HOLD_END - HOLD_AT and all(s.holding for s in held)
+    assert "hold request" not in run["log"]          # neither rejected nor an error
+    # Resuming continues from the held command (incremental law): only the correction of the
+    # error that built up during the hold, far from a restart from 0 V (the exact value is
+    # checked by test_commands_equal_the_pure_controller_core).
+    step = abs(u[HOLD_END] - u[HOLD_END - 1])
+    assert step < 0.5 and step < 0.15 * abs(u[HOLD_END - 1])
+
+
+def test_stuck_sensor_detected_and_command_held(run):
+    """5 identical readings in a row count as stuck: the command is held and reported."""
+    assert run["param_results"]["stuck"][0].successful
+    c = run["stuck_cmds"]
+    # readings 1..5 are repeats 0..4 (not yet stuck), from the 6th (5 repeats) on: hold
+    assert c[5:] == [SAFE] * 3                # watchdog_action = safe_command
+    st = [s for s in run["stuck_states"] if s.status.startswith("watchdog: measurement stuck")]
+    assert len(st) == 3 and all(s.holding for s in st)
+    assert "measurement stuck at" in run["log"]
+
+
 def test_nan_measurement_holds_last_command_and_node_survives(run):
     """A NaN position: the last command is repeated, an error logged, clean exit later."""
-    assert run["nan_cmd"] == run["u"][-1]
+    assert run["nan_cmd"] == run["stuck_cmds"][-1]
     assert "measurement nan not finite" in run["log"]
     assert run["exit"] == 0
 

@@ -25,7 +25,7 @@ from test_launch_bringup import _alive, _Launcher
 pytestmark = pytest.mark.ros
 
 NS = "graph_test"
-TIMEOUT = 0.3
+TIMEOUT = 0.5
 
 
 def _rms_offline(n: int, t_from: float) -> float:

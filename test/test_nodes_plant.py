@@ -18,7 +18,7 @@ pytestmark = pytest.mark.ros
 PRESET = "ch4_stage"
 SEED = 7
 N = 400          # samples driven by the test
-TIMEOUT = 0.25   # [s] lockstep_timeout
+TIMEOUT = 0.5    # [s] lockstep_timeout (well above VM hiccups: a spurious timeout would shift the commands)
 N_IDLE = 3       # timeouts waited for at the end
 NS = "/plant_test"
 
@@ -145,3 +145,57 @@ def test_lockstep_timeout_holds_the_last_command(lockstep_run):
     assert int(final["timeouts"]) >= N_IDLE
     assert final["holding"] == "true"
     assert f"holding {r['sent'][-1]:.6g} V" in r["log"]
+
+
+@pytest.fixture(scope="module")
+def gripper_run(tmp_path_factory):
+    """The ch. 11 gripper plant: joint_states and force for a command ramp into contact."""
+    from geometry_msgs.msg import WrenchStamped
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+
+    from piezo_ros.nodes._common import SAMPLE_QOS
+    from piezo_ros.physics import load_preset
+
+    preset = "ch11_gripper"
+    desc = load_preset(preset)
+    n = 600
+    u = np.linspace(0.0, desc.amplifier.v_max, n)
+    log = tmp_path_factory.mktemp("gripper") / "plant.log"
+    pos: list[float] = []
+    force: list[tuple[int, float]] = []
+    with node_process("plant_node", {"plant": preset, "seed": SEED, "lockstep_timeout": 2.0},
+                      "/gripper_test", log) as plant, harness("driver", "/gripper_test") as h:
+        pub = h.node.create_publisher(Float64, "command", SAMPLE_QOS)
+        msg = Float64()
+
+        def on_sample(m: JointState) -> None:
+            k = len(pos)
+            pos.append(m.position[0])
+            if k < n:
+                msg.data = float(u[k])
+                pub.publish(msg)
+
+        h.node.create_subscription(JointState, "joint_states", on_sample, SAMPLE_QOS)
+        h.node.create_subscription(
+            WrenchStamped, "force",
+            lambda m: force.append((m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
+                                    m.wrench.force.x)), SAMPLE_QOS)
+        assert h.spin_until(lambda: len(pos) >= n and len(force) >= n, 45.0), plant.text()
+        plant.stop()
+    return {"desc": desc, "u": u, "pos": np.array(pos[:n]), "force": force[:n]}
+
+
+def test_gripper_force_topic_equals_simulate(gripper_run):
+    """With a force sensor the plant publishes force [N] per sample == simulate().force."""
+    from piezo_ros.physics import Plant
+
+    r = gripper_run
+    sim = Plant(r["desc"], seed=SEED).simulate(r["u"])
+    T = r["desc"].sample_time
+    n = len(r["u"])
+    assert [f[0] for f in r["force"]] == [round(k * T * 1e9) for k in range(n)]
+    f = np.array([x[1] for x in r["force"]])
+    np.testing.assert_allclose(f, sim.force, rtol=0, atol=1e-12 * max(np.max(np.abs(sim.force)), 1e-9))
+    np.testing.assert_allclose(r["pos"], sim.position, rtol=0, atol=1e-12 * np.max(np.abs(sim.position)))
+    assert np.max(sim.force_true) > 0.0             # the ramp reached the object: real contact

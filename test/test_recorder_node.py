@@ -55,6 +55,13 @@ for phase in plan["phases"]:
     lossy = set(phase.get("best_effort", []))
     pubs = [node.create_publisher(TYPES[t], topic, best_effort if topic in lossy else qos)
             for topic, t in phase["topics"]]
+    end = time.monotonic() + 30.0
+    for topic, n_types in phase.get("wait_types", {}).items():  # other publishers' types seen
+        while len(dict(node.get_topic_names_and_types()).get(topic, [])) < n_types:
+            if time.monotonic() > end:
+                print(f"{topic}: never saw {n_types} types", flush=True)
+                sys.exit(4)
+            time.sleep(0.05)
     wait_for = phase.get("wait_for", [topic for topic, _ in phase["topics"]])
     wait_matched([p for p, (topic, _) in zip(pubs, phase["topics"]) if topic in wait_for])
     n, rate = phase["count"], phase["rate"]
@@ -171,20 +178,20 @@ def test_sigterm_closes_sqlite3_bag_and_a_type_mismatch_is_logged(tmp_path: Path
     plan_a = {"name": "pub_a", "phases": [
         {"topics": [["/stage/command", "Float64"], ["/stage/mixed", "Float64"],
                     ["/stage/lossy", "Float64"]],
-         "best_effort": ["/stage/lossy"], "count": n, "rate": 1500.0}], "linger": 1.5}  # fmt: skip
+         "best_effort": ["/stage/lossy"], "wait_types": {"/stage/mixed": 2},
+         "count": n, "rate": 1500.0}], "linger": 1.5}  # fmt: skip
     plan_b = {"name": "pub_b", "phases": [
         {"topics": [["/stage/mixed", "String"]], "count": 0, "rate": 1.0, "wait_for": []}],
-        "linger": 4.0}  # fmt: skip
+        "linger": 30.0}  # fmt: skip
     with processes() as start:
         rec = start(_recorder(bag, "storage:=sqlite3",
                               "topics:=['/stage/command', '/stage/mixed', '/stage/lossy']"),
                     tmp_path / "recorder.log")
         pub_a = start(_publisher(tmp_path, plan_a), tmp_path / "a.log")
-        pub_b = start(_publisher(tmp_path, plan_b), tmp_path / "b.log")
+        start(_publisher(tmp_path, plan_b), tmp_path / "b.log")  # killed on exit
         assert _wait(pub_a, 60) == 0, (tmp_path / "a.log").read_text()
         rec.send_signal(signal.SIGTERM)
         assert _wait(rec, 20) == 0
-        _wait(pub_b, 30)
     log = (tmp_path / "recorder.log").read_text()
     assert "type mismatch on /stage/mixed" in log
     info = bag_info(bag)

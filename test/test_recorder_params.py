@@ -89,3 +89,23 @@ def test_help_prints_the_parameter_table_without_starting_ros() -> None:
     assert proc.returncode == 0, proc.stderr
     for name in ("output", "storage", "max_flush_interval", "queue_depth", "topics"):
         assert name in proc.stdout
+
+
+def test_relative_topic_names_resolve_in_the_node_namespace(tmp_path: Path) -> None:
+    """topics: ['joint_states', '/clock'] in namespace /stage -> /stage/joint_states, /clock."""
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from piezo_ros.nodes.recorder_node import RecorderNode
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        rec = RecorderNode(context=ctx, namespace="/stage", parameter_overrides=[
+            Parameter("output", value=str(tmp_path / "ns")),
+            Parameter("topics", value=["joint_states", "/clock"])])
+        assert rec.topics == ("/stage/joint_states", "/clock")
+        assert rec.wanted("/stage/joint_states") and not rec.wanted("/stage/command")
+        rec.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)

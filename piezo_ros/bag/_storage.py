@@ -389,9 +389,17 @@ def _open_sqlite(path: Path, scan: StorageScan) -> tuple[sqlite3.Connection, Pat
 
 
 def scan_sqlite3(
-    path: Path, scan: StorageScan, *, want_data: bool = True, topics_only: bool = False
+    path: Path,
+    scan: StorageScan,
+    *,
+    want_data: bool = True,
+    topics_only: bool = False,
+    topics: set[str] | None = None,
 ) -> Iterator[tuple[int, int, bytes | memoryview]]:
-    """Yield ``(topic_id, timestamp_ns, data)`` rows in timestamp order; fill connections."""
+    """Yield ``(topic_id, timestamp_ns, data)`` rows in timestamp order; fill connections.
+
+    ``topics`` limits the rows read to those topics (filtered in SQL).
+    """
     tmp: Path | None = None
     conn: sqlite3.Connection | None = None
     try:
@@ -429,8 +437,13 @@ def scan_sqlite3(
             return
         what = "topic_id, timestamp, data" if want_data else "topic_id, timestamp, ''"
         bad_rows = 0
+        where, args = "", ()
+        if topics is not None:
+            ids = [c.id for c in scan.connections.values() if c.topic in topics]
+            where = f" WHERE topic_id IN ({', '.join('?' * len(ids))})" if ids else " WHERE 0"
+            args = tuple(ids)
         for topic_id, stamp, data in cur.execute(
-            f"SELECT {what} FROM messages ORDER BY timestamp, id"  # noqa: S608
+            f"SELECT {what} FROM messages{where} ORDER BY timestamp, id", args  # noqa: S608
         ):
             if not (isinstance(topic_id, int) and isinstance(stamp, int) and 0 <= stamp < 1 << 63
                     and isinstance(data, (bytes, str))):

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -24,24 +25,25 @@ if TYPE_CHECKING:
 __all__ = ["Table", "align_union", "resample", "write_csv", "write_npz", "write_table"]
 
 
+@dataclass(frozen=True, slots=True, eq=False)
 class Table:
     """Time column ``t`` [s] and one value column per selector (NaN where a series is absent)."""
 
-    __slots__ = ("columns", "names", "t")
-
-    def __init__(self, t: Float1D, names: list[str], columns: Float2D) -> None:
-        self.t = t
-        self.names = names
-        self.columns = columns
+    t: Float1D
+    names: list[str]
+    columns: Float2D
 
     def column(self, name: str) -> Float1D:
         """The values of one selector."""
         return self.columns[:, self.names.index(name)]
 
+    def relative(self) -> Table:
+        """The same table with time counted from its first row."""
+        start = self.t[0] if self.t.size else 0.0
+        return Table(self.t - start, list(self.names), self.columns)
 
-def resample(
-    series: Mapping[str, Series], rate_hz: float, *, relative_to: float | None = None
-) -> Table:
+
+def resample(series: Mapping[str, Series], rate_hz: float) -> Table:
     """Linear interpolation of every series onto ``t0 + k / rate_hz`` over their common span.
 
     ``t0`` is the latest first sample; the grid ends at the earliest last sample. Samples are
@@ -76,11 +78,10 @@ def resample(
     n = int(math.floor((end - start) * rate_hz + 1e-9)) + 1
     grid = start + np.arange(n, dtype=np.float64) / rate_hz
     cols = np.column_stack([np.interp(grid, t, v) for t, v in cleaned.values()])
-    base = 0.0 if relative_to is None else relative_to
-    return Table(grid - base, list(cleaned), cols)
+    return Table(grid, list(cleaned), cols)
 
 
-def align_union(series: Mapping[str, Series], *, relative_to: float | None = None) -> Table:
+def align_union(series: Mapping[str, Series]) -> Table:
     """All distinct times of all series; each column holds its value at its own times, else NaN."""
     if not series:
         msg = "nothing to export"
@@ -90,8 +91,7 @@ def align_union(series: Mapping[str, Series], *, relative_to: float | None = Non
     for j, s in enumerate(series.values()):
         idx = np.searchsorted(times, s.t)
         cols[idx, j] = s.values
-    base = 0.0 if relative_to is None else relative_to
-    return Table(times - base, list(series), cols)
+    return Table(times, list(series), cols)
 
 
 def write_csv(table: Table, path: str | Path) -> None:

@@ -5,7 +5,7 @@ bags recorded here or by ``ros2 bag record``, and a damaged bag must still give 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -136,6 +136,7 @@ class Bag:
     _decoders: dict[str, tuple[Typestore | None, str]] = field(default_factory=dict)
     _meta_digests: dict[tuple[str, str], str] = field(default_factory=dict)
     _meta_qos: dict[tuple[str, str], str] = field(default_factory=dict)
+    _plain: dict[Path, Path] = field(default_factory=dict)
 
     @property
     def complete(self) -> bool:
@@ -150,11 +151,13 @@ class Bag:
         wanted = None if topics is None else set(topics)
         for index, file in enumerate(self.files):
             scan = StorageScan(file)
-            scanner = scan_mcap if self.storage_id == "mcap" else scan_sqlite3
+            plain = self._plain_file(file, scan)
+            if self.storage_id == "mcap":
+                rows = scan_mcap(plain, scan, want_data=want_data)
+            else:
+                rows = scan_sqlite3(plain, scan, want_data=want_data, topics=wanted)
             try:
-                for cid, stamp, data in scanner(
-                    self._plain_file(file, scan), scan, want_data=want_data
-                ):
+                for cid, stamp, data in rows:
                     conn = scan.connections.get(cid)
                     if conn is None:
                         scan.problem(f"message on unknown channel {cid}, skipped")
@@ -181,6 +184,8 @@ class Bag:
             from backports import zstd  # noqa: PLC0415
         except ImportError:  # Python >= 3.14
             from compression import zstd  # type: ignore[import-not-found,no-redef]  # noqa: PLC0415
+        if file in self._plain:
+            return self._plain[file]
         tmp = Path(tempfile.mkdtemp(prefix="piezo_bag_"))
         atexit.register(shutil.rmtree, tmp, True)
         plain = tmp / file.with_suffix("").name
@@ -189,6 +194,7 @@ class Bag:
                 shutil.copyfileobj(src, dst)
         except Exception as err:  # noqa: BLE001 - a damaged archive raises anything
             scan.problem(f"cannot decompress ({self.compression_format or 'zstd'}): {err}")
+        self._plain[file] = plain
         return plain
 
     def _maybe_decompress(self, data: bytes | memoryview, scan: StorageScan) -> bytes | memoryview:
@@ -266,14 +272,11 @@ class Bag:
     def messages(self, topics: Iterable[str] | None = None) -> Iterator[Message]:
         """Decoded messages; undecodable ones are skipped and counted in ``problems``."""
         bad: dict[str, int] = {}
-        unknown: set[str] = set()
         try:
             for conn, stamp, data in self.raw_messages(topics):
-                store, reason = self.decoder(conn)
+                store, _reason = self.decoder(conn)
                 if store is None:
-                    if conn.topic not in unknown:
-                        unknown.add(conn.topic)
-                    continue
+                    continue  # listed by topics(); read_series refuses to select it
                 try:
                     msg = store.deserialize_cdr(bytes(data), conn.msgtype)
                 except Exception:  # noqa: BLE001 - corrupt CDR raises anything
@@ -286,8 +289,6 @@ class Bag:
 
 
 def _replace(conn: RawConnection, **changes: str) -> RawConnection:
-    from dataclasses import replace  # noqa: PLC0415
-
     return replace(conn, **changes)
 
 

@@ -13,7 +13,7 @@ variants, experiment), runs each listed controller in closed loop on the physics
 ``rmse_m`` / ``max_error_m`` are of the measured error (sensor reading - reference) after the
 start-up span, as the book's experiments report; ``step_time_s`` is the median wall time of one
 ``update`` call.  "hysteresis" is the ch. 4 loop width test (open loop 0.5 Hz 0-10 V; closed
-loop MPDTSMC on a 0.5 Hz 0-80 um sine); "timing" gives the per-sample medians as ratios to PID
+loop MPDTSMC on a 0.5 Hz 0-40 um sine, see hysteresis_case); "timing" gives the per-sample medians as ratios to PID
 run in the same process and as a fraction of a 10 kHz period.
 """
 from __future__ import annotations
@@ -113,8 +113,16 @@ def run_case(path: Path, quick: bool = False, seed: int = 1) -> list[dict[str, A
     return rows
 
 
+HYST_RANGE_M = 40e-6
+
+
 def hysteresis_case(quick: bool = False, seed: int = 1) -> dict[str, Any]:
-    """Ch. 4 hysteresis: open loop (0.5 Hz, 0-10 V) vs closed loop MPDTSMC (0.5 Hz, 0-80 um)."""
+    """Ch. 4 hysteresis: open loop (0.5 Hz, 0-10 V) vs closed loop MPDTSMC (0.5 Hz sine).
+
+    The book tracks 0-80 um, about the whole open-loop travel of its stage (78.4 um at 10 V).
+    The ch4_stage preset travels only ~46 um at 0-10 V, so 80 um would sit on the 10 V limit;
+    the closed-loop test uses 0-40 um (the same ~90 % of the reachable travel).
+    """
     from piezo_ros.physics import Plant, load_preset
 
     desc = load_preset("ch4_stage")
@@ -128,11 +136,14 @@ def hysteresis_case(quick: bool = False, seed: int = 1) -> dict[str, Any]:
     open_w = hysteresis_width(u[last], sim.position_true[last])
     model, gains = load_controller_config(REPO / "config" / "controller_ch4.yaml")
     ctrl = make_controller("mpdtsmc", model, gains.get("mpdtsmc", {}))
-    ref = make_reference("book_sine", range_m=80e-6, frequency=0.5)
+    ref = make_reference("book_sine", range_m=HYST_RANGE_M, frequency=0.5)
     res = run_closed_loop(Plant(desc, seed=seed), ctrl, ref, periods * 2.0)
     closed_w = hysteresis_width(res.reference[last], res.position[last])
     e = res.error[last]
     return {"plant": "ch4_stage", "controller": "mpdtsmc",
+            "open_loop_travel_m": float(np.ptp(sim.position_true[last])),
+            "closed_loop_range_m": HYST_RANGE_M,
+            "closed_loop_saturated_samples": int(res.saturated[last].sum()),
             "open_loop_width": open_w, "closed_loop_width": closed_w,
             "book_open_loop_width": 0.144, "book_closed_loop_width": 0.0056,
             "closed_loop_rmse_m": rmse(e), "closed_loop_max_error_m": max_abs_error(e)}
@@ -189,8 +200,11 @@ def print_table(result: dict[str, Any]) -> None:
               f"{100 * r['step_time_s'] / PERIOD_10KHZ:6.2f}")
     h = result["hysteresis"]
     print(f"\nhysteresis on ch4_stage: open loop {100 * h['open_loop_width']:.2f} % "
-          f"(book 14.4 %), closed loop MPDTSMC {100 * h['closed_loop_width']:.3f} % "
-          f"(book 0.56 %)")
+          f"(book 14.4 %) over {h['open_loop_travel_m'] * 1e6:.1f} um (book 78.4 um); closed "
+          f"loop MPDTSMC, 0.5 Hz 0-{h['closed_loop_range_m'] * 1e6:.0f} um: "
+          f"{100 * h['closed_loop_width']:.3f} % (book 0.56 %), RMSE "
+          f"{h['closed_loop_rmse_m'] * 1e6:.3f} um, {h['closed_loop_saturated_samples']} "
+          "saturated samples")
     print("goal: every sliding-mode controller beats PID by the book's factor (ch. 7: "
           "5.882/0.802 = 7.3x; 1x where the book has no PID) and stays within 2x of the book's "
           f"RMSE: {'met' if goals_ok else 'NOT met'}")

@@ -326,8 +326,8 @@ def build_parser() -> argparse.ArgumentParser:
     """--quick, --out, --samples, --repeats."""
     p = argparse.ArgumentParser(prog="python -m piezo_ros.bench.core", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", default="bench_output/core.json", help="output JSON (default %(default)s)")
-    p.add_argument("--samples", type=int, default=5000, help="round trips / samples per repeat")
-    p.add_argument("--repeats", type=int, default=5, help="repeats (median reported)")
+    p.add_argument("--samples", type=int, default=3000, help="round trips / samples per repeat")
+    p.add_argument("--repeats", type=int, default=9, help="repeats (median reported)")
     p.add_argument("--quick", action="store_true", help="1000 samples x 3 repeats, for development")
     return p
 
@@ -341,7 +341,10 @@ def main(argv: list[str] | None = None) -> int:
                            "machine_cores": os.cpu_count()}
     try:
         sim = bench_core_sim()
-        out.update(sim)
+        out["simulate_samples_per_s"] = sim["simulate_samples_per_s"]
+        out["python_loop_samples_per_s"] = sim["python_loop_samples_per_s"]
+        out["simulate_ratio"] = sim["simulate_samples_per_s"] / sim["python_loop_samples_per_s"]
+        out["core_sim"] = sim
     except Exception as exc:  # noqa: BLE001 - report what could be measured
         out["core_sim_error"] = f"{type(exc).__name__}: {exc}"
     out.update(bench_dds(n, reps))

@@ -201,13 +201,9 @@ def _cmd_export(args: argparse.Namespace) -> int:
     if (key := _empty(series)) is not None:
         _err(f"{key}: no samples in {args.bag}")
         return EXIT_ERROR
-    t0 = min(float(s.t.min()) for s in series.values()) if args.relative else None
-    if args.resample:
-        table = resample(series, args.resample, relative_to=t0)
-        if t0 is not None:
-            table.t = table.t - table.t[0]
-    else:
-        table = align_union(series, relative_to=t0)
+    table = resample(series, args.resample) if args.resample else align_union(series)
+    if args.relative:
+        table = table.relative()
     write_table(table, args.output)
     print(f"wrote {args.output}: {table.t.size} rows x {len(table.names)} columns")
     return EXIT_OK if complete else EXIT_PARTIAL

@@ -56,6 +56,12 @@ def _finite_float(text: str) -> float:
     return v
 
 
+def _delay(text: str) -> int | str:
+    if text == "auto":
+        return text
+    return _nonneg_int(text)
+
+
 def _nonneg_int(text: str) -> int:
     try:
         v = int(text)
@@ -106,8 +112,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="bag: pair command k with position k (index; lock-step recordings) or "
                         "interpolate both onto the position times (time); auto = index when "
                         "the counts match (default auto)")
-    p.add_argument("--delay", type=_nonneg_int, default=0,
-                   help="input delay in samples beyond one (default 0)")
+    p.add_argument("--delay", type=_delay, default="auto",
+                   help="input delay in samples beyond the ZOH sample, or auto (estimated from "
+                        "ARX hold-out scores; default auto)")
     p.add_argument("--band", type=_band, default=None,
                    help="frequency band LOW,HIGH [Hz] for the second-order fit "
                         "(default: lowest frequency to 1.4 x the resonance)")
@@ -236,15 +243,12 @@ def run(args: argparse.Namespace) -> int:
     if args.u_min >= args.u_max:
         raise _Fail(f"--u-min {args.u_min} must be < --u-max {args.u_max}")
     u, y, dt = load_recording(args)
-    if args.delay:
-        u, y = u[:-args.delay], y[args.delay:]
     orders = [(n, m) for n in range(1, max(args.max_order, 1) + 1) for m in range(1, n + 1)]
-    result = identify(u, y, dt, band_hz=args.band, arx_orders=orders, criterion=args.criterion)
+    result = identify(u, y, dt, band_hz=args.band, arx_orders=orders, criterion=args.criterion,
+                      delay=args.delay)
     model = result.to_controller_model(u_min=args.u_min, u_max=args.u_max,
                                        sample_time=args.sample_time, name=args.name,
                                        source=f"piezo-ident {args.recording}")
-    if args.delay:
-        model = model.replace(delay_steps=args.delay)
     print(f"{args.recording}: {u.size} samples at {1.0 / dt:.1f} Hz")
     print(result.summary())
     if args.output is not None:

@@ -20,10 +20,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from operator import mul
 
 import numpy as np
 
-from piezo_ros.control._base import ControllerBase, ControllerKind, check_finite, check_positive, sat
+from piezo_ros.control._base import ControllerBase, ControllerKind, check_finite, check_positive
 from piezo_ros.errors import ConfigError, ControlError
 
 __all__ = [
@@ -204,6 +205,9 @@ class InputOutputSMC(ControllerBase):
             self.k3 = kd                               # (7.32)
             self.k_int = ki
             self.lam_p = 0.0
+        if not eps > 0.0:
+            msg = f"{kind.value}: eps = {eps!r}, must be > 0"
+            raise ControlError(msg)
         self.ks = ks
         self.eps = eps
         self.reaching = reaching
@@ -216,43 +220,52 @@ class InputOutputSMC(ControllerBase):
         self._al = [float(v) for v in self.alpha]
         self._bl = [float(v) for v in self.b]
         self._b1 = self._bl[0]
-        self._ys = [0.0] * (self.n + 1)      # y_k, y_{k-1}, ..., y_{k-n}
+        self._a1 = self._al[0] if self._al else 0.0
+        self._pi = sliding == "pi"
+        self._delta_s = reaching == "delta_s_zero"
+        self._inv_k1 = 1.0 / self.k1
+        self._ks_b1 = ks / self._b1
+        self._P = 0.0
+        self._Q = 0.0
+        self._ys = [0.0] * self.n            # y_{k-1}, ..., y_{k-n} (before sample k)
         self._us = [0.0] * self.m            # u_{k-1}, ..., u_{k-m}
         self._xi = 0.0                       # PI: sum of e; PID: s_k itself
         self._s = 0.0
         self._e1 = 0.0
         self._e2 = 0.0
         self._p_prev = 0.0
-        self._pending: tuple[list[float], float, float, float, float] | None = None
+        self._pending: tuple[float, float, float, float, float] | None = None
 
     # -- helpers ------------------------------------------------------------------------
-    def _residual(self, ys: list[float]) -> float:
-        """p_hat_k = y_k - sum alpha_i y_{k-i} - sum b_j u_{k-j}  (7.23), (11.5)."""
-        acc = ys[0]
-        for a_i, y_i in zip(self._al, ys[1:]):
-            acc -= a_i * y_i
-        for b_j, u_j in zip(self._bl, self._us):
-            acc -= b_j * u_j
-        return acc
+    # The sums over past samples are formed once the command is known (in _commit), so that
+    # _compute - the latency between measurement and command - is O(1):
+    #   P_k = sum_i alpha_i y_{k-i} + sum_j b_j u_{k-j}          p_hat_k = y_k - P_k   (7.23)
+    #   Q_k = sum_{i>=2} alpha_i y_{k+1-i} + sum_{j>=2} b_j u_{k+1-j}
+    #   x0_k = alpha_1 y_k + Q_k + p_hat_k  (prediction of y_{k+1} without b_1 u_k, (7.36))
+    def _sums(self) -> None:
+        ys, us, al, bl = self._ys, self._us, self._al, self._bl
+        # ys = [y_{k-1}, y_{k-2}, ...] and us = [u_{k-1}, u_{k-2}, ...] for the coming sample k
+        self._P = sum(map(mul, al, ys)) + sum(map(mul, bl, us))
+        self._Q = sum(map(mul, al[1:], ys)) + sum(map(mul, bl[1:], us))
 
     def _reseed(self, y: float, u_last: float) -> None:
-        self._ys = [y] * (self.n + 1)
+        self._ys = [y] * self.n
         self._us = [u_last] * self.m
         self._xi = 0.0
         self._s = 0.0
         self._e1 = 0.0
         self._e2 = 0.0
-        self._p_prev = self._residual(self._ys)
+        self._sums()
+        self._p_prev = y - self._P
 
     # -- one sample ---------------------------------------------------------------------
     def _compute(self, r: float, y: float, r_next: float
                  ) -> tuple[float, float, float, float, float]:
-        ys = [y, *self._ys[:-1]]
-        p_hat = self._residual(ys)
+        p_hat = y - self._P                                            # (7.23), (11.5)
         e = y - r
         # Conditional integration (anti-windup): e > 0 asks for less command.
         integrate = self._integrate_allowed(-e)
-        if self.sliding == "pi":
+        if self._pi:
             xi = self._xi + e if integrate else self._xi               # (6.13), (11.3)
             s = self.lam_p * e + self.k_int * xi                       # (6.12), (11.2)
             h = self.k_int * xi                                        # s_{k+1} = c1 e_{k+1} + h
@@ -263,33 +276,35 @@ class InputOutputSMC(ControllerBase):
             s = self._s + de                                           # (7.29)
             xi = s
             h = s + self.k2 * e + self.k3 * self._e1                   # (7.34)
-        s_target = s if self.reaching == "delta_s_zero" else 0.0
-        e_next = (s_target - h) / self.k1
-        # Prediction of y_{k+1} without b_1 u_k (everything known at k), (7.36):
-        x0 = p_hat
-        for a_i, y_i in zip(self._al, ys):
-            x0 += a_i * y_i
-        for b_j, u_j in zip(self._bl[1:], self._us):
-            x0 += b_j * u_j
+        e_next = ((s if self._delta_s else 0.0) - h) * self._inv_k1
+        x0 = self._a1 * y + self._Q + p_hat                            # (7.36)
         b1 = self._b1
         u_eq = (r_next + e_next - x0) / b1
-        sw = sat(s, self.eps)
-        u_sw = -(self.ks / b1) * sw
+        eps = self.eps
+        sw = s / eps
+        if sw > 1.0:
+            sw = 1.0
+        elif sw < -1.0:
+            sw = -1.0
+        u_sw = -self._ks_b1 * sw                                       # (7.49), (7.55)
         if self.horizon > 0:
             p_tilde_prev = self._p_prev - p_hat                        # p~_{k-1} = p_{k-2} - p_{k-1}
             q = p_tilde_prev + self.ks * sw
             u_sw += -self.gamma1 * s + self.gamma2 * self.k1 * q       # (8.58)-(8.59), closed form
-        self._pending = (ys, xi, s, e, p_hat)
+        self._pending = (y, xi, s, e, p_hat)
         return u_eq + u_sw, s, u_eq, u_sw, p_hat
 
     def _commit(self, u: float) -> None:
-        assert self._pending is not None
-        ys, xi, s, e, p_hat = self._pending
-        self._ys = ys
-        self._us = [u, *self._us[:-1]]
+        y, xi, s, e, p_hat = self._pending  # type: ignore[misc]
+        ys = self._ys
+        ys.insert(0, y)
+        ys.pop()
+        us = self._us
+        us.insert(0, u)
+        us.pop()
         self._xi = xi
         self._s = s
         self._e2 = self._e1
         self._e1 = e
         self._p_prev = p_hat
-        self._pending = None
+        self._sums()

@@ -41,6 +41,12 @@ class Evidence:
     peaks_hz: tuple[float, ...] = ()
     lag_s: float = 0.0
     stiffness: float = 1.0e6
+    # levels reached by a share QUANTILES of the samples, from the low and the high end:
+    # clipping and contact only act on the extremes, so their starts sit on these levels
+    x_low: tuple[float, ...] = ()
+    x_high: tuple[float, ...] = ()
+    y_high: tuple[float, ...] = ()
+    abs_x: tuple[float, ...] = ()
 
     @property
     def x_span(self) -> float:
@@ -67,6 +73,9 @@ class Candidate(Protocol):
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel: ...
 
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]: ...
+
+
+QUANTILES = (0.002, 0.005, 0.01, 0.02, 0.04, 0.07, 0.12, 0.2, 0.3, 0.45)
 
 
 def _arr(*rows: object) -> np.ndarray:
@@ -121,11 +130,11 @@ class Hysteresis:
     def initial_guess(self, ev: Evidence) -> np.ndarray:
         a = ev.x_span / 2
         rows = []
-        for al, be, ga in ((0.1, 1.0 / a, 0.3), (0.1, 1.0 / a, -0.3), (0.3, 3.0 / a, 0.0),
-                           (0.02, 1.0 / a, 0.0), (0.25, 2.0 / a, 0.35), (0.5, 2.0 / a, 0.35)):
-            # the linear part already holds the loop's mean slope: start with it compensated
-            rows.append([1.0 / (1.0 - 0.5 * al)] + [al, be, ga] * self.n_inputs)
-            rows.append([1.0] + [al, be, ga] * self.n_inputs)
+        for al in (0.03, 0.1, 0.25, 0.5):
+            for be in (0.5, 1.2, 3.0):
+                for ga in (-0.3, 0.3, 0.7):
+                    # the linear part already holds the loop's mean slope: start compensated
+                    rows.append([1.0 / (1.0 - 0.5 * al)] + [al, be / a, ga] * self.n_inputs)
         return np.array(rows)
 
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
@@ -247,12 +256,9 @@ class Saturation:
 
     def initial_guess(self, ev: Evidence) -> np.ndarray:
         s = ev.x_span
-        lo_free, hi_free = ev.x_min - 0.04 * s, ev.x_max + 0.04 * s
-        out = []
-        for q in (0.03, 0.1, 0.2, 0.35):
-            out += [[lo_free, ev.x_max - q * s], [ev.x_min + q * s, hi_free],
-                    [ev.x_min + q * s, ev.x_max - q * s]]
-        return np.array(out)
+        lows = [ev.x_min - 0.04 * s, *ev.x_low[:8]]
+        highs = [ev.x_max + 0.04 * s, *ev.x_high[:8]]
+        return np.array([[lo, hi] for lo in lows for hi in highs if hi > lo])
 
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
         lo, hi = float(theta[0]), float(theta[1])
@@ -276,7 +282,8 @@ class DeadZone:
         return np.array([0.0]), np.array([0.4 * ev.x_span])
 
     def initial_guess(self, ev: Evidence) -> np.ndarray:
-        return np.array([[f * ev.x_span] for f in (0.005, 0.02, 0.05, 0.12)])
+        q = [v for v in ev.abs_x if 0.0 < v < 0.4 * ev.x_span]
+        return np.array([[f * ev.x_span] for f in (0.005, 0.02, 0.05, 0.12)] + [[v] for v in q])
 
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
         return model.replace(dead_zone=model.dead_zone + max(float(theta[0]), 0.0))
@@ -297,8 +304,8 @@ class ContactStiffness:
         return np.array([ev.y_min, 0.15]), np.array([ev.y_max, 0.97])
 
     def initial_guess(self, ev: Evidence) -> np.ndarray:
-        return np.array([[ev.y_min + q * ev.y_span, r] for q in (0.4, 0.6, 0.8, 0.92)
-                         for r in (0.3, 0.7)])
+        levels = [ev.y_min + q * ev.y_span for q in (0.4, 0.6, 0.8, 0.92)] + list(ev.y_high[:8])
+        return np.array([[p, r] for p in levels for r in (0.3, 0.55, 0.8)])
 
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
         return model.replace(contact=(float(theta[0]), float(theta[1])))

@@ -222,9 +222,14 @@ def _strength(base: ChainModel, eff: str, draw: dict[str, float], u: np.ndarray,
     """Bisect the effect strength s in (0, 1] so the open-loop error RMS hits ``target``."""
     y0 = others.simulate(u)
 
+    n_tr, n_ho = int(0.55 * u.size), int(0.62 * u.size)
+
     def err(s: float) -> float:
+        # the smaller of the fit-span and held-out-span RMS: an effect that only acts where
+        # the fit never looks (or only where it does) cannot be fitted and scored by any method
         m = _with_effect(others, eff, s, draw, span_x, y_lo, y_hi, dur)
-        return float(np.sqrt(np.mean((m.simulate(u) - y0) ** 2)))
+        d = (m.simulate(u) - y0) ** 2
+        return float(np.sqrt(min(np.mean(d[:n_tr]), np.mean(d[n_ho:]))))
 
     lo, hi = 0.0, 1.0
     if err(hi) < target:

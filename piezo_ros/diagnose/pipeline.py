@@ -12,8 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from piezo_ros.diagnose._blas import single_thread_blas
 from piezo_ros.diagnose.align import Recording, resample
-from piezo_ros.diagnose.candidates import Candidate, Evidence, make_library
+from piezo_ros.diagnose.candidates import QUANTILES, Candidate, Evidence, make_library
 from piezo_ros.diagnose.ident import identify_linear, split_index
 from piezo_ros.diagnose.locate import hf_noise_rms, lag_estimate, locate, spectral_peaks
 from piezo_ros.diagnose.model import ChainModel
@@ -43,7 +44,8 @@ def _masks(rec: Recording, burn: int, fraction: float) -> tuple[np.ndarray, np.n
 
 def _evidence(model: ChainModel, rec: Recording, e: np.ndarray, floor: float,
               y_model: np.ndarray) -> Evidence:
-    x = model.replace(limits=None, dead_zone=0.0).actuator(rec.u)
+    # the signal where saturation and dead zone act: the amplifier output (before hysteresis)
+    x = model.amp_gain * np.asarray(rec.u, dtype=float).reshape(rec.n, -1)
     return Evidence(
         sample_time=rec.sample_time, duration=rec.duration(), x_min=float(np.min(x)),
         x_max=float(np.max(x)), y_min=float(np.min(y_model)), y_max=float(np.max(y_model)),
@@ -51,7 +53,17 @@ def _evidence(model: ChainModel, rec: Recording, e: np.ndarray, floor: float,
                                                        1.0 / rec.sample_time, floor),
         lag_s=lag_estimate(rec.y, y_model, rec.valid, rec.sample_time),
         stiffness=model.stiffness,
+        x_low=_levels(x[:, 0], rec.valid, low=True), x_high=_levels(x[:, 0], rec.valid, low=False),
+        y_high=_levels(y_model, rec.valid, low=False), abs_x=_levels(np.abs(x[:, 0]), rec.valid,
+                                                                    low=True),
     )
+
+
+def _levels(v: np.ndarray, valid: np.ndarray, low: bool) -> tuple[float, ...]:
+    """Levels exceeded by the QUANTILES shares of the valid samples (from below or above)."""
+    vv = v[valid] if np.any(valid) else v
+    q = np.asarray(QUANTILES)
+    return tuple(float(x) for x in np.quantile(vv, q if low else 1.0 - q))
 
 
 def _rms(x: float) -> float:
@@ -122,7 +134,8 @@ class Diagnoser:
         notes: list[str] = []
         library = tuple(c for c in make_library(ev) if c.name in NOMINAL_BLOCKS)
         steps = select_effects(model, scorer, ev, library, floor, self.settings,
-                               lambda n: self._tick(f"nominal: {n}"), joint_linear=True)
+                               lambda n: self._tick(f"nominal: {n}"), joint_linear=True,
+                               beam=1)
         for st in steps:
             model = st.fit.model
             notes.append(st.fit.candidate.name)
@@ -132,6 +145,7 @@ class Diagnoser:
     def _run(self, sim: Recording | None, real: Recording, model: ChainModel | None,
              nominal_source: str) -> DiagnosisResult:
         t_start = time.perf_counter()
+        single_thread_blas()
         warnings: list[str] = []
         sigma_sim = 0.0
         if model is None:

@@ -93,7 +93,7 @@ def fit_candidate(
     starts = np.atleast_2d(cand.initial_guess(ev))
     starts = np.clip(starts, lo + 1e-6 * span, hi - 1e-6 * span)
     costs = [float(np.sum(resid(s) ** 2)) for s in starts]
-    order = np.argsort(costs)[: 2 if len(starts) > 1 else 1]
+    order = np.argsort(costs)[: min(len(starts), 3 if len(starts) > 12 else 2)]
     best = None
     for i in order:
         try:
@@ -151,7 +151,7 @@ def refit_with_linear(fit: CandidateFit, base: ChainModel, scorer: Scorer, ev: E
                          np.where(np.isfinite(hi), hi - 1e-9 * np.abs(hi), hi))
     try:
         sol = optimize.least_squares(resid, theta0, bounds=(lo, hi), x_scale="jac",
-                                     method="trf", max_nfev=8 * theta0.size)
+                                     method="trf", max_nfev=5 * theta0.size)
     except (ValueError, np.linalg.LinAlgError):
         return fit
     model = build(sol.x)
@@ -163,6 +163,67 @@ def refit_with_linear(fit: CandidateFit, base: ChainModel, scorer: Scorer, ev: E
         return fit
     sigma = _sigma(sol.jac, sol.fun, scorer.scale)[-pc:]
     return CandidateFit(cand, sol.x[-pc:], sigma, model, fit_mse, hold_mse, e)
+
+
+def fit_hammerstein(cand: Candidate, base: ChainModel, scorer: Scorer, ev: Evidence,
+                    settings: SelectionSettings) -> CandidateFit:
+    """An input-side block fitted *with* the linear part (nominal stage, Hammerstein).
+
+    Why: the linear model identified on data with, say, hysteresis has absorbed part of the
+    loop, so starts scored against it mislead.  Each start gets its own linear part (ARX on
+    the block's output, a linear least-squares solve), the best starts are refined jointly.
+    """
+    from piezo_ros.diagnose.align import Recording
+    from piezo_ros.diagnose.ident import fit_arx
+    from piezo_ros.errors import IdentificationError
+
+    rec = scorer.rec
+    fit_idx = np.flatnonzero(scorer.fit_mask)[: settings.max_fit_samples]
+    stop = int(fit_idx[-1]) + 1
+    lin = base.linear
+    na, nb = lin.a.size - 1, lin.b.shape[1] - 1
+    lo, hi = cand.bounds(ev)
+    span = hi - lo
+    starts = np.clip(np.atleast_2d(cand.initial_guess(ev)), lo + 1e-6 * span, hi - 1e-6 * span)
+    scored = []
+    for th in starts:
+        m = cand.apply(base, th)
+        with np.errstate(all="ignore"):
+            w = m.actuator(rec.u[:stop])
+        if not np.all(np.isfinite(w)):
+            continue
+        sub = Recording(rec.t[:stop], w, rec.y[:stop], rec.valid[:stop], rec.sample_time)
+        try:
+            arx = fit_arx(sub, na, nb, stop)
+        except IdentificationError:
+            continue
+        if not arx.is_stable():
+            continue
+        mm = m.replace(linear=arx)
+        e = scorer.error(mm)
+        scored.append((float(np.mean(e[fit_idx] ** 2)), th, mm))
+    if not scored:
+        return fit_candidate(cand, base, scorer, ev, settings)
+    scored.sort(key=lambda r: r[0])
+    e_base = scorer.error(base)
+    if scored[0][0] > 0.97 * float(np.mean(e_base[fit_idx] ** 2)):
+        # no start explains even 3 % of the error: skip the costly joint refinement
+        _, th, mm = scored[0]
+        e = scorer.error(mm)
+        fm, hm = scorer.mse(e)
+        return CandidateFit(cand, th, np.full(th.size, np.inf), mm, fm, hm, e)
+    best: CandidateFit | None = None
+    for _, th, mm in scored[:1]:
+        e = scorer.error(mm)
+        fm, hm = scorer.mse(e)
+        start = CandidateFit(cand, th, np.full(th.size, np.inf), mm, fm, hm, e)
+        # refine from the ARX-refitted linear part: the block applied to a base whose linear
+        # part is the start's
+        fit = refit_with_linear(start, base.replace(linear=mm.linear), scorer, ev, settings)
+        if best is None or fit.fit_mse < best.fit_mse:
+            best = fit
+    assert best is not None
+    return best
 
 
 def _sigma(jac: np.ndarray, fun: np.ndarray, scale: float) -> np.ndarray:
@@ -187,43 +248,142 @@ class Step:
     all_fits: list[CandidateFit]
 
 
+def fit_joint(fits: Sequence[CandidateFit], base: ChainModel, scorer: Scorer, ev: Evidence,
+              settings: SelectionSettings) -> list[CandidateFit]:
+    """Refine the parameters of several blocks together (pairs: the first was fitted alone).
+
+    Why: the first block of a pair was fitted while the second effect was still in the error,
+    so its parameters are biased; a joint least-squares step removes that bias.
+    """
+    rec = scorer.rec
+    fit_idx = np.flatnonzero(scorer.fit_mask)[: settings.max_fit_samples]
+    stop = int(fit_idx[-1]) + 1
+    u, y = rec.u[:stop], rec.y[:stop]
+    cands = [f.candidate for f in fits]
+    sizes = [f.theta.size for f in fits]
+    cuts = np.cumsum([0, *sizes])
+    bnds = [c.bounds(ev) for c in cands]
+    lo = np.concatenate([b[0] for b in bnds])
+    hi = np.concatenate([b[1] for b in bnds])
+
+    def build(theta: np.ndarray) -> ChainModel:
+        m = base
+        for k, c in enumerate(cands):
+            m = c.apply(m, theta[cuts[k] : cuts[k + 1]])
+        return m
+
+    def resid(theta: np.ndarray) -> np.ndarray:
+        with np.errstate(all="ignore"):
+            r = (y - build(theta).simulate(u))[fit_idx] / scorer.scale
+        return np.where(np.isfinite(r), np.clip(r, -1e6, 1e6), 1e6)
+
+    theta0 = np.clip(np.concatenate([f.theta for f in fits]), lo + 1e-9 * (hi - lo),
+                     hi - 1e-9 * (hi - lo))
+    try:
+        sol = optimize.least_squares(resid, theta0, bounds=(lo, hi), x_scale="jac",
+                                     method="trf", max_nfev=settings.max_nfev * theta0.size)
+    except (ValueError, np.linalg.LinAlgError):
+        return list(fits)
+    model = build(sol.x)
+    e = scorer.error(model)
+    fit_mse, hold_mse = scorer.mse(e)
+    if fit_mse >= fits[-1].fit_mse:
+        return list(fits)
+    sig = _sigma(sol.jac, sol.fun, scorer.scale)
+    out = []
+    for k, c in enumerate(cands):
+        th = sol.x[cuts[k] : cuts[k + 1]]
+        if k < len(cands) - 1:
+            out.append(CandidateFit(c, th, sig[cuts[k] : cuts[k + 1]], fits[k].model,
+                                    fits[k].fit_mse, fits[k].hold_mse, fits[k].error))
+        else:
+            out.append(CandidateFit(c, th, sig[cuts[k] : cuts[k + 1]], model, fit_mse, hold_mse,
+                                    e))
+    return out
+
+
+def _significant(gain: float, hold_before: float, f2: float, settings: SelectionSettings,
+                 excess0: float | None) -> bool:
+    ok = gain > settings.accept_abs * f2 and gain > settings.accept_rel * max(hold_before - f2, 0.0)
+    if excess0 is not None:
+        ok = ok and gain > settings.second_rel_initial * excess0
+    return ok
+
+
 def select_effects(
     base: ChainModel, scorer: Scorer, ev: Evidence, library: Sequence[Candidate], floor: float,
     settings: SelectionSettings, progress: Callable[[str], None] | None = None,
-    joint_linear: bool = False,
+    joint_linear: bool = False, beam: int = 2,
 ) -> list[Step]:
-    """Greedy forward selection: at each step the best penalised held-out candidate, if significant."""
-    current = base
+    """Forward selection with a small beam: the best penalised held-out single effect, and a
+    second effect tried after each of the ``beam`` best singles, the pair refitted jointly.
+
+    Every accepted effect must be significant against the noise floor; nothing significant
+    means no effect.  A pair replaces the best single only if it is significantly better.
+    """
     e0 = scorer.error(base)
-    fit_mse, hold_mse = scorer.mse(e0)
-    excess0 = max(hold_mse - floor**2, 0.0)
-    remaining = list(library)
-    steps: list[Step] = []
+    fit0, hold0 = scorer.mse(e0)
     f2 = floor**2
-    for _ in range(settings.max_effects):
-        fits = []
-        for cand in remaining:
+    excess0 = max(hold0 - f2, 0.0)
+
+    def fit_all(model: ChainModel, cands: Sequence[Candidate]) -> list[CandidateFit]:
+        out = []
+        for cand in cands:
             if progress is not None:
                 progress(cand.name)
-            fc = fit_candidate(cand, current, scorer, ev, settings)
             if joint_linear and cand.stage == "input":
-                fc = refit_with_linear(fc, current, scorer, ev, settings)
-            fits.append(fc)
-        if not fits:
-            break
-        scores = [f.hold_mse + settings.penalty_per_param * f2 * len(f.theta) for f in fits]
-        order = np.argsort(scores)
-        best = fits[int(order[0])]
-        gain = hold_mse - best.hold_mse
-        runner = hold_mse - fits[int(order[1])].hold_mse if len(fits) > 1 else 0.0
-        ok = gain > settings.accept_abs * f2 and gain > settings.accept_rel * max(hold_mse - f2, 0.0)
-        ok = ok and best.fit_mse < fit_mse
-        if steps:
-            ok = ok and gain > settings.second_rel_initial * excess0
-        if not ok:
-            break
-        steps.append(Step(best, fit_mse, hold_mse, runner, fits))
-        current = best.model
-        fit_mse, hold_mse = best.fit_mse, best.hold_mse
-        remaining = [c for c in remaining if c.name != best.candidate.name]
-    return steps
+                out.append(fit_hammerstein(cand, model, scorer, ev, settings))
+            else:
+                out.append(fit_candidate(cand, model, scorer, ev, settings))
+        return out
+
+    def score(f: CandidateFit) -> float:
+        return f.hold_mse + settings.penalty_per_param * f2 * len(f.theta)
+
+    fits1 = sorted(fit_all(base, library), key=score)
+    if not fits1:
+        return []
+    ok1 = [f for f in fits1 if _significant(hold0 - f.hold_mse, hold0, f2, settings, None)
+           and f.fit_mse < fit0]
+    if not ok1:
+        return []
+    best1 = ok1[0]
+    runner1 = hold0 - fits1[1].hold_mse if len(fits1) > 1 else 0.0
+    if fits1[0] is not best1:
+        runner1 = hold0 - fits1[0].hold_mse
+    single = [Step(best1, fit0, hold0, runner1, fits1)]
+    if settings.max_effects < 2:
+        return single
+    gain1 = hold0 - best1.hold_mse
+    branches = [f for f in ok1[:beam] if hold0 - f.hold_mse >= 0.3 * gain1]
+    best_pair: list[Step] | None = None
+    best_pair_score = np.inf
+    for first in branches:
+        rest = [c for c in library if c.name != first.candidate.name]
+        fits2 = sorted(fit_all(first.model, rest), key=score)
+        for second in fits2[:2]:
+            gain = first.hold_mse - second.hold_mse
+            if not (_significant(gain, first.hold_mse, f2, settings, excess0)
+                    and second.fit_mse < first.fit_mse):
+                continue
+            joint = fit_joint([first, second], base, scorer, ev, settings)
+            a, b = joint
+            if b.hold_mse > second.hold_mse:
+                a, b = first, second
+            sc = score(b) + settings.penalty_per_param * f2 * len(a.theta)
+            if sc < best_pair_score:
+                runner2 = first.hold_mse - fits2[1].hold_mse if len(fits2) > 1 else 0.0
+                if fits2[0] is not second:
+                    runner2 = first.hold_mse - fits2[0].hold_mse
+                best_pair_score = sc
+                r1 = hold0 - next((f.hold_mse for f in fits1 if f is not first), hold0)
+                best_pair = [Step(a, fit0, hold0, r1, fits1),
+                             Step(b, a.fit_mse if a is first else first.fit_mse,
+                                  first.hold_mse, runner2, fits2)]
+            break  # the best second of this branch only (the runner-up is only a fallback)
+    if best_pair is None:
+        return single
+    pair_hold = best_pair[-1].fit.hold_mse
+    if _significant(best1.hold_mse - pair_hold, best1.hold_mse, f2, settings, excess0):
+        return best_pair
+    return single

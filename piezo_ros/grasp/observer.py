@@ -310,7 +310,11 @@ class ForceObserver:
         if not self._contact:                                        # learn the lumped bias out of contact
             self._bias_hist.append(self._bias)
             self._bias += self._alpha_bias * (raw - self._bias)
-        model = raw - self._bias
+            # the estimate uses the bias of bias_lookback ago, so a force that starts to rise is not
+            # learnt away before contact is declared (and the drift check does not mistake it for drift)
+            model = raw - self._bias_hist[0]
+        else:
+            model = raw - self._bias
 
         reading = float("nan") if sensor_force is None else float(sensor_force)
         if sensor_force is None and p.sensor_present:        # no reading at all (no sensor publishing)

@@ -6,7 +6,7 @@ Pure numpy/scipy, no rclpy.  ``identify(u, y, dt)`` fits both models; its result
 from __future__ import annotations
 
 from piezo_ros.ident.arx import ArxCandidate, ArxFit, fit_arx, select_arx, simulate_arx
-from piezo_ros.ident.identify import IdentResult, identify, resample_uniform
+from piezo_ros.ident.identify import IdentResult, estimate_delay, identify, resample_uniform
 from piezo_ros.ident.second_order import (
     FrequencyResponse,
     SecondOrderFit,
@@ -22,6 +22,7 @@ __all__ = [
     "FrequencyResponse",
     "IdentResult",
     "SecondOrderFit",
+    "estimate_delay",
     "estimate_frf",
     "fit_arx",
     "fit_second_order",

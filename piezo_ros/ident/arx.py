@@ -168,7 +168,8 @@ def select_arx(u: Float1D, y: Float1D, orders: Iterable[tuple[int, int]] | None 
             lo = max(lo, k0)
             if hi - lo <= k0:
                 continue
-            sim = simulate_arx(a, b, u[lo - k0:hi], y0=y[lo - k0:lo], offset=off)[k0:]
+            with np.errstate(over="ignore", invalid="ignore"):   # unstable candidates
+                sim = simulate_arx(a, b, u[lo - k0:hi], y0=y[lo - k0:lo], offset=off)[k0:]
             if not np.all(np.isfinite(sim)) or np.max(np.abs(sim)) > 1e3 * (np.max(np.abs(y)) + 1e-30):
                 stable = False
                 break

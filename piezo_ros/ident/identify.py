@@ -16,7 +16,7 @@ from piezo_ros.ident.second_order import (
     fit_second_order,
 )
 
-__all__ = ["IdentResult", "identify", "resample_uniform"]
+__all__ = ["IdentResult", "estimate_delay", "identify", "resample_uniform"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -27,6 +27,7 @@ class IdentResult:
     frf: FrequencyResponse
     second_order: SecondOrderFit
     arx: ArxFit
+    delay_steps: int = 0
 
     def to_controller_model(self, u_min: float = -10.0, u_max: float = 10.0,
                             sample_time: float | None = None, name: str = "identified",
@@ -41,13 +42,17 @@ class IdentResult:
             arx = zoh_arx(self.second_order.num, self.second_order.den, dt)
         else:
             arx = (self.arx.a, self.arx.b)
+        steps = self.delay_steps
+        if abs(dt - self.sample_time) > 1e-12 * dt:
+            steps = int(round(self.delay_steps * self.sample_time / dt))
         return ControllerModel.from_transfer_function(
             self.second_order.num, self.second_order.den, dt, u_min=u_min, u_max=u_max,
-            name=name, source=source, arx=arx)
+            name=name, source=source, arx=arx, delay_steps=steps)
 
     def summary(self) -> str:
         """Two lines for the terminal."""
-        return f"{self.second_order.summary()}\n{self.arx.summary()}"
+        return (f"{self.second_order.summary()}\n{self.arx.summary()}\n"
+                f"input delay: {self.delay_steps} sample(s) beyond the ZOH sample")
 
 
 def resample_uniform(t: Float1D, x: Float1D, dt: float | None = None) -> tuple[Float1D, Float1D, float]:
@@ -67,14 +72,54 @@ def resample_uniform(t: Float1D, x: Float1D, dt: float | None = None) -> tuple[F
     return grid, np.interp(grid, t, x), step
 
 
+def estimate_delay(u: Float1D, y: Float1D, max_delay: int = 6) -> int:
+    """Extra input delay d (u_k first acts on y_{k+1+d}) by ARX hold-out scores.
+
+    For each d the ARX orders {(2, 2), (3, 3), (4, 4)} are scored on the shifted data; a delay
+    shorter than the true one fits as well (with leading b's near 0), a longer one fits worse,
+    so the largest d within 5 % of the best score is taken.
+    """
+    u = np.asarray(u, dtype=float)
+    y = np.asarray(y, dtype=float)
+    scores = []
+    for d in range(max_delay + 1):
+        uu, yy = (u[:-d], y[d:]) if d else (u, y)
+        try:
+            fit = select_arx(uu, yy, orders=[(2, 2), (3, 3), (4, 4)])
+        except IdentificationError:
+            scores.append(np.inf)
+            continue
+        scores.append(fit.holdout_nrmse)
+    best = min(scores)
+    if not np.isfinite(best):
+        msg = "estimate_delay: no delay gives a usable ARX model"
+        raise IdentificationError(msg)
+    if best > 0.3:
+        msg = (f"estimate_delay: the best ARX model leaves {100 * best:.0f} % of the held-out "
+               "response unexplained (too little excitation for the noise); give the delay")
+        raise IdentificationError(msg)
+    return max(d for d, sc in enumerate(scores) if sc <= 1.05 * best + 1e-12)
+
+
 def identify(u: Float1D, y: Float1D, dt: float, *, band_hz: tuple[float, float] | None = None,
              arx_orders: list[tuple[int, int]] | None = None, criterion: str = "holdout",
-             min_coherence: float = 0.6) -> IdentResult:
-    """FRF + second-order fit + ARX with order selection on uniformly sampled (u, y)."""
+             min_coherence: float = 0.6, delay: int | str = 0) -> IdentResult:
+    """FRF + second-order fit + ARX with order selection on uniformly sampled (u, y).
+
+    ``delay`` is the extra input delay in samples, or "auto" (:func:`estimate_delay`); the
+    ARX model is fitted on the shifted data and the delay goes to the controller model.
+    """
     if not dt > 0.0:
         msg = f"identify: sample time {dt!r} must be > 0"
         raise IdentificationError(msg)
+    u = np.asarray(u, dtype=float)
+    y = np.asarray(y, dtype=float)
+    d = estimate_delay(u, y) if delay == "auto" else int(delay)
+    if d < 0:
+        msg = f"identify: delay = {delay!r}, must be >= 0 or 'auto'"
+        raise IdentificationError(msg)
     frf = estimate_frf(u, y, dt)
     so = fit_second_order(frf, dt, band_hz=band_hz, min_coherence=min_coherence)
-    arx = select_arx(u, y, orders=arx_orders, criterion=criterion)
-    return IdentResult(sample_time=dt, frf=frf, second_order=so, arx=arx)
+    uu, yy = (u[:-d], y[d:]) if d else (u, y)
+    arx = select_arx(uu, yy, orders=arx_orders, criterion=criterion)
+    return IdentResult(sample_time=dt, frf=frf, second_order=so, arx=arx, delay_steps=d)

@@ -204,8 +204,9 @@ def param_table(specs: Iterable[ParamSpec]) -> str:
 def _range_text(s: ParamSpec) -> str:
     if s.lo is None and s.hi is None:
         return ""
-    lo = "-inf" if s.lo is None else f"{s.lo:g}"
-    hi = "inf" if s.hi is None else f"{s.hi:g}"
+    fmt = (lambda v: str(int(v))) if s.kind is int else (lambda v: f"{v:g}")
+    lo = "-inf" if s.lo is None else fmt(s.lo)
+    hi = "inf" if s.hi is None else fmt(s.hi)
     return f"[{lo}, {hi}]"
 
 

@@ -96,6 +96,10 @@ PARAMS = (
     ParamSpec("stuck_samples", 0, "identical consecutive measurements that count as a stuck "
               "sensor, 0 = off", lo=0, hi=10**9),
     ParamSpec("reference_buffer", 20000, "set-points kept for stamp matching", lo=2, hi=10**7),
+    ParamSpec("position_limit", 1.0e-3, "position set-points with |r| above this are rejected",
+              "m", lo=0.0, hi=1.0),
+    ParamSpec("force_limit", 1.0, "force set-points with |f| above this are rejected", "N",
+              lo=0.0, hi=1.0e3),
 )
 
 
@@ -103,7 +107,7 @@ class ReferenceBuffer:
     """Stamped set-points; for a measurement at t, the newest with stamp <= t (CONTRACTS.md)."""
 
     def __init__(self, maxlen: int) -> None:
-        self._buf: deque[tuple[int, float, float]] = deque(maxlen=maxlen)
+        self._buf: deque[tuple[int, float, float, bool]] = deque(maxlen=maxlen)
 
     def __len__(self) -> int:
         return len(self._buf)
@@ -112,29 +116,37 @@ class ReferenceBuffer:
     def newest_stamp(self) -> int | None:
         return self._buf[-1][0] if self._buf else None
 
-    def push(self, t_ns: int, position: float, force: float) -> str | None:
-        """Add a set-point; reason string if rejected (older than the newest)."""
+    def push(self, t_ns: int, position: float, force: float, hold: bool = False) -> str | None:
+        """Add a set-point (or a hold request); reason string if rejected (older than newest)."""
         if self._buf and t_ns < self._buf[-1][0]:
             return f"stamp {t_ns} ns older than the newest set-point {self._buf[-1][0]} ns"
+        entry = (t_ns, position, force, hold)
         if self._buf and t_ns == self._buf[-1][0]:
-            self._buf[-1] = (t_ns, position, force)
+            self._buf[-1] = entry
         else:
-            self._buf.append((t_ns, position, force))
+            self._buf.append(entry)
         return None
 
     def lookup(self, t_ns: int, period_ns: int) -> tuple[float, float, float]:
         """(position, force, next position) for time t; NaNs when empty.  Drops older entries."""
+        r, f, r_next, _ = self.lookup_hold(t_ns, period_ns)
+        return r, f, r_next
+
+    def lookup_hold(self, t_ns: int, period_ns: int) -> tuple[float, float, float, bool]:
+        """As :meth:`lookup`, plus whether the chosen entry is a hold request."""
         buf = self._buf
         if not buf:
-            return math.nan, math.nan, math.nan
+            return math.nan, math.nan, math.nan, False
         while len(buf) > 1 and buf[1][0] <= t_ns:
             buf.popleft()
         first = buf[0]
         if first[0] > t_ns:
             last = buf[-1]          # everything is in the future: newest received
-            return last[1], last[2], last[1]
+            return last[1], last[2], last[1], last[3]
         nxt = buf[1] if len(buf) > 1 and buf[1][0] <= t_ns + period_ns else first
-        return first[1], first[2], nxt[1]
+        if nxt[3]:
+            nxt = first             # a hold request carries no position to look ahead to
+        return first[1], first[2], nxt[1], first[3]
 
 
 class ControllerNode(ParameterizedNode):
@@ -152,6 +164,7 @@ class ControllerNode(ParameterizedNode):
         self._f_last = math.nan
         self._u = 0.0
         self._force_mode = False
+        self._needs_reseed = False
         # the start-up shorthands bind to the algorithms named at start-up
         self._shorthand = {v["algorithm"]: v["gains"], v["force_algorithm"]: v["force_gains"]}
         self._pos_ctrl = self._build(v["algorithm"], v)
@@ -247,6 +260,8 @@ class ControllerNode(ParameterizedNode):
         self._safe_command = v["safe_command"]
         self._stuck_samples = v["stuck_samples"]
         self._algorithm = v["algorithm"]
+        self._position_limit = v["position_limit"]
+        self._force_limit = v["force_limit"]
         self._force_algorithm = v["force_algorithm"]
         if changed & {"algorithm", f"gains.{v['algorithm']}"}:
             self._pos_ctrl = self._swap(self._build(v["algorithm"], v), self._y_last)
@@ -257,22 +272,40 @@ class ControllerNode(ParameterizedNode):
             self._force_ctrl = self._swap(self._build(v["force_algorithm"], v), self._f_last)
 
     def _swap(self, ctrl: Any, y: float) -> Any:
-        """Seed a new controller from the last measurement and command: no jump."""
+        """Seed a new controller from the last measurement and command: no jump.
+
+        Without a finite measurement the seeding waits for the next one (``_needs_reseed``).
+        """
         if math.isfinite(y):
             ctrl.reset(y, self._u)
         else:
-            ctrl.reset(0.0, self._u)
+            self._needs_reseed = True
         return ctrl
 
     # ---------------------------------------------------------------- inputs
     def _on_reference(self, msg: JointState) -> None:
         pos = msg.position[0] if len(msg.position) else math.nan
         force = msg.effort[0] if len(msg.effort) else math.nan
+        if len(msg.name) and msg.name[0] == "hold":
+            # CONTRACTS.md hold request: keep the last command from this stamp on.
+            reason = self._refs.push(stamp_to_ns(msg.header.stamp), math.nan, math.nan, hold=True)
+            if reason is not None:
+                self.rejected_references += 1
+                self.get_logger().error(f"hold request rejected: out of order, {reason}",
+                                        throttle_duration_sec=1.0)
+            return
         if not finite(pos) and not finite(force):
             self.rejected_references += 1
             self.get_logger().error(
                 f"reference rejected: position {pos!r} not finite (set-point ignored, "
                 f"{self.rejected_references} rejected)", throttle_duration_sec=1.0)
+            return
+        if (finite(pos) and abs(pos) > self._position_limit) or (
+                finite(force) and abs(force) > self._force_limit):
+            self.rejected_references += 1
+            self.get_logger().error(
+                f"reference rejected: position {pos!r} m / force {force!r} N beyond the limits "
+                f"{self._position_limit:g} m / {self._force_limit:g} N", throttle_duration_sec=1.0)
             return
         t_ns = stamp_to_ns(msg.header.stamp)
         reason = self._refs.push(t_ns, float(pos), float(force) if finite(force) else math.nan)
@@ -317,16 +350,23 @@ class ControllerNode(ParameterizedNode):
             self._tripped = False
             self.get_logger().info("measurements resumed; control continues from the last command")
             self._reseed_active(y)
-        elif self.samples == 0 and math.isfinite(y):
+        elif (self.samples == 0 or self._needs_reseed) and math.isfinite(y):
             self._reseed_active(y)          # bumpless start from the plant's held command
         stuck = self._update_stuck(y)
-        r, f_ref, r_next = self._refs.lookup(t_ns, self._period_ns)
-        self._select_mode(f_ref)
+        r, f_ref, r_next, hold = self._refs.lookup_hold(t_ns, self._period_ns)
+        if not hold:
+            self._select_mode(f_ref)
         if self._force_mode:
             ctrl, meas, ref, ref_next = self._force_ctrl, self._f_last, f_ref, f_ref
         else:
             ctrl, meas, ref, ref_next = self._pos_ctrl, y, r, r_next
-        if stuck:
+        if hold and not stuck:
+            # NaN set-point: the core holds u_last and keeps its histories on the measurement,
+            # so the next real set-point resumes without a jump.
+            out = ctrl.update(math.nan, meas)
+            u = float(out.u)
+            status = "hold requested"
+        elif stuck:
             out = None
             u = self._hold_command()
             status = f"watchdog: measurement stuck for {self._stuck_count} samples"
@@ -335,7 +375,8 @@ class ControllerNode(ParameterizedNode):
             u = float(out.u)
             status = out.status
             if out.holding and not math.isfinite(meas):
-                self.get_logger().error(f"measurement {meas!r} not finite; holding {u:.6g} V",
+                what = "force estimate" if self._force_mode else "measurement"
+                self.get_logger().error(f"{what} {meas!r} not finite; holding {u:.6g} V",
                                         throttle_duration_sec=1.0)
             elif out.holding and len(self._refs) == 0:
                 status = "hold: no reference yet"
@@ -382,6 +423,7 @@ class ControllerNode(ParameterizedNode):
         self._force_mode = want_force
 
     def _reseed_active(self, y: float) -> None:
+        self._needs_reseed = False
         if self._force_mode and self._force_ctrl is not None:
             self._swap(self._force_ctrl, self._f_last)
         else:

@@ -11,6 +11,7 @@ drifting, outliers) is flagged and left out: the estimate falls back to the mode
 from __future__ import annotations
 
 import math
+import sys
 from collections import deque
 from collections.abc import Mapping
 from typing import Any
@@ -229,11 +230,13 @@ class ForceObserverNode(ParameterizedNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Entry point of ``ros2 run piezo_ros force_observer_node``."""
+    """Entry point of ``ros2 run piezo_ros force_observer_node``; a bad parameter is one line and exit 1."""
+    from rclpy.exceptions import ParameterException
+
     try:
         return run_node(ForceObserverNode, args)
-    except PiezoError as exc:  # configuration errors before spinning
-        print(f"[ERROR] [force_observer_node]: {exc}")
+    except (PiezoError, ParameterException) as exc:
+        print(f"[ERROR] [force_observer_node]: {str(exc).splitlines()[0]}", file=sys.stderr, flush=True)
         return 1
 
 

@@ -11,7 +11,6 @@ arrives); in free-running mode a wall-clock timer advances it and the last comma
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from typing import Any
 
@@ -97,8 +96,8 @@ class PlantNode(ParameterizedNode):
         self._plant = Plant(self._desc, seed=v["seed"])
         self._mode = v["mode"]
         self._apply(set(self._specs))
-        self._has_force = (getattr(self._desc, "force_sensor", None) is not None
-                           or getattr(self._desc, "contact", None) is not None)
+        # `force` is the force-sensor reading (CONTRACTS.md): only a plant with a sensor has it
+        self._has_force = getattr(self._desc, "force_sensor", None) is not None
 
         # Counters (reported in plant_status).
         self.k = 0                      # index of the sample published last
@@ -313,8 +312,8 @@ class PlantNode(ParameterizedNode):
         if self._pub_force is not None:
             w = self._wrench
             w.header.stamp = js.header.stamp
-            f = float(out.force)
-            w.wrench.force.x = f if math.isfinite(f) else 0.0
+            # passed on as measured (a NaN reading is the force observer's to flag)
+            w.wrench.force.x = float(out.force)
             self._pub_force.publish(w)
 
     def _event(self, text: str) -> None:

@@ -83,8 +83,9 @@ class RecorderNode(ParameterizedNode):
             ParameterDescriptor(
                 name="topics",
                 type=ParameterType.PARAMETER_STRING_ARRAY,
-                description="topics to record (empty = every topic under /stage, /gripper and "
-                "/clock, also those appearing later)",
+                description="topics to record, relative names in the node's namespace "
+                "(empty = every topic under /stage, /gripper and /clock, also those appearing "
+                "later)",
                 read_only=True,
             ),
         )
@@ -93,7 +94,7 @@ class RecorderNode(ParameterizedNode):
             topics = self.get_parameter("topics").value or []
         except ParameterUninitializedException:  # `topics:=[]` from the command line
             topics = []
-        self.topics = tuple(t for t in topics if t)
+        self.topics = tuple(self._resolve(t) for t in topics if t)
         bad = [t for t in self.topics if not _valid_topic(t)]
         if bad:
             msg = (f"node {NODE_NAME!r}: parameter topics = {bad!r}: "
@@ -120,6 +121,15 @@ class RecorderNode(ParameterizedNode):
                "all topics under " + ", ".join(DEFAULT_NAMESPACES) + " and /clock")
         )
         self.discover()
+
+    def _resolve(self, name: str) -> str:
+        """A relative name (``joint_states``) in the node's namespace, as ROS resolves it."""
+        if name.startswith("/"):
+            return name
+        try:
+            return self.resolve_topic_name(name)
+        except Exception:  # noqa: BLE001 - invalid names are reported by the caller
+            return name
 
     # ----------------------------------------------------------------- parameters
     def _apply(self, changed: set[str]) -> None:
@@ -153,7 +163,9 @@ class RecorderNode(ParameterizedNode):
                         f"type mismatch on {topic}: advertised as {', '.join(types)}; "
                         f"recording only {keep}"
                     )
-            if topic not in self._subs and types:
+            # Wait for a publisher: its QoS decides ours (a topic seen only through a
+            # subscriber would get a best-effort subscription and could drop samples).
+            if topic not in self._subs and types and self.count_publishers(topic) > 0:
                 self._subscribe(topic, types[0])
 
     def _qos_for(self, topic: str) -> tuple[QoSProfile, list[Any]]:

@@ -16,6 +16,7 @@ supervisor does not start over blindly).
 from __future__ import annotations
 
 import math
+import sys
 import time
 from collections import deque
 from collections.abc import Mapping
@@ -29,7 +30,7 @@ from piezo_msgs.srv import Grasp
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 
-from piezo_ros.errors import ConfigError
+from piezo_ros.errors import ConfigError, PiezoError
 from piezo_ros.grasp import (
     ControlMode,
     GraspParams,
@@ -199,6 +200,7 @@ class SupervisorNode(ParameterizedNode):
             self._run_sample(pending[0], pending[1])
         else:
             self._forces.append((t_ns, float(f)))
+            self._f = float(f)                      # the newest force, for a sample that does not wait
 
     def _on_controller_state(self, msg: ControllerState) -> None:
         self._seen["controller_state"] = time.monotonic()
@@ -415,8 +417,14 @@ class SupervisorNode(ParameterizedNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Entry point of ``ros2 run piezo_ros supervisor_node``."""
-    return run_node(SupervisorNode, args)
+    """Entry point of ``ros2 run piezo_ros supervisor_node``; a bad parameter is one line and exit 1."""
+    from rclpy.exceptions import ParameterException
+
+    try:
+        return run_node(SupervisorNode, args)
+    except (PiezoError, ParameterException) as exc:
+        print(f"[ERROR] [supervisor_node]: {str(exc).splitlines()[0]}", file=sys.stderr, flush=True)
+        return 1
 
 
 if __name__ == "__main__":

@@ -1,0 +1,131 @@
+"""plant_node in free-running mode (wall-clock timer, zero-order hold), and mismatch detection.
+
+Covers: the sample rate follows the wall clock with every sample published (late ones counted,
+none skipped); the applied command is held between commands, so the samples equal
+``simulate`` of a step command; silence is reported as a timeout while the plant keeps
+holding; a QoS mismatch and a message-type mismatch on ``command`` are logged, not silent.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from nodes_support import Harness, harness, node_process, status_values
+
+pytestmark = pytest.mark.ros
+
+NS = "/freerun_test"
+PRESET = "ch4_stage"
+SEED = 11
+U_STEP = 2.0     # [V]
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64, String
+
+    from piezo_ros.nodes._common import SAMPLE_QOS, STATUS_QOS
+
+    log = tmp_path_factory.mktemp("free") / "plant.log"
+    params = {"plant": PRESET, "seed": SEED, "mode": "free_running", "lockstep_timeout": 0.3,
+              "status_period": 0.1}
+    samples: list[tuple[int, float]] = []
+    status: list[dict[str, str]] = []
+    rec: dict = {}
+    with node_process("plant_node", params, NS, log) as plant, harness("driver", NS) as h:
+        pub = h.node.create_publisher(Float64, "command", SAMPLE_QOS)
+        msg = Float64(data=U_STEP)
+        state = {"send": False}
+
+        def on_sample(m: JointState) -> None:
+            samples.append((m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, m.position[0]))
+            if state["send"]:
+                pub.publish(msg)
+
+        h.node.create_subscription(JointState, "joint_states", on_sample, SAMPLE_QOS)
+        h.node.create_subscription(DiagnosticArray, "plant_status",
+                                   lambda m: status.append(status_values(m)), STATUS_QOS)
+        assert h.spin_until(lambda: len(samples) > 100, 30.0), plant.text()
+        state["send"] = True
+        n0, t0 = len(samples), time.monotonic()
+        h.spin_for(1.5)
+        rec["rate"] = (len(samples) - n0) / (time.monotonic() - t0)
+        state["send"] = False
+        h.spin_for(1.0)                                  # silence > lockstep_timeout
+        rec["silent_status"] = dict(status[-1])
+        # QoS mismatch: a best-effort publisher; type mismatch: String, from another participant.
+        h.node.create_publisher(Float64, "command",
+                                QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+        other = Harness("wrong_type", NS)
+        try:
+            other.node.create_publisher(String, "command", 10)
+            ok = h.spin_until(lambda: "type mismatch" in plant.text()
+                              and "QoS mismatch" in plant.text(), 10.0)
+        finally:
+            other.close()
+        rec["mismatch_seen"] = ok
+        rec["log"] = plant.text()
+        rec["exit"] = plant.stop()
+    rec["samples"], rec["status"] = samples, status
+    return rec
+
+
+def _indexed(run, T):
+    """(first sample index, positions): the plant started before this test subscribed."""
+    stamps = [s[0] for s in run["samples"]]
+    k_first = round(stamps[0] / (T * 1e9))
+    return k_first, stamps, np.array([s[1] for s in run["samples"]])
+
+
+def test_every_sample_published_at_the_wall_clock_rate(run):
+    """Stamps are k T with none missing; the rate is the plant's 1/T within 10 %."""
+    from piezo_ros.physics import load_preset
+
+    T = load_preset(PRESET).sample_time
+    k_first, stamps, _ = _indexed(run, T)
+    assert stamps == [round((k_first + i) * T * 1e9) for i in range(len(stamps))]
+    assert abs(run["rate"] * T - 1.0) < 0.10, run["rate"]
+    assert int(run["status"][-1]["late_samples"]) >= 0
+
+
+def test_zero_order_hold_samples_equal_simulate_of_a_step(run):
+    """Samples == simulate([0]*k0 + [U]*...) for the one k0 at which the first command landed."""
+    from piezo_ros.physics import Plant, load_preset
+
+    desc = load_preset(PRESET)
+    k_first, _, pos = _indexed(run, desc.sample_time)
+    n = k_first + len(pos)
+    plant = Plant(desc, seed=SEED)
+    rest = plant.simulate(np.zeros(n)).position[k_first:]
+    moved = np.flatnonzero(pos != rest)
+    assert moved.size, "the command never acted"
+    kd = k_first + int(moved[0])                 # first sample that differs from rest
+    matches = []
+    for k0 in range(max(0, kd - 10), kd + 1):
+        u = np.where(np.arange(n) >= k0, U_STEP, 0.0)
+        sim = plant.simulate(u).position[k_first:]
+        if np.allclose(pos, sim, rtol=0, atol=1e-12 * np.max(np.abs(sim))):
+            matches.append(k0)
+    assert len(matches) == 1, "no single switch index reproduces the free-running samples"
+
+
+def test_silence_reported_as_timeout_while_holding(run):
+    """No command for longer than the timeout: a warning, timeouts >= 1, holding = true."""
+    st = run["silent_status"]
+    assert int(st["timeouts"]) >= 1 and st["holding"] == "true"
+    assert float(st["command"]) == U_STEP
+    assert "no command for 0.3 s; holding 2 V" in run["log"]
+
+
+def test_qos_and_type_mismatch_are_logged(run):
+    """Both mismatches on `command` reach the log as errors; the node exits cleanly later."""
+    assert run["mismatch_seen"], run["log"][-2000:]
+    assert "QoS mismatch on 'command'" in run["log"]
+    assert f"type mismatch on '{NS}/command'" in run["log"]
+    assert "std_msgs/msg/String" in run["log"]
+    assert run["exit"] == 0
