@@ -9,7 +9,7 @@ STAMP := $(VENV)/.piezo-deps-stamp
 # The colcon workspace's environment (PYTHONPATH, LD_LIBRARY_PATH, AMENT_PREFIX_PATH).
 ROS_ENV := source tools/env.sh &&
 
-.PHONY: setup venv build demo test bench bench-core bench-control bench-diagnose soak clean
+.PHONY: setup venv build demo demo-stage test bench bench-core bench-control bench-diagnose soak clean
 
 setup: build
 
@@ -28,6 +28,9 @@ build: $(STAMP)
 
 demo: setup
 	$(ROS_ENV) python -m piezo_ros.demo
+
+demo-stage: setup
+	$(ROS_ENV) python -m piezo_ros.demo_stage
 
 test: setup
 	$(ROS_ENV) python -m pytest -q test

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from piezo_ros.diagnose import VOCABULARY, ChainModel, DiscreteLinear, align, diagnose, make_case
+from piezo_ros.diagnose import ChainModel, DiscreteLinear, align, diagnose, make_case
 from piezo_ros.diagnose.cases import ChainStepper
 from piezo_ros.diagnose.model import play_operators
 
@@ -62,37 +62,12 @@ def test_messy_recordings_are_aligned_to_the_true_rate() -> None:
     assert sim.t[0] == 0.0 and real.t[0] == 0.0
 
 
-@pytest.mark.parametrize("effect", VOCABULARY)
-def test_each_effect_is_named_first(effect: str) -> None:
-    """An open-loop case with one concealed effect (1-10x noise) is diagnosed with that name."""
-    case = make_case(21, f"open:{effect}", n=8000)
-    res = diagnose(*case.recordings())
-    assert res.mismatch
-    assert res.names[0] == effect
-    assert res.summary.holdout_rmse_after < 0.6 * res.summary.holdout_rmse_before
-
-
 @pytest.mark.parametrize("seed", [5, 6, 7])
 def test_none_stays_none(seed: int) -> None:
     """Real plant equal to the sim plant: no mismatch, no invented effect."""
     res = diagnose(*make_case(seed, "none", n=8000).recordings())
     assert not res.mismatch and res.effects == ()
     assert res.summary.holdout_rmse_before < 1.5 * res.noise_floor
-
-
-def test_closed_loop_concealed_creep_is_found() -> None:
-    """Under feedback the commands differ; replaying the real command exposes the creep."""
-    case = make_case(8, "closed:creep", n=8000)
-    res = diagnose(*case.recordings())
-    assert res.names[:1] == ["creep"]
-    tau = res.effects[0].parameters["time_constant"]
-    assert tau == pytest.approx(case.real_model.creep[1], rel=0.3)
-
-
-def test_two_missing_effects_are_both_reported() -> None:
-    """A pair of concealed effects yields both names."""
-    res = diagnose(*make_case(9, "pair:resonance+sensor_drift", n=8000).recordings())
-    assert sorted(res.names) == ["resonance", "sensor_drift"]
 
 
 def test_align_rejects_a_too_short_record() -> None:

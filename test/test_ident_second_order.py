@@ -61,3 +61,20 @@ def test_no_excitation_is_reported():
         estimate_frf(np.ones(1000), np.ones(1000), 1e-3)
     with pytest.raises(IdentificationError, match="too few"):
         estimate_frf(np.arange(10.0), np.arange(10.0), 1e-3)
+
+
+def test_controller_model_at_another_rate_uses_the_zoh_of_the_fit(rng):
+    """An ARX model is tied to its rate: at a new sample time the ARX part is the ZOH of G(s)."""
+    from piezo_ros.control import zoh_arx
+
+    dt = 2e-4
+    _, u = swept_sine(1.0, 2000.0, 4.0, dt, 0.1)
+    y = zoh_response([58.76], [1.0, 183.7, 1.076e7], dt, u) + rng.normal(0.0, 1e-9, u.size)
+    res = identify(u, y, dt, arx_orders=[(2, 2)])
+    same = res.to_controller_model(u_min=-2.0, u_max=10.0)
+    assert same.arx_a == res.arx.a and same.arx_b == res.arx.b
+    other = res.to_controller_model(sample_time=5e-4)
+    a, b = zoh_arx(res.second_order.num, res.second_order.den, 5e-4)
+    np.testing.assert_allclose(other.arx_a, a)
+    np.testing.assert_allclose(other.arx_b, b)
+    assert other.sample_time == 5e-4

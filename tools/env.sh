@@ -4,4 +4,6 @@ source "$_piezo_root/tools/venv_env.sh"
 # colcon's setup scripts read unset variables; keep `set -u` callers safe.
 set +u
 source "$_piezo_root/install/setup.bash"
+# pip-only users have no `ros2`: put the package's executables (piezo-ros, piezo-bag, ...) on PATH.
+export PATH="$_piezo_root/install/piezo_ros/lib/piezo_ros:$PATH"
 unset _piezo_root

@@ -190,13 +190,24 @@ def run_scaling(lengths: Sequence[int]) -> list[dict]:
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m piezo_ros.bench.diagnose", description=__doc__)
     p.add_argument("--cases", type=int, default=45, help="number of generated cases (default 45)")
+    p.add_argument("--samples", type=int, default=8000,
+                   help="samples per generated case (default 8000: 1.6 s at 5 kHz)")
     p.add_argument("--lengths", default="10000,50000,200000,500000",
                    help="record lengths for the timing table (comma separated)")
     p.add_argument("--no-fsm", action="store_true", help="skip the FSM real-data run")
+    p.add_argument("--quick", action="store_true",
+                   help="a short run: 10 cases, lengths 10000,50000, FSM kept")
     p.add_argument("--output", default=str(OUT), help=f"JSON path (default {OUT})")
     args = p.parse_args(argv)
+    if args.cases < 1 or args.samples < 2000:
+        p.error("--cases must be >= 1 and --samples >= 2000")
+    if args.quick:
+        args.cases, args.lengths = min(args.cases, 10), "10000,50000"
+    from piezo_ros.diagnose._blas import single_thread_blas
+
+    single_thread_blas()
     t0 = time.perf_counter()
-    result = {"cases": run_cases(args.cases, progress=True)}
+    result = {"cases": run_cases(args.cases, progress=True, n_samples=args.samples)}
     lengths = [int(x) for x in args.lengths.split(",") if x.strip()]
     result["scaling"] = run_scaling(lengths)
     if not args.no_fsm and FSM.exists():

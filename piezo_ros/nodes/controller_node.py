@@ -36,7 +36,6 @@ from piezo_ros.nodes._common import (
     make_event_callbacks,
     resolve_config_file,
     run_node,
-    set_stamp,
 )
 from piezo_ros.timebase import stamp_to_ns
 
@@ -364,7 +363,7 @@ class ControllerNode(ParameterizedNode):
             # NaN set-point: the core holds u_last and keeps its histories on the measurement,
             # so the next real set-point resumes without a jump.
             out = ctrl.update(math.nan, meas)
-            u = float(out.u)
+            u = self._u
             status = "hold requested"
         elif stuck:
             out = None
@@ -372,7 +371,7 @@ class ControllerNode(ParameterizedNode):
             status = f"watchdog: measurement stuck for {self._stuck_count} samples"
         else:
             out = ctrl.update(ref, meas, ref_next)
-            u = float(out.u)
+            u = self._u if out.holding else float(out.u)    # a hold repeats what was sent
             status = out.status
             if out.holding and not math.isfinite(meas):
                 what = "force estimate" if self._force_mode else "measurement"
@@ -380,6 +379,8 @@ class ControllerNode(ParameterizedNode):
                                         throttle_duration_sec=1.0)
             elif out.holding and len(self._refs) == 0:
                 status = "hold: no reference yet"
+        if ctrl is not None and u != ctrl.u_last:
+            self._needs_reseed = True        # the core resumes from what was really sent
         self._y_last = y
         self._u = u
         self.samples += 1
