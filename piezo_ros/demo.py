@@ -61,15 +61,21 @@ def _bringup_path(name: str) -> Path:
 
 
 class Graph:
-    """The node processes of a bringup, each its own process group, logs to files."""
+    """The node processes of a bringup, each its own process group, logs to files.
+
+    ``kill``/``start_node`` let a test inject a crash and a restart (issue 7).
+    """
 
     def __init__(self, bringup: Path, overrides: dict[str, dict[str, Any]], log_dir: Path,
-                 echo: bool = False) -> None:
+                 echo: bool = False, exclude: tuple[str, ...] = ()) -> None:
         from piezo_ros.cli.piezo_ros import _set_pdeathsig, get_executable_path, load_bringup
 
-        self.spec = load_bringup(bringup)
+        spec = load_bringup(bringup)
+        self.specs = {n.name: n for n in spec.nodes if n.executable not in exclude and n.name not in exclude}
         self.log_dir = log_dir
-        self.procs: list[tuple[str, subprocess.Popen[bytes], Any]] = []
+        self.current: dict[str, subprocess.Popen[bytes]] = {}
+        self.all: list[tuple[str, subprocess.Popen[bytes], Any]] = []
+        self.killed: set[int] = set()
         self._exe = get_executable_path
         self._preexec = _set_pdeathsig          # a node dies with the demo, even on SIGKILL
         self.overrides = overrides
@@ -77,25 +83,40 @@ class Graph:
 
     def start(self) -> None:
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        for spec in self.spec.nodes:
-            extra = self.overrides.get(spec.executable, {})
-            spec = dataclasses.replace(spec, parameters={**spec.parameters, **extra})
-            cmd = [self._exe(spec.executable), *spec.ros_args()]
-            log = open(self.log_dir / f"{spec.name}.log", "wb")  # noqa: SIM115 - closed in stop()
-            popen = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,  # noqa: S603
-                                     stdin=subprocess.DEVNULL, start_new_session=True,
-                                     preexec_fn=self._preexec)  # noqa: PLW1509
-            self.procs.append((spec.name, popen, log))
-            if self.echo:
-                print(f"  started {spec.name} (pid {popen.pid})", flush=True)
+        for name in self.specs:
+            self.start_node(name)
+
+    def start_node(self, name: str) -> subprocess.Popen[bytes]:
+        spec = self.specs[name]
+        extra = self.overrides.get(spec.executable, {})
+        spec = dataclasses.replace(spec, parameters={**spec.parameters, **extra})
+        cmd = [self._exe(spec.executable), *spec.ros_args()]
+        n = sum(1 for m, _, _ in self.all if m == name)
+        log = open(self.log_dir / f"{name}{'' if n == 0 else f'.{n}'}.log", "wb")  # noqa: SIM115 - closed in stop()
+        popen = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,  # noqa: S603
+                                 stdin=subprocess.DEVNULL, start_new_session=True,
+                                 preexec_fn=self._preexec)  # noqa: PLW1509
+        self.current[name] = popen
+        self.all.append((name, popen, log))
+        if self.echo:
+            print(f"  started {name} (pid {popen.pid})", flush=True)
+        return popen
+
+    def kill(self, name: str, sig: signal.Signals = signal.SIGKILL) -> None:
+        """Send ``sig`` to a node (fault injection); it no longer counts as crashed."""
+        p = self.current[name]
+        self.killed.add(p.pid)
+        os.killpg(p.pid, sig)
+        p.wait(timeout=10)
 
     def crashed(self) -> list[str]:
-        return [f"{name} (exit {p.returncode})" for name, p, _ in self.procs if p.poll() is not None]
+        return [f"{name} (exit {p.returncode})" for name, p in self.current.items()
+                if p.poll() is not None and p.pid not in self.killed]
 
     def stop(self, timeout: float = 10.0) -> list[str]:
         """SIGINT every process group, then SIGTERM, then SIGKILL; return what needed escalation."""
         problems: list[str] = []
-        running = [(n, p) for n, p, _ in self.procs if p.poll() is None]
+        running = [(n, p) for n, p, _ in self.all if p.poll() is None]
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
             for _, p in running:
                 try:
@@ -109,10 +130,10 @@ class Graph:
             if not running:
                 break
             problems.append(f"{', '.join(n for n, _ in running)} still running after {sig.name}")
-        for name, p, log in self.procs:
+        for name, p, log in self.all:
             p.wait()
             log.close()
-            if p.returncode not in (0, -signal.SIGINT):
+            if p.returncode not in (0, -signal.SIGINT) and p.pid not in self.killed:
                 problems.append(f"{name} exited with {p.returncode}")
         return problems
 
@@ -150,15 +171,16 @@ class Driver:
                 raise DemoError(msg)
             self.rclpy.spin_once(self.node, timeout_sec=0.05)
 
-    def wired(self) -> bool:
+    def wired(self, recorder: bool = True) -> bool:
         """Every subscriber of the graph is matched (so the recorder misses nothing)."""
-        n = self.node
+        n, r = self.node, int(recorder)
         return (self.client.service_is_ready()
-                and n.count_subscribers(f"/{NS}/joint_states") >= 3
-                and n.count_subscribers(f"/{NS}/force_estimate") >= 3
-                and n.count_subscribers(f"/{NS}/controller_state") >= 3
-                and n.count_subscribers(f"/{NS}/reference") >= 2
-                and n.count_subscribers(f"/{NS}/grasp_status") >= 3)
+                and n.count_subscribers(f"/{NS}/joint_states") >= 2 + r
+                and n.count_subscribers(f"/{NS}/joint_states_sync") >= 1
+                and n.count_subscribers(f"/{NS}/force_estimate") >= 2 + r
+                and n.count_subscribers(f"/{NS}/controller_state") >= 2 + r
+                and n.count_subscribers(f"/{NS}/reference") >= 1 + r
+                and n.count_subscribers(f"/{NS}/grasp_status") >= 2 + r)
 
     def grasp(self, scheme: str, graph: Graph, timeout: float) -> None:
         deadline = time.monotonic() + timeout

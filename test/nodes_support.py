@@ -2,8 +2,11 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
+import sys
+import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
@@ -11,6 +14,8 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def executable(name: str) -> str:
@@ -126,3 +131,58 @@ def harness(name: str, namespace: str) -> Iterator[Harness]:
 def status_values(msg: Any) -> dict[str, str]:
     """KeyValues of the first DiagnosticStatus of a DiagnosticArray."""
     return {kv.key: kv.value for kv in msg.status[0].values}
+
+
+class Launcher:
+    """`piezo-ros launch` as a subprocess whose output is collected; always cleaned up."""
+
+    def __init__(self, bringup: Path) -> None:
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "piezo_ros.cli.piezo_ros", "launch", str(bringup),
+             "--stop-timeout", "5"],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO,
+            start_new_session=True)
+        self.lines: list[str] = []
+        self._t = threading.Thread(target=self._read, daemon=True)
+        self._t.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip())
+
+    def wait_for(self, pattern: str, timeout: float) -> re.Match[str]:
+        deadline = time.monotonic() + timeout
+        rx = re.compile(pattern)
+        while time.monotonic() < deadline:
+            for line in list(self.lines):
+                m = rx.search(line)
+                if m:
+                    return m
+            time.sleep(0.05)
+        raise AssertionError(f"no line matching {pattern!r} in:\n" + "\n".join(self.lines))
+
+    def child_pids(self) -> list[int]:
+        return [int(m.group(1)) for line in self.lines
+                if (m := re.search(r"\[launch\] started .* \(pid (\d+)\)", line))]
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            self.proc.wait(10)
+        for pid in self.child_pids():
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # a zombie (reaped later by the launcher) counts as gone
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except OSError:
+        return False

@@ -30,7 +30,8 @@ SM = {"dsmc", "iodsmc", "mpoidsmc", "oidsmc", "mpdtsmc", "dtsmc", "dsmpc"}
 @pytest.fixture(scope="module")
 def cases():
     return {name: run_case(CONFIG / name) for name in
-            ("controller_ch4.yaml", "controller_ch5.yaml", "controller_ch7.yaml")}
+            ("controller_ch4.yaml", "controller_ch5.yaml", "controller_ch6.yaml",
+             "controller_ch7.yaml")}
 
 
 @pytest.fixture(scope="module")
@@ -40,12 +41,13 @@ def ch4():
 
 
 @pytest.mark.parametrize("name", ["controller_ch4.yaml", "controller_ch5.yaml",
-                                  "controller_ch7.yaml"])
+                                  "controller_ch6.yaml", "controller_ch7.yaml"])
 def test_errors_within_twice_the_book_and_beat_pid_by_its_factor(cases, name):
     rows = {r["controller"]: r for r in cases[name]}
     pid = rows["pid"]
     book_sm = [r["book_rmse_m"] for k, r in rows.items() if k != "pid" and r["book_rmse_m"]]
-    # ch. 7: PID 5.882 um vs IODSMC 0.802 um -> factor 7.33; elsewhere the book has no PID
+    # ch. 6: PID 0.319 vs DSMC 0.049 um -> 6.5; ch. 7: PID 5.882 vs IODSMC 0.802 um -> 7.33;
+    # elsewhere the book has no PID
     factor = pid["book_rmse_m"] / max(book_sm) if pid["book_rmse_m"] else 1.0
     for k, r in rows.items():
         if k not in SM:

@@ -85,7 +85,8 @@ def test_second_order_reduction_keeps_dc_gain_and_first_mode():
 
 
 @pytest.mark.parametrize("name", ["controller_ch4.yaml", "controller_ch5.yaml",
-                                  "controller_ch7.yaml", "controller_ch11.yaml"])
+                                  "controller_ch6.yaml", "controller_ch7.yaml",
+                                  "controller_ch11.yaml"])
 def test_shipped_controller_configs_load_and_build(name):
     from piezo_ros.control import make_controller
 

@@ -104,3 +104,32 @@ def test_stuck_force_sensor_in_hold_falls_back_to_model() -> None:
     assert abs(run.force_true[late].mean() - 20e-3) < 3e-3
     assert obs.sensor_fault is SensorFault.STUCK
     assert run.phase[-1] is GraspPhase.OPEN
+
+
+def test_demo_plant_full_protocol_meets_table_11_3_goals() -> None:
+    """The demo's plant (config/plant_ch11_gripper_demo.yaml) with the demo's controllers, the full
+    Table 11.2 protocol: switching <= 0.20 um / 0.75 mN and better force RMSE than monitoring."""
+    from piezo_ros.physics import Plant, load_preset
+
+    desc = load_preset("ch11_gripper_demo")
+    model = ControllerModel.from_plant(desc)
+    res = {}
+    for scheme in GraspScheme:
+        run = run_grasp(Plant(desc, seed=1),
+                        make_controller("dsmc", model, {"lambda_p": 4000.0, "lambda_i": 1.0,
+                                                        "reaching": "s_next_zero"}),
+                        make_controller("force_pid", model, FORCE_PID),
+                        ForceObserver(ForceObserverParams.from_plant(desc)), GraspSupervisor(GraspParams()),
+                        duration=8.0, scheme=scheme)
+        res[scheme] = run.metrics()
+        assert run.phase[-1] is GraspPhase.OPEN
+        assert run.force_true.max() <= 1.2 * 20e-3
+        assert res[scheme].max_command_jump_v <= res[scheme].max_in_phase_step_v
+        # a healthy sensor is never flagged; at most a few single readings at the contact onset are
+        # rejected (the quasi-static model lags the contact transient by a sample)
+        assert (~run.sensor_ok).sum() <= 5
+    sw, mon = res[GraspScheme.SWITCHING], res[GraspScheme.MONITORING]
+    assert sw.position_rmse_m <= 0.20e-6
+    assert sw.force_rmse_n <= 0.75e-3
+    assert sw.force_rmse_n < mon.force_rmse_n
+    assert 5.0 < sw.overall_time_s < 5.5             # Table 11.3: 5.29 s

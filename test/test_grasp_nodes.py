@@ -252,3 +252,23 @@ def test_restarted_supervisor_resumes_hold_from_the_topics() -> None:
         assert "restored" in s.event
     finally:
         rig.close()
+
+
+@pytest.mark.parametrize(("module", "yaml_name"), [
+    ("piezo_ros.nodes.force_observer_node", "force_observer_params.yaml"),
+    ("piezo_ros.nodes.supervisor_node", "supervisor_params.yaml"),
+])
+def test_params_yaml_defaults_equal_declared_defaults(module: str, yaml_name: str) -> None:
+    """config/<node>_params.yaml lists every declared parameter with its declared default."""
+    import importlib
+    from pathlib import Path
+
+    import yaml
+
+    specs = {s.name: s.default for s in importlib.import_module(module).PARAMS}
+    path = Path(__file__).resolve().parents[1] / "config" / yaml_name
+    values = yaml.safe_load(path.read_text())["/**"]["ros__parameters"]
+    values.pop("use_sim_time")
+    assert set(values) == set(specs)
+    for name, default in specs.items():
+        assert values[name] == pytest.approx(default) if isinstance(default, float) else values[name] == default, name

@@ -28,7 +28,8 @@ def test_csv_to_model_and_plot(tmp_path, recording, capsys):
     png = tmp_path / "bode.png"
     rc = main([str(csv), "-o", str(out), "--plot", str(png), "--time-column", "time",
                "--command-column", "volts", "--position-column", "x_um",
-               "--position-scale", "1e-6", "--u-min", "-2", "--u-max", "10", "--max-order", "4"])
+               "--position-scale", "1e-6", "--u-min", "-2", "--u-max", "10", "--max-order", "4",
+               "--delay", "0"])
     assert rc == 0
     model = load_controller_model(out)
     assert model.sample_time == pytest.approx(dt)
@@ -50,8 +51,9 @@ def test_bag_to_model(tmp_path, recording):
     bag = tmp_path / "rec_bag"
     write_series_bag(bag, t, {"/stage/command.data": u, "/stage/joint_states.position[0]": y})
     out = tmp_path / "model.yaml"
-    assert main([str(bag), "-o", str(out), "--max-order", "3"]) == 0
+    assert main([str(bag), "-o", str(out), "--max-order", "3"]) == 0   # --delay auto
     model = load_controller_model(out)
+    assert model.delay_steps == 0                                       # ch4_stage: no delay
     gain = model.num[0] / model.den[2]
     assert gain == pytest.approx(5.461e-6 * (1 - 0.3403), rel=0.1)   # small-signal Bouc-Wen gain
 
@@ -66,7 +68,7 @@ def test_bad_inputs_give_one_line_and_nonzero_exit(tmp_path, capsys):
     assert "not numeric" in capsys.readouterr().err
     flat = tmp_path / "flat.csv"
     flat.write_text("t,command,position\n" + "\n".join(f"{k * 1e-3},1.0,0.0" for k in range(500)))
-    assert main([str(flat)]) == 1
+    assert main([str(flat), "--delay", "0"]) == 1
     assert "constant" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exc:
         main(["x.csv", "--u-min", "nan"])

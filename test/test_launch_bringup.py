@@ -2,19 +2,17 @@
 from __future__ import annotations
 
 import importlib.util
-import os
-import re
 import signal
-import subprocess
 import sys
 import textwrap
-import threading
-import time
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from conftest import CONFIG, REPO
+from nodes_support import Launcher, alive
 from piezo_ros.cli.piezo_ros import load_bringup, main
 from piezo_ros.errors import ConfigError
 
@@ -114,61 +112,6 @@ def test_every_launch_file_parses():
 
 
 # ---------------------------------------------------------------- the launcher, for real
-class _Launcher:
-    """`piezo-ros launch` as a subprocess whose output is collected; always cleaned up."""
-
-    def __init__(self, bringup: Path) -> None:
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "piezo_ros.cli.piezo_ros", "launch", str(bringup),
-             "--stop-timeout", "5"],
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO,
-            start_new_session=True)
-        self.lines: list[str] = []
-        self._t = threading.Thread(target=self._read, daemon=True)
-        self._t.start()
-
-    def _read(self) -> None:
-        for line in self.proc.stdout:
-            self.lines.append(line.rstrip())
-
-    def wait_for(self, pattern: str, timeout: float) -> re.Match[str]:
-        deadline = time.monotonic() + timeout
-        rx = re.compile(pattern)
-        while time.monotonic() < deadline:
-            for line in list(self.lines):
-                m = rx.search(line)
-                if m:
-                    return m
-            time.sleep(0.05)
-        raise AssertionError(f"no line matching {pattern!r} in:\n" + "\n".join(self.lines))
-
-    def child_pids(self) -> list[int]:
-        return [int(m.group(1)) for line in self.lines
-                if (m := re.search(r"\[launch\] started .* \(pid (\d+)\)", line))]
-
-    def close(self) -> None:
-        if self.proc.poll() is None:
-            os.killpg(self.proc.pid, signal.SIGKILL)
-            self.proc.wait(10)
-        for pid in self.child_pids():
-            try:
-                os.kill(pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    # a zombie (reaped later by the launcher) counts as gone
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
-    except OSError:
-        return False
-
-
 def _bringup(tmp_path: Path, extra: str = "") -> Path:
     p = tmp_path / "bringup.yaml"
     p.write_text(textwrap.dedent("""
@@ -187,16 +130,16 @@ def _bringup(tmp_path: Path, extra: str = "") -> Path:
 @pytest.mark.ros
 def test_launch_starts_every_node_and_sigint_stops_all_with_exit_0(tmp_path):
     """Two nodes start as their own processes; SIGINT to the launcher stops both; exit 0."""
-    la = _Launcher(_bringup(tmp_path))
+    la = Launcher(_bringup(tmp_path))
     try:
         la.wait_for(r"\[launchtest/ref_a\] .*sine", 45)
         la.wait_for(r"\[launchtest/ref_b\] .*sine", 45)
         pids = la.child_pids()
-        assert len(pids) == 2 and all(_alive(p) for p in pids)
+        assert len(pids) == 2 and all(alive(p) for p in pids)
         assert la.proc.pid not in pids
         la.proc.send_signal(signal.SIGINT)
         assert la.proc.wait(30) == 0, "\n".join(la.lines)
-        assert not any(_alive(p) for p in pids)
+        assert not any(alive(p) for p in pids)
         assert not any("ERROR" in line for line in la.lines), "\n".join(la.lines)
     finally:
         la.close()
@@ -210,23 +153,21 @@ def test_launch_reports_a_crashed_node_and_keeps_the_others(tmp_path):
           name: ref_bad
           parameters: {kind: no_such_kind, use_sim_time: false}
     """), "  ")
-    la = _Launcher(_bringup(tmp_path, extra))
+    la = Launcher(_bringup(tmp_path, extra))
     try:
         la.wait_for(r"\[launch\] ERROR: ref_bad \(pid \d+\) crashed: exit code 1", 45)
         la.wait_for(r"\[launchtest/ref_bad\] .*kind = 'no_such_kind'", 5)
         pids = la.child_pids()
-        alive = [p for p in pids if _alive(p)]
-        assert len(alive) == 2
+        running = [p for p in pids if alive(p)]
+        assert len(running) == 2
         la.proc.send_signal(signal.SIGINT)
         assert la.proc.wait(30) == 1      # a crash happened: non-zero exit
-        assert not any(_alive(p) for p in pids)
+        assert not any(alive(p) for p in pids)
     finally:
         la.close()
 
 
 # ---------------------------------------------------------------- property-based
-from hypothesis import HealthCheck, given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
 
 _yaml_values = st.recursive(
     st.none() | st.booleans() | st.integers() | st.floats(allow_nan=True) | st.text(max_size=12),

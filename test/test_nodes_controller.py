@@ -82,7 +82,12 @@ def run(tmp_path_factory):
         pub_r.publish(ref_msg(round(5 * T * 1e9), 3.0e-6))          # out of order: rejected
         pub_r.publish(ref_msg(round(N_REF * T * 1e9), math.nan))     # NaN: rejected
         pub_r.publish(ref_msg(round(N_REF * T * 1e9), 0.5))          # 0.5 m: beyond the limit
-        h.spin_for(0.5)
+        # every set-point in the controller's reader before the first measurement (a burst can
+        # need repairs on a loaded machine; a late one would change what the node computes)
+        from rclpy.duration import Duration
+
+        assert pub_r.wait_for_all_acked(Duration(seconds=20))
+        h.spin_for(0.3)
 
         def set_params(*pairs: tuple[str, object]) -> list:
             fut = client.set_parameters([Parameter(n, value=v) for n, v in pairs])
@@ -275,4 +280,5 @@ def test_nan_measurement_holds_last_command_and_node_survives(run):
     assert run["nan_cmd"] == run["stuck_cmds"][-1]
     assert "measurement nan not finite" in run["log"]
     assert run["exit"] == 0
+
 

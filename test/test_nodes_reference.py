@@ -2,7 +2,7 @@
 
 Set-points are stamped k T, carry exactly ``make_reference(kind, **params)(k T)``, are sent
 ``lead_time`` ahead of the clock (not earlier), and the trajectory can be switched at run time
-(sine -> triangle -> csv -> force), an invalid combination being rejected with a reason.
+(sine -> triangle -> csv -> ramp -> multisine -> force), an invalid combination being rejected with a reason.
 """
 from __future__ import annotations
 
@@ -76,6 +76,11 @@ def run(tmp_path_factory):
                             ("triangle", (("kind", "triangle"), ("params", TRI))),
                             ("csv", (("kind", "csv"),
                                      ("params", f"{{path: {csv}, column: x_um, scale: 1.0e-6}}"))),
+                            ("ramp", (("kind", "ramp"),
+                                      ("params", "{slope: 1.0e-4, start: 0.1, offset: 2.0e-6}"))),
+                            ("multisine", (("kind", "multisine"),
+                                           ("params", "{amplitudes: [1.0e-6, 5.0e-7], "
+                                                      "frequencies: [7.0, 31.0]}"))),
                             ("force", (("signal", "force"), ("kind", "step"),
                                        ("params", "{amplitude: 0.002, time: 0.0}")))):
             if pairs:
@@ -116,6 +121,8 @@ def test_values_equal_the_pure_generators(run):
         "sine": make_reference("sine", amplitude=2.0e-6, frequency=5.0, offset=1.0e-6),
         "triangle": make_reference("triangle", amplitude=3.0e-6, frequency=10.0),
         "csv": make_reference("csv", path=str(run["csv"]), column="x_um", scale=1.0e-6),
+        "ramp": make_reference("ramp", slope=1.0e-4, start=0.1, offset=2.0e-6),
+        "multisine": make_reference("multisine", amplitudes=[1.0e-6, 5.0e-7], frequencies=[7.0, 31.0]),
         "force": make_reference("step", amplitude=0.002, time=0.0),
     }
     segs = run["segments"]

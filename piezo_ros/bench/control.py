@@ -2,7 +2,7 @@
 
     python -m piezo_ros.bench.control [--out bench_output/control.json] [--quick]
 
-Reads config/controller_ch4.yaml, controller_ch5.yaml, controller_ch7.yaml (model, gains,
+Reads config/controller_ch4.yaml, _ch5, _ch6 and _ch7.yaml (model, gains,
 variants, experiment), runs each listed controller in closed loop on the physics core's Plant
 (preset named in the experiment, hysteresis and sensor noise included), and writes
 
@@ -43,7 +43,8 @@ from piezo_ros.control.metrics import hysteresis_width
 __all__ = ["CONFIG_FILES", "main", "run_bench"]
 
 REPO = Path(__file__).resolve().parents[2]
-CONFIG_FILES = ("controller_ch4.yaml", "controller_ch5.yaml", "controller_ch7.yaml")
+CONFIG_FILES = ("controller_ch4.yaml", "controller_ch5.yaml", "controller_ch6.yaml",
+                "controller_ch7.yaml")
 SM_KINDS = ("dsmc", "iodsmc", "mpoidsmc", "oidsmc", "mpdtsmc", "dtsmc", "dsmpc")
 PERIOD_10KHZ = 1e-4
 
@@ -205,8 +206,9 @@ def print_table(result: dict[str, Any]) -> None:
           f"{100 * h['closed_loop_width']:.3f} % (book 0.56 %), RMSE "
           f"{h['closed_loop_rmse_m'] * 1e6:.3f} um, {h['closed_loop_saturated_samples']} "
           "saturated samples")
-    print("goal: every sliding-mode controller beats PID by the book's factor (ch. 7: "
-          "5.882/0.802 = 7.3x; 1x where the book has no PID) and stays within 2x of the book's "
+    print("goal: every sliding-mode controller beats PID by the book's factor (ch. 6: "
+          "0.319/0.049 = 6.5x, ch. 7: 5.882/0.802 = 7.3x; 1x where the book has no PID) and "
+          "stays within 2x of the book's "
           f"RMSE: {'met' if goals_ok else 'NOT met'}")
 
 

@@ -370,7 +370,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="piezo-ros", description=__doc__.split("\n\n")[0] if __doc__ else None)
     sub = parser.add_subparsers(dest="verb", required=True)
     run = sub.add_parser("run", help="run one node executable (as `ros2 run piezo_ros <node>`)")
-    run.add_argument("executable", help="e.g. plant_node, controller_node, reference_node")
+    run.add_argument("executable", help="e.g. plant_node, controller_node, reference_node "
+                     "(a leading package name piezo_ros is accepted, as in ros2 run)")
     run.add_argument("--prefix", default="", help="command prefix, e.g. 'gdb -ex run --args'")
     run.add_argument("argv", nargs=argparse.REMAINDER, help="passed on, e.g. --ros-args -p mode:=lockstep")
     lau = sub.add_parser("launch", help="start every node of a bringup YAML, each its own process")
@@ -413,9 +414,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(os.path.basename(path))
             return 0
         if args.verb == "run":
-            path = get_executable_path(args.executable)
+            exe, rest = args.executable, list(args.argv)
+            if exe == PACKAGE and rest and not rest[0].startswith("-"):
+                exe, rest = rest[0], rest[1:]     # `piezo-ros run piezo_ros plant_node`, as ros2 run
+            path = get_executable_path(exe)
             prefix = args.prefix.split() if args.prefix else []
-            rest = list(args.argv)
             if rest[:1] == ["--"]:
                 rest = rest[1:]
             return run_executable(path, rest, prefix)

@@ -130,9 +130,9 @@ class Hysteresis:
     def initial_guess(self, ev: Evidence) -> np.ndarray:
         a = ev.x_span / 2
         rows = []
-        for al in (0.03, 0.1, 0.25, 0.5):
-            for be in (0.5, 1.2, 3.0):
-                for ga in (-0.3, 0.3, 0.7):
+        for al in (0.05, 0.2, 0.5):
+            for be in (0.6, 1.5, 3.5):
+                for ga in (-0.3, 0.5):
                     # the linear part already holds the loop's mean slope: start compensated
                     rows.append([1.0 / (1.0 - 0.5 * al)] + [al, be / a, ga] * self.n_inputs)
         return np.array(rows)
@@ -256,9 +256,11 @@ class Saturation:
 
     def initial_guess(self, ev: Evidence) -> np.ndarray:
         s = ev.x_span
-        lows = [ev.x_min - 0.04 * s, *ev.x_low[:8]]
-        highs = [ev.x_max + 0.04 * s, *ev.x_high[:8]]
-        return np.array([[lo, hi] for lo in lows for hi in highs if hi > lo])
+        lo_free, hi_free = ev.x_min - 0.04 * s, ev.x_max + 0.04 * s
+        # one side at a time (an inactive limit has no gradient), then both at equal shares
+        rows = [[lo, hi_free] for lo in ev.x_low[:8]] + [[lo_free, hi] for hi in ev.x_high[:8]]
+        rows += [[lo, hi] for lo, hi in zip(ev.x_low[:8], ev.x_high[:8]) if hi > lo]
+        return np.array(rows or [[lo_free, hi_free]])
 
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
         lo, hi = float(theta[0]), float(theta[1])

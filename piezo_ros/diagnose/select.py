@@ -302,6 +302,9 @@ def fit_joint(fits: Sequence[CandidateFit], base: ChainModel, scorer: Scorer, ev
     return out
 
 
+_DEBUG = False
+
+
 def _significant(gain: float, hold_before: float, f2: float, settings: SelectionSettings,
                  excess0: float | None) -> bool:
     ok = gain > settings.accept_abs * f2 and gain > settings.accept_rel * max(hold_before - f2, 0.0)
@@ -361,25 +364,27 @@ def select_effects(
     for first in branches:
         rest = [c for c in library if c.name != first.candidate.name]
         fits2 = sorted(fit_all(first.model, rest), key=score)
+        if _DEBUG:
+            print("branch", first.candidate.name, [(f.candidate.name, float(np.sqrt(f.hold_mse)), f.theta.round(6).tolist()) for f in fits2[:3]])
         for second in fits2[:2]:
-            gain = first.hold_mse - second.hold_mse
-            if not (_significant(gain, first.hold_mse, f2, settings, excess0)
+            if not (first.hold_mse - second.hold_mse > settings.accept_abs * f2
                     and second.fit_mse < first.fit_mse):
                 continue
-            joint = fit_joint([first, second], base, scorer, ev, settings)
-            a, b = joint
+            a, b = fit_joint([first, second], base, scorer, ev, settings)
             if b.hold_mse > second.hold_mse:
                 a, b = first, second
+            # significance of the pair after the joint refit, against the first alone
+            if not _significant(first.hold_mse - b.hold_mse, first.hold_mse, f2, settings,
+                                excess0):
+                continue
             sc = score(b) + settings.penalty_per_param * f2 * len(a.theta)
             if sc < best_pair_score:
-                runner2 = first.hold_mse - fits2[1].hold_mse if len(fits2) > 1 else 0.0
-                if fits2[0] is not second:
-                    runner2 = first.hold_mse - fits2[0].hold_mse
-                best_pair_score = sc
+                others = [f for f in fits2 if f is not second]
+                runner2 = first.hold_mse - others[0].hold_mse if others else 0.0
                 r1 = hold0 - next((f.hold_mse for f in fits1 if f is not first), hold0)
+                best_pair_score = sc
                 best_pair = [Step(a, fit0, hold0, r1, fits1),
-                             Step(b, a.fit_mse if a is first else first.fit_mse,
-                                  first.hold_mse, runner2, fits2)]
+                             Step(b, first.fit_mse, first.hold_mse, runner2, fits2)]
             break  # the best second of this branch only (the runner-up is only a fallback)
     if best_pair is None:
         return single

@@ -46,6 +46,7 @@ class GraspRun:
     position_target: np.ndarray
     force_target: np.ndarray
     command: np.ndarray
+    sensor_ok: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     events: list[tuple[float, str]] = field(default_factory=list)
     grip_force: float = 20e-3
 
@@ -63,7 +64,7 @@ def run_grasp(plant: Any, position_controller: Any, force_controller: Any, obser
     T = supervisor.params.sample_time
     n = int(round(duration / T))
     rec: dict[str, list[Any]] = {k: [] for k in ("t", "phase", "mode", "x", "xt", "f", "ft", "fe",
-                                                  "xr", "fr", "u")}
+                                                  "xr", "fr", "u", "ok")}
     u = u0
     mode = ControlMode.POSITION
     y = measure(plant)
@@ -99,15 +100,17 @@ def run_grasp(plant: Any, position_controller: Any, force_controller: Any, obser
         for key, val in (("t", t), ("phase", out.phase), ("mode", mode), ("x", y.position),
                          ("xt", getattr(y, "position_true", math.nan)), ("f", y.force),
                          ("ft", getattr(y, "force_true", math.nan)), ("fe", est.force),
-                         ("xr", out.position_target), ("fr", out.force_target), ("u", u)):
+                         ("xr", out.position_target), ("fr", out.force_target), ("u", u),
+                         ("ok", est.sensor_ok)):
             rec[key].append(val)
         plant.step(u)
         y = measure(plant)
         if stop_when_open and requested and out.phase in (GraspPhase.OPEN, GraspPhase.ABORTED) \
                 and out.time_in_phase >= 0.05:
             break
-    arr = {k: np.asarray(v, float) for k, v in rec.items() if k not in ("phase", "mode")}
+    arr = {k: np.asarray(v, float) for k, v in rec.items() if k not in ("phase", "mode", "ok")}
     return GraspRun(t=arr["t"], phase=rec["phase"], mode=rec["mode"], position=arr["x"],
                     position_true=arr["xt"], force=arr["f"], force_true=arr["ft"], force_estimate=arr["fe"],
                     position_target=arr["xr"], force_target=arr["fr"], command=arr["u"],
+                    sensor_ok=np.asarray(rec["ok"], bool),
                     events=list(supervisor.events), grip_force=supervisor.active_params.grip_force)

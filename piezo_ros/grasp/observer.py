@@ -237,7 +237,8 @@ class ForceObserver:
         self._stuck_count = 0
         self._anchor: float | None = None               # last accepted reading (outlier predictor)
         self._anchor_model = 0.0                        # the model estimate at that sample
-        self._diffs: deque[float] = deque(maxlen=8)
+        self._diffs: deque[float] = deque(maxlen=8)     # recent changes of the sensor-model residual
+        self._sdiffs: deque[float] = deque(maxlen=8)    # recent changes of the reading
         self._consecutive_rejects = 0
         self._reject_times: deque[int] = deque()
         self._residual = 0.0
@@ -357,15 +358,17 @@ class ForceObserver:
         if self._stuck_count >= p.stuck_samples:
             self._raise(k, SensorFault.STUCK)
             return False, False
-        # outliers: the sensor-model residual is continuous (the model follows fast contact transients through
-        # the measured position), so a reading is predicted by the last accepted one plus the model's change
-        # since then, plus the median recent drift of the residual
+        # outliers: a spike is far from both of two predictions of the reading: (a) the last accepted reading
+        # plus the model's change since then (follows fast contact transients through the measured position)
+        # and (b) the last accepted reading plus its median recent change (follows the sensor when the model
+        # is wrong, e.g. during a fast free-motion transient).  A real transient satisfies one of them.
         rejected = False
         if self._anchor is not None:
             slope = float(np.median(self._diffs)) if self._diffs else 0.0
-            predicted = self._anchor + (model - self._anchor_model) + slope
-            if abs(reading - predicted) > p.outlier_sigma * p.sensor_std:
-                rejected = True
+            by_model = self._anchor + (model - self._anchor_model) + slope
+            by_sensor = self._anchor + (float(np.median(self._sdiffs)) if self._sdiffs else 0.0)
+            limit = p.outlier_sigma * p.sensor_std
+            rejected = abs(reading - by_model) > limit and abs(reading - by_sensor) > limit
         while self._reject_times and self._reject_times[0] <= k - p.fault_window:
             self._reject_times.popleft()
         if rejected:
@@ -376,16 +379,17 @@ class ForceObserver:
             if self._consecutive_rejects >= 3:                       # a real level change: re-anchor
                 self._anchor, self._anchor_model, self._consecutive_rejects = reading, model, 0
                 self._diffs.clear()
+                self._sdiffs.clear()
         else:
             if self._anchor is not None:
                 self._diffs.append((reading - model) - (self._anchor - self._anchor_model))
+                self._sdiffs.append(reading - self._anchor)
             self._anchor, self._anchor_model = reading, model
             self._consecutive_rejects = 0
             # drifting: the sensor walks away from the model (which reads zero out of contact)
-            if not self._residual_init:
-                self._residual, self._residual_init = reading - model, True
-            else:
-                self._residual += self._alpha_drift * ((reading - model) - self._residual)
+            if not self._residual_init:              # out of contact the expected residual is 0: start there
+                self._residual, self._residual_init = 0.0, True
+            self._residual += self._alpha_drift * ((reading - model) - self._residual)
             limit = p.drift_limit_contact if self._contact else p.drift_limit
             if abs(self._residual) > limit:
                 self._raise(k, SensorFault.DRIFTING)
@@ -408,8 +412,9 @@ class ForceObserver:
             self._release_count = self._release_count + 1 if force < p.release_force else 0
             if self._release_count >= p.contact_samples:
                 self._contact, self._contact_count = False, 0
-                # released: the true force is ~0 again, so the model restarts from zero (its hysteresis
-                # error changed while in contact) and the drift residual restarts with it
+                # released: the model's hysteresis error changed while in contact, so it restarts from the
+                # current (small) fused estimate, and the drift residual restarts with it
                 if self._last_raw is not None:
-                    self._bias = self._last_raw
+                    self._bias = self._last_raw - force
+                self._bias_hist.clear()
                 self._residual_init = False

@@ -241,11 +241,15 @@ class ControllerNode(ParameterizedNode):
     def _cross_check(self, values: Mapping[str, Any]) -> str | None:
         if not hasattr(self, "_model"):
             return None  # start-up: __init__ builds (and reports) the controller itself
+        # Build every controller the proposed values could run: the current algorithm, any
+        # algorithm with gains of its own, and the force controller once it is configured.
+        kinds = {values["algorithm"]}
+        kinds |= {a for a in (*_ALGORITHMS, "force_pid") if values[f"gains.{a}"]}
+        if values["force_gains"] or self._force_ctrl is not None:
+            kinds.add(values["force_algorithm"])
         try:
-            self._build(values["algorithm"], values)
-            if (values["gains.force_pid"] or values["force_gains"]
-                    or self._force_ctrl is not None):
-                self._build(values["force_algorithm"], values)
+            for kind in sorted(kinds):
+                self._build(kind, values)
         except ConfigError as exc:
             return str(exc)
         return None
@@ -313,6 +317,14 @@ class ControllerNode(ParameterizedNode):
             self.get_logger().error(f"reference rejected: out of order, {reason}",
                                     throttle_duration_sec=1.0)
 
+    def _adopt_held_command(self, msg: JointState) -> None:
+        """First measurement: start from the command the plant holds (effort[0] [V])."""
+        u = msg.effort[0] if len(msg.effort) else math.nan
+        if finite(u) and self.samples == 0:
+            if u != self._u:
+                self.get_logger().info(f"plant holds {u:.6g} V: starting from it")
+            self._u = float(u)
+
     def _on_plant_status(self, msg: DiagnosticArray) -> None:
         if self.samples or not msg.status:
             return
@@ -350,6 +362,8 @@ class ControllerNode(ParameterizedNode):
             self.get_logger().info("measurements resumed; control continues from the last command")
             self._reseed_active(y)
         elif (self.samples == 0 or self._needs_reseed) and math.isfinite(y):
+            if self.samples == 0:
+                self._adopt_held_command(msg)
             self._reseed_active(y)          # bumpless start from the plant's held command
         stuck = self._update_stuck(y)
         r, f_ref, r_next, hold = self._refs.lookup_hold(t_ns, self._period_ns)

@@ -1,7 +1,7 @@
 """plant_node: the simulated piezo stage or gripper, and the time master of the graph.
 
 Subscribes ``command`` (std_msgs/Float64, volts at the amplifier input), publishes
-``joint_states`` (position [m], velocity [m/s]), ``force`` (geometry_msgs/WrenchStamped, only
+``joint_states`` (position [m], velocity [m/s], effort = the command the amplifier holds [V]), ``force`` (geometry_msgs/WrenchStamped, only
 for a plant with a force sensor or contact model), ``/clock`` and ``plant_status``
 (diagnostic_msgs/DiagnosticArray).  In lock-step mode the plant advances one sample per
 received command (timing out and holding the last command, with a warning, when none
@@ -121,8 +121,10 @@ class PlantNode(ParameterizedNode):
         self._js.name = [self._joint_name]
         self._js.position = [0.0]
         self._js.velocity = [0.0]
+        self._js.effort = [0.0]
         self._js_pos = self._js.position      # array('d'): refilled in place (saves ~5 us)
         self._js_vel = self._js.velocity
+        self._js_eff = self._js.effort        # the command the amplifier holds now [V]
         self._wrench = WrenchStamped()
         self._wrench.header.frame_id = self._frame_id
         self._clock_msg = ClockMsg()
@@ -308,6 +310,7 @@ class PlantNode(ParameterizedNode):
         set_stamp(js.header.stamp, t_ns)
         self._js_pos[0] = out.position
         self._js_vel[0] = out.velocity
+        self._js_eff[0] = self._u_applied
         self._pub_js.publish(js)
         if self._pub_force is not None:
             w = self._wrench

@@ -1,0 +1,69 @@
+"""Faults injected into the running gripper graph (real processes, issue 7): the controller
+SIGKILLed in the hold -> the supervisor aborts to opening and, with the controller restarted, the
+tips leave the wire; the supervisor SIGKILLed in the hold -> restarted, it resumes HOLD from the
+topics instead of starting over."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+
+from piezo_ros.demo import Driver, Graph, _bringup_path
+
+pytestmark = pytest.mark.ros
+
+
+def _events(driver: Driver, log: list) -> None:
+    s = driver.status
+    if s is not None and (not log or (log[-1][0], log[-1][1]) != (s.phase, s.event)):
+        log.append((s.phase, s.event, s.control_mode))
+
+
+def test_controller_and_supervisor_killed_mid_grasp(tmp_path: Path) -> None:
+    overrides = {"supervisor_node": {"hold_time": 0.0, "approach_speed": 2e-4, "liveness_timeout": 1.0},
+                 "plant_node": {"lockstep_timeout": 0.2}}
+    graph = Graph(_bringup_path("bringup_gripper.yaml"), overrides, tmp_path / "logs", exclude=("recorder_node",))
+    driver = None
+    log: list = []
+    try:
+        graph.start()
+        driver = Driver()
+        driver.spin_until(lambda: driver.wired(recorder=False), 60.0, "the graph", graph)
+
+        def until(cond, what: str, timeout: float = 30.0) -> None:
+            driver.spin_until(lambda: (_events(driver, log), cond())[1], timeout, what, graph)
+
+        # 1. grasp (switching, hold until release); kill the controller while holding
+        driver.grasp("switching", graph, 30.0)
+        until(lambda: driver.status is not None and driver.status.phase == "hold", "hold")
+        graph.kill("controller_node")
+        t_kill = time.monotonic()
+        until(lambda: any(e.startswith("abort: controller lost") for _, e, _ in log), "the abort", 10.0)
+        assert 0.8 < time.monotonic() - t_kill < 6.0
+        assert driver.status.phase == "opening"
+        # restarted, the controller follows the opening ramp: the grasp ends ABORTED at home
+        graph.start_node("controller_node")
+        until(lambda: driver.status.phase == "aborted", "the opening to finish", 60.0)
+
+        # 2. a new grasp; kill the supervisor while holding, restart it
+        driver.grasp("switching", graph, 30.0)
+        until(lambda: driver.status.phase == "hold" and driver.status.scheme == "switching", "hold again")
+        graph.kill("supervisor_node")
+        driver.status = None
+        graph.start_node("supervisor_node")
+        until(lambda: driver.status is not None, "the restarted supervisor's status", 30.0)
+        first = driver.status
+        assert first.phase == "hold", first
+        assert "restored" in first.event and first.control_mode == "force"
+        res_release = driver.grasp  # the restored hold is released on request
+        from piezo_msgs.srv import Grasp
+        fut = driver.client.call_async(Grasp.Request(action="release", scheme="", force_target=0.0, hold_time=-1.0))
+        driver.spin_until(fut.done, 10.0, "release", graph)
+        assert fut.result().accepted, fut.result().message
+        until(lambda: driver.status.phase == "open", "open after the release", 60.0)
+        del res_release
+    finally:
+        if driver is not None:
+            driver.close()
+        graph.stop()

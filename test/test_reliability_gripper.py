@@ -1,0 +1,313 @@
+"""Fault injection into the running gripper graph (issue 7), started with `piezo-ros launch`.
+
+One launch of config/bringup_gripper.yaml (plant in lock-step, controller, force observer,
+supervisor; in namespace /rel_gripper, the plant's ``force`` routed through this test so it can
+corrupt the sensor) and, in order:
+
+1. a switching grasp reaches ``hold`` (hold until release);
+2. force sensor NaN, then stuck, while holding: the observer flags the sensor (``nan``, ``stuck``),
+   keeps publishing a finite model-based estimate and trusts the sensor again afterwards;
+3. controller SIGKILL while holding: the launcher reports the crash, the plant times out, holds
+   the last command and says so in ``plant_status``; the supervisor aborts to ``opening``; the
+   controller restarted by hand (its bringup command line) starts from the held command (no jump)
+   and the abort completes at home (``aborted``);
+4. a new grasp reaches ``hold``; supervisor SIGKILL: the controller keeps force mode and holds
+   (watchdog), the plant holds; the restarted supervisor reconstructs ``hold`` from the status
+   topics (not ``idle``/``closing``) and a release then opens the gripper.
+"""
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from conftest import CONFIG
+from nodes_support import Launcher, executable, harness, status_values
+
+pytestmark = pytest.mark.ros
+
+NS = "rel_gripper"
+LOCKSTEP_TIMEOUT = 0.3          # [s] plant: hold the last command after this long without one
+LIVENESS = 1.0                  # [s] supervisor: abort after this long without controller_state
+
+
+def _bringup(tmp: Path) -> Path:
+    text = (CONFIG / "bringup_gripper.yaml").read_text()
+    text = text.replace("namespace: gripper", f"namespace: {NS}")
+    assert f"namespace: {NS}" in text
+    # no recorder here (test_reliability_recorder.py); the plant's force goes through this test
+    head, _, _ = text.partition("  - executable: recorder_node")
+    head = head.replace(
+        "    parameters: {frame_id: gripper, joint_name: tip, seed: 1}",
+        "    parameters: {frame_id: gripper, joint_name: tip, seed: 1, "
+        f"lockstep_timeout: {LOCKSTEP_TIMEOUT}, status_period: 0.1, "
+        'wait_for_nodes: "controller_node,force_observer_node,supervisor_node,injector"}\n'
+        "    remappings: {force: force_raw}")
+    head = head.replace("    parameters: {relay_topic: joint_states_sync}",
+                        "    parameters: {relay_topic: joint_states_sync, hold_time: 0.0, "
+                        f"approach_speed: 1.0e-4, liveness_timeout: {LIVENESS}}}")
+    assert "force_raw" in head and "hold_time: 0.0" in head
+    path = tmp / "bringup_rel_gripper.yaml"
+    path.write_text(head)
+    return path
+
+
+def _start_by_hand(bringup: Path, exe: str, log: Path) -> subprocess.Popen[bytes]:
+    """Restart a node exactly as the launcher started it (same command line)."""
+    from piezo_ros.cli.piezo_ros import load_bringup
+
+    spec = next(n for n in load_bringup(bringup).nodes if n.executable == exe)
+    fh = log.open("wb")
+    return subprocess.Popen([executable(exe), *spec.ros_args()], stdout=fh, stderr=subprocess.STDOUT,
+                            start_new_session=True)
+
+
+def _stop(p: subprocess.Popen[bytes] | None) -> None:
+    if p is None or p.poll() is not None:
+        return
+    p.send_signal(signal.SIGINT)
+    try:
+        p.wait(10)
+    except subprocess.TimeoutExpired:
+        os.killpg(p.pid, signal.SIGKILL)
+        p.wait(5)
+
+
+class _World:
+    """What the test node sees, and the force-sensor relay it can corrupt."""
+
+    def __init__(self, h: Any) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import WrenchStamped
+        from piezo_msgs.msg import ControllerState, ForceEstimate, GraspStatus
+        from piezo_msgs.srv import Grasp
+
+        from piezo_ros.nodes._common import SAMPLE_QOS, STATUS_QOS
+
+        self.h = h
+        n = h.node
+        self.states: list[Any] = []
+        self.obs: list[Any] = []
+        self.status: list[Any] = []
+        self.plant: list[dict[str, str]] = []
+        self.mode = "pass"
+        self._stuck: float | None = None
+        self.Grasp = Grasp
+        self._pub_force = n.create_publisher(WrenchStamped, "force", SAMPLE_QOS)
+        n.create_subscription(WrenchStamped, "force_raw", self._relay, SAMPLE_QOS)
+        n.create_subscription(ControllerState, "controller_state", self.states.append, SAMPLE_QOS)
+        n.create_subscription(ForceEstimate, "force_observer_state", self.obs.append, SAMPLE_QOS)
+        n.create_subscription(GraspStatus, "grasp_status", self.status.append, STATUS_QOS)
+        n.create_subscription(DiagnosticArray, "plant_status",
+                              lambda m: self.plant.append(status_values(m)), STATUS_QOS)
+        self.client = n.create_client(Grasp, "grasp")
+
+    def _relay(self, msg: Any) -> None:
+        if self.mode == "nan":
+            msg.wrench.force.x = math.nan
+        elif self.mode == "stuck":
+            if self._stuck is None:
+                self._stuck = msg.wrench.force.x
+            msg.wrench.force.x = self._stuck
+        self._pub_force.publish(msg)
+
+    def phase(self) -> str:
+        return self.status[-1].phase if self.status else ""
+
+    def request(self, action: str, timeout: float, scheme: str = "switching") -> Any:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if not self.client.service_is_ready():
+                self.h.spin_for(0.1)
+                continue
+            fut = self.client.call_async(self.Grasp.Request(action=action, scheme=scheme, force_target=0.0,
+                                                            hold_time=-1.0))
+            assert self.h.spin_until(fut.done, 10.0), f"{action}: no service answer"
+            res = fut.result()
+            if res.accepted:
+                return res
+            self.h.spin_for(0.3)          # e.g. still reconstructing the phase after start
+        raise AssertionError(f"{action} not accepted within {timeout} s")
+
+    def samples_after(self, n: int, timeout: float) -> bool:
+        k = len(self.obs)
+        return self.h.spin_until(lambda: len(self.obs) >= k + n, timeout)
+
+
+def _stamp(m: Any) -> int:
+    return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    tmp = tmp_path_factory.mktemp("rel_gripper")
+    bringup = _bringup(tmp)
+    rec: dict[str, Any] = {}
+    la = Launcher(bringup)
+    ctrl2 = sup2 = None
+    try:
+        with harness("injector", f"/{NS}") as h:
+            w = _World(h)
+            rec["world"] = w
+            # 1. a switching grasp to hold --------------------------------------------------------
+            assert h.spin_until(lambda: len(w.obs) > 50, 60.0), "\n".join(la.lines[-40:])
+            w.request("grasp", 30.0)
+            assert h.spin_until(lambda: w.phase() == "hold", 60.0), [s.phase for s in w.status[-5:]]
+            assert w.samples_after(300, 30.0)
+            rec["hold_states"] = list(w.states[-300:])
+            # 2. force sensor NaN, then stuck ------------------------------------------------------
+            i0 = len(w.obs)
+            w.mode = "nan"
+            assert w.samples_after(200, 30.0)
+            rec["nan_obs"] = w.obs[i0 + 5:]
+            w.mode = "pass"
+            h.spin_until(lambda: w.obs[-1].sensor_fault == "", 40.0)
+            rec["after_nan_obs"] = w.obs[-1]
+            i1 = len(w.obs)
+            w.mode = "stuck"
+            assert w.samples_after(200, 30.0)
+            rec["stuck_obs"] = w.obs[i1:]
+            w.mode = "pass"
+            h.spin_until(lambda: w.obs[-1].sensor_fault == "", 40.0)
+            rec["after_stuck_obs"] = w.obs[-1]
+            rec["phase_after_sensor_faults"] = w.phase()
+            # 3. controller SIGKILL while holding ---------------------------------------------------
+            pid = int(la.wait_for(r"\[launch\] started .*controller_node \(pid (\d+)\)", 1).group(1))
+            h.spin_for(0.2)
+            n_states = len(w.states)
+            os.kill(pid, signal.SIGKILL)
+            la.wait_for(r"\[launch\] ERROR: controller_node .* crashed: killed by SIGKILL", 10)
+            h.spin_for(0.3)
+            rec["u_last"] = w.states[-1].command
+            rec["states_at_kill"] = w.states[max(0, n_states - 200):]
+            h.spin_until(lambda: w.plant and int(w.plant[-1]["timeouts"]) >= 3, 20.0)
+            rec["plant_killed"] = dict(w.plant[-1])
+            h.spin_until(lambda: w.phase() == "opening", LIVENESS + 10.0)
+            rec["status_after_kill"] = list(w.status[-5:])
+            h.spin_for(0.5)
+            rec["plant_held"] = dict(w.plant[-1])
+            n_states = len(w.states)
+            ctrl2 = _start_by_hand(bringup, "controller_node", tmp / "controller2.log")
+            h.spin_until(lambda: w.phase() == "aborted", 60.0)
+            rec["restart_states"] = w.states[n_states:]
+            rec["phase_after_restart"] = w.phase()
+            rec["ctrl2_log"] = (tmp / "controller2.log").read_text()
+            rec["plant_after_restart"] = dict(w.plant[-1])
+            # 4. a new grasp; supervisor SIGKILL while holding --------------------------------------
+            w.request("grasp", 30.0)
+            assert h.spin_until(lambda: w.phase() == "hold", 60.0), (
+                [(s.phase, s.event) for s in w.status[-8:]],
+                [ln for ln in la.lines if "supervisor" in ln][-15:])
+            assert w.samples_after(200, 30.0)
+            rec["algorithm_before_sup_kill"] = w.states[-1].algorithm
+            rec["u_before_sup_kill"] = w.states[-1].command
+            pid = int(la.wait_for(r"\[launch\] started .*supervisor_node \(pid (\d+)\)", 1).group(1))
+            n_states, n_status = len(w.states), len(w.status)
+            os.kill(pid, signal.SIGKILL)
+            la.wait_for(r"\[launch\] ERROR: supervisor_node .* crashed: killed by SIGKILL", 10)
+            h.spin_until(lambda: any("watchdog" in s.status for s in w.states[n_states:]), 10.0)
+            h.spin_for(1.0)
+            rec["states_sup_dead"] = w.states[n_states:]
+            rec["plant_sup_dead"] = dict(w.plant[-1])
+            n_states, n_status = len(w.states), len(w.status)
+            sup2 = _start_by_hand(bringup, "supervisor_node", tmp / "supervisor2.log")
+            h.spin_until(lambda: len(w.status) > n_status, 40.0)
+            h.spin_for(0.3)
+            rec["status_restarted"] = w.status[n_status:]
+            rec["sup2_log"] = (tmp / "supervisor2.log").read_text()
+            w.request("release", 30.0)
+            h.spin_until(lambda: w.phase() == "open", 60.0)
+            rec["status_after_release"] = w.status[n_status:]
+            rec["states_after_sup_restart"] = w.states[n_states:]
+    finally:
+        for p in (ctrl2, sup2):
+            _stop(p)
+        if la.proc.poll() is None:
+            la.proc.send_signal(signal.SIGINT)
+            try:
+                la.proc.wait(30)
+            except subprocess.TimeoutExpired:
+                pass
+        rec["lines"] = list(la.lines)
+        la.close()
+    return rec
+
+
+def _normal_step(states: list[Any]) -> float:
+    """The largest per-sample command change in normal operation (the jump yardstick)."""
+    u = np.array([s.command for s in states])
+    return float(np.max(np.abs(np.diff(u))))
+
+
+def test_observer_flags_nan_then_stuck_sensor_and_recovers(run) -> None:
+    nan = run["nan_obs"]
+    assert nan and all(o.sensor_fault == "nan" and not o.sensor_ok for o in nan[5:])
+    assert all(math.isfinite(o.force) for o in nan)                    # the estimate goes on (model)
+    assert run["after_nan_obs"].sensor_fault == "" and run["after_nan_obs"].sensor_ok
+    stuck = run["stuck_obs"]
+    flagged = [o for o in stuck if o.sensor_fault == "stuck"]
+    assert flagged, {o.sensor_fault for o in stuck}
+    first = stuck.index(flagged[0])
+    assert 35 <= first <= 60                                          # stuck_samples = 40
+    assert all(math.isfinite(o.force) for o in stuck)
+    assert run["after_stuck_obs"].sensor_fault == ""
+
+
+def test_sensor_faults_do_not_end_the_grasp(run) -> None:
+    assert run["phase_after_sensor_faults"] == "hold"
+
+
+def test_killed_controller_plant_holds_last_command_and_reports(run) -> None:
+    st = run["plant_killed"]
+    assert int(st["timeouts"]) >= 3 and st["holding"] == "true"
+    assert float(st["command"]) == pytest.approx(run["u_last"], abs=1e-9)
+    held = run["plant_held"]
+    assert float(held["command"]) == pytest.approx(run["u_last"], abs=1e-9)
+    assert "timeout" in held["events"]
+    assert any("crashed: killed by SIGKILL" in ln and "controller_node" in ln for ln in run["lines"])
+
+
+def test_supervisor_aborts_to_opening_when_the_controller_is_lost(run) -> None:
+    events = [s.event for s in run["status_after_kill"]]
+    assert any(e.startswith("abort") and "controller" in e for e in events), events
+    assert run["status_after_kill"][-1].phase == "opening"
+
+
+def test_restarted_controller_resumes_without_a_command_jump(run) -> None:
+    states = run["restart_states"]
+    assert len(states) > 100, run["ctrl2_log"][-2000:]
+    assert "starting from it" in run["ctrl2_log"]
+    u = np.array([s.command for s in states])
+    step = _normal_step(run["hold_states"]) + 0.02
+    assert abs(u[0] - run["u_last"]) <= step, (u[0], run["u_last"], step)
+    assert run["phase_after_restart"] == "aborted"
+    assert run["plant_after_restart"]["holding"] == "false"
+
+
+def test_killed_supervisor_controller_keeps_force_mode_and_holds(run) -> None:
+    assert run["algorithm_before_sup_kill"] == "force_pid"
+    states = run["states_sup_dead"]
+    assert states, "no controller_state after the supervisor died"
+    assert all(s.algorithm == "force_pid" for s in states)
+    wd = [s for s in states if "watchdog" in s.status]
+    assert wd and wd[0].holding
+    assert all(s.command == pytest.approx(states[0].command, abs=0.05) for s in states)
+    assert int(run["plant_sup_dead"]["timeouts"]) >= 1 and run["plant_sup_dead"]["holding"] == "true"
+
+
+def test_restarted_supervisor_learns_hold_from_the_topics(run) -> None:
+    first = run["status_restarted"][0]
+    assert first.phase in ("hold", "contact"), (first.phase, first.event, run["sup2_log"][-1500:])
+    assert "restored" in run["sup2_log"]
+    phases = [s.phase for s in run["status_after_release"]]
+    assert "closing" not in phases and "idle" not in phases, phases
+    assert phases[-1] == "open" and "opening" in phases
+    u = np.array([s.command for s in run["states_after_sup_restart"]])
+    assert np.max(np.abs(np.diff(u))) <= _normal_step(run["hold_states"]) + 0.7
