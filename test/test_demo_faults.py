@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from piezo_ros.demo import Driver, Graph, _bringup_path
+from piezo_ros.demo import DemoError, Driver, Graph, _bringup_path
 
 pytestmark = pytest.mark.ros
 
@@ -32,7 +32,10 @@ def test_controller_and_supervisor_killed_mid_grasp(tmp_path: Path) -> None:
         driver.spin_until(lambda: driver.wired(recorder=False), 60.0, "the graph", graph)
 
         def until(cond, what: str, timeout: float = 30.0) -> None:
-            driver.spin_until(lambda: (_events(driver, log), cond())[1], timeout, what, graph)
+            try:
+                driver.spin_until(lambda: (_events(driver, log), cond())[1], timeout, what, graph)
+            except DemoError as exc:
+                pytest.fail(f"{exc}; grasp_status so far: {log}; logs in {tmp_path / 'logs'}")
 
         # 1. grasp (switching, hold until release); kill the controller while holding
         driver.grasp("switching", graph, 30.0)
@@ -40,8 +43,8 @@ def test_controller_and_supervisor_killed_mid_grasp(tmp_path: Path) -> None:
         graph.kill("controller_node")
         t_kill = time.monotonic()
         until(lambda: any(e.startswith("abort: controller lost") for _, e, _ in log), "the abort", 10.0)
-        assert 0.8 < time.monotonic() - t_kill < 6.0
-        assert driver.status.phase == "opening"
+        assert 0.8 < time.monotonic() - t_kill < 6.0, log
+        assert driver.status.phase == "opening", log
         # restarted, the controller follows the opening ramp: the grasp ends ABORTED at home
         graph.start_node("controller_node")
         until(lambda: driver.status.phase == "aborted", "the opening to finish", 60.0)
@@ -54,15 +57,14 @@ def test_controller_and_supervisor_killed_mid_grasp(tmp_path: Path) -> None:
         graph.start_node("supervisor_node")
         until(lambda: driver.status is not None, "the restarted supervisor's status", 30.0)
         first = driver.status
-        assert first.phase == "hold", first
-        assert "restored" in first.event and first.control_mode == "force"
-        res_release = driver.grasp  # the restored hold is released on request
-        from piezo_msgs.srv import Grasp
+        assert first.phase == "hold", (first, log)
+        assert "restored" in first.event and first.control_mode == "force", (first, log)
+        from piezo_msgs.srv import Grasp                # the restored hold is released on request
+
         fut = driver.client.call_async(Grasp.Request(action="release", scheme="", force_target=0.0, hold_time=-1.0))
         driver.spin_until(fut.done, 10.0, "release", graph)
         assert fut.result().accepted, fut.result().message
         until(lambda: driver.status.phase == "open", "open after the release", 60.0)
-        del res_release
     finally:
         if driver is not None:
             driver.close()

@@ -23,7 +23,7 @@ def test_two_missing_effects_are_both_reported(seed: int, pair: str) -> None:
     case = make_case(seed, f"pair:{pair}", n=8000)
     res = diagnose(*case.recordings())
     assert sorted(res.names) == sorted(pair.split("+"))
-    assert res.summary.holdout_rmse_after < 1.5 * case.noise_rms
+    assert res.summary.holdout_rmse_after < 1.5 * res.noise_floor
 
 
 def test_closed_loop_saturation_is_not_taken_for_contact() -> None:

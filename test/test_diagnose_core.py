@@ -78,3 +78,45 @@ def test_align_rejects_a_too_short_record() -> None:
     t = np.arange(50) * 1e-3
     with pytest.raises(DiagnosisError, match="need >= 200"):
         align([TimeSeries(t, t)], TimeSeries(t, t, name="/y"), "real")
+
+
+_A = 50.0  # actuator half-span [V] of the excitation below (5 V command x gain 10)
+_PATCH_CASES = {  # block -> (chain change, allowed RMS(chain - physics) / RMS(effect))
+    "hysteresis": ({"bouc_wen": (0.3, 1.2 / _A, 0.4 / _A)}, 1e-6),
+    "saturation": ({"limits": (-30.0, 40.0)}, 1e-6),
+    "dead_zone": ({"dead_zone": 2.0}, 1e-6),
+    "gain_mismatch": ({"amp_gain": 11.0}, 1e-6),
+    "sensor_drift": ({"drift": 1e-6, "offset": 1e-8}, 1e-6),
+    "time_delay": ({"delay": 3 * 2e-4}, 1e-6),
+    "fractional_delay": ({"delay": 2.4 * 2e-4}, 0.02),
+    "creep": ({"creep": (0.1, 0.2)}, 0.02),
+    "resonance": ({"mode": (800.0, 0.02, 0.5)}, 0.15),
+    "contact_stiffness": ({"contact": (0.5e-6, 0.5)}, 0.1),
+}
+
+
+@pytest.mark.parametrize("block", sorted(_PATCH_CASES))
+def test_patch_is_simulated_alike_by_the_physics_core(block: str) -> None:
+    """chain_to_plant + physics.Plant.simulate reproduce the diagnosis chain (second
+    implementation): exact for the static blocks, within a stated share for the approximated
+    ones (fractional delay -> whole samples + lag, creep on w, FOH mode, quasi-static contact)."""
+    import dataclasses
+
+    from piezo_ros.diagnose.cases import _excitation
+    from piezo_ros.diagnose.patch import chain_to_plant
+    from piezo_ros.physics import Plant
+
+    T = 2e-4
+    w = 2 * np.pi * 300
+    base = ChainModel(DiscreteLinear.from_tf([0.2e-6 * w * w], [1, 2 * 0.3 * w, w * w], T),
+                      amp_gain=10.0)
+    u = _excitation(np.random.default_rng(0), 6000, T, 5.0)
+    change, share = _PATCH_CASES[block]
+    m = base.replace(**change)
+    y_chain = m.simulate(u)
+    desc = chain_to_plant(m)
+    desc = dataclasses.replace(desc, sensor=dataclasses.replace(desc.sensor, noise_std=0.0))
+    y_phys = Plant(desc).simulate(u).position
+    effect = np.sqrt(np.mean((y_chain - base.simulate(u)) ** 2))
+    assert effect > 1e-8
+    assert np.sqrt(np.mean((y_chain - y_phys) ** 2)) <= share * effect

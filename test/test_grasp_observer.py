@@ -169,3 +169,15 @@ def test_params_errors_name_source_key_and_rule(key: str, value: object, rule: s
 def test_params_from_mapping_rejects_unknown_key() -> None:
     with pytest.raises(ConfigError, match=r"f\.yaml: bogus = 1, unknown key"):
         ForceObserverParams.from_mapping({"bogus": 1}, "f.yaml")
+
+
+def test_missing_reading_is_model_only_for_that_sample_and_keeps_a_flagged_fault(rng) -> None:
+    obs = ForceObserver(_params(stuck_samples=20))
+    _feed(obs, rng.normal(0, 0.5e-3, 100))
+    est = obs.update(0.0, 0.0, None)                      # one reading missing
+    assert est.sensor_fault is SensorFault.ABSENT and not est.sensor_ok and est.force == est.model_force
+    assert obs.update(0.0, 0.0, 0.1e-3).sensor_ok          # the next one is fused again
+    _feed(obs, np.full(30, 5e-3))                          # stuck
+    assert obs.sensor_fault is SensorFault.STUCK
+    obs.update(0.0, 0.0, None)
+    assert obs.update(0.0, 0.0, 5e-3).sensor_fault is SensorFault.STUCK

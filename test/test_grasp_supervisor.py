@@ -44,8 +44,8 @@ def test_full_cycle_every_transition(scheme: GraspScheme) -> None:
     p = GraspParams(scheme=scheme)
     sup = GraspSupervisor(p)
     sup.request("grasp", t=0.0, position=0.0)
-    k_contact = 2000                          # the force ramps from 0 at k = 1900 by 0.05 mN/sample
-    def force(k: int) -> float:
+
+    def force(k: int) -> float:                # ramps from 0 at k = 1900 by 0.05 mN/sample, then 20 mN
         return max(0.0, (k - 1900) * 0.05e-3) if k < 2400 else 20e-3
     outs = []
     x = 60e-6

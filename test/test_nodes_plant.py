@@ -59,7 +59,7 @@ def lockstep_run(tmp_path_factory):
 
         def on_sample(m: JointState) -> None:
             t_ns = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
-            samples.append((t_ns, m.position[0], m.velocity[0]))
+            samples.append((t_ns, m.position[0], m.velocity[0], m.effort[0]))
             k = len(samples) - 1
             if k < N:
                 msg.data = _command(k, desc.amplifier.v_max)
@@ -107,6 +107,17 @@ def test_lockstep_samples_equal_simulate_of_the_same_commands(lockstep_run):
     np.testing.assert_allclose(pos, sim.position[:n], rtol=0, atol=1e-12 * scale)
     np.testing.assert_allclose(vel, sim.velocity[:n], rtol=0,
                                atol=1e-12 * np.max(np.abs(sim.velocity)))
+
+
+def test_effort_is_the_command_the_amplifier_holds(lockstep_run):
+    """effort[0] of sample k = the clamped command applied over the previous period (0 at k=0)."""
+    r = lockstep_run
+    n = len(r["samples"])
+    u = _held(r["sent"])
+    u_full = np.concatenate([u, np.full(n - len(u), u[-1])])
+    amp = r["desc"].amplifier
+    expected = np.concatenate([[0.0], np.clip(u_full[: n - 1], amp.v_min, amp.v_max)])
+    np.testing.assert_array_equal([s[3] for s in r["samples"]], expected)
 
 
 def test_stamps_and_clock_are_k_times_the_sample_time(lockstep_run):

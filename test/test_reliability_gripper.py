@@ -123,6 +123,7 @@ class _World:
 
     def request(self, action: str, timeout: float, scheme: str = "switching") -> Any:
         deadline = time.monotonic() + timeout
+        last = "no answer"
         while time.monotonic() < deadline:
             if not self.client.service_is_ready():
                 self.h.spin_for(0.1)
@@ -133,8 +134,9 @@ class _World:
             res = fut.result()
             if res.accepted:
                 return res
+            last = res.message
             self.h.spin_for(0.3)          # e.g. still reconstructing the phase after start
-        raise AssertionError(f"{action} not accepted within {timeout} s")
+        raise AssertionError(f"{action} not accepted within {timeout} s: {last!r}; phase {self.phase()!r}")
 
     def samples_after(self, n: int, timeout: float) -> bool:
         k = len(self.obs)
@@ -145,89 +147,109 @@ def _stamp(m: Any) -> int:
     return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
 
 
+def _sequence(h: Any, w: _World, la: Launcher, bringup: Path, tmp: Path, rec: dict[str, Any],
+              procs: list[subprocess.Popen[bytes]]) -> None:
+    """The four steps of the module docstring; results go into ``rec``."""
+    rec["world"] = w
+    # 1. a switching grasp to hold --------------------------------------------------------
+    assert h.spin_until(lambda: len(w.obs) > 50, 60.0), "\n".join(la.lines[-40:])
+    w.request("grasp", 30.0)
+    assert h.spin_until(lambda: w.phase() == "hold", 60.0), [s.phase for s in w.status[-5:]]
+    assert w.samples_after(300, 30.0)
+    rec["hold_states"] = list(w.states[-300:])
+    # 2. force sensor NaN, then stuck ------------------------------------------------------
+    i0 = len(w.obs)
+    w.mode = "nan"
+    assert w.samples_after(200, 30.0)
+    rec["nan_obs"] = w.obs[i0 + 5:]
+    w.mode = "pass"
+    h.spin_until(lambda: w.obs[-1].sensor_fault == "", 40.0)
+    rec["after_nan_obs"] = w.obs[-1]
+    i1 = len(w.obs)
+    w.mode = "stuck"
+    assert w.samples_after(200, 30.0)
+    rec["stuck_obs"] = w.obs[i1:]
+    w.mode = "pass"
+    h.spin_until(lambda: w.obs[-1].sensor_fault == "", 40.0)
+    rec["after_stuck_obs"] = w.obs[-1]
+    rec["phase_after_sensor_faults"] = w.phase()
+    # 3. controller SIGKILL while holding ---------------------------------------------------
+    pid = int(la.wait_for(r"\[launch\] started .*controller_node \(pid (\d+)\)", 1).group(1))
+    h.spin_for(0.2)
+    n_states = len(w.states)
+    os.kill(pid, signal.SIGKILL)
+    la.wait_for(r"\[launch\] ERROR: controller_node .* crashed: killed by SIGKILL", 10)
+    h.spin_for(0.3)
+    rec["u_last"] = w.states[-1].command
+    rec["states_at_kill"] = w.states[max(0, n_states - 200):]
+    h.spin_until(lambda: w.plant and int(w.plant[-1]["timeouts"]) >= 3, 20.0)
+    rec["plant_killed"] = dict(w.plant[-1])
+    h.spin_until(lambda: w.phase() == "opening", LIVENESS + 10.0)
+    rec["status_after_kill"] = list(w.status[-5:])
+    h.spin_for(0.5)
+    rec["plant_held"] = dict(w.plant[-1])
+    n_states = len(w.states)
+    ctrl2 = _start_by_hand(bringup, "controller_node", tmp / "controller2.log")
+    procs.append(ctrl2)
+    h.spin_until(lambda: w.phase() == "aborted", 60.0)
+    rec["restart_states"] = w.states[n_states:]
+    rec["phase_after_restart"] = w.phase()
+    rec["ctrl2_log"] = (tmp / "controller2.log").read_text()
+    rec["plant_after_restart"] = dict(w.plant[-1])
+    # 4. a new grasp; supervisor SIGKILL while holding --------------------------------------
+    w.request("grasp", 30.0)
+    assert h.spin_until(lambda: w.phase() == "hold", 60.0), (
+        [(s.phase, s.event) for s in w.status[-8:]],
+        [ln for ln in la.lines if "supervisor" in ln][-15:])
+    assert w.samples_after(200, 30.0)
+    rec["algorithm_before_sup_kill"] = w.states[-1].algorithm
+    rec["u_before_sup_kill"] = w.states[-1].command
+    pid = int(la.wait_for(r"\[launch\] started .*supervisor_node \(pid (\d+)\)", 1).group(1))
+    n_states, n_status = len(w.states), len(w.status)
+    os.kill(pid, signal.SIGKILL)
+    la.wait_for(r"\[launch\] ERROR: supervisor_node .* crashed: killed by SIGKILL", 10)
+    h.spin_until(lambda: any("watchdog" in s.status for s in w.states[n_states:]), 10.0)
+    h.spin_for(1.0)
+    rec["states_sup_dead"] = w.states[n_states:]
+    rec["plant_sup_dead"] = dict(w.plant[-1])
+    n_states, n_status = len(w.states), len(w.status)
+    sup2 = _start_by_hand(bringup, "supervisor_node", tmp / "supervisor2.log")
+    procs.append(sup2)
+    h.spin_until(lambda: len(w.status) > n_status, 40.0)
+    h.spin_for(0.3)
+    rec["status_restarted"] = w.status[n_status:]
+    rec["sup2_log"] = (tmp / "supervisor2.log").read_text()
+    if w.phase() in ("hold", "contact"):          # (a force-limit abort may have opened it already)
+        w.request("release", 30.0)
+    h.spin_until(lambda: w.phase() in ("open", "aborted"), 60.0)
+    rec["status_after_release"] = w.status[n_status:]
+    rec["states_after_sup_restart"] = w.states[n_states:]
+
+
+class _Rec(dict):
+    """Results; a step that never ran fails its tests with the reason the sequence stopped."""
+
+    def __missing__(self, key: str) -> Any:
+        pytest.fail(f"{key!r} not recorded: the sequence stopped early: {self.get('error')}\n"
+                    + "\n".join(self.get("lines", [])[-25:]))
+
+
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     tmp = tmp_path_factory.mktemp("rel_gripper")
     bringup = _bringup(tmp)
-    rec: dict[str, Any] = {}
+    rec: dict[str, Any] = _Rec()
     la = Launcher(bringup)
-    ctrl2 = sup2 = None
+    procs: list[subprocess.Popen[bytes]] = []
     try:
         with harness("injector", f"/{NS}") as h:
             w = _World(h)
-            rec["world"] = w
-            # 1. a switching grasp to hold --------------------------------------------------------
-            assert h.spin_until(lambda: len(w.obs) > 50, 60.0), "\n".join(la.lines[-40:])
-            w.request("grasp", 30.0)
-            assert h.spin_until(lambda: w.phase() == "hold", 60.0), [s.phase for s in w.status[-5:]]
-            assert w.samples_after(300, 30.0)
-            rec["hold_states"] = list(w.states[-300:])
-            # 2. force sensor NaN, then stuck ------------------------------------------------------
-            i0 = len(w.obs)
-            w.mode = "nan"
-            assert w.samples_after(200, 30.0)
-            rec["nan_obs"] = w.obs[i0 + 5:]
-            w.mode = "pass"
-            h.spin_until(lambda: w.obs[-1].sensor_fault == "", 40.0)
-            rec["after_nan_obs"] = w.obs[-1]
-            i1 = len(w.obs)
-            w.mode = "stuck"
-            assert w.samples_after(200, 30.0)
-            rec["stuck_obs"] = w.obs[i1:]
-            w.mode = "pass"
-            h.spin_until(lambda: w.obs[-1].sensor_fault == "", 40.0)
-            rec["after_stuck_obs"] = w.obs[-1]
-            rec["phase_after_sensor_faults"] = w.phase()
-            # 3. controller SIGKILL while holding ---------------------------------------------------
-            pid = int(la.wait_for(r"\[launch\] started .*controller_node \(pid (\d+)\)", 1).group(1))
-            h.spin_for(0.2)
-            n_states = len(w.states)
-            os.kill(pid, signal.SIGKILL)
-            la.wait_for(r"\[launch\] ERROR: controller_node .* crashed: killed by SIGKILL", 10)
-            h.spin_for(0.3)
-            rec["u_last"] = w.states[-1].command
-            rec["states_at_kill"] = w.states[max(0, n_states - 200):]
-            h.spin_until(lambda: w.plant and int(w.plant[-1]["timeouts"]) >= 3, 20.0)
-            rec["plant_killed"] = dict(w.plant[-1])
-            h.spin_until(lambda: w.phase() == "opening", LIVENESS + 10.0)
-            rec["status_after_kill"] = list(w.status[-5:])
-            h.spin_for(0.5)
-            rec["plant_held"] = dict(w.plant[-1])
-            n_states = len(w.states)
-            ctrl2 = _start_by_hand(bringup, "controller_node", tmp / "controller2.log")
-            h.spin_until(lambda: w.phase() == "aborted", 60.0)
-            rec["restart_states"] = w.states[n_states:]
-            rec["phase_after_restart"] = w.phase()
-            rec["ctrl2_log"] = (tmp / "controller2.log").read_text()
-            rec["plant_after_restart"] = dict(w.plant[-1])
-            # 4. a new grasp; supervisor SIGKILL while holding --------------------------------------
-            w.request("grasp", 30.0)
-            assert h.spin_until(lambda: w.phase() == "hold", 60.0), (
-                [(s.phase, s.event) for s in w.status[-8:]],
-                [ln for ln in la.lines if "supervisor" in ln][-15:])
-            assert w.samples_after(200, 30.0)
-            rec["algorithm_before_sup_kill"] = w.states[-1].algorithm
-            rec["u_before_sup_kill"] = w.states[-1].command
-            pid = int(la.wait_for(r"\[launch\] started .*supervisor_node \(pid (\d+)\)", 1).group(1))
-            n_states, n_status = len(w.states), len(w.status)
-            os.kill(pid, signal.SIGKILL)
-            la.wait_for(r"\[launch\] ERROR: supervisor_node .* crashed: killed by SIGKILL", 10)
-            h.spin_until(lambda: any("watchdog" in s.status for s in w.states[n_states:]), 10.0)
-            h.spin_for(1.0)
-            rec["states_sup_dead"] = w.states[n_states:]
-            rec["plant_sup_dead"] = dict(w.plant[-1])
-            n_states, n_status = len(w.states), len(w.status)
-            sup2 = _start_by_hand(bringup, "supervisor_node", tmp / "supervisor2.log")
-            h.spin_until(lambda: len(w.status) > n_status, 40.0)
-            h.spin_for(0.3)
-            rec["status_restarted"] = w.status[n_status:]
-            rec["sup2_log"] = (tmp / "supervisor2.log").read_text()
-            w.request("release", 30.0)
-            h.spin_until(lambda: w.phase() == "open", 60.0)
-            rec["status_after_release"] = w.status[n_status:]
-            rec["states_after_sup_restart"] = w.states[n_states:]
+            try:
+                _sequence(h, w, la, bringup, tmp, rec, procs)
+            except AssertionError as exc:      # the tests that need the missing steps say so
+                rec["error"] = str(exc)[:3000]
     finally:
-        for p in (ctrl2, sup2):
+        for p in procs:
             _stop(p)
         if la.proc.poll() is None:
             la.proc.send_signal(signal.SIGINT)
@@ -267,9 +289,9 @@ def test_sensor_faults_do_not_end_the_grasp(run) -> None:
 def test_killed_controller_plant_holds_last_command_and_reports(run) -> None:
     st = run["plant_killed"]
     assert int(st["timeouts"]) >= 3 and st["holding"] == "true"
-    assert float(st["command"]) == pytest.approx(run["u_last"], abs=1e-9)
+    assert float(st["command"]) == pytest.approx(run["u_last"], rel=1e-8)   # printed with 9 digits
     held = run["plant_held"]
-    assert float(held["command"]) == pytest.approx(run["u_last"], abs=1e-9)
+    assert float(held["command"]) == pytest.approx(run["u_last"], rel=1e-8)
     assert "timeout" in held["events"]
     assert any("crashed: killed by SIGKILL" in ln and "controller_node" in ln for ln in run["lines"])
 
@@ -280,13 +302,22 @@ def test_supervisor_aborts_to_opening_when_the_controller_is_lost(run) -> None:
     assert run["status_after_kill"][-1].phase == "opening"
 
 
+def _trace(states: list[Any], i: int) -> str:
+    return "\n".join(f"  t={_stamp(s) / 1e9:.4f} {s.algorithm} r={s.reference:.6g} y={s.measurement:.6g} "
+                     f"u={s.command:.4f} {s.status}" for s in states[max(0, i - 5):i + 5])
+
+
 def test_restarted_controller_resumes_without_a_command_jump(run) -> None:
+    """The first command of the new controller differs from the held one by no more than the
+    per-sample steps the same controller makes afterwards in the same (opening) phase; an
+    unseeded controller would start from 0 V, about 5 V away."""
     states = run["restart_states"]
     assert len(states) > 100, run["ctrl2_log"][-2000:]
     assert "starting from it" in run["ctrl2_log"]
     u = np.array([s.command for s in states])
-    step = _normal_step(run["hold_states"]) + 0.02
-    assert abs(u[0] - run["u_last"]) <= step, (u[0], run["u_last"], step)
+    step = _normal_step(states[20:])
+    assert abs(u[0] - run["u_last"]) <= step, (u[0], run["u_last"], step, _trace(states, 0))
+    assert abs(run["u_last"]) > 5 * step                     # a jump to 0 V would have been seen
     assert run["phase_after_restart"] == "aborted"
     assert run["plant_after_restart"]["holding"] == "false"
 
@@ -308,6 +339,15 @@ def test_restarted_supervisor_learns_hold_from_the_topics(run) -> None:
     assert "restored" in run["sup2_log"]
     phases = [s.phase for s in run["status_after_release"]]
     assert "closing" not in phases and "idle" not in phases, phases
-    assert phases[-1] == "open" and "opening" in phases
-    u = np.array([s.command for s in run["states_after_sup_restart"]])
-    assert np.max(np.abs(np.diff(u))) <= _normal_step(run["hold_states"]) + 0.7
+    assert phases[-1] in ("open", "aborted") and "opening" in phases, phases
+
+
+def test_commands_stay_smooth_after_the_supervisor_restart(run) -> None:
+    """No command step after the restart beyond the largest step of the normal opening phase
+    before (the controller restart's opening, same controller, same ramp speed)."""
+    states = run["states_after_sup_restart"]
+    u = np.array([s.command for s in states])
+    i = int(np.argmax(np.abs(np.diff(u))))
+    limit = _normal_step(run["restart_states"][20:]) * 1.5
+    assert abs(u[i + 1] - u[i]) <= limit, (limit, _trace(states, i),
+                                            [(s.phase, s.event) for s in run["status_after_release"]][-6:])

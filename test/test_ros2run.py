@@ -69,14 +69,23 @@ def test_node_help_lists_its_declared_parameters(exe):
         assert re.search(rf"^{re.escape(spec.name)}\s", proc.stdout, re.M), spec.name
 
 
-def test_cli_run_passes_ros_args_and_exit_code():
-    """`piezo-ros run plant_node --ros-args -p mode:=bogus` runs the node, which refuses the value."""
+@pytest.mark.parametrize(("exe", "arg", "needle"), [
+    ("plant_node", "mode:=bogus", "mode = 'bogus': must be one of lockstep, free_running"),
+    ("plant_node", "plant:=no_such_preset", "preset 'no_such_preset': not found"),
+    ("reference_node", "lead_time:=-1.0", "lead_time out of range"),
+    ("reference_node", "lead_time:=abc", "expecting type 'DOUBLE'"),
+    ("controller_node", "gains:='{kp: x}'", "kp = 'x', must be a number"),
+])
+def test_cli_run_bad_startup_parameter_is_one_line_exit_1(exe, arg, needle):
+    """`piezo-ros run <node> --ros-args -p <bad>`: the node refuses it in one line, exit 1."""
     path = _ros2run_resolve("piezo_ros", "piezo-ros")
-    proc = subprocess.run([path, "run", "plant_node", "--ros-args", "-p", "mode:=bogus"],
+    proc = subprocess.run([path, "run", exe, "--ros-args", "-p", arg],
                           capture_output=True, text=True, timeout=60, check=False)
     assert proc.returncode == 1
-    assert "mode = 'bogus'" in proc.stderr + proc.stdout
-    assert "Traceback" not in proc.stderr
+    out = proc.stderr + proc.stdout
+    assert needle in out
+    assert "Traceback" not in out
+    assert len([ln for ln in proc.stderr.splitlines() if "[ERROR]" in ln]) == 1
 
 
 def test_cli_run_unknown_executable_is_one_line_error():

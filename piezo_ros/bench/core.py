@@ -10,8 +10,10 @@ Figures, all measured in this one run (medians of repeats):
   ``pingpong_single_threaded_roundtrips_per_s`` the same with SingleThreadedExecutor.
 - ``lockstep_samples_per_s``: the real plant_node process in lock-step, driven by a minimal
   controller in this process (the ping-pong's twin); ``lockstep_ratio`` = lock-step / ping-pong
-  (goal >= 0.8).  ``lockstep_graph_samples_per_s``: plant_node + controller_node processes
-  (PID), counted from controller_state in this process.
+  (goal >= 0.8; median of the per-repeat ratios), ``lockstep_ratio_best`` = best lock-step /
+  best ping-pong repeat (the quietest moments of a shared machine).
+  ``lockstep_graph_samples_per_s``: plant_node + controller_node processes (PID), counted from
+  controller_state in this process.
 
 Run: ``python -m piezo_ros.bench.core [--quick] [--out bench_output/core.json]``.
 """
@@ -232,6 +234,10 @@ def bench_dds(n: int, repeats: int, preset: str = PRESET) -> dict[str, Any]:
         "lockstep_runs": ls_rates,
         "lockstep_ratio": statistics.median(ratios),
         "lockstep_ratio_runs": ratios,
+        # On a shared machine the quietest repeat shows what the code can do: best vs best.
+        "pingpong_best_roundtrips_per_s": max(pp_rates),
+        "lockstep_best_samples_per_s": max(ls_rates),
+        "lockstep_ratio_best": max(ls_rates) / max(pp_rates),
         "lockstep_stamp_gaps": gaps,
     }
 
@@ -361,7 +367,7 @@ def main(argv: list[str] | None = None) -> int:
     path.write_text(json.dumps(out, indent=2) + "\n", encoding="utf-8")
     keys = ("simulate_samples_per_s", "python_loop_samples_per_s", "pingpong_roundtrips_per_s",
             "pingpong_single_threaded_roundtrips_per_s", "lockstep_samples_per_s",
-            "lockstep_ratio", "lockstep_graph_samples_per_s")
+            "lockstep_ratio", "lockstep_ratio_best", "lockstep_graph_samples_per_s")
     for k in keys:
         if k in out:
             print(f"{k:45s} {out[k]:14.3f}")

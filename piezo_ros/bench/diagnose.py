@@ -133,9 +133,9 @@ def run_cases(n: int, progress: bool = False, n_samples: int = 12_000) -> dict:
     for i, (seed, kind) in enumerate(case_kinds(n)):
         case = make_case(seed, kind, n=n_samples)
         sim, real = case.recordings()
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = diagnose(sim, real)
-        dt = time.perf_counter() - t0
+        dt, dc = time.perf_counter() - t0, time.process_time() - c0
         truth = list(case.truth)
         got = res.names
         s = res.summary
@@ -149,7 +149,8 @@ def run_cases(n: int, progress: bool = False, n_samples: int = 12_000) -> dict:
                "holdout_before": s.holdout_rmse_before, "holdout_after": s.holdout_rmse_after,
                "holdout_reduction": red, "after_over_noise": s.holdout_rmse_after / case.noise_rms,
                "after_over_floor": s.holdout_rmse_after / res.noise_floor,
-               "target_ratio": case.target_ratio, "closed_loop": case.closed_loop, "seconds": dt}
+               "target_ratio": case.target_ratio, "closed_loop": case.closed_loop, "seconds": dt,
+               "cpu_seconds": dc}
         rows.append(row)
         if progress:
             print(f"[{i + 1}/{n}] {kind:32s} truth={truth} found={got} "
@@ -167,6 +168,7 @@ def run_cases(n: int, progress: bool = False, n_samples: int = 12_000) -> dict:
         "median_after_over_noise_floor": float(np.median([r["after_over_floor"] for r in eff])),
         "share_after_within_1p5_floor": float(np.mean([r["after_over_floor"] <= 1.5 for r in eff])),
         "median_seconds_per_case": float(np.median([r["seconds"] for r in rows])),
+        "median_cpu_seconds_per_case": float(np.median([r["cpu_seconds"] for r in rows])),
         "samples_per_case": n_samples,
         "goals": {"top1": 0.95, "false_alarms": 0.05, "median_reduction": 0.8,
                   "after_over_floor": 1.5},
@@ -180,10 +182,13 @@ def run_scaling(lengths: Sequence[int]) -> list[dict]:
     for n in lengths:
         case = make_case(4242, "open:creep", n=n, messy=False)
         sim, real = case.recordings()
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = diagnose(sim, real)
-        out.append({"samples": n, "seconds": time.perf_counter() - t0, "found": res.names,
+        out.append({"samples": n, "seconds": time.perf_counter() - t0,
+                    "cpu_seconds": time.process_time() - c0, "found": res.names,
                     "record_seconds": n * 2e-4})
+        print(f"scaling: {n} samples {out[-1]['seconds']:.1f} s wall, "
+              f"{out[-1]['cpu_seconds']:.1f} s cpu, found {res.names}", file=sys.stderr, flush=True)
     return out
 
 
@@ -197,6 +202,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--no-fsm", action="store_true", help="skip the FSM real-data run")
     p.add_argument("--quick", action="store_true",
                    help="a short run: 10 cases, lengths 10000,50000, FSM kept")
+    p.add_argument("--parts", default="cases,scaling,fsm",
+                   help="comma-separated parts to run: cases, scaling, fsm (default all)")
     p.add_argument("--output", default=str(OUT), help=f"JSON path (default {OUT})")
     args = p.parse_args(argv)
     if args.cases < 1 or args.samples < 2000:
@@ -206,20 +213,29 @@ def main(argv: Sequence[str] | None = None) -> int:
     from piezo_ros.diagnose._blas import single_thread_blas
 
     single_thread_blas()
+    parts = {x.strip() for x in args.parts.split(",") if x.strip()}
+    if not parts <= {"cases", "scaling", "fsm"}:
+        p.error(f"--parts: unknown part in {args.parts!r} (cases, scaling, fsm)")
     t0 = time.perf_counter()
-    result = {"cases": run_cases(args.cases, progress=True, n_samples=args.samples)}
+    result: dict = {}
+    if "cases" in parts:
+        result["cases"] = run_cases(args.cases, progress=True, n_samples=args.samples)
     lengths = [int(x) for x in args.lengths.split(",") if x.strip()]
-    result["scaling"] = run_scaling(lengths)
-    if not args.no_fsm and FSM.exists():
+    if "scaling" in parts:
+        result["scaling"] = run_scaling(lengths)
+    if "fsm" in parts and not args.no_fsm and FSM.exists():
         result["fsm"] = run_fsm()
     result["total_seconds"] = time.perf_counter() - t0
     out = Path(args.output)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2, default=float), encoding="utf-8")
-    c = result["cases"]
-    print(f"top1 {c['top1_accuracy']:.2%} top2 {c['top2_accuracy']:.2%} false alarms "
-          f"{c['false_alarm_rate_none']:.2%} median reduction {c['median_holdout_reduction']:.2%} "
-          f"-> {out}")
+    c = result.get("cases")
+    if c:
+        print(f"top1 {c['top1_accuracy']:.2%} top2 {c['top2_accuracy']:.2%} false alarms "
+              f"{c['false_alarm_rate_none']:.2%} median reduction "
+              f"{c['median_holdout_reduction']:.2%} -> {out}")
+    else:
+        print(f"wrote {out}")
     return 0
 
 

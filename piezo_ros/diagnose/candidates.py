@@ -258,9 +258,24 @@ class Saturation:
         s = ev.x_span
         lo_free, hi_free = ev.x_min - 0.04 * s, ev.x_max + 0.04 * s
         # one side at a time (an inactive limit has no gradient), then both at equal shares
-        rows = [[lo, hi_free] for lo in ev.x_low[:8]] + [[lo_free, hi] for hi in ev.x_high[:8]]
-        rows += [[lo, hi] for lo, hi in zip(ev.x_low[:8], ev.x_high[:8]) if hi > lo]
-        return np.array(rows or [[lo_free, hi_free]])
+        lows, highs = list(ev.x_low[:8]), list(ev.x_high[:8])
+        if not lows or not highs:
+            return np.array([[lo_free, hi_free]])
+        rows = [[lo, hi_free] for lo in lows] + [[lo_free, hi] for hi in highs]
+        rows += [[lo, hi] if hi > lo else [lo_free, hi_free] for lo, hi in zip(lows, highs)]
+        return np.array(rows)
+
+    def extra_starts(self, starts: np.ndarray, costs: np.ndarray) -> np.ndarray:
+        """Both limits at once: the best lower-only start joined with the best upper-only one.
+
+        The limits act on disjoint samples, so each is best located on its own.
+        """
+        k = len(starts) // 3
+        if k == 0:
+            return np.zeros((0, 2))
+        lo = starts[int(np.argmin(costs[:k])), 0]
+        hi = starts[k + int(np.argmin(costs[k : 2 * k])), 1]
+        return np.array([[lo, hi]]) if hi > lo else np.zeros((0, 2))
 
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
         lo, hi = float(theta[0]), float(theta[1])

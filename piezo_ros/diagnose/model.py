@@ -206,12 +206,20 @@ class DiscreteLinear:
 
 
 def _tustin_mode(freq_hz: float, zeta: float, sample_time: float) -> tuple[np.ndarray, np.ndarray]:
-    """Unit-DC-gain second-order mode w^2/(s^2 + 2 zeta w s + w^2), Tustin prewarped at w."""
-    w = 2.0 * math.pi * freq_hz
-    fs = 1.0 / sample_time
-    wd = 2.0 * fs * math.tan(min(w / (2.0 * fs), 0.49 * math.pi))
-    b, a = signal.bilinear([wd * wd], [1.0, 2.0 * zeta * wd, wd * wd], fs=fs)
-    return np.asarray(b), np.asarray(a)
+    """Unit-DC-gain second-order mode w^2/(s^2 + 2 zeta w s + w^2), first-order-hold discrete.
+
+    Why FOH: the mode filters the (smooth) output of the ZOH linear part, so a linear
+    interpolation of its input is the closer assumption; it keeps the feed-through a series
+    mode needs and matches the physics core's ZOH of the folded transfer function far better
+    than Tustin (measured: 17 % -> a few % of the mode's effect).
+    """
+    w = 2.0 * math.pi * min(freq_hz, 0.49 / sample_time)
+    num, den, _ = signal.cont2discrete(([w * w], [1.0, 2.0 * zeta * w, w * w]), sample_time,
+                                       method="foh")
+    b = np.ravel(np.asarray(num, dtype=float))
+    a = np.ravel(np.asarray(den, dtype=float))
+    b = np.pad(b, (3 - b.size, 0)) if b.size < 3 else b[-3:]
+    return b / a[0], a / a[0]
 
 
 @dataclass(frozen=True, eq=False)

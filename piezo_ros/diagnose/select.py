@@ -93,6 +93,13 @@ def fit_candidate(
     starts = np.atleast_2d(cand.initial_guess(ev))
     starts = np.clip(starts, lo + 1e-6 * span, hi - 1e-6 * span)
     costs = [float(np.sum(resid(s) ** 2)) for s in starts]
+    extra = getattr(cand, "extra_starts", None)
+    if extra is not None:
+        more = np.clip(np.atleast_2d(extra(starts, np.asarray(costs))), lo + 1e-6 * span,
+                       hi - 1e-6 * span).reshape(-1, starts.shape[1])
+        if more.size:
+            costs += [float(np.sum(resid(s) ** 2)) for s in more]
+            starts = np.vstack([starts, more])
     order = np.argsort(costs)[: min(len(starts), 3 if len(starts) > 12 else 2)]
     best = None
     for i in order:
@@ -302,9 +309,6 @@ def fit_joint(fits: Sequence[CandidateFit], base: ChainModel, scorer: Scorer, ev
     return out
 
 
-_DEBUG = False
-
-
 def _significant(gain: float, hold_before: float, f2: float, settings: SelectionSettings,
                  excess0: float | None) -> bool:
     ok = gain > settings.accept_abs * f2 and gain > settings.accept_rel * max(hold_before - f2, 0.0)
@@ -364,8 +368,6 @@ def select_effects(
     for first in branches:
         rest = [c for c in library if c.name != first.candidate.name]
         fits2 = sorted(fit_all(first.model, rest), key=score)
-        if _DEBUG:
-            print("branch", first.candidate.name, [(f.candidate.name, float(np.sqrt(f.hold_mse)), f.theta.round(6).tolist()) for f in fits2[:3]])
         for second in fits2[:2]:
             if not (first.hold_mse - second.hold_mse > settings.accept_abs * f2
                     and second.fit_mse < first.fit_mse):

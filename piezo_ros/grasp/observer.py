@@ -52,12 +52,17 @@ class ForceObserverParams:
     natural_frequency, damping_ratio : unity-DC G of (10.42) [rad/s], [-]; 0 = quasi-static G^-1 = 1.
     piezo_force_gain : d_p/s_p of (10.42) [N/V] (the printed u(t) - u(t-T) term; 0 disables it).
     sensor_std, model_std : 1-sigma errors of the sensor reading and of the model estimate [N].
-    contact_force, release_force : contact is detected above / released below these [N].
+    contact_force, release_force : contact is detected above / released below these [N] over
+      ``contact_samples`` consecutive samples.
+    bias_time_constant, bias_lookback : the lumped model bias is learnt out of contact with this time
+      constant [s]; the estimate uses the bias of ``bias_lookback`` [s] ago (and rolls back to it on
+      contact), so a force that begins to rise is not learnt away.
     The fault detectors: stuck (``stuck_samples`` readings within ``stuck_tolerance``), outliers (a
-    reading more than ``outlier_sigma`` sensor sigmas from its prediction is rejected; ``outlier_count``
-    rejections within ``fault_window`` samples flag the sensor), drifting (the low-passed sensor-model
-    residual beyond ``drift_limit`` out of contact or ``drift_limit_contact`` in contact), nan.
-    A fault stays flagged ``fault_hold_samples`` samples after its last evidence.
+    reading more than ``outlier_sigma`` sensor sigmas from both its model-based and its sensor-based
+    prediction is rejected; ``outlier_count`` rejections within ``fault_window`` samples flag the
+    sensor), drifting (the low-passed sensor-model residual beyond ``drift_limit`` out of contact or
+    ``drift_limit_contact`` in contact), nan.  A fault stays flagged ``fault_hold_samples`` samples
+    after its last evidence.
     """
 
     sample_time: float = 5e-4
@@ -318,20 +323,19 @@ class ForceObserver:
             model = raw - self._bias
 
         reading = float("nan") if sensor_force is None else float(sensor_force)
-        if sensor_force is None and p.sensor_present:        # no reading at all (no sensor publishing)
-            self._fault = SensorFault.ABSENT
-            accepted, rejected = False, False
+        if sensor_force is None and p.sensor_present:        # no reading for this sample: model only, and the
+            accepted, rejected = False, False                 # detectors' state (a flagged fault) is kept
+            fault = SensorFault.ABSENT
         else:
-            if self._fault is SensorFault.ABSENT and p.sensor_present:
-                self._fault = SensorFault.NONE
             accepted, rejected = self._screen(k, reading, model)
+            fault = self._fault
         if accepted:
             force, var = fuse(reading, p.sensor_std ** 2, model, p.model_std ** 2)
         else:
             force, var = model, p.model_std ** 2
         self._update_contact(force)
         return ForceEstimate(force=force, variance=var, model_force=model, sensor_force=reading,
-                             contact=self._contact, sensor_ok=accepted, sensor_fault=self._fault,
+                             contact=self._contact, sensor_ok=accepted, sensor_fault=fault,
                              rejected=rejected)
 
     # -- fault detection ---------------------------------------------------------------------------------

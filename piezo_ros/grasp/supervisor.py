@@ -227,8 +227,10 @@ class GraspSupervisor:
                 return self._output()
         if phase is GraspPhase.CLOSING:
             self._x_r = self.position_target_at(t)
-            self._count_contact = self._count_contact + 1 if abs(f) >= p.contact_force else 0
-            if self._count_contact >= p.contact_samples:          # (11.15): |f(k)| >= f0
+            # (11.15) tests |f(k)| >= f0; a gripping force is compressive, so only f >= f0 counts here (a
+            # negative estimate is an estimation error, not contact)
+            self._count_contact = self._count_contact + 1 if f >= p.contact_force else 0
+            if self._count_contact >= p.contact_samples:
                 self._t_hold = t
                 self._enter(GraspPhase.CONTACT, t, f"contact detected: f = {f * 1e3:.2f} mN >= f0 "
                             f"{p.contact_force * 1e3:.2f} mN at x = {position * 1e6:.2f} um")

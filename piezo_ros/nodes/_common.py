@@ -228,8 +228,15 @@ class ParameterizedNode(Node):
         self.add_post_set_parameters_callback(self._post_set)
 
     def _declare_parameters(self) -> None:
+        from rclpy.exceptions import ParameterException
+
         for spec in self.PARAMS:
-            self.declare_parameter(spec.name, spec.default, spec.descriptor())
+            try:
+                self.declare_parameter(spec.name, spec.default, spec.descriptor())
+            except ParameterException as exc:
+                # out of the descriptor's range or of the wrong type on the command line / file
+                msg = f"node {self.get_name()!r}: parameter {spec.name}: {exc}"
+                raise ConfigError(msg) from None
         # Overrides from the command line / YAML are checked at start-up, not only at run time.
         for spec in self.PARAMS:
             value = self.get_parameter(spec.name).value
@@ -430,7 +437,8 @@ def run_node(node_cls: type[ParameterizedNode], args: Sequence[str] | None = Non
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (PiezoError, OSError) as exc:
-        name = node.get_name() if node is not None else node_cls.__name__
+        name = node.get_name() if node is not None else (Path(argv[0]).name if argv else
+                                                         node_cls.__name__)
         print(f"[ERROR] [{name}]: {exc}", file=sys.stderr, flush=True)
         code = 1
     finally:

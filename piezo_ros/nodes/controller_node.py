@@ -473,6 +473,8 @@ class ControllerNode(ParameterizedNode):
     # ---------------------------------------------------------------- outputs
     def _publish_state(self, stamp: Any, ref: float, meas: float, u: float, out: Any,
                        holding: bool, status: str) -> None:
+        if not self._pub_state.get_subscription_count():
+            return                  # nobody listens: skip the fill and the heaviest publish
         s = self._state
         s.header.stamp = stamp
         s.algorithm = self._force_algorithm if self._force_mode else self._algorithm

@@ -11,6 +11,7 @@ drifting, outliers) is flagged and left out: the estimate falls back to the mode
 from __future__ import annotations
 
 import math
+import time
 import sys
 from collections import deque
 from collections.abc import Mapping
@@ -79,7 +80,10 @@ class ForceObserverNode(ParameterizedNode):
         v = self.values()
         self._base = self._base_params(v)
         self._obs = ForceObserver(self._params_from(v))
-        self._pending: tuple[int, float, Any] | None = None      # joint_states waiting for its force
+        # joint_states waiting for its force and command: (stamp, x, header, force or None, wall time)
+        self._pending: tuple[int, float, Any, float | None, float] | None = None
+        self._T_ns = int(round(self._obs.params.sample_time * 1e9))
+        self._pair_timeout = 0.02
         self._forces: deque[tuple[int, float]] = deque(maxlen=64)
         self._commands: deque[tuple[int, float]] = deque(maxlen=64)
         self._u = 0.0
@@ -88,6 +92,7 @@ class ForceObserverNode(ParameterizedNode):
         self._force_publishers = 0
         self.samples = 0
         self.rejected = 0
+        self.missing = 0
         self._est_msg = WrenchStamped()
         self._state_msg = ForceEstimate()
         self._pub_est = self.create_publisher(
@@ -99,8 +104,11 @@ class ForceObserverNode(ParameterizedNode):
         self._sub_force = self.create_subscription(
             WrenchStamped, "force", self._on_force, SAMPLE_QOS,
             event_callbacks=make_event_callbacks(self, "force", publisher=False))
-        self.create_subscription(ControllerState, "controller_state", self._on_controller_state, SAMPLE_QOS)
-        self.create_timer(0.2, self._poll_publishers, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._sub_cs = self.create_subscription(ControllerState, "controller_state", self._on_controller_state,
+                                                SAMPLE_QOS)
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(0.2, self._poll_publishers, clock=wall)
+        self.create_timer(0.005, self._flush_pending, clock=wall)
         p = self._obs.params
         self.get_logger().info(
             f"model from {v['plant']!r}: tip stiffness {p.tip_stiffness:g} N/m, sensor sigma "
@@ -151,6 +159,7 @@ class ForceObserverNode(ParameterizedNode):
     def _on_controller_state(self, msg: ControllerState) -> None:
         if finite(msg.command):
             self._commands.append((stamp_to_ns(msg.header.stamp), float(msg.command)))
+            self._try_pending()
 
     def _command_before(self, t_ns: int) -> float:
         """The command that acted over the interval ending at t: the newest stamped before t."""
@@ -160,14 +169,40 @@ class ForceObserverNode(ParameterizedNode):
                 break
         return self._u
 
+    def _sensor_active(self) -> bool:
+        return self._obs.params.sensor_present and self._force_publishers > 0
+
+    def _ready(self, t_ns: int, force: float | None) -> bool:
+        """Sample t can be processed: its force is here (if a sensor publishes) and the command of the
+        sample before (if a controller publishes); a one-sample-old command would bias the model."""
+        if self._sensor_active() and force is None:
+            return False
+        if self._sub_cs.get_publisher_count() == 0 or not self._commands:
+            return True
+        return self._commands[-1][0] >= t_ns - self._T_ns
+
+    def _try_pending(self) -> None:
+        p = self._pending
+        if p is not None and self._ready(p[0], p[3]):
+            self._pending = None
+            self._process(p[:3], p[3])
+
+    def _flush_pending(self) -> None:
+        """A sample waits at most pair_timeout (wall) for its force and command (the plant may have
+        held the command after a lock-step timeout, or the sensor may be silent)."""
+        p = self._pending
+        if p is not None and time.monotonic() - p[4] >= self._pair_timeout:
+            self._pending = None
+            self._process(p[:3], p[3])
+
     def _on_force(self, msg: WrenchStamped) -> None:
         t_ns = stamp_to_ns(msg.header.stamp)
         f = msg.wrench.force.x
         f = float(f) if finite(f) else math.nan
-        pending = self._pending
-        if pending is not None and pending[0] == t_ns:
-            self._pending = None
-            self._process(pending, f)
+        p = self._pending
+        if p is not None and p[0] == t_ns:
+            self._pending = (p[0], p[1], p[2], f, p[4])
+            self._try_pending()
         else:
             self._forces.append((t_ns, f))
 
@@ -179,27 +214,33 @@ class ForceObserverNode(ParameterizedNode):
             self.get_logger().error(f"joint_states position {x!r} not finite; sample skipped "
                                     f"({self.rejected} skipped)", throttle_duration_sec=1.0)
             return
-        if self._pending is not None:              # the previous sample's force never came
-            prev, self._pending = self._pending, None
-            self._process(prev, math.nan)
-        sample = (t_ns, float(x), msg.header)
-        if not (self._obs.params.sensor_present and self._force_publishers > 0):
-            self._process(sample, math.nan)
-            return
+        if self._pending is not None:              # the previous sample never completed
+            p, self._pending = self._pending, None
+            self._process(p[:3], p[3])
+        force: float | None = None
         for stamp, f in reversed(self._forces):
             if stamp == t_ns:
-                self._process(sample, f)
-                return
-        self._pending = sample
+                force = f
+                break
+        self._pending = (t_ns, float(x), msg.header, force, time.monotonic())
+        self._try_pending()
 
     # ---------------------------------------------------------------- one sample
-    def _process(self, sample: tuple[int, float, Any], force: float) -> None:
+    def _process(self, sample: tuple[int, float, Any], force: float | None) -> None:
         t_ns, x, header = sample
         u = self._command_before(t_ns)
-        reading = force if self._obs.params.sensor_present and self._force_publishers > 0 else None
+        # a sample whose force message never came (lock-step timeout, lost message) counts as "absent" for
+        # that sample only; a NaN *reading* is a sensor fault and stays flagged fault_hold_samples
+        reading = force if self._sensor_active() else None
         est = self._obs.update(x, u, reading)
         self.samples += 1
-        if est.sensor_fault is not self._fault:
+        fault = est.sensor_fault
+        if reading is None and self._sensor_active():
+            self.missing += 1
+            self.get_logger().warning(f"no force reading for sample {t_ns} ns; model estimate used "
+                                      f"({self.missing} so far)", throttle_duration_sec=1.0)
+            fault = self._fault                    # a single missing reading is not a sensor state change
+        if fault is not self._fault:
             if est.sensor_fault is SensorFault.NONE:
                 self.get_logger().info("force sensor trusted again")
             elif est.sensor_fault is SensorFault.ABSENT:
@@ -208,7 +249,7 @@ class ForceObserverNode(ParameterizedNode):
                 self.get_logger().error(
                     f"force sensor flagged {est.sensor_fault.value}: reading {est.sensor_force!r} N not used; "
                     f"model estimate {est.model_force * 1e3:.3f} mN")
-            self._fault = est.sensor_fault
+            self._fault = fault
         if est.contact != self._contact:
             self.get_logger().info(f"contact {'detected' if est.contact else 'released'}: "
                                    f"estimate {est.force * 1e3:.3f} mN")

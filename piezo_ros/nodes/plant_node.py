@@ -104,6 +104,7 @@ class PlantNode(ParameterizedNode):
         self._u = 0.0                   # last valid command [V]
         self._u_applied = 0.0
         self._saturated = False
+        self._sat_since_status = False      # saturated at least once since the last status
         self.saturated_samples = 0
         self.rejected_commands = 0
         self.timeouts = 0
@@ -112,6 +113,7 @@ class PlantNode(ParameterizedNode):
         self._last_command_wall = time.monotonic()
         self._silent = False
         self._events: list[str] = []
+        self._last_event_status = -1.0
         self.done = False
         self._started = False
 
@@ -183,8 +185,11 @@ class PlantNode(ParameterizedNode):
         u = msg.data
         if not finite(u):
             self.rejected_commands += 1
-            self.get_logger().error(
-                f"command {u!r} rejected (not finite); holding {self._u:.6g} V")
+            n = self.rejected_commands
+            if n <= 10 or n % 1000 == 0:          # a flood of NaNs must not flood the log
+                self.get_logger().error(
+                    f"command {u!r} rejected (not finite); holding {self._u:.6g} V "
+                    f"({n} rejected)")
             self._event(f"rejected command {u!r}")
             return None
         return float(u)
@@ -293,6 +298,7 @@ class PlantNode(ParameterizedNode):
         self._saturated = sat
         if sat:
             self.saturated_samples += 1
+            self._sat_since_status = True
             if not was:
                 self.get_logger().warning(
                     f"command {self._u:.6g} V beyond the amplifier limits; clamped to "
@@ -320,9 +326,13 @@ class PlantNode(ParameterizedNode):
             self._pub_force.publish(w)
 
     def _event(self, text: str) -> None:
+        """Remember an event and publish the status now (at most every 20 ms)."""
         self._events.append(text)
         del self._events[:-5]
-        self._publish_status()
+        now = time.monotonic()
+        if now - self._last_event_status >= 0.02:
+            self._last_event_status = now
+            self._publish_status()
 
     def _finish(self) -> None:
         self.done = True
@@ -338,7 +348,7 @@ class PlantNode(ParameterizedNode):
             "t": f"{self.k * self._T:.9f}",
             "command": f"{self._u:.9g}",
             "u_applied": f"{self._u_applied:.9g}",
-            "saturated": str(self._saturated).lower(),
+            "saturated": str(self._saturated or self._sat_since_status).lower(),
             "saturated_samples": str(self.saturated_samples),
             "rejected_commands": str(self.rejected_commands),
             "timeouts": str(self.timeouts),
@@ -354,7 +364,7 @@ class PlantNode(ParameterizedNode):
         st.name = f"plant_node: {self._desc.name}"
         st.hardware_id = str(self._desc.name)
         problems = []
-        if self._saturated:
+        if vals["saturated"] == "true":
             problems.append("saturated")
         if vals["holding"] == "true":
             problems.append("holding last command (timeout)")
@@ -367,6 +377,7 @@ class PlantNode(ParameterizedNode):
         arr.header.stamp = self.get_clock().now().to_msg()
         arr.status = [st]
         self._pub_status.publish(arr)
+        self._sat_since_status = False
 
 
 def main(args: list[str] | None = None) -> int:

@@ -123,6 +123,7 @@ class SupervisorNode(ParameterizedNode):
         self._recovering = v["recover_window"] > 0
         self._auto = v["auto_grasp"]
         self._t_start_wall = time.monotonic()
+        self._first_heard: float | None = None
         now = time.monotonic()
         self._seen = {"joint_states": now, "controller_state": now, "force": now}
         self._heard = {"joint_states": False, "controller_state": False, "force": False}
@@ -231,6 +232,8 @@ class SupervisorNode(ParameterizedNode):
 
     def _on_joint_states(self, msg: JointState) -> None:
         self._seen["joint_states"] = time.monotonic()
+        if self._first_heard is None:
+            self._first_heard = self._seen["joint_states"]
         self._heard["joint_states"] = True
         x = msg.position[0] if len(msg.position) else math.nan
         if not finite(x):
@@ -359,7 +362,17 @@ class SupervisorNode(ParameterizedNode):
     def _tick(self) -> None:
         now = time.monotonic()
         if self._recovering:
-            if now - self._t_start_wall >= self.get_parameter("recover_window").value:
+            # the window counts from the first sample heard (discovery of a restarted node takes a while);
+            # a graph that stays silent for 5 s is a fresh start
+            # and waits (up to 3 s more) for the controller's mode: with the relay, the controller only runs
+            # again once this node's relay is matched
+            window = self.get_parameter("recover_window").value
+            first = self._first_heard
+            if first is not None:
+                heard_ctrl = self._obs.get("algorithm") is not None
+                if now - first >= window and (heard_ctrl or now - first >= window + 3.0):
+                    self._recover()
+            elif now - self._t_start_wall >= max(5.0, window):
                 self._recover()
             return
         if not self._sup.phase.active or self._t_ns is None:
