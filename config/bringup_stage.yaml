@@ -13,3 +13,6 @@ nodes:
     params_file: controller_params.yaml
   - executable: reference_node
     params_file: reference_params.yaml
+    # lock-step runs faster or slower than real time: 0.1 s of simulated time (200 samples) ahead
+    # keeps the set-points in the controller's buffer even when this process is briefly starved
+    parameters: {lead_time: 0.1}

@@ -78,3 +78,49 @@ def test_cli_unknown_selector_and_truncated_bag_exit_nonzero(bags, tmp_path: Pat
     rc = main(["--sim", str(sim), "--real", str(bad), *SEL, "--json", str(tmp_path / "o.json"),
                "--report", str(tmp_path / "r")])
     assert rc == 2 and "piezo-diagnose: error:" in capsys.readouterr().err
+
+
+def _mimo_bags(d: Path) -> tuple[Path, Path]:
+    """Two command topics driving one output; the real amplifier gain is 8 % higher."""
+    from piezo_ros.bench.diagnose import write_bag
+    from piezo_ros.diagnose import ChainModel, DiscreteLinear, TimeSeries
+
+    T, n = 2e-4, 3000
+    w = 2 * np.pi * 250
+    b1 = DiscreteLinear.from_tf([1e-7 * w * w], [1, 2 * 0.3 * w, w * w], T).b[0]
+    b2 = DiscreteLinear.from_tf([-4e-8 * w * w], [1, 2 * 0.3 * w, w * w], T).b[0]
+    a = DiscreteLinear.from_tf([1e-7 * w * w], [1, 2 * 0.3 * w, w * w], T).a
+    sim_m = ChainModel(DiscreteLinear(np.vstack([b1, b2]), a, T))
+    real_m = sim_m.replace(amp_gain=1.08)
+    rng = np.random.default_rng(4)
+    from scipy import signal
+
+    bb, aa = signal.butter(2, 0.05)
+    u = signal.lfilter(bb, aa, rng.normal(0, 3.0, (n, 2)), axis=0)
+    t = 3.0 + np.arange(n) * T
+    out = []
+    for name, m in (("sim", sim_m), ("real", real_m)):
+        y = m.simulate(u) + rng.normal(0, 2e-9, n)
+        cmds = [(f"/fsm/u{j}", TimeSeries(t, u[:, j], t + 0.3 * T, f"u{j}")) for j in range(2)]
+        out.append(write_bag(d / name, cmds, "/fsm/joint_states", t, t + 0.2 * T, y))
+    return out[0], out[1]
+
+
+def test_cli_takes_several_inputs_and_refuses_a_mimo_patch(tmp_path: Path, capsys) -> None:
+    """MIMO input (two --input selectors): the gain error is found; a one-input plant
+    description cannot hold the model, so --patch is a clear error (exit 2), after the JSON."""
+    sim, real = _mimo_bags(tmp_path)
+    sel = ["--input", "/fsm/u0", "--input", "/fsm/u1", "--output", "/fsm/joint_states.position[0]"]
+    out = tmp_path / "o.json"
+    rc = main(["--sim", str(sim), "--real", str(real), *sel, "--json", str(out),
+               "--report", str(tmp_path / "r"), "--max-order", "3"])
+    assert rc == 0
+    data = json.loads(out.read_text())
+    assert data["effects"][0]["name"] == "gain_mismatch"
+    assert data["effects"][0]["parameters"]["gain_ratio"] == pytest.approx(1.08, rel=0.01)
+    capsys.readouterr()
+    rc = main(["--sim", str(sim), "--real", str(real), *sel, "--json", str(out),
+               "--report", str(tmp_path / "r"), "--max-order", "3",
+               "--patch", str(tmp_path / "p.yaml")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "one input" in err and err.count("\n") == 1

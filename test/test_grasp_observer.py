@@ -181,3 +181,31 @@ def test_missing_reading_is_model_only_for_that_sample_and_keeps_a_flagged_fault
     assert obs.sensor_fault is SensorFault.STUCK
     obs.update(0.0, 0.0, None)
     assert obs.update(0.0, 0.0, 5e-3).sensor_fault is SensorFault.STUCK
+
+
+def test_inverse_dynamics_estimate_recovers_force_on_a_second_order_tip() -> None:
+    """(10.42) with the full G^-1: a lightly damped tip, x = G(s) [G0 u - F / k], simulated exactly
+    with scipy.signal.lsim for a smooth F(t) at u = 0; k G^-1[x1 - x] by backward differences gives F
+    back (first-order error in T), where the quasi-static form misses the inertia term."""
+    from scipy import signal
+
+    wn, zeta, k_tip, T = 2 * np.pi * 244.0, 0.3, 1e3, 5e-5
+    t = np.arange(0, 0.2, T)
+    force = 2e-3 + 8e-3 * np.sin(2 * np.pi * 60 * t) ** 2           # 2..10 mN, 120 Hz content
+    g = signal.lti([wn**2], [1, 2 * zeta * wn, wn**2])
+    _, x, _ = signal.lsim(g, -force / k_tip, t)                    # u = 0: x1 = 0
+    num, den = [1e-5 * wn**2], [1, 2 * zeta * wn, wn**2]
+    # in contact from the first sample on (the force never drops below 2 mN), so no bias is learnt
+    kw = {"contact_force": 1e-9, "release_force": 0.0, "contact_samples": 1}
+    full = ForceObserver(ForceObserverParams.from_continuous(num, den, T, tip_stiffness=k_tip,
+                                                             natural_frequency=wn, damping_ratio=zeta,
+                                                             sensor_present=False, **kw))
+    quasi = ForceObserver(ForceObserverParams.from_continuous(num, den, T, tip_stiffness=k_tip,
+                                                              sensor_present=False, **kw))
+    est_full = np.array([full.update(float(xi), 0.0, None).model_force for xi in x])
+    est_quasi = np.array([quasi.update(float(xi), 0.0, None).model_force for xi in x])
+    sl = slice(200, None)                                           # after the 10 ms start-up
+    err_full = np.sqrt(np.mean((est_full[sl] - force[sl]) ** 2))
+    err_quasi = np.sqrt(np.mean((est_quasi[sl] - force[sl]) ** 2))
+    assert err_full < 0.1e-3
+    assert err_full < err_quasi / 5

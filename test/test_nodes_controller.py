@@ -18,7 +18,7 @@ pytestmark = pytest.mark.ros
 
 PRESET = "ch4_stage"
 NS = "/ctrl_test"
-N_REF = 800         # < the subscription depth (1000): all of them are queued
+N_REF = 800         # < the subscription depth (SAMPLE_QOS): all of them are queued
 SAFE = 1.5          # [V] watchdog safe command
 PID2 = "{kp: 0.0, ki: 3000.0, kd: 0.0}"
 SWITCH_GAINS_AT = 150
@@ -159,6 +159,16 @@ def run(tmp_path_factory):
         pub_y.publish(m)
         assert h.spin_until(lambda: len(cmds) > n0, 10.0)
         rec["nan_cmd"] = cmds[n0]
+        # Simulated time restarts (plant restarted): far back = reset, not an out-of-order sample.
+        replies = []
+        for t_s in (5.0, 0.0):
+            m = JointState()
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(round(t_s * 1e9), 10**9)
+            m.position = [1.0e-5]
+            n0 = len(cmds)
+            pub_y.publish(m)
+            replies.append(h.spin_until(lambda: len(cmds) > n0, 5.0))
+        rec["reset_replies"] = replies
         h.spin_for(0.2)
         rec["log"] = ctrl.text()
         rec["exit"] = ctrl.stop()
@@ -273,6 +283,12 @@ def test_stuck_sensor_detected_and_command_held(run):
     st = [s for s in run["stuck_states"] if s.status.startswith("watchdog: measurement stuck")]
     assert len(st) == 3 and all(s.holding for s in st)
     assert "measurement stuck at" in run["log"]
+
+
+def test_time_restart_is_accepted_not_rejected(run):
+    """A stamp > 1 s behind the last one is a restarted clock: answered, warned, buffer cleared."""
+    assert run["reset_replies"] == [True, True]
+    assert "measurement time jumped back 5.000 s: plant restarted" in run["log"]
 
 
 def test_nan_measurement_holds_last_command_and_node_survives(run):

@@ -7,8 +7,6 @@ holding; a QoS mismatch and a message-type mismatch on ``command`` are logged, n
 """
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -48,13 +46,17 @@ def run(tmp_path_factory):
                 pub.publish(msg)
 
         h.node.create_subscription(JointState, "joint_states", on_sample, SAMPLE_QOS)
-        h.node.create_subscription(DiagnosticArray, "plant_status",
-                                   lambda m: status.append(status_values(m)), STATUS_QOS)
+        def on_status(m: DiagnosticArray) -> None:
+            v = status_values(m)
+            v["wall"] = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9   # plant's wall clock
+            status.append(v)
+
+        h.node.create_subscription(DiagnosticArray, "plant_status", on_status, STATUS_QOS)
         assert h.spin_until(lambda: len(samples) > 100, 30.0), plant.text()
         state["send"] = True
-        n0, t0 = len(samples), time.monotonic()
+        s0 = len(status)
         h.spin_for(1.5)
-        rec["rate"] = (len(samples) - n0) / (time.monotonic() - t0)
+        rec["sending_status"] = status[s0:]
         state["send"] = False
         h.spin_for(1.0)                                  # silence > lockstep_timeout
         rec["silent_status"] = dict(status[-1])
@@ -83,13 +85,18 @@ def _indexed(run, T):
 
 
 def test_every_sample_published_at_the_wall_clock_rate(run):
-    """Stamps are k T with none missing; the rate is the plant's 1/T within 10 %."""
+    """Stamps are k T with none missing; simulated time follows the wall clock within 5 %."""
     from piezo_ros.physics import load_preset
 
     T = load_preset(PRESET).sample_time
     k_first, stamps, _ = _indexed(run, T)
     assert stamps == [round((k_first + i) * T * 1e9) for i in range(len(stamps))]
-    assert abs(run["rate"] * T - 1.0) < 0.10, run["rate"]
+    # simulated time advances with the plant's own wall clock (status stamps), so an observer
+    # that is itself starved for a moment does not bias the figure
+    st = [v for v in run["sending_status"] if v["done"] == "false"]
+    assert len(st) >= 5
+    rate = (float(st[-1]["t"]) - float(st[0]["t"])) / (st[-1]["wall"] - st[0]["wall"])
+    assert abs(rate - 1.0) < 0.05, rate
     assert int(run["status"][-1]["late_samples"]) >= 0
 
 

@@ -192,6 +192,7 @@ def _sequence(h: Any, w: _World, la: Launcher, bringup: Path, tmp: Path, rec: di
     ctrl2 = _start_by_hand(bringup, "controller_node", tmp / "controller2.log")
     procs.append(ctrl2)
     h.spin_until(lambda: w.phase() == "aborted", 60.0)
+    rec["ctrl2_log"] = (tmp / "controller2.log").read_text()
     rec["restart_states"] = w.states[n_states:]
     rec["phase_after_restart"] = w.phase()
     rec["ctrl2_log"] = (tmp / "controller2.log").read_text()
@@ -230,8 +231,9 @@ class _Rec(dict):
     """Results; a step that never ran fails its tests with the reason the sequence stopped."""
 
     def __missing__(self, key: str) -> Any:
+        logs = "".join(f"\n--- {k}:\n{self[k][-1500:]}" for k in ("ctrl2_log", "sup2_log") if k in self)
         pytest.fail(f"{key!r} not recorded: the sequence stopped early: {self.get('error')}\n"
-                    + "\n".join(self.get("lines", [])[-25:]))
+                    + "\n".join(self.get("lines", [])[-25:]) + logs)
 
 
 @pytest.fixture(scope="module")

@@ -139,7 +139,10 @@ class Diagnoser:
         for st in steps:
             model = st.fit.model
             notes.append(st.fit.candidate.name)
-        _, hold = scorer.mse(scorer.error(model))
+        e_final = scorer.error(model)
+        if steps:  # the white level of what the nominal blocks left, not of the linear misfit
+            sigma_sim = hf_noise_rms(np.where(sim.valid, e_final, 0.0), 1.0 / sim.sample_time)
+        _, hold = scorer.mse(e_final)
         return model, _rms(hold), sigma_sim, notes
 
     def _run(self, sim: Recording | None, real: Recording, model: ChainModel | None,

@@ -10,13 +10,21 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import optimize
+from scipy import optimize, signal
 
 from piezo_ros.diagnose.align import Recording
 from piezo_ros.diagnose.candidates import Candidate, Evidence
 from piezo_ros.diagnose.model import ChainModel, DiscreteLinear
 
-__all__ = ["CandidateFit", "Scorer", "SelectionSettings", "fit_candidate", "select_effects"]
+__all__ = [
+    "CandidateFit",
+    "Scorer",
+    "SelectionSettings",
+    "fit_candidate",
+    "fit_hammerstein",
+    "fit_joint",
+    "select_effects",
+]
 
 
 @dataclass(frozen=True)
@@ -172,6 +180,34 @@ def refit_with_linear(fit: CandidateFit, base: ChainModel, scorer: Scorer, ev: E
     return CandidateFit(cand, sol.x[-pc:], sigma, model, fit_mse, hold_mse, e)
 
 
+def _numerator_fit(lin: DiscreteLinear, w: np.ndarray, y: np.ndarray, idx: np.ndarray
+                   ) -> DiscreteLinear | None:
+    """Numerators B_j for fixed poles A: y = sum_j B_j(q)/A(q) w_j is linear in B (an
+    output-error fit, unbiased by measurement noise, unlike ARX), one least-squares solve."""
+    nb = lin.b.shape[1] - 1
+    cols = []
+    for j in range(w.shape[1]):
+        z = signal.lfilter([1.0], lin.a, w[:, j] - w[0, j])
+        for i in range(1, nb + 1):
+            zi = np.concatenate([np.zeros(i), z[:-i]])
+            cols.append(zi)
+    phi = np.column_stack(cols)[idx]
+    # the steady start at w[0]: its constant response is dc * w[0]; absorbed by a DC column
+    dc_cols = np.column_stack([np.full(idx.size, w[0, j]) for j in range(w.shape[1])])
+    full = np.column_stack([phi, dc_cols])
+    scale = np.maximum(np.std(full, axis=0), 1e-300)
+    try:
+        theta, *_ = np.linalg.lstsq(full / scale, y[idx], rcond=None)
+    except np.linalg.LinAlgError:
+        return None
+    theta = theta / scale
+    b = np.zeros((w.shape[1], nb + 1))
+    b[:, 1:] = theta[: w.shape[1] * nb].reshape(w.shape[1], nb)
+    if not np.all(np.isfinite(b)):
+        return None
+    return DiscreteLinear(b, lin.a, lin.sample_time)
+
+
 def fit_hammerstein(cand: Candidate, base: ChainModel, scorer: Scorer, ev: Evidence,
                     settings: SelectionSettings) -> CandidateFit:
     """An input-side block fitted *with* the linear part (nominal stage, Hammerstein).
@@ -180,10 +216,6 @@ def fit_hammerstein(cand: Candidate, base: ChainModel, scorer: Scorer, ev: Evide
     loop, so starts scored against it mislead.  Each start gets its own linear part (ARX on
     the block's output, a linear least-squares solve), the best starts are refined jointly.
     """
-    from piezo_ros.diagnose.align import Recording
-    from piezo_ros.diagnose.ident import fit_arx
-    from piezo_ros.errors import IdentificationError
-
     rec = scorer.rec
     fit_idx = np.flatnonzero(scorer.fit_mask)[: settings.max_fit_samples]
     stop = int(fit_idx[-1]) + 1
@@ -199,12 +231,8 @@ def fit_hammerstein(cand: Candidate, base: ChainModel, scorer: Scorer, ev: Evide
             w = m.actuator(rec.u[:stop])
         if not np.all(np.isfinite(w)):
             continue
-        sub = Recording(rec.t[:stop], w, rec.y[:stop], rec.valid[:stop], rec.sample_time)
-        try:
-            arx = fit_arx(sub, na, nb, stop)
-        except IdentificationError:
-            continue
-        if not arx.is_stable():
+        arx = _numerator_fit(lin, w, rec.y[:stop], fit_idx)
+        if arx is None:
             continue
         mm = m.replace(linear=arx)
         e = scorer.error(mm)

@@ -39,10 +39,10 @@ from piezo_ros.timebase import split_ns
 
 __all__ = [
     "CLOCK_QOS",
-    "SAMPLE_QOS",
-    "STATUS_QOS",
     "ParamSpec",
     "ParameterizedNode",
+    "SAMPLE_QOS",
+    "STATUS_QOS",
     "TopicTypeGuard",
     "config_dir",
     "finite",
@@ -55,10 +55,12 @@ __all__ = [
 ]
 
 # Samples (joint_states, command, reference, force): reliable and deep, so a burst after a VM
-# hiccup is queued, not dropped (TOOLCHAIN.md: depth 10 loses most messages above 6 kHz).
+# hiccup is queued, not dropped (TOOLCHAIN.md: depth 10 loses most messages above 6 kHz). A
+# reliable keep-last writer overwrites what a starved reader has not acknowledged: 5000 is
+# 2.5 s at 2 kHz (1000 lost samples on this loaded 2-core VM in free-running tests).
 SAMPLE_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
-    depth=1000,
+    depth=5000,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )

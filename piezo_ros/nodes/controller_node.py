@@ -37,11 +37,13 @@ from piezo_ros.nodes._common import (
     resolve_config_file,
     run_node,
 )
-from piezo_ros.timebase import stamp_to_ns
+from piezo_ros.timebase import ns_to_s, stamp_to_ns
 
 __all__ = ["ControllerNode", "ReferenceBuffer", "main", "parse_gains"]
 
 _ALGORITHMS = ("pid", "dsmc", "iodsmc", "mpoidsmc", "mpdtsmc", "dsmpc")
+# A stamp this far behind the newest one is a restart of simulated time, not a late message.
+_TIME_RESET_NS = 1_000_000_000
 
 
 def parse_gains(text: str) -> dict[str, Any]:
@@ -114,6 +116,10 @@ class ReferenceBuffer:
     @property
     def newest_stamp(self) -> int | None:
         return self._buf[-1][0] if self._buf else None
+
+    def clear(self) -> None:
+        """Forget every set-point (after a time reset)."""
+        self._buf.clear()
 
     def push(self, t_ns: int, position: float, force: float, hold: bool = False) -> str | None:
         """Add a set-point (or a hold request); reason string if rejected (older than newest)."""
@@ -347,6 +353,14 @@ class ControllerNode(ParameterizedNode):
     def _on_measurement(self, msg: JointState) -> None:
         now = time.monotonic()
         t_ns = stamp_to_ns(msg.header.stamp)
+        if self._t_last_ns is not None and t_ns < self._t_last_ns - _TIME_RESET_NS:
+            # far back in time: the plant was restarted (sim time from 0), not a late sample
+            self.get_logger().warning(
+                f"measurement time jumped back {ns_to_s(self._t_last_ns - t_ns):.3f} s: plant "
+                "restarted; clearing set-points and continuing from the last command")
+            self._refs.clear()
+            self._t_last_ns = None
+            self._needs_reseed = True
         if self._t_last_ns is not None and t_ns <= self._t_last_ns:
             self.rejected_measurements += 1
             self.get_logger().error(

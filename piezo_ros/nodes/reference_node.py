@@ -163,6 +163,10 @@ class ReferenceNode(ParameterizedNode):
 
     def _publish_until(self, t_now: float) -> None:
         """Publish every set-point with stamp <= t_now + lead_time not yet sent."""
+        if self._next_k is not None and t_now < (self._next_k * self._T - self._lead) - 1.0:
+            # simulated time restarted (plant restarted): start the trajectory again
+            self.get_logger().warning(f"clock jumped back to {t_now:.3f} s: trajectory restarted")
+            self._next_k = None
         if self._next_k is None:
             self._next_k = max(0, math.ceil(t_now / self._T - 1e-9))
         k_last = math.floor((t_now + self._lead) / self._T + 1e-9)
