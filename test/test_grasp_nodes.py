@@ -288,3 +288,16 @@ def test_params_yaml_defaults_equal_declared_defaults(module: str, yaml_name: st
     assert set(values) == set(specs)
     for name, default in specs.items():
         assert values[name] == pytest.approx(default) if isinstance(default, float) else values[name] == default, name
+
+
+def test_observer_node_parameter_updates_validated_with_reasons(observer_rig) -> None:
+    rig = observer_rig
+    dut = rig.dut
+    res = dut.set_parameters([Parameter("model_std", value=-1.0)])[0]
+    assert not res.successful and "model_std" in res.reason
+    res = dut.set_parameters([Parameter("release_force", value=5e-3)])[0]        # > contact_force
+    assert not res.successful and "release_force = 0.005, must be in" in res.reason
+    assert dut.get_parameter("release_force").value == pytest.approx(1.5e-3)      # old value kept
+    res = dut.set_parameters([Parameter("outlier_sigma", value=6.0), Parameter("bias_lookback", value=0.05)])
+    assert all(r.successful for r in res)
+    assert dut._obs.params.outlier_sigma == 6.0 and dut._obs._bias_hist.maxlen == 100

@@ -183,3 +183,15 @@ def test_params_from_mapping_parses_scheme_and_rejects_bad_values() -> None:
     assert GraspParams.from_mapping({"scheme": "monitoring"}).scheme is GraspScheme.MONITORING
     with pytest.raises(ConfigError, match=r"s\.yaml: scheme = 'pinch', must be one of switching, monitoring"):
         GraspParams.from_mapping({"scheme": "pinch"}, "s.yaml")
+
+
+def test_negative_force_estimate_is_not_contact() -> None:
+    """A large negative estimate (an estimation error) neither switches to contact nor goes unseen
+    by the safety limit, which acts on |f|."""
+    sup = GraspSupervisor(GraspParams())
+    sup.request("grasp", t=0.0, position=0.0)
+    outs = _drive(sup, 50, 0, lambda k: 0.0, lambda k: -10e-3)
+    assert all(o.phase is GraspPhase.CLOSING for o in outs)
+    outs = _drive(sup, 3, 50, lambda k: 0.0, lambda k: -40e-3)
+    assert outs[-1].phase in (GraspPhase.OPENING, GraspPhase.ABORTED)
+    assert "abort: force 40.00 mN" in sup.events[-2][1] or "abort: force 40.00 mN" in sup.events[-1][1]

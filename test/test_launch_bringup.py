@@ -175,9 +175,17 @@ _yaml_values = st.recursive(
     max_leaves=12)
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(doc=st.dictionaries(st.sampled_from(["nodes", "namespace", "parameters", "x"]), _yaml_values,
-                           max_size=4))
+_node_entries = st.dictionaries(
+    st.sampled_from(["executable", "name", "namespace", "params_file", "params_files",
+                     "parameters", "remappings", "required", "colour"]), _yaml_values, max_size=6)
+_docs = st.dictionaries(st.sampled_from(["nodes", "namespace", "parameters", "x"]), _yaml_values,
+                        max_size=4) | st.fixed_dictionaries(
+    {"nodes": st.lists(_node_entries | _yaml_values, max_size=3)},
+    optional={"namespace": _yaml_values, "parameters": _yaml_values})
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(doc=_docs)
 def test_bringup_loader_only_ever_raises_config_error(tmp_path, doc):
     """Any YAML document: a Bringup or one ConfigError naming the file, never another error."""
     import yaml

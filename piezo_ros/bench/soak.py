@@ -157,9 +157,79 @@ def analyse_soak_bag(bag_path: Path, n_samples: int, *, ns: str = NS,
 
 # ---------------------------------------------------------------- the run
 def _bringup() -> Path:
-    from piezo_ros.demo import _bringup_path
+    from piezo_ros.cli.piezo_ros import _config_dir_no_ros
 
-    return _bringup_path("bringup_gripper.yaml")
+    return _config_dir_no_ros() / "bringup_gripper.yaml"
+
+
+def _die_with_parent() -> None:
+    """Child gets SIGTERM when the soak dies, even by SIGKILL (Linux PR_SET_PDEATHSIG)."""
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
+    except Exception:  # noqa: BLE001, S110 - best effort off Linux
+        pass
+
+
+class _Graph:
+    """The bringup's nodes, one process (group) each, as `piezo-ros launch` starts them."""
+
+    def __init__(self, bringup: Path, overrides: dict[str, dict[str, Any]], log_dir: Path,
+                 echo: bool) -> None:
+        import dataclasses
+
+        from piezo_ros.cli.piezo_ros import get_executable_path, load_bringup
+
+        self.specs = [dataclasses.replace(n, parameters={**n.parameters, **overrides.get(n.executable, {})})
+                      for n in load_bringup(bringup).nodes]
+        self._exe = get_executable_path
+        self.log_dir = log_dir
+        self.echo = echo
+        self.procs: list[tuple[str, Any, Any]] = []
+
+    def start(self) -> None:
+        import subprocess
+
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        for spec in self.specs:
+            log = (self.log_dir / f"{spec.name}.log").open("wb")
+            p = subprocess.Popen([self._exe(spec.executable), *spec.ros_args()], stdout=log,  # noqa: S603
+                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                 start_new_session=True, preexec_fn=_die_with_parent)  # noqa: PLW1509
+            self.procs.append((spec.name, p, log))
+            if self.echo:
+                print(f"  started {spec.name} (pid {p.pid})", flush=True)
+
+    def crashed(self) -> list[str]:
+        return [f"{n} (exit {p.returncode})" for n, p, _ in self.procs if p.poll() is not None]
+
+    def stop(self, timeout: float = 10.0) -> list[str]:
+        """SIGINT every node, then SIGTERM, then SIGKILL; what needed more than SIGINT."""
+        import signal
+
+        problems: list[str] = []
+        running = [(n, p) for n, p, _ in self.procs if p.poll() is None]
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            for _, p in running:
+                try:
+                    os.killpg(p.pid, sig)
+                except ProcessLookupError:
+                    pass
+            deadline = time.monotonic() + timeout
+            while running and time.monotonic() < deadline:
+                running = [(n, p) for n, p in running if p.poll() is None]
+                time.sleep(0.05)
+            if not running:
+                break
+            problems.append(f"{', '.join(n for n, _ in running)} still running after {sig.name}")
+        for name, p, log in self.procs:
+            p.wait()
+            log.close()
+            if p.returncode not in (0, -signal.SIGINT):
+                problems.append(f"{name} exited with {p.returncode}")
+        return problems
 
 
 class _Driver:
@@ -238,8 +308,6 @@ class _Driver:
 def run_soak(sim_seconds: float, *, bag_dir: Path, log_dir: Path, timeout: float,
              echo: bool = True) -> dict[str, Any]:
     """Run the graph for ``sim_seconds`` of simulated time; return the figures (soak.json)."""
-    from piezo_ros.demo import Graph
-
     n = int(round(sim_seconds * 1e9 / SAMPLE_TIME_NS))
     if n < 2:
         msg = f"--sim-seconds {sim_seconds!r}: need at least two samples"
@@ -249,7 +317,7 @@ def run_soak(sim_seconds: float, *, bag_dir: Path, log_dir: Path, timeout: float
         "recorder_node": {"output": str(bag_dir)},
         "supervisor_node": dict(SHORT_GRASP),
     }
-    graph = Graph(_bringup(), overrides, log_dir, echo=echo)
+    graph = _Graph(_bringup(), overrides, log_dir, echo)
     driver: _Driver | None = None
     t0 = time.monotonic()
     progress: list[tuple[float, float]] = []      # (wall since start [s], sim time [s])

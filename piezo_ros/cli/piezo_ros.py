@@ -154,7 +154,7 @@ def load_bringup(path: str | os.PathLike[str]) -> Bringup:
     if not isinstance(data, Mapping):
         msg = f"{src}: top level must be a mapping with key 'nodes'"
         raise ConfigError(msg)
-    unknown = sorted(set(data) - _TOP_KEYS)
+    unknown = sorted(str(k) for k in set(data) - _TOP_KEYS)
     if unknown:
         msg = f"{src}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(_TOP_KEYS))}"
         raise ConfigError(msg)
@@ -174,7 +174,7 @@ def load_bringup(path: str | os.PathLike[str]) -> Bringup:
         if not isinstance(entry, Mapping) or "executable" not in entry:
             msg = f"{where} = {entry!r}, must be a mapping with key 'executable'"
             raise ConfigError(msg)
-        unknown = sorted(set(entry) - _NODE_KEYS)
+        unknown = sorted(str(k) for k in set(entry) - _NODE_KEYS)
         if unknown:
             msg = f"{where}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(_NODE_KEYS))}"
             raise ConfigError(msg)
@@ -184,6 +184,9 @@ def load_bringup(path: str | os.PathLike[str]) -> Bringup:
         files = entry.get("params_files", entry.get("params_file", ()))
         if isinstance(files, str):
             files = (files,)
+        if not isinstance(files, (list, tuple)):
+            msg = f"{where}.params_file = {files!r}, must be a file name or a list of them"
+            raise ConfigError(msg)
         resolved = tuple(_resolve_params_file(str(f), p.parent, f"{where}.params_file") for f in files)
         params = entry.get("parameters") or {}
         remaps = entry.get("remappings") or {}

@@ -38,6 +38,7 @@ class SelectionSettings:
     penalty_per_param: float = 0.015
     max_fit_samples: int = 120_000
     max_nfev: int = 60
+    fraction: float = 0.6
 
 
 @dataclass(eq=False)
@@ -216,6 +217,10 @@ def fit_hammerstein(cand: Candidate, base: ChainModel, scorer: Scorer, ev: Evide
     loop, so starts scored against it mislead.  Each start gets its own linear part (ARX on
     the block's output, a linear least-squares solve), the best starts are refined jointly.
     """
+    from piezo_ros.diagnose.align import Recording
+    from piezo_ros.diagnose.ident import fit_arx
+    from piezo_ros.errors import IdentificationError
+
     rec = scorer.rec
     fit_idx = np.flatnonzero(scorer.fit_mask)[: settings.max_fit_samples]
     stop = int(fit_idx[-1]) + 1
@@ -231,12 +236,20 @@ def fit_hammerstein(cand: Candidate, base: ChainModel, scorer: Scorer, ev: Evide
             w = m.actuator(rec.u[:stop])
         if not np.all(np.isfinite(w)):
             continue
-        arx = _numerator_fit(lin, w, rec.y[:stop], fit_idx)
-        if arx is None:
-            continue
-        mm = m.replace(linear=arx)
-        e = scorer.error(mm)
-        scored.append((float(np.mean(e[fit_idx] ** 2)), th, mm))
+        # two linear parts per start: numerators for the nominal poles (output error) and a
+        # fresh ARX (new poles); the better free-run fit is kept
+        sub = Recording(rec.t[:stop], w, rec.y[:stop], rec.valid[:stop], rec.sample_time)
+        options = [_numerator_fit(lin, w, rec.y[:stop], fit_idx)]
+        try:
+            options.append(fit_arx(sub, na, nb, stop))
+        except IdentificationError:
+            pass
+        for arx in options:
+            if arx is None or not arx.is_stable():
+                continue
+            mm = m.replace(linear=arx)
+            e = scorer.error(mm)
+            scored.append((float(np.mean(e[fit_idx] ** 2)), th, mm))
     if not scored:
         return fit_candidate(cand, base, scorer, ev, settings)
     scored.sort(key=lambda r: r[0])
@@ -248,7 +261,7 @@ def fit_hammerstein(cand: Candidate, base: ChainModel, scorer: Scorer, ev: Evide
         fm, hm = scorer.mse(e)
         return CandidateFit(cand, th, np.full(th.size, np.inf), mm, fm, hm, e)
     best: CandidateFit | None = None
-    for _, th, mm in scored[:1]:
+    for _, th, mm in scored[:2]:
         e = scorer.error(mm)
         fm, hm = scorer.mse(e)
         start = CandidateFit(cand, th, np.full(th.size, np.inf), mm, fm, hm, e)

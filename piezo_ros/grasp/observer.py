@@ -259,6 +259,9 @@ class ForceObserver:
         self.params = params
         self._alpha_bias = min(1.0, params.sample_time / params.bias_time_constant)
         self._alpha_drift = min(1.0, params.sample_time / params.drift_time_constant)
+        n_hist = max(1, int(round(params.bias_lookback / params.sample_time)))
+        if n_hist != self._bias_hist.maxlen:
+            self._bias_hist = deque(self._bias_hist, maxlen=n_hist)
         if (old.model_num, old.model_den, old.sample_time, old.sensor_present) != (
                 params.model_num, params.model_den, params.sample_time, params.sensor_present):
             self._b = np.asarray(params.model_num, float)

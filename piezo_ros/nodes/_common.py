@@ -275,7 +275,10 @@ class ParameterizedNode(Node):
             if reason is not None:
                 return SetParametersResult(successful=False, reason=reason)
             proposed[p.name] = float(p.value) if spec.kind is float else p.value
-        reason = self._cross_check(proposed)
+        try:
+            reason = self._cross_check(proposed)
+        except Exception as exc:  # noqa: BLE001 - a parameter request must never kill the node
+            reason = f"rejected: {type(exc).__name__}: {exc}"
         if reason is not None:
             return SetParametersResult(successful=False, reason=reason)
         return SetParametersResult(successful=True)

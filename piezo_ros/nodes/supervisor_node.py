@@ -183,7 +183,8 @@ class SupervisorNode(ParameterizedNode):
         self._liveness = v["liveness_timeout"]
         self._status_period_ns = s_to_ns(1.0 / v["status_rate"])
         self._lead = v["lead_samples"]
-        self.get_logger().info(f"parameters changed: {', '.join(sorted(changed))} (next grasp)")
+        self._pair_timeout = v["pair_timeout"]
+        self.get_logger().info(f"parameters changed: {', '.join(sorted(changed))} (grasp parameters: next grasp)")
 
     # ---------------------------------------------------------------- inputs
     def _on_force(self, msg: WrenchStamped) -> None:
