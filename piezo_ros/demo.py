@@ -67,7 +67,7 @@ class Graph:
     """
 
     def __init__(self, bringup: Path, overrides: dict[str, dict[str, Any]], log_dir: Path,
-                 echo: bool = False, exclude: tuple[str, ...] = ()) -> None:
+                 echo: bool = False, exclude: tuple[str, ...] = (), namespace: str | None = None) -> None:
         from piezo_ros.cli.piezo_ros import _set_pdeathsig, get_executable_path, load_bringup
 
         spec = load_bringup(bringup)
@@ -80,6 +80,7 @@ class Graph:
         self._preexec = _set_pdeathsig          # a node dies with the demo, even on SIGKILL
         self.overrides = overrides
         self.echo = echo
+        self.namespace = namespace
 
     def start(self) -> None:
         self.log_dir.mkdir(parents=True, exist_ok=True)
@@ -89,7 +90,13 @@ class Graph:
     def start_node(self, name: str) -> subprocess.Popen[bytes]:
         spec = self.specs[name]
         extra = self.overrides.get(spec.executable, {})
-        spec = dataclasses.replace(spec, parameters={**spec.parameters, **extra})
+        params = {**spec.parameters, **extra}
+        if self.namespace is not None:         # a private namespace (tests beside other sessions' graphs)
+            old = f"/{spec.namespace.strip('/')}/"
+            if isinstance(params.get("topics"), list):
+                params["topics"] = [t.replace(old, f"/{self.namespace}/", 1) for t in params["topics"]]
+            spec = dataclasses.replace(spec, namespace=self.namespace)
+        spec = dataclasses.replace(spec, parameters=params)
         cmd = [self._exe(spec.executable), *spec.ros_args()]
         n = sum(1 for m, _, _ in self.all if m == name)
         log = open(self.log_dir / f"{name}{'' if n == 0 else f'.{n}'}.log", "wb")  # noqa: SIM115 - closed in stop()
@@ -141,7 +148,7 @@ class Graph:
 class Driver:
     """An in-process rclpy node: calls the grasp service and follows grasp_status."""
 
-    def __init__(self) -> None:
+    def __init__(self, namespace: str = NS) -> None:
         import rclpy
         from piezo_msgs.msg import GraspStatus
         from piezo_msgs.srv import Grasp
@@ -151,10 +158,11 @@ class Driver:
         self.rclpy = rclpy
         rclpy.init(args=["piezo_ros_demo"])
         self.node = rclpy.create_node("grasp_demo_driver")
-        self.client = self.node.create_client(Grasp, f"/{NS}/grasp")
+        self.ns = namespace
+        self.client = self.node.create_client(Grasp, f"/{namespace}/grasp")
         self.Grasp = Grasp
         self.status: Any = None
-        self.node.create_subscription(GraspStatus, f"/{NS}/grasp_status", self._on_status, STATUS_QOS)
+        self.node.create_subscription(GraspStatus, f"/{namespace}/grasp_status", self._on_status, STATUS_QOS)
 
     def _on_status(self, msg: Any) -> None:
         self.status = msg
@@ -173,7 +181,7 @@ class Driver:
 
     def wired(self, recorder: bool = True) -> bool:
         """Every subscriber of the graph is matched (so the recorder misses nothing)."""
-        n, r = self.node, int(recorder)
+        n, r, NS = self.node, int(recorder), self.ns  # noqa: N806
         return (self.client.service_is_ready()
                 and n.count_subscribers(f"/{NS}/joint_states") >= 2 + r
                 and n.count_subscribers(f"/{NS}/joint_states_sync") >= 1
@@ -202,26 +210,28 @@ class Driver:
 
 
 def run_demo(output: Path, *, short: bool = False, schemes: tuple[str, ...] = SCHEMES,
-             bringup: str = DEFAULT_BRINGUP, timeout: float = 180.0, echo: bool = True) -> dict[str, Any]:
+             bringup: str = DEFAULT_BRINGUP, timeout: float = 180.0, echo: bool = True,
+             namespace: str = NS) -> dict[str, Any]:
     """Run the graph, drive the grasps, analyse the bag; return the summary (also written to disk)."""
     output.mkdir(parents=True, exist_ok=True)
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")
     bag = (output / f"grasp_{stamp}").resolve()
     sup: dict[str, Any] = dict(SHORT) if short else {}
     overrides = {"recorder_node": {"output": str(bag)}, "supervisor_node": sup}
-    graph = Graph(_bringup_path(bringup), overrides, output / "logs", echo=echo)
+    graph = Graph(_bringup_path(bringup), overrides, output / "logs", echo=echo,
+                  namespace=None if namespace == NS else namespace)
     t0 = time.monotonic()
     driver: Driver | None = None
     try:
         graph.start()
-        driver = Driver()
+        driver = Driver(namespace)
         driver.spin_until(driver.wired, 60.0, "the graph to connect", graph)
         for scheme in schemes:
             t_req = time.monotonic()
             driver.grasp(scheme, graph, 30.0)
             if echo:
                 print(f"  {scheme}: grasp requested", flush=True)
-            last = {"phase": ""}
+            last = {"phase": "", "started": ""}
 
             def done(scheme: str = scheme, last: dict[str, str] = last) -> bool:
                 s = driver.status if driver is not None else None
@@ -230,9 +240,10 @@ def run_demo(output: Path, *, short: bool = False, schemes: tuple[str, ...] = SC
                 if echo and s.phase != last["phase"]:
                     print(f"    [{s.phase}] {s.event}", flush=True)
                     last["phase"] = s.phase
-                return s.phase in ("open", "aborted")
+                if s.phase not in ("idle", "open", "aborted"):
+                    last["started"] = "yes"            # a status of this grasp, not a stale rest one
+                return bool(last["started"]) and s.phase in ("open", "aborted")
 
-            driver.status = None
             driver.spin_until(done, timeout, f"the {scheme} grasp to finish", graph)
             if echo:
                 print(f"  {scheme}: done in {time.monotonic() - t_req:.1f} s wall", flush=True)
@@ -246,13 +257,13 @@ def run_demo(output: Path, *, short: bool = False, schemes: tuple[str, ...] = SC
     wall = time.monotonic() - t0
     if problems and echo:
         print("  stop: " + "; ".join(problems), flush=True)
-    summary = analyse_bag(bag, schemes)
+    summary = analyse_bag(bag, schemes, namespace)
     summary["wall_time_s"] = wall
     summary["short"] = short
     summary["stop_problems"] = problems
     (output / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     try:
-        plot_runs(bag, output, schemes)
+        plot_runs(bag, output, schemes, namespace)
     except Exception as exc:  # noqa: BLE001 - plots are a convenience; the summary is the result
         print(f"  plots failed: {exc}", file=sys.stderr)
     return summary
@@ -286,10 +297,11 @@ def _by_stamp(t_ns: np.ndarray, stamps_ns: np.ndarray, values: np.ndarray) -> np
     return out
 
 
-def load_record(bag: Path) -> Record:
+def load_record(bag: Path, namespace: str = NS) -> Record:
     """Read the demo bag into per-sample arrays (the grid is the controller_state stamps)."""
     from piezo_ros.bag import read_messages
 
+    NS = namespace  # noqa: N806
     topics = [f"/{NS}/{t}" for t in ("joint_states", "force", "reference", "controller_state", "grasp_status")]
     msgs = read_messages(bag, topics)
     cols: dict[str, list[tuple[int, Any]]] = {t: [] for t in topics}
@@ -302,7 +314,7 @@ def load_record(bag: Path) -> Record:
     t_ns = np.array(sorted({s for s, _ in cs}), dtype=np.int64)
 
     def series(topic: str, fn: Any) -> np.ndarray:
-        rows = cols[f"/{NS}/{topic}"]
+        rows = cols[f"/{namespace}/{topic}"]
         st = np.array([s for s, _ in rows], dtype=np.int64)
         vals = np.array([fn(m) for _, m in rows], dtype=float)
         return _by_stamp(t_ns, st, vals)
@@ -343,9 +355,9 @@ def _grasp_slices(rec: Record, schemes: tuple[str, ...]) -> dict[str, slice]:
     return out
 
 
-def analyse_bag(bag: Path, schemes: tuple[str, ...] = SCHEMES) -> dict[str, Any]:
+def analyse_bag(bag: Path, schemes: tuple[str, ...] = SCHEMES, namespace: str = NS) -> dict[str, Any]:
     """Table 11.3 figures per scheme from the demo bag (windows: piezo_ros.grasp.metrics)."""
-    rec = load_record(bag)
+    rec = load_record(bag, namespace)
     out: dict[str, Any] = {"bag": str(bag), "schemes": {}}
     for scheme, sl in _grasp_slices(rec, schemes).items():
         m: GraspMetrics = grasp_metrics(rec.t[sl], rec.phase[sl], rec.position[sl], rec.position_target[sl],
@@ -373,14 +385,14 @@ def _finite(obj: Any) -> Any:
 _PHASE_COLOURS = {"closing": "#cfe2f3", "contact": "#fce5cd", "hold": "#d9ead3", "opening": "#ead1dc"}
 
 
-def plot_runs(bag: Path, output: Path, schemes: tuple[str, ...]) -> list[Path]:
+def plot_runs(bag: Path, output: Path, schemes: tuple[str, ...], namespace: str = NS) -> list[Path]:
     """Position, force and command against time, phases shaded; one PNG per scheme."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rec = load_record(bag)
+    rec = load_record(bag, namespace)
     paths = []
     for scheme, sl in _grasp_slices(rec, schemes).items():
         t = rec.t[sl] - rec.t[sl][0]
@@ -440,6 +452,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="comma-separated schemes to run (default switching,monitoring)")
     parser.add_argument("--bringup", default=DEFAULT_BRINGUP, help=f"bringup YAML (default {DEFAULT_BRINGUP})")
     parser.add_argument("--timeout", type=float, default=180.0, help="wall-time limit per grasp [s] (default 180)")
+    parser.add_argument("--namespace", default=NS, help=f"namespace of the graph (default {NS})")
     return parser
 
 
@@ -457,7 +470,8 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.output)
     print(f"piezo_ros demo: grasp-hold-release of a 300 um copper wire ({', '.join(schemes)})", flush=True)
     try:
-        summary = run_demo(out, short=args.short, schemes=schemes, bringup=args.bringup, timeout=args.timeout)
+        summary = run_demo(out, short=args.short, schemes=schemes, bringup=args.bringup, timeout=args.timeout,
+                           namespace=args.namespace.strip("/") or NS)
     except KeyboardInterrupt:
         print("demo: interrupted; graph stopped", file=sys.stderr)
         return 130

@@ -4,6 +4,7 @@ tips leave the wire; the supervisor SIGKILLed in the hold -> restarted, it resum
 topics instead of starting over."""
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -39,12 +40,14 @@ def _events(driver: Driver, log: list) -> None:
 def test_controller_and_supervisor_killed_mid_grasp(tmp_path: Path) -> None:
     overrides = {"supervisor_node": {"hold_time": 0.0, "approach_speed": 2e-4, "liveness_timeout": 1.0},
                  "plant_node": {"lockstep_timeout": 0.2}}
-    graph = Graph(_bringup_path("bringup_gripper.yaml"), overrides, tmp_path / "logs", exclude=("recorder_node",))
+    ns = f"gripper_f{os.getpid()}"          # a private namespace as well as a private domain
+    graph = Graph(_bringup_path("bringup_gripper.yaml"), overrides, tmp_path / "logs", exclude=("recorder_node",),
+                  namespace=ns)
     driver = None
     log: list = []
     try:
         graph.start()
-        driver = Driver()
+        driver = Driver(ns)
         driver.spin_until(lambda: driver.wired(recorder=False), 60.0, "the graph", graph)
 
         def until(cond, what: str, timeout: float = 30.0) -> None:

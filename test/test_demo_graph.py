@@ -33,9 +33,11 @@ def _private_domain():
 
 
 @pytest.fixture(scope="module")
-def demo(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.CompletedProcess[str], Path]:
+def demo(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.CompletedProcess[str], Path, str]:
     out = tmp_path_factory.mktemp("demo")
-    proc = subprocess.Popen([sys.executable, "-m", "piezo_ros.demo", "--short", "--output", str(out)],
+    ns = f"gripper_t{os.getpid()}"          # a private namespace as well as a private domain
+    proc = subprocess.Popen([sys.executable, "-m", "piezo_ros.demo", "--short", "--output", str(out),
+                             "--namespace", ns],
                             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True)
     try:
@@ -48,12 +50,12 @@ def demo(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.Completed
             os.killpg(proc.pid, signal.SIGKILL)
             stdout, _ = proc.communicate()
         pytest.fail(f"demo did not finish in 150 s:\n{stdout[-3000:]}")
-    return subprocess.CompletedProcess(proc.args, proc.returncode, stdout, ""), out
+    return subprocess.CompletedProcess(proc.args, proc.returncode, stdout, ""), out, ns
 
 
 @pytest.mark.ros
 def test_demo_exits_zero_and_writes_summary_shape(demo) -> None:
-    res, out = demo
+    res, out, _ = demo
     assert res.returncode == 0, res.stdout[-3000:]
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary) >= {"bag", "schemes"}
@@ -74,7 +76,7 @@ def test_demo_switching_scheme_meets_the_goals(demo) -> None:
     phase; force never above f_grip + 20 %.  (Switching beating monitoring needs the full 2.7 s
     hold, in which the creep under the held command shows: test_grasp_closed_loop checks it on the
     same plant and objects offline; the 0.6 s hold here is too short for a reliable margin.)"""
-    _, out = demo
+    _, out, _ = demo
     sch = json.loads((out / "summary.json").read_text())["schemes"]
     sw, mon = sch["switching"], sch["monitoring"]
     assert sw["position_rmse_m"] <= 0.20e-6
@@ -99,10 +101,10 @@ def test_demo_bag_has_every_sample(demo) -> None:
     controller_state, all on the 0.5 ms grid; only the newest sample may still be in flight."""
     from piezo_ros.bag import read_series
 
-    _, out = demo
+    _, out, ns = demo
     bag = json.loads((out / "summary.json").read_text())["bag"]
-    sel = ["/gripper/joint_states.position[0]", "/gripper/force.wrench.force.x",
-           "/gripper/controller_state.command", "/gripper/force_estimate.wrench.force.x"]
+    sel = [f"/{ns}/joint_states.position[0]", f"/{ns}/force.wrench.force.x",
+           f"/{ns}/controller_state.command", f"/{ns}/force_estimate.wrench.force.x"]
     s = read_series(bag, sel)
     stamps = {k: np.round(v.t / 5e-4).astype(np.int64) for k, v in s.items()}
     t = stamps[sel[0]]

@@ -37,10 +37,12 @@ def test_closed_loop_saturation_is_not_taken_for_contact() -> None:
     assert p["upper_limit"] == pytest.approx(hi / gain, abs=0.02 * (hi - lo) / gain)
 
 
-def test_delay_masked_by_modelled_hysteresis_is_found() -> None:
-    """The sim models Bouc-Wen hysteresis (identified first); the real plant adds a delay."""
-    case = make_case(1023, "masked:time_delay", n=8000)
+def test_creep_masked_by_modelled_hysteresis_is_found() -> None:
+    """The sim models Bouc-Wen hysteresis (identified first, Hammerstein fit); the real plant
+    adds creep, whose error is far smaller than the hysteresis the nominal model must carry."""
+    case = make_case(1022, "masked:creep", n=8000)
     res = diagnose(*case.recordings())
     assert "hysteresis" in res.nominal_source
-    assert res.names == ["time_delay"]
-    assert res.effects[0].parameters["delay"] == pytest.approx(case.real_model.delay, rel=0.25)
+    assert res.names == ["creep"]
+    assert res.effects[0].parameters["time_constant"] == pytest.approx(case.real_model.creep[1],
+                                                                       rel=0.4)

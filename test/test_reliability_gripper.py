@@ -154,7 +154,7 @@ def _sequence(h: Any, w: _World, la: Launcher, bringup: Path, tmp: Path, rec: di
     # 1. a switching grasp to hold --------------------------------------------------------
     assert h.spin_until(lambda: len(w.obs) > 50, 60.0), "\n".join(la.lines[-40:])
     w.request("grasp", 30.0)
-    assert h.spin_until(lambda: w.phase() == "hold", 60.0), [s.phase for s in w.status[-5:]]
+    assert h.spin_until(lambda: w.phase() == "hold", 40.0), [s.phase for s in w.status[-5:]]
     assert w.samples_after(300, 30.0)
     rec["hold_states"] = list(w.states[-300:])
     # 2. force sensor NaN, then stuck ------------------------------------------------------
@@ -191,7 +191,7 @@ def _sequence(h: Any, w: _World, la: Launcher, bringup: Path, tmp: Path, rec: di
     n_states = len(w.states)
     ctrl2 = _start_by_hand(bringup, "controller_node", tmp / "controller2.log")
     procs.append(ctrl2)
-    h.spin_until(lambda: w.phase() == "aborted", 60.0)
+    h.spin_until(lambda: w.phase() == "aborted", 40.0)
     rec["ctrl2_log"] = (tmp / "controller2.log").read_text()
     rec["restart_states"] = w.states[n_states:]
     rec["phase_after_restart"] = w.phase()
@@ -199,7 +199,7 @@ def _sequence(h: Any, w: _World, la: Launcher, bringup: Path, tmp: Path, rec: di
     rec["plant_after_restart"] = dict(w.plant[-1])
     # 4. a new grasp; supervisor SIGKILL while holding --------------------------------------
     w.request("grasp", 30.0)
-    assert h.spin_until(lambda: w.phase() == "hold", 60.0), (
+    assert h.spin_until(lambda: w.phase() == "hold", 40.0), (
         [(s.phase, s.event) for s in w.status[-8:]],
         [ln for ln in la.lines if "supervisor" in ln][-15:])
     assert w.samples_after(200, 30.0)
@@ -222,7 +222,7 @@ def _sequence(h: Any, w: _World, la: Launcher, bringup: Path, tmp: Path, rec: di
     rec["sup2_log"] = (tmp / "supervisor2.log").read_text()
     if w.phase() in ("hold", "contact"):          # (a force-limit abort may have opened it already)
         w.request("release", 30.0)
-    h.spin_until(lambda: w.phase() in ("open", "aborted"), 60.0)
+    h.spin_until(lambda: w.phase() in ("open", "aborted"), 40.0)
     rec["status_after_release"] = w.status[n_status:]
     rec["states_after_sup_restart"] = w.states[n_states:]
 

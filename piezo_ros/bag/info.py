@@ -19,7 +19,7 @@ from piezo_ros.timebase import NS_PER_S
 if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
 
-__all__ = ["GAP_FACTOR", "BagInfo", "TopicStats", "bag_info", "format_info", "period_stats"]
+__all__ = ["BagInfo", "GAP_FACTOR", "TopicStats", "bag_info", "format_info", "period_stats"]
 
 GAP_FACTOR = 3.0
 """An interval longer than this many median periods is a gap."""

@@ -41,8 +41,8 @@ if TYPE_CHECKING:
     from piezo_ros._typing import Float1D
 
 __all__ = [
-    "STORAGES",
     "BagWriter",
+    "STORAGES",
     "default_message",
     "default_topic_type",
     "make_qos",

@@ -306,7 +306,7 @@ class _Driver:
 
 
 def run_soak(sim_seconds: float, *, bag_dir: Path, log_dir: Path, timeout: float,
-             echo: bool = True) -> dict[str, Any]:
+             echo: bool = True, bringup: Path | None = None) -> dict[str, Any]:
     """Run the graph for ``sim_seconds`` of simulated time; return the figures (soak.json)."""
     n = int(round(sim_seconds * 1e9 / SAMPLE_TIME_NS))
     if n < 2:
@@ -317,7 +317,7 @@ def run_soak(sim_seconds: float, *, bag_dir: Path, log_dir: Path, timeout: float
         "recorder_node": {"output": str(bag_dir)},
         "supervisor_node": dict(SHORT_GRASP),
     }
-    graph = _Graph(_bringup(), overrides, log_dir, echo)
+    graph = _Graph(bringup or _bringup(), overrides, log_dir, echo)
     driver: _Driver | None = None
     t0 = time.monotonic()
     progress: list[tuple[float, float]] = []      # (wall since start [s], sim time [s])
@@ -482,6 +482,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--keep-bag", action="store_true", help="keep the bag")
     parser.add_argument("--timeout", type=_positive, default=None,
                         help="wall-time limit [s] (default 60 + 30 x sim seconds)")
+    parser.add_argument("--bringup", default="", help="bringup YAML with the demo graph's nodes in /gripper "
+                        "(default config/bringup_gripper.yaml)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     return parser
 
@@ -501,7 +503,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"piezo_ros soak: {args.sim_seconds:g} s of simulated time of the demo graph", flush=True)
     try:
         fig = run_soak(args.sim_seconds, bag_dir=bag.resolve(), log_dir=out.parent / f"soak_logs_{stamp}",
-                       timeout=timeout, echo=echo)
+                       timeout=timeout, echo=echo, bringup=Path(args.bringup) if args.bringup else None)
     except KeyboardInterrupt:
         print("soak: interrupted; graph stopped", file=sys.stderr)
         return 130

@@ -18,6 +18,8 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from piezo_ros.cli._common import non_negative_float, positive_float
+
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
@@ -25,32 +27,6 @@ __all__ = ["build_parser", "main"]
 
 PROG = "piezo-bag"
 EXIT_OK, EXIT_PARTIAL, EXIT_USAGE, EXIT_ERROR = 0, 1, 2, 1
-
-
-def positive_float(text: str) -> float:
-    """argparse type: a finite float > 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        msg = f"{text!r} is not a number"
-        raise argparse.ArgumentTypeError(msg) from None
-    if not math.isfinite(value) or value <= 0:
-        msg = f"{text!r} must be a finite number > 0"
-        raise argparse.ArgumentTypeError(msg)
-    return value
-
-
-def non_negative_float(text: str) -> float:
-    """argparse type: a finite float >= 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        msg = f"{text!r} is not a number"
-        raise argparse.ArgumentTypeError(msg) from None
-    if not math.isfinite(value) or value < 0:
-        msg = f"{text!r} must be a finite number >= 0"
-        raise argparse.ArgumentTypeError(msg)
-    return value
 
 
 def topic_type(text: str) -> tuple[str, str]:

@@ -10,13 +10,13 @@ frequency response against both fitted models.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from piezo_ros.cli._common import finite_float, non_negative_int, positive_float
 from piezo_ros.errors import PiezoError
 
 __all__ = ["build_parser", "load_csv_recording", "load_recording", "main", "run"]
@@ -32,46 +32,10 @@ class _Fail(Exception):
     """A user-facing failure: one line, exit code 1."""
 
 
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        msg = f"{text!r} is not a number"
-        raise argparse.ArgumentTypeError(msg) from None
-    if not (math.isfinite(v) and v > 0):
-        msg = f"{text!r} must be a finite number > 0"
-        raise argparse.ArgumentTypeError(msg)
-    return v
-
-
-def _finite_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        msg = f"{text!r} is not a number"
-        raise argparse.ArgumentTypeError(msg) from None
-    if not math.isfinite(v):
-        msg = f"{text!r} must be finite"
-        raise argparse.ArgumentTypeError(msg)
-    return v
-
-
 def _delay(text: str) -> int | str:
     if text == "auto":
         return text
-    return _nonneg_int(text)
-
-
-def _nonneg_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        msg = f"{text!r} is not an integer"
-        raise argparse.ArgumentTypeError(msg) from None
-    if v < 0:
-        msg = f"{text!r} must be >= 0"
-        raise argparse.ArgumentTypeError(msg)
-    return v
+    return non_negative_int(text)
 
 
 def _band(text: str) -> tuple[float, float]:
@@ -79,7 +43,7 @@ def _band(text: str) -> tuple[float, float]:
     if len(parts) != 2:
         msg = f"{text!r}: expected LOW,HIGH in Hz"
         raise argparse.ArgumentTypeError(msg)
-    lo, hi = (_positive_float(p) for p in parts)
+    lo, hi = (positive_float(p) for p in parts)
     if lo >= hi:
         msg = f"{text!r}: LOW must be < HIGH"
         raise argparse.ArgumentTypeError(msg)
@@ -106,7 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="CSV: command column name or index (default command)")
     p.add_argument("--position-column", default="position",
                    help="CSV: position column name or index (default position)")
-    p.add_argument("--position-scale", type=_positive_float, default=1.0,
+    p.add_argument("--position-scale", type=positive_float, default=1.0,
                    help="multiply positions by this to get metres (e.g. 1e-6 for um; default 1)")
     p.add_argument("--align", choices=("auto", "index", "time"), default="auto",
                    help="bag: pair command k with position k (index; lock-step recordings) or "
@@ -118,15 +82,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--band", type=_band, default=None,
                    help="frequency band LOW,HIGH [Hz] for the second-order fit "
                         "(default: lowest frequency to 1.4 x the resonance)")
-    p.add_argument("--max-order", type=_nonneg_int, default=DEFAULT_MAX_ORDER,
+    p.add_argument("--max-order", type=non_negative_int, default=DEFAULT_MAX_ORDER,
                    help=f"largest ARX order n tried, m <= n (default {DEFAULT_MAX_ORDER})")
     p.add_argument("--criterion", choices=("holdout", "aic"), default="holdout",
                    help="ARX order selection (default holdout: free-run error on held-out blocks)")
-    p.add_argument("--u-min", type=_finite_float, default=DEFAULT_U_MIN,
+    p.add_argument("--u-min", type=finite_float, default=DEFAULT_U_MIN,
                    help=f"command lower limit [V] written to the model (default {DEFAULT_U_MIN})")
-    p.add_argument("--u-max", type=_finite_float, default=DEFAULT_U_MAX,
+    p.add_argument("--u-max", type=finite_float, default=DEFAULT_U_MAX,
                    help=f"command upper limit [V] written to the model (default {DEFAULT_U_MAX})")
-    p.add_argument("--sample-time", type=_positive_float, default=None,
+    p.add_argument("--sample-time", type=positive_float, default=None,
                    help="controller sample time [s] (default: the recording's)")
     p.add_argument("--name", default="identified", help="model name written to the YAML")
     return p

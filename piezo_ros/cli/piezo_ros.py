@@ -154,10 +154,7 @@ def load_bringup(path: str | os.PathLike[str]) -> Bringup:
     if not isinstance(data, Mapping):
         msg = f"{src}: top level must be a mapping with key 'nodes'"
         raise ConfigError(msg)
-    unknown = sorted(str(k) for k in set(data) - _TOP_KEYS)
-    if unknown:
-        msg = f"{src}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(_TOP_KEYS))}"
-        raise ConfigError(msg)
+    _reject_unknown(src, data, _TOP_KEYS)
     nodes = data.get("nodes")
     if not isinstance(nodes, list) or not nodes:
         msg = f"{src}: nodes = {nodes!r}, must be a non-empty list"
@@ -174,10 +171,7 @@ def load_bringup(path: str | os.PathLike[str]) -> Bringup:
         if not isinstance(entry, Mapping) or "executable" not in entry:
             msg = f"{where} = {entry!r}, must be a mapping with key 'executable'"
             raise ConfigError(msg)
-        unknown = sorted(str(k) for k in set(entry) - _NODE_KEYS)
-        if unknown:
-            msg = f"{where}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(_NODE_KEYS))}"
-            raise ConfigError(msg)
+        _reject_unknown(where, entry, _NODE_KEYS)
         exe = str(entry["executable"])
         name = str(entry.get("name") or exe)
         ns = str(entry.get("namespace", default_ns) or "")
@@ -204,6 +198,13 @@ def load_bringup(path: str | os.PathLike[str]) -> Bringup:
             required=bool(entry.get("required", False)),
         ))
     return Bringup(nodes=tuple(specs), source=src)
+
+
+def _reject_unknown(where: str, data: Mapping[Any, Any], allowed: set[str]) -> None:
+    unknown = sorted(str(k) for k in set(data) - allowed)
+    if unknown:
+        msg = f"{where}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(allowed))}"
+        raise ConfigError(msg)
 
 
 def _resolve_params_file(name: str, base: Path, where: str) -> str:

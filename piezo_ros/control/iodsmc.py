@@ -112,6 +112,17 @@ class DSMCParams:
         object.__setattr__(self, "model", _check_choice("model", self.model, _MODELS))
 
 
+def _check_pid_surface(p: IODSMCParams | DSMPCParams) -> None:
+    """kp, ki, kd finite with K1 = kp + ki + kd != 0 (7.30); ks >= 0, eps > 0 [m] (7.49)."""
+    for name in ("kp", "ki", "kd"):
+        object.__setattr__(p, name, check_finite(name, getattr(p, name)))
+    if p.kp + p.ki + p.kd == 0.0:
+        msg = "kp + ki + kd = K1 must be non-zero"
+        raise ConfigError(msg)
+    object.__setattr__(p, "ks", check_positive("ks", p.ks, True))
+    object.__setattr__(p, "eps", check_positive("eps", p.eps))
+
+
 @dataclass(frozen=True, slots=True)
 class IODSMCParams:
     """IODSMC (ch. 7 / incremental form of ch. 11): incremental PID sliding function.
@@ -129,13 +140,7 @@ class IODSMCParams:
     model: str = "arx"
 
     def __post_init__(self) -> None:
-        for name in ("kp", "ki", "kd"):
-            object.__setattr__(self, name, check_finite(name, getattr(self, name)))
-        if self.kp + self.ki + self.kd == 0.0:
-            msg = "kp + ki + kd = K1 must be non-zero"
-            raise ConfigError(msg)
-        object.__setattr__(self, "ks", check_positive("ks", self.ks, True))
-        object.__setattr__(self, "eps", check_positive("eps", self.eps))
+        _check_pid_surface(self)
         object.__setattr__(self, "reaching", _check_choice("reaching", self.reaching, _REACHING))
         object.__setattr__(self, "model", _check_choice("model", self.model, _MODELS))
 
@@ -157,13 +162,7 @@ class DSMPCParams:
     model: str = "arx"
 
     def __post_init__(self) -> None:
-        for name in ("kp", "ki", "kd"):
-            object.__setattr__(self, name, check_finite(name, getattr(self, name)))
-        if self.kp + self.ki + self.kd == 0.0:
-            msg = "kp + ki + kd = K1 must be non-zero"
-            raise ConfigError(msg)
-        object.__setattr__(self, "ks", check_positive("ks", self.ks, True))
-        object.__setattr__(self, "eps", check_positive("eps", self.eps))
+        _check_pid_surface(self)
         if int(self.horizon) != self.horizon or int(self.horizon) < 1:
             msg = f"horizon = {self.horizon!r}, must be an integer >= 1"
             raise ConfigError(msg)

@@ -179,7 +179,6 @@ class StateSMC(_ObserverBase):
                  dt: float, u_min: float, u_max: float) -> None:
         super().__init__(a, b, c, params.observer_poles, dt, u_min, u_max)
         self.params = params
-        self.kind = ControllerKind.MPDTSMC
         g = np.asarray(params.g)
         k_i = np.asarray(params.k_i)
         ga = g + k_i                                              # (4.28)
@@ -260,7 +259,6 @@ class OutputIntegralSMC(_ObserverBase):
                  dt: float, u_min: float, u_max: float) -> None:
         super().__init__(a, b, c, params.observer_poles, dt, u_min, u_max)
         self.params = params
-        self.kind = ControllerKind.MPOIDSMC
         self.om = params.g + params.k_i                           # (5.14)
         self.gamma1, self.gamma2 = predictive_gains(self.om * self.cb, params.horizon,
                                                     params.weight)

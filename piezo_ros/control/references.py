@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from piezo_ros.control._base import check_finite, check_positive
 from piezo_ros.errors import ConfigError
 
 __all__ = [
@@ -34,21 +35,11 @@ Reference = Callable[[Any], Any]
 
 
 def _num(name: str, value: Any, *, positive: bool = False, nonneg: bool = False) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        msg = f"reference: {name} = {value!r}, must be a number"
-        raise ConfigError(msg) from None
-    if not math.isfinite(v):
-        msg = f"reference: {name} = {value!r}, must be finite"
-        raise ConfigError(msg)
-    if positive and v <= 0.0:
-        msg = f"reference: {name} = {value!r}, must be > 0"
-        raise ConfigError(msg)
-    if nonneg and v < 0.0:
-        msg = f"reference: {name} = {value!r}, must be >= 0"
-        raise ConfigError(msg)
-    return v
+    """A finite float (> 0 with ``positive``, >= 0 with ``nonneg``); errors name the reference."""
+    label = f"reference: {name}"
+    if positive or nonneg:
+        return check_positive(label, value, allow_zero=not positive)
+    return check_finite(label, value)
 
 
 def _wrap(f: Callable[[np.ndarray], np.ndarray]) -> Reference:

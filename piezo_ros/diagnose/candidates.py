@@ -258,9 +258,13 @@ class Saturation:
         s = ev.x_span
         lo_free, hi_free = ev.x_min - 0.04 * s, ev.x_max + 0.04 * s
         # one side at a time (an inactive limit has no gradient), then both at equal shares
-        lows, highs = list(ev.x_low[:8]), list(ev.x_high[:8])
-        if not lows or not highs:
-            return np.array([[lo_free, hi_free]])
+        # quantile levels, and levels just inside the extremes (a clipped excitation piles
+        # samples on its extremes, so the extreme quantiles are coarse there)
+        fr = (0.004, 0.012, 0.025, 0.045)
+        lows = sorted({*ev.x_low[:8], *(ev.x_min + f * s for f in fr)})
+        highs = sorted({*ev.x_high[:8], *(ev.x_max - f * s for f in fr)}, reverse=True)
+        m = min(len(lows), len(highs))
+        lows, highs = lows[:m], highs[:m]
         rows = [[lo, hi_free] for lo in lows] + [[lo_free, hi] for hi in highs]
         rows += [[lo, hi] if hi > lo else [lo_free, hi_free] for lo, hi in zip(lows, highs)]
         return np.array(rows)

@@ -393,17 +393,25 @@ def select_effects(
         return []
     ok1 = [f for f in fits1 if _significant(hold0 - f.hold_mse, hold0, f2, settings, None)
            and f.fit_mse < fit0]
-    if not ok1:
-        return []
-    best1 = ok1[0]
-    runner1 = hold0 - fits1[1].hold_mse if len(fits1) > 1 else 0.0
-    if fits1[0] is not best1:
-        runner1 = hold0 - fits1[0].hold_mse
-    single = [Step(best1, fit0, hold0, runner1, fits1)]
-    if settings.max_effects < 2:
-        return single
-    gain1 = hold0 - best1.hold_mse
-    branches = [f for f in ok1[:beam] if hold0 - f.hold_mse >= 0.3 * gain1]
+    if ok1:
+        best1 = ok1[0]
+        runner1 = hold0 - fits1[1].hold_mse if len(fits1) > 1 else 0.0
+        if fits1[0] is not best1:
+            runner1 = hold0 - fits1[0].hold_mse
+        single = [Step(best1, fit0, hold0, runner1, fits1)]
+        if settings.max_effects < 2:
+            return single
+        gain1 = hold0 - best1.hold_mse
+        branches = [f for f in ok1[:beam] if hold0 - f.hold_mse >= 0.3 * gain1]
+    else:
+        # two effects can hide each other on the held-out span (each alone leaves the other's
+        # error there): branch on the clear training-span gains, accept only a pair
+        single = []
+        if settings.max_effects < 2 or beam < 2:
+            return []
+        by_fit = sorted(fits1, key=lambda f: f.fit_mse)
+        branches = [f for f in by_fit[:beam] if f.fit_mse < 0.8 * fit0 and f.hold_mse < hold0]
+        best1 = None
     best_pair: list[Step] | None = None
     best_pair_score = np.inf
     for first in branches:
@@ -432,6 +440,8 @@ def select_effects(
     if best_pair is None:
         return single
     pair_hold = best_pair[-1].fit.hold_mse
+    if best1 is None:
+        return best_pair if _significant(hold0 - pair_hold, hold0, f2, settings, None) else []
     if _significant(best1.hold_mse - pair_hold, best1.hold_mse, f2, settings, excess0):
         return best_pair
     return single

@@ -33,6 +33,7 @@ from rclpy.qos import (
     QoSProfile,
     ReliabilityPolicy,
 )
+import yaml
 
 from piezo_ros.errors import ConfigError, PiezoError
 from piezo_ros.timebase import split_ns
@@ -48,6 +49,8 @@ __all__ = [
     "finite",
     "make_event_callbacks",
     "param_table",
+    "parse_yaml_mapping",
+    "reason_from",
     "resolve_config_file",
     "run_node",
     "set_stamp",
@@ -93,6 +96,37 @@ def finite(value: Any) -> bool:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         return False
     return math.isfinite(value)
+
+
+def parse_yaml_mapping(text: str, example: str) -> dict[str, Any]:
+    """YAML flow mapping parameter (``"{kp: 0.1}"``) -> dict; empty text -> {}.
+
+    ``example`` is shown in the error when the text is valid YAML but not a mapping.
+    """
+    if not text.strip():
+        return {}
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        msg = f"not valid YAML ({getattr(exc, 'problem', exc)})"
+        raise ConfigError(msg) from None
+    if not isinstance(data, Mapping):
+        msg = f"must be a YAML mapping, e.g. \"{example}\""
+        raise ConfigError(msg)
+    return {str(k): v for k, v in data.items()}
+
+
+def reason_from(parse: Callable[[str], object]) -> Callable[[str], str | None]:
+    """A ParamSpec ``check`` from a parser that raises ConfigError: its message, or None."""
+
+    def check(text: str) -> str | None:
+        try:
+            parse(text)
+        except ConfigError as exc:
+            return str(exc)
+        return None
+
+    return check
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,6 @@ from collections import deque
 from collections.abc import Mapping
 from typing import Any
 
-import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from piezo_msgs.msg import ControllerState
@@ -34,6 +33,8 @@ from piezo_ros.nodes._common import (
     TopicTypeGuard,
     finite,
     make_event_callbacks,
+    parse_yaml_mapping,
+    reason_from,
     resolve_config_file,
     run_node,
 )
@@ -48,25 +49,10 @@ _TIME_RESET_NS = 1_000_000_000
 
 def parse_gains(text: str) -> dict[str, Any]:
     """YAML flow mapping (``"{kp: 0.1, ki: 20}"``) -> dict; empty text -> {}."""
-    if not text.strip():
-        return {}
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        msg = f"not valid YAML ({getattr(exc, 'problem', exc)})"
-        raise ConfigError(msg) from None
-    if not isinstance(data, Mapping):
-        msg = "must be a YAML mapping, e.g. \"{kp: 0.1, ki: 20.0}\""
-        raise ConfigError(msg)
-    return {str(k): v for k, v in data.items()}
+    return parse_yaml_mapping(text, "{kp: 0.1, ki: 20.0}")
 
 
-def _check_gains(text: str) -> str | None:
-    try:
-        parse_gains(text)
-    except ConfigError as exc:
-        return str(exc)
-    return None
+_check_gains = reason_from(parse_gains)
 
 
 PARAMS = (

@@ -14,7 +14,6 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
-import yaml
 from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -26,6 +25,8 @@ from piezo_ros.nodes._common import (
     ParamSpec,
     TopicTypeGuard,
     make_event_callbacks,
+    parse_yaml_mapping,
+    reason_from,
     resolve_config_file,
     run_node,
     set_stamp,
@@ -42,17 +43,7 @@ except ImportError:  # pragma: no cover - control core not importable
 
 def parse_params(text: str) -> dict[str, Any]:
     """YAML flow mapping of generator parameters -> dict ({} for empty text)."""
-    if not text.strip():
-        return {}
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        msg = f"not valid YAML ({getattr(exc, 'problem', exc)})"
-        raise ConfigError(msg) from None
-    if not isinstance(data, Mapping):
-        msg = "must be a YAML mapping, e.g. \"{amplitude: 1.0e-5, frequency: 2.0}\""
-        raise ConfigError(msg)
-    return {str(k): v for k, v in data.items()}
+    return parse_yaml_mapping(text, "{amplitude: 1.0e-5, frequency: 2.0}")
 
 
 def build_reference(kind: str, params: Mapping[str, Any]) -> Callable[[float], float]:
@@ -73,12 +64,7 @@ def build_reference(kind: str, params: Mapping[str, Any]) -> Callable[[float], f
         raise ConfigError(msg) from None
 
 
-def _check_params(text: str) -> str | None:
-    try:
-        parse_params(text)
-    except ConfigError as exc:
-        return str(exc)
-    return None
+_check_params = reason_from(parse_params)
 
 
 PARAMS = (

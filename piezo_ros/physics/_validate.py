@@ -16,13 +16,13 @@ from piezo_ros.errors import ConfigError
 
 __all__ = [
     "MISSING",
+    "as_tuples",
     "check_keys",
     "checked",
     "config_error",
     "get_float",
     "get_float_tuple",
     "get_mapping",
-    "as_tuples",
     "rebuild",
     "require",
 ]
