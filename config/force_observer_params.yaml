@@ -16,6 +16,7 @@
     stuck_samples: 40            # identical readings that flag a stuck sensor
     outlier_sigma: 8.0           # rejection threshold in sensor sigmas
     outlier_count: 5             # rejections within fault_window that flag the sensor
+    outlier_clear_samples: 20    # consecutive accepted readings that clear the outlier flag
     fault_window: 400            # [samples]
     drift_time_constant: 0.2     # [s]
     drift_limit: 0.0015          # [N] sensor-model residual that flags drift out of contact

@@ -257,13 +257,14 @@ def run_demo(output: Path, *, short: bool = False, schemes: tuple[str, ...] = SC
     wall = time.monotonic() - t0
     if problems and echo:
         print("  stop: " + "; ".join(problems), flush=True)
-    summary = analyse_bag(bag, schemes, namespace)
+    rec = load_record(bag, namespace)
+    summary = analyse_bag(bag, schemes, namespace, rec)
     summary["wall_time_s"] = wall
     summary["short"] = short
     summary["stop_problems"] = problems
     (output / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     try:
-        plot_runs(bag, output, schemes, namespace)
+        plot_runs(bag, output, schemes, namespace, rec)
     except Exception as exc:  # noqa: BLE001 - plots are a convenience; the summary is the result
         print(f"  plots failed: {exc}", file=sys.stderr)
     return summary
@@ -355,9 +356,10 @@ def _grasp_slices(rec: Record, schemes: tuple[str, ...]) -> dict[str, slice]:
     return out
 
 
-def analyse_bag(bag: Path, schemes: tuple[str, ...] = SCHEMES, namespace: str = NS) -> dict[str, Any]:
+def analyse_bag(bag: Path, schemes: tuple[str, ...] = SCHEMES, namespace: str = NS,
+                rec: Record | None = None) -> dict[str, Any]:
     """Table 11.3 figures per scheme from the demo bag (windows: piezo_ros.grasp.metrics)."""
-    rec = load_record(bag, namespace)
+    rec = load_record(bag, namespace) if rec is None else rec
     out: dict[str, Any] = {"bag": str(bag), "schemes": {}}
     for scheme, sl in _grasp_slices(rec, schemes).items():
         m: GraspMetrics = grasp_metrics(rec.t[sl], rec.phase[sl], rec.position[sl], rec.position_target[sl],
@@ -385,14 +387,15 @@ def _finite(obj: Any) -> Any:
 _PHASE_COLOURS = {"closing": "#cfe2f3", "contact": "#fce5cd", "hold": "#d9ead3", "opening": "#ead1dc"}
 
 
-def plot_runs(bag: Path, output: Path, schemes: tuple[str, ...], namespace: str = NS) -> list[Path]:
+def plot_runs(bag: Path, output: Path, schemes: tuple[str, ...], namespace: str = NS,
+              rec: Record | None = None) -> list[Path]:
     """Position, force and command against time, phases shaded; one PNG per scheme."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rec = load_record(bag, namespace)
+    rec = load_record(bag, namespace) if rec is None else rec
     paths = []
     for scheme, sl in _grasp_slices(rec, schemes).items():
         t = rec.t[sl] - rec.t[sl][0]

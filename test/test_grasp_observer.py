@@ -209,3 +209,15 @@ def test_inverse_dynamics_estimate_recovers_force_on_a_second_order_tip() -> Non
     err_quasi = np.sqrt(np.mean((est_quasi[sl] - force[sl]) ** 2))
     assert err_full < 0.1e-3
     assert err_full < err_quasi / 5
+
+
+def test_outlier_flag_clears_after_consistent_readings(rng) -> None:
+    """A burst of 6 spikes flags the sensor; 20 consecutive consistent readings clear the flag."""
+    obs = ForceObserver(_params(outlier_count=5, outlier_clear_samples=20))
+    _feed(obs, rng.normal(0, 0.5e-3, 200))
+    x = rng.normal(0, 0.5e-3, 60)
+    x[[0, 2, 4, 6, 8, 10]] += 20e-3
+    out = _feed(obs, x)
+    assert out[8].sensor_fault is SensorFault.OUTLIERS
+    ok = [e.sensor_ok for e in out]
+    assert not any(ok[8:30]) and all(ok[31:])             # last spike at 10, then 20 accepted (11..30)

@@ -101,16 +101,20 @@ def fsm_pair(n_real: int = 3, order: int = 10) -> tuple[Recording, Recording, di
     y_sim = model.simulate(u_r)
     sim = Recording(t, u_r, y_sim, np.ones(n, bool), T, name="fsm-sim")
     real = Recording(t, u_r, y_r, np.ones(n, bool), T, name="fsm-real")
-    return sim, real, {"arx_order": order, "samples": n, "sample_rate_hz": fs}
+    return sim, real, {"arx_order": order, "samples": n, "sample_rate_hz": fs, "model": model,
+                       "realisations": n_real}
 
 
 def _nrmse(e: np.ndarray, y: np.ndarray) -> float:
     return float(100 * np.sqrt(np.mean(e**2)) / np.std(y))
 
 
-def run_fsm() -> dict:
-    sim, real, info = fsm_pair()
-    res = diagnose(sim, real, max_order=10)
+def run_fsm(n_real: int = 1, order: int = 28) -> dict:
+    """The FSM pair diagnosed against the 100 mV linear model given as the nominal model
+    (``--model`` path: the sim recording is that model's output, so identifying it again from
+    the sim would only re-derive the same ARX at a large cost for 3 inputs)."""
+    sim, real, info = fsm_pair(n_real=n_real, order=order)
+    res = diagnose(sim, real, model=info.pop("model"))
     a = res.arrays
     k0 = int(round(res.split_time / res.sample_time))
     hold = slice(k0, None)

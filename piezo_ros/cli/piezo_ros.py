@@ -124,7 +124,8 @@ class Bringup:
 
 
 def _yaml_scalar(value: Any) -> str:
-    text = yaml.safe_dump(value, default_flow_style=True).strip()
+    # One line whatever the length: a -p value split across lines is a different value.
+    text = yaml.safe_dump(value, default_flow_style=True, width=float("inf")).strip()
     return text.removesuffix("\n...").removesuffix("...").strip()
 
 

@@ -38,7 +38,6 @@ class SelectionSettings:
     penalty_per_param: float = 0.015
     max_fit_samples: int = 120_000
     max_nfev: int = 60
-    fraction: float = 0.6
 
 
 @dataclass(eq=False)
@@ -214,8 +213,9 @@ def fit_hammerstein(cand: Candidate, base: ChainModel, scorer: Scorer, ev: Evide
     """An input-side block fitted *with* the linear part (nominal stage, Hammerstein).
 
     Why: the linear model identified on data with, say, hysteresis has absorbed part of the
-    loop, so starts scored against it mislead.  Each start gets its own linear part (ARX on
-    the block's output, a linear least-squares solve), the best starts are refined jointly.
+    loop, so starts scored against it mislead.  Each start gets its own linear part (an ARX on
+    the block's output and a fixed-pole numerator fit, each one linear least-squares solve);
+    the two best starts are refined jointly with the linear coefficients.
     """
     from piezo_ros.diagnose.align import Recording
     from piezo_ros.diagnose.ident import fit_arx

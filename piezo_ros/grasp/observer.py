@@ -60,7 +60,7 @@ class ForceObserverParams:
     The fault detectors: stuck (``stuck_samples`` readings within ``stuck_tolerance``), outliers (a
     reading more than ``outlier_sigma`` sensor sigmas from both its model-based and its sensor-based
     prediction is rejected; ``outlier_count`` rejections within ``fault_window`` samples flag the
-    sensor), drifting (the low-passed sensor-model residual beyond ``drift_limit`` out of contact or
+    sensor, ``outlier_clear_samples`` consecutive accepted readings clear it), drifting (the low-passed sensor-model residual beyond ``drift_limit`` out of contact or
     ``drift_limit_contact`` in contact), nan.  A fault stays flagged ``fault_hold_samples`` samples
     after its last evidence.
     """
@@ -84,6 +84,7 @@ class ForceObserverParams:
     stuck_tolerance: float = 1e-12
     outlier_sigma: float = 8.0
     outlier_count: int = 5
+    outlier_clear_samples: int = 20
     fault_window: int = 400
     drift_time_constant: float = 0.2
     drift_limit: float = 1.5e-3
@@ -107,7 +108,8 @@ class ForceObserverParams:
         positive(src, "model_std", self.model_std)
         positive(src, "contact_force", self.contact_force)
         in_range(src, "release_force", self.release_force, 0.0, self.contact_force)
-        for key in ("contact_samples", "stuck_samples", "outlier_count", "fault_window", "fault_hold_samples"):
+        for key in ("contact_samples", "stuck_samples", "outlier_count", "outlier_clear_samples", "fault_window",
+                    "fault_hold_samples"):
             value = getattr(self, key)
             check(isinstance(value, int) and value >= 1, src, key, value, "must be an integer >= 1")
         positive(src, "bias_time_constant", self.bias_time_constant)
@@ -245,6 +247,7 @@ class ForceObserver:
         self._diffs: deque[float] = deque(maxlen=8)     # recent changes of the sensor-model residual
         self._sdiffs: deque[float] = deque(maxlen=8)    # recent changes of the reading
         self._consecutive_rejects = 0
+        self._accepted_run = 0
         self._reject_times: deque[int] = deque()
         self._residual = 0.0
         self._residual_init = False
@@ -387,7 +390,13 @@ class ForceObserver:
                 self._anchor, self._anchor_model, self._consecutive_rejects = reading, model, 0
                 self._diffs.clear()
                 self._sdiffs.clear()
+            self._accepted_run = 0
         else:
+            self._accepted_run += 1
+            # an outlier flag clears once the readings are consistent again (a burst of rejections during
+            # a fast contact transient must not leave the estimate on the model for fault_hold_samples)
+            if self._fault is SensorFault.OUTLIERS and self._accepted_run >= p.outlier_clear_samples:
+                self._fault_until = k
             if self._anchor is not None:
                 self._diffs.append((reading - model) - (self._anchor - self._anchor_model))
                 self._sdiffs.append(reading - self._anchor)

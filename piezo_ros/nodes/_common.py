@@ -107,8 +107,9 @@ def parse_yaml_mapping(text: str, example: str) -> dict[str, Any]:
         return {}
     try:
         data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        msg = f"not valid YAML ({getattr(exc, 'problem', exc)})"
+    except (yaml.YAMLError, RecursionError) as exc:  # (deep nesting: RecursionError, issue 7)
+        problem = " ".join(str(getattr(exc, "problem", None) or exc or type(exc).__name__).split())
+        msg = f"not valid YAML ({problem})"        # one line: it becomes a parameter reason
         raise ConfigError(msg) from None
     if not isinstance(data, Mapping):
         msg = f"must be a YAML mapping, e.g. \"{example}\""

@@ -167,6 +167,7 @@ class ControllerNode(ParameterizedNode):
         self._last_meas_wall: float | None = None
         self._tripped = False
         self._stuck_count = 0
+        self._u_stuck_start = 0.0       # command when the identical readings began (issue 7)
         self.rejected_references = 0
         self.rejected_measurements = 0
         self.samples = 0
@@ -381,7 +382,9 @@ class ControllerNode(ParameterizedNode):
             status = "hold requested"
         elif stuck:
             out = None
-            u = self._hold_command()
+            # hold the command from before the reading froze: the law acted on a frozen value for
+            # stuck_samples samples meanwhile (a PID winds up; test_reliability_stage.py)
+            u = self._u_stuck_start if self._watchdog_action == "hold_last" else self._safe_command
             status = f"watchdog: measurement stuck for {self._stuck_count} samples"
         else:
             out = ctrl.update(ref, meas, ref_next)
@@ -406,6 +409,8 @@ class ControllerNode(ParameterizedNode):
         if self._stuck_samples <= 0:
             return False
         if math.isfinite(y) and y == self._y_last:
+            if self._stuck_count == 0:
+                self._u_stuck_start = self._u
             self._stuck_count += 1
         else:
             if self._stuck_count >= self._stuck_samples:

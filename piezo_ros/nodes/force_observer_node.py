@@ -51,6 +51,8 @@ _TUNABLE = (
     ParamSpec("outlier_sigma", 8.0, "reading rejected beyond this many sensor sigmas of its prediction",
               lo=1e-3, hi=1e6),
     ParamSpec("outlier_count", 5, "rejections within fault_window that flag the sensor", lo=1, hi=10**7),
+    ParamSpec("outlier_clear_samples", 20, "consecutive accepted readings that clear an outlier flag",
+              "samples", lo=1, hi=10**7),
     ParamSpec("fault_window", 400, "window of the outlier count", "samples", lo=1, hi=10**7),
     ParamSpec("drift_time_constant", 0.2, "low-pass of the sensor-model residual", "s", lo=1e-4, hi=1e4),
     ParamSpec("drift_limit", 1.5e-3, "residual that flags drift out of contact", "N", lo=1e-9, hi=10.0),

@@ -273,6 +273,8 @@ class PlantNode(ParameterizedNode):
         if n > 1:
             self.late_samples += n - 1
         silent = now - self._last_command_wall > self._timeout
+        if silent:  # whole timeouts of silence, so safe_after_timeouts works here too (issue 7)
+            self._consecutive_timeouts = int((now - self._last_command_wall) / self._timeout)
         if silent and not self._silent:
             self._silent = True
             self.timeouts += 1

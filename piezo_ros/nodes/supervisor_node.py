@@ -423,10 +423,11 @@ class SupervisorNode(ParameterizedNode):
         if not heard_any or (rec.phase is GraspPhase.IDLE and status is None and not o.get("algorithm")):
             self.get_logger().info("fresh start: idle")
             return
-        if rec.phase is not GraspPhase.IDLE or status is not None:
-            t = ns_to_s(self._t_ns) if self._t_ns is not None else 0.0
-            self._sup.restore(rec.phase, t=t, position=self._x if finite(self._x) else p.home_position,
-                              scheme=rec.scheme, time_in_phase=rec.time_in_phase, reason=rec.reason)
+        # IDLE too: restore() then holds the measured position (the reason says so); without it the
+        # fresh IDLE targets home and the command jumps (issue 7, test_reliability_gripper.py)
+        t = ns_to_s(self._t_ns) if self._t_ns is not None else 0.0
+        self._sup.restore(rec.phase, t=t, position=self._x if finite(self._x) else p.home_position,
+                          scheme=rec.scheme, time_in_phase=rec.time_in_phase, reason=rec.reason)
         self.get_logger().warning(f"{rec.reason}")
 
 
