@@ -98,6 +98,7 @@ class _World:
         self.status: list[Any] = []
         self.plant: list[dict[str, str]] = []
         self.mode = "pass"
+        self.modes: dict[int, str] = {}          # sample stamp -> what the relay did with its force
         self._stuck: float | None = None
         self.Grasp = Grasp
         self._pub_force = n.create_publisher(WrenchStamped, "force", SAMPLE_QOS)
@@ -110,6 +111,7 @@ class _World:
         self.client = n.create_client(Grasp, "grasp")
 
     def _relay(self, msg: Any) -> None:
+        self.modes[_stamp(msg)] = self.mode
         if self.mode == "nan":
             msg.wrench.force.x = math.nan
         elif self.mode == "stuck":
@@ -161,14 +163,15 @@ def _sequence(h: Any, w: _World, la: Launcher, bringup: Path, tmp: Path, rec: di
     i0 = len(w.obs)
     w.mode = "nan"
     assert w.samples_after(200, 30.0)
-    rec["nan_obs"] = w.obs[i0 + 5:]
+    # by stamp: under load the observer's output lags the relay by a few samples
+    rec["nan_obs"] = [o for o in w.obs[i0:] if w.modes.get(_stamp(o)) == "nan"]
     w.mode = "pass"
     h.spin_until(lambda: w.obs[-1].sensor_fault == "", 40.0)
     rec["after_nan_obs"] = w.obs[-1]
     i1 = len(w.obs)
     w.mode = "stuck"
     assert w.samples_after(200, 30.0)
-    rec["stuck_obs"] = w.obs[i1:]
+    rec["stuck_obs"] = [o for o in w.obs[i1:] if w.modes.get(_stamp(o)) == "stuck"]
     w.mode = "pass"
     h.spin_until(lambda: w.obs[-1].sensor_fault == "", 40.0)
     rec["after_stuck_obs"] = w.obs[-1]
@@ -272,7 +275,8 @@ def _normal_step(states: list[Any]) -> float:
 
 def test_observer_flags_nan_then_stuck_sensor_and_recovers(run) -> None:
     nan = run["nan_obs"]
-    assert nan and all(o.sensor_fault == "nan" and not o.sensor_ok for o in nan[5:])
+    assert len(nan) > 100 and all(o.sensor_fault == "nan" and not o.sensor_ok for o in nan), \
+        [o.sensor_fault for o in nan if o.sensor_fault != "nan"][:10]
     assert all(math.isfinite(o.force) for o in nan)                    # the estimate goes on (model)
     assert run["after_nan_obs"].sensor_fault == "" and run["after_nan_obs"].sensor_ok
     stuck = run["stuck_obs"]

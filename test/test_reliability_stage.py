@@ -41,7 +41,8 @@ PLANT = "ch6_bimorph"
 V_MAX = 10.0                    # [V] its amplifier limit
 SILENCE = 0.3                   # [s] plant: command silence reported after this long
 STUCK = 50                      # controller stuck_samples
-SAFE = 0.0                      # [V] plant safe_command after one silence timeout
+SAFE = -1.0                     # [V] plant safe_command after one silence timeout (not 0: the
+                                # controller's last command is often near 0 V here)
 
 
 def _bringup(tmp: Path) -> Path:
@@ -437,7 +438,7 @@ def test_restarted_controller_starts_from_the_held_command(run) -> None:
     """From what the plant applies (plant_status u_applied), not from 0 V or its own default."""
     states = run["restart_states"]
     held = float(run["before_restart"]["u_applied"])
-    assert "starting from it" in run["ctrl2_log"] or held == 0.0, run["ctrl2_log"][-1500:]
+    assert "starting from it" in run["ctrl2_log"], run["ctrl2_log"][-1500:]
     assert abs(states[0].command - held) <= _bumpless(run), (states[0].command, held)
     assert run["restart_plant"]["holding"] == "false"
 

@@ -173,7 +173,10 @@ def load_bringup(path: str | os.PathLike[str]) -> Bringup:
             msg = f"{where} = {entry!r}, must be a mapping with key 'executable'"
             raise ConfigError(msg)
         _reject_unknown(where, entry, _NODE_KEYS)
-        exe = str(entry["executable"])
+        exe = entry["executable"]
+        if not isinstance(exe, str) or not exe.strip() or "/" in exe:
+            msg = f"{where}.executable = {exe!r}, must be an executable name of the package"
+            raise ConfigError(msg)
         name = str(entry.get("name") or exe)
         ns = str(entry.get("namespace", default_ns) or "")
         files = entry.get("params_files", entry.get("params_file", ()))

@@ -154,6 +154,9 @@ def _csv(path: str | Path, column: int | str = 1, time_column: int | str = 0,
     except FileNotFoundError:
         msg = f"reference: csv file {str(p)!r} not found"
         raise ConfigError(msg) from None
+    except UnicodeDecodeError as exc:
+        msg = f"reference: {str(p)!r} is not UTF-8 text (byte {exc.start})"
+        raise ConfigError(msg) from None
     except OSError as exc:
         msg = f"reference: cannot read {str(p)!r} ({exc.strerror})"
         raise ConfigError(msg) from None
@@ -182,7 +185,11 @@ def _csv(path: str | Path, column: int | str = 1, time_column: int | str = 0,
     except (ValueError, IndexError):
         msg = f"reference: {str(p)!r} has a malformed row (need numbers in columns {ti}, {vi})"
         raise ConfigError(msg) from None
-    return table(tt, vv, repeat=repeat)
+    try:
+        return table(tt, vv, repeat=repeat)
+    except ConfigError as exc:
+        msg = f"reference: {str(p)!r}: {str(exc).removeprefix('reference: ')}"
+        raise ConfigError(msg) from None
 
 
 _FACTORIES: dict[str, Callable[..., Reference]] = {

@@ -195,16 +195,16 @@ class PlantNode(ParameterizedNode):
         return float(u)
 
     def _on_command(self, msg: Float64) -> None:
-        self._last_command_wall = time.monotonic()
-        if self._silent:
-            self._silent = False
-            self.get_logger().info("commands resumed")
         u = self._valid_command(msg)
-        if u is not None:
+        if u is not None:   # a rejected (NaN/inf) command is no sign of life: silence goes on
             self._u = u
-        self._consecutive_timeouts = 0
+            self._last_command_wall = time.monotonic()
+            self._consecutive_timeouts = 0
+            if self._silent:
+                self._silent = False
+                self.get_logger().info("commands resumed")
         if self._mode == "lockstep" and self._started and not self.done:
-            self._advance(self._u)
+            self._advance(self._u if u is not None else self._held_command())
 
     # ---------------------------------------------------------------- lock-step
     def _peers_ready(self) -> bool:

@@ -96,6 +96,9 @@ PARAMS = (
               lo=0.1, hi=100000.0),
     ParamSpec("recover_window", 0.5, "listen this long at start to reconstruct the phase (wall time)", "s",
               lo=0.0, hi=60.0, read_only=True),
+    ParamSpec("recover_timeout", 5.0, "upper bound of the start-up listening: recover with what was heard "
+              "if controller_state and force_observer_state have not both come by then (wall time)", "s",
+              lo=0.0, hi=600.0, read_only=True),
     ParamSpec("auto_grasp", "", "start a grasp with this scheme once running (\"\" = wait for the "
               "service)", choices=("", "switching", "monitoring"), read_only=True),
 )
@@ -363,17 +366,19 @@ class SupervisorNode(ParameterizedNode):
     def _tick(self) -> None:
         now = time.monotonic()
         if self._recovering:
-            # the window counts from the first sample heard (discovery of a restarted node takes a while);
-            # a graph that stays silent for 5 s is a fresh start
-            # and waits (up to 3 s more) for the controller's mode: with the relay, the controller only runs
-            # again once this node's relay is matched
+            # listen at least recover_window from the first sample heard, and on until both the
+            # controller (its mode) and the force observer (contact) have been heard: with the relay,
+            # the controller only runs again once this node's relay is matched.  recover_timeout
+            # (from start) bounds the wait; a graph silent that long is a fresh start.
             window = self.get_parameter("recover_window").value
+            bound = max(self.get_parameter("recover_timeout").value, window)
             first = self._first_heard
+            heard_both = self._obs.get("algorithm") is not None and self._obs.get("contact") is not None
+            waited = now - self._t_start_wall >= bound
             if first is not None:
-                heard_ctrl = self._obs.get("algorithm") is not None
-                if now - first >= window and (heard_ctrl or now - first >= window + 3.0):
+                if now - first >= window and (heard_both or waited):
                     self._recover()
-            elif now - self._t_start_wall >= max(5.0, window):
+            elif waited:
                 self._recover()
             return
         if not self._sup.phase.active or self._t_ns is None:

@@ -206,7 +206,11 @@ def load_plant(path: str | Path) -> PlantDescription:
     """Read a plant YAML file; ConfigError (with file, line, key, value, rule) when invalid."""
     path = Path(path)
     source = _display(path)
-    text = path.read_text(encoding="utf-8")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        msg = f"{source}: not UTF-8 text (byte {exc.start})"
+        raise ConfigError(msg) from None
     try:
         data = yaml.safe_load(text)
         lines: dict[str, int] = {}
@@ -215,6 +219,9 @@ def load_plant(path: str | Path) -> PlantDescription:
         mark = getattr(exc, "problem_mark", None)
         where = f":{mark.line + 1}" if mark is not None else ""
         msg = f"{source}{where}: invalid YAML ({getattr(exc, 'problem', None) or exc})"
+        raise ConfigError(msg) from None
+    except RecursionError:
+        msg = f"{source}: YAML nested too deeply to be a plant description"
         raise ConfigError(msg) from None
     try:
         return plant_from_mapping(data, source)
