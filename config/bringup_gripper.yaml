@@ -9,9 +9,7 @@ parameters:                     # given to every node (after its params file)
 nodes:
   - executable: plant_node
     params_file: plant_params.yaml
-    # sample 0 only once the recorder is up too, so the bag holds every sample from the first
-    parameters: {frame_id: gripper, joint_name: tip, seed: 1,
-                 wait_for_nodes: "controller_node,force_observer_node,supervisor_node,recorder_node"}
+    parameters: {frame_id: gripper, joint_name: tip, seed: 1}
     required: true
   - executable: controller_node
     params_file: controller_params.yaml
@@ -33,7 +31,6 @@ nodes:
     parameters: {relay_topic: joint_states_sync}
   - executable: recorder_node
     parameters:
-      discovery_period: 0.1     # subscribe within 0.1 s of a publisher appearing
       topics: [/gripper/joint_states, /gripper/force, /gripper/reference, /gripper/controller_state,
                /gripper/force_estimate, /gripper/force_observer_state, /gripper/grasp_status,
                /gripper/plant_status]

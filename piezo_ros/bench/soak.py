@@ -313,8 +313,11 @@ def run_soak(sim_seconds: float, *, bag_dir: Path, log_dir: Path, timeout: float
         msg = f"--sim-seconds {sim_seconds!r}: need at least two samples"
         raise SoakError(msg)
     overrides = {
-        "plant_node": {"max_samples": n},
-        "recorder_node": {"output": str(bag_dir)},
+        # Sample 0 only once the recorder is up too (it subscribes within discovery_period),
+        # so the bag can hold every sample from the first one.
+        "plant_node": {"max_samples": n, "wait_for_nodes":
+                       "controller_node,force_observer_node,supervisor_node,recorder_node"},
+        "recorder_node": {"output": str(bag_dir), "discovery_period": 0.1},
         "supervisor_node": dict(SHORT_GRASP),
     }
     graph = _Graph(bringup or _bringup(), overrides, log_dir, echo)
