@@ -42,7 +42,6 @@ __all__ = [
     "CLOCK_QOS",
     "ParamSpec",
     "ParameterizedNode",
-    "SAMPLE_PUB_QOS",
     "SAMPLE_QOS",
     "STATUS_QOS",
     "TopicTypeGuard",
@@ -65,16 +64,6 @@ __all__ = [
 SAMPLE_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=5000,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
-# The plant's sample writers (joint_states, force): deeper still, so a reader starved for ~10 s
-# at 2 kHz loses nothing. Keep-last, so memory is bounded: measured +16 MB RSS per JointState
-# writer at 20000 (5000: +6 MB), flat from 20000 to 80000 published to a reader that never spins.
-# KEEP_ALL was not used: a reliable keep-all writer blocks the plant once its limits are reached.
-SAMPLE_PUB_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=20000,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )

@@ -172,8 +172,6 @@ class ControllerNode(ParameterizedNode):
         self.rejected_measurements = 0
         self.samples = 0
         self.watchdog_trips = 0
-        self.skipped_measurements = 0   # stale queued measurements passed over (free-running)
-        self._free_running = False      # from plant_status "mode": lock-step = every sample
 
         self._cmd = Float64()
         self._state = ControllerState()
@@ -181,7 +179,7 @@ class ControllerNode(ParameterizedNode):
             Float64, "command", SAMPLE_QOS,
             event_callbacks=make_event_callbacks(self, "command", publisher=True))
         self._pub_state = self.create_publisher(ControllerState, "controller_state", SAMPLE_QOS)
-        self._sub_meas = self.create_subscription(
+        self.create_subscription(
             JointState, "joint_states", self._on_measurement, SAMPLE_QOS,
             event_callbacks=make_event_callbacks(self, "joint_states", publisher=False))
         self.create_subscription(
@@ -321,12 +319,9 @@ class ControllerNode(ParameterizedNode):
             self._u = float(u)
 
     def _on_plant_status(self, msg: DiagnosticArray) -> None:
-        if not msg.status:
+        if self.samples or not msg.status:
             return
         values = {kv.key: kv.value for kv in msg.status[0].values}
-        self._free_running = values.get("mode") == "free_running"
-        if self.samples:
-            return
         for key in ("u_applied", "command"):
             try:
                 u = float(values.get(key, "nan"))
@@ -342,20 +337,7 @@ class ControllerNode(ParameterizedNode):
         f = msg.wrench.force.x
         self._f_last = float(f) if finite(f) else math.nan
 
-    def _newest_queued(self, msg: JointState) -> JointState:
-        """Free-running: the newest measurement waiting in the queue (a command on a stale one is late)."""
-        sub = self._sub_meas
-        while True:
-            with sub.handle:
-                taken = sub.handle.take_message(sub.msg_type, sub.raw)
-            if taken is None:       # both executors skip an event whose message is gone
-                return msg
-            msg = taken[0]
-            self.skipped_measurements += 1
-
     def _on_measurement(self, msg: JointState) -> None:
-        if self._free_running:     # lock-step: exactly one command per measurement
-            msg = self._newest_queued(msg)
         now = time.monotonic()
         t_ns = stamp_to_ns(msg.header.stamp)
         if self._t_last_ns is not None and t_ns < self._t_last_ns - _TIME_RESET_NS:

@@ -24,7 +24,6 @@ from std_msgs.msg import Float64
 from piezo_ros.errors import ConfigError
 from piezo_ros.nodes._common import (
     CLOCK_QOS,
-    SAMPLE_PUB_QOS,
     SAMPLE_QOS,
     STATUS_QOS,
     ParameterizedNode,
@@ -133,10 +132,10 @@ class PlantNode(ParameterizedNode):
         self._clock_msg = ClockMsg()
 
         self._pub_js = self.create_publisher(
-            JointState, "joint_states", SAMPLE_PUB_QOS,
+            JointState, "joint_states", SAMPLE_QOS,
             event_callbacks=make_event_callbacks(self, "joint_states", publisher=True))
         self._pub_force = (self.create_publisher(
-            WrenchStamped, "force", SAMPLE_PUB_QOS,
+            WrenchStamped, "force", SAMPLE_QOS,
             event_callbacks=make_event_callbacks(self, "force", publisher=True))
             if self._has_force else None)
         self._pub_clock = self.create_publisher(ClockMsg, "/clock", CLOCK_QOS)

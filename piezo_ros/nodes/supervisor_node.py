@@ -96,9 +96,8 @@ PARAMS = (
               lo=0.1, hi=100000.0),
     ParamSpec("recover_window", 0.5, "listen this long at start to reconstruct the phase (wall time)", "s",
               lo=0.0, hi=60.0, read_only=True),
-    ParamSpec("recover_timeout", 10.0, "upper bound of the start-up listening, from the first sample (from "
-              "start if none): recover with what was heard if the controller and the force observer "
-              "have not both come by then (wall time)", "s",
+    ParamSpec("recover_timeout", 5.0, "upper bound of the start-up listening: recover with what was heard "
+              "if controller_state and force_observer_state have not both come by then (wall time)", "s",
               lo=0.0, hi=600.0, read_only=True),
     ParamSpec("auto_grasp", "", "start a grasp with this scheme once running (\"\" = wait for the "
               "service)", choices=("", "switching", "monitoring"), read_only=True),
@@ -370,18 +369,16 @@ class SupervisorNode(ParameterizedNode):
             # listen at least recover_window from the first sample heard, and on until both the
             # controller (its mode) and the force observer (contact) have been heard: with the relay,
             # the controller only runs again once this node's relay is matched.  recover_timeout
-            # (from the first sample: discovery of a restarted node takes a while) bounds the wait;
-            # a graph silent that long from start is a fresh start.
+            # (from start) bounds the wait; a graph silent that long is a fresh start.
             window = self.get_parameter("recover_window").value
             bound = max(self.get_parameter("recover_timeout").value, window)
             first = self._first_heard
-            # the observer: its state (contact) and the force topic the liveness check watches
-            heard_both = (self._obs.get("algorithm") is not None and self._obs.get("contact") is not None
-                          and self._heard["force"])
+            heard_both = self._obs.get("algorithm") is not None and self._obs.get("contact") is not None
+            waited = now - self._t_start_wall >= bound
             if first is not None:
-                if now - first >= window and (heard_both or now - first >= bound):
+                if now - first >= window and (heard_both or waited):
                     self._recover()
-            elif now - self._t_start_wall >= bound:
+            elif waited:
                 self._recover()
             return
         if not self._sup.phase.active or self._t_ns is None:
