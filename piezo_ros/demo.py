@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from piezo_ros._process import stop_escalating
 from piezo_ros.errors import PiezoError
 from piezo_ros.grasp import GraspMetrics, GraspPhase, grasp_metrics, phase_segments
 from piezo_ros.timebase import NS_PER_S
@@ -122,21 +123,9 @@ class Graph:
 
     def stop(self, timeout: float = 10.0) -> list[str]:
         """SIGINT every process group, then SIGTERM, then SIGKILL; return what needed escalation."""
-        problems: list[str] = []
-        running = [(n, p) for n, p, _ in self.all if p.poll() is None]
-        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-            for _, p in running:
-                try:
-                    os.killpg(p.pid, sig)
-                except ProcessLookupError:
-                    pass
-            deadline = time.monotonic() + timeout
-            while running and time.monotonic() < deadline:
-                running = [(n, p) for n, p in running if p.poll() is None]
-                time.sleep(0.05)
-            if not running:
-                break
-            problems.append(f"{', '.join(n for n, _ in running)} still running after {sig.name}")
+        problems = [f"{', '.join(names)} still running after {sig.name}"
+                    for sig, names in stop_escalating([(n, p) for n, p, _ in self.all],
+                                                      timeout, group=True)]
         for name, p, log in self.all:
             p.wait()
             log.close()

@@ -34,6 +34,8 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+from piezo_ros._process import stop_escalating
+
 __all__ = ["RSS_GROWTH_BOUND_MB", "SAMPLE_TOPICS", "analyse_soak_bag", "build_parser", "main",
            "read_rss_mb", "run_soak"]
 
@@ -209,21 +211,9 @@ class _Graph:
         """SIGINT every node, then SIGTERM, then SIGKILL; what needed more than SIGINT."""
         import signal
 
-        problems: list[str] = []
-        running = [(n, p) for n, p, _ in self.procs if p.poll() is None]
-        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-            for _, p in running:
-                try:
-                    os.killpg(p.pid, sig)
-                except ProcessLookupError:
-                    pass
-            deadline = time.monotonic() + timeout
-            while running and time.monotonic() < deadline:
-                running = [(n, p) for n, p in running if p.poll() is None]
-                time.sleep(0.05)
-            if not running:
-                break
-            problems.append(f"{', '.join(n for n, _ in running)} still running after {sig.name}")
+        problems = [f"{', '.join(names)} still running after {sig.name}"
+                    for sig, names in stop_escalating([(n, p) for n, p, _ in self.procs],
+                                                      timeout, group=True)]
         for name, p, log in self.procs:
             p.wait()
             log.close()

@@ -23,6 +23,7 @@ from typing import Any
 import yaml
 
 from piezo_ros.errors import ConfigError
+from piezo_ros._process import stop_escalating
 
 __all__ = [
     "Bringup",
@@ -343,22 +344,10 @@ def _describe_rc(rc: int) -> str:
 def _stop_all(procs: list[_Proc], out: Any, timeout: float) -> bool:
     """SIGINT everything still running, then SIGTERM, then SIGKILL.  True if all stopped cleanly."""
     clean = True
-    running = [p for p in procs if p.popen.poll() is None]
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-        if not running:
-            break
-        for p in running:
-            try:
-                p.popen.send_signal(sig)
-            except ProcessLookupError:
-                pass
-        deadline = time.monotonic() + timeout
-        while running and time.monotonic() < deadline:
-            running = [p for p in running if p.popen.poll() is None]
-            time.sleep(0.02)
-        if running and sig != signal.SIGKILL:
-            names = ", ".join(p.spec.name for p in running)
-            out.write(f"[launch] {names} still running after {signal.Signals(sig).name}; escalating\n")
+    by_name = [(p.spec.name, p.popen) for p in procs]
+    for sig, names in stop_escalating(by_name, timeout, group=False, poll=0.02):
+        if sig != signal.SIGKILL:
+            out.write(f"[launch] {', '.join(names)} still running after {sig.name}; escalating\n")
             clean = False
     for p in procs:
         rc = p.popen.wait()
