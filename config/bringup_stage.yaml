@@ -13,6 +13,7 @@ nodes:
     params_file: controller_params.yaml
   - executable: reference_node
     params_file: reference_params.yaml
-    # lock-step runs faster or slower than real time: 0.1 s of simulated time (200 samples) ahead
-    # keeps the set-points in the controller's buffer even when this process is briefly starved
-    parameters: {lead_time: 0.1}
+    # lock-step runs faster or slower than real time: 0.5 s of simulated time (1000 samples) ahead
+    # keeps the set-points in the controller's buffer (20000) even when this process is starved
+    # for a while on a loaded machine (0.1 s was not always enough here)
+    parameters: {lead_time: 0.5}
