@@ -33,7 +33,7 @@ demo-stage: setup
 	$(ROS_ENV) python -m piezo_ros.demo_stage
 
 test: setup
-	$(ROS_ENV) python -m pytest -q test
+	$(ROS_ENV) python tools/run_tests.py
 
 bench: setup bench-core bench-control bench-diagnose
 bench-core: setup
