@@ -42,13 +42,9 @@ def rng() -> np.random.Generator:
 
 @pytest.fixture(autouse=True, scope="module")
 def _ros_domain(request: pytest.FixtureRequest):
-    """Give each test module its own ROS_DOMAIN_ID so DDS traffic never crosses tests.
-
-    The process id is mixed in: other sessions may run the same modules on this machine at the
-    same time, and the same domain would let their graphs inject messages into ours.
-    """
+    """Give each test module its own ROS_DOMAIN_ID so DDS traffic never crosses tests."""
     old = os.environ.get("ROS_DOMAIN_ID")
-    domain = 1 + (zlib.crc32(request.module.__name__.encode()) + os.getpid()) % 200
+    domain = 1 + zlib.crc32(request.module.__name__.encode()) % 100
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     yield
     if old is None:
