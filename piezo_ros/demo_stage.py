@@ -37,8 +37,8 @@ def run_demo(preset: str = "ch4_stage", periods: int = 2, seed: int = 0,
     """Drive the plant node for ``periods`` input periods; return the loop figures (fractions)."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
+    from piezo_msgs.msg import Command
     from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64
 
     from piezo_ros.cli.piezo_ros import get_executable_path
     from piezo_ros.nodes._common import SAMPLE_QOS
@@ -58,13 +58,14 @@ def run_demo(preset: str = "ch4_stage", periods: int = 2, seed: int = 0,
     rclpy.init(context=ctx)
     try:
         node = rclpy.create_node("demo_stage_driver", namespace="/demo_stage", context=ctx)
-        pub = node.create_publisher(Float64, "command", SAMPLE_QOS)
-        msg = Float64()
+        pub = node.create_publisher(Command, "command", SAMPLE_QOS)
+        msg = Command()
 
         def on_sample(m: JointState) -> None:
             k = len(y)
             y.append(m.position[0])
             if k < n:
+                msg.header.stamp = m.header.stamp
                 msg.data = float(u[k])
                 pub.publish(msg)
 

@@ -38,8 +38,8 @@ def run(tmp_path_factory):
     from piezo_msgs.msg import ControllerState
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
+    from piezo_msgs.msg import Command
     from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64
 
     from piezo_ros.nodes._common import SAMPLE_QOS
     from piezo_ros.physics import Plant, load_preset
@@ -56,7 +56,13 @@ def run(tmp_path_factory):
         pub_y = h.node.create_publisher(JointState, "joint_states", SAMPLE_QOS)
         pub_r = h.node.create_publisher(JointState, "reference", SAMPLE_QOS)
         cmds: list[float] = []
-        h.node.create_subscription(Float64, "command", lambda m: cmds.append(m.data), SAMPLE_QOS)
+        cmd_stamps: list[int] = []        # header stamp of each command [ns]
+
+        def on_command(m: Command) -> None:
+            cmds.append(m.data)
+            cmd_stamps.append(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)
+
+        h.node.create_subscription(Command, "command", on_command, SAMPLE_QOS)
         h.node.create_subscription(ControllerState, "controller_state",
                                    lambda m: rec["states"].append(m), SAMPLE_QOS)
         client = AsyncParameterClient(h.node, f"{NS}/controller_node")
@@ -110,6 +116,7 @@ def run(tmp_path_factory):
             pub_y.publish(m)
             assert h.spin_until(lambda: len(cmds) > n0, 10.0), f"no command for sample {k}\n{ctrl.text()}"
             u = cmds[n0]
+            rec.setdefault("stamp_pairs", []).append((round(k * T * 1e9), cmd_stamps[n0]))
             plant.step(u)
             rec["y"].append(y)
             rec["u"].append(u)
@@ -132,6 +139,8 @@ def run(tmp_path_factory):
                 n_cmd, n_state = len(cmds), len(rec["states"])
                 h.spin_for(1.0)                              # > 0.3 s without a measurement
                 rec["events"]["watchdog_cmds"] = cmds[n_cmd:]
+                rec["events"]["watchdog_cmd_stamps"] = cmd_stamps[n_cmd:]
+                rec["events"]["last_answered"] = round((k - 1) * T * 1e9)
                 rec["events"]["watchdog_states"] = rec["states"][n_state:]
                 rec["param_results"]["timeout_back"] = set_params(("watchdog_min_timeout", 2.0))
             sample(k)
@@ -210,6 +219,17 @@ def test_commands_equal_the_pure_controller_core(run):
     ref = _replica(run)
     assert np.ptp(u) > 0.5                     # it really controlled something
     np.testing.assert_allclose(u, ref, rtol=0, atol=1e-9)
+
+
+def test_each_command_is_stamped_with_the_measurement_it_answers(run):
+    """The command for the measurement stamped t_k carries t_k (a lock-step plant applies it to
+    sample k only); the watchdog's safe command keeps the stamp of the last sample answered, so a
+    lock-step plant holds it instead of advancing a sample."""
+    pairs = run["stamp_pairs"]
+    assert len(pairs) >= N_TOTAL
+    assert all(sent == got for sent, got in pairs), [p for p in pairs if p[0] != p[1]][:5]
+    ev = run["events"]
+    assert ev["watchdog_cmd_stamps"] and set(ev["watchdog_cmd_stamps"]) == {ev["last_answered"]}
 
 
 def test_runtime_gain_and_algorithm_switch_accepted_without_jump(run):

@@ -25,7 +25,8 @@ def run(tmp_path_factory):
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64, String
+    from piezo_msgs.msg import Command
+    from std_msgs.msg import String
 
     from piezo_ros.nodes._common import SAMPLE_QOS, STATUS_QOS
 
@@ -36,8 +37,8 @@ def run(tmp_path_factory):
     status: list[dict[str, str]] = []
     rec: dict = {}
     with node_process("plant_node", params, NS, log) as plant, harness("driver", NS) as h:
-        pub = h.node.create_publisher(Float64, "command", SAMPLE_QOS)
-        msg = Float64(data=U_STEP)
+        pub = h.node.create_publisher(Command, "command", SAMPLE_QOS)
+        msg = Command(data=U_STEP)
         state = {"send": False}
 
         def on_sample(m: JointState) -> None:
@@ -61,7 +62,7 @@ def run(tmp_path_factory):
         h.spin_for(1.0)                                  # silence > lockstep_timeout
         rec["silent_status"] = dict(status[-1])
         # QoS mismatch: a best-effort publisher; type mismatch: String, from another participant.
-        h.node.create_publisher(Float64, "command",
+        h.node.create_publisher(Command, "command",
                                 QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
         other = Harness("wrong_type", NS)
         try:

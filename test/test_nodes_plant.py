@@ -39,8 +39,8 @@ def lockstep_run(tmp_path_factory):
     """Drive N samples, then go silent for N_IDLE timeouts; return everything observed."""
     from diagnostic_msgs.msg import DiagnosticArray
     from rosgraph_msgs.msg import Clock
+    from piezo_msgs.msg import Command
     from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64
 
     from piezo_ros.nodes._common import CLOCK_QOS, SAMPLE_QOS, STATUS_QOS
     from piezo_ros.physics import load_preset
@@ -54,14 +54,15 @@ def lockstep_run(tmp_path_factory):
     sent: list[float] = []
     statuses: list[dict[str, str]] = []
     with node_process("plant_node", params, NS, log) as plant, harness("driver", NS) as h:
-        pub = h.node.create_publisher(Float64, "command", SAMPLE_QOS)
-        msg = Float64()
+        pub = h.node.create_publisher(Command, "command", SAMPLE_QOS)
+        msg = Command()
 
         def on_sample(m: JointState) -> None:
             t_ns = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
             samples.append((t_ns, m.position[0], m.velocity[0], m.effort[0]))
             k = len(samples) - 1
             if k < N:
+                msg.header.stamp = m.header.stamp
                 msg.data = _command(k, desc.amplifier.v_max)
                 sent.append(msg.data)
                 pub.publish(msg)
@@ -162,8 +163,8 @@ def test_lockstep_timeout_holds_the_last_command(lockstep_run):
 def gripper_run(tmp_path_factory):
     """The ch. 11 gripper plant: joint_states and force for a command ramp into contact."""
     from geometry_msgs.msg import WrenchStamped
+    from piezo_msgs.msg import Command
     from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64
 
     from piezo_ros.nodes._common import SAMPLE_QOS
     from piezo_ros.physics import load_preset
@@ -177,13 +178,14 @@ def gripper_run(tmp_path_factory):
     force: list[tuple[int, float]] = []
     with node_process("plant_node", {"plant": preset, "seed": SEED, "lockstep_timeout": 2.0},
                       "/gripper_test", log) as plant, harness("driver", "/gripper_test") as h:
-        pub = h.node.create_publisher(Float64, "command", SAMPLE_QOS)
-        msg = Float64()
+        pub = h.node.create_publisher(Command, "command", SAMPLE_QOS)
+        msg = Command()
 
         def on_sample(m: JointState) -> None:
             k = len(pos)
             pos.append(m.position[0])
             if k < n:
+                msg.header.stamp = m.header.stamp
                 msg.data = float(u[k])
                 pub.publish(msg)
 
@@ -210,3 +212,91 @@ def test_gripper_force_topic_equals_simulate(gripper_run):
     np.testing.assert_allclose(f, sim.force, rtol=0, atol=1e-12 * max(np.max(np.abs(sim.force)), 1e-9))
     np.testing.assert_allclose(r["pos"], sim.position, rtol=0, atol=1e-12 * np.max(np.abs(sim.position)))
     assert np.max(sim.force_true) > 0.0             # the ramp reached the object: real contact
+
+
+# ---------------------------------------------------------------- stamped commands (issue 7)
+LATE_AT = 40       # the reply to this sample is withheld past the timeout, then sent late
+DUP_AT = 60        # this sample gets its reply twice (the second with another value)
+AHEAD_AT = 80      # this sample first gets a command stamped 1 s ahead
+N_LATE = 120
+LATE_TIMEOUT = 0.3
+
+
+def _late_value(k: int) -> float:
+    return 0.01 * (k % 50) + 0.5
+
+
+@pytest.fixture(scope="module")
+def late_command_run(tmp_path_factory):
+    """Lock-step where one reply comes after the timeout, one twice, one stamped ahead."""
+    from builtin_interfaces.msg import Time
+    from diagnostic_msgs.msg import DiagnosticArray
+    from piezo_msgs.msg import Command
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Header
+
+    from piezo_ros.nodes._common import SAMPLE_QOS, STATUS_QOS
+
+    log = tmp_path_factory.mktemp("late") / "plant.log"
+    params = {"plant": PRESET, "seed": SEED, "mode": "lockstep",
+              "lockstep_timeout": LATE_TIMEOUT, "status_period": 0.1,
+              "max_samples": N_LATE + 1}      # done after the reply to sample N_LATE: no more timeouts
+    samples: list[tuple[int, float]] = []
+    statuses: list[dict[str, str]] = []
+    with node_process("plant_node", params, NS + "_late", log) as plant, \
+            harness("driver", NS + "_late") as h:
+        pub = h.node.create_publisher(Command, "command", SAMPLE_QOS)
+        withheld: list = []
+
+        def send(stamp: Time, value: float) -> None:
+            pub.publish(Command(header=Header(stamp=stamp), data=value))
+
+        def on_sample(m: JointState) -> None:
+            samples.append((m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, m.effort[0]))
+            k = len(samples) - 1
+            if k > N_LATE:
+                return
+            if k == LATE_AT:
+                withheld.append(m.header.stamp)      # no reply: the plant times out
+                return
+            if k == LATE_AT + 1:
+                send(withheld[0], 9.0)              # the late reply arrives first
+            if k == AHEAD_AT:
+                send(Time(sec=m.header.stamp.sec + 1, nanosec=m.header.stamp.nanosec), 8.0)
+            send(m.header.stamp, _late_value(k))
+            if k == DUP_AT:
+                send(m.header.stamp, 7.0)
+
+        h.node.create_subscription(JointState, "joint_states", on_sample, SAMPLE_QOS)
+        h.node.create_subscription(DiagnosticArray, "plant_status",
+                                   lambda m: statuses.append(status_values(m)), STATUS_QOS)
+        assert h.spin_until(lambda: bool(statuses) and statuses[-1]["done"] == "true", 45.0), \
+            plant.text()
+        log_text = plant.text()
+        plant.stop()
+    return {"samples": samples, "statuses": statuses, "log": log_text}
+
+
+def test_late_duplicate_and_ahead_commands_do_not_shift_the_loop(late_command_run):
+    """effort[0] of sample k+1 is the command stamped t_k, for every k: the timeout held the
+    previous command for sample LATE_AT, and neither the late reply (9 V), the duplicate (7 V)
+    nor the command stamped ahead (8 V) was ever applied; without stamps the late reply would
+    have been applied to sample LATE_AT + 1 and every later command one sample late."""
+    s = late_command_run["samples"]
+    stamps = [t for t, _ in s]
+    T_ns = stamps[1] - stamps[0]
+    assert stamps[: N_LATE + 1] == [k * T_ns for k in range(N_LATE + 1)]   # one sample per step
+    expected = [0.0] + [_late_value(k - 1 if k - 1 != LATE_AT else LATE_AT - 1)
+                        for k in range(1, N_LATE + 1)]
+    assert [e for _, e in s[: N_LATE + 1]] == pytest.approx(expected, abs=1e-12)
+
+
+def test_late_and_duplicate_commands_counted_as_stale(late_command_run):
+    """plant_status: 1 timeout, 2 stale commands (late + duplicate), 1 rejected (ahead)."""
+    r = late_command_run
+    final = r["statuses"][-1]
+    assert final["timeouts"] == "1"
+    assert final["stale_commands"] == "2"
+    assert final["rejected_commands"] == "1"
+    assert "held, not applied to sample" in r["log"]
+    assert "is ahead of sample" in r["log"]

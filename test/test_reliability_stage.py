@@ -70,8 +70,8 @@ class _World:
     def __init__(self, h: Any) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
         from piezo_msgs.msg import ControllerState
+        from piezo_msgs.msg import Command
         from sensor_msgs.msg import JointState
-        from std_msgs.msg import Float64
 
         from piezo_ros.nodes._common import SAMPLE_QOS, STATUS_QOS
 
@@ -85,7 +85,7 @@ class _World:
         self.modes: dict[int, str] = {}          # sample stamp -> what the relay did with it
         self._pub_js = n.create_publisher(JointState, "joint_states", SAMPLE_QOS)
         self.pub_ref = n.create_publisher(JointState, "reference", SAMPLE_QOS)
-        self.pub_cmd = n.create_publisher(Float64, "command", SAMPLE_QOS)
+        self.pub_cmd = n.create_publisher(Command, "command", SAMPLE_QOS)
         n.create_subscription(JointState, "joint_states_raw", self._relay, SAMPLE_QOS)
         n.create_subscription(ControllerState, "controller_state", self.states.append, SAMPLE_QOS)
         n.create_subscription(DiagnosticArray, "plant_status",
@@ -128,9 +128,9 @@ class _World:
         self.pub_ref.publish(m)
 
     def cmd(self, u: float) -> None:
-        from std_msgs.msg import Float64
+        from piezo_msgs.msg import Command
 
-        self.pub_cmd.publish(Float64(data=u))
+        self.pub_cmd.publish(Command(data=u))       # unstamped: for the current sample
 
 
 def _stamp(m: Any) -> int:

@@ -121,8 +121,8 @@ class _LockstepDriver:
     """Minimal controller for the real plant_node: one command per sample, counted."""
 
     def __init__(self, node: Any, n_total: int, preset: str) -> None:
+        from piezo_msgs.msg import Command
         from sensor_msgs.msg import JointState
-        from std_msgs.msg import Float64
 
         from piezo_ros.nodes._common import SAMPLE_QOS
 
@@ -131,9 +131,9 @@ class _LockstepDriver:
             [_plant_exe(), "--ros-args", "-p", f"plant:={preset}", "-p", "mode:=lockstep",
              "-p", f"max_samples:={n_total}", "-p", "lockstep_timeout:=30.0", "-r", f"__ns:={ns}"],
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        self.pub = node.create_publisher(Float64, "command", SAMPLE_QOS)
+        self.pub = node.create_publisher(Command, "command", SAMPLE_QOS)
         self.sub = node.create_subscription(JointState, "joint_states", self._on_sample, SAMPLE_QOS)
-        self.cmd = Float64()
+        self.cmd = Command()
         self.got = 0
         self.gaps = 0          # samples whose stamp is not the previous + T (would mean a bug)
         self.last_ns: int | None = None
@@ -150,6 +150,7 @@ class _LockstepDriver:
             elif abs(d - self.step_ns) > 1:
                 self.gaps += 1
         self.last_ns = t_ns
+        self.cmd.header.stamp = m.header.stamp      # the sample the next command answers
         self.got += 1
         if self.paused:
             self.pending = True

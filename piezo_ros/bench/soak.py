@@ -45,6 +45,7 @@ SAMPLE_TOPICS = ("joint_states", "force", "force_estimate", "force_observer_stat
 LOW_RATE_TOPICS = ("grasp_status", "plant_status")
 DEFAULT_SIM_SECONDS = 600.0
 DEFAULT_OUTPUT = "bench_output/soak.json"
+SOAK_LOCKSTEP_TIMEOUT = 5.0              # [s] plant lockstep_timeout during the soak
 RSS_GROWTH_BOUND_MB = 25.0               # per node process, warm-up mark -> end
 WARMUP_FRACTION = 0.1                    # the "start" RSS is taken after this much of the run
 SHORT_GRASP = {"hold_time": 0.6, "approach_speed": 1.0e-4}   # as `make demo --short`
@@ -306,7 +307,11 @@ def run_soak(sim_seconds: float, *, bag_dir: Path, log_dir: Path, timeout: float
         # Sample 0 only once the recorder is up too (it subscribes within discovery_period),
         # so the bag can hold every sample from the first one.
         "plant_node": {"max_samples": n, "wait_for_nodes":
-                       "controller_node,force_observer_node,supervisor_node,recorder_node"},
+                       "controller_node,force_observer_node,supervisor_node,recorder_node",
+                       # endurance, not fault response (the fault tests use 0.2-0.5 s): a 2-core
+                       # VM starves a process for over 0.5 s now and then; with 5 s such a stall
+                       # pauses simulated time instead of holding a sample (still counted late)
+                       "lockstep_timeout": SOAK_LOCKSTEP_TIMEOUT},
         "recorder_node": {"output": str(bag_dir), "discovery_period": 0.1},
         "supervisor_node": dict(SHORT_GRASP),
     }
@@ -437,6 +442,8 @@ def _figures(sim_seconds: float, n: int, n_published: int, final: dict[str, str]
         "late_samples": late,
         "plant_timeouts": int(final.get("timeouts", "0")),
         "plant_rejected_commands": int(final.get("rejected_commands", "0")),
+        "plant_stale_commands": int(final.get("stale_commands", "0")),
+        "plant_lockstep_timeout_s": SOAK_LOCKSTEP_TIMEOUT,
         "clock_drift_ns": analysis["clock_drift_ns"],
         "sim_rate_per_tenth": [round(r, 4) for r in rates],
         "sim_rate_last_over_first": round(rates[-1] / rates[0], 4) if len(rates) >= 2 and rates[0] > 0 else None,

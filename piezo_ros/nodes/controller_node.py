@@ -3,7 +3,7 @@
 Subscribes ``reference`` (sensor_msgs/JointState: ``position[0]`` [m]; a finite ``effort[0]``
 is a force set-point [N] and switches to force mode), ``joint_states`` (the measured position)
 and, in force mode, ``force_estimate`` (geometry_msgs/WrenchStamped).  Publishes ``command``
-(std_msgs/Float64 [V]) and ``controller_state`` (piezo_msgs/ControllerState).  ``algorithm`` and
+(piezo_msgs/Command [V], stamped with the measurement it answers) and ``controller_state`` (piezo_msgs/ControllerState).  ``algorithm`` and
 ``gains`` change at run time without a command jump (the new controller starts from the last
 command and measurement).  A wall-clock watchdog holds a safe command and reports when no
 measurement arrives for ``watchdog_periods`` sample periods (at least
@@ -19,10 +19,9 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
-from piezo_msgs.msg import ControllerState
+from piezo_msgs.msg import Command, ControllerState
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64
 
 from piezo_ros.errors import ConfigError, PiezoError
 from piezo_ros.nodes._common import (
@@ -173,10 +172,10 @@ class ControllerNode(ParameterizedNode):
         self.samples = 0
         self.watchdog_trips = 0
 
-        self._cmd = Float64()
+        self._cmd = Command()
         self._state = ControllerState()
         self._pub_cmd = self.create_publisher(
-            Float64, "command", SAMPLE_QOS,
+            Command, "command", SAMPLE_QOS,
             event_callbacks=make_event_callbacks(self, "command", publisher=True))
         self._pub_state = self.create_publisher(ControllerState, "controller_state", SAMPLE_QOS)
         self.create_subscription(
@@ -189,7 +188,7 @@ class ControllerNode(ParameterizedNode):
             WrenchStamped, "force_estimate", self._on_force, SAMPLE_QOS,
             event_callbacks=make_event_callbacks(self, "force_estimate", publisher=False))
         self._type_guard = TopicTypeGuard(self, {
-            "command": Float64, "joint_states": JointState, "reference": JointState,
+            "command": Command, "joint_states": JointState, "reference": JointState,
             "force_estimate": WrenchStamped, "controller_state": ControllerState})
         # plant_status is transient-local: a (re)started controller learns the command the
         # plant holds and starts from it, so a restart gives no command jump.
@@ -401,6 +400,7 @@ class ControllerNode(ParameterizedNode):
         self._y_last = y
         self._u = u
         self.samples += 1
+        self._cmd.header.stamp = msg.header.stamp     # the sample this command answers
         self._cmd.data = u
         self._pub_cmd.publish(self._cmd)
         self._publish_state(msg.header.stamp, ref, meas, u, out, stuck, status)
@@ -467,8 +467,8 @@ class ControllerNode(ParameterizedNode):
         status = f"watchdog: no measurement for {silent:.3f} s"
         self.get_logger().warning(f"{status}; holding {u:.6g} V")
         if self._watchdog_action == "safe_command" and u != self._u:
-            # hold_last publishes nothing: the plant already holds it, and in lock-step an
-            # extra command would advance the plant by a sample.
+            # hold_last publishes nothing: the plant already holds it.  This one keeps the
+            # stamp of the last sample answered, so a lock-step plant holds it without advancing.
             self._u = u
             self._cmd.data = u
             self._pub_cmd.publish(self._cmd)

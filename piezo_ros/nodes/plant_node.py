@@ -1,11 +1,13 @@
 """plant_node: the simulated piezo stage or gripper, and the time master of the graph.
 
-Subscribes ``command`` (std_msgs/Float64, volts at the amplifier input), publishes
+Subscribes ``command`` (piezo_msgs/Command: volts at the amplifier input, stamped with the
+sample it answers), publishes
 ``joint_states`` (position [m], velocity [m/s], effort = the command the amplifier holds [V]), ``force`` (geometry_msgs/WrenchStamped, only
 for a plant with a force sensor or contact model), ``/clock`` and ``plant_status``
 (diagnostic_msgs/DiagnosticArray).  In lock-step mode the plant advances one sample per
-received command (timing out and holding the last command, with a warning, when none
-arrives); in free-running mode a wall-clock timer advances it and the last command is held
+command for the sample it waits on (timing out and holding the last command, with a warning,
+when none arrives; a command that answers an earlier sample only updates the held value, so a
+late command never shifts the loop by a sample); in free-running mode a wall-clock timer advances it and the last command is held
 (zero-order hold), as real hardware does.
 """
 from __future__ import annotations
@@ -16,10 +18,10 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
+from piezo_msgs.msg import Command
 from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64
 
 from piezo_ros.errors import ConfigError
 from piezo_ros.nodes._common import (
@@ -34,7 +36,7 @@ from piezo_ros.nodes._common import (
     run_node,
     set_stamp,
 )
-from piezo_ros.timebase import s_to_ns
+from piezo_ros.timebase import s_to_ns, stamp_to_ns
 
 __all__ = ["PlantNode", "load_plant_description", "main"]
 
@@ -108,6 +110,7 @@ class PlantNode(ParameterizedNode):
         self.saturated_samples = 0
         self.rejected_commands = 0
         self.timeouts = 0
+        self.stale_commands = 0         # lock-step: commands for a sample already passed
         self._consecutive_timeouts = 0
         self.late_samples = 0
         self._last_command_wall = time.monotonic()
@@ -141,10 +144,10 @@ class PlantNode(ParameterizedNode):
         self._pub_clock = self.create_publisher(ClockMsg, "/clock", CLOCK_QOS)
         self._pub_status = self.create_publisher(DiagnosticArray, "plant_status", STATUS_QOS)
         self._sub_cmd = self.create_subscription(
-            Float64, "command", self._on_command, SAMPLE_QOS,
+            Command, "command", self._on_command, SAMPLE_QOS,
             event_callbacks=make_event_callbacks(self, "command", publisher=False))
 
-        topics: dict[str, type] = {"command": Float64, "joint_states": JointState}
+        topics: dict[str, type] = {"command": Command, "joint_states": JointState}
         if self._has_force:
             topics["force"] = WrenchStamped
         self._type_guard = TopicTypeGuard(self, topics)
@@ -181,7 +184,7 @@ class PlantNode(ParameterizedNode):
             self._status_timer.timer_period_ns = int(self._status_period * 1e9)
 
     # ---------------------------------------------------------------- inputs
-    def _valid_command(self, msg: Float64) -> float | None:
+    def _valid_command(self, msg: Command) -> float | None:
         u = msg.data
         if not finite(u):
             self.rejected_commands += 1
@@ -194,7 +197,11 @@ class PlantNode(ParameterizedNode):
             return None
         return float(u)
 
-    def _on_command(self, msg: Float64) -> None:
+    def _on_command(self, msg: Command) -> None:
+        lockstep = self._mode == "lockstep" and self._started and not self.done
+        which = self._which_sample(msg) if lockstep else "current"
+        if which == "ahead":
+            return
         u = self._valid_command(msg)
         if u is not None:   # a rejected (NaN/inf) command is no sign of life: silence goes on
             self._u = u
@@ -203,8 +210,38 @@ class PlantNode(ParameterizedNode):
             if self._silent:
                 self._silent = False
                 self.get_logger().info("commands resumed")
-        if self._mode == "lockstep" and self._started and not self.done:
+        if lockstep and which == "current":
             self._advance(self._u if u is not None else self._held_command())
+
+    def _which_sample(self, msg: Command) -> str:
+        """Lock-step: ``current`` if ``msg`` answers the sample published last (stamp t_k or 0).
+
+        ``stale``: stamped with an earlier sample, it arrived after a timeout moved the plant on.
+        Applying it to sample k would run the loop one sample late from then on (the stamp is
+        what keeps plant and controller in step), so its value only becomes the held command and
+        the plant waits on for the command of sample k.  ``ahead``: a stamp after t_k answers no
+        sample of this plant (a controller still on a previous run): rejected.
+        """
+        t_c = stamp_to_ns(msg.header.stamp)
+        t_k = s_to_ns(self.k * self._T)
+        if t_c in (0, t_k):
+            return "current"
+        if t_c < t_k:
+            self.stale_commands += 1
+            n = self.stale_commands
+            if n <= 10 or n % 1000 == 0:
+                self.get_logger().warning(
+                    f"command for t = {t_c * 1e-9:.6f} s arrived while waiting on sample {self.k} "
+                    f"(t = {t_k * 1e-9:.6f} s): held, not applied to sample {self.k} "
+                    f"({n} stale)")
+            return "stale"
+        self.rejected_commands += 1
+        self.get_logger().error(
+            f"command for t = {t_c * 1e-9:.6f} s is ahead of sample {self.k} "
+            f"(t = {t_k * 1e-9:.6f} s): rejected ({self.rejected_commands} rejected)",
+            throttle_duration_sec=1.0)
+        self._event(f"rejected command ahead of sample {self.k}")
+        return "ahead"
 
     # ---------------------------------------------------------------- lock-step
     def _peers_ready(self) -> bool:
@@ -354,6 +391,7 @@ class PlantNode(ParameterizedNode):
             "saturated_samples": str(self.saturated_samples),
             "rejected_commands": str(self.rejected_commands),
             "timeouts": str(self.timeouts),
+            "stale_commands": str(self.stale_commands),
             "holding": str(holding).lower(),
             "late_samples": str(self.late_samples),
             "done": str(self.done).lower(),

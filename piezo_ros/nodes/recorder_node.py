@@ -67,7 +67,9 @@ class RecorderNode(ParameterizedNode):
         ParamSpec("max_flush_interval", 1.0,
                   "longest time between flushes: the most a SIGKILL can lose", unit="s",
                   lo=0.01, hi=60.0),
-        ParamSpec("queue_depth", 1000, "subscription history depth (deep: no loss at kHz rates)",
+        # 10000: a keep-last reader drops what it holds unread beyond its depth; 1000 lost 39
+        # force_observer_state messages in a 180 s soak when this process was starved for a while
+        ParamSpec("queue_depth", 10000, "subscription history depth (deep: no loss at kHz rates)",
                   lo=1, hi=100000, read_only=True),
         ParamSpec("discovery_period", 0.5, "how often the graph is polled for new topics",
                   unit="s", lo=0.05, hi=60.0),
