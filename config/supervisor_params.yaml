@@ -25,5 +25,5 @@
     liveness_timeout: 1.0        # [s] wall time without plant/controller/observer messages -> abort
     status_rate: 50.0            # [Hz] grasp_status rate besides every phase change
     recover_window: 0.5          # [s] wall time listening at start to reconstruct the phase
-    recover_timeout: 5.0         # [s] wall, from start: stop waiting for controller + observer
+    recover_timeout: 15.0        # [s] wall, from the first sample: stop waiting for controller + observer
     auto_grasp: ""               # "" | switching | monitoring

@@ -42,9 +42,15 @@ def rng() -> np.random.Generator:
 
 @pytest.fixture(autouse=True, scope="module")
 def _ros_domain(request: pytest.FixtureRequest):
-    """Give each test module its own ROS_DOMAIN_ID so DDS traffic never crosses tests."""
+    """Give each test module its own ROS_DOMAIN_ID so DDS traffic never crosses tests.
+
+    The process id is mixed in: another checkout may run the same modules on this machine at the
+    same time (a clean-clone check, CI), and the same domain would let its graph inject messages
+    into ours.  1..100 only: ROS 2 documents 0..101 as the domains whose DDS ports stay below
+    Linux's ephemeral port range (32768+), where a port can already be taken.
+    """
     old = os.environ.get("ROS_DOMAIN_ID")
-    domain = 1 + zlib.crc32(request.module.__name__.encode()) % 100
+    domain = 1 + (zlib.crc32(request.module.__name__.encode()) + os.getpid()) % 100
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     yield
     if old is None:

@@ -133,6 +133,47 @@ def status_values(msg: Any) -> dict[str, str]:
     return {kv.key: kv.value for kv in msg.status[0].values}
 
 
+def sample_index(msg: Any, sample_time: float) -> int:
+    """k of a message stamped k T."""
+    return round((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9) / sample_time)
+
+
+def assert_plant_holds_last_command(status: Mapping[str, str], efforts: Mapping[int, float],
+                                    commands: list[tuple[int, float]], step: float) -> float:
+    """Lock-step plant after its controller was SIGKILLed: it holds the controller's last command.
+
+    ``status``: a plant_status after the timeouts; ``efforts``: sample k -> joint_states effort[0]
+    (the command applied over the period before k); ``commands``: (k, command) as the controller
+    stamped them; ``step``: the controller's largest per-sample command change.  The dead
+    controller never answered sample K = sample - consecutive_timeouts; every timeout since
+    advanced with the command of sample K - 1.  A SIGKILLed writer cannot repair what this test's
+    reader missed, so its last commands may never arrive here: the newest one that did is
+    compared, allowing ``step`` per sample in between.  Returns the held command.
+    """
+    import pytest
+
+    held = float(status["u_applied"])
+    k_now, n = int(status["sample"]), int(status["consecutive_timeouts"])
+    k_unanswered = k_now - n
+    assert n >= 3 and status["holding"] == "true", status
+    assert [efforts.get(k) for k in range(k_unanswered, k_now + 1)] == \
+        [pytest.approx(held, rel=1e-8, abs=1e-12)] * (n + 1), (k_unanswered, k_now)
+    sent = [(k, u) for k, u in commands if k <= k_unanswered - 1]
+    assert sent, commands[-5:]
+    k_last, u_last = sent[-1]
+    gap = k_unanswered - 1 - k_last
+    assert abs(held - u_last) <= gap * step + 1e-8 * max(1.0, abs(held)), (held, u_last, gap, step)
+    return held
+
+
+def first_new_command(efforts: Mapping[int, float], after: int, held: float) -> float:
+    """The first applied command after sample ``after`` that is not ``held`` (a restarted
+    controller's first command, as the plant applied it)."""
+    new = [efforts[k] for k in sorted(efforts) if k > after and efforts[k] != held]
+    assert new, f"no new command after sample {after}"
+    return new[0]
+
+
 class Launcher:
     """`piezo-ros launch` as a subprocess whose output is collected; always cleaned up."""
 

@@ -15,22 +15,6 @@ from piezo_ros.demo import DemoError, Driver, Graph, _bringup_path
 pytestmark = pytest.mark.ros
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _private_domain():
-    """A ROS domain of this process alone (101-200, outside conftest's 1-100): other sessions run the
-    same test modules at the same time on this machine, and the same domain would cross-talk."""
-    import os
-    import zlib
-
-    old = os.environ.get("ROS_DOMAIN_ID")
-    os.environ["ROS_DOMAIN_ID"] = str(101 + (zlib.crc32(__name__.encode()) + os.getpid()) % 100)
-    yield
-    if old is None:
-        os.environ.pop("ROS_DOMAIN_ID", None)
-    else:
-        os.environ["ROS_DOMAIN_ID"] = old
-
-
 def _events(driver: Driver, log: list) -> None:
     s = driver.status
     if s is not None and (not log or (log[-1][0], log[-1][1]) != (s.phase, s.event)):

@@ -16,22 +16,6 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _private_domain():
-    """A ROS domain of this process alone (101-200, outside conftest's 1-100): other sessions run the
-    same test modules at the same time on this machine, and the same domain would cross-talk."""
-    import os
-    import zlib
-
-    old = os.environ.get("ROS_DOMAIN_ID")
-    os.environ["ROS_DOMAIN_ID"] = str(101 + (zlib.crc32(__name__.encode()) + os.getpid()) % 100)
-    yield
-    if old is None:
-        os.environ.pop("ROS_DOMAIN_ID", None)
-    else:
-        os.environ["ROS_DOMAIN_ID"] = old
-
-
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.CompletedProcess[str], Path, str]:
     out = tmp_path_factory.mktemp("demo")

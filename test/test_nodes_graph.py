@@ -14,21 +14,33 @@ import re
 import signal
 import textwrap
 import time
+from typing import Any
 
 import numpy as np
 import pytest
 
 from conftest import CONFIG
-from nodes_support import Launcher, alive, harness, node_process, status_values
+from nodes_support import (Launcher, alive, assert_plant_holds_last_command, first_new_command, harness,
+                           node_process, sample_index, status_values)
 
 pytestmark = pytest.mark.ros
 
 NS = "graph_test"
 TIMEOUT = 0.5
+T = 5e-4                 # [s] ch4_stage sample time
 
 
-def _rms_offline(n: int, t_from: float) -> float:
-    """The same closed loop with the pure cores: PID defaults, the bringup's sine, seed 0."""
+def _t(m: Any) -> float:
+    return m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+
+
+def _rms_offline(n: int, t_from: float, k_first_ref: int = 0) -> float:
+    """The same closed loop with the pure cores: PID defaults, the bringup's sine, seed 0.
+
+    Before sample ``k_first_ref`` the controller had no set-point yet (its subscription to the
+    reference node was matched late, as DDS discovery on a loaded machine can be) and held: the
+    core sees a NaN set-point there too.
+    """
     from piezo_ros.control import ControllerModel, make_controller
     from piezo_ros.control.references import make_reference
     from piezo_ros.physics import Plant, load_preset
@@ -41,7 +53,7 @@ def _rms_offline(n: int, t_from: float) -> float:
     err = []
     for k in range(n):
         y = plant.peek().position
-        o = ctrl.update(ref(k * T), y, ref((k + 1) * T))
+        o = ctrl.update(ref(k * T), y, ref((k + 1) * T)) if k >= k_first_ref else ctrl.update(math.nan, y)
         plant.step(o.u)
         if k * T >= t_from:
             err.append(y - ref(k * T))
@@ -51,7 +63,8 @@ def _rms_offline(n: int, t_from: float) -> float:
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     from diagnostic_msgs.msg import DiagnosticArray
-    from piezo_msgs.msg import ControllerState
+    from piezo_msgs.msg import Command, ControllerState
+    from sensor_msgs.msg import JointState
 
     from piezo_ros.nodes._common import SAMPLE_QOS, STATUS_QOS
 
@@ -67,14 +80,24 @@ def run(tmp_path_factory):
     la = Launcher(bringup)
     try:
         with harness("observer", f"/{NS}") as h:
-            h.node.create_subscription(ControllerState, "controller_state",
-                                       lambda m: rec["states"].append(m), SAMPLE_QOS)
+            def on_state(m: ControllerState) -> None:
+                rec["states"].append(m)
+                if "t_first_ref" not in rec and math.isfinite(m.reference):
+                    rec["t_first_ref"] = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+
+            h.node.create_subscription(ControllerState, "controller_state", on_state, SAMPLE_QOS)
+            # the commands the plant applied: effort[0] of sample k+1 is the one of sample k
+            rec["efforts"], rec["commands"] = {}, []
+            h.node.create_subscription(
+                JointState, "joint_states",
+                lambda m: rec["efforts"].__setitem__(sample_index(m, T), m.effort[0]), SAMPLE_QOS)
+            h.node.create_subscription(
+                Command, "command", lambda m: rec["commands"].append((sample_index(m, T), m.data)), SAMPLE_QOS)
             h.node.create_subscription(DiagnosticArray, "plant_status",
                                        lambda m: rec["status"].append(status_values(m)), STATUS_QOS)
-            # Phase 1: run until 1.5 s of simulated time.
-            assert h.spin_until(lambda: rec["states"] and rec["states"][-1].header.stamp.sec >= 1
-                                and rec["states"][-1].header.stamp.nanosec >= 5e8, 60.0), \
-                "\n".join(la.lines[-30:])
+            # Phase 1: run until 1.5 s of simulated time after the first set-point.
+            assert h.spin_until(lambda: "t_first_ref" in rec and _t(rec["states"][-1]) >= rec["t_first_ref"] + 1.5,
+                                60.0), "\n".join(la.lines[-30:])
             h.spin_for(0.3)
             rec["phase1_status"] = dict(rec["status"][-1])
             rec["phase1_states"] = len(rec["states"])
@@ -82,16 +105,17 @@ def run(tmp_path_factory):
             pid = int(la.wait_for(r"\[launch\] started .*controller_node \(pid (\d+)\)", 1).group(1))
             os.kill(pid, signal.SIGKILL)
             la.wait_for(r"\[launch\] ERROR: controller_node .* crashed: killed by SIGKILL", 10)
-            h.spin_for(0.5)                       # everything it sent has arrived (reliable)
-            u_before = rec["states"][-1].command
+            h.spin_for(0.5)
             h.spin_until(lambda: int(rec["status"][-1]["timeouts"]) >= 3, 10.0)
             rec["killed_status"] = dict(rec["status"][-1])
-            rec["u_before_kill"] = u_before
             # Phase 3: restart the controller by hand, as an operator would.
             n_states = len(rec["states"])
             with node_process("controller_node", {"plant": "ch4_stage", "use_sim_time": True},
                               f"/{NS}", tmp / "ctrl2.log") as ctrl2:
-                h.spin_until(lambda: len(rec["states"]) > n_states + 20, 40.0)
+                # resumed: its commands reach the plant (the command publisher can be matched
+                # to the plant later than the controller_state one to this test)
+                h.spin_until(lambda: len(rec["states"]) > n_states + 20
+                             and rec["status"][-1]["holding"] == "false", 40.0)
                 h.spin_for(0.15)
                 rec["resumed_status"] = dict(rec["status"][-1])
                 h.spin_until(lambda: len(rec["states"]) > n_states + 1000, 40.0)
@@ -125,26 +149,25 @@ def test_one_command_per_measurement_and_no_timeouts(run):
 
 
 def test_tracking_matches_the_offline_loop(run):
-    """RMS error over 0.5..1.5 s within 20 % (+2 nm) of the pure-core loop."""
-    states = [s for s in run["states"][: run["phase1_states"]]
-              if 0.5 <= s.header.stamp.sec + s.header.stamp.nanosec * 1e-9 < 1.5]
+    """RMS error over 0.5..1.5 s after the first set-point within 20 % (+2 nm) of the pure-core loop."""
+    t0 = run["t_first_ref"]
+    states = [s for s in run["states"][: run["phase1_states"]] if t0 + 0.5 <= _t(s) < t0 + 1.5]
     err = np.array([s.measurement - s.reference for s in states])
-    assert len(err) >= 1000 and np.all(np.isfinite(err))     # of 2000 (observer may drop some)
+    why = ({s.status for s in states}, [ln for ln in run["lines"] if "reference" in ln][-10:])
+    assert len(err) >= 1000 and np.all(np.isfinite(err)), why     # of 2000 (observer may drop some)
     rms = float(np.sqrt(np.mean(err**2)))
-    ref = _rms_offline(3000, 0.5)
-    assert rms <= 1.2 * ref + 2e-9, (rms, ref)
+    k0 = round(t0 / T)
+    ref = _rms_offline(k0 + 3000, t0 + 0.5, k0)
+    assert rms <= 1.2 * ref + 2e-9, (rms, ref, t0)
     assert rms >= 0.8 * ref - 2e-9, (rms, ref)
 
 
 def test_killed_controller_is_reported_and_plant_holds(run):
     """SIGKILL: the launcher names it; the plant times out, holds the last command, reports."""
-    st = run["killed_status"]
-    assert int(st["timeouts"]) >= 3
-    assert st["holding"] == "true"
-    # the last command may have left just before its controller_state: allow one sample's step
     u = np.array([s.command for s in run["states"][: run["phase1_states"]]])
-    step = 3 * np.max(np.abs(np.diff(u[-500:])))
-    assert abs(float(st["u_applied"]) - run["u_before_kill"]) <= step
+    assert_plant_holds_last_command(run["killed_status"], run["efforts"], run["commands"],
+                                    step=np.max(np.abs(np.diff(u[-500:]))))
+    assert any("crashed: killed by SIGKILL" in ln and "controller_node" in ln for ln in run["lines"])
 
 
 def test_restarted_controller_resumes_without_jump(run):
@@ -153,7 +176,11 @@ def test_restarted_controller_resumes_without_jump(run):
     u = np.array([s.command for s in states])
     held = float(run["killed_status"]["u_applied"])
     assert "starting from it" in run["ctrl2_log"]
-    assert abs(u[0] - held) < 0.05, (u[0], held)       # a restart from 0 V would jump by volts
+    # the plant's view (its joint_states were subscribed long before): the first command that
+    # differs from the held one (the restarted controller's first controller_state messages can
+    # go out before this test's subscription to it is matched)
+    first = first_new_command(run["efforts"], int(run["killed_status"]["sample"]), held)
+    assert abs(first - held) < 0.05, (first, held, run["ctrl2_log"][-1500:])   # from 0 V: volts
     # afterwards only the integral action on the error built up during the outage (< 0.2 V per
     # sample), over consecutive samples (the observer may have dropped some on a loaded machine)
     t = np.array([s.header.stamp.sec * 10**9 + s.header.stamp.nanosec for s in states])

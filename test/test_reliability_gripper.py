@@ -29,13 +29,15 @@ import numpy as np
 import pytest
 
 from conftest import CONFIG
-from nodes_support import Launcher, executable, harness, status_values
+from nodes_support import (Launcher, assert_plant_holds_last_command, executable, first_new_command, harness,
+                           sample_index, status_values)
 
 pytestmark = pytest.mark.ros
 
 NS = "rel_gripper"
 LOCKSTEP_TIMEOUT = 0.3          # [s] plant: hold the last command after this long without one
 LIVENESS = 1.0                  # [s] supervisor: abort after this long without controller_state
+T = 5e-4                        # [s] ch11 gripper sample time (2 kHz)
 
 
 def _bringup(tmp: Path) -> Path:
@@ -86,14 +88,17 @@ class _World:
     def __init__(self, h: Any) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import WrenchStamped
-        from piezo_msgs.msg import ControllerState, ForceEstimate, GraspStatus
+        from piezo_msgs.msg import Command, ControllerState, ForceEstimate, GraspStatus
         from piezo_msgs.srv import Grasp
+        from sensor_msgs.msg import JointState
 
         from piezo_ros.nodes._common import SAMPLE_QOS, STATUS_QOS
 
         self.h = h
         n = h.node
         self.states: list[Any] = []
+        self.commands: list[tuple[int, float]] = []   # (sample, command) the controller sent [V]
+        self.efforts: dict[int, float] = {}           # sample -> command the plant applied before it
         self.obs: list[Any] = []
         self.status: list[Any] = []
         self.plant: list[dict[str, str]] = []
@@ -104,6 +109,10 @@ class _World:
         self._pub_force = n.create_publisher(WrenchStamped, "force", SAMPLE_QOS)
         n.create_subscription(WrenchStamped, "force_raw", self._relay, SAMPLE_QOS)
         n.create_subscription(ControllerState, "controller_state", self.states.append, SAMPLE_QOS)
+        n.create_subscription(Command, "command",
+                              lambda m: self.commands.append((sample_index(m, T), m.data)), SAMPLE_QOS)
+        n.create_subscription(JointState, "joint_states",
+                              lambda m: self.efforts.__setitem__(sample_index(m, T), m.effort[0]), SAMPLE_QOS)
         n.create_subscription(ForceEstimate, "force_observer_state", self.obs.append, SAMPLE_QOS)
         n.create_subscription(GraspStatus, "grasp_status", self.status.append, STATUS_QOS)
         n.create_subscription(DiagnosticArray, "plant_status",
@@ -183,10 +192,10 @@ def _sequence(h: Any, w: _World, la: Launcher, bringup: Path, tmp: Path, rec: di
     os.kill(pid, signal.SIGKILL)
     la.wait_for(r"\[launch\] ERROR: controller_node .* crashed: killed by SIGKILL", 10)
     h.spin_for(0.3)
-    rec["u_last"] = w.states[-1].command
     rec["states_at_kill"] = w.states[max(0, n_states - 200):]
     h.spin_until(lambda: w.plant and int(w.plant[-1]["timeouts"]) >= 3, 20.0)
     rec["plant_killed"] = dict(w.plant[-1])
+    rec["step_before_kill"] = _normal_step(rec["states_at_kill"])
     h.spin_until(lambda: w.phase() == "opening", LIVENESS + 10.0)
     rec["status_after_kill"] = list(w.status[-5:])
     h.spin_for(0.5)
@@ -294,10 +303,10 @@ def test_sensor_faults_do_not_end_the_grasp(run) -> None:
 
 def test_killed_controller_plant_holds_last_command_and_reports(run) -> None:
     st = run["plant_killed"]
-    assert int(st["timeouts"]) >= 3 and st["holding"] == "true"
-    assert float(st["command"]) == pytest.approx(run["u_last"], rel=1e-8)   # printed with 9 digits
+    u_held = assert_plant_holds_last_command(st, run["world"].efforts, run["world"].commands,
+                                             run["step_before_kill"])
     held = run["plant_held"]
-    assert float(held["command"]) == pytest.approx(run["u_last"], rel=1e-8)
+    assert float(held["command"]) == pytest.approx(u_held, rel=1e-8)   # printed with 9 digits
     assert "timeout" in held["events"]
     assert any("crashed: killed by SIGKILL" in ln and "controller_node" in ln for ln in run["lines"])
 
@@ -320,10 +329,13 @@ def test_restarted_controller_resumes_without_a_command_jump(run) -> None:
     states = run["restart_states"]
     assert len(states) > 100, run["ctrl2_log"][-2000:]
     assert "starting from it" in run["ctrl2_log"]
-    u = np.array([s.command for s in states])
     step = _normal_step(states[20:])
-    assert abs(u[0] - run["u_last"]) <= step, (u[0], run["u_last"], step, _trace(states, 0))
-    assert abs(run["u_last"]) > 5 * step                     # a jump to 0 V would have been seen
+    held = float(run["plant_held"]["u_applied"])
+    # as the plant applied it: the first controller_state messages of the new controller can go
+    # out before this test's subscription to them is matched
+    first = first_new_command(run["world"].efforts, int(run["plant_held"]["sample"]), held)
+    assert abs(first - held) <= step, (first, held, step, _trace(states, 0))
+    assert abs(held) > 5 * step                     # a jump to 0 V would have been seen
     assert run["phase_after_restart"] == "aborted"
     assert run["plant_after_restart"]["holding"] == "false"
 

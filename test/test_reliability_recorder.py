@@ -119,6 +119,9 @@ def test_sigint_bag_has_every_sample_once(run) -> None:
     assert k[0] <= 200, k[0]                                         # (startup: see docs/reliability.md)
     cs, _, _ = _stamps(bag, f"/{NS}/controller_state")
     assert set(js.tolist()) <= set(cs.tolist())                     # one controller sample per plant sample
+    cmd, _, _ = _stamps(bag, f"/{NS}/command")
+    assert len(np.unique(cmd)) == len(cmd)                           # one command per sample...
+    assert set(js[js >= cmd[0]].tolist()) <= set(cmd.tolist())       # ...for each plant sample
 
 
 def test_sigkill_bag_is_readable_and_a_prefix_of_the_complete_one(run) -> None:
@@ -134,15 +137,10 @@ def test_sigkill_bag_is_readable_and_a_prefix_of_the_complete_one(run) -> None:
         ks, kv, _ = _stamps(killed, topic, partial=True)
         fs, fv, flog = _stamps(full, topic)
         assert len(ks) > 0, topic
-        # where the killed recording starts inside the complete one (by stamp; for the header-less
-        # command by value, its stamp being each recorder's own log time)
-        if topic.endswith("command"):
-            starts = [i for i in np.flatnonzero(fv == kv[0]) if np.array_equal(fv[i:i + 50], kv[:50])]
-            assert len(starts) == 1, (topic, len(starts))
-            i0, j0 = int(starts[0]), 0
-        else:
-            start = max(ks[0], fs[0])
-            i0, j0 = int(np.searchsorted(fs, start)), int(np.searchsorted(ks, start))
+        # where the killed recording starts inside the complete one, by stamp (commands carry the
+        # stamp of the sample they answer)
+        start = max(ks[0], fs[0])
+        i0, j0 = int(np.searchsorted(fs, start)), int(np.searchsorted(ks, start))
         kv_ = kv[j0:]
         # the killed bag is a prefix of the complete one: the same values in the same order
         np.testing.assert_array_equal(kv_, fv[i0:i0 + len(kv_)], err_msg=topic)

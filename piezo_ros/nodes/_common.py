@@ -256,6 +256,8 @@ class ParameterizedNode(Node):
     """
 
     PARAMS: tuple[ParamSpec, ...] = ()
+    SPIN_PERIOD = 0.1       # [s] run_node's spin_once timeout: the housekeeping / stop-check period
+    HELP_EXTRA = ""         # lines run_node's --help prints after the parameter table
 
     def __init__(self, name: str, **kwargs: Any) -> None:
         super().__init__(name, **kwargs)
@@ -325,6 +327,19 @@ class ParameterizedNode(Node):
 
     def _apply(self, changed: set[str]) -> None:
         """Copy accepted values into the node's state; override.  Never rejects."""
+
+    # -- run_node hooks --------------------------------------------------------------------
+    def executor_kind(self) -> str:
+        """``events`` (rclpy.experimental.EventsExecutor) or ``single``; PIEZO_EXECUTOR=single."""
+        import os
+
+        return "single" if os.environ.get("PIEZO_EXECUTOR") == "single" else "events"
+
+    def housekeeping(self) -> None:
+        """Called by run_node after every spin_once (at least every SPIN_PERIOD); override."""
+
+    def close(self) -> None:
+        """Called by run_node before the node is destroyed (e.g. close a bag); override."""
 
 
 def set_stamp(stamp: Any, t_ns: int) -> None:
@@ -429,14 +444,15 @@ def _wants_help(argv: Sequence[str]) -> bool:
 
 
 def run_node(node_cls: type[ParameterizedNode], args: Sequence[str] | None = None) -> int:
-    """The Jazzy main(): init, construct, spin, and always destroy and shut down.
+    """The Jazzy main(): init, construct, spin, and always close, destroy and shut down.
 
     ``--help`` prints the node's parameter table.  A configuration error at start-up is one
     logged line and exit code 1, never a traceback.  The executor is
     ``rclpy.experimental.EventsExecutor`` driven by ``spin_once`` (the fastest that works in
-    lock-step, TOOLCHAIN.md), or SingleThreadedExecutor with PIEZO_EXECUTOR=single.
+    lock-step, TOOLCHAIN.md), or SingleThreadedExecutor (``node.executor_kind()``).  SIGINT and
+    SIGTERM end the loop (``node.close()`` then runs while the context is still valid).
     """
-    import os
+    from rclpy.exceptions import NameValidationException, ParameterException
 
     argv = list(sys.argv if args is None else args)
     if _wants_help(argv):
@@ -444,7 +460,10 @@ def run_node(node_cls: type[ParameterizedNode], args: Sequence[str] | None = Non
         print(f"usage: {Path(argv[0]).name if argv else node_cls.__name__} [--ros-args ...]\n")
         print(doc + "\n")
         print(param_table(node_cls.PARAMS))
+        if node_cls.HELP_EXTRA:
+            print(node_cls.HELP_EXTRA)
         return 0
+    name = Path(argv[0]).name if argv else node_cls.__name__
     node: ParameterizedNode | None = None
     code = 0
     try:
@@ -452,20 +471,21 @@ def run_node(node_cls: type[ParameterizedNode], args: Sequence[str] | None = Non
         # callback (publish then fails with a traceback); a flag checked by the loop instead.
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # noqa: BLE001 - RCLInvalidROSArgsError and friends: one line
-        print(f"[ERROR] [{node_cls.__name__}]: bad ROS arguments: {exc}".splitlines()[0],
+        print(f"[ERROR] [{name}]: bad ROS arguments: {exc}".splitlines()[0],
               file=sys.stderr, flush=True)
         return 2
     stop = {"requested": False}
 
     def _request_stop(_signum: int, _frame: Any) -> None:
         # Only a flag: an exception raised here could land inside a callback, where the
-        # executor reports it as a FATAL error.  The loop below checks it every 0.1 s.
+        # executor reports it as a FATAL error.  The loop below checks it every SPIN_PERIOD.
         stop["requested"] = True
 
     old_handlers = {sig: signal.signal(sig, _request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         node = node_cls()
-        if os.environ.get("PIEZO_EXECUTOR", "events") == "single":
+        name = node.get_name()
+        if node.executor_kind() == "single":
             executor: Any = SingleThreadedExecutor()
         else:
             from rclpy.experimental import EventsExecutor
@@ -473,16 +493,21 @@ def run_node(node_cls: type[ParameterizedNode], args: Sequence[str] | None = Non
             executor = EventsExecutor()
         executor.add_node(node)
         while rclpy.ok() and not stop["requested"] and not getattr(node, "done", False):
-            executor.spin_once(timeout_sec=0.1)
+            executor.spin_once(timeout_sec=node.SPIN_PERIOD)
+            node.housekeeping()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (PiezoError, OSError) as exc:
-        name = node.get_name() if node is not None else (Path(argv[0]).name if argv else
-                                                         node_cls.__name__)
-        print(f"[ERROR] [{name}]: {exc}", file=sys.stderr, flush=True)
+    except (PiezoError, OSError, ParameterException, NameValidationException) as exc:
+        text = str(exc) if isinstance(exc, (PiezoError, OSError)) else str(exc).splitlines()[0]
+        print(f"[ERROR] [{name}]: {text}", file=sys.stderr, flush=True)
         code = 1
     finally:
         if node is not None:
+            try:
+                node.close()
+            except PiezoError as exc:
+                print(f"[ERROR] [{name}]: {exc}", file=sys.stderr, flush=True)
+                code = 1
             node.destroy_node()
         rclpy.try_shutdown()
         for sig, handler in old_handlers.items():

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 import time
-import sys
 from collections import deque
 from collections.abc import Mapping
 from typing import Any
@@ -22,7 +21,7 @@ from piezo_msgs.msg import ControllerState, ForceEstimate
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 
-from piezo_ros.errors import ConfigError, PiezoError
+from piezo_ros.errors import ConfigError
 from piezo_ros.grasp import ForceObserver, ForceObserverParams, SensorFault
 from piezo_ros.nodes._common import (
     SAMPLE_QOS,
@@ -274,13 +273,7 @@ class ForceObserverNode(ParameterizedNode):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``ros2 run piezo_ros force_observer_node``; a bad parameter is one line and exit 1."""
-    from rclpy.exceptions import ParameterException
-
-    try:
-        return run_node(ForceObserverNode, args)
-    except (PiezoError, ParameterException) as exc:
-        print(f"[ERROR] [force_observer_node]: {str(exc).splitlines()[0]}", file=sys.stderr, flush=True)
-        return 1
+    return run_node(ForceObserverNode, args)
 
 
 if __name__ == "__main__":

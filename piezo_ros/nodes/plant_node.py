@@ -274,11 +274,12 @@ class PlantNode(ParameterizedNode):
             self.timeouts += 1
             self._consecutive_timeouts += 1
             u = self._held_command()
+            k = self.k
             self.get_logger().warning(
-                f"no command for sample {self.k} within {self._timeout:g} s; "
+                f"no command for sample {k} within {self._timeout:g} s; "
                 f"holding {u:.6g} V (timeout {self.timeouts})")
-            self._event(f"timeout at sample {self.k}")
             self._advance(u)
+            self._event(f"timeout at sample {k}")    # after the step: sample and timeouts agree
 
     def _held_command(self) -> float:
         if self._safe_after > 0 and self._consecutive_timeouts >= self._safe_after:
@@ -391,6 +392,7 @@ class PlantNode(ParameterizedNode):
             "saturated_samples": str(self.saturated_samples),
             "rejected_commands": str(self.rejected_commands),
             "timeouts": str(self.timeouts),
+            "consecutive_timeouts": str(self._consecutive_timeouts),
             "stale_commands": str(self.stale_commands),
             "holding": str(holding).lower(),
             "late_samples": str(self.late_samples),

@@ -11,8 +11,6 @@ and an error when two types are advertised on one topic.
 from __future__ import annotations
 
 import importlib
-import os
-import signal
 import sys
 import time
 from datetime import datetime, timezone
@@ -20,21 +18,14 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-import rclpy
-from rclpy.exceptions import (
-    NameValidationException,
-    ParameterException,
-    ParameterUninitializedException,
-)
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 
 from piezo_ros.bag.selector import SelectorError, parse_selector
 from piezo_ros.bag.writer import BagWriter, make_qos
-from piezo_ros.errors import BagError, PiezoError
-from piezo_ros.nodes._common import ParameterizedNode, ParamSpec, make_event_callbacks
+from piezo_ros.errors import BagError
+from piezo_ros.nodes._common import ParameterizedNode, ParamSpec, make_event_callbacks, run_node
 
 __all__ = ["DEFAULT_NAMESPACES", "RecorderNode", "main"]
 
@@ -58,6 +49,9 @@ def _output_check(value: str) -> str | None:
 
 class RecorderNode(ParameterizedNode):
     """Record raw messages into a rosbag2 bag; ``housekeeping()`` flushes and discovers."""
+
+    SPIN_PERIOD = 0.05      # housekeeping (flush, discovery) at least this often
+    HELP_EXTRA = "topics  string[]  []  (see above)"
 
     PARAMS = (
         ParamSpec("output", "", "bag directory to create ('' = piezo_<UTC time> in the cwd)",
@@ -234,6 +228,10 @@ class RecorderNode(ParameterizedNode):
         if not self._closed:
             self.writer.write_raw(topic, time.time_ns(), data)
 
+    def executor_kind(self) -> str:
+        """The ``executor`` parameter (or PIEZO_EXECUTOR=single)."""
+        return "single" if self.values()["executor"] == "single" else super().executor_kind()
+
     def housekeeping(self) -> None:
         """Flush when due; poll the graph for new topics when due."""
         now = time.monotonic()
@@ -265,62 +263,8 @@ class RecorderNode(ParameterizedNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Jazzy pattern: init, spin (spin_once + housekeeping), always close, destroy, shut down."""
-    argv = list(sys.argv if args is None else args)
-    if any(a in ("-h", "--help") for a in argv[1:argv.index("--ros-args")
-                                                 if "--ros-args" in argv else None]):
-        from piezo_ros.nodes._common import param_table  # noqa: PLC0415
-
-        print(__doc__)
-        print(param_table(RecorderNode.PARAMS))
-        print("topics  string[]  []  (see above)")
-        return 0
-    # Our own SIGINT/SIGTERM handlers: the loop ends, the bag is closed and the counts are
-    # logged while the context is still valid (rclpy's handler would shut it down first).
-    try:
-        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    except Exception as exc:  # noqa: BLE001 - malformed --ros-args: one line, no traceback
-        print(f"[ERROR] [{NODE_NAME}]: bad ROS arguments: {exc}".splitlines()[0],
-              file=sys.stderr, flush=True)
-        return 2
-    stop: list[int] = []
-
-    def _stop(signum: int, _frame: object) -> None:
-        stop.append(signum)
-
-    previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
-    node: RecorderNode | None = None
-    code = 0
-    try:
-        node = RecorderNode()
-        kind = node.values()["executor"]
-        if kind == "single" or os.environ.get("PIEZO_EXECUTOR") == "single":
-            executor: Any = SingleThreadedExecutor()
-        else:
-            from rclpy.experimental import EventsExecutor  # noqa: PLC0415
-
-            executor = EventsExecutor()
-        executor.add_node(node)
-        while rclpy.ok() and not stop:
-            executor.spin_once(timeout_sec=0.05)
-            node.housekeeping()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (PiezoError, OSError, ParameterException, NameValidationException) as exc:
-        print(f"[ERROR] [{NODE_NAME}]: {exc}", file=sys.stderr, flush=True)
-        code = 1
-    finally:
-        if node is not None:
-            try:
-                node.close()
-            except PiezoError as exc:
-                print(f"[ERROR] [{NODE_NAME}]: {exc}", file=sys.stderr, flush=True)
-                code = 1
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-    return code
+    """Entry point of ``ros2 run piezo_ros recorder_node``: the bag is closed on SIGINT/SIGTERM."""
+    return run_node(RecorderNode, args)
 
 
 if __name__ == "__main__":

@@ -16,7 +16,6 @@ supervisor does not start over blindly).
 from __future__ import annotations
 
 import math
-import sys
 import time
 from collections import deque
 from collections.abc import Mapping
@@ -30,7 +29,7 @@ from piezo_msgs.srv import Grasp
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 
-from piezo_ros.errors import ConfigError, PiezoError
+from piezo_ros.errors import ConfigError
 from piezo_ros.grasp import (
     ControlMode,
     GraspParams,
@@ -96,8 +95,9 @@ PARAMS = (
               lo=0.1, hi=100000.0),
     ParamSpec("recover_window", 0.5, "listen this long at start to reconstruct the phase (wall time)", "s",
               lo=0.0, hi=60.0, read_only=True),
-    ParamSpec("recover_timeout", 5.0, "upper bound of the start-up listening: recover with what was heard "
-              "if controller_state and force_observer_state have not both come by then (wall time)", "s",
+    ParamSpec("recover_timeout", 15.0, "upper bound of the start-up listening, from the first sample heard "
+              "(from start if none): recover with what was heard if the controller and the force observer "
+              "have not both come by then (wall time)", "s",
               lo=0.0, hi=600.0, read_only=True),
     ParamSpec("auto_grasp", "", "start a grasp with this scheme once running (\"\" = wait for the "
               "service)", choices=("", "switching", "monitoring"), read_only=True),
@@ -369,16 +369,19 @@ class SupervisorNode(ParameterizedNode):
             # listen at least recover_window from the first sample heard, and on until both the
             # controller (its mode) and the force observer (contact) have been heard: with the relay,
             # the controller only runs again once this node's relay is matched.  recover_timeout
-            # (from start) bounds the wait; a graph silent that long is a fresh start.
+            # bounds the wait from the first sample heard: on a loaded 2-core machine discovering a
+            # restarted node's peers took over 5 s, and deciding on the plant's samples alone gave
+            # "idle" in the middle of a hold.  A graph silent that long from start is a fresh start.
             window = self.get_parameter("recover_window").value
             bound = max(self.get_parameter("recover_timeout").value, window)
             first = self._first_heard
-            heard_both = self._obs.get("algorithm") is not None and self._obs.get("contact") is not None
-            waited = now - self._t_start_wall >= bound
+            # the observer: its state (contact) and the force topic the liveness check watches
+            heard_both = (self._obs.get("algorithm") is not None and self._obs.get("contact") is not None
+                          and self._heard["force"])
             if first is not None:
-                if now - first >= window and (heard_both or waited):
+                if now - first >= window and (heard_both or now - first >= bound):
                     self._recover()
-            elif waited:
+            elif now - self._t_start_wall >= bound:
                 self._recover()
             return
         if not self._sup.phase.active or self._t_ns is None:
@@ -438,13 +441,7 @@ class SupervisorNode(ParameterizedNode):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``ros2 run piezo_ros supervisor_node``; a bad parameter is one line and exit 1."""
-    from rclpy.exceptions import ParameterException
-
-    try:
-        return run_node(SupervisorNode, args)
-    except (PiezoError, ParameterException) as exc:
-        print(f"[ERROR] [supervisor_node]: {str(exc).splitlines()[0]}", file=sys.stderr, flush=True)
-        return 1
+    return run_node(SupervisorNode, args)
 
 
 if __name__ == "__main__":
