@@ -29,6 +29,9 @@ def run(tmp_path_factory):
     from std_msgs.msg import String
 
     from piezo_ros.nodes._common import SAMPLE_QOS, STATUS_QOS
+    from piezo_ros.physics import load_preset
+
+    t_step_ns = round(load_preset(PRESET).sample_time * 1e9)
 
     log = tmp_path_factory.mktemp("free") / "plant.log"
     params = {"plant": PRESET, "seed": SEED, "mode": "free_running", "lockstep_timeout": 0.3,
@@ -42,9 +45,15 @@ def run(tmp_path_factory):
         state = {"send": False}
 
         def on_sample(m: JointState) -> None:
-            samples.append((m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, m.position[0]))
+            t_ns = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+            samples.append((t_ns, m.position[0]))
             if state["send"]:
                 pub.publish(msg)
+                state["sent"] = state.get("sent", 0) + 1
+                if state["sent"] == 100:        # one command computed from a sample 10 periods old
+                    late = Command(data=U_STEP)
+                    late.header.stamp.sec, late.header.stamp.nanosec = divmod(t_ns - 10 * t_step_ns, 10**9)
+                    pub.publish(late)
 
         h.node.create_subscription(JointState, "joint_states", on_sample, SAMPLE_QOS)
         def on_status(m: DiagnosticArray) -> None:
@@ -128,6 +137,14 @@ def test_silence_reported_as_timeout_while_holding(run):
     assert int(st["timeouts"]) >= 1 and st["holding"] == "true"
     assert float(st["command"]) == U_STEP
     assert "no command for 0.3 s; holding 2 V" in run["log"]
+
+
+def test_late_command_counted_with_its_lag(run):
+    """A command stamped 10 samples before the sample it followed: late_commands 1, lag >= 10
+    (more if this test's node itself lags the plant); unstamped commands are not counted."""
+    st = run["sending_status"][-1]
+    assert st["late_commands"] == "1", st
+    assert 10 <= int(st["command_lag_max"]) < 2000, st
 
 
 def test_qos_and_type_mismatch_are_logged(run):

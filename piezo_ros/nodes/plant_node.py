@@ -111,6 +111,8 @@ class PlantNode(ParameterizedNode):
         self.rejected_commands = 0
         self.timeouts = 0
         self.stale_commands = 0         # lock-step: commands for a sample already passed
+        self.late_commands = 0          # free-running: commands answering a sample >= 2 periods old
+        self.command_lag_max = 0        # free-running: largest such lag [samples]
         self._consecutive_timeouts = 0
         self.late_samples = 0
         self._last_command_wall = time.monotonic()
@@ -200,6 +202,8 @@ class PlantNode(ParameterizedNode):
     def _on_command(self, msg: Command) -> None:
         lockstep = self._mode == "lockstep" and self._started and not self.done
         which = self._which_sample(msg) if lockstep else "current"
+        if self._mode != "lockstep":
+            self._note_command_lag(msg)
         if which == "ahead":
             return
         u = self._valid_command(msg)
@@ -212,6 +216,22 @@ class PlantNode(ParameterizedNode):
                 self.get_logger().info("commands resumed")
         if lockstep and which == "current":
             self._advance(self._u if u is not None else self._held_command())
+
+    def _note_command_lag(self, msg: Command) -> None:
+        """Free-running: how many samples behind the newest one the command was computed.
+
+        Lag 0 or 1 is the normal latency (the next tick may come first); more means the
+        controller works through a backlog (starved for CPU): counted and reported, since the
+        command is still the newest the controller has sent, and held (zero-order hold).
+        """
+        t_c = stamp_to_ns(msg.header.stamp)
+        if t_c == 0:
+            return                                  # unstamped
+        lag = self.k - round(t_c / (self._T * 1e9))
+        if lag >= 2:
+            self.late_commands += 1
+            if lag > self.command_lag_max:
+                self.command_lag_max = lag
 
     def _which_sample(self, msg: Command) -> str:
         """Lock-step: ``current`` if ``msg`` answers the sample published last (stamp t_k or 0).
@@ -396,6 +416,8 @@ class PlantNode(ParameterizedNode):
             "stale_commands": str(self.stale_commands),
             "holding": str(holding).lower(),
             "late_samples": str(self.late_samples),
+            "late_commands": str(self.late_commands),
+            "command_lag_max": str(self.command_lag_max),
             "done": str(self.done).lower(),
             "events": "; ".join(self._events),
         }
