@@ -9,7 +9,8 @@ parameters:                     # given to every node (after its params file)
 nodes:
   - executable: plant_node
     params_file: plant_params.yaml
-    parameters: {frame_id: gripper, joint_name: tip, seed: 1}
+    parameters: {frame_id: gripper, joint_name: tip, seed: 1,
+                 wait_for_topics: "reference,joint_states_sync,force,force_estimate"}
     required: true
   - executable: controller_node
     params_file: controller_params.yaml

@@ -300,3 +300,26 @@ def test_late_and_duplicate_commands_counted_as_stale(late_command_run):
     assert final["rejected_commands"] == "1"
     assert "held, not applied to sample" in r["log"]
     assert "is ahead of sample" in r["log"]
+
+
+def test_lockstep_start_waits_for_the_listed_topics(tmp_path):
+    """wait_for_topics: no sample 0 while `probe` lacks a subscriber (its publisher alone is not
+    enough), then the first sample within seconds of one appearing."""
+    from piezo_msgs.msg import Command
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Empty
+
+    from piezo_ros.nodes._common import SAMPLE_QOS
+
+    ns = NS + "_topics"
+    params = {"plant": PRESET, "mode": "lockstep", "lockstep_timeout": 5.0, "wait_for_topics": "probe"}
+    got: list[int] = []
+    with node_process("plant_node", params, ns, tmp_path / "plant.log") as plant, harness("driver", ns) as h:
+        h.node.create_subscription(JointState, "joint_states", lambda m: got.append(1), SAMPLE_QOS)
+        h.node.create_publisher(Command, "command", SAMPLE_QOS)     # the peers it also waits for
+        h.node.create_publisher(Empty, "probe", 10)
+        assert plant.wait_log("lockstep", 30.0), plant.text()
+        h.spin_for(3.0)
+        assert got == [], "sample 0 before `probe` had a subscriber"
+        h.node.create_subscription(Empty, "probe", lambda m: None, 10)
+        assert h.spin_until(lambda: bool(got), 20.0), plant.text()

@@ -38,10 +38,11 @@ TOPICS = [f"/{NS}/joint_states", f"/{NS}/command", f"/{NS}/controller_state", f"
 
 def _bringup(tmp: Path) -> Path:
     text = (CONFIG / "bringup_stage.yaml").read_text().replace("namespace: stage", f"namespace: {NS}")
-    old = 'parameters: {wait_for_nodes: "controller_node,reference_node"}'
+    old = 'parameters: {wait_for_nodes: "controller_node,reference_node", wait_for_topics: reference}'
     assert old in text
     text = text.replace(old, f'parameters: {{max_samples: {N}, status_period: 0.1, '
-                             'wait_for_nodes: "controller_node,reference_node,rec_kill,rec_int"}')
+                             'wait_for_nodes: "controller_node,reference_node,rec_kill,rec_int", '
+                             'wait_for_topics: reference}')
     text = text.replace("    required: true\n", "")     # the plant ends at max_samples; keep the rest up
     for name in ("rec_kill", "rec_int"):
         text += (f"  - executable: recorder_node\n    name: {name}\n"

@@ -50,7 +50,7 @@ def _bringup(tmp: Path) -> Path:
     # the ch. 6 bimorph: 250 Hz (T = 4 ms), a rate a Python graph keeps in free-running on 2 shared cores
     text = text.replace("  plant: ch4_stage", f"  plant: {PLANT}")
     assert f"plant: {PLANT}" in text
-    old = '    parameters: {wait_for_nodes: "controller_node,reference_node"}   # sample 0 once all are up'
+    old = '    parameters: {wait_for_nodes: "controller_node,reference_node", wait_for_topics: reference}   # sample 0 once all are up and connected'
     assert old in text, text
     text = text.replace(old, f"    parameters: {{mode: free_running, lockstep_timeout: {SILENCE}, status_period: 0.1, "
                              f"safe_after_timeouts: 1, safe_command: {SAFE}}}\n"

@@ -141,7 +141,8 @@ def analyse_soak_bag(bag_path: Path, n_samples: int, *, ns: str = NS,
         drift = int(np.max(np.abs(js - k * sample_time_ns)))
     meta = bag.metadata_counts or {}
     meta_ok = bool(meta) and all(meta.get(t) == c for t, c in counts.items())
-    cycles = sum(1 for _, p, _ in phases if p == "open")
+    # grasp cycles: returns to OPEN (grasp_status repeats the phase at status_rate)
+    cycles = sum(1 for (_, p, _), (_, q, _) in zip(phases, phases[1:]) if q == "open" and p != "open")
     # the plant stops at max_samples: the supervisor then aborts ("plant lost"); not a soak fault
     t_end = (n_samples - 1) * sample_time_ns
     aborts = [e for s, p, e in phases if e.startswith("abort") and not (s >= t_end and "lost" in e)]

@@ -70,7 +70,18 @@ PARAMS = (
               "lock-step: comma-separated node names (relative to the plant's namespace, or "
               "absolute) that must be up before sample 0, e.g. 'controller_node,reference_node'",
               read_only=True),
+    ParamSpec("wait_for_topics", "",
+              "lock-step: comma-separated topics (relative or absolute) that must each have a "
+              "publisher and a subscriber before sample 0, e.g. 'reference': a node being up does "
+              "not mean its topics are discovered (3-5 s later on a loaded machine)",
+              read_only=True),
 )
+
+
+def _names(text: str, namespace: str) -> list[str]:
+    """Comma-separated names -> absolute names (relative ones in ``namespace``)."""
+    return [n if n.startswith("/") else f"{namespace}/{n}"
+            for n in (x.strip() for x in text.split(",")) if n]
 
 
 def load_plant_description(name: str, rate: float = 0.0) -> Any:
@@ -180,8 +191,8 @@ class PlantNode(ParameterizedNode):
         self._safe_command = v["safe_command"]
         self._wait_for_peers = v["wait_for_peers"]
         ns = self.get_namespace().rstrip("/")
-        self._wait_for_nodes = [n if n.startswith("/") else f"{ns}/{n}"
-                                for n in (x.strip() for x in v["wait_for_nodes"].split(",")) if n]
+        self._wait_for_nodes = _names(v["wait_for_nodes"], ns)
+        self._wait_for_topics = _names(v["wait_for_topics"], ns)
         if "status_period" in changed and hasattr(self, "_status_timer"):
             self._status_timer.timer_period_ns = int(self._status_period * 1e9)
 
@@ -269,6 +280,9 @@ class PlantNode(ParameterizedNode):
             up = {f"{ns.rstrip('/')}/{name}" for name, ns in self.get_node_names_and_namespaces()}
             missing = [n for n in self._wait_for_nodes if n not in up]
             if missing:
+                return False
+        for topic in self._wait_for_topics:
+            if not (self.count_publishers(topic) and self.count_subscribers(topic)):
                 return False
         if not self._wait_for_peers:
             return True
