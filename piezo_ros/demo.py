@@ -175,7 +175,7 @@ class Driver:
                 and n.count_subscribers(f"/{NS}/joint_states") >= 2 + r
                 and n.count_subscribers(f"/{NS}/joint_states_sync") >= 1
                 and n.count_subscribers(f"/{NS}/force_estimate") >= 2 + r
-                and n.count_subscribers(f"/{NS}/controller_state") >= 2 + r
+                and n.count_subscribers(f"/{NS}/controller_state") >= 1 + r   # supervisor
                 and n.count_subscribers(f"/{NS}/reference") >= 1 + r
                 and n.count_subscribers(f"/{NS}/grasp_status") >= 2 + r)
 

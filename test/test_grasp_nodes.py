@@ -65,7 +65,7 @@ class Rig:
             pytest.fail("condition not met in time")
 
     def sample(self, x: float, f: float | None = None, fe: float | None = None, u: float | None = None,
-               algorithm: str = "dsmc", status: str = "") -> None:
+               algorithm: str = "dsmc", status: str = "", effort: float | None = None) -> None:
         """Publish sample k: controller_state of k-1 (command u), joint_states, force, force_estimate."""
         sec, ns = divmod(self.k * T_NS, 1_000_000_000)
         if u is not None:
@@ -73,7 +73,7 @@ class Rig:
             cs.header.stamp.sec, cs.header.stamp.nanosec = divmod((self.k - 1) * T_NS, 1_000_000_000) \
                 if self.k else (0, 0)
             self.pub_cs.publish(cs)
-        js = JointState(name=["tip"], position=[x])
+        js = JointState(name=["tip"], position=[x], effort=[] if effort is None else [effort])
         js.header.stamp.sec, js.header.stamp.nanosec = sec, ns
         self.pub_js.publish(js)
         for pub, val in ((self.pub_f, f), (self.pub_fe, fe)):
@@ -132,6 +132,28 @@ def test_observer_node_fuses_then_flags_stuck_and_nan_sensor(observer_rig, rng) 
     rig.spin(until=lambda: len(rig.got["force_observer_state"]) >= 341)
     s = rig.got["force_observer_state"][-1]
     assert s.sensor_fault == "nan" and math.isfinite(s.force)
+
+
+def test_observer_node_takes_the_command_from_effort(observer_rig, rng) -> None:
+    """With effort[0] in joint_states (the command that acted before the sample) the node needs no
+    controller_state: its model force equals the pure ForceObserver fed the same x, u, reading."""
+    from piezo_ros.grasp import ForceObserver
+
+    rig = observer_rig
+    ref = ForceObserver(rig.dut._obs.params)            # the node's parameters, a fresh state
+    expected = []
+    u_prev = 0.0
+    for k in range(200):
+        x, f = 2e-7 * k, float(rng.normal(0, 0.5e-3))
+        rig.sample(x, f=f, effort=u_prev)
+        expected.append(ref.update(x, u_prev, f).model_force)
+        u_prev = 0.02 * k                                # the command for sample k: a ramp [V]
+        rig.spin(0.0015)
+    rig.spin(until=lambda: len(rig.got["force_observer_state"]) >= 200)
+    got = [s.model_force for s in rig.got["force_observer_state"][:200]]
+    assert got == pytest.approx(expected, rel=1e-9, abs=1e-15)
+    assert max(abs(e) for e in expected) > 1e-3          # the command really moved the model
+    assert rig.world.count_subscribers("controller_state") == 0
 
 
 def test_observer_node_model_only_without_force_publisher(rng) -> None:

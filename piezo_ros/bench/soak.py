@@ -263,7 +263,7 @@ class _Driver:
         n = self.node
         return (self.client.service_is_ready()
                 and n.count_subscribers(f"/{NS}/joint_states") >= 3
-                and n.count_subscribers(f"/{NS}/controller_state") >= 3
+                and n.count_subscribers(f"/{NS}/controller_state") >= 2     # supervisor, recorder
                 and n.count_subscribers(f"/{NS}/grasp_status") >= 2)
 
     def keep_grasping(self) -> None:

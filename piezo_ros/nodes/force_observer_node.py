@@ -1,7 +1,9 @@
 """force_observer_node: the gripping-force estimate (sensor fused with the (10.42) model estimate).
 
-Subscribes ``joint_states`` (measured tip position), ``force`` (geometry_msgs/WrenchStamped, the
-force sensor; optional) and ``controller_state`` (the command that acted, by stamp).  For each
+Subscribes ``joint_states`` (measured tip position, and in ``effort[0]`` the command that acted
+over the period before the sample, CONTRACTS.md) and ``force`` (geometry_msgs/WrenchStamped, the
+force sensor; optional); only if a plant leaves ``effort`` empty, ``controller_state`` as well
+(the command that acted, matched by stamp).  For each
 sample it publishes ``force_estimate`` (geometry_msgs/WrenchStamped, ``wrench.force.x`` [N], same
 stamp as the sample) and ``force_observer_state`` (piezo_msgs/ForceEstimate: estimate, variance,
 model force, sensor force, contact, sensor_ok, sensor_fault).  A faulty sensor (NaN, stuck,
@@ -14,6 +16,7 @@ import math
 import time
 from collections import deque
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 from geometry_msgs.msg import WrenchStamped
@@ -34,6 +37,18 @@ from piezo_ros.nodes._common import (
 from piezo_ros.timebase import stamp_to_ns
 
 __all__ = ["ForceObserverNode", "main"]
+
+
+@dataclass(slots=True)
+class _Pending:
+    """A sample waiting for its force reading (and, without effort[0], its command)."""
+
+    t_ns: int
+    x: float
+    header: Any
+    force: float | None
+    since: float            # wall time it arrived [s]
+    effort: float           # joint_states effort[0]: the command that acted [V], NaN if absent
 
 # parameters that map 1:1 onto ForceObserverParams fields (changeable at run time)
 _TUNABLE = (
@@ -82,7 +97,7 @@ class ForceObserverNode(ParameterizedNode):
         self._base = self._base_params(v)
         self._obs = ForceObserver(self._params_from(v))
         # joint_states waiting for its force and command: (stamp, x, header, force or None, wall time)
-        self._pending: tuple[int, float, Any, float | None, float] | None = None
+        self._pending: _Pending | None = None
         self._T_ns = int(round(self._obs.params.sample_time * 1e9))
         self._pair_timeout = 0.02
         self._forces: deque[tuple[int, float]] = deque(maxlen=64)
@@ -105,8 +120,7 @@ class ForceObserverNode(ParameterizedNode):
         self._sub_force = self.create_subscription(
             WrenchStamped, "force", self._on_force, SAMPLE_QOS,
             event_callbacks=make_event_callbacks(self, "force", publisher=False))
-        self._sub_cs = self.create_subscription(ControllerState, "controller_state", self._on_controller_state,
-                                                SAMPLE_QOS)
+        self._sub_cs: Any = None            # controller_state, only for a plant without effort[0]
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.2, self._poll_publishers, clock=wall)
         self.create_timer(0.005, self._flush_pending, clock=wall)
@@ -173,36 +187,39 @@ class ForceObserverNode(ParameterizedNode):
     def _sensor_active(self) -> bool:
         return self._obs.params.sensor_present and self._force_publishers > 0
 
-    def _ready(self, t_ns: int, force: float | None) -> bool:
-        """Sample t can be processed: its force is here (if a sensor publishes) and the command of the
-        sample before (if a controller publishes); a one-sample-old command would bias the model."""
-        if self._sensor_active() and force is None:
+    def _ready(self, p: _Pending) -> bool:
+        """Sample p can be processed: its force is here (if a sensor publishes) and the command of
+        the sample before (in effort[0], else from controller_state if a controller publishes); a
+        one-sample-old command would bias the model."""
+        if self._sensor_active() and p.force is None:
             return False
+        if finite(p.effort) or self._sub_cs is None:
+            return True
         if self._sub_cs.get_publisher_count() == 0 or not self._commands:
             return True
-        return self._commands[-1][0] >= t_ns - self._T_ns
+        return self._commands[-1][0] >= p.t_ns - self._T_ns
 
     def _try_pending(self) -> None:
         p = self._pending
-        if p is not None and self._ready(p[0], p[3]):
+        if p is not None and self._ready(p):
             self._pending = None
-            self._process(p[:3], p[3])
+            self._process(p)
 
     def _flush_pending(self) -> None:
         """A sample waits at most pair_timeout (wall) for its force and command (the plant may have
         held the command after a lock-step timeout, or the sensor may be silent)."""
         p = self._pending
-        if p is not None and time.monotonic() - p[4] >= self._pair_timeout:
+        if p is not None and time.monotonic() - p.since >= self._pair_timeout:
             self._pending = None
-            self._process(p[:3], p[3])
+            self._process(p)
 
     def _on_force(self, msg: WrenchStamped) -> None:
         t_ns = stamp_to_ns(msg.header.stamp)
         f = msg.wrench.force.x
         f = float(f) if finite(f) else math.nan
         p = self._pending
-        if p is not None and p[0] == t_ns:
-            self._pending = (p[0], p[1], p[2], f, p[4])
+        if p is not None and p.t_ns == t_ns:
+            p.force = f
             self._try_pending()
         else:
             self._forces.append((t_ns, f))
@@ -217,19 +234,28 @@ class ForceObserverNode(ParameterizedNode):
             return
         if self._pending is not None:              # the previous sample never completed
             p, self._pending = self._pending, None
-            self._process(p[:3], p[3])
+            self._process(p)
         force: float | None = None
         for stamp, f in reversed(self._forces):
             if stamp == t_ns:
                 force = f
                 break
-        self._pending = (t_ns, float(x), msg.header, force, time.monotonic())
+        effort = msg.effort[0] if len(msg.effort) else math.nan
+        if not finite(effort) and self._sub_cs is None:
+            self.get_logger().info("joint_states carry no command in effort[0]: taking it from "
+                                   "controller_state by stamp")
+            self._sub_cs = self.create_subscription(ControllerState, "controller_state",
+                                                    self._on_controller_state, SAMPLE_QOS)
+        self._pending = _Pending(t_ns, float(x), msg.header, force, time.monotonic(),
+                                 float(effort) if finite(effort) else math.nan)
         self._try_pending()
 
     # ---------------------------------------------------------------- one sample
-    def _process(self, sample: tuple[int, float, Any], force: float | None) -> None:
-        t_ns, x, header = sample
-        u = self._command_before(t_ns)
+    def _process(self, p: _Pending) -> None:
+        t_ns, x, header, force = p.t_ns, p.x, p.header, p.force
+        # effort[0]: what the amplifier held over the period before the sample (the held command
+        # after a lock-step timeout, the clamped one at a limit), so no pairing is needed
+        u = p.effort if finite(p.effort) else self._command_before(t_ns)
         # a sample whose force message never came (lock-step timeout, lost message) counts as "absent" for
         # that sample only; a NaN *reading* is a sensor fault and stays flagged fault_hold_samples
         reading = force if self._sensor_active() else None
