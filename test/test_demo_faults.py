@@ -66,7 +66,8 @@ def test_controller_and_supervisor_killed_mid_grasp(tmp_path: Path) -> None:
 
         fut = driver.client.call_async(Grasp.Request(action="release", scheme="", force_target=0.0, hold_time=-1.0))
         driver.spin_until(fut.done, 10.0, "release", graph)
-        assert fut.result().accepted, fut.result().message
+        _events(driver, log)
+        assert fut.result().accepted, (fut.result().message, log[-8:])
         until(lambda: driver.status.phase == "open", "open after the release", 60.0)
     finally:
         if driver is not None:
