@@ -128,6 +128,29 @@ def harness(name: str, namespace: str) -> Iterator[Harness]:
         h.close()
 
 
+def run_module(args: list[str], timeout: float, what: str) -> subprocess.CompletedProcess[str]:
+    """``python -m <args>`` from the repo root as a user runs it; output collected.
+
+    Past ``timeout`` it gets SIGINT (the demo and the soak stop their graphs in a finally), then
+    SIGKILL, and the test fails with the output's tail.
+    """
+    import pytest
+
+    proc = subprocess.Popen([sys.executable, "-m", *args], cwd=REPO, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            out, _ = proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            out, _ = proc.communicate()
+        pytest.fail(f"{what} did not finish in {timeout:g} s:\n{out[-3000:]}")
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, "")
+
+
 def status_values(msg: Any) -> dict[str, str]:
     """KeyValues of the first DiagnosticStatus of a DiagnosticArray."""
     return {kv.key: kv.value for kv in msg.status[0].values}
@@ -205,6 +228,22 @@ class Launcher:
     def child_pids(self) -> list[int]:
         return [int(m.group(1)) for line in self.lines
                 if (m := re.search(r"\[launch\] started .* \(pid (\d+)\)", line))]
+
+    def shutdown(self, hand_started: list[subprocess.Popen[bytes]] = ()) -> list[str]:
+        """Stop nodes started by hand (SIGINT, then SIGKILL of their group), then the launcher
+        (SIGINT: it stops its nodes); kill whatever is left; return the launcher's lines."""
+        from piezo_ros._process import stop_escalating
+
+        stop_escalating([(str(p.pid), p) for p in hand_started], 10.0, group=True)
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(30)
+            except subprocess.TimeoutExpired:
+                pass
+        lines = list(self.lines)
+        self.close()
+        return lines
 
     def close(self) -> None:
         if self.proc.poll() is None:

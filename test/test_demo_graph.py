@@ -5,13 +5,13 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+from nodes_support import run_module
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -20,21 +20,8 @@ REPO = Path(__file__).resolve().parents[1]
 def demo(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.CompletedProcess[str], Path, str]:
     out = tmp_path_factory.mktemp("demo")
     ns = f"gripper_t{os.getpid()}"          # a private namespace as well as a private domain
-    proc = subprocess.Popen([sys.executable, "-m", "piezo_ros.demo", "--short", "--output", str(out),
-                             "--namespace", ns],
-                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
-    try:
-        stdout, _ = proc.communicate(timeout=150)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGINT)          # the demo stops its graph in a finally
-        try:
-            stdout, _ = proc.communicate(timeout=30)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            stdout, _ = proc.communicate()
-        pytest.fail(f"demo did not finish in 150 s:\n{stdout[-3000:]}")
-    return subprocess.CompletedProcess(proc.args, proc.returncode, stdout, ""), out, ns
+    res = run_module(["piezo_ros.demo", "--short", "--output", str(out), "--namespace", ns], 150.0, "demo")
+    return res, out, ns
 
 
 @pytest.mark.ros

@@ -73,16 +73,6 @@ def _start_by_hand(bringup: Path, exe: str, log: Path) -> subprocess.Popen[bytes
                             start_new_session=True)
 
 
-def _stop(p: subprocess.Popen[bytes] | None) -> None:
-    if p is None or p.poll() is not None:
-        return
-    p.send_signal(signal.SIGINT)
-    try:
-        p.wait(10)
-    except subprocess.TimeoutExpired:
-        os.killpg(p.pid, signal.SIGKILL)
-        p.wait(5)
-
 
 class _World:
     """What the test node sees, and the force-sensor relay it can corrupt."""
@@ -265,16 +255,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
             except AssertionError as exc:      # the tests that need the missing steps say so
                 rec["error"] = str(exc)[:3000]
     finally:
-        for p in procs:
-            _stop(p)
-        if la.proc.poll() is None:
-            la.proc.send_signal(signal.SIGINT)
-            try:
-                la.proc.wait(30)
-            except subprocess.TimeoutExpired:
-                pass
-        rec["lines"] = list(la.lines)
-        la.close()
+        rec["lines"] = la.shutdown(procs)
     return rec
 
 

@@ -300,22 +300,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
             except AssertionError as exc:
                 rec["error"] = str(exc)[:3000]
     finally:
-        for p in procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-                try:
-                    p.wait(10)
-                except subprocess.TimeoutExpired:
-                    os.killpg(p.pid, signal.SIGKILL)
-                    p.wait(5)
-        if la.proc.poll() is None:
-            la.proc.send_signal(signal.SIGINT)
-            try:
-                la.proc.wait(30)
-            except subprocess.TimeoutExpired:
-                pass
-        rec["lines"] = list(la.lines)
-        la.close()
+        rec["lines"] = la.shutdown(procs)
     return rec
 
 

@@ -7,15 +7,10 @@ recorded counts equal to the sent ones, no late sample, exact stamps, bounded RS
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
-from conftest import REPO
+from nodes_support import run_module
 
 pytestmark = pytest.mark.ros
 SIM_SECONDS = 2.5
@@ -25,22 +20,10 @@ N = 5000                       # 2.5 s at 2 kHz
 @pytest.fixture(scope="module")
 def soak(tmp_path_factory: pytest.TempPathFactory) -> tuple[int, str, dict]:
     out = tmp_path_factory.mktemp("soak") / "soak.json"
-    proc = subprocess.Popen([sys.executable, "-m", "piezo_ros.bench.soak", "--sim-seconds", str(SIM_SECONDS),
-                             "--output", str(out), "--timeout", "100"],
-                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
-    try:
-        text, _ = proc.communicate(timeout=120)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGINT)           # the soak stops its graph in a finally
-        try:
-            text, _ = proc.communicate(timeout=30)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            text, _ = proc.communicate()
-        pytest.fail(f"soak did not finish:\n{text[-3000:]}")
-    assert out.exists(), text[-3000:]
-    return proc.returncode, text, json.loads(out.read_text())
+    res = run_module(["piezo_ros.bench.soak", "--sim-seconds", str(SIM_SECONDS), "--output", str(out),
+                      "--timeout", "100"], 120.0, "soak")
+    assert out.exists(), res.stdout[-3000:]
+    return res.returncode, res.stdout, json.loads(out.read_text())
 
 
 def test_soak_json_has_the_contract_figures(soak) -> None:
