@@ -328,6 +328,19 @@ class ParameterizedNode(Node):
     def _apply(self, changed: set[str]) -> None:
         """Copy accepted values into the node's state; override.  Never rejects."""
 
+    # -- endpoints whose QoS problems are logged ------------------------------------------
+    def watched_publisher(self, msg_type: Any, topic: str, qos: QoSProfile | None = None) -> Any:
+        """create_publisher (SAMPLE_QOS by default) whose incompatible-QoS and matching events
+        are logged (make_event_callbacks), so a mismatch is never silent."""
+        return self.create_publisher(msg_type, topic, SAMPLE_QOS if qos is None else qos,
+                                     event_callbacks=make_event_callbacks(self, topic, publisher=True))
+
+    def watched_subscription(self, msg_type: Any, topic: str, callback: Callable[[Any], None],
+                             qos: QoSProfile | None = None) -> Any:
+        """create_subscription counterpart of :meth:`watched_publisher`."""
+        return self.create_subscription(msg_type, topic, callback, SAMPLE_QOS if qos is None else qos,
+                                        event_callbacks=make_event_callbacks(self, topic, publisher=False))
+
     # -- run_node hooks --------------------------------------------------------------------
     def executor_kind(self) -> str:
         """``events`` (rclpy.experimental.EventsExecutor) or ``single``; PIEZO_EXECUTOR=single."""

@@ -31,7 +31,6 @@ from piezo_ros.nodes._common import (
     ParamSpec,
     TopicTypeGuard,
     finite,
-    make_event_callbacks,
     parse_yaml_mapping,
     reason_from,
     resolve_config_file,
@@ -174,19 +173,11 @@ class ControllerNode(ParameterizedNode):
 
         self._cmd = Command()
         self._state = ControllerState()
-        self._pub_cmd = self.create_publisher(
-            Command, "command", SAMPLE_QOS,
-            event_callbacks=make_event_callbacks(self, "command", publisher=True))
+        self._pub_cmd = self.watched_publisher(Command, "command")
         self._pub_state = self.create_publisher(ControllerState, "controller_state", SAMPLE_QOS)
-        self.create_subscription(
-            JointState, "joint_states", self._on_measurement, SAMPLE_QOS,
-            event_callbacks=make_event_callbacks(self, "joint_states", publisher=False))
-        self.create_subscription(
-            JointState, "reference", self._on_reference, SAMPLE_QOS,
-            event_callbacks=make_event_callbacks(self, "reference", publisher=False))
-        self.create_subscription(
-            WrenchStamped, "force_estimate", self._on_force, SAMPLE_QOS,
-            event_callbacks=make_event_callbacks(self, "force_estimate", publisher=False))
+        self.watched_subscription(JointState, "joint_states", self._on_measurement)
+        self.watched_subscription(JointState, "reference", self._on_reference)
+        self.watched_subscription(WrenchStamped, "force_estimate", self._on_force)
         self._type_guard = TopicTypeGuard(self, {
             "command": Command, "joint_states": JointState, "reference": JointState,
             "force_estimate": WrenchStamped, "controller_state": ControllerState})

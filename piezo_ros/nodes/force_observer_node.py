@@ -31,7 +31,6 @@ from piezo_ros.nodes._common import (
     ParameterizedNode,
     ParamSpec,
     finite,
-    make_event_callbacks,
     run_node,
 )
 from piezo_ros.timebase import stamp_to_ns
@@ -111,15 +110,10 @@ class ForceObserverNode(ParameterizedNode):
         self.missing = 0
         self._est_msg = WrenchStamped()
         self._state_msg = ForceEstimate()
-        self._pub_est = self.create_publisher(
-            WrenchStamped, "force_estimate", SAMPLE_QOS,
-            event_callbacks=make_event_callbacks(self, "force_estimate", publisher=True))
+        self._pub_est = self.watched_publisher(WrenchStamped, "force_estimate")
         self._pub_state = self.create_publisher(ForceEstimate, "force_observer_state", SAMPLE_QOS)
-        self.create_subscription(JointState, "joint_states", self._on_joint_states, SAMPLE_QOS,
-                                 event_callbacks=make_event_callbacks(self, "joint_states", publisher=False))
-        self._sub_force = self.create_subscription(
-            WrenchStamped, "force", self._on_force, SAMPLE_QOS,
-            event_callbacks=make_event_callbacks(self, "force", publisher=False))
+        self.watched_subscription(JointState, "joint_states", self._on_joint_states)
+        self._sub_force = self.watched_subscription(WrenchStamped, "force", self._on_force)
         self._sub_cs: Any = None            # controller_state, only for a plant without effort[0]
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.2, self._poll_publishers, clock=wall)

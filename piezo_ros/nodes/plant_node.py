@@ -26,13 +26,11 @@ from sensor_msgs.msg import JointState
 from piezo_ros.errors import ConfigError
 from piezo_ros.nodes._common import (
     CLOCK_QOS,
-    SAMPLE_QOS,
     STATUS_QOS,
     ParameterizedNode,
     ParamSpec,
     TopicTypeGuard,
     finite,
-    make_event_callbacks,
     run_node,
     set_stamp,
 )
@@ -147,18 +145,12 @@ class PlantNode(ParameterizedNode):
         self._wrench.header.frame_id = self._frame_id
         self._clock_msg = ClockMsg()
 
-        self._pub_js = self.create_publisher(
-            JointState, "joint_states", SAMPLE_QOS,
-            event_callbacks=make_event_callbacks(self, "joint_states", publisher=True))
-        self._pub_force = (self.create_publisher(
-            WrenchStamped, "force", SAMPLE_QOS,
-            event_callbacks=make_event_callbacks(self, "force", publisher=True))
+        self._pub_js = self.watched_publisher(JointState, "joint_states")
+        self._pub_force = (self.watched_publisher(WrenchStamped, "force")
             if self._has_force else None)
         self._pub_clock = self.create_publisher(ClockMsg, "/clock", CLOCK_QOS)
         self._pub_status = self.create_publisher(DiagnosticArray, "plant_status", STATUS_QOS)
-        self._sub_cmd = self.create_subscription(
-            Command, "command", self._on_command, SAMPLE_QOS,
-            event_callbacks=make_event_callbacks(self, "command", publisher=False))
+        self._sub_cmd = self.watched_subscription(Command, "command", self._on_command)
 
         topics: dict[str, type] = {"command": Command, "joint_states": JointState}
         if self._has_force:

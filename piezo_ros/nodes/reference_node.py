@@ -20,11 +20,9 @@ from sensor_msgs.msg import JointState
 
 from piezo_ros.errors import ConfigError
 from piezo_ros.nodes._common import (
-    SAMPLE_QOS,
     ParameterizedNode,
     ParamSpec,
     TopicTypeGuard,
-    make_event_callbacks,
     parse_yaml_mapping,
     reason_from,
     resolve_config_file,
@@ -106,9 +104,7 @@ class ReferenceNode(ParameterizedNode):
         self.published = 0
         self._msg = JointState()
         self._msg.name = [v["joint_name"]]
-        self._pub = self.create_publisher(
-            JointState, "reference", SAMPLE_QOS,
-            event_callbacks=make_event_callbacks(self, "reference", publisher=True))
+        self._pub = self.watched_publisher(JointState, "reference")
         self._type_guard = TopicTypeGuard(self, {"reference": JointState})
         if v["time_source"] == "clock":
             # Best effort, as rclpy's own time source: compatible with any /clock publisher;

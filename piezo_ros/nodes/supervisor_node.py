@@ -45,7 +45,6 @@ from piezo_ros.nodes._common import (
     ParameterizedNode,
     ParamSpec,
     finite,
-    make_event_callbacks,
     run_node,
     set_stamp,
 )
@@ -145,14 +144,10 @@ class SupervisorNode(ParameterizedNode):
         if v["relay_topic"]:
             self._relay = self.create_publisher(JointState, v["relay_topic"], SAMPLE_QOS)
 
-        self._pub_ref = self.create_publisher(
-            JointState, "reference", SAMPLE_QOS,
-            event_callbacks=make_event_callbacks(self, "reference", publisher=True))
+        self._pub_ref = self.watched_publisher(JointState, "reference")
         self._pub_status = self.create_publisher(GraspStatus, "grasp_status", STATUS_QOS)
-        self.create_subscription(JointState, "joint_states", self._on_joint_states, SAMPLE_QOS,
-                                 event_callbacks=make_event_callbacks(self, "joint_states", publisher=False))
-        self.create_subscription(WrenchStamped, v["force_source"], self._on_force, SAMPLE_QOS,
-                                 event_callbacks=make_event_callbacks(self, v["force_source"], publisher=False))
+        self.watched_subscription(JointState, "joint_states", self._on_joint_states)
+        self.watched_subscription(WrenchStamped, v["force_source"], self._on_force)
         self.create_subscription(ControllerState, "controller_state", self._on_controller_state, SAMPLE_QOS)
         self.create_subscription(ForceEstimate, "force_observer_state", self._on_observer_state, SAMPLE_QOS)
         self.create_subscription(GraspStatus, "grasp_status", self._on_status, STATUS_QOS)
