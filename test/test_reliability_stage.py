@@ -238,10 +238,13 @@ def _sequence(h: Any, w: _World, la: Launcher, bringup: Path, tmp: Path, rec: di
 
     h.node.create_publisher(JointState, "reference", QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
     # one DDS participant holds one type per topic: the String publisher gets its own context
+    # (kept until the plant reports it or 20 s: discovering a new participant took 3-5 s here)
     with harness("wrong_type", f"/{NS}") as h2:
         h2.node.create_publisher(String, "command", 10)
-        t_end = time.monotonic() + 3.0
-        while time.monotonic() < t_end:
+        t_end = time.monotonic() + 20.0
+        while time.monotonic() < t_end and not any(
+                ln.startswith(f"[{NS}/plant_node]") and "type mismatch on" in ln and "std_msgs/msg/String" in ln
+                for ln in la.lines):
             h.spin_for(0.05)
             h2.spin_for(0.01)
     # 5. controller SIGKILL, bad commands, restart ------------------------------------------
@@ -274,7 +277,9 @@ def _sequence(h: Any, w: _World, la: Launcher, bringup: Path, tmp: Path, rec: di
                                   stderr=subprocess.STDOUT, start_new_session=True))
     assert w.after(300, 60.0)
     rec["restart_states"] = w.states[k:]
-    h.spin_for(0.3)
+    # its commands reach the plant once its publisher is matched there too (DDS discovery of a
+    # new process is pairwise: that can come seconds after this test hears its states)
+    h.spin_until(lambda: w.plant[-1]["holding"] == "false", 30.0)
     rec["restart_plant"] = dict(w.plant[-1])
     rec["ctrl2_log"] = (tmp / "controller2.log").read_text()
 
