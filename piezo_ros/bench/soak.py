@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import shutil
 import struct
 import sys
@@ -33,8 +32,6 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
-
-from piezo_ros._process import stop_escalating
 
 __all__ = ["RSS_GROWTH_BOUND_MB", "SAMPLE_TOPICS", "analyse_soak_bag", "build_parser", "main",
            "read_rss_mb", "run_soak"]
@@ -161,67 +158,9 @@ def analyse_soak_bag(bag_path: Path, n_samples: int, *, ns: str = NS,
 
 # ---------------------------------------------------------------- the run
 def _bringup() -> Path:
-    from piezo_ros.cli.piezo_ros import _config_dir_no_ros
+    from piezo_ros.demo import DEFAULT_BRINGUP, _bringup_path
 
-    return _config_dir_no_ros() / "bringup_gripper.yaml"
-
-
-def _die_with_parent() -> None:
-    """Child gets SIGTERM when the soak dies, even by SIGKILL (Linux PR_SET_PDEATHSIG)."""
-    try:
-        import ctypes
-        import signal
-
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
-    except Exception:  # noqa: BLE001, S110 - best effort off Linux
-        pass
-
-
-class _Graph:
-    """The bringup's nodes, one process (group) each, as `piezo-ros launch` starts them."""
-
-    def __init__(self, bringup: Path, overrides: dict[str, dict[str, Any]], log_dir: Path,
-                 echo: bool) -> None:
-        import dataclasses
-
-        from piezo_ros.cli.piezo_ros import get_executable_path, load_bringup
-
-        self.specs = [dataclasses.replace(n, parameters={**n.parameters, **overrides.get(n.executable, {})})
-                      for n in load_bringup(bringup).nodes]
-        self._exe = get_executable_path
-        self.log_dir = log_dir
-        self.echo = echo
-        self.procs: list[tuple[str, Any, Any]] = []
-
-    def start(self) -> None:
-        import subprocess
-
-        self.log_dir.mkdir(parents=True, exist_ok=True)
-        for spec in self.specs:
-            log = (self.log_dir / f"{spec.name}.log").open("wb")
-            p = subprocess.Popen([self._exe(spec.executable), *spec.ros_args()], stdout=log,  # noqa: S603
-                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                 start_new_session=True, preexec_fn=_die_with_parent)  # noqa: PLW1509
-            self.procs.append((spec.name, p, log))
-            if self.echo:
-                print(f"  started {spec.name} (pid {p.pid})", flush=True)
-
-    def crashed(self) -> list[str]:
-        return [f"{n} (exit {p.returncode})" for n, p, _ in self.procs if p.poll() is not None]
-
-    def stop(self, timeout: float = 10.0) -> list[str]:
-        """SIGINT every node, then SIGTERM, then SIGKILL; what needed more than SIGINT."""
-        import signal
-
-        problems = [f"{', '.join(names)} still running after {sig.name}"
-                    for sig, names in stop_escalating([(n, p) for n, p, _ in self.procs],
-                                                      timeout, group=True)]
-        for name, p, log in self.procs:
-            p.wait()
-            log.close()
-            if p.returncode not in (0, -signal.SIGINT):
-                problems.append(f"{name} exited with {p.returncode}")
-        return problems
+    return _bringup_path(DEFAULT_BRINGUP)
 
 
 class _Driver:
@@ -316,7 +255,9 @@ def run_soak(sim_seconds: float, *, bag_dir: Path, log_dir: Path, timeout: float
         "recorder_node": {"output": str(bag_dir), "discovery_period": 0.1},
         "supervisor_node": dict(SHORT_GRASP),
     }
-    graph = _Graph(bringup or _bringup(), overrides, log_dir, echo)
+    from piezo_ros.demo import Graph   # the demo's node processes: same start, logs and stop
+
+    graph = Graph(bringup or _bringup(), overrides, log_dir, echo=echo)
     driver: _Driver | None = None
     t0 = time.monotonic()
     progress: list[tuple[float, float]] = []      # (wall since start [s], sim time [s])
@@ -356,11 +297,11 @@ def run_soak(sim_seconds: float, *, bag_dir: Path, log_dir: Path, timeout: float
             if not progress or progress[-1][1] != t_sim:
                 progress.append((now - t0, t_sim))
             if not rss_start and t_sim >= WARMUP_FRACTION * sim_seconds:
-                rss_start = {name: read_rss_mb(proc.pid) for name, proc, _ in graph.procs}
+                rss_start = {name: read_rss_mb(proc.pid) for name, proc, _ in graph.all}
             if now - last_rss >= 2.0:
                 last_rss = now
                 rss_trace.append((t_sim, sum(read_rss_mb(pr.pid).get("VmRSS", 0.0)
-                                             for _, pr, _ in graph.procs)))
+                                             for _, pr, _ in graph.all)))
             if echo and now - last_print >= 10.0:
                 last_print = now
                 print(f"  sim {t_sim:8.1f} s of {sim_seconds:g} s  wall {now - t0:7.1f} s  "
@@ -368,7 +309,7 @@ def run_soak(sim_seconds: float, *, bag_dir: Path, log_dir: Path, timeout: float
             if p.get("done") == "true":
                 final = dict(p)
                 break
-        rss_end = {name: read_rss_mb(proc.pid) for name, proc, _ in graph.procs}
+        rss_end = {name: read_rss_mb(proc.pid) for name, proc, _ in graph.all}
         if not rss_start:
             rss_start = rss_end
         driver.spin(1.0)                 # the last samples through observer, supervisor, controller
