@@ -10,7 +10,6 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "config"
-SHARED = REPO.parent / "shared"
 
 
 # Tests that start real node processes and wait on wall-clock timeouts.  On this 2-core VM the

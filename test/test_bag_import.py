@@ -9,9 +9,10 @@ import pytest
 from piezo_ros.bag import import_to_bag, open_bag, parse_mapping, read_series
 from piezo_ros.bag.importer import parse_column_ref
 from piezo_ros.cli.bag import main as cli_main
+from piezo_ros.data import FSM_DIR
 from piezo_ros.errors import ConfigError
 
-FSM = Path(__file__).resolve().parents[2] / "shared" / "data" / "fsm"
+FSM = FSM_DIR
 
 
 def test_csv_columns_by_header_with_time_column(tmp_path: Path) -> None:

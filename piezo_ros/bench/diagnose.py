@@ -16,11 +16,12 @@ import numpy as np
 
 from piezo_ros.diagnose import (Recording, TimeSeries, align, case_kinds, diagnose, make_case)
 from piezo_ros.diagnose.ident import fit_arx
+from piezo_ros.data import FSM_DIR
 from piezo_ros.diagnose.model import ChainModel
 
 __all__ = ["fsm_pair", "main", "run_cases", "write_bag"]
 
-FSM = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "fsm"
+FSM = FSM_DIR
 OUT = Path("bench_output") / "diagnose.json"
 FSM_BASELINES = {  # data README (Floren et al., ISMA-USD 2024): test NRMSE [%] per output
     "bla_28th_order_300mV": [4.54, 7.02, 5.35],
