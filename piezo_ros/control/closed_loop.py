@@ -2,10 +2,15 @@
 
 Timing as in the lock-step plant node: sample k is measured at t_k before u_k acts; the
 controller gets r(t_k), y_k and the preview r(t_{k+1}); u_k is held over [t_k, t_k + T).
+
+``latency_steps = L`` > 0 models the free-running plant (and hardware): the command computed from
+sample k is applied from sample k + L on, over [t_{k+L}, t_{k+L+1}); until then the plant holds
+the commands before it (u0 at the start).  L = 0 is the lock-step loop above.
 """
 from __future__ import annotations
 
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -27,11 +32,12 @@ class ClosedLoopResult:
     reference: Float1D
     position: Float1D
     position_true: Float1D
-    u: Float1D
+    u: Float1D                  # the command computed at sample k
     sliding_variable: Float1D
     saturated: Float1D
     holding: Float1D
     compute_time_s: Float1D
+    u_applied: Float1D | None = None   # the command the plant held over [t_k, t_k+1) (latency)
 
     @property
     def error(self) -> Float1D:
@@ -48,12 +54,15 @@ def run_closed_loop(plant: Any, controller: ControllerBase, reference: Callable[
                     duration: float, *, u0: float = 0.0,
                     switch: tuple[float, ControllerBase] | None = None,
                     reference_override: Callable[[int, float], float] | None = None,
-                    ) -> ClosedLoopResult:
+                    latency_steps: int = 0) -> ClosedLoopResult:
     """Run ``controller`` on ``plant`` (physics.Plant, already reset) for ``duration`` [s].
 
     ``switch = (t_s, new_controller)`` hands over bumplessly at t_s; ``reference_override(k, r)``
-    may replace a set-point (e.g. NaN injection in tests).
+    may replace a set-point (e.g. NaN injection in tests); ``latency_steps`` see the module.
     """
+    if int(latency_steps) != latency_steps or latency_steps < 0:
+        msg = f"latency_steps = {latency_steps!r}, must be an integer >= 0"
+        raise ValueError(msg)
     dt = float(plant.sample_time)
     n = int(round(duration / dt))
     t = np.arange(n + 1) * dt + float(plant.t)
@@ -65,6 +74,8 @@ def run_closed_loop(plant: Any, controller: ControllerBase, reference: Callable[
     out_sat = np.zeros(n)
     out_hold = np.zeros(n)
     out_tc = np.empty(n)
+    pipe = deque([float(u0)] * int(latency_steps))   # computed, not yet applied (oldest first)
+    out_ua = np.empty(n) if latency_steps else None
     first = plant.peek()
     controller.reset(first.position, u0)
     k_switch = -1 if switch is None else int(round(switch[0] / dt))
@@ -81,7 +92,12 @@ def run_closed_loop(plant: Any, controller: ControllerBase, reference: Callable[
         t0 = perf()
         o = ctrl.update(r, y, r_all[k + 1])
         out_tc[k] = perf() - t0
-        plant.step(o.u)
+        if out_ua is None:
+            plant.step(o.u)
+        else:
+            pipe.append(o.u)
+            out_ua[k] = pipe.popleft()
+            plant.step(out_ua[k])
         out_y[k] = y
         out_yt[k] = meas.position_true
         out_u[k] = o.u
@@ -90,4 +106,5 @@ def run_closed_loop(plant: Any, controller: ControllerBase, reference: Callable[
         out_hold[k] = o.holding
     return ClosedLoopResult(t=t[:n], reference=r_all[:n], position=out_y, position_true=out_yt,
                             u=out_u, sliding_variable=out_s, saturated=out_sat,
-                            holding=out_hold, compute_time_s=out_tc)
+                            holding=out_hold, compute_time_s=out_tc,
+                            u_applied=out_u if out_ua is None else out_ua)

@@ -10,24 +10,48 @@ y* leads y by d samples, so the inner law is given the set-points d samples ahea
 interface only carries r_k and r_{k+1}; they are extrapolated linearly (r_{k+d} = r_k + d dr)
 while the reference is smooth (the last two increments agree to 50 %), which removes the
 d-sample lag on ramps and sines; at a jump the set-point is used as is (no extrapolated kick).
+
+A computational latency (``ControllerModel.latency_steps``: the command of sample k is applied
+from sample k + L on, as by a free-running plant or a DAQ that writes at its next tick) is a
+known input delay too, and is compensated here with ``delay = delay_steps + latency_steps``.
+The plain Smith predictor leaves the laws that invert b_1 fragile then: their command carries
+the ZOH sampling zero (-0.967 on ch4_stage) as a lightly damped Nyquist-rate mode, and with the
+delay that mode goes unstable once the plant's incremental gain drops below about 0.75 of the
+model's, which the Bouc-Wen hysteresis does after every reversal (measured: a 4 V limit cycle).
+So with a latency the model-mismatch term passes a short FIR filter F (the filtered Smith
+predictor, Normey-Rico & Camacho 2002): y*_k = yhat_k + F(z) (y_k - yhat_{k-d}), with F(1) = 1
+(no steady-state error) and F(-1) = 0 (the Nyquist-rate mismatch is not fed back); see
+:func:`latency_taps` for which laws get it.
 """
 from __future__ import annotations
 
 from collections.abc import Sequence
+from math import isfinite
 from operator import mul
+from typing import Any
 
-from piezo_ros.control._base import ControllerBase, ControlOutput
+from piezo_ros.control._base import ControllerBase, ControlOutput, ControllerKind
+from piezo_ros.control.design import latency_filter
 
-__all__ = ["DelayCompensated"]
+__all__ = ["MODEL_INVERTING", "DelayCompensated", "compensate", "latency_taps"]
 
 _new_output = tuple.__new__
 
+# Laws that invert b_1 (one-step model inversion, (6.18), (7.36), (8.22), (5.16)): their
+# command carries the sampling-zero mode, so with a latency the mismatch is fed back through F.
+MODEL_INVERTING = frozenset({ControllerKind.DSMC, ControllerKind.IODSMC, ControllerKind.DSMPC,
+                             ControllerKind.MPOIDSMC})
+
 
 class DelayCompensated(ControllerBase):
-    """Wraps ``inner`` (a delay-free law) for a plant with ``delay`` extra samples."""
+    """Wraps ``inner`` (a delay-free law) for a plant with ``delay`` extra samples.
+
+    ``taps`` (F_0, F_1, ...) filter the mismatch y_k - yhat_{k-d} (newest first); None is the
+    plain Smith predictor y*_k = y_k + yhat_k - yhat_{k-d}.
+    """
 
     def __init__(self, inner: ControllerBase, alpha: Sequence[float], b: Sequence[float],
-                 delay: int) -> None:
+                 delay: int, taps: Sequence[float] | None = None) -> None:
         super().__init__(inner.u_min, inner.u_max)
         if delay < 1:
             msg = f"delay = {delay!r}, must be >= 1 (use the controller itself for 0)"
@@ -40,6 +64,11 @@ class DelayCompensated(ControllerBase):
         self._yh: list[float] = []     # yhat_k, yhat_{k-1}, ..., (len = max(n, d) + 1)
         self._uh: list[float] = []     # u_{k-1}, ..., u_{k-m}
         self._dr_prev = 0.0
+        self.taps = None if taps is None else tuple(float(v) for v in taps)
+        if self.taps is not None and not self.taps:
+            msg = "taps must hold at least one coefficient (or be None for the plain predictor)"
+            raise ValueError(msg)
+        self._mis: list[float] = []    # y_k - yhat_{k-d}, newest first (len = len(taps))
 
     @property
     def u_last(self) -> float:
@@ -54,6 +83,8 @@ class DelayCompensated(ControllerBase):
         self._yh = [dc * u0] * (max(len(self._al), self.delay) + 1)
         self._uh = [u0] * len(self._bl)
         self._dr_prev = 0.0
+        # at rest the mismatch is what the model does not explain of y (offset, creep ...)
+        self._mis = [float(y_meas) - self._yh[self.delay]] * len(self.taps or ())
         self._seeded = True
 
     def update(self, r: float, y: float, r_next: float | None = None) -> ControlOutput:
@@ -68,7 +99,19 @@ class DelayCompensated(ControllerBase):
         else:
             shift = 0.0
         self._dr_prev = dr if dr == dr else 0.0
-        out = self.inner.update(r + shift, y + yh[0] - yh[self.delay], rn + shift)
+        taps = self.taps
+        if taps is None:
+            y_star = y + yh[0] - yh[self.delay]
+        else:
+            mis = self._mis
+            m = y - yh[self.delay]
+            if isfinite(m):       # a NaN/inf measurement must not stay in the filter's history
+                mis.insert(0, m)
+                mis.pop()
+                y_star = yh[0] + sum(map(mul, taps, mis))
+            else:
+                y_star = m
+        out = self.inner.update(r + shift, y_star, rn + shift)
         uh = self._uh
         uh.insert(0, out[0])
         uh.pop()
@@ -78,3 +121,28 @@ class DelayCompensated(ControllerBase):
         if out[7]:   # holding: error already reported against the raw input
             return out
         return _new_output(ControlOutput, (out[0], y - r, *out[2:]))
+
+
+def latency_taps(kind: ControllerKind, latency_steps: int) -> tuple[float, ...] | None:
+    """The mismatch filter for ``kind`` with a latency (None: the plain Smith predictor).
+
+    The model-inverting laws get F = (1 + z^-1)/2 (:func:`latency_filter` (0, 1)): the shortest
+    filter with F(1) = 1 and F(-1) = 0.  PID and the state-observer MPDTSMC do not cancel the
+    sampling zero; for them the plain predictor is the more robust one (measured on the presets:
+    within 1.9x of lock-step, against up to 18x with F on ch7_stage's PID).  Longer filters
+    (a double zero, or a ramp lead across the latency) helped single presets and broke others,
+    so they are not used (docs/control.md, "Free-running").
+    """
+    if latency_steps <= 0 or kind not in MODEL_INVERTING:
+        return None
+    return latency_filter(0, 1)
+
+
+def compensate(inner: ControllerBase, model: Any) -> ControllerBase:
+    """``inner`` behind the predictor for ``model.delay_steps + model.latency_steps`` (or as is)."""
+    latency = int(getattr(model, "latency_steps", 0))
+    delay = int(model.delay_steps) + latency
+    if delay <= 0:
+        return inner
+    return DelayCompensated(inner, model.alpha, model.arx_b, delay,
+                            latency_taps(inner.kind, latency))

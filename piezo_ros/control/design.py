@@ -24,6 +24,7 @@ __all__ = [
     "incremental_pid_coefficients",
     "is_minimum_phase",
     "jury_stable_quadratic",
+    "latency_filter",
     "observer_gain",
     "oidsmc_closed_loop",
 ]
@@ -150,3 +151,32 @@ def is_minimum_phase(b: Sequence[float]) -> bool:
     if coeffs.size <= 1:
         return True
     return bool(np.all(np.abs(np.roots(coeffs)) < 1.0))
+
+
+def latency_filter(lead: int, nyquist_order: int = 1) -> tuple[float, ...]:
+    """FIR taps F_0, F_1, ... (newest first) of the filtered Smith predictor (control/delay.py).
+
+    The shortest F(q) = sum_i F_i q^i (q = z^-1) with F(1) = 1 (unity DC gain: no steady-state
+    error), a zero of order ``nyquist_order`` at z = -1 (the Nyquist-rate model mismatch is not
+    fed back) and, for ``lead`` > 0, a ramp lead of ``lead`` samples (-sum_i i F_i = lead), so a
+    smooth disturbance is predicted across the latency.  lead 0, order 1: (0.5, 0.5); lead 1,
+    order 1: (1.25, 0.5, -0.75); lead 1, order 2: (0.75, 1, -0.25, -0.5).
+    """
+    if int(lead) != lead or lead < 0:
+        msg = f"lead = {lead!r}, must be an integer >= 0"
+        raise ConfigError(msg)
+    if int(nyquist_order) != nyquist_order or nyquist_order < 0:
+        msg = f"nyquist_order = {nyquist_order!r}, must be an integer >= 0"
+        raise ConfigError(msg)
+    n = 1 + int(nyquist_order) + (1 if lead else 0)
+    i = np.arange(n, dtype=float)
+    rows = [np.ones(n)]
+    rhs = [1.0]
+    for j in range(int(nyquist_order)):
+        rows.append(i**j * (-1.0) ** i)
+        rhs.append(0.0)
+    if lead:
+        rows.append(-i)
+        rhs.append(float(lead))
+    taps = np.linalg.solve(np.vstack(rows), np.asarray(rhs))
+    return tuple(float(v) for v in taps)

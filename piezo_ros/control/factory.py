@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from piezo_ros.control._base import Controller, ControllerBase, ControllerKind, params_from_mapping
-from piezo_ros.control.delay import DelayCompensated
+from piezo_ros.control.delay import compensate
 from piezo_ros.control.iodsmc import (
     DSMCParams,
     DSMPCParams,
@@ -84,9 +84,9 @@ def make_controller(kind: ControllerKind | str, model: ControllerModel,
             params = {**default_params(kind, model), **dict(params or {})}
         p = params_from_mapping(cls, params, source=f"{kind.value} parameters")
     inner = _build(kind, model, p)
-    if model.delay_steps > 0 and kind is not ControllerKind.FORCE_PID:
-        return DelayCompensated(inner, model.alpha, model.arx_b, model.delay_steps)
-    return inner
+    if kind is ControllerKind.FORCE_PID:
+        return inner
+    return compensate(inner, model)   # delay_steps + latency_steps (Smith / filtered predictor)
 
 
 def _build(kind: ControllerKind, model: ControllerModel, p: Any) -> ControllerBase:

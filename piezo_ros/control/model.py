@@ -120,6 +120,10 @@ class ControllerModel:
     name, source : labels (preset name, file or citation).
     delay_steps : int >= 0, input delay in samples beyond the ZOH sample (u_k acts on
       y_{k+1+d}); the controllers then run on a Smith-predicted output (docs/control.md).
+    latency_steps : int >= 0, computational latency of the loop in samples: the command computed
+      from sample k is applied from sample k + latency_steps on (a free-running plant or a DAQ
+      that writes at its next tick: 1).  A known input delay like ``delay_steps``, compensated
+      with a filtered predictor (control/delay.py); 0 = lock-step, today's laws unchanged.
     """
 
     sample_time: float
@@ -132,13 +136,20 @@ class ControllerModel:
     name: str = "model"
     source: str = ""
     delay_steps: int = 0
+    latency_steps: int = 0
 
     def __post_init__(self) -> None:
         src = self.source or "ControllerModel"
-        if int(self.delay_steps) != self.delay_steps or int(self.delay_steps) < 0:
-            msg = f"{src}: delay_steps = {self.delay_steps!r}, must be an integer >= 0"
-            raise ConfigError(msg)
-        object.__setattr__(self, "delay_steps", int(self.delay_steps))
+        for key in ("delay_steps", "latency_steps"):
+            value = getattr(self, key)
+            try:
+                steps = int(value)
+            except (TypeError, ValueError):
+                steps = -1
+            if steps != value or steps < 0:
+                msg = f"{src}: {key} = {value!r}, must be an integer >= 0"
+                raise ConfigError(msg)
+            object.__setattr__(self, key, steps)
         if not (math.isfinite(self.sample_time) and self.sample_time > 0.0):
             msg = f"{src}: sample_time = {self.sample_time!r}, must be > 0 [s]"
             raise ConfigError(msg)
@@ -166,12 +177,13 @@ class ControllerModel:
                                sample_time: float, *, u_min: float = -10.0, u_max: float = 10.0,
                                name: str = "model", source: str = "",
                                arx: tuple[Sequence[float], Sequence[float]] | None = None,
-                               delay_steps: int = 0) -> ControllerModel:
+                               delay_steps: int = 0, latency_steps: int = 0) -> ControllerModel:
         """From a continuous G(s) [m/V]; the ARX part is its exact ZOH unless given."""
         a, b = zoh_arx(num, den, sample_time) if arx is None else (tuple(arx[0]), tuple(arx[1]))
         return cls(sample_time=float(sample_time), num=tuple(num), den=tuple(den),
                    arx_a=tuple(a), arx_b=tuple(b), u_min=float(u_min), u_max=float(u_max),
-                   name=name, source=source, delay_steps=delay_steps)
+                   name=name, source=source, delay_steps=delay_steps,
+                   latency_steps=latency_steps)
 
     @classmethod
     def from_plant(cls, desc: Any, sample_time: float | None = None) -> ControllerModel:
@@ -263,7 +275,8 @@ def _command_limits(desc: Any) -> tuple[float, float]:
 
 # -- YAML ---------------------------------------------------------------------------------
 
-_MODEL_KEYS = {"name", "sample_time", "continuous", "arx", "limits", "source", "delay_steps"}
+_MODEL_KEYS = {"name", "sample_time", "continuous", "arx", "limits", "source", "delay_steps",
+               "latency_steps"}
 
 
 def model_from_mapping(data: Mapping[str, Any], source: str = "<mapping>") -> ControllerModel:
@@ -309,7 +322,7 @@ def model_from_mapping(data: Mapping[str, Any], source: str = "<mapping>") -> Co
             num, den, dt, u_min=float(limits.get("u_min", -10.0)),
             u_max=float(limits.get("u_max", 10.0)), name=str(data.get("name", "model")),
             source=str(data.get("source", source)), arx=arx_ab,
-            delay_steps=data.get("delay_steps", 0))
+            delay_steps=data.get("delay_steps", 0), latency_steps=data.get("latency_steps", 0))
     except ConfigError:
         raise
     except (ModelError, TypeError, ValueError) as exc:
@@ -326,6 +339,7 @@ def model_to_mapping(model: ControllerModel) -> dict[str, Any]:
         "arx": {"a": list(model.arx_a), "b": list(model.arx_b)},
         "limits": {"u_min": model.u_min, "u_max": model.u_max},
         "delay_steps": model.delay_steps,
+        **({"latency_steps": model.latency_steps} if model.latency_steps else {}),
         "source": model.source,
     }
 

@@ -1,0 +1,211 @@
+"""make bench-graph (free-running part): the controllers with one sample of computational latency.
+
+    python -m piezo_ros.bench.graph [--out bench_output/graph.json] [--quick]
+
+A free-running plant (and hardware) applies the command computed from sample k from sample k + 1
+on.  Each case runs every controller twice on the physics core's Plant (hysteresis and sensor
+noise included, same seed): lock-step (latency 0) and free-running (latency 1, the controller
+designed with ``latency_steps = 1``), and writes
+
+    {"freerun": [{"controller", "preset", "rate_hz", "rmse_m", "lockstep_rmse_m", "stable",
+                  "ratio", "reference", "sealed", "saturated_fraction", ...}, ...]}
+
+into bench_output/graph.json (other keys of the file, written by the graph benchmarks, are
+kept).  ``rmse_m`` is of the measured error after the start-up span.  The cases marked
+``sealed`` were never looked at while the latency design was chosen (other references and
+seeds); the others were.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from piezo_ros.control import (
+    ControllerModel,
+    load_controller_config,
+    make_controller,
+    make_reference,
+    rmse,
+)
+from piezo_ros.control.closed_loop import run_closed_loop
+
+__all__ = ["CASES", "FreerunCase", "case_rows", "main", "run_case", "run_freerun"]
+
+FOUR = ("pid", "dsmc", "iodsmc", "mpoidsmc")
+# ch. 11 bringup (config/bringup_gripper.yaml): Table 11.2 surface, s(k+1) = 0
+_GRIPPER_DSMC = {"lambda_p": 4000.0, "lambda_i": 1.0, "reaching": "s_next_zero"}
+# the gripper and bimorph models are not the book's two-state ch. 4/5 stage: the ch. 5 law
+# runs on the exact input-output state (as config/controller_ch6.yaml and _ch7.yaml do)
+_ARX_MPOIDSMC = {"model": "arx"}
+
+
+@dataclass(frozen=True)
+class FreerunCase:
+    """One preset, its controller configuration, a reference and which controllers to run."""
+
+    name: str
+    preset: str
+    config: str | None                    # controller_*.yaml beside the presets; None = from_plant
+    reference: dict[str, Any]
+    duration: float                       # [s]
+    settle: float                         # [s] start-up excluded from the metrics
+    controllers: tuple[str, ...] = FOUR
+    gains: dict[str, dict[str, Any]] = field(default_factory=dict)   # over the config's
+    sample_time: float | None = None      # [s] None = the config's / preset's
+    seed: int = 1
+    sealed: bool = False
+
+
+CASES: tuple[FreerunCase, ...] = (
+    # the issue's measurement: ch4_stage at 2 kHz, 1 Hz 8 um sine
+    FreerunCase("ch4_sine_1hz", "ch4_stage", "controller_ch4.yaml",
+                {"kind": "sine", "amplitude": 8e-6, "frequency": 1.0, "offset": 8e-6}, 2.0, 0.25,
+                (*FOUR, "mpdtsmc", "dsmpc")),
+    FreerunCase("ch6_sine", "ch6_bimorph", "controller_ch6.yaml",
+                {"kind": "sine", "amplitude": 4e-6, "frequency": 1.25}, 4.0, 0.4,
+                (*FOUR, "dsmpc")),
+    FreerunCase("ch7_book_sine_5hz", "ch7_stage", "controller_ch7.yaml",
+                {"kind": "book_sine", "range_m": 4e-5, "frequency": 5.0}, 1.0, 0.2,
+                (*FOUR, "dsmpc"), sample_time=5e-4),
+    FreerunCase("gripper_sine", "ch11_gripper", "controller_ch11.yaml",
+                {"kind": "sine", "amplitude": 8e-6, "frequency": 1.0, "offset": 1e-5}, 2.0, 0.25,
+                gains={"mpoidsmc": _ARX_MPOIDSMC}),
+    FreerunCase("gripper_demo_sine", "ch11_gripper_demo", None,
+                {"kind": "sine", "amplitude": 8e-6, "frequency": 1.0, "offset": 1e-5}, 2.0, 0.25,
+                gains={"dsmc": _GRIPPER_DSMC, "mpoidsmc": _ARX_MPOIDSMC}),
+    FreerunCase("ch3_sine", "ch3_bimorph", None,
+                {"kind": "sine", "amplitude": 4e-6, "frequency": 1.0, "offset": 2e-5}, 4.0, 0.4,
+                gains={"mpoidsmc": _ARX_MPOIDSMC}),
+    # sealed: other references and another seed, never run while choosing the design
+    FreerunCase("ch4_book_sine_2hz", "ch4_stage", "controller_ch4.yaml",
+                {"kind": "book_sine", "range_m": 2e-5, "frequency": 2.0}, 2.0, 0.25,
+                (*FOUR, "mpdtsmc", "dsmpc"), seed=7, sealed=True),
+    FreerunCase("ch6_triangle", "ch6_bimorph", "controller_ch6.yaml",
+                {"kind": "triangle", "amplitude": 3e-6, "frequency": 0.5}, 4.0, 0.4,
+                seed=7, sealed=True),
+    FreerunCase("ch7_triangle", "ch7_stage", "controller_ch7.yaml",
+                {"kind": "triangle", "amplitude": 1e-5, "frequency": 2.0, "offset": 2e-5}, 1.0,
+                0.2, sample_time=5e-4, seed=7, sealed=True),
+    FreerunCase("gripper_triangle", "ch11_gripper", "controller_ch11.yaml",
+                {"kind": "triangle", "amplitude": 1e-5, "frequency": 1.0, "offset": 2e-5}, 2.0,
+                0.25, gains={"mpoidsmc": _ARX_MPOIDSMC}, seed=7, sealed=True),
+)
+
+
+def _config_path(name: str) -> Path:
+    """A controller config beside the plant presets (share dir of an install, else config/)."""
+    from piezo_ros.physics.description import preset_path
+
+    return preset_path("ch4_stage").parent / name
+
+
+def _setup(case: FreerunCase) -> tuple[Any, ControllerModel, dict[str, dict[str, Any]]]:
+    from piezo_ros.physics import load_preset
+
+    desc = load_preset(case.preset)
+    if case.sample_time is not None:
+        desc = dataclasses.replace(desc, sample_time=case.sample_time)
+    if case.config is not None:
+        model, gains = load_controller_config(_config_path(case.config))
+    else:
+        model, gains = ControllerModel.from_plant(desc), {}
+    merged = {k: {**gains.get(k, {}), **case.gains.get(k, {})} for k in {*gains, *case.gains}}
+    return desc, model, merged
+
+
+def run_case(case: FreerunCase, controller: str, latency_steps: int) -> dict[str, Any]:
+    """One closed-loop run; the controller is designed for ``latency_steps`` (SI figures)."""
+    from piezo_ros.physics import Plant
+
+    desc, model, gains = _setup(case)
+    ref_spec = dict(case.reference)
+    ref = make_reference(ref_spec.pop("kind"), **ref_spec)
+    ctrl = make_controller(controller, model.replace(latency_steps=latency_steps),
+                           gains.get(controller, {}))
+    res = run_closed_loop(Plant(desc, seed=case.seed), ctrl, ref, case.duration,
+                          latency_steps=latency_steps)
+    k0 = int(round(case.settle / desc.sample_time))
+    e = res.error[k0:]
+    span = float(np.ptp(res.reference)) or 1e-6
+    sat = float(np.mean(res.saturated[k0:]))
+    peak = float(np.max(np.abs(e)))
+    return {"rmse_m": rmse(e), "max_error_m": peak, "saturated_fraction": sat,
+            "rate_hz": 1.0 / desc.sample_time,
+            # diverged: commands on the limits, or an error as large as the whole swing
+            "stable": bool(math.isfinite(peak) and sat < 0.01 and peak < span)}
+
+
+def case_rows(case: FreerunCase) -> list[dict[str, Any]]:
+    """The bench rows of one case: free-running against lock-step for each controller."""
+    rows = []
+    for name in case.controllers:
+        lock = run_case(case, name, 0)
+        free = run_case(case, name, 1)
+        rows.append({
+            "controller": name, "preset": case.preset, "rate_hz": free["rate_hz"],
+            "rmse_m": free["rmse_m"], "lockstep_rmse_m": lock["rmse_m"],
+            "stable": free["stable"], "lockstep_stable": lock["stable"],
+            "ratio": free["rmse_m"] / lock["rmse_m"],
+            "max_error_m": free["max_error_m"],
+            "saturated_fraction": free["saturated_fraction"],
+            "latency_steps": 1, "reference": case.name, "sealed": case.sealed,
+            "seed": case.seed,
+        })
+    return rows
+
+
+def run_freerun(quick: bool = False) -> list[dict[str, Any]]:
+    """Every case (``quick``: the unsealed ch4 case and the sealed ones only)."""
+    cases = [c for c in CASES if c.sealed or c.name == "ch4_sine_1hz"] if quick else CASES
+    rows: list[dict[str, Any]] = []
+    for case in cases:
+        rows.extend(case_rows(case))
+    return rows
+
+
+def print_table(rows: list[dict[str, Any]]) -> None:
+    """Free-running against lock-step, in micrometres."""
+    head = (f"{'case':<20} {'controller':<9} {'rate Hz':>8} {'lock um':>9} {'free um':>9} "
+            f"{'x':>6} {'stable':>6} {'<=2x':>5}")
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        print(f"{r['reference'] + ('*' if r['sealed'] else ''):<20} {r['controller']:<9} "
+              f"{r['rate_hz']:8.0f} {r['lockstep_rmse_m'] * 1e6:9.4f} {r['rmse_m'] * 1e6:9.4f} "
+              f"{r['ratio']:6.2f} {str(r['stable']):>6} {str(r['ratio'] <= 2.0):>5}")
+    print("* sealed: not looked at while the latency design was chosen")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Write the "freerun" list into bench_output/graph.json (other keys kept)."""
+    parser = argparse.ArgumentParser(prog="python -m piezo_ros.bench.graph",
+                                     description=__doc__.split("\n")[0])
+    parser.add_argument("--out", default="bench_output/graph.json")
+    parser.add_argument("--quick", action="store_true", help="fewer cases")
+    args = parser.parse_args(argv)
+    rows = run_freerun(quick=args.quick)
+    print_table(rows)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    doc: dict[str, Any] = {}
+    if out.is_file():
+        try:
+            doc = json.loads(out.read_text(encoding="utf-8"))
+        except json.JSONDecodeError:
+            doc = {}
+    doc["freerun"] = rows
+    out.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+    print(f"wrote {out}")
+    return 0 if all(r["stable"] for r in rows) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
