@@ -30,7 +30,7 @@ from math import isfinite
 from operator import mul
 from typing import Any
 
-from piezo_ros.control._base import ControllerBase, ControlOutput, ControllerKind
+from piezo_ros.control._base import ControllerBase, ControllerKind, ControlOutput
 from piezo_ros.control.design import latency_filter
 
 __all__ = ["MODEL_INVERTING", "DelayCompensated", "compensate", "latency_taps"]
@@ -94,10 +94,8 @@ class DelayCompensated(ControllerBase):
         yh = self._yh
         rn = r if r_next is None else r_next
         dr = rn - r
-        if abs(dr - self._dr_prev) <= 0.5 * abs(dr) and dr == dr:
-            shift = self.delay * dr                  # smooth: preview d samples further
-        else:
-            shift = 0.0
+        # smooth: preview d samples further; at a jump (or a NaN) no extrapolated kick
+        shift = self.delay * dr if abs(dr - self._dr_prev) <= 0.5 * abs(dr) and dr == dr else 0.0
         self._dr_prev = dr if dr == dr else 0.0
         taps = self.taps
         if taps is None:

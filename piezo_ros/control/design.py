@@ -2,7 +2,8 @@
 
 * ch. 4: PI state sliding function S = G E + K_I xi; assign the free eigenvalues lambda_u of
   U = W A (4.33, corrected) and lambda_v of V = B (Ga B)^-1 K_I (4.34) -> G, K_I  (4.78)
-* ch. 5: output-integral sliding function, lambda_u2 = G / Omega (5.53) -> K_I = G/lambda_u2 - G (5.54)
+* ch. 5: output-integral sliding function, lambda_u2 = G / Omega (5.53)
+  -> K_I = G/lambda_u2 - G (5.54)
 * observers: Ackermann placement of eig(A - L C) (4.74), (5.46)
 * ch. 7/8: PID gains -> K1, K2, K3 (7.30)-(7.32) with the Jury test of K1 z^2 + K2 z + K3
 """

@@ -3,15 +3,18 @@
 One engine, three books' laws (timing: y_k measured, u_k applied over [kT, (k+1)T), r_{k+1}
 known):
 
-* model (7.14)/(8.1) in the "+" convention: y_{k+1} = sum alpha_i y_{k+1-i} + sum b_j u_{k+1-j} + p_k
+* model (7.14)/(8.1) in the "+" convention:
+  y_{k+1} = sum alpha_i y_{k+1-i} + sum b_j u_{k+1-j} + p_k
 * one-step-delayed disturbance (7.23)/(6.7)/(11.5): p_hat_k = p_{k-1} = residual at y_k
 * sliding function, written as s_{k+1} = c1 e_{k+1} + h_k:
   - PI (6.12)-(6.13), (11.2)-(11.3): s = lP e + lI xi,  c1 = lP + lI, h_k = lI xi_k
   - incremental PID (7.28)-(7.32), (8.17)-(8.21): s_k = s_{k-1} + K1 e_k + K2 e_{k-1} + K3 e_{k-2},
     c1 = K1, h_k = s_k + K2 e_k + K3 e_{k-1}
-* reaching law: "delta_s_zero" s_{k+1} = s_k (6.14), (8.22); "s_next_zero" s_{k+1} = 0 (7.33), (11.4)
+* reaching law: "delta_s_zero" s_{k+1} = s_k (6.14), (8.22);
+  "s_next_zero" s_{k+1} = 0 (7.33), (11.4)
 * switching (6.19), (7.49), (8.22): u_sw = -(Ks/b_1) sat(s_k / eps)  (Ks in metres)
-* prediction (8.43)-(8.59), closed form: u_pc = -gamma1 s_k + gamma2 c1 (p_tilde_{k-1} + Ks sat(s_k))
+* prediction (8.43)-(8.59), closed form:
+  u_pc = -gamma1 s_k + gamma2 c1 (p_tilde_{k-1} + Ks sat(s_k))
 
 Written as u_k = u_{k-1} + ... (7.56)/(11.9) once p_hat is substituted, so the newest applied
 command is the integrator state and a switch from any controller is bumpless.
@@ -287,7 +290,7 @@ class InputOutputSMC(ControllerBase):
             sw = -1.0
         u_sw = -self._ks_b1 * sw                                       # (7.49), (7.55)
         if self.horizon > 0:
-            p_tilde_prev = self._p_prev - p_hat                        # p~_{k-1} = p_{k-2} - p_{k-1}
+            p_tilde_prev = self._p_prev - p_hat            # p~_{k-1} = p_{k-2} - p_{k-1}
             q = p_tilde_prev + self.ks * sw
             u_sw += -self.gamma1 * s + self.gamma2 * self.k1 * q       # (8.58)-(8.59), closed form
         self._pending = (y, xi, s, e, p_hat)

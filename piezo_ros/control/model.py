@@ -164,7 +164,8 @@ class ControllerModel:
             msg = f"{src}: continuous.num = {list(self.num)!r}, model must be strictly proper"
             raise ConfigError(msg)
         if not self.arx_b or self.arx_b[0] == 0.0:
-            msg = f"{src}: arx.b = {list(self.arx_b)!r}, b_1 must be non-zero (the laws divide by it)"
+            msg = (f"{src}: arx.b = {list(self.arx_b)!r}, b_1 must be non-zero "
+                   "(the laws divide by it)")
             raise ConfigError(msg)
         if not (math.isfinite(self.u_min) and math.isfinite(self.u_max)
                 and self.u_min < self.u_max):
@@ -286,7 +287,8 @@ def model_from_mapping(data: Mapping[str, Any], source: str = "<mapping>") -> Co
         raise ConfigError(msg)
     unknown = sorted(set(data) - _MODEL_KEYS)
     if unknown:
-        msg = f"{source}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(_MODEL_KEYS))}"
+        msg = (f"{source}: unknown key(s) {', '.join(unknown)}; "
+               f"allowed: {', '.join(sorted(_MODEL_KEYS))}")
         raise ConfigError(msg)
     for key in ("sample_time", "continuous"):
         if key not in data:

@@ -19,7 +19,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from piezo_ros.control._base import ControllerBase, ControllerKind, check_finite, check_positive, sat
+from piezo_ros.control._base import (
+    ControllerBase,
+    ControllerKind,
+    check_finite,
+    check_positive,
+    sat,
+)
 from piezo_ros.control.design import observer_gain
 from piezo_ros.control.iodsmc import predictive_gains
 from piezo_ros.errors import ConfigError, ControlError

@@ -1,0 +1,155 @@
+"""Controllers designed with a computational latency (free-running plant, hardware).
+
+The free-running plant applies the command of sample k from sample k + 1 on.  Each controller on
+each preset is run lock-step and free-running in the same test (same plant, seed, reference); the
+free-running RMSE must stay within 2x of the lock-step one and the loop must not diverge.  The
+laws designed for lock-step diverge there (the measurement of the node graph this reproduces).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import CONFIG
+
+from piezo_ros.bench.graph import CASES, FreerunCase, run_case
+from piezo_ros.control import (
+    load_controller_config,
+    make_controller,
+    make_reference,
+    rmse,
+)
+from piezo_ros.control._base import ControllerKind
+from piezo_ros.control.closed_loop import run_closed_loop
+from piezo_ros.control.delay import DelayCompensated, latency_taps
+from piezo_ros.control.design import latency_filter
+from piezo_ros.physics import Plant, load_preset
+
+# Known misses of the 2x goal (stable, but the ratio is larger): IODSMC's lock-step error sits
+# at the sensor noise (5 nm on ch4_stage), its one-step-delayed disturbance estimate becomes two
+# samples old, and the filter that would restore it amplifies ch7_stage's 0.11 um noise; the
+# ch3_bimorph (no controller config: default gains, 405 Hz mode aliased at 250 Hz) does not
+# tolerate the latency; ch7_stage's PID gains only stay stable thanks to the hysteresis.
+MISSES_2X = {
+    ("ch4_sine_1hz", "iodsmc"), ("ch4_book_sine_2hz", "iodsmc"),
+    ("ch7_book_sine_5hz", "iodsmc"), ("ch7_triangle", "iodsmc"), ("ch3_sine", "iodsmc"),
+    ("ch7_triangle", "pid"),
+}
+PAIRS = [(c, k) for c in CASES for k in c.controllers]
+
+
+def _id(pair: tuple[FreerunCase, str]) -> str:
+    return f"{pair[0].name}-{pair[1]}"
+
+
+@pytest.mark.parametrize("pair", PAIRS, ids=[_id(p) for p in PAIRS])
+def test_free_running_within_twice_lockstep(pair, request):
+    case, kind = pair
+    if (case.name, kind) in MISSES_2X:
+        request.applymarker(pytest.mark.xfail(strict=True, reason="known 2x miss, see MISSES_2X"))
+    lock = run_case(case, kind, 0)
+    free = run_case(case, kind, 1)
+    assert free["saturated_fraction"] < 0.01, free
+    assert free["max_error_m"] < 10.0 * lock["max_error_m"], (free, lock)
+    assert free["rmse_m"] <= 2.0 * lock["rmse_m"], (free["rmse_m"], lock["rmse_m"])
+
+
+@pytest.mark.parametrize("kind", ["dsmc", "iodsmc", "dsmpc", "mpdtsmc"])
+def test_lockstep_designs_diverge_with_one_sample_of_latency(kind):
+    """The failure the design removes: ch4_stage, 1 Hz 8 um sine, latency 1, designed for 0."""
+    model, gains = load_controller_config(CONFIG / "controller_ch4.yaml")
+    ref = make_reference("sine", amplitude=8e-6, frequency=1.0, offset=8e-6)
+    ctrl = make_controller(kind, model, gains[kind])
+    res = run_closed_loop(Plant(load_preset("ch4_stage"), seed=1), ctrl, ref, 1.0,
+                          latency_steps=1)
+    e = res.error[500:]
+    assert rmse(e) > 20e-6                         # lock-step: 0.005-0.017 um
+    assert np.mean(res.saturated[500:]) > 0.5      # the amplifier limits, most of the time
+    designed = make_controller(kind, model.replace(latency_steps=1), gains[kind])
+    res2 = run_closed_loop(Plant(load_preset("ch4_stage"), seed=1), designed, ref, 1.0,
+                           latency_steps=1)
+    assert rmse(res2.error[500:]) < 0.1e-6 and not res2.saturated[500:].any()
+
+
+def test_zero_latency_is_bit_for_bit_lockstep():
+    """latency_steps = 0 (model and loop) gives exactly the arrays of a hand-written loop."""
+    model, gains = load_controller_config(CONFIG / "controller_ch4.yaml")
+    ref = make_reference("book_sine", range_m=2e-5, frequency=2.0)
+    desc = load_preset("ch4_stage")
+    res = run_closed_loop(Plant(desc, seed=3), make_controller("iodsmc", model.replace(
+        latency_steps=0), gains["iodsmc"]), ref, 0.2, latency_steps=0)
+    plant, ctrl = Plant(desc, seed=3), make_controller("iodsmc", model, gains["iodsmc"])
+    t = np.arange(res.t.size + 1) * desc.sample_time
+    r = ref(t)
+    ctrl.reset(plant.peek().position, 0.0)
+    u = []
+    for k in range(res.t.size):
+        out = ctrl.update(r[k], plant.peek().position, r[k + 1])
+        plant.step(out.u)
+        u.append(out.u)
+    assert np.array_equal(res.u, np.asarray(u))
+    assert np.array_equal(res.u_applied, res.u)
+
+
+def test_latency_loop_applies_each_command_latency_samples_later():
+    model, _ = load_controller_config(CONFIG / "controller_ch4.yaml")
+    ctrl = make_controller("pid", model.replace(latency_steps=2), None)
+    res = run_closed_loop(Plant(load_preset("ch4_stage"), seed=1), ctrl,
+                          lambda t: np.full_like(np.asarray(t, float), 5e-6), 0.05, u0=1.5,
+                          latency_steps=2)
+    assert res.u_applied[:2].tolist() == [1.5, 1.5]
+    assert np.array_equal(res.u_applied[2:], res.u[:-2])
+
+
+@pytest.mark.parametrize("lead,order", [(0, 1), (1, 1), (1, 2), (2, 2), (3, 1)])
+def test_latency_filter_properties(lead, order):
+    taps = np.asarray(latency_filter(lead, order))
+    i = np.arange(taps.size)
+    assert taps.sum() == pytest.approx(1.0, abs=1e-12)                  # F(1) = 1
+    for j in range(order):                                               # zero of order at -1
+        assert np.sum(taps * i**j * (-1.0) ** i) == pytest.approx(0.0, abs=1e-12)
+    ramp = np.arange(50.0)
+    filtered = np.convolve(ramp, taps)[taps.size:50]
+    shift = lead if lead else -0.5 * order                               # lead 0: (1 + q)^n / 2^n
+    assert np.allclose(filtered, ramp[taps.size:50] + shift)            # leads a ramp by `lead`
+
+
+def test_latency_taps_policy():
+    assert latency_taps(ControllerKind.DSMC, 0) is None
+    assert latency_taps(ControllerKind.PID, 1) is None
+    assert latency_taps(ControllerKind.MPDTSMC, 1) is None
+    assert latency_taps(ControllerKind.IODSMC, 1) == (0.5, 0.5)
+
+
+def test_filtered_predictor_tracks_an_exact_delayed_plant_exactly():
+    """Exact ARX plant with 1 sample of latency, a constant output disturbance: the filtered
+    predictor (F(1) = 1) tracks a ramp to machine precision, like the plain one."""
+    model, gains = load_controller_config(CONFIG / "controller_ch4.yaml")
+    alpha, b = model.alpha, np.asarray(model.arx_b)
+    ctrl = make_controller("iodsmc", model.replace(latency_steps=1), {"ks": 0.0})
+    assert isinstance(ctrl, DelayCompensated) and ctrl.taps == (0.5, 0.5)
+    n = 600
+    r = np.arange(n + 1) * 1e-8
+    ys = [0.0, 0.0]
+    us = [0.0] * 4
+    ctrl.reset(0.0, 0.0)
+    errs = []
+    for k in range(n):
+        out = ctrl.update(r[k], ys[0], r[k + 1])
+        us.insert(0, out.u)
+        # latency 1: u_{k-1} acts over [t_k, t_k+1)
+        ys.insert(0, alpha[0] * ys[0] + alpha[1] * ys[1] + b[0] * us[1] + b[1] * us[2] + 3e-8)
+        errs.append(ys[1] - r[k])
+    assert np.max(np.abs(errs[-100:])) < 1e-14
+
+
+def test_latency_steps_round_trips_and_validates():
+    from piezo_ros.control import model_from_mapping, model_to_mapping
+    from piezo_ros.errors import ConfigError
+
+    model, _ = load_controller_config(CONFIG / "controller_ch4.yaml")
+    assert "latency_steps" not in model_to_mapping(model)         # files stay as they were
+    m = model.replace(latency_steps=2)
+    assert model_from_mapping(model_to_mapping(m)) == m
+    for bad in (-1, 1.5, "x"):
+        with pytest.raises(ConfigError, match="latency_steps"):
+            model.replace(latency_steps=bad)
