@@ -137,6 +137,8 @@ class GraspSupervisor:
         self._t_home = NAN
         self._t_ramp_origin = 0.0
         self._changed = False
+        self._scheduled: list[tuple[float, str, dict[str, Any]]] = []
+        self.request_results: list[tuple[float, str, RequestResult]] = []
 
     # -- requests --------------------------------------------------------------------------------------
     def request(self, action: str, *, t: float, position: float, scheme: GraspScheme | str | None = None,
@@ -178,6 +180,17 @@ class GraspSupervisor:
             return RequestResult(True, "opening (aborted)")
         return RequestResult(False, f"unknown action {action!r}: use grasp, release or abort")
 
+    def schedule(self, action: str, *, at: float, **options: Any) -> None:
+        """Apply a request at the first sample with stamp >= ``at`` [s] (inside :meth:`update`).
+
+        A request handled when it arrives takes effect at whichever sample the node saw last, a
+        different one on every run; a scheduled one is decided by sample time alone.  ``options``
+        are those of :meth:`request` (scheme, force_target, hold_time); the outcome is appended
+        to ``request_results`` as (t, action, RequestResult).
+        """
+        self._scheduled.append((float(at), action, dict(options)))
+        self._scheduled.sort(key=lambda item: item[0])
+
     def abort(self, reason: str, *, t: float, position: float) -> None:
         """Abort to OPENING at the abort speed, recording ``reason`` ("abort: ..." event)."""
         if not self.phase.active:
@@ -212,9 +225,14 @@ class GraspSupervisor:
     # -- one sample ----------------------------------------------------------------------------------
     def update(self, t: float, position: float, force: float) -> SupervisorOutput:
         """Advance the state machine with the newest measurement; return the targets for the next sample."""
+        self._changed = False
+        while self._scheduled and self._scheduled[0][0] <= t:
+            _, action, options = self._scheduled.pop(0)
+            result = self.request(action, t=t, position=position, **options)
+            self.request_results.append((t, action, result))
+        changed = self._changed
         p = self._active
         self._t_now = t
-        self._changed = False
         phase = self.phase
         f = force if math.isfinite(force) else 0.0
         # safety first: a force above the limit in a grasping phase aborts (a NaN force is treated as 0 here;
@@ -271,6 +289,7 @@ class GraspSupervisor:
                     self._enter(done, t, f"{how} ({'aborted' if self.aborted else 'grasp complete'})")
         else:  # IDLE / OPEN / ABORTED: hold the rest position
             self._x_r = self._x_rest
+        self._changed = self._changed or changed
         return self._output()
 
     def position_target_at(self, t: float) -> float:

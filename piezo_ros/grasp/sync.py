@@ -1,0 +1,99 @@
+"""Join the messages of one sample by their stamp: decisions that never depend on arrival order.
+
+In the node graph the messages of sample k (joint_states, force, force_estimate, reference ...)
+come over different topics, and DDS only keeps the order *within* one topic.  A node that acts
+on "the newest force" when joint_states arrives, or gives up after a wall-clock timeout, takes a
+different decision on a loaded machine than on an idle one, so the same seeds give different
+bags.  :class:`StampJoin` releases a sample only when every required channel has delivered its
+message with that stamp; a sample is released incomplete only when a channel that lacks it has
+already delivered a *later* stamp (so its message for this sample was lost, per-topic order),
+or when more than ``depth`` samples wait.  Samples are released in stamp order.  Pure (no
+rclpy, no clock): the nodes push what they receive and act on what comes out.
+"""
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import Any, NamedTuple
+
+__all__ = ["Joined", "StampJoin", "needs_recovery"]
+
+
+class Joined(NamedTuple):
+    """One released sample: its stamp [ns], channel -> value (missing channels absent)."""
+
+    stamp_ns: int
+    values: dict[str, Any]
+    complete: bool
+
+
+class StampJoin:
+    """Stamp-keyed join of ``channels``; ``required`` (default: all) must be present."""
+
+    def __init__(self, channels: Iterable[str], required: Iterable[str] | None = None,
+                 depth: int = 64) -> None:
+        self.channels = tuple(channels)
+        self.required = tuple(self.channels if required is None else required)
+        unknown = set(self.required) - set(self.channels)
+        if unknown or not self.required:
+            msg = f"required channels {sorted(unknown) or '[]'} must be a non-empty subset"
+            raise ValueError(msg)
+        if depth < 1:
+            msg = f"depth = {depth!r}, must be >= 1"
+            raise ValueError(msg)
+        self.depth = int(depth)
+        self._pending: dict[int, dict[str, Any]] = {}
+        self._newest: dict[str, int] = {}      # channel -> newest stamp delivered
+        self._released = -(2**63)              # stamps <= this were released
+        self.late = 0                          # messages for an already released sample
+        self.incomplete = 0                    # samples released with a channel missing
+
+    def __len__(self) -> int:
+        return len(self._pending)
+
+    def push(self, channel: str, stamp_ns: int, value: Any) -> list[Joined]:
+        """Add one message; return the samples that are now decided, oldest first."""
+        if channel not in self.channels:
+            msg = f"unknown channel {channel!r} (channels: {', '.join(self.channels)})"
+            raise ValueError(msg)
+        stamp = int(stamp_ns)
+        if stamp > self._newest.get(channel, -(2**63)):
+            self._newest[channel] = stamp
+        if stamp <= self._released:
+            self.late += 1
+            return []
+        self._pending.setdefault(stamp, {})[channel] = value
+        return self._release()
+
+    def _lost(self, stamp: int, values: dict[str, Any]) -> bool:
+        """Every missing required channel has moved past ``stamp`` (its message will not come)."""
+        return all(self._newest.get(c, -(2**63)) > stamp for c in self.required if c not in values)
+
+    def _release(self) -> list[Joined]:
+        out: list[Joined] = []
+        while self._pending:
+            stamp = min(self._pending)
+            values = self._pending[stamp]
+            complete = all(c in values for c in self.required)
+            if not (complete or self._lost(stamp, values) or len(self._pending) > self.depth):
+                break
+            del self._pending[stamp]
+            self._released = stamp
+            if not complete:
+                self.incomplete += 1
+            out.append(Joined(stamp, values, complete))
+        return out
+
+    def reset(self) -> None:
+        """Forget everything (a restart of simulated time)."""
+        self._pending.clear()
+        self._newest.clear()
+        self._released = -(2**63)
+
+
+def needs_recovery(first_stamp_ns: int, sample_time: float) -> bool:
+    """Whether a node joins a running graph: its first sample is not the graph's sample 0.
+
+    Decided from the stamp, so a fresh lock-step start never spends a wall-clock listening window
+    (during which samples flow without the node stepping, a different number on every run).
+    """
+    return int(first_stamp_ns) >= int(round(0.5 * sample_time * 1e9))
