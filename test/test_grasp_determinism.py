@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 import random
 from collections import deque
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -49,13 +50,20 @@ def _record(est: Any, out: Any) -> tuple[str, str]:
                                   out.position_target, out.force_target, out.event))
 
 
-def _deliver(rng: random.Random, queues: dict[str, deque]) -> tuple[str, Any] | None:
-    """One message from a random non-empty topic (DDS keeps the order within a topic only)."""
-    ready = [name for name, q in queues.items() if q]
-    if not ready:
-        return None
-    name = rng.choice(ready)
-    return name, queues[name].popleft()
+def _queues(stamp: int, x: float, u: float, f: float) -> dict[str, deque]:
+    """One topic queue per subscription; the observer's estimate is appended when it is made."""
+    return {"obs/joint_states": deque([(stamp, (x, u))]), "obs/force": deque([(stamp, f)]),
+            "sup/joint_states": deque([(stamp, x)]), "sup/force_estimate": deque()}
+
+
+def _deliveries(rng: random.Random, queues: dict[str, deque]) -> Iterator[tuple[str, Any]]:
+    """Messages from random non-empty topics (DDS keeps the order within a topic only)."""
+    while True:
+        ready = [name for name, q in queues.items() if q]
+        if not ready:
+            return
+        name = rng.choice(ready)
+        yield name, queues[name].popleft()
 
 
 def run_joined(msgs: list[tuple[int, float, float, float]], seed: int) -> list[tuple[str, str]]:
@@ -67,14 +75,10 @@ def run_joined(msgs: list[tuple[int, float, float, float]], seed: int) -> list[t
     sup_join = StampJoin(["joint_states", "force_estimate"])
     est_of: dict[int, Any] = {}
     out: list[tuple[str, str]] = []
-    for stamp, x, u, f in msgs:
-        queues = {"obs/joint_states": deque([(stamp, (x, u))]), "obs/force": deque([(stamp, f)]),
-                  "sup/joint_states": deque([(stamp, x)]), "sup/force_estimate": deque()}
+    for msg in msgs:
+        queues = _queues(*msg)
         done = False
-        while not done:
-            item = _deliver(rng, queues)
-            assert item is not None, "lock-step stalled"
-            name, (st, value) = item
+        for name, (st, value) in _deliveries(rng, queues):
             node, channel = name.split("/")
             join = obs_join if node == "obs" else sup_join
             for sample in join.push(channel, st, value):
@@ -88,6 +92,9 @@ def run_joined(msgs: list[tuple[int, float, float, float]], seed: int) -> list[t
                                      sample.values["force_estimate"])
                     out.append(_record(est_of[sample.stamp_ns], res))
                     done = True
+            if done:
+                break
+        assert done, "lock-step stalled"
     return out
 
 
@@ -98,15 +105,9 @@ def run_newest(msgs: list[tuple[int, float, float, float]], seed: int) -> list[t
     f_obs, f_sup = 0.0, 0.0
     out: list[tuple[str, str]] = []
     est = None
-    for stamp, x, u, f in msgs:
-        queues = {"obs/joint_states": deque([(stamp, (x, u))]), "obs/force": deque([(stamp, f)]),
-                  "sup/joint_states": deque([(stamp, x)]), "sup/force_estimate": deque()}
-        done = False
-        while not done:
-            item = _deliver(rng, queues)
-            if item is None:
-                break
-            name, (st, value) = item
+    for msg in msgs:
+        queues = _queues(*msg)
+        for name, (st, value) in _deliveries(rng, queues):
             if name == "obs/force":
                 f_obs = value
             elif name == "obs/joint_states":
@@ -117,7 +118,7 @@ def run_newest(msgs: list[tuple[int, float, float, float]], seed: int) -> list[t
             else:
                 res = sup.update(st * 1e-9, value, f_sup)
                 out.append(_record(est, res) if est is not None else ("", "no estimate yet"))
-                done = True
+                break
     return out
 
 
