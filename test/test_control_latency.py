@@ -24,16 +24,11 @@ from piezo_ros.control.delay import DelayCompensated, latency_taps
 from piezo_ros.control.design import latency_filter
 from piezo_ros.physics import Plant, load_preset
 
-# Known misses of the 2x goal (stable, but the ratio is larger): IODSMC's lock-step error sits
-# at the sensor noise (5 nm on ch4_stage), its one-step-delayed disturbance estimate becomes two
-# samples old, and the filter that would restore it amplifies ch7_stage's 0.11 um noise; the
-# ch3_bimorph (no controller config: default gains, 405 Hz mode aliased at 250 Hz) does not
-# tolerate the latency; ch7_stage's PID gains only stay stable thanks to the hysteresis.
-MISSES_2X = {
-    ("ch4_sine_1hz", "iodsmc"), ("ch4_book_sine_2hz", "iodsmc"),
-    ("ch7_book_sine_5hz", "iodsmc"), ("ch7_triangle", "iodsmc"), ("ch3_sine", "iodsmc"),
-    ("ch7_triangle", "pid"),
-}
+# Known misses of the 2x goal (stable, the ratio larger): ch3_bimorph has no controller config
+# (default IODSMC gains on a 405 Hz, zeta 3.6e-4 mode aliased at 250 Hz; lock-step 0.018 um,
+# free-running 0.34 um); ch7_stage's PID gains are unstable on the linear plant and only held by
+# the hysteresis (the sealed triangle: 1.3 -> 6.4 um).
+MISSES_2X = {("ch3_sine", "iodsmc"), ("ch7_triangle", "pid")}
 PAIRS = [(c, k) for c in CASES for k in c.controllers]
 
 
@@ -100,33 +95,37 @@ def test_latency_loop_applies_each_command_latency_samples_later():
     assert np.array_equal(res.u_applied[2:], res.u[:-2])
 
 
-@pytest.mark.parametrize("lead,order", [(0, 1), (1, 1), (1, 2), (2, 2), (3, 1)])
-def test_latency_filter_properties(lead, order):
-    taps = np.asarray(latency_filter(lead, order))
+@pytest.mark.parametrize("lead,order,n", [(0, 1, None), (1, 1, None), (1, 2, None),
+                                          (2, 2, None), (3, 1, None), (1, 1, 8), (2, 1, 12)])
+def test_latency_filter_properties(lead, order, n):
+    taps = np.asarray(latency_filter(lead, order, n))
     i = np.arange(taps.size)
     assert taps.sum() == pytest.approx(1.0, abs=1e-12)                  # F(1) = 1
     for j in range(order):                                               # zero of order at -1
         assert np.sum(taps * i**j * (-1.0) ** i) == pytest.approx(0.0, abs=1e-12)
     ramp = np.arange(50.0)
     filtered = np.convolve(ramp, taps)[taps.size:50]
-    shift = lead if lead else -0.5 * order                               # lead 0: (1 + q)^n / 2^n
+    shift = lead if lead else -0.5 * order                 # lead 0 (shortest): (1 + q)^n / 2^n
     assert np.allclose(filtered, ramp[taps.size:50] + shift)            # leads a ramp by `lead`
 
 
 def test_latency_taps_policy():
     assert latency_taps(ControllerKind.DSMC, 0) is None
     assert latency_taps(ControllerKind.PID, 1) is None
-    assert latency_taps(ControllerKind.MPDTSMC, 1) is None
-    assert latency_taps(ControllerKind.IODSMC, 1) == (0.5, 0.5)
+    taps = latency_taps(ControllerKind.IODSMC, 1)
+    assert taps == latency_taps(ControllerKind.MPDTSMC, 1) == latency_filter(1, 1, 8)
+    # the minimum-norm 8-tap filter: less noise gain than the shortest one with the same lead
+    assert sum(v * v for v in taps) < sum(v * v for v in latency_filter(1, 1))
 
 
 def test_filtered_predictor_tracks_an_exact_delayed_plant_exactly():
     """Exact ARX plant with 1 sample of latency, a constant output disturbance: the filtered
     predictor (F(1) = 1) tracks a ramp to machine precision, like the plain one."""
+    from piezo_ros.control.design import latency_filter
     model, gains = load_controller_config(CONFIG / "controller_ch4.yaml")
     alpha, b = model.alpha, np.asarray(model.arx_b)
     ctrl = make_controller("iodsmc", model.replace(latency_steps=1), {"ks": 0.0})
-    assert isinstance(ctrl, DelayCompensated) and ctrl.taps == (0.5, 0.5)
+    assert isinstance(ctrl, DelayCompensated) and ctrl.taps == latency_filter(1, 1, 8)
     n = 600
     r = np.arange(n + 1) * 1e-8
     ys = [0.0, 0.0]

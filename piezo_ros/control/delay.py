@@ -18,10 +18,10 @@ The plain Smith predictor leaves the laws that invert b_1 fragile then: their co
 the ZOH sampling zero (-0.967 on ch4_stage) as a lightly damped Nyquist-rate mode, and with the
 delay that mode goes unstable once the plant's incremental gain drops below about 0.75 of the
 model's, which the Bouc-Wen hysteresis does after every reversal (measured: a 4 V limit cycle).
-So with a latency the model-mismatch term passes a short FIR filter F (the filtered Smith
+So with a latency the model-mismatch term passes a FIR filter F (the filtered Smith
 predictor, Normey-Rico & Camacho 2002): y*_k = yhat_k + F(z) (y_k - yhat_{k-d}), with F(1) = 1
-(no steady-state error) and F(-1) = 0 (the Nyquist-rate mismatch is not fed back); see
-:func:`latency_taps` for which laws get it.
+(no steady-state error), F(-1) = 0 (the Nyquist-rate mismatch is not fed back) and a ramp lead
+of the latency; see :func:`latency_taps` for which laws get it.
 """
 from __future__ import annotations
 
@@ -33,14 +33,14 @@ from typing import Any
 from piezo_ros.control._base import ControllerBase, ControllerKind, ControlOutput
 from piezo_ros.control.design import latency_filter
 
-__all__ = ["MODEL_INVERTING", "DelayCompensated", "compensate", "latency_taps"]
+__all__ = ["LATENCY_FILTER_TAPS", "PLAIN_PREDICTOR", "DelayCompensated", "compensate",
+           "latency_taps"]
 
 _new_output = tuple.__new__
 
-# Laws that invert b_1 (one-step model inversion, (6.18), (7.36), (8.22), (5.16)): their
-# command carries the sampling-zero mode, so with a latency the mismatch is fed back through F.
-MODEL_INVERTING = frozenset({ControllerKind.DSMC, ControllerKind.IODSMC, ControllerKind.DSMPC,
-                             ControllerKind.MPOIDSMC})
+# Laws that keep the plain Smith predictor with a latency (no model inside to be robust for).
+PLAIN_PREDICTOR = frozenset({ControllerKind.PID, ControllerKind.FORCE_PID})
+LATENCY_FILTER_TAPS = 8
 
 
 class DelayCompensated(ControllerBase):
@@ -124,16 +124,16 @@ class DelayCompensated(ControllerBase):
 def latency_taps(kind: ControllerKind, latency_steps: int) -> tuple[float, ...] | None:
     """The mismatch filter for ``kind`` with a latency (None: the plain Smith predictor).
 
-    The model-inverting laws get F = (1 + z^-1)/2 (:func:`latency_filter` (0, 1)): the shortest
-    filter with F(1) = 1 and F(-1) = 0.  PID and the state-observer MPDTSMC do not cancel the
-    sampling zero; for them the plain predictor is the more robust one (measured on the presets:
-    within 1.9x of lock-step, against up to 18x with F on ch7_stage's PID).  Longer filters
-    (a double zero, or a ramp lead across the latency) helped single presets and broke others,
-    so they are not used (docs/control.md, "Free-running").
+    Model-based laws (DSMC, IODSMC, DSMPC, MPOIDSMC, MPDTSMC, ...): the 8-tap minimum-noise
+    filter with F(1) = 1, a zero at Nyquist and a ramp lead of the latency
+    (:func:`piezo_ros.control.design.latency_filter`).  The lead makes up for the latency in their
+    one-step-delayed disturbance estimate ((6.7), (7.23), (4.29), (5.15)); the averaging over 8
+    samples keeps the sensor noise that the lead would amplify down.  The PID has neither: it
+    keeps the plain predictor (with the filter ch7_stage's PID goes unstable).
     """
-    if latency_steps <= 0 or kind not in MODEL_INVERTING:
+    if latency_steps <= 0 or kind in PLAIN_PREDICTOR:
         return None
-    return latency_filter(0, 1)
+    return latency_filter(latency_steps, 1, LATENCY_FILTER_TAPS)
 
 
 def compensate(inner: ControllerBase, model: Any) -> ControllerBase:

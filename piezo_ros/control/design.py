@@ -154,14 +154,16 @@ def is_minimum_phase(b: Sequence[float]) -> bool:
     return bool(np.all(np.abs(np.roots(coeffs)) < 1.0))
 
 
-def latency_filter(lead: int, nyquist_order: int = 1) -> tuple[float, ...]:
+def latency_filter(lead: int, nyquist_order: int = 1, taps: int | None = None
+                   ) -> tuple[float, ...]:
     """FIR taps F_0, F_1, ... (newest first) of the filtered Smith predictor (control/delay.py).
 
-    The shortest F(q) = sum_i F_i q^i (q = z^-1) with F(1) = 1 (unity DC gain: no steady-state
-    error), a zero of order ``nyquist_order`` at z = -1 (the Nyquist-rate model mismatch is not
-    fed back) and, for ``lead`` > 0, a ramp lead of ``lead`` samples (-sum_i i F_i = lead), so a
-    smooth disturbance is predicted across the latency.  lead 0, order 1: (0.5, 0.5); lead 1,
-    order 1: (1.25, 0.5, -0.75); lead 1, order 2: (0.75, 1, -0.25, -0.5).
+    F(q) = sum_i F_i q^i (q = z^-1) with F(1) = 1 (unity DC gain: no steady-state error), a
+    zero of order ``nyquist_order`` at z = -1 (the Nyquist-rate model mismatch is not fed back)
+    and, for ``lead`` > 0, a ramp lead of ``lead`` samples (-sum_i i F_i = lead: a smooth
+    disturbance is predicted across the latency).  ``taps`` None: the shortest such filter
+    (lead 0, order 1: (0.5, 0.5); lead 1, order 1: (1.25, 0.5, -0.75)); ``taps = n``: the one of
+    n taps with the least noise gain sum F_i^2 (minimum-norm solution of the constraints).
     """
     if int(lead) != lead or lead < 0:
         msg = f"lead = {lead!r}, must be an integer >= 0"
@@ -169,7 +171,11 @@ def latency_filter(lead: int, nyquist_order: int = 1) -> tuple[float, ...]:
     if int(nyquist_order) != nyquist_order or nyquist_order < 0:
         msg = f"nyquist_order = {nyquist_order!r}, must be an integer >= 0"
         raise ConfigError(msg)
-    n = 1 + int(nyquist_order) + (1 if lead else 0)
+    shortest = 1 + int(nyquist_order) + (1 if lead else 0)
+    n = shortest if taps is None else int(taps)
+    if n < shortest:
+        msg = f"taps = {taps!r}: the constraints need at least {shortest}"
+        raise ConfigError(msg)
     i = np.arange(n, dtype=float)
     rows = [np.ones(n)]
     rhs = [1.0]
@@ -179,5 +185,6 @@ def latency_filter(lead: int, nyquist_order: int = 1) -> tuple[float, ...]:
     if lead:
         rows.append(-i)
         rhs.append(float(lead))
-    taps = np.linalg.solve(np.vstack(rows), np.asarray(rhs))
-    return tuple(float(v) for v in taps)
+    a = np.vstack(rows)
+    coef = a.T @ np.linalg.solve(a @ a.T, np.asarray(rhs))    # minimum norm (exact if square)
+    return tuple(float(v) for v in coef)
