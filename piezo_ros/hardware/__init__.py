@@ -2,8 +2,9 @@
 
 ``StageIO`` (open/close, read -> position [m], force [N], system-time stamp; write volts; rate),
 ``GuardedIO`` (voltage, slew and travel limits enforced by the driver itself), ``SimulatedIO``
-(the physics Plant with hardware timing) and ``DAQStageTemplate`` (what a DAQ / SDK driver fills
-in).  See docs/hardware.md.
+(the physics Plant with hardware timing), ``DAQStageTemplate`` (what a DAQ / SDK driver fills
+in) and ``CommandPipe`` (the declared, fixed command latency of a free-running plant).  See
+docs/hardware.md.
 """
 from __future__ import annotations
 
@@ -15,10 +16,12 @@ from piezo_ros.hardware.io import (
     StageIOError,
     system_time_ns,
 )
+from piezo_ros.hardware.latency import CommandPipe
 from piezo_ros.hardware.simulated import SimulatedIO
 from piezo_ros.hardware.template import DAQStageTemplate
 
 __all__ = [
+    "CommandPipe",
     "DAQStageTemplate",
     "GuardedIO",
     "Reading",
