@@ -40,6 +40,10 @@ from piezo_ros.control.closed_loop import run_closed_loop
 __all__ = ["CASES", "FreerunCase", "case_rows", "main", "run_case", "run_freerun"]
 
 FOUR = ("pid", "dsmc", "iodsmc", "mpoidsmc")
+# the book's non-predictive variants (as config/controller_ch4.yaml's `variants`)
+VARIANTS = {"oidsmc": ("mpoidsmc", {"predictive": False}),
+            "dtsmc": ("mpdtsmc", {"predictive": False})}
+CH4_ALL = (*FOUR, "mpdtsmc", "dsmpc", "oidsmc", "dtsmc")
 # ch. 11 bringup (config/bringup_gripper.yaml): Table 11.2 surface, s(k+1) = 0
 _GRIPPER_DSMC = {"lambda_p": 4000.0, "lambda_i": 1.0, "reaching": "s_next_zero"}
 # the gripper and bimorph models are not the book's two-state ch. 4/5 stage: the ch. 5 law
@@ -68,7 +72,7 @@ CASES: tuple[FreerunCase, ...] = (
     # the measurement: ch4_stage at 2 kHz, 1 Hz 8 um sine
     FreerunCase("ch4_sine_1hz", "ch4_stage", "controller_ch4.yaml",
                 {"kind": "sine", "amplitude": 8e-6, "frequency": 1.0, "offset": 8e-6}, 2.0, 0.25,
-                (*FOUR, "mpdtsmc", "dsmpc")),
+                CH4_ALL),
     FreerunCase("ch6_sine", "ch6_bimorph", "controller_ch6.yaml",
                 {"kind": "sine", "amplitude": 4e-6, "frequency": 1.25}, 4.0, 0.4,
                 (*FOUR, "dsmpc")),
@@ -87,7 +91,7 @@ CASES: tuple[FreerunCase, ...] = (
     # sealed: other references and another seed, never run while choosing the design
     FreerunCase("ch4_book_sine_2hz", "ch4_stage", "controller_ch4.yaml",
                 {"kind": "book_sine", "range_m": 2e-5, "frequency": 2.0}, 2.0, 0.25,
-                (*FOUR, "mpdtsmc", "dsmpc"), seed=7, sealed=True),
+                CH4_ALL, seed=7, sealed=True),
     FreerunCase("ch6_triangle", "ch6_bimorph", "controller_ch6.yaml",
                 {"kind": "triangle", "amplitude": 3e-6, "frequency": 0.5}, 4.0, 0.4,
                 seed=7, sealed=True),
@@ -128,8 +132,9 @@ def run_case(case: FreerunCase, controller: str, latency_steps: int) -> dict[str
     desc, model, gains = _setup(case)
     ref_spec = dict(case.reference)
     ref = make_reference(ref_spec.pop("kind"), **ref_spec)
-    ctrl = make_controller(controller, model.replace(latency_steps=latency_steps),
-                           gains.get(controller, {}))
+    algorithm, extra = VARIANTS.get(controller, (controller, {}))
+    ctrl = make_controller(algorithm, model.replace(latency_steps=latency_steps),
+                           {**gains.get(algorithm, {}), **extra})
     res = run_closed_loop(Plant(desc, seed=case.seed), ctrl, ref, case.duration,
                           latency_steps=latency_steps)
     k0 = int(round(case.settle / desc.sample_time))
