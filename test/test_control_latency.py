@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from conftest import CONFIG
 
-from piezo_ros.bench.graph import CASES, FreerunCase, run_case
+from piezo_ros.bench.graph import CASES, FreerunCase, not_diverged, run_case
 from piezo_ros.control import (
     load_controller_config,
     make_controller,
@@ -43,8 +43,7 @@ def test_free_running_within_twice_lockstep(pair, request):
         request.applymarker(pytest.mark.xfail(strict=True, reason="known 2x miss, see MISSES_2X"))
     lock = run_case(case, kind, 0)
     free = run_case(case, kind, 1)
-    assert free["saturated_fraction"] < 0.01, free
-    assert free["max_error_m"] < 10.0 * lock["max_error_m"], (free, lock)
+    assert not_diverged(free, lock), (free, lock)
     assert free["rmse_m"] <= 2.0 * lock["rmse_m"], (free["rmse_m"], lock["rmse_m"])
 
 
@@ -59,6 +58,10 @@ def test_lockstep_designs_diverge_with_one_sample_of_latency(kind):
     e = res.error[500:]
     assert rmse(e) > 20e-6                         # lock-step: 0.005-0.017 um
     assert np.mean(res.saturated[500:]) > 0.5      # the amplifier limits, most of the time
+    span = float(np.ptp(res.reference))
+    diverged = {"max_error_m": float(np.max(np.abs(e))), "span_m": span,
+                "saturated_fraction": float(np.mean(res.saturated[500:]))}
+    assert not not_diverged(diverged, {"max_error_m": 0.05e-6})
     designed = make_controller(kind, model.replace(latency_steps=1), gains[kind])
     res2 = run_closed_loop(Plant(load_preset("ch4_stage"), seed=1), designed, ref, 1.0,
                            latency_steps=1)

@@ -10,6 +10,8 @@ designed with ``latency_steps = 1``), and writes
     {"freerun": [{"controller", "preset", "rate_hz", "rmse_m", "lockstep_rmse_m", "stable",
                   "ratio", "reference", "sealed", "saturated_fraction", ...}, ...]}
 
+``stable`` is :func:`not_diverged` of the free-running run.
+
 into bench_output/graph.json (other keys of the file, written by the graph benchmarks, are
 kept).  ``rmse_m`` is of the measured error after the start-up span.  The cases marked
 ``sealed`` were never looked at while the latency design was chosen (other references and
@@ -37,7 +39,8 @@ from piezo_ros.control import (
 )
 from piezo_ros.control.closed_loop import run_closed_loop
 
-__all__ = ["CASES", "FreerunCase", "case_rows", "main", "run_case", "run_freerun"]
+__all__ = ["CASES", "FreerunCase", "case_rows", "main", "not_diverged", "run_case",
+           "run_freerun"]
 
 FOUR = ("pid", "dsmc", "iodsmc", "mpoidsmc")
 # the book's non-predictive variants (as config/controller_ch4.yaml's `variants`)
@@ -143,9 +146,16 @@ def run_case(case: FreerunCase, controller: str, latency_steps: int) -> dict[str
     sat = float(np.mean(res.saturated[k0:]))
     peak = float(np.max(np.abs(e)))
     return {"rmse_m": rmse(e), "max_error_m": peak, "saturated_fraction": sat,
-            "rate_hz": 1.0 / desc.sample_time,
-            # diverged: commands on the limits, or an error as large as the whole swing
-            "stable": bool(math.isfinite(peak) and sat < 0.01 and peak < span)}
+            "rate_hz": 1.0 / desc.sample_time, "span_m": span}
+
+
+def not_diverged(run: dict[str, Any], lockstep: dict[str, Any]) -> bool:
+    """No command on the limits after the start-up span (< 1 % of the samples), and an error
+    below the whole swing or twice the lock-step loop's own (a slow PID that never catches up
+    with the reference is slow, not diverged)."""
+    peak = run["max_error_m"]
+    bound = max(run["span_m"], 2.0 * lockstep["max_error_m"])
+    return bool(math.isfinite(peak) and run["saturated_fraction"] < 0.01 and peak < bound)
 
 
 def case_rows(case: FreerunCase) -> list[dict[str, Any]]:
@@ -157,7 +167,7 @@ def case_rows(case: FreerunCase) -> list[dict[str, Any]]:
         rows.append({
             "controller": name, "preset": case.preset, "rate_hz": free["rate_hz"],
             "rmse_m": free["rmse_m"], "lockstep_rmse_m": lock["rmse_m"],
-            "stable": free["stable"], "lockstep_stable": lock["stable"],
+            "stable": not_diverged(free, lock),
             "ratio": free["rmse_m"] / lock["rmse_m"],
             "max_error_m": free["max_error_m"],
             "saturated_fraction": free["saturated_fraction"],
