@@ -99,3 +99,13 @@ def test_params_are_validated(kw):
     base = {"u_min": -2.0, "u_max": 10.0, "travel_min": 0.0, "travel_max": 1e-4}
     with pytest.raises(ConfigError):
         GuardParams(**{**base, **kw})
+
+
+def test_travel_from_the_model_when_none_is_configured():
+    model, _ = load_controller_config(CONFIG / "controller_ch4.yaml")
+    p = GuardParams.for_model(model, margin=0.5, periods=10)
+    dc = model.dc_gain                                # 5.461 um/V, limits -2 .. 10 V
+    span = 12.0 * dc
+    assert p.travel_min == pytest.approx(-2.0 * dc - 0.5 * span)
+    assert p.travel_max == pytest.approx(10.0 * dc + 0.5 * span)
+    assert (p.u_min, p.u_max, p.periods) == (-2.0, 10.0, 10)

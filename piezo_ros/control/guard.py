@@ -77,6 +77,17 @@ class GuardParams:
                    travel_min=float(travel_min), travel_max=float(travel_max), **kwargs)
 
 
+    @classmethod
+    def for_model(cls, model: Any, margin: float = 0.5, **kwargs: Any) -> GuardParams:
+        """Travel from the model when none is configured: the static positions over the
+        command range, [dc u_min, dc u_max], widened by ``margin`` of their span on both sides
+        (hysteresis and creep move the stage beyond the linear static range)."""
+        dc = float(model.dc_gain)
+        lo, hi = sorted((dc * float(model.u_min), dc * float(model.u_max)))
+        pad = float(margin) * (hi - lo)
+        return cls.from_model(model, lo - pad, hi + pad, **kwargs)
+
+
 class GuardDecision(NamedTuple):
     """One guard sample: the command to send, and (once tripped) why and since when."""
 
