@@ -13,9 +13,9 @@ from conftest import CONFIG, REPO
 from piezo_ros.errors import ConfigError
 
 N = 2000
+pytestmark = pytest.mark.ros        # imports rclpy and the message packages
 
 
-@pytest.mark.ros
 def test_container_runs_the_stage_graph_in_one_process(tmp_path):
     bag = tmp_path / "bag"
     bringup = tmp_path / "stage.yaml"
