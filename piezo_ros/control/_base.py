@@ -35,6 +35,9 @@ class ControllerKind(Enum):
     MPDTSMC = "mpdtsmc"
     DSMPC = "dsmpc"
     FORCE_PID = "force_pid"
+    FF = "ff"
+    MRACPE = "mracpe"
+    ADSMGIC = "adsmgic"
 
     @classmethod
     def parse(cls, value: ControllerKind | str) -> ControllerKind:

@@ -8,6 +8,12 @@ import numpy as np
 
 from piezo_ros.control._base import Controller, ControllerBase, ControllerKind, params_from_mapping
 from piezo_ros.control.delay import DelayCompensated
+from piezo_ros.control.feedforward import (
+    FeedforwardFeedback,
+    FeedforwardOnly,
+    FFParams,
+    make_feedforward,
+)
 from piezo_ros.control.iodsmc import (
     DSMCParams,
     DSMPCParams,
@@ -23,6 +29,7 @@ from piezo_ros.control.observer_smc import (
     StateSMC,
 )
 from piezo_ros.control.pid import IncrementalPID, PIDParams
+from piezo_ros.errors import ConfigError
 
 __all__ = ["PARAMS_CLASSES", "default_params", "make_controller", "switch_controller"]
 
@@ -37,6 +44,7 @@ PARAMS_CLASSES: dict[ControllerKind, type] = {
     ControllerKind.DSMPC: DSMPCParams,
     ControllerKind.MPOIDSMC: MPOIDSMCParams,
     ControllerKind.MPDTSMC: MPDTSMCParams,
+    ControllerKind.FF: FFParams,
 }
 
 
@@ -74,18 +82,33 @@ def make_controller(kind: ControllerKind | str, model: ControllerModel,
     """A controller of ``kind`` on ``model``; ``params`` is a mapping or the params dataclass.
 
     FORCE_PID uses force gains [V/N]; its ``model`` supplies only the command limits.
+    A ``feedforward`` entry (a mapping for :func:`make_feedforward` or a feed-forward object)
+    adds a hysteresis feed-forward in parallel to any law (u = u_ff + u_fb); algorithm ``ff``
+    runs the feed-forward alone.
     """
     kind = ControllerKind.parse(kind)
     cls = PARAMS_CLASSES[kind]
+    ff_spec: Any = None
+    if isinstance(params, Mapping) and "feedforward" in params:
+        params = dict(params)
+        ff_spec = params.pop("feedforward")
+    if kind is ControllerKind.FF and ff_spec is None:
+        msg = "ff parameters: a 'feedforward' model is required"
+        raise ConfigError(msg)
     if isinstance(params, cls):
         p: Any = params
     else:
         if kind in (ControllerKind.PID, ControllerKind.FORCE_PID):
             params = {**default_params(kind, model), **dict(params or {})}
         p = params_from_mapping(cls, params, source=f"{kind.value} parameters")
+    if kind is ControllerKind.FF:
+        return FeedforwardOnly(make_feedforward(ff_spec, model), p, model.sample_time,
+                               model.u_min, model.u_max)
     inner = _build(kind, model, p)
     if model.delay_steps > 0 and kind is not ControllerKind.FORCE_PID:
-        return DelayCompensated(inner, model.alpha, model.arx_b, model.delay_steps)
+        inner = DelayCompensated(inner, model.alpha, model.arx_b, model.delay_steps)
+    if ff_spec is not None:
+        return FeedforwardFeedback(inner, make_feedforward(ff_spec, model))
     return inner
 
 

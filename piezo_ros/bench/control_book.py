@@ -1,0 +1,139 @@
+"""The bench cases of the book's ch. 2, 3, 9 and 10 (called by piezo_ros.bench.control).
+
+Every case identifies its models from an open-loop training recording of the preset (the
+training excitation differs from the test reference, which no model or gain was tuned on),
+then runs the controllers in closed loop on the physics Plant with noise and hysteresis.
+Rows carry the keys of bench.control plus ``mae_m`` (ch. 2), ``bandwidth_hz`` (ch. 9) and
+``force_rmse_n`` (ch. 10).
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from piezo_ros.control import ControllerModel, make_controller, max_abs_error, rmse
+from piezo_ros.control.closed_loop import run_closed_loop
+
+__all__ = ["ch2_cases", "ch2_test_reference", "ch2_training_input"]
+
+Row = dict[str, Any]
+
+
+def _segments(t: np.ndarray, parts: list[tuple[float, float, float]], scale: float) -> np.ndarray:
+    """Raised-cosine swings 0 -> a*scale -> 0 at f Hz for each (duration, f, a) in turn."""
+    out = np.zeros_like(t)
+    t0 = 0.0
+    for dur, f, a in parts:
+        m = (t >= t0) & (t < t0 + dur)
+        out[m] = 0.5 * a * scale * (1.0 - np.cos(2.0 * np.pi * f * (t[m] - t0)))
+        t0 += dur
+    return out
+
+
+# one swing per (frequency [Hz], amplitude [fraction of 8 V]): 14 swings, 9.6 s
+_CH2_TRAIN = ((1.0, 1.0), (0.5, 0.55), (2.0, 0.8), (1.5, 0.4), (3.0, 0.95), (1.0, 0.7),
+              (2.5, 0.5), (2.0, 0.85), (1.5, 0.6), (3.0, 1.0), (2.0, 0.45), (1.0, 0.75),
+              (2.5, 0.9), (3.0, 0.65))
+
+
+def ch2_training_input(t: np.ndarray) -> np.ndarray:
+    """Training command [V] (the book's (2.37) is missing): 0-8 V swings whose amplitude
+    (40-100 %) and frequency (0.5-3 Hz) change swing by swing over ~10 s, with a low, slow
+    swing early on as the text describes."""
+    return _segments(t, [(1.0 / f, f, a) for f, a in _CH2_TRAIN], 8.0)
+
+
+def ch2_test_reference(range_m: float, floor_m: float = 10e-6,
+                       lead_in: float = 0.5) -> Callable[[Any], Any]:
+    """Sealed test reference [m]: a ramp to ``floor_m`` over ``lead_in`` s, then swings from
+    the floor to ~``range_m`` with other amplitudes and frequencies than the training input
+    (1.5 Hz, 1 Hz, 2.5 Hz).  The floor keeps the descending branch (which ends above 0 at 0 V)
+    inside the 0-8 V command range."""
+    def r(t: Any) -> Any:
+        ta = np.asarray(t, dtype=float)
+        sw = _segments(ta - lead_in, [(4.0, 1.5, 0.9), (2.0, 1.0, 0.65), (3.5, 2.5, 0.95)],
+                       range_m - floor_m)
+        out = floor_m * np.clip(ta / lead_in, 0.0, 1.0) + sw
+        return float(out) if ta.ndim == 0 else out
+    return r
+
+
+def _metrics(res: Any, k0: int) -> tuple[float, float, float, float]:
+    e = res.error[k0:]
+    span = float(np.ptp(res.reference[k0:]))
+    return rmse(e), float(np.mean(np.abs(e))), max_abs_error(e), span
+
+
+# start-up span left out of the metrics: the 0.5 s lead-in and the first swing (the
+# memoryless inverse LSSVM has no training data on the virgin curve of the lead-in)
+CH2_SETTLE = 1.2
+
+
+def ch2_cases(quick: bool = False, seed: int = 1) -> list[Row]:
+    """Table 2.5: BW / MPI / LSSVM inverse feed-forward, alone and with the incremental PID."""
+    from piezo_ros.ident.hysteresis import fit_bouc_wen, fit_lssvm_inverse, fit_mpi
+    from piezo_ros.physics import Plant, load_preset
+
+    desc = load_preset("ch2_stage")
+    dt = desc.sample_time
+    model = ControllerModel.from_plant(desc)
+    n_train = int(round(10.0 / dt))
+    t = np.arange(n_train) * dt
+    u_train = ch2_training_input(t)
+    rec = Plant(desc, seed=seed + 100).simulate(u_train)
+    y_train = rec.position
+    (_, den2) = model.second_order()
+    a1, a0 = den2[1] / den2[0], den2[2] / den2[0]
+    bw = fit_bouc_wen(u_train, y_train, dt, a1, a0)
+    mpi = fit_mpi(u_train, y_train)
+    lssvm, info = fit_lssvm_inverse(u_train, y_train, dt)
+    ffs = {"ff_bw": bw.to_mapping(), "ff_mpi": {"type": "modified_pi", **_mpi_map(mpi)},
+           "ff_lssvm": {"type": "lssvm_inverse", "lssvm": lssvm.to_mapping()}}
+    book = {"ff_bw": (1.199, 1.660), "ff_mpi": (1.080, 1.813), "ff_lssvm": (0.416, 0.537),
+            "ff_bw+pid": (0.024, 0.048), "ff_mpi+pid": (0.023, 0.052),
+            "ff_lssvm+pid": (0.015, 0.038)}
+    range_m = 88.0e-6
+    ref = ch2_test_reference(range_m)
+    duration = 5.0 if quick else 10.0
+    pid_gains = ch2_pid_gains(model)
+    rows: list[Row] = []
+    for name, spec in ffs.items():
+        for fb in ("", "+pid"):
+            label = name + fb
+            if fb:
+                ctrl = make_controller("pid", model, {**pid_gains, "feedforward": spec})
+            else:
+                ctrl = make_controller("ff", model, {"feedforward": spec})
+            res = run_closed_loop(Plant(desc, seed=seed), ctrl, ref, duration)
+            e_rms, e_mae, e_max, span = _metrics(res, int(round(CH2_SETTLE / dt)))
+            b_mae, b_rms = book[label]
+            rows.append({
+                "chapter": 2, "trajectory": "10-88 um, 1-2.5 Hz swings", "controller": label,
+                "rmse_m": e_rms, "mae_m": e_mae, "max_error_m": e_max,
+                "book_rmse_m": b_rms / 100.0 * span, "book_mae_m": b_mae / 100.0 * span,
+                "rmse_percent": 100.0 * e_rms / span, "mae_percent": 100.0 * e_mae / span,
+                "book_rmse_percent": b_rms, "book_mae_percent": b_mae,
+                "step_time_s": float(np.median(res.compute_time_s)),
+                "sample_period_s": dt, "_saturated": int(res.saturated.sum()),
+            })
+    rows[0]["_ident"] = {"bw_rmse_m": bw.rmse, "bw": bw.to_mapping(), "lssvm": info}
+    return rows
+
+
+def ch2_pid_gains(model: ControllerModel) -> dict[str, float]:
+    """The incremental PID of FF+FB (the book's gains are not in the text): a pure integral
+    law with K_I K_dc = 0.15 per sample, the loop gain of the ch. 6 PID baseline."""
+    return {"kp": 0.0, "ki": 0.15 / model.dc_gain, "kd": 0.0}
+
+
+def _mpi_map(m: Any) -> dict[str, list[float]]:
+    return {"thresholds": list(m.thresholds), "weights": list(m.weights),
+            "dz_thresholds": list(m.dz_thresholds), "dz_weights": list(m.dz_weights)}
+
+
+def _fmt_row(r: Row) -> str:
+    return (f"{r['chapter']:>2} {r['controller']:<14} RMSE {r['rmse_m'] * 1e6:8.4f} um "
+            f"book {(r.get('book_rmse_m') or math.nan) * 1e6:8.4f}")

@@ -1,0 +1,227 @@
+"""Hysteresis models from a recording of command u [V] and position y [m] (Xu & Tan ch. 2-3).
+
+* :func:`fit_bouc_wen` - Bouc-Wen (2.1)-(2.3), n = 1, in two steps as in ch. 3: the linear
+  dynamics (a1, a0) come from the small-signal model, then (D, alpha, beta, gamma) minimise the
+  mean squared output error (2.3)/(3.3).  The book searches with PSO; a multi-start
+  trust-region least squares on the exact (ZOH) forward simulation finds the same minimum
+  deterministically.
+* :func:`fit_mpi` - modified PI (2.10) with the book's thresholds (2.38)-(2.39), zero initial
+  states, and the weights w_h, w*_s that minimise the error model (2.40); the error model is
+  linear in the weights, so a bounded linear least squares replaces PSO.  w*_s0 = 1 fixes
+  the scale; the forward dead zone follows from the involution (2.16)-(2.18).
+* :func:`fit_lssvm_inverse` - inverse LSSVM (Fig. 2.16b): inputs the 50 Hz zero-phase
+  filtered position and its velocity, output the command, (gamma, sigma) by leave-one-out.
+* :func:`fit_lssvm_h` - ch. 3 LSSVM model of h (3.6), (3.8)-(3.15).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy import optimize, signal
+
+from piezo_ros.control.feedforward import HysteresisRegressor
+from piezo_ros.control.lssvm import LSSVM, select_lssvm
+from piezo_ros.errors import ModelError
+from piezo_ros.physics.hysteresis import (
+    BoucWen,
+    ModifiedPI,
+    PrandtlIshlinskii,
+    _inverse_thresholds,
+    _inverse_weights,
+    bouc_wen_h,
+)
+
+__all__ = [
+    "BoucWenFit",
+    "fit_bouc_wen",
+    "fit_lssvm_h",
+    "fit_lssvm_inverse",
+    "fit_mpi",
+    "hysteresis_target",
+    "midpoints",
+    "prefilter",
+    "simulate_bouc_wen",
+]
+
+
+def _check(u: Any, y: Any) -> tuple[np.ndarray, np.ndarray]:
+    ua = np.asarray(u, dtype=float).ravel()
+    ya = np.asarray(y, dtype=float).ravel()
+    if ua.size != ya.size or ua.size < 20:
+        msg = f"recording: command ({ua.size}) and position ({ya.size}) need >= 20 paired samples"
+        raise ModelError(msg)
+    if not (np.all(np.isfinite(ua)) and np.all(np.isfinite(ya))):
+        msg = "recording: command and position must be finite"
+        raise ModelError(msg)
+    return ua, ya
+
+
+def prefilter(y: Any, dt: float, cutoff: float = 50.0, order: int = 4) -> np.ndarray:
+    """Zero-phase low-pass (filtfilt, Butterworth) at ``cutoff`` Hz; identity if above Nyquist."""
+    ya = np.asarray(y, dtype=float)
+    nyq = 0.5 / dt
+    if cutoff >= nyq:
+        return ya.copy()
+    b, a = signal.butter(order, cutoff / nyq)
+    return np.asarray(signal.filtfilt(b, a, ya), dtype=float)
+
+
+# --------------------------------------------------------------------------- Bouc-Wen
+
+@dataclass(frozen=True)
+class BoucWenFit:
+    """Identified Bouc-Wen (volts form): y'' + a1 y' + a0 y = a0 D (u - h)."""
+
+    hysteresis: BoucWen
+    gain: float
+    a1: float
+    a0: float
+    rmse: float
+
+    def to_mapping(self) -> dict[str, Any]:
+        """The ``feedforward`` mapping of make_feedforward (type bouc_wen)."""
+        return {"type": "bouc_wen", "alpha": self.hysteresis.alpha,
+                "beta": self.hysteresis.beta, "gamma": self.hysteresis.gamma,
+                "gain": self.gain, "dynamic": self.a0 > 0.0}
+
+
+def simulate_bouc_wen(u: Any, dt: float, gain: float, alpha: float, beta: float, gamma: float,
+                      a1: float = 0.0, a0: float = 0.0) -> np.ndarray:
+    """Forward model output for a held (ZOH) input sequence from rest (y_k before u_k acts)."""
+    ua = np.asarray(u, dtype=float)
+    w = ua - bouc_wen_h(ua, 0.0, 0.0, alpha, beta, gamma)
+    if a0 <= 0.0:
+        return gain * w
+    numd, dend, _ = signal.cont2discrete(([gain * a0], [1.0, a1, a0]), dt, method="zoh")
+    return np.asarray(signal.lfilter(np.ravel(numd), dend, w), dtype=float)
+
+
+def fit_bouc_wen(u: Any, y: Any, dt: float, a1: float = 0.0, a0: float = 0.0,
+                 starts: int = 6) -> BoucWenFit:
+    """(D, alpha, beta, gamma) minimising (2.3) with the dynamics (a1, a0) fixed.
+
+    beta = |gamma| + exp(p) keeps the loop bounded; alpha >= 0.  Starts spread over the
+    loop-shape space (gamma/beta from -0.9 to 0.9), the best final error wins.
+    """
+    ua, ya = _check(u, y)
+    span = float(np.ptp(ua)) or 1.0
+    d0 = float(np.polyfit(ua, ya, 1)[0]) or 1e-6
+
+    def model(p: np.ndarray) -> np.ndarray:
+        d, alpha, g, lp = p
+        beta = abs(g) + math.exp(lp)
+        return simulate_bouc_wen(ua, dt, d, alpha, beta, g, a1, a0)
+
+    def resid(p: np.ndarray) -> np.ndarray:
+        return (model(p) - ya) / (abs(d0) * span)
+
+    best: Any = None
+    for i in range(starts):
+        ratio = -0.9 + 1.8 * i / max(starts - 1, 1)
+        beta0 = 3.0 / span
+        p0 = np.array([d0, 0.3, ratio * beta0, math.log(beta0 * (1 - abs(ratio)) + 1e-3 / span)])
+        res = optimize.least_squares(resid, p0, bounds=([-np.inf, 0.0, -np.inf, -30.0],
+                                                         [np.inf, 5.0, np.inf, 30.0]),
+                                     x_scale=np.array([abs(d0), 0.1, beta0, 1.0]),
+                                     max_nfev=400)
+        if best is None or res.cost < best.cost:
+            best = res
+    d, alpha, g, lp = best.x
+    beta = abs(g) + math.exp(lp)
+    err = model(best.x) - ya
+    return BoucWenFit(BoucWen(float(alpha), float(beta), float(g)), float(d), float(a1),
+                      float(a0), float(np.sqrt(np.mean(err * err))))
+
+
+# --------------------------------------------------------------------------- MPI
+
+def fit_mpi(u: Any, y: Any, n: int = 12, m: int = 6) -> ModifiedPI:
+    """MPI (2.10) from (u, y) via the error model (2.40) with thresholds (2.38)-(2.39).
+
+    Returns the forward operator (volts -> metres).  w_h >= 0 and the inverse dead-zone
+    weights keep positive cumulative sums, so both (2.12)-(2.13) and (2.16)-(2.17) exist.
+    u_k is paired with the position in the middle of its hold interval (:func:`midpoints`).
+    """
+    u_all, y_all = _check(u, y)
+    ua = u_all[:-1]
+    ya = 0.5 * (y_all[:-1] + y_all[1:])
+    r = tuple(i / (n + 1) * float(np.max(np.abs(ua))) for i in range(n + 1))      # (2.38)
+    ds = tuple(j / (m + 1) * float(np.max(np.abs(ya))) for j in range(m + 1))     # (2.39)
+    plays = PrandtlIshlinskii(r, (1.0,) * (n + 1)).plays(ua)                         # y0 = 0
+    dz = np.column_stack([ya if d == 0.0 else np.maximum(ya - d, 0.0) for d in ds])
+    # (2.40): plays @ w_h - dz @ w*_s = 0 with w*_s0 = 1  ->  plays @ w_h - dz[:,1:] @ w = y
+    a = np.hstack([plays, -dz[:, 1:]])
+    scale = np.max(np.abs(a), axis=0)
+    scale[scale == 0.0] = 1.0
+    lo = np.concatenate([np.zeros(n + 1), np.full(m, -1.0 / m)])
+    hi = np.concatenate([np.full(n + 1, np.inf), np.full(m, np.inf)])
+    lo[0] = 1e-12
+    sol = optimize.lsq_linear(a / scale, ya, bounds=(lo * scale, hi * scale)).x / scale
+    w_h = tuple(float(v) for v in sol[: n + 1])
+    w_s_inv = (1.0, *(float(v) for v in sol[n + 1:]))
+    acc = np.cumsum(w_s_inv)
+    if np.any(acc <= 0.0):
+        msg = "fit_mpi: the inverse dead-zone slopes are not all positive; use smaller m"
+        raise ModelError(msg)
+    # forward dead zone from the involution (2.16)-(2.18) applied to (w*_s, d*)
+    return ModifiedPI(r, w_h, _inverse_thresholds(ds, w_s_inv), _inverse_weights(w_s_inv))
+
+
+# --------------------------------------------------------------------------- LSSVM
+
+def midpoints(y: Any, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(y, y', y'') at t_k + T/2 for k = 0..N-2: the instant the held command u_k targets.
+
+    y_mid = (y_k + y_{k+1})/2, y' = (y_{k+1} - y_k)/T, y'' = central difference of y'.
+    """
+    ya = np.asarray(y, dtype=float)
+    vel = np.diff(ya) / dt
+    acc = np.gradient(vel, dt) if vel.size > 1 else np.zeros_like(vel)
+    return 0.5 * (ya[:-1] + ya[1:]), vel, acc
+
+
+def _decimate_index(n: int, n_max: int) -> np.ndarray:
+    step = max(1, int(math.ceil(n / n_max)))
+    return np.arange(0, n, step)
+
+
+def fit_lssvm_inverse(u: Any, y: Any, dt: float, cutoff: float = 50.0, n_max: int = 500,
+                      **grid: Any) -> tuple[LSSVM, dict[str, float]]:
+    """Inverse LSSVM: (y_f, y_f') -> u, y_f the zero-phase ``cutoff`` filtered position.
+
+    Position and velocity are taken at the middle of each command's hold interval
+    (:func:`midpoints`, as the feed-forward does on the reference); at most ``n_max`` evenly
+    spaced samples train the model (book: 500).
+    """
+    ua, ya = _check(u, y)
+    ym, vel, _ = midpoints(prefilter(ya, dt, cutoff), dt)
+    idx = _decimate_index(ym.size, n_max)
+    return select_lssvm(np.column_stack([ym[idx], vel[idx]]), ua[:-1][idx], **grid)
+
+
+def hysteresis_target(u: Any, y: Any, dt: float, a1: float, a0: float, b0: float,
+                      cutoff: float | None = 50.0) -> np.ndarray:
+    """h_k (3.6) = y'' + a1 y' + a0 y - b0 u_k at t_k + T/2, k = 0..N-2 (filtered y)."""
+    ua, ya = _check(u, y)
+    yf = ya if cutoff is None else prefilter(ya, dt, cutoff)
+    ym, vel, acc = midpoints(yf, dt)
+    return acc + a1 * vel + a0 * ym - b0 * ua[:-1]
+
+
+def fit_lssvm_h(u: Any, y: Any, dt: float, a1: float, a0: float, b0: float,
+                regressor: HysteresisRegressor | None = None, cutoff: float | None = 50.0,
+                n_max: int = 500, **grid: Any) -> tuple[LSSVM, dict[str, float]]:
+    """LSSVM of h (3.8)-(3.15) on the causal regressor [u_{k-1..k-m}, h_{k-1..k-l}].
+
+    Trained series-parallel (measured h lags, (3.6)); the feed-forward then runs it on its
+    own outputs.
+    """
+    reg = regressor or HysteresisRegressor()
+    ua, _ = _check(u, y)
+    h = hysteresis_target(ua, y, dt, a1, a0, b0, cutoff)
+    x, target = reg.matrix(ua[:-1], h)
+    idx = _decimate_index(target.size, n_max)
+    return select_lssvm(x[idx], target[idx], **grid)
