@@ -137,3 +137,80 @@ def _mpi_map(m: Any) -> dict[str, list[float]]:
 def _fmt_row(r: Row) -> str:
     return (f"{r['chapter']:>2} {r['controller']:<14} RMSE {r['rmse_m'] * 1e6:8.4f} um "
             f"book {(r.get('book_rmse_m') or math.nan) * 1e6:8.4f}")
+
+
+# --------------------------------------------------------------------------- ch. 3
+
+_CH3_TRAIN = ((0.5, 1.0), (1.0, 0.6), (2.0, 0.85), (1.5, 0.45), (3.0, 0.95), (1.0, 0.75),
+              (2.5, 0.55), (2.0, 1.0), (1.5, 0.7), (3.0, 0.65), (2.0, 0.5), (1.0, 0.9))
+CH3_SETTLE = 1.0
+
+
+def ch3_training_input(t: np.ndarray) -> np.ndarray:
+    """Training drive [V] (the book's (3.17) is missing): 0-100 V swings, amplitude 45-100 %,
+    0.5-3 Hz, changing swing by swing over ~9 s."""
+    return _segments(t, [(1.0 / f, f, a) for f, a in _CH3_TRAIN], 100.0)
+
+
+def ch3_test_reference(floor_m: float = 20e-6, range_m: float = 135e-6,
+                       lead_in: float = 0.5) -> Callable[[Any], Any]:
+    """The text's 2 Hz sinusoid over ~135 um (Fig. 3.10a), from a floor above the 0 V
+    remanence, after a ``lead_in`` ramp to the floor."""
+    def r(t: Any) -> Any:
+        ta = np.asarray(t, dtype=float)
+        sw = _segments(ta - lead_in, [(100.0, 2.0, 1.0)], range_m)
+        out = floor_m * np.clip(ta / lead_in, 0.0, 1.0) + sw
+        return float(out) if ta.ndim == 0 else out
+    return r
+
+
+def ch3_pid_gains(model: ControllerModel) -> dict[str, float]:
+    """FF+FB feedback (the Ziegler-Nichols gains are missing): the repository's default
+    integral design, K_I K_dc = min(0.2, 0.5 sigma T) = 0.2 per sample on this preset."""
+    return {"kp": 0.0, "ki": CH3_KAPPA / model.dc_gain, "kd": 0.0}
+
+
+CH3_KAPPA = 0.2
+
+
+def ch3_cases(quick: bool = False, seed: int = 1) -> list[Row]:
+    """Ch. 3 at 2 Hz: BW FF (3.4), LSSVM-h FF (3.7), each with the PID (3.19)."""
+    from piezo_ros.ident.hysteresis import fit_bouc_wen, fit_lssvm_h
+    from piezo_ros.physics import Plant, load_preset
+
+    desc = load_preset("ch3_hysteresis")
+    dt = desc.sample_time
+    model = ControllerModel.from_plant(desc)
+    t = np.arange(int(round(9.5 / dt))) * dt
+    u_train = ch3_training_input(t)
+    y_train = Plant(desc, seed=seed + 100).simulate(u_train).position
+    num, den = model.second_order()
+    a1, a0, b0 = den[1] / den[0], den[2] / den[0], num[-1] / den[0]
+    bw = fit_bouc_wen(u_train, y_train, dt, a1, a0)
+    lssvm, reg, info = fit_lssvm_h(u_train, y_train, dt, a1, a0, b0,
+                                   gammas=(1e3, 1e4, 1e5), sigmas=(0.2, 0.5, 1.0))
+    ffs = {"ff_bw": bw.to_mapping(),
+           "ff_lssvm_h": {"type": "lssvm_h", "m": reg.m, "l": reg.l,
+                          "lssvm": lssvm.to_mapping()}}
+    book = {"ff_bw": 6.76e-6, "ff_lssvm_h": 2.55e-6, "ff_bw+pid": 1.55e-6,
+            "ff_lssvm_h+pid": 0.62e-6}
+    ref = ch3_test_reference()
+    duration = 3.0 if quick else 6.0
+    rows: list[Row] = []
+    for name, spec in ffs.items():
+        for fb in ("", "+pid"):
+            label = name + fb
+            params = {"feedforward": spec}
+            ctrl = make_controller("pid", model, {**ch3_pid_gains(model), **params}) if fb \
+                else make_controller("ff", model, params)
+            res = run_closed_loop(Plant(desc, seed=seed), ctrl, ref, duration)
+            e_rms, e_mae, e_max, span = _metrics(res, int(round(CH3_SETTLE / dt)))
+            rows.append({
+                "chapter": 3, "trajectory": "2 Hz sine, 20-155 um", "controller": label,
+                "rmse_m": e_rms, "mae_m": e_mae, "max_error_m": e_max,
+                "book_rmse_m": book[label], "rmse_percent": 100.0 * e_rms / span,
+                "step_time_s": float(np.median(res.compute_time_s)),
+                "sample_period_s": dt, "_saturated": int(res.saturated.sum()),
+            })
+    rows[0]["_ident"] = {"bw_rmse_m": bw.rmse, "bw": bw.to_mapping(), "lssvm": info}
+    return rows

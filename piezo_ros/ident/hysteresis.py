@@ -212,16 +212,26 @@ def hysteresis_target(u: Any, y: Any, dt: float, a1: float, a0: float, b0: float
 
 
 def fit_lssvm_h(u: Any, y: Any, dt: float, a1: float, a0: float, b0: float,
-                regressor: HysteresisRegressor | None = None, cutoff: float | None = 50.0,
-                n_max: int = 500, **grid: Any) -> tuple[LSSVM, dict[str, float]]:
+                orders: tuple[tuple[int, int], ...] = ((1, 1), (2, 2), (3, 3)),
+                cutoff: float | None = 50.0, n_max: int = 800, **grid: Any,
+                ) -> tuple[LSSVM, HysteresisRegressor, dict[str, float]]:
     """LSSVM of h (3.8)-(3.15) on the causal regressor [u_{k-1..k-m}, h_{k-1..k-l}].
 
     Trained series-parallel (measured h lags, (3.6)); the feed-forward then runs it on its
-    own outputs.
+    own outputs.  The orders (m, l) and (gamma, sigma) are those of the smallest
+    leave-one-out error of h on the training record.
     """
-    reg = regressor or HysteresisRegressor()
     ua, _ = _check(u, y)
     h = hysteresis_target(ua, y, dt, a1, a0, b0, cutoff)
-    x, target = reg.matrix(ua[:-1], h)
-    idx = _decimate_index(target.size, n_max)
-    return select_lssvm(x[idx], target[idx], **grid)
+    best: tuple[LSSVM, HysteresisRegressor, dict[str, float]] | None = None
+    for m, l in orders:  # noqa: E741 - the book's symbol
+        reg = HysteresisRegressor(m, l)
+        x, target = reg.matrix(ua[:-1], h)
+        idx = _decimate_index(target.size, n_max)
+        model, info = select_lssvm(x[idx], target[idx], **grid)
+        if best is None or info["loo_rmse"] < best[2]["loo_rmse"]:
+            best = (model, reg, {**info, "m": float(m), "l": float(l)})
+    if best is None:
+        msg = "fit_lssvm_h: no orders given"
+        raise ModelError(msg)
+    return best
