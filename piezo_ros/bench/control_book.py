@@ -214,3 +214,133 @@ def ch3_cases(quick: bool = False, seed: int = 1) -> list[Row]:
             })
     rows[0]["_ident"] = {"bw_rmse_m": bw.rmse, "bw": bw.to_mapping(), "lssvm": info}
     return rows
+
+
+# --------------------------------------------------------------------------- ch. 9
+
+# (9.33): K_p = 0.01, K_i = 0.0023, K_d = 0.029 V/um (the positional form equals the
+# incremental PID with the same gains)
+CH9_PID = {"kp": 0.01e6, "ki": 0.0023e6, "kd": 0.029e6}
+CH9_FREQS = (5.0, 10.0, 15.0, 20.0, 30.0, 40.0, 60.0, 80.0, 100.0, 130.0, 160.0, 200.0)
+
+
+def phase_lag_deg(t: np.ndarray, r: np.ndarray, y: np.ndarray, f: float) -> tuple[float, float]:
+    """(phase lag [deg], magnitude ratio [dB]) of y against r at f (least-squares sin/cos)."""
+    basis = np.column_stack([np.sin(2 * np.pi * f * t), np.cos(2 * np.pi * f * t),
+                             np.ones_like(t)])
+    cr = np.linalg.lstsq(basis, r, rcond=None)[0]
+    cy = np.linalg.lstsq(basis, y, rcond=None)[0]
+    zr = complex(cr[0], cr[1])
+    zy = complex(cy[0], cy[1])
+    ratio = zy / zr
+    return float(-np.degrees(np.angle(ratio))), float(20 * np.log10(abs(ratio)))
+
+
+def bandwidth_30deg(freqs: list[float], lags: list[float]) -> float:
+    """First frequency where the lag reaches 30 deg (log-linear interpolation); nan if none."""
+    for i in range(1, len(freqs)):
+        if lags[i - 1] < 30.0 <= lags[i]:
+            lf = np.interp(30.0, [lags[i - 1], lags[i]], np.log([freqs[i - 1], freqs[i]]))
+            return float(np.exp(lf))
+    return math.nan
+
+
+def ch9_frequency_response(name: str, quick: bool = False, seed: int = 1,
+                           amplitude: float = 5e-6, offset: float = 20e-6
+                           ) -> tuple[list[float], list[float], list[float]]:
+    """Closed-loop lag and magnitude at CH9_FREQS (sine about ``offset``, 5 periods measured
+    after 0.1 s + 3 periods), each from a fresh plant and controller."""
+    from piezo_ros.physics import Plant, load_preset
+
+    desc = load_preset("ch9_stage")
+    model = ControllerModel.from_plant(desc)
+    freqs = list(CH9_FREQS[::2] if quick else CH9_FREQS)
+    lags, mags = [], []
+    for f in freqs:
+        ctrl = make_controller(name, model, CH9_PID if name == "pid" else {})
+        settle = 0.1 + 3.0 / f
+        dur = settle + 5.0 / f
+
+        def ref(t: Any, f: float = f) -> Any:
+            ta = np.asarray(t, dtype=float)
+            ramp = np.clip(ta / 0.05, 0.0, 1.0)
+            return offset * ramp + amplitude * np.sin(2 * np.pi * f * ta) * ramp
+
+        res = run_closed_loop(Plant(desc, seed=seed), ctrl, ref, dur)
+        k0 = int(round(settle / desc.sample_time))
+        lag, mag = phase_lag_deg(res.t[k0:], res.reference[k0:], res.position_true[k0:], f)
+        lags.append(lag)
+        mags.append(mag)
+    return freqs, lags, mags
+
+
+def ch9_cases(quick: bool = False, seed: int = 1) -> list[Row]:
+    """Bandwidth at 30 deg lag (PID 12.8 Hz, MRACPE 79.3 Hz in the book), the 10 Hz sine
+    RMSE, and MRACPE's adaptation over a 60 s 10 Hz run (drift of the gains)."""
+    from piezo_ros.physics import Plant, load_preset
+
+    desc = load_preset("ch9_stage")
+    model = ControllerModel.from_plant(desc)
+    rows: list[Row] = []
+    book_bw = {"pid": 12.8, "mracpe": 79.3}
+    for name in ("pid", "mracpe"):
+        freqs, lags, mags = ch9_frequency_response(name, quick, seed)
+        bw = bandwidth_30deg(freqs, lags)
+        ctrl = make_controller(name, model, CH9_PID if name == "pid" else {})
+        ref = _ch9_sine(10.0)
+        res = run_closed_loop(Plant(desc, seed=seed), ctrl, ref, 1.0)
+        k0 = int(round(0.3 / desc.sample_time))
+        e = res.error[k0:]
+        rows.append({
+            "chapter": 9, "trajectory": "10 Hz sine, 10-30 um", "controller": name,
+            "rmse_m": rmse(e), "max_error_m": max_abs_error(e), "book_rmse_m": None,
+            "bandwidth_hz": bw, "book_bandwidth_hz": book_bw[name],
+            "phase_lag_deg": dict(zip(freqs, lags)), "magnitude_db": dict(zip(freqs, mags)),
+            "step_time_s": float(np.median(res.compute_time_s)),
+            "sample_period_s": desc.sample_time, "_saturated": int(res.saturated.sum()),
+        })
+    rows[-1]["adaptation"] = ch9_adaptation(10.0 if quick else 60.0, seed)
+    return rows
+
+
+def _ch9_sine(f: float) -> Callable[[Any], Any]:
+    def ref(t: Any) -> Any:
+        ta = np.asarray(t, dtype=float)
+        ramp = np.clip(ta / 0.05, 0.0, 1.0)
+        return 20e-6 * ramp + 10e-6 * np.sin(2 * np.pi * f * ta) * ramp
+    return ref
+
+
+def ch9_adaptation(duration: float, seed: int = 1) -> dict[str, Any]:
+    """MRACPE gains over a long 10 Hz run: relative drift over the second half."""
+    from piezo_ros.physics import Plant, load_preset
+
+    desc = load_preset("ch9_stage")
+    model = ControllerModel.from_plant(desc)
+    ctrl = make_controller("mracpe", model, {})
+    plant = Plant(desc, seed=seed)
+    ref = _ch9_sine(10.0)
+    dt = desc.sample_time
+    n = int(round(duration / dt))
+    r_all = ref(np.arange(n + 1) * dt)
+    ctrl.reset(plant.peek().position, 0.0)
+    ks = np.empty((n, 4))
+    err = np.empty(n)
+    for k in range(n):
+        y = plant.peek().position
+        o = ctrl.update(r_all[k], y, r_all[k + 1])
+        plant.step(o.u)
+        ks[k] = ctrl.k  # type: ignore[attr-defined]
+        err[k] = y - r_all[k]
+    half = n // 2
+    star = np.abs(ctrl.k_star)  # type: ignore[attr-defined]
+    drift = np.max(np.abs(ks[half:] - ks[half]) / star, axis=0)
+    span = np.max(np.abs(ks - ctrl.k_star) / star, axis=0)  # type: ignore[attr-defined]
+    last = err[-int(round(1.0 / dt)):]
+    first = err[int(round(0.3 / dt)): int(round(1.3 / dt))]
+    return {"duration_s": duration,
+            "max_relative_drift_second_half": drift.tolist(),
+            "max_relative_deviation_from_nominal": span.tolist(),
+            "projected_samples": int(ctrl.projected),  # type: ignore[attr-defined]
+            "rmse_first_s_m": rmse(first), "rmse_last_s_m": rmse(last),
+            "k_final": ks[-1].tolist(), "k_nominal": ctrl.k_star.tolist()}  # type: ignore[attr-defined]

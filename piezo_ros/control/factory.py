@@ -22,6 +22,7 @@ from piezo_ros.control.iodsmc import (
     euler_arx,
 )
 from piezo_ros.control.model import ControllerModel, zoh_arx
+from piezo_ros.control.mracpe import MRACPE, MRACPEParams
 from piezo_ros.control.observer_smc import (
     MPDTSMCParams,
     MPOIDSMCParams,
@@ -45,6 +46,7 @@ PARAMS_CLASSES: dict[ControllerKind, type] = {
     ControllerKind.MPOIDSMC: MPOIDSMCParams,
     ControllerKind.MPDTSMC: MPDTSMCParams,
     ControllerKind.FF: FFParams,
+    ControllerKind.MRACPE: MRACPEParams,
 }
 
 
@@ -116,6 +118,11 @@ def _build(kind: ControllerKind, model: ControllerModel, p: Any) -> ControllerBa
     lo, hi = model.u_min, model.u_max
     if kind in (ControllerKind.PID, ControllerKind.FORCE_PID):
         return IncrementalPID(p, lo, hi, kind=kind)
+    if kind is ControllerKind.MRACPE:
+        num, den = model.second_order()
+        lead = float(den[0])
+        return MRACPE(p, den[1] / lead, den[2] / lead, num[-1] / lead, model.sample_time,
+                      lo, hi)
     if kind is ControllerKind.DSMC:
         alpha, b = _arx_for(model, p.model)
         return InputOutputSMC(kind, alpha, b, sliding="pi", gains=(p.lambda_p, p.lambda_i),
