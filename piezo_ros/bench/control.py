@@ -2,6 +2,9 @@
 
     python -m piezo_ros.bench.control [--out bench_output/control.json] [--quick]
 
+Chapters 2, 3, 9 and 10 (hysteresis feed-forward, MRACPE, ADSMGIC) come from
+piezo_ros.bench.control_book: they identify their models from a training recording first.
+
 Reads config/controller_ch4.yaml, _ch5, _ch6 and _ch7.yaml (model, gains,
 variants, experiment), runs each listed controller in closed loop on the physics core's Plant
 (preset named in the experiment, hysteresis and sensor noise included), and writes
@@ -161,6 +164,9 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
         t = float(np.median([r["step_time_s"] for r in rows if r["controller"] == name]))
         timing[name] = {"median_step_time_s": t, "ratio_to_pid": t / pid_time,
                         "fraction_of_10khz_period": t / PERIOD_10KHZ}
+    from piezo_ros.bench.control_book import book_cases
+
+    rows.extend(book_cases(quick=quick))
     return {"cases": rows, "hysteresis": hysteresis_case(quick=quick),
             "timing": {"baseline": "pid", "period_s": PERIOD_10KHZ, "controllers": timing}}
 
@@ -171,7 +177,10 @@ def _fmt(v: float | None, scale: float = 1e6, digits: int = 4) -> str:
 
 def print_table(result: dict[str, Any]) -> None:
     """The table beside the book's numbers, and the goals."""
-    rows = result["cases"]
+    from piezo_ros.bench.control_book import print_book_table
+
+    book_rows = [r for r in result["cases"] if r["chapter"] in (2, 3, 9, 10)]
+    rows = [r for r in result["cases"] if r["chapter"] not in (2, 3, 9, 10)]
     head = (f"{'ch':>2} {'trajectory':<20} {'controller':<9} {'RMSE um':>9} {'book':>7} "
             f"{'max um':>8} {'PPE um':>8} {'book PPE':>8} {'xPID':>6} {'goal':>6} "
             f"{'us/step':>7} {'%T':>5} {'%10kHz':>6}")
@@ -210,6 +219,7 @@ def print_table(result: dict[str, Any]) -> None:
           "0.319/0.049 = 6.5x, ch. 7: 5.882/0.802 = 7.3x; 1x where the book has no PID) and "
           "stays within 2x of the book's "
           f"RMSE: {'met' if goals_ok else 'NOT met'}")
+    print_book_table(book_rows)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -295,7 +295,8 @@ def ch9_cases(quick: bool = False, seed: int = 1) -> list[Row]:
             "chapter": 9, "trajectory": "10 Hz sine, 10-30 um", "controller": name,
             "rmse_m": rmse(e), "max_error_m": max_abs_error(e), "book_rmse_m": None,
             "bandwidth_hz": bw, "book_bandwidth_hz": book_bw[name],
-            "phase_lag_deg": dict(zip(freqs, lags)), "magnitude_db": dict(zip(freqs, mags)),
+            "phase_lag_deg": dict(zip(freqs, lags, strict=True)),
+            "magnitude_db": dict(zip(freqs, mags, strict=True)),
             "step_time_s": float(np.median(res.compute_time_s)),
             "sample_period_s": desc.sample_time, "_saturated": int(res.saturated.sum()),
         })
@@ -344,3 +345,183 @@ def ch9_adaptation(duration: float, seed: int = 1) -> dict[str, Any]:
             "projected_samples": int(ctrl.projected),  # type: ignore[attr-defined]
             "rmse_first_s_m": rmse(first), "rmse_last_s_m": rmse(last),
             "k_final": ks[-1].tolist(), "k_nominal": ctrl.k_star.tolist()}  # type: ignore[attr-defined]
+
+
+# --------------------------------------------------------------------------- ch. 10
+
+CH10_SETTLE = 0.5
+
+
+def ch10_plan(seed: int = 7, u_peak: float = 0.9) -> tuple[np.ndarray, np.ndarray, float]:
+    """Planned (x_r, F_r) the book's way (Fig. 10.5): an open-loop grasp-hold-release voltage
+    (rise 0-3 s, hold, release 7-10 s, peak ``u_peak``) on the gripper; x_r = the measured
+    position, F_r = the observer's (10.42) force, both zero-phase filtered (the planned
+    curves are smooth).  Returns (x_r, F_r) per sample and T."""
+    from piezo_ros.control.adsmgic import ADSMGICParams, ForceObserver1042, LinearFreeMotion
+    from piezo_ros.ident.hysteresis import prefilter
+    from piezo_ros.physics import Plant, load_preset
+
+    desc = load_preset("ch10_gripper")
+    dt = desc.sample_time
+    n = int(round(10.0 / dt)) + 1
+    t = np.arange(n) * dt
+    up = 0.5 * (1.0 - np.cos(np.pi * np.clip(t / 3.0, 0.0, 1.0)))
+    down = 0.5 * (1.0 - np.cos(np.pi * np.clip((10.0 - t) / 3.0, 0.0, 1.0)))
+    u = u_peak * np.minimum(up, down)
+    sim = Plant(desc, seed=seed).simulate(u)
+    p = ADSMGICParams()
+    wn = 2.0 * math.pi * p.natural_frequency
+    obs = ForceObserver1042(LinearFreeMotion(p.gain, wn, p.damping_ratio, dt), p.stiffness,
+                            p.gain, wn, p.damping_ratio, dt)
+    obs.reset(0.0)
+    f_hat = np.empty(n)
+    u_prev = u_prev2 = 0.0
+    for k in range(n):
+        f_hat[k], d = obs.estimate(float(sim.position[k]), u_prev - u_prev2)
+        obs.commit(d, float(u[k]))
+        u_prev2, u_prev = u_prev, float(u[k])
+    return prefilter(sim.position, dt, 2.0), prefilter(f_hat, dt, 2.0), dt
+
+
+def ch10_reference(peak_m: float = 9.0e-6) -> Callable[[Any], Any]:
+    """Grasp-hold-release position reference [m] over 10 s: rise 0-3 s, hold, release 7-10 s."""
+    def r(t: Any) -> Any:
+        ta = np.asarray(t, dtype=float)
+        up = 0.5 * (1.0 - np.cos(np.pi * np.clip(ta / 3.0, 0.0, 1.0)))
+        down = 0.5 * (1.0 - np.cos(np.pi * np.clip((10.0 - ta) / 3.0, 0.0, 1.0)))
+        out = peak_m * np.minimum(up, down)
+        return float(out) if ta.ndim == 0 else out
+    return r
+
+
+def ch10_run(params: dict[str, Any], duration: float = 10.0, seed: int = 1) -> dict[str, Any]:
+    """One ADSMGIC grasp on the ch10_gripper preset: position and force RMSE (true values
+    against the planned trajectories, after CH10_SETTLE), and the command's variation."""
+    from piezo_ros.control.adsmgic import ADSMGIC, ADSMGICParams
+    from piezo_ros.physics import Plant, load_preset
+
+    desc = load_preset("ch10_gripper")
+    p = ADSMGICParams(**params)
+    model = ControllerModel.from_plant(desc)
+    r_all, f_all, dt = ch10_plan()
+    ctrl = ADSMGIC(p, dt, model.u_min, model.u_max)
+    plant = Plant(desc, seed=seed)
+    n = min(int(round(duration / dt)), r_all.size - 1)
+    ctrl.reset(plant.peek().position, 0.0)
+    xs, fs, us, ks, fh = (np.empty(n) for _ in range(5))
+    fr = f_all[:n]
+    for k in range(n):
+        meas = plant.peek()
+        ctrl.set_force_reference(f_all[k], f_all[k + 1])
+        o = ctrl.update(r_all[k], meas.position, r_all[k + 1])
+        plant.step(o.u)
+        xs[k], fs[k], us[k] = meas.position_true, meas.force_true, o.u
+        ks[k], fh[k] = ctrl.ks, ctrl.last_force
+    k0 = int(round(CH10_SETTLE / dt))
+    ex = xs[k0:] - r_all[k0:n]
+    ef = fh[k0:] - fr[k0:]  # the observed force, as the book evaluates it (no force sensor)
+    return {"rmse_m": rmse(ex), "force_rmse_n": rmse(ef), "max_error_m": max_abs_error(ex),
+            "position_relative": rmse(ex) / float(np.ptp(r_all)),
+            "force_relative": rmse(ef) / float(np.ptp(fr)),
+            "observer_rmse_n": rmse(fh[k0:] - fs[k0:]),
+            "true_force_rmse_n": rmse(fs[k0:] - fr[k0:]), "ks_mean": float(np.mean(ks)),
+            "u_total_variation": float(np.sum(np.abs(np.diff(us)))),
+            "ks_range": [float(ks.min()), float(ks.max())]}
+
+
+CH10_K5 = (0.1, 0.3, 0.5, 0.7, 0.9)
+CH10_BOOK = {"adsmgic_fixed": (0.252e-6, 0.88e-3), "adsmgic_adaptive": (0.250e-6, 0.86e-3)}
+
+
+def ch10_cases(quick: bool = False, seed: int = 1) -> list[Row]:
+    """Table 10.2: fixed vs adaptive switching gain (K_5 = 0.43), and the K_5 sweep."""
+    rows: list[Row] = []
+    for name, extra in (("adsmgic_fixed", {}), ("adsmgic_adaptive", {"adaptive": True})):
+        res = ch10_run(extra, seed=seed)
+        b_pos, b_force = CH10_BOOK[name]
+        rows.append({"chapter": 10, "trajectory": "grasp-hold-release 8.5 um / 19.7 mN",
+                     "controller": name, "rmse_m": res["rmse_m"],
+                     "max_error_m": res["max_error_m"], "book_rmse_m": b_pos,
+                     "force_rmse_n": res["force_rmse_n"], "book_force_rmse_n": b_force,
+                     "step_time_s": None, "sample_period_s": 0.02,
+                     **{k: res[k] for k in ("position_relative", "force_relative",
+                                            "true_force_rmse_n", "observer_rmse_n",
+                                            "u_total_variation", "ks_range")}})
+    sweep = []
+    for k5 in (CH10_K5[::2] if quick else CH10_K5):
+        res = ch10_run({"adaptive": True, "k5": k5}, seed=seed)
+        sweep.append({"k5": k5, "position_relative": res["position_relative"],
+                      "force_relative": res["force_relative"]})
+    rows[-1]["k5_sweep"] = sweep
+    return rows
+
+
+def book_cases(quick: bool = False) -> list[Row]:
+    """All rows of ch. 2, 3, 9 and 10."""
+    return [*ch2_cases(quick), *ch3_cases(quick), *ch9_cases(quick), *ch10_cases(quick)]
+
+
+def print_book_table(rows: list[Row]) -> bool:
+    """The book chapters' table and goals; returns whether every goal is met."""
+    ok_all = True
+    print(f"\n{'ch':>2} {'controller':<17} {'RMSE um':>9} {'book':>8} {'MAE um':>8} "
+          f"{'%range':>7} {'book %':>7} {'extra':>30}")
+
+    def get(name: str, ch: int) -> Row:
+        return next(r for r in rows if r["chapter"] == ch and r["controller"] == name)
+
+    for r in rows:
+        extra = ""
+        if "bandwidth_hz" in r:
+            extra = f"BW {r['bandwidth_hz']:.1f} Hz (book {r['book_bandwidth_hz']})"
+        if "force_rmse_n" in r:
+            extra = (f"F {r['force_rmse_n'] * 1e3:.3f} mN (book "
+                     f"{r['book_force_rmse_n'] * 1e3:.2f})")
+        book = r.get("book_rmse_m")
+        mae = r.get("mae_m")
+        print(f"{r['chapter']:>2} {r['controller']:<17} {r['rmse_m'] * 1e6:9.4f} "
+              f"{'-' if book is None else f'{book * 1e6:8.4f}':>8} "
+              f"{'-' if mae is None else f'{mae * 1e6:8.4f}':>8} "
+              f"{r.get('rmse_percent', math.nan):7.3f} "
+              f"{r.get('book_rmse_percent', math.nan):7.3f} {extra:>30}")
+    goals: list[tuple[str, bool]] = []
+    ff = {n: get(n, 2)["rmse_m"] for n in ("ff_bw", "ff_mpi", "ff_lssvm")}
+    fb = {n: get(n + "+pid", 2)["rmse_m"] for n in ff}
+    goals.append(("ch2 LSSVM FF best", ff["ff_lssvm"] == min(ff.values())))
+    goals.append(("ch2 LSSVM FF+FB best", fb["ff_lssvm"] == min(fb.values())))
+    goals.append(("ch2 FF+FB >= 10x below FF", all(ff[n] >= 10 * fb[n] for n in ff)))
+    goals.append(("ch2 FF+FB within 2x of book",
+                  all(get(n + "+pid", 2)["rmse_m"] <= 2 * get(n + "+pid", 2)["book_rmse_m"]
+                      for n in ff)))
+    c3 = {n: get(n, 3)["rmse_m"] for n in ("ff_bw", "ff_lssvm_h", "ff_bw+pid",
+                                            "ff_lssvm_h+pid")}
+    goals.append(("ch3 ordering", c3["ff_bw"] > c3["ff_lssvm_h"] > c3["ff_bw+pid"]
+                  > c3["ff_lssvm_h+pid"]))
+    goals.append(("ch3 within 2x", all(c3[n] <= 2 * get(n, 3)["book_rmse_m"] for n in c3)))
+    bw_pid, bw_mr = get("pid", 9)["bandwidth_hz"], get("mracpe", 9)["bandwidth_hz"]
+    goals.append(("ch9 MRACPE >= 5x PID bandwidth", bool(bw_mr >= 5 * bw_pid)))
+    fx, ad = get("adsmgic_fixed", 10), get("adsmgic_adaptive", 10)
+    goals.append(("ch10 adaptive beats fixed", ad["rmse_m"] < fx["rmse_m"]
+                  and ad["force_rmse_n"] < fx["force_rmse_n"]))
+    goals.append(("ch10 within 2x", all(r["rmse_m"] <= 2 * r["book_rmse_m"]
+                                        and r["force_rmse_n"] <= 2 * r["book_force_rmse_n"]
+                                        for r in (fx, ad))))
+    sweep = ad["k5_sweep"]
+    pos = [s["position_relative"] for s in sweep]
+    force = [s["force_relative"] for s in sweep]
+    trade = bool(np.all(np.diff(pos) < 0) and np.all(np.diff(force) > 0))
+    goals.append(("ch10 K5 trade-off (position falls, force rises)", trade))
+    print("K5 sweep (adaptive): " + ", ".join(
+        f"{s['k5']}: {100 * s['position_relative']:.2f} % / {100 * s['force_relative']:.2f} %"
+        for s in sweep))
+    ad9 = get("mracpe", 9).get("adaptation", {})
+    if ad9:
+        print(f"MRACPE adaptation over {ad9['duration_s']:.0f} s: max relative gain drift in "
+              f"the second half {max(ad9['max_relative_drift_second_half']):.3f}, RMSE first "
+              f"s {ad9['rmse_first_s_m'] * 1e6:.3f} um, last s "
+              f"{ad9['rmse_last_s_m'] * 1e6:.3f} um, projected samples "
+              f"{ad9['projected_samples']}")
+    for text, ok in goals:
+        print(f"goal {text}: {'met' if ok else 'NOT met'}")
+        ok_all &= ok
+    return ok_all

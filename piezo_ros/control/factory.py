@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 
 from piezo_ros.control._base import Controller, ControllerBase, ControllerKind, params_from_mapping
+from piezo_ros.control.adsmgic import ADSMGIC, ADSMGICParams
 from piezo_ros.control.delay import DelayCompensated
 from piezo_ros.control.feedforward import (
     FeedforwardFeedback,
@@ -47,6 +48,7 @@ PARAMS_CLASSES: dict[ControllerKind, type] = {
     ControllerKind.MPDTSMC: MPDTSMCParams,
     ControllerKind.FF: FFParams,
     ControllerKind.MRACPE: MRACPEParams,
+    ControllerKind.ADSMGIC: ADSMGICParams,
 }
 
 
@@ -118,6 +120,8 @@ def _build(kind: ControllerKind, model: ControllerModel, p: Any) -> ControllerBa
     lo, hi = model.u_min, model.u_max
     if kind in (ControllerKind.PID, ControllerKind.FORCE_PID):
         return IncrementalPID(p, lo, hi, kind=kind)
+    if kind is ControllerKind.ADSMGIC:
+        return ADSMGIC(p, model.sample_time, lo, hi)
     if kind is ControllerKind.MRACPE:
         num, den = model.second_order()
         lead = float(den[0])
