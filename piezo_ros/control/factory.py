@@ -31,7 +31,6 @@ from piezo_ros.control.observer_smc import (
     StateSMC,
 )
 from piezo_ros.control.pid import IncrementalPID, PIDParams
-from piezo_ros.errors import ConfigError
 
 __all__ = ["PARAMS_CLASSES", "default_params", "make_controller", "switch_controller"]
 
@@ -67,12 +66,20 @@ def default_params(kind: ControllerKind | str, model: ControllerModel) -> dict[s
 
     PID: a pure incremental integrator u_k = u_{k-1} + K_I e_k with loop gain K_I K_dc =
     min(0.2, 0.5 sigma T) (sigma the smallest modal decay rate), which keeps the lightly damped
-    resonance's loop gain below 1/2.  FORCE_PID: the book's Table 11.2 gains.  Others: the
+    resonance's loop gain below 1/2.  FORCE_PID: the book's Table 11.2 gains.  ADSMGIC: the
+    arm dynamics (gain, natural frequency, damping) of the model's G(s).  Others: the
     parameter class defaults (book values where the book gives them).
     """
     kind = ControllerKind.parse(kind)
     if kind is ControllerKind.FORCE_PID:
         return dict(FORCE_PID_BOOK)
+    if kind is ControllerKind.ADSMGIC:
+        # the arm's voltage -> position dynamics (10.43) are the controller model's
+        num, den = model.second_order()
+        wn2 = float(den[2]) / float(den[0])
+        wn = float(np.sqrt(wn2))
+        return {"gain": model.dc_gain, "natural_frequency": wn / (2.0 * np.pi),
+                "damping_ratio": float(den[1]) / float(den[0]) / (2.0 * wn)}
     if kind is ControllerKind.PID:
         poles = np.roots(np.asarray(model.den, dtype=float))
         sigma = float(np.min(np.abs(poles.real))) if poles.size else 1.0 / model.sample_time
@@ -88,7 +95,8 @@ def make_controller(kind: ControllerKind | str, model: ControllerModel,
     FORCE_PID uses force gains [V/N]; its ``model`` supplies only the command limits.
     A ``feedforward`` entry (a mapping for :func:`make_feedforward` or a feed-forward object)
     adds a hysteresis feed-forward in parallel to any law (u = u_ff + u_fb); algorithm ``ff``
-    runs the feed-forward alone.
+    runs the feed-forward alone (without a ``feedforward`` entry: the inverse of the nominal
+    linear model).
     """
     kind = ControllerKind.parse(kind)
     cls = PARAMS_CLASSES[kind]
@@ -97,12 +105,13 @@ def make_controller(kind: ControllerKind | str, model: ControllerModel,
         params = dict(params)
         ff_spec = params.pop("feedforward")
     if kind is ControllerKind.FF and ff_spec is None:
-        msg = "ff parameters: a 'feedforward' model is required"
-        raise ConfigError(msg)
+        # no hysteresis model: the inverse of the nominal linear model (3.4) with h = 0
+        ff_spec = {"type": "bouc_wen", "alpha": 0.0, "beta": 1.0, "gamma": 0.0,
+                   "gain": model.dc_gain, "dynamic": True}
     if isinstance(params, cls):
         p: Any = params
     else:
-        if kind in (ControllerKind.PID, ControllerKind.FORCE_PID):
+        if kind in (ControllerKind.PID, ControllerKind.FORCE_PID, ControllerKind.ADSMGIC):
             params = {**default_params(kind, model), **dict(params or {})}
         p = params_from_mapping(cls, params, source=f"{kind.value} parameters")
     if kind is ControllerKind.FF:

@@ -1,0 +1,87 @@
+"""ADSMGIC (ch. 10): impedance enforced exactly on the model (10.4), observer, adaptive gain."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from piezo_ros.control import ControllerModel, make_controller
+from piezo_ros.control.adsmgic import ADSMGIC, ADSMGICParams, ForceObserver1042, LinearFreeMotion
+
+T = 0.02
+MODEL = ControllerModel.from_transfer_function([112.92], [1.0, 126.8, 5.943e6], T,
+                                               u_min=-50.0, u_max=50.0, name="ch10")
+
+
+def _ref(n):
+    t = np.arange(n) * T
+    return 9e-6 * 0.5 * (1 - np.cos(np.pi * np.clip(t / 2.0, 0, 1)))
+
+
+def _grasp(p: ADSMGICParams, n: int = 200, f_const: float = 4e-3, f_ref: float = 5e-3):
+    """Closed loop on the exact backward-Euler model (10.4) with P = 0 and a known force."""
+    c = ADSMGIC(p, T, -50.0, 50.0)
+    r = _ref(n)
+    xs = [0.0, 0.0, 0.0]                     # book x_{k-3}, x_{k-2}, x_{k-1}
+    c.reset(0.0, 0.0)
+    es, ss = [], []
+    for k in range(len(r) - 1):
+        c.set_force(f_const)
+        c.set_force_reference(f_ref, f_ref)
+        o = c.update(r[k], xs[-1], r[k + 1])
+        es.append(xs[-1] - r[k])
+        ss.append(o.sliding_variable)
+        xs.append((c.db * o.u - f_const - c.mb * xs[-2] - c.bb * xs[-1]) / c.kb)
+    es = np.array(es)
+    imp = c.Mb * es[:-2] + c.Bb * es[1:-1] + c.Kb * es[2:] + c.Kfb * (f_const - f_ref)
+    return c, es, np.array(ss), imp
+
+
+def test_equivalent_control_holds_the_sliding_function_constant():
+    """(10.23)-(10.25): Delta s = 0 exactly on the model, so (10.21) gives imp = (1-K5) s."""
+    c, _, ss, imp = _grasp(ADSMGICParams(ks=0.0, k5=0.43))
+    scale = c.Kb * 9e-6
+    assert np.max(np.abs(np.diff(ss[3:]))) < 1e-9 * scale
+    np.testing.assert_allclose(imp[3:], (1 - 0.43) * ss[5:], atol=1e-9 * scale)
+
+
+def test_switching_reaches_the_surface_and_the_impedance_then_holds():
+    """Theorem 10.1 with the boundary layer (10.32): (10.28) inside the layer is
+    s_k = (1 - Kb K_S / (kb delta)) s_{k-1}; delta = 2 Kb K_S / kb halves s every step."""
+    c0 = ADSMGIC(ADSMGICParams(), T, -50.0, 50.0)
+    p = ADSMGICParams(ks=0.05, delta=2 * c0.Kb * 0.05 / c0.kb, k5=0.43)
+    c, es, ss, imp = _grasp(p, n=300)
+    scale = c.Kb * 9e-6
+    assert np.max(np.abs(ss[-100:])) < 1e-6 * scale
+    assert np.max(np.abs(imp[-100:])) < 1e-6 * scale
+    # steady state (10.38): K (x - x_r) = K_f (F_r - F)
+    assert es[-1] == pytest.approx(p.kf_ratio * (5e-3 - 4e-3), rel=1e-4)
+
+
+def test_force_observer_recovers_a_static_contact_force():
+    """x = x1 - F s_p in a static grasp -> (10.42) gives F (G^-1 of a constant is itself)."""
+    p = ADSMGICParams()
+    wn = 2 * np.pi * p.natural_frequency
+    free = LinearFreeMotion(p.gain, wn, p.damping_ratio, T)
+    obs = ForceObserver1042(free, p.stiffness, p.gain, wn, p.damping_ratio, T)
+    obs.reset(0.5)
+    force = 7e-3
+    x1 = free.position()
+    for _ in range(5):
+        f, d = obs.estimate(x1 - force / p.stiffness, 0.0)
+        obs.commit(d, 0.5)
+    assert x1 == pytest.approx(0.5 * p.gain, rel=1e-9)
+    assert f == pytest.approx(force, rel=1e-9)
+
+
+def test_adaptive_gain_rises_before_the_surface_and_stays_non_negative():
+    c = make_controller("adsmgic", MODEL, {"adaptive": True, "ks": 0.0, "gamma": 1e-5})
+    assert isinstance(c, ADSMGIC)
+    c.reset(0.0, 0.0)
+    ks = []
+    for _ in range(5):               # s keeps its sign while the error builds: K_S grows
+        c.set_force(0.0)
+        c.set_force_reference(5e-3, 5e-3)
+        c.update(0.0, 0.0, 0.0)
+        ks.append(c.ks)
+    assert ks[-1] > ks[0] >= 0.0
+    assert all(k >= 0.0 for k in ks)

@@ -1,0 +1,176 @@
+"""Hysteresis feed-forward (ch. 2-3) and the LSSVM core against independent references."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from piezo_ros.control import ControllerModel, make_controller, switch_controller
+from piezo_ros.control.feedforward import (
+    BoucWenFF,
+    FeedforwardFeedback,
+    FeedforwardOnly,
+    HysteresisRegressor,
+    LSSVMHysteresisFF,
+    ModifiedPIFF,
+)
+from piezo_ros.control.lssvm import LSSVM, fit_lssvm, loo_residuals, select_lssvm
+from piezo_ros.errors import ConfigError
+from piezo_ros.physics.hysteresis import BoucWen, ModifiedPI
+
+T = 5e-4
+MODEL = ControllerModel.from_transfer_function([1.0e-5 * 6.9e6], [1.0, 250.0, 6.9e6], T,
+                                               u_min=0.0, u_max=8.0, name="ff-test")
+
+
+def _data(n: int = 60, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-1.0, 2.0, (n, 2))
+    y = np.sin(2.0 * x[:, 0]) + 0.3 * x[:, 1] ** 2 + 0.01 * rng.standard_normal(n)
+    return x, y
+
+
+def _dual_solve(xn: np.ndarray, yn: np.ndarray, gamma: float, sigma: float) -> np.ndarray:
+    """(2.27) built entry by entry (a second implementation of the LSSVM system)."""
+    n = xn.shape[0]
+    c = np.zeros((n + 1, n + 1))
+    c[0, 1:] = c[1:, 0] = 1.0
+    for i in range(n):
+        for j in range(n):
+            c[i + 1, j + 1] = np.exp(-np.sum((xn[i] - xn[j]) ** 2) / sigma**2)
+        c[i + 1, i + 1] += 1.0 / gamma
+    return np.linalg.solve(c, np.concatenate(([0.0], yn)))
+
+
+def test_lssvm_solves_the_dual_system_and_its_optimality_conditions():
+    x, y = _data()
+    m = fit_lssvm(x, y, 100.0, 0.8)
+    xn = (x - x.min(0)) / np.ptp(x, 0)
+    yn = (y - y.min()) / np.ptp(y)
+    sol = _dual_solve(xn, yn, 100.0, 0.8)
+    assert m.bias == pytest.approx(sol[0], abs=1e-10)
+    np.testing.assert_allclose(m.alpha, sol[1:], atol=1e-9)
+    assert abs(np.sum(m.alpha)) < 1e-9                         # (2.24)
+    fit_n = (m.predict(x) - y.min()) / np.ptp(y)
+    np.testing.assert_allclose(m.alpha, 100.0 * (yn - fit_n), atol=1e-8)   # (2.25)
+    assert m.predict_one(x[3]) == pytest.approx(float(m.predict(x[3:4])[0]), rel=1e-12)
+
+
+def test_loo_residuals_equal_refitting_without_each_sample():
+    x, y = _data(40)
+    gamma, sigma = 50.0, 0.7
+    r = loo_residuals(x, y, gamma, sigma)
+    xn = (x - x.min(0)) / np.ptp(x, 0)
+    yn = (y - y.min()) / np.ptp(y)
+    for i in (0, 7, 23, 39):
+        keep = np.arange(len(y)) != i
+        sol = _dual_solve(xn[keep], yn[keep], gamma, sigma)
+        k = np.exp(-np.sum((xn[keep] - xn[i]) ** 2, axis=1) / sigma**2)
+        pred = (k @ sol[1:] + sol[0]) * np.ptp(y) + y.min()
+        assert r[i] == pytest.approx(y[i] - pred, rel=1e-7, abs=1e-10)
+
+
+def test_select_lssvm_picks_the_grid_point_of_smallest_loo_error_and_round_trips():
+    x, y = _data()
+    m, info = select_lssvm(x, y, gammas=(1.0, 1e3), sigmas=(0.05, 0.8))
+    scores = {(g, s): np.sqrt(np.mean(loo_residuals(x, y, g, s) ** 2))
+              for g in (1.0, 1e3) for s in (0.05, 0.8)}
+    assert (info["gamma"], info["sigma"]) == min(scores, key=scores.get)
+    again = LSSVM.from_mapping(m.to_mapping())
+    np.testing.assert_allclose(again.predict(x), m.predict(x), rtol=1e-12)
+
+
+def _run_ff(ff, r: np.ndarray) -> np.ndarray:
+    ff.reset()
+    out = []
+    for k in range(len(r) - 1):
+        out.append(ff.peek(r[k], r[k + 1]))
+        ff.commit()
+    return np.asarray(out)
+
+
+def _ref(n: int = 3000) -> np.ndarray:
+    t = np.arange(n) * T
+    return 40e-6 * (1 - np.cos(2 * np.pi * 1.3 * t)) * (0.6 + 0.4 * np.cos(2 * np.pi * 0.4 * t))
+
+
+def test_inverse_bouc_wen_composed_with_the_forward_model_is_the_identity():
+    bw = BoucWen(0.35, 0.4, 0.15)
+    gain = 1.2e-5
+    r = _ref()
+    v = _run_ff(BoucWenFF(bw, gain, T), r)
+    w = bw.apply(v, v_prev=0.0)                        # vectorised forward model (physics)
+    target = 0.5 * (r[:-1] + r[1:]) / gain             # the mid-interval reference
+    assert np.max(np.abs(w - target)) < 1e-9
+
+
+def test_inverse_mpi_composed_with_the_forward_model_is_the_identity():
+    mpi = ModifiedPI((0.0, 5e-7, 1.2e-6, 2.5e-6), (4e-6, 1.5e-6, 1e-6, 5e-7),
+                     (0.0, 3e-5, 6e-5), (1.0, 0.2, 0.15))
+    r = _ref()
+    u = _run_ff(ModifiedPIFF(mpi), r)
+    z = mpi.apply(u)
+    assert np.max(np.abs(z - 0.5 * (r[:-1] + r[1:]))) < 1e-9 * np.max(r)
+
+
+def test_lssvm_h_feedforward_is_3_7_on_its_own_recursive_histories():
+    """(3.7) re-implemented: u_k = (y_d'' + a1 y_d' + a0 y_d - h_k)/b0, h_k = f(u, h lags)."""
+    rng = np.random.default_rng(1)
+    x = rng.uniform(-1, 1, (30, 3))
+    model = fit_lssvm(x, np.sin(x @ np.array([1.0, -0.5, 0.3])), 100.0, 1.0)
+    a1, a0, b0 = 250.0, 6.9e6, 69.0
+    ff = LSSVMHysteresisFF(model, HysteresisRegressor(2, 1), a1, a0, b0, T)
+    r = _ref(60)
+    u = _run_ff(ff, r)
+    us, hs = [0.0, 0.0], [0.0]
+    for k in range(len(r) - 1):
+        h = model.predict_one([us[-1], us[-2], hs[-1]])
+        ym = 0.5 * (r[k] + r[k + 1])
+        dr = (r[k + 1] - r[k]) / T
+        ddr = 0.0 if k == 0 else (r[k + 1] - 2 * r[k] + r[k - 1]) / T**2
+        us.append((ddr + a1 * dr + a0 * ym - h) / b0)
+        hs.append(h)
+    np.testing.assert_allclose(u, us[2:], rtol=1e-12, atol=1e-12)
+
+
+def test_factory_builds_ff_and_any_law_with_a_feedforward():
+    spec = {"type": "bouc_wen", "alpha": 0.35, "beta": 0.4, "gamma": 0.15, "gain": 1.2e-5}
+    assert isinstance(make_controller("ff", MODEL, {"feedforward": spec}), FeedforwardOnly)
+    c = make_controller("pid", MODEL, {"ki": 1000.0, "feedforward": spec})
+    assert isinstance(c, FeedforwardFeedback)
+    assert c.kind.value == "pid"
+    lin = make_controller("ff", MODEL, {"blend_time": 0.0})   # no model: inverse linear G
+    lin.reset(0.0, 0.0)
+    lin.update(2e-6, 0.0, 2e-6)
+    assert lin.update(2e-6, 0.0, 2e-6).u == pytest.approx(2e-6 / MODEL.dc_gain, rel=1e-6)
+    with pytest.raises(ConfigError):
+        make_controller("pid", MODEL, {"feedforward": {"type": "nope"}})
+
+
+def test_switch_to_feedforward_has_no_jump_and_ff_plus_fb_adds_the_parts():
+    spec = {"type": "bouc_wen", "alpha": 0.35, "beta": 0.4, "gamma": 0.15, "gain": 1.2e-5}
+    pid = make_controller("pid", MODEL, {"ki": 2000.0})
+    r = _ref(400)
+    y = 0.9 * r
+    for k in range(200):
+        pid.update(r[k], y[k], r[k + 1])
+    u_last = pid.u_last
+    for name in ("ff", "pid"):
+        new = make_controller(name, MODEL, {"ki": 2000.0, "feedforward": spec}
+                              if name == "pid" else {"feedforward": spec})
+        switch_controller(pid, new, y[200])
+        o = new.update(r[200], y[200], r[201])
+        assert abs(o.u - u_last) < 0.02          # continues from the last command
+    # FF + FB = u_ff + the feedback's own increments
+    c = make_controller("pid", MODEL, {"ki": 2000.0, "feedforward": spec})
+    ff = BoucWenFF(BoucWen(0.35, 0.4, 0.15), 1.2e-5, T)
+    c.reset(0.0, 0.0)
+    fb_u, prev_ff = 0.0, None
+    for k in range(1, 100):
+        o = c.update(r[k], y[k], r[k + 1])
+        uff = ff.peek(r[k], r[k + 1])
+        ff.commit()
+        if prev_ff is None:
+            fb_u = 0.0 - uff            # first sample: the feedback part takes the difference
+        fb_u += 2000.0 * (r[k] - y[k])
+        prev_ff = uff
+        assert o.u == pytest.approx(min(max(uff + fb_u, 0.0), 8.0), abs=1e-9)

@@ -1,0 +1,92 @@
+"""Identification of the hysteresis models (ch. 2-3) from recordings of known plants."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from piezo_ros.ident.hysteresis import (
+    fit_bouc_wen,
+    fit_lssvm_inverse,
+    fit_mpi,
+    hysteresis_target,
+    midpoints,
+    simulate_bouc_wen,
+)
+from piezo_ros.physics import Plant, plant_from_mapping
+
+DT = 5e-4
+WN = 2 * np.pi * 400.0
+
+
+def _plant(hysteresis: dict) -> Plant:
+    desc = plant_from_mapping({
+        "name": "ident-test", "sample_time": DT,
+        "amplifier": {"gain": 1.0, "v_min": -200.0, "v_max": 200.0},
+        "hysteresis": hysteresis,
+        "dynamics": {"modes": [{"dc_gain": 1e-6, "natural_frequency": 400.0,
+                                "damping_ratio": 0.1}]},
+        "sensor": {"noise_std": 0.0},
+    })
+    return Plant(desc)
+
+
+def _excitation(n: int = 8000, scale: float = 100.0) -> np.ndarray:
+    t = np.arange(n) * DT
+    env = 0.55 + 0.45 * np.sin(2 * np.pi * 0.3 * t)
+    return 0.5 * scale * env * (1 - np.cos(2 * np.pi * 1.5 * t))
+
+
+def test_bouc_wen_fit_recovers_the_plant_parameters():
+    u = _excitation()
+    y = _plant({"type": "bouc_wen", "alpha": 0.3, "beta": 0.03, "gamma": 0.01}).simulate(
+        u).position_true
+    fit = fit_bouc_wen(u, y, DT, a1=2 * 0.1 * WN, a0=WN * WN)
+    assert fit.rmse < 1e-4 * np.ptp(y)
+    assert fit.hysteresis.alpha == pytest.approx(0.3, rel=1e-3)
+    assert fit.hysteresis.beta == pytest.approx(0.03, rel=1e-3)
+    assert fit.hysteresis.gamma == pytest.approx(0.01, rel=1e-2)
+    assert fit.gain == pytest.approx(1e-6, rel=1e-4)
+    # the fitted forward model is the plant's (second, vectorised implementation)
+    sim = simulate_bouc_wen(u, DT, fit.gain, fit.hysteresis.alpha, fit.hysteresis.beta,
+                            fit.hysteresis.gamma, fit.a1, fit.a0)
+    assert np.max(np.abs(sim - y)) < 1e-3 * np.ptp(y)
+
+
+def test_mpi_fit_generalises_on_a_pi_plant_to_a_new_input():
+    hyst = {"type": "modified_pi", "thresholds": [0.0, 10.0, 25.0, 45.0],
+            "weights": [0.6, 0.2, 0.15, 0.1], "dz_thresholds": [0.0, 40.0],
+            "dz_weights": [1.0, 0.3]}
+    u = _excitation()
+    y = _plant(hyst).simulate(u).position_true
+    model = fit_mpi(u, y)
+    t = np.arange(6000) * DT
+    u2 = 45.0 * (1 - np.cos(2 * np.pi * 0.8 * t)) * (0.7 + 0.3 * np.cos(2 * np.pi * 0.2 * t))
+    y2 = _plant(hyst).simulate(u2).position_true
+    z = model.apply(u2[:-1])
+    ym = 0.5 * (y2[:-1] + y2[1:])
+    rel = np.sqrt(np.mean((z - ym) ** 2)) / np.ptp(y2)
+    assert rel < 0.01
+    # the identified operator must invert analytically (positive cumulative slopes)
+    inv = model.inverse()
+    np.testing.assert_allclose(model.apply(inv.apply(ym)), ym, atol=1e-9 * np.ptp(ym))
+
+
+def test_inverse_lssvm_maps_position_and_velocity_back_to_the_command():
+    u = _excitation(6000)
+    y = _plant({"type": "bouc_wen", "alpha": 0.3, "beta": 0.03, "gamma": 0.01}).simulate(
+        u).position_true
+    model, info = fit_lssvm_inverse(u, y, DT, gammas=(1e3, 1e5), sigmas=(0.1, 0.3))
+    ym, vel, _ = midpoints(y, DT)
+    pred = model.predict(np.column_stack([ym, vel]))
+    assert np.sqrt(np.mean((pred - u[:-1]) ** 2)) < 0.02 * np.ptp(u)
+    assert info["loo_rmse"] < 0.02 * np.ptp(u)
+
+
+def test_hysteresis_target_vanishes_for_a_linear_plant():
+    """(3.6) with the plant's own G(s): h = y'' + a1 y' + a0 y - b0 u ~ 0 without hysteresis."""
+    a1, a0 = 2 * 0.1 * WN, WN * WN
+    u = _excitation(4000)
+    y = _plant({"type": "bouc_wen", "alpha": 0.0, "beta": 0.01, "gamma": 0.0}).simulate(
+        u).position_true
+    h = hysteresis_target(u, y, DT, a1, a0, 1e-6 * a0, cutoff=None)
+    assert np.max(np.abs(h[5:-5])) < 2e-3 * a0 * np.ptp(y)
