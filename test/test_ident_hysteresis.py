@@ -90,3 +90,28 @@ def test_hysteresis_target_vanishes_for_a_linear_plant():
         u).position_true
     h = hysteresis_target(u, y, DT, a1, a0, 1e-6 * a0, cutoff=None)
     assert np.max(np.abs(h[5:-5])) < 2e-3 * a0 * np.ptp(y)
+
+
+def test_piezo_ident_hysteresis_writes_a_feedforward_the_factory_loads(tmp_path, capsys):
+    from piezo_ros.cli.ident import main
+    from piezo_ros.control import ControllerModel, make_controller, save_controller_model
+
+    u = _excitation(3000)
+    plant = _plant({"type": "bouc_wen", "alpha": 0.3, "beta": 0.03, "gamma": 0.01})
+    y = plant.simulate(u).position_true
+    t = np.arange(u.size) * DT
+    csv = tmp_path / "rec.csv"
+    csv.write_text("t,command,position\n" + "\n".join(
+        f"{a:.17g},{b:.17g},{c:.17g}" for a, b, c in zip(t, u, y, strict=True)) + "\n")
+    cm = tmp_path / "model.yaml"
+    model = ControllerModel.from_plant(plant.desc)
+    save_controller_model(model, cm)
+    out = tmp_path / "ff.yaml"
+    rc = main(["hysteresis", str(csv), "--model", "bouc_wen", "--controller-model", str(cm),
+               "-o", str(out)])
+    assert rc == 0
+    assert "alpha = 0.3" in capsys.readouterr().out
+    ctrl = make_controller("pid", model, {"ki": 1e3, "feedforward": {"file": str(out)}})
+    ctrl.reset(0.0, 0.0)
+    assert np.isfinite(ctrl.update(1e-6, 0.0, 1e-6).u)
+    assert main(["hysteresis", str(csv), "--model", "lssvm_h"]) == 1   # needs the G(s)

@@ -1,6 +1,8 @@
 """piezo-ident: fit the controllers' models from a recording of command and position.
 
     piezo-ident RECORDING [-o model.yaml] [--plot bode.png] [--command SEL] [--position SEL]
+    piezo-ident hysteresis RECORDING --model bouc_wen|modified_pi|lssvm_inverse|lssvm_h
+                [--controller-model model.yaml] [-o feedforward.yaml]
 
 RECORDING is a rosbag2 directory (read with piezo_ros.bag.read_series) or a CSV file with a
 time, a command [V] and a position [m] column.  Writes a controller-model YAML
@@ -19,7 +21,8 @@ import numpy as np
 from piezo_ros.cli._common import finite_float, non_negative_int, positive_float
 from piezo_ros.errors import PiezoError
 
-__all__ = ["build_parser", "load_csv_recording", "load_recording", "main", "run"]
+__all__ = ["build_hysteresis_parser", "build_parser", "load_csv_recording", "load_recording",
+           "main", "run", "run_hysteresis"]
 
 DEFAULT_COMMAND = "/stage/command.data"
 DEFAULT_POSITION = "/stage/joint_states.position[0]"
@@ -61,21 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", type=Path, default=None,
                    help="controller-model YAML to write (default: print only)")
     p.add_argument("--plot", type=Path, default=None, help="Bode plot PNG to write")
-    p.add_argument("--command", default=DEFAULT_COMMAND,
-                   help=f"bag selector of the command [V] (default {DEFAULT_COMMAND})")
-    p.add_argument("--position", default=DEFAULT_POSITION,
-                   help=f"bag selector of the position [m] (default {DEFAULT_POSITION})")
-    p.add_argument("--time-column", default="t", help="CSV: time column name or index (default t)")
-    p.add_argument("--command-column", default="command",
-                   help="CSV: command column name or index (default command)")
-    p.add_argument("--position-column", default="position",
-                   help="CSV: position column name or index (default position)")
-    p.add_argument("--position-scale", type=positive_float, default=1.0,
-                   help="multiply positions by this to get metres (e.g. 1e-6 for um; default 1)")
-    p.add_argument("--align", choices=("auto", "index", "time"), default="auto",
-                   help="bag: pair command k with position k (index; lock-step recordings) or "
-                        "interpolate both onto the position times (time); auto = index when "
-                        "the counts match (default auto)")
+    _recording_args(p)
     p.add_argument("--delay", type=_delay, default="auto",
                    help="input delay in samples beyond the ZOH sample, or auto (estimated from "
                         "ARX hold-out scores; default auto)")
@@ -94,6 +83,49 @@ def build_parser() -> argparse.ArgumentParser:
                    help="controller sample time [s] (default: the recording's)")
     p.add_argument("--name", default="identified", help="model name written to the YAML")
     return p
+
+
+HYSTERESIS_MODELS = ("bouc_wen", "modified_pi", "lssvm_inverse", "lssvm_h")
+
+
+def build_hysteresis_parser() -> argparse.ArgumentParser:
+    """Parser of ``piezo-ident hysteresis``: a feed-forward model from an open-loop recording."""
+    p = argparse.ArgumentParser(
+        prog="piezo-ident hysteresis",
+        description="Fit a hysteresis model (Bouc-Wen, modified PI, inverse LSSVM, or the "
+                    "LSSVM model of h of ch. 3) from an open-loop recording of command [V] and "
+                    "position [m]; write the controller's `feedforward` mapping as YAML.")
+    p.add_argument("recording", type=Path, help="rosbag2 directory or CSV file")
+    p.add_argument("--model", choices=HYSTERESIS_MODELS, required=True,
+                   help="which model to fit")
+    p.add_argument("--controller-model", type=Path, default=None,
+                   help="controller-model YAML whose G(s) gives the dynamics (needed by "
+                        "lssvm_h; makes bouc_wen dynamic)")
+    p.add_argument("-o", "--output", type=Path, default=None,
+                   help="feedforward YAML to write (default: print the summary only)")
+    p.add_argument("--cutoff", type=positive_float, default=50.0,
+                   help="zero-phase pre-filter cutoff [Hz] for the LSSVM models (default 50)")
+    _recording_args(p)
+    return p
+
+
+def _recording_args(p: argparse.ArgumentParser) -> None:
+    """The options that say where command and position are in the recording."""
+    p.add_argument("--command", default=DEFAULT_COMMAND,
+                   help=f"bag selector of the command [V] (default {DEFAULT_COMMAND})")
+    p.add_argument("--position", default=DEFAULT_POSITION,
+                   help=f"bag selector of the position [m] (default {DEFAULT_POSITION})")
+    p.add_argument("--time-column", default="t", help="CSV: time column name or index (default t)")
+    p.add_argument("--command-column", default="command",
+                   help="CSV: command column name or index (default command)")
+    p.add_argument("--position-column", default="position",
+                   help="CSV: position column name or index (default position)")
+    p.add_argument("--position-scale", type=positive_float, default=1.0,
+                   help="multiply positions by this to get metres (e.g. 1e-6 for um; default 1)")
+    p.add_argument("--align", choices=("auto", "index", "time"), default="auto",
+                   help="bag: pair command k with position k (index; lock-step recordings) or "
+                        "interpolate both onto the position times (time); auto = index when "
+                        "the counts match (default auto)")
 
 
 def load_csv_recording(path: Path, time_col: str, u_col: str, y_col: str
@@ -224,12 +256,60 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_hysteresis(args: argparse.Namespace) -> int:
+    """``piezo-ident hysteresis``: fit, print the fit error, write the feedforward YAML."""
+    import yaml
+
+    from piezo_ros.control import load_controller_model
+    from piezo_ros.ident import hysteresis as hy
+
+    u, y, dt = load_recording(args)
+    a1 = a0 = b0 = 0.0
+    if args.controller_model is not None:
+        num, den = load_controller_model(args.controller_model).second_order()
+        a1, a0, b0 = den[1] / den[0], den[2] / den[0], num[-1] / den[0]
+    elif args.model == "lssvm_h":
+        raise _Fail("--model lssvm_h needs --controller-model (its G(s) defines h (3.6))")
+    out: dict[str, Any]
+    if args.model == "bouc_wen":
+        fit = hy.fit_bouc_wen(u, y, dt, a1, a0)
+        out = fit.to_mapping()
+        print(f"Bouc-Wen: D = {fit.gain:.6g} m/V, alpha = {fit.hysteresis.alpha:.5g}, beta = "
+              f"{fit.hysteresis.beta:.5g} 1/V, gamma = {fit.hysteresis.gamma:.5g} 1/V, "
+              f"RMSE {fit.rmse * 1e6:.4f} um")
+    elif args.model == "modified_pi":
+        mpi = hy.fit_mpi(u, y)
+        out = {"type": "modified_pi", **{k: [float(v) for v in getattr(mpi, k)] for k in
+                                         ("thresholds", "weights", "dz_thresholds",
+                                          "dz_weights")}}
+        err = mpi.apply(u[:-1]) - 0.5 * (y[:-1] + y[1:])
+        print(f"modified PI: {len(mpi.thresholds)} plays, {len(mpi.dz_thresholds)} dead zones, "
+              f"RMSE {float(np.sqrt(np.mean(err * err))) * 1e6:.4f} um")
+    elif args.model == "lssvm_inverse":
+        model, info = hy.fit_lssvm_inverse(u, y, dt, cutoff=args.cutoff)
+        out = {"type": "lssvm_inverse", "lssvm": model.to_mapping()}
+        print(f"inverse LSSVM: {model.support.shape[0]} support vectors, gamma = "
+              f"{info['gamma']:g}, sigma = {info['sigma']:g}, leave-one-out RMSE "
+              f"{info['loo_rmse']:.4g} V")
+    else:
+        model, reg, info = hy.fit_lssvm_h(u, y, dt, a1, a0, b0, cutoff=args.cutoff)
+        out = {"type": "lssvm_h", "m": reg.m, "l": reg.l, "lssvm": model.to_mapping()}
+        print(f"LSSVM of h: orders m = {reg.m}, l = {reg.l}, gamma = {info['gamma']:g}, "
+              f"sigma = {info['sigma']:g}, leave-one-out RMSE {info['loo_rmse']:.4g} m/s^2")
+    if args.output is not None:
+        args.output.write_text(yaml.safe_dump(out, sort_keys=False), encoding="utf-8")
+        print(f"wrote {args.output}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``piezo-ident``; returns the exit code (0 ok, 1 failed, 2 usage)."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    hysteresis = bool(argv) and argv[0] == "hysteresis"
+    parser = build_hysteresis_parser() if hysteresis else build_parser()
+    args = parser.parse_args(argv[1:] if hysteresis else argv)
     try:
-        return run(args)
+        return run_hysteresis(args) if hysteresis else run(args)
     except _Fail as exc:
         print(f"piezo-ident: error: {exc}", file=sys.stderr)
     except PiezoError as exc:

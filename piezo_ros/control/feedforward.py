@@ -368,16 +368,20 @@ def _second_order(model: Any) -> tuple[float, float, float]:
     return float(den[1]) / lead, float(den[2]) / lead, float(num[-1]) / lead
 
 
+def _read_yaml(path: Path) -> Any:
+    try:
+        return yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        msg = f"feedforward.file {path}: {exc.strerror}"
+        raise ConfigError(msg) from None
+
+
 def _load_lssvm(spec: Mapping[str, Any], base: Path | None) -> LSSVM:
     if "file" in spec:
         path = Path(str(spec["file"]))
         if not path.is_absolute() and base is not None:
             path = base / path
-        try:
-            data = yaml.safe_load(path.read_text(encoding="utf-8"))
-        except OSError as exc:
-            msg = f"feedforward.file {path}: {exc.strerror}"
-            raise ConfigError(msg) from None
+        data = _read_yaml(path)
         return LSSVM.from_mapping(data.get("lssvm", data))
     return LSSVM.from_mapping(spec["lssvm"])
 
@@ -387,11 +391,18 @@ def make_feedforward(spec: Any, model: Any, base: Path | None = None) -> Feedfor
 
     Types: ``bouc_wen`` (alpha, beta, gamma, gain [m/V], optional dynamic: true),
     ``modified_pi`` (thresholds, weights, dz_thresholds, dz_weights, volts -> metres),
-    ``lssvm_inverse`` and ``lssvm_h`` (``file:`` a YAML written by piezo-ident hysteresis, or
-    ``lssvm:`` inline; ``lssvm_h`` also ``m``, ``l``).  ``model`` is the ControllerModel.
+    ``lssvm_inverse`` and ``lssvm_h`` (``lssvm:`` inline or ``file:``; ``lssvm_h`` also ``m``,
+    ``l``).  ``{file: path}`` alone reads the whole mapping from a YAML written by
+    ``piezo-ident hysteresis``.  ``model`` is the ControllerModel.
     """
     if hasattr(spec, "peek") and hasattr(spec, "commit"):
         return spec  # type: ignore[no-any-return]
+    if isinstance(spec, Mapping) and "type" not in spec and "file" in spec:
+        # a YAML written by piezo-ident hysteresis: the whole mapping is in the file
+        path = Path(str(spec["file"]))
+        if not path.is_absolute() and base is not None:
+            path = base / path
+        return make_feedforward(_read_yaml(path), model, path.parent)
     if not isinstance(spec, Mapping) or "type" not in spec:
         msg = f"feedforward = {spec!r}: must be a mapping with a 'type' key"
         raise ConfigError(msg)
