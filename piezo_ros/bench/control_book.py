@@ -9,6 +9,7 @@ Rows carry the keys of bench.control plus ``mae_m`` (ch. 2), ``bandwidth_hz`` (c
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -408,12 +409,14 @@ def ch10_run(params: dict[str, Any], duration: float = 10.0, seed: int = 1) -> d
     plant = Plant(desc, seed=seed)
     n = min(int(round(duration / dt)), r_all.size - 1)
     ctrl.reset(plant.peek().position, 0.0)
-    xs, fs, us, ks, fh = (np.empty(n) for _ in range(5))
+    xs, fs, us, ks, fh, tc = (np.empty(n) for _ in range(6))
     fr = f_all[:n]
     for k in range(n):
         meas = plant.peek()
+        t0 = time.perf_counter()
         ctrl.set_force_reference(f_all[k], f_all[k + 1])
         o = ctrl.update(r_all[k], meas.position, r_all[k + 1])
+        tc[k] = time.perf_counter() - t0
         plant.step(o.u)
         xs[k], fs[k], us[k] = meas.position_true, meas.force_true, o.u
         ks[k], fh[k] = ctrl.ks, ctrl.last_force
@@ -425,6 +428,7 @@ def ch10_run(params: dict[str, Any], duration: float = 10.0, seed: int = 1) -> d
             "force_relative": rmse(ef) / float(np.ptp(fr)),
             "observer_rmse_n": rmse(fh[k0:] - fs[k0:]),
             "true_force_rmse_n": rmse(fs[k0:] - fr[k0:]), "ks_mean": float(np.mean(ks)),
+            "step_time_s": float(np.median(tc)),
             "u_total_variation": float(np.sum(np.abs(np.diff(us)))),
             "ks_range": [float(ks.min()), float(ks.max())]}
 
@@ -443,7 +447,7 @@ def ch10_cases(quick: bool = False, seed: int = 1) -> list[Row]:
                      "controller": name, "rmse_m": res["rmse_m"],
                      "max_error_m": res["max_error_m"], "book_rmse_m": b_pos,
                      "force_rmse_n": res["force_rmse_n"], "book_force_rmse_n": b_force,
-                     "step_time_s": None, "sample_period_s": 0.02,
+                     "step_time_s": res["step_time_s"], "sample_period_s": 0.02,
                      **{k: res[k] for k in ("position_relative", "force_relative",
                                             "true_force_rmse_n", "observer_rmse_n",
                                             "u_total_variation", "ks_range")}})
