@@ -174,3 +174,17 @@ def test_switch_to_feedforward_has_no_jump_and_ff_plus_fb_adds_the_parts():
         fb_u += 2000.0 * (r[k] - y[k])
         prev_ff = uff
         assert o.u == pytest.approx(min(max(uff + fb_u, 0.0), 8.0), abs=1e-9)
+
+
+def test_feedforward_on_a_delayed_model_runs_inside_the_delay_compensator():
+    from piezo_ros.control.delay import DelayCompensated
+
+    delayed = MODEL.replace(delay_steps=2)
+    spec = {"type": "bouc_wen", "alpha": 0.35, "beta": 0.4, "gamma": 0.15, "gain": 1.2e-5}
+    for name in ("ff", "pid"):
+        c = make_controller(name, delayed, {"feedforward": spec})
+        assert isinstance(c, DelayCompensated)
+        c.reset(0.0, 0.0)
+        r = _ref(50)
+        outs = [c.update(r[k], 0.0, r[k + 1]).u for k in range(49)]
+        assert np.all(np.isfinite(outs))

@@ -114,14 +114,17 @@ def make_controller(kind: ControllerKind | str, model: ControllerModel,
         if kind in (ControllerKind.PID, ControllerKind.FORCE_PID, ControllerKind.ADSMGIC):
             params = {**default_params(kind, model), **dict(params or {})}
         p = params_from_mapping(cls, params, source=f"{kind.value} parameters")
+    inner: ControllerBase
     if kind is ControllerKind.FF:
-        return FeedforwardOnly(make_feedforward(ff_spec, model), p, model.sample_time,
-                               model.u_min, model.u_max)
-    inner = _build(kind, model, p)
+        inner = FeedforwardOnly(make_feedforward(ff_spec, model), p, model.sample_time,
+                                model.u_min, model.u_max)
+    else:
+        inner = _build(kind, model, p)
+        if ff_spec is not None:
+            inner = FeedforwardFeedback(inner, make_feedforward(ff_spec, model))
     if model.delay_steps > 0 and kind is not ControllerKind.FORCE_PID:
-        inner = DelayCompensated(inner, model.alpha, model.arx_b, model.delay_steps)
-    if ff_spec is not None:
-        return FeedforwardFeedback(inner, make_feedforward(ff_spec, model))
+        # outermost: the feed-forward also gets the set-points d samples ahead
+        return DelayCompensated(inner, model.alpha, model.arx_b, model.delay_steps)
     return inner
 
 
