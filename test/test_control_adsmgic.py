@@ -85,3 +85,16 @@ def test_adaptive_gain_rises_before_the_surface_and_stays_non_negative():
         ks.append(c.ks)
     assert ks[-1] > ks[0] >= 0.0
     assert all(k >= 0.0 for k in ks)
+
+
+def test_ch10_config_builds_adsmgic_on_the_arm_dynamics_of_10_43():
+    from pathlib import Path
+
+    from piezo_ros.control import load_controller_config
+
+    model, gains = load_controller_config(Path(__file__).resolve().parents[1] / "config"
+                                          / "controller_ch10.yaml")
+    c = make_controller("adsmgic", model, gains["adsmgic"])
+    assert c.params.gain == pytest.approx(112.92 / 5.943e6, rel=1e-9)     # DC 19.0 um/V
+    assert c.params.natural_frequency == pytest.approx(np.sqrt(5.943e6) / (2 * np.pi))
+    assert c.params.adaptive

@@ -82,3 +82,15 @@ def test_dead_zone_freezes_the_gains_and_adaptation_stays_bounded():
     assert not np.allclose(c.k, c.k_star)                        # it did adapt
     r = _ref(20000)[:-1]
     assert np.sqrt(np.mean((y[-5000:] - r[-5000:]) ** 2)) < 0.5e-6
+
+
+def test_ch9_config_builds_the_book_pid_and_mracpe():
+    from pathlib import Path
+
+    from piezo_ros.control import load_controller_config
+
+    model, gains = load_controller_config(Path(__file__).resolve().parents[1] / "config"
+                                          / "controller_ch9.yaml")
+    assert gains["pid"] == {"kp": 1e4, "ki": 2.3e3, "kd": 2.9e4}      # (9.33) in V/m
+    assert isinstance(make_controller("mracpe", model, gains["mracpe"]), MRACPE)
+    assert model.sample_time == pytest.approx(2e-4)
