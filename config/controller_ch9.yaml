@@ -1,7 +1,7 @@
 # Controller model and gains for the ch. 9 stage (Xu & Tan 2016, ch. 9: MRACPE).
 # SI units. model = ControllerModel.from_plant(load_preset('ch9_stage')) at 5 kHz.
 # pid: (9.33) K_p = 0.01, K_i = 0.0023, K_d = 0.029 V/um (positional = incremental form).
-# mracpe: reference model 150 Hz, zeta 0.7; dead zone 0.2 um; see docs/control.md.
+# mracpe: reference model 150 Hz, zeta 0.7; dead zone 0.2 um, leakage 10/s; docs/control.md.
 model:
   name: ch9_stage
   sample_time: 0.0002
@@ -36,3 +36,4 @@ controllers:
     adapt_rate: 10.0
     gain_band: 0.5
     q_ratio: 1.0
+    leakage: 10.0

@@ -337,11 +337,14 @@ def ch9_adaptation(duration: float, seed: int = 1) -> dict[str, Any]:
     half = n // 2
     star = np.abs(ctrl.k_star)  # type: ignore[attr-defined]
     drift = np.max(np.abs(ks[half:] - ks[half]) / star, axis=0)
+    sec = int(round(1.0 / dt))  # one-second means: drift without the in-cycle oscillation
+    mean_drift = np.abs(ks[-sec:].mean(axis=0) - ks[half - sec: half].mean(axis=0)) / star
     span = np.max(np.abs(ks - ctrl.k_star) / star, axis=0)  # type: ignore[attr-defined]
     last = err[-int(round(1.0 / dt)):]
     first = err[int(round(0.3 / dt)): int(round(1.3 / dt))]
     return {"duration_s": duration,
             "max_relative_drift_second_half": drift.tolist(),
+            "mean_relative_drift_second_half": mean_drift.tolist(),
             "max_relative_deviation_from_nominal": span.tolist(),
             "projected_samples": int(ctrl.projected),  # type: ignore[attr-defined]
             "rmse_first_s_m": rmse(first), "rmse_last_s_m": rmse(last),

@@ -23,6 +23,9 @@ Implementation choices (the book's gains and Table 9.1 are missing):
   ~1e8 in scale, so raw eta_i would not be a usable parameter.
 * Projection keeps each k_i within ``gain_band`` x |k_i*| of k_i* and k3 in [-1/beta0, 0]
   (|beta0 k3| > 1 makes the u_{k-1} recursion of (9.31) diverge).
+* A leakage term -``leakage`` (k_i - k_i*) [1/s] (sigma-modification, not in the book) is
+  added to the gradient laws: with the dead zone alone the gains drift on this kind of
+  excitation (a single sine does not excite all four directions) and the error grows.
 * u_d uses the one-sample preview x_d(t_{k+1}) like the repository's other laws.
 """
 from __future__ import annotations
@@ -47,11 +50,12 @@ class MRACPEParams:
     adapt_rate: float = 10.0
     gain_band: float = 0.5
     q_ratio: float = 1.0
+    leakage: float = 10.0
 
     def __post_init__(self) -> None:
         for name in ("ref_frequency", "ref_damping", "q_ratio"):
             object.__setattr__(self, name, check_positive(name, getattr(self, name)))
-        for name in ("eps", "adapt_rate", "gain_band"):
+        for name in ("eps", "adapt_rate", "gain_band", "leakage"):
             object.__setattr__(self, name,
                                check_positive(name, getattr(self, name), allow_zero=True))
 
@@ -117,7 +121,8 @@ class MRACPE(ControllerBase):
         clipped = False
         if abs(e) > self.params.eps:                                             # (9.27)-(9.30)
             phi = np.array([u_d, y, xd, f_hat])
-            k_free = k - t * self.eta * e_hat * phi
+            leak = self.params.leakage * (k - self.k_star)
+            k_free = k - t * (self.eta * e_hat * phi + leak)                      # (9.18)-(9.21)
             k = np.clip(k_free, self.k_lo, self.k_hi)
             clipped = bool(np.any(k != k_free))
         u = k[0] * u_d + k[1] * y + k[2] * xd + k[3] * f_hat                    # (9.17)
