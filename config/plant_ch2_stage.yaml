@@ -15,14 +15,15 @@ dead_zone: null
 hysteresis:
   # assumed: an asymmetric Prandtl-Ishlinskii loop with a one-sided dead-zone superposition,
   # thresholds unevenly spaced (not the identification grid (2.38)); weights tuned to a
-  # 12.6 % loop for a 1 Hz 0-8 V sine (ch. 1: 10-15 % of travel).
+  # 12.9 % loop for a 1 Hz 0-8 V sine (ch. 1: 10-15 % of travel), 17 % at 10 Hz.
   type: modified_pi
   thresholds: [0.0, 4.0, 9.0, 15.5, 23.0, 32.0, 43.0, 56.0]
   weights: [0.62, 0.14, 0.10, 0.08, 0.06, 0.04, 0.03, 0.02]
   dz_thresholds: [0.0, 35.0, 70.0]
   dz_weights: [1.0, 0.12, 0.10]
 dynamics:
-  # assumed: first mode 420 Hz, zeta 0.08; DC 0.70 um per actuator volt (travel ~88 um at 8 V)
+  # assumed: first mode 420 Hz, zeta 0.08; DC 0.80 um per actuator volt (with the loop and
+  # the creep terms: ~90 um travel for a 0-8 V 1 Hz sine)
   modes:
   - {dc_gain: 8.0e-7, natural_frequency: 420.0, damping_ratio: 0.08}
 creep:
