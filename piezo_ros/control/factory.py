@@ -7,7 +7,14 @@ from typing import Any
 import numpy as np
 
 from piezo_ros.control._base import Controller, ControllerBase, ControllerKind, params_from_mapping
+from piezo_ros.control.adsmgic import ADSMGIC, ADSMGICParams
 from piezo_ros.control.delay import compensate
+from piezo_ros.control.feedforward import (
+    FeedforwardFeedback,
+    FeedforwardOnly,
+    FFParams,
+    make_feedforward,
+)
 from piezo_ros.control.iodsmc import (
     DSMCParams,
     DSMPCParams,
@@ -16,6 +23,7 @@ from piezo_ros.control.iodsmc import (
     euler_arx,
 )
 from piezo_ros.control.model import ControllerModel, zoh_arx
+from piezo_ros.control.mracpe import MRACPE, MRACPEParams
 from piezo_ros.control.observer_smc import (
     MPDTSMCParams,
     MPOIDSMCParams,
@@ -37,6 +45,9 @@ PARAMS_CLASSES: dict[ControllerKind, type] = {
     ControllerKind.DSMPC: DSMPCParams,
     ControllerKind.MPOIDSMC: MPOIDSMCParams,
     ControllerKind.MPDTSMC: MPDTSMCParams,
+    ControllerKind.FF: FFParams,
+    ControllerKind.MRACPE: MRACPEParams,
+    ControllerKind.ADSMGIC: ADSMGICParams,
 }
 
 
@@ -55,12 +66,20 @@ def default_params(kind: ControllerKind | str, model: ControllerModel) -> dict[s
 
     PID: a pure incremental integrator u_k = u_{k-1} + K_I e_k with loop gain K_I K_dc =
     min(0.2, 0.5 sigma T) (sigma the smallest modal decay rate), which keeps the lightly damped
-    resonance's loop gain below 1/2.  FORCE_PID: the book's Table 11.2 gains.  Others: the
+    resonance's loop gain below 1/2.  FORCE_PID: the book's Table 11.2 gains.  ADSMGIC: the
+    arm dynamics (gain, natural frequency, damping) of the model's G(s).  Others: the
     parameter class defaults (book values where the book gives them).
     """
     kind = ControllerKind.parse(kind)
     if kind is ControllerKind.FORCE_PID:
         return dict(FORCE_PID_BOOK)
+    if kind is ControllerKind.ADSMGIC:
+        # the arm's voltage -> position dynamics (10.43) are the controller model's
+        num, den = model.second_order()
+        wn2 = float(den[2]) / float(den[0])
+        wn = float(np.sqrt(wn2))
+        return {"gain": model.dc_gain, "natural_frequency": wn / (2.0 * np.pi),
+                "damping_ratio": float(den[1]) / float(den[0]) / (2.0 * wn)}
     if kind is ControllerKind.PID:
         poles = np.roots(np.asarray(model.den, dtype=float))
         sigma = float(np.min(np.abs(poles.real))) if poles.size else 1.0 / model.sample_time
@@ -74,25 +93,53 @@ def make_controller(kind: ControllerKind | str, model: ControllerModel,
     """A controller of ``kind`` on ``model``; ``params`` is a mapping or the params dataclass.
 
     FORCE_PID uses force gains [V/N]; its ``model`` supplies only the command limits.
+    A ``feedforward`` entry (a mapping for :func:`make_feedforward` or a feed-forward object)
+    adds a hysteresis feed-forward in parallel to any law (u = u_ff + u_fb); algorithm ``ff``
+    runs the feed-forward alone (without a ``feedforward`` entry: the inverse of the nominal
+    linear model).
     """
     kind = ControllerKind.parse(kind)
     cls = PARAMS_CLASSES[kind]
+    ff_spec: Any = None
+    if isinstance(params, Mapping) and "feedforward" in params:
+        params = dict(params)
+        ff_spec = params.pop("feedforward")
+    if kind is ControllerKind.FF and ff_spec is None:
+        # no hysteresis model: the inverse of the nominal linear model (3.4) with h = 0
+        ff_spec = {"type": "bouc_wen", "alpha": 0.0, "beta": 1.0, "gamma": 0.0,
+                   "gain": model.dc_gain, "dynamic": True}
     if isinstance(params, cls):
         p: Any = params
     else:
-        if kind in (ControllerKind.PID, ControllerKind.FORCE_PID):
+        if kind in (ControllerKind.PID, ControllerKind.FORCE_PID, ControllerKind.ADSMGIC):
             params = {**default_params(kind, model), **dict(params or {})}
         p = params_from_mapping(cls, params, source=f"{kind.value} parameters")
-    inner = _build(kind, model, p)
+    inner: ControllerBase
+    if kind is ControllerKind.FF:
+        inner = FeedforwardOnly(make_feedforward(ff_spec, model), p, model.sample_time,
+                                model.u_min, model.u_max)
+    else:
+        inner = _build(kind, model, p)
+        if ff_spec is not None:
+            inner = FeedforwardFeedback(inner, make_feedforward(ff_spec, model))
     if kind is ControllerKind.FORCE_PID:
         return inner
-    return compensate(inner, model)   # delay_steps + latency_steps (Smith / filtered predictor)
+    # outermost: delay_steps + latency_steps (Smith / filtered predictor); a feed-forward inside
+    # it also gets the set-points that many samples ahead
+    return compensate(inner, model)
 
 
 def _build(kind: ControllerKind, model: ControllerModel, p: Any) -> ControllerBase:
     lo, hi = model.u_min, model.u_max
     if kind in (ControllerKind.PID, ControllerKind.FORCE_PID):
         return IncrementalPID(p, lo, hi, kind=kind)
+    if kind is ControllerKind.ADSMGIC:
+        return ADSMGIC(p, model.sample_time, lo, hi)
+    if kind is ControllerKind.MRACPE:
+        num, den = model.second_order()
+        lead = float(den[0])
+        return MRACPE(p, den[1] / lead, den[2] / lead, num[-1] / lead, model.sample_time,
+                      lo, hi)
     if kind is ControllerKind.DSMC:
         alpha, b = _arx_for(model, p.model)
         return InputOutputSMC(kind, alpha, b, sliding="pi", gains=(p.lambda_p, p.lambda_i),

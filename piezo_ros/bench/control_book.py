@@ -1,0 +1,534 @@
+"""The bench cases of the book's ch. 2, 3, 9 and 10 (called by piezo_ros.bench.control).
+
+Every case identifies its models from an open-loop training recording of the preset (the
+training excitation differs from the test reference, which no model or gain was tuned on),
+then runs the controllers in closed loop on the physics Plant with noise and hysteresis.
+Rows carry the keys of bench.control plus ``mae_m`` (ch. 2), ``bandwidth_hz`` (ch. 9) and
+``force_rmse_n`` (ch. 10).
+"""
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from piezo_ros.control import ControllerModel, make_controller, max_abs_error, rmse
+from piezo_ros.control.closed_loop import run_closed_loop
+
+__all__ = ["ch2_cases", "ch2_test_reference", "ch2_training_input"]
+
+Row = dict[str, Any]
+
+
+def _segments(t: np.ndarray, parts: list[tuple[float, float, float]], scale: float) -> np.ndarray:
+    """Raised-cosine swings 0 -> a*scale -> 0 at f Hz for each (duration, f, a) in turn."""
+    out = np.zeros_like(t)
+    t0 = 0.0
+    for dur, f, a in parts:
+        m = (t >= t0) & (t < t0 + dur)
+        out[m] = 0.5 * a * scale * (1.0 - np.cos(2.0 * np.pi * f * (t[m] - t0)))
+        t0 += dur
+    return out
+
+
+# one swing per (frequency [Hz], amplitude [fraction of 8 V]): 14 swings, 9.6 s
+_CH2_TRAIN = ((1.0, 1.0), (0.5, 0.55), (2.0, 0.8), (1.5, 0.4), (3.0, 0.95), (1.0, 0.7),
+              (2.5, 0.5), (2.0, 0.85), (1.5, 0.6), (3.0, 1.0), (2.0, 0.45), (1.0, 0.75),
+              (2.5, 0.9), (3.0, 0.65))
+
+
+def ch2_training_input(t: np.ndarray) -> np.ndarray:
+    """Training command [V] (the book's (2.37) is missing): 0-8 V swings whose amplitude
+    (40-100 %) and frequency (0.5-3 Hz) change swing by swing over ~10 s, with a low, slow
+    swing early on as the text describes."""
+    return _segments(t, [(1.0 / f, f, a) for f, a in _CH2_TRAIN], 8.0)
+
+
+def ch2_test_reference(range_m: float, floor_m: float = 10e-6,
+                       lead_in: float = 0.5) -> Callable[[Any], Any]:
+    """Sealed test reference [m]: a ramp to ``floor_m`` over ``lead_in`` s, then swings from
+    the floor to ~``range_m`` with other amplitudes and frequencies than the training input
+    (1.5 Hz, 1 Hz, 2.5 Hz).  The floor keeps the descending branch (which ends above 0 at 0 V)
+    inside the 0-8 V command range."""
+    def r(t: Any) -> Any:
+        ta = np.asarray(t, dtype=float)
+        sw = _segments(ta - lead_in, [(4.0, 1.5, 0.9), (2.0, 1.0, 0.65), (3.5, 2.5, 0.95)],
+                       range_m - floor_m)
+        out = floor_m * np.clip(ta / lead_in, 0.0, 1.0) + sw
+        return float(out) if ta.ndim == 0 else out
+    return r
+
+
+def _metrics(res: Any, k0: int) -> tuple[float, float, float, float]:
+    e = res.error[k0:]
+    span = float(np.ptp(res.reference[k0:]))
+    return rmse(e), float(np.mean(np.abs(e))), max_abs_error(e), span
+
+
+# start-up span left out of the metrics: the 0.5 s lead-in and the first swing (the
+# memoryless inverse LSSVM has no training data on the virgin curve of the lead-in)
+CH2_SETTLE = 1.2
+
+
+def ch2_cases(quick: bool = False, seed: int = 1) -> list[Row]:
+    """Table 2.5: BW / MPI / LSSVM inverse feed-forward, alone and with the incremental PID."""
+    from piezo_ros.ident.hysteresis import fit_bouc_wen, fit_lssvm_inverse, fit_mpi
+    from piezo_ros.physics import Plant, load_preset
+
+    desc = load_preset("ch2_stage")
+    dt = desc.sample_time
+    model = ControllerModel.from_plant(desc)
+    n_train = int(round(10.0 / dt))
+    t = np.arange(n_train) * dt
+    u_train = ch2_training_input(t)
+    rec = Plant(desc, seed=seed + 100).simulate(u_train)
+    y_train = rec.position
+    (_, den2) = model.second_order()
+    a1, a0 = den2[1] / den2[0], den2[2] / den2[0]
+    bw = fit_bouc_wen(u_train, y_train, dt, a1, a0)
+    mpi = fit_mpi(u_train, y_train)
+    lssvm, info = fit_lssvm_inverse(u_train, y_train, dt)
+    ffs = {"ff_bw": bw.to_mapping(), "ff_mpi": {"type": "modified_pi", **_mpi_map(mpi)},
+           "ff_lssvm": {"type": "lssvm_inverse", "lssvm": lssvm.to_mapping()}}
+    book = {"ff_bw": (1.199, 1.660), "ff_mpi": (1.080, 1.813), "ff_lssvm": (0.416, 0.537),
+            "ff_bw+pid": (0.024, 0.048), "ff_mpi+pid": (0.023, 0.052),
+            "ff_lssvm+pid": (0.015, 0.038)}
+    range_m = 88.0e-6
+    ref = ch2_test_reference(range_m)
+    duration = 5.0 if quick else 10.0
+    pid_gains = ch2_pid_gains(model)
+    rows: list[Row] = []
+    for name, spec in ffs.items():
+        for fb in ("", "+pid"):
+            label = name + fb
+            if fb:
+                ctrl = make_controller("pid", model, {**pid_gains, "feedforward": spec})
+            else:
+                ctrl = make_controller("ff", model, {"feedforward": spec})
+            res = run_closed_loop(Plant(desc, seed=seed), ctrl, ref, duration)
+            e_rms, e_mae, e_max, span = _metrics(res, int(round(CH2_SETTLE / dt)))
+            b_mae, b_rms = book[label]
+            rows.append({
+                "chapter": 2, "trajectory": "10-88 um, 1-2.5 Hz swings", "controller": label,
+                "rmse_m": e_rms, "mae_m": e_mae, "max_error_m": e_max,
+                "book_rmse_m": b_rms / 100.0 * span, "book_mae_m": b_mae / 100.0 * span,
+                "rmse_percent": 100.0 * e_rms / span, "mae_percent": 100.0 * e_mae / span,
+                "book_rmse_percent": b_rms, "book_mae_percent": b_mae,
+                "step_time_s": float(np.median(res.compute_time_s)),
+                "sample_period_s": dt, "_saturated": int(res.saturated.sum()),
+            })
+    rows[0]["_ident"] = {"bw_rmse_m": bw.rmse, "bw": bw.to_mapping(), "lssvm": info}
+    return rows
+
+
+def ch2_pid_gains(model: ControllerModel) -> dict[str, float]:
+    """The incremental PID of FF+FB (the book's gains are not in the text): a pure integral
+    law with K_I K_dc = 0.15 per sample, the loop gain of the ch. 6 PID baseline."""
+    return {"kp": 0.0, "ki": 0.15 / model.dc_gain, "kd": 0.0}
+
+
+def _mpi_map(m: Any) -> dict[str, list[float]]:
+    return {"thresholds": list(m.thresholds), "weights": list(m.weights),
+            "dz_thresholds": list(m.dz_thresholds), "dz_weights": list(m.dz_weights)}
+
+
+def _fmt_row(r: Row) -> str:
+    return (f"{r['chapter']:>2} {r['controller']:<14} RMSE {r['rmse_m'] * 1e6:8.4f} um "
+            f"book {(r.get('book_rmse_m') or math.nan) * 1e6:8.4f}")
+
+
+# --------------------------------------------------------------------------- ch. 3
+
+_CH3_TRAIN = ((0.5, 1.0), (1.0, 0.6), (2.0, 0.85), (1.5, 0.45), (3.0, 0.95), (1.0, 0.75),
+              (2.5, 0.55), (2.0, 1.0), (1.5, 0.7), (3.0, 0.65), (2.0, 0.5), (1.0, 0.9))
+CH3_SETTLE = 1.0
+
+
+def ch3_training_input(t: np.ndarray) -> np.ndarray:
+    """Training drive [V] (the book's (3.17) is missing): 0-100 V swings, amplitude 45-100 %,
+    0.5-3 Hz, changing swing by swing over ~9 s."""
+    return _segments(t, [(1.0 / f, f, a) for f, a in _CH3_TRAIN], 100.0)
+
+
+def ch3_test_reference(floor_m: float = 20e-6, range_m: float = 135e-6,
+                       lead_in: float = 0.5) -> Callable[[Any], Any]:
+    """The text's 2 Hz sinusoid over ~135 um (Fig. 3.10a), from a floor above the 0 V
+    remanence, after a ``lead_in`` ramp to the floor."""
+    def r(t: Any) -> Any:
+        ta = np.asarray(t, dtype=float)
+        sw = _segments(ta - lead_in, [(100.0, 2.0, 1.0)], range_m)
+        out = floor_m * np.clip(ta / lead_in, 0.0, 1.0) + sw
+        return float(out) if ta.ndim == 0 else out
+    return r
+
+
+def ch3_pid_gains(model: ControllerModel) -> dict[str, float]:
+    """FF+FB feedback (the Ziegler-Nichols gains are missing): the repository's default
+    integral design, K_I K_dc = min(0.2, 0.5 sigma T) = 0.2 per sample on this preset."""
+    return {"kp": 0.0, "ki": CH3_KAPPA / model.dc_gain, "kd": 0.0}
+
+
+CH3_KAPPA = 0.2
+
+
+def ch3_cases(quick: bool = False, seed: int = 1) -> list[Row]:
+    """Ch. 3 at 2 Hz: BW FF (3.4), LSSVM-h FF (3.7), each with the PID (3.19)."""
+    from piezo_ros.ident.hysteresis import fit_bouc_wen, fit_lssvm_h
+    from piezo_ros.physics import Plant, load_preset
+
+    desc = load_preset("ch3_hysteresis")
+    dt = desc.sample_time
+    model = ControllerModel.from_plant(desc)
+    t = np.arange(int(round(9.5 / dt))) * dt
+    u_train = ch3_training_input(t)
+    y_train = Plant(desc, seed=seed + 100).simulate(u_train).position
+    num, den = model.second_order()
+    a1, a0, b0 = den[1] / den[0], den[2] / den[0], num[-1] / den[0]
+    bw = fit_bouc_wen(u_train, y_train, dt, a1, a0)
+    lssvm, reg, info = fit_lssvm_h(u_train, y_train, dt, a1, a0, b0,
+                                   gammas=(1e3, 1e4, 1e5), sigmas=(0.2, 0.5, 1.0))
+    ffs = {"ff_bw": bw.to_mapping(),
+           "ff_lssvm_h": {"type": "lssvm_h", "m": reg.m, "l": reg.l,
+                          "lssvm": lssvm.to_mapping()}}
+    book = {"ff_bw": 6.76e-6, "ff_lssvm_h": 2.55e-6, "ff_bw+pid": 1.55e-6,
+            "ff_lssvm_h+pid": 0.62e-6}
+    ref = ch3_test_reference()
+    duration = 3.0 if quick else 6.0
+    rows: list[Row] = []
+    for name, spec in ffs.items():
+        for fb in ("", "+pid"):
+            label = name + fb
+            params = {"feedforward": spec}
+            ctrl = make_controller("pid", model, {**ch3_pid_gains(model), **params}) if fb \
+                else make_controller("ff", model, params)
+            res = run_closed_loop(Plant(desc, seed=seed), ctrl, ref, duration)
+            e_rms, e_mae, e_max, span = _metrics(res, int(round(CH3_SETTLE / dt)))
+            rows.append({
+                "chapter": 3, "trajectory": "2 Hz sine, 20-155 um", "controller": label,
+                "rmse_m": e_rms, "mae_m": e_mae, "max_error_m": e_max,
+                "book_rmse_m": book[label], "rmse_percent": 100.0 * e_rms / span,
+                "step_time_s": float(np.median(res.compute_time_s)),
+                "sample_period_s": dt, "_saturated": int(res.saturated.sum()),
+            })
+    rows[0]["_ident"] = {"bw_rmse_m": bw.rmse, "bw": bw.to_mapping(), "lssvm": info}
+    return rows
+
+
+# --------------------------------------------------------------------------- ch. 9
+
+# (9.33): K_p = 0.01, K_i = 0.0023, K_d = 0.029 V/um (the positional form equals the
+# incremental PID with the same gains)
+CH9_PID = {"kp": 0.01e6, "ki": 0.0023e6, "kd": 0.029e6}
+CH9_FREQS = (5.0, 10.0, 15.0, 20.0, 30.0, 40.0, 60.0, 80.0, 100.0, 130.0, 160.0, 200.0)
+
+
+def phase_lag_deg(t: np.ndarray, r: np.ndarray, y: np.ndarray, f: float) -> tuple[float, float]:
+    """(phase lag [deg], magnitude ratio [dB]) of y against r at f (least-squares sin/cos)."""
+    basis = np.column_stack([np.sin(2 * np.pi * f * t), np.cos(2 * np.pi * f * t),
+                             np.ones_like(t)])
+    cr = np.linalg.lstsq(basis, r, rcond=None)[0]
+    cy = np.linalg.lstsq(basis, y, rcond=None)[0]
+    zr = complex(cr[0], cr[1])
+    zy = complex(cy[0], cy[1])
+    ratio = zy / zr
+    return float(-np.degrees(np.angle(ratio))), float(20 * np.log10(abs(ratio)))
+
+
+def bandwidth_30deg(freqs: list[float], lags: list[float]) -> float:
+    """First frequency where the lag reaches 30 deg (log-linear interpolation); nan if none."""
+    for i in range(1, len(freqs)):
+        if lags[i - 1] < 30.0 <= lags[i]:
+            lf = np.interp(30.0, [lags[i - 1], lags[i]], np.log([freqs[i - 1], freqs[i]]))
+            return float(np.exp(lf))
+    return math.nan
+
+
+def ch9_frequency_response(name: str, quick: bool = False, seed: int = 1,
+                           amplitude: float = 5e-6, offset: float = 20e-6
+                           ) -> tuple[list[float], list[float], list[float]]:
+    """Closed-loop lag and magnitude at CH9_FREQS (sine about ``offset``, 5 periods measured
+    after 0.1 s + 3 periods), each from a fresh plant and controller."""
+    from piezo_ros.physics import Plant, load_preset
+
+    desc = load_preset("ch9_stage")
+    model = ControllerModel.from_plant(desc)
+    freqs = list(CH9_FREQS[::2] if quick else CH9_FREQS)
+    lags, mags = [], []
+    for f in freqs:
+        ctrl = make_controller(name, model, CH9_PID if name == "pid" else {})
+        settle = 0.1 + 3.0 / f
+        dur = settle + 5.0 / f
+
+        def ref(t: Any, f: float = f) -> Any:
+            ta = np.asarray(t, dtype=float)
+            ramp = np.clip(ta / 0.05, 0.0, 1.0)
+            return offset * ramp + amplitude * np.sin(2 * np.pi * f * ta) * ramp
+
+        res = run_closed_loop(Plant(desc, seed=seed), ctrl, ref, dur)
+        k0 = int(round(settle / desc.sample_time))
+        lag, mag = phase_lag_deg(res.t[k0:], res.reference[k0:], res.position_true[k0:], f)
+        lags.append(lag)
+        mags.append(mag)
+    return freqs, lags, mags
+
+
+def ch9_cases(quick: bool = False, seed: int = 1) -> list[Row]:
+    """Bandwidth at 30 deg lag (PID 12.8 Hz, MRACPE 79.3 Hz in the book), the 10 Hz sine
+    RMSE, and MRACPE's adaptation over a 60 s 10 Hz run (drift of the gains)."""
+    from piezo_ros.physics import Plant, load_preset
+
+    desc = load_preset("ch9_stage")
+    model = ControllerModel.from_plant(desc)
+    rows: list[Row] = []
+    book_bw = {"pid": 12.8, "mracpe": 79.3}
+    for name in ("pid", "mracpe"):
+        freqs, lags, mags = ch9_frequency_response(name, quick, seed)
+        bw = bandwidth_30deg(freqs, lags)
+        ctrl = make_controller(name, model, CH9_PID if name == "pid" else {})
+        ref = _ch9_sine(10.0)
+        res = run_closed_loop(Plant(desc, seed=seed), ctrl, ref, 1.0)
+        k0 = int(round(0.3 / desc.sample_time))
+        e = res.error[k0:]
+        rows.append({
+            "chapter": 9, "trajectory": "10 Hz sine, 10-30 um", "controller": name,
+            "rmse_m": rmse(e), "max_error_m": max_abs_error(e), "book_rmse_m": None,
+            "bandwidth_hz": bw, "book_bandwidth_hz": book_bw[name],
+            "phase_lag_deg": dict(zip(freqs, lags, strict=True)),
+            "magnitude_db": dict(zip(freqs, mags, strict=True)),
+            "step_time_s": float(np.median(res.compute_time_s)),
+            "sample_period_s": desc.sample_time, "_saturated": int(res.saturated.sum()),
+        })
+    rows[-1]["adaptation"] = ch9_adaptation(10.0 if quick else 60.0, seed)
+    return rows
+
+
+def _ch9_sine(f: float) -> Callable[[Any], Any]:
+    def ref(t: Any) -> Any:
+        ta = np.asarray(t, dtype=float)
+        ramp = np.clip(ta / 0.05, 0.0, 1.0)
+        return 20e-6 * ramp + 10e-6 * np.sin(2 * np.pi * f * ta) * ramp
+    return ref
+
+
+def ch9_adaptation(duration: float, seed: int = 1) -> dict[str, Any]:
+    """MRACPE gains over a long 10 Hz run: relative drift over the second half."""
+    from piezo_ros.physics import Plant, load_preset
+
+    desc = load_preset("ch9_stage")
+    model = ControllerModel.from_plant(desc)
+    ctrl = make_controller("mracpe", model, {})
+    plant = Plant(desc, seed=seed)
+    ref = _ch9_sine(10.0)
+    dt = desc.sample_time
+    n = int(round(duration / dt))
+    r_all = ref(np.arange(n + 1) * dt)
+    ctrl.reset(plant.peek().position, 0.0)
+    ks = np.empty((n, 4))
+    err = np.empty(n)
+    for k in range(n):
+        y = plant.peek().position
+        o = ctrl.update(r_all[k], y, r_all[k + 1])
+        plant.step(o.u)
+        ks[k] = ctrl.k  # type: ignore[attr-defined]
+        err[k] = y - r_all[k]
+    half = n // 2
+    star = np.abs(ctrl.k_star)  # type: ignore[attr-defined]
+    drift = np.max(np.abs(ks[half:] - ks[half]) / star, axis=0)
+    sec = int(round(1.0 / dt))  # one-second means: drift without the in-cycle oscillation
+    mean_drift = np.abs(ks[-sec:].mean(axis=0) - ks[half - sec: half].mean(axis=0)) / star
+    span = np.max(np.abs(ks - ctrl.k_star) / star, axis=0)  # type: ignore[attr-defined]
+    last = err[-int(round(1.0 / dt)):]
+    first = err[int(round(0.3 / dt)): int(round(1.3 / dt))]
+    return {"duration_s": duration,
+            "max_relative_drift_second_half": drift.tolist(),
+            "mean_relative_drift_second_half": mean_drift.tolist(),
+            "max_relative_deviation_from_nominal": span.tolist(),
+            "projected_samples": int(ctrl.projected),  # type: ignore[attr-defined]
+            "rmse_first_s_m": rmse(first), "rmse_last_s_m": rmse(last),
+            "k_final": ks[-1].tolist(), "k_nominal": ctrl.k_star.tolist()}  # type: ignore[attr-defined]
+
+
+# --------------------------------------------------------------------------- ch. 10
+
+CH10_SETTLE = 0.5
+
+
+def ch10_plan(seed: int = 7, u_peak: float = 0.9) -> tuple[np.ndarray, np.ndarray, float]:
+    """Planned (x_r, F_r) the book's way (Fig. 10.5): an open-loop grasp-hold-release voltage
+    (rise 0-3 s, hold, release 7-10 s, peak ``u_peak``) on the gripper; x_r = the measured
+    position, F_r = the observer's (10.42) force, both zero-phase filtered (the planned
+    curves are smooth).  Returns (x_r, F_r) per sample and T."""
+    from piezo_ros.control.adsmgic import ADSMGICParams, ForceObserver1042, LinearFreeMotion
+    from piezo_ros.ident.hysteresis import prefilter
+    from piezo_ros.physics import Plant, load_preset
+
+    desc = load_preset("ch10_gripper")
+    dt = desc.sample_time
+    n = int(round(10.0 / dt)) + 1
+    t = np.arange(n) * dt
+    up = 0.5 * (1.0 - np.cos(np.pi * np.clip(t / 3.0, 0.0, 1.0)))
+    down = 0.5 * (1.0 - np.cos(np.pi * np.clip((10.0 - t) / 3.0, 0.0, 1.0)))
+    u = u_peak * np.minimum(up, down)
+    sim = Plant(desc, seed=seed).simulate(u)
+    p = ADSMGICParams()
+    wn = 2.0 * math.pi * p.natural_frequency
+    obs = ForceObserver1042(LinearFreeMotion(p.gain, wn, p.damping_ratio, dt), p.stiffness,
+                            p.gain, wn, p.damping_ratio, dt)
+    obs.reset(0.0)
+    f_hat = np.empty(n)
+    u_prev = u_prev2 = 0.0
+    for k in range(n):
+        f_hat[k], d = obs.estimate(float(sim.position[k]), u_prev - u_prev2)
+        obs.commit(d, float(u[k]))
+        u_prev2, u_prev = u_prev, float(u[k])
+    return prefilter(sim.position, dt, 2.0), prefilter(f_hat, dt, 2.0), dt
+
+
+def ch10_reference(peak_m: float = 9.0e-6) -> Callable[[Any], Any]:
+    """Grasp-hold-release position reference [m] over 10 s: rise 0-3 s, hold, release 7-10 s."""
+    def r(t: Any) -> Any:
+        ta = np.asarray(t, dtype=float)
+        up = 0.5 * (1.0 - np.cos(np.pi * np.clip(ta / 3.0, 0.0, 1.0)))
+        down = 0.5 * (1.0 - np.cos(np.pi * np.clip((10.0 - ta) / 3.0, 0.0, 1.0)))
+        out = peak_m * np.minimum(up, down)
+        return float(out) if ta.ndim == 0 else out
+    return r
+
+
+def ch10_run(params: dict[str, Any], duration: float = 10.0, seed: int = 1) -> dict[str, Any]:
+    """One ADSMGIC grasp on the ch10_gripper preset: position and force RMSE (true values
+    against the planned trajectories, after CH10_SETTLE), and the command's variation."""
+    from piezo_ros.control.adsmgic import ADSMGIC, ADSMGICParams
+    from piezo_ros.physics import Plant, load_preset
+
+    desc = load_preset("ch10_gripper")
+    p = ADSMGICParams(**params)
+    model = ControllerModel.from_plant(desc)
+    r_all, f_all, dt = ch10_plan()
+    ctrl = ADSMGIC(p, dt, model.u_min, model.u_max)
+    plant = Plant(desc, seed=seed)
+    n = min(int(round(duration / dt)), r_all.size - 1)
+    ctrl.reset(plant.peek().position, 0.0)
+    xs, fs, us, ks, fh, tc = (np.empty(n) for _ in range(6))
+    fr = f_all[:n]
+    for k in range(n):
+        meas = plant.peek()
+        t0 = time.perf_counter()
+        ctrl.set_force_reference(f_all[k], f_all[k + 1])
+        o = ctrl.update(r_all[k], meas.position, r_all[k + 1])
+        tc[k] = time.perf_counter() - t0
+        plant.step(o.u)
+        xs[k], fs[k], us[k] = meas.position_true, meas.force_true, o.u
+        ks[k], fh[k] = ctrl.ks, ctrl.last_force
+    k0 = int(round(CH10_SETTLE / dt))
+    ex = xs[k0:] - r_all[k0:n]
+    ef = fh[k0:] - fr[k0:]  # the observed force, as the book evaluates it (no force sensor)
+    return {"rmse_m": rmse(ex), "force_rmse_n": rmse(ef), "max_error_m": max_abs_error(ex),
+            "position_relative": rmse(ex) / float(np.ptp(r_all)),
+            "force_relative": rmse(ef) / float(np.ptp(fr)),
+            "observer_rmse_n": rmse(fh[k0:] - fs[k0:]),
+            "true_force_rmse_n": rmse(fs[k0:] - fr[k0:]), "ks_mean": float(np.mean(ks)),
+            "step_time_s": float(np.median(tc)),
+            "u_total_variation": float(np.sum(np.abs(np.diff(us)))),
+            "ks_range": [float(ks.min()), float(ks.max())]}
+
+
+CH10_K5 = (0.1, 0.3, 0.5, 0.7, 0.9)
+CH10_BOOK = {"adsmgic_fixed": (0.252e-6, 0.88e-3), "adsmgic_adaptive": (0.250e-6, 0.86e-3)}
+
+
+def ch10_cases(quick: bool = False, seed: int = 1) -> list[Row]:
+    """Table 10.2: fixed vs adaptive switching gain (K_5 = 0.43), and the K_5 sweep."""
+    rows: list[Row] = []
+    for name, extra in (("adsmgic_fixed", {}), ("adsmgic_adaptive", {"adaptive": True})):
+        res = ch10_run(extra, seed=seed)
+        b_pos, b_force = CH10_BOOK[name]
+        rows.append({"chapter": 10, "trajectory": "grasp-hold-release 8.5 um / 19.7 mN",
+                     "controller": name, "rmse_m": res["rmse_m"],
+                     "max_error_m": res["max_error_m"], "book_rmse_m": b_pos,
+                     "force_rmse_n": res["force_rmse_n"], "book_force_rmse_n": b_force,
+                     "step_time_s": res["step_time_s"], "sample_period_s": 0.02,
+                     **{k: res[k] for k in ("position_relative", "force_relative",
+                                            "true_force_rmse_n", "observer_rmse_n",
+                                            "u_total_variation", "ks_range")}})
+    sweep = []
+    for k5 in (CH10_K5[::2] if quick else CH10_K5):
+        res = ch10_run({"adaptive": True, "k5": k5}, seed=seed)
+        sweep.append({"k5": k5, "position_relative": res["position_relative"],
+                      "force_relative": res["force_relative"]})
+    rows[-1]["k5_sweep"] = sweep
+    return rows
+
+
+def book_cases(quick: bool = False) -> list[Row]:
+    """All rows of ch. 2, 3, 9 and 10."""
+    return [*ch2_cases(quick), *ch3_cases(quick), *ch9_cases(quick), *ch10_cases(quick)]
+
+
+def print_book_table(rows: list[Row]) -> bool:
+    """The book chapters' table and goals; returns whether every goal is met."""
+    ok_all = True
+    print(f"\n{'ch':>2} {'controller':<17} {'RMSE um':>9} {'book':>8} {'MAE um':>8} "
+          f"{'%range':>7} {'book %':>7} {'extra':>30}")
+
+    def get(name: str, ch: int) -> Row:
+        return next(r for r in rows if r["chapter"] == ch and r["controller"] == name)
+
+    for r in rows:
+        extra = ""
+        if "bandwidth_hz" in r:
+            extra = f"BW {r['bandwidth_hz']:.1f} Hz (book {r['book_bandwidth_hz']})"
+        if "force_rmse_n" in r:
+            extra = (f"F {r['force_rmse_n'] * 1e3:.3f} mN (book "
+                     f"{r['book_force_rmse_n'] * 1e3:.2f})")
+        book = r.get("book_rmse_m")
+        mae = r.get("mae_m")
+        print(f"{r['chapter']:>2} {r['controller']:<17} {r['rmse_m'] * 1e6:9.4f} "
+              f"{'-' if book is None else f'{book * 1e6:8.4f}':>8} "
+              f"{'-' if mae is None else f'{mae * 1e6:8.4f}':>8} "
+              f"{r.get('rmse_percent', math.nan):7.3f} "
+              f"{r.get('book_rmse_percent', math.nan):7.3f} {extra:>30}")
+    goals: list[tuple[str, bool]] = []
+    ff = {n: get(n, 2)["rmse_m"] for n in ("ff_bw", "ff_mpi", "ff_lssvm")}
+    fb = {n: get(n + "+pid", 2)["rmse_m"] for n in ff}
+    goals.append(("ch2 LSSVM FF best", ff["ff_lssvm"] == min(ff.values())))
+    goals.append(("ch2 LSSVM FF+FB best", fb["ff_lssvm"] == min(fb.values())))
+    goals.append(("ch2 FF+FB >= 10x below FF", all(ff[n] >= 10 * fb[n] for n in ff)))
+    goals.append(("ch2 FF+FB within 2x of book",
+                  all(get(n + "+pid", 2)["rmse_m"] <= 2 * get(n + "+pid", 2)["book_rmse_m"]
+                      for n in ff)))
+    c3 = {n: get(n, 3)["rmse_m"] for n in ("ff_bw", "ff_lssvm_h", "ff_bw+pid",
+                                            "ff_lssvm_h+pid")}
+    goals.append(("ch3 ordering", c3["ff_bw"] > c3["ff_lssvm_h"] > c3["ff_bw+pid"]
+                  > c3["ff_lssvm_h+pid"]))
+    goals.append(("ch3 within 2x", all(c3[n] <= 2 * get(n, 3)["book_rmse_m"] for n in c3)))
+    bw_pid, bw_mr = get("pid", 9)["bandwidth_hz"], get("mracpe", 9)["bandwidth_hz"]
+    goals.append(("ch9 MRACPE >= 5x PID bandwidth", bool(bw_mr >= 5 * bw_pid)))
+    fx, ad = get("adsmgic_fixed", 10), get("adsmgic_adaptive", 10)
+    goals.append(("ch10 adaptive beats fixed", ad["rmse_m"] < fx["rmse_m"]
+                  and ad["force_rmse_n"] < fx["force_rmse_n"]))
+    goals.append(("ch10 within 2x", all(r["rmse_m"] <= 2 * r["book_rmse_m"]
+                                        and r["force_rmse_n"] <= 2 * r["book_force_rmse_n"]
+                                        for r in (fx, ad))))
+    sweep = ad["k5_sweep"]
+    pos = [s["position_relative"] for s in sweep]
+    force = [s["force_relative"] for s in sweep]
+    trade = bool(np.all(np.diff(pos) < 0) and np.all(np.diff(force) > 0))
+    goals.append(("ch10 K5 trade-off (position falls, force rises)", trade))
+    print("K5 sweep (adaptive): " + ", ".join(
+        f"{s['k5']}: {100 * s['position_relative']:.2f} % / {100 * s['force_relative']:.2f} %"
+        for s in sweep))
+    ad9 = get("mracpe", 9).get("adaptation", {})
+    if ad9:
+        print(f"MRACPE adaptation over {ad9['duration_s']:.0f} s: max relative gain drift in "
+              f"the second half {max(ad9['max_relative_drift_second_half']):.3f}, RMSE first "
+              f"s {ad9['rmse_first_s_m'] * 1e6:.3f} um, last s "
+              f"{ad9['rmse_last_s_m'] * 1e6:.3f} um, projected samples "
+              f"{ad9['projected_samples']}")
+    for text, ok in goals:
+        print(f"goal {text}: {'met' if ok else 'NOT met'}")
+        ok_all &= ok
+    return ok_all
