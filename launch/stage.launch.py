@@ -7,24 +7,17 @@ module itself imports without them (the tests parse it that way).
 """
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 DEFAULT_BRINGUP = "bringup_stage.yaml"
 
 
-def _find(name: str) -> Path:
-    from piezo_ros.cli.piezo_ros import _find_bringup
-
-    return _find_bringup(name)
-
-
 def node_kwargs(bringup: str = DEFAULT_BRINGUP) -> list[dict[str, Any]]:
     """launch_ros.actions.Node keyword arguments for every node of the bringup file."""
-    from piezo_ros.cli.piezo_ros import load_bringup
+    from piezo_ros.bringup import find_bringup, load_bringup
 
     out = []
-    for spec in load_bringup(_find(bringup)).nodes:
+    for spec in load_bringup(find_bringup(bringup)).nodes:
         out.append({
             "package": "piezo_ros",
             "executable": spec.executable,
@@ -52,8 +45,9 @@ def _nodes(context: Any) -> list[Any]:
 
 def generate_launch_description() -> Any:
     """The LaunchDescription: a `bringup` argument and the nodes it names."""
-    from launch import LaunchDescription
     from launch.actions import DeclareLaunchArgument, OpaqueFunction
+
+    from launch import LaunchDescription
 
     return LaunchDescription([
         DeclareLaunchArgument("bringup", default_value=DEFAULT_BRINGUP,

@@ -37,19 +37,19 @@ def run_demo(preset: str = "ch4_stage", periods: int = 2, seed: int = 0,
     """Drive the plant node for ``periods`` input periods; return the loop figures (fractions)."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    from piezo_msgs.msg import Command
     from sensor_msgs.msg import JointState
 
-    from piezo_ros.cli.piezo_ros import get_executable_path
-    from piezo_ros.nodes._common import SAMPLE_QOS
+    from piezo_msgs.msg import Command
+    from piezo_ros.nodes.qos import SAMPLE_QOS
     from piezo_ros.physics import Plant, hysteresis_loop_width, load_preset
+    from piezo_ros.process import executable_path
 
     desc = load_preset(preset)
     T = desc.sample_time
-    n = int(round(periods / FREQUENCY / T))
+    n = round(periods / FREQUENCY / T)
     u = np.array([command(k * T) for k in range(n)])
     plant = subprocess.Popen(
-        [get_executable_path("plant_node"), "--ros-args", "-r", "__ns:=/demo_stage",
+        [executable_path("plant_node"), "--ros-args", "-r", "__ns:=/demo_stage",
          "-p", f"plant:={preset}", "-p", f"seed:={seed}", "-p", "mode:=lockstep",
          "-p", "lockstep_timeout:=2.0", "-p", f"max_samples:={n + 1}"],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -95,7 +95,7 @@ def run_demo(preset: str = "ch4_stage", periods: int = 2, seed: int = 0,
         raise RuntimeError(msg_text)
     y_arr = np.asarray(y[:n])
     sim = Plant(desc, seed=seed).simulate(u)
-    last = slice(n - int(round(1.0 / FREQUENCY / T)), n)      # the last (steady) period
+    last = slice(n - round(1.0 / FREQUENCY / T), n)      # the last (steady) period
     return {
         "loop_width": hysteresis_loop_width(u[last], y_arr[last]),
         "loop_width_offline": hysteresis_loop_width(u[last], sim.position[last]),
@@ -124,7 +124,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     os.environ.setdefault("ROS_DOMAIN_ID", "42")
     try:
         r = run_demo(args.preset, args.periods, args.seed)
-    except Exception as exc:  # noqa: BLE001 - one line, no traceback
+    except Exception as exc:  # one line, no traceback
         print(f"demo_stage: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
     print(f"plant_node '{args.preset}' driven over DDS in lock-step: 0.5 Hz, 0-10 V sine, "

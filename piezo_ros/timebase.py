@@ -1,16 +1,21 @@
-"""The one place where int nanoseconds (ROS, bags) and float seconds (the core) meet."""
+"""The one place where int nanoseconds (ROS, bags) and float seconds (the core) meet.
+
+Stamps (builtin_interfaces/Time: ``sec``, ``nanosec``) are read and filled here too, for message
+objects of rclpy and of rosbags alike (bags are read without rclpy).  Nodes that hold an rclpy
+message use ``rclpy.time.Time.from_msg`` where they need an rclpy Time.
+"""
 from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["NS_PER_S", "ns_to_s", "s_to_ns", "split_ns", "stamp_to_ns"]
+__all__ = ["NS_PER_S", "format_ns", "ns_to_s", "s_to_ns", "set_stamp", "split_ns", "stamp_to_ns"]
 
 NS_PER_S = 1_000_000_000
 
 
 def s_to_ns(t_s: float) -> int:
     """Seconds -> int nanoseconds, rounded to the nearest nanosecond."""
-    return int(round(t_s * NS_PER_S))
+    return round(t_s * NS_PER_S)
 
 
 def ns_to_s(t_ns: int) -> float:
@@ -27,3 +32,14 @@ def split_ns(t_ns: int) -> tuple[int, int]:
 def stamp_to_ns(stamp: Any) -> int:
     """builtin_interfaces/Time-like object (``sec``, ``nanosec``) -> int nanoseconds."""
     return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+
+
+def set_stamp(stamp: Any, t_ns: int) -> None:
+    """Fill a builtin_interfaces/Time-like object in place from int nanoseconds."""
+    stamp.sec, stamp.nanosec = split_ns(t_ns)
+
+
+def format_ns(t_ns: int) -> str:
+    """Int nanoseconds as exact decimal seconds text (``12.000500000``)."""
+    sec, nanosec = split_ns(t_ns)
+    return f"{sec}.{nanosec:09d}"

@@ -9,7 +9,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import Any
 
@@ -79,7 +79,7 @@ def node_process(exe: str, params: Mapping[str, Any], namespace: str, log: Path,
         if p.proc.poll() is None:
             try:
                 p.stop()
-            except Exception:  # noqa: BLE001
+            except Exception:
                 os.killpg(p.proc.pid, signal.SIGKILL)
         if not p._fh.closed:
             p._fh.close()
@@ -237,10 +237,8 @@ class Launcher:
         stop_escalating([(str(p.pid), p) for p in hand_started], 10.0, group=True)
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGINT)
-            try:
+            with suppress(subprocess.TimeoutExpired):
                 self.proc.wait(30)
-            except subprocess.TimeoutExpired:
-                pass
         lines = list(self.lines)
         self.close()
         return lines
@@ -250,10 +248,8 @@ class Launcher:
             os.killpg(self.proc.pid, signal.SIGKILL)
             self.proc.wait(10)
         for pid in self.child_pids():
-            try:
+            with suppress(ProcessLookupError):
                 os.kill(pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
 
 
 def alive(pid: int) -> bool:

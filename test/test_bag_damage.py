@@ -5,6 +5,7 @@ or data, and data from a truncated file is an exact prefix of what was written.
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import subprocess
@@ -55,7 +56,7 @@ def test_truncated_mcap_gives_exactly_the_complete_chunks(tmp_path: Path) -> Non
         cut.mkdir()
         shutil.copy(src / "metadata.yaml", cut / "metadata.yaml")
         (cut / "src.mcap").write_bytes(data[: sizes[i] + 37])  # 37 bytes into the next chunk
-        with pytest.raises(PartialReadError, match="truncated|corrupt") as info:
+        with pytest.raises(PartialReadError, match=r"truncated|corrupt") as info:
             read_series(cut, SEL)
         got = info.value.partial["/stage/command"].values
         np.testing.assert_array_equal(got, np.arange((i + 1) * per, dtype=float))
@@ -104,7 +105,7 @@ def test_writer_killed_with_sigkill_keeps_everything_flushed(tmp_path: Path, sto
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=60, check=False)
     assert proc.returncode == -9, proc.stderr.decode()[-2000:]
     assert not (path / "metadata.yaml").exists()
-    with pytest.raises(PartialReadError, match="no metadata.yaml") as info:
+    with pytest.raises(PartialReadError, match=r"no metadata\.yaml") as info:
         read_series(path, ["/stage/command"])
     values = info.value.partial["/stage/command"].values
     assert flushed <= values.size <= flushed + unflushed
@@ -135,7 +136,7 @@ def test_maybe_flush_flushes_only_after_the_interval(tmp_path: Path) -> None:
     w = BagWriter(tmp_path / "b", max_flush_interval=0.5).open()
     w.add_topic("/a/command", "std_msgs/msg/Float64")
     w.write("/a/command", 1, w.new_message("/a/command", data=1.0))
-    start = w._last_flush  # noqa: SLF001
+    start = w._last_flush
     file = tmp_path / "b" / "b.mcap"
     size0 = file.stat().st_size
     assert not w.maybe_flush(start + 0.49)
@@ -196,10 +197,8 @@ def test_fuzz_corrupted_bags_never_raise_anything_but_bag_errors(
                 if what.startswith("truncate") and not what.endswith("metadata.yaml"):
                     n = len(series)
                     np.testing.assert_array_equal(series.values, ref[key][:n], err_msg=what)
-        try:
+        with contextlib.suppress(BagError):
             bag_info(dst)
-        except BagError:
-            pass
         if trial % 10 == 0:
             code = cli_main(["info", str(dst)])
             err = capsys.readouterr().err

@@ -20,7 +20,7 @@ def test_csv_columns_by_header_with_time_column(tmp_path: Path) -> None:
     t = np.array([0.0, 0.001, 0.0025, 0.004])
     u, y = np.array([0.0, 1.0, 2.0, 3.0]), np.array([1e-6, 2e-6, 3e-6, 4e-6])
     src = tmp_path / "lab.csv"
-    src.write_text("time,u,y\n" + "".join(f"{a},{b},{c}\n" for a, b, c in zip(t, u, y)))
+    src.write_text("time,u,y\n" + "".join(f"{a},{b},{c}\n" for a, b, c in zip(t, u, y, strict=False)))
     res = import_to_bag(tmp_path / "bag", [src],
                         parse_mapping(["/stage/command=u", "/stage/joint_states.position[0]=y"]),
                         time_column="time")

@@ -89,7 +89,7 @@ def test_chunk_with_bad_checksum_is_skipped_and_named(tmp_path: Path) -> None:
     """A damaged lz4 chunk: its 50 messages are lost, the rest read, the problem named."""
     path = tmp_path / "bad.mcap"
     build_ros2_style_mcap(path, corrupt_first_chunk=True)
-    with pytest.raises(PartialReadError, match="checksum|decompress") as info:
+    with pytest.raises(PartialReadError, match=r"checksum|decompress") as info:
         read_series(path, ["/stage/command"])
     values = info.value.partial["/stage/command"].values
     np.testing.assert_array_equal(values, np.arange(50, 101, dtype=float))

@@ -243,7 +243,7 @@ def test_partial_read_error_carries_the_readable_part(tmp_path: Path) -> None:
     """A bag without metadata.yaml (recorder killed) raises, with the data in .partial."""
     write_reference_bag(tmp_path / "b", "mcap", 9)
     (tmp_path / "b" / "metadata.yaml").unlink()
-    with pytest.raises(PartialReadError, match="no metadata.yaml") as info:
+    with pytest.raises(PartialReadError, match=r"no metadata\.yaml") as info:
         read_series(tmp_path / "b", ["/stage/command"])
     np.testing.assert_array_equal(info.value.partial["/stage/command"].values, 0.01 * np.arange(N))
     ok = read_series(tmp_path / "b", ["/stage/command"], allow_partial=True)

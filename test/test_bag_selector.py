@@ -1,6 +1,7 @@
 """Selectors: parsing, canonical text, resolution against message definitions (+ hypothesis)."""
 from __future__ import annotations
 
+import contextlib
 import re
 
 import pytest
@@ -167,7 +168,5 @@ def test_parser_only_ever_raises_selector_error(text: str) -> None:
 @given(st.text(max_size=40))
 def test_parser_survives_any_unicode(text: str) -> None:
     """Any string at all: a Selector or a SelectorError."""
-    try:
+    with contextlib.suppress(SelectorError):
         parse_selector(text)
-    except SelectorError:
-        pass

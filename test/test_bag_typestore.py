@@ -67,8 +67,9 @@ def test_unparsable_definition_names_the_type(tmp_path: Path) -> None:
 
 def test_cdr_from_rclpy_decodes_with_our_store() -> None:
     """rclpy.serialization of a real piezo_msgs message decodes to the same values here."""
-    from piezo_msgs.msg import ControllerState
     from rclpy import serialization as rclpy_serialization
+
+    from piezo_msgs.msg import ControllerState
 
     msg = ControllerState()
     msg.header.stamp.sec, msg.header.stamp.nanosec = 12, 345

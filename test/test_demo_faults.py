@@ -1,4 +1,4 @@
-"""Faults injected into the running gripper graph (real processes, issue 7): the controller
+"""Faults injected into the running gripper graph (real processes): the controller
 SIGKILLed in the hold -> the supervisor aborts to opening and, with the controller restarted, the
 tips leave the wire; the supervisor SIGKILLed in the hold -> restarted, it resumes HOLD from the
 topics instead of starting over."""
@@ -10,12 +10,14 @@ from pathlib import Path
 
 import pytest
 
-from piezo_ros.demo import DemoError, Driver, Graph, _bringup_path
+from piezo_ros.bringup import find_bringup
+from piezo_ros.demo.driver import DemoError, GraspDriver
+from piezo_ros.process import NodeGraph
 
 pytestmark = pytest.mark.ros
 
 
-def _events(driver: Driver, log: list) -> None:
+def _events(driver: GraspDriver, log: list) -> None:
     s = driver.status
     if s is not None and (not log or (log[-1][0], log[-1][1]) != (s.phase, s.event)):
         log.append((s.phase, s.event, s.control_mode))
@@ -25,13 +27,13 @@ def test_controller_and_supervisor_killed_mid_grasp(tmp_path: Path) -> None:
     overrides = {"supervisor_node": {"hold_time": 0.0, "approach_speed": 2e-4, "liveness_timeout": 1.0},
                  "plant_node": {"lockstep_timeout": 0.2}}
     ns = f"gripper_f{os.getpid()}"          # a private namespace as well as a private domain
-    graph = Graph(_bringup_path("bringup_gripper.yaml"), overrides, tmp_path / "logs", exclude=("recorder_node",),
+    graph = NodeGraph(find_bringup("bringup_gripper.yaml"), overrides, tmp_path / "logs", exclude=("recorder_node",),
                   namespace=ns)
     driver = None
     log: list = []
     try:
         graph.start()
-        driver = Driver(ns)
+        driver = GraspDriver(ns)
         driver.spin_until(lambda: driver.wired(recorder=False), 60.0, "the graph", graph)
 
         def until(cond, what: str, timeout: float = 30.0) -> None:
@@ -62,7 +64,7 @@ def test_controller_and_supervisor_killed_mid_grasp(tmp_path: Path) -> None:
         first = driver.status
         assert first.phase == "hold", (first, log)
         assert "restored" in first.event and first.control_mode == "force", (first, log)
-        from piezo_msgs.srv import Grasp                # the restored hold is released on request
+        from piezo_msgs.srv import Grasp  # the restored hold is released on request
 
         fut = driver.client.call_async(Grasp.Request(action="release", scheme="", force_target=0.0, hold_time=-1.0))
         driver.spin_until(fut.done, 10.0, "release", graph)

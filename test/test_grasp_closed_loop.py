@@ -43,7 +43,7 @@ def runs():
 @pytest.mark.parametrize("scheme", list(GraspScheme))
 def test_closed_loop_visits_every_phase_in_order(runs, scheme: GraspScheme) -> None:
     run = runs[scheme]
-    seq = [run.phase[0]] + [p for a, p in zip(run.phase, run.phase[1:]) if p is not a]
+    seq = [run.phase[0]] + [p for a, p in zip(run.phase, run.phase[1:], strict=False) if p is not a]
     assert seq == [GraspPhase.CLOSING, GraspPhase.CONTACT, GraspPhase.HOLD, GraspPhase.OPENING, GraspPhase.OPEN]
 
 

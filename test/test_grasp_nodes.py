@@ -12,14 +12,14 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from geometry_msgs.msg import WrenchStamped  # noqa: E402
-from piezo_msgs.msg import ControllerState, ForceEstimate, GraspStatus  # noqa: E402
-from piezo_msgs.srv import Grasp  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
+from geometry_msgs.msg import WrenchStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
 
-from piezo_ros.nodes._common import SAMPLE_QOS, STATUS_QOS  # noqa: E402
+from piezo_msgs.msg import ControllerState, ForceEstimate, GraspStatus
+from piezo_msgs.srv import Grasp
+from piezo_ros.nodes.qos import SAMPLE_QOS, STATUS_QOS
 
 pytestmark = pytest.mark.ros
 

@@ -167,7 +167,7 @@ def test_params_errors_name_source_key_and_rule(key: str, value: object, rule: s
 
 
 def test_params_from_mapping_rejects_unknown_key() -> None:
-    with pytest.raises(ConfigError, match=r"f\.yaml: bogus = 1, unknown key"):
+    with pytest.raises(ConfigError, match=r"f\.yaml: bogus: unknown key\(s\) bogus; allowed: "):
         ForceObserverParams.from_mapping({"bogus": 1}, "f.yaml")
 
 

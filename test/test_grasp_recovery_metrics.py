@@ -7,7 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from piezo_ros.grasp import GraspPhase, GraspScheme, Observed, grasp_metrics, phase_segments, reconstruct_phase
+from piezo_ros.grasp import (
+    GraspPhase,
+    GraspScheme,
+    Observed,
+    grasp_metrics,
+    phase_segments,
+    reconstruct_phase,
+)
 
 KW = {"contact_force": 3.5e-3, "home_position": 0.0, "home_tolerance": 1e-6}
 

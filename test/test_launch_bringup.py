@@ -1,6 +1,7 @@
 """Bringup YAML, `piezo-ros launch` (start, SIGINT stop, crash report) and launch/*.launch.py."""
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import signal
 import sys
@@ -11,10 +12,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from piezo_ros.bringup import load_bringup
+from piezo_ros.cli.piezo_ros import main
+from piezo_ros.errors import ConfigError
+
 from conftest import CONFIG, REPO
 from nodes_support import Launcher, alive
-from piezo_ros.cli.piezo_ros import load_bringup, main
-from piezo_ros.errors import ConfigError
 
 
 def _load_launch_module(path: Path):
@@ -62,11 +65,11 @@ def test_ros_args_order_files_before_inline_values(tmp_path):
 
 @pytest.mark.parametrize(("text", "match"), [
     ("nodes: []", r"nodes = \[\], must be a non-empty list"),
-    ("nodes:\n  - {executable: plant_node, colour: red}", r"nodes\[0\]: unknown key\(s\) colour"),
+    ("nodes:\n  - {executable: plant_node, colour: red}", r"nodes\[0\]\.colour: unknown key\(s\) colour"),
     ("nodes:\n  - {name: x}", r"nodes\[0\] = .* must be a mapping with key 'executable'"),
-    ("nodes:\n  - {executable: a, params_file: missing.yaml}", r"params_file = 'missing.yaml': no such file"),
+    ("nodes:\n  - {executable: a, params_file: missing.yaml}", r"params_file = 'missing.yaml', no such file"),
     ("nodes:\n  - {executable: a}\n  - {executable: a}", r"duplicate node name"),
-    ("nodes: [\n  {executable: a", r"line \d+ not valid YAML"),
+    ("nodes: [\n  {executable: a", r"bad\.yaml:\d+: invalid YAML"),
     ("speed: 3\nnodes: [{executable: a}]", r"unknown key\(s\) speed"),
 ])
 def test_bad_bringup_names_file_key_and_rule(tmp_path, text, match):
@@ -94,7 +97,7 @@ def test_launch_file_imports_without_launch_and_matches_piezo_ros(monkeypatch):
     kws = module.node_kwargs("bringup_stage.yaml")
     ref = load_bringup(CONFIG / "bringup_stage.yaml").nodes
     assert [k["executable"] for k in kws] == [n.executable for n in ref]
-    for k, n in zip(kws, ref):
+    for k, n in zip(kws, ref, strict=False):
         assert k["package"] == "piezo_ros"
         assert k["name"] == n.name and k["namespace"] == n.namespace
         assert k["parameters"] == [*n.params_files, dict(n.parameters)]
@@ -206,10 +209,8 @@ def test_bringup_loader_survives_arbitrary_text(tmp_path, text):
     """Arbitrary bytes-as-text: a Bringup or a ConfigError."""
     p = tmp_path / "fuzz.yaml"
     p.write_text(text)
-    try:
+    with contextlib.suppress(ConfigError):
         load_bringup(p)
-    except ConfigError:
-        pass
 
 
 @settings(max_examples=200, deadline=None)

@@ -35,13 +35,12 @@ def _ref(t: float) -> float:
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     """Run the script; return what the test plant sent and what the controller answered."""
-    from piezo_msgs.msg import ControllerState
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
-    from piezo_msgs.msg import Command
     from sensor_msgs.msg import JointState
 
-    from piezo_ros.nodes._common import SAMPLE_QOS
+    from piezo_msgs.msg import Command, ControllerState
+    from piezo_ros.nodes.qos import SAMPLE_QOS
     from piezo_ros.physics import Plant, load_preset
 
     desc = load_preset(PRESET)
@@ -155,7 +154,7 @@ def run(tmp_path_factory):
             m.position = [y_stuck]
             n0 = len(cmds)
             pub_y.publish(m)
-            assert h.spin_until(lambda: len(cmds) > n0, 10.0)
+            assert h.spin_until(lambda n0=n0: len(cmds) > n0, 10.0)
             stuck_cmds.append(cmds[n0])
         h.spin_for(0.1)
         rec["stuck_cmds"] = stuck_cmds
@@ -176,7 +175,7 @@ def run(tmp_path_factory):
             m.position = [1.0e-5]
             n0 = len(cmds)
             pub_y.publish(m)
-            replies.append(h.spin_until(lambda: len(cmds) > n0, 5.0))
+            replies.append(h.spin_until(lambda n0=n0: len(cmds) > n0, 5.0))
         rec["reset_replies"] = replies
         h.spin_for(0.2)
         rec["log"] = ctrl.text()

@@ -25,10 +25,10 @@ def run(tmp_path_factory):
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
-    from piezo_msgs.msg import Command
     from std_msgs.msg import String
 
-    from piezo_ros.nodes._common import SAMPLE_QOS, STATUS_QOS
+    from piezo_msgs.msg import Command
+    from piezo_ros.nodes.qos import SAMPLE_QOS, STATUS_QOS
     from piezo_ros.physics import load_preset
 
     t_step_ns = round(load_preset(PRESET).sample_time * 1e9)

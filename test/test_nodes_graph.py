@@ -12,7 +12,6 @@ import math
 import os
 import re
 import signal
-import textwrap
 import time
 from typing import Any
 
@@ -20,8 +19,16 @@ import numpy as np
 import pytest
 
 from conftest import CONFIG
-from nodes_support import (Launcher, alive, assert_plant_holds_last_command, first_new_command, harness,
-                           node_process, sample_index, status_values)
+from nodes_support import (
+    Launcher,
+    alive,
+    assert_plant_holds_last_command,
+    first_new_command,
+    harness,
+    node_process,
+    sample_index,
+    status_values,
+)
 
 pytestmark = pytest.mark.ros
 
@@ -63,10 +70,10 @@ def _rms_offline(n: int, t_from: float, k_first_ref: int = 0) -> float:
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     from diagnostic_msgs.msg import DiagnosticArray
-    from piezo_msgs.msg import Command, ControllerState
     from sensor_msgs.msg import JointState
 
-    from piezo_ros.nodes._common import SAMPLE_QOS, STATUS_QOS
+    from piezo_msgs.msg import Command, ControllerState
+    from piezo_ros.nodes.qos import SAMPLE_QOS, STATUS_QOS
 
     tmp = tmp_path_factory.mktemp("graph")
     bringup = tmp / "bringup.yaml"

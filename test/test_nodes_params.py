@@ -6,13 +6,14 @@ import math
 import pytest
 import yaml
 
-from conftest import CONFIG
 from piezo_ros.errors import ConfigError
-from piezo_ros.nodes._common import ParamSpec, param_table
 from piezo_ros.nodes.controller_node import PARAMS as CONTROLLER_PARAMS
 from piezo_ros.nodes.controller_node import ReferenceBuffer, parse_gains
+from piezo_ros.nodes.params import ParamSpec, param_table
 from piezo_ros.nodes.plant_node import PARAMS as PLANT_PARAMS
 from piezo_ros.nodes.reference_node import PARAMS as REFERENCE_PARAMS
+
+from conftest import CONFIG
 
 FILES = {
     "plant_params.yaml": PLANT_PARAMS,
@@ -84,7 +85,7 @@ def test_descriptor_carries_unit_and_range():
 
 def test_invalid_default_is_a_config_error():
     """A spec whose default breaks its own rule cannot be built."""
-    with pytest.raises(ConfigError, match="default 5.0 invalid"):
+    with pytest.raises(ConfigError, match=r"default 5\.0 invalid"):
         ParamSpec("x", 5.0, "x", hi=1.0)
 
 

@@ -39,10 +39,10 @@ def lockstep_run(tmp_path_factory):
     """Drive N samples, then go silent for N_IDLE timeouts; return everything observed."""
     from diagnostic_msgs.msg import DiagnosticArray
     from rosgraph_msgs.msg import Clock
-    from piezo_msgs.msg import Command
     from sensor_msgs.msg import JointState
 
-    from piezo_ros.nodes._common import CLOCK_QOS, SAMPLE_QOS, STATUS_QOS
+    from piezo_msgs.msg import Command
+    from piezo_ros.nodes.qos import CLOCK_QOS, SAMPLE_QOS, STATUS_QOS
     from piezo_ros.physics import load_preset
 
     desc = load_preset(PRESET)
@@ -163,10 +163,10 @@ def test_lockstep_timeout_holds_the_last_command(lockstep_run):
 def gripper_run(tmp_path_factory):
     """The ch. 11 gripper plant: joint_states and force for a command ramp into contact."""
     from geometry_msgs.msg import WrenchStamped
-    from piezo_msgs.msg import Command
     from sensor_msgs.msg import JointState
 
-    from piezo_ros.nodes._common import SAMPLE_QOS
+    from piezo_msgs.msg import Command
+    from piezo_ros.nodes.qos import SAMPLE_QOS
     from piezo_ros.physics import load_preset
 
     preset = "ch11_gripper"
@@ -231,11 +231,11 @@ def late_command_run(tmp_path_factory):
     """Lock-step where one reply comes after the timeout, one twice, one stamped ahead."""
     from builtin_interfaces.msg import Time
     from diagnostic_msgs.msg import DiagnosticArray
-    from piezo_msgs.msg import Command
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Header
 
-    from piezo_ros.nodes._common import SAMPLE_QOS, STATUS_QOS
+    from piezo_msgs.msg import Command
+    from piezo_ros.nodes.qos import SAMPLE_QOS, STATUS_QOS
 
     log = tmp_path_factory.mktemp("late") / "plant.log"
     params = {"plant": PRESET, "seed": SEED, "mode": "lockstep",
@@ -305,11 +305,11 @@ def test_late_and_duplicate_commands_counted_as_stale(late_command_run):
 def test_lockstep_start_waits_for_the_listed_topics(tmp_path):
     """wait_for_topics: no sample 0 while `probe` lacks a subscriber (its publisher alone is not
     enough), then the first sample within seconds of one appearing."""
-    from piezo_msgs.msg import Command
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Empty
 
-    from piezo_ros.nodes._common import SAMPLE_QOS
+    from piezo_msgs.msg import Command
+    from piezo_ros.nodes.qos import SAMPLE_QOS
 
     ns = NS + "_topics"
     params = {"plant": PRESET, "mode": "lockstep", "lockstep_timeout": 5.0, "wait_for_topics": "probe"}

@@ -30,7 +30,7 @@ def run(tmp_path_factory):
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
 
-    from piezo_ros.nodes._common import CLOCK_QOS, SAMPLE_QOS
+    from piezo_ros.nodes.qos import CLOCK_QOS, SAMPLE_QOS
 
     tmp = tmp_path_factory.mktemp("ref")
     csv = tmp / "traj.csv"

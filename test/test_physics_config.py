@@ -20,7 +20,6 @@ from piezo_ros.physics import (
     preset_path,
     save_plant,
 )
-from piezo_ros.physics import description as description_mod
 
 REPO = Path(__file__).resolve().parents[1]
 EXPECTED_PRESETS = {"ch3_bimorph", "ch4_stage", "ch6_bimorph", "ch7_stage", "ch11_gripper"}
@@ -41,7 +40,7 @@ def _line_of(path: Path, needle: str) -> int:
 def test_preset_names_lists_every_book_preset_and_no_parameter_files() -> None:
     """config/plant_<name>.yaml presets are found; plant_params.yaml (node file) is not one."""
     names = set(preset_names())
-    assert EXPECTED_PRESETS <= names
+    assert names >= EXPECTED_PRESETS
     assert "params" not in names
 
 
@@ -81,7 +80,7 @@ def test_negative_gain_names_file_line_key_value_and_rule(tmp_path: Path) -> Non
 
 @pytest.mark.parametrize(("old", "new", "pattern"), [
     ("  v_max: 10.0", "  v_max: -3.0", r"amplifier\.v_max = -3\.0, must be > v_min = -2\.0"),
-    ("  gain: 10.0", "  gian: 10.0", r"amplifier\.gian: unknown key \(allowed: gain, v_max, v_min\)"),
+    ("  gain: 10.0", "  gian: 10.0", r":\d+: amplifier\.gian: unknown key\(s\) gian; allowed: gain, v_max, v_min"),
     ("  beta: 0.03", "  beta: fast", r"hysteresis\.beta = 'fast', must be a number"),
     ("  type: bouc_wen", "  type: preisach", r"hysteresis\.type = 'preisach', must be one of"),
     ("  den: [1.0, 183.7, 1.076e7]", "  den: [1.0, -183.7, 1.076e7]",
@@ -147,28 +146,14 @@ def test_unknown_preset_lists_the_available_ones() -> None:
         load_preset("../etc/passwd")
 
 
-def test_presets_come_from_the_ament_share_dir_when_installed(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """get_package_share_directory('piezo_ros')/config is searched first, the source tree after."""
-    import ament_index_python.packages as packages
+def test_presets_come_from_the_package_config_dir() -> None:
+    """Every preset is config/plant_<name>.yaml of the package (the one lookup of piezo_ros.config)."""
+    from piezo_ros.config import config_dir
 
-    (tmp_path / "config").mkdir()
-    text = preset_path("ch4_stage").read_text(encoding="utf-8")
-    (tmp_path / "config" / "plant_shared_only.yaml").write_text(
-        text.replace("name: ch4_stage", "name: shared_only"), encoding="utf-8")
-    (tmp_path / "config" / "plant_ch4_stage.yaml").write_text(
-        text.replace("gain: 10.0", "gain: 20.0"), encoding="utf-8")
-    monkeypatch.setattr(packages, "get_package_share_directory", lambda name: str(tmp_path))
-    assert load_preset("shared_only").name == "shared_only"
-    assert load_preset("ch4_stage").amplifier.gain == 20.0
-    assert "ch3_bimorph" in preset_names()  # still found in the source tree
-
-    def missing(name: str) -> str:
-        raise packages.PackageNotFoundError(name)
-
-    monkeypatch.setattr(packages, "get_package_share_directory", missing)
-    assert description_mod._preset_dirs() == [REPO / "config"]
-    assert load_preset("ch4_stage").amplifier.gain == 10.0
+    names = preset_names()
+    assert names == sorted(p.stem.removeprefix("plant_") for p in (REPO / "config").glob("plant_*.yaml")
+                           if not p.stem.endswith("params"))
+    assert all(preset_path(n) == config_dir() / f"plant_{n}.yaml" for n in names)
 
 
 def test_physics_imports_and_runs_with_rclpy_blocked() -> None:

@@ -75,7 +75,7 @@ def _step_loop(plant: Plant, u: np.ndarray) -> dict[str, np.ndarray]:
              "saturated", "t")}
 
 
-def _assert_same(loop: dict[str, np.ndarray], sim, rel: float = 1e-12) -> None:  # noqa: ANN001
+def _assert_same(loop: dict[str, np.ndarray], sim, rel: float = 1e-12) -> None:
     scale = float(np.max(np.abs(sim.position_true))) or 1.0
     np.testing.assert_allclose(loop["position_true"], sim.position_true, rtol=0, atol=rel * scale)
     np.testing.assert_allclose(loop["position"], sim.position, rtol=0,
@@ -226,7 +226,7 @@ def test_creep_matches_its_closed_form() -> None:
     with_creep = Plant(dataclasses.replace(BASE, creep=creep)).simulate(u).position_true
     without = Plant(BASE).simulate(u).position_true
     t = np.arange(2000) * T
-    closed = 5.0 * sum(g * (1 - np.exp(-t / tau)) for g, tau in zip(creep.gains, creep.time_constants))
+    closed = 5.0 * sum(g * (1 - np.exp(-t / tau)) for g, tau in zip(creep.gains, creep.time_constants, strict=False))
     np.testing.assert_allclose(with_creep - without, closed, rtol=0, atol=1e-12 * closed.max())
     np.testing.assert_allclose(creep.step_response(t) * 5.0, closed, rtol=1e-13, atol=1e-25)
 
@@ -293,14 +293,14 @@ def test_copied_and_pickled_plants_continue_identically(rng: np.random.Generator
     u = _command(300, rng)
     for x in u[:150]:
         plant.step(x)
-    twins = [copy.deepcopy(plant), pickle.loads(pickle.dumps(plant))]  # noqa: S301 - own object
+    twins = [copy.deepcopy(plant), pickle.loads(pickle.dumps(plant))]  # own object
     ref = [plant.step(x) for x in u[150:]]
     for twin in twins:
         assert [twin.step(x) for x in u[150:]] == ref
 
 
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
-def test_every_block_round_trips_through_yaml(variant: str, tmp_path) -> None:  # noqa: ANN001
+def test_every_block_round_trips_through_yaml(variant: str, tmp_path) -> None:
     """save_plant / load_plant and plant_to_mapping / plant_from_mapping are exact inverses."""
     from piezo_ros.physics import load_plant, plant_from_mapping, plant_to_mapping, save_plant
 

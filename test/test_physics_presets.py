@@ -17,20 +17,20 @@ from piezo_ros.physics import (
 )
 
 
-def _open_loop(name: str, f: float, lo: float, hi: float, periods: int = 2, **changes):  # noqa: ANN003, ANN202
+def _open_loop(name: str, f: float, lo: float, hi: float, periods: int = 2, **changes):
     """True position over the last period of a (lo..hi) V cosine at f Hz, from rest."""
     desc = load_preset(name)
     if changes:
         desc = dataclasses.replace(desc, **changes)
     T = desc.sample_time
-    n_per = int(round(1.0 / (f * T)))
+    n_per = round(1.0 / (f * T))
     t = np.arange(periods * n_per) * T
     u = (lo + hi) / 2 - (hi - lo) / 2 * np.cos(2 * math.pi * f * t)
     y = Plant(desc).simulate(u).position_true
     return u[-n_per:], y[-n_per:]
 
 
-def _mode(desc) -> tuple[float, float]:  # noqa: ANN001
+def _mode(desc) -> tuple[float, float]:
     """(natural frequency [Hz], damping ratio) of the dominant (lowest) pole pair."""
     _, den = linear_model(desc)
     p = min((r for r in np.roots(den) if r.imag > 0), key=abs)

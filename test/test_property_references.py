@@ -12,12 +12,15 @@
 from __future__ import annotations
 
 import bisect
+import contextlib
+import itertools
 import math
 import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
@@ -102,7 +105,7 @@ def test_multisine_is_the_sum_of_its_sines(data: Any, n: int, o: float, t: list[
         [-math.pi * k * (k - 1) / n for k in range(1, n + 1)]          # Schroeder phases (docstring)
     kw = {"phases": ph} if give_phases else {}
     r = make_reference("multisine", amplitudes=a, frequencies=f, offset=o, **kw)
-    want = [o + sum(ai * math.sin(2 * math.pi * fi * x + pi) for ai, fi, pi in zip(a, f, ph)) for x in t]
+    want = [o + sum(ai * math.sin(2 * math.pi * fi * x + pi) for ai, fi, pi in zip(a, f, ph, strict=False)) for x in t]
     _close(r(np.array(t)), want, sum(map(abs, a)) + abs(o))
 
 
@@ -126,7 +129,7 @@ tables = st.lists(st.tuples(st.floats(0.0, 100.0), finite), min_size=1, max_size
 def test_table_interpolates_and_repeats(rows: list[tuple[float, float]], t: list[float], repeat: bool) -> None:
     tt = [r[0] for r in rows]
     vv = [r[1] for r in rows]
-    assume(all(b - a > 1e-6 for a, b in zip(tt, tt[1:])))
+    assume(all(b - a > 1e-6 for a, b in itertools.pairwise(tt)))
     r = make_reference("table", times=tt, values=vv, repeat=repeat)
     period = tt[-1] - tt[0]
     for x in t:
@@ -141,11 +144,11 @@ def test_csv_reads_what_table_reads(rows: list[tuple[float, float]], header: boo
                                     crlf: bool, spaces: bool, scale: float, t: list[float]) -> None:
     tt = [r[0] for r in rows]
     vv = [r[1] for r in rows]
-    assume(all(b - a > 1e-6 for a, b in zip(tt, tt[1:])))
+    assume(all(b - a > 1e-6 for a, b in itertools.pairwise(tt)))
     sep = ", " if spaces else ","
     lines = (["t,x"] if header else []) + [f"{a!r}{sep}{b / scale!r}" for a, b in rows]
     if comments:
-        lines = ["# a trajectory", ""] + lines[:1] + ["", "  # note"] + lines[1:]
+        lines = ["# a trajectory", "", *lines[:1], "", "  # note", *lines[1:]]
     path = _TMP / "traj.csv"
     path.write_bytes(("\r\n" if crlf else "\n").join(lines).encode())
     r = make_reference("csv", path=str(path), column=1, time_column=0, scale=scale)
@@ -240,19 +243,15 @@ def test_reference_node_build_gives_a_reference_or_a_config_error(kind: str, par
 
     if "path" in params:
         params["path"] = "no_such_trajectory.csv"
-    try:
+    with contextlib.suppress(ConfigError):
         build_reference(kind, params)
-    except ConfigError:
-        pass
 
 
 def test_deeply_nested_param_text_is_a_config_error() -> None:
     from piezo_ros.nodes.reference_node import parse_params
 
-    try:
+    with pytest.raises(ConfigError, match=r"not valid YAML"):
         parse_params("{a: " + "[" * 3000 + "]" * 3000 + "}")
-    except ConfigError:
-        pass
 
 
 # ---------------------------------------------------------------- the controller's set-point buffer

@@ -73,7 +73,7 @@ def test_parser_agrees_with_the_one_regex_grammar(text: str) -> None:
         got = parse_selector(text)
     except SelectorError as err:
         assert want is None, (text, want, str(err))
-        assert repr(text) in str(err) or "selector" in str(err)
+        assert str(err).startswith(f"selector {text!r}: "), (text, str(err))
         return
     assert want is not None, (text, got)
     assert (got.topic, got.path) == want

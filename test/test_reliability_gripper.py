@@ -29,8 +29,15 @@ import numpy as np
 import pytest
 
 from conftest import CONFIG
-from nodes_support import (Launcher, assert_plant_holds_last_command, executable, first_new_command, harness,
-                           sample_index, status_values)
+from nodes_support import (
+    Launcher,
+    assert_plant_holds_last_command,
+    executable,
+    first_new_command,
+    harness,
+    sample_index,
+    status_values,
+)
 
 pytestmark = pytest.mark.ros
 
@@ -65,7 +72,7 @@ def _bringup(tmp: Path) -> Path:
 
 def _start_by_hand(bringup: Path, exe: str, log: Path) -> subprocess.Popen[bytes]:
     """Restart a node exactly as the launcher started it (same command line)."""
-    from piezo_ros.cli.piezo_ros import load_bringup
+    from piezo_ros.bringup import load_bringup
 
     spec = next(n for n in load_bringup(bringup).nodes if n.executable == exe)
     fh = log.open("wb")
@@ -80,11 +87,11 @@ class _World:
     def __init__(self, h: Any) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import WrenchStamped
-        from piezo_msgs.msg import Command, ControllerState, ForceEstimate, GraspStatus
-        from piezo_msgs.srv import Grasp
         from sensor_msgs.msg import JointState
 
-        from piezo_ros.nodes._common import SAMPLE_QOS, STATUS_QOS
+        from piezo_msgs.msg import Command, ControllerState, ForceEstimate, GraspStatus
+        from piezo_msgs.srv import Grasp
+        from piezo_ros.nodes.qos import SAMPLE_QOS, STATUS_QOS
 
         self.h = h
         n = h.node

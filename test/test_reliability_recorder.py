@@ -57,7 +57,7 @@ def _bringup(tmp: Path) -> Path:
 def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     from diagnostic_msgs.msg import DiagnosticArray
 
-    from piezo_ros.nodes._common import STATUS_QOS
+    from piezo_ros.nodes.qos import STATUS_QOS
 
     tmp = tmp_path_factory.mktemp("rel_rec")
     rec: dict[str, Any] = {"tmp": tmp}

@@ -20,8 +20,8 @@ which can corrupt the measurement.  In order:
 from __future__ import annotations
 
 import math
-import re
 import os
+import re
 import signal
 import subprocess
 import time
@@ -50,7 +50,8 @@ def _bringup(tmp: Path) -> Path:
     # the ch. 6 bimorph: 250 Hz (T = 4 ms), a rate a Python graph keeps in free-running on 2 shared cores
     text = text.replace("  plant: ch4_stage", f"  plant: {PLANT}")
     assert f"plant: {PLANT}" in text
-    old = '    parameters: {wait_for_nodes: "controller_node,reference_node", wait_for_topics: reference}   # sample 0 once all are up and connected'
+    old = ('    parameters: {wait_for_nodes: "controller_node,reference_node", '
+           'wait_for_topics: reference}   # sample 0 once all are up and connected')
     assert old in text, text
     text = text.replace(old, f"    parameters: {{mode: free_running, lockstep_timeout: {SILENCE}, status_period: 0.1, "
                              f"safe_after_timeouts: 1, safe_command: {SAFE}}}\n"
@@ -69,11 +70,10 @@ class _World:
 
     def __init__(self, h: Any) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
-        from piezo_msgs.msg import ControllerState
-        from piezo_msgs.msg import Command
         from sensor_msgs.msg import JointState
 
-        from piezo_ros.nodes._common import SAMPLE_QOS, STATUS_QOS
+        from piezo_msgs.msg import Command, ControllerState
+        from piezo_ros.nodes.qos import SAMPLE_QOS, STATUS_QOS
 
         n = h.node
         self.h = h
@@ -268,7 +268,7 @@ def _sequence(h: Any, w: _World, la: Launcher, bringup: Path, tmp: Path, rec: di
     w.cmd(SAFE)                                       # what the plant applies once silent again
     h.spin_for(SILENCE + 0.4)
     rec["before_restart"] = dict(w.plant[-1])
-    from piezo_ros.cli.piezo_ros import load_bringup
+    from piezo_ros.bringup import load_bringup
 
     spec = next(n for n in load_bringup(bringup).nodes if n.executable == "controller_node")
     k = len(w.states)
@@ -369,7 +369,7 @@ def test_silent_measurement_watchdog_holds_and_plant_reports_silence(run) -> Non
 def test_bad_setpoints_are_rejected_logged_and_control_continues(run) -> None:
     log = _log(run, "controller_node")
     assert "reference rejected: position nan not finite" in log
-    assert "reference rejected: position inf" in log or "inf not finite" in log
+    assert "reference rejected: position inf not finite" in log
     assert "beyond the limits" in log
     assert "out of order" in log
     states = run["bad_ref_states"]
@@ -421,7 +421,7 @@ def test_nan_inf_commands_rejected_and_kilovolt_clamped(run) -> None:
     assert int(b["saturated_samples"]) > int(a["saturated_samples"]), b
     assert "saturated at sample" in b["events"]
     assert re.search(r"command 1000 V beyond the amplifier limits; clamped to 10 V", _log(run, "plant_node"))
-    assert "rejected command nan" in b["events"] or "rejected command" in b["events"]
+    assert "rejected command nan" in b["events"], b["events"]
 
 
 def test_restarted_controller_starts_from_the_held_command(run) -> None:

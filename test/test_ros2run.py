@@ -13,7 +13,7 @@ from conftest import REPO
 
 pytestmark = pytest.mark.ros
 
-import ament_index_python.packages as ament_index  # noqa: E402
+import ament_index_python.packages as ament_index
 
 
 def _setup_py_entry_points() -> dict[str, str]:
@@ -49,10 +49,10 @@ def test_every_entry_point_resolves_under_lib_piezo_ros():
 
 def test_piezo_ros_resolver_matches_ros2run():
     """piezo-ros's get_executable_path gives the same file as ros2run's rule."""
-    from piezo_ros.cli.piezo_ros import get_executable_path
+    from piezo_ros.process import executable_path
 
     for name in _setup_py_entry_points():
-        assert get_executable_path(name) == _ros2run_resolve("piezo_ros", name)
+        assert executable_path(name) == _ros2run_resolve("piezo_ros", name)
 
 
 @pytest.mark.parametrize("exe", ["plant_node", "controller_node", "reference_node"])

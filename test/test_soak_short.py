@@ -46,7 +46,7 @@ def test_no_sample_lost_once_recording_started(soak) -> None:
 
 def test_every_published_sample_is_in_the_bag(soak) -> None:
     """5 per-sample topics x N stamps, plus the gap-free set-point run: recorded == sent."""
-    _, text, fig = soak
+    _, _text, fig = soak
     topics = fig["topics"]
     for name in ("joint_states", "force", "force_estimate", "force_observer_state", "controller_state"):
         t = topics[f"/gripper/{name}"]

@@ -77,12 +77,12 @@ def _decompressor(name: str) -> Callable[[bytes, int], bytes]:
         return lambda data, _size: data
     if name == "zstd":
         try:
-            from compression import zstd  # type: ignore[import-not-found]  # noqa: PLC0415
+            from compression import zstd  # type: ignore[import-not-found]
         except ImportError:
-            from backports import zstd  # type: ignore[no-redef]  # noqa: PLC0415
+            from backports import zstd  # type: ignore[no-redef]
         return lambda data, _size: zstd.decompress(data)
     if name == "lz4":
-        from lz4.frame import decompress  # type: ignore[import-untyped]  # noqa: PLC0415
+        from lz4.frame import decompress  # type: ignore[import-untyped]
 
         return lambda data, _size: decompress(data)
     msg = f"unsupported chunk compression {name!r}"
@@ -286,7 +286,7 @@ def _chunk(
         raw = _decompressor(compression)(bytes(data), size)
     except _Bad:
         raise
-    except Exception as err:  # noqa: BLE001 - any decompressor failure means a bad chunk
+    except Exception as err:  # any decompressor failure means a bad chunk
         msg = f"cannot decompress ({compression}): {err}"
         raise _Bad(msg) from None
     if len(raw) != size:
@@ -419,7 +419,7 @@ def scan_sqlite3(
                 defs[str(name)] = (str(enc), str(text), str(digest))
         select = ["id", "name", "type", "serialization_format"]
         select += [c for c in ("offered_qos_profiles", "type_description_hash") if c in cols]
-        for row in cur.execute(f"SELECT {', '.join(select)} FROM topics"):  # noqa: S608
+        for row in cur.execute(f"SELECT {', '.join(select)} FROM topics"):
             rec = dict(zip(select, row, strict=True))
             enc, text, digest = defs.get(str(rec["type"]), ("", "", ""))
             scan.connections[int(rec["id"])] = RawConnection(
@@ -442,7 +442,7 @@ def scan_sqlite3(
             where = f" WHERE topic_id IN ({', '.join('?' * len(ids))})" if ids else " WHERE 0"
             args = tuple(ids)
         for topic_id, stamp, data in cur.execute(
-            f"SELECT {what} FROM messages{where} ORDER BY timestamp, id", args  # noqa: S608
+            f"SELECT {what} FROM messages{where} ORDER BY timestamp, id", args
         ):
             if not (isinstance(topic_id, int) and isinstance(stamp, int) and 0 <= stamp < 1 << 63
                     and isinstance(data, (bytes, str))):

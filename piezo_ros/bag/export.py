@@ -75,7 +75,7 @@ def resample(series: Mapping[str, Series], rate_hz: float) -> Table:
     if end < start:
         msg = f"the series do not overlap in time ({start:.6f} s > {end:.6f} s)"
         raise ConfigError(msg)
-    n = int(math.floor((end - start) * rate_hz + 1e-9)) + 1
+    n = math.floor((end - start) * rate_hz + 1e-9) + 1
     grid = start + np.arange(n, dtype=np.float64) / rate_hz
     cols = np.column_stack([np.interp(grid, t, v) for t, v in cleaned.values()])
     return Table(grid, list(cleaned), cols)

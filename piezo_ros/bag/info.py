@@ -8,18 +8,19 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
 from piezo_ros.bag.reader import open_bag
 from piezo_ros.errors import BagError
-from piezo_ros.timebase import NS_PER_S
+from piezo_ros.timebase import NS_PER_S, format_ns, stamp_to_ns
 
 if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
 
-__all__ = ["BagInfo", "GAP_FACTOR", "TopicStats", "bag_info", "format_info", "period_stats"]
+__all__ = ["GAP_FACTOR", "BagInfo", "TopicStats", "bag_info", "cdr_header_stamp", "format_info",
+           "period_stats"]
 
 GAP_FACTOR = 3.0
 """An interval longer than this many median periods is a gap."""
@@ -87,7 +88,7 @@ def period_stats(t_ns: np.ndarray) -> tuple[float, float, int, int]:
     period = float(np.median(positive))
     gaps = int(np.count_nonzero(dt > GAP_FACTOR * period))
     span = float(np.sum(dt))
-    drops = max(0, int(round(span / period)) + 1 - int(t_ns.size))
+    drops = max(0, round(span / period) + 1 - int(t_ns.size))
     return period, float(dt.max()), gaps, drops
 
 
@@ -113,7 +114,7 @@ def bag_info(path: str | Path, *, typestore: Typestore | None = None) -> BagInfo
             store, _ = bag.decoder(conn)
             stamped[conn.topic] = store is not None and _header_first(store, conn.msgtype)
         if stamped[conn.topic]:
-            ns = _cdr_header_stamp(data)
+            ns = cdr_header_stamp(data)
             if ns is not None:
                 stamp.setdefault(conn.topic, []).append(ns)
     metas = bag.topics()
@@ -122,7 +123,7 @@ def bag_info(path: str | Path, *, typestore: Typestore | None = None) -> BagInfo
         times = np.asarray(log.get(name, []), dtype=np.int64)
         stamps = np.asarray(stamp.get(name, []), dtype=np.int64)
         use_header = stamps.size == times.size and stamps.size > 1 and bool(np.any(stamps > 0))
-        period, max_dt, gaps, drops = period_stats(stamps if use_header else times)
+        period, _max_dt, gaps, drops = period_stats(stamps if use_header else times)
         _, max_log, log_gaps, _ = period_stats(times)
         stats.append(
             TopicStats(
@@ -172,18 +173,21 @@ def _header_first(store: Typestore, msgtype: str) -> bool:
     return bool(fields) and fields[0][0] == "header" and fields[0][1][1] == "std_msgs/msg/Header"
 
 
-def _cdr_header_stamp(data: bytes | memoryview) -> int | None:
+class _Stamp(NamedTuple):
+    sec: int
+    nanosec: int
+
+
+def cdr_header_stamp(data: bytes | memoryview) -> int | None:
     """The header stamp of a CDR message whose first field is std_msgs/Header (4-byte
     encapsulation, then int32 sec, uint32 nanosec) without decoding the rest."""
     if len(data) < 12:
         return None
     little = data[1] == 1
     order = "little" if little else "big"
-    sec = int.from_bytes(data[4:8], order, signed=True)
-    nanosec = int.from_bytes(data[8:12], order, signed=False)
-    if nanosec >= NS_PER_S:
-        return None
-    return sec * NS_PER_S + nanosec
+    stamp = _Stamp(int.from_bytes(data[4:8], order, signed=True),
+                   int.from_bytes(data[8:12], order, signed=False))
+    return None if stamp.nanosec >= NS_PER_S else stamp_to_ns(stamp)
 
 
 def _size_text(n: int) -> str:
@@ -195,11 +199,6 @@ def _size_text(n: int) -> str:
     return f"{n} B"
 
 
-def _ns_text(ns: int) -> str:
-    sec, nanosec = divmod(int(ns), NS_PER_S)
-    return f"{sec}.{nanosec:09d}"
-
-
 def format_info(info: BagInfo) -> str:
     """Text in the layout of ``ros2 bag info``, then a rates/gaps/drops table."""
     lines = [
@@ -209,8 +208,8 @@ def format_info(info: BagInfo) -> str:
         f"Metadata version:  {info.version if info.version is not None else 'none (not closed)'}",
         f"ROS distro:        {info.ros_distro or '-'}",
         f"Duration:          {info.duration_s:.9f}s",
-        f"Start:             {_ns_text(info.start_ns)}",
-        f"End:               {_ns_text(info.end_ns)}",
+        f"Start:             {format_ns(info.start_ns)}",
+        f"End:               {format_ns(info.end_ns)}",
         f"Messages:          {info.message_count}",
         "Topic information:",
     ]

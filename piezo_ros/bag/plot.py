@@ -52,17 +52,17 @@ def _label(series: Series) -> str:
     return f"{series.selector} [{unit}]" if unit else series.selector
 
 
-def _figure(rows: int, cols: int = 1):  # noqa: ANN202
-    import matplotlib  # noqa: PLC0415
+def _figure(rows: int, cols: int = 1):
+    import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(rows, cols, sharex=True, figsize=(9, 2.4 * rows + 0.8), squeeze=False)
     return plt, fig, axes
 
 
-def _save(plt, fig, out: str | Path) -> None:  # noqa: ANN001
+def _save(plt, fig, out: str | Path) -> None:
     out = Path(out)
     if out.suffix.lower() != ".png":
         plt.close(fig)

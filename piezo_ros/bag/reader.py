@@ -25,7 +25,7 @@ from piezo_ros.bag._storage import (
 from piezo_ros.bag.selector import Selector, SelectorError, parse_selector
 from piezo_ros.bag.typestore import make_typestore
 from piezo_ros.errors import BagError
-from piezo_ros.timebase import NS_PER_S
+from piezo_ros.timebase import NS_PER_S, stamp_to_ns
 
 if TYPE_CHECKING:
     from collections.abc import Iterable, Iterator, Sequence
@@ -176,14 +176,14 @@ class Bag:
         """A file-compressed storage file (``x.mcap.zstd``) decompressed into a temp file."""
         if self.compression_mode != "file" and file.suffix != ".zstd":
             return file
-        import atexit  # noqa: PLC0415
-        import shutil  # noqa: PLC0415
-        import tempfile  # noqa: PLC0415
+        import atexit
+        import shutil
+        import tempfile
 
         try:
-            from backports import zstd  # noqa: PLC0415
+            from backports import zstd
         except ImportError:  # Python >= 3.14
-            from compression import zstd  # type: ignore[import-not-found,no-redef]  # noqa: PLC0415
+            from compression import zstd  # type: ignore[import-not-found,no-redef]
         if file in self._plain:
             return self._plain[file]
         tmp = Path(tempfile.mkdtemp(prefix="piezo_bag_"))
@@ -192,7 +192,7 @@ class Bag:
         try:
             with zstd.open(file, "rb") as src, plain.open("wb") as dst:
                 shutil.copyfileobj(src, dst)
-        except Exception as err:  # noqa: BLE001 - a damaged archive raises anything
+        except Exception as err:  # a damaged archive raises anything
             scan.problem(f"cannot decompress ({self.compression_format or 'zstd'}): {err}")
         self._plain[file] = plain
         return plain
@@ -201,10 +201,10 @@ class Bag:
         if self.compression_mode != "message" or not data:
             return data
         try:
-            from backports import zstd  # noqa: PLC0415
+            from backports import zstd
 
             return zstd.decompress(bytes(data))
-        except Exception as err:  # noqa: BLE001
+        except Exception as err:
             scan.problem(f"cannot decompress a message: {err}")
             return b""
 
@@ -279,7 +279,7 @@ class Bag:
                     continue  # listed by topics(); read_series refuses to select it
                 try:
                     msg = store.deserialize_cdr(bytes(data), conn.msgtype)
-                except Exception:  # noqa: BLE001 - corrupt CDR raises anything
+                except Exception:  # corrupt CDR raises anything
                     bad[conn.topic] = bad.get(conn.topic, 0) + 1
                     continue
                 yield Message(conn.topic, conn.msgtype, stamp, msg)
@@ -318,7 +318,7 @@ def _make_decoder(base: Typestore, conn: RawConnection) -> tuple[Typestore | Non
     if known:
         try:
             ours = base.hash_rihs01(conn.msgtype)
-        except Exception:  # noqa: BLE001
+        except Exception:
             ours = ""
         if not conn.digest or conn.digest == ours:
             return base, ""
@@ -328,7 +328,7 @@ def _make_decoder(base: Typestore, conn: RawConnection) -> tuple[Typestore | Non
             store.register(_types_from_definition(conn))
             if conn.msgtype in store.fielddefs:
                 return store, "" if not known else "decoded with the definition stored in the bag"
-        except Exception as err:  # noqa: BLE001 - a corrupt definition raises anything
+        except Exception as err:  # a corrupt definition raises anything
             if known:
                 return base, f"definition in the bag unreadable ({err}); used the built-in one"
             return None, f"unknown type and unreadable definition in the bag: {err}"
@@ -349,7 +349,7 @@ def _load_metadata(path: Path, problems: list[str]) -> dict[str, Any] | None:
         data = yaml.safe_load(meta_path.read_text(encoding="utf-8"))
         info = data["rosbag2_bagfile_information"]
         if not isinstance(info, dict):
-            raise TypeError("rosbag2_bagfile_information is not a mapping")  # noqa: TRY301
+            raise TypeError("rosbag2_bagfile_information is not a mapping")
     except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError) as err:
         problems.append(f"{meta_path}: unreadable ({type(err).__name__}); scanned the files")
         return None
@@ -451,12 +451,12 @@ def _apply_topic_metadata(bag: Bag, info: dict[str, Any]) -> None:
         counts[name] = counts.get(name, 0) + count
         digest = meta.get("type_description_hash")
         if isinstance(digest, str) and digest:
-            bag._meta_digests[(name, msgtype)] = digest  # noqa: SLF001
+            bag._meta_digests[(name, msgtype)] = digest
         qos = meta.get("offered_qos_profiles")
         if isinstance(qos, str):
-            bag._meta_qos[(name, msgtype)] = qos  # noqa: SLF001
+            bag._meta_qos[(name, msgtype)] = qos
         elif isinstance(qos, list):
-            bag._meta_qos[(name, msgtype)] = yaml.safe_dump(qos)  # noqa: SLF001
+            bag._meta_qos[(name, msgtype)] = yaml.safe_dump(qos)
     bag.metadata_counts = counts
 
 
@@ -555,8 +555,7 @@ def read_series(
         by_topic.setdefault(sel.topic, []).append((key, res))
     for message in bag.messages(wanted):
         if header[message.topic]:
-            stamp = message.msg.header.stamp
-            t_ns = int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+            t_ns = stamp_to_ns(message.msg.header.stamp)
         else:
             t_ns = -1
         for key, res in by_topic[message.topic]:

@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.base import TypesysError
 
 from piezo_ros.errors import BagError
@@ -30,7 +30,7 @@ _SOURCE_MSG_DEFS = Path(__file__).resolve().parents[2] / "msg_defs"
 def _share_dirs() -> list[Path]:
     """Installed share dirs of piezo_ros and piezo_msgs (ament index, imported lazily)."""
     try:
-        from ament_index_python.packages import (  # noqa: PLC0415
+        from ament_index_python.packages import (
             PackageNotFoundError,
             get_package_share_directory,
         )

@@ -29,7 +29,7 @@ from rosbags.typesys.base import Nodetype
 from piezo_ros.bag.selector import Selector, parse_selector
 from piezo_ros.bag.typestore import make_typestore
 from piezo_ros.errors import BagError, ConfigError
-from piezo_ros.timebase import split_ns
+from piezo_ros.timebase import set_stamp
 
 if TYPE_CHECKING:
     from collections.abc import Mapping, Sequence
@@ -41,8 +41,8 @@ if TYPE_CHECKING:
     from piezo_ros._typing import Float1D
 
 __all__ = [
-    "BagWriter",
     "STORAGES",
+    "BagWriter",
     "default_message",
     "default_topic_type",
     "make_qos",
@@ -450,18 +450,16 @@ def write_series_bag(
             resolved[topic] = [(c.selector.resolve(store, msgtype), c.values) for c in tcols]
         except BagError as err:
             raise ConfigError(str(err)) from None
-    stamps = [t0_ns + int(round(x * 1e9)) for x in t_arr]
-    log_ns = [t0_ns + int(round(x * 1e9)) for x in logs]
+    stamps = [t0_ns + round(x * 1e9) for x in t_arr]
+    log_ns = [t0_ns + round(x * 1e9) for x in logs]
     with BagWriter(path, storage=storage, version=version, typestore=store) as writer:
         for topic in resolved:
             writer.add_topic(topic, types[topic], qos=[make_qos()])
         for k in range(t_arr.size):
-            sec, nanosec = split_ns(stamps[k])
             for topic, sels in resolved.items():
                 msg = default_message(store, types[topic])
                 if hasattr(msg, "header"):
-                    msg.header.stamp.sec = sec
-                    msg.header.stamp.nanosec = nanosec
+                    set_stamp(msg.header.stamp, stamps[k])
                 for sel, values in sels:
                     set_field(msg, sel.path, float(values[k]))
                 if types[topic] == "sensor_msgs/msg/JointState":

@@ -29,6 +29,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from piezo_ros.timebase import stamp_to_ns
+
 __all__ = ["bench_dds", "bench_lockstep_graph", "bench_pingpong_single", "build_parser", "main"]
 
 PRESET = "ch4_stage"
@@ -121,10 +123,10 @@ class _LockstepDriver:
     """Minimal controller for the real plant_node: one command per sample, counted."""
 
     def __init__(self, node: Any, n_total: int, preset: str) -> None:
-        from piezo_msgs.msg import Command
         from sensor_msgs.msg import JointState
 
-        from piezo_ros.nodes._common import SAMPLE_QOS
+        from piezo_msgs.msg import Command
+        from piezo_ros.nodes.qos import SAMPLE_QOS
 
         ns = node.get_namespace()
         self.proc = subprocess.Popen(
@@ -142,7 +144,7 @@ class _LockstepDriver:
         self.pending = False
 
     def _on_sample(self, m: Any) -> None:
-        t_ns = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+        t_ns = stamp_to_ns(m.header.stamp)
         if self.last_ns is not None:
             d = t_ns - self.last_ns
             if self.step_ns is None:
@@ -270,24 +272,24 @@ def bench_pingpong_single(n: int, repeats: int) -> float:
 
 
 def _plant_exe() -> str:
-    from piezo_ros.cli.piezo_ros import get_executable_path
+    from piezo_ros.process import executable_path
 
-    return get_executable_path("plant_node")
+    return executable_path("plant_node")
 
 
 def bench_lockstep_graph(n: int, preset: str = PRESET) -> float:
     """Samples/s of plant_node + controller_node processes, counted from controller_state."""
     import rclpy
-    from piezo_msgs.msg import ControllerState
 
-    from piezo_ros.cli.piezo_ros import get_executable_path
-    from piezo_ros.nodes._common import SAMPLE_QOS
+    from piezo_msgs.msg import ControllerState
+    from piezo_ros.nodes.qos import SAMPLE_QOS
+    from piezo_ros.process import executable_path
 
     common = ["-r", "__ns:=/benchg", "-p", f"plant:={preset}"]
-    plant = subprocess.Popen([get_executable_path("plant_node"), "--ros-args", *common,
+    plant = subprocess.Popen([executable_path("plant_node"), "--ros-args", *common,
                               "-p", "lockstep_timeout:=2.0"],
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    ctrl = subprocess.Popen([get_executable_path("controller_node"), "--ros-args", *common,
+    ctrl = subprocess.Popen([executable_path("controller_node"), "--ros-args", *common,
                              "-p", "algorithm:=pid",
                              "-p", "use_sim_time:=true"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -352,7 +354,7 @@ def main(argv: list[str] | None = None) -> int:
         out["python_loop_samples_per_s"] = sim["python_loop_samples_per_s"]
         out["simulate_ratio"] = sim["simulate_samples_per_s"] / sim["python_loop_samples_per_s"]
         out["core_sim"] = sim
-    except Exception as exc:  # noqa: BLE001 - report what could be measured
+    except Exception as exc:  # report what could be measured
         out["core_sim_error"] = f"{type(exc).__name__}: {exc}"
     out.update(bench_dds(n, reps))
     out["lockstep_goal_ratio"] = 0.8
@@ -361,7 +363,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         out["lockstep_graph_samples_per_s"] = bench_lockstep_graph(n)
         out["lockstep_graph_ratio"] = out["lockstep_graph_samples_per_s"] / pp["median"]
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:
         out["lockstep_graph_error"] = f"{type(exc).__name__}: {exc}"
     path = Path(args.out)
     path.parent.mkdir(parents=True, exist_ok=True)

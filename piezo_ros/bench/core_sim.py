@@ -70,7 +70,7 @@ def bench_simulate(preset: str = "ch4_stage", n: int = 200_000, repeats: int = 5
         "python_loop_samples_per_s": loop_rate,
         "ratio": sim_rate / loop_rate,
     }
-    period = int(round(2.0 / desc.sample_time))
+    period = round(2.0 / desc.sample_time)
     if n >= 2 * period:
         res = plant.simulate(u[: 2 * period])
         out["hysteresis_loop_width"] = hysteresis_loop_width(u[period: 2 * period],

@@ -23,13 +23,13 @@ every check holds.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import shutil
-import struct
 import sys
 import time
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -45,8 +45,6 @@ DEFAULT_OUTPUT = "bench_output/soak.json"
 SOAK_LOCKSTEP_TIMEOUT = 5.0              # [s] plant lockstep_timeout during the soak
 RSS_GROWTH_BOUND_MB = 25.0               # per node process, warm-up mark -> end
 WARMUP_FRACTION = 0.1                    # the "start" RSS is taken after this much of the run
-SHORT_GRASP = {"hold_time": 0.6, "approach_speed": 1.0e-4}   # as `make demo --short`
-SCHEMES = ("switching", "monitoring")
 
 
 class SoakError(RuntimeError):
@@ -68,15 +66,6 @@ def read_rss_mb(pid: int) -> dict[str, float]:
     return out
 
 
-def _header_stamp_ns(data: bytes | memoryview) -> int | None:
-    """Header stamp of a CDR message whose first field is std_msgs/Header, without decoding."""
-    if len(data) < 12:
-        return None
-    fmt = "<iI" if data[1] == 1 else ">iI"
-    sec, nsec = struct.unpack_from(fmt, data, 4)
-    return sec * 1_000_000_000 + nsec
-
-
 # ---------------------------------------------------------------- bag analysis
 def analyse_soak_bag(bag_path: Path, n_samples: int, *, ns: str = NS,
                      sample_time_ns: int = SAMPLE_TIME_NS) -> dict[str, Any]:
@@ -84,6 +73,7 @@ def analyse_soak_bag(bag_path: Path, n_samples: int, *, ns: str = NS,
     import numpy as np
 
     from piezo_ros.bag import open_bag
+    from piezo_ros.bag.info import cdr_header_stamp
 
     bag = open_bag(bag_path)
     stamps: dict[str, list[int]] = {}
@@ -92,7 +82,7 @@ def analyse_soak_bag(bag_path: Path, n_samples: int, *, ns: str = NS,
     for conn, _log_ns, data in bag.raw_messages():
         topic = conn.topic
         counts[topic] = counts.get(topic, 0) + 1
-        s = _header_stamp_ns(data)
+        s = cdr_header_stamp(data)
         if s is not None:
             stamps.setdefault(topic, []).append(s)
         if topic == f"/{ns}/grasp_status":
@@ -139,7 +129,7 @@ def analyse_soak_bag(bag_path: Path, n_samples: int, *, ns: str = NS,
     meta = bag.metadata_counts or {}
     meta_ok = bool(meta) and all(meta.get(t) == c for t, c in counts.items())
     # grasp cycles: returns to OPEN (grasp_status repeats the phase at status_rate)
-    cycles = sum(1 for (_, p, _), (_, q, _) in zip(phases, phases[1:]) if q == "open" and p != "open")
+    cycles = sum(1 for (_, p, _), (_, q, _) in itertools.pairwise(phases) if q == "open" and p != "open")
     # the plant stops at max_samples: the supervisor then aborts ("plant lost"); not a soak fault
     t_end = (n_samples - 1) * sample_time_ns
     aborts = [e for s, p, e in phases if e.startswith("abort") and not (s >= t_end and "lost" in e)]
@@ -157,93 +147,19 @@ def analyse_soak_bag(bag_path: Path, n_samples: int, *, ns: str = NS,
 
 
 # ---------------------------------------------------------------- the run
-def _bringup() -> Path:
-    from piezo_ros.demo import DEFAULT_BRINGUP, _bringup_path
-
-    return _bringup_path(DEFAULT_BRINGUP)
-
-
-class _Driver:
-    """In-process rclpy node: follows plant_status and grasp_status, asks for grasps."""
-
-    def __init__(self) -> None:
-        import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
-        from piezo_msgs.msg import GraspStatus
-        from piezo_msgs.srv import Grasp
-
-        from piezo_ros.nodes._common import STATUS_QOS
-
-        self.rclpy = rclpy
-        rclpy.init(args=["piezo_ros_soak"])
-        self.node = rclpy.create_node("soak_driver")
-        self.Grasp = Grasp
-        self.client = self.node.create_client(Grasp, f"/{NS}/grasp")
-        self.plant: dict[str, str] = {}
-        self.phase = ""
-        self.status_msgs = {"grasp_status": 0, "plant_status": 0}
-        self.node.create_subscription(DiagnosticArray, f"/{NS}/plant_status", self._on_plant, STATUS_QOS)
-        self.node.create_subscription(GraspStatus, f"/{NS}/grasp_status", self._on_grasp, STATUS_QOS)
-        self._future: Any = None
-        self._next_request = 0.0
-        self.requests = 0
-        self.refused = 0
-
-    def _on_plant(self, msg: Any) -> None:
-        self.status_msgs["plant_status"] += 1
-        if msg.status:
-            self.plant = {kv.key: kv.value for kv in msg.status[0].values}
-
-    def _on_grasp(self, msg: Any) -> None:
-        self.status_msgs["grasp_status"] += 1
-        self.phase = msg.phase
-
-    def wired(self) -> bool:
-        n = self.node
-        return (self.client.service_is_ready()
-                and n.count_subscribers(f"/{NS}/joint_states") >= 3
-                and n.count_subscribers(f"/{NS}/controller_state") >= 2     # supervisor, recorder
-                and n.count_subscribers(f"/{NS}/grasp_status") >= 2)
-
-    def keep_grasping(self) -> None:
-        """Request the next grasp (alternating schemes) whenever the supervisor is idle."""
-        if self._future is not None:
-            if not self._future.done():
-                return
-            res = self._future.result()
-            self._future = None
-            if res is not None and res.accepted:
-                self.requests += 1
-                self.phase = "closing"
-            else:
-                self.refused += 1
-                self._next_request = time.monotonic() + 0.2
-            return
-        if self.phase in ("", "idle", "open", "aborted") and time.monotonic() >= self._next_request:
-            scheme = SCHEMES[self.requests % len(SCHEMES)]
-            req = self.Grasp.Request(action="grasp", scheme=scheme, force_target=0.0, hold_time=-1.0)
-            self._future = self.client.call_async(req)
-
-    def spin(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while True:
-            self.rclpy.spin_once(self.node, timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
-            if time.monotonic() >= end:
-                return
-
-    def close(self) -> None:
-        self.node.destroy_node()
-        self.rclpy.try_shutdown()
-
-
 def run_soak(sim_seconds: float, *, bag_dir: Path, log_dir: Path, timeout: float,
              echo: bool = True, bringup: Path | None = None) -> dict[str, Any]:
     """Run the graph for ``sim_seconds`` of simulated time; return the figures (soak.json)."""
-    n = int(round(sim_seconds * 1e9 / SAMPLE_TIME_NS))
+    n = round(sim_seconds * 1e9 / SAMPLE_TIME_NS)
     if n < 2:
         msg = f"--sim-seconds {sim_seconds!r}: need at least two samples"
         raise SoakError(msg)
-    overrides = {
+    from piezo_ros.bringup import find_bringup
+    from piezo_ros.demo.driver import SHORT_TIMINGS, GraspDriver
+    from piezo_ros.demo.run import DEFAULT_BRINGUP
+    from piezo_ros.process import NodeGraph
+
+    overrides: dict[str, dict[str, Any]] = {
         # Sample 0 only once the recorder is up too (it subscribes within discovery_period),
         # so the bag can hold every sample from the first one.
         "plant_node": {"max_samples": n, "wait_for_nodes":
@@ -253,12 +169,10 @@ def run_soak(sim_seconds: float, *, bag_dir: Path, log_dir: Path, timeout: float
                        # pauses simulated time instead of holding a sample (still counted late)
                        "lockstep_timeout": SOAK_LOCKSTEP_TIMEOUT},
         "recorder_node": {"output": str(bag_dir), "discovery_period": 0.1},
-        "supervisor_node": dict(SHORT_GRASP),
+        "supervisor_node": dict(SHORT_TIMINGS),
     }
-    from piezo_ros.demo import Graph   # the demo's node processes: same start, logs and stop
-
-    graph = Graph(bringup or _bringup(), overrides, log_dir, echo=echo)
-    driver: _Driver | None = None
+    graph = NodeGraph(bringup or find_bringup(DEFAULT_BRINGUP), overrides, log_dir, echo=echo)
+    driver: GraspDriver | None = None
     t0 = time.monotonic()
     progress: list[tuple[float, float]] = []      # (wall since start [s], sim time [s])
     rss_start: dict[str, dict[str, float]] = {}
@@ -267,7 +181,7 @@ def run_soak(sim_seconds: float, *, bag_dir: Path, log_dir: Path, timeout: float
     final: dict[str, str] = {}
     try:
         graph.start()
-        driver = _Driver()
+        driver = GraspDriver(NS, "soak_driver")
         deadline = time.monotonic() + 60.0
         while not driver.wired():
             if time.monotonic() > deadline:
@@ -433,7 +347,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     out = Path(args.output)
-    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S")
     bag = Path(args.bag) if args.bag else out.parent / f"soak_bag_{stamp}"
     if bag.exists():
         print(f"soak: --bag {bag}: exists already", file=sys.stderr)
@@ -452,7 +366,7 @@ def main(argv: list[str] | None = None) -> int:
     except (SoakError, OSError) as exc:
         print(f"soak: {exc}", file=sys.stderr)
         return 1
-    except Exception as exc:  # noqa: BLE001 - e.g. a BagError reading the bag: one line
+    except Exception as exc:  # e.g. a BagError reading the bag: one line
         print(f"soak: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
     fig["bag"] = str(bag) if args.keep_bag else None

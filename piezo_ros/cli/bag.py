@@ -99,9 +99,9 @@ def _warn(text: str) -> None:
     print(f"{PROG}: warning: {text}", file=sys.stderr)
 
 
-def _read(bag: str, selectors: Sequence[str], store: object):  # noqa: ANN202
+def _read(bag: str, selectors: Sequence[str], store: object):
     """read_series; a damaged bag gives its readable part and a warning line."""
-    from piezo_ros.bag import PartialReadError, read_series  # noqa: PLC0415
+    from piezo_ros.bag import PartialReadError, read_series
 
     try:
         return read_series(bag, selectors, typestore=store), True  # type: ignore[arg-type]
@@ -111,7 +111,7 @@ def _read(bag: str, selectors: Sequence[str], store: object):  # noqa: ANN202
 
 
 def _check_output(out: str, suffixes: tuple[str, ...]) -> None:
-    from piezo_ros.errors import ConfigError  # noqa: PLC0415
+    from piezo_ros.errors import ConfigError
 
     path = Path(out)
     if path.suffix.lower() not in suffixes:
@@ -130,7 +130,7 @@ def _empty(series: dict) -> str | None:  # type: ignore[type-arg]
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
-    from piezo_ros.bag import bag_info, format_info  # noqa: PLC0415
+    from piezo_ros.bag import bag_info, format_info
 
     info = bag_info(args.bag)
     if args.json:
@@ -156,8 +156,8 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
-    from piezo_ros.bag import make_typestore  # noqa: PLC0415
-    from piezo_ros.bag.plot import plot_time, plot_xy  # noqa: PLC0415
+    from piezo_ros.bag import make_typestore
+    from piezo_ros.bag.plot import plot_time, plot_xy
 
     _check_output(args.output, (".png",))
     series, complete = _read(args.bag, args.selectors, make_typestore())
@@ -170,7 +170,7 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    from piezo_ros.bag import align_union, make_typestore, resample, write_table  # noqa: PLC0415
+    from piezo_ros.bag import align_union, make_typestore, resample, write_table
 
     _check_output(args.output, (".csv", ".npz"))
     series, complete = _read(args.bag, args.selectors, make_typestore())
@@ -186,7 +186,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 
 def _cmd_import(args: argparse.Namespace) -> int:
-    from piezo_ros.bag import import_to_bag, parse_mapping  # noqa: PLC0415
+    from piezo_ros.bag import import_to_bag, parse_mapping
 
     result = import_to_bag(
         args.output,
@@ -204,8 +204,8 @@ def _cmd_import(args: argparse.Namespace) -> int:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from piezo_ros.bag import make_typestore  # noqa: PLC0415
-    from piezo_ros.bag.plot import compare_series, display_unit  # noqa: PLC0415
+    from piezo_ros.bag import make_typestore
+    from piezo_ros.bag.plot import compare_series, display_unit
 
     _check_output(args.output, (".png",))
     store = make_typestore()
@@ -239,7 +239,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:
         return int(exc.code) if isinstance(exc.code, int) else EXIT_USAGE
-    from piezo_ros.errors import PiezoError  # noqa: PLC0415
+    from piezo_ros.errors import PiezoError
 
     try:
         return _COMMANDS[args.verb](args)
@@ -249,7 +249,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         _err(f"{err.filename or ''}: {err.strerror or err}".lstrip(": "))
     except KeyboardInterrupt:
         _err("interrupted")
-    except Exception as err:  # noqa: BLE001 - the CLI never shows a traceback
+    except Exception as err:  # the CLI never shows a traceback
         _err(f"unexpected {type(err).__name__}: {err}")
     return EXIT_ERROR
 

@@ -9,242 +9,43 @@ own with a non-zero code is reported.  launch/*.launch.py reads the same bringup
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import signal
 import subprocess
 import sys
 import threading
-import time
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from pathlib import Path
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
-import yaml
-
+from piezo_ros.bringup import Bringup, NodeSpec, find_bringup, load_bringup
+from piezo_ros.config import PACKAGE
 from piezo_ros.errors import ConfigError
-from piezo_ros._process import stop_escalating
+from piezo_ros.process import (
+    executable_path,
+    executable_paths,
+    node_command,
+    start_node,
+    stop_escalating,
+)
 
-__all__ = [
-    "Bringup",
-    "NodeSpec",
-    "build_parser",
-    "get_executable_path",
-    "launch",
-    "load_bringup",
-    "main",
-]
+__all__ = ["build_parser", "launch", "main", "run_executable"]
 
-PACKAGE = "piezo_ros"
 DEFAULT_STOP_TIMEOUT = 5.0   # [s] SIGINT -> SIGTERM -> SIGKILL grace per stage
 
 
-class PackageNotFoundError(ConfigError):
-    """The package is not in the ament index (install/setup.bash not sourced?)."""
-
-
 # ---------------------------------------------------------------- ros2run, re-done
-def get_executable_paths(package_name: str = PACKAGE) -> list[str]:
-    """Every executable file under <prefix>/lib/<package>, as ros2run lists them."""
-    from ament_index_python.packages import PackageNotFoundError as _NotFound
-    from ament_index_python.packages import get_package_prefix
-
-    try:
-        prefix = get_package_prefix(package_name)
-    except (_NotFound, KeyError, ValueError):
-        msg = (f"package {package_name!r} not found in the ament index "
-               "(source install/setup.bash or tools/env.sh)")
-        raise PackageNotFoundError(msg) from None
-    base = os.path.join(prefix, "lib", package_name)
-    paths: list[str] = []
-    for dirpath, dirnames, filenames in os.walk(base):
-        dirnames[:] = sorted(d for d in dirnames if not d.startswith("."))
-        for filename in sorted(filenames):
-            path = os.path.join(dirpath, filename)
-            if os.access(path, os.X_OK):
-                paths.append(path)
-    return paths
-
-
-def get_executable_path(executable: str, package_name: str = PACKAGE) -> str:
-    """The one executable named ``executable`` in the package (ros2run's rule)."""
-    matches = [p for p in get_executable_paths(package_name) if os.path.basename(p) == executable]
-    if not matches:
-        msg = f"no executable {executable!r} found in package {package_name!r}"
-        raise ConfigError(msg)
-    if len(matches) > 1:
-        msg = f"multiple executables {executable!r} found: {', '.join(matches)}"
-        raise ConfigError(msg)
-    return matches[0]
-
-
 def run_executable(path: str, argv: Sequence[str], prefix: Sequence[str] = ()) -> int:
     """Run and wait, as ros2run does: Ctrl-C reaches the child, which shuts down on its own."""
-    process = subprocess.Popen([*prefix, path, *argv])  # noqa: S603 - the user's own command
+    process = subprocess.Popen([*prefix, path, *argv])  # the user's own command
     while process.returncode is None:
-        try:
+        with contextlib.suppress(KeyboardInterrupt):
             process.communicate()
-        except KeyboardInterrupt:
-            pass
     return process.returncode
 
 
-# ---------------------------------------------------------------- bringup files
-@dataclass(frozen=True)
-class NodeSpec:
-    """One process of a bringup: which executable, its name, namespace and parameters."""
-
-    executable: str
-    name: str
-    namespace: str = ""
-    params_files: tuple[str, ...] = ()
-    parameters: Mapping[str, Any] = field(default_factory=dict)
-    remappings: Mapping[str, str] = field(default_factory=dict)
-    required: bool = False
-
-    def ros_args(self) -> list[str]:
-        """The ``--ros-args`` part of the command line (same for launch and piezo-ros)."""
-        args = ["--ros-args", "-r", f"__node:={self.name}"]
-        if self.namespace:
-            args += ["-r", f"__ns:=/{self.namespace.strip('/')}"]
-        for src, dst in self.remappings.items():
-            args += ["-r", f"{src}:={dst}"]
-        for f in self.params_files:
-            args += ["--params-file", f]
-        for key, value in self.parameters.items():
-            args += ["-p", f"{key}:={_yaml_scalar(value)}"]
-        return args
-
-
-@dataclass(frozen=True)
-class Bringup:
-    """A graph: nodes, each its own process; ``source`` is the file it came from."""
-
-    nodes: tuple[NodeSpec, ...]
-    source: str = "<bringup>"
-
-
-def _yaml_scalar(value: Any) -> str:
-    # One line whatever the length: a -p value split across lines is a different value.
-    text = yaml.safe_dump(value, default_flow_style=True, width=float("inf")).strip()
-    return text.removesuffix("\n...").removesuffix("...").strip()
-
-
-_NODE_KEYS = {"executable", "name", "namespace", "params_file", "params_files", "parameters",
-              "remappings", "required"}
-_TOP_KEYS = {"namespace", "parameters", "nodes", "description"}
-
-
-def load_bringup(path: str | os.PathLike[str]) -> Bringup:
-    """Read a bringup YAML (see config/bringup_stage.yaml); errors name file, key and value.
-
-    Params files are resolved as given, else relative to the bringup file, else in config/.
-    Top-level ``parameters`` go to every node (before its own), ``namespace`` is the default.
-    """
-    p = Path(path)
-    src = str(p)
-    try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        msg = f"{src}: no such bringup file"
-        raise ConfigError(msg) from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" line {mark.line + 1}" if mark is not None else ""
-        msg = f"{src}:{where} not valid YAML ({getattr(exc, 'problem', exc)})"
-        raise ConfigError(msg) from None
-    if not isinstance(data, Mapping):
-        msg = f"{src}: top level must be a mapping with key 'nodes'"
-        raise ConfigError(msg)
-    _reject_unknown(src, data, _TOP_KEYS)
-    nodes = data.get("nodes")
-    if not isinstance(nodes, list) or not nodes:
-        msg = f"{src}: nodes = {nodes!r}, must be a non-empty list"
-        raise ConfigError(msg)
-    default_ns = str(data.get("namespace") or "")
-    common = data.get("parameters") or {}
-    if not isinstance(common, Mapping):
-        msg = f"{src}: parameters = {common!r}, must be a mapping"
-        raise ConfigError(msg)
-    specs: list[NodeSpec] = []
-    names: set[tuple[str, str]] = set()
-    for i, entry in enumerate(nodes):
-        where = f"{src}: nodes[{i}]"
-        if not isinstance(entry, Mapping) or "executable" not in entry:
-            msg = f"{where} = {entry!r}, must be a mapping with key 'executable'"
-            raise ConfigError(msg)
-        _reject_unknown(where, entry, _NODE_KEYS)
-        exe = entry["executable"]
-        if not isinstance(exe, str) or not exe.strip() or "/" in exe:
-            msg = f"{where}.executable = {exe!r}, must be an executable name of the package"
-            raise ConfigError(msg)
-        name = str(entry.get("name") or exe)
-        ns = str(entry.get("namespace", default_ns) or "")
-        files = entry.get("params_files", entry.get("params_file", ()))
-        if isinstance(files, str):
-            files = (files,)
-        if not isinstance(files, (list, tuple)):
-            msg = f"{where}.params_file = {files!r}, must be a file name or a list of them"
-            raise ConfigError(msg)
-        resolved = tuple(_resolve_params_file(str(f), p.parent, f"{where}.params_file") for f in files)
-        params = entry.get("parameters") or {}
-        remaps = entry.get("remappings") or {}
-        for key, value in (("parameters", params), ("remappings", remaps)):
-            if not isinstance(value, Mapping):
-                msg = f"{where}.{key} = {value!r}, must be a mapping"
-                raise ConfigError(msg)
-        if (ns, name) in names:
-            msg = f"{where}.name = {name!r}: duplicate node name in namespace {ns!r}"
-            raise ConfigError(msg)
-        names.add((ns, name))
-        specs.append(NodeSpec(
-            executable=exe, name=name, namespace=ns, params_files=resolved,
-            parameters={**common, **params}, remappings={str(k): str(v) for k, v in remaps.items()},
-            required=bool(entry.get("required", False)),
-        ))
-    return Bringup(nodes=tuple(specs), source=src)
-
-
-def _reject_unknown(where: str, data: Mapping[Any, Any], allowed: set[str]) -> None:
-    unknown = sorted(str(k) for k in set(data) - allowed)
-    if unknown:
-        msg = f"{where}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(allowed))}"
-        raise ConfigError(msg)
-
-
-def _resolve_params_file(name: str, base: Path, where: str) -> str:
-    for cand in (Path(name).expanduser(), base / name, _config_dir_no_ros() / name):
-        if cand.is_file():
-            return str(cand.resolve())
-    msg = f"{where} = {name!r}: no such file (looked beside the bringup file and in config/)"
-    raise ConfigError(msg)
-
-
-def _config_dir_no_ros() -> Path:
-    """config/ of the source tree, else share/piezo_ros/config (no rclpy needed)."""
-    here = Path(__file__).resolve().parents[2] / "config"
-    if here.is_dir():
-        return here
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        return Path(get_package_share_directory(PACKAGE)) / "config"
-    except Exception:  # noqa: BLE001
-        return here
-
-
 # ---------------------------------------------------------------- the launcher
-def _set_pdeathsig() -> None:
-    """Child dies with the launcher, even if the launcher is SIGKILLed (Linux)."""
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except Exception:  # noqa: BLE001, S110 - best effort, not Linux
-        pass
-
-
 @dataclass
 class _Proc:
     spec: NodeSpec
@@ -281,17 +82,13 @@ def launch(bringup: Bringup, *, out: Any = None, stop_timeout: float = DEFAULT_S
     crashed = False
     try:
         for spec in bringup.nodes:
-            path = get_executable_path(spec.executable)
-            cmd = [path, *spec.ros_args()]
-            popen = subprocess.Popen(  # noqa: S603
-                cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                start_new_session=True, preexec_fn=_set_pdeathsig,  # noqa: PLW1509
-            )
-            label = f"{spec.namespace.strip('/') + '/' if spec.namespace else ''}{spec.name}"
+            popen = start_node(spec, stdout=subprocess.PIPE)
+            label = spec.label
+            cmd = popen.args if isinstance(popen.args, list) else [str(popen.args)]
             reader = threading.Thread(target=_pump, args=(popen, label, out), daemon=True)
             reader.start()
             procs.append(_Proc(spec, popen, reader))
-            out.write(f"[launch] started {label} (pid {popen.pid}): {' '.join(cmd)}\n")
+            out.write(f"[launch] started {label} (pid {popen.pid}): {' '.join(map(str, cmd))}\n")
         out.flush()
         while not stop.is_set():
             alive = 0
@@ -391,38 +188,28 @@ def _positive_float(text: str) -> float:
     return v
 
 
-def _find_bringup(name: str) -> Path:
-    p = Path(name).expanduser()
-    if p.is_file():
-        return p
-    q = _config_dir_no_ros() / name
-    if q.is_file():
-        return q
-    return p  # load_bringup reports it
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of piezo-ros."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         if args.verb == "list":
-            for path in get_executable_paths():
+            for path in executable_paths():
                 print(os.path.basename(path))
             return 0
         if args.verb == "run":
             exe, rest = args.executable, list(args.argv)
             if exe == PACKAGE and rest and not rest[0].startswith("-"):
                 exe, rest = rest[0], rest[1:]     # `piezo-ros run piezo_ros plant_node`, as ros2 run
-            path = get_executable_path(exe)
+            path = executable_path(exe)
             prefix = args.prefix.split() if args.prefix else []
             if rest[:1] == ["--"]:
                 rest = rest[1:]
             return run_executable(path, rest, prefix)
-        bringup = load_bringup(_find_bringup(args.bringup))
+        bringup = load_bringup(find_bringup(args.bringup))
         if args.dry_run:
             for spec in bringup.nodes:
-                print(" ".join([get_executable_path(spec.executable), *spec.ros_args()]))
+                print(" ".join(node_command(spec)))
             return 0
         return launch(bringup, stop_timeout=args.stop_timeout)
     except ConfigError as exc:

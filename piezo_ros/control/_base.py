@@ -14,6 +14,7 @@ from enum import Enum
 from typing import Any, NamedTuple, Protocol, TypeVar, runtime_checkable
 
 from piezo_ros.errors import ConfigError, ControlError
+from piezo_ros.validation import config_error, dataclass_from_mapping, require
 
 __all__ = [
     "ControlOutput",
@@ -118,25 +119,7 @@ def params_from_mapping(cls: type[P], data: Mapping[str, Any] | None, source: st
     """Build a frozen parameter dataclass from a mapping, rejecting unknown keys by name."""
     if data is None:
         return cls()
-    if not isinstance(data, Mapping):
-        msg = f"{source}: parameters must be a mapping, got {type(data).__name__}"
-        raise ConfigError(msg)
-    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    unknown = sorted(set(data) - names)
-    if unknown:
-        msg = f"{source}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(names))}"
-        raise ConfigError(msg)
-    kwargs: dict[str, Any] = {}
-    for key, value in data.items():
-        kwargs[key] = value
-    try:
-        return cls(**kwargs)
-    except ConfigError as exc:
-        msg = f"{source}: {exc}"
-        raise ConfigError(msg) from None
-    except (TypeError, ValueError) as exc:
-        msg = f"{source}: {exc}"
-        raise ConfigError(msg) from None
+    return dataclass_from_mapping(cls, data, source, coerce=False)
 
 
 def check_finite(name: str, value: float, rule: str = "must be finite") -> float:
@@ -144,21 +127,16 @@ def check_finite(name: str, value: float, rule: str = "must be finite") -> float
     try:
         v = float(value)
     except (TypeError, ValueError):
-        msg = f"{name} = {value!r}, must be a number"
-        raise ConfigError(msg) from None
-    if not math.isfinite(v):
-        msg = f"{name} = {value!r}, {rule}"
-        raise ConfigError(msg)
+        raise config_error(None, name, value, "must be a number") from None
+    require(math.isfinite(v), None, name, value, rule)
     return v
 
 
 def check_positive(name: str, value: float, allow_zero: bool = False) -> float:
     """A finite number > 0 (or >= 0)."""
     v = check_finite(name, value)
-    if v < 0.0 or (v == 0.0 and not allow_zero):
-        rule = ">= 0" if allow_zero else "> 0"
-        msg = f"{name} = {value!r}, must be {rule}"
-        raise ConfigError(msg)
+    rule = "must be >= 0" if allow_zero else "must be > 0"
+    require(v > 0.0 or (v == 0.0 and allow_zero), None, name, value, rule)
     return v
 
 

@@ -62,7 +62,7 @@ def run_grasp(plant: Any, position_controller: Any, force_controller: Any, obser
     """Run until ``duration`` [s] (or the grasp is over).  ``hook(k, t, y)`` may return a replacement
     measurement (fault injection) or a ("request", action) tuple; it is called before each sample."""
     T = supervisor.params.sample_time
-    n = int(round(duration / T))
+    n = round(duration / T)
     rec: dict[str, list[Any]] = {k: [] for k in ("t", "phase", "mode", "x", "xt", "f", "ft", "fe",
                                                   "xr", "fr", "u", "ok")}
     u = u0

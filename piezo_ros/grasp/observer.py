@@ -24,7 +24,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from piezo_ros.grasp._types import SensorFault
-from piezo_ros.grasp._validate import check, from_mapping, in_range, positive
+from piezo_ros.validation import dataclass_from_mapping as from_mapping
+from piezo_ros.validation import in_range, positive
+from piezo_ros.validation import require as check
 
 if TYPE_CHECKING:
     from collections.abc import Mapping, Sequence
@@ -60,7 +62,8 @@ class ForceObserverParams:
     The fault detectors: stuck (``stuck_samples`` readings within ``stuck_tolerance``), outliers (a
     reading more than ``outlier_sigma`` sensor sigmas from both its model-based and its sensor-based
     prediction is rejected; ``outlier_count`` rejections within ``fault_window`` samples flag the
-    sensor, ``outlier_clear_samples`` consecutive accepted readings clear it), drifting (the low-passed sensor-model residual beyond ``drift_limit`` out of contact or
+    sensor, ``outlier_clear_samples`` consecutive accepted readings clear it), drifting (the low-passed
+    sensor-model residual beyond ``drift_limit`` out of contact or
     ``drift_limit_contact`` in contact), nan.  A fault stays flagged ``fault_hold_samples`` samples
     after its last evidence.
     """
@@ -234,7 +237,7 @@ class ForceObserver:
         self._last_raw: float | None = None
         # bias values of the last bias_lookback seconds: on contact the bias rolls back to the value it had
         # before the force began to rise (it would otherwise have learnt part of the rising force)
-        self._bias_hist: deque[float] = deque(maxlen=max(1, int(round(p.bias_lookback / p.sample_time))))
+        self._bias_hist: deque[float] = deque(maxlen=max(1, round(p.bias_lookback / p.sample_time)))
         self._alpha_bias = min(1.0, p.sample_time / p.bias_time_constant)
         self._alpha_drift = min(1.0, p.sample_time / p.drift_time_constant)
         self._contact = False
@@ -262,7 +265,7 @@ class ForceObserver:
         self.params = params
         self._alpha_bias = min(1.0, params.sample_time / params.bias_time_constant)
         self._alpha_drift = min(1.0, params.sample_time / params.drift_time_constant)
-        n_hist = max(1, int(round(params.bias_lookback / params.sample_time)))
+        n_hist = max(1, round(params.bias_lookback / params.sample_time))
         if n_hist != self._bias_hist.maxlen:
             self._bias_hist = deque(self._bias_hist, maxlen=n_hist)
         if (old.model_num, old.model_den, old.sample_time, old.sensor_present) != (

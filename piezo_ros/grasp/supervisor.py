@@ -22,7 +22,9 @@ from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 from piezo_ros.grasp._types import ControlMode, GraspPhase, GraspScheme
-from piezo_ros.grasp._validate import check, from_mapping, in_range, positive
+from piezo_ros.validation import dataclass_from_mapping as from_mapping
+from piezo_ros.validation import in_range, positive
+from piezo_ros.validation import require as check
 
 if TYPE_CHECKING:
     from collections.abc import Mapping

@@ -3,7 +3,8 @@
 Subscribes ``reference`` (sensor_msgs/JointState: ``position[0]`` [m]; a finite ``effort[0]``
 is a force set-point [N] and switches to force mode), ``joint_states`` (the measured position)
 and, in force mode, ``force_estimate`` (geometry_msgs/WrenchStamped).  Publishes ``command``
-(piezo_msgs/Command [V], stamped with the measurement it answers) and ``controller_state`` (piezo_msgs/ControllerState).  ``algorithm`` and
+(piezo_msgs/Command [V], stamped with the measurement it answers) and ``controller_state``
+(piezo_msgs/ControllerState).  ``algorithm`` and
 ``gains`` change at run time without a command jump (the new controller starts from the last
 command and measurement).  A wall-clock watchdog holds a safe command and reports when no
 measurement arrives for ``watchdog_periods`` sample periods (at least
@@ -19,28 +20,26 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
-from piezo_msgs.msg import Command, ControllerState
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 
+from piezo_msgs.msg import Command, ControllerState
+from piezo_ros.config import find_config
+from piezo_ros.control import ControllerKind
 from piezo_ros.errors import ConfigError, PiezoError
-from piezo_ros.nodes._common import (
-    SAMPLE_QOS,
-    STATUS_QOS,
-    ParameterizedNode,
-    ParamSpec,
-    TopicTypeGuard,
-    finite,
-    parse_yaml_mapping,
-    reason_from,
-    resolve_config_file,
-    run_node,
-)
-from piezo_ros.timebase import ns_to_s, stamp_to_ns
+from piezo_ros.nodes.guards import TopicTypeGuard, finite
+from piezo_ros.nodes.params import ParameterizedNode, ParamSpec
+from piezo_ros.nodes.qos import SAMPLE_QOS, STATUS_QOS
+from piezo_ros.nodes.run import run_node
+from piezo_ros.nodes.yaml_text import parse_yaml_mapping, reason_from
+from piezo_ros.physics.description import plant_from_name
+from piezo_ros.timebase import ns_to_s, s_to_ns, stamp_to_ns
 
 __all__ = ["ControllerNode", "ReferenceBuffer", "main", "parse_gains"]
 
-_ALGORITHMS = ("pid", "dsmc", "iodsmc", "mpoidsmc", "mpdtsmc", "dsmpc")
+# Every controller kind is a choice; a new ControllerKind member appears here unedited.
+_FORCE_ALGORITHMS = tuple(k.value for k in ControllerKind if k.value.startswith("force_"))
+_ALGORITHMS = tuple(k.value for k in ControllerKind if k.value not in _FORCE_ALGORITHMS)
 # A stamp this far behind the newest one is a restart of simulated time, not a late message.
 _TIME_RESET_NS = 1_000_000_000
 
@@ -58,12 +57,12 @@ PARAMS = (
     *(ParamSpec(f"gains.{a}", "",
                 f"YAML mapping of {a} parameters overriding `config` (\"\" = config or the "
                 "algorithm's defaults)", check=_check_gains)
-      for a in (*_ALGORITHMS, "force_pid")),
+      for a in (*_ALGORITHMS, *_FORCE_ALGORITHMS)),
     ParamSpec("gains", "", "start-up shorthand: YAML mapping for the starting `algorithm` "
               "(gains.<algorithm> overrides it key by key; at run time set gains.<algorithm>)",
               check=_check_gains, read_only=True),
     ParamSpec("force_algorithm", "force_pid", "controller used in force mode",
-              choices=("force_pid",)),
+              choices=_FORCE_ALGORITHMS),
     ParamSpec("force_gains", "", "start-up shorthand: YAML mapping for `force_algorithm` "
               "(gains.force_pid overrides it)", check=_check_gains, read_only=True),
     ParamSpec("config", "", "controller YAML (model + gains per algorithm, config/controller_*.yaml); "
@@ -145,32 +144,6 @@ class ControllerNode(ParameterizedNode):
 
     def __init__(self) -> None:
         super().__init__("controller_node")
-        v = self.values()
-        self._model, self._config_gains = self._load_model(v["config"], v["plant"])
-        self._T = float(self._model.sample_time)
-        self._period_ns = int(round(self._T * 1e9))
-        self._y_last = math.nan
-        self._f_last = math.nan
-        self._u = 0.0
-        self._force_mode = False
-        self._needs_reseed = False
-        # the start-up shorthands bind to the algorithms named at start-up
-        self._shorthand = {v["algorithm"]: v["gains"], v["force_algorithm"]: v["force_gains"]}
-        self._pos_ctrl = self._build(v["algorithm"], v)
-        self._force_ctrl: Any = None
-        self._apply({n for n in self._specs if n != "algorithm" and not n.startswith("gains.")})
-
-        self._refs = ReferenceBuffer(v["reference_buffer"])
-        self._t_last_ns: int | None = None
-        self._last_meas_wall: float | None = None
-        self._tripped = False
-        self._stuck_count = 0
-        self._u_stuck_start = 0.0       # command when the identical readings began (issue 7)
-        self.rejected_references = 0
-        self.rejected_measurements = 0
-        self.samples = 0
-        self.watchdog_trips = 0
-
         self._cmd = Command()
         self._state = ControllerState()
         self._pub_cmd = self.watched_publisher(Command, "command")
@@ -185,27 +158,51 @@ class ControllerNode(ParameterizedNode):
         # plant holds and starts from it, so a restart gives no command jump.
         self.create_subscription(DiagnosticArray, "plant_status", self._on_plant_status, STATUS_QOS)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
-        self._watchdog_timer = self.create_timer(
-            max(self._watchdog_timeout / 4.0, 1e-3), self._watchdog, clock=wall)
+        self._watchdog_timer = self.create_timer(self._watchdog_period(), self._watchdog,
+                                                 clock=wall)
+        v = self.values()
         self.get_logger().info(
             f"{v['algorithm']} on model {self._model.name!r}, T = {self._T * 1e6:.1f} us, "
             f"limits [{self._model.u_min:g}, {self._model.u_max:g}] V, "
             f"watchdog {self._watchdog_timeout * 1e3:.0f} ms")
 
     # ---------------------------------------------------------------- configuration
+    def _configure(self, v: Mapping[str, Any]) -> None:
+        self._model, self._config_gains = self._load_model(v["config"], v["plant"])
+        self._T = float(self._model.sample_time)
+        self._period_ns = round(self._T * 1e9)
+        self._y_last = math.nan
+        self._f_last = math.nan
+        self._u = 0.0
+        self._force_mode = False
+        self._needs_reseed = False
+        # the start-up shorthands bind to the algorithms named at start-up
+        self._shorthand = {v["algorithm"]: v["gains"], v["force_algorithm"]: v["force_gains"]}
+        self._pos_ctrl = self._build(v["algorithm"], v)
+        self._force_ctrl: Any = None
+        self._copy_values(v)
+
+        self._refs = ReferenceBuffer(v["reference_buffer"])
+        self._t_last_ns: int | None = None
+        self._last_meas_wall: float | None = None
+        self._tripped = False
+        self._stuck_count = 0
+        self._u_stuck_start = 0.0       # command when the identical readings began
+        self.rejected_references = 0
+        self.rejected_measurements = 0
+        self.samples = 0
+        self.watchdog_trips = 0
+
     @staticmethod
     def _load_model(config: str, plant: str) -> tuple[Any, dict[str, dict[str, Any]]]:
         from piezo_ros.control import ControllerModel, load_controller_config
 
         if config:
-            return load_controller_config(resolve_config_file(config))
-        from piezo_ros.nodes.plant_node import load_plant_description
-
-        model = ControllerModel.from_plant(load_plant_description(plant))
-        return model, {}
+            return load_controller_config(find_config(config, what="controller config"))
+        return ControllerModel.from_plant(plant_from_name(plant)), {}
 
     def _build(self, algorithm: str, values: Mapping[str, Any]) -> Any:
-        from piezo_ros.control import ControllerKind, make_controller
+        from piezo_ros.control import make_controller
 
         kind = ControllerKind.parse(algorithm)
         # config file < start-up shorthand (gains / force_gains) < gains.<algorithm>
@@ -222,12 +219,10 @@ class ControllerNode(ParameterizedNode):
             raise ConfigError(msg) from None
 
     def _cross_check(self, values: Mapping[str, Any]) -> str | None:
-        if not hasattr(self, "_model"):
-            return None  # start-up: __init__ builds (and reports) the controller itself
         # Build every controller the proposed values could run: the current algorithm, any
         # algorithm with gains of its own, and the force controller once it is configured.
         kinds = {values["algorithm"]}
-        kinds |= {a for a in (*_ALGORITHMS, "force_pid") if values[f"gains.{a}"]}
+        kinds |= {a for a in (*_ALGORITHMS, *_FORCE_ALGORITHMS) if values[f"gains.{a}"]}
         if values["force_gains"] or self._force_ctrl is not None:
             kinds.add(values["force_algorithm"])
         try:
@@ -237,11 +232,12 @@ class ControllerNode(ParameterizedNode):
             return str(exc)
         return None
 
-    def _apply(self, changed: set[str]) -> None:
-        v = self.values()
+    def _watchdog_period(self) -> float:
+        return max(self._watchdog_timeout / 4.0, 1e-3)
+
+    def _copy_values(self, v: Mapping[str, Any]) -> None:
+        """The plain settings, from the parameter values (start-up and every accepted set)."""
         self._watchdog_timeout = max(v["watchdog_periods"] * self._T, v["watchdog_min_timeout"])
-        if hasattr(self, "_watchdog_timer"):
-            self._watchdog_timer.timer_period_ns = int(max(self._watchdog_timeout / 4.0, 1e-3) * 1e9)
         self._watchdog_action = v["watchdog_action"]
         self._safe_command = v["safe_command"]
         self._stuck_samples = v["stuck_samples"]
@@ -249,12 +245,18 @@ class ControllerNode(ParameterizedNode):
         self._position_limit = v["position_limit"]
         self._force_limit = v["force_limit"]
         self._force_algorithm = v["force_algorithm"]
+
+    def _apply(self, changed: set[str]) -> None:
+        v = self.values()
+        self._copy_values(v)
+        self._watchdog_timer.timer_period_ns = s_to_ns(self._watchdog_period())
         if changed & {"algorithm", f"gains.{v['algorithm']}"}:
             self._pos_ctrl = self._swap(self._build(v["algorithm"], v), self._y_last)
             self.get_logger().info(
                 f"now {v['algorithm']} ({v['gains.' + v['algorithm']] or 'config/default gains'}),"
                 f" continuing from {self._u:.6g} V")
-        if changed & {"force_algorithm", "gains.force_pid"} and self._force_ctrl is not None:
+        force_keys = {"force_algorithm", f"gains.{v['force_algorithm']}"}
+        if changed & force_keys and self._force_ctrl is not None:
             self._force_ctrl = self._swap(self._build(v["force_algorithm"], v), self._f_last)
 
     def _swap(self, ctrl: Any, y: float) -> Any:

@@ -20,20 +20,18 @@ from dataclasses import dataclass
 from typing import Any
 
 from geometry_msgs.msg import WrenchStamped
-from piezo_msgs.msg import ControllerState, ForceEstimate
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 
+from piezo_msgs.msg import ControllerState, ForceEstimate
 from piezo_ros.errors import ConfigError
 from piezo_ros.grasp import ForceObserver, ForceObserverParams, SensorFault
-from piezo_ros.nodes._common import (
-    SAMPLE_QOS,
-    ParameterizedNode,
-    ParamSpec,
-    finite,
-    run_node,
-)
-from piezo_ros.timebase import stamp_to_ns
+from piezo_ros.nodes.guards import finite
+from piezo_ros.nodes.params import ParameterizedNode, ParamSpec
+from piezo_ros.nodes.qos import SAMPLE_QOS
+from piezo_ros.nodes.run import run_node
+from piezo_ros.physics.description import plant_from_name
+from piezo_ros.timebase import s_to_ns, stamp_to_ns
 
 __all__ = ["ForceObserverNode", "main"]
 
@@ -92,22 +90,6 @@ class ForceObserverNode(ParameterizedNode):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("force_observer_node", **kwargs)
-        v = self.values()
-        self._base = self._base_params(v)
-        self._obs = ForceObserver(self._params_from(v))
-        # joint_states waiting for its force and command: (stamp, x, header, force or None, wall time)
-        self._pending: _Pending | None = None
-        self._T_ns = int(round(self._obs.params.sample_time * 1e9))
-        self._pair_timeout = 0.02
-        self._forces: deque[tuple[int, float]] = deque(maxlen=64)
-        self._commands: deque[tuple[int, float]] = deque(maxlen=64)
-        self._u = 0.0
-        self._fault = self._obs.sensor_fault
-        self._contact = False
-        self._force_publishers = 0
-        self.samples = 0
-        self.rejected = 0
-        self.missing = 0
         self._est_msg = WrenchStamped()
         self._state_msg = ForceEstimate()
         self._pub_est = self.watched_publisher(WrenchStamped, "force_estimate")
@@ -118,17 +100,32 @@ class ForceObserverNode(ParameterizedNode):
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.2, self._poll_publishers, clock=wall)
         self.create_timer(0.005, self._flush_pending, clock=wall)
-        p = self._obs.params
+        p, v = self._obs.params, self.values()
         self.get_logger().info(
             f"model from {v['plant']!r}: tip stiffness {p.tip_stiffness:g} N/m, sensor sigma "
             f"{p.sensor_std * 1e3:.3f} mN, model sigma {p.model_std * 1e3:.3f} mN, force sensor "
             f"{'on' if v['force_sensor'] else 'off (model only)'}")
 
     # ---------------------------------------------------------------- configuration
-    def _base_params(self, v: Mapping[str, Any]) -> ForceObserverParams:
-        from piezo_ros.nodes.plant_node import load_plant_description
+    def _configure(self, v: Mapping[str, Any]) -> None:
+        self._base = self._base_params(v)
+        self._obs = ForceObserver(self._params_from(v))
+        # joint_states waiting for its force and command: (stamp, x, header, force or None, wall time)
+        self._pending: _Pending | None = None
+        self._T_ns = s_to_ns(self._obs.params.sample_time)
+        self._pair_timeout = 0.02
+        self._forces: deque[tuple[int, float]] = deque(maxlen=64)
+        self._commands: deque[tuple[int, float]] = deque(maxlen=64)
+        self._u = 0.0
+        self._fault = self._obs.sensor_fault
+        self._contact = False
+        self._force_publishers = 0
+        self.samples = 0
+        self.rejected = 0
+        self.missing = 0
 
-        desc = load_plant_description(v["plant"])
+    def _base_params(self, v: Mapping[str, Any]) -> ForceObserverParams:
+        desc = plant_from_name(v["plant"])
         extra: dict[str, Any] = {"source": f"plant {v['plant']}"}
         if v["tip_stiffness"] > 0:
             extra["tip_stiffness"] = v["tip_stiffness"]
@@ -145,8 +142,6 @@ class ForceObserverNode(ParameterizedNode):
         return replace(self._base, **changes)
 
     def _cross_check(self, values: Mapping[str, Any]) -> str | None:
-        if not hasattr(self, "_base"):
-            return None
         try:
             self._params_from(values)
         except (ConfigError, ValueError) as exc:

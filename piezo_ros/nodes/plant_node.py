@@ -2,41 +2,38 @@
 
 Subscribes ``command`` (piezo_msgs/Command: volts at the amplifier input, stamped with the
 sample it answers), publishes
-``joint_states`` (position [m], velocity [m/s], effort = the command the amplifier holds [V]), ``force`` (geometry_msgs/WrenchStamped, only
-for a plant with a force sensor or contact model), ``/clock`` and ``plant_status``
+``joint_states`` (position [m], velocity [m/s], effort = the command the amplifier holds [V]),
+``force`` (geometry_msgs/WrenchStamped, only for a plant with a force sensor or contact model),
+``/clock`` and ``plant_status``
 (diagnostic_msgs/DiagnosticArray).  In lock-step mode the plant advances one sample per
 command for the sample it waits on (timing out and holding the last command, with a warning,
 when none arrives; a command that answers an earlier sample only updates the held value, so a
-late command never shifts the loop by a sample); in free-running mode a wall-clock timer advances it and the last command is held
+late command never shifts the loop by a sample); in free-running mode a wall-clock timer
+advances it and the last command is held
 (zero-order hold), as real hardware does.
 """
 from __future__ import annotations
 
-import dataclasses
 import time
+from collections.abc import Mapping
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
-from piezo_msgs.msg import Command
 from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
+from piezo_msgs.msg import Command
 from piezo_ros.errors import ConfigError
-from piezo_ros.nodes._common import (
-    CLOCK_QOS,
-    STATUS_QOS,
-    ParameterizedNode,
-    ParamSpec,
-    TopicTypeGuard,
-    finite,
-    run_node,
-    set_stamp,
-)
-from piezo_ros.timebase import s_to_ns, stamp_to_ns
+from piezo_ros.nodes.guards import TopicTypeGuard, finite
+from piezo_ros.nodes.params import ParameterizedNode, ParamSpec
+from piezo_ros.nodes.qos import CLOCK_QOS, STATUS_QOS
+from piezo_ros.nodes.run import run_node
+from piezo_ros.physics.description import plant_from_name
+from piezo_ros.timebase import s_to_ns, set_stamp, stamp_to_ns
 
-__all__ = ["PlantNode", "load_plant_description", "main"]
+__all__ = ["PlantNode", "main"]
 
 PARAMS = (
     ParamSpec("plant", "ch4_stage", "plant preset name (config/plant_<name>.yaml) or YAML path",
@@ -82,16 +79,6 @@ def _names(text: str, namespace: str) -> list[str]:
             for n in (x.strip() for x in text.split(",")) if n]
 
 
-def load_plant_description(name: str, rate: float = 0.0) -> Any:
-    """Preset name or YAML path -> PlantDescription, with the sample time set from ``rate``."""
-    from piezo_ros.physics import load_plant, load_preset
-
-    desc = load_plant(name) if name.endswith((".yaml", ".yml")) or "/" in name else load_preset(name)
-    if rate > 0.0:
-        desc = dataclasses.replace(desc, sample_time=1.0 / rate)
-    return desc
-
-
 class PlantNode(ParameterizedNode):
     """Adapter: command callback / timer -> ``Plant.step`` -> messages."""
 
@@ -99,38 +86,7 @@ class PlantNode(ParameterizedNode):
 
     def __init__(self) -> None:
         super().__init__("plant_node")
-        from piezo_ros.physics import Plant
-
         v = self.values()
-        self._desc = load_plant_description(v["plant"], v["rate"])
-        self._T = float(self._desc.sample_time)
-        self._plant = Plant(self._desc, seed=v["seed"])
-        self._mode = v["mode"]
-        self._apply(set(self._specs))
-        # `force` is the force-sensor reading (CONTRACTS.md): only a plant with a sensor has it
-        self._has_force = getattr(self._desc, "force_sensor", None) is not None
-
-        # Counters (reported in plant_status).
-        self.k = 0                      # index of the sample published last
-        self._u = 0.0                   # last valid command [V]
-        self._u_applied = 0.0
-        self._saturated = False
-        self._sat_since_status = False      # saturated at least once since the last status
-        self.saturated_samples = 0
-        self.rejected_commands = 0
-        self.timeouts = 0
-        self.stale_commands = 0         # lock-step: commands for a sample already passed
-        self.late_commands = 0          # free-running: commands answering a sample >= 2 periods old
-        self.command_lag_max = 0        # free-running: largest such lag [samples]
-        self._consecutive_timeouts = 0
-        self.late_samples = 0
-        self._last_command_wall = time.monotonic()
-        self._silent = False
-        self._events: list[str] = []
-        self._last_event_status = -1.0
-        self.done = False
-        self._started = False
-
         # Messages allocated once, refilled per sample.
         self._js = JointState()
         self._js.header.frame_id = self._frame_id
@@ -171,8 +127,40 @@ class PlantNode(ParameterizedNode):
             f"seed {v['seed']}, force {'on' if self._has_force else 'off'}")
 
     # ---------------------------------------------------------------- parameters
-    def _apply(self, changed: set[str]) -> None:
-        v = self.values()
+    def _configure(self, v: Mapping[str, Any]) -> None:
+        from piezo_ros.physics import Plant
+
+        self._desc = plant_from_name(v["plant"], v["rate"])
+        self._T = float(self._desc.sample_time)
+        self._plant = Plant(self._desc, seed=v["seed"])
+        self._mode = v["mode"]
+        self._copy_values(v)
+        # `force` is the force-sensor reading (CONTRACTS.md): only a plant with a sensor has it
+        self._has_force = getattr(self._desc, "force_sensor", None) is not None
+
+        # Counters (reported in plant_status).
+        self.k = 0                      # index of the sample published last
+        self._u = 0.0                   # last valid command [V]
+        self._u_applied = 0.0
+        self._saturated = False
+        self._sat_since_status = False      # saturated at least once since the last status
+        self.saturated_samples = 0
+        self.rejected_commands = 0
+        self.timeouts = 0
+        self.stale_commands = 0         # lock-step: commands for a sample already passed
+        self.late_commands = 0          # free-running: commands answering a sample >= 2 periods old
+        self.command_lag_max = 0        # free-running: largest such lag [samples]
+        self._consecutive_timeouts = 0
+        self.late_samples = 0
+        self._last_command_wall = time.monotonic()
+        self._silent = False
+        self._events: list[str] = []
+        self._last_event_status = -1.0
+        self.done = False
+        self._started = False
+
+    def _copy_values(self, v: Mapping[str, Any]) -> None:
+        """The plain settings, from the parameter values (start-up and every accepted set)."""
         self._timeout = v["lockstep_timeout"]
         self._publish_clock = v["publish_clock"]
         self._joint_name = v["joint_name"]
@@ -185,8 +173,11 @@ class PlantNode(ParameterizedNode):
         ns = self.get_namespace().rstrip("/")
         self._wait_for_nodes = _names(v["wait_for_nodes"], ns)
         self._wait_for_topics = _names(v["wait_for_topics"], ns)
-        if "status_period" in changed and hasattr(self, "_status_timer"):
-            self._status_timer.timer_period_ns = int(self._status_period * 1e9)
+
+    def _apply(self, changed: set[str]) -> None:
+        self._copy_values(self.values())
+        if "status_period" in changed:
+            self._status_timer.timer_period_ns = s_to_ns(self._status_period)
 
     # ---------------------------------------------------------------- inputs
     def _valid_command(self, msg: Command) -> float | None:

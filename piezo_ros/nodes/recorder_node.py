@@ -13,19 +13,21 @@ from __future__ import annotations
 import importlib
 import sys
 import time
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from functools import partial
 from pathlib import Path
 from typing import Any
 
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 
 from piezo_ros.bag.selector import SelectorError, parse_selector
 from piezo_ros.bag.writer import BagWriter, make_qos
 from piezo_ros.errors import BagError
-from piezo_ros.nodes._common import ParameterizedNode, ParamSpec, make_event_callbacks, run_node
+from piezo_ros.nodes.guards import make_event_callbacks
+from piezo_ros.nodes.params import ParameterizedNode, ParamSpec
+from piezo_ros.nodes.run import run_node
 
 __all__ = ["DEFAULT_NAMESPACES", "RecorderNode", "main"]
 
@@ -96,7 +98,7 @@ class RecorderNode(ParameterizedNode):
             msg = (f"node {NODE_NAME!r}: parameter topics = {bad!r}: "
                    "must be absolute ROS topic names like /stage/command")
             raise BagError(msg)
-        output = values["output"] or datetime.now(timezone.utc).strftime("piezo_%Y%m%d_%H%M%S")
+        output = values["output"] or datetime.now(UTC).strftime("piezo_%Y%m%d_%H%M%S")
         self.output = Path(output)
         self.depth = int(values["queue_depth"])
         self.discovery_period = float(values["discovery_period"])
@@ -124,7 +126,7 @@ class RecorderNode(ParameterizedNode):
             return name
         try:
             return self.resolve_topic_name(name)
-        except Exception:  # noqa: BLE001 - invalid names are reported by the caller
+        except Exception:  # invalid names are reported by the caller
             return name
 
     # ----------------------------------------------------------------- parameters
@@ -251,7 +253,7 @@ class RecorderNode(ParameterizedNode):
         text = f"closed {self.output}: {total} messages ({counts})"
         try:
             self.get_logger().info(text)
-        except Exception:  # noqa: BLE001 - logging may already be shut down
+        except Exception:  # logging may already be shut down
             print(f"[INFO] [{NODE_NAME}]: {text}", file=sys.stderr, flush=True)
 
     def destroy_node(self) -> None:

@@ -18,18 +18,14 @@ from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
+from piezo_ros.config import find_config
 from piezo_ros.errors import ConfigError
-from piezo_ros.nodes._common import (
-    ParameterizedNode,
-    ParamSpec,
-    TopicTypeGuard,
-    parse_yaml_mapping,
-    reason_from,
-    resolve_config_file,
-    run_node,
-    set_stamp,
-)
-from piezo_ros.timebase import ns_to_s, s_to_ns, stamp_to_ns
+from piezo_ros.nodes.guards import TopicTypeGuard
+from piezo_ros.nodes.params import ParameterizedNode, ParamSpec
+from piezo_ros.nodes.run import run_node
+from piezo_ros.nodes.yaml_text import parse_yaml_mapping, reason_from
+from piezo_ros.physics.description import plant_from_name
+from piezo_ros.timebase import ns_to_s, s_to_ns, set_stamp, stamp_to_ns
 
 __all__ = ["ReferenceNode", "build_reference", "main", "parse_params"]
 
@@ -52,7 +48,7 @@ def build_reference(kind: str, params: Mapping[str, Any]) -> Callable[[float], f
     if kind == "csv":
         for key in ("path", "file", "csv_path"):
             if key in kw and isinstance(kw[key], str):
-                kw[key] = str(resolve_config_file(kw[key]))
+                kw[key] = str(find_config(kw[key]))
     try:
         return make_reference(kind, **kw)
     except ConfigError:
@@ -93,15 +89,6 @@ class ReferenceNode(ParameterizedNode):
     def __init__(self) -> None:
         super().__init__("reference_node")
         v = self.values()
-        if v["rate"] > 0.0:
-            self._T = 1.0 / v["rate"]
-        else:
-            from piezo_ros.nodes.plant_node import load_plant_description
-
-            self._T = float(load_plant_description(v["plant"]).sample_time)
-        self._apply(set(self._specs))
-        self._next_k: int | None = None
-        self.published = 0
         self._msg = JointState()
         self._msg.name = [v["joint_name"]]
         self._pub = self.watched_publisher(JointState, "reference")
@@ -120,6 +107,19 @@ class ReferenceNode(ParameterizedNode):
             f"{v['kind']} {v['params']} ({v['signal']}), T = {self._T * 1e6:.1f} us, "
             f"lead {v['lead_time'] * 1e3:g} ms")
 
+    def _configure(self, v: Mapping[str, Any]) -> None:
+        self._T = 1.0 / v["rate"] if v["rate"] > 0.0 else float(plant_from_name(v["plant"]).sample_time)
+        self._copy_values(v)
+        self._next_k: int | None = None
+        self.published = 0
+
+    def _copy_values(self, v: Mapping[str, Any]) -> None:
+        """The trajectory and the plain settings, from the parameter values."""
+        self._ref = build_reference(v["kind"], parse_params(v["params"]))
+        self._lead = v["lead_time"]
+        self._force = v["signal"] == "force"
+        self._duration = v["duration"]
+
     def _cross_check(self, values: Mapping[str, Any]) -> str | None:
         try:
             build_reference(values["kind"], parse_params(values["params"]))
@@ -129,13 +129,9 @@ class ReferenceNode(ParameterizedNode):
 
     def _apply(self, changed: set[str]) -> None:
         v = self.values()
+        self._copy_values(v)
         if changed & {"kind", "params"}:
-            self._ref = build_reference(v["kind"], parse_params(v["params"]))
-            if hasattr(self, "_pub"):
-                self.get_logger().info(f"trajectory now {v['kind']} {v['params']}")
-        self._lead = v["lead_time"]
-        self._force = v["signal"] == "force"
-        self._duration = v["duration"]
+            self.get_logger().info(f"trajectory now {v['kind']} {v['params']}")
 
     def _on_clock(self, msg: ClockMsg) -> None:
         self._publish_until(ns_to_s(stamp_to_ns(msg.clock)))
@@ -159,7 +155,7 @@ class ReferenceNode(ParameterizedNode):
         ks = np.arange(self._next_k, k_last + 1)
         values = np.atleast_1d(np.asarray(self._ref(ks * self._T), dtype=float))
         msg = self._msg
-        for k, r in zip(ks.tolist(), values.tolist()):
+        for k, r in zip(ks.tolist(), values.tolist(), strict=False):
             set_stamp(msg.header.stamp, s_to_ns(k * self._T))
             if self._force:
                 msg.position = [math.nan]

@@ -24,11 +24,11 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import WrenchStamped
-from piezo_msgs.msg import ControllerState, ForceEstimate, GraspStatus
-from piezo_msgs.srv import Grasp
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 
+from piezo_msgs.msg import ControllerState, ForceEstimate, GraspStatus
+from piezo_msgs.srv import Grasp
 from piezo_ros.errors import ConfigError
 from piezo_ros.grasp import (
     ControlMode,
@@ -39,16 +39,11 @@ from piezo_ros.grasp import (
     Observed,
     reconstruct_phase,
 )
-from piezo_ros.nodes._common import (
-    SAMPLE_QOS,
-    STATUS_QOS,
-    ParameterizedNode,
-    ParamSpec,
-    finite,
-    run_node,
-    set_stamp,
-)
-from piezo_ros.timebase import ns_to_s, s_to_ns, stamp_to_ns
+from piezo_ros.nodes.guards import finite
+from piezo_ros.nodes.params import ParameterizedNode, ParamSpec
+from piezo_ros.nodes.qos import SAMPLE_QOS, STATUS_QOS
+from piezo_ros.nodes.run import run_node
+from piezo_ros.timebase import ns_to_s, s_to_ns, set_stamp, stamp_to_ns
 
 __all__ = ["SupervisorNode", "main"]
 
@@ -111,6 +106,27 @@ class SupervisorNode(ParameterizedNode):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("supervisor_node", **kwargs)
         v = self.values()
+        if v["relay_topic"]:
+            self._relay = self.create_publisher(JointState, v["relay_topic"], SAMPLE_QOS)
+
+        self._pub_ref = self.watched_publisher(JointState, "reference")
+        self._pub_status = self.create_publisher(GraspStatus, "grasp_status", STATUS_QOS)
+        self.watched_subscription(JointState, "joint_states", self._on_joint_states)
+        self.watched_subscription(WrenchStamped, v["force_source"], self._on_force)
+        self.create_subscription(ControllerState, "controller_state", self._on_controller_state, SAMPLE_QOS)
+        self.create_subscription(ForceEstimate, "force_observer_state", self._on_observer_state, SAMPLE_QOS)
+        self.create_subscription(GraspStatus, "grasp_status", self._on_status, STATUS_QOS)
+        self.create_service(Grasp, "grasp", self._on_grasp)
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(0.05, self._tick, clock=wall)
+        self.create_timer(0.005, self._flush_pending, clock=wall)
+        p = self._sup.params
+        self.get_logger().info(
+            f"{p.scheme.value}: f0 {p.contact_force * 1e3:g} mN, f_grip {p.grip_force * 1e3:g} mN, hold "
+            f"{p.hold_time:g} s, v_r {p.approach_speed * 1e6:g} um/s, limit {p.force_limit * 1e3:g} mN")
+
+    # ---------------------------------------------------------------- configuration
+    def _configure(self, v: Mapping[str, Any]) -> None:
         self._sup = GraspSupervisor(self._grasp_params(v))
         self._lead = v["lead_samples"]
         self._T_ns = s_to_ns(v["sample_time"])
@@ -141,26 +157,7 @@ class SupervisorNode(ParameterizedNode):
         self._hold_x = 0.0
         self._hold_check: dict[str, Any] = {}
         self._relay = None
-        if v["relay_topic"]:
-            self._relay = self.create_publisher(JointState, v["relay_topic"], SAMPLE_QOS)
 
-        self._pub_ref = self.watched_publisher(JointState, "reference")
-        self._pub_status = self.create_publisher(GraspStatus, "grasp_status", STATUS_QOS)
-        self.watched_subscription(JointState, "joint_states", self._on_joint_states)
-        self.watched_subscription(WrenchStamped, v["force_source"], self._on_force)
-        self.create_subscription(ControllerState, "controller_state", self._on_controller_state, SAMPLE_QOS)
-        self.create_subscription(ForceEstimate, "force_observer_state", self._on_observer_state, SAMPLE_QOS)
-        self.create_subscription(GraspStatus, "grasp_status", self._on_status, STATUS_QOS)
-        self.create_service(Grasp, "grasp", self._on_grasp)
-        wall = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(0.05, self._tick, clock=wall)
-        self.create_timer(0.005, self._flush_pending, clock=wall)
-        p = self._sup.params
-        self.get_logger().info(
-            f"{p.scheme.value}: f0 {p.contact_force * 1e3:g} mN, f_grip {p.grip_force * 1e3:g} mN, hold "
-            f"{p.hold_time:g} s, v_r {p.approach_speed * 1e6:g} um/s, limit {p.force_limit * 1e3:g} mN")
-
-    # ---------------------------------------------------------------- configuration
     @staticmethod
     def _grasp_params(v: Mapping[str, Any]) -> GraspParams:
         names = {f.name for f in fields(GraspParams)} - {"source"}

@@ -15,7 +15,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from piezo_ros.errors import ConfigError
-from piezo_ros.physics._validate import (
+from piezo_ros.validation import (
     MISSING,
     as_tuples,
     check_keys,
@@ -160,7 +160,7 @@ class Delay(_Block):
 
     def samples(self, sample_time: float) -> int:
         """The delay in whole samples (validated by PlantDescription)."""
-        return int(round(self.time / sample_time))
+        return round(self.time / sample_time)
 
 
 @dataclass(frozen=True, slots=True)
@@ -189,7 +189,7 @@ class Creep(_Block):
         """Closed form: creep displacement per volt of a unit step applied at t = 0 [m/V]."""
         t_arr = np.asarray(t, dtype=float)
         out = np.zeros_like(t_arr)
-        for g, tau in zip(self.gains, self.time_constants):
+        for g, tau in zip(self.gains, self.time_constants, strict=False):
             out = out + g * (1.0 - np.exp(-t_arr / tau))
         return out
 

@@ -5,6 +5,7 @@ Errors name the file, the YAML line (when known), the dotted key, the value and 
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 from collections.abc import Mapping
@@ -14,15 +15,8 @@ from typing import Any
 
 import yaml
 
+from piezo_ros.config import config_dir, find_config
 from piezo_ros.errors import ConfigError
-from piezo_ros.physics._validate import (
-    check_keys,
-    config_error,
-    get_float,
-    get_mapping,
-    rebuild,
-    require,
-)
 from piezo_ros.physics.blocks import (
     Amplifier,
     Contact,
@@ -33,12 +27,23 @@ from piezo_ros.physics.blocks import (
     Sensor,
 )
 from piezo_ros.physics.hysteresis import Hysteresis, hysteresis_from_mapping, hysteresis_to_mapping
+from piezo_ros.validation import (
+    check_keys,
+    config_error,
+    get_float,
+    get_mapping,
+    load_yaml_file,
+    rebuild,
+    require,
+    with_line,
+)
 
 __all__ = [
     "PlantDescription",
     "load_plant",
     "load_preset",
     "plant_from_mapping",
+    "plant_from_name",
     "plant_to_mapping",
     "preset_names",
     "preset_path",
@@ -161,72 +166,13 @@ def plant_to_mapping(desc: PlantDescription) -> dict[str, Any]:
 
 # --------------------------------------------------------------------------- YAML files
 
-def _key_lines(node: yaml.Node | None, prefix: str, out: dict[str, int]) -> None:
-    """Dotted key -> 1-based line, from the composed YAML node tree (cheap: no re-parse)."""
-    if isinstance(node, yaml.MappingNode):
-        for key_node, value_node in node.value:
-            key = f"{prefix}.{key_node.value}" if prefix else str(key_node.value)
-            out[key] = key_node.start_mark.line + 1
-            _key_lines(value_node, key, out)
-    elif isinstance(node, yaml.SequenceNode):
-        for i, item in enumerate(node.value):
-            key = f"{prefix}[{i}]"
-            out[key] = item.start_mark.line + 1
-            _key_lines(item, key, out)
-
-
-def _with_line(err: ConfigError, lines: Mapping[str, int]) -> ConfigError:
-    key = getattr(err, "key", None)
-    if not key:
-        return err
-    probe = key
-    while probe and probe not in lines:  # a missing key: point at its parent
-        probe = re.sub(r"(\.[^.\[\]]+|\[\d+\])$", "", probe) if re.search(r"[.\[]", probe) else ""
-    if not probe:
-        return err
-    msg = str(err).replace(f"{err.source}: ", f"{err.source}:{lines[probe]}: ", 1)  # type: ignore[attr-defined]
-    new = ConfigError(msg)
-    for attr in ("source", "key", "value", "rule"):
-        setattr(new, attr, getattr(err, attr, None))
-    new.line = lines[probe]  # type: ignore[attr-defined]
-    return new
-
-
-def _display(path: Path) -> str:
-    """The path as errors show it: relative to the working directory when inside it."""
-    if path.is_absolute():
-        try:
-            return str(path.relative_to(Path.cwd()))
-        except ValueError:
-            return str(path)
-    return str(path)
-
-
 def load_plant(path: str | Path) -> PlantDescription:
     """Read a plant YAML file; ConfigError (with file, line, key, value, rule) when invalid."""
-    path = Path(path)
-    source = _display(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        msg = f"{source}: not UTF-8 text (byte {exc.start})"
-        raise ConfigError(msg) from None
-    try:
-        data = yaml.safe_load(text)
-        lines: dict[str, int] = {}
-        _key_lines(yaml.compose(text, Loader=yaml.SafeLoader), "", lines)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f":{mark.line + 1}" if mark is not None else ""
-        msg = f"{source}{where}: invalid YAML ({getattr(exc, 'problem', None) or exc})"
-        raise ConfigError(msg) from None
-    except RecursionError:
-        msg = f"{source}: YAML nested too deeply to be a plant description"
-        raise ConfigError(msg) from None
+    data, lines, source = load_yaml_file(path, "plant description")
     try:
         return plant_from_mapping(data, source)
     except ConfigError as err:
-        raise _with_line(err, lines) from None
+        raise with_line(err, lines) from None
 
 
 def save_plant(desc: PlantDescription, path: str | Path) -> None:
@@ -239,42 +185,37 @@ def save_plant(desc: PlantDescription, path: str | Path) -> None:
 
 # --------------------------------------------------------------------------- presets
 
-def _preset_dirs() -> list[Path]:
-    """Installed share dir first (when ament_index finds the package), then the source tree."""
-    dirs: list[Path] = []
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        dirs.append(Path(get_package_share_directory("piezo_ros")) / "config")
-    except Exception:  # noqa: BLE001 - not installed, or no ament_index: use the source tree
-        pass
-    dirs.append(Path(__file__).resolve().parents[2] / "config")
-    return dirs
-
-
 def preset_names() -> list[str]:
     """Names ``<name>`` of the available ``config/plant_<name>.yaml`` presets."""
-    names: set[str] = set()
-    for d in _preset_dirs():
-        if d.is_dir():
-            names.update(p.stem[len("plant_"):] for p in d.glob("plant_*.yaml"))
+    names = {p.stem[len("plant_"):] for p in config_dir().glob("plant_*.yaml")}
     # node parameter files (config/plant_params.yaml, ...) share the prefix: not presets
-    names = {n for n in names if n != "params" and not n.endswith("_params")}
-    return sorted(names)
+    return sorted(n for n in names if n != "params" and not n.endswith("_params"))
 
 
 def preset_path(name: str) -> Path:
-    """Path of preset ``name`` (share dir first, then source tree)."""
+    """Path of preset ``name``: ``plant_<name>.yaml`` in the package's config/."""
     if not re.fullmatch(r"[A-Za-z0-9_]+", name or ""):
-        raise ConfigError(f"preset name {name!r}: must be letters, digits and '_'")
-    for d in _preset_dirs():
-        p = d / f"plant_{name}.yaml"
-        if p.is_file():
-            return p
-    raise ConfigError(f"preset {name!r}: not found (available: {', '.join(preset_names())})")
+        msg = f"preset name {name!r}: must be letters, digits and '_'"
+        raise ConfigError(msg)
+    p = config_dir() / f"plant_{name}.yaml"
+    if not p.is_file():
+        msg = f"preset {name!r}: not found (available: {', '.join(preset_names())})"
+        raise ConfigError(msg)
+    return p
 
 
 def load_preset(name: str) -> PlantDescription:
     """Load ``config/plant_<name>.yaml`` by name."""
     return load_plant(preset_path(name))
 
+
+def plant_from_name(name: str, rate: float = 0.0) -> PlantDescription:
+    """A preset name or a YAML path (the nodes' ``plant`` parameter); ``rate`` > 0 [Hz] sets
+    the sample time."""
+    if name.endswith((".yaml", ".yml")) or "/" in name:
+        desc = load_plant(find_config(name, what="plant description"))
+    else:
+        desc = load_preset(name)
+    if rate > 0.0:
+        desc = dataclasses.replace(desc, sample_time=1.0 / rate)
+    return desc

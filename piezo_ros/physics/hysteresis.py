@@ -16,13 +16,13 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Union
+from typing import Any
 
 import numpy as np
 
 from piezo_ros._typing import Float1D
 from piezo_ros.errors import ConfigError
-from piezo_ros.physics._validate import (
+from piezo_ros.validation import (
     as_tuples,
     check_keys,
     checked,
@@ -213,7 +213,7 @@ def dead_zone_superposition(y: Any, thresholds: Sequence[float], weights: Sequen
     """(2.9): z = sum_j w_j S_{d_j}[y] with S_0[y] = y and S_d[y] = max(y - d, 0), d > 0."""
     arr = np.asarray(y, dtype=float)
     z = np.zeros_like(arr)
-    for d, w in zip(thresholds, weights):
+    for d, w in zip(thresholds, weights, strict=False):
         z = z + w * (arr if d == 0.0 else np.maximum(arr - d, 0.0))
     return float(z) if np.ndim(z) == 0 else z
 
@@ -279,7 +279,7 @@ class PrandtlIshlinskii(_MappingIO):
     def plays(self, v: Float1D, states: Sequence[float] | None = None) -> np.ndarray:
         """Play outputs, shape (len(v), n_thresholds)."""
         y0 = self.states0() if states is None else list(states)
-        cols = [play_operator(v, r, y) for r, y in zip(self.thresholds, y0)]
+        cols = [play_operator(v, r, y) for r, y in zip(self.thresholds, y0, strict=False)]
         return np.column_stack(cols) if cols else np.zeros((len(v), 0))
 
     def apply(self, v: Float1D, states: Sequence[float] | None = None) -> Float1D:
@@ -361,7 +361,7 @@ class InverseModifiedPI:
         return self.pi.apply(y, states)
 
 
-Hysteresis = Union[BoucWen, PrandtlIshlinskii, ModifiedPI]
+Hysteresis = BoucWen | PrandtlIshlinskii | ModifiedPI
 
 _TYPES: dict[str, type] = {
     "bouc_wen": BoucWen,

@@ -69,7 +69,7 @@ def continuous_parts(desc: PlantDescription) -> list[tuple[str, np.ndarray, np.n
         c = c * scale[None, :]
         parts.append(("dynamics", np.atleast_2d(a), np.atleast_2d(b), np.atleast_2d(c)))
     if desc.creep is not None:
-        for g, tau in zip(desc.creep.gains, desc.creep.time_constants):
+        for g, tau in zip(desc.creep.gains, desc.creep.time_constants, strict=False):
             parts.append(("creep", np.array([[-1.0 / tau]]), np.array([[1.0 / tau]]),
                           np.array([[g]])))
     return parts
@@ -132,7 +132,7 @@ def linear_model(desc: PlantDescription, include_creep: bool = False) -> tuple[n
     """
     tfs = list(desc.dynamics.tfs())
     if include_creep and desc.creep is not None:
-        tfs += [((g,), (tau, 1.0)) for g, tau in zip(desc.creep.gains, desc.creep.time_constants)]
+        tfs += [((g,), (tau, 1.0)) for g, tau in zip(desc.creep.gains, desc.creep.time_constants, strict=False)]
     num, den = _sum_tfs(tfs)
     scale = den[0]
     return desc.amplifier.gain * num / scale, den / scale

@@ -120,20 +120,20 @@ class _Linear:
         head = ", ".join(xs) + ","
 
         def comb(coefs: list[float]) -> str:
-            terms = [f"{c!r} * {x}" for c, x in zip(coefs, xs) if c != 0.0]
+            terms = [f"{c!r} * {x}" for c, x in zip(coefs, xs, strict=False) if c != 0.0]
             return " + ".join(terms) if terms else "0.0"
 
         src = [f"def pos(x):\n    {head} = x\n    return {comb(self.c)}",
                f"def vel(x):\n    {head} = x\n    return {comb(self.cv)}",
                "def free(x, w):\n    " + f"{head} = x\n    return (" + ", ".join(
-                   f"{comb(row)} + {b!r} * w" for row, b in zip(self.ad, self.bd)) + ",)"]
+                   f"{comb(row)} + {b!r} * w" for row, b in zip(self.ad, self.bd, strict=False)) + ",)"]
         if self.contact is not None:
             src.append(f"def fx(x):\n    {head} = x\n    return {comb(self.f_x)}")
             src.append("def cont(x, w):\n    " + f"{head} = x\n    return (" + ", ".join(
                 f"{comb(row)} + {bw!r} * w + {be!r}"
-                for row, bw, be in zip(self.adc, self.bdc_w, self.bdc_e)) + ",)")
+                for row, bw, be in zip(self.adc, self.bdc_w, self.bdc_e, strict=False)) + ",)")
         scope: dict[str, object] = {}
-        exec("\n".join(src), scope)  # noqa: S102 - code built above from floats only
+        exec("\n".join(src), scope)  # code built above from floats only
         self._pos = scope["pos"]
         self._vel = scope["vel"]
         self._free = scope["free"]

@@ -1,0 +1,4 @@
+"""``python -m piezo_ros.demo``."""
+from piezo_ros.demo.cli import main
+
+raise SystemExit(main())
