@@ -1,6 +1,7 @@
 # piezo_ros: everything a fresh machine needs comes from these targets.
 #   make demo   - set up (if needed) and run the grasp-hold-release demo
-#   make test   - set up (if needed) and run the whole test suite
+#   make test   - set up (if needed), lint, and run the whole test suite
+#   make lint   - ruff and mypy (config: ruff.toml, mypy.ini)
 #   make bench  - benchmarks -> bench_output/*.json
 SHELL := /bin/bash
 VENV  ?= .venv
@@ -9,7 +10,7 @@ STAMP := $(VENV)/.piezo-deps-stamp
 # The colcon workspace's environment (PYTHONPATH, LD_LIBRARY_PATH, AMENT_PREFIX_PATH).
 ROS_ENV := source tools/env.sh &&
 
-.PHONY: setup venv build demo demo-stage test bench bench-core bench-control bench-diagnose soak clean
+.PHONY: setup venv build lint demo demo-stage test bench bench-core bench-control bench-diagnose soak clean
 
 setup: build
 
@@ -32,7 +33,10 @@ demo: setup
 demo-stage: setup
 	$(ROS_ENV) python -m piezo_ros.demo_stage
 
-test: setup
+lint: setup
+	$(ROS_ENV) ruff check . && mypy
+
+test: setup lint
 	$(ROS_ENV) python tools/run_tests.py
 
 bench: setup bench-core bench-control bench-diagnose

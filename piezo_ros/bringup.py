@@ -86,7 +86,7 @@ def load_bringup(path: str | os.PathLike[str]) -> Bringup:
     file before config/.  Top-level ``parameters`` go to every node (before its own);
     ``namespace`` is the default of every node.
     """
-    data, lines, src = load_yaml_file(path, "bringup file")
+    data, lines, src = load_yaml_file(Path(path), "bringup file")
     try:
         return _bringup_from_mapping(data, src, Path(path).parent)
     except ConfigError as err:

@@ -13,18 +13,7 @@ from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 REPO = Path(__file__).resolve().parents[1]
-
-
-def executable(name: str) -> str:
-    """<prefix>/lib/piezo_ros/<name>, resolved as ros2run does."""
-    from ament_index_python.packages import get_package_prefix
-
-    path = os.path.join(get_package_prefix("piezo_ros"), "lib", "piezo_ros", name)
-    assert os.access(path, os.X_OK), path
-    return path
 
 
 class NodeProcess:
@@ -32,16 +21,14 @@ class NodeProcess:
 
     def __init__(self, exe: str, params: Mapping[str, Any], namespace: str, log: Path,
                  name: str | None = None) -> None:
-        args = [executable(exe), "--ros-args", "-r", f"__ns:={namespace}"]
-        if name:
-            args += ["-r", f"__node:={name}"]
-        for k, v in params.items():
-            text = yaml.safe_dump(v, default_flow_style=True).strip().removesuffix("...").strip()
-            args += ["-p", f"{k}:={text}"]
+        from piezo_ros.bringup import NodeSpec
+        from piezo_ros.process import start_node
+
+        spec = NodeSpec(executable=exe, name=name or exe, namespace=namespace,
+                        parameters=dict(params))
         self.log = log
         self._fh = log.open("w")
-        self.proc = subprocess.Popen(args, stdout=self._fh, stderr=subprocess.STDOUT,
-                                     start_new_session=True)
+        self.proc = start_node(spec, stdout=self._fh)
 
     def text(self) -> str:
         self._fh.flush()
@@ -232,7 +219,7 @@ class Launcher:
     def shutdown(self, hand_started: list[subprocess.Popen[bytes]] = ()) -> list[str]:
         """Stop nodes started by hand (SIGINT, then SIGKILL of their group), then the launcher
         (SIGINT: it stops its nodes); kill whatever is left; return the launcher's lines."""
-        from piezo_ros._process import stop_escalating
+        from piezo_ros.process import stop_escalating
 
         stop_escalating([(str(p.pid), p) for p in hand_started], 10.0, group=True)
         if self.proc.poll() is None:

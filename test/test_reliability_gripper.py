@@ -32,7 +32,6 @@ from conftest import CONFIG
 from nodes_support import (
     Launcher,
     assert_plant_holds_last_command,
-    executable,
     first_new_command,
     harness,
     sample_index,
@@ -73,11 +72,10 @@ def _bringup(tmp: Path) -> Path:
 def _start_by_hand(bringup: Path, exe: str, log: Path) -> subprocess.Popen[bytes]:
     """Restart a node exactly as the launcher started it (same command line)."""
     from piezo_ros.bringup import load_bringup
+    from piezo_ros.process import start_node
 
     spec = next(n for n in load_bringup(bringup).nodes if n.executable == exe)
-    fh = log.open("wb")
-    return subprocess.Popen([executable(exe), *spec.ros_args()], stdout=fh, stderr=subprocess.STDOUT,
-                            start_new_session=True)
+    return start_node(spec, stdout=log.open("wb"))
 
 
 

@@ -32,7 +32,7 @@ import numpy as np
 import pytest
 
 from conftest import CONFIG
-from nodes_support import Launcher, executable, harness, status_values
+from nodes_support import Launcher, harness, status_values
 
 pytestmark = pytest.mark.ros
 
@@ -269,12 +269,12 @@ def _sequence(h: Any, w: _World, la: Launcher, bringup: Path, tmp: Path, rec: di
     h.spin_for(SILENCE + 0.4)
     rec["before_restart"] = dict(w.plant[-1])
     from piezo_ros.bringup import load_bringup
+    from piezo_ros.process import start_node
 
     spec = next(n for n in load_bringup(bringup).nodes if n.executable == "controller_node")
     k = len(w.states)
     log = (tmp / "controller2.log").open("wb")
-    procs.append(subprocess.Popen([executable("controller_node"), *spec.ros_args()], stdout=log,
-                                  stderr=subprocess.STDOUT, start_new_session=True))
+    procs.append(start_node(spec, stdout=log))
     assert w.after(300, 60.0)
     rec["restart_states"] = w.states[k:]
     # its commands reach the plant once its publisher is matched there too (DDS discovery of a

@@ -19,7 +19,7 @@ BAKED = "/opt/python/cp311-cp311"
 
 
 def _replacements(prefix: Path) -> list[tuple[str, str]]:
-    import numpy  # noqa: PLC0415  (numpy is installed in the venv being repaired)
+    import numpy  # installed in the venv being repaired
 
     py_include = sysconfig.get_paths()["include"]
     return [

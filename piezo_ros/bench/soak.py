@@ -88,7 +88,7 @@ def analyse_soak_bag(bag_path: Path, n_samples: int, *, ns: str = NS,
         if topic == f"/{ns}/grasp_status":
             store, _reason = bag.decoder(conn)
             if store is not None:
-                m = store.deserialize_cdr(bytes(data), conn.msgtype)
+                m: Any = store.deserialize_cdr(bytes(data), conn.msgtype)
                 phases.append((s or 0, m.phase, m.event))
     expected = np.arange(n_samples, dtype=np.int64) * sample_time_ns
     topics: dict[str, Any] = {}

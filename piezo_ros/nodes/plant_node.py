@@ -115,7 +115,7 @@ class PlantNode(ParameterizedNode):
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._status_timer = self.create_timer(self._status_period, self._publish_status, clock=wall)
         if self._mode == "lockstep":
-            self._y_next = None
+            self._y_next: Any = None
             self._published_at = time.monotonic()
             self._supervise_timer = self.create_timer(
                 min(0.005, self._timeout / 4.0), self._supervise, clock=wall)

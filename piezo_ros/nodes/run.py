@@ -66,7 +66,7 @@ def run_node(node_cls: type[ParameterizedNode], args: Sequence[str] | None = Non
 
     old_handlers = {sig: signal.signal(sig, _request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        node = node_cls()
+        node = node_cls()  # type: ignore[call-arg]  # node classes take no arguments (the base does)
         name = node.get_name()
         if node.executor_kind() == "single":
             executor: Any = SingleThreadedExecutor()

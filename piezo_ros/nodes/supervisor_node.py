@@ -107,7 +107,7 @@ class SupervisorNode(ParameterizedNode):
         super().__init__("supervisor_node", **kwargs)
         v = self.values()
         if v["relay_topic"]:
-            self._relay = self.create_publisher(JointState, v["relay_topic"], SAMPLE_QOS)
+            self._relay: Any = self.create_publisher(JointState, v["relay_topic"], SAMPLE_QOS)
 
         self._pub_ref = self.watched_publisher(JointState, "reference")
         self._pub_status = self.create_publisher(GraspStatus, "grasp_status", STATUS_QOS)
