@@ -40,19 +40,18 @@ def run_demo(preset: str = "ch4_stage", periods: int = 2, seed: int = 0,
     from sensor_msgs.msg import JointState
 
     from piezo_msgs.msg import Command
+    from piezo_ros.bringup import NodeSpec
     from piezo_ros.nodes.qos import SAMPLE_QOS
     from piezo_ros.physics import Plant, hysteresis_loop_width, load_preset
-    from piezo_ros.process import executable_path
+    from piezo_ros.process import start_node
 
     desc = load_preset(preset)
     T = desc.sample_time
     n = round(periods / FREQUENCY / T)
     u = np.array([command(k * T) for k in range(n)])
-    plant = subprocess.Popen(
-        [executable_path("plant_node"), "--ros-args", "-r", "__ns:=/demo_stage",
-         "-p", f"plant:={preset}", "-p", f"seed:={seed}", "-p", "mode:=lockstep",
-         "-p", "lockstep_timeout:=2.0", "-p", f"max_samples:={n + 1}"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    plant = start_node(NodeSpec("plant_node", "plant_node", namespace="demo_stage", parameters={
+        "plant": preset, "seed": seed, "mode": "lockstep", "lockstep_timeout": 2.0,
+        "max_samples": n + 1}), stderr=subprocess.PIPE)
     y: list[float] = []
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
@@ -76,7 +75,7 @@ def run_demo(preset: str = "ch4_stage", periods: int = 2, seed: int = 0,
         while len(y) < n and time.monotonic() - t0 < timeout:
             ex.spin_once(timeout_sec=0.1)
             if plant.poll() is not None and len(y) < n:
-                err = plant.stderr.read() if plant.stderr else ""
+                err = plant.stderr.read().decode(errors="replace") if plant.stderr else ""
                 msg_text = f"plant_node exited early: {err.strip().splitlines()[-1:]}"
                 raise RuntimeError(msg_text)
         wall = time.monotonic() - t0

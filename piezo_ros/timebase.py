@@ -1,8 +1,10 @@
 """The one place where int nanoseconds (ROS, bags) and float seconds (the core) meet.
 
 Stamps (builtin_interfaces/Time: ``sec``, ``nanosec``) are read and filled here too, for message
-objects of rclpy and of rosbags alike (bags are read without rclpy).  Nodes that hold an rclpy
-message use ``rclpy.time.Time.from_msg`` where they need an rclpy Time.
+objects of rclpy and of rosbags alike (bags are read without rclpy).  Nodes read low-rate stamps
+with ``rclpy.time.Time.from_msg``; per-sample callbacks use :func:`stamp_to_ns` and
+:func:`set_stamp`: ``Time.from_msg(stamp).nanoseconds`` takes about 13 us against 3 us here,
+and a lock-step sample leaves the plant about 16 us of Python.
 """
 from __future__ import annotations
 

@@ -29,6 +29,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from piezo_ros.bringup import NodeSpec
+from piezo_ros.process import start_node
 from piezo_ros.timebase import stamp_to_ns
 
 __all__ = ["bench_dds", "bench_lockstep_graph", "bench_pingpong_single", "build_parser", "main"]
@@ -129,10 +131,9 @@ class _LockstepDriver:
         from piezo_ros.nodes.qos import SAMPLE_QOS
 
         ns = node.get_namespace()
-        self.proc = subprocess.Popen(
-            [_plant_exe(), "--ros-args", "-p", f"plant:={preset}", "-p", "mode:=lockstep",
-             "-p", f"max_samples:={n_total}", "-p", "lockstep_timeout:=30.0", "-r", f"__ns:={ns}"],
-            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        self.proc = start_node(NodeSpec("plant_node", "plant_node", namespace=ns, parameters={
+            "plant": preset, "mode": "lockstep", "max_samples": n_total,
+            "lockstep_timeout": 30.0}), stderr=subprocess.PIPE)
         self.pub = node.create_publisher(Command, "command", SAMPLE_QOS)
         self.sub = node.create_subscription(JointState, "joint_states", self._on_sample, SAMPLE_QOS)
         self.cmd = Command()
@@ -173,7 +174,7 @@ class _LockstepDriver:
         while self.got - start < n:
             ex.spin_once(timeout_sec=1.0)
             if self.proc.poll() is not None:
-                err = self.proc.stderr.read() if self.proc.stderr else ""
+                err = self.proc.stderr.read().decode(errors="replace") if self.proc.stderr else ""
                 msg = f"plant_node exited during the benchmark: {err[-2000:]}"
                 raise RuntimeError(msg)
         rate = n / (time.perf_counter() - t0)
@@ -271,28 +272,18 @@ def bench_pingpong_single(n: int, repeats: int) -> float:
     return statistics.median(rates)
 
 
-def _plant_exe() -> str:
-    from piezo_ros.process import executable_path
-
-    return executable_path("plant_node")
-
-
 def bench_lockstep_graph(n: int, preset: str = PRESET) -> float:
     """Samples/s of plant_node + controller_node processes, counted from controller_state."""
     import rclpy
 
     from piezo_msgs.msg import ControllerState
     from piezo_ros.nodes.qos import SAMPLE_QOS
-    from piezo_ros.process import executable_path
 
-    common = ["-r", "__ns:=/benchg", "-p", f"plant:={preset}"]
-    plant = subprocess.Popen([executable_path("plant_node"), "--ros-args", *common,
-                              "-p", "lockstep_timeout:=2.0"],
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    ctrl = subprocess.Popen([executable_path("controller_node"), "--ros-args", *common,
-                             "-p", "algorithm:=pid",
-                             "-p", "use_sim_time:=true"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    plant = start_node(NodeSpec("plant_node", "plant_node", namespace="benchg", parameters={
+        "plant": preset, "lockstep_timeout": 2.0}))
+    ctrl = start_node(NodeSpec("controller_node", "controller_node", namespace="benchg",
+                               parameters={"plant": preset, "algorithm": "pid",
+                                           "use_sim_time": True}))
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     try:

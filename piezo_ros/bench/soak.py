@@ -33,6 +33,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from piezo_ros.cli._common import positive_float
+
 __all__ = ["RSS_GROWTH_BOUND_MB", "SAMPLE_TOPICS", "analyse_soak_bag", "build_parser", "main",
            "read_rss_mb", "run_soak"]
 
@@ -317,26 +319,16 @@ def _figures(sim_seconds: float, n: int, n_published: int, final: dict[str, str]
 
 
 # ---------------------------------------------------------------- CLI
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number > 0")
-    return v
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m piezo_ros.bench.soak",
                                      description=(__doc__ or "").split("\n\n")[0])
-    parser.add_argument("--sim-seconds", type=_positive, default=DEFAULT_SIM_SECONDS,
+    parser.add_argument("--sim-seconds", type=positive_float, default=DEFAULT_SIM_SECONDS,
                         help=f"simulated time to run [s] (default {DEFAULT_SIM_SECONDS:g})")
     parser.add_argument("--output", default=DEFAULT_OUTPUT, help=f"JSON figures (default {DEFAULT_OUTPUT})")
     parser.add_argument("--bag", default="", help="bag directory to create (default: beside --output, "
                         "removed after the analysis unless --keep-bag)")
     parser.add_argument("--keep-bag", action="store_true", help="keep the bag")
-    parser.add_argument("--timeout", type=_positive, default=None,
+    parser.add_argument("--timeout", type=positive_float, default=None,
                         help="wall-time limit [s] (default 60 + 30 x sim seconds)")
     parser.add_argument("--bringup", default="", help="bringup YAML with the demo graph's nodes in /gripper "
                         "(default config/bringup_gripper.yaml)")

@@ -1,14 +1,17 @@
-"""argparse types shared by the CLIs: one wording for every "not a number" / range error.
+"""What the command lines share: argparse types and strict JSON output.
 
-Each raises ``argparse.ArgumentTypeError``, which argparse turns into its one-line usage
-error (exit 2), never a traceback.
+The types give one wording for every "not a number" / range error; each raises
+``argparse.ArgumentTypeError``, which argparse turns into its one-line usage error (exit 2),
+never a traceback.
 """
 from __future__ import annotations
 
 import argparse
 import math
+from typing import Any
 
-__all__ = ["finite_float", "non_negative_float", "non_negative_int", "positive_float"]
+__all__ = ["finite_float", "non_negative_float", "non_negative_int", "positive_float",
+           "strict_json"]
 
 
 def _number(text: str) -> float:
@@ -57,3 +60,14 @@ def non_negative_int(text: str) -> int:
         msg = f"{text!r} must be >= 0"
         raise argparse.ArgumentTypeError(msg)
     return value
+
+
+def strict_json(obj: Any) -> Any:
+    """NaN/inf -> None in nested dicts, lists and tuples, so ``json.dumps`` writes strict JSON."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [strict_json(v) for v in obj]
+    return obj

@@ -12,13 +12,13 @@ exits non-zero with one line on stderr; a damaged bag gives what was readable an
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
-import math
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from piezo_ros.cli._common import non_negative_float, positive_float
+from piezo_ros.cli._common import non_negative_float, positive_float, strict_json
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -134,19 +134,8 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
     info = bag_info(args.bag)
     if args.json:
-        data = {
-            "path": str(info.path), "storage_id": info.storage_id, "version": info.version,
-            "ros_distro": info.ros_distro, "files": [str(f) for f in info.files],
-            "size_bytes": info.size_bytes, "start_ns": info.start_ns, "end_ns": info.end_ns,
-            "duration_s": info.duration_s, "message_count": info.message_count,
-            "topics": [
-                {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-                 for k, v in ((f, getattr(t, f)) for f in t.__slots__)}
-                for t in info.topics
-            ],
-            "problems": list(info.problems),
-        }  # fmt: skip
-        print(json.dumps(data, indent=2))
+        data = {**dataclasses.asdict(info), "duration_s": info.duration_s}
+        print(json.dumps(strict_json(data), indent=2, default=str))     # Paths as text
     else:
         print(format_info(info))
     if not info.complete:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from piezo_ros.bringup import Bringup, NodeSpec, find_bringup, load_bringup
+from piezo_ros.cli._common import positive_float
 from piezo_ros.config import PACKAGE
 from piezo_ros.errors import ConfigError
 from piezo_ros.process import (
@@ -170,22 +171,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("argv", nargs=argparse.REMAINDER, help="passed on, e.g. --ros-args -p mode:=lockstep")
     lau = sub.add_parser("launch", help="start every node of a bringup YAML, each its own process")
     lau.add_argument("bringup", help="bringup YAML (a path, or a name in config/, e.g. bringup_stage.yaml)")
-    lau.add_argument("--stop-timeout", type=_positive_float, default=DEFAULT_STOP_TIMEOUT,
+    lau.add_argument("--stop-timeout", type=positive_float, default=DEFAULT_STOP_TIMEOUT,
                      help=f"grace per stop stage [s] (default {DEFAULT_STOP_TIMEOUT})")
     lau.add_argument("--print", action="store_true", dest="dry_run",
                      help="print the command lines and exit")
     sub.add_parser("list", help="list the package's executables")
     return parser
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be > 0")
-    return v
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from piezo_ros.cli._common import strict_json
 from piezo_ros.demo.driver import NS, DemoError
 from piezo_ros.grasp import GraspMetrics, GraspPhase, grasp_metrics, phase_segments
 from piezo_ros.timebase import NS_PER_S, stamp_to_ns
@@ -122,19 +123,8 @@ def analyse_bag(bag: Path, schemes: tuple[str, ...] = SCHEMES, namespace: str = 
         d["book"] = BOOK_TABLE_11_3.get(scheme, {})
         d["samples"] = int(sl.stop - sl.start)
         d["missing_samples"] = int(np.sum(~np.isfinite(rec.position[sl]) | ~np.isfinite(rec.force[sl])))
-        out["schemes"][scheme] = _finite(d)
+        out["schemes"][scheme] = strict_json(d)
     return out
-
-
-def _finite(obj: Any) -> Any:
-    """NaN/inf -> None so that summary.json is strict JSON."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    return obj
 
 
 def format_summary(summary: dict[str, Any]) -> str:

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 from geometry_msgs.msg import WrenchStamped
 from rclpy.clock import Clock, ClockType
+from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
 from piezo_msgs.msg import ControllerState, ForceEstimate, GraspStatus
@@ -224,7 +225,8 @@ class SupervisorNode(ParameterizedNode):
 
     def _on_status(self, msg: GraspStatus) -> None:
         if self._recovering:   # only another publisher's status can arrive while we are silent
-            self._obs["status"] = (msg.phase, msg.scheme, msg.time_in_phase, stamp_to_ns(msg.header.stamp))
+            stamp_ns = Time.from_msg(msg.header.stamp).nanoseconds      # a low-rate topic
+            self._obs["status"] = (msg.phase, msg.scheme, msg.time_in_phase, stamp_ns)
 
     def _on_joint_states(self, msg: JointState) -> None:
         self._seen["joint_states"] = time.monotonic()
