@@ -134,3 +134,13 @@ def test_parse_gains(text, ok):
             parse_gains(text)
     else:
         assert parse_gains(text) == ok
+
+
+def test_controller_algorithms_are_the_controller_kinds():
+    """Every ControllerKind is a choice of `algorithm` or `force_algorithm`, with its gains."""
+    from piezo_ros.control import ControllerKind
+
+    specs = {s.name: s for s in CONTROLLER_PARAMS}
+    choices = set(specs["algorithm"].choices) | set(specs["force_algorithm"].choices)
+    assert choices == {k.value for k in ControllerKind}
+    assert all(f"gains.{k.value}" in specs for k in ControllerKind)
