@@ -1,7 +1,7 @@
 # piezo_ros: everything a fresh machine needs comes from these targets.
 #   make demo   - set up (if needed) and run the grasp-hold-release demo
 #   make test   - set up (if needed), lint, and run the whole test suite
-#   make lint   - ruff and mypy (config: ruff.toml, mypy.ini)
+#   make lint   - ruff (check + format --check) and mypy (config: ruff.toml, mypy.ini)
 #   make bench  - benchmarks -> bench_output/*.json
 SHELL := /bin/bash
 VENV  ?= .venv
@@ -34,7 +34,7 @@ demo-stage: setup
 	$(ROS_ENV) python -m piezo_ros.demo_stage
 
 lint: setup
-	$(ROS_ENV) ruff check . && mypy
+	$(ROS_ENV) ruff check . && ruff format --check . && mypy
 
 test: setup lint
 	$(ROS_ENV) python tools/run_tests.py

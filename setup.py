@@ -1,4 +1,5 @@
 """ament_python build of piezo_ros (colcon build, or pip install for pip-only users)."""
+
 from glob import glob
 
 from setuptools import find_packages, setup

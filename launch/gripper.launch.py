@@ -4,6 +4,7 @@ The same graph as ``piezo-ros launch bringup_gripper.yaml``: plant, controller, 
 supervisor and recorder in /gripper.  All the work is in stage.launch.py; this file only changes
 the default bringup.
 """
+
 from __future__ import annotations
 
 import importlib.util
@@ -15,7 +16,8 @@ DEFAULT_BRINGUP = "bringup_gripper.yaml"
 
 def _stage_launch() -> Any:
     spec = importlib.util.spec_from_file_location(
-        "piezo_ros_stage_launch", Path(__file__).with_name("stage.launch.py"))
+        "piezo_ros_stage_launch", Path(__file__).with_name("stage.launch.py")
+    )
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     module.DEFAULT_BRINGUP = DEFAULT_BRINGUP

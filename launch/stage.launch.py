@@ -5,6 +5,7 @@ full ROS 2 Jazzy install and a pip-only install start the same nodes with the sa
 parameters.  ``launch``/``launch_ros`` are imported inside generate_launch_description(): the
 module itself imports without them (the tests parse it that way).
 """
+
 from __future__ import annotations
 
 from typing import Any
@@ -18,16 +19,18 @@ def node_kwargs(bringup: str = DEFAULT_BRINGUP) -> list[dict[str, Any]]:
 
     out = []
     for spec in load_bringup(find_bringup(bringup)).nodes:
-        out.append({
-            "package": "piezo_ros",
-            "executable": spec.executable,
-            "name": spec.name,
-            "namespace": spec.namespace or None,
-            # Files first, then inline values: the same precedence as `piezo-ros launch`.
-            "parameters": [*spec.params_files, dict(spec.parameters)],
-            "remappings": list(spec.remappings.items()),
-            "required": spec.required,
-        })
+        out.append(
+            {
+                "package": "piezo_ros",
+                "executable": spec.executable,
+                "name": spec.name,
+                "namespace": spec.namespace or None,
+                # Files first, then inline values: the same precedence as `piezo-ros launch`.
+                "parameters": [*spec.params_files, dict(spec.parameters)],
+                "remappings": list(spec.remappings.items()),
+                "required": spec.required,
+            }
+        )
     return out
 
 
@@ -49,8 +52,13 @@ def generate_launch_description() -> Any:
 
     from launch import LaunchDescription
 
-    return LaunchDescription([
-        DeclareLaunchArgument("bringup", default_value=DEFAULT_BRINGUP,
-                              description="bringup YAML: a path or a file name in config/"),
-        OpaqueFunction(function=_nodes),
-    ])
+    return LaunchDescription(
+        [
+            DeclareLaunchArgument(
+                "bringup",
+                default_value=DEFAULT_BRINGUP,
+                description="bringup YAML: a path or a file name in config/",
+            ),
+            OpaqueFunction(function=_nodes),
+        ]
+    )

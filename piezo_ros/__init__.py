@@ -3,6 +3,7 @@
 Pure cores (``physics``, ``control``, ``ident``, ``grasp``, ``bag``, ``diagnose``) import no
 rclpy; ``nodes`` and ``cli`` are thin adapters.  See docs/CONTRACTS.md.
 """
+
 from __future__ import annotations
 
 __all__ = ["__version__"]

@@ -1,4 +1,5 @@
 """Array aliases used across the core (axis 0 is time; one channel is 1-D)."""
+
 from __future__ import annotations
 
 from typing import TypeAlias

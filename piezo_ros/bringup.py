@@ -4,6 +4,7 @@
 tests all read a graph through :func:`load_bringup`, and start it through
 :mod:`piezo_ros.process`.
 """
+
 from __future__ import annotations
 
 import os
@@ -69,8 +70,16 @@ def yaml_scalar(value: Any) -> str:
     return text.removesuffix("\n...").removesuffix("...").strip()
 
 
-_NODE_KEYS = ("executable", "name", "namespace", "params_file", "params_files", "parameters",
-              "remappings", "required")
+_NODE_KEYS = (
+    "executable",
+    "name",
+    "namespace",
+    "params_file",
+    "params_files",
+    "parameters",
+    "remappings",
+    "required",
+)
 _TOP_KEYS = ("namespace", "parameters", "nodes", "description")
 
 
@@ -97,8 +106,9 @@ def _bringup_from_mapping(data: Any, src: str, base: Path) -> Bringup:
     require(isinstance(data, Mapping), src, "<root>", data, "must be a mapping with key 'nodes'")
     check_keys(data, _TOP_KEYS, src, "")
     nodes = data.get("nodes")
-    require(isinstance(nodes, list) and bool(nodes), src, "nodes", nodes,
-            "must be a non-empty list")
+    require(
+        isinstance(nodes, list) and bool(nodes), src, "nodes", nodes, "must be a non-empty list"
+    )
     default_ns = str(data.get("namespace") or "")
     common = data.get("parameters") or {}
     require(isinstance(common, Mapping), src, "parameters", common, "must be a mapping")
@@ -106,34 +116,62 @@ def _bringup_from_mapping(data: Any, src: str, base: Path) -> Bringup:
     names: set[tuple[str, str]] = set()
     for i, entry in enumerate(nodes):
         where = f"nodes[{i}]"
-        require(isinstance(entry, Mapping) and "executable" in entry, src, where, entry,
-                "must be a mapping with key 'executable'")
+        require(
+            isinstance(entry, Mapping) and "executable" in entry,
+            src,
+            where,
+            entry,
+            "must be a mapping with key 'executable'",
+        )
         check_keys(entry, _NODE_KEYS, src, where)
         exe = entry["executable"]
-        require(isinstance(exe, str) and bool(exe.strip()) and "/" not in exe, src,
-                f"{where}.executable", exe, "must be an executable name of the package")
+        require(
+            isinstance(exe, str) and bool(exe.strip()) and "/" not in exe,
+            src,
+            f"{where}.executable",
+            exe,
+            "must be an executable name of the package",
+        )
         name = str(entry.get("name") or exe)
         ns = str(entry.get("namespace", default_ns) or "")
         files = entry.get("params_files", entry.get("params_file", ()))
         if isinstance(files, str):
             files = (files,)
-        require(isinstance(files, (list, tuple)), src, f"{where}.params_file", files,
-                "must be a file name or a list of them")
+        require(
+            isinstance(files, (list, tuple)),
+            src,
+            f"{where}.params_file",
+            files,
+            "must be a file name or a list of them",
+        )
         resolved = tuple(_params_file(str(f), base, src, f"{where}.params_file") for f in files)
         params = entry.get("parameters") or {}
         remaps = entry.get("remappings") or {}
-        require(isinstance(params, Mapping), src, f"{where}.parameters", params,
-                "must be a mapping")
-        require(isinstance(remaps, Mapping), src, f"{where}.remappings", remaps,
-                "must be a mapping")
-        require((ns, name) not in names, src, f"{where}.name", name,
-                f"duplicate node name in namespace {ns!r}")
+        require(
+            isinstance(params, Mapping), src, f"{where}.parameters", params, "must be a mapping"
+        )
+        require(
+            isinstance(remaps, Mapping), src, f"{where}.remappings", remaps, "must be a mapping"
+        )
+        require(
+            (ns, name) not in names,
+            src,
+            f"{where}.name",
+            name,
+            f"duplicate node name in namespace {ns!r}",
+        )
         names.add((ns, name))
-        specs.append(NodeSpec(
-            executable=exe, name=name, namespace=ns, params_files=resolved,
-            parameters={**common, **params}, remappings={str(k): str(v) for k, v in remaps.items()},
-            required=bool(entry.get("required", False)),
-        ))
+        specs.append(
+            NodeSpec(
+                executable=exe,
+                name=name,
+                namespace=ns,
+                params_files=resolved,
+                parameters={**common, **params},
+                remappings={str(k): str(v) for k, v in remaps.items()},
+                required=bool(entry.get("required", False)),
+            )
+        )
     return Bringup(nodes=tuple(specs), source=src)
 
 
@@ -141,5 +179,6 @@ def _params_file(name: str, base: Path, src: str, key: str) -> str:
     try:
         return str(find_config(name, beside=base, what="params file").resolve())
     except ConfigError:
-        raise config_error(src, key, name,
-                           "no such file (looked beside the bringup file and in config/)") from None
+        raise config_error(
+            src, key, name, "no such file (looked beside the bringup file and in config/)"
+        ) from None

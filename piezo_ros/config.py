@@ -7,6 +7,7 @@ package's ``config/`` directory.  ``config/`` is the source tree's when running 
 ``share/piezo_ros/config``.  No rclpy needed: the CLI and launch files use it before any node
 starts.
 """
+
 from __future__ import annotations
 
 import functools
@@ -31,11 +32,12 @@ def config_dir() -> Path:
 
         return Path(get_package_share_directory(PACKAGE)) / "config"
     except (ImportError, LookupError, ValueError):
-        return here     # not installed through ament: errors name the source-tree guess
+        return here  # not installed through ament: errors name the source-tree guess
 
 
-def find_config(name: str | os.PathLike[str], *, beside: Path | None = None,
-                what: str = "file") -> Path:
+def find_config(
+    name: str | os.PathLike[str], *, beside: Path | None = None, what: str = "file"
+) -> Path:
     """The file ``name`` (see the module docstring for the order); ConfigError if none.
 
     ``beside``: the directory of the file that names ``name``.

@@ -7,6 +7,7 @@ the same loop computed offline with ``Plant.simulate`` (which the node must equa
 
 Run: ``python -m piezo_ros.demo_stage [--periods 2] [--preset ch4_stage]`` (tools/env.sh sourced).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -22,9 +23,9 @@ import numpy as np
 
 __all__ = ["BOOK_LOOP_WIDTH", "build_parser", "main", "run_demo"]
 
-BOOK_LOOP_WIDTH = 0.144      # Xu & Tan (2016) Fig. 4.2: h = 11.3 um of H = 78.4 um
-FREQUENCY = 0.5              # [Hz]
-AMPLITUDE = 10.0             # [V] peak-to-peak swing 0 -> 10 V
+BOOK_LOOP_WIDTH = 0.144  # Xu & Tan (2016) Fig. 4.2: h = 11.3 um of H = 78.4 um
+FREQUENCY = 0.5  # [Hz]
+AMPLITUDE = 10.0  # [V] peak-to-peak swing 0 -> 10 V
 
 
 def command(t: float) -> float:
@@ -32,8 +33,9 @@ def command(t: float) -> float:
     return 0.5 * AMPLITUDE * (1.0 - math.cos(2.0 * math.pi * FREQUENCY * t))
 
 
-def run_demo(preset: str = "ch4_stage", periods: int = 2, seed: int = 0,
-             timeout: float = 120.0) -> dict[str, float]:
+def run_demo(
+    preset: str = "ch4_stage", periods: int = 2, seed: int = 0, timeout: float = 120.0
+) -> dict[str, float]:
     """Drive the plant node for ``periods`` input periods; return the loop figures (fractions)."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -49,9 +51,21 @@ def run_demo(preset: str = "ch4_stage", periods: int = 2, seed: int = 0,
     T = desc.sample_time
     n = round(periods / FREQUENCY / T)
     u = np.array([command(k * T) for k in range(n)])
-    plant = start_node(NodeSpec("plant_node", "plant_node", namespace="demo_stage", parameters={
-        "plant": preset, "seed": seed, "mode": "lockstep", "lockstep_timeout": 2.0,
-        "max_samples": n + 1}), stderr=subprocess.PIPE)
+    plant = start_node(
+        NodeSpec(
+            "plant_node",
+            "plant_node",
+            namespace="demo_stage",
+            parameters={
+                "plant": preset,
+                "seed": seed,
+                "mode": "lockstep",
+                "lockstep_timeout": 2.0,
+                "max_samples": n + 1,
+            },
+        ),
+        stderr=subprocess.PIPE,
+    )
     y: list[float] = []
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
@@ -94,7 +108,7 @@ def run_demo(preset: str = "ch4_stage", periods: int = 2, seed: int = 0,
         raise RuntimeError(msg_text)
     y_arr = np.asarray(y[:n])
     sim = Plant(desc, seed=seed).simulate(u)
-    last = slice(n - round(1.0 / FREQUENCY / T), n)      # the last (steady) period
+    last = slice(n - round(1.0 / FREQUENCY / T), n)  # the last (steady) period
     return {
         "loop_width": hysteresis_loop_width(u[last], y_arr[last]),
         "loop_width_offline": hysteresis_loop_width(u[last], sim.position[last]),
@@ -107,9 +121,13 @@ def run_demo(preset: str = "ch4_stage", periods: int = 2, seed: int = 0,
 
 def build_parser() -> argparse.ArgumentParser:
     """--preset, --periods, --seed."""
-    p = argparse.ArgumentParser(prog="python -m piezo_ros.demo_stage", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(
+        prog="python -m piezo_ros.demo_stage", description=__doc__.split("\n\n")[0]
+    )
     p.add_argument("--preset", default="ch4_stage", help="plant preset (default %(default)s)")
-    p.add_argument("--periods", type=int, default=2, help="input periods of 2 s (default %(default)s)")
+    p.add_argument(
+        "--periods", type=int, default=2, help="input periods of 2 s (default %(default)s)"
+    )
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (default %(default)s)")
     return p
 
@@ -126,12 +144,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as exc:  # one line, no traceback
         print(f"demo_stage: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
-    print(f"plant_node '{args.preset}' driven over DDS in lock-step: 0.5 Hz, 0-10 V sine, "
-          f"{int(r['samples'])} samples at {r['samples_per_s']:.0f} samples/s")
+    print(
+        f"plant_node '{args.preset}' driven over DDS in lock-step: 0.5 Hz, 0-10 V sine, "
+        f"{int(r['samples'])} samples at {r['samples_per_s']:.0f} samples/s"
+    )
     print(f"  travel H                       {r['travel_m'] * 1e6:8.2f} um")
     print(f"  hysteresis loop width h/H      {r['loop_width'] * 100:8.2f} %   (node over DDS)")
-    print(f"  same input, Plant.simulate     {r['loop_width_offline'] * 100:8.2f} %   "
-          f"(max |node - simulate| = {r['max_abs_diff_m'] * 1e9:.3g} nm)")
+    print(
+        f"  same input, Plant.simulate     {r['loop_width_offline'] * 100:8.2f} %   "
+        f"(max |node - simulate| = {r['max_abs_diff_m'] * 1e9:.3g} nm)"
+    )
     print(f"  Xu & Tan (2016), Fig. 4.2      {BOOK_LOOP_WIDTH * 100:8.2f} %   (11.3 um of 78.4 um)")
     return 0
 

@@ -1,4 +1,5 @@
 """The package's error hierarchy: one base, each subclass also the built-in it refines."""
+
 from __future__ import annotations
 
 from typing import Any
@@ -38,9 +39,16 @@ class ConfigError(PiezoError, ValueError):
     read inside a file, a key inside a mapping) changes a field and never parses text.
     """
 
-    def __init__(self, message: str | None = None, *, source: str | None = None,
-                 key: str | None = None, value: Any = UNSET, rule: str | None = None,
-                 line: int | None = None) -> None:
+    def __init__(
+        self,
+        message: str | None = None,
+        *,
+        source: str | None = None,
+        key: str | None = None,
+        value: Any = UNSET,
+        rule: str | None = None,
+        line: int | None = None,
+    ) -> None:
         self.source = source
         self.key = key
         self.value = value
@@ -68,8 +76,10 @@ class ConfigError(PiezoError, ValueError):
 
     def __reduce__(self) -> Any:
         # keyword-only fields: pickling (multiprocessing) must rebuild them, not args only
-        return (_rebuild_config_error, (self._text, self.source, self.key, self.value, self.rule,
-                                        self.line))
+        return (
+            _rebuild_config_error,
+            (self._text, self.source, self.key, self.value, self.rule, self.line),
+        )
 
     @property
     def structured(self) -> bool:
@@ -78,13 +88,25 @@ class ConfigError(PiezoError, ValueError):
 
     def replace(self, **changes: Any) -> ConfigError:
         """A copy with some fields changed (``source``, ``key``, ``value``, ``rule``, ``line``)."""
-        fields = {"source": self.source, "key": self.key, "value": self.value,
-                  "rule": self.rule, "line": self.line, **changes}
+        fields = {
+            "source": self.source,
+            "key": self.key,
+            "value": self.value,
+            "rule": self.rule,
+            "line": self.line,
+            **changes,
+        }
         return ConfigError(self._text, **fields)
 
 
-def _rebuild_config_error(text: str | None, source: str | None, key: str | None, value: Any,
-                          rule: str | None, line: int | None) -> ConfigError:
+def _rebuild_config_error(
+    text: str | None,
+    source: str | None,
+    key: str | None,
+    value: Any,
+    rule: str | None,
+    line: int | None,
+) -> ConfigError:
     return ConfigError(text, source=source, key=key, value=value, rule=rule, line=line)
 
 

@@ -5,6 +5,7 @@ The one way the package starts node processes: ``piezo-ros launch`` (cli/piezo_r
 :class:`NodeGraph`, a bringup's nodes with log files).  Executables are found as ros2run finds
 them (``ament_index_python.get_package_prefix`` + ``lib/piezo_ros/<exe>``).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -48,8 +49,10 @@ def executable_paths(package_name: str = PACKAGE) -> list[str]:
     try:
         prefix = get_package_prefix(package_name)
     except (_NotFound, KeyError, ValueError):
-        msg = (f"package {package_name!r} not found in the ament index "
-               "(source install/setup.bash or tools/env.sh)")
+        msg = (
+            f"package {package_name!r} not found in the ament index "
+            "(source install/setup.bash or tools/env.sh)"
+        )
         raise PackageNotFoundError(msg) from None
     base = os.path.join(prefix, "lib", package_name)
     paths: list[str] = []
@@ -82,7 +85,7 @@ def set_pdeathsig() -> None:
         libc = ctypes.CDLL("libc.so.6", use_errno=True)
         libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
     except (OSError, AttributeError):
-        pass        # not Linux: the process group stop still reaches the child
+        pass  # not Linux: the process group stop still reaches the child
 
 
 def node_command(spec: NodeSpec) -> list[str]:
@@ -90,17 +93,30 @@ def node_command(spec: NodeSpec) -> list[str]:
     return [executable_path(spec.executable), *spec.ros_args()]
 
 
-def start_node(spec: NodeSpec, stdout: int | IO[Any] | None = subprocess.DEVNULL,
-               stderr: int | IO[Any] | None = subprocess.STDOUT) -> subprocess.Popen[bytes]:
+def start_node(
+    spec: NodeSpec,
+    stdout: int | IO[Any] | None = subprocess.DEVNULL,
+    stderr: int | IO[Any] | None = subprocess.STDOUT,
+) -> subprocess.Popen[bytes]:
     """Start one node process in its own session (stopping its group stops all it started),
     dying with this process."""
-    return subprocess.Popen(node_command(spec), stdout=stdout, stderr=stderr,
-                            stdin=subprocess.DEVNULL, start_new_session=True,
-                            preexec_fn=set_pdeathsig)
+    return subprocess.Popen(
+        node_command(spec),
+        stdout=stdout,
+        stderr=stderr,
+        stdin=subprocess.DEVNULL,
+        start_new_session=True,
+        preexec_fn=set_pdeathsig,
+    )
 
 
-def stop_escalating(procs: Sequence[tuple[str, subprocess.Popen[Any]]], timeout: float, *,
-                    group: bool, poll: float = 0.05) -> list[tuple[signal.Signals, list[str]]]:
+def stop_escalating(
+    procs: Sequence[tuple[str, subprocess.Popen[Any]]],
+    timeout: float,
+    *,
+    group: bool,
+    poll: float = 0.05,
+) -> list[tuple[signal.Signals, list[str]]]:
     """SIGINT every running process, then SIGTERM, then SIGKILL, each given ``timeout`` s.
 
     ROS 2 nodes exit cleanly on SIGINT; the later signals are for nodes that hang.  ``group``
@@ -138,12 +154,19 @@ class NodeGraph:
     a restart.
     """
 
-    def __init__(self, bringup: Path, overrides: Mapping[str, Mapping[str, Any]], log_dir: Path,
-                 echo: bool = False, exclude: tuple[str, ...] = (),
-                 namespace: str | None = None) -> None:
+    def __init__(
+        self,
+        bringup: Path,
+        overrides: Mapping[str, Mapping[str, Any]],
+        log_dir: Path,
+        echo: bool = False,
+        exclude: tuple[str, ...] = (),
+        namespace: str | None = None,
+    ) -> None:
         spec = load_bringup(bringup)
-        self.specs = {n.name: n for n in spec.nodes
-                      if n.executable not in exclude and n.name not in exclude}
+        self.specs = {
+            n.name: n for n in spec.nodes if n.executable not in exclude and n.name not in exclude
+        }
         self.log_dir = log_dir
         self.current: dict[str, subprocess.Popen[bytes]] = {}
         self.all: list[tuple[str, subprocess.Popen[bytes], IO[bytes]]] = []
@@ -165,8 +188,9 @@ class NodeGraph:
         if self.namespace is not None:
             old = f"/{spec.namespace.strip('/')}/"
             if isinstance(params.get("topics"), list):
-                params["topics"] = [t.replace(old, f"/{self.namespace}/", 1)
-                                    for t in params["topics"]]
+                params["topics"] = [
+                    t.replace(old, f"/{self.namespace}/", 1) for t in params["topics"]
+                ]
             spec = dataclasses.replace(spec, namespace=self.namespace)
         return dataclasses.replace(spec, parameters=params)
 
@@ -190,14 +214,18 @@ class NodeGraph:
 
     def crashed(self) -> list[str]:
         """Nodes that exited on their own, with their exit codes."""
-        return [f"{name} (exit {p.returncode})" for name, p in self.current.items()
-                if p.poll() is not None and p.pid not in self.killed]
+        return [
+            f"{name} (exit {p.returncode})"
+            for name, p in self.current.items()
+            if p.poll() is not None and p.pid not in self.killed
+        ]
 
     def stop(self, timeout: float = 10.0) -> list[str]:
         """SIGINT every process group, then SIGTERM, then SIGKILL; return what went wrong."""
-        problems = [f"{', '.join(names)} still running after {sig.name}"
-                    for sig, names in stop_escalating([(n, p) for n, p, _ in self.all],
-                                                      timeout, group=True)]
+        problems = [
+            f"{', '.join(names)} still running after {sig.name}"
+            for sig, names in stop_escalating([(n, p) for n, p, _ in self.all], timeout, group=True)
+        ]
         for name, p, log in self.all:
             p.wait()
             log.close()

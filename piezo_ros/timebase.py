@@ -6,6 +6,7 @@ with ``rclpy.time.Time.from_msg``; per-sample callbacks use :func:`stamp_to_ns` 
 :func:`set_stamp`: ``Time.from_msg(stamp).nanoseconds`` takes about 13 us against 3 us here,
 and a lock-step sample leaves the plant about 16 us of Python.
 """
+
 from __future__ import annotations
 
 from typing import Any

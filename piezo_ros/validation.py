@@ -8,6 +8,7 @@ here, so every error is a :class:`~piezo_ros.errors.ConfigError` with the same f
 re-locates it (:func:`relocate`) to the file and the dotted key, and :func:`load_yaml_file`'s
 line table adds the line (:func:`with_line`).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -46,8 +47,8 @@ __all__ = [
 ]
 
 T = TypeVar("T")
-MISSING: Any = UNSET     # the value of an error about a missing key (none to show)
-CODE = "<python>"        # the source of an error raised by code, before a reader re-locates it
+MISSING: Any = UNSET  # the value of an error about a missing key (none to show)
+CODE = "<python>"  # the source of an error raised by code, before a reader re-locates it
 
 
 def config_error(source: str | None, key: str, value: Any, rule: str) -> ConfigError:
@@ -77,8 +78,9 @@ def relocate(err: ConfigError, source: str | None = None, prefix: str = "") -> C
     """
     if not err.structured:
         return err
-    return err.replace(source=source if source is not None else err.source,
-                       key=join_key(prefix, err.key or ""))
+    return err.replace(
+        source=source if source is not None else err.source, key=join_key(prefix, err.key or "")
+    )
 
 
 # ---------------------------------------------------------------- rules on one value
@@ -111,8 +113,9 @@ def get_mapping(data: Any, source: str | None, prefix: str) -> Mapping[str, Any]
     return data
 
 
-def check_keys(data: Mapping[Any, Any], allowed: Iterable[str], source: str | None,
-               prefix: str) -> None:
+def check_keys(
+    data: Mapping[Any, Any], allowed: Iterable[str], source: str | None, prefix: str
+) -> None:
     """Reject keys that are not fields of the block (typos must not pass silently).
 
     The error's key is the first unknown one (so a file's error points at its line); the rule
@@ -121,8 +124,7 @@ def check_keys(data: Mapping[Any, Any], allowed: Iterable[str], source: str | No
     allowed_set = set(allowed)
     unknown = [str(k) for k in data if k not in allowed_set]
     if unknown:
-        rule = (f"unknown key(s) {', '.join(unknown)}; "
-                f"allowed: {', '.join(sorted(allowed_set))}")
+        rule = f"unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(allowed_set))}"
         raise ConfigError(source=source, key=join_key(prefix, unknown[0]), rule=rule)
 
 
@@ -139,8 +141,9 @@ def _as_float(value: Any, source: str | None, key: str) -> float:
     return out
 
 
-def get_float(data: Mapping[str, Any], key: str, source: str | None, prefix: str,
-              default: Any = MISSING) -> float:
+def get_float(
+    data: Mapping[str, Any], key: str, source: str | None, prefix: str, default: Any = MISSING
+) -> float:
     """A finite float field; ``default`` when absent (required when no default)."""
     full = join_key(prefix, key)
     if key not in data:
@@ -149,16 +152,22 @@ def get_float(data: Mapping[str, Any], key: str, source: str | None, prefix: str
     return _as_float(data[key], source, full)
 
 
-def get_float_tuple(data: Mapping[str, Any], key: str, source: str | None, prefix: str,
-                    default: Any = MISSING) -> tuple[float, ...]:
+def get_float_tuple(
+    data: Mapping[str, Any], key: str, source: str | None, prefix: str, default: Any = MISSING
+) -> tuple[float, ...]:
     """A list of finite floats (as a tuple); ``default`` when absent."""
     full = join_key(prefix, key)
     if key not in data:
         require(default is not MISSING, source, full, MISSING, "missing required key")
         return tuple(float(v) for v in default)
     value = data[key]
-    require(not isinstance(value, (str, bytes)) and isinstance(value, Sequence), source, full,
-            value, "must be a list of numbers")
+    require(
+        not isinstance(value, (str, bytes)) and isinstance(value, Sequence),
+        source,
+        full,
+        value,
+        "must be a list of numbers",
+    )
     return tuple(_as_float(v, source, f"{full}[{i}]") for i, v in enumerate(value))
 
 
@@ -183,6 +192,7 @@ def checked(prefix: str) -> Callable[[Callable[[Any], None]], Callable[[Any], No
     A reader that builds the block from a file re-issues the error with the file and the
     block's place in it (:func:`rebuild`), which replaces this prefix.
     """
+
     def deco(fn: Callable[[Any], None]) -> Callable[[Any], None]:
         @functools.wraps(fn)
         def wrapper(self: Any) -> None:
@@ -192,7 +202,9 @@ def checked(prefix: str) -> Callable[[Callable[[Any], None]], Callable[[Any], No
                 if not err.structured:
                     raise
                 raise _Located(err, prefix) from None
+
         return wrapper
+
     return deco
 
 
@@ -200,8 +212,13 @@ class _Located(ConfigError):
     """A ``__post_init__`` error that remembers its block-relative key (see :func:`checked`)."""
 
     def __init__(self, err: ConfigError, prefix: str) -> None:
-        super().__init__(source=err.source, key=join_key(prefix, err.key or ""), value=err.value,
-                         rule=err.rule, line=err.line)
+        super().__init__(
+            source=err.source,
+            key=join_key(prefix, err.key or ""),
+            value=err.value,
+            rule=err.rule,
+            line=err.line,
+        )
         self.relative = err
 
 
@@ -211,8 +228,9 @@ def rebuild(err: ConfigError, source: str, prefix: str) -> ConfigError:
     return relocate(inner, source, prefix)
 
 
-def dataclass_from_mapping(cls: type[T], data: Any, source: str, prefix: str = "", *,
-                           coerce: bool = True) -> T:
+def dataclass_from_mapping(
+    cls: type[T], data: Any, source: str, prefix: str = "", *, coerce: bool = True
+) -> T:
     """Build the frozen dataclass ``cls`` from a mapping, rejecting unknown keys.
 
     ``coerce``: convert each value to its field default's type (Enum by value, bool, int,
@@ -224,8 +242,9 @@ def dataclass_from_mapping(cls: type[T], data: Any, source: str, prefix: str = "
     check_keys(mapping, [n for n in fields if n != "source"], source, prefix)
     kwargs: dict[str, Any] = {}
     for key, value in mapping.items():
-        kwargs[key] = _coerce(fields[key].default, value, source, join_key(prefix, key)) \
-            if coerce else value
+        kwargs[key] = (
+            _coerce(fields[key].default, value, source, join_key(prefix, key)) if coerce else value
+        )
     if "source" in fields:
         kwargs["source"] = source
     try:
@@ -250,14 +269,24 @@ def _coerce(default: Any, value: Any, source: str, key: str) -> Any:
     if isinstance(default, bool):
         require(isinstance(value, bool), source, key, value, "must be true or false")
     elif isinstance(default, int):
-        require(isinstance(value, int) and not isinstance(value, bool), source, key, value,
-                "must be an integer")
+        require(
+            isinstance(value, int) and not isinstance(value, bool),
+            source,
+            key,
+            value,
+            "must be an integer",
+        )
     elif isinstance(default, float):
         require(_is_number(value), source, key, value, "must be a number")
         return float(value)
     elif isinstance(default, tuple):
-        require(isinstance(value, (list, tuple)) and all(_is_number(v) for v in value), source,
-                key, value, "must be a list of numbers")
+        require(
+            isinstance(value, (list, tuple)) and all(_is_number(v) for v in value),
+            source,
+            key,
+            value,
+            "must be a list of numbers",
+        )
         return tuple(float(v) for v in value)
     return value
 

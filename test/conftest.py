@@ -1,7 +1,10 @@
 """Shared fixtures: a seeded rng, a per-module ROS domain, paths."""
+
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import zlib
 from pathlib import Path
 
@@ -12,9 +15,9 @@ REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "config"
 
 
-# Tests that start real node processes and wait on wall-clock timeouts.  On this 2-core VM the
-# scheduler sometimes stalls a process for 0.1-0.5 s (TOOLCHAIN.md), which can push one such
-# run past a lock-step or liveness timeout.  They are retried up to twice, as ros2cli's launch
+# Tests that start real node processes and wait on wall-clock timeouts.  On a busy small machine
+# the scheduler sometimes stalls a process for 0.1-0.5 s, which can push one such run past a
+# lock-step or liveness timeout.  They are retried up to twice, as ros2cli's launch
 # tests do with retry_on_failure; a deterministic failure still fails all three runs.
 PROCESS_RERUNS = 2
 
@@ -31,6 +34,18 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         if item.get_closest_marker("ros") and not item.get_closest_marker("flaky"):
             item.add_marker(pytest.mark.flaky(reruns=PROCESS_RERUNS, reruns_delay=1))
+
+
+def run_code(code: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
+    """``python -c code`` in a fresh interpreter from the repo root, output collected."""
+    return subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+    )
 
 
 @pytest.fixture

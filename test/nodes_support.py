@@ -1,4 +1,5 @@
 """Test support for node tests: start installed executables, drive them from an in-test node."""
+
 from __future__ import annotations
 
 import os
@@ -19,13 +20,20 @@ REPO = Path(__file__).resolve().parents[1]
 class NodeProcess:
     """An installed node executable as a child process, output in a log file."""
 
-    def __init__(self, exe: str, params: Mapping[str, Any], namespace: str, log: Path,
-                 name: str | None = None) -> None:
+    def __init__(
+        self,
+        exe: str,
+        params: Mapping[str, Any],
+        namespace: str,
+        log: Path,
+        name: str | None = None,
+    ) -> None:
         from piezo_ros.bringup import NodeSpec
         from piezo_ros.process import start_node
 
-        spec = NodeSpec(executable=exe, name=name or exe, namespace=namespace,
-                        parameters=dict(params))
+        spec = NodeSpec(
+            executable=exe, name=name or exe, namespace=namespace, parameters=dict(params)
+        )
         self.log = log
         self._fh = log.open("w")
         self.proc = start_node(spec, stdout=self._fh)
@@ -56,8 +64,9 @@ class NodeProcess:
 
 
 @contextmanager
-def node_process(exe: str, params: Mapping[str, Any], namespace: str, log: Path,
-                 name: str | None = None) -> Iterator[NodeProcess]:
+def node_process(
+    exe: str, params: Mapping[str, Any], namespace: str, log: Path, name: str | None = None
+) -> Iterator[NodeProcess]:
     """A NodeProcess that is always stopped, even when the test fails."""
     p = NodeProcess(exe, params, namespace, log, name)
     try:
@@ -123,8 +132,14 @@ def run_module(args: list[str], timeout: float, what: str) -> subprocess.Complet
     """
     import pytest
 
-    proc = subprocess.Popen([sys.executable, "-m", *args], cwd=REPO, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", *args],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     try:
         out, _ = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
@@ -148,8 +163,12 @@ def sample_index(msg: Any, sample_time: float) -> int:
     return round((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9) / sample_time)
 
 
-def assert_plant_holds_last_command(status: Mapping[str, str], efforts: Mapping[int, float],
-                                    commands: list[tuple[int, float]], step: float) -> float:
+def assert_plant_holds_last_command(
+    status: Mapping[str, str],
+    efforts: Mapping[int, float],
+    commands: list[tuple[int, float]],
+    step: float,
+) -> float:
     """Lock-step plant after its controller was SIGKILLed: it holds the controller's last command.
 
     ``status``: a plant_status after the timeouts; ``efforts``: sample k -> joint_states effort[0]
@@ -166,8 +185,9 @@ def assert_plant_holds_last_command(status: Mapping[str, str], efforts: Mapping[
     k_now, n = int(status["sample"]), int(status["consecutive_timeouts"])
     k_unanswered = k_now - n
     assert n >= 3 and status["holding"] == "true", status
-    assert [efforts.get(k) for k in range(k_unanswered, k_now + 1)] == \
-        [pytest.approx(held, rel=1e-8, abs=1e-12)] * (n + 1), (k_unanswered, k_now)
+    assert [efforts.get(k) for k in range(k_unanswered, k_now + 1)] == [
+        pytest.approx(held, rel=1e-8, abs=1e-12)
+    ] * (n + 1), (k_unanswered, k_now)
     sent = [(k, u) for k, u in commands if k <= k_unanswered - 1]
     assert sent, commands[-5:]
     k_last, u_last = sent[-1]
@@ -189,10 +209,21 @@ class Launcher:
 
     def __init__(self, bringup: Path) -> None:
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "piezo_ros.cli.piezo_ros", "launch", str(bringup),
-             "--stop-timeout", "5"],
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO,
-            start_new_session=True)
+            [
+                sys.executable,
+                "-m",
+                "piezo_ros.cli.piezo_ros",
+                "launch",
+                str(bringup),
+                "--stop-timeout",
+                "5",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            cwd=REPO,
+            start_new_session=True,
+        )
         self.lines: list[str] = []
         self._t = threading.Thread(target=self._read, daemon=True)
         self._t.start()
@@ -213,8 +244,11 @@ class Launcher:
         raise AssertionError(f"no line matching {pattern!r} in:\n" + "\n".join(self.lines))
 
     def child_pids(self) -> list[int]:
-        return [int(m.group(1)) for line in self.lines
-                if (m := re.search(r"\[launch\] started .* \(pid (\d+)\)", line))]
+        return [
+            int(m.group(1))
+            for line in self.lines
+            if (m := re.search(r"\[launch\] started .* \(pid (\d+)\)", line))
+        ]
 
     def shutdown(self, hand_started: list[subprocess.Popen[bytes]] = ()) -> list[str]:
         """Stop nodes started by hand (SIGINT, then SIGKILL of their group), then the launcher

@@ -1,15 +1,16 @@
 """Layering: the pure cores never import rclpy; packaging declares what the code imports."""
+
 from __future__ import annotations
 
 import ast
-import subprocess
 import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+from conftest import REPO, run_code
+
 CORES = ["physics", "control", "ident", "grasp", "bag", "diagnose"]
 ROS_LAYERS = {"nodes", "cli", "bench"}
 
@@ -25,15 +26,27 @@ def _imported_modules(path: Path) -> set[str]:
     return names
 
 
+# ROS packages a core module must never import (rclpy, message packages)
+ROS_MODULES = {
+    "rclpy",
+    "std_msgs",
+    "sensor_msgs",
+    "geometry_msgs",
+    "rosgraph_msgs",
+    "piezo_msgs",
+    "builtin_interfaces",
+    "diagnostic_msgs",
+    "rcl_interfaces",
+}
+
+
 @pytest.mark.parametrize("core", CORES)
 def test_core_sources_never_import_rclpy(core: str) -> None:
     """No module below nodes/ and cli/ names rclpy or a ROS message package."""
-    ros_modules = {"rclpy", "std_msgs", "sensor_msgs", "geometry_msgs", "rosgraph_msgs",
-                   "piezo_msgs", "builtin_interfaces", "diagnostic_msgs", "rcl_interfaces"}
     offenders = {
-        str(p.relative_to(REPO)): sorted(_imported_modules(p) & ros_modules)
+        str(p.relative_to(REPO)): sorted(_imported_modules(p) & ROS_MODULES)
         for p in (REPO / "piezo_ros" / core).rglob("*.py")
-        if _imported_modules(p) & ros_modules
+        if _imported_modules(p) & ROS_MODULES
     }
     assert offenders == {}
 
@@ -45,8 +58,7 @@ def test_cores_import_with_rclpy_blocked() -> None:
         + "".join(f"import piezo_ros.{c}\n" for c in CORES)
         + "print('ok')"
     )
-    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True,
-                         text=True, timeout=120, check=False)
+    out = run_code(code)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().endswith("ok")
 
@@ -54,9 +66,7 @@ def test_cores_import_with_rclpy_blocked() -> None:
 def test_package_xml_declares_every_ros_import() -> None:
     """Each ROS package imported anywhere in piezo_ros is an exec_depend of package.xml."""
     declared = {e.text for e in ET.parse(REPO / "package.xml").getroot().iter("exec_depend")}
-    ros_pkgs = {"rclpy", "std_msgs", "sensor_msgs", "geometry_msgs", "rosgraph_msgs",
-                "piezo_msgs", "builtin_interfaces", "diagnostic_msgs", "rcl_interfaces",
-                "ament_index_python"}
+    ros_pkgs = {*ROS_MODULES, "ament_index_python"}
     used: set[str] = set()
     for p in (REPO / "piezo_ros").rglob("*.py"):
         used |= _imported_modules(p) & ros_pkgs
@@ -69,7 +79,8 @@ def test_every_console_script_module_exists() -> None:
     text = (REPO / "setup.py").read_text(encoding="utf-8")
     tree = ast.parse(text)
     targets = [
-        n.value for n in ast.walk(tree)
+        n.value
+        for n in ast.walk(tree)
         if isinstance(n, ast.Constant) and isinstance(n.value, str) and ":main" in n.value
     ]
     assert len(targets) >= 10

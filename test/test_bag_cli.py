@@ -1,4 +1,5 @@
 """piezo-bag: every verb on good input, and one clear line (never a traceback) on bad input."""
+
 from __future__ import annotations
 
 import json
@@ -20,12 +21,18 @@ def bag(tmp_path: Path) -> Path:
     t = k / 1000.0
     u = np.sin(2 * np.pi * 2 * t)
     y = 1e-6 * np.sin(2 * np.pi * 2 * t - 0.3)
-    write_series_bag(tmp_path / "run", t, {"/stage/command": u, "/stage/joint_states.position[0]": y},
-                     t0_ns=5 * 10**9)
+    write_series_bag(
+        tmp_path / "run",
+        t,
+        {"/stage/command": u, "/stage/joint_states.position[0]": y},
+        t0_ns=5 * 10**9,
+    )
     return tmp_path / "run"
 
 
-def test_info_reports_counts_rate_gaps_and_drops(bag: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_info_reports_counts_rate_gaps_and_drops(
+    bag: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """The three missing samples show as one gap and three drops at 1 kHz."""
     assert main(["info", str(bag), "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
@@ -50,20 +57,37 @@ def test_plot_time_and_xy_write_pngs(bag: Path, tmp_path: Path) -> None:
 
     for extra, name in (([], "t.png"), (["--xy"], "xy.png")):
         out = tmp_path / name
-        assert main(["plot", str(bag), "/stage/command", "/stage/joint_states.position[0]",
-                     "-o", str(out), *extra]) == 0
+        assert (
+            main(
+                [
+                    "plot",
+                    str(bag),
+                    "/stage/command",
+                    "/stage/joint_states.position[0]",
+                    "-o",
+                    str(out),
+                    *extra,
+                ]
+            )
+            == 0
+        )
         assert out.read_bytes()[:8] == PNG_MAGIC
     assert mpimg.imread(tmp_path / "t.png").shape[:2] == (int(2.4 * 2 * 110 + 0.8 * 110), 990)
 
 
-def test_compare_prints_rms_difference(bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_compare_prints_rms_difference(
+    bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """A bag against a copy with +0.1 V offset: rms(A - B) = 0.1 V."""
     k = np.arange(1000)
     t = k / 1000.0
-    write_series_bag(tmp_path / "other", t, {"/stage/command": np.sin(2 * np.pi * 2 * t) + 0.1},
-                     t0_ns=9 * 10**9)
+    write_series_bag(
+        tmp_path / "other", t, {"/stage/command": np.sin(2 * np.pi * 2 * t) + 0.1}, t0_ns=9 * 10**9
+    )
     out = tmp_path / "cmp.png"
-    assert main(["compare", str(bag), str(tmp_path / "other"), "/stage/command", "-o", str(out)]) == 0
+    assert (
+        main(["compare", str(bag), str(tmp_path / "other"), "/stage/command", "-o", str(out)]) == 0
+    )
     line = next(x for x in capsys.readouterr().out.splitlines() if "rms" in x)
     assert float(line.split("=")[1].split()[0]) == pytest.approx(0.1, rel=1e-9)
     assert out.read_bytes()[:8] == PNG_MAGIC
@@ -80,11 +104,27 @@ def test_compare_prints_rms_difference(bag: Path, tmp_path: Path, capsys: pytest
         (["export", "{bag}", "/stage/command", "-o", "{tmp}/no/dir/x.csv"], "does not exist"),
         (["plot", "{bag}", "/stage/command", "-o", "{tmp}/x.png", "--xy"], "at least two"),
         (["plot", "{bag}", "/stage/joint_states", "-o", "{tmp}/x.png"], "0 numeric fields"),
-        (["import", "{tmp}/nothing.csv", "-o", "{tmp}/b", "--rate", "10", "--map", "/a/command=u"],
-         "no such file"),
-        (["import", "{bag}/run.mcap", "-o", "{tmp}/b", "--rate", "10", "--map", "/a/command=u"],
-         "unknown data file type"),
-        (["compare", "{bag}", "{tmp}/missing", "/stage/command", "-o", "{tmp}/c.png"], "no such bag"),
+        (
+            [
+                "import",
+                "{tmp}/nothing.csv",
+                "-o",
+                "{tmp}/b",
+                "--rate",
+                "10",
+                "--map",
+                "/a/command=u",
+            ],
+            "no such file",
+        ),
+        (
+            ["import", "{bag}/run.mcap", "-o", "{tmp}/b", "--rate", "10", "--map", "/a/command=u"],
+            "unknown data file type",
+        ),
+        (
+            ["compare", "{bag}", "{tmp}/missing", "/stage/command", "-o", "{tmp}/c.png"],
+            "no such bag",
+        ),
     ],
 )
 def test_bad_input_is_one_line_and_exit_1(
@@ -103,10 +143,17 @@ def test_bad_input_is_one_line_and_exit_1(
 
 @pytest.mark.parametrize(
     "argv",
-    [[], ["frobnicate"], ["export", "b", "/a.b"], ["export", "b", "/a.b", "-o", "x.csv", "--resample", "-3"],
-     ["import", "x.csv", "-o", "b", "--map", "/a/b.c=u"]],
+    [
+        [],
+        ["frobnicate"],
+        ["export", "b", "/a.b"],
+        ["export", "b", "/a.b", "-o", "x.csv", "--resample", "-3"],
+        ["import", "x.csv", "-o", "b", "--map", "/a/b.c=u"],
+    ],
 )
-def test_usage_errors_exit_2_without_traceback(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+def test_usage_errors_exit_2_without_traceback(
+    argv: list[str], capsys: pytest.CaptureFixture[str]
+) -> None:
     """argparse errors: usage plus one error line, exit 2."""
     assert main(argv) == 2
     err = capsys.readouterr().err

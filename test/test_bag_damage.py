@@ -3,6 +3,7 @@
 The rule: never a traceback; either a BagError (PartialReadError carries what was readable)
 or data, and data from a truncated file is an exact prefix of what was written.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -40,7 +41,9 @@ def write_chunked(path: Path, storage: str, chunks: int, per_chunk: int) -> list
             w.write("/stage/joint_states", 1000 + k, js)
             k += 1
         w.flush()
-        sizes.append((path / f"{path.name}.{'mcap' if storage == 'mcap' else 'db3'}").stat().st_size)
+        sizes.append(
+            (path / f"{path.name}.{'mcap' if storage == 'mcap' else 'db3'}").stat().st_size
+        )
     w.close()
     return sizes
 
@@ -100,9 +103,12 @@ def test_writer_killed_with_sigkill_keeps_everything_flushed(tmp_path: Path, sto
     """A real SIGKILL after flush(): every flushed message reads back, in order."""
     path = tmp_path / "killed"
     flushed, unflushed = 3000, 700
-    script = KILL_SCRIPT.format(repo=str(REPO), path=str(path), storage=storage,
-                                flushed=flushed, unflushed=unflushed)
-    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=60, check=False)
+    script = KILL_SCRIPT.format(
+        repo=str(REPO), path=str(path), storage=storage, flushed=flushed, unflushed=unflushed
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, timeout=60, check=False
+    )
     assert proc.returncode == -9, proc.stderr.decode()[-2000:]
     assert not (path / "metadata.yaml").exists()
     with pytest.raises(PartialReadError, match=r"no metadata\.yaml") as info:
@@ -119,9 +125,12 @@ def test_sqlite_writer_killed_mid_transaction_reads_the_committed_rows(tmp_path:
     exactly the committed rows.
     """
     path = tmp_path / "hot"
-    script = KILL_SCRIPT.format(repo=str(REPO), path=str(path), storage="sqlite3",
-                                flushed=2000, unflushed=80000)
-    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=60, check=False)
+    script = KILL_SCRIPT.format(
+        repo=str(REPO), path=str(path), storage="sqlite3", flushed=2000, unflushed=80000
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, timeout=60, check=False
+    )
     assert proc.returncode == -9, proc.stderr.decode()[-2000:]
     journal = path / "hot.db3-journal"
     assert journal.exists() and journal.stat().st_size > 0

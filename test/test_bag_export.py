@@ -1,4 +1,5 @@
 """Export: resampling onto one time base, CSV header and first column, NPZ layout."""
+
 from __future__ import annotations
 
 import csv
@@ -34,8 +35,14 @@ def test_resample_matches_the_analytic_signal(tmp_path: Path) -> None:
     Bound for linear interpolation: h^2 / 8 * max|f''| = (1/2000)^2 / 8 * 2e-6 * (2 pi 7)^2.
     """
     t = 0.1 + np.arange(4000) / 2000.0
-    write_series_bag(tmp_path / "s", t, {"/stage/joint_states.position[0]": _signal(t),
-                                         "/stage/command.data": np.cos(2 * np.pi * F_HZ * t)})
+    write_series_bag(
+        tmp_path / "s",
+        t,
+        {
+            "/stage/joint_states.position[0]": _signal(t),
+            "/stage/command.data": np.cos(2 * np.pi * F_HZ * t),
+        },
+    )
     series = read_series(tmp_path / "s", ["/stage/joint_states.position[0]", "/stage/command"])
     table = resample(series, 750.0)
     bound = (1 / 2000) ** 2 / 8 * 2e-6 * (2 * np.pi * F_HZ) ** 2
@@ -79,11 +86,22 @@ def test_union_alignment_keeps_each_series_at_its_own_stamps(tmp_path: Path) -> 
 def test_cli_export_csv_has_selector_header_and_time_first(tmp_path: Path) -> None:
     """CSV: header 't' + the selectors as typed; first column time in seconds."""
     t = 2.0 + np.arange(50) / 100.0
-    write_series_bag(tmp_path / "bag", t, {"/stage/joint_states.position[0]": 1e-6 * t,
-                                           "/stage/joint_states.velocity[0]": -t})
+    write_series_bag(
+        tmp_path / "bag",
+        t,
+        {"/stage/joint_states.position[0]": 1e-6 * t, "/stage/joint_states.velocity[0]": -t},
+    )
     out = tmp_path / "out.csv"
-    code = cli_main(["export", str(tmp_path / "bag"), "/stage/joint_states.position[0]",
-                     "/stage/joint_states.velocity[0]", "-o", str(out)])
+    code = cli_main(
+        [
+            "export",
+            str(tmp_path / "bag"),
+            "/stage/joint_states.position[0]",
+            "/stage/joint_states.velocity[0]",
+            "-o",
+            str(out),
+        ]
+    )
     assert code == 0
     rows = list(csv.reader(out.open()))
     assert rows[0] == ["t", "/stage/joint_states.position[0]", "/stage/joint_states.velocity[0]"]
@@ -103,14 +121,26 @@ def test_cli_export_npz_resampled_and_relative(two_rate_bag: Path, tmp_path: Pat
     table = resample({**a, **b}, 500.0)
     write_npz(table, merged)
     with np.load(merged) as npz:
-        assert list(npz["selectors"]) == ["/stage/joint_states.position[0]",
-                                          "/gripper/force.wrench.force.x"]
+        assert list(npz["selectors"]) == [
+            "/stage/joint_states.position[0]",
+            "/gripper/force.wrench.force.x",
+        ]
         assert npz["values"].shape == (npz["t"].size, 2)
         np.testing.assert_allclose(npz["values"][:, 1], np.cos(npz["t"]), atol=1e-6)
     shutil.rmtree(two_rate_bag / "b")
     out = tmp_path / "one.npz"
-    code = cli_main(["export", str(two_rate_bag / "a"), "/stage/joint_states.position[0]",
-                     "-o", str(out), "--resample", "1000", "--relative"])
+    code = cli_main(
+        [
+            "export",
+            str(two_rate_bag / "a"),
+            "/stage/joint_states.position[0]",
+            "-o",
+            str(out),
+            "--resample",
+            "1000",
+            "--relative",
+        ]
+    )
     assert code == 0
     with np.load(out) as npz:
         assert npz["t"][0] == 0.0

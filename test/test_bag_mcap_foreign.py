@@ -2,6 +2,7 @@
 (from the MCAP spec, independently of rosbags): schemas and channels outside chunks,
 lz4 and zstd chunks with CRCs, message indexes, a loose message, channel metadata with the
 QoS and the type hash."""
+
 from __future__ import annotations
 
 import struct
@@ -29,7 +30,9 @@ def _rec(op: int, body: bytes) -> bytes:
 
 
 def _message(cid: int, seq: int, t: int, value: float) -> bytes:
-    data = bytes(TS.serialize_cdr(TS.types["std_msgs/msg/Float64"](data=value), "std_msgs/msg/Float64"))
+    data = bytes(
+        TS.serialize_cdr(TS.types["std_msgs/msg/Float64"](data=value), "std_msgs/msg/Float64")
+    )
     return _rec(0x05, struct.pack("<HIQQ", cid, seq, t, t) + data)
 
 
@@ -52,12 +55,23 @@ def build_ros2_style_mcap(path: Path, *, corrupt_first_chunk: bool = False) -> N
     footer without summary."""
     out = bytearray(MAGIC)
     out += _rec(0x01, _s("ros2") + _s("libmcap 1.4.0"))
-    out += _rec(0x03, struct.pack("<H", 1) + _s("std_msgs/msg/Float64") + _s("ros2msg")
-                + _s(FLOAT64_DEF))
-    meta = _s("offered_qos_profiles") + _s("- history: keep_last\n  depth: 10\n  reliability: reliable\n") \
-        + _s("topic_type_hash") + _s(HASH)
-    out += _rec(0x04, struct.pack("<HH", 1, 1) + _s("/stage/command") + _s("cdr")
-                + struct.pack("<I", len(meta)) + meta)
+    out += _rec(
+        0x03, struct.pack("<H", 1) + _s("std_msgs/msg/Float64") + _s("ros2msg") + _s(FLOAT64_DEF)
+    )
+    meta = (
+        _s("offered_qos_profiles")
+        + _s("- history: keep_last\n  depth: 10\n  reliability: reliable\n")
+        + _s("topic_type_hash")
+        + _s(HASH)
+    )
+    out += _rec(
+        0x04,
+        struct.pack("<HH", 1, 1)
+        + _s("/stage/command")
+        + _s("cdr")
+        + struct.pack("<I", len(meta))
+        + meta,
+    )
     k = 0
     for compression in ("lz4", "zstd"):
         records = b"".join(_message(1, k + i, 1000 * (k + i), float(k + i)) for i in range(50))

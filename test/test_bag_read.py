@@ -1,4 +1,5 @@
 """read_series / open_bag on bags written directly with rosbags (not with our writer)."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -44,8 +45,9 @@ def wrench(t_ns: int, fx: float, tz: float):
     v3 = TS.types["geometry_msgs/msg/Vector3"]
     return TS.types["geometry_msgs/msg/WrenchStamped"](
         header=_header(t_ns),
-        wrench=TS.types["geometry_msgs/msg/Wrench"](force=v3(x=fx, y=0.0, z=0.0),
-                                                    torque=v3(x=0.0, y=0.0, z=tz)),
+        wrench=TS.types["geometry_msgs/msg/Wrench"](
+            force=v3(x=fx, y=0.0, z=0.0), torque=v3(x=0.0, y=0.0, z=tz)
+        ),
     )
 
 
@@ -72,20 +74,34 @@ def write_reference_bag(path: Path, storage: str, version: int) -> None:
         js = w.add_connection("/stage/joint_states", "sensor_msgs/msg/JointState", typestore=TS)
         cmd = w.add_connection("/stage/command", "std_msgs/msg/Float64", typestore=TS)
         force = w.add_connection("/gripper/force", "geometry_msgs/msg/WrenchStamped", typestore=TS)
-        cs = w.add_connection("/stage/controller_state", "piezo_msgs/msg/ControllerState",
-                              typestore=TS)
+        cs = w.add_connection(
+            "/stage/controller_state", "piezo_msgs/msg/ControllerState", typestore=TS
+        )
         for k in range(N):
             t = T0_NS + k * PERIOD_NS
             log = t + LOG_DELAY_NS
-            w.write(js, log, TS.serialize_cdr(joint_state(t, [1e-6 * k, -3e-6], [0.5 * k]),
-                                              "sensor_msgs/msg/JointState"))
+            w.write(
+                js,
+                log,
+                TS.serialize_cdr(
+                    joint_state(t, [1e-6 * k, -3e-6], [0.5 * k]), "sensor_msgs/msg/JointState"
+                ),
+            )
             w.write(cmd, log, TS.serialize_cdr(float64(0.01 * k), "std_msgs/msg/Float64"))
-            w.write(force, log, TS.serialize_cdr(wrench(t, 1e-3 * k, -k), "geometry_msgs/msg/WrenchStamped"))
-            w.write(cs, log, TS.serialize_cdr(controller_state(t, k), "piezo_msgs/msg/ControllerState"))
+            w.write(
+                force,
+                log,
+                TS.serialize_cdr(wrench(t, 1e-3 * k, -k), "geometry_msgs/msg/WrenchStamped"),
+            )
+            w.write(
+                cs, log, TS.serialize_cdr(controller_state(t, k), "piezo_msgs/msg/ControllerState")
+            )
 
 
-@pytest.fixture(params=[("mcap", 9), ("mcap", 8), ("sqlite3", 9), ("sqlite3", 8)],
-                ids=lambda p: f"{p[0]}-v{p[1]}")
+@pytest.fixture(
+    params=[("mcap", 9), ("mcap", 8), ("sqlite3", 9), ("sqlite3", 8)],
+    ids=lambda p: f"{p[0]}-v{p[1]}",
+)
 def reference_bag(request: pytest.FixtureRequest, tmp_path: Path) -> Path:
     storage, version = request.param
     path = tmp_path / f"bag_{storage}_{version}"
@@ -102,7 +118,9 @@ def test_nested_fields_and_array_indices_match_what_was_written(reference_bag: P
         "/gripper/force.wrench.torque.z", "/stage/command",
         "/stage/controller_state.command", "/stage/controller_state.saturated",
     ])  # fmt: skip
-    np.testing.assert_allclose(out["/stage/joint_states.position[0]"].values, 1e-6 * k, rtol=0, atol=0)
+    np.testing.assert_allclose(
+        out["/stage/joint_states.position[0]"].values, 1e-6 * k, rtol=0, atol=0
+    )
     np.testing.assert_array_equal(out["/stage/joint_states.position[1]"].values, np.full(N, -3e-6))
     np.testing.assert_array_equal(out["/stage/joint_states.velocity[0]"].values, 0.5 * k)
     np.testing.assert_array_equal(out["/gripper/force.wrench.force.x"].values, 1e-3 * k)
@@ -110,7 +128,9 @@ def test_nested_fields_and_array_indices_match_what_was_written(reference_bag: P
     np.testing.assert_array_equal(out["/stage/command"].values, 0.01 * k)
     assert out["/stage/command"].field == "/stage/command.data"
     np.testing.assert_array_equal(out["/stage/controller_state.command"].values, 0.1 * k)
-    np.testing.assert_array_equal(out["/stage/controller_state.saturated"].values, (k % 2 == 0) * 1.0)
+    np.testing.assert_array_equal(
+        out["/stage/controller_state.saturated"].values, (k % 2 == 0) * 1.0
+    )
 
 
 def test_time_is_header_stamp_where_present_else_log_time(reference_bag: Path) -> None:
@@ -152,7 +172,9 @@ def test_read_messages_decodes_strings_and_bools(reference_bag: Path) -> None:
 
 def test_unknown_topic_and_field_name_what_exists(reference_bag: Path) -> None:
     """Errors list the bag's topics or the type's fields."""
-    with pytest.raises(SelectorError, match=r"topic '/stage/nope' is not in .*\(topics: /gripper/force"):
+    with pytest.raises(
+        SelectorError, match=r"topic '/stage/nope' is not in .*\(topics: /gripper/force"
+    ):
         read_series(reference_bag, ["/stage/nope.data"])
     with pytest.raises(SelectorError, match="has no field 'posiion'"):
         read_series(reference_bag, ["/stage/joint_states.posiion[0]"])
@@ -174,7 +196,11 @@ def test_index_past_the_end_gives_nan_only_where_missing(tmp_path: Path) -> None
         c = w.add_connection("/s/joint_states", "sensor_msgs/msg/JointState", typestore=TS)
         for k in range(10):
             pos = [float(k), 10.0 * k] if k % 2 else [float(k)]
-            w.write(c, 1000 + k, TS.serialize_cdr(joint_state(1000 + k, pos, []), "sensor_msgs/msg/JointState"))
+            w.write(
+                c,
+                1000 + k,
+                TS.serialize_cdr(joint_state(1000 + k, pos, []), "sensor_msgs/msg/JointState"),
+            )
     s = read_series(path, ["/s/joint_states.position[1]"])["/s/joint_states.position[1]"]
     expected = np.array([np.nan if k % 2 == 0 else 10.0 * k for k in range(10)])
     np.testing.assert_array_equal(s.values, expected)
@@ -194,7 +220,8 @@ def test_type_unknown_to_us_decodes_from_the_bags_definition(tmp_path: Path) -> 
         c = w.add_connection("/lab/probe", "lab_msgs/msg/Probe", typestore=foreign)
         for k in range(5):
             msg = foreign.types["lab_msgs/msg/Probe"](
-                gain=0.5 * k, counts=np.array([k, 2 * k, 3 * k], dtype=np.int32), label="p")
+                gain=0.5 * k, counts=np.array([k, 2 * k, 3 * k], dtype=np.int32), label="p"
+            )
             w.write(c, 10 + k, foreign.serialize_cdr(msg, "lab_msgs/msg/Probe"))
     assert "lab_msgs/msg/Probe" not in TS.fielddefs
     out = read_series(path, ["/lab/probe.gain", "/lab/probe.counts[2]"])
@@ -202,12 +229,16 @@ def test_type_unknown_to_us_decodes_from_the_bags_definition(tmp_path: Path) -> 
     np.testing.assert_array_equal(out["/lab/probe.counts[2]"].values, 3.0 * np.arange(5))
 
 
-def test_type_without_definition_is_a_clear_error_and_other_topics_still_read(tmp_path: Path) -> None:
+def test_type_without_definition_is_a_clear_error_and_other_topics_still_read(
+    tmp_path: Path,
+) -> None:
     """A v8 SQLite bag (as from older ROS) with no definition for an unknown type."""
     path = tmp_path / "nodef"
     with Writer(path, version=8, storage_plugin=StoragePlugin.SQLITE3) as w:
         good = w.add_connection("/stage/command", "std_msgs/msg/Float64", typestore=TS)
-        bad = w.add_connection("/lab/blob", "lab_msgs/msg/Blob", msgdef="", rihs01="RIHS01_" + "0" * 64)
+        bad = w.add_connection(
+            "/lab/blob", "lab_msgs/msg/Blob", msgdef="", rihs01="RIHS01_" + "0" * 64
+        )
         for k in range(4):
             w.write(good, k, TS.serialize_cdr(float64(k), "std_msgs/msg/Float64"))
             w.write(bad, k, b"\x00\x01\x00\x00garbage")
@@ -252,8 +283,13 @@ def test_partial_read_error_carries_the_readable_part(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(
     ("storage", "mode"),
-    [("mcap", "STORAGE"), ("mcap", "FILE"), ("mcap", "MESSAGE"), ("sqlite3", "MESSAGE"),
-     ("sqlite3", "FILE")],
+    [
+        ("mcap", "STORAGE"),
+        ("mcap", "FILE"),
+        ("mcap", "MESSAGE"),
+        ("sqlite3", "MESSAGE"),
+        ("sqlite3", "FILE"),
+    ],
 )
 def test_compressed_bags_read_like_plain_ones(tmp_path: Path, storage: str, mode: str) -> None:
     """zstd chunks (MCAP storage), per-message zstd, and whole-file zstd all decode."""

@@ -1,4 +1,5 @@
 """Selectors: parsing, canonical text, resolution against message definitions (+ hypothesis)."""
+
 from __future__ import annotations
 
 import contextlib
@@ -93,7 +94,9 @@ def test_numeric_leaves_skip_header_and_arrays() -> None:
         ("/s/x.data", "nope_msgs/msg/Nothing", "not known"),
     ],
 )  # fmt: skip
-def test_resolve_rejects_paths_the_type_does_not_have(text: str, msgtype: str, pattern: str) -> None:
+def test_resolve_rejects_paths_the_type_does_not_have(
+    text: str, msgtype: str, pattern: str
+) -> None:
     """Resolution checks the path against the definition, before any message is read."""
     with pytest.raises(SelectorError, match=pattern):
         parse_selector(text).resolve(TS, msgtype)

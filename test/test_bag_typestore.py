@@ -1,4 +1,5 @@
 """The typestore: project types registered from msg_defs with ROS's hashes and CDR layout."""
+
 from __future__ import annotations
 
 import json
@@ -43,17 +44,23 @@ def test_service_halves_register_under_their_rosidl_names(part: str) -> None:
 
 def test_jazzy_standard_types_are_present() -> None:
     """The types CONTRACTS.md uses are in the store."""
-    for name in ("sensor_msgs/msg/JointState", "geometry_msgs/msg/WrenchStamped",
-                 "std_msgs/msg/Float64", "rosgraph_msgs/msg/Clock",
-                 "diagnostic_msgs/msg/DiagnosticArray"):
+    for name in (
+        "sensor_msgs/msg/JointState",
+        "geometry_msgs/msg/WrenchStamped",
+        "std_msgs/msg/Float64",
+        "rosgraph_msgs/msg/Clock",
+        "diagnostic_msgs/msg/DiagnosticArray",
+    ):
         assert name in TS.fielddefs
 
 
 def test_source_tree_definitions_are_found_without_an_install(tmp_path: Path) -> None:
     """msg_defs/ alone is enough (pip-only users); the texts are the files' contents."""
     texts = project_type_texts([REPO / "msg_defs"])
-    assert texts["piezo_msgs/msg/ControllerState"] == (
-        REPO / "msg_defs" / "msg" / "ControllerState.msg").read_text()
+    assert (
+        texts["piezo_msgs/msg/ControllerState"]
+        == (REPO / "msg_defs" / "msg" / "ControllerState.msg").read_text()
+    )
     assert REPO / "msg_defs" in find_msg_dirs()
 
 
@@ -79,19 +86,33 @@ def test_cdr_from_rclpy_decodes_with_our_store() -> None:
     back = TS.deserialize_cdr(data, "piezo_msgs/msg/ControllerState")
     assert (back.header.stamp.sec, back.header.stamp.nanosec) == (12, 345)
     assert (back.algorithm, back.reference, back.command, back.saturated, back.status) == (
-        "iodsmc", 1.25e-6, -3.5, True, "holding: watchdog")
+        "iodsmc",
+        1.25e-6,
+        -3.5,
+        True,
+        "holding: watchdog",
+    )
     # And the other way: our bytes deserialize in rclpy (padding may differ, values not).
     again = rclpy_serialization.deserialize_message(
-        bytes(TS.serialize_cdr(back, "piezo_msgs/msg/ControllerState")), ControllerState)
+        bytes(TS.serialize_cdr(back, "piezo_msgs/msg/ControllerState")), ControllerState
+    )
     assert again == msg
     assert np.isclose(again.reference, 1.25e-6)
 
 
 def test_bag_core_imports_without_rclpy() -> None:
     """piezo_ros.bag is a pure core: importing it with rclpy blocked works."""
-    code = ("import sys; sys.modules['rclpy'] = None; import piezo_ros.bag, piezo_ros.bag.plot;"
-            "print(len(piezo_ros.bag.__all__))")
-    proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True,
-                          timeout=60, check=False)
+    code = (
+        "import sys; sys.modules['rclpy'] = None; import piezo_ros.bag, piezo_ros.bag.plot;"
+        "print(len(piezo_ros.bag.__all__))"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert proc.returncode == 0, proc.stderr
     assert int(proc.stdout) > 10

@@ -2,6 +2,7 @@
 SIGKILLed in the hold -> the supervisor aborts to opening and, with the controller restarted, the
 tips leave the wire; the supervisor SIGKILLed in the hold -> restarted, it resumes HOLD from the
 topics instead of starting over."""
+
 from __future__ import annotations
 
 import os
@@ -24,11 +25,18 @@ def _events(driver: GraspDriver, log: list) -> None:
 
 
 def test_controller_and_supervisor_killed_mid_grasp(tmp_path: Path) -> None:
-    overrides = {"supervisor_node": {"hold_time": 0.0, "approach_speed": 2e-4, "liveness_timeout": 1.0},
-                 "plant_node": {"lockstep_timeout": 0.2}}
-    ns = f"gripper_f{os.getpid()}"          # a private namespace as well as a private domain
-    graph = NodeGraph(find_bringup("bringup_gripper.yaml"), overrides, tmp_path / "logs", exclude=("recorder_node",),
-                  namespace=ns)
+    overrides = {
+        "supervisor_node": {"hold_time": 0.0, "approach_speed": 2e-4, "liveness_timeout": 1.0},
+        "plant_node": {"lockstep_timeout": 0.2},
+    }
+    ns = f"gripper_f{os.getpid()}"  # a private namespace as well as a private domain
+    graph = NodeGraph(
+        find_bringup("bringup_gripper.yaml"),
+        overrides,
+        tmp_path / "logs",
+        exclude=("recorder_node",),
+        namespace=ns,
+    )
     driver = None
     log: list = []
     try:
@@ -47,7 +55,11 @@ def test_controller_and_supervisor_killed_mid_grasp(tmp_path: Path) -> None:
         until(lambda: driver.status is not None and driver.status.phase == "hold", "hold")
         graph.kill("controller_node")
         t_kill = time.monotonic()
-        until(lambda: any(e.startswith("abort: controller lost") for _, e, _ in log), "the abort", 10.0)
+        until(
+            lambda: any(e.startswith("abort: controller lost") for _, e, _ in log),
+            "the abort",
+            10.0,
+        )
         assert 0.8 < time.monotonic() - t_kill < 6.0, log
         assert driver.status.phase == "opening", log
         # restarted, the controller follows the opening ramp: the grasp ends ABORTED at home
@@ -56,7 +68,10 @@ def test_controller_and_supervisor_killed_mid_grasp(tmp_path: Path) -> None:
 
         # 2. a new grasp; kill the supervisor while holding, restart it
         driver.grasp("switching", graph, 30.0)
-        until(lambda: driver.status.phase == "hold" and driver.status.scheme == "switching", "hold again")
+        until(
+            lambda: driver.status.phase == "hold" and driver.status.scheme == "switching",
+            "hold again",
+        )
         graph.kill("supervisor_node")
         driver.status = None
         graph.start_node("supervisor_node")
@@ -66,7 +81,9 @@ def test_controller_and_supervisor_killed_mid_grasp(tmp_path: Path) -> None:
         assert "restored" in first.event and first.control_mode == "force", (first, log)
         from piezo_msgs.srv import Grasp  # the restored hold is released on request
 
-        fut = driver.client.call_async(Grasp.Request(action="release", scheme="", force_target=0.0, hold_time=-1.0))
+        fut = driver.client.call_async(
+            Grasp.Request(action="release", scheme="", force_target=0.0, hold_time=-1.0)
+        )
         driver.spin_until(fut.done, 10.0, "release", graph)
         _events(driver, log)
         assert fut.result().accepted, (fut.result().message, log[-8:])

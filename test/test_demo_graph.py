@@ -1,6 +1,7 @@
 """`make demo` in a short run: the real node processes (plant, controller, force observer,
 supervisor, recorder) grasp, hold and release the wire with both schemes; the assertions are on
 the summary the demo computes from its bag, and on the bag itself."""
+
 from __future__ import annotations
 
 import json
@@ -17,10 +18,14 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
-def demo(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.CompletedProcess[str], Path, str]:
+def demo(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> tuple[subprocess.CompletedProcess[str], Path, str]:
     out = tmp_path_factory.mktemp("demo")
-    ns = f"gripper_t{os.getpid()}"          # a private namespace as well as a private domain
-    res = run_module(["piezo_ros.demo", "--short", "--output", str(out), "--namespace", ns], 150.0, "demo")
+    ns = f"gripper_t{os.getpid()}"  # a private namespace as well as a private domain
+    res = run_module(
+        ["piezo_ros.demo", "--short", "--output", str(out), "--namespace", ns], 150.0, "demo"
+    )
     return res, out, ns
 
 
@@ -61,7 +66,12 @@ def test_demo_switching_scheme_meets_the_goals(demo) -> None:
         # short run: 60 um at 100 um/s closing + 0.6 s hold + 60 um opening = 1.8 s (+ settling)
         assert 1.6 < m["overall_time_s"] < 2.3
         names = [p[0] for p in m["phases"]]
-        assert [p for p in names if p not in ("idle", "open")] == ["closing", "contact", "hold", "opening"]
+        assert [p for p in names if p not in ("idle", "open")] == [
+            "closing",
+            "contact",
+            "hold",
+            "opening",
+        ]
         assert names[-1] == "open"
 
 
@@ -74,16 +84,20 @@ def test_demo_bag_has_every_sample(demo) -> None:
 
     _, out, ns = demo
     bag = json.loads((out / "summary.json").read_text())["bag"]
-    sel = [f"/{ns}/joint_states.position[0]", f"/{ns}/force.wrench.force.x",
-           f"/{ns}/controller_state.command", f"/{ns}/force_estimate.wrench.force.x"]
+    sel = [
+        f"/{ns}/joint_states.position[0]",
+        f"/{ns}/force.wrench.force.x",
+        f"/{ns}/controller_state.command",
+        f"/{ns}/force_estimate.wrench.force.x",
+    ]
     s = read_series(bag, sel)
     stamps = {k: np.round(v.t / 5e-4).astype(np.int64) for k, v in s.items()}
     t = stamps[sel[0]]
-    assert np.all(np.diff(t) == 1)                    # joint_states: every sample, in order
+    assert np.all(np.diff(t) == 1)  # joint_states: every sample, in order
     start = max(int(v[0]) for v in stamps.values())
     end = int(t[-1]) - 2
-    assert end - start > 7000                         # two grasps of ~1.8 s at 2 kHz
+    assert end - start > 7000  # two grasps of ~1.8 s at 2 kHz
     for key, v in stamps.items():
-        v = np.unique(v)                 # a controller watchdog report repeats the last stamp
+        v = np.unique(v)  # a controller watchdog report repeats the last stamp
         window = v[(v >= start) & (v <= end)]
         assert np.array_equal(window, np.arange(start, end + 1)), key

@@ -1,5 +1,6 @@
 """ForceObserver: fusion against an independent weighted least-squares solution, the (10.42) model
 estimate against the toy gripper's true force, and each sensor-fault detector on synthetic data."""
+
 from __future__ import annotations
 
 import math
@@ -15,7 +16,9 @@ T, TAU, G0 = 5e-4, 2e-3, 13.8e-6
 
 
 def _params(**kw: object) -> ForceObserverParams:
-    return ForceObserverParams.from_continuous([G0 / TAU], [1.0, 1.0 / TAU], T, tip_stiffness=1e3, **kw)
+    return ForceObserverParams.from_continuous(
+        [G0 / TAU], [1.0, 1.0 / TAU], T, tip_stiffness=1e3, **kw
+    )
 
 
 def test_fuse_equals_weighted_least_squares(rng: np.random.Generator) -> None:
@@ -23,7 +26,7 @@ def test_fuse_equals_weighted_least_squares(rng: np.random.Generator) -> None:
     for _ in range(50):
         z = rng.normal(0, 0.02, 2)
         v = rng.uniform(1e-8, 1e-5, 2)
-        a = np.ones((2, 1)) / np.sqrt(v)[:, None]           # whitened design matrix
+        a = np.ones((2, 1)) / np.sqrt(v)[:, None]  # whitened design matrix
         sol, *_ = np.linalg.lstsq(a, z / np.sqrt(v), rcond=None)
         cov = np.linalg.inv(a.T @ a)
         f, var = fuse(z[0], v[0], z[1], v[1])
@@ -32,10 +35,17 @@ def test_fuse_equals_weighted_least_squares(rng: np.random.Generator) -> None:
 
 
 def test_fused_estimate_variance_matches_monte_carlo(rng: np.random.Generator) -> None:
-    """Empirical variance of the fused estimate of two noisy readings matches the stated variance."""
+    """Empirical variance of the fused estimate of two noisy readings matches the stated
+    variance."""
     ss, sm = 0.5e-3, 3e-3
-    f = np.array([fuse(0.01 + ss * rng.standard_normal(), ss**2, 0.01 + sm * rng.standard_normal(), sm**2)[0]
-                  for _ in range(20000)])
+    f = np.array(
+        [
+            fuse(
+                0.01 + ss * rng.standard_normal(), ss**2, 0.01 + sm * rng.standard_normal(), sm**2
+            )[0]
+            for _ in range(20000)
+        ]
+    )
     expected = 1.0 / (1 / ss**2 + 1 / sm**2)
     assert np.var(f) == pytest.approx(expected, rel=0.05)
 
@@ -74,7 +84,8 @@ def test_model_estimate_tracks_true_contact_force_without_sensor() -> None:
             err.append(est.force - y.force_true)
         u = min(6.5, k * 0.002)
         g.step(u)
-    # the free model is exact, so the error is position noise times k_tip (0.115 mN) plus the bias lag
+    # the free model is exact, so the error is position noise times k_tip (0.115 mN) plus the bias
+    # lag
     assert np.sqrt(np.mean(np.square(err))) < 0.4e-3
     assert contact_at is not None and contact_at == pytest.approx(3.5e-3, abs=1.5e-3)
 
@@ -105,19 +116,21 @@ def test_stuck_sensor_flagged_after_stuck_samples(rng: np.random.Generator) -> N
     _feed(obs, rng.normal(0, 0.5e-3, 200))
     out = _feed(obs, np.full(100, 0.0123))
     flags = [e.sensor_fault is SensorFault.STUCK for e in out]
-    assert flags.index(True) == 40           # reading 0 sets the value, 1..40 repeat it
+    assert flags.index(True) == 40  # reading 0 sets the value, 1..40 repeat it
     assert not any(e.sensor_ok for e in out[40:])
     assert all(e.force == e.model_force for e in out[40:])
 
 
-def test_drifting_sensor_flagged_when_low_passed_residual_crosses_limit(rng: np.random.Generator) -> None:
+def test_drifting_sensor_flagged_when_low_passed_residual_crosses_limit(
+    rng: np.random.Generator,
+) -> None:
     """A ramp drift a*t: the EMA of the residual lags by tau, so it crosses the limit where
     a (t - tau (1 - exp(-t/tau))) = limit; detection must come within 10 ms of that instant."""
     p = _params(drift_time_constant=0.2, drift_limit=1.5e-3)
     obs = ForceObserver(p)
     n0 = 400
     _feed(obs, rng.normal(0, 0.5e-3, n0))
-    a = 5e-3                                       # 5 mN/s
+    a = 5e-3  # 5 mN/s
     t = np.arange(1, 4000) * T
     out = _feed(obs, a * t + rng.normal(0, 0.5e-3, len(t)))
     k = [e.sensor_fault is SensorFault.DRIFTING for e in out].index(True)
@@ -142,7 +155,7 @@ def test_outliers_rejected_then_sensor_flagged(rng: np.random.Generator) -> None
     assert sum(e.rejected for e in out) == len(spikes)
     flagged = [e.sensor_fault is SensorFault.OUTLIERS for e in out]
     assert flagged.index(True) == spikes[4]
-    assert all(abs(out[i].force) < 5e-3 for i in spikes)   # the spike never reaches the estimate
+    assert all(abs(out[i].force) < 5e-3 for i in spikes)  # the spike never reaches the estimate
 
 
 def test_fault_clears_after_hold_samples(rng: np.random.Generator) -> None:
@@ -155,12 +168,15 @@ def test_fault_clears_after_hold_samples(rng: np.random.Generator) -> None:
     assert not any(ok[:99]) and all(ok[100:])
 
 
-@pytest.mark.parametrize(("key", "value", "rule"), [
-    ("tip_stiffness", -1.0, "must be > 0"),
-    ("release_force", 5e-3, "must be in"),
-    ("stuck_samples", 0, "integer >= 1"),
-    ("model_den", (2.0, 1.0), "must start with 1.0"),
-])
+@pytest.mark.parametrize(
+    ("key", "value", "rule"),
+    [
+        ("tip_stiffness", -1.0, "must be > 0"),
+        ("release_force", 5e-3, "must be in"),
+        ("stuck_samples", 0, "integer >= 1"),
+        ("model_den", (2.0, 1.0), "must start with 1.0"),
+    ],
+)
 def test_params_errors_name_source_key_and_rule(key: str, value: object, rule: str) -> None:
     with pytest.raises(ConfigError, match=rf"obs\.yaml: {key} = .*{rule}"):
         ForceObserverParams(**{key: value, "source": "obs.yaml"})
@@ -174,10 +190,14 @@ def test_params_from_mapping_rejects_unknown_key() -> None:
 def test_missing_reading_is_model_only_for_that_sample_and_keeps_a_flagged_fault(rng) -> None:
     obs = ForceObserver(_params(stuck_samples=20))
     _feed(obs, rng.normal(0, 0.5e-3, 100))
-    est = obs.update(0.0, 0.0, None)                      # one reading missing
-    assert est.sensor_fault is SensorFault.ABSENT and not est.sensor_ok and est.force == est.model_force
-    assert obs.update(0.0, 0.0, 0.1e-3).sensor_ok          # the next one is fused again
-    _feed(obs, np.full(30, 5e-3))                          # stuck
+    est = obs.update(0.0, 0.0, None)  # one reading missing
+    assert (
+        est.sensor_fault is SensorFault.ABSENT
+        and not est.sensor_ok
+        and est.force == est.model_force
+    )
+    assert obs.update(0.0, 0.0, 0.1e-3).sensor_ok  # the next one is fused again
+    _feed(obs, np.full(30, 5e-3))  # stuck
     assert obs.sensor_fault is SensorFault.STUCK
     obs.update(0.0, 0.0, None)
     assert obs.update(0.0, 0.0, 5e-3).sensor_fault is SensorFault.STUCK
@@ -185,26 +205,39 @@ def test_missing_reading_is_model_only_for_that_sample_and_keeps_a_flagged_fault
 
 def test_inverse_dynamics_estimate_recovers_force_on_a_second_order_tip() -> None:
     """(10.42) with the full G^-1: a lightly damped tip, x = G(s) [G0 u - F / k], simulated exactly
-    with scipy.signal.lsim for a smooth F(t) at u = 0; k G^-1[x1 - x] by backward differences gives F
+    with scipy.signal.lsim for a smooth F(t) at u = 0; k G^-1[x1 - x] by backward differences gives
+    F
     back (first-order error in T), where the quasi-static form misses the inertia term."""
     from scipy import signal
 
     wn, zeta, k_tip, T = 2 * np.pi * 244.0, 0.3, 1e3, 5e-5
     t = np.arange(0, 0.2, T)
-    force = 2e-3 + 8e-3 * np.sin(2 * np.pi * 60 * t) ** 2           # 2..10 mN, 120 Hz content
+    force = 2e-3 + 8e-3 * np.sin(2 * np.pi * 60 * t) ** 2  # 2..10 mN, 120 Hz content
     g = signal.lti([wn**2], [1, 2 * zeta * wn, wn**2])
-    _, x, _ = signal.lsim(g, -force / k_tip, t)                    # u = 0: x1 = 0
+    _, x, _ = signal.lsim(g, -force / k_tip, t)  # u = 0: x1 = 0
     num, den = [1e-5 * wn**2], [1, 2 * zeta * wn, wn**2]
     # in contact from the first sample on (the force never drops below 2 mN), so no bias is learnt
     kw = {"contact_force": 1e-9, "release_force": 0.0, "contact_samples": 1}
-    full = ForceObserver(ForceObserverParams.from_continuous(num, den, T, tip_stiffness=k_tip,
-                                                             natural_frequency=wn, damping_ratio=zeta,
-                                                             sensor_present=False, **kw))
-    quasi = ForceObserver(ForceObserverParams.from_continuous(num, den, T, tip_stiffness=k_tip,
-                                                              sensor_present=False, **kw))
+    full = ForceObserver(
+        ForceObserverParams.from_continuous(
+            num,
+            den,
+            T,
+            tip_stiffness=k_tip,
+            natural_frequency=wn,
+            damping_ratio=zeta,
+            sensor_present=False,
+            **kw,
+        )
+    )
+    quasi = ForceObserver(
+        ForceObserverParams.from_continuous(
+            num, den, T, tip_stiffness=k_tip, sensor_present=False, **kw
+        )
+    )
     est_full = np.array([full.update(float(xi), 0.0, None).model_force for xi in x])
     est_quasi = np.array([quasi.update(float(xi), 0.0, None).model_force for xi in x])
-    sl = slice(200, None)                                           # after the 10 ms start-up
+    sl = slice(200, None)  # after the 10 ms start-up
     err_full = np.sqrt(np.mean((est_full[sl] - force[sl]) ** 2))
     err_quasi = np.sqrt(np.mean((est_quasi[sl] - force[sl]) ** 2))
     assert err_full < 0.1e-3
@@ -220,4 +253,4 @@ def test_outlier_flag_clears_after_consistent_readings(rng) -> None:
     out = _feed(obs, x)
     assert out[8].sensor_fault is SensorFault.OUTLIERS
     ok = [e.sensor_ok for e in out]
-    assert not any(ok[8:30]) and all(ok[31:])             # last spike at 10, then 20 accepted (11..30)
+    assert not any(ok[8:30]) and all(ok[31:])  # last spike at 10, then 20 accepted (11..30)

@@ -1,5 +1,6 @@
 """reconstruct_phase after a supervisor restart, and the Table 11.3 metrics on synthetic records
 with known answers."""
+
 from __future__ import annotations
 
 import math
@@ -19,21 +20,58 @@ from piezo_ros.grasp import (
 KW = {"contact_force": 3.5e-3, "home_position": 0.0, "home_tolerance": 1e-6}
 
 
-@pytest.mark.parametrize(("obs", "phase", "scheme"), [
-    (Observed(status_phase="hold", status_scheme="switching", status_age=0.2, status_time_in_phase=1.0),
-     GraspPhase.HOLD, GraspScheme.SWITCHING),
-    (Observed(controller_algorithm="force_pid", force=19e-3, position=60e-6), GraspPhase.HOLD, GraspScheme.SWITCHING),
-    (Observed(controller_algorithm="dsmc", controller_holding=True, force=20e-3), GraspPhase.HOLD,
-     GraspScheme.MONITORING),
-    (Observed(controller_algorithm="dsmc", contact=True, force=8e-3, reference_slope=50e-6), GraspPhase.CONTACT,
-     GraspScheme.MONITORING),
-    (Observed(controller_algorithm="dsmc", force=10e-3, reference_slope=-50e-6), GraspPhase.OPENING, None),
-    (Observed(controller_algorithm="dsmc", force=0.0, reference_slope=50e-6), GraspPhase.CLOSING, None),
-    (Observed(controller_algorithm="dsmc", force=0.0, reference_slope=-50e-6), GraspPhase.OPENING, None),
-    (Observed(force=0.0, reference_slope=0.0, position=0.3e-6), GraspPhase.OPEN, None),
-    (Observed(force=0.0, reference_slope=0.0, position=30e-6), GraspPhase.IDLE, None),
-    (Observed(status_phase="hold", status_age=5.0, force=0.0, position=0.0), GraspPhase.OPEN, None),  # stale
-])
+@pytest.mark.parametrize(
+    ("obs", "phase", "scheme"),
+    [
+        (
+            Observed(
+                status_phase="hold",
+                status_scheme="switching",
+                status_age=0.2,
+                status_time_in_phase=1.0,
+            ),
+            GraspPhase.HOLD,
+            GraspScheme.SWITCHING,
+        ),
+        (
+            Observed(controller_algorithm="force_pid", force=19e-3, position=60e-6),
+            GraspPhase.HOLD,
+            GraspScheme.SWITCHING,
+        ),
+        (
+            Observed(controller_algorithm="dsmc", controller_holding=True, force=20e-3),
+            GraspPhase.HOLD,
+            GraspScheme.MONITORING,
+        ),
+        (
+            Observed(controller_algorithm="dsmc", contact=True, force=8e-3, reference_slope=50e-6),
+            GraspPhase.CONTACT,
+            GraspScheme.MONITORING,
+        ),
+        (
+            Observed(controller_algorithm="dsmc", force=10e-3, reference_slope=-50e-6),
+            GraspPhase.OPENING,
+            None,
+        ),
+        (
+            Observed(controller_algorithm="dsmc", force=0.0, reference_slope=50e-6),
+            GraspPhase.CLOSING,
+            None,
+        ),
+        (
+            Observed(controller_algorithm="dsmc", force=0.0, reference_slope=-50e-6),
+            GraspPhase.OPENING,
+            None,
+        ),
+        (Observed(force=0.0, reference_slope=0.0, position=0.3e-6), GraspPhase.OPEN, None),
+        (Observed(force=0.0, reference_slope=0.0, position=30e-6), GraspPhase.IDLE, None),
+        (
+            Observed(status_phase="hold", status_age=5.0, force=0.0, position=0.0),
+            GraspPhase.OPEN,
+            None,
+        ),  # stale
+    ],
+)
 def test_reconstruct_phase_from_status_topics(obs: Observed, phase: GraspPhase, scheme) -> None:
     rec = reconstruct_phase(obs, **KW)
     assert rec.phase is phase
@@ -42,14 +80,22 @@ def test_reconstruct_phase_from_status_topics(obs: Observed, phase: GraspPhase, 
 
 
 def test_reconstruct_time_in_phase_adds_status_age() -> None:
-    rec = reconstruct_phase(Observed(status_phase="hold", status_scheme="monitoring", status_age=0.25,
-                                     status_time_in_phase=1.0), **KW)
+    rec = reconstruct_phase(
+        Observed(
+            status_phase="hold",
+            status_scheme="monitoring",
+            status_age=0.25,
+            status_time_in_phase=1.0,
+        ),
+        **KW,
+    )
     assert rec.time_in_phase == pytest.approx(1.25)
 
 
 def _record():
     """1 s closing (error +0.2 um), 1 s hold (force error -1 mN / +1 mN alternating), 1 s opening
-    (error -0.1 um), then open; T = 1 ms; command steps 0.01 V/sample, a 0.5 V jump at closing->hold."""
+    (error -0.1 um), then open; T = 1 ms; command steps 0.01 V/sample, a 0.5 V jump at
+    closing->hold."""
     T = 1e-3
     t = np.arange(4000) * T
     phase = ["closing"] * 1000 + ["hold"] * 1000 + ["opening"] * 1000 + ["open"] * 1000

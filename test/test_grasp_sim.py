@@ -6,6 +6,7 @@ integrated exactly (matrix exponential) per sample with the contact state of the
 It is independent of piezo_ros.physics on purpose: the supervisor/observer tests then do not move
 when the plant presets are retuned, and the presets get their own closed-loop test.
 """
+
 from __future__ import annotations
 
 import math
@@ -26,10 +27,20 @@ class ToyOutput:
 class ToyGripper:
     """Exact-ZOH toy gripper: step(u) returns sample k (before u acts) and then applies u."""
 
-    def __init__(self, *, T: float = 5e-4, tau: float = 2e-3, gain: float = 13.8e-6,
-                 k_tip: float = 1.0e3, k_contact: float = 1.0e4, x_contact: float = 60e-6,
-                 pos_std: float = 0.115e-6, force_std: float = 0.5e-3, force_drift: float = 0.0,
-                 seed: int = 0) -> None:
+    def __init__(
+        self,
+        *,
+        T: float = 5e-4,
+        tau: float = 2e-3,
+        gain: float = 13.8e-6,
+        k_tip: float = 1.0e3,
+        k_contact: float = 1.0e4,
+        x_contact: float = 60e-6,
+        pos_std: float = 0.115e-6,
+        force_std: float = 0.5e-3,
+        force_drift: float = 0.0,
+        seed: int = 0,
+    ) -> None:
         self.T, self.tau, self.gain = T, tau, gain
         self.k_tip, self.k_contact, self.x_contact = k_tip, k_contact, x_contact
         self.pos_std, self.force_std, self.force_drift = pos_std, force_std, force_drift
@@ -44,9 +55,12 @@ class ToyGripper:
     def _sample(self) -> ToyOutput:
         f = self.force_of(self.x)
         drift = self.force_drift * self.k * self.T
-        return ToyOutput(position=self.x + self.pos_std * self.rng.standard_normal(),
-                         force=f + drift + self.force_std * self.rng.standard_normal(),
-                         position_true=self.x, force_true=f)
+        return ToyOutput(
+            position=self.x + self.pos_std * self.rng.standard_normal(),
+            force=f + drift + self.force_std * self.rng.standard_normal(),
+            position_true=self.x,
+            force_true=f,
+        )
 
     def measure(self) -> ToyOutput:
         return self._next
@@ -69,7 +83,8 @@ class ToyGripper:
 
 
 def test_toy_gripper_steady_contact_force_matches_closed_form() -> None:
-    """Held at 6 V the toy reaches K_c (G0 u - x_c)/(1 + K_c/k_tip) (= 12.55 mN/V beyond contact)."""
+    """Held at 6 V the toy reaches K_c (G0 u - x_c)/(1 + K_c/k_tip) (= 12.55 mN/V beyond
+    contact)."""
     g = ToyGripper(pos_std=0.0, force_std=0.0)
     for _ in range(400):
         out = g.step(6.0)
@@ -82,4 +97,6 @@ def test_toy_gripper_free_motion_is_first_order_step() -> None:
     g = ToyGripper(pos_std=0.0, force_std=0.0)
     xs = [g.step(2.0).position_true for _ in range(20)]
     k = np.arange(20)
-    np.testing.assert_allclose(xs, 13.8e-6 * 2.0 * (1 - np.exp(-k * 5e-4 / 2e-3)), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(
+        xs, 13.8e-6 * 2.0 * (1 - np.exp(-k * 5e-4 / 2e-3)), rtol=0, atol=1e-15
+    )

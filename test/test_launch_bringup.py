@@ -1,4 +1,5 @@
 """Bringup YAML, `piezo-ros launch` (start, SIGINT stop, crash report) and launch/*.launch.py."""
+
 from __future__ import annotations
 
 import contextlib
@@ -44,7 +45,8 @@ def test_ros_args_order_files_before_inline_values(tmp_path):
     f = tmp_path / "p.yaml"
     f.write_text("/**:\n  ros__parameters:\n    seed: 1\n")
     bu = tmp_path / "b.yaml"
-    bu.write_text(textwrap.dedent(f"""
+    bu.write_text(
+        textwrap.dedent(f"""
         namespace: ns1
         parameters: {{seed: 2}}
         nodes:
@@ -53,25 +55,35 @@ def test_ros_args_order_files_before_inline_values(tmp_path):
             params_file: {f}
             parameters: {{seed: 3, plant: "a b"}}
             remappings: {{command: cmd2}}
-    """))
+    """)
+    )
     (spec,) = load_bringup(bu).nodes
     args = spec.ros_args()
     assert args[:3] == ["--ros-args", "-r", "__node:=p1"]
     assert args.index("--params-file") < args.index("seed:=3")
-    assert "seed:=2" not in args          # the node's own value wins over the common one
+    assert "seed:=2" not in args  # the node's own value wins over the common one
     assert "command:=cmd2" in args and "__ns:=/ns1" in args
     assert "plant:=a b" in args
 
 
-@pytest.mark.parametrize(("text", "match"), [
-    ("nodes: []", r"nodes = \[\], must be a non-empty list"),
-    ("nodes:\n  - {executable: plant_node, colour: red}", r"nodes\[0\]\.colour: unknown key\(s\) colour"),
-    ("nodes:\n  - {name: x}", r"nodes\[0\] = .* must be a mapping with key 'executable'"),
-    ("nodes:\n  - {executable: a, params_file: missing.yaml}", r"params_file = 'missing.yaml', no such file"),
-    ("nodes:\n  - {executable: a}\n  - {executable: a}", r"duplicate node name"),
-    ("nodes: [\n  {executable: a", r"bad\.yaml:\d+: invalid YAML"),
-    ("speed: 3\nnodes: [{executable: a}]", r"unknown key\(s\) speed"),
-])
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("nodes: []", r"nodes = \[\], must be a non-empty list"),
+        (
+            "nodes:\n  - {executable: plant_node, colour: red}",
+            r"nodes\[0\]\.colour: unknown key\(s\) colour",
+        ),
+        ("nodes:\n  - {name: x}", r"nodes\[0\] = .* must be a mapping with key 'executable'"),
+        (
+            "nodes:\n  - {executable: a, params_file: missing.yaml}",
+            r"params_file = 'missing.yaml', no such file",
+        ),
+        ("nodes:\n  - {executable: a}\n  - {executable: a}", r"duplicate node name"),
+        ("nodes: [\n  {executable: a", r"bad\.yaml:\d+: invalid YAML"),
+        ("speed: 3\nnodes: [{executable: a}]", r"unknown key\(s\) speed"),
+    ],
+)
 def test_bad_bringup_names_file_key_and_rule(tmp_path, text, match):
     """Every malformed bringup is one ConfigError that names the file and the key."""
     p = tmp_path / "bad.yaml"
@@ -90,7 +102,7 @@ def test_cli_launch_bad_file_is_one_line_exit_2(tmp_path, capsys):
 
 def test_launch_file_imports_without_launch_and_matches_piezo_ros(monkeypatch):
     """launch/stage.launch.py imports with `launch` absent and yields the same graph."""
-    monkeypatch.setitem(sys.modules, "launch", None)      # import launch -> ImportError
+    monkeypatch.setitem(sys.modules, "launch", None)  # import launch -> ImportError
     monkeypatch.setitem(sys.modules, "launch_ros", None)
     path = REPO / "launch" / "stage.launch.py"
     module = _load_launch_module(path)
@@ -117,7 +129,8 @@ def test_every_launch_file_parses():
 # ---------------------------------------------------------------- the launcher, for real
 def _bringup(tmp_path: Path, extra: str = "") -> Path:
     p = tmp_path / "bringup.yaml"
-    p.write_text(textwrap.dedent("""
+    p.write_text(
+        textwrap.dedent("""
         namespace: launchtest
         nodes:
           - executable: reference_node
@@ -126,7 +139,9 @@ def _bringup(tmp_path: Path, extra: str = "") -> Path:
           - executable: reference_node
             name: ref_b
             parameters: {time_source: wall, rate: 500.0, use_sim_time: false}
-    """) + extra)
+    """)
+        + extra
+    )
     return p
 
 
@@ -151,11 +166,14 @@ def test_launch_starts_every_node_and_sigint_stops_all_with_exit_0(tmp_path):
 @pytest.mark.ros
 def test_launch_reports_a_crashed_node_and_keeps_the_others(tmp_path):
     """A node that exits with an error is reported by name and code; the rest keep running."""
-    extra = textwrap.indent(textwrap.dedent("""
+    extra = textwrap.indent(
+        textwrap.dedent("""
         - executable: reference_node
           name: ref_bad
           parameters: {kind: no_such_kind, use_sim_time: false}
-    """), "  ")
+    """),
+        "  ",
+    )
     la = Launcher(_bringup(tmp_path, extra))
     try:
         la.wait_for(r"\[launch\] ERROR: ref_bad \(pid \d+\) crashed: exit code 1", 45)
@@ -164,7 +182,7 @@ def test_launch_reports_a_crashed_node_and_keeps_the_others(tmp_path):
         running = [p for p in pids if alive(p)]
         assert len(running) == 2
         la.proc.send_signal(signal.SIGINT)
-        assert la.proc.wait(30) == 1      # a crash happened: non-zero exit
+        assert la.proc.wait(30) == 1  # a crash happened: non-zero exit
         assert not any(alive(p) for p in pids)
     finally:
         la.close()
@@ -174,20 +192,42 @@ def test_launch_reports_a_crashed_node_and_keeps_the_others(tmp_path):
 
 _yaml_values = st.recursive(
     st.none() | st.booleans() | st.integers() | st.floats(allow_nan=True) | st.text(max_size=12),
-    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=10), inner, max_size=4),
-    max_leaves=12)
+    lambda inner: (
+        st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=10), inner, max_size=4)
+    ),
+    max_leaves=12,
+)
 
 
 _node_entries = st.dictionaries(
-    st.sampled_from(["executable", "name", "namespace", "params_file", "params_files",
-                     "parameters", "remappings", "required", "colour"]), _yaml_values, max_size=6)
-_docs = st.dictionaries(st.sampled_from(["nodes", "namespace", "parameters", "x"]), _yaml_values,
-                        max_size=4) | st.fixed_dictionaries(
+    # every key of a node entry (docs/CONTRACTS.md) and one unknown one
+    st.sampled_from(
+        [
+            "executable",
+            "name",
+            "namespace",
+            "params_file",
+            "params_files",
+            "parameters",
+            "remappings",
+            "required",
+            "colour",
+        ]
+    ),
+    _yaml_values,
+    max_size=6,
+)
+_docs = st.dictionaries(
+    st.sampled_from(["nodes", "namespace", "parameters", "x"]), _yaml_values, max_size=4
+) | st.fixed_dictionaries(
     {"nodes": st.lists(_node_entries | _yaml_values, max_size=3)},
-    optional={"namespace": _yaml_values, "parameters": _yaml_values})
+    optional={"namespace": _yaml_values, "parameters": _yaml_values},
+)
 
 
-@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(doc=_docs)
 def test_bringup_loader_only_ever_raises_config_error(tmp_path, doc):
     """Any YAML document: a Bringup or one ConfigError naming the file, never another error."""
@@ -203,7 +243,9 @@ def test_bringup_loader_only_ever_raises_config_error(tmp_path, doc):
         assert b.nodes and all(n.executable for n in b.nodes)
 
 
-@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(text=st.text(max_size=60))
 def test_bringup_loader_survives_arbitrary_text(tmp_path, text):
     """Arbitrary bytes-as-text: a Bringup or a ConfigError."""

@@ -5,6 +5,7 @@ measurements; NaN and out-of-order references rejected; gains and algorithm chan
 time without a command jump; out-of-range parameter updates rejected with a reason (old value
 kept); the watchdog holding a safe command and reporting, then resuming without a jump.
 """
+
 from __future__ import annotations
 
 import math
@@ -18,8 +19,8 @@ pytestmark = pytest.mark.ros
 
 PRESET = "ch4_stage"
 NS = "/ctrl_test"
-N_REF = 800         # < the subscription depth (SAMPLE_QOS): all of them are queued
-SAFE = 1.5          # [V] watchdog safe command
+N_REF = 800  # < the subscription depth (SAMPLE_QOS): all of them are queued
+SAFE = 1.5  # [V] watchdog safe command
 PID2 = "{kp: 0.0, ki: 3000.0, kd: 0.0}"
 SWITCH_GAINS_AT = 150
 SWITCH_ALGO_AT = 300
@@ -47,27 +48,39 @@ def run(tmp_path_factory):
     T = desc.sample_time
     plant = Plant(desc, seed=3)
     log = tmp_path_factory.mktemp("ctrl") / "controller.log"
-    params = {"plant": PRESET, "algorithm": "pid", "watchdog_periods": 1,
-              "watchdog_min_timeout": 2.0, "watchdog_action": "safe_command",
-              "safe_command": SAFE, "use_sim_time": False}
+    params = {
+        "plant": PRESET,
+        "algorithm": "pid",
+        "watchdog_periods": 1,
+        "watchdog_min_timeout": 2.0,
+        "watchdog_action": "safe_command",
+        "safe_command": SAFE,
+        "use_sim_time": False,
+    }
     rec = {"y": [], "u": [], "states": [], "events": {}, "param_results": {}}
     with node_process("controller_node", params, NS, log) as ctrl, harness("fake_plant", NS) as h:
         pub_y = h.node.create_publisher(JointState, "joint_states", SAMPLE_QOS)
         pub_r = h.node.create_publisher(JointState, "reference", SAMPLE_QOS)
         cmds: list[float] = []
-        cmd_stamps: list[int] = []        # header stamp of each command [ns]
+        cmd_stamps: list[int] = []  # header stamp of each command [ns]
 
         def on_command(m: Command) -> None:
             cmds.append(m.data)
             cmd_stamps.append(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)
 
         h.node.create_subscription(Command, "command", on_command, SAMPLE_QOS)
-        h.node.create_subscription(ControllerState, "controller_state",
-                                   lambda m: rec["states"].append(m), SAMPLE_QOS)
+        h.node.create_subscription(
+            ControllerState, "controller_state", lambda m: rec["states"].append(m), SAMPLE_QOS
+        )
         client = AsyncParameterClient(h.node, f"{NS}/controller_node")
-        assert h.spin_until(lambda: pub_y.get_subscription_count() > 0
-                            and pub_r.get_subscription_count() > 0
-                            and client.services_are_ready(), 30.0), ctrl.text()
+        assert h.spin_until(
+            lambda: (
+                pub_y.get_subscription_count() > 0
+                and pub_r.get_subscription_count() > 0
+                and client.services_are_ready()
+            ),
+            30.0,
+        ), ctrl.text()
 
         def ref_msg(t_ns: int, pos: float) -> JointState:
             m = JointState()
@@ -76,7 +89,7 @@ def run(tmp_path_factory):
             return m
 
         for k in range(N_REF):
-            if k == HOLD_AT:                      # CONTRACTS.md hold request, 20 samples
+            if k == HOLD_AT:  # CONTRACTS.md hold request, 20 samples
                 hold = ref_msg(round(k * T * 1e9), math.nan)
                 hold.name = ["hold"]
                 hold.effort = [math.nan]
@@ -84,9 +97,9 @@ def run(tmp_path_factory):
             if HOLD_AT <= k < HOLD_END:
                 continue
             pub_r.publish(ref_msg(round(k * T * 1e9), _ref(k * T)))
-        pub_r.publish(ref_msg(round(5 * T * 1e9), 3.0e-6))          # out of order: rejected
-        pub_r.publish(ref_msg(round(N_REF * T * 1e9), math.nan))     # NaN: rejected
-        pub_r.publish(ref_msg(round(N_REF * T * 1e9), 0.5))          # 0.5 m: beyond the limit
+        pub_r.publish(ref_msg(round(5 * T * 1e9), 3.0e-6))  # out of order: rejected
+        pub_r.publish(ref_msg(round(N_REF * T * 1e9), math.nan))  # NaN: rejected
+        pub_r.publish(ref_msg(round(N_REF * T * 1e9), 0.5))  # 0.5 m: beyond the limit
         # every set-point in the controller's reader before the first measurement (a burst can
         # need repairs on a loaded machine; a late one would change what the node computes)
         from rclpy.duration import Duration
@@ -113,7 +126,9 @@ def run(tmp_path_factory):
             m.velocity = [0.0]
             n0 = len(cmds)
             pub_y.publish(m)
-            assert h.spin_until(lambda: len(cmds) > n0, 10.0), f"no command for sample {k}\n{ctrl.text()}"
+            assert h.spin_until(lambda: len(cmds) > n0, 10.0), (
+                f"no command for sample {k}\n{ctrl.text()}"
+            )
             u = cmds[n0]
             rec.setdefault("stamp_pairs", []).append((round(k * T * 1e9), cmd_stamps[n0]))
             plant.step(u)
@@ -136,7 +151,7 @@ def run(tmp_path_factory):
                 # a short watchdog only for this phase: a loaded machine may pause the test
                 rec["param_results"]["timeout"] = set_params(("watchdog_min_timeout", 0.3))
                 n_cmd, n_state = len(cmds), len(rec["states"])
-                h.spin_for(1.0)                              # > 0.3 s without a measurement
+                h.spin_for(1.0)  # > 0.3 s without a measurement
                 rec["events"]["watchdog_cmds"] = cmds[n_cmd:]
                 rec["events"]["watchdog_cmd_stamps"] = cmd_stamps[n_cmd:]
                 rec["events"]["last_answered"] = round((k - 1) * T * 1e9)
@@ -150,7 +165,9 @@ def run(tmp_path_factory):
         stuck_cmds = []
         for j in range(8):
             m = JointState()
-            m.header.stamp.sec, m.header.stamp.nanosec = divmod(round((N_TOTAL + j) * T * 1e9), 10**9)
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(
+                round((N_TOTAL + j) * T * 1e9), 10**9
+            )
             m.position = [y_stuck]
             n0 = len(cmds)
             pub_y.publish(m)
@@ -195,10 +212,16 @@ def _replica(rec):
     u_last = 0.0
     for k, y in enumerate(rec["y"]):
         if k == SWITCH_GAINS_AT:
-            ctrl = switch_controller(ctrl, make_controller("pid", model, {"kp": 0.0, "ki": 3000.0, "kd": 0.0}),
-                                     rec["y"][k - 1], u_last)
+            ctrl = switch_controller(
+                ctrl,
+                make_controller("pid", model, {"kp": 0.0, "ki": 3000.0, "kd": 0.0}),
+                rec["y"][k - 1],
+                u_last,
+            )
         if k == SWITCH_ALGO_AT:
-            ctrl = switch_controller(ctrl, make_controller("iodsmc", model, None), rec["y"][k - 1], u_last)
+            ctrl = switch_controller(
+                ctrl, make_controller("iodsmc", model, None), rec["y"][k - 1], u_last
+            )
         if k == SILENCE_AT:
             u_last = SAFE
             ctrl.reset(y, SAFE)
@@ -216,7 +239,7 @@ def test_commands_equal_the_pure_controller_core(run):
     """Every command == the offline core fed the same set-points and measurements."""
     u = np.asarray(run["u"])
     ref = _replica(run)
-    assert np.ptp(u) > 0.5                     # it really controlled something
+    assert np.ptp(u) > 0.5  # it really controlled something
     np.testing.assert_allclose(u, ref, rtol=0, atol=1e-9)
 
 
@@ -236,7 +259,7 @@ def test_runtime_gain_and_algorithm_switch_accepted_without_jump(run):
     assert run["param_results"]["gains"][0].successful
     assert run["param_results"]["algorithm"][0].successful
     u = np.asarray(run["u"])
-    du = np.abs(np.diff(u[: SILENCE_AT]))
+    du = np.abs(np.diff(u[:SILENCE_AT]))
     typical = np.percentile(du[10:SWITCH_GAINS_AT], 99)
     for k in (SWITCH_GAINS_AT, SWITCH_ALGO_AT):
         assert abs(u[k] - u[k - 1]) <= 3 * typical + 1e-3, (k, u[k - 1], u[k], typical)
@@ -285,7 +308,7 @@ def test_hold_request_keeps_the_command_and_resumes_without_jump(run):
     assert np.all(u[HOLD_AT:HOLD_END] == u[HOLD_AT - 1])
     held = [s for s in run["states"] if s.status == "hold requested"]
     assert len(held) == HOLD_END - HOLD_AT and all(s.holding for s in held)
-    assert "hold request" not in run["log"]          # neither rejected nor an error
+    assert "hold request" not in run["log"]  # neither rejected nor an error
     # Resuming continues from the held command (incremental law): only the correction of the
     # error that built up during the hold, far from a restart from 0 V (the exact value is
     # checked by test_commands_equal_the_pure_controller_core).
@@ -298,7 +321,7 @@ def test_stuck_sensor_detected_and_command_held(run):
     assert run["param_results"]["stuck"][0].successful
     c = run["stuck_cmds"]
     # readings 1..5 are repeats 0..4 (not yet stuck), from the 6th (5 repeats) on: hold
-    assert c[5:] == [SAFE] * 3                # watchdog_action = safe_command
+    assert c[5:] == [SAFE] * 3  # watchdog_action = safe_command
     st = [s for s in run["stuck_states"] if s.status.startswith("watchdog: measurement stuck")]
     assert len(st) == 3 and all(s.holding for s in st)
     assert "measurement stuck at" in run["log"]
@@ -315,5 +338,3 @@ def test_nan_measurement_holds_last_command_and_node_survives(run):
     assert run["nan_cmd"] == run["stuck_cmds"][-1]
     assert "measurement nan not finite" in run["log"]
     assert run["exit"] == 0
-
-

@@ -1,4 +1,5 @@
 """demo_stage: the plant node over DDS with the book's 0.5 Hz, 0-10 V sine (Fig. 4.2)."""
+
 from __future__ import annotations
 
 import pytest

@@ -5,6 +5,7 @@ none skipped); the applied command is held between commands, so the samples equa
 ``simulate`` of a step command; silence is reported as a timeout while the plant keeps
 holding; a QoS mismatch and a message-type mismatch on ``command`` are logged, not silent.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -17,7 +18,7 @@ pytestmark = pytest.mark.ros
 NS = "/freerun_test"
 PRESET = "ch4_stage"
 SEED = 11
-U_STEP = 2.0     # [V]
+U_STEP = 2.0  # [V]
 
 
 @pytest.fixture(scope="module")
@@ -34,8 +35,13 @@ def run(tmp_path_factory):
     t_step_ns = round(load_preset(PRESET).sample_time * 1e9)
 
     log = tmp_path_factory.mktemp("free") / "plant.log"
-    params = {"plant": PRESET, "seed": SEED, "mode": "free_running", "lockstep_timeout": 0.3,
-              "status_period": 0.1}
+    params = {
+        "plant": PRESET,
+        "seed": SEED,
+        "mode": "free_running",
+        "lockstep_timeout": 0.3,
+        "status_period": 0.1,
+    }
     samples: list[tuple[int, float]] = []
     status: list[dict[str, str]] = []
     rec: dict = {}
@@ -50,15 +56,18 @@ def run(tmp_path_factory):
             if state["send"]:
                 pub.publish(msg)
                 state["sent"] = state.get("sent", 0) + 1
-                if state["sent"] == 100:        # one command computed from a sample 10 periods old
+                if state["sent"] == 100:  # one command computed from a sample 10 periods old
                     late = Command(data=U_STEP)
-                    late.header.stamp.sec, late.header.stamp.nanosec = divmod(t_ns - 10 * t_step_ns, 10**9)
+                    late.header.stamp.sec, late.header.stamp.nanosec = divmod(
+                        t_ns - 10 * t_step_ns, 10**9
+                    )
                     pub.publish(late)
 
         h.node.create_subscription(JointState, "joint_states", on_sample, SAMPLE_QOS)
+
         def on_status(m: DiagnosticArray) -> None:
             v = status_values(m)
-            v["wall"] = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9   # plant's wall clock
+            v["wall"] = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9  # plant's wall clock
             status.append(v)
 
         h.node.create_subscription(DiagnosticArray, "plant_status", on_status, STATUS_QOS)
@@ -68,16 +77,18 @@ def run(tmp_path_factory):
         h.spin_for(1.5)
         rec["sending_status"] = status[s0:]
         state["send"] = False
-        h.spin_for(1.0)                                  # silence > lockstep_timeout
+        h.spin_for(1.0)  # silence > lockstep_timeout
         rec["silent_status"] = dict(status[-1])
         # QoS mismatch: a best-effort publisher; type mismatch: String, from another participant.
-        h.node.create_publisher(Command, "command",
-                                QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+        h.node.create_publisher(
+            Command, "command", QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+        )
         other = Harness("wrong_type", NS)
         try:
             other.node.create_publisher(String, "command", 10)
-            ok = h.spin_until(lambda: "type mismatch" in plant.text()
-                              and "QoS mismatch" in plant.text(), 10.0)
+            ok = h.spin_until(
+                lambda: "type mismatch" in plant.text() and "QoS mismatch" in plant.text(), 10.0
+            )
         finally:
             other.close()
         rec["mismatch_seen"] = ok
@@ -121,7 +132,7 @@ def test_zero_order_hold_samples_equal_simulate_of_a_step(run):
     rest = plant.simulate(np.zeros(n)).position[k_first:]
     moved = np.flatnonzero(pos != rest)
     assert moved.size, "the command never acted"
-    kd = k_first + int(moved[0])                 # first sample that differs from rest
+    kd = k_first + int(moved[0])  # first sample that differs from rest
     matches = []
     for k0 in range(max(0, kd - 10), kd + 1):
         u = np.where(np.arange(n) >= k0, U_STEP, 0.0)

@@ -6,6 +6,7 @@ tracking as good as the same loop run offline on the pure cores; the controller 
 says so; a restarted controller resumes from the held command (no jump); SIGINT then stops
 the rest.
 """
+
 from __future__ import annotations
 
 import math
@@ -34,7 +35,7 @@ pytestmark = pytest.mark.ros
 
 NS = "graph_test"
 TIMEOUT = 0.5
-T = 5e-4                 # [s] ch4_stage sample time
+T = 5e-4  # [s] ch4_stage sample time
 
 
 def _t(m: Any) -> float:
@@ -60,7 +61,11 @@ def _rms_offline(n: int, t_from: float, k_first_ref: int = 0) -> float:
     err = []
     for k in range(n):
         y = plant.peek().position
-        o = ctrl.update(ref(k * T), y, ref((k + 1) * T)) if k >= k_first_ref else ctrl.update(math.nan, y)
+        o = (
+            ctrl.update(ref(k * T), y, ref((k + 1) * T))
+            if k >= k_first_ref
+            else ctrl.update(math.nan, y)
+        )
         plant.step(o.u)
         if k * T >= t_from:
             err.append(y - ref(k * T))
@@ -77,18 +82,24 @@ def run(tmp_path_factory):
 
     tmp = tmp_path_factory.mktemp("graph")
     bringup = tmp / "bringup.yaml"
-    text = (CONFIG / "bringup_stage.yaml").read_text().replace("namespace: stage", f"namespace: {NS}")
-    text = text.replace('parameters: {wait_for_nodes: "controller_node,reference_node", wait_for_topics: reference}',
-                        f"parameters: {{lockstep_timeout: {TIMEOUT}, status_period: 0.1, "
-                        'wait_for_nodes: "controller_node,reference_node,observer", '
-                        # this test's controller_state subscription too: it sees the first set-point
-                        'wait_for_topics: "reference,controller_state"}')
-    assert f"lockstep_timeout: {TIMEOUT}" in text     # the plant also waits for this test
+    text = (
+        (CONFIG / "bringup_stage.yaml").read_text().replace("namespace: stage", f"namespace: {NS}")
+    )
+    text = text.replace(
+        'parameters: {wait_for_nodes: "controller_node,reference_node", '
+        "wait_for_topics: reference}",
+        f"parameters: {{lockstep_timeout: {TIMEOUT}, status_period: 0.1, "
+        'wait_for_nodes: "controller_node,reference_node,observer", '
+        # this test's controller_state subscription too: it sees the first set-point
+        'wait_for_topics: "reference,controller_state"}',
+    )
+    assert f"lockstep_timeout: {TIMEOUT}" in text  # the plant also waits for this test
     bringup.write_text(text)
     rec: dict = {"states": [], "status": []}
     la = Launcher(bringup)
     try:
         with harness("observer", f"/{NS}") as h:
+
             def on_state(m: ControllerState) -> None:
                 rec["states"].append(m)
                 if "t_first_ref" not in rec and math.isfinite(m.reference):
@@ -98,20 +109,35 @@ def run(tmp_path_factory):
             # the commands the plant applied: effort[0] of sample k+1 is the one of sample k
             rec["efforts"], rec["commands"] = {}, []
             h.node.create_subscription(
-                JointState, "joint_states",
-                lambda m: rec["efforts"].__setitem__(sample_index(m, T), m.effort[0]), SAMPLE_QOS)
+                JointState,
+                "joint_states",
+                lambda m: rec["efforts"].__setitem__(sample_index(m, T), m.effort[0]),
+                SAMPLE_QOS,
+            )
             h.node.create_subscription(
-                Command, "command", lambda m: rec["commands"].append((sample_index(m, T), m.data)), SAMPLE_QOS)
-            h.node.create_subscription(DiagnosticArray, "plant_status",
-                                       lambda m: rec["status"].append(status_values(m)), STATUS_QOS)
+                Command,
+                "command",
+                lambda m: rec["commands"].append((sample_index(m, T), m.data)),
+                SAMPLE_QOS,
+            )
+            h.node.create_subscription(
+                DiagnosticArray,
+                "plant_status",
+                lambda m: rec["status"].append(status_values(m)),
+                STATUS_QOS,
+            )
             # Phase 1: run until 1.5 s of simulated time after the first set-point.
-            assert h.spin_until(lambda: "t_first_ref" in rec and _t(rec["states"][-1]) >= rec["t_first_ref"] + 1.5,
-                                60.0), "\n".join(la.lines[-30:])
+            assert h.spin_until(
+                lambda: "t_first_ref" in rec and _t(rec["states"][-1]) >= rec["t_first_ref"] + 1.5,
+                60.0,
+            ), "\n".join(la.lines[-30:])
             h.spin_for(0.3)
             rec["phase1_status"] = dict(rec["status"][-1])
             rec["phase1_states"] = len(rec["states"])
             # Phase 2: SIGKILL the controller.
-            pid = int(la.wait_for(r"\[launch\] started .*controller_node \(pid (\d+)\)", 1).group(1))
+            pid = int(
+                la.wait_for(r"\[launch\] started .*controller_node \(pid (\d+)\)", 1).group(1)
+            )
             os.kill(pid, signal.SIGKILL)
             la.wait_for(r"\[launch\] ERROR: controller_node .* crashed: killed by SIGKILL", 10)
             h.spin_for(0.5)
@@ -119,12 +145,21 @@ def run(tmp_path_factory):
             rec["killed_status"] = dict(rec["status"][-1])
             # Phase 3: restart the controller by hand, as an operator would.
             n_states = len(rec["states"])
-            with node_process("controller_node", {"plant": "ch4_stage", "use_sim_time": True},
-                              f"/{NS}", tmp / "ctrl2.log") as ctrl2:
+            with node_process(
+                "controller_node",
+                {"plant": "ch4_stage", "use_sim_time": True},
+                f"/{NS}",
+                tmp / "ctrl2.log",
+            ) as ctrl2:
                 # resumed: its commands reach the plant (the command publisher can be matched
                 # to the plant later than the controller_state one to this test)
-                h.spin_until(lambda: len(rec["states"]) > n_states + 20
-                             and rec["status"][-1]["holding"] == "false", 40.0)
+                h.spin_until(
+                    lambda: (
+                        len(rec["states"]) > n_states + 20
+                        and rec["status"][-1]["holding"] == "false"
+                    ),
+                    40.0,
+                )
                 h.spin_for(0.15)
                 rec["resumed_status"] = dict(rec["status"][-1])
                 h.spin_until(lambda: len(rec["states"]) > n_states + 1000, 40.0)
@@ -149,7 +184,10 @@ def test_one_command_per_measurement_and_no_timeouts(run):
     st = run["phase1_status"]
     assert st["timeouts"] == "0"
     assert st["rejected_commands"] == "0"
-    stamps = [s.header.stamp.sec * 10**9 + s.header.stamp.nanosec for s in run["states"][: run["phase1_states"]]]
+    stamps = [
+        s.header.stamp.sec * 10**9 + s.header.stamp.nanosec
+        for s in run["states"][: run["phase1_states"]]
+    ]
     d = np.diff(stamps)
     # in order, never two controller samples for one plant sample (the observer itself may
     # drop a few states on a loaded machine, so gaps are allowed, duplicates are not)
@@ -158,12 +196,13 @@ def test_one_command_per_measurement_and_no_timeouts(run):
 
 
 def test_tracking_matches_the_offline_loop(run):
-    """RMS error over 0.5..1.5 s after the first set-point within 20 % (+2 nm) of the pure-core loop."""
+    """RMS error over 0.5..1.5 s after the first set-point within 20 % (+2 nm) of the pure-core
+    loop."""
     t0 = run["t_first_ref"]
     states = [s for s in run["states"][: run["phase1_states"]] if t0 + 0.5 <= _t(s) < t0 + 1.5]
     err = np.array([s.measurement - s.reference for s in states])
     why = ({s.status for s in states}, [ln for ln in run["lines"] if "reference" in ln][-10:])
-    assert len(err) >= 1000 and np.all(np.isfinite(err)), why     # of 2000 (observer may drop some)
+    assert len(err) >= 1000 and np.all(np.isfinite(err)), why  # of 2000 (observer may drop some)
     rms = float(np.sqrt(np.mean(err**2)))
     k0 = round(t0 / T)
     ref = _rms_offline(k0 + 3000, t0 + 0.5, k0)
@@ -174,9 +213,15 @@ def test_tracking_matches_the_offline_loop(run):
 def test_killed_controller_is_reported_and_plant_holds(run):
     """SIGKILL: the launcher names it; the plant times out, holds the last command, reports."""
     u = np.array([s.command for s in run["states"][: run["phase1_states"]]])
-    assert_plant_holds_last_command(run["killed_status"], run["efforts"], run["commands"],
-                                    step=np.max(np.abs(np.diff(u[-500:]))))
-    assert any("crashed: killed by SIGKILL" in ln and "controller_node" in ln for ln in run["lines"])
+    assert_plant_holds_last_command(
+        run["killed_status"],
+        run["efforts"],
+        run["commands"],
+        step=np.max(np.abs(np.diff(u[-500:]))),
+    )
+    assert any(
+        "crashed: killed by SIGKILL" in ln and "controller_node" in ln for ln in run["lines"]
+    )
 
 
 def test_restarted_controller_resumes_without_jump(run):
@@ -189,7 +234,7 @@ def test_restarted_controller_resumes_without_jump(run):
     # differs from the held one (the restarted controller's first controller_state messages can
     # go out before this test's subscription to it is matched)
     first = first_new_command(run["efforts"], int(run["killed_status"]["sample"]), held)
-    assert abs(first - held) < 0.05, (first, held, run["ctrl2_log"][-1500:])   # from 0 V: volts
+    assert abs(first - held) < 0.05, (first, held, run["ctrl2_log"][-1500:])  # from 0 V: volts
     # afterwards only the integral action on the error built up during the outage (< 0.2 V per
     # sample), over consecutive samples (the observer may have dropped some on a loaded machine)
     t = np.array([s.header.stamp.sec * 10**9 + s.header.stamp.nanosec for s in states])

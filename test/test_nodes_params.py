@@ -1,4 +1,5 @@
 """Node plumbing without DDS: parameter specs, config files vs declared defaults, buffers."""
+
 from __future__ import annotations
 
 import math
@@ -47,14 +48,17 @@ def test_config_file_equals_declared_defaults(fname):
         assert specs[name].validate(value) is None
 
 
-@pytest.mark.parametrize(("value", "reason"), [
-    (0.05, "must be >= 0.1"),
-    (11.0, "must be <= 10"),
-    (math.nan, "must be finite"),
-    (math.inf, "must be finite"),
-    ("1", "must be of type double"),
-    (True, "must be of type double"),
-])
+@pytest.mark.parametrize(
+    ("value", "reason"),
+    [
+        (0.05, "must be >= 0.1"),
+        (11.0, "must be <= 10"),
+        (math.nan, "must be finite"),
+        (math.inf, "must be finite"),
+        ("1", "must be of type double"),
+        (True, "must be of type double"),
+    ],
+)
 def test_float_spec_rejects_with_a_reason(value, reason):
     """Range, finiteness and type each give their own reason naming the parameter."""
     spec = ParamSpec("gap", 1.0, "a gap", "m", lo=0.1, hi=10.0)
@@ -70,7 +74,7 @@ def test_int_and_choice_specs():
     assert "must be <= 5" in n.validate(6)
     c = ParamSpec("mode", "a", "mode", choices=("a", "b"))
     assert c.validate("b") is None and "must be one of a, b" in c.validate("c")
-    assert ParamSpec("x", 1.0, "x", lo=0.0).validate(2) is None      # int for a double is fine
+    assert ParamSpec("x", 1.0, "x", lo=0.0).validate(2) is None  # int for a double is fine
 
 
 def test_descriptor_carries_unit_and_range():
@@ -99,16 +103,16 @@ def test_param_table_lists_every_parameter():
 def test_reference_buffer_picks_newest_not_after_t():
     """For t: the newest stamp <= t; older entries dropped; future-only -> newest received."""
     b = ReferenceBuffer(100)
-    for k in range(5):                            # stamps 0, 10, 20, 30, 40 ns
+    for k in range(5):  # stamps 0, 10, 20, 30, 40 ns
         assert b.push(k * 10, float(k), math.nan) is None
     r, f, r_next = b.lookup(25, 10)
-    assert (r, r_next) == (2.0, 3.0) and math.isnan(f)   # 20 <= 25; 30 within one period
-    assert len(b) == 3                            # 0 and 10 dropped
+    assert (r, r_next) == (2.0, 3.0) and math.isnan(f)  # 20 <= 25; 30 within one period
+    assert len(b) == 3  # 0 and 10 dropped
     assert b.lookup(40, 10)[0] == 4.0
     assert "older than the newest" in b.push(5, 9.0, math.nan)
     c = ReferenceBuffer(10)
     c.push(100, 7.0, 1.5)
-    assert c.lookup(50, 10) == (7.0, 1.5, 7.0)   # everything in the future: newest received
+    assert c.lookup(50, 10) == (7.0, 1.5, 7.0)  # everything in the future: newest received
     assert all(math.isnan(v) for v in ReferenceBuffer(3).lookup(0, 1))
 
 
@@ -120,13 +124,19 @@ def test_reference_buffer_next_setpoint_within_one_period():
     assert b.lookup(0, 10)[2] == 1.0
     b.push(40, 3.0, math.nan)
     assert b.lookup(30, 10)[2] == 3.0
-    b.push(40, 4.0, math.nan)                     # same stamp again: replaces
+    b.push(40, 4.0, math.nan)  # same stamp again: replaces
     assert b.lookup(40, 10)[0] == 4.0
 
 
-@pytest.mark.parametrize(("text", "ok"), [
-    ("", {}), ("{kp: 1.0, ki: 2}", {"kp": 1.0, "ki": 2}), ("[1, 2]", None), ("{kp: ", None),
-])
+@pytest.mark.parametrize(
+    ("text", "ok"),
+    [
+        ("", {}),
+        ("{kp: 1.0, ki: 2}", {"kp": 1.0, "ki": 2}),
+        ("[1, 2]", None),
+        ("{kp: ", None),
+    ],
+)
 def test_parse_gains(text, ok):
     """YAML mappings parse; lists and broken YAML are ConfigErrors."""
     if ok is None:

@@ -4,6 +4,7 @@ One process start covers: samples equal ``Plant.simulate`` of the same commands 
 a NaN command rejected and the last valid one held, a command beyond the amplifier limits
 clamped and reported, and the lock-step timeout holding the last command.
 """
+
 from __future__ import annotations
 
 import math
@@ -17,9 +18,11 @@ pytestmark = pytest.mark.ros
 
 PRESET = "ch4_stage"
 SEED = 7
-N = 400          # samples driven by the test
-TIMEOUT = 0.5    # [s] lockstep_timeout (well above VM hiccups: a spurious timeout would shift the commands)
-N_IDLE = 3       # timeouts waited for at the end
+N = 400  # samples driven by the test
+TIMEOUT = (
+    0.5  # [s] lockstep_timeout (well above VM hiccups: a spurious timeout would shift the commands)
+)
+N_IDLE = 3  # timeouts waited for at the end
 NS = "/plant_test"
 
 
@@ -47,8 +50,13 @@ def lockstep_run(tmp_path_factory):
 
     desc = load_preset(PRESET)
     log = tmp_path_factory.mktemp("plant") / "plant.log"
-    params = {"plant": PRESET, "seed": SEED, "mode": "lockstep", "lockstep_timeout": TIMEOUT,
-              "status_period": 0.1}
+    params = {
+        "plant": PRESET,
+        "seed": SEED,
+        "mode": "lockstep",
+        "lockstep_timeout": TIMEOUT,
+        "status_period": 0.1,
+    }
     samples: list[tuple[int, float, float]] = []
     clocks: list[int] = []
     sent: list[float] = []
@@ -69,17 +77,28 @@ def lockstep_run(tmp_path_factory):
 
         h.node.create_subscription(JointState, "joint_states", on_sample, SAMPLE_QOS)
         h.node.create_subscription(
-            Clock, "/clock", lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec),
-            CLOCK_QOS)
-        h.node.create_subscription(DiagnosticArray, "plant_status",
-                                   lambda m: statuses.append(status_values(m)), STATUS_QOS)
+            Clock,
+            "/clock",
+            lambda m: clocks.append(m.clock.sec * 10**9 + m.clock.nanosec),
+            CLOCK_QOS,
+        )
+        h.node.create_subscription(
+            DiagnosticArray, "plant_status", lambda m: statuses.append(status_values(m)), STATUS_QOS
+        )
         ok = h.spin_until(lambda: len(samples) >= N + 1 + N_IDLE, timeout=45.0)
         assert ok, f"got {len(samples)} samples\n{plant.text()}"
         h.spin_until(lambda: int(statuses[-1]["timeouts"]) >= N_IDLE if statuses else False, 3.0)
         log_text = plant.text()
         code = plant.stop()
-    return {"desc": desc, "samples": samples, "clocks": clocks, "sent": sent,
-            "statuses": statuses, "log": log_text, "exit": code}
+    return {
+        "desc": desc,
+        "samples": samples,
+        "clocks": clocks,
+        "sent": sent,
+        "statuses": statuses,
+        "log": log_text,
+        "exit": code,
+    }
 
 
 def _held(sent: list[float]) -> np.ndarray:
@@ -99,15 +118,16 @@ def test_lockstep_samples_equal_simulate_of_the_same_commands(lockstep_run):
     r = lockstep_run
     n = len(r["samples"])
     u = _held(r["sent"])
-    u_full = np.concatenate([u, np.full(n - len(u), u[-1])])    # timeouts hold the last one
+    u_full = np.concatenate([u, np.full(n - len(u), u[-1])])  # timeouts hold the last one
     sim = Plant(r["desc"], seed=SEED).simulate(u_full)
     pos = np.array([s[1] for s in r["samples"]])
     vel = np.array([s[2] for s in r["samples"]])
     scale = np.max(np.abs(sim.position))
-    assert scale > 1e-7                                     # the stage really moved
+    assert scale > 1e-7  # the stage really moved
     np.testing.assert_allclose(pos, sim.position[:n], rtol=0, atol=1e-12 * scale)
-    np.testing.assert_allclose(vel, sim.velocity[:n], rtol=0,
-                               atol=1e-12 * np.max(np.abs(sim.velocity)))
+    np.testing.assert_allclose(
+        vel, sim.velocity[:n], rtol=0, atol=1e-12 * np.max(np.abs(sim.velocity))
+    )
 
 
 def test_effort_is_the_command_the_amplifier_holds(lockstep_run):
@@ -128,7 +148,7 @@ def test_stamps_and_clock_are_k_times_the_sample_time(lockstep_run):
     stamps = [s[0] for s in r["samples"]]
     assert stamps == [round(k * T * 1e9) for k in range(len(stamps))]
     clocks = r["clocks"][: len(stamps)]
-    assert len(clocks) >= len(stamps) - 1      # the last /clock may still be in flight
+    assert len(clocks) >= len(stamps) - 1  # the last /clock may still be in flight
     assert clocks == stamps[: len(clocks)]
 
 
@@ -176,8 +196,15 @@ def gripper_run(tmp_path_factory):
     log = tmp_path_factory.mktemp("gripper") / "plant.log"
     pos: list[float] = []
     force: list[tuple[int, float]] = []
-    with node_process("plant_node", {"plant": preset, "seed": SEED, "lockstep_timeout": 2.0},
-                      "/gripper_test", log) as plant, harness("driver", "/gripper_test") as h:
+    with (
+        node_process(
+            "plant_node",
+            {"plant": preset, "seed": SEED, "lockstep_timeout": 2.0},
+            "/gripper_test",
+            log,
+        ) as plant,
+        harness("driver", "/gripper_test") as h,
+    ):
         pub = h.node.create_publisher(Command, "command", SAMPLE_QOS)
         msg = Command()
 
@@ -191,9 +218,13 @@ def gripper_run(tmp_path_factory):
 
         h.node.create_subscription(JointState, "joint_states", on_sample, SAMPLE_QOS)
         h.node.create_subscription(
-            WrenchStamped, "force",
-            lambda m: force.append((m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
-                                    m.wrench.force.x)), SAMPLE_QOS)
+            WrenchStamped,
+            "force",
+            lambda m: force.append(
+                (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, m.wrench.force.x)
+            ),
+            SAMPLE_QOS,
+        )
         assert h.spin_until(lambda: len(pos) >= n and len(force) >= n, 45.0), plant.text()
         plant.stop()
     return {"desc": desc, "u": u, "pos": np.array(pos[:n]), "force": force[:n]}
@@ -209,15 +240,19 @@ def test_gripper_force_topic_equals_simulate(gripper_run):
     n = len(r["u"])
     assert [f[0] for f in r["force"]] == [round(k * T * 1e9) for k in range(n)]
     f = np.array([x[1] for x in r["force"]])
-    np.testing.assert_allclose(f, sim.force, rtol=0, atol=1e-12 * max(np.max(np.abs(sim.force)), 1e-9))
-    np.testing.assert_allclose(r["pos"], sim.position, rtol=0, atol=1e-12 * np.max(np.abs(sim.position)))
-    assert np.max(sim.force_true) > 0.0             # the ramp reached the object: real contact
+    np.testing.assert_allclose(
+        f, sim.force, rtol=0, atol=1e-12 * max(np.max(np.abs(sim.force)), 1e-9)
+    )
+    np.testing.assert_allclose(
+        r["pos"], sim.position, rtol=0, atol=1e-12 * np.max(np.abs(sim.position))
+    )
+    assert np.max(sim.force_true) > 0.0  # the ramp reached the object: real contact
 
 
-# ---------------------------------------------------------------- stamped commands (issue 7)
-LATE_AT = 40       # the reply to this sample is withheld past the timeout, then sent late
-DUP_AT = 60        # this sample gets its reply twice (the second with another value)
-AHEAD_AT = 80      # this sample first gets a command stamped 1 s ahead
+# ---------------------------------------------------------------- stamped commands
+LATE_AT = 40  # the reply to this sample is withheld past the timeout, then sent late
+DUP_AT = 60  # this sample gets its reply twice (the second with another value)
+AHEAD_AT = 80  # this sample first gets a command stamped 1 s ahead
 N_LATE = 120
 LATE_TIMEOUT = 0.3
 
@@ -238,13 +273,20 @@ def late_command_run(tmp_path_factory):
     from piezo_ros.nodes.qos import SAMPLE_QOS, STATUS_QOS
 
     log = tmp_path_factory.mktemp("late") / "plant.log"
-    params = {"plant": PRESET, "seed": SEED, "mode": "lockstep",
-              "lockstep_timeout": LATE_TIMEOUT, "status_period": 0.1,
-              "max_samples": N_LATE + 1}      # done after the reply to sample N_LATE: no more timeouts
+    params = {
+        "plant": PRESET,
+        "seed": SEED,
+        "mode": "lockstep",
+        "lockstep_timeout": LATE_TIMEOUT,
+        "status_period": 0.1,
+        "max_samples": N_LATE + 1,
+    }  # done after the reply to sample N_LATE: no more timeouts
     samples: list[tuple[int, float]] = []
     statuses: list[dict[str, str]] = []
-    with node_process("plant_node", params, NS + "_late", log) as plant, \
-            harness("driver", NS + "_late") as h:
+    with (
+        node_process("plant_node", params, NS + "_late", log) as plant,
+        harness("driver", NS + "_late") as h,
+    ):
         pub = h.node.create_publisher(Command, "command", SAMPLE_QOS)
         withheld: list = []
 
@@ -257,10 +299,10 @@ def late_command_run(tmp_path_factory):
             if k > N_LATE:
                 return
             if k == LATE_AT:
-                withheld.append(m.header.stamp)      # no reply: the plant times out
+                withheld.append(m.header.stamp)  # no reply: the plant times out
                 return
             if k == LATE_AT + 1:
-                send(withheld[0], 9.0)              # the late reply arrives first
+                send(withheld[0], 9.0)  # the late reply arrives first
             if k == AHEAD_AT:
                 send(Time(sec=m.header.stamp.sec + 1, nanosec=m.header.stamp.nanosec), 8.0)
             send(m.header.stamp, _late_value(k))
@@ -268,10 +310,12 @@ def late_command_run(tmp_path_factory):
                 send(m.header.stamp, 7.0)
 
         h.node.create_subscription(JointState, "joint_states", on_sample, SAMPLE_QOS)
-        h.node.create_subscription(DiagnosticArray, "plant_status",
-                                   lambda m: statuses.append(status_values(m)), STATUS_QOS)
-        assert h.spin_until(lambda: bool(statuses) and statuses[-1]["done"] == "true", 45.0), \
+        h.node.create_subscription(
+            DiagnosticArray, "plant_status", lambda m: statuses.append(status_values(m)), STATUS_QOS
+        )
+        assert h.spin_until(lambda: bool(statuses) and statuses[-1]["done"] == "true", 45.0), (
             plant.text()
+        )
         log_text = plant.text()
         plant.stop()
     return {"samples": samples, "statuses": statuses, "log": log_text}
@@ -285,9 +329,10 @@ def test_late_duplicate_and_ahead_commands_do_not_shift_the_loop(late_command_ru
     s = late_command_run["samples"]
     stamps = [t for t, _ in s]
     T_ns = stamps[1] - stamps[0]
-    assert stamps[: N_LATE + 1] == [k * T_ns for k in range(N_LATE + 1)]   # one sample per step
-    expected = [0.0] + [_late_value(k - 1 if k - 1 != LATE_AT else LATE_AT - 1)
-                        for k in range(1, N_LATE + 1)]
+    assert stamps[: N_LATE + 1] == [k * T_ns for k in range(N_LATE + 1)]  # one sample per step
+    expected = [0.0] + [
+        _late_value(k - 1 if k - 1 != LATE_AT else LATE_AT - 1) for k in range(1, N_LATE + 1)
+    ]
     assert [e for _, e in s[: N_LATE + 1]] == pytest.approx(expected, abs=1e-12)
 
 
@@ -312,11 +357,19 @@ def test_lockstep_start_waits_for_the_listed_topics(tmp_path):
     from piezo_ros.nodes.qos import SAMPLE_QOS
 
     ns = NS + "_topics"
-    params = {"plant": PRESET, "mode": "lockstep", "lockstep_timeout": 5.0, "wait_for_topics": "probe"}
+    params = {
+        "plant": PRESET,
+        "mode": "lockstep",
+        "lockstep_timeout": 5.0,
+        "wait_for_topics": "probe",
+    }
     got: list[int] = []
-    with node_process("plant_node", params, ns, tmp_path / "plant.log") as plant, harness("driver", ns) as h:
+    with (
+        node_process("plant_node", params, ns, tmp_path / "plant.log") as plant,
+        harness("driver", ns) as h,
+    ):
         h.node.create_subscription(JointState, "joint_states", lambda m: got.append(1), SAMPLE_QOS)
-        h.node.create_publisher(Command, "command", SAMPLE_QOS)     # the peers it also waits for
+        h.node.create_publisher(Command, "command", SAMPLE_QOS)  # the peers it also waits for
         h.node.create_publisher(Empty, "probe", 10)
         assert plant.wait_log("lockstep", 30.0), plant.text()
         h.spin_for(3.0)

@@ -2,8 +2,10 @@
 
 Set-points are stamped k T, carry exactly ``make_reference(kind, **params)(k T)``, are sent
 ``lead_time`` ahead of the clock (not earlier), and the trajectory can be switched at run time
-(sine -> triangle -> csv -> ramp -> multisine -> force), an invalid combination being rejected with a reason.
+(sine -> triangle -> csv -> ramp -> multisine -> force), an invalid combination being rejected with
+a reason.
 """
+
 from __future__ import annotations
 
 import math
@@ -16,8 +18,8 @@ from nodes_support import harness, node_process
 pytestmark = pytest.mark.ros
 
 NS = "/ref_test"
-RATE = 1000.0      # [Hz]
-LEAD = 0.005       # [s]
+RATE = 1000.0  # [Hz]
+LEAD = 0.005  # [s]
 SINE = "{amplitude: 2.0e-6, frequency: 5.0, offset: 1.0e-6}"
 TRI = "{amplitude: 3.0e-6, frequency: 10.0}"
 
@@ -35,12 +37,13 @@ def run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("ref")
     csv = tmp / "traj.csv"
     csv.write_text("t,x_um\n0.0,0.0\n0.1,5.0\n0.2,5.0\n")
-    params = {"kind": "sine", "params": SINE, "rate": RATE, "lead_time": LEAD,
-              "use_sim_time": True}
+    params = {"kind": "sine", "params": SINE, "rate": RATE, "lead_time": LEAD, "use_sim_time": True}
     got: list[tuple[int, float, float]] = []
     rec: dict = {"horizon_checks": [], "results": {}}
-    with node_process("reference_node", params, NS, tmp / "ref.log") as ref, \
-            harness("clock_master", NS) as h:
+    with (
+        node_process("reference_node", params, NS, tmp / "ref.log") as ref,
+        harness("clock_master", NS) as h,
+    ):
         pub = h.node.create_publisher(Clock, "/clock", CLOCK_QOS)
 
         def on_ref(m: JointState) -> None:
@@ -50,9 +53,14 @@ def run(tmp_path_factory):
 
         sub = h.node.create_subscription(JointState, "reference", on_ref, SAMPLE_QOS)
         client = AsyncParameterClient(h.node, f"{NS}/reference_node")
-        assert h.spin_until(lambda: pub.get_subscription_count() > 0
-                            and sub.get_publisher_count() > 0
-                            and client.services_are_ready(), 30.0), ref.text()
+        assert h.spin_until(
+            lambda: (
+                pub.get_subscription_count() > 0
+                and sub.get_publisher_count() > 0
+                and client.services_are_ready()
+            ),
+            30.0,
+        ), ref.text()
         h.spin_for(0.3)
         T = 1.0 / RATE
         clk = Clock()
@@ -60,7 +68,7 @@ def run(tmp_path_factory):
         def tick(k: int) -> None:
             clk.clock.sec, clk.clock.nanosec = divmod(round(k * T * 1e9), 10**9)
             pub.publish(clk)
-            want = round((k * T + LEAD) / T)          # newest stamp index that is due
+            want = round((k * T + LEAD) / T)  # newest stamp index that is due
             h.spin_until(lambda: got and got[-1][0] >= round(want * T * 1e9), 2.0)
             h.spin_for(0.003)
             rec["horizon_checks"].append((want, round(got[-1][0] / (T * 1e9)) if got else None))
@@ -72,17 +80,27 @@ def run(tmp_path_factory):
 
         k = 0
         segments = []
-        for name, pairs in (("sine", ()),
-                            ("triangle", (("kind", "triangle"), ("params", TRI))),
-                            ("csv", (("kind", "csv"),
-                                     ("params", f"{{path: {csv}, column: x_um, scale: 1.0e-6}}"))),
-                            ("ramp", (("kind", "ramp"),
-                                      ("params", "{slope: 1.0e-4, start: 0.1, offset: 2.0e-6}"))),
-                            ("multisine", (("kind", "multisine"),
-                                           ("params", "{amplitudes: [1.0e-6, 5.0e-7], "
-                                                      "frequencies: [7.0, 31.0]}"))),
-                            ("force", (("signal", "force"), ("kind", "step"),
-                                       ("params", "{amplitude: 0.002, time: 0.0}")))):
+        for name, pairs in (
+            ("sine", ()),
+            ("triangle", (("kind", "triangle"), ("params", TRI))),
+            ("csv", (("kind", "csv"), ("params", f"{{path: {csv}, column: x_um, scale: 1.0e-6}}"))),
+            ("ramp", (("kind", "ramp"), ("params", "{slope: 1.0e-4, start: 0.1, offset: 2.0e-6}"))),
+            (
+                "multisine",
+                (
+                    ("kind", "multisine"),
+                    ("params", "{amplitudes: [1.0e-6, 5.0e-7], frequencies: [7.0, 31.0]}"),
+                ),
+            ),
+            (
+                "force",
+                (
+                    ("signal", "force"),
+                    ("kind", "step"),
+                    ("params", "{amplitude: 0.002, time: 0.0}"),
+                ),
+            ),
+        ):
             if pairs:
                 res = switch(*pairs)
                 assert res.successful, res.reason
@@ -122,7 +140,9 @@ def test_values_equal_the_pure_generators(run):
         "triangle": make_reference("triangle", amplitude=3.0e-6, frequency=10.0),
         "csv": make_reference("csv", path=str(run["csv"]), column="x_um", scale=1.0e-6),
         "ramp": make_reference("ramp", slope=1.0e-4, start=0.1, offset=2.0e-6),
-        "multisine": make_reference("multisine", amplitudes=[1.0e-6, 5.0e-7], frequencies=[7.0, 31.0]),
+        "multisine": make_reference(
+            "multisine", amplitudes=[1.0e-6, 5.0e-7], frequencies=[7.0, 31.0]
+        ),
         "force": make_reference("step", amplitude=0.002, time=0.0),
     }
     segs = run["segments"]
@@ -130,14 +150,14 @@ def test_values_equal_the_pure_generators(run):
         end = segs[i + 1][2] if i + 1 < len(segs) else len(got)
         part = got[start:end]
         assert len(part) >= 30, name
-        t = np.round(np.array([g[0] for g in part]) / (T * 1e9)) * T   # k T, as the node
+        t = np.round(np.array([g[0] for g in part]) / (T * 1e9)) * T  # k T, as the node
         if name == "force":
             assert all(math.isnan(g[1]) for g in part)
             np.testing.assert_allclose([g[2] for g in part], gens[name](t), rtol=1e-14, atol=0)
         else:
             np.testing.assert_allclose([g[1] for g in part], gens[name](t), rtol=1e-14, atol=0)
     # the switch took effect at the first set-point published after it
-    assert np.ptp([g[1] for g in got[segs[2][2]:segs[3][2]]]) > 1e-7
+    assert np.ptp([g[1] for g in got[segs[2][2] : segs[3][2]]]) > 1e-7
 
 
 def test_invalid_trajectory_rejected_with_reason_and_node_keeps_running(run):

@@ -1,4 +1,5 @@
 """The physics benchmark's contract (bench/core.py folds it into bench_output/core.json)."""
+
 from __future__ import annotations
 
 import pytest
@@ -12,7 +13,8 @@ def test_bench_simulate_reports_rates_ratio_and_preset() -> None:
     assert out["preset"] == "ch4_stage"
     assert out["hysteresis"] == "BoucWen"
     assert out["simulate_samples_per_s"] > 0 and out["python_loop_samples_per_s"] > 0
-    assert out["ratio"] == pytest.approx(out["simulate_samples_per_s"]
-                                         / out["python_loop_samples_per_s"], rel=1e-12)
+    assert out["ratio"] == pytest.approx(
+        out["simulate_samples_per_s"] / out["python_loop_samples_per_s"], rel=1e-12
+    )
     assert out["hysteresis_loop_width"] == pytest.approx(0.144, abs=0.01)
     assert out["loop_samples"] == 400

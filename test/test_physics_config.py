@@ -1,9 +1,8 @@
 """Plant YAML: errors name file, line, dotted key, value and rule; presets round-trip."""
+
 from __future__ import annotations
 
 import dataclasses
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -21,7 +20,8 @@ from piezo_ros.physics import (
     save_plant,
 )
 
-REPO = Path(__file__).resolve().parents[1]
+from conftest import REPO, run_code
+
 EXPECTED_PRESETS = {"ch3_bimorph", "ch4_stage", "ch6_bimorph", "ch7_stage", "ch11_gripper"}
 
 
@@ -78,22 +78,40 @@ def test_negative_gain_names_file_line_key_value_and_rule(tmp_path: Path) -> Non
     assert info.value.key == "amplifier.gain"  # type: ignore[attr-defined]
 
 
-@pytest.mark.parametrize(("old", "new", "pattern"), [
-    ("  v_max: 10.0", "  v_max: -3.0", r"amplifier\.v_max = -3\.0, must be > v_min = -2\.0"),
-    ("  gain: 10.0", "  gian: 10.0", r":\d+: amplifier\.gian: unknown key\(s\) gian; allowed: gain, v_max, v_min"),
-    ("  beta: 0.03", "  beta: fast", r"hysteresis\.beta = 'fast', must be a number"),
-    ("  type: bouc_wen", "  type: preisach", r"hysteresis\.type = 'preisach', must be one of"),
-    ("  den: [1.0, 183.7, 1.076e7]", "  den: [1.0, -183.7, 1.076e7]",
-     r"dynamics\.den = \[1\.0, -183\.7, 10760000\.0\], must be stable"),
-    ("  num: [5.876]", "  num: [1.0, 2.0, 5.876]", r"dynamics\.num = .*strictly proper"),
-    ("  noise_std: 3.0e-9", "  noise_std: -3.0e-9", r"sensor\.noise_std = -3e-09, must be >= 0"),
-    ("sample_time: 0.0005", "sample_time: .nan", r"sample_time = nan, must be finite"),
-    ("delay: null", "delay: {time: 0.0003}", r"delay\.time = 0\.0003, must be a whole number"),
-    ("creep: null", "creep: {gains: [1.0e-8], time_constants: [0.0]}",
-     r"creep\.time_constants\[0\] = 0\.0, must be > 0"),
-])
+@pytest.mark.parametrize(
+    ("old", "new", "pattern"),
+    [
+        ("  v_max: 10.0", "  v_max: -3.0", r"amplifier\.v_max = -3\.0, must be > v_min = -2\.0"),
+        (
+            "  gain: 10.0",
+            "  gian: 10.0",
+            r":\d+: amplifier\.gian: unknown key\(s\) gian; allowed: gain, v_max, v_min",
+        ),
+        ("  beta: 0.03", "  beta: fast", r"hysteresis\.beta = 'fast', must be a number"),
+        ("  type: bouc_wen", "  type: preisach", r"hysteresis\.type = 'preisach', must be one of"),
+        (
+            "  den: [1.0, 183.7, 1.076e7]",
+            "  den: [1.0, -183.7, 1.076e7]",
+            r"dynamics\.den = \[1\.0, -183\.7, 10760000\.0\], must be stable",
+        ),
+        ("  num: [5.876]", "  num: [1.0, 2.0, 5.876]", r"dynamics\.num = .*strictly proper"),
+        (
+            "  noise_std: 3.0e-9",
+            "  noise_std: -3.0e-9",
+            r"sensor\.noise_std = -3e-09, must be >= 0",
+        ),
+        ("sample_time: 0.0005", "sample_time: .nan", r"sample_time = nan, must be finite"),
+        ("delay: null", "delay: {time: 0.0003}", r"delay\.time = 0\.0003, must be a whole number"),
+        (
+            "creep: null",
+            "creep: {gains: [1.0e-8], time_constants: [0.0]}",
+            r"creep\.time_constants\[0\] = 0\.0, must be > 0",
+        ),
+    ],
+)
 def test_invalid_values_are_reported_with_file_line_and_dotted_key(
-        tmp_path: Path, old: str, new: str, pattern: str) -> None:
+    tmp_path: Path, old: str, new: str, pattern: str
+) -> None:
     """Each rule violation: one line naming the file, its line, the key, the value, the rule."""
     path = _write_variant(tmp_path, old, new)
     line = _line_of(path, new.strip().split(":")[0] + ":" + new.strip().split(":", 1)[1])
@@ -147,23 +165,28 @@ def test_unknown_preset_lists_the_available_ones() -> None:
 
 
 def test_presets_come_from_the_package_config_dir() -> None:
-    """Every preset is config/plant_<name>.yaml of the package (the one lookup of piezo_ros.config)."""
+    """Every preset is config/plant_<name>.yaml of the package (the one lookup of
+    piezo_ros.config)."""
     from piezo_ros.config import config_dir
 
     names = preset_names()
-    assert names == sorted(p.stem.removeprefix("plant_") for p in (REPO / "config").glob("plant_*.yaml")
-                           if not p.stem.endswith("params"))
+    assert names == sorted(
+        p.stem.removeprefix("plant_")
+        for p in (REPO / "config").glob("plant_*.yaml")
+        if not p.stem.endswith("params")
+    )
     assert all(preset_path(n) == config_dir() / f"plant_{n}.yaml" for n in names)
 
 
 def test_physics_imports_and_runs_with_rclpy_blocked() -> None:
     """The physics core needs no rclpy: import, load a preset and simulate with rclpy blocked."""
-    code = ("import sys; sys.modules['rclpy'] = None\n"
-            "import numpy as np\n"
-            "from piezo_ros.physics import Plant, load_preset\n"
-            "r = Plant(load_preset('ch4_stage')).simulate(np.ones(100))\n"
-            "print('ok', r.position.size)\n")
-    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True,
-                         timeout=120, check=False)
+    code = (
+        "import sys; sys.modules['rclpy'] = None\n"
+        "import numpy as np\n"
+        "from piezo_ros.physics import Plant, load_preset\n"
+        "r = Plant(load_preset('ch4_stage')).simulate(np.ones(100))\n"
+        "print('ok', r.position.size)\n"
+    )
+    out = run_code(code)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "ok 100"

@@ -1,4 +1,5 @@
 """Hysteresis operators: Bouc-Wen against its ODE, PI / modified PI inverses (2.11)-(2.18)."""
+
 from __future__ import annotations
 
 import math
@@ -32,9 +33,12 @@ def _euler_bw(v: np.ndarray, alpha: float, beta: float, gamma: float, sub: int) 
     return out
 
 
-@pytest.mark.parametrize(("alpha", "beta", "gamma"),
-                         [(0.3403, 0.03, 0.01), (0.1947, 3.3626, -2.8526), (0.5, 1.0, 0.9)])
-def test_bouc_wen_jump_solution_converges_to_the_ode(alpha: float, beta: float, gamma: float) -> None:
+@pytest.mark.parametrize(
+    ("alpha", "beta", "gamma"), [(0.3403, 0.03, 0.01), (0.1947, 3.3626, -2.8526), (0.5, 1.0, 0.9)]
+)
+def test_bouc_wen_jump_solution_converges_to_the_ode(
+    alpha: float, beta: float, gamma: float
+) -> None:
     """The exact jump update equals (2.2) integrated finely along each held-input jump."""
     scale = 1.0 / beta  # inputs of a few 1/beta: the loop is fully developed
     v = scale * np.array([0.0, 0.5, 2.0, 3.5, 1.0, -2.0, -2.5, 0.3, 0.31, 4.0, -4.0])
@@ -45,8 +49,15 @@ def test_bouc_wen_jump_solution_converges_to_the_ode(alpha: float, beta: float, 
 
 def test_bouc_wen_vectorised_equals_scalar_updates(rng: np.random.Generator) -> None:
     """bouc_wen_h (closed form per monotone run) == a loop of bouc_wen_update, to 1e-12."""
-    v = np.concatenate([np.linspace(0, 100, 300), np.linspace(100, -20, 500),
-                        np.cumsum(rng.normal(0, 2.0, 3000)), np.zeros(5), [7.0, 7.0, -3.0]])
+    v = np.concatenate(
+        [
+            np.linspace(0, 100, 300),
+            np.linspace(100, -20, 500),
+            np.cumsum(rng.normal(0, 2.0, 3000)),
+            np.zeros(5),
+            [7.0, 7.0, -3.0],
+        ]
+    )
     a, b, g = 0.3403, 0.03, 0.01
     h, prev, ref = 0.0, 0.0, []
     for vk in v:
@@ -73,7 +84,8 @@ def test_bouc_wen_rejects_unbounded_parameters() -> None:
 
 
 def test_play_operator_matches_its_definition_on_a_triangle() -> None:
-    """Play (2.4): flat for 2r after each reversal, then follows v - r (rising) / v + r (falling)."""
+    """Play (2.4): flat for 2r after each reversal, then follows v - r (rising) / v + r
+    (falling)."""
     v = np.concatenate([np.linspace(0, 10, 11), np.linspace(9, 0, 10)])
     y = play_operator(v, 2.0, 0.0)
     np.testing.assert_allclose(y[:11], np.maximum(v[:11] - 2.0, 0.0))
@@ -87,11 +99,15 @@ def _random_pi(draw_w: list[float], draw_r: list[float]) -> PrandtlIshlinskii:
 
 
 @settings(max_examples=25, deadline=None)
-@given(w=st.lists(st.floats(0.0, 1.0), min_size=13, max_size=13),
-       w0=st.floats(0.05, 1.0),
-       dr=st.lists(st.floats(0.05, 2.0), min_size=12, max_size=12),
-       seed=st.integers(0, 2**16))
-def test_pi_inverse_recovers_the_input(w: list[float], w0: float, dr: list[float], seed: int) -> None:
+@given(
+    w=st.lists(st.floats(0.0, 1.0), min_size=13, max_size=13),
+    w0=st.floats(0.05, 1.0),
+    dr=st.lists(st.floats(0.05, 2.0), min_size=12, max_size=12),
+    seed=st.integers(0, 2**16),
+)
+def test_pi_inverse_recovers_the_input(
+    w: list[float], w0: float, dr: list[float], seed: int
+) -> None:
     """PI^-1[PI[u]] == u to 1e-9 for n = 12 plays, weights in [0, 1] (book's PSO box)."""
     pi = _random_pi([w0, *w[1:]], dr)
     rng = np.random.default_rng(seed)
@@ -100,7 +116,9 @@ def test_pi_inverse_recovers_the_input(w: list[float], w0: float, dr: list[float
     np.testing.assert_allclose(back, u, rtol=0, atol=1e-9 * max(1.0, np.max(np.abs(u))))
 
 
-def test_pi_inverse_with_nonzero_initial_states_recovers_the_input(rng: np.random.Generator) -> None:
+def test_pi_inverse_with_nonzero_initial_states_recovers_the_input(
+    rng: np.random.Generator,
+) -> None:
     """(2.15): the inverse's initial states make it exact from a history-consistent state."""
     r = (0.0, 0.5, 1.0, 2.0)
     y0 = (1.0, 0.7, 0.4, 0.1)  # consistent with an input that came down to 1.0
@@ -115,8 +133,12 @@ def test_modified_pi_inverse_recovers_the_input(rng: np.random.Generator) -> Non
     umax = 8.0
     r = tuple(i / (n + 1) * umax for i in range(n + 1))  # (2.38)
     d = tuple(j / (m + 1) * 6.0 for j in range(m + 1))  # (2.39)-like thresholds on y
-    mpi = ModifiedPI(r, tuple(rng.uniform(0.0, 1.0, n + 1) + np.r_[0.2, np.zeros(n)]),
-                     d, tuple(rng.uniform(0.0, 1.0, m + 1) + np.r_[0.2, np.zeros(m)]))
+    mpi = ModifiedPI(
+        r,
+        tuple(rng.uniform(0.0, 1.0, n + 1) + np.r_[0.2, np.zeros(n)]),
+        d,
+        tuple(rng.uniform(0.0, 1.0, m + 1) + np.r_[0.2, np.zeros(m)]),
+    )
     t = np.linspace(0, 10, 2000)
     u = 4.0 + 4.0 * np.sin(2 * math.pi * 0.3 * t) * np.sin(2 * math.pi * 0.05 * t)
     z = mpi.apply(u)
@@ -132,13 +154,21 @@ def test_dead_zone_inverse_is_an_involution() -> None:
     np.testing.assert_allclose(twice.dz_weights, (0.8, 0.3, -0.2), atol=1e-12)
     y = np.linspace(-3, 6, 50)
     np.testing.assert_allclose(
-        dead_zone_superposition(dead_zone_superposition(y, (0.0, 1.0, 2.5), (0.8, 0.3, -0.2)),
-                                inv.dz_thresholds, inv.dz_weights), y, atol=1e-12)
+        dead_zone_superposition(
+            dead_zone_superposition(y, (0.0, 1.0, 2.5), (0.8, 0.3, -0.2)),
+            inv.dz_thresholds,
+            inv.dz_weights,
+        ),
+        y,
+        atol=1e-12,
+    )
 
 
 def test_pi_rejects_non_monotone_weights() -> None:
     """A cumulative weight sum <= 0 has no inverse: ConfigError names the offending weight."""
-    with pytest.raises(ConfigError, match=r"weights\[1\] = -0\.6, makes a cumulative weight sum <= 0"):
+    with pytest.raises(
+        ConfigError, match=r"weights\[1\] = -0\.6, makes a cumulative weight sum <= 0"
+    ):
         PrandtlIshlinskii((0.0, 1.0), (0.5, -0.6))
     with pytest.raises(ConfigError, match=r"thresholds\[0\] = 0\.5, must be 0"):
         PrandtlIshlinskii((0.5, 1.0), (0.5, 0.5))

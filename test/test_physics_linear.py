@@ -1,4 +1,5 @@
 """Linear part: exact ZOH against closed forms and scipy.signal (lsim, dlsim, freqresp)."""
+
 from __future__ import annotations
 
 import math
@@ -27,9 +28,13 @@ T_476 = 5e-4
 
 
 def _plant(dynamics: LinearDynamics, T: float = T_476, gain: float = 1.0) -> Plant:
-    desc = PlantDescription(name="lin", sample_time=T,
-                            amplifier=Amplifier(v_min=-1e3, v_max=1e3, gain=gain),
-                            dynamics=dynamics, sensor=Sensor())
+    desc = PlantDescription(
+        name="lin",
+        sample_time=T,
+        amplifier=Amplifier(v_min=-1e3, v_max=1e3, gain=gain),
+        dynamics=dynamics,
+        sensor=Sensor(),
+    )
     return Plant(desc)
 
 
@@ -52,7 +57,8 @@ def test_zoh_first_order_matches_closed_form() -> None:
 
 
 def test_book_476_discrete_matrices_match_printed_values() -> None:
-    """(4.77): exact ZOH of (4.76) in um, gives G(z) = (5.67316 z + 5.48544)/(z^2 + 0.131096 z + 0.912242)."""
+    """(4.77): exact ZOH of (4.76) in um, gives G(z) = (5.67316 z + 5.48544)/(z^2 + 0.131096 z +
+    0.912242)."""
     plant = _plant(LinearDynamics(num=NUM_476, den=DEN_476))
     blk = plant._lin.blocks[0]
     num_um = blk.num * 1e6
@@ -88,8 +94,10 @@ def test_step_response_matches_scipy_lsim_with_held_input() -> None:
 
 def test_modes_sum_matches_dlsim_of_scipy_zoh() -> None:
     """Two modes: response == sum of scipy dlsim of cont2discrete(zoh) of each mode."""
-    modes = (Mode(dc_gain=1e-6, natural_frequency=244.0, damping_ratio=0.05),
-             Mode(dc_gain=2e-7, natural_frequency=900.0, damping_ratio=0.02))
+    modes = (
+        Mode(dc_gain=1e-6, natural_frequency=244.0, damping_ratio=0.05),
+        Mode(dc_gain=2e-7, natural_frequency=900.0, damping_ratio=0.02),
+    )
     T = 2.5e-4
     plant = _plant(LinearDynamics(modes=modes), T=T)
     rng = np.random.default_rng(3)
@@ -142,8 +150,10 @@ def test_dc_gain_and_linear_model_include_the_amplifier_gain() -> None:
 
 def test_linear_model_of_modes_is_their_sum() -> None:
     """linear_model of two modes evaluated at s = j w equals the sum of the two mode TFs."""
-    modes = (Mode(dc_gain=1e-6, natural_frequency=100.0, damping_ratio=0.1),
-             Mode(dc_gain=-3e-7, natural_frequency=700.0, damping_ratio=0.2))
+    modes = (
+        Mode(dc_gain=1e-6, natural_frequency=100.0, damping_ratio=0.1),
+        Mode(dc_gain=-3e-7, natural_frequency=700.0, damping_ratio=0.2),
+    )
     desc = _plant(LinearDynamics(modes=modes)).desc
     num, den = linear_model(desc)
     s = 1j * 2 * math.pi * 333.0

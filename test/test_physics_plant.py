@@ -1,4 +1,5 @@
 """Plant: step loop == simulate for every block and preset; timing, sensor, creep, contact."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -28,9 +29,13 @@ from piezo_ros.physics import (
 T = 5e-4
 DYN = LinearDynamics(num=(5.876,), den=(1.0, 183.7, 1.076e7))  # (4.76) per actuator volt
 SENSOR = Sensor(gain=1.01, offset=2e-8, noise_std=3e-9, drift_rate=1e-8, quantisation=1.5e-9)
-BASE = PlantDescription(name="base", sample_time=T,
-                        amplifier=Amplifier(v_min=-2.0, v_max=10.0, gain=10.0),
-                        dynamics=DYN, sensor=SENSOR)
+BASE = PlantDescription(
+    name="base",
+    sample_time=T,
+    amplifier=Amplifier(v_min=-2.0, v_max=10.0, gain=10.0),
+    dynamics=DYN,
+    sensor=SENSOR,
+)
 GRIPPER_CONTACT = Contact(object_position=6e-5, stiffness=1e4, tip_stiffness=1e3, damping=0.4)
 FORCE_SENSOR = Sensor(offset=2e-6, noise_std=5e-4, quantisation=1e-5)
 
@@ -38,23 +43,41 @@ VARIANTS: dict[str, PlantDescription] = {
     "linear": BASE,
     "dead_zone": dataclasses.replace(BASE, dead_zone=DeadZone(lower=-3.0, upper=5.0)),
     "bouc_wen": dataclasses.replace(BASE, hysteresis=BoucWen(alpha=0.34, beta=0.03, gamma=0.01)),
-    "prandtl_ishlinskii": dataclasses.replace(BASE, hysteresis=PrandtlIshlinskii(
-        (0.0, 10.0, 20.0, 40.0), (0.6, 0.2, 0.1, 0.1))),
-    "modified_pi": dataclasses.replace(BASE, hysteresis=ModifiedPI(
-        (0.0, 10.0, 30.0), (0.7, 0.2, 0.1), (0.0, 20.0, 60.0), (1.0, 0.2, -0.1))),
+    "prandtl_ishlinskii": dataclasses.replace(
+        BASE, hysteresis=PrandtlIshlinskii((0.0, 10.0, 20.0, 40.0), (0.6, 0.2, 0.1, 0.1))
+    ),
+    "modified_pi": dataclasses.replace(
+        BASE,
+        hysteresis=ModifiedPI(
+            (0.0, 10.0, 30.0), (0.7, 0.2, 0.1), (0.0, 20.0, 60.0), (1.0, 0.2, -0.1)
+        ),
+    ),
     "creep": dataclasses.replace(BASE, creep=Creep(gains=(1e-8, 2e-8), time_constants=(0.01, 0.1))),
     "delay": dataclasses.replace(BASE, delay=Delay(time=3 * T)),
-    "modes": dataclasses.replace(BASE, dynamics=LinearDynamics(modes=(
-        Mode(dc_gain=5e-7, natural_frequency=400.0, damping_ratio=0.05),
-        Mode(dc_gain=5e-8, natural_frequency=1500.0, damping_ratio=0.02)))),
+    "modes": dataclasses.replace(
+        BASE,
+        dynamics=LinearDynamics(
+            modes=(
+                Mode(dc_gain=5e-7, natural_frequency=400.0, damping_ratio=0.05),
+                Mode(dc_gain=5e-8, natural_frequency=1500.0, damping_ratio=0.02),
+            )
+        ),
+    ),
     "contact": dataclasses.replace(
-        BASE, dynamics=LinearDynamics(modes=(Mode(dc_gain=1.6e-6, natural_frequency=244.0,
-                                                  damping_ratio=0.3),)),
-        contact=GRIPPER_CONTACT, force_sensor=FORCE_SENSOR,
-        creep=Creep(gains=(1.6e-8,), time_constants=(0.05,))),
+        BASE,
+        dynamics=LinearDynamics(
+            modes=(Mode(dc_gain=1.6e-6, natural_frequency=244.0, damping_ratio=0.3),)
+        ),
+        contact=GRIPPER_CONTACT,
+        force_sensor=FORCE_SENSOR,
+        creep=Creep(gains=(1.6e-8,), time_constants=(0.05,)),
+    ),
     "contact_first_order": dataclasses.replace(
-        BASE, dynamics=LinearDynamics(num=(1.6e-6 / 2e-3,), den=(1.0, 1.0 / 2e-3)),
-        contact=GRIPPER_CONTACT, force_sensor=FORCE_SENSOR),
+        BASE,
+        dynamics=LinearDynamics(num=(1.6e-6 / 2e-3,), den=(1.0, 1.0 / 2e-3)),
+        contact=GRIPPER_CONTACT,
+        force_sensor=FORCE_SENSOR,
+    ),
 }
 FIRST_ORDER_TIP = LinearDynamics(num=(1.6413e-6 / 2e-3,), den=(1.0, 1.0 / 2e-3))  # tau = 2 ms
 
@@ -63,27 +86,37 @@ def _command(n: int, rng: np.random.Generator) -> np.ndarray:
     """Sine + steps + noise, reaching past both amplifier limits (-2 .. 10 V)."""
     t = np.arange(n) * T
     u = 4.0 + 7.0 * np.sin(2 * math.pi * 5.0 * t)
-    u[n // 3: n // 2] = 6.5
+    u[n // 3 : n // 2] = 6.5
     return u + rng.normal(0.0, 0.3, n)
 
 
 def _step_loop(plant: Plant, u: np.ndarray) -> dict[str, np.ndarray]:
     plant.reset()
     outs = [plant.step(float(x)) for x in u]
-    return {f: np.array([getattr(o, f) for o in outs]) for f in
-            ("position", "force", "position_true", "force_true", "velocity", "u_applied",
-             "saturated", "t")}
+    return {
+        f: np.array([getattr(o, f) for o in outs])
+        for f in (
+            "position",
+            "force",
+            "position_true",
+            "force_true",
+            "velocity",
+            "u_applied",
+            "saturated",
+            "t",
+        )
+    }
 
 
 def _assert_same(loop: dict[str, np.ndarray], sim, rel: float = 1e-12) -> None:
     scale = float(np.max(np.abs(sim.position_true))) or 1.0
     np.testing.assert_allclose(loop["position_true"], sim.position_true, rtol=0, atol=rel * scale)
-    np.testing.assert_allclose(loop["position"], sim.position, rtol=0,
-                               atol=rel * float(np.max(np.abs(sim.position))))
+    np.testing.assert_allclose(
+        loop["position"], sim.position, rtol=0, atol=rel * float(np.max(np.abs(sim.position)))
+    )
     fscale = float(np.max(np.abs(sim.force_true))) or 1.0
     np.testing.assert_allclose(loop["force_true"], sim.force_true, rtol=0, atol=rel * fscale)
-    np.testing.assert_allclose(loop["force"], sim.force, rtol=0, atol=rel * fscale,
-                               equal_nan=True)
+    np.testing.assert_allclose(loop["force"], sim.force, rtol=0, atol=rel * fscale, equal_nan=True)
     vscale = float(np.max(np.abs(sim.velocity))) or 1.0
     np.testing.assert_allclose(loop["velocity"], sim.velocity, rtol=0, atol=1e-10 * vscale)
     np.testing.assert_array_equal(loop["u_applied"], sim.u_applied)
@@ -201,7 +234,8 @@ def test_sensor_gain_offset_drift_and_quantisation_follow_the_formula() -> None:
 
 
 def test_sensor_noise_has_the_configured_std() -> None:
-    """Position and force noise: std within 3 % of the preset (ch. 11: 3 sigma 0.345 um, 1.501 mN)."""
+    """Position and force noise: std within 3 % of the preset (ch. 11: 3 sigma 0.345 um, 1.501
+    mN)."""
     desc = load_preset("ch11_gripper")
     res = Plant(desc, seed=1).simulate(np.zeros(40000))
     assert np.std(res.position - res.position_true) == pytest.approx(0.345e-6 / 3, rel=0.03)
@@ -226,19 +260,30 @@ def test_creep_matches_its_closed_form() -> None:
     with_creep = Plant(dataclasses.replace(BASE, creep=creep)).simulate(u).position_true
     without = Plant(BASE).simulate(u).position_true
     t = np.arange(2000) * T
-    closed = 5.0 * sum(g * (1 - np.exp(-t / tau)) for g, tau in zip(creep.gains, creep.time_constants, strict=False))
+    closed = 5.0 * sum(
+        g * (1 - np.exp(-t / tau))
+        for g, tau in zip(creep.gains, creep.time_constants, strict=False)
+    )
     np.testing.assert_allclose(with_creep - without, closed, rtol=0, atol=1e-12 * closed.max())
     np.testing.assert_allclose(creep.step_response(t) * 5.0, closed, rtol=1e-13, atol=1e-25)
 
 
-MODE_TIP = LinearDynamics(modes=(Mode(dc_gain=1.6413e-6, natural_frequency=244.0,
-                                     damping_ratio=0.3),))
+MODE_TIP = LinearDynamics(
+    modes=(Mode(dc_gain=1.6413e-6, natural_frequency=244.0, damping_ratio=0.3),)
+)
 
 
 def _contact_plant(creep: Creep | None = None, tip: LinearDynamics = MODE_TIP) -> PlantDescription:
     return PlantDescription(
-        name="contact", sample_time=T, amplifier=Amplifier(v_min=-2.0, v_max=10.0, gain=10.0),
-        dynamics=tip, sensor=Sensor(), force_sensor=Sensor(), contact=GRIPPER_CONTACT, creep=creep)
+        name="contact",
+        sample_time=T,
+        amplifier=Amplifier(v_min=-2.0, v_max=10.0, gain=10.0),
+        dynamics=tip,
+        sensor=Sensor(),
+        force_sensor=Sensor(),
+        contact=GRIPPER_CONTACT,
+        creep=creep,
+    )
 
 
 def test_contact_force_is_zero_out_of_contact() -> None:
@@ -260,7 +305,8 @@ def test_contact_force_at_steady_state_is_stiffness_times_penetration(tip: Linea
     x_free = 5.0 * 10.0 * (1.6413e-6 + 1.6e-8)
     ct = GRIPPER_CONTACT
     x_ss = ct.object_position + (x_free - ct.object_position) * ct.tip_stiffness / (
-        ct.tip_stiffness + ct.stiffness)
+        ct.tip_stiffness + ct.stiffness
+    )
     assert res.position_true[-1] == pytest.approx(x_ss, rel=1e-9)
     assert res.force_true[-1] == pytest.approx(ct.stiffness * (x_ss - ct.object_position), rel=1e-8)
     # the same as two springs in series acting on the free-motion overlap (~21 mN, f_grip-like)
@@ -279,8 +325,7 @@ def test_contact_force_includes_damping_while_moving(tip: LinearDynamics) -> Non
     touching = res.force_true > 0
     assert 0.2 < touching.mean() < 0.9
     expect = ct.stiffness * (res.position_true - ct.object_position) + ct.damping * res.velocity
-    np.testing.assert_allclose(res.force_true[touching], expect[touching], rtol=1e-12,
-                               atol=1e-15)
+    np.testing.assert_allclose(res.force_true[touching], expect[touching], rtol=1e-12, atol=1e-15)
     assert np.max(np.abs(ct.damping * res.velocity[touching])) > 1e-5  # damping really acts
 
 

@@ -1,4 +1,5 @@
 """Presets against the book's numbers (Xu & Tan 2016): DC gains, modes, hysteresis, noise."""
+
 from __future__ import annotations
 
 import dataclasses

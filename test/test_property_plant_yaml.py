@@ -1,4 +1,5 @@
-"""Property tests (hypothesis) of the plant YAML loader: piezo_ros.physics.load_plant / plant_from_mapping.
+"""Property tests (hypothesis) of the plant YAML loader: piezo_ros.physics.load_plant /
+plant_from_mapping.
 
 The files are written by a small emitter of our own that records the line of every dotted key
 (an implementation independent of the loader's composer-based line finder).  Properties:
@@ -10,6 +11,7 @@ The files are written by a small emitter of our own that records the line of eve
   key and the key's line in the file;
 * any text or bytes at all is either a plant or a ConfigError: nothing else escapes.
 """
+
 from __future__ import annotations
 
 import copy
@@ -36,8 +38,9 @@ from piezo_ros.physics import (
 
 PRESETS = tuple(preset_names())
 MAPPINGS = {name: plant_to_mapping(load_preset(name)) for name in PRESETS}
-SETTINGS = settings(max_examples=25, deadline=None, derandomize=True,
-                    suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(
+    max_examples=25, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+)
 _TMP = Path(tempfile.mkdtemp(prefix="piezo_prop_yaml_"))
 
 
@@ -52,13 +55,15 @@ def _scalar(v: Any) -> str:
             return ".nan"
         if math.isinf(v):
             return ".inf" if v > 0 else "-.inf"
-        text = repr(v)                     # YAML 1.1 floats need a dot and a signed exponent
+        text = repr(v)  # YAML 1.1 floats need a dot and a signed exponent
         if "e" in text and "." not in text.split("e")[0]:
             text = text.replace("e", ".0e", 1)
         return text
     if isinstance(v, int):
         return str(v)
-    return yaml.safe_dump(str(v), default_style='"', width=10**9).strip().removesuffix("...").strip()
+    return (
+        yaml.safe_dump(str(v), default_style='"', width=10**9).strip().removesuffix("...").strip()
+    )
 
 
 def emit(mapping: dict[str, Any]) -> tuple[str, dict[str, int]]:
@@ -184,21 +189,30 @@ def _line_in(msg: str, path: Path) -> int | None:
     return int(m.group(1)) if m else None
 
 
-NUMERIC = {name: [p for p, v in _leaves(m) if isinstance(v, float) and not isinstance(v, bool)]
-           for name, m in MAPPINGS.items()}
+NUMERIC = {
+    name: [p for p, v in _leaves(m) if isinstance(v, float) and not isinstance(v, bool)]
+    for name, m in MAPPINGS.items()
+}
 GARBAGE = st.sampled_from(["fast", [1.0, 2.0], {"x": 1.0}, True, math.nan, math.inf, -math.inf, ""])
 
 
 # ---------------------------------------------------------------- valid descriptions
 @SETTINGS
 @given(name=st.sampled_from(PRESETS), data=st.data())
-def test_rescaled_valid_description_loads_identically_from_file_and_mapping(name: str, data: Any) -> None:
+def test_rescaled_valid_description_loads_identically_from_file_and_mapping(
+    name: str, data: Any
+) -> None:
     """Positive noise, stiffness and gain values rescaled: file and mapping give the same plant."""
     m = copy.deepcopy(MAPPINGS[name])
-    scalable = [p for p in NUMERIC[name]
-                if re.search(r"(noise_std|stiffness|natural_frequency|drift_rate|\.gain|time_constants)",
-                             p) and _get(m, p) > 0]
-    chosen = data.draw(st.lists(st.sampled_from(scalable), unique=True, max_size=4)) if scalable else []
+    scalable = [
+        p
+        for p in NUMERIC[name]
+        if re.search(r"(noise_std|stiffness|natural_frequency|drift_rate|\.gain|time_constants)", p)
+        and _get(m, p) > 0
+    ]
+    chosen = (
+        data.draw(st.lists(st.sampled_from(scalable), unique=True, max_size=4)) if scalable else []
+    )
     for p in chosen:
         _set(m, p, _get(m, p) * data.draw(st.floats(0.5, 2.0), label=p))
     path, _ = _write(m, "valid")
@@ -228,8 +242,11 @@ def test_garbage_in_a_numeric_leaf_names_file_line_and_key(name: str, data: Any)
 
 
 @SETTINGS
-@given(name=st.sampled_from(PRESETS), data=st.data(),
-       extra=st.from_regex(r"[a-z][a-z0-9_]{0,12}", fullmatch=True))
+@given(
+    name=st.sampled_from(PRESETS),
+    data=st.data(),
+    extra=st.from_regex(r"[a-z][a-z0-9_]{0,12}", fullmatch=True),
+)
 def test_unknown_key_anywhere_is_rejected_at_its_line(name: str, data: Any, extra: str) -> None:
     """A key no block knows (a typo) never passes silently: error at the key's own line."""
     m = copy.deepcopy(MAPPINGS[name])
@@ -246,8 +263,10 @@ def test_unknown_key_anywhere_is_rejected_at_its_line(name: str, data: Any, extr
 
 
 @SETTINGS
-@given(name=st.sampled_from(PRESETS), key=st.sampled_from(["name", "sample_time", "amplifier",
-                                                            "dynamics", "sensor"]))
+@given(
+    name=st.sampled_from(PRESETS),
+    key=st.sampled_from(["name", "sample_time", "amplifier", "dynamics", "sensor"]),
+)
 def test_missing_required_key_is_named(name: str, key: str) -> None:
     """Deleting a required top-level key is a ConfigError naming that key."""
     m = copy.deepcopy(MAPPINGS[name])
@@ -304,7 +323,7 @@ def test_truncated_or_spliced_preset_is_a_plant_or_a_config_error(name: str, dat
     cut = data.draw(st.integers(0, len(raw)), label="cut")
     junk = data.draw(st.binary(max_size=8), label="junk")
     path = _TMP / "plant_bytes.yaml"
-    path.write_bytes(raw[:cut] + junk + raw[cut + len(junk):])
+    path.write_bytes(raw[:cut] + junk + raw[cut + len(junk) :])
     try:
         load_plant(path)
     except ConfigError as err:

@@ -9,6 +9,7 @@
 * the controller's stamped set-point buffer (out-of-order set-points rejected, newest stamp <= t
   used) agrees with a naive list model for random interleavings of set-points and measurements.
 """
+
 from __future__ import annotations
 
 import bisect
@@ -45,18 +46,26 @@ def _not_a_number(text: str) -> bool:
 
 
 # (a numeric string such as "0" is accepted by design: YAML 1.1 reads 1e-5 as a string)
-GARBAGE = st.one_of(NONFINITE, st.sampled_from(["x", "", None, [1.0], {"a": 1}]),
-                    st.text(max_size=5).filter(_not_a_number))
+GARBAGE = st.one_of(
+    NONFINITE,
+    st.sampled_from(["x", "", None, [1.0], {"a": 1}]),
+    st.text(max_size=5).filter(_not_a_number),
+)
 
 
 def _close(a: Any, b: Any, scale: float) -> None:
-    np.testing.assert_allclose(np.asarray(a, float), np.asarray(b, float), rtol=0, atol=1e-9 * scale + 1e-15)
+    np.testing.assert_allclose(
+        np.asarray(a, float), np.asarray(b, float), rtol=0, atol=1e-9 * scale + 1e-15
+    )
 
 
-# ---------------------------------------------------------------- generators vs second implementations
+# ---------------------------------------------------------------- generators vs second
+# implementations
 @SETTINGS
 @given(a=finite, f=freq, o=finite, ph=st.floats(-7, 7), t=times)
-def test_sine_equals_scalar_formula(a: float, f: float, o: float, ph: float, t: list[float]) -> None:
+def test_sine_equals_scalar_formula(
+    a: float, f: float, o: float, ph: float, t: list[float]
+) -> None:
     r = make_reference("sine", amplitude=a, frequency=f, offset=o, phase=ph)
     want = [o + a * math.sin(2 * math.pi * f * x + ph) for x in t]
     _close(r(np.array(t)), want, abs(a) + abs(o))
@@ -78,7 +87,9 @@ def test_triangle_equals_arcsin_of_sine(a: float, f: float, o: float, t: list[fl
 
 @SETTINGS
 @given(a=finite, t0=st.floats(-1, 5), o=finite, t=times)
-def test_step_is_offset_then_offset_plus_amplitude(a: float, t0: float, o: float, t: list[float]) -> None:
+def test_step_is_offset_then_offset_plus_amplitude(
+    a: float, t0: float, o: float, t: list[float]
+) -> None:
     r = make_reference("step", amplitude=a, time=t0, offset=o)
     want = [o + a if x >= t0 else o for x in t]
     _close(r(np.array(t)), want, abs(a) + abs(o))
@@ -86,8 +97,9 @@ def test_step_is_offset_then_offset_plus_amplitude(a: float, t0: float, o: float
 
 @SETTINGS
 @given(k=finite, t0=st.floats(0, 5), dur=st.one_of(st.none(), st.floats(0, 5)), o=finite, t=times)
-def test_ramp_clips_between_start_and_stop(k: float, t0: float, dur: float | None, o: float,
-                                          t: list[float]) -> None:
+def test_ramp_clips_between_start_and_stop(
+    k: float, t0: float, dur: float | None, o: float, t: list[float]
+) -> None:
     t1 = None if dur is None else t0 + dur
     r = make_reference("ramp", slope=k, start=t0, offset=o, stop=t1)
     hi = math.inf if t1 is None else t1
@@ -97,15 +109,25 @@ def test_ramp_clips_between_start_and_stop(k: float, t0: float, dur: float | Non
 
 @SETTINGS
 @given(data=st.data(), n=st.integers(1, 5), o=finite, t=times, give_phases=st.booleans())
-def test_multisine_is_the_sum_of_its_sines(data: Any, n: int, o: float, t: list[float],
-                                           give_phases: bool) -> None:
+def test_multisine_is_the_sum_of_its_sines(
+    data: Any, n: int, o: float, t: list[float], give_phases: bool
+) -> None:
     a = data.draw(st.lists(finite, min_size=n, max_size=n))
     f = data.draw(st.lists(freq, min_size=n, max_size=n))
-    ph = data.draw(st.lists(st.floats(-7, 7), min_size=n, max_size=n)) if give_phases else \
-        [-math.pi * k * (k - 1) / n for k in range(1, n + 1)]          # Schroeder phases (docstring)
+    ph = (
+        data.draw(st.lists(st.floats(-7, 7), min_size=n, max_size=n))
+        if give_phases
+        else [-math.pi * k * (k - 1) / n for k in range(1, n + 1)]
+    )  # Schroeder phases (docstring)
     kw = {"phases": ph} if give_phases else {}
     r = make_reference("multisine", amplitudes=a, frequencies=f, offset=o, **kw)
-    want = [o + sum(ai * math.sin(2 * math.pi * fi * x + pi) for ai, fi, pi in zip(a, f, ph, strict=False)) for x in t]
+    want = [
+        o
+        + sum(
+            ai * math.sin(2 * math.pi * fi * x + pi) for ai, fi, pi in zip(a, f, ph, strict=False)
+        )
+        for x in t
+    ]
     _close(r(np.array(t)), want, sum(map(abs, a)) + abs(o))
 
 
@@ -120,13 +142,19 @@ def _interp(tt: list[float], vv: list[float], x: float) -> float:
     return vv[i - 1] + w * (vv[i] - vv[i - 1])
 
 
-tables = st.lists(st.tuples(st.floats(0.0, 100.0), finite), min_size=1, max_size=12,
-                  unique_by=lambda p: round(p[0], 6)).map(lambda rows: sorted(rows))
+tables = st.lists(
+    st.tuples(st.floats(0.0, 100.0), finite),
+    min_size=1,
+    max_size=12,
+    unique_by=lambda p: round(p[0], 6),
+).map(lambda rows: sorted(rows))
 
 
 @SETTINGS
 @given(rows=tables, t=times, repeat=st.booleans())
-def test_table_interpolates_and_repeats(rows: list[tuple[float, float]], t: list[float], repeat: bool) -> None:
+def test_table_interpolates_and_repeats(
+    rows: list[tuple[float, float]], t: list[float], repeat: bool
+) -> None:
     tt = [r[0] for r in rows]
     vv = [r[1] for r in rows]
     assume(all(b - a > 1e-6 for a, b in itertools.pairwise(tt)))
@@ -138,10 +166,24 @@ def test_table_interpolates_and_repeats(rows: list[tuple[float, float]], t: list
 
 
 @SETTINGS
-@given(rows=tables, header=st.booleans(), comments=st.booleans(), crlf=st.booleans(),
-       spaces=st.booleans(), scale=st.sampled_from([1.0, 1e-6]), t=times)
-def test_csv_reads_what_table_reads(rows: list[tuple[float, float]], header: bool, comments: bool,
-                                    crlf: bool, spaces: bool, scale: float, t: list[float]) -> None:
+@given(
+    rows=tables,
+    header=st.booleans(),
+    comments=st.booleans(),
+    crlf=st.booleans(),
+    spaces=st.booleans(),
+    scale=st.sampled_from([1.0, 1e-6]),
+    t=times,
+)
+def test_csv_reads_what_table_reads(
+    rows: list[tuple[float, float]],
+    header: bool,
+    comments: bool,
+    crlf: bool,
+    spaces: bool,
+    scale: float,
+    t: list[float],
+) -> None:
     tt = [r[0] for r in rows]
     vv = [r[1] for r in rows]
     assume(all(b - a > 1e-6 for a, b in itertools.pairwise(tt)))
@@ -159,9 +201,14 @@ def test_csv_reads_what_table_reads(rows: list[tuple[float, float]], header: boo
 
 # ---------------------------------------------------------------- bad input: ConfigError only
 @SETTINGS
-@given(kind=st.sampled_from(["sine", "triangle"]), key=st.sampled_from(["amplitude", "frequency", "offset"]),
-       bad=GARBAGE)
-def test_non_finite_or_non_numeric_parameter_is_a_config_error_naming_it(kind: str, key: str, bad: Any) -> None:
+@given(
+    kind=st.sampled_from(["sine", "triangle"]),
+    key=st.sampled_from(["amplitude", "frequency", "offset"]),
+    bad=GARBAGE,
+)
+def test_non_finite_or_non_numeric_parameter_is_a_config_error_naming_it(
+    kind: str, key: str, bad: Any
+) -> None:
     params: dict[str, Any] = {"amplitude": 1e-5, "frequency": 2.0, "offset": 0.0}
     params[key] = bad
     try:
@@ -184,18 +231,48 @@ def test_non_positive_frequency_is_rejected(f: float) -> None:
             raise AssertionError(f"{kind} frequency {f} accepted")
 
 
-param_values = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10, 10), st.text(max_size=4),
-                         st.none(), st.booleans(), st.lists(st.floats(allow_nan=True), max_size=3),
-                         st.dictionaries(st.text(max_size=2), st.integers(), max_size=2))
-param_names = st.sampled_from(["amplitude", "frequency", "offset", "phase", "time", "slope", "start", "stop",
-                               "amplitudes", "frequencies", "phases", "times", "values", "repeat", "path",
-                               "column", "time_column", "scale", "colour"])
+param_values = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(-10, 10),
+    st.text(max_size=4),
+    st.none(),
+    st.booleans(),
+    st.lists(st.floats(allow_nan=True), max_size=3),
+    st.dictionaries(st.text(max_size=2), st.integers(), max_size=2),
+)
+param_names = st.sampled_from(
+    [
+        "amplitude",
+        "frequency",
+        "offset",
+        "phase",
+        "time",
+        "slope",
+        "start",
+        "stop",
+        "amplitudes",
+        "frequencies",
+        "phases",
+        "times",
+        "values",
+        "repeat",
+        "path",
+        "column",
+        "time_column",
+        "scale",
+        "colour",
+    ]
+)
 
 
 @settings(max_examples=300, deadline=None, derandomize=True)
-@given(kind=st.one_of(st.sampled_from(REFERENCE_KINDS), st.text(max_size=6)),
-       params=st.dictionaries(param_names, param_values, max_size=5))
-def test_any_parameters_give_a_reference_or_a_config_error(kind: str, params: dict[str, Any]) -> None:
+@given(
+    kind=st.one_of(st.sampled_from(REFERENCE_KINDS), st.text(max_size=6)),
+    params=st.dictionaries(param_names, param_values, max_size=5),
+)
+def test_any_parameters_give_a_reference_or_a_config_error(
+    kind: str, params: dict[str, Any]
+) -> None:
     """make_reference never raises anything but ConfigError, and what it returns gives finite
     floats (or the documented NaN-free table/csv values) for finite times."""
     if "path" in params:
@@ -236,8 +313,13 @@ def test_reference_node_param_text_is_a_mapping_or_a_config_error(text: str) -> 
 
 
 @settings(max_examples=200, deadline=None, derandomize=True)
-@given(kind=st.sampled_from(REFERENCE_KINDS), params=st.dictionaries(param_names, param_values, max_size=4))
-def test_reference_node_build_gives_a_reference_or_a_config_error(kind: str, params: dict[str, Any]) -> None:
+@given(
+    kind=st.sampled_from(REFERENCE_KINDS),
+    params=st.dictionaries(param_names, param_values, max_size=4),
+)
+def test_reference_node_build_gives_a_reference_or_a_config_error(
+    kind: str, params: dict[str, Any]
+) -> None:
     """What the node's on-set callback calls: only ConfigError (the node turns it into a reason)."""
     from piezo_ros.nodes.reference_node import build_reference
 
@@ -260,7 +342,7 @@ class _Model:
 
     def __init__(self) -> None:
         self.items: list[tuple[int, float]] = []
-        self.used = -1           # index of the set-point used last (older ones are gone)
+        self.used = -1  # index of the set-point used last (older ones are gone)
 
     def push(self, t: int, r: float) -> bool:
         if self.items and t < self.items[-1][0]:
@@ -274,20 +356,28 @@ class _Model:
     def lookup(self, t: int, period: int) -> tuple[float, float]:
         if not self.items:
             return math.nan, math.nan
-        live = self.items[max(self.used, 0):]
+        live = self.items[max(self.used, 0) :]
         idx = [i for i, (s, _) in enumerate(live) if s <= t]
         if not idx:
             return live[-1][1], live[-1][1]
         i = idx[-1]
         self.items = live[i:]
         self.used = 0
-        nxt = self.items[1] if len(self.items) > 1 and self.items[1][0] <= t + period else self.items[0]
+        nxt = (
+            self.items[1]
+            if len(self.items) > 1 and self.items[1][0] <= t + period
+            else self.items[0]
+        )
         return self.items[0][1], nxt[1]
 
 
-events = st.lists(st.one_of(st.tuples(st.just("ref"), st.integers(0, 60), st.floats(-1, 1)),
-                            st.tuples(st.just("meas"), st.integers(0, 6), st.just(0.0))),
-                  max_size=60)
+events = st.lists(
+    st.one_of(
+        st.tuples(st.just("ref"), st.integers(0, 60), st.floats(-1, 1)),
+        st.tuples(st.just("meas"), st.integers(0, 6), st.just(0.0)),
+    ),
+    max_size=60,
+)
 
 
 @settings(max_examples=300, deadline=None, derandomize=True)
@@ -303,7 +393,7 @@ def test_reference_buffer_matches_the_naive_model(evs: list[tuple[str, int, floa
             accepted = buf.push(a, r, math.nan) is None
             assert accepted == model.push(a, r)
         else:
-            t_meas += a                      # measurement stamps never go back (the node rejects those)
+            t_meas += a  # measurement stamps never go back (the node rejects those)
             got = buf.lookup(t_meas, period)
             want = model.lookup(t_meas, period)
             assert (got[0], got[2]) == want or all(math.isnan(x) for x in (got[0], *want))

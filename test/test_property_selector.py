@@ -9,6 +9,7 @@
   a message built with random values;
 * read_series with random selectors of a random bag gives back the values written.
 """
+
 from __future__ import annotations
 
 import re
@@ -60,9 +61,35 @@ def selectors(draw: Any) -> Selector:
 
 
 # texts near the grammar: pieces of valid selectors glued with noise
-near = st.lists(st.one_of(st.sampled_from(["/", ".", "[", "]", "-", "0", "12", "a", "_x", " ", "/a", ".b",
-                                           "[3]", "[-1]", "..", "//", "\t", "é", "[99999999999]"]),
-                          token), max_size=8).map("".join)
+near = st.lists(
+    st.one_of(
+        st.sampled_from(
+            [
+                "/",
+                ".",
+                "[",
+                "]",
+                "-",
+                "0",
+                "12",
+                "a",
+                "_x",
+                " ",
+                "/a",
+                ".b",
+                "[3]",
+                "[-1]",
+                "..",
+                "//",
+                "\t",
+                "é",
+                "[99999999999]",
+            ]
+        ),
+        token,
+    ),
+    max_size=8,
+).map("".join)
 
 
 @SETTINGS
@@ -88,9 +115,15 @@ def test_str_is_canonical_and_whitespace_is_ignored(sel: Selector, pad: str) -> 
 
 
 # ---------------------------------------------------------------- against message definitions
-MSGTYPES = ["sensor_msgs/msg/JointState", "geometry_msgs/msg/WrenchStamped", "std_msgs/msg/Float64",
-            "piezo_msgs/msg/ControllerState", "piezo_msgs/msg/ForceEstimate", "piezo_msgs/msg/GraspStatus",
-            "diagnostic_msgs/msg/DiagnosticArray"]
+MSGTYPES = [
+    "sensor_msgs/msg/JointState",
+    "geometry_msgs/msg/WrenchStamped",
+    "std_msgs/msg/Float64",
+    "piezo_msgs/msg/ControllerState",
+    "piezo_msgs/msg/ForceEstimate",
+    "piezo_msgs/msg/GraspStatus",
+    "diagnostic_msgs/msg/DiagnosticArray",
+]
 
 
 def _fields(msgtype: str) -> list[tuple[str, Any]]:
@@ -150,35 +183,49 @@ def test_a_field_the_type_lacks_is_rejected_naming_it(msgtype: str, extra: str, 
 
 @settings(max_examples=40, deadline=None, derandomize=True)
 @given(x=st.floats(-1e3, 1e3), v=st.floats(-1e3, 1e3), f=st.floats(-1.0, 1.0), n=st.integers(1, 3))
-def test_selector_value_reads_the_number_from_a_message(x: float, v: float, f: float, n: int) -> None:
+def test_selector_value_reads_the_number_from_a_message(
+    x: float, v: float, f: float, n: int
+) -> None:
     js = TS.types["sensor_msgs/msg/JointState"]
     hdr = TS.types["std_msgs/msg/Header"]
     stamp = TS.types["builtin_interfaces/msg/Time"]
-    msg = js(header=hdr(stamp=stamp(sec=1, nanosec=2), frame_id="a"), name=["j"] * n,
-             position=np.full(n, x), velocity=np.full(n, v), effort=np.array([], dtype=float))
+    msg = js(
+        header=hdr(stamp=stamp(sec=1, nanosec=2), frame_id="a"),
+        name=["j"] * n,
+        position=np.full(n, x),
+        velocity=np.full(n, v),
+        effort=np.array([], dtype=float),
+    )
     assert parse_selector(f"/t.position[{n - 1}]").value(msg) == x
     assert parse_selector("/t.velocity[0]").value(msg) == v
     assert parse_selector("/t.position[-1]").value(msg) == x
-    assert np.isnan(parse_selector(f"/t.position[{n}]").value(msg))      # past the end: NaN
+    assert np.isnan(parse_selector(f"/t.position[{n}]").value(msg))  # past the end: NaN
     assert np.isnan(parse_selector("/t.effort[0]").value(msg))
     ws = TS.types["geometry_msgs/msg/WrenchStamped"]
     wrench = TS.types["geometry_msgs/msg/Wrench"]
     vec = TS.types["geometry_msgs/msg/Vector3"]
-    w = ws(header=hdr(stamp=stamp(sec=0, nanosec=0), frame_id=""),
-           wrench=wrench(force=vec(x=f, y=0.0, z=0.0), torque=vec(x=0.0, y=0.0, z=f)))
+    w = ws(
+        header=hdr(stamp=stamp(sec=0, nanosec=0), frame_id=""),
+        wrench=wrench(force=vec(x=f, y=0.0, z=0.0), torque=vec(x=0.0, y=0.0, z=f)),
+    )
     assert parse_selector("/t.wrench.force.x").value(w) == f
     assert parse_selector("/t.wrench.torque.z").value(w) == f
 
 
 @settings(max_examples=15, deadline=None, derandomize=True)
-@given(n=st.integers(1, 40), seed=st.integers(0, 2**16),
-       ns=st.from_regex(r"[a-z][a-z0-9_]{0,6}", fullmatch=True))
+@given(
+    n=st.integers(1, 40),
+    seed=st.integers(0, 2**16),
+    ns=st.from_regex(r"[a-z][a-z0-9_]{0,6}", fullmatch=True),
+)
 def test_read_series_returns_what_was_written(n: int, seed: int, ns: str) -> None:
     rng = np.random.default_rng(seed)
     t = np.cumsum(rng.uniform(1e-4, 1e-2, n))
-    cols = {f"/{ns}/joint_states.position[0]": rng.normal(0, 1e-5, n),
-            f"/{ns}/command.data": rng.normal(0, 5, n),
-            f"/{ns}/force.wrench.force.x": rng.normal(0, 1e-2, n)}
+    cols = {
+        f"/{ns}/joint_states.position[0]": rng.normal(0, 1e-5, n),
+        f"/{ns}/command.data": rng.normal(0, 5, n),
+        f"/{ns}/force.wrench.force.x": rng.normal(0, 1e-2, n),
+    }
     path = _TMP / f"bag_{seed}_{n}_{ns}"
     counts = write_series_bag(path, t, cols)
     assert all(c == n for c in counts.values())

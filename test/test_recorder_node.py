@@ -3,6 +3,7 @@
 Each test starts the installed recorder and a publisher process, and always kills both (by
 pid) even when an assertion fails.
 """
+
 from __future__ import annotations
 
 import json
@@ -24,7 +25,7 @@ pytestmark = pytest.mark.ros
 REPO = Path(__file__).resolve().parents[1]
 RECORDER = REPO / "install" / "piezo_ros" / "lib" / "piezo_ros" / "recorder_node"
 
-PUBLISHER = r'''
+PUBLISHER = r"""
 import json, sys, time
 import rclpy
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -84,7 +85,7 @@ for phase in plan["phases"]:
 time.sleep(plan.get("linger", 1.0))
 node.destroy_node()
 rclpy.shutdown()
-'''
+"""
 
 
 @contextmanager
@@ -184,9 +185,14 @@ def test_sigterm_closes_sqlite3_bag_and_a_type_mismatch_is_logged(tmp_path: Path
         {"topics": [["/stage/mixed", "String"]], "count": 0, "rate": 1.0, "wait_for": []}],
         "linger": 30.0}  # fmt: skip
     with processes() as start:
-        rec = start(_recorder(bag, "storage:=sqlite3",
-                              "topics:=['/stage/command', '/stage/mixed', '/stage/lossy']"),
-                    tmp_path / "recorder.log")
+        rec = start(
+            _recorder(
+                bag,
+                "storage:=sqlite3",
+                "topics:=['/stage/command', '/stage/mixed', '/stage/lossy']",
+            ),
+            tmp_path / "recorder.log",
+        )
         pub_a = start(_publisher(tmp_path, plan_a), tmp_path / "a.log")
         start(_publisher(tmp_path, plan_b), tmp_path / "b.log")  # killed on exit
         assert _wait(pub_a, 60) == 0, (tmp_path / "a.log").read_text()
@@ -214,8 +220,10 @@ def test_sigkill_leaves_everything_flushed_readable(tmp_path: Path) -> None:
     """
     n = 1500
     bag = tmp_path / "killed"
-    plan = {"phases": [{"topics": [["/stage/command", "Float64"]], "count": n, "rate": 1500.0}],
-            "linger": 0.2}
+    plan = {
+        "phases": [{"topics": [["/stage/command", "Float64"]], "count": n, "rate": 1500.0}],
+        "linger": 0.2,
+    }
     with processes() as start:
         rec = start(_recorder(bag, "max_flush_interval:=0.3"), tmp_path / "recorder.log")
         pub = start(_publisher(tmp_path, plan), tmp_path / "publisher.log")

@@ -1,4 +1,5 @@
 """recorder_node parameters in-process: validation with reasons, old values kept, clean close."""
+
 from __future__ import annotations
 
 import math
@@ -69,8 +70,9 @@ def test_destroy_closes_the_bag_with_metadata(tmp_path: Path) -> None:
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     try:
-        rec = RecorderNode(context=ctx, parameter_overrides=[
-            Parameter("output", value=str(tmp_path / "empty"))])
+        rec = RecorderNode(
+            context=ctx, parameter_overrides=[Parameter("output", value=str(tmp_path / "empty"))]
+        )
         assert rec.wanted("/stage/joint_states") and rec.wanted("/clock")
         assert not rec.wanted("/rosout") and not rec.wanted("/stagex/joint_states")
         rec.destroy_node()
@@ -84,8 +86,14 @@ def test_destroy_closes_the_bag_with_metadata(tmp_path: Path) -> None:
 
 def test_help_prints_the_parameter_table_without_starting_ros() -> None:
     """--help: exit 0, every parameter listed."""
-    proc = subprocess.run([sys.executable, "-m", "piezo_ros.nodes.recorder_node", "--help"],
-                          cwd=REPO, capture_output=True, text=True, timeout=60, check=False)
+    proc = subprocess.run(
+        [sys.executable, "-m", "piezo_ros.nodes.recorder_node", "--help"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert proc.returncode == 0, proc.stderr
     for name in ("output", "storage", "max_flush_interval", "queue_depth", "topics"):
         assert name in proc.stdout
@@ -101,9 +109,14 @@ def test_relative_topic_names_resolve_in_the_node_namespace(tmp_path: Path) -> N
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     try:
-        rec = RecorderNode(context=ctx, namespace="/stage", parameter_overrides=[
-            Parameter("output", value=str(tmp_path / "ns")),
-            Parameter("topics", value=["joint_states", "/clock"])])
+        rec = RecorderNode(
+            context=ctx,
+            namespace="/stage",
+            parameter_overrides=[
+                Parameter("output", value=str(tmp_path / "ns")),
+                Parameter("topics", value=["joint_states", "/clock"]),
+            ],
+        )
         assert rec.topics == ("/stage/joint_states", "/clock")
         assert rec.wanted("/stage/joint_states") and not rec.wanted("/stage/command")
         rec.destroy_node()

@@ -1,4 +1,4 @@
-"""Fault injection into the running gripper graph (issue 7), started with `piezo-ros launch`.
+"""Fault injection into the running gripper graph, started with `piezo-ros launch`.
 
 One launch of config/bringup_gripper.yaml (plant in lock-step, controller, force observer,
 supervisor; in namespace /rel_gripper, the plant's ``force`` routed through this test so it can
@@ -15,6 +15,7 @@ corrupt the sensor) and, in order:
    (watchdog), the plant holds; the restarted supervisor reconstructs ``hold`` from the status
    topics (not ``idle``/``closing``) and a release then opens the gripper.
 """
+
 from __future__ import annotations
 
 import math
@@ -41,9 +42,9 @@ from nodes_support import (
 pytestmark = pytest.mark.ros
 
 NS = "rel_gripper"
-LOCKSTEP_TIMEOUT = 0.3          # [s] plant: hold the last command after this long without one
-LIVENESS = 1.0                  # [s] supervisor: abort after this long without controller_state
-T = 5e-4                        # [s] ch11 gripper sample time (2 kHz)
+LOCKSTEP_TIMEOUT = 0.3  # [s] plant: hold the last command after this long without one
+LIVENESS = 1.0  # [s] supervisor: abort after this long without controller_state
+T = 5e-4  # [s] ch11 gripper sample time (2 kHz)
 
 
 def _bringup(tmp: Path) -> Path:
@@ -53,16 +54,19 @@ def _bringup(tmp: Path) -> Path:
     # no recorder here (test_reliability_recorder.py); the plant's force goes through this test
     head, _, _ = text.partition("  - executable: recorder_node")
     head = head.replace(
-        '    parameters: {frame_id: gripper, joint_name: tip, seed: 1,\n'
+        "    parameters: {frame_id: gripper, joint_name: tip, seed: 1,\n"
         '                 wait_for_topics: "reference,joint_states_sync,force,force_estimate"}',
-        '    parameters: {frame_id: gripper, joint_name: tip, seed: 1, '
+        "    parameters: {frame_id: gripper, joint_name: tip, seed: 1, "
         'wait_for_topics: "reference,joint_states_sync,force,force_estimate", '
         f"lockstep_timeout: {LOCKSTEP_TIMEOUT}, status_period: 0.1, "
         'wait_for_nodes: "controller_node,force_observer_node,supervisor_node,injector"}\n'
-        "    remappings: {force: force_raw}")
-    head = head.replace("    parameters: {relay_topic: joint_states_sync}",
-                        "    parameters: {relay_topic: joint_states_sync, hold_time: 0.0, "
-                        f"approach_speed: 1.0e-4, liveness_timeout: {LIVENESS}}}")
+        "    remappings: {force: force_raw}",
+    )
+    head = head.replace(
+        "    parameters: {relay_topic: joint_states_sync}",
+        "    parameters: {relay_topic: joint_states_sync, hold_time: 0.0, "
+        f"approach_speed: 1.0e-4, liveness_timeout: {LIVENESS}}}",
+    )
     assert "force_raw" in head and "hold_time: 0.0" in head
     path = tmp / "bringup_rel_gripper.yaml"
     path.write_text(head)
@@ -76,7 +80,6 @@ def _start_by_hand(bringup: Path, exe: str, log: Path) -> subprocess.Popen[bytes
 
     spec = next(n for n in load_bringup(bringup).nodes if n.executable == exe)
     return start_node(spec, stdout=log.open("wb"))
-
 
 
 class _World:
@@ -94,26 +97,38 @@ class _World:
         self.h = h
         n = h.node
         self.states: list[Any] = []
-        self.commands: list[tuple[int, float]] = []   # (sample, command) the controller sent [V]
-        self.efforts: dict[int, float] = {}           # sample -> command the plant applied before it
+        self.commands: list[tuple[int, float]] = []  # (sample, command) the controller sent [V]
+        self.efforts: dict[int, float] = {}  # sample -> command the plant applied before it
         self.obs: list[Any] = []
         self.status: list[Any] = []
         self.plant: list[dict[str, str]] = []
         self.mode = "pass"
-        self.modes: dict[int, str] = {}          # sample stamp -> what the relay did with its force
+        self.modes: dict[int, str] = {}  # sample stamp -> what the relay did with its force
         self._stuck: float | None = None
         self.Grasp = Grasp
         self._pub_force = n.create_publisher(WrenchStamped, "force", SAMPLE_QOS)
         n.create_subscription(WrenchStamped, "force_raw", self._relay, SAMPLE_QOS)
         n.create_subscription(ControllerState, "controller_state", self.states.append, SAMPLE_QOS)
-        n.create_subscription(Command, "command",
-                              lambda m: self.commands.append((sample_index(m, T), m.data)), SAMPLE_QOS)
-        n.create_subscription(JointState, "joint_states",
-                              lambda m: self.efforts.__setitem__(sample_index(m, T), m.effort[0]), SAMPLE_QOS)
+        n.create_subscription(
+            Command,
+            "command",
+            lambda m: self.commands.append((sample_index(m, T), m.data)),
+            SAMPLE_QOS,
+        )
+        n.create_subscription(
+            JointState,
+            "joint_states",
+            lambda m: self.efforts.__setitem__(sample_index(m, T), m.effort[0]),
+            SAMPLE_QOS,
+        )
         n.create_subscription(ForceEstimate, "force_observer_state", self.obs.append, SAMPLE_QOS)
         n.create_subscription(GraspStatus, "grasp_status", self.status.append, STATUS_QOS)
-        n.create_subscription(DiagnosticArray, "plant_status",
-                              lambda m: self.plant.append(status_values(m)), STATUS_QOS)
+        n.create_subscription(
+            DiagnosticArray,
+            "plant_status",
+            lambda m: self.plant.append(status_values(m)),
+            STATUS_QOS,
+        )
         self.client = n.create_client(Grasp, "grasp")
 
     def _relay(self, msg: Any) -> None:
@@ -136,15 +151,18 @@ class _World:
             if not self.client.service_is_ready():
                 self.h.spin_for(0.1)
                 continue
-            fut = self.client.call_async(self.Grasp.Request(action=action, scheme=scheme, force_target=0.0,
-                                                            hold_time=-1.0))
+            fut = self.client.call_async(
+                self.Grasp.Request(action=action, scheme=scheme, force_target=0.0, hold_time=-1.0)
+            )
             assert self.h.spin_until(fut.done, 10.0), f"{action}: no service answer"
             res = fut.result()
             if res.accepted:
                 return res
             last = res.message
-            self.h.spin_for(0.3)          # e.g. still reconstructing the phase after start
-        raise AssertionError(f"{action} not accepted within {timeout} s: {last!r}; phase {self.phase()!r}")
+            self.h.spin_for(0.3)  # e.g. still reconstructing the phase after start
+        raise AssertionError(
+            f"{action} not accepted within {timeout} s: {last!r}; phase {self.phase()!r}"
+        )
 
     def samples_after(self, n: int, timeout: float) -> bool:
         k = len(self.obs)
@@ -155,8 +173,15 @@ def _stamp(m: Any) -> int:
     return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
 
 
-def _sequence(h: Any, w: _World, la: Launcher, bringup: Path, tmp: Path, rec: dict[str, Any],
-              procs: list[subprocess.Popen[bytes]]) -> None:
+def _sequence(
+    h: Any,
+    w: _World,
+    la: Launcher,
+    bringup: Path,
+    tmp: Path,
+    rec: dict[str, Any],
+    procs: list[subprocess.Popen[bytes]],
+) -> None:
     """The four steps of the module docstring; results go into ``rec``."""
     rec["world"] = w
     # 1. a switching grasp to hold --------------------------------------------------------
@@ -189,7 +214,7 @@ def _sequence(h: Any, w: _World, la: Launcher, bringup: Path, tmp: Path, rec: di
     os.kill(pid, signal.SIGKILL)
     la.wait_for(r"\[launch\] ERROR: controller_node .* crashed: killed by SIGKILL", 10)
     h.spin_for(0.3)
-    rec["states_at_kill"] = w.states[max(0, n_states - 200):]
+    rec["states_at_kill"] = w.states[max(0, n_states - 200) :]
     h.spin_until(lambda: w.plant and int(w.plant[-1]["timeouts"]) >= 3, 20.0)
     rec["plant_killed"] = dict(w.plant[-1])
     rec["step_before_kill"] = _normal_step(rec["states_at_kill"])
@@ -210,7 +235,8 @@ def _sequence(h: Any, w: _World, la: Launcher, bringup: Path, tmp: Path, rec: di
     w.request("grasp", 30.0)
     assert h.spin_until(lambda: w.phase() == "hold", 40.0), (
         [(s.phase, s.event) for s in w.status[-8:]],
-        [ln for ln in la.lines if "supervisor" in ln][-15:])
+        [ln for ln in la.lines if "supervisor" in ln][-15:],
+    )
     assert w.samples_after(200, 30.0)
     rec["algorithm_before_sup_kill"] = w.states[-1].algorithm
     rec["u_before_sup_kill"] = w.states[-1].command
@@ -229,7 +255,7 @@ def _sequence(h: Any, w: _World, la: Launcher, bringup: Path, tmp: Path, rec: di
     h.spin_for(0.3)
     rec["status_restarted"] = w.status[n_status:]
     rec["sup2_log"] = (tmp / "supervisor2.log").read_text()
-    if w.phase() in ("hold", "contact"):          # (a force-limit abort may have opened it already)
+    if w.phase() in ("hold", "contact"):  # (a force-limit abort may have opened it already)
         w.request("release", 30.0)
     h.spin_until(lambda: w.phase() in ("open", "aborted"), 40.0)
     rec["status_after_release"] = w.status[n_status:]
@@ -240,9 +266,14 @@ class _Rec(dict):
     """Results; a step that never ran fails its tests with the reason the sequence stopped."""
 
     def __missing__(self, key: str) -> Any:
-        logs = "".join(f"\n--- {k}:\n{self[k][-1500:]}" for k in ("ctrl2_log", "sup2_log") if k in self)
-        pytest.fail(f"{key!r} not recorded: the sequence stopped early: {self.get('error')}\n"
-                    + "\n".join(self.get("lines", [])[-25:]) + logs)
+        logs = "".join(
+            f"\n--- {k}:\n{self[k][-1500:]}" for k in ("ctrl2_log", "sup2_log") if k in self
+        )
+        pytest.fail(
+            f"{key!r} not recorded: the sequence stopped early: {self.get('error')}\n"
+            + "\n".join(self.get("lines", [])[-25:])
+            + logs
+        )
 
 
 @pytest.fixture(scope="module")
@@ -257,7 +288,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
             w = _World(h)
             try:
                 _sequence(h, w, la, bringup, tmp, rec, procs)
-            except AssertionError as exc:      # the tests that need the missing steps say so
+            except AssertionError as exc:  # the tests that need the missing steps say so
                 rec["error"] = str(exc)[:3000]
     finally:
         rec["lines"] = la.shutdown(procs)
@@ -272,15 +303,16 @@ def _normal_step(states: list[Any]) -> float:
 
 def test_observer_flags_nan_then_stuck_sensor_and_recovers(run) -> None:
     nan = run["nan_obs"]
-    assert len(nan) > 100 and all(o.sensor_fault == "nan" and not o.sensor_ok for o in nan), \
-        [o.sensor_fault for o in nan if o.sensor_fault != "nan"][:10]
-    assert all(math.isfinite(o.force) for o in nan)                    # the estimate goes on (model)
+    assert len(nan) > 100 and all(o.sensor_fault == "nan" and not o.sensor_ok for o in nan), [
+        o.sensor_fault for o in nan if o.sensor_fault != "nan"
+    ][:10]
+    assert all(math.isfinite(o.force) for o in nan)  # the estimate goes on (model)
     assert run["after_nan_obs"].sensor_fault == "" and run["after_nan_obs"].sensor_ok
     stuck = run["stuck_obs"]
     flagged = [o for o in stuck if o.sensor_fault == "stuck"]
     assert flagged, {o.sensor_fault for o in stuck}
     first = stuck.index(flagged[0])
-    assert 35 <= first <= 60                                          # stuck_samples = 40
+    assert 35 <= first <= 60  # stuck_samples = 40
     assert all(math.isfinite(o.force) for o in stuck)
     assert run["after_stuck_obs"].sensor_fault == ""
 
@@ -291,12 +323,15 @@ def test_sensor_faults_do_not_end_the_grasp(run) -> None:
 
 def test_killed_controller_plant_holds_last_command_and_reports(run) -> None:
     st = run["plant_killed"]
-    u_held = assert_plant_holds_last_command(st, run["world"].efforts, run["world"].commands,
-                                             run["step_before_kill"])
+    u_held = assert_plant_holds_last_command(
+        st, run["world"].efforts, run["world"].commands, run["step_before_kill"]
+    )
     held = run["plant_held"]
-    assert float(held["command"]) == pytest.approx(u_held, rel=1e-8)   # printed with 9 digits
+    assert float(held["command"]) == pytest.approx(u_held, rel=1e-8)  # printed with 9 digits
     assert "timeout" in held["events"]
-    assert any("crashed: killed by SIGKILL" in ln and "controller_node" in ln for ln in run["lines"])
+    assert any(
+        "crashed: killed by SIGKILL" in ln and "controller_node" in ln for ln in run["lines"]
+    )
 
 
 def test_supervisor_aborts_to_opening_when_the_controller_is_lost(run) -> None:
@@ -306,8 +341,11 @@ def test_supervisor_aborts_to_opening_when_the_controller_is_lost(run) -> None:
 
 
 def _trace(states: list[Any], i: int) -> str:
-    return "\n".join(f"  t={_stamp(s) / 1e9:.4f} {s.algorithm} r={s.reference:.6g} y={s.measurement:.6g} "
-                     f"u={s.command:.4f} {s.status}" for s in states[max(0, i - 5):i + 5])
+    return "\n".join(
+        f"  t={_stamp(s) / 1e9:.4f} {s.algorithm} r={s.reference:.6g} y={s.measurement:.6g} "
+        f"u={s.command:.4f} {s.status}"
+        for s in states[max(0, i - 5) : i + 5]
+    )
 
 
 def test_restarted_controller_resumes_without_a_command_jump(run) -> None:
@@ -323,7 +361,7 @@ def test_restarted_controller_resumes_without_a_command_jump(run) -> None:
     # out before this test's subscription to them is matched
     first = first_new_command(run["world"].efforts, int(run["plant_held"]["sample"]), held)
     assert abs(first - held) <= step, (first, held, step, _trace(states, 0))
-    assert abs(held) > 5 * step                     # a jump to 0 V would have been seen
+    assert abs(held) > 5 * step  # a jump to 0 V would have been seen
     assert run["phase_after_restart"] == "aborted"
     assert run["plant_after_restart"]["holding"] == "false"
 
@@ -336,7 +374,9 @@ def test_killed_supervisor_controller_keeps_force_mode_and_holds(run) -> None:
     wd = [s for s in states if "watchdog" in s.status]
     assert wd and wd[0].holding
     assert all(s.command == pytest.approx(states[0].command, abs=0.05) for s in states)
-    assert int(run["plant_sup_dead"]["timeouts"]) >= 1 and run["plant_sup_dead"]["holding"] == "true"
+    assert (
+        int(run["plant_sup_dead"]["timeouts"]) >= 1 and run["plant_sup_dead"]["holding"] == "true"
+    )
 
 
 def test_restarted_supervisor_learns_hold_from_the_topics(run) -> None:
@@ -355,5 +395,8 @@ def test_commands_stay_smooth_after_the_supervisor_restart(run) -> None:
     u = np.array([s.command for s in states])
     i = int(np.argmax(np.abs(np.diff(u))))
     limit = _normal_step(run["restart_states"][20:]) * 1.5
-    assert abs(u[i + 1] - u[i]) <= limit, (limit, _trace(states, i),
-                                            [(s.phase, s.event) for s in run["status_after_release"]][-6:])
+    assert abs(u[i + 1] - u[i]) <= limit, (
+        limit,
+        _trace(states, i),
+        [(s.phase, s.event) for s in run["status_after_release"]][-6:],
+    )

@@ -1,4 +1,4 @@
-"""The recorder killed while the graph runs (issue 7): SIGKILL loses at most one flush interval,
+"""The recorder killed while the graph runs: SIGKILL loses at most one flush interval,
 Ctrl-C closes the bag with complete metadata.
 
 One `piezo-ros launch` of the stage graph (lock-step, 2 kHz, ``max_samples`` = 2.5 s) with two
@@ -6,12 +6,14 @@ recorders on the same topics: ``rec_kill`` gets SIGKILL in the middle of the run
 records to the end and is stopped by the launcher's SIGINT.  Checks:
 
 * the SIGINT bag is complete: metadata.yaml counts equal the stored messages, every plant sample
-  k T from its first one to the last is there exactly once (joint_states, command, controller_state);
+  k T from its first one to the last is there exactly once (joint_states, command,
+  controller_state);
 * the SIGKILL bag has no metadata, reading it strictly raises PartialReadError (whose ``partial``
   holds the data), ``allow_partial`` reads it; it holds exactly the first messages of the SIGINT
   bag (a prefix, values equal), and it lacks nothing that reached the other recorder more than
   ``max_flush_interval`` (+ slack) before the kill.
 """
+
 from __future__ import annotations
 
 import os
@@ -30,24 +32,35 @@ from nodes_support import Launcher, alive, harness, status_values
 pytestmark = pytest.mark.ros
 
 NS = "rel_rec"
-N = 5000                        # plant samples (2.5 s at 2 kHz)
-FLUSH = 1.0                     # [s] the recorder's default max_flush_interval
-SLACK = 0.5                     # [s] scheduling slack of a loaded machine
+N = 5000  # plant samples (2.5 s at 2 kHz)
+FLUSH = 1.0  # [s] the recorder's default max_flush_interval
+SLACK = 0.5  # [s] scheduling slack of a loaded machine
 TOPICS = [f"/{NS}/joint_states", f"/{NS}/command", f"/{NS}/controller_state", f"/{NS}/reference"]
 
 
 def _bringup(tmp: Path) -> Path:
-    text = (CONFIG / "bringup_stage.yaml").read_text().replace("namespace: stage", f"namespace: {NS}")
-    old = 'parameters: {wait_for_nodes: "controller_node,reference_node", wait_for_topics: reference}'
+    text = (
+        (CONFIG / "bringup_stage.yaml").read_text().replace("namespace: stage", f"namespace: {NS}")
+    )
+    old = (
+        'parameters: {wait_for_nodes: "controller_node,reference_node", wait_for_topics: reference}'
+    )
     assert old in text
-    text = text.replace(old, f'parameters: {{max_samples: {N}, status_period: 0.1, '
-                             'wait_for_nodes: "controller_node,reference_node,rec_kill,rec_int", '
-                             'wait_for_topics: reference}')
-    text = text.replace("    required: true\n", "")     # the plant ends at max_samples; keep the rest up
+    text = text.replace(
+        old,
+        f"parameters: {{max_samples: {N}, status_period: 0.1, "
+        'wait_for_nodes: "controller_node,reference_node,rec_kill,rec_int", '
+        "wait_for_topics: reference}",
+    )
+    text = text.replace(
+        "    required: true\n", ""
+    )  # the plant ends at max_samples; keep the rest up
     for name in ("rec_kill", "rec_int"):
-        text += (f"  - executable: recorder_node\n    name: {name}\n"
-                 f"    parameters: {{output: {tmp / name}, discovery_period: 0.1, "
-                 f"max_flush_interval: {FLUSH}, topics: [{', '.join(TOPICS)}]}}\n")
+        text += (
+            f"  - executable: recorder_node\n    name: {name}\n"
+            f"    parameters: {{output: {tmp / name}, discovery_period: 0.1, "
+            f"max_flush_interval: {FLUSH}, topics: [{', '.join(TOPICS)}]}}\n"
+        )
     path = tmp / "bringup_rel_rec.yaml"
     path.write_text(text)
     return path
@@ -65,22 +78,29 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     try:
         with harness("observer", f"/{NS}") as h:
             plant: list[dict[str, str]] = []
-            h.node.create_subscription(DiagnosticArray, "plant_status",
-                                       lambda m: plant.append(status_values(m)), STATUS_QOS)
-            assert h.spin_until(lambda: plant and int(plant[-1]["sample"]) >= N // 2, 90.0), \
+            h.node.create_subscription(
+                DiagnosticArray,
+                "plant_status",
+                lambda m: plant.append(status_values(m)),
+                STATUS_QOS,
+            )
+            assert h.spin_until(lambda: plant and int(plant[-1]["sample"]) >= N // 2, 90.0), (
                 "\n".join(la.lines[-30:])
+            )
             pid = int(la.wait_for(r"\[launch\] started .*rec_kill \(pid (\d+)\)", 1).group(1))
             rec["kill_wall_ns"] = time.time_ns()
             os.kill(pid, signal.SIGKILL)
             la.wait_for(r"rec_kill .* crashed: killed by SIGKILL", 10)
             assert h.spin_until(lambda: plant[-1]["done"] == "true", 90.0), plant[-1]
             rec["plant"] = dict(plant[-1])
-            h.spin_for(1.0)                       # the last samples reach the recorder
+            h.spin_for(1.0)  # the last samples reach the recorder
         la.proc.send_signal(signal.SIGINT)
         try:
             rec["launch_exit"] = la.proc.wait(40)
         except subprocess.TimeoutExpired:
-            pytest.fail("the launcher did not stop within 40 s of SIGINT:\n" + "\n".join(la.lines[-40:]))
+            pytest.fail(
+                "the launcher did not stop within 40 s of SIGINT:\n" + "\n".join(la.lines[-40:])
+            )
         rec["lines"] = list(la.lines)
         rec["alive"] = [p for p in la.child_pids() if alive(p)]
     finally:
@@ -88,13 +108,23 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     return rec
 
 
-def _stamps(bag: Path, topic: str, partial: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _stamps(
+    bag: Path, topic: str, partial: bool = False
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     from piezo_ros.bag import read_series
 
-    sel = {f"/{NS}/joint_states": ".position[0]", f"/{NS}/command": ".data",
-           f"/{NS}/controller_state": ".command", f"/{NS}/reference": ".position[0]"}[topic]
+    sel = {
+        f"/{NS}/joint_states": ".position[0]",
+        f"/{NS}/command": ".data",
+        f"/{NS}/controller_state": ".command",
+        f"/{NS}/reference": ".position[0]",
+    }[topic]
     s = read_series(bag, [topic + sel], allow_partial=partial)[topic + sel]
-    return np.round(s.t * 1e9).astype(np.int64), np.asarray(s.values), np.round(s.t_log * 1e9).astype(np.int64)
+    return (
+        np.round(s.t * 1e9).astype(np.int64),
+        np.asarray(s.values),
+        np.round(s.t_log * 1e9).astype(np.int64),
+    )
 
 
 def test_sigint_closes_the_bag_with_complete_metadata(run) -> None:
@@ -107,7 +137,7 @@ def test_sigint_closes_the_bag_with_complete_metadata(run) -> None:
     counts = {t.name: (t.count, t.metadata_count) for t in info.topics}
     assert all(c == m for c, m in counts.values()), counts
     assert "closed" in "\n".join(ln for ln in run["lines"] if "rec_int" in ln)
-    assert run["launch_exit"] == 1 and run["alive"] == []          # 1: rec_kill crashed
+    assert run["launch_exit"] == 1 and run["alive"] == []  # 1: rec_kill crashed
 
 
 def test_sigint_bag_has_every_sample_once(run) -> None:
@@ -115,14 +145,14 @@ def test_sigint_bag_has_every_sample_once(run) -> None:
     assert int(run["plant"]["sample"]) == N - 1
     js, _, _ = _stamps(bag, f"/{NS}/joint_states")
     k = js // 500_000
-    assert np.all(js == k * 500_000)                                 # on the 0.5 ms grid
-    assert np.array_equal(k, np.arange(k[0], N)), (k[0], len(k))     # gap-free to the last sample
-    assert k[0] <= 200, k[0]                                         # (startup: see docs/reliability.md)
+    assert np.all(js == k * 500_000)  # on the 0.5 ms grid
+    assert np.array_equal(k, np.arange(k[0], N)), (k[0], len(k))  # gap-free to the last sample
+    assert k[0] <= 200, k[0]  # (startup: see docs/reliability.md)
     cs, _, _ = _stamps(bag, f"/{NS}/controller_state")
-    assert set(js.tolist()) <= set(cs.tolist())                     # one controller sample per plant sample
+    assert set(js.tolist()) <= set(cs.tolist())  # one controller sample per plant sample
     cmd, _, _ = _stamps(bag, f"/{NS}/command")
-    assert len(np.unique(cmd)) == len(cmd)                           # one command per sample...
-    assert set(js[js >= cmd[0]].tolist()) <= set(cmd.tolist())       # ...for each plant sample
+    assert len(np.unique(cmd)) == len(cmd)  # one command per sample...
+    assert set(js[js >= cmd[0]].tolist()) <= set(cmd.tolist())  # ...for each plant sample
 
 
 def test_sigkill_bag_is_readable_and_a_prefix_of_the_complete_one(run) -> None:
@@ -144,8 +174,8 @@ def test_sigkill_bag_is_readable_and_a_prefix_of_the_complete_one(run) -> None:
         i0, j0 = int(np.searchsorted(fs, start)), int(np.searchsorted(ks, start))
         kv_ = kv[j0:]
         # the killed bag is a prefix of the complete one: the same values in the same order
-        np.testing.assert_array_equal(kv_, fv[i0:i0 + len(kv_)], err_msg=topic)
+        np.testing.assert_array_equal(kv_, fv[i0 : i0 + len(kv_)], err_msg=topic)
         # and it lacks nothing that arrived more than one flush interval before the kill
         due = int(np.sum(flog[i0:] <= kill_ns - int((FLUSH + SLACK) * 1e9)))
         assert len(kv_) >= due, (topic, len(kv_), due)
-        assert len(kv_) < len(fv) - i0                                # the kill did cut it short
+        assert len(kv_) < len(fv) - i0  # the kill did cut it short

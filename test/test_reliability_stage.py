@@ -1,4 +1,4 @@
-"""Fault injection and bad input into the running stage graph, free-running (issue 7).
+"""Fault injection and bad input into the running stage graph, free-running.
 
 One `piezo-ros launch` of config/bringup_stage.yaml in /rel_stage with the plant free-running on
 its 2 kHz wall-clock timer (as real hardware) and its ``joint_states`` routed through this test,
@@ -17,6 +17,7 @@ which can corrupt the measurement.  In order:
    the timeout; NaN / inf commands are rejected, a 1 kV command is clamped and reported; the
    controller restarted by hand starts from the held command.
 """
+
 from __future__ import annotations
 
 import math
@@ -38,27 +39,37 @@ pytestmark = pytest.mark.ros
 
 NS = "rel_stage"
 PLANT = "ch6_bimorph"
-V_MAX = 10.0                    # [V] its amplifier limit
-SILENCE = 0.3                   # [s] plant: command silence reported after this long
-STUCK = 50                      # controller stuck_samples
-SAFE = -1.0                     # [V] plant safe_command after one silence timeout (not 0: the
-                                # controller's last command is often near 0 V here)
+V_MAX = 10.0  # [V] its amplifier limit
+SILENCE = 0.3  # [s] plant: command silence reported after this long
+STUCK = 50  # controller stuck_samples
+SAFE = -1.0  # [V] plant safe_command after one silence timeout (not 0: the
+# controller's last command is often near 0 V here)
 
 
 def _bringup(tmp: Path) -> Path:
-    text = (CONFIG / "bringup_stage.yaml").read_text().replace("namespace: stage", f"namespace: {NS}")
-    # the ch. 6 bimorph: 250 Hz (T = 4 ms), a rate a Python graph keeps in free-running on 2 shared cores
+    text = (
+        (CONFIG / "bringup_stage.yaml").read_text().replace("namespace: stage", f"namespace: {NS}")
+    )
+    # the ch. 6 bimorph: 250 Hz (T = 4 ms), a rate a Python graph keeps in free-running on 2 shared
+    # cores
     text = text.replace("  plant: ch4_stage", f"  plant: {PLANT}")
     assert f"plant: {PLANT}" in text
-    old = ('    parameters: {wait_for_nodes: "controller_node,reference_node", '
-           'wait_for_topics: reference}   # sample 0 once all are up and connected')
+    old = (
+        '    parameters: {wait_for_nodes: "controller_node,reference_node", '
+        "wait_for_topics: reference}   # sample 0 once all are up and connected"
+    )
     assert old in text, text
-    text = text.replace(old, f"    parameters: {{mode: free_running, lockstep_timeout: {SILENCE}, status_period: 0.1, "
-                             f"safe_after_timeouts: 1, safe_command: {SAFE}}}\n"
-                             "    remappings: {joint_states: joint_states_raw}")
-    text = text.replace("  - executable: controller_node\n    params_file: controller_params.yaml",
-                        "  - executable: controller_node\n    params_file: controller_params.yaml\n"
-                        f"    parameters: {{stuck_samples: {STUCK}}}")
+    text = text.replace(
+        old,
+        f"    parameters: {{mode: free_running, lockstep_timeout: {SILENCE}, status_period: 0.1, "
+        f"safe_after_timeouts: 1, safe_command: {SAFE}}}\n"
+        "    remappings: {joint_states: joint_states_raw}",
+    )
+    text = text.replace(
+        "  - executable: controller_node\n    params_file: controller_params.yaml",
+        "  - executable: controller_node\n    params_file: controller_params.yaml\n"
+        f"    parameters: {{stuck_samples: {STUCK}}}",
+    )
     assert f"stuck_samples: {STUCK}" in text
     path = tmp / "bringup_rel_stage.yaml"
     path.write_text(text)
@@ -82,14 +93,18 @@ class _World:
         self.states: list[Any] = []
         self.plant: list[dict[str, str]] = []
         self.relayed = 0
-        self.modes: dict[int, str] = {}          # sample stamp -> what the relay did with it
+        self.modes: dict[int, str] = {}  # sample stamp -> what the relay did with it
         self._pub_js = n.create_publisher(JointState, "joint_states", SAMPLE_QOS)
         self.pub_ref = n.create_publisher(JointState, "reference", SAMPLE_QOS)
         self.pub_cmd = n.create_publisher(Command, "command", SAMPLE_QOS)
         n.create_subscription(JointState, "joint_states_raw", self._relay, SAMPLE_QOS)
         n.create_subscription(ControllerState, "controller_state", self.states.append, SAMPLE_QOS)
-        n.create_subscription(DiagnosticArray, "plant_status",
-                              lambda m: self.plant.append(status_values(m)), STATUS_QOS)
+        n.create_subscription(
+            DiagnosticArray,
+            "plant_status",
+            lambda m: self.plant.append(status_values(m)),
+            STATUS_QOS,
+        )
 
     def _relay(self, msg: Any) -> None:
         self.modes[_stamp(msg)] = self.mode
@@ -130,7 +145,7 @@ class _World:
     def cmd(self, u: float) -> None:
         from piezo_msgs.msg import Command
 
-        self.pub_cmd.publish(Command(data=u))       # unstamped: for the current sample
+        self.pub_cmd.publish(Command(data=u))  # unstamped: for the current sample
 
 
 def _stamp(m: Any) -> int:
@@ -144,7 +159,9 @@ def _set_params(h: Any, node: str, values: dict[str, Any]) -> list[Any]:
 
     cli = h.node.create_client(SetParameters, f"/{NS}/{node}/set_parameters")
     assert h.spin_until(cli.service_is_ready, 20.0), node
-    req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
+    req = SetParameters.Request(
+        parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+    )
     fut = cli.call_async(req)
     assert h.spin_until(fut.done, 20.0)
     h.node.destroy_client(cli)
@@ -178,11 +195,21 @@ BAD_PARAMS = [
 ]
 
 
-def _sequence(h: Any, w: _World, la: Launcher, bringup: Path, tmp: Path, rec: dict[str, Any],
-              procs: list[subprocess.Popen[bytes]]) -> None:
-    assert h.spin_until(lambda: len(w.states) > 10 and not w.states[-1].holding, 60.0), "\n".join(la.lines[-30:])
-    assert w.after(250)                                # 1 s of tracking
+def _sequence(
+    h: Any,
+    w: _World,
+    la: Launcher,
+    bringup: Path,
+    tmp: Path,
+    rec: dict[str, Any],
+    procs: list[subprocess.Popen[bytes]],
+) -> None:
+    assert h.spin_until(lambda: len(w.states) > 10 and not w.states[-1].holding, 60.0), "\n".join(
+        la.lines[-30:]
+    )
+    assert w.after(250)  # 1 s of tracking
     rec["normal"] = w.states[-200:]
+
     # 1. measurement faults ---------------------------------------------------------------
     def fault(mode: str, n: int) -> None:
         k = len(w.states)
@@ -213,15 +240,15 @@ def _sequence(h: Any, w: _World, la: Launcher, bringup: Path, tmp: Path, rec: di
     t_now = _stamp(w.states[-1])
     k = len(w.states)
     w.ref(t_now + 10_000_000, math.nan)
-    h.spin_for(1.1)                                   # (the controller throttles each log to 1/s)
+    h.spin_for(1.1)  # (the controller throttles each log to 1/s)
     w.ref(t_now + 10_000_000, math.inf)
     h.spin_for(1.1)
-    w.ref(t_now + 10_000_000, 5.0)                    # 5 m: beyond position_limit
+    w.ref(t_now + 10_000_000, 5.0)  # 5 m: beyond position_limit
     h.spin_for(1.1)
-    w.ref(1_000_000, 1.0e-5)                          # stamped 1 ms: older than the newest
+    w.ref(1_000_000, 1.0e-5)  # stamped 1 ms: older than the newest
     assert w.after(150)
     rec["bad_ref_states"] = w.states[k:]
-    fault("stuck", 150)             # after the others: a PID winds up on the frozen value
+    fault("stuck", 150)  # after the others: a PID winds up on the frozen value
     # 3. parameter updates out of range -----------------------------------------------------
     rec["params"] = []
     for node, name, bad, words in BAD_PARAMS:
@@ -230,21 +257,29 @@ def _sequence(h: Any, w: _World, la: Launcher, bringup: Path, tmp: Path, rec: di
         after = _get_params(h, node, [name])[0]
         rec["params"].append((node, name, bad, words, res.successful, res.reason, before, after))
     (ok,) = _set_params(h, "controller_node", {"watchdog_min_timeout": 0.3})
-    rec["param_ok"] = (ok.successful, _get_params(h, "controller_node", ["watchdog_min_timeout"])[0])
+    rec["param_ok"] = (
+        ok.successful,
+        _get_params(h, "controller_node", ["watchdog_min_timeout"])[0],
+    )
     # 4. QoS and type mismatches ------------------------------------------------------------
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
-    h.node.create_publisher(JointState, "reference", QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+    h.node.create_publisher(
+        JointState, "reference", QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+    )
     # one DDS participant holds one type per topic: the String publisher gets its own context
     # (kept until the plant reports it or 20 s: discovering a new participant took 3-5 s here)
     with harness("wrong_type", f"/{NS}") as h2:
         h2.node.create_publisher(String, "command", 10)
         t_end = time.monotonic() + 20.0
         while time.monotonic() < t_end and not any(
-                ln.startswith(f"[{NS}/plant_node]") and "type mismatch on" in ln and "std_msgs/msg/String" in ln
-                for ln in la.lines):
+            ln.startswith(f"[{NS}/plant_node]")
+            and "type mismatch on" in ln
+            and "std_msgs/msg/String" in ln
+            for ln in la.lines
+        ):
             h.spin_for(0.05)
             h2.spin_for(0.01)
     # 5. controller SIGKILL, bad commands, restart ------------------------------------------
@@ -265,7 +300,7 @@ def _sequence(h: Any, w: _World, la: Launcher, bringup: Path, tmp: Path, rec: di
     w.cmd(1000.0)
     h.spin_for(0.4)
     rec["after_kv_cmd"] = dict(w.plant[-1])
-    w.cmd(SAFE)                                       # what the plant applies once silent again
+    w.cmd(SAFE)  # what the plant applies once silent again
     h.spin_for(SILENCE + 0.4)
     rec["before_restart"] = dict(w.plant[-1])
     from piezo_ros.bringup import load_bringup
@@ -286,8 +321,10 @@ def _sequence(h: Any, w: _World, la: Launcher, bringup: Path, tmp: Path, rec: di
 
 class _Rec(dict):
     def __missing__(self, key: str) -> Any:
-        pytest.fail(f"{key!r} not recorded: the sequence stopped early: {self.get('error')}\n"
-                    + "\n".join(self.get("lines", [])[-30:]))
+        pytest.fail(
+            f"{key!r} not recorded: the sequence stopped early: {self.get('error')}\n"
+            + "\n".join(self.get("lines", [])[-30:])
+        )
 
 
 @pytest.fixture(scope="module")
@@ -330,7 +367,7 @@ def test_nan_measurement_holds_the_last_command_and_resumes_smoothly(run) -> Non
     assert len(states) > 100
     assert all(s.holding for s in states), {s.status for s in states}
     u = np.array([s.command for s in states])
-    assert np.all(u == u[0])                                       # held, not recomputed
+    assert np.all(u == u[0])  # held, not recomputed
     assert "not finite" in _log(run, "controller_node")
     resumed = [s for s in run["nan_resumed"] if math.isfinite(s.measurement)]
     assert abs(resumed[0].command - u[-1]) <= _bumpless(run), (resumed[0].command, u[-1])
@@ -343,12 +380,16 @@ def test_stuck_measurement_trips_after_stuck_samples_and_resumes(run) -> None:
     states = run["stuck_states"]
     held = [i for i, s in enumerate(states) if "stuck" in s.status]
     assert held, {s.status for s in states}
-    assert STUCK - 5 <= held[0] <= STUCK + 40                      # in-flight samples at the switch
+    assert STUCK - 5 <= held[0] <= STUCK + 40  # in-flight samples at the switch
     u = np.array([states[i].command for i in held])
     assert np.all(u == u[0]) and all(states[i].holding for i in held)
-    before = states[0].command                                     # the last command on live data
-    assert abs(u[0] - before) <= _bumpless(run), ("held a command wound up on the frozen reading",
-                                                  before, u[0], [round(s.command, 3) for s in states[:held[0]:5]])
+    before = states[0].command  # the last command on live data
+    assert abs(u[0] - before) <= _bumpless(run), (
+        "held a command wound up on the frozen reading",
+        before,
+        u[0],
+        [round(s.command, 3) for s in states[: held[0] : 5]],
+    )
     resumed = run["stuck_resumed"]
     assert "stuck" not in resumed[-1].status
     assert abs(resumed[0].command - u[-1]) <= _bumpless(run), (resumed[0].command, u[-1])
@@ -361,7 +402,10 @@ def test_silent_measurement_watchdog_holds_and_plant_reports_silence(run) -> Non
     assert "command timeout" in run["silent_plant"]["events"]
     assert run["resumed_plant"]["holding"] == "false"
     resumed = run["silent_resumed"]
-    assert abs(resumed[0].command - wd[-1].command) <= _bumpless(run), (resumed[0].command, wd[-1].command)
+    assert abs(resumed[0].command - wd[-1].command) <= _bumpless(run), (
+        resumed[0].command,
+        wd[-1].command,
+    )
     log = _log(run, "controller_node")
     assert "watchdog: no measurement" in log and "measurements resumed" in log
 
@@ -373,13 +417,17 @@ def test_bad_setpoints_are_rejected_logged_and_control_continues(run) -> None:
     assert "beyond the limits" in log
     assert "out of order" in log
     states = run["bad_ref_states"]
-    assert len(states) >= 150                                       # the controller kept running
+    assert len(states) >= 150  # the controller kept running
     assert all(math.isfinite(s.command) and abs(s.command) <= V_MAX for s in states)
     # none of the injected set-points was used: every reference in use is the reference node's
-    assert all(math.isfinite(s.reference) and abs(s.reference) < 1e-4 for s in states if not s.holding)
+    assert all(
+        math.isfinite(s.reference) and abs(s.reference) < 1e-4 for s in states if not s.holding
+    )
 
 
-@pytest.mark.parametrize("case", range(len(BAD_PARAMS)), ids=[f"{n}.{p}" for n, p, _, _ in BAD_PARAMS])
+@pytest.mark.parametrize(
+    "case", range(len(BAD_PARAMS)), ids=[f"{n}.{p}" for n, p, _, _ in BAD_PARAMS]
+)
 def test_out_of_range_parameter_is_rejected_with_reason_and_old_value_kept(run, case: int) -> None:
     node, name, bad, words, ok, reason, before, after = run["params"][case]
     assert not ok, (node, name, bad)
@@ -392,35 +440,45 @@ def test_valid_parameter_update_is_accepted(run) -> None:
 
 
 def test_qos_and_type_mismatch_are_logged(run) -> None:
-    assert "QoS mismatch on 'reference'" in _log(run, "controller_node"), _log(run, "controller_node")[-2000:]
-    assert re.search(r"type mismatch on '/rel_stage/command'.*std_msgs/msg/String", _log(run, "plant_node"))
+    assert "QoS mismatch on 'reference'" in _log(run, "controller_node"), _log(
+        run, "controller_node"
+    )[-2000:]
+    assert re.search(
+        r"type mismatch on '/rel_stage/command'.*std_msgs/msg/String", _log(run, "plant_node")
+    )
 
 
 def test_free_running_plant_applies_the_safe_command_after_controller_kill(run) -> None:
     """safe_after_timeouts = 1: one lockstep_timeout of silence and the plant applies safe_command
-    (plant_node.md: 'after this many consecutive timeouts apply safe_command'), in free-running too."""
+    (plant_node.md: 'after this many consecutive timeouts apply safe_command'), in free-running
+    too."""
     st, later = run["killed_plant"], run["killed_plant_later"]
     assert st["holding"] == "true" and "command timeout" in st["events"]
-    assert float(st["command"]) == pytest.approx(run["u_last"], rel=1e-8)    # the last one received
-    assert abs(run["u_last"] - SAFE) > 0.05                                    # (so the test can tell)
+    assert float(st["command"]) == pytest.approx(run["u_last"], rel=1e-8)  # the last one received
+    assert abs(run["u_last"] - SAFE) > 0.05  # (so the test can tell)
     assert float(later["u_applied"]) == pytest.approx(SAFE, abs=1e-9), later
 
 
 def test_free_running_plant_keeps_its_clock_after_controller_kill(run) -> None:
     st, later = run["killed_plant"], run["killed_plant_later"]
-    assert int(later["sample"]) > int(st["sample"]) + 60            # the clock keeps running (0.5 s at 250 Hz)
+    assert (
+        int(later["sample"]) > int(st["sample"]) + 60
+    )  # the clock keeps running (0.5 s at 250 Hz)
 
 
 def test_nan_inf_commands_rejected_and_kilovolt_clamped(run) -> None:
     a = run["after_nan_cmd"]
     assert int(a["rejected_commands"]) >= 3, a
-    assert float(a["command"]) == pytest.approx(run["u_last"], rel=1e-8)     # the last valid one kept
+    assert float(a["command"]) == pytest.approx(run["u_last"], rel=1e-8)  # the last valid one kept
     assert math.isfinite(float(a["u_applied"]))
     b = run["after_kv_cmd"]
-    # (0.4 s later the silence is back and the safe command applies: look at the record, not the state)
+    # (0.4 s later the silence is back and the safe command applies: look at the record, not the
+    # state)
     assert int(b["saturated_samples"]) > int(a["saturated_samples"]), b
     assert "saturated at sample" in b["events"]
-    assert re.search(r"command 1000 V beyond the amplifier limits; clamped to 10 V", _log(run, "plant_node"))
+    assert re.search(
+        r"command 1000 V beyond the amplifier limits; clamped to 10 V", _log(run, "plant_node")
+    )
     assert "rejected command nan" in b["events"], b["events"]
 
 
@@ -431,6 +489,3 @@ def test_restarted_controller_starts_from_the_held_command(run) -> None:
     assert "starting from it" in run["ctrl2_log"], run["ctrl2_log"][-1500:]
     assert abs(states[0].command - held) <= _bumpless(run), (states[0].command, held)
     assert run["restart_plant"]["holding"] == "false"
-
-
-

@@ -1,4 +1,5 @@
 """Every executable resolves exactly as `ros2 run piezo_ros <exe>` does, and runs."""
+
 from __future__ import annotations
 
 import os
@@ -61,26 +62,39 @@ def test_node_help_lists_its_declared_parameters(exe):
     import importlib
 
     path = _ros2run_resolve("piezo_ros", exe)
-    proc = subprocess.run([path, "--help", "--ros-args", "-p", "x:=1"], capture_output=True,
-                          text=True, timeout=60, check=False)
+    proc = subprocess.run(
+        [path, "--help", "--ros-args", "-p", "x:=1"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert proc.returncode == 0, proc.stderr
     module = importlib.import_module(f"piezo_ros.nodes.{exe}")
     for spec in module.PARAMS:
         assert re.search(rf"^{re.escape(spec.name)}\s", proc.stdout, re.M), spec.name
 
 
-@pytest.mark.parametrize(("exe", "arg", "needle"), [
-    ("plant_node", "mode:=bogus", "mode = 'bogus': must be one of lockstep, free_running"),
-    ("plant_node", "plant:=no_such_preset", "preset 'no_such_preset': not found"),
-    ("reference_node", "lead_time:=-1.0", "lead_time out of range"),
-    ("reference_node", "lead_time:=abc", "expecting type 'DOUBLE'"),
-    ("controller_node", "gains:='{kp: x}'", "kp = 'x', must be a number"),
-])
+@pytest.mark.parametrize(
+    ("exe", "arg", "needle"),
+    [
+        ("plant_node", "mode:=bogus", "mode = 'bogus': must be one of lockstep, free_running"),
+        ("plant_node", "plant:=no_such_preset", "preset 'no_such_preset': not found"),
+        ("reference_node", "lead_time:=-1.0", "lead_time out of range"),
+        ("reference_node", "lead_time:=abc", "expecting type 'DOUBLE'"),
+        ("controller_node", "gains:='{kp: x}'", "kp = 'x', must be a number"),
+    ],
+)
 def test_cli_run_bad_startup_parameter_is_one_line_exit_1(exe, arg, needle):
     """`piezo-ros run <node> --ros-args -p <bad>`: the node refuses it in one line, exit 1."""
     path = _ros2run_resolve("piezo_ros", "piezo-ros")
-    proc = subprocess.run([path, "run", exe, "--ros-args", "-p", arg],
-                          capture_output=True, text=True, timeout=60, check=False)
+    proc = subprocess.run(
+        [path, "run", exe, "--ros-args", "-p", arg],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert proc.returncode == 1
     out = proc.stderr + proc.stdout
     assert needle in out
@@ -90,8 +104,14 @@ def test_cli_run_bad_startup_parameter_is_one_line_exit_1(exe, arg, needle):
 
 def test_cli_run_unknown_executable_is_one_line_error():
     """An unknown executable: exit 2, one line naming it, no traceback."""
-    proc = subprocess.run([sys.executable, "-m", "piezo_ros.cli.piezo_ros", "run", "nope_node"],
-                          capture_output=True, text=True, timeout=60, check=False, cwd=REPO)
+    proc = subprocess.run(
+        [sys.executable, "-m", "piezo_ros.cli.piezo_ros", "run", "nope_node"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+        cwd=REPO,
+    )
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "'nope_node'" in lines[0]
@@ -103,7 +123,13 @@ def test_cli_list_matches_lib_directory():
 
     prefix = Path(ament_index.get_package_prefix("piezo_ros")) / "lib" / "piezo_ros"
     expected = sorted(p.name for p in prefix.iterdir() if os.access(p, os.X_OK) and p.is_file())
-    proc = subprocess.run([sys.executable, "-m", "piezo_ros.cli.piezo_ros", "list"],
-                          capture_output=True, text=True, timeout=60, check=True, cwd=REPO)
+    proc = subprocess.run(
+        [sys.executable, "-m", "piezo_ros.cli.piezo_ros", "list"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+        cwd=REPO,
+    )
     assert sorted(proc.stdout.split()) == expected
     assert main(["list"]) == 0

@@ -4,41 +4,62 @@ Runs ``python -m piezo_ros.bench.soak --sim-seconds 2.5`` as a user would and ch
 against what the plant published: N = 2.5 s / 0.5 ms samples on every per-sample topic, the
 recorded counts equal to the sent ones, no late sample, exact stamps, bounded RSS.
 """
+
 from __future__ import annotations
 
 import json
 
 import pytest
 
+from piezo_ros.bench.soak import SAMPLE_TOPICS
+
 from nodes_support import run_module
 
 pytestmark = pytest.mark.ros
 SIM_SECONDS = 2.5
-N = 5000                       # 2.5 s at 2 kHz
+N = 5000  # 2.5 s at 2 kHz
 
 
 @pytest.fixture(scope="module")
 def soak(tmp_path_factory: pytest.TempPathFactory) -> tuple[int, str, dict]:
     out = tmp_path_factory.mktemp("soak") / "soak.json"
-    res = run_module(["piezo_ros.bench.soak", "--sim-seconds", str(SIM_SECONDS), "--output", str(out),
-                      "--timeout", "100"], 120.0, "soak")
+    res = run_module(
+        [
+            "piezo_ros.bench.soak",
+            "--sim-seconds",
+            str(SIM_SECONDS),
+            "--output",
+            str(out),
+            "--timeout",
+            "100",
+        ],
+        120.0,
+        "soak",
+    )
     assert out.exists(), res.stdout[-3000:]
     return res.returncode, res.stdout, json.loads(out.read_text())
 
 
 def test_soak_json_has_the_contract_figures(soak) -> None:
     _, text, fig = soak
-    for key in ("sim_seconds", "messages_sent", "messages_recorded", "peak_rss_mb_start", "peak_rss_mb_end",
-                "late_samples"):
+    for key in (
+        "sim_seconds",
+        "messages_sent",
+        "messages_recorded",
+        "peak_rss_mb_start",
+        "peak_rss_mb_end",
+        "late_samples",
+    ):
         assert key in fig, key
     assert fig["samples"] == N, text[-2000:]
     assert fig["sim_seconds"] == pytest.approx(SIM_SECONDS)
 
 
 def test_no_sample_lost_once_recording_started(soak) -> None:
-    """From the first recorded sample of each topic on, every stamp is there (no loss while running)."""
+    """From the first recorded sample of each topic on, every stamp is there (no loss while
+    running)."""
     _, _, fig = soak
-    for name in ("joint_states", "force", "force_estimate", "force_observer_state", "controller_state"):
+    for name in SAMPLE_TOPICS:
         t = fig["topics"][f"/gripper/{name}"]
         assert t["missing_after_first_recorded"] == 0, (name, t)
     assert fig["messages_lost_after_recording_started"] == 0
@@ -48,13 +69,13 @@ def test_every_published_sample_is_in_the_bag(soak) -> None:
     """5 per-sample topics x N stamps, plus the gap-free set-point run: recorded == sent."""
     _, _text, fig = soak
     topics = fig["topics"]
-    for name in ("joint_states", "force", "force_estimate", "force_observer_state", "controller_state"):
+    for name in SAMPLE_TOPICS:
         t = topics[f"/gripper/{name}"]
         assert t["sent"] == N
         assert t["distinct_stamps"] == N, (name, t)
         assert t["missing"] == 0 and t["off_grid"] == 0, (name, t)
     ref = topics["/gripper/reference"]
-    assert ref["missing"] == 0 and ref["sent"] >= N - int(1.0 / 5e-4)      # set-points from <= 1 s on
+    assert ref["missing"] == 0 and ref["sent"] >= N - int(1.0 / 5e-4)  # set-points from <= 1 s on
     assert fig["messages_recorded"] == fig["messages_sent"] > 5 * N
     assert fig["messages_lost"] == 0
 
@@ -65,7 +86,7 @@ def test_no_late_samples_no_drift_bounded_memory_clean_stop(soak) -> None:
     assert fig["clock_drift_ns"] == 0
     for name, growth in fig["rss_growth_mb_per_node"].items():
         assert growth <= fig["rss_growth_bound_mb"], (name, growth)
-    assert 100.0 < fig["peak_rss_mb_end"] < 5 * 1024.0               # five Python processes
+    assert 100.0 < fig["peak_rss_mb_end"] < 5 * 1024.0  # five Python processes
     assert fig["checks"]["metadata_matches_storage"]
     assert fig["stop_problems"] == []
     assert fig["grasps_completed"] >= 1

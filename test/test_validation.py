@@ -1,4 +1,5 @@
 """piezo_ros.validation and ConfigError: one error shape for every reader, fields not text."""
+
 from __future__ import annotations
 
 import pickle
@@ -15,11 +16,24 @@ from piezo_ros.validation import check_keys, relocate, require, with_line
 def test_fields_are_attributes_and_build_the_message() -> None:
     err = ConfigError(source="a.yaml", key="amplifier.gain", value=-1.0, rule="must be > 0", line=7)
     assert (err.source, err.key, err.value, err.rule, err.line) == (
-        "a.yaml", "amplifier.gain", -1.0, "must be > 0", 7)
+        "a.yaml",
+        "amplifier.gain",
+        -1.0,
+        "must be > 0",
+        7,
+    )
     assert str(err) == "a.yaml:7: amplifier.gain = -1.0, must be > 0"
-    assert str(ConfigError(source="s", key="k", rule="missing required key")) == "s: k: missing required key"
+    assert (
+        str(ConfigError(source="s", key="k", rule="missing required key"))
+        == "s: k: missing required key"
+    )
     free = ConfigError("free text")
-    assert str(free) == "free text" and free.key is None and free.value is UNSET and not free.structured
+    assert (
+        str(free) == "free text"
+        and free.key is None
+        and free.value is UNSET
+        and not free.structured
+    )
 
 
 def test_relocate_and_line_change_fields_not_text() -> None:
@@ -28,7 +42,9 @@ def test_relocate_and_line_change_fields_not_text() -> None:
     assert (moved.source, moved.key, moved.line) == ("p.yaml", "sensor.gain", 5)
     assert str(moved) == "p.yaml:5: sensor.gain = 0.0, must be != 0"
     # a missing key points at its nearest parent's line
-    missing = with_line(ConfigError(source="p.yaml", key="sensor.noise", rule="missing"), {"sensor": 3})
+    missing = with_line(
+        ConfigError(source="p.yaml", key="sensor.noise", rule="missing"), {"sensor": 3}
+    )
     assert missing.line == 3
 
 
@@ -36,7 +52,13 @@ def test_pickle_keeps_every_field() -> None:
     err = ConfigError(source="s", key="k", value=[1, 2], rule="r", line=2)
     back = pickle.loads(pickle.dumps(err))
     assert (back.source, back.key, back.value, back.rule, back.line, str(back)) == (
-        "s", "k", [1, 2], "r", 2, str(err))
+        "s",
+        "k",
+        [1, 2],
+        "r",
+        2,
+        str(err),
+    )
 
 
 def test_require_and_unknown_keys_name_the_first_unknown_key() -> None:

@@ -9,6 +9,7 @@ left alone.  Re-run after installing further ROS wheels.
 
 Usage: python tools/repair_ros_wheels.py [VENV]   (default: the running interpreter's prefix)
 """
+
 from __future__ import annotations
 
 import sys
@@ -53,8 +54,10 @@ def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
     prefix = Path(args[0]).resolve() if args else Path(sys.prefix)
     if not (prefix / "share").is_dir():
-        print(f"repair_ros_wheels: {prefix}/share not found: is this a venv with ROS wheels?",
-              file=sys.stderr)
+        print(
+            f"repair_ros_wheels: {prefix}/share not found: is this a venv with ROS wheels?",
+            file=sys.stderr,
+        )
         return 2
     print(f"repair_ros_wheels: rewrote {repair(prefix)} files under {prefix}/share")
     return 0

@@ -1,13 +1,14 @@
 #!/usr/bin/env python3
 """`make test`: the pure-core suite once, then each file of process-level ROS tests.
 
-Tests marked ``ros`` start real node processes and wait on wall-clock timeouts; on a 2-core VM a
+Tests marked ``ros`` start real node processes and wait on wall-clock timeouts; on a small machine a
 scheduler stall can push one run past a timeout, and their module-scoped graph fixtures mean a
 per-test rerun would only re-check the same recording.  So each such file gets up to
 ``ATTEMPTS`` fresh runs (new processes, new fixtures), as launch_testing's retry_on_failure does
 for a whole launch test.  A file that fails every attempt fails the suite.  The last line is the
 plain ``N passed, N failed`` summary.
 """
+
 from __future__ import annotations
 
 import re
@@ -35,8 +36,11 @@ def _pytest(args: list[str]) -> tuple[int, dict[str, int]]:
 
 def _ros_files() -> list[str]:
     marked = re.compile(r"pytest\.mark\.ros\b")
-    return sorted(str(p.relative_to(REPO)) for p in (REPO / "test").glob("test_*.py")
-                  if marked.search(p.read_text(encoding="utf-8")))
+    return sorted(
+        str(p.relative_to(REPO))
+        for p in (REPO / "test").glob("test_*.py")
+        if marked.search(p.read_text(encoding="utf-8"))
+    )
 
 
 def main() -> int:

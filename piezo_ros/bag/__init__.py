@@ -5,6 +5,7 @@ Public face (docs/CONTRACTS.md "bag"): ``make_typestore``, ``parse_selector``,
 ``write_series_bag``; plus ``open_bag``/``read_messages``, ``bag_info``, ``import_to_bag``,
 ``resample`` and the error types.
 """
+
 from __future__ import annotations
 
 from piezo_ros.bag.export import Table, align_union, resample, write_csv, write_npz, write_table

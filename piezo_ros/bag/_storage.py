@@ -5,6 +5,7 @@ with SIGKILL never writes. These scanners stream from the start of the file, sto
 record that does not fit, and say where (``problems``), so a truncated or corrupt bag still
 gives every message before the damage.
 """
+
 from __future__ import annotations
 
 import shutil
@@ -444,8 +445,12 @@ def scan_sqlite3(
         for topic_id, stamp, data in cur.execute(
             f"SELECT {what} FROM messages{where} ORDER BY timestamp, id", args
         ):
-            if not (isinstance(topic_id, int) and isinstance(stamp, int) and 0 <= stamp < 1 << 63
-                    and isinstance(data, (bytes, str))):
+            if not (
+                isinstance(topic_id, int)
+                and isinstance(stamp, int)
+                and 0 <= stamp < 1 << 63
+                and isinstance(data, (bytes, str))
+            ):
                 bad_rows += 1
                 continue
             yield topic_id, stamp, data if isinstance(data, bytes) else b""

@@ -4,6 +4,7 @@ Why: identification and spreadsheets want one table; topics arrive at different 
 either keep each topic's own stamps (union of times, blanks elsewhere) or resample linearly
 onto a uniform grid over the span all series cover.
 """
+
 from __future__ import annotations
 
 import csv
@@ -114,7 +115,9 @@ def write_npz(table: Table, path: str | Path) -> None:
     """NPZ with ``t`` (N,), ``values`` (N, k) and ``selectors`` (k,) strings."""
     path = Path(path)
     try:
-        np.savez(path, t=table.t, values=table.columns, selectors=np.asarray(table.names, dtype=str))
+        np.savez(
+            path, t=table.t, values=table.columns, selectors=np.asarray(table.names, dtype=str)
+        )
     except OSError as err:
         msg = f"{path}: cannot write: {err.strerror}"
         raise BagError(msg) from None

@@ -10,6 +10,7 @@ Column references are a CSV header name, an NPZ key or an NPY file's stem, optio
 numpy-style (ints and slices); a multi-dimensional result is flattened with axis 0 fastest
 (``order="F"``: all samples of period 0, then period 1, ...).
 """
+
 from __future__ import annotations
 
 import csv

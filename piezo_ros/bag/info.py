@@ -4,6 +4,7 @@ Why: a recording of a 2 kHz loop that silently lost samples looks fine in ``ros2
 the period statistics show it. Drops are estimated from the header stamps (sample times) where a
 topic has them, else from log (arrival) times, which also count scheduler hiccups.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -19,8 +20,15 @@ from piezo_ros.timebase import NS_PER_S, format_ns, stamp_to_ns
 if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
 
-__all__ = ["GAP_FACTOR", "BagInfo", "TopicStats", "bag_info", "cdr_header_stamp", "format_info",
-           "period_stats"]
+__all__ = [
+    "GAP_FACTOR",
+    "BagInfo",
+    "TopicStats",
+    "bag_info",
+    "cdr_header_stamp",
+    "format_info",
+    "period_stats",
+]
 
 GAP_FACTOR = 3.0
 """An interval longer than this many median periods is a gap."""
@@ -185,8 +193,10 @@ def cdr_header_stamp(data: bytes | memoryview) -> int | None:
         return None
     little = data[1] == 1
     order = "little" if little else "big"
-    stamp = _Stamp(int.from_bytes(data[4:8], order, signed=True),
-                   int.from_bytes(data[8:12], order, signed=False))
+    stamp = _Stamp(
+        int.from_bytes(data[4:8], order, signed=True),
+        int.from_bytes(data[8:12], order, signed=False),
+    )
     return None if stamp.nanosec >= NS_PER_S else stamp_to_ns(stamp)
 
 
@@ -214,17 +224,23 @@ def format_info(info: BagInfo) -> str:
         "Topic information:",
     ]
     for st in info.topics:
-        lines.append(f"  Topic: {st.name} | Type: {st.msgtype} | Count: {st.count} | "
-                     "Serialization Format: cdr")
-    header = f"  {'topic':<32} {'count':>8} {'rate[Hz]':>10} {'period[ms]':>11} " \
-             f"{'max dt[ms]':>11} {'gaps':>5} {'drops':>6}  time"
+        lines.append(
+            f"  Topic: {st.name} | Type: {st.msgtype} | Count: {st.count} | "
+            "Serialization Format: cdr"
+        )
+    header = (
+        f"  {'topic':<32} {'count':>8} {'rate[Hz]':>10} {'period[ms]':>11} "
+        f"{'max dt[ms]':>11} {'gaps':>5} {'drops':>6}  time"
+    )
     lines += ["Timing (gap: interval > 3 periods; drops from header stamps where present):", header]
     for st in info.topics:
         rate = f"{st.rate_hz:.2f}" if np.isfinite(st.rate_hz) else "-"
         period = f"{st.period_s * 1e3:.3f}" if np.isfinite(st.period_s) else "-"
         max_dt = f"{st.max_interval_s * 1e3:.3f}" if np.isfinite(st.max_interval_s) else "-"
-        lines.append(f"  {st.name:<32} {st.count:>8} {rate:>10} {period:>11} {max_dt:>11} "
-                     f"{st.gaps:>5} {st.drops:>6}  {st.stamp_source}")
+        lines.append(
+            f"  {st.name:<32} {st.count:>8} {rate:>10} {period:>11} {max_dt:>11} "
+            f"{st.gaps:>5} {st.drops:>6}  {st.stamp_source}"
+        )
         if not st.decodable:
             lines.append(f"    cannot decode: {st.reason}")
     if info.problems:

@@ -3,6 +3,7 @@
 Why here and not in the CLI: tests and the demo draw the same figures. Axes are in display
 units (um, mN, V) chosen from the field; the data stays SI.
 """
+
 from __future__ import annotations
 
 from pathlib import Path

@@ -3,6 +3,7 @@
 Why: diagnosis, identification and the CLI want ``t`` and ``values`` arrays per field, from
 bags recorded here or by ``ros2 bag record``, and a damaged bag must still give what it holds.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
@@ -343,7 +344,9 @@ def _make_decoder(base: Typestore, conn: RawConnection) -> tuple[Typestore | Non
 def _load_metadata(path: Path, problems: list[str]) -> dict[str, Any] | None:
     meta_path = path / "metadata.yaml"
     if not meta_path.exists():
-        problems.append(f"{path.name}: no metadata.yaml (the bag was not closed); scanned the files")
+        problems.append(
+            f"{path.name}: no metadata.yaml (the bag was not closed); scanned the files"
+        )
         return None
     try:
         data = yaml.safe_load(meta_path.read_text(encoding="utf-8"))
@@ -389,8 +392,10 @@ def open_bag(path: str | Path, *, typestore: Typestore | None = None) -> Bag:
                     problems.append(f"{path.name}: storage file(s) missing: {', '.join(missing)}")
         if not files:
             files = sorted(
-                p for p in path.iterdir()
-                if p.is_file() and (p.suffix in (".mcap", ".db3") or p.name.endswith((".mcap.zstd", ".db3.zstd")))
+                p
+                for p in path.iterdir()
+                if p.is_file()
+                and (p.suffix in (".mcap", ".db3") or p.name.endswith((".mcap.zstd", ".db3.zstd")))
             )
     if not files:
         msg = f"{path}: not a rosbag2 bag (no metadata.yaml and no .mcap/.db3 file)"

@@ -4,6 +4,7 @@ Why a small parser of our own: the same text names a column in the CLI, a CSV he
 import mapping, so it must round-trip (``str(parse_selector(s))`` is canonical) and fail with a
 message that points at the offending character.
 """
+
 from __future__ import annotations
 
 import re
@@ -46,7 +47,10 @@ class Selector:
 
     def __post_init__(self) -> None:
         if not _TOPIC_RE.fullmatch(self.topic) or self.topic == "/":
-            msg = f"selector topic {self.topic!r}: must be an absolute ROS topic name like /stage/command"
+            msg = (
+                f"selector topic {self.topic!r}: must be an absolute ROS topic name like "
+                "/stage/command"
+            )
             raise SelectorError(msg)
         if self.path and not isinstance(self.path[0], str):
             msg = f"selector {self.topic}{self.path!r}: must start with a field name, not an index"

@@ -4,6 +4,7 @@ Why: bags carry project types (``piezo_msgs/msg/ControllerState``) that the stoc
 does not know; registering the same .msg text that colcon builds gives the same RIHS01 hash as
 ROS, so bags written here open in ``ros2 bag`` and Foxglove, and bags from ROS decode here.
 """
+
 from __future__ import annotations
 
 from pathlib import Path

@@ -5,6 +5,7 @@ Why a wrapper: the recorder needs bounded loss on a hard kill, which rosbags doe
 and flushes the file, or commits the SQLite transaction; ``maybe_flush()`` does so at most
 every ``max_flush_interval`` seconds. Pinned to rosbags 0.11.x internals (``storage``).
 """
+
 from __future__ import annotations
 
 import math
@@ -55,9 +56,7 @@ DEFAULT_FLUSH_INTERVAL = 1.0
 """[s] Longest time between flushes: what a SIGKILL can lose at most."""
 
 
-def make_qos(
-    *, reliable: bool = True, transient_local: bool = False, depth: int = 1000
-) -> Qos:
+def make_qos(*, reliable: bool = True, transient_local: bool = False, depth: int = 1000) -> Qos:
     """A rosbags Qos record for the offered_qos_profiles metadata."""
     zero = QosTime(0, 0)
     return Qos(
@@ -117,8 +116,11 @@ class BagWriter:
         if version not in (8, 9):
             msg = f"version = {version!r}, must be 8 or 9"
             raise ConfigError(msg)
-        if not (isinstance(max_flush_interval, (int, float)) and math.isfinite(max_flush_interval)
-                and max_flush_interval > 0):
+        if not (
+            isinstance(max_flush_interval, (int, float))
+            and math.isfinite(max_flush_interval)
+            and max_flush_interval > 0
+        ):
             msg = f"max_flush_interval = {max_flush_interval!r}, must be a finite number > 0 [s]"
             raise ConfigError(msg)
         self.path = Path(path)

@@ -17,6 +17,7 @@ Figures, all measured in this one run (medians of repeats):
 
 Run: ``python -m piezo_ros.bench.core [--quick] [--out bench_output/core.json]``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -43,7 +44,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
 from std_msgs.msg import Float64
 rclpy.init()
 node = rclpy.create_node("bench_pong")
-qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                 history=HistoryPolicy.KEEP_LAST)
 pub = node.create_publisher(Float64, "bench_pong", qos)
 node.create_subscription(Float64, "bench_ping", lambda m: pub.publish(m), qos)
 if sys.argv[1] == "events":
@@ -92,10 +94,12 @@ class _PingPong:
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
         from std_msgs.msg import Float64
 
-        self.proc = subprocess.Popen([sys.executable, "-c", _PONG, executor],
-                                     stdout=subprocess.PIPE, text=True)
-        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                         history=HistoryPolicy.KEEP_LAST)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", _PONG, executor], stdout=subprocess.PIPE, text=True
+        )
+        qos = QoSProfile(
+            depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST
+        )
         self.pub = node.create_publisher(Float64, "/bench_ping", qos)
         self.sub = node.create_subscription(Float64, "/bench_pong", self._on_pong, qos)
         self.msg = Float64()
@@ -131,14 +135,25 @@ class _LockstepDriver:
         from piezo_ros.nodes.qos import SAMPLE_QOS
 
         ns = node.get_namespace()
-        self.proc = start_node(NodeSpec("plant_node", "plant_node", namespace=ns, parameters={
-            "plant": preset, "mode": "lockstep", "max_samples": n_total,
-            "lockstep_timeout": 30.0}), stderr=subprocess.PIPE)
+        self.proc = start_node(
+            NodeSpec(
+                "plant_node",
+                "plant_node",
+                namespace=ns,
+                parameters={
+                    "plant": preset,
+                    "mode": "lockstep",
+                    "max_samples": n_total,
+                    "lockstep_timeout": 30.0,
+                },
+            ),
+            stderr=subprocess.PIPE,
+        )
         self.pub = node.create_publisher(Command, "command", SAMPLE_QOS)
         self.sub = node.create_subscription(JointState, "joint_states", self._on_sample, SAMPLE_QOS)
         self.cmd = Command()
         self.got = 0
-        self.gaps = 0          # samples whose stamp is not the previous + T (would mean a bug)
+        self.gaps = 0  # samples whose stamp is not the previous + T (would mean a bug)
         self.last_ns: int | None = None
         self.step_ns: int | None = None
         self.paused = False
@@ -153,7 +168,7 @@ class _LockstepDriver:
             elif abs(d - self.step_ns) > 1:
                 self.gaps += 1
         self.last_ns = t_ns
-        self.cmd.header.stamp = m.header.stamp      # the sample the next command answers
+        self.cmd.header.stamp = m.header.stamp  # the sample the next command answers
         self.got += 1
         if self.paused:
             self.pending = True
@@ -161,7 +176,7 @@ class _LockstepDriver:
         self._reply()
 
     def _reply(self) -> None:
-        self.cmd.data = 5.0 + 4.0 * ((self.got // 500) % 2)   # a square wave [V]
+        self.cmd.data = 5.0 + 4.0 * ((self.got // 500) % 2)  # a square wave [V]
         self.pub.publish(self.cmd)
 
     def measure(self, ex: Any, n: int) -> float:
@@ -178,7 +193,7 @@ class _LockstepDriver:
                 msg = f"plant_node exited during the benchmark: {err[-2000:]}"
                 raise RuntimeError(msg)
         rate = n / (time.perf_counter() - t0)
-        self.paused = True       # hold the loop (well inside lockstep_timeout) while pinging
+        self.paused = True  # hold the loop (well inside lockstep_timeout) while pinging
         _drain(ex, 0.05)
         return rate
 
@@ -214,7 +229,7 @@ def bench_dds(n: int, repeats: int, preset: str = PRESET) -> dict[str, Any]:
         pp.proc.stdout.readline()
         _wait_matched(ex, pp.pub, pp.sub)
         _wait_matched(ex, ls.pub, ls.sub, timeout=60.0)
-        while ls.got < 1000:                                     # warm-up
+        while ls.got < 1000:  # warm-up
             ex.spin_once(timeout_sec=1.0)
         pp.measure(ex, min(n, 1000))
         pp_rates, ls_rates, ratios = [], [], []
@@ -247,7 +262,7 @@ def bench_dds(n: int, repeats: int, preset: str = PRESET) -> dict[str, Any]:
 
 
 def bench_pingpong_single(n: int, repeats: int) -> float:
-    """Ping-pong with SingleThreadedExecutor on both sides (TOOLCHAIN.md's 3 200/s figure)."""
+    """Ping-pong with SingleThreadedExecutor on both sides (the executor baseline)."""
     import rclpy
 
     ctx = rclpy.Context()
@@ -279,11 +294,22 @@ def bench_lockstep_graph(n: int, preset: str = PRESET) -> float:
     from piezo_msgs.msg import ControllerState
     from piezo_ros.nodes.qos import SAMPLE_QOS
 
-    plant = start_node(NodeSpec("plant_node", "plant_node", namespace="benchg", parameters={
-        "plant": preset, "lockstep_timeout": 2.0}))
-    ctrl = start_node(NodeSpec("controller_node", "controller_node", namespace="benchg",
-                               parameters={"plant": preset, "algorithm": "pid",
-                                           "use_sim_time": True}))
+    plant = start_node(
+        NodeSpec(
+            "plant_node",
+            "plant_node",
+            namespace="benchg",
+            parameters={"plant": preset, "lockstep_timeout": 2.0},
+        )
+    )
+    ctrl = start_node(
+        NodeSpec(
+            "controller_node",
+            "controller_node",
+            namespace="benchg",
+            parameters={"plant": preset, "algorithm": "pid", "use_sim_time": True},
+        )
+    )
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     try:
@@ -324,8 +350,12 @@ def bench_core_sim() -> dict[str, Any]:
 
 def build_parser() -> argparse.ArgumentParser:
     """--quick, --out, --samples, --repeats."""
-    p = argparse.ArgumentParser(prog="python -m piezo_ros.bench.core", description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", default="bench_output/core.json", help="output JSON (default %(default)s)")
+    p = argparse.ArgumentParser(
+        prog="python -m piezo_ros.bench.core", description=__doc__.split("\n\n")[0]
+    )
+    p.add_argument(
+        "--out", default="bench_output/core.json", help="output JSON (default %(default)s)"
+    )
     p.add_argument("--samples", type=int, default=3000, help="round trips / samples per repeat")
     p.add_argument("--repeats", type=int, default=9, help="repeats (median reported)")
     p.add_argument("--quick", action="store_true", help="1000 samples x 3 repeats, for development")
@@ -337,8 +367,12 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     n, reps = (1000, 3) if args.quick else (args.samples, args.repeats)
     os.environ.setdefault("ROS_DOMAIN_ID", "77")
-    out: dict[str, Any] = {"plant_preset": PRESET, "samples_per_repeat": n, "repeats": reps,
-                           "machine_cores": os.cpu_count()}
+    out: dict[str, Any] = {
+        "plant_preset": PRESET,
+        "samples_per_repeat": n,
+        "repeats": reps,
+        "machine_cores": os.cpu_count(),
+    }
     try:
         sim = bench_core_sim()
         out["simulate_samples_per_s"] = sim["simulate_samples_per_s"]
@@ -359,9 +393,16 @@ def main(argv: list[str] | None = None) -> int:
     path = Path(args.out)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(out, indent=2) + "\n", encoding="utf-8")
-    keys = ("simulate_samples_per_s", "python_loop_samples_per_s", "pingpong_roundtrips_per_s",
-            "pingpong_single_threaded_roundtrips_per_s", "lockstep_samples_per_s",
-            "lockstep_ratio", "lockstep_ratio_best", "lockstep_graph_samples_per_s")
+    keys = (
+        "simulate_samples_per_s",
+        "python_loop_samples_per_s",
+        "pingpong_roundtrips_per_s",
+        "pingpong_single_threaded_roundtrips_per_s",
+        "lockstep_samples_per_s",
+        "lockstep_ratio",
+        "lockstep_ratio_best",
+        "lockstep_graph_samples_per_s",
+    )
     for k in keys:
         if k in out:
             print(f"{k:45s} {out[k]:14.3f}")

@@ -5,6 +5,7 @@ folds :func:`bench_simulate` into bench_output/core.json. Both sides run in the 
 on the same plant and input (the book's open-loop test: a 0.5 Hz sine over 0-10 V), and
 each figure is the median of a few repeats.
 """
+
 from __future__ import annotations
 
 import json
@@ -38,8 +39,9 @@ def _median_rate(fn: Callable[[], Any], samples: int, repeats: int) -> float:
     return samples / statistics.median(times)
 
 
-def bench_simulate(preset: str = "ch4_stage", n: int = 200_000, repeats: int = 5,
-                   loop_samples: int = 20_000) -> dict[str, Any]:
+def bench_simulate(
+    preset: str = "ch4_stage", n: int = 200_000, repeats: int = 5, loop_samples: int = 20_000
+) -> dict[str, Any]:
     """Samples/s of ``simulate`` and of a ``step`` loop (and of the Bouc-Wen kernels alone).
 
     The loop runs ``min(n, loop_samples)`` samples per repeat to keep the benchmark short;
@@ -73,8 +75,9 @@ def bench_simulate(preset: str = "ch4_stage", n: int = 200_000, repeats: int = 5
     period = round(2.0 / desc.sample_time)
     if n >= 2 * period:
         res = plant.simulate(u[: 2 * period])
-        out["hysteresis_loop_width"] = hysteresis_loop_width(u[period: 2 * period],
-                                                              res.position_true[period:])
+        out["hysteresis_loop_width"] = hysteresis_loop_width(
+            u[period : 2 * period], res.position_true[period:]
+        )
     hyst = desc.hysteresis
     if isinstance(hyst, BoucWen):  # the two ways of running the recursion, measured
         v = desc.amplifier.gain * u
@@ -87,7 +90,8 @@ def bench_simulate(preset: str = "ch4_stage", n: int = 200_000, repeats: int = 5
                 prev = vk
 
         out["bouc_wen_vectorised_samples_per_s"] = _median_rate(
-            lambda: bouc_wen_h(v, 0.0, 0.0, hyst.alpha, hyst.beta, hyst.gamma), n, repeats)
+            lambda: bouc_wen_h(v, 0.0, 0.0, hyst.alpha, hyst.beta, hyst.gamma), n, repeats
+        )
         out["bouc_wen_python_loop_samples_per_s"] = _median_rate(bw_loop, m, repeats)
     return out
 

@@ -20,6 +20,7 @@ Writes bench_output/soak.json (``sim_seconds``, ``messages_sent``, ``messages_re
 ``peak_rss_mb_start``, ``peak_rss_mb_end``, ``late_samples`` and the details); exit code 0 iff
 every check holds.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -35,18 +36,31 @@ from typing import Any
 
 from piezo_ros.cli._common import positive_float
 
-__all__ = ["RSS_GROWTH_BOUND_MB", "SAMPLE_TOPICS", "analyse_soak_bag", "build_parser", "main",
-           "read_rss_mb", "run_soak"]
+__all__ = [
+    "RSS_GROWTH_BOUND_MB",
+    "SAMPLE_TOPICS",
+    "analyse_soak_bag",
+    "build_parser",
+    "main",
+    "read_rss_mb",
+    "run_soak",
+]
 
 NS = "gripper"
-SAMPLE_TIME_NS = 500_000                 # ch11 gripper, 2 kHz (Table 11.2)
-SAMPLE_TOPICS = ("joint_states", "force", "force_estimate", "force_observer_state", "controller_state")
+SAMPLE_TIME_NS = 500_000  # ch11 gripper, 2 kHz (Table 11.2)
+SAMPLE_TOPICS = (
+    "joint_states",
+    "force",
+    "force_estimate",
+    "force_observer_state",
+    "controller_state",
+)
 LOW_RATE_TOPICS = ("grasp_status", "plant_status")
 DEFAULT_SIM_SECONDS = 600.0
 DEFAULT_OUTPUT = "bench_output/soak.json"
-SOAK_LOCKSTEP_TIMEOUT = 5.0              # [s] plant lockstep_timeout during the soak
-RSS_GROWTH_BOUND_MB = 25.0               # per node process, warm-up mark -> end
-WARMUP_FRACTION = 0.1                    # the "start" RSS is taken after this much of the run
+SOAK_LOCKSTEP_TIMEOUT = 5.0  # [s] plant lockstep_timeout during the soak
+RSS_GROWTH_BOUND_MB = 25.0  # per node process, warm-up mark -> end
+WARMUP_FRACTION = 0.1  # the "start" RSS is taken after this much of the run
 
 
 class SoakError(RuntimeError):
@@ -64,13 +78,14 @@ def read_rss_mb(pid: int) -> dict[str, float]:
     for line in text.splitlines():
         key, _, rest = line.partition(":")
         if key in ("VmRSS", "VmHWM"):
-            out[key] = int(rest.split()[0]) / 1024.0      # kB -> MB
+            out[key] = int(rest.split()[0]) / 1024.0  # kB -> MB
     return out
 
 
 # ---------------------------------------------------------------- bag analysis
-def analyse_soak_bag(bag_path: Path, n_samples: int, *, ns: str = NS,
-                     sample_time_ns: int = SAMPLE_TIME_NS) -> dict[str, Any]:
+def analyse_soak_bag(
+    bag_path: Path, n_samples: int, *, ns: str = NS, sample_time_ns: int = SAMPLE_TIME_NS
+) -> dict[str, Any]:
     """Per topic: messages in the bag, expected, missing and duplicated stamps; metadata check."""
     import numpy as np
 
@@ -107,14 +122,16 @@ def analyse_soak_bag(bag_path: Path, n_samples: int, *, ns: str = NS,
             "missing": int(missing.size),
             "first_missing_s": float(missing[0] / 1e9) if missing.size else None,
             # a startup race (recorder subscribed after the first samples) vs loss while running
-            "missing_after_first_recorded": int(np.sum(missing > uniq[0])) if uniq.size else int(n_samples),
-            "repeated": int(st.size - uniq.size),       # controller watchdog states repeat a stamp
+            "missing_after_first_recorded": int(np.sum(missing > uniq[0]))
+            if uniq.size
+            else int(n_samples),
+            "repeated": int(st.size - uniq.size),  # controller watchdog states repeat a stamp
             "off_grid": int(extra.size),
         }
     ref = np.unique(np.asarray(stamps.get(f"/{ns}/reference", []), dtype=np.int64))
     ref_sent = int((ref[-1] - ref[0]) // sample_time_ns + 1) if ref.size else 0
     topics[f"/{ns}/reference"] = {
-        "sent": ref_sent,                                 # one set-point per stamp, first..last
+        "sent": ref_sent,  # one set-point per stamp, first..last
         "recorded": int(counts.get(f"/{ns}/reference", 0)),
         "distinct_stamps": int(ref.size),
         "missing": ref_sent - int(ref.size),
@@ -131,7 +148,9 @@ def analyse_soak_bag(bag_path: Path, n_samples: int, *, ns: str = NS,
     meta = bag.metadata_counts or {}
     meta_ok = bool(meta) and all(meta.get(t) == c for t, c in counts.items())
     # grasp cycles: returns to OPEN (grasp_status repeats the phase at status_rate)
-    cycles = sum(1 for (_, p, _), (_, q, _) in itertools.pairwise(phases) if q == "open" and p != "open")
+    cycles = sum(
+        1 for (_, p, _), (_, q, _) in itertools.pairwise(phases) if q == "open" and p != "open"
+    )
     # the plant stops at max_samples: the supervisor then aborts ("plant lost"); not a soak fault
     t_end = (n_samples - 1) * sample_time_ns
     aborts = [e for s, p, e in phases if e.startswith("abort") and not (s >= t_end and "lost" in e)]
@@ -149,8 +168,15 @@ def analyse_soak_bag(bag_path: Path, n_samples: int, *, ns: str = NS,
 
 
 # ---------------------------------------------------------------- the run
-def run_soak(sim_seconds: float, *, bag_dir: Path, log_dir: Path, timeout: float,
-             echo: bool = True, bringup: Path | None = None) -> dict[str, Any]:
+def run_soak(
+    sim_seconds: float,
+    *,
+    bag_dir: Path,
+    log_dir: Path,
+    timeout: float,
+    echo: bool = True,
+    bringup: Path | None = None,
+) -> dict[str, Any]:
     """Run the graph for ``sim_seconds`` of simulated time; return the figures (soak.json)."""
     n = round(sim_seconds * 1e9 / SAMPLE_TIME_NS)
     if n < 2:
@@ -164,22 +190,24 @@ def run_soak(sim_seconds: float, *, bag_dir: Path, log_dir: Path, timeout: float
     overrides: dict[str, dict[str, Any]] = {
         # Sample 0 only once the recorder is up too (it subscribes within discovery_period),
         # so the bag can hold every sample from the first one.
-        "plant_node": {"max_samples": n, "wait_for_nodes":
-                       "controller_node,force_observer_node,supervisor_node,recorder_node",
-                       # endurance, not fault response (the fault tests use 0.2-0.5 s): a 2-core
-                       # VM starves a process for over 0.5 s now and then; with 5 s such a stall
-                       # pauses simulated time instead of holding a sample (still counted late)
-                       "lockstep_timeout": SOAK_LOCKSTEP_TIMEOUT},
+        "plant_node": {
+            "max_samples": n,
+            "wait_for_nodes": "controller_node,force_observer_node,supervisor_node,recorder_node",
+            # endurance, not fault response (the fault tests use 0.2-0.5 s): a 2-core
+            # VM starves a process for over 0.5 s now and then; with 5 s such a stall
+            # pauses simulated time instead of holding a sample (still counted late)
+            "lockstep_timeout": SOAK_LOCKSTEP_TIMEOUT,
+        },
         "recorder_node": {"output": str(bag_dir), "discovery_period": 0.1},
         "supervisor_node": dict(SHORT_TIMINGS),
     }
     graph = NodeGraph(bringup or find_bringup(DEFAULT_BRINGUP), overrides, log_dir, echo=echo)
     driver: GraspDriver | None = None
     t0 = time.monotonic()
-    progress: list[tuple[float, float]] = []      # (wall since start [s], sim time [s])
+    progress: list[tuple[float, float]] = []  # (wall since start [s], sim time [s])
     rss_start: dict[str, dict[str, float]] = {}
     rss_end: dict[str, dict[str, float]] = {}
-    rss_trace: list[tuple[float, float]] = []     # (sim time, sum of VmRSS [MB])
+    rss_trace: list[tuple[float, float]] = []  # (sim time, sum of VmRSS [MB])
     final: dict[str, str] = {}
     try:
         graph.start()
@@ -200,11 +228,15 @@ def run_soak(sim_seconds: float, *, bag_dir: Path, log_dir: Path, timeout: float
             driver.keep_grasping()
             now = time.monotonic()
             if graph.crashed():
-                msg = f"node(s) exited during the soak: {', '.join(graph.crashed())} (see {log_dir})"
+                msg = (
+                    f"node(s) exited during the soak: {', '.join(graph.crashed())} (see {log_dir})"
+                )
                 raise SoakError(msg)
             if now > deadline:
-                msg = (f"wall-time limit {timeout:g} s reached at sim t = "
-                       f"{driver.plant.get('t', '?')} s of {sim_seconds:g} s")
+                msg = (
+                    f"wall-time limit {timeout:g} s reached at sim t = "
+                    f"{driver.plant.get('t', '?')} s of {sim_seconds:g} s"
+                )
                 raise SoakError(msg)
             p = driver.plant
             if not p:
@@ -216,19 +248,23 @@ def run_soak(sim_seconds: float, *, bag_dir: Path, log_dir: Path, timeout: float
                 rss_start = {name: read_rss_mb(proc.pid) for name, proc, _ in graph.all}
             if now - last_rss >= 2.0:
                 last_rss = now
-                rss_trace.append((t_sim, sum(read_rss_mb(pr.pid).get("VmRSS", 0.0)
-                                             for _, pr, _ in graph.all)))
+                rss_trace.append(
+                    (t_sim, sum(read_rss_mb(pr.pid).get("VmRSS", 0.0) for _, pr, _ in graph.all))
+                )
             if echo and now - last_print >= 10.0:
                 last_print = now
-                print(f"  sim {t_sim:8.1f} s of {sim_seconds:g} s  wall {now - t0:7.1f} s  "
-                      f"grasps {driver.requests}  phase {driver.phase}", flush=True)
+                print(
+                    f"  sim {t_sim:8.1f} s of {sim_seconds:g} s  wall {now - t0:7.1f} s  "
+                    f"grasps {driver.requests}  phase {driver.phase}",
+                    flush=True,
+                )
             if p.get("done") == "true":
                 final = dict(p)
                 break
         rss_end = {name: read_rss_mb(proc.pid) for name, proc, _ in graph.all}
         if not rss_start:
             rss_start = rss_end
-        driver.spin(1.0)                 # the last samples through observer, supervisor, controller
+        driver.spin(1.0)  # the last samples through observer, supervisor, controller
     finally:
         wall = time.monotonic() - t0
         if driver is not None:
@@ -237,8 +273,20 @@ def run_soak(sim_seconds: float, *, bag_dir: Path, log_dir: Path, timeout: float
     sample = int(final.get("sample", "-1"))
     n_published = sample + 1
     analysis = analyse_soak_bag(bag_dir, n_published)
-    return _figures(sim_seconds, n, n_published, final, analysis, rss_start, rss_end, rss_trace,
-                    progress, wall, problems, driver)
+    return _figures(
+        sim_seconds,
+        n,
+        n_published,
+        final,
+        analysis,
+        rss_start,
+        rss_end,
+        rss_trace,
+        progress,
+        wall,
+        problems,
+        driver,
+    )
 
 
 def _segments(progress: list[tuple[float, float]], parts: int = 10) -> list[float]:
@@ -255,28 +303,52 @@ def _segments(progress: list[tuple[float, float]], parts: int = 10) -> list[floa
     return out
 
 
-def _figures(sim_seconds: float, n: int, n_published: int, final: dict[str, str],
-             analysis: dict[str, Any], rss_start: dict[str, dict[str, float]],
-             rss_end: dict[str, dict[str, float]], rss_trace: list[tuple[float, float]],
-             progress: list[tuple[float, float]], wall: float, problems: list[str],
-             driver: Any) -> dict[str, Any]:
+def _figures(
+    sim_seconds: float,
+    n: int,
+    n_published: int,
+    final: dict[str, str],
+    analysis: dict[str, Any],
+    rss_start: dict[str, dict[str, float]],
+    rss_end: dict[str, dict[str, float]],
+    rss_trace: list[tuple[float, float]],
+    progress: list[tuple[float, float]],
+    wall: float,
+    problems: list[str],
+    driver: Any,
+) -> dict[str, Any]:
     topics = analysis["topics"]
     checked = [t for t, v in topics.items() if "sent" in v]
     sent = sum(topics[t]["sent"] for t in checked)
     recorded_distinct = sum(topics[t]["distinct_stamps"] for t in checked)
     lost = sum(topics[t]["missing"] for t in checked)
-    lost_running = sum(topics[t].get("missing_after_first_recorded", topics[t]["missing"]) for t in checked)
-    growth = {name: round(rss_end.get(name, {}).get("VmHWM", math.nan)
-                          - rss_start.get(name, {}).get("VmHWM", math.nan), 3) for name in rss_end}
+    lost_running = sum(
+        topics[t].get("missing_after_first_recorded", topics[t]["missing"]) for t in checked
+    )
+    growth = {
+        name: round(
+            rss_end.get(name, {}).get("VmHWM", math.nan)
+            - rss_start.get(name, {}).get("VmHWM", math.nan),
+            3,
+        )
+        for name in rss_end
+    }
     rates = _segments(progress)
     late = int(final.get("timeouts", "0")) + int(final.get("late_samples", "0"))
     checks = {
         "all_samples_published": n_published == n,
         "no_message_lost": lost == 0,
-        "no_off_grid_or_duplicate_samples": all(topics[f"/{NS}/{t}"]["off_grid"] == 0 for t in SAMPLE_TOPICS)
-        and all(topics[f"/{NS}/{t}"]["repeated"] == 0 for t in SAMPLE_TOPICS if t != "controller_state"),
-        "metadata_matches_storage": analysis["metadata_matches_storage"] and analysis["bag_complete"],
-        "rss_growth_within_bound": all(math.isfinite(g) and g <= RSS_GROWTH_BOUND_MB for g in growth.values()),
+        "no_off_grid_or_duplicate_samples": all(
+            topics[f"/{NS}/{t}"]["off_grid"] == 0 for t in SAMPLE_TOPICS
+        )
+        and all(
+            topics[f"/{NS}/{t}"]["repeated"] == 0 for t in SAMPLE_TOPICS if t != "controller_state"
+        ),
+        "metadata_matches_storage": analysis["metadata_matches_storage"]
+        and analysis["bag_complete"],
+        "rss_growth_within_bound": all(
+            math.isfinite(g) and g <= RSS_GROWTH_BOUND_MB for g in growth.values()
+        ),
         "no_late_samples": late == 0,
         "no_clock_drift": analysis["clock_drift_ns"] == 0,
         "graph_stopped_cleanly": not problems,
@@ -292,11 +364,17 @@ def _figures(sim_seconds: float, n: int, n_published: int, final: dict[str, str]
         "messages_in_bag_total": sum(analysis["counts"].values()),
         "peak_rss_mb_start": round(sum(v.get("VmHWM", 0.0) for v in rss_start.values()), 3),
         "peak_rss_mb_end": round(sum(v.get("VmHWM", 0.0) for v in rss_end.values()), 3),
-        "peak_rss_mb_per_node_start": {k: round(v.get("VmHWM", math.nan), 3) for k, v in rss_start.items()},
-        "peak_rss_mb_per_node_end": {k: round(v.get("VmHWM", math.nan), 3) for k, v in rss_end.items()},
+        "peak_rss_mb_per_node_start": {
+            k: round(v.get("VmHWM", math.nan), 3) for k, v in rss_start.items()
+        },
+        "peak_rss_mb_per_node_end": {
+            k: round(v.get("VmHWM", math.nan), 3) for k, v in rss_end.items()
+        },
         "rss_growth_mb_per_node": growth,
         "rss_growth_bound_mb": RSS_GROWTH_BOUND_MB,
-        "rss_trace_mb": [(round(t, 2), round(r, 2)) for t, r in rss_trace[:: max(1, len(rss_trace) // 50)]],
+        "rss_trace_mb": [
+            (round(t, 2), round(r, 2)) for t, r in rss_trace[:: max(1, len(rss_trace) // 50)]
+        ],
         "late_samples": late,
         "plant_timeouts": int(final.get("timeouts", "0")),
         "plant_rejected_commands": int(final.get("rejected_commands", "0")),
@@ -304,11 +382,13 @@ def _figures(sim_seconds: float, n: int, n_published: int, final: dict[str, str]
         "plant_lockstep_timeout_s": SOAK_LOCKSTEP_TIMEOUT,
         "clock_drift_ns": analysis["clock_drift_ns"],
         "sim_rate_per_tenth": [round(r, 4) for r in rates],
-        "sim_rate_last_over_first": round(rates[-1] / rates[0], 4) if len(rates) >= 2 and rates[0] > 0 else None,
+        "sim_rate_last_over_first": round(rates[-1] / rates[0], 4)
+        if len(rates) >= 2 and rates[0] > 0
+        else None,
         "wall_seconds": round(wall, 2),
         "grasps_requested": getattr(driver, "requests", 0),
         "grasps_completed": analysis["grasp_status_open"],
-        "abort_events": analysis["abort_events"],       # informational: the supervisor's safety limit
+        "abort_events": analysis["abort_events"],  # informational: the supervisor's safety limit
         "status_messages_seen_by_driver": getattr(driver, "status_msgs", {}),
         "topics": topics,
         "bag_problems": analysis["bag_problems"],
@@ -320,18 +400,37 @@ def _figures(sim_seconds: float, n: int, n_published: int, final: dict[str, str]
 
 # ---------------------------------------------------------------- CLI
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m piezo_ros.bench.soak",
-                                     description=(__doc__ or "").split("\n\n")[0])
-    parser.add_argument("--sim-seconds", type=positive_float, default=DEFAULT_SIM_SECONDS,
-                        help=f"simulated time to run [s] (default {DEFAULT_SIM_SECONDS:g})")
-    parser.add_argument("--output", default=DEFAULT_OUTPUT, help=f"JSON figures (default {DEFAULT_OUTPUT})")
-    parser.add_argument("--bag", default="", help="bag directory to create (default: beside --output, "
-                        "removed after the analysis unless --keep-bag)")
+    parser = argparse.ArgumentParser(
+        prog="python -m piezo_ros.bench.soak", description=(__doc__ or "").split("\n\n")[0]
+    )
+    parser.add_argument(
+        "--sim-seconds",
+        type=positive_float,
+        default=DEFAULT_SIM_SECONDS,
+        help=f"simulated time to run [s] (default {DEFAULT_SIM_SECONDS:g})",
+    )
+    parser.add_argument(
+        "--output", default=DEFAULT_OUTPUT, help=f"JSON figures (default {DEFAULT_OUTPUT})"
+    )
+    parser.add_argument(
+        "--bag",
+        default="",
+        help="bag directory to create (default: beside --output, "
+        "removed after the analysis unless --keep-bag)",
+    )
     parser.add_argument("--keep-bag", action="store_true", help="keep the bag")
-    parser.add_argument("--timeout", type=positive_float, default=None,
-                        help="wall-time limit [s] (default 60 + 30 x sim seconds)")
-    parser.add_argument("--bringup", default="", help="bringup YAML with the demo graph's nodes in /gripper "
-                        "(default config/bringup_gripper.yaml)")
+    parser.add_argument(
+        "--timeout",
+        type=positive_float,
+        default=None,
+        help="wall-time limit [s] (default 60 + 30 x sim seconds)",
+    )
+    parser.add_argument(
+        "--bringup",
+        default="",
+        help="bringup YAML with the demo graph's nodes in /gripper "
+        "(default config/bringup_gripper.yaml)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     return parser
 
@@ -348,10 +447,19 @@ def main(argv: list[str] | None = None) -> int:
     timeout = args.timeout or 60.0 + 30.0 * args.sim_seconds
     echo = not args.quiet
     if echo:
-        print(f"piezo_ros soak: {args.sim_seconds:g} s of simulated time of the demo graph", flush=True)
+        print(
+            f"piezo_ros soak: {args.sim_seconds:g} s of simulated time of the demo graph",
+            flush=True,
+        )
     try:
-        fig = run_soak(args.sim_seconds, bag_dir=bag.resolve(), log_dir=out.parent / f"soak_logs_{stamp}",
-                       timeout=timeout, echo=echo, bringup=Path(args.bringup) if args.bringup else None)
+        fig = run_soak(
+            args.sim_seconds,
+            bag_dir=bag.resolve(),
+            log_dir=out.parent / f"soak_logs_{stamp}",
+            timeout=timeout,
+            echo=echo,
+            bringup=Path(args.bringup) if args.bringup else None,
+        )
     except KeyboardInterrupt:
         print("soak: interrupted; graph stopped", file=sys.stderr)
         return 130
@@ -366,11 +474,13 @@ def main(argv: list[str] | None = None) -> int:
     if not args.keep_bag:
         shutil.rmtree(bag, ignore_errors=True)
     if echo:
-        print(f"  {fig['sim_seconds']:g} s simulated in {fig['wall_seconds']:g} s wall; "
-              f"{fig['messages_recorded']} of {fig['messages_sent']} messages recorded "
-              f"({fig['messages_lost']} lost); peak RSS {fig['peak_rss_mb_start']:.1f} -> "
-              f"{fig['peak_rss_mb_end']:.1f} MB; late samples {fig['late_samples']}; "
-              f"grasps {fig['grasps_completed']}")
+        print(
+            f"  {fig['sim_seconds']:g} s simulated in {fig['wall_seconds']:g} s wall; "
+            f"{fig['messages_recorded']} of {fig['messages_sent']} messages recorded "
+            f"({fig['messages_lost']} lost); peak RSS {fig['peak_rss_mb_start']:.1f} -> "
+            f"{fig['peak_rss_mb_end']:.1f} MB; late samples {fig['late_samples']}; "
+            f"grasps {fig['grasps_completed']}"
+        )
         for name, ok in fig["checks"].items():
             print(f"  {'ok  ' if ok else 'FAIL'} {name}")
         print(f"  figures: {out}")

@@ -4,14 +4,20 @@ The types give one wording for every "not a number" / range error; each raises
 ``argparse.ArgumentTypeError``, which argparse turns into its one-line usage error (exit 2),
 never a traceback.
 """
+
 from __future__ import annotations
 
 import argparse
 import math
 from typing import Any
 
-__all__ = ["finite_float", "non_negative_float", "non_negative_int", "positive_float",
-           "strict_json"]
+__all__ = [
+    "finite_float",
+    "non_negative_float",
+    "non_negative_int",
+    "positive_float",
+    "strict_json",
+]
 
 
 def _number(text: str) -> float:

@@ -9,6 +9,7 @@
 Selectors are ``TOPIC.FIELD[INDEX]...`` (``/stage/joint_states.position[0]``). Bad input
 exits non-zero with one line on stderr; a damaged bag gives what was readable and exit 1.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -16,7 +17,7 @@ import dataclasses
 import json
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from piezo_ros.cli._common import non_negative_float, positive_float, strict_json
 
@@ -33,7 +34,9 @@ def topic_type(text: str) -> tuple[str, str]:
     """argparse type: ``TOPIC=pkg/msg/Type``."""
     topic, eq, msgtype = text.partition("=")
     if not eq or not topic.startswith("/") or msgtype.count("/") != 2:
-        msg = f"{text!r} must be TOPIC=pkg/msg/Type, e.g. /fsm/command=std_msgs/msg/Float64MultiArray"
+        msg = (
+            f"{text!r} must be TOPIC=pkg/msg/Type, e.g. /fsm/command=std_msgs/msg/Float64MultiArray"
+        )
         raise argparse.ArgumentTypeError(msg)
     return topic, msgtype
 
@@ -53,34 +56,60 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("bag")
     p.add_argument("selectors", nargs="+", metavar="SELECTOR", help="TOPIC.FIELD[INDEX]...")
     p.add_argument("-o", "--output", required=True, help="OUT.png")
-    p.add_argument("--xy", action="store_true",
-                   help="plot the second and later selectors against the first")
+    p.add_argument(
+        "--xy", action="store_true", help="plot the second and later selectors against the first"
+    )
 
     p = sub.add_parser("export", help="CSV or NPZ of selected fields")
     p.add_argument("bag")
     p.add_argument("selectors", nargs="+", metavar="SELECTOR")
     p.add_argument("-o", "--output", required=True, help="OUT.csv or OUT.npz")
-    p.add_argument("--resample", type=positive_float, metavar="HZ",
-                   help="linear interpolation onto one uniform time base [Hz] "
-                        "(default: the union of the stamps, empty cells elsewhere)")
-    p.add_argument("--relative", action="store_true",
-                   help="time from the first exported sample instead of the bag's stamps")
+    p.add_argument(
+        "--resample",
+        type=positive_float,
+        metavar="HZ",
+        help="linear interpolation onto one uniform time base [Hz] "
+        "(default: the union of the stamps, empty cells elsewhere)",
+    )
+    p.add_argument(
+        "--relative",
+        action="store_true",
+        help="time from the first exported sample instead of the bag's stamps",
+    )
 
     p = sub.add_parser("import", help="lab data (CSV, NPY, NPZ) into a new bag")
     p.add_argument("sources", nargs="+", metavar="SOURCE", help="data files (.csv .npy .npz)")
     p.add_argument("-o", "--output", required=True, help="bag directory to create")
-    p.add_argument("--map", dest="mapping", action="append", required=True,
-                   metavar="SELECTOR=COLUMN",
-                   help="e.g. /fsm/joint_states.position[0]=y_100mV_train[:,0,0,:] "
-                        "(CSV header name, NPZ key or NPY stem; numpy-style index)")
+    p.add_argument(
+        "--map",
+        dest="mapping",
+        action="append",
+        required=True,
+        metavar="SELECTOR=COLUMN",
+        help="e.g. /fsm/joint_states.position[0]=y_100mV_train[:,0,0,:] "
+        "(CSV header name, NPZ key or NPY stem; numpy-style index)",
+    )
     when = p.add_mutually_exclusive_group(required=True)
     when.add_argument("--rate", type=positive_float, metavar="HZ", help="sample rate [Hz]")
-    when.add_argument("--time", dest="time_column", metavar="COLUMN",
-                      help="column with the sample times [s]")
-    p.add_argument("--start", type=non_negative_float, default=0.0, metavar="S",
-                   help="time of the first sample [s] (default 0)")
-    p.add_argument("--type", dest="types", type=topic_type, action="append", default=[],
-                   metavar="TOPIC=TYPE", help="message type of a topic (default from its name)")
+    when.add_argument(
+        "--time", dest="time_column", metavar="COLUMN", help="column with the sample times [s]"
+    )
+    p.add_argument(
+        "--start",
+        type=non_negative_float,
+        default=0.0,
+        metavar="S",
+        help="time of the first sample [s] (default 0)",
+    )
+    p.add_argument(
+        "--type",
+        dest="types",
+        type=topic_type,
+        action="append",
+        default=[],
+        metavar="TOPIC=TYPE",
+        help="message type of a topic (default from its name)",
+    )
     p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
 
     p = sub.add_parser("compare", help="two bags overlaid on one time axis, with the difference")
@@ -122,7 +151,7 @@ def _check_output(out: str, suffixes: tuple[str, ...]) -> None:
         raise ConfigError(msg)
 
 
-def _empty(series: dict) -> str | None:  # type: ignore[type-arg]
+def _empty(series: dict[str, Any]) -> str | None:
     for key, s in series.items():
         if len(s) == 0:
             return key
@@ -135,7 +164,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
     info = bag_info(args.bag)
     if args.json:
         data = {**dataclasses.asdict(info), "duration_s": info.duration_s}
-        print(json.dumps(strict_json(data), indent=2, default=str))     # Paths as text
+        print(json.dumps(strict_json(data), indent=2, default=str))  # Paths as text
     else:
         print(format_info(info))
     if not info.complete:
@@ -188,7 +217,9 @@ def _cmd_import(args: argparse.Namespace) -> int:
         storage=args.storage,
     )
     counts = ", ".join(f"{k}: {v}" for k, v in result.counts.items())
-    print(f"wrote {result.path}: {result.samples} samples over {result.duration_s:.6f} s ({counts})")
+    print(
+        f"wrote {result.path}: {result.samples} samples over {result.duration_s:.6f} s ({counts})"
+    )
     return EXIT_OK
 
 

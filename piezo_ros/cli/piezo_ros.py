@@ -6,6 +6,7 @@
 with its parameters from config/; Ctrl-C (SIGINT) stops them all, and a node that exits on its
 own with a non-zero code is reported.  launch/*.launch.py reads the same bringup file.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -33,7 +34,7 @@ from piezo_ros.process import (
 
 __all__ = ["build_parser", "launch", "main", "run_executable"]
 
-DEFAULT_STOP_TIMEOUT = 5.0   # [s] SIGINT -> SIGTERM -> SIGKILL grace per stage
+DEFAULT_STOP_TIMEOUT = 5.0  # [s] SIGINT -> SIGTERM -> SIGKILL grace per stage
 
 
 # ---------------------------------------------------------------- ros2run, re-done
@@ -103,8 +104,10 @@ def launch(bringup: Bringup, *, out: Any = None, stop_timeout: float = DEFAULT_S
                     label = p.spec.name
                     if rc != 0:
                         crashed = True
-                        out.write(f"[launch] ERROR: {label} (pid {p.popen.pid}) crashed: "
-                                  f"{_describe_rc(rc)}\n")
+                        out.write(
+                            f"[launch] ERROR: {label} (pid {p.popen.pid}) crashed: "
+                            f"{_describe_rc(rc)}\n"
+                        )
                     else:
                         out.write(f"[launch] {label} (pid {p.popen.pid}) exited cleanly\n")
                     out.flush()
@@ -162,19 +165,32 @@ def _stop_all(procs: list[_Proc], out: Any, timeout: float) -> bool:
 def build_parser() -> argparse.ArgumentParser:
     """piezo-ros run | launch | list."""
     parser = argparse.ArgumentParser(
-        prog="piezo-ros", description=__doc__.split("\n\n")[0] if __doc__ else None)
+        prog="piezo-ros", description=__doc__.split("\n\n")[0] if __doc__ else None
+    )
     sub = parser.add_subparsers(dest="verb", required=True)
     run = sub.add_parser("run", help="run one node executable (as `ros2 run piezo_ros <node>`)")
-    run.add_argument("executable", help="e.g. plant_node, controller_node, reference_node "
-                     "(a leading package name piezo_ros is accepted, as in ros2 run)")
+    run.add_argument(
+        "executable",
+        help="e.g. plant_node, controller_node, reference_node "
+        "(a leading package name piezo_ros is accepted, as in ros2 run)",
+    )
     run.add_argument("--prefix", default="", help="command prefix, e.g. 'gdb -ex run --args'")
-    run.add_argument("argv", nargs=argparse.REMAINDER, help="passed on, e.g. --ros-args -p mode:=lockstep")
+    run.add_argument(
+        "argv", nargs=argparse.REMAINDER, help="passed on, e.g. --ros-args -p mode:=lockstep"
+    )
     lau = sub.add_parser("launch", help="start every node of a bringup YAML, each its own process")
-    lau.add_argument("bringup", help="bringup YAML (a path, or a name in config/, e.g. bringup_stage.yaml)")
-    lau.add_argument("--stop-timeout", type=positive_float, default=DEFAULT_STOP_TIMEOUT,
-                     help=f"grace per stop stage [s] (default {DEFAULT_STOP_TIMEOUT})")
-    lau.add_argument("--print", action="store_true", dest="dry_run",
-                     help="print the command lines and exit")
+    lau.add_argument(
+        "bringup", help="bringup YAML (a path, or a name in config/, e.g. bringup_stage.yaml)"
+    )
+    lau.add_argument(
+        "--stop-timeout",
+        type=positive_float,
+        default=DEFAULT_STOP_TIMEOUT,
+        help=f"grace per stop stage [s] (default {DEFAULT_STOP_TIMEOUT})",
+    )
+    lau.add_argument(
+        "--print", action="store_true", dest="dry_run", help="print the command lines and exit"
+    )
     sub.add_parser("list", help="list the package's executables")
     return parser
 
@@ -191,7 +207,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.verb == "run":
             exe, rest = args.executable, list(args.argv)
             if exe == PACKAGE and rest and not rest[0].startswith("-"):
-                exe, rest = rest[0], rest[1:]     # `piezo-ros run piezo_ros plant_node`, as ros2 run
+                exe, rest = rest[0], rest[1:]  # `piezo-ros run piezo_ros plant_node`, as ros2 run
             path = executable_path(exe)
             prefix = args.prefix.split() if args.prefix else []
             if rest[:1] == ["--"]:

@@ -3,6 +3,7 @@
 ``fsm/``: the CubeSpec fine steering mirror (KU Leuven), 100 mV and 200 mV multisine sets,
 CC BY 4.0 (see ``fsm/LICENSE`` and ``fsm/README.md`` for the credit).
 """
+
 from __future__ import annotations
 
 from pathlib import Path

@@ -1,4 +1,5 @@
 """``python -m piezo_ros.demo``."""
+
 from piezo_ros.demo.cli import main
 
 raise SystemExit(main())

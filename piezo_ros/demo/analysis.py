@@ -1,4 +1,5 @@
 """The demo bag -> per-sample arrays -> the figures of Table 11.3 (Xu & Tan 2016) per scheme."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -13,8 +14,16 @@ from piezo_ros.demo.driver import NS, DemoError
 from piezo_ros.grasp import GraspMetrics, GraspPhase, grasp_metrics, phase_segments
 from piezo_ros.timebase import NS_PER_S, stamp_to_ns
 
-__all__ = ["BOOK_TABLE_11_3", "SCHEMES", "SETTLE_TIME", "Record", "analyse_bag", "format_summary",
-           "grasp_slices", "load_record"]
+__all__ = [
+    "BOOK_TABLE_11_3",
+    "SCHEMES",
+    "SETTLE_TIME",
+    "Record",
+    "analyse_bag",
+    "format_summary",
+    "grasp_slices",
+    "load_record",
+]
 
 SCHEMES = ("switching", "monitoring")
 # Table 11.3 (position RMSE [m], force RMSE [N], overall time [s])
@@ -22,7 +31,7 @@ BOOK_TABLE_11_3 = {
     "switching": {"position_rmse_m": 0.202e-6, "force_rmse_n": 0.747e-3, "overall_time_s": 5.29},
     "monitoring": {"position_rmse_m": 0.214e-6, "force_rmse_n": 1.135e-3, "overall_time_s": 5.96},
 }
-SETTLE_TIME = 0.1      # [s] left out of the position window after each phase start (docs/grasp.md)
+SETTLE_TIME = 0.1  # [s] left out of the position window after each phase start (docs/grasp.md)
 
 
 @dataclasses.dataclass
@@ -34,7 +43,7 @@ class Record:
     force: np.ndarray
     command: np.ndarray
     position_target: np.ndarray
-    phase: np.ndarray         # phase name in effect for each sample
+    phase: np.ndarray  # phase name in effect for each sample
     scheme: np.ndarray
     grip_force: float
 
@@ -57,7 +66,10 @@ def load_record(bag: Path, namespace: str = NS) -> Record:
     from piezo_ros.bag import read_messages
 
     NS = namespace
-    topics = [f"/{NS}/{t}" for t in ("joint_states", "force", "reference", "controller_state", "grasp_status")]
+    topics = [
+        f"/{NS}/{t}"
+        for t in ("joint_states", "force", "reference", "controller_state", "grasp_status")
+    ]
     msgs = read_messages(bag, topics)
     cols: dict[str, list[tuple[int, Any]]] = {t: [] for t in topics}
     for m in msgs:
@@ -91,9 +103,16 @@ def load_record(bag: Path, namespace: str = NS) -> Record:
     phase = np.array(["idle" if i < 0 else st[i][1].phase for i in idx], dtype=object)
     scheme = np.array(["" if i < 0 else st[i][1].scheme for i in idx], dtype=object)
     grip = [m.force_target for _, m in st if math.isfinite(m.force_target)]
-    return Record(t=t_ns / NS_PER_S, position=position, force=force, command=command,
-                  position_target=target, phase=phase, scheme=scheme,
-                  grip_force=float(grip[-1]) if grip else 20e-3)
+    return Record(
+        t=t_ns / NS_PER_S,
+        position=position,
+        force=force,
+        command=command,
+        position_target=target,
+        phase=phase,
+        scheme=scheme,
+        grip_force=float(grip[-1]) if grip else 20e-3,
+    )
 
 
 def grasp_slices(rec: Record, schemes: tuple[str, ...]) -> dict[str, slice]:
@@ -110,35 +129,52 @@ def grasp_slices(rec: Record, schemes: tuple[str, ...]) -> dict[str, slice]:
     return out
 
 
-def analyse_bag(bag: Path, schemes: tuple[str, ...] = SCHEMES, namespace: str = NS,
-                rec: Record | None = None) -> dict[str, Any]:
+def analyse_bag(
+    bag: Path, schemes: tuple[str, ...] = SCHEMES, namespace: str = NS, rec: Record | None = None
+) -> dict[str, Any]:
     """Table 11.3 figures per scheme from the demo bag (windows: piezo_ros.grasp.metrics)."""
     rec = load_record(bag, namespace) if rec is None else rec
     out: dict[str, Any] = {"bag": str(bag), "schemes": {}}
     for scheme, sl in grasp_slices(rec, schemes).items():
-        m: GraspMetrics = grasp_metrics(rec.t[sl], rec.phase[sl], rec.position[sl], rec.position_target[sl],
-                                        rec.force[sl], rec.grip_force, rec.command[sl], settle_time=SETTLE_TIME)
+        m: GraspMetrics = grasp_metrics(
+            rec.t[sl],
+            rec.phase[sl],
+            rec.position[sl],
+            rec.position_target[sl],
+            rec.force[sl],
+            rec.grip_force,
+            rec.command[sl],
+            settle_time=SETTLE_TIME,
+        )
         d = m.to_dict()
         d["phases"] = [list(s) for s in phase_segments(rec.t[sl], rec.phase[sl])]
         d["book"] = BOOK_TABLE_11_3.get(scheme, {})
         d["samples"] = int(sl.stop - sl.start)
-        d["missing_samples"] = int(np.sum(~np.isfinite(rec.position[sl]) | ~np.isfinite(rec.force[sl])))
+        d["missing_samples"] = int(
+            np.sum(~np.isfinite(rec.position[sl]) | ~np.isfinite(rec.force[sl]))
+        )
         out["schemes"][scheme] = strict_json(d)
     return out
 
 
 def format_summary(summary: dict[str, Any]) -> str:
     """The Table 11.3 comparison in micrometres and millinewtons."""
+
     def f(v: Any, scale: float, digits: int = 3) -> str:
         return "   -  " if v is None else f"{v * scale:.{digits}f}"
 
-    lines = ["scheme        position RMSE um    force RMSE mN     overall time s   max jump V  max in-phase dV",
-             "              demo     book       demo    book      demo    book",]
+    lines = [
+        "scheme        position RMSE um    force RMSE mN     overall time s   "
+        "max jump V  max in-phase dV",
+        "              demo     book       demo    book      demo    book",
+    ]
     for scheme, m in summary["schemes"].items():
         b = m.get("book", {})
         lines.append(
-            f"{scheme:12s}  {f(m['position_rmse_m'], 1e6)}    {f(b.get('position_rmse_m'), 1e6)}      "
+            f"{scheme:12s}  {f(m['position_rmse_m'], 1e6)}    "
+            f"{f(b.get('position_rmse_m'), 1e6)}      "
             f"{f(m['force_rmse_n'], 1e3)}   {f(b.get('force_rmse_n'), 1e3)}     "
             f"{f(m['overall_time_s'], 1, 2)}    {f(b.get('overall_time_s'), 1, 2)}     "
-            f"{f(m['max_command_jump_v'], 1, 4)}      {f(m['max_in_phase_step_v'], 1, 4)}")
+            f"{f(m['max_command_jump_v'], 1, 4)}      {f(m['max_in_phase_step_v'], 1, 4)}"
+        )
     return "\n".join(lines)

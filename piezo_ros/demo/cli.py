@@ -1,4 +1,5 @@
 """``python -m piezo_ros.demo``: the demo's command line."""
+
 from __future__ import annotations
 
 import argparse
@@ -12,20 +13,35 @@ from piezo_ros.errors import PiezoError
 
 __all__ = ["build_parser", "main"]
 
-_DESCRIPTION = "grasp, hold and release a 300 um copper wire with both schemes of Xu & Tan (2016), ch. 11"
+_DESCRIPTION = (
+    "grasp, hold and release a 300 um copper wire with both schemes of Xu & Tan (2016), ch. 11"
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m piezo_ros.demo", description=_DESCRIPTION)
-    parser.add_argument("--output", default=DEFAULT_OUTPUT,
-                        help=f"output directory for the bag, summary.json and plots (default {DEFAULT_OUTPUT})")
-    parser.add_argument("--short", action="store_true",
-                        help=f"short run for tests: hold {SHORT_TIMINGS['hold_time']} s, ramps at "
-                             f"{SHORT_TIMINGS['approach_speed'] * 1e6:g} um/s")
-    parser.add_argument("--schemes", default=",".join(SCHEMES),
-                        help="comma-separated schemes to run (default switching,monitoring)")
-    parser.add_argument("--bringup", default=DEFAULT_BRINGUP, help=f"bringup YAML (default {DEFAULT_BRINGUP})")
-    parser.add_argument("--timeout", type=float, default=180.0, help="wall-time limit per grasp [s] (default 180)")
+    parser.add_argument(
+        "--output",
+        default=DEFAULT_OUTPUT,
+        help=f"output directory for the bag, summary.json and plots (default {DEFAULT_OUTPUT})",
+    )
+    parser.add_argument(
+        "--short",
+        action="store_true",
+        help=f"short run for tests: hold {SHORT_TIMINGS['hold_time']} s, ramps at "
+        f"{SHORT_TIMINGS['approach_speed'] * 1e6:g} um/s",
+    )
+    parser.add_argument(
+        "--schemes",
+        default=",".join(SCHEMES),
+        help="comma-separated schemes to run (default switching,monitoring)",
+    )
+    parser.add_argument(
+        "--bringup", default=DEFAULT_BRINGUP, help=f"bringup YAML (default {DEFAULT_BRINGUP})"
+    )
+    parser.add_argument(
+        "--timeout", type=float, default=180.0, help="wall-time limit per grasp [s] (default 180)"
+    )
     parser.add_argument("--namespace", default=NS, help=f"namespace of the graph (default {NS})")
     return parser
 
@@ -42,10 +58,19 @@ def main(argv: list[str] | None = None) -> int:
         print(f"demo: --timeout {args.timeout!r}: must be > 0", file=sys.stderr)
         return 2
     out = Path(args.output)
-    print(f"piezo_ros demo: grasp-hold-release of a 300 um copper wire ({', '.join(schemes)})", flush=True)
+    print(
+        f"piezo_ros demo: grasp-hold-release of a 300 um copper wire ({', '.join(schemes)})",
+        flush=True,
+    )
     try:
-        summary = run_demo(out, short=args.short, schemes=schemes, bringup=args.bringup, timeout=args.timeout,
-                           namespace=args.namespace.strip("/") or NS)
+        summary = run_demo(
+            out,
+            short=args.short,
+            schemes=schemes,
+            bringup=args.bringup,
+            timeout=args.timeout,
+            namespace=args.namespace.strip("/") or NS,
+        )
     except KeyboardInterrupt:
         print("demo: interrupted; graph stopped", file=sys.stderr)
         return 130
@@ -55,8 +80,10 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print("Table 11.3 (Xu & Tan 2016) beside this run:")
     print(format_summary(summary))
-    print(f"\nbag: {summary['bag']}\nsummary: {out / 'summary.json'}\nplots: "
-          + ", ".join(str(out / f"grasp_{s}.png") for s in summary["schemes"]))
+    print(
+        f"\nbag: {summary['bag']}\nsummary: {out / 'summary.json'}\nplots: "
+        + ", ".join(str(out / f"grasp_{s}.png") for s in summary["schemes"])
+    )
     print(f"wall time {summary['wall_time_s']:.1f} s")
     missing = [s for s in schemes if s not in summary["schemes"]]
     if missing:

@@ -4,6 +4,7 @@
 (:meth:`GraspDriver.keep_grasping`).  Both give the supervisor the same short timings in tests
 (:data:`SHORT_TIMINGS`).
 """
+
 from __future__ import annotations
 
 import time
@@ -16,7 +17,7 @@ from piezo_ros.process import NodeGraph
 __all__ = ["NS", "SHORT_TIMINGS", "DemoError", "GraspDriver"]
 
 NS = "gripper"
-SHORT_TIMINGS = {"hold_time": 0.6, "approach_speed": 1.0e-4}   # 0.6 s hold, 100 um/s ramps
+SHORT_TIMINGS = {"hold_time": 0.6, "approach_speed": 1.0e-4}  # 0.6 s hold, 100 um/s ramps
 _SCHEMES = ("switching", "monitoring")
 _RESTING = ("", "idle", "open", "aborted")
 
@@ -43,17 +44,19 @@ class GraspDriver:
         self.ns = namespace
         self.Grasp = Grasp
         self.client = self.node.create_client(Grasp, f"/{namespace}/grasp")
-        self.status: Any = None                     # the newest GraspStatus
-        self.plant: dict[str, str] = {}             # the newest plant_status values
+        self.status: Any = None  # the newest GraspStatus
+        self.plant: dict[str, str] = {}  # the newest plant_status values
         self.status_msgs = {"grasp_status": 0, "plant_status": 0}
-        self.requests = 0                           # grasps accepted (keep_grasping)
+        self.requests = 0  # grasps accepted (keep_grasping)
         self.refused = 0
         self._future: Any = None
         self._next_request = 0.0
-        self.node.create_subscription(GraspStatus, f"/{namespace}/grasp_status", self._on_status,
-                                      STATUS_QOS)
-        self.node.create_subscription(DiagnosticArray, f"/{namespace}/plant_status",
-                                      self._on_plant, STATUS_QOS)
+        self.node.create_subscription(
+            GraspStatus, f"/{namespace}/grasp_status", self._on_status, STATUS_QOS
+        )
+        self.node.create_subscription(
+            DiagnosticArray, f"/{namespace}/plant_status", self._on_plant, STATUS_QOS
+        )
 
     @property
     def phase(self) -> str:
@@ -77,8 +80,9 @@ class GraspDriver:
             if time.monotonic() >= end:
                 return
 
-    def spin_until(self, cond: Callable[[], bool], timeout: float, what: str,
-                   graph: NodeGraph) -> None:
+    def spin_until(
+        self, cond: Callable[[], bool], timeout: float, what: str, graph: NodeGraph
+    ) -> None:
         """Spin until ``cond()``; DemoError on timeout or when a node of ``graph`` exits."""
         deadline = time.monotonic() + timeout
         while not cond():
@@ -87,21 +91,25 @@ class GraspDriver:
                 raise DemoError(msg)
             dead = graph.crashed()
             if dead:
-                msg = (f"node(s) exited while waiting for {what}: {', '.join(dead)} "
-                       f"(see {graph.log_dir})")
+                msg = (
+                    f"node(s) exited while waiting for {what}: {', '.join(dead)} "
+                    f"(see {graph.log_dir})"
+                )
                 raise DemoError(msg)
             self.rclpy.spin_once(self.node, timeout_sec=0.05)
 
     def wired(self, recorder: bool = True) -> bool:
         """Every subscriber of the graph is matched (so the recorder misses nothing)."""
         n, r, ns = self.node, int(recorder), self.ns
-        return (self.client.service_is_ready()
-                and n.count_subscribers(f"/{ns}/joint_states") >= 2 + r
-                and n.count_subscribers(f"/{ns}/joint_states_sync") >= 1
-                and n.count_subscribers(f"/{ns}/force_estimate") >= 2 + r
-                and n.count_subscribers(f"/{ns}/controller_state") >= 1 + r   # supervisor
-                and n.count_subscribers(f"/{ns}/reference") >= 1 + r
-                and n.count_subscribers(f"/{ns}/grasp_status") >= 2 + r)
+        return (
+            self.client.service_is_ready()
+            and n.count_subscribers(f"/{ns}/joint_states") >= 2 + r
+            and n.count_subscribers(f"/{ns}/joint_states_sync") >= 1
+            and n.count_subscribers(f"/{ns}/force_estimate") >= 2 + r
+            and n.count_subscribers(f"/{ns}/controller_state") >= 1 + r  # supervisor
+            and n.count_subscribers(f"/{ns}/reference") >= 1 + r
+            and n.count_subscribers(f"/{ns}/grasp_status") >= 2 + r
+        )
 
     def _request(self, scheme: str) -> Any:
         req = self.Grasp.Request(action="grasp", scheme=scheme, force_target=0.0, hold_time=-1.0)
@@ -112,15 +120,16 @@ class GraspDriver:
         deadline = time.monotonic() + timeout
         while True:
             fut = self._request(scheme)
-            self.spin_until(fut.done, max(1.0, deadline - time.monotonic()), "the grasp service",
-                            graph)
+            self.spin_until(
+                fut.done, max(1.0, deadline - time.monotonic()), "the grasp service", graph
+            )
             res = fut.result()
             if res.accepted:
                 return
             if time.monotonic() > deadline:
                 msg = f"grasp ({scheme}) refused: {res.message}"
                 raise DemoError(msg)
-            time.sleep(0.2)     # e.g. still reconstructing the phase after start
+            time.sleep(0.2)  # e.g. still reconstructing the phase after start
 
     def keep_grasping(self) -> None:
         """Ask for the next grasp (alternating schemes) whenever the supervisor rests; call
@@ -132,7 +141,7 @@ class GraspDriver:
             self._future = None
             if res is not None and res.accepted:
                 self.requests += 1
-                self.status = None          # until the supervisor reports the new grasp
+                self.status = None  # until the supervisor reports the new grasp
             else:
                 self.refused += 1
                 self._next_request = time.monotonic() + 0.2

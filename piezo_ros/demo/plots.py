@@ -1,4 +1,5 @@
 """Plots of a demo run: position, force and command against time, phases shaded."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -9,11 +10,21 @@ from piezo_ros.grasp import phase_segments
 
 __all__ = ["plot_runs"]
 
-_PHASE_COLOURS = {"closing": "#cfe2f3", "contact": "#fce5cd", "hold": "#d9ead3", "opening": "#ead1dc"}
+_PHASE_COLOURS = {
+    "closing": "#cfe2f3",
+    "contact": "#fce5cd",
+    "hold": "#d9ead3",
+    "opening": "#ead1dc",
+}
 
 
-def plot_runs(bag: Path, output: Path, schemes: tuple[str, ...], namespace: str = NS,
-              rec: Record | None = None) -> list[Path]:
+def plot_runs(
+    bag: Path,
+    output: Path,
+    schemes: tuple[str, ...],
+    namespace: str = NS,
+    rec: Record | None = None,
+) -> list[Path]:
     """Position, force and command against time, phases shaded; one PNG per scheme."""
     import matplotlib
 
@@ -39,7 +50,9 @@ def plot_runs(bag: Path, output: Path, schemes: tuple[str, ...], namespace: str 
             if colour:
                 for ax in axes:
                     ax.axvspan(t0, t1, color=colour, alpha=0.6, lw=0)
-                axes[0].text((t0 + t1) / 2, axes[0].get_ylim()[1], name, ha="center", va="bottom", fontsize=8)
+                axes[0].text(
+                    (t0 + t1) / 2, axes[0].get_ylim()[1], name, ha="center", va="bottom", fontsize=8
+                )
         axes[0].legend(loc="upper right", fontsize=8)
         axes[1].legend(loc="upper right", fontsize=8)
         fig.suptitle(f"grasp-hold-release of a 300 um wire: {scheme} scheme (bag {bag.name})")

@@ -1,4 +1,5 @@
 """`make demo`: start the gripper graph, drive the grasps, analyse the bag, write the summary."""
+
 from __future__ import annotations
 
 import json
@@ -20,17 +21,29 @@ DEFAULT_OUTPUT = "demo_output"
 DEFAULT_BRINGUP = "bringup_gripper.yaml"
 
 
-def run_demo(output: Path, *, short: bool = False, schemes: tuple[str, ...] = SCHEMES,
-             bringup: str = DEFAULT_BRINGUP, timeout: float = 180.0, echo: bool = True,
-             namespace: str = NS) -> dict[str, Any]:
-    """Run the graph, drive the grasps, analyse the bag; return the summary (also written to disk)."""
+def run_demo(
+    output: Path,
+    *,
+    short: bool = False,
+    schemes: tuple[str, ...] = SCHEMES,
+    bringup: str = DEFAULT_BRINGUP,
+    timeout: float = 180.0,
+    echo: bool = True,
+    namespace: str = NS,
+) -> dict[str, Any]:
+    """Run the graph, drive the grasps, analyse the bag; return the summary (also on disk)."""
     output.mkdir(parents=True, exist_ok=True)
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S")
     bag = (output / f"grasp_{stamp}").resolve()
     sup: dict[str, Any] = dict(SHORT_TIMINGS) if short else {}
     overrides = {"recorder_node": {"output": str(bag)}, "supervisor_node": sup}
-    graph = NodeGraph(find_bringup(bringup), overrides, output / "logs", echo=echo,
-                  namespace=None if namespace == NS else namespace)
+    graph = NodeGraph(
+        find_bringup(bringup),
+        overrides,
+        output / "logs",
+        echo=echo,
+        namespace=None if namespace == NS else namespace,
+    )
     t0 = time.monotonic()
     driver: GraspDriver | None = None
     try:
@@ -52,7 +65,7 @@ def run_demo(output: Path, *, short: bool = False, schemes: tuple[str, ...] = SC
                     print(f"    [{s.phase}] {s.event}", flush=True)
                     last["phase"] = s.phase
                 if s.phase not in ("idle", "open", "aborted"):
-                    last["started"] = "yes"            # a status of this grasp, not a stale rest one
+                    last["started"] = "yes"  # a status of this grasp, not a stale rest one
                 return bool(last["started"]) and s.phase in ("open", "aborted")
 
             driver.spin_until(done, timeout, f"the {scheme} grasp to finish", graph)

@@ -2,6 +2,7 @@
 
 See docs/grasp.md.  The nodes force_observer_node and supervisor_node wrap these objects.
 """
+
 from __future__ import annotations
 
 from piezo_ros.grasp._types import ControlMode, GraspPhase, GraspScheme, SensorFault

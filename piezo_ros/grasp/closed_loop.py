@@ -4,6 +4,7 @@ The same objects the nodes wrap, run sample by sample (what the node graph does 
 the transport): y_k measured -> observer -> supervisor -> controller -> u_k -> plant.  Used by the
 tests (every transition, force bound, no jump at a switch) and as the demo's reference run.
 """
+
 from __future__ import annotations
 
 import copy
@@ -23,7 +24,8 @@ __all__ = ["GraspRun", "measure", "run_grasp"]
 
 
 def measure(plant: Any) -> Any:
-    """Sample k of the plant before command k acts (``peek()``/``measure()`` if offered, else a stepped copy)."""
+    """Sample k of the plant before command k acts (``peek()``/``measure()`` if offered, else a
+    stepped copy)."""
     for name in ("peek", "measure"):
         fn = getattr(plant, name, None)
         if fn is not None:
@@ -51,20 +53,41 @@ class GraspRun:
     grip_force: float = 20e-3
 
     def metrics(self, settle_time: float = 0.1) -> GraspMetrics:
-        return grasp_metrics(self.t, self.phase, self.position, self.position_target, self.force,
-                             self.grip_force, self.command, settle_time=settle_time)
+        return grasp_metrics(
+            self.t,
+            self.phase,
+            self.position,
+            self.position_target,
+            self.force,
+            self.grip_force,
+            self.command,
+            settle_time=settle_time,
+        )
 
 
-def run_grasp(plant: Any, position_controller: Any, force_controller: Any, observer: ForceObserver,
-              supervisor: GraspSupervisor, *, duration: float, scheme: GraspScheme | None = None,
-              start_at: float = 0.0, u0: float = 0.0, stop_when_open: bool = True,
-              hook: Callable[[int, float, Any], Any] | None = None) -> GraspRun:
-    """Run until ``duration`` [s] (or the grasp is over).  ``hook(k, t, y)`` may return a replacement
-    measurement (fault injection) or a ("request", action) tuple; it is called before each sample."""
+def run_grasp(
+    plant: Any,
+    position_controller: Any,
+    force_controller: Any,
+    observer: ForceObserver,
+    supervisor: GraspSupervisor,
+    *,
+    duration: float,
+    scheme: GraspScheme | None = None,
+    start_at: float = 0.0,
+    u0: float = 0.0,
+    stop_when_open: bool = True,
+    hook: Callable[[int, float, Any], Any] | None = None,
+) -> GraspRun:
+    """Run until ``duration`` [s] (or the grasp is over).  ``hook(k, t, y)`` may return a
+    replacement
+    measurement (fault injection) or a ("request", action) tuple; it is called before each
+    sample."""
     T = supervisor.params.sample_time
     n = round(duration / T)
-    rec: dict[str, list[Any]] = {k: [] for k in ("t", "phase", "mode", "x", "xt", "f", "ft", "fe",
-                                                  "xr", "fr", "u", "ok")}
+    rec: dict[str, list[Any]] = {
+        k: [] for k in ("t", "phase", "mode", "x", "xt", "f", "ft", "fe", "xr", "fr", "u", "ok")
+    }
     u = u0
     mode = ControlMode.POSITION
     y = measure(plant)
@@ -84,7 +107,7 @@ def run_grasp(plant: Any, position_controller: Any, force_controller: Any, obser
             requested = True
         est = observer.update(float(y.position), u, float(y.force))
         out = supervisor.update(t, float(y.position), est.force)
-        if out.mode is not mode:                    # bumpless: the new controller starts from u_{k-1}
+        if out.mode is not mode:  # bumpless: the new controller starts from u_{k-1}
             if out.mode is ControlMode.POSITION:
                 position_controller.reset(float(y.position), u)
             elif out.mode is ControlMode.FORCE:
@@ -97,20 +120,44 @@ def run_grasp(plant: Any, position_controller: Any, force_controller: Any, obser
         elif mode is ControlMode.FORCE:
             u = float(force_controller.update(out.force_target, est.force).u)
         # ControlMode.HOLD: u unchanged (constant voltage)
-        for key, val in (("t", t), ("phase", out.phase), ("mode", mode), ("x", y.position),
-                         ("xt", getattr(y, "position_true", math.nan)), ("f", y.force),
-                         ("ft", getattr(y, "force_true", math.nan)), ("fe", est.force),
-                         ("xr", out.position_target), ("fr", out.force_target), ("u", u),
-                         ("ok", est.sensor_ok)):
+        for key, val in (
+            ("t", t),
+            ("phase", out.phase),
+            ("mode", mode),
+            ("x", y.position),
+            ("xt", getattr(y, "position_true", math.nan)),
+            ("f", y.force),
+            ("ft", getattr(y, "force_true", math.nan)),
+            ("fe", est.force),
+            ("xr", out.position_target),
+            ("fr", out.force_target),
+            ("u", u),
+            ("ok", est.sensor_ok),
+        ):
             rec[key].append(val)
         plant.step(u)
         y = measure(plant)
-        if stop_when_open and requested and out.phase in (GraspPhase.OPEN, GraspPhase.ABORTED) \
-                and out.time_in_phase >= 0.05:
+        if (
+            stop_when_open
+            and requested
+            and out.phase in (GraspPhase.OPEN, GraspPhase.ABORTED)
+            and out.time_in_phase >= 0.05
+        ):
             break
     arr = {k: np.asarray(v, float) for k, v in rec.items() if k not in ("phase", "mode", "ok")}
-    return GraspRun(t=arr["t"], phase=rec["phase"], mode=rec["mode"], position=arr["x"],
-                    position_true=arr["xt"], force=arr["f"], force_true=arr["ft"], force_estimate=arr["fe"],
-                    position_target=arr["xr"], force_target=arr["fr"], command=arr["u"],
-                    sensor_ok=np.asarray(rec["ok"], bool),
-                    events=list(supervisor.events), grip_force=supervisor.active_params.grip_force)
+    return GraspRun(
+        t=arr["t"],
+        phase=rec["phase"],
+        mode=rec["mode"],
+        position=arr["x"],
+        position_true=arr["xt"],
+        force=arr["f"],
+        force_true=arr["ft"],
+        force_estimate=arr["fe"],
+        position_target=arr["xr"],
+        force_target=arr["fr"],
+        command=arr["u"],
+        sensor_ok=np.asarray(rec["ok"], bool),
+        events=list(supervisor.events),
+        grip_force=supervisor.active_params.grip_force,
+    )

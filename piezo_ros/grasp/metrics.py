@@ -11,14 +11,16 @@ Windows (the book: "RMSE describes the steady-state position/force tracking erro
 * command jump at a switch: |u_k - u_{k-1}| where sample k is the first of a new phase, compared
   with the largest per-sample change |u_k - u_{k-1}| with both samples inside one phase.
 """
+
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from piezo_ros.grasp._types import GraspPhase
 
@@ -46,11 +48,13 @@ class GraspMetrics:
         return asdict(self)
 
 
-def _phase_values(phase: Sequence[Any]) -> np.ndarray:
-    return np.asarray([p.value if isinstance(p, GraspPhase) else str(p) for p in phase], dtype=object)
+def _phase_values(phase: Iterable[Any]) -> np.ndarray:
+    return np.asarray(
+        [p.value if isinstance(p, GraspPhase) else str(p) for p in phase], dtype=object
+    )
 
 
-def phase_segments(t: Sequence[float], phase: Sequence[Any]) -> list[tuple[str, float, float]]:
+def phase_segments(t: npt.ArrayLike, phase: Iterable[Any]) -> list[tuple[str, float, float]]:
     """Runs of equal phase -> [(phase, t_start, t_end)] (t_end = start of the next run)."""
     tt = np.asarray(t, float)
     ph = _phase_values(phase)
@@ -71,9 +75,17 @@ def _rms(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(x * x))) if len(x) else math.nan
 
 
-def grasp_metrics(t: Sequence[float], phase: Sequence[Any], position: Sequence[float],
-                  position_target: Sequence[float], force: Sequence[float], grip_force: float,
-                  command: Sequence[float], *, settle_time: float = 0.1) -> GraspMetrics:
+def grasp_metrics(
+    t: npt.ArrayLike,
+    phase: Iterable[Any],
+    position: npt.ArrayLike,
+    position_target: npt.ArrayLike,
+    force: npt.ArrayLike,
+    grip_force: float,
+    command: npt.ArrayLike,
+    *,
+    settle_time: float = 0.1,
+) -> GraspMetrics:
     """Table 11.3 figures of one grasp from aligned per-sample arrays (see module docstring).
 
     ``phase[k]`` is the phase under which command k was computed; position/force are the sensor
@@ -100,7 +112,9 @@ def grasp_metrics(t: Sequence[float], phase: Sequence[Any], position: Sequence[f
     hold_mask = ph == GraspPhase.HOLD.value
     position_rmse = _rms(x[pos_mask] - xr[pos_mask])
     force_rmse = _rms(f[hold_mask] - grip_force)
-    grasping = np.isin(ph, [GraspPhase.CLOSING.value, GraspPhase.CONTACT.value, GraspPhase.HOLD.value])
+    grasping = np.isin(
+        ph, [GraspPhase.CLOSING.value, GraspPhase.CONTACT.value, GraspPhase.HOLD.value]
+    )
     max_force = float(np.nanmax(f[grasping])) if grasping.any() else math.nan
     hold_mean = float(np.nanmean(f[hold_mask])) if hold_mask.any() else math.nan
     # overall time: first CLOSING sample to the first OPEN/ABORTED sample after it
@@ -115,13 +129,21 @@ def grasp_metrics(t: Sequence[float], phase: Sequence[Any], position: Sequence[f
     switch_idx = np.flatnonzero(ph[1:] != ph[:-1]) + 1 if n > 1 else np.zeros(0, int)
     inside = np.ones(len(du), bool)
     inside[switch_idx - 1] = False
-    switches = [{"t": float(tt[k]), "from": str(ph[k - 1]), "to": str(ph[k]), "jump_v": float(du[k - 1])}
-                for k in switch_idx]
+    switches: list[dict[str, Any]] = [
+        {"t": float(tt[k]), "from": str(ph[k - 1]), "to": str(ph[k]), "jump_v": float(du[k - 1])}
+        for k in switch_idx
+    ]
     # the switches that matter are those between controllers inside the grasp (not rest -> closing)
     jumps = [s["jump_v"] for s in switches]
     return GraspMetrics(
-        position_rmse_m=position_rmse, force_rmse_n=force_rmse, overall_time_s=overall,
+        position_rmse_m=position_rmse,
+        force_rmse_n=force_rmse,
+        overall_time_s=overall,
         max_command_jump_v=float(max(jumps)) if jumps else 0.0,
         max_in_phase_step_v=float(du[inside].max()) if inside.any() else 0.0,
-        max_force_n=max_force, hold_force_mean_n=hold_mean,
-        position_samples=int(pos_mask.sum()), force_samples=int(hold_mask.sum()), switches=switches)
+        max_force_n=max_force,
+        hold_force_mean_n=hold_mean,
+        position_samples=int(pos_mask.sum()),
+        force_samples=int(hold_mask.sum()),
+        switches=switches,
+    )

@@ -5,6 +5,7 @@ closing ramp).  It listens for a short window and decides from, in order: a rece
 another publisher (the previous instance, if it still runs), then the controller's mode and the
 slope of its reference, the force estimate and the observer's contact flag.
 """
+
 from __future__ import annotations
 
 import math
@@ -19,16 +20,16 @@ __all__ = ["Observed", "Reconstruction", "reconstruct_phase"]
 class Observed:
     """What the restarted supervisor heard during its listening window (None = not heard)."""
 
-    status_phase: str | None = None         # grasp_status.phase of another publisher
+    status_phase: str | None = None  # grasp_status.phase of another publisher
     status_scheme: str | None = None
-    status_time_in_phase: float = 0.0       # [s]
-    status_age: float = math.inf            # [s] since that status was stamped
+    status_time_in_phase: float = 0.0  # [s]
+    status_age: float = math.inf  # [s] since that status was stamped
     controller_algorithm: str | None = None  # controller_state.algorithm ("force_pid", "dsmc", ...)
     controller_holding: bool | None = None  # controller_state.holding
-    reference_slope: float | None = None    # d(controller_state.reference)/dt in position mode [m/s]
-    force: float | None = None              # force estimate [N]
-    contact: bool | None = None             # observer's contact flag
-    position: float = math.nan              # [m]
+    reference_slope: float | None = None  # d(controller_state.reference)/dt in position mode [m/s]
+    force: float | None = None  # force estimate [N]
+    contact: bool | None = None  # observer's contact flag
+    position: float = math.nan  # [m]
 
 
 @dataclass(frozen=True, slots=True)
@@ -39,9 +40,15 @@ class Reconstruction:
     reason: str
 
 
-def reconstruct_phase(obs: Observed, *, contact_force: float, home_position: float,
-                      home_tolerance: float, max_status_age: float = 1.0,
-                      slope_threshold: float = 5e-6) -> Reconstruction:
+def reconstruct_phase(
+    obs: Observed,
+    *,
+    contact_force: float,
+    home_position: float,
+    home_tolerance: float,
+    max_status_age: float = 1.0,
+    slope_threshold: float = 5e-6,
+) -> Reconstruction:
     """Decide which phase to resume in (pure; see module docstring for the order of evidence)."""
     if obs.status_phase is not None and obs.status_age <= max_status_age:
         try:
@@ -50,29 +57,59 @@ def reconstruct_phase(obs: Observed, *, contact_force: float, home_position: flo
         except ValueError:
             pass
         else:
-            return Reconstruction(phase, scheme, obs.status_time_in_phase + obs.status_age,
-                                  f"restored from grasp_status ({phase.value}, {obs.status_age:.2f} s old)")
+            return Reconstruction(
+                phase,
+                scheme,
+                obs.status_time_in_phase + obs.status_age,
+                f"restored from grasp_status ({phase.value}, {obs.status_age:.2f} s old)",
+            )
     force = obs.force if obs.force is not None and math.isfinite(obs.force) else None
     in_contact = bool(obs.contact) or (force is not None and abs(force) >= contact_force)
     algorithm = (obs.controller_algorithm or "").lower()
-    slope = obs.reference_slope if obs.reference_slope is not None and math.isfinite(obs.reference_slope) else 0.0
+    slope = (
+        obs.reference_slope
+        if obs.reference_slope is not None and math.isfinite(obs.reference_slope)
+        else 0.0
+    )
     fdesc = "?" if force is None else f"{force * 1e3:.2f} mN"
     if in_contact:
         if algorithm == "force_pid":
-            return Reconstruction(GraspPhase.HOLD, GraspScheme.SWITCHING, 0.0,
-                                  f"restored: in contact (f = {fdesc}) under force control -> hold")
+            return Reconstruction(
+                GraspPhase.HOLD,
+                GraspScheme.SWITCHING,
+                0.0,
+                f"restored: in contact (f = {fdesc}) under force control -> hold",
+            )
         if obs.controller_holding:
-            return Reconstruction(GraspPhase.HOLD, GraspScheme.MONITORING, 0.0,
-                                  f"restored: in contact (f = {fdesc}) with the command held -> hold")
+            return Reconstruction(
+                GraspPhase.HOLD,
+                GraspScheme.MONITORING,
+                0.0,
+                f"restored: in contact (f = {fdesc}) with the command held -> hold",
+            )
         if slope < -slope_threshold:
-            return Reconstruction(GraspPhase.OPENING, None, 0.0,
-                                  f"restored: in contact (f = {fdesc}), reference moving away -> opening")
-        return Reconstruction(GraspPhase.CONTACT, GraspScheme.MONITORING, 0.0,
-                              f"restored: in contact (f = {fdesc}) under position control -> contact")
+            return Reconstruction(
+                GraspPhase.OPENING,
+                None,
+                0.0,
+                f"restored: in contact (f = {fdesc}), reference moving away -> opening",
+            )
+        return Reconstruction(
+            GraspPhase.CONTACT,
+            GraspScheme.MONITORING,
+            0.0,
+            f"restored: in contact (f = {fdesc}) under position control -> contact",
+        )
     if slope > slope_threshold:
-        return Reconstruction(GraspPhase.CLOSING, None, 0.0, "restored: no contact, reference closing -> closing")
+        return Reconstruction(
+            GraspPhase.CLOSING, None, 0.0, "restored: no contact, reference closing -> closing"
+        )
     if slope < -slope_threshold:
-        return Reconstruction(GraspPhase.OPENING, None, 0.0, "restored: no contact, reference opening -> opening")
+        return Reconstruction(
+            GraspPhase.OPENING, None, 0.0, "restored: no contact, reference opening -> opening"
+        )
     if math.isfinite(obs.position) and abs(obs.position - home_position) <= home_tolerance:
         return Reconstruction(GraspPhase.OPEN, None, 0.0, "restored: at home, no contact -> open")
-    return Reconstruction(GraspPhase.IDLE, None, 0.0, "restored: no contact, not moving -> idle (holding position)")
+    return Reconstruction(
+        GraspPhase.IDLE, None, 0.0, "restored: no contact, not moving -> idle (holding position)"
+    )

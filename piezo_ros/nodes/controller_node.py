@@ -10,6 +10,7 @@ command and measurement).  A wall-clock watchdog holds a safe command and report
 measurement arrives for ``watchdog_periods`` sample periods (at least
 ``watchdog_min_timeout``); NaN/inf and out-of-order inputs are rejected with a logged error.
 """
+
 from __future__ import annotations
 
 import math
@@ -54,36 +55,100 @@ _check_gains = reason_from(parse_gains)
 
 PARAMS = (
     ParamSpec("algorithm", "pid", "position controller", choices=_ALGORITHMS),
-    *(ParamSpec(f"gains.{a}", "",
-                f"YAML mapping of {a} parameters overriding `config` (\"\" = config or the "
-                "algorithm's defaults)", check=_check_gains)
-      for a in (*_ALGORITHMS, *_FORCE_ALGORITHMS)),
-    ParamSpec("gains", "", "start-up shorthand: YAML mapping for the starting `algorithm` "
-              "(gains.<algorithm> overrides it key by key; at run time set gains.<algorithm>)",
-              check=_check_gains, read_only=True),
-    ParamSpec("force_algorithm", "force_pid", "controller used in force mode",
-              choices=_FORCE_ALGORITHMS),
-    ParamSpec("force_gains", "", "start-up shorthand: YAML mapping for `force_algorithm` "
-              "(gains.force_pid overrides it)", check=_check_gains, read_only=True),
-    ParamSpec("config", "", "controller YAML (model + gains per algorithm, config/controller_*.yaml); "
-              "empty = model from `plant`", read_only=True),
-    ParamSpec("plant", "ch4_stage", "plant preset or YAML path the model comes from when `config` "
-              "is empty", read_only=True),
-    ParamSpec("watchdog_periods", 100, "sample periods without a measurement before the watchdog "
-              "holds", lo=1, hi=10**9),
-    ParamSpec("watchdog_min_timeout", 0.25, "lower bound of the watchdog timeout (wall time; "
-              "lock-step runs slower than real time)", "s", lo=1.0e-3, hi=3600.0),
-    ParamSpec("watchdog_action", "hold_last", "hold_last: keep the last command (the plant holds "
-              "it); safe_command: publish safe_command", choices=("hold_last", "safe_command")),
-    ParamSpec("safe_command", 0.0, "command published when the watchdog trips with "
-              "watchdog_action = safe_command", "V", lo=-1.0e4, hi=1.0e4),
-    ParamSpec("stuck_samples", 0, "identical consecutive measurements that count as a stuck "
-              "sensor, 0 = off", lo=0, hi=10**9),
+    *(
+        ParamSpec(
+            f"gains.{a}",
+            "",
+            f'YAML mapping of {a} parameters overriding `config` ("" = config or the '
+            "algorithm's defaults)",
+            check=_check_gains,
+        )
+        for a in (*_ALGORITHMS, *_FORCE_ALGORITHMS)
+    ),
+    ParamSpec(
+        "gains",
+        "",
+        "start-up shorthand: YAML mapping for the starting `algorithm` "
+        "(gains.<algorithm> overrides it key by key; at run time set gains.<algorithm>)",
+        check=_check_gains,
+        read_only=True,
+    ),
+    ParamSpec(
+        "force_algorithm", "force_pid", "controller used in force mode", choices=_FORCE_ALGORITHMS
+    ),
+    ParamSpec(
+        "force_gains",
+        "",
+        "start-up shorthand: YAML mapping for `force_algorithm` (gains.force_pid overrides it)",
+        check=_check_gains,
+        read_only=True,
+    ),
+    ParamSpec(
+        "config",
+        "",
+        "controller YAML (model + gains per algorithm, config/controller_*.yaml); "
+        "empty = model from `plant`",
+        read_only=True,
+    ),
+    ParamSpec(
+        "plant",
+        "ch4_stage",
+        "plant preset or YAML path the model comes from when `config` is empty",
+        read_only=True,
+    ),
+    ParamSpec(
+        "watchdog_periods",
+        100,
+        "sample periods without a measurement before the watchdog holds",
+        lo=1,
+        hi=10**9,
+    ),
+    ParamSpec(
+        "watchdog_min_timeout",
+        0.25,
+        "lower bound of the watchdog timeout (wall time; lock-step runs slower than real time)",
+        "s",
+        lo=1.0e-3,
+        hi=3600.0,
+    ),
+    ParamSpec(
+        "watchdog_action",
+        "hold_last",
+        "hold_last: keep the last command (the plant holds it); safe_command: publish safe_command",
+        choices=("hold_last", "safe_command"),
+    ),
+    ParamSpec(
+        "safe_command",
+        0.0,
+        "command published when the watchdog trips with watchdog_action = safe_command",
+        "V",
+        lo=-1.0e4,
+        hi=1.0e4,
+    ),
+    ParamSpec(
+        "stuck_samples",
+        0,
+        "identical consecutive measurements that count as a stuck sensor, 0 = off",
+        lo=0,
+        hi=10**9,
+    ),
     ParamSpec("reference_buffer", 20000, "set-points kept for stamp matching", lo=2, hi=10**7),
-    ParamSpec("position_limit", 1.0e-3, "position set-points with |r| above this are rejected",
-              "m", lo=0.0, hi=1.0),
-    ParamSpec("force_limit", 1.0, "force set-points with |f| above this are rejected", "N",
-              lo=0.0, hi=1.0e3),
+    ParamSpec(
+        "position_limit",
+        1.0e-3,
+        "position set-points with |r| above this are rejected",
+        "m",
+        lo=0.0,
+        hi=1.0,
+    ),
+    ParamSpec(
+        "force_limit",
+        1.0,
+        "force set-points with |f| above this are rejected",
+        "N",
+        lo=0.0,
+        hi=1.0e3,
+    ),
 )
 
 
@@ -129,11 +194,11 @@ class ReferenceBuffer:
             buf.popleft()
         first = buf[0]
         if first[0] > t_ns:
-            last = buf[-1]          # everything is in the future: newest received
+            last = buf[-1]  # everything is in the future: newest received
             return last[1], last[2], last[1], last[3]
         nxt = buf[1] if len(buf) > 1 and buf[1][0] <= t_ns + period_ns else first
         if nxt[3]:
-            nxt = first             # a hold request carries no position to look ahead to
+            nxt = first  # a hold request carries no position to look ahead to
         return first[1], first[2], nxt[1], first[3]
 
 
@@ -151,20 +216,29 @@ class ControllerNode(ParameterizedNode):
         self.watched_subscription(JointState, "joint_states", self._on_measurement)
         self.watched_subscription(JointState, "reference", self._on_reference)
         self.watched_subscription(WrenchStamped, "force_estimate", self._on_force)
-        self._type_guard = TopicTypeGuard(self, {
-            "command": Command, "joint_states": JointState, "reference": JointState,
-            "force_estimate": WrenchStamped, "controller_state": ControllerState})
+        self._type_guard = TopicTypeGuard(
+            self,
+            {
+                "command": Command,
+                "joint_states": JointState,
+                "reference": JointState,
+                "force_estimate": WrenchStamped,
+                "controller_state": ControllerState,
+            },
+        )
         # plant_status is transient-local: a (re)started controller learns the command the
         # plant holds and starts from it, so a restart gives no command jump.
         self.create_subscription(DiagnosticArray, "plant_status", self._on_plant_status, STATUS_QOS)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
-        self._watchdog_timer = self.create_timer(self._watchdog_period(), self._watchdog,
-                                                 clock=wall)
+        self._watchdog_timer = self.create_timer(
+            self._watchdog_period(), self._watchdog, clock=wall
+        )
         v = self.values()
         self.get_logger().info(
             f"{v['algorithm']} on model {self._model.name!r}, T = {self._T * 1e6:.1f} us, "
             f"limits [{self._model.u_min:g}, {self._model.u_max:g}] V, "
-            f"watchdog {self._watchdog_timeout * 1e3:.0f} ms")
+            f"watchdog {self._watchdog_timeout * 1e3:.0f} ms"
+        )
 
     # ---------------------------------------------------------------- configuration
     def _configure(self, v: Mapping[str, Any]) -> None:
@@ -187,7 +261,7 @@ class ControllerNode(ParameterizedNode):
         self._last_meas_wall: float | None = None
         self._tripped = False
         self._stuck_count = 0
-        self._u_stuck_start = 0.0       # command when the identical readings began
+        self._u_stuck_start = 0.0  # command when the identical readings began
         self.rejected_references = 0
         self.rejected_measurements = 0
         self.samples = 0
@@ -206,9 +280,11 @@ class ControllerNode(ParameterizedNode):
 
         kind = ControllerKind.parse(algorithm)
         # config file < start-up shorthand (gains / force_gains) < gains.<algorithm>
-        gains = {**self._config_gains.get(kind.value, {}),
-                 **parse_gains(self._shorthand.get(kind.value, "")),
-                 **parse_gains(values[f"gains.{kind.value}"])}
+        gains = {
+            **self._config_gains.get(kind.value, {}),
+            **parse_gains(self._shorthand.get(kind.value, "")),
+            **parse_gains(values[f"gains.{kind.value}"]),
+        }
         try:
             return make_controller(kind, self._model, gains or None)
         except PiezoError as exc:
@@ -254,7 +330,8 @@ class ControllerNode(ParameterizedNode):
             self._pos_ctrl = self._swap(self._build(v["algorithm"], v), self._y_last)
             self.get_logger().info(
                 f"now {v['algorithm']} ({v['gains.' + v['algorithm']] or 'config/default gains'}),"
-                f" continuing from {self._u:.6g} V")
+                f" continuing from {self._u:.6g} V"
+            )
         force_keys = {"force_algorithm", f"gains.{v['force_algorithm']}"}
         if changed & force_keys and self._force_ctrl is not None:
             self._force_ctrl = self._swap(self._build(v["force_algorithm"], v), self._f_last)
@@ -279,28 +356,35 @@ class ControllerNode(ParameterizedNode):
             reason = self._refs.push(stamp_to_ns(msg.header.stamp), math.nan, math.nan, hold=True)
             if reason is not None:
                 self.rejected_references += 1
-                self.get_logger().error(f"hold request rejected: out of order, {reason}",
-                                        throttle_duration_sec=1.0)
+                self.get_logger().error(
+                    f"hold request rejected: out of order, {reason}", throttle_duration_sec=1.0
+                )
             return
         if not finite(pos) and not finite(force):
             self.rejected_references += 1
             self.get_logger().error(
                 f"reference rejected: position {pos!r} not finite (set-point ignored, "
-                f"{self.rejected_references} rejected)", throttle_duration_sec=1.0)
+                f"{self.rejected_references} rejected)",
+                throttle_duration_sec=1.0,
+            )
             return
         if (finite(pos) and abs(pos) > self._position_limit) or (
-                finite(force) and abs(force) > self._force_limit):
+            finite(force) and abs(force) > self._force_limit
+        ):
             self.rejected_references += 1
             self.get_logger().error(
                 f"reference rejected: position {pos!r} m / force {force!r} N beyond the limits "
-                f"{self._position_limit:g} m / {self._force_limit:g} N", throttle_duration_sec=1.0)
+                f"{self._position_limit:g} m / {self._force_limit:g} N",
+                throttle_duration_sec=1.0,
+            )
             return
         t_ns = stamp_to_ns(msg.header.stamp)
         reason = self._refs.push(t_ns, float(pos), float(force) if finite(force) else math.nan)
         if reason is not None:
             self.rejected_references += 1
-            self.get_logger().error(f"reference rejected: out of order, {reason}",
-                                    throttle_duration_sec=1.0)
+            self.get_logger().error(
+                f"reference rejected: out of order, {reason}", throttle_duration_sec=1.0
+            )
 
     def _adopt_held_command(self, msg: JointState) -> None:
         """First measurement: start from the command the plant holds (effort[0] [V])."""
@@ -336,7 +420,8 @@ class ControllerNode(ParameterizedNode):
             # far back in time: the plant was restarted (sim time from 0), not a late sample
             self.get_logger().warning(
                 f"measurement time jumped back {ns_to_s(self._t_last_ns - t_ns):.3f} s: plant "
-                "restarted; clearing set-points and continuing from the last command")
+                "restarted; clearing set-points and continuing from the last command"
+            )
             self._refs.clear()
             self._t_last_ns = None
             self._needs_reseed = True
@@ -344,7 +429,8 @@ class ControllerNode(ParameterizedNode):
             self.rejected_measurements += 1
             self.get_logger().error(
                 f"measurement stamp {t_ns} ns not after the previous {self._t_last_ns} ns; ignored",
-                throttle_duration_sec=1.0)
+                throttle_duration_sec=1.0,
+            )
             return
         self._t_last_ns = t_ns
         self._last_meas_wall = now
@@ -357,7 +443,7 @@ class ControllerNode(ParameterizedNode):
         elif (self.samples == 0 or self._needs_reseed) and math.isfinite(y):
             if self.samples == 0:
                 self._adopt_held_command(msg)
-            self._reseed_active(y)          # bumpless start from the plant's held command
+            self._reseed_active(y)  # bumpless start from the plant's held command
         stuck = self._update_stuck(y)
         r, f_ref, r_next, hold = self._refs.lookup_hold(t_ns, self._period_ns)
         if not hold:
@@ -380,20 +466,21 @@ class ControllerNode(ParameterizedNode):
             status = f"watchdog: measurement stuck for {self._stuck_count} samples"
         else:
             out = ctrl.update(ref, meas, ref_next)
-            u = self._u if out.holding else float(out.u)    # a hold repeats what was sent
+            u = self._u if out.holding else float(out.u)  # a hold repeats what was sent
             status = out.status
             if out.holding and not math.isfinite(meas):
                 what = "force estimate" if self._force_mode else "measurement"
-                self.get_logger().error(f"{what} {meas!r} not finite; holding {u:.6g} V",
-                                        throttle_duration_sec=1.0)
+                self.get_logger().error(
+                    f"{what} {meas!r} not finite; holding {u:.6g} V", throttle_duration_sec=1.0
+                )
             elif out.holding and len(self._refs) == 0:
                 status = "hold: no reference yet"
         if ctrl is not None and u != ctrl.u_last:
-            self._needs_reseed = True        # the core resumes from what was really sent
+            self._needs_reseed = True  # the core resumes from what was really sent
         self._y_last = y
         self._u = u
         self.samples += 1
-        self._cmd.header.stamp = msg.header.stamp     # the sample this command answers
+        self._cmd.header.stamp = msg.header.stamp  # the sample this command answers
         self._cmd.data = u
         self._pub_cmd.publish(self._cmd)
         self._publish_state(msg.header.stamp, ref, meas, u, out, stuck, status)
@@ -412,7 +499,8 @@ class ControllerNode(ParameterizedNode):
             self._stuck_count = 0
         if self._stuck_count == self._stuck_samples:
             self.get_logger().error(
-                f"measurement stuck at {y:.9g} m for {self._stuck_count} samples; holding")
+                f"measurement stuck at {y:.9g} m for {self._stuck_count} samples; holding"
+            )
         return self._stuck_count >= self._stuck_samples
 
     def _select_mode(self, f_ref: float) -> None:
@@ -425,8 +513,9 @@ class ControllerNode(ParameterizedNode):
                 try:
                     self._force_ctrl = self._build(v["force_algorithm"], v)
                 except ConfigError as exc:
-                    self.get_logger().error(f"force set-point ignored: {exc}",
-                                            throttle_duration_sec=1.0)
+                    self.get_logger().error(
+                        f"force set-point ignored: {exc}", throttle_duration_sec=1.0
+                    )
                     return
             self._force_ctrl = self._swap(self._force_ctrl, self._f_last)
             self.get_logger().info("force set-point received: force mode")
@@ -469,10 +558,11 @@ class ControllerNode(ParameterizedNode):
         self._publish_state(stamp, math.nan, self._y_last, self._u, None, True, status)
 
     # ---------------------------------------------------------------- outputs
-    def _publish_state(self, stamp: Any, ref: float, meas: float, u: float, out: Any,
-                       holding: bool, status: str) -> None:
+    def _publish_state(
+        self, stamp: Any, ref: float, meas: float, u: float, out: Any, holding: bool, status: str
+    ) -> None:
         if not self._pub_state.get_subscription_count():
-            return                  # nobody listens: skip the fill and the heaviest publish
+            return  # nobody listens: skip the fill and the heaviest publish
         s = self._state
         s.header.stamp = stamp
         s.algorithm = self._force_algorithm if self._force_mode else self._algorithm

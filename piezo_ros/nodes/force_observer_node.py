@@ -10,6 +10,7 @@ model force, sensor force, contact, sensor_ok, sensor_fault).  A faulty sensor (
 drifting, outliers) is flagged and left out: the estimate falls back to the model.  With
 ``force_sensor: false``, or while no node publishes ``force``, it runs on the model alone.
 """
+
 from __future__ import annotations
 
 import math
@@ -44,40 +45,118 @@ class _Pending:
     x: float
     header: Any
     force: float | None
-    since: float            # wall time it arrived [s]
-    effort: float           # joint_states effort[0]: the command that acted [V], NaN if absent
+    since: float  # wall time it arrived [s]
+    effort: float  # joint_states effort[0]: the command that acted [V], NaN if absent
+
 
 # parameters that map 1:1 onto ForceObserverParams fields (changeable at run time)
 _TUNABLE = (
-    ParamSpec("sensor_std", 0.0, "1-sigma force-sensor noise (0 = from the plant preset)", "N", lo=0.0, hi=1.0),
-    ParamSpec("model_std", 3.0e-3, "1-sigma error of the model-based estimate (10.42)", "N", lo=1e-9, hi=1.0),
-    ParamSpec("contact_force", 3.5e-3, "contact detected above this estimate (f0, Table 11.2)", "N",
-              lo=1e-9, hi=10.0),
-    ParamSpec("release_force", 1.5e-3, "contact released below this estimate", "N", lo=0.0, hi=10.0),
+    ParamSpec(
+        "sensor_std",
+        0.0,
+        "1-sigma force-sensor noise (0 = from the plant preset)",
+        "N",
+        lo=0.0,
+        hi=1.0,
+    ),
+    ParamSpec(
+        "model_std",
+        3.0e-3,
+        "1-sigma error of the model-based estimate (10.42)",
+        "N",
+        lo=1e-9,
+        hi=1.0,
+    ),
+    ParamSpec(
+        "contact_force",
+        3.5e-3,
+        "contact detected above this estimate (f0, Table 11.2)",
+        "N",
+        lo=1e-9,
+        hi=10.0,
+    ),
+    ParamSpec(
+        "release_force", 1.5e-3, "contact released below this estimate", "N", lo=0.0, hi=10.0
+    ),
     ParamSpec("contact_samples", 3, "consecutive samples for a contact change", lo=1, hi=100000),
-    ParamSpec("bias_time_constant", 0.2, "time constant of the out-of-contact model bias", "s",
-              lo=1e-4, hi=1e4),
-    ParamSpec("bias_lookback", 0.1, "on contact the bias rolls back this far", "s", lo=0.0, hi=10.0),
-    ParamSpec("stuck_samples", 40, "identical consecutive readings that flag a stuck sensor", lo=1, hi=10**7),
-    ParamSpec("outlier_sigma", 8.0, "reading rejected beyond this many sensor sigmas of its prediction",
-              lo=1e-3, hi=1e6),
-    ParamSpec("outlier_count", 5, "rejections within fault_window that flag the sensor", lo=1, hi=10**7),
-    ParamSpec("outlier_clear_samples", 20, "consecutive accepted readings that clear an outlier flag",
-              "samples", lo=1, hi=10**7),
+    ParamSpec(
+        "bias_time_constant",
+        0.2,
+        "time constant of the out-of-contact model bias",
+        "s",
+        lo=1e-4,
+        hi=1e4,
+    ),
+    ParamSpec(
+        "bias_lookback", 0.1, "on contact the bias rolls back this far", "s", lo=0.0, hi=10.0
+    ),
+    ParamSpec(
+        "stuck_samples",
+        40,
+        "identical consecutive readings that flag a stuck sensor",
+        lo=1,
+        hi=10**7,
+    ),
+    ParamSpec(
+        "outlier_sigma",
+        8.0,
+        "reading rejected beyond this many sensor sigmas of its prediction",
+        lo=1e-3,
+        hi=1e6,
+    ),
+    ParamSpec(
+        "outlier_count", 5, "rejections within fault_window that flag the sensor", lo=1, hi=10**7
+    ),
+    ParamSpec(
+        "outlier_clear_samples",
+        20,
+        "consecutive accepted readings that clear an outlier flag",
+        "samples",
+        lo=1,
+        hi=10**7,
+    ),
     ParamSpec("fault_window", 400, "window of the outlier count", "samples", lo=1, hi=10**7),
-    ParamSpec("drift_time_constant", 0.2, "low-pass of the sensor-model residual", "s", lo=1e-4, hi=1e4),
-    ParamSpec("drift_limit", 1.5e-3, "residual that flags drift out of contact", "N", lo=1e-9, hi=10.0),
-    ParamSpec("drift_limit_contact", 6.0e-3, "residual that flags drift in contact", "N", lo=1e-9, hi=10.0),
-    ParamSpec("fault_hold_samples", 400, "a fault stays flagged this long after its last evidence",
-              "samples", lo=1, hi=10**7),
+    ParamSpec(
+        "drift_time_constant", 0.2, "low-pass of the sensor-model residual", "s", lo=1e-4, hi=1e4
+    ),
+    ParamSpec(
+        "drift_limit", 1.5e-3, "residual that flags drift out of contact", "N", lo=1e-9, hi=10.0
+    ),
+    ParamSpec(
+        "drift_limit_contact", 6.0e-3, "residual that flags drift in contact", "N", lo=1e-9, hi=10.0
+    ),
+    ParamSpec(
+        "fault_hold_samples",
+        400,
+        "a fault stays flagged this long after its last evidence",
+        "samples",
+        lo=1,
+        hi=10**7,
+    ),
 )
 PARAMS = (
-    ParamSpec("plant", "ch11_gripper", "plant preset or YAML path: free-motion model, tip stiffness, "
-              "sensor noise", read_only=True),
-    ParamSpec("tip_stiffness", 0.0, "tip stiffness 1/s_p of (10.42) (0 = from the plant preset)", "N/m",
-              lo=0.0, hi=1e9, read_only=True),
-    ParamSpec("inverse_dynamics", True, "apply the full G^-1 of (10.42) (backward differences, the plant's "
-              "slowest mode) instead of its DC part", read_only=True),
+    ParamSpec(
+        "plant",
+        "ch11_gripper",
+        "plant preset or YAML path: free-motion model, tip stiffness, sensor noise",
+        read_only=True,
+    ),
+    ParamSpec(
+        "tip_stiffness",
+        0.0,
+        "tip stiffness 1/s_p of (10.42) (0 = from the plant preset)",
+        "N/m",
+        lo=0.0,
+        hi=1e9,
+        read_only=True,
+    ),
+    ParamSpec(
+        "inverse_dynamics",
+        True,
+        "apply the full G^-1 of (10.42) (backward differences, the plant's "
+        "slowest mode) instead of its DC part",
+        read_only=True,
+    ),
     ParamSpec("force_sensor", True, "use the force sensor (false = model only)"),
     *_TUNABLE,
 )
@@ -96,7 +175,7 @@ class ForceObserverNode(ParameterizedNode):
         self._pub_state = self.create_publisher(ForceEstimate, "force_observer_state", SAMPLE_QOS)
         self.watched_subscription(JointState, "joint_states", self._on_joint_states)
         self._sub_force = self.watched_subscription(WrenchStamped, "force", self._on_force)
-        self._sub_cs: Any = None            # controller_state, only for a plant without effort[0]
+        self._sub_cs: Any = None  # controller_state, only for a plant without effort[0]
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.2, self._poll_publishers, clock=wall)
         self.create_timer(0.005, self._flush_pending, clock=wall)
@@ -104,13 +183,15 @@ class ForceObserverNode(ParameterizedNode):
         self.get_logger().info(
             f"model from {v['plant']!r}: tip stiffness {p.tip_stiffness:g} N/m, sensor sigma "
             f"{p.sensor_std * 1e3:.3f} mN, model sigma {p.model_std * 1e3:.3f} mN, force sensor "
-            f"{'on' if v['force_sensor'] else 'off (model only)'}")
+            f"{'on' if v['force_sensor'] else 'off (model only)'}"
+        )
 
     # ---------------------------------------------------------------- configuration
     def _configure(self, v: Mapping[str, Any]) -> None:
         self._base = self._base_params(v)
         self._obs = ForceObserver(self._params_from(v))
-        # joint_states waiting for its force and command: (stamp, x, header, force or None, wall time)
+        # joint_states waiting for its force and command:
+        # (stamp, x, header, force or None, wall time)
         self._pending: _Pending | None = None
         self._T_ns = s_to_ns(self._obs.params.sample_time)
         self._pair_timeout = 0.02
@@ -218,10 +299,12 @@ class ForceObserverNode(ParameterizedNode):
         x = msg.position[0] if len(msg.position) else math.nan
         if not finite(x):
             self.rejected += 1
-            self.get_logger().error(f"joint_states position {x!r} not finite; sample skipped "
-                                    f"({self.rejected} skipped)", throttle_duration_sec=1.0)
+            self.get_logger().error(
+                f"joint_states position {x!r} not finite; sample skipped ({self.rejected} skipped)",
+                throttle_duration_sec=1.0,
+            )
             return
-        if self._pending is not None:              # the previous sample never completed
+        if self._pending is not None:  # the previous sample never completed
             p, self._pending = self._pending, None
             self._process(p)
         force: float | None = None
@@ -231,12 +314,21 @@ class ForceObserverNode(ParameterizedNode):
                 break
         effort = msg.effort[0] if len(msg.effort) else math.nan
         if not finite(effort) and self._sub_cs is None:
-            self.get_logger().info("joint_states carry no command in effort[0]: taking it from "
-                                   "controller_state by stamp")
-            self._sub_cs = self.create_subscription(ControllerState, "controller_state",
-                                                    self._on_controller_state, SAMPLE_QOS)
-        self._pending = _Pending(t_ns, float(x), msg.header, force, time.monotonic(),
-                                 float(effort) if finite(effort) else math.nan)
+            self.get_logger().info(
+                "joint_states carry no command in effort[0]: taking it from "
+                "controller_state by stamp"
+            )
+            self._sub_cs = self.create_subscription(
+                ControllerState, "controller_state", self._on_controller_state, SAMPLE_QOS
+            )
+        self._pending = _Pending(
+            t_ns,
+            float(x),
+            msg.header,
+            force,
+            time.monotonic(),
+            float(effort) if finite(effort) else math.nan,
+        )
         self._try_pending()
 
     # ---------------------------------------------------------------- one sample
@@ -245,17 +337,21 @@ class ForceObserverNode(ParameterizedNode):
         # effort[0]: what the amplifier held over the period before the sample (the held command
         # after a lock-step timeout, the clamped one at a limit), so no pairing is needed
         u = p.effort if finite(p.effort) else self._command_before(t_ns)
-        # a sample whose force message never came (lock-step timeout, lost message) counts as "absent" for
-        # that sample only; a NaN *reading* is a sensor fault and stays flagged fault_hold_samples
+        # a sample whose force message never came (lock-step timeout, lost message) counts as
+        # "absent" for that sample only; a NaN *reading* is a sensor fault and stays flagged
+        # fault_hold_samples
         reading = force if self._sensor_active() else None
         est = self._obs.update(x, u, reading)
         self.samples += 1
         fault = est.sensor_fault
         if reading is None and self._sensor_active():
             self.missing += 1
-            self.get_logger().warning(f"no force reading for sample {t_ns} ns; model estimate used "
-                                      f"({self.missing} so far)", throttle_duration_sec=1.0)
-            fault = self._fault                    # a single missing reading is not a sensor state change
+            self.get_logger().warning(
+                f"no force reading for sample {t_ns} ns; model estimate used "
+                f"({self.missing} so far)",
+                throttle_duration_sec=1.0,
+            )
+            fault = self._fault  # a single missing reading is not a sensor state change
         if fault is not self._fault:
             if est.sensor_fault is SensorFault.NONE:
                 self.get_logger().info("force sensor trusted again")
@@ -263,12 +359,16 @@ class ForceObserverNode(ParameterizedNode):
                 self.get_logger().info("force sensor absent: model-based estimate only")
             else:
                 self.get_logger().error(
-                    f"force sensor flagged {est.sensor_fault.value}: reading {est.sensor_force!r} N not used; "
-                    f"model estimate {est.model_force * 1e3:.3f} mN")
+                    f"force sensor flagged {est.sensor_fault.value}: reading "
+                    f"{est.sensor_force!r} N not used; "
+                    f"model estimate {est.model_force * 1e3:.3f} mN"
+                )
             self._fault = fault
         if est.contact != self._contact:
-            self.get_logger().info(f"contact {'detected' if est.contact else 'released'}: "
-                                   f"estimate {est.force * 1e3:.3f} mN")
+            self.get_logger().info(
+                f"contact {'detected' if est.contact else 'released'}: "
+                f"estimate {est.force * 1e3:.3f} mN"
+            )
             self._contact = est.contact
         m = self._est_msg
         m.header = header
@@ -287,7 +387,8 @@ class ForceObserverNode(ParameterizedNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Entry point of ``ros2 run piezo_ros force_observer_node``; a bad parameter is one line and exit 1."""
+    """Entry point of ``ros2 run piezo_ros force_observer_node`` (a bad parameter: one line,
+    exit 1)."""
     return run_node(ForceObserverNode, args)
 
 

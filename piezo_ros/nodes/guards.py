@@ -1,4 +1,5 @@
 """Guards on what reaches a node: non-finite values, QoS and message-type mismatches."""
+
 from __future__ import annotations
 
 import math
@@ -29,7 +30,8 @@ def make_event_callbacks(node: Node, topic: str, *, publisher: bool) -> Any:
 
     def on_type(status: Any) -> None:
         node.get_logger().error(
-            f"type mismatch on {topic!r}: {status.total_count} endpoint(s) with another message type",
+            f"type mismatch on {topic!r}: {status.total_count} endpoint(s) with another "
+            "message type",
         )
 
     cls = PublisherEventCallbacks if publisher else SubscriptionEventCallbacks
@@ -56,14 +58,17 @@ class TopicTypeGuard:
         self._topics = {node.resolve_topic_name(t): type_name(c) for t, c in topics.items()}
         self._seen: set[tuple[str, str, str, str]] = set()
         self.mismatches = 0
-        self._timer = node.create_timer(period, self.check,
-                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._timer = node.create_timer(
+            period, self.check, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
 
     def check(self) -> None:
         node = self._node
         for topic, expected in self._topics.items():
-            for role, infos in (("publishes", node.get_publishers_info_by_topic(topic)),
-                                ("subscribes to", node.get_subscriptions_info_by_topic(topic))):
+            for role, infos in (
+                ("publishes", node.get_publishers_info_by_topic(topic)),
+                ("subscribes to", node.get_subscriptions_info_by_topic(topic)),
+            ):
                 for info in infos:
                     if info.topic_type == expected:
                         continue
@@ -75,4 +80,5 @@ class TopicTypeGuard:
                     self.mismatches += 1
                     node.get_logger().error(
                         f"type mismatch on {topic!r}: {who} {role} it as {info.topic_type}, "
-                        f"this node uses {expected}; no messages will pass")
+                        f"this node uses {expected}; no messages will pass"
+                    )

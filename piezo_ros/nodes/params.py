@@ -5,6 +5,7 @@ range declared once), so the ParameterDescriptor, the on-set validation and the 
 table all come from the same place.  The on-set callback validates only (never mutates);
 nodes apply accepted values in a post-set callback.
 """
+
 from __future__ import annotations
 
 import math
@@ -62,7 +63,9 @@ class ParamSpec:
     def __post_init__(self) -> None:
         kind = type(self.default)
         if kind not in _TYPE_NAMES:
-            msg = f"parameter {self.name!r}: default {self.default!r} must be bool, int, float or str"
+            msg = (
+                f"parameter {self.name!r}: default {self.default!r} must be bool, int, float or str"
+            )
             raise ConfigError(msg)
         reason = self.validate(self.default)
         if reason is not None:
@@ -145,7 +148,9 @@ def param_table(specs: Iterable[ParamSpec]) -> str:
     widths = [max(len(r[i]) for r in rows) for i in range(5)]
     lines = []
     for r in rows:
-        lines.append("  ".join(c.ljust(w) for c, w in zip(r[:5], widths, strict=False)) + "  " + r[5])
+        lines.append(
+            "  ".join(c.ljust(w) for c, w in zip(r[:5], widths, strict=False)) + "  " + r[5]
+        )
     return "\n".join(lines)
 
 
@@ -167,8 +172,8 @@ class ParameterizedNode(Node):
     """
 
     PARAMS: tuple[ParamSpec, ...] = ()
-    SPIN_PERIOD = 0.1       # [s] run_node's spin_once timeout: the housekeeping / stop-check period
-    HELP_EXTRA = ""         # lines run_node's --help prints after the parameter table
+    SPIN_PERIOD = 0.1  # [s] run_node's spin_once timeout: the housekeeping / stop-check period
+    HELP_EXTRA = ""  # lines run_node's --help prints after the parameter table
 
     def __init__(self, name: str, **kwargs: Any) -> None:
         super().__init__(name, **kwargs)
@@ -251,15 +256,27 @@ class ParameterizedNode(Node):
         """create_publisher (SAMPLE_QOS by default) whose incompatible-QoS and matching events
         are logged (make_event_callbacks), so a mismatch is never silent."""
         return self.create_publisher(
-            msg_type, topic, SAMPLE_QOS if qos is None else qos,
-            event_callbacks=make_event_callbacks(self, topic, publisher=True))
+            msg_type,
+            topic,
+            SAMPLE_QOS if qos is None else qos,
+            event_callbacks=make_event_callbacks(self, topic, publisher=True),
+        )
 
-    def watched_subscription(self, msg_type: Any, topic: str, callback: Callable[[Any], None],
-                             qos: QoSProfile | None = None) -> Any:
+    def watched_subscription(
+        self,
+        msg_type: Any,
+        topic: str,
+        callback: Callable[[Any], None],
+        qos: QoSProfile | None = None,
+    ) -> Any:
         """create_subscription counterpart of :meth:`watched_publisher`."""
         return self.create_subscription(
-            msg_type, topic, callback, SAMPLE_QOS if qos is None else qos,
-            event_callbacks=make_event_callbacks(self, topic, publisher=False))
+            msg_type,
+            topic,
+            callback,
+            SAMPLE_QOS if qos is None else qos,
+            event_callbacks=make_event_callbacks(self, topic, publisher=False),
+        )
 
     # -- run_node hooks --------------------------------------------------------------------
     def executor_kind(self) -> str:

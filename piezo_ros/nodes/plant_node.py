@@ -12,6 +12,7 @@ late command never shifts the loop by a sample); in free-running mode a wall-clo
 advances it and the last command is held
 (zero-order hold), as real hardware does.
 """
+
 from __future__ import annotations
 
 import time
@@ -36,47 +37,103 @@ from piezo_ros.timebase import s_to_ns, set_stamp, stamp_to_ns
 __all__ = ["PlantNode", "main"]
 
 PARAMS = (
-    ParamSpec("plant", "ch4_stage", "plant preset name (config/plant_<name>.yaml) or YAML path",
-              read_only=True),
-    ParamSpec("mode", "lockstep", "lockstep: one sample per command; free_running: wall-clock timer",
-              choices=("lockstep", "free_running"), read_only=True),
-    ParamSpec("rate", 0.0, "sample rate, 0 = the plant description's sample time", "Hz",
-              lo=0.0, hi=1.0e6, read_only=True),
-    ParamSpec("lockstep_timeout", 0.5,
-              "wall time to wait for a command before holding the last one (free-running: "
-              "command silence reported after this long)", "s", lo=1.0e-4, hi=3600.0),
+    ParamSpec(
+        "plant",
+        "ch4_stage",
+        "plant preset name (config/plant_<name>.yaml) or YAML path",
+        read_only=True,
+    ),
+    ParamSpec(
+        "mode",
+        "lockstep",
+        "lockstep: one sample per command; free_running: wall-clock timer",
+        choices=("lockstep", "free_running"),
+        read_only=True,
+    ),
+    ParamSpec(
+        "rate",
+        0.0,
+        "sample rate, 0 = the plant description's sample time",
+        "Hz",
+        lo=0.0,
+        hi=1.0e6,
+        read_only=True,
+    ),
+    ParamSpec(
+        "lockstep_timeout",
+        0.5,
+        "wall time to wait for a command before holding the last one (free-running: "
+        "command silence reported after this long)",
+        "s",
+        lo=1.0e-4,
+        hi=3600.0,
+    ),
     ParamSpec("seed", 0, "seed of the sensor noise", lo=0, hi=2**31 - 1, read_only=True),
     ParamSpec("publish_clock", True, "publish /clock (the plant is the time master)"),
     ParamSpec("joint_name", "axis", "joint name in joint_states", read_only=True),
     ParamSpec("frame_id", "stage", "frame_id of joint_states and force headers", read_only=True),
-    ParamSpec("max_samples", 0, "stop advancing and exit after this many samples, 0 = never",
-              lo=0, hi=2**62),
-    ParamSpec("status_period", 0.5, "period of plant_status (also sent on every new event)", "s",
-              lo=0.01, hi=3600.0),
-    ParamSpec("safe_after_timeouts", 0,
-              "consecutive timeouts before safe_command replaces the held command, 0 = hold the "
-              "last command", lo=0, hi=2**31 - 1),
-    ParamSpec("safe_command", 0.0, "command applied after safe_after_timeouts timeouts", "V",
-              lo=-1.0e4, hi=1.0e4),
-    ParamSpec("wait_for_peers", True,
-              "lock-step: publish sample 0 only once joint_states has a subscriber and command a "
-              "publisher"),
-    ParamSpec("wait_for_nodes", "",
-              "lock-step: comma-separated node names (relative to the plant's namespace, or "
-              "absolute) that must be up before sample 0, e.g. 'controller_node,reference_node'",
-              read_only=True),
-    ParamSpec("wait_for_topics", "",
-              "lock-step: comma-separated topics (relative or absolute) that must each have a "
-              "publisher and a subscriber before sample 0, e.g. 'reference': a node being up does "
-              "not mean its topics are discovered (3-5 s later on a loaded machine)",
-              read_only=True),
+    ParamSpec(
+        "max_samples",
+        0,
+        "stop advancing and exit after this many samples, 0 = never",
+        lo=0,
+        hi=2**62,
+    ),
+    ParamSpec(
+        "status_period",
+        0.5,
+        "period of plant_status (also sent on every new event)",
+        "s",
+        lo=0.01,
+        hi=3600.0,
+    ),
+    ParamSpec(
+        "safe_after_timeouts",
+        0,
+        "consecutive timeouts before safe_command replaces the held command, 0 = hold the "
+        "last command",
+        lo=0,
+        hi=2**31 - 1,
+    ),
+    ParamSpec(
+        "safe_command",
+        0.0,
+        "command applied after safe_after_timeouts timeouts",
+        "V",
+        lo=-1.0e4,
+        hi=1.0e4,
+    ),
+    ParamSpec(
+        "wait_for_peers",
+        True,
+        "lock-step: publish sample 0 only once joint_states has a subscriber and command a "
+        "publisher",
+    ),
+    ParamSpec(
+        "wait_for_nodes",
+        "",
+        "lock-step: comma-separated node names (relative to the plant's namespace, or "
+        "absolute) that must be up before sample 0, e.g. 'controller_node,reference_node'",
+        read_only=True,
+    ),
+    ParamSpec(
+        "wait_for_topics",
+        "",
+        "lock-step: comma-separated topics (relative or absolute) that must each have a "
+        "publisher and a subscriber before sample 0, e.g. 'reference': a node being up does "
+        "not mean its topics are discovered (3-5 s later on a loaded machine)",
+        read_only=True,
+    ),
 )
 
 
 def _names(text: str, namespace: str) -> list[str]:
     """Comma-separated names -> absolute names (relative ones in ``namespace``)."""
-    return [n if n.startswith("/") else f"{namespace}/{n}"
-            for n in (x.strip() for x in text.split(",")) if n]
+    return [
+        n if n.startswith("/") else f"{namespace}/{n}"
+        for n in (x.strip() for x in text.split(","))
+        if n
+    ]
 
 
 class PlantNode(ParameterizedNode):
@@ -94,16 +151,17 @@ class PlantNode(ParameterizedNode):
         self._js.position = [0.0]
         self._js.velocity = [0.0]
         self._js.effort = [0.0]
-        self._js_pos = self._js.position      # array('d'): refilled in place (saves ~5 us)
+        self._js_pos = self._js.position  # array('d'): refilled in place (saves ~5 us)
         self._js_vel = self._js.velocity
-        self._js_eff = self._js.effort        # the command the amplifier holds now [V]
+        self._js_eff = self._js.effort  # the command the amplifier holds now [V]
         self._wrench = WrenchStamped()
         self._wrench.header.frame_id = self._frame_id
         self._clock_msg = ClockMsg()
 
         self._pub_js = self.watched_publisher(JointState, "joint_states")
-        self._pub_force = (self.watched_publisher(WrenchStamped, "force")
-            if self._has_force else None)
+        self._pub_force = (
+            self.watched_publisher(WrenchStamped, "force") if self._has_force else None
+        )
         self._pub_clock = self.create_publisher(ClockMsg, "/clock", CLOCK_QOS)
         self._pub_status = self.create_publisher(DiagnosticArray, "plant_status", STATUS_QOS)
         self._sub_cmd = self.watched_subscription(Command, "command", self._on_command)
@@ -113,18 +171,22 @@ class PlantNode(ParameterizedNode):
             topics["force"] = WrenchStamped
         self._type_guard = TopicTypeGuard(self, topics)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
-        self._status_timer = self.create_timer(self._status_period, self._publish_status, clock=wall)
+        self._status_timer = self.create_timer(
+            self._status_period, self._publish_status, clock=wall
+        )
         if self._mode == "lockstep":
             self._y_next: Any = None
             self._published_at = time.monotonic()
             self._supervise_timer = self.create_timer(
-                min(0.005, self._timeout / 4.0), self._supervise, clock=wall)
+                min(0.005, self._timeout / 4.0), self._supervise, clock=wall
+            )
         else:
             self._t0_wall = time.monotonic()
             self._free_timer = self.create_timer(self._T, self._free_tick, clock=wall)
         self.get_logger().info(
             f"plant {self._desc.name!r}: {self._mode}, T = {self._T * 1e6:.1f} us, "
-            f"seed {v['seed']}, force {'on' if self._has_force else 'off'}")
+            f"seed {v['seed']}, force {'on' if self._has_force else 'off'}"
+        )
 
     # ---------------------------------------------------------------- parameters
     def _configure(self, v: Mapping[str, Any]) -> None:
@@ -139,17 +201,17 @@ class PlantNode(ParameterizedNode):
         self._has_force = getattr(self._desc, "force_sensor", None) is not None
 
         # Counters (reported in plant_status).
-        self.k = 0                      # index of the sample published last
-        self._u = 0.0                   # last valid command [V]
+        self.k = 0  # index of the sample published last
+        self._u = 0.0  # last valid command [V]
         self._u_applied = 0.0
         self._saturated = False
-        self._sat_since_status = False      # saturated at least once since the last status
+        self._sat_since_status = False  # saturated at least once since the last status
         self.saturated_samples = 0
         self.rejected_commands = 0
         self.timeouts = 0
-        self.stale_commands = 0         # lock-step: commands for a sample already passed
-        self.late_commands = 0          # free-running: commands answering a sample >= 2 periods old
-        self.command_lag_max = 0        # free-running: largest such lag [samples]
+        self.stale_commands = 0  # lock-step: commands for a sample already passed
+        self.late_commands = 0  # free-running: commands answering a sample >= 2 periods old
+        self.command_lag_max = 0  # free-running: largest such lag [samples]
         self._consecutive_timeouts = 0
         self.late_samples = 0
         self._last_command_wall = time.monotonic()
@@ -185,10 +247,10 @@ class PlantNode(ParameterizedNode):
         if not finite(u):
             self.rejected_commands += 1
             n = self.rejected_commands
-            if n <= 10 or n % 1000 == 0:          # a flood of NaNs must not flood the log
+            if n <= 10 or n % 1000 == 0:  # a flood of NaNs must not flood the log
                 self.get_logger().error(
-                    f"command {u!r} rejected (not finite); holding {self._u:.6g} V "
-                    f"({n} rejected)")
+                    f"command {u!r} rejected (not finite); holding {self._u:.6g} V ({n} rejected)"
+                )
             self._event(f"rejected command {u!r}")
             return None
         return float(u)
@@ -201,7 +263,7 @@ class PlantNode(ParameterizedNode):
         if which == "ahead":
             return
         u = self._valid_command(msg)
-        if u is not None:   # a rejected (NaN/inf) command is no sign of life: silence goes on
+        if u is not None:  # a rejected (NaN/inf) command is no sign of life: silence goes on
             self._u = u
             self._last_command_wall = time.monotonic()
             self._consecutive_timeouts = 0
@@ -220,7 +282,7 @@ class PlantNode(ParameterizedNode):
         """
         t_c = stamp_to_ns(msg.header.stamp)
         if t_c == 0:
-            return                                  # unstamped
+            return  # unstamped
         lag = self.k - round(t_c / (self._T * 1e9))
         if lag >= 2:
             self.late_commands += 1
@@ -247,13 +309,15 @@ class PlantNode(ParameterizedNode):
                 self.get_logger().warning(
                     f"command for t = {t_c * 1e-9:.6f} s arrived while waiting on sample {self.k} "
                     f"(t = {t_k * 1e-9:.6f} s): held, not applied to sample {self.k} "
-                    f"({n} stale)")
+                    f"({n} stale)"
+                )
             return "stale"
         self.rejected_commands += 1
         self.get_logger().error(
             f"command for t = {t_c * 1e-9:.6f} s is ahead of sample {self.k} "
             f"(t = {t_k * 1e-9:.6f} s): rejected ({self.rejected_commands} rejected)",
-            throttle_duration_sec=1.0)
+            throttle_duration_sec=1.0,
+        )
         self._event(f"rejected command ahead of sample {self.k}")
         return "ahead"
 
@@ -269,8 +333,7 @@ class PlantNode(ParameterizedNode):
                 return False
         if not self._wait_for_peers:
             return True
-        return (self._pub_js.get_subscription_count() > 0
-                and self._sub_cmd.get_publisher_count() > 0)
+        return self._pub_js.get_subscription_count() > 0 and self._sub_cmd.get_publisher_count() > 0
 
     def _supervise(self) -> None:
         now = time.monotonic()
@@ -280,7 +343,7 @@ class PlantNode(ParameterizedNode):
             if not self._peers_ready():
                 self._published_at = now
                 return
-            if now - self._published_at < 0.3:   # let the reverse match settle
+            if now - self._published_at < 0.3:  # let the reverse match settle
                 return
             self._started = True
             self._y_next = self._plant.peek()
@@ -294,9 +357,10 @@ class PlantNode(ParameterizedNode):
             k = self.k
             self.get_logger().warning(
                 f"no command for sample {k} within {self._timeout:g} s; "
-                f"holding {u:.6g} V (timeout {self.timeouts})")
+                f"holding {u:.6g} V (timeout {self.timeouts})"
+            )
             self._advance(u)
-            self._event(f"timeout at sample {k}")    # after the step: sample and timeouts agree
+            self._event(f"timeout at sample {k}")  # after the step: sample and timeouts agree
 
     def _held_command(self) -> float:
         if self._safe_after > 0 and self._consecutive_timeouts >= self._safe_after:
@@ -319,7 +383,7 @@ class PlantNode(ParameterizedNode):
         if self.done:
             return
         now = time.monotonic()
-        due = int((now - self._t0_wall) / self._T)   # samples 0..due are due by now
+        due = int((now - self._t0_wall) / self._T)  # samples 0..due are due by now
         if self._max_samples:
             due = min(due, self._max_samples - 1)
         n = due - self.k + (0 if self._started else 1)
@@ -328,13 +392,14 @@ class PlantNode(ParameterizedNode):
         if n > 1:
             self.late_samples += n - 1
         silent = now - self._last_command_wall > self._timeout
-        if silent:  # whole timeouts of silence, so safe_after_timeouts works here too (issue 7)
+        if silent:  # whole timeouts of silence, so safe_after_timeouts works here too
             self._consecutive_timeouts = int((now - self._last_command_wall) / self._timeout)
         if silent and not self._silent:
             self._silent = True
             self.timeouts += 1
             self.get_logger().warning(
-                f"no command for {self._timeout:g} s; holding {self._held_command():.6g} V")
+                f"no command for {self._timeout:g} s; holding {self._held_command():.6g} V"
+            )
             self._event("command timeout")
         for _ in range(n):
             if self._started:
@@ -359,7 +424,8 @@ class PlantNode(ParameterizedNode):
             if not was:
                 self.get_logger().warning(
                     f"command {self._u:.6g} V beyond the amplifier limits; clamped to "
-                    f"{self._u_applied:.6g} V")
+                    f"{self._u_applied:.6g} V"
+                )
                 self._event(f"saturated at sample {self.k}")
 
     def _publish_sample(self, out: Any) -> None:

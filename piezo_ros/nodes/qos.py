@@ -1,4 +1,5 @@
 """QoS profiles of the graph's topics: samples, /clock, status (docs/CONTRACTS.md)."""
+
 from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy

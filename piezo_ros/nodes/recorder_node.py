@@ -8,6 +8,7 @@ data are lost to a SIGKILL (MCAP chunk closed and flushed / SQLite committed tha
 SIGINT and SIGTERM close the bag with complete metadata. Logs the message counts at shutdown
 and an error when two types are advertised on one topic.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -52,7 +53,7 @@ def _output_check(value: str) -> str | None:
 class RecorderNode(ParameterizedNode):
     """Record raw messages into a rosbag2 bag; ``housekeeping()`` flushes and discovers."""
 
-    SPIN_PERIOD = 0.05      # housekeeping (flush, discovery) at least this often
+    SPIN_PERIOD = 0.05  # housekeeping (flush, discovery) at least this often
     HELP_EXTRA = "topics  string[]  []  (see above)"
 
     PARAMS = (
@@ -95,8 +96,10 @@ class RecorderNode(ParameterizedNode):
         self.topics = tuple(self._resolve(t) for t in topics if t)
         bad = [t for t in self.topics if not _valid_topic(t)]
         if bad:
-            msg = (f"node {NODE_NAME!r}: parameter topics = {bad!r}: "
-                   "must be absolute ROS topic names like /stage/command")
+            msg = (
+                f"node {NODE_NAME!r}: parameter topics = {bad!r}: "
+                "must be absolute ROS topic names like /stage/command"
+            )
             raise BagError(msg)
         output = values["output"] or datetime.now(UTC).strftime("piezo_%Y%m%d_%H%M%S")
         self.output = Path(output)
@@ -115,8 +118,11 @@ class RecorderNode(ParameterizedNode):
         self.get_logger().info(
             f"recording to {self.output} ({values['storage']}, flush every "
             f"{values['max_flush_interval']:g} s): "
-            + (", ".join(self.topics) if self.topics else
-               "all topics under " + ", ".join(DEFAULT_NAMESPACES) + " and /clock")
+            + (
+                ", ".join(self.topics)
+                if self.topics
+                else "all topics under " + ", ".join(DEFAULT_NAMESPACES) + " and /clock"
+            )
         )
         self.discover()
 

@@ -6,14 +6,16 @@ stamped with the sample time it is meant for and sent ``lead_time`` ahead of it
 Time follows ``/clock`` (the plant is the time master); ``time_source: wall`` uses the wall
 clock instead.  ``signal: force`` puts the set-point in ``effort[0]`` [N] (force mode).
 """
+
 from __future__ import annotations
 
 import math
 import time
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
+import numpy.typing as npt
 from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -63,20 +65,56 @@ _check_params = reason_from(parse_params)
 
 PARAMS = (
     ParamSpec("kind", "sine", "trajectory", choices=KINDS),
-    ParamSpec("params", "{amplitude: 1.0e-5, frequency: 2.0, offset: 1.0e-5}",
-              "YAML mapping of the generator's parameters (SI: m, Hz, s)", check=_check_params),
-    ParamSpec("signal", "position", "position: set-point in position[0] [m]; force: in "
-              "effort[0] [N] (force mode)", choices=("position", "force")),
-    ParamSpec("lead_time", 0.005, "publish each set-point this long before its stamp", "s",
-              lo=0.0, hi=10.0),
-    ParamSpec("rate", 0.0, "set-point rate, 0 = the plant's sample rate", "Hz", lo=0.0, hi=1.0e6,
-              read_only=True),
-    ParamSpec("plant", "ch4_stage", "plant preset or YAML path giving the sample time when "
-              "rate = 0", read_only=True),
-    ParamSpec("time_source", "clock", "clock: follow /clock; wall: the wall clock from start",
-              choices=("clock", "wall"), read_only=True),
-    ParamSpec("duration", 0.0, "stop publishing after this trajectory time, 0 = never", "s",
-              lo=0.0, hi=1.0e9),
+    ParamSpec(
+        "params",
+        "{amplitude: 1.0e-5, frequency: 2.0, offset: 1.0e-5}",
+        "YAML mapping of the generator's parameters (SI: m, Hz, s)",
+        check=_check_params,
+    ),
+    ParamSpec(
+        "signal",
+        "position",
+        "position: set-point in position[0] [m]; force: in effort[0] [N] (force mode)",
+        choices=("position", "force"),
+    ),
+    ParamSpec(
+        "lead_time",
+        0.005,
+        "publish each set-point this long before its stamp",
+        "s",
+        lo=0.0,
+        hi=10.0,
+    ),
+    ParamSpec(
+        "rate",
+        0.0,
+        "set-point rate, 0 = the plant's sample rate",
+        "Hz",
+        lo=0.0,
+        hi=1.0e6,
+        read_only=True,
+    ),
+    ParamSpec(
+        "plant",
+        "ch4_stage",
+        "plant preset or YAML path giving the sample time when rate = 0",
+        read_only=True,
+    ),
+    ParamSpec(
+        "time_source",
+        "clock",
+        "clock: follow /clock; wall: the wall clock from start",
+        choices=("clock", "wall"),
+        read_only=True,
+    ),
+    ParamSpec(
+        "duration",
+        0.0,
+        "stop publishing after this trajectory time, 0 = never",
+        "s",
+        lo=0.0,
+        hi=1.0e9,
+    ),
     ParamSpec("joint_name", "axis", "joint name in the set-point message", read_only=True),
 )
 
@@ -98,17 +136,24 @@ class ReferenceNode(ParameterizedNode):
             # a missed /clock only makes the next batch larger.
             from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-            self.create_subscription(ClockMsg, "/clock", self._on_clock,
-                                     QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+            self.create_subscription(
+                ClockMsg,
+                "/clock",
+                self._on_clock,
+                QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT),
+            )
         else:
             self._t0 = time.monotonic()
             self.create_timer(0.002, self._on_wall, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f"{v['kind']} {v['params']} ({v['signal']}), T = {self._T * 1e6:.1f} us, "
-            f"lead {v['lead_time'] * 1e3:g} ms")
+            f"lead {v['lead_time'] * 1e3:g} ms"
+        )
 
     def _configure(self, v: Mapping[str, Any]) -> None:
-        self._T = 1.0 / v["rate"] if v["rate"] > 0.0 else float(plant_from_name(v["plant"]).sample_time)
+        self._T = (
+            1.0 / v["rate"] if v["rate"] > 0.0 else float(plant_from_name(v["plant"]).sample_time)
+        )
         self._copy_values(v)
         self._next_k: int | None = None
         self.published = 0
@@ -153,7 +198,9 @@ class ReferenceNode(ParameterizedNode):
         if k_last < self._next_k:
             return
         ks = np.arange(self._next_k, k_last + 1)
-        values = np.atleast_1d(np.asarray(self._ref(ks * self._T), dtype=float))
+        # a Reference is vectorised (numpy in, numpy out) although annotated float -> float
+        ref = cast("Callable[[npt.NDArray[np.float64]], npt.ArrayLike]", self._ref)
+        values = np.atleast_1d(np.asarray(ref(ks * self._T), dtype=float))
         msg = self._msg
         for k, r in zip(ks.tolist(), values.tolist(), strict=False):
             set_stamp(msg.header.stamp, s_to_ns(k * self._T))

@@ -1,4 +1,5 @@
 """Process start-up of every node: ``main()`` of each executable is ``run_node(NodeClass)``."""
+
 from __future__ import annotations
 
 import signal
@@ -24,7 +25,7 @@ def _wants_help(argv: Sequence[str]) -> bool:
     try:
         user = remove_ros_args(list(argv))[1:]
     except Exception:
-        user = list(argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:])
+        user = list(argv[1 : argv.index("--ros-args")] if "--ros-args" in argv else argv[1:])
     return any(a in ("-h", "--help") for a in user)
 
 
@@ -34,7 +35,7 @@ def run_node(node_cls: type[ParameterizedNode], args: Sequence[str] | None = Non
     ``--help`` prints the node's parameter table.  A configuration error at start-up is one
     logged line and exit code 1, never a traceback.  The executor is
     ``rclpy.experimental.EventsExecutor`` driven by ``spin_once`` (the fastest that works in
-    lock-step, TOOLCHAIN.md), or SingleThreadedExecutor (``node.executor_kind()``).  SIGINT and
+    lock-step), or SingleThreadedExecutor (``node.executor_kind()``).  SIGINT and
     SIGTERM end the loop (``node.close()`` then runs while the context is still valid).
     """
     argv = list(sys.argv if args is None else args)
@@ -54,8 +55,11 @@ def run_node(node_cls: type[ParameterizedNode], args: Sequence[str] | None = Non
         # callback (publish then fails with a traceback); a flag checked by the loop instead.
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:
-        print(f"[ERROR] [{name}]: bad ROS arguments: {exc}".splitlines()[0],
-              file=sys.stderr, flush=True)
+        print(
+            f"[ERROR] [{name}]: bad ROS arguments: {exc}".splitlines()[0],
+            file=sys.stderr,
+            flush=True,
+        )
         return 2
     stop = {"requested": False}
 
@@ -64,7 +68,9 @@ def run_node(node_cls: type[ParameterizedNode], args: Sequence[str] | None = Non
         # executor reports it as a FATAL error.  The loop below checks it every SPIN_PERIOD.
         stop["requested"] = True
 
-    old_handlers = {sig: signal.signal(sig, _request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    old_handlers = {
+        sig: signal.signal(sig, _request_stop) for sig in (signal.SIGINT, signal.SIGTERM)
+    }
     try:
         node = node_cls()  # type: ignore[call-arg]  # node classes take no arguments (the base does)
         name = node.get_name()

@@ -13,6 +13,7 @@ observer (no message for ``liveness_timeout`` of wall time while grasping).  On 
 for ``recover_window`` seconds and resumes the phase the other nodes' topics show (a restarted
 supervisor does not start over blindly).
 """
+
 from __future__ import annotations
 
 import math
@@ -51,51 +52,179 @@ __all__ = ["SupervisorNode", "main"]
 _D = GraspParams()
 # 1:1 with GraspParams fields
 _GRASP = (
-    ParamSpec("sample_time", _D.sample_time, "sample period of the plant (2 kHz, Table 11.2)", "s",
-              lo=1e-6, hi=1.0, read_only=True),
-    ParamSpec("scheme", _D.scheme.value, "grasp scheme (ch. 11)", choices=tuple(s.value for s in GraspScheme)),
-    ParamSpec("contact_force", _D.contact_force, "f0: switch to contact above this force (Table 11.2)", "N",
-              lo=1e-9, hi=10.0),
-    ParamSpec("grip_force", _D.grip_force, "f_grip: gripping force (Table 11.2)", "N", lo=1e-9, hi=10.0),
-    ParamSpec("hold_time", _D.hold_time, "duration of the gripping force (Table 11.2); 0 = until release",
-              "s", lo=0.0, hi=3600.0),
-    ParamSpec("approach_speed", _D.approach_speed, "v_r of the closing and opening ramps", "m/s",
-              lo=1e-9, hi=0.1),
-    ParamSpec("abort_speed", _D.abort_speed, "opening speed after an abort", "m/s", lo=1e-9, hi=0.1),
+    ParamSpec(
+        "sample_time",
+        _D.sample_time,
+        "sample period of the plant (2 kHz, Table 11.2)",
+        "s",
+        lo=1e-6,
+        hi=1.0,
+        read_only=True,
+    ),
+    ParamSpec(
+        "scheme",
+        _D.scheme.value,
+        "grasp scheme (ch. 11)",
+        choices=tuple(s.value for s in GraspScheme),
+    ),
+    ParamSpec(
+        "contact_force",
+        _D.contact_force,
+        "f0: switch to contact above this force (Table 11.2)",
+        "N",
+        lo=1e-9,
+        hi=10.0,
+    ),
+    ParamSpec(
+        "grip_force", _D.grip_force, "f_grip: gripping force (Table 11.2)", "N", lo=1e-9, hi=10.0
+    ),
+    ParamSpec(
+        "hold_time",
+        _D.hold_time,
+        "duration of the gripping force (Table 11.2); 0 = until release",
+        "s",
+        lo=0.0,
+        hi=3600.0,
+    ),
+    ParamSpec(
+        "approach_speed",
+        _D.approach_speed,
+        "v_r of the closing and opening ramps",
+        "m/s",
+        lo=1e-9,
+        hi=0.1,
+    ),
+    ParamSpec(
+        "abort_speed", _D.abort_speed, "opening speed after an abort", "m/s", lo=1e-9, hi=0.1
+    ),
     ParamSpec("home_position", _D.home_position, "where the opening ends", "m", lo=-1e-2, hi=1e-2),
-    ParamSpec("max_travel", _D.max_travel, "closing this far without contact aborts", "m", lo=1e-9, hi=1e-1),
-    ParamSpec("force_limit", _D.force_limit, "safety limit: a force above it aborts to opening", "N",
-              lo=1e-9, hi=10.0),
-    ParamSpec("force_limit_samples", _D.force_limit_samples, "consecutive samples above the limit",
-              lo=1, hi=100000),
-    ParamSpec("contact_samples", _D.contact_samples, "consecutive samples with |f| >= f0", lo=1, hi=100000),
-    ParamSpec("settle_tolerance", _D.settle_tolerance, "|f - f_grip| counted as settled", "N", lo=1e-9, hi=10.0),
-    ParamSpec("settle_time", _D.settle_time, "settled this long -> hold (switching)", "s", lo=0.0, hi=60.0),
-    ParamSpec("home_tolerance", _D.home_tolerance, "opening ends within this of home", "m", lo=1e-12, hi=1e-2),
-    ParamSpec("home_timeout", _D.home_timeout, "or this long after the ramp reached home", "s", lo=1e-3, hi=600.0),
+    ParamSpec(
+        "max_travel",
+        _D.max_travel,
+        "closing this far without contact aborts",
+        "m",
+        lo=1e-9,
+        hi=1e-1,
+    ),
+    ParamSpec(
+        "force_limit",
+        _D.force_limit,
+        "safety limit: a force above it aborts to opening",
+        "N",
+        lo=1e-9,
+        hi=10.0,
+    ),
+    ParamSpec(
+        "force_limit_samples",
+        _D.force_limit_samples,
+        "consecutive samples above the limit",
+        lo=1,
+        hi=100000,
+    ),
+    ParamSpec(
+        "contact_samples", _D.contact_samples, "consecutive samples with |f| >= f0", lo=1, hi=100000
+    ),
+    ParamSpec(
+        "settle_tolerance",
+        _D.settle_tolerance,
+        "|f - f_grip| counted as settled",
+        "N",
+        lo=1e-9,
+        hi=10.0,
+    ),
+    ParamSpec(
+        "settle_time", _D.settle_time, "settled this long -> hold (switching)", "s", lo=0.0, hi=60.0
+    ),
+    ParamSpec(
+        "home_tolerance",
+        _D.home_tolerance,
+        "opening ends within this of home",
+        "m",
+        lo=1e-12,
+        hi=1e-2,
+    ),
+    ParamSpec(
+        "home_timeout",
+        _D.home_timeout,
+        "or this long after the ramp reached home",
+        "s",
+        lo=1e-3,
+        hi=600.0,
+    ),
 )
 PARAMS = (
     *_GRASP,
-    ParamSpec("lead_samples", 1, "set-points are stamped up to this many samples ahead", lo=1, hi=1000),
-    ParamSpec("relay_topic", "", "republish each joint_states sample here after its set-points are out "
-              "(remap the controller's joint_states to it: the whole graph then runs in lock-step); "
-              "\"\" = no relay", read_only=True),
-    ParamSpec("pair_timeout", 0.02, "wait this long (wall) for the force of a sample before stepping "
-              "with the last one", "s", lo=0.0, hi=10.0),
-    ParamSpec("force_source", "force_estimate", "force topic used for the switching decisions",
-              choices=("force_estimate", "force"), read_only=True),
-    ParamSpec("liveness_timeout", 1.0, "no joint_states / controller_state / force for this long "
-              "(wall time) while grasping aborts", "s", lo=0.01, hi=3600.0),
-    ParamSpec("status_rate", 50.0, "grasp_status rate besides every phase change (sim time)", "Hz",
-              lo=0.1, hi=100000.0),
-    ParamSpec("recover_window", 0.5, "listen this long at start to reconstruct the phase (wall time)", "s",
-              lo=0.0, hi=60.0, read_only=True),
-    ParamSpec("recover_timeout", 15.0, "upper bound of the start-up listening, from the first sample heard "
-              "(from start if none): recover with what was heard if the controller and the force observer "
-              "have not both come by then (wall time)", "s",
-              lo=0.0, hi=600.0, read_only=True),
-    ParamSpec("auto_grasp", "", "start a grasp with this scheme once running (\"\" = wait for the "
-              "service)", choices=("", "switching", "monitoring"), read_only=True),
+    ParamSpec(
+        "lead_samples", 1, "set-points are stamped up to this many samples ahead", lo=1, hi=1000
+    ),
+    ParamSpec(
+        "relay_topic",
+        "",
+        "republish each joint_states sample here after its set-points are out "
+        "(remap the controller's joint_states to it: the whole graph then runs in lock-step); "
+        '"" = no relay',
+        read_only=True,
+    ),
+    ParamSpec(
+        "pair_timeout",
+        0.02,
+        "wait this long (wall) for the force of a sample before stepping with the last one",
+        "s",
+        lo=0.0,
+        hi=10.0,
+    ),
+    ParamSpec(
+        "force_source",
+        "force_estimate",
+        "force topic used for the switching decisions",
+        choices=("force_estimate", "force"),
+        read_only=True,
+    ),
+    ParamSpec(
+        "liveness_timeout",
+        1.0,
+        "no joint_states / controller_state / force for this long "
+        "(wall time) while grasping aborts",
+        "s",
+        lo=0.01,
+        hi=3600.0,
+    ),
+    ParamSpec(
+        "status_rate",
+        50.0,
+        "grasp_status rate besides every phase change (sim time)",
+        "Hz",
+        lo=0.1,
+        hi=100000.0,
+    ),
+    ParamSpec(
+        "recover_window",
+        0.5,
+        "listen this long at start to reconstruct the phase (wall time)",
+        "s",
+        lo=0.0,
+        hi=60.0,
+        read_only=True,
+    ),
+    ParamSpec(
+        "recover_timeout",
+        15.0,
+        "upper bound of the start-up listening, from the first sample heard "
+        "(from start if none): recover with what was heard if the controller and the force "
+        "observer "
+        "have not both come by then (wall time)",
+        "s",
+        lo=0.0,
+        hi=600.0,
+        read_only=True,
+    ),
+    ParamSpec(
+        "auto_grasp",
+        "",
+        'start a grasp with this scheme once running ("" = wait for the service)',
+        choices=("", "switching", "monitoring"),
+        read_only=True,
+    ),
 )
 
 
@@ -114,8 +243,12 @@ class SupervisorNode(ParameterizedNode):
         self._pub_status = self.create_publisher(GraspStatus, "grasp_status", STATUS_QOS)
         self.watched_subscription(JointState, "joint_states", self._on_joint_states)
         self.watched_subscription(WrenchStamped, v["force_source"], self._on_force)
-        self.create_subscription(ControllerState, "controller_state", self._on_controller_state, SAMPLE_QOS)
-        self.create_subscription(ForceEstimate, "force_observer_state", self._on_observer_state, SAMPLE_QOS)
+        self.create_subscription(
+            ControllerState, "controller_state", self._on_controller_state, SAMPLE_QOS
+        )
+        self.create_subscription(
+            ForceEstimate, "force_observer_state", self._on_observer_state, SAMPLE_QOS
+        )
         self.create_subscription(GraspStatus, "grasp_status", self._on_status, STATUS_QOS)
         self.create_service(Grasp, "grasp", self._on_grasp)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -123,8 +256,10 @@ class SupervisorNode(ParameterizedNode):
         self.create_timer(0.005, self._flush_pending, clock=wall)
         p = self._sup.params
         self.get_logger().info(
-            f"{p.scheme.value}: f0 {p.contact_force * 1e3:g} mN, f_grip {p.grip_force * 1e3:g} mN, hold "
-            f"{p.hold_time:g} s, v_r {p.approach_speed * 1e6:g} um/s, limit {p.force_limit * 1e3:g} mN")
+            f"{p.scheme.value}: f0 {p.contact_force * 1e3:g} mN, "
+            f"f_grip {p.grip_force * 1e3:g} mN, hold {p.hold_time:g} s, "
+            f"v_r {p.approach_speed * 1e6:g} um/s, limit {p.force_limit * 1e3:g} mN"
+        )
 
     # ---------------------------------------------------------------- configuration
     def _configure(self, v: Mapping[str, Any]) -> None:
@@ -151,7 +286,7 @@ class SupervisorNode(ParameterizedNode):
         self._obs: dict[str, Any] = {"refs": deque(maxlen=400)}
         self._ref = JointState()
         self._status = GraspStatus()
-        self._pending: tuple[int, JointState, float] | None = None   # sample waiting for its force
+        self._pending: tuple[int, JointState, float] | None = None  # sample waiting for its force
         self._forces: deque[tuple[int, float]] = deque(maxlen=64)
         self._pair_timeout = v["pair_timeout"]
         self._hold_fallback = False
@@ -175,12 +310,14 @@ class SupervisorNode(ParameterizedNode):
     def _apply(self, changed: set[str]) -> None:
         v = self.values()
         params = self._grasp_params(v)
-        self._sup.params = params          # takes effect with the next grasp request
+        self._sup.params = params  # takes effect with the next grasp request
         self._liveness = v["liveness_timeout"]
         self._status_period_ns = s_to_ns(1.0 / v["status_rate"])
         self._lead = v["lead_samples"]
         self._pair_timeout = v["pair_timeout"]
-        self.get_logger().info(f"parameters changed: {', '.join(sorted(changed))} (grasp parameters: next grasp)")
+        self.get_logger().info(
+            f"parameters changed: {', '.join(sorted(changed))} (grasp parameters: next grasp)"
+        )
 
     # ---------------------------------------------------------------- inputs
     def _on_force(self, msg: WrenchStamped) -> None:
@@ -188,7 +325,9 @@ class SupervisorNode(ParameterizedNode):
         self._seen["force"] = time.monotonic()
         self._heard["force"] = True
         if not finite(f):
-            self.get_logger().error(f"force {f!r} not finite; keeping {self._f!r}", throttle_duration_sec=1.0)
+            self.get_logger().error(
+                f"force {f!r} not finite; keeping {self._f!r}", throttle_duration_sec=1.0
+            )
             f = self._f
         t_ns = stamp_to_ns(msg.header.stamp)
         pending = self._pending
@@ -198,7 +337,7 @@ class SupervisorNode(ParameterizedNode):
             self._run_sample(pending[0], pending[1])
         else:
             self._forces.append((t_ns, float(f)))
-            self._f = float(f)                      # the newest force, for a sample that does not wait
+            self._f = float(f)  # the newest force, for a sample that does not wait
 
     def _on_controller_state(self, msg: ControllerState) -> None:
         self._seen["controller_state"] = time.monotonic()
@@ -213,8 +352,10 @@ class SupervisorNode(ParameterizedNode):
             if hc["n"] >= 10 and not hc["ok"]:
                 self._hold_fallback = True
                 self.get_logger().warning(
-                    "the controller ignores hold set-points (docs/CONTRACTS.md 'Hold request'); holding "
-                    f"the position measured at f_grip ({hc['x'] * 1e6:.3f} um) instead of the command")
+                    "the controller ignores hold set-points (docs/CONTRACTS.md 'Hold request'); "
+                    f"holding the position measured at f_grip ({hc['x'] * 1e6:.3f} um) instead "
+                    "of the command"
+                )
         if msg.algorithm != "force_pid" and finite(msg.reference):
             o["refs"].append((ns_to_s(stamp_to_ns(msg.header.stamp)), float(msg.reference)))
 
@@ -224,8 +365,8 @@ class SupervisorNode(ParameterizedNode):
             self._obs["force"] = float(msg.force)
 
     def _on_status(self, msg: GraspStatus) -> None:
-        if self._recovering:   # only another publisher's status can arrive while we are silent
-            stamp_ns = Time.from_msg(msg.header.stamp).nanoseconds      # a low-rate topic
+        if self._recovering:  # only another publisher's status can arrive while we are silent
+            stamp_ns = Time.from_msg(msg.header.stamp).nanoseconds  # a low-rate topic
             self._obs["status"] = (msg.phase, msg.scheme, msg.time_in_phase, stamp_ns)
 
     def _on_joint_states(self, msg: JointState) -> None:
@@ -235,19 +376,22 @@ class SupervisorNode(ParameterizedNode):
         self._heard["joint_states"] = True
         x = msg.position[0] if len(msg.position) else math.nan
         if not finite(x):
-            self.get_logger().error(f"joint_states position {x!r} not finite; sample skipped",
-                                    throttle_duration_sec=1.0)
-            if self._relay is not None:            # the controller holds on it; the lock-step goes on
+            self.get_logger().error(
+                f"joint_states position {x!r} not finite; sample skipped", throttle_duration_sec=1.0
+            )
+            if self._relay is not None:  # the controller holds on it; the lock-step goes on
                 self._relay.publish(msg)
             return
         t_ns = stamp_to_ns(msg.header.stamp)
         if self._t_ns is not None and t_ns <= self._t_ns:
-            self.get_logger().error(f"joint_states stamp {t_ns} ns not after {self._t_ns} ns; ignored",
-                                    throttle_duration_sec=1.0)
+            self.get_logger().error(
+                f"joint_states stamp {t_ns} ns not after {self._t_ns} ns; ignored",
+                throttle_duration_sec=1.0,
+            )
             if self._relay is not None:
                 self._relay.publish(msg)
             return
-        if self._pending is not None:             # the previous sample's force never came
+        if self._pending is not None:  # the previous sample's force never came
             prev, self._pending = self._pending, None
             self._run_sample(prev[0], prev[1])
         for stamp, f in reversed(self._forces):
@@ -271,7 +415,9 @@ class SupervisorNode(ParameterizedNode):
         self._t_ns, self._x = t_ns, float(msg.position[0])
         if not self._recovering:
             if self._auto and self._sup.phase is GraspPhase.IDLE:
-                res = self._sup.request("grasp", t=ns_to_s(t_ns), position=self._x, scheme=self._auto)
+                res = self._sup.request(
+                    "grasp", t=ns_to_s(t_ns), position=self._x, scheme=self._auto
+                )
                 self.get_logger().info(f"auto grasp ({self._auto}): {res.message}")
                 self._auto = ""
             self._step(t_ns)
@@ -290,7 +436,12 @@ class SupervisorNode(ParameterizedNode):
         if out.changed:
             self._hold_check = {}
             if out.mode is ControlMode.HOLD:
-                self._hold_check = {"from_ns": t_ns + 2 * self._T_ns, "n": 0, "ok": False, "x": self._x}
+                self._hold_check = {
+                    "from_ns": t_ns + 2 * self._T_ns,
+                    "n": 0,
+                    "ok": False,
+                    "x": self._x,
+                }
                 self._hold_x = self._x
         # set-points for every sample from t to t + lead T not yet published (the controller uses,
         # for sample k, the newest set-point stamped <= t_k, and the next one for its r_next)
@@ -300,7 +451,11 @@ class SupervisorNode(ParameterizedNode):
         while stamp <= last:
             self._publish_reference(stamp, out.mode)
             stamp += self._T_ns
-        if out.changed or out.event != self._last_event or t_ns - self._last_status_ns >= self._status_period_ns:
+        if (
+            out.changed
+            or out.event != self._last_event
+            or t_ns - self._last_status_ns >= self._status_period_ns
+        ):
             self._publish_status(t_ns + self._lead * self._T_ns, out)
             self._last_status_ns = t_ns
         self._last_event = out.event
@@ -343,15 +498,22 @@ class SupervisorNode(ParameterizedNode):
     # ---------------------------------------------------------------- service
     def _on_grasp(self, request: Any, response: Any) -> Any:
         if self._recovering:
-            response.accepted, response.message = False, "refused: still reconstructing the phase after start"
+            response.accepted, response.message = (
+                False,
+                "refused: still reconstructing the phase after start",
+            )
             return response
         if self._t_ns is None:
             response.accepted, response.message = False, "refused: no joint_states received yet"
             return response
-        res = self._sup.request(request.action, t=ns_to_s(self._t_ns), position=self._x,
-                                scheme=request.scheme or None,
-                                force_target=request.force_target if request.force_target > 0 else None,
-                                hold_time=request.hold_time if request.hold_time >= 0 else None)
+        res = self._sup.request(
+            request.action,
+            t=ns_to_s(self._t_ns),
+            position=self._x,
+            scheme=request.scheme or None,
+            force_target=request.force_target if request.force_target > 0 else None,
+            hold_time=request.hold_time if request.hold_time >= 0 else None,
+        )
         response.accepted, response.message = res.accepted, res.message
         self.get_logger().info(f"grasp service {request.action!r}: {res.message}")
         return response
@@ -361,17 +523,21 @@ class SupervisorNode(ParameterizedNode):
         now = time.monotonic()
         if self._recovering:
             # listen at least recover_window from the first sample heard, and on until both the
-            # controller (its mode) and the force observer (contact) have been heard: with the relay,
-            # the controller only runs again once this node's relay is matched.  recover_timeout
-            # bounds the wait from the first sample heard: on a loaded 2-core machine discovering a
-            # restarted node's peers took over 5 s, and deciding on the plant's samples alone gave
-            # "idle" in the middle of a hold.  A graph silent that long from start is a fresh start.
+            # controller (its mode) and the force observer (contact) have been heard: with the
+            # relay, the controller only runs again once this node's relay is matched.
+            # recover_timeout bounds the wait from the first sample heard: on a busy machine
+            # discovering a restarted node's peers can take over 5 s, and deciding on the plant's
+            # samples alone gave "idle" in the middle of a hold.  A graph silent that long from
+            # start is a fresh start.
             window = self.get_parameter("recover_window").value
             bound = max(self.get_parameter("recover_timeout").value, window)
             first = self._first_heard
             # the observer: its state (contact) and the force topic the liveness check watches
-            heard_both = (self._obs.get("algorithm") is not None and self._obs.get("contact") is not None
-                          and self._heard["force"])
+            heard_both = (
+                self._obs.get("algorithm") is not None
+                and self._obs.get("contact") is not None
+                and self._heard["force"]
+            )
             if first is not None:
                 if now - first >= window and (heard_both or now - first >= bound):
                     self._recover()
@@ -382,16 +548,22 @@ class SupervisorNode(ParameterizedNode):
             self._lost.clear()
             self._active_since = None
             return
-        if self._active_since is None:        # a grasp just started: give every source a full timeout
+        if self._active_since is None:  # a grasp just started: give every source a full timeout
             self._active_since = now
         for key, seen in self._seen.items():
             silent = now - max(seen, self._active_since)
             if silent >= self._liveness and key not in self._lost:
                 self._lost.add(key)
-                what = {"joint_states": "plant", "controller_state": "controller",
-                        "force": "force observer"}[key]
-                self._sup.abort(f"{what} lost: no {key} for {silent:.2f} s", t=ns_to_s(self._t_ns),
-                                position=self._x)
+                what = {
+                    "joint_states": "plant",
+                    "controller_state": "controller",
+                    "force": "force observer",
+                }[key]
+                self._sup.abort(
+                    f"{what} lost: no {key} for {silent:.2f} s",
+                    t=ns_to_s(self._t_ns),
+                    position=self._x,
+                )
                 self.get_logger().error(f"[{self._sup.phase.value}] {self._sup.event}")
                 out = self._sup.update(ns_to_s(self._t_ns), self._x, self._f)
                 self._publish_status(self._t_ns + self._lead * self._T_ns, out)
@@ -413,28 +585,47 @@ class SupervisorNode(ParameterizedNode):
         age = math.inf
         if status is not None and self._t_ns is not None:
             age = max(0.0, ns_to_s(self._t_ns - status[3]))
-        obs = Observed(status_phase=status[0] if status else None, status_scheme=status[1] if status else None,
-                       status_time_in_phase=status[2] if status else 0.0, status_age=age,
-                       controller_algorithm=o.get("algorithm"), controller_holding=o.get("holding"),
-                       reference_slope=slope, force=o.get("force", self._f if finite(self._f) else None),
-                       contact=o.get("contact"), position=self._x)
+        obs = Observed(
+            status_phase=status[0] if status else None,
+            status_scheme=status[1] if status else None,
+            status_time_in_phase=status[2] if status else 0.0,
+            status_age=age,
+            controller_algorithm=o.get("algorithm"),
+            controller_holding=o.get("holding"),
+            reference_slope=slope,
+            force=o.get("force", self._f if finite(self._f) else None),
+            contact=o.get("contact"),
+            position=self._x,
+        )
         p = self._sup.params
-        rec = reconstruct_phase(obs, contact_force=p.contact_force, home_position=p.home_position,
-                                home_tolerance=p.home_tolerance)
+        rec = reconstruct_phase(
+            obs,
+            contact_force=p.contact_force,
+            home_position=p.home_position,
+            home_tolerance=p.home_tolerance,
+        )
         heard_any = any(self._heard.values())
-        if not heard_any or (rec.phase is GraspPhase.IDLE and status is None and not o.get("algorithm")):
+        if not heard_any or (
+            rec.phase is GraspPhase.IDLE and status is None and not o.get("algorithm")
+        ):
             self.get_logger().info("fresh start: idle")
             return
         # IDLE too: restore() then holds the measured position (the reason says so); without it the
-        # fresh IDLE targets home and the command jumps (issue 7, test_reliability_gripper.py)
+        # fresh IDLE targets home and the command jumps (test_reliability_gripper.py)
         t = ns_to_s(self._t_ns) if self._t_ns is not None else 0.0
-        self._sup.restore(rec.phase, t=t, position=self._x if finite(self._x) else p.home_position,
-                          scheme=rec.scheme, time_in_phase=rec.time_in_phase, reason=rec.reason)
+        self._sup.restore(
+            rec.phase,
+            t=t,
+            position=self._x if finite(self._x) else p.home_position,
+            scheme=rec.scheme,
+            time_in_phase=rec.time_in_phase,
+            reason=rec.reason,
+        )
         self.get_logger().warning(f"{rec.reason}")
 
 
 def main(args: list[str] | None = None) -> int:
-    """Entry point of ``ros2 run piezo_ros supervisor_node``; a bad parameter is one line and exit 1."""
+    """Entry point of ``ros2 run piezo_ros supervisor_node`` (a bad parameter: one line, exit 1)."""
     return run_node(SupervisorNode, args)
 
 

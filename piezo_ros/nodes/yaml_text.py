@@ -1,4 +1,5 @@
 """YAML text parameters (``gains.pid: "{kp: 0.1}"``): parsed to a mapping, errors as reasons."""
+
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
@@ -22,10 +23,10 @@ def parse_yaml_mapping(text: str, example: str) -> dict[str, Any]:
         data = yaml.safe_load(text)
     except (yaml.YAMLError, RecursionError) as exc:  # deep nesting: RecursionError
         problem = " ".join(str(getattr(exc, "problem", None) or exc or type(exc).__name__).split())
-        msg = f"not valid YAML ({problem})"        # one line: it becomes a parameter reason
+        msg = f"not valid YAML ({problem})"  # one line: it becomes a parameter reason
         raise ConfigError(msg) from None
     if not isinstance(data, Mapping):
-        msg = f"must be a YAML mapping, e.g. \"{example}\""
+        msg = f'must be a YAML mapping, e.g. "{example}"'
         raise ConfigError(msg)
     return {str(k): v for k, v in data.items()}
 

@@ -3,6 +3,7 @@
 A :class:`PlantDescription` (frozen blocks, YAML presets in config/) and a :class:`Plant`
 with ``step(u)`` for closed loop and vectorised ``simulate(u)``; see docs/physics.md.
 """
+
 from __future__ import annotations
 
 from piezo_ros.physics.blocks import (

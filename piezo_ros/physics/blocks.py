@@ -4,6 +4,7 @@ Each field declares its unit and meaning once (``dataclasses.field`` metadata), 
 reader, the writer and the node's parameter descriptors share one schema. Signal chain and
 units: docs/physics.md.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -94,7 +95,9 @@ class _Block:
     _prefix = ""
 
     @classmethod
-    def from_mapping(cls: type[_T], data: Any, source: str = _CODE, prefix: str | None = None) -> _T:
+    def from_mapping(
+        cls: type[_T], data: Any, source: str = _CODE, prefix: str | None = None
+    ) -> _T:
         """Read the block from a YAML mapping; errors name ``source`` and the dotted key."""
         return block_from_mapping(cls, data, source, cls._prefix if prefix is None else prefix)  # type: ignore[attr-defined]
 
@@ -118,8 +121,9 @@ class Amplifier(_Block):
     @checked("amplifier")
     def __post_init__(self) -> None:
         require(self.gain > 0, _CODE, "gain", self.gain, "must be > 0")
-        require(self.v_max > self.v_min, _CODE, "v_max", self.v_max,
-                f"must be > v_min = {self.v_min!r}")
+        require(
+            self.v_max > self.v_min, _CODE, "v_max", self.v_max, f"must be > v_min = {self.v_min!r}"
+        )
 
     def clamp(self, u: float) -> float:
         """The command the amplifier actually applies (at its input) [V]."""
@@ -136,14 +140,20 @@ class DeadZone(_Block):
 
     @checked("dead_zone")
     def __post_init__(self) -> None:
-        require(self.upper >= self.lower, _CODE, "upper", self.upper,
-                f"must be >= lower = {self.lower!r}")
+        require(
+            self.upper >= self.lower,
+            _CODE,
+            "upper",
+            self.upper,
+            f"must be >= lower = {self.lower!r}",
+        )
 
     def apply(self, v: Any) -> Any:
         """v - upper above the band, v - lower below it, 0 inside (scalar or array)."""
         arr = np.asarray(v, dtype=float)
-        out = np.where(arr > self.upper, arr - self.upper,
-                       np.where(arr < self.lower, arr - self.lower, 0.0))
+        out = np.where(
+            arr > self.upper, arr - self.upper, np.where(arr < self.lower, arr - self.lower, 0.0)
+        )
         return float(out) if np.ndim(out) == 0 else out
 
 
@@ -172,7 +182,9 @@ class Creep(_Block):
     decades reproduce the logarithmic creep law x0 (1 + g log10(t / t0)) over that span).
     """
 
-    gains: tuple[float, ...] = _f("m/V", "creep gain of each term (per actuator volt)", kind="floats")
+    gains: tuple[float, ...] = _f(
+        "m/V", "creep gain of each term (per actuator volt)", kind="floats"
+    )
     time_constants: tuple[float, ...] = _f("s", "time constant of each term", kind="floats")
     _prefix = "creep"
 
@@ -180,8 +192,13 @@ class Creep(_Block):
     def __post_init__(self) -> None:
         as_tuples(self, "gains", "time_constants")
         require(len(self.gains) >= 1, _CODE, "gains", list(self.gains), "must have >= 1 term")
-        require(len(self.time_constants) == len(self.gains), _CODE, "time_constants",
-                list(self.time_constants), f"must have as many terms as gains ({len(self.gains)})")
+        require(
+            len(self.time_constants) == len(self.gains),
+            _CODE,
+            "time_constants",
+            list(self.time_constants),
+            f"must have as many terms as gains ({len(self.gains)})",
+        )
         for i, tau in enumerate(self.time_constants):
             require(tau > 0, _CODE, f"time_constants[{i}]", tau, "must be > 0")
 
@@ -256,8 +273,13 @@ class Mode(_Block):
 
     @checked("mode")
     def __post_init__(self) -> None:
-        require(self.natural_frequency > 0, _CODE, "natural_frequency", self.natural_frequency,
-                "must be > 0")
+        require(
+            self.natural_frequency > 0,
+            _CODE,
+            "natural_frequency",
+            self.natural_frequency,
+            "must be > 0",
+        )
         require(self.damping_ratio > 0, _CODE, "damping_ratio", self.damping_ratio, "must be > 0")
 
     def tf(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
@@ -290,20 +312,40 @@ class LinearDynamics:
         as_tuples(self, "num", "den")
         as_tuples(self, "modes", floats=False)
         if self.modes:
-            require(not self.num and not self.den, _CODE, "num", list(self.num),
-                    "give either modes or num/den, not both")
+            require(
+                not self.num and not self.den,
+                _CODE,
+                "num",
+                list(self.num),
+                "give either modes or num/den, not both",
+            )
             return
-        require(len(self.den) >= 2, _CODE, "den", list(self.den),
-                "must have >= 2 coefficients (or give modes)")
+        require(
+            len(self.den) >= 2,
+            _CODE,
+            "den",
+            list(self.den),
+            "must have >= 2 coefficients (or give modes)",
+        )
         require(len(self.num) >= 1, _CODE, "num", list(self.num), "must have >= 1 coefficient")
         den = _strip(self.den)
         num = _strip(self.num)
         require(den[0] != 0.0, _CODE, "den", list(self.den), "must not be all zero")
-        require(len(num) < len(den), _CODE, "num", list(self.num),
-                "must be of lower order than den (strictly proper: y_k depends on u_0..u_{k-1})")
+        require(
+            len(num) < len(den),
+            _CODE,
+            "num",
+            list(self.num),
+            "must be of lower order than den (strictly proper: y_k depends on u_0..u_{k-1})",
+        )
         poles = np.roots(den)
-        require(bool(np.all(poles.real < 0)), _CODE, "den", list(self.den),
-                f"must be stable (poles {np.round(poles, 6).tolist()} need negative real parts)")
+        require(
+            bool(np.all(poles.real < 0)),
+            _CODE,
+            "den",
+            list(self.den),
+            f"must be stable (poles {np.round(poles, 6).tolist()} need negative real parts)",
+        )
 
     _prefix = "dynamics"
 
@@ -322,7 +364,9 @@ class LinearDynamics:
         return float(sum(n[-1] / d[-1] for n, d in self.tfs()))
 
     @classmethod
-    def from_mapping(cls, data: Any, source: str = _CODE, prefix: str | None = None) -> LinearDynamics:
+    def from_mapping(
+        cls, data: Any, source: str = _CODE, prefix: str | None = None
+    ) -> LinearDynamics:
         """Read ``{modes: [...]}`` or ``{num: [...], den: [...]}``."""
         prefix = cls._prefix if prefix is None else prefix
         mapping = get_mapping(data, source, prefix)
@@ -332,7 +376,9 @@ class LinearDynamics:
             raw = mapping["modes"]
             if not isinstance(raw, list) or not raw:
                 raise config_error(source, f"{prefix}.modes", raw, "must be a non-empty list")
-            modes = [Mode.from_mapping(m, source, f"{prefix}.modes[{i}]") for i, m in enumerate(raw)]
+            modes = [
+                Mode.from_mapping(m, source, f"{prefix}.modes[{i}]") for i, m in enumerate(raw)
+            ]
         num = get_float_tuple(mapping, "num", source, prefix, ())
         den = get_float_tuple(mapping, "den", source, prefix, ())
         try:

@@ -3,6 +3,7 @@
 Errors name the file, the YAML line (when known), the dotted key, the value and the rule:
 ``config/plant_x.yaml:7: amplifier.gain = -1.0, must be > 0``.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -51,8 +52,20 @@ __all__ = [
 ]
 
 _CODE = "<python>"
-_KEYS = ("name", "source", "sample_time", "amplifier", "dead_zone", "hysteresis", "dynamics",
-         "creep", "delay", "sensor", "force_sensor", "contact")
+_KEYS = (
+    "name",
+    "source",
+    "sample_time",
+    "amplifier",
+    "dead_zone",
+    "hysteresis",
+    "dynamics",
+    "creep",
+    "delay",
+    "sensor",
+    "force_sensor",
+    "contact",
+)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -77,18 +90,38 @@ class PlantDescription:
     source: str = ""
 
     def __post_init__(self) -> None:
-        require(isinstance(self.name, str) and bool(self.name), _CODE, "name", self.name,
-                "must be a non-empty string")
+        require(
+            isinstance(self.name, str) and bool(self.name),
+            _CODE,
+            "name",
+            self.name,
+            "must be a non-empty string",
+        )
         require(isinstance(self.source, str), _CODE, "source", self.source, "must be a string")
-        require(math.isfinite(self.sample_time) and self.sample_time > 0, _CODE, "sample_time",
-                self.sample_time, "must be > 0")
+        require(
+            math.isfinite(self.sample_time) and self.sample_time > 0,
+            _CODE,
+            "sample_time",
+            self.sample_time,
+            "must be > 0",
+        )
         if self.delay is not None:
             n = self.delay.time / self.sample_time
-            require(abs(n - round(n)) <= 1e-6 * max(1.0, n), _CODE, "delay.time", self.delay.time,
-                    f"must be a whole number of samples (sample_time = {self.sample_time!r})")
+            require(
+                abs(n - round(n)) <= 1e-6 * max(1.0, n),
+                _CODE,
+                "delay.time",
+                self.delay.time,
+                f"must be a whole number of samples (sample_time = {self.sample_time!r})",
+            )
         if self.contact is not None:
-            require(self.dynamics.dc_gain() != 0.0, _CODE, "contact", "<contact>",
-                    "needs dynamics with a non-zero DC gain")
+            require(
+                self.dynamics.dc_gain() != 0.0,
+                _CODE,
+                "contact",
+                "<contact>",
+                "needs dynamics with a non-zero DC gain",
+            )
 
     @classmethod
     def from_mapping(cls, data: Any, source: str = "<mapping>") -> PlantDescription:
@@ -145,6 +178,7 @@ def plant_from_mapping(mapping: Any, source: str = "<mapping>") -> PlantDescript
 
 def plant_to_mapping(desc: PlantDescription) -> dict[str, Any]:
     """YAML-ready mapping; ``plant_from_mapping(plant_to_mapping(d)) == d``."""
+
     def block(b: Any) -> Any:
         return None if b is None else b.to_mapping()
 
@@ -166,6 +200,7 @@ def plant_to_mapping(desc: PlantDescription) -> dict[str, Any]:
 
 # --------------------------------------------------------------------------- YAML files
 
+
 def load_plant(path: str | Path) -> PlantDescription:
     """Read a plant YAML file; ConfigError (with file, line, key, value, rule) when invalid."""
     data, lines, source = load_yaml_file(path, "plant description")
@@ -178,16 +213,18 @@ def load_plant(path: str | Path) -> PlantDescription:
 def save_plant(desc: PlantDescription, path: str | Path) -> None:
     """Write ``desc`` as YAML (floats written with repr: exact round trip)."""
     header = f"# plant description {desc.name!r} written by piezo_ros.physics.save_plant\n"
-    text = yaml.safe_dump(plant_to_mapping(desc), sort_keys=False, default_flow_style=None,
-                          width=100)
+    text = yaml.safe_dump(
+        plant_to_mapping(desc), sort_keys=False, default_flow_style=None, width=100
+    )
     Path(path).write_text(header + text, encoding="utf-8")
 
 
 # --------------------------------------------------------------------------- presets
 
+
 def preset_names() -> list[str]:
     """Names ``<name>`` of the available ``config/plant_<name>.yaml`` presets."""
-    names = {p.stem[len("plant_"):] for p in config_dir().glob("plant_*.yaml")}
+    names = {p.stem[len("plant_") :] for p in config_dir().glob("plant_*.yaml")}
     # node parameter files (config/plant_params.yaml, ...) share the prefix: not presets
     return sorted(n for n in names if n != "params" and not n.endswith("_params"))
 

@@ -11,6 +11,7 @@ dynamics (the Hammerstein cascade of Fig. 1.5b):
 * Modified PI (2.10): w = sum_j dz_weights[j] S_{d_j}[ PI[v] ] with the one-sided dead-zone
   (2.8); its analytic inverse is (2.11)-(2.18).
 """
+
 from __future__ import annotations
 
 import math
@@ -73,6 +74,7 @@ class _MappingIO:
 
 # --------------------------------------------------------------------------- Bouc-Wen
 
+
 def _bw_segment(h0: float, p: float, s: float, alpha: float, beta: float, gamma: float) -> float:
     """h after a monotone path of length p >= 0 in direction s (+1/-1), exact for n = 1."""
     sigma = s if h0 == 0.0 else math.copysign(1.0, h0)
@@ -98,8 +100,9 @@ def bouc_wen_update(h: float, dv: float, alpha: float, beta: float, gamma: float
     return _bw_segment(h, abs(dv), s, alpha, beta, gamma)
 
 
-def bouc_wen_h(v: Float1D, v_prev: float, h0: float, alpha: float, beta: float,
-               gamma: float) -> Float1D:
+def bouc_wen_h(
+    v: Float1D, v_prev: float, h0: float, alpha: float, beta: float, gamma: float
+) -> Float1D:
     """h_k after each input sample v_k (vectorised over time).
 
     Within a monotone run of v, h is closed form in the cumulative path length P:
@@ -176,8 +179,13 @@ class BoucWen(_MappingIO):
     @checked("hysteresis")
     def __post_init__(self) -> None:
         require(self.alpha >= 0, _CODE, "alpha", self.alpha, "must be >= 0")
-        require(self.beta > abs(self.gamma), _CODE, "beta", self.beta,
-                f"must be > |gamma| = {abs(self.gamma)!r} (bounded loop)")
+        require(
+            self.beta > abs(self.gamma),
+            _CODE,
+            "beta",
+            self.beta,
+            f"must be > |gamma| = {abs(self.gamma)!r} (bounded loop)",
+        )
 
     def bound(self) -> float:
         """Largest |h| reachable from h = 0 [V]: alpha / (beta - |gamma|) (the outer limit)."""
@@ -191,6 +199,7 @@ class BoucWen(_MappingIO):
 
 
 # --------------------------------------------------------------------------- PI family
+
 
 def play_operator(v: Sequence[float] | Float1D, r: float, y0: float) -> Float1D:
     """Play (backlash) operator (2.4)-(2.5): y_k = max(v_k - r, min(v_k + r, y_{k-1}))."""
@@ -222,17 +231,40 @@ def _check_increasing_from_zero(values: tuple[float, ...], key: str) -> None:
     require(len(values) >= 1, _CODE, key, list(values), "must have >= 1 entry")
     require(values[0] == 0.0, _CODE, f"{key}[0]", values[0], "must be 0 (the linear term)")
     for i in range(1, len(values)):
-        require(values[i] > values[i - 1], _CODE, f"{key}[{i}]", values[i],
-                f"must be > {key}[{i - 1}] = {values[i - 1]!r} (strictly increasing)")
+        require(
+            values[i] > values[i - 1],
+            _CODE,
+            f"{key}[{i}]",
+            values[i],
+            f"must be > {key}[{i - 1}] = {values[i - 1]!r} (strictly increasing)",
+        )
+
+
+def _check_initial_states(states: tuple[float, ...], n: int) -> None:
+    """Play-operator start states: none (all zero) or one per threshold."""
+    require(
+        not states or len(states) == n,
+        _CODE,
+        "initial_states",
+        list(states),
+        f"must be empty or have {n} entries",
+    )
 
 
 def _check_cumsum(weights: tuple[float, ...], key: str, n: int, n_key: str) -> None:
-    require(len(weights) == n, _CODE, key, list(weights), f"must have as many entries as {n_key} ({n})")
+    require(
+        len(weights) == n, _CODE, key, list(weights), f"must have as many entries as {n_key} ({n})"
+    )
     acc = 0.0
     for i, w in enumerate(weights):
         acc += w
-        require(acc > 0, _CODE, f"{key}[{i}]", w,
-                "makes a cumulative weight sum <= 0 (slopes must stay positive, (2.13)/(2.17))")
+        require(
+            acc > 0,
+            _CODE,
+            f"{key}[{i}]",
+            w,
+            "makes a cumulative weight sum <= 0 (slopes must stay positive, (2.13)/(2.17))",
+        )
 
 
 def _inverse_weights(w: tuple[float, ...]) -> tuple[float, ...]:
@@ -267,10 +299,7 @@ class PrandtlIshlinskii(_MappingIO):
         as_tuples(self, "thresholds", "weights", "initial_states")
         _check_increasing_from_zero(self.thresholds, "thresholds")
         _check_cumsum(self.weights, "weights", len(self.thresholds), "thresholds")
-        if self.initial_states:
-            require(len(self.initial_states) == len(self.thresholds), _CODE, "initial_states",
-                    list(self.initial_states),
-                    f"must be empty or have {len(self.thresholds)} entries")
+        _check_initial_states(self.initial_states, len(self.thresholds))
 
     def states0(self) -> list[float]:
         """Initial play outputs (zeros when not given)."""
@@ -291,8 +320,10 @@ class PrandtlIshlinskii(_MappingIO):
         r, w = self.thresholds, self.weights
         y0 = self.states0()
         n = len(r)
-        y0s = tuple(sum(w[j] for j in range(i + 1)) * y0[i] + sum(w[j] * y0[j] for j in range(i + 1, n))
-                    for i in range(n))
+        y0s = tuple(
+            sum(w[j] for j in range(i + 1)) * y0[i] + sum(w[j] * y0[j] for j in range(i + 1, n))
+            for i in range(n)
+        )
         return PrandtlIshlinskii(_inverse_thresholds(r, w), _inverse_weights(w), y0s)
 
 
@@ -316,10 +347,7 @@ class ModifiedPI(_MappingIO):
         _check_cumsum(self.weights, "weights", len(self.thresholds), "thresholds")
         _check_increasing_from_zero(self.dz_thresholds, "dz_thresholds")
         _check_cumsum(self.dz_weights, "dz_weights", len(self.dz_thresholds), "dz_thresholds")
-        if self.initial_states:
-            require(len(self.initial_states) == len(self.thresholds), _CODE, "initial_states",
-                    list(self.initial_states),
-                    f"must be empty or have {len(self.thresholds)} entries")
+        _check_initial_states(self.initial_states, len(self.thresholds))
 
     @property
     def pi(self) -> PrandtlIshlinskii:
@@ -372,7 +400,9 @@ _NAMES: dict[type, str] = {v: k for k, v in _TYPES.items()}
 _FLOATS = {"alpha", "beta", "gamma"}
 
 
-def hysteresis_from_mapping(data: Any, source: str = _CODE, prefix: str = "hysteresis") -> Hysteresis:
+def hysteresis_from_mapping(
+    data: Any, source: str = _CODE, prefix: str = "hysteresis"
+) -> Hysteresis:
     """Read ``{type: bouc_wen|prandtl_ishlinskii|modified_pi, ...}``."""
     mapping = get_mapping(data, source, prefix)
     kind = mapping.get("type")

@@ -4,6 +4,7 @@ Each additive part (a mode, the transfer function, a creep term) becomes one sta
 block; ``scipy.signal.cont2discrete(..., method="zoh")`` is called once per block and sample
 time. Because every part is strictly proper, y_k = C x_k depends only on u_0..u_{k-1}.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -56,7 +57,9 @@ class DiscreteBlock:
     cb: float
 
 
-def continuous_parts(desc: PlantDescription) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
+def continuous_parts(
+    desc: PlantDescription,
+) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
     """State-space (kind, A, B, C) of every additive linear part, input in actuator volts."""
     parts: list[tuple[str, np.ndarray, np.ndarray, np.ndarray]] = []
     for num, den in desc.dynamics.tfs():
@@ -70,8 +73,9 @@ def continuous_parts(desc: PlantDescription) -> list[tuple[str, np.ndarray, np.n
         parts.append(("dynamics", np.atleast_2d(a), np.atleast_2d(b), np.atleast_2d(c)))
     if desc.creep is not None:
         for g, tau in zip(desc.creep.gains, desc.creep.time_constants, strict=False):
-            parts.append(("creep", np.array([[-1.0 / tau]]), np.array([[1.0 / tau]]),
-                          np.array([[g]])))
+            parts.append(
+                ("creep", np.array([[-1.0 / tau]]), np.array([[1.0 / tau]]), np.array([[g]]))
+            )
     return parts
 
 
@@ -102,8 +106,7 @@ def discretise_parts(desc: PlantDescription) -> list[DiscreteBlock]:
         ad, bd = zoh(a, b, desc.sample_time)
         num, den = ss_to_tf(ad, bd, c)
         vnum, vden = ss_to_tf(ad, bd, c @ a)
-        out.append(DiscreteBlock(kind, a, b, c, ad, bd, num, den, vnum, vden,
-                                 float((c @ b)[0, 0])))
+        out.append(DiscreteBlock(kind, a, b, c, ad, bd, num, den, vnum, vden, float((c @ b)[0, 0])))
     return out
 
 
@@ -116,7 +119,9 @@ def combined(blocks: list[DiscreteBlock]) -> tuple[np.ndarray, np.ndarray, np.nd
     return a, b, c, mask
 
 
-def _sum_tfs(tfs: list[tuple[tuple[float, ...], tuple[float, ...]]]) -> tuple[np.ndarray, np.ndarray]:
+def _sum_tfs(
+    tfs: list[tuple[tuple[float, ...], tuple[float, ...]]],
+) -> tuple[np.ndarray, np.ndarray]:
     num = np.zeros(1)
     den = np.ones(1)
     for n, d in tfs:
@@ -125,14 +130,19 @@ def _sum_tfs(tfs: list[tuple[tuple[float, ...], tuple[float, ...]]]) -> tuple[np
     return np.trim_zeros(num, "f") if np.any(num) else np.zeros(1), den
 
 
-def linear_model(desc: PlantDescription, include_creep: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def linear_model(
+    desc: PlantDescription, include_creep: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
     """Continuous TF (num, den), command volts -> metres: amplifier gain x linear dynamics.
 
     Hysteresis, dead zone, delay, saturation and contact are left out; creep only on request.
     """
     tfs = list(desc.dynamics.tfs())
     if include_creep and desc.creep is not None:
-        tfs += [((g,), (tau, 1.0)) for g, tau in zip(desc.creep.gains, desc.creep.time_constants, strict=False)]
+        tfs += [
+            ((g,), (tau, 1.0))
+            for g, tau in zip(desc.creep.gains, desc.creep.time_constants, strict=False)
+        ]
     num, den = _sum_tfs(tfs)
     scale = den[0]
     return desc.amplifier.gain * num / scale, den / scale

@@ -1,4 +1,5 @@
 """Loop metrics of the book: hysteresis width h/H (Fig. 4.2; ch. 3 definition)."""
+
 from __future__ import annotations
 
 import numpy as np

@@ -4,6 +4,7 @@ Timing: sample k is measured at t_k = k T from the state *before* command u_k ac
 u_k is held over [t_k, t_k + T) (ZOH). ``step`` and ``simulate`` give the same samples for
 the same seed: noise is drawn in the same order (one row of [position, force] per sample).
 """
+
 from __future__ import annotations
 
 import math
@@ -67,8 +68,10 @@ class SimResult:
         """One line for reports (micrometres and millinewtons)."""
         span = float(np.ptp(self.position_true)) * 1e6 if self.t.size else 0.0
         fmax = float(np.max(self.force_true)) * 1e3 if self.t.size else 0.0
-        return (f"{self.t.size} samples, true position range {span:.3f} um, "
-                f"max force {fmax:.3f} mN, {int(np.sum(self.saturated))} saturated")
+        return (
+            f"{self.t.size} samples, true position range {span:.3f} um, "
+            f"max force {fmax:.3f} mN, {int(np.sum(self.saturated))} saturated"
+        )
 
 
 class _Linear:
@@ -123,15 +126,27 @@ class _Linear:
             terms = [f"{c!r} * {x}" for c, x in zip(coefs, xs, strict=False) if c != 0.0]
             return " + ".join(terms) if terms else "0.0"
 
-        src = [f"def pos(x):\n    {head} = x\n    return {comb(self.c)}",
-               f"def vel(x):\n    {head} = x\n    return {comb(self.cv)}",
-               "def free(x, w):\n    " + f"{head} = x\n    return (" + ", ".join(
-                   f"{comb(row)} + {b!r} * w" for row, b in zip(self.ad, self.bd, strict=False)) + ",)"]
+        src = [
+            f"def pos(x):\n    {head} = x\n    return {comb(self.c)}",
+            f"def vel(x):\n    {head} = x\n    return {comb(self.cv)}",
+            "def free(x, w):\n    "
+            + f"{head} = x\n    return ("
+            + ", ".join(
+                f"{comb(row)} + {b!r} * w" for row, b in zip(self.ad, self.bd, strict=False)
+            )
+            + ",)",
+        ]
         if self.contact is not None:
             src.append(f"def fx(x):\n    {head} = x\n    return {comb(self.f_x)}")
-            src.append("def cont(x, w):\n    " + f"{head} = x\n    return (" + ", ".join(
-                f"{comb(row)} + {bw!r} * w + {be!r}"
-                for row, bw, be in zip(self.adc, self.bdc_w, self.bdc_e, strict=False)) + ",)")
+            src.append(
+                "def cont(x, w):\n    "
+                + f"{head} = x\n    return ("
+                + ", ".join(
+                    f"{comb(row)} + {bw!r} * w + {be!r}"
+                    for row, bw, be in zip(self.adc, self.bdc_w, self.bdc_e, strict=False)
+                )
+                + ",)"
+            )
         scope: dict[str, object] = {}
         exec("\n".join(src), scope)  # code built above from floats only
         self._pos = scope["pos"]
@@ -252,8 +267,11 @@ class Plant:
             noise = self._next_noise()
             t = self.t
             y = float(desc.sensor.measure(pos, t, noise[0]))
-            fy = (float(desc.force_sensor.measure(force, t, noise[1]))
-                  if desc.force_sensor is not None else math.nan)
+            fy = (
+                float(desc.force_sensor.measure(force, t, noise[1]))
+                if desc.force_sensor is not None
+                else math.nan
+            )
             self._cache = (y, fy, pos, force, vel, touching)
         return self._cache
 
@@ -270,8 +288,9 @@ class Plant:
         if hyst is None:
             return ve
         if isinstance(hyst, BoucWen):
-            self._h = bouc_wen_update(self._h, ve - self._v_eff_prev, hyst.alpha, hyst.beta,
-                                      hyst.gamma)
+            self._h = bouc_wen_update(
+                self._h, ve - self._v_eff_prev, hyst.alpha, hyst.beta, hyst.gamma
+            )
             return ve - self._h
         plays = self._plays
         for i, r in enumerate(hyst.thresholds):
@@ -364,10 +383,22 @@ class Plant:
         noise = rng.standard_normal((n, self._n_noise))
         t = np.arange(n) * desc.sample_time
         y = np.asarray(desc.sensor.measure(pos, t, noise[:, 0]), dtype=float)
-        fy = (np.asarray(desc.force_sensor.measure(force, t, noise[:, 1]), dtype=float)
-              if desc.force_sensor is not None else np.full(n, math.nan))
-        return SimResult(t=t, u=u, u_applied=ua, position=y, force=fy, position_true=pos,
-                         force_true=force, saturated=sat, velocity=vel)
+        fy = (
+            np.asarray(desc.force_sensor.measure(force, t, noise[:, 1]), dtype=float)
+            if desc.force_sensor is not None
+            else np.full(n, math.nan)
+        )
+        return SimResult(
+            t=t,
+            u=u,
+            u_applied=ua,
+            position=y,
+            force=fy,
+            position_true=pos,
+            force_true=force,
+            saturated=sat,
+            velocity=vel,
+        )
 
     def _contact_loop(self, w: Float1D) -> tuple[Float1D, Float1D, Float1D]:
         lin = self._lin
