@@ -238,7 +238,7 @@ def dataclass_from_mapping(
     itself.  A ``source`` field, when the class has one, receives ``source``.
     """
     mapping = get_mapping(data, source, prefix)
-    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]  # cls is a dataclass (a TypeVar cannot say so)
     check_keys(mapping, [n for n in fields if n != "source"], source, prefix)
     kwargs: dict[str, Any] = {}
     for key, value in mapping.items():

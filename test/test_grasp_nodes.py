@@ -290,7 +290,10 @@ def test_supervisor_node_aborts_when_controller_is_lost() -> None:
             rig.sample(x, fe=0.0, u=0.5)
             rig.spin(0.002)
         t0 = time.monotonic()
-        events = lambda: [m.event for m in rig.got["grasp_status"]]  # noqa: E731
+
+        def events() -> list[str]:
+            return [m.event for m in rig.got["grasp_status"]]
+
         while time.monotonic() - t0 < 2.0:  # samples go on, controller_state stops
             rig.sample(x, fe=0.0)
             rig.spin(0.002)

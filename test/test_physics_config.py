@@ -75,7 +75,7 @@ def test_negative_gain_names_file_line_key_value_and_rule(tmp_path: Path) -> Non
     with pytest.raises(ConfigError) as info:
         load_plant(path)
     assert str(info.value).startswith(f"{path}:{line}: amplifier.gain = -1.0, must be > 0")
-    assert info.value.key == "amplifier.gain"  # type: ignore[attr-defined]
+    assert info.value.key == "amplifier.gain"
 
 
 @pytest.mark.parametrize(

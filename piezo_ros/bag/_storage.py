@@ -78,12 +78,12 @@ def _decompressor(name: str) -> Callable[[bytes, int], bytes]:
         return lambda data, _size: data
     if name == "zstd":
         try:
-            from compression import zstd  # type: ignore[import-not-found]
+            from compression import zstd  # type: ignore[import-not-found]  # Python >= 3.14 stdlib only
         except ImportError:
-            from backports import zstd  # type: ignore[no-redef]
+            from backports import zstd  # type: ignore[no-redef]  # the backport of the same module
         return lambda data, _size: zstd.decompress(data)
     if name == "lz4":
-        from lz4.frame import decompress  # type: ignore[import-untyped]
+        from lz4.frame import decompress  # type: ignore[import-untyped]  # lz4 ships no type hints
 
         return lambda data, _size: decompress(data)
     msg = f"unsupported chunk compression {name!r}"

@@ -184,7 +184,7 @@ class Bag:
         try:
             from backports import zstd
         except ImportError:  # Python >= 3.14
-            from compression import zstd  # type: ignore[import-not-found,no-redef]
+            from compression import zstd  # type: ignore[import-not-found,no-redef]  # stdlib from 3.14, else the backport
         if file in self._plain:
             return self._plain[file]
         tmp = Path(tempfile.mkdtemp(prefix="piezo_bag_"))

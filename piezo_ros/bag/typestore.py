@@ -115,7 +115,7 @@ def make_typestore(msg_dirs: Iterable[Path] | None = None) -> Typestore:
             msg = f"{name}: cannot parse message definition: {err}"
             raise BagError(msg) from None
     try:
-        store.register(types)  # type: ignore[arg-type]
+        store.register(types)  # type: ignore[arg-type]  # rosbags types it as its own Typesdict alias
     except TypesysError as err:
         msg = f"cannot register project message types: {err}"
         raise BagError(msg) from None

@@ -132,7 +132,7 @@ class BagWriter:
         self.typestore = make_typestore() if typestore is None else typestore
         self.max_flush_interval = float(max_flush_interval)
         self.fsync = fsync
-        self._writer = Writer(self.path, version=version, storage_plugin=STORAGES[storage])  # type: ignore[arg-type]
+        self._writer = Writer(self.path, version=version, storage_plugin=STORAGES[storage])  # type: ignore[arg-type]  # rosbags types the plugin as its enum; this is one
         self._conns: dict[str, Connection] = {}
         self._types: dict[str, str] = {}
         self.counts: dict[str, int] = {}

@@ -133,7 +133,7 @@ def _read(bag: str, selectors: Sequence[str], store: object):
     from piezo_ros.bag import PartialReadError, read_series
 
     try:
-        return read_series(bag, selectors, typestore=store), True  # type: ignore[arg-type]
+        return read_series(bag, selectors, typestore=store), True  # type: ignore[arg-type]  # selectors may be text or Selector; read_series parses text
     except PartialReadError as err:
         _warn(f"{err}; using what was readable")
         return err.partial, False

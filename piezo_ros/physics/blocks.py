@@ -58,7 +58,7 @@ def _f(unit: str, doc: str, default: Any = dataclasses.MISSING, kind: str = "flo
 def block_from_mapping(cls: type[_T], data: Any, source: str, prefix: str) -> _T:
     """Generic reader: floats and float lists per field metadata, unknown keys rejected."""
     mapping = get_mapping(data, source, prefix)
-    flds = dataclasses.fields(cls)  # type: ignore[arg-type]
+    flds = dataclasses.fields(cls)  # type: ignore[arg-type]  # cls is a dataclass (a TypeVar cannot say so)
     check_keys(mapping, [f.name for f in flds], source, prefix)
     kwargs: dict[str, Any] = {}
     for f in flds:
@@ -99,7 +99,7 @@ class _Block:
         cls: type[_T], data: Any, source: str = _CODE, prefix: str | None = None
     ) -> _T:
         """Read the block from a YAML mapping; errors name ``source`` and the dotted key."""
-        return block_from_mapping(cls, data, source, cls._prefix if prefix is None else prefix)  # type: ignore[attr-defined]
+        return block_from_mapping(cls, data, source, cls._prefix if prefix is None else prefix)  # type: ignore[attr-defined]  # the concrete block class sets _prefix
 
     def to_mapping(self) -> dict[str, Any]:
         """The inverse of :meth:`from_mapping`."""

@@ -69,7 +69,7 @@ class _MappingIO:
 
     def to_mapping(self) -> dict[str, Any]:
         """The inverse of :meth:`from_mapping` (with the ``type`` key)."""
-        return hysteresis_to_mapping(self)  # type: ignore[arg-type]
+        return hysteresis_to_mapping(self)  # type: ignore[arg-type]  # self is one of the Hysteresis classes
 
 
 # --------------------------------------------------------------------------- Bouc-Wen
@@ -409,11 +409,11 @@ def hysteresis_from_mapping(
     if kind not in _TYPES:
         raise config_error(source, f"{prefix}.type", kind, f"must be one of {sorted(_TYPES)}")
     cls = _TYPES[kind]
-    names = list(cls.__dataclass_fields__)  # type: ignore[attr-defined]
+    names = list(cls.__dataclass_fields__)  # type: ignore[attr-defined]  # cls is a dataclass (a TypeVar cannot say so)
     check_keys(mapping, ["type", *names], source, prefix)
     kwargs: dict[str, Any] = {}
     for name in names:
-        f = cls.__dataclass_fields__[name]  # type: ignore[attr-defined]
+        f = cls.__dataclass_fields__[name]  # type: ignore[attr-defined]  # cls is a dataclass (a TypeVar cannot say so)
         if name in _FLOATS:
             kwargs[name] = get_float(mapping, name, source, prefix)
         elif f.default == ():
@@ -421,7 +421,7 @@ def hysteresis_from_mapping(
         else:
             kwargs[name] = get_float_tuple(mapping, name, source, prefix)
     try:
-        return cls(**kwargs)  # type: ignore[no-any-return]
+        return cls(**kwargs)  # type: ignore[no-any-return]  # cls is a dataclass (a TypeVar cannot say so)
     except ConfigError as err:
         raise rebuild(err, source, prefix) from None
 
@@ -430,7 +430,7 @@ def hysteresis_to_mapping(h: Hysteresis) -> dict[str, Any]:
     """The inverse of :func:`hysteresis_from_mapping`."""
     kind = _NAMES[type(h)]
     out: dict[str, Any] = {"type": kind}
-    for name in type(h).__dataclass_fields__:  # type: ignore[attr-defined]
+    for name in type(h).__dataclass_fields__:  # type: ignore[attr-defined]  # h is a dataclass instance
         value = getattr(h, name)
         out[name] = [float(x) for x in value] if isinstance(value, tuple) else float(value)
     return out

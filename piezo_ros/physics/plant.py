@@ -167,17 +167,17 @@ class _Linear:
 
     def _force(self, x: Sequence[float], w: float) -> tuple[float, float, bool]:
         """(position, contact force, in contact) for state x under held input w."""
-        pos = self._pos(x)  # type: ignore[operator]
+        pos = self._pos(x)  # type: ignore[operator]  # compiled in __init__, typed object there
         ct = self.contact
         if ct is None or pos <= ct.object_position:
             return pos, 0.0, False
-        f = self._fx(x) + self.f_w * w + self.f_0  # type: ignore[misc]
+        f = self._fx(x) + self.f_w * w + self.f_0  # type: ignore[misc]  # compiled in __init__, typed object there
         return (pos, f, True) if f > 0.0 else (pos, 0.0, False)
 
     def measure(self, x: Sequence[float], w_prev: float) -> tuple[float, float, float, bool]:
         """(position, velocity, contact force, in contact) at a sample (left limit: w_prev)."""
         pos, f, touching = self._force(x, w_prev)
-        vel = self._vel(x) + self.cb * w_prev  # type: ignore[operator]
+        vel = self._vel(x) + self.cb * w_prev  # type: ignore[operator]  # compiled in __init__, typed object there
         if touching:
             vel += self.cbf * f  # non-zero only for a relative-degree-1 tip
         return pos, vel, f, touching
@@ -185,8 +185,8 @@ class _Linear:
     def advance(self, x: Sequence[float], w: float) -> tuple[float, ...]:
         """x_{k+1} from x_k under the held input w (exact ZOH of the active regime)."""
         if self.contact is not None and self._force(x, w)[2]:
-            return self._cont(x, w)  # type: ignore[misc,no-any-return]
-        return self._free(x, w)  # type: ignore[operator,no-any-return]
+            return self._cont(x, w)  # type: ignore[misc,no-any-return]  # compiled in __init__, typed object there
+        return self._free(x, w)  # type: ignore[operator,no-any-return]  # compiled in __init__, typed object there
 
 
 class Plant:
