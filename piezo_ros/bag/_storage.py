@@ -80,7 +80,7 @@ def _decompressor(name: str) -> Callable[[bytes, int], bytes]:
         try:
             from compression import zstd  # type: ignore[import-not-found]  # Python >= 3.14 stdlib only
         except ImportError:
-            from backports import zstd  # type: ignore[no-redef]  # the backport of the same module
+            from backports import zstd
         return lambda data, _size: zstd.decompress(data)
     if name == "lz4":
         from lz4.frame import decompress  # type: ignore[import-untyped]  # lz4 ships no type hints
@@ -437,7 +437,7 @@ def scan_sqlite3(
             return
         what = "topic_id, timestamp, data" if want_data else "topic_id, timestamp, ''"
         bad_rows = 0
-        where, args = "", ()
+        where, args = "", tuple[int, ...]()
         if topics is not None:
             ids = [c.id for c in scan.connections.values() if c.topic in topics]
             where = f" WHERE topic_id IN ({', '.join('?' * len(ids))})" if ids else " WHERE 0"

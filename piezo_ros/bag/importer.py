@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from piezo_ros.bag.selector import parse_selector
+from piezo_ros.bag.selector import Selector, parse_selector
 from piezo_ros.bag.writer import write_series_bag
 from piezo_ros.errors import BagError, ConfigError
 from piezo_ros.timebase import s_to_ns
@@ -31,6 +31,8 @@ if TYPE_CHECKING:
     from collections.abc import Mapping, Sequence
 
     from rosbags.typesys.store import Typestore
+
+    from piezo_ros._typing import Float1D
 
 __all__ = ["ImportResult", "import_to_bag", "load_sources", "parse_column_ref", "parse_mapping"]
 
@@ -221,7 +223,7 @@ def import_to_bag(
         msg = f"start = {start_s!r}, must be a finite time >= 0 [s]"
         raise ConfigError(msg)
     named = load_sources(sources)
-    cols = {sel: _column(named, ref) for sel, ref in mapping.items()}
+    cols: dict[str | Selector, Float1D] = {sel: _column(named, ref) for sel, ref in mapping.items()}
     lengths = {sel: c.size for sel, c in cols.items()}
     n = min(lengths.values())
     if len(set(lengths.values())) != 1:

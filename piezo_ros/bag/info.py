@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Literal, NamedTuple
 
 import numpy as np
 
@@ -177,8 +177,11 @@ def bag_info(path: str | Path, *, typestore: Typestore | None = None) -> BagInfo
 
 
 def _header_first(store: Typestore, msgtype: str) -> bool:
-    fields = store.fielddefs.get(msgtype, ((), ()))[1]
-    return bool(fields) and fields[0][0] == "header" and fields[0][1][1] == "std_msgs/msg/Header"
+    definition = store.fielddefs.get(msgtype)
+    if not definition or not definition[1]:
+        return False
+    name, (_kind, detail) = definition[1][0]
+    return name == "header" and detail == "std_msgs/msg/Header"
 
 
 class _Stamp(NamedTuple):
@@ -192,7 +195,7 @@ def cdr_header_stamp(data: bytes | memoryview) -> int | None:
     if len(data) < 12:
         return None
     little = data[1] == 1
-    order = "little" if little else "big"
+    order: Literal["little", "big"] = "little" if little else "big"
     stamp = _Stamp(
         int.from_bytes(data[4:8], order, signed=True),
         int.from_bytes(data[8:12], order, signed=False),

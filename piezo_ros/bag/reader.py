@@ -289,7 +289,7 @@ class Bag:
                 self.problems.append(f"{topic}: {n} message(s) could not be decoded (corrupt)")
 
 
-def _replace(conn: RawConnection, **changes: str) -> RawConnection:
+def _replace(conn: RawConnection, **changes: Any) -> RawConnection:
     return replace(conn, **changes)
 
 
@@ -560,16 +560,16 @@ def read_series(
         by_topic.setdefault(sel.topic, []).append((key, res))
     for message in bag.messages(wanted):
         if header[message.topic]:
-            t_ns = stamp_to_ns(message.msg.header.stamp)
+            stamp_ns = stamp_to_ns(message.msg.header.stamp)
         else:
-            t_ns = -1
+            stamp_ns = -1
         for key, res in by_topic[message.topic]:
             try:
                 value = res.value(message.msg)
             except (AttributeError, TypeError, ValueError):
                 value = float("nan")
             t_list, log_list, v_list = cols[key]
-            t_list.append(t_ns)
+            t_list.append(stamp_ns)
             log_list.append(message.log_time_ns)
             v_list.append(value)
     out: dict[str, Series] = {}

@@ -161,7 +161,7 @@ def numeric_leaves(typestore: Typestore, msgtype: str) -> list[tuple[str | int, 
             if kind == Nodetype.NAME:
                 if detail in ("std_msgs/msg/Header", "builtin_interfaces/msg/Time"):
                     continue
-                walk(detail, (*prefix, field))
+                walk(str(detail), (*prefix, field))
             elif kind == Nodetype.BASE and detail[0] in NUMERIC_TYPES:
                 out.append((*prefix, field))
 

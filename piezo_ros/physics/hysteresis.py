@@ -421,7 +421,7 @@ def hysteresis_from_mapping(
         else:
             kwargs[name] = get_float_tuple(mapping, name, source, prefix)
     try:
-        return cls(**kwargs)  # type: ignore[no-any-return]  # cls is a dataclass (a TypeVar cannot say so)
+        return cls(**kwargs)
     except ConfigError as err:
         raise rebuild(err, source, prefix) from None
 
@@ -430,7 +430,7 @@ def hysteresis_to_mapping(h: Hysteresis) -> dict[str, Any]:
     """The inverse of :func:`hysteresis_from_mapping`."""
     kind = _NAMES[type(h)]
     out: dict[str, Any] = {"type": kind}
-    for name in type(h).__dataclass_fields__:  # type: ignore[attr-defined]  # h is a dataclass instance
+    for name in type(h).__dataclass_fields__:
         value = getattr(h, name)
         out[name] = [float(x) for x in value] if isinstance(value, tuple) else float(value)
     return out

@@ -122,8 +122,8 @@ def combined(blocks: list[DiscreteBlock]) -> tuple[np.ndarray, np.ndarray, np.nd
 def _sum_tfs(
     tfs: list[tuple[tuple[float, ...], tuple[float, ...]]],
 ) -> tuple[np.ndarray, np.ndarray]:
-    num = np.zeros(1)
-    den = np.ones(1)
+    num: np.ndarray = np.zeros(1)
+    den: np.ndarray = np.ones(1)
     for n, d in tfs:
         num = np.polyadd(np.polymul(num, d), np.polymul(n, den))
         den = np.polymul(den, d)

@@ -11,6 +11,7 @@ import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy import signal
@@ -147,13 +148,14 @@ class _Linear:
                 )
                 + ",)"
             )
-        scope: dict[str, object] = {}
+        scope: dict[str, Any] = {}
         exec("\n".join(src), scope)  # code built above from floats only
         self._pos = scope["pos"]
         self._vel = scope["vel"]
         self._free = scope["free"]
-        self._fx = scope.get("fx")
-        self._cont = scope.get("cont")
+        # None without a contact model; called only with one
+        self._fx: Any = scope.get("fx")
+        self._cont: Any = scope.get("cont")
 
     _COMPILED = ("_pos", "_vel", "_free", "_fx", "_cont")
 
@@ -167,17 +169,17 @@ class _Linear:
 
     def _force(self, x: Sequence[float], w: float) -> tuple[float, float, bool]:
         """(position, contact force, in contact) for state x under held input w."""
-        pos = self._pos(x)  # type: ignore[operator]  # compiled in __init__, typed object there
+        pos = self._pos(x)
         ct = self.contact
         if ct is None or pos <= ct.object_position:
             return pos, 0.0, False
-        f = self._fx(x) + self.f_w * w + self.f_0  # type: ignore[misc]  # compiled in __init__, typed object there
+        f = self._fx(x) + self.f_w * w + self.f_0
         return (pos, f, True) if f > 0.0 else (pos, 0.0, False)
 
     def measure(self, x: Sequence[float], w_prev: float) -> tuple[float, float, float, bool]:
         """(position, velocity, contact force, in contact) at a sample (left limit: w_prev)."""
         pos, f, touching = self._force(x, w_prev)
-        vel = self._vel(x) + self.cb * w_prev  # type: ignore[operator]  # compiled in __init__, typed object there
+        vel = self._vel(x) + self.cb * w_prev
         if touching:
             vel += self.cbf * f  # non-zero only for a relative-degree-1 tip
         return pos, vel, f, touching
@@ -185,8 +187,8 @@ class _Linear:
     def advance(self, x: Sequence[float], w: float) -> tuple[float, ...]:
         """x_{k+1} from x_k under the held input w (exact ZOH of the active regime)."""
         if self.contact is not None and self._force(x, w)[2]:
-            return self._cont(x, w)  # type: ignore[misc,no-any-return]  # compiled in __init__, typed object there
-        return self._free(x, w)  # type: ignore[operator,no-any-return]  # compiled in __init__, typed object there
+            return self._cont(x, w)
+        return self._free(x, w)
 
 
 class Plant:
@@ -242,7 +244,7 @@ class Plant:
         self._noise = np.empty((0, self._n_noise))
         self._noise_i = 0
         self._k = 0
-        self._x = [0.0] * self._lin.n
+        self._x: Sequence[float] = [0.0] * self._lin.n
         self._w_prev = 0.0
         self._v_eff_prev = 0.0
         self._queue: deque[float] = deque([0.0] * self._n_delay)
@@ -381,7 +383,7 @@ class Plant:
             pos, vel, force = self._contact_loop(w)
         rng = np.random.default_rng(self._seed if seed is None else seed)
         noise = rng.standard_normal((n, self._n_noise))
-        t = np.arange(n) * desc.sample_time
+        t = np.arange(n, dtype=np.float64) * desc.sample_time
         y = np.asarray(desc.sensor.measure(pos, t, noise[:, 0]), dtype=float)
         fy = (
             np.asarray(desc.force_sensor.measure(force, t, noise[:, 1]), dtype=float)
@@ -406,7 +408,7 @@ class Plant:
         pos = [0.0] * n
         vel = [0.0] * n
         force = [0.0] * n
-        x = [0.0] * lin.n
+        x: Sequence[float] = [0.0] * lin.n
         w_prev = 0.0
         for k, wk in enumerate(w.tolist()):
             p, v, f, _ = lin.measure(x, w_prev)
