@@ -7,7 +7,6 @@ part of the state), so a new controller started from the last command gives no j
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Mapping
 from enum import Enum
