@@ -3,8 +3,10 @@
 The rule: never a traceback; either a BagError (PartialReadError carries what was readable)
 or data, and data from a truncated file is an exact prefix of what was written.
 """
+
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import subprocess
@@ -39,7 +41,9 @@ def write_chunked(path: Path, storage: str, chunks: int, per_chunk: int) -> list
             w.write("/stage/joint_states", 1000 + k, js)
             k += 1
         w.flush()
-        sizes.append((path / f"{path.name}.{'mcap' if storage == 'mcap' else 'db3'}").stat().st_size)
+        sizes.append(
+            (path / f"{path.name}.{'mcap' if storage == 'mcap' else 'db3'}").stat().st_size
+        )
     w.close()
     return sizes
 
@@ -55,7 +59,7 @@ def test_truncated_mcap_gives_exactly_the_complete_chunks(tmp_path: Path) -> Non
         cut.mkdir()
         shutil.copy(src / "metadata.yaml", cut / "metadata.yaml")
         (cut / "src.mcap").write_bytes(data[: sizes[i] + 37])  # 37 bytes into the next chunk
-        with pytest.raises(PartialReadError, match="truncated|corrupt") as info:
+        with pytest.raises(PartialReadError, match=r"truncated|corrupt") as info:
             read_series(cut, SEL)
         got = info.value.partial["/stage/command"].values
         np.testing.assert_array_equal(got, np.arange((i + 1) * per, dtype=float))
@@ -99,12 +103,15 @@ def test_writer_killed_with_sigkill_keeps_everything_flushed(tmp_path: Path, sto
     """A real SIGKILL after flush(): every flushed message reads back, in order."""
     path = tmp_path / "killed"
     flushed, unflushed = 3000, 700
-    script = KILL_SCRIPT.format(repo=str(REPO), path=str(path), storage=storage,
-                                flushed=flushed, unflushed=unflushed)
-    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=60, check=False)
+    script = KILL_SCRIPT.format(
+        repo=str(REPO), path=str(path), storage=storage, flushed=flushed, unflushed=unflushed
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, timeout=60, check=False
+    )
     assert proc.returncode == -9, proc.stderr.decode()[-2000:]
     assert not (path / "metadata.yaml").exists()
-    with pytest.raises(PartialReadError, match="no metadata.yaml") as info:
+    with pytest.raises(PartialReadError, match=r"no metadata\.yaml") as info:
         read_series(path, ["/stage/command"])
     values = info.value.partial["/stage/command"].values
     assert flushed <= values.size <= flushed + unflushed
@@ -118,9 +125,12 @@ def test_sqlite_writer_killed_mid_transaction_reads_the_committed_rows(tmp_path:
     exactly the committed rows.
     """
     path = tmp_path / "hot"
-    script = KILL_SCRIPT.format(repo=str(REPO), path=str(path), storage="sqlite3",
-                                flushed=2000, unflushed=80000)
-    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=60, check=False)
+    script = KILL_SCRIPT.format(
+        repo=str(REPO), path=str(path), storage="sqlite3", flushed=2000, unflushed=80000
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, timeout=60, check=False
+    )
     assert proc.returncode == -9, proc.stderr.decode()[-2000:]
     journal = path / "hot.db3-journal"
     assert journal.exists() and journal.stat().st_size > 0
@@ -135,7 +145,7 @@ def test_maybe_flush_flushes_only_after_the_interval(tmp_path: Path) -> None:
     w = BagWriter(tmp_path / "b", max_flush_interval=0.5).open()
     w.add_topic("/a/command", "std_msgs/msg/Float64")
     w.write("/a/command", 1, w.new_message("/a/command", data=1.0))
-    start = w._last_flush  # noqa: SLF001
+    start = w._last_flush
     file = tmp_path / "b" / "b.mcap"
     size0 = file.stat().st_size
     assert not w.maybe_flush(start + 0.49)
@@ -196,10 +206,8 @@ def test_fuzz_corrupted_bags_never_raise_anything_but_bag_errors(
                 if what.startswith("truncate") and not what.endswith("metadata.yaml"):
                     n = len(series)
                     np.testing.assert_array_equal(series.values, ref[key][:n], err_msg=what)
-        try:
+        with contextlib.suppress(BagError):
             bag_info(dst)
-        except BagError:
-            pass
         if trial % 10 == 0:
             code = cli_main(["info", str(dst)])
             err = capsys.readouterr().err

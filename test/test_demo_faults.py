@@ -1,7 +1,8 @@
-"""Faults injected into the running gripper graph (real processes, issue 7): the controller
+"""Faults injected into the running gripper graph (real processes): the controller
 SIGKILLed in the hold -> the supervisor aborts to opening and, with the controller restarted, the
 tips leave the wire; the supervisor SIGKILLed in the hold -> restarted, it resumes HOLD from the
 topics instead of starting over."""
+
 from __future__ import annotations
 
 import os
@@ -10,28 +11,37 @@ from pathlib import Path
 
 import pytest
 
-from piezo_ros.demo import DemoError, Driver, Graph, _bringup_path
+from piezo_ros.bringup import find_bringup
+from piezo_ros.demo.driver import DemoError, GraspDriver
+from piezo_ros.process import NodeGraph
 
 pytestmark = pytest.mark.ros
 
 
-def _events(driver: Driver, log: list) -> None:
+def _events(driver: GraspDriver, log: list) -> None:
     s = driver.status
     if s is not None and (not log or (log[-1][0], log[-1][1]) != (s.phase, s.event)):
         log.append((s.phase, s.event, s.control_mode))
 
 
 def test_controller_and_supervisor_killed_mid_grasp(tmp_path: Path) -> None:
-    overrides = {"supervisor_node": {"hold_time": 0.0, "approach_speed": 2e-4, "liveness_timeout": 1.0},
-                 "plant_node": {"lockstep_timeout": 0.2}}
-    ns = f"gripper_f{os.getpid()}"          # a private namespace as well as a private domain
-    graph = Graph(_bringup_path("bringup_gripper.yaml"), overrides, tmp_path / "logs", exclude=("recorder_node",),
-                  namespace=ns)
+    overrides = {
+        "supervisor_node": {"hold_time": 0.0, "approach_speed": 2e-4, "liveness_timeout": 1.0},
+        "plant_node": {"lockstep_timeout": 0.2},
+    }
+    ns = f"gripper_f{os.getpid()}"  # a private namespace as well as a private domain
+    graph = NodeGraph(
+        find_bringup("bringup_gripper.yaml"),
+        overrides,
+        tmp_path / "logs",
+        exclude=("recorder_node",),
+        namespace=ns,
+    )
     driver = None
     log: list = []
     try:
         graph.start()
-        driver = Driver(ns)
+        driver = GraspDriver(ns)
         driver.spin_until(lambda: driver.wired(recorder=False), 60.0, "the graph", graph)
 
         def until(cond, what: str, timeout: float = 30.0) -> None:
@@ -45,7 +55,11 @@ def test_controller_and_supervisor_killed_mid_grasp(tmp_path: Path) -> None:
         until(lambda: driver.status is not None and driver.status.phase == "hold", "hold")
         graph.kill("controller_node")
         t_kill = time.monotonic()
-        until(lambda: any(e.startswith("abort: controller lost") for _, e, _ in log), "the abort", 10.0)
+        until(
+            lambda: any(e.startswith("abort: controller lost") for _, e, _ in log),
+            "the abort",
+            10.0,
+        )
         assert 0.8 < time.monotonic() - t_kill < 6.0, log
         assert driver.status.phase == "opening", log
         # restarted, the controller follows the opening ramp: the grasp ends ABORTED at home
@@ -54,7 +68,10 @@ def test_controller_and_supervisor_killed_mid_grasp(tmp_path: Path) -> None:
 
         # 2. a new grasp; kill the supervisor while holding, restart it
         driver.grasp("switching", graph, 30.0)
-        until(lambda: driver.status.phase == "hold" and driver.status.scheme == "switching", "hold again")
+        until(
+            lambda: driver.status.phase == "hold" and driver.status.scheme == "switching",
+            "hold again",
+        )
         graph.kill("supervisor_node")
         driver.status = None
         graph.start_node("supervisor_node")
@@ -62,9 +79,11 @@ def test_controller_and_supervisor_killed_mid_grasp(tmp_path: Path) -> None:
         first = driver.status
         assert first.phase == "hold", (first, log)
         assert "restored" in first.event and first.control_mode == "force", (first, log)
-        from piezo_msgs.srv import Grasp                # the restored hold is released on request
+        from piezo_msgs.srv import Grasp  # the restored hold is released on request
 
-        fut = driver.client.call_async(Grasp.Request(action="release", scheme="", force_target=0.0, hold_time=-1.0))
+        fut = driver.client.call_async(
+            Grasp.Request(action="release", scheme="", force_target=0.0, hold_time=-1.0)
+        )
         driver.spin_until(fut.done, 10.0, "release", graph)
         _events(driver, log)
         assert fut.result().accepted, (fut.result().message, log[-8:])

@@ -5,6 +5,7 @@ with SIGKILL never writes. These scanners stream from the start of the file, sto
 record that does not fit, and say where (``problems``), so a truncated or corrupt bag still
 gives every message before the damage.
 """
+
 from __future__ import annotations
 
 import shutil
@@ -77,12 +78,12 @@ def _decompressor(name: str) -> Callable[[bytes, int], bytes]:
         return lambda data, _size: data
     if name == "zstd":
         try:
-            from compression import zstd  # type: ignore[import-not-found]  # noqa: PLC0415
+            from compression import zstd  # type: ignore[import-not-found]  # Python >= 3.14 stdlib only
         except ImportError:
-            from backports import zstd  # type: ignore[no-redef]  # noqa: PLC0415
+            from backports import zstd
         return lambda data, _size: zstd.decompress(data)
     if name == "lz4":
-        from lz4.frame import decompress  # type: ignore[import-untyped]  # noqa: PLC0415
+        from lz4.frame import decompress  # type: ignore[import-untyped]  # lz4 ships no type hints
 
         return lambda data, _size: decompress(data)
     msg = f"unsupported chunk compression {name!r}"
@@ -286,7 +287,7 @@ def _chunk(
         raw = _decompressor(compression)(bytes(data), size)
     except _Bad:
         raise
-    except Exception as err:  # noqa: BLE001 - any decompressor failure means a bad chunk
+    except Exception as err:  # any decompressor failure means a bad chunk
         msg = f"cannot decompress ({compression}): {err}"
         raise _Bad(msg) from None
     if len(raw) != size:
@@ -419,7 +420,7 @@ def scan_sqlite3(
                 defs[str(name)] = (str(enc), str(text), str(digest))
         select = ["id", "name", "type", "serialization_format"]
         select += [c for c in ("offered_qos_profiles", "type_description_hash") if c in cols]
-        for row in cur.execute(f"SELECT {', '.join(select)} FROM topics"):  # noqa: S608
+        for row in cur.execute(f"SELECT {', '.join(select)} FROM topics"):
             rec = dict(zip(select, row, strict=True))
             enc, text, digest = defs.get(str(rec["type"]), ("", "", ""))
             scan.connections[int(rec["id"])] = RawConnection(
@@ -436,16 +437,20 @@ def scan_sqlite3(
             return
         what = "topic_id, timestamp, data" if want_data else "topic_id, timestamp, ''"
         bad_rows = 0
-        where, args = "", ()
+        where, args = "", tuple[int, ...]()
         if topics is not None:
             ids = [c.id for c in scan.connections.values() if c.topic in topics]
             where = f" WHERE topic_id IN ({', '.join('?' * len(ids))})" if ids else " WHERE 0"
             args = tuple(ids)
         for topic_id, stamp, data in cur.execute(
-            f"SELECT {what} FROM messages{where} ORDER BY timestamp, id", args  # noqa: S608
+            f"SELECT {what} FROM messages{where} ORDER BY timestamp, id", args
         ):
-            if not (isinstance(topic_id, int) and isinstance(stamp, int) and 0 <= stamp < 1 << 63
-                    and isinstance(data, (bytes, str))):
+            if not (
+                isinstance(topic_id, int)
+                and isinstance(stamp, int)
+                and 0 <= stamp < 1 << 63
+                and isinstance(data, (bytes, str))
+            ):
                 bad_rows += 1
                 continue
             yield topic_id, stamp, data if isinstance(data, bytes) else b""

@@ -4,6 +4,7 @@ Why: identification and spreadsheets want one table; topics arrive at different 
 either keep each topic's own stamps (union of times, blanks elsewhere) or resample linearly
 onto a uniform grid over the span all series cover.
 """
+
 from __future__ import annotations
 
 import csv
@@ -75,7 +76,7 @@ def resample(series: Mapping[str, Series], rate_hz: float) -> Table:
     if end < start:
         msg = f"the series do not overlap in time ({start:.6f} s > {end:.6f} s)"
         raise ConfigError(msg)
-    n = int(math.floor((end - start) * rate_hz + 1e-9)) + 1
+    n = math.floor((end - start) * rate_hz + 1e-9) + 1
     grid = start + np.arange(n, dtype=np.float64) / rate_hz
     cols = np.column_stack([np.interp(grid, t, v) for t, v in cleaned.values()])
     return Table(grid, list(cleaned), cols)
@@ -114,7 +115,9 @@ def write_npz(table: Table, path: str | Path) -> None:
     """NPZ with ``t`` (N,), ``values`` (N, k) and ``selectors`` (k,) strings."""
     path = Path(path)
     try:
-        np.savez(path, t=table.t, values=table.columns, selectors=np.asarray(table.names, dtype=str))
+        np.savez(
+            path, t=table.t, values=table.columns, selectors=np.asarray(table.names, dtype=str)
+        )
     except OSError as err:
         msg = f"{path}: cannot write: {err.strerror}"
         raise BagError(msg) from None

@@ -3,6 +3,7 @@
 Why: diagnosis, identification and the CLI want ``t`` and ``values`` arrays per field, from
 bags recorded here or by ``ros2 bag record``, and a damaged bag must still give what it holds.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
@@ -25,7 +26,7 @@ from piezo_ros.bag._storage import (
 from piezo_ros.bag.selector import Selector, SelectorError, parse_selector
 from piezo_ros.bag.typestore import make_typestore
 from piezo_ros.errors import BagError
-from piezo_ros.timebase import NS_PER_S
+from piezo_ros.timebase import NS_PER_S, stamp_to_ns
 
 if TYPE_CHECKING:
     from collections.abc import Iterable, Iterator, Sequence
@@ -176,14 +177,14 @@ class Bag:
         """A file-compressed storage file (``x.mcap.zstd``) decompressed into a temp file."""
         if self.compression_mode != "file" and file.suffix != ".zstd":
             return file
-        import atexit  # noqa: PLC0415
-        import shutil  # noqa: PLC0415
-        import tempfile  # noqa: PLC0415
+        import atexit
+        import shutil
+        import tempfile
 
         try:
-            from backports import zstd  # noqa: PLC0415
+            from backports import zstd
         except ImportError:  # Python >= 3.14
-            from compression import zstd  # type: ignore[import-not-found,no-redef]  # noqa: PLC0415
+            from compression import zstd  # type: ignore[import-not-found,no-redef]  # stdlib from 3.14, else the backport
         if file in self._plain:
             return self._plain[file]
         tmp = Path(tempfile.mkdtemp(prefix="piezo_bag_"))
@@ -192,7 +193,7 @@ class Bag:
         try:
             with zstd.open(file, "rb") as src, plain.open("wb") as dst:
                 shutil.copyfileobj(src, dst)
-        except Exception as err:  # noqa: BLE001 - a damaged archive raises anything
+        except Exception as err:  # a damaged archive raises anything
             scan.problem(f"cannot decompress ({self.compression_format or 'zstd'}): {err}")
         self._plain[file] = plain
         return plain
@@ -201,10 +202,10 @@ class Bag:
         if self.compression_mode != "message" or not data:
             return data
         try:
-            from backports import zstd  # noqa: PLC0415
+            from backports import zstd
 
             return zstd.decompress(bytes(data))
-        except Exception as err:  # noqa: BLE001
+        except Exception as err:
             scan.problem(f"cannot decompress a message: {err}")
             return b""
 
@@ -279,7 +280,7 @@ class Bag:
                     continue  # listed by topics(); read_series refuses to select it
                 try:
                     msg = store.deserialize_cdr(bytes(data), conn.msgtype)
-                except Exception:  # noqa: BLE001 - corrupt CDR raises anything
+                except Exception:  # corrupt CDR raises anything
                     bad[conn.topic] = bad.get(conn.topic, 0) + 1
                     continue
                 yield Message(conn.topic, conn.msgtype, stamp, msg)
@@ -288,7 +289,7 @@ class Bag:
                 self.problems.append(f"{topic}: {n} message(s) could not be decoded (corrupt)")
 
 
-def _replace(conn: RawConnection, **changes: str) -> RawConnection:
+def _replace(conn: RawConnection, **changes: Any) -> RawConnection:
     return replace(conn, **changes)
 
 
@@ -318,7 +319,7 @@ def _make_decoder(base: Typestore, conn: RawConnection) -> tuple[Typestore | Non
     if known:
         try:
             ours = base.hash_rihs01(conn.msgtype)
-        except Exception:  # noqa: BLE001
+        except Exception:
             ours = ""
         if not conn.digest or conn.digest == ours:
             return base, ""
@@ -328,7 +329,7 @@ def _make_decoder(base: Typestore, conn: RawConnection) -> tuple[Typestore | Non
             store.register(_types_from_definition(conn))
             if conn.msgtype in store.fielddefs:
                 return store, "" if not known else "decoded with the definition stored in the bag"
-        except Exception as err:  # noqa: BLE001 - a corrupt definition raises anything
+        except Exception as err:  # a corrupt definition raises anything
             if known:
                 return base, f"definition in the bag unreadable ({err}); used the built-in one"
             return None, f"unknown type and unreadable definition in the bag: {err}"
@@ -343,13 +344,15 @@ def _make_decoder(base: Typestore, conn: RawConnection) -> tuple[Typestore | Non
 def _load_metadata(path: Path, problems: list[str]) -> dict[str, Any] | None:
     meta_path = path / "metadata.yaml"
     if not meta_path.exists():
-        problems.append(f"{path.name}: no metadata.yaml (the bag was not closed); scanned the files")
+        problems.append(
+            f"{path.name}: no metadata.yaml (the bag was not closed); scanned the files"
+        )
         return None
     try:
         data = yaml.safe_load(meta_path.read_text(encoding="utf-8"))
         info = data["rosbag2_bagfile_information"]
         if not isinstance(info, dict):
-            raise TypeError("rosbag2_bagfile_information is not a mapping")  # noqa: TRY301
+            raise TypeError("rosbag2_bagfile_information is not a mapping")
     except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError) as err:
         problems.append(f"{meta_path}: unreadable ({type(err).__name__}); scanned the files")
         return None
@@ -389,8 +392,10 @@ def open_bag(path: str | Path, *, typestore: Typestore | None = None) -> Bag:
                     problems.append(f"{path.name}: storage file(s) missing: {', '.join(missing)}")
         if not files:
             files = sorted(
-                p for p in path.iterdir()
-                if p.is_file() and (p.suffix in (".mcap", ".db3") or p.name.endswith((".mcap.zstd", ".db3.zstd")))
+                p
+                for p in path.iterdir()
+                if p.is_file()
+                and (p.suffix in (".mcap", ".db3") or p.name.endswith((".mcap.zstd", ".db3.zstd")))
             )
     if not files:
         msg = f"{path}: not a rosbag2 bag (no metadata.yaml and no .mcap/.db3 file)"
@@ -451,12 +456,12 @@ def _apply_topic_metadata(bag: Bag, info: dict[str, Any]) -> None:
         counts[name] = counts.get(name, 0) + count
         digest = meta.get("type_description_hash")
         if isinstance(digest, str) and digest:
-            bag._meta_digests[(name, msgtype)] = digest  # noqa: SLF001
+            bag._meta_digests[(name, msgtype)] = digest
         qos = meta.get("offered_qos_profiles")
         if isinstance(qos, str):
-            bag._meta_qos[(name, msgtype)] = qos  # noqa: SLF001
+            bag._meta_qos[(name, msgtype)] = qos
         elif isinstance(qos, list):
-            bag._meta_qos[(name, msgtype)] = yaml.safe_dump(qos)  # noqa: SLF001
+            bag._meta_qos[(name, msgtype)] = yaml.safe_dump(qos)
     bag.metadata_counts = counts
 
 
@@ -555,17 +560,16 @@ def read_series(
         by_topic.setdefault(sel.topic, []).append((key, res))
     for message in bag.messages(wanted):
         if header[message.topic]:
-            stamp = message.msg.header.stamp
-            t_ns = int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+            stamp_ns = stamp_to_ns(message.msg.header.stamp)
         else:
-            t_ns = -1
+            stamp_ns = -1
         for key, res in by_topic[message.topic]:
             try:
                 value = res.value(message.msg)
             except (AttributeError, TypeError, ValueError):
                 value = float("nan")
             t_list, log_list, v_list = cols[key]
-            t_list.append(t_ns)
+            t_list.append(stamp_ns)
             log_list.append(message.log_time_ns)
             v_list.append(value)
     out: dict[str, Series] = {}

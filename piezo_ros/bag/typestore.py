@@ -4,12 +4,13 @@ Why: bags carry project types (``piezo_msgs/msg/ControllerState``) that the stoc
 does not know; registering the same .msg text that colcon builds gives the same RIHS01 hash as
 ROS, so bags written here open in ``ros2 bag`` and Foxglove, and bags from ROS decode here.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.base import TypesysError
 
 from piezo_ros.errors import BagError
@@ -30,7 +31,7 @@ _SOURCE_MSG_DEFS = Path(__file__).resolve().parents[2] / "msg_defs"
 def _share_dirs() -> list[Path]:
     """Installed share dirs of piezo_ros and piezo_msgs (ament index, imported lazily)."""
     try:
-        from ament_index_python.packages import (  # noqa: PLC0415
+        from ament_index_python.packages import (
             PackageNotFoundError,
             get_package_share_directory,
         )
@@ -114,7 +115,7 @@ def make_typestore(msg_dirs: Iterable[Path] | None = None) -> Typestore:
             msg = f"{name}: cannot parse message definition: {err}"
             raise BagError(msg) from None
     try:
-        store.register(types)  # type: ignore[arg-type]
+        store.register(types)  # type: ignore[arg-type]  # rosbags types it as its own Typesdict alias
     except TypesysError as err:
         msg = f"cannot register project message types: {err}"
         raise BagError(msg) from None

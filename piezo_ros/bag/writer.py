@@ -5,6 +5,7 @@ Why a wrapper: the recorder needs bounded loss on a hard kill, which rosbags doe
 and flushes the file, or commits the SQLite transaction; ``maybe_flush()`` does so at most
 every ``max_flush_interval`` seconds. Pinned to rosbags 0.11.x internals (``storage``).
 """
+
 from __future__ import annotations
 
 import math
@@ -29,7 +30,7 @@ from rosbags.typesys.base import Nodetype
 from piezo_ros.bag.selector import Selector, parse_selector
 from piezo_ros.bag.typestore import make_typestore
 from piezo_ros.errors import BagError, ConfigError
-from piezo_ros.timebase import split_ns
+from piezo_ros.timebase import set_stamp
 
 if TYPE_CHECKING:
     from collections.abc import Mapping, Sequence
@@ -41,8 +42,8 @@ if TYPE_CHECKING:
     from piezo_ros._typing import Float1D
 
 __all__ = [
-    "BagWriter",
     "STORAGES",
+    "BagWriter",
     "default_message",
     "default_topic_type",
     "make_qos",
@@ -55,9 +56,7 @@ DEFAULT_FLUSH_INTERVAL = 1.0
 """[s] Longest time between flushes: what a SIGKILL can lose at most."""
 
 
-def make_qos(
-    *, reliable: bool = True, transient_local: bool = False, depth: int = 1000
-) -> Qos:
+def make_qos(*, reliable: bool = True, transient_local: bool = False, depth: int = 1000) -> Qos:
     """A rosbags Qos record for the offered_qos_profiles metadata."""
     zero = QosTime(0, 0)
     return Qos(
@@ -117,8 +116,11 @@ class BagWriter:
         if version not in (8, 9):
             msg = f"version = {version!r}, must be 8 or 9"
             raise ConfigError(msg)
-        if not (isinstance(max_flush_interval, (int, float)) and math.isfinite(max_flush_interval)
-                and max_flush_interval > 0):
+        if not (
+            isinstance(max_flush_interval, (int, float))
+            and math.isfinite(max_flush_interval)
+            and max_flush_interval > 0
+        ):
             msg = f"max_flush_interval = {max_flush_interval!r}, must be a finite number > 0 [s]"
             raise ConfigError(msg)
         self.path = Path(path)
@@ -130,7 +132,7 @@ class BagWriter:
         self.typestore = make_typestore() if typestore is None else typestore
         self.max_flush_interval = float(max_flush_interval)
         self.fsync = fsync
-        self._writer = Writer(self.path, version=version, storage_plugin=STORAGES[storage])  # type: ignore[arg-type]
+        self._writer = Writer(self.path, version=version, storage_plugin=STORAGES[storage])  # type: ignore[arg-type]  # rosbags types the plugin as its enum; this is one
         self._conns: dict[str, Connection] = {}
         self._types: dict[str, str] = {}
         self.counts: dict[str, int] = {}
@@ -450,18 +452,16 @@ def write_series_bag(
             resolved[topic] = [(c.selector.resolve(store, msgtype), c.values) for c in tcols]
         except BagError as err:
             raise ConfigError(str(err)) from None
-    stamps = [t0_ns + int(round(x * 1e9)) for x in t_arr]
-    log_ns = [t0_ns + int(round(x * 1e9)) for x in logs]
+    stamps = [t0_ns + round(x * 1e9) for x in t_arr]
+    log_ns = [t0_ns + round(x * 1e9) for x in logs]
     with BagWriter(path, storage=storage, version=version, typestore=store) as writer:
         for topic in resolved:
             writer.add_topic(topic, types[topic], qos=[make_qos()])
         for k in range(t_arr.size):
-            sec, nanosec = split_ns(stamps[k])
             for topic, sels in resolved.items():
                 msg = default_message(store, types[topic])
                 if hasattr(msg, "header"):
-                    msg.header.stamp.sec = sec
-                    msg.header.stamp.nanosec = nanosec
+                    set_stamp(msg.header.stamp, stamps[k])
                 for sel, values in sels:
                     set_field(msg, sel.path, float(values[k]))
                 if types[topic] == "sensor_msgs/msg/JointState":

@@ -9,16 +9,17 @@
 Selectors are ``TOPIC.FIELD[INDEX]...`` (``/stage/joint_states.position[0]``). Bad input
 exits non-zero with one line on stderr; a damaged bag gives what was readable and exit 1.
 """
+
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
-import math
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
-from piezo_ros.cli._common import non_negative_float, positive_float
+from piezo_ros.cli._common import non_negative_float, positive_float, strict_json
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -33,7 +34,9 @@ def topic_type(text: str) -> tuple[str, str]:
     """argparse type: ``TOPIC=pkg/msg/Type``."""
     topic, eq, msgtype = text.partition("=")
     if not eq or not topic.startswith("/") or msgtype.count("/") != 2:
-        msg = f"{text!r} must be TOPIC=pkg/msg/Type, e.g. /fsm/command=std_msgs/msg/Float64MultiArray"
+        msg = (
+            f"{text!r} must be TOPIC=pkg/msg/Type, e.g. /fsm/command=std_msgs/msg/Float64MultiArray"
+        )
         raise argparse.ArgumentTypeError(msg)
     return topic, msgtype
 
@@ -53,34 +56,60 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("bag")
     p.add_argument("selectors", nargs="+", metavar="SELECTOR", help="TOPIC.FIELD[INDEX]...")
     p.add_argument("-o", "--output", required=True, help="OUT.png")
-    p.add_argument("--xy", action="store_true",
-                   help="plot the second and later selectors against the first")
+    p.add_argument(
+        "--xy", action="store_true", help="plot the second and later selectors against the first"
+    )
 
     p = sub.add_parser("export", help="CSV or NPZ of selected fields")
     p.add_argument("bag")
     p.add_argument("selectors", nargs="+", metavar="SELECTOR")
     p.add_argument("-o", "--output", required=True, help="OUT.csv or OUT.npz")
-    p.add_argument("--resample", type=positive_float, metavar="HZ",
-                   help="linear interpolation onto one uniform time base [Hz] "
-                        "(default: the union of the stamps, empty cells elsewhere)")
-    p.add_argument("--relative", action="store_true",
-                   help="time from the first exported sample instead of the bag's stamps")
+    p.add_argument(
+        "--resample",
+        type=positive_float,
+        metavar="HZ",
+        help="linear interpolation onto one uniform time base [Hz] "
+        "(default: the union of the stamps, empty cells elsewhere)",
+    )
+    p.add_argument(
+        "--relative",
+        action="store_true",
+        help="time from the first exported sample instead of the bag's stamps",
+    )
 
     p = sub.add_parser("import", help="lab data (CSV, NPY, NPZ) into a new bag")
     p.add_argument("sources", nargs="+", metavar="SOURCE", help="data files (.csv .npy .npz)")
     p.add_argument("-o", "--output", required=True, help="bag directory to create")
-    p.add_argument("--map", dest="mapping", action="append", required=True,
-                   metavar="SELECTOR=COLUMN",
-                   help="e.g. /fsm/joint_states.position[0]=y_100mV_train[:,0,0,:] "
-                        "(CSV header name, NPZ key or NPY stem; numpy-style index)")
+    p.add_argument(
+        "--map",
+        dest="mapping",
+        action="append",
+        required=True,
+        metavar="SELECTOR=COLUMN",
+        help="e.g. /fsm/joint_states.position[0]=y_100mV_train[:,0,0,:] "
+        "(CSV header name, NPZ key or NPY stem; numpy-style index)",
+    )
     when = p.add_mutually_exclusive_group(required=True)
     when.add_argument("--rate", type=positive_float, metavar="HZ", help="sample rate [Hz]")
-    when.add_argument("--time", dest="time_column", metavar="COLUMN",
-                      help="column with the sample times [s]")
-    p.add_argument("--start", type=non_negative_float, default=0.0, metavar="S",
-                   help="time of the first sample [s] (default 0)")
-    p.add_argument("--type", dest="types", type=topic_type, action="append", default=[],
-                   metavar="TOPIC=TYPE", help="message type of a topic (default from its name)")
+    when.add_argument(
+        "--time", dest="time_column", metavar="COLUMN", help="column with the sample times [s]"
+    )
+    p.add_argument(
+        "--start",
+        type=non_negative_float,
+        default=0.0,
+        metavar="S",
+        help="time of the first sample [s] (default 0)",
+    )
+    p.add_argument(
+        "--type",
+        dest="types",
+        type=topic_type,
+        action="append",
+        default=[],
+        metavar="TOPIC=TYPE",
+        help="message type of a topic (default from its name)",
+    )
     p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
 
     p = sub.add_parser("compare", help="two bags overlaid on one time axis, with the difference")
@@ -99,19 +128,19 @@ def _warn(text: str) -> None:
     print(f"{PROG}: warning: {text}", file=sys.stderr)
 
 
-def _read(bag: str, selectors: Sequence[str], store: object):  # noqa: ANN202
+def _read(bag: str, selectors: Sequence[str], store: object):
     """read_series; a damaged bag gives its readable part and a warning line."""
-    from piezo_ros.bag import PartialReadError, read_series  # noqa: PLC0415
+    from piezo_ros.bag import PartialReadError, read_series
 
     try:
-        return read_series(bag, selectors, typestore=store), True  # type: ignore[arg-type]
+        return read_series(bag, selectors, typestore=store), True  # type: ignore[arg-type]  # selectors may be text or Selector; read_series parses text
     except PartialReadError as err:
         _warn(f"{err}; using what was readable")
         return err.partial, False
 
 
 def _check_output(out: str, suffixes: tuple[str, ...]) -> None:
-    from piezo_ros.errors import ConfigError  # noqa: PLC0415
+    from piezo_ros.errors import ConfigError
 
     path = Path(out)
     if path.suffix.lower() not in suffixes:
@@ -122,7 +151,7 @@ def _check_output(out: str, suffixes: tuple[str, ...]) -> None:
         raise ConfigError(msg)
 
 
-def _empty(series: dict) -> str | None:  # type: ignore[type-arg]
+def _empty(series: dict[str, Any]) -> str | None:
     for key, s in series.items():
         if len(s) == 0:
             return key
@@ -130,23 +159,12 @@ def _empty(series: dict) -> str | None:  # type: ignore[type-arg]
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
-    from piezo_ros.bag import bag_info, format_info  # noqa: PLC0415
+    from piezo_ros.bag import bag_info, format_info
 
     info = bag_info(args.bag)
     if args.json:
-        data = {
-            "path": str(info.path), "storage_id": info.storage_id, "version": info.version,
-            "ros_distro": info.ros_distro, "files": [str(f) for f in info.files],
-            "size_bytes": info.size_bytes, "start_ns": info.start_ns, "end_ns": info.end_ns,
-            "duration_s": info.duration_s, "message_count": info.message_count,
-            "topics": [
-                {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-                 for k, v in ((f, getattr(t, f)) for f in t.__slots__)}
-                for t in info.topics
-            ],
-            "problems": list(info.problems),
-        }  # fmt: skip
-        print(json.dumps(data, indent=2))
+        data = {**dataclasses.asdict(info), "duration_s": info.duration_s}
+        print(json.dumps(strict_json(data), indent=2, default=str))  # Paths as text
     else:
         print(format_info(info))
     if not info.complete:
@@ -156,8 +174,8 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
-    from piezo_ros.bag import make_typestore  # noqa: PLC0415
-    from piezo_ros.bag.plot import plot_time, plot_xy  # noqa: PLC0415
+    from piezo_ros.bag import make_typestore
+    from piezo_ros.bag.plot import plot_time, plot_xy
 
     _check_output(args.output, (".png",))
     series, complete = _read(args.bag, args.selectors, make_typestore())
@@ -170,7 +188,7 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    from piezo_ros.bag import align_union, make_typestore, resample, write_table  # noqa: PLC0415
+    from piezo_ros.bag import align_union, make_typestore, resample, write_table
 
     _check_output(args.output, (".csv", ".npz"))
     series, complete = _read(args.bag, args.selectors, make_typestore())
@@ -186,7 +204,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 
 def _cmd_import(args: argparse.Namespace) -> int:
-    from piezo_ros.bag import import_to_bag, parse_mapping  # noqa: PLC0415
+    from piezo_ros.bag import import_to_bag, parse_mapping
 
     result = import_to_bag(
         args.output,
@@ -199,13 +217,15 @@ def _cmd_import(args: argparse.Namespace) -> int:
         storage=args.storage,
     )
     counts = ", ".join(f"{k}: {v}" for k, v in result.counts.items())
-    print(f"wrote {result.path}: {result.samples} samples over {result.duration_s:.6f} s ({counts})")
+    print(
+        f"wrote {result.path}: {result.samples} samples over {result.duration_s:.6f} s ({counts})"
+    )
     return EXIT_OK
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from piezo_ros.bag import make_typestore  # noqa: PLC0415
-    from piezo_ros.bag.plot import compare_series, display_unit  # noqa: PLC0415
+    from piezo_ros.bag import make_typestore
+    from piezo_ros.bag.plot import compare_series, display_unit
 
     _check_output(args.output, (".png",))
     store = make_typestore()
@@ -239,7 +259,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:
         return int(exc.code) if isinstance(exc.code, int) else EXIT_USAGE
-    from piezo_ros.errors import PiezoError  # noqa: PLC0415
+    from piezo_ros.errors import PiezoError
 
     try:
         return _COMMANDS[args.verb](args)
@@ -249,7 +269,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         _err(f"{err.filename or ''}: {err.strerror or err}".lstrip(": "))
     except KeyboardInterrupt:
         _err("interrupted")
-    except Exception as err:  # noqa: BLE001 - the CLI never shows a traceback
+    except Exception as err:  # the CLI never shows a traceback
         _err(f"unexpected {type(err).__name__}: {err}")
     return EXIT_ERROR
 

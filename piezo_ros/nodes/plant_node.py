@@ -2,94 +2,138 @@
 
 Subscribes ``command`` (piezo_msgs/Command: volts at the amplifier input, stamped with the
 sample it answers), publishes
-``joint_states`` (position [m], velocity [m/s], effort = the command the amplifier holds [V]), ``force`` (geometry_msgs/WrenchStamped, only
-for a plant with a force sensor or contact model), ``/clock`` and ``plant_status``
+``joint_states`` (position [m], velocity [m/s], effort = the command the amplifier holds [V]),
+``force`` (geometry_msgs/WrenchStamped, only for a plant with a force sensor or contact model),
+``/clock`` and ``plant_status``
 (diagnostic_msgs/DiagnosticArray).  In lock-step mode the plant advances one sample per
 command for the sample it waits on (timing out and holding the last command, with a warning,
 when none arrives; a command that answers an earlier sample only updates the held value, so a
-late command never shifts the loop by a sample); in free-running mode a wall-clock timer advances it and the last command is held
+late command never shifts the loop by a sample); in free-running mode a wall-clock timer
+advances it and the last command is held
 (zero-order hold), as real hardware does.
 """
+
 from __future__ import annotations
 
-import dataclasses
 import time
+from collections.abc import Mapping
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
-from piezo_msgs.msg import Command
 from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
+from piezo_msgs.msg import Command
 from piezo_ros.errors import ConfigError
-from piezo_ros.nodes._common import (
-    CLOCK_QOS,
-    STATUS_QOS,
-    ParameterizedNode,
-    ParamSpec,
-    TopicTypeGuard,
-    finite,
-    run_node,
-    set_stamp,
-)
-from piezo_ros.timebase import s_to_ns, stamp_to_ns
+from piezo_ros.nodes.guards import TopicTypeGuard, finite
+from piezo_ros.nodes.params import ParameterizedNode, ParamSpec
+from piezo_ros.nodes.qos import CLOCK_QOS, STATUS_QOS
+from piezo_ros.nodes.run import run_node
+from piezo_ros.physics.description import plant_from_name
+from piezo_ros.timebase import s_to_ns, set_stamp, stamp_to_ns
 
-__all__ = ["PlantNode", "load_plant_description", "main"]
+__all__ = ["PlantNode", "main"]
 
 PARAMS = (
-    ParamSpec("plant", "ch4_stage", "plant preset name (config/plant_<name>.yaml) or YAML path",
-              read_only=True),
-    ParamSpec("mode", "lockstep", "lockstep: one sample per command; free_running: wall-clock timer",
-              choices=("lockstep", "free_running"), read_only=True),
-    ParamSpec("rate", 0.0, "sample rate, 0 = the plant description's sample time", "Hz",
-              lo=0.0, hi=1.0e6, read_only=True),
-    ParamSpec("lockstep_timeout", 0.5,
-              "wall time to wait for a command before holding the last one (free-running: "
-              "command silence reported after this long)", "s", lo=1.0e-4, hi=3600.0),
+    ParamSpec(
+        "plant",
+        "ch4_stage",
+        "plant preset name (config/plant_<name>.yaml) or YAML path",
+        read_only=True,
+    ),
+    ParamSpec(
+        "mode",
+        "lockstep",
+        "lockstep: one sample per command; free_running: wall-clock timer",
+        choices=("lockstep", "free_running"),
+        read_only=True,
+    ),
+    ParamSpec(
+        "rate",
+        0.0,
+        "sample rate, 0 = the plant description's sample time",
+        "Hz",
+        lo=0.0,
+        hi=1.0e6,
+        read_only=True,
+    ),
+    ParamSpec(
+        "lockstep_timeout",
+        0.5,
+        "wall time to wait for a command before holding the last one (free-running: "
+        "command silence reported after this long)",
+        "s",
+        lo=1.0e-4,
+        hi=3600.0,
+    ),
     ParamSpec("seed", 0, "seed of the sensor noise", lo=0, hi=2**31 - 1, read_only=True),
     ParamSpec("publish_clock", True, "publish /clock (the plant is the time master)"),
     ParamSpec("joint_name", "axis", "joint name in joint_states", read_only=True),
     ParamSpec("frame_id", "stage", "frame_id of joint_states and force headers", read_only=True),
-    ParamSpec("max_samples", 0, "stop advancing and exit after this many samples, 0 = never",
-              lo=0, hi=2**62),
-    ParamSpec("status_period", 0.5, "period of plant_status (also sent on every new event)", "s",
-              lo=0.01, hi=3600.0),
-    ParamSpec("safe_after_timeouts", 0,
-              "consecutive timeouts before safe_command replaces the held command, 0 = hold the "
-              "last command", lo=0, hi=2**31 - 1),
-    ParamSpec("safe_command", 0.0, "command applied after safe_after_timeouts timeouts", "V",
-              lo=-1.0e4, hi=1.0e4),
-    ParamSpec("wait_for_peers", True,
-              "lock-step: publish sample 0 only once joint_states has a subscriber and command a "
-              "publisher"),
-    ParamSpec("wait_for_nodes", "",
-              "lock-step: comma-separated node names (relative to the plant's namespace, or "
-              "absolute) that must be up before sample 0, e.g. 'controller_node,reference_node'",
-              read_only=True),
-    ParamSpec("wait_for_topics", "",
-              "lock-step: comma-separated topics (relative or absolute) that must each have a "
-              "publisher and a subscriber before sample 0, e.g. 'reference': a node being up does "
-              "not mean its topics are discovered (3-5 s later on a loaded machine)",
-              read_only=True),
+    ParamSpec(
+        "max_samples",
+        0,
+        "stop advancing and exit after this many samples, 0 = never",
+        lo=0,
+        hi=2**62,
+    ),
+    ParamSpec(
+        "status_period",
+        0.5,
+        "period of plant_status (also sent on every new event)",
+        "s",
+        lo=0.01,
+        hi=3600.0,
+    ),
+    ParamSpec(
+        "safe_after_timeouts",
+        0,
+        "consecutive timeouts before safe_command replaces the held command, 0 = hold the "
+        "last command",
+        lo=0,
+        hi=2**31 - 1,
+    ),
+    ParamSpec(
+        "safe_command",
+        0.0,
+        "command applied after safe_after_timeouts timeouts",
+        "V",
+        lo=-1.0e4,
+        hi=1.0e4,
+    ),
+    ParamSpec(
+        "wait_for_peers",
+        True,
+        "lock-step: publish sample 0 only once joint_states has a subscriber and command a "
+        "publisher",
+    ),
+    ParamSpec(
+        "wait_for_nodes",
+        "",
+        "lock-step: comma-separated node names (relative to the plant's namespace, or "
+        "absolute) that must be up before sample 0, e.g. 'controller_node,reference_node'",
+        read_only=True,
+    ),
+    ParamSpec(
+        "wait_for_topics",
+        "",
+        "lock-step: comma-separated topics (relative or absolute) that must each have a "
+        "publisher and a subscriber before sample 0, e.g. 'reference': a node being up does "
+        "not mean its topics are discovered (3-5 s later on a loaded machine)",
+        read_only=True,
+    ),
 )
 
 
 def _names(text: str, namespace: str) -> list[str]:
     """Comma-separated names -> absolute names (relative ones in ``namespace``)."""
-    return [n if n.startswith("/") else f"{namespace}/{n}"
-            for n in (x.strip() for x in text.split(",")) if n]
-
-
-def load_plant_description(name: str, rate: float = 0.0) -> Any:
-    """Preset name or YAML path -> PlantDescription, with the sample time set from ``rate``."""
-    from piezo_ros.physics import load_plant, load_preset
-
-    desc = load_plant(name) if name.endswith((".yaml", ".yml")) or "/" in name else load_preset(name)
-    if rate > 0.0:
-        desc = dataclasses.replace(desc, sample_time=1.0 / rate)
-    return desc
+    return [
+        n if n.startswith("/") else f"{namespace}/{n}"
+        for n in (x.strip() for x in text.split(","))
+        if n
+    ]
 
 
 class PlantNode(ParameterizedNode):
@@ -99,38 +143,7 @@ class PlantNode(ParameterizedNode):
 
     def __init__(self) -> None:
         super().__init__("plant_node")
-        from piezo_ros.physics import Plant
-
         v = self.values()
-        self._desc = load_plant_description(v["plant"], v["rate"])
-        self._T = float(self._desc.sample_time)
-        self._plant = Plant(self._desc, seed=v["seed"])
-        self._mode = v["mode"]
-        self._apply(set(self._specs))
-        # `force` is the force-sensor reading (CONTRACTS.md): only a plant with a sensor has it
-        self._has_force = getattr(self._desc, "force_sensor", None) is not None
-
-        # Counters (reported in plant_status).
-        self.k = 0                      # index of the sample published last
-        self._u = 0.0                   # last valid command [V]
-        self._u_applied = 0.0
-        self._saturated = False
-        self._sat_since_status = False      # saturated at least once since the last status
-        self.saturated_samples = 0
-        self.rejected_commands = 0
-        self.timeouts = 0
-        self.stale_commands = 0         # lock-step: commands for a sample already passed
-        self.late_commands = 0          # free-running: commands answering a sample >= 2 periods old
-        self.command_lag_max = 0        # free-running: largest such lag [samples]
-        self._consecutive_timeouts = 0
-        self.late_samples = 0
-        self._last_command_wall = time.monotonic()
-        self._silent = False
-        self._events: list[str] = []
-        self._last_event_status = -1.0
-        self.done = False
-        self._started = False
-
         # Messages allocated once, refilled per sample.
         self._js = JointState()
         self._js.header.frame_id = self._frame_id
@@ -138,16 +151,17 @@ class PlantNode(ParameterizedNode):
         self._js.position = [0.0]
         self._js.velocity = [0.0]
         self._js.effort = [0.0]
-        self._js_pos = self._js.position      # array('d'): refilled in place (saves ~5 us)
+        self._js_pos = self._js.position  # array('d'): refilled in place (saves ~5 us)
         self._js_vel = self._js.velocity
-        self._js_eff = self._js.effort        # the command the amplifier holds now [V]
+        self._js_eff = self._js.effort  # the command the amplifier holds now [V]
         self._wrench = WrenchStamped()
         self._wrench.header.frame_id = self._frame_id
         self._clock_msg = ClockMsg()
 
         self._pub_js = self.watched_publisher(JointState, "joint_states")
-        self._pub_force = (self.watched_publisher(WrenchStamped, "force")
-            if self._has_force else None)
+        self._pub_force = (
+            self.watched_publisher(WrenchStamped, "force") if self._has_force else None
+        )
         self._pub_clock = self.create_publisher(ClockMsg, "/clock", CLOCK_QOS)
         self._pub_status = self.create_publisher(DiagnosticArray, "plant_status", STATUS_QOS)
         self._sub_cmd = self.watched_subscription(Command, "command", self._on_command)
@@ -157,22 +171,58 @@ class PlantNode(ParameterizedNode):
             topics["force"] = WrenchStamped
         self._type_guard = TopicTypeGuard(self, topics)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
-        self._status_timer = self.create_timer(self._status_period, self._publish_status, clock=wall)
+        self._status_timer = self.create_timer(
+            self._status_period, self._publish_status, clock=wall
+        )
         if self._mode == "lockstep":
-            self._y_next = None
+            self._y_next: Any = None
             self._published_at = time.monotonic()
             self._supervise_timer = self.create_timer(
-                min(0.005, self._timeout / 4.0), self._supervise, clock=wall)
+                min(0.005, self._timeout / 4.0), self._supervise, clock=wall
+            )
         else:
             self._t0_wall = time.monotonic()
             self._free_timer = self.create_timer(self._T, self._free_tick, clock=wall)
         self.get_logger().info(
             f"plant {self._desc.name!r}: {self._mode}, T = {self._T * 1e6:.1f} us, "
-            f"seed {v['seed']}, force {'on' if self._has_force else 'off'}")
+            f"seed {v['seed']}, force {'on' if self._has_force else 'off'}"
+        )
 
     # ---------------------------------------------------------------- parameters
-    def _apply(self, changed: set[str]) -> None:
-        v = self.values()
+    def _configure(self, v: Mapping[str, Any]) -> None:
+        from piezo_ros.physics import Plant
+
+        self._desc = plant_from_name(v["plant"], v["rate"])
+        self._T = float(self._desc.sample_time)
+        self._plant = Plant(self._desc, seed=v["seed"])
+        self._mode = v["mode"]
+        self._copy_values(v)
+        # `force` is the force-sensor reading (CONTRACTS.md): only a plant with a sensor has it
+        self._has_force = getattr(self._desc, "force_sensor", None) is not None
+
+        # Counters (reported in plant_status).
+        self.k = 0  # index of the sample published last
+        self._u = 0.0  # last valid command [V]
+        self._u_applied = 0.0
+        self._saturated = False
+        self._sat_since_status = False  # saturated at least once since the last status
+        self.saturated_samples = 0
+        self.rejected_commands = 0
+        self.timeouts = 0
+        self.stale_commands = 0  # lock-step: commands for a sample already passed
+        self.late_commands = 0  # free-running: commands answering a sample >= 2 periods old
+        self.command_lag_max = 0  # free-running: largest such lag [samples]
+        self._consecutive_timeouts = 0
+        self.late_samples = 0
+        self._last_command_wall = time.monotonic()
+        self._silent = False
+        self._events: list[str] = []
+        self._last_event_status = -1.0
+        self.done = False
+        self._started = False
+
+    def _copy_values(self, v: Mapping[str, Any]) -> None:
+        """The plain settings, from the parameter values (start-up and every accepted set)."""
         self._timeout = v["lockstep_timeout"]
         self._publish_clock = v["publish_clock"]
         self._joint_name = v["joint_name"]
@@ -185,8 +235,11 @@ class PlantNode(ParameterizedNode):
         ns = self.get_namespace().rstrip("/")
         self._wait_for_nodes = _names(v["wait_for_nodes"], ns)
         self._wait_for_topics = _names(v["wait_for_topics"], ns)
-        if "status_period" in changed and hasattr(self, "_status_timer"):
-            self._status_timer.timer_period_ns = int(self._status_period * 1e9)
+
+    def _apply(self, changed: set[str]) -> None:
+        self._copy_values(self.values())
+        if "status_period" in changed:
+            self._status_timer.timer_period_ns = s_to_ns(self._status_period)
 
     # ---------------------------------------------------------------- inputs
     def _valid_command(self, msg: Command) -> float | None:
@@ -194,10 +247,10 @@ class PlantNode(ParameterizedNode):
         if not finite(u):
             self.rejected_commands += 1
             n = self.rejected_commands
-            if n <= 10 or n % 1000 == 0:          # a flood of NaNs must not flood the log
+            if n <= 10 or n % 1000 == 0:  # a flood of NaNs must not flood the log
                 self.get_logger().error(
-                    f"command {u!r} rejected (not finite); holding {self._u:.6g} V "
-                    f"({n} rejected)")
+                    f"command {u!r} rejected (not finite); holding {self._u:.6g} V ({n} rejected)"
+                )
             self._event(f"rejected command {u!r}")
             return None
         return float(u)
@@ -210,7 +263,7 @@ class PlantNode(ParameterizedNode):
         if which == "ahead":
             return
         u = self._valid_command(msg)
-        if u is not None:   # a rejected (NaN/inf) command is no sign of life: silence goes on
+        if u is not None:  # a rejected (NaN/inf) command is no sign of life: silence goes on
             self._u = u
             self._last_command_wall = time.monotonic()
             self._consecutive_timeouts = 0
@@ -229,7 +282,7 @@ class PlantNode(ParameterizedNode):
         """
         t_c = stamp_to_ns(msg.header.stamp)
         if t_c == 0:
-            return                                  # unstamped
+            return  # unstamped
         lag = self.k - round(t_c / (self._T * 1e9))
         if lag >= 2:
             self.late_commands += 1
@@ -256,13 +309,15 @@ class PlantNode(ParameterizedNode):
                 self.get_logger().warning(
                     f"command for t = {t_c * 1e-9:.6f} s arrived while waiting on sample {self.k} "
                     f"(t = {t_k * 1e-9:.6f} s): held, not applied to sample {self.k} "
-                    f"({n} stale)")
+                    f"({n} stale)"
+                )
             return "stale"
         self.rejected_commands += 1
         self.get_logger().error(
             f"command for t = {t_c * 1e-9:.6f} s is ahead of sample {self.k} "
             f"(t = {t_k * 1e-9:.6f} s): rejected ({self.rejected_commands} rejected)",
-            throttle_duration_sec=1.0)
+            throttle_duration_sec=1.0,
+        )
         self._event(f"rejected command ahead of sample {self.k}")
         return "ahead"
 
@@ -278,8 +333,7 @@ class PlantNode(ParameterizedNode):
                 return False
         if not self._wait_for_peers:
             return True
-        return (self._pub_js.get_subscription_count() > 0
-                and self._sub_cmd.get_publisher_count() > 0)
+        return self._pub_js.get_subscription_count() > 0 and self._sub_cmd.get_publisher_count() > 0
 
     def _supervise(self) -> None:
         now = time.monotonic()
@@ -289,7 +343,7 @@ class PlantNode(ParameterizedNode):
             if not self._peers_ready():
                 self._published_at = now
                 return
-            if now - self._published_at < 0.3:   # let the reverse match settle
+            if now - self._published_at < 0.3:  # let the reverse match settle
                 return
             self._started = True
             self._y_next = self._plant.peek()
@@ -303,9 +357,10 @@ class PlantNode(ParameterizedNode):
             k = self.k
             self.get_logger().warning(
                 f"no command for sample {k} within {self._timeout:g} s; "
-                f"holding {u:.6g} V (timeout {self.timeouts})")
+                f"holding {u:.6g} V (timeout {self.timeouts})"
+            )
             self._advance(u)
-            self._event(f"timeout at sample {k}")    # after the step: sample and timeouts agree
+            self._event(f"timeout at sample {k}")  # after the step: sample and timeouts agree
 
     def _held_command(self) -> float:
         if self._safe_after > 0 and self._consecutive_timeouts >= self._safe_after:
@@ -328,7 +383,7 @@ class PlantNode(ParameterizedNode):
         if self.done:
             return
         now = time.monotonic()
-        due = int((now - self._t0_wall) / self._T)   # samples 0..due are due by now
+        due = int((now - self._t0_wall) / self._T)  # samples 0..due are due by now
         if self._max_samples:
             due = min(due, self._max_samples - 1)
         n = due - self.k + (0 if self._started else 1)
@@ -337,13 +392,14 @@ class PlantNode(ParameterizedNode):
         if n > 1:
             self.late_samples += n - 1
         silent = now - self._last_command_wall > self._timeout
-        if silent:  # whole timeouts of silence, so safe_after_timeouts works here too (issue 7)
+        if silent:  # whole timeouts of silence, so safe_after_timeouts works here too
             self._consecutive_timeouts = int((now - self._last_command_wall) / self._timeout)
         if silent and not self._silent:
             self._silent = True
             self.timeouts += 1
             self.get_logger().warning(
-                f"no command for {self._timeout:g} s; holding {self._held_command():.6g} V")
+                f"no command for {self._timeout:g} s; holding {self._held_command():.6g} V"
+            )
             self._event("command timeout")
         for _ in range(n):
             if self._started:
@@ -368,7 +424,8 @@ class PlantNode(ParameterizedNode):
             if not was:
                 self.get_logger().warning(
                     f"command {self._u:.6g} V beyond the amplifier limits; clamped to "
-                    f"{self._u_applied:.6g} V")
+                    f"{self._u_applied:.6g} V"
+                )
                 self._event(f"saturated at sample {self.k}")
 
     def _publish_sample(self, out: Any) -> None:

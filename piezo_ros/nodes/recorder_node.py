@@ -8,24 +8,27 @@ data are lost to a SIGKILL (MCAP chunk closed and flushed / SQLite committed tha
 SIGINT and SIGTERM close the bag with complete metadata. Logs the message counts at shutdown
 and an error when two types are advertised on one topic.
 """
+
 from __future__ import annotations
 
 import importlib
 import sys
 import time
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from functools import partial
 from pathlib import Path
 from typing import Any
 
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 
 from piezo_ros.bag.selector import SelectorError, parse_selector
 from piezo_ros.bag.writer import BagWriter, make_qos
 from piezo_ros.errors import BagError
-from piezo_ros.nodes._common import ParameterizedNode, ParamSpec, make_event_callbacks, run_node
+from piezo_ros.nodes.guards import make_event_callbacks
+from piezo_ros.nodes.params import ParameterizedNode, ParamSpec
+from piezo_ros.nodes.run import run_node
 
 __all__ = ["DEFAULT_NAMESPACES", "RecorderNode", "main"]
 
@@ -50,7 +53,7 @@ def _output_check(value: str) -> str | None:
 class RecorderNode(ParameterizedNode):
     """Record raw messages into a rosbag2 bag; ``housekeeping()`` flushes and discovers."""
 
-    SPIN_PERIOD = 0.05      # housekeeping (flush, discovery) at least this often
+    SPIN_PERIOD = 0.05  # housekeeping (flush, discovery) at least this often
     HELP_EXTRA = "topics  string[]  []  (see above)"
 
     PARAMS = (
@@ -93,10 +96,12 @@ class RecorderNode(ParameterizedNode):
         self.topics = tuple(self._resolve(t) for t in topics if t)
         bad = [t for t in self.topics if not _valid_topic(t)]
         if bad:
-            msg = (f"node {NODE_NAME!r}: parameter topics = {bad!r}: "
-                   "must be absolute ROS topic names like /stage/command")
+            msg = (
+                f"node {NODE_NAME!r}: parameter topics = {bad!r}: "
+                "must be absolute ROS topic names like /stage/command"
+            )
             raise BagError(msg)
-        output = values["output"] or datetime.now(timezone.utc).strftime("piezo_%Y%m%d_%H%M%S")
+        output = values["output"] or datetime.now(UTC).strftime("piezo_%Y%m%d_%H%M%S")
         self.output = Path(output)
         self.depth = int(values["queue_depth"])
         self.discovery_period = float(values["discovery_period"])
@@ -113,8 +118,11 @@ class RecorderNode(ParameterizedNode):
         self.get_logger().info(
             f"recording to {self.output} ({values['storage']}, flush every "
             f"{values['max_flush_interval']:g} s): "
-            + (", ".join(self.topics) if self.topics else
-               "all topics under " + ", ".join(DEFAULT_NAMESPACES) + " and /clock")
+            + (
+                ", ".join(self.topics)
+                if self.topics
+                else "all topics under " + ", ".join(DEFAULT_NAMESPACES) + " and /clock"
+            )
         )
         self.discover()
 
@@ -124,7 +132,7 @@ class RecorderNode(ParameterizedNode):
             return name
         try:
             return self.resolve_topic_name(name)
-        except Exception:  # noqa: BLE001 - invalid names are reported by the caller
+        except Exception:  # invalid names are reported by the caller
             return name
 
     # ----------------------------------------------------------------- parameters
@@ -251,7 +259,7 @@ class RecorderNode(ParameterizedNode):
         text = f"closed {self.output}: {total} messages ({counts})"
         try:
             self.get_logger().info(text)
-        except Exception:  # noqa: BLE001 - logging may already be shut down
+        except Exception:  # logging may already be shut down
             print(f"[INFO] [{NODE_NAME}]: {text}", file=sys.stderr, flush=True)
 
     def destroy_node(self) -> None:

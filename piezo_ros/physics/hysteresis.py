@@ -11,18 +11,19 @@ dynamics (the Hammerstein cascade of Fig. 1.5b):
 * Modified PI (2.10): w = sum_j dz_weights[j] S_{d_j}[ PI[v] ] with the one-sided dead-zone
   (2.8); its analytic inverse is (2.11)-(2.18).
 """
+
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Union
+from typing import Any
 
 import numpy as np
 
 from piezo_ros._typing import Float1D
 from piezo_ros.errors import ConfigError
-from piezo_ros.physics._validate import (
+from piezo_ros.validation import (
     as_tuples,
     check_keys,
     checked,
@@ -68,10 +69,11 @@ class _MappingIO:
 
     def to_mapping(self) -> dict[str, Any]:
         """The inverse of :meth:`from_mapping` (with the ``type`` key)."""
-        return hysteresis_to_mapping(self)  # type: ignore[arg-type]
+        return hysteresis_to_mapping(self)  # type: ignore[arg-type]  # self is one of the Hysteresis classes
 
 
 # --------------------------------------------------------------------------- Bouc-Wen
+
 
 def _bw_segment(h0: float, p: float, s: float, alpha: float, beta: float, gamma: float) -> float:
     """h after a monotone path of length p >= 0 in direction s (+1/-1), exact for n = 1."""
@@ -98,8 +100,9 @@ def bouc_wen_update(h: float, dv: float, alpha: float, beta: float, gamma: float
     return _bw_segment(h, abs(dv), s, alpha, beta, gamma)
 
 
-def bouc_wen_h(v: Float1D, v_prev: float, h0: float, alpha: float, beta: float,
-               gamma: float) -> Float1D:
+def bouc_wen_h(
+    v: Float1D, v_prev: float, h0: float, alpha: float, beta: float, gamma: float
+) -> Float1D:
     """h_k after each input sample v_k (vectorised over time).
 
     Within a monotone run of v, h is closed form in the cumulative path length P:
@@ -176,8 +179,13 @@ class BoucWen(_MappingIO):
     @checked("hysteresis")
     def __post_init__(self) -> None:
         require(self.alpha >= 0, _CODE, "alpha", self.alpha, "must be >= 0")
-        require(self.beta > abs(self.gamma), _CODE, "beta", self.beta,
-                f"must be > |gamma| = {abs(self.gamma)!r} (bounded loop)")
+        require(
+            self.beta > abs(self.gamma),
+            _CODE,
+            "beta",
+            self.beta,
+            f"must be > |gamma| = {abs(self.gamma)!r} (bounded loop)",
+        )
 
     def bound(self) -> float:
         """Largest |h| reachable from h = 0 [V]: alpha / (beta - |gamma|) (the outer limit)."""
@@ -191,6 +199,7 @@ class BoucWen(_MappingIO):
 
 
 # --------------------------------------------------------------------------- PI family
+
 
 def play_operator(v: Sequence[float] | Float1D, r: float, y0: float) -> Float1D:
     """Play (backlash) operator (2.4)-(2.5): y_k = max(v_k - r, min(v_k + r, y_{k-1}))."""
@@ -213,7 +222,7 @@ def dead_zone_superposition(y: Any, thresholds: Sequence[float], weights: Sequen
     """(2.9): z = sum_j w_j S_{d_j}[y] with S_0[y] = y and S_d[y] = max(y - d, 0), d > 0."""
     arr = np.asarray(y, dtype=float)
     z = np.zeros_like(arr)
-    for d, w in zip(thresholds, weights):
+    for d, w in zip(thresholds, weights, strict=False):
         z = z + w * (arr if d == 0.0 else np.maximum(arr - d, 0.0))
     return float(z) if np.ndim(z) == 0 else z
 
@@ -222,17 +231,40 @@ def _check_increasing_from_zero(values: tuple[float, ...], key: str) -> None:
     require(len(values) >= 1, _CODE, key, list(values), "must have >= 1 entry")
     require(values[0] == 0.0, _CODE, f"{key}[0]", values[0], "must be 0 (the linear term)")
     for i in range(1, len(values)):
-        require(values[i] > values[i - 1], _CODE, f"{key}[{i}]", values[i],
-                f"must be > {key}[{i - 1}] = {values[i - 1]!r} (strictly increasing)")
+        require(
+            values[i] > values[i - 1],
+            _CODE,
+            f"{key}[{i}]",
+            values[i],
+            f"must be > {key}[{i - 1}] = {values[i - 1]!r} (strictly increasing)",
+        )
+
+
+def _check_initial_states(states: tuple[float, ...], n: int) -> None:
+    """Play-operator start states: none (all zero) or one per threshold."""
+    require(
+        not states or len(states) == n,
+        _CODE,
+        "initial_states",
+        list(states),
+        f"must be empty or have {n} entries",
+    )
 
 
 def _check_cumsum(weights: tuple[float, ...], key: str, n: int, n_key: str) -> None:
-    require(len(weights) == n, _CODE, key, list(weights), f"must have as many entries as {n_key} ({n})")
+    require(
+        len(weights) == n, _CODE, key, list(weights), f"must have as many entries as {n_key} ({n})"
+    )
     acc = 0.0
     for i, w in enumerate(weights):
         acc += w
-        require(acc > 0, _CODE, f"{key}[{i}]", w,
-                "makes a cumulative weight sum <= 0 (slopes must stay positive, (2.13)/(2.17))")
+        require(
+            acc > 0,
+            _CODE,
+            f"{key}[{i}]",
+            w,
+            "makes a cumulative weight sum <= 0 (slopes must stay positive, (2.13)/(2.17))",
+        )
 
 
 def _inverse_weights(w: tuple[float, ...]) -> tuple[float, ...]:
@@ -267,10 +299,7 @@ class PrandtlIshlinskii(_MappingIO):
         as_tuples(self, "thresholds", "weights", "initial_states")
         _check_increasing_from_zero(self.thresholds, "thresholds")
         _check_cumsum(self.weights, "weights", len(self.thresholds), "thresholds")
-        if self.initial_states:
-            require(len(self.initial_states) == len(self.thresholds), _CODE, "initial_states",
-                    list(self.initial_states),
-                    f"must be empty or have {len(self.thresholds)} entries")
+        _check_initial_states(self.initial_states, len(self.thresholds))
 
     def states0(self) -> list[float]:
         """Initial play outputs (zeros when not given)."""
@@ -279,7 +308,7 @@ class PrandtlIshlinskii(_MappingIO):
     def plays(self, v: Float1D, states: Sequence[float] | None = None) -> np.ndarray:
         """Play outputs, shape (len(v), n_thresholds)."""
         y0 = self.states0() if states is None else list(states)
-        cols = [play_operator(v, r, y) for r, y in zip(self.thresholds, y0)]
+        cols = [play_operator(v, r, y) for r, y in zip(self.thresholds, y0, strict=False)]
         return np.column_stack(cols) if cols else np.zeros((len(v), 0))
 
     def apply(self, v: Float1D, states: Sequence[float] | None = None) -> Float1D:
@@ -291,8 +320,10 @@ class PrandtlIshlinskii(_MappingIO):
         r, w = self.thresholds, self.weights
         y0 = self.states0()
         n = len(r)
-        y0s = tuple(sum(w[j] for j in range(i + 1)) * y0[i] + sum(w[j] * y0[j] for j in range(i + 1, n))
-                    for i in range(n))
+        y0s = tuple(
+            sum(w[j] for j in range(i + 1)) * y0[i] + sum(w[j] * y0[j] for j in range(i + 1, n))
+            for i in range(n)
+        )
         return PrandtlIshlinskii(_inverse_thresholds(r, w), _inverse_weights(w), y0s)
 
 
@@ -316,10 +347,7 @@ class ModifiedPI(_MappingIO):
         _check_cumsum(self.weights, "weights", len(self.thresholds), "thresholds")
         _check_increasing_from_zero(self.dz_thresholds, "dz_thresholds")
         _check_cumsum(self.dz_weights, "dz_weights", len(self.dz_thresholds), "dz_thresholds")
-        if self.initial_states:
-            require(len(self.initial_states) == len(self.thresholds), _CODE, "initial_states",
-                    list(self.initial_states),
-                    f"must be empty or have {len(self.thresholds)} entries")
+        _check_initial_states(self.initial_states, len(self.thresholds))
 
     @property
     def pi(self) -> PrandtlIshlinskii:
@@ -361,7 +389,7 @@ class InverseModifiedPI:
         return self.pi.apply(y, states)
 
 
-Hysteresis = Union[BoucWen, PrandtlIshlinskii, ModifiedPI]
+Hysteresis = BoucWen | PrandtlIshlinskii | ModifiedPI
 
 _TYPES: dict[str, type] = {
     "bouc_wen": BoucWen,
@@ -372,18 +400,20 @@ _NAMES: dict[type, str] = {v: k for k, v in _TYPES.items()}
 _FLOATS = {"alpha", "beta", "gamma"}
 
 
-def hysteresis_from_mapping(data: Any, source: str = _CODE, prefix: str = "hysteresis") -> Hysteresis:
+def hysteresis_from_mapping(
+    data: Any, source: str = _CODE, prefix: str = "hysteresis"
+) -> Hysteresis:
     """Read ``{type: bouc_wen|prandtl_ishlinskii|modified_pi, ...}``."""
     mapping = get_mapping(data, source, prefix)
     kind = mapping.get("type")
     if kind not in _TYPES:
         raise config_error(source, f"{prefix}.type", kind, f"must be one of {sorted(_TYPES)}")
     cls = _TYPES[kind]
-    names = list(cls.__dataclass_fields__)  # type: ignore[attr-defined]
+    names = list(cls.__dataclass_fields__)  # type: ignore[attr-defined]  # cls is a dataclass (a TypeVar cannot say so)
     check_keys(mapping, ["type", *names], source, prefix)
     kwargs: dict[str, Any] = {}
     for name in names:
-        f = cls.__dataclass_fields__[name]  # type: ignore[attr-defined]
+        f = cls.__dataclass_fields__[name]  # type: ignore[attr-defined]  # cls is a dataclass (a TypeVar cannot say so)
         if name in _FLOATS:
             kwargs[name] = get_float(mapping, name, source, prefix)
         elif f.default == ():
@@ -391,7 +421,7 @@ def hysteresis_from_mapping(data: Any, source: str = _CODE, prefix: str = "hyste
         else:
             kwargs[name] = get_float_tuple(mapping, name, source, prefix)
     try:
-        return cls(**kwargs)  # type: ignore[no-any-return]
+        return cls(**kwargs)
     except ConfigError as err:
         raise rebuild(err, source, prefix) from None
 
@@ -400,7 +430,7 @@ def hysteresis_to_mapping(h: Hysteresis) -> dict[str, Any]:
     """The inverse of :func:`hysteresis_from_mapping`."""
     kind = _NAMES[type(h)]
     out: dict[str, Any] = {"type": kind}
-    for name in type(h).__dataclass_fields__:  # type: ignore[attr-defined]
+    for name in type(h).__dataclass_fields__:
         value = getattr(h, name)
         out[name] = [float(x) for x in value] if isinstance(value, tuple) else float(value)
     return out

@@ -4,12 +4,14 @@ Timing: sample k is measured at t_k = k T from the state *before* command u_k ac
 u_k is held over [t_k, t_k + T) (ZOH). ``step`` and ``simulate`` give the same samples for
 the same seed: noise is drawn in the same order (one row of [position, force] per sample).
 """
+
 from __future__ import annotations
 
 import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy import signal
@@ -67,8 +69,10 @@ class SimResult:
         """One line for reports (micrometres and millinewtons)."""
         span = float(np.ptp(self.position_true)) * 1e6 if self.t.size else 0.0
         fmax = float(np.max(self.force_true)) * 1e3 if self.t.size else 0.0
-        return (f"{self.t.size} samples, true position range {span:.3f} um, "
-                f"max force {fmax:.3f} mN, {int(np.sum(self.saturated))} saturated")
+        return (
+            f"{self.t.size} samples, true position range {span:.3f} um, "
+            f"max force {fmax:.3f} mN, {int(np.sum(self.saturated))} saturated"
+        )
 
 
 class _Linear:
@@ -120,25 +124,38 @@ class _Linear:
         head = ", ".join(xs) + ","
 
         def comb(coefs: list[float]) -> str:
-            terms = [f"{c!r} * {x}" for c, x in zip(coefs, xs) if c != 0.0]
+            terms = [f"{c!r} * {x}" for c, x in zip(coefs, xs, strict=False) if c != 0.0]
             return " + ".join(terms) if terms else "0.0"
 
-        src = [f"def pos(x):\n    {head} = x\n    return {comb(self.c)}",
-               f"def vel(x):\n    {head} = x\n    return {comb(self.cv)}",
-               "def free(x, w):\n    " + f"{head} = x\n    return (" + ", ".join(
-                   f"{comb(row)} + {b!r} * w" for row, b in zip(self.ad, self.bd)) + ",)"]
+        src = [
+            f"def pos(x):\n    {head} = x\n    return {comb(self.c)}",
+            f"def vel(x):\n    {head} = x\n    return {comb(self.cv)}",
+            "def free(x, w):\n    "
+            + f"{head} = x\n    return ("
+            + ", ".join(
+                f"{comb(row)} + {b!r} * w" for row, b in zip(self.ad, self.bd, strict=False)
+            )
+            + ",)",
+        ]
         if self.contact is not None:
             src.append(f"def fx(x):\n    {head} = x\n    return {comb(self.f_x)}")
-            src.append("def cont(x, w):\n    " + f"{head} = x\n    return (" + ", ".join(
-                f"{comb(row)} + {bw!r} * w + {be!r}"
-                for row, bw, be in zip(self.adc, self.bdc_w, self.bdc_e)) + ",)")
-        scope: dict[str, object] = {}
-        exec("\n".join(src), scope)  # noqa: S102 - code built above from floats only
+            src.append(
+                "def cont(x, w):\n    "
+                + f"{head} = x\n    return ("
+                + ", ".join(
+                    f"{comb(row)} + {bw!r} * w + {be!r}"
+                    for row, bw, be in zip(self.adc, self.bdc_w, self.bdc_e, strict=False)
+                )
+                + ",)"
+            )
+        scope: dict[str, Any] = {}
+        exec("\n".join(src), scope)  # code built above from floats only
         self._pos = scope["pos"]
         self._vel = scope["vel"]
         self._free = scope["free"]
-        self._fx = scope.get("fx")
-        self._cont = scope.get("cont")
+        # None without a contact model; called only with one
+        self._fx: Any = scope.get("fx")
+        self._cont: Any = scope.get("cont")
 
     _COMPILED = ("_pos", "_vel", "_free", "_fx", "_cont")
 
@@ -152,17 +169,17 @@ class _Linear:
 
     def _force(self, x: Sequence[float], w: float) -> tuple[float, float, bool]:
         """(position, contact force, in contact) for state x under held input w."""
-        pos = self._pos(x)  # type: ignore[operator]
+        pos = self._pos(x)
         ct = self.contact
         if ct is None or pos <= ct.object_position:
             return pos, 0.0, False
-        f = self._fx(x) + self.f_w * w + self.f_0  # type: ignore[misc]
+        f = self._fx(x) + self.f_w * w + self.f_0
         return (pos, f, True) if f > 0.0 else (pos, 0.0, False)
 
     def measure(self, x: Sequence[float], w_prev: float) -> tuple[float, float, float, bool]:
         """(position, velocity, contact force, in contact) at a sample (left limit: w_prev)."""
         pos, f, touching = self._force(x, w_prev)
-        vel = self._vel(x) + self.cb * w_prev  # type: ignore[operator]
+        vel = self._vel(x) + self.cb * w_prev
         if touching:
             vel += self.cbf * f  # non-zero only for a relative-degree-1 tip
         return pos, vel, f, touching
@@ -170,8 +187,8 @@ class _Linear:
     def advance(self, x: Sequence[float], w: float) -> tuple[float, ...]:
         """x_{k+1} from x_k under the held input w (exact ZOH of the active regime)."""
         if self.contact is not None and self._force(x, w)[2]:
-            return self._cont(x, w)  # type: ignore[misc,no-any-return]
-        return self._free(x, w)  # type: ignore[operator,no-any-return]
+            return self._cont(x, w)
+        return self._free(x, w)
 
 
 class Plant:
@@ -227,7 +244,7 @@ class Plant:
         self._noise = np.empty((0, self._n_noise))
         self._noise_i = 0
         self._k = 0
-        self._x = [0.0] * self._lin.n
+        self._x: Sequence[float] = [0.0] * self._lin.n
         self._w_prev = 0.0
         self._v_eff_prev = 0.0
         self._queue: deque[float] = deque([0.0] * self._n_delay)
@@ -252,8 +269,11 @@ class Plant:
             noise = self._next_noise()
             t = self.t
             y = float(desc.sensor.measure(pos, t, noise[0]))
-            fy = (float(desc.force_sensor.measure(force, t, noise[1]))
-                  if desc.force_sensor is not None else math.nan)
+            fy = (
+                float(desc.force_sensor.measure(force, t, noise[1]))
+                if desc.force_sensor is not None
+                else math.nan
+            )
             self._cache = (y, fy, pos, force, vel, touching)
         return self._cache
 
@@ -270,8 +290,9 @@ class Plant:
         if hyst is None:
             return ve
         if isinstance(hyst, BoucWen):
-            self._h = bouc_wen_update(self._h, ve - self._v_eff_prev, hyst.alpha, hyst.beta,
-                                      hyst.gamma)
+            self._h = bouc_wen_update(
+                self._h, ve - self._v_eff_prev, hyst.alpha, hyst.beta, hyst.gamma
+            )
             return ve - self._h
         plays = self._plays
         for i, r in enumerate(hyst.thresholds):
@@ -362,12 +383,24 @@ class Plant:
             pos, vel, force = self._contact_loop(w)
         rng = np.random.default_rng(self._seed if seed is None else seed)
         noise = rng.standard_normal((n, self._n_noise))
-        t = np.arange(n) * desc.sample_time
+        t = np.arange(n, dtype=np.float64) * desc.sample_time
         y = np.asarray(desc.sensor.measure(pos, t, noise[:, 0]), dtype=float)
-        fy = (np.asarray(desc.force_sensor.measure(force, t, noise[:, 1]), dtype=float)
-              if desc.force_sensor is not None else np.full(n, math.nan))
-        return SimResult(t=t, u=u, u_applied=ua, position=y, force=fy, position_true=pos,
-                         force_true=force, saturated=sat, velocity=vel)
+        fy = (
+            np.asarray(desc.force_sensor.measure(force, t, noise[:, 1]), dtype=float)
+            if desc.force_sensor is not None
+            else np.full(n, math.nan)
+        )
+        return SimResult(
+            t=t,
+            u=u,
+            u_applied=ua,
+            position=y,
+            force=fy,
+            position_true=pos,
+            force_true=force,
+            saturated=sat,
+            velocity=vel,
+        )
 
     def _contact_loop(self, w: Float1D) -> tuple[Float1D, Float1D, Float1D]:
         lin = self._lin
@@ -375,7 +408,7 @@ class Plant:
         pos = [0.0] * n
         vel = [0.0] * n
         force = [0.0] * n
-        x = [0.0] * lin.n
+        x: Sequence[float] = [0.0] * lin.n
         w_prev = 0.0
         for k, wk in enumerate(w.tolist()):
             p, v, f, _ = lin.measure(x, w_prev)
