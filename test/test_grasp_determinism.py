@@ -2,6 +2,7 @@
 observer and supervisor outputs when the samples are joined by stamp (grasp.sync.StampJoin)
 and the grasp request is scheduled by sample time; pairing "the newest force" on arrival, as a
 node that does not join, gives different outputs for the same messages."""
+
 from __future__ import annotations
 
 import math
@@ -24,7 +25,7 @@ from piezo_ros.grasp import (
 from piezo_ros.grasp.sync import StampJoin, needs_recovery
 
 T = 5e-4
-NS = 500_000          # T in ns
+NS = 500_000  # T in ns
 NUM, DEN = [13.8e-6 / 2e-3], [1.0, 1.0 / 2e-3]
 
 
@@ -33,8 +34,10 @@ def messages() -> list[tuple[int, float, float, float]]:
     """(stamp, position, command that acted before the sample, force) of a recorded grasp."""
     run, _ = _run(GraspScheme.SWITCHING, seed=3, duration=4.0)
     u_prev = np.concatenate(([0.0], run.command[:-1]))
-    return [(k * NS, float(x), float(u), float(f))
-            for k, (x, u, f) in enumerate(zip(run.position, u_prev, run.force, strict=True))]
+    return [
+        (k * NS, float(x), float(u), float(f))
+        for k, (x, u, f) in enumerate(zip(run.position, u_prev, run.force, strict=True))
+    ]
 
 
 def _cores() -> tuple[ForceObserver, GraspSupervisor]:
@@ -46,14 +49,26 @@ def _cores() -> tuple[ForceObserver, GraspSupervisor]:
 
 def _record(est: Any, out: Any) -> tuple[str, str]:
     """(phase, every output as text): repr keeps all digits and compares NaN equal to NaN."""
-    return out.phase.value, repr((est.force, est.contact, est.sensor_fault.value,
-                                  out.position_target, out.force_target, out.event))
+    return out.phase.value, repr(
+        (
+            est.force,
+            est.contact,
+            est.sensor_fault.value,
+            out.position_target,
+            out.force_target,
+            out.event,
+        )
+    )
 
 
 def _queues(stamp: int, x: float, u: float, f: float) -> dict[str, deque]:
     """One topic queue per subscription; the observer's estimate is appended when it is made."""
-    return {"obs/joint_states": deque([(stamp, (x, u))]), "obs/force": deque([(stamp, f)]),
-            "sup/joint_states": deque([(stamp, x)]), "sup/force_estimate": deque()}
+    return {
+        "obs/joint_states": deque([(stamp, (x, u))]),
+        "obs/force": deque([(stamp, f)]),
+        "sup/joint_states": deque([(stamp, x)]),
+        "sup/force_estimate": deque(),
+    }
 
 
 def _deliveries(rng: random.Random, queues: dict[str, deque]) -> Iterator[tuple[str, Any]]:
@@ -88,8 +103,11 @@ def run_joined(msgs: list[tuple[int, float, float, float]], seed: int) -> list[t
                     est = est_of[sample.stamp_ns]
                     queues["sup/force_estimate"].append((sample.stamp_ns, est.force))
                 else:
-                    res = sup.update(sample.stamp_ns * 1e-9, sample.values["joint_states"],
-                                     sample.values["force_estimate"])
+                    res = sup.update(
+                        sample.stamp_ns * 1e-9,
+                        sample.values["joint_states"],
+                        sample.values["force_estimate"],
+                    )
                     out.append(_record(est_of[sample.stamp_ns], res))
                     done = True
             if done:
@@ -127,7 +145,7 @@ def test_joined_cores_are_bit_identical_for_any_arrival_order(messages):
     b = run_joined(messages, seed=2)
     assert len(a) == len(messages)
     assert a == b
-    phases = {phase for phase, _ in a}         # the grasp really ran: contact, hold, opening
+    phases = {phase for phase, _ in a}  # the grasp really ran: contact, hold, opening
     assert {"closing", "contact", "hold", "opening"} <= phases
 
 
@@ -139,7 +157,7 @@ def test_newest_value_pairing_depends_on_arrival_order(messages):
 def test_join_waits_for_every_required_channel_and_releases_in_stamp_order():
     j = StampJoin(["js", "f"])
     assert j.push("js", 0, "x0") == []
-    assert j.push("js", NS, "x1") == []                  # sample 0 still waits for its force
+    assert j.push("js", NS, "x1") == []  # sample 0 still waits for its force
     out = j.push("f", 0, "f0")
     assert [(s.stamp_ns, s.values, s.complete) for s in out] == [(0, {"js": "x0", "f": "f0"}, True)]
     assert j.push("f", NS, "f1")[0].values == {"js": "x1", "f": "f1"}
@@ -149,7 +167,7 @@ def test_join_releases_a_sample_incomplete_only_when_its_message_was_lost():
     j = StampJoin(["js", "f"])
     j.push("js", 0, "x0")
     j.push("js", NS, "x1")
-    out = j.push("f", NS, "f1")                          # f moved past 0: f0 is lost
+    out = j.push("f", NS, "f1")  # f moved past 0: f0 is lost
     assert [(s.stamp_ns, s.complete) for s in out] == [(0, False), (NS, True)]
     assert j.incomplete == 1
     assert j.push("f", 0, "f0-late") == [] and j.late == 1
@@ -161,7 +179,7 @@ def test_join_optional_channels_and_depth():
     d = StampJoin(["js", "f"], depth=2)
     for k in range(2):
         assert d.push("js", k * NS, k) == []
-    assert [s.stamp_ns for s in d.push("js", 2 * NS, 2)] == [0]     # bounded memory
+    assert [s.stamp_ns for s in d.push("js", 2 * NS, 2)] == [0]  # bounded memory
     with pytest.raises(ValueError):
         StampJoin(["a"], required=["b"])
     with pytest.raises(ValueError):
@@ -172,8 +190,8 @@ def test_scheduled_request_takes_effect_at_its_sample_time():
     sup = GraspSupervisor(GraspParams())
     sup.schedule("grasp", at=0.0105, scheme="monitoring")
     phases = [sup.update(k * T, 0.0, 0.0).phase.value for k in range(30)]
-    assert phases[20] == "idle" and phases[21] == "closing"      # 21 * 0.5 ms >= 10.5 ms
-    (t, action, res), = sup.request_results
+    assert phases[20] == "idle" and phases[21] == "closing"  # 21 * 0.5 ms >= 10.5 ms
+    ((t, action, res),) = sup.request_results
     assert math.isclose(t, 21 * T) and action == "grasp" and res.accepted
     assert sup.scheme is GraspScheme.MONITORING
 

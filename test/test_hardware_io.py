@@ -1,7 +1,9 @@
 """Stage I/O protocol: the limits GuardedIO enforces itself, SimulatedIO's hardware timing
 (checked against run_closed_loop with the same latency), system-time stamps, the DAQ template."""
+
 from __future__ import annotations
 
+import itertools
 import math
 import subprocess
 import sys
@@ -10,7 +12,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import CONFIG
 
 from piezo_ros.control import load_controller_config, make_controller, make_reference
 from piezo_ros.control.closed_loop import run_closed_loop
@@ -25,6 +26,8 @@ from piezo_ros.hardware import (
     StageIOError,
 )
 from piezo_ros.physics import Plant, load_preset
+
+from conftest import CONFIG
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -56,45 +59,65 @@ class FakeIO:
         return volts
 
 
-LIM = SafetyLimits(v_min=-2.0, v_max=10.0, travel_min=0.0, travel_max=50e-6, slew_rate=2000.0,
-                   travel_samples=3, safe_voltage=0.5)
+LIM = SafetyLimits(
+    v_min=-2.0,
+    v_max=10.0,
+    travel_min=0.0,
+    travel_max=50e-6,
+    slew_rate=2000.0,
+    travel_samples=3,
+    safe_voltage=0.5,
+)
 
 
 def test_every_implementation_satisfies_the_protocol():
     plant = Plant(load_preset("ch4_stage"))
-    for io in (FakeIO([]), SimulatedIO(plant), DAQStageTemplate(2000.0, position_scale=1e-5),
-               GuardedIO(FakeIO([]), LIM)):
+    for io in (
+        FakeIO([]),
+        SimulatedIO(plant),
+        DAQStageTemplate(2000.0, position_scale=1e-5),
+        GuardedIO(FakeIO([]), LIM),
+    ):
         assert isinstance(io, StageIO)
 
 
 def test_voltage_is_clamped_and_slew_limited_by_the_driver():
     fake = FakeIO([])
-    io = GuardedIO(fake, LIM)          # 2000 V/s at 1 kHz: 2 V per tick
+    io = GuardedIO(fake, LIM)  # 2000 V/s at 1 kHz: 2 V per tick
     io.open()
-    assert fake.written == [0.5]       # opened on the safe voltage
+    assert fake.written == [0.5]  # opened on the safe voltage
     got = [io.write(v) for v in (20.0, 20.0, 20.0, 20.0, 20.0, -7.0)]
     assert got == [2.5, 4.5, 6.5, 8.5, 10.0, 8.0]
     assert fake.written[1:] == got
     assert io.clamped == 6 and io.slewed == 5
-    assert io.write(math.nan) == 8.0 and io.rejected == 1     # NaN: the last value is held
+    assert io.write(math.nan) == 8.0 and io.rejected == 1  # NaN: the last value is held
     io.close()
     assert fake.written[-1] == 0.5 and fake.closed
 
 
 def test_travel_violation_trips_latches_and_writes_the_safe_voltage():
     fake = FakeIO([10e-6, 60e-6, 61e-6, 10e-6, 62e-6, 63e-6, 64e-6, 20e-6])
-    io = GuardedIO(fake, SafetyLimits(v_min=-2.0, v_max=10.0, travel_min=0.0, travel_max=50e-6,
-                                      travel_samples=3, safe_voltage=0.5))
+    io = GuardedIO(
+        fake,
+        SafetyLimits(
+            v_min=-2.0,
+            v_max=10.0,
+            travel_min=0.0,
+            travel_max=50e-6,
+            travel_samples=3,
+            safe_voltage=0.5,
+        ),
+    )
     io.open()
     io.write(3.0)
-    for _ in range(4):              # 2 outside, back inside: the count restarts
+    for _ in range(4):  # 2 outside, back inside: the count restarts
         io.read()
     assert not io.tripped
     for _ in range(3):
         io.read()
     assert io.tripped and "64.000 um outside the travel [0.000, 50.000] um" in io.reason
     assert fake.written[-1] == 0.5
-    assert io.write(4.0) == 0.5       # latched: commands are ignored
+    assert io.write(4.0) == 0.5  # latched: commands are ignored
     io.read()
     assert io.tripped
     io.reset()
@@ -102,12 +125,18 @@ def test_travel_violation_trips_latches_and_writes_the_safe_voltage():
 
 
 def test_safety_limits_are_validated():
-    for kw in ({"v_min": 1.0, "v_max": 0.0}, {"safe_voltage": 11.0}, {"slew_rate": 0.0},
-               {"travel_min": 1.0, "travel_max": 0.0}, {"travel_samples": 0},
-               {"v_max": math.inf}):
+    for kw in (
+        {"v_min": 1.0, "v_max": 0.0},
+        {"safe_voltage": 11.0},
+        {"slew_rate": 0.0},
+        {"travel_min": 1.0, "travel_max": 0.0},
+        {"travel_samples": 0},
+        {"v_max": math.inf},
+    ):
         with pytest.raises(ConfigError):
-            SafetyLimits(**{"v_min": -2.0, "v_max": 10.0, "travel_min": 0.0,
-                            "travel_max": 1e-4, **kw})
+            SafetyLimits(
+                **{"v_min": -2.0, "v_max": 10.0, "travel_min": 0.0, "travel_max": 1e-4, **kw}
+            )
 
 
 def test_simulated_io_stamps_in_system_time():
@@ -118,9 +147,9 @@ def test_simulated_io_stamps_in_system_time():
     before = time.time_ns()
     stamps = [io.read().stamp_ns for _ in range(20)]
     after = time.time_ns()
-    assert before <= stamps[0] and stamps[-1] <= after         # system time, not k * T
-    assert all(b >= a for a, b in zip(stamps, stamps[1:], strict=False))
-    assert stamps[0] > 1_600_000_000 * 10**9                   # an epoch time, not sim time
+    assert before <= stamps[0] and stamps[-1] <= after  # system time, not k * T
+    assert all(b >= a for a, b in itertools.pairwise(stamps))
+    assert stamps[0] > 1_600_000_000 * 10**9  # an epoch time, not sim time
     assert io.rate == pytest.approx(2000.0) and io.ticks == 20
 
 
@@ -131,8 +160,13 @@ def test_simulated_io_timing_equals_the_offline_loop_with_the_same_latency(laten
     ref = make_reference("sine", amplitude=8e-6, frequency=1.0, offset=8e-6)
     desc = load_preset("ch4_stage")
     design = model.replace(latency_steps=latency)
-    offline = run_closed_loop(Plant(desc, seed=4), make_controller("dsmc", design, gains["dsmc"]),
-                              ref, 0.1, latency_steps=latency)
+    offline = run_closed_loop(
+        Plant(desc, seed=4),
+        make_controller("dsmc", design, gains["dsmc"]),
+        ref,
+        0.1,
+        latency_steps=latency,
+    )
     io = SimulatedIO(Plant(desc, seed=4), latency_steps=latency, clock=lambda: 0)
     ctrl = make_controller("dsmc", design, gains["dsmc"])
     io.open()
@@ -183,7 +217,7 @@ def test_daq_template_converts_units_and_says_what_to_fill_in():
     assert r.position == pytest.approx(2e-5) and r.force == pytest.approx(0.004)
     assert card.write(3.0) == 3.0
     card.close()
-    assert card.out == [3.0, 0.0]                     # close writes the safe 0 V first
+    assert card.out == [3.0, 0.0]  # close writes the safe 0 V first
     with pytest.raises(NotImplementedError, match="connect the DAQ"):
         DAQStageTemplate(1000.0, position_scale=1e-5).open()
     with pytest.raises(ConfigError):
@@ -192,6 +226,12 @@ def test_daq_template_converts_units_and_says_what_to_fill_in():
 
 def test_hardware_imports_with_rclpy_blocked():
     code = "import sys; sys.modules['rclpy'] = None\nimport piezo_ros.hardware\nprint('ok')"
-    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True,
-                         timeout=120, check=False)
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr

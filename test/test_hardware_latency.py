@@ -1,17 +1,19 @@
 """CommandPipe: a free-running plant applies each command exactly latency_steps after the sample
 it answers, whichever way the race with the tick went, and reports the latency it saw."""
+
 from __future__ import annotations
 
 import random
 
 import numpy as np
 import pytest
-from conftest import CONFIG
 
 from piezo_ros.control import load_controller_config, make_controller, make_reference
 from piezo_ros.control.closed_loop import run_closed_loop
 from piezo_ros.hardware import CommandPipe
 from piezo_ros.physics import Plant, load_preset
+
+from conftest import CONFIG
 
 
 def _free_running(pipe: CommandPipe | None, arrival_lag, n: int, latency: int, seed: int = 5):
@@ -47,8 +49,9 @@ def _offline(n: int, latency: int, seed: int = 5):
     model, gains = load_controller_config(CONFIG / "controller_ch4.yaml")
     ctrl = make_controller("iodsmc", model.replace(latency_steps=latency), gains["iodsmc"])
     ref = make_reference("sine", amplitude=8e-6, frequency=1.0, offset=8e-6)
-    return run_closed_loop(Plant(load_preset("ch4_stage"), seed=seed), ctrl, ref,
-                           n * 5e-4, latency_steps=latency)
+    return run_closed_loop(
+        Plant(load_preset("ch4_stage"), seed=seed), ctrl, ref, n * 5e-4, latency_steps=latency
+    )
 
 
 N = 1500
@@ -83,17 +86,17 @@ def test_newest_command_free_running_depends_on_the_race():
 
 def test_late_commands_are_held_counted_and_applied_at_the_next_tick():
     pipe = CommandPipe(latency_steps=1, initial=0.5)
-    assert pipe.apply(0) == 0.5 and pipe.late == 0      # nothing due before sample 0 answers
+    assert pipe.apply(0) == 0.5 and pipe.late == 0  # nothing due before sample 0 answers
     pipe.push(0, 1.0)
     assert pipe.apply(1) == 1.0
-    assert pipe.apply(2) == 1.0 and pipe.late == 1       # sample 1's command not here: hold
-    pipe.push(1, 2.0)                                    # it comes late
-    assert pipe.apply(3) == 2.0                          # applied one tick late (no newer due)
+    assert pipe.apply(2) == 1.0 and pipe.late == 1  # sample 1's command not here: hold
+    pipe.push(1, 2.0)  # it comes late
+    assert pipe.apply(3) == 2.0  # applied one tick late (no newer due)
     pipe.push(2, 3.0)
     pipe.push(3, 4.0)
-    assert pipe.apply(4) == 4.0 and pipe.stale == 1      # sample 2's never applied
+    assert pipe.apply(4) == 4.0 and pipe.stale == 1  # sample 2's never applied
     pipe.push(3, 9.0)
-    assert pipe.stale == 2                               # answers a sample already applied
+    assert pipe.stale == 2  # answers a sample already applied
     assert pipe.seen_max == 2 and pipe.seen[1] == 2 and pipe.seen[2] == 1
     st = pipe.status()
     assert st["latency_steps"] == "1" and st["latency_seen_max"] == "2"

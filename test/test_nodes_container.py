@@ -1,5 +1,6 @@
 """Composed container: the stage graph (plant, controller, reference, recorder) in one process on
 one executor, with the nodes' own names, namespace, params files and parameters."""
+
 from __future__ import annotations
 
 import subprocess
@@ -8,18 +9,20 @@ import textwrap
 
 import numpy as np
 import pytest
-from conftest import CONFIG, REPO
 
 from piezo_ros.errors import ConfigError
 
+from conftest import CONFIG, REPO
+
 N = 2000
-pytestmark = pytest.mark.ros        # imports rclpy and the message packages
+pytestmark = pytest.mark.ros  # imports rclpy and the message packages
 
 
 def test_container_runs_the_stage_graph_in_one_process(tmp_path):
     bag = tmp_path / "bag"
     bringup = tmp_path / "stage.yaml"
-    bringup.write_text(textwrap.dedent(f"""
+    bringup.write_text(
+        textwrap.dedent(f"""
         namespace: stage
         parameters: {{plant: ch4_stage}}
         nodes:
@@ -37,12 +40,19 @@ def test_container_runs_the_stage_graph_in_one_process(tmp_path):
             parameters: {{lead_time: 0.5}}
           - executable: recorder_node
             parameters: {{output: "{bag}", topics: [/stage/joint_states, /stage/command]}}
-    """))
-    out = subprocess.run([sys.executable, "-m", "piezo_ros.nodes.container", str(bringup)],
-                         cwd=REPO, capture_output=True, text=True, timeout=240, check=False)
+    """)
+    )
+    out = subprocess.run(
+        [sys.executable, "-m", "piezo_ros.nodes.container", str(bringup)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=240,
+        check=False,
+    )
     assert out.returncode == 0, out.stderr[-3000:]
     log = out.stdout + out.stderr
-    assert "[stage.setpoints]" in log                  # the renamed node kept its name
+    assert "[stage.setpoints]" in log  # the renamed node kept its name
     assert f"max_samples = {N} reached" in log
     from piezo_ros.bag import read_series
 
@@ -58,8 +68,12 @@ def test_container_runs_the_stage_graph_in_one_process(tmp_path):
 
     desc = load_preset("ch4_stage")
     ref = make_reference("sine", amplitude=1e-5, frequency=2.0, offset=1e-5)
-    offline = run_closed_loop(Plant(desc, seed=2), make_controller(
-        "pid", ControllerModel.from_plant(desc)), ref, N * desc.sample_time)
+    offline = run_closed_loop(
+        Plant(desc, seed=2),
+        make_controller("pid", ControllerModel.from_plant(desc)),
+        ref,
+        N * desc.sample_time,
+    )
     graph_e = np.asarray(y.values)[400:] - ref(np.arange(N) * desc.sample_time)[400:]
     assert rmse(graph_e) == pytest.approx(rmse(offline.error[400:]), rel=0.2)
 

@@ -6,6 +6,7 @@ then runs the controllers in closed loop on the physics Plant with noise and hys
 Rows carry the keys of bench.control plus ``mae_m`` (ch. 2), ``bandwidth_hz`` (ch. 9) and
 ``force_rmse_n`` (ch. 10).
 """
+
 from __future__ import annotations
 
 import math
@@ -35,9 +36,22 @@ def _segments(t: np.ndarray, parts: list[tuple[float, float, float]], scale: flo
 
 
 # one swing per (frequency [Hz], amplitude [fraction of 8 V]): 14 swings, 9.6 s
-_CH2_TRAIN = ((1.0, 1.0), (0.5, 0.55), (2.0, 0.8), (1.5, 0.4), (3.0, 0.95), (1.0, 0.7),
-              (2.5, 0.5), (2.0, 0.85), (1.5, 0.6), (3.0, 1.0), (2.0, 0.45), (1.0, 0.75),
-              (2.5, 0.9), (3.0, 0.65))
+_CH2_TRAIN = (
+    (1.0, 1.0),
+    (0.5, 0.55),
+    (2.0, 0.8),
+    (1.5, 0.4),
+    (3.0, 0.95),
+    (1.0, 0.7),
+    (2.5, 0.5),
+    (2.0, 0.85),
+    (1.5, 0.6),
+    (3.0, 1.0),
+    (2.0, 0.45),
+    (1.0, 0.75),
+    (2.5, 0.9),
+    (3.0, 0.65),
+)
 
 
 def ch2_training_input(t: np.ndarray) -> np.ndarray:
@@ -47,18 +61,22 @@ def ch2_training_input(t: np.ndarray) -> np.ndarray:
     return _segments(t, [(1.0 / f, f, a) for f, a in _CH2_TRAIN], 8.0)
 
 
-def ch2_test_reference(range_m: float, floor_m: float = 10e-6,
-                       lead_in: float = 0.5) -> Callable[[Any], Any]:
+def ch2_test_reference(
+    range_m: float, floor_m: float = 10e-6, lead_in: float = 0.5
+) -> Callable[[Any], Any]:
     """Sealed test reference [m]: a ramp to ``floor_m`` over ``lead_in`` s, then swings from
     the floor to ~``range_m`` with other amplitudes and frequencies than the training input
     (1.5 Hz, 1 Hz, 2.5 Hz).  The floor keeps the descending branch (which ends above 0 at 0 V)
     inside the 0-8 V command range."""
+
     def r(t: Any) -> Any:
         ta = np.asarray(t, dtype=float)
-        sw = _segments(ta - lead_in, [(4.0, 1.5, 0.9), (2.0, 1.0, 0.65), (3.5, 2.5, 0.95)],
-                       range_m - floor_m)
+        sw = _segments(
+            ta - lead_in, [(4.0, 1.5, 0.9), (2.0, 1.0, 0.65), (3.5, 2.5, 0.95)], range_m - floor_m
+        )
         out = floor_m * np.clip(ta / lead_in, 0.0, 1.0) + sw
         return float(out) if ta.ndim == 0 else out
+
     return r
 
 
@@ -81,7 +99,7 @@ def ch2_cases(quick: bool = False, seed: int = 1) -> list[Row]:
     desc = load_preset("ch2_stage")
     dt = desc.sample_time
     model = ControllerModel.from_plant(desc)
-    n_train = int(round(10.0 / dt))
+    n_train = round(10.0 / dt)
     t = np.arange(n_train) * dt
     u_train = ch2_training_input(t)
     rec = Plant(desc, seed=seed + 100).simulate(u_train)
@@ -91,11 +109,19 @@ def ch2_cases(quick: bool = False, seed: int = 1) -> list[Row]:
     bw = fit_bouc_wen(u_train, y_train, dt, a1, a0)
     mpi = fit_mpi(u_train, y_train)
     lssvm, info = fit_lssvm_inverse(u_train, y_train, dt)
-    ffs = {"ff_bw": bw.to_mapping(), "ff_mpi": {"type": "modified_pi", **_mpi_map(mpi)},
-           "ff_lssvm": {"type": "lssvm_inverse", "lssvm": lssvm.to_mapping()}}
-    book = {"ff_bw": (1.199, 1.660), "ff_mpi": (1.080, 1.813), "ff_lssvm": (0.416, 0.537),
-            "ff_bw+pid": (0.024, 0.048), "ff_mpi+pid": (0.023, 0.052),
-            "ff_lssvm+pid": (0.015, 0.038)}
+    ffs = {
+        "ff_bw": bw.to_mapping(),
+        "ff_mpi": {"type": "modified_pi", **_mpi_map(mpi)},
+        "ff_lssvm": {"type": "lssvm_inverse", "lssvm": lssvm.to_mapping()},
+    }
+    book = {
+        "ff_bw": (1.199, 1.660),
+        "ff_mpi": (1.080, 1.813),
+        "ff_lssvm": (0.416, 0.537),
+        "ff_bw+pid": (0.024, 0.048),
+        "ff_mpi+pid": (0.023, 0.052),
+        "ff_lssvm+pid": (0.015, 0.038),
+    }
     range_m = 88.0e-6
     ref = ch2_test_reference(range_m)
     duration = 5.0 if quick else 10.0
@@ -109,17 +135,27 @@ def ch2_cases(quick: bool = False, seed: int = 1) -> list[Row]:
             else:
                 ctrl = make_controller("ff", model, {"feedforward": spec})
             res = run_closed_loop(Plant(desc, seed=seed), ctrl, ref, duration)
-            e_rms, e_mae, e_max, span = _metrics(res, int(round(CH2_SETTLE / dt)))
+            e_rms, e_mae, e_max, span = _metrics(res, round(CH2_SETTLE / dt))
             b_mae, b_rms = book[label]
-            rows.append({
-                "chapter": 2, "trajectory": "10-88 um, 1-2.5 Hz swings", "controller": label,
-                "rmse_m": e_rms, "mae_m": e_mae, "max_error_m": e_max,
-                "book_rmse_m": b_rms / 100.0 * span, "book_mae_m": b_mae / 100.0 * span,
-                "rmse_percent": 100.0 * e_rms / span, "mae_percent": 100.0 * e_mae / span,
-                "book_rmse_percent": b_rms, "book_mae_percent": b_mae,
-                "step_time_s": float(np.median(res.compute_time_s)),
-                "sample_period_s": dt, "_saturated": int(res.saturated.sum()),
-            })
+            rows.append(
+                {
+                    "chapter": 2,
+                    "trajectory": "10-88 um, 1-2.5 Hz swings",
+                    "controller": label,
+                    "rmse_m": e_rms,
+                    "mae_m": e_mae,
+                    "max_error_m": e_max,
+                    "book_rmse_m": b_rms / 100.0 * span,
+                    "book_mae_m": b_mae / 100.0 * span,
+                    "rmse_percent": 100.0 * e_rms / span,
+                    "mae_percent": 100.0 * e_mae / span,
+                    "book_rmse_percent": b_rms,
+                    "book_mae_percent": b_mae,
+                    "step_time_s": float(np.median(res.compute_time_s)),
+                    "sample_period_s": dt,
+                    "_saturated": int(res.saturated.sum()),
+                }
+            )
     rows[0]["_ident"] = {"bw_rmse_m": bw.rmse, "bw": bw.to_mapping(), "lssvm": info}
     return rows
 
@@ -131,19 +167,37 @@ def ch2_pid_gains(model: ControllerModel) -> dict[str, float]:
 
 
 def _mpi_map(m: Any) -> dict[str, list[float]]:
-    return {"thresholds": list(m.thresholds), "weights": list(m.weights),
-            "dz_thresholds": list(m.dz_thresholds), "dz_weights": list(m.dz_weights)}
+    return {
+        "thresholds": list(m.thresholds),
+        "weights": list(m.weights),
+        "dz_thresholds": list(m.dz_thresholds),
+        "dz_weights": list(m.dz_weights),
+    }
 
 
 def _fmt_row(r: Row) -> str:
-    return (f"{r['chapter']:>2} {r['controller']:<14} RMSE {r['rmse_m'] * 1e6:8.4f} um "
-            f"book {(r.get('book_rmse_m') or math.nan) * 1e6:8.4f}")
+    return (
+        f"{r['chapter']:>2} {r['controller']:<14} RMSE {r['rmse_m'] * 1e6:8.4f} um "
+        f"book {(r.get('book_rmse_m') or math.nan) * 1e6:8.4f}"
+    )
 
 
 # --------------------------------------------------------------------------- ch. 3
 
-_CH3_TRAIN = ((0.5, 1.0), (1.0, 0.6), (2.0, 0.85), (1.5, 0.45), (3.0, 0.95), (1.0, 0.75),
-              (2.5, 0.55), (2.0, 1.0), (1.5, 0.7), (3.0, 0.65), (2.0, 0.5), (1.0, 0.9))
+_CH3_TRAIN = (
+    (0.5, 1.0),
+    (1.0, 0.6),
+    (2.0, 0.85),
+    (1.5, 0.45),
+    (3.0, 0.95),
+    (1.0, 0.75),
+    (2.5, 0.55),
+    (2.0, 1.0),
+    (1.5, 0.7),
+    (3.0, 0.65),
+    (2.0, 0.5),
+    (1.0, 0.9),
+)
 CH3_SETTLE = 1.0
 
 
@@ -153,15 +207,18 @@ def ch3_training_input(t: np.ndarray) -> np.ndarray:
     return _segments(t, [(1.0 / f, f, a) for f, a in _CH3_TRAIN], 100.0)
 
 
-def ch3_test_reference(floor_m: float = 20e-6, range_m: float = 135e-6,
-                       lead_in: float = 0.5) -> Callable[[Any], Any]:
+def ch3_test_reference(
+    floor_m: float = 20e-6, range_m: float = 135e-6, lead_in: float = 0.5
+) -> Callable[[Any], Any]:
     """The text's 2 Hz sinusoid over ~135 um (Fig. 3.10a), from a floor above the 0 V
     remanence, after a ``lead_in`` ramp to the floor."""
+
     def r(t: Any) -> Any:
         ta = np.asarray(t, dtype=float)
         sw = _segments(ta - lead_in, [(100.0, 2.0, 1.0)], range_m)
         out = floor_m * np.clip(ta / lead_in, 0.0, 1.0) + sw
         return float(out) if ta.ndim == 0 else out
+
     return r
 
 
@@ -182,19 +239,25 @@ def ch3_cases(quick: bool = False, seed: int = 1) -> list[Row]:
     desc = load_preset("ch3_hysteresis")
     dt = desc.sample_time
     model = ControllerModel.from_plant(desc)
-    t = np.arange(int(round(9.5 / dt))) * dt
+    t = np.arange(round(9.5 / dt)) * dt
     u_train = ch3_training_input(t)
     y_train = Plant(desc, seed=seed + 100).simulate(u_train).position
     num, den = model.second_order()
     a1, a0, b0 = den[1] / den[0], den[2] / den[0], num[-1] / den[0]
     bw = fit_bouc_wen(u_train, y_train, dt, a1, a0)
-    lssvm, reg, info = fit_lssvm_h(u_train, y_train, dt, a1, a0, b0,
-                                   gammas=(1e3, 1e4, 1e5), sigmas=(0.2, 0.5, 1.0))
-    ffs = {"ff_bw": bw.to_mapping(),
-           "ff_lssvm_h": {"type": "lssvm_h", "m": reg.m, "l": reg.l,
-                          "lssvm": lssvm.to_mapping()}}
-    book = {"ff_bw": 6.76e-6, "ff_lssvm_h": 2.55e-6, "ff_bw+pid": 1.55e-6,
-            "ff_lssvm_h+pid": 0.62e-6}
+    lssvm, reg, info = fit_lssvm_h(
+        u_train, y_train, dt, a1, a0, b0, gammas=(1e3, 1e4, 1e5), sigmas=(0.2, 0.5, 1.0)
+    )
+    ffs = {
+        "ff_bw": bw.to_mapping(),
+        "ff_lssvm_h": {"type": "lssvm_h", "m": reg.m, "l": reg.l, "lssvm": lssvm.to_mapping()},
+    }
+    book = {
+        "ff_bw": 6.76e-6,
+        "ff_lssvm_h": 2.55e-6,
+        "ff_bw+pid": 1.55e-6,
+        "ff_lssvm_h+pid": 0.62e-6,
+    }
     ref = ch3_test_reference()
     duration = 3.0 if quick else 6.0
     rows: list[Row] = []
@@ -202,17 +265,28 @@ def ch3_cases(quick: bool = False, seed: int = 1) -> list[Row]:
         for fb in ("", "+pid"):
             label = name + fb
             params = {"feedforward": spec}
-            ctrl = make_controller("pid", model, {**ch3_pid_gains(model), **params}) if fb \
+            ctrl = (
+                make_controller("pid", model, {**ch3_pid_gains(model), **params})
+                if fb
                 else make_controller("ff", model, params)
+            )
             res = run_closed_loop(Plant(desc, seed=seed), ctrl, ref, duration)
-            e_rms, e_mae, e_max, span = _metrics(res, int(round(CH3_SETTLE / dt)))
-            rows.append({
-                "chapter": 3, "trajectory": "2 Hz sine, 20-155 um", "controller": label,
-                "rmse_m": e_rms, "mae_m": e_mae, "max_error_m": e_max,
-                "book_rmse_m": book[label], "rmse_percent": 100.0 * e_rms / span,
-                "step_time_s": float(np.median(res.compute_time_s)),
-                "sample_period_s": dt, "_saturated": int(res.saturated.sum()),
-            })
+            e_rms, e_mae, e_max, span = _metrics(res, round(CH3_SETTLE / dt))
+            rows.append(
+                {
+                    "chapter": 3,
+                    "trajectory": "2 Hz sine, 20-155 um",
+                    "controller": label,
+                    "rmse_m": e_rms,
+                    "mae_m": e_mae,
+                    "max_error_m": e_max,
+                    "book_rmse_m": book[label],
+                    "rmse_percent": 100.0 * e_rms / span,
+                    "step_time_s": float(np.median(res.compute_time_s)),
+                    "sample_period_s": dt,
+                    "_saturated": int(res.saturated.sum()),
+                }
+            )
     rows[0]["_ident"] = {"bw_rmse_m": bw.rmse, "bw": bw.to_mapping(), "lssvm": info}
     return rows
 
@@ -227,8 +301,7 @@ CH9_FREQS = (5.0, 10.0, 15.0, 20.0, 30.0, 40.0, 60.0, 80.0, 100.0, 130.0, 160.0,
 
 def phase_lag_deg(t: np.ndarray, r: np.ndarray, y: np.ndarray, f: float) -> tuple[float, float]:
     """(phase lag [deg], magnitude ratio [dB]) of y against r at f (least-squares sin/cos)."""
-    basis = np.column_stack([np.sin(2 * np.pi * f * t), np.cos(2 * np.pi * f * t),
-                             np.ones_like(t)])
+    basis = np.column_stack([np.sin(2 * np.pi * f * t), np.cos(2 * np.pi * f * t), np.ones_like(t)])
     cr = np.linalg.lstsq(basis, r, rcond=None)[0]
     cy = np.linalg.lstsq(basis, y, rcond=None)[0]
     zr = complex(cr[0], cr[1])
@@ -246,9 +319,9 @@ def bandwidth_30deg(freqs: list[float], lags: list[float]) -> float:
     return math.nan
 
 
-def ch9_frequency_response(name: str, quick: bool = False, seed: int = 1,
-                           amplitude: float = 5e-6, offset: float = 20e-6
-                           ) -> tuple[list[float], list[float], list[float]]:
+def ch9_frequency_response(
+    name: str, quick: bool = False, seed: int = 1, amplitude: float = 5e-6, offset: float = 20e-6
+) -> tuple[list[float], list[float], list[float]]:
     """Closed-loop lag and magnitude at CH9_FREQS (sine about ``offset``, 5 periods measured
     after 0.1 s + 3 periods), each from a fresh plant and controller."""
     from piezo_ros.physics import Plant, load_preset
@@ -268,7 +341,7 @@ def ch9_frequency_response(name: str, quick: bool = False, seed: int = 1,
             return offset * ramp + amplitude * np.sin(2 * np.pi * f * ta) * ramp
 
         res = run_closed_loop(Plant(desc, seed=seed), ctrl, ref, dur)
-        k0 = int(round(settle / desc.sample_time))
+        k0 = round(settle / desc.sample_time)
         lag, mag = phase_lag_deg(res.t[k0:], res.reference[k0:], res.position_true[k0:], f)
         lags.append(lag)
         mags.append(mag)
@@ -290,17 +363,25 @@ def ch9_cases(quick: bool = False, seed: int = 1) -> list[Row]:
         ctrl = make_controller(name, model, CH9_PID if name == "pid" else {})
         ref = _ch9_sine(10.0)
         res = run_closed_loop(Plant(desc, seed=seed), ctrl, ref, 1.0)
-        k0 = int(round(0.3 / desc.sample_time))
+        k0 = round(0.3 / desc.sample_time)
         e = res.error[k0:]
-        rows.append({
-            "chapter": 9, "trajectory": "10 Hz sine, 10-30 um", "controller": name,
-            "rmse_m": rmse(e), "max_error_m": max_abs_error(e), "book_rmse_m": None,
-            "bandwidth_hz": bw, "book_bandwidth_hz": book_bw[name],
-            "phase_lag_deg": dict(zip(freqs, lags, strict=True)),
-            "magnitude_db": dict(zip(freqs, mags, strict=True)),
-            "step_time_s": float(np.median(res.compute_time_s)),
-            "sample_period_s": desc.sample_time, "_saturated": int(res.saturated.sum()),
-        })
+        rows.append(
+            {
+                "chapter": 9,
+                "trajectory": "10 Hz sine, 10-30 um",
+                "controller": name,
+                "rmse_m": rmse(e),
+                "max_error_m": max_abs_error(e),
+                "book_rmse_m": None,
+                "bandwidth_hz": bw,
+                "book_bandwidth_hz": book_bw[name],
+                "phase_lag_deg": dict(zip(freqs, lags, strict=True)),
+                "magnitude_db": dict(zip(freqs, mags, strict=True)),
+                "step_time_s": float(np.median(res.compute_time_s)),
+                "sample_period_s": desc.sample_time,
+                "_saturated": int(res.saturated.sum()),
+            }
+        )
     rows[-1]["adaptation"] = ch9_adaptation(10.0 if quick else 60.0, seed)
     return rows
 
@@ -310,6 +391,7 @@ def _ch9_sine(f: float) -> Callable[[Any], Any]:
         ta = np.asarray(t, dtype=float)
         ramp = np.clip(ta / 0.05, 0.0, 1.0)
         return 20e-6 * ramp + 10e-6 * np.sin(2 * np.pi * f * ta) * ramp
+
     return ref
 
 
@@ -323,7 +405,7 @@ def ch9_adaptation(duration: float, seed: int = 1) -> dict[str, Any]:
     plant = Plant(desc, seed=seed)
     ref = _ch9_sine(10.0)
     dt = desc.sample_time
-    n = int(round(duration / dt))
+    n = round(duration / dt)
     r_all = ref(np.arange(n + 1) * dt)
     ctrl.reset(plant.peek().position, 0.0)
     ks = np.empty((n, 4))
@@ -337,18 +419,22 @@ def ch9_adaptation(duration: float, seed: int = 1) -> dict[str, Any]:
     half = n // 2
     star = np.abs(ctrl.k_star)  # type: ignore[attr-defined]
     drift = np.max(np.abs(ks[half:] - ks[half]) / star, axis=0)
-    sec = int(round(1.0 / dt))  # one-second means: drift without the in-cycle oscillation
-    mean_drift = np.abs(ks[-sec:].mean(axis=0) - ks[half - sec: half].mean(axis=0)) / star
+    sec = round(1.0 / dt)  # one-second means: drift without the in-cycle oscillation
+    mean_drift = np.abs(ks[-sec:].mean(axis=0) - ks[half - sec : half].mean(axis=0)) / star
     span = np.max(np.abs(ks - ctrl.k_star) / star, axis=0)  # type: ignore[attr-defined]
-    last = err[-int(round(1.0 / dt)):]
-    first = err[int(round(0.3 / dt)): int(round(1.3 / dt))]
-    return {"duration_s": duration,
-            "max_relative_drift_second_half": drift.tolist(),
-            "mean_relative_drift_second_half": mean_drift.tolist(),
-            "max_relative_deviation_from_nominal": span.tolist(),
-            "projected_samples": int(ctrl.projected),  # type: ignore[attr-defined]
-            "rmse_first_s_m": rmse(first), "rmse_last_s_m": rmse(last),
-            "k_final": ks[-1].tolist(), "k_nominal": ctrl.k_star.tolist()}  # type: ignore[attr-defined]
+    last = err[-round(1.0 / dt) :]
+    first = err[round(0.3 / dt) : round(1.3 / dt)]
+    return {
+        "duration_s": duration,
+        "max_relative_drift_second_half": drift.tolist(),
+        "mean_relative_drift_second_half": mean_drift.tolist(),
+        "max_relative_deviation_from_nominal": span.tolist(),
+        "projected_samples": int(ctrl.projected),  # type: ignore[attr-defined]
+        "rmse_first_s_m": rmse(first),
+        "rmse_last_s_m": rmse(last),
+        "k_final": ks[-1].tolist(),
+        "k_nominal": ctrl.k_star.tolist(),  # type: ignore[attr-defined]  # MRACPE's own field
+    }
 
 
 # --------------------------------------------------------------------------- ch. 10
@@ -367,7 +453,7 @@ def ch10_plan(seed: int = 7, u_peak: float = 0.9) -> tuple[np.ndarray, np.ndarra
 
     desc = load_preset("ch10_gripper")
     dt = desc.sample_time
-    n = int(round(10.0 / dt)) + 1
+    n = round(10.0 / dt) + 1
     t = np.arange(n) * dt
     up = 0.5 * (1.0 - np.cos(np.pi * np.clip(t / 3.0, 0.0, 1.0)))
     down = 0.5 * (1.0 - np.cos(np.pi * np.clip((10.0 - t) / 3.0, 0.0, 1.0)))
@@ -375,8 +461,14 @@ def ch10_plan(seed: int = 7, u_peak: float = 0.9) -> tuple[np.ndarray, np.ndarra
     sim = Plant(desc, seed=seed).simulate(u)
     p = ADSMGICParams()
     wn = 2.0 * math.pi * p.natural_frequency
-    obs = ForceObserver1042(LinearFreeMotion(p.gain, wn, p.damping_ratio, dt), p.stiffness,
-                            p.gain, wn, p.damping_ratio, dt)
+    obs = ForceObserver1042(
+        LinearFreeMotion(p.gain, wn, p.damping_ratio, dt),
+        p.stiffness,
+        p.gain,
+        wn,
+        p.damping_ratio,
+        dt,
+    )
     obs.reset(0.0)
     f_hat = np.empty(n)
     u_prev = u_prev2 = 0.0
@@ -389,12 +481,14 @@ def ch10_plan(seed: int = 7, u_peak: float = 0.9) -> tuple[np.ndarray, np.ndarra
 
 def ch10_reference(peak_m: float = 9.0e-6) -> Callable[[Any], Any]:
     """Grasp-hold-release position reference [m] over 10 s: rise 0-3 s, hold, release 7-10 s."""
+
     def r(t: Any) -> Any:
         ta = np.asarray(t, dtype=float)
         up = 0.5 * (1.0 - np.cos(np.pi * np.clip(ta / 3.0, 0.0, 1.0)))
         down = 0.5 * (1.0 - np.cos(np.pi * np.clip((10.0 - ta) / 3.0, 0.0, 1.0)))
         out = peak_m * np.minimum(up, down)
         return float(out) if ta.ndim == 0 else out
+
     return r
 
 
@@ -410,7 +504,7 @@ def ch10_run(params: dict[str, Any], duration: float = 10.0, seed: int = 1) -> d
     r_all, f_all, dt = ch10_plan()
     ctrl = ADSMGIC(p, dt, model.u_min, model.u_max)
     plant = Plant(desc, seed=seed)
-    n = min(int(round(duration / dt)), r_all.size - 1)
+    n = min(round(duration / dt), r_all.size - 1)
     ctrl.reset(plant.peek().position, 0.0)
     xs, fs, us, ks, fh, tc = (np.empty(n) for _ in range(6))
     fr = f_all[:n]
@@ -423,17 +517,22 @@ def ch10_run(params: dict[str, Any], duration: float = 10.0, seed: int = 1) -> d
         plant.step(o.u)
         xs[k], fs[k], us[k] = meas.position_true, meas.force_true, o.u
         ks[k], fh[k] = ctrl.ks, ctrl.last_force
-    k0 = int(round(CH10_SETTLE / dt))
+    k0 = round(CH10_SETTLE / dt)
     ex = xs[k0:] - r_all[k0:n]
     ef = fh[k0:] - fr[k0:]  # the observed force, as the book evaluates it (no force sensor)
-    return {"rmse_m": rmse(ex), "force_rmse_n": rmse(ef), "max_error_m": max_abs_error(ex),
-            "position_relative": rmse(ex) / float(np.ptp(r_all)),
-            "force_relative": rmse(ef) / float(np.ptp(fr)),
-            "observer_rmse_n": rmse(fh[k0:] - fs[k0:]),
-            "true_force_rmse_n": rmse(fs[k0:] - fr[k0:]), "ks_mean": float(np.mean(ks)),
-            "step_time_s": float(np.median(tc)),
-            "u_total_variation": float(np.sum(np.abs(np.diff(us)))),
-            "ks_range": [float(ks.min()), float(ks.max())]}
+    return {
+        "rmse_m": rmse(ex),
+        "force_rmse_n": rmse(ef),
+        "max_error_m": max_abs_error(ex),
+        "position_relative": rmse(ex) / float(np.ptp(r_all)),
+        "force_relative": rmse(ef) / float(np.ptp(fr)),
+        "observer_rmse_n": rmse(fh[k0:] - fs[k0:]),
+        "true_force_rmse_n": rmse(fs[k0:] - fr[k0:]),
+        "ks_mean": float(np.mean(ks)),
+        "step_time_s": float(np.median(tc)),
+        "u_total_variation": float(np.sum(np.abs(np.diff(us)))),
+        "ks_range": [float(ks.min()), float(ks.max())],
+    }
 
 
 CH10_K5 = (0.1, 0.3, 0.5, 0.7, 0.9)
@@ -446,19 +545,41 @@ def ch10_cases(quick: bool = False, seed: int = 1) -> list[Row]:
     for name, extra in (("adsmgic_fixed", {}), ("adsmgic_adaptive", {"adaptive": True})):
         res = ch10_run(extra, seed=seed)
         b_pos, b_force = CH10_BOOK[name]
-        rows.append({"chapter": 10, "trajectory": "grasp-hold-release 8.5 um / 19.7 mN",
-                     "controller": name, "rmse_m": res["rmse_m"],
-                     "max_error_m": res["max_error_m"], "book_rmse_m": b_pos,
-                     "force_rmse_n": res["force_rmse_n"], "book_force_rmse_n": b_force,
-                     "step_time_s": res["step_time_s"], "sample_period_s": 0.02,
-                     **{k: res[k] for k in ("position_relative", "force_relative",
-                                            "true_force_rmse_n", "observer_rmse_n",
-                                            "u_total_variation", "ks_range")}})
+        rows.append(
+            {
+                "chapter": 10,
+                "trajectory": "grasp-hold-release 8.5 um / 19.7 mN",
+                "controller": name,
+                "rmse_m": res["rmse_m"],
+                "max_error_m": res["max_error_m"],
+                "book_rmse_m": b_pos,
+                "force_rmse_n": res["force_rmse_n"],
+                "book_force_rmse_n": b_force,
+                "step_time_s": res["step_time_s"],
+                "sample_period_s": 0.02,
+                **{
+                    k: res[k]
+                    for k in (
+                        "position_relative",
+                        "force_relative",
+                        "true_force_rmse_n",
+                        "observer_rmse_n",
+                        "u_total_variation",
+                        "ks_range",
+                    )
+                },
+            }
+        )
     sweep = []
-    for k5 in (CH10_K5[::2] if quick else CH10_K5):
+    for k5 in CH10_K5[::2] if quick else CH10_K5:
         res = ch10_run({"adaptive": True, "k5": k5}, seed=seed)
-        sweep.append({"k5": k5, "position_relative": res["position_relative"],
-                      "force_relative": res["force_relative"]})
+        sweep.append(
+            {
+                "k5": k5,
+                "position_relative": res["position_relative"],
+                "force_relative": res["force_relative"],
+            }
+        )
     rows[-1]["k5_sweep"] = sweep
     return rows
 
@@ -471,8 +592,10 @@ def book_cases(quick: bool = False) -> list[Row]:
 def print_book_table(rows: list[Row]) -> bool:
     """The book chapters' table and goals; returns whether every goal is met."""
     ok_all = True
-    print(f"\n{'ch':>2} {'controller':<17} {'RMSE um':>9} {'book':>8} {'MAE um':>8} "
-          f"{'%range':>7} {'book %':>7} {'extra':>30}")
+    print(
+        f"\n{'ch':>2} {'controller':<17} {'RMSE um':>9} {'book':>8} {'MAE um':>8} "
+        f"{'%range':>7} {'book %':>7} {'extra':>30}"
+    )
 
     def get(name: str, ch: int) -> Row:
         return next(r for r in rows if r["chapter"] == ch and r["controller"] == name)
@@ -482,52 +605,73 @@ def print_book_table(rows: list[Row]) -> bool:
         if "bandwidth_hz" in r:
             extra = f"BW {r['bandwidth_hz']:.1f} Hz (book {r['book_bandwidth_hz']})"
         if "force_rmse_n" in r:
-            extra = (f"F {r['force_rmse_n'] * 1e3:.3f} mN (book "
-                     f"{r['book_force_rmse_n'] * 1e3:.2f})")
+            extra = f"F {r['force_rmse_n'] * 1e3:.3f} mN (book {r['book_force_rmse_n'] * 1e3:.2f})"
         book = r.get("book_rmse_m")
         mae = r.get("mae_m")
-        print(f"{r['chapter']:>2} {r['controller']:<17} {r['rmse_m'] * 1e6:9.4f} "
-              f"{'-' if book is None else f'{book * 1e6:8.4f}':>8} "
-              f"{'-' if mae is None else f'{mae * 1e6:8.4f}':>8} "
-              f"{r.get('rmse_percent', math.nan):7.3f} "
-              f"{r.get('book_rmse_percent', math.nan):7.3f} {extra:>30}")
+        print(
+            f"{r['chapter']:>2} {r['controller']:<17} {r['rmse_m'] * 1e6:9.4f} "
+            f"{'-' if book is None else f'{book * 1e6:8.4f}':>8} "
+            f"{'-' if mae is None else f'{mae * 1e6:8.4f}':>8} "
+            f"{r.get('rmse_percent', math.nan):7.3f} "
+            f"{r.get('book_rmse_percent', math.nan):7.3f} {extra:>30}"
+        )
     goals: list[tuple[str, bool]] = []
     ff = {n: get(n, 2)["rmse_m"] for n in ("ff_bw", "ff_mpi", "ff_lssvm")}
     fb = {n: get(n + "+pid", 2)["rmse_m"] for n in ff}
     goals.append(("ch2 LSSVM FF best", ff["ff_lssvm"] == min(ff.values())))
     goals.append(("ch2 LSSVM FF+FB best", fb["ff_lssvm"] == min(fb.values())))
     goals.append(("ch2 FF+FB >= 10x below FF", all(ff[n] >= 10 * fb[n] for n in ff)))
-    goals.append(("ch2 FF+FB within 2x of book",
-                  all(get(n + "+pid", 2)["rmse_m"] <= 2 * get(n + "+pid", 2)["book_rmse_m"]
-                      for n in ff)))
-    c3 = {n: get(n, 3)["rmse_m"] for n in ("ff_bw", "ff_lssvm_h", "ff_bw+pid",
-                                            "ff_lssvm_h+pid")}
-    goals.append(("ch3 ordering", c3["ff_bw"] > c3["ff_lssvm_h"] > c3["ff_bw+pid"]
-                  > c3["ff_lssvm_h+pid"]))
+    goals.append(
+        (
+            "ch2 FF+FB within 2x of book",
+            all(get(n + "+pid", 2)["rmse_m"] <= 2 * get(n + "+pid", 2)["book_rmse_m"] for n in ff),
+        )
+    )
+    c3 = {n: get(n, 3)["rmse_m"] for n in ("ff_bw", "ff_lssvm_h", "ff_bw+pid", "ff_lssvm_h+pid")}
+    goals.append(
+        ("ch3 ordering", c3["ff_bw"] > c3["ff_lssvm_h"] > c3["ff_bw+pid"] > c3["ff_lssvm_h+pid"])
+    )
     goals.append(("ch3 within 2x", all(c3[n] <= 2 * get(n, 3)["book_rmse_m"] for n in c3)))
     bw_pid, bw_mr = get("pid", 9)["bandwidth_hz"], get("mracpe", 9)["bandwidth_hz"]
     goals.append(("ch9 MRACPE >= 5x PID bandwidth", bool(bw_mr >= 5 * bw_pid)))
     fx, ad = get("adsmgic_fixed", 10), get("adsmgic_adaptive", 10)
-    goals.append(("ch10 adaptive beats fixed", ad["rmse_m"] < fx["rmse_m"]
-                  and ad["force_rmse_n"] < fx["force_rmse_n"]))
-    goals.append(("ch10 within 2x", all(r["rmse_m"] <= 2 * r["book_rmse_m"]
-                                        and r["force_rmse_n"] <= 2 * r["book_force_rmse_n"]
-                                        for r in (fx, ad))))
+    goals.append(
+        (
+            "ch10 adaptive beats fixed",
+            ad["rmse_m"] < fx["rmse_m"] and ad["force_rmse_n"] < fx["force_rmse_n"],
+        )
+    )
+    goals.append(
+        (
+            "ch10 within 2x",
+            all(
+                r["rmse_m"] <= 2 * r["book_rmse_m"]
+                and r["force_rmse_n"] <= 2 * r["book_force_rmse_n"]
+                for r in (fx, ad)
+            ),
+        )
+    )
     sweep = ad["k5_sweep"]
     pos = [s["position_relative"] for s in sweep]
     force = [s["force_relative"] for s in sweep]
     trade = bool(np.all(np.diff(pos) < 0) and np.all(np.diff(force) > 0))
     goals.append(("ch10 K5 trade-off (position falls, force rises)", trade))
-    print("K5 sweep (adaptive): " + ", ".join(
-        f"{s['k5']}: {100 * s['position_relative']:.2f} % / {100 * s['force_relative']:.2f} %"
-        for s in sweep))
+    print(
+        "K5 sweep (adaptive): "
+        + ", ".join(
+            f"{s['k5']}: {100 * s['position_relative']:.2f} % / {100 * s['force_relative']:.2f} %"
+            for s in sweep
+        )
+    )
     ad9 = get("mracpe", 9).get("adaptation", {})
     if ad9:
-        print(f"MRACPE adaptation over {ad9['duration_s']:.0f} s: max relative gain drift in "
-              f"the second half {max(ad9['max_relative_drift_second_half']):.3f}, RMSE first "
-              f"s {ad9['rmse_first_s_m'] * 1e6:.3f} um, last s "
-              f"{ad9['rmse_last_s_m'] * 1e6:.3f} um, projected samples "
-              f"{ad9['projected_samples']}")
+        print(
+            f"MRACPE adaptation over {ad9['duration_s']:.0f} s: max relative gain drift in "
+            f"the second half {max(ad9['max_relative_drift_second_half']):.3f}, RMSE first "
+            f"s {ad9['rmse_first_s_m'] * 1e6:.3f} um, last s "
+            f"{ad9['rmse_last_s_m'] * 1e6:.3f} um, projected samples "
+            f"{ad9['projected_samples']}"
+        )
     for text, ok in goals:
         print(f"goal {text}: {'met' if ok else 'NOT met'}")
         ok_all &= ok

@@ -17,6 +17,7 @@ kept).  ``rmse_m`` is of the measured error after the start-up span.  The cases 
 ``sealed`` were never looked at while the latency design was chosen (other references and
 seeds); the others were.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -39,13 +40,14 @@ from piezo_ros.control import (
 )
 from piezo_ros.control.closed_loop import run_closed_loop
 
-__all__ = ["CASES", "FreerunCase", "case_rows", "main", "not_diverged", "run_case",
-           "run_freerun"]
+__all__ = ["CASES", "FreerunCase", "case_rows", "main", "not_diverged", "run_case", "run_freerun"]
 
 FOUR = ("pid", "dsmc", "iodsmc", "mpoidsmc")
 # the book's non-predictive variants (as config/controller_ch4.yaml's `variants`)
-VARIANTS = {"oidsmc": ("mpoidsmc", {"predictive": False}),
-            "dtsmc": ("mpdtsmc", {"predictive": False})}
+VARIANTS = {
+    "oidsmc": ("mpoidsmc", {"predictive": False}),
+    "dtsmc": ("mpdtsmc", {"predictive": False}),
+}
 CH4_ALL = (*FOUR, "mpdtsmc", "dsmpc", "oidsmc", "dtsmc")
 # ch. 11 bringup (config/bringup_gripper.yaml): Table 11.2 surface, s(k+1) = 0
 _GRIPPER_DSMC = {"lambda_p": 4000.0, "lambda_i": 1.0, "reaching": "s_next_zero"}
@@ -60,50 +62,118 @@ class FreerunCase:
 
     name: str
     preset: str
-    config: str | None                    # controller_*.yaml beside the presets; None = from_plant
+    config: str | None  # controller_*.yaml beside the presets; None = from_plant
     reference: dict[str, Any]
-    duration: float                       # [s]
-    settle: float                         # [s] start-up excluded from the metrics
+    duration: float  # [s]
+    settle: float  # [s] start-up excluded from the metrics
     controllers: tuple[str, ...] = FOUR
-    gains: dict[str, dict[str, Any]] = field(default_factory=dict)   # over the config's
-    sample_time: float | None = None      # [s] None = the config's / preset's
+    gains: dict[str, dict[str, Any]] = field(default_factory=dict)  # over the config's
+    sample_time: float | None = None  # [s] None = the config's / preset's
     seed: int = 1
     sealed: bool = False
 
 
 CASES: tuple[FreerunCase, ...] = (
     # the issue's measurement: ch4_stage at 2 kHz, 1 Hz 8 um sine
-    FreerunCase("ch4_sine_1hz", "ch4_stage", "controller_ch4.yaml",
-                {"kind": "sine", "amplitude": 8e-6, "frequency": 1.0, "offset": 8e-6}, 2.0, 0.25,
-                CH4_ALL),
-    FreerunCase("ch6_sine", "ch6_bimorph", "controller_ch6.yaml",
-                {"kind": "sine", "amplitude": 4e-6, "frequency": 1.25}, 4.0, 0.4,
-                (*FOUR, "dsmpc")),
-    FreerunCase("ch7_book_sine_5hz", "ch7_stage", "controller_ch7.yaml",
-                {"kind": "book_sine", "range_m": 4e-5, "frequency": 5.0}, 1.0, 0.2,
-                (*FOUR, "dsmpc"), sample_time=5e-4),
-    FreerunCase("gripper_sine", "ch11_gripper", "controller_ch11.yaml",
-                {"kind": "sine", "amplitude": 8e-6, "frequency": 1.0, "offset": 1e-5}, 2.0, 0.25,
-                gains={"mpoidsmc": _ARX_MPOIDSMC}),
-    FreerunCase("gripper_demo_sine", "ch11_gripper_demo", None,
-                {"kind": "sine", "amplitude": 8e-6, "frequency": 1.0, "offset": 1e-5}, 2.0, 0.25,
-                gains={"dsmc": _GRIPPER_DSMC, "mpoidsmc": _ARX_MPOIDSMC}),
-    FreerunCase("ch3_sine", "ch3_bimorph", None,
-                {"kind": "sine", "amplitude": 4e-6, "frequency": 1.0, "offset": 2e-5}, 4.0, 0.4,
-                gains={"mpoidsmc": _ARX_MPOIDSMC}),
+    FreerunCase(
+        "ch4_sine_1hz",
+        "ch4_stage",
+        "controller_ch4.yaml",
+        {"kind": "sine", "amplitude": 8e-6, "frequency": 1.0, "offset": 8e-6},
+        2.0,
+        0.25,
+        CH4_ALL,
+    ),
+    FreerunCase(
+        "ch6_sine",
+        "ch6_bimorph",
+        "controller_ch6.yaml",
+        {"kind": "sine", "amplitude": 4e-6, "frequency": 1.25},
+        4.0,
+        0.4,
+        (*FOUR, "dsmpc"),
+    ),
+    FreerunCase(
+        "ch7_book_sine_5hz",
+        "ch7_stage",
+        "controller_ch7.yaml",
+        {"kind": "book_sine", "range_m": 4e-5, "frequency": 5.0},
+        1.0,
+        0.2,
+        (*FOUR, "dsmpc"),
+        sample_time=5e-4,
+    ),
+    FreerunCase(
+        "gripper_sine",
+        "ch11_gripper",
+        "controller_ch11.yaml",
+        {"kind": "sine", "amplitude": 8e-6, "frequency": 1.0, "offset": 1e-5},
+        2.0,
+        0.25,
+        gains={"mpoidsmc": _ARX_MPOIDSMC},
+    ),
+    FreerunCase(
+        "gripper_demo_sine",
+        "ch11_gripper_demo",
+        None,
+        {"kind": "sine", "amplitude": 8e-6, "frequency": 1.0, "offset": 1e-5},
+        2.0,
+        0.25,
+        gains={"dsmc": _GRIPPER_DSMC, "mpoidsmc": _ARX_MPOIDSMC},
+    ),
+    FreerunCase(
+        "ch3_sine",
+        "ch3_bimorph",
+        None,
+        {"kind": "sine", "amplitude": 4e-6, "frequency": 1.0, "offset": 2e-5},
+        4.0,
+        0.4,
+        gains={"mpoidsmc": _ARX_MPOIDSMC},
+    ),
     # sealed: other references and another seed, never run while choosing the design
-    FreerunCase("ch4_book_sine_2hz", "ch4_stage", "controller_ch4.yaml",
-                {"kind": "book_sine", "range_m": 2e-5, "frequency": 2.0}, 2.0, 0.25,
-                CH4_ALL, seed=7, sealed=True),
-    FreerunCase("ch6_triangle", "ch6_bimorph", "controller_ch6.yaml",
-                {"kind": "triangle", "amplitude": 3e-6, "frequency": 0.5}, 4.0, 0.4,
-                seed=7, sealed=True),
-    FreerunCase("ch7_triangle", "ch7_stage", "controller_ch7.yaml",
-                {"kind": "triangle", "amplitude": 1e-5, "frequency": 2.0, "offset": 2e-5}, 1.0,
-                0.2, sample_time=5e-4, seed=7, sealed=True),
-    FreerunCase("gripper_triangle", "ch11_gripper", "controller_ch11.yaml",
-                {"kind": "triangle", "amplitude": 1e-5, "frequency": 1.0, "offset": 2e-5}, 2.0,
-                0.25, gains={"mpoidsmc": _ARX_MPOIDSMC}, seed=7, sealed=True),
+    FreerunCase(
+        "ch4_book_sine_2hz",
+        "ch4_stage",
+        "controller_ch4.yaml",
+        {"kind": "book_sine", "range_m": 2e-5, "frequency": 2.0},
+        2.0,
+        0.25,
+        CH4_ALL,
+        seed=7,
+        sealed=True,
+    ),
+    FreerunCase(
+        "ch6_triangle",
+        "ch6_bimorph",
+        "controller_ch6.yaml",
+        {"kind": "triangle", "amplitude": 3e-6, "frequency": 0.5},
+        4.0,
+        0.4,
+        seed=7,
+        sealed=True,
+    ),
+    FreerunCase(
+        "ch7_triangle",
+        "ch7_stage",
+        "controller_ch7.yaml",
+        {"kind": "triangle", "amplitude": 1e-5, "frequency": 2.0, "offset": 2e-5},
+        1.0,
+        0.2,
+        sample_time=5e-4,
+        seed=7,
+        sealed=True,
+    ),
+    FreerunCase(
+        "gripper_triangle",
+        "ch11_gripper",
+        "controller_ch11.yaml",
+        {"kind": "triangle", "amplitude": 1e-5, "frequency": 1.0, "offset": 2e-5},
+        2.0,
+        0.25,
+        gains={"mpoidsmc": _ARX_MPOIDSMC},
+        seed=7,
+        sealed=True,
+    ),
 )
 
 
@@ -136,17 +206,24 @@ def run_case(case: FreerunCase, controller: str, latency_steps: int) -> dict[str
     ref_spec = dict(case.reference)
     ref = make_reference(ref_spec.pop("kind"), **ref_spec)
     algorithm, extra = VARIANTS.get(controller, (controller, {}))
-    ctrl = make_controller(algorithm, model.replace(latency_steps=latency_steps),
-                           {**gains.get(algorithm, {}), **extra})
-    res = run_closed_loop(Plant(desc, seed=case.seed), ctrl, ref, case.duration,
-                          latency_steps=latency_steps)
-    k0 = int(round(case.settle / desc.sample_time))
+    ctrl = make_controller(
+        algorithm, model.replace(latency_steps=latency_steps), {**gains.get(algorithm, {}), **extra}
+    )
+    res = run_closed_loop(
+        Plant(desc, seed=case.seed), ctrl, ref, case.duration, latency_steps=latency_steps
+    )
+    k0 = round(case.settle / desc.sample_time)
     e = res.error[k0:]
     span = float(np.ptp(res.reference)) or 1e-6
     sat = float(np.mean(res.saturated[k0:]))
     peak = float(np.max(np.abs(e)))
-    return {"rmse_m": rmse(e), "max_error_m": peak, "saturated_fraction": sat,
-            "rate_hz": 1.0 / desc.sample_time, "span_m": span}
+    return {
+        "rmse_m": rmse(e),
+        "max_error_m": peak,
+        "saturated_fraction": sat,
+        "rate_hz": 1.0 / desc.sample_time,
+        "span_m": span,
+    }
 
 
 def not_diverged(run: dict[str, Any], lockstep: dict[str, Any]) -> bool:
@@ -164,16 +241,23 @@ def case_rows(case: FreerunCase) -> list[dict[str, Any]]:
     for name in case.controllers:
         lock = run_case(case, name, 0)
         free = run_case(case, name, 1)
-        rows.append({
-            "controller": name, "preset": case.preset, "rate_hz": free["rate_hz"],
-            "rmse_m": free["rmse_m"], "lockstep_rmse_m": lock["rmse_m"],
-            "stable": not_diverged(free, lock),
-            "ratio": free["rmse_m"] / lock["rmse_m"],
-            "max_error_m": free["max_error_m"],
-            "saturated_fraction": free["saturated_fraction"],
-            "latency_steps": 1, "reference": case.name, "sealed": case.sealed,
-            "seed": case.seed,
-        })
+        rows.append(
+            {
+                "controller": name,
+                "preset": case.preset,
+                "rate_hz": free["rate_hz"],
+                "rmse_m": free["rmse_m"],
+                "lockstep_rmse_m": lock["rmse_m"],
+                "stable": not_diverged(free, lock),
+                "ratio": free["rmse_m"] / lock["rmse_m"],
+                "max_error_m": free["max_error_m"],
+                "saturated_fraction": free["saturated_fraction"],
+                "latency_steps": 1,
+                "reference": case.name,
+                "sealed": case.sealed,
+                "seed": case.seed,
+            }
+        )
     return rows
 
 
@@ -188,21 +272,26 @@ def run_freerun(quick: bool = False) -> list[dict[str, Any]]:
 
 def print_table(rows: list[dict[str, Any]]) -> None:
     """Free-running against lock-step, in micrometres."""
-    head = (f"{'case':<20} {'controller':<9} {'rate Hz':>8} {'lock um':>9} {'free um':>9} "
-            f"{'x':>6} {'stable':>6} {'<=2x':>5}")
+    head = (
+        f"{'case':<20} {'controller':<9} {'rate Hz':>8} {'lock um':>9} {'free um':>9} "
+        f"{'x':>6} {'stable':>6} {'<=2x':>5}"
+    )
     print(head)
     print("-" * len(head))
     for r in rows:
-        print(f"{r['reference'] + ('*' if r['sealed'] else ''):<20} {r['controller']:<9} "
-              f"{r['rate_hz']:8.0f} {r['lockstep_rmse_m'] * 1e6:9.4f} {r['rmse_m'] * 1e6:9.4f} "
-              f"{r['ratio']:6.2f} {str(r['stable']):>6} {str(r['ratio'] <= 2.0):>5}")
+        print(
+            f"{r['reference'] + ('*' if r['sealed'] else ''):<20} {r['controller']:<9} "
+            f"{r['rate_hz']:8.0f} {r['lockstep_rmse_m'] * 1e6:9.4f} {r['rmse_m'] * 1e6:9.4f} "
+            f"{r['ratio']:6.2f} {r['stable']!s:>6} {r['ratio'] <= 2.0!s:>5}"
+        )
     print("* sealed: not looked at while the latency design was chosen")
 
 
 def main(argv: list[str] | None = None) -> int:
     """Write the "freerun" list into bench_output/graph.json (other keys kept)."""
-    parser = argparse.ArgumentParser(prog="python -m piezo_ros.bench.graph",
-                                     description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m piezo_ros.bench.graph", description=__doc__.split("\n")[0]
+    )
     parser.add_argument("--out", default="bench_output/graph.json")
     parser.add_argument("--quick", action="store_true", help="fewer cases")
     args = parser.parse_args(argv)

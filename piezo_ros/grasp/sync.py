@@ -10,6 +10,7 @@ already delivered a *later* stamp (so its message for this sample was lost, per-
 or when more than ``depth`` samples wait.  Samples are released in stamp order.  Pure (no
 rclpy, no clock): the nodes push what they receive and act on what comes out.
 """
+
 from __future__ import annotations
 
 from collections.abc import Iterable
@@ -29,8 +30,9 @@ class Joined(NamedTuple):
 class StampJoin:
     """Stamp-keyed join of ``channels``; ``required`` (default: all) must be present."""
 
-    def __init__(self, channels: Iterable[str], required: Iterable[str] | None = None,
-                 depth: int = 64) -> None:
+    def __init__(
+        self, channels: Iterable[str], required: Iterable[str] | None = None, depth: int = 64
+    ) -> None:
         self.channels = tuple(channels)
         self.required = tuple(self.channels if required is None else required)
         unknown = set(self.required) - set(self.channels)
@@ -42,10 +44,10 @@ class StampJoin:
             raise ValueError(msg)
         self.depth = int(depth)
         self._pending: dict[int, dict[str, Any]] = {}
-        self._newest: dict[str, int] = {}      # channel -> newest stamp delivered
-        self._released = -(2**63)              # stamps <= this were released
-        self.late = 0                          # messages for an already released sample
-        self.incomplete = 0                    # samples released with a channel missing
+        self._newest: dict[str, int] = {}  # channel -> newest stamp delivered
+        self._released = -(2**63)  # stamps <= this were released
+        self.late = 0  # messages for an already released sample
+        self.incomplete = 0  # samples released with a channel missing
 
     def __len__(self) -> int:
         return len(self._pending)
@@ -96,4 +98,4 @@ def needs_recovery(first_stamp_ns: int, sample_time: float) -> bool:
     Decided from the stamp, so a fresh lock-step start never spends a wall-clock listening window
     (during which samples flow without the node stepping, a different number on every run).
     """
-    return int(first_stamp_ns) >= int(round(0.5 * sample_time * 1e9))
+    return int(first_stamp_ns) >= round(0.5 * sample_time * 1e9)

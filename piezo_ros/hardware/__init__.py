@@ -6,6 +6,7 @@
 in) and ``CommandPipe`` (the declared, fixed command latency of a free-running plant).  See
 docs/hardware.md.
 """
+
 from __future__ import annotations
 
 from piezo_ros.hardware.io import (

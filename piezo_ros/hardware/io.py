@@ -12,6 +12,7 @@ after it is output by the converter at the next tick, i.e. one sample of computa
 (``ControllerModel.latency_steps = 1``).  Stamps are system time (``time.time_ns``): hardware
 has no ``/clock``.
 """
+
 from __future__ import annotations
 
 import math
@@ -22,8 +23,16 @@ from typing import NamedTuple, Protocol, runtime_checkable
 
 from piezo_ros.errors import ConfigError, PiezoError
 
-__all__ = ["Clock", "GuardedIO", "Reading", "SafetyLimits", "StageIO", "StageIOError",
-           "check_rate", "system_time_ns"]
+__all__ = [
+    "Clock",
+    "GuardedIO",
+    "Reading",
+    "SafetyLimits",
+    "StageIO",
+    "StageIOError",
+    "check_rate",
+    "system_time_ns",
+]
 
 
 def system_time_ns() -> int:
@@ -38,9 +47,9 @@ class StageIOError(PiezoError, RuntimeError):
 class Reading(NamedTuple):
     """One sample of the stage."""
 
-    stamp_ns: int        # system time when the sample was taken [ns]
-    position: float      # [m]
-    force: float         # [N], NaN without a force sensor
+    stamp_ns: int  # system time when the sample was taken [ns]
+    position: float  # [m]
+    force: float  # [N], NaN without a force sensor
 
 
 @runtime_checkable
@@ -93,8 +102,10 @@ class SafetyLimits:
             msg = f"safety limits must be finite, got {nums!r}"
             raise ConfigError(msg)
         if not self.v_min < self.v_max or not self.v_min <= self.safe_voltage <= self.v_max:
-            msg = (f"safety limits: need v_min < v_max and safe_voltage inside, got "
-                   f"[{self.v_min!r}, {self.v_max!r}], safe {self.safe_voltage!r}")
+            msg = (
+                f"safety limits: need v_min < v_max and safe_voltage inside, got "
+                f"[{self.v_min!r}, {self.v_max!r}], safe {self.safe_voltage!r}"
+            )
             raise ConfigError(msg)
         if not self.travel_min < self.travel_max:
             msg = f"safety limits: travel [{self.travel_min!r}, {self.travel_max!r}] is empty"
@@ -117,9 +128,9 @@ class GuardedIO:
         self._outside = 0
         self.tripped = False
         self.reason = ""
-        self.clamped = 0          # writes clipped to [v_min, v_max]
-        self.slewed = 0           # writes limited by the slew rate
-        self.rejected = 0         # non-finite writes (the last value is held)
+        self.clamped = 0  # writes clipped to [v_min, v_max]
+        self.slewed = 0  # writes limited by the slew rate
+        self.rejected = 0  # non-finite writes (the last value is held)
 
     @property
     def rate(self) -> float:
@@ -149,9 +160,11 @@ class GuardedIO:
             self._outside += 1
             if self._outside >= lim.travel_samples and not self.tripped:
                 self.tripped = True
-                self.reason = (f"position {x * 1e6:.3f} um outside the travel "
-                               f"[{lim.travel_min * 1e6:.3f}, {lim.travel_max * 1e6:.3f}] um for "
-                               f"{self._outside} samples: safe voltage {lim.safe_voltage:g} V")
+                self.reason = (
+                    f"position {x * 1e6:.3f} um outside the travel "
+                    f"[{lim.travel_min * 1e6:.3f}, {lim.travel_max * 1e6:.3f}] um for "
+                    f"{self._outside} samples: safe voltage {lim.safe_voltage:g} V"
+                )
                 self._v = self.io.write(lim.safe_voltage)
         elif math.isfinite(x):
             self._outside = 0

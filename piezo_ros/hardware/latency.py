@@ -9,6 +9,7 @@ at the next tick if nothing newer is due.  The pipe reports the latency it saw (
 ``late``, a histogram of applied latencies) for the plant's status.  Pure: the node calls
 ``push`` from the command callback and ``apply`` from its tick.
 """
+
 from __future__ import annotations
 
 from collections import Counter
@@ -26,16 +27,16 @@ class CommandPipe:
         self.latency_steps = int(latency_steps)
         self._pending: dict[int, float] = {}
         self.applied = float(initial)
-        self.applied_for = -1          # sample the applied command answers (-1: initial)
-        self.late = 0                  # ticks at which the due command had not come
-        self.stale = 0                 # commands never applied (a newer one was due first)
-        self.seen = Counter[int]()     # applied latency [samples] -> count
+        self.applied_for = -1  # sample the applied command answers (-1: initial)
+        self.late = 0  # ticks at which the due command had not come
+        self.stale = 0  # commands never applied (a newer one was due first)
+        self.seen = Counter[int]()  # applied latency [samples] -> count
         self.seen_max = 0
 
     def push(self, sample: int, volts: float) -> None:
         """A command answering sample ``sample`` (its stamp / T) arrived."""
         if sample <= self.applied_for:
-            self.stale += 1            # a newer one is already out: applying it would go back
+            self.stale += 1  # a newer one is already out: applying it would go back
             return
         self._pending[int(sample)] = float(volts)
 
@@ -46,7 +47,7 @@ class CommandPipe:
         if due in self._pending:
             j = due
         elif ready:
-            j = max(ready)             # came late: the newest of those, one tick (or more) late
+            j = max(ready)  # came late: the newest of those, one tick (or more) late
         else:
             if due >= 0:
                 self.late += 1
@@ -55,7 +56,7 @@ class CommandPipe:
         self.applied_for = j
         for old in ready:
             del self._pending[old]
-        self.stale += len(ready) - 1   # late ones overtaken by the one applied now
+        self.stale += len(ready) - 1  # late ones overtaken by the one applied now
         lag = tick - j
         self.seen[lag] += 1
         self.seen_max = max(self.seen_max, lag)
@@ -64,6 +65,10 @@ class CommandPipe:
     def status(self) -> dict[str, str]:
         """The figures a plant status reports (strings, as diagnostic KeyValues want)."""
         hist = ", ".join(f"{lag}: {n}" for lag, n in sorted(self.seen.items()))
-        return {"latency_steps": str(self.latency_steps), "latency_seen_max": str(self.seen_max),
-                "latency_seen": hist, "late_ticks": str(self.late),
-                "stale_commands": str(self.stale)}
+        return {
+            "latency_steps": str(self.latency_steps),
+            "latency_seen_max": str(self.seen_max),
+            "latency_seen": hist,
+            "late_ticks": str(self.late),
+            "stale_commands": str(self.stale),
+        }

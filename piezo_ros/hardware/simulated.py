@@ -6,6 +6,7 @@ A value written after tick k is output from tick k + ``latency_steps`` on (1: a 
 at its next tick), so a controller run over SimulatedIO sees what it sees on hardware, and the
 same as ``run_closed_loop(..., latency_steps=...)`` (tested).
 """
+
 from __future__ import annotations
 
 import math
@@ -20,8 +21,14 @@ __all__ = ["SimulatedIO"]
 class SimulatedIO:
     """StageIO over ``physics.Plant``; ``clock`` gives the stamps (system time by default)."""
 
-    def __init__(self, plant: Any, *, latency_steps: int = 1, clock: Clock = system_time_ns,
-                 initial_voltage: float = 0.0) -> None:
+    def __init__(
+        self,
+        plant: Any,
+        *,
+        latency_steps: int = 1,
+        clock: Clock = system_time_ns,
+        initial_voltage: float = 0.0,
+    ) -> None:
         if int(latency_steps) != latency_steps or latency_steps < 0:
             msg = f"latency_steps = {latency_steps!r}, must be an integer >= 0"
             raise StageIOError(msg)
@@ -70,8 +77,9 @@ class SimulatedIO:
         self._ticks += 1
         out = self.plant.peek()
         force = float(out.force)
-        return Reading(self._clock(), float(out.position), force if math.isfinite(force)
-                       else math.nan)
+        return Reading(
+            self._clock(), float(out.position), force if math.isfinite(force) else math.nan
+        )
 
     def write(self, volts: float) -> float:
         """The value output from tick k + latency_steps on (the last write before it wins)."""

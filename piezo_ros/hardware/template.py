@@ -19,6 +19,7 @@ What a driver must keep:
 * ``close()`` writes the safe voltage before releasing the device, and is idempotent.
 * Units at the interface are SI: volts at the amplifier input, metres, newtons.
 """
+
 from __future__ import annotations
 
 from piezo_ros.hardware.io import Reading, StageIOError, check_rate, system_time_ns
@@ -33,8 +34,15 @@ class DAQStageTemplate:
     raw channels (e.g. volts of a capacitive sensor's conditioner, 10 V = 100 um -> 1e-5).
     """
 
-    def __init__(self, rate: float, *, position_scale: float, force_scale: float = 0.0,
-                 position_offset: float = 0.0, force_offset: float = 0.0) -> None:
+    def __init__(
+        self,
+        rate: float,
+        *,
+        position_scale: float,
+        force_scale: float = 0.0,
+        position_offset: float = 0.0,
+        force_offset: float = 0.0,
+    ) -> None:
         self._rate = check_rate(rate)
         self.position_scale = float(position_scale)
         self.force_scale = float(force_scale)
@@ -47,7 +55,7 @@ class DAQStageTemplate:
         return self._rate
 
     def open(self) -> None:
-        self._device_open()           # e.g. create the task, hardware-timed at self.rate
+        self._device_open()  # e.g. create the task, hardware-timed at self.rate
         self._open = True
 
     def close(self) -> None:
@@ -62,7 +70,7 @@ class DAQStageTemplate:
         if not self._open:
             msg = "DAQStageTemplate: open() it first"
             raise StageIOError(msg)
-        raw_x, raw_f = self._device_read()          # blocks until the tick
+        raw_x, raw_f = self._device_read()  # blocks until the tick
         stamp = system_time_ns()
         force = (raw_f * self.force_scale - self.force_offset) if self.force_scale else float("nan")
         return Reading(stamp, raw_x * self.position_scale - self.position_offset, force)
@@ -71,7 +79,7 @@ class DAQStageTemplate:
         if not self._open:
             msg = "DAQStageTemplate: open() it first"
             raise StageIOError(msg)
-        self._device_write(float(volts))             # output at the next tick
+        self._device_write(float(volts))  # output at the next tick
         return float(volts)
 
     # -- fill these in --------------------------------------------------------------------

@@ -14,6 +14,7 @@ Stops on SIGINT/SIGTERM, or when a node marked ``required`` is done (``node.done
 plant after ``max_samples``), as ``piezo-ros launch`` stops when a required process exits.
 Exit code 0, or 1 with one line per node that failed to start.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -28,7 +29,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
 from piezo_ros.errors import ConfigError, PiezoError
-from piezo_ros.nodes._common import ParameterizedNode
+from piezo_ros.nodes.params import ParameterizedNode
 
 __all__ = ["ComposedGraph", "main", "node_class"]
 
@@ -40,17 +41,20 @@ def node_class(executable: str) -> type[ParameterizedNode]:
     except ImportError:
         msg = f"{executable!r} is not a node executable of piezo_ros"
         raise ConfigError(msg) from None
-    classes = [c for _, c in inspect.getmembers(module, inspect.isclass)
-               if issubclass(c, ParameterizedNode) and c is not ParameterizedNode
-               and c.__module__ == module.__name__]
+    classes = [
+        c
+        for _, c in inspect.getmembers(module, inspect.isclass)
+        if issubclass(c, ParameterizedNode)
+        and c is not ParameterizedNode
+        and c.__module__ == module.__name__
+    ]
     if len(classes) != 1:
         msg = f"{executable!r}: expected one node class in {module.__name__}, found {len(classes)}"
         raise ConfigError(msg)
     return classes[0]
 
 
-def _composed(cls: type[ParameterizedNode], cli_args: list[str]
-              ) -> Callable[[], ParameterizedNode]:
+def _composed(cls: type[ParameterizedNode], cli_args: list[str]) -> Callable[[], ParameterizedNode]:
     """``cls`` whose ParameterizedNode.__init__ gets this node's own ROS arguments.
 
     The node classes call ``super().__init__("<name>")``; the injected class sits between them
