@@ -11,7 +11,7 @@ import pytest
 
 from conftest import REPO, run_code
 
-CORES = ["physics", "control", "ident", "grasp", "bag", "diagnose"]
+CORES = ["physics", "control", "ident", "grasp", "bag", "diagnose", "hardware"]
 ROS_LAYERS = {"nodes", "cli", "bench"}
 
 
