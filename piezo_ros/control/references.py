@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy import signal
 
 from piezo_ros.control._base import check_finite, check_positive
 from piezo_ros.errors import ConfigError
@@ -72,8 +73,8 @@ def triangle(amplitude: float, frequency: float, offset: float = 0.0) -> Referen
     o = _num("offset", offset)
 
     def tri(t: np.ndarray) -> np.ndarray:
-        ph = np.mod(f * t + 0.25, 1.0)
-        return o + a * (4.0 * np.abs(ph - 0.5) - 1.0) * -1.0
+        # sawtooth(width=0.5) rises from -1 at phase 0 to +1 at pi: start a quarter in, at 0
+        return o + a * signal.sawtooth(2.0 * math.pi * f * t + 0.5 * math.pi, width=0.5)
     return _wrap(tri)
 
 

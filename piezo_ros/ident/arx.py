@@ -110,9 +110,11 @@ def simulate_arx(a: Iterable[float], b: Iterable[float], u: Float1D, y0: Float1D
         return signal.lfilter(num, den, u) + signal.lfilter([1.0], den, np.full(u.size, offset))
     y = np.zeros(u.size)
     y[:k0] = np.asarray(y0, dtype=float)[:k0]
-    for k in range(k0, u.size):
-        y[k] = (-(a_arr @ y[k - a_arr.size:k][::-1] if a_arr.size else 0.0)
-                + b_arr @ u[k - b_arr.size:k][::-1] + offset)
+    # from k0 on: the recursion with the first k0 samples as its past (lfiltic), plus the
+    # constant offset's response from rest (superposition)
+    zi = signal.lfiltic(num, den, y[k0 - 1::-1], u[k0 - 1::-1])
+    rest = np.full(u.size - k0, offset)
+    y[k0:] = signal.lfilter(num, den, u[k0:], zi=zi)[0] + signal.lfilter([1.0], den, rest)
     return y
 
 

@@ -96,8 +96,9 @@ def zoh_frequency_response(num: tuple[float, ...], den: tuple[float, ...], dt: f
                            freq: Float1D) -> Float1D:
     """Response of the ZOH-sampled G(s) at ``freq`` [Hz] (what sampled data measures)."""
     numd, dend, _ = signal.cont2discrete((np.asarray(num), np.asarray(den)), dt, method="zoh")
-    z = np.exp(2j * np.pi * np.asarray(freq) * dt)
-    return np.polyval(np.ravel(numd), z) / np.polyval(np.ravel(dend), z)
+    _, h = signal.freqz(np.ravel(numd), np.ravel(dend), worN=np.asarray(freq, dtype=float),
+                        fs=1.0 / dt)
+    return h
 
 
 def _model(params: np.ndarray) -> tuple[tuple[float, ...], tuple[float, ...]]:
