@@ -1,4 +1,5 @@
 """ADSMGIC (ch. 10): impedance enforced exactly on the model (10.4), observer, adaptive gain."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -8,8 +9,9 @@ from piezo_ros.control import ControllerModel, make_controller
 from piezo_ros.control.adsmgic import ADSMGIC, ADSMGICParams, ForceObserver1042, LinearFreeMotion
 
 T = 0.02
-MODEL = ControllerModel.from_transfer_function([112.92], [1.0, 126.8, 5.943e6], T,
-                                               u_min=-50.0, u_max=50.0, name="ch10")
+MODEL = ControllerModel.from_transfer_function(
+    [112.92], [1.0, 126.8, 5.943e6], T, u_min=-50.0, u_max=50.0, name="ch10"
+)
 
 
 def _ref(n):
@@ -21,7 +23,7 @@ def _grasp(p: ADSMGICParams, n: int = 200, f_const: float = 4e-3, f_ref: float =
     """Closed loop on the exact backward-Euler model (10.4) with P = 0 and a known force."""
     c = ADSMGIC(p, T, -50.0, 50.0)
     r = _ref(n)
-    xs = [0.0, 0.0, 0.0]                     # book x_{k-3}, x_{k-2}, x_{k-1}
+    xs = [0.0, 0.0, 0.0]  # book x_{k-3}, x_{k-2}, x_{k-1}
     c.reset(0.0, 0.0)
     es, ss = [], []
     for k in range(len(r) - 1):
@@ -78,7 +80,7 @@ def test_adaptive_gain_rises_before_the_surface_and_stays_non_negative():
     assert isinstance(c, ADSMGIC)
     c.reset(0.0, 0.0)
     ks = []
-    for _ in range(5):               # s keeps its sign while the error builds: K_S grows
+    for _ in range(5):  # s keeps its sign while the error builds: K_S grows
         c.set_force(0.0)
         c.set_force_reference(5e-3, 5e-3)
         c.update(0.0, 0.0, 0.0)
@@ -92,9 +94,10 @@ def test_ch10_config_builds_adsmgic_on_the_arm_dynamics_of_10_43():
 
     from piezo_ros.control import load_controller_config
 
-    model, gains = load_controller_config(Path(__file__).resolve().parents[1] / "config"
-                                          / "controller_ch10.yaml")
+    model, gains = load_controller_config(
+        Path(__file__).resolve().parents[1] / "config" / "controller_ch10.yaml"
+    )
     c = make_controller("adsmgic", model, gains["adsmgic"])
-    assert c.params.gain == pytest.approx(112.92 / 5.943e6, rel=1e-9)     # DC 19.0 um/V
+    assert c.params.gain == pytest.approx(112.92 / 5.943e6, rel=1e-9)  # DC 19.0 um/V
     assert c.params.natural_frequency == pytest.approx(np.sqrt(5.943e6) / (2 * np.pi))
     assert c.params.adaptive

@@ -1,5 +1,6 @@
 """Closed loop on the physics core's Plant: the book's trajectories, hysteresis, chattering,
 bumpless switching, NaN references and anti-windup.  Bounds come from the book's numbers."""
+
 from __future__ import annotations
 
 import math
@@ -29,9 +30,15 @@ SM = {"dsmc", "iodsmc", "mpoidsmc", "oidsmc", "mpdtsmc", "dtsmc", "dsmpc"}
 
 @pytest.fixture(scope="module")
 def cases():
-    return {name: run_case(CONFIG / name) for name in
-            ("controller_ch4.yaml", "controller_ch5.yaml", "controller_ch6.yaml",
-             "controller_ch7.yaml")}
+    return {
+        name: run_case(CONFIG / name)
+        for name in (
+            "controller_ch4.yaml",
+            "controller_ch5.yaml",
+            "controller_ch6.yaml",
+            "controller_ch7.yaml",
+        )
+    }
 
 
 @pytest.fixture(scope="module")
@@ -40,8 +47,10 @@ def ch4():
     return load_preset("ch4_stage"), model, gains
 
 
-@pytest.mark.parametrize("name", ["controller_ch4.yaml", "controller_ch5.yaml",
-                                  "controller_ch6.yaml", "controller_ch7.yaml"])
+@pytest.mark.parametrize(
+    "name",
+    ["controller_ch4.yaml", "controller_ch5.yaml", "controller_ch6.yaml", "controller_ch7.yaml"],
+)
 def test_errors_within_twice_the_book_and_beat_pid_by_its_factor(cases, name):
     rows = {r["controller"]: r for r in cases[name]}
     pid = rows["pid"]
@@ -76,7 +85,7 @@ def test_closed_loop_hysteresis_under_one_percent():
     """ch. 4: 14.4 % open loop -> 0.56 % closed loop (MPDTSMC, 0.5 Hz sine within reach)."""
     h = hysteresis_case(quick=True)
     assert h["open_loop_width"] == pytest.approx(0.144, abs=0.01)
-    assert h["closed_loop_saturated_samples"] == 0          # tracking, not sitting on a limit
+    assert h["closed_loop_saturated_samples"] == 0  # tracking, not sitting on a limit
     assert h["closed_loop_rmse_m"] < 0.01 * h["closed_loop_range_m"]
     assert h["closed_loop_width"] < 0.01
 
@@ -107,42 +116,49 @@ def test_switching_algorithm_mid_run_gives_no_jump(ch4, new):
     desc, model, gains = ch4
     ref = book_sine(20e-6, 2.0)
     old = make_controller("iodsmc", model, gains["iodsmc"])
-    res = run_closed_loop(Plant(desc, seed=2), old, ref, 1.5,
-                          switch=(1.0, make_controller(new, model, gains[new])))
-    k = int(round(1.0 / desc.sample_time))
+    res = run_closed_loop(
+        Plant(desc, seed=2), old, ref, 1.5, switch=(1.0, make_controller(new, model, gains[new]))
+    )
+    k = round(1.0 / desc.sample_time)
     du = np.abs(np.diff(res.u))
-    at_switch = du[k - 1]                          # u_k - u_{k-1}
-    nearby = np.concatenate([du[k - 51:k - 1], du[k:k + 50]])
+    at_switch = du[k - 1]  # u_k - u_{k-1}
+    nearby = np.concatenate([du[k - 51 : k - 1], du[k : k + 50]])
     assert at_switch <= nearby.max()
-    assert rmse(res.error[k + 200:]) < 1e-6        # and the new controller tracks
+    assert rmse(res.error[k + 200 :]) < 1e-6  # and the new controller tracks
 
 
 @pytest.mark.parametrize("kind", ["pid", "dsmc", "iodsmc", "mpoidsmc", "mpdtsmc", "dsmpc"])
 def test_nan_reference_holds_command_and_flags(ch4, kind):
     desc, model, gains = ch4
     k_bad = set(range(1000, 1010))
-    res = run_closed_loop(Plant(desc, seed=3), make_controller(kind, model, gains[kind]),
-                          book_sine(20e-6, 2.0), 1.0,
-                          reference_override=lambda k, r: math.nan if k in k_bad else r)
+    res = run_closed_loop(
+        Plant(desc, seed=3),
+        make_controller(kind, model, gains[kind]),
+        book_sine(20e-6, 2.0),
+        1.0,
+        reference_override=lambda k, r: math.nan if k in k_bad else r,
+    )
     assert res.holding[999] == 0 and all(res.holding[k] == 1 for k in k_bad)
     np.testing.assert_array_equal(res.u[1000:1010], res.u[999])
     assert res.holding[1010] == 0
-    assert abs(res.u[1010] - res.u[1009]) < 0.5           # resumes without a kick
+    assert abs(res.u[1010] - res.u[1009]) < 0.5  # resumes without a kick
     assert rmse(res.error_true[1200:]) < 1e-6
 
 
-WINDUP_REF = table([0.0, 0.1, 0.1001, 0.4, 0.4001, 1.0],
-                   [10e-6, 10e-6, 80e-6, 80e-6, 45e-6, 45e-6])   # 80 um is out of reach
+WINDUP_REF = table(
+    [0.0, 0.1, 0.1001, 0.4, 0.4001, 1.0], [10e-6, 10e-6, 80e-6, 80e-6, 45e-6, 45e-6]
+)  # 80 um is out of reach
 
 
 def _recovery(desc, model, kind, params):
-    res = run_closed_loop(Plant(desc, seed=1), make_controller(kind, model, params),
-                          WINDUP_REF, 1.0)
-    k0 = int(round(0.4001 / desc.sample_time)) + 1
-    assert res.saturated[k0 - 100:k0].sum() > 50          # the episode really saturated
+    res = run_closed_loop(
+        Plant(desc, seed=1), make_controller(kind, model, params), WINDUP_REF, 1.0
+    )
+    k0 = round(0.4001 / desc.sample_time) + 1
+    assert res.saturated[k0 - 100 : k0].sum() > 50  # the episode really saturated
     inside = np.flatnonzero(res.saturated[k0:] == 0)
     leave = int(inside[0]) if inside.size else 10**6
-    late = np.abs(res.position_true[k0 + 400:] - 45e-6).max()
+    late = np.abs(res.position_true[k0 + 400 :] - 45e-6).max()
     return leave, late
 
 
@@ -172,8 +188,12 @@ def test_every_kind_runs_on_the_ch7_plant_with_delay():
     desc = dataclasses.replace(load_preset("ch7_stage"), sample_time=5e-4)
     assert model.delay_steps == 1
     for kind in ("pid", "dsmc", "iodsmc", "mpoidsmc", "dsmpc"):
-        res = run_closed_loop(Plant(desc, seed=1), make_controller(kind, model, gains[kind]),
-                              book_sine(40e-6, 5.0), 0.5)
+        res = run_closed_loop(
+            Plant(desc, seed=1),
+            make_controller(kind, model, gains[kind]),
+            book_sine(40e-6, 5.0),
+            0.5,
+        )
         assert res.saturated.sum() == 0, kind
         assert rmse(res.error[400:]) < 8e-6, kind
     assert ControllerKind.parse("iodsmc") is ControllerKind.IODSMC
@@ -189,4 +209,5 @@ def test_loop_width_metric_agrees_with_the_physics_metric():
     u = 5.0 - 5.0 * np.cos(np.pi * t)
     y = Plant(desc, seed=0).simulate(u).position_true
     assert hysteresis_width(u[4000:], y[4000:]) == pytest.approx(
-        hysteresis_loop_width(u[4000:], y[4000:]), rel=0.03)
+        hysteresis_loop_width(u[4000:], y[4000:]), rel=0.03
+    )

@@ -1,4 +1,5 @@
 """Gain design and model discretisation against the book's printed numbers (ch. 4, 5, 6, 7/8)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -21,8 +22,9 @@ from piezo_ros.errors import ConfigError
 
 T4 = 5e-4
 # (4.76) in SI: 5.876e7 um/V/s^2 = 58.76 m/V/s^2
-CH4 = ControllerModel.from_transfer_function([58.76], [1.0, 183.7, 1.076e7], T4,
-                                             u_min=-2.0, u_max=10.0)
+CH4 = ControllerModel.from_transfer_function(
+    [58.76], [1.0, 183.7, 1.076e7], T4, u_min=-2.0, u_max=10.0
+)
 G_BOOK = [344418.5, 10000.0]
 KI_BOOK = [20293358.5, 1.0]
 
@@ -43,7 +45,10 @@ def test_zoh_of_476_matches_printed_477():
 
 
 def test_ch4_design_reproduces_book_gains():
-    """lambda_u = 0.2, lambda_v = 0.4, g2 = 1e4, k2 = 1 -> G = [344418.5, 1e4], K_I = [20293358.5, 1]."""
+    """lambda_u = 0.2, lambda_v = 0.4, g2 = 1e4, k2 = 1.
+
+    -> G = [344418.5, 1e4], K_I = [20293358.5, 1].
+    """
     a, b, _ = CH4.state_space()
     d = ch4_design(a, b, 0.2, 0.4)
     np.testing.assert_allclose(d.g, G_BOOK, rtol=1e-4)
@@ -134,8 +139,8 @@ def test_incremental_pid_coefficients_ch8():
 
 
 def test_minimum_phase_check():
-    assert is_minimum_phase(CH4.arx_b)              # zero at -0.967
-    assert not is_minimum_phase([1.0, 1.2])         # zero at -1.2
+    assert is_minimum_phase(CH4.arx_b)  # zero at -0.967
+    assert not is_minimum_phase([1.0, 1.2])  # zero at -1.2
     assert is_minimum_phase([2.0])
 
 

@@ -1,4 +1,5 @@
 """Hysteresis feed-forward (ch. 2-3) and the LSSVM core against independent references."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -18,8 +19,9 @@ from piezo_ros.errors import ConfigError
 from piezo_ros.physics.hysteresis import BoucWen, ModifiedPI
 
 T = 5e-4
-MODEL = ControllerModel.from_transfer_function([1.0e-5 * 6.9e6], [1.0, 250.0, 6.9e6], T,
-                                               u_min=0.0, u_max=8.0, name="ff-test")
+MODEL = ControllerModel.from_transfer_function(
+    [1.0e-5 * 6.9e6], [1.0, 250.0, 6.9e6], T, u_min=0.0, u_max=8.0, name="ff-test"
+)
 
 
 def _data(n: int = 60, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -49,9 +51,9 @@ def test_lssvm_solves_the_dual_system_and_its_optimality_conditions():
     sol = _dual_solve(xn, yn, 100.0, 0.8)
     assert m.bias == pytest.approx(sol[0], abs=1e-10)
     np.testing.assert_allclose(m.alpha, sol[1:], atol=1e-9)
-    assert abs(np.sum(m.alpha)) < 1e-9                         # (2.24)
+    assert abs(np.sum(m.alpha)) < 1e-9  # (2.24)
     fit_n = (m.predict(x) - y.min()) / np.ptp(y)
-    np.testing.assert_allclose(m.alpha, 100.0 * (yn - fit_n), atol=1e-8)   # (2.25)
+    np.testing.assert_allclose(m.alpha, 100.0 * (yn - fit_n), atol=1e-8)  # (2.25)
     assert m.predict_one(x[3]) == pytest.approx(float(m.predict(x[3:4])[0]), rel=1e-12)
 
 
@@ -72,8 +74,11 @@ def test_loo_residuals_equal_refitting_without_each_sample():
 def test_select_lssvm_picks_the_grid_point_of_smallest_loo_error_and_round_trips():
     x, y = _data()
     m, info = select_lssvm(x, y, gammas=(1.0, 1e3), sigmas=(0.05, 0.8))
-    scores = {(g, s): np.sqrt(np.mean(loo_residuals(x, y, g, s) ** 2))
-              for g in (1.0, 1e3) for s in (0.05, 0.8)}
+    scores = {
+        (g, s): np.sqrt(np.mean(loo_residuals(x, y, g, s) ** 2))
+        for g in (1.0, 1e3)
+        for s in (0.05, 0.8)
+    }
     assert (info["gamma"], info["sigma"]) == min(scores, key=scores.get)
     again = LSSVM.from_mapping(m.to_mapping())
     np.testing.assert_allclose(again.predict(x), m.predict(x), rtol=1e-12)
@@ -98,14 +103,15 @@ def test_inverse_bouc_wen_composed_with_the_forward_model_is_the_identity():
     gain = 1.2e-5
     r = _ref()
     v = _run_ff(BoucWenFF(bw, gain, T), r)
-    w = bw.apply(v, v_prev=0.0)                        # vectorised forward model (physics)
-    target = 0.5 * (r[:-1] + r[1:]) / gain             # the mid-interval reference
+    w = bw.apply(v, v_prev=0.0)  # vectorised forward model (physics)
+    target = 0.5 * (r[:-1] + r[1:]) / gain  # the mid-interval reference
     assert np.max(np.abs(w - target)) < 1e-9
 
 
 def test_inverse_mpi_composed_with_the_forward_model_is_the_identity():
-    mpi = ModifiedPI((0.0, 5e-7, 1.2e-6, 2.5e-6), (4e-6, 1.5e-6, 1e-6, 5e-7),
-                     (0.0, 3e-5, 6e-5), (1.0, 0.2, 0.15))
+    mpi = ModifiedPI(
+        (0.0, 5e-7, 1.2e-6, 2.5e-6), (4e-6, 1.5e-6, 1e-6, 5e-7), (0.0, 3e-5, 6e-5), (1.0, 0.2, 0.15)
+    )
     r = _ref()
     u = _run_ff(ModifiedPIFF(mpi), r)
     z = mpi.apply(u)
@@ -138,7 +144,7 @@ def test_factory_builds_ff_and_any_law_with_a_feedforward():
     c = make_controller("pid", MODEL, {"ki": 1000.0, "feedforward": spec})
     assert isinstance(c, FeedforwardFeedback)
     assert c.kind.value == "pid"
-    lin = make_controller("ff", MODEL, {"blend_time": 0.0})   # no model: inverse linear G
+    lin = make_controller("ff", MODEL, {"blend_time": 0.0})  # no model: inverse linear G
     lin.reset(0.0, 0.0)
     lin.update(2e-6, 0.0, 2e-6)
     assert lin.update(2e-6, 0.0, 2e-6).u == pytest.approx(2e-6 / MODEL.dc_gain, rel=1e-6)
@@ -155,11 +161,14 @@ def test_switch_to_feedforward_has_no_jump_and_ff_plus_fb_adds_the_parts():
         pid.update(r[k], y[k], r[k + 1])
     u_last = pid.u_last
     for name in ("ff", "pid"):
-        new = make_controller(name, MODEL, {"ki": 2000.0, "feedforward": spec}
-                              if name == "pid" else {"feedforward": spec})
+        new = make_controller(
+            name,
+            MODEL,
+            {"ki": 2000.0, "feedforward": spec} if name == "pid" else {"feedforward": spec},
+        )
         switch_controller(pid, new, y[200])
         o = new.update(r[200], y[200], r[201])
-        assert abs(o.u - u_last) < 0.02          # continues from the last command
+        assert abs(o.u - u_last) < 0.02  # continues from the last command
     # FF + FB = u_ff + the feedback's own increments
     c = make_controller("pid", MODEL, {"ki": 2000.0, "feedforward": spec})
     ff = BoucWenFF(BoucWen(0.35, 0.4, 0.15), 1.2e-5, T)
@@ -170,7 +179,7 @@ def test_switch_to_feedforward_has_no_jump_and_ff_plus_fb_adds_the_parts():
         uff = ff.peek(r[k], r[k + 1])
         ff.commit()
         if prev_ff is None:
-            fb_u = 0.0 - uff            # first sample: the feedback part takes the difference
+            fb_u = 0.0 - uff  # first sample: the feedback part takes the difference
         fb_u += 2000.0 * (r[k] - y[k])
         prev_ff = uff
         assert o.u == pytest.approx(min(max(uff + fb_u, 0.0), 8.0), abs=1e-9)

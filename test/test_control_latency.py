@@ -5,11 +5,11 @@ each preset is run lock-step and free-running in the same test (same plant, seed
 free-running RMSE must stay within 2x of the lock-step one and the loop must not diverge.  The
 laws designed for lock-step diverge there (the measurement of the node graph this reproduces).
 """
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import CONFIG
 
 from piezo_ros.bench.graph import CASES, FreerunCase, not_diverged, run_case
 from piezo_ros.control import (
@@ -23,6 +23,8 @@ from piezo_ros.control.closed_loop import run_closed_loop
 from piezo_ros.control.delay import DelayCompensated, latency_taps
 from piezo_ros.control.design import latency_filter
 from piezo_ros.physics import Plant, load_preset
+
+from conftest import CONFIG
 
 # Known misses of the 2x goal (stable, the ratio larger): ch3_bimorph has no controller config
 # (default IODSMC gains on a 405 Hz, zeta 3.6e-4 mode aliased at 250 Hz; lock-step 0.018 um,
@@ -53,18 +55,21 @@ def test_lockstep_designs_diverge_with_one_sample_of_latency(kind):
     model, gains = load_controller_config(CONFIG / "controller_ch4.yaml")
     ref = make_reference("sine", amplitude=8e-6, frequency=1.0, offset=8e-6)
     ctrl = make_controller(kind, model, gains[kind])
-    res = run_closed_loop(Plant(load_preset("ch4_stage"), seed=1), ctrl, ref, 1.0,
-                          latency_steps=1)
+    res = run_closed_loop(Plant(load_preset("ch4_stage"), seed=1), ctrl, ref, 1.0, latency_steps=1)
     e = res.error[500:]
-    assert rmse(e) > 20e-6                         # lock-step: 0.005-0.017 um
-    assert np.mean(res.saturated[500:]) > 0.5      # the amplifier limits, most of the time
+    assert rmse(e) > 20e-6  # lock-step: 0.005-0.017 um
+    assert np.mean(res.saturated[500:]) > 0.5  # the amplifier limits, most of the time
     span = float(np.ptp(res.reference))
-    diverged = {"max_error_m": float(np.max(np.abs(e))), "span_m": span,
-                "saturated_fraction": float(np.mean(res.saturated[500:]))}
+    diverged = {
+        "max_error_m": float(np.max(np.abs(e))),
+        "span_m": span,
+        "saturated_fraction": float(np.mean(res.saturated[500:])),
+    }
     assert not not_diverged(diverged, {"max_error_m": 0.05e-6})
     designed = make_controller(kind, model.replace(latency_steps=1), gains[kind])
-    res2 = run_closed_loop(Plant(load_preset("ch4_stage"), seed=1), designed, ref, 1.0,
-                           latency_steps=1)
+    res2 = run_closed_loop(
+        Plant(load_preset("ch4_stage"), seed=1), designed, ref, 1.0, latency_steps=1
+    )
     assert rmse(res2.error[500:]) < 0.1e-6 and not res2.saturated[500:].any()
 
 
@@ -73,8 +78,13 @@ def test_zero_latency_is_bit_for_bit_lockstep():
     model, gains = load_controller_config(CONFIG / "controller_ch4.yaml")
     ref = make_reference("book_sine", range_m=2e-5, frequency=2.0)
     desc = load_preset("ch4_stage")
-    res = run_closed_loop(Plant(desc, seed=3), make_controller("iodsmc", model.replace(
-        latency_steps=0), gains["iodsmc"]), ref, 0.2, latency_steps=0)
+    res = run_closed_loop(
+        Plant(desc, seed=3),
+        make_controller("iodsmc", model.replace(latency_steps=0), gains["iodsmc"]),
+        ref,
+        0.2,
+        latency_steps=0,
+    )
     plant, ctrl = Plant(desc, seed=3), make_controller("iodsmc", model, gains["iodsmc"])
     t = np.arange(res.t.size + 1) * desc.sample_time
     r = ref(t)
@@ -91,25 +101,32 @@ def test_zero_latency_is_bit_for_bit_lockstep():
 def test_latency_loop_applies_each_command_latency_samples_later():
     model, _ = load_controller_config(CONFIG / "controller_ch4.yaml")
     ctrl = make_controller("pid", model.replace(latency_steps=2), None)
-    res = run_closed_loop(Plant(load_preset("ch4_stage"), seed=1), ctrl,
-                          lambda t: np.full_like(np.asarray(t, float), 5e-6), 0.05, u0=1.5,
-                          latency_steps=2)
+    res = run_closed_loop(
+        Plant(load_preset("ch4_stage"), seed=1),
+        ctrl,
+        lambda t: np.full_like(np.asarray(t, float), 5e-6),
+        0.05,
+        u0=1.5,
+        latency_steps=2,
+    )
     assert res.u_applied[:2].tolist() == [1.5, 1.5]
     assert np.array_equal(res.u_applied[2:], res.u[:-2])
 
 
-@pytest.mark.parametrize("lead,order,n", [(0, 1, None), (1, 1, None), (1, 2, None),
-                                          (2, 2, None), (3, 1, None), (1, 1, 8), (2, 1, 12)])
+@pytest.mark.parametrize(
+    "lead,order,n",
+    [(0, 1, None), (1, 1, None), (1, 2, None), (2, 2, None), (3, 1, None), (1, 1, 8), (2, 1, 12)],
+)
 def test_latency_filter_properties(lead, order, n):
     taps = np.asarray(latency_filter(lead, order, n))
     i = np.arange(taps.size)
-    assert taps.sum() == pytest.approx(1.0, abs=1e-12)                  # F(1) = 1
-    for j in range(order):                                               # zero of order at -1
+    assert taps.sum() == pytest.approx(1.0, abs=1e-12)  # F(1) = 1
+    for j in range(order):  # zero of order at -1
         assert np.sum(taps * i**j * (-1.0) ** i) == pytest.approx(0.0, abs=1e-12)
     ramp = np.arange(50.0)
-    filtered = np.convolve(ramp, taps)[taps.size:50]
-    shift = lead if lead else -0.5 * order                 # lead 0 (shortest): (1 + q)^n / 2^n
-    assert np.allclose(filtered, ramp[taps.size:50] + shift)            # leads a ramp by `lead`
+    filtered = np.convolve(ramp, taps)[taps.size : 50]
+    shift = lead if lead else -0.5 * order  # lead 0 (shortest): (1 + q)^n / 2^n
+    assert np.allclose(filtered, ramp[taps.size : 50] + shift)  # leads a ramp by `lead`
 
 
 def test_latency_taps_policy():
@@ -125,7 +142,8 @@ def test_filtered_predictor_tracks_an_exact_delayed_plant_exactly():
     """Exact ARX plant with 1 sample of latency, a constant output disturbance: the filtered
     predictor (F(1) = 1) tracks a ramp to machine precision, like the plain one."""
     from piezo_ros.control.design import latency_filter
-    model, gains = load_controller_config(CONFIG / "controller_ch4.yaml")
+
+    model, _gains = load_controller_config(CONFIG / "controller_ch4.yaml")
     alpha, b = model.alpha, np.asarray(model.arx_b)
     ctrl = make_controller("iodsmc", model.replace(latency_steps=1), {"ks": 0.0})
     assert isinstance(ctrl, DelayCompensated) and ctrl.taps == latency_filter(1, 1, 8)
@@ -149,7 +167,7 @@ def test_latency_steps_round_trips_and_validates():
     from piezo_ros.errors import ConfigError
 
     model, _ = load_controller_config(CONFIG / "controller_ch4.yaml")
-    assert "latency_steps" not in model_to_mapping(model)         # files stay as they were
+    assert "latency_steps" not in model_to_mapping(model)  # files stay as they were
     m = model.replace(latency_steps=2)
     assert model_from_mapping(model_to_mapping(m)) == m
     for bad in (-1, 1.5, "x"):

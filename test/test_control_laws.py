@@ -1,7 +1,9 @@
 """The control laws on exact models: closed-form error recursions, limits, NaN hold, switching."""
+
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -17,8 +19,9 @@ from piezo_ros.control import (
 from piezo_ros.errors import ConfigError
 
 T = 5e-4
-MODEL = ControllerModel.from_transfer_function([58.76], [1.0, 183.7, 1.076e7], T,
-                                               u_min=-2.0, u_max=10.0, name="ch4")
+MODEL = ControllerModel.from_transfer_function(
+    [58.76], [1.0, 183.7, 1.076e7], T, u_min=-2.0, u_max=10.0, name="ch4"
+)
 
 
 def run_arx(ctrl, r, p, alpha, b, y0=0.0, u0=0.0):
@@ -32,8 +35,11 @@ def run_arx(ctrl, r, p, alpha, b, y0=0.0, u0=0.0):
         y = ys[-1]
         out = ctrl.update(r[k], y, r[k + 1])
         us.append(out.u)
-        y_next = (sum(alpha[i] * ys[-1 - i] for i in range(n))
-                  + sum(b[j] * us[-1 - j] for j in range(m)) + p[k])
+        y_next = (
+            sum(alpha[i] * ys[-1 - i] for i in range(n))
+            + sum(b[j] * us[-1 - j] for j in range(m))
+            + p[k]
+        )
         ys.append(y_next)
         y_log.append(y)
         u_log.append(out.u)
@@ -71,8 +77,9 @@ def test_dsmc_error_contracts_by_lambda_ratio():
     """Delta s = 0 with a PI surface (6.14): e_{k+1} = lambda_P / lambda_A e_k exactly (ks = 0)."""
     n = 60
     r = np.full(n, 2e-6)
-    ctrl = make_controller("dsmc", MODEL, {"lambda_p": 1.0, "lambda_i": 0.25, "ks": 0.0,
-                                           "model": "arx"})
+    ctrl = make_controller(
+        "dsmc", MODEL, {"lambda_p": 1.0, "lambda_i": 0.25, "ks": 0.0, "model": "arx"}
+    )
     y, _, _ = run_arx(ctrl, r, np.zeros(n), ALPHA, B)
     e = y - r[:-1]
     ratio = e[3:20] / e[2:19]
@@ -128,7 +135,7 @@ def test_command_is_limited_and_flagged(kind):
     ctrl = make_controller(kind, MODEL, None)
     ctrl.reset(0.0, 9.9)
     for _ in range(5):
-        out = ctrl.update(1e-3, 0.0, 1e-3)     # 1 mm set-point: far beyond the 10 V range
+        out = ctrl.update(1e-3, 0.0, 1e-3)  # 1 mm set-point: far beyond the 10 V range
     assert out.u == MODEL.u_max
     assert out.saturated and out.status == "saturated"
 
@@ -158,7 +165,7 @@ def test_unknown_parameter_is_named():
 
 
 def test_negative_boundary_layer_rejected():
-    with pytest.raises(ConfigError, match="eps = -1.0, must be > 0"):
+    with pytest.raises(ConfigError, match=re.escape("eps = -1.0, must be > 0")):
         make_controller("iodsmc", MODEL, {"eps": -1.0})
 
 
@@ -184,21 +191,25 @@ def test_smith_predictor_makes_a_delayed_exact_plant_track_exactly():
     for k in range(n - 1):
         out = ctrl.update(r[k], ys[-1], r[k + 1])
         us.append(out.u)
-        y_next = (ALPHA[0] * ys[-1] + ALPHA[1] * ys[-2]
-                  + B[0] * us[-1 - d] + B[1] * us[-2 - d] + 2e-8)
+        y_next = (
+            ALPHA[0] * ys[-1] + ALPHA[1] * ys[-2] + B[0] * us[-1 - d] + B[1] * us[-2 - d] + 2e-8
+        )
         ys.append(y_next)
         errs.append(ys[-2] - r[k])
         assert out.error == pytest.approx(ys[-2] - r[k], abs=1e-18)
-    assert np.max(np.abs(errs[-100:])) < 1e-14     # no d-sample lag: the preview is extrapolated
+    assert np.max(np.abs(errs[-100:])) < 1e-14  # no d-sample lag: the preview is extrapolated
 
 
-from hypothesis import given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 
 @settings(max_examples=25, deadline=None)
-@given(kind=st.sampled_from(["pid", "dsmc", "iodsmc", "dsmpc", "mpoidsmc", "mpdtsmc"]),
-       y=st.floats(-5e-6, 60e-6), u_last=st.floats(-2.0, 10.0))
+@given(
+    kind=st.sampled_from(["pid", "dsmc", "iodsmc", "dsmpc", "mpoidsmc", "mpdtsmc"]),
+    y=st.floats(-5e-6, 60e-6),
+    u_last=st.floats(-2.0, 10.0),
+)
 def test_at_rest_every_law_keeps_the_last_command(kind, y, u_last):
     """Bumpless start for any operating point: y = r = r_next and a fresh reset -> u = u_last."""
     ctrl = make_controller(kind, MODEL, None)
@@ -229,6 +240,6 @@ def test_smith_predictor_does_not_extrapolate_a_step():
     inner.update = spy  # type: ignore[method-assign]
     ctrl = DelayCompensated(inner, MODEL.alpha, MODEL.arx_b, 3)
     ctrl.reset(0.0, 0.0)
-    ctrl.update(0.0, 0.0, 1e-6)          # the jump: passed through unchanged
+    ctrl.update(0.0, 0.0, 1e-6)  # the jump: passed through unchanged
     ctrl.update(1e-6, 0.0, 1e-6)
     assert seen == [(0.0, 1e-6), (1e-6, 1e-6)]

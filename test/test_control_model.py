@@ -1,4 +1,5 @@
 """ControllerModel: YAML round trip, validation messages, from_plant on the physics presets."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -20,8 +21,9 @@ from conftest import CONFIG
 
 
 def book_model() -> ControllerModel:
-    return ControllerModel.from_transfer_function([58.76], [1.0, 183.7, 1.076e7], 5e-4,
-                                                  u_min=-2.0, u_max=10.0, name="ch4")
+    return ControllerModel.from_transfer_function(
+        [58.76], [1.0, 183.7, 1.076e7], 5e-4, u_min=-2.0, u_max=10.0, name="ch4"
+    )
 
 
 def test_arx_is_the_zoh_of_the_continuous_model():
@@ -30,7 +32,7 @@ def test_arx_is_the_zoh_of_the_continuous_model():
     np.testing.assert_allclose(m.arx_a, np.ravel(dend)[1:], rtol=1e-12)
     np.testing.assert_allclose(m.arx_b, np.ravel(numd)[1:], rtol=1e-12)
     assert m.arx_dc_gain == pytest.approx(m.dc_gain, rel=1e-9)
-    assert m.dc_gain == pytest.approx(5.46097e-6, rel=1e-5)   # digest: 5.46097 um/V
+    assert m.dc_gain == pytest.approx(5.46097e-6, rel=1e-5)  # digest: 5.46097 um/V
 
 
 def test_yaml_round_trip(tmp_path):
@@ -81,12 +83,19 @@ def test_second_order_reduction_keeps_dc_gain_and_first_mode():
     num2, den2 = m.second_order()
     assert num2[0] / den2[-1] == pytest.approx(m.dc_gain, rel=1e-9)
     wn = np.sqrt(den2[-1])
-    assert wn / (2 * np.pi) == pytest.approx(244.0, rel=1e-6)   # preset's first mode
+    assert wn / (2 * np.pi) == pytest.approx(244.0, rel=1e-6)  # preset's first mode
 
 
-@pytest.mark.parametrize("name", ["controller_ch4.yaml", "controller_ch5.yaml",
-                                  "controller_ch6.yaml", "controller_ch7.yaml",
-                                  "controller_ch11.yaml"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "controller_ch4.yaml",
+        "controller_ch5.yaml",
+        "controller_ch6.yaml",
+        "controller_ch7.yaml",
+        "controller_ch11.yaml",
+    ],
+)
 def test_shipped_controller_configs_load_and_build(name):
     from piezo_ros.control import make_controller
 

@@ -1,7 +1,9 @@
 """Reference generators against their closed forms."""
+
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -31,7 +33,7 @@ def test_triangle_corners_and_slope():
     assert r(0.25) == pytest.approx(1.0)
     assert r(0.5) == pytest.approx(0.0, abs=1e-12)
     assert r(0.75) == pytest.approx(-1.0)
-    assert r(0.1) == pytest.approx(0.4)       # slope 4 A f
+    assert r(0.1) == pytest.approx(0.4)  # slope 4 A f
 
 
 def test_step_and_ramp():
@@ -42,8 +44,9 @@ def test_step_and_ramp():
 
 
 def test_multisine_sum():
-    r = make_reference("multisine", amplitudes=[1.0, 0.5], frequencies=[1.0, 3.0],
-                       phases=[0.0, 1.0])
+    r = make_reference(
+        "multisine", amplitudes=[1.0, 0.5], frequencies=[1.0, 3.0], phases=[0.0, 1.0]
+    )
     t = np.array([0.1, 0.37])
     np.testing.assert_allclose(r(t), np.sin(2 * np.pi * t) + 0.5 * np.sin(6 * np.pi * t + 1.0))
 
@@ -59,7 +62,7 @@ def test_csv_reference_interpolates(tmp_path):
 
 
 def test_errors_name_the_problem(tmp_path):
-    with pytest.raises(ConfigError, match="frequency = -1.0, must be > 0"):
+    with pytest.raises(ConfigError, match=re.escape("frequency = -1.0, must be > 0")):
         make_reference("sine", amplitude=1.0, frequency=-1.0)
     with pytest.raises(ConfigError, match="reference kind 'saw' unknown"):
         make_reference("saw")

@@ -1,4 +1,5 @@
 """ARX least squares and order selection recover known models."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -8,7 +9,7 @@ from scipy import signal
 from piezo_ros.errors import IdentificationError
 from piezo_ros.ident import fit_arx, select_arx, simulate_arx, swept_sine
 
-A_TRUE = (-1.5562779821616266, 0.9639267237193218)         # ZOH of (4.76) at 5 kHz
+A_TRUE = (-1.5562779821616266, 0.9639267237193218)  # ZOH of (4.76) at 5 kHz
 B_TRUE = (1.1199929659255799e-06, 1.10616317317012e-06)
 
 
@@ -69,11 +70,14 @@ def test_bad_input_is_reported():
         select_arx(np.zeros(200), np.zeros(200), criterion="bic")
 
 
-@pytest.mark.parametrize(("preset", "dt", "expected"), [
-    ("ch4_stage", 5e-4, 0),        # no delay block
-    ("ch7_stage", 5e-4, 1),        # 0.5 ms pipeline delay = 1 sample at 2 kHz
-    ("ch7_stage", 2.5e-4, 2),      # = 2 samples at the preset's 4 kHz
-])
+@pytest.mark.parametrize(
+    ("preset", "dt", "expected"),
+    [
+        ("ch4_stage", 5e-4, 0),  # no delay block
+        ("ch7_stage", 5e-4, 1),  # 0.5 ms pipeline delay = 1 sample at 2 kHz
+        ("ch7_stage", 2.5e-4, 2),  # = 2 samples at the preset's 4 kHz
+    ],
+)
 def test_estimate_delay_on_the_plant_presets(preset, dt, expected):
     import dataclasses
 

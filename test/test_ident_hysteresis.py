@@ -1,4 +1,5 @@
 """Identification of the hysteresis models (ch. 2-3) from recordings of known plants."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -19,14 +20,18 @@ WN = 2 * np.pi * 400.0
 
 
 def _plant(hysteresis: dict) -> Plant:
-    desc = plant_from_mapping({
-        "name": "ident-test", "sample_time": DT,
-        "amplifier": {"gain": 1.0, "v_min": -200.0, "v_max": 200.0},
-        "hysteresis": hysteresis,
-        "dynamics": {"modes": [{"dc_gain": 1e-6, "natural_frequency": 400.0,
-                                "damping_ratio": 0.1}]},
-        "sensor": {"noise_std": 0.0},
-    })
+    desc = plant_from_mapping(
+        {
+            "name": "ident-test",
+            "sample_time": DT,
+            "amplifier": {"gain": 1.0, "v_min": -200.0, "v_max": 200.0},
+            "hysteresis": hysteresis,
+            "dynamics": {
+                "modes": [{"dc_gain": 1e-6, "natural_frequency": 400.0, "damping_ratio": 0.1}]
+            },
+            "sensor": {"noise_std": 0.0},
+        }
+    )
     return Plant(desc)
 
 
@@ -38,8 +43,11 @@ def _excitation(n: int = 8000, scale: float = 100.0) -> np.ndarray:
 
 def test_bouc_wen_fit_recovers_the_plant_parameters():
     u = _excitation()
-    y = _plant({"type": "bouc_wen", "alpha": 0.3, "beta": 0.03, "gamma": 0.01}).simulate(
-        u).position_true
+    y = (
+        _plant({"type": "bouc_wen", "alpha": 0.3, "beta": 0.03, "gamma": 0.01})
+        .simulate(u)
+        .position_true
+    )
     fit = fit_bouc_wen(u, y, DT, a1=2 * 0.1 * WN, a0=WN * WN)
     assert fit.rmse < 1e-4 * np.ptp(y)
     assert fit.hysteresis.alpha == pytest.approx(0.3, rel=1e-3)
@@ -47,15 +55,27 @@ def test_bouc_wen_fit_recovers_the_plant_parameters():
     assert fit.hysteresis.gamma == pytest.approx(0.01, rel=1e-2)
     assert fit.gain == pytest.approx(1e-6, rel=1e-4)
     # the fitted forward model is the plant's (second, vectorised implementation)
-    sim = simulate_bouc_wen(u, DT, fit.gain, fit.hysteresis.alpha, fit.hysteresis.beta,
-                            fit.hysteresis.gamma, fit.a1, fit.a0)
+    sim = simulate_bouc_wen(
+        u,
+        DT,
+        fit.gain,
+        fit.hysteresis.alpha,
+        fit.hysteresis.beta,
+        fit.hysteresis.gamma,
+        fit.a1,
+        fit.a0,
+    )
     assert np.max(np.abs(sim - y)) < 1e-3 * np.ptp(y)
 
 
 def test_mpi_fit_generalises_on_a_pi_plant_to_a_new_input():
-    hyst = {"type": "modified_pi", "thresholds": [0.0, 10.0, 25.0, 45.0],
-            "weights": [0.6, 0.2, 0.15, 0.1], "dz_thresholds": [0.0, 40.0],
-            "dz_weights": [1.0, 0.3]}
+    hyst = {
+        "type": "modified_pi",
+        "thresholds": [0.0, 10.0, 25.0, 45.0],
+        "weights": [0.6, 0.2, 0.15, 0.1],
+        "dz_thresholds": [0.0, 40.0],
+        "dz_weights": [1.0, 0.3],
+    }
     u = _excitation()
     y = _plant(hyst).simulate(u).position_true
     model = fit_mpi(u, y)
@@ -73,8 +93,11 @@ def test_mpi_fit_generalises_on_a_pi_plant_to_a_new_input():
 
 def test_inverse_lssvm_maps_position_and_velocity_back_to_the_command():
     u = _excitation(6000)
-    y = _plant({"type": "bouc_wen", "alpha": 0.3, "beta": 0.03, "gamma": 0.01}).simulate(
-        u).position_true
+    y = (
+        _plant({"type": "bouc_wen", "alpha": 0.3, "beta": 0.03, "gamma": 0.01})
+        .simulate(u)
+        .position_true
+    )
     model, info = fit_lssvm_inverse(u, y, DT, gammas=(1e3, 1e5), sigmas=(0.1, 0.3))
     ym, vel, _ = midpoints(y, DT)
     pred = model.predict(np.column_stack([ym, vel]))
@@ -86,8 +109,11 @@ def test_hysteresis_target_vanishes_for_a_linear_plant():
     """(3.6) with the plant's own G(s): h = y'' + a1 y' + a0 y - b0 u ~ 0 without hysteresis."""
     a1, a0 = 2 * 0.1 * WN, WN * WN
     u = _excitation(4000)
-    y = _plant({"type": "bouc_wen", "alpha": 0.0, "beta": 0.01, "gamma": 0.0}).simulate(
-        u).position_true
+    y = (
+        _plant({"type": "bouc_wen", "alpha": 0.0, "beta": 0.01, "gamma": 0.0})
+        .simulate(u)
+        .position_true
+    )
     h = hysteresis_target(u, y, DT, a1, a0, 1e-6 * a0, cutoff=None)
     assert np.max(np.abs(h[5:-5])) < 2e-3 * a0 * np.ptp(y)
 
@@ -101,17 +127,30 @@ def test_piezo_ident_hysteresis_writes_a_feedforward_the_factory_loads(tmp_path,
     y = plant.simulate(u).position_true
     t = np.arange(u.size) * DT
     csv = tmp_path / "rec.csv"
-    csv.write_text("t,command,position\n" + "\n".join(
-        f"{a:.17g},{b:.17g},{c:.17g}" for a, b, c in zip(t, u, y, strict=True)) + "\n")
+    csv.write_text(
+        "t,command,position\n"
+        + "\n".join(f"{a:.17g},{b:.17g},{c:.17g}" for a, b, c in zip(t, u, y, strict=True))
+        + "\n"
+    )
     cm = tmp_path / "model.yaml"
     model = ControllerModel.from_plant(plant.desc)
     save_controller_model(model, cm)
     out = tmp_path / "ff.yaml"
-    rc = main(["hysteresis", str(csv), "--model", "bouc_wen", "--controller-model", str(cm),
-               "-o", str(out)])
+    rc = main(
+        [
+            "hysteresis",
+            str(csv),
+            "--model",
+            "bouc_wen",
+            "--controller-model",
+            str(cm),
+            "-o",
+            str(out),
+        ]
+    )
     assert rc == 0
     assert "alpha = 0.3" in capsys.readouterr().out
     ctrl = make_controller("pid", model, {"ki": 1e3, "feedforward": {"file": str(out)}})
     ctrl.reset(0.0, 0.0)
     assert np.isfinite(ctrl.update(1e-6, 0.0, 1e-6).u)
-    assert main(["hysteresis", str(csv), "--model", "lssvm_h"]) == 1   # needs the G(s)
+    assert main(["hysteresis", str(csv), "--model", "lssvm_h"]) == 1  # needs the G(s)

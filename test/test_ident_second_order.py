@@ -1,4 +1,5 @@
 """Second-order identification recovers known models from simulated swept-sine data."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -15,14 +16,17 @@ def zoh_response(num, den, dt, u):
     return signal.lfilter(np.ravel(numd), np.ravel(dend), u)
 
 
-@pytest.mark.parametrize(("num", "den", "dt", "fn", "zeta"), [
-    # (4.76): 522.07 Hz, zeta 0.028, DC 5.461 um/V, identified from 5 kHz data as in the book
-    ([58.76], [1.0, 183.7, 1.076e7], 2e-4, 522.07, 0.028001),
-    # (6.30): 388.0 Hz, zeta 0.0260, DC 19.20 um/V
-    ([114.1], [1.0, 126.8, 5.943e6], 2e-4, 388.0, 0.0260),
-])
+@pytest.mark.parametrize(
+    ("num", "den", "dt", "fn", "zeta"),
+    [
+        # (4.76): 522.07 Hz, zeta 0.028, DC 5.461 um/V, identified from 5 kHz data as in the book
+        ([58.76], [1.0, 183.7, 1.076e7], 2e-4, 522.07, 0.028001),
+        # (6.30): 388.0 Hz, zeta 0.0260, DC 19.20 um/V
+        ([114.1], [1.0, 126.8, 5.943e6], 2e-4, 388.0, 0.0260),
+    ],
+)
 def test_fit_recovers_book_models(num, den, dt, fn, zeta, rng):
-    t, u = swept_sine(1.0, 2000.0, 8.0, dt, 0.1)
+    _t, u = swept_sine(1.0, 2000.0, 8.0, dt, 0.1)
     y = zoh_response(num, den, dt, u) + rng.normal(0.0, 1e-9, u.size)
     fit = fit_second_order(estimate_frf(u, y, dt), dt)
     assert fit.natural_frequency_hz == pytest.approx(fn, rel=5e-3)
@@ -33,7 +37,7 @@ def test_fit_recovers_book_models(num, den, dt, fn, zeta, rng):
 def test_frf_matches_the_analytic_response(rng):
     """H1 estimate at 100 Hz equals the ZOH-sampled G(e^{jwT}) within 1 %."""
     dt = 2e-4
-    t, u = swept_sine(1.0, 2000.0, 8.0, dt, 0.1)
+    _t, u = swept_sine(1.0, 2000.0, 8.0, dt, 0.1)
     num, den = [58.76], [1.0, 183.7, 1.076e7]
     y = zoh_response(num, den, dt, u)
     frf = estimate_frf(u, y, dt)
@@ -48,7 +52,7 @@ def test_identify_the_ch4_plant_preset():
     """Open-loop swept sine on the physics plant (small amplitude: hysteresis nearly linear)."""
     desc = load_preset("ch4_stage")
     dt = desc.sample_time
-    t, u = swept_sine(1.0, 900.0, 6.0, dt, 0.1, offset=2.0)
+    _t, u = swept_sine(1.0, 900.0, 6.0, dt, 0.1, offset=2.0)
     sim = Plant(desc, seed=4).simulate(u)
     res = identify(u, sim.position, dt)
     assert res.second_order.natural_frequency_hz == pytest.approx(522.07, rel=0.02)

@@ -9,6 +9,7 @@ time, a command [V] and a position [m] column.  Writes a controller-model YAML
 (piezo_ros.control.load_controller_model reads it) and, on request, a Bode plot of the measured
 frequency response against both fitted models.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -21,8 +22,15 @@ import numpy as np
 from piezo_ros.cli._common import finite_float, non_negative_int, positive_float
 from piezo_ros.errors import PiezoError
 
-__all__ = ["build_hysteresis_parser", "build_parser", "load_csv_recording", "load_recording",
-           "main", "run", "run_hysteresis"]
+__all__ = [
+    "build_hysteresis_parser",
+    "build_parser",
+    "load_csv_recording",
+    "load_recording",
+    "main",
+    "run",
+    "run_hysteresis",
+]
 
 DEFAULT_COMMAND = "/stage/command.data"
 DEFAULT_POSITION = "/stage/joint_states.position[0]"
@@ -58,29 +66,63 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="piezo-ident",
         description="Fit a second-order model (swept sine / FRF) and an ARX model with order "
-                    "selection from a recording of command [V] and position [m]; write the "
-                    "controller-model YAML and a Bode plot of data against model.")
+        "selection from a recording of command [V] and position [m]; write the "
+        "controller-model YAML and a Bode plot of data against model.",
+    )
     p.add_argument("recording", type=Path, help="rosbag2 directory or CSV file")
-    p.add_argument("-o", "--output", type=Path, default=None,
-                   help="controller-model YAML to write (default: print only)")
+    p.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        default=None,
+        help="controller-model YAML to write (default: print only)",
+    )
     p.add_argument("--plot", type=Path, default=None, help="Bode plot PNG to write")
     _recording_args(p)
-    p.add_argument("--delay", type=_delay, default="auto",
-                   help="input delay in samples beyond the ZOH sample, or auto (estimated from "
-                        "ARX hold-out scores; default auto)")
-    p.add_argument("--band", type=_band, default=None,
-                   help="frequency band LOW,HIGH [Hz] for the second-order fit "
-                        "(default: lowest frequency to 1.4 x the resonance)")
-    p.add_argument("--max-order", type=non_negative_int, default=DEFAULT_MAX_ORDER,
-                   help=f"largest ARX order n tried, m <= n (default {DEFAULT_MAX_ORDER})")
-    p.add_argument("--criterion", choices=("holdout", "aic"), default="holdout",
-                   help="ARX order selection (default holdout: free-run error on held-out blocks)")
-    p.add_argument("--u-min", type=finite_float, default=DEFAULT_U_MIN,
-                   help=f"command lower limit [V] written to the model (default {DEFAULT_U_MIN})")
-    p.add_argument("--u-max", type=finite_float, default=DEFAULT_U_MAX,
-                   help=f"command upper limit [V] written to the model (default {DEFAULT_U_MAX})")
-    p.add_argument("--sample-time", type=positive_float, default=None,
-                   help="controller sample time [s] (default: the recording's)")
+    p.add_argument(
+        "--delay",
+        type=_delay,
+        default="auto",
+        help="input delay in samples beyond the ZOH sample, or auto (estimated from "
+        "ARX hold-out scores; default auto)",
+    )
+    p.add_argument(
+        "--band",
+        type=_band,
+        default=None,
+        help="frequency band LOW,HIGH [Hz] for the second-order fit "
+        "(default: lowest frequency to 1.4 x the resonance)",
+    )
+    p.add_argument(
+        "--max-order",
+        type=non_negative_int,
+        default=DEFAULT_MAX_ORDER,
+        help=f"largest ARX order n tried, m <= n (default {DEFAULT_MAX_ORDER})",
+    )
+    p.add_argument(
+        "--criterion",
+        choices=("holdout", "aic"),
+        default="holdout",
+        help="ARX order selection (default holdout: free-run error on held-out blocks)",
+    )
+    p.add_argument(
+        "--u-min",
+        type=finite_float,
+        default=DEFAULT_U_MIN,
+        help=f"command lower limit [V] written to the model (default {DEFAULT_U_MIN})",
+    )
+    p.add_argument(
+        "--u-max",
+        type=finite_float,
+        default=DEFAULT_U_MAX,
+        help=f"command upper limit [V] written to the model (default {DEFAULT_U_MAX})",
+    )
+    p.add_argument(
+        "--sample-time",
+        type=positive_float,
+        default=None,
+        help="controller sample time [s] (default: the recording's)",
+    )
     p.add_argument("--name", default="identified", help="model name written to the YAML")
     return p
 
@@ -93,43 +135,77 @@ def build_hysteresis_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="piezo-ident hysteresis",
         description="Fit a hysteresis model (Bouc-Wen, modified PI, inverse LSSVM, or the "
-                    "LSSVM model of h of ch. 3) from an open-loop recording of command [V] and "
-                    "position [m]; write the controller's `feedforward` mapping as YAML.")
+        "LSSVM model of h of ch. 3) from an open-loop recording of command [V] and "
+        "position [m]; write the controller's `feedforward` mapping as YAML.",
+    )
     p.add_argument("recording", type=Path, help="rosbag2 directory or CSV file")
-    p.add_argument("--model", choices=HYSTERESIS_MODELS, required=True,
-                   help="which model to fit")
-    p.add_argument("--controller-model", type=Path, default=None,
-                   help="controller-model YAML whose G(s) gives the dynamics (needed by "
-                        "lssvm_h; makes bouc_wen dynamic)")
-    p.add_argument("-o", "--output", type=Path, default=None,
-                   help="feedforward YAML to write (default: print the summary only)")
-    p.add_argument("--cutoff", type=positive_float, default=50.0,
-                   help="zero-phase pre-filter cutoff [Hz] for the LSSVM models (default 50)")
+    p.add_argument("--model", choices=HYSTERESIS_MODELS, required=True, help="which model to fit")
+    p.add_argument(
+        "--controller-model",
+        type=Path,
+        default=None,
+        help="controller-model YAML whose G(s) gives the dynamics (needed by "
+        "lssvm_h; makes bouc_wen dynamic)",
+    )
+    p.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        default=None,
+        help="feedforward YAML to write (default: print the summary only)",
+    )
+    p.add_argument(
+        "--cutoff",
+        type=positive_float,
+        default=50.0,
+        help="zero-phase pre-filter cutoff [Hz] for the LSSVM models (default 50)",
+    )
     _recording_args(p)
     return p
 
 
 def _recording_args(p: argparse.ArgumentParser) -> None:
     """The options that say where command and position are in the recording."""
-    p.add_argument("--command", default=DEFAULT_COMMAND,
-                   help=f"bag selector of the command [V] (default {DEFAULT_COMMAND})")
-    p.add_argument("--position", default=DEFAULT_POSITION,
-                   help=f"bag selector of the position [m] (default {DEFAULT_POSITION})")
+    p.add_argument(
+        "--command",
+        default=DEFAULT_COMMAND,
+        help=f"bag selector of the command [V] (default {DEFAULT_COMMAND})",
+    )
+    p.add_argument(
+        "--position",
+        default=DEFAULT_POSITION,
+        help=f"bag selector of the position [m] (default {DEFAULT_POSITION})",
+    )
     p.add_argument("--time-column", default="t", help="CSV: time column name or index (default t)")
-    p.add_argument("--command-column", default="command",
-                   help="CSV: command column name or index (default command)")
-    p.add_argument("--position-column", default="position",
-                   help="CSV: position column name or index (default position)")
-    p.add_argument("--position-scale", type=positive_float, default=1.0,
-                   help="multiply positions by this to get metres (e.g. 1e-6 for um; default 1)")
-    p.add_argument("--align", choices=("auto", "index", "time"), default="auto",
-                   help="bag: pair command k with position k (index; lock-step recordings) or "
-                        "interpolate both onto the position times (time); auto = index when "
-                        "the counts match (default auto)")
+    p.add_argument(
+        "--command-column",
+        default="command",
+        help="CSV: command column name or index (default command)",
+    )
+    p.add_argument(
+        "--position-column",
+        default="position",
+        help="CSV: position column name or index (default position)",
+    )
+    p.add_argument(
+        "--position-scale",
+        type=positive_float,
+        default=1.0,
+        help="multiply positions by this to get metres (e.g. 1e-6 for um; default 1)",
+    )
+    p.add_argument(
+        "--align",
+        choices=("auto", "index", "time"),
+        default="auto",
+        help="bag: pair command k with position k (index; lock-step recordings) or "
+        "interpolate both onto the position times (time); auto = index when "
+        "the counts match (default auto)",
+    )
 
 
-def load_csv_recording(path: Path, time_col: str, u_col: str, y_col: str
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def load_csv_recording(
+    path: Path, time_col: str, u_col: str, y_col: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(t [s], u [V], y) from a CSV with a header row (names) or without (indices)."""
     try:
         text = path.read_text(encoding="utf-8")
@@ -152,6 +228,7 @@ def load_csv_recording(path: Path, time_col: str, u_col: str, y_col: str
             have = ", ".join(header) if header else "no header"
             raise _Fail(f"{path}: no column {spec!r} (columns: {have})")
         return header.index(spec)
+
     idx = [col(time_col), col(u_col), col(y_col)]
     try:
         data = np.array([[float(r[i]) for i in idx] for r in rows])
@@ -168,10 +245,11 @@ def load_recording(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray, fl
     if not path.exists():
         raise _Fail(f"{path}: no such file or directory")
     if path.is_file() and path.suffix.lower() == ".csv":
-        t, u, y = load_csv_recording(path, args.time_column, args.command_column,
-                                     args.position_column)
+        t, u, y = load_csv_recording(
+            path, args.time_column, args.command_column, args.position_column
+        )
         y = y * args.position_scale
-        tg, ug, dt = resample_uniform(t, u)
+        _tg, ug, dt = resample_uniform(t, u)
         _, yg, _ = resample_uniform(t, y, dt)
         n = min(ug.size, yg.size)
         return ug[:n], yg[:n], dt
@@ -180,8 +258,10 @@ def load_recording(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray, fl
     series = read_series(path, [args.command, args.position])
     s_u, s_y = list(series.values())
     if s_u.values.size < 64 or s_y.values.size < 64:
-        raise _Fail(f"{path}: too few samples ({s_u.values.size} commands, "
-                    f"{s_y.values.size} positions; need >= 64)")
+        raise _Fail(
+            f"{path}: too few samples ({s_u.values.size} commands, "
+            f"{s_y.values.size} positions; need >= 64)"
+        )
     y_t = np.asarray(s_y.t, dtype=float)
     y_v = np.asarray(s_y.values, dtype=float).ravel() * args.position_scale
     u_v = np.asarray(s_u.values, dtype=float).ravel()
@@ -217,8 +297,11 @@ def _bode_png(path: Path, result: Any, dt: float) -> None:
     b = np.concatenate([[0.0], result.arx.b])
     h_arx = np.polyval(b[::-1], 1 / z) / np.polyval(a[::-1], 1 / z)
     fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(7, 6))
-    for hh, label, style in ((h, "data (H1)", "k."), (h_so, "2nd order", "C0-"),
-                             (h_arx, f"ARX({result.arx.n},{result.arx.m})", "C1--")):
+    for hh, label, style in (
+        (h, "data (H1)", "k."),
+        (h_so, "2nd order", "C0-"),
+        (h_arx, f"ARX({result.arx.n},{result.arx.m})", "C1--"),
+    ):
         ax1.semilogx(f, 20 * np.log10(np.abs(hh) * 1e6), style, label=label, ms=2)
         ax2.semilogx(f, np.unwrap(np.angle(hh)) * 180 / np.pi, style, ms=2)
     ax1.set_ylabel("magnitude [dB re 1 um/V]")
@@ -240,11 +323,16 @@ def run(args: argparse.Namespace) -> int:
         raise _Fail(f"--u-min {args.u_min} must be < --u-max {args.u_max}")
     u, y, dt = load_recording(args)
     orders = [(n, m) for n in range(1, max(args.max_order, 1) + 1) for m in range(1, n + 1)]
-    result = identify(u, y, dt, band_hz=args.band, arx_orders=orders, criterion=args.criterion,
-                      delay=args.delay)
-    model = result.to_controller_model(u_min=args.u_min, u_max=args.u_max,
-                                       sample_time=args.sample_time, name=args.name,
-                                       source=f"piezo-ident {args.recording}")
+    result = identify(
+        u, y, dt, band_hz=args.band, arx_orders=orders, criterion=args.criterion, delay=args.delay
+    )
+    model = result.to_controller_model(
+        u_min=args.u_min,
+        u_max=args.u_max,
+        sample_time=args.sample_time,
+        name=args.name,
+        source=f"piezo-ident {args.recording}",
+    )
     print(f"{args.recording}: {u.size} samples at {1.0 / dt:.1f} Hz")
     print(result.summary())
     if args.output is not None:
@@ -274,28 +362,40 @@ def run_hysteresis(args: argparse.Namespace) -> int:
     if args.model == "bouc_wen":
         fit = hy.fit_bouc_wen(u, y, dt, a1, a0)
         out = fit.to_mapping()
-        print(f"Bouc-Wen: D = {fit.gain:.6g} m/V, alpha = {fit.hysteresis.alpha:.5g}, beta = "
-              f"{fit.hysteresis.beta:.5g} 1/V, gamma = {fit.hysteresis.gamma:.5g} 1/V, "
-              f"RMSE {fit.rmse * 1e6:.4f} um")
+        print(
+            f"Bouc-Wen: D = {fit.gain:.6g} m/V, alpha = {fit.hysteresis.alpha:.5g}, beta = "
+            f"{fit.hysteresis.beta:.5g} 1/V, gamma = {fit.hysteresis.gamma:.5g} 1/V, "
+            f"RMSE {fit.rmse * 1e6:.4f} um"
+        )
     elif args.model == "modified_pi":
         mpi = hy.fit_mpi(u, y)
-        out = {"type": "modified_pi", **{k: [float(v) for v in getattr(mpi, k)] for k in
-                                         ("thresholds", "weights", "dz_thresholds",
-                                          "dz_weights")}}
+        out = {
+            "type": "modified_pi",
+            **{
+                k: [float(v) for v in getattr(mpi, k)]
+                for k in ("thresholds", "weights", "dz_thresholds", "dz_weights")
+            },
+        }
         err = mpi.apply(u[:-1]) - 0.5 * (y[:-1] + y[1:])
-        print(f"modified PI: {len(mpi.thresholds)} plays, {len(mpi.dz_thresholds)} dead zones, "
-              f"RMSE {float(np.sqrt(np.mean(err * err))) * 1e6:.4f} um")
+        print(
+            f"modified PI: {len(mpi.thresholds)} plays, {len(mpi.dz_thresholds)} dead zones, "
+            f"RMSE {float(np.sqrt(np.mean(err * err))) * 1e6:.4f} um"
+        )
     elif args.model == "lssvm_inverse":
         model, info = hy.fit_lssvm_inverse(u, y, dt, cutoff=args.cutoff)
         out = {"type": "lssvm_inverse", "lssvm": model.to_mapping()}
-        print(f"inverse LSSVM: {model.support.shape[0]} support vectors, gamma = "
-              f"{info['gamma']:g}, sigma = {info['sigma']:g}, leave-one-out RMSE "
-              f"{info['loo_rmse']:.4g} V")
+        print(
+            f"inverse LSSVM: {model.support.shape[0]} support vectors, gamma = "
+            f"{info['gamma']:g}, sigma = {info['sigma']:g}, leave-one-out RMSE "
+            f"{info['loo_rmse']:.4g} V"
+        )
     else:
         model, reg, info = hy.fit_lssvm_h(u, y, dt, a1, a0, b0, cutoff=args.cutoff)
         out = {"type": "lssvm_h", "m": reg.m, "l": reg.l, "lssvm": model.to_mapping()}
-        print(f"LSSVM of h: orders m = {reg.m}, l = {reg.l}, gamma = {info['gamma']:g}, "
-              f"sigma = {info['sigma']:g}, leave-one-out RMSE {info['loo_rmse']:.4g} m/s^2")
+        print(
+            f"LSSVM of h: orders m = {reg.m}, l = {reg.l}, gamma = {info['gamma']:g}, "
+            f"sigma = {info['sigma']:g}, leave-one-out RMSE {info['loo_rmse']:.4g} m/s^2"
+        )
     if args.output is not None:
         args.output.write_text(yaml.safe_dump(out, sort_keys=False), encoding="utf-8")
         print(f"wrote {args.output}")

@@ -4,9 +4,11 @@ Pure numpy/scipy (no rclpy).  Every controller has ``reset(y_meas, u_last)`` and
 ``update(r, y, r_next=None) -> ControlOutput`` and is incremental in the applied command, so
 ``switch_controller`` hands over without a jump.  See docs/CONTRACTS.md and docs/control.md.
 """
+
 from __future__ import annotations
 
-from piezo_ros.control._base import ControlOutput, Controller, ControllerBase, ControllerKind, sat
+from piezo_ros.control import references
+from piezo_ros.control._base import Controller, ControllerBase, ControllerKind, ControlOutput, sat
 from piezo_ros.control.design import (
     StateSlidingDesign,
     ch4_closed_loop_matrices,
@@ -57,9 +59,10 @@ from piezo_ros.control.observer_smc import (
 )
 from piezo_ros.control.pid import IncrementalPID, PIDParams
 from piezo_ros.control.references import REFERENCE_KINDS, book_sine, make_reference
-from piezo_ros.control import references
 
 __all__ = [
+    "PARAMS_CLASSES",
+    "REFERENCE_KINDS",
     "ControlOutput",
     "Controller",
     "ControllerBase",
@@ -73,9 +76,7 @@ __all__ = [
     "MPDTSMCParams",
     "MPOIDSMCParams",
     "OutputIntegralSMC",
-    "PARAMS_CLASSES",
     "PIDParams",
-    "REFERENCE_KINDS",
     "StateSMC",
     "StateSlidingDesign",
     "book_sine",

@@ -5,6 +5,7 @@ the measured state and the last applied command, and ``update(r, y, r_next=None)
 :class:`ControlOutput`.  All laws are written in incremental form (the newest applied command is
 part of the state), so a new controller started from the last command gives no jump.
 """
+
 from __future__ import annotations
 
 import math
@@ -193,8 +194,9 @@ class ControllerBase:
         u_raw, s, eq, sw, d = self._compute(float(r), float(y), float(rn))
         if not _isfinite(u_raw):
             self._reseed(float(y), self._u_last)
-            return ControlOutput(self._u_last, y - r, holding=True,
-                                 status="hold: non-finite command computed")
+            return ControlOutput(
+                self._u_last, y - r, holding=True, status="hold: non-finite command computed"
+            )
         if u_raw > self.u_max:
             u = self.u_max
             self._sat_dir = 1
@@ -232,8 +234,9 @@ class ControllerBase:
     def _reseed(self, y: float, u_last: float) -> None:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def _compute(self, r: float, y: float, r_next: float
-                 ) -> tuple[float, float, float, float, float]:
+    def _compute(
+        self, r: float, y: float, r_next: float
+    ) -> tuple[float, float, float, float, float]:
         """(u_raw, s, equivalent, switching, disturbance) without changing state."""
         raise NotImplementedError  # pragma: no cover - abstract
 

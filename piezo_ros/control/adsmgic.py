@@ -18,6 +18,7 @@ tick k is the book's x_{k-1}, F_{k-1}; F_k is replaced by F_{k-1}; u_k is held o
 period.  Units are SI (m, N, V); the book's K_S = 3800 and delta = 1e5 belong to an unstated
 (mass-normalised) convention, so ``ks``, ``gamma`` and ``delta`` are SI values [N], [N], [N].
 """
+
 from __future__ import annotations
 
 import math
@@ -60,12 +61,20 @@ class ADSMGICParams:
     contact_m: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("stiffness", "gain", "natural_frequency", "damping_ratio",
-                     "imp_frequency", "imp_damping", "delta"):
+        for name in (
+            "stiffness",
+            "gain",
+            "natural_frequency",
+            "damping_ratio",
+            "imp_frequency",
+            "imp_damping",
+            "delta",
+        ):
             object.__setattr__(self, name, check_positive(name, getattr(self, name)))
         for name in ("kf_ratio", "ks", "gamma", "force_per_m"):
-            object.__setattr__(self, name,
-                               check_positive(name, getattr(self, name), allow_zero=True))
+            object.__setattr__(
+                self, name, check_positive(name, getattr(self, name), allow_zero=True)
+            )
         if not 0.0 <= float(self.k5) < 1.0:
             msg = f"k5 = {self.k5!r}, must be in [0, 1)"
             raise ValueError(msg)
@@ -75,8 +84,9 @@ class LinearFreeMotion:
     """x1 of (10.42) from the linear G_p (ZOH): the position without force for the same u."""
 
     def __init__(self, gain: float, wn: float, zeta: float, dt: float) -> None:
-        num, den, _ = signal.cont2discrete(([gain * wn * wn], [1.0, 2 * zeta * wn, wn * wn]),
-                                           dt, method="zoh")
+        num, den, _ = signal.cont2discrete(
+            ([gain * wn * wn], [1.0, 2 * zeta * wn, wn * wn]), dt, method="zoh"
+        )
         self.b = np.ravel(num)[1:].tolist()
         self.a = np.ravel(den)[1:].tolist()
         self.reset(0.0)
@@ -95,17 +105,19 @@ class LinearFreeMotion:
         """Apply u over one period."""
         self._u = [u, *self._u[:-1]]
         x = sum(bi * ui for bi, ui in zip(self.b, self._u, strict=True)) - sum(
-            ai * xi for ai, xi in zip(self.a, self._x, strict=True))
+            ai * xi for ai, xi in zip(self.a, self._x, strict=True)
+        )
         self._x = [x, *self._x[:-1]]
 
 
 class ForceObserver1042:
     """(10.42) with G the unity-DC second-order model, G^-1 by backward differences."""
 
-    def __init__(self, free: Any, stiffness: float, gain: float, wn: float, zeta: float,
-                 dt: float) -> None:
+    def __init__(
+        self, free: Any, stiffness: float, gain: float, wn: float, zeta: float, dt: float
+    ) -> None:
         self.free = free
-        self.k_tip = float(stiffness)      # 1 / s_p
+        self.k_tip = float(stiffness)  # 1 / s_p
         self.dp_sp = float(gain) * float(stiffness)
         self.c1 = 2.0 * zeta / wn / dt
         self.c2 = 1.0 / (wn * wn * dt * dt)
@@ -132,9 +144,15 @@ class ADSMGIC(ControllerBase):
 
     kind = ControllerKind.ADSMGIC
 
-    def __init__(self, params: ADSMGICParams, dt: float, u_min: float, u_max: float,
-                 free_motion: Any | None = None,
-                 force_reference: Callable[[float], float] | None = None) -> None:
+    def __init__(
+        self,
+        params: ADSMGICParams,
+        dt: float,
+        u_min: float,
+        u_max: float,
+        free_motion: Any | None = None,
+        force_reference: Callable[[float], float] | None = None,
+    ) -> None:
         super().__init__(u_min, u_max)
         p = self.params = params
         self.dt = check_positive("dt", dt)
@@ -143,16 +161,17 @@ class ADSMGIC(ControllerBase):
         m = k / (wn * wn)
         b = 2.0 * p.damping_ratio * wn * m
         t2 = dt * dt
-        self.mb, self.bb = m / t2, -2.0 * m / t2 - b / dt                        # (10.5)
+        self.mb, self.bb = m / t2, -2.0 * m / t2 - b / dt  # (10.5)
         self.kb, self.db = m / t2 + b / dt + k, p.gain * k
         wi = 2.0 * math.pi * p.imp_frequency
         mi, bi, ki = 1.0, 2.0 * p.imp_damping * wi, wi * wi
-        self.Mb, self.Bb = mi / t2, -2.0 * mi / t2 - bi / dt                     # (10.11)
+        self.Mb, self.Bb = mi / t2, -2.0 * mi / t2 - bi / dt  # (10.11)
         self.Kb, self.Kfb = mi / t2 + bi / dt + ki, p.kf_ratio * ki
         free = free_motion or LinearFreeMotion(p.gain, wn, p.damping_ratio, dt)
         self.observer = ForceObserver1042(free, k, p.gain, wn, p.damping_ratio, dt)
         self.force_reference = force_reference or (
-            lambda r: p.force_per_m * max(0.0, r - p.contact_m))
+            lambda r: p.force_per_m * max(0.0, r - p.contact_m)
+        )
         self._f_ext: float | None = None
         self._fr: tuple[float, float] | None = None
         self.ks = p.ks
@@ -173,34 +192,48 @@ class ADSMGIC(ControllerBase):
         return self.force_reference(r), self.force_reference(r_next)
 
     def _reseed(self, y: float, u_last: float) -> None:
-        self._x = [y, y]            # x_{k-2}, x_{k-3} of the book (newest first)
-        self._ex = [0.0, 0.0]       # e_{x,k-2}, e_{x,k-3}
-        self._s1 = 0.0              # s_{k-2}
-        self._u2 = u_last           # u_{k-2}
+        self._x = [y, y]  # x_{k-2}, x_{k-3} of the book (newest first)
+        self._ex = [0.0, 0.0]  # e_{x,k-2}, e_{x,k-3}
+        self._s1 = 0.0  # s_{k-2}
+        self._u2 = u_last  # u_{k-2}
         self.ks = self.params.ks
         self.observer.reset(u_last)
         self._pend: tuple[Any, ...] | None = None
 
-    def _compute(self, r: float, y: float, r_next: float
-                 ) -> tuple[float, float, float, float, float]:
+    def _compute(
+        self, r: float, y: float, r_next: float
+    ) -> tuple[float, float, float, float, float]:
         p = self.params
         f_obs, dxx1 = self.observer.estimate(y, self._u_last - self._u2)
         f = f_obs if self._f_ext is None else self._f_ext
         ex = y - r
         fr, fr_next = self._force_refs(r, r_next)
         ef = f - fr
-        s = (self.Mb * self._ex[1] + self.Bb * self._ex[0] + self.Kb * ex
-             + self.Kfb * ef + p.k5 * self._s1)                                   # (10.21)
+        s = (
+            self.Mb * self._ex[1]
+            + self.Bb * self._ex[0]
+            + self.Kb * ex
+            + self.Kfb * ef
+            + p.k5 * self._s1
+        )  # (10.21)
         ks = self.ks
         if p.adaptive:
-            ks = max(0.0, ks + p.gamma * math.copysign(1.0, s * self._s1))         # (10.33)
+            ks = max(0.0, ks + p.gamma * math.copysign(1.0, s * self._s1))  # (10.33)
         efk = f - fr_next
-        ueq = (self._u_last
-               + self.kb / (self.Kb * self.db) * ((1.0 - p.k5) * s - self.Mb * self._ex[0]
-                                                  - self.Bb * ex - self.Kfb * efk)
-               - (self.mb * self._x[1] + (self.bb - self.mb) * self._x[0]
-                  + (self.kb - self.bb) * y - self.kb * r_next) / self.db)          # (10.25)
-        usw = -ks / self.db * sat(s, p.delta)                                       # (10.27)
+        ueq = (
+            self._u_last
+            + self.kb
+            / (self.Kb * self.db)
+            * ((1.0 - p.k5) * s - self.Mb * self._ex[0] - self.Bb * ex - self.Kfb * efk)
+            - (
+                self.mb * self._x[1]
+                + (self.bb - self.mb) * self._x[0]
+                + (self.kb - self.bb) * y
+                - self.kb * r_next
+            )
+            / self.db
+        )  # (10.25)
+        usw = -ks / self.db * sat(s, p.delta)  # (10.27)
         self._pend = (y, ex, s, ks, dxx1)
         self.last_force = f
         return ueq + usw, s, ueq, usw, f

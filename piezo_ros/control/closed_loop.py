@@ -7,6 +7,7 @@ controller gets r(t_k), y_k and the preview r(t_{k+1}); u_k is held over [t_k, t
 sample k is applied from sample k + L on, over [t_{k+L}, t_{k+L+1}); until then the plant holds
 the commands before it (u0 at the start).  L = 0 is the lock-step loop above.
 """
+
 from __future__ import annotations
 
 import time
@@ -32,12 +33,12 @@ class ClosedLoopResult:
     reference: Float1D
     position: Float1D
     position_true: Float1D
-    u: Float1D                  # the command computed at sample k
+    u: Float1D  # the command computed at sample k
     sliding_variable: Float1D
     saturated: Float1D
     holding: Float1D
     compute_time_s: Float1D
-    u_applied: Float1D | None = None   # the command the plant held over [t_k, t_k+1) (latency)
+    u_applied: Float1D | None = None  # the command the plant held over [t_k, t_k+1) (latency)
 
     @property
     def error(self) -> Float1D:
@@ -50,11 +51,17 @@ class ClosedLoopResult:
         return self.position_true - self.reference
 
 
-def run_closed_loop(plant: Any, controller: ControllerBase, reference: Callable[[Any], Any],
-                    duration: float, *, u0: float = 0.0,
-                    switch: tuple[float, ControllerBase] | None = None,
-                    reference_override: Callable[[int, float], float] | None = None,
-                    latency_steps: int = 0) -> ClosedLoopResult:
+def run_closed_loop(
+    plant: Any,
+    controller: ControllerBase,
+    reference: Callable[[Any], Any],
+    duration: float,
+    *,
+    u0: float = 0.0,
+    switch: tuple[float, ControllerBase] | None = None,
+    reference_override: Callable[[int, float], float] | None = None,
+    latency_steps: int = 0,
+) -> ClosedLoopResult:
     """Run ``controller`` on ``plant`` (physics.Plant, already reset) for ``duration`` [s].
 
     ``switch = (t_s, new_controller)`` hands over bumplessly at t_s; ``reference_override(k, r)``
@@ -64,8 +71,8 @@ def run_closed_loop(plant: Any, controller: ControllerBase, reference: Callable[
         msg = f"latency_steps = {latency_steps!r}, must be an integer >= 0"
         raise ValueError(msg)
     dt = float(plant.sample_time)
-    n = int(round(duration / dt))
-    t = np.arange(n + 1) * dt + float(plant.t)
+    n = round(duration / dt)
+    t = np.arange(n + 1, dtype=float) * dt + float(plant.t)
     r_all = np.asarray(reference(t), dtype=float)
     out_y = np.empty(n)
     out_yt = np.empty(n)
@@ -74,11 +81,11 @@ def run_closed_loop(plant: Any, controller: ControllerBase, reference: Callable[
     out_sat = np.zeros(n)
     out_hold = np.zeros(n)
     out_tc = np.empty(n)
-    pipe = deque([float(u0)] * int(latency_steps))   # computed, not yet applied (oldest first)
+    pipe = deque([float(u0)] * int(latency_steps))  # computed, not yet applied (oldest first)
     out_ua = np.empty(n) if latency_steps else None
     first = plant.peek()
     controller.reset(first.position, u0)
-    k_switch = -1 if switch is None else int(round(switch[0] / dt))
+    k_switch = -1 if switch is None else round(switch[0] / dt)
     ctrl = controller
     perf = time.perf_counter
     for k in range(n):
@@ -104,7 +111,15 @@ def run_closed_loop(plant: Any, controller: ControllerBase, reference: Callable[
         out_s[k] = o.sliding_variable
         out_sat[k] = o.saturated
         out_hold[k] = o.holding
-    return ClosedLoopResult(t=t[:n], reference=r_all[:n], position=out_y, position_true=out_yt,
-                            u=out_u, sliding_variable=out_s, saturated=out_sat,
-                            holding=out_hold, compute_time_s=out_tc,
-                            u_applied=out_u if out_ua is None else out_ua)
+    return ClosedLoopResult(
+        t=t[:n],
+        reference=r_all[:n],
+        position=out_y,
+        position_true=out_yt,
+        u=out_u,
+        sliding_variable=out_s,
+        saturated=out_sat,
+        holding=out_hold,
+        compute_time_s=out_tc,
+        u_applied=out_u if out_ua is None else out_ua,
+    )

@@ -23,6 +23,7 @@ predictor, Normey-Rico & Camacho 2002): y*_k = yhat_k + F(z) (y_k - yhat_{k-d}),
 (no steady-state error), F(-1) = 0 (the Nyquist-rate mismatch is not fed back) and a ramp lead
 of the latency; see :func:`latency_taps` for which laws get it.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -33,8 +34,13 @@ from typing import Any
 from piezo_ros.control._base import ControllerBase, ControllerKind, ControlOutput
 from piezo_ros.control.design import latency_filter
 
-__all__ = ["LATENCY_FILTER_TAPS", "PLAIN_PREDICTOR", "DelayCompensated", "compensate",
-           "latency_taps"]
+__all__ = [
+    "LATENCY_FILTER_TAPS",
+    "PLAIN_PREDICTOR",
+    "DelayCompensated",
+    "compensate",
+    "latency_taps",
+]
 
 _new_output = tuple.__new__
 
@@ -50,8 +56,14 @@ class DelayCompensated(ControllerBase):
     plain Smith predictor y*_k = y_k + yhat_k - yhat_{k-d}.
     """
 
-    def __init__(self, inner: ControllerBase, alpha: Sequence[float], b: Sequence[float],
-                 delay: int, taps: Sequence[float] | None = None) -> None:
+    def __init__(
+        self,
+        inner: ControllerBase,
+        alpha: Sequence[float],
+        b: Sequence[float],
+        delay: int,
+        taps: Sequence[float] | None = None,
+    ) -> None:
         super().__init__(inner.u_min, inner.u_max)
         if delay < 1:
             msg = f"delay = {delay!r}, must be >= 1 (use the controller itself for 0)"
@@ -61,14 +73,14 @@ class DelayCompensated(ControllerBase):
         self.delay = int(delay)
         self._al = [float(v) for v in alpha]
         self._bl = [float(v) for v in b]
-        self._yh: list[float] = []     # yhat_k, yhat_{k-1}, ..., (len = max(n, d) + 1)
-        self._uh: list[float] = []     # u_{k-1}, ..., u_{k-m}
+        self._yh: list[float] = []  # yhat_k, yhat_{k-1}, ..., (len = max(n, d) + 1)
+        self._uh: list[float] = []  # u_{k-1}, ..., u_{k-m}
         self._dr_prev = 0.0
         self.taps = None if taps is None else tuple(float(v) for v in taps)
         if self.taps is not None and not self.taps:
             msg = "taps must hold at least one coefficient (or be None for the plain predictor)"
             raise ValueError(msg)
-        self._mis: list[float] = []    # y_k - yhat_{k-d}, newest first (len = len(taps))
+        self._mis: list[float] = []  # y_k - yhat_{k-d}, newest first (len = len(taps))
 
     @property
     def u_last(self) -> float:
@@ -103,7 +115,7 @@ class DelayCompensated(ControllerBase):
         else:
             mis = self._mis
             m = y - yh[self.delay]
-            if isfinite(m):       # a NaN/inf measurement must not stay in the filter's history
+            if isfinite(m):  # a NaN/inf measurement must not stay in the filter's history
                 mis.insert(0, m)
                 mis.pop()
                 y_star = yh[0] + sum(map(mul, taps, mis))
@@ -116,7 +128,7 @@ class DelayCompensated(ControllerBase):
         # advance the delay-free model with the applied command: yhat_{k+1}
         yh.insert(0, sum(map(mul, self._al, yh)) + sum(map(mul, self._bl, uh)))
         yh.pop()
-        if out[7]:   # holding: error already reported against the raw input
+        if out[7]:  # holding: error already reported against the raw input
             return out
         return _new_output(ControlOutput, (out[0], y - r, *out[2:]))
 
@@ -142,5 +154,6 @@ def compensate(inner: ControllerBase, model: Any) -> ControllerBase:
     delay = int(model.delay_steps) + latency
     if delay <= 0:
         return inner
-    return DelayCompensated(inner, model.alpha, model.arx_b, delay,
-                            latency_taps(inner.kind, latency))
+    return DelayCompensated(
+        inner, model.alpha, model.arx_b, delay, latency_taps(inner.kind, latency)
+    )

@@ -7,6 +7,7 @@
 * observers: Ackermann placement of eig(A - L C) (4.74), (5.46)
 * ch. 7/8: PID gains -> K1, K2, K3 (7.30)-(7.32) with the Jury test of K1 z^2 + K2 z + K3
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -46,22 +47,24 @@ class StateSlidingDesign:
         return self.g + self.k_i
 
 
-def ch4_closed_loop_matrices(a: Float2D, b: Float1D, g: Sequence[float], k_i: Sequence[float]
-                             ) -> tuple[Float2D, Float2D, Float2D]:
+def ch4_closed_loop_matrices(
+    a: Float2D, b: Float1D, g: Sequence[float] | Float1D, k_i: Sequence[float] | Float1D
+) -> tuple[Float2D, Float2D, Float2D]:
     """U, V, W of (4.32)-(4.35), with the corrected U = W A (the printed bracket was lost)."""
     g_a = np.asarray(g, float) + np.asarray(k_i, float)
     gab = float(g_a @ b)
     if gab == 0.0:
         msg = "Ga B = 0: the sliding function cannot be inverted (4.27)"
         raise ModelError(msg)
-    w = np.eye(b.size) - np.outer(b, g_a) / gab           # (4.35)
-    u = w @ a                                             # (4.33) corrected: U = W A
-    v = np.outer(b, np.asarray(k_i, float)) / gab         # (4.34)
+    w = np.eye(b.size) - np.outer(b, g_a) / gab  # (4.35)
+    u = w @ a  # (4.33) corrected: U = W A
+    v = np.outer(b, np.asarray(k_i, float)) / gab  # (4.34)
     return u, v, w
 
 
-def ch4_design(a: Float2D, b: Float1D, lambda_u: float, lambda_v: float, g2: float = 10000.0,
-               k2: float = 1.0) -> StateSlidingDesign:
+def ch4_design(
+    a: Float2D, b: Float1D, lambda_u: float, lambda_v: float, g2: float = 10000.0, k2: float = 1.0
+) -> StateSlidingDesign:
     """The ch. 4 recipe: free eigenvalues lambda_u of U and lambda_v of V -> G, K_I.
 
     lambda_u = trace(U) depends only on r = rho1/rho2 (4.78); solve it for r, set
@@ -80,17 +83,18 @@ def ch4_design(a: Float2D, b: Float1D, lambda_u: float, lambda_v: float, g2: flo
     if den == 0.0:
         msg = f"lambda_u = {lambda_u!r} cannot be assigned with this model"
         raise ConfigError(msg)
-    r = (q - lambda_u * b2) / den                       # lambda_u(r) = (p r + q)/(b1 r + b2)
+    r = (q - lambda_u * b2) / den  # lambda_u(r) = (p r + q)/(b1 r + b2)
     rho2 = g2 + k2
     rho1 = r * rho2
     gab = rho1 * b1 + rho2 * b2
-    k1 = (lambda_v * gab - k2 * b2) / b1                # lambda_v = (k1 b1 + k2 b2)/(Ga B)
+    k1 = (lambda_v * gab - k2 * b2) / b1  # lambda_v = (k1 b1 + k2 b2)/(Ga B)
     g1 = rho1 - k1
     g = np.array([g1, g2])
     k_i = np.array([k1, k2])
     u, v, _ = ch4_closed_loop_matrices(a, b, g, k_i)
-    return StateSlidingDesign(g=g, k_i=k_i, lambda_u=float(np.trace(u)),
-                              lambda_v=float(np.trace(v)))
+    return StateSlidingDesign(
+        g=g, k_i=k_i, lambda_u=float(np.trace(u)), lambda_v=float(np.trace(v))
+    )
 
 
 def ch5_integral_gain(g: float, lambda_u2: float) -> float:
@@ -154,8 +158,7 @@ def is_minimum_phase(b: Sequence[float]) -> bool:
     return bool(np.all(np.abs(np.roots(coeffs)) < 1.0))
 
 
-def latency_filter(lead: int, nyquist_order: int = 1, taps: int | None = None
-                   ) -> tuple[float, ...]:
+def latency_filter(lead: int, nyquist_order: int = 1, taps: int | None = None) -> tuple[float, ...]:
     """FIR taps F_0, F_1, ... (newest first) of the filtered Smith predictor (control/delay.py).
 
     F(q) = sum_i F_i q^i (q = z^-1) with F(1) = 1 (unity DC gain: no steady-state error), a
@@ -186,5 +189,5 @@ def latency_filter(lead: int, nyquist_order: int = 1, taps: int | None = None
         rows.append(-i)
         rhs.append(float(lead))
     a = np.vstack(rows)
-    coef = a.T @ np.linalg.solve(a @ a.T, np.asarray(rhs))    # minimum norm (exact if square)
+    coef = a.T @ np.linalg.solve(a @ a.T, np.asarray(rhs))  # minimum norm (exact if square)
     return tuple(float(v) for v in coef)

@@ -1,4 +1,5 @@
 """Build controllers by kind from a ControllerModel and a parameter mapping; switch bumplessly."""
+
 from __future__ import annotations
 
 from collections.abc import Mapping
@@ -75,11 +76,14 @@ def default_params(kind: ControllerKind | str, model: ControllerModel) -> dict[s
         return dict(FORCE_PID_BOOK)
     if kind is ControllerKind.ADSMGIC:
         # the arm's voltage -> position dynamics (10.43) are the controller model's
-        num, den = model.second_order()
+        _num, den = model.second_order()
         wn2 = float(den[2]) / float(den[0])
         wn = float(np.sqrt(wn2))
-        return {"gain": model.dc_gain, "natural_frequency": wn / (2.0 * np.pi),
-                "damping_ratio": float(den[1]) / float(den[0]) / (2.0 * wn)}
+        return {
+            "gain": model.dc_gain,
+            "natural_frequency": wn / (2.0 * np.pi),
+            "damping_ratio": float(den[1]) / float(den[0]) / (2.0 * wn),
+        }
     if kind is ControllerKind.PID:
         poles = np.roots(np.asarray(model.den, dtype=float))
         sigma = float(np.min(np.abs(poles.real))) if poles.size else 1.0 / model.sample_time
@@ -88,8 +92,11 @@ def default_params(kind: ControllerKind | str, model: ControllerModel) -> dict[s
     return {}
 
 
-def make_controller(kind: ControllerKind | str, model: ControllerModel,
-                    params: Mapping[str, Any] | Any | None = None) -> ControllerBase:
+def make_controller(
+    kind: ControllerKind | str,
+    model: ControllerModel,
+    params: Mapping[str, Any] | Any | None = None,
+) -> ControllerBase:
     """A controller of ``kind`` on ``model``; ``params`` is a mapping or the params dataclass.
 
     FORCE_PID uses force gains [V/N]; its ``model`` supplies only the command limits.
@@ -106,8 +113,14 @@ def make_controller(kind: ControllerKind | str, model: ControllerModel,
         ff_spec = params.pop("feedforward")
     if kind is ControllerKind.FF and ff_spec is None:
         # no hysteresis model: the inverse of the nominal linear model (3.4) with h = 0
-        ff_spec = {"type": "bouc_wen", "alpha": 0.0, "beta": 1.0, "gamma": 0.0,
-                   "gain": model.dc_gain, "dynamic": True}
+        ff_spec = {
+            "type": "bouc_wen",
+            "alpha": 0.0,
+            "beta": 1.0,
+            "gamma": 0.0,
+            "gain": model.dc_gain,
+            "dynamic": True,
+        }
     if isinstance(params, cls):
         p: Any = params
     else:
@@ -116,8 +129,9 @@ def make_controller(kind: ControllerKind | str, model: ControllerModel,
         p = params_from_mapping(cls, params, source=f"{kind.value} parameters")
     inner: ControllerBase
     if kind is ControllerKind.FF:
-        inner = FeedforwardOnly(make_feedforward(ff_spec, model), p, model.sample_time,
-                                model.u_min, model.u_max)
+        inner = FeedforwardOnly(
+            make_feedforward(ff_spec, model), p, model.sample_time, model.u_min, model.u_max
+        )
     else:
         inner = _build(kind, model, p)
         if ff_spec is not None:
@@ -138,39 +152,80 @@ def _build(kind: ControllerKind, model: ControllerModel, p: Any) -> ControllerBa
     if kind is ControllerKind.MRACPE:
         num, den = model.second_order()
         lead = float(den[0])
-        return MRACPE(p, den[1] / lead, den[2] / lead, num[-1] / lead, model.sample_time,
-                      lo, hi)
+        return MRACPE(p, den[1] / lead, den[2] / lead, num[-1] / lead, model.sample_time, lo, hi)
     if kind is ControllerKind.DSMC:
         alpha, b = _arx_for(model, p.model)
-        return InputOutputSMC(kind, alpha, b, sliding="pi", gains=(p.lambda_p, p.lambda_i),
-                              ks=p.ks, eps=p.eps, reaching=p.reaching, u_min=lo, u_max=hi)
+        return InputOutputSMC(
+            kind,
+            alpha,
+            b,
+            sliding="pi",
+            gains=(p.lambda_p, p.lambda_i),
+            ks=p.ks,
+            eps=p.eps,
+            reaching=p.reaching,
+            u_min=lo,
+            u_max=hi,
+        )
     if kind is ControllerKind.IODSMC:
         alpha, b = _arx_for(model, p.model)
-        return InputOutputSMC(kind, alpha, b, sliding="pid", gains=(p.kp, p.ki, p.kd),
-                              ks=p.ks, eps=p.eps, reaching=p.reaching, u_min=lo, u_max=hi)
+        return InputOutputSMC(
+            kind,
+            alpha,
+            b,
+            sliding="pid",
+            gains=(p.kp, p.ki, p.kd),
+            ks=p.ks,
+            eps=p.eps,
+            reaching=p.reaching,
+            u_min=lo,
+            u_max=hi,
+        )
     if kind is ControllerKind.DSMPC:
         alpha, b = _arx_for(model, p.model)
-        return InputOutputSMC(kind, alpha, b, sliding="pid", gains=(p.kp, p.ki, p.kd),
-                              ks=p.ks, eps=p.eps, reaching="delta_s_zero", u_min=lo, u_max=hi,
-                              horizon=p.horizon, weight=p.weight)
+        return InputOutputSMC(
+            kind,
+            alpha,
+            b,
+            sliding="pid",
+            gains=(p.kp, p.ki, p.kd),
+            ks=p.ks,
+            eps=p.eps,
+            reaching="delta_s_zero",
+            u_min=lo,
+            u_max=hi,
+            horizon=p.horizon,
+            weight=p.weight,
+        )
     if kind is ControllerKind.MPOIDSMC:
         second = len(model.den) == 3 and len(model.num) == 1
         use_arx = p.model == "arx" or (p.model == "auto" and not second)
         if use_arx:
             # (5.9)-(5.16), (5.37) on the exact input-output state: PI surface, Delta s = 0,
             # predictive first move with beta = Omega b_1 (= Omega C B).
-            return InputOutputSMC(kind, model.alpha, model.arx_b, sliding="pi",
-                                  gains=(p.g, p.k_i), ks=0.0, eps=1.0, reaching="delta_s_zero",
-                                  u_min=lo, u_max=hi, horizon=p.horizon if p.predictive else 0,
-                                  weight=p.weight)
+            return InputOutputSMC(
+                kind,
+                model.alpha,
+                model.arx_b,
+                sliding="pi",
+                gains=(p.g, p.k_i),
+                ks=0.0,
+                eps=1.0,
+                reaching="delta_s_zero",
+                u_min=lo,
+                u_max=hi,
+                horizon=p.horizon if p.predictive else 0,
+                weight=p.weight,
+            )
     a, b, c = model.second_order_state_space()
     if kind is ControllerKind.MPDTSMC:
         return StateSMC(p, a, b, c, model.sample_time, lo, hi)
     return OutputIntegralSMC(p, a, b, c, model.sample_time, lo, hi)
 
 
-def switch_controller(old: Controller | None, new: ControllerBase, y: float,
-                      u_last: float | None = None) -> ControllerBase:
+def switch_controller(
+    old: Controller | None, new: ControllerBase, y: float, u_last: float | None = None
+) -> ControllerBase:
     """Hand over to ``new`` at measurement ``y``: it starts from the last applied command.
 
     Every law is incremental in the applied command, so seeding the new controller's histories

@@ -21,6 +21,7 @@ and the first u_ff to the feedback law's incremental state (u_fb = u_last - u_ff
 continues from the last command; :class:`FeedforwardOnly` carries that difference as an offset
 that decays with ``blend_time``.
 """
+
 from __future__ import annotations
 
 import math
@@ -118,8 +119,9 @@ class BoucWenFF:
     (h in volts, h_book = D h).  ``a1 = a0 = 0`` means a static gain (y = D (v - h)).
     """
 
-    def __init__(self, hysteresis: BoucWen, gain: float, dt: float, a1: float = 0.0,
-                 a0: float = 0.0) -> None:
+    def __init__(
+        self, hysteresis: BoucWen, gain: float, dt: float, a1: float = 0.0, a0: float = 0.0
+    ) -> None:
         self.hyst = hysteresis
         self.gain = check_positive("feedforward gain", gain)
         self.a1 = float(a1)
@@ -148,7 +150,7 @@ class BoucWenFF:
         rm, dr, ddr = self._d.derivatives(r, r_next)
         w = rm / self.gain
         if self.a0 > 0.0:
-            w = (ddr + self.a1 * dr + self.a0 * rm) / (self.a0 * self.gain)   # (3.4)
+            w = (ddr + self.a1 * dr + self.a0 * rm) / (self.a0 * self.gain)  # (3.4)
         v = self.input_for(w)
         hy = self.hyst
         self._pend = (v, bouc_wen_update(self._h, v - self._v, hy.alpha, hy.beta, hy.gamma))
@@ -181,10 +183,10 @@ class ModifiedPIFF:
 
     def peek(self, r: float, r_next: float) -> float:
         rm = 0.5 * (r + r_next)  # the middle of the hold interval (see _RefDerivatives)
-        z = float(dead_zone_superposition(rm, self._dz_t, self._dz_w))       # (2.16)-(2.18)
+        z = float(dead_zone_superposition(rm, self._dz_t, self._dz_w))  # (2.16)-(2.18)
         plays = np.maximum(z - self._r, np.minimum(z + self._r, self._plays))  # (2.4)
         self._pend = plays
-        return float(plays @ self._w)                                          # (2.11)
+        return float(plays @ self._w)  # (2.11)
 
     def commit(self) -> None:
         self._plays = self._pend
@@ -221,7 +223,7 @@ class HysteresisRegressor:
     """
 
     m: int = 2
-    l: int = 2  # noqa: E741 - the book's symbol
+    l: int = 2
 
     def vector(self, u_hist: Sequence[float], h_hist: Sequence[float]) -> list[float]:
         """x_k from the newest-first histories u_{k-1}, u_{k-2}, ... and h_{k-1}, ..."""
@@ -230,8 +232,8 @@ class HysteresisRegressor:
     def matrix(self, u: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(X, targets h_k) for k = max(m, l) .. N-1 from a recording."""
         k0 = max(self.m, self.l)
-        cols = [u[k0 - i: u.size - i] for i in range(1, self.m + 1)]
-        cols += [h[k0 - i: h.size - i] for i in range(1, self.l + 1)]
+        cols = [u[k0 - i : u.size - i] for i in range(1, self.m + 1)]
+        cols += [h[k0 - i : h.size - i] for i in range(1, self.l + 1)]
         return np.column_stack(cols), h[k0:]
 
 
@@ -242,8 +244,16 @@ class LSSVMHysteresisFF:
     The model's own u_ff and h-hat histories feed the regressor (a pure feed-forward).
     """
 
-    def __init__(self, model: LSSVM, regressor: HysteresisRegressor, a1: float, a0: float,
-                 b0: float, dt: float, u0: float = 0.0) -> None:
+    def __init__(
+        self,
+        model: LSSVM,
+        regressor: HysteresisRegressor,
+        a1: float,
+        a0: float,
+        b0: float,
+        dt: float,
+        u0: float = 0.0,
+    ) -> None:
         if model.dim != regressor.m + regressor.l:
             msg = f"LSSVM has {model.dim} inputs, regressor needs {regressor.m + regressor.l}"
             raise ConfigError(msg)
@@ -262,8 +272,8 @@ class LSSVMHysteresisFF:
 
     def peek(self, r: float, r_next: float) -> float:
         rm, dr, ddr = self._d.derivatives(r, r_next)
-        h = self.model.predict_one(self.reg.vector(self._u, self._h))          # (3.15)
-        u = (ddr + self.a1 * dr + self.a0 * rm - h) / self.b0                   # (3.7)
+        h = self.model.predict_one(self.reg.vector(self._u, self._h))  # (3.15)
+        u = (ddr + self.a1 * dr + self.a0 * rm - h) / self.b0  # (3.7)
         self._pend = (u, h)
         return u
 
@@ -276,6 +286,7 @@ class LSSVMHysteresisFF:
 
 # --------------------------------------------------------------------------- controllers
 
+
 @dataclass(frozen=True, slots=True)
 class FFParams:
     """Feed-forward alone: ``blend_time`` [s] over which a switch-in offset decays (no jump)."""
@@ -283,8 +294,9 @@ class FFParams:
     blend_time: float = 0.05
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "blend_time",
-                           check_positive("blend_time", self.blend_time, allow_zero=True))
+        object.__setattr__(
+            self, "blend_time", check_positive("blend_time", self.blend_time, allow_zero=True)
+        )
 
 
 class FeedforwardOnly(ControllerBase):
@@ -292,8 +304,9 @@ class FeedforwardOnly(ControllerBase):
 
     kind = ControllerKind.FF
 
-    def __init__(self, ff: Feedforward, params: FFParams, dt: float, u_min: float,
-                 u_max: float) -> None:
+    def __init__(
+        self, ff: Feedforward, params: FFParams, dt: float, u_min: float, u_max: float
+    ) -> None:
         super().__init__(u_min, u_max)
         self.ff = ff
         self.params = params
@@ -305,8 +318,9 @@ class FeedforwardOnly(ControllerBase):
         self.ff.reset()
         self._offset = None
 
-    def _compute(self, r: float, y: float, r_next: float
-                 ) -> tuple[float, float, float, float, float]:
+    def _compute(
+        self, r: float, y: float, r_next: float
+    ) -> tuple[float, float, float, float, float]:
         uff = self.ff.peek(r, r_next)
         off = self._u_last - uff if self._offset is None else self._offset * self._decay
         self._pend = off
@@ -341,8 +355,9 @@ class FeedforwardFeedback(ControllerBase):
         self.fb.reset(y, 0.0)
         self._first = True
 
-    def _compute(self, r: float, y: float, r_next: float
-                 ) -> tuple[float, float, float, float, float]:
+    def _compute(
+        self, r: float, y: float, r_next: float
+    ) -> tuple[float, float, float, float, float]:
         uff = self.ff.peek(r, r_next)
         if self._first:  # no-jump rule: the feedback part takes over the difference
             self.fb._u_last = self._u_last - uff
@@ -360,6 +375,7 @@ class FeedforwardFeedback(ControllerBase):
 
 
 # --------------------------------------------------------------------------- factory
+
 
 def _second_order(model: Any) -> tuple[float, float, float]:
     """(a1, a0, b0) of the controller model's continuous G(s) = b0 / (s^2 + a1 s + a0)."""
@@ -396,7 +412,7 @@ def make_feedforward(spec: Any, model: Any, base: Path | None = None) -> Feedfor
     ``piezo-ident hysteresis``.  ``model`` is the ControllerModel.
     """
     if hasattr(spec, "peek") and hasattr(spec, "commit"):
-        return spec  # type: ignore[no-any-return]
+        return spec
     if isinstance(spec, Mapping) and "type" not in spec and "file" in spec:
         # a YAML written by piezo-ident hysteresis: the whole mapping is in the file
         path = Path(str(spec["file"]))
@@ -416,8 +432,12 @@ def make_feedforward(spec: Any, model: Any, base: Path | None = None) -> Feedfor
                 a1, a0, _ = _second_order(model)
             return BoucWenFF(bw, float(spec["gain"]), dt, a1, a0)
         if kind == "modified_pi":
-            mpi = ModifiedPI(**{k: tuple(spec[k]) for k in
-                                ("thresholds", "weights", "dz_thresholds", "dz_weights")})
+            mpi = ModifiedPI(
+                **{
+                    k: tuple(spec[k])
+                    for k in ("thresholds", "weights", "dz_thresholds", "dz_weights")
+                }
+            )
             return ModifiedPIFF(mpi)
         if kind == "lssvm_inverse":
             return LSSVMInverseFF(_load_lssvm(spec, base), dt)
@@ -428,6 +448,8 @@ def make_feedforward(spec: Any, model: Any, base: Path | None = None) -> Feedfor
     except KeyError as exc:
         msg = f"feedforward {kind}: missing key {exc}"
         raise ConfigError(msg) from None
-    msg = (f"feedforward.type = {kind!r}; expected one of: bouc_wen, modified_pi, "
-           "lssvm_inverse, lssvm_h")
+    msg = (
+        f"feedforward.type = {kind!r}; expected one of: bouc_wen, modified_pi, "
+        "lssvm_inverse, lssvm_h"
+    )
     raise ConfigError(msg)

@@ -10,6 +10,7 @@ consecutive samples, it latches, returns the safe command from then on and says 
 string and the sample it tripped at).  Pure (no
 rclpy): the controller node calls :meth:`DivergenceGuard.check` per sample, offline loops too.
 """
+
 from __future__ import annotations
 
 import math
@@ -43,8 +44,14 @@ class GuardParams:
     limit_tolerance: float = 1e-9
 
     def __post_init__(self) -> None:
-        values = (self.u_min, self.u_max, self.travel_min, self.travel_max, self.safe_command,
-                  self.limit_tolerance)
+        values = (
+            self.u_min,
+            self.u_max,
+            self.travel_min,
+            self.travel_max,
+            self.safe_command,
+            self.limit_tolerance,
+        )
         if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
             msg = f"guard limits must be finite numbers, got {values!r}"
             raise ConfigError(msg)
@@ -52,12 +59,16 @@ class GuardParams:
             msg = f"guard: u_min = {self.u_min!r} must be < u_max = {self.u_max!r}"
             raise ConfigError(msg)
         if not self.travel_min < self.travel_max:
-            msg = (f"guard: travel_min = {self.travel_min!r} must be < travel_max = "
-                   f"{self.travel_max!r}")
+            msg = (
+                f"guard: travel_min = {self.travel_min!r} must be < travel_max = "
+                f"{self.travel_max!r}"
+            )
             raise ConfigError(msg)
         if not self.u_min <= self.safe_command <= self.u_max:
-            msg = (f"guard: safe_command = {self.safe_command!r} must lie in "
-                   f"[{self.u_min!r}, {self.u_max!r}]")
+            msg = (
+                f"guard: safe_command = {self.safe_command!r} must lie in "
+                f"[{self.u_min!r}, {self.u_max!r}]"
+            )
             raise ConfigError(msg)
         if not (isinstance(self.periods, int) and self.periods >= 1):
             msg = f"guard: periods = {self.periods!r}, must be an integer >= 1"
@@ -70,12 +81,17 @@ class GuardParams:
             raise ConfigError(msg)
 
     @classmethod
-    def from_model(cls, model: Any, travel_min: float, travel_max: float,
-                   **kwargs: Any) -> GuardParams:
+    def from_model(
+        cls, model: Any, travel_min: float, travel_max: float, **kwargs: Any
+    ) -> GuardParams:
         """Command limits from a ControllerModel (``u_min``/``u_max``), the travel given."""
-        return cls(u_min=float(model.u_min), u_max=float(model.u_max),
-                   travel_min=float(travel_min), travel_max=float(travel_max), **kwargs)
-
+        return cls(
+            u_min=float(model.u_min),
+            u_max=float(model.u_max),
+            travel_min=float(travel_min),
+            travel_max=float(travel_max),
+            **kwargs,
+        )
 
     @classmethod
     def for_model(cls, model: Any, margin: float = 0.5, **kwargs: Any) -> GuardParams:
@@ -94,7 +110,7 @@ class GuardDecision(NamedTuple):
     u: float
     tripped: bool = False
     reason: str = ""
-    sample: int = -1          # the sample the guard tripped at (-1: not tripped)
+    sample: int = -1  # the sample the guard tripped at (-1: not tripped)
 
 
 class DivergenceGuard:
@@ -106,8 +122,8 @@ class DivergenceGuard:
 
     def reset(self) -> None:
         """Clear the counters and the latch (an operator's decision, never automatic)."""
-        self._window: deque[int] = deque()   # per sample: +1 upper, -1 lower limit, 0 inside
-        self._at_limit = 0                  # samples of the window at a limit
+        self._window: deque[int] = deque()  # per sample: +1 upper, -1 lower limit, 0 inside
+        self._at_limit = 0  # samples of the window at a limit
         self._outside = 0
         self._tripped = False
         self.reason = ""
@@ -141,13 +157,19 @@ class DivergenceGuard:
         n = p.periods
         if len(win) == n and self._at_limit >= p.limit_fraction * n:
             upper = sum(1 for v in win if v > 0)
-            self._trip(k, f"command at the limits [{p.u_min:g}, {p.u_max:g}] V in "
-                          f"{self._at_limit} of the last {n} periods ({upper} upper, "
-                          f"{self._at_limit - upper} lower)")
+            self._trip(
+                k,
+                f"command at the limits [{p.u_min:g}, {p.u_max:g}] V in "
+                f"{self._at_limit} of the last {n} periods ({upper} upper, "
+                f"{self._at_limit - upper} lower)",
+            )
         elif self._outside >= n:
-            self._trip(k, f"position {y * 1e6:.3f} um outside the travel "
-                          f"[{p.travel_min * 1e6:.3f}, {p.travel_max * 1e6:.3f}] um "
-                          f"for {n} periods")
+            self._trip(
+                k,
+                f"position {y * 1e6:.3f} um outside the travel "
+                f"[{p.travel_min * 1e6:.3f}, {p.travel_max * 1e6:.3f}] um "
+                f"for {n} periods",
+            )
         if self._tripped:
             return GuardDecision(p.safe_command, True, self.reason, self.sample)
         return GuardDecision(u)
@@ -155,5 +177,7 @@ class DivergenceGuard:
     def _trip(self, k: int, why: str) -> None:
         self._tripped = True
         self.sample = int(k)
-        self.reason = (f"divergence guard: {why} (sample {k}); holding the safe command "
-                       f"{self.params.safe_command:g} V")
+        self.reason = (
+            f"divergence guard: {why} (sample {k}); holding the safe command "
+            f"{self.params.safe_command:g} V"
+        )

@@ -19,6 +19,7 @@ known):
 Written as u_k = u_{k-1} + ... (7.56)/(11.9) once p_hat is substituted, so the newest applied
 command is the integrator state and a switch from any controller is bumpless.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -43,8 +44,9 @@ _REACHING = ("delta_s_zero", "s_next_zero")
 _MODELS = ("arx", "zoh", "euler")
 
 
-def euler_arx(num: Sequence[float], den: Sequence[float], dt: float
-              ) -> tuple[np.ndarray, np.ndarray]:
+def euler_arx(
+    num: Sequence[float], den: Sequence[float], dt: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Backward-Euler second-order model of ch. 6, (6.3)-(6.6), as (alpha, b) in our timing.
 
     m_bar x_{k-2} + b_bar x_{k-1} + k_bar x_k = d_bar u_k  with m_bar = 1/T^2,
@@ -177,9 +179,22 @@ class DSMPCParams:
 class InputOutputSMC(ControllerBase):
     """The shared engine of DSMC, IODSMC and DSMPC (see the module docstring)."""
 
-    def __init__(self, kind: ControllerKind, alpha: Sequence[float], b: Sequence[float], *,
-                 sliding: str, gains: tuple[float, ...], ks: float, eps: float, reaching: str,
-                 u_min: float, u_max: float, horizon: int = 0, weight: float = 0.0) -> None:
+    def __init__(
+        self,
+        kind: ControllerKind,
+        alpha: Sequence[float] | np.ndarray,
+        b: Sequence[float] | np.ndarray,
+        *,
+        sliding: str,
+        gains: tuple[float, ...],
+        ks: float,
+        eps: float,
+        reaching: str,
+        u_min: float,
+        u_max: float,
+        horizon: int = 0,
+        weight: float = 0.0,
+    ) -> None:
         super().__init__(u_min, u_max)
         self.kind = kind
         self.alpha = np.asarray(alpha, dtype=float)
@@ -195,16 +210,16 @@ class InputOutputSMC(ControllerBase):
         self.sliding = sliding
         if sliding == "pi":
             lam_p, lam_i = gains
-            self.k1 = lam_p + lam_i                    # lambda_A (6.16)
+            self.k1 = lam_p + lam_i  # lambda_A (6.16)
             self.k2 = 0.0
             self.k3 = 0.0
             self.k_int = lam_i
             self.lam_p = lam_p
         else:
             kp, ki, kd = gains
-            self.k1 = kp + ki + kd                     # (7.30)
-            self.k2 = -kp - 2.0 * kd                   # (7.31)
-            self.k3 = kd                               # (7.32)
+            self.k1 = kp + ki + kd  # (7.30)
+            self.k2 = -kp - 2.0 * kd  # (7.31)
+            self.k3 = kd  # (7.32)
             self.k_int = ki
             self.lam_p = 0.0
         if not eps > 0.0:
@@ -229,9 +244,9 @@ class InputOutputSMC(ControllerBase):
         self._ks_b1 = ks / self._b1
         self._P = 0.0
         self._Q = 0.0
-        self._ys = [0.0] * self.n            # y_{k-1}, ..., y_{k-n} (before sample k)
-        self._us = [0.0] * self.m            # u_{k-1}, ..., u_{k-m}
-        self._xi = 0.0                       # PI: sum of e; PID: s_k itself
+        self._ys = [0.0] * self.n  # y_{k-1}, ..., y_{k-n} (before sample k)
+        self._us = [0.0] * self.m  # u_{k-1}, ..., u_{k-m}
+        self._xi = 0.0  # PI: sum of e; PID: s_k itself
         self._s = 0.0
         self._e1 = 0.0
         self._e2 = 0.0
@@ -261,25 +276,26 @@ class InputOutputSMC(ControllerBase):
         self._p_prev = y - self._P
 
     # -- one sample ---------------------------------------------------------------------
-    def _compute(self, r: float, y: float, r_next: float
-                 ) -> tuple[float, float, float, float, float]:
-        p_hat = y - self._P                                            # (7.23), (11.5)
+    def _compute(
+        self, r: float, y: float, r_next: float
+    ) -> tuple[float, float, float, float, float]:
+        p_hat = y - self._P  # (7.23), (11.5)
         e = y - r
         # Conditional integration (anti-windup): e > 0 asks for less command.
         integrate = self._integrate_allowed(-e)
         if self._pi:
-            xi = self._xi + e if integrate else self._xi               # (6.13), (11.3)
-            s = self.lam_p * e + self.k_int * xi                       # (6.12), (11.2)
-            h = self.k_int * xi                                        # s_{k+1} = c1 e_{k+1} + h
+            xi = self._xi + e if integrate else self._xi  # (6.13), (11.3)
+            s = self.lam_p * e + self.k_int * xi  # (6.12), (11.2)
+            h = self.k_int * xi  # s_{k+1} = c1 e_{k+1} + h
         else:
             de = self.k1 * e + self.k2 * self._e1 + self.k3 * self._e2
             if not integrate:
                 de -= self.k_int * e
-            s = self._s + de                                           # (7.29)
+            s = self._s + de  # (7.29)
             xi = s
-            h = s + self.k2 * e + self.k3 * self._e1                   # (7.34)
+            h = s + self.k2 * e + self.k3 * self._e1  # (7.34)
         e_next = ((s if self._delta_s else 0.0) - h) * self._inv_k1
-        x0 = self._a1 * y + self._Q + p_hat                            # (7.36)
+        x0 = self._a1 * y + self._Q + p_hat  # (7.36)
         b1 = self._b1
         u_eq = (r_next + e_next - x0) / b1
         eps = self.eps
@@ -288,11 +304,11 @@ class InputOutputSMC(ControllerBase):
             sw = 1.0
         elif sw < -1.0:
             sw = -1.0
-        u_sw = -self._ks_b1 * sw                                       # (7.49), (7.55)
+        u_sw = -self._ks_b1 * sw  # (7.49), (7.55)
         if self.horizon > 0:
-            p_tilde_prev = self._p_prev - p_hat            # p~_{k-1} = p_{k-2} - p_{k-1}
+            p_tilde_prev = self._p_prev - p_hat  # p~_{k-1} = p_{k-2} - p_{k-1}
             q = p_tilde_prev + self.ks * sw
-            u_sw += -self.gamma1 * s + self.gamma2 * self.k1 * q       # (8.58)-(8.59), closed form
+            u_sw += -self.gamma1 * s + self.gamma2 * self.k1 * q  # (8.58)-(8.59), closed form
         self._pending = (y, xi, s, e, p_hat)
         return u_eq + u_sw, s, u_eq, u_sw, p_hat
 

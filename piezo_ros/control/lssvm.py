@@ -12,6 +12,7 @@ The book tunes (gamma, sigma) by Bayesian inference; here they are chosen on a g
 exact leave-one-out error, which for an LSSVM costs one matrix inverse per grid point
 (r_i = a_i / (C^-1)_ii, Cawley & Talbot 2004), so no tenfold refitting is needed.
 """
+
 from __future__ import annotations
 
 import math
@@ -29,7 +30,7 @@ __all__ = ["LSSVM", "fit_lssvm", "loo_residuals", "select_lssvm"]
 
 def _kernel(a: np.ndarray, b: np.ndarray, sigma: float) -> np.ndarray:
     """RBF kernel matrix (2.31): exp(-|a_i - b_j|^2 / sigma^2)."""
-    d2 = (np.sum(a * a, axis=1)[:, None] + np.sum(b * b, axis=1)[None, :] - 2.0 * a @ b.T)
+    d2 = np.sum(a * a, axis=1)[:, None] + np.sum(b * b, axis=1)[None, :] - 2.0 * a @ b.T
     return np.exp(-np.maximum(d2, 0.0) / (sigma * sigma))
 
 
@@ -48,13 +49,13 @@ def _system(xn: np.ndarray, gamma: float, sigma: float) -> np.ndarray:
 class LSSVM:
     """A trained LSSVM (normalised support vectors, support values, bias and the scalings)."""
 
-    support: np.ndarray          # (N, d) normalised training inputs
-    alpha: np.ndarray            # (N,) support values
+    support: np.ndarray  # (N, d) normalised training inputs
+    alpha: np.ndarray  # (N,) support values
     bias: float
     gamma: float
     sigma: float
-    x_min: np.ndarray            # (d,) training input minima (2.42)
-    x_span: np.ndarray           # (d,) training input ranges
+    x_min: np.ndarray  # (d,) training input minima (2.42)
+    x_span: np.ndarray  # (d,) training input ranges
     y_min: float
     y_span: float
 
@@ -81,10 +82,17 @@ class LSSVM:
 
     def to_mapping(self) -> dict[str, Any]:
         """YAML/JSON-ready mapping (floats)."""
-        return {"gamma": self.gamma, "sigma": self.sigma, "bias": self.bias,
-                "x_min": self.x_min.tolist(), "x_span": self.x_span.tolist(),
-                "y_min": self.y_min, "y_span": self.y_span,
-                "alpha": self.alpha.tolist(), "support": self.support.tolist()}
+        return {
+            "gamma": self.gamma,
+            "sigma": self.sigma,
+            "bias": self.bias,
+            "x_min": self.x_min.tolist(),
+            "x_span": self.x_span.tolist(),
+            "y_min": self.y_min,
+            "y_span": self.y_span,
+            "alpha": self.alpha.tolist(),
+            "support": self.support.tolist(),
+        }
 
     @classmethod
     def from_mapping(cls, data: Any) -> LSSVM:
@@ -92,11 +100,17 @@ class LSSVM:
         try:
             support = np.atleast_2d(np.asarray(data["support"], dtype=float))
             alpha = np.asarray(data["alpha"], dtype=float)
-            out = cls(support=support, alpha=alpha, bias=float(data["bias"]),
-                      gamma=float(data["gamma"]), sigma=float(data["sigma"]),
-                      x_min=np.asarray(data["x_min"], dtype=float),
-                      x_span=np.asarray(data["x_span"], dtype=float),
-                      y_min=float(data["y_min"]), y_span=float(data["y_span"]))
+            out = cls(
+                support=support,
+                alpha=alpha,
+                bias=float(data["bias"]),
+                gamma=float(data["gamma"]),
+                sigma=float(data["sigma"]),
+                x_min=np.asarray(data["x_min"], dtype=float),
+                x_span=np.asarray(data["x_span"], dtype=float),
+                y_min=float(data["y_min"]),
+                y_span=float(data["y_span"]),
+            )
         except (KeyError, TypeError, ValueError) as exc:
             msg = f"LSSVM mapping: {exc}"
             raise ModelError(msg) from None
@@ -140,8 +154,17 @@ def fit_lssvm(x: Any, y: Any, gamma: float, sigma: float) -> LSSVM:
     yn = (ya - y_min) / y_span
     rhs = np.concatenate(([0.0], yn))
     sol = linalg.solve(_system(xn, gamma, sigma), rhs, assume_a="sym")
-    return LSSVM(support=xn, alpha=sol[1:], bias=float(sol[0]), gamma=float(gamma),
-                 sigma=float(sigma), x_min=x_min, x_span=x_span, y_min=y_min, y_span=y_span)
+    return LSSVM(
+        support=xn,
+        alpha=sol[1:],
+        bias=float(sol[0]),
+        gamma=float(gamma),
+        sigma=float(sigma),
+        x_min=x_min,
+        x_span=x_span,
+        y_min=y_min,
+        y_span=y_span,
+    )
 
 
 def loo_residuals(x: Any, y: Any, gamma: float, sigma: float) -> np.ndarray:
@@ -159,9 +182,12 @@ def loo_residuals(x: Any, y: Any, gamma: float, sigma: float) -> np.ndarray:
     return sol[1:] / np.diag(cinv)[1:] * y_span
 
 
-def select_lssvm(x: Any, y: Any, gammas: Sequence[float] = (10.0, 100.0, 741.57, 1e4, 1e5),
-                 sigmas: Sequence[float] = (0.1, 0.2, 0.5, 1.0, 2.72, 7.39),
-                 ) -> tuple[LSSVM, dict[str, float]]:
+def select_lssvm(
+    x: Any,
+    y: Any,
+    gammas: Sequence[float] = (10.0, 100.0, 741.57, 1e4, 1e5),
+    sigmas: Sequence[float] = (0.1, 0.2, 0.5, 1.0, 2.72, 7.39),
+) -> tuple[LSSVM, dict[str, float]]:
     """Fit with the (gamma, sigma) of smallest leave-one-out RMSE on the grid.
 
     The defaults include the book's initial (100, 1) and optimum (741.57, 7.39 read as sigma

@@ -1,4 +1,5 @@
 """Tracking metrics of the book: RMSE (4.79), max error (4.80)/(6.32), PPE, hysteresis, chatter."""
+
 from __future__ import annotations
 
 import numpy as np

@@ -8,6 +8,7 @@ Conventions (SI): command volts at the amplifier input -> position metres.  The 
 ``y_k + a_1 y_{k-1} + ... + a_n y_{k-n} = b_1 u_{k-1} + ... + b_m u_{k-m}`` (the denominator
 convention of (7.12); the controllers use alpha = -a internally, see the ch. 7 sign warning).
 """
+
 from __future__ import annotations
 
 import math
@@ -47,8 +48,9 @@ def _floats(name: str, values: Any, source: str) -> tuple[float, ...]:
     return out
 
 
-def zoh_state_space(num: Sequence[float], den: Sequence[float], dt: float
-                    ) -> tuple[Float2D, Float1D, Float1D]:
+def zoh_state_space(
+    num: Sequence[float], den: Sequence[float], dt: float
+) -> tuple[Float2D, Float1D, Float1D]:
     """ZOH discretisation (4.7)-(4.8) in the position/velocity coordinates X = [x, x', ...].
 
     Returns (A, B, C) with B and C 1-D.  For a second-order ``b0/(s^2 + a1 s + a0)`` the state is
@@ -79,19 +81,22 @@ def zoh_state_space(num: Sequence[float], den: Sequence[float], dt: float
         ac_x, bc_x, c_x = ac, bc * scale, np.eye(n)[0]
     else:
         ac_x, bc_x, c_x = ac, bc, c_ph
-    sysd = signal.cont2discrete((ac_x, bc_x[:, None], c_x[None, :], np.zeros((1, 1))), dt,
-                                method="zoh")
+    sysd = signal.cont2discrete(
+        (ac_x, bc_x[:, None], c_x[None, :], np.zeros((1, 1))), dt, method="zoh"
+    )
     a_d = np.asarray(sysd[0], dtype=float)
     b_d = np.asarray(sysd[1], dtype=float).ravel()
     c_d = np.asarray(sysd[2], dtype=float).ravel()
     return a_d, b_d, c_d
 
 
-def zoh_arx(num: Sequence[float], den: Sequence[float], dt: float
-            ) -> tuple[tuple[float, ...], tuple[float, ...]]:
+def zoh_arx(
+    num: Sequence[float], den: Sequence[float], dt: float
+) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """ZOH discretisation as an ARX model (a, b): G(z) = (b1 z^-1 + ...)/(1 + a1 z^-1 + ...)."""
-    numd, dend, _ = signal.cont2discrete((np.asarray(num, float), np.asarray(den, float)), dt,
-                                         method="zoh")
+    numd, dend, _ = signal.cont2discrete(
+        (np.asarray(num, float), np.asarray(den, float)), dt, method="zoh"
+    )
     numd = np.atleast_1d(np.squeeze(np.asarray(numd, dtype=float)))
     dend = np.asarray(dend, dtype=float).ravel()
     numd = numd / dend[0]
@@ -164,27 +169,47 @@ class ControllerModel:
             msg = f"{src}: continuous.num = {list(self.num)!r}, model must be strictly proper"
             raise ConfigError(msg)
         if not self.arx_b or self.arx_b[0] == 0.0:
-            msg = (f"{src}: arx.b = {list(self.arx_b)!r}, b_1 must be non-zero "
-                   "(the laws divide by it)")
+            msg = (
+                f"{src}: arx.b = {list(self.arx_b)!r}, b_1 must be non-zero (the laws divide by it)"
+            )
             raise ConfigError(msg)
-        if not (math.isfinite(self.u_min) and math.isfinite(self.u_max)
-                and self.u_min < self.u_max):
+        if not (
+            math.isfinite(self.u_min) and math.isfinite(self.u_max) and self.u_min < self.u_max
+        ):
             msg = f"{src}: limits = [{self.u_min!r}, {self.u_max!r}], need u_min < u_max"
             raise ConfigError(msg)
 
     # -- constructors -------------------------------------------------------------------
     @classmethod
-    def from_transfer_function(cls, num: Sequence[float], den: Sequence[float],
-                               sample_time: float, *, u_min: float = -10.0, u_max: float = 10.0,
-                               name: str = "model", source: str = "",
-                               arx: tuple[Sequence[float], Sequence[float]] | None = None,
-                               delay_steps: int = 0, latency_steps: int = 0) -> ControllerModel:
+    def from_transfer_function(
+        cls,
+        num: Sequence[float],
+        den: Sequence[float],
+        sample_time: float,
+        *,
+        u_min: float = -10.0,
+        u_max: float = 10.0,
+        name: str = "model",
+        source: str = "",
+        arx: tuple[Sequence[float], Sequence[float]] | None = None,
+        delay_steps: int = 0,
+        latency_steps: int = 0,
+    ) -> ControllerModel:
         """From a continuous G(s) [m/V]; the ARX part is its exact ZOH unless given."""
         a, b = zoh_arx(num, den, sample_time) if arx is None else (tuple(arx[0]), tuple(arx[1]))
-        return cls(sample_time=float(sample_time), num=tuple(num), den=tuple(den),
-                   arx_a=tuple(a), arx_b=tuple(b), u_min=float(u_min), u_max=float(u_max),
-                   name=name, source=source, delay_steps=delay_steps,
-                   latency_steps=latency_steps)
+        return cls(
+            sample_time=float(sample_time),
+            num=tuple(num),
+            den=tuple(den),
+            arx_a=tuple(a),
+            arx_b=tuple(b),
+            u_min=float(u_min),
+            u_max=float(u_max),
+            name=name,
+            source=source,
+            delay_steps=delay_steps,
+            latency_steps=latency_steps,
+        )
 
     @classmethod
     def from_plant(cls, desc: Any, sample_time: float | None = None) -> ControllerModel:
@@ -199,13 +224,19 @@ class ControllerModel:
         dt = float(desc.sample_time if sample_time is None else sample_time)
         u_min, u_max = _command_limits(desc)
         delay = getattr(desc, "delay", None)
-        steps = int(round(float(getattr(delay, "time", 0.0) or 0.0) / dt)) if delay else 0
+        steps = round(float(getattr(delay, "time", 0.0) or 0.0) / dt) if delay else 0
         num_t = tuple(float(v) for v in np.atleast_1d(num))
         den_t = tuple(float(v) for v in np.atleast_1d(den))
-        return cls.from_transfer_function(num_t, den_t, dt, u_min=u_min, u_max=u_max,
-                                          name=str(getattr(desc, "name", "plant")),
-                                          source=f"from_plant({getattr(desc, 'name', '?')})",
-                                          delay_steps=steps)
+        return cls.from_transfer_function(
+            num_t,
+            den_t,
+            dt,
+            u_min=u_min,
+            u_max=u_max,
+            name=str(getattr(desc, "name", "plant")),
+            source=f"from_plant({getattr(desc, 'name', '?')})",
+            delay_steps=steps,
+        )
 
     # -- derived quantities -------------------------------------------------------------
     @property
@@ -231,7 +262,7 @@ class ControllerModel:
         """Zeros of b_1 z^{m-1} + ... + b_m; |z| >= 1 means non-minimum phase (ch. 7)."""
         if len(self.arx_b) < 2:
             return np.zeros(0)
-        return np.roots(np.asarray(self.arx_b, dtype=float))
+        return np.asarray(np.roots(np.asarray(self.arx_b, dtype=float)))
 
     def second_order(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """Dominant second-order G(s) = K w^2/(s^2 + 2 z w s + w^2) with the full DC gain.
@@ -258,7 +289,7 @@ class ControllerModel:
 
     def replace(self, **changes: Any) -> ControllerModel:
         """A copy with some fields changed (validated again)."""
-        data = {f: getattr(self, f) for f in self.__slots__}  # type: ignore[attr-defined]
+        data = {f: getattr(self, f) for f in self.__slots__}
         data.update(changes)
         return ControllerModel(**data)
 
@@ -276,8 +307,16 @@ def _command_limits(desc: Any) -> tuple[float, float]:
 
 # -- YAML ---------------------------------------------------------------------------------
 
-_MODEL_KEYS = {"name", "sample_time", "continuous", "arx", "limits", "source", "delay_steps",
-               "latency_steps"}
+_MODEL_KEYS = {
+    "name",
+    "sample_time",
+    "continuous",
+    "arx",
+    "limits",
+    "source",
+    "delay_steps",
+    "latency_steps",
+}
 
 
 def model_from_mapping(data: Mapping[str, Any], source: str = "<mapping>") -> ControllerModel:
@@ -287,8 +326,10 @@ def model_from_mapping(data: Mapping[str, Any], source: str = "<mapping>") -> Co
         raise ConfigError(msg)
     unknown = sorted(set(data) - _MODEL_KEYS)
     if unknown:
-        msg = (f"{source}: unknown key(s) {', '.join(unknown)}; "
-               f"allowed: {', '.join(sorted(_MODEL_KEYS))}")
+        msg = (
+            f"{source}: unknown key(s) {', '.join(unknown)}; "
+            f"allowed: {', '.join(sorted(_MODEL_KEYS))}"
+        )
         raise ConfigError(msg)
     for key in ("sample_time", "continuous"):
         if key not in data:
@@ -321,10 +362,17 @@ def model_from_mapping(data: Mapping[str, Any], source: str = "<mapping>") -> Co
         arx_ab = (_floats("arx.a", arx["a"], source), _floats("arx.b", arx["b"], source))
     try:
         return ControllerModel.from_transfer_function(
-            num, den, dt, u_min=float(limits.get("u_min", -10.0)),
-            u_max=float(limits.get("u_max", 10.0)), name=str(data.get("name", "model")),
-            source=str(data.get("source", source)), arx=arx_ab,
-            delay_steps=data.get("delay_steps", 0), latency_steps=data.get("latency_steps", 0))
+            num,
+            den,
+            dt,
+            u_min=float(limits.get("u_min", -10.0)),
+            u_max=float(limits.get("u_max", 10.0)),
+            name=str(data.get("name", "model")),
+            source=str(data.get("source", source)),
+            arx=arx_ab,
+            delay_steps=data.get("delay_steps", 0),
+            latency_steps=data.get("latency_steps", 0),
+        )
     except ConfigError:
         raise
     except (ModelError, TypeError, ValueError) as exc:
@@ -378,8 +426,10 @@ def load_controller_config(path: str | Path) -> tuple[ControllerModel, dict[str,
         raise ConfigError(msg)
     unknown = sorted(set(data) - {"model", "controllers", "experiment", "variants"})
     if unknown:
-        msg = (f"{path}: unknown key(s) {', '.join(unknown)}; "
-               "allowed: controllers, experiment, model, variants")
+        msg = (
+            f"{path}: unknown key(s) {', '.join(unknown)}; "
+            "allowed: controllers, experiment, model, variants"
+        )
         raise ConfigError(msg)
     model = model_from_mapping(data["model"], source=f"{path}: model")
     gains = data.get("controllers", {}) or {}
@@ -389,8 +439,11 @@ def load_controller_config(path: str | Path) -> tuple[ControllerModel, dict[str,
     return model, {str(k): dict(v or {}) for k, v in gains.items()}
 
 
-def save_controller_model(model: ControllerModel, path: str | Path,
-                          controllers: Mapping[str, Mapping[str, Any]] | None = None) -> None:
+def save_controller_model(
+    model: ControllerModel,
+    path: str | Path,
+    controllers: Mapping[str, Mapping[str, Any]] | None = None,
+) -> None:
     """Write the model (and optionally gains) as YAML readable by load_controller_config."""
     doc: dict[str, Any] = {"model": model_to_mapping(model)}
     if controllers:

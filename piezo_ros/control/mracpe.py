@@ -28,6 +28,7 @@ Implementation choices (the book's gains and Table 9.1 are missing):
   excitation (a single sine does not excite all four directions) and the error grows.
 * u_d uses the one-sample preview x_d(t_{k+1}) like the repository's other laws.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -56,8 +57,9 @@ class MRACPEParams:
         for name in ("ref_frequency", "ref_damping", "q_ratio"):
             object.__setattr__(self, name, check_positive(name, getattr(self, name)))
         for name in ("eps", "adapt_rate", "gain_band", "leakage"):
-            object.__setattr__(self, name,
-                               check_positive(name, getattr(self, name), allow_zero=True))
+            object.__setattr__(
+                self, name, check_positive(name, getattr(self, name), allow_zero=True)
+            )
 
 
 class MRACPE(ControllerBase):
@@ -65,8 +67,16 @@ class MRACPE(ControllerBase):
 
     kind = ControllerKind.MRACPE
 
-    def __init__(self, params: MRACPEParams, alpha1: float, alpha0: float, beta0: float,
-                 dt: float, u_min: float, u_max: float) -> None:
+    def __init__(
+        self,
+        params: MRACPEParams,
+        alpha1: float,
+        alpha0: float,
+        beta0: float,
+        dt: float,
+        u_min: float,
+        u_max: float,
+    ) -> None:
         super().__init__(u_min, u_max)
         self.params = params
         self.alpha1 = check_finite("alpha1", alpha1)
@@ -79,10 +89,11 @@ class MRACPE(ControllerBase):
         self.b0 = self.a0
         a = np.array([[0.0, 1.0], [-self.a0, -self.a1]])
         q = np.diag([self.a0 * self.a0, params.q_ratio * self.a0])
-        p = linalg.solve_continuous_lyapunov(a.T, -q)                           # (9.15)
+        p = linalg.solve_continuous_lyapunov(a.T, -q)  # (9.15)
         self.p12, self.p22 = float(p[0, 1]), float(p[1, 1])
-        self.k_star = np.array([self.b0 / beta0, (alpha0 - self.a0) / beta0,
-                                (alpha1 - self.a1) / beta0, -1.0 / beta0])
+        self.k_star = np.array(
+            [self.b0 / beta0, (alpha0 - self.a0) / beta0, (alpha1 - self.a1) / beta0, -1.0 / beta0]
+        )
         u_span = u_max - u_min
         x_span = beta0 / alpha0 * u_span if alpha0 > 0 else u_span
         phi_ref = np.array([u_span, x_span, w * x_span, beta0 * u_span])
@@ -104,28 +115,29 @@ class MRACPE(ControllerBase):
         self._r1: float | None = None
         self._rd1 = 0.0
 
-    def _compute(self, r: float, y: float, r_next: float
-                 ) -> tuple[float, float, float, float, float]:
+    def _compute(
+        self, r: float, y: float, r_next: float
+    ) -> tuple[float, float, float, float, float]:
         t = self.dt
-        xd = (y - self._x1) / t                                                  # (9.6)
+        xd = (y - self._x1) / t  # (9.6)
         xdd = (xd - self._xd1) / t
         f_hat = xdd + self.alpha1 * xd + self.alpha0 * y - self.beta0 * self._u_last  # (9.8)
         r1 = r if self._r1 is None else self._r1
         rd = (r - r1) / t
         rd_next = (r_next - r) / t
         rdd = (rd_next - (rd if self._r1 is not None else rd_next)) / t
-        u_d = (rdd + self.a1 * rd_next + self.a0 * r_next) / self.b0             # (9.32)
-        e = y - r                                                                 # (9.11)
-        e_hat = self.p12 * e + self.p22 * (xd - rd)                               # (9.16)
+        u_d = (rdd + self.a1 * rd_next + self.a0 * r_next) / self.b0  # (9.32)
+        e = y - r  # (9.11)
+        e_hat = self.p12 * e + self.p22 * (xd - rd)  # (9.16)
         k = self.k
         clipped = False
-        if abs(e) > self.params.eps:                                             # (9.27)-(9.30)
+        if abs(e) > self.params.eps:  # (9.27)-(9.30)
             phi = np.array([u_d, y, xd, f_hat])
             leak = self.params.leakage * (k - self.k_star)
-            k_free = k - t * (self.eta * e_hat * phi + leak)                      # (9.18)-(9.21)
+            k_free = k - t * (self.eta * e_hat * phi + leak)  # (9.18)-(9.21)
             k = np.clip(k_free, self.k_lo, self.k_hi)
             clipped = bool(np.any(k != k_free))
-        u = k[0] * u_d + k[1] * y + k[2] * xd + k[3] * f_hat                    # (9.17)
+        u = k[0] * u_d + k[1] * y + k[2] * xd + k[3] * f_hat  # (9.17)
         self._pend = (k, y, xd, r, rd, clipped)
         return u, e_hat, u, 0.0, f_hat
 

@@ -12,6 +12,7 @@ The one-step-delayed disturbance inside the observers uses the matched, output-b
 f_{k-1} = B (CB)^-1 (y_k - C A X_hat_{k-1} - CB u_{k-1}) (digest ch. 4-5, sec. 2.8 (ii)): the
 recursive state-difference form is unstable with the placed gains.  All units SI.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -131,8 +132,16 @@ class _ObserverBase(ControllerBase):
     cost more than the whole law at 10 kHz.
     """
 
-    def __init__(self, a: np.ndarray, b: np.ndarray, c: np.ndarray, poles: Sequence[float],
-                 dt: float, u_min: float, u_max: float) -> None:
+    def __init__(
+        self,
+        a: np.ndarray,
+        b: np.ndarray,
+        c: np.ndarray,
+        poles: Sequence[float],
+        dt: float,
+        u_min: float,
+        u_max: float,
+    ) -> None:
         super().__init__(u_min, u_max)
         if a.shape != (2, 2) or not np.array_equal(c, [1.0, 0.0]):
             msg = "the ch. 4/5 controllers need a second-order model in [x, x'] coordinates"
@@ -151,8 +160,8 @@ class _ObserverBase(ControllerBase):
         self._a21, self._a22 = float(a[1, 0]), float(a[1, 1])
         self._b1, self._b2 = float(b[0]), float(b[1])
         self._l1, self._l2 = float(self.l_gain[0]), float(self.l_gain[1])
-        self._xh = (0.0, 0.0)         # X_hat_k (predicted at k-1)
-        self._xh_prev = (0.0, 0.0)    # X_hat_{k-1}
+        self._xh = (0.0, 0.0)  # X_hat_k (predicted at k-1)
+        self._xh_prev = (0.0, 0.0)  # X_hat_{k-1}
 
     def _seed_observer(self, y: float, u_last: float) -> None:
         # Static equilibrium for u_last: X = [y, 0]; the disturbance takes up the rest.
@@ -164,14 +173,25 @@ class _ObserverBase(ControllerBase):
         x1, x2 = self._xh_prev
         return y - (self._a11 * x1 + self._a12 * x2) - self._b1 * self._u_last
 
-    def _propagate(self, u: float, f_scale: float, y_tilde: float, extra: tuple[float, float]
-                   ) -> None:
+    def _propagate(
+        self, u: float, f_scale: float, y_tilde: float, extra: tuple[float, float]
+    ) -> None:
         """X_hat_{k+1} = A X_hat_k + B u_k + f_{k-1} + L y~_k + extra  (4.71), (5.43)."""
         x1, x2 = self._xh
-        n1 = (self._a11 * x1 + self._a12 * x2 + self._b1 * (u + f_scale)
-              + self._l1 * y_tilde + extra[0])
-        n2 = (self._a21 * x1 + self._a22 * x2 + self._b2 * (u + f_scale)
-              + self._l2 * y_tilde + extra[1])
+        n1 = (
+            self._a11 * x1
+            + self._a12 * x2
+            + self._b1 * (u + f_scale)
+            + self._l1 * y_tilde
+            + extra[0]
+        )
+        n2 = (
+            self._a21 * x1
+            + self._a22 * x2
+            + self._b2 * (u + f_scale)
+            + self._l2 * y_tilde
+            + extra[1]
+        )
         self._xh_prev = self._xh
         self._xh = (n1, n2)
 
@@ -181,13 +201,21 @@ class StateSMC(_ObserverBase):
 
     kind = ControllerKind.MPDTSMC
 
-    def __init__(self, params: MPDTSMCParams, a: np.ndarray, b: np.ndarray, c: np.ndarray,
-                 dt: float, u_min: float, u_max: float) -> None:
+    def __init__(
+        self,
+        params: MPDTSMCParams,
+        a: np.ndarray,
+        b: np.ndarray,
+        c: np.ndarray,
+        dt: float,
+        u_min: float,
+        u_max: float,
+    ) -> None:
         super().__init__(a, b, c, params.observer_poles, dt, u_min, u_max)
         self.params = params
         g = np.asarray(params.g)
         k_i = np.asarray(params.k_i)
-        ga = g + k_i                                              # (4.28)
+        ga = g + k_i  # (4.28)
         self.gab = float(ga @ b)
         if self.gab == 0.0:
             msg = "Ga B = 0: choose G, K_I with Ga B != 0 (4.27)"
@@ -206,7 +234,10 @@ class StateSMC(_ObserverBase):
         self._e_prev = (0.0, 0.0)
         self._d_prev = (0.0, 0.0)
         self._first = True
-        self._pending: tuple[object, ...] | None = None
+        self._pending: (
+            tuple[float, tuple[float, float], tuple[float, float], tuple[float, float], float]
+            | None
+        ) = None
 
     def _reseed(self, y: float, u_last: float) -> None:
         self._seed_observer(y, u_last)
@@ -215,18 +246,19 @@ class StateSMC(_ObserverBase):
         self._d_prev = (0.0, 0.0)
         self._first = True
 
-    def _compute(self, r: float, y: float, r_next: float
-                 ) -> tuple[float, float, float, float, float]:
+    def _compute(
+        self, r: float, y: float, r_next: float
+    ) -> tuple[float, float, float, float, float]:
         cf = self._cf_delayed(y)
         x1, x2 = self._xh
-        e1 = x1 - r                                               # (4.21) with the estimate,
-        e2 = x2 - (r_next - r) * self._inv_dt                     # X_d = [x_d, x_d']
+        e1 = x1 - r  # (4.21) with the estimate,
+        e2 = x2 - (r_next - r) * self._inv_dt  # X_d = [x_d, x_d']
         xi1, xi2 = self._xi
         if self._integrate_allowed(-(self._k1 * e1 + self._k2 * e2)):
-            xi1 += e1                                             # (4.24)
+            xi1 += e1  # (4.24)
             xi2 += e2
         ge = self._g1 * e1 + self._g2 * e2
-        s = ge + self._k1 * xi1 + self._k2 * xi2                  # (4.22)
+        s = ge + self._k1 * xi1 + self._k2 * xi2  # (4.22)
         # (4.29): d_{k-1} = E_k - A E_{k-1} - B u_{k-1}; after a reset E_{k-1} := E_k (at rest
         # this gives d = -B u_last, so the law continues from the last command).
         p1, p2 = (e1, e2) if self._first else self._e_prev
@@ -238,17 +270,17 @@ class StateSMC(_ObserverBase):
         # (4.27)/(4.30) with S_k - K_I xi_k = G E_k:
         u_eq = (ge - (self._gaa1 * e1 + self._gaa2 * e2) - ga_d) / self.gab
         if self._predictive:
-            ga_eps = ga_d - (self._ga1 * q1 + self._ga2 * q2)     # Ga epsilon_{k-1} (4.63)
-            u_rl = -(self.gamma1 * s + self.gamma2 * ga_eps)      # (4.64)
+            ga_eps = ga_d - (self._ga1 * q1 + self._ga2 * q2)  # Ga epsilon_{k-1} (4.63)
+            u_rl = -(self.gamma1 * s + self.gamma2 * ga_eps)  # (4.64)
         else:
-            u_rl = -self.ga_ks * sat(s, self._delta) / self.gab   # (4.38), (4.47)
+            u_rl = -self.ga_ks * sat(s, self._delta) / self.gab  # (4.38), (4.47)
         self._pending = (cf, (xi1, xi2), (e1, e2), (d1, d2), y - x1)
         return u_eq + u_rl, s, u_eq, u_rl, cf
 
     def _commit(self, u: float) -> None:
         assert self._pending is not None
         cf, xi, e, d, y_tilde = self._pending
-        self._propagate(u, cf / self.cb, y_tilde, (0.0, 0.0))    # (4.71)
+        self._propagate(u, cf / self.cb, y_tilde, (0.0, 0.0))  # (4.71)
         self._xi = xi
         self._e_prev = e
         self._d_prev = d
@@ -261,13 +293,22 @@ class OutputIntegralSMC(_ObserverBase):
 
     kind = ControllerKind.MPOIDSMC
 
-    def __init__(self, params: MPOIDSMCParams, a: np.ndarray, b: np.ndarray, c: np.ndarray,
-                 dt: float, u_min: float, u_max: float) -> None:
+    def __init__(
+        self,
+        params: MPOIDSMCParams,
+        a: np.ndarray,
+        b: np.ndarray,
+        c: np.ndarray,
+        dt: float,
+        u_min: float,
+        u_max: float,
+    ) -> None:
         super().__init__(a, b, c, params.observer_poles, dt, u_min, u_max)
         self.params = params
-        self.om = params.g + params.k_i                           # (5.14)
-        self.gamma1, self.gamma2 = predictive_gains(self.om * self.cb, params.horizon,
-                                                    params.weight)
+        self.om = params.g + params.k_i  # (5.14)
+        self.gamma1, self.gamma2 = predictive_gains(
+            self.om * self.cb, params.horizon, params.weight
+        )
         self._ko1, self._ko2 = (float(v) for v in params.ko)
         self._g = params.g
         self._ki = params.k_i
@@ -285,21 +326,22 @@ class OutputIntegralSMC(_ObserverBase):
         self._first = True
         self._cd_prev = 0.0
 
-    def _compute(self, r: float, y: float, r_next: float
-                 ) -> tuple[float, float, float, float, float]:
-        cd = self._cf_delayed(y)                                  # C d_{k-1} (5.15)
+    def _compute(
+        self, r: float, y: float, r_next: float
+    ) -> tuple[float, float, float, float, float]:
+        cd = self._cf_delayed(y)  # C d_{k-1} (5.15)
         cd_prev = cd if self._first else self._cd_prev
-        e = y - r                                                 # (5.8): measured output
-        xi = self._xi + e if self._integrate_allowed(-e) else self._xi   # (5.11)
-        s = self._g * e + self._ki * xi                           # (5.9)
+        e = y - r  # (5.8): measured output
+        xi = self._xi + e if self._integrate_allowed(-e) else self._xi  # (5.11)
+        s = self._g * e + self._ki * xi  # (5.9)
         x1, x2 = self._xh
         ca_x = self._a11 * x1 + self._a12 * x2
         # (5.16): u = (Omega CB)^-1 [S - Omega C A X - Omega C d + Omega R_{k+1} - K_I xi]
         u_eq = (self._g * e + self.om * (r_next - ca_x - cd)) * self._inv_omcb
         u_rl = 0.0
         if self._predictive:
-            u_rl = -(self.gamma1 * s + self.gamma2 * self.om * (cd - cd_prev))   # (5.37)
-        self._pending = (y - x1, xi, cd)                          # y~_k (5.44)
+            u_rl = -(self.gamma1 * s + self.gamma2 * self.om * (cd - cd_prev))  # (5.37)
+        self._pending = (y - x1, xi, cd)  # y~_k (5.44)
         return u_eq + u_rl, s, u_eq, u_rl, cd
 
     def _commit(self, u: float) -> None:

@@ -5,6 +5,7 @@ u_k = u_{k-1} + K_P (e_k - e_{k-1}) + K_I e_k + K_D (e_k - 2 e_{k-1} + e_{k-2}),
 The stored u_{k-1} is the *applied* (limited) command, so the implicit integrator cannot wind
 up, and any controller that hands over its last command is continued without a jump.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -34,8 +35,13 @@ class PIDParams:
 class IncrementalPID(ControllerBase):
     """Incremental PID (7.58); ``kind`` is PID or FORCE_PID (same law, different signal)."""
 
-    def __init__(self, params: PIDParams, u_min: float, u_max: float,
-                 kind: ControllerKind = ControllerKind.PID) -> None:
+    def __init__(
+        self,
+        params: PIDParams,
+        u_min: float,
+        u_max: float,
+        kind: ControllerKind = ControllerKind.PID,
+    ) -> None:
         super().__init__(u_min, u_max)
         self.params = params
         self.kind = kind
@@ -47,12 +53,13 @@ class IncrementalPID(ControllerBase):
         self._e1 = 0.0
         self._e2 = 0.0
 
-    def _compute(self, r: float, y: float, r_next: float
-                 ) -> tuple[float, float, float, float, float]:
+    def _compute(
+        self, r: float, y: float, r_next: float
+    ) -> tuple[float, float, float, float, float]:
         p = self.params
         e = r - y
         e1 = self._e1
-        du = p.kp * (e - e1) + p.ki * e + p.kd * (e - 2.0 * e1 + self._e2)   # (7.58)
+        du = p.kp * (e - e1) + p.ki * e + p.kd * (e - 2.0 * e1 + self._e2)  # (7.58)
         self._pending_e = e
         u = self._u_last + du
         return u, 0.0, u, 0.0, 0.0

@@ -6,6 +6,7 @@ The book's trajectories are "0 -> A" swings: ch. 4 ``x_d = 10 - 10 cos(2 pi 2 t)
 phase: r = offset + amplitude * sin(2 pi f t + phase); ``book_sine(range_m, f)`` gives the
 cosine swing from 0.
 """
+
 from __future__ import annotations
 
 import math
@@ -48,6 +49,7 @@ def _wrap(f: Callable[[np.ndarray], np.ndarray]) -> Reference:
         arr = np.asarray(t, dtype=float)
         out = f(arr)
         return float(out) if arr.ndim == 0 else out
+
     return r
 
 
@@ -75,6 +77,7 @@ def triangle(amplitude: float, frequency: float, offset: float = 0.0) -> Referen
     def tri(t: np.ndarray) -> np.ndarray:
         # sawtooth(width=0.5) rises from -1 at phase 0 to +1 at pi: start a quarter in, at 0
         return o + a * signal.sawtooth(2.0 * math.pi * f * t + 0.5 * math.pi, width=0.5)
+
     return _wrap(tri)
 
 
@@ -86,8 +89,9 @@ def step(amplitude: float, time: float = 0.0, offset: float = 0.0) -> Reference:
     return _wrap(lambda t: np.where(t >= t0, o + a, o))
 
 
-def ramp(slope: float, start: float = 0.0, offset: float = 0.0, stop: float | None = None
-         ) -> Reference:
+def ramp(
+    slope: float, start: float = 0.0, offset: float = 0.0, stop: float | None = None
+) -> Reference:
     """offset until start, then slope [m/s] * (t - start), held after stop [s] when given."""
     k = _num("slope", slope)
     t0 = _num("start", start)
@@ -99,8 +103,12 @@ def ramp(slope: float, start: float = 0.0, offset: float = 0.0, stop: float | No
     return _wrap(lambda t: o + k * (np.clip(t, t0, t1) - t0))
 
 
-def multisine(amplitudes: Sequence[float], frequencies: Sequence[float],
-              phases: Sequence[float] | None = None, offset: float = 0.0) -> Reference:
+def multisine(
+    amplitudes: Sequence[float],
+    frequencies: Sequence[float],
+    phases: Sequence[float] | None = None,
+    offset: float = 0.0,
+) -> Reference:
     """offset + sum_i a_i sin(2 pi f_i t + phi_i) [m] (phases default to Schroeder phases)."""
     a = np.array([_num("amplitudes[i]", v) for v in amplitudes])
     f = np.array([_num("frequencies[i]", v, positive=True) for v in frequencies])
@@ -118,8 +126,10 @@ def multisine(amplitudes: Sequence[float], frequencies: Sequence[float],
     o = _num("offset", offset)
 
     def ms(t: np.ndarray) -> np.ndarray:
-        return o + np.sum(a[:, None] * np.sin(2.0 * np.pi * f[:, None] * t.reshape(1, -1)
-                                              + ph[:, None]), axis=0).reshape(t.shape)
+        return o + np.sum(
+            a[:, None] * np.sin(2.0 * np.pi * f[:, None] * t.reshape(1, -1) + ph[:, None]), axis=0
+        ).reshape(t.shape)
+
     return _wrap(ms)
 
 
@@ -143,11 +153,17 @@ def table(times: Sequence[float], values: Sequence[float], repeat: bool = False)
         if repeat and period > 0.0:
             tq = tt[0] + np.mod(t - tt[0], period)
         return np.interp(tq, tt, vv)
+
     return _wrap(tab)
 
 
-def _csv(path: str | Path, column: int | str = 1, time_column: int | str = 0,
-         scale: float = 1.0, repeat: bool = False) -> Reference:
+def _csv(
+    path: str | Path,
+    column: int | str = 1,
+    time_column: int | str = 0,
+    scale: float = 1.0,
+    repeat: bool = False,
+) -> Reference:
     """Table from a CSV file (header optional); ``scale`` converts the values to metres."""
     p = Path(path)
     try:
@@ -179,6 +195,7 @@ def _csv(path: str | Path, column: int | str = 1, time_column: int | str = 0,
             msg = f"reference: {str(p)!r} has no column {col!r}"
             raise ConfigError(msg)
         return header.index(col)
+
     ti, vi = idx(time_column), idx(column)
     try:
         tt = [float(r[ti]) for r in rows]

@@ -3,6 +3,7 @@
 Pure numpy/scipy, no rclpy.  ``identify(u, y, dt)`` fits both models; its result becomes a
 ``ControllerModel`` with ``to_controller_model``.
 """
+
 from __future__ import annotations
 
 from piezo_ros.ident.arx import ArxCandidate, ArxFit, fit_arx, select_arx, simulate_arx

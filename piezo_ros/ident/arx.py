@@ -6,6 +6,7 @@ y_k + a_1 y_{k-1} + ... + a_n y_{k-n} = b_1 u_{k-1} + ... + b_m u_{k-m} + c + e_
 disturbance estimate absorbs it.  Orders are chosen by the free-run simulation error on a held-out
 tail of the data (default) or by AIC on the one-step residuals of the fitting span.
 """
+
 from __future__ import annotations
 
 import math
@@ -54,21 +55,25 @@ class ArxFit:
         """One line: orders, score, zeros (minimum phase matters for IODSMC)."""
         zeros = np.roots(self.b) if len(self.b) > 1 else np.zeros(0)
         mp = "minimum phase" if np.all(np.abs(zeros) < 1.0) else "NON-minimum phase"
-        return (f"ARX(n={self.n}, m={self.m}) by {self.criterion}: hold-out NRMSE "
-                f"{self.holdout_nrmse:.4g}, AIC {self.aic:.1f}, DC gain {self.dc_gain * 1e6:.4g} um/V, {mp}")
+        return (
+            f"ARX(n={self.n}, m={self.m}) by {self.criterion}: hold-out NRMSE "
+            f"{self.holdout_nrmse:.4g}, AIC {self.aic:.1f}, "
+            f"DC gain {self.dc_gain * 1e6:.4g} um/V, {mp}"
+        )
 
 
 def _regressors(u: np.ndarray, y: np.ndarray, n: int, m: int) -> tuple[np.ndarray, np.ndarray]:
     k0 = max(n, m)
     rows = y.size - k0
-    cols = [-y[k0 - i: k0 - i + rows] for i in range(1, n + 1)]
-    cols += [u[k0 - j: k0 - j + rows] for j in range(1, m + 1)]
+    cols = [-y[k0 - i : k0 - i + rows] for i in range(1, n + 1)]
+    cols += [u[k0 - j : k0 - j + rows] for j in range(1, m + 1)]
     cols.append(np.ones(rows))
     return np.column_stack(cols), y[k0:]
 
 
-def fit_arx(u: Float1D, y: Float1D, n: int, m: int, rows: np.ndarray | None = None
-            ) -> tuple[tuple[float, ...], tuple[float, ...], float, float]:
+def fit_arx(
+    u: Float1D, y: Float1D, n: int, m: int, rows: np.ndarray | None = None
+) -> tuple[tuple[float, ...], tuple[float, ...], float, float]:
     """Least-squares ARX(n, m): returns (a, b, offset, residual variance).
 
     ``rows`` optionally selects the equation rows (sample indices k >= max(n, m)) to fit on.
@@ -93,12 +98,17 @@ def fit_arx(u: Float1D, y: Float1D, n: int, m: int, rows: np.ndarray | None = No
     theta = theta / scale
     res = target - phi @ theta
     a = tuple(float(v) for v in theta[:n])
-    b = tuple(float(v) for v in theta[n:n + m])
+    b = tuple(float(v) for v in theta[n : n + m])
     return a, b, float(theta[-1]), float(np.mean(res * res))
 
 
-def simulate_arx(a: Iterable[float], b: Iterable[float], u: Float1D, y0: Float1D | None = None,
-                 offset: float = 0.0) -> Float1D:
+def simulate_arx(
+    a: Iterable[float],
+    b: Iterable[float],
+    u: Float1D,
+    y0: Float1D | None = None,
+    offset: float = 0.0,
+) -> Float1D:
     """Free-run simulation of the ARX model for command u (initial outputs y0, default 0)."""
     a_arr = np.asarray(tuple(a), dtype=float)
     b_arr = np.asarray(tuple(b), dtype=float)
@@ -112,14 +122,19 @@ def simulate_arx(a: Iterable[float], b: Iterable[float], u: Float1D, y0: Float1D
     y[:k0] = np.asarray(y0, dtype=float)[:k0]
     # from k0 on: the recursion with the first k0 samples as its past (lfiltic), plus the
     # constant offset's response from rest (superposition)
-    zi = signal.lfiltic(num, den, y[k0 - 1::-1], u[k0 - 1::-1])
+    zi = signal.lfiltic(num, den, y[k0 - 1 :: -1], u[k0 - 1 :: -1])
     rest = np.full(u.size - k0, offset)
     y[k0:] = signal.lfilter(num, den, u[k0:], zi=zi)[0] + signal.lfilter([1.0], den, rest)
     return y
 
 
-def select_arx(u: Float1D, y: Float1D, orders: Iterable[tuple[int, int]] | None = None,
-               criterion: str = "holdout", holdout: float = 0.5) -> ArxFit:
+def select_arx(
+    u: Float1D,
+    y: Float1D,
+    orders: Iterable[tuple[int, int]] | None = None,
+    criterion: str = "holdout",
+    holdout: float = 0.5,
+) -> ArxFit:
     """Fit every (n, m) in ``orders`` on half the data; choose the best; refit on all data.
 
     The data are cut into 20 blocks; even blocks are fitted, odd blocks (their first
@@ -141,8 +156,11 @@ def select_arx(u: Float1D, y: Float1D, orders: Iterable[tuple[int, int]] | None 
     if not 0.05 <= holdout <= 0.5:
         msg = f"select_arx: holdout = {holdout!r}, must be in [0.05, 0.5]"
         raise IdentificationError(msg)
-    grid = list(orders) if orders is not None else [(n, m) for n in range(1, 7)
-                                                     for m in range(1, n + 1)]
+    grid = (
+        list(orders)
+        if orders is not None
+        else [(n, m) for n in range(1, 7) for m in range(1, n + 1)]
+    )
     # Interleaved blocks: fit on even blocks, free-run validate on odd blocks.  A contiguous
     # tail would hold other frequencies than the fit span for a swept sine.
     n_blocks = 20
@@ -170,9 +188,11 @@ def select_arx(u: Float1D, y: Float1D, orders: Iterable[tuple[int, int]] | None 
             lo = max(lo, k0)
             if hi - lo <= k0:
                 continue
-            with np.errstate(over="ignore", invalid="ignore"):   # unstable candidates
-                sim = simulate_arx(a, b, u[lo - k0:hi], y0=y[lo - k0:lo], offset=off)[k0:]
-            if not np.all(np.isfinite(sim)) or np.max(np.abs(sim)) > 1e3 * (np.max(np.abs(y)) + 1e-30):
+            with np.errstate(over="ignore", invalid="ignore"):  # unstable candidates
+                sim = simulate_arx(a, b, u[lo - k0 : hi], y0=y[lo - k0 : lo], offset=off)[k0:]
+            if not np.all(np.isfinite(sim)) or np.max(np.abs(sim)) > 1e3 * (
+                np.max(np.abs(y)) + 1e-30
+            ):
                 stable = False
                 break
             sq += float(np.sum((sim - y[lo:hi]) ** 2))
@@ -194,5 +214,14 @@ def select_arx(u: Float1D, y: Float1D, orders: Iterable[tuple[int, int]] | None 
     else:
         best = min(cands, key=lambda c: c.aic)
     a, b, off, _ = fit_arx(u, y, best.n, best.m)
-    return ArxFit(a=a, b=b, offset=off, n=best.n, m=best.m, criterion=criterion,
-                  holdout_nrmse=best.holdout_nrmse, aic=best.aic, candidates=tuple(cands))
+    return ArxFit(
+        a=a,
+        b=b,
+        offset=off,
+        n=best.n,
+        m=best.m,
+        criterion=criterion,
+        holdout_nrmse=best.holdout_nrmse,
+        aic=best.aic,
+        candidates=tuple(cands),
+    )

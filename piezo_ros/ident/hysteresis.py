@@ -13,6 +13,7 @@
   filtered position and its velocity, output the command, (gamma, sigma) by leave-one-out.
 * :func:`fit_lssvm_h` - ch. 3 LSSVM model of h (3.6), (3.8)-(3.15).
 """
+
 from __future__ import annotations
 
 import math
@@ -71,6 +72,7 @@ def prefilter(y: Any, dt: float, cutoff: float = 50.0, order: int = 4) -> np.nda
 
 # --------------------------------------------------------------------------- Bouc-Wen
 
+
 @dataclass(frozen=True)
 class BoucWenFit:
     """Identified Bouc-Wen (volts form): y'' + a1 y' + a0 y = a0 D (u - h)."""
@@ -83,13 +85,26 @@ class BoucWenFit:
 
     def to_mapping(self) -> dict[str, Any]:
         """The ``feedforward`` mapping of make_feedforward (type bouc_wen)."""
-        return {"type": "bouc_wen", "alpha": self.hysteresis.alpha,
-                "beta": self.hysteresis.beta, "gamma": self.hysteresis.gamma,
-                "gain": self.gain, "dynamic": self.a0 > 0.0}
+        return {
+            "type": "bouc_wen",
+            "alpha": self.hysteresis.alpha,
+            "beta": self.hysteresis.beta,
+            "gamma": self.hysteresis.gamma,
+            "gain": self.gain,
+            "dynamic": self.a0 > 0.0,
+        }
 
 
-def simulate_bouc_wen(u: Any, dt: float, gain: float, alpha: float, beta: float, gamma: float,
-                      a1: float = 0.0, a0: float = 0.0) -> np.ndarray:
+def simulate_bouc_wen(
+    u: Any,
+    dt: float,
+    gain: float,
+    alpha: float,
+    beta: float,
+    gamma: float,
+    a1: float = 0.0,
+    a0: float = 0.0,
+) -> np.ndarray:
     """Forward model output for a held (ZOH) input sequence from rest (y_k before u_k acts)."""
     ua = np.asarray(u, dtype=float)
     w = ua - bouc_wen_h(ua, 0.0, 0.0, alpha, beta, gamma)
@@ -99,8 +114,9 @@ def simulate_bouc_wen(u: Any, dt: float, gain: float, alpha: float, beta: float,
     return np.asarray(signal.lfilter(np.ravel(numd), dend, w), dtype=float)
 
 
-def fit_bouc_wen(u: Any, y: Any, dt: float, a1: float = 0.0, a0: float = 0.0,
-                 starts: int = 6) -> BoucWenFit:
+def fit_bouc_wen(
+    u: Any, y: Any, dt: float, a1: float = 0.0, a0: float = 0.0, starts: int = 6
+) -> BoucWenFit:
     """(D, alpha, beta, gamma) minimising (2.3) with the dynamics (a1, a0) fixed.
 
     beta = |gamma| + exp(p) keeps the loop bounded; alpha >= 0.  Starts spread over the
@@ -123,20 +139,29 @@ def fit_bouc_wen(u: Any, y: Any, dt: float, a1: float = 0.0, a0: float = 0.0,
         ratio = -0.9 + 1.8 * i / max(starts - 1, 1)
         beta0 = 3.0 / span
         p0 = np.array([d0, 0.3, ratio * beta0, math.log(beta0 * (1 - abs(ratio)) + 1e-3 / span)])
-        res = optimize.least_squares(resid, p0, bounds=([-np.inf, 0.0, -np.inf, -30.0],
-                                                         [np.inf, 5.0, np.inf, 30.0]),
-                                     x_scale=np.array([abs(d0), 0.1, beta0, 1.0]),
-                                     max_nfev=400)
+        res = optimize.least_squares(
+            resid,
+            p0,
+            bounds=([-np.inf, 0.0, -np.inf, -30.0], [np.inf, 5.0, np.inf, 30.0]),
+            x_scale=np.array([abs(d0), 0.1, beta0, 1.0]),
+            max_nfev=400,
+        )
         if best is None or res.cost < best.cost:
             best = res
     d, alpha, g, lp = best.x
     beta = abs(g) + math.exp(lp)
     err = model(best.x) - ya
-    return BoucWenFit(BoucWen(float(alpha), float(beta), float(g)), float(d), float(a1),
-                      float(a0), float(np.sqrt(np.mean(err * err))))
+    return BoucWenFit(
+        BoucWen(float(alpha), float(beta), float(g)),
+        float(d),
+        float(a1),
+        float(a0),
+        float(np.sqrt(np.mean(err * err))),
+    )
 
 
 # --------------------------------------------------------------------------- MPI
+
 
 def fit_mpi(u: Any, y: Any, n: int = 12, m: int = 6) -> ModifiedPI:
     """MPI (2.10) from (u, y) via the error model (2.40) with thresholds (2.38)-(2.39).
@@ -148,9 +173,9 @@ def fit_mpi(u: Any, y: Any, n: int = 12, m: int = 6) -> ModifiedPI:
     u_all, y_all = _check(u, y)
     ua = u_all[:-1]
     ya = 0.5 * (y_all[:-1] + y_all[1:])
-    r = tuple(i / (n + 1) * float(np.max(np.abs(ua))) for i in range(n + 1))      # (2.38)
-    ds = tuple(j / (m + 1) * float(np.max(np.abs(ya))) for j in range(m + 1))     # (2.39)
-    plays = PrandtlIshlinskii(r, (1.0,) * (n + 1)).plays(ua)                         # y0 = 0
+    r = tuple(i / (n + 1) * float(np.max(np.abs(ua))) for i in range(n + 1))  # (2.38)
+    ds = tuple(j / (m + 1) * float(np.max(np.abs(ya))) for j in range(m + 1))  # (2.39)
+    plays = PrandtlIshlinskii(r, (1.0,) * (n + 1)).plays(ua)  # y0 = 0
     dz = np.column_stack([ya if d == 0.0 else np.maximum(ya - d, 0.0) for d in ds])
     # (2.40): plays @ w_h - dz @ w*_s = 0 with w*_s0 = 1  ->  plays @ w_h - dz[:,1:] @ w = y
     a = np.hstack([plays, -dz[:, 1:]])
@@ -161,7 +186,7 @@ def fit_mpi(u: Any, y: Any, n: int = 12, m: int = 6) -> ModifiedPI:
     lo[0] = 1e-12
     sol = optimize.lsq_linear(a / scale, ya, bounds=(lo * scale, hi * scale)).x / scale
     w_h = tuple(float(v) for v in sol[: n + 1])
-    w_s_inv = (1.0, *(float(v) for v in sol[n + 1:]))
+    w_s_inv = (1.0, *(float(v) for v in sol[n + 1 :]))
     acc = np.cumsum(w_s_inv)
     if np.any(acc <= 0.0):
         msg = "fit_mpi: the inverse dead-zone slopes are not all positive; use smaller m"
@@ -171,6 +196,7 @@ def fit_mpi(u: Any, y: Any, n: int = 12, m: int = 6) -> ModifiedPI:
 
 
 # --------------------------------------------------------------------------- LSSVM
+
 
 def midpoints(y: Any, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(y, y', y'') at t_k + T/2 for k = 0..N-2: the instant the held command u_k targets.
@@ -184,12 +210,13 @@ def midpoints(y: Any, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _decimate_index(n: int, n_max: int) -> np.ndarray:
-    step = max(1, int(math.ceil(n / n_max)))
+    step = max(1, math.ceil(n / n_max))
     return np.arange(0, n, step)
 
 
-def fit_lssvm_inverse(u: Any, y: Any, dt: float, cutoff: float = 50.0, n_max: int = 500,
-                      **grid: Any) -> tuple[LSSVM, dict[str, float]]:
+def fit_lssvm_inverse(
+    u: Any, y: Any, dt: float, cutoff: float = 50.0, n_max: int = 500, **grid: Any
+) -> tuple[LSSVM, dict[str, float]]:
     """Inverse LSSVM: (y_f, y_f') -> u, y_f the zero-phase ``cutoff`` filtered position.
 
     Position and velocity are taken at the middle of each command's hold interval
@@ -202,8 +229,9 @@ def fit_lssvm_inverse(u: Any, y: Any, dt: float, cutoff: float = 50.0, n_max: in
     return select_lssvm(np.column_stack([ym[idx], vel[idx]]), ua[:-1][idx], **grid)
 
 
-def hysteresis_target(u: Any, y: Any, dt: float, a1: float, a0: float, b0: float,
-                      cutoff: float | None = 50.0) -> np.ndarray:
+def hysteresis_target(
+    u: Any, y: Any, dt: float, a1: float, a0: float, b0: float, cutoff: float | None = 50.0
+) -> np.ndarray:
     """h_k (3.6) = y'' + a1 y' + a0 y - b0 u_k at t_k + T/2, k = 0..N-2 (filtered y)."""
     ua, ya = _check(u, y)
     yf = ya if cutoff is None else prefilter(ya, dt, cutoff)
@@ -211,10 +239,18 @@ def hysteresis_target(u: Any, y: Any, dt: float, a1: float, a0: float, b0: float
     return acc + a1 * vel + a0 * ym - b0 * ua[:-1]
 
 
-def fit_lssvm_h(u: Any, y: Any, dt: float, a1: float, a0: float, b0: float,
-                orders: tuple[tuple[int, int], ...] = ((1, 1), (2, 2), (3, 3)),
-                cutoff: float | None = 50.0, n_max: int = 800, **grid: Any,
-                ) -> tuple[LSSVM, HysteresisRegressor, dict[str, float]]:
+def fit_lssvm_h(
+    u: Any,
+    y: Any,
+    dt: float,
+    a1: float,
+    a0: float,
+    b0: float,
+    orders: tuple[tuple[int, int], ...] = ((1, 1), (2, 2), (3, 3)),
+    cutoff: float | None = 50.0,
+    n_max: int = 800,
+    **grid: Any,
+) -> tuple[LSSVM, HysteresisRegressor, dict[str, float]]:
     """LSSVM of h (3.8)-(3.15) on the causal regressor [u_{k-1..k-m}, h_{k-1..k-l}].
 
     Trained series-parallel (measured h lags, (3.6)); the feed-forward then runs it on its
@@ -224,7 +260,7 @@ def fit_lssvm_h(u: Any, y: Any, dt: float, a1: float, a0: float, b0: float,
     ua, _ = _check(u, y)
     h = hysteresis_target(ua, y, dt, a1, a0, b0, cutoff)
     best: tuple[LSSVM, HysteresisRegressor, dict[str, float]] | None = None
-    for m, l in orders:  # noqa: E741 - the book's symbol
+    for m, l in orders:
         reg = HysteresisRegressor(m, l)
         x, target = reg.matrix(ua[:-1], h)
         idx = _decimate_index(target.size, n_max)

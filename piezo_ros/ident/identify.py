@@ -1,4 +1,5 @@
 """One call from a recording (t, command, position) to the controller model piezo-ident writes."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -29,9 +30,14 @@ class IdentResult:
     arx: ArxFit
     delay_steps: int = 0
 
-    def to_controller_model(self, u_min: float = -10.0, u_max: float = 10.0,
-                            sample_time: float | None = None, name: str = "identified",
-                            source: str = "piezo-ident") -> ControllerModel:
+    def to_controller_model(
+        self,
+        u_min: float = -10.0,
+        u_max: float = 10.0,
+        sample_time: float | None = None,
+        name: str = "identified",
+        source: str = "piezo-ident",
+    ) -> ControllerModel:
         """ControllerModel: continuous = the second-order fit, ARX = the selected ARX.
 
         If the controller runs at another rate than the recording, the ARX part is replaced by
@@ -44,18 +50,30 @@ class IdentResult:
             arx = (self.arx.a, self.arx.b)
         steps = self.delay_steps
         if abs(dt - self.sample_time) > 1e-12 * dt:
-            steps = int(round(self.delay_steps * self.sample_time / dt))
+            steps = round(self.delay_steps * self.sample_time / dt)
         return ControllerModel.from_transfer_function(
-            self.second_order.num, self.second_order.den, dt, u_min=u_min, u_max=u_max,
-            name=name, source=source, arx=arx, delay_steps=steps)
+            self.second_order.num,
+            self.second_order.den,
+            dt,
+            u_min=u_min,
+            u_max=u_max,
+            name=name,
+            source=source,
+            arx=arx,
+            delay_steps=steps,
+        )
 
     def summary(self) -> str:
         """Two lines for the terminal."""
-        return (f"{self.second_order.summary()}\n{self.arx.summary()}\n"
-                f"input delay: {self.delay_steps} sample(s) beyond the ZOH sample")
+        return (
+            f"{self.second_order.summary()}\n{self.arx.summary()}\n"
+            f"input delay: {self.delay_steps} sample(s) beyond the ZOH sample"
+        )
 
 
-def resample_uniform(t: Float1D, x: Float1D, dt: float | None = None) -> tuple[Float1D, Float1D, float]:
+def resample_uniform(
+    t: Float1D, x: Float1D, dt: float | None = None
+) -> tuple[Float1D, Float1D, float]:
     """Linear interpolation of (t, x) onto a uniform grid (median spacing unless ``dt``)."""
     t = np.asarray(t, dtype=float)
     x = np.asarray(x, dtype=float)
@@ -95,15 +113,25 @@ def estimate_delay(u: Float1D, y: Float1D, max_delay: int = 6) -> int:
         msg = "estimate_delay: no delay gives a usable ARX model"
         raise IdentificationError(msg)
     if best > 0.3:
-        msg = (f"estimate_delay: the best ARX model leaves {100 * best:.0f} % of the held-out "
-               "response unexplained (too little excitation for the noise); give the delay")
+        msg = (
+            f"estimate_delay: the best ARX model leaves {100 * best:.0f} % of the held-out "
+            "response unexplained (too little excitation for the noise); give the delay"
+        )
         raise IdentificationError(msg)
     return max(d for d, sc in enumerate(scores) if sc <= 1.05 * best + 1e-12)
 
 
-def identify(u: Float1D, y: Float1D, dt: float, *, band_hz: tuple[float, float] | None = None,
-             arx_orders: list[tuple[int, int]] | None = None, criterion: str = "holdout",
-             min_coherence: float = 0.6, delay: int | str = 0) -> IdentResult:
+def identify(
+    u: Float1D,
+    y: Float1D,
+    dt: float,
+    *,
+    band_hz: tuple[float, float] | None = None,
+    arx_orders: list[tuple[int, int]] | None = None,
+    criterion: str = "holdout",
+    min_coherence: float = 0.6,
+    delay: int | str = 0,
+) -> IdentResult:
     """FRF + second-order fit + ARX with order selection on uniformly sampled (u, y).
 
     ``delay`` is the extra input delay in samples, or "auto" (:func:`estimate_delay`); the

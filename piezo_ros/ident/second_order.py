@@ -6,6 +6,7 @@ response, (4.76).  Here the FRF is the H1 estimate P_yu/P_uu (Welch), and the mo
 is evaluated through its exact ZOH discretisation, so the sampling (the ZOH phase lag) does not
 bias the fitted damping.
 """
+
 from __future__ import annotations
 
 import math
@@ -50,29 +51,35 @@ class SecondOrderFit:
 
     def summary(self) -> str:
         """One line in lab units."""
-        return (f"G(s) = {self.num[0]:.4g} / (s^2 + {self.den[1]:.4g} s + {self.den[2]:.4g}); "
-                f"K = {self.gain * 1e6:.4g} um/V, fn = {self.natural_frequency_hz:.2f} Hz, "
-                f"zeta = {self.damping:.4f}, rel. FRF error {self.fit_error:.3g}")
+        return (
+            f"G(s) = {self.num[0]:.4g} / (s^2 + {self.den[1]:.4g} s + {self.den[2]:.4g}); "
+            f"K = {self.gain * 1e6:.4g} um/V, fn = {self.natural_frequency_hz:.2f} Hz, "
+            f"zeta = {self.damping:.4f}, rel. FRF error {self.fit_error:.3g}"
+        )
 
 
-def swept_sine(f0: float, f1: float, duration: float, dt: float, amplitude: float,
-               offset: float = 0.0) -> tuple[Float1D, Float1D]:
+def swept_sine(
+    f0: float, f1: float, duration: float, dt: float, amplitude: float, offset: float = 0.0
+) -> tuple[Float1D, Float1D]:
     """Logarithmic chirp command (t [s], u [V]) for identification (book: 0.1 V, 1-2000 Hz)."""
     if not (0.0 < f0 < f1 < 0.5 / dt) or duration <= 0.0:
         msg = f"swept_sine: need 0 < f0 < f1 < Nyquist ({0.5 / dt:g} Hz) and duration > 0"
         raise IdentificationError(msg)
-    t = np.arange(int(round(duration / dt))) * dt
+    t = np.arange(round(duration / dt), dtype=float) * dt
     u = offset + amplitude * signal.chirp(t, f0, t[-1], f1, method="logarithmic", phi=-90.0)
     return t, u
 
 
-def estimate_frf(u: Float1D, y: Float1D, dt: float, nperseg: int | None = None
-                 ) -> FrequencyResponse:
+def estimate_frf(
+    u: Float1D, y: Float1D, dt: float, nperseg: int | None = None
+) -> FrequencyResponse:
     """H1 estimate P_yu / P_uu with Welch averaging (Hann, 50 % overlap), means removed."""
     u = np.asarray(u, dtype=float)
     y = np.asarray(y, dtype=float)
     if u.shape != y.shape or u.ndim != 1:
-        msg = f"estimate_frf: command and position must be equal-length 1-D ({u.shape} vs {y.shape})"
+        msg = (
+            f"estimate_frf: command and position must be equal-length 1-D ({u.shape} vs {y.shape})"
+        )
         raise IdentificationError(msg)
     if u.size < 64:
         msg = f"estimate_frf: {u.size} samples are too few (need >= 64)"
@@ -92,12 +99,14 @@ def estimate_frf(u: Float1D, y: Float1D, dt: float, nperseg: int | None = None
     return FrequencyResponse(freq=f[keep], h=(pyu / puu)[keep], coherence=coh[keep])
 
 
-def zoh_frequency_response(num: tuple[float, ...], den: tuple[float, ...], dt: float,
-                           freq: Float1D) -> Float1D:
+def zoh_frequency_response(
+    num: tuple[float, ...], den: tuple[float, ...], dt: float, freq: Float1D
+) -> Float1D:
     """Response of the ZOH-sampled G(s) at ``freq`` [Hz] (what sampled data measures)."""
     numd, dend, _ = signal.cont2discrete((np.asarray(num), np.asarray(den)), dt, method="zoh")
-    _, h = signal.freqz(np.ravel(numd), np.ravel(dend), worN=np.asarray(freq, dtype=float),
-                        fs=1.0 / dt)
+    _, h = signal.freqz(
+        np.ravel(numd), np.ravel(dend), worN=np.asarray(freq, dtype=float), fs=1.0 / dt
+    )
     return h
 
 
@@ -106,8 +115,12 @@ def _model(params: np.ndarray) -> tuple[tuple[float, ...], tuple[float, ...]]:
     return (k * wn * wn,), (1.0, 2.0 * zeta * wn, wn * wn)
 
 
-def fit_second_order(frf: FrequencyResponse, dt: float, band_hz: tuple[float, float] | None = None,
-                     min_coherence: float = 0.6) -> SecondOrderFit:
+def fit_second_order(
+    frf: FrequencyResponse,
+    dt: float,
+    band_hz: tuple[float, float] | None = None,
+    min_coherence: float = 0.6,
+) -> SecondOrderFit:
     """Fit gain, natural frequency and damping to the FRF in ``band_hz`` (default: up to 1.4 fn).
 
     The residual is the complex log-ratio log(H_measured / H_model), weighted by coherence, so
@@ -117,8 +130,10 @@ def fit_second_order(frf: FrequencyResponse, dt: float, band_hz: tuple[float, fl
     h = frf.h
     good = frf.coherence >= min_coherence
     if good.sum() < 8:
-        msg = (f"fit_second_order: only {int(good.sum())} frequencies with coherence >= "
-               f"{min_coherence} (need 8): too little excitation or too much noise")
+        msg = (
+            f"fit_second_order: only {int(good.sum())} frequencies with coherence >= "
+            f"{min_coherence} (need 8): too little excitation or too much noise"
+        )
         raise IdentificationError(msg)
     # Initial guess: DC gain from the lowest good frequencies, fn at the magnitude peak.
     idx = np.flatnonzero(good)
@@ -156,6 +171,12 @@ def fit_second_order(frf: FrequencyResponse, dt: float, band_hz: tuple[float, fl
     hm = zoh_frequency_response(num, den, dt, fs)
     err = float(np.sqrt(np.mean(np.abs(hs - hm) ** 2) / np.mean(np.abs(hs) ** 2)))
     k, wn, zeta = (math.exp(v) for v in best.x)
-    return SecondOrderFit(gain=k, natural_frequency_hz=wn / (2.0 * math.pi), damping=zeta,
-                          num=num, den=den, band_hz=(float(band_hz[0]), float(band_hz[1])),
-                          fit_error=err)
+    return SecondOrderFit(
+        gain=k,
+        natural_frequency_hz=wn / (2.0 * math.pi),
+        damping=zeta,
+        num=num,
+        den=den,
+        band_hz=(float(band_hz[0]), float(band_hz[1])),
+        fit_error=err,
+    )
