@@ -181,6 +181,71 @@ def run_cases(n: int, progress: bool = False, n_samples: int = 12_000) -> dict:
     }
 
 
+def _score_row(truth: Sequence[str], got: Sequence[str]) -> dict[str, bool]:
+    """top-1: the first name is a true effect (or none for none); top-2: all true in the first two."""
+    truth, got = list(truth), list(got)
+    if not truth:
+        return {"top1": not got, "top2": not got, "exact": not got}
+    top2 = set(truth) <= set(got[:2]) if len(truth) > 1 else truth[0] in got[:2]
+    return {"top1": bool(got) and got[0] in truth, "top2": top2,
+            "exact": sorted(truth) == sorted(got)}
+
+
+def _summary(rows: list[dict]) -> dict:
+    eff = [r for r in rows if r["truth"]]
+    none = [r for r in rows if not r["truth"]]
+
+    def mean(key: str, sel: list[dict]) -> float | None:
+        return float(np.mean([r[key] for r in sel])) if sel else None
+
+    return {
+        "n_cases": len(rows),
+        "top1_accuracy": mean("top1", eff),
+        "top2_accuracy": mean("top2", eff),
+        "exact_set_accuracy": mean("exact", rows),
+        "false_alarm_rate_none": float(np.mean([bool(r["found"]) for r in none])) if none else None,
+        "median_holdout_reduction": float(np.median([r["holdout_reduction"] for r in eff]))
+        if eff else None,
+    }
+
+
+def run_independent(n: int, part: str, progress: bool = False) -> dict:
+    """Diagnose ``n`` independent cases (physics-core real plants) of one seed ``part``."""
+    from piezo_ros.bench.diagnose_independent import case_list, make_independent_case
+
+    rows = []
+    for i, (seed, family) in enumerate(case_list(n, part)):
+        case = make_independent_case(seed, family, part)
+        t0, c0 = time.perf_counter(), time.process_time()
+        res = diagnose(case.sim, case.real, unit=case.unit)
+        dt, dc = time.perf_counter() - t0, time.process_time() - c0
+        s = res.summary
+        red = 1 - (s.holdout_rmse_after / s.holdout_rmse_before) ** 2 if s.holdout_rmse_before else 0
+        row = {"seed": seed, "family": family, "truth": list(case.truth), "found": res.names,
+               **_score_row(case.truth, res.names), "controller": case.controller,
+               "unit": case.unit, "noise_rms": case.noise_rms, "noise_floor": res.noise_floor,
+               "floor_over_noise": res.noise_floor / case.noise_rms,
+               "target_ratio": case.target_ratio, "effect_over_noise": case.effect_rms,
+               "holdout_before": s.holdout_rmse_before, "holdout_after": s.holdout_rmse_after,
+               "holdout_reduction": red, "seconds": dt, "cpu_seconds": dc, **case.info}
+        rows.append(row)
+        if progress:
+            print(f"[{part} {i + 1}/{n}] {family:24s} {case.controller:6s} "
+                  f"x{case.effect_rms:5.1f} truth={list(case.truth)} found={res.names} "
+                  f"floor/noise={row['floor_over_noise']:.2f} red={red:.0%} ({dt:.1f}s)",
+                  file=sys.stderr, flush=True)
+    fams: dict[str, list[dict]] = {}
+    for r in rows:
+        fams.setdefault(r["family"], []).append(r)
+    out = _summary(rows)
+    out["per_family"] = {f: {"n": len(rs), "top1": float(np.mean([r["top1"] for r in rs])),
+                             "found": [r["found"] for r in rs]} for f, rs in fams.items()}
+    out["median_floor_over_noise"] = float(np.median([r["floor_over_noise"] for r in rows]))
+    out["median_seconds_per_case"] = float(np.median([r["seconds"] for r in rows]))
+    out["cases"] = rows
+    return out
+
+
 def run_scaling(lengths: Sequence[int]) -> list[dict]:
     """Run time of one diagnosis (creep case, 5 kHz) against the record length."""
     out = []

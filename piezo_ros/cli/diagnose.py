@@ -16,7 +16,7 @@ from pathlib import Path
 
 from piezo_ros.errors import PiezoError
 
-__all__ = ["build_parser", "main", "run"]
+__all__ = ["build_parser", "main", "output_unit", "run"]
 
 DEFAULT_FRACTION = 0.6
 DEFAULT_MAX_ORDER = 6
@@ -52,8 +52,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fraction", type=_fraction, default=DEFAULT_FRACTION,
                    help=f"share of each record used for fitting, the rest is held out "
                    f"(default {DEFAULT_FRACTION})")
-    p.add_argument("--max-order", type=int, default=DEFAULT_MAX_ORDER, choices=range(1, 21),
+    p.add_argument("--max-order", type=int, default=DEFAULT_MAX_ORDER, choices=range(1, 61),
                    metavar="N", help=f"highest linear order tried (default {DEFAULT_MAX_ORDER})")
+    p.add_argument("--unit", choices=("auto", "m", "N"), default="auto",
+                   help="unit of the output: m (position) or N (force); auto: N when the "
+                   "output selector names a force or wrench, else m (default auto)")
     p.add_argument("--progress", action="store_true",
                    help="show the progress bar even when stderr is not a terminal")
     return p
@@ -92,6 +95,14 @@ def _load(bag: str, inputs: Sequence[str], output: str, name: str):  # noqa: ANN
     return align(ts[:-1], ts[-1], name)
 
 
+def output_unit(selector: str, choice: str = "auto") -> str:
+    """The output's SI unit: as given, or N for a force / wrench selector, else m."""
+    if choice != "auto":
+        return choice
+    low = selector.lower()
+    return "N" if ("wrench" in low or "force" in low) else "m"
+
+
 def run(args: argparse.Namespace) -> dict:
     """Do the work of ``main`` (raises PiezoError/OSError on unusable input)."""
     from piezo_ros.diagnose import Diagnoser
@@ -110,7 +121,8 @@ def run(args: argparse.Namespace) -> dict:
 
         base = load_plant(args.model)
         model = plant_to_chain(base)
-    diag = Diagnoser(fraction=args.fraction, max_order=args.max_order, progress=bar)
+    diag = Diagnoser(fraction=args.fraction, max_order=args.max_order, progress=bar,
+                     unit=output_unit(args.output, args.unit))
     res = diag.fit(sim, real, model, nominal_source=f"given model {args.model}" if args.model
                    else "").result_
     bar("report")
@@ -141,7 +153,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     names = ", ".join(e["name"] for e in data["effects"]) or "none"
     print(f"piezo-diagnose: mismatch={str(data['mismatch']).lower()} effects={names} "
-          f"noise_floor={data['noise_floor']:.3e} m -> {args.json}")
+          f"noise_floor={data['noise_floor']:.3e} {data['unit']} -> {args.json}")
     return 0
 
 

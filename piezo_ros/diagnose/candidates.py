@@ -19,6 +19,7 @@ __all__ = [
     "Candidate",
     "Evidence",
     "candidate_by_name",
+    "format_quantity",
     "make_library",
 ]
 
@@ -47,6 +48,7 @@ class Evidence:
     x_high: tuple[float, ...] = ()
     y_high: tuple[float, ...] = ()
     abs_x: tuple[float, ...] = ()
+    unit: str = "m"  # of the output: "m" (position) or "N" (force)
 
     @property
     def x_span(self) -> float:
@@ -74,21 +76,53 @@ class Candidate(Protocol):
 
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]: ...
 
+    def param_units(self, ev: Evidence) -> dict[str, str]:
+        """SI unit of every reported parameter ("Y" in ``units`` is the output's unit)."""
+        ...
+
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        """What in the data points to this effect, with the fitted values (report units)."""
+        ...
+
 
 QUANTILES = (0.002, 0.005, 0.01, 0.02, 0.04, 0.07, 0.12, 0.2, 0.3, 0.45)
+
+
+def format_quantity(value: float, unit: str) -> str:
+    """A value in report units: m -> nm / um, N -> mN (and their rates); others as SI."""
+    scaled = {"m": ((1e-6, 1e9, "nm"), (np.inf, 1e6, "um")), "N": ((np.inf, 1e3, "mN"),),
+              "m/s": ((1e-6, 1e9, "nm/s"), (np.inf, 1e6, "um/s")), "N/s": ((np.inf, 1e3, "mN/s"),)}
+    for limit, factor, name in scaled.get(unit, ()):
+        if abs(value) < limit:
+            return f"{value * factor:.3g} {name}"
+    return f"{value:.4g} {unit}".strip()
+
+
+class _Described:
+    """Units of the parameters from ``units`` ("Y" = the output unit) plus derived ones."""
+
+    param_names: tuple[str, ...]
+    units: tuple[str, ...]
+    derived_units: dict[str, str] = {}
+
+    def param_units(self, ev: Evidence) -> dict[str, str]:
+        out = {k: u.replace("Y", ev.unit) for k, u in zip(self.param_names, self.units)}
+        out.update({k: u.replace("Y", ev.unit) for k, u in self.derived_units.items()})
+        return out
 
 
 def _arr(*rows: object) -> np.ndarray:
     return np.atleast_2d(np.array(rows, dtype=float))
 
 
-class GainMismatch:
+class GainMismatch(_Described):
     """Amplifier/actuator gain error: x -> g x (symmetric in the branches)."""
 
     name = "gain_mismatch"
     param_names = ("gain_ratio",)
     units = ("1",)
     stage = "input"
+    derived_units = {"amplifier_gain": "V/V"}
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
         return np.array([0.2]), np.array([5.0])
@@ -99,11 +133,15 @@ class GainMismatch:
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
         return model.replace(amp_gain=model.amp_gain * float(theta[0]))
 
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        return (f"error proportional to the model output (gain x{p['gain_ratio']:.4f}), "
+                "same on both branches")
+
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
         return {"gain_ratio": float(theta[0]), "amplifier_gain": model.amp_gain * float(theta[0])}
 
 
-class Hysteresis:
+class Hysteresis(_Described):
     """Rate-independent Bouc-Wen loop per input and a gain: x -> g x - h(g x)   (2.1)-(2.2), n=1."""
 
     name = "hysteresis"
@@ -120,6 +158,8 @@ class Hysteresis:
             units += ["1", "1/V", "1"]
         self.param_names = tuple(names)
         self.units = tuple(units)
+        self.derived_units = {f"gamma_{j}" if n_inputs > 1 else "gamma": "1/V"
+                              for j in range(n_inputs)}
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
         a = ev.x_span / 2
@@ -143,6 +183,9 @@ class Hysteresis:
         return model.replace(amp_gain=model.amp_gain * float(theta[0]),
                              bouc_wen=tuple(bw.ravel().tolist()))
 
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        return "rising and falling branches split at equal command (a gain error would not)"
+
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
         out = dict(zip(self.param_names, map(float, theta)))
         bw = np.asarray(theta[1:], dtype=float).reshape(-1, 3)
@@ -152,7 +195,7 @@ class Hysteresis:
         return out
 
 
-class Creep:
+class Creep(_Described):
     """Slow after-motion following the input history: y -> y + k lowpass_tau(y)."""
 
     name = "creep"
@@ -170,11 +213,14 @@ class Creep:
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
         return model.replace(creep=(float(theta[0]), float(theta[1])))
 
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        return f"error follows the input history, time constant {p['time_constant']:.3g} s"
+
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
         return {"gain": float(theta[0]), "time_constant": float(theta[1])}
 
 
-class Resonance:
+class Resonance(_Described):
     """An unmodelled lightly damped mode: y -> y + c (H(q) - 1) y, H a unit-gain 2nd order."""
 
     name = "resonance"
@@ -193,11 +239,16 @@ class Resonance:
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
         return model.replace(mode=(float(theta[0]), float(theta[1]), float(theta[2])))
 
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        peaks = ", ".join(f"{x:.0f}" for x in ev.peaks_hz) or "none"
+        return (f"error rings at {p['frequency']:.1f} Hz (damping {p['damping_ratio']:.3f}); "
+                f"PSD peaks at {peaks} Hz")
+
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
         return dict(zip(self.param_names, map(float, theta)))
 
 
-class TimeDelay:
+class TimeDelay(_Described):
     """A transport delay on the command [s] (shifts the input cross-correlation)."""
 
     name = "time_delay"
@@ -215,16 +266,20 @@ class TimeDelay:
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
         return model.replace(delay=model.delay + max(float(theta[0]), 0.0))
 
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        return (f"real output lags the model by {p['delay'] * 1e3:.3f} ms "
+                f"(cross-correlation peak {ev.lag_s * 1e3:.3f} ms)")
+
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
         return {"delay": float(theta[0])}
 
 
-class SensorDrift:
+class SensorDrift(_Described):
     """Measurement drift following time only: y -> y + rate t + offset."""
 
     name = "sensor_drift"
     param_names = ("rate", "offset")
-    units = ("m/s", "m")
+    units = ("Y/s", "Y")
     stage = "output"
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
@@ -237,11 +292,15 @@ class SensorDrift:
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
         return model.replace(drift=model.drift + float(theta[0]), offset=model.offset + float(theta[1]))
 
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        rate = format_quantity(p["rate"], f"{ev.unit}/s")
+        return f"error trend {rate} independent of the command"
+
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
         return {"rate": float(theta[0]), "offset": float(theta[1])}
 
 
-class Saturation:
+class Saturation(_Described):
     """Amplifier output limits [V]: the actuator clips (command-level dependent)."""
 
     name = "saturation"
@@ -287,11 +346,15 @@ class Saturation:
             lo, hi = max(lo, model.limits[0]), min(hi, model.limits[1])
         return model.replace(limits=(lo, max(hi, lo)))
 
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        return (f"output stops following the command outside [{p['lower_limit']:.3g}, "
+                f"{p['upper_limit']:.3g}] V")
+
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
         return {"lower_limit": float(theta[0]), "upper_limit": float(theta[1])}
 
 
-class DeadZone:
+class DeadZone(_Described):
     """A band around zero actuator voltage that does not move the stage [V half-width]."""
 
     name = "dead_zone"
@@ -309,17 +372,21 @@ class DeadZone:
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
         return model.replace(dead_zone=model.dead_zone + max(float(theta[0]), 0.0))
 
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        return f"no motion within +/-{p['half_width']:.3g} V of zero actuator voltage"
+
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
         return {"half_width": float(theta[0])}
 
 
-class ContactStiffness:
+class ContactStiffness(_Described):
     """An object met at ``position``: beyond it the motion is compressed by the contact spring."""
 
     name = "contact_stiffness"
     param_names = ("position", "compliance_ratio")
-    units = ("m", "1")
+    units = ("Y", "1")
     stage = "output"
+    derived_units = {"stiffness": "N/m"}
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
         return np.array([ev.y_min, 0.15]), np.array([ev.y_max, 0.97])
@@ -330,6 +397,11 @@ class ContactStiffness:
 
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
         return model.replace(contact=(float(theta[0]), float(theta[1])))
+
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        level = format_quantity(p["position"], ev.unit)
+        return (f"output compressed above {level} (compliance ratio "
+                f"{p['compliance_ratio']:.3f})")
 
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
         ratio = float(theta[1])

@@ -11,7 +11,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
-__all__ = ["Location", "hf_noise_rms", "locate", "lag_estimate", "spectral_peaks"]
+from piezo_ros.diagnose.candidates import format_quantity
+
+__all__ = ["Location", "lag_estimate", "locate", "spectral_peaks", "welch"]
 
 
 @dataclass(frozen=True)
@@ -29,33 +31,15 @@ class Location:
                 "band_hz": [self.band_hz[0], self.band_hz[1]], "description": self.description}
 
 
-def _welch(x: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
+def welch(x: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
+    """Welch PSD of a 1-D signal (mean removed), segment length ~N/16 within [64, 4096]."""
     nper = int(min(max(64, 2 ** int(np.log2(max(x.size // 16, 64)))), 4096, x.size))
     return signal.welch(x - np.mean(x), fs=fs, nperseg=nper)
 
 
-def hf_noise_rms(x: np.ndarray, fs: float,
-                 bands: tuple[tuple[float, float], ...] = ((0.5, 0.65), (0.65, 0.8), (0.8, 0.95)),
-                 ) -> float:
-    """White-noise RMS from the Welch PSD near Nyquist (band edges as fractions of fs/2).
-
-    The median PSD of each band is converted to a white-noise RMS; the smallest band wins, so
-    harmonics of a deterministic error (clipping, steps) that leak into one band do not count.
-    """
-    if x.size < 64:
-        return float(np.std(x))
-    f, p = _welch(x, fs)
-    nyq = fs / 2.0
-    levels = [float(np.median(p[sel])) for lo, hi in bands
-              if np.any(sel := (f >= lo * nyq) & (f <= hi * nyq))]
-    if not levels:
-        return float(np.std(x))
-    return float(np.sqrt(min(levels) * nyq))
-
-
 def spectral_peaks(e: np.ndarray, fs: float, noise_rms: float, n: int = 3) -> tuple[float, ...]:
     """Frequencies [Hz] of the strongest peaks of the error PSD above the white-noise level."""
-    f, p = _welch(e, fs)
+    f, p = welch(e, fs)
     level = max(noise_rms**2 / (fs / 2.0), 1e-300)
     idx, _ = signal.find_peaks(p, prominence=level)
     idx = [i for i in idx if f[i] > 0 and p[i] > 3.0 * level]
@@ -85,7 +69,7 @@ def _intervals(mask: np.ndarray) -> list[tuple[int, int]]:
 
 
 def _describe(sl: slice, e: np.ndarray, x: np.ndarray, valid: np.ndarray, floor: float,
-              since_step: np.ndarray, T: float) -> str:
+              since_step: np.ndarray, T: float, unit: str = "m") -> str:
     ee, xx, vv = e[sl], x[sl], valid[sl]
     rms = float(np.sqrt(np.mean(ee[vv] ** 2))) if np.any(vv) else 0.0
     parts = [f"error RMS {rms / max(floor, 1e-300):.1f}x noise"]
@@ -94,7 +78,8 @@ def _describe(sl: slice, e: np.ndarray, x: np.ndarray, valid: np.ndarray, floor:
     if np.sum(up) > 10 and np.sum(down) > 10:
         mu, md = float(np.mean(ee[up])), float(np.mean(ee[down]))
         if abs(mu - md) > 2 * floor:
-            parts.append(f"rising-branch mean {mu * 1e6:+.3f} um vs falling {md * 1e6:+.3f} um")
+            parts.append(f"rising-branch mean {format_quantity(mu, unit)} vs falling "
+                         f"{format_quantity(md, unit)}")
     near_step = vv & (since_step[sl] < 0.02)
     if np.sum(near_step) > 5 and np.any(vv):
         share = float(np.sum(ee[near_step] ** 2) / max(np.sum(ee[vv] ** 2), 1e-300))
@@ -114,11 +99,11 @@ def _describe(sl: slice, e: np.ndarray, x: np.ndarray, valid: np.ndarray, floor:
 
 def locate(
     e: np.ndarray, x: np.ndarray, valid: np.ndarray, T: float, floor: float, start: int = 0,
-    max_locations: int = 6,
+    max_locations: int = 6, unit: str = "m",
 ) -> list[Location]:
     """Time intervals (windowed RMS against the floor) with the band and operating region.
 
-    ``e`` simulation error [m], ``x`` the first actuator signal [V], ``start`` first sample used.
+    ``e`` simulation error [``unit``], ``x`` the first actuator signal [V], ``start`` first sample used.
     """
     n = e.size
     win = int(max(20, (n - start) // 100))
@@ -140,7 +125,7 @@ def locate(
         seg = np.where(valid[i0:i1], e[i0:i1], 0.0)
         band = (0.0, fs / 2.0)
         if seg.size >= 64:
-            f, p = _welch(seg, fs)
+            f, p = welch(seg, fs)
             level = floor**2 / (fs / 2.0)
             over = p > 4.0 * level
             if np.any(over):
@@ -152,7 +137,7 @@ def locate(
                     hi_k += 1
                 band = (float(f[lo_k]), float(f[hi_k]))
         excess = float(np.sum(ms[a:b] - floor**2) * win)
-        desc = _describe(slice(i0, i1), e, x, valid, floor, since, T)
+        desc = _describe(slice(i0, i1), e, x, valid, floor, since, T, unit)
         out.append(Location(i0 * T, i1 * T, band, desc, excess))
     out.sort(key=lambda loc: -loc.excess)
     return out[:max_locations]

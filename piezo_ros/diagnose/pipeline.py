@@ -14,10 +14,17 @@ import numpy as np
 
 from piezo_ros.diagnose._blas import single_thread_blas
 from piezo_ros.diagnose.align import Recording, resample
-from piezo_ros.diagnose.candidates import QUANTILES, Candidate, Evidence, make_library
+from piezo_ros.diagnose.candidates import (
+    QUANTILES,
+    Candidate,
+    Evidence,
+    format_quantity,
+    make_library,
+)
 from piezo_ros.diagnose.ident import identify_linear, split_index
-from piezo_ros.diagnose.locate import hf_noise_rms, lag_estimate, locate, spectral_peaks
+from piezo_ros.diagnose.locate import lag_estimate, locate, spectral_peaks
 from piezo_ros.diagnose.model import ChainModel
+from piezo_ros.diagnose.noise import NoiseEstimate, estimate_noise
 from piezo_ros.diagnose.result import DiagnosisResult, Effect, FitSummary
 from piezo_ros.diagnose.select import Scorer, SelectionSettings, Step, select_effects
 from piezo_ros.errors import DiagnosisError, IdentificationError, ModelError
@@ -43,7 +50,7 @@ def _masks(rec: Recording, burn: int, fraction: float) -> tuple[np.ndarray, np.n
 
 
 def _evidence(model: ChainModel, rec: Recording, e: np.ndarray, floor: float,
-              y_model: np.ndarray) -> Evidence:
+              y_model: np.ndarray, unit: str = "m") -> Evidence:
     # the signal where saturation and dead zone act: the amplifier output (before hysteresis)
     x = model.amp_gain * np.asarray(rec.u, dtype=float).reshape(rec.n, -1)
     return Evidence(
@@ -56,6 +63,7 @@ def _evidence(model: ChainModel, rec: Recording, e: np.ndarray, floor: float,
         x_low=_levels(x[:, 0], rec.valid, low=True), x_high=_levels(x[:, 0], rec.valid, low=False),
         y_high=_levels(y_model, rec.valid, low=False), abs_x=_levels(np.abs(x[:, 0]), rec.valid,
                                                                     low=True),
+        unit=unit,
     )
 
 
@@ -71,32 +79,17 @@ def _rms(x: float) -> float:
 
 
 def _evidence_text(step: Step, ev: Evidence, floor: float) -> str:
+    """The candidate's own explanation, then the held-out gain in the output's report units."""
     f = step.fit
-    name = f.candidate.name
     gain = step.hold_mse_before - f.hold_mse
-    p = dict(zip(f.candidate.param_names, f.theta))
-    base = (f"held-out error {_rms(step.hold_mse_before) * 1e9:.1f} -> {_rms(f.hold_mse) * 1e9:.1f}"
-            f" nm ({gain / max(step.hold_mse_before, 1e-300):.0%} of the MSE; noise floor "
-            f"{floor * 1e9:.1f} nm)")
-    detail = {
-        "hysteresis": "rising and falling branches split at equal command (a gain error would not)",
-        "gain_mismatch": f"error proportional to the model output (gain x{p.get('gain_ratio', 1):.4f}),"
-                         " same on both branches",
-        "creep": f"error follows the input history, time constant {p.get('time_constant', 0):.3g} s",
-        "resonance": f"error rings at {p.get('frequency', 0):.1f} Hz (damping "
-                     f"{p.get('damping_ratio', 0):.3f}); PSD peaks at "
-                     + ", ".join(f"{x:.0f}" for x in ev.peaks_hz) + " Hz",
-        "time_delay": f"real output lags the model by {p.get('delay', 0) * 1e3:.3f} ms "
-                      f"(cross-correlation peak {ev.lag_s * 1e3:.3f} ms)",
-        "sensor_drift": f"error trend {p.get('rate', 0) * 1e9:.2f} nm/s independent of the command",
-        "saturation": f"output stops following the command outside "
-                      f"[{p.get('lower_limit', 0):.3g}, {p.get('upper_limit', 0):.3g}] V",
-        "dead_zone": f"no motion within +/-{p.get('half_width', 0):.3g} V of zero actuator voltage",
-        "contact_stiffness": f"motion compressed above {p.get('position', 0) * 1e6:.3f} um "
-                             f"(compliance ratio {p.get('compliance_ratio', 0):.3f})",
-    }[name]
+    p = f.candidate.report(f.model, f.theta, ev)
+    base = (f"held-out error {format_quantity(_rms(step.hold_mse_before), ev.unit)} -> "
+            f"{format_quantity(_rms(f.hold_mse), ev.unit)} "
+            f"({gain / max(step.hold_mse_before, 1e-300):.0%} of the MSE; noise floor "
+            f"{format_quantity(floor, ev.unit)})")
     runner = max(step.runner_up_gain, 0.0)
-    return f"{detail}; {base}; runner-up explains {runner / max(gain, 1e-300):.0%} as much"
+    return (f"{f.candidate.explain(p, ev)}; {base}; runner-up explains "
+            f"{runner / max(gain, 1e-300):.0%} as much")
 
 
 @dataclass
@@ -108,6 +101,7 @@ class Diagnoser:
     settings: SelectionSettings = SelectionSettings()
     library: tuple[Candidate, ...] | None = None
     progress: Progress | None = None
+    unit: str = "m"  # of the output: "m" (position) or "N" (force)
 
     def fit(self, sim: Recording | None, real: Recording, model: ChainModel | None = None,
             nominal_source: str = "") -> Diagnoser:
@@ -118,8 +112,15 @@ class Diagnoser:
         if self.progress is not None:
             self.progress(text)
 
-    def _nominal_from_sim(self, sim: Recording) -> tuple[ChainModel, float, float, list[str]]:
-        """Identify the nominal chain from the sim recording; return it with its fit quality."""
+    def _noise(self, rec: Recording, e: np.ndarray, skip: int) -> NoiseEstimate:
+        est = estimate_noise(rec.y, e, rec.u, rec.valid, rec.sample_time, skip=skip)
+        floor = max(est.rms, 1e-9 * max(float(np.std(rec.y[rec.valid])), 1e-300), 1e-15)
+        return NoiseEstimate(floor, est.method, est.period_samples, est.n_used, est.band_hz)
+
+    def _nominal_from_sim(self, sim: Recording
+                          ) -> tuple[ChainModel, float, NoiseEstimate, list[str]]:
+        """Identify the nominal chain from the sim recording; return it with its held-out RMS
+        on the sim and the sim's noise (measured from the data, not from the fit)."""
         self._tick("nominal: linear")
         lin = identify_linear(sim, max_order=self.max_order, fraction=self.fraction)
         model = ChainModel(lin.model)
@@ -127,30 +128,51 @@ class Diagnoser:
         fit_m, hold_m, _ = _masks(sim, burn, self.fraction)
         scorer = Scorer(sim, fit_m, hold_m, max(float(np.std(sim.y)), 1e-300))
         e = scorer.error(model)
-        sigma_sim = hf_noise_rms(np.where(sim.valid, e, 0.0), 1.0 / sim.sample_time)
-        floor = max(sigma_sim, 1e-6 * float(np.std(sim.y)), 1e-15)
+        noise = self._noise(sim, e, burn)
+        scorer.scale = noise.rms
         y_model = sim.y - e
-        ev = _evidence(model, sim, e, floor, y_model)
+        ev = _evidence(model, sim, e, noise.rms, y_model, self.unit)
         notes: list[str] = []
         library = tuple(c for c in make_library(ev) if c.name in NOMINAL_BLOCKS)
-        steps = select_effects(model, scorer, ev, library, floor, self.settings,
+        steps = select_effects(model, scorer, ev, library, noise.rms, self.settings,
                                lambda n: self._tick(f"nominal: {n}"), joint_linear=True,
                                beam=1)
         for st in steps:
             model = st.fit.model
             notes.append(st.fit.candidate.name)
-        e_final = scorer.error(model)
-        if steps:  # the white level of what the nominal blocks left, not of the linear misfit
-            sigma_sim = hf_noise_rms(np.where(sim.valid, e_final, 0.0), 1.0 / sim.sample_time)
-        _, hold = scorer.mse(e_final)
-        return model, _rms(hold), sigma_sim, notes
+        _, hold = scorer.mse(scorer.error(model))
+        return model, _rms(hold), noise, notes
+
+    def _sim_check(self, sim: Recording | None, nominal: ChainModel, steps: list[Step],
+                   ) -> int:
+        """Index of the first step whose effect improves the *sim* recording as well (it
+        repairs the nominal model's own misfit, not a sim/real difference); len(steps) if
+        none.  One simulation per step: the real-fitted chain replayed on the sim command."""
+        if sim is None or not steps:
+            return len(steps)
+        try:
+            models = [nominal] + [st.fit.model for st in steps]
+            sims = [m.resampled(sim.sample_time) for m in models]
+        except ModelError:
+            return len(steps)
+        burn = min(nominal.settle_samples(), sim.n // 10)
+        fit_m, hold_m, _ = _masks(sim, burn, self.fraction)
+        sc = Scorer(sim, fit_m, hold_m, 1.0)
+        both = fit_m | hold_m
+        mse = [float(np.mean(sc.error(m)[both] ** 2)) for m in sims]
+        for k, st in enumerate(steps):
+            gain_real = st.hold_mse_before - st.fit.hold_mse
+            if mse[k] - mse[k + 1] > 0.5 * max(gain_real, 0.0):
+                return k
+        return len(steps)
 
     def _run(self, sim: Recording | None, real: Recording, model: ChainModel | None,
              nominal_source: str) -> DiagnosisResult:
         t_start = time.perf_counter()
         single_thread_blas()
         warnings: list[str] = []
-        sigma_sim = 0.0
+        sim_noise: NoiseEstimate | None = None
+        u = self.unit
         if model is None:
             if sim is None:
                 raise DiagnosisError("need a sim recording or a model")
@@ -158,16 +180,12 @@ class Diagnoser:
                 msg = f"sim has {sim.n_inputs} inputs, real has {real.n_inputs}"
                 raise DiagnosisError(msg)
             try:
-                nominal, nominal_rmse, sigma_sim, blocks = self._nominal_from_sim(sim)
+                nominal, nominal_rmse, sim_noise, blocks = self._nominal_from_sim(sim)
             except IdentificationError as exc:
                 msg = f"cannot identify a nominal model from the sim recording: {exc}"
                 raise DiagnosisError(msg) from None
             nominal_source = "identified from the sim recording: linear order " \
                 f"{nominal.linear.a.size - 1}" + (f" + {', '.join(blocks)}" if blocks else "")
-            if nominal_rmse > 1.5 * max(sigma_sim, 1e-300) and sigma_sim > 0:
-                warnings.append(f"the nominal model reproduces the sim recording only to "
-                                f"{nominal_rmse * 1e9:.2f} nm RMS against its noise "
-                                f"{sigma_sim * 1e9:.2f} nm: later conclusions inherit this")
         else:
             nominal = model
             nominal_rmse = float("nan")
@@ -176,8 +194,18 @@ class Diagnoser:
                 raise DiagnosisError(msg)
             if sim is not None:
                 e_sim = sim.y - nominal.resampled(sim.sample_time).simulate(sim.u)
-                sigma_sim = hf_noise_rms(np.where(sim.valid, e_sim, 0.0), 1.0 / sim.sample_time)
+                sim_noise = self._noise(sim, e_sim, min(nominal.settle_samples(), sim.n // 10))
                 nominal_rmse = float(np.sqrt(np.mean(e_sim[sim.valid] ** 2)))
+        misfit = float("nan")
+        if sim_noise is not None and np.isfinite(nominal_rmse):
+            misfit = float(np.sqrt(max(nominal_rmse**2 - sim_noise.rms**2, 0.0)))
+            if nominal_rmse > 1.5 * sim_noise.rms:
+                warnings.append(
+                    f"NOMINAL MODEL MISFIT: it reproduces the sim recording only to "
+                    f"{format_quantity(nominal_rmse, u)} RMS against the sim's measured noise "
+                    f"{format_quantity(sim_noise.rms, u)} ({nominal_rmse / sim_noise.rms:.1f}x); "
+                    f"effects that also improve the sim are treated as this misfit, not as "
+                    f"sim/real differences")
         try:
             nominal = nominal.resampled(real.sample_time)
         except ModelError:
@@ -188,17 +216,31 @@ class Diagnoser:
         self._tick("noise floor")
         scorer = Scorer(real, fit_m, hold_m, 1.0)
         e0 = scorer.error(nominal)
-        sigma_real = hf_noise_rms(np.where(real.valid, e0, 0.0), 1.0 / real.sample_time)
-        model_err2 = max(nominal_rmse**2 - sigma_sim**2, 0.0) if np.isfinite(nominal_rmse) else 0.0
-        floor = float(np.sqrt(sigma_real**2 + model_err2))
-        floor = max(floor, 1e-9 * max(float(np.std(real.y)), 1e-300))
+        noise = self._noise(real, e0, burn)
+        floor = noise.rms
         scorer.scale = floor
         y_model = real.y - e0
-        ev = _evidence(nominal, real, e0, floor, y_model)
+        ev = _evidence(nominal, real, e0, floor, y_model, u)
         x_act = nominal.actuator(real.u)[:, 0]
-        locations = locate(e0, x_act, real.valid, real.sample_time, floor, start=burn)
+        locations = locate(e0, x_act, real.valid, real.sample_time, floor, start=burn, unit=u)
         library = self.library if self.library is not None else make_library(ev)
         steps = select_effects(nominal, scorer, ev, library, floor, self.settings, self._tick)
+        bad = self._sim_check(sim, nominal, steps)
+        if bad < len(steps):
+            repaired = steps[bad].fit
+            warnings.append(
+                f"{repaired.candidate.name} improves the sim recording as well: it repairs the "
+                f"nominal model's own misfit and is kept in the patched model, not reported as "
+                f"a sim/real difference")
+            base = repaired.model
+            kept = steps[:bad]
+            rest = tuple(c for c in library if c.name != repaired.candidate.name)
+            more = select_effects(base, scorer, ev, rest, floor, self.settings, self._tick)
+            more = more[: self._sim_check(sim, base, more)]
+            steps = kept + more if more else kept
+            repaired_model = more[-1].fit.model if more else base
+        else:
+            repaired_model = None
         fit0, hold0 = scorer.mse(e0)
         excess = max(hold0 - floor**2, 1e-300)
         effects = []
@@ -210,34 +252,29 @@ class Diagnoser:
             conf = round(share * (0.5 + 0.5 * distinct), 4)
             params = f.candidate.report(st.fit.model, f.theta, ev)
             sig = dict(zip(f.candidate.param_names, map(float, f.sigma)))
-            units = dict(zip(f.candidate.param_names, f.candidate.units))
-            if "amplifier_gain" in params:
-                units["amplifier_gain"] = "V/V"
-            if "stiffness" in params:
-                units["stiffness"] = "N/m"
-            for k in params:
-                units.setdefault(k, "1/V" if k.startswith("gamma") else "1")
+            units = f.candidate.param_units(ev)
             effects.append(Effect(
                 f.candidate.name, conf, params, sig, units, _evidence_text(st, ev, floor),
                 FitSummary(_rms(st.fit_mse_before), _rms(f.fit_mse), _rms(st.hold_mse_before),
                            _rms(f.hold_mse))))
-        patched = steps[-1].fit.model if steps else nominal
-        e1 = steps[-1].fit.error if steps else e0
+        patched = repaired_model if repaired_model is not None else \
+            (steps[-1].fit.model if steps else nominal)
+        e1 = scorer.error(patched)
         fit1, hold1 = scorer.mse(e1)
         summary = FitSummary(_rms(fit0), _rms(fit1), _rms(hold0), _rms(hold1))
         arrays = {"t": real.t, "u": real.u, "y": real.y, "valid": real.valid,
                   "y_nominal": real.y - e0, "y_patched": real.y - e1, "e_before": e0,
                   "e_after": e1, "x": x_act}
-        if not effects:
-            locations = [loc for loc in locations if loc.excess > 0.0][:0] if hold0 < 1.5 * floor**2 \
-                else locations
+        if not effects and hold0 < 1.5 * floor**2:
+            locations = []
         return DiagnosisResult(
             mismatch=bool(effects), noise_floor=floor, effects=tuple(effects),
             locations=tuple(locations), nominal=nominal, patched=patched, summary=summary,
             nominal_source=nominal_source or "given model", nominal_fit_rmse=nominal_rmse,
             warnings=tuple(warnings), arrays=arrays, sample_time=real.sample_time,
             split_time=float(split * real.sample_time),
-            elapsed_s=time.perf_counter() - t_start,
+            elapsed_s=time.perf_counter() - t_start, unit=u, noise=noise, sim_noise=sim_noise,
+            nominal_misfit=misfit,
         )
 
 

@@ -7,15 +7,17 @@ from typing import Any
 
 import numpy as np
 
+from piezo_ros.diagnose.candidates import format_quantity
 from piezo_ros.diagnose.locate import Location
 from piezo_ros.diagnose.model import ChainModel
+from piezo_ros.diagnose.noise import NoiseEstimate
 
 __all__ = ["DiagnosisResult", "Effect", "FitSummary"]
 
 
 @dataclass(frozen=True)
 class FitSummary:
-    """Simulation-error RMSE [m] before and after an effect on the fit and held-out spans."""
+    """Simulation-error RMSE [output unit: m or N] before and after an effect on the fit and held-out spans."""
 
     rmse_before: float
     rmse_after: float
@@ -69,6 +71,10 @@ class DiagnosisResult:
     sample_time: float = 0.0
     split_time: float = 0.0
     elapsed_s: float = 0.0
+    unit: str = "m"
+    noise: NoiseEstimate | None = None
+    sim_noise: NoiseEstimate | None = None
+    nominal_misfit: float = float("nan")
 
     @property
     def names(self) -> list[str]:
@@ -82,7 +88,14 @@ class DiagnosisResult:
             "effects": [e.to_json() for e in self.effects],
             "locations": [loc.to_json() for loc in self.locations],
             "summary": self.summary.to_json(),
-            "nominal": {"source": self.nominal_source, "sim_holdout_rmse": self.nominal_fit_rmse},
+            "unit": self.unit,
+            "noise": self.noise.to_json() if self.noise is not None else None,
+            "nominal": {"source": self.nominal_source,
+                        "sim_holdout_rmse": _num(self.nominal_fit_rmse),
+                        "sim_noise_rms": self.sim_noise.rms if self.sim_noise else None,
+                        "sim_misfit_rms": _num(self.nominal_misfit),
+                        "sim_misfit_over_noise": _num(self.nominal_misfit / self.sim_noise.rms)
+                        if self.sim_noise else None},
             "sample_time": self.sample_time,
             "split_time": self.split_time,
             "warnings": list(self.warnings),
@@ -96,10 +109,11 @@ class DiagnosisResult:
         return chain_to_plant(self.patched, base=base, effects=self.names)
 
     def summary_text(self) -> str:
+        u = self.unit
+        before = format_quantity(self.summary.holdout_rmse_before, u)
+        floor = format_quantity(self.noise_floor, u)
         if not self.mismatch:
-            return (f"no mismatch: held-out error {self.summary.holdout_rmse_before * 1e9:.1f} nm "
-                    f"against a noise floor of {self.noise_floor * 1e9:.1f} nm")
+            return f"no mismatch: held-out error {before} against a noise floor of {floor}"
         names = ", ".join(self.names)
-        return (f"mismatch: {names}; held-out error {self.summary.holdout_rmse_before * 1e9:.1f} nm"
-                f" -> {self.summary.holdout_rmse_after * 1e9:.1f} nm (noise floor "
-                f"{self.noise_floor * 1e9:.1f} nm)")
+        after = format_quantity(self.summary.holdout_rmse_after, u)
+        return f"mismatch: {names}; held-out error {before} -> {after} (noise floor {floor})"
