@@ -262,50 +262,94 @@ def run_scaling(lengths: Sequence[int]) -> list[dict]:
     return out
 
 
+GOALS = {"top1": 0.95, "false_alarms": 0.05, "median_reduction": 0.8}
+
+
+def run_independent_parts(n_tuning: int, n_sealed: int, progress: bool = True) -> dict:
+    """The sealed part's figures at the top level (the claim), the tuning part beside them."""
+    sealed = run_independent(n_sealed, "sealed", progress) if n_sealed else {}
+    tuning = run_independent(n_tuning, "tuning", progress) if n_tuning else {}
+    out = {k: v for k, v in sealed.items()}
+    out["part"] = "sealed"
+    out["goals"] = dict(GOALS)
+    if sealed:
+        out["goals_met"] = {
+            "top1": (sealed["top1_accuracy"] or 0.0) >= GOALS["top1"],
+            "false_alarms": (sealed["false_alarm_rate_none"] or 0.0) <= GOALS["false_alarms"],
+            "median_reduction": (sealed["median_holdout_reduction"] or 0.0)
+            >= GOALS["median_reduction"]}
+    out["tuning"] = tuning
+    return out
+
+
+def _fsm_section() -> dict:
+    """The FSM real-data proof (bench.diagnose_fsm when present, else the older run)."""
+    try:
+        from piezo_ros.bench.diagnose_fsm import fsm_proof
+    except ImportError:
+        return run_fsm()
+    return fsm_proof(n_real=3, output=0)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m piezo_ros.bench.diagnose", description=__doc__)
     p.add_argument("--cases", type=int, default=45, help="number of generated cases (default 45)")
     p.add_argument("--samples", type=int, default=8000,
                    help="samples per generated case (default 8000: 1.6 s at 5 kHz)")
+    p.add_argument("--independent", default="19,38",
+                   help="independent cases (physics-core real plants): TUNING,SEALED counts "
+                   "(default 19,38: one tuning and two sealed cases per family)")
     p.add_argument("--lengths", default="10000,50000,200000,500000",
                    help="record lengths for the timing table (comma separated)")
     p.add_argument("--no-fsm", action="store_true", help="skip the FSM real-data run")
     p.add_argument("--quick", action="store_true",
-                   help="a short run: 10 cases, lengths 10000,50000, FSM kept")
-    p.add_argument("--parts", default="cases,scaling,fsm",
-                   help="comma-separated parts to run: cases, scaling, fsm (default all)")
+                   help="a short run: 10 cases, 19 sealed independent cases, lengths 10000,50000")
+    p.add_argument("--parts", default="cases,independent,scaling,fsm",
+                   help="comma-separated parts to run: cases, independent, scaling, fsm "
+                   "(default all)")
     p.add_argument("--output", default=str(OUT), help=f"JSON path (default {OUT})")
     args = p.parse_args(argv)
     if args.cases < 1 or args.samples < 2000:
         p.error("--cases must be >= 1 and --samples >= 2000")
+    try:
+        n_tune, n_sealed = (int(x) for x in args.independent.split(","))
+    except ValueError:
+        p.error(f"--independent: expected TUNING,SEALED counts, got {args.independent!r}")
     if args.quick:
         args.cases, args.lengths = min(args.cases, 10), "10000,50000"
+        n_tune, n_sealed = 0, min(n_sealed, 19)
     from piezo_ros.diagnose._blas import single_thread_blas
 
     single_thread_blas()
     parts = {x.strip() for x in args.parts.split(",") if x.strip()}
-    if not parts <= {"cases", "scaling", "fsm"}:
-        p.error(f"--parts: unknown part in {args.parts!r} (cases, scaling, fsm)")
+    if not parts <= {"cases", "independent", "scaling", "fsm"}:
+        p.error(f"--parts: unknown part in {args.parts!r} (cases, independent, scaling, fsm)")
     t0 = time.perf_counter()
-    result: dict = {}
+    out = Path(args.output)
+    result: dict = json.loads(out.read_text(encoding="utf-8")) if out.exists() else {}
     if "cases" in parts:
         result["cases"] = run_cases(args.cases, progress=True, n_samples=args.samples)
+    if "independent" in parts:
+        result["independent"] = run_independent_parts(n_tune, n_sealed)
     lengths = [int(x) for x in args.lengths.split(",") if x.strip()]
     if "scaling" in parts:
         result["scaling"] = run_scaling(lengths)
     if "fsm" in parts and not args.no_fsm and FSM.exists():
-        result["fsm"] = run_fsm()
+        result["fsm"] = _fsm_section()
     result["total_seconds"] = time.perf_counter() - t0
-    out = Path(args.output)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2, default=float), encoding="utf-8")
     c = result.get("cases")
-    if c:
-        print(f"top1 {c['top1_accuracy']:.2%} top2 {c['top2_accuracy']:.2%} false alarms "
-              f"{c['false_alarm_rate_none']:.2%} median reduction "
-              f"{c['median_holdout_reduction']:.2%} -> {out}")
-    else:
-        print(f"wrote {out}")
+    if c and "cases" in parts:
+        print(f"own family: top1 {c['top1_accuracy']:.2%} top2 {c['top2_accuracy']:.2%} false "
+              f"alarms {c['false_alarm_rate_none']:.2%} median reduction "
+              f"{c['median_holdout_reduction']:.2%}")
+    ind = result.get("independent")
+    if ind and "independent" in parts and ind.get("n_cases"):
+        print(f"independent (sealed, {ind['n_cases']} cases): top1 {ind['top1_accuracy']:.2%} "
+              f"false alarms {ind['false_alarm_rate_none']:.2%} median reduction "
+              f"{ind['median_holdout_reduction']:.2%}")
+    print(f"wrote {out}")
     return 0
 
 

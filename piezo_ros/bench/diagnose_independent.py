@@ -248,9 +248,9 @@ def _excitation(rng: np.random.Generator, n: int, T: float, lo: float, hi: float
     x = (x - x.min()) / max(np.ptp(x), 1e-12)
     if periodic:
         x = np.tile(x, n // n_per + 1)[:n]
-    else:
-        x = x * np.clip(t / (0.03 * dur), 0, 1)
-    return lo + (hi - lo) * x
+    # from rest: the record starts at 0 V (the plant at rest) and fades in over 5 %
+    fade = 0.5 - 0.5 * np.cos(np.pi * np.clip(t / (0.05 * dur), 0.0, 1.0))
+    return fade * (lo + (hi - lo) * x)
 
 
 # ----------------------------------------------------------------------------- effects
@@ -371,7 +371,7 @@ def make_independent_case(seed: int, family: str, part: str = "tuning") -> Indep
     T = float(rng.choice([1 / 2000, 1 / 4000, 1 / 5000, 1 / 8000])) if not gripper else 1 / 2000
     dur = float(np.exp(rng.uniform(np.log(1.0), np.log(20.0))))
     dur = min(dur, 6.0) if rng.random() < 0.7 else dur  # most records short: CPU budget
-    T = max(T, dur / 40_000)  # long records at a lower rate: at most 40 000 samples
+    T = max(T, dur / 20_000)  # long records at a lower rate: at most 20 000 samples
     n = int(round(dur / T))
     dur = n * T
     sub = 8 if "delay" in family else 1

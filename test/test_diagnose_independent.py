@@ -1,0 +1,57 @@
+"""piezo-diagnose on the independent generator (real plants from physics.Plant), tuning seeds only.
+
+The sealed seeds of ``piezo_ros.bench.diagnose_independent`` are never used here: they are run
+whole by ``make bench-diagnose`` and reported separately.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from piezo_ros.bench.diagnose_independent import FAMILIES, case_list, make_independent_case
+from piezo_ros.cli.diagnose import output_unit
+from piezo_ros.diagnose import diagnose
+from piezo_ros.diagnose.report import write_report
+
+
+def _seed(family: str) -> int:
+    """The first tuning seed of a family (the case list cycles through FAMILIES)."""
+    return list(FAMILIES).index(family)
+
+
+def test_seed_parts_are_disjoint() -> None:
+    """Tuning and sealed seeds never overlap, so tuning cannot touch the sealed part."""
+    tune = {s for s, _ in case_list(400, "tuning")}
+    sealed = {s for s, _ in case_list(400, "sealed")}
+    assert not tune & sealed
+
+
+def test_none_case_differs_by_the_noise_only() -> None:
+    """Open-loop `none`: real - sim is two independent noise draws of the stated RMS."""
+    case = make_independent_case(_seed("none"), "none")
+    d = case.real.y - case.sim.y
+    assert np.std(d) == pytest.approx(np.sqrt(2) * case.noise_rms, rel=0.1)
+
+
+@pytest.mark.parametrize("family", ["creep_log", "gain_error", "resonance_mode"])
+def test_effect_size_hits_its_target(family: str) -> None:
+    """The strength bisection sets the noise-free open-loop effect to the drawn multiple of the
+    sensor noise (1.5-40x)."""
+    case = make_independent_case(_seed(family), family)
+    assert 1.5 <= case.target_ratio <= 40.0
+    assert case.effect_rms == pytest.approx(case.target_ratio, rel=0.05)
+
+
+def test_force_output_is_reported_in_newtons(tmp_path: object) -> None:
+    """A gripper pair with the contact force as output: JSON in N, the report in mN."""
+    case = make_independent_case(_seed("gripper_force_drift"), "gripper_force_drift")
+    assert case.unit == "N"
+    res = diagnose(case.sim, case.real, unit=case.unit)
+    data = res.to_json()
+    assert data["unit"] == "N"
+    assert data["noise_floor"] == pytest.approx(case.noise_rms, rel=0.3)
+    md = write_report(res, tmp_path).read_text()  # type: ignore[arg-type]
+    assert " mN" in md
+    assert " nm" not in md and " um" not in md
+    assert output_unit("/gripper/wrench.wrench.force.x") == "N"
+    assert output_unit("/stage/joint_states.position[0]") == "m"
