@@ -3,7 +3,12 @@
 Why output error: the diagnosis compares free-run simulations, so the nominal model must be good
 in simulation, not one step ahead (an ARX fit on noisy data is biased in exactly that sense).
 The order is chosen by free-run error on the held-out span; the smallest order within a few
-percent of the best wins.
+percent of the best wins.  The search stops once a few orders in a row bring no gain, so a high
+``max_order`` (real plants need ~30) costs only what the data ask for.
+
+Periodic input (a multisine repeated over whole periods): the model is fitted in the frequency
+domain instead (``piezo_ros.ident.frequency``: exact at the excited lines, no transients, a
+30th-order three-input model in seconds), and the noise is measured from the period differences.
 """
 from __future__ import annotations
 
@@ -15,10 +20,17 @@ from scipy import optimize
 from piezo_ros.diagnose.align import Recording
 from piezo_ros.diagnose.model import DiscreteLinear
 from piezo_ros.errors import IdentificationError
+from piezo_ros.ident import frequency as fq
 
-__all__ = ["LinearFit", "fit_arx", "identify_linear", "split_index"]
+__all__ = [
+    "LinearFit", "PeriodicLayout", "fit_arx", "identify_linear", "periodic_blocks", "split_index",
+]
 
 _MAX_OE_SAMPLES = 40_000
+_MAX_OE_PARAMS = 40  # beyond this the time-domain refinement (numerical Jacobian) is too slow
+_PATIENCE = 3  # orders in a row without a held-out gain of ``tolerance`` end the search
+_REPRODUCES = 1.5  # held-out RMSE / noise RMS up to which the model "reproduces" the recording
+FREQUENCY_ORDERS = (2, 4, 6, 8, 10, 12, 14, 16, 20, 24, 28, 32, 36, 40, 48, 56, 64)
 
 
 def split_index(n: int, start: int, fraction: float) -> int:
@@ -34,6 +46,16 @@ class LinearFit:
     order: int
     holdout_rmse: float
     orders_tried: dict[int, float]
+    method: str = "time-domain ARX + output error"
+    noise_rmse: float = float("nan")  # from repeated periods when the input is periodic [m]
+    note: str = ""  # a loud sentence when the model does not reproduce the recording
+
+    @property
+    def reproduces(self) -> bool | None:
+        """Held-out error within 1.5x the measured noise (None: noise not measurable)."""
+        if not np.isfinite(self.noise_rmse) or self.noise_rmse <= 0.0:
+            return None
+        return bool(self.holdout_rmse <= _REPRODUCES * self.noise_rmse)
 
 
 def fit_arx(rec: Recording, na: int, nb: int, stop: int) -> DiscreteLinear:
@@ -102,18 +124,32 @@ def _refine_oe(rec: Recording, start: DiscreteLinear, burn: int, stop: int) -> D
 
 
 def identify_linear(
-    rec: Recording, max_order: int = 6, fraction: float = 0.6, burn: int = 0,
-    tolerance: float = 0.03,
+    rec: Recording, max_order: int = 40, fraction: float = 0.6, burn: int = 0,
+    tolerance: float = 0.03, periodic: bool | None = None,
 ) -> LinearFit:
     """Choose and fit the linear model of ``rec`` by held-out free-run error.
+
+    ``periodic``: None detects a periodic input (whole repeated periods), True requires one,
+    False forces the time-domain route.
 
     Raises
     ------
     IdentificationError
         No order gives a stable model.
     """
+    layout = periodic_blocks(rec) if periodic is not False else None
+    if periodic and layout is None:
+        msg = f"{rec.name}: the input does not repeat over whole periods"
+        raise IdentificationError(msg)
+    if layout is not None:
+        return _identify_periodic(rec, layout, max_order, fraction, tolerance)
+    return _identify_time(rec, max_order, fraction, burn, tolerance)
+
+
+def _identify_time(rec: Recording, max_order: int, fraction: float, burn: int,
+                   tolerance: float) -> LinearFit:
     stop = split_index(rec.n, burn, fraction)
-    tried: dict[int, float] = {}
+    search = fq.OrderSearch(tolerance, _PATIENCE)
     fits: dict[int, DiscreteLinear] = {}
     for order in range(1, max_order + 1):
         try:
@@ -122,20 +158,120 @@ def identify_linear(
             break
         cand = arx if arx.is_stable() else None
         b0 = burn
-        refined = _refine_oe(rec, arx if cand else _stabilised(arx), b0, stop)
+        if order * (1 + rec.n_inputs) <= _MAX_OE_PARAMS:
+            refined = _refine_oe(rec, arx if cand else _stabilised(arx), b0, stop)
+        else:
+            refined = arx if cand else _stabilised(arx)
         best = refined
         if cand is not None and _rmse(rec, cand, b0, stop) < _rmse(rec, refined, b0, stop):
             best = cand
         if not best.is_stable():
             continue
         fits[order] = best
-        tried[order] = _rmse(rec, best, stop, rec.n)
+        if search.add(order, _rmse(rec, best, stop, rec.n)):
+            break
     if not fits:
         msg = f"{rec.name}: no stable linear model up to order {max_order}"
         raise IdentificationError(msg)
-    best_rmse = min(tried.values())
-    order = min(o for o, r in tried.items() if r <= best_rmse * (1.0 + tolerance))
-    return LinearFit(fits[order], order, tried[order], tried)
+    order = search.choice()
+    return LinearFit(fits[order], order, search.tried[order], search.tried)
+
+
+@dataclass(frozen=True)
+class PeriodicLayout:
+    """Where a periodic input sits in a record: realisations starting at ``starts``, each with
+    ``n_periods`` steady-state periods of ``period`` samples."""
+
+    period: int
+    starts: tuple[int, ...]
+    n_periods: int
+
+    def arrays(self, rec: Recording) -> tuple[np.ndarray, np.ndarray]:
+        """u (period, n_in, R, P) and y (period, R, P) in the data files' layout."""
+        n, p = self.period, self.n_periods
+        u = np.stack([rec.u[f : f + p * n].reshape(p, n, -1).transpose(1, 2, 0)
+                      for f in self.starts], axis=2)
+        y = np.stack([rec.y[f : f + p * n].reshape(p, n).T for f in self.starts], axis=1)
+        return u, y
+
+
+def periodic_blocks(rec: Recording, min_period: int = 64) -> PeriodicLayout | None:
+    """The steady-state periods of a periodic input, or None.
+
+    The record is cut into blocks of one period; consecutive equal blocks form a realisation;
+    its first block is dropped (it holds the transient from rest or from the previous
+    realisation), and so are blocks with dropped samples.  None when the input does not repeat
+    or no realisation keeps a period.
+    """
+    period = fq.find_period(rec.u, min_period=min_period)
+    if period is None or rec.n < 2 * period:
+        return None
+    nb = rec.n // period
+    x = rec.u[: nb * period].reshape(nb, period, -1)
+    span = float(np.ptp(rec.u)) or 1.0
+    same = np.max(np.abs(x[1:] - x[:-1]), axis=(1, 2)) < 1e-3 * span
+    groups: list[list[int]] = [[0]]
+    for k in range(1, nb):
+        if same[k - 1]:
+            groups[-1].append(k)
+        else:
+            groups.append([k])
+    ok = np.array([bool(np.all(rec.valid[k * period : (k + 1) * period])) for k in range(nb)])
+    kept = [[k for k in g[1:] if ok[k]] for g in groups]
+    kept = [g for g in kept if g and g == list(range(g[0], g[0] + len(g)))]
+    if not kept:
+        return None
+    n_per = min(len(g) for g in kept)  # the same number of periods in every realisation
+    starts = tuple(g[0] * period for g in kept)
+    return PeriodicLayout(period, starts, n_per)
+
+
+def _identify_periodic(rec: Recording, layout: PeriodicLayout, max_order: int,
+                       fraction: float, tolerance: float) -> LinearFit:
+    u, y = layout.arrays(rec)
+    period = layout.period
+    sp = fq.periodic_spectra(u, y, rec.sample_time)
+    n_real = sp.u.shape[2]
+    n_fit = int(round(n_real * fraction))
+    if 1 <= n_fit < n_real:  # held out: the later realisations, as the time split would
+        fit_sp, hold_sp = sp.select(slice(0, n_fit)), sp.select(slice(n_fit, None))
+        how = f"{n_real - n_fit} of {n_real} realisations held out"
+    else:  # one realisation: every fourth excited line is held out
+        hold = np.arange(sp.lines.size) % 4 == 3
+        fit_sp, hold_sp = _lines(sp, ~hold), _lines(sp, hold)
+        how = "every fourth excited line held out"
+    orders = [o for o in FREQUENCY_ORDERS if o <= max_order] or [max_order]
+    noise = float(fq.period_noise_std(y)[0]) if y.shape[2] >= 2 else float("nan")
+    # the held-out error of period means cannot fall below their noise: stop there
+    floor = 1.1 * max(noise / np.sqrt(y.shape[2]) if np.isfinite(noise) else 0.0,
+                      1e-6 * float(np.std(y)))
+    try:
+        chosen, tried = fq.select_order(fit_sp, hold_sp, orders, tolerance=tolerance,
+                                        patience=_PATIENCE, floor=floor)
+    except ValueError as exc:
+        raise IdentificationError(f"{rec.name}: {exc}") from None
+    final = fq.fit_miso(sp, chosen.order)
+    if np.any(np.abs(np.roots(final.a)) >= 1.0):
+        final = chosen
+    model = DiscreteLinear(final.b, final.a, rec.sample_time)
+    stop = split_index(rec.n, 0, fraction)
+    hold_rmse = _rmse(rec, model, stop, rec.n)
+    fit = LinearFit(model, final.order, hold_rmse, tried,
+                    method=f"frequency domain, period {period} samples, {how}",
+                    noise_rmse=noise)
+    if fit.reproduces is False:
+        note = (f"the nominal linear model (order {fit.order}) misses the recording by "
+                f"{hold_rmse * 1e9:.1f} nm RMS against {noise * 1e9:.1f} nm noise measured "
+                f"from the repeated periods: the plant is not linear at this excitation or "
+                f"needs a higher order than {max_order}")
+        fit = LinearFit(model, final.order, hold_rmse, tried, method=fit.method,
+                        noise_rmse=noise, note=note)
+    return fit
+
+
+def _lines(sp: fq.PeriodicSpectra, keep: np.ndarray) -> fq.PeriodicSpectra:
+    return fq.PeriodicSpectra(sp.u[keep], sp.y[keep], sp.lines[keep], sp.period,
+                              sp.sample_time, sp.noise_var[keep])
 
 
 def _stabilised(model: DiscreteLinear) -> DiscreteLinear:

@@ -226,7 +226,9 @@ def _tustin_mode(freq_hz: float, zeta: float, sample_time: float) -> tuple[np.nd
 class ChainModel:
     """The nominal or patched plant as a block chain (SI units; see the module docstring).
 
-    ``amp_gain`` [V/V] multiplies the delayed command; ``limits`` [V] clip the amplifier output;
+    ``amp_gain`` [V/V] multiplies the delayed command, ``input_gains`` [1] (one per input, None:
+    all 1) each input channel's on top (per-actuator gain); ``limits`` [V] clip the amplifier
+    output;
     ``dead_zone`` [V] half-width; ``pi_radii`` [V] / ``pi_weights`` [1] (n_inputs, m) add
     sum_i w_i (play_{r_i}(x) - x) (a Prandtl-Ishlinskii model whose r=0 weight is 1 - sum w);
     ``bouc_wen`` (alpha [1], beta [1/V], gamma [1/V]) per input, flattened, subtracts a
@@ -239,6 +241,7 @@ class ChainModel:
     linear: DiscreteLinear
     delay: float = 0.0
     amp_gain: float = 1.0
+    input_gains: tuple[float, ...] | None = None
     limits: tuple[float, float] | None = None
     dead_zone: float = 0.0
     pi_radii: tuple[float, ...] = ()
@@ -260,6 +263,16 @@ class ChainModel:
     def n_inputs(self) -> int:
         return self.linear.n_inputs
 
+    def channel_gains(self) -> np.ndarray:
+        """Per-input gain on top of ``amp_gain`` (ones when ``input_gains`` is None)."""
+        if self.input_gains is None:
+            return np.ones(self.n_inputs)
+        g = np.asarray(self.input_gains, dtype=float)
+        if g.size != self.n_inputs:
+            msg = f"input_gains has {g.size} entries for {self.n_inputs} inputs"
+            raise ModelError(msg)
+        return g
+
     def replace(self, **changes: object) -> ChainModel:
         """A copy with some blocks changed (dataclasses.replace)."""
         return dataclasses.replace(self, **changes)
@@ -273,14 +286,18 @@ class ChainModel:
         if self.delay > 0.0:
             x = fractional_delay(x, self.delay / self.sample_time)
         x = self.amp_gain * x
+        if self.input_gains is not None:
+            x = x * self.channel_gains()[None, :]
         if self.limits is not None:
             x = np.clip(x, self.limits[0], self.limits[1])
         if self.dead_zone > 0.0:
             x = dead_zone(x, self.dead_zone)
         if self.bouc_wen is not None:
             bw = np.asarray(self.bouc_wen, dtype=float).reshape(-1, 3)
-            x = np.column_stack([x[:, j] - bouc_wen(x[:, j], *bw[j % bw.shape[0]])
-                                 for j in range(x.shape[1])])
+            x = np.column_stack([
+                x[:, j] - bouc_wen(x[:, j], *bw[j % bw.shape[0]]) if np.any(bw[j % bw.shape[0]])
+                else x[:, j]  # an all-zero row: no loop on this channel
+                for j in range(x.shape[1])])
         if len(self.pi_radii) and np.any(self.pi_weights):
             radii = np.asarray(self.pi_radii)
             cols = []

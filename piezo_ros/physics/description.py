@@ -10,7 +10,7 @@ import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
 
@@ -33,6 +33,9 @@ from piezo_ros.physics.blocks import (
     Sensor,
 )
 from piezo_ros.physics.hysteresis import Hysteresis, hysteresis_from_mapping, hysteresis_to_mapping
+
+if TYPE_CHECKING:
+    from piezo_ros.physics.multi_input import MultiInputPlantDescription
 
 __all__ = [
     "PlantDescription",
@@ -202,8 +205,12 @@ def _display(path: Path) -> str:
     return str(path)
 
 
-def load_plant(path: str | Path) -> PlantDescription:
-    """Read a plant YAML file; ConfigError (with file, line, key, value, rule) when invalid."""
+def load_plant(path: str | Path) -> PlantDescription | MultiInputPlantDescription:
+    """Read a plant YAML file; ConfigError (with file, line, key, value, rule) when invalid.
+
+    A file with ``inputs`` (several command channels) gives a
+    :class:`~piezo_ros.physics.multi_input.MultiInputPlantDescription`.
+    """
     path = Path(path)
     source = _display(path)
     try:
@@ -223,17 +230,24 @@ def load_plant(path: str | Path) -> PlantDescription:
     except RecursionError:
         msg = f"{source}: YAML nested too deeply to be a plant description"
         raise ConfigError(msg) from None
+    from piezo_ros.physics.multi_input import is_multi_input, multi_input_from_mapping
+
     try:
+        if is_multi_input(data):
+            return multi_input_from_mapping(data, source)
         return plant_from_mapping(data, source)
     except ConfigError as err:
         raise _with_line(err, lines) from None
 
 
-def save_plant(desc: PlantDescription, path: str | Path) -> None:
+def save_plant(desc: PlantDescription | MultiInputPlantDescription, path: str | Path) -> None:
     """Write ``desc`` as YAML (floats written with repr: exact round trip)."""
+    from piezo_ros.physics.multi_input import multi_input_to_mapping
+
     header = f"# plant description {desc.name!r} written by piezo_ros.physics.save_plant\n"
-    text = yaml.safe_dump(plant_to_mapping(desc), sort_keys=False, default_flow_style=None,
-                          width=100)
+    mapping = (plant_to_mapping(desc) if isinstance(desc, PlantDescription)
+               else multi_input_to_mapping(desc))
+    text = yaml.safe_dump(mapping, sort_keys=False, default_flow_style=None, width=100)
     Path(path).write_text(header + text, encoding="utf-8")
 
 
@@ -276,5 +290,9 @@ def preset_path(name: str) -> Path:
 
 def load_preset(name: str) -> PlantDescription:
     """Load ``config/plant_<name>.yaml`` by name."""
-    return load_plant(preset_path(name))
+    desc = load_plant(preset_path(name))
+    if not isinstance(desc, PlantDescription):
+        msg = f"preset {name!r} has several inputs; presets are single-input plants"
+        raise ConfigError(msg)
+    return desc
 

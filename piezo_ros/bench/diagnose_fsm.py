@@ -1,0 +1,161 @@
+"""The real-data proof of piezo-diagnose on the CubeSpec fine steering mirror (shipped data).
+
+sim  = what a simulator built from the 100 mV data gives for the 200 mV inputs: a linear model
+       identified on the 100 mV training set (frequency domain, order by held-out
+       realisations), run in periodic steady state as the lab ran the experiment;
+real = the 200 mV recording.
+The pair is diagnosed with defaults (no ``--model``: the nominal model is identified from the
+sim); the one patched model is then driven by the 100 mV test inputs.  A model that fits both
+amplitudes is the proof that the physics, not a re-fit, was found.
+
+    python -m piezo_ros.bench.diagnose_fsm [--realisations 2] [--output 0]
+
+Each realisation becomes three periods in the record: a warm-up copy of its last period with
+the measurement marked invalid (the model's transient from the previous realisation dies there,
+it is never scored), then its two measured periods.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+from piezo_ros.data import load_fsm
+from piezo_ros.diagnose.align import Recording
+from piezo_ros.diagnose.model import ChainModel, DiscreteLinear
+from piezo_ros.ident import frequency as fq
+
+__all__ = ["FSM_BASELINES", "fsm_proof", "fsm_recording", "fsm_simulator"]
+
+FSM_BASELINES = {  # Floren et al., ISMA-USD 2024 (data README): test NRMSE [%] per output
+    "bla_28th_order_300mV": [4.54, 7.02, 5.35],
+    "single_linear_all_amplitudes_300mV": [11.5, 18.0, 13.2],
+    "nonlinear_lfr_300mV": [3.50, 5.43, 3.64],
+}
+GOALS = {"nrmse_200_after_pct": 6.0, "nrmse_100_after_pct": 7.0}
+SIM_ORDERS = (16, 20, 24, 28, 32, 36, 40)
+
+
+def fsm_recording(u: np.ndarray, y: np.ndarray, sample_time: float, name: str,
+                  realisations: Sequence[int] | None = None) -> Recording:
+    """FSM arrays u (N, 3, R, P), y (N, R, P) as one record: per realisation a warm-up period
+    (y invalid) and the measured periods."""
+    reals = range(u.shape[2]) if realisations is None else realisations
+    us, ys, ok = [], [], []
+    for r in reals:
+        periods = [u.shape[3] - 1, *range(u.shape[3])]
+        for k, p in enumerate(periods):
+            us.append(u[:, :, r, p])
+            ys.append(y[:, r, p])
+            ok.append(np.full(u.shape[0], k > 0))
+    uu = np.concatenate(us)
+    n = uu.shape[0]
+    return Recording(np.arange(n) * sample_time, uu, np.concatenate(ys), np.concatenate(ok),
+                     sample_time, n_dropped=int(n - np.sum(np.concatenate(ok))), name=name)
+
+
+def fsm_simulator(output: int = 0, orders: Sequence[int] = SIM_ORDERS
+                  ) -> tuple[DiscreteLinear, dict[int, float]]:
+    """The 100 mV linear model: fitted on 4 training realisations, order chosen on the other 2,
+    refitted on all 6."""
+    tr = load_fsm("100mV", "train")
+    sp = fq.periodic_spectra(tr.u, tr.y[:, output], 1.0 / tr.sample_rate_hz)
+    chosen, tried = fq.select_order(sp.select(slice(0, 4)), sp.select(slice(4, None)),
+                                    list(orders))
+    final = fq.fit_miso(sp, chosen.order)
+    if np.any(np.abs(np.roots(final.a)) >= 1.0):
+        final = chosen
+    return DiscreteLinear(final.b, final.a, 1.0 / tr.sample_rate_hz), tried
+
+
+def _nrmse(rec: Recording, y_model: np.ndarray, mask: np.ndarray | None = None) -> float:
+    m = rec.valid if mask is None else rec.valid & mask
+    e = rec.y[m] - y_model[m]
+    return float(100.0 * np.sqrt(np.mean(e**2)) / np.std(rec.y[m]))
+
+
+def _periodic_sim(model: DiscreteLinear, u: np.ndarray) -> np.ndarray:
+    """Periodic steady-state response y (N, R, P) of the model to FSM inputs u (N, 3, R, P)."""
+    return fq.periodic_predict(model.b, model.a, u)
+
+
+def fsm_proof(realisations: int = 2, output: int = 0, sim_orders: Sequence[int] = SIM_ORDERS,
+              seed: int = 11, **diagnose_kwargs: object) -> dict:
+    """Run the proof; the figures of the ``"fsm"`` key of bench_output/diagnose.json.
+
+    ``nrmse_200_*``: held-out span of the 200 mV recording (the diagnosis's own split);
+    ``nrmse_100_after_pct``: the patched model on all three 100 mV test realisations.
+    """
+    from piezo_ros.diagnose import diagnose
+
+    t0 = time.perf_counter()
+    T = 1.0 / 6400.0
+    sim_model, sim_tried = fsm_simulator(output, sim_orders)
+    t_sim = time.perf_counter() - t0
+    tr2 = load_fsm("200mV", "train")
+    picks = list(range(realisations))
+    real = fsm_recording(tr2.u, tr2.y[:, output], T, "fsm-200mV", picks)
+    # the simulator's sensor noise: what the 100 mV periods show (seeded, white)
+    noise = float(fq.period_noise_std(load_fsm("100mV", "train").y[:, output])[0])
+    y_sim = _periodic_sim(sim_model, tr2.u)
+    y_sim = y_sim + np.random.default_rng(seed).normal(0.0, noise, y_sim.shape)
+    sim = fsm_recording(tr2.u, y_sim, T, "fsm-sim-200mV", picks)
+    t1 = time.perf_counter()
+    res = diagnose(sim, real, **diagnose_kwargs)  # type: ignore[arg-type]
+    t_diag = time.perf_counter() - t1
+    split = int(round(res.split_time / res.sample_time))
+    hold = np.arange(real.n) >= split
+    te1 = load_fsm("100mV", "test")
+    te2 = load_fsm("200mV", "test")
+    r100 = fsm_recording(te1.u, te1.y[:, output], T, "fsm-100mV-test")
+    r200 = fsm_recording(te2.u, te2.y[:, output], T, "fsm-200mV-test")
+    patched: ChainModel = res.patched
+    nominal: ChainModel = res.nominal
+    out = {
+        "effects": res.names,
+        "nrmse_200_before_pct": _nrmse(real, nominal.simulate(real.u), hold),
+        "nrmse_200_after_pct": _nrmse(real, patched.simulate(real.u), hold),
+        "nrmse_100_after_pct": _nrmse(r100, patched.simulate(r100.u)),
+        "nrmse_100_nominal_pct": _nrmse(r100, nominal.simulate(r100.u)),
+        "nrmse_200_test_before_pct": _nrmse(r200, nominal.simulate(r200.u)),
+        "nrmse_200_test_after_pct": _nrmse(r200, patched.simulate(r200.u)),
+        "nrmse_100_simulator_pct": _nrmse(r100, sim_model.simulate(r100.u)),
+        "simulator_order": int(sim_model.a.size - 1),
+        "simulator_noise_m": noise,
+        "simulator_orders_tried_rmse_m": {int(k): float(v) for k, v in sim_tried.items()},
+        "nominal_source": res.nominal_source,
+        "nominal_fit_rmse_m": float(res.nominal_fit_rmse),
+        "noise_floor_m": float(res.noise_floor),
+        "warnings": list(res.warnings),
+        "mismatch": bool(res.mismatch),
+        "output": output,
+        "realisations": realisations,
+        "samples": real.n,
+        "goals": GOALS,
+        "simulator_seconds": t_sim,
+        "diagnosis_seconds": t_diag,
+        "published_baselines_test_nrmse_pct": FSM_BASELINES,
+        "credit": "Floren et al., ISMA-USD 2024 (CC BY 4.0), CubeSpec FSM data",
+    }
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m piezo_ros.bench.diagnose_fsm",
+                                description=__doc__.split("\n\n")[0])
+    p.add_argument("--realisations", type=int, default=2, help="200 mV realisations (1-6)")
+    p.add_argument("--output", type=int, default=0, help="mirror output channel (0-2)")
+    args = p.parse_args(argv)
+    from piezo_ros.diagnose._blas import single_thread_blas
+
+    single_thread_blas()
+    print(json.dumps(fsm_proof(args.realisations, args.output), indent=2, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
