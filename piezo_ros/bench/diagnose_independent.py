@@ -166,7 +166,7 @@ class _Spec:
 
 
 def _stage(rng: np.random.Generator, T: float, sub: int) -> PlantDescription:
-    f0 = float(rng.uniform(150.0, min(1200.0, 0.15 / T)))
+    f0 = float(rng.uniform(120.0, max(150.0, min(1200.0, 0.15 / T))))
     zeta = float(rng.choice([rng.uniform(0.02, 0.08), rng.uniform(0.1, 0.4)]))
     dc = float(rng.uniform(0.3e-6, 0.8e-6))  # m per actuator volt
     modes = (Mode(dc, f0, zeta),)
@@ -370,8 +370,8 @@ def make_independent_case(seed: int, family: str, part: str = "tuning") -> Indep
     gripper = family.startswith("gripper")
     T = float(rng.choice([1 / 2000, 1 / 4000, 1 / 5000, 1 / 8000])) if not gripper else 1 / 2000
     dur = float(np.exp(rng.uniform(np.log(1.0), np.log(20.0))))
-    dur = min(dur, 6.0) if rng.random() < 0.7 else dur  # most records short: CPU budget
-    T = max(T, dur / 20_000)  # long records at a lower rate: at most 20 000 samples
+    # CPU budget: at most 12 000 samples, records beyond 5 s at 1 kHz (up to 20 000)
+    T = 1e-3 if dur > 5.0 else max(T, dur / 12_000)
     n = int(round(dur / T))
     dur = n * T
     sub = 8 if "delay" in family else 1

@@ -11,7 +11,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from piezo_ros.diagnose.model import ChainModel
+from piezo_ros.diagnose.model import ChainModel, DiscreteLinear
 
 __all__ = [
     "CANDIDATES",
@@ -66,7 +66,7 @@ class Candidate(Protocol):
     name: str
     param_names: tuple[str, ...]
     units: tuple[str, ...]
-    stage: str  # "input": changes the actuator side; "output": acts after the linear dynamics
+    stage: str  # "input": the actuator side; "linear": the linear part; "output": after it
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]: ...
 
@@ -221,7 +221,8 @@ class Creep(_Described):
 
 
 class Resonance(_Described):
-    """An unmodelled lightly damped mode: y -> y + c (H(q) - 1) y, H a unit-gain 2nd order."""
+    """An unmodelled lightly damped mode in series: y -> y + c (H(q) - 1) y, H a unit-gain
+    2nd order (a mode of the mount or sensor that the whole output passes through)."""
 
     name = "resonance"
     param_names = ("frequency", "damping_ratio", "participation")
@@ -246,6 +247,40 @@ class Resonance(_Described):
 
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
         return dict(zip(self.param_names, map(float, theta)))
+
+
+class ModalResonance(Resonance):
+    """An unmodelled mode in the modal sum (how a structure's extra mode enters):
+    G -> (1 - c) G + c G(0) H, H = w^2 / (s^2 + 2 zeta w s + w^2) ZOH at the sample time.
+
+    Why beside the series form: an extra mode above the first one is driven by the actuator,
+    not by the (already attenuated) output of the first mode, so y + c (H - 1) y cannot reach
+    it; both keep the static gain.  The linear part grows by two poles.
+    """
+
+    stage = "linear"  # changes the linear part: every evaluation is a full simulation
+
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        return super().explain(p, ev) + f"; a mode beside the first one (share {p['participation']:.3f} of the static gain)"
+
+    def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
+        lo, hi = super().bounds(ev)
+        lo[2], hi[2] = -0.5, 0.95  # the first mode keeps a positive share of the gain
+        return lo, hi
+
+    def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
+        f, zeta, c = float(theta[0]), float(theta[1]), float(theta[2])
+        lin = model.linear
+        w = 2.0 * np.pi * min(f, 0.49 / lin.sample_time)
+        mode = DiscreteLinear.from_tf([w * w], [1.0, 2.0 * zeta * w, w * w], lin.sample_time)
+        hb, ha = mode.b[0], mode.a
+        dc = lin.dc_gains()
+        dc = np.where(np.isfinite(dc), dc, 0.0)
+        nums = [np.polyadd((1.0 - c) * np.convolve(lin.b[j], ha),
+                           c * dc[j] * np.convolve(hb, lin.a)) for j in range(lin.n_inputs)]
+        width = max(len(x) for x in nums)
+        b = np.array([np.pad(x, (width - len(x), 0)) for x in nums])
+        return model.replace(linear=DiscreteLinear(b, np.convolve(lin.a, ha), lin.sample_time))
 
 
 class TimeDelay(_Described):
@@ -410,8 +445,8 @@ class ContactStiffness(_Described):
 
 
 CANDIDATES: tuple[Candidate, ...] = (
-    Hysteresis(), Creep(), Resonance(), TimeDelay(), SensorDrift(), Saturation(), DeadZone(),
-    GainMismatch(), ContactStiffness(),
+    Hysteresis(), Creep(), Resonance(), ModalResonance(), TimeDelay(), SensorDrift(),
+    Saturation(), DeadZone(), GainMismatch(), ContactStiffness(),
 )  # fmt: skip
 
 

@@ -144,26 +144,30 @@ class Diagnoser:
         return model, _rms(hold), noise, notes
 
     def _sim_check(self, sim: Recording | None, nominal: ChainModel, steps: list[Step],
-                   ) -> int:
+                   sim_noise: NoiseEstimate | None) -> int:
         """Index of the first step whose effect improves the *sim* recording as well (it
         repairs the nominal model's own misfit, not a sim/real difference); len(steps) if
-        none.  One simulation per step: the real-fitted chain replayed on the sim command."""
-        if sim is None or not steps:
-            return len(steps)
-        try:
-            models = [nominal] + [st.fit.model for st in steps]
-            sims = [m.resampled(sim.sample_time) for m in models]
-        except ModelError:
+        none.  Each effect's block, with its real-fitted parameters, is put alone on the
+        nominal model and replayed on the sim command (one simulation per step); it counts as
+        misfit when the sim's MSE falls by more than half its real held-out gain and by a
+        significant amount against the sim's noise."""
+        if sim is None or sim_noise is None or not steps:
             return len(steps)
         burn = min(nominal.settle_samples(), sim.n // 10)
         fit_m, hold_m, _ = _masks(sim, burn, self.fraction)
         sc = Scorer(sim, fit_m, hold_m, 1.0)
         both = fit_m | hold_m
-        mse = [float(np.mean(sc.error(m)[both] ** 2)) for m in sims]
-        for k, st in enumerate(steps):
-            gain_real = st.hold_mse_before - st.fit.hold_mse
-            if mse[k] - mse[k + 1] > 0.5 * max(gain_real, 0.0):
-                return k
+        try:
+            base = nominal.resampled(sim.sample_time)
+            mse0 = float(np.mean(sc.error(base)[both] ** 2))
+            for k, st in enumerate(steps):
+                alone = st.fit.candidate.apply(nominal, st.fit.theta).resampled(sim.sample_time)
+                gain_sim = mse0 - float(np.mean(sc.error(alone)[both] ** 2))
+                gain_real = st.hold_mse_before - st.fit.hold_mse
+                if gain_sim > max(0.5 * gain_real, self.settings.accept_abs * sim_noise.rms**2):
+                    return k
+        except ModelError:
+            return len(steps)
         return len(steps)
 
     def _run(self, sim: Recording | None, real: Recording, model: ChainModel | None,
@@ -217,6 +221,13 @@ class Diagnoser:
         scorer = Scorer(real, fit_m, hold_m, 1.0)
         e0 = scorer.error(nominal)
         noise = self._noise(real, e0, burn)
+        if noise.method == "near_nyquist" and sim_noise is not None \
+                and 0.1 * noise.rms <= sim_noise.rms < noise.rms:
+            # the command excites the whole band (feedback of the noise), so the real error's
+            # level near Nyquist is only an upper bound; the sim has the same sensor and, when
+            # the nominal model fits it, a lower bound of that kind is the better estimate
+            noise = NoiseEstimate(sim_noise.rms, f"{sim_noise.method} (sim recording)",
+                                  sim_noise.period_samples, sim_noise.n_used, sim_noise.band_hz)
         floor = noise.rms
         scorer.scale = floor
         y_model = real.y - e0
@@ -225,7 +236,7 @@ class Diagnoser:
         locations = locate(e0, x_act, real.valid, real.sample_time, floor, start=burn, unit=u)
         library = self.library if self.library is not None else make_library(ev)
         steps = select_effects(nominal, scorer, ev, library, floor, self.settings, self._tick)
-        bad = self._sim_check(sim, nominal, steps)
+        bad = self._sim_check(sim, nominal, steps, sim_noise)
         if bad < len(steps):
             repaired = steps[bad].fit
             warnings.append(
@@ -236,7 +247,7 @@ class Diagnoser:
             kept = steps[:bad]
             rest = tuple(c for c in library if c.name != repaired.candidate.name)
             more = select_effects(base, scorer, ev, rest, floor, self.settings, self._tick)
-            more = more[: self._sim_check(sim, base, more)]
+            more = more[: self._sim_check(sim, base, more, sim_noise)]
             steps = kept + more if more else kept
             repaired_model = more[-1].fit.model if more else base
         else:
