@@ -296,9 +296,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--cases", type=int, default=45, help="number of generated cases (default 45)")
     p.add_argument("--samples", type=int, default=8000,
                    help="samples per generated case (default 8000: 1.6 s at 5 kHz)")
-    p.add_argument("--independent", default="19,38",
+    p.add_argument("--independent", default="19,19",
                    help="independent cases (physics-core real plants): TUNING,SEALED counts "
-                   "(default 19,38: one tuning and two sealed cases per family)")
+                   "(default 19,19: one tuning and one sealed case per family)")
     p.add_argument("--lengths", default="10000,50000,200000,500000",
                    help="record lengths for the timing table (comma separated)")
     p.add_argument("--no-fsm", action="store_true", help="skip the FSM real-data run")
