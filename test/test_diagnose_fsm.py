@@ -93,6 +93,20 @@ def test_fsm_simulator_fits_the_100mV_test_set() -> None:
     assert min(tried, key=tried.__getitem__) >= 20
 
 
+def test_fsm_amplitude_evidence_from_the_data_alone() -> None:
+    """Nonparametric BLAs per amplitude: a linear model fits its own amplitude (published
+    200 mV linear: 5.4 %), misses the other by > 15 %, the gain rises 2-4 % below 300 Hz,
+    and most of the miss sits at the resonances (800-1500 Hz), not at low frequency."""
+    from piezo_ros.bench.diagnose_fsm import fsm_amplitude_evidence
+
+    ev = fsm_amplitude_evidence(0)
+    assert ev["bla_100mV_on_100mV_test_nrmse_pct"] < 6.0
+    assert ev["bla_200mV_on_200mV_test_nrmse_pct"] < 5.4
+    assert ev["bla_100mV_on_200mV_test_nrmse_pct"] > 15.0
+    assert all(1.02 < r < 1.04 for r in ev["gain_ratio_200_over_100_below_300Hz"])
+    assert ev["error_share_800_1500Hz"] > 0.6
+
+
 @pytest.fixture(scope="module")
 def proof() -> dict:
     """sim = the 100 mV linear model driven by the 200 mV inputs, real = the 200 mV data."""

@@ -29,7 +29,8 @@ from piezo_ros.diagnose.align import Recording
 from piezo_ros.diagnose.model import ChainModel, DiscreteLinear
 from piezo_ros.ident import frequency as fq
 
-__all__ = ["FSM_BASELINES", "fsm_proof", "fsm_recording", "fsm_simulator"]
+__all__ = ["FSM_BASELINES", "fsm_amplitude_evidence", "fsm_proof", "fsm_recording",
+           "fsm_simulator"]
 
 FSM_BASELINES = {  # Floren et al., ISMA-USD 2024 (data README): test NRMSE [%] per output
     "bla_28th_order_300mV": [4.54, 7.02, 5.35],
@@ -70,6 +71,49 @@ def fsm_simulator(output: int = 0, orders: Sequence[int] = SIM_ORDERS
     if np.any(np.abs(np.roots(final.a)) >= 1.0):
         final = chosen
     return DiscreteLinear(final.b, final.a, 1.0 / tr.sample_rate_hz), tried
+
+
+def fsm_amplitude_evidence(output: int = 0) -> dict:
+    """What the data alone say about amplitude dependence (nonparametric MIMO BLAs, no model).
+
+    NRMSE of each amplitude's BLA on each test set, the BLA gain ratio 200/100 mV per input
+    below 300 Hz, and where the 100 mV BLA's error on the 200 mV test set lies in frequency.
+    """
+    sets = {lvl: load_fsm(lvl, "train") for lvl in ("100mV", "200mV")}
+    tests = {lvl: load_fsm(lvl, "test") for lvl in ("100mV", "200mV")}
+    T = 1.0 / 6400.0
+    g = {}
+    lines = None
+    for lvl, d in sets.items():
+        sp = fq.periodic_spectra(d.u, d.y, T, lines=lines)
+        lines = sp.lines
+        g[lvl] = fq.frf_mimo(sp)[:, output, :]
+    assert lines is not None
+    n = 8192
+    freq = lines / (n * T)
+
+    def predict(gl: np.ndarray, u: np.ndarray) -> np.ndarray:
+        uf = np.fft.rfft(u, axis=0)
+        yf = np.zeros((n // 2 + 1,) + u.shape[2:], dtype=complex)
+        yf[lines] = np.einsum("ki,ki...->k...", gl, uf[lines])
+        return np.fft.irfft(yf, n=n, axis=0)
+
+    out: dict = {}
+    for glvl in g:
+        for tlvl, d in tests.items():
+            e = d.y[:, output] - predict(g[glvl], d.u)
+            out[f"bla_{glvl}_on_{tlvl}_test_nrmse_pct"] = float(
+                100 * np.sqrt(np.mean(e**2)) / np.std(d.y[:, output]))
+    low = freq < 300.0
+    out["gain_ratio_200_over_100_below_300Hz"] = [
+        float(np.median(np.abs(g["200mV"][low, j]) / np.abs(g["100mV"][low, j])))
+        for j in range(3)]
+    d = tests["200mV"]
+    ef = np.fft.rfft((d.y[:, output] - predict(g["100mV"], d.u)).mean(axis=2), axis=0)[lines]
+    power = np.sum(np.abs(ef) ** 2, axis=1)
+    band = (freq >= 800.0) & (freq < 1500.0)
+    out["error_share_800_1500Hz"] = float(power[band].sum() / power.sum())
+    return out
 
 
 def _nrmse(rec: Recording, y_model: np.ndarray, mask: np.ndarray | None = None) -> float:
@@ -138,6 +182,7 @@ def fsm_proof(realisations: int = 2, output: int = 0, sim_orders: Sequence[int] 
         "goals": GOALS,
         "simulator_seconds": t_sim,
         "diagnosis_seconds": t_diag,
+        "amplitude_evidence": fsm_amplitude_evidence(output),
         "published_baselines_test_nrmse_pct": FSM_BASELINES,
         "credit": "Floren et al., ISMA-USD 2024 (CC BY 4.0), CubeSpec FSM data",
     }
