@@ -43,13 +43,17 @@ def test_effect_size_hits_its_target(family: str) -> None:
 
 
 def test_force_output_is_reported_in_newtons(tmp_path: object) -> None:
-    """A gripper pair with the contact force as output: JSON in N, the report in mN."""
+    """A gripper pair with the contact force as output: JSON in N, the report in mN; the
+    force-sensor drift is found, and the floor (an upper bound from differences here: the
+    command is broadband) stays within 2.5x the true force noise."""
     case = make_independent_case(_seed("gripper_force_drift"), "gripper_force_drift")
     assert case.unit == "N"
     res = diagnose(case.sim, case.real, unit=case.unit)
     data = res.to_json()
     assert data["unit"] == "N"
-    assert data["noise_floor"] == pytest.approx(case.noise_rms, rel=0.3)
+    assert 0.8 * case.noise_rms < data["noise_floor"] < 2.5 * case.noise_rms
+    assert res.names[:1] == ["sensor_drift"]
+    assert data["effects"][0]["units"]["rate"] == "N/s"
     md = write_report(res, tmp_path).read_text()  # type: ignore[arg-type]
     assert " mN" in md
     assert " nm" not in md and " um" not in md

@@ -8,7 +8,9 @@ no model of the plant:
   repeats up to the noise, so (y[k+P] - y[k]) / sqrt(2) is noise only (any colour);
 - out of band: where the command has no excitation, the simulation error holds noise (and
   harmonics of nonlinearities, which the lowest of several bands avoids); its white level is
-  extrapolated to the full band.
+  extrapolated to the full band;
+- differences: the k-th difference of an oversampled output is mostly noise; an upper bound
+  that wins when the command excites the whole band (feedback, broadband noise commands).
 """
 from __future__ import annotations
 
@@ -19,7 +21,7 @@ from scipy import signal
 
 from piezo_ros.diagnose.locate import welch
 
-__all__ = ["NoiseEstimate", "detect_period", "estimate_noise"]
+__all__ = ["NoiseEstimate", "detect_period", "difference_bound", "estimate_noise"]
 
 _OUT_OF_BAND_DB = -50.0  # input PSD below this (relative to its peak) counts as no excitation
 
@@ -29,7 +31,7 @@ class NoiseEstimate:
     """Noise RMS [output unit] with how it was measured (for the JSON and the report)."""
 
     rms: float
-    method: str  # "repetition", "out_of_band" or "near_nyquist"
+    method: str  # "repetition", "out_of_band", "differences" or "near_nyquist"
     period_samples: int = 0
     n_used: int = 0
     band_hz: tuple[float, float] = (0.0, 0.0)
@@ -123,6 +125,31 @@ def _out_of_band(e: np.ndarray, u: np.ndarray, fs: float) -> tuple[float, str, t
     return float(np.sqrt(level * nyq)), method, (float(f[g[0]]), float(f[g[-1]]))
 
 
+_DIFF_VAR = {1: 2.0, 2: 6.0, 3: 20.0, 4: 70.0}  # var of the k-th difference of white noise / s^2
+
+
+def difference_bound(y: np.ndarray, valid: np.ndarray) -> float:
+    """Upper bound of a white noise's RMS from k-th differences of the measurement itself.
+
+    Why: with no repetition and no quiet band, the simulation error's high band holds the
+    model's misfit too; the k-th difference of an oversampled (smooth) output is mostly noise,
+    var = C(2k, k) s^2, and any signal left only raises it.  Robust: 1.4826 MAD, lowest k.
+    """
+    best = np.inf
+    ok = np.asarray(valid, dtype=bool)
+    for k, factor in _DIFF_VAR.items():
+        d = np.diff(y, n=k)
+        good = ok[k:].copy()
+        for i in range(k):
+            good &= ok[i : i + d.size]
+        if good.sum() < 64:
+            continue
+        dd = d[good]
+        mad = 1.4826 * float(np.median(np.abs(dd - np.median(dd))))
+        best = min(best, mad / np.sqrt(factor))
+    return float(best)
+
+
 def estimate_noise(y: np.ndarray, e: np.ndarray, u: np.ndarray, valid: np.ndarray,
                    sample_time: float, skip: int = 0) -> NoiseEstimate:
     """The noise RMS of the measurement ``y`` (``e``: its simulation error, same samples).
@@ -142,4 +169,7 @@ def estimate_noise(y: np.ndarray, e: np.ndarray, u: np.ndarray, valid: np.ndarra
     if ee.size < 64:
         return NoiseEstimate(float(np.std(ee)), "near_nyquist", 0, int(ee.size))
     rms, method, band = _out_of_band(ee, u2, 1.0 / sample_time)
+    diff = difference_bound(np.asarray(y, dtype=float), np.asarray(valid, dtype=bool))
+    if diff < rms:  # both are upper bounds for white noise: the lower one is the better
+        return NoiseEstimate(diff, "differences", 0, int(valid.sum()))
     return NoiseEstimate(rms, method, 0, int(valid.sum()), band)
