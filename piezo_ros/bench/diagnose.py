@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from piezo_ros.diagnose import (Recording, TimeSeries, align, case_kinds, diagnose, make_case)
-from piezo_ros.diagnose.ident import fit_arx
 from piezo_ros.data import FSM_DIR
+from piezo_ros.diagnose import Recording, TimeSeries, case_kinds, diagnose, make_case
+from piezo_ros.diagnose.ident import fit_arx
 from piezo_ros.diagnose.model import ChainModel
 
 __all__ = ["fsm_pair", "main", "run_cases", "write_bag"]
@@ -48,9 +48,10 @@ def write_bag(path: str | Path, commands: Sequence[tuple[str, TimeSeries]], outp
         w.add_topic(output_topic, "sensor_msgs/msg/JointState")
         events = []
         for topic, s in commands:
-            events += [(float(tl), 0, topic, float(v)) for tl, v in zip(s.t_log, s.values)]
+            events += [(float(tl), 0, topic, float(v))
+                       for tl, v in zip(s.t_log, s.values, strict=False)]
         pos2 = positions.reshape(positions.shape[0], -1)
-        for i, (tl, tsv) in enumerate(zip(t_log, t_stamp)):
+        for i, (tl, tsv) in enumerate(zip(t_log, t_stamp, strict=False)):
             events.append((float(tl), 1, output_topic, (float(tsv), pos2[i])))
         events.sort(key=lambda e: (e[0], e[1]))
         empty = np.zeros(0)
@@ -125,8 +126,10 @@ def run_fsm(n_real: int = 1, order: int = 28) -> dict:
         "holdout_rmse_after_m": res.summary.holdout_rmse_after,
         "holdout_nrmse_before_pct": _nrmse(a["e_before"][hold], a["y"][hold]),
         "holdout_nrmse_after_pct": _nrmse(a["e_after"][hold], a["y"][hold]),
-        "holdout_reduction": 1 - (res.summary.holdout_rmse_after / res.summary.holdout_rmse_before) ** 2,
-        "elapsed_s": res.elapsed_s, "output": 0, "published_baselines_test_nrmse_pct": FSM_BASELINES,
+        "holdout_reduction": 1 - (res.summary.holdout_rmse_after
+                                  / res.summary.holdout_rmse_before) ** 2,
+        "elapsed_s": res.elapsed_s, "output": 0,
+        "published_baselines_test_nrmse_pct": FSM_BASELINES,
         "credit": "Floren et al., ISMA-USD 2024 (CC BY 4.0), CubeSpec FSM data",
     })
     return info
@@ -144,11 +147,13 @@ def run_cases(n: int, progress: bool = False, n_samples: int = 12_000) -> dict:
         truth = list(case.truth)
         got = res.names
         s = res.summary
-        red = 1 - (s.holdout_rmse_after / s.holdout_rmse_before) ** 2 if s.holdout_rmse_before else 0
+        red = (1 - (s.holdout_rmse_after / s.holdout_rmse_before) ** 2
+               if s.holdout_rmse_before else 0)
         row = {"seed": seed, "kind": kind, "truth": truth, "found": got,
                "top1": (not truth and not got) or (bool(truth) and bool(got) and got[0] in truth),
                "top2": (not truth and not got) or (bool(truth) and set(truth) <= set(got[:2])
-                                                  if len(truth) > 1 else bool(got) and truth[0] in got[:2]),
+                                                  if len(truth) > 1
+                                                  else bool(got) and truth[0] in got[:2]),
                "exact": sorted(truth) == sorted(got),
                "noise_rms": case.noise_rms, "noise_floor": res.noise_floor,
                "holdout_before": s.holdout_rmse_before, "holdout_after": s.holdout_rmse_after,
@@ -182,7 +187,7 @@ def run_cases(n: int, progress: bool = False, n_samples: int = 12_000) -> dict:
 
 
 def _score_row(truth: Sequence[str], got: Sequence[str]) -> dict[str, bool]:
-    """top-1: the first name is a true effect (or none for none); top-2: all true in the first two."""
+    """top-1: the first name is a true effect (none for none); top-2: all true in the first two."""
     truth, got = list(truth), list(got)
     if not truth:
         return {"top1": not got, "top2": not got, "exact": not got}
@@ -220,7 +225,8 @@ def run_independent(n: int, part: str, progress: bool = False) -> dict:
         res = diagnose(case.sim, case.real, unit=case.unit)
         dt, dc = time.perf_counter() - t0, time.process_time() - c0
         s = res.summary
-        red = 1 - (s.holdout_rmse_after / s.holdout_rmse_before) ** 2 if s.holdout_rmse_before else 0
+        red = (1 - (s.holdout_rmse_after / s.holdout_rmse_before) ** 2
+               if s.holdout_rmse_before else 0)
         row = {"seed": seed, "family": family, "truth": list(case.truth), "found": res.names,
                **_score_row(case.truth, res.names), "controller": case.controller,
                "unit": case.unit, "noise_rms": case.noise_rms, "noise_floor": res.noise_floor,

@@ -21,8 +21,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 from scipy import signal
@@ -416,7 +416,8 @@ def make_independent_case(seed: int, family: str, part: str = "tuning") -> Indep
     act = desc.amplifier.gain * u_sim
     d["span_v"] = float(np.ptp(act))
     d["span_c"] = float(np.ptp(u_sim))
-    d["u_lo"], d["u_hi"] = float(np.min(u_sim[: int(0.55 * n)])), float(np.max(u_sim[: int(0.55 * n)]))
+    u_fit = u_sim[: int(0.55 * n)]
+    d["u_lo"], d["u_hi"] = float(np.min(u_fit)), float(np.max(u_fit))
     d["drift_scale"] = 0.5 * float(np.ptp(x_nom))
     d["pi_r"] = np.sort(rng.uniform(0.02, 0.4, 4))  # type: ignore[assignment]
     d["pi_w"] = rng.dirichlet(np.ones(4)) * 0.5  # type: ignore[assignment]

@@ -73,7 +73,8 @@ class _Bar:
             return
         self.n = min(self.n + 1, self.total)
         filled = int(30 * self.n / self.total)
-        sys.stderr.write(f"\r[{'#' * filled}{'.' * (30 - filled)}] {100 * self.n // self.total:3d}% "
+        pct = 100 * self.n // self.total
+        sys.stderr.write(f"\r[{'#' * filled}{'.' * (30 - filled)}] {pct:3d}% "
                          f"{text:<24.24}")
         sys.stderr.flush()
 

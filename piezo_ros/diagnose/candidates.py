@@ -106,7 +106,8 @@ class _Described:
     derived_units: dict[str, str] = {}
 
     def param_units(self, ev: Evidence) -> dict[str, str]:
-        out = {k: u.replace("Y", ev.unit) for k, u in zip(self.param_names, self.units)}
+        pairs = zip(self.param_names, self.units, strict=True)
+        out = {k: u.replace("Y", ev.unit) for k, u in pairs}
         out.update({k: u.replace("Y", ev.unit) for k, u in self.derived_units.items()})
         return out
 
@@ -187,7 +188,7 @@ class Hysteresis(_Described):
         return "rising and falling branches split at equal command (a gain error would not)"
 
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
-        out = dict(zip(self.param_names, map(float, theta)))
+        out = dict(zip(self.param_names, map(float, theta), strict=False))
         bw = np.asarray(theta[1:], dtype=float).reshape(-1, 3)
         for j in range(bw.shape[0]):
             sfx = f"_{j}" if bw.shape[0] > 1 else ""
@@ -246,7 +247,7 @@ class Resonance(_Described):
                 f"PSD peaks at {peaks} Hz")
 
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
-        return dict(zip(self.param_names, map(float, theta)))
+        return dict(zip(self.param_names, map(float, theta), strict=False))
 
 
 class ModalResonance(Resonance):
@@ -261,7 +262,8 @@ class ModalResonance(Resonance):
     stage = "linear"  # changes the linear part: every evaluation is a full simulation
 
     def explain(self, p: dict[str, float], ev: Evidence) -> str:
-        return super().explain(p, ev) + f"; a mode beside the first one (share {p['participation']:.3f} of the static gain)"
+        return (super().explain(p, ev) + f"; a mode beside the first one (share "
+                f"{p['participation']:.3f} of the static gain)")
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
         lo, hi = super().bounds(ev)
@@ -325,7 +327,8 @@ class SensorDrift(_Described):
         return _arr([0.0, 0.0])
 
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
-        return model.replace(drift=model.drift + float(theta[0]), offset=model.offset + float(theta[1]))
+        return model.replace(drift=model.drift + float(theta[0]),
+                             offset=model.offset + float(theta[1]))
 
     def explain(self, p: dict[str, float], ev: Evidence) -> str:
         rate = format_quantity(p["rate"], f"{ev.unit}/s")
@@ -360,7 +363,8 @@ class Saturation(_Described):
         m = min(len(lows), len(highs))
         lows, highs = lows[:m], highs[:m]
         rows = [[lo, hi_free] for lo in lows] + [[lo_free, hi] for hi in highs]
-        rows += [[lo, hi] if hi > lo else [lo_free, hi_free] for lo, hi in zip(lows, highs)]
+        rows += [[lo, hi] if hi > lo else [lo_free, hi_free]
+                 for lo, hi in zip(lows, highs, strict=True)]
         return np.array(rows)
 
     def extra_starts(self, starts: np.ndarray, costs: np.ndarray) -> np.ndarray:

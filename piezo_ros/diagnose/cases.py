@@ -23,7 +23,8 @@ CASE_KINDS = ("none", "open", "closed", "masked", "pair")
 
 
 def case_kinds(n: int) -> list[tuple[int, str]]:
-    """A balanced list of (seed, kind) for ``n`` cases: every effect open, closed, masked, pairs, none."""
+    """A balanced list of (seed, kind) for ``n`` cases: every effect open, closed, masked,
+    pairs, none."""
     kinds: list[str] = []
     for eff in VOCABULARY:
         kinds.append(f"open:{eff}")
@@ -160,7 +161,7 @@ def _excitation(rng: np.random.Generator, n: int, T: float, amp: float) -> np.nd
     n_steps = rng.integers(4, 8)
     edges = np.sort(rng.choice(np.arange(n // 20, n - n // 20), n_steps, replace=False))
     level = 0.0
-    for i, e in enumerate(edges):
+    for e in edges:
         level = rng.uniform(-0.3, 0.3)
         steps[e:] = level
     w = rng.normal(size=n)
@@ -340,7 +341,7 @@ def make_case(seed: int, kind: str = "open:creep", n: int = 12_000, sample_time:
     targets: dict[str, float] = {}
     n_tr = int(0.55 * n_real)
     pair_base = float(np.exp(rng.uniform(np.log(2.0), np.log(8.0))))
-    for i, eff in enumerate(effects):
+    for eff in effects:
         draw = {"sign": float(rng.choice([-1.0, 1.0])), "tau": float(rng.uniform(0.08, 0.3)),
                 "fr": float(rng.uniform(0.1, 0.2)), "zr": float(rng.uniform(0.01, 0.05)),
                 "both": float(rng.random()), "ratio": float(rng.uniform(0.3, 0.7)),

@@ -65,7 +65,7 @@ def lag_estimate(y_real: np.ndarray, y_model: np.ndarray, valid: np.ndarray, T: 
 
 def _intervals(mask: np.ndarray) -> list[tuple[int, int]]:
     d = np.diff(np.concatenate([[0], mask.astype(int), [0]]))
-    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=False))
 
 
 def _describe(sl: slice, e: np.ndarray, x: np.ndarray, valid: np.ndarray, floor: float,
@@ -103,7 +103,8 @@ def locate(
 ) -> list[Location]:
     """Time intervals (windowed RMS against the floor) with the band and operating region.
 
-    ``e`` simulation error [``unit``], ``x`` the first actuator signal [V], ``start`` first sample used.
+    ``e`` simulation error [``unit``], ``x`` the first actuator signal [V], ``start`` the first
+    sample used.
     """
     n = e.size
     win = int(max(20, (n - start) // 100))

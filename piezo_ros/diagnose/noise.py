@@ -82,7 +82,7 @@ def detect_period(u: np.ndarray, valid: np.ndarray, min_share: float = 0.3,
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
-    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=False))
 
 
 def _from_repetition(y: np.ndarray, mask: np.ndarray, p: int, skip: int) -> tuple[float, int]:

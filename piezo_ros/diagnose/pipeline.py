@@ -262,7 +262,7 @@ class Diagnoser:
             distinct = 1.0 - min(max(st.runner_up_gain, 0.0) / max(gain, 1e-300), 1.0)
             conf = round(share * (0.5 + 0.5 * distinct), 4)
             params = f.candidate.report(st.fit.model, f.theta, ev)
-            sig = dict(zip(f.candidate.param_names, map(float, f.sigma)))
+            sig = dict(zip(f.candidate.param_names, map(float, f.sigma), strict=False))
             units = f.candidate.param_units(ev)
             effects.append(Effect(
                 f.candidate.name, conf, params, sig, units, _evidence_text(st, ev, floor),

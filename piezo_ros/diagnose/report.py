@@ -98,7 +98,8 @@ def _fmt(v: float, unit: str) -> str:
     return format_quantity(v, unit)
 
 
-def write_report(res: DiagnosisResult, directory: str | Path, title: str = "piezo-diagnose") -> Path:
+def write_report(res: DiagnosisResult, directory: str | Path,
+                 title: str = "piezo-diagnose") -> Path:
     """Write ``report.md`` and the PNGs into ``directory``; return the markdown path."""
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)

@@ -17,7 +17,8 @@ __all__ = ["DiagnosisResult", "Effect", "FitSummary"]
 
 @dataclass(frozen=True)
 class FitSummary:
-    """Simulation-error RMSE [output unit: m or N] before and after an effect on the fit and held-out spans."""
+    """Simulation-error RMSE [output unit: m or N] before and after an effect, on the fit and
+    held-out spans."""
 
     rmse_before: float
     rmse_after: float

@@ -6,6 +6,7 @@ significant means no effect.  Parameter uncertainties come from the Jacobian at 
 """
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -240,10 +241,8 @@ def fit_hammerstein(cand: Candidate, base: ChainModel, scorer: Scorer, ev: Evide
         # fresh ARX (new poles); the better free-run fit is kept
         sub = Recording(rec.t[:stop], w, rec.y[:stop], rec.valid[:stop], rec.sample_time)
         options = [_numerator_fit(lin, w, rec.y[:stop], fit_idx)]
-        try:
+        with contextlib.suppress(IdentificationError):
             options.append(fit_arx(sub, na, nb, stop))
-        except IdentificationError:
-            pass
         for arx in options:
             if arx is None or not arx.is_stable():
                 continue
