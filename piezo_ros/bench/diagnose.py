@@ -11,6 +11,7 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -46,10 +47,11 @@ def write_bag(path: str | Path, commands: Sequence[tuple[str, TimeSeries]], outp
         for topic, _ in commands:
             w.add_topic(topic, "std_msgs/msg/Float64")
         w.add_topic(output_topic, "sensor_msgs/msg/JointState")
-        events = []
+        events: list[tuple[float, int, str, Any]] = []
         for topic, s in commands:
+            t_cmd = s.t_log if s.t_log is not None else s.t
             events += [(float(tl), 0, topic, float(v))
-                       for tl, v in zip(s.t_log, s.values, strict=False)]
+                       for tl, v in zip(t_cmd, s.values, strict=False)]
         pos2 = positions.reshape(positions.shape[0], -1)
         for i, (tl, tsv) in enumerate(zip(t_log, t_stamp, strict=False)):
             events.append((float(tl), 1, output_topic, (float(tsv), pos2[i])))
@@ -137,7 +139,7 @@ def run_fsm(n_real: int = 1, order: int = 28) -> dict:
 
 def run_cases(n: int, progress: bool = False, n_samples: int = 12_000) -> dict:
     """Diagnose ``n`` generated cases; accuracy, false alarms, reductions, after/noise ratios."""
-    rows = []
+    rows: list[dict[str, Any]] = []
     for i, (seed, kind) in enumerate(case_kinds(n)):
         case = make_case(seed, kind, n=n_samples)
         sim, real = case.recordings()
@@ -149,7 +151,7 @@ def run_cases(n: int, progress: bool = False, n_samples: int = 12_000) -> dict:
         s = res.summary
         red = (1 - (s.holdout_rmse_after / s.holdout_rmse_before) ** 2
                if s.holdout_rmse_before else 0)
-        row = {"seed": seed, "kind": kind, "truth": truth, "found": got,
+        row: dict[str, Any] = {"seed": seed, "kind": kind, "truth": truth, "found": got,
                "top1": (not truth and not got) or (bool(truth) and bool(got) and got[0] in truth),
                "top2": (not truth and not got) or (bool(truth) and set(truth) <= set(got[:2])
                                                   if len(truth) > 1
@@ -218,7 +220,7 @@ def run_independent(n: int, part: str, progress: bool = False) -> dict:
     """Diagnose ``n`` independent cases (physics-core real plants) of one seed ``part``."""
     from piezo_ros.bench.diagnose_independent import case_list, make_independent_case
 
-    rows = []
+    rows: list[dict[str, Any]] = []
     for i, (seed, family) in enumerate(case_list(n, part)):
         case = make_independent_case(seed, family, part)
         t0, c0 = time.perf_counter(), time.process_time()
@@ -227,7 +229,8 @@ def run_independent(n: int, part: str, progress: bool = False) -> dict:
         s = res.summary
         red = (1 - (s.holdout_rmse_after / s.holdout_rmse_before) ** 2
                if s.holdout_rmse_before else 0)
-        row = {"seed": seed, "family": family, "truth": list(case.truth), "found": res.names,
+        row: dict[str, Any] = {
+               "seed": seed, "family": family, "truth": list(case.truth), "found": res.names,
                **_score_row(case.truth, res.names), "controller": case.controller,
                "unit": case.unit, "noise_rms": case.noise_rms, "noise_floor": res.noise_floor,
                "floor_over_noise": res.noise_floor / case.noise_rms,

@@ -254,7 +254,7 @@ def _excitation(rng: np.random.Generator, n: int, T: float, lo: float, hi: float
 
 
 # ----------------------------------------------------------------------------- effects
-def _with_effect(spec: _Spec, family: str, s: float, d: dict[str, float], T: float,
+def _with_effect(spec: _Spec, family: str, s: float, d: dict[str, Any], T: float,
                  dur: float) -> tuple[_Spec, Callable[[np.ndarray], np.ndarray] | None]:
     """The real plant with effect strength ``s`` in [0, 1]; also a sensor drift if any."""
     desc = spec.desc
@@ -305,12 +305,13 @@ def _with_effect(spec: _Spec, family: str, s: float, d: dict[str, float], T: flo
         return replace(spec, desc=replace(desc, amplifier=replace(desc.amplifier, v_min=bot,
                                                                   v_max=top))), None
     if family == "dead_zone_asym":
-        w = 0.25 * s * d["span_v"]
-        return replace(spec, desc=replace(desc, dead_zone=DeadZone(-w * d["asym"], w))), None
+        half = 0.25 * s * d["span_v"]
+        return replace(spec, desc=replace(desc, dead_zone=DeadZone(-half * d["asym"], half))), \
+            None
     if family == "gain_error":
-        amp = desc.amplifier
+        ampl = desc.amplifier
         return replace(spec, desc=replace(desc, amplifier=replace(
-            amp, gain=amp.gain * (1 + d["sign"] * 0.3 * s)))), None
+            ampl, gain=ampl.gain * (1 + d["sign"] * 0.3 * s)))), None
     if family == "gripper_contact":
         ct = desc.contact
         assert ct is not None
@@ -319,7 +320,7 @@ def _with_effect(spec: _Spec, family: str, s: float, d: dict[str, float], T: flo
     raise KeyError(family)
 
 
-def _draws(rng: np.random.Generator, T: float, f0: float) -> dict[str, float]:
+def _draws(rng: np.random.Generator, T: float, f0: float) -> dict[str, Any]:
     return {
         "sign": float(rng.choice([-1.0, 1.0])), "pi_keep": float(rng.uniform(0.8, 1.0)),
         "bw_beta": float(rng.uniform(2.0, 6.0)), "bw_gamma_ratio": float(rng.uniform(-0.6, 0.8)),
@@ -419,8 +420,8 @@ def make_independent_case(seed: int, family: str, part: str = "tuning") -> Indep
     u_fit = u_sim[: int(0.55 * n)]
     d["u_lo"], d["u_hi"] = float(np.min(u_fit)), float(np.max(u_fit))
     d["drift_scale"] = 0.5 * float(np.ptp(x_nom))
-    d["pi_r"] = np.sort(rng.uniform(0.02, 0.4, 4))  # type: ignore[assignment]
-    d["pi_w"] = rng.dirichlet(np.ones(4)) * 0.5  # type: ignore[assignment]
+    d["pi_r"] = np.sort(rng.uniform(0.02, 0.4, 4))
+    d["pi_w"] = rng.dirichlet(np.ones(4)) * 0.5
     effects = [f for f in ("hysteresis_bw", "creep_two_tau") if family == "pair_hysteresis_creep"]
     effects += [f for f in ("resonance_mode", "drift_linear") if family == "pair_resonance_drift"]
     if not effects and truth:
@@ -446,8 +447,10 @@ def make_independent_case(seed: int, family: str, part: str = "tuning") -> Indep
         if dr is not None:
             drifts.append(dr)
         effect_rms = math.hypot(effect_rms, err(s))
-    real_sensor = replace(sensor, drift=(lambda tt: sum(f(tt) for f in drifts)) if drifts
-                          else None)
+    def total_drift(tt: np.ndarray) -> np.ndarray:
+        return np.sum([f(tt) for f in drifts], axis=0)
+
+    real_sensor = replace(sensor, drift=total_drift if drifts else None)
     if closed:
         u_real, y_real = _closed_loop(real_spec, real_sensor,
                                       _controller(ctrl_kind, desc, ctrl_T), ref,

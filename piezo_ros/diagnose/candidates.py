@@ -120,8 +120,8 @@ class GainMismatch(_Described):
     """Amplifier/actuator gain error: x -> g x (symmetric in the branches)."""
 
     name = "gain_mismatch"
-    param_names = ("gain_ratio",)
-    units = ("1",)
+    param_names: tuple[str, ...] = ("gain_ratio",)
+    units: tuple[str, ...] = ("1",)
     stage = "input"
     derived_units = {"amplifier_gain": "V/V"}
 
@@ -200,8 +200,8 @@ class Creep(_Described):
     """Slow after-motion following the input history: y -> y + k lowpass_tau(y)."""
 
     name = "creep"
-    param_names = ("gain", "time_constant")
-    units = ("1", "s")
+    param_names: tuple[str, ...] = ("gain", "time_constant")
+    units: tuple[str, ...] = ("1", "s")
     stage = "output"
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
@@ -226,8 +226,8 @@ class Resonance(_Described):
     2nd order (a mode of the mount or sensor that the whole output passes through)."""
 
     name = "resonance"
-    param_names = ("frequency", "damping_ratio", "participation")
-    units = ("Hz", "1", "1")
+    param_names: tuple[str, ...] = ("frequency", "damping_ratio", "participation")
+    units: tuple[str, ...] = ("Hz", "1", "1")
     stage = "output"
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
@@ -274,7 +274,8 @@ class ModalResonance(Resonance):
         f, zeta, c = float(theta[0]), float(theta[1]), float(theta[2])
         lin = model.linear
         w = 2.0 * np.pi * min(f, 0.49 / lin.sample_time)
-        mode = DiscreteLinear.from_tf([w * w], [1.0, 2.0 * zeta * w, w * w], lin.sample_time)
+        mode = DiscreteLinear.from_tf(np.array([w * w]), np.array([1.0, 2.0 * zeta * w, w * w]),
+                                      lin.sample_time)
         hb, ha = mode.b[0], mode.a
         dc = lin.dc_gains()
         dc = np.where(np.isfinite(dc), dc, 0.0)
@@ -289,8 +290,8 @@ class TimeDelay(_Described):
     """A transport delay on the command [s] (shifts the input cross-correlation)."""
 
     name = "time_delay"
-    param_names = ("delay",)
-    units = ("s",)
+    param_names: tuple[str, ...] = ("delay",)
+    units: tuple[str, ...] = ("s",)
     stage = "input"
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
@@ -315,8 +316,8 @@ class SensorDrift(_Described):
     """Measurement drift following time only: y -> y + rate t + offset."""
 
     name = "sensor_drift"
-    param_names = ("rate", "offset")
-    units = ("Y/s", "Y")
+    param_names: tuple[str, ...] = ("rate", "offset")
+    units: tuple[str, ...] = ("Y/s", "Y")
     stage = "output"
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
@@ -342,8 +343,8 @@ class Saturation(_Described):
     """Amplifier output limits [V]: the actuator clips (command-level dependent)."""
 
     name = "saturation"
-    param_names = ("lower_limit", "upper_limit")
-    units = ("V", "V")
+    param_names: tuple[str, ...] = ("lower_limit", "upper_limit")
+    units: tuple[str, ...] = ("V", "V")
     stage = "input"
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
@@ -397,8 +398,8 @@ class DeadZone(_Described):
     """A band around zero actuator voltage that does not move the stage [V half-width]."""
 
     name = "dead_zone"
-    param_names = ("half_width",)
-    units = ("V",)
+    param_names: tuple[str, ...] = ("half_width",)
+    units: tuple[str, ...] = ("V",)
     stage = "input"
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
@@ -422,8 +423,8 @@ class ContactStiffness(_Described):
     """An object met at ``position``: beyond it the motion is compressed by the contact spring."""
 
     name = "contact_stiffness"
-    param_names = ("position", "compliance_ratio")
-    units = ("Y", "1")
+    param_names: tuple[str, ...] = ("position", "compliance_ratio")
+    units: tuple[str, ...] = ("Y", "1")
     stage = "output"
     derived_units = {"stiffness": "N/m"}
 
