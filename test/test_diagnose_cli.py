@@ -106,9 +106,9 @@ def _mimo_bags(d: Path) -> tuple[Path, Path]:
     return out[0], out[1]
 
 
-def test_cli_takes_several_inputs_and_refuses_a_mimo_patch(tmp_path: Path, capsys) -> None:
-    """MIMO input (two --input selectors): the gain error is found; a one-input plant
-    description cannot hold the model, so --patch is a clear error (exit 2), after the JSON."""
+def test_cli_takes_several_inputs_and_writes_a_mimo_patch(tmp_path: Path, capsys) -> None:
+    """MIMO input (two --input selectors): the gain error is found; --patch writes a
+    multi-input plant (one channel per input) that physics.load_plant reads."""
     sim, real = _mimo_bags(tmp_path)
     sel = ["--input", "/fsm/u0", "--input", "/fsm/u1", "--output", "/fsm/joint_states.position[0]"]
     out = tmp_path / "o.json"
@@ -122,5 +122,11 @@ def test_cli_takes_several_inputs_and_refuses_a_mimo_patch(tmp_path: Path, capsy
     rc = main(["--sim", str(sim), "--real", str(real), *sel, "--json", str(out),
                "--report", str(tmp_path / "r"), "--max-order", "3",
                "--patch", str(tmp_path / "p.yaml")])
-    err = capsys.readouterr().err
-    assert rc == 2 and "one input" in err and err.count("\n") == 1
+    assert rc == 0
+    from piezo_ros.physics import load_plant
+    from piezo_ros.physics.multi_input import MultiInputPlantDescription
+
+    desc = load_plant(tmp_path / "p.yaml")
+    assert isinstance(desc, MultiInputPlantDescription) and desc.n_inputs == 2
+    gains = [ch.amplifier.gain for ch in desc.inputs]
+    assert gains == pytest.approx([1.08, 1.08], rel=0.01)
