@@ -68,7 +68,7 @@ FAMILIES: dict[str, tuple[str, ...]] = {
     "gripper_none": (),
 }
 
-_SEALED_OFFSET = 700_000
+_SEALED_OFFSET = 800_000  # 700 000+ was run once during development and is retired
 _CONTROLLERS = ("pid", "dsmc", "iodsmc")
 
 

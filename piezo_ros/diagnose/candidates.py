@@ -221,6 +221,57 @@ class Creep(_Described):
         return {"gain": float(theta[0]), "time_constant": float(theta[1])}
 
 
+class CreepTwoTerm(_Described):
+    """Creep as two first-order terms (a fast and a slow one), y -> y + sum_i k_i lowpass_i(y).
+
+    Why beside the one-term form: creep follows a log law over decades (book ch. 2-3); one
+    time constant fits one decade, two fit the span of a record.  Put into the linear part
+    (the filters multiply it), so the chain stays one linear block.
+    """
+
+    name = "creep"
+    param_names: tuple[str, ...] = ("gain_fast", "time_constant_fast", "gain_slow",
+                                    "time_constant_slow")
+    units: tuple[str, ...] = ("1", "s", "1", "s")
+    stage = "linear"
+    derived_units = {"gain": "1", "time_constant": "s"}
+
+    def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
+        T, d = ev.sample_time, ev.duration
+        return (np.array([-0.5, 3 * T, -0.5, 0.02 * d]),
+                np.array([1.0, max(0.1 * d, 4 * T), 1.0, 3.0 * d]))
+
+    def initial_guess(self, ev: Evidence) -> np.ndarray:
+        T, d = ev.sample_time, ev.duration
+        fast = (max(20 * T, 0.003 * d), 0.02 * d)
+        slow = (0.15 * d, 0.8 * d)
+        return np.array([[0.03, tf, 0.03, ts] for tf in fast for ts in slow])
+
+    def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
+        lin = model.linear
+        k1, t1, k2, t2 = (float(x) for x in theta)
+        a1 = float(np.exp(-lin.sample_time / max(t1, 1e-12)))
+        a2 = float(np.exp(-lin.sample_time / max(t2, 1e-12)))
+        den = np.convolve([1.0, -a1], [1.0, -a2])
+        num = den + k1 * (1 - a1) * np.array([1.0, -a2, 0.0]) \
+            + k2 * (1 - a2) * np.array([1.0, -a1, 0.0])
+        b = np.array([np.convolve(lin.b[j], num) for j in range(lin.n_inputs)])
+        return model.replace(linear=DiscreteLinear(b, np.convolve(lin.a, den), lin.sample_time))
+
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        return (f"error follows the input history over two time scales, "
+                f"{p['time_constant_fast']:.3g} s (gain {p['gain_fast']:.3g}) and "
+                f"{p['time_constant_slow']:.3g} s (gain {p['gain_slow']:.3g})")
+
+    def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
+        out = dict(zip(self.param_names, map(float, theta), strict=True))
+        # the one-term summary: total gain, time constant of the dominant term
+        out["gain"] = out["gain_fast"] + out["gain_slow"]
+        fast = abs(out["gain_fast"]) >= abs(out["gain_slow"])
+        out["time_constant"] = out["time_constant_fast" if fast else "time_constant_slow"]
+        return out
+
+
 class Resonance(_Described):
     """An unmodelled lightly damped mode in series: y -> y + c (H(q) - 1) y, H a unit-gain
     2nd order (a mode of the mount or sensor that the whole output passes through)."""
@@ -450,8 +501,8 @@ class ContactStiffness(_Described):
 
 
 CANDIDATES: tuple[Candidate, ...] = (
-    Hysteresis(), Creep(), Resonance(), ModalResonance(), TimeDelay(), SensorDrift(),
-    Saturation(), DeadZone(), GainMismatch(), ContactStiffness(),
+    Hysteresis(), Creep(), CreepTwoTerm(), Resonance(), ModalResonance(), TimeDelay(),
+    SensorDrift(), Saturation(), DeadZone(), GainMismatch(), ContactStiffness(),
 )  # fmt: skip
 
 
