@@ -19,7 +19,7 @@ from piezo_ros.errors import PiezoError
 __all__ = ["build_parser", "main", "output_unit", "run"]
 
 DEFAULT_FRACTION = 0.6
-DEFAULT_MAX_ORDER = 6
+DEFAULT_MAX_ORDER = 40
 
 
 def _fraction(text: str) -> float:

@@ -97,7 +97,7 @@ class Diagnoser:
     """Hyperparameters of the diagnosis; ``fit(sim, real)`` returns self with ``result_`` set."""
 
     fraction: float = 0.6
-    max_order: int = 6
+    max_order: int = 40  # the order search stops early when held-out error stops falling
     settings: SelectionSettings = SelectionSettings()
     library: tuple[Candidate, ...] | None = None
     progress: Progress | None = None
