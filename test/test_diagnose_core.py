@@ -120,3 +120,29 @@ def test_patch_is_simulated_alike_by_the_physics_core(block: str) -> None:
     effect = np.sqrt(np.mean((y_chain - base.simulate(u)) ** 2))
     assert effect > 1e-8
     assert np.sqrt(np.mean((y_chain - y_phys) ** 2)) <= share * effect
+
+
+def test_modal_resonance_and_two_term_creep_match_their_filters(rng: np.random.Generator) -> None:
+    """The linear-part candidates against scipy filters built independently: the modal mode is
+    (1 - c) G x + c G(0) H x with H the ZOH of w^2/(s^2 + 2 zeta w s + w^2); the two-term creep
+    is y + sum_i k_i lowpass_i(y) with lowpass_i = (1 - a_i) / (1 - a_i q^-1)."""
+    from piezo_ros.diagnose.candidates import CreepTwoTerm, ModalResonance
+
+    T = 2e-4
+    w0 = 2 * np.pi * 300
+    base = ChainModel(DiscreteLinear.from_tf([1e-7 * w0 * w0], [1, 2 * 0.2 * w0, w0 * w0], T))
+    u = np.r_[0.0, np.cumsum(rng.normal(0, 0.1, 3999))][:, None]
+    y0 = base.simulate(u)
+    f, z, c = 900.0, 0.02, 0.3
+    w = 2 * np.pi * f
+    num, den, _ = signal.cont2discrete(([w * w], [1, 2 * z * w, w * w]), T, method="zoh")
+    ref = (1 - c) * y0 + c * 1e-7 * signal.lfilter(np.ravel(num), den, u[:, 0])
+    got = ModalResonance().apply(base, np.array([f, z, c])).simulate(u)
+    np.testing.assert_allclose(got, ref, atol=1e-6 * np.max(np.abs(y0)))
+    k1, t1, k2, t2 = 0.05, 0.002, 0.1, 0.2
+    ref = y0.copy()
+    for k, tau in ((k1, t1), (k2, t2)):
+        a = np.exp(-T / tau)
+        ref += k * signal.lfilter([1 - a], [1, -a], y0)
+    got = CreepTwoTerm().apply(base, np.array([k1, t1, k2, t2])).simulate(u)
+    np.testing.assert_allclose(got, ref, atol=1e-6 * np.max(np.abs(y0)))

@@ -59,3 +59,15 @@ def test_force_output_is_reported_in_newtons(tmp_path: object) -> None:
     assert " nm" not in md and " um" not in md
     assert output_unit("/gripper/wrench.wrench.force.x") == "N"
     assert output_unit("/stage/joint_states.position[0]") == "m"
+
+
+@pytest.mark.parametrize(("family", "name"), [("creep_log", "creep"),
+                                              ("resonance_mode", "resonance")])
+def test_independent_cases_are_named(family: str, name: str) -> None:
+    """Tuning cases outside the candidates' parametrisation (log-law creep from seven terms, an
+    extra mode in the modal sum) are named first and the held-out error falls by >= 80 %."""
+    case = make_independent_case(_seed(family), family)
+    res = diagnose(case.sim, case.real, unit=case.unit)
+    assert res.names[:1] == [name]
+    s = res.summary
+    assert 1 - (s.holdout_rmse_after / s.holdout_rmse_before) ** 2 >= 0.8
