@@ -67,6 +67,8 @@ class Candidate(Protocol):
     param_names: tuple[str, ...]
     units: tuple[str, ...]
     stage: str  # "input": the actuator side; "linear": the linear part; "output": after it
+    nominal_block: bool  # may the nominal identification add it (linear effects are absorbed
+    # by the linear order there: creep, an extra mode, a delay)
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]: ...
 
@@ -100,6 +102,8 @@ def format_quantity(value: float, unit: str) -> str:
 
 class _Described:
     """Units of the parameters from ``units`` ("Y" = the output unit) plus derived ones."""
+
+    nominal_block = False
 
     param_names: tuple[str, ...]
     units: tuple[str, ...]
@@ -147,6 +151,7 @@ class Hysteresis(_Described):
 
     name = "hysteresis"
     stage = "input"
+    nominal_block = True
 
     def __init__(self, n_inputs: int = 1, span: float = 1.0) -> None:
         self.n_inputs = n_inputs
@@ -370,6 +375,7 @@ class SensorDrift(_Described):
     param_names: tuple[str, ...] = ("rate", "offset")
     units: tuple[str, ...] = ("Y/s", "Y")
     stage = "output"
+    nominal_block = True
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
         r = 10 * ev.y_span / ev.duration
@@ -397,6 +403,7 @@ class Saturation(_Described):
     param_names: tuple[str, ...] = ("lower_limit", "upper_limit")
     units: tuple[str, ...] = ("V", "V")
     stage = "input"
+    nominal_block = True
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
         s = ev.x_span
@@ -452,6 +459,7 @@ class DeadZone(_Described):
     param_names: tuple[str, ...] = ("half_width",)
     units: tuple[str, ...] = ("V",)
     stage = "input"
+    nominal_block = True
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
         return np.array([0.0]), np.array([0.4 * ev.x_span])
@@ -477,6 +485,7 @@ class ContactStiffness(_Described):
     param_names: tuple[str, ...] = ("position", "compliance_ratio")
     units: tuple[str, ...] = ("Y", "1")
     stage = "output"
+    nominal_block = True
     derived_units = {"stiffness": "N/m"}
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:

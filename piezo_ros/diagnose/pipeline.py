@@ -33,10 +33,6 @@ __all__ = ["Diagnoser", "diagnose"]
 
 Progress = Callable[[str], None]
 
-# Blocks the nominal identification may add to the linear model (linear effects such as creep,
-# an extra mode or a delay are already absorbed by the linear order).
-NOMINAL_BLOCKS = ("hysteresis", "saturation", "dead_zone", "contact_stiffness", "sensor_drift")
-
 
 def _masks(rec: Recording, burn: int, fraction: float) -> tuple[np.ndarray, np.ndarray, int]:
     split = split_index(rec.n, burn, fraction)
@@ -133,7 +129,7 @@ class Diagnoser:
         y_model = sim.y - e
         ev = _evidence(model, sim, e, noise.rms, y_model, self.unit)
         notes: list[str] = []
-        library = tuple(c for c in make_library(ev) if c.name in NOMINAL_BLOCKS)
+        library = tuple(c for c in make_library(ev) if c.nominal_block)
         steps = select_effects(model, scorer, ev, library, noise.rms, self.settings,
                                lambda n: self._tick(f"nominal: {n}"), joint_linear=True,
                                beam=1)
