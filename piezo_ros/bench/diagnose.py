@@ -1,7 +1,8 @@
-"""Benchmark of piezo-diagnose: >= 40 concealed cases, run time vs length, the FSM real data.
+"""Benchmark of piezo-diagnose: own-family cases, independent cases (physics-core real plants,
+tuning and sealed seeds), run time vs length, the FSM real data.
 
-    python -m piezo_ros.bench.diagnose [--cases N] [--lengths 10000,50000] [--no-fsm]
-      -> bench_output/diagnose.json
+    python -m piezo_ros.bench.diagnose [--cases N] [--independent 19,19] [--lengths 10000,50000]
+      [--parts cases,independent,scaling,fsm] [--no-fsm] -> bench_output/diagnose.json
 """
 from __future__ import annotations
 
@@ -16,19 +17,12 @@ from typing import Any
 import numpy as np
 
 from piezo_ros.data import FSM_DIR
-from piezo_ros.diagnose import Recording, TimeSeries, case_kinds, diagnose, make_case
-from piezo_ros.diagnose.ident import fit_arx
-from piezo_ros.diagnose.model import ChainModel
+from piezo_ros.diagnose import TimeSeries, case_kinds, diagnose, make_case
 
-__all__ = ["fsm_pair", "main", "run_cases", "write_bag"]
+__all__ = ["main", "run_cases", "run_independent", "run_independent_parts", "write_bag"]
 
 FSM = FSM_DIR
 OUT = Path("bench_output") / "diagnose.json"
-FSM_BASELINES = {  # data README (Floren et al., ISMA-USD 2024): test NRMSE [%] per output
-    "bla_28th_order_300mV": [4.54, 7.02, 5.35],
-    "single_linear_all_amplitudes": [11.5, 18.0, 13.2],
-    "nonlinear_lfr_300mV": [3.50, 5.43, 3.64],
-}
 
 
 def write_bag(path: str | Path, commands: Sequence[tuple[str, TimeSeries]], output_topic: str,
@@ -78,63 +72,6 @@ def write_case_bags(case, directory: str | Path) -> tuple[Path, Path]:  # noqa: 
         out.append(write_bag(d / name, [("/stage/command", ser["command"])], "/stage/joint_states",
                              p.t, p.t_log, p.values))
     return out[0], out[1]
-
-
-def fsm_pair(n_real: int = 3, order: int = 10) -> tuple[Recording, Recording, dict]:
-    """FSM mirror: sim = ARX(order) identified on the 100 mV set, driven by the 200 mV inputs;
-    real = the 200 mV measurements (output 0).  Realisations are concatenated."""
-    u1 = np.load(FSM / "u_100mV_train.npy")
-    y1 = np.load(FSM / "y_100mV_train.npy")
-    u2 = np.load(FSM / "u_200mV_train.npy")
-    y2 = np.load(FSM / "y_200mV_train.npy")
-    fs = 6400.0
-    T = 1.0 / fs
-
-    def cat(a: np.ndarray, r: int) -> np.ndarray:
-        return np.concatenate([a[:, :, i, :].transpose(2, 0, 1).reshape(-1, a.shape[1])
-                               for i in range(r)])
-
-    u_id, y_id = cat(u1, u1.shape[2]), cat(y1, y1.shape[2])[:, 0]
-    n_id = u_id.shape[0]
-    rec_id = Recording(np.arange(n_id) * T, u_id, y_id, np.ones(n_id, bool), T, name="fsm100")
-    lin = fit_arx(rec_id, order, order, n_id)
-    model = ChainModel(lin)
-    u_r, y_r = cat(u2, n_real), cat(y2, n_real)[:, 0]
-    n = u_r.shape[0]
-    t = np.arange(n) * T
-    y_sim = model.simulate(u_r)
-    sim = Recording(t, u_r, y_sim, np.ones(n, bool), T, name="fsm-sim")
-    real = Recording(t, u_r, y_r, np.ones(n, bool), T, name="fsm-real")
-    return sim, real, {"arx_order": order, "samples": n, "sample_rate_hz": fs, "model": model,
-                       "realisations": n_real}
-
-
-def _nrmse(e: np.ndarray, y: np.ndarray) -> float:
-    return float(100 * np.sqrt(np.mean(e**2)) / np.std(y))
-
-
-def run_fsm(n_real: int = 1, order: int = 28) -> dict:
-    """The FSM pair diagnosed against the 100 mV linear model given as the nominal model
-    (``--model`` path: the sim recording is that model's output, so identifying it again from
-    the sim would only re-derive the same ARX at a large cost for 3 inputs)."""
-    sim, real, info = fsm_pair(n_real=n_real, order=order)
-    res = diagnose(sim, real, model=info.pop("model"))
-    a = res.arrays
-    k0 = int(round(res.split_time / res.sample_time))
-    hold = slice(k0, None)
-    info.update({
-        "effects": res.names, "mismatch": res.mismatch, "noise_floor_m": res.noise_floor,
-        "holdout_rmse_before_m": res.summary.holdout_rmse_before,
-        "holdout_rmse_after_m": res.summary.holdout_rmse_after,
-        "holdout_nrmse_before_pct": _nrmse(a["e_before"][hold], a["y"][hold]),
-        "holdout_nrmse_after_pct": _nrmse(a["e_after"][hold], a["y"][hold]),
-        "holdout_reduction": 1 - (res.summary.holdout_rmse_after
-                                  / res.summary.holdout_rmse_before) ** 2,
-        "elapsed_s": res.elapsed_s, "output": 0,
-        "published_baselines_test_nrmse_pct": FSM_BASELINES,
-        "credit": "Floren et al., ISMA-USD 2024 (CC BY 4.0), CubeSpec FSM data",
-    })
-    return info
 
 
 def run_cases(n: int, progress: bool = False, n_samples: int = 12_000) -> dict:
@@ -292,12 +229,10 @@ def run_independent_parts(n_tuning: int, n_sealed: int, progress: bool = True) -
 
 
 def _fsm_section() -> dict:
-    """The FSM real-data proof (bench.diagnose_fsm when present, else the older run)."""
-    try:
-        from piezo_ros.bench.diagnose_fsm import fsm_proof
-    except ImportError:
-        return run_fsm()
-    return fsm_proof(n_real=3, output=0)
+    """The FSM real-data proof (``bench.diagnose_fsm``)."""
+    from piezo_ros.bench.diagnose_fsm import fsm_proof
+
+    return fsm_proof()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
