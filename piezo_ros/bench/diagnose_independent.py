@@ -326,7 +326,7 @@ def _draws(rng: np.random.Generator, T: float, f0: float) -> dict[str, Any]:
         "bw_beta": float(rng.uniform(2.0, 6.0)), "bw_gamma_ratio": float(rng.uniform(-0.6, 0.8)),
         "tau1": float(rng.uniform(0.01, 0.08)), "tau2": float(rng.uniform(0.3, 2.0)),
         "c1": float(rng.uniform(0.2, 0.8)),
-        "f_extra": float(rng.uniform(1.6 * f0, min(4.0 * f0, 0.4 / T))),
+        "f_extra": float(rng.uniform(min(1.6 * f0, 0.3 / T), min(4.0 * f0, 0.4 / T))),
         "z_extra": float(rng.uniform(0.005, 0.04)), "drift_tau": float(rng.uniform(0.2, 1.5)),
         "both": float(rng.random() < 0.4), "asym": float(rng.uniform(0.3, 1.0)),
     }
