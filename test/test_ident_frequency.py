@@ -71,7 +71,7 @@ def test_frf_noise_and_fit_recover_the_plant() -> None:
     y = np.repeat(y0[..., None], 3, axis=2) + rng.normal(0, sigma, (N, 3, 3))
     sp = fq.periodic_spectra(u, y, T)
     # nonparametric FRF against the true response at the lines: exact without noise
-    g_true = fq._response(b, a, sp.z_inv)
+    g_true = fq.miso_response(b, a, sp.z_inv)
     g_clean = fq.frf_mimo(fq.periodic_spectra(u, np.repeat(y0[..., None], 3, axis=2), T))
     assert np.max(np.abs(g_clean[:, 0, :] - g_true)) < 1e-8 * np.max(np.abs(g_true))
     g = fq.frf_mimo(sp)[:, 0, :]
@@ -80,7 +80,7 @@ def test_frf_noise_and_fit_recover_the_plant() -> None:
     assert fq.period_noise_std(y)[0] == pytest.approx(sigma, rel=0.1)
     # parametric fit at the true order: the response within the noise of the period means
     fit = fq.fit_miso(sp, 3)
-    err = np.abs(fq._response(fit.b, fit.a, sp.z_inv) - g_true)
+    err = np.abs(fq.miso_response(fit.b, fit.a, sp.z_inv) - g_true)
     assert np.max(err) < 3e-3 * np.max(np.abs(g_true))
     assert fit.rms_error == pytest.approx(sigma / np.sqrt(3), rel=0.2)
 

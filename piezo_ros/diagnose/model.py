@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy import linalg, signal
@@ -273,7 +274,7 @@ class ChainModel:
             raise ModelError(msg)
         return g
 
-    def replace(self, **changes: object) -> ChainModel:
+    def replace(self, **changes: Any) -> ChainModel:
         """A copy with some blocks changed (dataclasses.replace)."""
         return dataclasses.replace(self, **changes)
 

@@ -24,9 +24,12 @@ __all__ = [
     "FrequencyFit",
     "OrderSearch",
     "PeriodicSpectra",
+    "excited_lines",
     "find_period",
     "fit_miso",
     "frf_mimo",
+    "miso_error",
+    "miso_response",
     "periodic_predict",
     "periodic_spectra",
     "period_noise_std",
@@ -181,8 +184,8 @@ def _poly_at(coef: np.ndarray, zi: np.ndarray) -> np.ndarray:
     return powers @ coef.T if coef.ndim == 2 else powers @ coef
 
 
-def _response(b: np.ndarray, a: np.ndarray, zi: np.ndarray) -> np.ndarray:
-    """(lines, n_in) frequency response of B_j/A."""
+def miso_response(b: np.ndarray, a: np.ndarray, zi: np.ndarray) -> np.ndarray:
+    """(lines, n_in) frequency response of B_j/A at q^-1 = ``zi``."""
     return _poly_at(b, zi) / _poly_at(a, zi)[:, None]
 
 
@@ -193,7 +196,7 @@ def _time_rms(err: np.ndarray, period: int, n_real: int) -> float:
 
 def miso_error(b: np.ndarray, a: np.ndarray, sp: PeriodicSpectra, out: int = 0) -> float:
     """RMS periodic simulation error of B/A on output ``out`` of ``sp`` [units of y]."""
-    g = _response(b, a, sp.z_inv)
+    g = miso_response(b, a, sp.z_inv)
     e = sp.y[:, out, :] - np.einsum("ki,kir->kr", g, sp.u)
     return _time_rms(e, sp.period, sp.u.shape[2])
 
@@ -372,7 +375,7 @@ def periodic_predict(b: np.ndarray, a: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Periodic steady-state output of B_j/A for inputs ``u`` (N, n_in, ...) over axis 0."""
     n = u.shape[0]
     zi = np.exp(-2j * np.pi * np.arange(n // 2 + 1) / n)
-    g = _response(b, a, zi)  # (F, n_in)
+    g = miso_response(b, a, zi)  # (F, n_in)
     uf = np.fft.rfft(u, axis=0)
     yf = np.einsum("ki,ki...->k...", g, uf)
     return np.fft.irfft(yf, n=n, axis=0)
