@@ -1,7 +1,8 @@
-"""Benchmark of piezo-diagnose: >= 40 concealed cases, run time vs length, the FSM real data.
+"""Benchmark of piezo-diagnose: own-family cases, independent cases (physics-core real plants,
+tuning and sealed seeds), run time vs length, the FSM real data.
 
-    python -m piezo_ros.bench.diagnose [--cases N] [--lengths 10000,50000] [--no-fsm]
-      -> bench_output/diagnose.json
+    python -m piezo_ros.bench.diagnose [--cases N] [--independent 19,19] [--lengths 10000,50000]
+      [--parts cases,independent,scaling,fsm] [--no-fsm] -> bench_output/diagnose.json
 """
 from __future__ import annotations
 
@@ -11,23 +12,17 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from piezo_ros.diagnose import (Recording, TimeSeries, align, case_kinds, diagnose, make_case)
-from piezo_ros.diagnose.ident import fit_arx
 from piezo_ros.data import FSM_DIR
-from piezo_ros.diagnose.model import ChainModel
+from piezo_ros.diagnose import TimeSeries, case_kinds, diagnose, make_case
 
-__all__ = ["fsm_pair", "main", "run_cases", "write_bag"]
+__all__ = ["main", "run_cases", "run_independent", "run_independent_parts", "write_bag"]
 
 FSM = FSM_DIR
 OUT = Path("bench_output") / "diagnose.json"
-FSM_BASELINES = {  # data README (Floren et al., ISMA-USD 2024): test NRMSE [%] per output
-    "bla_28th_order_300mV": [4.54, 7.02, 5.35],
-    "single_linear_all_amplitudes": [11.5, 18.0, 13.2],
-    "nonlinear_lfr_300mV": [3.50, 5.43, 3.64],
-}
 
 
 def write_bag(path: str | Path, commands: Sequence[tuple[str, TimeSeries]], output_topic: str,
@@ -46,11 +41,13 @@ def write_bag(path: str | Path, commands: Sequence[tuple[str, TimeSeries]], outp
         for topic, _ in commands:
             w.add_topic(topic, "std_msgs/msg/Float64")
         w.add_topic(output_topic, "sensor_msgs/msg/JointState")
-        events = []
+        events: list[tuple[float, int, str, Any]] = []
         for topic, s in commands:
-            events += [(float(tl), 0, topic, float(v)) for tl, v in zip(s.t_log, s.values)]
+            t_cmd = s.t_log if s.t_log is not None else s.t
+            events += [(float(tl), 0, topic, float(v))
+                       for tl, v in zip(t_cmd, s.values, strict=False)]
         pos2 = positions.reshape(positions.shape[0], -1)
-        for i, (tl, tsv) in enumerate(zip(t_log, t_stamp)):
+        for i, (tl, tsv) in enumerate(zip(t_log, t_stamp, strict=False)):
             events.append((float(tl), 1, output_topic, (float(tsv), pos2[i])))
         events.sort(key=lambda e: (e[0], e[1]))
         empty = np.zeros(0)
@@ -77,64 +74,9 @@ def write_case_bags(case, directory: str | Path) -> tuple[Path, Path]:  # noqa: 
     return out[0], out[1]
 
 
-def fsm_pair(n_real: int = 3, order: int = 10) -> tuple[Recording, Recording, dict]:
-    """FSM mirror: sim = ARX(order) identified on the 100 mV set, driven by the 200 mV inputs;
-    real = the 200 mV measurements (output 0).  Realisations are concatenated."""
-    u1 = np.load(FSM / "u_100mV_train.npy")
-    y1 = np.load(FSM / "y_100mV_train.npy")
-    u2 = np.load(FSM / "u_200mV_train.npy")
-    y2 = np.load(FSM / "y_200mV_train.npy")
-    fs = 6400.0
-    T = 1.0 / fs
-
-    def cat(a: np.ndarray, r: int) -> np.ndarray:
-        return np.concatenate([a[:, :, i, :].transpose(2, 0, 1).reshape(-1, a.shape[1])
-                               for i in range(r)])
-
-    u_id, y_id = cat(u1, u1.shape[2]), cat(y1, y1.shape[2])[:, 0]
-    n_id = u_id.shape[0]
-    rec_id = Recording(np.arange(n_id) * T, u_id, y_id, np.ones(n_id, bool), T, name="fsm100")
-    lin = fit_arx(rec_id, order, order, n_id)
-    model = ChainModel(lin)
-    u_r, y_r = cat(u2, n_real), cat(y2, n_real)[:, 0]
-    n = u_r.shape[0]
-    t = np.arange(n) * T
-    y_sim = model.simulate(u_r)
-    sim = Recording(t, u_r, y_sim, np.ones(n, bool), T, name="fsm-sim")
-    real = Recording(t, u_r, y_r, np.ones(n, bool), T, name="fsm-real")
-    return sim, real, {"arx_order": order, "samples": n, "sample_rate_hz": fs, "model": model,
-                       "realisations": n_real}
-
-
-def _nrmse(e: np.ndarray, y: np.ndarray) -> float:
-    return float(100 * np.sqrt(np.mean(e**2)) / np.std(y))
-
-
-def run_fsm(n_real: int = 1, order: int = 28) -> dict:
-    """The FSM pair diagnosed against the 100 mV linear model given as the nominal model
-    (``--model`` path: the sim recording is that model's output, so identifying it again from
-    the sim would only re-derive the same ARX at a large cost for 3 inputs)."""
-    sim, real, info = fsm_pair(n_real=n_real, order=order)
-    res = diagnose(sim, real, model=info.pop("model"))
-    a = res.arrays
-    k0 = int(round(res.split_time / res.sample_time))
-    hold = slice(k0, None)
-    info.update({
-        "effects": res.names, "mismatch": res.mismatch, "noise_floor_m": res.noise_floor,
-        "holdout_rmse_before_m": res.summary.holdout_rmse_before,
-        "holdout_rmse_after_m": res.summary.holdout_rmse_after,
-        "holdout_nrmse_before_pct": _nrmse(a["e_before"][hold], a["y"][hold]),
-        "holdout_nrmse_after_pct": _nrmse(a["e_after"][hold], a["y"][hold]),
-        "holdout_reduction": 1 - (res.summary.holdout_rmse_after / res.summary.holdout_rmse_before) ** 2,
-        "elapsed_s": res.elapsed_s, "output": 0, "published_baselines_test_nrmse_pct": FSM_BASELINES,
-        "credit": "Floren et al., ISMA-USD 2024 (CC BY 4.0), CubeSpec FSM data",
-    })
-    return info
-
-
 def run_cases(n: int, progress: bool = False, n_samples: int = 12_000) -> dict:
     """Diagnose ``n`` generated cases; accuracy, false alarms, reductions, after/noise ratios."""
-    rows = []
+    rows: list[dict[str, Any]] = []
     for i, (seed, kind) in enumerate(case_kinds(n)):
         case = make_case(seed, kind, n=n_samples)
         sim, real = case.recordings()
@@ -144,11 +86,13 @@ def run_cases(n: int, progress: bool = False, n_samples: int = 12_000) -> dict:
         truth = list(case.truth)
         got = res.names
         s = res.summary
-        red = 1 - (s.holdout_rmse_after / s.holdout_rmse_before) ** 2 if s.holdout_rmse_before else 0
-        row = {"seed": seed, "kind": kind, "truth": truth, "found": got,
+        red = (1 - (s.holdout_rmse_after / s.holdout_rmse_before) ** 2
+               if s.holdout_rmse_before else 0)
+        row: dict[str, Any] = {"seed": seed, "kind": kind, "truth": truth, "found": got,
                "top1": (not truth and not got) or (bool(truth) and bool(got) and got[0] in truth),
                "top2": (not truth and not got) or (bool(truth) and set(truth) <= set(got[:2])
-                                                  if len(truth) > 1 else bool(got) and truth[0] in got[:2]),
+                                                  if len(truth) > 1
+                                                  else bool(got) and truth[0] in got[:2]),
                "exact": sorted(truth) == sorted(got),
                "noise_rms": case.noise_rms, "noise_floor": res.noise_floor,
                "holdout_before": s.holdout_rmse_before, "holdout_after": s.holdout_rmse_after,
@@ -181,6 +125,73 @@ def run_cases(n: int, progress: bool = False, n_samples: int = 12_000) -> dict:
     }
 
 
+def _score_row(truth: Sequence[str], got: Sequence[str]) -> dict[str, bool]:
+    """top-1: the first name is a true effect (none for none); top-2: all true in the first two."""
+    truth, got = list(truth), list(got)
+    if not truth:
+        return {"top1": not got, "top2": not got, "exact": not got}
+    top2 = set(truth) <= set(got[:2]) if len(truth) > 1 else truth[0] in got[:2]
+    return {"top1": bool(got) and got[0] in truth, "top2": top2,
+            "exact": sorted(truth) == sorted(got)}
+
+
+def _summary(rows: list[dict]) -> dict:
+    eff = [r for r in rows if r["truth"]]
+    none = [r for r in rows if not r["truth"]]
+
+    def mean(key: str, sel: list[dict]) -> float | None:
+        return float(np.mean([r[key] for r in sel])) if sel else None
+
+    return {
+        "n_cases": len(rows),
+        "top1_accuracy": mean("top1", eff),
+        "top2_accuracy": mean("top2", eff),
+        "exact_set_accuracy": mean("exact", rows),
+        "false_alarm_rate_none": float(np.mean([bool(r["found"]) for r in none])) if none else None,
+        "median_holdout_reduction": float(np.median([r["holdout_reduction"] for r in eff]))
+        if eff else None,
+    }
+
+
+def run_independent(n: int, part: str, progress: bool = False) -> dict:
+    """Diagnose ``n`` independent cases (physics-core real plants) of one seed ``part``."""
+    from piezo_ros.bench.diagnose_independent import case_list, make_independent_case
+
+    rows: list[dict[str, Any]] = []
+    for i, (seed, family) in enumerate(case_list(n, part)):
+        case = make_independent_case(seed, family, part)
+        t0, c0 = time.perf_counter(), time.process_time()
+        res = diagnose(case.sim, case.real, unit=case.unit)
+        dt, dc = time.perf_counter() - t0, time.process_time() - c0
+        s = res.summary
+        red = (1 - (s.holdout_rmse_after / s.holdout_rmse_before) ** 2
+               if s.holdout_rmse_before else 0)
+        row: dict[str, Any] = {
+               "seed": seed, "family": family, "truth": list(case.truth), "found": res.names,
+               **_score_row(case.truth, res.names), "controller": case.controller,
+               "unit": case.unit, "noise_rms": case.noise_rms, "noise_floor": res.noise_floor,
+               "floor_over_noise": res.noise_floor / case.noise_rms,
+               "target_ratio": case.target_ratio, "effect_over_noise": case.effect_rms,
+               "holdout_before": s.holdout_rmse_before, "holdout_after": s.holdout_rmse_after,
+               "holdout_reduction": red, "seconds": dt, "cpu_seconds": dc, **case.info}
+        rows.append(row)
+        if progress:
+            print(f"[{part} {i + 1}/{n}] {family:24s} {case.controller:6s} "
+                  f"x{case.effect_rms:5.1f} truth={list(case.truth)} found={res.names} "
+                  f"floor/noise={row['floor_over_noise']:.2f} red={red:.0%} ({dt:.1f}s)",
+                  file=sys.stderr, flush=True)
+    fams: dict[str, list[dict]] = {}
+    for r in rows:
+        fams.setdefault(r["family"], []).append(r)
+    out = _summary(rows)
+    out["per_family"] = {f: {"n": len(rs), "top1": float(np.mean([r["top1"] for r in rs])),
+                             "found": [r["found"] for r in rs]} for f, rs in fams.items()}
+    out["median_floor_over_noise"] = float(np.median([r["floor_over_noise"] for r in rows]))
+    out["median_seconds_per_case"] = float(np.median([r["seconds"] for r in rows]))
+    out["cases"] = rows
+    return out
+
+
 def run_scaling(lengths: Sequence[int]) -> list[dict]:
     """Run time of one diagnosis (creep case, 5 kHz) against the record length."""
     out = []
@@ -197,50 +208,92 @@ def run_scaling(lengths: Sequence[int]) -> list[dict]:
     return out
 
 
+GOALS = {"top1": 0.95, "false_alarms": 0.05, "median_reduction": 0.8}
+
+
+def run_independent_parts(n_tuning: int, n_sealed: int, progress: bool = True) -> dict:
+    """The sealed part's figures at the top level (the claim), the tuning part beside them."""
+    sealed = run_independent(n_sealed, "sealed", progress) if n_sealed else {}
+    tuning = run_independent(n_tuning, "tuning", progress) if n_tuning else {}
+    out = {k: v for k, v in sealed.items()}
+    out["part"] = "sealed"
+    out["goals"] = dict(GOALS)
+    if sealed:
+        out["goals_met"] = {
+            "top1": (sealed["top1_accuracy"] or 0.0) >= GOALS["top1"],
+            "false_alarms": (sealed["false_alarm_rate_none"] or 0.0) <= GOALS["false_alarms"],
+            "median_reduction": (sealed["median_holdout_reduction"] or 0.0)
+            >= GOALS["median_reduction"]}
+    out["tuning"] = tuning
+    return out
+
+
+def _fsm_section() -> dict:
+    """The FSM real-data proof (``bench.diagnose_fsm``)."""
+    from piezo_ros.bench.diagnose_fsm import fsm_proof
+
+    return fsm_proof()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m piezo_ros.bench.diagnose", description=__doc__)
     p.add_argument("--cases", type=int, default=45, help="number of generated cases (default 45)")
     p.add_argument("--samples", type=int, default=8000,
                    help="samples per generated case (default 8000: 1.6 s at 5 kHz)")
+    p.add_argument("--independent", default="19,19",
+                   help="independent cases (physics-core real plants): TUNING,SEALED counts "
+                   "(default 19,19: one tuning and one sealed case per family)")
     p.add_argument("--lengths", default="10000,50000,200000,500000",
                    help="record lengths for the timing table (comma separated)")
     p.add_argument("--no-fsm", action="store_true", help="skip the FSM real-data run")
     p.add_argument("--quick", action="store_true",
-                   help="a short run: 10 cases, lengths 10000,50000, FSM kept")
-    p.add_argument("--parts", default="cases,scaling,fsm",
-                   help="comma-separated parts to run: cases, scaling, fsm (default all)")
+                   help="a short run: 10 cases, 19 sealed independent cases, lengths 10000,50000")
+    p.add_argument("--parts", default="cases,independent,scaling,fsm",
+                   help="comma-separated parts to run: cases, independent, scaling, fsm "
+                   "(default all)")
     p.add_argument("--output", default=str(OUT), help=f"JSON path (default {OUT})")
     args = p.parse_args(argv)
     if args.cases < 1 or args.samples < 2000:
         p.error("--cases must be >= 1 and --samples >= 2000")
+    try:
+        n_tune, n_sealed = (int(x) for x in args.independent.split(","))
+    except ValueError:
+        p.error(f"--independent: expected TUNING,SEALED counts, got {args.independent!r}")
     if args.quick:
         args.cases, args.lengths = min(args.cases, 10), "10000,50000"
+        n_tune, n_sealed = 0, min(n_sealed, 19)
     from piezo_ros.diagnose._blas import single_thread_blas
 
     single_thread_blas()
     parts = {x.strip() for x in args.parts.split(",") if x.strip()}
-    if not parts <= {"cases", "scaling", "fsm"}:
-        p.error(f"--parts: unknown part in {args.parts!r} (cases, scaling, fsm)")
+    if not parts <= {"cases", "independent", "scaling", "fsm"}:
+        p.error(f"--parts: unknown part in {args.parts!r} (cases, independent, scaling, fsm)")
     t0 = time.perf_counter()
-    result: dict = {}
+    out = Path(args.output)
+    result: dict = json.loads(out.read_text(encoding="utf-8")) if out.exists() else {}
     if "cases" in parts:
         result["cases"] = run_cases(args.cases, progress=True, n_samples=args.samples)
+    if "independent" in parts:
+        result["independent"] = run_independent_parts(n_tune, n_sealed)
     lengths = [int(x) for x in args.lengths.split(",") if x.strip()]
     if "scaling" in parts:
         result["scaling"] = run_scaling(lengths)
     if "fsm" in parts and not args.no_fsm and FSM.exists():
-        result["fsm"] = run_fsm()
+        result["fsm"] = _fsm_section()
     result["total_seconds"] = time.perf_counter() - t0
-    out = Path(args.output)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2, default=float), encoding="utf-8")
     c = result.get("cases")
-    if c:
-        print(f"top1 {c['top1_accuracy']:.2%} top2 {c['top2_accuracy']:.2%} false alarms "
-              f"{c['false_alarm_rate_none']:.2%} median reduction "
-              f"{c['median_holdout_reduction']:.2%} -> {out}")
-    else:
-        print(f"wrote {out}")
+    if c and "cases" in parts:
+        print(f"own family: top1 {c['top1_accuracy']:.2%} top2 {c['top2_accuracy']:.2%} false "
+              f"alarms {c['false_alarm_rate_none']:.2%} median reduction "
+              f"{c['median_holdout_reduction']:.2%}")
+    ind = result.get("independent")
+    if ind and "independent" in parts and ind.get("n_cases"):
+        print(f"independent (sealed, {ind['n_cases']} cases): top1 {ind['top1_accuracy']:.2%} "
+              f"false alarms {ind['false_alarm_rate_none']:.2%} median reduction "
+              f"{ind['median_holdout_reduction']:.2%}")
+    print(f"wrote {out}")
     return 0
 
 

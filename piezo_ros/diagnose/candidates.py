@@ -11,7 +11,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from piezo_ros.diagnose.model import ChainModel
+from piezo_ros.diagnose.model import ChainModel, DiscreteLinear
 
 __all__ = [
     "CANDIDATES",
@@ -19,6 +19,7 @@ __all__ = [
     "Candidate",
     "Evidence",
     "candidate_by_name",
+    "format_quantity",
     "make_library",
 ]
 
@@ -47,6 +48,7 @@ class Evidence:
     x_high: tuple[float, ...] = ()
     y_high: tuple[float, ...] = ()
     abs_x: tuple[float, ...] = ()
+    unit: str = "m"  # of the output: "m" (position) or "N" (force)
 
     @property
     def x_span(self) -> float:
@@ -64,7 +66,9 @@ class Candidate(Protocol):
     name: str
     param_names: tuple[str, ...]
     units: tuple[str, ...]
-    stage: str  # "input": changes the actuator side; "output": acts after the linear dynamics
+    stage: str  # "input": the actuator side; "linear": the linear part; "output": after it
+    nominal_block: bool  # may the nominal identification add it (linear effects are absorbed
+    # by the linear order there: creep, an extra mode, a delay)
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]: ...
 
@@ -74,21 +78,56 @@ class Candidate(Protocol):
 
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]: ...
 
+    def param_units(self, ev: Evidence) -> dict[str, str]:
+        """SI unit of every reported parameter ("Y" in ``units`` is the output's unit)."""
+        ...
+
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        """What in the data points to this effect, with the fitted values (report units)."""
+        ...
+
 
 QUANTILES = (0.002, 0.005, 0.01, 0.02, 0.04, 0.07, 0.12, 0.2, 0.3, 0.45)
+
+
+def format_quantity(value: float, unit: str) -> str:
+    """A value in report units: m -> nm / um, N -> mN (and their rates); others as SI."""
+    scaled = {"m": ((1e-6, 1e9, "nm"), (np.inf, 1e6, "um")), "N": ((np.inf, 1e3, "mN"),),
+              "m/s": ((1e-6, 1e9, "nm/s"), (np.inf, 1e6, "um/s")), "N/s": ((np.inf, 1e3, "mN/s"),)}
+    for limit, factor, name in scaled.get(unit, ()):
+        if abs(value) < limit:
+            return f"{value * factor:.3g} {name}"
+    return f"{value:.4g} {unit}".strip()
+
+
+class _Described:
+    """Units of the parameters from ``units`` ("Y" = the output unit) plus derived ones."""
+
+    nominal_block = False
+
+    param_names: tuple[str, ...]
+    units: tuple[str, ...]
+    derived_units: dict[str, str] = {}
+
+    def param_units(self, ev: Evidence) -> dict[str, str]:
+        pairs = zip(self.param_names, self.units, strict=True)
+        out = {k: u.replace("Y", ev.unit) for k, u in pairs}
+        out.update({k: u.replace("Y", ev.unit) for k, u in self.derived_units.items()})
+        return out
 
 
 def _arr(*rows: object) -> np.ndarray:
     return np.atleast_2d(np.array(rows, dtype=float))
 
 
-class GainMismatch:
+class GainMismatch(_Described):
     """Amplifier/actuator gain error: x -> g x (symmetric in the branches)."""
 
     name = "gain_mismatch"
-    param_names = ("gain_ratio",)
-    units = ("1",)
+    param_names: tuple[str, ...] = ("gain_ratio",)
+    units: tuple[str, ...] = ("1",)
     stage = "input"
+    derived_units = {"amplifier_gain": "V/V"}
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
         return np.array([0.2]), np.array([5.0])
@@ -99,15 +138,20 @@ class GainMismatch:
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
         return model.replace(amp_gain=model.amp_gain * float(theta[0]))
 
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        return (f"error proportional to the model output (gain x{p['gain_ratio']:.4f}), "
+                "same on both branches")
+
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
         return {"gain_ratio": float(theta[0]), "amplifier_gain": model.amp_gain * float(theta[0])}
 
 
-class Hysteresis:
+class Hysteresis(_Described):
     """Rate-independent Bouc-Wen loop per input and a gain: x -> g x - h(g x)   (2.1)-(2.2), n=1."""
 
     name = "hysteresis"
     stage = "input"
+    nominal_block = True
 
     def __init__(self, n_inputs: int = 1, span: float = 1.0) -> None:
         self.n_inputs = n_inputs
@@ -120,6 +164,8 @@ class Hysteresis:
             units += ["1", "1/V", "1"]
         self.param_names = tuple(names)
         self.units = tuple(units)
+        self.derived_units = {f"gamma_{j}" if n_inputs > 1 else "gamma": "1/V"
+                              for j in range(n_inputs)}
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
         a = ev.x_span / 2
@@ -143,8 +189,11 @@ class Hysteresis:
         return model.replace(amp_gain=model.amp_gain * float(theta[0]),
                              bouc_wen=tuple(bw.ravel().tolist()))
 
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        return "rising and falling branches split at equal command (a gain error would not)"
+
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
-        out = dict(zip(self.param_names, map(float, theta)))
+        out = dict(zip(self.param_names, map(float, theta), strict=False))
         bw = np.asarray(theta[1:], dtype=float).reshape(-1, 3)
         for j in range(bw.shape[0]):
             sfx = f"_{j}" if bw.shape[0] > 1 else ""
@@ -152,12 +201,12 @@ class Hysteresis:
         return out
 
 
-class Creep:
+class Creep(_Described):
     """Slow after-motion following the input history: y -> y + k lowpass_tau(y)."""
 
     name = "creep"
-    param_names = ("gain", "time_constant")
-    units = ("1", "s")
+    param_names: tuple[str, ...] = ("gain", "time_constant")
+    units: tuple[str, ...] = ("1", "s")
     stage = "output"
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
@@ -170,16 +219,71 @@ class Creep:
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
         return model.replace(creep=(float(theta[0]), float(theta[1])))
 
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        return f"error follows the input history, time constant {p['time_constant']:.3g} s"
+
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
         return {"gain": float(theta[0]), "time_constant": float(theta[1])}
 
 
-class Resonance:
-    """An unmodelled lightly damped mode: y -> y + c (H(q) - 1) y, H a unit-gain 2nd order."""
+class CreepTwoTerm(_Described):
+    """Creep as two first-order terms (a fast and a slow one), y -> y + sum_i k_i lowpass_i(y).
+
+    Why beside the one-term form: creep follows a log law over decades (book ch. 2-3); one
+    time constant fits one decade, two fit the span of a record.  Put into the linear part
+    (the filters multiply it), so the chain stays one linear block.
+    """
+
+    name = "creep"
+    param_names: tuple[str, ...] = ("gain_fast", "time_constant_fast", "gain_slow",
+                                    "time_constant_slow")
+    units: tuple[str, ...] = ("1", "s", "1", "s")
+    stage = "linear"
+    derived_units = {"gain": "1", "time_constant": "s"}
+
+    def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
+        T, d = ev.sample_time, ev.duration
+        return (np.array([-0.5, 3 * T, -0.5, 0.02 * d]),
+                np.array([1.0, max(0.1 * d, 4 * T), 1.0, 3.0 * d]))
+
+    def initial_guess(self, ev: Evidence) -> np.ndarray:
+        T, d = ev.sample_time, ev.duration
+        fast = (max(20 * T, 0.003 * d), 0.02 * d)
+        slow = (0.15 * d, 0.8 * d)
+        return np.array([[0.03, tf, 0.03, ts] for tf in fast for ts in slow])
+
+    def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
+        lin = model.linear
+        k1, t1, k2, t2 = (float(x) for x in theta)
+        a1 = float(np.exp(-lin.sample_time / max(t1, 1e-12)))
+        a2 = float(np.exp(-lin.sample_time / max(t2, 1e-12)))
+        den = np.convolve([1.0, -a1], [1.0, -a2])
+        num = den + k1 * (1 - a1) * np.array([1.0, -a2, 0.0]) \
+            + k2 * (1 - a2) * np.array([1.0, -a1, 0.0])
+        b = np.array([np.convolve(lin.b[j], num) for j in range(lin.n_inputs)])
+        return model.replace(linear=DiscreteLinear(b, np.convolve(lin.a, den), lin.sample_time))
+
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        return (f"error follows the input history over two time scales, "
+                f"{p['time_constant_fast']:.3g} s (gain {p['gain_fast']:.3g}) and "
+                f"{p['time_constant_slow']:.3g} s (gain {p['gain_slow']:.3g})")
+
+    def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
+        out = dict(zip(self.param_names, map(float, theta), strict=True))
+        # the one-term summary: total gain, time constant of the dominant term
+        out["gain"] = out["gain_fast"] + out["gain_slow"]
+        fast = abs(out["gain_fast"]) >= abs(out["gain_slow"])
+        out["time_constant"] = out["time_constant_fast" if fast else "time_constant_slow"]
+        return out
+
+
+class Resonance(_Described):
+    """An unmodelled lightly damped mode in series: y -> y + c (H(q) - 1) y, H a unit-gain
+    2nd order (a mode of the mount or sensor that the whole output passes through)."""
 
     name = "resonance"
-    param_names = ("frequency", "damping_ratio", "participation")
-    units = ("Hz", "1", "1")
+    param_names: tuple[str, ...] = ("frequency", "damping_ratio", "participation")
+    units: tuple[str, ...] = ("Hz", "1", "1")
     stage = "output"
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
@@ -193,16 +297,57 @@ class Resonance:
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
         return model.replace(mode=(float(theta[0]), float(theta[1]), float(theta[2])))
 
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        peaks = ", ".join(f"{x:.0f}" for x in ev.peaks_hz) or "none"
+        return (f"error rings at {p['frequency']:.1f} Hz (damping {p['damping_ratio']:.3f}); "
+                f"PSD peaks at {peaks} Hz")
+
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
-        return dict(zip(self.param_names, map(float, theta)))
+        return dict(zip(self.param_names, map(float, theta), strict=False))
 
 
-class TimeDelay:
+class ModalResonance(Resonance):
+    """An unmodelled mode in the modal sum (how a structure's extra mode enters):
+    G -> (1 - c) G + c G(0) H, H = w^2 / (s^2 + 2 zeta w s + w^2) ZOH at the sample time.
+
+    Why beside the series form: an extra mode above the first one is driven by the actuator,
+    not by the (already attenuated) output of the first mode, so y + c (H - 1) y cannot reach
+    it; both keep the static gain.  The linear part grows by two poles.
+    """
+
+    stage = "linear"  # changes the linear part: every evaluation is a full simulation
+
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        return (super().explain(p, ev) + f"; a mode beside the first one (share "
+                f"{p['participation']:.3f} of the static gain)")
+
+    def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
+        lo, hi = super().bounds(ev)
+        lo[2], hi[2] = -0.5, 0.95  # the first mode keeps a positive share of the gain
+        return lo, hi
+
+    def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
+        f, zeta, c = float(theta[0]), float(theta[1]), float(theta[2])
+        lin = model.linear
+        w = 2.0 * np.pi * min(f, 0.49 / lin.sample_time)
+        mode = DiscreteLinear.from_tf(np.array([w * w]), np.array([1.0, 2.0 * zeta * w, w * w]),
+                                      lin.sample_time)
+        hb, ha = mode.b[0], mode.a
+        dc = lin.dc_gains()
+        dc = np.where(np.isfinite(dc), dc, 0.0)
+        nums = [np.polyadd((1.0 - c) * np.convolve(lin.b[j], ha),
+                           c * dc[j] * np.convolve(hb, lin.a)) for j in range(lin.n_inputs)]
+        width = max(len(x) for x in nums)
+        b = np.array([np.pad(x, (width - len(x), 0)) for x in nums])
+        return model.replace(linear=DiscreteLinear(b, np.convolve(lin.a, ha), lin.sample_time))
+
+
+class TimeDelay(_Described):
     """A transport delay on the command [s] (shifts the input cross-correlation)."""
 
     name = "time_delay"
-    param_names = ("delay",)
-    units = ("s",)
+    param_names: tuple[str, ...] = ("delay",)
+    units: tuple[str, ...] = ("s",)
     stage = "input"
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
@@ -215,17 +360,22 @@ class TimeDelay:
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
         return model.replace(delay=model.delay + max(float(theta[0]), 0.0))
 
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        return (f"real output lags the model by {p['delay'] * 1e3:.3f} ms "
+                f"(cross-correlation peak {ev.lag_s * 1e3:.3f} ms)")
+
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
         return {"delay": float(theta[0])}
 
 
-class SensorDrift:
+class SensorDrift(_Described):
     """Measurement drift following time only: y -> y + rate t + offset."""
 
     name = "sensor_drift"
-    param_names = ("rate", "offset")
-    units = ("m/s", "m")
+    param_names: tuple[str, ...] = ("rate", "offset")
+    units: tuple[str, ...] = ("Y/s", "Y")
     stage = "output"
+    nominal_block = True
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
         r = 10 * ev.y_span / ev.duration
@@ -235,19 +385,25 @@ class SensorDrift:
         return _arr([0.0, 0.0])
 
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
-        return model.replace(drift=model.drift + float(theta[0]), offset=model.offset + float(theta[1]))
+        return model.replace(drift=model.drift + float(theta[0]),
+                             offset=model.offset + float(theta[1]))
+
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        rate = format_quantity(p["rate"], f"{ev.unit}/s")
+        return f"error trend {rate} independent of the command"
 
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
         return {"rate": float(theta[0]), "offset": float(theta[1])}
 
 
-class Saturation:
+class Saturation(_Described):
     """Amplifier output limits [V]: the actuator clips (command-level dependent)."""
 
     name = "saturation"
-    param_names = ("lower_limit", "upper_limit")
-    units = ("V", "V")
+    param_names: tuple[str, ...] = ("lower_limit", "upper_limit")
+    units: tuple[str, ...] = ("V", "V")
     stage = "input"
+    nominal_block = True
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
         s = ev.x_span
@@ -266,7 +422,8 @@ class Saturation:
         m = min(len(lows), len(highs))
         lows, highs = lows[:m], highs[:m]
         rows = [[lo, hi_free] for lo in lows] + [[lo_free, hi] for hi in highs]
-        rows += [[lo, hi] if hi > lo else [lo_free, hi_free] for lo, hi in zip(lows, highs)]
+        rows += [[lo, hi] if hi > lo else [lo_free, hi_free]
+                 for lo, hi in zip(lows, highs, strict=True)]
         return np.array(rows)
 
     def extra_starts(self, starts: np.ndarray, costs: np.ndarray) -> np.ndarray:
@@ -287,17 +444,22 @@ class Saturation:
             lo, hi = max(lo, model.limits[0]), min(hi, model.limits[1])
         return model.replace(limits=(lo, max(hi, lo)))
 
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        return (f"output stops following the command outside [{p['lower_limit']:.3g}, "
+                f"{p['upper_limit']:.3g}] V")
+
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
         return {"lower_limit": float(theta[0]), "upper_limit": float(theta[1])}
 
 
-class DeadZone:
+class DeadZone(_Described):
     """A band around zero actuator voltage that does not move the stage [V half-width]."""
 
     name = "dead_zone"
-    param_names = ("half_width",)
-    units = ("V",)
+    param_names: tuple[str, ...] = ("half_width",)
+    units: tuple[str, ...] = ("V",)
     stage = "input"
+    nominal_block = True
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
         return np.array([0.0]), np.array([0.4 * ev.x_span])
@@ -309,17 +471,22 @@ class DeadZone:
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
         return model.replace(dead_zone=model.dead_zone + max(float(theta[0]), 0.0))
 
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        return f"no motion within +/-{p['half_width']:.3g} V of zero actuator voltage"
+
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
         return {"half_width": float(theta[0])}
 
 
-class ContactStiffness:
+class ContactStiffness(_Described):
     """An object met at ``position``: beyond it the motion is compressed by the contact spring."""
 
     name = "contact_stiffness"
-    param_names = ("position", "compliance_ratio")
-    units = ("m", "1")
+    param_names: tuple[str, ...] = ("position", "compliance_ratio")
+    units: tuple[str, ...] = ("Y", "1")
     stage = "output"
+    nominal_block = True
+    derived_units = {"stiffness": "N/m"}
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
         return np.array([ev.y_min, 0.15]), np.array([ev.y_max, 0.97])
@@ -331,6 +498,11 @@ class ContactStiffness:
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
         return model.replace(contact=(float(theta[0]), float(theta[1])))
 
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        level = format_quantity(p["position"], ev.unit)
+        return (f"output compressed above {level} (compliance ratio "
+                f"{p['compliance_ratio']:.3f})")
+
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
         ratio = float(theta[1])
         return {"position": float(theta[0]), "compliance_ratio": ratio,
@@ -338,8 +510,8 @@ class ContactStiffness:
 
 
 CANDIDATES: tuple[Candidate, ...] = (
-    Hysteresis(), Creep(), Resonance(), TimeDelay(), SensorDrift(), Saturation(), DeadZone(),
-    GainMismatch(), ContactStiffness(),
+    Hysteresis(), Creep(), CreepTwoTerm(), Resonance(), ModalResonance(), TimeDelay(),
+    SensorDrift(), Saturation(), DeadZone(), GainMismatch(), ContactStiffness(),
 )  # fmt: skip
 
 

@@ -12,7 +12,7 @@ import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
 
@@ -38,6 +38,9 @@ from piezo_ros.validation import (
     require,
     with_line,
 )
+
+if TYPE_CHECKING:
+    from piezo_ros.physics.multi_input import MultiInputPlantDescription
 
 __all__ = [
     "PlantDescription",
@@ -201,21 +204,34 @@ def plant_to_mapping(desc: PlantDescription) -> dict[str, Any]:
 # --------------------------------------------------------------------------- YAML files
 
 
-def load_plant(path: str | Path) -> PlantDescription:
-    """Read a plant YAML file; ConfigError (with file, line, key, value, rule) when invalid."""
+def load_plant(path: str | Path) -> PlantDescription | MultiInputPlantDescription:
+    """Read a plant YAML file; ConfigError (with file, line, key, value, rule) when invalid.
+
+    A file with ``inputs`` (several command channels) gives a
+    :class:`~piezo_ros.physics.multi_input.MultiInputPlantDescription`.
+    """
+    from piezo_ros.physics.multi_input import is_multi_input, multi_input_from_mapping
+
     data, lines, source = load_yaml_file(path, "plant description")
     try:
+        if is_multi_input(data):
+            return multi_input_from_mapping(data, source)
         return plant_from_mapping(data, source)
     except ConfigError as err:
         raise with_line(err, lines) from None
 
 
-def save_plant(desc: PlantDescription, path: str | Path) -> None:
+def save_plant(desc: PlantDescription | MultiInputPlantDescription, path: str | Path) -> None:
     """Write ``desc`` as YAML (floats written with repr: exact round trip)."""
+    from piezo_ros.physics.multi_input import multi_input_to_mapping
+
     header = f"# plant description {desc.name!r} written by piezo_ros.physics.save_plant\n"
-    text = yaml.safe_dump(
-        plant_to_mapping(desc), sort_keys=False, default_flow_style=None, width=100
+    mapping = (
+        plant_to_mapping(desc)
+        if isinstance(desc, PlantDescription)
+        else multi_input_to_mapping(desc)
     )
+    text = yaml.safe_dump(mapping, sort_keys=False, default_flow_style=None, width=100)
     Path(path).write_text(header + text, encoding="utf-8")
 
 
@@ -243,7 +259,11 @@ def preset_path(name: str) -> Path:
 
 def load_preset(name: str) -> PlantDescription:
     """Load ``config/plant_<name>.yaml`` by name."""
-    return load_plant(preset_path(name))
+    desc = load_plant(preset_path(name))
+    if not isinstance(desc, PlantDescription):
+        msg = f"preset {name!r} has several inputs; presets are single-input plants"
+        raise ConfigError(msg)
+    return desc
 
 
 def plant_from_name(name: str, rate: float = 0.0) -> PlantDescription:
