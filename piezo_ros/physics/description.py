@@ -270,7 +270,14 @@ def plant_from_name(name: str, rate: float = 0.0) -> PlantDescription:
     """A preset name or a YAML path (the nodes' ``plant`` parameter); ``rate`` > 0 [Hz] sets
     the sample time."""
     if name.endswith((".yaml", ".yml")) or "/" in name:
-        desc = load_plant(find_config(name, what="plant description"))
+        loaded = load_plant(find_config(name, what="plant description"))
+        if not isinstance(loaded, PlantDescription):
+            msg = (
+                f"plant {name!r} has {len(loaded.inputs)} inputs; a node runs a one-input "
+                "plant (physics.multi_input.MultiInputPlant simulates it offline)"
+            )
+            raise ConfigError(msg)
+        desc = loaded
     else:
         desc = load_preset(name)
     if rate > 0.0:

@@ -19,6 +19,7 @@ YAML (``load_plant`` returns this description when the file has ``inputs``)::
     linear: {num: [[0.0, b11, b12, ...], ...], den: [1.0, a1, a2, ...]}   # powers of q^-1
     sensor: {gain: 1.0, offset: 0.0, noise_std: 0.0, drift_rate: 0.0, quantisation: 0.0}
 """
+
 from __future__ import annotations
 
 import math
@@ -30,14 +31,6 @@ import numpy as np
 from scipy import signal
 
 from piezo_ros.errors import ConfigError
-from piezo_ros.validation import (
-    check_keys,
-    config_error,
-    get_float,
-    get_mapping,
-    rebuild,
-    require,
-)
 from piezo_ros.physics.blocks import Amplifier, DeadZone, Sensor
 from piezo_ros.physics.hysteresis import (
     BoucWen,
@@ -47,6 +40,14 @@ from piezo_ros.physics.hysteresis import (
     hysteresis_to_mapping,
 )
 from piezo_ros.physics.plant import SimResult
+from piezo_ros.validation import (
+    check_keys,
+    config_error,
+    get_float,
+    get_mapping,
+    rebuild,
+    require,
+)
 
 __all__ = [
     "InputChannel",
@@ -105,27 +106,67 @@ class MultiInputPlantDescription:
     source: str = ""
 
     def __post_init__(self) -> None:
-        require(isinstance(self.name, str) and bool(self.name), _CODE, "name", self.name,
-                "must be a non-empty string")
-        require(math.isfinite(self.sample_time) and self.sample_time > 0, _CODE, "sample_time",
-                self.sample_time, "must be > 0")
-        require(len(self.inputs) >= 1, _CODE, "inputs", len(self.inputs),
-                "must list at least one channel")
-        require(len(self.num) == len(self.inputs), _CODE, "linear.num", len(self.num),
-                f"must have one row per input ({len(self.inputs)})")
+        require(
+            isinstance(self.name, str) and bool(self.name),
+            _CODE,
+            "name",
+            self.name,
+            "must be a non-empty string",
+        )
+        require(
+            math.isfinite(self.sample_time) and self.sample_time > 0,
+            _CODE,
+            "sample_time",
+            self.sample_time,
+            "must be > 0",
+        )
+        require(
+            len(self.inputs) >= 1,
+            _CODE,
+            "inputs",
+            len(self.inputs),
+            "must list at least one channel",
+        )
+        require(
+            len(self.num) == len(self.inputs),
+            _CODE,
+            "linear.num",
+            len(self.num),
+            f"must have one row per input ({len(self.inputs)})",
+        )
         den = np.asarray(self.den, dtype=float)
-        require(den.size >= 1 and den[0] != 0.0 and bool(np.all(np.isfinite(den))), _CODE,
-                "linear.den", list(self.den), "must be finite with den[0] != 0")
+        require(
+            den.size >= 1 and den[0] != 0.0 and bool(np.all(np.isfinite(den))),
+            _CODE,
+            "linear.den",
+            list(self.den),
+            "must be finite with den[0] != 0",
+        )
         for j, row in enumerate(self.num):
             r = np.asarray(row, dtype=float)
-            require(r.size >= 1 and bool(np.all(np.isfinite(r))), _CODE, f"linear.num[{j}]",
-                    list(row), "must be finite numbers")
-            require(r[0] == 0.0, _CODE, f"linear.num[{j}][0]", float(r[0]),
-                    "must be 0 (strictly proper: the output lags the command by a sample)")
+            require(
+                r.size >= 1 and bool(np.all(np.isfinite(r))),
+                _CODE,
+                f"linear.num[{j}]",
+                list(row),
+                "must be finite numbers",
+            )
+            require(
+                r[0] == 0.0,
+                _CODE,
+                f"linear.num[{j}][0]",
+                float(r[0]),
+                "must be 0 (strictly proper: the output lags the command by a sample)",
+            )
         if den.size > 1:
             rad = float(np.max(np.abs(np.roots(den))))
-            require(rad < 1.0, _CODE, "linear.den", f"pole radius {rad:.6g}",
-                    "must be stable (all poles inside the unit circle)")
+            require(
+                rad < 1.0,
+                _CODE,
+                "linear.den",
+                f"pole radius {rad:.6g}",
+                "must be stable (all poles inside the unit circle)",
+            )
 
     @property
     def n_inputs(self) -> int:
@@ -141,8 +182,7 @@ def _float_list(value: Any, source: str, key: str) -> tuple[float, ...]:
         raise config_error(source, key, value, "must be a list of numbers") from None
 
 
-def multi_input_from_mapping(mapping: Any, source: str = "<mapping>"
-                             ) -> MultiInputPlantDescription:
+def multi_input_from_mapping(mapping: Any, source: str = "<mapping>") -> MultiInputPlantDescription:
     """Build the description from a YAML-like mapping (unknown keys rejected)."""
     data = get_mapping(mapping, source, "")
     check_keys(data, _KEYS, source, "")
@@ -159,13 +199,21 @@ def multi_input_from_mapping(mapping: Any, source: str = "<mapping>"
         check_keys(cm, _CHANNEL_KEYS, source, pre)
         if cm.get("amplifier") is None:
             raise config_error(source, f"{pre}.amplifier", None, "is required (a mapping)")
-        channels.append(InputChannel(
-            amplifier=Amplifier.from_mapping(cm["amplifier"], source, f"{pre}.amplifier"),
-            dead_zone=(DeadZone.from_mapping(cm["dead_zone"], source, f"{pre}.dead_zone")
-                       if cm.get("dead_zone") is not None else None),
-            hysteresis=(hysteresis_from_mapping(cm["hysteresis"], source, f"{pre}.hysteresis")
-                        if cm.get("hysteresis") is not None else None),
-        ))
+        channels.append(
+            InputChannel(
+                amplifier=Amplifier.from_mapping(cm["amplifier"], source, f"{pre}.amplifier"),
+                dead_zone=(
+                    DeadZone.from_mapping(cm["dead_zone"], source, f"{pre}.dead_zone")
+                    if cm.get("dead_zone") is not None
+                    else None
+                ),
+                hysteresis=(
+                    hysteresis_from_mapping(cm["hysteresis"], source, f"{pre}.hysteresis")
+                    if cm.get("hysteresis") is not None
+                    else None
+                ),
+            )
+        )
     lin = get_mapping(data["linear"], source, "linear")
     check_keys(lin, ("num", "den"), source, "linear")
     rows = lin.get("num")
@@ -178,10 +226,14 @@ def multi_input_from_mapping(mapping: Any, source: str = "<mapping>"
         raise config_error(source, "name", name, "must be a non-empty string")
     try:
         return MultiInputPlantDescription(
-            name=name, source=str(data.get("source", "")),
+            name=name,
+            source=str(data.get("source", "")),
             sample_time=get_float(data, "sample_time", source, ""),
-            inputs=tuple(channels), num=num, den=den,
-            sensor=Sensor.from_mapping(data["sensor"], source, "sensor"))
+            inputs=tuple(channels),
+            num=num,
+            den=den,
+            sensor=Sensor.from_mapping(data["sensor"], source, "sensor"),
+        )
     except ConfigError as err:  # the description's own checks: add the file name
         raise rebuild(err, source, "") from None
 
@@ -192,11 +244,16 @@ def multi_input_to_mapping(desc: MultiInputPlantDescription) -> dict[str, Any]:
         "name": desc.name,
         "source": desc.source,
         "sample_time": float(desc.sample_time),
-        "inputs": [{
-            "amplifier": ch.amplifier.to_mapping(),
-            "dead_zone": None if ch.dead_zone is None else ch.dead_zone.to_mapping(),
-            "hysteresis": None if ch.hysteresis is None else hysteresis_to_mapping(ch.hysteresis),
-        } for ch in desc.inputs],
+        "inputs": [
+            {
+                "amplifier": ch.amplifier.to_mapping(),
+                "dead_zone": None if ch.dead_zone is None else ch.dead_zone.to_mapping(),
+                "hysteresis": None
+                if ch.hysteresis is None
+                else hysteresis_to_mapping(ch.hysteresis),
+            }
+            for ch in desc.inputs
+        ],
         "linear": {"num": [list(r) for r in desc.num], "den": list(desc.den)},
         "sensor": desc.sensor.to_mapping(),
     }
@@ -236,8 +293,17 @@ class MultiInputPlant:
         t = np.arange(n, dtype=float) * d.sample_time
         y = np.asarray(d.sensor.measure(pos, t, rng.standard_normal(n)), dtype=float)
         nan = np.full(n, math.nan)
-        return SimResult(t=t, u=u, u_applied=applied, position=y, force=nan, position_true=pos,
-                         force_true=nan, saturated=sat, velocity=nan)
+        return SimResult(
+            t=t,
+            u=u,
+            u_applied=applied,
+            position=y,
+            force=nan,
+            position_true=pos,
+            force_true=nan,
+            saturated=sat,
+            velocity=nan,
+        )
 
 
 def is_multi_input(data: Any) -> bool:
