@@ -7,9 +7,13 @@
     microgripper, DSMC/IODSMC/MPOIDSMC position control (Xu and Tan 2016), force observer,
     grasp-hold-release supervisor, rosbag tools and sim-vs-real mismatch diagnosis.</description>
   <maintainer email="piezo-ros@example.org">piezo_ros developers</maintainer>
-  <license>Apache-2.0</license>
+  <license file="LICENSE">Apache-2.0</license>
 
-  <exec_depend>rclpy</exec_depend>
+  <url type="repository">https://example.org/piezo_ros</url>
+  <url type="bugtracker">https://example.org/piezo_ros/issues</url>
+
+  <!-- rclpy.experimental.EventsExecutor as the nodes use it: rclpy 7.1.4 (Jazzy) or later. -->
+  <exec_depend version_gte="7.1.4">rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
@@ -21,11 +25,12 @@
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
   <exec_depend>piezo_msgs</exec_depend>
-  <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
-  <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- Lower bounds: the versions the test suite runs with (requirements.txt). -->
+  <exec_depend version_gte="2.0">python3-numpy</exec_depend>
+  <exec_depend version_gte="1.13">python3-scipy</exec_depend>
+  <exec_depend version_gte="6.0">python3-yaml</exec_depend>
+  <exec_depend version_gte="3.8">python3-matplotlib</exec_depend>
+  <!-- rosbags (bag I/O) has no rosdep key: pip install "rosbags>=0.11.9" (see README.md). -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

@@ -1,8 +1,9 @@
-"""ros2 launch piezo_ros gripper.launch.py [bringup:=<file>] -- the ch. 11 gripper graph.
+"""ros2 launch piezo_ros gripper.launch.py [bringup:=<file>] [namespace:=<ns>] [plant:=<preset>]
+[use_sim_time:=true|false] -- the ch. 11 gripper graph.
 
 The same graph as ``piezo-ros launch bringup_gripper.yaml``: plant, controller, force observer,
-supervisor and recorder in /gripper.  All the work is in stage.launch.py; this file only changes
-the default bringup.
+supervisor and recorder in /gripper.  All the work, the arguments included, is in
+stage.launch.py; this file only changes the default bringup.
 """
 
 from __future__ import annotations
@@ -24,9 +25,10 @@ def _stage_launch() -> Any:
     return module
 
 
-def node_kwargs(bringup: str = DEFAULT_BRINGUP) -> list[dict[str, Any]]:
-    """launch_ros.actions.Node keyword arguments for every node of the bringup file."""
-    return _stage_launch().node_kwargs(bringup)
+def node_kwargs(bringup: str = DEFAULT_BRINGUP, **overrides: str) -> list[dict[str, Any]]:
+    """launch_ros.actions.Node keyword arguments for every node of the bringup file; the
+    overrides are stage.launch.py's (namespace, plant, use_sim_time)."""
+    return _stage_launch().node_kwargs(bringup, **overrides)
 
 
 def generate_launch_description() -> Any:

@@ -1,9 +1,14 @@
-"""ros2 launch piezo_ros stage.launch.py [bringup:=<file>] -- the graph of a bringup YAML.
+"""ros2 launch piezo_ros stage.launch.py [bringup:=<file>] [namespace:=<ns>] [plant:=<preset>]
+[use_sim_time:=true|false] -- the graph of a bringup YAML.
 
 Reads the same bringup file as ``piezo-ros launch`` (default config/bringup_stage.yaml), so a
 full ROS 2 Jazzy install and a pip-only install start the same nodes with the same
-parameters.  ``launch``/``launch_ros`` are imported inside generate_launch_description(): the
-module itself imports without them (the tests parse it that way).
+parameters.  The other arguments are empty by default (the bringup's own choice); set, they
+move every node to another namespace, replace the plant preset (or plant YAML) and set
+use_sim_time on every node but the plant, which publishes /clock
+(:func:`piezo_ros.bringup.with_overrides`).  ``launch``/``launch_ros`` are imported inside
+generate_launch_description(): the module itself imports without them (the tests parse it
+that way).
 """
 
 from __future__ import annotations
@@ -12,13 +17,38 @@ from typing import Any
 
 DEFAULT_BRINGUP = "bringup_stage.yaml"
 
+# name -> (default, description); "" keeps the bringup's choice
+ARGUMENTS = {
+    "namespace": ("", 'namespace of every node ("" = the bringup\'s namespace)'),
+    "plant": ("", 'plant preset or plant YAML of every node that has one ("" = the bringup\'s)'),
+    "use_sim_time": ("", 'true | false for every node but the plant ("" = the bringup\'s)'),
+}
 
-def node_kwargs(bringup: str = DEFAULT_BRINGUP) -> list[dict[str, Any]]:
+
+def _flag(name: str, text: str) -> bool | None:
+    """A launch argument as a bool; "" is None (no override)."""
+    from piezo_ros.validation import require
+
+    flags = {"": None, "true": True, "false": False}
+    key = text.strip().lower()
+    require(key in flags, "launch argument", name, text, "must be true or false")
+    return flags[key]
+
+
+def node_kwargs(
+    bringup: str = DEFAULT_BRINGUP, namespace: str = "", plant: str = "", use_sim_time: str = ""
+) -> list[dict[str, Any]]:
     """launch_ros.actions.Node keyword arguments for every node of the bringup file."""
-    from piezo_ros.bringup import find_bringup, load_bringup
+    from piezo_ros.bringup import find_bringup, load_bringup, with_overrides
 
+    graph = with_overrides(
+        load_bringup(find_bringup(bringup)),
+        namespace=namespace,
+        plant=plant,
+        use_sim_time=_flag("use_sim_time", use_sim_time),
+    )
     out = []
-    for spec in load_bringup(find_bringup(bringup)).nodes:
+    for spec in graph.nodes:
         out.append(
             {
                 "package": "piezo_ros",
@@ -39,15 +69,16 @@ def _nodes(context: Any) -> list[Any]:
     from launch.substitutions import LaunchConfiguration
     from launch_ros.actions import Node
 
+    args = {name: LaunchConfiguration(name).perform(context) for name in ("bringup", *ARGUMENTS)}
     actions = []
-    for kw in node_kwargs(LaunchConfiguration("bringup").perform(context)):
+    for kw in node_kwargs(**args):
         required = kw.pop("required")
         actions.append(Node(output="screen", on_exit=Shutdown() if required else None, **kw))
     return actions
 
 
 def generate_launch_description() -> Any:
-    """The LaunchDescription: a `bringup` argument and the nodes it names."""
+    """The LaunchDescription: the `bringup` and override arguments, and the nodes."""
     from launch.actions import DeclareLaunchArgument, OpaqueFunction
 
     from launch import LaunchDescription
@@ -58,6 +89,10 @@ def generate_launch_description() -> Any:
                 "bringup",
                 default_value=DEFAULT_BRINGUP,
                 description="bringup YAML: a path or a file name in config/",
+            ),
+            *(
+                DeclareLaunchArgument(name, default_value=default, description=text)
+                for name, (default, text) in ARGUMENTS.items()
             ),
             OpaqueFunction(function=_nodes),
         ]

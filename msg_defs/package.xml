@@ -7,6 +7,9 @@
   <maintainer email="piezo-ros@example.org">piezo_ros developers</maintainer>
   <license>Apache-2.0</license>
 
+  <url type="repository">https://example.org/piezo_ros</url>
+  <url type="bugtracker">https://example.org/piezo_ros/issues</url>
+
   <buildtool_depend>ament_cmake</buildtool_depend>
   <buildtool_depend>rosidl_default_generators</buildtool_depend>
 

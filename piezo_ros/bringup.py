@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +19,17 @@ from piezo_ros.config import find_config
 from piezo_ros.errors import ConfigError
 from piezo_ros.validation import check_keys, config_error, load_yaml_file, require, with_line
 
-__all__ = ["Bringup", "NodeSpec", "find_bringup", "load_bringup", "yaml_scalar"]
+__all__ = [
+    "TIME_MASTER",
+    "Bringup",
+    "NodeSpec",
+    "find_bringup",
+    "load_bringup",
+    "with_overrides",
+    "yaml_scalar",
+]
+
+TIME_MASTER = "plant_node"  # publishes /clock: it never runs on simulated time itself
 
 
 @dataclass(frozen=True)
@@ -182,3 +192,36 @@ def _params_file(name: str, base: Path, src: str, key: str) -> str:
         raise config_error(
             src, key, name, "no such file (looked beside the bringup file and in config/)"
         ) from None
+
+
+def with_overrides(
+    bringup: Bringup,
+    *,
+    namespace: str = "",
+    plant: str = "",
+    use_sim_time: bool | None = None,
+) -> Bringup:
+    """The graph with a launch's arguments applied ("" / None keeps the bringup's choice).
+
+    ``namespace`` moves every node; ``plant`` replaces the ``plant`` parameter wherever the
+    bringup gives one (a bringup that gives none cannot take it: ConfigError); ``use_sim_time``
+    goes to every node but the time master, which publishes ``/clock``.  Topic names written
+    out in full in the bringup (e.g. a recorder's topic list) are not rewritten.
+    """
+    require(
+        not plant or any("plant" in n.parameters for n in bringup.nodes),
+        bringup.source,
+        "parameters.plant",
+        plant,
+        "cannot be overridden: the bringup gives no node a plant",
+    )
+    nodes = []
+    for spec in bringup.nodes:
+        params = dict(spec.parameters)
+        if plant and "plant" in params:
+            params["plant"] = plant
+        if use_sim_time is not None and spec.executable != TIME_MASTER:
+            params["use_sim_time"] = use_sim_time
+        ns = namespace.strip("/") if namespace else spec.namespace
+        nodes.append(replace(spec, namespace=ns, parameters=params))
+    return replace(bringup, nodes=tuple(nodes))

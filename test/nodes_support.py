@@ -124,6 +124,19 @@ def harness(name: str, namespace: str) -> Iterator[Harness]:
         h.close()
 
 
+def session_popen(argv: list[str]) -> subprocess.Popen[str]:
+    """``argv`` from the repo root in its own session (a signal to its group reaches nothing
+    else), stdout and stderr together in one text pipe."""
+    return subprocess.Popen(
+        argv,
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+
+
 def run_module(args: list[str], timeout: float, what: str) -> subprocess.CompletedProcess[str]:
     """``python -m <args>`` from the repo root as a user runs it; output collected.
 
@@ -132,14 +145,7 @@ def run_module(args: list[str], timeout: float, what: str) -> subprocess.Complet
     """
     import pytest
 
-    proc = subprocess.Popen(
-        [sys.executable, "-m", *args],
-        cwd=REPO,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        start_new_session=True,
-    )
+    proc = session_popen([sys.executable, "-m", *args])
     try:
         out, _ = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
@@ -208,7 +214,7 @@ class Launcher:
     """`piezo-ros launch` as a subprocess whose output is collected; always cleaned up."""
 
     def __init__(self, bringup: Path) -> None:
-        self.proc = subprocess.Popen(
+        self.proc = session_popen(
             [
                 sys.executable,
                 "-m",
@@ -217,12 +223,7 @@ class Launcher:
                 str(bringup),
                 "--stop-timeout",
                 "5",
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            cwd=REPO,
-            start_new_session=True,
+            ]
         )
         self.lines: list[str] = []
         self._t = threading.Thread(target=self._read, daemon=True)

@@ -117,6 +117,112 @@ def test_launch_file_imports_without_launch_and_matches_piezo_ros(monkeypatch):
         module.generate_launch_description()
 
 
+def _fake_launch(monkeypatch) -> dict[str, list]:
+    """Minimal stand-ins of launch / launch_ros (not on PyPI): record what the file builds."""
+    seen: dict[str, list] = {"args": [], "nodes": []}
+
+    class _Action:
+        def __init__(self, *args, **kwargs):
+            self.args, self.kwargs = args, kwargs
+
+    class _Declare(_Action):
+        def __init__(self, name, **kwargs):
+            super().__init__(name, **kwargs)
+            seen["args"].append((name, kwargs["default_value"]))
+
+    class _Node(_Action):
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            seen["nodes"].append(kwargs)
+
+    class _Config:
+        def __init__(self, name):
+            self.name = name
+
+        def perform(self, context):
+            return context[self.name]
+
+    def module(name, **attrs):
+        m = type(sys)(name)
+        m.__dict__.update(attrs)
+        monkeypatch.setitem(sys.modules, name, m)
+        return m
+
+    module("launch", LaunchDescription=lambda actions: list(actions))
+    module(
+        "launch.actions", DeclareLaunchArgument=_Declare, OpaqueFunction=_Action, Shutdown=_Action
+    )
+    module("launch.substitutions", LaunchConfiguration=_Config)
+    module("launch_ros")
+    module("launch_ros.actions", Node=_Node)
+    return seen
+
+
+@pytest.mark.parametrize(
+    ("launch_file", "bringup"),
+    [
+        ("stage.launch.py", "bringup_stage.yaml"),
+        ("gripper.launch.py", "bringup_gripper.yaml"),
+    ],
+)
+def test_launch_arguments_namespace_plant_use_sim_time(monkeypatch, launch_file, bringup):
+    """namespace, plant, use_sim_time: declared (default "": the bringup's choice) and applied
+    as launch runs the file -- every node moved, every plant replaced, use_sim_time on all
+    but the plant (the /clock publisher); everything else as the bringup file says."""
+    seen = _fake_launch(monkeypatch)
+    description = _load_launch_module(REPO / "launch" / launch_file).generate_launch_description()
+    assert dict(seen["args"]) == {
+        "bringup": bringup,
+        "namespace": "",
+        "plant": "",
+        "use_sim_time": "",
+    }
+    (opaque,) = [a for a in description if "function" in a.kwargs]
+    context = {
+        "bringup": bringup,
+        "namespace": "/other_ns",
+        "plant": "ch7_stage",
+        "use_sim_time": "False",
+    }
+    opaque.kwargs["function"](context)
+    ref = load_bringup(CONFIG / bringup).nodes
+    assert [n["name"] for n in seen["nodes"]] == [n.name for n in ref]
+    for node, spec in zip(seen["nodes"], ref, strict=True):
+        assert node["namespace"] == "other_ns" != spec.namespace
+        *files, inline = node["parameters"]
+        assert files == list(spec.params_files)
+        assert inline["plant"] == "ch7_stage" != spec.parameters["plant"]
+        if spec.executable == "plant_node":
+            assert inline.get("use_sim_time") == spec.parameters.get("use_sim_time")
+        else:
+            assert inline["use_sim_time"] is False
+        rest = {k: v for k, v in inline.items() if k not in ("plant", "use_sim_time")}
+        assert rest == {
+            k: v for k, v in spec.parameters.items() if k not in ("plant", "use_sim_time")
+        }
+        assert node["remappings"] == list(spec.remappings.items())
+        assert (node["on_exit"] is not None) == spec.required
+
+
+def test_launch_arguments_empty_keep_the_bringup(monkeypatch):
+    """All three empty: the same node arguments as the bringup file alone."""
+    monkeypatch.setitem(sys.modules, "launch", None)
+    module = _load_launch_module(REPO / "launch" / "stage.launch.py")
+    assert module.node_kwargs("bringup_stage.yaml", "", "", "") == module.node_kwargs()
+
+
+def test_bad_launch_arguments_are_config_errors(tmp_path, monkeypatch):
+    """use_sim_time other than true/false, or a plant for a bringup without one: ConfigError."""
+    monkeypatch.setitem(sys.modules, "launch", None)
+    module = _load_launch_module(REPO / "launch" / "stage.launch.py")
+    with pytest.raises(ConfigError, match=r"use_sim_time.*'maybe'.*must be true or false"):
+        module.node_kwargs("bringup_stage.yaml", use_sim_time="maybe")
+    bu = tmp_path / "b.yaml"
+    bu.write_text("nodes:\n  - {executable: reference_node, parameters: {kind: sine}}\n")
+    with pytest.raises(ConfigError, match=r"plant.*the bringup gives no node a plant"):
+        module.node_kwargs(str(bu), plant="ch4_stage")
+
+
 def test_every_launch_file_parses():
     """Each launch/*.launch.py compiles and defines generate_launch_description."""
     files = sorted((REPO / "launch").glob("*.launch.py"))

@@ -1,7 +1,8 @@
 """piezo-ros: `ros2 run` and `ros2 launch` for pip-only users (no ros2cli, no launch).
 
 ``piezo-ros run <node> [--ros-args ...]`` resolves the executable exactly as ros2run does
-(``ament_index_python.get_package_prefix`` + ``lib/piezo_ros/<exe>``) and runs it.
+(``ament_index_python.get_package_prefix`` + ``lib/piezo_ros/<exe>``) and runs it; SIGINT and
+SIGTERM sent to the wrapper are passed on to the node, and the node's exit code is returned.
 ``piezo-ros launch <bringup.yaml>`` starts every node of a bringup file in its own process,
 with its parameters from config/; Ctrl-C (SIGINT) stops them all, and a node that exits on its
 own with a non-zero code is reported.  launch/*.launch.py reads the same bringup file.
@@ -32,19 +33,43 @@ from piezo_ros.process import (
     stop_escalating,
 )
 
-__all__ = ["build_parser", "launch", "main", "run_executable"]
+__all__ = ["FORWARDED_SIGNALS", "build_parser", "launch", "main", "run_executable"]
 
 DEFAULT_STOP_TIMEOUT = 5.0  # [s] SIGINT -> SIGTERM -> SIGKILL grace per stage
 
 
 # ---------------------------------------------------------------- ros2run, re-done
+FORWARDED_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
 def run_executable(path: str, argv: Sequence[str], prefix: Sequence[str] = ()) -> int:
-    """Run and wait, as ros2run does: Ctrl-C reaches the child, which shuts down on its own."""
-    process = subprocess.Popen([*prefix, path, *argv])  # the user's own command
-    while process.returncode is None:
-        with contextlib.suppress(KeyboardInterrupt):
-            process.communicate()
-    return process.returncode
+    """Run and wait, as ros2run does, and pass SIGINT and SIGTERM on to the child.
+
+    ``docker stop``, ``kill`` and systemd with ``KillMode=mixed`` signal the wrapper alone:
+    without forwarding the node would outlive it, orphaned.  Ctrl-C at a terminal reaches
+    both (one process group); the nodes treat a repeated stop signal as one.  The exit code
+    is the child's, and 128 + N when a signal N ended it (as a shell reports it).
+    """
+    pending: list[int] = []
+    process: subprocess.Popen[bytes] | None = None
+
+    def forward(signum: int, _frame: Any) -> None:
+        if process is None:
+            pending.append(signum)  # arrived before the child existed: sent once it does
+            return
+        with contextlib.suppress(ProcessLookupError):
+            process.send_signal(signum)
+
+    old = {s: signal.signal(s, forward) for s in FORWARDED_SIGNALS}
+    try:
+        process = subprocess.Popen([*prefix, path, *argv])  # the user's own command
+        for signum in pending:
+            forward(signum, None)
+        code = process.wait()
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+    return 128 - code if code < 0 else code
 
 
 # ---------------------------------------------------------------- the launcher
