@@ -25,7 +25,7 @@
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
   <exec_depend>piezo_msgs</exec_depend>
-  <!-- Lower bounds: the versions the test suite runs with (requirements.txt). -->
+  <!-- The same lower bounds as requirements.txt (the pip-only install). -->
   <exec_depend version_gte="2.0">python3-numpy</exec_depend>
   <exec_depend version_gte="1.13">python3-scipy</exec_depend>
   <exec_depend version_gte="6.0">python3-yaml</exec_depend>

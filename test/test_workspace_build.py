@@ -115,6 +115,19 @@ def test_package_manifests_parse_and_declare_what_the_code_imports():
     assert "piezo_msgs" in deps
     assert deps["rclpy"].version_gte == "7.1.4"
     assert pkgs["piezo_ros"].version == pkgs["piezo_msgs"].version
+    # the lower bounds of the pip-only install, the same for rosdep users
+    pip_bounds = dict(
+        re.findall(r"^([A-Za-z][\w.-]*)>=([\d.]+)", (REPO / "requirements.txt").read_text(), re.M)
+    )
+    rosdep_of = {
+        "numpy": "python3-numpy",
+        "scipy": "python3-scipy",
+        "PyYAML": "python3-yaml",
+        "matplotlib": "python3-matplotlib",
+    }
+    assert set(pip_bounds) == set(rosdep_of)
+    for pip_name, key in rosdep_of.items():
+        assert deps[key].version_gte == pip_bounds[pip_name], key
     assert (REPO / "LICENSE").read_text().count("Apache License") >= 1
     for sub in PACKAGES.values():
         changelog = (REPO / sub / "CHANGELOG.rst").read_text()
