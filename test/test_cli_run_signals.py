@@ -109,6 +109,7 @@ def test_signal_reaches_the_child_and_its_exit_code_is_returned(sig, child_code)
         code, kids = _stop_and_check(proc, sig)
         assert not any(alive(k) for k in kids)
         assert code == child_code
+        assert proc.stdout is not None
         assert f"got {sig.name}" in proc.stdout.read()
 
 
