@@ -21,9 +21,8 @@ def _seed(family: str) -> int:
 
 def test_seed_parts_are_disjoint() -> None:
     """Tuning and sealed seeds never overlap, so tuning cannot touch the sealed part."""
-    tune = {s for s, _ in case_list(400, "tuning")}
-    sealed = {s for s, _ in case_list(400, "sealed")}
-    assert not tune & sealed
+    parts = [{s for s, _ in case_list(400, part)} for part in ("tuning", "sealed", "sealed_seen")]
+    assert not parts[0] & parts[1] and not parts[0] & parts[2] and not parts[1] & parts[2]
 
 
 def test_none_case_differs_by_the_noise_only() -> None:
@@ -71,3 +70,14 @@ def test_independent_cases_are_named(family: str, name: str) -> None:
     assert res.names[:1] == [name]
     s = res.summary
     assert 1 - (s.holdout_rmse_after / s.holdout_rmse_before) ** 2 >= 0.8
+
+
+def test_contact_stiffness_change_on_the_force_is_named() -> None:
+    """A changed object stiffness with the contact force as output (the physics core's contact,
+    force fed back onto the tip): named contact_stiffness, and the contact is placed where the
+    force starts (zero force, within a few times the force noise)."""
+    case = make_independent_case(_seed("gripper_contact"), "gripper_contact")
+    assert case.unit == "N"
+    res = diagnose(case.sim, case.real, unit=case.unit)
+    assert res.names[:1] == ["contact_stiffness"]
+    assert abs(res.effects[0].parameters["position"]) < 3.0 * case.noise_rms

@@ -211,12 +211,26 @@ def run_scaling(lengths: Sequence[int]) -> list[dict]:
 GOALS = {"top1": 0.95, "false_alarms": 0.05, "median_reduction": 0.8}
 
 
-def run_independent_parts(n_tuning: int, n_sealed: int, progress: bool = True) -> dict:
-    """The sealed part's figures at the top level (the claim), the tuning part beside them."""
+SEED_NOTE = ("sealed: seeds 900000+, run whole only, never tuned on; sealed_seen: seeds "
+             "800000+, run whole once by an earlier version of the method (no longer blind); "
+             "tuning: seeds 0+")
+
+
+def run_independent_parts(n_tuning: int, n_sealed: int, progress: bool = True,
+                          n_seen: int = 0) -> dict:
+    """The sealed part's figures at the top level (the claim), the tuning part and the
+    earlier, already seen sealed range beside them."""
     sealed = run_independent(n_sealed, "sealed", progress) if n_sealed else {}
     tuning = run_independent(n_tuning, "tuning", progress) if n_tuning else {}
+    seen = run_independent(n_seen, "sealed_seen", progress) if n_seen else {}
+    return parts_summary(sealed, tuning, seen)
+
+
+def parts_summary(sealed: dict, tuning: dict, seen: dict) -> dict:
+    """The ``independent`` JSON section from the parts' ``run_independent`` results."""
     out = {k: v for k, v in sealed.items()}
     out["part"] = "sealed"
+    out["seeds"] = SEED_NOTE
     out["goals"] = dict(GOALS)
     if sealed:
         out["goals_met"] = {
@@ -225,6 +239,8 @@ def run_independent_parts(n_tuning: int, n_sealed: int, progress: bool = True) -
             "median_reduction": (sealed["median_holdout_reduction"] or 0.0)
             >= GOALS["median_reduction"]}
     out["tuning"] = tuning
+    if seen:
+        out["sealed_seen"] = seen
     return out
 
 
@@ -241,8 +257,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--samples", type=int, default=8000,
                    help="samples per generated case (default 8000: 1.6 s at 5 kHz)")
     p.add_argument("--independent", default="19,19",
-                   help="independent cases (physics-core real plants): TUNING,SEALED counts "
-                   "(default 19,19: one tuning and one sealed case per family)")
+                   help="independent cases (physics-core real plants): TUNING,SEALED[,SEEN] "
+                   "counts (default 19,19: one tuning and one sealed case per family; SEEN "
+                   "cases of the earlier, already run sealed range)")
     p.add_argument("--lengths", default="10000,50000,200000,500000",
                    help="record lengths for the timing table (comma separated)")
     p.add_argument("--no-fsm", action="store_true", help="skip the FSM real-data run")
@@ -256,12 +273,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.cases < 1 or args.samples < 2000:
         p.error("--cases must be >= 1 and --samples >= 2000")
     try:
-        n_tune, n_sealed = (int(x) for x in args.independent.split(","))
+        counts = [int(x) for x in args.independent.split(",")]
+        n_tune, n_sealed = counts[:2]
+        n_seen = counts[2] if len(counts) == 3 else 0
+        if len(counts) > 3:
+            raise ValueError
     except ValueError:
-        p.error(f"--independent: expected TUNING,SEALED counts, got {args.independent!r}")
+        p.error(f"--independent: expected TUNING,SEALED[,SEEN] counts, got {args.independent!r}")
     if args.quick:
         args.cases, args.lengths = min(args.cases, 10), "10000,50000"
-        n_tune, n_sealed = 0, min(n_sealed, 19)
+        n_tune, n_sealed, n_seen = 0, min(n_sealed, 19), 0
     from piezo_ros.diagnose._blas import single_thread_blas
 
     single_thread_blas()
@@ -274,7 +295,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if "cases" in parts:
         result["cases"] = run_cases(args.cases, progress=True, n_samples=args.samples)
     if "independent" in parts:
-        result["independent"] = run_independent_parts(n_tune, n_sealed)
+        result["independent"] = run_independent_parts(n_tune, n_sealed, n_seen=n_seen)
     lengths = [int(x) for x in args.lengths.split(",") if x.strip()]
     if "scaling" in parts:
         result["scaling"] = run_scaling(lengths)

@@ -68,7 +68,9 @@ FAMILIES: dict[str, tuple[str, ...]] = {
     "gripper_none": (),
 }
 
-_SEALED_OFFSET = 800_000  # 700 000+ was run once during development and is retired
+# first seed of each part; "sealed_seen" (800 000+) was run whole once by an earlier version of
+# the method and is kept beside the fresh "sealed" range only as a second, no longer blind, look
+_PART_OFFSETS = {"tuning": 0, "sealed": 900_000, "sealed_seen": 800_000}
 _CONTROLLERS = ("pid", "dsmc", "iodsmc")
 
 
@@ -92,10 +94,10 @@ class IndependentCase:
 
 def case_list(n: int, part: str) -> list[tuple[int, str]]:
     """``n`` (seed, family) rows cycling through all families; seeds disjoint per part."""
-    if part not in ("tuning", "sealed"):
-        raise ValueError(f"part must be 'tuning' or 'sealed', got {part!r}")
+    if part not in _PART_OFFSETS:
+        raise ValueError(f"part must be one of {', '.join(_PART_OFFSETS)}, got {part!r}")
     fams = list(FAMILIES)
-    base = 0 if part == "tuning" else _SEALED_OFFSET
+    base = _PART_OFFSETS[part]
     return [(base + i, fams[i % len(fams)]) for i in range(n)]
 
 

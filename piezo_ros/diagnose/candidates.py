@@ -489,11 +489,20 @@ class ContactStiffness(_Described):
     derived_units = {"stiffness": "N/m"}
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
-        return np.array([ev.y_min, 0.15]), np.array([ev.y_max, 0.97])
+        return np.array([ev.y_min, 0.15]), np.array([ev.y_max, self._max_ratio(ev)])
+
+    @staticmethod
+    def _max_ratio(ev: Evidence) -> float:
+        # a position beyond the object can only be compressed (ratio < 1); a contact force
+        # scales with the changed stiffness either way (a stiffer object: ratio > 1)
+        return 3.0 if ev.unit == "N" else 0.97
 
     def initial_guess(self, ev: Evidence) -> np.ndarray:
         levels = [ev.y_min + q * ev.y_span for q in (0.4, 0.6, 0.8, 0.92)] + list(ev.y_high[:8])
-        return np.array([[p, r] for p in levels for r in (0.3, 0.55, 0.8)])
+        ratios = (0.3, 0.55, 0.8) + ((1.05, 1.3) if self._max_ratio(ev) > 1.0 else ())
+        if ev.unit == "N":  # the force starts at the lowest level: the contact's onset
+            levels = [ev.y_min, *levels]
+        return np.array([[p, r] for p in levels for r in ratios])
 
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
         return model.replace(contact=(float(theta[0]), float(theta[1])))
