@@ -8,7 +8,10 @@ The pair is diagnosed with defaults (no ``--model``: the nominal model is identi
 sim); the one patched model is then driven by the 100 mV test inputs.  A model that fits both
 amplitudes is the proof that the physics, not a re-fit, was found.
 
-    python -m piezo_ros.bench.diagnose_fsm [--realisations 2] [--output 0]
+    python -m piezo_ros.bench.diagnose_fsm [--realisations 2] [--output 0] [--lfr [EVALS]]
+
+``--lfr`` runs instead the feedback-hysteresis LFR (``diagnose.lfr``) fitted on both
+amplitudes' training sets and scored on both test sets with the loop closed.
 
 Each realisation becomes three periods in the record: a warm-up copy of its last period with
 the measurement marked invalid (the model's transient from the previous realisation dies there,
@@ -29,8 +32,8 @@ from piezo_ros.diagnose.align import Recording
 from piezo_ros.diagnose.model import ChainModel, DiscreteLinear
 from piezo_ros.ident import frequency as fq
 
-__all__ = ["FSM_BASELINES", "fsm_amplitude_evidence", "fsm_proof", "fsm_recording",
-           "fsm_simulator"]
+__all__ = ["FSM_BASELINES", "fsm_amplitude_evidence", "fsm_feedback_lfr", "fsm_proof",
+           "fsm_recording", "fsm_simulator"]
 
 FSM_BASELINES = {  # Floren et al., ISMA-USD 2024 (data README): test NRMSE [%] per output
     "bla_28th_order_300mV": [4.54, 7.02, 5.35],
@@ -189,16 +192,54 @@ def fsm_proof(realisations: int = 2, output: int = 0, sim_orders: Sequence[int] 
     return out
 
 
+def fsm_feedback_lfr(output: int = 0, order: int = 28, evaluations: int = 6,
+                     radii_um: Sequence[float] = (0.3, 0.8, 1.5)) -> dict:
+    """One feedback-hysteresis LFR for both amplitudes: the order-``order`` 100 mV linear model,
+    play operators + y|y| of the output through D(q)/A(q) and an input-side correction E(q)/A(q),
+    equation-error start, ``evaluations`` output-error (closed-loop) evaluations on the 200 + 100
+    mV training sets (period means); NRMSE on the first period of each test realisation."""
+    from piezo_ros.diagnose import lfr
+
+    def sets(level: str, split: str, mean: bool) -> lfr.PeriodicSet:
+        d = load_fsm(level, split)
+        if mean:
+            return lfr.PeriodicSet(d.u.mean(axis=3), d.y[:, output].mean(axis=2))
+        return lfr.PeriodicSet(d.u[:, :, :, 0], d.y[:, output, :, 0])
+
+    t0 = time.perf_counter()
+    tr = load_fsm("100mV", "train")
+    lin = fq.fit_miso(fq.periodic_spectra(tr.u, tr.y, 1.0 / tr.sample_rate_hz), order, output)
+    train = [sets("200mV", "train", True), sets("100mV", "train", True)]
+    tests = {"200": sets("200mV", "test", False), "100": sets("100mV", "test", False)}
+    scale = 2.5e-6
+    start = lfr.fit_equation_error(lin.b, lin.a, scale * np.asarray(radii_um), order, train,
+                                   absq=True, scale=scale, input_correction=True)
+    fitted = lfr.fit_output_error(start, train, max_nfev=evaluations)
+    out: dict = {"order": order, "evaluations": evaluations,
+                 "radii_um_start": [float(r) for r in radii_um],
+                 "radii_um_fitted": [float(r) * 1e6 for r in fitted.radii]}
+    for name, model in (("equation_error", start), ("output_error", fitted)):
+        for level, s in tests.items():
+            out[f"{name}_{level}_closed_loop_nrmse_pct"] = lfr.nrmse_pct(s.y, model.simulate(s.u))
+    out["seconds"] = time.perf_counter() - t0
+    out["goals"] = GOALS
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m piezo_ros.bench.diagnose_fsm",
                                 description=__doc__.split("\n\n")[0])
     p.add_argument("--realisations", type=int, default=2, help="200 mV realisations (1-6)")
     p.add_argument("--output", type=int, default=0, help="mirror output channel (0-2)")
+    p.add_argument("--lfr", type=int, nargs="?", const=6, default=None, metavar="EVALS",
+                   help="fit the feedback-hysteresis LFR instead (output-error evaluations)")
     args = p.parse_args(argv)
     from piezo_ros.diagnose._blas import single_thread_blas
 
     single_thread_blas()
-    print(json.dumps(fsm_proof(args.realisations, args.output), indent=2, default=float))
+    result = (fsm_proof(args.realisations, args.output) if args.lfr is None
+              else fsm_feedback_lfr(args.output, evaluations=args.lfr))
+    print(json.dumps(result, indent=2, default=float))
     return 0
 
 

@@ -122,7 +122,8 @@ def _input_regressors(a: np.ndarray, u: np.ndarray, nd: int) -> np.ndarray:
     return np.stack(cols, axis=1)
 
 
-def fit_equation_error(b: np.ndarray, a: np.ndarray, radii: Sequence[float], nd: int,
+def fit_equation_error(b: np.ndarray, a: np.ndarray, radii: Sequence[float] | np.ndarray,
+                       nd: int,
                        sets: Sequence[PeriodicSet], absq: bool = False, scale: float = 1.0,
                        input_correction: bool = False,
                        ridge: float = 1e-10) -> FeedbackHysteresis:
