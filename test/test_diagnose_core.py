@@ -146,3 +146,18 @@ def test_modal_resonance_and_two_term_creep_match_their_filters(rng: np.random.G
         ref += k * signal.lfilter([1 - a], [1, -a], y0)
     got = CreepTwoTerm().apply(base, np.array([k1, t1, k2, t2])).simulate(u)
     np.testing.assert_allclose(got, ref, atol=1e-6 * np.max(np.abs(y0)))
+
+
+def test_a_diverged_recording_is_refused_by_name() -> None:
+    """An inf in the valid output (a diverged simulation) raises DiagnosisError naming the
+    recording, not a linear-algebra error from deep inside the nominal fit."""
+    import dataclasses
+
+    from piezo_ros.errors import DiagnosisError
+
+    sim, real = make_case(0, "none", n=8000).recordings()
+    y = sim.y.copy()
+    y[4000:] = np.inf
+    broken = dataclasses.replace(sim, y=y, name="sim")
+    with pytest.raises(DiagnosisError, match="sim: .*non-finite"):
+        diagnose(broken, real)

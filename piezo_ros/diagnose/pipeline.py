@@ -63,6 +63,16 @@ def _evidence(model: ChainModel, rec: Recording, e: np.ndarray, floor: float,
     )
 
 
+def _require_finite(rec: Recording) -> None:
+    """Refuse a recording with inf/NaN in its valid samples (a diverged simulation, a broken
+    sensor): every fit would fail on it in some numerical routine far from the cause."""
+    bad = int(np.sum(rec.valid & ~np.isfinite(rec.y)))
+    bad += int(np.sum(~np.isfinite(rec.u)))
+    if bad:
+        msg = f"{rec.name}: {bad} non-finite values (inf/NaN) in the command or valid output"
+        raise DiagnosisError(msg)
+
+
 def _levels(v: np.ndarray, valid: np.ndarray, low: bool) -> tuple[float, ...]:
     """Levels exceeded by the QUANTILES shares of the valid samples (from below or above)."""
     vv = v[valid] if np.any(valid) else v
@@ -169,6 +179,9 @@ class Diagnoser:
     def _run(self, sim: Recording | None, real: Recording, model: ChainModel | None,
              nominal_source: str) -> DiagnosisResult:
         t_start = time.perf_counter()
+        for rec in (sim, real):
+            if rec is not None:
+                _require_finite(rec)
         single_thread_blas()
         warnings: list[str] = []
         sim_noise: NoiseEstimate | None = None
