@@ -18,6 +18,7 @@ import numpy as np
 
 from piezo_ros.data import FSM_DIR
 from piezo_ros.diagnose import TimeSeries, case_kinds, diagnose, make_case
+from piezo_ros.errors import DiagnosisError
 
 __all__ = ["main", "run_cases", "run_independent", "run_independent_parts", "write_bag"]
 
@@ -158,10 +159,15 @@ def run_independent(n: int, part: str, progress: bool = False) -> dict:
     from piezo_ros.bench.diagnose_independent import case_list, make_independent_case
 
     rows: list[dict[str, Any]] = []
+    excluded: list[dict[str, Any]] = []
     for i, (seed, family) in enumerate(case_list(n, part)):
         case = make_independent_case(seed, family, part)
         t0, c0 = time.perf_counter(), time.process_time()
-        res = diagnose(case.sim, case.real, unit=case.unit)
+        try:
+            res = diagnose(case.sim, case.real, unit=case.unit)
+        except DiagnosisError as exc:  # an unusable pair (e.g. a diverged simulation): listed
+            excluded.append({"seed": seed, "family": family, "reason": str(exc)})
+            continue
         dt, dc = time.perf_counter() - t0, time.process_time() - c0
         s = res.summary
         red = (1 - (s.holdout_rmse_after / s.holdout_rmse_before) ** 2
@@ -189,6 +195,7 @@ def run_independent(n: int, part: str, progress: bool = False) -> dict:
     out["median_floor_over_noise"] = float(np.median([r["floor_over_noise"] for r in rows]))
     out["median_seconds_per_case"] = float(np.median([r["seconds"] for r in rows]))
     out["cases"] = rows
+    out["excluded"] = excluded
     return out
 
 
