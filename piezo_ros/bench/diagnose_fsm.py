@@ -193,11 +193,14 @@ def fsm_proof(realisations: int = 2, output: int = 0, sim_orders: Sequence[int] 
 
 
 def fsm_feedback_lfr(output: int = 0, order: int = 28, evaluations: int = 6,
-                     radii_um: Sequence[float] = (0.3, 0.8, 1.5)) -> dict:
-    """One feedback-hysteresis LFR for both amplitudes: the order-``order`` 100 mV linear model,
-    play operators + y|y| of the output through D(q)/A(q) and an input-side correction E(q)/A(q),
-    equation-error start, ``evaluations`` output-error (closed-loop) evaluations on the 200 + 100
-    mV training sets (period means); NRMSE on the first period of each test realisation."""
+                     radii_of_scale: Sequence[float] = (0.3, 0.8, 1.5)) -> dict:
+    """One feedback-hysteresis LFR for both amplitudes.
+
+    The order-``order`` 100 mV linear model, play operators + y|y| of the output through
+    D(q)/A(q) and an input-side correction E(q)/A(q); radii in units of the feature scale
+    2.5 um; equation-error start, then ``evaluations`` output-error (closed-loop) evaluations on
+    the 200 + 100 mV training sets (period means); NRMSE on the first period of each test
+    realisation."""
     from piezo_ros.diagnose import lfr
 
     def sets(level: str, split: str, mean: bool) -> lfr.PeriodicSet:
@@ -212,11 +215,11 @@ def fsm_feedback_lfr(output: int = 0, order: int = 28, evaluations: int = 6,
     train = [sets("200mV", "train", True), sets("100mV", "train", True)]
     tests = {"200": sets("200mV", "test", False), "100": sets("100mV", "test", False)}
     scale = 2.5e-6
-    start = lfr.fit_equation_error(lin.b, lin.a, scale * np.asarray(radii_um), order, train,
+    start = lfr.fit_equation_error(lin.b, lin.a, scale * np.asarray(radii_of_scale), order, train,
                                    absq=True, scale=scale, input_correction=True)
     fitted = lfr.fit_output_error(start, train, max_nfev=evaluations)
     out: dict = {"order": order, "evaluations": evaluations,
-                 "radii_um_start": [float(r) for r in radii_um],
+                 "radii_um_start": [float(r) * scale * 1e6 for r in radii_of_scale],
                  "radii_um_fitted": [float(r) * 1e6 for r in fitted.radii]}
     for name, model in (("equation_error", start), ("output_error", fitted)):
         for level, s in tests.items():
