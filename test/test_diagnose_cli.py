@@ -1,4 +1,5 @@
 """piezo-diagnose on real bag files: exit codes, JSON schema, a patch that loads and helps."""
+
 from __future__ import annotations
 
 import json
@@ -28,24 +29,42 @@ def test_cli_writes_schema_report_and_a_patch_that_reduces_the_error(bags, tmp_p
 
     sim, real, case = bags
     out, rep, patch = tmp_path / "o.json", tmp_path / "rep", tmp_path / "p.yaml"
-    rc = main(["--sim", str(sim), "--real", str(real), *SEL, "--json", str(out),
-               "--report", str(rep), "--patch", str(patch)])
+    rc = main(
+        [
+            "--sim",
+            str(sim),
+            "--real",
+            str(real),
+            *SEL,
+            "--json",
+            str(out),
+            "--report",
+            str(rep),
+            "--patch",
+            str(patch),
+        ]
+    )
     assert rc == 0
     data = json.loads(out.read_text())
     assert set(data) >= {"mismatch", "noise_floor", "effects", "locations"}
     assert data["mismatch"] is True and data["effects"][0]["name"] == "sensor_drift"
     eff = data["effects"][0]
     assert set(eff) >= {"name", "confidence", "parameters", "evidence", "fit"}
-    assert set(eff["fit"]) == {"rmse_before", "rmse_after", "holdout_rmse_before",
-                               "holdout_rmse_after"}
+    assert set(eff["fit"]) == {
+        "rmse_before",
+        "rmse_after",
+        "holdout_rmse_before",
+        "holdout_rmse_after",
+    }
     for loc in data["locations"]:
         assert set(loc) == {"t_start", "t_end", "band_hz", "description"}
     assert (rep / "report.md").exists() and (rep / "errors.png").stat().st_size > 1000
     import dataclasses
 
     desc = load_plant(patch)
-    quiet = dataclasses.replace(desc, sensor=dataclasses.replace(desc.sensor, noise_std=0.0,
-                                                                   quantisation=0.0))
+    quiet = dataclasses.replace(
+        desc, sensor=dataclasses.replace(desc.sensor, noise_std=0.0, quantisation=0.0)
+    )
     _, real_rec = case.recordings()
     y = Plant(quiet).simulate(real_rec.u[:, 0]).position
     k0 = real_rec.n // 10
@@ -56,8 +75,19 @@ def test_cli_writes_schema_report_and_a_patch_that_reduces_the_error(bags, tmp_p
 
 def test_cli_missing_bag_exits_nonzero_with_one_line(tmp_path: Path, capsys) -> None:
     """A bag that does not exist: exit 2 and a one-line message, no traceback."""
-    rc = main(["--sim", str(tmp_path / "nope"), "--real", str(tmp_path / "nope"), *SEL,
-               "--json", str(tmp_path / "o.json"), "--report", str(tmp_path / "r")])
+    rc = main(
+        [
+            "--sim",
+            str(tmp_path / "nope"),
+            "--real",
+            str(tmp_path / "nope"),
+            *SEL,
+            "--json",
+            str(tmp_path / "o.json"),
+            "--report",
+            str(tmp_path / "r"),
+        ]
+    )
     err = capsys.readouterr().err
     assert rc == 2 and err.startswith("piezo-diagnose: error:") and "Traceback" not in err
     assert err.count("\n") == 1
@@ -66,17 +96,41 @@ def test_cli_missing_bag_exits_nonzero_with_one_line(tmp_path: Path, capsys) -> 
 def test_cli_unknown_selector_and_truncated_bag_exit_nonzero(bags, tmp_path: Path, capsys) -> None:
     """A topic not in the bag, and a truncated storage file, are clear errors (exit 2)."""
     sim, real, _ = bags
-    rc = main(["--sim", str(sim), "--real", str(real), "--input", "/nope", "--output",
-               "/stage/joint_states.position[0]", "--json", str(tmp_path / "o.json"),
-               "--report", str(tmp_path / "r")])
+    rc = main(
+        [
+            "--sim",
+            str(sim),
+            "--real",
+            str(real),
+            "--input",
+            "/nope",
+            "--output",
+            "/stage/joint_states.position[0]",
+            "--json",
+            str(tmp_path / "o.json"),
+            "--report",
+            str(tmp_path / "r"),
+        ]
+    )
     assert rc == 2 and "piezo-diagnose: error:" in capsys.readouterr().err
     bad = tmp_path / "bad"
     bad.mkdir()
     for f in Path(real).iterdir():
         data = f.read_bytes()
         (bad / f.name).write_bytes(data[: len(data) // 3] if f.suffix == ".mcap" else data)
-    rc = main(["--sim", str(sim), "--real", str(bad), *SEL, "--json", str(tmp_path / "o.json"),
-               "--report", str(tmp_path / "r")])
+    rc = main(
+        [
+            "--sim",
+            str(sim),
+            "--real",
+            str(bad),
+            *SEL,
+            "--json",
+            str(tmp_path / "o.json"),
+            "--report",
+            str(tmp_path / "r"),
+        ]
+    )
     assert rc == 2 and "piezo-diagnose: error:" in capsys.readouterr().err
 
 
@@ -112,16 +166,43 @@ def test_cli_takes_several_inputs_and_writes_a_mimo_patch(tmp_path: Path, capsys
     sim, real = _mimo_bags(tmp_path)
     sel = ["--input", "/fsm/u0", "--input", "/fsm/u1", "--output", "/fsm/joint_states.position[0]"]
     out = tmp_path / "o.json"
-    rc = main(["--sim", str(sim), "--real", str(real), *sel, "--json", str(out),
-               "--report", str(tmp_path / "r"), "--max-order", "3"])
+    rc = main(
+        [
+            "--sim",
+            str(sim),
+            "--real",
+            str(real),
+            *sel,
+            "--json",
+            str(out),
+            "--report",
+            str(tmp_path / "r"),
+            "--max-order",
+            "3",
+        ]
+    )
     assert rc == 0
     data = json.loads(out.read_text())
     assert data["effects"][0]["name"] == "gain_mismatch"
     assert data["effects"][0]["parameters"]["gain_ratio"] == pytest.approx(1.08, rel=0.01)
     capsys.readouterr()
-    rc = main(["--sim", str(sim), "--real", str(real), *sel, "--json", str(out),
-               "--report", str(tmp_path / "r"), "--max-order", "3",
-               "--patch", str(tmp_path / "p.yaml")])
+    rc = main(
+        [
+            "--sim",
+            str(sim),
+            "--real",
+            str(real),
+            *sel,
+            "--json",
+            str(out),
+            "--report",
+            str(tmp_path / "r"),
+            "--max-order",
+            "3",
+            "--patch",
+            str(tmp_path / "p.yaml"),
+        ]
+    )
     assert rc == 0
     from piezo_ros.physics import load_plant
     from piezo_ros.physics.multi_input import MultiInputPlantDescription

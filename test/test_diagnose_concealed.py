@@ -1,4 +1,5 @@
 """piezo_ros.diagnose on concealed effects: feedback, masking by a modelled effect, pairs."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -16,8 +17,9 @@ def test_closed_loop_concealed_creep_is_found() -> None:
     assert tau == pytest.approx(case.real_model.creep[1], rel=0.3)
 
 
-@pytest.mark.parametrize(("seed", "pair"), [(9, "resonance+sensor_drift"),
-                                          (1028, "creep+time_delay")])
+@pytest.mark.parametrize(
+    ("seed", "pair"), [(9, "resonance+sensor_drift"), (1028, "creep+time_delay")]
+)
 def test_two_missing_effects_are_both_reported(seed: int, pair: str) -> None:
     """A pair of concealed effects yields both names (beam search + joint refit), and the
     patched model's held-out error comes down to the noise plus the nominal model's own misfit
@@ -47,5 +49,6 @@ def test_creep_masked_by_modelled_hysteresis_is_found() -> None:
     res = diagnose(*case.recordings())
     assert "hysteresis" in res.nominal_source
     assert res.names == ["creep"]
-    assert res.effects[0].parameters["time_constant"] == pytest.approx(case.real_model.creep[1],
-                                                                       rel=0.4)
+    assert res.effects[0].parameters["time_constant"] == pytest.approx(
+        case.real_model.creep[1], rel=0.4
+    )

@@ -1,4 +1,5 @@
 """piezo_ros.diagnose core: blocks against independent references, effects recovered on cases."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -40,9 +41,20 @@ def test_zoh_model_matches_scipy_and_resamples_exactly() -> None:
 def test_stepper_matches_vectorised_chain(rng: np.random.Generator) -> None:
     """Second implementation: the closed-loop stepper reproduces ChainModel.simulate."""
     lin = DiscreteLinear.from_tf([1e-7 * 4e6], [1, 800, 4e6], 2e-4)
-    m = ChainModel(lin, delay=3.4e-4, amp_gain=10.0, limits=(-30.0, 40.0), dead_zone=1.0,
-                   bouc_wen=(0.2, 0.03, 0.01), creep=(0.1, 0.05), mode=(700.0, 0.03, 0.8),
-                   contact=(2e-6, 0.5), sensor_gain=1.01, drift=1e-7, offset=2e-9)
+    m = ChainModel(
+        lin,
+        delay=3.4e-4,
+        amp_gain=10.0,
+        limits=(-30.0, 40.0),
+        dead_zone=1.0,
+        bouc_wen=(0.2, 0.03, 0.01),
+        creep=(0.1, 0.05),
+        mode=(700.0, 0.03, 0.8),
+        contact=(2e-6, 0.5),
+        sensor_gain=1.01,
+        drift=1e-7,
+        offset=2e-9,
+    )
     u = np.r_[0.0, np.cumsum(rng.normal(0, 0.2, 1999))]
     st = ChainStepper(m)
     y = np.empty(u.size)
@@ -108,8 +120,9 @@ def test_patch_is_simulated_alike_by_the_physics_core(block: str) -> None:
 
     T = 2e-4
     w = 2 * np.pi * 300
-    base = ChainModel(DiscreteLinear.from_tf([0.2e-6 * w * w], [1, 2 * 0.3 * w, w * w], T),
-                      amp_gain=10.0)
+    base = ChainModel(
+        DiscreteLinear.from_tf([0.2e-6 * w * w], [1, 2 * 0.3 * w, w * w], T), amp_gain=10.0
+    )
     u = _excitation(np.random.default_rng(0), 6000, T, 5.0)
     change, share = _PATCH_CASES[block]
     m = base.replace(**change)
@@ -159,5 +172,5 @@ def test_a_diverged_recording_is_refused_by_name() -> None:
     y = sim.y.copy()
     y[4000:] = np.inf
     broken = dataclasses.replace(sim, y=y, name="sim")
-    with pytest.raises(DiagnosisError, match="sim: .*non-finite"):
+    with pytest.raises(DiagnosisError, match=r"sim: .*non-finite"):
         diagnose(broken, real)

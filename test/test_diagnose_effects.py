@@ -1,4 +1,5 @@
 """piezo_ros.diagnose: each vocabulary effect recovered, by name, on a generated case."""
+
 from __future__ import annotations
 
 import pytest

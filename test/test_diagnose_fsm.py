@@ -1,4 +1,5 @@
 """Multi-input patches through the physics core, and the real-data proof on the mirror data."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -33,15 +34,22 @@ def _mimo_chain() -> ChainModel:
     rows = []
     den = None
     for g in (1.0, -0.5, 0.3):
-        num, den, _ = signal.cont2discrete(([g * 1e-6 * w * w], [1.0, 2 * 0.05 * w, w * w]), T,
-                                           method="zoh")
+        num, den, _ = signal.cont2discrete(
+            ([g * 1e-6 * w * w], [1.0, 2 * 0.05 * w, w * w]), T, method="zoh"
+        )
         rows.append(np.ravel(num))
     assert den is not None
     lin = DiscreteLinear(np.array(rows), np.ravel(den), T)
-    return ChainModel(lin, input_gains=(1.05, 0.97, 1.0), limits=(-1.5, 1.5),
-                      bouc_wen=(0.2, 3.0, 0.5, 0.1, 2.0, -0.3, 0.0, 0.0, 0.0),
-                      creep=(0.04, 0.02), mode=(1500.0, 0.03, 0.2), sensor_gain=0.98,
-                      offset=1e-8)
+    return ChainModel(
+        lin,
+        input_gains=(1.05, 0.97, 1.0),
+        limits=(-1.5, 1.5),
+        bouc_wen=(0.2, 3.0, 0.5, 0.1, 2.0, -0.3, 0.0, 0.0, 0.0),
+        creep=(0.04, 0.02),
+        mode=(1500.0, 0.03, 0.2),
+        sensor_gain=0.98,
+        offset=1e-8,
+    )
 
 
 def _commands(n: int = 4000) -> np.ndarray:
@@ -69,8 +77,9 @@ def test_mimo_patch_round_trips_through_load_plant_and_simulates_alike(tmp_path:
     x[:, 0] -= bouc_wen(x[:, 0], 0.2, 3.0, 0.5)
     x[:, 1] -= bouc_wen(x[:, 1], 0.1, 2.0, -0.3)
     y_lin = sum(signal.lfilter(chain.linear.b[j], chain.linear.a, x[:, j]) for j in range(3))
-    y_ref = chain.replace(input_gains=None, limits=None, bouc_wen=None, linear=chain.linear
-                          ).output_side(y_lin, np.arange(u.shape[0]) * T)
+    y_ref = chain.replace(
+        input_gains=None, limits=None, bouc_wen=None, linear=chain.linear
+    ).output_side(y_lin, np.arange(u.shape[0]) * T)
     assert np.max(np.abs(y_phys - y_ref)) < 1e-9 * np.max(np.abs(y_ref))
     # and back: the loaded plant as a chain simulates the same
     back = plant_to_chain(loaded)

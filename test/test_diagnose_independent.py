@@ -3,6 +3,7 @@
 The sealed seeds of ``piezo_ros.bench.diagnose_independent`` are never used here: they are run
 whole by ``make bench-diagnose`` and reported separately.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -60,8 +61,9 @@ def test_force_output_is_reported_in_newtons(tmp_path: object) -> None:
     assert output_unit("/stage/joint_states.position[0]") == "m"
 
 
-@pytest.mark.parametrize(("family", "name"), [("creep_log", "creep"),
-                                              ("resonance_mode", "resonance")])
+@pytest.mark.parametrize(
+    ("family", "name"), [("creep_log", "creep"), ("resonance_mode", "resonance")]
+)
 def test_independent_cases_are_named(family: str, name: str) -> None:
     """Tuning cases outside the candidates' parametrisation (log-law creep from seven terms, an
     extra mode in the modal sum) are named first and the held-out error falls by >= 80 %."""

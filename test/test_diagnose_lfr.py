@@ -3,6 +3,7 @@
 The data come from a plain sample-by-sample loop (difference equation and an explicit clip
 recursion), not from the module's frequency-domain fixed-point solver.
 """
+
 from __future__ import annotations
 
 import numpy as np

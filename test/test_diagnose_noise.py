@@ -1,4 +1,5 @@
 """The noise floor comes from the data (repetition / out-of-band), never from a model's misfit."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -13,8 +14,9 @@ T = 2e-4
 
 def _plant() -> ChainModel:
     w = 2 * np.pi * 300.0
-    return ChainModel(DiscreteLinear.from_tf([2e-7 * w * w], [1, 2 * 0.3 * w, w * w], T),
-                      amp_gain=10.0)
+    return ChainModel(
+        DiscreteLinear.from_tf([2e-7 * w * w], [1, 2 * 0.3 * w, w * w], T), amp_gain=10.0
+    )
 
 
 def _coloured(rng: np.random.Generator, n: int, white: float, col: float) -> np.ndarray:
@@ -31,8 +33,7 @@ def test_period_is_found_exactly_and_not_in_a_broadband_command(rng: np.random.G
     assert detect_period(rng.standard_normal((ok.size, 1)), ok) == 0
 
 
-def test_floor_from_repetition_is_the_sensor_noise_not_the_misfit(
-        rng: np.random.Generator) -> None:
+def test_floor_from_repetition_is_the_sensor_noise_not_the_misfit(rng: np.random.Generator) -> None:
     """Periodic command, coloured noise of known RMS and a nominal model 20 % off: the floor
     equals the true noise within 8 %, although the model's error is ~50x larger."""
     p = 4000

@@ -1,4 +1,5 @@
 """Frequency-domain identification from periodic data, checked against scipy's lfilter."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -90,8 +91,12 @@ def test_select_order_stops_at_the_true_order_without_noise() -> None:
     u = _multisine(np.random.default_rng(3), 3, 1)
     y = _lfilter_periodic(b, a, u)[..., None]
     sp = fq.periodic_spectra(u, y, T)
-    fit, tried = fq.select_order(sp.select(slice(0, 2)), sp.select(slice(2, 3)), [1, 2, 3, 4, 6],
-                                 floor=1e-6 * float(np.std(y)))
+    fit, tried = fq.select_order(
+        sp.select(slice(0, 2)),
+        sp.select(slice(2, 3)),
+        [1, 2, 3, 4, 6],
+        floor=1e-6 * float(np.std(y)),
+    )
     assert fit.order == 3
     assert tried[3] < 1e-6 * np.std(y) < tried[2]
 

@@ -4,6 +4,7 @@ tuning and sealed seeds), run time vs length, the FSM real data.
     python -m piezo_ros.bench.diagnose [--cases N] [--independent 19,19] [--lengths 10000,50000]
       [--parts cases,independent,scaling,fsm] [--no-fsm] -> bench_output/diagnose.json
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,8 +27,14 @@ FSM = FSM_DIR
 OUT = Path("bench_output") / "diagnose.json"
 
 
-def write_bag(path: str | Path, commands: Sequence[tuple[str, TimeSeries]], output_topic: str,
-              t_stamp: np.ndarray, t_log: np.ndarray, positions: np.ndarray) -> Path:
+def write_bag(
+    path: str | Path,
+    commands: Sequence[tuple[str, TimeSeries]],
+    output_topic: str,
+    t_stamp: np.ndarray,
+    t_log: np.ndarray,
+    positions: np.ndarray,
+) -> Path:
     """A rosbag2 (MCAP) with Float64 command topics (log-timed) and a stamped JointState."""
     from piezo_ros.bag import BagWriter
     from piezo_ros.timebase import s_to_ns, split_ns
@@ -45,8 +52,9 @@ def write_bag(path: str | Path, commands: Sequence[tuple[str, TimeSeries]], outp
         events: list[tuple[float, int, str, Any]] = []
         for topic, s in commands:
             t_cmd = s.t_log if s.t_log is not None else s.t
-            events += [(float(tl), 0, topic, float(v))
-                       for tl, v in zip(t_cmd, s.values, strict=False)]
+            events += [
+                (float(tl), 0, topic, float(v)) for tl, v in zip(t_cmd, s.values, strict=False)
+            ]
         pos2 = positions.reshape(positions.shape[0], -1)
         for i, (tl, tsv) in enumerate(zip(t_log, t_stamp, strict=False)):
             events.append((float(tl), 1, output_topic, (float(tsv), pos2[i])))
@@ -57,21 +65,33 @@ def write_bag(path: str | Path, commands: Sequence[tuple[str, TimeSeries]], outp
                 w.write(topic, s_to_ns(tl), F64(data=payload))
             else:
                 sec, nsec = split_ns(s_to_ns(payload[0]))
-                msg = JS(header=Hdr(stamp=Time(sec=sec, nanosec=nsec), frame_id=""), name=[],
-                         position=np.asarray(payload[1], dtype=np.float64), velocity=empty,
-                         effort=empty)
+                msg = JS(
+                    header=Hdr(stamp=Time(sec=sec, nanosec=nsec), frame_id=""),
+                    name=[],
+                    position=np.asarray(payload[1], dtype=np.float64),
+                    velocity=empty,
+                    effort=empty,
+                )
                 w.write(topic, s_to_ns(tl), msg)
     return path
 
 
-def write_case_bags(case, directory: str | Path) -> tuple[Path, Path]:  # noqa: ANN001
+def write_case_bags(case, directory: str | Path) -> tuple[Path, Path]:
     """The case's sim and real runs as bags (``/stage/command``, ``/stage/joint_states``)."""
     d = Path(directory)
     out = []
     for name, ser in (("sim", case.sim_series), ("real", case.real_series)):
         p = ser["position"]
-        out.append(write_bag(d / name, [("/stage/command", ser["command"])], "/stage/joint_states",
-                             p.t, p.t_log, p.values))
+        out.append(
+            write_bag(
+                d / name,
+                [("/stage/command", ser["command"])],
+                "/stage/joint_states",
+                p.t,
+                p.t_log,
+                p.values,
+            )
+        )
     return out[0], out[1]
 
 
@@ -87,25 +107,43 @@ def run_cases(n: int, progress: bool = False, n_samples: int = 12_000) -> dict:
         truth = list(case.truth)
         got = res.names
         s = res.summary
-        red = (1 - (s.holdout_rmse_after / s.holdout_rmse_before) ** 2
-               if s.holdout_rmse_before else 0)
-        row: dict[str, Any] = {"seed": seed, "kind": kind, "truth": truth, "found": got,
-               "top1": (not truth and not got) or (bool(truth) and bool(got) and got[0] in truth),
-               "top2": (not truth and not got) or (bool(truth) and set(truth) <= set(got[:2])
-                                                  if len(truth) > 1
-                                                  else bool(got) and truth[0] in got[:2]),
-               "exact": sorted(truth) == sorted(got),
-               "noise_rms": case.noise_rms, "noise_floor": res.noise_floor,
-               "holdout_before": s.holdout_rmse_before, "holdout_after": s.holdout_rmse_after,
-               "holdout_reduction": red, "after_over_noise": s.holdout_rmse_after / case.noise_rms,
-               "after_over_floor": s.holdout_rmse_after / res.noise_floor,
-               "target_ratio": case.target_ratio, "closed_loop": case.closed_loop, "seconds": dt,
-               "cpu_seconds": dc}
+        red = (
+            1 - (s.holdout_rmse_after / s.holdout_rmse_before) ** 2 if s.holdout_rmse_before else 0
+        )
+        row: dict[str, Any] = {
+            "seed": seed,
+            "kind": kind,
+            "truth": truth,
+            "found": got,
+            "top1": (not truth and not got) or (bool(truth) and bool(got) and got[0] in truth),
+            "top2": (not truth and not got)
+            or (
+                bool(truth) and set(truth) <= set(got[:2])
+                if len(truth) > 1
+                else bool(got) and truth[0] in got[:2]
+            ),
+            "exact": sorted(truth) == sorted(got),
+            "noise_rms": case.noise_rms,
+            "noise_floor": res.noise_floor,
+            "holdout_before": s.holdout_rmse_before,
+            "holdout_after": s.holdout_rmse_after,
+            "holdout_reduction": red,
+            "after_over_noise": s.holdout_rmse_after / case.noise_rms,
+            "after_over_floor": s.holdout_rmse_after / res.noise_floor,
+            "target_ratio": case.target_ratio,
+            "closed_loop": case.closed_loop,
+            "seconds": dt,
+            "cpu_seconds": dc,
+        }
         rows.append(row)
         if progress:
-            print(f"[{i + 1}/{n}] {kind:32s} truth={truth} found={got} "
-                  f"{s.holdout_rmse_before * 1e9:.1f}->{s.holdout_rmse_after * 1e9:.1f} nm "
-                  f"({dt:.1f}s)", file=sys.stderr, flush=True)
+            print(
+                f"[{i + 1}/{n}] {kind:32s} truth={truth} found={got} "
+                f"{s.holdout_rmse_before * 1e9:.1f}->{s.holdout_rmse_after * 1e9:.1f} nm "
+                f"({dt:.1f}s)",
+                file=sys.stderr,
+                flush=True,
+            )
     eff = [r for r in rows if r["truth"]]
     none = [r for r in rows if not r["truth"]]
     return {
@@ -120,8 +158,12 @@ def run_cases(n: int, progress: bool = False, n_samples: int = 12_000) -> dict:
         "median_seconds_per_case": float(np.median([r["seconds"] for r in rows])),
         "median_cpu_seconds_per_case": float(np.median([r["cpu_seconds"] for r in rows])),
         "samples_per_case": n_samples,
-        "goals": {"top1": 0.95, "false_alarms": 0.05, "median_reduction": 0.8,
-                  "after_over_floor": 1.5},
+        "goals": {
+            "top1": 0.95,
+            "false_alarms": 0.05,
+            "median_reduction": 0.8,
+            "after_over_floor": 1.5,
+        },
         "cases": rows,
     }
 
@@ -132,8 +174,11 @@ def _score_row(truth: Sequence[str], got: Sequence[str]) -> dict[str, bool]:
     if not truth:
         return {"top1": not got, "top2": not got, "exact": not got}
     top2 = set(truth) <= set(got[:2]) if len(truth) > 1 else truth[0] in got[:2]
-    return {"top1": bool(got) and got[0] in truth, "top2": top2,
-            "exact": sorted(truth) == sorted(got)}
+    return {
+        "top1": bool(got) and got[0] in truth,
+        "top2": top2,
+        "exact": sorted(truth) == sorted(got),
+    }
 
 
 def _summary(rows: list[dict]) -> dict:
@@ -150,7 +195,8 @@ def _summary(rows: list[dict]) -> dict:
         "exact_set_accuracy": mean("exact", rows),
         "false_alarm_rate_none": float(np.mean([bool(r["found"]) for r in none])) if none else None,
         "median_holdout_reduction": float(np.median([r["holdout_reduction"] for r in eff]))
-        if eff else None,
+        if eff
+        else None,
     }
 
 
@@ -170,28 +216,50 @@ def run_independent(n: int, part: str, progress: bool = False) -> dict:
             continue
         dt, dc = time.perf_counter() - t0, time.process_time() - c0
         s = res.summary
-        red = (1 - (s.holdout_rmse_after / s.holdout_rmse_before) ** 2
-               if s.holdout_rmse_before else 0)
+        red = (
+            1 - (s.holdout_rmse_after / s.holdout_rmse_before) ** 2 if s.holdout_rmse_before else 0
+        )
         row: dict[str, Any] = {
-               "seed": seed, "family": family, "truth": list(case.truth), "found": res.names,
-               **_score_row(case.truth, res.names), "controller": case.controller,
-               "unit": case.unit, "noise_rms": case.noise_rms, "noise_floor": res.noise_floor,
-               "floor_over_noise": res.noise_floor / case.noise_rms,
-               "target_ratio": case.target_ratio, "effect_over_noise": case.effect_rms,
-               "holdout_before": s.holdout_rmse_before, "holdout_after": s.holdout_rmse_after,
-               "holdout_reduction": red, "seconds": dt, "cpu_seconds": dc, **case.info}
+            "seed": seed,
+            "family": family,
+            "truth": list(case.truth),
+            "found": res.names,
+            **_score_row(case.truth, res.names),
+            "controller": case.controller,
+            "unit": case.unit,
+            "noise_rms": case.noise_rms,
+            "noise_floor": res.noise_floor,
+            "floor_over_noise": res.noise_floor / case.noise_rms,
+            "target_ratio": case.target_ratio,
+            "effect_over_noise": case.effect_rms,
+            "holdout_before": s.holdout_rmse_before,
+            "holdout_after": s.holdout_rmse_after,
+            "holdout_reduction": red,
+            "seconds": dt,
+            "cpu_seconds": dc,
+            **case.info,
+        }
         rows.append(row)
         if progress:
-            print(f"[{part} {i + 1}/{n}] {family:24s} {case.controller:6s} "
-                  f"x{case.effect_rms:5.1f} truth={list(case.truth)} found={res.names} "
-                  f"floor/noise={row['floor_over_noise']:.2f} red={red:.0%} ({dt:.1f}s)",
-                  file=sys.stderr, flush=True)
+            print(
+                f"[{part} {i + 1}/{n}] {family:24s} {case.controller:6s} "
+                f"x{case.effect_rms:5.1f} truth={list(case.truth)} found={res.names} "
+                f"floor/noise={row['floor_over_noise']:.2f} red={red:.0%} ({dt:.1f}s)",
+                file=sys.stderr,
+                flush=True,
+            )
     fams: dict[str, list[dict]] = {}
     for r in rows:
         fams.setdefault(r["family"], []).append(r)
     out = _summary(rows)
-    out["per_family"] = {f: {"n": len(rs), "top1": float(np.mean([r["top1"] for r in rs])),
-                             "found": [r["found"] for r in rs]} for f, rs in fams.items()}
+    out["per_family"] = {
+        f: {
+            "n": len(rs),
+            "top1": float(np.mean([r["top1"] for r in rs])),
+            "found": [r["found"] for r in rs],
+        }
+        for f, rs in fams.items()
+    }
     out["median_floor_over_noise"] = float(np.median([r["floor_over_noise"] for r in rows]))
     out["median_seconds_per_case"] = float(np.median([r["seconds"] for r in rows]))
     out["cases"] = rows
@@ -207,24 +275,37 @@ def run_scaling(lengths: Sequence[int]) -> list[dict]:
         sim, real = case.recordings()
         t0, c0 = time.perf_counter(), time.process_time()
         res = diagnose(sim, real)
-        out.append({"samples": n, "seconds": time.perf_counter() - t0,
-                    "cpu_seconds": time.process_time() - c0, "found": res.names,
-                    "record_seconds": n * 2e-4})
-        print(f"scaling: {n} samples {out[-1]['seconds']:.1f} s wall, "
-              f"{out[-1]['cpu_seconds']:.1f} s cpu, found {res.names}", file=sys.stderr, flush=True)
+        out.append(
+            {
+                "samples": n,
+                "seconds": time.perf_counter() - t0,
+                "cpu_seconds": time.process_time() - c0,
+                "found": res.names,
+                "record_seconds": n * 2e-4,
+            }
+        )
+        print(
+            f"scaling: {n} samples {out[-1]['seconds']:.1f} s wall, "
+            f"{out[-1]['cpu_seconds']:.1f} s cpu, found {res.names}",
+            file=sys.stderr,
+            flush=True,
+        )
     return out
 
 
 GOALS = {"top1": 0.95, "false_alarms": 0.05, "median_reduction": 0.8}
 
 
-SEED_NOTE = ("sealed: seeds 900000+, run whole only, never tuned on; sealed_seen: seeds "
-             "800000+, run whole once by an earlier version of the method (no longer blind); "
-             "tuning: seeds 0+")
+SEED_NOTE = (
+    "sealed: seeds 900000+, run whole only, never tuned on; sealed_seen: seeds "
+    "800000+, run whole once by an earlier version of the method (no longer blind); "
+    "tuning: seeds 0+"
+)
 
 
-def run_independent_parts(n_tuning: int, n_sealed: int, progress: bool = True,
-                          n_seen: int = 0) -> dict:
+def run_independent_parts(
+    n_tuning: int, n_sealed: int, progress: bool = True, n_seen: int = 0
+) -> dict:
     """The sealed part's figures at the top level (the claim), the tuning part and the
     earlier, already seen sealed range beside them."""
     sealed = run_independent(n_sealed, "sealed", progress) if n_sealed else {}
@@ -244,7 +325,8 @@ def parts_summary(sealed: dict, tuning: dict, seen: dict) -> dict:
             "top1": (sealed["top1_accuracy"] or 0.0) >= GOALS["top1"],
             "false_alarms": (sealed["false_alarm_rate_none"] or 0.0) <= GOALS["false_alarms"],
             "median_reduction": (sealed["median_holdout_reduction"] or 0.0)
-            >= GOALS["median_reduction"]}
+            >= GOALS["median_reduction"],
+        }
     out["tuning"] = tuning
     if seen:
         out["sealed_seen"] = seen
@@ -261,20 +343,35 @@ def _fsm_section() -> dict:
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m piezo_ros.bench.diagnose", description=__doc__)
     p.add_argument("--cases", type=int, default=45, help="number of generated cases (default 45)")
-    p.add_argument("--samples", type=int, default=8000,
-                   help="samples per generated case (default 8000: 1.6 s at 5 kHz)")
-    p.add_argument("--independent", default="19,19",
-                   help="independent cases (physics-core real plants): TUNING,SEALED[,SEEN] "
-                   "counts (default 19,19: one tuning and one sealed case per family; SEEN "
-                   "cases of the earlier, already run sealed range)")
-    p.add_argument("--lengths", default="10000,50000,200000,500000",
-                   help="record lengths for the timing table (comma separated)")
+    p.add_argument(
+        "--samples",
+        type=int,
+        default=8000,
+        help="samples per generated case (default 8000: 1.6 s at 5 kHz)",
+    )
+    p.add_argument(
+        "--independent",
+        default="19,19",
+        help="independent cases (physics-core real plants): TUNING,SEALED[,SEEN] "
+        "counts (default 19,19: one tuning and one sealed case per family; SEEN "
+        "cases of the earlier, already run sealed range)",
+    )
+    p.add_argument(
+        "--lengths",
+        default="10000,50000,200000,500000",
+        help="record lengths for the timing table (comma separated)",
+    )
     p.add_argument("--no-fsm", action="store_true", help="skip the FSM real-data run")
-    p.add_argument("--quick", action="store_true",
-                   help="a short run: 10 cases, 19 sealed independent cases, lengths 10000,50000")
-    p.add_argument("--parts", default="cases,independent,scaling,fsm",
-                   help="comma-separated parts to run: cases, independent, scaling, fsm "
-                   "(default all)")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="a short run: 10 cases, 19 sealed independent cases, lengths 10000,50000",
+    )
+    p.add_argument(
+        "--parts",
+        default="cases,independent,scaling,fsm",
+        help="comma-separated parts to run: cases, independent, scaling, fsm (default all)",
+    )
     p.add_argument("--output", default=str(OUT), help=f"JSON path (default {OUT})")
     args = p.parse_args(argv)
     if args.cases < 1 or args.samples < 2000:
@@ -313,14 +410,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     out.write_text(json.dumps(result, indent=2, default=float), encoding="utf-8")
     c = result.get("cases")
     if c and "cases" in parts:
-        print(f"own family: top1 {c['top1_accuracy']:.2%} top2 {c['top2_accuracy']:.2%} false "
-              f"alarms {c['false_alarm_rate_none']:.2%} median reduction "
-              f"{c['median_holdout_reduction']:.2%}")
+        print(
+            f"own family: top1 {c['top1_accuracy']:.2%} top2 {c['top2_accuracy']:.2%} false "
+            f"alarms {c['false_alarm_rate_none']:.2%} median reduction "
+            f"{c['median_holdout_reduction']:.2%}"
+        )
     ind = result.get("independent")
     if ind and "independent" in parts and ind.get("n_cases"):
-        print(f"independent (sealed, {ind['n_cases']} cases): top1 {ind['top1_accuracy']:.2%} "
-              f"false alarms {ind['false_alarm_rate_none']:.2%} median reduction "
-              f"{ind['median_holdout_reduction']:.2%}")
+        print(
+            f"independent (sealed, {ind['n_cases']} cases): top1 {ind['top1_accuracy']:.2%} "
+            f"false alarms {ind['false_alarm_rate_none']:.2%} median reduction "
+            f"{ind['median_holdout_reduction']:.2%}"
+        )
     print(f"wrote {out}")
     return 0
 

@@ -17,6 +17,7 @@ Each realisation becomes three periods in the record: a warm-up copy of its last
 the measurement marked invalid (the model's transient from the previous realisation dies there,
 it is never scored), then its two measured periods.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -32,8 +33,14 @@ from piezo_ros.diagnose.align import Recording
 from piezo_ros.diagnose.model import ChainModel, DiscreteLinear
 from piezo_ros.ident import frequency as fq
 
-__all__ = ["FSM_BASELINES", "fsm_amplitude_evidence", "fsm_feedback_lfr", "fsm_proof",
-           "fsm_recording", "fsm_simulator"]
+__all__ = [
+    "FSM_BASELINES",
+    "fsm_amplitude_evidence",
+    "fsm_feedback_lfr",
+    "fsm_proof",
+    "fsm_recording",
+    "fsm_simulator",
+]
 
 FSM_BASELINES = {  # Floren et al., ISMA-USD 2024 (data README): test NRMSE [%] per output
     "bla_28th_order_300mV": [4.54, 7.02, 5.35],
@@ -44,8 +51,13 @@ GOALS = {"nrmse_200_after_pct": 6.0, "nrmse_100_after_pct": 7.0}
 SIM_ORDERS = (16, 20, 24, 28, 32, 36, 40)
 
 
-def fsm_recording(u: np.ndarray, y: np.ndarray, sample_time: float, name: str,
-                  realisations: Sequence[int] | None = None) -> Recording:
+def fsm_recording(
+    u: np.ndarray,
+    y: np.ndarray,
+    sample_time: float,
+    name: str,
+    realisations: Sequence[int] | None = None,
+) -> Recording:
     """FSM arrays u (N, 3, R, P), y (N, R, P) as one record: per realisation a warm-up period
     (y invalid) and the measured periods."""
     reals = range(u.shape[2]) if realisations is None else realisations
@@ -58,18 +70,25 @@ def fsm_recording(u: np.ndarray, y: np.ndarray, sample_time: float, name: str,
             ok.append(np.full(u.shape[0], k > 0))
     uu = np.concatenate(us)
     n = uu.shape[0]
-    return Recording(np.arange(n) * sample_time, uu, np.concatenate(ys), np.concatenate(ok),
-                     sample_time, n_dropped=int(n - np.sum(np.concatenate(ok))), name=name)
+    return Recording(
+        np.arange(n) * sample_time,
+        uu,
+        np.concatenate(ys),
+        np.concatenate(ok),
+        sample_time,
+        n_dropped=int(n - np.sum(np.concatenate(ok))),
+        name=name,
+    )
 
 
-def fsm_simulator(output: int = 0, orders: Sequence[int] = SIM_ORDERS
-                  ) -> tuple[DiscreteLinear, dict[int, float]]:
+def fsm_simulator(
+    output: int = 0, orders: Sequence[int] = SIM_ORDERS
+) -> tuple[DiscreteLinear, dict[int, float]]:
     """The 100 mV linear model: fitted on 4 training realisations, order chosen on the other 2,
     refitted on all 6."""
     tr = load_fsm("100mV", "train")
     sp = fq.periodic_spectra(tr.u, tr.y[:, output], 1.0 / tr.sample_rate_hz)
-    chosen, tried = fq.select_order(sp.select(slice(0, 4)), sp.select(slice(4, None)),
-                                    list(orders))
+    chosen, tried = fq.select_order(sp.select(slice(0, 4)), sp.select(slice(4, None)), list(orders))
     final = fq.fit_miso(sp, chosen.order)
     if np.any(np.abs(np.roots(final.a)) >= 1.0):
         final = chosen
@@ -97,7 +116,7 @@ def fsm_amplitude_evidence(output: int = 0) -> dict:
 
     def predict(gl: np.ndarray, u: np.ndarray) -> np.ndarray:
         uf = np.fft.rfft(u, axis=0)
-        yf = np.zeros((n // 2 + 1,) + u.shape[2:], dtype=complex)
+        yf = np.zeros((n // 2 + 1, *u.shape[2:]), dtype=complex)
         yf[lines] = np.einsum("ki,ki...->k...", gl, uf[lines])
         return np.fft.irfft(yf, n=n, axis=0)
 
@@ -106,11 +125,12 @@ def fsm_amplitude_evidence(output: int = 0) -> dict:
         for tlvl, d in tests.items():
             e = d.y[:, output] - predict(g[glvl], d.u)
             out[f"bla_{glvl}_on_{tlvl}_test_nrmse_pct"] = float(
-                100 * np.sqrt(np.mean(e**2)) / np.std(d.y[:, output]))
+                100 * np.sqrt(np.mean(e**2)) / np.std(d.y[:, output])
+            )
     low = freq < 300.0
     out["gain_ratio_200_over_100_below_300Hz"] = [
-        float(np.median(np.abs(g["200mV"][low, j]) / np.abs(g["100mV"][low, j])))
-        for j in range(3)]
+        float(np.median(np.abs(g["200mV"][low, j]) / np.abs(g["100mV"][low, j]))) for j in range(3)
+    ]
     d = tests["200mV"]
     ef = np.fft.rfft((d.y[:, output] - predict(g["100mV"], d.u)).mean(axis=2), axis=0)[lines]
     power = np.sum(np.abs(ef) ** 2, axis=1)
@@ -130,8 +150,13 @@ def _periodic_sim(model: DiscreteLinear, u: np.ndarray) -> np.ndarray:
     return fq.periodic_predict(model.b, model.a, u)
 
 
-def fsm_proof(realisations: int = 2, output: int = 0, sim_orders: Sequence[int] = SIM_ORDERS,
-              seed: int = 11, **diagnose_kwargs: object) -> dict:
+def fsm_proof(
+    realisations: int = 2,
+    output: int = 0,
+    sim_orders: Sequence[int] = SIM_ORDERS,
+    seed: int = 11,
+    **diagnose_kwargs: object,
+) -> dict:
     """Run the proof; the figures of the ``"fsm"`` key of bench_output/diagnose.json.
 
     ``nrmse_200_*``: held-out span of the 200 mV recording (the diagnosis's own split);
@@ -154,7 +179,7 @@ def fsm_proof(realisations: int = 2, output: int = 0, sim_orders: Sequence[int] 
     t1 = time.perf_counter()
     res = diagnose(sim, real, **diagnose_kwargs)  # type: ignore[arg-type]
     t_diag = time.perf_counter() - t1
-    split = int(round(res.split_time / res.sample_time))
+    split = round(res.split_time / res.sample_time)
     hold = np.arange(real.n) >= split
     te1 = load_fsm("100mV", "test")
     te2 = load_fsm("200mV", "test")
@@ -192,8 +217,12 @@ def fsm_proof(realisations: int = 2, output: int = 0, sim_orders: Sequence[int] 
     return out
 
 
-def fsm_feedback_lfr(output: int = 0, order: int = 28, evaluations: int = 6,
-                     radii_of_scale: Sequence[float] = (0.3, 0.8, 1.5)) -> dict:
+def fsm_feedback_lfr(
+    output: int = 0,
+    order: int = 28,
+    evaluations: int = 6,
+    radii_of_scale: Sequence[float] = (0.3, 0.8, 1.5),
+) -> dict:
     """One feedback-hysteresis LFR for both amplitudes.
 
     The order-``order`` 100 mV linear model, play operators + y|y| of the output through
@@ -215,12 +244,23 @@ def fsm_feedback_lfr(output: int = 0, order: int = 28, evaluations: int = 6,
     train = [sets("200mV", "train", True), sets("100mV", "train", True)]
     tests = {"200": sets("200mV", "test", False), "100": sets("100mV", "test", False)}
     scale = 2.5e-6
-    start = lfr.fit_equation_error(lin.b, lin.a, scale * np.asarray(radii_of_scale), order, train,
-                                   absq=True, scale=scale, input_correction=True)
+    start = lfr.fit_equation_error(
+        lin.b,
+        lin.a,
+        scale * np.asarray(radii_of_scale),
+        order,
+        train,
+        absq=True,
+        scale=scale,
+        input_correction=True,
+    )
     fitted = lfr.fit_output_error(start, train, max_nfev=evaluations)
-    out: dict = {"order": order, "evaluations": evaluations,
-                 "radii_um_start": [float(r) * scale * 1e6 for r in radii_of_scale],
-                 "radii_um_fitted": [float(r) * 1e6 for r in fitted.radii]}
+    out: dict = {
+        "order": order,
+        "evaluations": evaluations,
+        "radii_um_start": [float(r) * scale * 1e6 for r in radii_of_scale],
+        "radii_um_fitted": [float(r) * 1e6 for r in fitted.radii],
+    }
     for name, model in (("equation_error", start), ("output_error", fitted)):
         for level, s in tests.items():
             out[f"{name}_{level}_closed_loop_nrmse_pct"] = lfr.nrmse_pct(s.y, model.simulate(s.u))
@@ -230,18 +270,29 @@ def fsm_feedback_lfr(output: int = 0, order: int = 28, evaluations: int = 6,
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m piezo_ros.bench.diagnose_fsm",
-                                description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(
+        prog="python -m piezo_ros.bench.diagnose_fsm", description=__doc__.split("\n\n")[0]
+    )
     p.add_argument("--realisations", type=int, default=2, help="200 mV realisations (1-6)")
     p.add_argument("--output", type=int, default=0, help="mirror output channel (0-2)")
-    p.add_argument("--lfr", type=int, nargs="?", const=6, default=None, metavar="EVALS",
-                   help="fit the feedback-hysteresis LFR instead (output-error evaluations)")
+    p.add_argument(
+        "--lfr",
+        type=int,
+        nargs="?",
+        const=6,
+        default=None,
+        metavar="EVALS",
+        help="fit the feedback-hysteresis LFR instead (output-error evaluations)",
+    )
     args = p.parse_args(argv)
     from piezo_ros.diagnose._blas import single_thread_blas
 
     single_thread_blas()
-    result = (fsm_proof(args.realisations, args.output) if args.lfr is None
-              else fsm_feedback_lfr(args.output, evaluations=args.lfr))
+    result = (
+        fsm_proof(args.realisations, args.output)
+        if args.lfr is None
+        else fsm_feedback_lfr(args.output, evaluations=args.lfr)
+    )
     print(json.dumps(result, indent=2, default=float))
     return 0
 

@@ -17,6 +17,7 @@ Seeds: the TUNING part (``part="tuning"``) may be looked at while developing the
 SEALED part (``part="sealed"``) is drawn from a disjoint seed range and is only ever run whole,
 by the benchmark, and reported separately.
 """
+
 from __future__ import annotations
 
 import math
@@ -114,8 +115,10 @@ class _Sensor:
 
     def noise(self, rng: np.random.Generator, n: int) -> np.ndarray:
         w = rng.standard_normal(n) * self.white
-        c = signal.lfilter([math.sqrt(1 - self.pole**2)], [1.0, -self.pole],
-                           rng.standard_normal(n)) * self.coloured
+        c = (
+            signal.lfilter([math.sqrt(1 - self.pole**2)], [1.0, -self.pole], rng.standard_normal(n))
+            * self.coloured
+        )
         return w + c
 
     def measure(self, x: np.ndarray, t: np.ndarray, noise: np.ndarray) -> np.ndarray:
@@ -173,23 +176,31 @@ def _stage(rng: np.random.Generator, T: float, sub: int) -> PlantDescription:
     dc = float(rng.uniform(0.3e-6, 0.8e-6))  # m per actuator volt
     modes = (Mode(dc, f0, zeta),)
     return PlantDescription(
-        name="independent_stage", sample_time=T / sub,
+        name="independent_stage",
+        sample_time=T / sub,
         amplifier=Amplifier(v_min=-50.0, v_max=50.0, gain=10.0),
-        dynamics=LinearDynamics(modes=modes), sensor=Sensor())
+        dynamics=LinearDynamics(modes=modes),
+        sensor=Sensor(),
+    )
 
 
 def _gripper(rng: np.random.Generator, T: float) -> PlantDescription:
     f0 = float(rng.uniform(200.0, 320.0))
     dc = float(rng.uniform(1.3e-6, 1.9e-6))
     return PlantDescription(
-        name="independent_gripper", sample_time=T,
+        name="independent_gripper",
+        sample_time=T,
         amplifier=Amplifier(v_min=-2.0, v_max=10.0, gain=10.0),
         dynamics=LinearDynamics(modes=(Mode(dc, f0, float(rng.uniform(0.25, 0.4))),)),
-        sensor=Sensor(), force_sensor=Sensor(),
-        contact=Contact(object_position=float(rng.uniform(40e-6, 70e-6)),
-                        stiffness=float(rng.uniform(5e3, 2e4)),
-                        tip_stiffness=float(rng.uniform(0.7e3, 1.5e3)),
-                        damping=float(rng.uniform(0.1, 0.5))))
+        sensor=Sensor(),
+        force_sensor=Sensor(),
+        contact=Contact(
+            object_position=float(rng.uniform(40e-6, 70e-6)),
+            stiffness=float(rng.uniform(5e3, 2e4)),
+            tip_stiffness=float(rng.uniform(0.7e3, 1.5e3)),
+            damping=float(rng.uniform(0.1, 0.5)),
+        ),
+    )
 
 
 def _simulate(spec: _Spec, u: np.ndarray) -> np.ndarray:
@@ -200,8 +211,9 @@ def _simulate(spec: _Spec, u: np.ndarray) -> np.ndarray:
     return np.asarray(out[:: spec.sub], dtype=float)
 
 
-def _closed_loop(spec: _Spec, sensor: _Sensor, ctrl: Any, r: np.ndarray, noise: np.ndarray,
-                 T: float) -> tuple[np.ndarray, np.ndarray]:
+def _closed_loop(
+    spec: _Spec, sensor: _Sensor, ctrl: Any, r: np.ndarray, noise: np.ndarray, T: float
+) -> tuple[np.ndarray, np.ndarray]:
     """The controller on the plant sample by sample (position loop); returns (u, y)."""
     plant = Plant(spec.desc)
     n = r.size
@@ -222,8 +234,9 @@ def _closed_loop(spec: _Spec, sensor: _Sensor, ctrl: Any, r: np.ndarray, noise: 
 
 
 # ------------------------------------------------------------------------------ excitation
-def _excitation(rng: np.random.Generator, n: int, T: float, lo: float, hi: float,
-                periodic: bool) -> np.ndarray:
+def _excitation(
+    rng: np.random.Generator, n: int, T: float, lo: float, hi: float, periodic: bool
+) -> np.ndarray:
     """Multisine / triangle / steps / band-limited noise between lo and hi [V]."""
     t = np.arange(n) * T
     dur = n * T
@@ -233,8 +246,9 @@ def _excitation(rng: np.random.Generator, n: int, T: float, lo: float, hi: float
     kind = rng.choice(["multisine", "triangle_steps", "noise_steps"])
     if kind == "multisine":
         k = np.unique(rng.integers(1, max(3, int(0.2 * dp / T / 50)), 12))
-        x = sum(np.sin(2 * np.pi * kk / dp * tp + rng.uniform(0, 2 * np.pi)) / math.sqrt(kk)
-                for kk in k)
+        x = sum(
+            np.sin(2 * np.pi * kk / dp * tp + rng.uniform(0, 2 * np.pi)) / math.sqrt(kk) for kk in k
+        )
     elif kind == "triangle_steps":
         f = rng.uniform(2, 6) / dp
         x = (2 / np.pi) * np.arcsin(np.sin(2 * np.pi * f * tp))
@@ -256,8 +270,9 @@ def _excitation(rng: np.random.Generator, n: int, T: float, lo: float, hi: float
 
 
 # ----------------------------------------------------------------------------- effects
-def _with_effect(spec: _Spec, family: str, s: float, d: dict[str, Any], T: float,
-                 dur: float) -> tuple[_Spec, Callable[[np.ndarray], np.ndarray] | None]:
+def _with_effect(
+    spec: _Spec, family: str, s: float, d: dict[str, Any], T: float, dur: float
+) -> tuple[_Spec, Callable[[np.ndarray], np.ndarray] | None]:
     """The real plant with effect strength ``s`` in [0, 1]; also a sensor drift if any."""
     desc = spec.desc
     if family == "hysteresis_pi":
@@ -269,8 +284,9 @@ def _with_effect(spec: _Spec, family: str, s: float, d: dict[str, Any], T: float
     if family == "hysteresis_bw":
         span = d["span_v"]
         beta = d["bw_beta"] / span
-        return replace(spec, desc=replace(desc, hysteresis=BoucWen(
-            1.2 * s, beta, d["bw_gamma_ratio"] * beta))), None
+        return replace(
+            spec, desc=replace(desc, hysteresis=BoucWen(1.2 * s, beta, d["bw_gamma_ratio"] * beta))
+        ), None
     if family == "hysteresis_bw2":
         span = d["span_c"]
         beta = 8.0 / span**2
@@ -282,17 +298,20 @@ def _with_effect(spec: _Spec, family: str, s: float, d: dict[str, Any], T: float
     if family == "creep_two_tau":
         dc = desc.dynamics.dc_gain()
         taus = (d["tau1"] * dur, d["tau2"] * dur)
-        return replace(spec, desc=replace(desc, creep=Creep(
-            (0.3 * s * dc * d["c1"], 0.3 * s * dc * (1 - d["c1"])), taus))), None
+        return replace(
+            spec,
+            desc=replace(
+                desc, creep=Creep((0.3 * s * dc * d["c1"], 0.3 * s * dc * (1 - d["c1"])), taus)
+            ),
+        ), None
     if family == "resonance_mode":
         m0 = desc.dynamics.modes[0]
         g = 0.5 * s * m0.dc_gain
         extra = Mode(g, d["f_extra"], d["z_extra"])
         main = replace(m0, dc_gain=m0.dc_gain - g)
-        return replace(spec, desc=replace(desc, dynamics=LinearDynamics(modes=(main, extra)))), \
-            None
+        return replace(spec, desc=replace(desc, dynamics=LinearDynamics(modes=(main, extra)))), None
     if family == "delay_fractional":
-        k = max(1, int(round(s * 6 * spec.sub)))
+        k = max(1, round(s * 6 * spec.sub))
         return replace(spec, desc=replace(desc, delay=Delay(k * desc.sample_time))), None
     if family in ("drift_linear", "gripper_force_drift"):
         rate = d["sign"] * s * d["drift_scale"] / dur
@@ -304,33 +323,44 @@ def _with_effect(spec: _Spec, family: str, s: float, d: dict[str, Any], T: float
         lo, hi = d["u_lo"], d["u_hi"]
         top = hi - 0.45 * s * (hi - lo)
         bot = lo + 0.45 * s * (hi - lo) * d["both"] - (0 if d["both"] else 5.0)
-        return replace(spec, desc=replace(desc, amplifier=replace(desc.amplifier, v_min=bot,
-                                                                  v_max=top))), None
+        return replace(
+            spec, desc=replace(desc, amplifier=replace(desc.amplifier, v_min=bot, v_max=top))
+        ), None
     if family == "dead_zone_asym":
         half = 0.25 * s * d["span_v"]
-        return replace(spec, desc=replace(desc, dead_zone=DeadZone(-half * d["asym"], half))), \
-            None
+        return replace(spec, desc=replace(desc, dead_zone=DeadZone(-half * d["asym"], half))), None
     if family == "gain_error":
         ampl = desc.amplifier
-        return replace(spec, desc=replace(desc, amplifier=replace(
-            ampl, gain=ampl.gain * (1 + d["sign"] * 0.3 * s)))), None
+        return replace(
+            spec,
+            desc=replace(desc, amplifier=replace(ampl, gain=ampl.gain * (1 + d["sign"] * 0.3 * s))),
+        ), None
     if family == "gripper_contact":
         ct = desc.contact
         assert ct is not None
-        return replace(spec, desc=replace(desc, contact=replace(
-            ct, stiffness=ct.stiffness * (1 + d["sign"] * 0.7 * s)))), None
+        return replace(
+            spec,
+            desc=replace(
+                desc, contact=replace(ct, stiffness=ct.stiffness * (1 + d["sign"] * 0.7 * s))
+            ),
+        ), None
     raise KeyError(family)
 
 
 def _draws(rng: np.random.Generator, T: float, f0: float) -> dict[str, Any]:
     return {
-        "sign": float(rng.choice([-1.0, 1.0])), "pi_keep": float(rng.uniform(0.8, 1.0)),
-        "bw_beta": float(rng.uniform(2.0, 6.0)), "bw_gamma_ratio": float(rng.uniform(-0.6, 0.8)),
-        "tau1": float(rng.uniform(0.01, 0.08)), "tau2": float(rng.uniform(0.3, 2.0)),
+        "sign": float(rng.choice([-1.0, 1.0])),
+        "pi_keep": float(rng.uniform(0.8, 1.0)),
+        "bw_beta": float(rng.uniform(2.0, 6.0)),
+        "bw_gamma_ratio": float(rng.uniform(-0.6, 0.8)),
+        "tau1": float(rng.uniform(0.01, 0.08)),
+        "tau2": float(rng.uniform(0.3, 2.0)),
         "c1": float(rng.uniform(0.2, 0.8)),
         "f_extra": float(rng.uniform(min(1.6 * f0, 0.3 / T), min(4.0 * f0, 0.4 / T))),
-        "z_extra": float(rng.uniform(0.005, 0.04)), "drift_tau": float(rng.uniform(0.2, 1.5)),
-        "both": float(rng.random() < 0.4), "asym": float(rng.uniform(0.3, 1.0)),
+        "z_extra": float(rng.uniform(0.005, 0.04)),
+        "drift_tau": float(rng.uniform(0.2, 1.5)),
+        "both": float(rng.random() < 0.4),
+        "asym": float(rng.uniform(0.3, 1.0)),
     }
 
 
@@ -338,7 +368,7 @@ def _draws(rng: np.random.Generator, T: float, f0: float) -> dict[str, Any]:
 def _rms_split(d: np.ndarray) -> float:
     """The smaller of the fit-span and held-out-span RMS (an effect must show in both)."""
     n = d.size
-    a, b = d[int(0.05 * n): int(0.55 * n)], d[int(0.62 * n):]
+    a, b = d[int(0.05 * n) : int(0.55 * n)], d[int(0.62 * n) :]
     return float(np.sqrt(min(np.mean(a**2), np.mean(b**2))))
 
 
@@ -375,7 +405,7 @@ def make_independent_case(seed: int, family: str, part: str = "tuning") -> Indep
     dur = float(np.exp(rng.uniform(np.log(1.0), np.log(20.0))))
     # CPU budget: at most 12 000 samples, records beyond 5 s at 1 kHz (up to 20 000)
     T = 1e-3 if dur > 5.0 else max(T, dur / 12_000)
-    n = int(round(dur / T))
+    n = round(dur / T)
     dur = n * T
     sub = 8 if "delay" in family else 1
     if gripper:
@@ -397,8 +427,7 @@ def make_independent_case(seed: int, family: str, part: str = "tuning") -> Indep
     white = noise_rms * math.sqrt(max(1 - col**2 - quant**2 / 12 / noise_rms**2, 0.05))
     sensor = _Sensor(white, col * noise_rms, float(rng.uniform(0.5, 0.95)), quant)
     noise_rms = sensor.rms
-    closed = (family == "none_closed" or (not gripper and family != "none"
-                                          and rng.random() < 0.4))
+    closed = family == "none_closed" or (not gripper and family != "none" and rng.random() < 0.4)
     ctrl_kind = str(rng.choice(_CONTROLLERS)) if closed else "open"
     periodic = bool(rng.random() < 0.4)
     f0 = desc.dynamics.modes[0].natural_frequency
@@ -407,10 +436,14 @@ def make_independent_case(seed: int, family: str, part: str = "tuning") -> Indep
     t = np.arange(n) * T
     ctrl_T = T
     if closed:
-        ref = _excitation(rng, n, T, u_lo, u_hi, periodic) * desc.amplifier.gain * \
-            desc.dynamics.dc_gain()
-        u_sim, y_sim = _closed_loop(spec, sensor, _controller(ctrl_kind, desc, ctrl_T), ref,
-                                    sensor.noise(rng, n), T)
+        ref = (
+            _excitation(rng, n, T, u_lo, u_hi, periodic)
+            * desc.amplifier.gain
+            * desc.dynamics.dc_gain()
+        )
+        u_sim, y_sim = _closed_loop(
+            spec, sensor, _controller(ctrl_kind, desc, ctrl_T), ref, sensor.noise(rng, n), T
+        )
     else:
         u_sim = cmd
         y_sim = sensor.measure(_simulate(spec, cmd), t, sensor.noise(rng, n))
@@ -436,8 +469,9 @@ def make_independent_case(seed: int, family: str, part: str = "tuning") -> Indep
         base_spec = real_spec
         base_x = _simulate(base_spec, u_sim) if base_spec is not spec else x_nom
 
-        def err(s: float, eff: str = eff, base_spec: _Spec = base_spec,
-                base_x: np.ndarray = base_x) -> float:
+        def err(
+            s: float, eff: str = eff, base_spec: _Spec = base_spec, base_x: np.ndarray = base_x
+        ) -> float:
             sp, dr = _with_effect(base_spec, eff, s, d, T, dur)
             x = _simulate(sp, u_sim) if sp is not base_spec else base_x
             if dr is not None:
@@ -449,22 +483,44 @@ def make_independent_case(seed: int, family: str, part: str = "tuning") -> Indep
         if dr is not None:
             drifts.append(dr)
         effect_rms = math.hypot(effect_rms, err(s))
+
     def total_drift(tt: np.ndarray) -> np.ndarray:
         return np.sum([f(tt) for f in drifts], axis=0)
 
     real_sensor = replace(sensor, drift=total_drift if drifts else None)
     if closed:
-        u_real, y_real = _closed_loop(real_spec, real_sensor,
-                                      _controller(ctrl_kind, desc, ctrl_T), ref,
-                                      sensor.noise(rng, n), T)
+        u_real, y_real = _closed_loop(
+            real_spec,
+            real_sensor,
+            _controller(ctrl_kind, desc, ctrl_T),
+            ref,
+            sensor.noise(rng, n),
+            T,
+        )
     else:
         u_real = cmd
         y_real = real_sensor.measure(_simulate(real_spec, cmd), t, sensor.noise(rng, n))
     ok = np.ones(n, bool)
     sim = Recording(t, u_sim[:, None], y_sim, ok, T, name="sim")
     real = Recording(t, u_real[:, None], y_real, ok.copy(), T, name="real")
-    info: dict[str, float | str] = {"duration_s": dur, "sample_rate_hz": 1 / T,
-                                    "periodic": float(periodic), "coloured": col,
-                                    "quantisation": quant}
-    return IndependentCase(seed, part, family, truth, sim, real, noise_rms, unit, ctrl_kind,
-                           target, effect_rms / noise_rms if noise_rms else 0.0, info)
+    info: dict[str, float | str] = {
+        "duration_s": dur,
+        "sample_rate_hz": 1 / T,
+        "periodic": float(periodic),
+        "coloured": col,
+        "quantisation": quant,
+    }
+    return IndependentCase(
+        seed,
+        part,
+        family,
+        truth,
+        sim,
+        real,
+        noise_rms,
+        unit,
+        ctrl_kind,
+        target,
+        effect_rms / noise_rms if noise_rms else 0.0,
+        info,
+    )

@@ -6,6 +6,7 @@
 
 Exit 0 whether or not a mismatch is found; 2 with one clear line for unusable input.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -38,27 +39,54 @@ def build_parser() -> argparse.ArgumentParser:
         description="Compare a simulated and a real recording of the same experiment: locate "
         "where they differ, name the missing physics (hysteresis, creep, resonance, time_delay, "
         "sensor_drift, saturation, dead_zone, gain_mismatch, contact_stiffness) or say none, fit "
-        "it, and write a corrected plant.")
+        "it, and write a corrected plant.",
+    )
     p.add_argument("--sim", required=True, help="simulated run (rosbag2 directory or file)")
     p.add_argument("--real", required=True, help="real recording of the same experiment")
-    p.add_argument("--input", required=True, action="append", metavar="SELECTOR",
-                   help="command selector, e.g. /stage/command (repeat for several inputs)")
-    p.add_argument("--output", required=True, metavar="SELECTOR",
-                   help="measured output selector, e.g. /stage/joint_states.position[0]")
+    p.add_argument(
+        "--input",
+        required=True,
+        action="append",
+        metavar="SELECTOR",
+        help="command selector, e.g. /stage/command (repeat for several inputs)",
+    )
+    p.add_argument(
+        "--output",
+        required=True,
+        metavar="SELECTOR",
+        help="measured output selector, e.g. /stage/joint_states.position[0]",
+    )
     p.add_argument("--model", help="nominal plant YAML (default: identify it from --sim)")
     p.add_argument("--json", required=True, help="write the result JSON here")
     p.add_argument("--report", required=True, help="directory for report.md and the PNGs")
     p.add_argument("--patch", help="write the corrected plant description (YAML) here")
-    p.add_argument("--fraction", type=_fraction, default=DEFAULT_FRACTION,
-                   help=f"share of each record used for fitting, the rest is held out "
-                   f"(default {DEFAULT_FRACTION})")
-    p.add_argument("--max-order", type=int, default=DEFAULT_MAX_ORDER, choices=range(1, 61),
-                   metavar="N", help=f"highest linear order tried (default {DEFAULT_MAX_ORDER})")
-    p.add_argument("--unit", choices=("auto", "m", "N"), default="auto",
-                   help="unit of the output: m (position) or N (force); auto: N when the "
-                   "output selector names a force or wrench, else m (default auto)")
-    p.add_argument("--progress", action="store_true",
-                   help="show the progress bar even when stderr is not a terminal")
+    p.add_argument(
+        "--fraction",
+        type=_fraction,
+        default=DEFAULT_FRACTION,
+        help=f"share of each record used for fitting, the rest is held out "
+        f"(default {DEFAULT_FRACTION})",
+    )
+    p.add_argument(
+        "--max-order",
+        type=int,
+        default=DEFAULT_MAX_ORDER,
+        choices=range(1, 61),
+        metavar="N",
+        help=f"highest linear order tried (default {DEFAULT_MAX_ORDER})",
+    )
+    p.add_argument(
+        "--unit",
+        choices=("auto", "m", "N"),
+        default="auto",
+        help="unit of the output: m (position) or N (force); auto: N when the "
+        "output selector names a force or wrench, else m (default auto)",
+    )
+    p.add_argument(
+        "--progress",
+        action="store_true",
+        help="show the progress bar even when stderr is not a terminal",
+    )
     return p
 
 
@@ -74,8 +102,7 @@ class _Bar:
         self.n = min(self.n + 1, self.total)
         filled = int(30 * self.n / self.total)
         pct = 100 * self.n // self.total
-        sys.stderr.write(f"\r[{'#' * filled}{'.' * (30 - filled)}] {pct:3d}% "
-                         f"{text:<24.24}")
+        sys.stderr.write(f"\r[{'#' * filled}{'.' * (30 - filled)}] {pct:3d}% {text:<24.24}")
         sys.stderr.flush()
 
     def done(self) -> None:
@@ -84,7 +111,7 @@ class _Bar:
             sys.stderr.flush()
 
 
-def _load(bag: str, inputs: Sequence[str], output: str, name: str):  # noqa: ANN202
+def _load(bag: str, inputs: Sequence[str], output: str, name: str):
     from piezo_ros.bag import read_series
     from piezo_ros.diagnose import TimeSeries, align
 
@@ -122,10 +149,15 @@ def run(args: argparse.Namespace) -> dict:
 
         base = load_plant(args.model)
         model = plant_to_chain(base)
-    diag = Diagnoser(fraction=args.fraction, max_order=args.max_order, progress=bar,
-                     unit=output_unit(args.output, args.unit))
-    res = diag.fit(sim, real, model, nominal_source=f"given model {args.model}" if args.model
-                   else "").result_
+    diag = Diagnoser(
+        fraction=args.fraction,
+        max_order=args.max_order,
+        progress=bar,
+        unit=output_unit(args.output, args.unit),
+    )
+    res = diag.fit(
+        sim, real, model, nominal_source=f"given model {args.model}" if args.model else ""
+    ).result_
     bar("report")
     data = res.to_json()
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
@@ -135,8 +167,7 @@ def run(args: argparse.Namespace) -> dict:
         from piezo_ros.diagnose.patch import chain_to_plant
         from piezo_ros.physics import save_plant
 
-        desc = chain_to_plant(res.patched, base=base, effects=res.names,
-                              noise_std=res.noise_floor)
+        desc = chain_to_plant(res.patched, base=base, effects=res.names, noise_std=res.noise_floor)
         Path(args.patch).parent.mkdir(parents=True, exist_ok=True)
         save_plant(desc, args.patch)
     bar.done()
@@ -153,8 +184,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"piezo-diagnose: error: {text}", file=sys.stderr)
         return 2
     names = ", ".join(e["name"] for e in data["effects"]) or "none"
-    print(f"piezo-diagnose: mismatch={str(data['mismatch']).lower()} effects={names} "
-          f"noise_floor={data['noise_floor']:.3e} {data['unit']} -> {args.json}")
+    print(
+        f"piezo-diagnose: mismatch={str(data['mismatch']).lower()} effects={names} "
+        f"noise_floor={data['noise_floor']:.3e} {data['unit']} -> {args.json}"
+    )
     return 0
 
 

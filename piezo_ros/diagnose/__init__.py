@@ -4,6 +4,7 @@ Replay the real run's command through the nominal model, locate where the free-r
 error leaves the noise floor, name the missing physics from a fixed vocabulary by fitting each
 candidate block and scoring it on held-out data, and hand back a corrected plant.
 """
+
 from __future__ import annotations
 
 from piezo_ros.diagnose.align import Recording, TimeSeries, align, resample

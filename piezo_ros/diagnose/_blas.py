@@ -5,6 +5,7 @@ trust-region steps); on a shared 2-core machine OpenBLAS threads only contend, m
 slower than one thread.  The wheels' OpenBLAS libraries are asked for one thread (ctypes);
 any failure leaves the defaults.
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -14,8 +15,12 @@ import os
 __all__ = ["single_thread_blas"]
 
 _DONE = False
-_SETTERS = ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads",
-            "openblas_set_num_threads64_", "openblas_set_num_threads")
+_SETTERS = (
+    "scipy_openblas_set_num_threads64_",
+    "scipy_openblas_set_num_threads",
+    "openblas_set_num_threads64_",
+    "openblas_set_num_threads",
+)
 
 
 def single_thread_blas() -> None:
@@ -28,7 +33,7 @@ def single_thread_blas() -> None:
     import scipy
 
     for pkg in (numpy, scipy):
-        base = os.path.dirname(os.path.dirname(pkg.__file__))
+        base = os.path.dirname(os.path.dirname(str(pkg.__file__)))
         for path in glob.glob(os.path.join(base, f"{pkg.__name__}.libs", "*openblas*")):
             try:
                 lib = ctypes.CDLL(path)

@@ -4,6 +4,7 @@ Why here and not in bag/: the alignment rules are the diagnosis's assumptions (c
 between messages; a missing measurement is a hole, never interpolated into a fit), and the same
 function must serve bags, arrays and the case generator.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -58,9 +59,16 @@ class Recording:
 
     def slice(self, start: int, stop: int) -> Recording:
         """Samples [start, stop) with time restarted at 0."""
-        return Recording(self.t[start:stop] - self.t[start], self.u[start:stop], self.y[start:stop],
-                         self.valid[start:stop], self.sample_time, self.t0 + self.t[start],
-                         int(np.sum(~self.valid[start:stop])), self.name)
+        return Recording(
+            self.t[start:stop] - self.t[start],
+            self.u[start:stop],
+            self.y[start:stop],
+            self.valid[start:stop],
+            self.sample_time,
+            self.t0 + self.t[start],
+            int(np.sum(~self.valid[start:stop])),
+            self.name,
+        )
 
 
 def _clean(ts: TimeSeries, what: str) -> tuple[np.ndarray, np.ndarray]:
@@ -117,7 +125,7 @@ def align(
     if T_ns > 0 and abs(T_ns * 1e-9 - T) < 1e-6 * T:
         T = T_ns * 1e-9  # stamps are int nanoseconds: snap the rate to them
     t0 = float(ty[0])
-    n = int(round((ty[-1] - t0) / T)) + 1
+    n = round((ty[-1] - t0) / T) + 1
     if n > 50 * ty.size:
         msg = f"{where}output {output.name!r}: stamps span {n} samples for {ty.size} messages"
         raise DiagnosisError(msg)

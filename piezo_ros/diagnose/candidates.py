@@ -4,9 +4,12 @@ Each candidate knows its parameters (names, SI units, bounds), where to start th
 located evidence, and how to put its block into a :class:`ChainModel`.  Like a PySINDy feature
 library the candidates are plain objects in a tuple that tests parametrise over.
 """
+
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -27,6 +30,7 @@ VOCABULARY = (
     "hysteresis", "creep", "resonance", "time_delay", "sensor_drift", "saturation",
     "dead_zone", "gain_mismatch", "contact_stiffness",
 )  # fmt: skip
+
 
 @dataclass(frozen=True, eq=False)
 class Evidence:
@@ -92,8 +96,12 @@ QUANTILES = (0.002, 0.005, 0.01, 0.02, 0.04, 0.07, 0.12, 0.2, 0.3, 0.45)
 
 def format_quantity(value: float, unit: str) -> str:
     """A value in report units: m -> nm / um, N -> mN (and their rates); others as SI."""
-    scaled = {"m": ((1e-6, 1e9, "nm"), (np.inf, 1e6, "um")), "N": ((np.inf, 1e3, "mN"),),
-              "m/s": ((1e-6, 1e9, "nm/s"), (np.inf, 1e6, "um/s")), "N/s": ((np.inf, 1e3, "mN/s"),)}
+    scaled = {
+        "m": ((1e-6, 1e9, "nm"), (np.inf, 1e6, "um")),
+        "N": ((np.inf, 1e3, "mN"),),
+        "m/s": ((1e-6, 1e9, "nm/s"), (np.inf, 1e6, "um/s")),
+        "N/s": ((np.inf, 1e3, "mN/s"),),
+    }
     for limit, factor, name in scaled.get(unit, ()):
         if abs(value) < limit:
             return f"{value * factor:.3g} {name}"
@@ -107,7 +115,7 @@ class _Described:
 
     param_names: tuple[str, ...]
     units: tuple[str, ...]
-    derived_units: dict[str, str] = {}
+    derived_units: Mapping[str, str] = MappingProxyType({})
 
     def param_units(self, ev: Evidence) -> dict[str, str]:
         pairs = zip(self.param_names, self.units, strict=True)
@@ -127,7 +135,7 @@ class GainMismatch(_Described):
     param_names: tuple[str, ...] = ("gain_ratio",)
     units: tuple[str, ...] = ("1",)
     stage = "input"
-    derived_units = {"amplifier_gain": "V/V"}
+    derived_units: Mapping[str, str] = MappingProxyType({"amplifier_gain": "V/V"})
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
         return np.array([0.2]), np.array([5.0])
@@ -139,8 +147,10 @@ class GainMismatch(_Described):
         return model.replace(amp_gain=model.amp_gain * float(theta[0]))
 
     def explain(self, p: dict[str, float], ev: Evidence) -> str:
-        return (f"error proportional to the model output (gain x{p['gain_ratio']:.4f}), "
-                "same on both branches")
+        return (
+            f"error proportional to the model output (gain x{p['gain_ratio']:.4f}), "
+            "same on both branches"
+        )
 
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
         return {"gain_ratio": float(theta[0]), "amplifier_gain": model.amp_gain * float(theta[0])}
@@ -164,8 +174,9 @@ class Hysteresis(_Described):
             units += ["1", "1/V", "1"]
         self.param_names = tuple(names)
         self.units = tuple(units)
-        self.derived_units = {f"gamma_{j}" if n_inputs > 1 else "gamma": "1/V"
-                              for j in range(n_inputs)}
+        self.derived_units = {
+            f"gamma_{j}" if n_inputs > 1 else "gamma": "1/V" for j in range(n_inputs)
+        }
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
         a = ev.x_span / 2
@@ -186,8 +197,9 @@ class Hysteresis(_Described):
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
         bw = np.asarray(theta[1:], dtype=float).reshape(-1, 3).copy()
         bw[:, 2] = bw[:, 2] * bw[:, 1]  # gamma = ratio * beta keeps beta > |gamma| (bounded loop)
-        return model.replace(amp_gain=model.amp_gain * float(theta[0]),
-                             bouc_wen=tuple(bw.ravel().tolist()))
+        return model.replace(
+            amp_gain=model.amp_gain * float(theta[0]), bouc_wen=tuple(bw.ravel().tolist())
+        )
 
     def explain(self, p: dict[str, float], ev: Evidence) -> str:
         return "rising and falling branches split at equal command (a gain error would not)"
@@ -235,16 +247,22 @@ class CreepTwoTerm(_Described):
     """
 
     name = "creep"
-    param_names: tuple[str, ...] = ("gain_fast", "time_constant_fast", "gain_slow",
-                                    "time_constant_slow")
+    param_names: tuple[str, ...] = (
+        "gain_fast",
+        "time_constant_fast",
+        "gain_slow",
+        "time_constant_slow",
+    )
     units: tuple[str, ...] = ("1", "s", "1", "s")
     stage = "linear"
-    derived_units = {"gain": "1", "time_constant": "s"}
+    derived_units: Mapping[str, str] = MappingProxyType({"gain": "1", "time_constant": "s"})
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
         T, d = ev.sample_time, ev.duration
-        return (np.array([-0.5, 3 * T, -0.5, 0.02 * d]),
-                np.array([1.0, max(0.1 * d, 4 * T), 1.0, 3.0 * d]))
+        return (
+            np.array([-0.5, 3 * T, -0.5, 0.02 * d]),
+            np.array([1.0, max(0.1 * d, 4 * T), 1.0, 3.0 * d]),
+        )
 
     def initial_guess(self, ev: Evidence) -> np.ndarray:
         T, d = ev.sample_time, ev.duration
@@ -258,15 +276,20 @@ class CreepTwoTerm(_Described):
         a1 = float(np.exp(-lin.sample_time / max(t1, 1e-12)))
         a2 = float(np.exp(-lin.sample_time / max(t2, 1e-12)))
         den = np.convolve([1.0, -a1], [1.0, -a2])
-        num = den + k1 * (1 - a1) * np.array([1.0, -a2, 0.0]) \
+        num = (
+            den
+            + k1 * (1 - a1) * np.array([1.0, -a2, 0.0])
             + k2 * (1 - a2) * np.array([1.0, -a1, 0.0])
+        )
         b = np.array([np.convolve(lin.b[j], num) for j in range(lin.n_inputs)])
         return model.replace(linear=DiscreteLinear(b, np.convolve(lin.a, den), lin.sample_time))
 
     def explain(self, p: dict[str, float], ev: Evidence) -> str:
-        return (f"error follows the input history over two time scales, "
-                f"{p['time_constant_fast']:.3g} s (gain {p['gain_fast']:.3g}) and "
-                f"{p['time_constant_slow']:.3g} s (gain {p['gain_slow']:.3g})")
+        return (
+            f"error follows the input history over two time scales, "
+            f"{p['time_constant_fast']:.3g} s (gain {p['gain_fast']:.3g}) and "
+            f"{p['time_constant_slow']:.3g} s (gain {p['gain_slow']:.3g})"
+        )
 
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
         out = dict(zip(self.param_names, map(float, theta), strict=True))
@@ -287,8 +310,10 @@ class Resonance(_Described):
     stage = "output"
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
-        return (np.array([2.0 / ev.duration, 0.002, 0.0]),
-                np.array([0.45 / ev.sample_time, 0.3, 3.0]))
+        return (
+            np.array([2.0 / ev.duration, 0.002, 0.0]),
+            np.array([0.45 / ev.sample_time, 0.3, 3.0]),
+        )
 
     def initial_guess(self, ev: Evidence) -> np.ndarray:
         peaks = ev.peaks_hz or (0.05 / ev.sample_time,)
@@ -299,8 +324,10 @@ class Resonance(_Described):
 
     def explain(self, p: dict[str, float], ev: Evidence) -> str:
         peaks = ", ".join(f"{x:.0f}" for x in ev.peaks_hz) or "none"
-        return (f"error rings at {p['frequency']:.1f} Hz (damping {p['damping_ratio']:.3f}); "
-                f"PSD peaks at {peaks} Hz")
+        return (
+            f"error rings at {p['frequency']:.1f} Hz (damping {p['damping_ratio']:.3f}); "
+            f"PSD peaks at {peaks} Hz"
+        )
 
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
         return dict(zip(self.param_names, map(float, theta), strict=False))
@@ -318,8 +345,10 @@ class ModalResonance(Resonance):
     stage = "linear"  # changes the linear part: every evaluation is a full simulation
 
     def explain(self, p: dict[str, float], ev: Evidence) -> str:
-        return (super().explain(p, ev) + f"; a mode beside the first one (share "
-                f"{p['participation']:.3f} of the static gain)")
+        return (
+            super().explain(p, ev) + f"; a mode beside the first one (share "
+            f"{p['participation']:.3f} of the static gain)"
+        )
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
         lo, hi = super().bounds(ev)
@@ -330,13 +359,16 @@ class ModalResonance(Resonance):
         f, zeta, c = float(theta[0]), float(theta[1]), float(theta[2])
         lin = model.linear
         w = 2.0 * np.pi * min(f, 0.49 / lin.sample_time)
-        mode = DiscreteLinear.from_tf(np.array([w * w]), np.array([1.0, 2.0 * zeta * w, w * w]),
-                                      lin.sample_time)
+        mode = DiscreteLinear.from_tf(
+            np.array([w * w]), np.array([1.0, 2.0 * zeta * w, w * w]), lin.sample_time
+        )
         hb, ha = mode.b[0], mode.a
         dc = lin.dc_gains()
         dc = np.where(np.isfinite(dc), dc, 0.0)
-        nums = [np.polyadd((1.0 - c) * np.convolve(lin.b[j], ha),
-                           c * dc[j] * np.convolve(hb, lin.a)) for j in range(lin.n_inputs)]
+        nums = [
+            np.polyadd((1.0 - c) * np.convolve(lin.b[j], ha), c * dc[j] * np.convolve(hb, lin.a))
+            for j in range(lin.n_inputs)
+        ]
         width = max(len(x) for x in nums)
         b = np.array([np.pad(x, (width - len(x), 0)) for x in nums])
         return model.replace(linear=DiscreteLinear(b, np.convolve(lin.a, ha), lin.sample_time))
@@ -361,8 +393,10 @@ class TimeDelay(_Described):
         return model.replace(delay=model.delay + max(float(theta[0]), 0.0))
 
     def explain(self, p: dict[str, float], ev: Evidence) -> str:
-        return (f"real output lags the model by {p['delay'] * 1e3:.3f} ms "
-                f"(cross-correlation peak {ev.lag_s * 1e3:.3f} ms)")
+        return (
+            f"real output lags the model by {p['delay'] * 1e3:.3f} ms "
+            f"(cross-correlation peak {ev.lag_s * 1e3:.3f} ms)"
+        )
 
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
         return {"delay": float(theta[0])}
@@ -385,8 +419,9 @@ class SensorDrift(_Described):
         return _arr([0.0, 0.0])
 
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
-        return model.replace(drift=model.drift + float(theta[0]),
-                             offset=model.offset + float(theta[1]))
+        return model.replace(
+            drift=model.drift + float(theta[0]), offset=model.offset + float(theta[1])
+        )
 
     def explain(self, p: dict[str, float], ev: Evidence) -> str:
         rate = format_quantity(p["rate"], f"{ev.unit}/s")
@@ -407,8 +442,10 @@ class Saturation(_Described):
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
         s = ev.x_span
-        return (np.array([ev.x_min - 0.05 * s, ev.x_min + 0.5 * s]),
-                np.array([ev.x_max - 0.5 * s, ev.x_max + 0.05 * s]))
+        return (
+            np.array([ev.x_min - 0.05 * s, ev.x_min + 0.5 * s]),
+            np.array([ev.x_max - 0.5 * s, ev.x_max + 0.05 * s]),
+        )
 
     def initial_guess(self, ev: Evidence) -> np.ndarray:
         s = ev.x_span
@@ -422,8 +459,9 @@ class Saturation(_Described):
         m = min(len(lows), len(highs))
         lows, highs = lows[:m], highs[:m]
         rows = [[lo, hi_free] for lo in lows] + [[lo_free, hi] for hi in highs]
-        rows += [[lo, hi] if hi > lo else [lo_free, hi_free]
-                 for lo, hi in zip(lows, highs, strict=True)]
+        rows += [
+            [lo, hi] if hi > lo else [lo_free, hi_free] for lo, hi in zip(lows, highs, strict=True)
+        ]
         return np.array(rows)
 
     def extra_starts(self, starts: np.ndarray, costs: np.ndarray) -> np.ndarray:
@@ -445,8 +483,10 @@ class Saturation(_Described):
         return model.replace(limits=(lo, max(hi, lo)))
 
     def explain(self, p: dict[str, float], ev: Evidence) -> str:
-        return (f"output stops following the command outside [{p['lower_limit']:.3g}, "
-                f"{p['upper_limit']:.3g}] V")
+        return (
+            f"output stops following the command outside [{p['lower_limit']:.3g}, "
+            f"{p['upper_limit']:.3g}] V"
+        )
 
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
         return {"lower_limit": float(theta[0]), "upper_limit": float(theta[1])}
@@ -486,7 +526,7 @@ class ContactStiffness(_Described):
     units: tuple[str, ...] = ("Y", "1")
     stage = "output"
     nominal_block = True
-    derived_units = {"stiffness": "N/m"}
+    derived_units: Mapping[str, str] = MappingProxyType({"stiffness": "N/m"})
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
         return np.array([ev.y_min, 0.15]), np.array([ev.y_max, self._max_ratio(ev)])
@@ -509,13 +549,15 @@ class ContactStiffness(_Described):
 
     def explain(self, p: dict[str, float], ev: Evidence) -> str:
         level = format_quantity(p["position"], ev.unit)
-        return (f"output compressed above {level} (compliance ratio "
-                f"{p['compliance_ratio']:.3f})")
+        return f"output compressed above {level} (compliance ratio {p['compliance_ratio']:.3f})"
 
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
         ratio = float(theta[1])
-        return {"position": float(theta[0]), "compliance_ratio": ratio,
-                "stiffness": model.stiffness * (1.0 / ratio - 1.0)}
+        return {
+            "position": float(theta[0]),
+            "compliance_ratio": ratio,
+            "stiffness": model.stiffness * (1.0 / ratio - 1.0),
+        }
 
 
 CANDIDATES: tuple[Candidate, ...] = (
@@ -526,8 +568,9 @@ CANDIDATES: tuple[Candidate, ...] = (
 
 def make_library(ev: Evidence) -> tuple[Candidate, ...]:
     """The library sized for one diagnosis (hysteresis radii follow the actuator span)."""
-    return tuple(Hysteresis(ev.n_inputs, ev.x_span) if c.name == "hysteresis" else c
-                 for c in CANDIDATES)
+    return tuple(
+        Hysteresis(ev.n_inputs, ev.x_span) if c.name == "hysteresis" else c for c in CANDIDATES
+    )
 
 
 def candidate_by_name(name: str, ev: Evidence | None = None) -> Candidate:

@@ -5,6 +5,7 @@ and the stepper doubles as a second implementation of the chain (a test checks i
 ``ChainModel.simulate``).  Cases are randomised per seed: plant, excitation, effect parameters,
 effect size (1-10x the sensor noise RMS), sample rates, start times, latencies and drops.
 """
+
 from __future__ import annotations
 
 import math
@@ -31,14 +32,27 @@ def case_kinds(n: int) -> list[tuple[int, str]]:
     for eff in VOCABULARY:
         kinds.append(f"closed:{eff}")
     kinds += ["none", "none:closed", "none:masked"]
-    for eff in ("creep", "resonance", "time_delay", "sensor_drift", "dead_zone", "gain_mismatch",
-                "saturation"):
+    for eff in (
+        "creep",
+        "resonance",
+        "time_delay",
+        "sensor_drift",
+        "dead_zone",
+        "gain_mismatch",
+        "saturation",
+    ):
         kinds.append(f"masked:{eff}")
-    pairs = [("creep", "time_delay"), ("resonance", "sensor_drift"), ("hysteresis", "time_delay"),
-             ("dead_zone", "creep"), ("gain_mismatch", "resonance"), ("saturation", "sensor_drift")]
+    pairs = [
+        ("creep", "time_delay"),
+        ("resonance", "sensor_drift"),
+        ("hysteresis", "time_delay"),
+        ("dead_zone", "creep"),
+        ("gain_mismatch", "resonance"),
+        ("saturation", "sensor_drift"),
+    ]
     kinds += [f"pair:{a}+{b}" for a, b in pairs]
     kinds += ["none", "none:closed", "none"]
-    out = []
+    out: list[tuple[int, str]] = []
     i = 0
     while len(out) < n:
         out.append((1000 + i, kinds[i % len(kinds)]))
@@ -61,11 +75,11 @@ class ChainStepper:
         self.z = np.zeros(n)
         self.hist: list[float] = []
         self.h = 0.0
-        self.x_prev = None
+        self.x_prev: float | None = None
         self.play = np.zeros(len(m.pi_radii))
-        self.creep_state = None
+        self.creep_state: float | None = None
         self.mode_ba = _tustin_mode(*m.mode[:2], m.sample_time) if m.mode is not None else None
-        self.mode_z = None
+        self.mode_z: np.ndarray | None = None
         self.k = 0
 
     def output(self) -> float:
@@ -74,13 +88,15 @@ class ChainStepper:
         y = float(self.z[0]) if self.z.size else 0.0
         if m.creep is not None and m.creep[0] != 0.0:
             alpha = math.exp(-m.sample_time / m.creep[1])
-            self.creep_state = y if self.creep_state is None else \
-                alpha * self.creep_state + (1 - alpha) * y
+            self.creep_state = (
+                y if self.creep_state is None else alpha * self.creep_state + (1 - alpha) * y
+            )
             y = y + m.creep[0] * self.creep_state
         if self.mode_ba is not None and m.mode is not None and m.mode[2] != 0.0:
             b, a = self.mode_ba
             if self.mode_z is None:
                 from scipy import signal
+
                 self.mode_z = signal.lfilter_zi(b, a) * y
             out = b[0] * y + self.mode_z[0]
             self.mode_z[0] = b[1] * y - a[1] * out + self.mode_z[1]
@@ -96,10 +112,12 @@ class ChainStepper:
         self.hist.append(u)
         d = m.delay / m.sample_time
         if d > 0:
-            n = int(math.floor(d))
+            n = math.floor(d)
             fr = d - n
+
             def at(i: int) -> float:
                 return self.hist[i] if i >= 0 else self.hist[0]
+
             kk = len(self.hist) - 1
             x = (1 - fr) * at(kk - n) + fr * at(kk - n - 1)
         else:
@@ -146,8 +164,10 @@ class Case:
 
     def recordings(self) -> tuple[Recording, Recording]:
         """Both runs aligned as the CLI would align them."""
-        return (align([self.sim_series["command"]], self.sim_series["position"], "sim"),
-                align([self.real_series["command"]], self.real_series["position"], "real"))
+        return (
+            align([self.sim_series["command"]], self.sim_series["position"], "sim"),
+            align([self.real_series["command"]], self.real_series["position"], "real"),
+        )
 
 
 def _excitation(rng: np.random.Generator, n: int, T: float, amp: float) -> np.ndarray:
@@ -166,6 +186,7 @@ def _excitation(rng: np.random.Generator, n: int, T: float, amp: float) -> np.nd
         steps[e:] = level
     w = rng.normal(size=n)
     from scipy import signal
+
     bb, aa = signal.butter(2, min(0.4, 80 * T * 2), btype="low")
     w = signal.lfilter(bb, aa, w)
     w = 0.12 * w / max(np.std(w), 1e-12)
@@ -179,8 +200,12 @@ def _excitation(rng: np.random.Generator, n: int, T: float, amp: float) -> np.nd
 
 
 def _plant(rng: np.random.Generator, T: float) -> dict[str, float]:
-    return {"f0": float(rng.uniform(150.0, 400.0)), "zeta": float(rng.uniform(0.15, 0.5)),
-            "gain": float(rng.uniform(0.15e-6, 0.3e-6)), "amp": 10.0}
+    return {
+        "f0": float(rng.uniform(150.0, 400.0)),
+        "zeta": float(rng.uniform(0.15, 0.5)),
+        "gain": float(rng.uniform(0.15e-6, 0.3e-6)),
+        "amp": 10.0,
+    }
 
 
 def _chain(p: dict[str, float], T: float) -> ChainModel:
@@ -189,8 +214,16 @@ def _chain(p: dict[str, float], T: float) -> ChainModel:
     return ChainModel(lin, amp_gain=p["amp"], stiffness=2.0e6)
 
 
-def _with_effect(m: ChainModel, eff: str, s: float, draw: dict[str, float], span_x: float,
-                 y_lo: float, y_hi: float, dur: float) -> ChainModel:
+def _with_effect(
+    m: ChainModel,
+    eff: str,
+    s: float,
+    draw: dict[str, float],
+    span_x: float,
+    y_lo: float,
+    y_hi: float,
+    dur: float,
+) -> ChainModel:
     T = m.sample_time
     if eff == "gain_mismatch":
         return m.replace(amp_gain=m.amp_gain * (1 + draw["sign"] * 0.3 * s))
@@ -218,8 +251,18 @@ def _with_effect(m: ChainModel, eff: str, s: float, draw: dict[str, float], span
     raise KeyError(eff)
 
 
-def _strength(base: ChainModel, eff: str, draw: dict[str, float], u: np.ndarray, target: float,
-              span_x: float, y_lo: float, y_hi: float, dur: float, others: ChainModel) -> float:
+def _strength(
+    base: ChainModel,
+    eff: str,
+    draw: dict[str, float],
+    u: np.ndarray,
+    target: float,
+    span_x: float,
+    y_lo: float,
+    y_hi: float,
+    dur: float,
+    others: ChainModel,
+) -> float:
     """Bisect the effect strength s in (0, 1] so the open-loop error RMS hits ``target``."""
     y0 = others.simulate(u)
 
@@ -244,8 +287,14 @@ def _strength(base: ChainModel, eff: str, draw: dict[str, float], u: np.ndarray,
     return 0.5 * (lo + hi)
 
 
-def _run(model: ChainModel, u_or_r: np.ndarray, closed: bool, kc: tuple[float, float],
-         noise: np.ndarray, u_max: float) -> tuple[np.ndarray, np.ndarray]:
+def _run(
+    model: ChainModel,
+    u_or_r: np.ndarray,
+    closed: bool,
+    kc: tuple[float, float],
+    noise: np.ndarray,
+    u_max: float,
+) -> tuple[np.ndarray, np.ndarray]:
     """Open loop: replay u.  Closed loop: PI on the measurement; returns (u, y_measured)."""
     n = u_or_r.size
     if not closed:
@@ -266,8 +315,9 @@ def _run(model: ChainModel, u_or_r: np.ndarray, closed: bool, kc: tuple[float, f
     return u, y
 
 
-def _series(u: np.ndarray, y: np.ndarray, T: float, rng: np.random.Generator, messy: bool
-            ) -> dict[str, TimeSeries]:
+def _series(
+    u: np.ndarray, y: np.ndarray, T: float, rng: np.random.Generator, messy: bool
+) -> dict[str, TimeSeries]:
     n = y.size
     t0 = float(rng.uniform(5.0, 50.0)) if messy else 0.0
     stamps = t0 + np.arange(n) * T
@@ -288,8 +338,14 @@ def _series(u: np.ndarray, y: np.ndarray, T: float, rng: np.random.Generator, me
     }
 
 
-def make_case(seed: int, kind: str = "open:creep", n: int = 12_000, sample_time: float = 2e-4,
-              messy: bool = True, noise_rms: float = 5e-9) -> Case:
+def make_case(
+    seed: int,
+    kind: str = "open:creep",
+    n: int = 12_000,
+    sample_time: float = 2e-4,
+    messy: bool = True,
+    noise_rms: float = 5e-9,
+) -> Case:
     """One sim/real pair.  ``kind``: ``none[:closed|:masked]``, ``open:E``, ``closed:E``,
     ``masked:E`` (both plants have Bouc-Wen hysteresis), ``pair:E1+E2`` (E from VOCABULARY)."""
     rng = np.random.default_rng(seed)
@@ -316,7 +372,7 @@ def make_case(seed: int, kind: str = "open:creep", n: int = 12_000, sample_time:
         A = u_amp * p["amp"]
         sim_m = sim_m.replace(bouc_wen=(0.25, 1.2 / A, 0.4 / A))
     dur = n * T_sim
-    n_real = int(round(dur / T_real))
+    n_real = round(dur / T_real)
     g_dc = p["gain"] * p["amp"]
     kc = (0.05 / g_dc, 2 * math.pi * 25.0 / g_dc)
     sig = _excitation(rng, n, T_sim, u_amp)
@@ -342,21 +398,38 @@ def make_case(seed: int, kind: str = "open:creep", n: int = 12_000, sample_time:
     n_tr = int(0.55 * n_real)
     pair_base = float(np.exp(rng.uniform(np.log(2.0), np.log(8.0))))
     for eff in effects:
-        draw = {"sign": float(rng.choice([-1.0, 1.0])), "tau": float(rng.uniform(0.08, 0.3)),
-                "fr": float(rng.uniform(0.1, 0.2)), "zr": float(rng.uniform(0.01, 0.05)),
-                "both": float(rng.random()), "ratio": float(rng.uniform(0.3, 0.7)),
-                "x_lo": float(np.min(x_probe[:n_tr])), "x_hi": float(np.max(x_probe[:n_tr])),
-                "y_hi": float(np.max(y_probe[:n_tr]))}
+        draw = {
+            "sign": float(rng.choice([-1.0, 1.0])),
+            "tau": float(rng.uniform(0.08, 0.3)),
+            "fr": float(rng.uniform(0.1, 0.2)),
+            "zr": float(rng.uniform(0.01, 0.05)),
+            "both": float(rng.random()),
+            "ratio": float(rng.uniform(0.3, 0.7)),
+            "x_lo": float(np.min(x_probe[:n_tr])),
+            "x_hi": float(np.max(x_probe[:n_tr])),
+            "y_hi": float(np.max(y_probe[:n_tr])),
+        }
         if len(effects) > 1:
             target = pair_base * float(rng.uniform(0.7, 1.4))
         else:
             target = float(np.exp(rng.uniform(np.log(1.0), np.log(10.0))))
         targets[eff] = target
-        s = _strength(real_m, eff, draw, u_probe, target * noise_rms, span_x, y_lo, y_hi, dur,
-                      real_m)
+        s = _strength(
+            real_m, eff, draw, u_probe, target * noise_rms, span_x, y_lo, y_hi, dur, real_m
+        )
         real_m = _with_effect(real_m, eff, s, draw, span_x, y_lo, y_hi, dur)
         truth_params[eff] = {"strength": s, **draw}
     u_real, y_real = _run(real_m, drive_real, closed, kc, noise_real, 2 * u_amp)
-    return Case(seed, kind, effects, truth_params, noise_rms, sim_m, real_m,
-                _series(u_sim, y_sim, T_sim, rng, messy),
-                _series(u_real, y_real, T_real, rng, messy), closed, targets)
+    return Case(
+        seed,
+        kind,
+        effects,
+        truth_params,
+        noise_rms,
+        sim_m,
+        real_m,
+        _series(u_sim, y_sim, T_sim, rng, messy),
+        _series(u_real, y_real, T_real, rng, messy),
+        closed,
+        targets,
+    )

@@ -10,6 +10,7 @@ Periodic input (a multisine repeated over whole periods): the model is fitted in
 domain instead (``piezo_ros.ident.frequency``: exact at the excited lines, no transients, a
 30th-order three-input model in seconds), and the noise is measured from the period differences.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -23,7 +24,12 @@ from piezo_ros.errors import IdentificationError
 from piezo_ros.ident import frequency as fq
 
 __all__ = [
-    "LinearFit", "PeriodicLayout", "fit_arx", "identify_linear", "periodic_blocks", "split_index",
+    "LinearFit",
+    "PeriodicLayout",
+    "fit_arx",
+    "identify_linear",
+    "periodic_blocks",
+    "split_index",
 ]
 
 _MAX_OE_SAMPLES = 40_000
@@ -35,7 +41,7 @@ FREQUENCY_ORDERS = (2, 4, 6, 8, 10, 12, 14, 16, 20, 24, 28, 32, 36, 40, 48, 56, 
 
 def split_index(n: int, start: int, fraction: float) -> int:
     """First held-out sample: ``fraction`` of the span after ``start`` is used for fitting."""
-    return start + int(round((n - start) * fraction))
+    return start + round((n - start) * fraction)
 
 
 @dataclass(frozen=True, eq=False)
@@ -115,8 +121,9 @@ def _refine_oe(rec: Recording, start: DiscreteLinear, burn: int, stop: int) -> D
 
     theta0 = np.concatenate([start.a[1:], start.b[:, 1:].ravel()])
     try:
-        sol = optimize.least_squares(resid, theta0, method="lm", x_scale="jac",
-                                     max_nfev=60 * theta0.size)
+        sol = optimize.least_squares(
+            resid, theta0, method="lm", x_scale="jac", max_nfev=60 * theta0.size
+        )
     except (ValueError, np.linalg.LinAlgError):
         return start
     cand = build(sol.x)
@@ -124,8 +131,12 @@ def _refine_oe(rec: Recording, start: DiscreteLinear, burn: int, stop: int) -> D
 
 
 def identify_linear(
-    rec: Recording, max_order: int = 40, fraction: float = 0.6, burn: int = 0,
-    tolerance: float = 0.03, periodic: bool | None = None,
+    rec: Recording,
+    max_order: int = 40,
+    fraction: float = 0.6,
+    burn: int = 0,
+    tolerance: float = 0.03,
+    periodic: bool | None = None,
 ) -> LinearFit:
     """Choose and fit the linear model of ``rec`` by held-out free-run error.
 
@@ -146,8 +157,9 @@ def identify_linear(
     return _identify_time(rec, max_order, fraction, burn, tolerance)
 
 
-def _identify_time(rec: Recording, max_order: int, fraction: float, burn: int,
-                   tolerance: float) -> LinearFit:
+def _identify_time(
+    rec: Recording, max_order: int, fraction: float, burn: int, tolerance: float
+) -> LinearFit:
     stop = split_index(rec.n, burn, fraction)
     search = fq.OrderSearch(tolerance, _PATIENCE)
     fits: dict[int, DiscreteLinear] = {}
@@ -189,8 +201,9 @@ class PeriodicLayout:
     def arrays(self, rec: Recording) -> tuple[np.ndarray, np.ndarray]:
         """u (period, n_in, R, P) and y (period, R, P) in the data files' layout."""
         n, p = self.period, self.n_periods
-        u = np.stack([rec.u[f : f + p * n].reshape(p, n, -1).transpose(1, 2, 0)
-                      for f in self.starts], axis=2)
+        u = np.stack(
+            [rec.u[f : f + p * n].reshape(p, n, -1).transpose(1, 2, 0) for f in self.starts], axis=2
+        )
         y = np.stack([rec.y[f : f + p * n].reshape(p, n).T for f in self.starts], axis=1)
         return u, y
 
@@ -226,13 +239,14 @@ def periodic_blocks(rec: Recording, min_period: int = 64) -> PeriodicLayout | No
     return PeriodicLayout(period, starts, n_per)
 
 
-def _identify_periodic(rec: Recording, layout: PeriodicLayout, max_order: int,
-                       fraction: float, tolerance: float) -> LinearFit:
+def _identify_periodic(
+    rec: Recording, layout: PeriodicLayout, max_order: int, fraction: float, tolerance: float
+) -> LinearFit:
     u, y = layout.arrays(rec)
     period = layout.period
     sp = fq.periodic_spectra(u, y, rec.sample_time)
     n_real = sp.u.shape[2]
-    n_fit = int(round(n_real * fraction))
+    n_fit = round(n_real * fraction)
     if 1 <= n_fit < n_real:  # held out: the later realisations, as the time split would
         fit_sp, hold_sp = sp.select(slice(0, n_fit)), sp.select(slice(n_fit, None))
         how = f"{n_real - n_fit} of {n_real} realisations held out"
@@ -243,11 +257,13 @@ def _identify_periodic(rec: Recording, layout: PeriodicLayout, max_order: int,
     orders = [o for o in FREQUENCY_ORDERS if o <= max_order] or [max_order]
     noise = float(fq.period_noise_std(y)[0]) if y.shape[2] >= 2 else float("nan")
     # the held-out error of period means cannot fall below their noise: stop there
-    floor = 1.1 * max(noise / np.sqrt(y.shape[2]) if np.isfinite(noise) else 0.0,
-                      1e-6 * float(np.std(y)))
+    floor = 1.1 * max(
+        noise / np.sqrt(y.shape[2]) if np.isfinite(noise) else 0.0, 1e-6 * float(np.std(y))
+    )
     try:
-        chosen, tried = fq.select_order(fit_sp, hold_sp, orders, tolerance=tolerance,
-                                        patience=_PATIENCE, floor=floor)
+        chosen, tried = fq.select_order(
+            fit_sp, hold_sp, orders, tolerance=tolerance, patience=_PATIENCE, floor=floor
+        )
     except ValueError as exc:
         raise IdentificationError(f"{rec.name}: {exc}") from None
     final = fq.fit_miso(sp, chosen.order)
@@ -256,22 +272,31 @@ def _identify_periodic(rec: Recording, layout: PeriodicLayout, max_order: int,
     model = DiscreteLinear(final.b, final.a, rec.sample_time)
     stop = split_index(rec.n, 0, fraction)
     hold_rmse = _rmse(rec, model, stop, rec.n)
-    fit = LinearFit(model, final.order, hold_rmse, tried,
-                    method=f"frequency domain, period {period} samples, {how}",
-                    noise_rmse=noise)
+    fit = LinearFit(
+        model,
+        final.order,
+        hold_rmse,
+        tried,
+        method=f"frequency domain, period {period} samples, {how}",
+        noise_rmse=noise,
+    )
     if fit.reproduces is False:
-        note = (f"the nominal linear model (order {fit.order}) misses the recording by "
-                f"{hold_rmse * 1e9:.1f} nm RMS against {noise * 1e9:.1f} nm noise measured "
-                f"from the repeated periods: the plant is not linear at this excitation or "
-                f"needs a higher order than {max_order}")
-        fit = LinearFit(model, final.order, hold_rmse, tried, method=fit.method,
-                        noise_rmse=noise, note=note)
+        note = (
+            f"the nominal linear model (order {fit.order}) misses the recording by "
+            f"{hold_rmse * 1e9:.1f} nm RMS against {noise * 1e9:.1f} nm noise measured "
+            f"from the repeated periods: the plant is not linear at this excitation or "
+            f"needs a higher order than {max_order}"
+        )
+        fit = LinearFit(
+            model, final.order, hold_rmse, tried, method=fit.method, noise_rmse=noise, note=note
+        )
     return fit
 
 
 def _lines(sp: fq.PeriodicSpectra, keep: np.ndarray) -> fq.PeriodicSpectra:
-    return fq.PeriodicSpectra(sp.u[keep], sp.y[keep], sp.lines[keep], sp.period,
-                              sp.sample_time, sp.noise_var[keep])
+    return fq.PeriodicSpectra(
+        sp.u[keep], sp.y[keep], sp.lines[keep], sp.period, sp.sample_time, sp.noise_var[keep]
+    )
 
 
 def _stabilised(model: DiscreteLinear) -> DiscreteLinear:

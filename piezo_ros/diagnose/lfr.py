@@ -9,6 +9,7 @@ own modes); its numerators D_j and the radii r_j are fitted.  The equation-error
 what a simulator built from the model gives.  All records are periodic (random-phase
 multisines): the loop is solved in periodic steady state by relaxed fixed-point iteration.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -20,8 +21,13 @@ from scipy.optimize import least_squares
 from piezo_ros.diagnose.model import play_operators
 from piezo_ros.ident import frequency as fq
 
-__all__ = ["FeedbackHysteresis", "PeriodicSet", "fit_equation_error", "fit_output_error",
-           "nrmse_pct"]
+__all__ = [
+    "FeedbackHysteresis",
+    "PeriodicSet",
+    "fit_equation_error",
+    "fit_output_error",
+    "nrmse_pct",
+]
 
 
 @dataclass(frozen=True)
@@ -73,11 +79,13 @@ class FeedbackHysteresis:
     def branch(self, y: np.ndarray) -> np.ndarray:
         """The feedback's contribution for a given output y (N, R)."""
         f = np.fft.rfft(self.features(y), axis=0)
-        return np.fft.irfft(np.einsum("km,kmr->kr", self._loop(y.shape[0]), f), n=y.shape[0],
-                            axis=0)
+        return np.fft.irfft(
+            np.einsum("km,kmr->kr", self._loop(y.shape[0]), f), n=y.shape[0], axis=0
+        )
 
-    def simulate(self, u: np.ndarray, iters: int = 60, relax: float = 0.5,
-                 tol: float = 1e-9) -> np.ndarray:
+    def simulate(
+        self, u: np.ndarray, iters: int = 60, relax: float = 0.5, tol: float = 1e-9
+    ) -> np.ndarray:
         """Output with the loop closed (periodic steady state), (N, R); NaN if it diverges."""
         yl = self.linear(u)
         y = yl.copy()
@@ -122,15 +130,27 @@ def _input_regressors(a: np.ndarray, u: np.ndarray, nd: int) -> np.ndarray:
     return np.stack(cols, axis=1)
 
 
-def fit_equation_error(b: np.ndarray, a: np.ndarray, radii: Sequence[float] | np.ndarray,
-                       nd: int,
-                       sets: Sequence[PeriodicSet], absq: bool = False, scale: float = 1.0,
-                       input_correction: bool = False,
-                       ridge: float = 1e-10) -> FeedbackHysteresis:
+def fit_equation_error(
+    b: np.ndarray,
+    a: np.ndarray,
+    radii: Sequence[float] | np.ndarray,
+    nd: int,
+    sets: Sequence[PeriodicSet],
+    absq: bool = False,
+    scale: float = 1.0,
+    input_correction: bool = False,
+    ridge: float = 1e-10,
+) -> FeedbackHysteresis:
     """Numerators d (and e) by linear least squares with the measured output in the loop."""
     n_in = sets[0].u.shape[1]
-    model = FeedbackHysteresis(np.asarray(b, float), np.asarray(a, float),
-                               np.asarray(radii, float), np.zeros((0, nd + 1)), scale, absq)
+    model = FeedbackHysteresis(
+        np.asarray(b, float),
+        np.asarray(a, float),
+        np.asarray(radii, float),
+        np.zeros((0, nd + 1)),
+        scale,
+        absq,
+    )
     model = replace(model, d=np.zeros((model.n_features, nd + 1)))
     rows, rhs = [], []
     for s in sets:
@@ -150,14 +170,19 @@ def _ridge_solve(m: np.ndarray, rhs: np.ndarray, ridge: float) -> np.ndarray:
     scale[scale == 0] = 1.0
     ms = m / scale
     mtm = ms.T @ ms
-    sol = np.linalg.solve(mtm + ridge * np.trace(mtm) / mtm.shape[0] * np.eye(mtm.shape[0]),
-                          ms.T @ rhs)
+    sol = np.linalg.solve(
+        mtm + ridge * np.trace(mtm) / mtm.shape[0] * np.eye(mtm.shape[0]), ms.T @ rhs
+    )
     return sol / scale
 
 
-def fit_output_error(start: FeedbackHysteresis, sets: Sequence[PeriodicSet],
-                     fit_radii: bool = True, max_nfev: int = 30,
-                     verbose: int = 0) -> FeedbackHysteresis:
+def fit_output_error(
+    start: FeedbackHysteresis,
+    sets: Sequence[PeriodicSet],
+    fit_radii: bool = True,
+    max_nfev: int = 30,
+    verbose: int = 0,
+) -> FeedbackHysteresis:
     """Refine d (and the radii, as log-scales) on the closed-loop simulated output.
 
     Jacobian: for d the loop's regressors at the simulated output (the pseudo-linear part of
@@ -172,17 +197,26 @@ def fit_output_error(start: FeedbackHysteresis, sets: Sequence[PeriodicSet],
 
     def unpack(theta: np.ndarray) -> FeedbackHysteresis:
         radii = start.radii * np.exp(theta[:n_r]) if fit_radii else start.radii
-        d = theta[n_r:n_r + n_f * (nd + 1)].reshape(n_f, nd + 1) * d_scale
-        e = None if start.e is None else theta[n_r + d.size:].reshape(start.e.shape) * e_scale
+        d = theta[n_r : n_r + n_f * (nd + 1)].reshape(n_f, nd + 1) * d_scale
+        e = None if start.e is None else theta[n_r + d.size :].reshape(start.e.shape) * e_scale
         return replace(start, radii=radii, d=d, e=e)
 
     d_scale = float(np.max(np.abs(start.d))) or 1.0
     e_scale = 1.0 if start.e is None else float(np.max(np.abs(start.e))) or 1.0
-    theta0 = np.concatenate([np.zeros(n_r), (start.d / d_scale).ravel(),
-                             np.zeros(0) if start.e is None else (start.e / e_scale).ravel()])
-    j_e = (None if start.e is None else
-           np.vstack([w * _input_regressors(start.a, s.u, nd) for w, s in zip(weights, sets,
-                                                                                strict=True)]))
+    theta0 = np.concatenate(
+        [
+            np.zeros(n_r),
+            (start.d / d_scale).ravel(),
+            np.zeros(0) if start.e is None else (start.e / e_scale).ravel(),
+        ]
+    )
+    j_e = (
+        None
+        if start.e is None
+        else np.vstack(
+            [w * _input_regressors(start.a, s.u, nd) for w, s in zip(weights, sets, strict=True)]
+        )
+    )
     cache: dict[bytes, tuple[np.ndarray, list[np.ndarray]]] = {}
 
     def sims(theta: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
@@ -190,8 +224,9 @@ def fit_output_error(start: FeedbackHysteresis, sets: Sequence[PeriodicSet],
         if key not in cache:
             model = unpack(theta)
             ys = [model.simulate(s.u) for s in sets]
-            res = np.concatenate([w * (yh - s.y).ravel() for w, yh, s in zip(weights, ys, sets,
-                                                                            strict=True)])
+            res = np.concatenate(
+                [w * (yh - s.y).ravel() for w, yh, s in zip(weights, ys, sets, strict=True)]
+            )
             cache.clear()
             cache[key] = (np.nan_to_num(res, nan=1e3), ys)
         return cache[key]
@@ -202,8 +237,7 @@ def fit_output_error(start: FeedbackHysteresis, sets: Sequence[PeriodicSet],
     def jac(theta: np.ndarray) -> np.ndarray:
         res0, ys = sims(theta)
         model = unpack(theta)
-        j_d = np.vstack([w * _regressors(model, yh, nd) for w, yh in zip(weights, ys,
-                                                                          strict=True)])
+        j_d = np.vstack([w * _regressors(model, yh, nd) for w, yh in zip(weights, ys, strict=True)])
         cols = [j_d * d_scale] + ([] if j_e is None else [j_e * e_scale])
         if fit_radii:
             j_r = np.empty((res0.size, n_r))
@@ -217,6 +251,7 @@ def fit_output_error(start: FeedbackHysteresis, sets: Sequence[PeriodicSet],
             cols.insert(0, np.zeros((res0.size, n_r)))
         return np.hstack(cols)
 
-    sol = least_squares(fun, theta0, jac=jac, method="trf", x_scale="jac", max_nfev=max_nfev,
-                        verbose=verbose)
+    sol = least_squares(
+        fun, theta0, jac=jac, method="trf", x_scale="jac", max_nfev=max_nfev, verbose=verbose
+    )
     return unpack(sol.x)

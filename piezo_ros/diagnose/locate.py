@@ -4,6 +4,7 @@ Why before naming: an effect can be small in RMS but large locally (a mode rung 
 visible only as a statistic (a branch split, a trend), so the evidence is measured first and the
 candidates start from it.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -27,8 +28,12 @@ class Location:
     excess: float = 0.0
 
     def to_json(self) -> dict[str, object]:
-        return {"t_start": self.t_start, "t_end": self.t_end,
-                "band_hz": [self.band_hz[0], self.band_hz[1]], "description": self.description}
+        return {
+            "t_start": self.t_start,
+            "t_end": self.t_end,
+            "band_hz": [self.band_hz[0], self.band_hz[1]],
+            "description": self.description,
+        }
 
 
 def welch(x: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
@@ -47,8 +52,9 @@ def spectral_peaks(e: np.ndarray, fs: float, noise_rms: float, n: int = 3) -> tu
     return tuple(float(f[i]) for i in idx[:n])
 
 
-def lag_estimate(y_real: np.ndarray, y_model: np.ndarray, valid: np.ndarray, T: float,
-                 max_lag: int = 60) -> float:
+def lag_estimate(
+    y_real: np.ndarray, y_model: np.ndarray, valid: np.ndarray, T: float, max_lag: int = 60
+) -> float:
     """Delay [s] of y_real behind y_model: parabolic peak of their cross-correlation."""
     a = np.where(valid, y_real, 0.0) - np.mean(y_real[valid])
     b = y_model - np.mean(y_model)
@@ -68,8 +74,16 @@ def _intervals(mask: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=False))
 
 
-def _describe(sl: slice, e: np.ndarray, x: np.ndarray, valid: np.ndarray, floor: float,
-              since_step: np.ndarray, T: float, unit: str = "m") -> str:
+def _describe(
+    sl: slice,
+    e: np.ndarray,
+    x: np.ndarray,
+    valid: np.ndarray,
+    floor: float,
+    since_step: np.ndarray,
+    T: float,
+    unit: str = "m",
+) -> str:
     ee, xx, vv = e[sl], x[sl], valid[sl]
     rms = float(np.sqrt(np.mean(ee[vv] ** 2))) if np.any(vv) else 0.0
     parts = [f"error RMS {rms / max(floor, 1e-300):.1f}x noise"]
@@ -78,8 +92,10 @@ def _describe(sl: slice, e: np.ndarray, x: np.ndarray, valid: np.ndarray, floor:
     if np.sum(up) > 10 and np.sum(down) > 10:
         mu, md = float(np.mean(ee[up])), float(np.mean(ee[down]))
         if abs(mu - md) > 2 * floor:
-            parts.append(f"rising-branch mean {format_quantity(mu, unit)} vs falling "
-                         f"{format_quantity(md, unit)}")
+            parts.append(
+                f"rising-branch mean {format_quantity(mu, unit)} vs falling "
+                f"{format_quantity(md, unit)}"
+            )
     near_step = vv & (since_step[sl] < 0.02)
     if np.sum(near_step) > 5 and np.any(vv):
         share = float(np.sum(ee[near_step] ** 2) / max(np.sum(ee[vv] ** 2), 1e-300))
@@ -90,16 +106,28 @@ def _describe(sl: slice, e: np.ndarray, x: np.ndarray, valid: np.ndarray, floor:
     big = vv & (np.abs(ee) > 2 * floor)
     if np.sum(big) > 5:
         level = float(np.median(xx[big]))
-        where = ("near the upper command level" if level > hi - 0.2 * span else
-                 "near the lower command level" if level < lo + 0.2 * span else
-                 "around zero command" if abs(level) < 0.1 * span else "at mid command")
+        where = (
+            "near the upper command level"
+            if level > hi - 0.2 * span
+            else "near the lower command level"
+            if level < lo + 0.2 * span
+            else "around zero command"
+            if abs(level) < 0.1 * span
+            else "at mid command"
+        )
         parts.append(f"large errors {where} (median {level:.3g} V)")
     return "; ".join(parts)
 
 
 def locate(
-    e: np.ndarray, x: np.ndarray, valid: np.ndarray, T: float, floor: float, start: int = 0,
-    max_locations: int = 6, unit: str = "m",
+    e: np.ndarray,
+    x: np.ndarray,
+    valid: np.ndarray,
+    T: float,
+    floor: float,
+    start: int = 0,
+    max_locations: int = 6,
+    unit: str = "m",
 ) -> list[Location]:
     """Time intervals (windowed RMS against the floor) with the band and operating region.
 

@@ -13,6 +13,7 @@ Signal path (command u [V] -> measured position y [m]), the block order of the p
 
 Sample k of y depends on u_0..u_{k-1} (strictly proper ZOH model), as in ``Plant.simulate``.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -21,6 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy import linalg, signal
 
 from piezo_ros.errors import ModelError
@@ -84,9 +86,9 @@ def fractional_delay(x: np.ndarray, delay_samples: float) -> np.ndarray:
     """
     if delay_samples <= 0.0:
         return x
-    n = int(math.floor(delay_samples))
+    n = math.floor(delay_samples)
     frac = delay_samples - n
-    pad = np.concatenate([np.full((n + 1,) + x.shape[1:], x[0]), x])
+    pad = np.concatenate([np.full((n + 1, *x.shape[1:]), x[0]), x])
     shifted = pad[1 : 1 + x.shape[0]]
     before = pad[: x.shape[0]]
     return (1.0 - frac) * shifted + frac * before
@@ -193,7 +195,7 @@ class DiscreteLinear:
         return cls(bmat, np.real(den), sample_time)
 
     @classmethod
-    def from_tf(cls, num: np.ndarray, den: np.ndarray, sample_time: float) -> DiscreteLinear:
+    def from_tf(cls, num: ArrayLike, den: ArrayLike, sample_time: float) -> DiscreteLinear:
         """SISO continuous transfer function (num, den in s) -> ZOH discrete."""
         a, b, c, _ = signal.tf2ss(num, den)
         return cls.from_continuous(a, b, c, sample_time)
@@ -215,8 +217,9 @@ def _tustin_mode(freq_hz: float, zeta: float, sample_time: float) -> tuple[np.nd
     than Tustin (measured: 17 % -> a few % of the mode's effect).
     """
     w = 2.0 * math.pi * min(freq_hz, 0.49 / sample_time)
-    num, den, _ = signal.cont2discrete(([w * w], [1.0, 2.0 * zeta * w, w * w]), sample_time,
-                                       method="foh")
+    num, den, _ = signal.cont2discrete(
+        ([w * w], [1.0, 2.0 * zeta * w, w * w]), sample_time, method="foh"
+    )
     b = np.ravel(np.asarray(num, dtype=float))
     a = np.ravel(np.asarray(den, dtype=float))
     b = np.pad(b, (3 - b.size, 0)) if b.size < 3 else b[-3:]
@@ -295,10 +298,14 @@ class ChainModel:
             x = dead_zone(x, self.dead_zone)
         if self.bouc_wen is not None:
             bw = np.asarray(self.bouc_wen, dtype=float).reshape(-1, 3)
-            x = np.column_stack([
-                x[:, j] - bouc_wen(x[:, j], *bw[j % bw.shape[0]]) if np.any(bw[j % bw.shape[0]])
-                else x[:, j]  # an all-zero row: no loop on this channel
-                for j in range(x.shape[1])])
+            x = np.column_stack(
+                [
+                    x[:, j] - bouc_wen(x[:, j], *bw[j % bw.shape[0]])
+                    if np.any(bw[j % bw.shape[0]])
+                    else x[:, j]  # an all-zero row: no loop on this channel
+                    for j in range(x.shape[1])
+                ]
+            )
         if len(self.pi_radii) and np.any(self.pi_weights):
             radii = np.asarray(self.pi_radii)
             cols = []
@@ -336,5 +343,5 @@ class ChainModel:
     def settle_samples(self, fraction: float = 1e-3) -> int:
         """Samples until the linear (and creep) impulse response decays below ``fraction``."""
         r = np.max(np.abs(np.roots(self.linear.a))) if self.linear.a.size > 1 else 0.0
-        n = 0 if r <= 0.0 else int(math.ceil(math.log(fraction) / math.log(min(r, 1 - 1e-9))))
+        n = 0 if r <= 0.0 else math.ceil(math.log(fraction) / math.log(min(r, 1 - 1e-9)))
         return max(n, 1)

@@ -12,6 +12,7 @@ no model of the plant:
 - differences: the k-th difference of an oversampled output is mostly noise; an upper bound
   that wins when the command excites the whole band (feedback, broadband noise commands).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -37,8 +38,13 @@ class NoiseEstimate:
     band_hz: tuple[float, float] = (0.0, 0.0)
 
     def to_json(self) -> dict[str, object]:
-        return {"rms": self.rms, "method": self.method, "period_samples": self.period_samples,
-                "samples_used": self.n_used, "band_hz": list(self.band_hz)}
+        return {
+            "rms": self.rms,
+            "method": self.method,
+            "period_samples": self.period_samples,
+            "samples_used": self.n_used,
+            "band_hz": list(self.band_hz),
+        }
 
 
 def _repeat_mask(u: np.ndarray, valid: np.ndarray, p: int) -> np.ndarray:
@@ -48,8 +54,9 @@ def _repeat_mask(u: np.ndarray, valid: np.ndarray, p: int) -> np.ndarray:
     return same & valid[p:] & valid[:-p]
 
 
-def detect_period(u: np.ndarray, valid: np.ndarray, min_share: float = 0.3,
-                  min_period: int = 32) -> int:
+def detect_period(
+    u: np.ndarray, valid: np.ndarray, min_share: float = 0.3, min_period: int = 32
+) -> int:
     """The shortest lag P at which the command repeats exactly on >= ``min_share`` of the
     samples (at least one repeated period); 0 if none.
 
@@ -150,8 +157,14 @@ def difference_bound(y: np.ndarray, valid: np.ndarray) -> float:
     return float(best)
 
 
-def estimate_noise(y: np.ndarray, e: np.ndarray, u: np.ndarray, valid: np.ndarray,
-                   sample_time: float, skip: int = 0) -> NoiseEstimate:
+def estimate_noise(
+    y: np.ndarray,
+    e: np.ndarray,
+    u: np.ndarray,
+    valid: np.ndarray,
+    sample_time: float,
+    skip: int = 0,
+) -> NoiseEstimate:
     """The noise RMS of the measurement ``y`` (``e``: its simulation error, same samples).
 
     Repetition of the command is used when found (``skip`` samples after each start of a
@@ -161,8 +174,9 @@ def estimate_noise(y: np.ndarray, e: np.ndarray, u: np.ndarray, valid: np.ndarra
     p = detect_period(u2, valid)
     if p:
         mask = _repeat_mask(u2, valid, p)
-        rms, used = _from_repetition(np.asarray(y, dtype=float), mask, p,
-                                     min(skip, p // 2) if skip else p // 10)
+        rms, used = _from_repetition(
+            np.asarray(y, dtype=float), mask, p, min(skip, p // 2) if skip else p // 10
+        )
         if used >= 64 and np.isfinite(rms):
             return NoiseEstimate(rms, "repetition", p, used)
     ee = np.where(valid, e, 0.0)

@@ -9,6 +9,7 @@ amplifier gain (``amp_gain`` x ``input_gains[j]``), limits, dead zone and Bouc-W
 discrete linear part with the chain's creep and series mode multiplied in (exact: the chain
 simulates both as discrete filters at the same rate).
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -21,7 +22,10 @@ from piezo_ros.diagnose.model import ChainModel, DiscreteLinear
 from piezo_ros.errors import DiagnosisError
 
 __all__ = [
-    "chain_to_mapping", "chain_to_multi_input_mapping", "chain_to_plant", "plant_to_chain",
+    "chain_to_mapping",
+    "chain_to_multi_input_mapping",
+    "chain_to_plant",
+    "plant_to_chain",
 ]
 
 _WIDE = 1.0e3  # amplifier input limits [V] written when the chain has none
@@ -49,15 +53,19 @@ def plant_to_chain(desc: Any) -> ChainModel:
     if desc.dead_zone is not None:
         dz = desc.dead_zone
         if not np.isclose(dz.lower, -dz.upper):
-            msg = (f"plant {desc.name!r}: dead_zone [{dz.lower}, {dz.upper}] is not symmetric; "
-                   "the diagnosis models a symmetric band")
+            msg = (
+                f"plant {desc.name!r}: dead_zone [{dz.lower}, {dz.upper}] is not symmetric; "
+                "the diagnosis models a symmetric band"
+            )
             raise DiagnosisError(msg)
         kw["dead_zone"] = float(dz.upper)
     if desc.hysteresis is not None:
         h = desc.hysteresis
         if not isinstance(h, BoucWen):
-            msg = (f"plant {desc.name!r}: hysteresis {type(h).__name__} is not supported by the "
-                   "diagnosis (Bouc-Wen only)")
+            msg = (
+                f"plant {desc.name!r}: hysteresis {type(h).__name__} is not supported by the "
+                "diagnosis (Bouc-Wen only)"
+            )
             raise DiagnosisError(msg)
         kw["bouc_wen"] = (float(h.alpha), float(h.beta), float(h.gamma))
     if desc.creep is not None:
@@ -67,12 +75,15 @@ def plant_to_chain(desc: Any) -> ChainModel:
         kw["delay"] = float(desc.delay.time)
     if desc.contact is not None:
         c = desc.contact
-        kw["contact"] = (float(c.object_position),
-                         float(c.tip_stiffness / (c.tip_stiffness + c.stiffness)))
+        kw["contact"] = (
+            float(c.object_position),
+            float(c.tip_stiffness / (c.tip_stiffness + c.stiffness)),
+        )
         kw["stiffness"] = float(c.tip_stiffness)
     s = desc.sensor
-    return ChainModel(lin, sensor_gain=float(s.gain), drift=float(s.drift_rate),
-                      offset=float(s.offset), **kw)
+    return ChainModel(
+        lin, sensor_gain=float(s.gain), drift=float(s.drift_rate), offset=float(s.offset), **kw
+    )
 
 
 def _continuous_tf(chain: ChainModel) -> tuple[np.ndarray, np.ndarray]:
@@ -100,12 +111,18 @@ def _continuous_tf(chain: ChainModel) -> tuple[np.ndarray, np.ndarray]:
     return num / scale, den / scale
 
 
-def chain_to_mapping(chain: ChainModel, name: str = "diagnosed", noise_std: float = 0.0,
-                     effects: Sequence[str] = (), base: Any | None = None) -> dict[str, Any]:
+def chain_to_mapping(
+    chain: ChainModel,
+    name: str = "diagnosed",
+    noise_std: float = 0.0,
+    effects: Sequence[str] = (),
+    base: Any | None = None,
+) -> dict[str, Any]:
     """The YAML-ready plant mapping of the chain (physics ``plant_from_mapping`` format)."""
     if chain.n_inputs > 1 or chain.input_gains is not None:
-        return chain_to_multi_input_mapping(chain, name=name, noise_std=noise_std,
-                                            effects=effects, base=base)
+        return chain_to_multi_input_mapping(
+            chain, name=name, noise_std=noise_std, effects=effects, base=base
+        )
     T = chain.sample_time
     if base is not None:
         from piezo_ros.physics import plant_to_mapping
@@ -119,33 +136,56 @@ def chain_to_mapping(chain: ChainModel, name: str = "diagnosed", noise_std: floa
     num, den = _continuous_tf(chain)
     g = chain.amp_gain
     lims = chain.limits
-    amp = {"gain": g, "v_min": lims[0] / g if lims else -_WIDE,
-           "v_max": lims[1] / g if lims else _WIDE}
+    amp = {
+        "gain": g,
+        "v_min": lims[0] / g if lims else -_WIDE,
+        "v_max": lims[1] / g if lims else _WIDE,
+    }
     if g < 0 or (lims and amp["v_min"] > amp["v_max"]):
         msg = f"diagnosed amplifier gain {g!r} cannot be written as a plant"
         raise DiagnosisError(msg)
     dc = float(num[-1] / den[-1])
     bw = chain.bouc_wen
-    hyst = ({"type": "bouc_wen", "alpha": float(bw[0]), "beta": float(bw[1]),
-             "gamma": float(bw[2])} if bw is not None else None)
-    out.update({
-        "name": name,
-        "source": (out.get("source") or "")
-        + f" | patched by piezo-diagnose: {', '.join(effects) or 'no change'}",
-        "amplifier": amp,
-        "dead_zone": ({"lower": -chain.dead_zone, "upper": chain.dead_zone}
-                      if chain.dead_zone > 0 else None),
-        "hysteresis": hyst,
-        "dynamics": {"num": [float(x) for x in num], "den": [float(x) for x in den]},
-        "creep": ({"gains": [float(chain.creep[0] * dc)], "time_constants": [float(chain.creep[1])]}
-                  if chain.creep is not None and chain.creep[0] != 0.0 else None),
-        "delay": ({"time": float(np.floor(chain.delay / T + 1e-9) * T)}
-                  if chain.delay >= T * (1 - 1e-9) else None),
-        "contact": ({"object_position": chain.contact[0],
-                     "stiffness": chain.stiffness * (1.0 / chain.contact[1] - 1.0),
-                     "tip_stiffness": chain.stiffness, "damping": 0.0}
-                    if chain.contact is not None else None),
-    })
+    hyst = (
+        {"type": "bouc_wen", "alpha": float(bw[0]), "beta": float(bw[1]), "gamma": float(bw[2])}
+        if bw is not None
+        else None
+    )
+    out.update(
+        {
+            "name": name,
+            "source": (out.get("source") or "")
+            + f" | patched by piezo-diagnose: {', '.join(effects) or 'no change'}",
+            "amplifier": amp,
+            "dead_zone": (
+                {"lower": -chain.dead_zone, "upper": chain.dead_zone}
+                if chain.dead_zone > 0
+                else None
+            ),
+            "hysteresis": hyst,
+            "dynamics": {"num": [float(x) for x in num], "den": [float(x) for x in den]},
+            "creep": (
+                {"gains": [float(chain.creep[0] * dc)], "time_constants": [float(chain.creep[1])]}
+                if chain.creep is not None and chain.creep[0] != 0.0
+                else None
+            ),
+            "delay": (
+                {"time": float(np.floor(chain.delay / T + 1e-9) * T)}
+                if chain.delay >= T * (1 - 1e-9)
+                else None
+            ),
+            "contact": (
+                {
+                    "object_position": chain.contact[0],
+                    "stiffness": chain.stiffness * (1.0 / chain.contact[1] - 1.0),
+                    "tip_stiffness": chain.stiffness,
+                    "damping": 0.0,
+                }
+                if chain.contact is not None
+                else None
+            ),
+        }
+    )
     sensor = dict(out.get("sensor") or {"quantisation": 0.0})
     sensor.update({"gain": chain.sensor_gain, "offset": chain.offset, "drift_rate": chain.drift})
     sensor.setdefault("noise_std", noise_std)
@@ -156,8 +196,13 @@ def chain_to_mapping(chain: ChainModel, name: str = "diagnosed", noise_std: floa
     return out
 
 
-def chain_to_plant(chain: ChainModel, base: Any | None = None, effects: Sequence[str] = (),
-                   name: str = "diagnosed", noise_std: float = 0.0) -> Any:
+def chain_to_plant(
+    chain: ChainModel,
+    base: Any | None = None,
+    effects: Sequence[str] = (),
+    name: str = "diagnosed",
+    noise_std: float = 0.0,
+) -> Any:
     """The chain as a validated physics plant description (multi-input for several inputs)."""
     from piezo_ros.errors import ConfigError
     from piezo_ros.physics import plant_from_mapping
@@ -194,9 +239,13 @@ def _output_filters(chain: ChainModel) -> tuple[np.ndarray, np.ndarray]:
     return num, den
 
 
-def chain_to_multi_input_mapping(chain: ChainModel, name: str = "diagnosed",
-                                 noise_std: float = 0.0, effects: Sequence[str] = (),
-                                 base: Any | None = None) -> dict[str, Any]:
+def chain_to_multi_input_mapping(
+    chain: ChainModel,
+    name: str = "diagnosed",
+    noise_std: float = 0.0,
+    effects: Sequence[str] = (),
+    base: Any | None = None,
+) -> dict[str, Any]:
     """The chain as a ``MultiInputPlantDescription`` mapping (``physics.load_plant`` reads it).
 
     Raises
@@ -206,29 +255,46 @@ def chain_to_multi_input_mapping(chain: ChainModel, name: str = "diagnosed",
         weights, a negative channel gain.
     """
     if chain.delay > 0.0 or chain.contact is not None or np.any(chain.pi_weights):
-        parts = [n for n, on in (("delay", chain.delay > 0.0), ("contact", chain.contact),
-                                 ("Prandtl-Ishlinskii", np.any(chain.pi_weights))) if on]
+        parts = [
+            n
+            for n, on in (
+                ("delay", chain.delay > 0.0),
+                ("contact", chain.contact),
+                ("Prandtl-Ishlinskii", np.any(chain.pi_weights)),
+            )
+            if on
+        ]
         msg = f"a multi-input plant cannot hold the diagnosed {', '.join(parts)}"
         raise DiagnosisError(msg)
     gains = chain.amp_gain * chain.channel_gains()
     if np.any(gains <= 0.0):
         msg = f"diagnosed channel gains {gains.tolist()} cannot be written as a plant"
         raise DiagnosisError(msg)
-    bw = (np.asarray(chain.bouc_wen, dtype=float).reshape(-1, 3)
-          if chain.bouc_wen is not None else None)
+    bw = (
+        np.asarray(chain.bouc_wen, dtype=float).reshape(-1, 3)
+        if chain.bouc_wen is not None
+        else None
+    )
     inputs = []
     for j, g in enumerate(gains.tolist()):
         lo, hi = chain.limits if chain.limits is not None else (-_WIDE * g, _WIDE * g)
         ch: dict[str, Any] = {
             "amplifier": {"v_min": lo / g, "v_max": hi / g, "gain": g},
-            "dead_zone": ({"lower": -chain.dead_zone, "upper": chain.dead_zone}
-                          if chain.dead_zone > 0 else None),
+            "dead_zone": (
+                {"lower": -chain.dead_zone, "upper": chain.dead_zone}
+                if chain.dead_zone > 0
+                else None
+            ),
             "hysteresis": None,
         }
         if bw is not None and np.any(bw[j % bw.shape[0]]):
             a, b, c = bw[j % bw.shape[0]]
-            ch["hysteresis"] = {"type": "bouc_wen", "alpha": float(a), "beta": float(b),
-                                "gamma": float(c)}
+            ch["hysteresis"] = {
+                "type": "bouc_wen",
+                "alpha": float(a),
+                "beta": float(b),
+                "gamma": float(c),
+            }
         inputs.append(ch)
     fnum, fden = _output_filters(chain)
     lin = chain.linear
@@ -236,8 +302,13 @@ def chain_to_multi_input_mapping(chain: ChainModel, name: str = "diagnosed",
     num = [np.convolve(lin.b[j], fnum) for j in range(chain.n_inputs)]
     width = max(len(r) for r in num)
     num = [np.pad(r, (0, width - len(r))) for r in num]
-    sensor = {"gain": chain.sensor_gain, "offset": chain.offset, "drift_rate": chain.drift,
-              "noise_std": noise_std, "quantisation": 0.0}
+    sensor = {
+        "gain": chain.sensor_gain,
+        "offset": chain.offset,
+        "drift_rate": chain.drift,
+        "noise_std": noise_std,
+        "quantisation": 0.0,
+    }
     src = getattr(base, "source", "") or ""
     if base is not None and hasattr(base, "sensor"):
         sensor["quantisation"] = float(base.sensor.quantisation)
@@ -246,8 +317,7 @@ def chain_to_multi_input_mapping(chain: ChainModel, name: str = "diagnosed",
         "source": src + f" | patched by piezo-diagnose: {', '.join(effects) or 'no change'}",
         "sample_time": float(chain.sample_time),
         "inputs": inputs,
-        "linear": {"num": [[float(x) for x in r] for r in num],
-                   "den": [float(x) for x in den]},
+        "linear": {"num": [[float(x) for x in r] for r in num], "den": [float(x) for x in den]},
         "sensor": sensor,
     }
 
@@ -258,13 +328,15 @@ def _multi_input_to_chain(desc: Any) -> ChainModel:
 
     chans = desc.inputs
     gains = np.array([c.amplifier.gain for c in chans])
-    lims = {(c.amplifier.v_min * c.amplifier.gain, c.amplifier.v_max * c.amplifier.gain)
-            for c in chans}
-    dzs = {None if c.dead_zone is None else (c.dead_zone.lower, c.dead_zone.upper)
-           for c in chans}
+    lims = {
+        (c.amplifier.v_min * c.amplifier.gain, c.amplifier.v_max * c.amplifier.gain) for c in chans
+    }
+    dzs = {None if c.dead_zone is None else (c.dead_zone.lower, c.dead_zone.upper) for c in chans}
     if len(lims) > 1 or len(dzs) > 1:
-        msg = (f"plant {desc.name!r}: the diagnosis models one set of amplifier limits and one "
-               "dead zone for all channels")
+        msg = (
+            f"plant {desc.name!r}: the diagnosis models one set of amplifier limits and one "
+            "dead zone for all channels"
+        )
         raise DiagnosisError(msg)
     dz = dzs.pop()
     if dz is not None and not np.isclose(dz[0], -dz[1]):
@@ -280,8 +352,13 @@ def _multi_input_to_chain(desc: Any) -> ChainModel:
     width = max(len(r) for r in desc.num)
     b = np.array([np.pad(np.asarray(r, dtype=float), (0, width - len(r))) for r in desc.num])
     s = desc.sensor
-    return ChainModel(DiscreteLinear(b, np.asarray(desc.den, dtype=float), desc.sample_time),
-                      input_gains=tuple(gains.tolist()), limits=lims.pop(),
-                      dead_zone=0.0 if dz is None else float(dz[1]), bouc_wen=bw,
-                      sensor_gain=float(s.gain), drift=float(s.drift_rate),
-                      offset=float(s.offset))
+    return ChainModel(
+        DiscreteLinear(b, np.asarray(desc.den, dtype=float), desc.sample_time),
+        input_gains=tuple(gains.tolist()),
+        limits=lims.pop(),
+        dead_zone=0.0 if dz is None else float(dz[1]),
+        bouc_wen=bw,
+        sensor_gain=float(s.gain),
+        drift=float(s.drift_rate),
+        offset=float(s.offset),
+    )

@@ -4,11 +4,12 @@ Compare the *model* with the *real plant* under the *same input*: the real run's
 is replayed through the nominal model (open loop), and everything is judged on the free-run
 simulation error e = y_real - y_model(u_real), split in time into a fit and a held-out span.
 """
+
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -45,20 +46,31 @@ def _masks(rec: Recording, burn: int, fraction: float) -> tuple[np.ndarray, np.n
     return fit, hold, split
 
 
-def _evidence(model: ChainModel, rec: Recording, e: np.ndarray, floor: float,
-              y_model: np.ndarray, unit: str = "m") -> Evidence:
+def _evidence(
+    model: ChainModel,
+    rec: Recording,
+    e: np.ndarray,
+    floor: float,
+    y_model: np.ndarray,
+    unit: str = "m",
+) -> Evidence:
     # the signal where saturation and dead zone act: the amplifier output (before hysteresis)
     x = model.amp_gain * np.asarray(rec.u, dtype=float).reshape(rec.n, -1)
     return Evidence(
-        sample_time=rec.sample_time, duration=rec.duration(), x_min=float(np.min(x)),
-        x_max=float(np.max(x)), y_min=float(np.min(y_model)), y_max=float(np.max(y_model)),
-        n_inputs=rec.n_inputs, peaks_hz=spectral_peaks(np.where(rec.valid, e, 0.0),
-                                                       1.0 / rec.sample_time, floor),
+        sample_time=rec.sample_time,
+        duration=rec.duration(),
+        x_min=float(np.min(x)),
+        x_max=float(np.max(x)),
+        y_min=float(np.min(y_model)),
+        y_max=float(np.max(y_model)),
+        n_inputs=rec.n_inputs,
+        peaks_hz=spectral_peaks(np.where(rec.valid, e, 0.0), 1.0 / rec.sample_time, floor),
         lag_s=lag_estimate(rec.y, y_model, rec.valid, rec.sample_time),
         stiffness=model.stiffness,
-        x_low=_levels(x[:, 0], rec.valid, low=True), x_high=_levels(x[:, 0], rec.valid, low=False),
-        y_high=_levels(y_model, rec.valid, low=False), abs_x=_levels(np.abs(x[:, 0]), rec.valid,
-                                                                    low=True),
+        x_low=_levels(x[:, 0], rec.valid, low=True),
+        x_high=_levels(x[:, 0], rec.valid, low=False),
+        y_high=_levels(y_model, rec.valid, low=False),
+        abs_x=_levels(np.abs(x[:, 0]), rec.valid, low=True),
         unit=unit,
     )
 
@@ -89,13 +101,17 @@ def _evidence_text(step: Step, ev: Evidence, floor: float) -> str:
     f = step.fit
     gain = step.hold_mse_before - f.hold_mse
     p = f.candidate.report(f.model, f.theta, ev)
-    base = (f"held-out error {format_quantity(_rms(step.hold_mse_before), ev.unit)} -> "
-            f"{format_quantity(_rms(f.hold_mse), ev.unit)} "
-            f"({gain / max(step.hold_mse_before, 1e-300):.0%} of the MSE; noise floor "
-            f"{format_quantity(floor, ev.unit)})")
+    base = (
+        f"held-out error {format_quantity(_rms(step.hold_mse_before), ev.unit)} -> "
+        f"{format_quantity(_rms(f.hold_mse), ev.unit)} "
+        f"({gain / max(step.hold_mse_before, 1e-300):.0%} of the MSE; noise floor "
+        f"{format_quantity(floor, ev.unit)})"
+    )
     runner = max(step.runner_up_gain, 0.0)
-    return (f"{f.candidate.explain(p, ev)}; {base}; runner-up explains "
-            f"{runner / max(gain, 1e-300):.0%} as much")
+    return (
+        f"{f.candidate.explain(p, ev)}; {base}; runner-up explains "
+        f"{runner / max(gain, 1e-300):.0%} as much"
+    )
 
 
 @dataclass
@@ -104,13 +120,18 @@ class Diagnoser:
 
     fraction: float = 0.6
     max_order: int = 40  # the order search stops early when held-out error stops falling
-    settings: SelectionSettings = SelectionSettings()
+    settings: SelectionSettings = field(default_factory=SelectionSettings)
     library: tuple[Candidate, ...] | None = None
     progress: Progress | None = None
     unit: str = "m"  # of the output: "m" (position) or "N" (force)
 
-    def fit(self, sim: Recording | None, real: Recording, model: ChainModel | None = None,
-            nominal_source: str = "") -> Diagnoser:
+    def fit(
+        self,
+        sim: Recording | None,
+        real: Recording,
+        model: ChainModel | None = None,
+        nominal_source: str = "",
+    ) -> Diagnoser:
         self.result_ = self._run(sim, real, model, nominal_source)
         return self
 
@@ -123,8 +144,9 @@ class Diagnoser:
         floor = max(est.rms, 1e-9 * max(float(np.std(rec.y[rec.valid])), 1e-300), 1e-15)
         return NoiseEstimate(floor, est.method, est.period_samples, est.n_used, est.band_hz)
 
-    def _nominal_from_sim(self, sim: Recording
-                          ) -> tuple[ChainModel, float, NoiseEstimate, list[str]]:
+    def _nominal_from_sim(
+        self, sim: Recording
+    ) -> tuple[ChainModel, float, NoiseEstimate, list[str]]:
         """Identify the nominal chain from the sim recording; return it with its held-out RMS
         on the sim and the sim's noise (measured from the data, not from the fit)."""
         self._tick("nominal: linear")
@@ -140,17 +162,30 @@ class Diagnoser:
         ev = _evidence(model, sim, e, noise.rms, y_model, self.unit)
         notes: list[str] = []
         library = tuple(c for c in make_library(ev) if c.nominal_block)
-        steps = select_effects(model, scorer, ev, library, noise.rms, self.settings,
-                               lambda n: self._tick(f"nominal: {n}"), joint_linear=True,
-                               beam=1)
+        steps = select_effects(
+            model,
+            scorer,
+            ev,
+            library,
+            noise.rms,
+            self.settings,
+            lambda n: self._tick(f"nominal: {n}"),
+            joint_linear=True,
+            beam=1,
+        )
         for st in steps:
             model = st.fit.model
             notes.append(st.fit.candidate.name)
         _, hold = scorer.mse(scorer.error(model))
         return model, _rms(hold), noise, notes
 
-    def _sim_check(self, sim: Recording | None, nominal: ChainModel, steps: list[Step],
-                   sim_noise: NoiseEstimate | None) -> int:
+    def _sim_check(
+        self,
+        sim: Recording | None,
+        nominal: ChainModel,
+        steps: list[Step],
+        sim_noise: NoiseEstimate | None,
+    ) -> int:
         """Index of the first step whose effect improves the *sim* recording as well (it
         repairs the nominal model's own misfit, not a sim/real difference); len(steps) if
         none.  Each effect's block, with its real-fitted parameters, is put alone on the
@@ -176,8 +211,9 @@ class Diagnoser:
             return len(steps)
         return len(steps)
 
-    def _run(self, sim: Recording | None, real: Recording, model: ChainModel | None,
-             nominal_source: str) -> DiagnosisResult:
+    def _run(
+        self, sim: Recording | None, real: Recording, model: ChainModel | None, nominal_source: str
+    ) -> DiagnosisResult:
         t_start = time.perf_counter()
         for rec in (sim, real):
             if rec is not None:
@@ -197,8 +233,10 @@ class Diagnoser:
             except IdentificationError as exc:
                 msg = f"cannot identify a nominal model from the sim recording: {exc}"
                 raise DiagnosisError(msg) from None
-            nominal_source = "identified from the sim recording: linear order " \
+            nominal_source = (
+                "identified from the sim recording: linear order "
                 f"{nominal.linear.a.size - 1}" + (f" + {', '.join(blocks)}" if blocks else "")
+            )
         else:
             nominal = model
             nominal_rmse = float("nan")
@@ -218,7 +256,8 @@ class Diagnoser:
                     f"{format_quantity(nominal_rmse, u)} RMS against the sim's measured noise "
                     f"{format_quantity(sim_noise.rms, u)} ({nominal_rmse / sim_noise.rms:.1f}x); "
                     f"effects that also improve the sim are treated as this misfit, not as "
-                    f"sim/real differences")
+                    f"sim/real differences"
+                )
         try:
             nominal = nominal.resampled(real.sample_time)
         except ModelError:
@@ -230,13 +269,21 @@ class Diagnoser:
         scorer = Scorer(real, fit_m, hold_m, 1.0)
         e0 = scorer.error(nominal)
         noise = self._noise(real, e0, burn)
-        if noise.method == "near_nyquist" and sim_noise is not None \
-                and 0.1 * noise.rms <= sim_noise.rms < noise.rms:
+        if (
+            noise.method == "near_nyquist"
+            and sim_noise is not None
+            and 0.1 * noise.rms <= sim_noise.rms < noise.rms
+        ):
             # the command excites the whole band (feedback of the noise), so the real error's
             # level near Nyquist is only an upper bound; the sim has the same sensor and, when
             # the nominal model fits it, a lower bound of that kind is the better estimate
-            noise = NoiseEstimate(sim_noise.rms, f"{sim_noise.method} (sim recording)",
-                                  sim_noise.period_samples, sim_noise.n_used, sim_noise.band_hz)
+            noise = NoiseEstimate(
+                sim_noise.rms,
+                f"{sim_noise.method} (sim recording)",
+                sim_noise.period_samples,
+                sim_noise.n_used,
+                sim_noise.band_hz,
+            )
         floor = noise.rms
         scorer.scale = floor
         y_model = real.y - e0
@@ -251,7 +298,8 @@ class Diagnoser:
             warnings.append(
                 f"{repaired.candidate.name} improves the sim recording as well: it repairs the "
                 f"nominal model's own misfit and is kept in the patched model, not reported as "
-                f"a sim/real difference")
+                f"a sim/real difference"
+            )
             base = repaired.model
             kept = steps[:bad]
             rest = tuple(c for c in library if c.name != repaired.candidate.name)
@@ -273,32 +321,71 @@ class Diagnoser:
             params = f.candidate.report(st.fit.model, f.theta, ev)
             sig = dict(zip(f.candidate.param_names, map(float, f.sigma), strict=False))
             units = f.candidate.param_units(ev)
-            effects.append(Effect(
-                f.candidate.name, conf, params, sig, units, _evidence_text(st, ev, floor),
-                FitSummary(_rms(st.fit_mse_before), _rms(f.fit_mse), _rms(st.hold_mse_before),
-                           _rms(f.hold_mse))))
-        patched = repaired_model if repaired_model is not None else \
-            (steps[-1].fit.model if steps else nominal)
+            effects.append(
+                Effect(
+                    f.candidate.name,
+                    conf,
+                    params,
+                    sig,
+                    units,
+                    _evidence_text(st, ev, floor),
+                    FitSummary(
+                        _rms(st.fit_mse_before),
+                        _rms(f.fit_mse),
+                        _rms(st.hold_mse_before),
+                        _rms(f.hold_mse),
+                    ),
+                )
+            )
+        patched = (
+            repaired_model
+            if repaired_model is not None
+            else (steps[-1].fit.model if steps else nominal)
+        )
         e1 = scorer.error(patched)
         fit1, hold1 = scorer.mse(e1)
         summary = FitSummary(_rms(fit0), _rms(fit1), _rms(hold0), _rms(hold1))
-        arrays = {"t": real.t, "u": real.u, "y": real.y, "valid": real.valid,
-                  "y_nominal": real.y - e0, "y_patched": real.y - e1, "e_before": e0,
-                  "e_after": e1, "x": x_act}
+        arrays = {
+            "t": real.t,
+            "u": real.u,
+            "y": real.y,
+            "valid": real.valid,
+            "y_nominal": real.y - e0,
+            "y_patched": real.y - e1,
+            "e_before": e0,
+            "e_after": e1,
+            "x": x_act,
+        }
         if not effects and hold0 < 1.5 * floor**2:
             locations = []
         return DiagnosisResult(
-            mismatch=bool(effects), noise_floor=floor, effects=tuple(effects),
-            locations=tuple(locations), nominal=nominal, patched=patched, summary=summary,
-            nominal_source=nominal_source or "given model", nominal_fit_rmse=nominal_rmse,
-            warnings=tuple(warnings), arrays=arrays, sample_time=real.sample_time,
+            mismatch=bool(effects),
+            noise_floor=floor,
+            effects=tuple(effects),
+            locations=tuple(locations),
+            nominal=nominal,
+            patched=patched,
+            summary=summary,
+            nominal_source=nominal_source or "given model",
+            nominal_fit_rmse=nominal_rmse,
+            warnings=tuple(warnings),
+            arrays=arrays,
+            sample_time=real.sample_time,
             split_time=float(split * real.sample_time),
-            elapsed_s=time.perf_counter() - t_start, unit=u, noise=noise, sim_noise=sim_noise,
+            elapsed_s=time.perf_counter() - t_start,
+            unit=u,
+            noise=noise,
+            sim_noise=sim_noise,
             nominal_misfit=misfit,
         )
 
 
-def diagnose(sim: Recording | None, real: Recording, model: ChainModel | None = None,
-             progress: Progress | None = None, **kwargs: object) -> DiagnosisResult:
+def diagnose(
+    sim: Recording | None,
+    real: Recording,
+    model: ChainModel | None = None,
+    progress: Progress | None = None,
+    **kwargs: object,
+) -> DiagnosisResult:
     """Diagnose ``real`` against the nominal model from ``sim`` (or ``model``)."""
     return Diagnoser(progress=progress, **kwargs).fit(sim, real, model).result_  # type: ignore[arg-type]

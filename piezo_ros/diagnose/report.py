@@ -3,6 +3,7 @@
 Report units follow the output: nm / um for a position [m], mN for a force [N]; they appear
 only here (plot axes, printed numbers); the JSON stays SI.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -66,8 +67,13 @@ def _plots(res: DiagnosisResult, out: Path) -> list[str]:
     for e, lab in ((e0, "before"), (e1, "after")):
         f, p = signal.welch(np.where(v, e, 0.0), fs=fs, nperseg=nper)
         a2.semilogy(f, np.sqrt(p), lw=0.8, label=lab)
-    a2.axhline(res.noise_floor * k / np.sqrt(fs / 2), color="grey", ls="--", lw=0.8,
-               label="noise floor (white level)")
+    a2.axhline(
+        res.noise_floor * k / np.sqrt(fs / 2),
+        color="grey",
+        ls="--",
+        lw=0.8,
+        label="noise floor (white level)",
+    )
     a2.set_xlabel("frequency [Hz]")
     a2.set_ylabel(f"error ASD [{eu}/sqrt(Hz)]")
     a2.set_title("Error spectrum")
@@ -98,8 +104,9 @@ def _fmt(v: float, unit: str) -> str:
     return format_quantity(v, unit)
 
 
-def write_report(res: DiagnosisResult, directory: str | Path,
-                 title: str = "piezo-diagnose") -> Path:
+def write_report(
+    res: DiagnosisResult, directory: str | Path, title: str = "piezo-diagnose"
+) -> Path:
     """Write ``report.md`` and the PNGs into ``directory``; return the markdown path."""
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
@@ -111,23 +118,31 @@ def write_report(res: DiagnosisResult, directory: str | Path,
         return format_quantity(v, u)
 
     lines = [f"# {title}", "", f"**Verdict:** {res.summary_text()}.", ""]
-    lines += ["| | fit span | held-out span |", "|---|---|---|",
-              f"| RMSE before | {q(s.rmse_before)} | {q(s.holdout_rmse_before)} |",
-              f"| RMSE after | {q(s.rmse_after)} | {q(s.holdout_rmse_after)} |",
-              f"| noise floor (from the data) | {q(res.noise_floor)} | |", ""]
+    lines += [
+        "| | fit span | held-out span |",
+        "|---|---|---|",
+        f"| RMSE before | {q(s.rmse_before)} | {q(s.holdout_rmse_before)} |",
+        f"| RMSE after | {q(s.rmse_after)} | {q(s.holdout_rmse_after)} |",
+        f"| noise floor (from the data) | {q(res.noise_floor)} | |",
+        "",
+    ]
     if res.noise is not None:
-        how = {"repetition": f"period-to-period differences (the command repeats every "
-                             f"{res.noise.period_samples} samples)",
-               "out_of_band": f"the error spectrum where the command has no excitation "
-                              f"({res.noise.band_hz[0]:.0f}-{res.noise.band_hz[1]:.0f} Hz)",
-               "near_nyquist": "the error spectrum near Nyquist (the command excites the "
-                               "whole band: an upper bound if the model misfits there)"}
+        how = {
+            "repetition": f"period-to-period differences (the command repeats every "
+            f"{res.noise.period_samples} samples)",
+            "out_of_band": f"the error spectrum where the command has no excitation "
+            f"({res.noise.band_hz[0]:.0f}-{res.noise.band_hz[1]:.0f} Hz)",
+            "near_nyquist": "the error spectrum near Nyquist (the command excites the "
+            "whole band: an upper bound if the model misfits there)",
+        }
         lines += [f"Noise floor measured from {how.get(res.noise.method, res.noise.method)}.", ""]
     lines += [f"Nominal model: {res.nominal_source}."]
     if np.isfinite(res.nominal_fit_rmse):
         sim_n = f" (sim noise {q(res.sim_noise.rms)})" if res.sim_noise is not None else ""
-        lines += [f"On the sim recording it leaves {q(res.nominal_fit_rmse)} RMS{sim_n}, a "
-                  f"misfit of {q(res.nominal_misfit)} beside the noise."]
+        lines += [
+            f"On the sim recording it leaves {q(res.nominal_fit_rmse)} RMS{sim_n}, a "
+            f"misfit of {q(res.nominal_misfit)} beside the noise."
+        ]
     lines += [""]
     for w in res.warnings:
         lines.append(f"> **warning:** {w}")
@@ -147,15 +162,25 @@ def write_report(res: DiagnosisResult, directory: str | Path,
                 sig_txt = _fmt(sig, unit) if sig is not None and np.isfinite(sig) else "-"
                 lines.append(f"| {k} | {_fmt(val, unit)} | {sig_txt} |")
             f = eff.fit
-            lines += ["", f"Held-out RMSE {q(f.holdout_rmse_before)} -> "
-                      f"{q(f.holdout_rmse_after)} (fit span {q(f.rmse_before)} -> "
-                      f"{q(f.rmse_after)}).", ""]
+            lines += [
+                "",
+                f"Held-out RMSE {q(f.holdout_rmse_before)} -> "
+                f"{q(f.holdout_rmse_after)} (fit span {q(f.rmse_before)} -> "
+                f"{q(f.rmse_after)}).",
+                "",
+            ]
     if res.locations:
-        lines += ["## Where the real data leaves the model", "",
-                  "| t start [s] | t end [s] | band [Hz] | what |", "|---|---|---|---|"]
+        lines += [
+            "## Where the real data leaves the model",
+            "",
+            "| t start [s] | t end [s] | band [Hz] | what |",
+            "|---|---|---|---|",
+        ]
         for loc in res.locations:
-            lines.append(f"| {loc.t_start:.3f} | {loc.t_end:.3f} | {loc.band_hz[0]:.0f}-"
-                         f"{loc.band_hz[1]:.0f} | {loc.description} |")
+            lines.append(
+                f"| {loc.t_start:.3f} | {loc.t_end:.3f} | {loc.band_hz[0]:.0f}-"
+                f"{loc.band_hz[1]:.0f} | {loc.description} |"
+            )
         lines.append("")
     lines += ["## Plots", ""] + [f"![{p}]({p})" for p in pngs] + [""]
     md = out / "report.md"

@@ -1,4 +1,5 @@
 """The diagnosis result: effects, locations, errors before/after, and the JSON of issue 6."""
+
 from __future__ import annotations
 
 import math
@@ -26,9 +27,12 @@ class FitSummary:
     holdout_rmse_after: float
 
     def to_json(self) -> dict[str, float]:
-        return {"rmse_before": self.rmse_before, "rmse_after": self.rmse_after,
-                "holdout_rmse_before": self.holdout_rmse_before,
-                "holdout_rmse_after": self.holdout_rmse_after}
+        return {
+            "rmse_before": self.rmse_before,
+            "rmse_after": self.rmse_after,
+            "holdout_rmse_before": self.holdout_rmse_before,
+            "holdout_rmse_after": self.holdout_rmse_after,
+        }
 
 
 @dataclass(frozen=True)
@@ -44,10 +48,15 @@ class Effect:
     fit: FitSummary
 
     def to_json(self) -> dict[str, Any]:
-        return {"name": self.name, "confidence": self.confidence,
-                "parameters": {k: _num(v) for k, v in self.parameters.items()},
-                "uncertainties": {k: _num(v) for k, v in self.uncertainties.items()},
-                "units": dict(self.units), "evidence": self.evidence, "fit": self.fit.to_json()}
+        return {
+            "name": self.name,
+            "confidence": self.confidence,
+            "parameters": {k: _num(v) for k, v in self.parameters.items()},
+            "uncertainties": {k: _num(v) for k, v in self.uncertainties.items()},
+            "units": dict(self.units),
+            "evidence": self.evidence,
+            "fit": self.fit.to_json(),
+        }
 
 
 def _num(v: float) -> float | None:
@@ -91,12 +100,15 @@ class DiagnosisResult:
             "summary": self.summary.to_json(),
             "unit": self.unit,
             "noise": self.noise.to_json() if self.noise is not None else None,
-            "nominal": {"source": self.nominal_source,
-                        "sim_holdout_rmse": _num(self.nominal_fit_rmse),
-                        "sim_noise_rms": self.sim_noise.rms if self.sim_noise else None,
-                        "sim_misfit_rms": _num(self.nominal_misfit),
-                        "sim_misfit_over_noise": _num(self.nominal_misfit / self.sim_noise.rms)
-                        if self.sim_noise else None},
+            "nominal": {
+                "source": self.nominal_source,
+                "sim_holdout_rmse": _num(self.nominal_fit_rmse),
+                "sim_noise_rms": self.sim_noise.rms if self.sim_noise else None,
+                "sim_misfit_rms": _num(self.nominal_misfit),
+                "sim_misfit_over_noise": _num(self.nominal_misfit / self.sim_noise.rms)
+                if self.sim_noise
+                else None,
+            },
             "sample_time": self.sample_time,
             "split_time": self.split_time,
             "warnings": list(self.warnings),

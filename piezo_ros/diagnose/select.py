@@ -4,6 +4,7 @@ Scoring is the free-run simulation error on samples the fit did not see.  A cand
 accepted only when its held-out gain is significant against the noise floor; nothing
 significant means no effect.  Parameter uncertainties come from the Jacobian at the optimum.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -104,8 +105,9 @@ def fit_candidate(
     costs = [float(np.sum(resid(s) ** 2)) for s in starts]
     extra = getattr(cand, "extra_starts", None)
     if extra is not None:
-        more = np.clip(np.atleast_2d(extra(starts, np.asarray(costs))), lo + 1e-6 * span,
-                       hi - 1e-6 * span).reshape(-1, starts.shape[1])
+        more = np.clip(
+            np.atleast_2d(extra(starts, np.asarray(costs))), lo + 1e-6 * span, hi - 1e-6 * span
+        ).reshape(-1, starts.shape[1])
         if more.size:
             costs += [float(np.sum(resid(s) ** 2)) for s in more]
             starts = np.vstack([starts, more])
@@ -113,8 +115,14 @@ def fit_candidate(
     best = None
     for i in order:
         try:
-            sol = optimize.least_squares(resid, starts[i], bounds=(lo, hi), x_scale="jac",
-                                         method="trf", max_nfev=settings.max_nfev * starts.shape[1])
+            sol = optimize.least_squares(
+                resid,
+                starts[i],
+                bounds=(lo, hi),
+                x_scale="jac",
+                method="trf",
+                max_nfev=settings.max_nfev * starts.shape[1],
+            )
         except (ValueError, np.linalg.LinAlgError):
             continue
         if best is None or sol.cost < best.cost:
@@ -130,8 +138,9 @@ def fit_candidate(
     return CandidateFit(cand, theta, sigma, model, fit_mse, hold_mse, e)
 
 
-def refit_with_linear(fit: CandidateFit, base: ChainModel, scorer: Scorer, ev: Evidence,
-                      settings: SelectionSettings) -> CandidateFit:
+def refit_with_linear(
+    fit: CandidateFit, base: ChainModel, scorer: Scorer, ev: Evidence, settings: SelectionSettings
+) -> CandidateFit:
     """Refine the candidate's parameters jointly with the linear coefficients (nominal stage).
 
     Why: a linear model fitted to data with, say, hysteresis is distorted, and the block alone
@@ -163,11 +172,15 @@ def refit_with_linear(fit: CandidateFit, base: ChainModel, scorer: Scorer, ev: E
     lo = np.concatenate([np.full(theta0.size - pc, -np.inf), lo_c])
     hi = np.concatenate([np.full(theta0.size - pc, np.inf), hi_c])
     with np.errstate(invalid="ignore"):
-        theta0 = np.clip(theta0, np.where(np.isfinite(lo), lo + 1e-9 * np.abs(lo), lo),
-                         np.where(np.isfinite(hi), hi - 1e-9 * np.abs(hi), hi))
+        theta0 = np.clip(
+            theta0,
+            np.where(np.isfinite(lo), lo + 1e-9 * np.abs(lo), lo),
+            np.where(np.isfinite(hi), hi - 1e-9 * np.abs(hi), hi),
+        )
     try:
-        sol = optimize.least_squares(resid, theta0, bounds=(lo, hi), x_scale="jac",
-                                     method="trf", max_nfev=5 * theta0.size)
+        sol = optimize.least_squares(
+            resid, theta0, bounds=(lo, hi), x_scale="jac", method="trf", max_nfev=5 * theta0.size
+        )
     except (ValueError, np.linalg.LinAlgError):
         return fit
     model = build(sol.x)
@@ -181,8 +194,9 @@ def refit_with_linear(fit: CandidateFit, base: ChainModel, scorer: Scorer, ev: E
     return CandidateFit(cand, sol.x[-pc:], sigma, model, fit_mse, hold_mse, e)
 
 
-def _numerator_fit(lin: DiscreteLinear, w: np.ndarray, y: np.ndarray, idx: np.ndarray
-                   ) -> DiscreteLinear | None:
+def _numerator_fit(
+    lin: DiscreteLinear, w: np.ndarray, y: np.ndarray, idx: np.ndarray
+) -> DiscreteLinear | None:
     """Numerators B_j for fixed poles A: y = sum_j B_j(q)/A(q) w_j is linear in B (an
     output-error fit, unbiased by measurement noise, unlike ARX), one least-squares solve."""
     nb = lin.b.shape[1] - 1
@@ -209,8 +223,9 @@ def _numerator_fit(lin: DiscreteLinear, w: np.ndarray, y: np.ndarray, idx: np.nd
     return DiscreteLinear(b, lin.a, lin.sample_time)
 
 
-def fit_hammerstein(cand: Candidate, base: ChainModel, scorer: Scorer, ev: Evidence,
-                    settings: SelectionSettings) -> CandidateFit:
+def fit_hammerstein(
+    cand: Candidate, base: ChainModel, scorer: Scorer, ev: Evidence, settings: SelectionSettings
+) -> CandidateFit:
     """An input-side block fitted *with* the linear part (nominal stage, Hammerstein).
 
     Why: the linear model identified on data with, say, hysteresis has absorbed part of the
@@ -295,8 +310,13 @@ class Step:
     all_fits: list[CandidateFit]
 
 
-def fit_joint(fits: Sequence[CandidateFit], base: ChainModel, scorer: Scorer, ev: Evidence,
-              settings: SelectionSettings) -> list[CandidateFit]:
+def fit_joint(
+    fits: Sequence[CandidateFit],
+    base: ChainModel,
+    scorer: Scorer,
+    ev: Evidence,
+    settings: SelectionSettings,
+) -> list[CandidateFit]:
     """Refine the parameters of several blocks together (pairs: the first was fitted alone).
 
     Why: the first block of a pair was fitted while the second effect was still in the error,
@@ -324,11 +344,18 @@ def fit_joint(fits: Sequence[CandidateFit], base: ChainModel, scorer: Scorer, ev
             r = (y - build(theta).simulate(u))[fit_idx] / scorer.scale
         return np.where(np.isfinite(r), np.clip(r, -1e6, 1e6), 1e6)
 
-    theta0 = np.clip(np.concatenate([f.theta for f in fits]), lo + 1e-9 * (hi - lo),
-                     hi - 1e-9 * (hi - lo))
+    theta0 = np.clip(
+        np.concatenate([f.theta for f in fits]), lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo)
+    )
     try:
-        sol = optimize.least_squares(resid, theta0, bounds=(lo, hi), x_scale="jac",
-                                     method="trf", max_nfev=settings.max_nfev * theta0.size)
+        sol = optimize.least_squares(
+            resid,
+            theta0,
+            bounds=(lo, hi),
+            x_scale="jac",
+            method="trf",
+            max_nfev=settings.max_nfev * theta0.size,
+        )
     except (ValueError, np.linalg.LinAlgError):
         return list(fits)
     model = build(sol.x)
@@ -341,16 +368,25 @@ def fit_joint(fits: Sequence[CandidateFit], base: ChainModel, scorer: Scorer, ev
     for k, c in enumerate(cands):
         th = sol.x[cuts[k] : cuts[k + 1]]
         if k < len(cands) - 1:
-            out.append(CandidateFit(c, th, sig[cuts[k] : cuts[k + 1]], fits[k].model,
-                                    fits[k].fit_mse, fits[k].hold_mse, fits[k].error))
+            out.append(
+                CandidateFit(
+                    c,
+                    th,
+                    sig[cuts[k] : cuts[k + 1]],
+                    fits[k].model,
+                    fits[k].fit_mse,
+                    fits[k].hold_mse,
+                    fits[k].error,
+                )
+            )
         else:
-            out.append(CandidateFit(c, th, sig[cuts[k] : cuts[k + 1]], model, fit_mse, hold_mse,
-                                    e))
+            out.append(CandidateFit(c, th, sig[cuts[k] : cuts[k + 1]], model, fit_mse, hold_mse, e))
     return out
 
 
-def _significant(gain: float, hold_before: float, f2: float, settings: SelectionSettings,
-                 excess0: float | None) -> bool:
+def _significant(
+    gain: float, hold_before: float, f2: float, settings: SelectionSettings, excess0: float | None
+) -> bool:
     ok = gain > settings.accept_abs * f2 and gain > settings.accept_rel * max(hold_before - f2, 0.0)
     if excess0 is not None:
         ok = ok and gain > settings.second_rel_initial * excess0
@@ -358,9 +394,15 @@ def _significant(gain: float, hold_before: float, f2: float, settings: Selection
 
 
 def select_effects(
-    base: ChainModel, scorer: Scorer, ev: Evidence, library: Sequence[Candidate], floor: float,
-    settings: SelectionSettings, progress: Callable[[str], None] | None = None,
-    joint_linear: bool = False, beam: int = 2,
+    base: ChainModel,
+    scorer: Scorer,
+    ev: Evidence,
+    library: Sequence[Candidate],
+    floor: float,
+    settings: SelectionSettings,
+    progress: Callable[[str], None] | None = None,
+    joint_linear: bool = False,
+    beam: int = 2,
 ) -> list[Step]:
     """Forward selection with a small beam: the best penalised held-out single effect, and a
     second effect tried after each of the ``beam`` best singles, the pair refitted jointly.
@@ -390,8 +432,11 @@ def select_effects(
     fits1 = sorted(fit_all(base, library), key=score)
     if not fits1:
         return []
-    ok1 = [f for f in fits1 if _significant(hold0 - f.hold_mse, hold0, f2, settings, None)
-           and f.fit_mse < fit0]
+    ok1 = [
+        f
+        for f in fits1
+        if _significant(hold0 - f.hold_mse, hold0, f2, settings, None) and f.fit_mse < fit0
+    ]
     if ok1:
         best1 = ok1[0]
         runner1 = hold0 - fits1[1].hold_mse if len(fits1) > 1 else 0.0
@@ -417,15 +462,16 @@ def select_effects(
         rest = [c for c in library if c.name != first.candidate.name]
         fits2 = sorted(fit_all(first.model, rest), key=score)
         for second in fits2[:2]:
-            if not (first.hold_mse - second.hold_mse > settings.accept_abs * f2
-                    and second.fit_mse < first.fit_mse):
+            if not (
+                first.hold_mse - second.hold_mse > settings.accept_abs * f2
+                and second.fit_mse < first.fit_mse
+            ):
                 continue
             a, b = fit_joint([first, second], base, scorer, ev, settings)
             if b.hold_mse > second.hold_mse:
                 a, b = first, second
             # significance of the pair after the joint refit, against the first alone
-            if not _significant(first.hold_mse - b.hold_mse, first.hold_mse, f2, settings,
-                                excess0):
+            if not _significant(first.hold_mse - b.hold_mse, first.hold_mse, f2, settings, excess0):
                 continue
             sc = score(b) + settings.penalty_per_param * f2 * len(a.theta)
             if sc < best_pair_score:
@@ -433,8 +479,10 @@ def select_effects(
                 runner2 = first.hold_mse - others[0].hold_mse if others else 0.0
                 r1 = hold0 - next((f.hold_mse for f in fits1 if f is not first), hold0)
                 best_pair_score = sc
-                best_pair = [Step(a, fit0, hold0, r1, fits1),
-                             Step(b, first.fit_mse, first.hold_mse, runner2, fits2)]
+                best_pair = [
+                    Step(a, fit0, hold0, r1, fits1),
+                    Step(b, first.fit_mse, first.hold_mse, runner2, fits2),
+                ]
             break  # the best second of this branch only (the runner-up is only a fallback)
     if best_pair is None:
         return single

@@ -14,6 +14,7 @@ Identification: A Frequency Domain Approach"):
 
 Arrays follow the data files: time series (samples, channel, realisation, period).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -30,9 +31,9 @@ __all__ = [
     "frf_mimo",
     "miso_error",
     "miso_response",
+    "period_noise_std",
     "periodic_predict",
     "periodic_spectra",
-    "period_noise_std",
     "select_order",
 ]
 
@@ -60,8 +61,14 @@ class PeriodicSpectra:
 
     def select(self, realisations: np.ndarray | slice) -> PeriodicSpectra:
         """The same lines for a subset of the realisations."""
-        return PeriodicSpectra(self.u[:, :, realisations], self.y[:, :, realisations],
-                               self.lines, self.period, self.sample_time, self.noise_var)
+        return PeriodicSpectra(
+            self.u[:, :, realisations],
+            self.y[:, :, realisations],
+            self.lines,
+            self.period,
+            self.sample_time,
+            self.noise_var,
+        )
 
 
 def excited_lines(u: np.ndarray, rel: float = 1e-3) -> np.ndarray:
@@ -78,8 +85,9 @@ def excited_lines(u: np.ndarray, rel: float = 1e-3) -> np.ndarray:
     return np.flatnonzero(hit)
 
 
-def periodic_spectra(u: np.ndarray, y: np.ndarray, sample_time: float,
-                     lines: np.ndarray | None = None) -> PeriodicSpectra:
+def periodic_spectra(
+    u: np.ndarray, y: np.ndarray, sample_time: float, lines: np.ndarray | None = None
+) -> PeriodicSpectra:
     """Spectra of periodic data ``u`` (N, n_in, R, P), ``y`` (N, n_out, R, P) or (N, R, P).
 
     The periods of one realisation are averaged; the noise variance of that mean is
@@ -87,7 +95,7 @@ def periodic_spectra(u: np.ndarray, y: np.ndarray, sample_time: float,
     """
     if y.ndim == 3:
         y = y[:, None]
-    n, _, r, p = u.shape
+    n, _, _r, p = u.shape
     uf = np.fft.rfft(u, axis=0)
     yf = np.fft.rfft(y, axis=0)
     if lines is None:
@@ -201,8 +209,9 @@ def miso_error(b: np.ndarray, a: np.ndarray, sp: PeriodicSpectra, out: int = 0) 
     return _time_rms(e, sp.period, sp.u.shape[2])
 
 
-def fit_miso(sp: PeriodicSpectra, order: int, out: int = 0, sk_iter: int = 4,
-             gn_iter: int = 8) -> FrequencyFit:
+def fit_miso(
+    sp: PeriodicSpectra, order: int, out: int = 0, sk_iter: int = 4, gn_iter: int = 8
+) -> FrequencyFit:
     """Common-denominator MISO model of ``order`` for output ``out`` (strictly proper).
 
     Sanathanan-Koerner: minimise sum |A Y - sum_j B_j U_j|^2 / |A_prev|^2 (linear least
@@ -265,8 +274,9 @@ def _reflect(a: np.ndarray) -> np.ndarray:
     return np.real(np.poly(roots))
 
 
-def _refine_output_error(a: np.ndarray, b: np.ndarray, sp: PeriodicSpectra, out: int,
-                         n_iter: int) -> tuple[np.ndarray, np.ndarray]:
+def _refine_output_error(
+    a: np.ndarray, b: np.ndarray, sp: PeriodicSpectra, out: int, n_iter: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Levenberg-Marquardt on the periodic output error (analytic Jacobian)."""
     zi = sp.z_inv
     n_in, nb1 = b.shape
@@ -347,9 +357,15 @@ class OrderSearch:
         return min(o for o, e in self.tried.items() if e <= limit)
 
 
-def select_order(fit_sp: PeriodicSpectra, hold_sp: PeriodicSpectra, orders: list[int],
-                 out: int = 0, tolerance: float = 0.03, patience: int = 3, floor: float = 0.0
-                 ) -> tuple[FrequencyFit, dict[int, float]]:
+def select_order(
+    fit_sp: PeriodicSpectra,
+    hold_sp: PeriodicSpectra,
+    orders: list[int],
+    out: int = 0,
+    tolerance: float = 0.03,
+    patience: int = 3,
+    floor: float = 0.0,
+) -> tuple[FrequencyFit, dict[int, float]]:
     """Fit each order on ``fit_sp``; choose by the periodic simulation error on ``hold_sp``.
 
     Stops after ``patience`` orders without a relative improvement of ``tolerance``, or at the
