@@ -10,7 +10,7 @@ STAMP := $(VENV)/.piezo-deps-stamp
 # The colcon workspace's environment (PYTHONPATH, LD_LIBRARY_PATH, AMENT_PREFIX_PATH).
 ROS_ENV := source tools/env.sh &&
 
-.PHONY: setup venv build lint demo demo-stage test bench bench-core bench-control bench-diagnose soak clean
+.PHONY: setup venv build lint demo demo-stage test bench bench-core bench-control bench-diagnose bench-graph soak clean
 
 setup: build
 
@@ -28,7 +28,7 @@ build: $(STAMP)
 	@echo "colcon build: piezo_msgs and piezo_ros installed in install/"
 
 demo: setup
-	$(ROS_ENV) python -m piezo_ros.demo
+	$(ROS_ENV) python -m piezo_ros.demo            # composed; --processes: one process per node
 
 demo-stage: setup
 	$(ROS_ENV) python -m piezo_ros.demo_stage
@@ -39,13 +39,15 @@ lint: setup
 test: setup lint
 	$(ROS_ENV) python tools/run_tests.py
 
-bench: setup bench-core bench-control bench-diagnose
+bench: setup bench-core bench-control bench-diagnose bench-graph
 bench-core: setup
 	$(ROS_ENV) python -m piezo_ros.bench.core
 bench-control: setup
 	$(ROS_ENV) python -m piezo_ros.bench.control
 bench-diagnose: setup
 	$(ROS_ENV) python -m piezo_ros.bench.diagnose
+bench-graph: setup
+	$(ROS_ENV) python -m piezo_ros.bench.graph
 soak: setup
 	$(ROS_ENV) python -m piezo_ros.bench.soak
 

@@ -9,7 +9,9 @@ parameters:                     # given to every node (after its params file)
 nodes:
   - executable: plant_node
     params_file: plant_params.yaml
-    parameters: {frame_id: gripper, joint_name: tip, seed: 1,
+    # lockstep_timeout: a lock-step graph waits for every command (a timeout would hold a
+    # command at a wall-clock moment, different on every run); 10 s still reports a lost node
+    parameters: {frame_id: gripper, joint_name: tip, seed: 1, lockstep_timeout: 10.0,
                  wait_for_topics: "reference,joint_states_sync,force,force_estimate"}
     required: true
   - executable: controller_node
@@ -18,6 +20,7 @@ nodes:
     # samples, so plant -> observer -> supervisor -> controller -> plant is one lock-step chain
     remappings: {joint_states: joint_states_sync}
     parameters:
+      sync_inputs: true         # each sample waits for its set-points and force estimate
       algorithm: dsmc
       # Table 11.2: lambda_P = 4000, lambda_I = 1; reaching s(k+1) = 0 as (11.4); ks = 0 (the
       # boundary layer eps = 7000 of the book's units makes sat() linear and tiny here)

@@ -5,6 +5,7 @@
     plant: ch11_gripper          # free-motion model, tip stiffness 1/s_p and sensor sigma come from it
     tip_stiffness: 0.0           # [N/m] 1/s_p of (10.42); 0 = the plant's contact.tip_stiffness
     inverse_dynamics: true       # full G^-1 of (10.42) from the plant's slowest complex pole pair
+    pair_timeout: 0.0            # [s] 0 = a sample waits for the force reading of its stamp; > 0: wall time to wait
     force_sensor: true           # false = model-based estimate only
     sensor_std: 0.0              # [N] 1-sigma sensor noise; 0 = the plant's (book: 3 sigma 1.501 mN)
     model_std: 0.003             # [N] 1-sigma error of the model estimate (hysteresis, creep)

@@ -20,10 +20,14 @@
     home_timeout: 0.5            # [s]
     lead_samples: 1              # set-points stamped up to this many samples ahead
     relay_topic: ""              # e.g. joint_states_sync: relay each sample after its set-points
-    pair_timeout: 0.02           # [s] wall time to wait for the force of a sample
+    pair_timeout: 0.0            # [s] 0 = each sample steps with the force of its stamp; > 0: wall time to wait for it
     force_source: force_estimate # force_estimate | force
     liveness_timeout: 1.0        # [s] wall time without plant/controller/observer messages -> abort
     status_rate: 50.0            # [Hz] grasp_status rate besides every phase change
     recover_window: 0.5          # [s] wall time listening at start to reconstruct the phase
     recover_timeout: 15.0        # [s] wall, from the first sample: stop waiting for controller + observer
     auto_grasp: ""               # "" | switching | monitoring
+    auto_grasp_time: -1.0        # [s] sample time the auto grasp starts at; < 0 = the first sample
+    grasp_sequence: ""           # e.g. "switching, monitoring": one after the other, by sample time
+    grasp_gap: 0.2               # [s] sample time at rest between the grasps of grasp_sequence
+    grasp_schedule: ""           # e.g. "0.1: switching, 6.0: monitoring": grasps at sample times

@@ -153,6 +153,23 @@ def run_module(args: list[str], timeout: float, what: str) -> subprocess.Complet
     return subprocess.CompletedProcess(proc.args, proc.returncode, out, "")
 
 
+def probe_qos() -> Any:
+    """QoS of a test's reader that must see every sample: reliable and KEEP_ALL.
+
+    The graph's readers keep the last 5000 samples (SAMPLE_QOS): a reliable writer only repairs
+    what the reader did not receive, while a reader that *takes* slower than the samples come
+    (a Python test node on a loaded machine, at 2 kHz) overwrites its own oldest unread ones.
+    KEEP_ALL keeps them until the test has taken them.
+    """
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_ALL,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+
+
 def status_values(msg: Any) -> dict[str, str]:
     """KeyValues of the first DiagnosticStatus of a DiagnosticArray."""
     return {kv.key: kv.value for kv in msg.status[0].values}

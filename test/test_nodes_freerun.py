@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nodes_support import Harness, harness, node_process, status_values
+from nodes_support import Harness, harness, node_process, probe_qos, status_values
 
 pytestmark = pytest.mark.ros
 
@@ -63,7 +63,8 @@ def run(tmp_path_factory):
                     )
                     pub.publish(late)
 
-        h.node.create_subscription(JointState, "joint_states", on_sample, SAMPLE_QOS)
+        # KEEP_ALL: this node takes samples slower than 2 kHz on a loaded machine (probe_qos)
+        h.node.create_subscription(JointState, "joint_states", on_sample, probe_qos())
 
         def on_status(m: DiagnosticArray) -> None:
             v = status_values(m)

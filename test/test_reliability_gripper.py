@@ -54,7 +54,7 @@ def _bringup(tmp: Path) -> Path:
     # no recorder here (test_reliability_recorder.py); the plant's force goes through this test
     head, _, _ = text.partition("  - executable: recorder_node")
     head = head.replace(
-        "    parameters: {frame_id: gripper, joint_name: tip, seed: 1,\n"
+        "    parameters: {frame_id: gripper, joint_name: tip, seed: 1, lockstep_timeout: 10.0,\n"
         '                 wait_for_topics: "reference,joint_states_sync,force,force_estimate"}',
         "    parameters: {frame_id: gripper, joint_name: tip, seed: 1, "
         'wait_for_topics: "reference,joint_states_sync,force,force_estimate", '

@@ -1,6 +1,14 @@
-"""make bench-graph (free-running part): the controllers with one sample of computational latency.
+"""make bench-graph: the node graph composed and in processes, and the controllers with latency.
 
-    python -m piezo_ros.bench.graph [--out bench_output/graph.json] [--quick]
+    python -m piezo_ros.bench.graph [--out bench_output/graph.json] [--quick] [--no-nodes]
+
+Graph part: the gripper demo graph (short run, both schemes, lock-step 2 kHz) run in the same
+process twice, composed (one container process) and one process per node; written are
+``realtime_factor_composed`` / ``realtime_factor_processes`` (simulated over wall time while the
+graph runs, from the plant's status), ``composed_over_processes`` and ``bags_identical`` (the
+two bags' sample data bit for bit on the samples both hold).
+
+Free-running part:
 
 A free-running plant (and hardware) applies the command computed from sample k from sample k + 1
 on.  Each case runs every controller twice on the physics core's Plant (hysteresis and sensor
@@ -261,6 +269,46 @@ def case_rows(case: FreerunCase) -> list[dict[str, Any]]:
     return rows
 
 
+def bags_identical(bag_a: Path, ns_a: str, bag_b: Path, ns_b: str) -> bool:
+    """Position, applied command, force and set-point of every sample both bags hold are
+    bit-identical (NaN equal to NaN), and they share at least 90 % of the shorter bag."""
+    from piezo_ros.demo.analysis import load_record
+
+    a, b = load_record(bag_a, ns_a), load_record(bag_b, ns_b)
+    common, ia, ib = np.intersect1d(a.t, b.t, return_indices=True)
+    if common.size < 0.9 * min(a.t.size, b.t.size):
+        return False
+    fields = ("position", "command", "force", "position_target")
+    same = all(np.array_equal(getattr(a, f)[ia], getattr(b, f)[ib], equal_nan=True) for f in fields)
+    return bool(same and list(a.phase[ia]) == list(b.phase[ib]))
+
+
+def run_graph_modes() -> dict[str, Any]:
+    """The demo graph composed and in processes, one after the other (same machine load)."""
+    import os
+    import tempfile
+
+    from piezo_ros.demo.run import run_demo
+
+    out: dict[str, Any] = {}
+    bags = []
+    with tempfile.TemporaryDirectory(prefix="bench-graph-") as tmp:
+        for mode, composed in (("composed", True), ("processes", False)):
+            ns = f"bench_graph_{mode}_{os.getpid()}"
+            summary = run_demo(
+                Path(tmp) / mode, short=True, echo=False, namespace=ns, composed=composed
+            )
+            out[f"realtime_factor_{mode}"] = summary["realtime_factor"]
+            out[f"wall_time_s_{mode}"] = summary["wall_time_s"]
+            bags.append((Path(summary["bag"]), ns))
+            print(f"{mode}: {summary['realtime_factor']:.3f} x real time", flush=True)
+        out["composed_over_processes"] = (
+            out["realtime_factor_composed"] / out["realtime_factor_processes"]
+        )
+        out["bags_identical"] = bags_identical(*bags[0], *bags[1])
+    return out
+
+
 def run_freerun(quick: bool = False) -> list[dict[str, Any]]:
     """Every case (``quick``: the unsealed ch4 case and the sealed ones only)."""
     cases = [c for c in CASES if c.sealed or c.name == "ch4_sine_1hz"] if quick else CASES
@@ -293,8 +341,12 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m piezo_ros.bench.graph", description=__doc__.split("\n")[0]
     )
     parser.add_argument("--out", default="bench_output/graph.json")
-    parser.add_argument("--quick", action="store_true", help="fewer cases")
+    parser.add_argument("--quick", action="store_true", help="fewer free-running cases")
+    parser.add_argument(
+        "--no-nodes", action="store_true", help="free-running part only (no node graph)"
+    )
     args = parser.parse_args(argv)
+    graph = {} if args.no_nodes else run_graph_modes()
     rows = run_freerun(quick=args.quick)
     print_table(rows)
     out = Path(args.out)
@@ -305,10 +357,12 @@ def main(argv: list[str] | None = None) -> int:
             doc = json.loads(out.read_text(encoding="utf-8"))
         except json.JSONDecodeError:
             doc = {}
+    doc.update(graph)
     doc["freerun"] = rows
     out.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
     print(f"wrote {out}")
-    return 0 if all(r["stable"] for r in rows) else 1
+    ok = all(r["stable"] for r in rows) and graph.get("bags_identical", True)
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":

@@ -4,7 +4,8 @@
 (``ament_index_python.get_package_prefix`` + ``lib/piezo_ros/<exe>``) and runs it.
 ``piezo-ros launch <bringup.yaml>`` starts every node of a bringup file in its own process,
 with its parameters from config/; Ctrl-C (SIGINT) stops them all, and a node that exits on its
-own with a non-zero code is reported.  launch/*.launch.py reads the same bringup file.
+own with a non-zero code is reported; ``--composed`` runs them all in one container process
+(piezo_ros.nodes.container) instead.  launch/*.launch.py reads the same bringup file.
 """
 
 from __future__ import annotations
@@ -15,9 +16,11 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from piezo_ros.bringup import Bringup, NodeSpec, find_bringup, load_bringup
@@ -63,8 +66,25 @@ def _pump(proc: subprocess.Popen[bytes], label: str, out: Any) -> None:
         out.flush()
 
 
-def launch(bringup: Bringup, *, out: Any = None, stop_timeout: float = DEFAULT_STOP_TIMEOUT) -> int:
+def _start_composed(bringup: Bringup, tmp: str) -> tuple[NodeSpec, subprocess.Popen[bytes]]:
+    """The container running every node of ``bringup``, as one required process."""
+    from piezo_ros.nodes.composition import CONTAINER_NAME, start_container
+
+    popen = start_container(bringup.nodes, Path(tmp) / "bringup.yaml", stdout=subprocess.PIPE)
+    return NodeSpec("piezo_container", CONTAINER_NAME, required=True), popen
+
+
+def launch(
+    bringup: Bringup,
+    *,
+    out: Any = None,
+    stop_timeout: float = DEFAULT_STOP_TIMEOUT,
+    composed: bool = False,
+) -> int:
     """Start every node, wait; SIGINT/SIGTERM stops all.  Exit 0 iff nothing crashed.
+
+    ``composed``: every node in one container process (piezo_ros.nodes.container), which the
+    launcher watches and stops as it does a node process.
 
     A node that exits on its own is reported with its exit code; a ``required`` node's exit
     stops the whole graph.  The launcher's exit code is 1 if any node crashed (exited non-zero
@@ -82,9 +102,14 @@ def launch(bringup: Bringup, *, out: Any = None, stop_timeout: float = DEFAULT_S
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     crashed = False
+    tmp = tempfile.TemporaryDirectory(prefix="piezo-ros-launch-")
     try:
-        for spec in bringup.nodes:
-            popen = start_node(spec, stdout=subprocess.PIPE)
+        started = (
+            [_start_composed(bringup, tmp.name)]
+            if composed
+            else [(spec, start_node(spec, stdout=subprocess.PIPE)) for spec in bringup.nodes]
+        )
+        for spec, popen in started:
             label = spec.label
             cmd = popen.args if isinstance(popen.args, list) else [str(popen.args)]
             reader = threading.Thread(target=_pump, args=(popen, label, out), daemon=True)
@@ -127,6 +152,7 @@ def launch(bringup: Bringup, *, out: Any = None, stop_timeout: float = DEFAULT_S
             p.reader.join(timeout=1.0)
         for s, h in old.items():
             signal.signal(s, h)
+        tmp.cleanup()
     if stopping_by_signal:
         out.write("[launch] stopped by signal\n")
     out.flush()
@@ -178,9 +204,24 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "argv", nargs=argparse.REMAINDER, help="passed on, e.g. --ros-args -p mode:=lockstep"
     )
-    lau = sub.add_parser("launch", help="start every node of a bringup YAML, each its own process")
+    lau = sub.add_parser(
+        "launch", help="start every node of a bringup YAML, each its own process or composed"
+    )
     lau.add_argument(
         "bringup", help="bringup YAML (a path, or a name in config/, e.g. bringup_stage.yaml)"
+    )
+    mode = lau.add_mutually_exclusive_group()
+    mode.add_argument(
+        "--composed",
+        action="store_true",
+        help="every node in one process on one executor (the container; same nodes, topics "
+        "and parameters, faster)",
+    )
+    mode.add_argument(
+        "--processes",
+        action="store_false",
+        dest="composed",
+        help="one process per node (the default)",
     )
     lau.add_argument(
         "--stop-timeout",
@@ -213,12 +254,18 @@ def main(argv: Sequence[str] | None = None) -> int:
             if rest[:1] == ["--"]:
                 rest = rest[1:]
             return run_executable(path, rest, prefix)
-        bringup = load_bringup(find_bringup(args.bringup))
+        bringup_path = find_bringup(args.bringup)
+        bringup = load_bringup(bringup_path)
         if args.dry_run:
+            if args.composed:
+                from piezo_ros.nodes.composition import container_command
+
+                print(" ".join(container_command(bringup_path)))
+                return 0
             for spec in bringup.nodes:
                 print(" ".join(node_command(spec)))
             return 0
-        return launch(bringup, stop_timeout=args.stop_timeout)
+        return launch(bringup, stop_timeout=args.stop_timeout, composed=args.composed)
     except ConfigError as exc:
         print(f"piezo-ros: error: {exc}", file=sys.stderr)
         return 2

@@ -43,6 +43,16 @@ def build_parser() -> argparse.ArgumentParser:
         "--timeout", type=float, default=180.0, help="wall-time limit per grasp [s] (default 180)"
     )
     parser.add_argument("--namespace", default=NS, help=f"namespace of the graph (default {NS})")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument(
+        "--composed",
+        action="store_true",
+        default=True,
+        help="every node in one process on one executor (the default)",
+    )
+    mode.add_argument(
+        "--processes", action="store_false", dest="composed", help="one process per node"
+    )
     return parser
 
 
@@ -70,6 +80,7 @@ def main(argv: list[str] | None = None) -> int:
             bringup=args.bringup,
             timeout=args.timeout,
             namespace=args.namespace.strip("/") or NS,
+            composed=args.composed,
         )
     except KeyboardInterrupt:
         print("demo: interrupted; graph stopped", file=sys.stderr)

@@ -45,7 +45,9 @@ class GraspDriver:
         self.Grasp = Grasp
         self.client = self.node.create_client(Grasp, f"/{namespace}/grasp")
         self.status: Any = None  # the newest GraspStatus
+        self.phases: list[tuple[str, str]] = []  # (scheme, phase) at every change seen
         self.plant: dict[str, str] = {}  # the newest plant_status values
+        self.clock: list[tuple[float, float]] = []  # (wall [s], simulated t [s]) per plant_status
         self.status_msgs = {"grasp_status": 0, "plant_status": 0}
         self.requests = 0  # grasps accepted (keep_grasping)
         self.refused = 0
@@ -66,11 +68,35 @@ class GraspDriver:
     def _on_status(self, msg: Any) -> None:
         self.status_msgs["grasp_status"] += 1
         self.status = msg
+        seen = (str(msg.scheme), str(msg.phase))
+        if not self.phases or self.phases[-1] != seen:
+            self.phases.append(seen)
+
+    def finished(self, index: int, schemes: tuple[str, ...]) -> bool:
+        """Grasp ``index`` of a grasp_sequence came to rest (open or aborted), or a later one of
+        the sequence started (the rest between them may fall between two status messages)."""
+        scheme, started = schemes[index], False
+        for sch, phase in self.phases:
+            if sch == scheme and phase not in _RESTING:
+                started = True
+            elif started and (sch != scheme or phase in ("open", "aborted")):
+                return True
+        return False
 
     def _on_plant(self, msg: Any) -> None:
         self.status_msgs["plant_status"] += 1
         if msg.status:
             self.plant = {kv.key: kv.value for kv in msg.status[0].values}
+            if self.plant.get("sample", "0") != "0":
+                self.clock.append((time.monotonic(), float(self.plant.get("t", "nan"))))
+
+    def realtime_factor(self) -> float:
+        """Simulated over wall time between the first and the last plant_status of the run
+        (NaN with fewer than two): the graph's speed, start-up and shut-down left out."""
+        if len(self.clock) < 2:
+            return float("nan")
+        (w0, t0), (w1, t1) = self.clock[0], self.clock[-1]
+        return (t1 - t0) / (w1 - w0) if w1 > w0 else float("nan")
 
     def spin(self, seconds: float) -> None:
         """Process callbacks for ``seconds`` of wall time."""

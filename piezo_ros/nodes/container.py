@@ -8,7 +8,8 @@ executor and spins it.  Nodes, topics and parameters stay as they are; messages 
 nodes of the process stay in the process (intra-process delivery of the RMW), which is what
 makes the composed graph faster than one process per node.
 
-    python -m piezo_ros.nodes.container BRINGUP.yaml
+    python -m piezo_ros.nodes.container BRINGUP.yaml      (or: piezo_container BRINGUP.yaml)
+    piezo-ros launch --composed BRINGUP.yaml             (the launcher starts this)
 
 Stops on SIGINT/SIGTERM, or when a node marked ``required`` is done (``node.done``, e.g. the
 plant after ``max_samples``), as ``piezo-ros launch`` stops when a required process exits.

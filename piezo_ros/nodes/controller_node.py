@@ -9,6 +9,11 @@ and, in force mode, ``force_estimate`` (geometry_msgs/WrenchStamped).  Publishes
 command and measurement).  A wall-clock watchdog holds a safe command and reports when no
 measurement arrives for ``watchdog_periods`` sample periods (at least
 ``watchdog_min_timeout``); NaN/inf and out-of-order inputs are rejected with a logged error.
+``latency_steps`` designs the law for a plant that applies each command that many samples late
+(a free-running plant or a DAQ: the plant's ``latency_steps``), and a divergence guard
+(``guard_periods`` > 0, :mod:`piezo_ros.control.guard`) holds the safe command, reporting why,
+when the commands sit on the limits or the position leaves the travel; changing
+``guard_reset`` clears it.
 """
 
 from __future__ import annotations
@@ -43,6 +48,17 @@ _FORCE_ALGORITHMS = tuple(k.value for k in ControllerKind if k.value.startswith(
 _ALGORITHMS = tuple(k.value for k in ControllerKind if k.value not in _FORCE_ALGORITHMS)
 # A stamp this far behind the newest one is a restart of simulated time, not a late message.
 _TIME_RESET_NS = 1_000_000_000
+# a change of any of these rebuilds (and so clears) the divergence guard
+_GUARD_KEYS = frozenset(
+    {
+        "guard_periods",
+        "guard_limit_fraction",
+        "guard_travel_min",
+        "guard_travel_max",
+        "guard_reset",
+        "safe_command",
+    }
+)
 
 
 def parse_gains(text: str) -> dict[str, Any]:
@@ -132,6 +148,58 @@ PARAMS = (
         lo=0,
         hi=10**9,
     ),
+    ParamSpec(
+        "sync_inputs",
+        False,
+        "lock-step graphs: compute sample k only once the set-point for k + 1 and (when "
+        "force_estimate has a publisher) the force estimate stamped t_k have come, so the "
+        "command never depends on arrival order; a sample still waiting is computed when the "
+        "next one comes",
+        read_only=True,
+    ),
+    ParamSpec(
+        "latency_steps",
+        0,
+        "samples from a measurement to the tick its command is applied at (free-running: the "
+        "plant's latency_steps); the law is designed with it",
+        lo=0,
+        hi=1000,
+        read_only=True,
+    ),
+    ParamSpec(
+        "guard_periods",
+        0,
+        "divergence guard window [samples]: trips when the command sits at a limit for "
+        "guard_limit_fraction of it or the position stays outside the travel for all of it; "
+        "0 = off",
+        lo=0,
+        hi=10**9,
+    ),
+    ParamSpec(
+        "guard_limit_fraction",
+        0.5,
+        "share of the guard window at a command limit that counts as diverged",
+        lo=1.0e-6,
+        hi=1.0,
+    ),
+    ParamSpec(
+        "guard_travel_min",
+        0.0,
+        "lower end of the travel the guard watches (equal ends = from the model's static range)",
+        "m",
+        lo=-1.0,
+        hi=1.0,
+    ),
+    ParamSpec(
+        "guard_travel_max", 0.0, "upper end of the travel the guard watches", "m", lo=-1.0, hi=1.0
+    ),
+    ParamSpec(
+        "guard_reset",
+        0,
+        "change it (e.g. increment) to clear a tripped guard; control resumes bumplessly",
+        lo=0,
+        hi=2**62,
+    ),
     ParamSpec("reference_buffer", 20000, "set-points kept for stamp matching", lo=2, hi=10**7),
     ParamSpec(
         "position_limit",
@@ -215,7 +283,7 @@ class ControllerNode(ParameterizedNode):
         self._pub_state = self.create_publisher(ControllerState, "controller_state", SAMPLE_QOS)
         self.watched_subscription(JointState, "joint_states", self._on_measurement)
         self.watched_subscription(JointState, "reference", self._on_reference)
-        self.watched_subscription(WrenchStamped, "force_estimate", self._on_force)
+        self._sub_force = self.watched_subscription(WrenchStamped, "force_estimate", self._on_force)
         self._type_guard = TopicTypeGuard(
             self,
             {
@@ -242,7 +310,8 @@ class ControllerNode(ParameterizedNode):
 
     # ---------------------------------------------------------------- configuration
     def _configure(self, v: Mapping[str, Any]) -> None:
-        self._model, self._config_gains = self._load_model(v["config"], v["plant"])
+        model, self._config_gains = self._load_model(v["config"], v["plant"])
+        self._model = model.replace(latency_steps=v["latency_steps"])
         self._T = float(self._model.sample_time)
         self._period_ns = round(self._T * 1e9)
         self._y_last = math.nan
@@ -255,7 +324,12 @@ class ControllerNode(ParameterizedNode):
         self._pos_ctrl = self._build(v["algorithm"], v)
         self._force_ctrl: Any = None
         self._copy_values(v)
+        self._guard = self._make_guard(v)
+        self._guard_logged = False
 
+        self._sync = v["sync_inputs"]
+        self._deferred: JointState | None = None  # sync_inputs: the sample waiting for inputs
+        self._forces: deque[tuple[int, float]] = deque(maxlen=256)  # (stamp, force estimate)
         self._refs = ReferenceBuffer(v["reference_buffer"])
         self._t_last_ns: int | None = None
         self._last_meas_wall: float | None = None
@@ -304,12 +378,29 @@ class ControllerNode(ParameterizedNode):
         try:
             for kind in sorted(kinds):
                 self._build(kind, values)
+            self._make_guard(values)
         except ConfigError as exc:
             return str(exc)
         return None
 
     def _watchdog_period(self) -> float:
         return max(self._watchdog_timeout / 4.0, 1e-3)
+
+    def _make_guard(self, v: Mapping[str, Any]) -> Any:
+        """The divergence guard of the parameters (None when guard_periods = 0)."""
+        from piezo_ros.control.guard import DivergenceGuard, GuardParams
+
+        if v["guard_periods"] <= 0:
+            return None
+        kw = {
+            "periods": v["guard_periods"],
+            "limit_fraction": v["guard_limit_fraction"],
+            "safe_command": min(max(v["safe_command"], self._model.u_min), self._model.u_max),
+        }
+        lo, hi = v["guard_travel_min"], v["guard_travel_max"]
+        if lo == hi:
+            return DivergenceGuard(GuardParams.for_model(self._model, **kw))
+        return DivergenceGuard(GuardParams.from_model(self._model, lo, hi, **kw))
 
     def _copy_values(self, v: Mapping[str, Any]) -> None:
         """The plain settings, from the parameter values (start-up and every accepted set)."""
@@ -325,6 +416,12 @@ class ControllerNode(ParameterizedNode):
     def _apply(self, changed: set[str]) -> None:
         v = self.values()
         self._copy_values(v)
+        if changed & _GUARD_KEYS:
+            tripped = self._guard is not None and self._guard.tripped
+            self._guard = self._make_guard(v)  # new limits or a reset: cleared
+            if tripped:
+                self._needs_reseed = True  # resume from the safe command without a jump
+                self.get_logger().info("divergence guard cleared; control resumes")
         self._watchdog_timer.timer_period_ns = s_to_ns(self._watchdog_period())
         if changed & {"algorithm", f"gains.{v['algorithm']}"}:
             self._pos_ctrl = self._swap(self._build(v["algorithm"], v), self._y_last)
@@ -385,6 +482,7 @@ class ControllerNode(ParameterizedNode):
             self.get_logger().error(
                 f"reference rejected: out of order, {reason}", throttle_duration_sec=1.0
             )
+        self._try_deferred()
 
     def _adopt_held_command(self, msg: JointState) -> None:
         """First measurement: start from the command the plant holds (effort[0] [V])."""
@@ -412,8 +510,42 @@ class ControllerNode(ParameterizedNode):
     def _on_force(self, msg: WrenchStamped) -> None:
         f = msg.wrench.force.x
         self._f_last = float(f) if finite(f) else math.nan
+        if self._sync:
+            self._forces.append((stamp_to_ns(msg.header.stamp), self._f_last))
+            self._try_deferred()
+
+    def _force_at(self, t_ns: int) -> float:
+        """sync_inputs: the force estimate stamped t (else the newest before it)."""
+        for stamp, f in reversed(self._forces):
+            if stamp <= t_ns:
+                return f
+        return self._f_last
+
+    def _inputs_ready(self, t_ns: int) -> bool:
+        newest = self._refs.newest_stamp
+        if newest is None or newest < t_ns + self._period_ns:
+            return False  # r_next still in flight
+        if not self._forces and not self._sub_force.get_publisher_count():
+            return True  # no force estimate in the graph: position control only
+        return bool(self._forces) and self._forces[-1][0] >= t_ns
+
+    def _try_deferred(self) -> None:
+        m = self._deferred
+        if m is not None and self._inputs_ready(stamp_to_ns(m.header.stamp)):
+            self._deferred = None
+            self._handle_measurement(m)
 
     def _on_measurement(self, msg: JointState) -> None:
+        if not self._sync:
+            self._handle_measurement(msg)
+            return
+        if self._deferred is not None:  # its inputs never came: computed with what is here
+            prev, self._deferred = self._deferred, None
+            self._handle_measurement(prev)
+        self._deferred = msg
+        self._try_deferred()
+
+    def _handle_measurement(self, msg: JointState) -> None:
         now = time.monotonic()
         t_ns = stamp_to_ns(msg.header.stamp)
         if self._t_last_ns is not None and t_ns < self._t_last_ns - _TIME_RESET_NS:
@@ -436,10 +568,14 @@ class ControllerNode(ParameterizedNode):
         self._last_meas_wall = now
         y = msg.position[0] if len(msg.position) else math.nan
         y = float(y) if finite(y) else math.nan
+        if self._sync:
+            self._f_last = self._force_at(t_ns)
         if self._tripped:
             self._tripped = False
             self.get_logger().info("measurements resumed; control continues from the last command")
-            self._reseed_active(y)
+            if not (self._sync and self._watchdog_action == "hold_last"):
+                # lock-step with hold_last: nothing was sent meanwhile, the law goes on as it was
+                self._reseed_active(y)
         elif (self.samples == 0 or self._needs_reseed) and math.isfinite(y):
             if self.samples == 0:
                 self._adopt_held_command(msg)
@@ -475,6 +611,15 @@ class ControllerNode(ParameterizedNode):
                 )
             elif out.holding and len(self._refs) == 0:
                 status = "hold: no reference yet"
+        if self._guard is not None:
+            dec = self._guard.check(self.samples, u, y)
+            if dec.tripped:
+                u, status, stuck, out = dec.u, dec.reason, True, None  # state: holding, why
+                if not self._guard_logged:
+                    self._guard_logged = True
+                    self.get_logger().error(dec.reason)
+            else:
+                self._guard_logged = False
         if ctrl is not None and u != ctrl.u_last:
             self._needs_reseed = True  # the core resumes from what was really sent
         self._y_last = y

@@ -136,6 +136,17 @@ _TUNABLE = (
 )
 PARAMS = (
     ParamSpec(
+        "pair_timeout",
+        0.0,
+        "0 = each sample waits for the force reading of its own stamp (it is released without "
+        "one only when the next sample comes: the same estimate every run); > 0: also after "
+        "this long (wall time)",
+        "s",
+        lo=0.0,
+        hi=10.0,
+        read_only=True,
+    ),
+    ParamSpec(
         "plant",
         "ch11_gripper",
         "plant preset or YAML path: free-motion model, tip stiffness, sensor noise",
@@ -194,7 +205,7 @@ class ForceObserverNode(ParameterizedNode):
         # (stamp, x, header, force or None, wall time)
         self._pending: _Pending | None = None
         self._T_ns = s_to_ns(self._obs.params.sample_time)
-        self._pair_timeout = 0.02
+        self._pair_timeout = v["pair_timeout"]
         self._forces: deque[tuple[int, float]] = deque(maxlen=64)
         self._commands: deque[tuple[int, float]] = deque(maxlen=64)
         self._u = 0.0
@@ -255,7 +266,11 @@ class ForceObserverNode(ParameterizedNode):
         return self._u
 
     def _sensor_active(self) -> bool:
-        return self._obs.params.sensor_present and self._force_publishers > 0
+        """A sensor is configured and publishes: asked per sample (not from the periodic poll),
+        so the first samples of a run wait for their force like all the others."""
+        if not self._obs.params.sensor_present:
+            return False
+        return self._force_publishers > 0 or self._sub_force.get_publisher_count() > 0
 
     def _ready(self, p: _Pending) -> bool:
         """Sample p can be processed: its force is here (if a sensor publishes) and the command of
@@ -276,9 +291,11 @@ class ForceObserverNode(ParameterizedNode):
             self._process(p)
 
     def _flush_pending(self) -> None:
-        """A sample waits at most pair_timeout (wall) for its force and command (the plant may have
-        held the command after a lock-step timeout, or the sensor may be silent)."""
+        """pair_timeout > 0: a sample waits at most that long (wall) for its force and command
+        (a silent sensor in a free-running graph)."""
         p = self._pending
+        if self._pair_timeout <= 0:
+            return
         if p is not None and time.monotonic() - p.since >= self._pair_timeout:
             self._pending = None
             self._process(p)

@@ -9,8 +9,10 @@ sample it answers), publishes
 command for the sample it waits on (timing out and holding the last command, with a warning,
 when none arrives; a command that answers an earlier sample only updates the held value, so a
 late command never shifts the loop by a sample); in free-running mode a wall-clock timer
-advances it and the last command is held
-(zero-order hold), as real hardware does.
+advances it and each command is applied through a :class:`piezo_ros.hardware.CommandPipe`:
+the command answering sample j is held from tick j + ``latency_steps`` on (zero-order hold), a
+fixed latency the controller is designed for (one sample by default, as a DAQ that writes at the
+next tick), and the latency seen is reported in ``plant_status``.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from sensor_msgs.msg import JointState
 
 from piezo_msgs.msg import Command
 from piezo_ros.errors import ConfigError
+from piezo_ros.hardware import CommandPipe
 from piezo_ros.nodes.guards import TopicTypeGuard, finite
 from piezo_ros.nodes.params import ParameterizedNode, ParamSpec
 from piezo_ros.nodes.qos import CLOCK_QOS, STATUS_QOS
@@ -67,6 +70,15 @@ PARAMS = (
         "s",
         lo=1.0e-4,
         hi=3600.0,
+    ),
+    ParamSpec(
+        "latency_steps",
+        1,
+        "free-running: samples from the sample a command answers to the tick it is applied at "
+        "(the controller's `latency_steps` must be the same)",
+        lo=0,
+        hi=1000,
+        read_only=True,
     ),
     ParamSpec("seed", 0, "seed of the sensor noise", lo=0, hi=2**31 - 1, read_only=True),
     ParamSpec("publish_clock", True, "publish /clock (the plant is the time master)"),
@@ -204,6 +216,7 @@ class PlantNode(ParameterizedNode):
         self.k = 0  # index of the sample published last
         self._u = 0.0  # last valid command [V]
         self._u_applied = 0.0
+        self._pipe = CommandPipe(v["latency_steps"])  # free-running: the declared latency
         self._saturated = False
         self._sat_since_status = False  # saturated at least once since the last status
         self.saturated_samples = 0
@@ -265,6 +278,9 @@ class PlantNode(ParameterizedNode):
         u = self._valid_command(msg)
         if u is not None:  # a rejected (NaN/inf) command is no sign of life: silence goes on
             self._u = u
+            if self._mode != "lockstep":
+                t_c = stamp_to_ns(msg.header.stamp)  # unstamped: answers the newest sample
+                self._pipe.push(round(t_c / (self._T * 1e9)) if t_c else self.k, u)
             self._last_command_wall = time.monotonic()
             self._consecutive_timeouts = 0
             if self._silent:
@@ -362,10 +378,12 @@ class PlantNode(ParameterizedNode):
             self._advance(u)
             self._event(f"timeout at sample {k}")  # after the step: sample and timeouts agree
 
-    def _held_command(self) -> float:
+    def _held_command(self, held: float | None = None) -> float:
+        """The command held during silence: ``held`` (default the last valid one) or, after
+        safe_after_timeouts timeouts, the safe command."""
         if self._safe_after > 0 and self._consecutive_timeouts >= self._safe_after:
             return self._safe_command
-        return self._u
+        return self._u if held is None else held
 
     def _advance(self, u: float) -> None:
         out = self._plant.step(u)
@@ -405,7 +423,9 @@ class PlantNode(ParameterizedNode):
             if self._started:
                 self.k += 1
             self._started = True
-            u = self._held_command() if self._silent else self._u
+            u = self._pipe.apply(self.k)  # the command for sample k - latency_steps
+            if self._silent:
+                u = self._held_command(u)
             out = self._plant.step(u)
             self._note_output(out)
             self._publish_sample(out)
@@ -465,7 +485,7 @@ class PlantNode(ParameterizedNode):
     def status_values(self) -> dict[str, str]:
         """The figures reported in plant_status (strings, as KeyValue wants)."""
         holding = self._consecutive_timeouts > 0 or self._silent
-        return {
+        vals = {
             "mode": self._mode,
             "sample": str(self.k),
             "t": f"{self.k * self._T:.9f}",
@@ -484,6 +504,11 @@ class PlantNode(ParameterizedNode):
             "done": str(self.done).lower(),
             "events": "; ".join(self._events),
         }
+        if self._mode != "lockstep":
+            pipe = self._pipe.status()
+            vals["command_stale"] = pipe.pop("stale_commands")  # not lock-step's stale count
+            vals.update(pipe)
+        return vals
 
     def _publish_status(self) -> None:
         vals = self.status_values()

@@ -37,6 +37,10 @@ except ImportError:  # pragma: no cover - control core not importable
     KINDS = ("csv", "multisine", "ramp", "sine", "step", "triangle")
 
 
+# [s] the trajectory of a graph joined within this of its start begins at sample 0
+_START_WINDOW = 1.0
+
+
 def parse_params(text: str) -> dict[str, Any]:
     """YAML flow mapping of generator parameters -> dict ({} for empty text)."""
     return parse_yaml_mapping(text, "{amplitude: 1.0e-5, frequency: 2.0}")
@@ -191,7 +195,11 @@ class ReferenceNode(ParameterizedNode):
             self.get_logger().warning(f"clock jumped back to {t_now:.3f} s: trajectory restarted")
             self._next_k = None
         if self._next_k is None:
-            self._next_k = max(0, math.ceil(t_now / self._T - 1e-9))
+            # A graph heard within its first second starts at k = 0, whichever best-effort
+            # /clock message came first (a lock-step run is then the same every time); one
+            # joined later starts at the current sample.
+            start = 0 if t_now < _START_WINDOW else math.ceil(t_now / self._T - 1e-9)
+            self._next_k = max(0, start)
         k_last = math.floor((t_now + self._lead) / self._T + 1e-9)
         if self._duration > 0.0:
             k_last = min(k_last, math.floor(self._duration / self._T + 1e-9))

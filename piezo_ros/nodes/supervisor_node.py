@@ -7,10 +7,14 @@ Subscribes ``joint_states`` (measured position; one supervisor step per sample),
 ``effort[0]`` = f_grip in force mode, ``name[0] = "hold"`` to keep the command constant in the
 monitoring scheme's hold) and ``grasp_status`` (piezo_msgs/GraspStatus, on every phase change or
 event and at ``status_rate``).  Service ``grasp`` (piezo_msgs/srv/Grasp): grasp | release | abort.
+Each sample is stepped with the force of its own stamp (:class:`piezo_ros.grasp.sync.StampJoin`),
+and ``auto_grasp_time`` / ``grasp_schedule`` start grasps at sample times, so a lock-step run
+takes the same decisions however loaded the machine is.
 
 A force above ``force_limit`` aborts to opening; so does a lost plant, controller or force
-observer (no message for ``liveness_timeout`` of wall time while grasping).  On start it listens
-for ``recover_window`` seconds and resumes the phase the other nodes' topics show (a restarted
+observer (no message for ``liveness_timeout`` of wall time while grasping).  A supervisor whose
+first sample is the graph's sample 0 starts idle; one that joins a running graph listens for
+``recover_window`` seconds and resumes the phase the other nodes' topics show (a restarted
 supervisor does not start over blindly).
 """
 
@@ -41,10 +45,12 @@ from piezo_ros.grasp import (
     Observed,
     reconstruct_phase,
 )
+from piezo_ros.grasp.sync import Joined, StampJoin, needs_recovery
 from piezo_ros.nodes.guards import finite
 from piezo_ros.nodes.params import ParameterizedNode, ParamSpec
 from piezo_ros.nodes.qos import SAMPLE_QOS, STATUS_QOS
 from piezo_ros.nodes.run import run_node
+from piezo_ros.nodes.yaml_text import reason_from
 from piezo_ros.timebase import ns_to_s, s_to_ns, set_stamp, stamp_to_ns
 
 __all__ = ["SupervisorNode", "main"]
@@ -152,6 +158,43 @@ _GRASP = (
         hi=600.0,
     ),
 )
+_SCHEMES = ("switching", "monitoring")
+
+
+def parse_schedule(text: str) -> list[tuple[float, str]]:
+    """``"t: scheme, t: scheme"`` -> [(t [s], scheme)], sorted by time (ConfigError if bad)."""
+    out: list[tuple[float, str]] = []
+    for item in filter(None, (part.strip() for part in text.split(","))):
+        t_text, sep, scheme = item.partition(":")
+        try:
+            t = float(t_text)
+        except ValueError:
+            t = math.nan
+        scheme = scheme.strip()
+        if not sep or not (math.isfinite(t) and t >= 0.0) or scheme not in _SCHEMES:
+            msg = (
+                f"grasp_schedule item {item!r}: need 'time: scheme' with time >= 0 [s] and "
+                f"scheme one of {', '.join(_SCHEMES)}"
+            )
+            raise ConfigError(msg)
+        out.append((t, scheme))
+    return sorted(out)
+
+
+def parse_sequence(text: str) -> list[str]:
+    """``"scheme, scheme"`` -> [scheme, ...] (ConfigError for an unknown scheme)."""
+    out = [part.strip() for part in text.split(",") if part.strip()]
+    bad = [name for name in out if name not in _SCHEMES]
+    if bad:
+        msg = f"grasp_sequence: unknown scheme(s) {bad}; use {', '.join(_SCHEMES)}"
+        raise ConfigError(msg)
+    return out
+
+
+_sequence_reason = reason_from(parse_sequence)
+_schedule_reason = reason_from(parse_schedule)
+
+
 PARAMS = (
     *_GRASP,
     ParamSpec(
@@ -167,8 +210,10 @@ PARAMS = (
     ),
     ParamSpec(
         "pair_timeout",
-        0.02,
-        "wait this long (wall) for the force of a sample before stepping with the last one",
+        0.0,
+        "0 = step each sample with the force of the same stamp, waiting as long as it takes "
+        "(a lost force message is known once a later one comes); > 0: step without it after "
+        "this long (wall time; a graph that must go on when the force observer is lost)",
         "s",
         lo=0.0,
         hi=10.0,
@@ -225,6 +270,42 @@ PARAMS = (
         choices=("", "switching", "monitoring"),
         read_only=True,
     ),
+    ParamSpec(
+        "auto_grasp_time",
+        -1.0,
+        "sample time [s] the auto grasp starts at (the same sample every run); < 0 = the first "
+        "sample stepped",
+        "s",
+        lo=-1.0,
+        hi=1.0e9,
+        read_only=True,
+    ),
+    ParamSpec(
+        "grasp_sequence",
+        "",
+        'grasps one after the other, "scheme, scheme, ...": the first starts at the first '
+        "sample stepped, each next one grasp_gap after the one before came to rest (open or "
+        "aborted); decided by sample time, so the same every run",
+        check=_sequence_reason,
+        read_only=True,
+    ),
+    ParamSpec(
+        "grasp_gap",
+        0.2,
+        "rest between the grasps of grasp_sequence (sample time)",
+        "s",
+        lo=0.0,
+        hi=3600.0,
+        read_only=True,
+    ),
+    ParamSpec(
+        "grasp_schedule",
+        "",
+        'grasps at sample times, "t: scheme, t: scheme" (e.g. "0.1: switching, 3.0: '
+        'monitoring"): each starts at the first sample with stamp >= t',
+        check=_schedule_reason,
+        read_only=True,
+    ),
 )
 
 
@@ -253,7 +334,7 @@ class SupervisorNode(ParameterizedNode):
         self.create_service(Grasp, "grasp", self._on_grasp)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.05, self._tick, clock=wall)
-        self.create_timer(0.005, self._flush_pending, clock=wall)
+        self.create_timer(0.005, self._flush_waiting, clock=wall)
         p = self._sup.params
         self.get_logger().info(
             f"{p.scheme.value}: f0 {p.contact_force * 1e3:g} mN, "
@@ -286,9 +367,24 @@ class SupervisorNode(ParameterizedNode):
         self._obs: dict[str, Any] = {"refs": deque(maxlen=400)}
         self._ref = JointState()
         self._status = GraspStatus()
-        self._pending: tuple[int, JointState, float] | None = None  # sample waiting for its force
-        self._forces: deque[tuple[int, float]] = deque(maxlen=64)
+        # each sample steps with the force of its own stamp, whatever the arrival order
+        self._join = StampJoin(("joint_states", "force"))
+        self._waiting: deque[tuple[int, float]] = deque()  # (stamp, wall) joined samples wait on
+        self._t_in_ns: int | None = None  # newest joint_states stamp taken
+        self._first_stamp: int | None = None
+        self._sample_time = v["sample_time"]
         self._pair_timeout = v["pair_timeout"]
+        self._force_topic = v["force_source"]
+        self._auto_at = -1.0
+        if v["auto_grasp"]:
+            # auto_grasp_time < 0: the first sample stepped (see _run_sample)
+            self._auto_at = v["auto_grasp_time"]
+        self._sequence = parse_sequence(v["grasp_sequence"])
+        self._gap_ns = s_to_ns(v["grasp_gap"])
+        self._rest_since: int | None = None  # stamp the supervisor came to rest at
+        self._sequence_started = False
+        for t, scheme in parse_schedule(v["grasp_schedule"]):
+            self._sup.schedule("grasp", at=t, scheme=scheme)
         self._hold_fallback = False
         self._hold_x = 0.0
         self._hold_check: dict[str, Any] = {}
@@ -330,14 +426,10 @@ class SupervisorNode(ParameterizedNode):
             )
             f = self._f
         t_ns = stamp_to_ns(msg.header.stamp)
-        pending = self._pending
-        if pending is not None and pending[0] == t_ns:
-            self._pending = None
-            self._f = float(f)
-            self._run_sample(pending[0], pending[1])
-        else:
-            self._forces.append((t_ns, float(f)))
-            self._f = float(f)  # the newest force, for a sample that does not wait
+        if self._recovering or not self._joined():
+            self._f = float(f)  # no sample waits on it: the newest force
+            return
+        self._take(self._join.push("force", t_ns, float(f)))
 
     def _on_controller_state(self, msg: ControllerState) -> None:
         self._seen["controller_state"] = time.monotonic()
@@ -369,6 +461,19 @@ class SupervisorNode(ParameterizedNode):
             stamp_ns = Time.from_msg(msg.header.stamp).nanoseconds  # a low-rate topic
             self._obs["status"] = (msg.phase, msg.scheme, msg.time_in_phase, stamp_ns)
 
+    def _joined(self) -> bool:
+        """Whether samples wait for their force: the graph has a force source."""
+        return self._heard["force"] or self.count_publishers(self._force_topic) > 0
+
+    def _take(self, joined: list[Joined]) -> None:
+        """Step every sample the join released (in stamp order), each with its own force."""
+        for j in joined:
+            if "force" in j.values:
+                self._f = j.values["force"]
+            msg = j.values.get("joint_states")
+            if msg is not None:  # else: the force of a sample that was rejected or lost
+                self._run_sample(j.stamp_ns, msg)
+
     def _on_joint_states(self, msg: JointState) -> None:
         self._seen["joint_states"] = time.monotonic()
         if self._first_heard is None:
@@ -383,46 +488,70 @@ class SupervisorNode(ParameterizedNode):
                 self._relay.publish(msg)
             return
         t_ns = stamp_to_ns(msg.header.stamp)
-        if self._t_ns is not None and t_ns <= self._t_ns:
+        if self._t_in_ns is not None and t_ns <= self._t_in_ns:
             self.get_logger().error(
-                f"joint_states stamp {t_ns} ns not after {self._t_ns} ns; ignored",
+                f"joint_states stamp {t_ns} ns not after {self._t_in_ns} ns; ignored",
                 throttle_duration_sec=1.0,
             )
             if self._relay is not None:
                 self._relay.publish(msg)
             return
-        if self._pending is not None:  # the previous sample's force never came
-            prev, self._pending = self._pending, None
-            self._run_sample(prev[0], prev[1])
-        for stamp, f in reversed(self._forces):
-            if stamp == t_ns:
-                self._f = f
-                self._run_sample(t_ns, msg)
-                return
-        if self._pair_timeout <= 0 or self._recovering or not self._heard["force"]:
+        self._t_in_ns = t_ns
+        if self._first_stamp is None:
+            self._first_stamp = t_ns
+            if self._recovering and not needs_recovery(t_ns, self._sample_time):
+                # the graph's sample 0: a fresh start, decided by the stamp (no listening window)
+                self._recovering = False
+                self.get_logger().info("fresh start at sample 0: idle")
+        if self._recovering or not self._joined():
             self._run_sample(t_ns, msg)
             return
-        self._pending = (t_ns, msg, time.monotonic())
+        if self._pair_timeout > 0:
+            self._waiting.append((t_ns, time.monotonic()))
+        self._take(self._join.push("joint_states", t_ns, msg))
 
-    def _flush_pending(self) -> None:
-        p = self._pending
-        if p is not None and time.monotonic() - p[2] >= self._pair_timeout:
-            self._pending = None
-            self._run_sample(p[0], p[1])
+    def _flush_waiting(self) -> None:
+        """pair_timeout > 0: a sample whose force has not come in time steps with the last one."""
+        w = self._waiting
+        done = self._t_ns if self._t_ns is not None else -1
+        while w and w[0][0] <= done:
+            w.popleft()
+        if w and time.monotonic() - w[0][1] >= self._pair_timeout:
+            stamp, _ = w.popleft()
+            self._take(self._join.push("force", stamp, self._f))
 
     def _run_sample(self, t_ns: int, msg: JointState) -> None:
         """One supervisor step for sample t (force of the same stamp if it came), then the relay."""
         self._t_ns, self._x = t_ns, float(msg.position[0])
         if not self._recovering:
             if self._auto and self._sup.phase is GraspPhase.IDLE:
-                res = self._sup.request(
-                    "grasp", t=ns_to_s(t_ns), position=self._x, scheme=self._auto
-                )
-                self.get_logger().info(f"auto grasp ({self._auto}): {res.message}")
+                at = self._auto_at if self._auto_at >= 0 else ns_to_s(t_ns)
+                self._sup.schedule("grasp", at=at, scheme=self._auto)
+                self.get_logger().info(f"auto grasp ({self._auto}) at t = {at:.6f} s")
                 self._auto = ""
+            if self._sequence:
+                self._next_in_sequence(t_ns)
             self._step(t_ns)
         if self._relay is not None:
             self._relay.publish(msg)
+
+    def _next_in_sequence(self, t_ns: int) -> None:
+        """grasp_sequence: the next grasp, grasp_gap after the supervisor came to rest."""
+        if not self._sup.phase.at_rest:
+            self._rest_since = None
+            return
+        if self._rest_since is None:
+            # the first grasp starts at once; later ones after the gap
+            self._rest_since = t_ns - (0 if self._sequence_started else self._gap_ns)
+        if t_ns - self._rest_since < self._gap_ns:
+            return
+        scheme = self._sequence.pop(0)
+        res = self._sup.request("grasp", t=ns_to_s(t_ns), position=self._x, scheme=scheme)
+        self._sequence_started = True
+        self._rest_since = None
+        self.get_logger().info(
+            f"grasp sequence ({scheme}) at t = {ns_to_s(t_ns):.6f} s: {res.message}"
+        )
 
     # ---------------------------------------------------------------- one sample
     def _step(self, t_ns: int) -> None:
