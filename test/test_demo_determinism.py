@@ -18,7 +18,8 @@ import pytest
 
 from nodes_support import run_module
 
-pytestmark = pytest.mark.ros
+# deterministic: must pass on its first attempt (no reruns)
+pytestmark = [pytest.mark.ros, pytest.mark.flaky(reruns=0)]
 
 
 def _demo(out: Path, ns: str, *extra: str) -> tuple[dict, Path]:
