@@ -316,6 +316,7 @@ def test_restarted_supervisor_resumes_hold_from_the_topics() -> None:
     try:
         ob = rig.world.create_publisher(ForceEstimate, "force_observer_state", SAMPLE_QOS)
         _wait_matched(rig)
+        rig.k = 20_000  # a restart joins a running graph (its first sample is not sample 0)
         for _ in range(150):
             rig.sample(61e-6, fe=20e-3, u=5.0, algorithm="force_pid")
             ob.publish(ForceEstimate(force=20e-3, contact=True, sensor_ok=True))

@@ -13,7 +13,8 @@ import pytest
 
 from nodes_support import Harness, harness, node_process, probe_qos, status_values
 
-pytestmark = pytest.mark.ros
+# must pass on its first attempt (no reruns)
+pytestmark = [pytest.mark.ros, pytest.mark.flaky(reruns=0)]
 
 NS = "/freerun_test"
 PRESET = "ch4_stage"
@@ -114,11 +115,17 @@ def test_every_sample_published_at_the_wall_clock_rate(run):
     k_first, stamps, _ = _indexed(run, T)
     assert stamps == [round((k_first + i) * T * 1e9) for i in range(len(stamps))]
     # simulated time advances with the plant's own wall clock (status stamps), so an observer
-    # that is itself starved for a moment does not bias the figure
-    st = [v for v in run["sending_status"] if v["done"] == "false"]
-    assert len(st) >= 5
-    rate = (float(st[-1]["t"]) - float(st[0]["t"])) / (st[-1]["wall"] - st[0]["wall"])
-    assert abs(rate - 1.0) < 0.05, rate
+    # that is itself starved for a moment does not bias the figure.  A status sent while the
+    # plant was stalled (a loaded machine) lags by the stall until the plant catches up, so
+    # the clock is judged by the least lag in each half of the run: the plant neither gains
+    # nor loses time between them.
+    st = [v for v in run["status"] if v["done"] == "false"]
+    assert len(st) >= 10
+    half = len(st) // 2
+    lag = [(v["wall"] - float(v["t"]), v["wall"]) for v in st]
+    (lag0, w0), (lag1, w1) = min(lag[:half]), min(lag[half:])
+    rate = 1.0 - (lag1 - lag0) / (w1 - w0)
+    assert abs(rate - 1.0) < 0.05, (rate, lag0, lag1, w1 - w0)
     assert int(run["status"][-1]["late_samples"]) >= 0
 
 
