@@ -5,6 +5,7 @@
     mode: lockstep              # lockstep | free_running
     rate: 0.0                   # [Hz]; 0 = the plant description's sample time
     lockstep_timeout: 0.5       # [s] wall time to wait for a command before holding the last one
+    latency_steps: 1            # free-running: a command for sample j is applied from tick j + 1 (match the controller's)
     seed: 0                     # sensor-noise seed
     publish_clock: true         # the plant is the time master
     joint_name: axis
