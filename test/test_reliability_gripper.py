@@ -215,7 +215,8 @@ def _sequence(
     la.wait_for(r"\[launch\] ERROR: controller_node .* crashed: killed by SIGKILL", 10)
     h.spin_for(0.3)
     rec["states_at_kill"] = w.states[max(0, n_states - 200) :]
-    h.spin_until(lambda: w.plant and int(w.plant[-1]["timeouts"]) >= 3, 20.0)
+    # consecutive: a 0.3 s stall before the kill (a loaded machine) also counts in `timeouts`
+    h.spin_until(lambda: w.plant and int(w.plant[-1]["consecutive_timeouts"]) >= 3, 20.0)
     rec["plant_killed"] = dict(w.plant[-1])
     rec["step_before_kill"] = _normal_step(rec["states_at_kill"])
     h.spin_until(lambda: w.phase() == "opening", LIVENESS + 10.0)
