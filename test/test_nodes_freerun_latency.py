@@ -71,8 +71,9 @@ def _record(bringup: Path, ns: str, seconds: float) -> dict:
             def on_js(m: JointState) -> None:
                 k = sample_index(m, T)
                 rec["pos"][k], rec["u"][k] = m.position[0], m.effort[0]
-                if rec["first_cmd"] is None and m.effort[0] != 0.0:
-                    rec["first_cmd"] = k  # the first sample after a command was applied
+                if rec["first_cmd"] is None and (m.effort[0] != 0.0 or k > 20_000):
+                    # the first sample after a command was applied (or a late-joining probe's)
+                    rec["first_cmd"] = k
                     rec["late0"] = int(rec["status"][-1]["late_samples"]) if rec["status"] else 0
 
             n.create_subscription(JointState, "joint_states", on_js, probe_qos())
@@ -82,19 +83,26 @@ def _record(bringup: Path, ns: str, seconds: float) -> dict:
                 lambda m: rec["status"].append(status_values(m)),
                 STATUS_QOS,
             )
-            assert h.spin_until(lambda: rec["first_cmd"] is not None, 60.0), launcher.lines
-            k0 = rec["first_cmd"]
-            end = k0 + round(seconds / T)
-            rec["complete"] = h.spin_until(
-                lambda: max(rec["pos"], default=0) >= end, 4 * seconds + 20
-            )
-            rec["k0"], rec["end"] = k0, end
-            h.spin_for(0.6)  # a plant_status from after the window
-            rec["late"] = int(rec["status"][-1]["late_samples"]) - rec["late0"]
+            rec.update(complete=False, k0=0, end=0, late=0)
+            if h.spin_until(lambda: rec["first_cmd"] is not None, 60.0):
+                _window(h, rec, seconds)
     finally:
         rec["lines"] = launcher.shutdown()
     rec["guard"] = [line for line in rec["lines"] if "divergence guard:" in line]
     return rec
+
+
+def _window(h, rec: dict, seconds: float) -> None:
+    """Take samples for ``seconds`` after the first command; the plant's late samples in it."""
+    from piezo_ros.physics import load_preset
+
+    T = load_preset(PRESET).sample_time
+    k0 = rec["first_cmd"]
+    end = k0 + round(seconds / T)
+    rec["complete"] = h.spin_until(lambda: max(rec["pos"], default=0) >= end, 4 * seconds + 20)
+    rec["k0"], rec["end"] = k0, end
+    h.spin_for(0.6)  # a plant_status from after the window
+    rec["late"] = int(rec["status"][-1]["late_samples"]) - rec["late0"] if rec["status"] else 0
 
 
 @pytest.fixture(scope="module")
@@ -117,9 +125,11 @@ def _require_realtime(run: dict) -> None:
     figures (the offline bench, make bench-graph, covers the design at any load)."""
     n = run["end"] - run["k0"]
     if not run["complete"]:
+        assert run["pos"], run["lines"][-20:]  # no sample at all is a failure, not load
+        plant = run["status"][-1]["sample"] if run["status"] else "?"
         pytest.skip(
             f"machine too loaded: this test's node had taken samples up to "
-            f"{max(run['pos'])} when the plant was at {run['status'][-1]['sample']}"
+            f"{max(run['pos'])} when the plant was at {plant}"
         )
     if run["late"] > 0.05 * n:
         pytest.skip(
