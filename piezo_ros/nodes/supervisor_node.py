@@ -362,7 +362,6 @@ class SupervisorNode(ParameterizedNode):
         now = time.monotonic()
         self._seen = {"joint_states": now, "controller_state": now, "force": now}
         self._heard = {"joint_states": False, "controller_state": False, "force": False}
-        self._stamps: dict[str, int] = {}  # newest stamp of controller_state / force
         self._lost: set[str] = set()
         self._active_since: float | None = None
         self._obs: dict[str, Any] = {"refs": deque(maxlen=400)}
@@ -421,7 +420,6 @@ class SupervisorNode(ParameterizedNode):
         f = msg.wrench.force.x
         self._seen["force"] = time.monotonic()
         self._heard["force"] = True
-        self._stamps["force"] = stamp_to_ns(msg.header.stamp)
         if not finite(f):
             self.get_logger().error(
                 f"force {f!r} not finite; keeping {self._f!r}", throttle_duration_sec=1.0
@@ -436,8 +434,6 @@ class SupervisorNode(ParameterizedNode):
     def _on_controller_state(self, msg: ControllerState) -> None:
         self._seen["controller_state"] = time.monotonic()
         self._heard["controller_state"] = True
-        # controller_state answers sample k with stamp t_k: one sample behind the newest
-        self._stamps["controller_state"] = stamp_to_ns(msg.header.stamp) + self._T_ns
         o = self._obs
         o["algorithm"] = msg.algorithm
         o["holding"] = bool(msg.holding) and "hold requested" in msg.status
@@ -685,7 +681,7 @@ class SupervisorNode(ParameterizedNode):
             self._active_since = now
         for key, seen in self._seen.items():
             silent = now - max(seen, self._active_since)
-            if silent >= self._liveness and key not in self._lost and self._left_behind(key):
+            if silent >= self._liveness and key not in self._lost:
                 self._lost.add(key)
                 what = {
                     "joint_states": "plant",
@@ -704,15 +700,6 @@ class SupervisorNode(ParameterizedNode):
             elif silent < self._liveness and key in self._lost:
                 self._lost.discard(key)
                 self.get_logger().info(f"{key} resumed")
-
-    def _left_behind(self, key: str) -> bool:
-        """A silent source counts as lost only once the plant went on without it (its newest
-        stamp two or more samples behind the newest sample): in lock-step a machine stall
-        silences every node at once, and the graph waits instead of aborting."""
-        if key == "joint_states" or self._t_in_ns is None:
-            return True
-        last = self._stamps.get(key)
-        return last is None or self._t_in_ns - last >= 2 * self._T_ns
 
     def _recover(self) -> None:
         self._recovering = False
