@@ -32,7 +32,9 @@ nodes:
     params_file: force_observer_params.yaml
   - executable: supervisor_node
     params_file: supervisor_params.yaml
-    parameters: {relay_topic: joint_states_sync}
+    # liveness_timeout is wall time: in a lock-step graph a loaded machine can stall a node for
+    # over a second without any message being lost, and an abort then would differ run to run
+    parameters: {relay_topic: joint_states_sync, liveness_timeout: 10.0}
   - executable: recorder_node
     parameters:
       topics: [/gripper/joint_states, /gripper/force, /gripper/reference, /gripper/controller_state,

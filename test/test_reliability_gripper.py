@@ -63,7 +63,7 @@ def _bringup(tmp: Path) -> Path:
         "    remappings: {force: force_raw}",
     )
     head = head.replace(
-        "    parameters: {relay_topic: joint_states_sync}",
+        "    parameters: {relay_topic: joint_states_sync, liveness_timeout: 10.0}",
         "    parameters: {relay_topic: joint_states_sync, hold_time: 0.0, "
         f"approach_speed: 1.0e-4, liveness_timeout: {LIVENESS}}}",
     )
