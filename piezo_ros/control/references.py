@@ -135,8 +135,12 @@ def multisine(
 
 def table(times: Sequence[float], values: Sequence[float], repeat: bool = False) -> Reference:
     """Linear interpolation in a (t, r) table, held at the ends (or repeated with its period)."""
-    tt = np.asarray(times, dtype=float)
-    vv = np.asarray(values, dtype=float)
+    try:
+        tt = np.asarray(times, dtype=float)
+        vv = np.asarray(values, dtype=float)
+    except (TypeError, ValueError):
+        msg = f"reference: table times and values must be numbers (got {times!r}, {values!r})"
+        raise ConfigError(msg) from None
     if tt.ndim != 1 or tt.size < 1 or tt.size != vv.size:
         msg = "reference: table needs equal-length 1-D times and values"
         raise ConfigError(msg)
