@@ -52,6 +52,16 @@ def test_bags_are_bit_identical_composed_and_in_processes(runs) -> None:
     common, i0, i1 = np.intersect1d(r0.t, r1.t, return_indices=True)
     # both grasps are in the common part: nearly every sample of each bag
     assert common.size >= 0.9 * min(r0.t.size, r1.t.size), (common.size, r0.t.size, r1.t.size)
+    # a recorder that matches the plant late misses the first samples of its run (the start-up
+    # race named in the summary test): compare from the first sample both bags hold
+    held = np.flatnonzero(
+        np.isfinite(r0.position[i0])
+        & np.isfinite(r1.position[i1])
+        & np.isfinite(r0.force[i0])
+        & np.isfinite(r1.force[i1])
+    )
+    assert held.size and held[0] <= 0.05 * common.size, held[:1]
+    i0, i1 = i0[held[0] :], i1[held[0] :]
     for field in ("position", "command", "force", "position_target"):
         a, b = getattr(r0, field)[i0], getattr(r1, field)[i1]
         assert np.array_equal(a, b, equal_nan=True), (
