@@ -166,43 +166,26 @@ def test_cli_takes_several_inputs_and_writes_a_mimo_patch(tmp_path: Path, capsys
     sim, real = _mimo_bags(tmp_path)
     sel = ["--input", "/fsm/u0", "--input", "/fsm/u1", "--output", "/fsm/joint_states.position[0]"]
     out = tmp_path / "o.json"
-    rc = main(
-        [
-            "--sim",
-            str(sim),
-            "--real",
-            str(real),
-            *sel,
-            "--json",
-            str(out),
-            "--report",
-            str(tmp_path / "r"),
-            "--max-order",
-            "3",
-        ]
-    )
+    args = [
+        "--sim",
+        str(sim),
+        "--real",
+        str(real),
+        *sel,
+        "--json",
+        str(out),
+        "--report",
+        str(tmp_path / "r"),
+        "--max-order",
+        "3",
+    ]
+    rc = main(args)
     assert rc == 0
     data = json.loads(out.read_text())
     assert data["effects"][0]["name"] == "gain_mismatch"
     assert data["effects"][0]["parameters"]["gain_ratio"] == pytest.approx(1.08, rel=0.01)
     capsys.readouterr()
-    rc = main(
-        [
-            "--sim",
-            str(sim),
-            "--real",
-            str(real),
-            *sel,
-            "--json",
-            str(out),
-            "--report",
-            str(tmp_path / "r"),
-            "--max-order",
-            "3",
-            "--patch",
-            str(tmp_path / "p.yaml"),
-        ]
-    )
+    rc = main([*args, "--patch", str(tmp_path / "p.yaml")])
     assert rc == 0
     from piezo_ros.physics import load_plant
     from piezo_ros.physics.multi_input import MultiInputPlantDescription
