@@ -32,7 +32,7 @@ setup(
     package_data={PACKAGE: ["py.typed", "data/fsm/*"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
-        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}", ["package.xml", "LICENSE", "CHANGELOG.rst"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
         (f"share/{PACKAGE}/launch", glob("launch/*.py") + glob("launch/*.yaml")),
         (f"share/{PACKAGE}/msg", glob("msg_defs/msg/*.msg")),

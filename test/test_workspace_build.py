@@ -176,3 +176,6 @@ def test_workspace_build_as_the_readme_writes_it(tmp_path):
     for where in out[1:5]:
         assert where.startswith(str(ws / "install")), ran.stdout
     assert (ws / "install" / "piezo_ros" / "lib" / "piezo_ros" / "plant_node").is_file()
+    share = ws / "install" / "piezo_ros" / "share" / "piezo_ros"
+    assert (share / "LICENSE").read_text() == (REPO / "LICENSE").read_text()
+    assert (share / "CHANGELOG.rst").is_file()
