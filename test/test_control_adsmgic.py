@@ -101,3 +101,31 @@ def test_ch10_config_builds_adsmgic_on_the_arm_dynamics_of_10_43():
     assert c.params.gain == pytest.approx(112.92 / 5.943e6, rel=1e-9)  # DC 19.0 um/V
     assert c.params.natural_frequency == pytest.approx(np.sqrt(5.943e6) / (2 * np.pi))
     assert c.params.adaptive
+
+
+def test_default_boundary_layer_has_the_books_unit_free_contraction():
+    """(10.28) + (10.32): inside the layer s shrinks by c = K_ K_S / (k_ delta) per step.  The
+    book's mass-normalised numbers (K_S = 3800, delta = 1e5, (10.43) with m = 1, (10.11) with
+    M = 1, zeta = 1, wn = 1000 pi, T = 0.02 s) fix c; the SI defaults must give the same."""
+    wn = 1000.0 * np.pi
+    kb_book = 1 / T**2 + 126.8 / T + 5.943e6
+    imp_book = 1 / T**2 + 2 * wn / T + wn**2
+    c_book = imp_book * 3800.0 / (kb_book * 1e5)
+    ctrl = ADSMGIC(ADSMGICParams(), T, -2.0, 5.0)
+    c_ours = ctrl.Kb * ctrl.params.ks / (ctrl.kb * ctrl.params.delta)
+    assert c_book == pytest.approx(0.065, abs=1e-3)
+    assert c_ours == pytest.approx(c_book, rel=2e-3)
+
+
+def test_k5_trades_position_error_against_force_error():
+    """Fig. 10.8: as K_5 rises from 0.1 to 0.9 the position error falls and the force error
+    rises (planned trajectories that no single input meets exactly, Fig. 10.5d)."""
+    from piezo_ros.bench.control_book import ch10_run
+
+    runs = [ch10_run({"adaptive": True, "k5": k5}) for k5 in (0.1, 0.5, 0.9)]
+    pos = [r["position_relative"] for r in runs]
+    force = [r["force_relative"] for r in runs]
+    assert pos[0] > pos[1] > pos[2]
+    assert force[0] < force[1] < force[2]
+    # the book's balance: both near 3.3 % at K_5 = 0.43; here the curves cross inside the sweep
+    assert pos[0] > force[0] and pos[2] < force[2]

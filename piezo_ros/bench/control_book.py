@@ -442,22 +442,33 @@ def ch9_adaptation(duration: float, seed: int = 1) -> dict[str, Any]:
 CH10_SETTLE = 0.5
 
 
-def ch10_plan(seed: int = 7, u_peak: float = 0.9) -> tuple[np.ndarray, np.ndarray, float]:
+def grasp_shape(t: Any) -> Any:
+    """The grasp-hold-release profile in [0, 1] over 10 s: rise 0-3 s, hold, release 7-10 s."""
+    ta = np.asarray(t, dtype=float)
+    up = 0.5 * (1.0 - np.cos(np.pi * np.clip(ta / 3.0, 0.0, 1.0)))
+    down = 0.5 * (1.0 - np.cos(np.pi * np.clip((10.0 - ta) / 3.0, 0.0, 1.0)))
+    return np.minimum(up, down)
+
+
+def ch10_plan(
+    seed: int = 7, u_peak: float = 0.9
+) -> tuple[np.ndarray, np.ndarray, float, dict[str, float]]:
     """Planned (x_r, F_r) the book's way (Fig. 10.5): an open-loop grasp-hold-release voltage
-    (rise 0-3 s, hold, release 7-10 s, peak ``u_peak``) on the gripper; x_r = the measured
-    position, F_r = the observer's (10.42) force, both zero-phase filtered (the planned
-    curves are smooth).  Returns (x_r, F_r) per sample and T."""
+    (:func:`grasp_shape`, peak ``u_peak``) on the gripper gives the actual position and the
+    observer's (10.42) force; "based on the actual position and force outputs" the planned
+    curves are the grasp-hold-release profile scaled to each (least squares), so they differ
+    from the actual outputs by the planning errors of Fig. 10.5d (book: within about 2 um /
+    2 mN).  Planned separately, x_r and F_r are not exactly one input's response: the
+    controller has to trade position against force, which is what K_5 and K_f weigh.
+    Returns (x_r, F_r) per sample, T, and the planning errors' RMS and maxima."""
     from piezo_ros.control.adsmgic import ADSMGICParams, ForceObserver1042, LinearFreeMotion
-    from piezo_ros.ident.hysteresis import prefilter
     from piezo_ros.physics import Plant, load_preset
 
     desc = load_preset("ch10_gripper")
     dt = desc.sample_time
     n = round(10.0 / dt) + 1
-    t = np.arange(n) * dt
-    up = 0.5 * (1.0 - np.cos(np.pi * np.clip(t / 3.0, 0.0, 1.0)))
-    down = 0.5 * (1.0 - np.cos(np.pi * np.clip((10.0 - t) / 3.0, 0.0, 1.0)))
-    u = u_peak * np.minimum(up, down)
+    shape = grasp_shape(np.arange(n) * dt)
+    u = u_peak * shape
     sim = Plant(desc, seed=seed).simulate(u)
     p = ADSMGICParams()
     wn = 2.0 * math.pi * p.natural_frequency
@@ -476,20 +487,16 @@ def ch10_plan(seed: int = 7, u_peak: float = 0.9) -> tuple[np.ndarray, np.ndarra
         f_hat[k], d = obs.estimate(float(sim.position[k]), u_prev - u_prev2)
         obs.commit(d, float(u[k]))
         u_prev2, u_prev = u_prev, float(u[k])
-    return prefilter(sim.position, dt, 2.0), prefilter(f_hat, dt, 2.0), dt
-
-
-def ch10_reference(peak_m: float = 9.0e-6) -> Callable[[Any], Any]:
-    """Grasp-hold-release position reference [m] over 10 s: rise 0-3 s, hold, release 7-10 s."""
-
-    def r(t: Any) -> Any:
-        ta = np.asarray(t, dtype=float)
-        up = 0.5 * (1.0 - np.cos(np.pi * np.clip(ta / 3.0, 0.0, 1.0)))
-        down = 0.5 * (1.0 - np.cos(np.pi * np.clip((10.0 - ta) / 3.0, 0.0, 1.0)))
-        out = peak_m * np.minimum(up, down)
-        return float(out) if ta.ndim == 0 else out
-
-    return r
+    x_r = shape * float(shape @ sim.position / (shape @ shape))
+    f_r = shape * float(shape @ f_hat / (shape @ shape))
+    ex, ef = x_r - sim.position, f_r - f_hat
+    planning = {
+        "position_rmse_m": rmse(ex),
+        "position_max_m": max_abs_error(ex),
+        "force_rmse_n": rmse(ef),
+        "force_max_n": max_abs_error(ef),
+    }
+    return x_r, f_r, dt, planning
 
 
 def ch10_run(params: dict[str, Any], duration: float = 10.0, seed: int = 1) -> dict[str, Any]:
@@ -501,7 +508,7 @@ def ch10_run(params: dict[str, Any], duration: float = 10.0, seed: int = 1) -> d
     desc = load_preset("ch10_gripper")
     p = ADSMGICParams(**params)
     model = ControllerModel.from_plant(desc)
-    r_all, f_all, dt = ch10_plan()
+    r_all, f_all, dt, _ = ch10_plan()
     ctrl = ADSMGIC(p, dt, model.u_min, model.u_max)
     plant = Plant(desc, seed=seed)
     n = min(round(duration / dt), r_all.size - 1)
@@ -542,13 +549,17 @@ CH10_BOOK = {"adsmgic_fixed": (0.252e-6, 0.88e-3), "adsmgic_adaptive": (0.250e-6
 def ch10_cases(quick: bool = False, seed: int = 1) -> list[Row]:
     """Table 10.2: fixed vs adaptive switching gain (K_5 = 0.43), and the K_5 sweep."""
     rows: list[Row] = []
+    x_r, f_r, _, planning = ch10_plan()
+    trajectory = (
+        f"grasp-hold-release {np.ptp(x_r) * 1e6:.1f} um / {np.ptp(f_r) * 1e3:.1f} mN (planned)"
+    )
     for name, extra in (("adsmgic_fixed", {}), ("adsmgic_adaptive", {"adaptive": True})):
         res = ch10_run(extra, seed=seed)
         b_pos, b_force = CH10_BOOK[name]
         rows.append(
             {
                 "chapter": 10,
-                "trajectory": "grasp-hold-release 8.5 um / 19.7 mN",
+                "trajectory": trajectory,
                 "controller": name,
                 "rmse_m": res["rmse_m"],
                 "max_error_m": res["max_error_m"],
@@ -581,6 +592,7 @@ def ch10_cases(quick: bool = False, seed: int = 1) -> list[Row]:
             }
         )
     rows[-1]["k5_sweep"] = sweep
+    rows[0]["planning"] = planning
     return rows
 
 

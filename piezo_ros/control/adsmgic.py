@@ -15,8 +15,14 @@ a force sensor (:meth:`ADSMGIC.set_force`).
 
 Time alignment (the book's backward-Euler model makes x_k depend on u_k): the sample read at
 tick k is the book's x_{k-1}, F_{k-1}; F_k is replaced by F_{k-1}; u_k is held over the next
-period.  Units are SI (m, N, V); the book's K_S = 3800 and delta = 1e5 belong to an unstated
-(mass-normalised) convention, so ``ks``, ``gamma`` and ``delta`` are SI values [N], [N], [N].
+period.  Units are SI (m, N, V): s and ``delta`` are in m/s^2 (K_ e_x), ``ks`` and ``gamma``
+in N.  The book's K_S = 3800 and delta = 1e5 belong to its mass-normalised model (m = 1 in
+(10.1)); what carries over unchanged is their unit-free ratio, the step of s inside the
+boundary layer (10.28) with (10.32): s_k = (1 - c) s_{k-1} - (K_/k_) P~_k with
+c = K_ K_S / (k_ delta) = 1.711 * 3800 / 1e5 = 0.065 (T = 0.02 s, (10.11), (10.43)).  So s
+decays smoothly inside the layer (Figs. 10.6f/10.7f: "well constrained by the boundary
+layer"); c > 2 would make it chatter across the layer instead.  K_S itself follows the rule
+(10.31), K_S >= |P~_k|, on the plant at hand (docs/control.md).
 """
 
 from __future__ import annotations
@@ -40,9 +46,13 @@ class ADSMGICParams:
 
     ``stiffness`` k [N/m] and the voltage->position G_p = gain wn^2/(s^2 + 2 z wn s + wn^2)
     fix m = k/wn^2, b = 2 z wn m, d = gain k (10.43).  ``kf_ratio`` = K_f/K in m/N
-    (book K_f = K/5 in um/mN = 2e-4 m/N).  ``adaptive`` switches (10.33) on, starting from
-    ``ks``.  ``force_per_m``, ``contact_m``: F_r = force_per_m max(0, r - contact_m) when no
-    force reference is given.
+    (book K_f = K/5 in um/mN = 2e-4 m/N).  ``ks`` [N]: the bound (10.31) of the perturbation
+    estimation error (max |P~_k| = 2.3e-4 N on ch10_gripper).  ``delta`` [m/s^2]: the layer
+    with the book's contraction c = K_ K_S / (k_ delta) = 0.065 for the defaults at T = 0.02 s.
+    ``adaptive`` switches (10.33) on, starting from ``ks``; ``gamma`` [N per sample] is the
+    largest rate that keeps K_S inside the band of Fig. 10.7g (3000-5000 around 3800) over
+    the 10 s run: 3800 -> 5000 in 500 samples is 6.3e-4 K_S per sample.  ``force_per_m``,
+    ``contact_m``: F_r = force_per_m max(0, r - contact_m) when no force reference is given.
     """
 
     stiffness: float = 2170.0
@@ -54,9 +64,9 @@ class ADSMGICParams:
     kf_ratio: float = 2e-4
     k5: float = 0.43
     ks: float = 2e-4
-    delta: float = 2e-3
+    delta: float = 14.4
     adaptive: bool = False
-    gamma: float = 2e-5
+    gamma: float = 1.26e-7
     force_per_m: float = 2000.0
     contact_m: float = 0.0
 
