@@ -114,49 +114,90 @@ def ch2_cases(quick: bool = False, seed: int = 1) -> list[Row]:
         "ff_mpi": {"type": "modified_pi", **_mpi_map(mpi)},
         "ff_lssvm": {"type": "lssvm_inverse", "lssvm": lssvm.to_mapping()},
     }
-    book = {
-        "ff_bw": (1.199, 1.660),
-        "ff_mpi": (1.080, 1.813),
-        "ff_lssvm": (0.416, 0.537),
-        "ff_bw+pid": (0.024, 0.048),
-        "ff_mpi+pid": (0.023, 0.052),
-        "ff_lssvm+pid": (0.015, 0.038),
-    }
     range_m = 88.0e-6
-    ref = ch2_test_reference(range_m)
-    duration = 5.0 if quick else 10.0
+    rows = _ch2_rows(desc, model, ffs, ch2_test_reference(range_m), 5.0 if quick else 10.0, seed)
+    rows[0]["_ident"] = {"bw_rmse_m": bw.rmse, "bw": bw.to_mapping(), "lssvm": info}
+    if not quick:
+        # diagnostic, not a goal case: the same reference slowed by the factor by which the
+        # stand-alone PID misses the book's, i.e. at the book's pace relative to the loop
+        pace = rows[0]["rmse_percent"] / rows[0]["book_rmse_percent"]
+        base = ch2_test_reference(range_m)
+        paced = _ch2_rows(
+            desc, model, ffs, lambda t: base(np.asarray(t) / pace), 10.0 * pace, seed, pace
+        )
+        rows[0]["paced_reference"] = {
+            "time_scale": pace,
+            "rows": {r["controller"]: {k: r[k] for k in _CH2_PACED_KEYS if k in r} for r in paced},
+        }
+    return rows
+
+
+_CH2_PACED_KEYS = ("rmse_percent", "mae_percent", "book_rmse_percent", "rmse_over_pid")
+# Table 2.5 (MAE, RMSE) in % of the motion range
+CH2_BOOK = {
+    "ff_bw": (1.199, 1.660),
+    "ff_mpi": (1.080, 1.813),
+    "ff_lssvm": (0.416, 0.537),
+    "ff_bw+pid": (0.024, 0.048),
+    "ff_mpi+pid": (0.023, 0.052),
+    "ff_lssvm+pid": (0.015, 0.038),
+    # stand-alone PID (not tabulated): LSSVM FF+FB is 93.7 % (MAE) and 91.7 % (RMSE) below it
+    # (sec. 2.5), so it was 0.015/0.063 and 0.038/0.083 % of the range
+    "pid": (0.015 / (1.0 - 0.937), 0.038 / (1.0 - 0.917)),
+}
+
+
+def _ch2_rows(
+    desc: Any,
+    model: ControllerModel,
+    ffs: dict[str, Any],
+    ref: Callable[[Any], Any],
+    duration: float,
+    seed: int,
+    time_scale: float = 1.0,
+) -> list[Row]:
+    """The stand-alone PID, then each feed-forward alone and with the PID, on ``ref``."""
+    from piezo_ros.physics import Plant
+
+    dt = desc.sample_time
     pid_gains = ch2_pid_gains(model)
     rows: list[Row] = []
-    for name, spec in ffs.items():
-        for fb in ("", "+pid"):
-            label = name + fb
-            if fb:
-                ctrl = make_controller("pid", model, {**pid_gains, "feedforward": spec})
-            else:
-                ctrl = make_controller("ff", model, {"feedforward": spec})
-            res = run_closed_loop(Plant(desc, seed=seed), ctrl, ref, duration)
-            e_rms, e_mae, e_max, span = _metrics(res, round(CH2_SETTLE / dt))
-            b_mae, b_rms = book[label]
-            rows.append(
-                {
-                    "chapter": 2,
-                    "trajectory": "10-88 um, 1-2.5 Hz swings",
-                    "controller": label,
-                    "rmse_m": e_rms,
-                    "mae_m": e_mae,
-                    "max_error_m": e_max,
-                    "book_rmse_m": b_rms / 100.0 * span,
-                    "book_mae_m": b_mae / 100.0 * span,
-                    "rmse_percent": 100.0 * e_rms / span,
-                    "mae_percent": 100.0 * e_mae / span,
-                    "book_rmse_percent": b_rms,
-                    "book_mae_percent": b_mae,
-                    "step_time_s": float(np.median(res.compute_time_s)),
-                    "sample_period_s": dt,
-                    "_saturated": int(res.saturated.sum()),
-                }
-            )
-    rows[0]["_ident"] = {"bw_rmse_m": bw.rmse, "bw": bw.to_mapping(), "lssvm": info}
+    cases: list[tuple[str, Any]] = [("pid", None)]
+    cases += [(name + fb, spec) for name, spec in ffs.items() for fb in ("", "+pid")]
+    for label, spec in cases:
+        if spec is None:
+            ctrl = make_controller("pid", model, pid_gains)
+        elif label.endswith("+pid"):
+            ctrl = make_controller("pid", model, {**pid_gains, "feedforward": spec})
+        else:
+            ctrl = make_controller("ff", model, {"feedforward": spec})
+        res = run_closed_loop(Plant(desc, seed=seed), ctrl, ref, duration)
+        e_rms, e_mae, e_max, span = _metrics(res, round(CH2_SETTLE * time_scale / dt))
+        b_mae, b_rms = CH2_BOOK[label]
+        rows.append(
+            {
+                "chapter": 2,
+                "trajectory": "10-88 um, 1-2.5 Hz swings",
+                "controller": label,
+                "rmse_m": e_rms,
+                "mae_m": e_mae,
+                "max_error_m": e_max,
+                "book_rmse_m": b_rms / 100.0 * span,
+                "book_mae_m": b_mae / 100.0 * span,
+                "rmse_percent": 100.0 * e_rms / span,
+                "mae_percent": 100.0 * e_mae / span,
+                "book_rmse_percent": b_rms,
+                "book_mae_percent": b_mae,
+                "step_time_s": float(np.median(res.compute_time_s)),
+                "sample_period_s": dt,
+                "_saturated": int(res.saturated.sum()),
+            }
+        )
+    # the loop's strength against the reference is not in the text, the stand-alone PID's
+    # error is: errors relative to it compare the feed-forwards without that unknown
+    for r in rows[1:]:
+        r["rmse_over_pid"] = r["rmse_m"] / rows[0]["rmse_m"]
+        r["book_rmse_over_pid"] = r["book_rmse_percent"] / rows[0]["book_rmse_percent"]
     return rows
 
 
@@ -630,6 +671,26 @@ def print_book_table(rows: list[Row]) -> bool:
     goals: list[tuple[str, bool]] = []
     ff = {n: get(n, 2)["rmse_m"] for n in ("ff_bw", "ff_mpi", "ff_lssvm")}
     fb = {n: get(n + "+pid", 2)["rmse_m"] for n in ff}
+    pid2 = get("pid", 2)
+    print(
+        f"ch2 stand-alone PID {pid2['rmse_percent']:.3f} % (book, from sec. 2.5: "
+        f"{pid2['book_rmse_percent']:.3f} %); RMSE / stand-alone PID, ours (book): "
+        + ", ".join(
+            f"{n}+pid {get(n + '+pid', 2)['rmse_over_pid']:.3f} "
+            f"({get(n + '+pid', 2)['book_rmse_over_pid']:.3f})"
+            for n in ff
+        )
+    )
+    paced = pid2.get("paced_reference")
+    if paced:
+        print(
+            f"ch2 diagnostic, reference slowed {paced['time_scale']:.2f}x (stand-alone PID at "
+            "the book's error), RMSE % ours (book): "
+            + ", ".join(
+                f"{n} {v['rmse_percent']:.3f} ({v['book_rmse_percent']:.3f})"
+                for n, v in paced["rows"].items()
+            )
+        )
     goals.append(("ch2 LSSVM FF best", ff["ff_lssvm"] == min(ff.values())))
     goals.append(("ch2 LSSVM FF+FB best", fb["ff_lssvm"] == min(fb.values())))
     goals.append(("ch2 FF+FB >= 10x below FF", all(ff[n] >= 10 * fb[n] for n in ff)))
