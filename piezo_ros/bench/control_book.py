@@ -203,7 +203,9 @@ def _ch2_rows(
 
 def ch2_pid_gains(model: ControllerModel) -> dict[str, float]:
     """The incremental PID of FF+FB (the book's gains are not in the text): a pure integral
-    law with K_I K_dc = 0.15 per sample, the loop gain of the ch. 6 PID baseline."""
+    law with K_I K_dc = 0.15 per sample, 71 % of the stability limit 2 zeta wn T of the
+    preset's 420 Hz mode ("larger gains ... risk of oscillations", sec. 2.5); a P term adds
+    no margin there."""
     return {"kp": 0.0, "ki": 0.15 / model.dc_gain, "kd": 0.0}
 
 

@@ -47,8 +47,9 @@ class ADSMGICParams:
     ``stiffness`` k [N/m] and the voltage->position G_p = gain wn^2/(s^2 + 2 z wn s + wn^2)
     fix m = k/wn^2, b = 2 z wn m, d = gain k (10.43).  ``kf_ratio`` = K_f/K in m/N
     (book K_f = K/5 in um/mN = 2e-4 m/N).  ``ks`` [N]: the bound (10.31) of the perturbation
-    estimation error (max |P~_k| = 2.3e-4 N on ch10_gripper).  ``delta`` [m/s^2]: the layer
-    with the book's contraction c = K_ K_S / (k_ delta) = 0.065 for the defaults at T = 0.02 s.
+    estimation error (on ch10_gripper |P~_k| has 95th percentile 1.3e-4 N, maximum
+    2.6e-4 N).  ``delta`` [m/s^2]: the layer with the book's contraction
+    c = K_ K_S / (k_ delta) = 0.065 for the defaults at T = 0.02 s.
     ``adaptive`` switches (10.33) on, starting from ``ks``; ``gamma`` [N per sample] is the
     largest rate that keeps K_S inside the band of Fig. 10.7g (3000-5000 around 3800) over
     the 10 s run: 3800 -> 5000 in 500 samples is 6.3e-4 K_S per sample.  ``force_per_m``,
