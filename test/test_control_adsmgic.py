@@ -129,3 +129,16 @@ def test_k5_trades_position_error_against_force_error():
     assert force[0] < force[1] < force[2]
     # the book's balance: both near 3.3 % at K_5 = 0.43; here the curves cross inside the sweep
     assert pos[0] > force[0] and pos[2] < force[2]
+
+
+def test_planned_trajectories_keep_planning_errors_within_the_books_band():
+    """Fig. 10.5d: the planned curves differ from the actual open-loop outputs, by at most
+    about 2 um and 2 mN; the plan spans the book's ~9 um / ~20 mN grasp (Table 10.2)."""
+    from piezo_ros.bench.control_book import ch10_plan
+
+    x_r, f_r, dt, planning = ch10_plan()
+    assert dt == pytest.approx(T)
+    assert planning["position_rmse_m"] > 0.05e-6 and planning["position_max_m"] < 2e-6
+    assert planning["force_rmse_n"] > 0.05e-3 and planning["force_max_n"] < 2e-3
+    assert 7e-6 < np.ptp(x_r) < 11e-6
+    assert 15e-3 < np.ptp(f_r) < 26e-3
