@@ -12,8 +12,10 @@ amplifier:
   v_max: 5.0
 dead_zone: null
 hysteresis:
-  # assumed Bouc-Wen (n = 1): the book lumps hysteresis into P (10.1); loop ~6 % for a
-  # 0-1 V input (Fig. 10.4 shows a visible loop; the observer stays within ~1 mN)
+  # assumed Bouc-Wen (n = 1): the book lumps hysteresis into P (10.1); loop ~8 % for a
+  # 0-1-0 V swing over 10 s (Fig. 10.4 shows a visible loop).  The observer (10.42) with x1
+  # from the linear G_p then errs by 1.5 mN RMS, 2.2 mN max without force (Fig. 10.4d:
+  # about +-1 mN, which alpha 0.05 would give)
   type: bouc_wen
   alpha: 0.15
   beta: 2.5

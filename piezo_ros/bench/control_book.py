@@ -15,6 +15,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from scipy import signal
 
 from piezo_ros.control import ControllerModel, make_controller, max_abs_error, rmse
 from piezo_ros.control.closed_loop import run_closed_loop
@@ -201,12 +202,40 @@ def _ch2_rows(
     return rows
 
 
+# stability margin of the ch. 2 PID: every gain scaled by this factor still gives a stable loop
+# ("larger gains ... risk of oscillations", sec. 2.5); the pure integral law at K_I K_dc =
+# 0.15 per sample on the preset's 420 Hz mode had this margin
+CH2_PID_MARGIN = 1.41
+CH2_PID_KD = (0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3)  # K_D K_dc candidates per sample
+
+
+def _pid_spectral_radius(model: ControllerModel, kp: float, ki: float, kd: float) -> float:
+    """Largest closed-loop pole modulus of the incremental PID (gains x K_dc, per sample) on
+    the ZOH of the model's dominant second-order part."""
+    num, den = model.second_order()
+    nd, dd, _ = signal.cont2discrete((np.asarray(num) / model.dc_gain, den), model.sample_time)
+    c = np.array([kp + ki + kd, -kp - 2.0 * kd, kd])  # C(z) (c0 z^2 + c1 z + c2)/(z^2 - z)
+    char = np.polyadd(np.polymul(np.ravel(dd), [1.0, -1.0, 0.0]), np.polymul(np.ravel(nd), c))
+    return float(np.max(np.abs(np.roots(char))))
+
+
 def ch2_pid_gains(model: ControllerModel) -> dict[str, float]:
-    """The incremental PID of FF+FB (the book's gains are not in the text): a pure integral
-    law with K_I K_dc = 0.15 per sample, 71 % of the stability limit 2 zeta wn T of the
-    preset's 420 Hz mode ("larger gains ... risk of oscillations", sec. 2.5); a P term adds
-    no margin there."""
-    return {"kp": 0.0, "ki": 0.15 / model.dc_gain, "kd": 0.0}
+    """The incremental PID of FF+FB (the book's gains are not in the text): K_P = 0, and the
+    K_D (from :data:`CH2_PID_KD`) that allows the largest K_I with the loop still stable
+    when all gains are scaled by :data:`CH2_PID_MARGIN`.  The D term damps the lightly damped
+    first mode, which alone limits a pure integral law (K_I K_dc < 2 zeta wn T); a P term
+    adds no margin there."""
+
+    def ki_max(kd: float) -> float:
+        lo, hi = 0.0, 2.0
+        for _ in range(40):  # bisection on the stability boundary
+            mid = 0.5 * (lo + hi)
+            ok = _pid_spectral_radius(model, 0.0, CH2_PID_MARGIN * mid, CH2_PID_MARGIN * kd) < 1
+            lo, hi = (mid, hi) if ok else (lo, mid)
+        return lo
+
+    ki, kd = max((ki_max(kd), kd) for kd in CH2_PID_KD)
+    return {"kp": 0.0, "ki": ki / model.dc_gain, "kd": kd / model.dc_gain}
 
 
 def _mpi_map(m: Any) -> dict[str, list[float]]:
