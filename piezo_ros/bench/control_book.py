@@ -15,6 +15,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from scipy import signal
 
 from piezo_ros.control import ControllerModel, make_controller, max_abs_error, rmse
 from piezo_ros.control.closed_loop import run_closed_loop
@@ -114,56 +115,127 @@ def ch2_cases(quick: bool = False, seed: int = 1) -> list[Row]:
         "ff_mpi": {"type": "modified_pi", **_mpi_map(mpi)},
         "ff_lssvm": {"type": "lssvm_inverse", "lssvm": lssvm.to_mapping()},
     }
-    book = {
-        "ff_bw": (1.199, 1.660),
-        "ff_mpi": (1.080, 1.813),
-        "ff_lssvm": (0.416, 0.537),
-        "ff_bw+pid": (0.024, 0.048),
-        "ff_mpi+pid": (0.023, 0.052),
-        "ff_lssvm+pid": (0.015, 0.038),
-    }
     range_m = 88.0e-6
-    ref = ch2_test_reference(range_m)
-    duration = 5.0 if quick else 10.0
-    pid_gains = ch2_pid_gains(model)
-    rows: list[Row] = []
-    for name, spec in ffs.items():
-        for fb in ("", "+pid"):
-            label = name + fb
-            if fb:
-                ctrl = make_controller("pid", model, {**pid_gains, "feedforward": spec})
-            else:
-                ctrl = make_controller("ff", model, {"feedforward": spec})
-            res = run_closed_loop(Plant(desc, seed=seed), ctrl, ref, duration)
-            e_rms, e_mae, e_max, span = _metrics(res, round(CH2_SETTLE / dt))
-            b_mae, b_rms = book[label]
-            rows.append(
-                {
-                    "chapter": 2,
-                    "trajectory": "10-88 um, 1-2.5 Hz swings",
-                    "controller": label,
-                    "rmse_m": e_rms,
-                    "mae_m": e_mae,
-                    "max_error_m": e_max,
-                    "book_rmse_m": b_rms / 100.0 * span,
-                    "book_mae_m": b_mae / 100.0 * span,
-                    "rmse_percent": 100.0 * e_rms / span,
-                    "mae_percent": 100.0 * e_mae / span,
-                    "book_rmse_percent": b_rms,
-                    "book_mae_percent": b_mae,
-                    "step_time_s": float(np.median(res.compute_time_s)),
-                    "sample_period_s": dt,
-                    "_saturated": int(res.saturated.sum()),
-                }
-            )
+    rows = _ch2_rows(desc, model, ffs, ch2_test_reference(range_m), 5.0 if quick else 10.0, seed)
     rows[0]["_ident"] = {"bw_rmse_m": bw.rmse, "bw": bw.to_mapping(), "lssvm": info}
+    if not quick:
+        # diagnostic, not a goal case: the same reference slowed by the factor by which the
+        # stand-alone PID misses the book's, i.e. at the book's pace relative to the loop
+        pace = rows[0]["rmse_percent"] / rows[0]["book_rmse_percent"]
+        base = ch2_test_reference(range_m)
+        paced = _ch2_rows(
+            desc, model, ffs, lambda t: base(np.asarray(t) / pace), 10.0 * pace, seed, pace
+        )
+        rows[0]["paced_reference"] = {
+            "time_scale": pace,
+            "rows": {r["controller"]: {k: r[k] for k in _CH2_PACED_KEYS if k in r} for r in paced},
+        }
     return rows
 
 
+_CH2_PACED_KEYS = ("rmse_percent", "mae_percent", "book_rmse_percent", "rmse_over_pid")
+# Table 2.5 (MAE, RMSE) in % of the motion range
+CH2_BOOK = {
+    "ff_bw": (1.199, 1.660),
+    "ff_mpi": (1.080, 1.813),
+    "ff_lssvm": (0.416, 0.537),
+    "ff_bw+pid": (0.024, 0.048),
+    "ff_mpi+pid": (0.023, 0.052),
+    "ff_lssvm+pid": (0.015, 0.038),
+    # stand-alone PID (not tabulated): LSSVM FF+FB is 93.7 % (MAE) and 91.7 % (RMSE) below it
+    # (sec. 2.5), so it was 0.015/0.063 and 0.038/0.083 % of the range
+    "pid": (0.015 / (1.0 - 0.937), 0.038 / (1.0 - 0.917)),
+}
+
+
+def _ch2_rows(
+    desc: Any,
+    model: ControllerModel,
+    ffs: dict[str, Any],
+    ref: Callable[[Any], Any],
+    duration: float,
+    seed: int,
+    time_scale: float = 1.0,
+) -> list[Row]:
+    """The stand-alone PID, then each feed-forward alone and with the PID, on ``ref``."""
+    from piezo_ros.physics import Plant
+
+    dt = desc.sample_time
+    pid_gains = ch2_pid_gains(model)
+    rows: list[Row] = []
+    cases: list[tuple[str, Any]] = [("pid", None)]
+    cases += [(name + fb, spec) for name, spec in ffs.items() for fb in ("", "+pid")]
+    for label, spec in cases:
+        if spec is None:
+            ctrl = make_controller("pid", model, pid_gains)
+        elif label.endswith("+pid"):
+            ctrl = make_controller("pid", model, {**pid_gains, "feedforward": spec})
+        else:
+            ctrl = make_controller("ff", model, {"feedforward": spec})
+        res = run_closed_loop(Plant(desc, seed=seed), ctrl, ref, duration)
+        e_rms, e_mae, e_max, span = _metrics(res, round(CH2_SETTLE * time_scale / dt))
+        b_mae, b_rms = CH2_BOOK[label]
+        rows.append(
+            {
+                "chapter": 2,
+                "trajectory": "10-88 um, 1-2.5 Hz swings",
+                "controller": label,
+                "rmse_m": e_rms,
+                "mae_m": e_mae,
+                "max_error_m": e_max,
+                "book_rmse_m": b_rms / 100.0 * span,
+                "book_mae_m": b_mae / 100.0 * span,
+                "rmse_percent": 100.0 * e_rms / span,
+                "mae_percent": 100.0 * e_mae / span,
+                "book_rmse_percent": b_rms,
+                "book_mae_percent": b_mae,
+                "step_time_s": float(np.median(res.compute_time_s)),
+                "sample_period_s": dt,
+                "_saturated": int(res.saturated.sum()),
+            }
+        )
+    # the loop's strength against the reference is not in the text, the stand-alone PID's
+    # error is: errors relative to it compare the feed-forwards without that unknown
+    for r in rows[1:]:
+        r["rmse_over_pid"] = r["rmse_m"] / rows[0]["rmse_m"]
+        r["book_rmse_over_pid"] = r["book_rmse_percent"] / rows[0]["book_rmse_percent"]
+    return rows
+
+
+# stability margin of the ch. 2 PID: every gain scaled by this factor still gives a stable loop
+# ("larger gains ... risk of oscillations", sec. 2.5); the pure integral law at K_I K_dc =
+# 0.15 per sample on the preset's 420 Hz mode had this margin
+CH2_PID_MARGIN = 1.41
+CH2_PID_KD = (0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3)  # K_D K_dc candidates per sample
+
+
+def _pid_spectral_radius(model: ControllerModel, kp: float, ki: float, kd: float) -> float:
+    """Largest closed-loop pole modulus of the incremental PID (gains x K_dc, per sample) on
+    the ZOH of the model's dominant second-order part."""
+    num, den = model.second_order()
+    nd, dd, _ = signal.cont2discrete((np.asarray(num) / model.dc_gain, den), model.sample_time)
+    c = np.array([kp + ki + kd, -kp - 2.0 * kd, kd])  # C(z) (c0 z^2 + c1 z + c2)/(z^2 - z)
+    char = np.polyadd(np.polymul(np.ravel(dd), [1.0, -1.0, 0.0]), np.polymul(np.ravel(nd), c))
+    return float(np.max(np.abs(np.roots(char))))
+
+
 def ch2_pid_gains(model: ControllerModel) -> dict[str, float]:
-    """The incremental PID of FF+FB (the book's gains are not in the text): a pure integral
-    law with K_I K_dc = 0.15 per sample, the loop gain of the ch. 6 PID baseline."""
-    return {"kp": 0.0, "ki": 0.15 / model.dc_gain, "kd": 0.0}
+    """The incremental PID of FF+FB (the book's gains are not in the text): K_P = 0, and the
+    K_D (from :data:`CH2_PID_KD`) that allows the largest K_I with the loop still stable
+    when all gains are scaled by :data:`CH2_PID_MARGIN`.  The D term damps the lightly damped
+    first mode, which alone limits a pure integral law (K_I K_dc < 2 zeta wn T); a P term
+    adds no margin there."""
+
+    def ki_max(kd: float) -> float:
+        lo, hi = 0.0, 2.0
+        for _ in range(40):  # bisection on the stability boundary
+            mid = 0.5 * (lo + hi)
+            ok = _pid_spectral_radius(model, 0.0, CH2_PID_MARGIN * mid, CH2_PID_MARGIN * kd) < 1
+            lo, hi = (mid, hi) if ok else (lo, mid)
+        return lo
+
+    ki, kd = max((ki_max(kd), kd) for kd in CH2_PID_KD)
+    return {"kp": 0.0, "ki": ki / model.dc_gain, "kd": kd / model.dc_gain}
 
 
 def _mpi_map(m: Any) -> dict[str, list[float]]:
@@ -442,22 +514,33 @@ def ch9_adaptation(duration: float, seed: int = 1) -> dict[str, Any]:
 CH10_SETTLE = 0.5
 
 
-def ch10_plan(seed: int = 7, u_peak: float = 0.9) -> tuple[np.ndarray, np.ndarray, float]:
+def grasp_shape(t: Any) -> Any:
+    """The grasp-hold-release profile in [0, 1] over 10 s: rise 0-3 s, hold, release 7-10 s."""
+    ta = np.asarray(t, dtype=float)
+    up = 0.5 * (1.0 - np.cos(np.pi * np.clip(ta / 3.0, 0.0, 1.0)))
+    down = 0.5 * (1.0 - np.cos(np.pi * np.clip((10.0 - ta) / 3.0, 0.0, 1.0)))
+    return np.minimum(up, down)
+
+
+def ch10_plan(
+    seed: int = 7, u_peak: float = 0.9
+) -> tuple[np.ndarray, np.ndarray, float, dict[str, float]]:
     """Planned (x_r, F_r) the book's way (Fig. 10.5): an open-loop grasp-hold-release voltage
-    (rise 0-3 s, hold, release 7-10 s, peak ``u_peak``) on the gripper; x_r = the measured
-    position, F_r = the observer's (10.42) force, both zero-phase filtered (the planned
-    curves are smooth).  Returns (x_r, F_r) per sample and T."""
+    (:func:`grasp_shape`, peak ``u_peak``) on the gripper gives the actual position and the
+    observer's (10.42) force; "based on the actual position and force outputs" the planned
+    curves are the grasp-hold-release profile scaled to each (least squares), so they differ
+    from the actual outputs by the planning errors of Fig. 10.5d (book: within about 2 um /
+    2 mN).  Planned separately, x_r and F_r are not exactly one input's response: the
+    controller has to trade position against force, which is what K_5 and K_f weigh.
+    Returns (x_r, F_r) per sample, T, and the planning errors' RMS and maxima."""
     from piezo_ros.control.adsmgic import ADSMGICParams, ForceObserver1042, LinearFreeMotion
-    from piezo_ros.ident.hysteresis import prefilter
     from piezo_ros.physics import Plant, load_preset
 
     desc = load_preset("ch10_gripper")
     dt = desc.sample_time
     n = round(10.0 / dt) + 1
-    t = np.arange(n) * dt
-    up = 0.5 * (1.0 - np.cos(np.pi * np.clip(t / 3.0, 0.0, 1.0)))
-    down = 0.5 * (1.0 - np.cos(np.pi * np.clip((10.0 - t) / 3.0, 0.0, 1.0)))
-    u = u_peak * np.minimum(up, down)
+    shape = grasp_shape(np.arange(n) * dt)
+    u = u_peak * shape
     sim = Plant(desc, seed=seed).simulate(u)
     p = ADSMGICParams()
     wn = 2.0 * math.pi * p.natural_frequency
@@ -476,20 +559,16 @@ def ch10_plan(seed: int = 7, u_peak: float = 0.9) -> tuple[np.ndarray, np.ndarra
         f_hat[k], d = obs.estimate(float(sim.position[k]), u_prev - u_prev2)
         obs.commit(d, float(u[k]))
         u_prev2, u_prev = u_prev, float(u[k])
-    return prefilter(sim.position, dt, 2.0), prefilter(f_hat, dt, 2.0), dt
-
-
-def ch10_reference(peak_m: float = 9.0e-6) -> Callable[[Any], Any]:
-    """Grasp-hold-release position reference [m] over 10 s: rise 0-3 s, hold, release 7-10 s."""
-
-    def r(t: Any) -> Any:
-        ta = np.asarray(t, dtype=float)
-        up = 0.5 * (1.0 - np.cos(np.pi * np.clip(ta / 3.0, 0.0, 1.0)))
-        down = 0.5 * (1.0 - np.cos(np.pi * np.clip((10.0 - ta) / 3.0, 0.0, 1.0)))
-        out = peak_m * np.minimum(up, down)
-        return float(out) if ta.ndim == 0 else out
-
-    return r
+    x_r = shape * float(shape @ sim.position / (shape @ shape))
+    f_r = shape * float(shape @ f_hat / (shape @ shape))
+    ex, ef = x_r - sim.position, f_r - f_hat
+    planning = {
+        "position_rmse_m": rmse(ex),
+        "position_max_m": max_abs_error(ex),
+        "force_rmse_n": rmse(ef),
+        "force_max_n": max_abs_error(ef),
+    }
+    return x_r, f_r, dt, planning
 
 
 def ch10_run(params: dict[str, Any], duration: float = 10.0, seed: int = 1) -> dict[str, Any]:
@@ -501,7 +580,7 @@ def ch10_run(params: dict[str, Any], duration: float = 10.0, seed: int = 1) -> d
     desc = load_preset("ch10_gripper")
     p = ADSMGICParams(**params)
     model = ControllerModel.from_plant(desc)
-    r_all, f_all, dt = ch10_plan()
+    r_all, f_all, dt, _ = ch10_plan()
     ctrl = ADSMGIC(p, dt, model.u_min, model.u_max)
     plant = Plant(desc, seed=seed)
     n = min(round(duration / dt), r_all.size - 1)
@@ -542,13 +621,17 @@ CH10_BOOK = {"adsmgic_fixed": (0.252e-6, 0.88e-3), "adsmgic_adaptive": (0.250e-6
 def ch10_cases(quick: bool = False, seed: int = 1) -> list[Row]:
     """Table 10.2: fixed vs adaptive switching gain (K_5 = 0.43), and the K_5 sweep."""
     rows: list[Row] = []
+    x_r, f_r, _, planning = ch10_plan()
+    trajectory = (
+        f"grasp-hold-release {np.ptp(x_r) * 1e6:.1f} um / {np.ptp(f_r) * 1e3:.1f} mN (planned)"
+    )
     for name, extra in (("adsmgic_fixed", {}), ("adsmgic_adaptive", {"adaptive": True})):
         res = ch10_run(extra, seed=seed)
         b_pos, b_force = CH10_BOOK[name]
         rows.append(
             {
                 "chapter": 10,
-                "trajectory": "grasp-hold-release 8.5 um / 19.7 mN",
+                "trajectory": trajectory,
                 "controller": name,
                 "rmse_m": res["rmse_m"],
                 "max_error_m": res["max_error_m"],
@@ -581,6 +664,7 @@ def ch10_cases(quick: bool = False, seed: int = 1) -> list[Row]:
             }
         )
     rows[-1]["k5_sweep"] = sweep
+    rows[0]["planning"] = planning
     return rows
 
 
@@ -618,6 +702,26 @@ def print_book_table(rows: list[Row]) -> bool:
     goals: list[tuple[str, bool]] = []
     ff = {n: get(n, 2)["rmse_m"] for n in ("ff_bw", "ff_mpi", "ff_lssvm")}
     fb = {n: get(n + "+pid", 2)["rmse_m"] for n in ff}
+    pid2 = get("pid", 2)
+    print(
+        f"ch2 stand-alone PID {pid2['rmse_percent']:.3f} % (book, from sec. 2.5: "
+        f"{pid2['book_rmse_percent']:.3f} %); RMSE / stand-alone PID, ours (book): "
+        + ", ".join(
+            f"{n}+pid {get(n + '+pid', 2)['rmse_over_pid']:.3f} "
+            f"({get(n + '+pid', 2)['book_rmse_over_pid']:.3f})"
+            for n in ff
+        )
+    )
+    paced = pid2.get("paced_reference")
+    if paced:
+        print(
+            f"ch2 diagnostic, reference slowed {paced['time_scale']:.2f}x (stand-alone PID at "
+            "the book's error), RMSE % ours (book): "
+            + ", ".join(
+                f"{n} {v['rmse_percent']:.3f} ({v['book_rmse_percent']:.3f})"
+                for n, v in paced["rows"].items()
+            )
+        )
     goals.append(("ch2 LSSVM FF best", ff["ff_lssvm"] == min(ff.values())))
     goals.append(("ch2 LSSVM FF+FB best", fb["ff_lssvm"] == min(fb.values())))
     goals.append(("ch2 FF+FB >= 10x below FF", all(ff[n] >= 10 * fb[n] for n in ff)))
