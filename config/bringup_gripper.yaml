@@ -12,7 +12,7 @@ nodes:
     # lockstep_timeout: a lock-step graph waits for every command (a timeout would hold a
     # command at a wall-clock moment, different on every run); 10 s still reports a lost node
     parameters: {frame_id: gripper, joint_name: tip, seed: 1, lockstep_timeout: 10.0,
-                 wait_for_topics: "reference,joint_states_sync,force,force_estimate"}
+                 wait_for_topics: [reference, joint_states_sync, force, force_estimate]}
     required: true
   - executable: controller_node
     params_file: controller_params.yaml
@@ -24,10 +24,14 @@ nodes:
       algorithm: dsmc
       # Table 11.2: lambda_P = 4000, lambda_I = 1; reaching s(k+1) = 0 as (11.4); ks = 0 (the
       # boundary layer eps = 7000 of the book's units makes sat() linear and tiny here)
-      gains: "{lambda_p: 4000.0, lambda_i: 1.0, reaching: s_next_zero}"
+      gains.dsmc.lambda_p: 4000.0
+      gains.dsmc.lambda_i: 1.0
+      gains.dsmc.reaching: s_next_zero
       force_algorithm: force_pid
       # Table 11.2: K_P 0.0010, K_I 0.0030, K_D 0.0006 V/mN = 1.0, 3.0, 0.6 V/N
-      force_gains: "{kp: 1.0, ki: 3.0, kd: 0.6}"
+      gains.force_pid.kp: 1.0
+      gains.force_pid.ki: 3.0
+      gains.force_pid.kd: 0.6
   - executable: force_observer_node
     params_file: force_observer_params.yaml
   - executable: supervisor_node

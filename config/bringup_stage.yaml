@@ -7,7 +7,7 @@ parameters:                     # given to every node (after its params file)
 nodes:
   - executable: plant_node
     params_file: plant_params.yaml
-    parameters: {wait_for_nodes: "controller_node,reference_node", wait_for_topics: reference}   # sample 0 once all are up and connected
+    parameters: {wait_for_nodes: [controller_node, reference_node], wait_for_topics: [reference]}   # sample 0 once all are up and connected
     required: true
   - executable: controller_node
     params_file: controller_params.yaml

@@ -363,12 +363,11 @@ def test_bringup_loader_survives_arbitrary_text(tmp_path, text):
 
 @settings(max_examples=200, deadline=None)
 @given(text=st.text(max_size=60))
-def test_gain_and_reference_parsers_raise_only_config_error(text):
-    """parse_gains / parse_params: a dict or a ConfigError for any string."""
-    from piezo_ros.nodes.controller_node import parse_gains
+def test_reference_parser_raises_only_config_error(text):
+    """parse_params: a dict or a ConfigError for any string."""
     from piezo_ros.nodes.reference_node import parse_params
 
-    for parse in (parse_gains, parse_params):
+    for parse in (parse_params,):
         try:
             out = parse(text)
         except ConfigError:

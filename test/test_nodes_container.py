@@ -28,8 +28,8 @@ def test_container_runs_the_stage_graph_in_one_process(tmp_path):
         nodes:
           - executable: plant_node
             params_file: {CONFIG / "plant_params.yaml"}
-            parameters: {{wait_for_nodes: "controller_node,setpoints,recorder_node",
-                         wait_for_topics: "reference,command", max_samples: {N}, seed: 2}}
+            parameters: {{wait_for_nodes: [controller_node, setpoints, recorder_node],
+                         wait_for_topics: [reference, command], max_samples: {N}, seed: 2}}
             required: true
           - executable: controller_node
             params_file: {CONFIG / "controller_params.yaml"}

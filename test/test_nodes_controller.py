@@ -21,7 +21,7 @@ PRESET = "ch4_stage"
 NS = "/ctrl_test"
 N_REF = 800  # < the subscription depth (SAMPLE_QOS): all of them are queued
 SAFE = 1.5  # [V] watchdog safe command
-PID2 = "{kp: 0.0, ki: 3000.0, kd: 0.0}"
+PID2_KI = 3000.0  # [V/m] gains.pid.ki after the switch (kp, kd stay 0)
 SWITCH_GAINS_AT = 150
 SWITCH_ALGO_AT = 300
 HOLD_AT, HOLD_END = 380, 400
@@ -116,7 +116,7 @@ def run(tmp_path_factory):
             fut = client.get_parameters([name])
             assert h.spin_until(fut.done, 10.0)
             v = fut.result().values[0]
-            return v.integer_value if v.type == 2 else v.string_value
+            return {2: v.integer_value, 3: v.double_value}.get(v.type, v.string_value)
 
         def sample(k: int) -> float:
             y = plant.peek().position
@@ -138,13 +138,24 @@ def run(tmp_path_factory):
 
         for k in range(N_TOTAL):
             if k == SWITCH_GAINS_AT:
-                rec["param_results"]["gains"] = set_params(("gains.pid", PID2))
+                rec["param_results"]["gains"] = set_params(("gains.pid.ki", PID2_KI))
             if k == SWITCH_ALGO_AT:
                 rec["param_results"]["algorithm"] = set_params(("algorithm", "iodsmc"))
                 rec["param_results"]["bad_range"] = set_params(("watchdog_periods", 0))
                 rec["param_results"]["bad_choice"] = set_params(("algorithm", "bogus"))
-                rec["param_results"]["bad_yaml"] = set_params(("gains.dsmc", "{ks: "))
-                rec["param_results"]["bad_gain"] = set_params(("gains.iodsmc", "{no_such: 1}"))
+                rec["param_results"]["bad_type"] = set_params(("gains.dsmc.ks", "fast"))
+                rec["param_results"]["bad_gain"] = set_params(("gains.dsmc.ks", -1.0e-6))
+                # K1 = kp + ki + kd = 0 (7.30): each gain is fine alone, the law refuses the set
+                fut = client.set_parameters_atomically(
+                    [
+                        Parameter("gains.iodsmc.kp", value=1.0),
+                        Parameter("gains.iodsmc.ki", value=-2.0),
+                        Parameter("gains.iodsmc.kd", value=1.0),
+                    ]
+                )
+                assert h.spin_until(fut.done, 10.0)
+                rec["param_results"]["bad_law"] = [fut.result().result]
+                rec["iodsmc_kp_after"] = get_param("gains.iodsmc.kp")
                 rec["watchdog_periods_after"] = get_param("watchdog_periods")
                 rec["algorithm_after"] = get_param("algorithm")
             if k == SILENCE_AT:
@@ -214,7 +225,7 @@ def _replica(rec):
         if k == SWITCH_GAINS_AT:
             ctrl = switch_controller(
                 ctrl,
-                make_controller("pid", model, {"kp": 0.0, "ki": 3000.0, "kd": 0.0}),
+                make_controller("pid", model, {"kp": 0.0, "ki": PID2_KI, "kd": 0.0}),
                 rec["y"][k - 1],
                 u_last,
             )
@@ -266,15 +277,21 @@ def test_runtime_gain_and_algorithm_switch_accepted_without_jump(run):
 
 
 def test_bad_parameter_updates_rejected_with_reason_old_value_kept(run):
-    """Out of range, bad choice, bad YAML and bad gain names: each rejected, with its reason."""
+    """Out of range, bad choice, wrong type, a gain out of its range and a gain set the law
+    refuses: each rejected, with its reason; the old values kept."""
     pr = run["param_results"]
     bad = pr["bad_range"][0]
     # rclpy checks the descriptor's IntegerRange before our on-set callback; either reason names it
     assert not bad.successful and "watchdog_periods" in bad.reason
     assert "out of range" in bad.reason or "must be >= 1" in bad.reason
     assert not pr["bad_choice"][0].successful and "must be one of" in pr["bad_choice"][0].reason
-    assert not pr["bad_yaml"][0].successful and "not valid YAML" in pr["bad_yaml"][0].reason
-    assert not pr["bad_gain"][0].successful and "no_such" in pr["bad_gain"][0].reason
+    bad_type = pr["bad_type"][0]  # rclpy checks the declared type first
+    assert not bad_type.successful and "expected 'Type.DOUBLE'" in bad_type.reason
+    bad_gain = pr["bad_gain"][0]
+    assert not bad_gain.successful and "gains.dsmc.ks" in bad_gain.reason
+    assert "out of range" in bad_gain.reason or "must be >= 0" in bad_gain.reason
+    assert not pr["bad_law"][0].successful and "iodsmc" in pr["bad_law"][0].reason
+    assert run["iodsmc_kp_after"] == 0.001  # IODSMCParams' default, kept
     assert run["watchdog_periods_after"] == 1
     assert run["algorithm_after"] == "iodsmc"
     assert pr["timeout"][0].successful and pr["timeout_back"][0].successful

@@ -86,12 +86,12 @@ def run(tmp_path_factory):
         (CONFIG / "bringup_stage.yaml").read_text().replace("namespace: stage", f"namespace: {NS}")
     )
     text = text.replace(
-        'parameters: {wait_for_nodes: "controller_node,reference_node", '
-        "wait_for_topics: reference}",
+        "parameters: {wait_for_nodes: [controller_node, reference_node], "
+        "wait_for_topics: [reference]}",
         f"parameters: {{lockstep_timeout: {TIMEOUT}, status_period: 0.1, "
-        'wait_for_nodes: "controller_node,reference_node,observer", '
+        "wait_for_nodes: [controller_node, reference_node, observer], "
         # this test's controller_state subscription too: it sees the first set-point
-        'wait_for_topics: "reference,controller_state"}',
+        "wait_for_topics: [reference, controller_state]}",
     )
     assert f"lockstep_timeout: {TIMEOUT}" in text  # the plant also waits for this test
     bringup.write_text(text)

@@ -9,7 +9,7 @@ import yaml
 
 from piezo_ros.errors import ConfigError
 from piezo_ros.nodes.controller_node import PARAMS as CONTROLLER_PARAMS
-from piezo_ros.nodes.controller_node import ReferenceBuffer, parse_gains
+from piezo_ros.nodes.controller_node import ReferenceBuffer
 from piezo_ros.nodes.params import ParamSpec, param_table
 from piezo_ros.nodes.plant_node import PARAMS as PLANT_PARAMS
 from piezo_ros.nodes.reference_node import PARAMS as REFERENCE_PARAMS
@@ -34,18 +34,15 @@ def _flatten(d, prefix=""):
 
 
 @pytest.mark.parametrize("fname", sorted(FILES))
-def test_config_file_equals_declared_defaults(fname):
-    """Every declared parameter is in the file with the declared default, and nothing else."""
+def test_config_file_holds_valid_choices(fname):
+    """A params file holds a bringup's choices only: declared names with valid values."""
     data = yaml.safe_load((CONFIG / fname).read_text())
     values = _flatten(data["/**"]["ros__parameters"])
     values.pop("use_sim_time", None)
     specs = {s.name: s for s in FILES[fname]}
-    # `gains` (the start-up string shorthand) cannot sit beside the gains.<algorithm> mapping
-    expected = set(specs) - ({"gains"} if "gains.pid" in specs else set())
-    assert set(values) == expected
+    assert set(values) <= set(specs)
     for name, value in values.items():
-        assert value == specs[name].default, name
-        assert specs[name].validate(value) is None
+        assert specs[name].validate(value) is None, name
 
 
 @pytest.mark.parametrize(
@@ -128,24 +125,6 @@ def test_reference_buffer_next_setpoint_within_one_period():
     assert b.lookup(40, 10)[0] == 4.0
 
 
-@pytest.mark.parametrize(
-    ("text", "ok"),
-    [
-        ("", {}),
-        ("{kp: 1.0, ki: 2}", {"kp": 1.0, "ki": 2}),
-        ("[1, 2]", None),
-        ("{kp: ", None),
-    ],
-)
-def test_parse_gains(text, ok):
-    """YAML mappings parse; lists and broken YAML are ConfigErrors."""
-    if ok is None:
-        with pytest.raises(ConfigError):
-            parse_gains(text)
-    else:
-        assert parse_gains(text) == ok
-
-
 def test_controller_algorithms_are_the_controller_kinds():
     """Every ControllerKind is a choice of `algorithm` or `force_algorithm`, with its gains."""
     from piezo_ros.control import ControllerKind
@@ -153,4 +132,70 @@ def test_controller_algorithms_are_the_controller_kinds():
     specs = {s.name: s for s in CONTROLLER_PARAMS}
     choices = set(specs["algorithm"].choices) | set(specs["force_algorithm"].choices)
     assert choices == {k.value for k in ControllerKind}
-    assert all(f"gains.{k.value}" in specs for k in ControllerKind)
+    assert all(any(n.startswith(f"gains.{k.value}.") for n in specs) for k in ControllerKind)
+
+
+def test_gain_parameters_are_the_core_dataclass_fields():
+    """gains.<kind>.<field> for every field of every core dataclass, default = the field's."""
+    import dataclasses
+
+    from piezo_ros.control import ControllerKind
+    from piezo_ros.control.factory import FORCE_PID_BOOK, PARAMS_CLASSES
+
+    specs = {s.name: s for s in CONTROLLER_PARAMS}
+    gains = {n for n in specs if n.startswith("gains.")}
+    want = set()
+    for kind in ControllerKind:
+        for f in dataclasses.fields(PARAMS_CLASSES[kind]):
+            name = f"gains.{kind.value}.{f.name}"
+            want.add(name)
+            default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+            if kind is ControllerKind.FORCE_PID:
+                default = FORCE_PID_BOOK[f.name]
+            got = specs[name].default
+            assert got == (tuple(default) if isinstance(default, tuple) else default), name
+            assert type(got) is type(default), name
+    assert gains == want
+    # a tuple field is a double array with its own descriptor type, not a string
+    from rcl_interfaces.msg import ParameterType
+
+    poles = specs["gains.mpdtsmc.observer_poles"]
+    assert poles.descriptor().type == ParameterType.PARAMETER_DOUBLE_ARRAY
+    assert poles.validate([-0.1, 0.2]) is None
+    assert "must be >= -1" in poles.validate([-2.0, 0.0])
+    assert "not a number" in poles.validate(["a"])
+    assert "one of" in specs["gains.dsmc.reaching"].validate("fast")
+    ks = specs["gains.dsmc.ks"].descriptor()
+    assert ks.floating_point_range[0].from_value == 0.0 and "[m]" in ks.description
+
+
+def test_string_array_spec():
+    """A STRING_ARRAY parameter: lists of strings only (a comma string is refused)."""
+    spec = {s.name: s for s in PLANT_PARAMS}["wait_for_topics"]
+    from rcl_interfaces.msg import ParameterType
+
+    assert spec.descriptor().type == ParameterType.PARAMETER_STRING_ARRAY
+    assert spec.validate(["reference", "force"]) is None
+    assert "must be a list" in spec.validate("reference,force")
+    assert "not a string" in spec.validate(["a", 1])
+    assert spec.typed_default().type_.name == "STRING_ARRAY"
+
+
+@pytest.mark.parametrize(
+    ("names", "needle"),
+    [
+        ({"gains.dsmc"}, "gains.dsmc.lambda_p"),
+        ({"gains"}, "gains.dsmc.lambda_p"),
+        ({"force_gains"}, "gains.force_pid.kp"),
+        ({"gains.dsmc.lamda_p"}, "gains.dsmc has lambda_p, lambda_i"),
+        ({"gains.nope.kp"}, "algorithms are pid"),
+    ],
+)
+def test_old_gain_strings_are_named(names, needle):
+    """A parameter in the old YAML-string form, or a misspelt gain, names the new keys."""
+    from piezo_ros.nodes.gains import old_gain_keys_reason
+
+    reason = old_gain_keys_reason(names, [s.name for s in CONTROLLER_PARAMS])
+    assert reason is not None and needle in reason
+    declared = [s.name for s in CONTROLLER_PARAMS]
+    assert old_gain_keys_reason({"gains.dsmc.lambda_p", "plant"}, declared) is None

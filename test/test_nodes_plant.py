@@ -361,7 +361,7 @@ def test_lockstep_start_waits_for_the_listed_topics(tmp_path):
         "plant": PRESET,
         "mode": "lockstep",
         "lockstep_timeout": 5.0,
-        "wait_for_topics": "probe",
+        "wait_for_topics": ["probe"],
     }
     got: list[int] = []
     with (

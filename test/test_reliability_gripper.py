@@ -55,11 +55,11 @@ def _bringup(tmp: Path) -> Path:
     head, _, _ = text.partition("  - executable: recorder_node")
     head = head.replace(
         "    parameters: {frame_id: gripper, joint_name: tip, seed: 1, lockstep_timeout: 10.0,\n"
-        '                 wait_for_topics: "reference,joint_states_sync,force,force_estimate"}',
+        "                 wait_for_topics: [reference, joint_states_sync, force, force_estimate]}",
         "    parameters: {frame_id: gripper, joint_name: tip, seed: 1, "
-        'wait_for_topics: "reference,joint_states_sync,force,force_estimate", '
+        "wait_for_topics: [reference, joint_states_sync, force, force_estimate], "
         f"lockstep_timeout: {LOCKSTEP_TIMEOUT}, status_period: 0.1, "
-        'wait_for_nodes: "controller_node,force_observer_node,supervisor_node,injector"}\n'
+        "wait_for_nodes: [controller_node, force_observer_node, supervisor_node, injector]}\n"
         "    remappings: {force: force_raw}",
     )
     head = head.replace(

@@ -42,15 +42,13 @@ def _bringup(tmp: Path) -> Path:
     text = (
         (CONFIG / "bringup_stage.yaml").read_text().replace("namespace: stage", f"namespace: {NS}")
     )
-    old = (
-        'parameters: {wait_for_nodes: "controller_node,reference_node", wait_for_topics: reference}'
-    )
+    old = "parameters: {wait_for_nodes: [controller_node, reference_node], wait_for_topics: [reference]}"
     assert old in text
     text = text.replace(
         old,
         f"parameters: {{max_samples: {N}, status_period: 0.1, "
-        'wait_for_nodes: "controller_node,reference_node,rec_kill,rec_int", '
-        "wait_for_topics: reference}",
+        "wait_for_nodes: [controller_node, reference_node, rec_kill, rec_int], "
+        "wait_for_topics: [reference]}",
     )
     text = text.replace(
         "    required: true\n", ""

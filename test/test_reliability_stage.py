@@ -55,8 +55,8 @@ def _bringup(tmp: Path) -> Path:
     text = text.replace("  plant: ch4_stage", f"  plant: {PLANT}")
     assert f"plant: {PLANT}" in text
     old = (
-        '    parameters: {wait_for_nodes: "controller_node,reference_node", '
-        "wait_for_topics: reference}   # sample 0 once all are up and connected"
+        "    parameters: {wait_for_nodes: [controller_node, reference_node], "
+        "wait_for_topics: [reference]}   # sample 0 once all are up and connected"
     )
     assert old in text, text
     text = text.replace(

@@ -82,7 +82,9 @@ def test_node_help_lists_its_declared_parameters(exe):
         ("plant_node", "plant:=no_such_preset", "preset 'no_such_preset': not found"),
         ("reference_node", "lead_time:=-1.0", "lead_time out of range"),
         ("reference_node", "lead_time:=abc", "expecting type 'DOUBLE'"),
-        ("controller_node", "gains:='{kp: x}'", "kp = 'x', must be a number"),
+        ("controller_node", "gains.pid.kp:=x", "expecting type 'DOUBLE'"),
+        ("controller_node", "gains.dsmc:='{ks: 1}'", "gains.dsmc.lambda_p"),
+        ("plant_node", "wait_for_topics:=reference", "a list now"),
     ],
 )
 def test_cli_run_bad_startup_parameter_is_one_line_exit_1(exe, arg, needle):

@@ -18,6 +18,7 @@ when the commands sit on the limits or the position leaves the travel; changing
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections import deque
@@ -33,19 +34,33 @@ from piezo_msgs.msg import Command, ControllerState
 from piezo_ros.config import find_config
 from piezo_ros.control import ControllerKind
 from piezo_ros.errors import ConfigError, PiezoError
+from piezo_ros.nodes.gains import (
+    gain_name,
+    gain_specs,
+    gains_of,
+    kind_of_gain,
+    old_gain_keys_reason,
+)
 from piezo_ros.nodes.guards import TopicTypeGuard, finite
 from piezo_ros.nodes.params import ParameterizedNode, ParamSpec
 from piezo_ros.nodes.qos import SAMPLE_QOS, STATUS_QOS
 from piezo_ros.nodes.run import run_node
-from piezo_ros.nodes.yaml_text import parse_yaml_mapping, reason_from
 from piezo_ros.physics.description import plant_from_name
 from piezo_ros.timebase import ns_to_s, s_to_ns, stamp_to_ns
 
-__all__ = ["ControllerNode", "ReferenceBuffer", "main", "parse_gains"]
+__all__ = ["ControllerNode", "ReferenceBuffer", "main"]
 
 # Every controller kind is a choice; a new ControllerKind member appears here unedited.
 _FORCE_ALGORITHMS = tuple(k.value for k in ControllerKind if k.value.startswith("force_"))
 _ALGORITHMS = tuple(k.value for k in ControllerKind if k.value not in _FORCE_ALGORITHMS)
+# `feedforward` choices -> the model type of make_feedforward (and of piezo-ident hysteresis)
+_FEEDFORWARD_TYPES = {
+    "none": "",
+    "bw": "bouc_wen",
+    "mpi": "modified_pi",
+    "lssvm": "lssvm_inverse",
+    "lssvm_h": "lssvm_h",
+}
 # A stamp this far behind the newest one is a restart of simulated time, not a late message.
 _TIME_RESET_NS = 1_000_000_000
 # a change of any of these rebuilds (and so clears) the divergence guard
@@ -61,49 +76,16 @@ _GUARD_KEYS = frozenset(
 )
 
 
-def parse_gains(text: str) -> dict[str, Any]:
-    """YAML flow mapping (``"{kp: 0.1, ki: 20}"``) -> dict; empty text -> {}."""
-    return parse_yaml_mapping(text, "{kp: 0.1, ki: 20.0}")
-
-
-_check_gains = reason_from(parse_gains)
-
-
 PARAMS = (
     ParamSpec("algorithm", "pid", "position controller", choices=_ALGORITHMS),
-    *(
-        ParamSpec(
-            f"gains.{a}",
-            "",
-            f'YAML mapping of {a} parameters overriding `config` ("" = config or the '
-            "algorithm's defaults)",
-            check=_check_gains,
-        )
-        for a in (*_ALGORITHMS, *_FORCE_ALGORITHMS)
-    ),
-    ParamSpec(
-        "gains",
-        "",
-        "start-up shorthand: YAML mapping for the starting `algorithm` "
-        "(gains.<algorithm> overrides it key by key; at run time set gains.<algorithm>)",
-        check=_check_gains,
-        read_only=True,
-    ),
     ParamSpec(
         "force_algorithm", "force_pid", "controller used in force mode", choices=_FORCE_ALGORITHMS
     ),
     ParamSpec(
-        "force_gains",
-        "",
-        "start-up shorthand: YAML mapping for `force_algorithm` (gains.force_pid overrides it)",
-        check=_check_gains,
-        read_only=True,
-    ),
-    ParamSpec(
         "config",
         "",
-        "controller YAML (model + gains per algorithm, config/controller_*.yaml); "
-        "empty = model from `plant`",
+        "controller YAML (model + gains per algorithm, config/controller_*.yaml): its gains "
+        "replace the declared defaults not given as parameters; empty = model from `plant`",
         read_only=True,
     ),
     ParamSpec(
@@ -217,6 +199,21 @@ PARAMS = (
         lo=0.0,
         hi=1.0e3,
     ),
+    ParamSpec(
+        "feedforward",
+        "none",
+        "hysteresis feed-forward added to the feedback law (ch. 2-3; with algorithm ff it "
+        "runs alone): bw Bouc-Wen, mpi modified Prandtl-Ishlinskii, lssvm inverse LSSVM, "
+        "lssvm_h LSSVM of h (3.7); its model is feedforward_file",
+        choices=tuple(_FEEDFORWARD_TYPES),
+    ),
+    ParamSpec(
+        "feedforward_file",
+        "",
+        "feed-forward model YAML written by `piezo-ident hysteresis` (path, or a name in "
+        "config/); its type must be the one `feedforward` names",
+    ),
+    *gain_specs(),
 )
 
 
@@ -255,19 +252,25 @@ class ReferenceBuffer:
 
     def lookup_hold(self, t_ns: int, period_ns: int) -> tuple[float, float, float, bool]:
         """As :meth:`lookup`, plus whether the chosen entry is a hold request."""
+        r, f, r_next, _f_next, hold = self.lookup_full(t_ns, period_ns)
+        return r, f, r_next, hold
+
+    def lookup_full(self, t_ns: int, period_ns: int) -> tuple[float, float, float, float, bool]:
+        """(position, force, next position, next force, hold) for time t (the next ones: the
+        set-point due one period later, for laws that look ahead, e.g. ADSMGIC's F_r)."""
         buf = self._buf
         if not buf:
-            return math.nan, math.nan, math.nan, False
+            return math.nan, math.nan, math.nan, math.nan, False
         while len(buf) > 1 and buf[1][0] <= t_ns:
             buf.popleft()
         first = buf[0]
         if first[0] > t_ns:
             last = buf[-1]  # everything is in the future: newest received
-            return last[1], last[2], last[1], last[3]
+            return last[1], last[2], last[1], last[2], last[3]
         nxt = buf[1] if len(buf) > 1 and buf[1][0] <= t_ns + period_ns else first
         if nxt[3]:
             nxt = first  # a hold request carries no position to look ahead to
-        return first[1], first[2], nxt[1], first[3]
+        return first[1], first[2], nxt[1], nxt[2], first[3]
 
 
 class ControllerNode(ParameterizedNode):
@@ -310,8 +313,9 @@ class ControllerNode(ParameterizedNode):
 
     # ---------------------------------------------------------------- configuration
     def _configure(self, v: Mapping[str, Any]) -> None:
-        model, self._config_gains = self._load_model(v["config"], v["plant"])
+        model, config_gains = self._load_model(v["config"], v["plant"])
         self._model = model.replace(latency_steps=v["latency_steps"])
+        v = self._design_gains(v, config_gains)
         self._T = float(self._model.sample_time)
         self._period_ns = round(self._T * 1e9)
         self._y_last = math.nan
@@ -319,8 +323,6 @@ class ControllerNode(ParameterizedNode):
         self._u = 0.0
         self._force_mode = False
         self._needs_reseed = False
-        # the start-up shorthands bind to the algorithms named at start-up
-        self._shorthand = {v["algorithm"]: v["gains"], v["force_algorithm"]: v["force_gains"]}
         self._pos_ctrl = self._build(v["algorithm"], v)
         self._force_ctrl: Any = None
         self._copy_values(v)
@@ -349,18 +351,47 @@ class ControllerNode(ParameterizedNode):
             return load_controller_config(find_config(config, what="controller config"))
         return ControllerModel.from_plant(plant_from_name(plant)), {}
 
+    def _check_overrides(self, names: set[str]) -> str | None:
+        return old_gain_keys_reason(names, (spec.name for spec in PARAMS))
+
+    def _design_gains(
+        self, v: Mapping[str, Any], config_gains: Mapping[str, Mapping[str, Any]]
+    ) -> dict[str, Any]:
+        """Gains not given as parameters: the config file's, else the model's design
+        (``default_params``: PID, ADSMGIC), else the declared (core) default.  They are set on
+        the parameters, so ``ros2 param get`` shows what runs.  Returns the updated values."""
+        from piezo_ros.control.factory import default_params
+
+        given = self._given_parameters()
+        chosen: dict[str, Any] = {}
+        for kind in ControllerKind:
+            designed = {**default_params(kind, self._model), **config_gains.get(kind.value, {})}
+            for key, value in designed.items():
+                name = gain_name(kind.value, key)
+                if name in given:
+                    continue
+                if name not in self._specs:
+                    msg = f"{kind.value} gain {key!r} (from `config`) is not a {kind.value} gain"
+                    raise ConfigError(msg)
+                spec = self._specs[name]
+                if spec.kind is float and isinstance(value, str):
+                    # YAML 1.1 reads 1.0e7 (no sign in the exponent) as a string; the cores
+                    # take float(text), and so does this
+                    with contextlib.suppress(ValueError):  # else the spec's check names it
+                        value = float(value)
+                chosen[name] = value
+        self.set_values(chosen, source=v["config"] or "the model's design")
+        return self.values()
+
     def _build(self, algorithm: str, values: Mapping[str, Any]) -> Any:
         from piezo_ros.control import make_controller
 
         kind = ControllerKind.parse(algorithm)
-        # config file < start-up shorthand (gains / force_gains) < gains.<algorithm>
-        gains = {
-            **self._config_gains.get(kind.value, {}),
-            **parse_gains(self._shorthand.get(kind.value, "")),
-            **parse_gains(values[f"gains.{kind.value}"]),
-        }
+        gains: dict[str, Any] = gains_of(values, kind.value)
+        if kind is not ControllerKind.FORCE_PID and values["feedforward"] != "none":
+            gains["feedforward"] = self._feedforward_spec(values)
         try:
-            return make_controller(kind, self._model, gains or None)
+            return make_controller(kind, self._model, gains)
         except PiezoError as exc:
             msg = f"{algorithm} gains {gains!r}: {exc}"
             raise ConfigError(msg) from None
@@ -368,12 +399,42 @@ class ControllerNode(ParameterizedNode):
             msg = f"{algorithm} gains {gains!r}: {exc}"
             raise ConfigError(msg) from None
 
+    @staticmethod
+    def _feedforward_spec(values: Mapping[str, Any]) -> dict[str, Any]:
+        """``{file: path}`` of the feed-forward model, checked to be of the chosen type."""
+        import yaml
+
+        choice, name = values["feedforward"], values["feedforward_file"]
+        want = _FEEDFORWARD_TYPES[choice]
+        if not name:
+            msg = (
+                f"feedforward = {choice!r} needs feedforward_file: the model YAML that "
+                f"`piezo-ident hysteresis REC --model {want}` writes"
+            )
+            raise ConfigError(msg)
+        path = find_config(name, what="feed-forward model")
+        try:
+            data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        except (OSError, yaml.YAMLError) as exc:
+            msg = f"feedforward_file {path}: {exc}".splitlines()[0]
+            raise ConfigError(msg) from None
+        got = data.get("type") if isinstance(data, Mapping) else None
+        if got != want:
+            msg = f"feedforward_file {path}: type {got!r}, feedforward = {choice!r} needs {want!r}"
+            raise ConfigError(msg)
+        return {"file": str(path)}
+
     def _cross_check(self, values: Mapping[str, Any]) -> str | None:
         # Build every controller the proposed values could run: the current algorithm, any
-        # algorithm with gains of its own, and the force controller once it is configured.
+        # algorithm whose gains change, and the force controller once it is configured.
+        current = self.values()
         kinds = {values["algorithm"]}
-        kinds |= {a for a in (*_ALGORITHMS, *_FORCE_ALGORITHMS) if values[f"gains.{a}"]}
-        if values["force_gains"] or self._force_ctrl is not None:
+        kinds |= {
+            k
+            for name, val in values.items()
+            if (k := kind_of_gain(name)) is not None and val != current.get(name)
+        }
+        if self._force_ctrl is not None:
             kinds.add(values["force_algorithm"])
         try:
             for kind in sorted(kinds):
@@ -423,14 +484,16 @@ class ControllerNode(ParameterizedNode):
                 self._needs_reseed = True  # resume from the safe command without a jump
                 self.get_logger().info("divergence guard cleared; control resumes")
         self._watchdog_timer.timer_period_ns = s_to_ns(self._watchdog_period())
-        if changed & {"algorithm", f"gains.{v['algorithm']}"}:
+        kinds = {kind_of_gain(name) for name in changed}
+        if changed & {"algorithm", "feedforward", "feedforward_file"} or v["algorithm"] in kinds:
             self._pos_ctrl = self._swap(self._build(v["algorithm"], v), self._y_last)
             self.get_logger().info(
-                f"now {v['algorithm']} ({v['gains.' + v['algorithm']] or 'config/default gains'}),"
-                f" continuing from {self._u:.6g} V"
+                f"now {v['algorithm']} ({gains_of(v, v['algorithm'])}), continuing from "
+                f"{self._u:.6g} V"
             )
-        force_keys = {"force_algorithm", f"gains.{v['force_algorithm']}"}
-        if changed & force_keys and self._force_ctrl is not None:
+        if ("force_algorithm" in changed or v["force_algorithm"] in kinds) and (
+            self._force_ctrl is not None
+        ):
             self._force_ctrl = self._swap(self._build(v["force_algorithm"], v), self._f_last)
 
     def _swap(self, ctrl: Any, y: float) -> Any:
@@ -581,13 +644,17 @@ class ControllerNode(ParameterizedNode):
                 self._adopt_held_command(msg)
             self._reseed_active(y)  # bumpless start from the plant's held command
         stuck = self._update_stuck(y)
-        r, f_ref, r_next, hold = self._refs.lookup_hold(t_ns, self._period_ns)
+        r, f_ref, r_next, f_next, hold = self._refs.lookup_full(t_ns, self._period_ns)
+        # an impedance law (ADSMGIC) takes a set-point's force with its position: F_r (10.x)
+        impedance = _force_reference_target(self._pos_ctrl) if math.isfinite(r) else None
         if not hold:
-            self._select_mode(f_ref)
+            self._select_mode(math.nan if impedance is not None else f_ref)
         if self._force_mode:
             ctrl, meas, ref, ref_next = self._force_ctrl, self._f_last, f_ref, f_ref
         else:
             ctrl, meas, ref, ref_next = self._pos_ctrl, y, r, r_next
+            if impedance is not None and math.isfinite(f_ref):
+                impedance.set_force_reference(f_ref, f_next if math.isfinite(f_next) else f_ref)
         if hold and not stuck:
             # NaN set-point: the core holds u_last and keeps its histories on the measurement,
             # so the next real set-point resumes without a jump.
@@ -728,6 +795,18 @@ class ControllerNode(ParameterizedNode):
             s.holding = holding
         s.status = status
         self._pub_state.publish(s)
+
+
+def _force_reference_target(ctrl: Any) -> Any:
+    """The law inside ``ctrl`` (behind a predictor or beside a feed-forward) that takes a
+    planned force (ADSMGIC's ``set_force_reference``), or None."""
+    seen = 0
+    while ctrl is not None and seen < 4:
+        if hasattr(ctrl, "set_force_reference"):
+            return ctrl
+        ctrl = getattr(ctrl, "inner", None) or getattr(ctrl, "fb", None)
+        seen += 1
+    return None
 
 
 def main(args: list[str] | None = None) -> int:

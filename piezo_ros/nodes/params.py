@@ -8,6 +8,7 @@ nodes apply accepted values in a post-set callback.
 
 from __future__ import annotations
 
+import array
 import math
 import os
 import sys
@@ -40,18 +41,28 @@ _PARAM_TYPES = {
     float: ParameterType.PARAMETER_DOUBLE,
     str: ParameterType.PARAMETER_STRING,
 }
+# arrays, by element type (a tuple default; its element type is ``ParamSpec.item``)
+_ARRAY_TYPES = {
+    float: ParameterType.PARAMETER_DOUBLE_ARRAY,
+    str: ParameterType.PARAMETER_STRING_ARRAY,
+}
+_ARRAY_PARAMETER_TYPES = {float: Parameter.Type.DOUBLE_ARRAY, str: Parameter.Type.STRING_ARRAY}
+
+Value = bool | int | float | str | tuple[float, ...] | tuple[str, ...]
 
 
 @dataclass(frozen=True)
 class ParamSpec:
     """One node parameter: declared once, used for the descriptor, validation and help.
 
-    ``lo``/``hi`` are inclusive bounds for int/float parameters; ``choices`` restricts a string;
-    ``check`` is an extra rule returning a reason string (or ``None`` when the value is fine).
+    ``lo``/``hi`` are inclusive bounds for int/float parameters (each element of a double
+    array); ``choices`` restricts a string; ``check`` is an extra rule returning a reason string
+    (or ``None`` when the value is fine).  A tuple default declares a DOUBLE_ARRAY (``item``
+    float) or STRING_ARRAY (``item`` str) parameter: lists stay lists, never comma strings.
     """
 
     name: str
-    default: bool | int | float | str
+    default: Value
     description: str
     unit: str = ""
     lo: float | None = None
@@ -59,12 +70,20 @@ class ParamSpec:
     choices: tuple[str, ...] = ()
     read_only: bool = False
     check: Callable[[Any], str | None] | None = field(default=None, compare=False)
+    item: type | None = None
 
     def __post_init__(self) -> None:
         kind = type(self.default)
-        if kind not in _TYPE_NAMES:
+        if kind is tuple:
+            item = self.item or (type(self.default[0]) if self.default else str)
+            object.__setattr__(self, "item", item)
+            ok = item in _ARRAY_TYPES
+        else:
+            ok = kind in _TYPE_NAMES
+        if not ok:
             msg = (
-                f"parameter {self.name!r}: default {self.default!r} must be bool, int, float or str"
+                f"parameter {self.name!r}: default {self.default!r} must be bool, int, float, "
+                "str or a tuple of floats or strings"
             )
             raise ConfigError(msg)
         reason = self.validate(self.default)
@@ -74,8 +93,42 @@ class ParamSpec:
 
     @property
     def kind(self) -> type:
-        """The Python type of the value (bool, int, float or str)."""
+        """The Python type of the value (bool, int, float, str or tuple)."""
         return type(self.default)
+
+    @property
+    def type_name(self) -> str:
+        """ROS type of the parameter as ``ros2 param describe`` words it (``double array``)."""
+        if self.kind is tuple:
+            return f"{_TYPE_NAMES[self.item or str]} array"
+        return _TYPE_NAMES[self.kind]
+
+    def parameter_type(self) -> int:
+        """The rcl_interfaces ParameterType of the value."""
+        if self.kind is tuple:
+            return _ARRAY_TYPES[self.item or str]
+        return _PARAM_TYPES[self.kind]
+
+    def typed_default(self) -> Parameter:
+        """The default as a typed rclpy Parameter (an empty array keeps its element type)."""
+        if self.kind is tuple:
+            return Parameter(
+                self.name, _ARRAY_PARAMETER_TYPES[self.item or str], list(self.default)
+            )
+        return Parameter(self.name, value=self.default)
+
+    def normalise(self, value: Any) -> Any:
+        """A value as the node uses it: float for an int given to a double, tuple for arrays."""
+        if self.kind is float and isinstance(value, int) and not isinstance(value, bool):
+            return float(value)
+        if self.kind is tuple and isinstance(value, (list, tuple, array.array)):
+            if self.item is float:  # ints are fine for doubles; anything else is left to validate
+                return tuple(
+                    float(x) if isinstance(x, int) and not isinstance(x, bool) else x
+                    for x in value
+                )
+            return tuple(value)
+        return value
 
     def descriptor(self) -> ParameterDescriptor:
         """ParameterDescriptor with the unit in the description and the declared range."""
@@ -84,11 +137,12 @@ class ParamSpec:
             text += " (one of: " + ", ".join(self.choices) + ")"
         desc = ParameterDescriptor(
             name=self.name,
-            type=_PARAM_TYPES[self.kind],
+            type=self.parameter_type(),
             description=text,
             read_only=self.read_only,
         )
-        if self.kind is float and (self.lo is not None or self.hi is not None):
+        floats = self.kind is float or (self.kind is tuple and self.item is float)
+        if floats and (self.lo is not None or self.hi is not None):
             desc.floating_point_range = [
                 FloatingPointRange(
                     from_value=float(self.lo if self.lo is not None else -sys.float_info.max),
@@ -109,8 +163,9 @@ class ParamSpec:
     def validate(self, value: Any) -> str | None:
         """Reason the value is unacceptable, or None.  Never mutates anything."""
         kind = self.kind
-        if kind is float and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
+        value = self.normalise(value)
+        if kind is tuple:
+            return self._validate_array(value)
         if kind is bool:
             ok_type = isinstance(value, bool)
         elif kind is int:
@@ -120,14 +175,37 @@ class ParamSpec:
         if not ok_type:
             return f"{self.name} = {value!r}: must be of type {_TYPE_NAMES[kind]}"
         if kind in (int, float):
-            if kind is float and not math.isfinite(value):
-                return f"{self.name} = {value!r}: must be finite"
-            if self.lo is not None and value < self.lo:
-                return f"{self.name} = {value!r}: must be >= {self.lo:g}{_u(self.unit)}"
-            if self.hi is not None and value > self.hi:
-                return f"{self.name} = {value!r}: must be <= {self.hi:g}{_u(self.unit)}"
+            reason = self._bounds(value)
+            if reason is not None:
+                return reason
         if self.choices and value not in self.choices:
             return f"{self.name} = {value!r}: must be one of {', '.join(self.choices)}"
+        return self._extra(value)
+
+    def _bounds(self, value: float) -> str | None:
+        if isinstance(value, float) and not math.isfinite(value):
+            return f"{self.name} = {value!r}: must be finite"
+        if self.lo is not None and value < self.lo:
+            return f"{self.name} = {value!r}: must be >= {self.lo:g}{_u(self.unit)}"
+        if self.hi is not None and value > self.hi:
+            return f"{self.name} = {value!r}: must be <= {self.hi:g}{_u(self.unit)}"
+        return None
+
+    def _validate_array(self, value: Any) -> str | None:
+        if not isinstance(value, tuple):
+            return f"{self.name} = {value!r}: must be a list of {self.type_name.split()[0]}s"
+        for x in value:
+            if self.item is float:
+                if isinstance(x, bool) or not isinstance(x, (int, float)):
+                    return f"{self.name} = {list(value)!r}: {x!r} is not a number"
+                reason = self._bounds(float(x))
+                if reason is not None:
+                    return reason
+            elif not isinstance(x, str):
+                return f"{self.name} = {list(value)!r}: {x!r} is not a string"
+        return self._extra(value)
+
+    def _extra(self, value: Any) -> str | None:
         if self.check is not None:
             reason = self.check(value)
             if reason is not None:
@@ -144,7 +222,8 @@ def param_table(specs: Iterable[ParamSpec]) -> str:
     rows = [("parameter", "type", "default", "unit", "range / choices", "description")]
     for s in specs:
         rng = ", ".join(s.choices) if s.choices else _range_text(s)
-        rows.append((s.name, _TYPE_NAMES[s.kind], repr(s.default), s.unit, rng, s.description))
+        default = repr(list(s.default)) if s.kind is tuple else repr(s.default)
+        rows.append((s.name, s.type_name, default, s.unit, rng, s.description))
     widths = [max(len(r[i]) for r in rows) for i in range(5)]
     lines = []
     for r in rows:
@@ -174,29 +253,70 @@ class ParameterizedNode(Node):
     PARAMS: tuple[ParamSpec, ...] = ()
     SPIN_PERIOD = 0.1  # [s] run_node's spin_once timeout: the housekeeping / stop-check period
     HELP_EXTRA = ""  # lines run_node's --help prints after the parameter table
+    # False for a managed (lifecycle) node: its on_configure calls configure_from_parameters
+    CONFIGURE_AT_INIT = True
 
     def __init__(self, name: str, **kwargs: Any) -> None:
         super().__init__(name, **kwargs)
         self._specs = {s.name: s for s in self.PARAMS}
+        self.configured = False
+        reason = self._check_overrides(set(self._given_parameters()))
+        if reason is not None:
+            msg = f"node {self.get_name()!r}: {reason}"
+            raise ConfigError(msg)
         self._declare_parameters()
+        if self.CONFIGURE_AT_INIT:
+            self.configure_from_parameters()
+        self.add_on_set_parameters_callback(self._on_set)
+        self.add_post_set_parameters_callback(self._post_set)
+
+    def configure_from_parameters(self) -> None:
+        """``_configure`` then ``_cross_check`` on the current values (ConfigError if refused)."""
         values = self.values()
         # the node's state first, so that the cross-parameter rules can use it (a model, a
         # sample time); start-up errors here are ConfigErrors like the per-parameter ones
         self._configure(values)
-        reason = self._cross_check(values)
+        reason = self._cross_check(self.values())  # _configure may set designed values
         if reason is not None:
             msg = f"node {self.get_name()!r}: {reason}"
             raise ConfigError(msg)
-        self.add_on_set_parameters_callback(self._on_set)
-        self.add_post_set_parameters_callback(self._post_set)
+        self.configured = True
+
+    def _given_parameters(self) -> dict[str, Any]:
+        """Start-up values given on the command line or in a params file, by name.
+
+        rclpy keeps them in ``Node._parameter_overrides`` (no public accessor): needed to tell
+        a value the user chose from a declared default, and to name parameters in an old form
+        that rclpy would otherwise ignore without a word.
+        """
+        if not hasattr(self, "_given"):  # snapshot: _declare_parameters adds array defaults
+            given = getattr(self, "_parameter_overrides", {})
+            self._given = {name: p.value for name, p in given.items()}
+        return self._given
+
+    def _check_overrides(self, names: set[str]) -> str | None:
+        """Reason a start-up parameter name is refused (an old form, a typo); override."""
+        return None
 
     def _declare_parameters(self) -> None:
+        given = self._given_parameters()
         for spec in self.PARAMS:
             try:
-                self.declare_parameter(spec.name, spec.default, spec.descriptor())
+                if spec.kind is tuple:
+                    # rclpy infers byte[] from an empty list default: declare the type (not yet
+                    # read-only), set the typed default, then apply the full descriptor
+                    desc = spec.descriptor()
+                    writable = ParameterDescriptor(type=desc.type, description=desc.description)
+                    self.declare_parameter(spec.name, spec.typed_default().type_, writable)
+                    if spec.name not in given:
+                        self.set_parameters([spec.typed_default()])
+                    self.set_descriptor(spec.name, desc)
+                else:
+                    self.declare_parameter(spec.name, spec.default, spec.descriptor())
             except ParameterException as exc:
                 # out of the descriptor's range or of the wrong type on the command line / file
-                msg = f"node {self.get_name()!r}: parameter {spec.name}: {exc}"
+                hint = f' (a list now, e.g. {spec.name}:="[a, b]")' if spec.kind is tuple else ""
+                msg = f"node {self.get_name()!r}: parameter {spec.name}: {exc}{hint}"
                 raise ConfigError(msg) from None
         # Overrides from the command line / YAML are checked at start-up, not only at run time.
         for spec in self.PARAMS:
@@ -211,13 +331,28 @@ class ParameterizedNode(Node):
 
     def values(self) -> dict[str, Any]:
         """Current values of the declared parameters, by name."""
-        out: dict[str, Any] = {}
-        for name, spec in self._specs.items():
-            value = self.get_parameter(name).value
-            if spec.kind is float and isinstance(value, int):
-                value = float(value)
-            out[name] = value
-        return out
+        return {
+            name: spec.normalise(self.get_parameter(name).value)
+            for name, spec in self._specs.items()
+        }
+
+    def set_values(self, values: Mapping[str, Any], source: str) -> None:
+        """Set declared parameters from the node itself (a design, a config file), each
+        checked by its spec first: a bad value is a ConfigError naming ``source``."""
+        params = []
+        for name, value in values.items():
+            spec = self._specs[name]
+            reason = spec.validate(value)
+            if reason is not None:
+                msg = f"{source}: {reason}"
+                raise ConfigError(msg)
+            value = spec.normalise(value)
+            if spec.kind is tuple:
+                params.append(Parameter(name, spec.typed_default().type_, list(value)))
+            else:
+                params.append(Parameter(name, value=value))
+        if params:
+            self.set_parameters(params)
 
     def _cross_check(self, values: Mapping[str, Any]) -> str | None:
         """Rules over several parameters; override.  Return a reason or None.
@@ -234,7 +369,9 @@ class ParameterizedNode(Node):
             reason = spec.validate(p.value)
             if reason is not None:
                 return SetParametersResult(successful=False, reason=reason)
-            proposed[p.name] = float(p.value) if spec.kind is float else p.value
+            proposed[p.name] = spec.normalise(p.value)
+        if not self.configured:
+            return SetParametersResult(successful=True)  # the rules run at configure
         try:
             reason = self._cross_check(proposed)
         except Exception as exc:
@@ -245,7 +382,7 @@ class ParameterizedNode(Node):
 
     def _post_set(self, params: Sequence[Parameter]) -> None:
         changed = {p.name for p in params if p.name in self._specs}
-        if changed:
+        if changed and self.configured:
             self._apply(changed)
 
     def _apply(self, changed: set[str]) -> None:

@@ -18,7 +18,7 @@ next tick), and the latency seen is reported in ``plant_status``.
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -123,29 +123,27 @@ PARAMS = (
     ),
     ParamSpec(
         "wait_for_nodes",
-        "",
-        "lock-step: comma-separated node names (relative to the plant's namespace, or "
-        "absolute) that must be up before sample 0, e.g. 'controller_node,reference_node'",
+        (),
+        "lock-step: node names (relative to the plant's namespace, or absolute) that must be "
+        "up before sample 0, e.g. [controller_node, reference_node]",
         read_only=True,
+        item=str,
     ),
     ParamSpec(
         "wait_for_topics",
-        "",
-        "lock-step: comma-separated topics (relative or absolute) that must each have a "
-        "publisher and a subscriber before sample 0, e.g. 'reference': a node being up does "
-        "not mean its topics are discovered (3-5 s later on a loaded machine)",
+        (),
+        "lock-step: topics (relative or absolute) that must each have a publisher and a "
+        "subscriber before sample 0, e.g. [reference]: a node being up does not mean its topics "
+        "are discovered (3-5 s later on a loaded machine)",
         read_only=True,
+        item=str,
     ),
 )
 
 
-def _names(text: str, namespace: str) -> list[str]:
-    """Comma-separated names -> absolute names (relative ones in ``namespace``)."""
-    return [
-        n if n.startswith("/") else f"{namespace}/{n}"
-        for n in (x.strip() for x in text.split(","))
-        if n
-    ]
+def _names(names: Sequence[str], namespace: str) -> list[str]:
+    """Names -> absolute names (relative ones in ``namespace``)."""
+    return [n if n.startswith("/") else f"{namespace}/{n}" for n in (x.strip() for x in names) if n]
 
 
 class PlantNode(ParameterizedNode):
