@@ -135,6 +135,11 @@ def _fake_launch(monkeypatch) -> dict[str, list]:
             super().__init__(**kwargs)
             seen["nodes"].append(kwargs)
 
+    class _Lifecycle(_Node):
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            seen.setdefault("lifecycle", []).append(kwargs["name"])
+
     class _Config:
         def __init__(self, name):
             self.name = name
@@ -154,7 +159,19 @@ def _fake_launch(monkeypatch) -> dict[str, list]:
     )
     module("launch.substitutions", LaunchConfiguration=_Config)
     module("launch_ros")
-    module("launch_ros.actions", Node=_Node)
+    module("launch_ros.actions", Node=_Node, LifecycleNode=_Lifecycle)
+    module("launch.events", matches_action=lambda node: ("matches", node))
+    module("launch_ros.event_handlers", OnStateTransition=_Action)
+    module("launch_ros.events")
+    module("launch_ros.events.lifecycle", ChangeState=_Action)
+    module(
+        "launch.actions",
+        **{
+            **sys.modules["launch.actions"].__dict__,
+            "EmitEvent": _Action,
+            "RegisterEventHandler": _Action,
+        },
+    )
     return seen
 
 
@@ -176,6 +193,7 @@ def test_launch_arguments_namespace_plant_use_sim_time(monkeypatch, launch_file,
         "namespace": "",
         "plant": "",
         "use_sim_time": "",
+        "autostart": "",
     }
     (opaque,) = [a for a in description if "function" in a.kwargs]
     context = {
@@ -183,6 +201,7 @@ def test_launch_arguments_namespace_plant_use_sim_time(monkeypatch, launch_file,
         "namespace": "/other_ns",
         "plant": "ch7_stage",
         "use_sim_time": "False",
+        "autostart": "",
     }
     opaque.kwargs["function"](context)
     ref = load_bringup(CONFIG / bringup).nodes
@@ -373,3 +392,39 @@ def test_reference_parser_raises_only_config_error(text):
         except ConfigError:
             continue
         assert isinstance(out, dict)
+
+
+def test_launch_autostart_false_drives_the_managed_nodes(monkeypatch):
+    """autostart:=false: plant and controller become LifecycleNodes with autostart false, and
+    the launch configures each (an emitted ChangeState) and activates it once inactive; the
+    other nodes stay plain Nodes."""
+    import lifecycle_msgs.msg
+
+    seen = _fake_launch(monkeypatch)
+    module = _load_launch_module(REPO / "launch" / "stage.launch.py")
+    description = module.generate_launch_description()
+    (opaque,) = [a for a in description if "function" in a.kwargs]
+    context = {
+        "bringup": "bringup_stage.yaml",
+        "namespace": "",
+        "plant": "",
+        "use_sim_time": "",
+        "autostart": "false",
+    }
+    actions = opaque.kwargs["function"](context)
+    assert seen["lifecycle"] == ["plant_node", "controller_node"]
+    for node in seen["nodes"]:
+        inline = node["parameters"][-1]
+        assert inline.get("autostart") is (False if node["name"] in seen["lifecycle"] else None)
+    changes = [a.kwargs["event"].kwargs["transition_id"] for a in actions if "event" in a.kwargs]
+    assert changes == [lifecycle_msgs.msg.Transition.TRANSITION_CONFIGURE] * 2
+    handlers = [a for a in actions if a.args and hasattr(a.args[0], "kwargs")]
+    goals = [h.args[0].kwargs["goal_state"] for h in handlers]
+    assert goals == ["inactive", "inactive"]
+    # default: no lifecycle handling, the nodes start themselves
+    seen["nodes"].clear()
+    seen.pop("lifecycle", None)
+    opaque.kwargs["function"]({**context, "autostart": ""})
+    assert "lifecycle" not in seen and all(
+        "autostart" not in n["parameters"][-1] for n in seen["nodes"]
+    )

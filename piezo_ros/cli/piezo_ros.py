@@ -7,6 +7,7 @@ SIGTERM sent to the wrapper are passed on to the node, and the node's exit code 
 with its parameters from config/; Ctrl-C (SIGINT) stops them all, and a node that exits on its
 own with a non-zero code is reported; ``--composed`` runs them all in one container process
 (piezo_ros.nodes.container) instead.  launch/*.launch.py reads the same bringup file.
+``piezo-ros lifecycle NODE get|set TRANSITION`` drives a managed node (plant, controller).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from typing import Any
 
 from piezo_ros.bringup import Bringup, NodeSpec, find_bringup, load_bringup
 from piezo_ros.cli._common import positive_float
+from piezo_ros.cli.lifecycle import TRANSITIONS, lifecycle
 from piezo_ros.config import PACKAGE
 from piezo_ros.errors import ConfigError
 from piezo_ros.process import (
@@ -214,7 +216,7 @@ def _stop_all(procs: list[_Proc], out: Any, timeout: float) -> bool:
 
 # ---------------------------------------------------------------- argv front end
 def build_parser() -> argparse.ArgumentParser:
-    """piezo-ros run | launch | list."""
+    """piezo-ros run | launch | list | lifecycle."""
     parser = argparse.ArgumentParser(
         prog="piezo-ros", description=__doc__.split("\n\n")[0] if __doc__ else None
     )
@@ -258,6 +260,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--print", action="store_true", dest="dry_run", help="print the command lines and exit"
     )
     sub.add_parser("list", help="list the package's executables")
+    life = sub.add_parser(
+        "lifecycle", help="state and transitions of a managed node (as `ros2 lifecycle`)"
+    )
+    life.add_argument("node", help="fully qualified node name, e.g. /stage/plant_node")
+    life.add_argument("action", choices=("get", "set"))
+    life.add_argument("transition", nargs="?", choices=TRANSITIONS, help="for set")
+    life.add_argument(
+        "--timeout", type=positive_float, default=10.0, help="service wait [s] (default 10)"
+    )
     return parser
 
 
@@ -270,6 +281,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             for path in executable_paths():
                 print(os.path.basename(path))
             return 0
+        if args.verb == "lifecycle":
+            if (args.action == "set") != (args.transition is not None):
+                parser.error("set needs a TRANSITION, get takes none")
+            return lifecycle(args.node, args.action, args.transition, args.timeout)
         if args.verb == "run":
             exe, rest = args.executable, list(args.argv)
             if exe == PACKAGE and rest and not rest[0].startswith("-"):

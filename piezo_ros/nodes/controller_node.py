@@ -25,7 +25,6 @@ from collections import deque
 from collections.abc import Mapping
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
@@ -34,6 +33,7 @@ from piezo_msgs.msg import Command, ControllerState
 from piezo_ros.config import find_config
 from piezo_ros.control import ControllerKind
 from piezo_ros.errors import ConfigError, PiezoError
+from piezo_ros.nodes.diagnostics import ERROR, OK, WARN, DiagnosticsReporter
 from piezo_ros.nodes.gains import (
     gain_name,
     gain_specs,
@@ -42,7 +42,8 @@ from piezo_ros.nodes.gains import (
     old_gain_keys_reason,
 )
 from piezo_ros.nodes.guards import TopicTypeGuard, finite
-from piezo_ros.nodes.params import ParameterizedNode, ParamSpec
+from piezo_ros.nodes.managed import AUTOSTART, ManagedNode
+from piezo_ros.nodes.params import ParamSpec
 from piezo_ros.nodes.qos import SAMPLE_QOS, STATUS_QOS
 from piezo_ros.nodes.run import run_node
 from piezo_ros.physics.description import plant_from_name
@@ -77,6 +78,7 @@ _GUARD_KEYS = frozenset(
 
 
 PARAMS = (
+    AUTOSTART,
     ParamSpec("algorithm", "pid", "position controller", choices=_ALGORITHMS),
     ParamSpec(
         "force_algorithm", "force_pid", "controller used in force mode", choices=_FORCE_ALGORITHMS
@@ -273,13 +275,20 @@ class ReferenceBuffer:
         return first[1], first[2], nxt[1], nxt[2], first[3]
 
 
-class ControllerNode(ParameterizedNode):
+class ControllerNode(ManagedNode):
     """Adapter: measurement callback -> Controller.update -> command + state."""
 
     PARAMS = PARAMS
+    _deferred: JointState | None  # sync_inputs: the sample waiting for inputs
+    _last_meas_wall: float | None  # wall time of the last measurement (watchdog)
 
     def __init__(self) -> None:
         super().__init__("controller_node")
+        self._diagnostics = DiagnosticsReporter(self, self._diagnostic_report)
+        self.start()
+
+    def _open(self) -> None:
+        """Endpoints and timers of the configured controller (closed again at cleanup)."""
         self._cmd = Command()
         self._state = ControllerState()
         self._pub_cmd = self.watched_publisher(Command, "command")
@@ -295,11 +304,12 @@ class ControllerNode(ParameterizedNode):
                 "reference": JointState,
                 "force_estimate": WrenchStamped,
                 "controller_state": ControllerState,
+                "held_command": Command,
             },
         )
-        # plant_status is transient-local: a (re)started controller learns the command the
-        # plant holds and starts from it, so a restart gives no command jump.
-        self.create_subscription(DiagnosticArray, "plant_status", self._on_plant_status, STATUS_QOS)
+        # held_command is latched: a (re)started or re-activated controller learns the command
+        # the plant holds and starts from it, so neither gives a command jump.
+        self.create_subscription(Command, "held_command", self._on_held_command, STATUS_QOS)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._watchdog_timer = self.create_timer(
             self._watchdog_period(), self._watchdog, clock=wall
@@ -310,6 +320,51 @@ class ControllerNode(ParameterizedNode):
             f"limits [{self._model.u_min:g}, {self._model.u_max:g}] V, "
             f"watchdog {self._watchdog_timeout * 1e3:.0f} ms"
         )
+
+    def _activate(self) -> None:
+        """Resume from the command the plant holds (its latched held_command), no jump."""
+        self._last_meas_wall = None  # the watchdog counts from the first measurement
+        self._tripped = False
+        self._needs_reseed = True
+        self._deferred = None
+        if self._held is not None:
+            self._adopt_held(*self._held, on_activate=True)
+
+    def _deactivate(self) -> None:
+        """Stop answering measurements; send the safe command once, stamped with the last
+        sample answered (a lock-step plant holds it without advancing)."""
+        if self._t_last_ns is not None:
+            self._u = min(max(self._safe_command, self._model.u_min), self._model.u_max)
+            self._cmd.data = self._u
+            self._pub_cmd.publish(self._cmd)
+        self._needs_reseed = True
+        self._diagnostics.publish_now()
+
+    def _diagnostic_report(self) -> tuple[int, str, Mapping[str, object]]:
+        """/diagnostics: lifecycle state, algorithm, mode, counters, and why it holds."""
+        state = self.lifecycle_state()
+        if not self.configured:
+            return WARN, f"{state}: {self.last_error or 'not configured'}", {"state": state}
+        values: dict[str, object] = {
+            "state": state,
+            "algorithm": self._force_algorithm if self._force_mode else self._algorithm,
+            "mode": "force" if self._force_mode else "position",
+            "command": f"{self._u:.9g}",
+            "samples": self.samples,
+            "rejected_references": self.rejected_references,
+            "rejected_measurements": self.rejected_measurements,
+            "watchdog_trips": self.watchdog_trips,
+        }
+        guard = self._guard is not None and self._guard.tripped
+        if guard:
+            return ERROR, "divergence guard tripped: holding the safe command", values
+        if not self.active:
+            return WARN, f"{state}: not controlling", values
+        if self._tripped:
+            return WARN, "watchdog: no measurement, holding", values
+        if self._stuck_samples and self._stuck_count >= self._stuck_samples:
+            return WARN, "measurement stuck, holding", values
+        return OK, "ok", values
 
     # ---------------------------------------------------------------- configuration
     def _configure(self, v: Mapping[str, Any]) -> None:
@@ -323,6 +378,7 @@ class ControllerNode(ParameterizedNode):
         self._u = 0.0
         self._force_mode = False
         self._needs_reseed = False
+        self._held: tuple[float, int] | None = None  # the plant's held_command (u, stamp)
         self._pos_ctrl = self._build(v["algorithm"], v)
         self._force_ctrl: Any = None
         self._copy_values(v)
@@ -330,11 +386,11 @@ class ControllerNode(ParameterizedNode):
         self._guard_logged = False
 
         self._sync = v["sync_inputs"]
-        self._deferred: JointState | None = None  # sync_inputs: the sample waiting for inputs
+        self._deferred = None  # sync_inputs: the sample waiting for inputs
         self._forces: deque[tuple[int, float]] = deque(maxlen=256)  # (stamp, force estimate)
         self._refs = ReferenceBuffer(v["reference_buffer"])
         self._t_last_ns: int | None = None
-        self._last_meas_wall: float | None = None
+        self._last_meas_wall = None
         self._tripped = False
         self._stuck_count = 0
         self._u_stuck_start = 0.0  # command when the identical readings began
@@ -555,20 +611,26 @@ class ControllerNode(ParameterizedNode):
                 self.get_logger().info(f"plant holds {u:.6g} V: starting from it")
             self._u = float(u)
 
-    def _on_plant_status(self, msg: DiagnosticArray) -> None:
-        if self.samples or not msg.status:
+    def _on_held_command(self, msg: Command) -> None:
+        u = msg.data
+        if not finite(u):
             return
-        values = {kv.key: kv.value for kv in msg.status[0].values}
-        for key in ("u_applied", "command"):
-            try:
-                u = float(values.get(key, "nan"))
-            except ValueError:
-                continue
-            if math.isfinite(u):
-                if u != self._u:
-                    self.get_logger().info(f"plant holds {u:.6g} V: starting from it")
-                self._u = u
-                return
+        self._held = (float(u), stamp_to_ns(msg.header.stamp))
+        if self.active:
+            self._adopt_held(*self._held)
+
+    def _adopt_held(self, u: float, t_ns: int, on_activate: bool = False) -> None:
+        """Start from the plant's held command when it is news: before the first sample, or
+        when the plant chose it at or after the last sample answered (a timeout's safe
+        command, a deactivated plant).  An older one is a command of ours in flight."""
+        if self.samples and (self._t_last_ns is None or t_ns < self._t_last_ns):
+            return
+        if u == self._u:
+            return
+        self.get_logger().info(f"plant holds {u:.6g} V: starting from it")
+        self._u = u
+        if self.samples or on_activate:
+            self._needs_reseed = True
 
     def _on_force(self, msg: WrenchStamped) -> None:
         f = msg.wrench.force.x
@@ -599,6 +661,8 @@ class ControllerNode(ParameterizedNode):
             self._handle_measurement(m)
 
     def _on_measurement(self, msg: JointState) -> None:
+        if not self.active:
+            return  # inactive: the plant holds the safe command
         if not self._sync:
             self._handle_measurement(msg)
             return
@@ -645,7 +709,7 @@ class ControllerNode(ParameterizedNode):
             self._reseed_active(y)  # bumpless start from the plant's held command
         stuck = self._update_stuck(y)
         r, f_ref, r_next, f_next, hold = self._refs.lookup_full(t_ns, self._period_ns)
-        # an impedance law (ADSMGIC) takes a set-point's force with its position: F_r (10.x)
+        # an impedance law (ADSMGIC, ch. 10) takes the force beside the position as its F_r
         impedance = _force_reference_target(self._pos_ctrl) if math.isfinite(r) else None
         if not hold:
             self._select_mode(math.nan if impedance is not None else f_ref)
@@ -750,7 +814,7 @@ class ControllerNode(ParameterizedNode):
 
     # ---------------------------------------------------------------- watchdog
     def _watchdog(self) -> None:
-        if self._last_meas_wall is None or self._tripped:
+        if self._last_meas_wall is None or self._tripped or not self.active:
             return
         silent = time.monotonic() - self._last_meas_wall
         if silent < self._watchdog_timeout:

@@ -74,7 +74,7 @@ class ParamSpec:
 
     def __post_init__(self) -> None:
         kind = type(self.default)
-        if kind is tuple:
+        if isinstance(self.default, tuple):
             item = self.item or (type(self.default[0]) if self.default else str)
             object.__setattr__(self, "item", item)
             ok = item in _ARRAY_TYPES
@@ -111,7 +111,7 @@ class ParamSpec:
 
     def typed_default(self) -> Parameter:
         """The default as a typed rclpy Parameter (an empty array keeps its element type)."""
-        if self.kind is tuple:
+        if isinstance(self.default, tuple):
             return Parameter(
                 self.name, _ARRAY_PARAMETER_TYPES[self.item or str], list(self.default)
             )
@@ -124,8 +124,7 @@ class ParamSpec:
         if self.kind is tuple and isinstance(value, (list, tuple, array.array)):
             if self.item is float:  # ints are fine for doubles; anything else is left to validate
                 return tuple(
-                    float(x) if isinstance(x, int) and not isinstance(x, bool) else x
-                    for x in value
+                    float(x) if isinstance(x, int) and not isinstance(x, bool) else x for x in value
                 )
             return tuple(value)
         return value
@@ -222,7 +221,7 @@ def param_table(specs: Iterable[ParamSpec]) -> str:
     rows = [("parameter", "type", "default", "unit", "range / choices", "description")]
     for s in specs:
         rng = ", ".join(s.choices) if s.choices else _range_text(s)
-        default = repr(list(s.default)) if s.kind is tuple else repr(s.default)
+        default = repr(list(s.default)) if isinstance(s.default, tuple) else repr(s.default)
         rows.append((s.name, s.type_name, default, s.unit, rng, s.description))
     widths = [max(len(r[i]) for r in rows) for i in range(5)]
     lines = []

@@ -30,8 +30,10 @@ from sensor_msgs.msg import JointState
 from piezo_msgs.msg import Command
 from piezo_ros.errors import ConfigError
 from piezo_ros.hardware import CommandPipe
+from piezo_ros.nodes.diagnostics import OK, WARN, DiagnosticsReporter
 from piezo_ros.nodes.guards import TopicTypeGuard, finite
-from piezo_ros.nodes.params import ParameterizedNode, ParamSpec
+from piezo_ros.nodes.managed import AUTOSTART, ManagedNode
+from piezo_ros.nodes.params import ParamSpec
 from piezo_ros.nodes.qos import CLOCK_QOS, STATUS_QOS
 from piezo_ros.nodes.run import run_node
 from piezo_ros.physics.description import plant_from_name
@@ -40,6 +42,7 @@ from piezo_ros.timebase import s_to_ns, set_stamp, stamp_to_ns
 __all__ = ["PlantNode", "main"]
 
 PARAMS = (
+    AUTOSTART,
     ParamSpec(
         "plant",
         "ch4_stage",
@@ -146,13 +149,19 @@ def _names(names: Sequence[str], namespace: str) -> list[str]:
     return [n if n.startswith("/") else f"{namespace}/{n}" for n in (x.strip() for x in names) if n]
 
 
-class PlantNode(ParameterizedNode):
+class PlantNode(ManagedNode):
     """Adapter: command callback / timer -> ``Plant.step`` -> messages."""
 
     PARAMS = PARAMS
 
     def __init__(self) -> None:
         super().__init__("plant_node")
+        # /diagnostics in every state (an unconfigured node says so)
+        self._diagnostics = DiagnosticsReporter(self, self._diagnostic_report)
+        self.start()
+
+    def _open(self) -> None:
+        """Endpoints and timers of the configured plant (closed again at cleanup)."""
         v = self.values()
         # Messages allocated once, refilled per sample.
         self._js = JointState()
@@ -167,6 +176,7 @@ class PlantNode(ParameterizedNode):
         self._wrench = WrenchStamped()
         self._wrench.header.frame_id = self._frame_id
         self._clock_msg = ClockMsg()
+        self._held_msg = Command()
 
         self._pub_js = self.watched_publisher(JointState, "joint_states")
         self._pub_force = (
@@ -174,9 +184,16 @@ class PlantNode(ParameterizedNode):
         )
         self._pub_clock = self.create_publisher(ClockMsg, "/clock", CLOCK_QOS)
         self._pub_status = self.create_publisher(DiagnosticArray, "plant_status", STATUS_QOS)
+        # the command the amplifier holds, latched: a (re)started or re-activated controller
+        # starts from it (no jump) without parsing diagnostics
+        self._pub_held = self.create_publisher(Command, "held_command", STATUS_QOS)
         self._sub_cmd = self.watched_subscription(Command, "command", self._on_command)
 
-        topics: dict[str, type] = {"command": Command, "joint_states": JointState}
+        topics: dict[str, type] = {
+            "command": Command,
+            "joint_states": JointState,
+            "held_command": Command,
+        }
         if self._has_force:
             topics["force"] = WrenchStamped
         self._type_guard = TopicTypeGuard(self, topics)
@@ -198,6 +215,28 @@ class PlantNode(ParameterizedNode):
             f"seed {v['seed']}, force {'on' if self._has_force else 'off'}"
         )
 
+    def _activate(self) -> None:
+        """Run the loop from where it stopped: lock-step steps the held command into the next
+        sample at once (so the controller has a sample to answer); free-running restarts its
+        wall clock at the current sample (no burst of catch-up samples)."""
+        now = time.monotonic()
+        self._last_command_wall = now
+        if self._mode == "lockstep":
+            self._published_at = now
+            if self._started and not self.done:
+                self.active = True  # _advance publishes
+                self._advance(self._held_command())
+        else:
+            self._t0_wall = now - (self.k + (1 if self._started else 0)) * self._T
+
+    def _deactivate(self) -> None:
+        """Stop stepping and hold the safe command (reported at once)."""
+        self._u = self._safe_command
+        self._u_stamp_ns = s_to_ns(self.k * self._T)
+        if self._mode != "lockstep":
+            self._pipe.push(self.k, self._u)
+        self._event("deactivated: holding the safe command")
+
     # ---------------------------------------------------------------- parameters
     def _configure(self, v: Mapping[str, Any]) -> None:
         from piezo_ros.physics import Plant
@@ -213,6 +252,7 @@ class PlantNode(ParameterizedNode):
         # Counters (reported in plant_status).
         self.k = 0  # index of the sample published last
         self._u = 0.0  # last valid command [V]
+        self._u_stamp_ns = 0  # the sample it answers (or when the plant chose it itself)
         self._u_applied = 0.0
         self._pipe = CommandPipe(v["latency_steps"])  # free-running: the declared latency
         self._saturated = False
@@ -267,6 +307,8 @@ class PlantNode(ParameterizedNode):
         return float(u)
 
     def _on_command(self, msg: Command) -> None:
+        if not self.active:
+            return  # inactive: the safe command is held
         lockstep = self._mode == "lockstep" and self._started and not self.done
         which = self._which_sample(msg) if lockstep else "current"
         if self._mode != "lockstep":
@@ -276,6 +318,7 @@ class PlantNode(ParameterizedNode):
         u = self._valid_command(msg)
         if u is not None:  # a rejected (NaN/inf) command is no sign of life: silence goes on
             self._u = u
+            self._u_stamp_ns = stamp_to_ns(msg.header.stamp) or s_to_ns(self.k * self._T)
             if self._mode != "lockstep":
                 t_c = stamp_to_ns(msg.header.stamp)  # unstamped: answers the newest sample
                 self._pipe.push(round(t_c / (self._T * 1e9)) if t_c else self.k, u)
@@ -351,7 +394,7 @@ class PlantNode(ParameterizedNode):
 
     def _supervise(self) -> None:
         now = time.monotonic()
-        if self.done:
+        if self.done or not self.active:
             return
         if not self._started:
             if not self._peers_ready():
@@ -396,7 +439,7 @@ class PlantNode(ParameterizedNode):
 
     # ---------------------------------------------------------------- free-running
     def _free_tick(self) -> None:
-        if self.done:
+        if self.done or not self.active:
             return
         now = time.monotonic()
         due = int((now - self._t0_wall) / self._T)  # samples 0..due are due by now
@@ -474,6 +517,7 @@ class PlantNode(ParameterizedNode):
         if now - self._last_event_status >= 0.02:
             self._last_event_status = now
             self._publish_status()
+            self._diagnostics.publish_now()
 
     def _finish(self) -> None:
         self.done = True
@@ -508,11 +552,21 @@ class PlantNode(ParameterizedNode):
             vals.update(pipe)
         return vals
 
-    def _publish_status(self) -> None:
-        vals = self.status_values()
-        st = DiagnosticStatus()
-        st.name = f"plant_node: {self._desc.name}"
-        st.hardware_id = str(self._desc.name)
+    def held(self) -> tuple[float, int]:
+        """(command held now [V], stamp [ns]): the stamp is the sample the command answered,
+        or the sample at which the plant chose it itself (timeouts, deactivation)."""
+        u = self._held_command()
+        if u != self._u:  # the safe command after safe_after_timeouts timeouts
+            return u, s_to_ns(self.k * self._T)
+        return u, self._u_stamp_ns
+
+    def _publish_held(self) -> None:
+        u, stamp_ns = self.held()
+        set_stamp(self._held_msg.header.stamp, stamp_ns)
+        self._held_msg.data = float(u)
+        self._pub_held.publish(self._held_msg)
+
+    def _problems(self, vals: Mapping[str, str]) -> list[str]:
         problems = []
         if vals["saturated"] == "true":
             problems.append("saturated")
@@ -520,6 +574,26 @@ class PlantNode(ParameterizedNode):
             problems.append("holding last command (timeout)")
         if self.rejected_commands:
             problems.append(f"{self.rejected_commands} commands rejected")
+        return problems
+
+    def _diagnostic_report(self) -> tuple[int, str, Mapping[str, object]]:
+        """/diagnostics: the lifecycle state, and once configured the plant_status figures."""
+        state = self.lifecycle_state()
+        if not self.configured:
+            return WARN, f"{state}: {self.last_error or 'not configured'}", {"state": state}
+        vals = {"state": state, "plant": str(self._desc.name), **self.status_values()}
+        problems = self._problems(vals)
+        if not self.active:
+            problems.insert(0, f"{state}: holding the safe command")
+        return (WARN if problems else OK), (", ".join(problems) or "ok"), vals
+
+    def _publish_status(self) -> None:
+        self._publish_held()
+        vals = self.status_values()
+        st = DiagnosticStatus()
+        st.name = f"plant_node: {self._desc.name}"
+        st.hardware_id = str(self._desc.name)
+        problems = self._problems(vals)
         st.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
         st.message = ", ".join(problems) if problems else "ok"
         st.values = [KeyValue(key=k, value=val) for k, val in vals.items()]
