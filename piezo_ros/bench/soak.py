@@ -192,7 +192,12 @@ def run_soak(
         # so the bag can hold every sample from the first one.
         "plant_node": {
             "max_samples": n,
-            "wait_for_nodes": "controller_node,force_observer_node,supervisor_node,recorder_node",
+            "wait_for_nodes": [
+                "controller_node",
+                "force_observer_node",
+                "supervisor_node",
+                "recorder_node",
+            ],
             # endurance, not fault response (the fault tests use 0.2-0.5 s): a 2-core
             # VM starves a process for over 0.5 s now and then; with 5 s such a stall
             # pauses simulated time instead of holding a sample (still counted late)
