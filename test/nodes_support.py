@@ -301,3 +301,24 @@ def alive(pid: int) -> bool:
         return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
     except OSError:
         return False
+
+
+def plant_sample(
+    h: Harness, pub_y: Any, plant: Any, cmds: list[float], k: int, log: Callable[[], str]
+) -> tuple[float, float]:
+    """An in-test plant's sample k over DDS: publish its measurement (stamped k T), wait for the
+    controller's command (appended to ``cmds`` by the test's subscription), apply it, return
+    (y, u).  ``log`` gives the node's output for the failure message."""
+    from sensor_msgs.msg import JointState
+
+    y = plant.peek().position
+    m = JointState()
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(
+        round(k * plant.desc.sample_time * 1e9), 10**9
+    )
+    m.position = [y]
+    n0 = len(cmds)
+    pub_y.publish(m)
+    assert h.spin_until(lambda: len(cmds) > n0, 10.0), log()
+    plant.step(cmds[n0])
+    return y, cmds[n0]

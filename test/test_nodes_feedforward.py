@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import yaml
 
-from nodes_support import harness, node_process
+from nodes_support import harness, node_process, plant_sample
 
 pytestmark = pytest.mark.ros
 
@@ -47,7 +47,8 @@ def _drive(
     T = desc.sample_time
     plant = Plant(desc, seed=7)
     rec: dict = {"y": [], "u": [], "T": T}
-    params = {"plant": preset, "use_sim_time": False, **params}
+    # watchdog: a loaded machine may pause this test's plant for longer than the default
+    params = {"plant": preset, "use_sim_time": False, "watchdog_min_timeout": 60.0, **params}
     with (
         node_process("controller_node", params, ns, tmp / "ctrl.log") as ctrl,
         harness("ff_plant", ns) as h,
@@ -70,16 +71,9 @@ def _drive(
         assert pub_r.wait_for_all_acked(Duration(seconds=20))
         h.spin_for(0.3)
         for k in range(n):
-            y = plant.peek().position
-            m = JointState()
-            m.header.stamp.sec, m.header.stamp.nanosec = divmod(round(k * T * 1e9), 10**9)
-            m.position = [y]
-            n0 = len(cmds)
-            pub_y.publish(m)
-            assert h.spin_until(lambda n0=n0: len(cmds) > n0, 10.0), ctrl.text()
-            plant.step(cmds[n0])
+            y, u = plant_sample(h, pub_y, plant, cmds, k, ctrl.text)
             rec["y"].append(y)
-            rec["u"].append(cmds[n0])
+            rec["u"].append(u)
         if after is not None:
             assert client.wait_for_services(10.0)
 

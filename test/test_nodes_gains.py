@@ -16,7 +16,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from nodes_support import harness, node_process
+from nodes_support import harness, node_process, plant_sample
 
 pytestmark = pytest.mark.ros
 
@@ -52,6 +52,7 @@ def run(tmp_path_factory):
         "algorithm": "dsmc",
         "gains.dsmc.eps": EPS,
         "use_sim_time": False,
+        "watchdog_min_timeout": 60.0,  # a loaded machine may pause this test's plant
     }
     rec: dict = {"y": [], "u": []}
     with node_process("controller_node", params, NS, log) as ctrl, harness("g_plant", NS) as h:
@@ -111,16 +112,9 @@ def run(tmp_path_factory):
                 )
                 rec["set"] = list(call("set", req).results)
                 rec["after"] = get("gains.dsmc.lambda_p")
-            y = plant.peek().position
-            m = JointState()
-            m.header.stamp.sec, m.header.stamp.nanosec = divmod(round(k * T * 1e9), 10**9)
-            m.position = [y]
-            n0 = len(cmds)
-            pub_y.publish(m)
-            assert h.spin_until(lambda n0=n0: len(cmds) > n0, 10.0), ctrl.text()
-            plant.step(cmds[n0])
+            y, u = plant_sample(h, pub_y, plant, cmds, k, ctrl.text)
             rec["y"].append(y)
-            rec["u"].append(cmds[n0])
+            rec["u"].append(u)
         rec["log"] = ctrl.text()
         rec["exit"] = ctrl.stop()
     rec["T"] = T

@@ -187,7 +187,7 @@ BAD_PARAMS = [
     ("plant_node", "mode", "lockstep", "read-only"),
     ("controller_node", "watchdog_periods", 0, "out of range"),
     ("controller_node", "algorithm", "fuzzy", "one of"),
-    ("controller_node", "gains.pid", "{kp: [", "YAML"),
+    ("controller_node", "gains.dsmc.eps", -1.0, "out of range"),
     ("controller_node", "safe_command", 1.0e9, "out of range"),
     ("reference_node", "lead_time", 11.0, "out of range"),
     ("reference_node", "params", "{amplitude: .nan, frequency: 2.0}", "amplitude"),

@@ -616,13 +616,15 @@ class ControllerNode(ManagedNode):
         if not finite(u):
             return
         self._held = (float(u), stamp_to_ns(msg.header.stamp))
-        if self.active:
-            self._adopt_held(*self._held)
+        if self.active and not self.samples:
+            self._adopt_held(*self._held)  # a (re)started controller: before its first sample
 
     def _adopt_held(self, u: float, t_ns: int, on_activate: bool = False) -> None:
         """Start from the plant's held command when it is news: before the first sample, or
-        when the plant chose it at or after the last sample answered (a timeout's safe
-        command, a deactivated plant).  An older one is a command of ours in flight."""
+        on re-activation when the plant chose it at or after the last sample answered (our
+        own safe command, or the plant's after its timeouts).  An older one is a command of
+        ours in flight.  While running, the controller's own command history rules (a
+        watchdog resume continues from what the controller last sent)."""
         if self.samples and (self._t_last_ns is None or t_ns < self._t_last_ns):
             return
         if u == self._u:

@@ -63,9 +63,9 @@ _BY_KIND: dict[str, dict[str, _Info]] = {
         "kd": ("PID-surface gain (7.32)", "", None, None, ()),
     },
     "dsmpc": {
-        "kp": ("PID-surface gain (8.x)", "", None, None, ()),
-        "ki": ("PID-surface gain (8.x)", "", None, None, ()),
-        "kd": ("PID-surface gain (8.x)", "", None, None, ()),
+        "kp": ("PID-surface gain of the ch. 8 DSMC", "", None, None, ()),
+        "ki": ("PID-surface gain of the ch. 8 DSMC", "", None, None, ()),
+        "kd": ("PID-surface gain of the ch. 8 DSMC", "", None, None, ()),
         "weight": ("weight w of the predictive move (8.59)", "SI", _POS, None, ()),
     },
     "mpdtsmc": {
