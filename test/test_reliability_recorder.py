@@ -42,7 +42,10 @@ def _bringup(tmp: Path) -> Path:
     text = (
         (CONFIG / "bringup_stage.yaml").read_text().replace("namespace: stage", f"namespace: {NS}")
     )
-    old = "parameters: {wait_for_nodes: [controller_node, reference_node], wait_for_topics: [reference]}"
+    old = (
+        "parameters: {wait_for_nodes: [controller_node, reference_node], "
+        "wait_for_topics: [reference]}"
+    )
     assert old in text
     text = text.replace(
         old,
