@@ -1,7 +1,8 @@
 # Controller model and gains for the ch. 10 gripper arm (Xu & Tan 2016, ch. 10: ADSMGIC).
 # SI units. model = ControllerModel.from_plant(load_preset('ch10_gripper')) at 50 Hz.
 # adsmgic: target impedance M = 1, zeta = 1, wn = 1000 pi, K_f = K/5 (um/mN) = 2e-4 K
-# (m/N), K_5 = 0.43 (Table 10.2 case II); K_S, delta, gamma in newtons (docs/control.md).
+# (m/N), K_5 = 0.43 (Table 10.2 case II); K_S and gamma in N, delta in m/s^2 (the units of s:
+# the book's per-step contraction 0.065 carried to SI, docs/control.md).
 model:
   name: ch10_gripper
   sample_time: 0.02
@@ -28,9 +29,9 @@ controllers:
   adsmgic:
     k5: 0.43
     ks: 0.0002
-    delta: 0.002
+    delta: 14.4
     adaptive: true
-    gamma: 2.0e-05
+    gamma: 1.26e-07
     kf_ratio: 0.0002
     imp_frequency: 500.0
     imp_damping: 1.0
