@@ -14,6 +14,7 @@ NODES = {
     "force_observer_node": "piezo_ros.nodes.force_observer_node:main",
     "supervisor_node": "piezo_ros.nodes.supervisor_node:main",
     "recorder_node": "piezo_ros.nodes.recorder_node:main",
+    "model_monitor_node": "piezo_ros.nodes.model_monitor_node:main",
     # every node of a bringup in one process (piezo-ros launch --composed)
     "piezo_container": "piezo_ros.nodes.container:main",
 }
@@ -23,6 +24,7 @@ CLIS = {
     "piezo-bag": "piezo_ros.cli.bag:main",
     "piezo-ident": "piezo_ros.cli.ident:main",
     "piezo-diagnose": "piezo_ros.cli.diagnose:main",
+    "piezo-monitor": "piezo_ros.cli.monitor:main",
 }
 
 setup(

@@ -5,40 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy import signal
+from monitor_support import NOISE, T
+from monitor_support import command as _command
+from monitor_support import desc as _desc
+from monitor_support import stage as _stage
 
 from piezo_ros.monitor import OK, WARN, ModelMonitor, MonitorSettings, run_fit
 from piezo_ros.monitor.pairing import SamplePairer
-from piezo_ros.physics import Amplifier, LinearDynamics, PlantDescription, Sensor
-
-T = 5e-4  # 2 kHz
-F0, ZETA, DC, AMP = 400.0, 0.05, 0.5e-6, 10.0  # mode [Hz], damping, m per actuator V, V/V
-NOISE = 3e-9
-
-
-def _desc() -> PlantDescription:
-    w = 2 * np.pi * F0
-    return PlantDescription(
-        name="test_stage",
-        sample_time=T,
-        amplifier=Amplifier(v_min=-100.0, v_max=100.0, gain=AMP),
-        dynamics=LinearDynamics(num=(DC * w * w,), den=(1.0, 2 * ZETA * w, w * w)),
-        sensor=Sensor(noise_std=NOISE),
-    )
-
-
-def _command(n: int, rng: np.random.Generator) -> np.ndarray:
-    t = np.arange(n) * T
-    u = 3.0 + 2.5 * np.sin(2 * np.pi * 1.1 * t) + 0.3 * np.sin(2 * np.pi * 17.0 * t + 1.0)
-    return u * np.clip(t / 0.05, 0.0, 1.0)
-
-
-def _stage(u: np.ndarray, gain: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Independent simulation: ZOH of the mode by scipy, y_k before u_k acts, white noise."""
-    w = 2 * np.pi * F0
-    num, den, _ = signal.cont2discrete(([DC * w * w], [1.0, 2 * ZETA * w, w * w]), T, "zoh")
-    x = signal.lfilter(np.ravel(num), np.ravel(den), AMP * gain * u)
-    return x + NOISE * rng.standard_normal(u.size)
 
 
 def test_gain_step_warns_after_the_onset_and_not_before(rng: np.random.Generator) -> None:

@@ -414,7 +414,7 @@ def run_fit(
     desc: PlantDescription,
     unit: str = "m",
     fraction: float = 0.6,
-    max_nfev: int = 20,
+    max_nfev: int = 10,
 ) -> FitResult:
     """Fit the diagnosis candidates on a request's data: the effect that explains the error.
 
