@@ -50,7 +50,7 @@ def test_node_answers_equal_the_replay_of_the_same_run(tmp_path: Path) -> None:
             for st in msg.status:
                 if st.name.endswith("model_monitor_node"):
                     got.append(status_values(msg))
-                    levels.append(st.level)
+                    levels.append(st.level[0] if isinstance(st.level, bytes) else st.level)
 
         h.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
         pub_y = h.node.create_publisher(JointState, "/stage/joint_states", SAMPLE_QOS)

@@ -25,7 +25,8 @@ from piezo_ros.bag.selector import Selector, parse_selector
 from piezo_ros.errors import ConfigError
 from piezo_ros.monitor import FitResult, ModelMonitor, MonitorSettings, run_fit
 from piezo_ros.monitor.pairing import SamplePairer, stamp_key
-from piezo_ros.nodes.diagnostics import DiagnosticsReporter
+from piezo_ros.nodes import diagnostics
+from piezo_ros.nodes.diagnostics import DiagnosticsReporter, Report
 from piezo_ros.nodes.params import ParameterizedNode, ParamSpec
 from piezo_ros.nodes.run import run_node
 from piezo_ros.physics.description import plant_from_name
@@ -34,6 +35,8 @@ from piezo_ros.timebase import ns_to_s, stamp_to_ns
 __all__ = ["ModelMonitorNode", "main"]
 
 _D = MonitorSettings()
+# the core's levels as diagnostic_msgs levels (bytes in rclpy)
+_LEVELS = {0: diagnostics.OK, 1: diagnostics.WARN, 2: diagnostics.ERROR}
 
 
 def _selector_reason(text: str) -> str | None:
@@ -115,8 +118,12 @@ class ModelMonitorNode(ParameterizedNode):
     def __init__(self) -> None:
         super().__init__("model_monitor_node")
         self._reporter = DiagnosticsReporter(
-            self, self._monitor.status, self.values()["diagnostics_period"]
+            self, self._report, self.values()["diagnostics_period"]
         )
+
+    def _report(self) -> Report:
+        level, message, values = self._monitor.status()
+        return _LEVELS[level], message, values
 
     # ------------------------------------------------------------------ parameters
     def _configure(self, values: Mapping[str, Any]) -> None:
@@ -183,10 +190,9 @@ class ModelMonitorNode(ParameterizedNode):
             self.get_logger().info(f"monitoring {self._resolved[kind]} ({type_name})")
 
     def _key(self, kind: str, msg: Any) -> int:
+        """The pairing key: the header stamp (a command's 0 = the newest sample), else now."""
         if self._has_header[kind]:
-            ns = stamp_to_ns(msg.header.stamp)
-            if ns or kind == "u":  # a command stamped 0 answers the newest sample
-                return stamp_key(ns_to_s(ns))
+            return stamp_key(ns_to_s(stamp_to_ns(msg.header.stamp)))
         return stamp_key(ns_to_s(self.get_clock().now().nanoseconds))
 
     def _on_output(self, msg: Any) -> None:
