@@ -43,7 +43,7 @@ def test_cli_reports_the_effect_and_writes_json(tmp_path: Path, capsys) -> None:
     assert "WARN" in text and text.strip().endswith("gain_mismatch")
     data = json.loads(out.read_text())
     assert data["final"]["values"]["effect"] == "gain_mismatch"
-    assert data["fits"][0]["params"]["gain_ratio"] > 1.0
+    assert data["fits"][-1]["params"]["gain_ratio"] > 1.0
 
 
 def test_cli_refuses_a_missing_bag(tmp_path: Path, capsys) -> None:
