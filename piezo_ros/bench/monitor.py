@@ -17,7 +17,10 @@ was first reported (fit data end + fit CPU time - t0; null if not within the 2 s
 ``cpu_share``: process CPU time of the monitor core over that run / simulated time.
 
 Seeds: the TUNING part (0, 1, ...) was looked at while setting the monitor up; the SEALED part
-(900 000 + i) was not, and is what the top-level ``named_within_2s`` counts.
+(900 002 + i) was not, and is what the top-level ``cases`` and ``named_within_2s`` hold;
+900 000-900 001 were run once by an earlier version and looked at (``sealed_seen``).
+``visible_after_s``: when the effect first exceeds 3x the noise after t0 (an effect that acts
+only in a region of the command shows when the command gets there).
 
 Run: ``python -m piezo_ros.bench.monitor [--tuning N] [--sealed N] [--minutes M] [--out PATH]``.
 """
@@ -66,6 +69,9 @@ EFFECTS = (
     "contact_stiffness",
 )
 SEALED_OFFSET = 900_000
+# 900 000 and 900 001 were run once by a version that split the fit data in time; their
+# results were looked at, so they are kept as "sealed_seen" and the sealed part starts after
+SEEN_SEEDS = 2
 GOAL_S = 2.0  # named within this of the onset
 TARGET_X_NOISE = 10.0  # effect RMS over the goal span / sensor-noise RMS
 
@@ -82,6 +88,7 @@ class MonitorCase:
     y: np.ndarray
     t0: float
     size_x_noise: float
+    visible_after: float  # [s] after t0: the effect first exceeds 3x the noise
 
 
 def _stage(rng: np.random.Generator) -> PlantDescription:
@@ -213,9 +220,12 @@ def make_case(seed: int, effect: str) -> MonitorCase:
             optimize.brentq(lambda v: size(v) - TARGET_X_NOISE, 1e-9 * hi, hi, xtol=1e-6 * hi)
         )
     real = _with_effect(nominal, effect, s, t0, d)
-    y_eff = Plant(real, seed=seed).simulate(u).position
-    y = np.where(t < t0, nom.position, y_eff)
-    return MonitorCase(seed, effect, nominal, real, u, y, t0, size(s))
+    res = Plant(real, seed=seed).simulate(u)
+    y = np.where(t < t0, nom.position, res.position)
+    diff = real.sensor.measure(res.position_true, t, 0.0) - nominal.sensor.measure(x_nom, t, 0.0)
+    shows = np.flatnonzero((t >= t0) & (np.abs(diff) > 3 * noise))
+    visible = float(t[shows[0]] - t0) if shows.size else math.nan
+    return MonitorCase(seed, effect, nominal, real, u, y, t0, size(s), visible)
 
 
 def _mode_hz(desc: PlantDescription) -> float:
@@ -265,6 +275,7 @@ def run_case(case: MonitorCase) -> dict[str, Any]:
         "detected_after_s": None if math.isnan(first_warn) else round(first_warn, 3),
         "warn_before_onset": warn_before,
         "size_x_noise": round(case.size_x_noise, 2),
+        "visible_after_s": round(case.visible_after, 3),
         "fits": [
             {"available_s": round(a - case.t0, 3), "effect": e, "cpu_s": round(c, 3)}
             for a, e, c in reports
@@ -315,21 +326,28 @@ def _part(seeds: Sequence[int]) -> list[dict[str, Any]]:
     return rows
 
 
+def _count(rows: list[dict[str, Any]]) -> list[int]:
+    """Effects named within the goal, per seed (rows come in blocks of the 9 effects)."""
+    n = len(EFFECTS)
+    return [sum(r["correct"] for r in rows[i : i + n]) for i in range(0, len(rows), n)]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m piezo_ros.bench.monitor", description=__doc__)
     p.add_argument("--tuning", type=int, default=1, help="tuning seeds (0..N-1)")
-    p.add_argument("--sealed", type=int, default=1, help="sealed seeds (900000+i)")
+    p.add_argument("--sealed", type=int, default=2, help="sealed seeds (900002 + i)")
+    p.add_argument(
+        "--seen", type=int, default=2, help="seeds of the seen sealed range (900000 + i)"
+    )
     p.add_argument("--minutes", type=float, default=10.0, help="length of the clean run")
     p.add_argument("--out", default="bench_output/monitor.json")
     args = p.parse_args(argv)
     t_wall = time.perf_counter()
-    sealed = _part([SEALED_OFFSET + i for i in range(args.sealed)])
+    sealed = _part([SEALED_OFFSET + SEEN_SEEDS + i for i in range(args.sealed)])
+    seen = _part([SEALED_OFFSET + i for i in range(min(args.seen, SEEN_SEEDS))])
     tuning = _part(list(range(args.tuning)))
     clean = run_clean(SEALED_OFFSET + 500, args.minutes)
-    per_seed = [
-        sum(r["correct"] for r in sealed[i : i + len(EFFECTS)])
-        for i in range(0, len(sealed), len(EFFECTS))
-    ]
+    per_seed = _count(sealed)
     out = {
         "cases": sealed,
         "named_within_2s": per_seed,
@@ -337,13 +355,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "false_warn_10min": clean["warn_entries"],
         "cpu_share": clean["cpu_share"],
         "clean_run": clean,
-        "tuning": {
-            "cases": tuning,
-            "named_within_2s": [
-                sum(r["correct"] for r in tuning[i : i + len(EFFECTS)])
-                for i in range(0, len(tuning), len(EFFECTS))
-            ],
-        },
+        "sealed_seen": {"cases": seen, "named_within_2s": _count(seen)},
+        "tuning": {"cases": tuning, "named_within_2s": _count(tuning)},
         "wall_s": time.perf_counter() - t_wall,
     }
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

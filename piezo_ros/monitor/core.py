@@ -126,6 +126,7 @@ class FitRequest:
     sample_time: float
     u: np.ndarray
     y: np.ndarray
+    e: np.ndarray  # the shadow's error on the same samples (where the effect shows)
     history: int
     window_index: int
 
@@ -357,6 +358,7 @@ class ModelMonitor:
             sample_time=self.sample_time,
             u=rows[:, 0].copy(),
             y=rows[:, 1].copy(),
+            e=rows[:, 1] - rows[:, 2],
             history=start - first,
             window_index=res.index,
         )
@@ -409,6 +411,24 @@ class ModelMonitor:
         return self.level, message, values
 
 
+def _split_fraction(request: FitRequest, fraction: float, burn: int) -> float:
+    """The Diagnoser's fit fraction that puts ``fraction`` of the error energy after the onset
+    into the fit span and the rest into the held-out span.
+
+    Why energy, not time: an effect that acts only in a region of the command (clipping, a
+    dead band, a contact) may leave a held-out span split in time without it, and a held-out
+    gain of nothing names nothing.  For an effect that acts all the time the two agree.  The
+    split stays within 30-80 % of the samples after the onset.
+    """
+    h, n = request.history, request.u.size
+    energy = np.cumsum(request.e[h:] ** 2)
+    post = n - h
+    k = int(np.searchsorted(energy, fraction * energy[-1])) if energy.size and energy[-1] > 0 else 0
+    k = min(max(k, round(0.3 * post)), round(0.8 * post))
+    # Diagnoser: split = burn + round((n - burn) * fraction)
+    return (h + k - burn) / max(n - burn, 1)
+
+
 def run_fit(
     request: FitRequest,
     desc: PlantDescription,
@@ -419,11 +439,11 @@ def run_fit(
     """Fit the diagnosis candidates on a request's data: the effect that explains the error.
 
     The nominal chain is simulated over the whole request (its state at the onset follows the
-    history) but only the samples after the onset are scored: the first ``fraction`` of them
-    fit the candidates, the rest is held out.  One effect at most (a live answer, not the
-    offline diagnosis' pair search) and ``max_nfev`` evaluations per parameter (the offline
-    default is 60): the answer is due within seconds.  Deterministic: a pure function of the
-    request.
+    history) but only the samples after the onset are scored: those holding the first
+    ``fraction`` of the error energy fit the candidates, the rest is held out.  One effect at
+    most (a live answer, not the offline diagnosis' pair search) and ``max_nfev`` evaluations
+    per parameter (the offline default is 60): the answer is due within seconds.
+    Deterministic: a pure function of the request.
     """
     from piezo_ros.diagnose import Diagnoser, Recording, SelectionSettings
     from piezo_ros.diagnose.patch import plant_to_chain
@@ -435,8 +455,7 @@ def run_fit(
     valid = np.arange(n) >= request.history
     rec = Recording(t, request.u[:, None], request.y, valid, request.sample_time, name="window")
     chain = plant_to_chain(desc)
-    # the split point of the scored part: ``fraction`` of the samples after the onset
-    frac = (request.history + fraction * (n - request.history)) / n
+    frac = _split_fraction(request, fraction, min(chain.settle_samples(), n // 10))
     t_end = request.end_sample * request.sample_time
     try:
         diag = Diagnoser(
