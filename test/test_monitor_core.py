@@ -142,3 +142,27 @@ def test_pairing_holds_the_last_command_through_a_timeout() -> None:
     out += p.output(4, 4.0) + p.command(0, 0.7)  # unstamped: the newest sample
     assert out == [(0.5, 1.0), (0.5, 2.0), (0.9, 3.0), (0.7, 4.0)]
     assert p.stale == 1
+
+
+def test_an_episode_that_ends_before_its_fit_still_gets_one(rng: np.random.Generator) -> None:
+    """A short error episode (an effect acting only in one region of the command): the level
+    is back at OK before onset + fit_min, and the fit of that episode is still requested."""
+    n = int(3.0 / T)
+    t = np.arange(n) * T
+    u = _command(n, rng)
+    y = _stage(u, np.ones(n), rng) + np.where((t >= 1.5) & (t < 1.65), 10 * NOISE, 0.0)
+    mon = ModelMonitor(_desc(), MonitorSettings(fit_min=0.6))  # back at OK 0.4 s after
+    requests = []
+    levels = []
+    for uk, yk in zip(u, y, strict=True):
+        w = mon.add(uk, yk)
+        if w is not None:
+            levels.append((w.t_end, w.level))
+        r = mon.take_fit_request()
+        if r is not None:
+            requests.append(r)
+    back = [tt for tt, lv in levels if tt > 1.6 and lv == OK]
+    assert back and back[0] < 1.5 + mon.settings.fit_min
+    assert len(requests) == 1
+    assert abs(requests[0].onset_sample * T - 1.5) < 0.01
+    assert requests[0].end_sample * T >= 1.5 + mon.settings.fit_min

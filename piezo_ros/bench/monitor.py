@@ -17,8 +17,8 @@ was first reported (fit data end + fit CPU time - t0; null if not within the 2 s
 ``cpu_share``: process CPU time of the monitor core over that run / simulated time.
 
 Seeds: the TUNING part (0, 1, ...) was looked at while setting the monitor up; the SEALED part
-(900 002 + i) was not, and is what the top-level ``cases`` and ``named_within_2s`` hold;
-900 000-900 001 were run once by an earlier version and looked at (``sealed_seen``).
+(900 004 + i) was not, and is what the top-level ``cases`` and ``named_within_2s`` hold;
+900 000-900 003 were run once by earlier versions and looked at (``sealed_seen``).
 ``visible_after_s``: when the effect first exceeds 3x the noise after t0 (an effect that acts
 only in a region of the command shows when the command gets there).
 
@@ -69,9 +69,10 @@ EFFECTS = (
     "contact_stiffness",
 )
 SEALED_OFFSET = 900_000
-# 900 000 and 900 001 were run once by a version that split the fit data in time; their
-# results were looked at, so they are kept as "sealed_seen" and the sealed part starts after
-SEEN_SEEDS = 2
+# 900 000-900 003 were run once each by earlier versions (900 000-900 001: the fit data split
+# in time; 900 002-900 003: no fit for an episode that ended before it); their results were
+# looked at, so they are kept as "sealed_seen" and the sealed part starts after them
+SEEN_SEEDS = 4
 GOAL_S = 2.0  # named within this of the onset
 TARGET_X_NOISE = 10.0  # effect RMS over the goal span / sensor-noise RMS
 
@@ -335,9 +336,9 @@ def _count(rows: list[dict[str, Any]]) -> list[int]:
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m piezo_ros.bench.monitor", description=__doc__)
     p.add_argument("--tuning", type=int, default=1, help="tuning seeds (0..N-1)")
-    p.add_argument("--sealed", type=int, default=2, help="sealed seeds (900002 + i)")
+    p.add_argument("--sealed", type=int, default=2, help="sealed seeds (900004 + i)")
     p.add_argument(
-        "--seen", type=int, default=2, help="seeds of the seen sealed range (900000 + i)"
+        "--seen", type=int, default=4, help="seeds of the seen sealed range (900000 + i)"
     )
     p.add_argument("--minutes", type=float, default=10.0, help="length of the clean run")
     p.add_argument("--out", default="bench_output/monitor.json")

@@ -233,6 +233,9 @@ class ModelMonitor:
         self.latest_window: WindowResult | None = None
         self.latest_fit: FitResult | None = None
         self._next_fit_at = -1
+        self._requested = False  # a fit was requested since the onset
+        self._owed = False  # the episode ended (level OK) before its first fit
+        self.last_fit: FitResult | None = None  # the newest fit, whatever the level
         self._pending: FitRequest | None = None
         self._fit_id = 0
 
@@ -313,6 +316,7 @@ class ModelMonitor:
                 self.level, self._streak = target, 0
                 self.onset_sample = self._onset(start + self.n_window)
                 self._next_fit_at = self.onset_sample + self.n_fit_min
+                self._requested = self._owed = False
         elif self.level == WARN:
             down, up = ratio < s.warn_off, ratio > s.error_on
             self._streak = self._streak + 1 if (down or up) else 0
@@ -323,8 +327,13 @@ class ModelMonitor:
             if self._streak >= s.confirm:
                 self.level, self._streak = WARN, 0
         if self.level == OK:
-            self.onset_sample, self._next_fit_at = -1, -1
             self.latest_fit = None
+            # an episode that ended before its first fit still gets that fit (at onset +
+            # fit_min): an effect acting only in a region of the command (clipping, a contact)
+            # leaves the error at the noise between its episodes
+            self._owed = self.onset_sample >= 0 and not self._requested
+            if not self._owed:
+                self.onset_sample, self._next_fit_at = -1, -1
 
     def _onset(self, k: int) -> int:
         """The sample where the error left the floor: the change point of its power.
@@ -344,7 +353,9 @@ class ModelMonitor:
 
     # ------------------------------------------------------------------ fits
     def _schedule(self, k: int, res: WindowResult) -> None:
-        if self.level == OK or self.onset_sample < 0 or k < self._next_fit_at:
+        if (self.level == OK and not self._owed) or self.onset_sample < 0:
+            return
+        if k < self._next_fit_at:
             return
         start = max(self.onset_sample, k - self.n_fit_window)
         first = max(start - self.n_history, k - self._ring.capacity, 0)
@@ -363,6 +374,9 @@ class ModelMonitor:
             window_index=res.index,
         )
         self._next_fit_at = k + self.n_fit_every
+        self._requested = True
+        if self.level == OK:  # the owed fit of an episode that has ended
+            self._owed, self.onset_sample, self._next_fit_at = False, -1, -1
 
     def take_fit_request(self) -> FitRequest | None:
         """The newest fit not yet handed out (an older one not taken in time is dropped)."""
@@ -372,6 +386,8 @@ class ModelMonitor:
     def apply_fit(self, result: FitResult) -> None:
         """Record a finished fit; it names the effect while the level stays above OK."""
         self.fits.append(result)
+        if self.last_fit is None or result.id > self.last_fit.id:
+            self.last_fit = result
         if self.level != OK and (self.latest_fit is None or result.id > self.latest_fit.id):
             self.latest_fit = result
 
@@ -401,6 +417,9 @@ class ModelMonitor:
                 unit = f.units.get(name, "")
                 values[f"param.{name}"] = f"{value:.6g}" + (f" {unit}" if unit else "")
         values["effect"] = effect
+        if self.last_fit is not None:
+            values["last_effect"] = self.last_fit.effect
+            values["last_fit_id"] = self.last_fit.id
         ratio = f"error {w.ratio:.2f}x the noise floor"
         if self.level == OK:
             message = f"model fits ({ratio})"
