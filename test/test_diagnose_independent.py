@@ -22,8 +22,11 @@ def _seed(family: str) -> int:
 
 def test_seed_parts_are_disjoint() -> None:
     """Tuning and sealed seeds never overlap, so tuning cannot touch the sealed part."""
-    parts = [{s for s, _ in case_list(400, part)} for part in ("tuning", "sealed", "sealed_seen")]
-    assert not parts[0] & parts[1] and not parts[0] & parts[2] and not parts[1] & parts[2]
+    names = ("tuning", "sealed", "sealed_seen", "sealed_seen_old")
+    parts = [{s for s, _ in case_list(400, part)} for part in names]
+    for i in range(len(parts)):
+        for j in range(i):
+            assert not parts[i] & parts[j], (names[i], names[j])
 
 
 def test_none_case_differs_by_the_noise_only() -> None:

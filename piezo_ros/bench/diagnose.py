@@ -2,7 +2,7 @@
 tuning and sealed seeds), run time vs length, the FSM real data.
 
     python -m piezo_ros.bench.diagnose [--cases N] [--independent 19,19] [--lengths 10000,50000]
-      [--parts cases,independent,scaling,fsm] [--no-fsm] -> bench_output/diagnose.json
+      [--parts cases,independent,scaling,timing,fsm] [--no-fsm] -> bench_output/diagnose.json
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import argparse
 import json
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +21,14 @@ from piezo_ros.data import FSM_DIR
 from piezo_ros.diagnose import TimeSeries, case_kinds, diagnose, make_case
 from piezo_ros.errors import DiagnosisError
 
-__all__ = ["main", "run_cases", "run_independent", "run_independent_parts", "write_bag"]
+__all__ = [
+    "main",
+    "run_cases",
+    "run_independent",
+    "run_independent_parts",
+    "run_timing",
+    "write_bag",
+]
 
 FSM = FSM_DIR
 OUT = Path("bench_output") / "diagnose.json"
@@ -200,51 +207,70 @@ def _summary(rows: list[dict]) -> dict:
     }
 
 
-def run_independent(n: int, part: str, progress: bool = False) -> dict:
-    """Diagnose ``n`` independent cases (physics-core real plants) of one seed ``part``."""
-    from piezo_ros.bench.diagnose_independent import case_list, make_independent_case
+def _independent_row(seed: int, family: str, part: str) -> tuple[str, dict[str, Any]]:
+    """One independent case diagnosed: ("row", scores) or ("excluded", why)."""
+    from piezo_ros.bench.diagnose_independent import make_independent_case
+    from piezo_ros.diagnose._blas import single_thread_blas
 
+    single_thread_blas()
+    case = make_independent_case(seed, family, part)
+    t0, c0 = time.perf_counter(), time.process_time()
+    try:
+        res = diagnose(case.sim, case.real, unit=case.unit)
+    except DiagnosisError as exc:  # an unusable pair (e.g. a diverged simulation): listed
+        return "excluded", {"seed": seed, "family": family, "reason": str(exc)}
+    dt, dc = time.perf_counter() - t0, time.process_time() - c0
+    s = res.summary
+    red = 1 - (s.holdout_rmse_after / s.holdout_rmse_before) ** 2 if s.holdout_rmse_before else 0
+    return "row", {
+        "seed": seed,
+        "family": family,
+        "truth": list(case.truth),
+        "found": res.names,
+        **_score_row(case.truth, res.names),
+        "controller": case.controller,
+        "unit": case.unit,
+        "noise_rms": case.noise_rms,
+        "noise_floor": res.noise_floor,
+        "floor_over_noise": res.noise_floor / case.noise_rms,
+        "target_ratio": case.target_ratio,
+        "effect_over_noise": case.effect_rms,
+        "holdout_before": s.holdout_rmse_before,
+        "holdout_after": s.holdout_rmse_after,
+        "holdout_reduction": red,
+        "seconds": dt,
+        "cpu_seconds": dc,
+        **case.info,
+    }
+
+
+def run_independent(n: int, part: str, progress: bool = False, jobs: int = 1) -> dict:
+    """Diagnose ``n`` independent cases (physics-core real plants) of one seed ``part``, in
+    ``jobs`` processes (each case is independent; the rows keep the case order)."""
+    from piezo_ros.bench.diagnose_independent import case_list
+
+    todo = case_list(n, part)
     rows: list[dict[str, Any]] = []
     excluded: list[dict[str, Any]] = []
-    for i, (seed, family) in enumerate(case_list(n, part)):
-        case = make_independent_case(seed, family, part)
-        t0, c0 = time.perf_counter(), time.process_time()
-        try:
-            res = diagnose(case.sim, case.real, unit=case.unit)
-        except DiagnosisError as exc:  # an unusable pair (e.g. a diverged simulation): listed
-            excluded.append({"seed": seed, "family": family, "reason": str(exc)})
+    done: Iterable[tuple[str, dict[str, Any]]]
+    if jobs > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(jobs) as pool:
+            done = list(pool.map(_independent_row, *zip(*todo, strict=True), [part] * len(todo)))
+    else:
+        done = (_independent_row(seed, family, part) for seed, family in todo)
+    for i, (kind, row) in enumerate(done):
+        if kind == "excluded":
+            excluded.append(row)
             continue
-        dt, dc = time.perf_counter() - t0, time.process_time() - c0
-        s = res.summary
-        red = (
-            1 - (s.holdout_rmse_after / s.holdout_rmse_before) ** 2 if s.holdout_rmse_before else 0
-        )
-        row: dict[str, Any] = {
-            "seed": seed,
-            "family": family,
-            "truth": list(case.truth),
-            "found": res.names,
-            **_score_row(case.truth, res.names),
-            "controller": case.controller,
-            "unit": case.unit,
-            "noise_rms": case.noise_rms,
-            "noise_floor": res.noise_floor,
-            "floor_over_noise": res.noise_floor / case.noise_rms,
-            "target_ratio": case.target_ratio,
-            "effect_over_noise": case.effect_rms,
-            "holdout_before": s.holdout_rmse_before,
-            "holdout_after": s.holdout_rmse_after,
-            "holdout_reduction": red,
-            "seconds": dt,
-            "cpu_seconds": dc,
-            **case.info,
-        }
         rows.append(row)
         if progress:
             print(
-                f"[{part} {i + 1}/{n}] {family:24s} {case.controller:6s} "
-                f"x{case.effect_rms:5.1f} truth={list(case.truth)} found={res.names} "
-                f"floor/noise={row['floor_over_noise']:.2f} red={red:.0%} ({dt:.1f}s)",
+                f"[{part} {i + 1}/{n}] {row['family']:24s} {row['controller']:6s} "
+                f"x{row['effect_over_noise']:5.1f} truth={row['truth']} found={row['found']} "
+                f"floor/noise={row['floor_over_noise']:.2f} red={row['holdout_reduction']:.0%} "
+                f"({row['seconds']:.1f}s)",
                 file=sys.stderr,
                 flush=True,
             )
@@ -293,24 +319,76 @@ def run_scaling(lengths: Sequence[int]) -> list[dict]:
     return out
 
 
+def _reference_workload(n: int) -> float:
+    """Seconds of a fixed numerical workload of the diagnosis's kind (40 free-run simulations
+    of a 4th-order model over n samples and 10 least-squares solves of n x 20): the baseline
+    the timing case is divided by, so its ratio does not move with the machine's load."""
+    from scipy import signal
+
+    rng = np.random.default_rng(0)
+    u = rng.standard_normal(n)
+    b, a = signal.butter(4, 0.1)
+    phi = rng.standard_normal((n, 20))
+    t0 = time.perf_counter()
+    for _ in range(40):
+        signal.lfilter(b, a, u)
+    for _ in range(10):
+        np.linalg.lstsq(phi, u, rcond=None)
+    return time.perf_counter() - t0
+
+
+def run_timing(n: int = 50_000, repeats: int = 3) -> dict:
+    """The speed goal as a benchmark case: a SISO pair of ``n`` samples (open-loop creep,
+    5 kHz), diagnosed ``repeats`` times; medians, and the ratio to the reference workload timed
+    around each run in the same process."""
+    case = make_case(4242, "open:creep", n=n, messy=False)
+    sim, real = case.recordings()
+    wall, cpu, base = [], [], []
+    for _ in range(repeats):
+        base.append(_reference_workload(n))
+        t0, c0 = time.perf_counter(), time.process_time()
+        res = diagnose(sim, real)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+        base.append(_reference_workload(n))
+    out = {
+        "samples": n,
+        "repeats": repeats,
+        "median_seconds": float(np.median(wall)),
+        "median_cpu_seconds": float(np.median(cpu)),
+        "baseline_median_seconds": float(np.median(base)),
+        "ratio_to_baseline": float(np.median(wall) / np.median(base)),
+        "found": res.names,
+        "goal_seconds": 60.0,
+        "goal_met": bool(np.median(wall) < 60.0),
+    }
+    print(
+        f"timing: {n} samples median {out['median_seconds']:.1f} s wall "
+        f"({out['median_cpu_seconds']:.1f} s cpu, {out['ratio_to_baseline']:.0f}x the baseline)",
+        file=sys.stderr,
+        flush=True,
+    )
+    return out
+
+
 GOALS = {"top1": 0.95, "false_alarms": 0.05, "median_reduction": 0.8}
 
 
 SEED_NOTE = (
-    "sealed: seeds 900000+, run whole only, never tuned on; sealed_seen: seeds "
-    "800000+, run whole once by an earlier version of the method (no longer blind); "
-    "tuning: seeds 0+"
+    "sealed: seeds 1000000+, run whole only, never tuned on; sealed_seen: seeds 900000+ and "
+    "sealed_seen_old: seeds 800000+, each run whole once by an earlier version of the method "
+    "(no longer blind); tuning: seeds 0+"
 )
 
 
 def run_independent_parts(
-    n_tuning: int, n_sealed: int, progress: bool = True, n_seen: int = 0
+    n_tuning: int, n_sealed: int, progress: bool = True, n_seen: int = 0, jobs: int = 1
 ) -> dict:
     """The sealed part's figures at the top level (the claim), the tuning part and the
     earlier, already seen sealed range beside them."""
-    sealed = run_independent(n_sealed, "sealed", progress) if n_sealed else {}
-    tuning = run_independent(n_tuning, "tuning", progress) if n_tuning else {}
-    seen = run_independent(n_seen, "sealed_seen", progress) if n_seen else {}
+    sealed = run_independent(n_sealed, "sealed", progress, jobs) if n_sealed else {}
+    tuning = run_independent(n_tuning, "tuning", progress, jobs) if n_tuning else {}
+    seen = run_independent(n_seen, "sealed_seen", progress, jobs) if n_seen else {}
     return parts_summary(sealed, tuning, seen)
 
 
@@ -363,14 +441,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     p.add_argument("--no-fsm", action="store_true", help="skip the FSM real-data run")
     p.add_argument(
+        "--jobs", type=int, default=1, help="processes for the independent cases (default 1)"
+    )
+    p.add_argument(
         "--quick",
         action="store_true",
         help="a short run: 10 cases, 19 sealed independent cases, lengths 10000,50000",
     )
     p.add_argument(
         "--parts",
-        default="cases,independent,scaling,fsm",
-        help="comma-separated parts to run: cases, independent, scaling, fsm (default all)",
+        default="cases,independent,scaling,timing,fsm",
+        help="comma-separated parts to run: cases, independent, scaling, timing, fsm (default all)",
     )
     p.add_argument("--output", default=str(OUT), help=f"JSON path (default {OUT})")
     args = p.parse_args(argv)
@@ -391,18 +472,24 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     single_thread_blas()
     parts = {x.strip() for x in args.parts.split(",") if x.strip()}
-    if not parts <= {"cases", "independent", "scaling", "fsm"}:
-        p.error(f"--parts: unknown part in {args.parts!r} (cases, independent, scaling, fsm)")
+    if not parts <= {"cases", "independent", "scaling", "timing", "fsm"}:
+        p.error(
+            f"--parts: unknown part in {args.parts!r} (cases, independent, scaling, timing, fsm)"
+        )
     t0 = time.perf_counter()
     out = Path(args.output)
     result: dict = json.loads(out.read_text(encoding="utf-8")) if out.exists() else {}
     if "cases" in parts:
         result["cases"] = run_cases(args.cases, progress=True, n_samples=args.samples)
     if "independent" in parts:
-        result["independent"] = run_independent_parts(n_tune, n_sealed, n_seen=n_seen)
+        result["independent"] = run_independent_parts(
+            n_tune, n_sealed, n_seen=n_seen, jobs=args.jobs
+        )
     lengths = [int(x) for x in args.lengths.split(",") if x.strip()]
     if "scaling" in parts:
         result["scaling"] = run_scaling(lengths)
+    if "timing" in parts:
+        result["timing"] = run_timing()
     if "fsm" in parts and not args.no_fsm and FSM.exists():
         result["fsm"] = _fsm_section()
     result["total_seconds"] = time.perf_counter() - t0

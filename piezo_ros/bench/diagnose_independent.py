@@ -69,9 +69,15 @@ FAMILIES: dict[str, tuple[str, ...]] = {
     "gripper_none": (),
 }
 
-# first seed of each part; "sealed_seen" (800 000+) was run whole once by an earlier version of
-# the method and is kept beside the fresh "sealed" range only as a second, no longer blind, look
-_PART_OFFSETS = {"tuning": 0, "sealed": 900_000, "sealed_seen": 800_000}
+# first seed of each part; "sealed_seen" (900 000+) and "sealed_seen_old" (800 000+) were each
+# run whole once by earlier versions of the method and are kept beside the fresh "sealed" range
+# only as second, no longer blind, looks
+_PART_OFFSETS = {
+    "tuning": 0,
+    "sealed": 1_000_000,
+    "sealed_seen": 900_000,
+    "sealed_seen_old": 800_000,
+}
 _CONTROLLERS = ("pid", "dsmc", "iodsmc")
 
 
@@ -201,6 +207,15 @@ def _gripper(rng: np.random.Generator, T: float) -> PlantDescription:
             damping=float(rng.uniform(0.1, 0.5)),
         ),
     )
+
+
+def _contact_substeps(desc: PlantDescription, T: float) -> int:
+    """Plant steps per sample so the stiffest contact mode sits far below the internal Nyquist."""
+    ct = desc.contact
+    assert ct is not None
+    f0 = max(m.natural_frequency for m in desc.dynamics.modes)
+    f_contact = f0 * math.sqrt(1.0 + 1.7 * ct.stiffness / ct.tip_stiffness)
+    return max(1, math.ceil(32.0 * f_contact * T))
 
 
 def _simulate(spec: _Spec, u: np.ndarray) -> np.ndarray:
@@ -410,7 +425,13 @@ def make_independent_case(seed: int, family: str, part: str = "tuning") -> Indep
     sub = 8 if "delay" in family else 1
     if gripper:
         desc = _gripper(rng, T)
-        spec = _Spec(desc, output="force")
+        # the physics core picks the contact regime at the start of each step, so a contact
+        # mode above the internal Nyquist rate alternates regimes and diverges, and the tip's
+        # bounces need fine steps; run the plant at 32 steps per period of its stiffest contact
+        # mode (the effect may raise the stiffness 1.7x): within 0.2x the force noise of 96
+        sub = _contact_substeps(desc, T)
+        desc = replace(desc, sample_time=T / sub)
+        spec = _Spec(desc, sub=sub, output="force")
         noise_rms = float(rng.uniform(0.3e-3, 0.8e-3))
         unit = "N"
         u_lo, u_hi = 0.0, 8.0

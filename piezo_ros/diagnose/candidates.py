@@ -14,6 +14,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from piezo_ros.diagnose.contact import ContactDynamics
 from piezo_ros.diagnose.model import ChainModel, DiscreteLinear
 
 __all__ = [
@@ -53,6 +54,10 @@ class Evidence:
     y_high: tuple[float, ...] = ()
     abs_x: tuple[float, ...] = ()
     unit: str = "m"  # of the output: "m" (position) or "N" (force)
+    # force output: the actuator voltage where the force leaves zero and the static slope of
+    # the force above it [N/V] (nan: not measured); starts of the switched contact block
+    x_onset: float = float("nan")
+    force_slope: float = float("nan")
 
     @property
     def x_span(self) -> float:
@@ -112,10 +117,17 @@ class _Described:
     """Units of the parameters from ``units`` ("Y" = the output unit) plus derived ones."""
 
     nominal_block = False
+    command_free = False  # an effect that does not depend on the command (a sensor's drift)
+    acts_on_linear = False  # changes only the linear part's coefficients
+    nominal_only = False  # a block of the nominal family, not a sim/real difference
 
     param_names: tuple[str, ...]
     units: tuple[str, ...]
     derived_units: Mapping[str, str] = MappingProxyType({})
+
+    def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
+        """The fitted parameters by name (candidates with derived values override this)."""
+        return dict(zip(self.param_names, map(float, theta), strict=True))
 
     def param_units(self, ev: Evidence) -> dict[str, str]:
         pairs = zip(self.param_names, self.units, strict=True)
@@ -184,11 +196,19 @@ class Hysteresis(_Described):
         hi = [5.0] + [1.5, 30.0 / a, 0.95] * self.n_inputs
         return np.array(lo), np.array(hi)
 
+    @property
+    def nfev_per_param(self) -> int:
+        """Evaluations per parameter of a refinement: fewer for several inputs (each input
+        adds three parameters and every evaluation is a simulation of all of them)."""
+        return 60 if self.n_inputs == 1 else 15
+
     def initial_guess(self, ev: Evidence) -> np.ndarray:
         a = ev.x_span / 2
         rows = []
-        for al in (0.05, 0.2, 0.5):
-            for be in (0.6, 1.5, 3.5):
+        # several inputs: the grid's corners only (each start is a full MIMO simulation)
+        mimo = self.n_inputs > 1
+        for al in (0.05, 0.5) if mimo else (0.05, 0.2, 0.5):
+            for be in (0.6, 3.5) if mimo else (0.6, 1.5, 3.5):
                 for ga in (-0.3, 0.5):
                     # the linear part already holds the loop's mean slope: start compensated
                     rows.append([1.0 / (1.0 - 0.5 * al)] + [al, be / a, ga] * self.n_inputs)
@@ -255,6 +275,7 @@ class CreepTwoTerm(_Described):
     )
     units: tuple[str, ...] = ("1", "s", "1", "s")
     stage = "linear"
+    acts_on_linear = True  # no effect on a model whose dynamics are the switched contact
     derived_units: Mapping[str, str] = MappingProxyType({"gain": "1", "time_constant": "s"})
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
@@ -329,9 +350,6 @@ class Resonance(_Described):
             f"PSD peaks at {peaks} Hz"
         )
 
-    def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
-        return dict(zip(self.param_names, map(float, theta), strict=False))
-
 
 class ModalResonance(Resonance):
     """An unmodelled mode in the modal sum (how a structure's extra mode enters):
@@ -343,6 +361,7 @@ class ModalResonance(Resonance):
     """
 
     stage = "linear"  # changes the linear part: every evaluation is a full simulation
+    acts_on_linear = True
 
     def explain(self, p: dict[str, float], ev: Evidence) -> str:
         return (
@@ -410,6 +429,7 @@ class SensorDrift(_Described):
     units: tuple[str, ...] = ("Y/s", "Y")
     stage = "output"
     nominal_block = True
+    command_free = True
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
         r = 10 * ev.y_span / ev.duration
@@ -431,6 +451,43 @@ class SensorDrift(_Described):
         return {"rate": float(theta[0]), "offset": float(theta[1])}
 
 
+class SensorDriftSettling(_Described):
+    """Measurement drift that settles, following time only: y -> y + a (1 - exp(-t / tau)).
+
+    Why beside the linear form: a sensor warming up drifts towards a level; over a record of a
+    few time constants that is no line, and the creep block (a low-pass of the output) is the
+    only other block that makes such a curve, so without this form it is named creep.
+    """
+
+    name = "sensor_drift"
+    param_names: tuple[str, ...] = ("amplitude", "time_constant")
+    units: tuple[str, ...] = ("Y", "s")
+    stage = "output"
+    command_free = True
+    derived_units: Mapping[str, str] = MappingProxyType({"rate": "Y/s"})
+
+    def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
+        a = 2.0 * ev.y_span
+        return np.array([-a, 0.01 * ev.duration]), np.array([a, 5.0 * ev.duration])
+
+    def initial_guess(self, ev: Evidence) -> np.ndarray:
+        return np.array([[0.0, f * ev.duration] for f in (0.1, 0.3, 1.0)])
+
+    def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
+        return model.replace(drift_exp=(float(theta[0]), float(theta[1])))
+
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        amp = format_quantity(p["amplitude"], ev.unit)
+        return (
+            f"error settles towards {amp} with time constant {p['time_constant']:.3g} s, "
+            "independent of the command"
+        )
+
+    def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
+        amp, tau = float(theta[0]), float(theta[1])
+        return {"amplitude": amp, "time_constant": tau, "rate": amp / tau}
+
+
 class Saturation(_Described):
     """Amplifier output limits [V]: the actuator clips (command-level dependent)."""
 
@@ -441,10 +498,12 @@ class Saturation(_Described):
     nominal_block = True
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
+        # a limit may sit far inside the recorded command's range: under feedback a clipped
+        # amplifier lets the controller's integrator wind the command up well beyond it
         s = ev.x_span
         return (
-            np.array([ev.x_min - 0.05 * s, ev.x_min + 0.5 * s]),
-            np.array([ev.x_max - 0.5 * s, ev.x_max + 0.05 * s]),
+            np.array([ev.x_min - 0.05 * s, ev.x_min + 0.1 * s]),
+            np.array([ev.x_max - 0.1 * s, ev.x_max + 0.05 * s]),
         )
 
     def initial_guess(self, ev: Evidence) -> np.ndarray:
@@ -560,16 +619,111 @@ class ContactStiffness(_Described):
         }
 
 
+class SwitchedContact(_Described):
+    """The nominal family's contact for a force output: the switched contact dynamics
+    (``piezo_ros.diagnose.contact``) in place of the linear part, fitted from the force.
+
+    Parametrised by what the force shows directly: the static slope above the onset, the
+    actuator voltage of the onset, the stiffness ratio object / tip, the free tip mode and the
+    contact's damping time; ``apply`` maps them to the block's (g, c0, rho, eps).
+    """
+
+    name = "contact_stiffness"
+    param_names: tuple[str, ...] = (
+        "force_slope", "onset_voltage", "stiffness_ratio", "tip_frequency", "tip_damping",
+        "damping_time",
+    )  # fmt: skip
+    units: tuple[str, ...] = ("Y/V", "V", "1", "Hz", "1", "s")
+    stage = "linear"
+    nominal_block = True
+    nominal_only = True
+    nfev_per_param = 8  # each evaluation is a switched (sample by sample) simulation
+
+    def _slope(self, ev: Evidence) -> float:
+        s = ev.force_slope
+        return s if np.isfinite(s) and s > 0 else ev.y_span / ev.x_span
+
+    def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
+        s, T = self._slope(ev), ev.sample_time
+        return (
+            np.array([0.2 * s, ev.x_min - 0.5 * ev.x_span, 0.0, 2.0 / ev.duration, 0.01, 0.0]),
+            np.array([5.0 * s, ev.x_max, 300.0, 0.45 / T, 1.5, 2.0 * T]),
+        )
+
+    def initial_guess(self, ev: Evidence) -> np.ndarray:
+        s, T = self._slope(ev), ev.sample_time
+        x_on = ev.x_onset if np.isfinite(ev.x_onset) else ev.x_min + 0.5 * ev.x_span
+        return np.array(
+            [[s, x_on, rho, f * 0.5 / T, 0.3, 0.02 * T] for rho in (2.0, 10.0, 40.0)
+             for f in (0.1, 0.3, 0.6)]
+        )  # fmt: skip
+
+    @staticmethod
+    def block(theta: np.ndarray, sample_time: float) -> ContactDynamics:
+        s, x_on, rho, f0, zeta, eps = (float(x) for x in theta)
+        g = s * (1.0 + rho)
+        return ContactDynamics(f0, zeta, g, g * x_on, rho, eps, sample_time)
+
+    def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
+        return model.replace(contact_dynamics=self.block(theta, model.sample_time))
+
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        return (
+            f"force only beyond {p['onset_voltage']:.3g} V of actuator voltage, in contact "
+            f"another linear system (object / tip stiffness {p['stiffness_ratio']:.3g})"
+        )
+
+
+class ContactStiffnessChange(_Described):
+    """A changed object stiffness k -> r k in the nominal switched contact (force output).
+
+    Why a candidate of its own: with the contact in the nominal model a stiffer or softer
+    object is one parameter of it (the force's slope, onset and contact mode move together);
+    on a model without the switched contact it changes nothing and is never selected.
+    """
+
+    name = "contact_stiffness"
+    param_names: tuple[str, ...] = ("stiffness_ratio",)
+    units: tuple[str, ...] = ("1",)
+    stage = "linear"
+
+    def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
+        return np.array([0.1]), np.array([10.0])
+
+    def initial_guess(self, ev: Evidence) -> np.ndarray:
+        return np.array([[0.6], [0.9], [1.1], [1.6]])
+
+    def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
+        cd = model.contact_dynamics
+        if cd is None:
+            return model
+        return model.replace(contact_dynamics=cd.with_stiffness_ratio(float(theta[0])))
+
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        return (
+            f"force slope, onset and contact mode change together: object stiffness "
+            f"x{p['stiffness_ratio']:.3f}"
+        )
+
+    def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
+        return {"stiffness_ratio": float(theta[0])}
+
+
 CANDIDATES: tuple[Candidate, ...] = (
     Hysteresis(), Creep(), CreepTwoTerm(), Resonance(), ModalResonance(), TimeDelay(),
-    SensorDrift(), Saturation(), DeadZone(), GainMismatch(), ContactStiffness(),
+    SensorDrift(), SensorDriftSettling(), Saturation(), DeadZone(), GainMismatch(),
+    ContactStiffness(),
 )  # fmt: skip
+# only for a force output (a contact force): the switched contact and its stiffness change
+FORCE_CANDIDATES: tuple[Candidate, ...] = (SwitchedContact(), ContactStiffnessChange())
 
 
 def make_library(ev: Evidence) -> tuple[Candidate, ...]:
     """The library sized for one diagnosis (hysteresis radii follow the actuator span)."""
+    extra = FORCE_CANDIDATES if ev.unit == "N" and ev.n_inputs == 1 else ()
     return tuple(
-        Hysteresis(ev.n_inputs, ev.x_span) if c.name == "hysteresis" else c for c in CANDIDATES
+        Hysteresis(ev.n_inputs, ev.x_span) if c.name == "hysteresis" else c
+        for c in (*CANDIDATES, *extra)
     )
 
 

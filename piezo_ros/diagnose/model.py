@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import linalg, signal
 
+from piezo_ros.diagnose.contact import ContactDynamics
 from piezo_ros.errors import ModelError
 
 __all__ = [
@@ -239,7 +240,9 @@ class ChainModel:
     Bouc-Wen loop (2.2); ``creep`` (k [1], tau [s]) adds
     k * lowpass_tau(y); ``mode`` (f [Hz], zeta [1], c [1]) maps y -> y + c (H(q) - 1) y;
     ``contact`` (position [m], ratio [1]) compresses y above position by ratio;
-    ``sensor_gain`` [1], ``drift`` [m/s], ``offset`` [m] act on the measurement.
+    ``sensor_gain`` [1], ``drift`` [m/s], ``offset`` [m] act on the measurement;
+    ``drift_exp`` (amplitude [m], tau [s]) adds amplitude (1 - exp(-t / tau)), a settling drift;
+    ``contact_dynamics`` (force output) replaces the linear part by the switched contact block.
     """
 
     linear: DiscreteLinear
@@ -258,6 +261,8 @@ class ChainModel:
     drift: float = 0.0
     offset: float = 0.0
     stiffness: float = 1.0e6
+    drift_exp: tuple[float, float] | None = None
+    contact_dynamics: ContactDynamics | None = None
 
     @property
     def sample_time(self) -> float:
@@ -282,7 +287,18 @@ class ChainModel:
         return dataclasses.replace(self, **changes)
 
     def resampled(self, sample_time: float) -> ChainModel:
-        return self.replace(linear=self.linear.resampled(sample_time))
+        cd = self.contact_dynamics
+        return self.replace(
+            linear=self.linear.resampled(sample_time),
+            contact_dynamics=cd.resampled(sample_time) if cd is not None else None,
+        )
+
+    def respond(self, x: np.ndarray) -> np.ndarray:
+        """The dynamics on the actuator signal x (N, n_inputs): the linear part, or the
+        switched contact dynamics when the output is a contact force."""
+        if self.contact_dynamics is not None:
+            return self.contact_dynamics.simulate(x[:, 0])
+        return self.linear.simulate(x)
 
     def actuator(self, u: np.ndarray) -> np.ndarray:
         """The input side up to the linear dynamics: (N, n_inputs) -> (N, n_inputs) [V]."""
@@ -328,7 +344,11 @@ class ChainModel:
         if self.contact is not None:
             pos, ratio = self.contact
             y = np.where(y > pos, pos + (y - pos) * ratio, y)
-        return self.sensor_gain * y + self.drift * t + self.offset
+        y = self.sensor_gain * y + self.drift * t + self.offset
+        if self.drift_exp is not None:
+            amp, tau = self.drift_exp
+            y = y + amp * -np.expm1(-t / max(tau, 1e-12))
+        return y
 
     def simulate(self, u: np.ndarray) -> np.ndarray:
         """Noise-free measured position [m] for commands u (N,) or (N, n_inputs) [V]."""
@@ -336,7 +356,7 @@ class ChainModel:
         if u2.shape[1] != self.n_inputs:
             msg = f"model has {self.n_inputs} inputs, command has {u2.shape[1]} columns"
             raise ModelError(msg)
-        y = self.linear.simulate(self.actuator(u2))
+        y = self.respond(self.actuator(u2))
         t = np.arange(u2.shape[0]) * self.sample_time
         return self.output_side(y, t)
 

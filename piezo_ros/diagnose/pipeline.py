@@ -33,6 +33,8 @@ from piezo_ros.errors import DiagnosisError, IdentificationError, ModelError
 __all__ = ["Diagnoser", "diagnose"]
 
 Progress = Callable[[str], None]
+# held-out RMS / measured noise up to which the linear nominal model needs no further block
+_LINEAR_REPRODUCES = 1.1
 
 
 def _masks(rec: Recording, burn: int, fraction: float) -> tuple[np.ndarray, np.ndarray, int]:
@@ -72,7 +74,18 @@ def _evidence(
         y_high=_levels(y_model, rec.valid, low=False),
         abs_x=_levels(np.abs(x[:, 0]), rec.valid, low=True),
         unit=unit,
+        **(_force_onset(x[:, 0], rec.y, rec.valid, floor) if unit == "N" else {}),
     )
+
+
+def _force_onset(x: np.ndarray, y: np.ndarray, valid: np.ndarray, floor: float) -> dict:
+    """Where a contact force leaves zero (actuator voltage) and its static slope above it:
+    the starts of the switched contact block (empty when the force never clearly rises)."""
+    on = valid & (y > 5.0 * floor)
+    if on.sum() < 20 or (valid & ~on).sum() < 20:
+        return {}
+    slope = np.polyfit(x[on], y[on], 1)[0]
+    return {"x_onset": float(np.quantile(x[on], 0.01)), "force_slope": float(slope)}
 
 
 def _require_finite(rec: Recording) -> None:
@@ -161,6 +174,11 @@ class Diagnoser:
         y_model = sim.y - e
         ev = _evidence(model, sim, e, noise.rms, y_model, self.unit)
         notes: list[str] = []
+        _, hold_lin = scorer.mse(e)
+        if _rms(hold_lin) <= _LINEAR_REPRODUCES * noise.rms:
+            # the linear model already reproduces the sim to its measured noise: no nominal
+            # block can be significant, so the costly block search is skipped
+            return model, _rms(hold_lin), noise, notes
         library = tuple(c for c in make_library(ev) if c.nominal_block)
         steps = select_effects(
             model,
@@ -291,6 +309,7 @@ class Diagnoser:
         x_act = nominal.actuator(real.u)[:, 0]
         locations = locate(e0, x_act, real.valid, real.sample_time, floor, start=burn, unit=u)
         library = self.library if self.library is not None else make_library(ev)
+        library = tuple(c for c in library if not getattr(c, "nominal_only", False))
         steps = select_effects(nominal, scorer, ev, library, floor, self.settings, self._tick)
         bad = self._sim_check(sim, nominal, steps, sim_noise)
         if bad < len(steps):

@@ -85,7 +85,7 @@ def fit_candidate(
     u, y, t = rec.u[:stop], rec.y[:stop], rec.t[:stop]
     cached: np.ndarray | None = None
     if cand.stage == "output":
-        cached = base.linear.simulate(base.actuator(u))
+        cached = base.respond(base.actuator(u))
 
     def predict(theta: np.ndarray) -> np.ndarray:
         m = cand.apply(base, theta)
@@ -121,7 +121,7 @@ def fit_candidate(
                 bounds=(lo, hi),
                 x_scale="jac",
                 method="trf",
-                max_nfev=settings.max_nfev * starts.shape[1],
+                max_nfev=getattr(cand, "nfev_per_param", settings.max_nfev) * starts.shape[1],
             )
         except (ValueError, np.linalg.LinAlgError):
             continue
@@ -393,6 +393,24 @@ def _significant(
     return ok
 
 
+def _prefer_command_free(
+    fits: list[CandidateFit], f2: float, settings: SelectionSettings
+) -> list[CandidateFit]:
+    """Put a command-free effect (a drift following time only) first when the best effect,
+    which follows the command, explains no significantly more on the held-out span.
+
+    Why: a creep's after-motion under a command of one mean level is a settling curve in time,
+    as a drift is; only a gain the command's history adds beyond the drift is evidence of it.
+    """
+    best = fits[0]
+    if getattr(best.candidate, "command_free", False):
+        return fits
+    free = [f for f in fits if getattr(f.candidate, "command_free", False)]
+    if free and free[0].hold_mse <= best.hold_mse + settings.accept_abs * f2:
+        return [free[0], *(f for f in fits if f is not free[0])]
+    return fits
+
+
 def select_effects(
     base: ChainModel,
     scorer: Scorer,
@@ -417,10 +435,15 @@ def select_effects(
 
     def fit_all(model: ChainModel, cands: Sequence[Candidate]) -> list[CandidateFit]:
         out = []
+        # dynamics replaced by the switched contact: the linear part's coefficients no longer
+        # act, so blocks on them and the joint (Hammerstein) refit are skipped
+        switched = model.contact_dynamics is not None
         for cand in cands:
+            if switched and getattr(cand, "acts_on_linear", False):
+                continue
             if progress is not None:
                 progress(cand.name)
-            if joint_linear and cand.stage == "input":
+            if joint_linear and not switched and cand.stage == "input":
                 out.append(fit_hammerstein(cand, model, scorer, ev, settings))
             else:
                 out.append(fit_candidate(cand, model, scorer, ev, settings))
@@ -438,6 +461,7 @@ def select_effects(
         if _significant(hold0 - f.hold_mse, hold0, f2, settings, None) and f.fit_mse < fit0
     ]
     if ok1:
+        ok1 = _prefer_command_free(ok1, f2, settings)
         best1 = ok1[0]
         runner1 = hold0 - fits1[1].hold_mse if len(fits1) > 1 else 0.0
         if fits1[0] is not best1:
