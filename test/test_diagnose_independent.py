@@ -79,10 +79,16 @@ def test_independent_cases_are_named(family: str, name: str) -> None:
 
 def test_contact_stiffness_change_on_the_force_is_named() -> None:
     """A changed object stiffness with the contact force as output (the physics core's contact,
-    force fed back onto the tip): named contact_stiffness, and the contact is placed where the
-    force starts (zero force, within a few times the force noise)."""
-    case = make_independent_case(_seed("gripper_contact"), "gripper_contact")
+    force fed back onto the tip): the nominal model identified from the sim holds the switched
+    contact and reproduces the sim to its noise, the change is named contact_stiffness, and the
+    fitted stiffness ratio is the generator's to 5 %.  (The second tuning case of the family:
+    2 kHz, a contact mode near 1 kHz, where the tip bounces; in the first, at 1 kHz, a linear
+    part with a dead zone already reproduces the sim.)"""
+    case = make_independent_case(_seed("gripper_contact") + len(FAMILIES), "gripper_contact")
     assert case.unit == "N"
     res = diagnose(case.sim, case.real, unit=case.unit)
+    assert "switched_contact" in res.nominal_source
+    assert res.nominal_misfit < 1.5 * case.noise_rms
     assert res.names[:1] == ["contact_stiffness"]
-    assert abs(res.effects[0].parameters["position"]) < 3.0 * case.noise_rms
+    ratio = res.effects[0].parameters["stiffness_ratio"]
+    assert ratio == pytest.approx(float(case.info["stiffness_ratio"]), rel=0.05)

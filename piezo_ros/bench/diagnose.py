@@ -256,8 +256,13 @@ def run_independent(n: int, part: str, progress: bool = False, jobs: int = 1) ->
     if jobs > 1:
         from concurrent.futures import ProcessPoolExecutor
 
+        # the slowest cases first (the gripper's switched contact is simulated sample by
+        # sample), so they do not finish last alone; the rows keep the case order
+        order = sorted(range(len(todo)), key=lambda i: not todo[i][1].startswith("gripper"))
+        seeds, families = zip(*(todo[i] for i in order), strict=True)
         with ProcessPoolExecutor(jobs) as pool:
-            done = list(pool.map(_independent_row, *zip(*todo, strict=True), [part] * len(todo)))
+            got = list(pool.map(_independent_row, seeds, families, [part] * len(todo)))
+        done = [got[order.index(i)] for i in range(len(todo))]
     else:
         done = (_independent_row(seed, family, part) for seed, family in todo)
     for i, (kind, row) in enumerate(done):

@@ -531,6 +531,8 @@ def make_independent_case(seed: int, family: str, part: str = "tuning") -> Indep
         "coloured": col,
         "quantisation": quant,
     }
+    if real_spec.desc.contact is not None and desc.contact is not None:
+        info["stiffness_ratio"] = real_spec.desc.contact.stiffness / desc.contact.stiffness
     return IndependentCase(
         seed,
         part,

@@ -628,7 +628,7 @@ class SwitchedContact(_Described):
     contact's damping time; ``apply`` maps them to the block's (g, c0, rho, eps).
     """
 
-    name = "contact_stiffness"
+    name = "switched_contact"  # a nominal block, not a vocabulary effect
     param_names: tuple[str, ...] = (
         "force_slope", "onset_voltage", "stiffness_ratio", "tip_frequency", "tip_damping",
         "damping_time",

@@ -393,6 +393,9 @@ def _significant(
     return ok
 
 
+_EXPLAINED = 1.1  # held-out MSE / floor^2 at which one effect leaves nothing to explain
+
+
 def _prefer_command_free(
     fits: list[CandidateFit], f2: float, settings: SelectionSettings
 ) -> list[CandidateFit]:
@@ -467,7 +470,9 @@ def select_effects(
         if fits1[0] is not best1:
             runner1 = hold0 - fits1[0].hold_mse
         single = [Step(best1, fit0, hold0, runner1, fits1)]
-        if settings.max_effects < 2:
+        if settings.max_effects < 2 or best1.hold_mse <= _EXPLAINED * f2:
+            # at the noise floor nothing is left to explain: a second effect would have to
+            # take the held-out error 20 % below the measured noise to be significant
             return single
         gain1 = hold0 - best1.hold_mse
         branches = [f for f in ok1[:beam] if hold0 - f.hold_mse >= 0.3 * gain1]
