@@ -11,7 +11,7 @@ import argparse
 import json
 import sys
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -252,33 +252,42 @@ def run_independent(n: int, part: str, progress: bool = False, jobs: int = 1) ->
     todo = case_list(n, part)
     rows: list[dict[str, Any]] = []
     excluded: list[dict[str, Any]] = []
-    done: Iterable[tuple[str, dict[str, Any]]]
-    if jobs > 1:
-        from concurrent.futures import ProcessPoolExecutor
 
-        # the slowest cases first (the gripper's switched contact is simulated sample by
-        # sample), so they do not finish last alone; the rows keep the case order
-        order = sorted(range(len(todo)), key=lambda i: not todo[i][1].startswith("gripper"))
-        seeds, families = zip(*(todo[i] for i in order), strict=True)
-        with ProcessPoolExecutor(jobs) as pool:
-            got = list(pool.map(_independent_row, seeds, families, [part] * len(todo)))
-        done = [got[order.index(i)] for i in range(len(todo))]
-    else:
-        done = (_independent_row(seed, family, part) for seed, family in todo)
-    for i, (kind, row) in enumerate(done):
-        if kind == "excluded":
-            excluded.append(row)
-            continue
-        rows.append(row)
-        if progress:
+    def report(i: int, kind: str, row: dict[str, Any]) -> None:
+        if progress and kind == "row":
             print(
-                f"[{part} {i + 1}/{n}] {row['family']:24s} {row['controller']:6s} "
-                f"x{row['effect_over_noise']:5.1f} truth={row['truth']} found={row['found']} "
-                f"floor/noise={row['floor_over_noise']:.2f} red={row['holdout_reduction']:.0%} "
-                f"({row['seconds']:.1f}s)",
+                f"[{part} {i + 1}/{n}] seed {row['seed']} {row['family']:24s} "
+                f"{row['controller']:6s} x{row['effect_over_noise']:5.1f} truth={row['truth']} "
+                f"found={row['found']} floor/noise={row['floor_over_noise']:.2f} "
+                f"red={row['holdout_reduction']:.0%} ({row['seconds']:.1f}s)",
                 file=sys.stderr,
                 flush=True,
             )
+
+    done: list[tuple[str, dict[str, Any]] | None] = [None] * len(todo)
+    if jobs > 1:
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        # the slowest cases first (the gripper's switched contact is simulated sample by
+        # sample), so they do not finish last alone; rows are reported as they finish and
+        # kept in the case order
+        order = sorted(range(len(todo)), key=lambda i: not todo[i][1].startswith("gripper"))
+        with ProcessPoolExecutor(jobs) as pool:
+            futures = {pool.submit(_independent_row, *todo[i], part): i for i in order}
+            for fut in as_completed(futures):
+                i = futures[fut]
+                res = fut.result()
+                done[i] = res
+                report(i, *res)
+    else:
+        for i, (seed, family) in enumerate(todo):
+            res = _independent_row(seed, family, part)
+            done[i] = res
+            report(i, *res)
+    for item in done:
+        assert item is not None
+        kind, row = item
+        (excluded if kind == "excluded" else rows).append(row)
     fams: dict[str, list[dict]] = {}
     for r in rows:
         fams.setdefault(r["family"], []).append(r)
