@@ -22,8 +22,11 @@ def _seed(family: str) -> int:
 
 def test_seed_parts_are_disjoint() -> None:
     """Tuning and sealed seeds never overlap, so tuning cannot touch the sealed part."""
-    parts = [{s for s, _ in case_list(400, part)} for part in ("tuning", "sealed", "sealed_seen")]
-    assert not parts[0] & parts[1] and not parts[0] & parts[2] and not parts[1] & parts[2]
+    names = ("tuning", "sealed", "sealed_seen", "sealed_seen_old")
+    parts = [{s for s, _ in case_list(400, part)} for part in names]
+    for i in range(len(parts)):
+        for j in range(i):
+            assert not parts[i] & parts[j], (names[i], names[j])
 
 
 def test_none_case_differs_by_the_noise_only() -> None:
@@ -76,10 +79,16 @@ def test_independent_cases_are_named(family: str, name: str) -> None:
 
 def test_contact_stiffness_change_on_the_force_is_named() -> None:
     """A changed object stiffness with the contact force as output (the physics core's contact,
-    force fed back onto the tip): named contact_stiffness, and the contact is placed where the
-    force starts (zero force, within a few times the force noise)."""
-    case = make_independent_case(_seed("gripper_contact"), "gripper_contact")
+    force fed back onto the tip): the nominal model identified from the sim holds the switched
+    contact and reproduces the sim to its noise, the change is named contact_stiffness, and the
+    fitted stiffness ratio is the generator's to 5 %.  (The second tuning case of the family:
+    2 kHz, a contact mode near 1 kHz, where the tip bounces; in the first, at 1 kHz, a linear
+    part with a dead zone already reproduces the sim.)"""
+    case = make_independent_case(_seed("gripper_contact") + len(FAMILIES), "gripper_contact")
     assert case.unit == "N"
     res = diagnose(case.sim, case.real, unit=case.unit)
+    assert "switched_contact" in res.nominal_source
+    assert res.nominal_misfit < 1.5 * case.noise_rms
     assert res.names[:1] == ["contact_stiffness"]
-    assert abs(res.effects[0].parameters["position"]) < 3.0 * case.noise_rms
+    ratio = res.effects[0].parameters["stiffness_ratio"]
+    assert ratio == pytest.approx(float(case.info["stiffness_ratio"]), rel=0.05)
