@@ -10,7 +10,7 @@ STAMP := $(VENV)/.piezo-deps-stamp
 # The colcon workspace's environment (PYTHONPATH, LD_LIBRARY_PATH, AMENT_PREFIX_PATH).
 ROS_ENV := source tools/env.sh &&
 
-.PHONY: setup venv build lint demo demo-stage test bench bench-core bench-control bench-diagnose bench-graph soak clean
+.PHONY: setup venv build lint demo demo-stage test bench bench-core bench-control bench-diagnose bench-graph soak clean bench-redesign
 
 setup: build
 
@@ -48,6 +48,8 @@ bench-diagnose: setup
 	$(ROS_ENV) python -m piezo_ros.bench.diagnose
 bench-graph: setup
 	$(ROS_ENV) python -m piezo_ros.bench.graph
+bench-redesign: setup
+	$(ROS_ENV) nice -n 10 python -m piezo_ros.bench.redesign
 soak: setup
 	$(ROS_ENV) python -m piezo_ros.bench.soak
 

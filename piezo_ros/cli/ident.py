@@ -3,6 +3,7 @@
     piezo-ident RECORDING [-o model.yaml] [--plot bode.png] [--command SEL] [--position SEL]
     piezo-ident hysteresis RECORDING --model bouc_wen|modified_pi|lssvm_inverse|lssvm_h
                 [--controller-model model.yaml] [-o feedforward.yaml]
+    piezo-ident redesign --plant PATCHED.yaml [--algorithm pid] [-o controller.yaml]
 
 RECORDING is a rosbag2 directory (read with piezo_ros.bag.read_series) or a CSV file with a
 time, a command [V] and a position [m] column.  Writes a controller-model YAML
@@ -25,11 +26,13 @@ from piezo_ros.errors import PiezoError
 __all__ = [
     "build_hysteresis_parser",
     "build_parser",
+    "build_redesign_parser",
     "load_csv_recording",
     "load_recording",
     "main",
     "run",
     "run_hysteresis",
+    "run_redesign",
 ]
 
 DEFAULT_COMMAND = "/stage/command.data"
@@ -162,6 +165,83 @@ def build_hysteresis_parser() -> argparse.ArgumentParser:
     )
     _recording_args(p)
     return p
+
+
+def build_redesign_parser() -> argparse.ArgumentParser:
+    """Parser of ``piezo-ident redesign``: a controller config designed on a plant YAML."""
+    p = argparse.ArgumentParser(
+        prog="piezo-ident redesign",
+        description="Design the controller on a plant description (e.g. the plant "
+        "piezo-diagnose --patch wrote): controller model (dominant mode, ARX of the fast part, "
+        "delay for the Smith predictor) and, for pid / ff, the inverse-model feed-forward with "
+        "the plant's Bouc-Wen hysteresis and creep; write the controller config the controller "
+        "node reads (parameter `config`).",
+    )
+    p.add_argument("--plant", required=True, type=Path, help="plant YAML or preset name")
+    p.add_argument(
+        "--algorithm",
+        default="pid",
+        help="controller algorithm (default pid; pid and ff get the feed-forward)",
+    )
+    p.add_argument(
+        "--params",
+        default=None,
+        help="YAML mapping of gains for the algorithm, merged over the design (optional)",
+    )
+    p.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        default=None,
+        help="controller config YAML to write (default: print only)",
+    )
+    return p
+
+
+def run_redesign(args: argparse.Namespace) -> int:
+    """``piezo-ident redesign``: design on the plant, print it, write the controller config."""
+    import yaml
+
+    from piezo_ros.control import ControllerKind, save_controller_model
+    from piezo_ros.control.redesign import design_controller, split_plant
+    from piezo_ros.physics.description import plant_from_name
+
+    path: Path = args.plant
+    desc = plant_from_name(str(path))
+    extra = yaml.safe_load(args.params) if args.params else None
+    if extra is not None and not isinstance(extra, dict):
+        raise _Fail(f"--params {args.params!r}: must be a YAML mapping")
+    kind = ControllerKind.parse(args.algorithm)
+    _, model, params = design_controller(desc, kind, extra)
+    sp = split_plant(desc)
+    den = model.den
+    wn = float(np.sqrt(den[2] / den[0]))
+    print(
+        f"{desc.name}: K = {model.dc_gain * 1e6:.4g} um/V, fn = {wn / (2 * np.pi):.1f} Hz, "
+        f"zeta = {den[1] / den[0] / (2 * wn):.4f} (dominant mode of a "
+        f"{len(sp.den) - 1}-pole fast part), delay {model.delay_steps} sample(s)"
+    )
+    ff = params.get("feedforward")
+    if ff is not None:
+        hyst = f"Bouc-Wen alpha {ff['alpha']:.4g}" if ff["alpha"] > 0 else "no hysteresis (linear)"
+        creep = ff.get("creep")
+        terms = (
+            ", creep "
+            + ", ".join(
+                f"{g * 1e6:.3g} um/V @ {t:.3g} s"
+                for g, t in zip(creep["gains"], creep["time_constants"], strict=True)
+            )
+            if creep
+            else ""
+        )
+        print(f"feed-forward: inverse of the model (3.4) with {hyst}{terms}")
+    if args.output is not None:
+        model = model.replace(source=f"piezo-ident redesign --plant {path}")
+        save_controller_model(model, args.output, {kind.value: params})
+        print(
+            f"wrote {args.output} (controller node: config:={args.output} algorithm:={kind.value})"
+        )
+    return 0
 
 
 def _recording_args(p: argparse.ArgumentParser) -> None:
@@ -402,14 +482,20 @@ def run_hysteresis(args: argparse.Namespace) -> int:
     return 0
 
 
+SUBCOMMANDS: dict[str, tuple[Any, Any]] = {
+    "hysteresis": (build_hysteresis_parser, run_hysteresis),
+    "redesign": (build_redesign_parser, run_redesign),
+}
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``piezo-ident``; returns the exit code (0 ok, 1 failed, 2 usage)."""
     argv = sys.argv[1:] if argv is None else list(argv)
-    hysteresis = bool(argv) and argv[0] == "hysteresis"
-    parser = build_hysteresis_parser() if hysteresis else build_parser()
-    args = parser.parse_args(argv[1:] if hysteresis else argv)
+    sub = argv[0] if argv and argv[0] in SUBCOMMANDS else ""
+    build, work = SUBCOMMANDS.get(sub, (build_parser, run))
+    args = build().parse_args(argv[1:] if sub else argv)
     try:
-        return run_hysteresis(args) if hysteresis else run(args)
+        return work(args)
     except _Fail as exc:
         print(f"piezo-ident: error: {exc}", file=sys.stderr)
     except PiezoError as exc:

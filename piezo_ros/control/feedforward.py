@@ -409,10 +409,17 @@ def make_feedforward(spec: Any, model: Any, base: Path | None = None) -> Feedfor
     ``modified_pi`` (thresholds, weights, dz_thresholds, dz_weights, volts -> metres),
     ``lssvm_inverse`` and ``lssvm_h`` (``lssvm:`` inline or ``file:``; ``lssvm_h`` also ``m``,
     ``l``).  ``{file: path}`` alone reads the whole mapping from a YAML written by
-    ``piezo-ident hysteresis``.  ``model`` is the ControllerModel.
+    ``piezo-ident hysteresis``.  ``model`` is the ControllerModel.  An optional ``creep``
+    entry (gains, time_constants) adds the creep prediction of ``control.creep``.
     """
     if hasattr(spec, "peek") and hasattr(spec, "commit"):
         return spec
+    if isinstance(spec, Mapping) and "creep" in spec:
+        # the fast part's inverse, with the predicted creep taken off its target (creep.py)
+        from piezo_ros.control.creep import creep_feedforward
+
+        inner = make_feedforward({k: v for k, v in spec.items() if k != "creep"}, model, base)
+        return creep_feedforward(spec, inner, float(model.sample_time))
     if isinstance(spec, Mapping) and "type" not in spec and "file" in spec:
         # a YAML written by piezo-ident hysteresis: the whole mapping is in the file
         path = Path(str(spec["file"]))
