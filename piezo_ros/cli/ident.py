@@ -1,6 +1,7 @@
 """piezo-ident: fit the controllers' models from a recording of command and position.
 
     piezo-ident RECORDING [-o model.yaml] [--plot bode.png] [--command SEL] [--position SEL]
+                [--reference SEL] [--delay auto|N] [--force]
     piezo-ident hysteresis RECORDING --model bouc_wen|modified_pi|lssvm_inverse|lssvm_h
                 [--controller-model model.yaml] [-o feedforward.yaml]
     piezo-ident redesign --plant PATCHED.yaml [--algorithm pid] [-o controller.yaml]
@@ -22,6 +23,7 @@ import numpy as np
 
 from piezo_ros.cli._common import finite_float, non_negative_int, positive_float
 from piezo_ros.errors import PiezoError
+from piezo_ros.ident.trust import IdentificationRefused
 
 __all__ = [
     "build_hysteresis_parser",
@@ -29,6 +31,7 @@ __all__ = [
     "build_redesign_parser",
     "load_csv_recording",
     "load_recording",
+    "load_reference",
     "main",
     "run",
     "run_hysteresis",
@@ -127,6 +130,20 @@ def build_parser() -> argparse.ArgumentParser:
         help="controller sample time [s] (default: the recording's)",
     )
     p.add_argument("--name", default="identified", help="model name written to the YAML")
+    p.add_argument(
+        "--reference",
+        default=None,
+        metavar="SEL",
+        help="bag selector of the recorded reference [m] (closed loop: the reference is the "
+        "instrument), e.g. '/stage/reference.position[0]'",
+    )
+    p.add_argument("--reference-column", default=None, help="CSV: reference column name or index")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="fit even when the checks refuse (closed loop without reference, poor "
+        "excitation); the refusal is printed as a warning",
+    )
     return p
 
 
@@ -317,6 +334,40 @@ def load_csv_recording(
     return data[:, 0], data[:, 1], data[:, 2]
 
 
+def load_reference(args: argparse.Namespace, n: int, dt: float) -> np.ndarray | None:
+    """The recorded reference [m] on the samples of :func:`load_recording` (or None).
+
+    CSV: its column, resampled like the others.  Bag: the reference's stamps interpolated
+    onto the position's (a reference is smooth; the reference node stamps each set-point).
+    """
+    from piezo_ros.ident import resample_uniform
+
+    path: Path = args.recording
+    col = getattr(args, "reference_column", None)
+    sel = getattr(args, "reference", None)
+    if path.is_file() and path.suffix.lower() == ".csv":
+        if col is None:
+            return None
+        t, _, r = load_csv_recording(path, args.time_column, args.command_column, col)
+        _, rg, _ = resample_uniform(t, r * args.position_scale, dt)
+        return _fit_length(rg, n)
+    if sel is None:
+        return None
+    from piezo_ros.bag import read_series
+
+    series = read_series(path, [sel, args.position])
+    s_r, s_y = list(series.values())
+    r_v = np.asarray(s_r.values, dtype=float).ravel() * args.position_scale
+    if abs(r_v.size - n) <= max(2, n // 100):
+        return _fit_length(r_v, n)
+    y_t = np.asarray(s_y.t, dtype=float)[:n]
+    return _fit_length(np.interp(y_t, np.asarray(s_r.t, dtype=float), r_v), n)
+
+
+def _fit_length(x: np.ndarray, n: int) -> np.ndarray:
+    return x[:n] if x.size >= n else np.concatenate([x, np.full(n - x.size, x[-1])])
+
+
 def load_recording(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray, float]:
     """Uniformly sampled (u, y [m], dt) from the bag or CSV named in ``args``."""
     from piezo_ros.ident import resample_uniform
@@ -402,10 +453,24 @@ def run(args: argparse.Namespace) -> int:
     if args.u_min >= args.u_max:
         raise _Fail(f"--u-min {args.u_min} must be < --u-max {args.u_max}")
     u, y, dt = load_recording(args)
+    r = load_reference(args, u.size, dt)
     orders = [(n, m) for n in range(1, max(args.max_order, 1) + 1) for m in range(1, n + 1)]
-    result = identify(
-        u, y, dt, band_hz=args.band, arx_orders=orders, criterion=args.criterion, delay=args.delay
-    )
+    try:
+        result = identify(
+            u,
+            y,
+            dt,
+            reference=r,
+            band_hz=args.band,
+            arx_orders=orders,
+            criterion=args.criterion,
+            delay=args.delay,
+            check=not args.force,
+        )
+    except IdentificationRefused as exc:
+        print(f"piezo-ident: refused: {exc.reason}", file=sys.stderr)
+        print(_experiment_text(exc.suggestion), file=sys.stderr)
+        return 1
     model = result.to_controller_model(
         u_min=args.u_min,
         u_max=args.u_max,
@@ -422,6 +487,20 @@ def run(args: argparse.Namespace) -> int:
         _bode_png(args.plot, result, dt)
         print(f"wrote {args.plot}")
     return 0
+
+
+def _experiment_text(suggestion: dict[str, Any]) -> str:
+    """The experiment that fixes a refusal, as a user types it for the running graph."""
+    import yaml
+
+    params = yaml.safe_dump(suggestion["params"], default_flow_style=True, width=10_000).strip()
+    return (
+        "piezo-ident: the experiment that fixes it: a multisine reference through the running "
+        "graph (reference node), recorded with the reference, then "
+        "piezo-ident BAG --reference '/stage/reference.position[0]':\n"
+        f"  ros2 param set /reference kind {suggestion['kind']}\n"
+        f'  ros2 param set /reference params "{params}"'
+    )
 
 
 def run_hysteresis(args: argparse.Namespace) -> int:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import signal
 
 from piezo_ros._typing import Float1D
 from piezo_ros.control.model import ControllerModel, zoh_arx
@@ -13,22 +14,45 @@ from piezo_ros.ident.arx import ArxFit, select_arx
 from piezo_ros.ident.second_order import (
     FrequencyResponse,
     SecondOrderFit,
+    default_nperseg,
     estimate_frf,
     fit_second_order,
+)
+from piezo_ros.ident.trust import (
+    Band,
+    FeedbackTest,
+    IdentificationRefused,
+    closed_loop_frf,
+    coherence_bands,
+    coherent_band,
+    feedback_test,
+    suggest_multisine,
 )
 
 __all__ = ["IdentResult", "estimate_delay", "identify", "resample_uniform"]
 
+EXCITED = 1e-6  # power share of the peak below which a frequency counts as not excited
+
 
 @dataclass(frozen=True, slots=True)
 class IdentResult:
-    """Both fits of one recording, and the FRF they were judged on."""
+    """Both fits of one recording, the FRF they were judged on, and why they can be trusted.
+
+    ``method``: "open loop (H1)" or "closed loop, reference as instrument"; ``valid_band_hz``:
+    the coherent, excited band the model is valid in; ``feedback``: the feedback test;
+    ``bands``: coherence per octave; ``warnings``: what a user should know.
+    """
 
     sample_time: float
     frf: FrequencyResponse
     second_order: SecondOrderFit
     arx: ArxFit
     delay_steps: int = 0
+    method: str = "open loop (H1)"
+    valid_band_hz: tuple[float, float] | None = None
+    feedback: FeedbackTest | None = None
+    bands: tuple[Band, ...] = ()
+    warnings: tuple[str, ...] = ()
 
     def to_controller_model(
         self,
@@ -64,11 +88,25 @@ class IdentResult:
         )
 
     def summary(self) -> str:
-        """Two lines for the terminal."""
-        return (
-            f"{self.second_order.summary()}\n{self.arx.summary()}\n"
-            f"input delay: {self.delay_steps} sample(s) beyond the ZOH sample"
-        )
+        """A few lines for the terminal: data checks, both models, where they are valid."""
+        lines = [f"method: {self.method}"]
+        if self.feedback is not None:
+            lines.append(f"feedback test: {self.feedback.summary()}")
+        if self.bands:
+            lines.append(
+                "coherence per octave: "
+                + ", ".join(f"{b.low:.3g}-{b.high:.3g} Hz {b.coherence:.2f}" for b in self.bands)
+            )
+        if self.valid_band_hz is not None:
+            lo, hi = self.valid_band_hz
+            lines.append(f"model valid in {lo:.3g}-{hi:.3g} Hz (coherent, excited band)")
+        lines += [
+            self.second_order.summary(),
+            self.arx.summary(),
+            f"input delay: {self.delay_steps} sample(s) beyond the ZOH sample",
+        ]
+        lines += [f"warning: {w}" for w in self.warnings]
+        return "\n".join(lines)
 
 
 def resample_uniform(
@@ -126,28 +164,144 @@ def identify(
     y: Float1D,
     dt: float,
     *,
+    reference: Float1D | None = None,
     band_hz: tuple[float, float] | None = None,
     arx_orders: list[tuple[int, int]] | None = None,
     criterion: str = "holdout",
     min_coherence: float = 0.6,
     delay: int | str = 0,
+    check: bool = True,
 ) -> IdentResult:
-    """FRF + second-order fit + ARX with order selection on uniformly sampled (u, y).
+    """FRF + second-order fit + ARX on uniformly sampled (u, y), after checking the data.
 
-    ``delay`` is the extra input delay in samples, or "auto" (:func:`estimate_delay`); the
-    ARX model is fitted on the shifted data and the delay goes to the controller model.
+    Open loop (no ``reference``): the feedback test must pass, then H1 and an ARX model with
+    order selection; ``delay`` is the extra input delay in samples or "auto"
+    (:func:`estimate_delay`).  With the ``reference`` (closed loop): the reference is the
+    instrument (:func:`~piezo_ros.ident.trust.closed_loop_frf`); the ARX part is the ZOH of the
+    second-order fit (a direct ARX fit is biased by the feedback) and "auto" picks the delay
+    (0-3 samples) with the best FRF fit.  Either way the fit must be backed by coherent,
+    excited data from below fn / 5 (the DC gain) to above 1.1 fn (the resonance); otherwise
+    (``check``)
+    :class:`~piezo_ros.ident.trust.IdentificationRefused` says why and which experiment fixes it.
     """
     if not dt > 0.0:
         msg = f"identify: sample time {dt!r} must be > 0"
         raise IdentificationError(msg)
     u = np.asarray(u, dtype=float)
     y = np.asarray(y, dtype=float)
-    d = estimate_delay(u, y) if delay == "auto" else int(delay)
-    if d < 0:
+    if delay != "auto" and int(delay) < 0:
         msg = f"identify: delay = {delay!r}, must be >= 0 or 'auto'"
         raise IdentificationError(msg)
-    frf = estimate_frf(u, y, dt)
-    so = fit_second_order(frf, dt, band_hz=band_hz, min_coherence=min_coherence)
-    uu, yy = (u[:-d], y[d:]) if d else (u, y)
-    arx = select_arx(uu, yy, orders=arx_orders, criterion=criterion)
-    return IdentResult(sample_time=dt, frf=frf, second_order=so, arx=arx, delay_steps=d)
+    warnings: list[str] = []
+    fb = feedback_test(u, y) if u.size >= 20 * 40 else None
+    span = float(np.ptp(y)) if reference is None else float(np.ptp(reference))
+    offset = float(np.mean(y)) if reference is None else float(np.mean(reference))
+
+    def refuse(reason: str, f_top: float, f_res: float | None = None) -> IdentificationRefused:
+        return IdentificationRefused(reason, suggest_multisine(f_top, span, offset, dt, f_res))
+
+    if reference is not None:
+        method = "closed loop, reference as instrument"
+        r = np.asarray(reference, dtype=float)
+        frf = closed_loop_frf(r, u, y, dt)
+        excitation = r
+    else:
+        method = "open loop (H1)"
+        if fb is not None and fb.closed_loop:
+            why = (
+                f"closed-loop data: {fb.summary()}; the H1 estimate P_yu/P_uu would tend to "
+                "the inverse of the controller. Record the reference (--reference) and "
+                "excite the band with a multisine reference"
+            )
+            if check:
+                raise refuse(why, 0.4 / dt)
+            warnings.append(why)
+        frf = estimate_frf(u, y, dt)
+        excitation = u
+    frf, bands, valid = _excited(frf, excitation, dt, min_coherence)
+    try:
+        so, d = _fit_with_delay(frf, dt, band_hz, min_coherence, delay, reference is None)
+    except IdentificationError as exc:
+        if not check:
+            raise
+        raise refuse(f"poor excitation: {exc}", 0.4 / dt) from None
+    if delay == "auto" and reference is None:
+        d = estimate_delay(u, y)
+    fn = so.natural_frequency_hz
+    need = (fn / 5.0, min(1.1 * fn, 0.45 / dt))
+    if valid is None or valid[0] > need[0] or valid[1] < need[1]:
+        have = "no coherent band" if valid is None else f"coherent only in {valid[0]:.3g}-"
+        have += "" if valid is None else f"{valid[1]:.3g} Hz"
+        why = (
+            f"poor excitation: {have}; the fitted model (fn = {fn:.4g} Hz) needs coherent "
+            f"data from {need[0]:.3g} Hz (DC gain) to {need[1]:.3g} Hz (resonance)"
+        )
+        if check:
+            raise refuse(why, 2.0 * fn, fn)
+        warnings.append(why)
+    if reference is None:
+        uu, yy = (u[:-d], y[d:]) if d else (u, y)
+        arx = select_arx(uu, yy, orders=arx_orders, criterion=criterion)
+    else:
+        a, b = zoh_arx(so.num, so.den, dt)
+        arx = ArxFit(
+            tuple(a), tuple(b), 0.0, len(a), len(b), "ZOH of the second-order fit", np.nan, np.nan
+        )
+    return IdentResult(
+        sample_time=dt,
+        frf=frf,
+        second_order=so,
+        arx=arx,
+        delay_steps=d,
+        method=method,
+        valid_band_hz=valid,
+        feedback=fb,
+        bands=tuple(bands),
+        warnings=tuple(warnings),
+    )
+
+
+def _excited(
+    frf: FrequencyResponse, excitation: Float1D, dt: float, min_coherence: float
+) -> tuple[FrequencyResponse, list[Band], tuple[float, float] | None]:
+    """The FRF with coherence 0 where the excitation has < ``EXCITED`` of its peak power
+    (leakage of a deterministic signal is coherent there too), the octave table of the excited
+    frequencies and the valid band."""
+    x = np.asarray(excitation, dtype=float)
+    f, pxx = signal.welch(x - x.mean(), fs=1.0 / dt, nperseg=default_nperseg(x.size))
+    p = np.interp(frf.freq, f, pxx)
+    excited = p > EXCITED * float(np.max(p))
+    coh = np.where(excited, frf.coherence, 0.0)
+    out = FrequencyResponse(frf.freq, frf.h, coh)
+    # contiguity over the excited frequencies only (a multisine leaves gaps between its lines);
+    # a running median over 5 of them lets a single low bin (leakage next to a line) pass
+    ce = coh[excited]
+    smooth = signal.medfilt(ce, 5) if ce.size >= 5 else ce
+    valid = coherent_band(frf.freq[excited], smooth, min_coherence)
+    return out, coherence_bands(frf.freq[excited], coh[excited], p[excited]), valid
+
+
+def _fit_with_delay(
+    frf: FrequencyResponse,
+    dt: float,
+    band_hz: tuple[float, float] | None,
+    min_coherence: float,
+    delay: int | str,
+    open_loop: bool,
+) -> tuple[SecondOrderFit, int]:
+    """Second-order fit of frf x z^d; d given, or (closed loop, "auto") the best of 0..3."""
+    if delay != "auto":
+        d_try = [int(delay)]
+    elif open_loop:
+        d_try = [0]  # the delay comes from the ARX scores (estimate_delay)
+    else:
+        d_try = list(range(4))
+    best: tuple[SecondOrderFit, int] | None = None
+    for d in d_try:
+        z = np.exp(2j * np.pi * frf.freq * dt)
+        shifted = FrequencyResponse(frf.freq, frf.h * z**d, frf.coherence)
+        fit = fit_second_order(shifted, dt, band_hz=band_hz, min_coherence=min_coherence)
+        if best is None or fit.fit_error < best[0].fit_error:
+            best = (fit, d)
+    assert best is not None
+    return best

@@ -21,6 +21,7 @@ from piezo_ros.errors import IdentificationError
 __all__ = [
     "FrequencyResponse",
     "SecondOrderFit",
+    "default_nperseg",
     "estimate_frf",
     "fit_second_order",
     "swept_sine",
@@ -70,6 +71,11 @@ def swept_sine(
     return t, u
 
 
+def default_nperseg(n: int) -> int:
+    """Welch segment length: a power of two near n / 8 (>= 256, <= n): ~15 averages."""
+    return int(min(n, max(256, 2 ** int(math.log2(max(n // 8, 256))))))
+
+
 def estimate_frf(
     u: Float1D, y: Float1D, dt: float, nperseg: int | None = None
 ) -> FrequencyResponse:
@@ -91,7 +97,7 @@ def estimate_frf(
         msg = "estimate_frf: the command is constant (no excitation)"
         raise IdentificationError(msg)
     fs = 1.0 / dt
-    nps = nperseg or int(min(u.size, max(256, 2 ** int(math.log2(max(u.size // 8, 256))))))
+    nps = nperseg or default_nperseg(u.size)
     f, puu = signal.welch(u - u.mean(), fs=fs, nperseg=nps)
     _, pyu = signal.csd(u - u.mean(), y - y.mean(), fs=fs, nperseg=nps)
     _, coh = signal.coherence(u - u.mean(), y - y.mean(), fs=fs, nperseg=nps)
