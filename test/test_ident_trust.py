@@ -71,3 +71,21 @@ def test_a_slow_reference_is_refused_with_the_experiment_that_fixes_it() -> None
         identify(u, y, dt, reference=r)
     freqs = info.value.suggestion["params"]["frequencies"]
     assert min(freqs) == 1.0 and max(freqs) > FN_CH4
+
+
+def test_cli_refuses_and_prints_the_experiment(tmp_path, capsys) -> None:
+    from piezo_ros.cli.ident import main
+
+    u, y, r, dt = _closed_loop("pid", references.sine(10e-6, 1.0, 20e-6), duration=2.0)
+    t = np.arange(u.size) * dt
+    csv = tmp_path / "run.csv"
+    rows = "\n".join(
+        f"{a:.6f},{b:.9f},{c:.12e},{d:.12e}" for a, b, c, d in zip(t, u, y, r, strict=True)
+    )
+    csv.write_text("t,command,position,reference\n" + rows + "\n")
+    assert main([str(csv)]) == 1
+    err = capsys.readouterr().err
+    assert "refused: closed-loop data" in err
+    assert "ros2 param set /reference kind multisine" in err
+    assert main([str(csv), "--reference-column", "reference"]) == 1
+    assert "refused: poor excitation" in capsys.readouterr().err
