@@ -219,6 +219,13 @@ def identify(
         frf = estimate_frf(u, y, dt)
         excitation = u
     frf, bands, valid = _excited(frf, excitation, dt, min_coherence)
+    if check and (valid is None or valid[1] < 5.5 * valid[0]):
+        # fn / 5 .. 1.1 fn spans 5.5x: a narrower coherent band cannot hold both, whatever fn
+        why = (
+            f"poor excitation: {_band_text(valid)}; a model needs coherent data from fn / 5 "
+            "to 1.1 fn"
+        )
+        raise refuse(why, 0.4 / dt)
     try:
         so, d = _fit_with_delay(frf, dt, band_hz, min_coherence, delay, reference is None)
     except IdentificationError as exc:
@@ -230,11 +237,9 @@ def identify(
     fn = so.natural_frequency_hz
     need = (fn / 5.0, min(1.1 * fn, 0.45 / dt))
     if valid is None or valid[0] > need[0] or valid[1] < need[1]:
-        have = "no coherent band" if valid is None else f"coherent only in {valid[0]:.3g}-"
-        have += "" if valid is None else f"{valid[1]:.3g} Hz"
         why = (
-            f"poor excitation: {have}; the fitted model (fn = {fn:.4g} Hz) needs coherent "
-            f"data from {need[0]:.3g} Hz (DC gain) to {need[1]:.3g} Hz (resonance)"
+            f"poor excitation: {_band_text(valid)}; the fitted model (fn = {fn:.4g} Hz) "
+            f"needs coherent data from {need[0]:.3g} Hz (DC gain) to {need[1]:.3g} Hz (resonance)"
         )
         if check:
             raise refuse(why, 2.0 * fn, fn)
@@ -258,6 +263,14 @@ def identify(
         feedback=fb,
         bands=tuple(bands),
         warnings=tuple(warnings),
+    )
+
+
+def _band_text(valid: tuple[float, float] | None) -> str:
+    return (
+        "no coherent band"
+        if valid is None
+        else f"coherent only in {valid[0]:.3g}-{valid[1]:.3g} Hz"
     )
 
 
