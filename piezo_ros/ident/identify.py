@@ -31,7 +31,7 @@ from piezo_ros.ident.trust import (
 
 __all__ = ["IdentResult", "estimate_delay", "identify", "resample_uniform"]
 
-EXCITED = 1e-6  # power share of the peak below which a frequency counts as not excited
+EXCITED = 1e-4  # power share of the peak below which a frequency counts as not excited
 
 
 @dataclass(frozen=True, slots=True)
