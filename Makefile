@@ -10,7 +10,7 @@ STAMP := $(VENV)/.piezo-deps-stamp
 # The colcon workspace's environment (PYTHONPATH, LD_LIBRARY_PATH, AMENT_PREFIX_PATH).
 ROS_ENV := source tools/env.sh &&
 
-.PHONY: setup venv build lint demo demo-stage test bench bench-core bench-control bench-diagnose bench-graph bench-monitor soak clean
+.PHONY: setup venv build lint demo demo-stage test bench bench-core bench-control bench-diagnose bench-graph bench-monitor bench-redesign soak clean
 
 setup: build
 
@@ -39,7 +39,7 @@ lint: setup
 test: setup lint
 	$(ROS_ENV) python tools/run_tests.py
 
-bench: setup bench-core bench-control bench-diagnose bench-graph
+bench: setup bench-core bench-control bench-diagnose bench-graph bench-monitor bench-redesign
 bench-core: setup
 	$(ROS_ENV) python -m piezo_ros.bench.core
 bench-control: setup
@@ -50,6 +50,8 @@ bench-graph: setup
 	$(ROS_ENV) python -m piezo_ros.bench.graph
 bench-monitor: setup
 	$(ROS_ENV) nice -n 10 python -m piezo_ros.bench.monitor
+bench-redesign: setup
+	$(ROS_ENV) nice -n 10 python -m piezo_ros.bench.redesign
 soak: setup
 	$(ROS_ENV) python -m piezo_ros.bench.soak
 

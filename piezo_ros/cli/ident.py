@@ -1,8 +1,10 @@
 """piezo-ident: fit the controllers' models from a recording of command and position.
 
     piezo-ident RECORDING [-o model.yaml] [--plot bode.png] [--command SEL] [--position SEL]
+                [--reference SEL] [--delay auto|N] [--force]
     piezo-ident hysteresis RECORDING --model bouc_wen|modified_pi|lssvm_inverse|lssvm_h
                 [--controller-model model.yaml] [-o feedforward.yaml]
+    piezo-ident redesign --plant PATCHED.yaml [--algorithm pid] [-o controller.yaml]
 
 RECORDING is a rosbag2 directory (read with piezo_ros.bag.read_series) or a CSV file with a
 time, a command [V] and a position [m] column.  Writes a controller-model YAML
@@ -21,15 +23,19 @@ import numpy as np
 
 from piezo_ros.cli._common import finite_float, non_negative_int, positive_float
 from piezo_ros.errors import PiezoError
+from piezo_ros.ident.trust import IdentificationRefused
 
 __all__ = [
     "build_hysteresis_parser",
     "build_parser",
+    "build_redesign_parser",
     "load_csv_recording",
     "load_recording",
+    "load_reference",
     "main",
     "run",
     "run_hysteresis",
+    "run_redesign",
 ]
 
 DEFAULT_COMMAND = "/stage/command.data"
@@ -124,6 +130,20 @@ def build_parser() -> argparse.ArgumentParser:
         help="controller sample time [s] (default: the recording's)",
     )
     p.add_argument("--name", default="identified", help="model name written to the YAML")
+    p.add_argument(
+        "--reference",
+        default=None,
+        metavar="SEL",
+        help="bag selector of the recorded reference [m] (closed loop: the reference is the "
+        "instrument), e.g. '/stage/reference.position[0]'",
+    )
+    p.add_argument("--reference-column", default=None, help="CSV: reference column name or index")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="fit even when the checks refuse (closed loop without reference, poor "
+        "excitation); the refusal is printed as a warning",
+    )
     return p
 
 
@@ -162,6 +182,83 @@ def build_hysteresis_parser() -> argparse.ArgumentParser:
     )
     _recording_args(p)
     return p
+
+
+def build_redesign_parser() -> argparse.ArgumentParser:
+    """Parser of ``piezo-ident redesign``: a controller config designed on a plant YAML."""
+    p = argparse.ArgumentParser(
+        prog="piezo-ident redesign",
+        description="Design the controller on a plant description (e.g. the plant "
+        "piezo-diagnose --patch wrote): controller model (dominant mode, ARX of the fast part, "
+        "delay for the Smith predictor) and, for pid / ff, the inverse-model feed-forward with "
+        "the plant's Bouc-Wen hysteresis and creep; write the controller config the controller "
+        "node reads (parameter `config`).",
+    )
+    p.add_argument("--plant", required=True, type=Path, help="plant YAML or preset name")
+    p.add_argument(
+        "--algorithm",
+        default="pid",
+        help="controller algorithm (default pid; pid and ff get the feed-forward)",
+    )
+    p.add_argument(
+        "--params",
+        default=None,
+        help="YAML mapping of gains for the algorithm, merged over the design (optional)",
+    )
+    p.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        default=None,
+        help="controller config YAML to write (default: print only)",
+    )
+    return p
+
+
+def run_redesign(args: argparse.Namespace) -> int:
+    """``piezo-ident redesign``: design on the plant, print it, write the controller config."""
+    import yaml
+
+    from piezo_ros.control import ControllerKind, save_controller_model
+    from piezo_ros.control.redesign import design_controller, split_plant
+    from piezo_ros.physics.description import plant_from_name
+
+    path: Path = args.plant
+    desc = plant_from_name(str(path))
+    extra = yaml.safe_load(args.params) if args.params else None
+    if extra is not None and not isinstance(extra, dict):
+        raise _Fail(f"--params {args.params!r}: must be a YAML mapping")
+    kind = ControllerKind.parse(args.algorithm)
+    _, model, params = design_controller(desc, kind, extra)
+    sp = split_plant(desc)
+    den = model.den
+    wn = float(np.sqrt(den[2] / den[0]))
+    print(
+        f"{desc.name}: K = {model.dc_gain * 1e6:.4g} um/V, fn = {wn / (2 * np.pi):.1f} Hz, "
+        f"zeta = {den[1] / den[0] / (2 * wn):.4f} (dominant mode of a "
+        f"{len(sp.den) - 1}-pole fast part), delay {model.delay_steps} sample(s)"
+    )
+    ff = params.get("feedforward")
+    if ff is not None:
+        hyst = f"Bouc-Wen alpha {ff['alpha']:.4g}" if ff["alpha"] > 0 else "no hysteresis (linear)"
+        creep = ff.get("creep")
+        terms = (
+            ", creep "
+            + ", ".join(
+                f"{g * 1e6:.3g} um/V @ {t:.3g} s"
+                for g, t in zip(creep["gains"], creep["time_constants"], strict=True)
+            )
+            if creep
+            else ""
+        )
+        print(f"feed-forward: inverse of the model (3.4) with {hyst}{terms}")
+    if args.output is not None:
+        model = model.replace(source=f"piezo-ident redesign --plant {path}")
+        save_controller_model(model, args.output, {kind.value: params})
+        print(
+            f"wrote {args.output} (controller node: config:={args.output} algorithm:={kind.value})"
+        )
+    return 0
 
 
 def _recording_args(p: argparse.ArgumentParser) -> None:
@@ -235,6 +332,40 @@ def load_csv_recording(
     except (ValueError, IndexError):
         raise _Fail(f"{path}: a row is not numeric in columns {idx}") from None
     return data[:, 0], data[:, 1], data[:, 2]
+
+
+def load_reference(args: argparse.Namespace, n: int, dt: float) -> np.ndarray | None:
+    """The recorded reference [m] on the samples of :func:`load_recording` (or None).
+
+    CSV: its column, resampled like the others.  Bag: the reference's stamps interpolated
+    onto the position's (a reference is smooth; the reference node stamps each set-point).
+    """
+    from piezo_ros.ident import resample_uniform
+
+    path: Path = args.recording
+    col = getattr(args, "reference_column", None)
+    sel = getattr(args, "reference", None)
+    if path.is_file() and path.suffix.lower() == ".csv":
+        if col is None:
+            return None
+        t, _, r = load_csv_recording(path, args.time_column, args.command_column, col)
+        _, rg, _ = resample_uniform(t, r * args.position_scale, dt)
+        return _fit_length(rg, n)
+    if sel is None:
+        return None
+    from piezo_ros.bag import read_series
+
+    series = read_series(path, [sel, args.position])
+    s_r, s_y = list(series.values())
+    r_v = np.asarray(s_r.values, dtype=float).ravel() * args.position_scale
+    if abs(r_v.size - n) <= max(2, n // 100):
+        return _fit_length(r_v, n)
+    y_t = np.asarray(s_y.t, dtype=float)[:n]
+    return _fit_length(np.interp(y_t, np.asarray(s_r.t, dtype=float), r_v), n)
+
+
+def _fit_length(x: np.ndarray, n: int) -> np.ndarray:
+    return x[:n] if x.size >= n else np.concatenate([x, np.full(n - x.size, x[-1])])
 
 
 def load_recording(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray, float]:
@@ -322,10 +453,24 @@ def run(args: argparse.Namespace) -> int:
     if args.u_min >= args.u_max:
         raise _Fail(f"--u-min {args.u_min} must be < --u-max {args.u_max}")
     u, y, dt = load_recording(args)
+    r = load_reference(args, u.size, dt)
     orders = [(n, m) for n in range(1, max(args.max_order, 1) + 1) for m in range(1, n + 1)]
-    result = identify(
-        u, y, dt, band_hz=args.band, arx_orders=orders, criterion=args.criterion, delay=args.delay
-    )
+    try:
+        result = identify(
+            u,
+            y,
+            dt,
+            reference=r,
+            band_hz=args.band,
+            arx_orders=orders,
+            criterion=args.criterion,
+            delay=args.delay,
+            check=not args.force,
+        )
+    except IdentificationRefused as exc:
+        print(f"piezo-ident: refused: {exc.reason}", file=sys.stderr)
+        print(_experiment_text(exc.suggestion), file=sys.stderr)
+        return 1
     model = result.to_controller_model(
         u_min=args.u_min,
         u_max=args.u_max,
@@ -342,6 +487,20 @@ def run(args: argparse.Namespace) -> int:
         _bode_png(args.plot, result, dt)
         print(f"wrote {args.plot}")
     return 0
+
+
+def _experiment_text(suggestion: dict[str, Any]) -> str:
+    """The experiment that fixes a refusal, as a user types it for the running graph."""
+    import yaml
+
+    params = yaml.safe_dump(suggestion["params"], default_flow_style=True, width=10_000).strip()
+    return (
+        "piezo-ident: the experiment that fixes it: a multisine reference through the running "
+        "graph (reference node), recorded with the reference, then "
+        "piezo-ident BAG --reference '/stage/reference.position[0]':\n"
+        f"  ros2 param set /reference kind {suggestion['kind']}\n"
+        f'  ros2 param set /reference params "{params}"'
+    )
 
 
 def run_hysteresis(args: argparse.Namespace) -> int:
@@ -402,14 +561,20 @@ def run_hysteresis(args: argparse.Namespace) -> int:
     return 0
 
 
+SUBCOMMANDS: dict[str, tuple[Any, Any]] = {
+    "hysteresis": (build_hysteresis_parser, run_hysteresis),
+    "redesign": (build_redesign_parser, run_redesign),
+}
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``piezo-ident``; returns the exit code (0 ok, 1 failed, 2 usage)."""
     argv = sys.argv[1:] if argv is None else list(argv)
-    hysteresis = bool(argv) and argv[0] == "hysteresis"
-    parser = build_hysteresis_parser() if hysteresis else build_parser()
-    args = parser.parse_args(argv[1:] if hysteresis else argv)
+    sub = argv[0] if argv and argv[0] in SUBCOMMANDS else ""
+    build, work = SUBCOMMANDS.get(sub, (build_parser, run))
+    args = build().parse_args(argv[1:] if sub else argv)
     try:
-        return run_hysteresis(args) if hysteresis else run(args)
+        return work(args)
     except _Fail as exc:
         print(f"piezo-ident: error: {exc}", file=sys.stderr)
     except PiezoError as exc:
