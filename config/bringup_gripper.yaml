@@ -12,7 +12,8 @@ nodes:
     # lockstep_timeout: a lock-step graph waits for every command (a timeout would hold a
     # command at a wall-clock moment, different on every run); 10 s still reports a lost node
     parameters: {frame_id: gripper, joint_name: tip, seed: 1, lockstep_timeout: 10.0,
-                 wait_for_topics: "reference,joint_states_sync,force,force_estimate"}
+                 wait_for_topics: "reference,joint_states_sync,force,force_estimate",
+                 wait_for_publishers: recorder_node/ready}   # the recorder records sample 0
     required: true
   - executable: controller_node
     params_file: controller_params.yaml

@@ -15,25 +15,9 @@ REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "config"
 
 
-# Tests that start real node processes and wait on wall-clock timeouts.  On a busy small machine
-# the scheduler sometimes stalls a process for 0.1-0.5 s, which can push one such run past a
-# lock-step or liveness timeout.  They are retried up to twice, as ros2cli's launch
-# tests do with retry_on_failure; a deterministic failure still fails all three runs.
-PROCESS_RERUNS = 2
-
-
 def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line("markers", "ros: needs rclpy and DDS (runs in make test)")
     config.addinivalue_line("markers", "slow: takes more than a few seconds")
-
-
-def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Mark every `ros` test (real processes, DDS, wall-clock timeouts) for a bounded retry."""
-    if not config.pluginmanager.hasplugin("rerunfailures"):
-        return
-    for item in items:
-        if item.get_closest_marker("ros") and not item.get_closest_marker("flaky"):
-            item.add_marker(pytest.mark.flaky(reruns=PROCESS_RERUNS, reruns_delay=1))
 
 
 def run_code(code: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:

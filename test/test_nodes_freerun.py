@@ -13,8 +13,7 @@ import pytest
 
 from nodes_support import Harness, harness, node_process, probe_qos, status_values
 
-# must pass on its first attempt (no reruns)
-pytestmark = [pytest.mark.ros, pytest.mark.flaky(reruns=0)]
+pytestmark = pytest.mark.ros
 
 NS = "/freerun_test"
 PRESET = "ch4_stage"

@@ -19,8 +19,7 @@ import pytest
 from conftest import CONFIG
 from nodes_support import Launcher, harness, probe_qos, sample_index, status_values
 
-# deterministic outcome: must pass on its first attempt (no reruns)
-pytestmark = [pytest.mark.ros, pytest.mark.flaky(reruns=0)]
+pytestmark = pytest.mark.ros
 
 PRESET = "ch4_stage"
 SETTLE = 0.5  # [s] after the first command, left out of the error (as the graph bench does)

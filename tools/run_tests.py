@@ -1,12 +1,10 @@
 #!/usr/bin/env python3
 """`make test`: the pure-core suite once, then each file of process-level ROS tests.
 
-Tests marked ``ros`` start real node processes and wait on wall-clock timeouts; on a small machine a
-scheduler stall can push one run past a timeout, and their module-scoped graph fixtures mean a
-per-test rerun would only re-check the same recording.  So each such file gets up to
-``ATTEMPTS`` fresh runs (new processes, new fixtures), as launch_testing's retry_on_failure does
-for a whole launch test.  A file that fails every attempt fails the suite.  The last line is the
-plain ``N passed, N failed`` summary.
+Tests marked ``ros`` start real node processes; each file runs once in its own pytest process
+(its own ROS domain, its graph fixtures torn down with it).  There are no re-attempts: the graph
+is lock-step and waits for its matches, so a ros test that fails once is a bug to fix.  The last
+line is the plain ``N passed, N failed`` summary.
 """
 
 from __future__ import annotations
@@ -17,7 +15,6 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-ATTEMPTS = 3
 _COUNTS = re.compile(r"(\d+) (passed|failed|error|errors)\b")
 
 
@@ -45,20 +42,14 @@ def _ros_files() -> list[str]:
 
 def main() -> int:
     passed = failed = 0
-    rc, counts = _pytest(["-m", "not ros", "test"])
-    if rc not in (0, 5):
-        failed += counts["failed"] + counts["error"] or 1
-    passed += counts["passed"]
-    for path in _ros_files():
-        for attempt in range(1, ATTEMPTS + 1):
-            print(f"== {path} (ros, attempt {attempt}/{ATTEMPTS})", flush=True)
-            rc, counts = _pytest(["-m", "ros", path])
-            if rc in (0, 5):
-                passed += counts["passed"]
-                break
-        else:
+    runs = [["-m", "not ros", "test"], *(["-m", "ros", path] for path in _ros_files())]
+    for args in runs:
+        if args[1] == "ros":
+            print(f"== {args[2]} (ros)", flush=True)
+        rc, counts = _pytest(args)
+        passed += counts["passed"]
+        if rc not in (0, 5):  # 5: nothing collected
             failed += counts["failed"] + counts["error"] or 1
-            passed += counts["passed"]
     print(f"{passed} passed, {failed} failed")
     return 1 if failed else 0
 

@@ -136,6 +136,14 @@ PARAMS = (
         "not mean its topics are discovered (3-5 s later on a loaded machine)",
         read_only=True,
     ),
+    ParamSpec(
+        "wait_for_publishers",
+        "",
+        "lock-step: comma-separated topics (relative or absolute) that must have a publisher "
+        "before sample 0, e.g. 'recorder_node/ready': a recorder advertises it once it records "
+        "every topic it was given (its subscriptions alone are not visible to the plant)",
+        read_only=True,
+    ),
 )
 
 
@@ -248,6 +256,7 @@ class PlantNode(ParameterizedNode):
         ns = self.get_namespace().rstrip("/")
         self._wait_for_nodes = _names(v["wait_for_nodes"], ns)
         self._wait_for_topics = _names(v["wait_for_topics"], ns)
+        self._wait_for_publishers = _names(v["wait_for_publishers"], ns)
 
     def _apply(self, changed: set[str]) -> None:
         self._copy_values(self.values())
@@ -347,6 +356,8 @@ class PlantNode(ParameterizedNode):
         for topic in self._wait_for_topics:
             if not (self.count_publishers(topic) and self.count_subscribers(topic)):
                 return False
+        if not all(self.count_publishers(t) for t in self._wait_for_publishers):
+            return False
         if not self._wait_for_peers:
             return True
         return self._pub_js.get_subscription_count() > 0 and self._sub_cmd.get_publisher_count() > 0

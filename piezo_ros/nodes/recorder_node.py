@@ -7,6 +7,11 @@ default, SQLite3 on request, metadata version 9. At most ``max_flush_interval`` 
 data are lost to a SIGKILL (MCAP chunk closed and flushed / SQLite committed that often);
 SIGINT and SIGTERM close the bag with complete metadata. Logs the message counts at shutdown
 and an error when two types are advertised on one topic.
+
+Readiness: once every given topic (by default: every wanted topic that has a publisher, at
+least one) is subscribed and matched to its publishers, the recorder advertises ``~/ready``
+(std_msgs/String, latched, the bag directory).  A lock-step plant lists it in
+``wait_for_publishers`` so that sample 0 is not published before the recorder can record it.
 """
 
 from __future__ import annotations
@@ -22,19 +27,22 @@ from typing import Any
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
 
 from piezo_ros.bag.selector import SelectorError, parse_selector
 from piezo_ros.bag.writer import BagWriter, make_qos
 from piezo_ros.errors import BagError
 from piezo_ros.nodes.guards import make_event_callbacks
 from piezo_ros.nodes.params import ParameterizedNode, ParamSpec
+from piezo_ros.nodes.qos import STATUS_QOS
 from piezo_ros.nodes.run import run_node
 
-__all__ = ["DEFAULT_NAMESPACES", "RecorderNode", "main"]
+__all__ = ["DEFAULT_NAMESPACES", "READY_TOPIC", "RecorderNode", "main"]
 
 DEFAULT_NAMESPACES = ("/stage", "/gripper")
 DEFAULT_EXTRA = ("/clock",)
 NODE_NAME = "recorder"
+READY_TOPIC = "~/ready"  # advertised once every topic to record is subscribed and matched
 
 
 def _valid_topic(name: str) -> bool:
@@ -115,6 +123,7 @@ class RecorderNode(ParameterizedNode):
         self._warned: set[tuple[str, ...]] = set()
         self._last_discovery = 0.0
         self._closed = False
+        self._ready_pub: Any = None
         self.get_logger().info(
             f"recording to {self.output} ({values['storage']}, flush every "
             f"{values['max_flush_interval']:g} s): "
@@ -125,6 +134,7 @@ class RecorderNode(ParameterizedNode):
             )
         )
         self.discover()
+        self._check_ready()
 
     def _resolve(self, name: str) -> str:
         """A relative name (``joint_states``) in the node's namespace, as ROS resolves it."""
@@ -171,6 +181,33 @@ class RecorderNode(ParameterizedNode):
             # subscriber would get a best-effort subscription and could drop samples).
             if topic not in self._subs and types and self.count_publishers(topic) > 0:
                 self._subscribe(topic, types[0])
+
+    @property
+    def ready(self) -> bool:
+        """Every topic to record is subscribed and matched (``~/ready`` is advertised)."""
+        return self._ready_pub is not None
+
+    def _check_ready(self) -> None:
+        """Advertise ``~/ready`` once every given topic (or every wanted topic seen with a
+        publisher, at least one) has a subscription matched to a publisher.
+
+        Created only then, so the publisher's existence is the signal a plant waits on (a graph
+        query, no subscription in the plant); the latched message names the bag."""
+        if self._ready_pub is not None or self._closed:
+            return
+        if self.topics:
+            wanted = list(self.topics)
+        else:
+            wanted = [
+                t for t, _ in self.get_topic_names_and_types()
+                if self.wanted(t) and self.count_publishers(t) > 0
+            ]  # fmt: skip
+        subs = [self._subs.get(t) for t in wanted]
+        if not wanted or any(s is None or s.get_publisher_count() == 0 for s in subs):
+            return
+        self._ready_pub = self.create_publisher(String, READY_TOPIC, STATUS_QOS)
+        self._ready_pub.publish(String(data=str(self.output)))
+        self.get_logger().info(f"ready: {len(wanted)} topics subscribed")
 
     def _qos_for(self, topic: str) -> tuple[QoSProfile, list[Any]]:
         infos = self.get_publishers_info_by_topic(topic)
@@ -245,8 +282,10 @@ class RecorderNode(ParameterizedNode):
         now = time.monotonic()
         if not self._closed:
             self.writer.maybe_flush(now)
-        if now - self._last_discovery >= self.discovery_period:
+        # until ready, discover at every housekeeping: the plant waits for it
+        if self._ready_pub is None or now - self._last_discovery >= self.discovery_period:
             self.discover()
+            self._check_ready()
 
     def close(self) -> None:
         """Close the bag (index, footer, metadata.yaml) and log the counts."""
