@@ -14,6 +14,7 @@ NODES = {
     "force_observer_node": "piezo_ros.nodes.force_observer_node:main",
     "supervisor_node": "piezo_ros.nodes.supervisor_node:main",
     "recorder_node": "piezo_ros.nodes.recorder_node:main",
+    "stage_driver_node": "piezo_ros.nodes.stage_driver_node:main",
     # every node of a bringup in one process (piezo-ros launch --composed)
     "piezo_container": "piezo_ros.nodes.container:main",
 }

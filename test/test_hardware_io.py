@@ -235,3 +235,62 @@ def test_hardware_imports_with_rclpy_blocked():
         check=False,
     )
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
+
+
+class _FakeTime:
+    """A monotonic clock that ``sleep`` advances: LoopbackIO's timing without waiting."""
+
+    def __init__(self) -> None:
+        self.ns = 10**9
+
+    def monotonic_ns(self) -> int:
+        return self.ns
+
+    def sleep(self, seconds: float) -> None:
+        self.ns += round(seconds * 1e9)
+
+
+def test_loopback_io_on_time_is_the_plant_stepped_once_per_tick() -> None:
+    """Read on time: the same samples as stepping a second Plant with the held voltages."""
+    from piezo_ros.hardware import LoopbackIO
+
+    desc = load_preset("ch4_stage")
+    clock = _FakeTime()
+    io = LoopbackIO(Plant(desc, seed=4), monotonic_ns=clock.monotonic_ns, sleep=clock.sleep)
+    ref = Plant(desc, seed=4)
+    assert isinstance(io, StageIO) and io.rate == pytest.approx(1.0 / desc.sample_time)
+    io.open()
+    volts = [0.0, 1.0, 2.5, 2.5, -1.0, 4.0, 0.5]
+    t_prev = clock.ns
+    for k, v in enumerate(volts):
+        r = io.read()
+        if k:
+            ref.step(volts[k - 1])  # the voltage written after the previous tick
+            assert clock.ns - t_prev == round(desc.sample_time * 1e9)  # waited one period
+        t_prev = clock.ns
+        assert r.position == ref.peek().position
+        assert abs(r.stamp_ns - time.time_ns()) < 10**9  # system time, not k T
+        io.write(v)
+    assert io.overruns == 0 and io.tick == len(volts) - 1
+
+
+def test_loopback_io_moves_on_while_the_driver_is_late() -> None:
+    """A read three periods late returns the newest tick; the stage moved with the held voltage
+    over the missed ones, which are counted."""
+    from piezo_ros.hardware import LoopbackIO
+
+    desc = load_preset("ch4_stage")
+    clock = _FakeTime()
+    io = LoopbackIO(Plant(desc, seed=5), monotonic_ns=clock.monotonic_ns, sleep=clock.sleep)
+    ref = Plant(desc, seed=5)
+    io.open()
+    io.read()
+    io.write(3.0)
+    clock.ns += round(3.2 * desc.sample_time * 1e9)  # the driver was busy
+    r = io.read()
+    for _ in range(3):
+        ref.step(3.0)
+    assert io.tick == 3 and io.overruns == 2
+    assert r.position == ref.peek().position
+    with pytest.raises(StageIOError):
+        LoopbackIO(Plant(desc)).read()

@@ -2,7 +2,8 @@
 
 ``StageIO`` (open/close, read -> position [m], force [N], system-time stamp; write volts; rate),
 ``GuardedIO`` (voltage, slew and travel limits enforced by the driver itself), ``SimulatedIO``
-(the physics Plant with hardware timing), ``DAQStageTemplate`` (what a DAQ / SDK driver fills
+(the physics Plant with hardware timing), ``LoopbackIO`` (the Plant on its own real-time
+converter clock, as a DAQ), ``DAQStageTemplate`` (what a DAQ / SDK driver fills
 in) and ``CommandPipe`` (the declared, fixed command latency of a free-running plant).  See
 docs/hardware.md.
 """
@@ -18,6 +19,7 @@ from piezo_ros.hardware.io import (
     system_time_ns,
 )
 from piezo_ros.hardware.latency import CommandPipe
+from piezo_ros.hardware.loopback import LoopbackIO
 from piezo_ros.hardware.simulated import SimulatedIO
 from piezo_ros.hardware.template import DAQStageTemplate
 
@@ -25,6 +27,7 @@ __all__ = [
     "CommandPipe",
     "DAQStageTemplate",
     "GuardedIO",
+    "LoopbackIO",
     "Reading",
     "SafetyLimits",
     "SimulatedIO",

@@ -29,7 +29,7 @@ from rclpy.qos import QoSProfile
 
 from piezo_ros.errors import ConfigError
 from piezo_ros.nodes.guards import make_event_callbacks
-from piezo_ros.nodes.qos import SAMPLE_QOS
+from piezo_ros.nodes.qos import SAMPLE_QOS, sample_overrides
 
 __all__ = ["ParamSpec", "ParameterizedNode", "param_table"]
 
@@ -276,6 +276,7 @@ class ParameterizedNode(Node):
             callback,
             SAMPLE_QOS if qos is None else qos,
             event_callbacks=make_event_callbacks(self, topic, publisher=False),
+            qos_overriding_options=sample_overrides(),  # best effort for a hardware driver
         )
 
     # -- run_node hooks --------------------------------------------------------------------

@@ -1,10 +1,26 @@
-"""QoS profiles of the graph's topics: samples, /clock, status (docs/CONTRACTS.md)."""
+"""QoS profiles of the graph's topics: samples, /clock, status (docs/CONTRACTS.md).
+
+A hardware driver may publish its samples with the sensor-data profile (``SENSOR_QOS``: best
+effort), which a reliable reader never matches.  Every sample subscription of the graph
+(``ParameterizedNode.watched_subscription``) accepts ROS 2's standard QoS override parameters,
+so a bringup over such a driver sets, per reader and topic,
+``qos_overrides./<ns>/joint_states.subscription.reliability: best_effort`` (docs/hardware.md);
+the default stays reliable, which lock-step needs (a lost sample would stall it).
+"""
 
 from __future__ import annotations
 
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSPolicyKind,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_profile_sensor_data,
+)
+from rclpy.qos_overriding_options import QoSOverridingOptions
 
-__all__ = ["CLOCK_QOS", "SAMPLE_QOS", "STATUS_QOS"]
+__all__ = ["CLOCK_QOS", "SAMPLE_QOS", "SENSOR_QOS", "STATUS_QOS", "sample_overrides"]
 
 # Samples (joint_states, command, reference, force): reliable and deep, so a burst after a VM
 # hiccup is queued, not dropped (depth 10 loses most messages above 6 kHz). A
@@ -30,3 +46,13 @@ STATUS_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
+# Samples from hardware: ROS 2's sensor-data profile (best effort, keep last 5, volatile).
+SENSOR_QOS = qos_profile_sensor_data
+
+
+def sample_overrides() -> QoSOverridingOptions:
+    """The QoS policies a sample subscription lets parameters override (reliability, depth,
+    history): ``qos_overrides.<topic>.subscription.<policy>``, read-only, set at start-up."""
+    return QoSOverridingOptions(
+        policy_kinds=(QoSPolicyKind.RELIABILITY, QoSPolicyKind.DEPTH, QoSPolicyKind.HISTORY)
+    )
