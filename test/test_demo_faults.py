@@ -27,7 +27,8 @@ def _events(driver: GraspDriver, log: list) -> None:
 def test_controller_and_supervisor_killed_mid_grasp(tmp_path: Path) -> None:
     overrides = {
         "supervisor_node": {"hold_time": 0.0, "approach_speed": 2e-4, "liveness_timeout": 1.0},
-        "plant_node": {"lockstep_timeout": 0.2},
+        # no recorder here: the plant does not wait for its ready
+        "plant_node": {"lockstep_timeout": 0.2, "wait_for_publishers": ""},
     }
     ns = f"gripper_f{os.getpid()}"  # a private namespace as well as a private domain
     graph = NodeGraph(

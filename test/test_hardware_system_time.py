@@ -107,6 +107,25 @@ def _series(bag: Path, topic: str) -> tuple[np.ndarray, list]:
     return np.array([stamp_to_ns(m.msg.header.stamp) for m in msgs], dtype=np.int64), msgs
 
 
+def _driver_status(run) -> dict[str, str]:
+    from nodes_support import status_values
+
+    _, msgs = _series(run["bag"], f"{NS}/plant_status")
+    return status_values(msgs[-1].msg)
+
+
+def _require_realtime(run) -> None:
+    """The latency figures need the driver's thread at its rate: when more than 5 % of the
+    ticks were missed (overruns) or found their command late, the machine was too loaded for a
+    real-time loop and the run says nothing about the latency (skipped, with the figures)."""
+    st = _driver_status(run)
+    n = int(st["sample"]) + 1
+    bad = int(st["overruns"]) + int(st["late_ticks"])
+    if bad > 0.05 * n:
+        pytest.skip(f"machine too loaded: {st['overruns']} overruns, {st['late_ticks']} late "
+                    f"ticks in {n} samples")  # fmt: skip
+
+
 def test_driver_publishes_best_effort_without_clock(run) -> None:
     assert run["js_reliability"] == [run["best_effort"]]
     assert run["clock_publishers"] == 0
@@ -126,6 +145,7 @@ def test_commands_answer_samples_with_one_sample_latency(run) -> None:
     """The driver runs free from its start (hardware does not wait for the recorder); over the
     recorded window each command answers a recorded sample, and the voltage held before sample
     k is never a command newer than the one answering k - 2."""
+    _require_realtime(run)
     t_js, js = _series(run["bag"], f"{NS}/joint_states")
     t_cmd, cmds = _series(run["bag"], f"{NS}/command")
     index = {int(s): k for k, s in enumerate(t_js)}
@@ -154,10 +174,9 @@ def test_commands_answer_samples_with_one_sample_latency(run) -> None:
 
 
 def test_driver_reports_the_latency_it_saw(run) -> None:
-    from nodes_support import status_values
-
-    _, msgs = _series(run["bag"], f"{NS}/plant_status")
-    vals = status_values(msgs[-1].msg)
+    vals = _driver_status(run)
+    assert min(int(a.split(":")[0]) for a in vals["latency_seen"].split(",")) >= 1
+    _require_realtime(run)
     assert vals["mode"] == "hardware" and vals["latency_steps"] == "1"
     hist = dict(
         (int(a), int(b)) for a, b in (kv.split(":") for kv in vals["latency_seen"].split(","))

@@ -181,7 +181,10 @@ def test_sigterm_closes_sqlite3_bag_and_a_type_mismatch_is_logged(tmp_path: Path
                     ["/stage/lossy", "Float64"]],
          "best_effort": ["/stage/lossy"], "wait_types": {"/stage/mixed": 2},
          "count": n, "rate": 1500.0}], "linger": 1.5}  # fmt: skip
+    # pub_b advertises the second type only once the recorder records the first (its ready
+    # topic is up): which type the recorder keeps is then not a race between the two processes
     plan_b = {"name": "pub_b", "phases": [
+        {"topics": [], "wait_types": {"/recorder/ready": 1}, "count": 0, "rate": 1.0},
         {"topics": [["/stage/mixed", "String"]], "count": 0, "rate": 1.0, "wait_for": []}],
         "linger": 30.0}  # fmt: skip
     with processes() as start:

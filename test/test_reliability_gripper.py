@@ -55,7 +55,9 @@ def _bringup(tmp: Path) -> Path:
     head, _, _ = text.partition("  - executable: recorder_node")
     head = head.replace(
         "    parameters: {frame_id: gripper, joint_name: tip, seed: 1, lockstep_timeout: 10.0,\n"
-        '                 wait_for_topics: "reference,joint_states_sync,force,force_estimate"}',
+        '                 wait_for_topics: "reference,joint_states_sync,force,force_estimate",\n'
+        "                 wait_for_publishers: recorder_node/ready}   # the recorder records "
+        "sample 0",
         "    parameters: {frame_id: gripper, joint_name: tip, seed: 1, "
         'wait_for_topics: "reference,joint_states_sync,force,force_estimate", '
         f"lockstep_timeout: {LOCKSTEP_TIMEOUT}, status_period: 0.1, "

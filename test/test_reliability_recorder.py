@@ -50,7 +50,7 @@ def _bringup(tmp: Path) -> Path:
         old,
         f"parameters: {{max_samples: {N}, status_period: 0.1, "
         'wait_for_nodes: "controller_node,reference_node,rec_kill,rec_int", '
-        "wait_for_topics: reference}",
+        'wait_for_topics: reference, wait_for_publishers: "rec_kill/ready,rec_int/ready"}',
     )
     text = text.replace(
         "    required: true\n", ""
@@ -147,7 +147,7 @@ def test_sigint_bag_has_every_sample_once(run) -> None:
     k = js // 500_000
     assert np.all(js == k * 500_000)  # on the 0.5 ms grid
     assert np.array_equal(k, np.arange(k[0], N)), (k[0], len(k))  # gap-free to the last sample
-    assert k[0] <= 200, k[0]  # (startup: see docs/reliability.md)
+    assert k[0] == 0, k[0]  # the plant waited for the recorder's ready
     cs, _, _ = _stamps(bag, f"/{NS}/controller_state")
     assert set(js.tolist()) <= set(cs.tolist())  # one controller sample per plant sample
     cmd, _, _ = _stamps(bag, f"/{NS}/command")

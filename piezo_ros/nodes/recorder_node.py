@@ -282,8 +282,9 @@ class RecorderNode(ParameterizedNode):
         now = time.monotonic()
         if not self._closed:
             self.writer.maybe_flush(now)
-        # until ready, discover at every housekeeping: the plant waits for it
-        if self._ready_pub is None or now - self._last_discovery >= self.discovery_period:
+        # until ready, discover often: a lock-step plant waits for it
+        period = self.discovery_period if self.ready else min(self.discovery_period, 0.05)
+        if now - self._last_discovery >= period:
             self.discover()
             self._check_ready()
 
