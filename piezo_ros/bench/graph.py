@@ -6,7 +6,14 @@ Graph part: the gripper demo graph (short run, both schemes, lock-step 2 kHz) ru
 process twice, composed (one container process) and one process per node; written are
 ``realtime_factor_composed`` / ``realtime_factor_processes`` (simulated over wall time while the
 graph runs, from the plant's status), ``composed_over_processes`` and ``bags_identical`` (the
-two bags' sample data bit for bit on the samples both hold).
+two bags' sample data bit for bit, from sample 0).
+
+Lock-step part: the real plant_node process driven by a minimal controller in this process,
+against two bare rclpy ping-pongs with a second process, all interleaved (same machine load):
+std_msgs/Float64 both ways, and the loop's own types (sensor_msgs/JointState out of the pong,
+piezo_msgs/Command back, SAMPLE_QOS, the nodes' executor).  ``lockstep_over_same_types`` =
+lock-step samples/s over same-types round trips/s (median of the per-repeat ratios; goal 0.8):
+what the plant node costs beyond the messages themselves.
 
 Free-running part:
 
@@ -48,7 +55,16 @@ from piezo_ros.control import (
 )
 from piezo_ros.control.closed_loop import run_closed_loop
 
-__all__ = ["CASES", "FreerunCase", "case_rows", "main", "not_diverged", "run_case", "run_freerun"]
+__all__ = [
+    "CASES",
+    "FreerunCase",
+    "bench_same_types",
+    "case_rows",
+    "main",
+    "not_diverged",
+    "run_case",
+    "run_freerun",
+]
 
 FOUR = ("pid", "dsmc", "iodsmc", "mpoidsmc")
 # the book's non-predictive variants (as config/controller_ch4.yaml's `variants`)
@@ -283,6 +299,131 @@ def bags_identical(bag_a: Path, ns_a: str, bag_b: Path, ns_b: str) -> bool:
     return bool(same and list(a.phase[ia]) == list(b.phase[ib]))
 
 
+# The pong of the same-types ping-pong: a bare plant without physics (Command in, JointState
+# out, stamped as the plant stamps: k T), with the nodes' QoS and executor.
+_PONG_TYPES_HEAD = r"""
+import sys, rclpy
+from sensor_msgs.msg import JointState
+from piezo_msgs.msg import Command
+from piezo_ros.nodes.qos import SAMPLE_QOS
+from piezo_ros.timebase import set_stamp
+rclpy.init()
+node = rclpy.create_node("bench_pong_types", namespace=sys.argv[2])
+pub = node.create_publisher(JointState, "joint_states", SAMPLE_QOS)
+js = JointState(name=["axis"], position=[0.0], velocity=[0.0], effort=[0.0])
+pos, eff = js.position, js.effort
+k = [0]
+def on_command(m):
+    k[0] += 1
+    set_stamp(js.header.stamp, k[0] * 500_000)
+    pos[0] = 1e-6 * (k[0] % 7)
+    eff[0] = m.data
+    pub.publish(js)
+node.create_subscription(Command, "command", on_command, SAMPLE_QOS)
+"""
+
+
+def _pong_types_script() -> str:
+    """The pong's own part, then the Float64 pong's executor loop (argv: events, namespace)."""
+    from piezo_ros.bench.core import _PONG
+
+    return _PONG_TYPES_HEAD + _PONG[_PONG.index('if sys.argv[1] == "events"') :]
+
+
+def _types_pingpong(node: Any, namespace: str) -> Any:
+    """Ping side of the same-types ping-pong: a JointState in, a Command stamped with it out
+    (what the minimal lock-step controller does, without the plant behind the pong); measured
+    as the Float64 one (``bench.core._PingPong.measure``)."""
+    import subprocess
+
+    from sensor_msgs.msg import JointState
+
+    from piezo_msgs.msg import Command
+    from piezo_ros.bench.core import _PingPong
+    from piezo_ros.nodes.qos import SAMPLE_QOS
+
+    class TypesPingPong(_PingPong):
+        def __init__(self) -> None:  # not the Float64 pair: the loop's types
+            self.proc = subprocess.Popen(
+                [sys.executable, "-c", _pong_types_script(), "events", namespace],
+                stdout=subprocess.PIPE,
+                text=True,
+            )
+            self.pub = node.create_publisher(Command, f"{namespace}/command", SAMPLE_QOS)
+            self.sub = node.create_subscription(
+                JointState, f"{namespace}/joint_states", self._on_sample, SAMPLE_QOS
+            )
+            self.msg = Command()
+            self.got = 0
+            self.run = False
+
+        def _on_sample(self, m: Any) -> None:
+            self.got += 1
+            if self.run:
+                self.msg.header.stamp = m.header.stamp
+                self.msg.data = 5.0 + 4.0 * ((self.got // 500) % 2)
+                self.pub.publish(self.msg)
+
+    return TypesPingPong()
+
+
+def bench_same_types(n: int = 5000, repeats: int = 5) -> dict[str, Any]:
+    """Lock-step plant_node against the Float64 and the same-types ping-pong, interleaved."""
+    import statistics
+
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+
+    from piezo_ros.bench.core import PRESET, _LockstepDriver, _PingPong, _stop, _wait_matched
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    peers: list[Any] = []
+    try:
+        node = rclpy.create_node("bench_types_driver", namespace="/bench_lt", context=ctx)
+        f64 = _PingPong(node, "events")
+        peers.append(f64)
+        types = _types_pingpong(node, "/bench_types")
+        peers.append(types)
+        ls = _LockstepDriver(node, repeats * n + 10 * n, PRESET)
+        peers.append(ls)
+        ex = EventsExecutor(context=ctx)
+        ex.add_node(node)
+        for pp in (f64, types):
+            assert pp.proc.stdout is not None
+            pp.proc.stdout.readline()
+            _wait_matched(ex, pp.pub, pp.sub)
+        _wait_matched(ex, ls.pub, ls.sub, timeout=60.0)
+        while ls.got < 1000:  # warm-up
+            ex.spin_once(timeout_sec=1.0)
+        f64.measure(ex, min(n, 1000))
+        types.measure(ex, min(n, 1000))
+        runs: dict[str, list[float]] = {"f64": [], "types": [], "lockstep": []}
+        for _ in range(repeats):
+            runs["f64"].append(f64.measure(ex, n))
+            runs["types"].append(types.measure(ex, n))
+            runs["lockstep"].append(ls.measure(ex, n))
+        ex.shutdown()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+        for p in peers:
+            _stop(p.proc)
+    ratios = [a / b for a, b in zip(runs["lockstep"], runs["types"], strict=True)]
+    return {
+        "pingpong_float64_roundtrips_per_s": statistics.median(runs["f64"]),
+        "pingpong_same_types_roundtrips_per_s": statistics.median(runs["types"]),
+        "lockstep_samples_per_s": statistics.median(runs["lockstep"]),
+        "lockstep_over_same_types": statistics.median(ratios),
+        "lockstep_over_float64": statistics.median(
+            a / b for a, b in zip(runs["lockstep"], runs["f64"], strict=True)
+        ),
+        "lockstep_runs": runs["lockstep"],
+        "same_types_runs": runs["types"],
+        "float64_runs": runs["f64"],
+    }
+
+
 def run_graph_modes() -> dict[str, Any]:
     """The demo graph composed and in processes, one after the other (same machine load)."""
     import os
@@ -346,7 +487,11 @@ def main(argv: list[str] | None = None) -> int:
         "--no-nodes", action="store_true", help="free-running part only (no node graph)"
     )
     args = parser.parse_args(argv)
-    graph = {} if args.no_nodes else run_graph_modes()
+    graph: dict[str, Any] = {}
+    if not args.no_nodes:
+        graph = run_graph_modes()
+        graph.update(bench_same_types(2000 if args.quick else 5000, 3 if args.quick else 5))
+        print(f"lock-step / same-types ping-pong: {graph['lockstep_over_same_types']:.3f}")
     rows = run_freerun(quick=args.quick)
     print_table(rows)
     out = Path(args.out)
