@@ -22,6 +22,7 @@ import importlib
 import inspect
 import signal
 import sys
+import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -110,11 +111,26 @@ class ComposedGraph:
         return check(bool(getattr(n, "done", False)) for n in nodes)
 
     def spin(self) -> None:
+        """Spin until stopped, a required node is done, or the context goes.
+
+        ``spin_once`` handles one event (about 20 per lock-step sample of the gripper graph):
+        the housekeeping of every node and the stop checks run once per shortest SPIN_PERIOD,
+        not after every event (that was 8 % of the composed graph's time).  A steady timer in
+        ``spin_until_future_complete`` would do the same without the Python loop, but the
+        EventsExecutor stopped firing it once the lock-step messages flowed.
+        """
         period = min(n.SPIN_PERIOD for n in self.nodes)
-        while rclpy.ok() and not self._stop and not self.done():
-            self.executor.spin_once(timeout_sec=period)
-            for node in self.nodes:
-                node.housekeeping()
+        spin_once = self.executor.spin_once
+        due = 0.0
+        while True:
+            now = time.monotonic()
+            if now >= due:
+                if self._stop or self.done() or not rclpy.ok():
+                    return
+                for node in self.nodes:
+                    node.housekeeping()
+                due = now + period
+            spin_once(timeout_sec=period)
 
     def close(self) -> list[str]:
         """close() and destroy every node (all of them, whatever fails); the errors as lines."""
