@@ -286,17 +286,21 @@ def case_rows(case: FreerunCase) -> list[dict[str, Any]]:
 
 
 def bags_identical(bag_a: Path, ns_a: str, bag_b: Path, ns_b: str) -> bool:
-    """Position, applied command, force and set-point of every sample both bags hold are
-    bit-identical (NaN equal to NaN), and they share at least 90 % of the shorter bag."""
+    """Both bags hold every sample from sample 0 on (no gap), and position, applied command,
+    force, set-point and phase are bit-identical (NaN equal to NaN) on the shorter one: the
+    runs end when the driver stops the graph, a wall-clock moment after the last grasp."""
     from piezo_ros.demo.analysis import load_record
 
     a, b = load_record(bag_a, ns_a), load_record(bag_b, ns_b)
-    common, ia, ib = np.intersect1d(a.t, b.t, return_indices=True)
-    if common.size < 0.9 * min(a.t.size, b.t.size):
+    n = min(a.t.size, b.t.size)
+    if n < 2 or a.t[0] != 0.0 or b.t[0] != 0.0:
+        return False
+    period = a.t[1] - a.t[0]
+    if not all(np.allclose(np.diff(r.t), period, rtol=1e-6, atol=0.0) for r in (a, b)):
         return False
     fields = ("position", "command", "force", "position_target")
-    same = all(np.array_equal(getattr(a, f)[ia], getattr(b, f)[ib], equal_nan=True) for f in fields)
-    return bool(same and list(a.phase[ia]) == list(b.phase[ib]))
+    same = all(np.array_equal(getattr(a, f)[:n], getattr(b, f)[:n], equal_nan=True) for f in fields)
+    return bool(same and list(a.phase[:n]) == list(b.phase[:n]))
 
 
 # The pong of the same-types ping-pong: a bare plant without physics (Command in, JointState
