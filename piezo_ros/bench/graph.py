@@ -451,6 +451,14 @@ def run_graph_modes() -> dict[str, Any]:
             out["realtime_factor_composed"] / out["realtime_factor_processes"]
         )
         out["bags_identical"] = bags_identical(*bags[0], *bags[1])
+        if not out["bags_identical"]:  # keep them for a look (the temporary directory goes)
+            import shutil
+
+            keep = Path("bench_output") / "graph_bags"
+            shutil.rmtree(keep, ignore_errors=True)
+            for bag, ns in bags:
+                shutil.copytree(bag, keep / ns)
+            print(f"bags differ: kept in {keep}", flush=True)
     return out
 
 
