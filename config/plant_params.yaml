@@ -17,3 +17,4 @@
     wait_for_peers: true        # lock-step starts once a controller is connected
     wait_for_nodes: ""          # and these nodes are up, e.g. "controller_node,reference_node"
     wait_for_topics: ""         # and these topics have a publisher and a subscriber, e.g. "reference"
+    wait_for_publishers: ""     # and these topics have a publisher, e.g. "recorder_node/ready"
