@@ -15,6 +15,7 @@ NODES = {
     "supervisor_node": "piezo_ros.nodes.supervisor_node:main",
     "recorder_node": "piezo_ros.nodes.recorder_node:main",
     "model_monitor_node": "piezo_ros.nodes.model_monitor_node:main",
+    "stage_driver_node": "piezo_ros.nodes.stage_driver_node:main",
     # every node of a bringup in one process (piezo-ros launch --composed)
     "piezo_container": "piezo_ros.nodes.container:main",
 }
