@@ -150,14 +150,6 @@ PARAMS = (
         read_only=True,
         item=str,
     ),
-    ParamSpec(
-        "wait_for_publishers",
-        "",
-        "lock-step: comma-separated topics (relative or absolute) that must have a publisher "
-        "before sample 0, e.g. 'recorder_node/ready': a recorder advertises it once it records "
-        "every topic it was given (its subscriptions alone are not visible to the plant)",
-        read_only=True,
-    ),
 )
 
 
