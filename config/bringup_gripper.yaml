@@ -1,7 +1,7 @@
 # The gripper graph of ch. 11: plant (time master, lock-step) <- controller (incremental DSMC
 # (11.9) for position, incremental PID (11.14) for force) <- supervisor (11.15), with the force
 # observer (10.42) and the recorder, in namespace /gripper. `piezo-ros launch bringup_gripper.yaml`
-# starts it; `python -m piezo_ros.demo` starts the same graph and drives the grasp service.
+# starts it; `python -m piezo_ros.demo` starts the same graph and drives the Grasp action.
 description: ch. 11 microgripper grasp-hold-release of a 300 um copper wire
 namespace: gripper
 parameters:                     # given to every node (after its params file)
@@ -32,9 +32,9 @@ nodes:
     params_file: force_observer_params.yaml
   - executable: supervisor_node
     params_file: supervisor_params.yaml
-    # liveness_timeout is wall time: in a lock-step graph a loaded machine can stall a node for
-    # over a second without any message being lost, and an abort then would differ run to run
-    parameters: {relay_topic: joint_states_sync, liveness_timeout: 10.0}
+    # liveness_timeout is sample time: a stall of the loaded machine stops every stamp at once
+    # and aborts nothing; a lost controller is known once the plant went 20 samples on without
+    parameters: {relay_topic: joint_states_sync}
   - executable: recorder_node
     parameters:
       topics: [/gripper/joint_states, /gripper/force, /gripper/reference, /gripper/controller_state,

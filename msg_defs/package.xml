@@ -3,7 +3,7 @@
 <package format="3">
   <name>piezo_msgs</name>
   <version>0.1.0</version>
-  <description>Messages and services of piezo_ros: controller internals, force estimates, grasp status and requests.</description>
+  <description>Messages, services and actions of piezo_ros: controller internals, force estimates, grasp status, the Grasp action and its enumerations.</description>
   <maintainer email="piezo-ros@example.org">piezo_ros developers</maintainer>
   <license>Apache-2.0</license>
 
@@ -15,6 +15,7 @@
 
   <depend>std_msgs</depend>
   <depend>builtin_interfaces</depend>
+  <depend>action_msgs</depend>
 
   <exec_depend>rosidl_default_runtime</exec_depend>
   <member_of_group>rosidl_interface_packages</member_of_group>

@@ -6,27 +6,28 @@ topics instead of starting over."""
 from __future__ import annotations
 
 import os
-import time
 from pathlib import Path
 
 import pytest
 
 from piezo_ros.bringup import find_bringup
 from piezo_ros.demo.driver import DemoError, GraspDriver
+from piezo_ros.nodes.grasp_codes import Named
 from piezo_ros.process import NodeGraph
 
 pytestmark = pytest.mark.ros
 
 
 def _events(driver: GraspDriver, log: list) -> None:
-    s = driver.status
+    s = None if driver.status is None else Named(driver.status)
     if s is not None and (not log or (log[-1][0], log[-1][1]) != (s.phase, s.event)):
         log.append((s.phase, s.event, s.control_mode))
 
 
 def test_controller_and_supervisor_killed_mid_grasp(tmp_path: Path) -> None:
     overrides = {
-        "supervisor_node": {"hold_time": 0.0, "approach_speed": 2e-4, "liveness_timeout": 1.0},
+        # lost: the plant's samples went 10 past the newest controller_state (0.2 s each)
+        "supervisor_node": {"hold_time": 0.0, "approach_speed": 2e-4, "liveness_timeout": 0.005},
         "plant_node": {"lockstep_timeout": 0.2},
     }
     ns = f"gripper_f{os.getpid()}"  # a private namespace as well as a private domain
@@ -52,42 +53,42 @@ def test_controller_and_supervisor_killed_mid_grasp(tmp_path: Path) -> None:
 
         # 1. grasp (switching, hold until release); kill the controller while holding
         driver.grasp("switching", graph, 30.0)
-        until(lambda: driver.status is not None and driver.status.phase == "hold", "hold")
+        until(lambda: driver.phase == "hold", "hold")
         graph.kill("controller_node")
-        t_kill = time.monotonic()
         until(
             lambda: any(e.startswith("abort: controller lost") for _, e, _ in log),
             "the abort",
-            10.0,
+            30.0,
         )
-        assert 0.8 < time.monotonic() - t_kill < 6.0, log
-        assert driver.status.phase == "opening", log
+        abort = next(e for _, e, _ in log if e.startswith("abort: controller lost"))
+        assert "no controller_state for 0.0050 s of samples" in abort, log
+        assert driver.phase == "opening", log
         # restarted, the controller follows the opening ramp: the grasp ends ABORTED at home
         graph.start_node("controller_node")
-        until(lambda: driver.status.phase == "aborted", "the opening to finish", 60.0)
+        until(lambda: driver.phase == "aborted", "the opening to finish", 60.0)
 
         # 2. a new grasp; kill the supervisor while holding, restart it
         driver.grasp("switching", graph, 30.0)
         until(
-            lambda: driver.status.phase == "hold" and driver.status.scheme == "switching",
+            lambda: driver.phase == "hold" and driver.scheme_of(driver.status) == "switching",
             "hold again",
         )
         graph.kill("supervisor_node")
         driver.status = None
         graph.start_node("supervisor_node")
         until(lambda: driver.status is not None, "the restarted supervisor's status", 30.0)
-        first = driver.status
+        first = Named(driver.status)
         assert first.phase == "hold", (first, log)
         assert "restored" in first.event and first.control_mode == "force", (first, log)
         from piezo_msgs.srv import Grasp  # the restored hold is released on request
 
         fut = driver.client.call_async(
-            Grasp.Request(action="release", scheme="", force_target=0.0, hold_time=-1.0)
+            Grasp.Request(action=Grasp.Request.RELEASE, force_target=0.0, hold_time=-1.0)
         )
         driver.spin_until(fut.done, 10.0, "release", graph)
         _events(driver, log)
         assert fut.result().accepted, (fut.result().message, log[-8:])
-        until(lambda: driver.status.phase == "open", "open after the release", 60.0)
+        until(lambda: driver.phase == "open", "open after the release", 60.0)
     finally:
         if driver is not None:
             driver.close()

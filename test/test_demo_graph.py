@@ -101,3 +101,30 @@ def test_demo_bag_has_every_sample(demo) -> None:
         v = np.unique(v)  # a controller watchdog report repeats the last stamp
         window = v[(v >= start) & (v <= end)]
         assert np.array_equal(window, np.arange(start, end + 1)), key
+
+
+@pytest.mark.ros
+def test_demo_grasps_through_the_action_with_the_figures_of_each(demo) -> None:
+    """Each grasp is a Grasp action goal: it succeeds and its result carries the Table 11.3
+    figures, computed by the supervisor from the samples it stepped; those that do not depend
+    on the force source (the supervisor decides on the estimate, the bag analysis uses the
+    sensor) equal the bag's, and the goals started at the sample times the demo chose."""
+    from piezo_ros.demo.driver import FIRST_START, GAP
+
+    _, out, _ = demo
+    summary = json.loads((out / "summary.json").read_text())
+    results = summary["action_results"]
+    assert list(results) == ["switching", "monitoring"]
+    assert results["switching"]["start_time_s"] == pytest.approx(FIRST_START, abs=1e-3)
+    assert results["monitoring"]["start_time_s"] == pytest.approx(
+        results["switching"]["end_time_s"] + GAP, abs=1e-3
+    )
+    for scheme, r in results.items():
+        bag = summary["schemes"][scheme]
+        assert r["success"] and r["final_phase"] == "open", r["reason"]
+        assert r["position_rmse"] == pytest.approx(bag["position_rmse_m"], rel=1e-6), scheme
+        assert r["overall_time"] == pytest.approx(bag["overall_time_s"], abs=1e-9), scheme
+        assert r["max_command_jump"] == pytest.approx(bag["max_command_jump_v"], rel=1e-6)
+        assert r["max_in_phase_step"] == pytest.approx(bag["max_in_phase_step_v"], rel=1e-6)
+        # the estimate the supervisor decides on, against the sensor: the same hold
+        assert r["hold_force_mean"] == pytest.approx(bag["hold_force_mean_n"], abs=1.5e-3)

@@ -19,6 +19,9 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
 from piezo_msgs.msg import ControllerState, ForceEstimate, GraspStatus
+from piezo_msgs.msg import ControlMode as ControlModeMsg
+from piezo_msgs.msg import GraspScheme as GraspSchemeMsg
+from piezo_msgs.msg import SensorFault as SensorFaultMsg
 from piezo_msgs.srv import Grasp
 from piezo_ros.nodes.qos import SAMPLE_QOS, STATUS_QOS
 
@@ -151,7 +154,7 @@ def test_observer_node_fuses_then_flags_stuck_and_nan_sensor(observer_rig, rng) 
         rig.spin(0.0015)
     rig.spin(until=lambda: len(rig.got["force_observer_state"]) >= 300)
     s = rig.got["force_observer_state"][-1]
-    assert s.sensor_ok and s.sensor_fault == ""
+    assert s.sensor_ok and s.sensor_fault.id == SensorFaultMsg.NONE
     var_s, var_m = 0.5003e-3**2, 3e-3**2  # plant sensor sigma, default model sigma
     assert s.variance == pytest.approx(1 / (1 / var_s + 1 / var_m), rel=1e-6)
     assert s.force == pytest.approx(
@@ -162,7 +165,7 @@ def test_observer_node_fuses_then_flags_stuck_and_nan_sensor(observer_rig, rng) 
         rig.spin(0.0015)
     rig.spin(until=lambda: len(rig.got["force_observer_state"]) >= 340)
     s = rig.got["force_observer_state"][-1]
-    assert s.sensor_fault == "stuck" and not s.sensor_ok
+    assert s.sensor_fault.id == SensorFaultMsg.STUCK and not s.sensor_ok
     e = rig.got["force_estimate"][-1]
     assert (
         e.wrench.force.x == pytest.approx(s.model_force) and abs(e.wrench.force.x) < 2e-3
@@ -170,7 +173,7 @@ def test_observer_node_fuses_then_flags_stuck_and_nan_sensor(observer_rig, rng) 
     rig.sample(0.0, f=math.nan, u=0.0)
     rig.spin(until=lambda: len(rig.got["force_observer_state"]) >= 341)
     s = rig.got["force_observer_state"][-1]
-    assert s.sensor_fault == "nan" and math.isfinite(s.force)
+    assert s.sensor_fault.id == SensorFaultMsg.NOT_FINITE and math.isfinite(s.force)
 
 
 def test_observer_node_takes_the_command_from_effort(observer_rig, rng) -> None:
@@ -207,7 +210,8 @@ def test_observer_node_model_only_without_force_publisher(rng) -> None:
             rig.spin(0.0015)
         rig.spin(until=lambda: len(rig.got["force_observer_state"]) >= 50)
         s = rig.got["force_observer_state"][-1]
-        assert s.sensor_fault == "absent" and not s.sensor_ok and math.isnan(s.sensor_force)
+        assert s.sensor_fault.id == SensorFaultMsg.ABSENT
+        assert not s.sensor_ok and math.isnan(s.sensor_force)
         assert s.variance == pytest.approx(3e-3**2)
     finally:
         rig.close()
@@ -234,17 +238,26 @@ def sup_rig():
     rig.close()
 
 
+_ACTIONS = {"grasp": Grasp.Request.GRASP, "release": Grasp.Request.RELEASE}
+_SCHEMES = {"": GraspSchemeMsg.DEFAULT, "switching": GraspSchemeMsg.SWITCHING}
+
+
 def _call(rig: Rig, action: str, scheme: str = "") -> Grasp.Response:
     rig.spin(until=rig.client.service_is_ready)
-    fut = rig.client.call_async(
-        Grasp.Request(action=action, scheme=scheme, force_target=0.0, hold_time=-1.0)
-    )
+    req = Grasp.Request(action=_ACTIONS[action], force_target=0.0, hold_time=-1.0)
+    req.scheme.id = _SCHEMES[scheme]
+    fut = rig.client.call_async(req)
     rig.spin(until=fut.done)
     return fut.result()
 
 
 def _phase(rig: Rig) -> str:
-    return rig.got["grasp_status"][-1].phase if rig.got["grasp_status"] else ""
+    from piezo_ros.grasp import GraspPhase
+    from piezo_ros.nodes.grasp_codes import name_of
+
+    return (
+        name_of(GraspPhase, rig.got["grasp_status"][-1].phase.id) if rig.got["grasp_status"] else ""
+    )
 
 
 def test_supervisor_node_grasp_switch_to_force_and_force_limit_abort(sup_rig) -> None:
@@ -277,9 +290,12 @@ def test_supervisor_node_grasp_switch_to_force_and_force_limit_abort(sup_rig) ->
 
 
 def test_supervisor_node_aborts_when_controller_is_lost() -> None:
+    """Liveness on stamps: a machine stall (no samples at all) aborts nothing; once the samples
+    go on without controller_state, the abort comes at the sample that is liveness_timeout
+    (10 samples) past the newest controller_state stamp, however fast the samples come."""
     from piezo_ros.nodes.supervisor_node import SupervisorNode
 
-    rig = Rig(SupervisorNode, {**SUP, "liveness_timeout": 0.4})
+    rig = Rig(SupervisorNode, {**SUP, "liveness_timeout": 10 * T_NS * 1e-9})
     try:
         _wait_matched(rig)
         x = 30e-6
@@ -289,21 +305,23 @@ def test_supervisor_node_aborts_when_controller_is_lost() -> None:
         for _ in range(20):
             rig.sample(x, fe=0.0, u=0.5)
             rig.spin(0.002)
-        t0 = time.monotonic()
+        last_cs = rig.k - 2  # controller_state of sample k - 1 came with sample k
 
         def events() -> list[str]:
             return [m.event for m in rig.got["grasp_status"]]
 
-        while time.monotonic() - t0 < 2.0:  # samples go on, controller_state stops
+        rig.spin(1.5)  # the whole graph stalls: nothing is lost
+        assert not any(e.startswith("abort") for e in events())
+        for _ in range(30):  # samples go on (fast), controller_state stops
             rig.sample(x, fe=0.0)
-            rig.spin(0.002)
-            if any(e.startswith("abort") for e in events()):
-                break
-        dt = time.monotonic() - t0
-        abort = [e for e in events() if e.startswith("abort")]
-        assert abort and abort[0].startswith("abort: controller lost: no controller_state")
+        rig.spin(until=lambda: len(rig.got["joint_states_sync"]) == rig.k)
+        rig.spin(0.2)
+        aborts = [m for m in rig.got["grasp_status"] if m.event.startswith("abort")]
+        assert aborts and aborts[0].event.startswith("abort: controller lost: no controller_state")
+        # stepped at sample last_cs + 10, status stamped one sample ahead (lead_samples 1)
+        stamp = aborts[0].header.stamp.sec * 1_000_000_000 + aborts[0].header.stamp.nanosec
+        assert stamp == (last_cs + 10 + 1) * T_NS
         assert _phase(rig) == "opening"  # 30 um from home: the tips are moving away
-        assert 0.35 < dt < 1.5
     finally:
         rig.close()
 
@@ -323,7 +341,8 @@ def test_restarted_supervisor_resumes_hold_from_the_topics() -> None:
             rig.spin(0.003)
         rig.spin(until=lambda: rig.got["grasp_status"] and _phase(rig) == "hold", timeout=3.0)
         s = rig.got["grasp_status"][-1]
-        assert s.scheme == "switching" and s.control_mode == "force"
+        assert s.scheme.id == GraspSchemeMsg.SWITCHING
+        assert s.control_mode.id == ControlModeMsg.FORCE
         assert "restored" in s.event
     finally:
         rig.close()
@@ -369,3 +388,199 @@ def test_observer_node_parameter_updates_validated_with_reasons(observer_rig) ->
     )
     assert all(r.successful for r in res)
     assert dut._obs.params.outlier_sigma == 6.0 and dut._obs._bias_hist.maxlen == 100
+
+
+# ---------------------------------------------------------------- the Grasp action
+class _ActionRig:
+    """The supervisor rig with a Grasp action client and a /diagnostics reader."""
+
+    def __init__(self, params: dict) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.action import ActionClient
+
+        from piezo_msgs.action import Grasp as GraspAction
+        from piezo_ros.nodes.diagnostics import DIAGNOSTICS_QOS
+        from piezo_ros.nodes.supervisor_node import SupervisorNode
+
+        self.rig = Rig(SupervisorNode, {**SUP, **params})
+        self.GraspAction = GraspAction
+        self.client = ActionClient(self.rig.world, GraspAction, "grasp")
+        self.feedback: list = []
+        self.diagnostics: list = []
+        self.rig.world.create_subscription(
+            DiagnosticArray, "/diagnostics", self.diagnostics.append, DIAGNOSTICS_QOS
+        )
+        _wait_matched(self.rig)
+        self.rig.spin(until=self.client.server_is_ready)
+
+    def send(self, start_time: float = 0.0, hold_time: float = -1.0):
+        goal = self.GraspAction.Goal(start_time=start_time, hold_time=hold_time)
+        goal.scheme.id = GraspSchemeMsg.SWITCHING
+        fut = self.client.send_goal_async(
+            goal, feedback_callback=lambda m: self.feedback.append(m.feedback)
+        )
+        self.rig.spin(until=fut.done)
+        return fut.result()
+
+    def result(self, handle, timeout: float = 5.0):
+        fut = handle.get_result_async()
+        self.rig.spin(until=fut.done, timeout=timeout)
+        return fut.result()
+
+    def supervisor_diagnostics(self) -> list:
+        return [
+            st
+            for arr in self.diagnostics
+            for st in arr.status
+            if st.name.endswith("supervisor_node")
+        ]
+
+    def close(self) -> None:
+        self.client.destroy()
+        self.rig.close()
+
+
+@pytest.fixture
+def action_rig():
+    a = _ActionRig({"hold_time": 0.05})
+    yield a
+    a.close()
+
+
+def test_grasp_action_success_with_the_figures_of_that_grasp(action_rig) -> None:
+    """closing -> contact (f >= f0) -> settled hold (f = f_grip +- 1 mN, alternating) ->
+    opening -> open, driven sample by sample; the result's figures against the numbers the test
+    chose: force RMSE 1 mN, hold mean 20 mN, every command step 0.001 V (u_k = 0.001 k),
+    overall time from the stamps of the CLOSING and OPEN status messages."""
+    from action_msgs.msg import GoalStatus
+
+    from piezo_msgs.msg import GraspPhase as GraspPhaseMsg
+
+    a, rig = action_rig, action_rig.rig
+
+    def u() -> float:  # the command of sample k - 1
+        return 0.001 * (rig.k - 1)
+
+    rig.sample(0.0, fe=0.0, u=0.0)
+    rig.spin(until=lambda: rig.got["joint_states_sync"])
+    handle = a.send()
+    assert handle.accepted
+    for _ in range(20):  # closing
+        rig.sample(0.0, fe=0.0, u=u())
+        rig.spin(0.002)
+    sign = 1.0
+    for _ in range(200):  # contact, settled, then hold for 0.05 s
+        sign = -sign
+        rig.sample(0.0, fe=20e-3 + sign * 1e-3, u=u(), algorithm="force_pid")
+        rig.spin(0.001)
+    for _ in range(20):  # opening (x at home already) -> open
+        rig.sample(0.0, fe=0.0, u=u())
+        rig.spin(0.001)
+    res = a.result(handle)
+    assert res.status == GoalStatus.STATUS_SUCCEEDED
+    r = res.result
+    assert r.success and r.final_phase.id == GraspPhaseMsg.OPEN, r.reason
+    assert "hold time 0.05 s elapsed" in r.reason
+    assert r.force_rmse == pytest.approx(1e-3, rel=1e-9)
+    assert r.hold_force_mean == pytest.approx(20e-3, abs=1e-3 / 50)
+    assert r.max_in_phase_step == pytest.approx(0.001, rel=1e-9)
+    assert r.max_command_jump == pytest.approx(0.001, rel=1e-9)
+    st = rig.got["grasp_status"]
+
+    def stamp_of(phase: int) -> float:
+        m = next(m for m in st if m.phase.id == phase)
+        return m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+
+    # both status stamps are one sample ahead of the step (lead_samples 1): the difference holds
+    assert r.overall_time == pytest.approx(
+        stamp_of(GraspPhaseMsg.OPEN) - stamp_of(GraspPhaseMsg.CLOSING), abs=1e-9
+    )
+    phases = {f.phase.id for f in a.feedback}
+    assert {GraspPhaseMsg.CLOSING, GraspPhaseMsg.HOLD} <= phases
+
+
+def test_grasp_action_rejects_a_second_goal_and_a_start_time_passed(action_rig) -> None:
+    from action_msgs.msg import GoalStatus
+
+    a, rig = action_rig, action_rig.rig
+    for _ in range(5):
+        rig.sample(0.0, fe=0.0, u=0.0)
+    rig.spin(until=lambda: len(rig.got["joint_states_sync"]) == 5)
+    assert not a.send(start_time=1e-3).accepted  # sample 2 is already past
+    first = a.send(start_time=100.0)  # waits for its sample
+    assert first.accepted
+    second = a.send()
+    assert not second.accepted
+    rig.spin(
+        until=lambda: any(
+            "goal rejected: a grasp goal is running" in kv.value
+            for st in a.supervisor_diagnostics()
+            for kv in st.values
+        )
+    )
+    fut = first.cancel_goal_async()
+    rig.spin(until=fut.done)
+    rig.sample(0.0, fe=0.0, u=0.0)  # the cancel is taken at the next sample
+    res = a.result(first)
+    assert res.status == GoalStatus.STATUS_CANCELED
+    assert res.result.reason == "cancelled before the grasp started" and not res.result.success
+    assert _phase(rig) in ("", "idle")  # never started
+    assert a.send().accepted  # free again
+
+
+def test_grasp_action_cancel_in_hold_releases_from_where_the_tips_are(action_rig) -> None:
+    """Cancel in HOLD: the next set-point is a position ramp starting at the measured position
+    (no set-point jump), and the goal ends CANCELED at OPEN."""
+    from action_msgs.msg import GoalStatus
+
+    from piezo_msgs.msg import GraspPhase as GraspPhaseMsg
+
+    a, rig = action_rig, action_rig.rig
+    x = 10e-6
+    rig.sample(0.0, fe=0.0, u=0.0)
+    rig.spin(until=lambda: rig.got["joint_states_sync"])
+    handle = a.send(hold_time=0.0)  # hold until cancelled
+    assert handle.accepted
+    for _ in range(80):
+        rig.sample(x, fe=20e-3, u=1.0, algorithm="force_pid")
+        rig.spin(0.001)
+    rig.spin(until=lambda: _phase(rig) == "hold")
+    fut = handle.cancel_goal_async()
+    rig.spin(until=fut.done)
+    n_ref = len(rig.got["reference"])
+    for _ in range(5):
+        rig.sample(x, fe=20e-3, u=1.0, algorithm="force_pid")
+        rig.spin(0.002)
+    rig.spin(until=lambda: _phase(rig) == "opening")
+    ramp = [r for r in rig.got["reference"][n_ref:] if not len(r.effort)]
+    assert ramp and ramp[0].position[0] == pytest.approx(x, abs=1e-4 * 5e-4 * 3)
+    for _ in range(300):  # 10 um at 100 um/s: 200 samples of ramp; the tips are home
+        rig.sample(0.0, fe=0.0, u=1.0)
+        rig.spin(0.0005)
+    res = a.result(handle, timeout=10.0)
+    assert res.status == GoalStatus.STATUS_CANCELED
+    assert not res.result.success
+    assert res.result.reason.startswith("cancelled: release requested"), res.result.reason
+    assert res.result.final_phase.id == GraspPhaseMsg.OPEN
+
+
+def test_enumerations_on_the_wire_match_the_python_enums() -> None:
+    """Every member of each grasp Enum has the uint8 constant of its name in the message, and
+    the message has no constant without a member (a new phase must be added in both)."""
+    from piezo_ros.nodes.grasp_codes import ENUM_MESSAGES, Named, from_code, name_of, to_code
+
+    for cls, msg in ENUM_MESSAGES.items():
+        # rosidl puts the constants on the message's metaclass
+        constants = {k for k in dir(type(msg)) if k.isupper() and isinstance(getattr(msg, k), int)}
+        goal_only = {"DEFAULT"} if msg is GraspSchemeMsg else set()  # "the configured one"
+        assert constants == {m.name for m in cls} | goal_only, cls
+        codes = [to_code(m) for m in cls]
+        assert len(set(codes)) == len(codes) and all(0 <= c < 256 for c in codes)
+        for m in cls:
+            assert from_code(cls, to_code(m)) is m and name_of(cls, to_code(m)) == m.value
+        with pytest.raises(ValueError, match="not defined"):
+            from_code(cls, 255)
+        assert name_of(cls, 255) == "unknown(255)"
+    status = GraspStatus(event="e")
+    status.phase.id = status.phase.HOLD
+    assert Named(status).phase == "hold" and Named(status).event == "e"

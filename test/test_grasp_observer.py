@@ -105,7 +105,7 @@ def test_nan_reading_is_flagged_and_not_passed_on(rng: np.random.Generator) -> N
     obs = ForceObserver(_params())
     _feed(obs, rng.normal(0, 0.5e-3, 100))
     est = obs.update(0.0, 0.0, math.nan)
-    assert est.sensor_fault is SensorFault.NAN and not est.sensor_ok
+    assert est.sensor_fault is SensorFault.NOT_FINITE and not est.sensor_ok
     assert math.isfinite(est.force) and est.force == est.model_force
 
 

@@ -130,3 +130,24 @@ def test_phase_segments() -> None:
     segs = phase_segments(t, phase)
     assert [s[0] for s in segs] == ["closing", "hold", "opening", "open"]
     assert segs[1][1:] == pytest.approx((1.0, 2.0))
+
+
+def test_grasp_record_joins_late_commands_by_stamp_and_gives_the_same_figures() -> None:
+    """The record of the hand-computed grasp, its commands arriving in reverse order and the
+    last one missing (still in flight): the hand-computed figures, the last command bridged by
+    the one before (so the final step is 0, not NaN)."""
+    from piezo_ros.grasp.record import GraspRecord
+
+    t, phase, x, xr, f, u = _record()
+    rec = GraspRecord(settle_time=0.1)
+    for k in range(len(t)):
+        rec.add(round(t[k] * 1e9), GraspPhase(phase[k]), x[k], xr[k], f[k])
+    for k in reversed(range(len(t) - 1)):
+        rec.command(round(t[k] * 1e9), u[k])
+    m = rec.metrics(20e-3)
+    assert m.position_samples == 1800
+    assert m.position_rmse_m == pytest.approx(math.sqrt((0.2e-6**2 + 0.1e-6**2) / 2), rel=1e-9)
+    assert m.force_rmse_n == pytest.approx(1e-3, rel=1e-9)
+    assert m.overall_time_s == pytest.approx(3.0)
+    assert m.max_command_jump_v == pytest.approx(0.51)
+    assert m.max_in_phase_step_v == pytest.approx(0.01)

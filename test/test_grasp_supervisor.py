@@ -211,3 +211,26 @@ def test_negative_force_estimate_is_not_contact() -> None:
     assert (
         "abort: force 40.00 mN" in sup.events[-2][1] or "abort: force 40.00 mN" in sup.events[-1][1]
     )
+
+
+def test_scheduled_request_outcome_and_unschedule() -> None:
+    """A scheduled grasp applies at the first sample stamped >= its time and hands out its
+    outcome once; an unscheduled one never applies; the request's approach_speed is the
+    ramp's slope."""
+    sup = GraspSupervisor(GraspParams())
+    dropped = sup.schedule("grasp", at=0.0)
+    assert sup.unschedule(dropped) and not sup.unschedule(dropped)
+    token = sup.schedule("grasp", at=10 * T, approach_speed=80e-6, hold_time=0.0)
+    outs = _drive(sup, 10, 0, lambda k: 1e-6, lambda k: 0.0)
+    assert all(o.phase is GraspPhase.IDLE for o in outs) and sup.take_outcome(token) is None
+    outs = _drive(sup, 11, 10, lambda k: 1e-6, lambda k: 0.0)
+    assert outs[0].phase is GraspPhase.CLOSING
+    res = sup.take_outcome(token)
+    assert res is not None and res.accepted and sup.take_outcome(token) is None
+    slope = (outs[10].position_target - outs[0].position_target) / (10 * T)
+    assert slope == pytest.approx(80e-6, rel=1e-9)
+    assert sup.active_params.hold_time == 0.0
+    late = sup.schedule("grasp", at=0.0)  # a grasp runs: refused, with the reason
+    sup.update(21 * T, 1e-6, 0.0)
+    res = sup.take_outcome(late)
+    assert res is not None and not res.accepted and "phase is closing" in res.message

@@ -43,7 +43,7 @@ pytestmark = pytest.mark.ros
 
 NS = "rel_gripper"
 LOCKSTEP_TIMEOUT = 0.3  # [s] plant: hold the last command after this long without one
-LIVENESS = 1.0  # [s] supervisor: abort after this long without controller_state
+LIVENESS = 0.005  # [s] supervisor: abort once the samples went 10 past the newest controller_state
 T = 5e-4  # [s] ch11 gripper sample time (2 kHz)
 
 
@@ -63,7 +63,7 @@ def _bringup(tmp: Path) -> Path:
         "    remappings: {force: force_raw}",
     )
     head = head.replace(
-        "    parameters: {relay_topic: joint_states_sync, liveness_timeout: 10.0}",
+        "    parameters: {relay_topic: joint_states_sync}",
         "    parameters: {relay_topic: joint_states_sync, hold_time: 0.0, "
         f"approach_speed: 1.0e-4, liveness_timeout: {LIVENESS}}}",
     )
@@ -92,6 +92,7 @@ class _World:
 
         from piezo_msgs.msg import Command, ControllerState, ForceEstimate, GraspStatus
         from piezo_msgs.srv import Grasp
+        from piezo_ros.nodes.grasp_codes import Named
         from piezo_ros.nodes.qos import SAMPLE_QOS, STATUS_QOS
 
         self.h = h
@@ -121,8 +122,13 @@ class _World:
             lambda m: self.efforts.__setitem__(sample_index(m, T), m.effort[0]),
             SAMPLE_QOS,
         )
-        n.create_subscription(ForceEstimate, "force_observer_state", self.obs.append, SAMPLE_QOS)
-        n.create_subscription(GraspStatus, "grasp_status", self.status.append, STATUS_QOS)
+        # enumerations read as names (obs.sensor_fault == "stuck", status.phase == "hold")
+        n.create_subscription(
+            ForceEstimate, "force_observer_state", lambda m: self.obs.append(Named(m)), SAMPLE_QOS
+        )
+        n.create_subscription(
+            GraspStatus, "grasp_status", lambda m: self.status.append(Named(m)), STATUS_QOS
+        )
         n.create_subscription(
             DiagnosticArray,
             "plant_status",
@@ -151,9 +157,10 @@ class _World:
             if not self.client.service_is_ready():
                 self.h.spin_for(0.1)
                 continue
-            fut = self.client.call_async(
-                self.Grasp.Request(action=action, scheme=scheme, force_target=0.0, hold_time=-1.0)
-            )
+            req = self.Grasp.Request(force_target=0.0, hold_time=-1.0)
+            req.action = getattr(self.Grasp.Request, action.upper())
+            req.scheme.id = req.scheme.SWITCHING if scheme == "switching" else req.scheme.MONITORING
+            fut = self.client.call_async(req)
             assert self.h.spin_until(fut.done, 10.0), f"{action}: no service answer"
             res = fut.result()
             if res.accepted:
@@ -219,7 +226,8 @@ def _sequence(
     h.spin_until(lambda: w.plant and int(w.plant[-1]["consecutive_timeouts"]) >= 3, 20.0)
     rec["plant_killed"] = dict(w.plant[-1])
     rec["step_before_kill"] = _normal_step(rec["states_at_kill"])
-    h.spin_until(lambda: w.phase() == "opening", LIVENESS + 10.0)
+    # 10 samples at the plant's 0.3 s lock-step timeout each
+    h.spin_until(lambda: w.phase() == "opening", 20.0)
     rec["status_after_kill"] = list(w.status[-5:])
     h.spin_for(0.5)
     rec["plant_held"] = dict(w.plant[-1])

@@ -6,4 +6,4 @@ float64 model_force           # model-based estimate from position and command [
 float64 sensor_force          # force-sensor reading [N] (NaN when absent)
 bool contact                  # contact with the object detected
 bool sensor_ok                # false when the force sensor is absent or flagged faulty
-string sensor_fault           # "" | absent | stuck | drifting | outliers | nan
+piezo_msgs/SensorFault sensor_fault  # NONE | ABSENT | STUCK | DRIFTING | OUTLIERS | NOT_FINITE

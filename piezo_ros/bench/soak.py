@@ -91,6 +91,8 @@ def analyse_soak_bag(
 
     from piezo_ros.bag import open_bag
     from piezo_ros.bag.info import cdr_header_stamp
+    from piezo_ros.grasp import GraspPhase
+    from piezo_ros.nodes.grasp_codes import name_of
 
     bag = open_bag(bag_path)
     stamps: dict[str, list[int]] = {}
@@ -106,7 +108,7 @@ def analyse_soak_bag(
             store, _reason = bag.decoder(conn)
             if store is not None:
                 m: Any = store.deserialize_cdr(bytes(data), conn.msgtype)
-                phases.append((s or 0, m.phase, m.event))
+                phases.append((s or 0, name_of(GraspPhase, m.phase.id), m.event))
     expected = np.arange(n_samples, dtype=np.int64) * sample_time_ns
     topics: dict[str, Any] = {}
     for name in SAMPLE_TOPICS:

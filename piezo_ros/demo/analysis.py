@@ -11,7 +11,8 @@ import numpy as np
 
 from piezo_ros.cli._common import strict_json
 from piezo_ros.demo.driver import NS, DemoError
-from piezo_ros.grasp import GraspMetrics, GraspPhase, grasp_metrics, phase_segments
+from piezo_ros.grasp import GraspMetrics, GraspPhase, GraspScheme, grasp_metrics, phase_segments
+from piezo_ros.grasp.metrics import SETTLE_TIME
 from piezo_ros.timebase import NS_PER_S, stamp_to_ns
 
 __all__ = [
@@ -31,7 +32,6 @@ BOOK_TABLE_11_3 = {
     "switching": {"position_rmse_m": 0.202e-6, "force_rmse_n": 0.747e-3, "overall_time_s": 5.29},
     "monitoring": {"position_rmse_m": 0.214e-6, "force_rmse_n": 1.135e-3, "overall_time_s": 5.96},
 }
-SETTLE_TIME = 0.1  # [s] left out of the position window after each phase start (docs/grasp.md)
 
 
 @dataclasses.dataclass
@@ -100,8 +100,12 @@ def load_record(bag: Path, namespace: str = NS) -> Record:
     st = cols[f"/{NS}/grasp_status"]
     st_ns = np.array([s for s, _ in st], dtype=np.int64)
     idx = np.searchsorted(st_ns, t_ns, side="right") - 1
-    phase = np.array(["idle" if i < 0 else st[i][1].phase for i in idx], dtype=object)
-    scheme = np.array(["" if i < 0 else st[i][1].scheme for i in idx], dtype=object)
+    from piezo_ros.nodes.grasp_codes import name_of  # the codes of the built messages
+
+    phases = [name_of(GraspPhase, m.phase.id) for _, m in st]
+    schemes = [name_of(GraspScheme, m.scheme.id) for _, m in st]
+    phase = np.array(["idle" if i < 0 else phases[i] for i in idx], dtype=object)
+    scheme = np.array(["" if i < 0 else schemes[i] for i in idx], dtype=object)
     grip = [m.force_target for _, m in st if math.isfinite(m.force_target)]
     return Record(
         t=t_ns / NS_PER_S,

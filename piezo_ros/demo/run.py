@@ -1,8 +1,10 @@
-"""`make demo`: start the gripper graph, drive the grasps, analyse the bag, write the summary."""
+"""`make demo`: start the gripper graph, drive the grasps through the Grasp action, analyse the
+bag, write the summary (the bag's Table 11.3 figures beside those of each action result)."""
 
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from datetime import UTC, datetime
@@ -11,7 +13,15 @@ from typing import Any
 
 from piezo_ros.bringup import find_bringup
 from piezo_ros.demo.analysis import SCHEMES, analyse_bag, load_record
-from piezo_ros.demo.driver import NS, SHORT_TIMINGS, GraspDriver
+from piezo_ros.demo.driver import (
+    FIRST_START,
+    GAP,
+    NS,
+    SHORT_TIMINGS,
+    DemoError,
+    GraspDriver,
+    result_dict,
+)
 from piezo_ros.demo.plots import plot_runs
 from piezo_ros.nodes.composition import ComposedNodeGraph
 from piezo_ros.process import NodeGraph
@@ -40,11 +50,8 @@ def run_demo(
     output.mkdir(parents=True, exist_ok=True)
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S")
     bag = (output / f"grasp_{stamp}").resolve()
-    sup: dict[str, Any] = dict(SHORT_TIMINGS) if short else {}
-    # the supervisor starts the grasps one after the other by sample time (a service call
-    # would take effect at whichever sample it arrived at: a different bag on every run)
-    sup["grasp_sequence"] = ", ".join(schemes)
-    overrides = {"recorder_node": {"output": str(bag)}, "supervisor_node": sup}
+    goal_options: dict[str, float] = dict(SHORT_TIMINGS) if short else {}
+    overrides: dict[str, dict[str, Any]] = {"recorder_node": {"output": str(bag)}}
     graph = (ComposedNodeGraph if composed else NodeGraph)(
         find_bringup(bringup),
         overrides,
@@ -54,26 +61,51 @@ def run_demo(
     )
     t0 = time.monotonic()
     driver: GraspDriver | None = None
+    results: dict[str, Any] = {}
     try:
-        graph.start()
+        # the driver first: its discovery runs while the graph starts
         driver = GraspDriver(namespace, "grasp_demo_driver")
+        graph.start()
         driver.spin_until(driver.wired, 60.0, "the graph to connect", graph)
-        t_req = time.monotonic()
-        for i, scheme in enumerate(schemes):
+        # each goal starts at a sample time, so a run takes the same samples as the last
+        start = FIRST_START
+        for scheme in schemes:
+            t_req = time.monotonic()
             last = {"phase": ""}
 
-            def done(i: int = i, scheme: str = scheme, last: dict[str, str] = last) -> bool:
+            def echo_phase(scheme: str = scheme, last: dict[str, str] = last) -> None:
                 assert driver is not None
                 s = driver.status
-                if echo and s is not None and s.scheme == scheme and s.phase != last["phase"]:
-                    print(f"    [{s.phase}] {s.event}", flush=True)
-                    last["phase"] = s.phase
-                return driver.finished(i, schemes)
+                if s is None or driver.scheme_of(s) != scheme:
+                    return
+                phase = driver.phase_of(s)
+                if echo and phase != last["phase"]:
+                    print(f"    [{phase}] {s.event}", flush=True)
+                last["phase"] = phase
 
-            driver.spin_until(done, timeout, f"the {scheme} grasp to finish", graph)
+            now = driver.sim_time
+            if math.isfinite(now) and now + 0.05 > start:  # the graph got there first
+                planned, start = start, math.ceil((now + 0.1) / GAP) * GAP
+                print(
+                    f"  {scheme}: start moved from {planned:g} s to {start:g} s (the graph was "
+                    f"at {now:.3f} s): this run's samples differ from a reproducible one",
+                    flush=True,
+                )
+            handle = driver.send_grasp(scheme, graph, 30.0, start_time=start, **goal_options)
+            _, result = driver.wait_result(
+                handle, graph, timeout, f"the {scheme} grasp to finish", echo_phase
+            )
+            results[scheme] = result_dict(result)
             if echo:
-                print(f"  {scheme}: done in {time.monotonic() - t_req:.1f} s wall", flush=True)
-            t_req = time.monotonic()
+                print(
+                    f"  {scheme}: {'success' if result.success else 'FAILED'} "
+                    f"({result.reason}) in {time.monotonic() - t_req:.1f} s wall",
+                    flush=True,
+                )
+            if not result.success:
+                msg = f"the {scheme} grasp did not succeed: {result.reason}"
+                raise DemoError(msg)
+            start = result.end_time + GAP
         # let the last samples reach the recorder before stopping it
         end = time.monotonic() + 0.5
         driver.spin_until(lambda: time.monotonic() > end, 5.0, "the tail", graph)
@@ -93,6 +125,7 @@ def run_demo(
     summary["realtime_factor"] = rtf
     summary["short"] = short
     summary["stop_problems"] = problems
+    summary["action_results"] = results
     (output / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     try:
         plot_runs(bag, output, schemes, namespace, rec)

@@ -57,4 +57,4 @@ class SensorFault(Enum):
     STUCK = "stuck"
     DRIFTING = "drifting"
     OUTLIERS = "outliers"
-    NAN = "nan"
+    NOT_FINITE = "nan"

@@ -24,8 +24,9 @@ import numpy.typing as npt
 
 from piezo_ros.grasp._types import GraspPhase
 
-__all__ = ["GraspMetrics", "grasp_metrics", "phase_segments"]
+__all__ = ["SETTLE_TIME", "GraspMetrics", "grasp_metrics", "phase_segments"]
 
+SETTLE_TIME = 0.1  # [s] left out of the position window after each phase start (docs/grasp.md)
 _POSITION_PHASES = (GraspPhase.CLOSING.value, GraspPhase.OPENING.value)
 
 
@@ -84,7 +85,7 @@ def grasp_metrics(
     grip_force: float,
     command: npt.ArrayLike,
     *,
-    settle_time: float = 0.1,
+    settle_time: float = SETTLE_TIME,
 ) -> GraspMetrics:
     """Table 11.3 figures of one grasp from aligned per-sample arrays (see module docstring).
 

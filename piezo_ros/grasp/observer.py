@@ -429,7 +429,7 @@ class ForceObserver:
         if not p.sensor_present:
             return False, False
         if not math.isfinite(reading):
-            self._raise(k, SensorFault.NAN)
+            self._raise(k, SensorFault.NOT_FINITE)
             self._last_reading = None
             self._stuck_count = 0
             return False, False

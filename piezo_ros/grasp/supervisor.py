@@ -162,6 +162,8 @@ class GraspSupervisor:
         self._changed = False
         self._scheduled: list[tuple[float, str, dict[str, Any]]] = []
         self.request_results: list[tuple[float, str, RequestResult]] = []
+        # id(token) -> (token, result) of applied scheduled requests, until take_outcome
+        self._outcomes: dict[int, tuple[object, RequestResult]] = {}
 
     # -- requests
     # --------------------------------------------------------------------------------------
@@ -174,8 +176,12 @@ class GraspSupervisor:
         scheme: GraspScheme | str | None = None,
         force_target: float | None = None,
         hold_time: float | None = None,
+        approach_speed: float | None = None,
     ) -> RequestResult:
-        """Handle a grasp | release | abort request (piezo_msgs/srv/Grasp semantics)."""
+        """Handle a grasp | release | abort request (piezo_msgs/srv/Grasp semantics).
+
+        ``force_target`` <= 0, ``hold_time`` < 0 and ``approach_speed`` <= 0 (or None) keep the
+        configured values."""
         action = (action or "").strip().lower()
         if action == "grasp":
             if not self.phase.at_rest:
@@ -192,6 +198,8 @@ class GraspSupervisor:
                     changes["grip_force"] = float(force_target)
                 if hold_time is not None and hold_time >= 0:
                     changes["hold_time"] = float(hold_time)
+                if approach_speed is not None and approach_speed > 0:
+                    changes["approach_speed"] = float(approach_speed)
                 active = replace(self.params, **changes)
             except ValueError as exc:
                 return RequestResult(False, f"grasp refused: {exc}")
@@ -220,16 +228,36 @@ class GraspSupervisor:
             return RequestResult(True, "opening (aborted)")
         return RequestResult(False, f"unknown action {action!r}: use grasp, release or abort")
 
-    def schedule(self, action: str, *, at: float, **options: Any) -> None:
+    def schedule(self, action: str, *, at: float, **options: Any) -> object:
         """Apply a request at the first sample with stamp >= ``at`` [s] (inside :meth:`update`).
 
         A request handled when it arrives takes effect at whichever sample the node saw last, a
         different one on every run; a scheduled one is decided by sample time alone.  ``options``
         are those of :meth:`request` (scheme, force_target, hold_time); the outcome is appended
-        to ``request_results`` as (t, action, RequestResult).
+        to ``request_results`` as (t, action, RequestResult).  Returns a token for
+        :meth:`unschedule`.
         """
-        self._scheduled.append((float(at), action, dict(options)))
+        entry = (float(at), action, dict(options))
+        self._scheduled.append(entry)
         self._scheduled.sort(key=lambda item: item[0])
+        return entry
+
+    def take_outcome(self, token: object) -> RequestResult | None:
+        """The result of a scheduled request once :meth:`update` applied it (None before);
+        handed out once."""
+        found = self._outcomes.get(id(token))
+        if found is None or found[0] is not token:
+            return None
+        del self._outcomes[id(token)]
+        return found[1]
+
+    def unschedule(self, token: object) -> bool:
+        """Drop a scheduled request that has not been applied yet (True if it was pending)."""
+        for i, entry in enumerate(self._scheduled):
+            if entry is token:
+                del self._scheduled[i]
+                return True
+        return False
 
     def abort(self, reason: str, *, t: float, position: float) -> None:
         """Abort to OPENING at the abort speed, recording ``reason`` ("abort: ..." event)."""
@@ -277,9 +305,11 @@ class GraspSupervisor:
         sample."""
         self._changed = False
         while self._scheduled and self._scheduled[0][0] <= t:
-            _, action, options = self._scheduled.pop(0)
+            entry = self._scheduled.pop(0)
+            _, action, options = entry
             result = self.request(action, t=t, position=position, **options)
             self.request_results.append((t, action, result))
+            self._outcomes[id(entry)] = (entry, result)
         changed = self._changed
         p = self._active
         self._t_now = t

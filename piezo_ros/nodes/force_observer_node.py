@@ -27,6 +27,8 @@ from sensor_msgs.msg import JointState
 from piezo_msgs.msg import ControllerState, ForceEstimate
 from piezo_ros.errors import ConfigError
 from piezo_ros.grasp import ForceObserver, ForceObserverParams, SensorFault
+from piezo_ros.nodes.diagnostics import ERROR, OK, WARN, DiagnosticsReporter
+from piezo_ros.nodes.grasp_codes import to_code
 from piezo_ros.nodes.guards import finite
 from piezo_ros.nodes.params import ParameterizedNode, ParamSpec
 from piezo_ros.nodes.qos import SAMPLE_QOS
@@ -187,6 +189,7 @@ class ForceObserverNode(ParameterizedNode):
         self.watched_subscription(JointState, "joint_states", self._on_joint_states)
         self._sub_force = self.watched_subscription(WrenchStamped, "force", self._on_force)
         self._sub_cs: Any = None  # controller_state, only for a plant without effort[0]
+        self._diag = DiagnosticsReporter(self, self._report)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.2, self._poll_publishers, clock=wall)
         self.create_timer(0.005, self._flush_pending, clock=wall)
@@ -215,6 +218,7 @@ class ForceObserverNode(ParameterizedNode):
         self.samples = 0
         self.rejected = 0
         self.missing = 0
+        self._last: tuple[int, float, float] | None = None  # (stamp, estimate, model) newest
 
     def _base_params(self, v: Mapping[str, Any]) -> ForceObserverParams:
         desc = plant_from_name(v["plant"])
@@ -381,6 +385,7 @@ class ForceObserverNode(ParameterizedNode):
                     f"model estimate {est.model_force * 1e3:.3f} mN"
                 )
             self._fault = fault
+            self._diag.publish_now()
         if est.contact != self._contact:
             self.get_logger().info(
                 f"contact {'detected' if est.contact else 'released'}: "
@@ -399,8 +404,36 @@ class ForceObserverNode(ParameterizedNode):
         s.sensor_force = float(est.sensor_force) if reading is not None else math.nan
         s.contact = bool(est.contact)
         s.sensor_ok = bool(est.sensor_ok)
-        s.sensor_fault = est.sensor_fault.value
+        s.sensor_fault.id = to_code(est.sensor_fault)
         self._pub_state.publish(s)
+        self._last = (t_ns, float(est.force), float(est.model_force))
+
+    # ---------------------------------------------------------------- diagnostics
+    def _report(self) -> tuple[int, str, dict[str, object]]:
+        """OK with a trusted sensor; WARN on the model alone (no sensor, or readings missing);
+        ERROR for a sensor flagged faulty (its readings are left out)."""
+        fault = self._fault
+        values: dict[str, object] = {
+            "sensor_fault": fault.value or "none",
+            "contact": self._contact,
+            "samples": self.samples,
+            "missing_readings": self.missing,
+            "skipped_samples": self.rejected,
+        }
+        if self._last is not None:
+            t_ns, force, model = self._last
+            values.update(
+                sample_time_s=f"{t_ns * 1e-9:.6f}",
+                estimate_n=f"{force:.6g}",
+                model_n=f"{model:.6g}",
+            )
+        if self._last is None:
+            return WARN, "no joint_states yet", values
+        if fault is SensorFault.ABSENT:
+            return WARN, "no force sensor: model-based estimate only", values
+        if fault is not SensorFault.NONE:
+            return ERROR, f"force sensor {fault.value}: model-based estimate only", values
+        return OK, "sensor and model fused", values
 
 
 def main(args: list[str] | None = None) -> int:

@@ -22,6 +22,7 @@ from sensor_msgs.msg import JointState
 
 from piezo_ros.config import find_config
 from piezo_ros.errors import ConfigError
+from piezo_ros.nodes.diagnostics import OK, WARN, DiagnosticsReporter
 from piezo_ros.nodes.guards import TopicTypeGuard
 from piezo_ros.nodes.params import ParameterizedNode, ParamSpec
 from piezo_ros.nodes.run import run_node
@@ -135,6 +136,7 @@ class ReferenceNode(ParameterizedNode):
         self._msg.name = [v["joint_name"]]
         self._pub = self.watched_publisher(JointState, "reference")
         self._type_guard = TopicTypeGuard(self, {"reference": JointState})
+        self._diag = DiagnosticsReporter(self, self._report)
         if v["time_source"] == "clock":
             # Best effort, as rclpy's own time source: compatible with any /clock publisher;
             # a missed /clock only makes the next batch larger.
@@ -161,6 +163,8 @@ class ReferenceNode(ParameterizedNode):
         self._copy_values(v)
         self._next_k: int | None = None
         self.published = 0
+        self._restarts = 0
+        self._t_now = math.nan  # newest time heard [s]
 
     def _copy_values(self, v: Mapping[str, Any]) -> None:
         """The trajectory and the plain settings, from the parameter values."""
@@ -190,10 +194,12 @@ class ReferenceNode(ParameterizedNode):
 
     def _publish_until(self, t_now: float) -> None:
         """Publish every set-point with stamp <= t_now + lead_time not yet sent."""
+        self._t_now = t_now
         if self._next_k is not None and t_now < (self._next_k * self._T - self._lead) - 1.0:
             # simulated time restarted (plant restarted): start the trajectory again
             self.get_logger().warning(f"clock jumped back to {t_now:.3f} s: trajectory restarted")
             self._next_k = None
+            self._restarts += 1
         if self._next_k is None:
             # A graph heard within its first second starts at k = 0, whichever best-effort
             # /clock message came first (a lock-step run is then the same every time); one
@@ -220,6 +226,26 @@ class ReferenceNode(ParameterizedNode):
             self._pub.publish(msg)
             self.published += 1
         self._next_k = k_last + 1
+
+    def _report(self) -> tuple[int, str, dict[str, object]]:
+        """OK while set-points go out; WARN before the first time is heard, after the
+        trajectory's end, or after a time restart (the plant restarted)."""
+        v = self.values()
+        values: dict[str, object] = {
+            "kind": v["kind"],
+            "signal": v["signal"],
+            "time_s": "none" if math.isnan(self._t_now) else f"{self._t_now:.6f}",
+            "published": self.published,
+            "next_sample": "none" if self._next_k is None else self._next_k,
+            "restarts": self._restarts,
+        }
+        if self._next_k is None:
+            return WARN, f"waiting for time ({v['time_source']})", values
+        if self._duration > 0.0 and self._next_k * self._T > self._duration:
+            return WARN, f"trajectory ended at {self._duration:g} s", values
+        if self._restarts:
+            return WARN, f"time restarted {self._restarts} time(s): trajectory restarted", values
+        return OK, f"{v['kind']} set-points up to sample {self._next_k - 1}", values
 
 
 def main(args: list[str] | None = None) -> int:
