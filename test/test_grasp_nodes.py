@@ -34,12 +34,13 @@ T_NS = 500_000
 class Rig:
     """A context with the node under test and a 'world' node that publishes and records."""
 
-    def __init__(self, node_cls, params: dict) -> None:
+    def __init__(self, node_cls, params: dict, namespace: str = "") -> None:
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx)
         overrides = [Parameter(k, value=v) for k, v in params.items()]
-        self.dut = node_cls(context=self.ctx, parameter_overrides=overrides)
-        self.world = rclpy.create_node("world", context=self.ctx)
+        ns = {"namespace": namespace} if namespace else {}
+        self.dut = node_cls(context=self.ctx, parameter_overrides=overrides, **ns)
+        self.world = rclpy.create_node("world", context=self.ctx, **ns)
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.dut)
         self.ex.add_node(self.world)
@@ -584,3 +585,52 @@ def test_enumerations_on_the_wire_match_the_python_enums() -> None:
     status = GraspStatus(event="e")
     status.phase.id = status.phase.HOLD
     assert Named(status).phase == "hold" and Named(status).event == "e"
+
+
+def test_observer_diagnostics_levels_namespace_and_ros_time(rng) -> None:
+    """/diagnostics of the observer: OK while sensor and model are fused, ERROR once the sensor
+    is flagged stuck; hardware_id = the namespace, name = the node, stamped in ROS time (the
+    simulated time of /clock here, not the wall clock)."""
+    from builtin_interfaces.msg import Time as TimeMsg
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from rosgraph_msgs.msg import Clock
+
+    from piezo_ros.nodes.diagnostics import DIAGNOSTICS_QOS
+    from piezo_ros.nodes.force_observer_node import ForceObserverNode
+
+    params = {"plant": "ch11_gripper_demo", "stuck_samples": 20, "use_sim_time": True}
+    rig = Rig(ForceObserverNode, params, namespace="g7")
+    try:
+        got: list = []
+        rig.world.create_subscription(DiagnosticArray, "/diagnostics", got.append, DIAGNOSTICS_QOS)
+        clock = rig.world.create_publisher(Clock, "/clock", 10)
+        _wait_matched(rig)
+        rig.spin(until=lambda: clock.get_subscription_count() >= 1)
+        for _ in range(5):
+            clock.publish(Clock(clock=TimeMsg(sec=12, nanosec=500_000_000)))
+            rig.spin(0.05)
+
+        def mine(level: int) -> list:
+            return [
+                (arr, st)
+                for arr in got
+                for st in arr.status
+                if st.name == "/g7/force_observer_node" and st.level == level
+            ]
+
+        for _ in range(300):
+            rig.sample(0.0, f=float(rng.normal(0, 0.5e-3)), u=0.0)
+            rig.spin(0.0015)
+        rig.spin(until=lambda: mine(DiagnosticStatus.OK), timeout=5.0)
+        arr, st = mine(DiagnosticStatus.OK)[-1]
+        assert st.hardware_id == "g7" and st.message == "sensor and model fused"
+        assert (arr.header.stamp.sec, arr.header.stamp.nanosec) == (12, 500_000_000)
+        for _ in range(40):  # the sensor freezes
+            rig.sample(0.0, f=7e-3, u=0.0)
+            rig.spin(0.0015)
+        rig.spin(until=lambda: mine(DiagnosticStatus.ERROR), timeout=5.0)
+        _, st = mine(DiagnosticStatus.ERROR)[0]
+        assert st.message == "force sensor stuck: model-based estimate only"
+        assert {kv.key: kv.value for kv in st.values}["sensor_fault"] == "stuck"
+    finally:
+        rig.close()

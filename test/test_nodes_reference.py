@@ -27,11 +27,13 @@ TRI = "{amplitude: 3.0e-6, frequency: 10.0}"
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     """Publish /clock in steps of T; record the set-points and when they arrived."""
+    from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
 
+    from piezo_ros.nodes.diagnostics import DIAGNOSTICS_QOS
     from piezo_ros.nodes.qos import CLOCK_QOS, SAMPLE_QOS
 
     tmp = tmp_path_factory.mktemp("ref")
@@ -52,6 +54,10 @@ def run(tmp_path_factory):
             got.append((t_ns, m.position[0], eff))
 
         sub = h.node.create_subscription(JointState, "reference", on_ref, SAMPLE_QOS)
+        diagnostics: list = []
+        h.node.create_subscription(
+            DiagnosticArray, "/diagnostics", diagnostics.append, DIAGNOSTICS_QOS
+        )
         client = AsyncParameterClient(h.node, f"{NS}/reference_node")
         assert h.spin_until(
             lambda: (
@@ -108,6 +114,11 @@ def run(tmp_path_factory):
             for _ in range(40):
                 tick(k)
                 k += 1
+        # /diagnostics after the last tick: stamped with the simulated time of the last /clock
+        n_diag = len(diagnostics)
+        h.spin_until(lambda: len(diagnostics) > n_diag, 10.0)
+        rec["diagnostics"] = diagnostics[n_diag:]
+        rec["last_clock_ns"] = round((k - 1) * T * 1e9)
         rec["results"]["bad"] = switch(("kind", "ramp"), ("params", "{amplitude: 1.0}"))
         rec["results"]["bad_yaml"] = switch(("params", "{amplitude: "))
         rec["log"] = ref.text()
@@ -167,3 +178,14 @@ def test_invalid_trajectory_rejected_with_reason_and_node_keeps_running(run):
     assert not run["results"]["bad_yaml"].successful
     assert "not valid YAML" in run["results"]["bad_yaml"].reason
     assert run["exit"] == 0
+
+
+def test_diagnostics_namespace_level_and_ros_time(run):
+    from diagnostic_msgs.msg import DiagnosticStatus
+
+    arr = run["diagnostics"][0]
+    (st,) = [s for s in arr.status if s.name == f"{NS}/reference_node"]
+    assert st.hardware_id == NS.strip("/") and st.level == DiagnosticStatus.OK
+    values = {kv.key: kv.value for kv in st.values}
+    assert values["kind"] == "step" and values["signal"] == "force"
+    assert arr.header.stamp.sec * 10**9 + arr.header.stamp.nanosec == run["last_clock_ns"]

@@ -14,6 +14,7 @@ import numpy as np
 
 from piezo_ros.grasp._types import GraspPhase
 from piezo_ros.grasp.metrics import SETTLE_TIME, GraspMetrics, grasp_metrics
+from piezo_ros.timebase import NS_PER_S
 
 __all__ = ["GraspRecord"]
 
@@ -60,7 +61,7 @@ class GraspRecord:
         for k in range(1, n):
             if not math.isfinite(u[k]):
                 u[k] = u[k - 1]
-        t = np.asarray(self._t[:n], dtype=np.int64) * 1e-9
+        t = np.asarray(self._t[:n], dtype=np.int64) / NS_PER_S  # as the bag analysis divides
         return grasp_metrics(
             t,
             self._phase[:n],
