@@ -81,6 +81,14 @@ def test_second_goal_rejected_and_cancel_in_hold_releases_without_a_jump(tmp_pat
             t_cancel = driver.sim_time
             driver.cancel(first, graph, 30.0)
             status, result = driver.wait_result(first, graph, 120.0, "the cancelled grasp")
+            # this node takes one message per spin: let it catch up with the grasp's commands
+            end_ns = round(result.end_time * 1e9)
+            driver.spin_until(
+                lambda: bool(states) and states[-1][0] >= end_ns,
+                60.0,
+                "the commands up to the end of the grasp",
+                graph,
+            )
         except DemoError as exc:
             pytest.fail(f"{exc}; logs in {tmp_path / 'logs'}")
     finally:
@@ -98,15 +106,31 @@ def test_second_goal_rejected_and_cancel_in_hold_releases_without_a_jump(tmp_pat
     assert result.max_command_jump <= result.max_in_phase_step
     # the same from the commands this test saw: no step after the cancel beyond the largest
     # step inside a phase before it (the closing ramp and the hold)
-    t = np.array([s for s, _ in states], dtype=np.int64) * 1e-9
-    u = np.array([c for _, c in states])
-    order = np.argsort(t, kind="stable")
-    t, u = t[order], u[order]
-    du = np.abs(np.diff(u))
+    # one command per stamp, the last one sent (a controller watchdog report repeats a stamp;
+    # the bag analysis and the supervisor's record keep the last as well)
+    last = dict(states)
+    stamps = sorted(last)
+    t = np.array(stamps, dtype=np.int64) / 1e9
+    u = np.array([last[s] for s in stamps])
+    # per-sample steps only: this node's reader may miss messages of a fast graph
+    consecutive = np.diff(np.array(stamps, dtype=np.int64)) == 500_000
+    du = np.where(consecutive, np.abs(np.diff(u)), 0.0)
     start, end = result.start_time, result.end_time
-    before = du[(t[1:] > start) & (t[1:] < t_cancel - 0.05)]
-    after = du[(t[1:] >= t_cancel - 0.05) & (t[1:] <= end)]
-    assert before.size > 100 and after.size > 100, (before.size, after.size)
-    assert after.max() <= before.max(), (after.max(), before.max())
+    before = du[consecutive & (t[1:] > start) & (t[1:] < t_cancel - 0.05)]
+    after = du[consecutive & (t[1:] >= t_cancel - 0.05) & (t[1:] <= end)]
+    assert before.size > 100 and after.size > 100, (
+        before.size,
+        after.size,
+        (start, t_cancel, end),
+        (t[0], t[-1], t.size),
+        result.reason,
+    )
+    i = int(np.argmax(np.where((t[1:] >= t_cancel - 0.05) & (t[1:] <= end), du, 0.0)))
+    assert after.max() <= before.max(), (
+        after.max(),
+        before.max(),
+        [(round(t[j], 4), round(u[j], 4)) for j in range(max(0, i - 4), i + 5)],
+        (start, t_cancel, end),
+    )
     # the result's in-phase step is one of the steps this test saw
     assert result.max_in_phase_step <= max(before.max(), after.max()) * (1 + 1e-9)
