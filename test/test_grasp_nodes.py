@@ -634,3 +634,31 @@ def test_observer_diagnostics_levels_namespace_and_ros_time(rng) -> None:
         assert {kv.key: kv.value for kv in st.values}["sensor_fault"] == "stuck"
     finally:
         rig.close()
+
+
+def test_samples_starting_again_at_zero_end_the_grasp_and_start_a_new_run(action_rig) -> None:
+    """A restarted plant stamps from sample 0 again: the goal under way is aborted with that
+    reason, the supervisor is idle, and the new run's samples are stepped (not ignored as
+    out of order)."""
+    from action_msgs.msg import GoalStatus
+
+    a, rig = action_rig, action_rig.rig
+    rig.sample(0.0, fe=0.0, u=0.0)
+    rig.spin(until=lambda: rig.got["joint_states_sync"])
+    handle = a.send(hold_time=0.0)
+    assert handle.accepted
+    for _ in range(50):  # closing
+        rig.sample(0.0, fe=0.0, u=0.0)
+        rig.spin(0.001)
+    rig.spin(until=lambda: _phase(rig) == "closing")
+    rig.k = 0  # the plant restarted
+    n = len(rig.got["joint_states_sync"])
+    for _ in range(20):
+        rig.sample(0.0, fe=0.0, u=0.0)
+        rig.spin(0.001)
+    res = a.result(handle)
+    assert res.status == GoalStatus.STATUS_ABORTED
+    assert res.result.reason == "the plant restarted (sample time went back)"
+    rig.spin(until=lambda: len(rig.got["joint_states_sync"]) >= n + 20)
+    rig.spin(until=lambda: _phase(rig) == "idle")
+    assert a.send().accepted  # the new run takes goals
