@@ -148,7 +148,9 @@ def stop_escalating(
 class NodeGraph:
     """The node processes of a bringup, each its own process group, output in log files.
 
-    ``overrides``: per executable, parameters that replace the bringup's; ``exclude``:
+    ``overrides``: per executable, parameters that replace the bringup's (``None`` drops the
+    bringup's value, so the node's declared default applies: an empty list cannot be written
+    as a ROS parameter); ``exclude``:
     executables or node names left out; ``namespace``: move the graph (and the recorder's
     topic list) to a private namespace.  ``kill``/``start_node`` let a test inject a crash and
     a restart.
@@ -185,6 +187,7 @@ class NodeGraph:
         """The node's spec with the overrides and the namespace applied."""
         spec = self.specs[name]
         params = {**spec.parameters, **self.overrides.get(spec.executable, {})}
+        params = {k: v for k, v in params.items() if v is not None}
         if self.namespace is not None:
             old = f"/{spec.namespace.strip('/')}/"
             if isinstance(params.get("topics"), list):

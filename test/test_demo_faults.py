@@ -26,10 +26,12 @@ def _events(driver: GraspDriver, log: list) -> None:
 
 def test_controller_and_supervisor_killed_mid_grasp(tmp_path: Path) -> None:
     overrides = {
-        # lost: the plant's samples went 10 past the newest controller_state (0.2 s each)
-        "supervisor_node": {"hold_time": 0.0, "approach_speed": 2e-4, "liveness_timeout": 0.005},
+        # lost: the plant's samples went 40 past the newest controller_state (0.2 s each once
+        # the controller is dead); 40 samples also cover how far the samples' arrival may run
+        # ahead of controller_state's at a restart (10 were seen to abort a restored hold)
+        "supervisor_node": {"hold_time": 0.0, "approach_speed": 2e-4, "liveness_timeout": 0.02},
         # no recorder here: the plant does not wait for its ready
-        "plant_node": {"lockstep_timeout": 0.2, "wait_for_publishers": []},
+        "plant_node": {"lockstep_timeout": 0.2, "wait_for_publishers": None},
     }
     ns = f"gripper_f{os.getpid()}"  # a private namespace as well as a private domain
     graph = NodeGraph(
@@ -62,7 +64,7 @@ def test_controller_and_supervisor_killed_mid_grasp(tmp_path: Path) -> None:
             30.0,
         )
         abort = next(e for _, e, _ in log if e.startswith("abort: controller lost"))
-        assert "no controller_state for 0.0050 s of samples" in abort, log
+        assert "no controller_state for 0.0200 s of samples" in abort, log
         assert driver.phase == "opening", log
         # restarted, the controller follows the opening ramp: the grasp ends ABORTED at home
         graph.start_node("controller_node")
