@@ -568,9 +568,14 @@ CANDIDATES: tuple[Candidate, ...] = (
 
 def make_library(ev: Evidence) -> tuple[Candidate, ...]:
     """The library sized for one diagnosis (hysteresis radii follow the actuator span)."""
-    return tuple(
+    lib = tuple(
         Hysteresis(ev.n_inputs, ev.x_span) if c.name == "hysteresis" else c for c in CANDIDATES
     )
+    if ev.n_inputs > 1:  # hysteresis in feedback form (fitted on periodic records only)
+        from piezo_ros.diagnose.feedback import FeedbackHysteresis
+
+        lib += (FeedbackHysteresis(),)
+    return lib
 
 
 def candidate_by_name(name: str, ev: Evidence | None = None) -> Candidate:

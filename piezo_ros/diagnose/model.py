@@ -8,8 +8,8 @@ one block changed.  ``piezo_ros.diagnose.patch`` converts it to a ``PlantDescrip
 Signal path (command u [V] -> measured position y [m]), the block order of the physics core::
 
     u -> delay -> amplifier gain, limits (saturation) -> dead zone -> hysteresis
-      -> linear dynamics (MISO, ZOH) -> creep -> extra mode (resonance) -> contact
-      -> sensor (gain, drift, offset)
+      -> linear dynamics (MISO, ZOH) [-> output feedback loop] -> creep -> extra mode (resonance)
+      -> contact -> sensor (gain, drift, offset)
 
 Sample k of y depends on u_0..u_{k-1} (strictly proper ZOH model), as in ``Plant.simulate``.
 """
@@ -19,13 +19,16 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy import linalg, signal
 
 from piezo_ros.errors import ModelError
+
+if TYPE_CHECKING:
+    from piezo_ros.diagnose.feedback import OutputFeedback
 
 __all__ = [
     "ChainModel",
@@ -239,7 +242,9 @@ class ChainModel:
     Bouc-Wen loop (2.2); ``creep`` (k [1], tau [s]) adds
     k * lowpass_tau(y); ``mode`` (f [Hz], zeta [1], c [1]) maps y -> y + c (H(q) - 1) y;
     ``contact`` (position [m], ratio [1]) compresses y above position by ratio;
-    ``sensor_gain`` [1], ``drift`` [m/s], ``offset`` [m] act on the measurement.
+    ``sensor_gain`` [1], ``drift`` [m/s], ``offset`` [m] act on the measurement;
+    ``feedback`` (``diagnose.feedback.OutputFeedback``) closes a hysteretic stiffness loop
+    around the linear part's output, y = G x + D/A w(y), before the output-side blocks.
     """
 
     linear: DiscreteLinear
@@ -258,6 +263,7 @@ class ChainModel:
     drift: float = 0.0
     offset: float = 0.0
     stiffness: float = 1.0e6
+    feedback: OutputFeedback | None = None
 
     @property
     def sample_time(self) -> float:
@@ -337,6 +343,8 @@ class ChainModel:
             msg = f"model has {self.n_inputs} inputs, command has {u2.shape[1]} columns"
             raise ModelError(msg)
         y = self.linear.simulate(self.actuator(u2))
+        if self.feedback is not None:
+            y = self.feedback.close(y)
         t = np.arange(u2.shape[0]) * self.sample_time
         return self.output_side(y, t)
 

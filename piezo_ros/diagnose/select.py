@@ -86,6 +86,8 @@ def fit_candidate(
     cached: np.ndarray | None = None
     if cand.stage == "output":
         cached = base.linear.simulate(base.actuator(u))
+        if base.feedback is not None:  # a loop around the linear part (feedback hysteresis)
+            cached = base.feedback.close(cached)
 
     def predict(theta: np.ndarray) -> np.ndarray:
         m = cand.apply(base, theta)
@@ -420,7 +422,10 @@ def select_effects(
         for cand in cands:
             if progress is not None:
                 progress(cand.name)
-            if joint_linear and cand.stage == "input":
+            own_fit = getattr(cand, "fit", None)  # a candidate with its own fitting method
+            if own_fit is not None:
+                out.append(own_fit(model, scorer, ev, settings))
+            elif joint_linear and cand.stage == "input":
                 out.append(fit_hammerstein(cand, model, scorer, ev, settings))
             else:
                 out.append(fit_candidate(cand, model, scorer, ev, settings))

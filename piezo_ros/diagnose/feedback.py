@@ -1,0 +1,460 @@
+"""A hysteretic stiffness in feedback around the linear part: the feedback form of `hysteresis`.
+
+    y = G(q) x + D(q)/A(q) w(y),   w_j(y) = P_rj(y) - y (play operators),  w_m = y |y| / s
+
+A stiffness that depends on the deflection and its history (a piezo stack's softening and its
+hysteresis) acts on the structure from the output side, through the structure's own modes, so
+the loop shares the linear part's poles A(q) and its resonances move with the amplitude (what
+an input-side loop, x -> x - h(x), cannot do).  D(q) is strictly proper (d_0 = 0): sample k of
+y needs w up to k - 1 only, so the time-domain loop has no algebraic loop.
+
+Fitting uses periodic records (multisines repeated over whole periods): the loop is solved in
+periodic steady state by fixed-point iteration, and the numerators D are refined on the output
+simulated with the loop closed by pseudo-linear Gauss-Newton steps (the loop's regressors at
+the simulated output; each step one least-squares solve).  The regressors of a coefficient are
+circular shifts of one filtered feature, so the normal equations are built from FFT cross
+correlations: no regressor matrix, O(m^2 N log N) a step for m features.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from types import MappingProxyType
+
+import numpy as np
+
+from piezo_ros.diagnose.align import Recording
+from piezo_ros.diagnose.candidates import Evidence, _Described, format_quantity
+from piezo_ros.diagnose.ident import periodic_blocks
+from piezo_ros.diagnose.model import ChainModel, play_operators
+from piezo_ros.diagnose.select import CandidateFit, Scorer, SelectionSettings
+from piezo_ros.ident import frequency as fq
+
+__all__ = [
+    "RADII_OF_RMS",
+    "FeedbackFit",
+    "FeedbackHysteresis",
+    "OutputFeedback",
+    "PeriodicData",
+    "fit_feedback",
+    "periodic_data",
+]
+
+RADII_OF_RMS = (0.3, 0.8, 1.5)  # play radii in units of the output's RMS
+
+
+def _bins(n: int) -> np.ndarray:
+    """q^-1 at the rfft bins of a period of n samples."""
+    return np.exp(-2j * np.pi * np.arange(n // 2 + 1) / n)
+
+
+def _poly(coef: np.ndarray, zi: np.ndarray) -> np.ndarray:
+    """sum_k coef[..., k] q^-k at q^-1 = zi: (bins, ...)."""
+    return np.asarray(np.tensordot(zi[:, None] ** np.arange(coef.shape[-1]), coef, (1, -1)))
+
+
+def _n_features(n_radii: int, absq: bool, linear: bool) -> int:
+    return n_radii + int(absq) + int(linear)
+
+
+@dataclass(frozen=True, eq=False)
+class OutputFeedback:
+    """The loop block: poles ``a`` (na + 1,), numerators ``d`` (m, nd + 1) with d[:, 0] = 0,
+    play radii [m], and the y|y| feature's scale [m] (``absq``)."""
+
+    a: np.ndarray
+    d: np.ndarray
+    radii: np.ndarray
+    scale: float = 1.0
+    absq: bool = True
+    centre: float = 0.0  # the y|y| feature is y|y| / scale - centre * y
+    linear: bool = False  # a linear feature w = y as well
+
+    def __post_init__(self) -> None:
+        a = np.asarray(self.a, dtype=float).ravel()
+        d = np.atleast_2d(np.asarray(self.d, dtype=float)).copy()
+        d[:, 0] = 0.0  # strictly proper: no algebraic loop
+        object.__setattr__(self, "a", a / a[0])
+        object.__setattr__(self, "d", d / a[0])
+        object.__setattr__(self, "radii", np.asarray(self.radii, dtype=float).ravel())
+        if d.shape[0] != self.n_features:
+            msg = f"feedback: d has {d.shape[0]} rows for {self.n_features} features"
+            raise ValueError(msg)
+
+    @property
+    def n_features(self) -> int:
+        return _n_features(self.radii.size, self.absq, self.linear)
+
+    def features(self, y: np.ndarray) -> np.ndarray:
+        """Features of a periodic output y (N, R) in steady state: (N, m, R)."""
+        n, n_real = y.shape
+        out = np.empty((n, self.n_features, n_real))
+        if self.radii.size:
+            # every realisation twice in one record: the second copy has forgotten the play
+            # states' start (the output swings more than twice the largest radius)
+            two = np.concatenate([np.concatenate([y[:, r], y[:, r]]) for r in range(n_real)])
+            p = play_operators(two, self.radii).reshape(self.radii.size, n_real, 2 * n)[:, :, n:]
+            out[:, : self.radii.size, :] = p.transpose(2, 0, 1) - y[:, None, :]
+        j = self.radii.size
+        if self.absq:
+            out[:, j, :] = y * np.abs(y) / self.scale - self.centre * y
+            j += 1
+        if self.linear:
+            out[:, j, :] = y
+        return out
+
+    def loop(self, n: int) -> np.ndarray:
+        """D_j/A at the rfft bins of an n-sample period: (bins, m)."""
+        zi = _bins(n)
+        return _poly(self.d, zi) / _poly(self.a, zi)[:, None]
+
+    def close_periodic(
+        self, v: np.ndarray, iters: int = 200, tol: float = 1e-10
+    ) -> np.ndarray | None:
+        """Periodic steady state of y = v + D/A w(y) for the linear part's output v (N, R).
+
+        Fixed-point iteration with a step that halves when the correction grows (a stiff loop)
+        and recovers when it shrinks; None if it does not converge."""
+        n = v.shape[0]
+        lp = self.loop(n)
+        y = v.copy()
+        size = float(np.std(v)) or 1.0
+        relax, last = 1.0, np.inf
+        for _ in range(iters):
+            f = np.fft.rfft(self.features(y), axis=0)
+            step = np.fft.irfft(np.einsum("km,kmr->kr", lp, f), n=n, axis=0) + v - y
+            norm = float(np.sqrt(np.mean(step**2)))
+            if not np.isfinite(norm) or norm > 1e3 * size:
+                return None
+            if norm < tol * size:
+                return y + step
+            relax = max(relax * 0.5, 0.05) if norm > last else min(relax * 1.5, 1.0)
+            last = norm
+            y = y + relax * step
+        return y if last < 1e-4 * size else None
+
+    def close(self, v: np.ndarray) -> np.ndarray:
+        """The loop in the time domain, sample by sample, from rest at v[0] (play states at
+        v[0], the filter state zero): y (N,) for the linear part's output v (N,)."""
+        v = np.asarray(v, dtype=float)
+        na, nd = self.a.size - 1, self.d.shape[1] - 1
+        order = max(na, nd)
+        a = np.zeros(order + 1)
+        a[: na + 1] = self.a
+        d = np.zeros((self.n_features, order + 1))
+        d[:, : nd + 1] = self.d
+        # transposed direct form II of sum_j D_j/A w_j; z_k = s[0] since d_0 = 0
+        s = np.zeros(order)
+        a_tail, d_tail = a[1:], d[:, 1:].T  # (order,), (order, m)
+        radii = [float(r) for r in self.radii]
+        play = [float(v[0])] * len(radii)
+        inv_scale = 1.0 / self.scale
+        y = np.empty_like(v)
+        w = np.zeros(self.n_features)
+        for k in range(v.size):
+            z = s[0]
+            yk = v[k] + z
+            y[k] = yk
+            for j, r in enumerate(radii):
+                pj = play[j]
+                pj = yk - r if pj < yk - r else (yk + r if pj > yk + r else pj)
+                play[j] = pj
+                w[j] = pj - yk
+            j = len(radii)
+            if self.absq:
+                w[j] = yk * abs(yk) * inv_scale - self.centre * yk
+                j += 1
+            if self.linear:
+                w[j] = yk
+            s[:-1] = s[1:]
+            s[-1] = 0.0
+            s += d_tail @ w - a_tail * z
+        return y
+
+
+@dataclass(frozen=True)
+class PeriodicData:
+    """Steady-state periods: the linear part's output v (N, R) and the measurement y (N, R)."""
+
+    v: np.ndarray
+    y: np.ndarray
+    weight: float = 1.0
+
+
+@dataclass(frozen=True, eq=False)
+class FeedbackFit:
+    """The fitted loop and the cost (weighted sum of squares) after each closed-loop step."""
+
+    block: OutputFeedback
+    costs: tuple[float, ...] = field(default=())
+    equation_error: OutputFeedback | None = None
+
+
+def _filtered(block: OutputFeedback, y: np.ndarray) -> np.ndarray:
+    """rfft of w(y) / A: (bins, m, R)."""
+    f = np.fft.rfft(block.features(y), axis=0)
+    return f / _poly(block.a, _bins(y.shape[0]))[:, None, None]
+
+
+def _normal_equations(
+    zf: np.ndarray, ef: np.ndarray, n: int, nd: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Gram matrix and right side of the regressors q^-k z_j (k = 1..nd) from their spectra.
+
+    zf (bins, m, R): spectra of z_j; ef (bins, R): of the target.  Column (j, k) is z_j
+    shifted by k samples (periodic), so every inner product is a circular correlation:
+    <q^-k z_j, q^-k' z_l> = c_jl[k - k'],  <q^-k z_j, e> = c_je[k],  c = irfft(conj(F) G)."""
+    m = zf.shape[1]
+    cross = np.fft.irfft(np.einsum("kjr,klr->kjl", np.conj(zf), zf), n=n, axis=0)  # (n, m, m)
+    rhs_c = np.fft.irfft(np.einsum("kjr,kr->kj", np.conj(zf), ef), n=n, axis=0)  # (n, m)
+    k = np.arange(1, nd + 1)
+    # <q^-k z_j, q^-k' z_l> = sum_s z_j[s] z_l[s + k - k'] = cross[(k - k') % n, j, l]
+    g = cross[(k[:, None] - k[None, :]) % n]  # (nd, nd, m, m) indexed [k, k', j, l]
+    gram = g.transpose(2, 0, 3, 1).reshape(m * nd, m * nd)
+    rhs = rhs_c[k].T.reshape(m * nd)  # [j, k]
+    return gram, rhs
+
+
+def _solve(gram: np.ndarray, rhs: np.ndarray, ridge: float) -> np.ndarray:
+    scale = np.sqrt(np.maximum(np.diag(gram), 1e-300))
+    gs = gram / scale[:, None] / scale[None, :]
+    reg = ridge * np.trace(gs) / gs.shape[0]
+    return np.linalg.solve(gs + reg * np.eye(gs.shape[0]), rhs / scale) / scale
+
+
+def _ls_step(
+    block: OutputFeedback, data: Sequence[PeriodicData], ys: Sequence[np.ndarray], ridge: float
+) -> OutputFeedback:
+    """Numerators that best explain y - v with the features of the given outputs ys."""
+    nd = block.d.shape[1] - 1
+    m = block.n_features
+    gram = np.zeros((m * nd, m * nd))
+    rhs = np.zeros(m * nd)
+    for dat, y_in in zip(data, ys, strict=True):
+        zf = _filtered(block, y_in)
+        ef = np.fft.rfft(dat.y - dat.v, axis=0)
+        g, r = _normal_equations(zf, ef, y_in.shape[0], nd)
+        gram += dat.weight**2 * g
+        rhs += dat.weight**2 * r
+    theta = _solve(gram, rhs, ridge)
+    d = np.zeros((m, nd + 1))
+    d[:, 1:] = theta.reshape(m, nd)
+    return replace(block, d=d)
+
+
+def _cost(block: OutputFeedback, data: Sequence[PeriodicData]) -> tuple[float, list[np.ndarray]]:
+    total, ys = 0.0, []
+    for dat in data:
+        y = block.close_periodic(dat.v)
+        if y is None:
+            return np.inf, []
+        ys.append(y)
+        total += dat.weight**2 * float(np.sum((dat.y - y) ** 2))
+    return total, ys
+
+
+def fit_feedback(
+    a: np.ndarray,
+    data: Sequence[PeriodicData],
+    radii: Sequence[float] | np.ndarray,
+    nd: int,
+    scale: float,
+    absq: bool = True,
+    steps: int = 12,
+    ridge: float = 1e-9,
+    centre: float = 0.0,
+    linear: bool = False,
+) -> FeedbackFit:
+    """Equation-error start (measured y in the loop), then closed-loop refinement.
+
+    Each step: the loop's regressors at the closed-loop output, one least-squares solve, and
+    a step length halved until the closed-loop cost falls (Gauss-Newton with the pseudo-linear
+    sensitivity, which leaves out the loop's own feedback of the change)."""
+    m = _n_features(len(radii), absq, linear)
+    block = OutputFeedback(
+        np.asarray(a, float), np.zeros((m, nd + 1)), np.asarray(radii), scale, absq, centre, linear
+    )
+    start = _ls_step(block, data, [dat.y for dat in data], ridge)
+    cost, ys = _cost(start, data)
+    zero_cost = sum(dat.weight**2 * float(np.sum((dat.y - dat.v) ** 2)) for dat in data)
+    block, costs = start, [cost]
+    if not np.isfinite(cost):  # the equation-error loop is unstable closed: start from no loop
+        block, cost = replace(start, d=np.zeros_like(start.d)), zero_cost
+        ys = [dat.v for dat in data]
+        costs = [cost]
+    for _ in range(steps):
+        target = _ls_step(block, data, ys, ridge)
+        mu, better = 1.0, False
+        while mu > 1e-3:
+            trial = replace(block, d=block.d + mu * (target.d - block.d))
+            c, y_new = _cost(trial, data)
+            if c < cost:
+                block, cost, ys, better = trial, c, y_new, True
+                break
+            mu *= 0.5
+        costs.append(cost)
+        if not better or costs[-2] - cost < 1e-4 * costs[-2]:
+            break
+    return FeedbackFit(block, tuple(costs), start)
+
+
+def periodic_data(
+    model: ChainModel, rec: Recording, mask: np.ndarray | None = None
+) -> PeriodicData | None:
+    """Steady-state period means of a periodic record (within ``mask``) and the model's linear
+    part's periodic response to them; None when the command does not repeat there."""
+    sub = rec if mask is None else dataclasses.replace(rec, valid=rec.valid & mask)
+    layout = periodic_blocks(sub)
+    if layout is None:
+        return None
+    u, y = layout.arrays(sub)  # (N, n_in, R, P), (N, R, P)
+    n = layout.period
+    x = np.empty(u.shape[:3])
+    for r in range(u.shape[2]):
+        two = np.concatenate([u[:, :, r, 0], u[:, :, r, 0]])
+        x[:, :, r] = model.actuator(two)[n:]  # the actuator's memory (a loop) in steady state
+    lin = model.linear
+    v = fq.periodic_predict(lin.b, lin.a, x)
+    ym = y.mean(axis=2)
+    return PeriodicData(v, ym, 1.0 / (float(np.std(ym)) or 1.0))
+
+
+class FeedbackHysteresis(_Described):
+    """`hysteresis` in feedback form: a hysteretic, softening stiffness acting on the output.
+
+    y = G x + D(q)/A(q) w(y), w = (P_r(y) - y for the play radii, y|y| / s); the radii and the
+    scale s follow the output's RMS, D (degree of A, d_0 = 0) is fitted on the periodic
+    periods of the training span (``fit_feedback``), the held-out span is scored by the
+    time-domain chain.  Offered for periodic records with several inputs (the case where the
+    input-side loop cannot move the structure's resonances); other records get no fit.
+    ``theta`` = (loop scale, index of the fitted loop): the scale lets a pair be refitted
+    jointly, the index names the loop this candidate fitted.
+    """
+
+    name = "hysteresis"
+    param_names: tuple[str, ...] = ("loop_scale", "loop_index")
+    units: tuple[str, ...] = ("1", "1")
+    stage = "linear"
+    derived_units: Mapping[str, str] = MappingProxyType(
+        {
+            "feature_scale": "Y",
+            "static_softening": "1",
+            "resonance_shift": "Hz",
+            "resonance": "Hz",
+        }
+    )
+
+    def __init__(self, radii_of_rms: Sequence[float] = RADII_OF_RMS, absq: bool = True) -> None:
+        self.radii_of_rms = tuple(float(r) for r in radii_of_rms)
+        self.absq = absq
+        self._loops: list[OutputFeedback] = []
+        self.derived_units = MappingProxyType(
+            {
+                **dict(type(self).derived_units),
+                **{f"radius_{j}": "Y" for j in range(len(self.radii_of_rms))},
+            }
+        )
+
+    def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
+        return np.array([0.0, -0.5]), np.array([2.0, 1e9])
+
+    def initial_guess(self, ev: Evidence) -> np.ndarray:
+        return np.array([[1.0, max(len(self._loops) - 1, 0)]])
+
+    def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
+        if not self._loops:
+            return model
+        loop = self._loops[min(max(round(float(theta[1])), 0), len(self._loops) - 1)]
+        return model.replace(feedback=replace(loop, d=loop.d * float(theta[0])))
+
+    def fit(
+        self, base: ChainModel, scorer: Scorer, ev: Evidence, settings: SelectionSettings
+    ) -> CandidateFit:
+        """The loop's numerators from the training span's periods (own fit: ``fit_feedback``)."""
+        data = None
+        if base.n_inputs > 1 and base.feedback is None:
+            data = periodic_data(base, scorer.rec, scorer.fit_mask)
+        if data is None:
+            model = base  # not offered: no gain, never accepted
+            theta = np.array([0.0, -0.5])
+        else:
+            rms = 1.0 / data.weight
+            found = fit_feedback(
+                base.linear.a,
+                [data],
+                rms * np.asarray(self.radii_of_rms),
+                base.linear.a.size - 1,
+                rms,
+                absq=self.absq,
+            )
+            self._loops.append(found.block)
+            theta = np.array([1.0, len(self._loops) - 1.0])
+            model = self.apply(base, theta)
+        e = scorer.error(model)
+        fit_mse, hold_mse = scorer.mse(e)
+        return CandidateFit(self, theta, np.full(2, np.nan), model, fit_mse, hold_mse, e)
+
+    def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
+        out = {"loop_scale": float(theta[0]), "loop_index": float(round(float(theta[1])))}
+        loop = model.feedback
+        if loop is None:
+            return out
+        out["feature_scale"] = float(loop.scale)
+        out.update({f"radius_{j}": float(r) for j, r in enumerate(loop.radii)})
+        # the loop's small-signal effect at the output RMS: the play operators' slopes are 0
+        # (inside the play) to -1; y|y| / s has slope 2 |y| / s ~ 1.6 at the RMS (Gaussian)
+        a_dc = float(np.sum(loop.a))
+        if loop.absq and a_dc != 0.0:
+            out["static_softening"] = float(1.6 * np.sum(loop.d[loop.radii.size]) / a_dc)
+        shift = _resonance_shift(model, loop)
+        if shift is not None:
+            out["resonance"], out["resonance_shift"] = shift
+        return out
+
+    def explain(self, p: dict[str, float], ev: Evidence) -> str:
+        radii = ", ".join(
+            format_quantity(v, ev.unit) for k, v in p.items() if k.startswith("radius_")
+        )
+        txt = (
+            "the error grows with the amplitude at the structure's resonances, not only in "
+            "the static gain: a hysteretic, softening stiffness in feedback around the linear "
+            f"part (play radii {radii or 'none'}"
+        )
+        if "static_softening" in p:
+            txt += f", static gain change {100 * p['static_softening']:+.2f} % at the RMS"
+        if "resonance_shift" in p:
+            txt += (
+                f", the dominant resonance {p['resonance']:.0f} Hz moves by "
+                f"{p['resonance_shift']:+.1f} Hz"
+            )
+        return txt + ")"
+
+
+def _resonance_shift(model: ChainModel, loop: OutputFeedback) -> tuple[float, float] | None:
+    """The dominant mode of the linear part and its shift with the loop linearised at the RMS
+    (plays as their mean slope -1/2, y|y| / s as 1.6): (frequency [Hz], shift [Hz])."""
+    T = model.sample_time
+    slopes = np.concatenate([np.full(loop.radii.size, -0.5), [1.6] if loop.absq else []])
+    if loop.linear:
+        slopes = np.append(slopes, 1.0)
+    num = slopes @ loop.d
+    width = max(num.size, loop.a.size)
+    closed = np.pad(loop.a, (0, width - loop.a.size)) - np.pad(num, (0, width - num.size))
+    lin = model.linear
+    poles_open = np.roots(lin.a)
+    poles_closed = np.roots(closed)
+    if poles_open.size == 0 or poles_closed.size == 0:
+        return None
+    # the dominant mode: the largest peak of the summed input responses
+    zi = _bins(4096)
+    gain = np.sum(np.abs(_poly(lin.b, zi) / _poly(lin.a, zi)[:, None]), axis=1)
+    f_peak = float(np.argmax(gain[1:]) + 1) / (4096 * T)
+
+    def nearest(poles: np.ndarray) -> float:
+        f = np.abs(np.angle(poles)) / (2 * np.pi * T)
+        return float(f[np.argmin(np.abs(f - f_peak) + 1e9 * (np.imag(poles) <= 0))])
+
+    f0 = nearest(poles_open)
+    return f0, nearest(poles_closed) - f0

@@ -1,0 +1,184 @@
+"""Feedback-form hysteresis: a play stiffness in feedback recovered from data made by a plain
+state-space loop, sample by sample (code independent of ``diagnose.feedback``)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from piezo_ros.diagnose.align import Recording
+from piezo_ros.diagnose.feedback import (
+    FeedbackHysteresis,
+    OutputFeedback,
+    _filtered,
+    _normal_equations,
+    fit_feedback,
+)
+from piezo_ros.diagnose.model import ChainModel, DiscreteLinear
+from piezo_ros.ident import frequency as fq
+
+T = 1.0 / 5000.0
+N = 1024  # samples a period
+GAINS = np.array([1.0, -0.6, 0.4])  # input directions [um/V at DC, scaled below]
+FORCE_DIR = np.array([0.5, 0.3, -0.2])  # how the spring's force enters (as the inputs do)
+RADIUS = 0.4e-6  # true play radius [m]
+K_PLAY = 0.12  # true play stiffness (share of the structure's stiffness)
+K_SOFT = -0.03  # true y|y| / S coefficient (softening)
+S = 1.0e-6  # y|y| scale [m]
+COMPLIANCE = 1.0e-6  # [m/V]: the spring's force in actuator volts is its deflection / this
+
+
+def _structure() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Two modes (300 and 900 Hz), three inputs, ZOH: state-space (A, B, C)."""
+    blocks = []
+    for f, z in ((300.0, 0.03), (900.0, 0.02)):
+        w = 2 * np.pi * f
+        blocks.append(np.array([[0.0, 1.0], [-w * w, -2 * z * w]]))
+    a = np.zeros((4, 4))
+    a[:2, :2], a[2:, 2:] = blocks
+    w1, w2 = 2 * np.pi * 300.0, 2 * np.pi * 900.0
+    b = np.zeros((4, 3))
+    b[1] = GAINS * w1 * w1 * 1e-6
+    b[3] = np.array([0.3, 0.5, -0.4]) * w2 * w2 * 1e-6
+    c = np.array([[1.0, 0.0, 1.0, 0.0]])
+    ad, bd, cd, _, _ = signal.cont2discrete((a, b, c, np.zeros((1, 3))), T, method="zoh")
+    return ad, bd, cd.ravel()
+
+
+def _loop_plant(u: np.ndarray) -> np.ndarray:
+    """The reference: x+ = A x + B (u + F f), y = C x,
+    f = -(K_PLAY (P_r(y) - y) + K_SOFT y|y| / S) / COMPLIANCE,
+    from rest, one sample at a time (the spring acts through the structure as the inputs do)."""
+    ad, bd, cd = _structure()
+    x = np.zeros(ad.shape[0])
+    play = 0.0
+    y = np.empty(u.shape[0])
+    for k in range(u.shape[0]):
+        yk = float(cd @ x)
+        y[k] = yk
+        play = min(max(play, yk - RADIUS), yk + RADIUS)
+        force = -(K_PLAY * (play - yk) + K_SOFT * yk * abs(yk) / S) / COMPLIANCE
+        x = ad @ x + bd @ (u[k] + FORCE_DIR * force)
+    return y
+
+
+def _linear() -> DiscreteLinear:
+    ad, bd, cd = _structure()
+    nums, den = [], None
+    for j in range(3):
+        num, den = signal.ss2tf(ad, bd, cd[None, :], np.zeros((1, 3)), input=j)
+        nums.append(np.real(num[0]))
+    assert den is not None
+    return DiscreteLinear(np.array(nums), np.real(den), T)
+
+
+def _multisine(rng: np.random.Generator, n_real: int) -> np.ndarray:
+    """Random-phase multisines up to 1.5 kHz, (N, 3, R) [V]."""
+    k = np.arange(1, int(1500 * N * T))
+    spec = np.zeros((N // 2 + 1, 3, n_real), dtype=complex)
+    spec[k] = np.exp(2j * np.pi * rng.random((k.size, 3, n_real)))
+    u = np.fft.irfft(spec, n=N, axis=0)
+    return 0.5 * u / np.std(u)
+
+
+def _record(rng: np.random.Generator, n_real: int, periods: int = 4) -> Recording:
+    """Each realisation from rest over ``periods`` periods; only the last two are valid."""
+    us, ys, ok = [], [], []
+    for uu in np.moveaxis(_multisine(rng, n_real), 2, 0):
+        u = np.tile(uu, (periods, 1))
+        us.append(u)
+        ys.append(_loop_plant(u) + rng.normal(0.0, 1e-9, u.shape[0]))
+        ok.append(np.arange(u.shape[0]) >= (periods - 2) * N)
+    uu = np.concatenate(us)
+    return Recording(
+        np.arange(uu.shape[0]) * T, uu, np.concatenate(ys), np.concatenate(ok), T, name="loop"
+    )
+
+
+def _true_d(lin: DiscreteLinear) -> np.ndarray:
+    """The loop numerators the reference implies: D_play = -K_PLAY sum_j F_j B_j, D_soft alike."""
+    num = FORCE_DIR @ lin.b
+    return np.vstack([-K_PLAY * num, -K_SOFT * num]) / COMPLIANCE
+
+
+def test_normal_equations_equal_the_explicit_regressor_matrix() -> None:
+    rng = np.random.default_rng(3)
+    blk = OutputFeedback(np.array([1.0, -1.5, 0.7]), np.zeros((3, 5)), np.array([0.3, 0.8]), 1.0)
+    y, e = rng.normal(size=(64, 2)), rng.normal(size=(64, 2))
+    zf = _filtered(blk, y)
+    gram, rhs = _normal_equations(zf, np.fft.rfft(e, axis=0), 64, 4)
+    z = np.fft.irfft(zf, n=64, axis=0)
+    phi = np.stack([np.roll(z[:, j, :], k, axis=0).ravel() for j in range(3) for k in range(1, 5)])
+    np.testing.assert_allclose(gram, phi @ phi.T, atol=1e-12 * np.abs(gram).max())
+    np.testing.assert_allclose(rhs, phi @ e.ravel(), atol=1e-12 * np.abs(rhs).max())
+
+
+def test_time_domain_loop_reaches_the_periodic_steady_state() -> None:
+    lin = _linear()
+    rng = np.random.default_rng(5)
+    u = _multisine(rng, 1)
+    blk = OutputFeedback(lin.a, _true_d(lin), np.array([RADIUS]), S)
+    v = fq.periodic_predict(lin.b, lin.a, u)
+    y_per = blk.close_periodic(v)
+    assert y_per is not None
+    y_time = blk.close(np.tile(v[:, 0], 4))
+    np.testing.assert_allclose(y_time[-N:], y_per[:, 0], atol=1e-9 * np.abs(y_per).max())
+    # and the reference loop in state space gives the same steady state
+    y_ref = _loop_plant(np.tile(u[:, :, 0], (4, 1)))
+    np.testing.assert_allclose(y_ref[-N:], y_per[:, 0], atol=1e-6 * np.abs(y_per).max())
+
+
+def test_play_stiffness_in_feedback_is_recovered() -> None:
+    lin = _linear()
+    rec = _record(np.random.default_rng(11), 3)
+    from piezo_ros.diagnose.feedback import periodic_data
+
+    data = periodic_data(ChainModel(lin), rec)
+    assert data is not None and data.v.shape == (N, 3)
+    nd = lin.a.size - 1
+    # the true radius and a wrong one: the wrong one's numerator must come out ~0
+    found = fit_feedback(lin.a, [data], [RADIUS, 3 * RADIUS], nd, S)
+    d_true = _true_d(lin)
+    d = found.block.d
+    assert np.linalg.norm(d[0] - d_true[0]) < 0.02 * np.linalg.norm(d_true[0])
+    assert np.linalg.norm(d[2] - d_true[1]) < 0.05 * np.linalg.norm(d_true[1])
+    assert np.linalg.norm(d[1]) < 0.02 * np.linalg.norm(d_true[0])
+    y = found.block.close_periodic(data.v)
+    assert y is not None
+    assert np.sqrt(np.mean((y - data.y) ** 2)) < 2e-9  # the noise of the period means
+
+
+def test_candidate_names_the_loop_and_patches_it_in_the_time_domain() -> None:
+    from piezo_ros.diagnose import diagnose
+    from piezo_ros.diagnose.candidates import GainMismatch, Resonance
+
+    lin = _linear()
+    rng = np.random.default_rng(21)
+    real = _record(rng, 4)
+    y_sim = ChainModel(lin).simulate(real.u) + rng.normal(0.0, 1e-9, real.n)
+    sim = Recording(real.t, real.u, y_sim, real.valid, T, name="sim")
+    lib = (FeedbackHysteresis(radii_of_rms=(0.2, 0.5, 1.0)), GainMismatch(), Resonance())
+    res = diagnose(sim, real, model=ChainModel(lin), library=lib)
+    assert res.names[0] == "hysteresis"
+    eff = res.effects[0]
+    assert eff.fit.holdout_rmse_after < 0.1 * eff.fit.holdout_rmse_before
+    assert res.patched.feedback is not None
+    assert "play radii" in eff.evidence and eff.units["radius_0"] == "m"
+    # the patch is the time-domain chain: it reproduces the reference loop on new inputs
+    u_new = np.tile(_multisine(np.random.default_rng(99), 1)[:, :, 0], (3, 1))
+    y_ref = _loop_plant(u_new)[-N:]
+    y_pat = res.patched.simulate(u_new)[-N:]
+    err = np.sqrt(np.mean((y_pat - y_ref) ** 2)) / np.std(y_ref)
+    err_nominal = np.sqrt(np.mean((lin.simulate(u_new)[-N:] - y_ref) ** 2)) / np.std(y_ref)
+    assert err < 0.2 * err_nominal
+
+
+@pytest.mark.parametrize("n_inputs", [1])
+def test_not_offered_for_single_input_records(n_inputs: int) -> None:
+    from piezo_ros.diagnose.candidates import Evidence, make_library
+
+    ev = Evidence(T, 1.0, -1.0, 1.0, -1e-6, 1e-6, n_inputs)
+    assert not any(isinstance(c, FeedbackHysteresis) for c in make_library(ev))
+    ev3 = Evidence(T, 1.0, -1.0, 1.0, -1e-6, 1e-6, 3)
+    assert sum(isinstance(c, FeedbackHysteresis) for c in make_library(ev3)) == 1
