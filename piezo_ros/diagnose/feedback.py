@@ -28,7 +28,7 @@ import numpy as np
 from piezo_ros.diagnose.align import Recording
 from piezo_ros.diagnose.candidates import Evidence, _Described, format_quantity
 from piezo_ros.diagnose.ident import periodic_blocks
-from piezo_ros.diagnose.model import ChainModel, play_operators
+from piezo_ros.diagnose.model import ChainModel, _lfilter_steady, play_operators
 from piezo_ros.diagnose.select import CandidateFit, Scorer, SelectionSettings
 from piezo_ros.ident import frequency as fq
 
@@ -55,37 +55,43 @@ def _poly(coef: np.ndarray, zi: np.ndarray) -> np.ndarray:
     return np.asarray(np.tensordot(zi[:, None] ** np.arange(coef.shape[-1]), coef, (1, -1)))
 
 
-def _n_features(n_radii: int, absq: bool, linear: bool) -> int:
-    return n_radii + int(absq) + int(linear)
+def _strictly_proper(c: np.ndarray, a0: float) -> np.ndarray:
+    c = np.atleast_2d(np.asarray(c, dtype=float)).copy()
+    c[:, 0] = 0.0  # d_0 = 0: no algebraic loop (e_0 = 0 like the linear part's b_0)
+    return c / a0
 
 
 @dataclass(frozen=True, eq=False)
 class OutputFeedback:
-    """The loop block: poles ``a`` (na + 1,), numerators ``d`` (m, nd + 1) with d[:, 0] = 0,
-    play radii [m], and the y|y| feature's scale [m] (``absq``)."""
+    """The loop block: poles ``a`` (na + 1,), numerators ``d`` (m, nd + 1) of the output
+    features (play radii [m], then y|y| / ``scale`` [m] if ``absq``), and ``e`` (n_in, nd + 1)
+    of the input features x_i |x_i| / ``input_scale``_i [V] (None: none); d[:, 0] = e[:, 0] = 0.
+    """
 
     a: np.ndarray
     d: np.ndarray
     radii: np.ndarray
     scale: float = 1.0
     absq: bool = True
-    centre: float = 0.0  # the y|y| feature is y|y| / scale - centre * y
-    linear: bool = False  # a linear feature w = y as well
+    e: np.ndarray | None = None
+    input_scale: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         a = np.asarray(self.a, dtype=float).ravel()
-        d = np.atleast_2d(np.asarray(self.d, dtype=float)).copy()
-        d[:, 0] = 0.0  # strictly proper: no algebraic loop
         object.__setattr__(self, "a", a / a[0])
-        object.__setattr__(self, "d", d / a[0])
+        object.__setattr__(self, "d", _strictly_proper(self.d, a[0]))
         object.__setattr__(self, "radii", np.asarray(self.radii, dtype=float).ravel())
-        if d.shape[0] != self.n_features:
-            msg = f"feedback: d has {d.shape[0]} rows for {self.n_features} features"
+        if self.d.shape[0] != self.n_features:
+            msg = f"feedback: d has {self.d.shape[0]} rows for {self.n_features} features"
             raise ValueError(msg)
+        if self.e is not None:
+            object.__setattr__(self, "e", _strictly_proper(self.e, a[0]))
+            scale = np.ones(self.e.shape[0]) if self.input_scale is None else self.input_scale
+            object.__setattr__(self, "input_scale", np.asarray(scale, dtype=float).ravel())
 
     @property
     def n_features(self) -> int:
-        return _n_features(self.radii.size, self.absq, self.linear)
+        return int(self.radii.size + int(self.absq))
 
     def features(self, y: np.ndarray) -> np.ndarray:
         """Features of a periodic output y (N, R) in steady state: (N, m, R)."""
@@ -97,13 +103,20 @@ class OutputFeedback:
             two = np.concatenate([np.concatenate([y[:, r], y[:, r]]) for r in range(n_real)])
             p = play_operators(two, self.radii).reshape(self.radii.size, n_real, 2 * n)[:, :, n:]
             out[:, : self.radii.size, :] = p.transpose(2, 0, 1) - y[:, None, :]
-        j = self.radii.size
         if self.absq:
-            out[:, j, :] = y * np.abs(y) / self.scale - self.centre * y
-            j += 1
-        if self.linear:
-            out[:, j, :] = y
+            out[:, -1, :] = y * np.abs(y) / self.scale
         return out
+
+    def input_features(self, x: np.ndarray) -> np.ndarray:
+        """x_i |x_i| / input_scale_i for x (N, n_in, ...) (memoryless: any layout)."""
+        assert self.input_scale is not None
+        shape = (1, -1) + (1,) * (x.ndim - 2)
+        return x * np.abs(x) / self.input_scale.reshape(shape)
+
+    def _input_part_periodic(self, v: np.ndarray, x: np.ndarray | None) -> np.ndarray:
+        if self.e is None or x is None:
+            return v
+        return v + fq.periodic_predict(self.e, self.a, self.input_features(x))
 
     def loop(self, n: int) -> np.ndarray:
         """D_j/A at the rfft bins of an n-sample period: (bins, m)."""
@@ -111,12 +124,14 @@ class OutputFeedback:
         return _poly(self.d, zi) / _poly(self.a, zi)[:, None]
 
     def close_periodic(
-        self, v: np.ndarray, iters: int = 200, tol: float = 1e-10
+        self, v: np.ndarray, x: np.ndarray | None = None, iters: int = 200, tol: float = 1e-10
     ) -> np.ndarray | None:
-        """Periodic steady state of y = v + D/A w(y) for the linear part's output v (N, R).
+        """Periodic steady state of y = v + E/A q(x) + D/A w(y) for the linear part's output
+        v (N, R) and its input x (N, n_in, R).
 
         Fixed-point iteration with a step that halves when the correction grows (a stiff loop)
         and recovers when it shrinks; None if it does not converge."""
+        v = self._input_part_periodic(v, x)
         n = v.shape[0]
         lp = self.loop(n)
         y = v.copy()
@@ -135,10 +150,17 @@ class OutputFeedback:
             y = y + relax * step
         return y if last < 1e-4 * size else None
 
-    def close(self, v: np.ndarray) -> np.ndarray:
+    def close(self, v: np.ndarray, x: np.ndarray | None = None) -> np.ndarray:
         """The loop in the time domain, sample by sample, from rest at v[0] (play states at
-        v[0], the filter state zero): y (N,) for the linear part's output v (N,)."""
+        v[0], the loop filter's state zero; the input part started steady at x[0]): y (N,)
+        for the linear part's output v (N,) and its input x (N, n_in).
+
+        Why not whole-record passes (y <- v + D/A w(y) with play scans and lfilter): on the
+        mirror data they contract by ~0.3 a pass and need ~20 passes, slower than this loop."""
         v = np.asarray(v, dtype=float)
+        if self.e is not None and x is not None:
+            q = self.input_features(np.asarray(x, dtype=float).reshape(v.size, -1))
+            v = v + sum(_lfilter_steady(self.e[i], self.a, q[:, i]) for i in range(q.shape[1]))
         na, nd = self.a.size - 1, self.d.shape[1] - 1
         order = max(na, nd)
         a = np.zeros(order + 1)
@@ -162,12 +184,8 @@ class OutputFeedback:
                 pj = yk - r if pj < yk - r else (yk + r if pj > yk + r else pj)
                 play[j] = pj
                 w[j] = pj - yk
-            j = len(radii)
             if self.absq:
-                w[j] = yk * abs(yk) * inv_scale - self.centre * yk
-                j += 1
-            if self.linear:
-                w[j] = yk
+                w[-1] = yk * abs(yk) * inv_scale
             s[:-1] = s[1:]
             s[-1] = 0.0
             s += d_tail @ w - a_tail * z
@@ -176,11 +194,13 @@ class OutputFeedback:
 
 @dataclass(frozen=True)
 class PeriodicData:
-    """Steady-state periods: the linear part's output v (N, R) and the measurement y (N, R)."""
+    """Steady-state periods: the linear part's output v (N, R), the measurement y (N, R), and
+    the linear part's input x (N, n_in, R) (for the input features; None: none)."""
 
     v: np.ndarray
     y: np.ndarray
     weight: float = 1.0
+    x: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -192,9 +212,11 @@ class FeedbackFit:
     equation_error: OutputFeedback | None = None
 
 
-def _filtered(block: OutputFeedback, y: np.ndarray) -> np.ndarray:
-    """rfft of w(y) / A: (bins, m, R)."""
+def _filtered(block: OutputFeedback, y: np.ndarray, x: np.ndarray | None = None) -> np.ndarray:
+    """rfft of the features / A: (bins, m [+ n_in], R), the input features last."""
     f = np.fft.rfft(block.features(y), axis=0)
+    if block.e is not None and x is not None:
+        f = np.concatenate([f, np.fft.rfft(block.input_features(x), axis=0)], axis=1)
     return f / _poly(block.a, _bins(y.shape[0]))[:, None, None]
 
 
@@ -230,29 +252,34 @@ def _ls_step(
     """Numerators that best explain y - v with the features of the given outputs ys."""
     nd = block.d.shape[1] - 1
     m = block.n_features
-    gram = np.zeros((m * nd, m * nd))
-    rhs = np.zeros(m * nd)
+    m_all = m + (0 if block.e is None else block.e.shape[0])
+    gram = np.zeros((m_all * nd, m_all * nd))
+    rhs = np.zeros(m_all * nd)
     for dat, y_in in zip(data, ys, strict=True):
-        zf = _filtered(block, y_in)
+        zf = _filtered(block, y_in, dat.x)
         ef = np.fft.rfft(dat.y - dat.v, axis=0)
         g, r = _normal_equations(zf, ef, y_in.shape[0], nd)
         gram += dat.weight**2 * g
         rhs += dat.weight**2 * r
-    theta = _solve(gram, rhs, ridge)
-    d = np.zeros((m, nd + 1))
-    d[:, 1:] = theta.reshape(m, nd)
-    return replace(block, d=d)
+    coef = np.zeros((m_all, nd + 1))
+    coef[:, 1:] = _solve(gram, rhs, ridge).reshape(m_all, nd)
+    return replace(block, d=coef[:m], e=None if block.e is None else coef[m:])
 
 
 def _cost(block: OutputFeedback, data: Sequence[PeriodicData]) -> tuple[float, list[np.ndarray]]:
     total, ys = 0.0, []
     for dat in data:
-        y = block.close_periodic(dat.v)
+        y = block.close_periodic(dat.v, dat.x)
         if y is None:
             return np.inf, []
         ys.append(y)
         total += dat.weight**2 * float(np.sum((dat.y - y) ** 2))
     return total, ys
+
+
+def _blend(block: OutputFeedback, target: OutputFeedback, mu: float) -> OutputFeedback:
+    e = None if block.e is None or target.e is None else block.e + mu * (target.e - block.e)
+    return replace(block, d=block.d + mu * (target.d - block.d), e=e)
 
 
 def fit_feedback(
@@ -262,33 +289,36 @@ def fit_feedback(
     nd: int,
     scale: float,
     absq: bool = True,
+    input_scale: np.ndarray | None = None,
     steps: int = 12,
     ridge: float = 1e-9,
-    centre: float = 0.0,
-    linear: bool = False,
 ) -> FeedbackFit:
     """Equation-error start (measured y in the loop), then closed-loop refinement.
 
+    ``input_scale`` (n_in,) [V]: also fit input features x_i |x_i| / input_scale_i through
+    E_i/A (an amplitude-dependent actuator gain with the structure's dynamics); the data need x.
     Each step: the loop's regressors at the closed-loop output, one least-squares solve, and
     a step length halved until the closed-loop cost falls (Gauss-Newton with the pseudo-linear
     sensitivity, which leaves out the loop's own feedback of the change)."""
-    m = _n_features(len(radii), absq, linear)
+    m = len(radii) + int(absq)
+    e0 = None if input_scale is None else np.zeros((len(input_scale), nd + 1))
     block = OutputFeedback(
-        np.asarray(a, float), np.zeros((m, nd + 1)), np.asarray(radii), scale, absq, centre, linear
-    )
+        np.asarray(a, float), np.zeros((m, nd + 1)), np.asarray(radii), scale, absq, e0,
+        input_scale,
+    )  # fmt: skip
     start = _ls_step(block, data, [dat.y for dat in data], ridge)
     cost, ys = _cost(start, data)
-    zero_cost = sum(dat.weight**2 * float(np.sum((dat.y - dat.v) ** 2)) for dat in data)
     block, costs = start, [cost]
     if not np.isfinite(cost):  # the equation-error loop is unstable closed: start from no loop
-        block, cost = replace(start, d=np.zeros_like(start.d)), zero_cost
-        ys = [dat.v for dat in data]
+        e = None if start.e is None else np.zeros_like(start.e)
+        block = replace(start, d=np.zeros_like(start.d), e=e)
+        cost, ys = _cost(block, data)
         costs = [cost]
     for _ in range(steps):
         target = _ls_step(block, data, ys, ridge)
         mu, better = 1.0, False
         while mu > 1e-3:
-            trial = replace(block, d=block.d + mu * (target.d - block.d))
+            trial = _blend(block, target, mu)
             c, y_new = _cost(trial, data)
             if c < cost:
                 block, cost, ys, better = trial, c, y_new, True
@@ -318,7 +348,7 @@ def periodic_data(
     lin = model.linear
     v = fq.periodic_predict(lin.b, lin.a, x)
     ym = y.mean(axis=2)
-    return PeriodicData(v, ym, 1.0 / (float(np.std(ym)) or 1.0))
+    return PeriodicData(v, ym, 1.0 / (float(np.std(ym)) or 1.0), x)
 
 
 class FeedbackHysteresis(_Described):
@@ -346,14 +376,21 @@ class FeedbackHysteresis(_Described):
         }
     )
 
-    def __init__(self, radii_of_rms: Sequence[float] = RADII_OF_RMS, absq: bool = True) -> None:
+    def __init__(
+        self,
+        radii_of_rms: Sequence[float] = RADII_OF_RMS,
+        absq: bool = True,
+        input_features: bool = True,
+    ) -> None:
         self.radii_of_rms = tuple(float(r) for r in radii_of_rms)
         self.absq = absq
+        self.input_features = input_features
         self._loops: list[OutputFeedback] = []
         self.derived_units = MappingProxyType(
             {
                 **dict(type(self).derived_units),
                 **{f"radius_{j}": "Y" for j in range(len(self.radii_of_rms))},
+                **{f"input_gain_change_{i}": "1" for i in range(8)},
             }
         )
 
@@ -381,6 +418,8 @@ class FeedbackHysteresis(_Described):
             theta = np.array([0.0, -0.5])
         else:
             rms = 1.0 / data.weight
+            assert data.x is not None
+            x_rms = np.sqrt(np.mean(data.x**2, axis=(0, 2)))
             found = fit_feedback(
                 base.linear.a,
                 [data],
@@ -388,6 +427,7 @@ class FeedbackHysteresis(_Described):
                 base.linear.a.size - 1,
                 rms,
                 absq=self.absq,
+                input_scale=np.where(x_rms > 0, x_rms, 1.0) if self.input_features else None,
             )
             self._loops.append(found.block)
             theta = np.array([1.0, len(self._loops) - 1.0])
@@ -408,6 +448,11 @@ class FeedbackHysteresis(_Described):
         a_dc = float(np.sum(loop.a))
         if loop.absq and a_dc != 0.0:
             out["static_softening"] = float(1.6 * np.sum(loop.d[loop.radii.size]) / a_dc)
+        if loop.e is not None:  # x|x| / s_x: slope ~1.6 at the RMS, against the linear gain
+            b_dc = np.sum(model.linear.b, axis=1)
+            for i, (e_i, b_i) in enumerate(zip(loop.e, b_dc, strict=True)):
+                if b_i != 0.0:
+                    out[f"input_gain_change_{i}"] = float(1.6 * np.sum(e_i) / b_i)
         shift = _resonance_shift(model, loop)
         if shift is not None:
             out["resonance"], out["resonance_shift"] = shift
@@ -424,6 +469,9 @@ class FeedbackHysteresis(_Described):
         )
         if "static_softening" in p:
             txt += f", static gain change {100 * p['static_softening']:+.2f} % at the RMS"
+        gains = [v for k, v in p.items() if k.startswith("input_gain_change_")]
+        if gains:
+            txt += ", actuator gain change " + "/".join(f"{100 * g:+.1f}" for g in gains) + " %"
         if "resonance_shift" in p:
             txt += (
                 f", the dominant resonance {p['resonance']:.0f} Hz moves by "
@@ -437,8 +485,6 @@ def _resonance_shift(model: ChainModel, loop: OutputFeedback) -> tuple[float, fl
     (plays as their mean slope -1/2, y|y| / s as 1.6): (frequency [Hz], shift [Hz])."""
     T = model.sample_time
     slopes = np.concatenate([np.full(loop.radii.size, -0.5), [1.6] if loop.absq else []])
-    if loop.linear:
-        slopes = np.append(slopes, 1.0)
     num = slopes @ loop.d
     width = max(num.size, loop.a.size)
     closed = np.pad(loop.a, (0, width - loop.a.size)) - np.pad(num, (0, width - num.size))

@@ -342,9 +342,10 @@ class ChainModel:
         if u2.shape[1] != self.n_inputs:
             msg = f"model has {self.n_inputs} inputs, command has {u2.shape[1]} columns"
             raise ModelError(msg)
-        y = self.linear.simulate(self.actuator(u2))
+        x = self.actuator(u2)
+        y = self.linear.simulate(x)
         if self.feedback is not None:
-            y = self.feedback.close(y)
+            y = self.feedback.close(y, x)
         t = np.arange(u2.shape[0]) * self.sample_time
         return self.output_side(y, t)
 

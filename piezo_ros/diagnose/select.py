@@ -87,7 +87,7 @@ def fit_candidate(
     if cand.stage == "output":
         cached = base.linear.simulate(base.actuator(u))
         if base.feedback is not None:  # a loop around the linear part (feedback hysteresis)
-            cached = base.feedback.close(cached)
+            cached = base.feedback.close(cached, base.actuator(u))
 
     def predict(theta: np.ndarray) -> np.ndarray:
         m = cand.apply(base, theta)
