@@ -3,6 +3,8 @@ state-space loop, sample by sample (code independent of ``diagnose.feedback``)."
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy import signal
@@ -16,7 +18,11 @@ from piezo_ros.diagnose.feedback import (
     fit_feedback,
 )
 from piezo_ros.diagnose.model import ChainModel, DiscreteLinear
+from piezo_ros.diagnose.patch import chain_to_plant, plant_to_chain
+from piezo_ros.errors import DiagnosisError
 from piezo_ros.ident import frequency as fq
+from piezo_ros.physics import load_plant, save_plant
+from piezo_ros.physics.multi_input import MultiInputPlant, MultiInputPlantDescription
 
 T = 1.0 / 5000.0
 N = 1024  # samples a period
@@ -182,3 +188,30 @@ def test_not_offered_for_single_input_records(n_inputs: int) -> None:
     assert not any(isinstance(c, FeedbackHysteresis) for c in make_library(ev))
     ev3 = Evidence(T, 1.0, -1.0, 1.0, -1e-6, 1e-6, 3)
     assert sum(isinstance(c, FeedbackHysteresis) for c in make_library(ev3)) == 1
+
+
+def test_feedback_patch_round_trips_through_a_plant_file(tmp_path: Path) -> None:
+    """--patch writes the loop as ``output_feedback``; the physics core runs it alike."""
+    lin = _linear()
+    rng = np.random.default_rng(4)
+    e = np.zeros((3, lin.a.size))
+    e[:, 1:4] = rng.normal(0.0, 1e-8, (3, 3))
+    loop = OutputFeedback(lin.a, _true_d(lin), np.array([RADIUS]), S, True, e, np.full(3, 0.5))
+    chain = ChainModel(lin, feedback=loop)
+    desc = chain_to_plant(chain, effects=("hysteresis",), name="loop")
+    assert isinstance(desc, MultiInputPlantDescription) and desc.output_feedback is not None
+    path = tmp_path / "patched.yaml"
+    save_plant(desc, path)
+    loaded = load_plant(path)
+    assert loaded == desc
+    u = np.tile(_multisine(rng, 1)[:, :, 0], (2, 1))
+    u[0] = 0.0  # both simulators start at rest
+    y_chain = chain.simulate(u)
+    y_phys = MultiInputPlant(loaded).simulate(u).position
+    assert np.max(np.abs(y_phys - y_chain)) < 1e-9 * np.max(np.abs(y_chain))
+    # the loop matters here (else the test could not fail), and the file reads back as a chain
+    assert np.max(np.abs(ChainModel(lin).simulate(u) - y_chain)) > 0.05 * np.max(np.abs(y_chain))
+    back = plant_to_chain(loaded)
+    assert np.max(np.abs(back.simulate(u) - y_phys)) < 1e-9 * np.max(np.abs(y_phys))
+    with pytest.raises(DiagnosisError, match="feedback loop"):
+        chain_to_plant(chain.replace(mode=(1500.0, 0.03, 0.2)))

@@ -8,10 +8,11 @@ The pair is diagnosed with defaults (no ``--model``: the nominal model is identi
 sim); the one patched model is then driven by the 100 mV test inputs.  A model that fits both
 amplitudes is the proof that the physics, not a re-fit, was found.
 
-    python -m piezo_ros.bench.diagnose_fsm [--realisations 2] [--output 0] [--lfr [EVALS]]
+    python -m piezo_ros.bench.diagnose_fsm [--realisations 2] [--output 0] [--lfr [STEPS]]
 
-``--lfr`` runs instead the feedback-hysteresis LFR (``diagnose.lfr``) fitted on both
-amplitudes' training sets and scored on both test sets with the loop closed.
+``--lfr`` runs instead feedback-hysteresis models (``diagnose.feedback``) fitted on the 200 mV
+training set alone (what the diagnosis sees) or on both amplitudes, scored on both test sets
+with the loop closed.
 
 Each realisation becomes three periods in the record: a warm-up copy of its last period with
 the measurement marked invalid (the model's transient from the previous realisation dies there,
@@ -30,6 +31,7 @@ import numpy as np
 
 from piezo_ros.data import load_fsm
 from piezo_ros.diagnose.align import Recording
+from piezo_ros.diagnose.feedback import RADII_OF_RMS
 from piezo_ros.diagnose.model import ChainModel, DiscreteLinear
 from piezo_ros.ident import frequency as fq
 
@@ -220,53 +222,75 @@ def fsm_proof(
 def fsm_feedback_lfr(
     output: int = 0,
     order: int = 28,
-    evaluations: int = 6,
-    radii_of_scale: Sequence[float] = (0.3, 0.8, 1.5),
+    steps: int = 12,
+    variants: Sequence[tuple[str, tuple[str, ...], Sequence[float], bool]] = (
+        ("play_absq_inputs_200", ("200mV",), RADII_OF_RMS, True),
+        ("absq_inputs_200", ("200mV",), (), True),
+        ("play_absq_200", ("200mV",), RADII_OF_RMS, False),
+        ("play_absq_inputs_both", ("200mV", "100mV"), RADII_OF_RMS, True),
+    ),
 ) -> dict:
-    """One feedback-hysteresis LFR for both amplitudes.
+    """Feedback-hysteresis models (``diagnose.feedback``) around the order-``order`` 100 mV
+    linear model, fitted on the training sets (period means) of the given levels, scored with
+    the loop closed on the first period of each test realisation of both levels.
 
-    The order-``order`` 100 mV linear model, play operators + y|y| of the output through
-    D(q)/A(q) and an input-side correction E(q)/A(q); radii in units of the feature scale
-    2.5 um; equation-error start, then ``evaluations`` output-error (closed-loop) evaluations on
-    the 200 + 100 mV training sets (period means); NRMSE on the first period of each test
-    realisation."""
-    from piezo_ros.diagnose import lfr
+    A variant: (name, levels, play radii in units of the 200 mV output RMS, input features).
+    ``*_200`` variants see only what the diagnosis sees (the 200 mV recording)."""
+    from piezo_ros.diagnose import feedback as fb
 
-    def sets(level: str, split: str, mean: bool) -> lfr.PeriodicSet:
-        d = load_fsm(level, split)
-        if mean:
-            return lfr.PeriodicSet(d.u.mean(axis=3), d.y[:, output].mean(axis=2))
-        return lfr.PeriodicSet(d.u[:, :, :, 0], d.y[:, output, :, 0])
-
-    t0 = time.perf_counter()
     tr = load_fsm("100mV", "train")
     lin = fq.fit_miso(fq.periodic_spectra(tr.u, tr.y, 1.0 / tr.sample_rate_hz), order, output)
-    train = [sets("200mV", "train", True), sets("100mV", "train", True)]
-    tests = {"200": sets("200mV", "test", False), "100": sets("100mV", "test", False)}
-    scale = 2.5e-6
-    start = lfr.fit_equation_error(
-        lin.b,
-        lin.a,
-        scale * np.asarray(radii_of_scale),
-        order,
-        train,
-        absq=True,
-        scale=scale,
-        input_correction=True,
-    )
-    fitted = lfr.fit_output_error(start, train, max_nfev=evaluations)
-    out: dict = {
-        "order": order,
-        "evaluations": evaluations,
-        "radii_um_start": [float(r) * scale * 1e6 for r in radii_of_scale],
-        "radii_um_fitted": [float(r) * 1e6 for r in fitted.radii],
-    }
-    for name, model in (("equation_error", start), ("output_error", fitted)):
-        for level, s in tests.items():
-            out[f"{name}_{level}_closed_loop_nrmse_pct"] = lfr.nrmse_pct(s.y, model.simulate(s.u))
-    out["seconds"] = time.perf_counter() - t0
+
+    def data(level: str, split: str) -> fb.PeriodicData:
+        d = load_fsm(level, split)
+        u = d.u.mean(axis=3) if split == "train" else d.u[:, :, :, 0]
+        y = d.y[:, output].mean(axis=2) if split == "train" else d.y[:, output, :, 0]
+        v = fq.periodic_predict(lin.b, lin.a, u)
+        return fb.PeriodicData(v, y, 1.0 / float(np.std(y)), u)
+
+    train = {lvl: data(lvl, "train") for lvl in ("200mV", "100mV")}
+    tests = {lvl: data(lvl, "test") for lvl in ("200mV", "100mV")}
+    rms = 1.0 / train["200mV"].weight
+    assert train["200mV"].x is not None
+    x_rms = np.sqrt(np.mean(train["200mV"].x ** 2, axis=(0, 2)))
+    out: dict = {"order": order, "output_rms_200mV_m": rms}
+    for lvl, t in tests.items():
+        out[f"linear_100mV_model_on_{lvl}_test_nrmse_pct"] = _nrmse_periodic(t.y, t.v)
+    for name, levels, radii, inputs in variants:
+        t0 = time.perf_counter()
+        fit = fb.fit_feedback(
+            lin.a,
+            [train[lvl] for lvl in levels],
+            rms * np.asarray(radii, dtype=float),
+            order,
+            rms,
+            input_scale=x_rms if inputs else None,
+            steps=steps,
+        )
+        dt = time.perf_counter() - t0
+        row: dict = {
+            "fitted_on": list(levels),
+            "radii_m": [float(r) for r in fit.block.radii],
+            "input_features": inputs,
+            "closed_loop_steps": len(fit.costs) - 1,
+            "costs": [float(c) for c in fit.costs],
+            "fit_seconds": dt,
+            "seconds_per_step": dt / len(fit.costs),
+        }
+        for kind, block in (("equation_error", fit.equation_error), ("closed_loop", fit.block)):
+            assert block is not None
+            for lvl, t in tests.items():
+                y = block.close_periodic(t.v, t.x)
+                row[f"{kind}_{lvl}_test_nrmse_pct"] = (
+                    _nrmse_periodic(t.y, y) if y is not None else float("nan")
+                )
+        out[name] = row
     out["goals"] = GOALS
     return out
+
+
+def _nrmse_periodic(y: np.ndarray, y_model: np.ndarray) -> float:
+    return float(100.0 * np.sqrt(np.mean((y - y_model) ** 2)) / np.std(y))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -279,10 +303,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--lfr",
         type=int,
         nargs="?",
-        const=6,
+        const=12,
         default=None,
-        metavar="EVALS",
-        help="fit the feedback-hysteresis LFR instead (output-error evaluations)",
+        metavar="STEPS",
+        help="fit feedback-hysteresis models instead (closed-loop steps at most)",
     )
     args = p.parse_args(argv)
     from piezo_ros.diagnose._blas import single_thread_blas
@@ -291,7 +315,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     result = (
         fsm_proof(args.realisations, args.output)
         if args.lfr is None
-        else fsm_feedback_lfr(args.output, evaluations=args.lfr)
+        else fsm_feedback_lfr(args.output, steps=args.lfr)
     )
     print(json.dumps(result, indent=2, default=float))
     return 0

@@ -31,6 +31,7 @@ from piezo_ros.diagnose.ident import periodic_blocks
 from piezo_ros.diagnose.model import ChainModel, _lfilter_steady, play_operators
 from piezo_ros.diagnose.select import CandidateFit, Scorer, SelectionSettings
 from piezo_ros.ident import frequency as fq
+from piezo_ros.physics.output_loop import OutputLoop, close_output_loop
 
 __all__ = [
     "RADII_OF_RMS",
@@ -156,40 +157,42 @@ class OutputFeedback:
         for the linear part's output v (N,) and its input x (N, n_in).
 
         Why not whole-record passes (y <- v + D/A w(y) with play scans and lfilter): on the
-        mirror data they contract by ~0.3 a pass and need ~20 passes, slower than this loop."""
+        mirror data they contract by ~0.3 a pass and need ~20 passes, slower than this loop
+        (``physics.output_loop.close_output_loop``, the one the plant file's loop runs)."""
         v = np.asarray(v, dtype=float)
         if self.e is not None and x is not None:
             q = self.input_features(np.asarray(x, dtype=float).reshape(v.size, -1))
             v = v + sum(_lfilter_steady(self.e[i], self.a, q[:, i]) for i in range(q.shape[1]))
-        na, nd = self.a.size - 1, self.d.shape[1] - 1
-        order = max(na, nd)
-        a = np.zeros(order + 1)
-        a[: na + 1] = self.a
-        d = np.zeros((self.n_features, order + 1))
-        d[:, : nd + 1] = self.d
-        # transposed direct form II of sum_j D_j/A w_j; z_k = s[0] since d_0 = 0
-        s = np.zeros(order)
-        a_tail, d_tail = a[1:], d[:, 1:].T  # (order,), (order, m)
-        radii = [float(r) for r in self.radii]
-        play = [float(v[0])] * len(radii)
-        inv_scale = 1.0 / self.scale
-        y = np.empty_like(v)
-        w = np.zeros(self.n_features)
-        for k in range(v.size):
-            z = s[0]
-            yk = v[k] + z
-            y[k] = yk
-            for j, r in enumerate(radii):
-                pj = play[j]
-                pj = yk - r if pj < yk - r else (yk + r if pj > yk + r else pj)
-                play[j] = pj
-                w[j] = pj - yk
-            if self.absq:
-                w[-1] = yk * abs(yk) * inv_scale
-            s[:-1] = s[1:]
-            s[-1] = 0.0
-            s += d_tail @ w - a_tail * z
-        return y
+        return close_output_loop(v, self.a, self.d, self.radii, self.scale, self.absq)
+
+    @classmethod
+    def from_plant_loop(cls, loop: OutputLoop) -> OutputFeedback:
+        """The block of a plant file's ``output_feedback``."""
+        e = None if loop.input_num is None else np.array(loop.input_num, dtype=float)
+        scales = None if loop.input_scale is None else np.array(loop.input_scale, dtype=float)
+        return cls(
+            np.array(loop.den, dtype=float),
+            np.array(loop.num, dtype=float),
+            np.array(loop.radii, dtype=float),
+            loop.scale,
+            loop.absq,
+            e,
+            scales,
+        )
+
+    def to_plant_loop(self) -> OutputLoop:
+        """The physics core's form (``output_feedback`` of a multi-input plant file)."""
+        e = None if self.e is None else tuple(tuple(map(float, r)) for r in self.e)
+        scales = None if self.input_scale is None else tuple(map(float, self.input_scale))
+        return OutputLoop(
+            den=tuple(map(float, self.a)),
+            num=tuple(tuple(map(float, r)) for r in self.d),
+            radii=tuple(map(float, self.radii)),
+            scale=float(self.scale),
+            absq=self.absq,
+            input_num=e,
+            input_scale=scales if e is not None else None,
+        )
 
 
 @dataclass(frozen=True)

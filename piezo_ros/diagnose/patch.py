@@ -266,6 +266,13 @@ def chain_to_multi_input_mapping(
         ]
         msg = f"a multi-input plant cannot hold the diagnosed {', '.join(parts)}"
         raise DiagnosisError(msg)
+    fnum, fden = _output_filters(chain)
+    if chain.feedback is not None and (fnum.size > 1 or fden.size > 1):
+        msg = (
+            "a multi-input plant cannot hold creep or a series mode after the diagnosed "
+            "feedback loop (its output filters act before the loop)"
+        )
+        raise DiagnosisError(msg)
     gains = chain.amp_gain * chain.channel_gains()
     if np.any(gains <= 0.0):
         msg = f"diagnosed channel gains {gains.tolist()} cannot be written as a plant"
@@ -296,7 +303,6 @@ def chain_to_multi_input_mapping(
                 "gamma": float(c),
             }
         inputs.append(ch)
-    fnum, fden = _output_filters(chain)
     lin = chain.linear
     den = np.convolve(lin.a, fden)
     num = [np.convolve(lin.b[j], fnum) for j in range(chain.n_inputs)]
@@ -319,6 +325,9 @@ def chain_to_multi_input_mapping(
         "inputs": inputs,
         "linear": {"num": [[float(x) for x in r] for r in num], "den": [float(x) for x in den]},
         "sensor": sensor,
+        "output_feedback": None
+        if chain.feedback is None
+        else chain.feedback.to_plant_loop().to_mapping(),
     }
 
 
@@ -352,8 +361,14 @@ def _multi_input_to_chain(desc: Any) -> ChainModel:
     width = max(len(r) for r in desc.num)
     b = np.array([np.pad(np.asarray(r, dtype=float), (0, width - len(r))) for r in desc.num])
     s = desc.sensor
+    loop = getattr(desc, "output_feedback", None)
+    if loop is not None:
+        from piezo_ros.diagnose.feedback import OutputFeedback
+
+        loop = OutputFeedback.from_plant_loop(loop)
     return ChainModel(
         DiscreteLinear(b, np.asarray(desc.den, dtype=float), desc.sample_time),
+        feedback=loop,
         input_gains=tuple(gains.tolist()),
         limits=lims.pop(),
         dead_zone=0.0 if dz is None else float(dz[1]),

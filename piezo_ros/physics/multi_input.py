@@ -18,6 +18,7 @@ YAML (``load_plant`` returns this description when the file has ``inputs``)::
       - ...
     linear: {num: [[0.0, b11, b12, ...], ...], den: [1.0, a1, a2, ...]}   # powers of q^-1
     sensor: {gain: 1.0, offset: 0.0, noise_std: 0.0, drift_rate: 0.0, quantisation: 0.0}
+    output_feedback: null        # optional stiffness loop (``physics.output_loop``)
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ from piezo_ros.physics.hysteresis import (
     hysteresis_from_mapping,
     hysteresis_to_mapping,
 )
+from piezo_ros.physics.output_loop import OutputLoop, output_loop_from_mapping
 from piezo_ros.physics.plant import SimResult
 from piezo_ros.validation import (
     check_keys,
@@ -59,7 +61,7 @@ __all__ = [
 ]
 
 _CODE = "<python>"
-_KEYS = ("name", "source", "sample_time", "inputs", "linear", "sensor")
+_KEYS = ("name", "source", "sample_time", "inputs", "linear", "sensor", "output_feedback")
 _CHANNEL_KEYS = ("amplifier", "dead_zone", "hysteresis")
 
 
@@ -104,6 +106,7 @@ class MultiInputPlantDescription:
     den: tuple[float, ...]
     sensor: Sensor
     source: str = ""
+    output_feedback: OutputLoop | None = None  # a stiffness loop around the linear part
 
     def __post_init__(self) -> None:
         require(
@@ -233,6 +236,9 @@ def multi_input_from_mapping(mapping: Any, source: str = "<mapping>") -> MultiIn
             num=num,
             den=den,
             sensor=Sensor.from_mapping(data["sensor"], source, "sensor"),
+            output_feedback=None
+            if data.get("output_feedback") is None
+            else output_loop_from_mapping(data["output_feedback"], source, "output_feedback"),
         )
     except ConfigError as err:  # the description's own checks: add the file name
         raise rebuild(err, source, "") from None
@@ -256,6 +262,9 @@ def multi_input_to_mapping(desc: MultiInputPlantDescription) -> dict[str, Any]:
         ],
         "linear": {"num": [list(r) for r in desc.num], "den": list(desc.den)},
         "sensor": desc.sensor.to_mapping(),
+        "output_feedback": None
+        if desc.output_feedback is None
+        else desc.output_feedback.to_mapping(),
     }
 
 
@@ -285,10 +294,14 @@ class MultiInputPlant:
         pos = np.zeros(n)
         applied = np.empty_like(u)
         sat = np.zeros(u.shape, dtype=bool)
+        xs = np.empty_like(u)
         for j, ch in enumerate(d.inputs):
             w, sat[:, j] = ch.actuator(u[:, j])
+            xs[:, j] = w
             applied[:, j] = np.clip(u[:, j], ch.amplifier.v_min, ch.amplifier.v_max)
             pos += signal.lfilter(np.asarray(d.num[j], dtype=float), den, w)
+        if d.output_feedback is not None:
+            pos = d.output_feedback.close(pos, xs)
         rng = np.random.default_rng(self.seed if seed is None else seed)
         t = np.arange(n, dtype=float) * d.sample_time
         y = np.asarray(d.sensor.measure(pos, t, rng.standard_normal(n)), dtype=float)
