@@ -22,10 +22,10 @@ from piezo_ros.physics.multi_input import (
 
 T = 1.0 / 6400.0
 GOALS_MEASURED = (
-    "measured (2 realisations, output 0): effects ['resonance'], 200 mV held-out "
-    "16.3 -> 13.4 % (goal 6 %), patched model on the 100 mV test 9.5 % (goal 7 %); the 200 mV "
-    "change is mostly resonances moving down (a softening stiffness), which no input-side "
-    "hysteresis or gain block can produce (docs/diagnose.md, Real data)"
+    "measured (2 realisations, output 0): effects ['hysteresis'] (feedback form), 200 mV "
+    "held-out 16.3 -> 5.1 % (goal 6 %: met), patched model on the 100 mV test 15.1 % (goal "
+    "7 %: not met); the loop fitted on the 200 mV pair alone adds its describing function at "
+    "100 mV on top of the 100 mV nominal model (docs/diagnose.md, Real data)"
 )
 
 
