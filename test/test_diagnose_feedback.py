@@ -23,6 +23,7 @@ from piezo_ros.errors import DiagnosisError
 from piezo_ros.ident import frequency as fq
 from piezo_ros.physics import load_plant, save_plant
 from piezo_ros.physics.multi_input import MultiInputPlant, MultiInputPlantDescription
+from piezo_ros.physics.output_loop import close_output_loop
 
 T = 1.0 / 5000.0
 N = 1024  # samples a period
@@ -133,6 +134,63 @@ def test_time_domain_loop_reaches_the_periodic_steady_state() -> None:
     # and the reference loop in state space gives the same steady state
     y_ref = _loop_plant(np.tile(u[:, :, 0], (4, 1)))
     np.testing.assert_allclose(y_ref[-N:], y_per[:, 0], atol=1e-6 * np.abs(y_per).max())
+
+
+def _direct_form_loop(
+    v: np.ndarray, a: np.ndarray, d: np.ndarray, radii: np.ndarray, scale: float, absq: bool
+) -> np.ndarray:
+    """The loop as its difference equation, sample by sample (direct form I: past features
+    and past loop outputs, no filter state): z_k = sum_i d_i . w_{k-i} - sum_i a_i z_{k-i}."""
+    n = v.size
+    m = d.shape[0]
+    w = np.zeros((n, m))
+    z = np.zeros(n)
+    y = np.zeros(n)
+    play = np.full(radii.size, v[0])
+    for k in range(n):
+        for i in range(1, d.shape[1]):
+            if k - i >= 0:
+                z[k] += d[:, i] @ w[k - i]
+        for i in range(1, a.size):
+            if k - i >= 0:
+                z[k] -= a[i] * z[k - i]
+        y[k] = v[k] + z[k]
+        play = np.clip(play, y[k] - radii, y[k] + radii)
+        w[k, : radii.size] = play - y[k]
+        if absq:
+            w[k, -1] = y[k] * abs(y[k]) / scale
+    return y
+
+
+@pytest.mark.parametrize(
+    ("n", "block", "n_radii", "absq"),
+    [
+        (300, 32, 3, True),
+        (257, 16, 1, True),
+        (64, 32, 2, False),
+        (5, 32, 0, True),
+        (40, 1, 3, True),
+    ],
+)
+def test_blocked_loop_equals_the_difference_equation(
+    n: int, block: int, n_radii: int, absq: bool
+) -> None:
+    # lightly damped modes (order 12) and a loop that matters
+    rng = np.random.default_rng(3)
+    poles = [0.97 * np.exp(s * 2j * np.pi * f) for f in (0.02, 0.07, 0.15, 0.22, 0.3, 0.41)
+             for s in (1, -1)]  # fmt: skip
+    a = np.real(np.poly(poles))
+    m = n_radii + int(absq)
+    d = np.zeros((m, a.size))
+    d[:, 1:] = 0.003 * rng.normal(size=(m, a.size - 1))
+    k = np.arange(n)
+    v = 1e-7 * (np.sin(0.05 * k) + 0.5 * np.sin(0.31 * k + 1.0) + 0.2 * rng.normal(size=n))
+    radii = np.linspace(0.2, 1.0, n_radii) * float(np.std(v) or 1e-7)
+    scale = float(np.std(v) or 1.0)
+    ref = _direct_form_loop(v, a, d, radii, scale, absq)
+    got = close_output_loop(v, a, d, radii, scale, absq, block=block)
+    assert np.std(ref - v) > 1e-3 * np.std(ref)  # the loop does something
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-10 * np.max(np.abs(ref)))
 
 
 def test_play_stiffness_in_feedback_is_recovered() -> None:

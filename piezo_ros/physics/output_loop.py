@@ -28,49 +28,95 @@ from scipy import signal
 
 from piezo_ros.validation import check_keys, config_error, get_float, get_mapping, require
 
-__all__ = ["OutputLoop", "close_output_loop", "output_loop_from_mapping"]
+__all__ = ["BLOCK", "OutputLoop", "close_output_loop", "output_loop_from_mapping"]
 
 _KEYS = ("den", "num", "radii", "scale", "absq", "input_num", "input_scale")
 
 
+BLOCK = 32  # samples a block of ``close_output_loop``
+
+
+def _block_matrices(
+    a_tail: np.ndarray, d_tail: np.ndarray, block: int
+) -> tuple[np.ndarray, np.ndarray, list[np.ndarray], np.ndarray]:
+    """State space of the loop filter over one block of ``block`` samples.
+
+    Filter state s (transposed direct form II, z_k = s_k[0]): s_{k+1} = F s_k + G w_k.  Over a
+    block from state s with features w_0..w_{L-1} (flattened, sample-major):
+    z_i = O[i] s + C[i] w (C[i] holds the impulse response h_{i-l} = e_0 F^(i-l-1) G, l < i),
+    s_L = F^L s + Gam w.  Returns (O, F^L, rows of C, Gam)."""
+    order, m = d_tail.shape
+    f = np.zeros((order, order))
+    f[:-1, 1:] = np.eye(order - 1)
+    f[:, 0] -= a_tail
+    powers = [np.eye(order)]
+    for _ in range(block):
+        powers.append(f @ powers[-1])
+    obs = np.array([pw[0] for pw in powers[:block]])  # e_0 F^i: (L, order)
+    h = [obs[t] @ d_tail for t in range(block)]  # h_{t+1}: (m,)
+    conv = np.zeros((block, block * m))
+    for i in range(block):
+        for lag in range(i):
+            conv[i, lag * m : (lag + 1) * m] = h[i - lag - 1]
+    gam = np.hstack([powers[block - 1 - lag] @ d_tail for lag in range(block)])
+    return obs, powers[block], list(conv), gam
+
+
 def close_output_loop(
-    v: np.ndarray, a: np.ndarray, d: np.ndarray, radii: np.ndarray, scale: float, absq: bool
+    v: np.ndarray,
+    a: np.ndarray,
+    d: np.ndarray,
+    radii: np.ndarray,
+    scale: float,
+    absq: bool,
+    block: int = BLOCK,
 ) -> np.ndarray:
     """y = v + sum_j D_j/A w_j(y) sample by sample, from rest at v[0] (play states at v[0], the
     filter state zero); w = (P_r(y) - y for each radius, then y|y| / scale if ``absq``).
 
-    Transposed direct form II with d_0 = 0: z_k is the filter state's first entry."""
+    Why in blocks: the features need each sample in turn, but the filter between them is
+    linear, so a block's free response and its end state are matrix products (``_block_
+    matrices``) and each sample costs one dot product with the block's earlier features,
+    not a full state update (d_0 = 0: sample k needs features up to k - 1 only)."""
     v = np.asarray(v, dtype=float)
     a = np.asarray(a, dtype=float)
     d = np.atleast_2d(np.asarray(d, dtype=float))
     order = max(a.size, d.shape[1]) - 1
+    if order == 0 or v.size == 0:
+        return v.copy()  # d_0 = 0 and no state: the loop adds nothing
     a_pad = np.zeros(order + 1)
     a_pad[: a.size] = a / a[0]
     d_pad = np.zeros((d.shape[0], order + 1))
     d_pad[:, : d.shape[1]] = d / a[0]
-    a_tail, d_tail = a_pad[1:], d_pad[:, 1:].T  # (order,), (order, m)
-    s = np.zeros(order)
+    m = d.shape[0]
+    obs, f_block, conv, gam = _block_matrices(a_pad[1:], d_pad[:, 1:].T, block)
+    n_blocks = -(-v.size // block)
+    vp = np.concatenate([v, np.full(n_blocks * block - v.size, v[-1])])
     rs = [float(r) for r in np.ravel(radii)]
-    play = [float(v[0])] * len(rs)
+    n_play = len(rs)
+    play = [float(v[0])] * n_play
     inv_scale = 1.0 / scale
-    y = np.empty_like(v)
-    w = np.zeros(d.shape[0])
-    for k in range(v.size):
-        z = s[0] if order else 0.0
-        yk = v[k] + z
-        y[k] = yk
-        for j, r in enumerate(rs):
-            pj = play[j]
-            pj = yk - r if pj < yk - r else (yk + r if pj > yk + r else pj)
-            play[j] = pj
-            w[j] = pj - yk
-        if absq:
-            w[-1] = yk * abs(yk) * inv_scale
-        if order:
-            s[:-1] = s[1:]
-            s[-1] = 0.0
-            s += d_tail @ w - a_tail * z
-    return y
+    s = np.zeros(order)
+    w = np.zeros(block * m)
+    dots = [row.dot for row in conv]  # bound methods: the cheapest call per sample
+    slots = [(i, i * m, dots[i]) for i in range(block)]
+    last = m - 1
+    y: list[float] = []
+    for b0 in range(0, n_blocks * block, block):
+        start = (vp[b0 : b0 + block] + obs @ s).tolist()  # v plus the free response
+        for i, base, dot in slots:
+            yk = start[i] + (float(dot(w)) if i else 0.0)
+            y.append(yk)
+            for j in range(n_play):
+                r = rs[j]
+                pj = play[j]
+                pj = yk - r if pj < yk - r else (yk + r if pj > yk + r else pj)
+                play[j] = pj
+                w[base + j] = pj - yk
+            if absq:
+                w[base + last] = yk * abs(yk) * inv_scale
+        s = f_block @ s + gam @ w
+    return np.array(y[: v.size])
 
 
 @dataclass(frozen=True, kw_only=True)
