@@ -25,7 +25,10 @@ GOALS_MEASURED = (
     "measured (2 realisations, output 0): effects ['hysteresis'] (feedback form), 200 mV "
     "held-out 16.3 -> 5.1 % (goal 6 %: met), patched model on the 100 mV test 15.1 % (goal "
     "7 %: not met); the loop fitted on the 200 mV pair alone adds its describing function at "
-    "100 mV on top of the 100 mV nominal model (docs/diagnose.md, Real data)"
+    "100 mV on top of the 100 mV nominal model; features neutral at small amplitude (y^3, "
+    "x^3, plays P_r(y) with radii 1-3 x the RMS) give 6.2-7.3 % at 100 mV but 7.5-8.6 % on "
+    "the 200 mV held-out data, where the candidate's features are chosen (docs/diagnose.md, "
+    "Real data)"
 )
 
 
