@@ -8,8 +8,8 @@ one block changed.  ``piezo_ros.diagnose.patch`` converts it to a ``PlantDescrip
 Signal path (command u [V] -> measured position y [m]), the block order of the physics core::
 
     u -> delay -> amplifier gain, limits (saturation) -> dead zone -> hysteresis
-      -> linear dynamics (MISO, ZOH) -> creep -> extra mode (resonance) -> contact
-      -> sensor (gain, drift, offset)
+      -> linear dynamics (MISO, ZOH) [-> output feedback loop] -> creep -> extra mode (resonance)
+      -> contact -> sensor (gain, drift, offset)
 
 Sample k of y depends on u_0..u_{k-1} (strictly proper ZOH model), as in ``Plant.simulate``.
 """
@@ -19,7 +19,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -27,6 +27,9 @@ from scipy import linalg, signal
 
 from piezo_ros.diagnose.contact import ContactDynamics
 from piezo_ros.errors import ModelError
+
+if TYPE_CHECKING:
+    from piezo_ros.diagnose.feedback import OutputFeedback
 
 __all__ = [
     "ChainModel",
@@ -243,6 +246,8 @@ class ChainModel:
     ``sensor_gain`` [1], ``drift`` [m/s], ``offset`` [m] act on the measurement;
     ``drift_exp`` (amplitude [m], tau [s]) adds amplitude (1 - exp(-t / tau)), a settling drift;
     ``contact_dynamics`` (force output) replaces the linear part by the switched contact block.
+    ``feedback`` (``diagnose.feedback.OutputFeedback``) closes a hysteretic stiffness loop
+    around the linear part's output, y = G x + D/A w(y), before the output-side blocks.
     """
 
     linear: DiscreteLinear
@@ -263,6 +268,7 @@ class ChainModel:
     stiffness: float = 1.0e6
     drift_exp: tuple[float, float] | None = None
     contact_dynamics: ContactDynamics | None = None
+    feedback: OutputFeedback | None = None
 
     @property
     def sample_time(self) -> float:
@@ -294,11 +300,15 @@ class ChainModel:
         )
 
     def respond(self, x: np.ndarray) -> np.ndarray:
-        """The dynamics on the actuator signal x (N, n_inputs): the linear part, or the
-        switched contact dynamics when the output is a contact force."""
+        """The dynamics on the actuator signal x (N, n_inputs): the linear part (with its
+        feedback loop, if any), or the switched contact dynamics when the output is a contact
+        force."""
         if self.contact_dynamics is not None:
             return self.contact_dynamics.simulate(x[:, 0])
-        return self.linear.simulate(x)
+        y = self.linear.simulate(x)
+        if self.feedback is not None:  # a loop around the linear part (feedback hysteresis)
+            y = self.feedback.close(y, x)
+        return y
 
     def actuator(self, u: np.ndarray) -> np.ndarray:
         """The input side up to the linear dynamics: (N, n_inputs) -> (N, n_inputs) [V]."""

@@ -446,7 +446,10 @@ def select_effects(
                 continue
             if progress is not None:
                 progress(cand.name)
-            if joint_linear and not switched and cand.stage == "input":
+            own_fit = getattr(cand, "fit", None)  # a candidate with its own fitting method
+            if own_fit is not None:
+                out.append(own_fit(model, scorer, ev, settings))
+            elif joint_linear and not switched and cand.stage == "input":
                 out.append(fit_hammerstein(cand, model, scorer, ev, settings))
             else:
                 out.append(fit_candidate(cand, model, scorer, ev, settings))
