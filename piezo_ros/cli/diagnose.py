@@ -3,6 +3,7 @@
     piezo-diagnose --sim SIM_BAG --real REAL_BAG --input SELECTOR [--input SELECTOR ...]
                    --output SELECTOR [--model PLANT.yaml] --json OUT.json --report DIR
                    [--patch OUT_PLANT.yaml]
+    piezo-diagnose batch (--manifest FILE | --sim-dir DIR --real-dir DIR) --out DIR ...
 
 Exit 0 whether or not a mismatch is found; 2 with one clear line for unusable input.
 """
@@ -17,7 +18,7 @@ from pathlib import Path
 
 from piezo_ros.errors import PiezoError
 
-__all__ = ["build_parser", "main", "output_unit", "run"]
+__all__ = ["batch_main", "build_batch_parser", "build_parser", "main", "output_unit", "run"]
 
 DEFAULT_FRACTION = 0.6
 DEFAULT_MAX_ORDER = 40
@@ -117,10 +118,27 @@ def _load(bag: str, inputs: Sequence[str], output: str, name: str):
 
     if not Path(bag).exists():
         raise FileNotFoundError(f"{name} bag {bag!r} does not exist")
+    if Path(bag).suffix.lower() == ".csv":
+        ins, out = _csv_series(bag, inputs, output)
+        return align(ins, out, name)
     series = read_series(bag, [*inputs, output])
     keys = list(series)
     ts = [TimeSeries(series[k].t, series[k].values, series[k].t_log, k) for k in keys]
     return align(ts[:-1], ts[-1], name)
+
+
+def _csv_series(path: str, inputs: Sequence[str], output: str):
+    """A CSV record: a time column ``t`` [s] and the selectors as column names."""
+    from piezo_ros.bag.importer import load_sources
+    from piezo_ros.diagnose import TimeSeries
+
+    cols = load_sources([path])
+    missing = [c for c in ("t", *inputs, output) if c not in cols]
+    if missing:
+        raise ValueError(f"{path}: no column {', '.join(map(repr, missing))}")
+    t = cols["t"]
+    ts = [TimeSeries(t, cols[c], None, c) for c in (*inputs, output)]
+    return ts[:-1], ts[-1]
 
 
 def output_unit(selector: str, choice: str = "auto") -> str:
@@ -174,14 +192,104 @@ def run(args: argparse.Namespace) -> dict:
     return data
 
 
+def _one_line(exc: BaseException) -> str:
+    """An error's first line (its type name when it says nothing)."""
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def build_batch_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="piezo-diagnose batch",
+        description="Diagnose many sim/real pairs (a manifest, or two folders paired by name) "
+        "with the single command's code; write summary.csv / summary.md and, per pair, "
+        "PAIR/result.json and PAIR/report/. A pair that fails is listed with its reason.",
+    )
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--manifest", help="CSV or YAML listing the pairs")
+    src.add_argument("--sim-dir", help="folder of simulated records (with --real-dir)")
+    p.add_argument("--real-dir", help="folder of real records, paired with --sim-dir by name")
+    p.add_argument(
+        "--input",
+        action="append",
+        metavar="SELECTOR",
+        help="command selector for rows that give none (repeat for several inputs)",
+    )
+    p.add_argument("--output", metavar="SELECTOR", help="output selector for rows without one")
+    p.add_argument("--model", help="nominal plant YAML for rows without one")
+    p.add_argument("--unit", choices=("auto", "m", "N"), default=None, help="output unit")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=0,
+        metavar="N",
+        help="worker processes (default: one per core; 1: in this process)",
+    )
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help='run the pairs on a dask.distributed scheduler (pip install "dask[distributed]")',
+    )
+    p.add_argument("--quiet", action="store_true", help="no per-pair progress on stderr")
+    return p
+
+
+def batch_main(argv: Sequence[str] | None = None) -> int:
+    """``piezo-diagnose batch``: exit 0 when every pair was diagnosed, 1 when some failed,
+    2 with one clear line when the batch itself cannot start."""
+    from piezo_ros.diagnose import batch
+
+    parser = build_batch_parser()
+    args = parser.parse_args(argv)
+    if args.sim_dir and not args.real_dir:
+        parser.error("--sim-dir needs --real-dir")
+    defaults = {
+        k: v
+        for k, v in (
+            ("input", args.input),
+            ("output", args.output),
+            ("model", args.model),
+            ("unit", args.unit),
+        )
+        if v
+    }
+    try:
+        if args.manifest:
+            pairs = batch.read_manifest(args.manifest, defaults)
+        else:
+            pairs = batch.pairs_from_folders(args.sim_dir, args.real_dir, defaults)
+        if not pairs:
+            raise ValueError("no pairs to diagnose")
+        rows = batch.run_batch(
+            pairs,
+            args.out,
+            jobs=args.jobs,
+            scheduler=args.scheduler,
+            progress=None if args.quiet else batch.print_progress,
+        )
+    except (PiezoError, OSError, ValueError, RuntimeError) as exc:
+        print(f"piezo-diagnose batch: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    csv_path, md_path = batch.write_summary(rows, args.out)
+    failed = sum(r["status"] != "ok" for r in rows)
+    print(
+        f"piezo-diagnose batch: {len(rows) - failed} diagnosed, {failed} failed "
+        f"-> {csv_path}, {md_path}"
+    )
+    return 1 if failed else 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["batch"]:
+        return batch_main(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         data = run(args)
     except (PiezoError, OSError, ValueError, KeyError) as exc:
-        text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        print(f"piezo-diagnose: error: {text}", file=sys.stderr)
+        print(f"piezo-diagnose: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     names = ", ".join(e["name"] for e in data["effects"]) or "none"
     print(
