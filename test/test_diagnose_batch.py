@@ -95,8 +95,10 @@ def test_batch_json_equals_the_single_command(archive, tmp_path: Path) -> None:
     pair = archive["pairs"][0]
     single = tmp_path / "single.json"
     rc = main(
-        ["--sim", pair.sim, "--real", pair.real, "--input", IN, "--output", OUT]
-        + ["--json", str(single), "--report", str(tmp_path / "rep")]
+        [
+            *("--sim", pair.sim, "--real", pair.real, "--input", IN, "--output", OUT),
+            *("--json", str(single), "--report", str(tmp_path / "rep")),
+        ]
     )
     assert rc == 0
     batch = json.loads((archive["dir"] / "one" / "drift" / "result.json").read_text())
