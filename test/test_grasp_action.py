@@ -33,7 +33,8 @@ def test_second_goal_rejected_and_cancel_in_hold_releases_without_a_jump(tmp_pat
     ns = f"gripper_a{os.getpid()}"
     graph = ComposedNodeGraph(
         find_bringup("bringup_gripper.yaml"),
-        {"supervisor_node": {"approach_speed": 2e-4}},
+        # no recorder here: the plant does not wait for its ready
+        {"supervisor_node": {"approach_speed": 2e-4}, "plant_node": {"wait_for_publishers": None}},
         tmp_path / "logs",
         exclude=("recorder_node",),
         namespace=ns,
