@@ -43,7 +43,8 @@ pytestmark = pytest.mark.ros
 
 NS = "rel_gripper"
 LOCKSTEP_TIMEOUT = 0.3  # [s] plant: hold the last command after this long without one
-LIVENESS = 0.005  # [s] supervisor: abort once the samples went 10 past the newest controller_state
+LIVENESS = 0.02  # [s] supervisor: abort once the samples went 40 past the newest controller_state
+# (at a supervisor restart the samples' arrival was seen to run 10 ahead of controller_state's)
 T = 5e-4  # [s] ch11 gripper sample time (2 kHz)
 
 
@@ -228,8 +229,8 @@ def _sequence(
     h.spin_until(lambda: w.plant and int(w.plant[-1]["consecutive_timeouts"]) >= 3, 20.0)
     rec["plant_killed"] = dict(w.plant[-1])
     rec["step_before_kill"] = _normal_step(rec["states_at_kill"])
-    # 10 samples at the plant's 0.3 s lock-step timeout each
-    h.spin_until(lambda: w.phase() == "opening", 20.0)
+    # 40 samples at the plant's 0.3 s lock-step timeout each
+    h.spin_until(lambda: w.phase() == "opening", 40.0)
     rec["status_after_kill"] = list(w.status[-5:])
     h.spin_for(0.5)
     rec["plant_held"] = dict(w.plant[-1])
