@@ -22,7 +22,7 @@
     relay_topic: ""              # e.g. joint_states_sync: relay each sample after its set-points
     pair_timeout: 0.0            # [s] 0 = each sample steps with the force of its stamp; > 0: wall time to wait for it
     force_source: force_estimate # force_estimate | force
-    liveness_timeout: 0.01       # [s] sample time the plant goes on past the newest controller_state / force -> abort
+    liveness_timeout: 0.02       # [s] sample time the plant goes on past the newest controller_state / force -> abort
     feedback_rate: 10.0          # [Hz] Grasp action feedback (sample time)
     status_rate: 50.0            # [Hz] grasp_status rate besides every phase change
     recover_window: 0.5          # [s] wall time listening at start to reconstruct the phase

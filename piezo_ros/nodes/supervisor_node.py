@@ -237,9 +237,10 @@ PARAMS = (
     ),
     ParamSpec(
         "liveness_timeout",
-        0.01,
+        0.02,
         "while grasping, the plant's samples going on this far (sample time) past the newest "
-        "controller_state or force stamp aborts (at least 4 samples)",
+        "controller_state or force stamp aborts (at least 4 samples; the samples' arrival can "
+        "run 10 ahead of controller_state's at a restart)",
         "s",
         lo=1e-6,
         hi=3600.0,
