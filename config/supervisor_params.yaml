@@ -23,6 +23,7 @@
     pair_timeout: 0.0            # [s] 0 = each sample steps with the force of its stamp; > 0: wall time to wait for it
     force_source: force_estimate # force_estimate | force
     liveness_timeout: 0.02       # [s] sample time the plant goes on past the newest controller_state / force -> abort
+    liveness_first_timeout: 0.5  # [s] the same for a source not heard since this node started (its subscription still matching)
     feedback_rate: 10.0          # [Hz] Grasp action feedback (sample time)
     status_rate: 50.0            # [Hz] grasp_status rate besides every phase change
     recover_window: 0.5          # [s] wall time listening at start to reconstruct the phase

@@ -81,8 +81,8 @@ def test_controller_and_supervisor_killed_mid_grasp(tmp_path: Path) -> None:
         graph.start_node("supervisor_node")
         until(lambda: driver.status is not None, "the restarted supervisor's status", 30.0)
         first = Named(driver.status)
-        assert first.phase == "hold", (first, log)
-        assert "restored" in first.event and first.control_mode == "force", (first, log)
+        assert first.phase == "hold", (first.event, log[-8:], tmp_path / "logs")
+        assert "restored" in first.event and first.control_mode == "force", (first.event, log[-8:])
         from piezo_msgs.srv import Grasp  # the restored hold is released on request
 
         fut = driver.client.call_async(

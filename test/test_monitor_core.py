@@ -134,14 +134,48 @@ def test_pairing_by_stamp_does_not_depend_on_arrival_order() -> None:
     assert a == b == [(0.1 * k, 10.0 + k) for k in range(1, 6)]
 
 
-def test_pairing_holds_the_last_command_through_a_timeout() -> None:
-    p = SamplePairer()
+def test_pairing_holds_the_last_command_for_a_sample_whose_command_never_comes() -> None:
+    """Commands come in order on their topic: a later one means the earlier will not come."""
+    p = SamplePairer(max_pending=3)
     out = p.output(1, 1.0) + p.command(1, 0.5)
     out += p.output(2, 2.0)  # its command never comes
-    out += p.output(3, 3.0) + p.command(2, 0.9)  # late: only the held value changes
+    out += p.output(3, 3.0)  # nothing yet: sample 2's command may still be on its way
+    assert out == [(0.5, 1.0)]
+    out += p.command(3, 0.9)  # sample 3's command: sample 2 went with the held 0.5
+    out += p.command(2, 0.8)  # late after all: only the held value changes
     out += p.output(4, 4.0) + p.command(0, 0.7)  # unstamped: the newest sample
     assert out == [(0.5, 1.0), (0.5, 2.0), (0.9, 3.0), (0.7, 4.0)]
-    assert p.stale == 1
+    assert p.stale == 1 and p.held == 0.7
+    # a dead controller: after max_pending samples without a command, the held one
+    out = [pair for k in range(5, 10) for pair in p.output(k, float(k))]
+    assert out == [(0.7, 5.0), (0.7, 6.0)]
+
+
+def test_pairing_does_not_depend_on_how_the_two_topics_interleave() -> None:
+    """Any interleaving that keeps each topic's own order gives the same pairs (sample 0 of a
+    sim-time run is stamped 0, as an unstamped command is)."""
+    rng = np.random.default_rng(3)
+    n = 200
+    ys = [("y", k, 10.0 + k) for k in range(n)]
+    us = [("u", k, 1.0 + 0.1 * k) for k in range(n) if k % 17 != 5]  # some never come
+    want = None
+    for _ in range(20):
+        picks = rng.permutation([0] * len(ys) + [1] * len(us))
+        streams = [iter(ys), iter(us)]
+        p = SamplePairer(max_pending=10_000)
+        got = []
+        for which in picks:
+            kind, k, v = next(streams[which])
+            got += p.output(k, v) if kind == "y" else p.command(k, v)
+        got += p.command(n, 0.0)  # a final command releases the rest
+        want = want or got
+        assert got == want
+    held = 0.0
+    expect = []
+    for k in range(n):
+        held = 1.0 + 0.1 * k if k % 17 != 5 else held
+        expect.append((held, 10.0 + k))
+    assert want == expect
 
 
 def test_an_episode_that_ends_before_its_fit_still_gets_one(rng: np.random.Generator) -> None:

@@ -55,8 +55,14 @@ def test_node_answers_equal_the_replay_of_the_same_run(tmp_path: Path) -> None:
         h.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
         pub_y = h.node.create_publisher(JointState, "/stage/joint_states", SAMPLE_QOS)
         pub_u = h.node.create_publisher(Command, "/stage/command", SAMPLE_QOS)
+        # both ends matched: ours (the writers see the node's readers) and the node's (its
+        # ~/ready: its readers see our writers); before that, samples could be dropped
         assert h.spin_until(
-            lambda: pub_y.get_subscription_count() > 0 and pub_u.get_subscription_count() > 0,
+            lambda: (
+                pub_y.get_subscription_count() > 0
+                and pub_u.get_subscription_count() > 0
+                and h.node.count_publishers("/model_monitor_node/ready") > 0
+            ),
             60.0,
         ), proc.text()
         for k in range(t.size):
@@ -79,7 +85,10 @@ def test_node_answers_equal_the_replay_of_the_same_run(tmp_path: Path) -> None:
 
         assert h.spin_until(
             lambda: seen("window", last_window) and seen("fit_id", last_fit), 90.0
-        ), proc.text()
+        ), (
+            f"want window {last_window}, fit {last_fit}; the node's last answers: {got[-3:]}",
+            proc.text(),
+        )
     assert WARN in levels or 2 in levels
     for g in got:
         if "window" in g:

@@ -2,9 +2,19 @@
 
 Why by stamp and not by arrival: a command carries the stamp of the sample it answers
 (CONTRACTS.md, lock-step), so pairing on stamps gives the same pairs whatever the order in
-which two topics' messages arrive.  A sample whose command never came (a timeout) is paired
-with the command the plant held; an unstamped command (stamp 0) answers the newest sample;
-a command for a sample already paired (late) only replaces the held value, as the plant does.
+which two topics' messages arrive.  Only the order within one topic is relied on (one
+publisher, reliable: in order): a command for a later sample means the commands of the
+samples before it will not come, and those samples go with the command held then.  A sample
+whose command does not come while ``max_pending`` later samples arrive (a dead controller) goes
+with the held command too.  An unstamped command (stamp 0) answers the newest sample (unless
+it is sample 0's, stamped 0 in a sim-time run, waiting for it); a
+command for a sample already paired (late) only replaces the held value, as the plant does.
+
+Across topics nothing is assumed: the monitor and a recorder see the two topics interleaved
+differently from the plant and from each other.  The price: a command that reached the plant
+after its lock-step timeout but the monitor before the next command is paired with its sample,
+where the plant stepped that one sample with the held command (the plant counts such
+timeouts on ``plant_status``).
 """
 
 from __future__ import annotations
@@ -22,49 +32,52 @@ def stamp_key(t_s: float) -> int:
 class SamplePairer:
     """Feed outputs and commands as they arrive; get (u, y) pairs in sample order."""
 
-    def __init__(self, max_ahead: int = 10_000) -> None:
+    def __init__(self, max_ahead: int = 10_000, max_pending: int = 1_000) -> None:
         self._pending: deque[tuple[int, float]] = deque()  # outputs waiting for a command
-        self._ahead: dict[int, float] = {}  # commands whose output has not come yet
+        self._ahead: dict[int, float] = {}  # commands whose output has not been paired yet
         self._max_ahead = max_ahead
-        self._last_out = -(2**62)
+        self._max_pending = max_pending
+        self._newest_command = -(2**62)  # key of the newest stamped command
+        self._released = -(2**62)  # key of the newest output paired
         self.held = 0.0  # the command the plant holds (at rest: 0 V)
         self.stale = 0
 
     def output(self, key: int, y: float) -> list[tuple[float, float]]:
-        """A measurement stamped ``key``; earlier samples still waiting take the held command."""
-        out = self._flush_before(key)
-        self._last_out = max(self._last_out, key)
-        if key in self._ahead:
-            self.held = self._ahead.pop(key)
-            out.append((self.held, y))
-        else:
-            self._pending.append((key, y))
-        return out
+        """A measurement stamped ``key``."""
+        self._pending.append((key, y))
+        return self._release()
 
     def command(self, key: int, u: float) -> list[tuple[float, float]]:
         """A command for the sample stamped ``key`` (0: the newest sample)."""
-        if key == 0:
+        if key == 0 and not (self._pending and self._pending[0][0] == 0):
+            # unstamped (sample 0 of a sim-time run is stamped 0 too: that one waits for it)
             if not self._pending:
                 self.held = u
                 return []
             key = self._pending[-1][0]
-        if any(k == key for k, _ in self._pending):
-            out = self._flush_before(key)
-            _, y = self._pending.popleft()
-            self.held = u
-            out.append((u, y))
-            return out
-        if key <= self._last_out:  # late: its sample already went with the held command
+        if key <= self._released:  # late: its sample already went with the held command
             self.held = u
             self.stale += 1
             return []
         if len(self._ahead) < self._max_ahead:
             self._ahead[key] = u
-        return []
+        self._newest_command = max(self._newest_command, key)
+        return self._release()
 
-    def _flush_before(self, key: int) -> list[tuple[float, float]]:
+    def _release(self) -> list[tuple[float, float]]:
+        """Pair the oldest outputs whose command came or will not come, in sample order."""
         out = []
-        while self._pending and self._pending[0][0] < key:
-            _, y = self._pending.popleft()
+        while self._pending:
+            key, y = self._pending[0]
+            if key not in self._ahead and not (
+                self._newest_command > key or len(self._pending) > self._max_pending
+            ):
+                break
+            self._pending.popleft()
+            for k in sorted(k for k in self._ahead if k < key):  # outputs that never came
+                self.held = self._ahead.pop(k)
+            if key in self._ahead:
+                self.held = self._ahead.pop(key)
+            self._released = key
             out.append((self.held, y))
         return out

@@ -8,8 +8,10 @@ and judges the error over sliding windows against the noise floor measured from 
 the data since the onset in a worker (a process by default), so the sample callbacks never
 wait for a fit.  Publishes one DiagnosticStatus (OK / WARN / ERROR; key-values ``error_rms``,
 ``noise_floor``, ``ratio``, ``effect``, ``param.<name>``, ``window``, ``fit_id``) every
-``diagnostics_period`` and at once on a level change or a new fit.  ``piezo-monitor BAG`` gives
-the same answers from a recording.
+``diagnostics_period`` and at once on a level change or a new fit.  Once both subscriptions are
+matched it advertises ``~/ready`` (``piezo_ros.nodes.ready``), so a publisher that must not lose
+the first samples can wait for it.  ``piezo-monitor BAG`` gives the same answers from a
+recording.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from piezo_ros.monitor.pairing import SamplePairer, stamp_key
 from piezo_ros.nodes import diagnostics
 from piezo_ros.nodes.diagnostics import DiagnosticsReporter, Report
 from piezo_ros.nodes.params import ParameterizedNode, ParamSpec
+from piezo_ros.nodes.ready import advertise_ready, all_matched
 from piezo_ros.nodes.run import run_node
 from piezo_ros.physics.description import plant_from_name
 from piezo_ros.timebase import ns_to_s, stamp_to_ns
@@ -146,6 +149,7 @@ class ModelMonitorNode(ParameterizedNode):
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="monitor_fit")
         self._future: Future[FitResult] | None = None
         self._level = self._monitor.level
+        self._ready_pub: Any = None
 
     def _cross_check(self, values: Mapping[str, Any]) -> str | None:
         try:
@@ -212,6 +216,9 @@ class ModelMonitorNode(ParameterizedNode):
     def housekeeping(self) -> None:
         if len(self._subs) < 2:
             self._subscribe()
+        if self._ready_pub is None and all_matched(self._subs.get(k) for k in ("u", "y")):
+            self._ready_pub = advertise_ready(self, "monitoring")
+            self.get_logger().info("ready: input and output subscribed and matched")
         fut = self._future
         if fut is not None and fut.done():
             self._future = None

@@ -27,14 +27,13 @@ from typing import Any
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import String
 
 from piezo_ros.bag.selector import SelectorError, parse_selector
 from piezo_ros.bag.writer import BagWriter, make_qos
 from piezo_ros.errors import BagError
 from piezo_ros.nodes.guards import make_event_callbacks
 from piezo_ros.nodes.params import ParameterizedNode, ParamSpec
-from piezo_ros.nodes.qos import STATUS_QOS
+from piezo_ros.nodes.ready import READY_TOPIC, advertise_ready, all_matched
 from piezo_ros.nodes.run import run_node
 
 __all__ = ["DEFAULT_NAMESPACES", "READY_TOPIC", "RecorderNode", "main"]
@@ -42,7 +41,6 @@ __all__ = ["DEFAULT_NAMESPACES", "READY_TOPIC", "RecorderNode", "main"]
 DEFAULT_NAMESPACES = ("/stage", "/gripper")
 DEFAULT_EXTRA = ("/clock",)
 NODE_NAME = "recorder"
-READY_TOPIC = "~/ready"  # advertised once every topic to record is subscribed and matched
 
 
 def _valid_topic(name: str) -> bool:
@@ -202,11 +200,9 @@ class RecorderNode(ParameterizedNode):
                 t for t, _ in self.get_topic_names_and_types()
                 if self.wanted(t) and self.count_publishers(t) > 0
             ]  # fmt: skip
-        subs = [self._subs.get(t) for t in wanted]
-        if not wanted or any(s is None or s.get_publisher_count() == 0 for s in subs):
+        if not all_matched(self._subs.get(t) for t in wanted):
             return
-        self._ready_pub = self.create_publisher(String, READY_TOPIC, STATUS_QOS)
-        self._ready_pub.publish(String(data=str(self.output)))
+        self._ready_pub = advertise_ready(self, str(self.output))
         self.get_logger().info(f"ready: {len(wanted)} topics subscribed")
 
     def _qos_for(self, topic: str) -> tuple[QoSProfile, list[Any]]:

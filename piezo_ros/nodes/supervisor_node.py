@@ -239,8 +239,17 @@ PARAMS = (
         "liveness_timeout",
         0.02,
         "while grasping, the plant's samples going on this far (sample time) past the newest "
-        "controller_state or force stamp aborts (at least 4 samples; the samples' arrival can "
-        "run 10 ahead of controller_state's at a restart)",
+        "controller_state or force stamp aborts (at least 4 samples)",
+        "s",
+        lo=1e-6,
+        hi=3600.0,
+    ),
+    ParamSpec(
+        "liveness_first_timeout",
+        0.5,
+        "the same limit for a source not heard since the supervisor started: its subscription "
+        "may match after the samples' one, so the samples can run ahead of its first message "
+        "(never shorter than liveness_timeout)",
         "s",
         lo=1e-6,
         hi=3600.0,
@@ -406,6 +415,7 @@ class SupervisorNode(ParameterizedNode):
         self._lead = v["lead_samples"]
         self._T_ns = s_to_ns(v["sample_time"])
         self._liveness_ns = s_to_ns(v["liveness_timeout"])
+        self._first_liveness_ns = max(s_to_ns(v["liveness_first_timeout"]), self._liveness_ns)
         self._status_period_ns = s_to_ns(1.0 / v["status_rate"])
         self._feedback_period_ns = s_to_ns(1.0 / v["feedback_rate"])
         self._t_ns: int | None = None
@@ -483,6 +493,7 @@ class SupervisorNode(ParameterizedNode):
         params = self._grasp_params(v)
         self._sup.params = params  # takes effect with the next grasp request
         self._liveness_ns = s_to_ns(v["liveness_timeout"])
+        self._first_liveness_ns = max(s_to_ns(v["liveness_first_timeout"]), self._liveness_ns)
         self._status_period_ns = s_to_ns(1.0 / v["status_rate"])
         self._feedback_period_ns = s_to_ns(1.0 / v["feedback_rate"])
         self._lead = v["lead_samples"]
@@ -692,7 +703,10 @@ class SupervisorNode(ParameterizedNode):
             self._active_from = t_in_ns
         for key, what in _SOURCES.items():
             behind = t_in_ns - max(self._stamps.get(key, -1), self._active_from)
-            if behind >= self._liveness_ns and key not in self._lost:
+            # not heard since the start (a restart mid-grasp): its subscription may still be
+            # matching while the samples' one runs, so its first message gets the longer limit
+            limit = self._liveness_ns if key in self._stamps else self._first_liveness_ns
+            if behind >= limit and key not in self._lost:
                 self._lost.add(key)
                 if key == "force":
                     # samples waiting for their force step now with the last one, later ones
@@ -707,7 +721,7 @@ class SupervisorNode(ParameterizedNode):
                 )
                 self.get_logger().error(f"[{self._sup.phase.value}] {self._sup.event}")
                 self._diag.publish_now()
-            elif behind < self._liveness_ns and key in self._lost:
+            elif behind < limit and key in self._lost:
                 self._lost.discard(key)
                 self.get_logger().info(f"{key} resumed")
 
