@@ -27,9 +27,17 @@ def _events(driver: GraspDriver, log: list) -> None:
 def test_controller_and_supervisor_killed_mid_grasp(tmp_path: Path) -> None:
     overrides = {
         # lost: the plant's samples went 40 past the newest controller_state (0.2 s each once
-        # the controller is dead); 40 samples also cover how far the samples' arrival may run
-        # ahead of controller_state's at a restart (10 were seen to abort a restored hold)
-        "supervisor_node": {"hold_time": 0.0, "approach_speed": 2e-4, "liveness_timeout": 0.02},
+        # the controller is dead).  recover_timeout: the restarted supervisor listens until it
+        # has heard both the controller and the force observer; under CI load the observer's
+        # link to the new process once took 25 s to come up (with the default 15 s it then
+        # restored without the force, its samples waited for a force that did not come, the
+        # controller starved and the hold was aborted as "controller lost")
+        "supervisor_node": {
+            "hold_time": 0.0,
+            "approach_speed": 2e-4,
+            "liveness_timeout": 0.02,
+            "recover_timeout": 90.0,
+        },
         # no recorder here: the plant does not wait for its ready
         "plant_node": {"lockstep_timeout": 0.2, "wait_for_publishers": None},
     }
@@ -79,7 +87,7 @@ def test_controller_and_supervisor_killed_mid_grasp(tmp_path: Path) -> None:
         graph.kill("supervisor_node")
         driver.status = None
         graph.start_node("supervisor_node")
-        until(lambda: driver.status is not None, "the restarted supervisor's status", 30.0)
+        until(lambda: driver.status is not None, "the restarted supervisor's status", 120.0)
         first = Named(driver.status)
         assert first.phase == "hold", (first.event, log[-8:], tmp_path / "logs")
         assert "restored" in first.event and first.control_mode == "force", (first.event, log[-8:])

@@ -71,6 +71,11 @@ class GraspDriver:
         rclpy.init(args=[name])
         self.node = rclpy.create_node(name)
         self.ns = namespace
+        # advertised once the driver is wired (advertise_ready): a lock-step plant that lists it
+        # in wait_for_publishers publishes sample 0 only then, so the first goal's start time
+        # is not passed while this node is still discovering the graph
+        self.ready_topic = f"/{namespace}/{name}/ready"
+        self._ready_pub: Any = None
         self.Grasp = Grasp
         self.GraspAction = GraspAction
         self._name_of = name_of
@@ -178,13 +183,14 @@ class GraspDriver:
                 raise DemoError(msg)
             self.rclpy.spin_once(self.node, timeout_sec=0.05)
 
-    def wired(self, recorder: bool = True) -> bool:
-        """Every subscriber of the graph is matched (so the recorder misses nothing)."""
+    def wired(self, recorder: bool = True, status: bool = True) -> bool:
+        """Every subscriber of the graph is matched (so the recorder misses nothing), and
+        (``status``) the supervisor's grasp_status came: it is published from the samples on."""
         n, r, ns = self.node, int(recorder), self.ns
         return (
             self.client.service_is_ready()
             and self.action.server_is_ready()
-            and self.status is not None
+            and (self.status is not None or not status)
             and n.count_subscribers(f"/{ns}/joint_states") >= 2 + r
             and n.count_subscribers(f"/{ns}/joint_states_sync") >= 1
             and n.count_subscribers(f"/{ns}/force_estimate") >= 2 + r
@@ -192,6 +198,13 @@ class GraspDriver:
             and n.count_subscribers(f"/{ns}/reference") >= 1 + r
             and n.count_subscribers(f"/{ns}/grasp_status") >= 2 + r
         )
+
+    def advertise_ready(self) -> None:
+        """Create :attr:`ready_topic` (latched): the plant waiting for it starts its samples."""
+        if self._ready_pub is None:
+            from piezo_ros.nodes.ready import advertise_ready
+
+            self._ready_pub = advertise_ready(self.node, "driver wired", self.ready_topic)
 
     # ---------------------------------------------------------------- the Grasp action
     def send_grasp(

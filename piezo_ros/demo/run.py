@@ -11,7 +11,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from piezo_ros.bringup import find_bringup
+from piezo_ros.bringup import find_bringup, load_bringup
 from piezo_ros.demo.analysis import SCHEMES, analyse_bag, load_record
 from piezo_ros.demo.driver import (
     FIRST_START,
@@ -30,6 +30,14 @@ __all__ = ["DEFAULT_BRINGUP", "DEFAULT_OUTPUT", "run_demo"]
 
 DEFAULT_OUTPUT = "demo_output"
 DEFAULT_BRINGUP = "bringup_gripper.yaml"
+
+
+def _plant_waits_for(bringup: Path) -> list[str]:
+    """The bringup's own ``wait_for_publishers`` of its plant_node (inline parameters)."""
+    specs = [s for s in load_bringup(bringup).nodes if s.executable == "plant_node"]
+    if not specs:
+        raise DemoError(f"{bringup}: no plant_node in the bringup")
+    return [str(t) for t in specs[0].parameters.get("wait_for_publishers", None) or []]
 
 
 def run_demo(
@@ -51,9 +59,17 @@ def run_demo(
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S")
     bag = (output / f"grasp_{stamp}").resolve()
     goal_options: dict[str, float] = dict(SHORT_TIMINGS) if short else {}
-    overrides: dict[str, dict[str, Any]] = {"recorder_node": {"output": str(bag)}}
+    path = find_bringup(bringup)
+    driver_name = "grasp_demo_driver"
+    overrides: dict[str, dict[str, Any]] = {
+        "recorder_node": {"output": str(bag)},
+        # sample 0 waits for the driver too (its ready topic), not only for the recorder
+        "plant_node": {
+            "wait_for_publishers": [*_plant_waits_for(path), f"/{namespace}/{driver_name}/ready"]
+        },
+    }
     graph = (ComposedNodeGraph if composed else NodeGraph)(
-        find_bringup(bringup),
+        path,
         overrides,
         output / "logs",
         echo=echo,
@@ -64,9 +80,12 @@ def run_demo(
     results: dict[str, Any] = {}
     try:
         # the driver first: its discovery runs while the graph starts
-        driver = GraspDriver(namespace, "grasp_demo_driver")
+        driver = GraspDriver(namespace, driver_name)
         graph.start()
-        driver.spin_until(driver.wired, 60.0, "the graph to connect", graph)
+        # grasp_status comes with the samples, which wait for the driver's ready
+        driver.spin_until(lambda: driver.wired(status=False), 60.0, "the graph to connect", graph)
+        driver.advertise_ready()
+        driver.spin_until(driver.wired, 60.0, "the first samples", graph)
         # each goal starts at a sample time, so a run takes the same samples as the last
         start = FIRST_START
         for scheme in schemes:

@@ -27,8 +27,9 @@ def all_matched(subscriptions: Iterable[Any]) -> bool:
     return bool(subs) and all(s is not None and s.get_publisher_count() > 0 for s in subs)
 
 
-def advertise_ready(node: Any, text: str) -> Any:
-    """Create ``~/ready`` and latch ``text`` on it; returns the publisher (keep it alive)."""
-    pub = node.create_publisher(String, READY_TOPIC, STATUS_QOS)
+def advertise_ready(node: Any, text: str, topic: str = READY_TOPIC) -> Any:
+    """Create ``topic`` (``~/ready``) and latch ``text`` on it; returns the publisher (keep it
+    alive: the topic's existence is the signal)."""
+    pub = node.create_publisher(String, topic, STATUS_QOS)
     pub.publish(String(data=text))
     return pub
