@@ -1,10 +1,12 @@
 """piezo-ident: fit the controllers' models from a recording of command and position.
 
     piezo-ident RECORDING [-o model.yaml] [--plot bode.png] [--command SEL] [--position SEL]
-                [--reference SEL] [--delay auto|N] [--force]
+                [--reference SEL] [--delay auto|N] [--start S] [--force]
     piezo-ident hysteresis RECORDING --model bouc_wen|modified_pi|lssvm_inverse|lssvm_h
                 [--controller-model model.yaml] [-o feedforward.yaml]
     piezo-ident redesign --plant PATCHED.yaml [--algorithm pid] [-o controller.yaml]
+    piezo-ident experiment [BRINGUP.yaml] --bag DIR [--controller ALGO] [--seconds 8]
+                [-o model.yaml]   (records a multisine through the graph, then identifies)
 
 RECORDING is a rosbag2 directory (read with piezo_ros.bag.read_series) or a CSV file with a
 time, a command [V] and a position [m] column.  Writes a controller-model YAML
@@ -23,6 +25,7 @@ import numpy as np
 
 from piezo_ros.cli._common import finite_float, non_negative_int, positive_float
 from piezo_ros.errors import PiezoError
+from piezo_ros.ident.experiment import stage_selectors
 from piezo_ros.ident.trust import IdentificationRefused
 
 __all__ = [
@@ -38,8 +41,8 @@ __all__ = [
     "run_redesign",
 ]
 
-DEFAULT_COMMAND = "/stage/command.data"
-DEFAULT_POSITION = "/stage/joint_states.position[0]"
+DEFAULT_COMMAND = stage_selectors().command
+DEFAULT_POSITION = stage_selectors().position
 DEFAULT_U_MIN = -10.0
 DEFAULT_U_MAX = 10.0
 DEFAULT_MAX_ORDER = 6
@@ -138,6 +141,12 @@ def build_parser() -> argparse.ArgumentParser:
         "instrument), e.g. '/stage/reference.position[0]'",
     )
     p.add_argument("--reference-column", default=None, help="CSV: reference column name or index")
+    p.add_argument(
+        "--start",
+        type=finite_float,
+        default=0.0,
+        help="leave out the first START seconds of the recording (a transient; default 0)",
+    )
     p.add_argument(
         "--force",
         action="store_true",
@@ -454,6 +463,11 @@ def run(args: argparse.Namespace) -> int:
         raise _Fail(f"--u-min {args.u_min} must be < --u-max {args.u_max}")
     u, y, dt = load_recording(args)
     r = load_reference(args, u.size, dt)
+    skip = max(0, round(args.start / dt))
+    if skip >= u.size - 64:
+        raise _Fail(f"--start {args.start:g} s leaves fewer than 64 of {u.size} samples")
+    u, y = u[skip:], y[skip:]
+    r = None if r is None else r[skip:]
     orders = [(n, m) for n in range(1, max(args.max_order, 1) + 1) for m in range(1, n + 1)]
     try:
         result = identify(
@@ -478,7 +492,8 @@ def run(args: argparse.Namespace) -> int:
         name=args.name,
         source=f"piezo-ident {args.recording}",
     )
-    print(f"{args.recording}: {u.size} samples at {1.0 / dt:.1f} Hz")
+    print(f"{args.recording}: {u.size} samples at {1.0 / dt:.1f} Hz", end="")
+    print(f" (from {skip * dt:g} s)" if skip else "")
     print(result.summary())
     if args.output is not None:
         save_controller_model(model, args.output)
@@ -561,7 +576,20 @@ def run_hysteresis(args: argparse.Namespace) -> int:
     return 0
 
 
+def _experiment_parser() -> argparse.ArgumentParser:
+    from piezo_ros.cli.ident_experiment import build_experiment_parser
+
+    return build_experiment_parser()
+
+
+def _experiment(args: argparse.Namespace) -> int:
+    from piezo_ros.cli.ident_experiment import run_experiment
+
+    return run_experiment(args)
+
+
 SUBCOMMANDS: dict[str, tuple[Any, Any]] = {
+    "experiment": (_experiment_parser, _experiment),
     "hysteresis": (build_hysteresis_parser, run_hysteresis),
     "redesign": (build_redesign_parser, run_redesign),
 }
@@ -581,6 +609,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"piezo-ident: error: {exc}", file=sys.stderr)
     except (OSError, ValueError) as exc:
         print(f"piezo-ident: error: {exc}", file=sys.stderr)
+    except KeyboardInterrupt:
+        print("piezo-ident: interrupted", file=sys.stderr)
+        return 130
     return 1
 
 
