@@ -454,9 +454,9 @@ def _bode_png(path: Path, result: Any, dt: float) -> None:
     plt.close(fig)
 
 
-def run(args: argparse.Namespace) -> int:
-    """The work behind main(); raises _Fail or PiezoError on bad input."""
-    from piezo_ros.control import save_controller_model
+def fit_recording(args: argparse.Namespace) -> tuple[Any, int, int, float]:
+    """(IdentResult, samples used, samples left out at the start, dt) of the recording in
+    ``args``; raises IdentificationRefused, _Fail or PiezoError."""
     from piezo_ros.ident import identify
 
     if args.u_min >= args.u_max:
@@ -469,22 +469,32 @@ def run(args: argparse.Namespace) -> int:
     u, y = u[skip:], y[skip:]
     r = None if r is None else r[skip:]
     orders = [(n, m) for n in range(1, max(args.max_order, 1) + 1) for m in range(1, n + 1)]
-    try:
-        result = identify(
-            u,
-            y,
-            dt,
-            reference=r,
-            band_hz=args.band,
-            arx_orders=orders,
-            criterion=args.criterion,
-            delay=args.delay,
-            check=not args.force,
-        )
-    except IdentificationRefused as exc:
-        print(f"piezo-ident: refused: {exc.reason}", file=sys.stderr)
-        print(_experiment_text(exc.suggestion), file=sys.stderr)
-        return 1
+    result = identify(
+        u,
+        y,
+        dt,
+        reference=r,
+        band_hz=args.band,
+        arx_orders=orders,
+        criterion=args.criterion,
+        delay=args.delay,
+        check=not args.force,
+    )
+    return result, u.size, skip, dt
+
+
+def print_refusal(exc: IdentificationRefused) -> None:
+    """A refusal as piezo-ident prints it: the reason and the experiment that fixes it."""
+    print(f"piezo-ident: refused: {exc.reason}", file=sys.stderr)
+    print(_experiment_text(exc.suggestion), file=sys.stderr)
+
+
+def report(
+    args: argparse.Namespace, result: Any, n: int, skip: int, dt: float, notes: tuple[str, ...] = ()
+) -> int:
+    """Print the trust report (and ``notes``), write the model YAML and the Bode plot."""
+    from piezo_ros.control import save_controller_model
+
     model = result.to_controller_model(
         u_min=args.u_min,
         u_max=args.u_max,
@@ -492,9 +502,11 @@ def run(args: argparse.Namespace) -> int:
         name=args.name,
         source=f"piezo-ident {args.recording}",
     )
-    print(f"{args.recording}: {u.size} samples at {1.0 / dt:.1f} Hz", end="")
+    print(f"{args.recording}: {n} samples at {1.0 / dt:.1f} Hz", end="")
     print(f" (from {skip * dt:g} s)" if skip else "")
     print(result.summary())
+    for line in notes:
+        print(line)
     if args.output is not None:
         save_controller_model(model, args.output)
         print(f"wrote {args.output}")
@@ -502,6 +514,16 @@ def run(args: argparse.Namespace) -> int:
         _bode_png(args.plot, result, dt)
         print(f"wrote {args.plot}")
     return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    """The work behind main(); raises _Fail or PiezoError on bad input."""
+    try:
+        result, n, skip, dt = fit_recording(args)
+    except IdentificationRefused as exc:
+        print_refusal(exc)
+        return 1
+    return report(args, result, n, skip, dt)
 
 
 def _experiment_text(suggestion: dict[str, Any]) -> str:
@@ -512,9 +534,11 @@ def _experiment_text(suggestion: dict[str, Any]) -> str:
     return (
         "piezo-ident: the experiment that fixes it: a multisine reference through the running "
         "graph (reference node), recorded with the reference, then "
-        "piezo-ident BAG --reference '/stage/reference.position[0]':\n"
+        f"piezo-ident BAG --reference '{stage_selectors().reference}':\n"
         f"  ros2 param set /reference kind {suggestion['kind']}\n"
-        f'  ros2 param set /reference params "{params}"'
+        f'  ros2 param set /reference params "{params}"\n'
+        "piezo-ident: or all in one go on the stage graph: piezo-ident experiment "
+        "[BRINGUP.yaml] --controller ALGO --bag DIR -o model.yaml"
     )
 
 

@@ -277,8 +277,19 @@ def _log_tail(log: Path, lines: int = 5) -> str:
 
 
 def run_experiment(args: argparse.Namespace) -> int:
-    """``piezo-ident experiment``: record, then ``piezo-ident BAG --reference ...`` on it."""
-    from piezo_ros.cli.ident import build_parser, run
+    """``piezo-ident experiment``: record, identify the bag after the settling time with the
+    reference as instrument (piezo-ident's checks and report), then the linear part under
+    hysteresis from the whole record (it starts at rest)."""
+    from piezo_ros.cli.ident import (
+        build_parser,
+        fit_recording,
+        load_recording,
+        print_refusal,
+        report,
+    )
+    from piezo_ros.ident.experiment import linear_part
+    from piezo_ros.ident.identify import zoh_arx_fit
+    from piezo_ros.ident.trust import IdentificationRefused
 
     _, sel, _ = record_experiment(args)
     argv = [
@@ -300,4 +311,15 @@ def run_experiment(args: argparse.Namespace) -> int:
         argv += ["--plot", str(args.plot)]
     if args.force:
         argv.append("--force")
-    return run(build_parser().parse_args(argv))
+    ident_args = build_parser().parse_args(argv)
+    try:
+        result, n, skip, dt = fit_recording(ident_args)
+    except IdentificationRefused as exc:
+        print_refusal(exc)
+        return 1
+    u, y, _ = load_recording(ident_args)
+    lp = linear_part(u, y, dt, result.second_order, result.delay_steps)
+    if lp.hysteresis:
+        so = lp.apply(result.second_order)
+        result = dataclasses.replace(result, second_order=so, arx=zoh_arx_fit(so, dt))
+    return report(ident_args, result, n, skip, dt, (lp.summary(),))

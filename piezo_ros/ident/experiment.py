@@ -15,19 +15,31 @@ import math
 from dataclasses import dataclass
 from typing import Any, cast
 
-from piezo_ros.control.model import ControllerModel
+import numpy as np
+
+from piezo_ros._typing import Float1D
+from piezo_ros.control.model import ControllerModel, zoh_arx
 from piezo_ros.errors import IdentificationError
+from piezo_ros.ident.arx import simulate_arx
+from piezo_ros.ident.hysteresis import BoucWenFit, fit_bouc_wen
+from piezo_ros.ident.second_order import SecondOrderFit
 from piezo_ros.ident.trust import suggest_multisine
 
 __all__ = [
     "DEFAULT_NAMESPACE",
     "Experiment",
+    "LinearPart",
     "StageSelectors",
     "design_experiment",
+    "linear_part",
     "stage_selectors",
 ]
 
 DEFAULT_NAMESPACE = "stage"
+# the Bouc-Wen fit must leave at most this share of the linear model's output error (RMS) to
+# count as hysteresis: 0.7 = half its error variance explained.  On ch4_stage (alpha 0.34)
+# it leaves 3.5 nm of 60 nm (the sensor noise); on a linear stage both leave the noise
+HYSTERESIS_GAIN = 0.7
 # share of the stage's linear range (K x command range) the multisine's span takes: the
 # reference's peaks (about 2x its RMS of span / 4) stay inside the range with margin
 SPAN_SHARE = 0.4
@@ -120,4 +132,82 @@ def design_experiment(
         prior_fn_hz=fn,
         span=sp,
         offset=float(params["offset"]),
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class LinearPart:
+    """The linear part behind a stage's best linear approximation (BLA), from a record that
+    starts at rest.
+
+    Why: a piezo's hysteresis makes the gain the FRF sees (the BLA's) smaller than the linear
+    part's: with Bouc-Wen alpha, (1 - alpha) K at the start of a branch.  The controllers'
+    models (ch. 4-5, the nominal plant's first mode) use the linear part and treat hysteresis
+    as a disturbance or invert it.  With the dynamics (a1, a0) of the FRF fit fixed, a
+    Bouc-Wen output-error fit (2.1)-(2.3) on the whole record gives D, the linear part's gain.
+    """
+
+    gain: float  # [m/V] the linear part's DC gain (the BLA's when no hysteresis is found)
+    bla_gain: float  # [m/V] the FRF fit's (best linear approximation)
+    rmse_linear: float  # [m] output error of the linear model with its best gain
+    bouc_wen: BoucWenFit
+    hysteresis: bool  # the Bouc-Wen fit explains what the linear model cannot
+
+    def summary(self) -> str:
+        """One line in lab units."""
+        bw = self.bouc_wen
+        h = bw.hysteresis
+        fit = (
+            f"Bouc-Wen alpha {h.alpha:.3g}, beta {h.beta:.3g} 1/V, gamma {h.gamma:.3g} 1/V "
+            f"(command volts), output error {bw.rmse * 1e9:.3g} nm vs "
+            f"{self.rmse_linear * 1e9:.3g} nm linear"
+        )
+        if not self.hysteresis:
+            return f"linear part: no hysteresis found ({fit}); K = the FRF fit's"
+        return (
+            f"linear part: K = {self.gain * 1e6:.4g} um/V (the FRF's {self.bla_gain * 1e6:.4g} "
+            f"um/V is the best linear approximation under hysteresis: {fit})"
+        )
+
+    def apply(self, so: SecondOrderFit) -> SecondOrderFit:
+        """``so`` with the linear part's gain (same poles)."""
+        scale = self.gain / so.gain
+        return SecondOrderFit(
+            gain=self.gain,
+            natural_frequency_hz=so.natural_frequency_hz,
+            damping=so.damping,
+            num=tuple(float(v) * scale for v in so.num),
+            den=so.den,
+            band_hz=so.band_hz,
+            fit_error=so.fit_error,
+        )
+
+
+def linear_part(
+    u: Float1D, y: Float1D, dt: float, so: SecondOrderFit, delay: int = 0
+) -> LinearPart:
+    """The linear part's gain from (u, y) recorded from rest with the FRF fit ``so``'s poles.
+
+    The linear model (``so``'s dynamics, least-squares gain) and a Bouc-Wen model with the same
+    dynamics are both simulated from rest on the applied command (output error: unbiased under
+    feedback, the command being the input the stage received); the Bouc-Wen D counts when it
+    leaves at most ``HYSTERESIS_GAIN`` of the linear model's error.
+    """
+    ua = np.asarray(u, dtype=float)
+    ya = np.asarray(y, dtype=float)
+    if delay:
+        ua, ya = ua[:-delay], ya[delay:]
+    den = np.asarray(so.den, dtype=float) / float(so.den[0])
+    a1, a0 = float(den[1]), float(den[2])
+    unit = simulate_arx(*zoh_arx((a0,), (1.0, a1, a0), dt), ua)  # unit gain, same poles
+    k_lin = float(unit @ ya) / float(unit @ unit)
+    rmse_lin = float(np.sqrt(np.mean((k_lin * unit - ya) ** 2)))
+    bw = fit_bouc_wen(ua, ya, dt, a1, a0)
+    found = bw.hysteresis.alpha > 0.0 and bw.rmse <= HYSTERESIS_GAIN * rmse_lin
+    return LinearPart(
+        gain=bw.gain if found else so.gain,
+        bla_gain=so.gain,
+        rmse_linear=rmse_lin,
+        bouc_wen=bw,
+        hysteresis=found,
     )

@@ -29,7 +29,7 @@ from piezo_ros.ident.trust import (
     suggest_multisine,
 )
 
-__all__ = ["IdentResult", "estimate_delay", "identify", "resample_uniform"]
+__all__ = ["IdentResult", "estimate_delay", "identify", "resample_uniform", "zoh_arx_fit"]
 
 EXCITED = 1e-4  # power share of the peak below which a frequency counts as not excited
 
@@ -248,10 +248,7 @@ def identify(
         uu, yy = (u[:-d], y[d:]) if d else (u, y)
         arx = select_arx(uu, yy, orders=arx_orders, criterion=criterion)
     else:
-        a, b = zoh_arx(so.num, so.den, dt)
-        arx = ArxFit(
-            tuple(a), tuple(b), 0.0, len(a), len(b), "ZOH of the second-order fit", np.nan, np.nan
-        )
+        arx = zoh_arx_fit(so, dt)
     return IdentResult(
         sample_time=dt,
         frf=frf,
@@ -263,6 +260,15 @@ def identify(
         feedback=fb,
         bands=tuple(bands),
         warnings=tuple(warnings),
+    )
+
+
+def zoh_arx_fit(so: SecondOrderFit, dt: float) -> ArxFit:
+    """The ARX part of a closed-loop identification: the exact ZOH of the second-order fit
+    (a direct ARX fit on closed-loop data is biased by the feedback)."""
+    a, b = zoh_arx(so.num, so.den, dt)
+    return ArxFit(
+        tuple(a), tuple(b), 0.0, len(a), len(b), "ZOH of the second-order fit", np.nan, np.nan
     )
 
 
