@@ -96,6 +96,8 @@ def test_errors_before_the_graph_starts(tmp_path: Path, capsys) -> None:
     assert cli.main(["experiment", str(other), "--bag", str(tmp_path / "b3")]) == 1
     assert "no plant_node" in capsys.readouterr().err
     assert not (tmp_path / "b2").exists() and not (tmp_path / "b3").exists()
+    assert cli.main(["experiment", "--controller", "nope", "--bag", str(tmp_path / "b4")]) == 1
+    assert "unknown controller algorithm 'nope'" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exc:
         cli.main(["experiment", "--help"])
     assert exc.value.code == 0

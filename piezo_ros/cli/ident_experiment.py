@@ -190,7 +190,10 @@ def record_experiment(args: argparse.Namespace) -> tuple[Experiment, StageSelect
     from piezo_ros.nodes.composition import ComposedNodeGraph, write_bringup
     from piezo_ros.physics.description import plant_from_name
 
+    from piezo_ros.control import ControllerKind
+
     bag: Path = args.bag.resolve()
+    controller = None if args.controller is None else ControllerKind.parse(args.controller).value
     if bag.exists():
         msg = f"{args.bag}: exists already (the recorder never overwrites a bag)"
         raise ExperimentError(msg)
@@ -207,7 +210,7 @@ def record_experiment(args: argparse.Namespace) -> tuple[Experiment, StageSelect
     dt = float(prior_desc.sample_time)
     samples = math.ceil((max(args.settle, 0.0) + args.seconds) / dt)
     specs, overrides = experiment_overrides(
-        specs, exp, sel, bag, samples, args.controller, args.seed
+        specs, exp, sel, bag, samples, controller, args.seed
     )
     work = bag.parent / f".{bag.name}.graph"
     work.mkdir(parents=True, exist_ok=True)
@@ -217,7 +220,7 @@ def record_experiment(args: argparse.Namespace) -> tuple[Experiment, StageSelect
         f"to {max(exp.frequencies):g} Hz (prior {prior_desc.name}: K = "  # type: ignore[call-overload]  # a list by construction
         f"{exp.prior_gain * 1e6:.4g} um/V, fn = {exp.prior_fn_hz:.1f} Hz), span "
         f"{exp.span * 1e6:.3g} um about {exp.offset * 1e6:.3g} um; {samples} samples "
-        f"({samples * dt:g} s) under {args.controller or 'the bringup controller'}",
+        f"({samples * dt:g} s) under {controller or 'the bringup controller'}",
         flush=True,
     )
     graph = ComposedNodeGraph(bringup, overrides, work / "logs")
