@@ -76,10 +76,8 @@ def test_experiment_identifies_the_stage_under_mpoidsmc(tmp_path: Path) -> None:
 
 def test_ctrl_c_leaves_no_process(tmp_path: Path) -> None:
     bag = tmp_path / "bag"
-    proc = session_popen(
-        [sys.executable, "-m", "piezo_ros.cli.ident", "experiment", "--bag", str(bag)]
-        + ["--seconds", "600"]
-    )
+    cmd = [sys.executable, "-m", "piezo_ros.cli.ident", "experiment", "--bag", str(bag)]
+    proc = session_popen([*cmd, "--seconds", "600"])
     try:
         log = tmp_path / ".bag.graph" / "logs" / "container.log"
         deadline = time.monotonic() + 120
@@ -108,9 +106,9 @@ def test_a_graph_that_fails_is_named(tmp_path: Path) -> None:
     assert "parameters: {lead_time: 0.5}" in text
     bad = tmp_path / "bringup_bad.yaml"
     bad.write_text(text.replace("parameters: {lead_time: 0.5}", "parameters: {lead_time: -1.0}"))
+    cmd = [sys.executable, "-m", "piezo_ros.cli.ident", "experiment", str(bad)]
     res = subprocess.run(
-        [sys.executable, "-m", "piezo_ros.cli.ident", "experiment", str(bad)]
-        + ["--bag", str(tmp_path / "b"), "--seconds", "1"],
+        [*cmd, "--bag", str(tmp_path / "b"), "--seconds", "1"],
         capture_output=True,
         text=True,
         timeout=300,

@@ -25,7 +25,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-
 __all__ = ["main", "run_case"]
 
 OUTPUT = Path("bench_output") / "ident_experiment.json"

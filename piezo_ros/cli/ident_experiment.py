@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -65,9 +66,7 @@ def build_experiment_parser() -> argparse.ArgumentParser:
         f"{DEFAULT_BRINGUP})",
     )
     p.add_argument("--bag", required=True, type=Path, help="bag directory to create (not existing)")
-    p.add_argument(
-        "-o", "--output", type=Path, default=None, help="controller-model YAML to write"
-    )
+    p.add_argument("-o", "--output", type=Path, default=None, help="controller-model YAML to write")
     p.add_argument("--plot", type=Path, default=None, help="Bode plot PNG to write")
     p.add_argument(
         "--controller",
@@ -186,11 +185,9 @@ def _prior_name(specs: list[NodeSpec], given: str | None) -> str:
 def record_experiment(args: argparse.Namespace) -> tuple[Experiment, StageSelectors, float]:
     """Design the experiment, run the composed graph until the plant's last sample, return
     (experiment, selectors, sample time).  ExperimentError names what went wrong."""
-    from piezo_ros.control import ControllerModel
+    from piezo_ros.control import ControllerKind, ControllerModel
     from piezo_ros.nodes.composition import ComposedNodeGraph, write_bringup
     from piezo_ros.physics.description import plant_from_name
-
-    from piezo_ros.control import ControllerKind
 
     bag: Path = args.bag.resolve()
     controller = None if args.controller is None else ControllerKind.parse(args.controller).value
@@ -209,15 +206,13 @@ def record_experiment(args: argparse.Namespace) -> tuple[Experiment, StageSelect
     sel = _selectors(plant.namespace if plant is not None else "stage")
     dt = float(prior_desc.sample_time)
     samples = math.ceil((max(args.settle, 0.0) + args.seconds) / dt)
-    specs, overrides = experiment_overrides(
-        specs, exp, sel, bag, samples, controller, args.seed
-    )
+    specs, overrides = experiment_overrides(specs, exp, sel, bag, samples, controller, args.seed)
     work = bag.parent / f".{bag.name}.graph"
     work.mkdir(parents=True, exist_ok=True)
     bringup = write_bringup(specs, work / "bringup_experiment.yaml")
     print(
         f"experiment: {exp.kind} of {len(exp.frequencies)} lines "
-        f"to {max(exp.frequencies):g} Hz (prior {prior_desc.name}: K = "  # type: ignore[call-overload]  # a list by construction
+        f"to {max(exp.frequencies):g} Hz (prior {prior_desc.name}: K = "
         f"{exp.prior_gain * 1e6:.4g} um/V, fn = {exp.prior_fn_hz:.1f} Hz), span "
         f"{exp.span * 1e6:.3g} um about {exp.offset * 1e6:.3g} um; {samples} samples "
         f"({samples * dt:g} s) under {controller or 'the bringup controller'}",
@@ -242,10 +237,7 @@ def record_experiment(args: argparse.Namespace) -> tuple[Experiment, StageSelect
                 )
                 raise ExperimentError(msg)
             if started is not None and now - started > limit:
-                msg = (
-                    f"the graph did not run its {samples} samples in {limit:g} s "
-                    f"(log: {log})"
-                )
+                msg = f"the graph did not run its {samples} samples in {limit:g} s (log: {log})"
                 raise ExperimentError(msg)
             time.sleep(0.1)
     finally:
@@ -256,9 +248,9 @@ def record_experiment(args: argparse.Namespace) -> tuple[Experiment, StageSelect
         raise ExperimentError(msg)
     if problems:
         print("experiment: stop: " + "; ".join(problems), file=sys.stderr)
-    print(
-        f"experiment: recorded {args.bag} in {time.monotonic() - t0:.1f} s wall", flush=True
-    )
+    else:
+        shutil.rmtree(work, ignore_errors=True)  # the logs stay only when something went wrong
+    print(f"experiment: recorded {args.bag} in {time.monotonic() - t0:.1f} s wall", flush=True)
     return exp, sel, dt
 
 
