@@ -268,7 +268,10 @@ def _log_tail(log: Path, lines: int = 5) -> str:
         text = log.read_text(encoding="utf-8", errors="replace").strip().splitlines()
     except OSError:
         return f"no log at {log}"
-    return " | ".join(text[-lines:]) or f"empty log {log}"
+    if not text:
+        return f"empty log {log}"
+    errors = [ln for ln in text if "[ERROR]" in ln or "Traceback" in ln]
+    return " | ".join((errors or text)[-lines:]) + f" (log: {log})"
 
 
 def run_experiment(args: argparse.Namespace) -> int:
