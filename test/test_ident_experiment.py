@@ -4,6 +4,7 @@ test_ident_experiment_graph.py)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -16,7 +17,7 @@ from piezo_ros.cli.ident_experiment import experiment_overrides
 from piezo_ros.control import ControllerModel
 from piezo_ros.control.references import make_reference
 from piezo_ros.ident.experiment import design_experiment, stage_selectors
-from piezo_ros.physics import load_preset
+from piezo_ros.physics import Plant, load_preset
 
 # (4.76): 58.76 / (s^2 + 183.7 s + 1.076e7) m per command volt; D/A range -2 .. 10 V (ch. 4)
 K_CH4 = 58.76 / 1.076e7
@@ -102,3 +103,42 @@ def test_errors_before_the_graph_starts(tmp_path: Path, capsys) -> None:
         cli.main(["experiment", "--help"])
     assert exc.value.code == 0
     assert "--controller" in capsys.readouterr().out
+
+
+def _open_loop(desc, seconds: float = 2.5):
+    """An open-loop multisine command [V] about 4 V on ``desc`` (physics.Plant), from rest."""
+    dt = desc.sample_time
+    t = np.arange(round(seconds / dt)) * dt
+    exp = design_experiment(_prior(), span=4.0, offset=4.0)  # volts here: span 4 V, RMS 1 V
+    u = make_reference(exp.kind, **exp.params)(t)
+    return u, Plant(desc, seed=2).simulate(u).position, dt
+
+
+@pytest.mark.slow
+def test_linear_part_under_bouc_wen_is_the_preset_linear_gain() -> None:
+    """ch4_stage with its Bouc-Wen (physics core), the poles of (4.76) given: the FRF's
+    low-frequency gain is the smaller BLA, the linear part is (4.76)'s K; without the
+    hysteresis nothing is found and the linear model leaves the sensor noise (3 nm)."""
+    from piezo_ros.ident import SecondOrderFit, estimate_frf
+    from piezo_ros.ident.experiment import linear_part
+
+    hyst = load_preset("ch4_stage")
+    wn = 2 * math.pi * FN_CH4
+    for desc, hysteretic in ((hyst, True), (dataclasses.replace(hyst, hysteresis=None), False)):
+        u, y, dt = _open_loop(desc)
+        k0 = round(0.5 / dt)  # the FRF after the start transient, as the experiment does
+        frf = estimate_frf(u[k0:], y[k0:], dt)
+        k_bla = float(np.median(np.abs(frf.h[frf.freq < 50.0])))
+        so = SecondOrderFit(
+            k_bla, FN_CH4, 183.7 / (2 * wn), (k_bla * wn**2,), (1.0, 183.7, wn**2), (1, 800), 0.0
+        )
+        lp = linear_part(u, y, dt, so)
+        assert lp.hysteresis is hysteretic, lp.summary()
+        assert lp.gain == pytest.approx(K_CH4, rel=0.02), lp.summary()
+        assert lp.apply(so).num[0] == pytest.approx(lp.gain * wn**2, rel=1e-12)
+        if hysteretic:
+            assert k_bla < 0.85 * K_CH4  # the BLA alone would miss the goal
+            assert 0.2 < lp.bouc_wen.hysteresis.alpha < 0.5  # preset: 0.3403
+        else:
+            assert lp.gain == k_bla
+            assert lp.rmse_linear < 6e-9
