@@ -134,6 +134,7 @@ def test_linear_part_under_bouc_wen_is_the_preset_linear_gain() -> None:
         )
         lp = linear_part(u, y, dt, so)
         assert lp.hysteresis is hysteretic, lp.summary()
+        assert lp.determined, lp.summary()
         assert lp.gain == pytest.approx(K_CH4, rel=0.02), lp.summary()
         assert lp.apply(so).num[0] == pytest.approx(lp.gain * wn**2, rel=1e-12)
         if hysteretic:

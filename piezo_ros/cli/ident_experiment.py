@@ -317,6 +317,11 @@ def run_experiment(args: argparse.Namespace) -> int:
         return 1
     u, y, _ = load_recording(ident_args)
     lp = linear_part(u, y, dt, result.second_order, result.delay_steps)
+    if not lp.determined:
+        if not args.force:
+            print(f"piezo-ident: refused: {lp.refusal()}", file=sys.stderr)
+            return 1
+        return report(ident_args, result, n, skip, dt, (f"warning: {lp.refusal()}",))
     if lp.hysteresis:
         so = lp.apply(result.second_order)
         result = dataclasses.replace(result, second_order=so, arx=zoh_arx_fit(so, dt))

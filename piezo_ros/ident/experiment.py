@@ -40,6 +40,10 @@ DEFAULT_NAMESPACE = "stage"
 # count as hysteresis: 0.7 = half its error variance explained.  On ch4_stage (alpha 0.34)
 # it leaves 3.5 nm of 60 nm (the sensor noise); on a linear stage both leave the noise
 HYSTERESIS_GAIN = 0.7
+# a Bouc-Wen fit that leaves more than this share of the response's RMS unexplained does not
+# hold (ch4_stage's: 0.2 %; a modified-PI loop with dead zones and creep: 10 %); then the
+# linear part lies somewhere between the BLA's gain and the fit's D, and no gain is claimed
+BOUC_WEN_HOLDS = 0.02
 # share of the stage's linear range (K x command range) the multisine's span takes: the
 # reference's peaks (about 2x its RMS of span / 4) stay inside the range with margin
 SPAN_SHARE = 0.4
@@ -152,6 +156,25 @@ class LinearPart:
     rmse_linear: float  # [m] output error of the linear model with its best gain
     bouc_wen: BoucWenFit
     hysteresis: bool  # the Bouc-Wen fit explains what the linear model cannot
+    response_rms: float = math.inf  # [m] RMS of the response about its mean
+
+    @property
+    def determined(self) -> bool:
+        """False when hysteresis is found but the Bouc-Wen form leaves more than
+        ``BOUC_WEN_HOLDS`` of the response: the linear part's gain is then not known."""
+        return not self.hysteresis or self.bouc_wen.rmse <= BOUC_WEN_HOLDS * self.response_rms
+
+    def refusal(self) -> str:
+        """Why no gain is claimed (for an undetermined linear part)."""
+        share = 100 * self.bouc_wen.rmse / self.response_rms
+        return (
+            f"hysteresis not of the Bouc-Wen form: the Bouc-Wen fit leaves "
+            f"{self.bouc_wen.rmse * 1e9:.3g} nm ({share:.1f} % of the response; the linear model "
+            f"{self.rmse_linear * 1e9:.3g} nm), so the linear part's gain lies somewhere between "
+            f"the FRF's {self.bla_gain * 1e6:.4g} um/V (best linear approximation at this "
+            f"amplitude) and {self.bouc_wen.gain * 1e6:.4g} um/V; fit the hysteresis with "
+            "piezo-ident hysteresis (e.g. --model modified_pi) on an open-loop recording"
+        )
 
     def summary(self) -> str:
         """One line in lab units."""
@@ -210,4 +233,5 @@ def linear_part(
         rmse_linear=rmse_lin,
         bouc_wen=bw,
         hysteresis=found,
+        response_rms=float(np.std(ya)),
     )
