@@ -121,18 +121,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the cases, print one line each, write the JSON."""
     p = argparse.ArgumentParser(prog="python -m piezo_ros.bench.ident_experiment")
     p.add_argument("--seconds", type=float, default=8.0)
-    p.add_argument("--controllers", default=",".join(CONTROLLERS))
+    p.add_argument("--controllers", default=",".join(CONTROLLERS), help="tuning: '' for none")
+    p.add_argument("--sealed-plants", default=",".join(SEALED))
     p.add_argument("--sealed", action=argparse.BooleanOptionalAction, default=True)
     p.add_argument("--linear", action=argparse.BooleanOptionalAction, default=True)
     p.add_argument("-o", "--output", type=Path, default=OUTPUT)
     args = p.parse_args(argv)
     cases: list[tuple[str, str, bool, str]] = []
-    for c in args.controllers.split(","):
+    for c in filter(None, args.controllers.split(",")):
         cases.append(("ch4_stage", c, False, "tuning"))
         if args.linear:
             cases.append(("ch4_stage", c, True, "tuning"))
     if args.sealed:
-        cases += [(plant, "pid", False, "sealed") for plant in SEALED]
+        plants = filter(None, args.sealed_plants.split(","))
+        cases += [(plant, "pid", False, "sealed") for plant in plants]
     rows = []
     with tempfile.TemporaryDirectory(prefix="ident_experiment_") as tmp:
         for plant, ctrl, linear, part in cases:
