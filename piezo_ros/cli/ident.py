@@ -77,6 +77,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Fit a second-order model (swept sine / FRF) and an ARX model with order "
         "selection from a recording of command [V] and position [m]; write the "
         "controller-model YAML and a Bode plot of data against model.",
+        epilog="other commands: piezo-ident experiment (record a multisine through the stage "
+        "graph and identify it), piezo-ident hysteresis, piezo-ident redesign; each with --help",
     )
     p.add_argument("recording", type=Path, help="rosbag2 directory or CSV file")
     p.add_argument(
