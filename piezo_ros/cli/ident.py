@@ -1,10 +1,12 @@
 """piezo-ident: fit the controllers' models from a recording of command and position.
 
     piezo-ident RECORDING [-o model.yaml] [--plot bode.png] [--command SEL] [--position SEL]
-                [--reference SEL] [--delay auto|N] [--force]
+                [--reference SEL] [--delay auto|N] [--start S] [--force]
     piezo-ident hysteresis RECORDING --model bouc_wen|modified_pi|lssvm_inverse|lssvm_h
                 [--controller-model model.yaml] [-o feedforward.yaml]
     piezo-ident redesign --plant PATCHED.yaml [--algorithm pid] [-o controller.yaml]
+    piezo-ident experiment [BRINGUP.yaml] --bag DIR [--controller ALGO] [--seconds 8]
+                [-o model.yaml]   (records a multisine through the graph, then identifies)
 
 RECORDING is a rosbag2 directory (read with piezo_ros.bag.read_series) or a CSV file with a
 time, a command [V] and a position [m] column.  Writes a controller-model YAML
@@ -23,6 +25,7 @@ import numpy as np
 
 from piezo_ros.cli._common import finite_float, non_negative_int, positive_float
 from piezo_ros.errors import PiezoError
+from piezo_ros.ident.experiment import stage_selectors
 from piezo_ros.ident.trust import IdentificationRefused
 
 __all__ = [
@@ -38,8 +41,8 @@ __all__ = [
     "run_redesign",
 ]
 
-DEFAULT_COMMAND = "/stage/command.data"
-DEFAULT_POSITION = "/stage/joint_states.position[0]"
+DEFAULT_COMMAND = stage_selectors().command
+DEFAULT_POSITION = stage_selectors().position
 DEFAULT_U_MIN = -10.0
 DEFAULT_U_MAX = 10.0
 DEFAULT_MAX_ORDER = 6
@@ -74,6 +77,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Fit a second-order model (swept sine / FRF) and an ARX model with order "
         "selection from a recording of command [V] and position [m]; write the "
         "controller-model YAML and a Bode plot of data against model.",
+        epilog="other commands: piezo-ident experiment (record a multisine through the stage "
+        "graph and identify it), piezo-ident hysteresis, piezo-ident redesign; each with --help",
     )
     p.add_argument("recording", type=Path, help="rosbag2 directory or CSV file")
     p.add_argument(
@@ -138,6 +143,12 @@ def build_parser() -> argparse.ArgumentParser:
         "instrument), e.g. '/stage/reference.position[0]'",
     )
     p.add_argument("--reference-column", default=None, help="CSV: reference column name or index")
+    p.add_argument(
+        "--start",
+        type=finite_float,
+        default=0.0,
+        help="leave out the first START seconds of the recording (a transient; default 0)",
+    )
     p.add_argument(
         "--force",
         action="store_true",
@@ -445,32 +456,47 @@ def _bode_png(path: Path, result: Any, dt: float) -> None:
     plt.close(fig)
 
 
-def run(args: argparse.Namespace) -> int:
-    """The work behind main(); raises _Fail or PiezoError on bad input."""
-    from piezo_ros.control import save_controller_model
+def fit_recording(args: argparse.Namespace) -> tuple[Any, int, int, float]:
+    """(IdentResult, samples used, samples left out at the start, dt) of the recording in
+    ``args``; raises IdentificationRefused, _Fail or PiezoError."""
     from piezo_ros.ident import identify
 
     if args.u_min >= args.u_max:
         raise _Fail(f"--u-min {args.u_min} must be < --u-max {args.u_max}")
     u, y, dt = load_recording(args)
     r = load_reference(args, u.size, dt)
+    skip = max(0, round(args.start / dt))
+    if skip >= u.size - 64:
+        raise _Fail(f"--start {args.start:g} s leaves fewer than 64 of {u.size} samples")
+    u, y = u[skip:], y[skip:]
+    r = None if r is None else r[skip:]
     orders = [(n, m) for n in range(1, max(args.max_order, 1) + 1) for m in range(1, n + 1)]
-    try:
-        result = identify(
-            u,
-            y,
-            dt,
-            reference=r,
-            band_hz=args.band,
-            arx_orders=orders,
-            criterion=args.criterion,
-            delay=args.delay,
-            check=not args.force,
-        )
-    except IdentificationRefused as exc:
-        print(f"piezo-ident: refused: {exc.reason}", file=sys.stderr)
-        print(_experiment_text(exc.suggestion), file=sys.stderr)
-        return 1
+    result = identify(
+        u,
+        y,
+        dt,
+        reference=r,
+        band_hz=args.band,
+        arx_orders=orders,
+        criterion=args.criterion,
+        delay=args.delay,
+        check=not args.force,
+    )
+    return result, u.size, skip, dt
+
+
+def print_refusal(exc: IdentificationRefused) -> None:
+    """A refusal as piezo-ident prints it: the reason and the experiment that fixes it."""
+    print(f"piezo-ident: refused: {exc.reason}", file=sys.stderr)
+    print(_experiment_text(exc.suggestion), file=sys.stderr)
+
+
+def report(
+    args: argparse.Namespace, result: Any, n: int, skip: int, dt: float, notes: tuple[str, ...] = ()
+) -> int:
+    """Print the trust report (and ``notes``), write the model YAML and the Bode plot."""
+    from piezo_ros.control import save_controller_model
+
     model = result.to_controller_model(
         u_min=args.u_min,
         u_max=args.u_max,
@@ -478,8 +504,11 @@ def run(args: argparse.Namespace) -> int:
         name=args.name,
         source=f"piezo-ident {args.recording}",
     )
-    print(f"{args.recording}: {u.size} samples at {1.0 / dt:.1f} Hz")
+    print(f"{args.recording}: {n} samples at {1.0 / dt:.1f} Hz", end="")
+    print(f" (from {skip * dt:g} s)" if skip else "")
     print(result.summary())
+    for line in notes:
+        print(line)
     if args.output is not None:
         save_controller_model(model, args.output)
         print(f"wrote {args.output}")
@@ -487,6 +516,16 @@ def run(args: argparse.Namespace) -> int:
         _bode_png(args.plot, result, dt)
         print(f"wrote {args.plot}")
     return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    """The work behind main(); raises _Fail or PiezoError on bad input."""
+    try:
+        result, n, skip, dt = fit_recording(args)
+    except IdentificationRefused as exc:
+        print_refusal(exc)
+        return 1
+    return report(args, result, n, skip, dt)
 
 
 def _experiment_text(suggestion: dict[str, Any]) -> str:
@@ -497,9 +536,11 @@ def _experiment_text(suggestion: dict[str, Any]) -> str:
     return (
         "piezo-ident: the experiment that fixes it: a multisine reference through the running "
         "graph (reference node), recorded with the reference, then "
-        "piezo-ident BAG --reference '/stage/reference.position[0]':\n"
+        f"piezo-ident BAG --reference '{stage_selectors().reference}':\n"
         f"  ros2 param set /reference kind {suggestion['kind']}\n"
-        f'  ros2 param set /reference params "{params}"'
+        f'  ros2 param set /reference params "{params}"\n'
+        "piezo-ident: or all in one go on the stage graph: piezo-ident experiment "
+        "[BRINGUP.yaml] --controller ALGO --bag DIR -o model.yaml"
     )
 
 
@@ -561,7 +602,20 @@ def run_hysteresis(args: argparse.Namespace) -> int:
     return 0
 
 
+def _experiment_parser() -> argparse.ArgumentParser:
+    from piezo_ros.cli.ident_experiment import build_experiment_parser
+
+    return build_experiment_parser()
+
+
+def _experiment(args: argparse.Namespace) -> int:
+    from piezo_ros.cli.ident_experiment import run_experiment
+
+    return run_experiment(args)
+
+
 SUBCOMMANDS: dict[str, tuple[Any, Any]] = {
+    "experiment": (_experiment_parser, _experiment),
     "hysteresis": (build_hysteresis_parser, run_hysteresis),
     "redesign": (build_redesign_parser, run_redesign),
 }
@@ -581,6 +635,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"piezo-ident: error: {exc}", file=sys.stderr)
     except (OSError, ValueError) as exc:
         print(f"piezo-ident: error: {exc}", file=sys.stderr)
+    except KeyboardInterrupt:
+        print("piezo-ident: interrupted", file=sys.stderr)
+        return 130
     return 1
 
 
