@@ -52,7 +52,9 @@ bench-monitor: setup
 	$(ROS_ENV) nice -n 10 python -m piezo_ros.bench.monitor
 bench-redesign: setup
 	$(ROS_ENV) nice -n 10 python -m piezo_ros.bench.redesign
-.PHONY: bench-diagnose-batch
+.PHONY: bench-diagnose-batch bench-ident-experiment
+bench-ident-experiment: setup
+	$(ROS_ENV) nice -n 10 python -m piezo_ros.bench.ident_experiment
 bench-diagnose-batch: setup
 	$(ROS_ENV) nice -n 10 python -m piezo_ros.bench.diagnose_batch
 soak: setup
