@@ -58,6 +58,9 @@ class Evidence:
     # the force above it [N/V] (nan: not measured); starts of the switched contact block
     x_onset: float = float("nan")
     force_slope: float = float("nan")
+    # extremes of the actuator voltage on the training span (nan: not measured)
+    x_fit_min: float = float("nan")
+    x_fit_max: float = float("nan")
 
     @property
     def x_span(self) -> float:
@@ -343,6 +346,12 @@ class Resonance(_Described):
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
         return model.replace(mode=(float(theta[0]), float(theta[1]), float(theta[2])))
 
+    def at_edge(self, theta: np.ndarray, ev: Evidence) -> bool:
+        """A fit at the top of the band or of the damping range is no resonance: a mode there
+        with the highest damping allowed only shapes the phase (a delay's lag does that)."""
+        _, hi = self.bounds(ev)
+        return bool(theta[0] >= 0.97 * hi[0] or theta[1] >= 0.97 * hi[1])
+
     def explain(self, p: dict[str, float], ev: Evidence) -> str:
         peaks = ", ".join(f"{x:.0f}" for x in ev.peaks_hz) or "none"
         return (
@@ -508,13 +517,16 @@ class Saturation(_Described):
 
     def initial_guess(self, ev: Evidence) -> np.ndarray:
         s = ev.x_span
-        lo_free, hi_free = ev.x_min - 0.04 * s, ev.x_max + 0.04 * s
+        lo_free, hi_free = self._free(ev)
         # one side at a time (an inactive limit has no gradient), then both at equal shares
-        # quantile levels, and levels just inside the extremes (a clipped excitation piles
-        # samples on its extremes, so the extreme quantiles are coarse there)
-        fr = (0.004, 0.012, 0.025, 0.045)
-        lows = sorted({*ev.x_low[:8], *(ev.x_min + f * s for f in fr)})
-        highs = sorted({*ev.x_high[:8], *(ev.x_max - f * s for f in fr)}, reverse=True)
+        # quantile levels, and levels just inside the training span's extremes (a clipped
+        # excitation piles samples on its extremes, so the extreme quantiles are coarse there;
+        # a small clip touches only the few highest samples)
+        fr = (0.001, 0.004, 0.012, 0.025, 0.045)
+        x_lo = ev.x_fit_min if np.isfinite(ev.x_fit_min) else ev.x_min
+        x_hi = ev.x_fit_max if np.isfinite(ev.x_fit_max) else ev.x_max
+        lows = sorted({*ev.x_low[:8], *(x_lo + f * s for f in fr)})
+        highs = sorted({*ev.x_high[:8], *(x_hi - f * s for f in fr)}, reverse=True)
         m = min(len(lows), len(highs))
         lows, highs = lows[:m], highs[:m]
         rows = [[lo, hi_free] for lo in lows] + [[lo_free, hi] for hi in highs]
@@ -522,6 +534,18 @@ class Saturation(_Described):
             [lo, hi] if hi > lo else [lo_free, hi_free] for lo, hi in zip(lows, highs, strict=True)
         ]
         return np.array(rows)
+
+    @staticmethod
+    def _free(ev: Evidence) -> tuple[float, float]:
+        """Limits beyond every recorded command: inactive."""
+        return ev.x_min - 0.04 * ev.x_span, ev.x_max + 0.04 * ev.x_span
+
+    def simpler(self, theta: np.ndarray, ev: Evidence) -> np.ndarray:
+        """The fit with one limit made inactive: a limit the training span barely touches is
+        otherwise left wherever the optimiser stopped, and clips a held-out span that goes
+        further."""
+        lo_free, hi_free = self._free(ev)
+        return np.array([[lo_free, theta[1]], [theta[0], hi_free]])
 
     def extra_starts(self, starts: np.ndarray, costs: np.ndarray) -> np.ndarray:
         """Both limits at once: the best lower-only start joined with the best upper-only one.

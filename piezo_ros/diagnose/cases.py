@@ -15,7 +15,13 @@ import numpy as np
 
 from piezo_ros.diagnose.align import Recording, TimeSeries, align
 from piezo_ros.diagnose.candidates import VOCABULARY
-from piezo_ros.diagnose.model import ChainModel, DiscreteLinear, _tustin_mode
+from piezo_ros.diagnose.model import (
+    ChainModel,
+    DiscreteLinear,
+    _tustin_mode,
+    delay_split,
+    lagrange_taps,
+)
 from piezo_ros.physics import bouc_wen_update
 
 __all__ = ["CASE_KINDS", "Case", "ChainStepper", "case_kinds", "make_case"]
@@ -81,11 +87,18 @@ class ChainStepper:
         self.mode_ba = _tustin_mode(*m.mode[:2], m.sample_time) if m.mode is not None else None
         self.mode_z: np.ndarray | None = None
         self.k = 0
+        self.y_lin: list[float] = []
 
     def output(self) -> float:
         """Measured position of the current sample (depends on earlier commands only)."""
         m = self.m
         y = float(self.z[0]) if self.z.size else 0.0
+        d_out = delay_split(m.delay / m.sample_time)[1] if m.delay > 0 else 0.0
+        if d_out > 0.0:  # the delay's output part: interpolation of the linear outputs
+            del self.y_lin[self.k :]
+            self.y_lin.append(y)
+            past = [self.y_lin[max(self.k - j, 0)] for j in range(4)]
+            y = float(lagrange_taps(d_out) @ np.array(past))
         if m.creep is not None and m.creep[0] != 0.0:
             alpha = math.exp(-m.sample_time / m.creep[1])
             self.creep_state = (
@@ -110,7 +123,7 @@ class ChainStepper:
         """Let command ``u`` act over the current sample and advance."""
         m = self.m
         self.hist.append(u)
-        d = m.delay / m.sample_time
+        d = delay_split(m.delay / m.sample_time)[0] if m.delay > 0 else 0.0
         if d > 0:
             n = math.floor(d)
             fr = d - n

@@ -36,7 +36,10 @@ __all__ = [
     "DiscreteLinear",
     "bouc_wen",
     "dead_zone",
+    "delay_split",
     "fractional_delay",
+    "lagrange_delay",
+    "lagrange_taps",
     "play_operators",
 ]
 
@@ -96,6 +99,44 @@ def fractional_delay(x: np.ndarray, delay_samples: float) -> np.ndarray:
     shifted = pad[1 : 1 + x.shape[0]]
     before = pad[: x.shape[0]]
     return (1.0 - frac) * shifted + frac * before
+
+
+def delay_split(delay_samples: float) -> tuple[float, float]:
+    """(input part, output part) of a delay [samples]: whole samples on the command, and the
+    fraction (plus one sample when there is one to take) interpolated on the output.
+
+    Why: a delayed zero-order-hold command is a staircase shifted between two samples, which no
+    interpolation of the command samples reproduces; the response to it is the undelayed
+    response shifted in time (delay commutes with a time-invariant chain), and that response is
+    smooth, so a cubic interpolation of the output samples is 4-10x closer than a linear one of
+    the command."""
+    if delay_samples <= 0.0:
+        return 0.0, 0.0
+    whole = math.floor(delay_samples + 1e-9)
+    frac = max(delay_samples - whole, 0.0)
+    if frac <= 1e-9:
+        return float(whole), 0.0
+    if whole >= 1:  # the interpolation centred on its middle taps: delay 1 + frac
+        return float(whole - 1), 1.0 + frac
+    return 0.0, frac
+
+
+def lagrange_taps(delay_samples: float) -> np.ndarray:
+    """The 4 taps of a cubic Lagrange interpolator delaying by 0 <= d < 2 samples:
+    y(k - d) ~ sum_j taps[j] y[k - j]."""
+    return np.array(
+        [np.prod([(delay_samples - m) / (k - m) for m in range(4) if m != k]) for k in range(4)]
+    )
+
+
+def lagrange_delay(y: np.ndarray, delay_samples: float) -> np.ndarray:
+    """y (N,) delayed by 0 <= d < 2 samples by cubic Lagrange interpolation of its samples;
+    samples before the record start hold y[0]."""
+    if delay_samples <= 0.0:
+        return y
+    taps = lagrange_taps(delay_samples)
+    pad = np.concatenate([np.full(3, y[0]), y])
+    return sum(taps[k] * pad[3 - k : 3 - k + y.size] for k in range(4))
 
 
 def _lfilter_steady(b: np.ndarray, a: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -304,17 +345,23 @@ class ChainModel:
         feedback loop, if any), or the switched contact dynamics when the output is a contact
         force."""
         if self.contact_dynamics is not None:
-            return self.contact_dynamics.simulate(x[:, 0])
+            return self._delay_output(self.contact_dynamics.simulate(x[:, 0]))
         y = self.linear.simulate(x)
         if self.feedback is not None:  # a loop around the linear part (feedback hysteresis)
             y = self.feedback.close(y, x)
-        return y
+        return self._delay_output(y)
+
+    def _delay_output(self, y: np.ndarray) -> np.ndarray:
+        """The delay's output part (see ``delay_split``) on the response."""
+        if self.delay <= 0.0:
+            return y
+        return lagrange_delay(y, delay_split(self.delay / self.sample_time)[1])
 
     def actuator(self, u: np.ndarray) -> np.ndarray:
         """The input side up to the linear dynamics: (N, n_inputs) -> (N, n_inputs) [V]."""
         x = np.asarray(u, dtype=float).reshape(u.shape[0], -1)
         if self.delay > 0.0:
-            x = fractional_delay(x, self.delay / self.sample_time)
+            x = fractional_delay(x, delay_split(self.delay / self.sample_time)[0])
         x = self.amp_gain * x
         if self.input_gains is not None:
             x = x * self.channel_gains()[None, :]

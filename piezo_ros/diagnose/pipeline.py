@@ -55,9 +55,15 @@ def _evidence(
     floor: float,
     y_model: np.ndarray,
     unit: str = "m",
+    fit_mask: np.ndarray | None = None,
 ) -> Evidence:
     # the signal where saturation and dead zone act: the amplifier output (before hysteresis)
     x = model.amp_gain * np.asarray(rec.u, dtype=float).reshape(rec.n, -1)
+    # level starts come from the span the fit sees: a level the training span never reaches
+    # (a held-out span driven further) has no gradient there and the fit cannot move it
+    seen = rec.valid if fit_mask is None else rec.valid & fit_mask
+    if seen.sum() < 20:
+        seen = rec.valid
     return Evidence(
         sample_time=rec.sample_time,
         duration=rec.duration(),
@@ -69,10 +75,12 @@ def _evidence(
         peaks_hz=spectral_peaks(np.where(rec.valid, e, 0.0), 1.0 / rec.sample_time, floor),
         lag_s=lag_estimate(rec.y, y_model, rec.valid, rec.sample_time),
         stiffness=model.stiffness,
-        x_low=_levels(x[:, 0], rec.valid, low=True),
-        x_high=_levels(x[:, 0], rec.valid, low=False),
-        y_high=_levels(y_model, rec.valid, low=False),
-        abs_x=_levels(np.abs(x[:, 0]), rec.valid, low=True),
+        x_low=_levels(x[:, 0], seen, low=True),
+        x_high=_levels(x[:, 0], seen, low=False),
+        y_high=_levels(y_model, seen, low=False),
+        abs_x=_levels(np.abs(x[:, 0]), seen, low=True),
+        x_fit_min=float(np.min(x[seen, 0])),
+        x_fit_max=float(np.max(x[seen, 0])),
         unit=unit,
         **(_force_onset(x[:, 0], rec.y, rec.valid, floor) if unit == "N" else {}),
     )
@@ -172,7 +180,7 @@ class Diagnoser:
         noise = self._noise(sim, e, burn)
         scorer.scale = noise.rms
         y_model = sim.y - e
-        ev = _evidence(model, sim, e, noise.rms, y_model, self.unit)
+        ev = _evidence(model, sim, e, noise.rms, y_model, self.unit, fit_m)
         notes: list[str] = []
         _, hold_lin = scorer.mse(e)
         if _rms(hold_lin) <= _LINEAR_REPRODUCES * noise.rms:
@@ -305,7 +313,7 @@ class Diagnoser:
         floor = noise.rms
         scorer.scale = floor
         y_model = real.y - e0
-        ev = _evidence(nominal, real, e0, floor, y_model, u)
+        ev = _evidence(nominal, real, e0, floor, y_model, u, fit_m)
         x_act = nominal.actuator(real.u)[:, 0]
         locations = locate(e0, x_act, real.valid, real.sample_time, floor, start=burn, unit=u)
         library = self.library if self.library is not None else make_library(ev)

@@ -8,6 +8,7 @@ significant means no effect.  Parameter uncertainties come from the Jacobian at 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -16,6 +17,7 @@ from scipy import optimize, signal
 
 from piezo_ros.diagnose.align import Recording
 from piezo_ros.diagnose.candidates import Candidate, Evidence
+from piezo_ros.diagnose.locate import spectral_peaks
 from piezo_ros.diagnose.model import ChainModel, DiscreteLinear
 
 __all__ = [
@@ -132,10 +134,31 @@ def fit_candidate(
     else:
         theta = best.x
         sigma = _sigma(best.jac, best.fun, scorer.scale)
+        simpler = getattr(cand, "simpler", None)
+        if simpler is not None:
+            theta = _simplest(theta, np.clip(simpler(theta, ev), lo, hi), resid)
     model = cand.apply(base, theta)
     e = scorer.error(model)
     fit_mse, hold_mse = scorer.mse(e)
     return CandidateFit(cand, theta, sigma, model, fit_mse, hold_mse, e)
+
+
+# training-span sum of squares (in floor^2) a parameter must earn to stay active (AIC: 2)
+_AIC_PER_PARAM = 2.0
+
+
+def _simplest(
+    theta: np.ndarray, options: np.ndarray, resid: Callable[[np.ndarray], np.ndarray]
+) -> np.ndarray:
+    """The simpler parameter set (a block part switched off) when the training span cannot
+    tell it from the full fit: its sum of squares rises by at most the AIC's 2 per parameter."""
+    best_ss = float(np.sum(resid(theta) ** 2))
+    pick, pick_ss = theta, np.inf
+    for opt in np.atleast_2d(options):
+        ss = float(np.sum(resid(opt) ** 2))
+        if ss <= best_ss + _AIC_PER_PARAM and ss < pick_ss:
+            pick, pick_ss = opt, ss
+    return pick
 
 
 def refit_with_linear(
@@ -393,6 +416,34 @@ def _significant(
     return ok
 
 
+def _residual_evidence(ev: Evidence, first: CandidateFit, scorer: Scorer, floor: float) -> Evidence:
+    """The evidence for a second effect: error-PSD peaks of the training-span error left by
+    the first effect put first (a large drift or creep hides a mode's peak in the initial
+    error's spectrum)."""
+    e = np.where(scorer.fit_mask, first.error, 0.0)
+    new = spectral_peaks(e, 1.0 / ev.sample_time, floor)
+    return dataclasses.replace(ev, peaks_hz=tuple(dict.fromkeys((*new, *ev.peaks_hz))))
+
+
+def _second_excess(first: CandidateFit, second: CandidateFit, excess0: float) -> float | None:
+    """The initial excess a second effect must explain a share of, or None for no such test.
+
+    Why: the share guards against a flexible second block fitting the form error of a large,
+    command-driven first block.  A command-free first block (a drift: a function of time only)
+    leaves no command-shaped form error, so a command-driven second one after it is judged
+    against the floor and the remaining excess only (a small mode beside a large drift)."""
+    free = getattr(first.candidate, "command_free", False)
+    if free and not getattr(second.candidate, "command_free", False):
+        return None
+    return excess0
+
+
+def _at_edge(fit: CandidateFit, ev: Evidence) -> bool:
+    """The candidate says its fitted parameters describe no instance of its effect."""
+    at_edge = getattr(fit.candidate, "at_edge", None)
+    return bool(at_edge is not None and at_edge(fit.theta, ev))
+
+
 _EXPLAINED = 1.1  # held-out MSE / floor^2 at which one effect leaves nothing to explain
 
 
@@ -436,7 +487,9 @@ def select_effects(
     f2 = floor**2
     excess0 = max(hold0 - f2, 0.0)
 
-    def fit_all(model: ChainModel, cands: Sequence[Candidate]) -> list[CandidateFit]:
+    def fit_all(
+        model: ChainModel, cands: Sequence[Candidate], ev: Evidence = ev
+    ) -> list[CandidateFit]:
         out = []
         # dynamics replaced by the switched contact: the linear part's coefficients no longer
         # act, so blocks on them and the joint (Hammerstein) refit are skipped
@@ -464,7 +517,9 @@ def select_effects(
     ok1 = [
         f
         for f in fits1
-        if _significant(hold0 - f.hold_mse, hold0, f2, settings, None) and f.fit_mse < fit0
+        if _significant(hold0 - f.hold_mse, hold0, f2, settings, None)
+        and f.fit_mse < fit0
+        and not _at_edge(f, ev)
     ]
     if ok1:
         ok1 = _prefer_command_free(ok1, f2, settings)
@@ -486,14 +541,19 @@ def select_effects(
         if settings.max_effects < 2 or beam < 2:
             return []
         by_fit = sorted(fits1, key=lambda f: f.fit_mse)
-        branches = [f for f in by_fit[:beam] if f.fit_mse < 0.8 * fit0 and f.hold_mse < hold0]
+        branches = [
+            f
+            for f in by_fit[:beam]
+            if f.fit_mse < 0.8 * fit0 and f.hold_mse < hold0 and not _at_edge(f, ev)
+        ]
         best1 = None
     best_pair: list[Step] | None = None
     best_pair_score = np.inf
     for first in branches:
         rest = [c for c in library if c.name != first.candidate.name]
-        fits2 = sorted(fit_all(first.model, rest), key=score)
-        for second in fits2[:2]:
+        ev2 = _residual_evidence(ev, first, scorer, floor)
+        fits2 = sorted(fit_all(first.model, rest, ev2), key=score)
+        for second in [f for f in fits2 if not _at_edge(f, ev)][:2]:
             if not (
                 first.hold_mse - second.hold_mse > settings.accept_abs * f2
                 and second.fit_mse < first.fit_mse
@@ -503,7 +563,8 @@ def select_effects(
             if b.hold_mse > second.hold_mse:
                 a, b = first, second
             # significance of the pair after the joint refit, against the first alone
-            if not _significant(first.hold_mse - b.hold_mse, first.hold_mse, f2, settings, excess0):
+            ex0 = _second_excess(first, second, excess0)
+            if not _significant(first.hold_mse - b.hold_mse, first.hold_mse, f2, settings, ex0):
                 continue
             sc = score(b) + settings.penalty_per_param * f2 * len(a.theta)
             if sc < best_pair_score:
@@ -521,6 +582,7 @@ def select_effects(
     pair_hold = best_pair[-1].fit.hold_mse
     if best1 is None:
         return best_pair if _significant(hold0 - pair_hold, hold0, f2, settings, None) else []
-    if _significant(best1.hold_mse - pair_hold, best1.hold_mse, f2, settings, excess0):
+    ex0 = _second_excess(best_pair[0].fit, best_pair[1].fit, excess0)
+    if _significant(best1.hold_mse - pair_hold, best1.hold_mse, f2, settings, ex0):
         return best_pair
     return single
