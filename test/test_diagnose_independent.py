@@ -22,7 +22,7 @@ def _seed(family: str) -> int:
 
 def test_seed_parts_are_disjoint() -> None:
     """Tuning and sealed seeds never overlap, so tuning cannot touch the sealed part."""
-    names = ("tuning", "sealed", "sealed_seen", "sealed_seen_old")
+    names = ("tuning", "sealed", "sealed_seen_1000k", "sealed_seen", "sealed_seen_old")
     parts = [{s for s, _ in case_list(400, part)} for part in names]
     for i in range(len(parts)):
         for j in range(i):

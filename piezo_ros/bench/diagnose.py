@@ -389,10 +389,12 @@ GOALS = {"top1": 0.95, "false_alarms": 0.05, "median_reduction": 0.8}
 
 
 SEED_NOTE = (
-    "sealed: seeds 1000000+, run whole only, never tuned on; sealed_seen: seeds 900000+ and "
-    "sealed_seen_old: seeds 800000+, each run whole once by an earlier version of the method "
-    "(no longer blind); tuning: seeds 0+"
+    "sealed: seeds 1100000+, run whole only, never tuned on; sealed_seen_1000k: seeds 1000000+, "
+    "sealed_seen: seeds 900000+ and sealed_seen_old: seeds 800000+, each run whole once by an "
+    "earlier version of the method (no longer blind); tuning: seeds 0+"
 )
+# the part the SEEN count of --independent runs: the latest range run whole before "sealed"
+SEEN_PART = "sealed_seen_1000k"
 
 
 def run_independent_parts(
@@ -402,7 +404,7 @@ def run_independent_parts(
     earlier, already seen sealed range beside them."""
     sealed = run_independent(n_sealed, "sealed", progress, jobs) if n_sealed else {}
     tuning = run_independent(n_tuning, "tuning", progress, jobs) if n_tuning else {}
-    seen = run_independent(n_seen, "sealed_seen", progress, jobs) if n_seen else {}
+    seen = run_independent(n_seen, SEEN_PART, progress, jobs) if n_seen else {}
     return parts_summary(sealed, tuning, seen)
 
 
@@ -421,7 +423,7 @@ def parts_summary(sealed: dict, tuning: dict, seen: dict) -> dict:
         }
     out["tuning"] = tuning
     if seen:
-        out["sealed_seen"] = seen
+        out[SEEN_PART] = seen
     return out
 
 

@@ -341,7 +341,12 @@ class Resonance(_Described):
 
     def initial_guess(self, ev: Evidence) -> np.ndarray:
         peaks = ev.peaks_hz or (0.05 / ev.sample_time,)
-        return np.array([[f, z, 0.3] for f in peaks[:3] for z in (0.02, 0.1)])
+        rows = [[f, z, 0.3] for f in peaks[:3] for z in (0.02, 0.1)]
+        # and a grid over the band: an extra mode that takes gain from the first one makes the
+        # error ring at the first mode, not at its own frequency, so no error peak marks it
+        lo = max(20.0 / ev.duration, 0.005 / ev.sample_time)
+        rows += [[f, 0.02, 0.3] for f in np.geomspace(lo, 0.4 / ev.sample_time, 8)]
+        return np.array(rows)
 
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
         return model.replace(mode=(float(theta[0]), float(theta[1]), float(theta[2])))
