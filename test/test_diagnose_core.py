@@ -174,3 +174,45 @@ def test_a_diverged_recording_is_refused_by_name() -> None:
     broken = dataclasses.replace(sim, y=y, name="sim")
     with pytest.raises(DiagnosisError, match=r"sim: .*non-finite"):
         diagnose(broken, real)
+
+
+def test_lagrange_delay_follows_a_shifted_sine() -> None:
+    """The output-side interpolation against the closed form sin(w (k - d) T)."""
+    from piezo_ros.diagnose.model import lagrange_delay
+
+    k = np.arange(400)
+    for d in (0.3, 1.0, 1.625):
+        y = np.sin(0.2 * k)
+        out = lagrange_delay(y, d)
+        np.testing.assert_allclose(out[10:], np.sin(0.2 * (k[10:] - d)), atol=2e-4)
+
+
+def test_fractional_delay_matches_the_physics_core_run_finer() -> None:
+    """A delay of 19/8 samples: the chain (whole samples on the command, the fraction on the
+    output) against physics.Plant run 8x finer with the delay in whole fine steps (second
+    implementation), within 1 % of the delay's effect (linear interpolation of the command
+    instead: 2.7 %)."""
+    import dataclasses
+
+    from piezo_ros.diagnose.cases import _excitation
+    from piezo_ros.diagnose.patch import chain_to_plant
+    from piezo_ros.physics import Delay, Plant
+
+    T = 2.5e-4
+    w = 2 * np.pi * 400
+    base = ChainModel(
+        DiscreteLinear.from_tf([0.2e-6 * w * w], [1, 2 * 0.05 * w, w * w], T), amp_gain=10.0
+    )
+    u = _excitation(np.random.default_rng(1), 4000, T, 5.0)
+    desc = chain_to_plant(base)
+    fine = dataclasses.replace(
+        desc,
+        sample_time=T / 8,
+        delay=Delay(19 * T / 8),
+        sensor=dataclasses.replace(desc.sensor, noise_std=0.0),
+    )
+    y_phys = Plant(fine).simulate(np.repeat(u, 8)).position[::8]
+    y_chain = base.replace(delay=19 * T / 8).simulate(u)
+    effect = np.sqrt(np.mean((y_chain - base.simulate(u)) ** 2))
+    assert effect > 1e-8
+    assert np.sqrt(np.mean((y_chain - y_phys) ** 2)) <= 0.01 * effect

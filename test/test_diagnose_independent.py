@@ -77,6 +77,21 @@ def test_independent_cases_are_named(family: str, name: str) -> None:
     assert 1 - (s.holdout_rmse_after / s.holdout_rmse_before) ** 2 >= 0.8
 
 
+@pytest.mark.parametrize(
+    ("seed", "family", "name"),
+    [(101, "saturation_clip", "saturation"), (102, "delay_fractional", "time_delay")],
+)
+def test_small_clip_and_fractional_delay_are_named(seed: int, family: str, name: str) -> None:
+    """Tuning cases the method missed: a clip the training span barely touches while the
+    held-out span goes far beyond it (was: nothing), a delay of a fraction of a sample (was:
+    a resonance at the band edge). Named first, held-out error down by >= 80 %."""
+    case = make_independent_case(seed, family)
+    res = diagnose(case.sim, case.real, unit=case.unit)
+    assert res.names[:1] == [name]
+    s = res.summary
+    assert 1 - (s.holdout_rmse_after / s.holdout_rmse_before) ** 2 >= 0.8
+
+
 def test_contact_stiffness_change_on_the_force_is_named() -> None:
     """A changed object stiffness with the contact force as output (the physics core's contact,
     force fed back onto the tip): the nominal model identified from the sim holds the switched
