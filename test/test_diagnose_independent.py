@@ -22,7 +22,7 @@ def _seed(family: str) -> int:
 
 def test_seed_parts_are_disjoint() -> None:
     """Tuning and sealed seeds never overlap, so tuning cannot touch the sealed part."""
-    names = ("tuning", "sealed", "sealed_seen", "sealed_seen_old")
+    names = ("tuning", "sealed", "sealed_seen_1000k", "sealed_seen", "sealed_seen_old")
     parts = [{s for s, _ in case_list(400, part)} for part in names]
     for i in range(len(parts)):
         for j in range(i):
@@ -71,6 +71,21 @@ def test_independent_cases_are_named(family: str, name: str) -> None:
     """Tuning cases outside the candidates' parametrisation (log-law creep from seven terms, an
     extra mode in the modal sum) are named first and the held-out error falls by >= 80 %."""
     case = make_independent_case(_seed(family), family)
+    res = diagnose(case.sim, case.real, unit=case.unit)
+    assert res.names[:1] == [name]
+    s = res.summary
+    assert 1 - (s.holdout_rmse_after / s.holdout_rmse_before) ** 2 >= 0.8
+
+
+@pytest.mark.parametrize(
+    ("seed", "family", "name"),
+    [(101, "saturation_clip", "saturation"), (102, "delay_fractional", "time_delay")],
+)
+def test_small_clip_and_fractional_delay_are_named(seed: int, family: str, name: str) -> None:
+    """Tuning cases the method missed: a clip the training span barely touches while the
+    held-out span goes far beyond it (was: nothing), a delay of a fraction of a sample (was:
+    a resonance at the band edge). Named first, held-out error down by >= 80 %."""
+    case = make_independent_case(seed, family)
     res = diagnose(case.sim, case.real, unit=case.unit)
     assert res.names[:1] == [name]
     s = res.summary
