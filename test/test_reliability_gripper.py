@@ -91,7 +91,6 @@ class _World:
     def __init__(self, h: Any) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import WrenchStamped
-        from sensor_msgs.msg import JointState
 
         from piezo_msgs.msg import Command, ControllerState, ForceEstimate, GraspStatus
         from piezo_msgs.srv import Grasp
@@ -120,9 +119,9 @@ class _World:
             SAMPLE_QOS,
         )
         n.create_subscription(
-            JointState,
-            "joint_states",
-            lambda m: self.efforts.__setitem__(sample_index(m, T), m.effort[0]),
+            Command,
+            "applied_command",
+            lambda m: self.efforts.__setitem__(sample_index(m, T), m.data),
             SAMPLE_QOS,
         )
         # enumerations read as names (obs.sensor_fault == "stuck", status.phase == "hold")
