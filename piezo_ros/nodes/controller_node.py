@@ -138,9 +138,9 @@ PARAMS = (
         "sync_inputs",
         False,
         "lock-step graphs: compute sample k only once the set-point for k + 1 and (when "
-        "force_estimate has a publisher) the force estimate stamped t_k have come, so the "
-        "command never depends on arrival order; a sample still waiting is computed when the "
-        "next one comes",
+        "force_estimate has a publisher) the force estimate stamped t_k have come (and, "
+        "before the first sample, the plant's held or applied command), so the command never "
+        "depends on arrival order; a sample still waiting is computed when the next one comes",
         read_only=True,
     ),
     ParamSpec(
@@ -617,6 +617,7 @@ class ControllerNode(ManagedNode):
         self._applied[stamp_to_ns(msg.header.stamp)] = float(msg.data)
         while len(self._applied) > 8:
             del self._applied[next(iter(self._applied))]
+        self._try_deferred()
 
     def _adopt_held_command(self, t_ns: int) -> None:
         """First measurement: start from the command the plant applied before it
@@ -635,6 +636,7 @@ class ControllerNode(ManagedNode):
         self._held = (float(u), stamp_to_ns(msg.header.stamp))
         if self.active and not self.samples:
             self._adopt_held(*self._held)  # a (re)started controller: before its first sample
+            self._try_deferred()
 
     def _adopt_held(self, u: float, t_ns: int, on_activate: bool = False) -> None:
         """Start from the plant's held command when it is news: before the first sample, or
@@ -666,6 +668,11 @@ class ControllerNode(ManagedNode):
         return self._f_last
 
     def _inputs_ready(self, t_ns: int) -> bool:
+        if not self.samples and self._held is None and t_ns not in self._applied:
+            # a (re)started controller's samples may come from another node (the supervisor's
+            # relay) whose endpoints matched first: wait until the plant's held or applied
+            # command is known, so the first command starts from it (no jump)
+            return False
         newest = self._refs.newest_stamp
         if newest is None or newest < t_ns + self._period_ns:
             return False  # r_next still in flight
