@@ -511,11 +511,13 @@ class PlantNode(ManagedNode):
             self._pub_clock.publish(self._clock_msg)
         js = self._js
         set_stamp(js.header.stamp, t_ns)
-        # the applied command first: a reader of both has it when the sample comes
-        applied = self._applied_msg
-        applied.header.stamp = js.header.stamp
-        applied.data = self._u_applied
-        self._pub_applied.publish(applied)
+        # the applied command first (a reader of both has it when the sample comes); skipped
+        # while nobody listens, as /clock
+        if self._pub_applied.get_subscription_count():
+            applied = self._applied_msg
+            applied.header.stamp = js.header.stamp
+            applied.data = self._u_applied
+            self._pub_applied.publish(applied)
         self._js_pos[0] = out.position
         self._js_vel[0] = out.velocity
         self._pub_js.publish(js)
