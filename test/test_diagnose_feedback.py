@@ -273,3 +273,82 @@ def test_feedback_patch_round_trips_through_a_plant_file(tmp_path: Path) -> None
     assert np.max(np.abs(back.simulate(u) - y_phys)) < 1e-9 * np.max(np.abs(y_phys))
     with pytest.raises(DiagnosisError, match="feedback loop"):
         chain_to_plant(chain.replace(mode=(1500.0, 0.03, 0.2)))
+
+
+def _own_response_loop(lin: DiscreteLinear, rng: np.random.Generator) -> OutputFeedback:
+    """A loop with every input feature: x|x|, x^3, and each input's own response v_i's
+    v|v|, v^3 and plays (two radii for input 0, one for the others)."""
+    n_in = lin.b.shape[0]
+    v_scale = np.array([0.3e-6, 0.2e-6, 0.15e-6])
+    radii = np.array([[0.1e-6, 0.3e-6], [0.1e-6, 0.0], [0.05e-6, 0.0]])[:, :1]
+    rows = n_in * 2 + 2 * n_in + radii.size
+    e = np.zeros((rows, lin.a.size))
+    e[:, 1:4] = rng.normal(0.0, 5e-9, (rows, 3))
+    return OutputFeedback(
+        lin.a, _true_d(lin), np.array([RADIUS]), S, True, e, np.full(n_in, 0.5), True, lin.b,
+        v_scale, radii,
+    )  # fmt: skip
+
+
+def _input_part_by_hand(loop: OutputFeedback, lin: DiscreteLinear, u: np.ndarray) -> np.ndarray:
+    """E/A of the input features, written out: lfilter from zero, plays sample by sample."""
+    assert loop.e is not None and loop.input_scale is not None
+    assert loop.partial_scale is not None and loop.partial_radii is not None
+    feats = []
+    s = loop.input_scale
+    feats += [u[:, i] * np.abs(u[:, i]) / s[i] for i in range(3)]
+    feats += [u[:, i] ** 3 / s[i] ** 2 for i in range(3)]
+    v = [signal.lfilter(lin.b[i], lin.a, u[:, i]) for i in range(3)]
+    sv = loop.partial_scale
+    feats += [v[i] * np.abs(v[i]) / sv[i] for i in range(3)]
+    feats += [v[i] ** 3 / sv[i] ** 2 for i in range(3)]
+    for i in range(3):
+        for r in loop.partial_radii[i]:
+            p, out = v[i][0], np.empty(u.shape[0])
+            for k, vk in enumerate(v[i]):
+                p = min(max(p, vk - r), vk + r)
+                out[k] = p - vk
+            feats.append(out)
+    return sum(signal.lfilter(e, lin.a, f) for e, f in zip(loop.e, feats, strict=True))
+
+
+def test_own_response_features_agree_in_time_and_periodic_steady_state() -> None:
+    lin = _linear()
+    rng = np.random.default_rng(8)
+    loop = _own_response_loop(lin, rng)
+    u = _multisine(rng, 1)
+    u_time = np.tile(u[:, :, 0], (5, 1))
+    u_time[0] = 0.0  # from rest: the hand-written reference starts its filters at zero
+    part = loop.to_plant_loop().input_part(u_time)
+    ref = _input_part_by_hand(loop, lin, u_time)
+    assert np.std(ref) > 0.05 * np.std(lin.simulate(u_time))  # the features matter
+    np.testing.assert_allclose(part, ref, rtol=0, atol=1e-9 * np.max(np.abs(ref)))
+    # the periodic path (FFT filters, plays over two copies) reaches the time domain's steady state
+    u_per = u.copy()
+    u_per[0] = 0.0
+    v = fq.periodic_predict(lin.b, lin.a, u_per)
+    y_per = loop.close_periodic(v, u_per)
+    assert y_per is not None
+    v_time = lin.simulate(np.tile(u_per[:, :, 0], (5, 1)))
+    y_time = loop.close(v_time, np.tile(u_per[:, :, 0], (5, 1)))
+    np.testing.assert_allclose(y_time[-N:], y_per[:, 0], atol=1e-7 * np.abs(y_per).max())
+
+
+def test_own_response_loop_round_trips_through_a_plant_file(tmp_path: Path) -> None:
+    lin = _linear()
+    rng = np.random.default_rng(6)
+    chain = ChainModel(lin, feedback=_own_response_loop(lin, rng))
+    desc = chain_to_plant(chain, effects=("hysteresis",), name="loop")
+    path = tmp_path / "patched.yaml"
+    save_plant(desc, path)
+    loaded = load_plant(path)
+    assert loaded == desc
+    assert "partial_radii" in path.read_text()
+    u = np.tile(_multisine(rng, 1)[:, :, 0], (2, 1))
+    u[0] = 0.0
+    y_chain = chain.simulate(u)
+    y_phys = MultiInputPlant(loaded).simulate(u).position
+    assert np.max(np.abs(y_phys - y_chain)) < 1e-9 * np.max(np.abs(y_chain))
+    back = plant_to_chain(loaded)
+    assert back.feedback is not None and back.feedback.partial_b is not None
+    assert np.max(np.abs(back.simulate(u) - y_phys)) < 1e-9 * np.max(np.abs(y_phys))

@@ -51,6 +51,7 @@ FSM_BASELINES = {  # Floren et al., ISMA-USD 2024 (data README): test NRMSE [%] 
 }
 GOALS = {"nrmse_200_after_pct": 6.0, "nrmse_100_after_pct": 7.0}
 SIM_ORDERS = (16, 20, 24, 28, 32, 36, 40)
+ROUTE_LEVELS = ("200mV", "100mV")  # the shipped route: both pairs diagnosed as one
 
 
 def fsm_recording(
@@ -152,52 +153,88 @@ def _periodic_sim(model: DiscreteLinear, u: np.ndarray) -> np.ndarray:
     return fq.periodic_predict(model.b, model.a, u)
 
 
+def fsm_pairs(
+    levels: Sequence[str],
+    sim_model: DiscreteLinear,
+    realisations: int,
+    output: int,
+    noise: float,
+    seed: int,
+) -> list[tuple[Recording, Recording]]:
+    """Per level a pair: sim = the simulator driven by that level's training inputs plus
+    seeded white noise of the 100 mV periods' level, real = that level's recording."""
+    T = 1.0 / 6400.0
+    picks = list(range(realisations))
+    out = []
+    for k, level in enumerate(levels):
+        tr = load_fsm(level, "train")
+        y_sim = _periodic_sim(sim_model, tr.u)
+        y_sim = y_sim + np.random.default_rng(seed + k).normal(0.0, noise, y_sim.shape)
+        sim = fsm_recording(tr.u, y_sim, T, f"fsm-sim-{level}", picks)
+        out.append((sim, fsm_recording(tr.u, tr.y[:, output], T, f"fsm-{level}", picks)))
+    return out
+
+
 def fsm_proof(
     realisations: int = 2,
     output: int = 0,
     sim_orders: Sequence[int] = SIM_ORDERS,
     seed: int = 11,
+    levels: Sequence[str] = ROUTE_LEVELS,
     **diagnose_kwargs: object,
 ) -> dict:
     """Run the proof; the figures of the ``"fsm"`` key of bench_output/diagnose.json.
 
+    ``levels``: the pairs diagnosed, the first is the 200 mV one (``("200mV",)``: the single
+    pair; with "100mV" too the pairs are diagnosed as one, ``diagnose.pairs``).
     ``nrmse_200_*``: held-out span of the 200 mV recording (the diagnosis's own split);
     ``nrmse_100_after_pct``: the patched model on all three 100 mV test realisations.
     """
     from piezo_ros.diagnose import diagnose
+    from piezo_ros.diagnose.pairs import diagnose_pairs
 
     t0 = time.perf_counter()
     T = 1.0 / 6400.0
     sim_model, sim_tried = fsm_simulator(output, sim_orders)
     t_sim = time.perf_counter() - t0
-    tr2 = load_fsm("200mV", "train")
-    picks = list(range(realisations))
-    real = fsm_recording(tr2.u, tr2.y[:, output], T, "fsm-200mV", picks)
     # the simulator's sensor noise: what the 100 mV periods show (seeded, white)
     noise = float(fq.period_noise_std(load_fsm("100mV", "train").y[:, output])[0])
-    y_sim = _periodic_sim(sim_model, tr2.u)
-    y_sim = y_sim + np.random.default_rng(seed).normal(0.0, noise, y_sim.shape)
-    sim = fsm_recording(tr2.u, y_sim, T, "fsm-sim-200mV", picks)
+    pairs = fsm_pairs(levels, sim_model, realisations, output, noise, seed)
     t1 = time.perf_counter()
-    res = diagnose(sim, real, **diagnose_kwargs)  # type: ignore[arg-type]
+    if len(pairs) == 1:
+        sim, real = pairs[0]
+        res = diagnose(sim, real, **diagnose_kwargs)  # type: ignore[arg-type]
+        split = round(res.split_time / res.sample_time)
+        hold = np.arange(real.n) >= split
+        patched: ChainModel = res.patched
+        nominal: ChainModel = res.nominal
+        before = _nrmse(real, nominal.simulate(real.u), hold)
+        after = _nrmse(real, patched.simulate(real.u), hold)
+        per_pair: list[dict] = []
+    else:
+        res, per_pair, _ = diagnose_pairs(pairs, **diagnose_kwargs)  # type: ignore[arg-type]
+        patched, nominal = res.patched, res.nominal
+        before = 100.0 * float(per_pair[0]["holdout_nrmse_before"])
+        after = 100.0 * float(per_pair[0]["holdout_nrmse_after"])
     t_diag = time.perf_counter() - t1
-    split = round(res.split_time / res.sample_time)
-    hold = np.arange(real.n) >= split
     te1 = load_fsm("100mV", "test")
     te2 = load_fsm("200mV", "test")
     r100 = fsm_recording(te1.u, te1.y[:, output], T, "fsm-100mV-test")
     r200 = fsm_recording(te2.u, te2.y[:, output], T, "fsm-200mV-test")
-    patched: ChainModel = res.patched
-    nominal: ChainModel = res.nominal
     out = {
+        "route": "one pair (200 mV)"
+        if len(pairs) == 1
+        else f"{len(pairs)} pairs diagnosed as one ({' + '.join(levels)})",
+        "pairs": list(levels),
         "effects": res.names,
-        "nrmse_200_before_pct": _nrmse(real, nominal.simulate(real.u), hold),
-        "nrmse_200_after_pct": _nrmse(real, patched.simulate(real.u), hold),
+        "nrmse_200_before_pct": before,
+        "nrmse_200_after_pct": after,
         "nrmse_100_after_pct": _nrmse(r100, patched.simulate(r100.u)),
         "nrmse_100_nominal_pct": _nrmse(r100, nominal.simulate(r100.u)),
         "nrmse_200_test_before_pct": _nrmse(r200, nominal.simulate(r200.u)),
         "nrmse_200_test_after_pct": _nrmse(r200, patched.simulate(r200.u)),
         "nrmse_100_simulator_pct": _nrmse(r100, sim_model.simulate(r100.u)),
+        "per_pair_holdout": per_pair,
         "simulator_order": int(sim_model.a.size - 1),
         "simulator_noise_m": noise,
         "simulator_orders_tried_rmse_m": {int(k): float(v) for k, v in sim_tried.items()},
@@ -208,7 +245,7 @@ def fsm_proof(
         "mismatch": bool(res.mismatch),
         "output": output,
         "realisations": realisations,
-        "samples": real.n,
+        "samples": int(sum(real.n for _, real in pairs)),
         "goals": GOALS,
         "simulator_seconds": t_sim,
         "diagnosis_seconds": t_diag,
@@ -250,7 +287,7 @@ def fsm_feedback_lfr(
 
     train = {lvl: data(lvl, "train") for lvl in ("200mV", "100mV")}
     tests = {lvl: data(lvl, "test") for lvl in ("200mV", "100mV")}
-    rms = 1.0 / train["200mV"].weight
+    rms = train["200mV"].rms
     assert train["200mV"].x is not None
     x_rms = np.sqrt(np.mean(train["200mV"].x ** 2, axis=(0, 2)))
     out: dict = {"order": order, "output_rms_200mV_m": rms}
@@ -300,6 +337,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--realisations", type=int, default=2, help="200 mV realisations (1-6)")
     p.add_argument("--output", type=int, default=0, help="mirror output channel (0-2)")
     p.add_argument(
+        "--pairs",
+        default=",".join(ROUTE_LEVELS),
+        help="levels of the sim/real pairs, the 200 mV one first (200mV: the single pair; "
+        f"default {','.join(ROUTE_LEVELS)}: diagnosed as one)",
+    )
+    p.add_argument(
         "--lfr",
         type=int,
         nargs="?",
@@ -313,7 +356,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     single_thread_blas()
     result = (
-        fsm_proof(args.realisations, args.output)
+        fsm_proof(args.realisations, args.output, levels=tuple(args.pairs.split(",")))
         if args.lfr is None
         else fsm_feedback_lfr(args.output, steps=args.lfr)
     )

@@ -57,6 +57,15 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="SELECTOR",
         help="measured output selector, e.g. /stage/joint_states.position[0]",
     )
+    p.add_argument(
+        "--pair",
+        nargs=2,
+        action="append",
+        metavar=("SIM", "REAL"),
+        help="a further sim/real pair of the same experiment at another amplitude (repeat): "
+        "all pairs are diagnosed as one, each with its own held-out part; the JSON's "
+        "'pairs' lists the held-out error per pair, --sim/--real first",
+    )
     p.add_argument("--model", help="nominal plant YAML (default: identify it from --sim)")
     p.add_argument("--json", required=True, help="write the result JSON here")
     p.add_argument("--report", required=True, help="directory for report.md and the PNGs")
@@ -167,17 +176,32 @@ def run(args: argparse.Namespace) -> dict:
 
         base = load_plant(args.model)
         model = plant_to_chain(base)
-    diag = Diagnoser(
-        fraction=args.fraction,
-        max_order=args.max_order,
-        progress=bar,
-        unit=output_unit(args.output, args.unit),
-    )
-    res = diag.fit(
-        sim, real, model, nominal_source=f"given model {args.model}" if args.model else ""
-    ).result_
+    options = {
+        "max_order": args.max_order,
+        "progress": bar,
+        "unit": output_unit(args.output, args.unit),
+    }
+    scores = None
+    if args.pair:
+        from piezo_ros.diagnose.pairs import diagnose_pairs
+
+        pairs = [(sim, real)] + [
+            (_load(s, args.input, args.output, "sim"), _load(r, args.input, args.output, "real"))
+            for s, r in args.pair
+        ]
+        res, scores, _ = diagnose_pairs(pairs, args.fraction, model=model, **options)
+    else:
+        diag = Diagnoser(fraction=args.fraction, **options)
+        res = diag.fit(
+            sim, real, model, nominal_source=f"given model {args.model}" if args.model else ""
+        ).result_
     bar("report")
     data = res.to_json()
+    if scores is not None:
+        names = [(args.sim, args.real), *map(tuple, args.pair)]
+        data["pairs"] = [
+            {"sim": s, "real": r, **sc} for (s, r), sc in zip(names, scores, strict=True)
+        ]
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(data, indent=2), encoding="utf-8")
     write_report(res, args.report)

@@ -28,10 +28,10 @@ import numpy as np
 from piezo_ros.diagnose.align import Recording
 from piezo_ros.diagnose.candidates import Evidence, _Described, format_quantity
 from piezo_ros.diagnose.ident import periodic_blocks
-from piezo_ros.diagnose.model import ChainModel, _lfilter_steady, play_operators
+from piezo_ros.diagnose.model import ChainModel, play_operators
 from piezo_ros.diagnose.select import CandidateFit, Scorer, SelectionSettings
 from piezo_ros.ident import frequency as fq
-from piezo_ros.physics.output_loop import OutputLoop, close_output_loop
+from piezo_ros.physics.output_loop import OutputLoop, close_output_loop, input_feature_rows
 
 __all__ = [
     "RADII_OF_RMS",
@@ -65,8 +65,11 @@ def _strictly_proper(c: np.ndarray, a0: float) -> np.ndarray:
 @dataclass(frozen=True, eq=False)
 class OutputFeedback:
     """The loop block: poles ``a`` (na + 1,), numerators ``d`` (m, nd + 1) of the output
-    features (play radii [m], then y|y| / ``scale`` [m] if ``absq``), and ``e`` (n_in, nd + 1)
-    of the input features x_i |x_i| / ``input_scale``_i [V] (None: none); d[:, 0] = e[:, 0] = 0.
+    features (play radii [m], then y|y| / ``scale`` [m] if ``absq``), and ``e`` (rows, nd + 1)
+    of the input features (None: none): x_i |x_i| / ``input_scale``_i [V], then x_i^3 / s_i^2
+    if ``input_cube``, then with ``partial_b`` (n_in, nb + 1) the features of each input's own
+    response v_i = B_i/A x_i: v_i |v_i| / s_i, v_i^3 / s_i^2 (``partial_scale`` [m]) and the
+    plays P_r(v_i) - v_i (``partial_radii`` (n_in, k) [m]); d[:, 0] = e[:, 0] = 0.
     """
 
     a: np.ndarray
@@ -76,6 +79,10 @@ class OutputFeedback:
     absq: bool = True
     e: np.ndarray | None = None
     input_scale: np.ndarray | None = None
+    input_cube: bool = False
+    partial_b: np.ndarray | None = None
+    partial_scale: np.ndarray | None = None
+    partial_radii: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         a = np.asarray(self.a, dtype=float).ravel()
@@ -89,10 +96,28 @@ class OutputFeedback:
             object.__setattr__(self, "e", _strictly_proper(self.e, a[0]))
             scale = np.ones(self.e.shape[0]) if self.input_scale is None else self.input_scale
             object.__setattr__(self, "input_scale", np.asarray(scale, dtype=float).ravel())
+        if self.partial_b is not None:
+            n_in = np.atleast_2d(self.partial_b).shape[0]
+            radii = np.zeros((n_in, 0)) if self.partial_radii is None else self.partial_radii
+            object.__setattr__(self, "partial_radii", np.asarray(radii, dtype=float))
+        if self.e is not None and self.e.shape[0] != self.n_input_features:
+            msg = f"feedback: e has {self.e.shape[0]} rows for the input features"
+            raise ValueError(msg)
 
     @property
     def n_features(self) -> int:
         return int(self.radii.size + int(self.absq))
+
+    @property
+    def n_input_features(self) -> int:
+        """Rows of ``e``: as ``physics.output_loop.OutputLoop.n_input_features`` counts them."""
+        if self.input_scale is None:
+            return 0
+        n_in = int(np.asarray(self.input_scale).size)
+        n = n_in * (1 + int(self.input_cube))
+        if self.partial_b is not None:
+            n += 2 * n_in + int(np.asarray(self.partial_radii).size)
+        return n
 
     def features(self, y: np.ndarray) -> np.ndarray:
         """Features of a periodic output y (N, R) in steady state: (N, m, R)."""
@@ -109,10 +134,23 @@ class OutputFeedback:
         return out
 
     def input_features(self, x: np.ndarray) -> np.ndarray:
-        """x_i |x_i| / input_scale_i for x (N, n_in, ...) (memoryless: any layout)."""
+        """The input features of periodic inputs x (N, n_in, R) in steady state: (N, rows, R)."""
         assert self.input_scale is not None
-        shape = (1, -1) + (1,) * (x.ndim - 2)
-        return x * np.abs(x) / self.input_scale.reshape(shape)
+        partial = None
+        if self.partial_b is not None:
+            partial = np.stack(
+                [fq.periodic_predict(b[None, :], self.a, x[:, i : i + 1])
+                 for i, b in enumerate(self.partial_b)], axis=1,
+            )  # fmt: skip
+        return input_feature_rows(
+            x,
+            self.input_scale,
+            self.input_cube,
+            partial,
+            self.partial_scale,
+            self.partial_radii,
+            periodic=True,
+        )
 
     def _input_part_periodic(self, v: np.ndarray, x: np.ndarray | None) -> np.ndarray:
         if self.e is None or x is None:
@@ -160,50 +198,73 @@ class OutputFeedback:
         mirror data they contract by ~0.3 a pass and need ~20 passes, slower than this loop
         (``physics.output_loop.close_output_loop``, the one the plant file's loop runs)."""
         v = np.asarray(v, dtype=float)
-        if self.e is not None and x is not None:
-            q = self.input_features(np.asarray(x, dtype=float).reshape(v.size, -1))
-            v = v + sum(_lfilter_steady(self.e[i], self.a, q[:, i]) for i in range(q.shape[1]))
-        return close_output_loop(v, self.a, self.d, self.radii, self.scale, self.absq)
+        if self.e is None or x is None:
+            return close_output_loop(v, self.a, self.d, self.radii, self.scale, self.absq)
+        return self.to_plant_loop().close(v, np.asarray(x, dtype=float).reshape(v.size, -1))
 
     @classmethod
     def from_plant_loop(cls, loop: OutputLoop) -> OutputFeedback:
         """The block of a plant file's ``output_feedback``."""
-        e = None if loop.input_num is None else np.array(loop.input_num, dtype=float)
-        scales = None if loop.input_scale is None else np.array(loop.input_scale, dtype=float)
+
+        def arr(rows: Sequence[Sequence[float]] | Sequence[float] | None) -> np.ndarray | None:
+            return None if rows is None else np.array(rows, dtype=float)
+
         return cls(
             np.array(loop.den, dtype=float),
             np.array(loop.num, dtype=float),
             np.array(loop.radii, dtype=float),
             loop.scale,
             loop.absq,
-            e,
-            scales,
+            arr(loop.input_num),
+            arr(loop.input_scale),
+            loop.input_cube,
+            arr(loop.partial_num),
+            arr(loop.partial_scale),
+            arr(loop.partial_radii),
         )
 
     def to_plant_loop(self) -> OutputLoop:
         """The physics core's form (``output_feedback`` of a multi-input plant file)."""
-        e = None if self.e is None else tuple(tuple(map(float, r)) for r in self.e)
+
+        def rows(x: np.ndarray | None) -> tuple[tuple[float, ...], ...] | None:
+            return None if x is None else tuple(tuple(map(float, r)) for r in x)
+
+        e = rows(self.e)
         scales = None if self.input_scale is None else tuple(map(float, self.input_scale))
+        partial = self.partial_b is not None and e is not None
         return OutputLoop(
             den=tuple(map(float, self.a)),
-            num=tuple(tuple(map(float, r)) for r in self.d),
+            num=rows(self.d) or (),
             radii=tuple(map(float, self.radii)),
             scale=float(self.scale),
             absq=self.absq,
             input_num=e,
             input_scale=scales if e is not None else None,
+            input_cube=self.input_cube,
+            partial_num=rows(self.partial_b) if partial else None,
+            partial_scale=tuple(map(float, self.partial_scale))  # type: ignore[arg-type]  # set with partial_b
+            if partial
+            else None,
+            partial_radii=rows(self.partial_radii) if partial else None,
         )
 
 
 @dataclass(frozen=True)
 class PeriodicData:
     """Steady-state periods: the linear part's output v (N, R), the measurement y (N, R), and
-    the linear part's input x (N, n_in, R) (for the input features; None: none)."""
+    the linear part's input x (N, n_in, R) (for the input features; None: none).  ``weight``:
+    one for all columns or one per column (R,): 1 / the column's RMS weighs every realisation
+    by its relative error, so small-amplitude realisations count as much as large ones."""
 
     v: np.ndarray
     y: np.ndarray
-    weight: float = 1.0
+    weight: float | np.ndarray = 1.0
     x: np.ndarray | None = None
+
+    @property
+    def rms(self) -> float:
+        """The measurement's RMS over all columns (the features' scale)."""
+        return float(np.std(self.y)) or 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -259,11 +320,12 @@ def _ls_step(
     gram = np.zeros((m_all * nd, m_all * nd))
     rhs = np.zeros(m_all * nd)
     for dat, y_in in zip(data, ys, strict=True):
-        zf = _filtered(block, y_in, dat.x)
-        ef = np.fft.rfft(dat.y - dat.v, axis=0)
+        w = np.broadcast_to(np.asarray(dat.weight, dtype=float), (y_in.shape[1],))
+        zf = _filtered(block, y_in, dat.x) * w
+        ef = np.fft.rfft(dat.y - dat.v, axis=0) * w
         g, r = _normal_equations(zf, ef, y_in.shape[0], nd)
-        gram += dat.weight**2 * g
-        rhs += dat.weight**2 * r
+        gram += g
+        rhs += r
     coef = np.zeros((m_all, nd + 1))
     coef[:, 1:] = _solve(gram, rhs, ridge).reshape(m_all, nd)
     return replace(block, d=coef[:m], e=None if block.e is None else coef[m:])
@@ -276,7 +338,8 @@ def _cost(block: OutputFeedback, data: Sequence[PeriodicData]) -> tuple[float, l
         if y is None:
             return np.inf, []
         ys.append(y)
-        total += dat.weight**2 * float(np.sum((dat.y - y) ** 2))
+        w2 = np.asarray(dat.weight, dtype=float) ** 2
+        total += float(np.sum(w2 * np.sum((dat.y - y) ** 2, axis=0)))
     return total, ys
 
 
@@ -295,20 +358,26 @@ def fit_feedback(
     input_scale: np.ndarray | None = None,
     steps: int = 12,
     ridge: float = 1e-9,
+    input_cube: bool = False,
+    partial_b: np.ndarray | None = None,
+    partial_scale: np.ndarray | None = None,
+    partial_radii: np.ndarray | None = None,
 ) -> FeedbackFit:
     """Equation-error start (measured y in the loop), then closed-loop refinement.
 
-    ``input_scale`` (n_in,) [V]: also fit input features x_i |x_i| / input_scale_i through
-    E_i/A (an amplitude-dependent actuator gain with the structure's dynamics); the data need x.
+    ``input_scale`` (n_in,) [V]: also fit input features x_i |x_i| / input_scale_i (and the
+    further input features of ``OutputFeedback``) through E/A (an amplitude-dependent actuator
+    gain with the structure's dynamics); the data need x.
     Each step: the loop's regressors at the closed-loop output, one least-squares solve, and
     a step length halved until the closed-loop cost falls (Gauss-Newton with the pseudo-linear
     sensitivity, which leaves out the loop's own feedback of the change)."""
     m = len(radii) + int(absq)
-    e0 = None if input_scale is None else np.zeros((len(input_scale), nd + 1))
     block = OutputFeedback(
-        np.asarray(a, float), np.zeros((m, nd + 1)), np.asarray(radii), scale, absq, e0,
-        input_scale,
+        np.asarray(a, float), np.zeros((m, nd + 1)), np.asarray(radii), scale, absq, None,
+        input_scale, input_cube, partial_b, partial_scale, partial_radii,
     )  # fmt: skip
+    if input_scale is not None:
+        block = replace(block, e=np.zeros((block.n_input_features, nd + 1)))
     start = _ls_step(block, data, [dat.y for dat in data], ridge)
     cost, ys = _cost(start, data)
     block, costs = start, [cost]
@@ -351,7 +420,9 @@ def periodic_data(
     lin = model.linear
     v = fq.periodic_predict(lin.b, lin.a, x)
     ym = y.mean(axis=2)
-    return PeriodicData(v, ym, 1.0 / (float(np.std(ym)) or 1.0), x)
+    col_rms = np.std(ym, axis=0)
+    weight = 1.0 / np.where(col_rms > 0, col_rms, float(np.max(col_rms)) or 1.0)
+    return PeriodicData(v, ym, weight, x)
 
 
 class FeedbackHysteresis(_Described):
@@ -384,10 +455,12 @@ class FeedbackHysteresis(_Described):
         radii_of_rms: Sequence[float] = RADII_OF_RMS,
         absq: bool = True,
         input_features: bool = True,
+        own_response_features: bool = True,
     ) -> None:
         self.radii_of_rms = tuple(float(r) for r in radii_of_rms)
         self.absq = absq
         self.input_features = input_features
+        self.own_response_features = own_response_features and input_features
         self._loops: list[OutputFeedback] = []
         self.derived_units = MappingProxyType(
             {
@@ -420,9 +493,21 @@ class FeedbackHysteresis(_Described):
             model = base  # not offered: no gain, never accepted
             theta = np.array([0.0, -0.5])
         else:
-            rms = 1.0 / data.weight
+            rms = data.rms
             assert data.x is not None
             x_rms = np.sqrt(np.mean(data.x**2, axis=(0, 2)))
+            own = {}
+            if self.own_response_features:
+                lin = base.linear
+                v = [fq.periodic_predict(b[None, :], lin.a, data.x[:, i : i + 1])
+                     for i, b in enumerate(lin.b)]  # fmt: skip
+                v_rms = np.array([float(np.std(vi)) or 1.0 for vi in v])
+                own = {
+                    "input_cube": True,
+                    "partial_b": lin.b,
+                    "partial_scale": v_rms,
+                    "partial_radii": np.outer(v_rms, self.radii_of_rms),
+                }
             found = fit_feedback(
                 base.linear.a,
                 [data],
@@ -431,6 +516,7 @@ class FeedbackHysteresis(_Described):
                 rms,
                 absq=self.absq,
                 input_scale=np.where(x_rms > 0, x_rms, 1.0) if self.input_features else None,
+                **own,  # type: ignore[arg-type]  # the own-response feature options
             )
             self._loops.append(found.block)
             theta = np.array([1.0, len(self._loops) - 1.0])
@@ -453,7 +539,7 @@ class FeedbackHysteresis(_Described):
             out["static_softening"] = float(1.6 * np.sum(loop.d[loop.radii.size]) / a_dc)
         if loop.e is not None:  # x|x| / s_x: slope ~1.6 at the RMS, against the linear gain
             b_dc = np.sum(model.linear.b, axis=1)
-            for i, (e_i, b_i) in enumerate(zip(loop.e, b_dc, strict=True)):
+            for i, (e_i, b_i) in enumerate(zip(loop.e[: b_dc.size], b_dc, strict=True)):
                 if b_i != 0.0:
                     out[f"input_gain_change_{i}"] = float(1.6 * np.sum(e_i) / b_i)
         shift = _resonance_shift(model, loop)

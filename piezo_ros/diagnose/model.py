@@ -27,6 +27,7 @@ from scipy import linalg, signal
 
 from piezo_ros.diagnose.contact import ContactDynamics
 from piezo_ros.errors import ModelError
+from piezo_ros.physics.output_loop import lfilter_from_rest
 
 if TYPE_CHECKING:
     from piezo_ros.diagnose.feedback import OutputFeedback
@@ -98,15 +99,6 @@ def fractional_delay(x: np.ndarray, delay_samples: float) -> np.ndarray:
     return (1.0 - frac) * shifted + frac * before
 
 
-def _lfilter_steady(b: np.ndarray, a: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """lfilter started in the steady state of the first input sample."""
-    try:
-        zi = signal.lfilter_zi(b, a) * x[0]
-    except (ValueError, np.linalg.LinAlgError):
-        zi = np.zeros(max(len(a), len(b)) - 1)
-    return signal.lfilter(b, a, x, zi=zi)[0]
-
-
 @dataclass(frozen=True, eq=False)
 class DiscreteLinear:
     """MISO discrete transfer functions with a common denominator: A(q) y = sum_j B_j(q) u_j.
@@ -147,7 +139,7 @@ class DiscreteLinear:
         """Output for input u (N, n_inputs), started in steady state for u[0]."""
         out = np.zeros(u.shape[0])
         for j in range(self.n_inputs):
-            out += _lfilter_steady(self.b[j], self.a, u[:, j])
+            out += lfilter_from_rest(self.b[j], self.a, u[:, j])
         return out
 
     def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -346,11 +338,11 @@ class ChainModel:
         if self.creep is not None and self.creep[0] != 0.0:
             k, tau = self.creep
             alpha = math.exp(-self.sample_time / tau)
-            y = y + k * _lfilter_steady(np.array([1.0 - alpha]), np.array([1.0, -alpha]), y)
+            y = y + k * lfilter_from_rest(np.array([1.0 - alpha]), np.array([1.0, -alpha]), y)
         if self.mode is not None and self.mode[2] != 0.0:
             f, zeta, c = self.mode
             b, a = _tustin_mode(f, zeta, self.sample_time)
-            y = y + c * (_lfilter_steady(b, a, y) - y)
+            y = y + c * (lfilter_from_rest(b, a, y) - y)
         if self.contact is not None:
             pos, ratio = self.contact
             y = np.where(y > pos, pos + (y - pos) * ratio, y)

@@ -11,26 +11,54 @@ writes it into a multi-input plant file as ``output_feedback``::
       radii: [r1, r2, ...]                # [m] play operators w_j = P_rj(y) - y
       scale: 2.5e-6                       # [m] last output feature y |y| / scale (absq)
       absq: true
-      input_num: [[0.0, e11, ...], ...]   # E_i: one row per input, or null
+      input_num: [[0.0, e11, ...], ...]   # E: one row per input feature, or null
       input_scale: [0.2, ...]             # [V] input features x_i |x_i| / input_scale_i
+      input_cube: false                   # then x_i^3 / input_scale_i^2
+      partial_num: [[0.0, b11, ...], ...] # B_i: v_i = B_i/A x_i, the response to input i alone
+      partial_scale: [1.1e-6, ...]        # [m] then v_i |v_i| / s_i, v_i^3 / s_i^2
+      partial_radii: [[r11, ...], ...]    # [m] then P_r(v_i) - v_i, per input
 
-D is strictly proper, so sample k of y needs w up to k - 1: no algebraic loop.
+The input features' rows of ``input_num`` follow that order (per feature kind, then per input;
+the plays per input, then per radius).  Why features of v_i: a stack's own deflection (its
+input's response through the structure) is what softens and hysteretes, and its amplitude,
+not the command's, sets how much.  D is strictly proper, so sample k of y needs w up to k - 1:
+no algebraic loop.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from scipy import signal
 
+from piezo_ros.physics.hysteresis import play_operator
 from piezo_ros.validation import check_keys, config_error, get_float, get_mapping, require
 
-__all__ = ["BLOCK", "OutputLoop", "close_output_loop", "output_loop_from_mapping"]
+__all__ = [
+    "BLOCK",
+    "OutputLoop",
+    "close_output_loop",
+    "input_feature_rows",
+    "lfilter_from_rest",
+    "output_loop_from_mapping",
+]
 
-_KEYS = ("den", "num", "radii", "scale", "absq", "input_num", "input_scale")
+_KEYS = (
+    "den",
+    "num",
+    "radii",
+    "scale",
+    "absq",
+    "input_num",
+    "input_scale",
+    "input_cube",
+    "partial_num",
+    "partial_scale",
+    "partial_radii",
+)
 
 
 BLOCK = 32  # samples a block of ``close_output_loop``
@@ -119,6 +147,41 @@ def close_output_loop(
     return np.array(y[: v.size])
 
 
+def input_feature_rows(
+    x: np.ndarray,
+    input_scale: np.ndarray,
+    cube: bool = False,
+    partial: np.ndarray | None = None,
+    partial_scale: np.ndarray | None = None,
+    partial_radii: np.ndarray | Sequence[np.ndarray] | None = None,
+    periodic: bool = False,
+) -> np.ndarray:
+    """The loop's input features for inputs x (N, n_in, R) and the partial responses
+    v (N, n_in, R) (None: no partial features): (N, rows, R), rows in the plant file's order.
+
+    ``periodic``: each column is one period in steady state, so the plays run over two copies
+    and the second is kept (it has forgotten the start); otherwise from rest at v[0]."""
+    s = np.asarray(input_scale, dtype=float)[None, :, None]
+    rows = [x * np.abs(x) / s]
+    if cube:
+        rows.append(x**3 / s**2)
+    if partial is not None and partial_scale is not None:
+        sv = np.asarray(partial_scale, dtype=float)[None, :, None]
+        rows += [partial * np.abs(partial) / sv, partial**3 / sv**2]
+        radii = np.zeros((partial.shape[1], 0)) if partial_radii is None else partial_radii
+        n = partial.shape[0]
+        for i in range(partial.shape[1]):
+            for r in np.asarray(radii[i], dtype=float):
+                col = np.empty((n, 1, partial.shape[2]))
+                for k in range(partial.shape[2]):
+                    v = partial[:, i, k]
+                    run = np.concatenate([v, v]) if periodic else v
+                    p = play_operator(run, float(r), float(run[0]))
+                    col[:, 0, k] = p[-n:] - v
+                rows.append(col)
+    return np.concatenate(rows, axis=1)
+
+
 @dataclass(frozen=True, kw_only=True)
 class OutputLoop:
     """The loop of a plant file (see the module docstring); SI units."""
@@ -130,6 +193,21 @@ class OutputLoop:
     absq: bool = True
     input_num: tuple[tuple[float, ...], ...] | None = None
     input_scale: tuple[float, ...] | None = None
+    input_cube: bool = False
+    partial_num: tuple[tuple[float, ...], ...] | None = None
+    partial_scale: tuple[float, ...] | None = None
+    partial_radii: tuple[tuple[float, ...], ...] | None = None
+
+    @property
+    def n_input_features(self) -> int:
+        """Rows ``input_num`` must have."""
+        if self.input_scale is None:
+            return 0
+        n_in = len(self.input_scale)
+        n = n_in * (1 + int(self.input_cube))
+        if self.partial_num is not None:
+            n += 2 * n_in + sum(len(r) for r in self.partial_radii or ())
+        return n
 
     def __post_init__(self) -> None:
         where = "<python>"
@@ -169,40 +247,98 @@ class OutputLoop:
         if self.input_num is not None:
             require(
                 self.input_scale is not None
-                and len(self.input_scale) == len(self.input_num)
+                and len(self.input_scale) >= 1
                 and all(s > 0 for s in self.input_scale),
                 where,
                 "output_feedback.input_scale",
                 self.input_scale,
-                "must give one positive scale per input_num row",
+                "must give one positive scale per input",
             )
+            require(
+                len(self.input_num) == self.n_input_features,
+                where,
+                "output_feedback.input_num",
+                len(self.input_num),
+                f"must have one row per input feature ({self.n_input_features})",
+            )
+        if self.partial_num is not None:
+            n_in = len(self.input_scale or ())
+            require(
+                len(self.partial_num) == n_in
+                and self.partial_scale is not None
+                and len(self.partial_scale) == n_in
+                and all(s > 0 for s in self.partial_scale)
+                and len(self.partial_radii or [()] * n_in) == n_in,
+                where,
+                "output_feedback.partial_num",
+                len(self.partial_num),
+                "must give one row, one positive partial_scale and one partial_radii row per input",
+            )
+
+    def input_part(self, x: np.ndarray) -> np.ndarray:
+        """E/A applied to the input features of x (N, n_in), from rest at x[0]: (N,)."""
+        den = np.asarray(self.den, dtype=float)
+        if self.input_num is None or self.input_scale is None:
+            return np.zeros(x.shape[0])
+        x3 = np.asarray(x, dtype=float)[:, :, None]
+        partial = None
+        if self.partial_num is not None:
+            partial = np.stack(
+                [lfilter_from_rest(np.asarray(b, float), den, x3[:, i, 0]) for i, b in
+                 enumerate(self.partial_num)], axis=1,
+            )[:, :, None]  # fmt: skip
+        rows = input_feature_rows(
+            x3,
+            np.asarray(self.input_scale),
+            self.input_cube,
+            partial,
+            None if self.partial_scale is None else np.asarray(self.partial_scale),
+            None
+            if self.partial_radii is None
+            else [np.asarray(r, dtype=float) for r in self.partial_radii],
+        )[:, :, 0]
+        return np.sum(
+            [lfilter_from_rest(np.asarray(e, float), den, rows[:, j])
+             for j, e in enumerate(self.input_num)], axis=0,
+        )  # fmt: skip
 
     def close(self, v: np.ndarray, x: np.ndarray) -> np.ndarray:
         """Output for the linear part's output v (N,) and its inputs x (N, n_in), from rest."""
         den = np.asarray(self.den, dtype=float)
-        v = np.asarray(v, dtype=float)
-        if self.input_num is not None and self.input_scale is not None:
-            for i, (row, s) in enumerate(zip(self.input_num, self.input_scale, strict=True)):
-                xi = x[:, i]
-                v = v + signal.lfilter(np.asarray(row, dtype=float), den, xi * np.abs(xi) / s)
+        v = np.asarray(v, dtype=float) + self.input_part(np.asarray(x, dtype=float))
         return close_output_loop(
             v, den, np.asarray(self.num, dtype=float), np.asarray(self.radii), self.scale, self.absq
         )
 
     def to_mapping(self) -> dict[str, Any]:
+        def row(r: Any) -> list[float] | None:
+            return None if r is None else [float(x) for x in r]
+
+        def rows(rs: Any) -> list[list[float]] | None:
+            return None if rs is None else [[float(x) for x in r] for r in rs]
+
         return {
-            "den": [float(x) for x in self.den],
-            "num": [[float(x) for x in r] for r in self.num],
-            "radii": [float(x) for x in self.radii],
+            "den": row(self.den),
+            "num": rows(self.num),
+            "radii": row(self.radii),
             "scale": float(self.scale),
             "absq": bool(self.absq),
-            "input_num": None
-            if self.input_num is None
-            else [[float(x) for x in r] for r in self.input_num],
-            "input_scale": None
-            if self.input_scale is None
-            else [float(x) for x in self.input_scale],
+            "input_num": rows(self.input_num),
+            "input_scale": row(self.input_scale),
+            "input_cube": bool(self.input_cube),
+            "partial_num": rows(self.partial_num),
+            "partial_scale": row(self.partial_scale),
+            "partial_radii": rows(self.partial_radii),
         }
+
+
+def lfilter_from_rest(b: np.ndarray, a: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """lfilter started in the steady state of x[0] (the plant at rest there)."""
+    try:
+        zi = signal.lfilter_zi(b, a) * x[0]
+    except (ValueError, np.linalg.LinAlgError):
+        zi = np.zeros(max(len(a), len(b)) - 1)
+    return signal.lfilter(b, a, x, zi=zi)[0]
 
 
 def _rows(value: Any, source: str, key: str) -> tuple[tuple[float, ...], ...]:
@@ -231,4 +367,14 @@ def output_loop_from_mapping(mapping: Any, source: str, prefix: str) -> OutputLo
         absq=bool(data.get("absq", True)),
         input_num=None if inputs is None else _rows(inputs, source, f"{prefix}.input_num"),
         input_scale=None if scales is None else tuple(float(x) for x in scales),
+        input_cube=bool(data.get("input_cube", False)),
+        partial_num=None
+        if data.get("partial_num") is None
+        else _rows(data["partial_num"], source, f"{prefix}.partial_num"),
+        partial_scale=None
+        if data.get("partial_scale") is None
+        else tuple(float(x) for x in data["partial_scale"]),
+        partial_radii=None
+        if data.get("partial_radii") is None
+        else _rows(data["partial_radii"], source, f"{prefix}.partial_radii"),
     )
