@@ -126,7 +126,8 @@ def test_fsm_amplitude_evidence_from_the_data_alone() -> None:
 
 @pytest.fixture(scope="module")
 def proof() -> dict:
-    """sim = the 100 mV linear model driven by the 200 mV inputs, real = the 200 mV data."""
+    """The shipped route: two pairs diagnosed as one, sim = the 100 mV linear model driven by
+    each amplitude's inputs, real = the 200 mV and the 100 mV recordings."""
     from piezo_ros.bench.diagnose_fsm import fsm_proof
 
     return fsm_proof(realisations=2, output=0)
@@ -135,12 +136,20 @@ def proof() -> dict:
 @pytest.mark.slow
 def test_fsm_proof_with_defaults(proof: dict) -> None:
     r = proof
-    # the nominal model the pipeline identifies from the sim reproduces it
+    assert r["pairs"] == ["200mV", "100mV"] and len(r["per_pair_holdout"]) == 2
+    # the nominal model the pipeline identifies from the sims reproduces them
     assert "linear order" in r["nominal_source"]
     assert r["nominal_fit_rmse_m"] < 1.5 * r["simulator_noise_m"]
     assert r["nrmse_200_before_pct"] > 12.0  # the 100 mV model misses the 200 mV data
     assert r["mismatch"]
     assert r["nrmse_200_after_pct"] < r["nrmse_200_before_pct"]
+    # one model for both: the 100 mV figure stays near the 100 mV model's own (5 %), where
+    # a loop fitted on the 200 mV pair alone gave 15 %
+    assert r["nrmse_100_after_pct"] < 1.6 * r["nrmse_100_nominal_pct"]
+    # held out per pair: the 100 mV pair's figure is its own split of the 100 mV recording
+    h100 = r["per_pair_holdout"][1]
+    assert h100["name"] == "fsm-100mV" and h100["holdout_samples"] > 8192
+    assert 100 * h100["holdout_nrmse_after"] < 8.0
 
 
 @pytest.mark.slow

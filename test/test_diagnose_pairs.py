@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -80,3 +83,47 @@ def test_joined_pairs_refuse_what_cannot_share_one_grid() -> None:
     one = Recording(a.t, a.u[:, :1], a.y, a.valid, T, name="one")
     with pytest.raises(DiagnosisError, match="inputs"):
         join_pairs([(a, a), (one, one)])
+
+
+def _csv(path: Path, u: np.ndarray, y: np.ndarray) -> str:
+    t = np.arange(u.size) * T
+    np.savetxt(path, np.column_stack([t, u, y]), delimiter=",", header="t,u,y", comments="")
+    return str(path)
+
+
+def test_cli_pairs_fit_one_effect_to_both_amplitudes(tmp_path: Path) -> None:
+    """--pair adds a second amplitude: one gain error fitted to both, held out per pair."""
+    from scipy import signal
+
+    from piezo_ros.cli.diagnose import main
+    from piezo_ros.diagnose.model import ChainModel, DiscreteLinear
+
+    w = 2 * np.pi * 40.0
+    num, den, _ = signal.cont2discrete(([w * w * 1e-6], [1.0, 2 * 0.3 * w, w * w]), T)
+    nominal = ChainModel(DiscreteLinear(np.atleast_2d(np.ravel(num)), np.ravel(den), T))
+    real_model = nominal.replace(input_gains=(1.08,))
+    rng = np.random.default_rng(5)
+    files = []
+    for k, amp in enumerate((1.0, 0.4)):
+        u = amp * signal.lfilter([0.1], [1.0, -0.9], rng.normal(size=3000))
+        u[0] = 0.0
+        y_sim = nominal.simulate(u[:, None]) + rng.normal(0.0, 2e-9, u.size)
+        y_real = real_model.simulate(u[:, None]) + rng.normal(0.0, 2e-9, u.size)
+        files.append(
+            (_csv(tmp_path / f"s{k}.csv", u, y_sim), _csv(tmp_path / f"r{k}.csv", u, y_real))
+        )
+    out = tmp_path / "o.json"
+    rc = main(
+        ["--sim", files[0][0], "--real", files[0][1], "--pair", *files[1], "--input", "u",
+         "--output", "y", "--json", str(out), "--report", str(tmp_path / "r"),
+         "--max-order", "3"]
+    )  # fmt: skip
+    assert rc == 0
+    data = json.loads(out.read_text())
+    assert data["effects"][0]["name"] == "gain_mismatch"
+    assert data["effects"][0]["parameters"]["gain_ratio"] == pytest.approx(1.08, rel=0.01)
+    pairs = data["pairs"]
+    assert [p["real"] for p in pairs] == [files[0][1], files[1][1]]
+    for p in pairs:  # the 8 % gain error is ~8 % of each pair's output before, noise after
+        assert p["holdout_nrmse_before"] == pytest.approx(0.08 / 1.08, rel=0.2)
+        assert p["holdout_rmse_after"] < 1.3 * 2e-9  # the sensor noise

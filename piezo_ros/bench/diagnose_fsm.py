@@ -260,33 +260,45 @@ def fsm_feedback_lfr(
     output: int = 0,
     order: int = 28,
     steps: int = 12,
-    variants: Sequence[tuple[str, tuple[str, ...], Sequence[float], bool]] = (
+    variants: Sequence[tuple[str, tuple[str, ...], Sequence[float], bool | str]] = (
+        ("own_response_both", ("200mV", "100mV"), RADII_OF_RMS, "own"),
+        ("play_absq_inputs_both", ("200mV", "100mV"), RADII_OF_RMS, True),
+        ("own_response_200", ("200mV",), RADII_OF_RMS, "own"),
         ("play_absq_inputs_200", ("200mV",), RADII_OF_RMS, True),
         ("absq_inputs_200", ("200mV",), (), True),
         ("play_absq_200", ("200mV",), RADII_OF_RMS, False),
-        ("play_absq_inputs_both", ("200mV", "100mV"), RADII_OF_RMS, True),
     ),
+    fit_realisations: Sequence[int] | None = None,
 ) -> dict:
     """Feedback-hysteresis models (``diagnose.feedback``) around the order-``order`` 100 mV
     linear model, fitted on the training sets (period means) of the given levels, scored with
     the loop closed on the first period of each test realisation of both levels.
 
-    A variant: (name, levels, play radii in units of the 200 mV output RMS, input features).
-    ``*_200`` variants see only what the diagnosis sees (the 200 mV recording)."""
+    A variant: (name, levels, play radii in units of the 200 mV output RMS, input features:
+    x|x| if True, also the own-response features (``own_response_options``) if "own").
+    ``*_200`` variants see only the 200 mV recording.  ``fit_realisations``: fit on these
+    training realisations only and score also on the other training realisations
+    (``held_out_*``: where a structure is chosen, never on the test sets)."""
     from piezo_ros.diagnose import feedback as fb
 
     tr = load_fsm("100mV", "train")
     lin = fq.fit_miso(fq.periodic_spectra(tr.u, tr.y, 1.0 / tr.sample_rate_hz), order, output)
 
-    def data(level: str, split: str) -> fb.PeriodicData:
+    def data(level: str, split: str, reals: Sequence[int] | None = None) -> fb.PeriodicData:
         d = load_fsm(level, split)
-        u = d.u.mean(axis=3) if split == "train" else d.u[:, :, :, 0]
-        y = d.y[:, output].mean(axis=2) if split == "train" else d.y[:, output, :, 0]
+        pick = slice(None) if reals is None else list(reals)
+        u = d.u[:, :, pick].mean(axis=3) if split == "train" else d.u[:, :, :, 0]
+        y = d.y[:, output][:, pick].mean(axis=2) if split == "train" else d.y[:, output, :, 0]
         v = fq.periodic_predict(lin.b, lin.a, u)
         return fb.PeriodicData(v, y, 1.0 / float(np.std(y)), u)
 
-    train = {lvl: data(lvl, "train") for lvl in ("200mV", "100mV")}
+    n_train = load_fsm("100mV", "train").u.shape[2]
+    train = {lvl: data(lvl, "train", fit_realisations) for lvl in ("200mV", "100mV")}
     tests = {lvl: data(lvl, "test") for lvl in ("200mV", "100mV")}
+    if fit_realisations is not None:
+        rest = [r for r in range(n_train) if r not in set(fit_realisations)]
+        for lvl in ("200mV", "100mV"):
+            tests[f"held_out_{lvl}"] = data(lvl, "train", rest)
     rms = train["200mV"].rms
     assert train["200mV"].x is not None
     x_rms = np.sqrt(np.mean(train["200mV"].x ** 2, axis=(0, 2)))
@@ -295,6 +307,9 @@ def fsm_feedback_lfr(
         out[f"linear_100mV_model_on_{lvl}_test_nrmse_pct"] = _nrmse_periodic(t.y, t.v)
     for name, levels, radii, inputs in variants:
         t0 = time.perf_counter()
+        own = {}
+        if inputs == "own":
+            own = fb.own_response_options(lin.b, lin.a, train["200mV"].x)
         fit = fb.fit_feedback(
             lin.a,
             [train[lvl] for lvl in levels],
@@ -303,12 +318,13 @@ def fsm_feedback_lfr(
             rms,
             input_scale=x_rms if inputs else None,
             steps=steps,
+            **own,  # type: ignore[arg-type]  # the own-response feature options
         )
         dt = time.perf_counter() - t0
         row: dict = {
             "fitted_on": list(levels),
             "radii_m": [float(r) for r in fit.block.radii],
-            "input_features": inputs,
+            "input_features": str(inputs),
             "closed_loop_steps": len(fit.costs) - 1,
             "costs": [float(c) for c in fit.costs],
             "fit_seconds": dt,
@@ -351,6 +367,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         metavar="STEPS",
         help="fit feedback-hysteresis models instead (closed-loop steps at most)",
     )
+    p.add_argument("--order", type=int, default=28, help="--lfr: order of the 100 mV model")
+    p.add_argument(
+        "--fit-realisations",
+        default=None,
+        metavar="R,R,...",
+        help="--lfr: fit on these training realisations, score the others as held out",
+    )
     args = p.parse_args(argv)
     from piezo_ros.diagnose._blas import single_thread_blas
 
@@ -358,7 +381,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     result = (
         fsm_proof(args.realisations, args.output, levels=tuple(args.pairs.split(",")))
         if args.lfr is None
-        else fsm_feedback_lfr(args.output, steps=args.lfr)
+        else fsm_feedback_lfr(
+            args.output,
+            order=args.order,
+            steps=args.lfr,
+            fit_realisations=None
+            if args.fit_realisations is None
+            else [int(r) for r in args.fit_realisations.split(",")],
+        )
     )
     print(json.dumps(result, indent=2, default=float))
     return 0

@@ -40,6 +40,7 @@ __all__ = [
     "OutputFeedback",
     "PeriodicData",
     "fit_feedback",
+    "own_response_options",
     "periodic_data",
 ]
 
@@ -402,6 +403,22 @@ def fit_feedback(
     return FeedbackFit(block, tuple(costs), start)
 
 
+def own_response_options(
+    b: np.ndarray, a: np.ndarray, x: np.ndarray, radii_of_rms: Sequence[float] = RADII_OF_RMS
+) -> dict[str, object]:
+    """``fit_feedback`` options for the own-response features of periodic inputs x (N, n_in, R)
+    through the linear part B/A: x^3, v_i |v_i|, v_i^3 and plays of v_i with radii in units
+    of each v_i's RMS (the scales)."""
+    v = [fq.periodic_predict(bi[None, :], a, x[:, i : i + 1]) for i, bi in enumerate(b)]
+    v_rms = np.array([float(np.std(vi)) or 1.0 for vi in v])
+    return {
+        "input_cube": True,
+        "partial_b": b,
+        "partial_scale": v_rms,
+        "partial_radii": np.outer(v_rms, radii_of_rms),
+    }
+
+
 def periodic_data(
     model: ChainModel, rec: Recording, mask: np.ndarray | None = None
 ) -> PeriodicData | None:
@@ -496,18 +513,11 @@ class FeedbackHysteresis(_Described):
             rms = data.rms
             assert data.x is not None
             x_rms = np.sqrt(np.mean(data.x**2, axis=(0, 2)))
-            own = {}
-            if self.own_response_features:
-                lin = base.linear
-                v = [fq.periodic_predict(b[None, :], lin.a, data.x[:, i : i + 1])
-                     for i, b in enumerate(lin.b)]  # fmt: skip
-                v_rms = np.array([float(np.std(vi)) or 1.0 for vi in v])
-                own = {
-                    "input_cube": True,
-                    "partial_b": lin.b,
-                    "partial_scale": v_rms,
-                    "partial_radii": np.outer(v_rms, self.radii_of_rms),
-                }
+            own = (
+                own_response_options(base.linear.b, base.linear.a, data.x, self.radii_of_rms)
+                if self.own_response_features
+                else {}
+            )
             found = fit_feedback(
                 base.linear.a,
                 [data],
