@@ -27,7 +27,7 @@ from scipy import linalg, signal
 
 from piezo_ros.diagnose.contact import ContactDynamics
 from piezo_ros.errors import ModelError
-from piezo_ros.physics.output_loop import lfilter_from_rest
+from piezo_ros.physics.output_loop import lfilter_from_rest, play_operators
 
 if TYPE_CHECKING:
     from piezo_ros.diagnose.feedback import OutputFeedback
@@ -40,28 +40,6 @@ __all__ = [
     "fractional_delay",
     "play_operators",
 ]
-
-
-def play_operators(x: np.ndarray, radii: np.ndarray) -> np.ndarray:
-    """Backlash (play) operators of the given radii on x, shape (len(radii), N).
-
-    y_k = clip(y_{k-1}, x_k - r, x_k + r), y_{-1} = 0 (Prandtl-Ishlinskii operators, ch. 2).
-    A composition of clips is a clip, so the recursion is an associative scan: log2(N) numpy
-    passes instead of a Python loop over samples.
-    """
-    x = np.asarray(x, dtype=float)
-    r = np.asarray(radii, dtype=float)[:, None]
-    lo = x[None, :] - r
-    hi = x[None, :] + r
-    n = x.size
-    shift = 1
-    while shift < n:
-        new_lo = np.clip(lo[:, :-shift], lo[:, shift:], hi[:, shift:])
-        new_hi = np.clip(hi[:, :-shift], lo[:, shift:], hi[:, shift:])
-        lo[:, shift:] = new_lo
-        hi[:, shift:] = new_hi
-        shift *= 2
-    return np.clip(0.0, lo, hi)
 
 
 def bouc_wen(x: np.ndarray, alpha: float, beta: float, gamma: float) -> np.ndarray:

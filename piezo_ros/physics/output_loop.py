@@ -27,6 +27,7 @@ no algebraic loop.
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -34,7 +35,6 @@ from typing import Any
 import numpy as np
 from scipy import signal
 
-from piezo_ros.physics.hysteresis import play_operator
 from piezo_ros.validation import check_keys, config_error, get_float, get_mapping, require
 
 __all__ = [
@@ -44,6 +44,7 @@ __all__ = [
     "input_feature_rows",
     "lfilter_from_rest",
     "output_loop_from_mapping",
+    "play_operators",
 ]
 
 _KEYS = (
@@ -62,6 +63,7 @@ _KEYS = (
 
 
 BLOCK = 32  # samples a block of ``close_output_loop``
+_INPUT_PARTS: dict[tuple[Any, ...], np.ndarray] = {}  # memo of ``OutputLoop.input_part``
 
 
 def _block_matrices(
@@ -147,6 +149,28 @@ def close_output_loop(
     return np.array(y[: v.size])
 
 
+def play_operators(x: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """Backlash (play) operators of the given radii on x, shape (len(radii), N).
+
+    y_k = clip(y_{k-1}, x_k - r, x_k + r), y_{-1} = 0 (Prandtl-Ishlinskii operators, ch. 2).
+    A composition of clips is a clip, so the recursion is an associative scan: log2(N) numpy
+    passes instead of a Python loop over samples.
+    """
+    x = np.asarray(x, dtype=float)
+    r = np.asarray(radii, dtype=float)[:, None]
+    lo = x[None, :] - r
+    hi = x[None, :] + r
+    n = x.size
+    shift = 1
+    while shift < n:
+        new_lo = np.clip(lo[:, :-shift], lo[:, shift:], hi[:, shift:])
+        new_hi = np.clip(hi[:, :-shift], lo[:, shift:], hi[:, shift:])
+        lo[:, shift:] = new_lo
+        hi[:, shift:] = new_hi
+        shift *= 2
+    return np.clip(0.0, lo, hi)
+
+
 def input_feature_rows(
     x: np.ndarray,
     input_scale: np.ndarray,
@@ -171,14 +195,16 @@ def input_feature_rows(
         radii = np.zeros((partial.shape[1], 0)) if partial_radii is None else partial_radii
         n = partial.shape[0]
         for i in range(partial.shape[1]):
-            for r in np.asarray(radii[i], dtype=float):
-                col = np.empty((n, 1, partial.shape[2]))
-                for k in range(partial.shape[2]):
-                    v = partial[:, i, k]
-                    run = np.concatenate([v, v]) if periodic else v
-                    p = play_operator(run, float(r), float(run[0]))
-                    col[:, 0, k] = p[-n:] - v
-                rows.append(col)
+            r_i = np.asarray(radii[i], dtype=float)
+            if r_i.size == 0:
+                continue
+            col = np.empty((n, r_i.size, partial.shape[2]))
+            for k in range(partial.shape[2]):
+                v = partial[:, i, k]
+                run = np.concatenate([v, v]) if periodic else v
+                p = play_operators(run - run[0], r_i) + run[0]  # from rest at run[0]
+                col[:, :, k] = (p[:, -n:] - v).T
+            rows.append(col)
     return np.concatenate(rows, axis=1)
 
 
@@ -276,10 +302,36 @@ class OutputLoop:
             )
 
     def input_part(self, x: np.ndarray) -> np.ndarray:
-        """E/A applied to the input features of x (N, n_in), from rest at x[0]: (N,)."""
-        den = np.asarray(self.den, dtype=float)
+        """E/A applied to the input features of x (N, n_in), from rest at x[0]: (N,).
+
+        Memoised (last few inputs): a fit that changes only the output loop's numerators
+        simulates the same inputs again and again, and the plays of v_i cost more than the
+        loop's own filter."""
         if self.input_num is None or self.input_scale is None:
             return np.zeros(x.shape[0])
+        x = np.ascontiguousarray(x, dtype=float)
+        key = (
+            hashlib.blake2b(x.tobytes(), digest_size=16).digest(),
+            x.shape,
+            self.den,
+            self.input_num,
+            self.input_scale,
+            self.input_cube,
+            self.partial_num,
+            self.partial_scale,
+            self.partial_radii,
+        )
+        hit = _INPUT_PARTS.get(key)
+        if hit is None:
+            hit = self._input_part(x)
+            if len(_INPUT_PARTS) >= 4:
+                _INPUT_PARTS.pop(next(iter(_INPUT_PARTS)))
+            _INPUT_PARTS[key] = hit
+        return hit.copy()
+
+    def _input_part(self, x: np.ndarray) -> np.ndarray:
+        den = np.asarray(self.den, dtype=float)
+        assert self.input_num is not None and self.input_scale is not None
         x3 = np.asarray(x, dtype=float)[:, :, None]
         partial = None
         if self.partial_num is not None:
