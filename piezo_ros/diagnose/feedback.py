@@ -275,6 +275,7 @@ class FeedbackFit:
     block: OutputFeedback
     costs: tuple[float, ...] = field(default=())
     equation_error: OutputFeedback | None = None
+    path: tuple[OutputFeedback, ...] = field(default=())  # the start, then each accepted step
 
 
 def _filtered(block: OutputFeedback, y: np.ndarray, x: np.ndarray | None = None) -> np.ndarray:
@@ -387,6 +388,7 @@ def fit_feedback(
         block = replace(start, d=np.zeros_like(start.d), e=e)
         cost, ys = _cost(block, data)
         costs = [cost]
+    path = [block]
     for _ in range(steps):
         target = _ls_step(block, data, ys, ridge)
         mu, better = 1.0, False
@@ -395,12 +397,13 @@ def fit_feedback(
             c, y_new = _cost(trial, data)
             if c < cost:
                 block, cost, ys, better = trial, c, y_new, True
+                path.append(block)
                 break
             mu *= 0.5
         costs.append(cost)
         if not better or costs[-2] - cost < 1e-4 * costs[-2]:
             break
-    return FeedbackFit(block, tuple(costs), start)
+    return FeedbackFit(block, tuple(costs), start, tuple(path))
 
 
 def own_response_options(
@@ -518,19 +521,35 @@ class FeedbackHysteresis(_Described):
                 if self.own_response_features
                 else {}
             )
-            found = fit_feedback(
-                base.linear.a,
-                [data],
-                rms * np.asarray(self.radii_of_rms),
-                base.linear.a.size - 1,
-                rms,
-                absq=self.absq,
-                input_scale=np.where(x_rms > 0, x_rms, 1.0) if self.input_features else None,
-                **own,  # type: ignore[arg-type]  # the own-response feature options
-            )
-            self._loops.append(found.block)
-            theta = np.array([1.0, len(self._loops) - 1.0])
-            model = self.apply(base, theta)
+            theta = np.array([0.0, -0.5])
+            model = base
+            nominal = best = float(np.mean(scorer.error(base)[scorer.fit_mask] ** 2))
+            # the periodic fit may settle on an orbit the time-domain loop does not hold
+            # (unstable sample by sample, or bursts): of the loops on the fit's path, the one
+            # with the lowest time-domain error on the training span, if below the nominal's;
+            # if none halves it, the loop without y|y| (whose unbounded slope can destabilise
+            # it) is fitted too and the better kept
+            for absq in dict.fromkeys((self.absq, False)):
+                found = fit_feedback(
+                    base.linear.a,
+                    [data],
+                    rms * np.asarray(self.radii_of_rms),
+                    base.linear.a.size - 1,
+                    rms,
+                    absq=absq,
+                    input_scale=np.where(x_rms > 0, x_rms, 1.0) if self.input_features else None,
+                    **own,  # type: ignore[arg-type]  # the own-response feature options
+                )
+                for loop in found.path:
+                    self._loops.append(loop)
+                    th = np.array([1.0, len(self._loops) - 1.0])
+                    trial = self.apply(base, th)
+                    with np.errstate(over="ignore", invalid="ignore"):
+                        mse = float(np.mean(scorer.error(trial)[scorer.fit_mask] ** 2))
+                    if np.isfinite(mse) and mse < best:
+                        theta, model, best = th, trial, mse
+                if theta[0] > 0 and (not absq or best < 0.5 * nominal):
+                    break
         e = scorer.error(model)
         fit_mse, hold_mse = scorer.mse(e)
         return CandidateFit(self, theta, np.full(2, np.nan), model, fit_mse, hold_mse, e)
