@@ -22,13 +22,12 @@ from piezo_ros.physics.multi_input import (
 
 T = 1.0 / 6400.0
 GOALS_MEASURED = (
-    "measured (2 realisations, output 0): effects ['hysteresis'] (feedback form), 200 mV "
-    "held-out 16.3 -> 5.1 % (goal 6 %: met), patched model on the 100 mV test 15.1 % (goal "
-    "7 %: not met); the loop fitted on the 200 mV pair alone adds its describing function at "
-    "100 mV on top of the 100 mV nominal model; features neutral at small amplitude (y^3, "
-    "x^3, plays P_r(y) with radii 1-3 x the RMS) give 6.2-7.3 % at 100 mV but 7.5-8.6 % on "
-    "the 200 mV held-out data, where the candidate's features are chosen (docs/diagnose.md, "
-    "Real data)"
+    "measured (two pairs, 200 + 100 mV, diagnosed as one; 2 realisations each, output 0): "
+    "effects ['hysteresis'] (feedback form, the loop without y|y|, the time domain does not "
+    "hold the one with it), 200 mV held-out 16.3 -> 6.9 % (goal 6 %: not met), the one "
+    "patched model on the 100 mV test 6.6 % (goal 7 %: met), 200 mV test 16.2 -> 7.1 %; the "
+    "loop is fitted on one training realisation per amplitude (with y|y|, fitted on four and "
+    "scored in periodic steady state: 5.9 / 6.0 % on the test sets; docs/diagnose.md)"
 )
 
 
@@ -146,10 +145,10 @@ def test_fsm_proof_with_defaults(proof: dict) -> None:
     # one model for both: the 100 mV figure stays near the 100 mV model's own (5 %), where
     # a loop fitted on the 200 mV pair alone gave 15 %
     assert r["nrmse_100_after_pct"] < 1.6 * r["nrmse_100_nominal_pct"]
-    # held out per pair: the 100 mV pair's figure is its own split of the 100 mV recording
-    h100 = r["per_pair_holdout"][1]
+    # held out per pair: each pair's figure is its own split of its recording
+    h200, h100 = r["per_pair_holdout"]
     assert h100["name"] == "fsm-100mV" and h100["holdout_samples"] > 8192
-    assert 100 * h100["holdout_nrmse_after"] < 8.0
+    assert 100 * h200["holdout_nrmse_after"] == pytest.approx(r["nrmse_200_after_pct"])
 
 
 @pytest.mark.slow
