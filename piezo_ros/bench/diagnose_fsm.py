@@ -51,6 +51,7 @@ FSM_BASELINES = {  # Floren et al., ISMA-USD 2024 (data README): test NRMSE [%] 
 }
 GOALS = {"nrmse_200_after_pct": 6.0, "nrmse_100_after_pct": 7.0}
 SIM_ORDERS = (16, 20, 24, 28, 32, 36, 40)
+ROUTE_LEVELS = ("200mV", "100mV")  # the shipped route: both pairs diagnosed as one
 
 
 def fsm_recording(
@@ -152,52 +153,88 @@ def _periodic_sim(model: DiscreteLinear, u: np.ndarray) -> np.ndarray:
     return fq.periodic_predict(model.b, model.a, u)
 
 
+def fsm_pairs(
+    levels: Sequence[str],
+    sim_model: DiscreteLinear,
+    realisations: int,
+    output: int,
+    noise: float,
+    seed: int,
+) -> list[tuple[Recording, Recording]]:
+    """Per level a pair: sim = the simulator driven by that level's training inputs plus
+    seeded white noise of the 100 mV periods' level, real = that level's recording."""
+    T = 1.0 / 6400.0
+    picks = list(range(realisations))
+    out = []
+    for k, level in enumerate(levels):
+        tr = load_fsm(level, "train")
+        y_sim = _periodic_sim(sim_model, tr.u)
+        y_sim = y_sim + np.random.default_rng(seed + k).normal(0.0, noise, y_sim.shape)
+        sim = fsm_recording(tr.u, y_sim, T, f"fsm-sim-{level}", picks)
+        out.append((sim, fsm_recording(tr.u, tr.y[:, output], T, f"fsm-{level}", picks)))
+    return out
+
+
 def fsm_proof(
     realisations: int = 2,
     output: int = 0,
     sim_orders: Sequence[int] = SIM_ORDERS,
     seed: int = 11,
+    levels: Sequence[str] = ROUTE_LEVELS,
     **diagnose_kwargs: object,
 ) -> dict:
     """Run the proof; the figures of the ``"fsm"`` key of bench_output/diagnose.json.
 
+    ``levels``: the pairs diagnosed, the first is the 200 mV one (``("200mV",)``: the single
+    pair; with "100mV" too the pairs are diagnosed as one, ``diagnose.pairs``).
     ``nrmse_200_*``: held-out span of the 200 mV recording (the diagnosis's own split);
     ``nrmse_100_after_pct``: the patched model on all three 100 mV test realisations.
     """
     from piezo_ros.diagnose import diagnose
+    from piezo_ros.diagnose.pairs import diagnose_pairs
 
     t0 = time.perf_counter()
     T = 1.0 / 6400.0
     sim_model, sim_tried = fsm_simulator(output, sim_orders)
     t_sim = time.perf_counter() - t0
-    tr2 = load_fsm("200mV", "train")
-    picks = list(range(realisations))
-    real = fsm_recording(tr2.u, tr2.y[:, output], T, "fsm-200mV", picks)
     # the simulator's sensor noise: what the 100 mV periods show (seeded, white)
     noise = float(fq.period_noise_std(load_fsm("100mV", "train").y[:, output])[0])
-    y_sim = _periodic_sim(sim_model, tr2.u)
-    y_sim = y_sim + np.random.default_rng(seed).normal(0.0, noise, y_sim.shape)
-    sim = fsm_recording(tr2.u, y_sim, T, "fsm-sim-200mV", picks)
+    pairs = fsm_pairs(levels, sim_model, realisations, output, noise, seed)
     t1 = time.perf_counter()
-    res = diagnose(sim, real, **diagnose_kwargs)  # type: ignore[arg-type]
+    if len(pairs) == 1:
+        sim, real = pairs[0]
+        res = diagnose(sim, real, **diagnose_kwargs)  # type: ignore[arg-type]
+        split = round(res.split_time / res.sample_time)
+        hold = np.arange(real.n) >= split
+        patched: ChainModel = res.patched
+        nominal: ChainModel = res.nominal
+        before = _nrmse(real, nominal.simulate(real.u), hold)
+        after = _nrmse(real, patched.simulate(real.u), hold)
+        per_pair: list[dict] = []
+    else:
+        res, per_pair, _ = diagnose_pairs(pairs, **diagnose_kwargs)  # type: ignore[arg-type]
+        patched, nominal = res.patched, res.nominal
+        before = 100.0 * float(per_pair[0]["holdout_nrmse_before"])
+        after = 100.0 * float(per_pair[0]["holdout_nrmse_after"])
     t_diag = time.perf_counter() - t1
-    split = round(res.split_time / res.sample_time)
-    hold = np.arange(real.n) >= split
     te1 = load_fsm("100mV", "test")
     te2 = load_fsm("200mV", "test")
     r100 = fsm_recording(te1.u, te1.y[:, output], T, "fsm-100mV-test")
     r200 = fsm_recording(te2.u, te2.y[:, output], T, "fsm-200mV-test")
-    patched: ChainModel = res.patched
-    nominal: ChainModel = res.nominal
     out = {
+        "route": "one pair (200 mV)"
+        if len(pairs) == 1
+        else f"{len(pairs)} pairs diagnosed as one ({' + '.join(levels)})",
+        "pairs": list(levels),
         "effects": res.names,
-        "nrmse_200_before_pct": _nrmse(real, nominal.simulate(real.u), hold),
-        "nrmse_200_after_pct": _nrmse(real, patched.simulate(real.u), hold),
+        "nrmse_200_before_pct": before,
+        "nrmse_200_after_pct": after,
         "nrmse_100_after_pct": _nrmse(r100, patched.simulate(r100.u)),
         "nrmse_100_nominal_pct": _nrmse(r100, nominal.simulate(r100.u)),
         "nrmse_200_test_before_pct": _nrmse(r200, nominal.simulate(r200.u)),
         "nrmse_200_test_after_pct": _nrmse(r200, patched.simulate(r200.u)),
         "nrmse_100_simulator_pct": _nrmse(r100, sim_model.simulate(r100.u)),
+        "per_pair_holdout": per_pair,
         "simulator_order": int(sim_model.a.size - 1),
         "simulator_noise_m": noise,
         "simulator_orders_tried_rmse_m": {int(k): float(v) for k, v in sim_tried.items()},
@@ -208,7 +245,7 @@ def fsm_proof(
         "mismatch": bool(res.mismatch),
         "output": output,
         "realisations": realisations,
-        "samples": real.n,
+        "samples": int(sum(real.n for _, real in pairs)),
         "goals": GOALS,
         "simulator_seconds": t_sim,
         "diagnosis_seconds": t_diag,
@@ -223,34 +260,46 @@ def fsm_feedback_lfr(
     output: int = 0,
     order: int = 28,
     steps: int = 12,
-    variants: Sequence[tuple[str, tuple[str, ...], Sequence[float], bool]] = (
+    variants: Sequence[tuple[str, tuple[str, ...], Sequence[float], bool | str]] = (
+        ("own_response_both", ("200mV", "100mV"), RADII_OF_RMS, "own"),
+        ("play_absq_inputs_both", ("200mV", "100mV"), RADII_OF_RMS, True),
+        ("own_response_200", ("200mV",), RADII_OF_RMS, "own"),
         ("play_absq_inputs_200", ("200mV",), RADII_OF_RMS, True),
         ("absq_inputs_200", ("200mV",), (), True),
         ("play_absq_200", ("200mV",), RADII_OF_RMS, False),
-        ("play_absq_inputs_both", ("200mV", "100mV"), RADII_OF_RMS, True),
     ),
+    fit_realisations: Sequence[int] | None = None,
 ) -> dict:
     """Feedback-hysteresis models (``diagnose.feedback``) around the order-``order`` 100 mV
     linear model, fitted on the training sets (period means) of the given levels, scored with
     the loop closed on the first period of each test realisation of both levels.
 
-    A variant: (name, levels, play radii in units of the 200 mV output RMS, input features).
-    ``*_200`` variants see only what the diagnosis sees (the 200 mV recording)."""
+    A variant: (name, levels, play radii in units of the 200 mV output RMS, input features:
+    x|x| if True, also the own-response features (``own_response_options``) if "own").
+    ``*_200`` variants see only the 200 mV recording.  ``fit_realisations``: fit on these
+    training realisations only and score also on the other training realisations
+    (``held_out_*``: where a structure is chosen, never on the test sets)."""
     from piezo_ros.diagnose import feedback as fb
 
     tr = load_fsm("100mV", "train")
     lin = fq.fit_miso(fq.periodic_spectra(tr.u, tr.y, 1.0 / tr.sample_rate_hz), order, output)
 
-    def data(level: str, split: str) -> fb.PeriodicData:
+    def data(level: str, split: str, reals: Sequence[int] | None = None) -> fb.PeriodicData:
         d = load_fsm(level, split)
-        u = d.u.mean(axis=3) if split == "train" else d.u[:, :, :, 0]
-        y = d.y[:, output].mean(axis=2) if split == "train" else d.y[:, output, :, 0]
+        pick = slice(None) if reals is None else list(reals)
+        u = d.u[:, :, pick].mean(axis=3) if split == "train" else d.u[:, :, :, 0]
+        y = d.y[:, output][:, pick].mean(axis=2) if split == "train" else d.y[:, output, :, 0]
         v = fq.periodic_predict(lin.b, lin.a, u)
         return fb.PeriodicData(v, y, 1.0 / float(np.std(y)), u)
 
-    train = {lvl: data(lvl, "train") for lvl in ("200mV", "100mV")}
+    n_train = load_fsm("100mV", "train").u.shape[2]
+    train = {lvl: data(lvl, "train", fit_realisations) for lvl in ("200mV", "100mV")}
     tests = {lvl: data(lvl, "test") for lvl in ("200mV", "100mV")}
-    rms = 1.0 / train["200mV"].weight
+    if fit_realisations is not None:
+        rest = [r for r in range(n_train) if r not in set(fit_realisations)]
+        for lvl in ("200mV", "100mV"):
+            tests[f"held_out_{lvl}"] = data(lvl, "train", rest)
+    rms = train["200mV"].rms
     assert train["200mV"].x is not None
     x_rms = np.sqrt(np.mean(train["200mV"].x ** 2, axis=(0, 2)))
     out: dict = {"order": order, "output_rms_200mV_m": rms}
@@ -258,6 +307,9 @@ def fsm_feedback_lfr(
         out[f"linear_100mV_model_on_{lvl}_test_nrmse_pct"] = _nrmse_periodic(t.y, t.v)
     for name, levels, radii, inputs in variants:
         t0 = time.perf_counter()
+        own = {}
+        if inputs == "own":
+            own = fb.own_response_options(lin.b, lin.a, train["200mV"].x)
         fit = fb.fit_feedback(
             lin.a,
             [train[lvl] for lvl in levels],
@@ -266,12 +318,13 @@ def fsm_feedback_lfr(
             rms,
             input_scale=x_rms if inputs else None,
             steps=steps,
+            **own,  # type: ignore[arg-type]  # the own-response feature options
         )
         dt = time.perf_counter() - t0
         row: dict = {
             "fitted_on": list(levels),
             "radii_m": [float(r) for r in fit.block.radii],
-            "input_features": inputs,
+            "input_features": str(inputs),
             "closed_loop_steps": len(fit.costs) - 1,
             "costs": [float(c) for c in fit.costs],
             "fit_seconds": dt,
@@ -300,6 +353,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--realisations", type=int, default=2, help="200 mV realisations (1-6)")
     p.add_argument("--output", type=int, default=0, help="mirror output channel (0-2)")
     p.add_argument(
+        "--pairs",
+        default=",".join(ROUTE_LEVELS),
+        help="levels of the sim/real pairs, the 200 mV one first (200mV: the single pair; "
+        f"default {','.join(ROUTE_LEVELS)}: diagnosed as one)",
+    )
+    p.add_argument(
         "--lfr",
         type=int,
         nargs="?",
@@ -308,14 +367,28 @@ def main(argv: Sequence[str] | None = None) -> int:
         metavar="STEPS",
         help="fit feedback-hysteresis models instead (closed-loop steps at most)",
     )
+    p.add_argument("--order", type=int, default=28, help="--lfr: order of the 100 mV model")
+    p.add_argument(
+        "--fit-realisations",
+        default=None,
+        metavar="R,R,...",
+        help="--lfr: fit on these training realisations, score the others as held out",
+    )
     args = p.parse_args(argv)
     from piezo_ros.diagnose._blas import single_thread_blas
 
     single_thread_blas()
     result = (
-        fsm_proof(args.realisations, args.output)
+        fsm_proof(args.realisations, args.output, levels=tuple(args.pairs.split(",")))
         if args.lfr is None
-        else fsm_feedback_lfr(args.output, steps=args.lfr)
+        else fsm_feedback_lfr(
+            args.output,
+            order=args.order,
+            steps=args.lfr,
+            fit_realisations=None
+            if args.fit_realisations is None
+            else [int(r) for r in args.fit_realisations.split(",")],
+        )
     )
     print(json.dumps(result, indent=2, default=float))
     return 0

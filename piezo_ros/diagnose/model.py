@@ -27,6 +27,7 @@ from scipy import linalg, signal
 
 from piezo_ros.diagnose.contact import ContactDynamics
 from piezo_ros.errors import ModelError
+from piezo_ros.physics.output_loop import lfilter_from_rest, play_operators
 
 if TYPE_CHECKING:
     from piezo_ros.diagnose.feedback import OutputFeedback
@@ -42,28 +43,6 @@ __all__ = [
     "lagrange_taps",
     "play_operators",
 ]
-
-
-def play_operators(x: np.ndarray, radii: np.ndarray) -> np.ndarray:
-    """Backlash (play) operators of the given radii on x, shape (len(radii), N).
-
-    y_k = clip(y_{k-1}, x_k - r, x_k + r), y_{-1} = 0 (Prandtl-Ishlinskii operators, ch. 2).
-    A composition of clips is a clip, so the recursion is an associative scan: log2(N) numpy
-    passes instead of a Python loop over samples.
-    """
-    x = np.asarray(x, dtype=float)
-    r = np.asarray(radii, dtype=float)[:, None]
-    lo = x[None, :] - r
-    hi = x[None, :] + r
-    n = x.size
-    shift = 1
-    while shift < n:
-        new_lo = np.clip(lo[:, :-shift], lo[:, shift:], hi[:, shift:])
-        new_hi = np.clip(hi[:, :-shift], lo[:, shift:], hi[:, shift:])
-        lo[:, shift:] = new_lo
-        hi[:, shift:] = new_hi
-        shift *= 2
-    return np.clip(0.0, lo, hi)
 
 
 def bouc_wen(x: np.ndarray, alpha: float, beta: float, gamma: float) -> np.ndarray:
@@ -139,15 +118,6 @@ def lagrange_delay(y: np.ndarray, delay_samples: float) -> np.ndarray:
     return sum(taps[k] * pad[3 - k : 3 - k + y.size] for k in range(4))
 
 
-def _lfilter_steady(b: np.ndarray, a: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """lfilter started in the steady state of the first input sample."""
-    try:
-        zi = signal.lfilter_zi(b, a) * x[0]
-    except (ValueError, np.linalg.LinAlgError):
-        zi = np.zeros(max(len(a), len(b)) - 1)
-    return signal.lfilter(b, a, x, zi=zi)[0]
-
-
 @dataclass(frozen=True, eq=False)
 class DiscreteLinear:
     """MISO discrete transfer functions with a common denominator: A(q) y = sum_j B_j(q) u_j.
@@ -188,7 +158,7 @@ class DiscreteLinear:
         """Output for input u (N, n_inputs), started in steady state for u[0]."""
         out = np.zeros(u.shape[0])
         for j in range(self.n_inputs):
-            out += _lfilter_steady(self.b[j], self.a, u[:, j])
+            out += lfilter_from_rest(self.b[j], self.a, u[:, j])
         return out
 
     def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -393,11 +363,11 @@ class ChainModel:
         if self.creep is not None and self.creep[0] != 0.0:
             k, tau = self.creep
             alpha = math.exp(-self.sample_time / tau)
-            y = y + k * _lfilter_steady(np.array([1.0 - alpha]), np.array([1.0, -alpha]), y)
+            y = y + k * lfilter_from_rest(np.array([1.0 - alpha]), np.array([1.0, -alpha]), y)
         if self.mode is not None and self.mode[2] != 0.0:
             f, zeta, c = self.mode
             b, a = _tustin_mode(f, zeta, self.sample_time)
-            y = y + c * (_lfilter_steady(b, a, y) - y)
+            y = y + c * (lfilter_from_rest(b, a, y) - y)
         if self.contact is not None:
             pos, ratio = self.contact
             y = np.where(y > pos, pos + (y - pos) * ratio, y)
