@@ -217,6 +217,7 @@ def _args_for(pair: Pair, out_dir: Path) -> argparse.Namespace:
         max_order=pair.max_order,
         unit=pair.unit,
         progress=False,
+        pair=None,  # one pair per row (the single command's --pair joins several)
     )
 
 
