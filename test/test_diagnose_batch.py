@@ -179,3 +179,14 @@ def test_scheduler_without_dask_is_one_clear_line(archive, tmp_path: Path, monke
     assert main([*argv, "--scheduler", "tcp://127.0.0.1:1"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and 'pip install "dask[distributed]"' in err[0]
+
+
+def test_a_pair_sets_every_option_of_the_single_command(tmp_path: Path) -> None:
+    """Each row runs the single command's ``run``: its arguments name every option the
+    command's parser has (an option added to the command must be set here too)."""
+    from piezo_ros.cli.diagnose import build_parser
+    from piezo_ros.diagnose.batch import Pair, _args_for
+
+    options = {a.dest for a in build_parser()._actions if a.dest != "help"}
+    args = vars(_args_for(Pair("p", "s", "r", (IN,), OUT), tmp_path))
+    assert options <= set(args), sorted(options - set(args))
