@@ -26,11 +26,11 @@ from piezo_ros.physics import Plant, load_preset
 
 from conftest import CONFIG
 
-# Known misses of the 2x goal (stable, the ratio larger): ch3_bimorph has no controller config
-# (default IODSMC gains on a 405 Hz, zeta 3.6e-4 mode aliased at 250 Hz; lock-step 0.018 um,
-# free-running 0.34 um); ch7_stage's PID gains are unstable on the linear plant and only held by
-# the hysteresis (the sealed triangle: 1.3 -> 6.4 um).
-MISSES_2X = {("ch3_sine", "iodsmc"), ("ch7_triangle", "pid")}
+# Known misses of the 2x goal (stable, the ratio larger): ch7_stage's PID gains are unstable on
+# the linear plant and only held by the hysteresis (the sealed triangle: 1.3 -> 6.4 um); on the
+# sealed ch3_bimorph triangle (250 Hz) the 8-sample filter of the disturbance estimate lags the
+# hysteresis after each reversal (DSMC 0.089 -> 0.27 um, IODSMC 0.017 -> 0.064 um).
+MISSES_2X = {("ch7_triangle", "pid"), ("ch3_triangle", "dsmc"), ("ch3_triangle", "iodsmc")}
 PAIRS = [(c, k) for c in CASES for k in c.controllers]
 
 

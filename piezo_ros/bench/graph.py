@@ -148,11 +148,10 @@ CASES: tuple[FreerunCase, ...] = (
     FreerunCase(
         "ch3_sine",
         "ch3_bimorph",
-        None,
+        "controller_ch3_bimorph.yaml",
         {"kind": "sine", "amplitude": 4e-6, "frequency": 1.0, "offset": 2e-5},
         4.0,
         0.4,
-        gains={"mpoidsmc": _ARX_MPOIDSMC},
     ),
     # sealed: other references and another seed, never run while choosing the design
     FreerunCase(
@@ -184,6 +183,16 @@ CASES: tuple[FreerunCase, ...] = (
         1.0,
         0.2,
         sample_time=5e-4,
+        seed=7,
+        sealed=True,
+    ),
+    FreerunCase(
+        "ch3_triangle",
+        "ch3_bimorph",
+        "controller_ch3_bimorph.yaml",
+        {"kind": "triangle", "amplitude": 5e-6, "frequency": 0.5, "offset": 3e-5},
+        4.0,
+        0.4,
         seed=7,
         sealed=True,
     ),
