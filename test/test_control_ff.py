@@ -12,6 +12,7 @@ from piezo_ros.control.feedforward import (
     FeedforwardOnly,
     HysteresisRegressor,
     LSSVMHysteresisFF,
+    LSSVMInverseFF,
     ModifiedPIFF,
 )
 from piezo_ros.control.lssvm import LSSVM, fit_lssvm, loo_residuals, select_lssvm
@@ -116,6 +117,29 @@ def test_inverse_mpi_composed_with_the_forward_model_is_the_identity():
     u = _run_ff(ModifiedPIFF(mpi), r)
     z = mpi.apply(u)
     assert np.max(np.abs(z - 0.5 * (r[:-1] + r[1:]))) < 1e-9 * np.max(r)
+
+
+def test_inverse_lssvm_feedforward_takes_the_2_41_velocity_over_its_interval():
+    """The feed-forward's inputs are (y_d, (y_d(t) - y_d(t - T_v)) / T_v) at mid-interval,
+    T_v = 8 samples: its output equals the model at those inputs, computed here in closed form
+    from the sine (a one-sample derivative would differ by the 3.5-sample lag)."""
+    x, y = _data()
+    m = fit_lssvm(x, y, 100.0, 0.8)
+    dt = 0.02  # inputs of the order of the training data's
+    ff = LSSVMInverseFF(m, dt, velocity_interval=8 * dt)
+    w, a = 2.0, 0.8
+    k = np.arange(60)
+    r = a * np.sin(w * k * dt)
+    mid = a * (np.sin(w * k * dt) + np.sin(w * (k + 1) * dt)) / 2.0
+    out = []
+    for i in range(59):
+        out.append(ff.peek(r[i], r[i + 1]))
+        ff.commit()
+    for i in range(8, 59):
+        want = m.predict_one((mid[i], (mid[i] - mid[i - 8]) / (8 * dt)))
+        assert out[i] == pytest.approx(want, abs=1e-12)
+    one_sample = m.predict_one((mid[30], (r[31] - r[30]) / dt))
+    assert abs(out[30] - one_sample) > 1e-3
 
 
 def test_lssvm_h_feedforward_is_3_7_on_its_own_recursive_histories():

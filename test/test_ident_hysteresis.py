@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import yaml
 
 from piezo_ros.ident.hysteresis import (
     fit_bouc_wen,
@@ -99,9 +100,12 @@ def test_inverse_lssvm_maps_position_and_velocity_back_to_the_command():
         .position_true
     )
     model, info = fit_lssvm_inverse(u, y, DT, gammas=(1e3, 1e5), sigmas=(0.1, 0.3))
-    ym, vel, _ = midpoints(y, DT)
-    pred = model.predict(np.column_stack([ym, vel]))
-    assert np.sqrt(np.mean((pred - u[:-1]) ** 2)) < 0.02 * np.ptp(u)
+    # 6000 samples, at most 500 kept: every 12th, so (2.41) runs over 12 samples
+    assert info["velocity_interval"] == pytest.approx(12 * DT, rel=1e-12)
+    ym = midpoints(y, DT)[0]
+    vel = (ym[12:] - ym[:-12]) / (12 * DT)  # (2.41) at the training spacing, every sample
+    pred = model.predict(np.column_stack([ym[12:], vel]))
+    assert np.sqrt(np.mean((pred - u[12:-1]) ** 2)) < 0.02 * np.ptp(u)
     assert info["loo_rmse"] < 0.02 * np.ptp(u)
 
 
@@ -154,3 +158,9 @@ def test_piezo_ident_hysteresis_writes_a_feedforward_the_factory_loads(tmp_path,
     ctrl.reset(0.0, 0.0)
     assert np.isfinite(ctrl.update(1e-6, 0.0, 1e-6).u)
     assert main(["hysteresis", str(csv), "--model", "lssvm_h"]) == 1  # needs the G(s)
+    # the inverse LSSVM file carries the (2.41) interval it was trained with: 3000 samples,
+    # at most 500 kept, every 6th
+    inv = tmp_path / "inv.yaml"
+    assert main(["hysteresis", str(csv), "--model", "lssvm_inverse", "-o", str(inv)]) == 0
+    spec = yaml.safe_load(inv.read_text())
+    assert spec["velocity_interval"] == pytest.approx(6 * DT, rel=1e-12)

@@ -113,7 +113,11 @@ def ch2_cases(quick: bool = False, seed: int = 1) -> list[Row]:
     ffs = {
         "ff_bw": bw.to_mapping(),
         "ff_mpi": {"type": "modified_pi", **_mpi_map(mpi)},
-        "ff_lssvm": {"type": "lssvm_inverse", "lssvm": lssvm.to_mapping()},
+        "ff_lssvm": {
+            "type": "lssvm_inverse",
+            "velocity_interval": info["velocity_interval"],
+            "lssvm": lssvm.to_mapping(),
+        },
     }
     range_m = 88.0e-6
     rows = _ch2_rows(desc, model, ffs, ch2_test_reference(range_m), 5.0 if quick else 10.0, seed)

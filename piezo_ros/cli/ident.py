@@ -583,7 +583,11 @@ def run_hysteresis(args: argparse.Namespace) -> int:
         )
     elif args.model == "lssvm_inverse":
         model, info = hy.fit_lssvm_inverse(u, y, dt, cutoff=args.cutoff)
-        out = {"type": "lssvm_inverse", "lssvm": model.to_mapping()}
+        out = {
+            "type": "lssvm_inverse",
+            "velocity_interval": info["velocity_interval"],
+            "lssvm": model.to_mapping(),
+        }
         print(
             f"inverse LSSVM: {model.support.shape[0]} support vectors, gamma = "
             f"{info['gamma']:g}, sigma = {info['sigma']:g}, leave-one-out RMSE "

@@ -25,6 +25,7 @@ that decays with ``blend_time``.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -193,24 +194,44 @@ class ModifiedPIFF:
 
 
 class LSSVMInverseFF:
-    """Inverse LSSVM (Fig. 2.16b): u_ff = f(y_d, y_d') with f trained on (y, y') -> u."""
+    """Inverse LSSVM (Fig. 2.16b): u_ff = f(y_d, y_d') with f trained on (y, y') -> u.
 
-    def __init__(self, model: LSSVM, dt: float) -> None:
+    ``velocity_interval`` [s] is the T of the backward difference (2.41) the model was trained
+    with (the spacing of its training samples, 0.02 s in the book): y_d' = (y_d(t) -
+    y_d(t - T_v)) / T_v on the mid-interval reference, so the model sees the same quantity it
+    learned.  None: the one-sample derivative (r_{k+1} - r_k) / T.
+    """
+
+    def __init__(self, model: LSSVM, dt: float, velocity_interval: float | None = None) -> None:
         if model.dim != 2:
             msg = f"inverse LSSVM needs 2 inputs (position, velocity), got {model.dim}"
             raise ConfigError(msg)
         self.model = model
         self._d = _RefDerivatives(dt)
+        self._lag = 0
+        if velocity_interval is not None:
+            check_positive("velocity_interval", velocity_interval)
+            self._lag = max(1, round(velocity_interval / dt))
+        self._span = self._lag * float(dt)
+        self.reset()
 
     def reset(self) -> None:
         self._d.reset()
+        self._past: deque[float] = deque(maxlen=self._lag)
+        self._pend = 0.0
 
     def peek(self, r: float, r_next: float) -> float:
         rm, dr, _ = self._d.derivatives(r, r_next)
+        self._pend = rm
+        if self._lag:  # (2.41) over T_v; from rest the history is the first sample
+            oldest = self._past[0] if self._past else rm
+            dr = (rm - oldest) / self._span
         return self.model.predict_one((rm, dr))
 
     def commit(self) -> None:
         self._d.commit()
+        if self._lag:
+            self._past.append(self._pend)
 
 
 @dataclass(frozen=True, slots=True)
@@ -407,10 +428,11 @@ def make_feedforward(spec: Any, model: Any, base: Path | None = None) -> Feedfor
 
     Types: ``bouc_wen`` (alpha, beta, gamma, gain [m/V], optional dynamic: true),
     ``modified_pi`` (thresholds, weights, dz_thresholds, dz_weights, volts -> metres),
-    ``lssvm_inverse`` and ``lssvm_h`` (``lssvm:`` inline or ``file:``; ``lssvm_h`` also ``m``,
-    ``l``).  ``{file: path}`` alone reads the whole mapping from a YAML written by
-    ``piezo-ident hysteresis``.  ``model`` is the ControllerModel.  An optional ``creep``
-    entry (gains, time_constants) adds the creep prediction of ``control.creep``.
+    ``lssvm_inverse`` and ``lssvm_h`` (``lssvm:`` inline or ``file:``; ``lssvm_inverse`` also
+    ``velocity_interval`` [s], ``lssvm_h`` also ``m``, ``l``).  ``{file: path}`` alone reads
+    the whole mapping from a YAML written by ``piezo-ident hysteresis``.  ``model`` is the
+    ControllerModel.  An optional ``creep`` entry (gains, time_constants) adds the creep
+    prediction of ``control.creep``.
     """
     if hasattr(spec, "peek") and hasattr(spec, "commit"):
         return spec
@@ -447,7 +469,8 @@ def make_feedforward(spec: Any, model: Any, base: Path | None = None) -> Feedfor
             )
             return ModifiedPIFF(mpi)
         if kind == "lssvm_inverse":
-            return LSSVMInverseFF(_load_lssvm(spec, base), dt)
+            vi = spec.get("velocity_interval")
+            return LSSVMInverseFF(_load_lssvm(spec, base), dt, None if vi is None else float(vi))
         if kind == "lssvm_h":
             a1, a0, b0 = _second_order(model)
             reg = HysteresisRegressor(int(spec.get("m", 2)), int(spec.get("l", 2)))

@@ -10,7 +10,8 @@
   linear in the weights, so a bounded linear least squares replaces PSO.  w*_s0 = 1 fixes
   the scale; the forward dead zone follows from the involution (2.16)-(2.18).
 * :func:`fit_lssvm_inverse` - inverse LSSVM (Fig. 2.16b): inputs the 50 Hz zero-phase
-  filtered position and its velocity, output the command, (gamma, sigma) by leave-one-out.
+  filtered position and its velocity (2.41) at the training samples' spacing, output the
+  command, (gamma, sigma) by leave-one-out.
 * :func:`fit_lssvm_h` - ch. 3 LSSVM model of h (3.6), (3.8)-(3.15).
 """
 
@@ -209,9 +210,12 @@ def midpoints(y: Any, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return 0.5 * (ya[:-1] + ya[1:]), vel, acc
 
 
+def _decimate_step(n: int, n_max: int) -> int:
+    return max(1, math.ceil(n / n_max))
+
+
 def _decimate_index(n: int, n_max: int) -> np.ndarray:
-    step = max(1, math.ceil(n / n_max))
-    return np.arange(0, n, step)
+    return np.arange(0, n, _decimate_step(n, n_max))
 
 
 def fit_lssvm_inverse(
@@ -219,14 +223,18 @@ def fit_lssvm_inverse(
 ) -> tuple[LSSVM, dict[str, float]]:
     """Inverse LSSVM: (y_f, y_f') -> u, y_f the zero-phase ``cutoff`` filtered position.
 
-    Position and velocity are taken at the middle of each command's hold interval
-    (:func:`midpoints`, as the feed-forward does on the reference); at most ``n_max`` evenly
-    spaced samples train the model (book: 500).
+    At most ``n_max`` evenly spaced samples train the model (book: 500 at 0.02 s); the
+    velocity is the backward difference (2.41) at their own spacing T_v, of the position at
+    the middle of each command's hold interval (:func:`midpoints`, as the feed-forward takes
+    the reference).  ``info["velocity_interval"]`` = T_v, which the feed-forward must use.
     """
     ua, ya = _check(u, y)
-    ym, vel, _ = midpoints(prefilter(ya, dt, cutoff), dt)
-    idx = _decimate_index(ym.size, n_max)
-    return select_lssvm(np.column_stack([ym[idx], vel[idx]]), ua[:-1][idx], **grid)
+    ym = midpoints(prefilter(ya, dt, cutoff), dt)[0]
+    step = _decimate_step(ym.size, n_max)
+    idx = np.arange(step, ym.size, step)
+    vel = (ym[idx] - ym[idx - step]) / (step * dt)  # (2.41)
+    model, info = select_lssvm(np.column_stack([ym[idx], vel]), ua[:-1][idx], **grid)
+    return model, {**info, "velocity_interval": step * dt}
 
 
 def hysteresis_target(
