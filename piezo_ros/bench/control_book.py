@@ -20,7 +20,7 @@ from scipy import signal
 from piezo_ros.control import ControllerModel, make_controller, max_abs_error, rmse
 from piezo_ros.control.closed_loop import run_closed_loop
 
-__all__ = ["ch2_cases", "ch2_test_reference", "ch2_training_input"]
+__all__ = ["ch2_cases", "ch2_sealed_reference", "ch2_test_reference", "ch2_training_input"]
 
 Row = dict[str, Any]
 
@@ -81,6 +81,23 @@ def ch2_test_reference(
     return r
 
 
+def ch2_sealed_reference(
+    range_m: float, floor_m: float = 10e-6, lead_in: float = 0.5
+) -> Callable[[Any], Any]:
+    """Sealed second test reference [m], never run while a method was chosen: the floor
+    and range of :func:`ch2_test_reference`, other swings (2 Hz, 1.25 Hz, 3 Hz)."""
+
+    def r(t: Any) -> Any:
+        ta = np.asarray(t, dtype=float)
+        sw = _segments(
+            ta - lead_in, [(3.0, 2.0, 0.8), (3.2, 1.25, 1.0), (3.0, 3.0, 0.7)], range_m - floor_m
+        )
+        out = floor_m * np.clip(ta / lead_in, 0.0, 1.0) + sw
+        return float(out) if ta.ndim == 0 else out
+
+    return r
+
+
 def _metrics(res: Any, k0: int) -> tuple[float, float, float, float]:
     e = res.error[k0:]
     span = float(np.ptp(res.reference[k0:]))
@@ -130,6 +147,12 @@ def ch2_cases(quick: bool = False, seed: int = 1) -> list[Row]:
         paced = _ch2_rows(
             desc, model, ffs, lambda t: base(np.asarray(t) / pace), 10.0 * pace, seed, pace
         )
+        # sealed: another reference and plant seed, reported beside the test reference
+        sealed = _ch2_rows(desc, model, ffs, ch2_sealed_reference(range_m), 10.0, seed + 6)
+        rows[0]["sealed_reference"] = {
+            "seed": seed + 6,
+            "rows": {r["controller"]: {k: r[k] for k in _CH2_PACED_KEYS if k in r} for r in sealed},
+        }
         rows[0]["paced_reference"] = {
             "time_scale": pace,
             "rows": {r["controller"]: {k: r[k] for k in _CH2_PACED_KEYS if k in r} for r in paced},
@@ -716,6 +739,16 @@ def print_book_table(rows: list[Row]) -> bool:
             for n in ff
         )
     )
+    sealed = pid2.get("sealed_reference")
+    if sealed:
+        print(
+            "ch2 sealed reference (2 / 1.25 / 3 Hz swings, seed "
+            f"{sealed['seed']}), RMSE % ours (book): "
+            + ", ".join(
+                f"{n} {v['rmse_percent']:.3f} ({v['book_rmse_percent']:.3f})"
+                for n, v in sealed["rows"].items()
+            )
+        )
     paced = pid2.get("paced_reference")
     if paced:
         print(
