@@ -62,23 +62,31 @@ def ch2_training_input(t: np.ndarray) -> np.ndarray:
     return _segments(t, [(1.0 / f, f, a) for f, a in _CH2_TRAIN], 8.0)
 
 
-def ch2_test_reference(
-    range_m: float, floor_m: float = 10e-6, lead_in: float = 0.5
+def _floored_swings(
+    parts: list[tuple[float, float, float]], range_m: float, floor_m: float, lead_in: float
 ) -> Callable[[Any], Any]:
-    """Sealed test reference [m]: a ramp to ``floor_m`` over ``lead_in`` s, then swings from
-    the floor to ~``range_m`` with other amplitudes and frequencies than the training input
-    (1.5 Hz, 1 Hz, 2.5 Hz).  The floor keeps the descending branch (which ends above 0 at 0 V)
-    inside the 0-8 V command range."""
+    """A ramp to ``floor_m`` over ``lead_in`` s, then the (duration, f, a) swings from the
+    floor to ~``range_m``."""
 
     def r(t: Any) -> Any:
         ta = np.asarray(t, dtype=float)
-        sw = _segments(
-            ta - lead_in, [(4.0, 1.5, 0.9), (2.0, 1.0, 0.65), (3.5, 2.5, 0.95)], range_m - floor_m
-        )
+        sw = _segments(ta - lead_in, parts, range_m - floor_m)
         out = floor_m * np.clip(ta / lead_in, 0.0, 1.0) + sw
         return float(out) if ta.ndim == 0 else out
 
     return r
+
+
+def ch2_test_reference(
+    range_m: float, floor_m: float = 10e-6, lead_in: float = 0.5
+) -> Callable[[Any], Any]:
+    """Test reference [m]: a ramp to ``floor_m`` over ``lead_in`` s, then swings from the
+    floor to ~``range_m`` with other amplitudes and frequencies than the training input
+    (1.5 Hz, 1 Hz, 2.5 Hz).  The floor keeps the descending branch (which ends above 0 at 0 V)
+    inside the 0-8 V command range."""
+    return _floored_swings(
+        [(4.0, 1.5, 0.9), (2.0, 1.0, 0.65), (3.5, 2.5, 0.95)], range_m, floor_m, lead_in
+    )
 
 
 def ch2_sealed_reference(
@@ -86,16 +94,9 @@ def ch2_sealed_reference(
 ) -> Callable[[Any], Any]:
     """Sealed second test reference [m], never run while a method was chosen: the floor
     and range of :func:`ch2_test_reference`, other swings (2 Hz, 1.25 Hz, 3 Hz)."""
-
-    def r(t: Any) -> Any:
-        ta = np.asarray(t, dtype=float)
-        sw = _segments(
-            ta - lead_in, [(3.0, 2.0, 0.8), (3.2, 1.25, 1.0), (3.0, 3.0, 0.7)], range_m - floor_m
-        )
-        out = floor_m * np.clip(ta / lead_in, 0.0, 1.0) + sw
-        return float(out) if ta.ndim == 0 else out
-
-    return r
+    return _floored_swings(
+        [(3.0, 2.0, 0.8), (3.2, 1.25, 1.0), (3.0, 3.0, 0.7)], range_m, floor_m, lead_in
+    )
 
 
 def _metrics(res: Any, k0: int) -> tuple[float, float, float, float]:
