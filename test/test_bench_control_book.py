@@ -1,15 +1,18 @@
-"""The ch. 2 PID design of the book bench: its stability boundary against the closed form."""
+"""The ch. 2 bench: the PID's stability boundary against the closed form, the references."""
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from piezo_ros.bench.control_book import (
     CH2_PID_MARGIN,
     _pid_spectral_radius,
     ch2_pid_gains,
+    ch2_sealed_reference,
+    ch2_test_reference,
 )
 from piezo_ros.control import ControllerModel
 from piezo_ros.physics import load_preset
@@ -43,3 +46,21 @@ def test_ch2_pid_keeps_its_margin_and_the_d_term_raises_the_integral_gain(
     _, den = model.second_order()
     i_only = den[1] / den[0] * model.sample_time / m
     assert g["ki"] > 1.3 * i_only
+
+
+@pytest.mark.parametrize(
+    ("make", "peak_fraction", "first_peak_s"),
+    [(ch2_test_reference, 0.95, 0.5 + 4.0 + 2.0 + 0.2), (ch2_sealed_reference, 1.0, 3.5 + 0.4)],
+)
+def test_ch2_references_ramp_to_the_floor_then_swing_to_their_peak(
+    make, peak_fraction: float, first_peak_s: float
+) -> None:
+    # raised-cosine swings floor + a (range - floor) (1 - cos 2 pi f t) / 2: the largest a
+    # peaks half a period into its segment
+    r = make(88e-6)
+    assert r(0.0) == 0.0
+    assert r(0.25) == pytest.approx(5e-6, rel=1e-12)
+    assert r(0.5) == pytest.approx(10e-6, rel=1e-12)
+    assert r(first_peak_s) == pytest.approx(10e-6 + peak_fraction * 78e-6, rel=1e-9)
+    t = np.arange(0.0, 10.0, 1e-3)
+    assert np.max(r(t)) == pytest.approx(10e-6 + peak_fraction * 78e-6, rel=1e-6)
