@@ -20,7 +20,7 @@ from scipy import signal
 from piezo_ros.control import ControllerModel, make_controller, max_abs_error, rmse
 from piezo_ros.control.closed_loop import run_closed_loop
 
-__all__ = ["ch2_cases", "ch2_test_reference", "ch2_training_input"]
+__all__ = ["ch2_cases", "ch2_sealed_reference", "ch2_test_reference", "ch2_training_input"]
 
 Row = dict[str, Any]
 
@@ -62,23 +62,41 @@ def ch2_training_input(t: np.ndarray) -> np.ndarray:
     return _segments(t, [(1.0 / f, f, a) for f, a in _CH2_TRAIN], 8.0)
 
 
-def ch2_test_reference(
-    range_m: float, floor_m: float = 10e-6, lead_in: float = 0.5
+def _floored_swings(
+    parts: list[tuple[float, float, float]], range_m: float, floor_m: float, lead_in: float
 ) -> Callable[[Any], Any]:
-    """Sealed test reference [m]: a ramp to ``floor_m`` over ``lead_in`` s, then swings from
-    the floor to ~``range_m`` with other amplitudes and frequencies than the training input
-    (1.5 Hz, 1 Hz, 2.5 Hz).  The floor keeps the descending branch (which ends above 0 at 0 V)
-    inside the 0-8 V command range."""
+    """A ramp to ``floor_m`` over ``lead_in`` s, then the (duration, f, a) swings from the
+    floor to ~``range_m``."""
 
     def r(t: Any) -> Any:
         ta = np.asarray(t, dtype=float)
-        sw = _segments(
-            ta - lead_in, [(4.0, 1.5, 0.9), (2.0, 1.0, 0.65), (3.5, 2.5, 0.95)], range_m - floor_m
-        )
+        sw = _segments(ta - lead_in, parts, range_m - floor_m)
         out = floor_m * np.clip(ta / lead_in, 0.0, 1.0) + sw
         return float(out) if ta.ndim == 0 else out
 
     return r
+
+
+def ch2_test_reference(
+    range_m: float, floor_m: float = 10e-6, lead_in: float = 0.5
+) -> Callable[[Any], Any]:
+    """Test reference [m]: a ramp to ``floor_m`` over ``lead_in`` s, then swings from the
+    floor to ~``range_m`` with other amplitudes and frequencies than the training input
+    (1.5 Hz, 1 Hz, 2.5 Hz).  The floor keeps the descending branch (which ends above 0 at 0 V)
+    inside the 0-8 V command range."""
+    return _floored_swings(
+        [(4.0, 1.5, 0.9), (2.0, 1.0, 0.65), (3.5, 2.5, 0.95)], range_m, floor_m, lead_in
+    )
+
+
+def ch2_sealed_reference(
+    range_m: float, floor_m: float = 10e-6, lead_in: float = 0.5
+) -> Callable[[Any], Any]:
+    """Sealed second test reference [m], never run while a method was chosen: the floor
+    and range of :func:`ch2_test_reference`, other swings (2 Hz, 1.25 Hz, 3 Hz)."""
+    return _floored_swings(
+        [(3.0, 2.0, 0.8), (3.2, 1.25, 1.0), (3.0, 3.0, 0.7)], range_m, floor_m, lead_in
+    )
 
 
 def _metrics(res: Any, k0: int) -> tuple[float, float, float, float]:
@@ -113,7 +131,11 @@ def ch2_cases(quick: bool = False, seed: int = 1) -> list[Row]:
     ffs = {
         "ff_bw": bw.to_mapping(),
         "ff_mpi": {"type": "modified_pi", **_mpi_map(mpi)},
-        "ff_lssvm": {"type": "lssvm_inverse", "lssvm": lssvm.to_mapping()},
+        "ff_lssvm": {
+            "type": "lssvm_inverse",
+            "velocity_interval": info["velocity_interval"],
+            "lssvm": lssvm.to_mapping(),
+        },
     }
     range_m = 88.0e-6
     rows = _ch2_rows(desc, model, ffs, ch2_test_reference(range_m), 5.0 if quick else 10.0, seed)
@@ -126,6 +148,12 @@ def ch2_cases(quick: bool = False, seed: int = 1) -> list[Row]:
         paced = _ch2_rows(
             desc, model, ffs, lambda t: base(np.asarray(t) / pace), 10.0 * pace, seed, pace
         )
+        # sealed: another reference and plant seed, reported beside the test reference
+        sealed = _ch2_rows(desc, model, ffs, ch2_sealed_reference(range_m), 10.0, seed + 6)
+        rows[0]["sealed_reference"] = {
+            "seed": seed + 6,
+            "rows": {r["controller"]: {k: r[k] for k in _CH2_PACED_KEYS if k in r} for r in sealed},
+        }
         rows[0]["paced_reference"] = {
             "time_scale": pace,
             "rows": {r["controller"]: {k: r[k] for k in _CH2_PACED_KEYS if k in r} for r in paced},
@@ -712,6 +740,16 @@ def print_book_table(rows: list[Row]) -> bool:
             for n in ff
         )
     )
+    sealed = pid2.get("sealed_reference")
+    if sealed:
+        print(
+            "ch2 sealed reference (2 / 1.25 / 3 Hz swings, seed "
+            f"{sealed['seed']}), RMSE % ours (book): "
+            + ", ".join(
+                f"{n} {v['rmse_percent']:.3f} ({v['book_rmse_percent']:.3f})"
+                for n, v in sealed["rows"].items()
+            )
+        )
     paced = pid2.get("paced_reference")
     if paced:
         print(
