@@ -26,11 +26,10 @@ from piezo_ros.physics import Plant, load_preset
 
 from conftest import CONFIG
 
-# Known misses of the 2x goal (stable, the ratio larger): ch7_stage's PID gains are unstable on
-# the linear plant and only held by the hysteresis (the sealed triangle: 1.3 -> 6.4 um); on the
-# sealed ch3_bimorph triangle (250 Hz) the 8-sample filter of the disturbance estimate lags the
-# hysteresis after each reversal (DSMC 0.089 -> 0.27 um, IODSMC 0.017 -> 0.064 um).
-MISSES_2X = {("ch7_triangle", "pid"), ("ch3_triangle", "dsmc"), ("ch3_triangle", "iodsmc")}
+# Known misses of the 2x goal (stable, the ratio larger): DSMC on the slow ch3_bimorph triangle
+# (0.5 Hz, 25-35 um, seed 7: 0.089 -> 0.26 um), a transient of 5-40 samples after each reversal
+# of the hysteresis; the plain predictor gives 1.38x there but 26-30x for IODSMC on ch4_stage.
+MISSES_2X = {("ch3_triangle", "dsmc")}
 PAIRS = [(c, k) for c in CASES for k in c.controllers]
 
 
@@ -129,13 +128,75 @@ def test_latency_filter_properties(lead, order, n):
     assert np.allclose(filtered, ramp[taps.size : 50] + shift)  # leads a ramp by `lead`
 
 
+@pytest.mark.parametrize("lead,n,modes", [(1, 7, (2.4,)), (1, 12, (2.4,)), (2, 11, (0.8, 2.8))])
+def test_latency_filter_predicts_a_mode_across_the_lead(lead, n, modes):
+    """A sampled sinusoid at each mode plus a ramp and an offset comes out ``lead`` samples
+    ahead, exactly (the signal is built directly, not through the filter's constraints)."""
+    taps = np.asarray(latency_filter(lead, 1, n, modes))
+    assert taps.sum() == pytest.approx(1.0, abs=1e-12)
+    assert np.sum(taps * (-1.0) ** np.arange(n)) == pytest.approx(0.0, abs=1e-12)
+    k = np.arange(80.0)
+    x = 3.0 + 0.2 * k + sum(np.cos(w * k + 0.3 * j) for j, w in enumerate(modes))
+    filtered = np.convolve(x, taps)[n - 1 : 80 - lead]  # output at k = n-1 ... 79-lead
+    assert np.allclose(filtered, x[n - 1 + lead : 80], atol=1e-9)
+    plain = np.convolve(x, latency_filter(lead, 1, n))[n - 1 : 80 - lead]
+    assert not np.allclose(plain, x[n - 1 + lead : 80], atol=1e-3)  # without the mode: off
+
+
+def _model(name: str):
+    return load_controller_config(CONFIG / name)[0]
+
+
+def test_ringing_modes_are_the_lightly_damped_aliased_poles():
+    """ch3_bimorph: the 405 Hz mode with zeta 3.6e-4 at 250 Hz, from its continuous model
+    (pole radius exp(-zeta w_n T) > 0.99, angle w_d T folded into [0, pi]); the ch4, ch6, ch7
+    and gripper modes decay by more than 1 % per sample and are not listed."""
+    from piezo_ros.control.delay import ringing_modes
+
+    m = _model("controller_ch3_bimorph.yaml")
+    _num, den = m.second_order()
+    wn2, two_zeta_wn = den[2] / den[0], den[1] / den[0]
+    wd = np.sqrt(wn2 - two_zeta_wn**2 / 4.0)
+    assert np.exp(-two_zeta_wn / 2.0 * m.sample_time) > 0.99
+    folded = abs((wd * m.sample_time + np.pi) % (2.0 * np.pi) - np.pi)
+    assert folded / (2 * np.pi * m.sample_time) == pytest.approx(95.0, abs=0.5)  # Hz
+    assert ringing_modes(m.alpha) == pytest.approx((folded,), abs=1e-9)
+    for name in ("controller_ch4.yaml", "controller_ch6.yaml", "controller_ch7.yaml"):
+        assert ringing_modes(_model(name).alpha) == ()
+    assert ringing_modes((1.8, -0.995)) != ()  # radius sqrt(0.995) > 0.99, complex
+    assert ringing_modes((1.8, -0.97)) == ()  # radius 0.985
+
+
 def test_latency_taps_policy():
-    assert latency_taps(ControllerKind.DSMC, 0) is None
-    assert latency_taps(ControllerKind.PID, 1) is None
-    taps = latency_taps(ControllerKind.IODSMC, 1)
+    ch4, ch3 = _model("controller_ch4.yaml"), _model("controller_ch3_bimorph.yaml")
+    assert latency_taps(ControllerKind.DSMC, 0, ch3.alpha) is None
+    assert latency_taps(ControllerKind.PID, 1, ch3.alpha) is None
+    taps = latency_taps(ControllerKind.IODSMC, 1, ch4.alpha)
     assert taps == latency_taps(ControllerKind.MPDTSMC, 1) == latency_filter(1, 1, 8)
     # the minimum-norm 8-tap filter: less noise gain than the shortest one with the same lead
-    assert sum(v * v for v in taps) < sum(v * v for v in latency_filter(1, 1))
+    budget = sum(v * v for v in taps)
+    assert budget < sum(v * v for v in latency_filter(1, 1))
+    # ch3: the ringing mode is predicted, with the shortest length inside the 8-tap noise gain
+    (w,) = modes = (2.386390930963,)
+    f3 = np.asarray(latency_taps(ControllerKind.IODSMC, 1, ch3.alpha))
+    assert f3.size == 12
+    response = np.sum(f3 * np.exp(-1j * w * np.arange(f3.size)))
+    assert response == pytest.approx(np.exp(1j * w), abs=1e-6)
+    assert np.sum(f3**2) <= budget * (1 + 1e-9)
+    assert sum(v * v for v in latency_filter(1, 1, 11, modes)) > budget
+
+
+def test_pid_is_compensated_for_the_delay_only():
+    """The PID's design ignores the latency: ch4 (no delay) gets the bare law, ch7 (one sample of
+    pipeline delay) the plain predictor for that sample, with and without a latency."""
+    ch4, ch7 = _model("controller_ch4.yaml"), _model("controller_ch7.yaml")
+    assert not isinstance(make_controller("pid", ch4.replace(latency_steps=1)), DelayCompensated)
+    for lat in (0, 1, 2):
+        ctrl = make_controller("pid", ch7.replace(latency_steps=lat))
+        assert isinstance(ctrl, DelayCompensated)
+        assert (ctrl.delay, ctrl.taps) == (1, None)
+    dsmc = make_controller("dsmc", ch7.replace(latency_steps=1))
+    assert isinstance(dsmc, DelayCompensated) and dsmc.delay == 2
 
 
 def test_filtered_predictor_tracks_an_exact_delayed_plant_exactly():

@@ -21,7 +21,20 @@ model's, which the Bouc-Wen hysteresis does after every reversal (measured: a 4 
 So with a latency the model-mismatch term passes a FIR filter F (the filtered Smith
 predictor, Normey-Rico & Camacho 2002): y*_k = yhat_k + F(z) (y_k - yhat_{k-d}), with F(1) = 1
 (no steady-state error), F(-1) = 0 (the Nyquist-rate mismatch is not fed back) and a ramp lead
-of the latency; see :func:`latency_taps` for which laws get it.
+of the latency.  The mismatch is the plant's response to what the linear model does not know
+(the hysteresis above all), so it rings at the plant's modes: a mode that decays by less than
+1 % per sample (ARX pole radius > 0.99, e.g. ch3_bimorph's 405 Hz mode with zeta 3.6e-4,
+aliased to 95 Hz at 250 Hz, which rings for ~270 samples) is no transient an average removes,
+and a filter that passes it with the wrong phase makes the loop feed it back one sample late.
+F therefore also predicts each such mode's ringing exactly across the latency
+(F(e^{jw}) = e^{jwL}); its length is the shortest whose white-noise gain sum F_i^2 stays within
+that of the 8-tap filter without modes (the extra constraints cost no extra sensor noise), so
+presets without such a mode keep the 8 taps.  See :func:`latency_taps`.
+
+The PID is not compensated for the latency (only for ``delay_steps``): a low-bandwidth law loses
+little phase to one sample at its crossover, and a predictor would replace the measured,
+hysteretic response that holds its gains by the linear model's (ch7_stage's book-tuned gains are
+unstable on the linear model: with the predictor its triangle error grows 4x).
 """
 
 from __future__ import annotations
@@ -31,22 +44,29 @@ from math import isfinite
 from operator import mul
 from typing import Any
 
+import numpy as np
+
 from piezo_ros.control._base import ControllerBase, ControllerKind, ControlOutput
 from piezo_ros.control.design import latency_filter
 
 __all__ = [
     "LATENCY_FILTER_TAPS",
-    "PLAIN_PREDICTOR",
+    "LATENCY_UNCOMPENSATED",
+    "RINGING_POLE_RADIUS",
     "DelayCompensated",
     "compensate",
     "latency_taps",
+    "ringing_modes",
 ]
 
 _new_output = tuple.__new__
 
-# Laws that keep the plain Smith predictor with a latency (no model inside to be robust for).
-PLAIN_PREDICTOR = frozenset({ControllerKind.PID, ControllerKind.FORCE_PID})
+# Laws whose design ignores the latency (compensated for delay_steps only): no model inside.
+LATENCY_UNCOMPENSATED = frozenset({ControllerKind.PID, ControllerKind.FORCE_PID})
+# Length of the mismatch filter without ringing modes; its noise gain bounds the longer ones.
 LATENCY_FILTER_TAPS = 8
+# A model pole beyond this radius decays by less than 1 % per sample: its ringing is predicted.
+RINGING_POLE_RADIUS = 0.99
 
 
 class DelayCompensated(ControllerBase):
@@ -133,27 +153,60 @@ class DelayCompensated(ControllerBase):
         return _new_output(ControlOutput, (out[0], y - r, *out[2:]))
 
 
-def latency_taps(kind: ControllerKind, latency_steps: int) -> tuple[float, ...] | None:
-    """The mismatch filter for ``kind`` with a latency (None: the plain Smith predictor).
+def ringing_modes(alpha: Sequence[float]) -> tuple[float, ...]:
+    """Angular frequencies [rad/sample] of the model's lightly damped modes (ascending).
 
-    Model-based laws (DSMC, IODSMC, DSMPC, MPOIDSMC, MPDTSMC, ...): the 8-tap minimum-noise
-    filter with F(1) = 1, a zero at Nyquist and a ramp lead of the latency
-    (:func:`piezo_ros.control.design.latency_filter`).  The lead makes up for the latency in their
-    one-step-delayed disturbance estimate ((6.7), (7.23), (4.29), (5.15)); the averaging over 8
-    samples keeps the sensor noise that the lead would amplify down.  The PID has neither: it
-    keeps the plain predictor (with the filter ch7_stage's PID goes unstable).
+    The complex poles of z^n - alpha_1 z^{n-1} - ... - alpha_n with radius above
+    RINGING_POLE_RADIUS; their angle is the mode's frequency as sampled (aliased).
     """
-    if latency_steps <= 0 or kind in PLAIN_PREDICTOR:
+    poles = np.roots(np.r_[1.0, -np.asarray(alpha, dtype=float)])
+    ws = {
+        round(abs(float(np.angle(p))), 12)
+        for p in poles
+        if abs(p.imag) > 1e-12 and abs(p) > RINGING_POLE_RADIUS
+    }
+    return tuple(sorted(ws))
+
+
+def latency_taps(
+    kind: ControllerKind, latency_steps: int, alpha: Sequence[float] = ()
+) -> tuple[float, ...] | None:
+    """The mismatch filter for ``kind`` with a latency (None: no filter).
+
+    Model-based laws (DSMC, IODSMC, DSMPC, MPOIDSMC, MPDTSMC, ...): the minimum-noise filter with
+    F(1) = 1, a zero at Nyquist, a ramp lead of the latency and an exact prediction of each
+    ringing mode of the model ``alpha`` across it
+    (:func:`piezo_ros.control.design.latency_filter`).  The lead makes up for the latency in
+    their one-step-delayed disturbance estimate ((6.7), (7.23), (4.29), (5.15)).  Length: 8 taps
+    without ringing modes (the averaging keeps the sensor noise that the lead would amplify
+    down); with them, the shortest whose noise gain sum F_i^2 is no larger than that.
+    """
+    if latency_steps <= 0 or kind in LATENCY_UNCOMPENSATED:
         return None
-    return latency_filter(latency_steps, 1, LATENCY_FILTER_TAPS)
+    base = latency_filter(latency_steps, 1, LATENCY_FILTER_TAPS)
+    modes = ringing_modes(alpha)
+    if not modes:
+        return base
+    budget = sum(v * v for v in base) * (1.0 + 1e-9)
+    n = 3 + 2 * len(modes)  # the shortest filter that meets the constraints
+    while True:
+        taps = latency_filter(latency_steps, 1, n, modes)
+        if sum(v * v for v in taps) <= budget:
+            return taps
+        n += 1
 
 
 def compensate(inner: ControllerBase, model: Any) -> ControllerBase:
-    """``inner`` behind the predictor for ``model.delay_steps + model.latency_steps`` (or as is)."""
+    """``inner`` behind the predictor for ``model.delay_steps + model.latency_steps`` (or as is).
+
+    Laws in LATENCY_UNCOMPENSATED get the predictor for ``delay_steps`` only.
+    """
     latency = int(getattr(model, "latency_steps", 0))
+    if inner.kind in LATENCY_UNCOMPENSATED:
+        latency = 0
     delay = int(model.delay_steps) + latency
     if delay <= 0:
         return inner
     return DelayCompensated(
-        inner, model.alpha, model.arx_b, delay, latency_taps(inner.kind, latency)
+        inner, model.alpha, model.arx_b, delay, latency_taps(inner.kind, latency, model.alpha)
     )

@@ -158,13 +158,20 @@ def is_minimum_phase(b: Sequence[float]) -> bool:
     return bool(np.all(np.abs(np.roots(coeffs)) < 1.0))
 
 
-def latency_filter(lead: int, nyquist_order: int = 1, taps: int | None = None) -> tuple[float, ...]:
+def latency_filter(
+    lead: int,
+    nyquist_order: int = 1,
+    taps: int | None = None,
+    modes: Sequence[float] = (),
+) -> tuple[float, ...]:
     """FIR taps F_0, F_1, ... (newest first) of the filtered Smith predictor (control/delay.py).
 
     F(q) = sum_i F_i q^i (q = z^-1) with F(1) = 1 (unity DC gain: no steady-state error), a
     zero of order ``nyquist_order`` at z = -1 (the Nyquist-rate model mismatch is not fed back)
     and, for ``lead`` > 0, a ramp lead of ``lead`` samples (-sum_i i F_i = lead: a smooth
-    disturbance is predicted across the latency).  ``taps`` None: the shortest such filter
+    disturbance is predicted across the latency).  For each angular frequency w in ``modes``
+    [rad/sample, in (0, pi)] F(e^{jw}) = e^{jw lead}: a sinusoid at w (a plant mode's ringing)
+    is predicted ``lead`` samples ahead exactly.  ``taps`` None: the shortest such filter
     (lead 0, order 1: (0.5, 0.5); lead 1, order 1: (1.25, 0.5, -0.75)); ``taps = n``: the one of
     n taps with the least noise gain sum F_i^2 (minimum-norm solution of the constraints).
     """
@@ -174,7 +181,11 @@ def latency_filter(lead: int, nyquist_order: int = 1, taps: int | None = None) -
     if int(nyquist_order) != nyquist_order or nyquist_order < 0:
         msg = f"nyquist_order = {nyquist_order!r}, must be an integer >= 0"
         raise ConfigError(msg)
-    shortest = 1 + int(nyquist_order) + (1 if lead else 0)
+    for w in modes:
+        if not 0.0 < w < np.pi:
+            msg = f"mode {w!r} rad/sample, must lie in (0, pi)"
+            raise ConfigError(msg)
+    shortest = 1 + int(nyquist_order) + (1 if lead else 0) + 2 * len(modes)
     n = shortest if taps is None else int(taps)
     if n < shortest:
         msg = f"taps = {taps!r}: the constraints need at least {shortest}"
@@ -188,6 +199,9 @@ def latency_filter(lead: int, nyquist_order: int = 1, taps: int | None = None) -
     if lead:
         rows.append(-i)
         rhs.append(float(lead))
+    for w in modes:  # sum_i F_i e^{-jwi} = e^{jw lead}, real and imaginary parts
+        rows.extend((np.cos(w * i), -np.sin(w * i)))
+        rhs.extend((float(np.cos(w * lead)), float(np.sin(w * lead))))
     a = np.vstack(rows)
     coef = a.T @ np.linalg.solve(a @ a.T, np.asarray(rhs))  # minimum norm (exact if square)
     return tuple(float(v) for v in coef)
