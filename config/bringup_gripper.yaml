@@ -12,7 +12,8 @@ nodes:
     # lockstep_timeout: a lock-step graph waits for every command (a timeout would hold a
     # command at a wall-clock moment, different on every run); 10 s still reports a lost node
     parameters: {frame_id: gripper, joint_name: tip, seed: 1, lockstep_timeout: 10.0,
-                 wait_for_topics: [reference, joint_states_sync, force, force_estimate],
+                 wait_for_topics: [reference, joint_states_sync, applied_command, force,
+                                   force_estimate],
                  wait_for_publishers: [recorder_node/ready]}   # the recorder records sample 0
     required: true
   - executable: controller_node
@@ -42,6 +43,7 @@ nodes:
     parameters: {relay_topic: joint_states_sync}
   - executable: recorder_node
     parameters:
-      topics: [/gripper/joint_states, /gripper/force, /gripper/reference, /gripper/controller_state,
+      topics: [/gripper/joint_states, /gripper/applied_command, /gripper/force, /gripper/reference,
+               /gripper/controller_state,
                /gripper/force_estimate, /gripper/force_observer_state, /gripper/grasp_status,
                /gripper/plant_status]

@@ -15,6 +15,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/GraspPhase.msg"
   "msg/GraspScheme.msg"
   "msg/GraspStatus.msg"
+  "msg/Reference.msg"
   "msg/SensorFault.msg"
   "srv/Grasp.srv"
   "action/Grasp.action"

@@ -194,7 +194,7 @@ def assert_plant_holds_last_command(
 ) -> float:
     """Lock-step plant after its controller was SIGKILLed: it holds the controller's last command.
 
-    ``status``: a plant_status after the timeouts; ``efforts``: sample k -> joint_states effort[0]
+    ``status``: a plant_status after the timeouts; ``efforts``: sample k -> applied_command
     (the command applied over the period before k); ``commands``: (k, command) as the controller
     stamped them; ``step``: the controller's largest per-sample command change.  The dead
     controller never answered sample K = sample - consecutive_timeouts; every timeout since

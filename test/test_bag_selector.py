@@ -68,7 +68,7 @@ def test_bare_topic_resolves_to_its_only_numeric_field() -> None:
 
 def test_bare_topic_with_several_numeric_fields_is_rejected() -> None:
     """ControllerState has many numbers: the error lists some of them."""
-    with pytest.raises(SelectorError, match=r"has 10 numeric fields \(reference, measurement"):
+    with pytest.raises(SelectorError, match=r"has 11 numeric fields \(reference, measurement"):
         parse_selector("/stage/controller_state").resolve(TS, "piezo_msgs/msg/ControllerState")
 
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any
 
 import numpy as np
 import pytest
@@ -18,7 +19,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from piezo_msgs.msg import ControllerState, ForceEstimate, GraspStatus
+from piezo_msgs.msg import Command, ControllerState, ForceEstimate, GraspStatus, Reference
 from piezo_msgs.msg import ControlMode as ControlModeMsg
 from piezo_msgs.msg import GraspScheme as GraspSchemeMsg
 from piezo_msgs.msg import SensorFault as SensorFaultMsg
@@ -49,6 +50,7 @@ class Rig:
         self.pub_f = w.create_publisher(WrenchStamped, "force", SAMPLE_QOS)
         self.pub_fe = w.create_publisher(WrenchStamped, "force_estimate", SAMPLE_QOS)
         self.pub_cs = w.create_publisher(ControllerState, "controller_state", SAMPLE_QOS)
+        self.pub_applied: Any = None  # a test that plays a plant with applied_command sets it
         self.got: dict[str, list] = {
             k: []
             for k in (
@@ -68,7 +70,7 @@ class Rig:
             self.got["force_observer_state"].append,
             SAMPLE_QOS,
         )
-        w.create_subscription(JointState, "reference", self.got["reference"].append, SAMPLE_QOS)
+        w.create_subscription(Reference, "reference", self.got["reference"].append, SAMPLE_QOS)
         w.create_subscription(
             JointState, "joint_states_sync", self.got["joint_states_sync"].append, SAMPLE_QOS
         )
@@ -95,18 +97,31 @@ class Rig:
         u: float | None = None,
         algorithm: str = "dsmc",
         status: str = "",
-        effort: float | None = None,
+        applied: float | None = None,
+        hold_requested: bool = False,
     ) -> None:
-        """Publish sample k: controller_state of k-1 (command u), joint_states, force,
-        force_estimate."""
+        """Publish sample k: controller_state of k-1 (command u), applied_command of k (the
+        command that acted before it), joint_states, force, force_estimate."""
         sec, ns = divmod(self.k * T_NS, 1_000_000_000)
         if u is not None:
-            cs = ControllerState(algorithm=algorithm, command=u, reference=x, status=status)
+            cs = ControllerState(
+                algorithm=algorithm,
+                command=u,
+                reference=x,
+                status=status,
+                holding=hold_requested,
+                hold_requested=hold_requested,
+            )
             cs.header.stamp.sec, cs.header.stamp.nanosec = (
                 divmod((self.k - 1) * T_NS, 1_000_000_000) if self.k else (0, 0)
             )
             self.pub_cs.publish(cs)
-        js = JointState(name=["tip"], position=[x], effort=[] if effort is None else [effort])
+        if applied is not None:
+            assert self.pub_applied is not None, "create it before the sample (matching)"
+            a = Command(data=applied)
+            a.header.stamp.sec, a.header.stamp.nanosec = sec, ns
+            self.pub_applied.publish(a)
+        js = JointState(name=["tip"], position=[x])
         js.header.stamp.sec, js.header.stamp.nanosec = sec, ns
         self.pub_js.publish(js)
         for pub, val in ((self.pub_f, f), (self.pub_fe, fe)):
@@ -177,18 +192,21 @@ def test_observer_node_fuses_then_flags_stuck_and_nan_sensor(observer_rig, rng) 
     assert s.sensor_fault.id == SensorFaultMsg.NOT_FINITE and math.isfinite(s.force)
 
 
-def test_observer_node_takes_the_command_from_effort(observer_rig, rng) -> None:
-    """With effort[0] in joint_states (the command that acted before the sample) the node needs no
-    controller_state: its model force equals the pure ForceObserver fed the same x, u, reading."""
+def test_observer_node_takes_the_command_from_applied_command(observer_rig, rng) -> None:
+    """With applied_command published (the command that acted before each sample, stamped with
+    the sample) the node needs no controller_state: its model force equals the pure
+    ForceObserver fed the same x, u, reading."""
     from piezo_ros.grasp import ForceObserver
 
     rig = observer_rig
+    rig.pub_applied = rig.world.create_publisher(Command, "applied_command", SAMPLE_QOS)
+    rig.spin(until=lambda: rig.pub_applied.get_subscription_count() >= 1)
     ref = ForceObserver(rig.dut._obs.params)  # the node's parameters, a fresh state
     expected = []
     u_prev = 0.0
     for k in range(200):
         x, f = 2e-7 * k, float(rng.normal(0, 0.5e-3))
-        rig.sample(x, f=f, effort=u_prev)
+        rig.sample(x, f=f, applied=u_prev)
         expected.append(ref.update(x, u_prev, f).model_force)
         u_prev = 0.02 * k  # the command for sample k: a ramp [V]
         rig.spin(0.0015)
@@ -240,7 +258,11 @@ def sup_rig():
 
 
 _ACTIONS = {"grasp": Grasp.Request.GRASP, "release": Grasp.Request.RELEASE}
-_SCHEMES = {"": GraspSchemeMsg.DEFAULT, "switching": GraspSchemeMsg.SWITCHING}
+_SCHEMES = {
+    "": GraspSchemeMsg.DEFAULT,
+    "switching": GraspSchemeMsg.SWITCHING,
+    "monitoring": GraspSchemeMsg.MONITORING,
+}
 
 
 def _call(rig: Rig, action: str, scheme: str = "") -> Grasp.Response:
@@ -281,13 +303,51 @@ def test_supervisor_node_grasp_switch_to_force_and_force_limit_abort(sup_rig) ->
         rig.sample(x, fe=5e-3, u=1.0)
         rig.spin(0.002)
     rig.spin(until=lambda: _phase(rig) == "contact")
-    rig.spin(until=lambda: len(rig.got["reference"][-1].effort) == 1)
-    assert rig.got["reference"][-1].effort[0] == pytest.approx(20e-3)  # force set-point f_grip
+    rig.spin(until=lambda: len(rig.got["reference"][-1].force) == 1)
+    ref = rig.got["reference"][-1]
+    assert ref.force[0] == pytest.approx(20e-3)  # force set-point f_grip
+    assert list(ref.name) == ["tip"] and not len(ref.hold)  # the joint of joint_states
     for _ in range(3):  # above the 30 mN limit
         rig.sample(x, fe=40e-3, u=1.0, algorithm="force_pid")
         rig.spin(0.002)
     rig.spin(until=lambda: _phase(rig) == "opening")
     assert rig.got["grasp_status"][-1].event.startswith("abort: force 40.00 mN > limit 30.00 mN")
+
+
+@pytest.mark.parametrize("reports", [True, False], ids=["controller_holds", "controller_ignores"])
+def test_supervisor_node_monitoring_hold_is_a_typed_request(sup_rig, reports: bool) -> None:
+    """Monitoring scheme: f >= f_grip -> the reference carries ``hold = [True]`` (position NaN,
+    no force); a controller that answers with ``hold_requested`` keeps it, one that never
+    does is detected from that typed field alone and the supervisor holds the position
+    measured at f_grip instead."""
+    rig = sup_rig
+    x = 3e-6
+    rig.sample(x, fe=0.0, u=0.0)
+    rig.spin(until=lambda: rig.got["joint_states_sync"])
+    res = _call(rig, "grasp", "monitoring")
+    assert res.accepted, res.message
+    for _ in range(20):  # closing
+        rig.sample(x, fe=0.0, u=1.0)
+        rig.spin(0.002)
+    for _ in range(4):  # f >= f_grip (20 mN): contact and at once hold
+        rig.sample(x, fe=25e-3, u=1.0)
+        rig.spin(0.002)
+    rig.spin(until=lambda: _phase(rig) == "hold")
+    n_ref = len(rig.got["reference"])
+    for _ in range(30):  # the controller's answers to the hold set-points
+        rig.sample(x, fe=25e-3, u=1.0, hold_requested=reports)
+        rig.spin(0.002)
+    rig.spin(until=lambda: len(rig.got["joint_states_sync"]) == rig.k)
+    rig.spin(0.1)
+    refs = rig.got["reference"][n_ref:]
+    holds = [r for r in refs if len(r.hold) and r.hold[0]]
+    assert holds and all(math.isnan(r.position[0]) and not len(r.force) for r in holds)
+    assert all(list(r.name) == ["tip"] for r in refs)
+    last = refs[-1]
+    if reports:
+        assert len(last.hold) == 1 and last.hold[0]  # the hold goes on
+    else:  # fallback: a position set-point at the position measured at f_grip
+        assert not len(last.hold) and last.position[0] == pytest.approx(x)
 
 
 def test_supervisor_node_aborts_when_controller_is_lost() -> None:
@@ -553,7 +613,7 @@ def test_grasp_action_cancel_in_hold_releases_from_where_the_tips_are(action_rig
         rig.sample(x, fe=20e-3, u=1.0, algorithm="force_pid")
         rig.spin(0.002)
     rig.spin(until=lambda: _phase(rig) == "opening")
-    ramp = [r for r in rig.got["reference"][n_ref:] if not len(r.effort)]
+    ramp = [r for r in rig.got["reference"][n_ref:] if not len(r.force)]
     assert ramp and ramp[0].position[0] == pytest.approx(x, abs=1e-4 * 5e-4 * 3)
     for _ in range(300):  # 10 um at 100 um/s: 200 samples of ramp; the tips are home
         rig.sample(0.0, fe=0.0, u=1.0)

@@ -33,8 +33,8 @@ RUN_S = 6.0  # [s] wall (= stage) time after the loop closed
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
     from rclpy.qos import ReliabilityPolicy
-    from sensor_msgs.msg import JointState
 
+    from piezo_msgs.msg import Reference
     from piezo_ros.nodes.qos import SAMPLE_QOS
     from piezo_ros.physics import save_plant
     from piezo_ros.physics.description import plant_from_name
@@ -56,7 +56,8 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
         f"qos_overrides.{NS}/joint_states.subscription.reliability": "best_effort",
     }
     rec = {**common, "output": str(bag),
-           "topics": [f"{NS}/joint_states", f"{NS}/command", f"{NS}/plant_status"]}  # fmt: skip
+           "topics": [f"{NS}/joint_states", f"{NS}/applied_command", f"{NS}/command",
+                      f"{NS}/plant_status"]}  # fmt: skip
     out: dict = {"bag": bag}
     with (
         node_process("recorder_node", rec, NS, tmp / "rec.log") as recorder,
@@ -64,8 +65,8 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
         node_process("stage_driver_node", driver, NS, tmp / "drv.log") as drv,
         harness("hw_setpoint", NS) as h,
     ):
-        pub = h.node.create_publisher(JointState, "reference", SAMPLE_QOS)
-        ref = JointState()
+        pub = h.node.create_publisher(Reference, "reference", SAMPLE_QOS)
+        ref = Reference(name=["axis"])
         ref.position = [SETPOINT]
 
         def wired() -> bool:
@@ -146,7 +147,7 @@ def test_commands_answer_samples_with_one_sample_latency(run) -> None:
     recorded window each command answers a recorded sample, and the voltage held before sample
     k is never a command newer than the one answering k - 2."""
     _require_realtime(run)
-    t_js, js = _series(run["bag"], f"{NS}/joint_states")
+    t_js, _ = _series(run["bag"], f"{NS}/joint_states")
     t_cmd, cmds = _series(run["bag"], f"{NS}/command")
     index = {int(s): k for k, s in enumerate(t_js)}
     window = t_cmd >= t_js[0]
@@ -156,13 +157,21 @@ def test_commands_answer_samples_with_one_sample_latency(run) -> None:
     assert len(known) >= 0.9 * len(answered) and len(known) >= 0.5 * len(t_js)
     command = dict(zip(answered, (m.msg.data for m, w in zip(cmds, window, strict=True) if w),
                        strict=True))  # fmt: skip
-    effort = [m.msg.effort[0] for m in js]
+    # applied_command: the voltage held over the period before each sample, by the sample's stamp
+    t_ap, ap = _series(run["bag"], f"{NS}/applied_command")
+    by_stamp = {int(s): m.msg.data for s, m in zip(t_ap, ap, strict=True)}
+    effort = [by_stamp.get(int(s)) for s in t_js]
+    assert sum(e is not None for e in effort) >= 0.9 * len(effort)
     period = round(1e9 / RATE)
 
     def contiguous(k: int) -> bool:  # samples k-2, k-1, k all recorded, one period apart
         return all(abs(int(t_js[j] - t_js[j - 1]) - period) < period // 2 for j in (k - 1, k))
 
-    ks = [k for k in range(2, len(effort)) if contiguous(k) and k - 2 in command]
+    ks = [
+        k
+        for k in range(2, len(effort))
+        if contiguous(k) and k - 2 in command and effort[k] is not None
+    ]
     assert len(ks) > 0.2 * len(effort)
     on_time = sum(effort[k] == command[k - 2] for k in ks)
     # a late command is held over (the previous one stays), never one applied early

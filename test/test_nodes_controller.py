@@ -40,7 +40,7 @@ def run(tmp_path_factory):
     from rclpy.parameter_client import AsyncParameterClient
     from sensor_msgs.msg import JointState
 
-    from piezo_msgs.msg import Command, ControllerState
+    from piezo_msgs.msg import Command, ControllerState, Reference
     from piezo_ros.nodes.qos import SAMPLE_QOS
     from piezo_ros.physics import Plant, load_preset
 
@@ -60,7 +60,7 @@ def run(tmp_path_factory):
     rec = {"y": [], "u": [], "states": [], "events": {}, "param_results": {}}
     with node_process("controller_node", params, NS, log) as ctrl, harness("fake_plant", NS) as h:
         pub_y = h.node.create_publisher(JointState, "joint_states", SAMPLE_QOS)
-        pub_r = h.node.create_publisher(JointState, "reference", SAMPLE_QOS)
+        pub_r = h.node.create_publisher(Reference, "reference", SAMPLE_QOS)
         cmds: list[float] = []
         cmd_stamps: list[int] = []  # header stamp of each command [ns]
 
@@ -82,8 +82,8 @@ def run(tmp_path_factory):
             30.0,
         ), ctrl.text()
 
-        def ref_msg(t_ns: int, pos: float) -> JointState:
-            m = JointState()
+        def ref_msg(t_ns: int, pos: float) -> Reference:
+            m = Reference(name=["axis"])
             m.header.stamp.sec, m.header.stamp.nanosec = divmod(t_ns, 10**9)
             m.position = [pos]
             return m
@@ -91,8 +91,7 @@ def run(tmp_path_factory):
         for k in range(N_REF):
             if k == HOLD_AT:  # CONTRACTS.md hold request, 20 samples
                 hold = ref_msg(round(k * T * 1e9), math.nan)
-                hold.name = ["hold"]
-                hold.effort = [math.nan]
+                hold.hold = [True]
                 pub_r.publish(hold)
             if HOLD_AT <= k < HOLD_END:
                 continue
@@ -320,11 +319,14 @@ def test_watchdog_holds_safe_command_and_reports(run):
 
 
 def test_hold_request_keeps_the_command_and_resumes_without_jump(run):
-    """name[0] = "hold": constant command, holding + "hold requested", no error, smooth resume."""
+    """Reference.hold: constant command, holding + hold_requested, no error, smooth resume."""
     u = np.asarray(run["u"])
     assert np.all(u[HOLD_AT:HOLD_END] == u[HOLD_AT - 1])
-    held = [s for s in run["states"] if s.status == "hold requested"]
+    held = [s for s in run["states"] if s.hold_requested]
     assert len(held) == HOLD_END - HOLD_AT and all(s.holding for s in held)
+    # the typed flag marks exactly the hold samples (a watchdog or stuck hold is no request)
+    assert all(s.status == "hold requested" for s in held)
+    assert any(s.holding and not s.hold_requested for s in run["states"])
     assert "hold request" not in run["log"]  # neither rejected nor an error
     # Resuming continues from the held command (incremental law): only the correction of the
     # error that built up during the hold, far from a restart from 0 V (the exact value is

@@ -39,7 +39,7 @@ def _drive(
     from rclpy.parameter_client import AsyncParameterClient
     from sensor_msgs.msg import JointState
 
-    from piezo_msgs.msg import Command
+    from piezo_msgs.msg import Command, Reference
     from piezo_ros.nodes.qos import SAMPLE_QOS
     from piezo_ros.physics import Plant, load_preset
 
@@ -54,7 +54,7 @@ def _drive(
         harness("ff_plant", ns) as h,
     ):
         pub_y = h.node.create_publisher(JointState, "joint_states", SAMPLE_QOS)
-        pub_r = h.node.create_publisher(JointState, "reference", SAMPLE_QOS)
+        pub_r = h.node.create_publisher(Reference, "reference", SAMPLE_QOS)
         cmds: list[float] = []
         h.node.create_subscription(Command, "command", lambda m: cmds.append(m.data), SAMPLE_QOS)
         client = AsyncParameterClient(h.node, f"{ns}/controller_node")
@@ -63,10 +63,10 @@ def _drive(
             30.0,
         ), ctrl.text()
         for k in range(n + 2):
-            m = JointState()
+            m = Reference(name=["axis"])
             m.header.stamp.sec, m.header.stamp.nanosec = divmod(round(k * T * 1e9), 10**9)
             pos, force = setpoint(k * T)
-            m.position, m.effort = [pos], [force]
+            m.position, m.force = [pos], [force]
             pub_r.publish(m)
         assert pub_r.wait_for_all_acked(Duration(seconds=20))
         h.spin_for(0.3)

@@ -57,6 +57,7 @@ def _record(bringup: Path, ns: str, seconds: float) -> dict:
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
 
+    from piezo_msgs.msg import Command
     from piezo_ros.nodes.qos import STATUS_QOS
     from piezo_ros.physics import load_preset
 
@@ -68,14 +69,18 @@ def _record(bringup: Path, ns: str, seconds: float) -> dict:
             n = h.node
 
             def on_js(m: JointState) -> None:
+                rec["pos"][sample_index(m, T)] = m.position[0]
+
+            def on_applied(m: Command) -> None:
                 k = sample_index(m, T)
-                rec["pos"][k], rec["u"][k] = m.position[0], m.effort[0]
-                if rec["first_cmd"] is None and (m.effort[0] != 0.0 or k > 20_000):
+                rec["u"][k] = m.data
+                if rec["first_cmd"] is None and (m.data != 0.0 or k > 20_000):
                     # the first sample after a command was applied (or a late-joining probe's)
                     rec["first_cmd"] = k
                     rec["late0"] = int(rec["status"][-1]["late_samples"]) if rec["status"] else 0
 
             n.create_subscription(JointState, "joint_states", on_js, probe_qos())
+            n.create_subscription(Command, "applied_command", on_applied, probe_qos())
             n.create_subscription(
                 DiagnosticArray,
                 "plant_status",

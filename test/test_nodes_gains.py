@@ -39,7 +39,7 @@ def run(tmp_path_factory):
     from rclpy.duration import Duration
     from sensor_msgs.msg import JointState
 
-    from piezo_msgs.msg import Command
+    from piezo_msgs.msg import Command, Reference
     from piezo_ros.nodes.qos import SAMPLE_QOS
     from piezo_ros.physics import Plant, load_preset
 
@@ -58,7 +58,7 @@ def run(tmp_path_factory):
     with node_process("controller_node", params, NS, log) as ctrl, harness("g_plant", NS) as h:
         node = h.node
         pub_y = node.create_publisher(JointState, "joint_states", SAMPLE_QOS)
-        pub_r = node.create_publisher(JointState, "reference", SAMPLE_QOS)
+        pub_r = node.create_publisher(Reference, "reference", SAMPLE_QOS)
         cmds: list[float] = []
         node.create_subscription(Command, "command", lambda m: cmds.append(m.data), SAMPLE_QOS)
         base = f"{NS}/controller_node"
@@ -97,7 +97,7 @@ def run(tmp_path_factory):
             call("describe", DescribeParameters.Request(names=["gains.dsmc.ks"])).descriptors
         )
         for k in range(N_TOTAL + 2):
-            m = JointState()
+            m = Reference(name=["axis"])
             m.header.stamp.sec, m.header.stamp.nanosec = divmod(round(k * T * 1e9), 10**9)
             m.position = [_ref(k * T)]
             pub_r.publish(m)

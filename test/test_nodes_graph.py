@@ -75,7 +75,6 @@ def _rms_offline(n: int, t_from: float, k_first_ref: int = 0) -> float:
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     from diagnostic_msgs.msg import DiagnosticArray
-    from sensor_msgs.msg import JointState
 
     from piezo_msgs.msg import Command, ControllerState
     from piezo_ros.nodes.qos import SAMPLE_QOS, STATUS_QOS
@@ -106,12 +105,12 @@ def run(tmp_path_factory):
                     rec["t_first_ref"] = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
 
             h.node.create_subscription(ControllerState, "controller_state", on_state, SAMPLE_QOS)
-            # the commands the plant applied: effort[0] of sample k+1 is the one of sample k
+            # the commands the plant applied: applied_command of sample k+1 is the one of sample k
             rec["efforts"], rec["commands"] = {}, []
             h.node.create_subscription(
-                JointState,
-                "joint_states",
-                lambda m: rec["efforts"].__setitem__(sample_index(m, T), m.effort[0]),
+                Command,
+                "applied_command",
+                lambda m: rec["efforts"].__setitem__(sample_index(m, T), m.data),
                 SAMPLE_QOS,
             )
             h.node.create_subscription(

@@ -2,7 +2,7 @@
 
 Driven with ``piezo-ros lifecycle NODE get|set TRANSITION`` as a pip-only user types it:
 * a plant started with ``autostart: false`` publishes nothing until configured and activated,
-  stops on deactivate holding its safe command (joint_states effort, held_command), resumes
+  stops on deactivate holding its safe command (applied_command, held_command), resumes
   on activate from that command; /diagnostics names its state; a transition not allowed from
   the current state is refused (exit 1);
 * a controller whose configuration is bad stays unconfigured, saying why;
@@ -58,10 +58,11 @@ def plant_run(tmp_path_factory):
         "publish_clock": False,
         "rate": RATE,  # slow enough for this test's reader on a loaded machine
     }
-    rec: dict = {"js": [], "diag": [], "held": [], "steps": {}}
+    rec: dict = {"js": [], "ap": [], "diag": [], "held": [], "steps": {}}
     log = tmp_path_factory.mktemp("life") / "plant.log"
     with node_process("plant_node", params, ns, log) as plant, harness("life_obs", ns) as h:
         h.node.create_subscription(JointState, "joint_states", rec["js"].append, SAMPLE_QOS)
+        h.node.create_subscription(Command, "applied_command", rec["ap"].append, SAMPLE_QOS)
         h.node.create_subscription(Command, "held_command", rec["held"].append, STATUS_QOS)
         h.node.create_subscription(
             DiagnosticArray,
@@ -90,13 +91,13 @@ def plant_run(tmp_path_factory):
         cmd = Command()
         cmd.data = 3.0  # unstamped: answers the newest sample
         pub.publish(cmd)
-        rec["applied"] = h.spin_until(lambda: rec["js"][-1].effort[0] == 3.0, 30.0)
+        rec["applied"] = h.spin_until(lambda: bool(rec["ap"]) and rec["ap"][-1].data == 3.0, 30.0)
         step("reconfigure", "set", "configure", wait=0.2)  # not from active: refused
         step("deactivate", "set", "deactivate", wait=1.5)
         step("get1", "get", wait=1.0)
         step("reactivate", "set", "activate", wait=0.0)
         # the reader may lag the 2 kHz samples by seconds: wait for those after the restart
-        h.spin_until(lambda: sum(m.effort[0] == SAFE_PLANT for m in rec["js"]) > 50, 30.0)
+        h.spin_until(lambda: sum(m.data == SAFE_PLANT for m in rec["ap"]) > 50, 30.0)
         rec["log"] = plant.text()
         rec["exit"] = plant.stop()
     return rec
@@ -147,7 +148,9 @@ def test_deactivate_stops_and_holds_the_safe_command_activate_resumes_from_it(pl
     assert s["reactivate"]["rc"] == 0
     fresh = [m for m in plant_run["js"] if sample_index(m, T_PLANT) > k_stop]
     assert len(fresh) > 20
-    assert {m.effort[0] for m in fresh[5:]} == {SAFE_PLANT}  # no controller: the safe command
+    applied = [m.data for m in plant_run["ap"] if sample_index(m, T_PLANT) > k_stop]
+    assert len(applied) > 20
+    assert set(applied[5:]) == {SAFE_PLANT}  # no controller: the safe command
     ks = [sample_index(m, T_PLANT) for m in fresh]
     assert ks[0] == k_stop + 1 and np.all(np.diff(ks) >= 1), "it goes on from the stop"
     assert plant_run["exit"] == 0
@@ -172,8 +175,7 @@ def test_no_such_node_is_exit_2():
 @pytest.fixture(scope="module")
 def pair_run(tmp_path_factory):
     """Lock-step plant + PID controller; deactivate and re-activate the controller."""
-    from sensor_msgs.msg import JointState
-
+    from piezo_msgs.msg import Command, Reference
     from piezo_ros.nodes.qos import SAMPLE_QOS
 
     ns = "/life_pair"
@@ -186,15 +188,15 @@ def pair_run(tmp_path_factory):
         node_process("plant_node", plant_params, ns, tmp / "plant.log") as plant,
         node_process("controller_node", ctrl_params, ns, tmp / "ctrl.log") as ctrl,
     ):
-        pub_r = h.node.create_publisher(JointState, "reference", SAMPLE_QOS)
+        pub_r = h.node.create_publisher(Reference, "reference", SAMPLE_QOS)
         h.node.create_subscription(
-            JointState,
-            "joint_states",
-            lambda m: rec["eff"].__setitem__(sample_index(m, 0.0005), m.effort[0]),
+            Command,
+            "applied_command",
+            lambda m: rec["eff"].__setitem__(sample_index(m, 0.0005), m.data),
             SAMPLE_QOS,
         )
         assert h.spin_until(lambda: pub_r.get_subscription_count() > 0, 30.0), ctrl.text()
-        ref = JointState()
+        ref = Reference(name=["axis"])
         ref.position = [2.0e-5]  # stamped 0: the newest set-point for every sample
         pub_r.publish(ref)
         assert h.spin_until(lambda: len(rec["eff"]) > 1500, 60.0), plant.text()

@@ -14,6 +14,12 @@ import pytest
 
 from nodes_support import harness, node_process, status_values
 
+
+def stamp_ns(msg) -> int:
+    """A message's header stamp [ns]."""
+    return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+
+
 pytestmark = pytest.mark.ros
 
 PRESET = "ch4_stage"
@@ -58,6 +64,8 @@ def lockstep_run(tmp_path_factory):
         "status_period": 0.1,
     }
     samples: list[tuple[int, float, float]] = []
+    applied: dict[int, float] = {}  # applied_command by stamp
+    effort_sizes: set[int] = set()  # len(joint_states.effort) seen
     clocks: list[int] = []
     sent: list[float] = []
     statuses: list[dict[str, str]] = []
@@ -67,7 +75,8 @@ def lockstep_run(tmp_path_factory):
 
         def on_sample(m: JointState) -> None:
             t_ns = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
-            samples.append((t_ns, m.position[0], m.velocity[0], m.effort[0]))
+            samples.append((t_ns, m.position[0], m.velocity[0]))
+            effort_sizes.add(len(m.effort))
             k = len(samples) - 1
             if k < N:
                 msg.header.stamp = m.header.stamp
@@ -76,6 +85,12 @@ def lockstep_run(tmp_path_factory):
                 pub.publish(msg)
 
         h.node.create_subscription(JointState, "joint_states", on_sample, SAMPLE_QOS)
+        h.node.create_subscription(
+            Command,
+            "applied_command",
+            lambda m: applied.__setitem__(stamp_ns(m), m.data),
+            SAMPLE_QOS,
+        )
         h.node.create_subscription(
             Clock,
             "/clock",
@@ -87,12 +102,15 @@ def lockstep_run(tmp_path_factory):
         )
         ok = h.spin_until(lambda: len(samples) >= N + 1 + N_IDLE, timeout=45.0)
         assert ok, f"got {len(samples)} samples\n{plant.text()}"
+        h.spin_until(lambda: all(s[0] in applied for s in samples), 5.0)
         h.spin_until(lambda: int(statuses[-1]["timeouts"]) >= N_IDLE if statuses else False, 3.0)
         log_text = plant.text()
         code = plant.stop()
     return {
         "desc": desc,
         "samples": samples,
+        "applied": applied,
+        "efforts": effort_sizes,
         "clocks": clocks,
         "sent": sent,
         "statuses": statuses,
@@ -130,15 +148,17 @@ def test_lockstep_samples_equal_simulate_of_the_same_commands(lockstep_run):
     )
 
 
-def test_effort_is_the_command_the_amplifier_holds(lockstep_run):
-    """effort[0] of sample k = the clamped command applied over the previous period (0 at k=0)."""
+def test_applied_command_is_the_command_the_amplifier_holds(lockstep_run):
+    """applied_command stamped with sample k = the clamped command applied over the previous
+    period (0 at k=0); joint_states carries no effort (a voltage is no joint effort)."""
     r = lockstep_run
     n = len(r["samples"])
     u = _held(r["sent"])
     u_full = np.concatenate([u, np.full(n - len(u), u[-1])])
     amp = r["desc"].amplifier
     expected = np.concatenate([[0.0], np.clip(u_full[: n - 1], amp.v_min, amp.v_max)])
-    np.testing.assert_array_equal([s[3] for s in r["samples"]], expected)
+    np.testing.assert_array_equal([r["applied"].get(s[0]) for s in r["samples"]], expected)
+    assert r["efforts"] == {0}
 
 
 def test_stamps_and_clock_are_k_times_the_sample_time(lockstep_run):
@@ -281,7 +301,8 @@ def late_command_run(tmp_path_factory):
         "status_period": 0.1,
         "max_samples": N_LATE + 1,
     }  # done after the reply to sample N_LATE: no more timeouts
-    samples: list[tuple[int, float]] = []
+    samples: list[int] = []
+    applied: dict[int, float] = {}  # applied_command by stamp
     statuses: list[dict[str, str]] = []
     with (
         node_process("plant_node", params, NS + "_late", log) as plant,
@@ -294,7 +315,7 @@ def late_command_run(tmp_path_factory):
             pub.publish(Command(header=Header(stamp=stamp), data=value))
 
         def on_sample(m: JointState) -> None:
-            samples.append((m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, m.effort[0]))
+            samples.append(stamp_ns(m))
             k = len(samples) - 1
             if k > N_LATE:
                 return
@@ -311,18 +332,29 @@ def late_command_run(tmp_path_factory):
 
         h.node.create_subscription(JointState, "joint_states", on_sample, SAMPLE_QOS)
         h.node.create_subscription(
+            Command,
+            "applied_command",
+            lambda m: applied.__setitem__(stamp_ns(m), m.data),
+            SAMPLE_QOS,
+        )
+        h.node.create_subscription(
             DiagnosticArray, "plant_status", lambda m: statuses.append(status_values(m)), STATUS_QOS
         )
         assert h.spin_until(lambda: bool(statuses) and statuses[-1]["done"] == "true", 45.0), (
             plant.text()
         )
+        h.spin_until(lambda: all(t in applied for t in samples), 5.0)
         log_text = plant.text()
         plant.stop()
-    return {"samples": samples, "statuses": statuses, "log": log_text}
+    return {
+        "samples": [(t, applied.get(t, math.nan)) for t in samples],
+        "statuses": statuses,
+        "log": log_text,
+    }
 
 
 def test_late_duplicate_and_ahead_commands_do_not_shift_the_loop(late_command_run):
-    """effort[0] of sample k+1 is the command stamped t_k, for every k: the timeout held the
+    """applied_command of sample k+1 is the command stamped t_k, for every k: the timeout held the
     previous command for sample LATE_AT, and neither the late reply (9 V), the duplicate (7 V)
     nor the command stamped ahead (8 V) was ever applied; without stamps the late reply would
     have been applied to sample LATE_AT + 1 and every later command one sample late."""

@@ -31,8 +31,8 @@ def run(tmp_path_factory):
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
     from rosgraph_msgs.msg import Clock
-    from sensor_msgs.msg import JointState
 
+    from piezo_msgs.msg import Reference
     from piezo_ros.nodes.diagnostics import DIAGNOSTICS_QOS
     from piezo_ros.nodes.qos import CLOCK_QOS, SAMPLE_QOS
 
@@ -48,12 +48,12 @@ def run(tmp_path_factory):
     ):
         pub = h.node.create_publisher(Clock, "/clock", CLOCK_QOS)
 
-        def on_ref(m: JointState) -> None:
+        def on_ref(m: Reference) -> None:
             t_ns = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
-            eff = m.effort[0] if len(m.effort) else math.nan
-            got.append((t_ns, m.position[0], eff))
+            force = m.force[0] if len(m.force) else math.nan
+            got.append((t_ns, m.position[0], force))
 
-        sub = h.node.create_subscription(JointState, "reference", on_ref, SAMPLE_QOS)
+        sub = h.node.create_subscription(Reference, "reference", on_ref, SAMPLE_QOS)
         diagnostics: list = []
         h.node.create_subscription(
             DiagnosticArray, "/diagnostics", diagnostics.append, DIAGNOSTICS_QOS

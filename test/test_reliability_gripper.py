@@ -56,11 +56,12 @@ def _bringup(tmp: Path) -> Path:
     head, _, _ = text.partition("  - executable: recorder_node")
     head = head.replace(
         "    parameters: {frame_id: gripper, joint_name: tip, seed: 1, lockstep_timeout: 10.0,\n"
-        "                 wait_for_topics: [reference, joint_states_sync, force, force_estimate],\n"
+        "                 wait_for_topics: [reference, joint_states_sync, applied_command, force,\n"
+        "                                   force_estimate],\n"
         "                 wait_for_publishers: [recorder_node/ready]}   # the recorder records "
         "sample 0",
         "    parameters: {frame_id: gripper, joint_name: tip, seed: 1, "
-        "wait_for_topics: [reference, joint_states_sync, force, force_estimate], "
+        "wait_for_topics: [reference, joint_states_sync, applied_command, force, force_estimate], "
         f"lockstep_timeout: {LOCKSTEP_TIMEOUT}, status_period: 0.1, "
         "wait_for_nodes: [controller_node, force_observer_node, supervisor_node, injector]}\n"
         "    remappings: {force: force_raw}",
@@ -70,7 +71,7 @@ def _bringup(tmp: Path) -> Path:
         "    parameters: {relay_topic: joint_states_sync, hold_time: 0.0, "
         f"approach_speed: 1.0e-4, liveness_timeout: {LIVENESS}}}",
     )
-    assert "force_raw" in head and "hold_time: 0.0" in head
+    assert "force_raw" in head and "hold_time: 0.0" in head and "injector" in head
     path = tmp / "bringup_rel_gripper.yaml"
     path.write_text(head)
     return path
@@ -91,7 +92,6 @@ class _World:
     def __init__(self, h: Any) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import WrenchStamped
-        from sensor_msgs.msg import JointState
 
         from piezo_msgs.msg import Command, ControllerState, ForceEstimate, GraspStatus
         from piezo_msgs.srv import Grasp
@@ -120,9 +120,9 @@ class _World:
             SAMPLE_QOS,
         )
         n.create_subscription(
-            JointState,
-            "joint_states",
-            lambda m: self.efforts.__setitem__(sample_index(m, T), m.effort[0]),
+            Command,
+            "applied_command",
+            lambda m: self.efforts.__setitem__(sample_index(m, T), m.data),
             SAMPLE_QOS,
         )
         # enumerations read as names (obs.sensor_fault == "stuck", status.phase == "hold")

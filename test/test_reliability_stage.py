@@ -83,7 +83,7 @@ class _World:
         from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import JointState
 
-        from piezo_msgs.msg import Command, ControllerState
+        from piezo_msgs.msg import Command, ControllerState, Reference
         from piezo_ros.nodes.qos import SAMPLE_QOS, STATUS_QOS
 
         n = h.node
@@ -95,7 +95,7 @@ class _World:
         self.relayed = 0
         self.modes: dict[int, str] = {}  # sample stamp -> what the relay did with it
         self._pub_js = n.create_publisher(JointState, "joint_states", SAMPLE_QOS)
-        self.pub_ref = n.create_publisher(JointState, "reference", SAMPLE_QOS)
+        self.pub_ref = n.create_publisher(Reference, "reference", SAMPLE_QOS)
         self.pub_cmd = n.create_publisher(Command, "command", SAMPLE_QOS)
         n.create_subscription(JointState, "joint_states_raw", self._relay, SAMPLE_QOS)
         n.create_subscription(ControllerState, "controller_state", self.states.append, SAMPLE_QOS)
@@ -134,9 +134,9 @@ class _World:
         return self.h.spin_until(lambda: len(self.states) >= k + n, timeout)
 
     def ref(self, stamp_ns: int, position: float) -> None:
-        from sensor_msgs.msg import JointState
+        from piezo_msgs.msg import Reference
 
-        m = JointState()
+        m = Reference()
         m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
         m.name = ["axis"]
         m.position = [position]
@@ -263,11 +263,12 @@ def _sequence(
     )
     # 4. QoS and type mismatches ------------------------------------------------------------
     from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
+    from piezo_msgs.msg import Reference
+
     h.node.create_publisher(
-        JointState, "reference", QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+        Reference, "reference", QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
     )
     # one DDS participant holds one type per topic: the String publisher gets its own context
     # (kept until the plant reports it or 20 s: discovering a new participant took 3-5 s here)

@@ -10,5 +10,6 @@ float64 switching_control     # switching (reaching-law) part of the command [V]
 float64 disturbance_estimate  # lumped-disturbance estimate [m] (one-step delayed)
 float64 command               # command sent to the plant [V], after limits
 bool saturated                # the command hit an amplifier / controller limit
-bool holding                  # watchdog or NaN reference: holding a safe command
+bool holding                  # watchdog, NaN reference or hold request: holding a safe command
+bool hold_requested           # holding because the reference asked to (Reference.hold), not because of a fault
 string status                 # short human-readable reason when holding, else empty

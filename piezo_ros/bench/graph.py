@@ -303,8 +303,8 @@ def bags_identical(bag_a: Path, ns_a: str, bag_b: Path, ns_b: str) -> bool:
     return bool(same and list(a.phase[:n]) == list(b.phase[:n]))
 
 
-# The pong of the same-types ping-pong: a bare plant without physics (Command in, JointState
-# out, stamped as the plant stamps: k T), with the nodes' QoS and executor.
+# The pong of the same-types ping-pong: a bare plant without physics (Command in, JointState and
+# applied Command out, stamped as the plant stamps: k T), with the nodes' QoS and executor.
 _PONG_TYPES_HEAD = r"""
 import sys, rclpy
 from sensor_msgs.msg import JointState
@@ -314,14 +314,18 @@ from piezo_ros.timebase import set_stamp
 rclpy.init()
 node = rclpy.create_node("bench_pong_types", namespace=sys.argv[2])
 pub = node.create_publisher(JointState, "joint_states", SAMPLE_QOS)
-js = JointState(name=["axis"], position=[0.0], velocity=[0.0], effort=[0.0])
-pos, eff = js.position, js.effort
+pub_applied = node.create_publisher(Command, "applied_command", SAMPLE_QOS)
+js = JointState(name=["axis"], position=[0.0], velocity=[0.0])
+applied = Command()
+pos = js.position
 k = [0]
 def on_command(m):
     k[0] += 1
     set_stamp(js.header.stamp, k[0] * 500_000)
+    applied.header.stamp = js.header.stamp
+    applied.data = m.data
+    pub_applied.publish(applied)
     pos[0] = 1e-6 * (k[0] % 7)
-    eff[0] = m.data
     pub.publish(js)
 node.create_subscription(Command, "command", on_command, SAMPLE_QOS)
 """

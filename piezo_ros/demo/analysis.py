@@ -92,9 +92,10 @@ def load_record(bag: Path, namespace: str = NS) -> Record:
     command = series("controller_state", lambda m: m.command)
 
     def ref_pos(m: Any) -> float:
+        """The position set-point (piezo_msgs/Reference); NaN in force mode and in a hold."""
         pos = m.position[0] if len(m.position) else math.nan
-        eff = m.effort[0] if len(m.effort) else math.nan
-        return math.nan if (math.isfinite(eff) or (len(m.name) and m.name[0] == "hold")) else pos
+        force = m.force[0] if len(m.force) else math.nan
+        return math.nan if (math.isfinite(force) or (len(m.hold) and m.hold[0])) else pos
 
     target = series("reference", ref_pos)
     st = cols[f"/{NS}/grasp_status"]

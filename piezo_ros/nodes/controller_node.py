@@ -1,8 +1,10 @@
 """controller_node: one command per received measurement, from a pure piezo_ros.control core.
 
-Subscribes ``reference`` (sensor_msgs/JointState: ``position[0]`` [m]; a finite ``effort[0]``
-is a force set-point [N] and switches to force mode), ``joint_states`` (the measured position)
-and, in force mode, ``force_estimate`` (geometry_msgs/WrenchStamped).  Publishes ``command``
+Subscribes ``reference`` (piezo_msgs/Reference: ``position`` [m]; a finite ``force`` is a
+force set-point [N] and switches to force mode; ``hold`` keeps the last command), ``joint_states``
+(sensor_msgs/JointState, the measured position), ``applied_command`` (until the first sample:
+the command the plant holds, so a (re)started controller starts from it) and, in force mode,
+``force_estimate`` (geometry_msgs/WrenchStamped).  Publishes ``command``
 (piezo_msgs/Command [V], stamped with the measurement it answers) and ``controller_state``
 (piezo_msgs/ControllerState).  ``algorithm`` and
 ``gains`` change at run time without a command jump (the new controller starts from the last
@@ -29,7 +31,7 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 
-from piezo_msgs.msg import Command, ControllerState
+from piezo_msgs.msg import Command, ControllerState, Reference
 from piezo_ros.config import find_config
 from piezo_ros.control import ControllerKind
 from piezo_ros.errors import ConfigError, PiezoError
@@ -44,7 +46,7 @@ from piezo_ros.nodes.gains import (
 from piezo_ros.nodes.guards import TopicTypeGuard, finite
 from piezo_ros.nodes.managed import AUTOSTART, ManagedNode
 from piezo_ros.nodes.params import ParamSpec
-from piezo_ros.nodes.qos import SAMPLE_QOS, STATUS_QOS
+from piezo_ros.nodes.qos import SAMPLE_QOS, SENSOR_QOS, STATUS_QOS
 from piezo_ros.nodes.run import run_node
 from piezo_ros.physics.description import plant_from_name
 from piezo_ros.timebase import ns_to_s, s_to_ns, stamp_to_ns
@@ -136,9 +138,9 @@ PARAMS = (
         "sync_inputs",
         False,
         "lock-step graphs: compute sample k only once the set-point for k + 1 and (when "
-        "force_estimate has a publisher) the force estimate stamped t_k have come, so the "
-        "command never depends on arrival order; a sample still waiting is computed when the "
-        "next one comes",
+        "force_estimate has a publisher) the force estimate stamped t_k have come (and, "
+        "before the first sample, the plant's held or applied command), so the command never "
+        "depends on arrival order; a sample still waiting is computed when the next one comes",
         read_only=True,
     ),
     ParamSpec(
@@ -294,14 +296,18 @@ class ControllerNode(ManagedNode):
         self._pub_cmd = self.watched_publisher(Command, "command")
         self._pub_state = self.create_publisher(ControllerState, "controller_state", SAMPLE_QOS)
         self.watched_subscription(JointState, "joint_states", self._on_measurement)
-        self.watched_subscription(JointState, "reference", self._on_reference)
+        self.watched_subscription(Reference, "reference", self._on_reference)
+        # best effort: matches a simulated plant and a hardware driver's sensor-data publisher
+        # alike (only the samples before the first one answered are wanted)
+        self.create_subscription(Command, "applied_command", self._on_applied, SENSOR_QOS)
         self._sub_force = self.watched_subscription(WrenchStamped, "force_estimate", self._on_force)
         self._type_guard = TopicTypeGuard(
             self,
             {
                 "command": Command,
                 "joint_states": JointState,
-                "reference": JointState,
+                "reference": Reference,
+                "applied_command": Command,
                 "force_estimate": WrenchStamped,
                 "controller_state": ControllerState,
                 "held_command": Command,
@@ -379,6 +385,7 @@ class ControllerNode(ManagedNode):
         self._force_mode = False
         self._needs_reseed = False
         self._held: tuple[float, int] | None = None  # the plant's held_command (u, stamp)
+        self._applied: dict[int, float] = {}  # before the first sample: applied_command by stamp
         self._pos_ctrl = self._build(v["algorithm"], v)
         self._force_ctrl: Any = None
         self._copy_values(v)
@@ -564,10 +571,10 @@ class ControllerNode(ManagedNode):
         return ctrl
 
     # ---------------------------------------------------------------- inputs
-    def _on_reference(self, msg: JointState) -> None:
+    def _on_reference(self, msg: Reference) -> None:
         pos = msg.position[0] if len(msg.position) else math.nan
-        force = msg.effort[0] if len(msg.effort) else math.nan
-        if len(msg.name) and msg.name[0] == "hold":
+        force = msg.force[0] if len(msg.force) else math.nan
+        if len(msg.hold) and msg.hold[0]:
             # CONTRACTS.md hold request: keep the last command from this stamp on.
             reason = self._refs.push(stamp_to_ns(msg.header.stamp), math.nan, math.nan, hold=True)
             if reason is not None:
@@ -603,9 +610,20 @@ class ControllerNode(ManagedNode):
             )
         self._try_deferred()
 
-    def _adopt_held_command(self, msg: JointState) -> None:
-        """First measurement: start from the command the plant holds (effort[0] [V])."""
-        u = msg.effort[0] if len(msg.effort) else math.nan
+    def _on_applied(self, msg: Command) -> None:
+        """Before the first sample: remember what the plant applied (a few stamps)."""
+        if self.samples or not finite(msg.data):
+            return
+        self._applied[stamp_to_ns(msg.header.stamp)] = float(msg.data)
+        while len(self._applied) > 8:
+            del self._applied[next(iter(self._applied))]
+        self._try_deferred()
+
+    def _adopt_held_command(self, t_ns: int) -> None:
+        """First measurement: start from the command the plant applied before it
+        (applied_command of its stamp; else the latched held_command already adopted)."""
+        u = self._applied.get(t_ns, math.nan)
+        self._applied.clear()
         if finite(u) and self.samples == 0:
             if u != self._u:
                 self.get_logger().info(f"plant holds {u:.6g} V: starting from it")
@@ -618,6 +636,7 @@ class ControllerNode(ManagedNode):
         self._held = (float(u), stamp_to_ns(msg.header.stamp))
         if self.active and not self.samples:
             self._adopt_held(*self._held)  # a (re)started controller: before its first sample
+            self._try_deferred()
 
     def _adopt_held(self, u: float, t_ns: int, on_activate: bool = False) -> None:
         """Start from the plant's held command when it is news: before the first sample, or
@@ -649,6 +668,11 @@ class ControllerNode(ManagedNode):
         return self._f_last
 
     def _inputs_ready(self, t_ns: int) -> bool:
+        if not self.samples and self._held is None and t_ns not in self._applied:
+            # a (re)started controller's samples may come from another node (the supervisor's
+            # relay) whose endpoints matched first: wait until the plant's held or applied
+            # command is known, so the first command starts from it (no jump)
+            return False
         newest = self._refs.newest_stamp
         if newest is None or newest < t_ns + self._period_ns:
             return False  # r_next still in flight
@@ -707,7 +731,7 @@ class ControllerNode(ManagedNode):
                 self._reseed_active(y)
         elif (self.samples == 0 or self._needs_reseed) and math.isfinite(y):
             if self.samples == 0:
-                self._adopt_held_command(msg)
+                self._adopt_held_command(t_ns)
             self._reseed_active(y)  # bumpless start from the plant's held command
         stuck = self._update_stuck(y)
         r, f_ref, r_next, f_next, hold = self._refs.lookup_full(t_ns, self._period_ns)
@@ -721,7 +745,8 @@ class ControllerNode(ManagedNode):
             ctrl, meas, ref, ref_next = self._pos_ctrl, y, r, r_next
             if impedance is not None and math.isfinite(f_ref):
                 impedance.set_force_reference(f_ref, f_next if math.isfinite(f_next) else f_ref)
-        if hold and not stuck:
+        requested = hold and not stuck
+        if requested:
             # NaN set-point: the core holds u_last and keeps its histories on the measurement,
             # so the next real set-point resumes without a jump.
             out = ctrl.update(math.nan, meas)
@@ -748,6 +773,7 @@ class ControllerNode(ManagedNode):
             dec = self._guard.check(self.samples, u, y)
             if dec.tripped:
                 u, status, stuck, out = dec.u, dec.reason, True, None  # state: holding, why
+                requested = False
                 if not self._guard_logged:
                     self._guard_logged = True
                     self.get_logger().error(dec.reason)
@@ -761,7 +787,7 @@ class ControllerNode(ManagedNode):
         self._cmd.header.stamp = msg.header.stamp  # the sample this command answers
         self._cmd.data = u
         self._pub_cmd.publish(self._cmd)
-        self._publish_state(msg.header.stamp, ref, meas, u, out, stuck, status)
+        self._publish_state(msg.header.stamp, ref, meas, u, out, stuck, status, requested)
 
     def _update_stuck(self, y: float) -> bool:
         if self._stuck_samples <= 0:
@@ -837,7 +863,15 @@ class ControllerNode(ManagedNode):
 
     # ---------------------------------------------------------------- outputs
     def _publish_state(
-        self, stamp: Any, ref: float, meas: float, u: float, out: Any, holding: bool, status: str
+        self,
+        stamp: Any,
+        ref: float,
+        meas: float,
+        u: float,
+        out: Any,
+        holding: bool,
+        status: str,
+        hold_requested: bool = False,
     ) -> None:
         if not self._pub_state.get_subscription_count():
             return  # nobody listens: skip the fill and the heaviest publish
@@ -859,6 +893,7 @@ class ControllerNode(ManagedNode):
             s.error = float(meas - ref) if math.isfinite(meas - ref) else math.nan
             s.saturated = False
             s.holding = holding
+        s.hold_requested = hold_requested  # typed: the supervisor checks its hold took effect
         s.status = status
         self._pub_state.publish(s)
 

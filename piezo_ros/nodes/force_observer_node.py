@@ -1,9 +1,10 @@
 """force_observer_node: the gripping-force estimate (sensor fused with the (10.42) model estimate).
 
-Subscribes ``joint_states`` (measured tip position, and in ``effort[0]`` the command that acted
-over the period before the sample, CONTRACTS.md) and ``force`` (geometry_msgs/WrenchStamped, the
-force sensor; optional); only if a plant leaves ``effort`` empty, ``controller_state`` as well
-(the command that acted, matched by stamp).  For each
+Subscribes ``joint_states`` (measured tip position), ``applied_command`` (piezo_msgs/Command
+stamped with the sample: the command that acted over the period before it, CONTRACTS.md) and
+``force`` (geometry_msgs/WrenchStamped, the force sensor; optional); each sample waits for the
+applied command and force of its own stamp.  Only while no plant publishes ``applied_command``,
+``controller_state`` as well (the command that acted, matched by stamp).  For each
 sample it publishes ``force_estimate`` (geometry_msgs/WrenchStamped, ``wrench.force.x`` [N], same
 stamp as the sample) and ``force_observer_state`` (piezo_msgs/ForceEstimate: estimate, variance,
 model force, sensor force, contact, sensor_ok, sensor_fault).  A faulty sensor (NaN, stuck,
@@ -24,7 +25,7 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 
-from piezo_msgs.msg import ControllerState, ForceEstimate
+from piezo_msgs.msg import Command, ControllerState, ForceEstimate
 from piezo_ros.errors import ConfigError
 from piezo_ros.grasp import ForceObserver, ForceObserverParams, SensorFault
 from piezo_ros.nodes.diagnostics import ERROR, OK, WARN, DiagnosticsReporter
@@ -41,14 +42,22 @@ __all__ = ["ForceObserverNode", "main"]
 
 @dataclass(slots=True)
 class _Pending:
-    """A sample waiting for its force reading (and, without effort[0], its command)."""
+    """A sample waiting for its force reading and the command that acted before it."""
 
     t_ns: int
     x: float
     header: Any
     force: float | None
     since: float  # wall time it arrived [s]
-    effort: float  # joint_states effort[0]: the command that acted [V], NaN if absent
+    applied: float | None  # applied_command of its stamp [V]: the command that acted
+
+
+def _at_stamp(values: deque[tuple[int, float]], t_ns: int) -> float | None:
+    """The value stamped ``t_ns`` among the newest ``values``, else None."""
+    for stamp, value in reversed(values):
+        if stamp == t_ns:
+            return value
+    return None
 
 
 # parameters that map 1:1 onto ForceObserverParams fields (changeable at run time)
@@ -188,7 +197,8 @@ class ForceObserverNode(ParameterizedNode):
         self._pub_state = self.create_publisher(ForceEstimate, "force_observer_state", SAMPLE_QOS)
         self.watched_subscription(JointState, "joint_states", self._on_joint_states)
         self._sub_force = self.watched_subscription(WrenchStamped, "force", self._on_force)
-        self._sub_cs: Any = None  # controller_state, only for a plant without effort[0]
+        self._sub_applied = self.watched_subscription(Command, "applied_command", self._on_applied)
+        self._sub_cs: Any = None  # controller_state, only for a plant without applied_command
         self._diag = DiagnosticsReporter(self, self._report)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.2, self._poll_publishers, clock=wall)
@@ -211,6 +221,7 @@ class ForceObserverNode(ParameterizedNode):
         self._pair_timeout = v["pair_timeout"]
         self._forces: deque[tuple[int, float]] = deque(maxlen=64)
         self._commands: deque[tuple[int, float]] = deque(maxlen=64)
+        self._applied: deque[tuple[int, float]] = deque(maxlen=64)
         self._u = 0.0
         self._fault = self._obs.sensor_fault
         self._contact = False
@@ -278,11 +289,15 @@ class ForceObserverNode(ParameterizedNode):
 
     def _ready(self, p: _Pending) -> bool:
         """Sample p can be processed: its force is here (if a sensor publishes) and the command of
-        the sample before (in effort[0], else from controller_state if a controller publishes); a
-        one-sample-old command would bias the model."""
+        the sample before (applied_command of its stamp, else from controller_state if a
+        controller publishes); a one-sample-old command would bias the model."""
         if self._sensor_active() and p.force is None:
             return False
-        if finite(p.effort) or self._sub_cs is None:
+        if p.applied is not None:
+            return True
+        if self._sub_applied.get_publisher_count() > 0:
+            return False
+        if self._sub_cs is None:
             return True
         if self._sub_cs.get_publisher_count() == 0 or not self._commands:
             return True
@@ -304,16 +319,25 @@ class ForceObserverNode(ParameterizedNode):
             self._pending = None
             self._process(p)
 
+    def _on_applied(self, msg: Command) -> None:
+        self._arrived(msg.header.stamp, msg.data, "applied", self._applied)
+
     def _on_force(self, msg: WrenchStamped) -> None:
-        t_ns = stamp_to_ns(msg.header.stamp)
-        f = msg.wrench.force.x
-        f = float(f) if finite(f) else math.nan
+        self._arrived(msg.header.stamp, msg.wrench.force.x, "force", self._forces)
+
+    def _arrived(
+        self, stamp: Any, value: float, field: str, early: deque[tuple[int, float]]
+    ) -> None:
+        """A stamped input of a sample: into the waiting sample of its stamp, else kept for the
+        sample still to come (NaN stays NaN: a NaN reading is the sensor's fault to flag)."""
+        t_ns = stamp_to_ns(stamp)
+        v = float(value) if finite(value) else math.nan
         p = self._pending
         if p is not None and p.t_ns == t_ns:
-            p.force = f
+            setattr(p, field, v)
             self._try_pending()
         else:
-            self._forces.append((t_ns, f))
+            early.append((t_ns, v))
 
     def _on_joint_states(self, msg: JointState) -> None:
         t_ns = stamp_to_ns(msg.header.stamp)
@@ -328,36 +352,29 @@ class ForceObserverNode(ParameterizedNode):
         if self._pending is not None:  # the previous sample never completed
             p, self._pending = self._pending, None
             self._process(p)
-        force: float | None = None
-        for stamp, f in reversed(self._forces):
-            if stamp == t_ns:
-                force = f
-                break
-        effort = msg.effort[0] if len(msg.effort) else math.nan
-        if not finite(effort) and self._sub_cs is None:
+        applied = _at_stamp(self._applied, t_ns)
+        if applied is None and self._sub_cs is None and not self._sub_applied.get_publisher_count():
             self.get_logger().info(
-                "joint_states carry no command in effort[0]: taking it from "
-                "controller_state by stamp"
+                "no applied_command publisher: taking the command from controller_state by stamp"
             )
             self._sub_cs = self.create_subscription(
                 ControllerState, "controller_state", self._on_controller_state, SAMPLE_QOS
             )
         self._pending = _Pending(
-            t_ns,
-            float(x),
-            msg.header,
-            force,
-            time.monotonic(),
-            float(effort) if finite(effort) else math.nan,
+            t_ns, float(x), msg.header, _at_stamp(self._forces, t_ns), time.monotonic(), applied
         )
         self._try_pending()
 
     # ---------------------------------------------------------------- one sample
     def _process(self, p: _Pending) -> None:
         t_ns, x, header, force = p.t_ns, p.x, p.header, p.force
-        # effort[0]: what the amplifier held over the period before the sample (the held command
-        # after a lock-step timeout, the clamped one at a limit), so no pairing is needed
-        u = p.effort if finite(p.effort) else self._command_before(t_ns)
+        # applied_command: what the amplifier held over the period before the sample (the held
+        # command after a lock-step timeout, the clamped one at a limit)
+        if p.applied is not None and finite(p.applied):
+            self._u = p.applied
+            u = p.applied
+        else:
+            u = self._command_before(t_ns)
         # a sample whose force message never came (lock-step timeout, lost message) counts as
         # "absent" for that sample only; a NaN *reading* is a sensor fault and stays flagged
         # fault_hold_samples

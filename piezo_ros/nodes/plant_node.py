@@ -1,18 +1,18 @@
 """plant_node: the simulated piezo stage or gripper, and the time master of the graph.
 
-Subscribes ``command`` (piezo_msgs/Command: volts at the amplifier input, stamped with the
-sample it answers), publishes
-``joint_states`` (position [m], velocity [m/s], effort = the command the amplifier holds [V]),
-``force`` (geometry_msgs/WrenchStamped, only for a plant with a force sensor or contact model),
-``/clock`` and ``plant_status``
-(diagnostic_msgs/DiagnosticArray).  In lock-step mode the plant advances one sample per
-command for the sample it waits on (timing out and holding the last command, with a warning,
-when none arrives; a command that answers an earlier sample only updates the held value, so a
-late command never shifts the loop by a sample); in free-running mode a wall-clock timer
-advances it and each command is applied through a :class:`piezo_ros.hardware.CommandPipe`:
-the command answering sample j is held from tick j + ``latency_steps`` on (zero-order hold), a
-fixed latency the controller is designed for (one sample by default, as a DAQ that writes at the
-next tick), and the latency seen is reported in ``plant_status``.
+Subscribes ``command`` (piezo_msgs/Command: volts at the amplifier input, stamped with the sample
+it answers), publishes ``joint_states`` (sensor_msgs/JointState: position [m] and velocity [m/s] of
+the named joint), ``applied_command`` (piezo_msgs/Command, stamped with the sample: the command the
+amplifier held over the period before it [V], after the amplifier's clamp), ``force``
+(geometry_msgs/WrenchStamped, only for a plant with a force sensor or contact model), ``/clock``
+and ``plant_status`` (diagnostic_msgs/DiagnosticArray). In lock-step mode the plant advances one
+sample per command for the sample it waits on (timing out and holding the last command, with a
+warning, when none arrives; a command that answers an earlier sample only updates the held value,
+so a late command never shifts the loop by a sample); in free-running mode a wall-clock timer
+advances it and each command is applied through a :class:`piezo_ros.hardware.CommandPipe`: the
+command answering sample j is held from tick j + ``latency_steps`` on (zero-order hold), a fixed
+latency the controller is designed for (one sample by default, as a DAQ that writes at the next
+tick), and the latency seen is reported in ``plant_status``.
 """
 
 from __future__ import annotations
@@ -178,16 +178,16 @@ class PlantNode(ManagedNode):
         self._js.name = [self._joint_name]
         self._js.position = [0.0]
         self._js.velocity = [0.0]
-        self._js.effort = [0.0]
         self._js_pos = self._js.position  # array('d'): refilled in place (saves ~5 us)
         self._js_vel = self._js.velocity
-        self._js_eff = self._js.effort  # the command the amplifier holds now [V]
+        self._applied_msg = Command()  # the command the amplifier held before the sample [V]
         self._wrench = WrenchStamped()
         self._wrench.header.frame_id = self._frame_id
         self._clock_msg = ClockMsg()
         self._held_msg = Command()
 
         self._pub_js = self.watched_publisher(JointState, "joint_states")
+        self._pub_applied = self.watched_publisher(Command, "applied_command")
         self._pub_force = (
             self.watched_publisher(WrenchStamped, "force") if self._has_force else None
         )
@@ -201,6 +201,7 @@ class PlantNode(ManagedNode):
         topics: dict[str, type] = {
             "command": Command,
             "joint_states": JointState,
+            "applied_command": Command,
             "held_command": Command,
         }
         if self._has_force:
@@ -510,9 +511,15 @@ class PlantNode(ManagedNode):
             self._pub_clock.publish(self._clock_msg)
         js = self._js
         set_stamp(js.header.stamp, t_ns)
+        # the applied command first (a reader of both has it when the sample comes); skipped
+        # while nobody listens, as /clock
+        if self._pub_applied.get_subscription_count():
+            applied = self._applied_msg
+            applied.header.stamp = js.header.stamp
+            applied.data = self._u_applied
+            self._pub_applied.publish(applied)
         self._js_pos[0] = out.position
         self._js_vel[0] = out.velocity
-        self._js_eff[0] = self._u_applied
         self._pub_js.publish(js)
         if self._pub_force is not None:
             w = self._wrench

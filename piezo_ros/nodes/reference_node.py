@@ -1,10 +1,10 @@
 """reference_node: stamped set-points from the pure generators of piezo_ros.control.references.
 
-Publishes ``reference`` (sensor_msgs/JointState) with one set-point per plant sample, each
-stamped with the sample time it is meant for and sent ``lead_time`` ahead of it
-(CONTRACTS.md), so the controller always finds the set-point for the measurement it handles.
+Publishes ``reference`` (piezo_msgs/Reference, for the joint ``joint_name``) with one set-point
+per plant sample, each stamped with the sample time it is meant for and sent ``lead_time`` ahead
+of it (CONTRACTS.md), so the controller always finds the set-point for the measurement it handles.
 Time follows ``/clock`` (the plant is the time master); ``time_source: wall`` uses the wall
-clock instead.  ``signal: force`` puts the set-point in ``effort[0]`` [N] (force mode).
+clock instead.  ``signal: force`` puts the set-point in ``force`` [N] (force mode).
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ import numpy as np
 import numpy.typing as npt
 from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
-from sensor_msgs.msg import JointState
 
+from piezo_msgs.msg import Reference
 from piezo_ros.config import find_config
 from piezo_ros.errors import ConfigError
 from piezo_ros.nodes.diagnostics import OK, WARN, DiagnosticsReporter
@@ -79,7 +79,7 @@ PARAMS = (
     ParamSpec(
         "signal",
         "position",
-        "position: set-point in position[0] [m]; force: in effort[0] [N] (force mode)",
+        "position: set-point in position [m]; force: in force [N] (force mode)",
         choices=("position", "force"),
     ),
     ParamSpec(
@@ -132,10 +132,10 @@ class ReferenceNode(ParameterizedNode):
     def __init__(self) -> None:
         super().__init__("reference_node")
         v = self.values()
-        self._msg = JointState()
+        self._msg = Reference()
         self._msg.name = [v["joint_name"]]
-        self._pub = self.watched_publisher(JointState, "reference")
-        self._type_guard = TopicTypeGuard(self, {"reference": JointState})
+        self._pub = self.watched_publisher(Reference, "reference")
+        self._type_guard = TopicTypeGuard(self, {"reference": Reference})
         self._diag = DiagnosticsReporter(self, self._report)
         if v["time_source"] == "clock":
             # Best effort, as rclpy's own time source: compatible with any /clock publisher;
@@ -220,9 +220,10 @@ class ReferenceNode(ParameterizedNode):
             set_stamp(msg.header.stamp, s_to_ns(k * self._T))
             if self._force:
                 msg.position = [math.nan]
-                msg.effort = [r]
+                msg.force = [r]
             else:
                 msg.position = [r]
+                msg.force = []  # (signal may have been force before)
             self._pub.publish(msg)
             self.published += 1
         self._next_k = k_last + 1

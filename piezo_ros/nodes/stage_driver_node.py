@@ -1,10 +1,10 @@
 """stage_driver_node: a stage behind a StageIO (hardware or LoopbackIO) on the plant's topics.
 
 Where a lab's amplifier and sensors replace the simulated plant: the same topics and types as
-plant_node (``joint_states``, ``force`` with a force sensor, ``command`` subscribed,
-``plant_status``), in the hardware's time base (docs/hardware.md): every sample is stamped with
-the system time ``StageIO.read`` took it at, no ``/clock`` (nodes run with ``use_sim_time:
-false``), samples published with the sensor-data QoS profile (best effort) unless
+plant_node (``joint_states``, ``applied_command``, ``force`` with a force sensor, ``command``
+subscribed, ``plant_status``), in the hardware's time base (docs/hardware.md): every sample is
+stamped with the system time ``StageIO.read`` took it at, no ``/clock`` (nodes run with
+``use_sim_time: false``), samples published with the sensor-data QoS profile (best effort) unless
 ``sensor_qos`` is false.  An I/O thread runs the converter loop: ``read()`` (blocks until the
 tick), publish, then write the command the :class:`~piezo_ros.hardware.CommandPipe` holds for
 the next period: the one answering sample k - ``latency_steps`` (the controller's
@@ -109,10 +109,11 @@ class StageDriverNode(ParameterizedNode):
         self._js.name = [v["joint_name"]]
         self._js.position = [0.0]
         self._js.velocity = [0.0]
-        self._js.effort = [0.0]
+        self._applied = Command()  # the voltage held over the period before the sample [V]
         self._wrench = WrenchStamped()
         self._wrench.header.frame_id = v["frame_id"]
         self._pub_js = self.watched_publisher(JointState, "joint_states", qos)
+        self._pub_applied = self.watched_publisher(Command, "applied_command", qos)
         self._pub_force = (
             self.watched_publisher(WrenchStamped, "force", qos) if self._has_force else None
         )
@@ -210,7 +211,9 @@ class StageDriverNode(ParameterizedNode):
         js = self._js
         set_stamp(js.header.stamp, r.stamp_ns)
         js.position[0] = r.position
-        js.effort[0] = held  # the voltage held over the period before the sample
+        self._applied.header.stamp = js.header.stamp
+        self._applied.data = float(held)  # the voltage held over the period before the sample
+        self._pub_applied.publish(self._applied)
         self._pub_js.publish(js)
         if self._pub_force is not None:
             w = self._wrench

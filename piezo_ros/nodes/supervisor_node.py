@@ -3,9 +3,9 @@
 Subscribes ``joint_states`` (measured position; one supervisor step per sample), the force
 (``force_estimate`` by default, or the raw ``force``), ``controller_state`` and
 ``force_observer_state`` (liveness, the command of each sample for the grasp's figures, and the
-evidence for a restart).  Publishes ``reference`` (sensor_msgs/JointState, stamped
-``lead_samples`` ahead: ``position[0]`` in position mode, ``effort[0]`` = f_grip in force mode,
-``name[0] = "hold"`` to keep the command constant in the monitoring scheme's hold),
+evidence for a restart).  Publishes ``reference`` (piezo_msgs/Reference for the gripper's joint,
+stamped ``lead_samples`` ahead: ``position`` in position mode, ``force`` = f_grip in force mode,
+``hold`` to keep the command constant in the monitoring scheme's hold),
 ``grasp_status`` (piezo_msgs/GraspStatus, on every phase change or event and at ``status_rate``)
 and ``/diagnostics``.  Action ``grasp`` (piezo_msgs/action/Grasp: goal, feedback at
 ``feedback_rate``, result with the grasp's Table 11.3 figures, cancel = release); service
@@ -40,7 +40,7 @@ from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
 from piezo_msgs.action import Grasp as GraspAction
-from piezo_msgs.msg import ControllerState, ForceEstimate, GraspStatus
+from piezo_msgs.msg import ControllerState, ForceEstimate, GraspStatus, Reference
 from piezo_msgs.srv import Grasp
 from piezo_ros.errors import ConfigError
 from piezo_ros.grasp import (
@@ -377,7 +377,7 @@ class SupervisorNode(ParameterizedNode):
         if v["relay_topic"]:
             self._relay: Any = self.create_publisher(JointState, v["relay_topic"], SAMPLE_QOS)
 
-        self._pub_ref = self.watched_publisher(JointState, "reference")
+        self._pub_ref = self.watched_publisher(Reference, "reference")
         self._pub_status = self.create_publisher(GraspStatus, "grasp_status", STATUS_QOS)
         self.watched_subscription(JointState, "joint_states", self._on_joint_states)
         self.watched_subscription(WrenchStamped, v["force_source"], self._on_force)
@@ -436,7 +436,8 @@ class SupervisorNode(ParameterizedNode):
         self._active_from: int | None = None  # first sample stamp of the grasp under way
         self._lost: set[str] = set()
         self._obs: dict[str, Any] = {"refs": deque(maxlen=400)}
-        self._ref = JointState()
+        self._ref = Reference()
+        self._ref.name = ["tip"]  # the joint of joint_states (taken from the first sample)
         self._status = GraspStatus()
         # each sample steps with the force of its own stamp, whatever the arrival order
         self._join = StampJoin(("joint_states", "force"))
@@ -531,11 +532,11 @@ class SupervisorNode(ParameterizedNode):
                 self._finish_goal(goal)
         o = self._obs
         o["algorithm"] = msg.algorithm
-        o["holding"] = bool(msg.holding) and "hold requested" in msg.status
+        o["holding"] = bool(msg.hold_requested)
         hc = self._hold_check
         if hc and not self._hold_fallback and stamp >= hc["from_ns"]:
             hc["n"] += 1
-            hc["ok"] = hc["ok"] or "hold requested" in msg.status
+            hc["ok"] = hc["ok"] or bool(msg.hold_requested)
             if hc["n"] >= 10 and not hc["ok"]:
                 self._hold_fallback = True
                 self.get_logger().warning(
@@ -581,6 +582,8 @@ class SupervisorNode(ParameterizedNode):
         self._last_sample_wall = time.monotonic()
         if self._first_heard is None:
             self._first_heard = self._last_sample_wall
+        if not self._heard["joint_states"] and len(msg.name):
+            self._ref.name = [msg.name[0]]
         self._heard["joint_states"] = True
         x = msg.position[0] if len(msg.position) else math.nan
         if not finite(x):
@@ -777,23 +780,19 @@ class SupervisorNode(ParameterizedNode):
         m = self._ref
         set_stamp(m.header.stamp, stamp_ns)
         target = math.nan
+        m.hold = []
+        m.force = []
         if mode is ControlMode.POSITION:
             target = float(self._sup.position_target_at(ns_to_s(stamp_ns)))
-            m.name = ["tip"]
             m.position = [target]
-            m.effort = []
         elif mode is ControlMode.FORCE:
-            m.name = ["tip"]
             m.position = [self._x]
-            m.effort = [float(self._sup.active_params.grip_force)]
+            m.force = [float(self._sup.active_params.grip_force)]
         elif self._hold_fallback:
-            m.name = ["tip"]
             m.position = [float(self._hold_x)]
-            m.effort = []
         else:
-            m.name = ["hold"]
             m.position = [math.nan]
-            m.effort = [math.nan]
+            m.hold = [True]
         self._pub_ref.publish(m)
         self._targets[stamp_ns] = target
         self._last_ref_ns = stamp_ns
