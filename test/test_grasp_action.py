@@ -1,9 +1,17 @@
 """The Grasp action over the real gripper graph (every node in one container process, the
 lock-step plant, no recorder): a second goal while one runs is rejected with its reason on
-/diagnostics; a goal held until cancelled releases on cancel with no command jump (the largest
-command step after the cancel is within the largest in-phase step before it) and ends CANCELED
-at OPEN; the result carries that grasp's Table 11.3 figures.  (A grasp through the action that
-succeeds, with its figures against the bag's: test_demo_graph.py.)"""
+/diagnostics; a goal held until cancelled releases on cancel with no command jump (the steps at
+the switch from the force controller back to position control are within the largest in-phase
+step of the grasp) and ends CANCELED at OPEN; the result carries that grasp's Table 11.3 figures.
+(A grasp through the action that succeeds, with its figures against the bag's:
+test_demo_graph.py.)
+
+The cancel leaves this test at a wall-clock moment, so the sample it takes effect at differs
+from run to run.  The check therefore compares the steps *at the switch* with every other step,
+never the largest step of one window with the largest of another: the position controller's
+per-sample steps are driven by the sensor noise of each sample, and which noise samples fall
+after a wall-clock cancel decides such a comparison (cancelled at t = 1.1 s, the opening holds a
+0.65 V noise step against 0.57 V during the closing, with any message layout)."""
 
 from __future__ import annotations
 
@@ -40,7 +48,7 @@ def test_second_goal_rejected_and_cancel_in_hold_releases_without_a_jump(tmp_pat
         namespace=ns,
     )
     driver = None
-    states: list[tuple[int, float]] = []  # (stamp, command) of every controller_state
+    states: list[tuple[int, float, str]] = []  # (stamp, command, algorithm) per controller_state
     diagnostics: list[Any] = []
     try:
         driver = GraspDriver(ns, "action_test_driver")
@@ -49,7 +57,11 @@ def test_second_goal_rejected_and_cancel_in_hold_releases_without_a_jump(tmp_pat
             ControllerState,
             f"/{ns}/controller_state",
             lambda m: states.append(
-                (m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, m.command)
+                (
+                    m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec,
+                    m.command,
+                    m.algorithm,
+                )
             ),
             SAMPLE_QOS,
         )
@@ -105,33 +117,38 @@ def test_second_goal_rejected_and_cancel_in_hold_releases_without_a_jump(tmp_pat
         assert math.isfinite(getattr(result, name)) and getattr(result, name) > 0, name
     assert result.hold_force_mean == pytest.approx(20e-3, abs=2e-3)
     assert result.max_command_jump <= result.max_in_phase_step
-    # the same from the commands this test saw: no step after the cancel beyond the largest
-    # step inside a phase before it (the closing ramp and the hold)
-    # one command per stamp, the last one sent (a controller watchdog report repeats a stamp;
-    # the bag analysis and the supervisor's record keep the last as well)
-    last = dict(states)
+    # the same from the commands this test saw: the steps where the controller switched from
+    # force control back to position control after the cancel (the release) against every other
+    # per-sample step of the grasp.  One command per stamp, the last one sent (a controller
+    # watchdog report repeats a stamp; the bag analysis and the supervisor's record keep the
+    # last as well); per-sample steps only: this node's reader may miss messages of a fast graph
+    last = {stamp: (u, algorithm) for stamp, u, algorithm in states}
     stamps = sorted(last)
     t = np.array(stamps, dtype=np.int64) / 1e9
-    u = np.array([last[s] for s in stamps])
-    # per-sample steps only: this node's reader may miss messages of a fast graph
+    u = np.array([last[s][0] for s in stamps])
+    force_mode = np.array([last[s][1] == "force_pid" for s in stamps])
     consecutive = np.diff(np.array(stamps, dtype=np.int64)) == 500_000
-    du = np.where(consecutive, np.abs(np.diff(u)), 0.0)
+    du = np.abs(np.diff(u))
     start, end = result.start_time, result.end_time
-    before = du[consecutive & (t[1:] > start) & (t[1:] < t_cancel - 0.05)]
-    after = du[consecutive & (t[1:] >= t_cancel - 0.05) & (t[1:] <= end)]
-    assert before.size > 100 and after.size > 100, (
-        before.size,
-        after.size,
-        (start, t_cancel, end),
-        (t[0], t[-1], t.size),
-        result.reason,
-    )
-    i = int(np.argmax(np.where((t[1:] >= t_cancel - 0.05) & (t[1:] <= end), du, 0.0)))
-    assert after.max() <= before.max(), (
-        after.max(),
-        before.max(),
-        [(round(t[j], 4), round(u[j], 4)) for j in range(max(0, i - 4), i + 5)],
+    in_grasp = consecutive & (t[1:] > start) & (t[1:] <= end)
+    # step i goes from sample i to i + 1: a release is force mode at i, position mode at i + 1
+    (releases,) = np.nonzero(in_grasp & force_mode[:-1] & ~force_mode[1:] & (t[1:] >= t_cancel))
+    assert releases.size == 1, ([round(t[i + 1], 4) for i in releases], (start, t_cancel, end))
+    at_switch = np.zeros(du.size, bool)
+    for i in np.nonzero(force_mode[:-1] != force_mode[1:])[0]:
+        at_switch[i : i + 3] = True  # the switch step and the two after it (the new law's start)
+    release = du[releases[0] : releases[0] + 3][in_grasp[releases[0] : releases[0] + 3]]
+    in_phase = du[in_grasp & ~at_switch]
+    assert release.size >= 1 and in_phase.size > 200, (release.size, in_phase.size)
+    j = int(releases[0])
+    assert release.max() <= in_phase.max(), (
+        release.max(),
+        in_phase.max(),
+        [
+            (round(t[k], 4), round(u[k], 4), bool(force_mode[k]))
+            for k in range(max(0, j - 4), j + 6)
+        ],
         (start, t_cancel, end),
     )
     # the result's in-phase step is one of the steps this test saw
-    assert result.max_in_phase_step <= max(before.max(), after.max()) * (1 + 1e-9)
+    assert result.max_in_phase_step <= du[in_grasp].max() * (1 + 1e-9)
