@@ -186,6 +186,28 @@ def test_join_optional_channels_and_depth():
         d.push("nope", 0, 0)
 
 
+def test_join_required_channels_change_and_a_caller_gives_up_waiting():
+    j = StampJoin(["js", "u", "f"], required=["js", "u", "f"])
+    j.push("js", 0, "x0")
+    j.push("u", 0, "u0")
+    assert j.newest("u") == 0 and j.newest("f") is None
+    # the force source went away: sample 0 no longer waits for it
+    out = j.set_required(["js", "u"])
+    assert [(s.stamp_ns, s.values, s.complete) for s in out] == [(0, {"js": "x0", "u": "u0"}, True)]
+    assert j.set_required(["js", "u"]) == []
+    with pytest.raises(ValueError):
+        j.set_required([])
+    # a wall-clock fallback releases the waiting samples up to a stamp, incomplete, in order
+    j3 = StampJoin(["js", "u"])
+    for k in range(3):
+        j3.push("js", k * NS, k)
+    out = j3.release_through(NS)
+    assert [(s.stamp_ns, s.complete) for s in out] == [(0, False), (NS, False)]
+    assert len(j3) == 1 and j3.incomplete == 2
+    assert j3.push("u", NS, "late") == [] and j3.late == 1
+    assert [(s.stamp_ns, s.complete) for s in j3.push("u", 2 * NS, "u2")] == [(2 * NS, True)]
+
+
 def test_scheduled_request_takes_effect_at_its_sample_time():
     sup = GraspSupervisor(GraspParams())
     sup.schedule("grasp", at=0.0105, scheme="monitoring")

@@ -217,6 +217,51 @@ def test_observer_node_takes_the_command_from_applied_command(observer_rig, rng)
     assert rig.world.count_subscribers("controller_state") == 0
 
 
+def test_observer_node_joins_the_inputs_of_a_sample_whatever_their_arrival_order(
+    observer_rig, rng
+) -> None:
+    """Samples come in batches of 8 before the commands and force readings of the batch (the
+    order a loaded free-running graph can deliver the three topics in): every sample still waits
+    for its own stamp's command and reading, so the estimates equal the pure ForceObserver's.
+    (Released when the next sample came, each sample would be modelled with an old command and
+    counted as a missing reading.)"""
+    from piezo_ros.grasp import ForceObserver
+
+    rig = observer_rig
+    rig.pub_applied = rig.world.create_publisher(Command, "applied_command", SAMPLE_QOS)
+    rig.spin(until=lambda: rig.pub_applied.get_subscription_count() >= 1)
+    ref = ForceObserver(rig.dut._obs.params)
+
+    def stamped(msg: Any, k: int) -> Any:
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * T_NS, 1_000_000_000)
+        return msg
+
+    expected = []
+    n, batch = 96, 8
+    for k0 in range(0, n, batch):
+        ks = range(k0, k0 + batch)
+        xs = {k: 2e-7 * k for k in ks}
+        us = {k: 0.03 * k for k in ks}  # applied before sample k: a ramp [V]
+        fs = {k: float(rng.normal(0, 0.5e-3)) for k in ks}
+        for k in ks:
+            rig.pub_js.publish(stamped(JointState(name=["tip"], position=[xs[k]]), k))
+            expected.append(ref.update(xs[k], us[k], fs[k]))
+        rig.spin(0.02)  # the samples are in before their inputs
+        for k in ks:
+            rig.pub_applied.publish(stamped(Command(data=us[k]), k))
+            w = stamped(WrenchStamped(), k)
+            w.wrench.force.x = fs[k]
+            rig.pub_f.publish(w)
+        rig.spin(until=lambda end=k0 + batch: len(rig.got["force_observer_state"]) >= end)
+    got = rig.got["force_observer_state"]
+    assert [s.model_force for s in got] == pytest.approx(
+        [e.model_force for e in expected], rel=1e-9, abs=1e-15
+    )
+    assert [s.sensor_force for s in got] == [e.sensor_force for e in expected]
+    assert [s.force for s in got] == pytest.approx([e.force for e in expected], rel=1e-9)
+    assert rig.dut.missing == 0
+
+
 def test_observer_node_model_only_without_force_publisher(rng) -> None:
     from piezo_ros.nodes.force_observer_node import ForceObserverNode
 

@@ -34,11 +34,7 @@ class StampJoin:
         self, channels: Iterable[str], required: Iterable[str] | None = None, depth: int = 64
     ) -> None:
         self.channels = tuple(channels)
-        self.required = tuple(self.channels if required is None else required)
-        unknown = set(self.required) - set(self.channels)
-        if unknown or not self.required:
-            msg = f"required channels {sorted(unknown) or '[]'} must be a non-empty subset"
-            raise ValueError(msg)
+        self.required = self._checked(self.channels if required is None else required)
         if depth < 1:
             msg = f"depth = {depth!r}, must be >= 1"
             raise ValueError(msg)
@@ -51,6 +47,23 @@ class StampJoin:
 
     def __len__(self) -> int:
         return len(self._pending)
+
+    def _checked(self, required: Iterable[str]) -> tuple[str, ...]:
+        req = tuple(required)
+        unknown = set(req) - set(self.channels)
+        if unknown or not req:
+            msg = f"required channels {sorted(unknown) or '[]'} must be a non-empty subset"
+            raise ValueError(msg)
+        return req
+
+    def set_required(self, required: Iterable[str]) -> list[Joined]:
+        """Change which channels a sample waits for (a source appeared or went away); return
+        the samples that this decides, oldest first."""
+        req = self._checked(required)
+        if req == self.required:
+            return []
+        self.required = req
+        return self._release()
 
     def push(self, channel: str, stamp_ns: int, value: Any) -> list[Joined]:
         """Add one message; return the samples that are now decided, oldest first."""
@@ -84,6 +97,23 @@ class StampJoin:
                 self.incomplete += 1
             out.append(Joined(stamp, values, complete))
         return out
+
+    def newest(self, channel: str) -> int | None:
+        """The newest stamp ``channel`` has delivered [ns], None before its first message."""
+        return self._newest.get(channel)
+
+    def release_through(self, stamp_ns: int) -> list[Joined]:
+        """Give up waiting for the samples stamped <= ``stamp_ns``: release them as they are
+        (a wall-clock fallback decided by the caller)."""
+        out: list[Joined] = []
+        for stamp in sorted(s for s in self._pending if s <= stamp_ns):
+            values = self._pending.pop(stamp)
+            self._released = stamp
+            complete = all(c in values for c in self.required)
+            if not complete:
+                self.incomplete += 1
+            out.append(Joined(stamp, values, complete))
+        return out + self._release()
 
     def reset(self) -> None:
         """Forget everything (a restart of simulated time)."""

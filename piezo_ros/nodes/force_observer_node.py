@@ -2,9 +2,12 @@
 
 Subscribes ``joint_states`` (measured tip position), ``applied_command`` (piezo_msgs/Command
 stamped with the sample: the command that acted over the period before it, CONTRACTS.md) and
-``force`` (geometry_msgs/WrenchStamped, the force sensor; optional); each sample waits for the
-applied command and force of its own stamp.  Only while no plant publishes ``applied_command``,
-``controller_state`` as well (the command that acted, matched by stamp).  For each
+``force`` (geometry_msgs/WrenchStamped, the force sensor; optional); the three are joined by
+stamp (:class:`piezo_ros.grasp.sync.StampJoin`): each sample waits for the applied command and
+force of its own stamp, whatever order the topics deliver them in, and goes without one only
+when that topic has delivered a later stamp (its message was lost).  Only while no plant
+publishes ``applied_command``, ``controller_state`` as well (the command of sample k-1 acted
+before sample k).  For each
 sample it publishes ``force_estimate`` (geometry_msgs/WrenchStamped, ``wrench.force.x`` [N], same
 stamp as the sample) and ``force_observer_state`` (piezo_msgs/ForceEstimate: estimate, variance,
 model force, sensor force, contact, sensor_ok, sensor_fault).  A faulty sensor (NaN, stuck,
@@ -18,7 +21,6 @@ import math
 import time
 from collections import deque
 from collections.abc import Mapping
-from dataclasses import dataclass
 from typing import Any
 
 from geometry_msgs.msg import WrenchStamped
@@ -28,6 +30,7 @@ from sensor_msgs.msg import JointState
 from piezo_msgs.msg import Command, ControllerState, ForceEstimate
 from piezo_ros.errors import ConfigError
 from piezo_ros.grasp import ForceObserver, ForceObserverParams, SensorFault
+from piezo_ros.grasp.sync import Joined, StampJoin
 from piezo_ros.nodes.diagnostics import ERROR, OK, WARN, DiagnosticsReporter
 from piezo_ros.nodes.grasp_codes import to_code
 from piezo_ros.nodes.guards import finite
@@ -40,24 +43,11 @@ from piezo_ros.timebase import s_to_ns, stamp_to_ns
 __all__ = ["ForceObserverNode", "main"]
 
 
-@dataclass(slots=True)
-class _Pending:
-    """A sample waiting for its force reading and the command that acted before it."""
-
-    t_ns: int
-    x: float
-    header: Any
-    force: float | None
-    since: float  # wall time it arrived [s]
-    applied: float | None  # applied_command of its stamp [V]: the command that acted
-
-
-def _at_stamp(values: deque[tuple[int, float]], t_ns: int) -> float | None:
-    """The value stamped ``t_ns`` among the newest ``values``, else None."""
-    for stamp, value in reversed(values):
-        if stamp == t_ns:
-            return value
-    return None
+# the inputs of one sample, joined by stamp
+_CHANNELS = ("joint_states", "applied", "force")
+# samples that may wait at once: a free-running graph's topics may be this far apart; a
+# required topic that publishes nothing any more holds the estimates back this many samples
+_JOIN_DEPTH = 16
 
 
 # parameters that map 1:1 onto ForceObserverParams fields (changeable at run time)
@@ -149,9 +139,9 @@ PARAMS = (
     ParamSpec(
         "pair_timeout",
         0.0,
-        "0 = each sample waits for the force reading of its own stamp (it is released without "
-        "one only when the next sample comes: the same estimate every run); > 0: also after "
-        "this long (wall time)",
+        "0 = each sample waits for the force reading and applied command of its own stamp "
+        "(released without one only when that topic has moved past it: the same estimate "
+        "every run); > 0: also after this long (wall time)",
         "s",
         lo=0.0,
         hi=10.0,
@@ -214,14 +204,10 @@ class ForceObserverNode(ParameterizedNode):
     def _configure(self, v: Mapping[str, Any]) -> None:
         self._base = self._base_params(v)
         self._obs = ForceObserver(self._params_from(v))
-        # joint_states waiting for its force and command:
-        # (stamp, x, header, force or None, wall time)
-        self._pending: _Pending | None = None
+        self._join = StampJoin(_CHANNELS, required=("joint_states",), depth=_JOIN_DEPTH)
+        self._waiting: deque[tuple[int, float]] = deque()  # pair_timeout: (stamp, wall time)
         self._T_ns = s_to_ns(self._obs.params.sample_time)
         self._pair_timeout = v["pair_timeout"]
-        self._forces: deque[tuple[int, float]] = deque(maxlen=64)
-        self._commands: deque[tuple[int, float]] = deque(maxlen=64)
-        self._applied: deque[tuple[int, float]] = deque(maxlen=64)
         self._u = 0.0
         self._fault = self._obs.sensor_fault
         self._contact = False
@@ -268,17 +254,9 @@ class ForceObserverNode(ParameterizedNode):
         self._force_publishers = n
 
     def _on_controller_state(self, msg: ControllerState) -> None:
+        """Without applied_command: the command answering sample k-1 acted before sample k."""
         if finite(msg.command):
-            self._commands.append((stamp_to_ns(msg.header.stamp), float(msg.command)))
-            self._try_pending()
-
-    def _command_before(self, t_ns: int) -> float:
-        """The command that acted over the interval ending at t: the newest stamped before t."""
-        for stamp, u in reversed(self._commands):
-            if stamp < t_ns:
-                self._u = u
-                break
-        return self._u
+            self._push("applied", stamp_to_ns(msg.header.stamp) + self._T_ns, float(msg.command))
 
     def _sensor_active(self) -> bool:
         """A sensor is configured and publishes: asked per sample (not from the periodic poll),
@@ -287,57 +265,60 @@ class ForceObserverNode(ParameterizedNode):
             return False
         return self._force_publishers > 0 or self._sub_force.get_publisher_count() > 0
 
-    def _ready(self, p: _Pending) -> bool:
-        """Sample p can be processed: its force is here (if a sensor publishes) and the command of
-        the sample before (applied_command of its stamp, else from controller_state if a
-        controller publishes); a one-sample-old command would bias the model."""
-        if self._sensor_active() and p.force is None:
-            return False
-        if p.applied is not None:
-            return True
-        if self._sub_applied.get_publisher_count() > 0:
-            return False
-        if self._sub_cs is None:
-            return True
-        if self._sub_cs.get_publisher_count() == 0 or not self._commands:
-            return True
-        return self._commands[-1][0] >= p.t_ns - self._T_ns
-
-    def _try_pending(self) -> None:
-        p = self._pending
-        if p is not None and self._ready(p):
-            self._pending = None
-            self._process(p)
+    def _required(self) -> tuple[str, ...]:
+        """What a sample waits for: its force while a sensor publishes, the command that acted
+        before it while a plant publishes applied_command (else a controller its state); a
+        one-sample-old command would bias the model."""
+        required = ["joint_states"]
+        commands = self._sub_applied if self._sub_cs is None else self._sub_cs
+        if commands.get_publisher_count() > 0:
+            required.append("applied")
+        if self._sensor_active():
+            required.append("force")
+        return tuple(required)
 
     def _flush_pending(self) -> None:
         """pair_timeout > 0: a sample waits at most that long (wall) for its force and command
         (a silent sensor in a free-running graph)."""
-        p = self._pending
         if self._pair_timeout <= 0:
             return
-        if p is not None and time.monotonic() - p.since >= self._pair_timeout:
-            self._pending = None
-            self._process(p)
+        w, now = self._waiting, time.monotonic()
+        while w and now - w[0][1] >= self._pair_timeout:
+            stamp, _ = w.popleft()
+            self._take(self._join.release_through(stamp))
 
     def _on_applied(self, msg: Command) -> None:
-        self._arrived(msg.header.stamp, msg.data, "applied", self._applied)
+        self._push("applied", stamp_to_ns(msg.header.stamp), msg.data)
 
     def _on_force(self, msg: WrenchStamped) -> None:
-        self._arrived(msg.header.stamp, msg.wrench.force.x, "force", self._forces)
+        # NaN stays NaN: a NaN reading is the sensor's fault to flag
+        f = msg.wrench.force.x
+        self._push("force", stamp_to_ns(msg.header.stamp), float(f) if finite(f) else math.nan)
 
-    def _arrived(
-        self, stamp: Any, value: float, field: str, early: deque[tuple[int, float]]
-    ) -> None:
-        """A stamped input of a sample: into the waiting sample of its stamp, else kept for the
-        sample still to come (NaN stays NaN: a NaN reading is the sensor's fault to flag)."""
-        t_ns = stamp_to_ns(stamp)
-        v = float(value) if finite(value) else math.nan
-        p = self._pending
-        if p is not None and p.t_ns == t_ns:
-            setattr(p, field, v)
-            self._try_pending()
-        else:
-            early.append((t_ns, v))
+    def _push(self, channel: str, t_ns: int, value: Any) -> None:
+        """One input of a sample into the join; step every sample it decides, in stamp order.
+        A stamp before the newest of its topic starts a new run (the plant restarted)."""
+        newest = self._join.newest(channel)
+        if newest is not None and t_ns < newest:
+            self.get_logger().warning(
+                f"{channel} stamp went back from {newest} to {t_ns} ns: a new run"
+            )
+            self._join.reset()
+            self._waiting.clear()
+        self._take(self._join.push(channel, t_ns, value))
+
+    def _take(self, joined: list[Joined]) -> None:
+        for j in joined:
+            sample = j.values.get("joint_states")
+            if sample is None:
+                continue  # the inputs of a sample that was skipped
+            applied = j.values.get("applied")
+            if applied is not None and finite(applied):
+                # what the amplifier held over the period before the sample (the held command
+                # after a lock-step timeout, the clamped one at a limit)
+                self._u = float(applied)
+            x, header = sample
+            self._process(j.stamp_ns, x, header, j.values.get("force"))
 
     def _on_joint_states(self, msg: JointState) -> None:
         t_ns = stamp_to_ns(msg.header.stamp)
@@ -349,32 +330,21 @@ class ForceObserverNode(ParameterizedNode):
                 throttle_duration_sec=1.0,
             )
             return
-        if self._pending is not None:  # the previous sample never completed
-            p, self._pending = self._pending, None
-            self._process(p)
-        applied = _at_stamp(self._applied, t_ns)
-        if applied is None and self._sub_cs is None and not self._sub_applied.get_publisher_count():
+        if self._sub_cs is None and not self._sub_applied.get_publisher_count():
             self.get_logger().info(
                 "no applied_command publisher: taking the command from controller_state by stamp"
             )
             self._sub_cs = self.create_subscription(
                 ControllerState, "controller_state", self._on_controller_state, SAMPLE_QOS
             )
-        self._pending = _Pending(
-            t_ns, float(x), msg.header, _at_stamp(self._forces, t_ns), time.monotonic(), applied
-        )
-        self._try_pending()
+        self._take(self._join.set_required(self._required()))
+        if self._pair_timeout > 0:
+            self._waiting.append((t_ns, time.monotonic()))
+        self._push("joint_states", t_ns, (float(x), msg.header))
 
     # ---------------------------------------------------------------- one sample
-    def _process(self, p: _Pending) -> None:
-        t_ns, x, header, force = p.t_ns, p.x, p.header, p.force
-        # applied_command: what the amplifier held over the period before the sample (the held
-        # command after a lock-step timeout, the clamped one at a limit)
-        if p.applied is not None and finite(p.applied):
-            self._u = p.applied
-            u = p.applied
-        else:
-            u = self._command_before(t_ns)
+    def _process(self, t_ns: int, x: float, header: Any, force: float | None) -> None:
+        u = self._u
         # a sample whose force message never came (lock-step timeout, lost message) counts as
         # "absent" for that sample only; a NaN *reading* is a sensor fault and stays flagged
         # fault_hold_samples
