@@ -35,6 +35,7 @@ from piezo_msgs.msg import Command, ControllerState, Reference
 from piezo_ros.config import find_config
 from piezo_ros.control import ControllerKind
 from piezo_ros.errors import ConfigError, PiezoError
+from piezo_ros.grasp.sync import needs_recovery
 from piezo_ros.nodes.diagnostics import ERROR, OK, WARN, DiagnosticsReporter
 from piezo_ros.nodes.gains import (
     gain_name,
@@ -66,6 +67,9 @@ _FEEDFORWARD_TYPES = {
 }
 # A stamp this far behind the newest one is a restart of simulated time, not a late message.
 _TIME_RESET_NS = 1_000_000_000
+# a (re)started controller's first sample waits this long at most (wall) for the plant's held or
+# applied command (the endpoints of a new process match one by one, the samples' may be first)
+_START_WAIT_S = 5.0
 # a change of any of these rebuilds (and so clears) the divergence guard
 _GUARD_KEYS = frozenset(
     {
@@ -333,6 +337,7 @@ class ControllerNode(ManagedNode):
         self._tripped = False
         self._needs_reseed = True
         self._deferred = None
+        self._first_waiting: JointState | None = None
         if self._held is not None:
             self._adopt_held(*self._held, on_activate=True)
 
@@ -386,6 +391,8 @@ class ControllerNode(ManagedNode):
         self._needs_reseed = False
         self._held: tuple[float, int] | None = None  # the plant's held_command (u, stamp)
         self._applied: dict[int, float] = {}  # before the first sample: applied_command by stamp
+        self._start_wait: float | None = None  # wall time the first sample began to wait
+        self._first_waiting = None  # that sample (without sync_inputs)
         self._pos_ctrl = self._build(v["algorithm"], v)
         self._force_ctrl: Any = None
         self._copy_values(v)
@@ -618,6 +625,7 @@ class ControllerNode(ManagedNode):
         while len(self._applied) > 8:
             del self._applied[next(iter(self._applied))]
         self._try_deferred()
+        self._answer_first_waiting()
 
     def _adopt_held_command(self, t_ns: int) -> None:
         """First measurement: start from the command the plant applied before it
@@ -637,6 +645,7 @@ class ControllerNode(ManagedNode):
         if self.active and not self.samples:
             self._adopt_held(*self._held)  # a (re)started controller: before its first sample
             self._try_deferred()
+            self._answer_first_waiting()
 
     def _adopt_held(self, u: float, t_ns: int, on_activate: bool = False) -> None:
         """Start from the plant's held command when it is news: before the first sample, or
@@ -690,6 +699,10 @@ class ControllerNode(ManagedNode):
         if not self.active:
             return  # inactive: the plant holds the safe command
         if not self._sync:
+            if not self.samples and self._awaits_plant_command(msg):
+                self._first_waiting = msg  # answered once the command is known (or not at all)
+                return
+            self._first_waiting = None
             self._handle_measurement(msg)
             return
         if self._deferred is not None:  # its inputs never came: computed with what is here
@@ -697,6 +710,35 @@ class ControllerNode(ManagedNode):
             self._handle_measurement(prev)
         self._deferred = msg
         self._try_deferred()
+
+    def _awaits_plant_command(self, msg: JointState) -> bool:
+        """Before the first sample of a controller that joins a running plant (the sample is not
+        the graph's sample 0): wait (up to _START_WAIT_S) until the plant's held or applied
+        command is known, so the first command starts from it; sync_inputs waits the same way
+        in _inputs_ready.  A plant that publishes neither: start from 0 V after the wait.  At
+        sample 0 the plant has applied nothing yet: no wait."""
+        t_ns = stamp_to_ns(msg.header.stamp)
+        if self._held is not None or t_ns in self._applied or not needs_recovery(t_ns, self._T):
+            return False
+        now = time.monotonic()
+        if self._start_wait is None:
+            self._start_wait = now
+        if now - self._start_wait < _START_WAIT_S:
+            return True
+        if self._start_wait > 0:
+            self._start_wait = -1.0  # warned once
+            self.get_logger().warning(
+                f"no held_command or applied_command from the plant in {_START_WAIT_S:g} s: "
+                f"starting from {self._u:g} V"
+            )
+        return False
+
+    def _answer_first_waiting(self) -> None:
+        """The plant's command came: answer the first sample that waited for it."""
+        m = self._first_waiting
+        if m is not None and self.active and not self._awaits_plant_command(m):
+            self._first_waiting = None
+            self._handle_measurement(m)
 
     def _handle_measurement(self, msg: JointState) -> None:
         now = time.monotonic()
@@ -770,7 +812,9 @@ class ControllerNode(ManagedNode):
             elif out.holding and len(self._refs) == 0:
                 status = "hold: no reference yet"
         if self._guard is not None:
-            dec = self._guard.check(self.samples, u, y)
+            # named by the plant's sample index (from the stamp), not this node's count: a
+            # controller that joined a running plant or skipped samples names the same sample
+            dec = self._guard.check(round(t_ns / self._period_ns), u, y)
             if dec.tripped:
                 u, status, stuck, out = dec.u, dec.reason, True, None  # state: holding, why
                 requested = False
