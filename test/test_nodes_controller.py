@@ -357,3 +357,48 @@ def test_nan_measurement_holds_last_command_and_node_survives(run):
     assert run["nan_cmd"] == run["stuck_cmds"][-1]
     assert "measurement nan not finite" in run["log"]
     assert run["exit"] == 0
+
+
+def test_controller_joining_a_running_plant_waits_for_its_held_command(tmp_path) -> None:
+    """A controller whose first sample is not the graph's sample 0 (it joins a running plant)
+    answers it only once the plant's held command is known, and starts from it: the samples'
+    endpoints may match before the latched held_command's.  (Answered at once, the first
+    command would be this node's own 0 V.)"""
+    from sensor_msgs.msg import JointState
+
+    from piezo_msgs.msg import Command
+    from piezo_ros.nodes.qos import SAMPLE_QOS, STATUS_QOS
+    from piezo_ros.physics import load_preset
+
+    T_ns = round(load_preset(PRESET).sample_time * 1e9)
+    held_u = 2.5  # [V], what the plant holds
+    params = {"plant": PRESET, "algorithm": "pid", "use_sim_time": False}
+    ns = "/ctrl_join"
+    with (
+        node_process("controller_node", params, ns, tmp_path / "ctrl.log") as ctrl,
+        harness("running_plant", ns) as h,
+    ):
+        pub_y = h.node.create_publisher(JointState, "joint_states", SAMPLE_QOS)
+        got: list[tuple[int, float]] = []
+        h.node.create_subscription(
+            Command,
+            "command",
+            lambda m: got.append((m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, m.data)),
+            SAMPLE_QOS,
+        )
+        assert h.spin_until(lambda: pub_y.get_subscription_count() > 0, 30.0), ctrl.text()
+        assert h.spin_until(lambda: h.node.count_publishers("command") > 0, 30.0), ctrl.text()
+        m = JointState(name=["axis"], position=[1.0e-6])
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(1000 * T_ns, 10**9)  # sample 1000
+        pub_y.publish(m)
+        h.spin_for(1.0)
+        assert got == [], (got, ctrl.text())  # waits for the plant's command
+        pub_held = h.node.create_publisher(Command, "held_command", STATUS_QOS)
+        held = Command(data=held_u)
+        held.header.stamp.sec, held.header.stamp.nanosec = divmod(999 * T_ns, 10**9)
+        pub_held.publish(held)
+        assert h.spin_until(lambda: len(got) >= 1, 20.0), ctrl.text()
+        log = ctrl.text()
+    assert got[0][0] == 1000 * T_ns
+    assert got[0][1] == pytest.approx(held_u, abs=1e-12), log  # no reference yet: holds it
+    assert f"plant holds {held_u:g} V: starting from it" in log
