@@ -183,9 +183,12 @@ def test_one_command_per_measurement_and_no_timeouts(run):
     st = run["phase1_status"]
     assert st["timeouts"] == "0"
     assert st["rejected_commands"] == "0"
+    # the answers to samples: a wall-clock watchdog report (the machine stalled the lock-step
+    # loop; hold_last sends no command) repeats the last answered stamp and is not an answer
     stamps = [
         s.header.stamp.sec * 10**9 + s.header.stamp.nanosec
         for s in run["states"][: run["phase1_states"]]
+        if not s.status.startswith("watchdog: no measurement")
     ]
     d = np.diff(stamps)
     # in order, never two controller samples for one plant sample (the observer itself may
