@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from piezo_ros.bench.diagnose import parts_summary, summarise_rows, wilson_interval
 from piezo_ros.bench.diagnose_independent import FAMILIES, case_list, make_independent_case
 from piezo_ros.cli.diagnose import output_unit
 from piezo_ros.diagnose import diagnose
@@ -22,11 +23,54 @@ def _seed(family: str) -> int:
 
 def test_seed_parts_are_disjoint() -> None:
     """Tuning and sealed seeds never overlap, so tuning cannot touch the sealed part."""
-    names = ("tuning", "sealed", "sealed_seen_1000k", "sealed_seen", "sealed_seen_old")
+    names = (
+        "tuning",
+        "sealed",
+        "sealed_seen_1100k",
+        "sealed_seen_1000k",
+        "sealed_seen",
+        "sealed_seen_old",
+    )
     parts = [{s for s, _ in case_list(400, part)} for part in names]
     for i in range(len(parts)):
         for j in range(i):
             assert not parts[i] & parts[j], (names[i], names[j])
+
+
+@pytest.mark.parametrize(("hits", "n"), [(15, 16), (0, 3), (0, 9), (48, 48), (7, 20)])
+def test_wilson_interval_matches_scipy(hits: int, n: int) -> None:
+    """The benchmark's binomial 95 % interval is Wilson's score interval: the same as a second
+    implementation (scipy's binomtest), and for 0 of 9 the textbook upper bound 0.299."""
+    from scipy.stats import binomtest
+
+    ref = binomtest(hits, n).proportion_ci(confidence_level=0.95, method="wilson")
+    got = wilson_interval(hits, n)
+    assert got is not None
+    assert got == pytest.approx((ref.low, ref.high), abs=2e-4)
+    if (hits, n) == (0, 9):
+        assert got[1] == pytest.approx(0.2991, abs=1e-3)
+    assert wilson_interval(0, 0) is None
+
+
+def test_sealed_summary_counts_cases_and_intervals() -> None:
+    """The sealed part's figures at the top level: counts of scored and `none` cases, top-1 and
+    false-alarm rates with their Wilson intervals, goals judged on the point values."""
+    rows = [
+        {"truth": ["creep"], "found": ["creep"], "top1": True, "top2": True, "exact": True}
+        for _ in range(19)
+    ]
+    rows.append({"truth": ["creep"], "found": [], "top1": False, "top2": False, "exact": False})
+    rows += [{"truth": [], "found": [], "top1": True, "top2": True, "exact": True}] * 8
+    rows.append({"truth": [], "found": ["creep"], "top1": False, "top2": False, "exact": False})
+    for r in rows:
+        r["holdout_reduction"] = 0.9
+    out = parts_summary(summarise_rows(rows), {}, {})
+    assert (out["n_effect_cases"], out["n_none_cases"]) == (20, 9)
+    assert out["top1_accuracy"] == pytest.approx(0.95)
+    assert out["false_alarm_rate_none"] == pytest.approx(1 / 9)
+    assert out["top1_wilson95"] == pytest.approx(wilson_interval(19, 20))
+    assert out["false_alarm_wilson95"] == pytest.approx(wilson_interval(1, 9))
+    assert out["goals_met"] == {"top1": True, "false_alarms": False, "median_reduction": True}
 
 
 def test_none_case_differs_by_the_noise_only() -> None:

@@ -1,7 +1,7 @@
 """Benchmark of piezo-diagnose: own-family cases, independent cases (physics-core real plants,
 tuning and sealed seeds), run time vs length, the FSM real data.
 
-    python -m piezo_ros.bench.diagnose [--cases N] [--independent 19,19] [--lengths 10000,50000]
+    python -m piezo_ros.bench.diagnose [--cases N] [--independent 19,57] [--lengths 10000,50000]
       [--parts cases,independent,scaling,timing,fsm] [--no-fsm] -> bench_output/diagnose.json
 """
 
@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -23,10 +24,13 @@ from piezo_ros.errors import DiagnosisError
 
 __all__ = [
     "main",
+    "parts_summary",
     "run_cases",
     "run_independent",
     "run_independent_parts",
     "run_timing",
+    "summarise_rows",
+    "wilson_interval",
     "write_bag",
 ]
 
@@ -188,22 +192,55 @@ def _score_row(truth: Sequence[str], got: Sequence[str]) -> dict[str, bool]:
     }
 
 
-def _summary(rows: list[dict]) -> dict:
+def wilson_interval(hits: int, n: int, z: float = 1.96) -> tuple[float, float] | None:
+    """Wilson score interval of a binomial proportion (95 % for z = 1.96), None for n = 0.
+
+    Why Wilson: with tens of cases and rates near 0 or 1 the normal (Wald) interval collapses
+    to a point (0/9 false alarms would claim [0, 0]); Wilson's stays honest at the edges."""
+    if n <= 0:
+        return None
+    p = hits / n
+    scale = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / scale
+    half = z / scale * float(np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)))
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+# the smallest effect of the independent design (1.5-40x the sensor noise RMS)
+MIN_EFFECT_OVER_NOISE = 1.5
+
+
+def summarise_rows(rows: list[dict]) -> dict:
+    """Point figures of scored rows with counts and Wilson intervals (goals need both)."""
     eff = [r for r in rows if r["truth"]]
     none = [r for r in rows if not r["truth"]]
 
     def mean(key: str, sel: list[dict]) -> float | None:
         return float(np.mean([r[key] for r in sel])) if sel else None
 
+    hits = sum(bool(r["top1"]) for r in eff)
+    alarms = sum(bool(r["found"]) for r in none)
+    # an effect the generator could not make as large as the design's smallest (1.5x the
+    # noise; its strength at the cap) stays counted; listed, and top-1 without them beside
+    small = [r for r in eff if r.get("effect_over_noise", np.inf) < MIN_EFFECT_OVER_NOISE]
+    sized = [r for r in eff if r.get("effect_over_noise", np.inf) >= MIN_EFFECT_OVER_NOISE]
     return {
         "n_cases": len(rows),
+        "n_effect_cases": len(eff),
+        "n_none_cases": len(none),
         "top1_accuracy": mean("top1", eff),
+        "top1_hits": hits,
+        "top1_wilson95": wilson_interval(hits, len(eff)),
         "top2_accuracy": mean("top2", eff),
         "exact_set_accuracy": mean("exact", rows),
-        "false_alarm_rate_none": float(np.mean([bool(r["found"]) for r in none])) if none else None,
+        "false_alarm_rate_none": alarms / len(none) if none else None,
+        "false_alarms": alarms,
+        "false_alarm_wilson95": wilson_interval(alarms, len(none)),
         "median_holdout_reduction": float(np.median([r["holdout_reduction"] for r in eff]))
         if eff
         else None,
+        "below_min_effect": [r["seed"] for r in small if "seed" in r],
+        "top1_accuracy_min_effect": mean("top1", sized),
     }
 
 
@@ -291,12 +328,16 @@ def run_independent(n: int, part: str, progress: bool = False, jobs: int = 1) ->
     fams: dict[str, list[dict]] = {}
     for r in rows:
         fams.setdefault(r["family"], []).append(r)
-    out = _summary(rows)
+    out = summarise_rows(rows)
     out["per_family"] = {
         f: {
             "n": len(rs),
             "top1": float(np.mean([r["top1"] for r in rs])),
+            "top1_hits": sum(bool(r["top1"]) for r in rs),
             "found": [r["found"] for r in rs],
+            "effect_over_noise": [round(r["effect_over_noise"], 2) for r in rs],
+            "controller": [r["controller"] for r in rs],
+            "median_holdout_reduction": float(np.median([r["holdout_reduction"] for r in rs])),
         }
         for f, rs in fams.items()
     }
@@ -389,12 +430,13 @@ GOALS = {"top1": 0.95, "false_alarms": 0.05, "median_reduction": 0.8}
 
 
 SEED_NOTE = (
-    "sealed: seeds 1100000+, run whole only, never tuned on; sealed_seen_1000k: seeds 1000000+, "
-    "sealed_seen: seeds 900000+ and sealed_seen_old: seeds 800000+, each run whole once by an "
-    "earlier version of the method (no longer blind); tuning: seeds 0+"
+    "sealed: seeds 1200000+, run whole only, never tuned on; sealed_seen_1100k: seeds "
+    "1100000+, sealed_seen_1000k: seeds 1000000+, sealed_seen: seeds 900000+ and "
+    "sealed_seen_old: seeds 800000+, each run whole once by an earlier version of the method "
+    "(no longer blind); tuning: seeds 0+"
 )
 # the part the SEEN count of --independent runs: the latest range run whole before "sealed"
-SEEN_PART = "sealed_seen_1000k"
+SEEN_PART = "sealed_seen_1100k"
 
 
 def run_independent_parts(
@@ -445,10 +487,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     p.add_argument(
         "--independent",
-        default="19,19",
+        default="19,57",
         help="independent cases (physics-core real plants): TUNING,SEALED[,SEEN] "
-        "counts (default 19,19: one tuning and one sealed case per family; SEEN "
-        "cases of the earlier, already run sealed range)",
+        "counts (default 19,57: one tuning case per family, three sealed cases per family, "
+        "so 48 sealed cases with effects and 9 `none`; SEEN cases of the earlier, already "
+        "run sealed range)",
     )
     p.add_argument(
         "--lengths",
@@ -457,7 +500,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     p.add_argument("--no-fsm", action="store_true", help="skip the FSM real-data run")
     p.add_argument(
-        "--jobs", type=int, default=1, help="processes for the independent cases (default 1)"
+        "--jobs",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="processes for the independent cases (default: one per core)",
     )
     p.add_argument(
         "--quick",
@@ -520,9 +566,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
     ind = result.get("independent")
     if ind and "independent" in parts and ind.get("n_cases"):
+        lo1, hi1 = ind["top1_wilson95"] or (0.0, 0.0)
+        lo0, hi0 = ind["false_alarm_wilson95"] or (0.0, 0.0)
         print(
             f"independent (sealed, {ind['n_cases']} cases): top1 {ind['top1_accuracy']:.2%} "
-            f"false alarms {ind['false_alarm_rate_none']:.2%} median reduction "
+            f"({ind['top1_hits']}/{ind['n_effect_cases']}, 95 % {lo1:.0%}-{hi1:.0%}) "
+            f"false alarms {ind['false_alarm_rate_none']:.2%} ({ind['false_alarms']}/"
+            f"{ind['n_none_cases']}, 95 % {lo0:.0%}-{hi0:.0%}) median reduction "
             f"{ind['median_holdout_reduction']:.2%}"
         )
     print(f"wrote {out}")

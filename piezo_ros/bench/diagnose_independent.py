@@ -69,12 +69,14 @@ FAMILIES: dict[str, tuple[str, ...]] = {
     "gripper_none": (),
 }
 
-# first seed of each part; "sealed_seen_1000k" (1 000 000+), "sealed_seen" (900 000+) and
-# "sealed_seen_old" (800 000+) were each run whole once by earlier versions of the method and
-# are kept beside the fresh "sealed" range only as second, no longer blind, looks
+# first seed of each part; "sealed_seen_1100k" (1 100 000+), "sealed_seen_1000k"
+# (1 000 000+), "sealed_seen" (900 000+) and "sealed_seen_old" (800 000+) were each run whole
+# once by earlier versions of the method and are kept beside the fresh "sealed" range only as
+# second, no longer blind, looks
 _PART_OFFSETS = {
     "tuning": 0,
-    "sealed": 1_100_000,
+    "sealed": 1_200_000,
+    "sealed_seen_1100k": 1_100_000,
     "sealed_seen_1000k": 1_000_000,
     "sealed_seen": 900_000,
     "sealed_seen_old": 800_000,
