@@ -54,12 +54,17 @@ def test_wilson_interval_matches_scipy(hits: int, n: int) -> None:
 
 def test_sealed_summary_counts_cases_and_intervals() -> None:
     """The sealed part's figures at the top level: counts of scored and `none` cases, top-1 and
-    false-alarm rates with their Wilson intervals, goals judged on the point values."""
+    false-alarm rates with their Wilson intervals, goals judged on the point values; an effect
+    below the design's smallest size stays counted and is listed."""
     rows = [
         {"truth": ["creep"], "found": ["creep"], "top1": True, "top2": True, "exact": True}
         for _ in range(19)
     ]
-    rows.append({"truth": ["creep"], "found": [], "top1": False, "top2": False, "exact": False})
+    # the miss: an effect the generator left below the design's 1.5x the noise
+    rows.append(
+        {"truth": ["creep"], "found": [], "top1": False, "top2": False, "exact": False}
+        | {"seed": 7, "effect_over_noise": 0.1}
+    )
     rows += [{"truth": [], "found": [], "top1": True, "top2": True, "exact": True}] * 8
     rows.append({"truth": [], "found": ["creep"], "top1": False, "top2": False, "exact": False})
     for r in rows:
@@ -71,6 +76,8 @@ def test_sealed_summary_counts_cases_and_intervals() -> None:
     assert out["top1_wilson95"] == pytest.approx(wilson_interval(19, 20))
     assert out["false_alarm_wilson95"] == pytest.approx(wilson_interval(1, 9))
     assert out["goals_met"] == {"top1": True, "false_alarms": False, "median_reduction": True}
+    assert out["below_min_effect"] == [7]
+    assert out["top1_accuracy_min_effect"] == 1.0
 
 
 def test_none_case_differs_by_the_noise_only() -> None:
