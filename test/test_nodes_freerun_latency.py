@@ -52,7 +52,8 @@ def _record(bringup: Path, ns: str, seconds: float) -> dict:
 
     Only the topics the checks need (positions, applied commands, the status): a Python test
     node taking more 2 kHz topics falls seconds behind on a loaded machine, and then misses
-    samples even with KEEP_ALL (the writer's history is 5000 deep).  The guard's trip is read from the applied commands and the controller's log.
+    samples even with KEEP_ALL (the writer's history is 5000 deep).  The guard's trip is read
+    from the applied commands and the controller's log.
     """
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
