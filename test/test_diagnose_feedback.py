@@ -277,16 +277,16 @@ def test_feedback_patch_round_trips_through_a_plant_file(tmp_path: Path) -> None
 
 def _own_response_loop(lin: DiscreteLinear, rng: np.random.Generator) -> OutputFeedback:
     """A loop with every input feature: x|x|, x^3, and each input's own response v_i's
-    v|v|, v^3 and plays (two radii for input 0, one for the others)."""
+    v|v|, v^3 and plays (two radii for input 0, one for the others), and the linear x rows."""
     n_in = lin.b.shape[0]
     v_scale = np.array([0.3e-6, 0.2e-6, 0.15e-6])
     radii = np.array([[0.1e-6, 0.3e-6], [0.1e-6, 0.0], [0.05e-6, 0.0]])[:, :1]
-    rows = n_in * 2 + 2 * n_in + radii.size
+    rows = n_in * 3 + 2 * n_in + radii.size  # x|x|, x^3, v|v|, v^3, plays, x (linear)
     e = np.zeros((rows, lin.a.size))
     e[:, 1:4] = rng.normal(0.0, 5e-9, (rows, 3))
     return OutputFeedback(
         lin.a, _true_d(lin), np.array([RADIUS]), S, True, e, np.full(n_in, 0.5), True, lin.b,
-        v_scale, radii,
+        v_scale, radii, input_linear=True,
     )  # fmt: skip
 
 
@@ -309,6 +309,7 @@ def _input_part_by_hand(loop: OutputFeedback, lin: DiscreteLinear, u: np.ndarray
                 p = min(max(p, vk - r), vk + r)
                 out[k] = p - vk
             feats.append(out)
+    feats += [u[:, i] / s[i] for i in range(3)]
     return sum(signal.lfilter(e, lin.a, f) for e, f in zip(loop.e, feats, strict=True))
 
 
@@ -343,7 +344,7 @@ def test_own_response_loop_round_trips_through_a_plant_file(tmp_path: Path) -> N
     save_plant(desc, path)
     loaded = load_plant(path)
     assert loaded == desc
-    assert "partial_radii" in path.read_text()
+    assert "partial_radii" in path.read_text() and "input_linear: true" in path.read_text()
     u = np.tile(_multisine(rng, 1)[:, :, 0], (2, 1))
     u[0] = 0.0
     y_chain = chain.simulate(u)

@@ -70,7 +70,8 @@ class OutputFeedback:
     of the input features (None: none): x_i |x_i| / ``input_scale``_i [V], then x_i^3 / s_i^2
     if ``input_cube``, then with ``partial_b`` (n_in, nb + 1) the features of each input's own
     response v_i = B_i/A x_i: v_i |v_i| / s_i, v_i^3 / s_i^2 (``partial_scale`` [m]) and the
-    plays P_r(v_i) - v_i (``partial_radii`` (n_in, k) [m]); d[:, 0] = e[:, 0] = 0.
+    plays P_r(v_i) - v_i (``partial_radii`` (n_in, k) [m]), then x_i / s_i if ``input_linear``
+    (the linear part's numerators re-estimated with the loop); d[:, 0] = e[:, 0] = 0.
     """
 
     a: np.ndarray
@@ -84,6 +85,7 @@ class OutputFeedback:
     partial_b: np.ndarray | None = None
     partial_scale: np.ndarray | None = None
     partial_radii: np.ndarray | None = None
+    input_linear: bool = False
 
     def __post_init__(self) -> None:
         a = np.asarray(self.a, dtype=float).ravel()
@@ -115,7 +117,7 @@ class OutputFeedback:
         if self.input_scale is None:
             return 0
         n_in = int(np.asarray(self.input_scale).size)
-        n = n_in * (1 + int(self.input_cube))
+        n = n_in * (1 + int(self.input_cube) + int(self.input_linear))
         if self.partial_b is not None:
             n += 2 * n_in + int(np.asarray(self.partial_radii).size)
         return n
@@ -151,6 +153,7 @@ class OutputFeedback:
             self.partial_scale,
             self.partial_radii,
             periodic=True,
+            linear=self.input_linear,
         )
 
     def _input_part_periodic(self, v: np.ndarray, x: np.ndarray | None) -> np.ndarray:
@@ -222,6 +225,7 @@ class OutputFeedback:
             arr(loop.partial_num),
             arr(loop.partial_scale),
             arr(loop.partial_radii),
+            loop.input_linear,
         )
 
     def to_plant_loop(self) -> OutputLoop:
@@ -247,6 +251,7 @@ class OutputFeedback:
             if partial
             else None,
             partial_radii=rows(self.partial_radii) if partial else None,
+            input_linear=self.input_linear and e is not None,
         )
 
 
@@ -364,6 +369,7 @@ def fit_feedback(
     partial_b: np.ndarray | None = None,
     partial_scale: np.ndarray | None = None,
     partial_radii: np.ndarray | None = None,
+    input_linear: bool = False,
 ) -> FeedbackFit:
     """Equation-error start (measured y in the loop), then closed-loop refinement.
 
@@ -376,7 +382,7 @@ def fit_feedback(
     m = len(radii) + int(absq)
     block = OutputFeedback(
         np.asarray(a, float), np.zeros((m, nd + 1)), np.asarray(radii), scale, absq, None,
-        input_scale, input_cube, partial_b, partial_scale, partial_radii,
+        input_scale, input_cube, partial_b, partial_scale, partial_radii, input_linear,
     )  # fmt: skip
     if input_scale is not None:
         block = replace(block, e=np.zeros((block.n_input_features, nd + 1)))
@@ -411,7 +417,9 @@ def own_response_options(
 ) -> dict[str, object]:
     """``fit_feedback`` options for the own-response features of periodic inputs x (N, n_in, R)
     through the linear part B/A: x^3, v_i |v_i|, v_i^3 and plays of v_i with radii in units
-    of each v_i's RMS (the scales)."""
+    of each v_i's RMS (the scales), and the linear paths x_i: the nominal linear part was
+    identified at one amplitude and holds the nonlinearity's describing function there, so
+    its numerators are re-estimated with the loop."""
     v = [fq.periodic_predict(bi[None, :], a, x[:, i : i + 1]) for i, bi in enumerate(b)]
     v_rms = np.array([float(np.std(vi)) or 1.0 for vi in v])
     return {
@@ -419,6 +427,7 @@ def own_response_options(
         "partial_b": b,
         "partial_scale": v_rms,
         "partial_radii": np.outer(v_rms, radii_of_rms),
+        "input_linear": True,
     }
 
 

@@ -17,12 +17,15 @@ writes it into a multi-input plant file as ``output_feedback``::
       partial_num: [[0.0, b11, ...], ...] # B_i: v_i = B_i/A x_i, the response to input i alone
       partial_scale: [1.1e-6, ...]        # [m] then v_i |v_i| / s_i, v_i^3 / s_i^2
       partial_radii: [[r11, ...], ...]    # [m] then P_r(v_i) - v_i, per input
+      input_linear: false                 # then x_i / input_scale_i (a linear path)
 
 The input features' rows of ``input_num`` follow that order (per feature kind, then per input;
-the plays per input, then per radius).  Why features of v_i: a stack's own deflection (its
-input's response through the structure) is what softens and hysteretes, and its amplitude,
-not the command's, sets how much.  D is strictly proper, so sample k of y needs w up to k - 1:
-no algebraic loop.
+the plays per input, then per radius; the linear rows last).  Why features of v_i: a stack's
+own deflection (its input's response through the structure) is what softens and hysteretes,
+and its amplitude, not the command's, sets how much.  Why the linear rows: a linear part
+identified at one amplitude holds the nonlinearity's describing function there, so the loop
+re-estimates its numerators beside the amplitude-dependent paths.  D is strictly proper, so
+sample k of y needs w up to k - 1: no algebraic loop.
 """
 
 from __future__ import annotations
@@ -59,6 +62,7 @@ _KEYS = (
     "partial_num",
     "partial_scale",
     "partial_radii",
+    "input_linear",
 )
 
 
@@ -179,12 +183,14 @@ def input_feature_rows(
     partial_scale: np.ndarray | None = None,
     partial_radii: np.ndarray | Sequence[np.ndarray] | None = None,
     periodic: bool = False,
+    linear: bool = False,
 ) -> np.ndarray:
     """The loop's input features for inputs x (N, n_in, R) and the partial responses
     v (N, n_in, R) (None: no partial features): (N, rows, R), rows in the plant file's order.
 
     ``periodic``: each column is one period in steady state, so the plays run over two copies
-    and the second is kept (it has forgotten the start); otherwise from rest at v[0]."""
+    and the second is kept (it has forgotten the start); otherwise from rest at v[0].
+    ``linear``: last the rows x_i / input_scale_i."""
     s = np.asarray(input_scale, dtype=float)[None, :, None]
     rows = [x * np.abs(x) / s]
     if cube:
@@ -205,6 +211,8 @@ def input_feature_rows(
                 p = play_operators(run - run[0], r_i) + run[0]  # from rest at run[0]
                 col[:, :, k] = (p[:, -n:] - v).T
             rows.append(col)
+    if linear:
+        rows.append(x / s)
     return np.concatenate(rows, axis=1)
 
 
@@ -223,6 +231,7 @@ class OutputLoop:
     partial_num: tuple[tuple[float, ...], ...] | None = None
     partial_scale: tuple[float, ...] | None = None
     partial_radii: tuple[tuple[float, ...], ...] | None = None
+    input_linear: bool = False
 
     @property
     def n_input_features(self) -> int:
@@ -230,7 +239,7 @@ class OutputLoop:
         if self.input_scale is None:
             return 0
         n_in = len(self.input_scale)
-        n = n_in * (1 + int(self.input_cube))
+        n = n_in * (1 + int(self.input_cube) + int(self.input_linear))
         if self.partial_num is not None:
             n += 2 * n_in + sum(len(r) for r in self.partial_radii or ())
         return n
@@ -320,6 +329,7 @@ class OutputLoop:
             self.partial_num,
             self.partial_scale,
             self.partial_radii,
+            self.input_linear,
         )
         hit = _INPUT_PARTS.get(key)
         if hit is None:
@@ -348,6 +358,7 @@ class OutputLoop:
             None
             if self.partial_radii is None
             else [np.asarray(r, dtype=float) for r in self.partial_radii],
+            linear=self.input_linear,
         )[:, :, 0]
         return np.sum(
             [lfilter_from_rest(np.asarray(e, float), den, rows[:, j])
@@ -381,6 +392,7 @@ class OutputLoop:
             "partial_num": rows(self.partial_num),
             "partial_scale": row(self.partial_scale),
             "partial_radii": rows(self.partial_radii),
+            "input_linear": bool(self.input_linear),
         }
 
 
@@ -429,4 +441,5 @@ def output_loop_from_mapping(mapping: Any, source: str, prefix: str) -> OutputLo
         partial_radii=None
         if data.get("partial_radii") is None
         else _rows(data["partial_radii"], source, f"{prefix}.partial_radii"),
+        input_linear=bool(data.get("input_linear", False)),
     )
