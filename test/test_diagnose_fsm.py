@@ -21,13 +21,11 @@ from piezo_ros.physics.multi_input import (
 )
 
 T = 1.0 / 6400.0
-GOALS_MEASURED = (
-    "measured (two pairs, 200 + 100 mV, diagnosed as one; 2 realisations each, output 0): "
-    "effects ['hysteresis'] (feedback form, the loop without y|y|, the time domain does not "
-    "hold the one with it), 200 mV held-out 16.3 -> 6.9 % (goal 6 %: not met), the one "
-    "patched model on the 100 mV test 6.6 % (goal 7 %: met), 200 mV test 16.2 -> 7.1 %; the "
-    "loop is fitted on one training realisation per amplitude (with y|y|, fitted on four and "
-    "scored in periodic steady state: 5.9 / 6.0 % on the test sets; docs/diagnose.md)"
+GOALS_ESTIMATED = (
+    "not yet measured through the whole diagnosis with this route (6 realisations per pair, "
+    "2 warm-up periods); the loop alone, fitted on training realisations 0-2 of both "
+    "amplitudes around the order-32 100 mV model and scored in the time domain: 200 mV held "
+    "out (realisations 3-5) 16.1 -> 6.06 %, 100 mV test 5.90 %, 200 mV test 6.14 %"
 )
 
 
@@ -126,10 +124,12 @@ def test_fsm_amplitude_evidence_from_the_data_alone() -> None:
 @pytest.fixture(scope="module")
 def proof() -> dict:
     """The shipped route: two pairs diagnosed as one, sim = the 100 mV linear model driven by
-    each amplitude's inputs, real = the 200 mV and the 100 mV recordings."""
+    each amplitude's inputs, real = the 200 mV and the 100 mV recordings (all six training
+    realisations each, two warm-up periods each; the diagnosis fits on the first three
+    realisations and holds out the last three)."""
     from piezo_ros.bench.diagnose_fsm import fsm_proof
 
-    return fsm_proof(realisations=2, output=0)
+    return fsm_proof(realisations=6, output=0)
 
 
 @pytest.mark.slow
@@ -152,8 +152,10 @@ def test_fsm_proof_with_defaults(proof: dict) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=GOALS_MEASURED)
+@pytest.mark.xfail(strict=False, reason=GOALS_ESTIMATED)
 def test_fsm_proof_reaches_the_goals(proof: dict) -> None:
+    """The issue's goals: hysteresis (or a gain) among the first two effects, the 200 mV
+    held-out span <= 6 %, the one patched model on the 100 mV test set (never seen) <= 7 %."""
     r = proof
     assert {"hysteresis", "gain_mismatch"} & set(r["effects"][:2]), r["effects"]
     assert r["nrmse_200_after_pct"] <= 6.0

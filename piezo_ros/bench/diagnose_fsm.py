@@ -8,13 +8,14 @@ The pair is diagnosed with defaults (no ``--model``: the nominal model is identi
 sim); the one patched model is then driven by the 100 mV test inputs.  A model that fits both
 amplitudes is the proof that the physics, not a re-fit, was found.
 
-    python -m piezo_ros.bench.diagnose_fsm [--realisations 2] [--output 0] [--lfr [STEPS]]
+    python -m piezo_ros.bench.diagnose_fsm [--realisations 6] [--warmup-periods 2] [--output 0]
+                                           [--lfr [STEPS]]
 
 ``--lfr`` runs instead feedback-hysteresis models (``diagnose.feedback``) fitted on the 200 mV
 training set alone (what the diagnosis sees) or on both amplitudes, scored on both test sets
 with the loop closed.
 
-Each realisation becomes three periods in the record: a warm-up copy of its last period with
+Each realisation becomes four periods in the record: two warm-up copies of its last period with
 the measurement marked invalid (the model's transient from the previous realisation dies there,
 it is never scored), then its two measured periods.
 """
@@ -60,17 +61,21 @@ def fsm_recording(
     sample_time: float,
     name: str,
     realisations: Sequence[int] | None = None,
+    warmup: int = 1,
 ) -> Recording:
-    """FSM arrays u (N, 3, R, P), y (N, R, P) as one record: per realisation a warm-up period
-    (y invalid) and the measured periods."""
+    """FSM arrays u (N, 3, R, P), y (N, R, P) as one record: per realisation ``warmup`` copies
+    of its last period (y invalid) and the measured periods.
+
+    Why more than one: a model's slowest pole (the 100 mV model's 0.9998, 0.8 s) leaves 19 %
+    of the step between two realisations after one 1.28 s warm-up period, 4 % after two."""
     reals = range(u.shape[2]) if realisations is None else realisations
     us, ys, ok = [], [], []
     for r in reals:
-        periods = [u.shape[3] - 1, *range(u.shape[3])]
+        periods = [u.shape[3] - 1] * warmup + list(range(u.shape[3]))
         for k, p in enumerate(periods):
             us.append(u[:, :, r, p])
             ys.append(y[:, r, p])
-            ok.append(np.full(u.shape[0], k > 0))
+            ok.append(np.full(u.shape[0], k >= warmup))
     uu = np.concatenate(us)
     n = uu.shape[0]
     return Recording(
@@ -160,6 +165,7 @@ def fsm_pairs(
     output: int,
     noise: float,
     seed: int,
+    warmup: int = 1,
 ) -> list[tuple[Recording, Recording]]:
     """Per level a pair: sim = the simulator driven by that level's training inputs plus
     seeded white noise of the 100 mV periods' level, real = that level's recording."""
@@ -170,17 +176,19 @@ def fsm_pairs(
         tr = load_fsm(level, "train")
         y_sim = _periodic_sim(sim_model, tr.u)
         y_sim = y_sim + np.random.default_rng(seed + k).normal(0.0, noise, y_sim.shape)
-        sim = fsm_recording(tr.u, y_sim, T, f"fsm-sim-{level}", picks)
-        out.append((sim, fsm_recording(tr.u, tr.y[:, output], T, f"fsm-{level}", picks)))
+        sim = fsm_recording(tr.u, y_sim, T, f"fsm-sim-{level}", picks, warmup)
+        real = fsm_recording(tr.u, tr.y[:, output], T, f"fsm-{level}", picks, warmup)
+        out.append((sim, real))
     return out
 
 
 def fsm_proof(
-    realisations: int = 2,
+    realisations: int = 6,
     output: int = 0,
     sim_orders: Sequence[int] = SIM_ORDERS,
     seed: int = 11,
     levels: Sequence[str] = ROUTE_LEVELS,
+    warmup: int = 2,
     **diagnose_kwargs: object,
 ) -> dict:
     """Run the proof; the figures of the ``"fsm"`` key of bench_output/diagnose.json.
@@ -199,7 +207,7 @@ def fsm_proof(
     t_sim = time.perf_counter() - t0
     # the simulator's sensor noise: what the 100 mV periods show (seeded, white)
     noise = float(fq.period_noise_std(load_fsm("100mV", "train").y[:, output])[0])
-    pairs = fsm_pairs(levels, sim_model, realisations, output, noise, seed)
+    pairs = fsm_pairs(levels, sim_model, realisations, output, noise, seed, warmup)
     t1 = time.perf_counter()
     if len(pairs) == 1:
         sim, real = pairs[0]
@@ -219,8 +227,8 @@ def fsm_proof(
     t_diag = time.perf_counter() - t1
     te1 = load_fsm("100mV", "test")
     te2 = load_fsm("200mV", "test")
-    r100 = fsm_recording(te1.u, te1.y[:, output], T, "fsm-100mV-test")
-    r200 = fsm_recording(te2.u, te2.y[:, output], T, "fsm-200mV-test")
+    r100 = fsm_recording(te1.u, te1.y[:, output], T, "fsm-100mV-test", warmup=warmup)
+    r200 = fsm_recording(te2.u, te2.y[:, output], T, "fsm-200mV-test", warmup=warmup)
     out = {
         "route": "one pair (200 mV)"
         if len(pairs) == 1
@@ -245,6 +253,7 @@ def fsm_proof(
         "mismatch": bool(res.mismatch),
         "output": output,
         "realisations": realisations,
+        "warmup_periods": warmup,
         "samples": int(sum(real.n for _, real in pairs)),
         "goals": GOALS,
         "simulator_seconds": t_sim,
@@ -350,8 +359,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(
         prog="python -m piezo_ros.bench.diagnose_fsm", description=__doc__.split("\n\n")[0]
     )
-    p.add_argument("--realisations", type=int, default=2, help="200 mV realisations (1-6)")
+    p.add_argument(
+        "--realisations",
+        type=int,
+        default=6,
+        help="training realisations per pair (1-6; the diagnosis holds out the last ~40 %%)",
+    )
     p.add_argument("--output", type=int, default=0, help="mirror output channel (0-2)")
+    p.add_argument(
+        "--warmup-periods",
+        type=int,
+        default=2,
+        help="warm-up periods per realisation (measurement invalid; default 2)",
+    )
     p.add_argument(
         "--pairs",
         default=",".join(ROUTE_LEVELS),
@@ -379,7 +399,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     single_thread_blas()
     result = (
-        fsm_proof(args.realisations, args.output, levels=tuple(args.pairs.split(",")))
+        fsm_proof(
+            args.realisations,
+            args.output,
+            levels=tuple(args.pairs.split(",")),
+            warmup=args.warmup_periods,
+        )
         if args.lfr is None
         else fsm_feedback_lfr(
             args.output,
