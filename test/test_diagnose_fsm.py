@@ -21,11 +21,11 @@ from piezo_ros.physics.multi_input import (
 )
 
 T = 1.0 / 6400.0
-GOALS_ESTIMATED = (
-    "not yet measured through the whole diagnosis with this route (6 realisations per pair, "
-    "2 warm-up periods); the loop alone, fitted on training realisations 0-2 of both "
-    "amplitudes around the order-32 100 mV model and scored in the time domain: 200 mV held "
-    "out (realisations 3-5) 16.1 -> 6.06 %, 100 mV test 5.90 %, 200 mV test 6.14 %"
+GOALS_MEASURED = (
+    "the whole default run (second-effect round too) not yet measured; through the pipeline "
+    "with the first effect only (max_effects=1, 6 realisations per pair, 2 warm-up periods): "
+    "effects ['hysteresis'], 200 mV held out 16.19 -> 6.18 % (goal 6 %: not met), the one "
+    "patched model on the 100 mV test 5.94 % (goal 7 %: met), 200 mV test 16.09 -> 6.25 %"
 )
 
 
@@ -152,7 +152,7 @@ def test_fsm_proof_with_defaults(proof: dict) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=GOALS_ESTIMATED)
+@pytest.mark.xfail(strict=False, reason=GOALS_MEASURED)
 def test_fsm_proof_reaches_the_goals(proof: dict) -> None:
     """The issue's goals: hysteresis (or a gain) among the first two effects, the 200 mV
     held-out span <= 6 %, the one patched model on the 100 mV test set (never seen) <= 7 %."""
