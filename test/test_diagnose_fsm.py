@@ -22,10 +22,11 @@ from piezo_ros.physics.multi_input import (
 
 T = 1.0 / 6400.0
 GOALS_MEASURED = (
-    "the whole default run (second-effect round too) not yet measured; through the pipeline "
-    "with the first effect only (max_effects=1, 6 realisations per pair, 2 warm-up periods): "
-    "effects ['hysteresis'], 200 mV held out 16.19 -> 6.18 % (goal 6 %: not met), the one "
-    "patched model on the 100 mV test 5.94 % (goal 7 %: met), 200 mV test 16.09 -> 6.25 %"
+    "measured with this fixture (two pairs, 200 + 100 mV, diagnosed as one; two realisations "
+    "each, two warm-up periods, output 0): effects ['hysteresis'], 200 mV held out 16.25 -> "
+    "7.40 % (goal 6 %: not met), the one patched model on the 100 mV test 6.65 % (goal 7 %: "
+    "met), 200 mV test 16.12 -> 7.49 %, 358 s.  The bench's six realisations, first effect "
+    "only: 16.19 -> 6.18 % / 5.94 % (docs/diagnose.md, Real data)"
 )
 
 
@@ -124,12 +125,13 @@ def test_fsm_amplitude_evidence_from_the_data_alone() -> None:
 @pytest.fixture(scope="module")
 def proof() -> dict:
     """The shipped route: two pairs diagnosed as one, sim = the 100 mV linear model driven by
-    each amplitude's inputs, real = the 200 mV and the 100 mV recordings (all six training
-    realisations each, two warm-up periods each; the diagnosis fits on the first three
-    realisations and holds out the last three)."""
+    each amplitude's inputs, real = the 200 mV and the 100 mV recordings.  Two training
+    realisations per pair (two warm-up periods each), so that the suite stays within minutes:
+    the diagnosis fits on the first and holds out the second.  The bench's default (all six,
+    fitted on three) is the one the goals are measured with (make bench-diagnose, 30-60 min)."""
     from piezo_ros.bench.diagnose_fsm import fsm_proof
 
-    return fsm_proof(realisations=6, output=0)
+    return fsm_proof(realisations=2, output=0)
 
 
 @pytest.mark.slow
@@ -152,7 +154,7 @@ def test_fsm_proof_with_defaults(proof: dict) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=GOALS_MEASURED)
+@pytest.mark.xfail(strict=True, reason=GOALS_MEASURED)
 def test_fsm_proof_reaches_the_goals(proof: dict) -> None:
     """The issue's goals: hysteresis (or a gain) among the first two effects, the 200 mV
     held-out span <= 6 %, the one patched model on the 100 mV test set (never seen) <= 7 %."""
