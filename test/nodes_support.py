@@ -63,6 +63,30 @@ class NodeProcess:
         return self.proc.returncode
 
 
+# Fast DDS's shared-memory transport can stall the surviving peers of a SIGKILLed process (its
+# segments and port locks are left behind; eProsima/Fast-DDS#2398: the survivor's listener spins).
+# Measured on test_reliability_stage, interleaved runs on one loaded machine: default transports
+# 4 of 9 runs failed after the controller's SIGKILL (the free-running plant's clock nearly
+# stopped: 17 samples in ~0.9 s), UDPv4 only 9 of 9 passed.  The tests that kill nodes measure the
+# nodes' reaction to a dead peer, not that RMW defect, so their graphs run on UDPv4.
+KILL_SAFE_TRANSPORT = {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
+
+
+@contextmanager
+def kill_safe_transport() -> Iterator[None]:
+    """Processes started inside (and rclpy contexts created inside) use UDPv4 only."""
+    saved = {k: os.environ.get(k) for k in KILL_SAFE_TRANSPORT}
+    os.environ.update(KILL_SAFE_TRANSPORT)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 @contextmanager
 def node_process(
     exe: str, params: Mapping[str, Any], namespace: str, log: Path, name: str | None = None

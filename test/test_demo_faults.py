@@ -15,7 +15,16 @@ from piezo_ros.demo.driver import DemoError, GraspDriver
 from piezo_ros.nodes.grasp_codes import Named
 from piezo_ros.process import NodeGraph
 
+from nodes_support import kill_safe_transport
+
 pytestmark = pytest.mark.ros
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _kill_safe_transport():
+    """This file SIGKILLs nodes: UDPv4 only (nodes_support.KILL_SAFE_TRANSPORT says why)."""
+    with kill_safe_transport():
+        yield
 
 
 def _events(driver: GraspDriver, log: list) -> None:

@@ -26,12 +26,21 @@ from nodes_support import (
     assert_plant_holds_last_command,
     first_new_command,
     harness,
+    kill_safe_transport,
     node_process,
     sample_index,
     status_values,
 )
 
 pytestmark = pytest.mark.ros
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _kill_safe_transport():
+    """This file SIGKILLs nodes: UDPv4 only (nodes_support.KILL_SAFE_TRANSPORT says why)."""
+    with kill_safe_transport():
+        yield
+
 
 NS = "graph_test"
 TIMEOUT = 0.5

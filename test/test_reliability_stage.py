@@ -33,9 +33,17 @@ import numpy as np
 import pytest
 
 from conftest import CONFIG
-from nodes_support import Launcher, harness, status_values
+from nodes_support import Launcher, harness, kill_safe_transport, status_values
 
 pytestmark = pytest.mark.ros
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _kill_safe_transport():
+    """This file SIGKILLs nodes: UDPv4 only (nodes_support.KILL_SAFE_TRANSPORT says why)."""
+    with kill_safe_transport():
+        yield
+
 
 NS = "rel_stage"
 PLANT = "ch6_bimorph"
