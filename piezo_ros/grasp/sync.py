@@ -91,12 +91,17 @@ class StampJoin:
             complete = all(c in values for c in self.required)
             if not (complete or self._lost(stamp, values) or len(self._pending) > self.depth):
                 break
-            del self._pending[stamp]
-            self._released = stamp
-            if not complete:
-                self.incomplete += 1
-            out.append(Joined(stamp, values, complete))
+            out.append(self._pop(stamp))
         return out
+
+    def _pop(self, stamp: int) -> Joined:
+        """Release the pending sample ``stamp`` as it is (counted when incomplete)."""
+        values = self._pending.pop(stamp)
+        self._released = stamp
+        complete = all(c in values for c in self.required)
+        if not complete:
+            self.incomplete += 1
+        return Joined(stamp, values, complete)
 
     def newest(self, channel: str) -> int | None:
         """The newest stamp ``channel`` has delivered [ns], None before its first message."""
@@ -105,14 +110,7 @@ class StampJoin:
     def release_through(self, stamp_ns: int) -> list[Joined]:
         """Give up waiting for the samples stamped <= ``stamp_ns``: release them as they are
         (a wall-clock fallback decided by the caller)."""
-        out: list[Joined] = []
-        for stamp in sorted(s for s in self._pending if s <= stamp_ns):
-            values = self._pending.pop(stamp)
-            self._released = stamp
-            complete = all(c in values for c in self.required)
-            if not complete:
-                self.incomplete += 1
-            out.append(Joined(stamp, values, complete))
+        out = [self._pop(stamp) for stamp in sorted(s for s in self._pending if s <= stamp_ns)]
         return out + self._release()
 
     def reset(self) -> None:
