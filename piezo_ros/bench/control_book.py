@@ -20,7 +20,13 @@ from scipy import signal
 from piezo_ros.control import ControllerModel, make_controller, max_abs_error, rmse
 from piezo_ros.control.closed_loop import run_closed_loop
 
-__all__ = ["ch2_cases", "ch2_sealed_reference", "ch2_test_reference", "ch2_training_input"]
+__all__ = [
+    "ch2_cases",
+    "ch2_sealed_reference",
+    "ch2_third_reference",
+    "ch2_test_reference",
+    "ch2_training_input",
+]
 
 Row = dict[str, Any]
 
@@ -96,6 +102,20 @@ def ch2_sealed_reference(
     and range of :func:`ch2_test_reference`, other swings (2 Hz, 1.25 Hz, 3 Hz)."""
     return _floored_swings(
         [(3.0, 2.0, 0.8), (3.2, 1.25, 1.0), (3.0, 3.0, 0.7)], range_m, floor_m, lead_in
+    )
+
+
+def ch2_third_reference(
+    range_m: float, floor_m: float = 10e-6, lead_in: float = 0.5
+) -> Callable[[Any], Any]:
+    """Third sealed test reference [m], fixed before the leave-one-out choice of the
+    velocity interval was first run on it: the floor and range of
+    :func:`ch2_test_reference`, swings at 2.5 Hz, 1 Hz, 1.5 Hz and 3.5 Hz."""
+    return _floored_swings(
+        [(2.4, 2.5, 0.75), (3.0, 1.0, 0.9), (2.0, 1.5, 1.0), (2.0, 3.5, 0.6)],
+        range_m,
+        floor_m,
+        lead_in,
     )
 
 
