@@ -174,6 +174,12 @@ def ch2_cases(quick: bool = False, seed: int = 1) -> list[Row]:
             "seed": seed + 6,
             "rows": {r["controller"]: {k: r[k] for k in _CH2_PACED_KEYS if k in r} for r in sealed},
         }
+        # the third (sealed for the leave-one-out velocity interval)
+        third = _ch2_rows(desc, model, ffs, ch2_third_reference(range_m), 10.0, seed + 11)
+        rows[0]["third_reference"] = {
+            "seed": seed + 11,
+            "rows": {r["controller"]: {k: r[k] for k in _CH2_PACED_KEYS if k in r} for r in third},
+        }
         rows[0]["paced_reference"] = {
             "time_scale": pace,
             "rows": {r["controller"]: {k: r[k] for k in _CH2_PACED_KEYS if k in r} for r in paced},
@@ -768,6 +774,16 @@ def print_book_table(rows: list[Row]) -> bool:
             + ", ".join(
                 f"{n} {v['rmse_percent']:.3f} ({v['book_rmse_percent']:.3f})"
                 for n, v in sealed["rows"].items()
+            )
+        )
+    third = pid2.get("third_reference")
+    if third:
+        print(
+            "ch2 third sealed reference (2.5 / 1 / 1.5 / 3.5 Hz swings, seed "
+            f"{third['seed']}), RMSE % ours (book): "
+            + ", ".join(
+                f"{n} {v['rmse_percent']:.3f} ({v['book_rmse_percent']:.3f})"
+                for n, v in third["rows"].items()
             )
         )
     paced = pid2.get("paced_reference")

@@ -10,8 +10,8 @@
   linear in the weights, so a bounded linear least squares replaces PSO.  w*_s0 = 1 fixes
   the scale; the forward dead zone follows from the involution (2.16)-(2.18).
 * :func:`fit_lssvm_inverse` - inverse LSSVM (Fig. 2.16b): inputs the 50 Hz zero-phase
-  filtered position and its velocity (2.41) at the training samples' spacing, output the
-  command, (gamma, sigma) by leave-one-out.
+  filtered position and its velocity (2.41), output the command; the velocity interval and
+  (gamma, sigma) by leave-one-out.
 * :func:`fit_lssvm_h` - ch. 3 LSSVM model of h (3.6), (3.8)-(3.15).
 """
 
@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -218,23 +219,53 @@ def _decimate_index(n: int, n_max: int) -> np.ndarray:
     return np.arange(0, n, _decimate_step(n, n_max))
 
 
+# candidate velocity intervals of (2.41), in training spacings (the book's is one)
+VELOCITY_STEPS = (1, 2, 3, 4, 5, 6, 7, 8)
+
+
 def fit_lssvm_inverse(
-    u: Any, y: Any, dt: float, cutoff: float = 50.0, n_max: int = 500, **grid: Any
-) -> tuple[LSSVM, dict[str, float]]:
+    u: Any,
+    y: Any,
+    dt: float,
+    cutoff: float = 50.0,
+    n_max: int = 500,
+    velocity_steps: Sequence[int] = VELOCITY_STEPS,
+    **grid: Any,
+) -> tuple[LSSVM, dict[str, Any]]:
     """Inverse LSSVM: (y_f, y_f') -> u, y_f the zero-phase ``cutoff`` filtered position.
 
-    At most ``n_max`` evenly spaced samples train the model (book: 500 at 0.02 s); the
-    velocity is the backward difference (2.41) at their own spacing T_v, of the position at
-    the middle of each command's hold interval (:func:`midpoints`, as the feed-forward takes
-    the reference).  ``info["velocity_interval"]`` = T_v, which the feed-forward must use.
+    At most ``n_max`` evenly spaced samples train the model (book: 500 at 0.02 s).  The
+    velocity is the backward difference (2.41) of the position at the middle of each
+    command's hold interval (:func:`midpoints`, as the feed-forward takes the reference)
+    over T_v = j training spacings; j in ``velocity_steps`` is chosen with (gamma, sigma) by
+    the smallest leave-one-out error, because T_v decides how much of the path's past the
+    memoryless map sees, which the book fixes without a test.  Every candidate trains on
+    the same samples (those with the longest candidate's history), so their errors compare.
+    ``info["velocity_interval"]`` = T_v, which the feed-forward must use;
+    ``info["velocity_loo"]`` the best error per candidate T_v.
     """
     ua, ya = _check(u, y)
+    steps = sorted({int(j) for j in velocity_steps})
+    if not steps or steps[0] < 1:
+        msg = f"fit_lssvm_inverse: velocity_steps {velocity_steps!r} must be integers >= 1"
+        raise ModelError(msg)
     ym = midpoints(prefilter(ya, dt, cutoff), dt)[0]
     step = _decimate_step(ym.size, n_max)
-    idx = np.arange(step, ym.size, step)
-    vel = (ym[idx] - ym[idx - step]) / (step * dt)  # (2.41)
-    model, info = select_lssvm(np.column_stack([ym[idx], vel]), ua[:-1][idx], **grid)
-    return model, {**info, "velocity_interval": step * dt}
+    idx = np.arange(steps[-1] * step, ym.size, step)
+    if idx.size < 3:
+        msg = f"fit_lssvm_inverse: the record is too short for a {steps[-1]}-spacing velocity"
+        raise ModelError(msg)
+    best: tuple[LSSVM, dict[str, Any]] | None = None
+    per_interval: dict[float, float] = {}
+    for j in steps:
+        lag = j * step
+        vel = (ym[idx] - ym[idx - lag]) / (lag * dt)  # (2.41)
+        model, info = select_lssvm(np.column_stack([ym[idx], vel]), ua[:-1][idx], **grid)
+        per_interval[lag * dt] = info["loo_rmse"]
+        if best is None or info["loo_rmse"] < best[1]["loo_rmse"]:
+            best = (model, {**info, "velocity_interval": lag * dt})
+    assert best is not None
+    return best[0], {**best[1], "velocity_loo": per_interval}
 
 
 def hysteresis_target(
