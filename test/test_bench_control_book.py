@@ -13,6 +13,7 @@ from piezo_ros.bench.control_book import (
     ch2_pid_gains,
     ch2_sealed_reference,
     ch2_test_reference,
+    ch2_third_reference,
 )
 from piezo_ros.control import ControllerModel
 from piezo_ros.physics import load_preset
@@ -50,7 +51,11 @@ def test_ch2_pid_keeps_its_margin_and_the_d_term_raises_the_integral_gain(
 
 @pytest.mark.parametrize(
     ("make", "peak_fraction", "first_peak_s"),
-    [(ch2_test_reference, 0.95, 0.5 + 4.0 + 2.0 + 0.2), (ch2_sealed_reference, 1.0, 3.5 + 0.4)],
+    [
+        (ch2_test_reference, 0.95, 0.5 + 4.0 + 2.0 + 0.2),
+        (ch2_sealed_reference, 1.0, 3.5 + 0.4),
+        (ch2_third_reference, 1.0, 0.5 + 2.4 + 3.0 + 1.0 / 3.0),
+    ],
 )
 def test_ch2_references_ramp_to_the_floor_then_swing_to_their_peak(
     make, peak_fraction: float, first_peak_s: float

@@ -12,6 +12,7 @@ from piezo_ros.ident.hysteresis import (
     fit_mpi,
     hysteresis_target,
     midpoints,
+    prefilter,
     simulate_bouc_wen,
 )
 from piezo_ros.physics import Plant, plant_from_mapping
@@ -99,7 +100,9 @@ def test_inverse_lssvm_maps_position_and_velocity_back_to_the_command():
         .simulate(u)
         .position_true
     )
-    model, info = fit_lssvm_inverse(u, y, DT, gammas=(1e3, 1e5), sigmas=(0.1, 0.3))
+    model, info = fit_lssvm_inverse(
+        u, y, DT, velocity_steps=(1,), gammas=(1e3, 1e5), sigmas=(0.1, 0.3)
+    )
     # 6000 samples, at most 500 kept: every 12th, so (2.41) runs over 12 samples
     assert info["velocity_interval"] == pytest.approx(12 * DT, rel=1e-12)
     ym = midpoints(y, DT)[0]
@@ -107,6 +110,54 @@ def test_inverse_lssvm_maps_position_and_velocity_back_to_the_command():
     pred = model.predict(np.column_stack([ym[12:], vel]))
     assert np.sqrt(np.mean((pred - u[12:-1]) ** 2)) < 0.02 * np.ptp(u)
     assert info["loo_rmse"] < 0.02 * np.ptp(u)
+
+
+def _brute_force_loo(x: np.ndarray, t: np.ndarray, gamma: float, sigma: float) -> float:
+    """LOO RMSE by refitting (2.27) N times without each sample (full-set min-max scaling)."""
+    lo, span = x.min(axis=0), np.ptp(x, axis=0)
+    xn = (x - lo) / span
+    tn = (t - t.min()) / np.ptp(t)
+    n = t.size
+    res = np.empty(n)
+    for i in range(n):
+        keep = np.arange(n) != i
+        xk = xn[keep]
+        d2 = ((xk[:, None, :] - xk[None, :, :]) ** 2).sum(axis=2)
+        c = np.zeros((n, n))
+        c[0, 1:] = c[1:, 0] = 1.0
+        c[1:, 1:] = np.exp(-d2 / sigma**2) + np.eye(n - 1) / gamma
+        sol = np.linalg.solve(c, np.concatenate(([0.0], tn[keep])))
+        k_i = np.exp(-((xk - xn[i]) ** 2).sum(axis=1) / sigma**2)
+        res[i] = tn[i] - (k_i @ sol[1:] + sol[0])
+    return float(np.sqrt(np.mean(res * res)) * np.ptp(t))
+
+
+def test_inverse_lssvm_velocity_interval_is_the_brute_force_leave_one_out_choice():
+    # a rate-dependent loop, so that the (2.41) interval changes what (y, y') can tell apart
+    u = _excitation(4000)
+    y = (
+        _plant({"type": "bouc_wen", "alpha": 0.4, "beta": 0.03, "gamma": 0.01})
+        .simulate(u)
+        .position_true
+    )
+    steps, grid = (1, 2, 4), {"gammas": (1e2, 1e4), "sigmas": (0.2, 0.5)}
+    _, info = fit_lssvm_inverse(u, y, DT, n_max=80, velocity_steps=steps, **grid)
+    # independent construction of the training set: 4000 samples, every 50th kept, the
+    # first ones dropped so that every candidate has its 4 spacings of history
+    ym = midpoints(prefilter(y, DT), DT)[0]
+    idx = np.arange(4 * 50, ym.size, 50)
+    scores = {}
+    for j in steps:
+        x = np.column_stack([ym[idx], (ym[idx] - ym[idx - 50 * j]) / (50 * j * DT)])
+        scores[j] = min(
+            _brute_force_loo(x, u[idx], g, s) for g in grid["gammas"] for s in grid["sigmas"]
+        )
+    best = min(scores, key=scores.__getitem__)
+    assert sorted(scores.values())[1] > 1.01 * scores[best]  # a clear choice, not a tie
+    assert info["velocity_interval"] == pytest.approx(best * 50 * DT, rel=1e-12)
+    assert info["loo_rmse"] == pytest.approx(scores[best], rel=1e-7)
+    for j in steps:
+        assert info["velocity_loo"][j * 50 * DT] == pytest.approx(scores[j], rel=1e-7)
 
 
 def test_hysteresis_target_vanishes_for_a_linear_plant():
@@ -159,8 +210,17 @@ def test_piezo_ident_hysteresis_writes_a_feedforward_the_factory_loads(tmp_path,
     assert np.isfinite(ctrl.update(1e-6, 0.0, 1e-6).u)
     assert main(["hysteresis", str(csv), "--model", "lssvm_h"]) == 1  # needs the G(s)
     # the inverse LSSVM file carries the (2.41) interval it was trained with: 3000 samples,
-    # at most 500 kept, every 6th
+    # at most 500 kept, every 6th; by default the book's one spacing
     inv = tmp_path / "inv.yaml"
+    capsys.readouterr()
     assert main(["hysteresis", str(csv), "--model", "lssvm_inverse", "-o", str(inv)]) == 0
     spec = yaml.safe_load(inv.read_text())
     assert spec["velocity_interval"] == pytest.approx(6 * DT, rel=1e-12)
+    assert "velocity interval 3 ms" in capsys.readouterr().out
+    # with candidates, leave-one-out picks one of them
+    args = ["hysteresis", str(csv), "--model", "lssvm_inverse", "-o", str(inv)]
+    assert main([*args, "--velocity-steps", "1,3"]) == 0
+    spec = yaml.safe_load(inv.read_text())
+    assert min(abs(spec["velocity_interval"] - j * 6 * DT) for j in (1, 3)) < 1e-12
+    assert main([*args, "--velocity-steps", "0"]) == 1
+    assert main([*args, "--velocity-steps", "x"]) == 1

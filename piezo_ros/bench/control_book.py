@@ -23,8 +23,8 @@ from piezo_ros.control.closed_loop import run_closed_loop
 __all__ = [
     "ch2_cases",
     "ch2_sealed_reference",
-    "ch2_third_reference",
     "ch2_test_reference",
+    "ch2_third_reference",
     "ch2_training_input",
 ]
 

@@ -191,6 +191,12 @@ def build_hysteresis_parser() -> argparse.ArgumentParser:
         default=50.0,
         help="zero-phase pre-filter cutoff [Hz] for the LSSVM models (default 50)",
     )
+    p.add_argument(
+        "--velocity-steps",
+        default="1",
+        help="lssvm_inverse: candidate (2.41) velocity intervals in training-sample spacings, "
+        "comma-separated; with several, leave-one-out picks one (default 1, the book's)",
+    )
     _recording_args(p)
     return p
 
@@ -582,14 +588,19 @@ def run_hysteresis(args: argparse.Namespace) -> int:
             f"RMSE {float(np.sqrt(np.mean(err * err))) * 1e6:.4f} um"
         )
     elif args.model == "lssvm_inverse":
-        model, info = hy.fit_lssvm_inverse(u, y, dt, cutoff=args.cutoff)
+        try:
+            steps = [int(v) for v in str(args.velocity_steps).split(",")]
+        except ValueError:
+            raise _Fail(f"--velocity-steps {args.velocity_steps!r}: integers >= 1") from None
+        model, info = hy.fit_lssvm_inverse(u, y, dt, cutoff=args.cutoff, velocity_steps=steps)
         out = {
             "type": "lssvm_inverse",
             "velocity_interval": info["velocity_interval"],
             "lssvm": model.to_mapping(),
         }
         print(
-            f"inverse LSSVM: {model.support.shape[0]} support vectors, gamma = "
+            f"inverse LSSVM: {model.support.shape[0]} support vectors, velocity interval "
+            f"{info['velocity_interval'] * 1e3:g} ms, gamma = "
             f"{info['gamma']:g}, sigma = {info['sigma']:g}, leave-one-out RMSE "
             f"{info['loo_rmse']:.4g} V"
         )

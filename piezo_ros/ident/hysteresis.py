@@ -10,16 +10,16 @@
   linear in the weights, so a bounded linear least squares replaces PSO.  w*_s0 = 1 fixes
   the scale; the forward dead zone follows from the involution (2.16)-(2.18).
 * :func:`fit_lssvm_inverse` - inverse LSSVM (Fig. 2.16b): inputs the 50 Hz zero-phase
-  filtered position and its velocity (2.41), output the command; the velocity interval and
-  (gamma, sigma) by leave-one-out.
+  filtered position and its velocity (2.41), output the command; (gamma, sigma) and
+  optionally the velocity interval by leave-one-out.
 * :func:`fit_lssvm_h` - ch. 3 LSSVM model of h (3.6), (3.8)-(3.15).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -38,6 +38,7 @@ from piezo_ros.physics.hysteresis import (
 )
 
 __all__ = [
+    "VELOCITY_STEPS",
     "BoucWenFit",
     "fit_bouc_wen",
     "fit_lssvm_h",
@@ -219,7 +220,9 @@ def _decimate_index(n: int, n_max: int) -> np.ndarray:
     return np.arange(0, n, _decimate_step(n, n_max))
 
 
-# candidate velocity intervals of (2.41), in training spacings (the book's is one)
+# candidate velocity intervals of (2.41) for a leave-one-out choice, in training spacings.
+# Not the default: on ch2_stage leave-one-out picks 4 (0.08 s), and the feed-forward is then
+# worse on every closed-loop reference than with the book's one spacing (docs/control.md)
 VELOCITY_STEPS = (1, 2, 3, 4, 5, 6, 7, 8)
 
 
@@ -229,7 +232,7 @@ def fit_lssvm_inverse(
     dt: float,
     cutoff: float = 50.0,
     n_max: int = 500,
-    velocity_steps: Sequence[int] = VELOCITY_STEPS,
+    velocity_steps: Sequence[int] = (1,),
     **grid: Any,
 ) -> tuple[LSSVM, dict[str, Any]]:
     """Inverse LSSVM: (y_f, y_f') -> u, y_f the zero-phase ``cutoff`` filtered position.
@@ -237,10 +240,11 @@ def fit_lssvm_inverse(
     At most ``n_max`` evenly spaced samples train the model (book: 500 at 0.02 s).  The
     velocity is the backward difference (2.41) of the position at the middle of each
     command's hold interval (:func:`midpoints`, as the feed-forward takes the reference)
-    over T_v = j training spacings; j in ``velocity_steps`` is chosen with (gamma, sigma) by
-    the smallest leave-one-out error, because T_v decides how much of the path's past the
-    memoryless map sees, which the book fixes without a test.  Every candidate trains on
-    the same samples (those with the longest candidate's history), so their errors compare.
+    over T_v = j training spacings (default j = 1, the book's); with several j in
+    ``velocity_steps`` (e.g. :data:`VELOCITY_STEPS`) j is chosen with (gamma, sigma) by the
+    smallest leave-one-out error (T_v decides how much of the path's past the memoryless
+    map sees).  Every candidate trains on the same samples (those with the longest
+    candidate's history), so their errors compare.
     ``info["velocity_interval"]`` = T_v, which the feed-forward must use;
     ``info["velocity_loo"]`` the best error per candidate T_v.
     """
