@@ -37,6 +37,12 @@ def _plant(hysteresis: dict) -> Plant:
     return Plant(desc)
 
 
+def _bouc_wen_response(u: np.ndarray, alpha: float) -> np.ndarray:
+    """True position of the test plant with a Bouc-Wen loop (beta 0.03, gamma 0.01) for u."""
+    hyst = {"type": "bouc_wen", "alpha": alpha, "beta": 0.03, "gamma": 0.01}
+    return _plant(hyst).simulate(u).position_true
+
+
 def _excitation(n: int = 8000, scale: float = 100.0) -> np.ndarray:
     t = np.arange(n) * DT
     env = 0.55 + 0.45 * np.sin(2 * np.pi * 0.3 * t)
@@ -45,11 +51,7 @@ def _excitation(n: int = 8000, scale: float = 100.0) -> np.ndarray:
 
 def test_bouc_wen_fit_recovers_the_plant_parameters():
     u = _excitation()
-    y = (
-        _plant({"type": "bouc_wen", "alpha": 0.3, "beta": 0.03, "gamma": 0.01})
-        .simulate(u)
-        .position_true
-    )
+    y = _bouc_wen_response(u, 0.3)
     fit = fit_bouc_wen(u, y, DT, a1=2 * 0.1 * WN, a0=WN * WN)
     assert fit.rmse < 1e-4 * np.ptp(y)
     assert fit.hysteresis.alpha == pytest.approx(0.3, rel=1e-3)
@@ -95,15 +97,10 @@ def test_mpi_fit_generalises_on_a_pi_plant_to_a_new_input():
 
 def test_inverse_lssvm_maps_position_and_velocity_back_to_the_command():
     u = _excitation(6000)
-    y = (
-        _plant({"type": "bouc_wen", "alpha": 0.3, "beta": 0.03, "gamma": 0.01})
-        .simulate(u)
-        .position_true
-    )
-    model, info = fit_lssvm_inverse(
-        u, y, DT, velocity_steps=(1,), gammas=(1e3, 1e5), sigmas=(0.1, 0.3)
-    )
-    # 6000 samples, at most 500 kept: every 12th, so (2.41) runs over 12 samples
+    y = _bouc_wen_response(u, 0.3)
+    model, info = fit_lssvm_inverse(u, y, DT, gammas=(1e3, 1e5), sigmas=(0.1, 0.3))
+    # 6000 samples, at most 500 kept: every 12th, so (2.41) runs over 12 samples (default:
+    # the book's one training spacing)
     assert info["velocity_interval"] == pytest.approx(12 * DT, rel=1e-12)
     ym = midpoints(y, DT)[0]
     vel = (ym[12:] - ym[:-12]) / (12 * DT)  # (2.41) at the training spacing, every sample
@@ -133,13 +130,9 @@ def _brute_force_loo(x: np.ndarray, t: np.ndarray, gamma: float, sigma: float) -
 
 
 def test_inverse_lssvm_velocity_interval_is_the_brute_force_leave_one_out_choice():
-    # a rate-dependent loop, so that the (2.41) interval changes what (y, y') can tell apart
+    # hysteresis behind a 400 Hz mode: the (2.41) interval changes what (y, y') tell apart
     u = _excitation(4000)
-    y = (
-        _plant({"type": "bouc_wen", "alpha": 0.4, "beta": 0.03, "gamma": 0.01})
-        .simulate(u)
-        .position_true
-    )
+    y = _bouc_wen_response(u, 0.4)
     steps, grid = (1, 2, 4), {"gammas": (1e2, 1e4), "sigmas": (0.2, 0.5)}
     _, info = fit_lssvm_inverse(u, y, DT, n_max=80, velocity_steps=steps, **grid)
     # independent construction of the training set: 4000 samples, every 50th kept, the
@@ -210,17 +203,13 @@ def test_piezo_ident_hysteresis_writes_a_feedforward_the_factory_loads(tmp_path,
     assert np.isfinite(ctrl.update(1e-6, 0.0, 1e-6).u)
     assert main(["hysteresis", str(csv), "--model", "lssvm_h"]) == 1  # needs the G(s)
     # the inverse LSSVM file carries the (2.41) interval it was trained with: 3000 samples,
-    # at most 500 kept, every 6th; by default the book's one spacing
+    # at most 500 kept, every 6th; here over two of those spacings
     inv = tmp_path / "inv.yaml"
-    capsys.readouterr()
-    assert main(["hysteresis", str(csv), "--model", "lssvm_inverse", "-o", str(inv)]) == 0
-    spec = yaml.safe_load(inv.read_text())
-    assert spec["velocity_interval"] == pytest.approx(6 * DT, rel=1e-12)
-    assert "velocity interval 3 ms" in capsys.readouterr().out
-    # with candidates, leave-one-out picks one of them
     args = ["hysteresis", str(csv), "--model", "lssvm_inverse", "-o", str(inv)]
-    assert main([*args, "--velocity-steps", "1,3"]) == 0
+    capsys.readouterr()
+    assert main([*args, "--velocity-steps", "2"]) == 0
     spec = yaml.safe_load(inv.read_text())
-    assert min(abs(spec["velocity_interval"] - j * 6 * DT) for j in (1, 3)) < 1e-12
+    assert spec["velocity_interval"] == pytest.approx(12 * DT, rel=1e-12)
+    assert "velocity interval 6 ms" in capsys.readouterr().out
     assert main([*args, "--velocity-steps", "0"]) == 1
     assert main([*args, "--velocity-steps", "x"]) == 1
