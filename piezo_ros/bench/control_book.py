@@ -20,7 +20,13 @@ from scipy import signal
 from piezo_ros.control import ControllerModel, make_controller, max_abs_error, rmse
 from piezo_ros.control.closed_loop import run_closed_loop
 
-__all__ = ["ch2_cases", "ch2_sealed_reference", "ch2_test_reference", "ch2_training_input"]
+__all__ = [
+    "ch2_cases",
+    "ch2_sealed_reference",
+    "ch2_test_reference",
+    "ch2_third_reference",
+    "ch2_training_input",
+]
 
 Row = dict[str, Any]
 
@@ -99,6 +105,20 @@ def ch2_sealed_reference(
     )
 
 
+def ch2_third_reference(
+    range_m: float, floor_m: float = 10e-6, lead_in: float = 0.5
+) -> Callable[[Any], Any]:
+    """Third sealed test reference [m], fixed before the leave-one-out choice of the
+    velocity interval was first run on it: the floor and range of
+    :func:`ch2_test_reference`, swings at 2.5 Hz, 1 Hz, 1.5 Hz and 3.5 Hz."""
+    return _floored_swings(
+        [(2.4, 2.5, 0.75), (3.0, 1.0, 0.9), (2.0, 1.5, 1.0), (2.0, 3.5, 0.6)],
+        range_m,
+        floor_m,
+        lead_in,
+    )
+
+
 def _metrics(res: Any, k0: int) -> tuple[float, float, float, float]:
     e = res.error[k0:]
     span = float(np.ptp(res.reference[k0:]))
@@ -153,6 +173,12 @@ def ch2_cases(quick: bool = False, seed: int = 1) -> list[Row]:
         rows[0]["sealed_reference"] = {
             "seed": seed + 6,
             "rows": {r["controller"]: {k: r[k] for k in _CH2_PACED_KEYS if k in r} for r in sealed},
+        }
+        # the third (sealed for the leave-one-out velocity interval)
+        third = _ch2_rows(desc, model, ffs, ch2_third_reference(range_m), 10.0, seed + 11)
+        rows[0]["third_reference"] = {
+            "seed": seed + 11,
+            "rows": {r["controller"]: {k: r[k] for k in _CH2_PACED_KEYS if k in r} for r in third},
         }
         rows[0]["paced_reference"] = {
             "time_scale": pace,
@@ -748,6 +774,16 @@ def print_book_table(rows: list[Row]) -> bool:
             + ", ".join(
                 f"{n} {v['rmse_percent']:.3f} ({v['book_rmse_percent']:.3f})"
                 for n, v in sealed["rows"].items()
+            )
+        )
+    third = pid2.get("third_reference")
+    if third:
+        print(
+            "ch2 third sealed reference (2.5 / 1 / 1.5 / 3.5 Hz swings, seed "
+            f"{third['seed']}), RMSE % ours (book): "
+            + ", ".join(
+                f"{n} {v['rmse_percent']:.3f} ({v['book_rmse_percent']:.3f})"
+                for n, v in third["rows"].items()
             )
         )
     paced = pid2.get("paced_reference")
