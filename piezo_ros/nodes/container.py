@@ -4,9 +4,14 @@ rclpy has no component container (rclcpp has).  This one reads a bringup YAML (t
 ``piezo-ros launch`` reads), builds each node class of the package with that node's own ROS
 arguments (name, namespace, remappings, params files, parameters: ``NodeSpec.ros_args()``,
 passed as the node's ``cli_args`` with ``use_global_arguments=False``), adds all of them to one
-executor and spins it.  Nodes, topics and parameters stay as they are; messages between the
-nodes of the process stay in the process (intra-process delivery of the RMW), which is what
-makes the composed graph faster than one process per node.
+executor and spins it.  Nodes, topics and parameters stay as they are.  Messages between the
+nodes of the process go through a :class:`~piezo_ros.nodes.local_bus.LocalBus` (the message
+object, queued and delivered between executor events, as rclcpp's intra-process manager does)
+and reach DDS only when a reader outside the process listens: the RMW's take, deserialisation
+and one executor event per subscriber were two thirds of the composed graph's time.  The bus
+needs Fast DDS (the process's participant ignores its own endpoints); with another RMW, or a
+Fast DDS profiles file of the user's, every message goes through the RMW as in one process
+per node (``PIEZO_LOCAL_BUS=0`` forces that too).
 
     python -m piezo_ros.nodes.container BRINGUP.yaml      (or: piezo_container BRINGUP.yaml)
     piezo-ros launch --composed BRINGUP.yaml             (the launcher starts this)
@@ -20,6 +25,7 @@ from __future__ import annotations
 
 import importlib
 import inspect
+import os
 import signal
 import sys
 import time
@@ -27,10 +33,13 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
 from piezo_ros.errors import ConfigError, PiezoError
+from piezo_ros.nodes.composition import CONTAINER_NAME
+from piezo_ros.nodes.local_bus import LocalBus, ignore_local_profile
 from piezo_ros.nodes.params import ParameterizedNode
 
 __all__ = ["ComposedGraph", "main", "node_class"]
@@ -56,8 +65,11 @@ def node_class(executable: str) -> type[ParameterizedNode]:
     return classes[0]
 
 
-def _composed(cls: type[ParameterizedNode], cli_args: list[str]) -> Callable[[], ParameterizedNode]:
-    """``cls`` whose ParameterizedNode.__init__ gets this node's own ROS arguments.
+def _composed(
+    cls: type[ParameterizedNode], cli_args: list[str], bus: LocalBus | None = None
+) -> Callable[[], ParameterizedNode]:
+    """``cls`` whose ParameterizedNode.__init__ gets this node's own ROS arguments, and whose
+    publishers and subscriptions (all of them, rclpy's /clock one included) join ``bus``.
 
     The node classes call ``super().__init__("<name>")``; the injected class sits between them
     and ParameterizedNode in the MRO, so no node file needs to know it runs composed.
@@ -65,9 +77,32 @@ def _composed(cls: type[ParameterizedNode], cli_args: list[str]) -> Callable[[],
 
     class _Args(ParameterizedNode):
         def __init__(self, name: str, **kwargs: Any) -> None:
+            self._local_bus = bus  # before Node.__init__: its TimeSource subscribes /clock
             kwargs.setdefault("cli_args", cli_args)
             kwargs.setdefault("use_global_arguments", False)
             super().__init__(name, **kwargs)
+
+        def create_publisher(self, *args: Any, **kwargs: Any) -> Any:
+            real = super().create_publisher(*args, **kwargs)
+            return real if bus is None else bus.add_publisher(self, real)
+
+        def create_subscription(
+            self, msg_type: Any, topic: str, callback: Any, *args: Any, **kwargs: Any
+        ) -> Any:
+            real = super().create_subscription(msg_type, topic, callback, *args, **kwargs)
+            return real if bus is None else bus.add_subscription(self, real, callback)
+
+        def destroy_publisher(self, publisher: Any) -> bool:
+            if bus is not None and hasattr(publisher, "real"):
+                bus.remove_publisher(publisher)
+                publisher = publisher.real
+            return bool(super().destroy_publisher(publisher))
+
+        def destroy_subscription(self, subscription: Any) -> bool:
+            if bus is not None and hasattr(subscription, "real"):
+                bus.remove_subscription(subscription)
+                subscription = subscription.real
+            return bool(super().destroy_subscription(subscription))
 
     return type(f"Composed{cls.__name__}", (cls, _Args), {})
 
@@ -75,13 +110,14 @@ def _composed(cls: type[ParameterizedNode], cli_args: list[str]) -> Callable[[],
 class ComposedGraph:
     """The nodes of a bringup in this process; ``spin()`` until stopped or a required one ends."""
 
-    def __init__(self, bringup: Any) -> None:
+    def __init__(self, bringup: Any, bus: LocalBus | None = None) -> None:
         self.bringup = bringup
+        self.bus = bus
         self.nodes: list[ParameterizedNode] = []
         self.required: list[ParameterizedNode] = []
         try:
             for spec in bringup.nodes:
-                node = _composed(node_class(spec.executable), spec.ros_args())()
+                node = _composed(node_class(spec.executable), spec.ros_args(), bus)()
                 self.nodes.append(node)
                 if spec.required:
                     self.required.append(node)
@@ -98,7 +134,21 @@ class ComposedGraph:
             self.executor = EventsExecutor()
         for node in self.nodes:
             self.executor.add_node(node)
+        self._wake: Any = None
+        if bus is not None and self.nodes:
+            # rclpy's EventsExecutor has no guard conditions: a zero-period steady timer,
+            # running while deliveries are queued
+            steady = Clock(clock_type=ClockType.STEADY_TIME)
+            self._wake = self.nodes[0].create_timer(0.0, bus.run, clock=steady)
+            self._wake.cancel()
+            bus.set_wake(self._start_stop)
         self._stop = False
+
+    def _start_stop(self, run: bool) -> None:
+        if run:
+            self._wake.reset()
+        else:
+            self._wake.cancel()
 
     def request_stop(self) -> None:
         """Make ``spin`` return after the current callback (safe from a signal handler)."""
@@ -113,11 +163,19 @@ class ComposedGraph:
     def spin(self) -> None:
         """Spin until stopped, a required node is done, or the context goes.
 
-        ``spin_once`` handles one event (about 20 per lock-step sample of the gripper graph):
-        the housekeeping of every node and the stop checks run once per shortest SPIN_PERIOD,
-        not after every event (that was 8 % of the composed graph's time).  A steady timer in
-        ``spin_until_future_complete`` would do the same without the Python loop, but the
-        EventsExecutor stopped firing it once the lock-step messages flowed.
+        ``spin_once`` handles one event: the housekeeping of every node and the stop checks run
+        once per shortest SPIN_PERIOD, not after every event (that was 8 % of the composed
+        graph's time).  A steady timer in ``spin_until_future_complete`` would do the same
+        without the Python loop, but the EventsExecutor stopped firing it once the lock-step
+        messages flowed.
+
+        The bus's deliveries are executor events too: a zero-period timer, started when
+        deliveries are queued and stopped when none are left, runs :meth:`LocalBus.run`, which
+        drains for at most 5 ms per event.
+        So timers, services and messages from outside the process take their turn between
+        slices of a lock-step chain that never leaves the process (polling the executor with
+        ``spin_once(0)`` instead cost 0.1-1 ms a call on a loaded machine and, one event per
+        call, let timer events pile up in front of an action request for seconds).
         """
         period = min(n.SPIN_PERIOD for n in self.nodes)
         spin_once = self.executor.spin_once
@@ -140,10 +198,24 @@ class ComposedGraph:
                 node.close()
             except PiezoError as exc:
                 errors.append(f"[ERROR] [{node.get_name()}]: {exc}")
+            if self.bus is not None:
+                self.bus.set_wake(None)
+                self.bus.remove_node(node)
             self.executor.remove_node(node)
             node.destroy_node()
         self.nodes = []
         return errors
+
+
+def _log_usage(graph: ComposedGraph) -> None:
+    """One line with the process's CPU time and the bus's counts (the bench reads it)."""
+    import resource
+
+    use = resource.getrusage(resource.RUSAGE_SELF)
+    text = f"cpu {use.ru_utime + use.ru_stime:.2f} s"
+    if graph.bus is not None:
+        text += f"; local bus: {graph.bus.delivered} deliveries, {graph.bus.dropped} dropped"
+    print(f"[INFO] [{CONTAINER_NAME}]: {text}", file=sys.stderr, flush=True)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -159,6 +231,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"[ERROR] [container]: {exc}", file=sys.stderr, flush=True)
         return 2
+    profile = None if os.environ.get("PIEZO_LOCAL_BUS") == "0" else ignore_local_profile()
     rclpy.init(args=["container", *args[1:]], signal_handler_options=SignalHandlerOptions.NO)
     graph: ComposedGraph | None = None
     code = 0
@@ -169,7 +242,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     old = {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        graph = ComposedGraph(bringup)
+        graph = ComposedGraph(bringup, LocalBus() if profile is not None else None)
         graph.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -178,10 +251,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         code = 1
     finally:
         if graph is not None:
+            _log_usage(graph)
             for line in graph.close():
                 print(line, file=sys.stderr, flush=True)
                 code = 1
         rclpy.try_shutdown()
+        if profile is not None:
+            profile.unlink(missing_ok=True)
         for sig, handler in old.items():
             signal.signal(sig, handler)
     return code

@@ -1,0 +1,482 @@
+"""In-process delivery of the composed container: messages between its nodes skip the RMW.
+
+In one container process every message from one node to another used to go down into the RMW
+and back up again: serialise, take, deserialise, one executor event per subscriber.  That was
+about two thirds of the composed graph's CPU time.  rclcpp's intra-process manager avoids it
+by handing the message object to the subscriptions of the same process; this bus does the same
+for rclpy nodes:
+
+- every publisher and subscription the container's nodes create (``create_publisher``,
+  ``create_subscription``, so ``watched_publisher`` / ``watched_subscription`` and rclpy's own
+  /clock and /parameter_events endpoints too) is registered by resolved topic name and type;
+- ``publish`` copies the message once (publishers refill their message objects) and queues
+  ``(subscription, message)`` for every compatible subscription of the process, in a FIFO
+  that the container's spin loop drains between executor events: a callback is never called
+  from inside ``publish``;
+- the message still goes to DDS when a reader outside the process matched the publisher.  The
+  container's DDS participant ignores its own endpoints (Fast DDS ``ignore_local_endpoints``,
+  :func:`ignore_local_profile`), so a publisher's matched count is of outside readers only and
+  no in-process reader also gets the DDS copy; readers in the process still get what
+  publishers outside it send, through DDS as before;
+- QoS as DDS would apply it: incompatible pairs are not connected (logged, as the DDS event
+  would be), KEEP_LAST depth N keeps the newest N queued messages per subscription, KEEP_ALL
+  drops none, a TRANSIENT_LOCAL publisher hands its last ``depth`` messages to a
+  TRANSIENT_LOCAL subscription created later (and always writes to DDS too, whose history
+  serves late readers outside the process).  A raw subscription (the recorder) gets the CDR
+  bytes, serialised once per message (:class:`CdrSerializer`).
+
+Services, actions, parameters, timers and the graph (``count_publishers``, ...) stay on the
+executor and the RMW; the graph still lists every endpoint of the process.
+"""
+
+from __future__ import annotations
+
+import array
+import os
+import tempfile
+import time
+from collections import deque
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSCompatibility, qos_check_compatible
+from rclpy.serialization import deserialize_message
+from rclpy.subscription import Subscription
+from rosidl_parser.definition import (  # type: ignore[import-untyped]
+    AbstractNestedType,
+    Array,
+    BasicType,
+    NamespacedType,
+)
+
+__all__ = [
+    "CdrSerializer",
+    "LocalBus",
+    "LocalPublisher",
+    "LocalSubscription",
+    "copy_message",
+    "ignore_local_profile",
+]
+
+# Fast DDS participant profile: endpoints of this participant never match each other
+_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <participant profile_name="piezo_container" is_default_profile="true">
+      <rtps>
+        <propertiesPolicy>
+          <properties>
+            <property><name>fastdds.ignore_local_endpoints</name><value>true</value></property>
+          </properties>
+        </propertiesPolicy>
+      </rtps>
+    </participant>
+  </profiles>
+</dds>
+"""
+PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+
+
+def ignore_local_profile(environ: dict[str, str] | None = None) -> Path | None:
+    """Write the Fast DDS profile that makes this process's participant ignore its own
+    endpoints and point ``environ`` (os.environ) at it; call before ``rclpy.init``.
+
+    Returns the file (the caller removes it), or None when the bus cannot be used: another RMW
+    than Fast DDS, or a profiles file the user chose (it is not overridden).
+    """
+    env = os.environ if environ is None else environ
+    rmw = env.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    if rmw not in ("rmw_fastrtps_cpp", "rmw_fastrtps_dynamic_cpp"):
+        return None
+    if any(env.get(v) for v in PROFILE_VARS):
+        return None
+    fd, name = tempfile.mkstemp(prefix="piezo_container_", suffix=".xml")
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
+        f.write(_PROFILE)
+    env["FASTRTPS_DEFAULT_PROFILES_FILE"] = name
+    return Path(name)
+
+
+def copy_message(msg: Any) -> Any:
+    """A copy of a ROS message that shares no mutable part with it (what DDS's serialisation
+    gives a subscriber): nested messages, lists, array('d') and numpy arrays are copied.
+
+    The copy function of each message class is generated once from its field types (a
+    generic per-value walk took twice as long: it is on every in-process message).
+    """
+    cls = type(msg)
+    copier = _COPIERS.get(cls)
+    if copier is None:
+        copier = _COPIERS[cls] = _make_copier(cls)
+    return copier(msg)
+
+
+_COPIERS: dict[type, Callable[[Any], Any]] = {}
+
+
+def _make_copier(cls: type) -> Callable[[Any], Any]:
+
+    slots = list(cls.__slots__)  # type: ignore[attr-defined]
+    types = dict(zip(slots, cls.SLOT_TYPES, strict=False))  # type: ignore[attr-defined]
+    lines = ["def copy(m):", "    n = new(cls)"]
+    for slot in slots:
+        t = types.get(slot)  # _check_fields has none: a bool
+        if isinstance(t, NamespacedType):
+            expr = f"copy_message(m.{slot})"
+        elif isinstance(t, AbstractNestedType):
+            if isinstance(t.value_type, NamespacedType):
+                expr = f"[copy_message(x) for x in m.{slot}]"
+            elif isinstance(t, Array):
+                expr = f"m.{slot}.copy()"  # numpy array, or list of strings
+            else:
+                expr = f"m.{slot}[:]"  # array.array or list
+        else:
+            expr = f"m.{slot}"
+        lines.append(f"    n.{slot} = {expr}")
+    lines.append("    return n")
+    scope: dict[str, Any] = {"new": cls.__new__, "cls": cls, "copy_message": copy_message}
+    exec("\n".join(lines), scope)  # code from the message's own field list
+    copier: Callable[[Any], Any] = scope["copy"]
+    return copier
+
+
+class _View:
+    """Attributes of a message as the rosbags CDR serialiser reads them."""
+
+    def __init__(self, **fields: Any) -> None:
+        self.__dict__.update(fields)
+
+
+_VIEWS: dict[type, Callable[[Any], Any]] = {}
+_NUMPY_DTYPES = {"d": "<f8", "f": "<f4", "b": "i1", "B": "u1", "h": "<i2", "H": "<u2"}
+_NUMPY_DTYPES.update({"i": "<i4", "I": "<u4", "l": "<i8", "L": "<u8", "q": "<i8", "Q": "<u8"})
+
+
+def _make_view(cls: type) -> Callable[[Any], Any]:
+    """A function from an rclpy message to a :class:`_View` (nested views, numpy arrays where
+    rclpy has array('d') sequences), generated once per class."""
+
+    fields = list(cls.get_fields_and_field_types())  # type: ignore[attr-defined]
+    types = cls.SLOT_TYPES  # type: ignore[attr-defined]
+    parts = []
+    for name, t in zip(fields, types, strict=True):
+        if isinstance(t, NamespacedType):
+            expr = f"view(m.{name})"
+        elif isinstance(t, AbstractNestedType) and isinstance(t.value_type, NamespacedType):
+            expr = f"[view(x) for x in m.{name}]"
+        elif isinstance(t, AbstractNestedType) and isinstance(t.value_type, BasicType):
+            kind = t.value_type.typename
+            fn = {"boolean": "bools", "octet": "octets"}.get(kind, "seq")
+            expr = f"{fn}(m.{name})"
+        elif isinstance(t, BasicType) and t.typename == "octet":
+            expr = f"m.{name}[0]"  # rclpy: bytes of length 1; rosbags: an int
+        else:
+            expr = f"m.{name}"
+        parts.append(f"{name}={expr}")
+    code = f"def to_view(m):\n    return View({', '.join(parts)})"
+    scope: dict[str, Any] = {
+        "View": _View,
+        "view": _view,
+        "seq": _sequence,
+        "bools": _bools,
+        "octets": _octets,
+    }
+    exec(code, scope)  # code from the message's own field list
+    to_view: Callable[[Any], Any] = scope["to_view"]
+    return to_view
+
+
+def _view(msg: Any) -> Any:
+    cls = type(msg)
+    make = _VIEWS.get(cls)
+    if make is None:
+        make = _VIEWS[cls] = _make_view(cls)
+    return make(msg)
+
+
+def _sequence(value: Any) -> Any:
+    if isinstance(value, array.array):
+        return np.frombuffer(value, dtype=_NUMPY_DTYPES[value.typecode])
+    return value  # numpy already (fixed-size arrays)
+
+
+def _bools(value: Any) -> Any:
+    return np.asarray(value, dtype=bool)  # rclpy: a list of bools
+
+
+def _octets(value: Any) -> Any:
+    return np.frombuffer(b"".join(value), dtype="u1")  # rclpy: a list of 1-byte bytes
+
+
+class CdrSerializer:
+    """CDR bytes of rclpy messages for a raw subscription (the recorder) in the process.
+
+    rclpy's ``serialize_message`` is no substitute for what DDS hands a raw reader: its buffer
+    is the estimated size, with uninitialised padding bytes, so bags would hold trailing
+    garbage that rosbags refuses.  The package's typestore (the one bags are read with)
+    serialises exact, zero-padded CDR.
+    """
+
+    def __init__(self) -> None:
+        from piezo_ros.bag import make_typestore
+
+        self._store = make_typestore()
+        self._names: dict[type, str] = {}
+
+    def __call__(self, msg: Any) -> bytes:
+        """The CDR message (little endian, with its encapsulation header)."""
+        cls = type(msg)
+        name = self._names.get(cls)
+        if name is None:
+            name = self._names[cls] = f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}"
+        return bytes(self._store.serialize_cdr(_view(msg), name))
+
+
+def _can_connect(pub_qos: Any, sub_qos: Any) -> bool:
+    compat, _ = qos_check_compatible(pub_qos, sub_qos)
+    return bool(compat != QoSCompatibility.ERROR)
+
+
+class LocalSubscription:
+    """An rclpy Subscription of a container node with its in-process queue.
+
+    ``real`` is the DDS subscription (for publishers outside the process); attributes not
+    defined here are the real one's.
+    """
+
+    def __init__(self, bus: LocalBus, node: Any, real: Any, callback: Callable[..., Any]):
+        self._bus = bus
+        self.node = node
+        self.real = real
+        self.callback = callback
+        self.topic = real.topic_name
+        self.msg_type = real.msg_type
+        self.raw = bool(real.raw)
+        qos = real.qos_profile
+        self.qos = qos
+        self.depth = qos.depth if qos.history != HistoryPolicy.KEEP_ALL else 0
+        self.pending: deque[list[Any]] = deque()  # [message, alive] entries, oldest first
+        self.local_publishers = 0  # connected in-process publishers
+        self.with_info = real._callback_type == Subscription.CallbackType.WithMessageInfo
+        self.received = 0
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.real, name)
+
+    def get_publisher_count(self) -> int:
+        """Matched publishers: those of the process on this topic plus those outside."""
+        return self.local_publishers + int(self.real.get_publisher_count())
+
+    def destroy(self) -> bool:
+        """Destroy the DDS subscription and leave the bus (as Subscription.destroy)."""
+        self._bus.remove_subscription(self)
+        return bool(self.node.destroy_subscription(self.real))
+
+    def deliver(self, msg: Any) -> None:
+        """Run the callback on one queued message (called by :meth:`LocalBus.drain`)."""
+        self.received += 1
+        if self.with_info:
+            now = time.time_ns()
+            info = {
+                "source_timestamp": now,
+                "received_timestamp": now,
+                "publication_sequence_number": self.received,
+                "reception_sequence_number": self.received,
+            }
+            self.callback(msg, info)
+        else:
+            self.callback(msg)
+
+
+class LocalPublisher:
+    """An rclpy Publisher of a container node: in-process subscriptions get the message through
+    the bus, DDS only when a reader outside the process matched (``real`` is the DDS one)."""
+
+    def __init__(self, bus: LocalBus, node: Any, real: Any) -> None:
+        self._bus = bus
+        self.node = node
+        self.real = real
+        self.topic = real.topic_name
+        self.msg_type = real.msg_type
+        self.qos = real.qos_profile
+        latched = self.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+        self.history: deque[Any] | None = deque(maxlen=max(1, self.qos.depth)) if latched else None
+        self.local: list[LocalSubscription] = []  # connected in-process subscriptions
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.real, name)
+
+    def get_subscription_count(self) -> int:
+        """Matched subscriptions: those of the process on this topic plus those outside."""
+        return len(self.local) + int(self.real.get_subscription_count())
+
+    def publish(self, msg: Any) -> None:
+        """Queue a copy for the in-process subscriptions; publish to DDS if anyone outside
+        listens.  Like rclpy's publish, a message of another type is a TypeError."""
+        if not getattr(self.real, "is_activated", True):
+            self.real.publish(msg)  # an inactive lifecycle publisher: rclpy logs and drops
+            return
+        if self.local or self.history is not None:
+            if isinstance(msg, bytes):
+                local = deserialize_message(msg, self.msg_type)
+            elif isinstance(msg, self.msg_type):
+                local = copy_message(msg)
+            else:
+                text = f"Expected {self.msg_type}, got {type(msg)}"
+                raise TypeError(text)
+            if self.history is not None:
+                self.history.append(local)
+            if self.local:
+                self._bus.enqueue(self.local, local)
+        # a latched publisher always writes: its DDS history serves late readers outside
+        if self.history is not None or self.real.get_subscription_count():
+            self.real.publish(msg)
+
+    def destroy(self) -> bool:
+        """Destroy the DDS publisher and leave the bus (as Publisher.destroy)."""
+        self._bus.remove_publisher(self)
+        return bool(self.node.destroy_publisher(self.real))
+
+
+class LocalBus:
+    """The publishers and subscriptions of the container's nodes, and the delivery FIFO."""
+
+    def __init__(self) -> None:
+        self.publishers: list[LocalPublisher] = []
+        self.subscriptions: list[LocalSubscription] = []
+        self._fifo: deque[tuple[LocalSubscription, list[Any]]] = deque()
+        self.delivered = 0
+        self.dropped = 0  # KEEP_LAST overflow, over all subscriptions
+        self._cdr: CdrSerializer | None = None  # made for the first raw subscription
+        self._wake: Callable[[bool], None] | None = None
+        self._scheduled = False  # the wake-up timer runs
+
+    # -- registration ------------------------------------------------------------------
+    def add_publisher(self, node: Any, real: Any) -> LocalPublisher:
+        """Wrap a new rclpy Publisher and connect it to the compatible subscriptions."""
+        pub = LocalPublisher(self, node, real)
+        self.publishers.append(pub)
+        for sub in self.subscriptions:
+            self._connect(pub, sub, latched=False)
+        return pub
+
+    def add_subscription(
+        self, node: Any, real: Any, callback: Callable[..., Any]
+    ) -> LocalSubscription:
+        """Wrap a new rclpy Subscription; a TRANSIENT_LOCAL one gets the latched history."""
+        sub = LocalSubscription(self, node, real, callback)
+        self.subscriptions.append(sub)
+        for pub in self.publishers:
+            self._connect(pub, sub, latched=True)
+        return sub
+
+    def _connect(self, pub: LocalPublisher, sub: LocalSubscription, *, latched: bool) -> None:
+        if pub.topic != sub.topic or pub.msg_type is not sub.msg_type:
+            return  # another topic, or a type mismatch (TopicTypeGuard reports those)
+        if not _can_connect(pub.qos, sub.qos):
+            sub.node.get_logger().error(
+                f"QoS mismatch on {sub.topic!r}: the publisher of node "
+                f"{pub.node.get_name()!r} in this process is incompatible"
+            )
+            return
+        pub.local.append(sub)
+        sub.local_publishers += 1
+        if (
+            latched
+            and pub.history is not None
+            and sub.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+        ):
+            for msg in pub.history:
+                self.enqueue([sub], msg)
+
+    def remove_publisher(self, pub: LocalPublisher) -> None:
+        """Disconnect a publisher (its node destroys the DDS one)."""
+        if pub in self.publishers:
+            self.publishers.remove(pub)
+        for sub in pub.local:
+            sub.local_publishers -= 1
+        pub.local = []
+
+    def remove_subscription(self, sub: LocalSubscription) -> None:
+        """Disconnect a subscription; what is queued for it is dropped."""
+        if sub in self.subscriptions:
+            self.subscriptions.remove(sub)
+        for pub in self.publishers:
+            if sub in pub.local:
+                pub.local.remove(sub)
+        for entry in sub.pending:
+            entry[1] = False
+        sub.pending.clear()
+
+    def remove_node(self, node: Any) -> None:
+        """Disconnect every endpoint of ``node`` (before it is destroyed)."""
+        for sub in [s for s in self.subscriptions if s.node is node]:
+            self.remove_subscription(sub)
+        for pub in [p for p in self.publishers if p.node is node]:
+            self.remove_publisher(pub)
+
+    # -- delivery ----------------------------------------------------------------------
+    def enqueue(self, subs: list[LocalSubscription], msg: Any) -> None:
+        """Queue ``msg`` for each of ``subs`` (KEEP_LAST: drop that subscription's oldest)."""
+        raw: bytes | None = None
+        fifo = self._fifo
+        for sub in subs:
+            if sub.raw:
+                if raw is None:
+                    if self._cdr is None:
+                        self._cdr = CdrSerializer()
+                    raw = self._cdr(msg)
+                entry = [raw, True]
+            else:
+                entry = [msg, True]
+            pending = sub.pending
+            if sub.depth and len(pending) >= sub.depth:
+                pending.popleft()[1] = False
+                self.dropped += 1
+            pending.append(entry)
+            fifo.append((sub, entry))
+        if not self._scheduled and self._wake is not None:
+            self._scheduled = True
+            self._wake(True)
+
+    def set_wake(self, wake: Callable[[bool], None] | None) -> None:
+        """``wake(True)`` is called when deliveries are queued and no drain is due yet,
+        ``wake(False)`` when the queue is empty again: the container starts and stops a
+        timer whose events run :meth:`run`."""
+        self._wake = wake
+
+    def run(self, budget: float = 0.005) -> None:
+        """Drain rounds for up to ``budget`` [s] (the container's timer callback): the
+        executor's other events queued meanwhile come before the next slice."""
+        end = time.monotonic() + budget
+        while self._fifo:
+            self.drain()
+            if time.monotonic() >= end:
+                return
+        if self._wake is not None:
+            self._scheduled = False
+            self._wake(False)
+
+    def __len__(self) -> int:
+        """Queued deliveries (dropped ones included until the drain passes them)."""
+        return len(self._fifo)
+
+    def drain(self) -> int:
+        """Deliver what is queued now, in publish order; returns the number of callbacks.
+
+        Messages published by these callbacks wait for the next drain, so the executor gets
+        its turn (timers, services, DDS) between rounds of a chain of in-process messages.
+        """
+        fifo = self._fifo
+        n = 0
+        for _ in range(len(fifo)):
+            sub, entry = fifo.popleft()
+            if not entry[1]:
+                continue
+            sub.pending.popleft()
+            sub.deliver(entry[0])
+            n += 1
+        self.delivered += n
+        return n
