@@ -22,8 +22,11 @@ __all__ = ["FIRST_START", "GAP", "NS", "SHORT_TIMINGS", "DemoError", "GraspDrive
 
 NS = "gripper"
 SHORT_TIMINGS = {"hold_time": 0.6, "approach_speed": 1.0e-4}  # 0.6 s hold, 100 um/s ramps
-FIRST_START = 0.5  # [s] sample time of the demo's first grasp
-GAP = 0.2  # [s] sample time at rest between two grasps
+# Sample times: a composed graph runs faster than real time and does not wait for the driver,
+# so these leave the driver (outside, reacting on wall-clock time) a margin to send each goal
+# before the graph reaches its start: 0.2 s was passed at 2x real time on a loaded machine.
+FIRST_START = 1.0  # [s] sample time of the demo's first grasp
+GAP = 1.0  # [s] sample time at rest between two grasps
 _SCHEMES = ("switching", "monitoring")
 _RESTING = ("", "idle", "open", "aborted")
 

@@ -171,7 +171,9 @@ class ComposedGraph:
 
         The bus's deliveries are executor events too: a zero-period timer, started when
         deliveries are queued and stopped when none are left, runs :meth:`LocalBus.run`, which
-        drains for at most 5 ms per event.
+        drains for at most 10 ms per event: the events queued meanwhile (FIFO) come before
+        the next slice, and the thread switch to the executor's timer thread between two
+        slices (milliseconds on a loaded machine) is paid once per 10 ms.
         So timers, services and messages from outside the process take their turn between
         slices of a lock-step chain that never leaves the process (polling the executor with
         ``spin_once(0)`` instead cost 0.1-1 ms a call on a loaded machine and, one event per

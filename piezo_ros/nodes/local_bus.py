@@ -447,7 +447,7 @@ class LocalBus:
         timer whose events run :meth:`run`."""
         self._wake = wake
 
-    def run(self, budget: float = 0.005) -> None:
+    def run(self, budget: float = 0.01) -> None:
         """Drain rounds for up to ``budget`` [s] (the container's timer callback): the
         executor's other events queued meanwhile come before the next slice."""
         end = time.monotonic() + budget
