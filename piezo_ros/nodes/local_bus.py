@@ -31,8 +31,8 @@ executor and the RMW; the graph still lists every endpoint of the process.
 
 from __future__ import annotations
 
-import array
 import os
+import struct
 import tempfile
 import time
 from collections import deque
@@ -40,12 +40,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSCompatibility, qos_check_compatible
 from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
 from rosidl_parser.definition import (  # type: ignore[import-untyped]
     AbstractNestedType,
+    AbstractString,
+    AbstractWString,
     Array,
     BasicType,
     NamespacedType,
@@ -142,72 +143,95 @@ def _make_copier(cls: type) -> Callable[[Any], Any]:
     return copier
 
 
-class _View:
-    """Attributes of a message as the rosbags CDR serialiser reads them."""
-
-    def __init__(self, **fields: Any) -> None:
-        self.__dict__.update(fields)
-
-
-_VIEWS: dict[type, Callable[[Any], Any]] = {}
-_NUMPY_DTYPES = {"d": "<f8", "f": "<f4", "b": "i1", "B": "u1", "h": "<i2", "H": "<u2"}
-_NUMPY_DTYPES.update({"i": "<i4", "I": "<u4", "l": "<i8", "L": "<u8", "q": "<i8", "Q": "<u8"})
-
-
-def _make_view(cls: type) -> Callable[[Any], Any]:
-    """A function from an rclpy message to a :class:`_View` (nested views, numpy arrays where
-    rclpy has array('d') sequences), generated once per class."""
-
-    fields = list(cls.get_fields_and_field_types())  # type: ignore[attr-defined]
-    types = cls.SLOT_TYPES  # type: ignore[attr-defined]
-    parts = []
-    for name, t in zip(fields, types, strict=True):
-        if isinstance(t, NamespacedType):
-            expr = f"view(m.{name})"
-        elif isinstance(t, AbstractNestedType) and isinstance(t.value_type, NamespacedType):
-            expr = f"[view(x) for x in m.{name}]"
-        elif isinstance(t, AbstractNestedType) and isinstance(t.value_type, BasicType):
-            kind = t.value_type.typename
-            fn = {"boolean": "bools", "octet": "octets"}.get(kind, "seq")
-            expr = f"{fn}(m.{name})"
-        elif isinstance(t, BasicType) and t.typename == "octet":
-            expr = f"m.{name}[0]"  # rclpy: bytes of length 1; rosbags: an int
-        else:
-            expr = f"m.{name}"
-        parts.append(f"{name}={expr}")
-    code = f"def to_view(m):\n    return View({', '.join(parts)})"
-    scope: dict[str, Any] = {
-        "View": _View,
-        "view": _view,
-        "seq": _sequence,
-        "bools": _bools,
-        "octets": _octets,
-    }
-    exec(code, scope)  # code from the message's own field list
-    to_view: Callable[[Any], Any] = scope["to_view"]
-    return to_view
+_BASIC = {  # rosidl basic type -> struct format (little endian)
+    "double": "d",
+    "float": "f",
+    "int8": "b",
+    "uint8": "B",
+    "char": "B",
+    "int16": "h",
+    "uint16": "H",
+    "int32": "i",
+    "uint32": "I",
+    "int64": "q",
+    "uint64": "Q",
+    "boolean": "?",
+}
+_PAD = [bytes(n) for n in range(8)]
+_CDR_LE = b"\x00\x01\x00\x00"  # encapsulation header: CDR, little endian
 
 
-def _view(msg: Any) -> Any:
+def _write_cdr(msg: Any, buf: bytearray) -> None:
+    """Append ``msg`` as CDR (alignment relative to the byte after the 4-byte header)."""
     cls = type(msg)
-    make = _VIEWS.get(cls)
-    if make is None:
-        make = _VIEWS[cls] = _make_view(cls)
-    return make(msg)
+    write = _WRITERS.get(cls)
+    if write is None:
+        write = _WRITERS[cls] = _make_writer(cls)
+    write(msg, buf)
 
 
-def _sequence(value: Any) -> Any:
-    if isinstance(value, array.array):
-        return np.frombuffer(value, dtype=_NUMPY_DTYPES[value.typecode])
-    return value  # numpy already (fixed-size arrays)
+_WRITERS: dict[type, Callable[[Any, bytearray], None]] = {}
 
 
-def _bools(value: Any) -> Any:
-    return np.asarray(value, dtype=bool)  # rclpy: a list of bools
+def _make_writer(cls: type) -> Callable[[Any, bytearray], None]:
+    """A CDR writer for one message class, generated from its field types."""
+    fields = list(cls.get_fields_and_field_types())  # type: ignore[attr-defined]
+    lines = ["def write(m, b):"]
 
+    def align(n: int, indent: str) -> None:
+        if n > 1:
+            lines.append(f"{indent}r = (len(b) - 4) % {n}")
+            lines.append(f"{indent}if r: b += pad[{n} - r]")
 
-def _octets(value: Any) -> Any:
-    return np.frombuffer(b"".join(value), dtype="u1")  # rclpy: a list of 1-byte bytes
+    def string(v: str, indent: str) -> None:
+        align(4, indent)
+        lines.append(f"{indent}e = {v}.encode()")
+        lines.append(f"{indent}b += pack('<I', len(e) + 1); b += e; b += b'\\x00'")
+
+    for name, t in zip(fields, cls.SLOT_TYPES, strict=True):  # type: ignore[attr-defined]
+        v = f"m.{name}"
+        if isinstance(t, BasicType):
+            if t.typename == "octet":
+                lines.append(f"    b += {v}")
+            else:
+                fmt = _BASIC[t.typename]
+                align(struct.calcsize(fmt), "    ")
+                lines.append(f"    b += pack('<{fmt}', {v})")
+        elif isinstance(t, NamespacedType):
+            lines.append(f"    cdr({v}, b)")
+        elif isinstance(t, AbstractNestedType):
+            vt = t.value_type
+            if not isinstance(t, Array):
+                align(4, "    ")
+                lines.append(f"    b += pack('<I', len({v}))")
+            if isinstance(vt, BasicType) and vt.typename == "octet":
+                lines.append(f"    b += b''.join({v})")
+            elif isinstance(vt, BasicType) and vt.typename == "boolean":
+                lines.append(f"    b += bytes({v})")
+            elif isinstance(vt, BasicType):
+                size = struct.calcsize(_BASIC[vt.typename])
+                lines.append(f"    if len({v}):")
+                align(size, "        ")
+                lines.append(f"        b += {v}.tobytes()")  # array.array / numpy, native LE
+            elif isinstance(vt, NamespacedType):
+                lines.append(f"    for x in {v}: cdr(x, b)")
+            elif isinstance(vt, AbstractString) and not isinstance(vt, AbstractWString):
+                lines.append(f"    for x in {v}:")
+                string("x", "        ")
+            else:
+                msg = f"{cls.__name__}.{name}: no CDR writer for {type(vt).__name__}"
+                raise TypeError(msg)
+        elif isinstance(t, AbstractString) and not isinstance(t, AbstractWString):
+            string(v, "    ")
+        else:
+            msg = f"{cls.__name__}.{name}: no CDR writer for {type(t).__name__}"
+            raise TypeError(msg)
+    if len(lines) == 1:
+        lines.append("    b += b'\\x00'")  # an empty message holds one dummy byte
+    scope: dict[str, Any] = {"pack": struct.pack, "pad": _PAD, "cdr": _write_cdr}
+    exec("\n".join(lines), scope)  # code from the message's own field list
+    write: Callable[[Any, bytearray], None] = scope["write"]
+    return write
 
 
 class CdrSerializer:
@@ -215,23 +239,17 @@ class CdrSerializer:
 
     rclpy's ``serialize_message`` is no substitute for what DDS hands a raw reader: its buffer
     is the estimated size, with uninitialised padding bytes, so bags would hold trailing
-    garbage that rosbags refuses.  The package's typestore (the one bags are read with)
-    serialises exact, zero-padded CDR.
+    garbage that rosbags refuses.  A writer generated per message class (struct, zero padding)
+    gives the bytes Fast DDS gives (``test_nodes_local_bus.py`` compares them for the graph's
+    types); the rosbags typestore's serialiser did too, at three times the cost (a quarter of
+    the composed graph's CPU time went into the recorder's copies).
     """
-
-    def __init__(self) -> None:
-        from piezo_ros.bag import make_typestore
-
-        self._store = make_typestore()
-        self._names: dict[type, str] = {}
 
     def __call__(self, msg: Any) -> bytes:
         """The CDR message (little endian, with its encapsulation header)."""
-        cls = type(msg)
-        name = self._names.get(cls)
-        if name is None:
-            name = self._names[cls] = f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}"
-        return bytes(self._store.serialize_cdr(_view(msg), name))
+        buf = bytearray(_CDR_LE)
+        _write_cdr(msg, buf)
+        return bytes(buf)
 
 
 def _can_connect(pub_qos: Any, sub_qos: Any) -> bool:
