@@ -5,8 +5,9 @@
 Graph part: the gripper demo graph (short run, both schemes, lock-step 2 kHz) run in the same
 process twice, composed (one container process) and one process per node; written are
 ``realtime_factor_composed`` / ``realtime_factor_processes`` (simulated over wall time while the
-graph runs, from the plant's status), ``composed_over_processes`` and ``bags_identical`` (the
-two bags' sample data bit for bit, from sample 0).
+graph runs, from the plant's status), ``composed_over_processes``, ``bags_identical`` (the
+two bags' sample data bit for bit, from sample 0) and ``cpu_s_composed`` (the container's CPU
+time, which a loaded machine changes less than the wall-clock figures).
 
 Lock-step part: the real plant_node process driven by a minimal controller in this process,
 against two bare rclpy ping-pongs with a second process, all interleaved (same machine load):
@@ -570,6 +571,18 @@ def bench_same_types(n: int = 5000, repeats: int = 5) -> dict[str, Any]:
     }
 
 
+def _container_cpu(log_dir: Path) -> float | None:
+    """The container's CPU time [s] from its exit line in ``container.log`` (None if absent)."""
+    import re
+
+    from piezo_ros.nodes.composition import CONTAINER_NAME
+
+    log = log_dir / f"{CONTAINER_NAME}.log"
+    text = log.read_text(encoding="utf-8", errors="replace") if log.is_file() else ""
+    m = re.search(rf"\[{CONTAINER_NAME}\]: cpu ([0-9.]+) s", text)
+    return float(m.group(1)) if m else None
+
+
 def run_graph_modes() -> dict[str, Any]:
     """The demo graph composed and in processes, one after the other (same machine load)."""
     import os
@@ -587,6 +600,8 @@ def run_graph_modes() -> dict[str, Any]:
             )
             out[f"realtime_factor_{mode}"] = summary["realtime_factor"]
             out[f"wall_time_s_{mode}"] = summary["wall_time_s"]
+            if composed:  # CPU time is what a loaded machine changes least
+                out["cpu_s_composed"] = _container_cpu(Path(tmp) / mode / "logs")
             bags.append((Path(summary["bag"]), ns))
             print(f"{mode}: {summary['realtime_factor']:.3f} x real time", flush=True)
         out["composed_over_processes"] = (
