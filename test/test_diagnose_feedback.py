@@ -353,3 +353,30 @@ def test_own_response_loop_round_trips_through_a_plant_file(tmp_path: Path) -> N
     back = plant_to_chain(loaded)
     assert back.feedback is not None and back.feedback.partial_b is not None
     assert np.max(np.abs(back.simulate(u) - y_phys)) < 1e-9 * np.max(np.abs(y_phys))
+
+
+def test_frozen_loop_is_exact_at_its_trajectory_and_second_order_off_it() -> None:
+    """The second round's surrogate: the loop's output part frozen at the first effect's
+    trajectory.  Exact there (and on prefixes); off it, its error is the loop's response to
+    the change, a small share of the change itself (else a fit on it would be biased)."""
+    lin = _linear()
+    rng = np.random.default_rng(12)
+    model = ChainModel(lin, feedback=_own_response_loop(lin, rng))
+    u = np.tile(_multisine(rng, 1)[:, :, 0], (3, 1))
+    u[0] = 0.0
+    assert model.feedback is not None
+    frozen = model.feedback.frozen_at(model, u)
+    y = model.simulate(u)
+    # the loop matters here: the surrogate is not the linear part alone
+    assert np.std(y - lin.simulate(u)) > 0.05 * np.std(y)
+    np.testing.assert_allclose(frozen.simulate(u), y, rtol=0, atol=1e-9 * np.max(np.abs(y)))
+    np.testing.assert_allclose(
+        frozen.simulate(u[:1500]), y[:1500], rtol=0, atol=1e-9 * np.max(np.abs(y))
+    )
+    gains = (1.02, 1.0, 0.99)
+    moved, moved_frozen = model.replace(input_gains=gains), frozen.replace(input_gains=gains)
+    change = np.std(moved.simulate(u) - y)
+    assert change > 1e-3 * np.std(y)
+    assert np.std(moved_frozen.simulate(u) - moved.simulate(u)) < 0.3 * change
+    with pytest.raises(ValueError, match="frozen"):
+        frozen.simulate(np.tile(u, (2, 1)))

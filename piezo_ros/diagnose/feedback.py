@@ -24,6 +24,7 @@ from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 
 import numpy as np
+from scipy import signal
 
 from piezo_ros.diagnose.align import Recording
 from piezo_ros.diagnose.candidates import Evidence, _Described, format_quantity
@@ -37,6 +38,7 @@ __all__ = [
     "RADII_OF_RMS",
     "FeedbackFit",
     "FeedbackHysteresis",
+    "FrozenFeedback",
     "OutputFeedback",
     "PeriodicData",
     "fit_feedback",
@@ -206,6 +208,45 @@ class OutputFeedback:
             return close_output_loop(v, self.a, self.d, self.radii, self.scale, self.absq)
         return self.to_plant_loop().close(v, np.asarray(x, dtype=float).reshape(v.size, -1))
 
+    def frozen_at(self, model: ChainModel, u: np.ndarray) -> ChainModel:
+        """``model`` (whose loop this is) linearised about its trajectory for the commands
+        u (N, n_in): a surrogate for fitting a further block on that record.
+
+        y = y0 + L (z - z0), z = v + E/A q(x) the loop's input, L = A / (A - sum_j s_j D_j)
+        the loop closed with each feature's mean slope s_j along y0 (plays: -1 while stuck,
+        0 while dragged; y|y| / s: 2 |y| / s).  Why: a further block changes the loop's
+        input by a few percent; the loop's response to that change is mostly its mean
+        small-signal gain, and the surrogate costs vectorised filters instead of the sample-
+        by-sample loop.  The input part stays exact.  Simulations of a prefix of u only; the
+        caller scores the fits again with the real loop (``select.select_effects``)."""
+        x = model.actuator(np.asarray(u, dtype=float).reshape(u.shape[0], -1))
+        z = model.linear.simulate(x) + self._input_part(x)
+        y = close_output_loop(z, self.a, self.d, self.radii, self.scale, self.absq)
+        slopes = []
+        if self.radii.size:
+            p = play_operators(y - y[0], self.radii) + y[0]  # from rest at y[0], as the loop
+            stuck = np.abs(np.diff(p, axis=1, prepend=p[:, :1])) < 1e-12 * (np.std(y) or 1.0)
+            slopes += list(-np.mean(stuck, axis=1))
+        if self.absq:
+            slopes.append(float(np.mean(2.0 * np.abs(y) / self.scale)))
+        num = np.asarray(slopes) @ self.d
+        width = max(num.size, self.a.size)
+        closed = np.pad(self.a, (0, width - self.a.size)) - np.pad(num, (0, width - num.size))
+        if np.any(np.abs(np.roots(closed)) >= 1.0):
+            closed = self.a  # the mean-slope loop is unstable: the loop's part frozen as is
+        frozen = FrozenFeedback(
+            self.a, self.d, self.radii, self.scale, self.absq, self.e, self.input_scale,
+            self.input_cube, self.partial_b, self.partial_scale, self.partial_radii,
+            self.input_linear, trajectory=(y, z), closed=closed,
+        )  # fmt: skip
+        return model.replace(feedback=frozen)
+
+    def _input_part(self, x: np.ndarray) -> np.ndarray:
+        """E/A q(x) in the time domain, from rest at x[0] (zeros without input features)."""
+        if self.e is None:
+            return np.zeros(x.shape[0])
+        return self.to_plant_loop().input_part(x)
+
     @classmethod
     def from_plant_loop(cls, loop: OutputLoop) -> OutputFeedback:
         """The block of a plant file's ``output_feedback``."""
@@ -253,6 +294,26 @@ class OutputFeedback:
             partial_radii=rows(self.partial_radii) if partial else None,
             input_linear=self.input_linear and e is not None,
         )
+
+
+@dataclass(frozen=True, eq=False)
+class FrozenFeedback(OutputFeedback):
+    """The loop linearised about one trajectory (``OutputFeedback.frozen_at``): y = y0 +
+    L (z - z0) for the loop's input z = v + E/A q(x), L = A / ``closed``.  A fitting surrogate
+    only, never a result: it holds for prefixes of the record it was made on."""
+
+    trajectory: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))  # (y0, z0)
+    closed: np.ndarray = field(default_factory=lambda: np.ones(1))
+
+    def close(self, v: np.ndarray, x: np.ndarray | None = None) -> np.ndarray:
+        v = np.asarray(v, dtype=float)
+        y0, z0 = self.trajectory
+        if v.size > y0.size:
+            msg = f"frozen loop: {v.size} samples, frozen for {y0.size}"
+            raise ValueError(msg)
+        xin = np.zeros((v.size, 1)) if x is None else np.asarray(x, float).reshape(v.size, -1)
+        dz = v + self._input_part(xin) - z0[: v.size]
+        return y0[: v.size] + signal.lfilter(self.a, self.closed, dz)
 
 
 @dataclass(frozen=True)

@@ -438,6 +438,18 @@ def _second_excess(first: CandidateFit, second: CandidateFit, excess0: float) ->
     return excess0
 
 
+def _with_loop(
+    f: CandidateFit, fit_base: ChainModel, base: ChainModel, scorer: Scorer
+) -> CandidateFit:
+    """A fit made on a surrogate base, with the base's own loop back and scored again."""
+    model = f.model
+    if model.feedback is fit_base.feedback:
+        model = model.replace(feedback=base.feedback)
+    e = scorer.error(model)
+    fit_mse, hold_mse = scorer.mse(e)
+    return dataclasses.replace(f, model=model, fit_mse=fit_mse, hold_mse=hold_mse, error=e)
+
+
 def _at_edge(fit: CandidateFit, ev: Evidence) -> bool:
     """The candidate says its fitted parameters describe no instance of its effect."""
     at_edge = getattr(fit.candidate, "at_edge", None)
@@ -552,7 +564,15 @@ def select_effects(
     for first in branches:
         rest = [c for c in library if c.name != first.candidate.name]
         ev2 = _residual_evidence(ev, first, scorer, floor)
-        fits2 = sorted(fit_all(first.model, rest, ev2), key=score)
+        # a loop that runs sample by sample is frozen at its trajectory while the second
+        # effects are fitted (``feedback.OutputFeedback.frozen_at``), then every fit is
+        # scored with the real loop
+        frozen = getattr(first.model.feedback, "frozen_at", None)
+        fit_base = first.model if frozen is None else frozen(first.model, scorer.rec.u)
+        fits2 = fit_all(fit_base, rest, ev2)
+        if fit_base is not first.model:
+            fits2 = [_with_loop(f, fit_base, first.model, scorer) for f in fits2]
+        fits2 = sorted(fits2, key=score)
         for second in [f for f in fits2 if not _at_edge(f, ev)][:2]:
             if not (
                 first.hold_mse - second.hold_mse > settings.accept_abs * f2
