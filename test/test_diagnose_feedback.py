@@ -355,10 +355,11 @@ def test_own_response_loop_round_trips_through_a_plant_file(tmp_path: Path) -> N
     assert np.max(np.abs(back.simulate(u) - y_phys)) < 1e-9 * np.max(np.abs(y_phys))
 
 
-def test_frozen_loop_is_exact_at_its_trajectory_and_second_order_off_it() -> None:
-    """The second round's surrogate: the loop's output part frozen at the first effect's
-    trajectory.  Exact there (and on prefixes); off it, its error is the loop's response to
-    the change, a small share of the change itself (else a fit on it would be biased)."""
+def test_frozen_loop_is_exact_at_its_trajectory_and_close_off_it() -> None:
+    """The second round's surrogate: the loop linearised about the first effect's trajectory
+    with each feature's mean slope.  Exact there (and on prefixes); off it, it misses a gain
+    change by 20 % of the change on this strong loop (12 % play stiffness), where the loop's
+    part frozen without the slopes misses it by 43 %."""
     lin = _linear()
     rng = np.random.default_rng(12)
     model = ChainModel(lin, feedback=_own_response_loop(lin, rng))
