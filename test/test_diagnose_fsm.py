@@ -26,7 +26,7 @@ GOALS_MEASURED = (
     "each, two warm-up periods, output 0): effects ['hysteresis'], 200 mV held out 16.25 -> "
     "7.40 % (goal 6 %: not met), the one patched model on the 100 mV test 6.65 % (goal 7 %: "
     "met), 200 mV test 16.12 -> 7.49 %; 358 s at load ~3, 1002 s at load 10-18.  The bench's "
-    "six realisations, first effect only: 16.19 -> 6.18 % / 5.94 % (docs/diagnose.md, Real data)"
+    "six realisations (the whole default run): 16.19 -> 6.18 % / 5.94 % (docs/diagnose.md)"
 )
 
 
