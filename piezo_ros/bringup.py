@@ -73,10 +73,24 @@ class Bringup:
     source: str = "<bringup>"
 
 
+class _RclDumper(yaml.SafeDumper):
+    """PyYAML's safe dumper, quoting the strings rcl's YAML 1.1 reads as bools (``y``, ``n``:
+    PyYAML writes them bare, so joint names ``[x, y]`` became a string and a bool)."""
+
+
+def _rcl_str(dumper: yaml.SafeDumper, data: str) -> yaml.ScalarNode:
+    style = "'" if data in {"y", "Y", "n", "N"} else None
+    return dumper.represent_scalar("tag:yaml.org,2002:str", data, style=style)
+
+
+_RclDumper.add_representer(str, _rcl_str)
+
+
 def yaml_scalar(value: Any) -> str:
     """A parameter value as one ``-p key:=value`` text (a value split across lines would be
     another value)."""
-    text = yaml.safe_dump(value, default_flow_style=True, width=float("inf")).strip()
+    text = yaml.dump(value, Dumper=_RclDumper, default_flow_style=True, width=float("inf"))
+    text = text.strip()
     return text.removesuffix("\n...").removesuffix("...").strip()
 
 

@@ -173,7 +173,8 @@ def test_presets_come_from_the_package_config_dir() -> None:
     assert names == sorted(
         p.stem.removeprefix("plant_")
         for p in (REPO / "config").glob("plant_*.yaml")
-        if not p.stem.endswith("params")
+        # node parameter files, and stages with several joints (physics.joints)
+        if not p.stem.endswith("params") and "\njoints:" not in p.read_text()
     )
     assert all(preset_path(n) == config_dir() / f"plant_{n}.yaml" for n in names)
 

@@ -13,3 +13,4 @@ bool saturated                # the command hit an amplifier / controller limit
 bool holding                  # watchdog, NaN reference or hold request: holding a safe command
 bool hold_requested           # holding because the reference asked to (Reference.hold), not because of a fault
 string status                 # short human-readable reason when holding, else empty
+string joint                  # the joint of this state (a stage with several joints publishes one per joint and sample; empty: one joint)

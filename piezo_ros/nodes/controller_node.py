@@ -16,6 +16,14 @@ measurement arrives for ``watchdog_periods`` sample periods (at least
 (``guard_periods`` > 0, :mod:`piezo_ros.control.guard`) holds the safe command, reporting why,
 when the commands sit on the limits or the position leaves the travel; changing
 ``guard_reset`` clears it.
+
+A stage with several joints (``plant`` a stage file with ``joints``, physics.joints) runs one
+controller core per joint, each designed on its joint's model, with the gains shared: each
+joint reads its measurement from ``joint_states`` and its set-point from ``reference`` by name
+(a Reference naming a subset of the joints leaves the others' set-points as they were; one
+naming an unknown joint is rejected with a logged reason), and one ``command`` per sample
+carries every joint's voltage (``name``, ``joint_data``).  The no-jump rule, hold requests, the
+stuck-sensor watchdog and the divergence guard act per joint; position control only.
 """
 
 from __future__ import annotations
@@ -24,7 +32,7 @@ import contextlib
 import math
 import time
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from typing import Any
 
 from geometry_msgs.msg import WrenchStamped
@@ -50,6 +58,7 @@ from piezo_ros.nodes.params import ParamSpec
 from piezo_ros.nodes.qos import SAMPLE_QOS, SENSOR_QOS, STATUS_QOS
 from piezo_ros.nodes.run import run_node
 from piezo_ros.physics.description import plant_from_name
+from piezo_ros.physics.joints import stage_from_name
 from piezo_ros.timebase import ns_to_s, s_to_ns, stamp_to_ns
 
 __all__ = ["ControllerNode", "ReferenceBuffer", "main"]
@@ -80,6 +89,24 @@ _GUARD_KEYS = frozenset(
         "guard_reset",
         "safe_command",
     }
+)
+# the state of one joint's loop; a stage with several joints keeps one set per joint and swaps
+# it in for that joint's part of a sample (_each_joint), so every joint runs the one-joint code
+_JOINT_ATTRS = (
+    "_model",
+    "_y_last",
+    "_u",
+    "_force_mode",
+    "_needs_reseed",
+    "_held",
+    "_applied",
+    "_pos_ctrl",
+    "_force_ctrl",
+    "_guard",
+    "_guard_logged",
+    "_refs",
+    "_stuck_count",
+    "_u_stuck_start",
 )
 
 
@@ -296,6 +323,10 @@ class ControllerNode(ManagedNode):
     def _open(self) -> None:
         """Endpoints and timers of the configured controller (closed again at cleanup)."""
         self._cmd = Command()
+        if self._multi:
+            self._cmd.data = math.nan
+            self._cmd.name = list(self._joints)
+            self._cmd.joint_data = [0.0] * len(self._joints)
         self._state = ControllerState()
         self._pub_cmd = self.watched_publisher(Command, "command")
         self._pub_state = self.create_publisher(ControllerState, "controller_state", SAMPLE_QOS)
@@ -325,30 +356,81 @@ class ControllerNode(ManagedNode):
             self._watchdog_period(), self._watchdog, clock=wall
         )
         v = self.values()
-        self.get_logger().info(
-            f"{v['algorithm']} on model {self._model.name!r}, T = {self._T * 1e6:.1f} us, "
-            f"limits [{self._model.u_min:g}, {self._model.u_max:g}] V, "
-            f"watchdog {self._watchdog_timeout * 1e3:.0f} ms"
-        )
+        for j in self._each_joint():
+            joint = f"joint {self._joints[j]}: " if self._multi else ""
+            self.get_logger().info(
+                f"{joint}{v['algorithm']} on model {self._model.name!r}, "
+                f"T = {self._T * 1e6:.1f} us, "
+                f"limits [{self._model.u_min:g}, {self._model.u_max:g}] V, "
+                f"watchdog {self._watchdog_timeout * 1e3:.0f} ms"
+            )
+
+    # ---------------------------------------------------------------- joints
+    def _save_joint(self, j: int) -> None:
+        self._joint_state[j] = {name: getattr(self, name) for name in _JOINT_ATTRS}
+
+    def _load_joint(self, j: int) -> None:
+        for name, value in self._joint_state[j].items():
+            setattr(self, name, value)
+        self._joint_index = j
+
+    def _each_joint(self) -> Iterator[int]:
+        """Run the loop body once per joint with that joint's state in place (one joint:
+        once, nothing swapped).  Between samples joint 0's state is in place."""
+        if not self._multi:
+            yield 0
+            return
+        self._save_joint(0)
+        try:
+            for j in range(len(self._joints)):
+                self._load_joint(j)
+                yield j
+                self._save_joint(j)
+        finally:
+            self._load_joint(0)
+
+    def _joint_values(self, names: Sequence[str], values: Sequence[float]) -> list[float] | str:
+        """Several joints: a message's values per joint (NaN for joints it does not name), or
+        why it is rejected (an unknown name, or arrays of other lengths)."""
+        if len(values) != len(names):
+            return f"{len(names)} names, {len(values)} values"
+        out = [math.nan] * len(self._joints)
+        for name, value in zip(names, values, strict=True):
+            if name not in self._joints:
+                return f"unknown joint {name!r} (joints: {', '.join(self._joints)})"
+            out[self._joints.index(name)] = float(value)
+        return out
+
+    def _send_command(self, us: Sequence[float]) -> None:
+        """Publish the command of every joint (the stamp of ``self._cmd`` as it is)."""
+        if self._multi:
+            self._cmd.joint_data = [float(u) for u in us]
+        else:
+            self._cmd.data = float(us[0])
+        self._pub_cmd.publish(self._cmd)
 
     def _activate(self) -> None:
         """Resume from the command the plant holds (its latched held_command), no jump."""
         self._last_meas_wall = None  # the watchdog counts from the first measurement
         self._tripped = False
-        self._needs_reseed = True
         self._deferred = None
         self._first_waiting: JointState | None = None
-        if self._held is not None:
-            self._adopt_held(*self._held, on_activate=True)
+        for _ in self._each_joint():
+            self._needs_reseed = True
+            if self._held is not None:
+                self._adopt_held(*self._held, on_activate=True)
 
     def _deactivate(self) -> None:
         """Stop answering measurements; send the safe command once, stamped with the last
         sample answered (a lock-step plant holds it without advancing)."""
+        us = []
+        for _ in self._each_joint():
+            if self._t_last_ns is not None:
+                self._u = min(max(self._safe_command, self._model.u_min), self._model.u_max)
+            us.append(self._u)
+            self._needs_reseed = True
         if self._t_last_ns is not None:
-            self._u = min(max(self._safe_command, self._model.u_min), self._model.u_max)
-            self._cmd.data = self._u
-            self._pub_cmd.publish(self._cmd)
-        self._needs_reseed = True
+            self._send_command(us)
         self._diagnostics.publish_now()
 
     def _diagnostic_report(self) -> tuple[int, str, Mapping[str, object]]:
@@ -360,66 +442,94 @@ class ControllerNode(ManagedNode):
             "state": state,
             "algorithm": self._force_algorithm if self._force_mode else self._algorithm,
             "mode": "force" if self._force_mode else "position",
-            "command": f"{self._u:.9g}",
+            "command": ", ".join(f"{u:.9g}" for u in self._commands()),
             "samples": self.samples,
             "rejected_references": self.rejected_references,
             "rejected_measurements": self.rejected_measurements,
             "watchdog_trips": self.watchdog_trips,
         }
-        guard = self._guard is not None and self._guard.tripped
+        if self._multi:
+            values["joints"] = ", ".join(self._joints)
+        guard = any(self._guard is not None and self._guard.tripped for _ in self._each_joint())
         if guard:
             return ERROR, "divergence guard tripped: holding the safe command", values
         if not self.active:
             return WARN, f"{state}: not controlling", values
         if self._tripped:
             return WARN, "watchdog: no measurement, holding", values
-        if self._stuck_samples and self._stuck_count >= self._stuck_samples:
+        if self._stuck_samples and any(
+            self._stuck_count >= self._stuck_samples for _ in self._each_joint()
+        ):
             return WARN, "measurement stuck, holding", values
         return OK, "ok", values
 
+    def _commands(self) -> list[float]:
+        """The last command of every joint [V]."""
+        return [self._u for _ in self._each_joint()]
+
     # ---------------------------------------------------------------- configuration
     def _configure(self, v: Mapping[str, Any]) -> None:
-        model, config_gains = self._load_model(v["config"], v["plant"])
-        self._model = model.replace(latency_steps=v["latency_steps"])
-        v = self._design_gains(v, config_gains)
+        models, config_gains = self._load_models(v["config"], v["plant"])
+        self._multi = len(self._joints) > 1
+        self._model = models[0].replace(latency_steps=v["latency_steps"])
+        v = self._design_gains(v, config_gains)  # shared gains, designed on joint 0's model
         self._T = float(self._model.sample_time)
         self._period_ns = round(self._T * 1e9)
-        self._y_last = math.nan
         self._f_last = math.nan
-        self._u = 0.0
-        self._force_mode = False
-        self._needs_reseed = False
-        self._held: tuple[float, int] | None = None  # the plant's held_command (u, stamp)
-        self._applied: dict[int, float] = {}  # before the first sample: applied_command by stamp
         self._start_wait: float | None = None  # wall time the first sample began to wait
         self._first_waiting = None  # that sample (without sync_inputs)
-        self._pos_ctrl = self._build(v["algorithm"], v)
-        self._force_ctrl: Any = None
         self._copy_values(v)
-        self._guard = self._make_guard(v)
-        self._guard_logged = False
+        self._joint_state: list[dict[str, Any]] = []
+        for model in models:
+            self._model = model.replace(latency_steps=v["latency_steps"])
+            self._y_last = math.nan
+            self._u = 0.0
+            self._force_mode = False
+            self._needs_reseed = False
+            self._held: tuple[float, int] | None = None  # the plant's held_command (u, stamp)
+            self._applied: dict[int, float] = {}  # before the first sample: applied by stamp
+            self._pos_ctrl = self._build(v["algorithm"], v)
+            self._force_ctrl: Any = None
+            self._guard = self._make_guard(v)
+            self._guard_logged = False
+            self._refs = ReferenceBuffer(v["reference_buffer"])
+            self._stuck_count = 0
+            self._u_stuck_start = 0.0  # command when the identical readings began
+            self._joint_state.append({name: getattr(self, name) for name in _JOINT_ATTRS})
+        self._load_joint(0)
 
         self._sync = v["sync_inputs"]
         self._deferred = None  # sync_inputs: the sample waiting for inputs
         self._forces: deque[tuple[int, float]] = deque(maxlen=256)  # (stamp, force estimate)
-        self._refs = ReferenceBuffer(v["reference_buffer"])
         self._t_last_ns: int | None = None
         self._last_meas_wall = None
         self._tripped = False
-        self._stuck_count = 0
-        self._u_stuck_start = 0.0  # command when the identical readings began
         self.rejected_references = 0
         self.rejected_measurements = 0
         self.samples = 0
         self.watchdog_trips = 0
 
-    @staticmethod
-    def _load_model(config: str, plant: str) -> tuple[Any, dict[str, dict[str, Any]]]:
+    def _load_models(self, config: str, plant: str) -> tuple[list[Any], dict[str, dict[str, Any]]]:
+        """One model per joint (sets ``_joints``): the config file's for a one-joint stage,
+        else designed from each joint's plant description."""
         from piezo_ros.control import ControllerModel, load_controller_config
 
+        stage = stage_from_name(plant)
+        if len(stage.joints) > 1:
+            if config:
+                msg = (
+                    f"config {config!r}: plant {plant!r} has joints {', '.join(stage.joints)}; "
+                    "a stage with several joints takes each joint's model from `plant` (leave "
+                    "`config` empty, give the gains as parameters)"
+                )
+                raise ConfigError(msg)
+            self._joints: tuple[str, ...] = stage.joints
+            return [ControllerModel.from_plant(d) for d in stage.plants], {}
+        self._joints = ()
         if config:
-            return load_controller_config(find_config(config, what="controller config"))
-        return ControllerModel.from_plant(plant_from_name(plant)), {}
+            model, gains = load_controller_config(find_config(config, what="controller config"))
+            return [model], gains
+        return [ControllerModel.from_plant(plant_from_name(plant))], {}
 
     def _check_overrides(self, names: set[str]) -> str | None:
         return old_gain_keys_reason(names, (spec.name for spec in PARAMS))
@@ -504,12 +614,14 @@ class ControllerNode(ManagedNode):
             for name, val in values.items()
             if (k := kind_of_gain(name)) is not None and val != current.get(name)
         }
-        if self._force_ctrl is not None:
-            kinds.add(values["force_algorithm"])
         try:
-            for kind in sorted(kinds):
-                self._build(kind, values)
-            self._make_guard(values)
+            for _ in self._each_joint():
+                joint_kinds = set(kinds)
+                if self._force_ctrl is not None:
+                    joint_kinds.add(values["force_algorithm"])
+                for kind in sorted(joint_kinds):
+                    self._build(kind, values)
+                self._make_guard(values)
         except ConfigError as exc:
             return str(exc)
         return None
@@ -547,13 +659,18 @@ class ControllerNode(ManagedNode):
     def _apply(self, changed: set[str]) -> None:
         v = self.values()
         self._copy_values(v)
+        self._watchdog_timer.timer_period_ns = s_to_ns(self._watchdog_period())
+        for _ in self._each_joint():
+            self._apply_joint(changed, v)
+
+    def _apply_joint(self, changed: set[str], v: Mapping[str, Any]) -> None:
+        """A parameter change in one joint's loop: guard, controllers (no jump)."""
         if changed & _GUARD_KEYS:
             tripped = self._guard is not None and self._guard.tripped
             self._guard = self._make_guard(v)  # new limits or a reset: cleared
             if tripped:
                 self._needs_reseed = True  # resume from the safe command without a jump
                 self.get_logger().info("divergence guard cleared; control resumes")
-        self._watchdog_timer.timer_period_ns = s_to_ns(self._watchdog_period())
         kinds = {kind_of_gain(name) for name in changed}
         if changed & {"algorithm", "feedforward", "feedforward_file"} or v["algorithm"] in kinds:
             self._pos_ctrl = self._swap(self._build(v["algorithm"], v), self._y_last)
@@ -579,51 +696,113 @@ class ControllerNode(ManagedNode):
 
     # ---------------------------------------------------------------- inputs
     def _on_reference(self, msg: Reference) -> None:
+        if self._multi:
+            self._on_joint_reference(msg)
+            return
         pos = msg.position[0] if len(msg.position) else math.nan
         force = msg.force[0] if len(msg.force) else math.nan
-        if len(msg.hold) and msg.hold[0]:
-            # CONTRACTS.md hold request: keep the last command from this stamp on.
-            reason = self._refs.push(stamp_to_ns(msg.header.stamp), math.nan, math.nan, hold=True)
-            if reason is not None:
-                self.rejected_references += 1
-                self.get_logger().error(
-                    f"hold request rejected: out of order, {reason}", throttle_duration_sec=1.0
-                )
-            return
-        if not finite(pos) and not finite(force):
+        hold = bool(len(msg.hold) and msg.hold[0])
+        if self._push_reference(stamp_to_ns(msg.header.stamp), pos, force, hold):
+            self._try_deferred()
+
+    def _on_joint_reference(self, msg: Reference) -> None:
+        """Several joints: each named joint's set-point into its buffer; the joints the
+        message does not name keep theirs (their buffers are not touched)."""
+        n = len(msg.name)
+        reason = None
+        columns = {}
+        for field in ("position", "force", "hold"):
+            values = [float(x) for x in getattr(msg, field)]
+            if len(values) not in (0, n):
+                reason = f"{n} names, {len(values)} {field} values"
+                break
+            got = self._joint_values(msg.name, values or [math.nan] * n)
+            if isinstance(got, str):
+                reason = got
+                break
+            columns[field] = got
+        if reason is None and not n:
+            reason = f"no joint names (joints: {', '.join(self._joints)})"
+        if reason is None and any(finite(f) for f in columns["force"]):
+            reason = "force set-points need a one-joint stage (position control only)"
+        if reason is not None:
             self.rejected_references += 1
             self.get_logger().error(
-                f"reference rejected: position {pos!r} not finite (set-point ignored, "
-                f"{self.rejected_references} rejected)",
+                f"reference rejected: {reason} ({self.rejected_references} rejected)",
                 throttle_duration_sec=1.0,
             )
             return
+        named = set(msg.name)
+        t_ns = stamp_to_ns(msg.header.stamp)
+        pushed = False
+        for j in self._each_joint():
+            if self._joints[j] in named:
+                hold = columns["hold"][j] == 1.0
+                pushed |= self._push_reference(t_ns, columns["position"][j], math.nan, hold)
+        if pushed:
+            self._try_deferred()
+
+    def _push_reference(self, t_ns: int, pos: float, force: float, hold: bool) -> bool:
+        """Check one joint's set-point (or hold request) and store it; the reason is logged
+        when rejected.  True when a set-point was stored or came out of order (a sample
+        waiting on inputs may go on)."""
+        joint = f" for joint {self._joints[self._joint_index]}" if self._multi else ""
+        if hold:
+            # CONTRACTS.md hold request: keep the last command from this stamp on.
+            reason = self._refs.push(t_ns, math.nan, math.nan, hold=True)
+            if reason is not None:
+                self.rejected_references += 1
+                self.get_logger().error(
+                    f"hold request{joint} rejected: out of order, {reason}",
+                    throttle_duration_sec=1.0,
+                )
+            return False
+        if not finite(pos) and not finite(force):
+            self.rejected_references += 1
+            self.get_logger().error(
+                f"reference{joint} rejected: position {pos!r} not finite (set-point ignored, "
+                f"{self.rejected_references} rejected)",
+                throttle_duration_sec=1.0,
+            )
+            return False
         if (finite(pos) and abs(pos) > self._position_limit) or (
             finite(force) and abs(force) > self._force_limit
         ):
             self.rejected_references += 1
             self.get_logger().error(
-                f"reference rejected: position {pos!r} m / force {force!r} N beyond the limits "
-                f"{self._position_limit:g} m / {self._force_limit:g} N",
+                f"reference{joint} rejected: position {pos!r} m / force {force!r} N beyond the "
+                f"limits {self._position_limit:g} m / {self._force_limit:g} N",
                 throttle_duration_sec=1.0,
             )
-            return
-        t_ns = stamp_to_ns(msg.header.stamp)
+            return False
         reason = self._refs.push(t_ns, float(pos), float(force) if finite(force) else math.nan)
         if reason is not None:
             self.rejected_references += 1
             self.get_logger().error(
-                f"reference rejected: out of order, {reason}", throttle_duration_sec=1.0
+                f"reference{joint} rejected: out of order, {reason}", throttle_duration_sec=1.0
             )
-        self._try_deferred()
+        return True
+
+    def _plant_commands(self, msg: Command) -> list[float] | None:
+        """A plant's command message (applied or held) per joint, None when unusable."""
+        if not self._multi:
+            return [float(msg.data)] if finite(msg.data) else None
+        got = self._joint_values(msg.name, list(msg.joint_data))
+        if isinstance(got, str) or not all(finite(u) for u in got):
+            return None
+        return got
 
     def _on_applied(self, msg: Command) -> None:
         """Before the first sample: remember what the plant applied (a few stamps)."""
-        if self.samples or not finite(msg.data):
+        if self.samples:
             return
-        self._applied[stamp_to_ns(msg.header.stamp)] = float(msg.data)
-        while len(self._applied) > 8:
-            del self._applied[next(iter(self._applied))]
+        us = self._plant_commands(msg)
+        if us is None:
+            return
+        for j in self._each_joint():
+            self._applied[stamp_to_ns(msg.header.stamp)] = us[j]
+            while len(self._applied) > 8:
+                del self._applied[next(iter(self._applied))]
         self._try_deferred()
         self._answer_first_waiting()
 
@@ -638,12 +817,14 @@ class ControllerNode(ManagedNode):
             self._u = float(u)
 
     def _on_held_command(self, msg: Command) -> None:
-        u = msg.data
-        if not finite(u):
+        us = self._plant_commands(msg)
+        if us is None:
             return
-        self._held = (float(u), stamp_to_ns(msg.header.stamp))
+        for j in self._each_joint():
+            self._held = (us[j], stamp_to_ns(msg.header.stamp))
+            if self.active and not self.samples:
+                self._adopt_held(*self._held)  # a (re)started controller: before its first sample
         if self.active and not self.samples:
-            self._adopt_held(*self._held)  # a (re)started controller: before its first sample
             self._try_deferred()
             self._answer_first_waiting()
 
@@ -682,7 +863,8 @@ class ControllerNode(ManagedNode):
             # relay) whose endpoints matched first: wait until the plant's held or applied
             # command is known, so the first command starts from it (no jump)
             return False
-        newest = self._refs.newest_stamp
+        stamps = [s for _ in self._each_joint() if (s := self._refs.newest_stamp) is not None]
+        newest = max(stamps) if stamps else None  # several joints: a set-point for any of them
         if newest is None or newest < t_ns + self._period_ns:
             return False  # r_next still in flight
         if not self._forces and not self._sub_force.get_publisher_count():
@@ -749,9 +931,10 @@ class ControllerNode(ManagedNode):
                 f"measurement time jumped back {ns_to_s(self._t_last_ns - t_ns):.3f} s: plant "
                 "restarted; clearing set-points and continuing from the last command"
             )
-            self._refs.clear()
+            for _ in self._each_joint():
+                self._refs.clear()
+                self._needs_reseed = True
             self._t_last_ns = None
-            self._needs_reseed = True
         if self._t_last_ns is not None and t_ns <= self._t_last_ns:
             self.rejected_measurements += 1
             self.get_logger().error(
@@ -761,13 +944,41 @@ class ControllerNode(ManagedNode):
             return
         self._t_last_ns = t_ns
         self._last_meas_wall = now
-        y = msg.position[0] if len(msg.position) else math.nan
-        y = float(y) if finite(y) else math.nan
+        ys = self._positions(msg)
         if self._sync:
             self._f_last = self._force_at(t_ns)
-        if self._tripped:
+        tripped = self._tripped
+        if tripped:
             self._tripped = False
             self.get_logger().info("measurements resumed; control continues from the last command")
+        results = [self._joint_sample(ys[j], t_ns, tripped) for j in self._each_joint()]
+        self.samples += 1
+        self._cmd.header.stamp = msg.header.stamp  # the sample this command answers
+        self._send_command([r[2] for r in results])
+        for j, (ref, meas, u, out, stuck, status, requested) in enumerate(results):
+            joint = self._joints[j] if self._multi else ""
+            self._publish_state(
+                msg.header.stamp, ref, meas, u, out, stuck, status, requested, joint
+            )
+
+    def _positions(self, msg: JointState) -> list[float]:
+        """The measured position of every joint (NaN for one the message lacks or that is not
+        finite): index 0 for a one-joint stage, by name for several joints."""
+        if not self._multi:
+            y = msg.position[0] if len(msg.position) else math.nan
+            return [float(y) if finite(y) else math.nan]
+        index = {name: i for i, name in enumerate(msg.name)}
+        ys = []
+        for joint in self._joints:
+            i = index.get(joint)
+            y = msg.position[i] if i is not None and i < len(msg.position) else math.nan
+            ys.append(float(y) if finite(y) else math.nan)
+        return ys
+
+    def _joint_sample(self, y: float, t_ns: int, tripped: bool) -> tuple[Any, ...]:
+        """One joint's command for sample t (its state in place): (reference, measurement,
+        command, core output, holding, status, hold requested)."""
+        if tripped:
             if not (self._sync and self._watchdog_action == "hold_last"):
                 # lock-step with hold_last: nothing was sent meanwhile, the law goes on as it was
                 self._reseed_active(y)
@@ -827,11 +1038,7 @@ class ControllerNode(ManagedNode):
             self._needs_reseed = True  # the core resumes from what was really sent
         self._y_last = y
         self._u = u
-        self.samples += 1
-        self._cmd.header.stamp = msg.header.stamp  # the sample this command answers
-        self._cmd.data = u
-        self._pub_cmd.publish(self._cmd)
-        self._publish_state(msg.header.stamp, ref, meas, u, out, stuck, status, requested)
+        return ref, meas, u, out, stuck, status, requested
 
     def _update_stuck(self, y: float) -> bool:
         if self._stuck_samples <= 0:
@@ -893,17 +1100,24 @@ class ControllerNode(ManagedNode):
             return
         self._tripped = True
         self.watchdog_trips += 1
-        u = self._hold_command()
         status = f"watchdog: no measurement for {silent:.3f} s"
-        self.get_logger().warning(f"{status}; holding {u:.6g} V")
-        if self._watchdog_action == "safe_command" and u != self._u:
+        held = [self._hold_command() for _ in self._each_joint()]
+        self.get_logger().warning(f"{status}; holding {', '.join(f'{u:.6g}' for u in held)} V")
+        changed = False
+        for j in self._each_joint():
+            if self._watchdog_action == "safe_command" and held[j] != self._u:
+                self._u = held[j]
+                changed = True
+        if changed:
             # hold_last publishes nothing: the plant already holds it.  This one keeps the
             # stamp of the last sample answered, so a lock-step plant holds it without advancing.
-            self._u = u
-            self._cmd.data = u
-            self._pub_cmd.publish(self._cmd)
+            self._send_command(self._commands())
         stamp = self._state.header.stamp
-        self._publish_state(stamp, math.nan, self._y_last, self._u, None, True, status)
+        for j in self._each_joint():
+            joint = self._joints[j] if self._multi else ""
+            self._publish_state(
+                stamp, math.nan, self._y_last, self._u, None, True, status, joint=joint
+            )
 
     # ---------------------------------------------------------------- outputs
     def _publish_state(
@@ -916,6 +1130,7 @@ class ControllerNode(ManagedNode):
         holding: bool,
         status: str,
         hold_requested: bool = False,
+        joint: str = "",
     ) -> None:
         if not self._pub_state.get_subscription_count():
             return  # nobody listens: skip the fill and the heaviest publish
@@ -939,6 +1154,7 @@ class ControllerNode(ManagedNode):
             s.holding = holding
         s.hold_requested = hold_requested  # typed: the supervisor checks its hold took effect
         s.status = status
+        s.joint = joint
         self._pub_state.publish(s)
 
 

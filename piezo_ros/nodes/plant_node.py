@@ -13,10 +13,18 @@ advances it and each command is applied through a :class:`piezo_ros.hardware.Com
 command answering sample j is held from tick j + ``latency_steps`` on (zero-order hold), a fixed
 latency the controller is designed for (one sample by default, as a DAQ that writes at the next
 tick), and the latency seen is reported in ``plant_status``.
+
+A stage with several joints (``plant`` a stage file with ``joints``, physics.joints) runs one
+``Plant`` per joint in the same loop: each sample advances every joint, ``joint_states`` names
+them all, and ``command`` / ``applied_command`` / ``held_command`` carry ``name`` and
+``joint_data`` per joint (a command naming a subset leaves the other joints' held commands
+unchanged; one naming an unknown joint is rejected with a logged reason).  Joint j's sensor
+noise is seeded ``seed + j``, so the N-joint loop equals the one-joint loop run per joint.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -36,7 +44,7 @@ from piezo_ros.nodes.managed import AUTOSTART, ManagedNode
 from piezo_ros.nodes.params import ParamSpec
 from piezo_ros.nodes.qos import CLOCK_QOS, STATUS_QOS
 from piezo_ros.nodes.run import run_node
-from piezo_ros.physics.description import plant_from_name
+from piezo_ros.physics.joints import stage_from_name
 from piezo_ros.timebase import s_to_ns, set_stamp, stamp_to_ns
 
 __all__ = ["PlantNode", "main"]
@@ -85,7 +93,12 @@ PARAMS = (
     ),
     ParamSpec("seed", 0, "seed of the sensor noise", lo=0, hi=2**31 - 1, read_only=True),
     ParamSpec("publish_clock", True, "publish /clock (the plant is the time master)"),
-    ParamSpec("joint_name", "axis", "joint name in joint_states", read_only=True),
+    ParamSpec(
+        "joint_name",
+        "axis",
+        "joint name in joint_states (a stage with several joints names its own)",
+        read_only=True,
+    ),
     ParamSpec("frame_id", "stage", "frame_id of joint_states and force headers", read_only=True),
     ParamSpec(
         "max_samples",
@@ -175,16 +188,16 @@ class PlantNode(ManagedNode):
         # Messages allocated once, refilled per sample.
         self._js = JointState()
         self._js.header.frame_id = self._frame_id
-        self._js.name = [self._joint_name]
-        self._js.position = [0.0]
-        self._js.velocity = [0.0]
+        self._js.name = list(self._joints)
+        self._js.position = [0.0] * len(self._joints)
+        self._js.velocity = [0.0] * len(self._joints)
         self._js_pos = self._js.position  # array('d'): refilled in place (saves ~5 us)
         self._js_vel = self._js.velocity
-        self._applied_msg = Command()  # the command the amplifier held before the sample [V]
+        self._applied_msg = self._command_msg()  # what the amplifier held before the sample
         self._wrench = WrenchStamped()
         self._wrench.header.frame_id = self._frame_id
         self._clock_msg = ClockMsg()
-        self._held_msg = Command()
+        self._held_msg = self._command_msg()
 
         self._pub_js = self.watched_publisher(JointState, "joint_states")
         self._pub_applied = self.watched_publisher(Command, "applied_command")
@@ -220,10 +233,27 @@ class PlantNode(ManagedNode):
         else:
             self._t0_wall = time.monotonic()
             self._free_timer = self.create_timer(self._T, self._free_tick, clock=wall)
+        joints = f", joints {', '.join(self._joints)}" if self._multi else ""
         self.get_logger().info(
             f"plant {self._desc.name!r}: {self._mode}, T = {self._T * 1e6:.1f} us, "
-            f"seed {v['seed']}, force {'on' if self._has_force else 'off'}"
+            f"seed {v['seed']}, force {'on' if self._has_force else 'off'}{joints}"
         )
+
+    def _command_msg(self) -> Command:
+        """A Command for every joint: ``data`` for one joint, ``name`` / ``joint_data`` for
+        several (``data`` NaN)."""
+        msg = Command()
+        if self._multi:
+            msg.data = math.nan
+            msg.name = list(self._joints)
+            msg.joint_data = [0.0] * len(self._joints)
+        return msg
+
+    def _fill_command(self, msg: Command, u: Sequence[float]) -> None:
+        if self._multi:
+            msg.joint_data = [float(x) for x in u]
+        else:
+            msg.data = float(u[0])
 
     def _activate(self) -> None:
         """Run the loop from where it stopped: lock-step steps the held command into the next
@@ -241,30 +271,39 @@ class PlantNode(ManagedNode):
 
     def _deactivate(self) -> None:
         """Stop stepping and hold the safe command (reported at once)."""
-        self._u = self._safe_command
+        self._u = [self._safe_command] * len(self._joints)
         self._u_stamp_ns = s_to_ns(self.k * self._T)
         if self._mode != "lockstep":
-            self._pipe.push(self.k, self._u)
+            for pipe, u in zip(self._pipes, self._u, strict=True):
+                pipe.push(self.k, u)
         self._event("deactivated: holding the safe command")
 
     # ---------------------------------------------------------------- parameters
     def _configure(self, v: Mapping[str, Any]) -> None:
         from piezo_ros.physics import Plant
 
-        self._desc = plant_from_name(v["plant"], v["rate"])
-        self._T = float(self._desc.sample_time)
-        self._plant = Plant(self._desc, seed=v["seed"])
+        self._desc = stage_from_name(v["plant"], v["rate"], v["joint_name"])
+        self._joints = self._desc.joints
+        self._multi = len(self._joints) > 1
+        self._T = self._desc.sample_time
+        # one plant per joint, joint j seeded seed + j (the one-joint loop run per joint)
+        self._plants = [Plant(d, seed=v["seed"] + j) for j, d in enumerate(self._desc.plants)]
         self._mode = v["mode"]
         self._copy_values(v)
         # `force` is the force-sensor reading (CONTRACTS.md): only a plant with a sensor has it
-        self._has_force = getattr(self._desc, "force_sensor", None) is not None
+        self._has_force = self._desc.plants[0].force_sensor is not None
+        if self._multi and any(d.force_sensor is not None for d in self._desc.plants):
+            msg = f"stage {self._desc.name!r}: a force sensor needs a one-joint plant"
+            raise ConfigError(msg)
+        n = len(self._joints)
 
         # Counters (reported in plant_status).
         self.k = 0  # index of the sample published last
-        self._u = 0.0  # last valid command [V]
+        self._u = [0.0] * n  # last valid command per joint [V]
         self._u_stamp_ns = 0  # the sample it answers (or when the plant chose it itself)
-        self._u_applied = 0.0
-        self._pipe = CommandPipe(v["latency_steps"])  # free-running: the declared latency
+        self._u_applied = [0.0] * n
+        # free-running: the declared latency, per joint
+        self._pipes = [CommandPipe(v["latency_steps"]) for _ in range(n)]
         self._saturated = False
         self._sat_since_status = False  # saturated at least once since the last status
         self.saturated_samples = 0
@@ -304,18 +343,42 @@ class PlantNode(ManagedNode):
             self._status_timer.timer_period_ns = s_to_ns(self._status_period)
 
     # ---------------------------------------------------------------- inputs
-    def _valid_command(self, msg: Command) -> float | None:
-        u = msg.data
-        if not finite(u):
+    def _valid_command(self, msg: Command) -> list[float] | None:
+        """The command per joint (the held one for joints it does not name), or None with
+        the reason logged: not finite, an unknown joint, or a one-joint ``data`` sent to a
+        stage with several joints."""
+        reason = None
+        u = list(self._u)
+        if not self._multi and not len(msg.name):
+            u[0] = msg.data
+        elif len(msg.name) != len(msg.joint_data):
+            reason = f"{len(msg.name)} names, {len(msg.joint_data)} joint_data"
+        elif not len(msg.name):
+            reason = f"no joint names (joints: {', '.join(self._joints)})"
+        else:
+            for name, value in zip(msg.name, msg.joint_data, strict=True):
+                if name not in self._joints:
+                    reason = f"unknown joint {name!r} (joints: {', '.join(self._joints)})"
+                    break
+                u[self._joints.index(name)] = value
+        if reason is None and not all(finite(x) for x in u):
+            reason = "not finite"
+        if reason is not None:
             self.rejected_commands += 1
             n = self.rejected_commands
+            shown = msg.data if not len(msg.name) else list(msg.joint_data)
             if n <= 10 or n % 1000 == 0:  # a flood of NaNs must not flood the log
                 self.get_logger().error(
-                    f"command {u!r} rejected (not finite); holding {self._u:.6g} V ({n} rejected)"
+                    f"command {shown!r} rejected ({reason}); holding {self._volts(self._u)} V "
+                    f"({n} rejected)"
                 )
-            self._event(f"rejected command {u!r}")
+            self._event(f"rejected command {shown!r}")
             return None
-        return float(u)
+        return [float(x) for x in u]
+
+    def _volts(self, u: Sequence[float]) -> str:
+        """Commands for a log line: one number per joint."""
+        return ", ".join(f"{x:.6g}" for x in u)
 
     def _on_command(self, msg: Command) -> None:
         if not self.active:
@@ -332,7 +395,9 @@ class PlantNode(ManagedNode):
             self._u_stamp_ns = stamp_to_ns(msg.header.stamp) or s_to_ns(self.k * self._T)
             if self._mode != "lockstep":
                 t_c = stamp_to_ns(msg.header.stamp)  # unstamped: answers the newest sample
-                self._pipe.push(round(t_c / (self._T * 1e9)) if t_c else self.k, u)
+                sample = round(t_c / (self._T * 1e9)) if t_c else self.k
+                for pipe, u_j in zip(self._pipes, u, strict=True):
+                    pipe.push(sample, u_j)
             self._last_command_wall = time.monotonic()
             self._consecutive_timeouts = 0
             if self._silent:
@@ -416,7 +481,7 @@ class PlantNode(ManagedNode):
             if now - self._published_at < 0.3:  # let the reverse match settle
                 return
             self._started = True
-            self._y_next = self._plant.peek()
+            self._y_next = [plant.peek() for plant in self._plants]
             self._publish_sample(self._y_next)
             self._published_at = time.monotonic()
             return
@@ -427,26 +492,26 @@ class PlantNode(ManagedNode):
             k = self.k
             self.get_logger().warning(
                 f"no command for sample {k} within {self._timeout:g} s; "
-                f"holding {u:.6g} V (timeout {self.timeouts})"
+                f"holding {self._volts(u)} V (timeout {self.timeouts})"
             )
             self._advance(u)
             self._event(f"timeout at sample {k}")  # after the step: sample and timeouts agree
 
-    def _held_command(self, held: float | None = None) -> float:
-        """The command held during silence: ``held`` (default the last valid one) or, after
-        safe_after_timeouts timeouts, the safe command."""
+    def _held_command(self, held: Sequence[float] | None = None) -> list[float]:
+        """The command per joint held during silence: ``held`` (default the last valid one)
+        or, after safe_after_timeouts timeouts, the safe command."""
         if self._safe_after > 0 and self._consecutive_timeouts >= self._safe_after:
-            return self._safe_command
-        return self._u if held is None else held
+            return [self._safe_command] * len(self._joints)
+        return list(self._u if held is None else held)
 
-    def _advance(self, u: float) -> None:
-        out = self._plant.step(u)
-        self._note_output(out)
+    def _advance(self, u: Sequence[float]) -> None:
+        outs = [plant.step(u_j) for plant, u_j in zip(self._plants, u, strict=True)]
+        self._note_output(outs)
         if self._max_samples and self.k + 1 >= self._max_samples:
             self._finish()
             return
         self.k += 1
-        self._y_next = self._plant.peek()
+        self._y_next = [plant.peek() for plant in self._plants]
         self._publish_sample(self._y_next)
         self._published_at = time.monotonic()
 
@@ -470,26 +535,26 @@ class PlantNode(ManagedNode):
             self._silent = True
             self.timeouts += 1
             self.get_logger().warning(
-                f"no command for {self._timeout:g} s; holding {self._held_command():.6g} V"
+                f"no command for {self._timeout:g} s; holding {self._volts(self._held_command())} V"
             )
             self._event("command timeout")
         for _ in range(n):
             if self._started:
                 self.k += 1
             self._started = True
-            u = self._pipe.apply(self.k)  # the command for sample k - latency_steps
+            u = [pipe.apply(self.k) for pipe in self._pipes]  # for sample k - latency_steps
             if self._silent:
                 u = self._held_command(u)
-            out = self._plant.step(u)
-            self._note_output(out)
-            self._publish_sample(out)
+            outs = [plant.step(u_j) for plant, u_j in zip(self._plants, u, strict=True)]
+            self._note_output(outs)
+            self._publish_sample(outs)
         if self._max_samples and self.k + 1 >= self._max_samples:
             self._finish()
 
     # ---------------------------------------------------------------- outputs
-    def _note_output(self, out: Any) -> None:
-        self._u_applied = float(out.u_applied)
-        sat = bool(out.saturated)
+    def _note_output(self, outs: Sequence[Any]) -> None:
+        self._u_applied = [float(out.u_applied) for out in outs]
+        sat = any(bool(out.saturated) for out in outs)
         was = self._saturated
         self._saturated = sat
         if sat:
@@ -497,12 +562,12 @@ class PlantNode(ManagedNode):
             self._sat_since_status = True
             if not was:
                 self.get_logger().warning(
-                    f"command {self._u:.6g} V beyond the amplifier limits; clamped to "
-                    f"{self._u_applied:.6g} V"
+                    f"command {self._volts(self._u)} V beyond the amplifier limits; clamped to "
+                    f"{self._volts(self._u_applied)} V"
                 )
                 self._event(f"saturated at sample {self.k}")
 
-    def _publish_sample(self, out: Any) -> None:
+    def _publish_sample(self, outs: Sequence[Any]) -> None:
         t_ns = s_to_ns(self.k * self._T)
         # /clock first, so sim-time nodes see t_k before sample k; skipped while nobody
         # listens (the count is a cheap local lookup, the publish is not).
@@ -516,16 +581,17 @@ class PlantNode(ManagedNode):
         if self._pub_applied.get_subscription_count():
             applied = self._applied_msg
             applied.header.stamp = js.header.stamp
-            applied.data = self._u_applied
+            self._fill_command(applied, self._u_applied)
             self._pub_applied.publish(applied)
-        self._js_pos[0] = out.position
-        self._js_vel[0] = out.velocity
+        for j, out in enumerate(outs):
+            self._js_pos[j] = out.position
+            self._js_vel[j] = out.velocity
         self._pub_js.publish(js)
         if self._pub_force is not None:
             w = self._wrench
             w.header.stamp = js.header.stamp
             # passed on as measured (a NaN reading is the force observer's to flag)
-            w.wrench.force.x = float(out.force)
+            w.wrench.force.x = float(outs[0].force)
             self._pub_force.publish(w)
 
     def _event(self, text: str) -> None:
@@ -550,8 +616,8 @@ class PlantNode(ManagedNode):
             "mode": self._mode,
             "sample": str(self.k),
             "t": f"{self.k * self._T:.9f}",
-            "command": f"{self._u:.9g}",
-            "u_applied": f"{self._u_applied:.9g}",
+            "command": ", ".join(f"{u:.9g}" for u in self._u),
+            "u_applied": ", ".join(f"{u:.9g}" for u in self._u_applied),
             "saturated": str(self._saturated or self._sat_since_status).lower(),
             "saturated_samples": str(self.saturated_samples),
             "rejected_commands": str(self.rejected_commands),
@@ -566,14 +632,14 @@ class PlantNode(ManagedNode):
             "events": "; ".join(self._events),
         }
         if self._mode != "lockstep":
-            pipe = self._pipe.status()
+            pipe = self._pipes[0].status()  # the same latency for every joint
             vals["command_stale"] = pipe.pop("stale_commands")  # not lock-step's stale count
             vals.update(pipe)
         return vals
 
-    def held(self) -> tuple[float, int]:
-        """(command held now [V], stamp [ns]): the stamp is the sample the command answered,
-        or the sample at which the plant chose it itself (timeouts, deactivation)."""
+    def held(self) -> tuple[list[float], int]:
+        """(command held now per joint [V], stamp [ns]): the stamp is the sample the command
+        answered, or the sample at which the plant chose it itself (timeouts, deactivation)."""
         u = self._held_command()
         if u != self._u:  # the safe command after safe_after_timeouts timeouts
             return u, s_to_ns(self.k * self._T)
@@ -582,7 +648,7 @@ class PlantNode(ManagedNode):
     def _publish_held(self) -> None:
         u, stamp_ns = self.held()
         set_stamp(self._held_msg.header.stamp, stamp_ns)
-        self._held_msg.data = float(u)
+        self._fill_command(self._held_msg, u)
         self._pub_held.publish(self._held_msg)
 
     def _problems(self, vals: Mapping[str, str]) -> list[str]:

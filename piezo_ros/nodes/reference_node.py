@@ -5,6 +5,10 @@ per plant sample, each stamped with the sample time it is meant for and sent ``l
 of it (CONTRACTS.md), so the controller always finds the set-point for the measurement it handles.
 Time follows ``/clock`` (the plant is the time master); ``time_source: wall`` uses the wall
 clock instead.  ``signal: force`` puts the set-point in ``force`` [N] (force mode).
+
+``joints`` names several joints (a stage with several joints): each sample's message carries a
+set-point per joint, from the trajectory ``kind`` with that joint's entry of ``joint_params``
+(e.g. X and Y sines of different amplitude and frequency), or ``params`` for every joint.
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ from piezo_ros.nodes.guards import TopicTypeGuard
 from piezo_ros.nodes.params import ParameterizedNode, ParamSpec
 from piezo_ros.nodes.run import run_node
 from piezo_ros.nodes.yaml_text import parse_yaml_mapping, reason_from
-from piezo_ros.physics.description import plant_from_name
+from piezo_ros.physics.joints import stage_from_name
 from piezo_ros.timebase import ns_to_s, s_to_ns, set_stamp, stamp_to_ns
 
 __all__ = ["ReferenceNode", "build_reference", "main", "parse_params"]
@@ -121,6 +125,20 @@ PARAMS = (
         hi=1.0e9,
     ),
     ParamSpec("joint_name", "axis", "joint name in the set-point message", read_only=True),
+    ParamSpec(
+        "joints",
+        (),
+        "several joints: their names (one set-point each per message), empty = [joint_name]",
+        read_only=True,
+        item=str,
+    ),
+    ParamSpec(
+        "joint_params",
+        (),
+        "per joint of `joints`: a YAML mapping of the generator's parameters (as `params`); "
+        "empty = `params` for every joint",
+        item=str,
+    ),
 )
 
 
@@ -133,7 +151,7 @@ class ReferenceNode(ParameterizedNode):
         super().__init__("reference_node")
         v = self.values()
         self._msg = Reference()
-        self._msg.name = [v["joint_name"]]
+        self._msg.name = list(self._joints)
         self._pub = self.watched_publisher(Reference, "reference")
         self._type_guard = TopicTypeGuard(self, {"reference": Reference})
         self._diag = DiagnosticsReporter(self, self._report)
@@ -157,9 +175,8 @@ class ReferenceNode(ParameterizedNode):
         )
 
     def _configure(self, v: Mapping[str, Any]) -> None:
-        self._T = (
-            1.0 / v["rate"] if v["rate"] > 0.0 else float(plant_from_name(v["plant"]).sample_time)
-        )
+        self._T = 1.0 / v["rate"] if v["rate"] > 0.0 else stage_from_name(v["plant"]).sample_time
+        self._joints = tuple(v["joints"]) or (v["joint_name"],)
         self._copy_values(v)
         self._next_k: int | None = None
         self.published = 0
@@ -167,15 +184,15 @@ class ReferenceNode(ParameterizedNode):
         self._t_now = math.nan  # newest time heard [s]
 
     def _copy_values(self, v: Mapping[str, Any]) -> None:
-        """The trajectory and the plain settings, from the parameter values."""
-        self._ref = build_reference(v["kind"], parse_params(v["params"]))
+        """The trajectories and the plain settings, from the parameter values."""
+        self._refs = _build_references(v)
         self._lead = v["lead_time"]
         self._force = v["signal"] == "force"
         self._duration = v["duration"]
 
     def _cross_check(self, values: Mapping[str, Any]) -> str | None:
         try:
-            build_reference(values["kind"], parse_params(values["params"]))
+            _build_references(values)
         except ConfigError as exc:
             return str(exc)
         return None
@@ -212,17 +229,22 @@ class ReferenceNode(ParameterizedNode):
         if k_last < self._next_k:
             return
         ks = np.arange(self._next_k, k_last + 1)
-        # a Reference is vectorised (numpy in, numpy out) although annotated float -> float
-        ref = cast("Callable[[npt.NDArray[np.float64]], npt.ArrayLike]", self._ref)
-        values = np.atleast_1d(np.asarray(ref(ks * self._T), dtype=float))
+        columns = []
+        for gen in self._refs:
+            # a Reference is vectorised (numpy in, numpy out) although annotated float -> float
+            ref = cast("Callable[[npt.NDArray[np.float64]], npt.ArrayLike]", gen)
+            col = np.broadcast_to(np.asarray(ref(ks * self._T), dtype=float), ks.shape)
+            columns.append(col)
+        values = np.stack(columns, axis=1)  # (samples, joints)
         msg = self._msg
+        nans = [math.nan] * len(self._refs)
         for k, r in zip(ks.tolist(), values.tolist(), strict=False):
             set_stamp(msg.header.stamp, s_to_ns(k * self._T))
             if self._force:
-                msg.position = [math.nan]
-                msg.force = [r]
+                msg.position = nans
+                msg.force = r
             else:
-                msg.position = [r]
+                msg.position = r
                 msg.force = []  # (signal may have been force before)
             self._pub.publish(msg)
             self.published += 1
@@ -247,6 +269,20 @@ class ReferenceNode(ParameterizedNode):
         if self._restarts:
             return WARN, f"time restarted {self._restarts} time(s): trajectory restarted", values
         return OK, f"{v['kind']} set-points up to sample {self._next_k - 1}", values
+
+
+def _build_references(v: Mapping[str, Any]) -> list[Callable[[float], float]]:
+    """One generator per joint: ``params``, or each joint's entry of ``joint_params``."""
+    joints = tuple(v["joints"]) or (v["joint_name"],)
+    per_joint = tuple(v["joint_params"])
+    if per_joint and len(per_joint) != len(joints):
+        msg = (
+            f"joint_params has {len(per_joint)} entries, joints {list(joints)} has "
+            f"{len(joints)}: one mapping per joint"
+        )
+        raise ConfigError(msg)
+    texts = per_joint or (v["params"],) * len(joints)
+    return [build_reference(v["kind"], parse_params(text)) for text in texts]
 
 
 def main(args: list[str] | None = None) -> int:

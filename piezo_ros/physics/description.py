@@ -240,7 +240,12 @@ def save_plant(desc: PlantDescription | MultiInputPlantDescription, path: str | 
 
 def preset_names() -> list[str]:
     """Names ``<name>`` of the available ``config/plant_<name>.yaml`` presets."""
-    names = {p.stem[len("plant_") :] for p in config_dir().glob("plant_*.yaml")}
+    from piezo_ros.physics.joints import is_stage_file
+
+    # stages with several joints (physics.joints.stage_from_name) are not one-joint presets
+    names = {
+        p.stem[len("plant_") :] for p in config_dir().glob("plant_*.yaml") if not is_stage_file(p)
+    }
     # node parameter files (config/plant_params.yaml, ...) share the prefix: not presets
     return sorted(n for n in names if n != "params" and not n.endswith("_params"))
 
@@ -253,6 +258,14 @@ def preset_path(name: str) -> Path:
     p = config_dir() / f"plant_{name}.yaml"
     if not p.is_file():
         msg = f"preset {name!r}: not found (available: {', '.join(preset_names())})"
+        raise ConfigError(msg)
+    from piezo_ros.physics.joints import is_stage_file
+
+    if is_stage_file(p):
+        msg = (
+            f"preset {name!r} is a stage with several joints: physics.joints.stage_from_name "
+            "reads it (the nodes' `plant` parameter takes it)"
+        )
         raise ConfigError(msg)
     return p
 
