@@ -4,9 +4,6 @@
 /**:
   ros__parameters:
     use_sim_time: true          # the plant publishes /clock
-    # lock-step: compute sample k once the set-points for k + 1 have come, so no command
-    # depends on the order in which samples and set-points arrive (a run is the same every time)
-    sync_inputs: true
     algorithm: dsmc
     # ch. 6 law (6.18)-(6.20), as config/controller_ch4.yaml for the ch. 4 stage: PI surface,
     # Delta s = 0, switching Ks sat(s/eps) on the joint's exact ZOH model
