@@ -60,7 +60,7 @@ def controller_state(t_ns: int, k: int):
         header=_header(t_ns), algorithm="dsmc", reference=1e-6 * k, measurement=2e-6 * k,
         error=1e-6 * k, sliding_variable=0.5, equivalent_control=1.0, switching_control=-1.0,
         disturbance_estimate=0.0, command=0.1 * k, saturated=k % 2 == 0, holding=False,
-        hold_requested=False, status="",
+        hold_requested=False, status="", joint="",
     )  # fmt: skip
 
 

@@ -33,14 +33,21 @@ def _drive(
     n: int,
     after: Callable | None = None,
 ) -> dict:
-    """Set-points for k = 0..n+1, then n samples of the in-test plant; the node's commands."""
+    """Set-points for k = 0..n+1, then n samples of the in-test plant; the node's commands.
+
+    The controller runs with ``sync_inputs``: it computes sample k only once the set-point of
+    k + 1 is in its buffer.  Without it, a controller process starved on a loaded machine could
+    answer sample 0 before it had taken the set-points from its reader (a hold: 0 V), although
+    they were acknowledged.  Before its first sample a synced controller also waits for the
+    plant's held command: this test's plant latches 0 V on ``held_command``, as plant_node does.
+    """
     from rclpy.duration import Duration
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
     from sensor_msgs.msg import JointState
 
     from piezo_msgs.msg import Command, Reference
-    from piezo_ros.nodes.qos import SAMPLE_QOS
+    from piezo_ros.nodes.qos import SAMPLE_QOS, STATUS_QOS
     from piezo_ros.physics import Plant, load_preset
 
     desc = load_preset(preset)
@@ -48,13 +55,21 @@ def _drive(
     plant = Plant(desc, seed=7)
     rec: dict = {"y": [], "u": [], "T": T}
     # watchdog: a loaded machine may pause this test's plant for longer than the default
-    params = {"plant": preset, "use_sim_time": False, "watchdog_min_timeout": 60.0, **params}
+    params = {
+        "plant": preset,
+        "use_sim_time": False,
+        "watchdog_min_timeout": 60.0,
+        "sync_inputs": True,
+        **params,
+    }
     with (
         node_process("controller_node", params, ns, tmp / "ctrl.log") as ctrl,
         harness("ff_plant", ns) as h,
     ):
         pub_y = h.node.create_publisher(JointState, "joint_states", SAMPLE_QOS)
         pub_r = h.node.create_publisher(Reference, "reference", SAMPLE_QOS)
+        pub_held = h.node.create_publisher(Command, "held_command", STATUS_QOS)
+        pub_held.publish(Command(data=0.0))  # latched: the amplifier holds 0 V before sample 0
         cmds: list[float] = []
         h.node.create_subscription(Command, "command", lambda m: cmds.append(m.data), SAMPLE_QOS)
         client = AsyncParameterClient(h.node, f"{ns}/controller_node")
