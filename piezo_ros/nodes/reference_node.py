@@ -170,7 +170,7 @@ class ReferenceNode(ParameterizedNode):
             self._t0 = time.monotonic()
             self.create_timer(0.002, self._on_wall, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
-            f"{v['kind']} {v['params']} ({v['signal']}), T = {self._T * 1e6:.1f} us, "
+            f"{v['kind']} {_params_text(v)} ({v['signal']}), T = {self._T * 1e6:.1f} us, "
             f"lead {v['lead_time'] * 1e3:g} ms"
         )
 
@@ -200,8 +200,8 @@ class ReferenceNode(ParameterizedNode):
     def _apply(self, changed: set[str]) -> None:
         v = self.values()
         self._copy_values(v)
-        if changed & {"kind", "params"}:
-            self.get_logger().info(f"trajectory now {v['kind']} {v['params']}")
+        if changed & {"kind", "params", "joint_params"}:
+            self.get_logger().info(f"trajectory now {v['kind']} {_params_text(v)}")
 
     def _on_clock(self, msg: ClockMsg) -> None:
         self._publish_until(ns_to_s(stamp_to_ns(msg.clock)))
@@ -269,6 +269,14 @@ class ReferenceNode(ParameterizedNode):
         if self._restarts:
             return WARN, f"time restarted {self._restarts} time(s): trajectory restarted", values
         return OK, f"{v['kind']} set-points up to sample {self._next_k - 1}", values
+
+
+def _params_text(v: Mapping[str, Any]) -> str:
+    """The generator parameters for a log line: per joint when ``joint_params`` is set."""
+    if not v["joint_params"]:
+        return str(v["params"])
+    joints = tuple(v["joints"]) or (v["joint_name"],)
+    return ", ".join(f"{j}: {p}" for j, p in zip(joints, v["joint_params"], strict=False))
 
 
 def _build_references(v: Mapping[str, Any]) -> list[Callable[[float], float]]:
