@@ -216,3 +216,56 @@ def test_fractional_delay_matches_the_physics_core_run_finer() -> None:
     effect = np.sqrt(np.mean((y_chain - base.simulate(u)) ** 2))
     assert effect > 1e-8
     assert np.sqrt(np.mean((y_chain - y_phys) ** 2)) <= 0.01 * effect
+
+
+def test_creep_starts_solve_the_gains_on_a_grid_of_time_constants(
+    rng: np.random.Generator,
+) -> None:
+    """Two creep terms at time scales far from the fixed starts (0.6 ms and 0.9 s on a 2 s
+    record), built with scipy filters: the best data start (gains solved linearly per pair of
+    grid time constants) leaves < 3 % of the error, under a quarter of the best fixed start's."""
+    from piezo_ros.diagnose.candidates import CreepTwoTerm, Evidence
+
+    T = 2e-4
+    w0 = 2 * np.pi * 300
+    base = ChainModel(DiscreteLinear.from_tf([1e-7 * w0 * w0], [1, 2 * 0.2 * w0, w0 * w0], T))
+    n = 10_000
+    u = np.repeat(rng.uniform(-5, 5, n // 500), 500)[:, None]
+    y0 = base.simulate(u)
+    y = y0.copy()
+    for k, tau in ((0.04, 6e-4), (0.08, 0.9)):
+        a = np.exp(-T / tau)
+        y += k * signal.lfilter([1 - a], [1, -a], y0)
+    ev = Evidence(T, n * T, -5.0, 5.0, float(y.min()), float(y.max()), 1)
+    cand = CreepTwoTerm()
+    idx = np.arange(n)
+    e0 = float(np.sum((y - y0) ** 2))
+
+    def left(theta: np.ndarray) -> float:
+        return float(np.sum((y - cand.apply(base, theta).simulate(u)) ** 2)) / e0
+
+    got = left(cand.data_starts(base, u, y, idx, ev)[0])
+    assert got < 0.03
+    assert got < 0.25 * min(left(th) for th in cand.initial_guess(ev))
+
+
+def test_a_drift_is_preferred_to_a_tied_creep_only() -> None:
+    """A command-free drift goes first when a creep (a slow after-motion, which a command of one
+    mean level makes a settling curve) explains no more on the held-out span; a tie with a
+    static block (a dead zone's offset) keeps the better penalised score first."""
+    from types import SimpleNamespace
+
+    from piezo_ros.diagnose.candidates import Creep, DeadZone, SensorDriftSettling
+    from piezo_ros.diagnose.select import SelectionSettings, _prefer_command_free
+
+    def fit(cand: object, hold: float) -> SimpleNamespace:
+        return SimpleNamespace(candidate=cand, hold_mse=hold)
+
+    s = SelectionSettings()
+    drift = fit(SensorDriftSettling(), 1.02)
+    for first, moved in ((Creep(), True), (DeadZone(), False)):
+        fits = [fit(first, 1.0), drift]
+        out = _prefer_command_free(fits, 1.0, s)  # type: ignore[arg-type]
+        assert (out[0] is drift) == moved
+    far = [fit(Creep(), 0.5), drift]
+    assert _prefer_command_free(far, 1.0, s)[0] is far[0]  # type: ignore[arg-type]

@@ -26,6 +26,7 @@ def test_seed_parts_are_disjoint() -> None:
     names = (
         "tuning",
         "sealed",
+        "sealed_seen_1200k",
         "sealed_seen_1100k",
         "sealed_seen_1000k",
         "sealed_seen",
@@ -158,3 +159,51 @@ def test_contact_stiffness_change_on_the_force_is_named() -> None:
     assert res.names[:1] == ["contact_stiffness"]
     ratio = res.effects[0].parameters["stiffness_ratio"]
     assert ratio == pytest.approx(float(case.info["stiffness_ratio"]), rel=0.05)
+
+
+def test_bouc_wen_exponent_two_keeps_its_loop_at_small_strength() -> None:
+    """The n = 2 loop's shape does not depend on its strength: on a triangle command, what a
+    gain and an offset cannot explain of the loop's output change is the same share at s = 0.02
+    and s = 1 (with beta fixed instead, a small s leaves a pure gain change: share ~ 0), and
+    the rising and falling branches split at equal command."""
+    from piezo_ros.bench.diagnose_independent import _Spec, _stage, _with_effect
+
+    desc = _stage(np.random.default_rng(0), 1e-3, 1)
+    span = 6.0
+    v = 3.0 * np.abs(((np.arange(4000) / 1000.0) % 2.0) - 1.0) * 2.0 - 3.0
+    d = {"span_c": span}
+    shares = []
+    for s in (0.02, 1.0):
+        spec, _ = _with_effect(_Spec(desc), "hysteresis_bw2", s, d, 1e-3, 4.0)
+        assert spec.pre is not None
+        h = v - spec.pre(v)
+        a = np.column_stack([v, np.ones_like(v)])
+        r = h - a @ np.linalg.lstsq(a, h, rcond=None)[0]
+        shares.append(float(np.std(r) / np.std(h)))
+        up, down = slice(2100, 2900), slice(3100, 3900)  # the same command range, both ways
+        assert np.mean(h[up]) - np.mean(h[down]) != pytest.approx(0.0, abs=0.02 * np.ptp(h))
+    assert shares[0] == pytest.approx(shares[1], rel=0.1)
+    assert shares[0] > 0.05
+
+
+@pytest.mark.parametrize(
+    ("seed", "family", "name"),
+    [
+        (10, "dead_zone_asym", "dead_zone"),
+        (22, "creep_log", "creep"),
+        (23, "creep_two_tau", "creep"),
+        (40, "hysteresis_bw2", "hysteresis"),
+    ],
+)
+def test_closed_loop_tuning_misses_are_named(seed: int, family: str, name: str) -> None:
+    """Tuning cases under feedback the method missed: a dead zone whose offset, once the
+    command has left zero, a settling drift fits as well (was: sensor_drift), log-law and
+    two-time-constant creep whose time scales the fixed two-term starts missed (was:
+    hysteresis; sensor_drift + hysteresis), a Bouc-Wen n = 2 loop at a small strength (was:
+    gain_mismatch, when the generator's loop at that strength was a pure gain change). Named
+    first, held-out error down by >= 80 %."""
+    case = make_independent_case(seed, family)
+    res = diagnose(case.sim, case.real, unit=case.unit)
+    assert res.names[:1] == [name]
+    s = res.summary
+    assert 1 - (s.holdout_rmse_after / s.holdout_rmse_before) ** 2 >= 0.8

@@ -430,13 +430,14 @@ GOALS = {"top1": 0.95, "false_alarms": 0.05, "median_reduction": 0.8}
 
 
 SEED_NOTE = (
-    "sealed: seeds 1200000+, run whole only, never tuned on; sealed_seen_1100k: seeds "
-    "1100000+, sealed_seen_1000k: seeds 1000000+, sealed_seen: seeds 900000+ and "
+    "sealed: seeds 1300000+, run whole only, never tuned on; sealed_seen_1200k: seeds "
+    "1200000+, sealed_seen_1100k: seeds 1100000+, sealed_seen_1000k: seeds 1000000+, "
+    "sealed_seen: seeds 900000+ and "
     "sealed_seen_old: seeds 800000+, each run whole once by an earlier version of the method "
     "(no longer blind); tuning: seeds 0+"
 )
 # the part the SEEN count of --independent runs: the latest range run whole before "sealed"
-SEEN_PART = "sealed_seen_1100k"
+SEEN_PART = "sealed_seen_1200k"
 
 
 def run_independent_parts(

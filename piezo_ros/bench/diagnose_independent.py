@@ -69,13 +69,14 @@ FAMILIES: dict[str, tuple[str, ...]] = {
     "gripper_none": (),
 }
 
-# first seed of each part; "sealed_seen_1100k" (1 100 000+), "sealed_seen_1000k"
-# (1 000 000+), "sealed_seen" (900 000+) and "sealed_seen_old" (800 000+) were each run whole
-# once by earlier versions of the method and are kept beside the fresh "sealed" range only as
-# second, no longer blind, looks
+# first seed of each part; "sealed_seen_1200k" (1 200 000+), "sealed_seen_1100k"
+# (1 100 000+), "sealed_seen_1000k" (1 000 000+), "sealed_seen" (900 000+) and
+# "sealed_seen_old" (800 000+) were each run whole once by earlier versions of the method and
+# are kept beside the fresh "sealed" range only as second, no longer blind, looks
 _PART_OFFSETS = {
     "tuning": 0,
-    "sealed": 1_200_000,
+    "sealed": 1_300_000,
+    "sealed_seen_1200k": 1_200_000,
     "sealed_seen_1100k": 1_100_000,
     "sealed_seen_1000k": 1_000_000,
     "sealed_seen": 900_000,
@@ -306,8 +307,11 @@ def _with_effect(
             spec, desc=replace(desc, hysteresis=BoucWen(1.2 * s, beta, d["bw_gamma_ratio"] * beta))
         ), None
     if family == "hysteresis_bw2":
+        # the loop's shape fixed, its size ~ s: with h = alpha w the loop is
+        # dw = dv - alpha beta |dv| |w| w - alpha gamma dv w^2, so alpha beta stays constant
+        # (beta fixed instead, a small alpha leaves w linear in v, a pure gain change)
         span = d["span_c"]
-        beta = 8.0 / span**2
+        beta = 8.0 / span**2 / max(s, 1e-9)
         return replace(spec, pre=_BoucWen2(1.0 * s, beta, 0.3 * beta)), None
     if family == "creep_log":
         dc = desc.dynamics.dc_gain()

@@ -7,7 +7,7 @@ library the candidates are plain objects in a tuple that tests parametrise over.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Protocol, runtime_checkable
@@ -121,6 +121,9 @@ class _Described:
 
     nominal_block = False
     command_free = False  # an effect that does not depend on the command (a sensor's drift)
+    # a slow after-motion: under a command of one mean level it is a settling curve in time,
+    # which a command-free drift also makes (creep)
+    after_motion = False
     acts_on_linear = False  # changes only the linear part's coefficients
     nominal_only = False  # a block of the nominal family, not a sim/real difference
 
@@ -141,6 +144,37 @@ class _Described:
 
 def _arr(*rows: object) -> np.ndarray:
     return np.atleast_2d(np.array(rows, dtype=float))
+
+
+def _creep_bank(
+    base: ChainModel,
+    taus: np.ndarray,
+    unit_term: Callable[[float], ChainModel],
+    run: Callable[[ChainModel], np.ndarray],
+) -> tuple[np.ndarray, np.ndarray]:
+    """The base model's output ``run(base)`` and columns of what one first-order creep term
+    of unit gain and time constant tau adds to it (the chain is linear in the creep gains, so
+    any sum of terms is a linear combination of these columns)."""
+    with np.errstate(all="ignore"):
+        y0 = run(base)
+        cols = [run(unit_term(float(tau))) - y0 for tau in taus]
+    return y0, np.column_stack(cols)
+
+
+def _projected_gains(
+    bank: np.ndarray, e: np.ndarray, sets: Sequence[tuple[int, ...]], keep: int
+) -> list[tuple[tuple[int, ...], np.ndarray]]:
+    """Variable projection: for each set of bank columns (time constants) the gains solved by
+    linear least squares on the error; the ``keep`` sets with the smallest residual."""
+    scored = []
+    for cols in sets:
+        a = bank[:, cols]
+        if not np.all(np.isfinite(a)):
+            continue
+        k, *_ = np.linalg.lstsq(a, e, rcond=None)
+        scored.append((float(np.sum((e - a @ k) ** 2)), cols, k))
+    scored.sort(key=lambda r: r[0])
+    return [(cols, k) for _, cols, k in scored[:keep]]
 
 
 class GainMismatch(_Described):
@@ -243,6 +277,7 @@ class Creep(_Described):
     param_names: tuple[str, ...] = ("gain", "time_constant")
     units: tuple[str, ...] = ("1", "s")
     stage = "output"
+    after_motion = True
 
     def bounds(self, ev: Evidence) -> tuple[np.ndarray, np.ndarray]:
         return np.array([-0.5, 5 * ev.sample_time]), np.array([1.0, 2.0 * ev.duration])
@@ -250,6 +285,27 @@ class Creep(_Described):
     def initial_guess(self, ev: Evidence) -> np.ndarray:
         taus = np.geomspace(20 * ev.sample_time, 0.5 * ev.duration, 5)
         return np.array([[k, t] for t in taus for k in (0.05,)])
+
+    def data_starts(
+        self, base: ChainModel, u: np.ndarray, y: np.ndarray, idx: np.ndarray, ev: Evidence
+    ) -> np.ndarray:
+        """The gain solved linearly for each time constant of a grid over the bounds: the
+        error is linear in the gain, so the grid finds the time scale the fixed starts miss."""
+        lo, hi = self.bounds(ev)
+        taus = np.geomspace(lo[1], hi[1], 14)
+        # an output block: the dynamics' response is computed once (a switched contact's
+        # simulation is sample by sample)
+        resp = base.respond(base.actuator(u))
+        t = np.arange(u.shape[0]) * base.sample_time
+        y0, bank = _creep_bank(
+            base,
+            taus,
+            lambda tau: self.apply(base, np.array([1.0, tau])),
+            lambda m: m.output_side(resp, t),
+        )
+        e = (y - y0)[idx]
+        best = _projected_gains(bank[idx], e, [(i,) for i in range(taus.size)], keep=3)
+        return np.array([[k[0], taus[c[0]]] for c, k in best]).reshape(-1, 2)
 
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
         return model.replace(creep=(float(theta[0]), float(theta[1])))
@@ -278,6 +334,7 @@ class CreepTwoTerm(_Described):
     )
     units: tuple[str, ...] = ("1", "s", "1", "s")
     stage = "linear"
+    after_motion = True
     acts_on_linear = True  # no effect on a model whose dynamics are the switched contact
     derived_units: Mapping[str, str] = MappingProxyType({"gain": "1", "time_constant": "s"})
 
@@ -293,6 +350,28 @@ class CreepTwoTerm(_Described):
         fast = (max(20 * T, 0.003 * d), 0.02 * d)
         slow = (0.15 * d, 0.8 * d)
         return np.array([[0.03, tf, 0.03, ts] for tf in fast for ts in slow])
+
+    def data_starts(
+        self, base: ChainModel, u: np.ndarray, y: np.ndarray, idx: np.ndarray, ev: Evidence
+    ) -> np.ndarray:
+        """Both gains solved linearly for every pair (fast, slow) of a grid of time constants
+        over the bounds (variable projection): a creep spread over decades has no one pair of
+        time scales a few fixed starts lie near, and a local fit from a far start stops worse
+        than the one-term creep it contains."""
+        lo, hi = self.bounds(ev)
+        taus = np.geomspace(lo[1], hi[3], 16)
+        y0, bank = _creep_bank(
+            base,
+            taus,
+            lambda tau: self.apply(base, np.array([1.0, tau, 0.0, tau])),
+            lambda m: m.simulate(u),
+        )
+        e = (y - y0)[idx]
+        fast = [i for i, t in enumerate(taus) if t <= hi[1]]
+        slow = [i for i, t in enumerate(taus) if t >= lo[3]]
+        sets = [(i, j) for i in fast for j in slow if taus[j] > taus[i]]
+        best = _projected_gains(bank[idx], e, sets, keep=3)
+        return np.array([[k[0], taus[c[0]], k[1], taus[c[1]]] for c, k in best]).reshape(-1, 4)
 
     def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
         lin = model.linear

@@ -113,6 +113,15 @@ def fit_candidate(
         if more.size:
             costs += [float(np.sum(resid(s) ** 2)) for s in more]
             starts = np.vstack([starts, more])
+    data_starts = getattr(cand, "data_starts", None)
+    if data_starts is not None:
+        # starts computed from the training data (e.g. gains solved linearly on a grid of
+        # time constants): the few best are refined beside the evidence-based ones
+        more = np.atleast_2d(data_starts(base, u, y, fit_idx, ev))
+        if more.size:
+            more = np.clip(more, lo + 1e-6 * span, hi - 1e-6 * span)
+            costs += [float(np.sum(resid(s) ** 2)) for s in more]
+            starts = np.vstack([starts, more])
     order = np.argsort(costs)[: min(len(starts), 3 if len(starts) > 12 else 2)]
     best = None
     for i in order:
@@ -450,14 +459,19 @@ _EXPLAINED = 1.1  # held-out MSE / floor^2 at which one effect leaves nothing to
 def _prefer_command_free(
     fits: list[CandidateFit], f2: float, settings: SelectionSettings
 ) -> list[CandidateFit]:
-    """Put a command-free effect (a drift following time only) first when the best effect,
-    which follows the command, explains no significantly more on the held-out span.
+    """Put a command-free effect (a drift following time only) first when the best effect, a
+    slow after-motion of the command (creep), explains no significantly more on the held-out
+    span.
 
     Why: a creep's after-motion under a command of one mean level is a settling curve in time,
     as a drift is; only a gain the command's history adds beyond the drift is evidence of it.
+    A static block (a dead zone's offset once the command has left zero, a gain) makes no such
+    curve, so a tie with it is settled by the penalised score like any other.
     """
     best = fits[0]
-    if getattr(best.candidate, "command_free", False):
+    if getattr(best.candidate, "command_free", False) or not getattr(
+        best.candidate, "after_motion", False
+    ):
         return fits
     free = [f for f in fits if getattr(f.candidate, "command_free", False)]
     if free and free[0].hold_mse <= best.hold_mse + settings.accept_abs * f2:
