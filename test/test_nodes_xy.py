@@ -132,7 +132,7 @@ def graph(tmp_path_factory):
     )
     bringup = tmp_path_factory.mktemp("xy") / "bringup.yaml"
     bringup.write_text(text.replace(old, new))
-    rec: dict[str, Any] = {"js": {}, "cmd": {}, "applied": {}}
+    rec: dict[str, Any] = {"js": {}, "cmd": {}, "applied": {}, "state": {}}
     la = Launcher(bringup)
     try:
         with harness("observer", f"/{ns}") as h:
@@ -186,9 +186,15 @@ def test_each_joint_tracks_its_own_sine(graph):
     swapped or mixed."""
     from piezo_ros.control.references import make_reference
 
-    ks = [k for k in _received(graph["js"], N) if k * T >= 0.2]
-    t = np.asarray(ks) * T
     for j, name in enumerate("xy"):
+        # the bringup's reference node starts on its first /clock: the window starts 0.2 s
+        # after the first sample the controller had this joint's set-point for
+        had = [k for (k, joint), r in graph["state"].items() if joint == name and math.isfinite(r)]
+        assert had, f"{name}: the controller reported no set-point"
+        start = min(had) * T + 0.2
+        ks = [k for k in _received(graph["js"], N) if k * T >= start]
+        assert len(ks) >= N // 4, f"{name}: first set-point at sample {min(had)}"
+        t = np.asarray(ks) * T
         r = make_reference("sine", **SINES[name])(t)
         y = np.array([graph["js"][k].position[j] for k in ks])
         ys_ref, _ = _offline(j, N)

@@ -35,6 +35,7 @@ from nodes_support import (
     assert_plant_holds_last_command,
     first_new_command,
     harness,
+    kill_safe_transport,
     sample_index,
     status_values,
 )
@@ -286,6 +287,13 @@ class _Rec(dict):
             + "\n".join(self.get("lines", [])[-25:])
             + logs
         )
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _kill_safe_transport():
+    """This file SIGKILLs nodes: UDPv4 only (nodes_support.KILL_SAFE_TRANSPORT says why)."""
+    with kill_safe_transport():
+        yield
 
 
 @pytest.fixture(scope="module")
