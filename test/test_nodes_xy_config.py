@@ -4,6 +4,7 @@ command lines (a joint named y must reach rcl as a string), the one-joint fallba
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import pytest
 
@@ -73,3 +74,25 @@ def test_bringup_passes_joint_y_as_a_string() -> None:
     bringup = load_bringup(CONFIG / "bringup_xy_stage.yaml")
     ref = next(n for n in bringup.nodes if n.executable == "reference_node")
     assert "joints:=[x, 'y']" in ref.ros_args()
+
+
+def test_commands_by_joint_name():
+    """A message naming a subset leaves the other joints' values; an unknown name or arrays of
+    other lengths are rejected with the reason; one joint travels in ``data``, several in
+    ``name`` / ``joint_data`` with ``data`` NaN."""
+    from piezo_ros.nodes.joint_commands import by_name, command_message, fill_command
+
+    joints = ("x", "y", "z")
+    assert by_name(joints, ["z", "x"], [3.0, 1.0], [0.5, 0.5, 0.5]) == [1.0, 0.5, 3.0]
+    assert by_name(joints, [], [], [0.5, 0.5, 0.5]) == [0.5, 0.5, 0.5]
+    assert by_name(joints, ["w"], [1.0], [0.0] * 3) == "unknown joint 'w' (joints: x, y, z)"
+    assert by_name(joints, ["x"], [1.0, 2.0], [0.0] * 3, what="joint_data") == (
+        "1 names, 2 joint_data"
+    )
+    one = command_message(("tip",))
+    fill_command(one, [2.5])
+    assert (one.data, list(one.name), list(one.joint_data)) == (2.5, [], [])
+    several = command_message(joints)
+    fill_command(several, [1.0, 2.0, 3.0])
+    assert math.isnan(several.data)
+    assert (list(several.name), list(several.joint_data)) == (["x", "y", "z"], [1.0, 2.0, 3.0])

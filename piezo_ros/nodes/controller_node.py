@@ -53,6 +53,7 @@ from piezo_ros.nodes.gains import (
     old_gain_keys_reason,
 )
 from piezo_ros.nodes.guards import TopicTypeGuard, finite
+from piezo_ros.nodes.joint_commands import by_name, command_message, fill_command
 from piezo_ros.nodes.managed import AUTOSTART, ManagedNode
 from piezo_ros.nodes.params import ParamSpec
 from piezo_ros.nodes.qos import SAMPLE_QOS, SENSOR_QOS, STATUS_QOS
@@ -322,11 +323,7 @@ class ControllerNode(ManagedNode):
 
     def _open(self) -> None:
         """Endpoints and timers of the configured controller (closed again at cleanup)."""
-        self._cmd = Command()
-        if self._multi:
-            self._cmd.data = math.nan
-            self._cmd.name = list(self._joints)
-            self._cmd.joint_data = [0.0] * len(self._joints)
+        self._cmd = command_message(self._joints)
         self._state = ControllerState()
         self._pub_cmd = self.watched_publisher(Command, "command")
         self._pub_state = self.create_publisher(ControllerState, "controller_state", SAMPLE_QOS)
@@ -392,21 +389,11 @@ class ControllerNode(ManagedNode):
     def _joint_values(self, names: Sequence[str], values: Sequence[float]) -> list[float] | str:
         """Several joints: a message's values per joint (NaN for joints it does not name), or
         why it is rejected (an unknown name, or arrays of other lengths)."""
-        if len(values) != len(names):
-            return f"{len(names)} names, {len(values)} values"
-        out = [math.nan] * len(self._joints)
-        for name, value in zip(names, values, strict=True):
-            if name not in self._joints:
-                return f"unknown joint {name!r} (joints: {', '.join(self._joints)})"
-            out[self._joints.index(name)] = float(value)
-        return out
+        return by_name(self._joints, names, values, [math.nan] * len(self._joints))
 
     def _send_command(self, us: Sequence[float]) -> None:
         """Publish the command of every joint (the stamp of ``self._cmd`` as it is)."""
-        if self._multi:
-            self._cmd.joint_data = [float(u) for u in us]
-        else:
-            self._cmd.data = float(us[0])
+        fill_command(self._cmd, us)
         self._pub_cmd.publish(self._cmd)
 
     def _activate(self) -> None:

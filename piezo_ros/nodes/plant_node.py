@@ -24,7 +24,6 @@ noise is seeded ``seed + j``, so the N-joint loop equals the one-joint loop run 
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -40,6 +39,7 @@ from piezo_ros.errors import ConfigError
 from piezo_ros.hardware import CommandPipe
 from piezo_ros.nodes.diagnostics import OK, WARN, DiagnosticsReporter
 from piezo_ros.nodes.guards import TopicTypeGuard, finite
+from piezo_ros.nodes.joint_commands import by_name, command_message, fill_command
 from piezo_ros.nodes.managed import AUTOSTART, ManagedNode
 from piezo_ros.nodes.params import ParamSpec
 from piezo_ros.nodes.qos import CLOCK_QOS, STATUS_QOS
@@ -193,11 +193,13 @@ class PlantNode(ManagedNode):
         self._js.velocity = [0.0] * len(self._joints)
         self._js_pos = self._js.position  # array('d'): refilled in place (saves ~5 us)
         self._js_vel = self._js.velocity
-        self._applied_msg = self._command_msg()  # what the amplifier held before the sample
+        self._applied_msg = command_message(
+            self._joints
+        )  # what the amplifier held before the sample
         self._wrench = WrenchStamped()
         self._wrench.header.frame_id = self._frame_id
         self._clock_msg = ClockMsg()
-        self._held_msg = self._command_msg()
+        self._held_msg = command_message(self._joints)
 
         self._pub_js = self.watched_publisher(JointState, "joint_states")
         self._pub_applied = self.watched_publisher(Command, "applied_command")
@@ -238,22 +240,6 @@ class PlantNode(ManagedNode):
             f"plant {self._desc.name!r}: {self._mode}, T = {self._T * 1e6:.1f} us, "
             f"seed {v['seed']}, force {'on' if self._has_force else 'off'}{joints}"
         )
-
-    def _command_msg(self) -> Command:
-        """A Command for every joint: ``data`` for one joint, ``name`` / ``joint_data`` for
-        several (``data`` NaN)."""
-        msg = Command()
-        if self._multi:
-            msg.data = math.nan
-            msg.name = list(self._joints)
-            msg.joint_data = [0.0] * len(self._joints)
-        return msg
-
-    def _fill_command(self, msg: Command, u: Sequence[float]) -> None:
-        if self._multi:
-            msg.joint_data = [float(x) for x in u]
-        else:
-            msg.data = float(u[0])
 
     def _activate(self) -> None:
         """Run the loop from where it stopped: lock-step steps the held command into the next
@@ -351,16 +337,14 @@ class PlantNode(ManagedNode):
         u = list(self._u)
         if not self._multi and not len(msg.name):
             u[0] = msg.data
-        elif len(msg.name) != len(msg.joint_data):
-            reason = f"{len(msg.name)} names, {len(msg.joint_data)} joint_data"
-        elif not len(msg.name):
-            reason = f"no joint names (joints: {', '.join(self._joints)})"
         else:
-            for name, value in zip(msg.name, msg.joint_data, strict=True):
-                if name not in self._joints:
-                    reason = f"unknown joint {name!r} (joints: {', '.join(self._joints)})"
-                    break
-                u[self._joints.index(name)] = value
+            got = by_name(self._joints, msg.name, msg.joint_data, u, what="joint_data")
+            if isinstance(got, str):
+                reason = got
+            elif not len(msg.name):
+                reason = f"no joint names (joints: {', '.join(self._joints)})"
+            else:
+                u = got
         if reason is None and not all(finite(x) for x in u):
             reason = "not finite"
         if reason is not None:
@@ -581,7 +565,7 @@ class PlantNode(ManagedNode):
         if self._pub_applied.get_subscription_count():
             applied = self._applied_msg
             applied.header.stamp = js.header.stamp
-            self._fill_command(applied, self._u_applied)
+            fill_command(applied, self._u_applied)
             self._pub_applied.publish(applied)
         for j, out in enumerate(outs):
             self._js_pos[j] = out.position
@@ -648,7 +632,7 @@ class PlantNode(ManagedNode):
     def _publish_held(self) -> None:
         u, stamp_ns = self.held()
         set_stamp(self._held_msg.header.stamp, stamp_ns)
-        self._fill_command(self._held_msg, u)
+        fill_command(self._held_msg, u)
         self._pub_held.publish(self._held_msg)
 
     def _problems(self, vals: Mapping[str, str]) -> list[str]:
