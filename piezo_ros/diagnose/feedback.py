@@ -234,11 +234,8 @@ class OutputFeedback:
         closed = np.pad(self.a, (0, width - self.a.size)) - np.pad(num, (0, width - num.size))
         if np.any(np.abs(np.roots(closed)) >= 1.0):
             closed = self.a  # the mean-slope loop is unstable: the loop's part frozen as is
-        frozen = FrozenFeedback(
-            self.a, self.d, self.radii, self.scale, self.absq, self.e, self.input_scale,
-            self.input_cube, self.partial_b, self.partial_scale, self.partial_radii,
-            self.input_linear, trajectory=(y, z), closed=closed,
-        )  # fmt: skip
+        own = {f.name: getattr(self, f.name) for f in dataclasses.fields(OutputFeedback)}
+        frozen = FrozenFeedback(**own, trajectory=(y, z), closed=closed)
         return model.replace(feedback=frozen)
 
     def _input_part(self, x: np.ndarray) -> np.ndarray:
