@@ -10,6 +10,7 @@ import yaml
 
 from piezo_ros.control.feedforward import make_feedforward
 from piezo_ros.ident.hysteresis import (
+    first_reversal,
     fit_bouc_wen,
     fit_lssvm_inverse,
     fit_mpi,
@@ -108,7 +109,12 @@ def test_inverse_lssvm_maps_position_and_velocity_back_to_the_command():
     ym = midpoints(y, DT)[0]
     vel = (ym[12:] - ym[:-12]) / (12 * DT)  # (2.41) at the training spacing, every sample
     pred = model.predict(np.column_stack([ym[12:], vel]))
-    assert np.sqrt(np.mean((pred - u[12:-1]) ** 2)) < 0.02 * np.ptp(u)
+    # it trains from the first reversal (the command's first peak, 0.35 s: 1.5 Hz under a
+    # rising envelope) and maps the loops after it, not the initial loading curve before it
+    k_peak = int(np.argmax(u[: round(0.6 / DT)]))
+    assert info["train_start"] == pytest.approx(k_peak * DT, abs=12 * DT)
+    k0 = k_peak - 12
+    assert np.sqrt(np.mean((pred[k0:] - u[12:-1][k0:]) ** 2)) < 0.02 * np.ptp(u)
     assert info["loo_rmse"] < 0.02 * np.ptp(u)
 
 
@@ -137,7 +143,7 @@ def test_inverse_lssvm_velocity_interval_is_the_brute_force_leave_one_out_choice
     u = _excitation(4000)
     y = _bouc_wen_response(u, 0.4)
     steps, grid = (1, 2, 4), {"gammas": (1e2, 1e4), "sigmas": (0.2, 0.5)}
-    _, info = fit_lssvm_inverse(u, y, DT, n_max=80, velocity_steps=steps, **grid)
+    _, info = fit_lssvm_inverse(u, y, DT, n_max=80, velocity_steps=steps, skip_virgin=False, **grid)
     # independent construction of the training set: 4000 samples, every 50th kept, the
     # first ones dropped so that every candidate has its 4 spacings of history
     ym = midpoints(prefilter(y, DT), DT)[0]
@@ -272,3 +278,39 @@ def test_inverse_lssvm_with_play_states_follows_a_pi_plant_through_new_reversals
         errs[kind] = float(np.sqrt(np.mean((out[k0:] - u2[k0:-1]) ** 2)))
     assert errs["lssvm_play"] < 0.02 * np.ptp(u2)
     assert errs["lssvm_play"] < 0.3 * errs["lssvm_inverse"]
+
+
+def test_first_reversal_is_the_first_turning_point_not_noise_at_rest():
+    rng = np.random.default_rng(0)
+    t = np.arange(3000) * DT
+    # 0.2 s at rest with noise (1e-3 of the swing), then 0 -> 1 -> 0.3 -> 0.8: peak at 0.7 s
+    y = np.interp(t, [0.0, 0.2, 0.7, 1.1, 1.5], [0.0, 0.0, 1.0, 0.3, 0.8])
+    y_noisy = y + 1e-3 * rng.standard_normal(t.size)
+    assert first_reversal(y) == round(0.7 / DT)
+    assert abs(first_reversal(y_noisy) - round(0.7 / DT)) <= 40  # within the noise's plateau
+    assert first_reversal(-y) == round(0.7 / DT)  # a first motion downwards
+    assert first_reversal(t) == 0  # never comes back: nothing to skip
+    assert first_reversal(np.zeros(10)) == 0
+
+
+def test_inverse_lssvm_trains_from_the_first_reversal_where_the_virgin_curve_ends():
+    """A PI plant y = 0.6 u + 0.4 P_20[u] from rest: its initial loading curve (P from 0)
+    lies 8 um below the later rising branches from 0 V (P held at 20 V until u > 40 V) for
+    the same (y, y'); a memoryless map cannot fit both, so leave-one-out flags them."""
+    hyst = {"type": "prandtl_ishlinskii", "thresholds": [0.0, 20.0], "weights": [0.6, 0.4]}
+    pts = [0, 100, 0, 80, 0, 95, 0, 60, 0, 90, 0, 70, 0, 85, 0]
+    u = _turning_points([float(v) for v in pts], 0.25, 7000)
+    y = _plant(hyst).simulate(u).position_true
+    grid = {"gammas": (1e3, 1e5), "sigmas": (0.2, 0.5)}
+    m_all, all_info = fit_lssvm_inverse(u, y, DT, skip_virgin=False, **grid)
+    m_skip, info = fit_lssvm_inverse(u, y, DT, **grid)
+    spacing = all_info["velocity_interval"]  # 7000 samples, at most 500: every 14th
+    assert spacing == pytest.approx(14 * DT, rel=1e-12)
+    assert all_info["train_start"] == pytest.approx(spacing, rel=1e-12)
+    # the first command peak at 0.25 s, seen through the 400 Hz mode (well under a spacing)
+    assert info["train_start"] == pytest.approx(0.25, abs=spacing)
+    # the samples before it are dropped, no others
+    assert m_skip.support.shape[0] == pytest.approx(
+        m_all.support.shape[0] - (0.25 / spacing - 1.0), abs=1.0
+    )
+    assert info["loo_rmse"] < 0.8 * all_info["loo_rmse"]

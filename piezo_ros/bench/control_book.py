@@ -762,7 +762,61 @@ def ch10_cases(quick: bool = False, seed: int = 1) -> list[Row]:
         )
     rows[-1]["k5_sweep"] = sweep
     rows[0]["planning"] = planning
+    if not quick:
+        rows[-1]["chattering_layer"] = ch10_chattering_layer(seed)
     return rows
+
+
+# Fig. 10.7g's axis around the fixed 3800: the band the adaptive K_S moves in
+CH10_KS_BAND = (3000.0 / 3800.0, 5000.0 / 3800.0)
+# diagnostic (not the default): a layer whose contraction (10.28) per step lies in (1, 2), so
+# the fixed gain's s overshoots zero every step inside the layer, the oscillation of Fig. 10.6h
+CH10_CHATTER_CONTRACTION = 1.5
+# the contraction c = K_ K_S / (k_ delta) of the defaults (the book's 1.711 x 3800 / 1e5)
+CH10_CONTRACTION = 0.065
+
+
+def ch10_band_gamma(params: dict[str, Any], seed: int = 1) -> float:
+    """The largest (10.33) rate gamma [N per sample] whose K_S stays inside
+    :data:`CH10_KS_BAND` (times the starting ``ks``) over the run (bisection)."""
+    from piezo_ros.control.adsmgic import ADSMGICParams
+
+    ks0 = ADSMGICParams(**params).ks
+    lo, hi = 0.0, 0.05 * ks0
+    for _ in range(20):
+        mid = 0.5 * (lo + hi)
+        a, b = ch10_run({**params, "adaptive": True, "gamma": mid}, seed=seed)["ks_range"]
+        ok = a >= CH10_KS_BAND[0] * ks0 * (1 - 1e-12) and b <= CH10_KS_BAND[1] * ks0 * (1 + 1e-12)
+        lo, hi = (mid, hi) if ok else (lo, mid)
+    return lo
+
+
+def ch10_chattering_layer(seed: int = 1) -> dict[str, Any]:
+    """Fixed vs adaptive K_S and the K_5 sweep with the layer delta for a contraction of
+    :data:`CH10_CHATTER_CONTRACTION` instead of the book's 0.065 (gamma by the band rule)."""
+    from piezo_ros.control.adsmgic import ADSMGICParams
+
+    p = ADSMGICParams()
+    delta = p.delta * CH10_CONTRACTION / CH10_CHATTER_CONTRACTION
+    gamma = ch10_band_gamma({"delta": delta}, seed)
+    out: dict[str, Any] = {"contraction": CH10_CHATTER_CONTRACTION, "delta": delta, "gamma": gamma}
+    keys = (
+        "rmse_m",
+        "force_rmse_n",
+        "position_relative",
+        "force_relative",
+        "ks_range",
+        "u_total_variation",
+    )
+    for name, extra in (("fixed", {}), ("adaptive", {"adaptive": True, "gamma": gamma})):
+        res = ch10_run({"delta": delta, **extra}, seed=seed)
+        out[name] = {k: res[k] for k in keys}
+    sweep = []
+    for k5 in CH10_K5:
+        res = ch10_run({"delta": delta, "adaptive": True, "gamma": gamma, "k5": k5}, seed=seed)
+        sweep.append({"k5": k5, **{k: res[k] for k in keys[2:4]}})
+    out["k5_sweep"] = sweep
+    return out
 
 
 def book_cases(quick: bool = False) -> list[Row]:
@@ -895,6 +949,16 @@ def print_book_table(rows: list[Row]) -> bool:
             for s in sweep
         )
     )
+    chat = ad.get("chattering_layer")
+    if chat:
+        cf, ca = chat["fixed"], chat["adaptive"]
+        print(
+            f"ch10 diagnostic, layer for a contraction of {chat['contraction']} (the fixed "
+            f"gain chatters inside it): fixed {cf['rmse_m'] * 1e6:.4f} um / "
+            f"{cf['force_rmse_n'] * 1e3:.3f} mN, adaptive {ca['rmse_m'] * 1e6:.4f} um / "
+            f"{ca['force_rmse_n'] * 1e3:.3f} mN; K5 sweep position % "
+            + " ".join(f"{100 * s['position_relative']:.2f}" for s in chat["k5_sweep"])
+        )
     ad9 = get("mracpe", 9).get("adaptation", {})
     if ad9:
         print(

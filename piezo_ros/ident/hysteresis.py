@@ -41,6 +41,7 @@ from piezo_ros.physics.hysteresis import (
 __all__ = [
     "VELOCITY_STEPS",
     "BoucWenFit",
+    "first_reversal",
     "fit_bouc_wen",
     "fit_lssvm_h",
     "fit_lssvm_inverse",
@@ -221,6 +222,23 @@ def _decimate_index(n: int, n_max: int) -> np.ndarray:
     return np.arange(0, n, _decimate_step(n, n_max))
 
 
+def first_reversal(y: Any, tol: float = 0.02) -> int:
+    """Index of the first turning point of ``y``: the extremum of its first motion, found
+    once ``y`` has come back from it by ``tol`` of its range (so filtered noise at rest is no
+    reversal); 0 if ``y`` never moves or never comes back (nothing to skip)."""
+    ya = np.asarray(y, dtype=float).ravel()
+    band = tol * float(np.ptp(ya)) if ya.size else 0.0
+    dev = ya - ya[0]
+    moved = np.flatnonzero(np.abs(dev) > band)
+    if band <= 0.0 or moved.size == 0:
+        return 0
+    z = math.copysign(1.0, dev[moved[0]]) * ya  # the first motion is upwards in z
+    back = np.flatnonzero(np.maximum.accumulate(z) - z > band)
+    if back.size == 0:
+        return 0
+    return int(np.argmax(z[: back[0]]))
+
+
 # candidate velocity intervals of (2.41) for a leave-one-out choice, in training spacings.
 # Not the default: on ch2_stage leave-one-out picks 4 (0.08 s), and the feed-forward is then
 # worse on every closed-loop reference than with the book's one spacing (docs/control.md)
@@ -235,6 +253,7 @@ def fit_lssvm_inverse(
     n_max: int = 500,
     velocity_steps: Sequence[int] = (1,),
     play_fractions: Sequence[float] = (),
+    skip_virgin: bool = True,
     **grid: Any,
 ) -> tuple[LSSVM, dict[str, Any]]:
     """Inverse LSSVM: (y_f, y_f') -> u, y_f the zero-phase ``cutoff`` filtered position.
@@ -253,6 +272,14 @@ def fit_lssvm_inverse(
     ``play_fractions`` (not the book's; the feed-forward type ``lssvm_play``): thresholds
     r_i = f_i max|y_f| ((2.38) applied to the position) whose play states y_f - P_r[y_f]
     (2.4), run from 0 over the whole record, join the inputs; ``info["play_thresholds"]``.
+
+    ``skip_virgin`` (default; the book is silent): without play states, training samples
+    start at the first reversal of y_f (:func:`first_reversal`).  A record that starts at
+    rest begins on the initial loading (virgin) curve, a branch the loops never revisit
+    (from the first turning point on, the memory of the rest state is wiped out); to a
+    memoryless f(y, y') it is the same (y, y') as later ascending branches with another u
+    (on ch2_stage those samples have the largest leave-one-out residuals, 0.3-0.6 V against
+    0.11 V RMS).  ``info["train_start"]`` [s] is the first training sample's time.
     """
     ua, ya = _check(u, y)
     steps = sorted({int(j) for j in velocity_steps})
@@ -266,7 +293,8 @@ def fit_lssvm_inverse(
     r_play = [float(f) * float(np.max(np.abs(ym))) for f in play_fractions]
     states = [ym - play_operator(ym, r, 0.0) for r in r_play]
     step = _decimate_step(ym.size, n_max)
-    idx = np.arange(steps[-1] * step, ym.size, step)
+    start = first_reversal(ym) if skip_virgin else 0
+    idx = np.arange(max(steps[-1] * step, start), ym.size, step)
     if idx.size < 3:
         msg = f"fit_lssvm_inverse: the record is too short for a {steps[-1]}-spacing velocity"
         raise ModelError(msg)
@@ -281,7 +309,12 @@ def fit_lssvm_inverse(
         if best is None or info["loo_rmse"] < best[1]["loo_rmse"]:
             best = (model, {**info, "velocity_interval": lag * dt})
     assert best is not None
-    return best[0], {**best[1], "velocity_loo": per_interval, "play_thresholds": r_play}
+    return best[0], {
+        **best[1],
+        "velocity_loo": per_interval,
+        "play_thresholds": r_play,
+        "train_start": float(idx[0] * dt),
+    }
 
 
 def hysteresis_target(
