@@ -1,4 +1,5 @@
-"""The ch. 2 bench: the PID's stability boundary against the closed form, the references."""
+"""The ch. 2 bench: the PID's stability boundary against the closed form, the references;
+the ch. 10 bench's rule for the adaptation rate."""
 
 from __future__ import annotations
 
@@ -9,12 +10,15 @@ import pytest
 
 from piezo_ros.bench.control_book import (
     CH2_PID_MARGIN,
+    CH10_KS_BAND,
     _pid_spectral_radius,
     ch2_fourth_reference,
     ch2_pid_gains,
     ch2_sealed_reference,
     ch2_test_reference,
     ch2_third_reference,
+    ch10_band_gamma,
+    ch10_run,
 )
 from piezo_ros.control import ControllerModel
 from piezo_ros.physics import load_preset
@@ -71,3 +75,14 @@ def test_ch2_references_ramp_to_the_floor_then_swing_to_their_peak(
     assert r(first_peak_s) == pytest.approx(10e-6 + peak_fraction * 78e-6, rel=1e-9)
     t = np.arange(0.0, 10.0, 1e-3)
     assert np.max(r(t)) == pytest.approx(10e-6 + peak_fraction * 78e-6, rel=1e-6)
+
+
+def test_ch10_band_gamma_is_the_largest_rate_that_keeps_ks_in_the_band() -> None:
+    """Fig. 10.7g's band (3000-5000 around 3800, times the starting K_S): the rule's rate
+    keeps K_S inside it over the run, 3 % more leaves it."""
+    ks0 = 2e-4  # ADSMGICParams' default bound (10.31)
+    gamma = ch10_band_gamma({})
+    lo, hi = ch10_run({"adaptive": True, "gamma": gamma})["ks_range"]
+    assert CH10_KS_BAND[0] * ks0 <= lo and hi <= CH10_KS_BAND[1] * ks0 * (1 + 1e-9)
+    lo, hi = ch10_run({"adaptive": True, "gamma": 1.03 * gamma})["ks_range"]
+    assert hi > CH10_KS_BAND[1] * ks0 or lo < CH10_KS_BAND[0] * ks0
