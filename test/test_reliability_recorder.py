@@ -27,9 +27,22 @@ import numpy as np
 import pytest
 
 from conftest import CONFIG
-from nodes_support import Launcher, alive, harness, status_values
+from nodes_support import Launcher, alive, harness, kill_safe_transport, status_values
 
 pytestmark = pytest.mark.ros
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _kill_safe_transport():
+    """This file SIGKILLs a recorder: UDPv4 only (nodes_support.KILL_SAFE_TRANSPORT says why).
+
+    No node waits on a recorder once the run started (``~/ready`` is read before sample 0
+    only; a reliable KEEP_LAST writer never waits for a dead reader's acknowledgement): a plant
+    stalled after the kill is the shared-memory transport's defect, which this file does not
+    measure."""
+    with kill_safe_transport():
+        yield
+
 
 NS = "rel_rec"
 N = 5000  # plant samples (2.5 s at 2 kHz)
@@ -92,7 +105,10 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
             rec["kill_wall_ns"] = time.time_ns()
             os.kill(pid, signal.SIGKILL)
             la.wait_for(r"rec_kill .* crashed: killed by SIGKILL", 10)
-            assert h.spin_until(lambda: plant[-1]["done"] == "true", 90.0), plant[-1]
+            assert h.spin_until(lambda: plant[-1]["done"] == "true", 90.0), (
+                plant[-1],
+                "\n".join(la.lines[-30:]),
+            )
             rec["plant"] = dict(plant[-1])
             h.spin_for(1.0)  # the last samples reach the recorder
         la.proc.send_signal(signal.SIGINT)

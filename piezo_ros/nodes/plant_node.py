@@ -12,7 +12,10 @@ so a late command never shifts the loop by a sample); in free-running mode a wal
 advances it and each command is applied through a :class:`piezo_ros.hardware.CommandPipe`: the
 command answering sample j is held from tick j + ``latency_steps`` on (zero-order hold), a fixed
 latency the controller is designed for (one sample by default, as a DAQ that writes at the next
-tick), and the latency seen is reported in ``plant_status``.
+tick), and the latency seen is reported in ``plant_status``.  ``lockstep_latency`` advances one
+sample per command as lock-step does and applies each command through the same pipe: the
+free-running loop with exactly its declared latency, whatever the load (a deterministic run of a
+latency-aware controller).
 
 A stage with several joints (``plant`` a stage file with ``joints``, physics.joints) runs one
 ``Plant`` per joint in the same loop: each sample advances every joint, ``joint_states`` names
@@ -61,8 +64,10 @@ PARAMS = (
     ParamSpec(
         "mode",
         "lockstep",
-        "lockstep: one sample per command; free_running: wall-clock timer",
-        choices=("lockstep", "free_running"),
+        "lockstep: one sample per command; free_running: wall-clock timer; lockstep_latency: "
+        "one sample per command, each applied latency_steps samples after the sample it "
+        "answers (the free-running loop without its race with the wall clock)",
+        choices=("lockstep", "free_running", "lockstep_latency"),
         read_only=True,
     ),
     ParamSpec(
@@ -86,7 +91,8 @@ PARAMS = (
     ParamSpec(
         "latency_steps",
         1,
-        "free-running: samples from the sample a command answers to the tick it is applied at "
+        "free_running, lockstep_latency: samples from the sample a command answers to the tick "
+        "it is applied at "
         "(the controller's `latency_steps` must be the same)",
         lo=0,
         hi=1000,
@@ -227,7 +233,7 @@ class PlantNode(ManagedNode):
         self._status_timer = self.create_timer(
             self._status_period, self._publish_status, clock=wall
         )
-        if self._mode == "lockstep":
+        if self._lockstep:
             self._y_next: Any = None
             self._published_at = time.monotonic()
             self._supervise_timer = self.create_timer(
@@ -248,7 +254,7 @@ class PlantNode(ManagedNode):
         wall clock at the current sample (no burst of catch-up samples)."""
         now = time.monotonic()
         self._last_command_wall = now
-        if self._mode == "lockstep":
+        if self._lockstep:
             self._published_at = now
             if self._started and not self.done:
                 self.active = True  # _advance publishes
@@ -260,7 +266,7 @@ class PlantNode(ManagedNode):
         """Stop stepping and hold the safe command (reported at once)."""
         self._u = [self._safe_command] * len(self._joints)
         self._u_stamp_ns = s_to_ns(self.k * self._T)
-        if self._mode != "lockstep":
+        if self._piped:
             for pipe, u in zip(self._pipes, self._u, strict=True):
                 pipe.push(self.k, u)
         self._event("deactivated: holding the safe command")
@@ -276,6 +282,8 @@ class PlantNode(ManagedNode):
         # one plant per joint, joint j seeded seed + j (the one-joint loop run per joint)
         self._plants = [Plant(d, seed=v["seed"] + j) for j, d in enumerate(self._desc.plants)]
         self._mode = v["mode"]
+        self._lockstep = self._mode != "free_running"  # one sample per command
+        self._piped = self._mode != "lockstep"  # commands applied through the CommandPipe
         self._copy_values(v)
         # `force` is the force-sensor reading (CONTRACTS.md): only a plant with a sensor has it
         self._has_force = self._desc.plants[0].force_sensor is not None
@@ -368,9 +376,9 @@ class PlantNode(ManagedNode):
     def _on_command(self, msg: Command) -> None:
         if not self.active:
             return  # inactive: the safe command is held
-        lockstep = self._mode == "lockstep" and self._started and not self.done
+        lockstep = self._lockstep and self._started and not self.done
         which = self._which_sample(msg) if lockstep else "current"
-        if self._mode != "lockstep":
+        if not self._lockstep:
             self._note_command_lag(msg)
         if which == "ahead":
             return
@@ -378,7 +386,7 @@ class PlantNode(ManagedNode):
         if u is not None:  # a rejected (NaN/inf) command is no sign of life: silence goes on
             self._u = u
             self._u_stamp_ns = stamp_to_ns(msg.header.stamp) or s_to_ns(self.k * self._T)
-            if self._mode != "lockstep":
+            if self._piped:
                 t_c = stamp_to_ns(msg.header.stamp)  # unstamped: answers the newest sample
                 sample = round(t_c / (self._T * 1e9)) if t_c else self.k
                 for pipe, u_j in zip(self._pipes, u, strict=True):
@@ -490,6 +498,8 @@ class PlantNode(ManagedNode):
         return list(self._u if held is None else held)
 
     def _advance(self, u: Sequence[float]) -> None:
+        if self._piped:  # lockstep_latency: the command answering sample k - latency_steps
+            u = self._held_command([pipe.apply(self.k) for pipe in self._pipes])
         outs = [plant.step(u_j) for plant, u_j in zip(self._plants, u, strict=True)]
         self._note_output(outs)
         if self._max_samples and self.k + 1 >= self._max_samples:
@@ -616,7 +626,7 @@ class PlantNode(ManagedNode):
             "done": str(self.done).lower(),
             "events": "; ".join(self._events),
         }
-        if self._mode != "lockstep":
+        if self._piped:
             pipe = self._pipes[0].status()  # the same latency for every joint
             vals["command_stale"] = pipe.pop("stale_commands")  # not lock-step's stale count
             vals.update(pipe)
