@@ -263,16 +263,19 @@ def test_latency_aware_dsmc_tracks_within_twice_its_lockstep_error(paced) -> Non
 
 def test_plant_applies_and_reports_exactly_its_declared_latency(paced) -> None:
     """lockstep_latency: every applied command is the one answering LATENCY samples before (the
-    topics), and plant_status says latency 1 for every tick that applied one."""
+    topics), and plant_status says latency 1 for every tick of the window (from a status before
+    its first command to one after its end: a start-up race is not the latency's)."""
     _require_complete(paced)
     compared, wrong = _applied_latency(paced)
     assert compared > 0.95 * (paced["end"] - paced["k0"]), compared
     assert not wrong, wrong[:5]
-    st = paced["status"][-1]
+    before, st = paced["status0"], paced["status"][-1]
+    assert before is not None  # the plant publishes its status from start-up on (latched)
     assert st["mode"] == "lockstep_latency" and st["latency_steps"] == "1", st
-    # ticks 1 .. sample-1 applied the command of the tick before (tick 0 had none due)
-    assert _histogram(st) == Counter({LATENCY: int(st["sample"]) - 1}), st
-    assert st["late_ticks"] == "0" and st["timeouts"] == "0", st
+    seen, late, ticks = _window_latency(paced)
+    assert ticks > paced["end"] - paced["k0"], (before, st)
+    assert seen == Counter({LATENCY: ticks}) and late == 0, (seen, late, ticks)
+    assert st["timeouts"] == before["timeouts"], (before, st)
 
 
 def test_latency_blind_controller_is_stopped_by_the_guard(paced_blind) -> None:
