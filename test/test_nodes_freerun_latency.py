@@ -272,9 +272,11 @@ def test_plant_applies_and_reports_exactly_its_declared_latency(paced) -> None:
     before, st = paced["status0"], paced["status"][-1]
     assert before is not None  # the plant publishes its status from start-up on (latched)
     assert st["mode"] == "lockstep_latency" and st["latency_steps"] == "1", st
-    seen, late, ticks = _window_latency(paced)
-    assert ticks > paced["end"] - paced["k0"], (before, st)
-    assert seen == Counter({LATENCY: ticks}) and late == 0, (seen, late, ticks)
+    seen, late, _ = _window_latency(paced)
+    # the ticks from the first status's sample to the last one's that had a command due
+    due = int(st["sample"]) - max(int(before["sample"]), LATENCY)
+    assert due > paced["end"] - paced["k0"], (before, st)
+    assert seen == Counter({LATENCY: due}) and late == 0, (seen, late, due)
     assert st["timeouts"] == before["timeouts"], (before, st)
 
 
