@@ -322,6 +322,12 @@ def test_free_running_latency_blind_controller_is_stopped_by_the_guard(blind) ->
     m = re.search(r"\(sample (\d+)\); holding the safe command 0 V", blind["guard"][0])
     assert m, blind["guard"][0]
     trip = int(m.group(1))
-    # the plant applies the safe 0 V from the tick after the trip's sample, and only that
-    after = [u for k, u in sorted(blind["u"].items()) if k > trip + 1 + LATENCY]
-    assert len(after) >= 100 and all(u == 0.0 for u in after), after[:5]
+    # Even a real-time window has a few late ticks: a tick applies the newest command that came,
+    # at most the window's largest latency old, or holds the last one through a run of late
+    # ticks.  So every tick from trip + that latency + the late ticks on applies a command
+    # answering a sample after the trip: the safe 0 V, and only that.
+    seen, late, _ = _window_latency(blind)
+    since = trip + max(seen) + late + 1
+    after = [(k, u) for k, u in sorted(blind["u"].items()) if k > since]
+    assert len(after) >= 100, (since, max(blind["u"]), dict(seen), late)
+    assert all(u == 0.0 for _, u in after), [a for a in after if a[1] != 0.0][:5]
