@@ -200,12 +200,13 @@ def _require_realtime(run: dict) -> None:
             f"{max(run['pos'])} when the plant was at {plant}"
         )
     seen, late, n = _window_latency(run)
-    total = sum(seen.values())
     if seen[LATENCY] < REALTIME_SHARE * n:
+        lags = np.repeat(list(seen), list(seen.values())) if seen else np.zeros(1)
         pytest.skip(
             f"machine too loaded for a 2 kHz real-time loop: of the {n} ticks around the window "
-            f"{seen[LATENCY]} applied a command at latency {LATENCY}, {total - seen[LATENCY]} at "
-            f"another ({dict(sorted(seen.items()))}), {late} had no new command"
+            f"{seen[LATENCY]} applied a command at latency {LATENCY}, "
+            f"{seen.total() - seen[LATENCY]} at another (median {np.median(lags):g}, largest "
+            f"{lags.max()} samples), {late} had no new command"
         )
 
 
