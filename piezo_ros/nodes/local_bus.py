@@ -180,18 +180,22 @@ def _make_writer(cls: type) -> Callable[[Any, bytearray], None]:
     """A CDR writer for one message class, generated from its field types.
 
     Fixed-size fields in a row (nested messages flattened: a Header's stamp, a Time, the
-    doubles and bools of a state message) are written by one precompiled ``struct.Struct``
-    per start offset modulo 8, padding included: one pack call instead of one pack and one
-    alignment test per field (the recorder's copies were a tenth of the composed graph's time).
+    doubles and bools of a state message), and the uint32 length before each string and
+    sequence, are written by one precompiled ``struct.Struct`` per start offset modulo 8,
+    padding included: one pack call instead of one pack and one alignment test per field.
+    Fields are read through the message's slots (``m._header``), not its properties: a
+    property is a Python call, and the recorder's copies of every sample were a tenth of the
+    composed graph's time.
     """
     lines = ["def write(m, b):"]
     run: list[tuple[str, str]] = []  # fixed-size fields not yet written: (expression, format)
     structs: list[list[struct.Struct]] = []  # per run: one Struct per start offset mod 8
+    names = iter(range(1 << 30))  # local variable numbers
 
-    def align(n: int, indent: str) -> None:
-        if n > 1:
-            lines.append(f"{indent}r = (len(b) - 4) % {n}")
-            lines.append(f"{indent}if r: b += pad[{n} - r]")
+    def local(expr: str, indent: str = "    ") -> str:
+        name = f"v{next(names)}"
+        lines.append(f"{indent}{name} = {expr}")
+        return name
 
     def flush() -> None:
         if not run:
@@ -201,60 +205,65 @@ def _make_writer(cls: type) -> Callable[[Any, bytearray], None]:
         lines.append(f"    b += runs[{len(structs) - 1}][(len(b) - 4) & 7].pack({args})")
         run.clear()
 
-    def string(v: str, indent: str) -> None:
-        align(4, indent)
-        lines.append(f"{indent}e = {v}.encode()")
-        lines.append(f"{indent}b += pack('<I', len(e) + 1); b += e; b += b'\\x00'")
-
     def fields(c: type, prefix: str) -> None:
-        names = list(c.get_fields_and_field_types())  # type: ignore[attr-defined]
-        if not names:
+        names_ = list(c.get_fields_and_field_types())  # type: ignore[attr-defined]
+        if not names_:
             run.append(("0", "B"))  # an empty message holds one dummy byte
-        for name, t in zip(names, c.SLOT_TYPES, strict=True):  # type: ignore[attr-defined]
-            v = f"{prefix}.{name}"
+        for name, t in zip(names_, c.SLOT_TYPES, strict=True):  # type: ignore[attr-defined]
+            v = f"{prefix}._{name}"
             if isinstance(t, BasicType) and t.typename != "octet":
                 run.append((v, _BASIC[t.typename]))
-                continue
-            if isinstance(t, NamespacedType):
+            elif isinstance(t, NamespacedType):
                 fields(_message_class(t), v)
-                continue
-            flush()
-            if isinstance(t, BasicType):  # octet
+            elif isinstance(t, BasicType):  # octet
+                flush()
                 lines.append(f"    b += {v}")
             elif isinstance(t, AbstractNestedType):
                 sequence(c, name, t, v)
             elif isinstance(t, AbstractString) and not isinstance(t, AbstractWString):
-                string(v, "    ")
+                e = local(f"{v}.encode()")
+                run.append((f"len({e}) + 1", "I"))  # the length joins the run
+                flush()
+                lines.append(f"    b += {e}; b += nul")
             else:
                 msg = f"{c.__name__}.{name}: no CDR writer for {type(t).__name__}"
                 raise TypeError(msg)
 
     def sequence(c: type, name: str, t: Any, v: str) -> None:
         vt = t.value_type
+        seq = local(v)
         if not isinstance(t, Array):
-            align(4, "    ")
-            lines.append(f"    b += pack('<I', len({v}))")
+            run.append((f"len({seq})", "I"))
+        flush()
         if isinstance(vt, BasicType) and vt.typename == "octet":
-            lines.append(f"    b += b''.join({v})")
+            lines.append(f"    b += b''.join({seq})")
         elif isinstance(vt, BasicType) and vt.typename == "boolean":
-            lines.append(f"    b += bytes({v})")
+            lines.append(f"    b += bytes({seq})")
         elif isinstance(vt, BasicType):
             size = struct.calcsize(_BASIC[vt.typename])
-            lines.append(f"    if len({v}):")
-            align(size, "        ")
-            lines.append(f"        b += {v}.tobytes()")  # array.array / numpy, native LE
+            lines.append(f"    if len({seq}):")
+            if size > 1:
+                lines.append(f"        b += pad[(4 - len(b)) & {size - 1}]")
+            lines.append(f"        b += {seq}.tobytes()")  # array.array / numpy, native LE
         elif isinstance(vt, NamespacedType):
-            lines.append(f"    for x in {v}: cdr(x, b)")
+            lines.append(f"    for x in {seq}: cdr(x, b)")
         elif isinstance(vt, AbstractString) and not isinstance(vt, AbstractWString):
-            lines.append(f"    for x in {v}:")
-            string("x", "        ")
+            lines.append(f"    for x in {seq}:")
+            lines.append("        e = x.encode()")
+            lines.append("        b += pad[-len(b) & 3]; b += u32(len(e) + 1); b += e; b += nul")
         else:
             msg = f"{c.__name__}.{name}: no CDR writer for {type(vt).__name__}"
             raise TypeError(msg)
 
     fields(cls, "m")
     flush()
-    scope: dict[str, Any] = {"pack": struct.pack, "pad": _PAD, "cdr": _write_cdr, "runs": structs}
+    scope: dict[str, Any] = {
+        "u32": struct.Struct("<I").pack,
+        "pad": _PAD,
+        "nul": b"\x00",
+        "cdr": _write_cdr,
+        "runs": structs,
+    }
     exec("\n".join(lines), scope)  # code from the message's own field list
     write: Callable[[Any, bytearray], None] = scope["write"]
     return write
@@ -409,20 +418,30 @@ class LocalPublisher:
         if self._lifecycle and not self.real.is_activated:
             self.real.publish(msg)  # an inactive lifecycle publisher: rclpy logs and drops
             return
-        if self.local or self.history is not None:
-            if isinstance(msg, bytes):
+        history = self.history
+        if self.local or history is not None:
+            if type(msg) is self.msg_type:
+                copier = _COPIERS.get(type(msg))
+                local = copier(msg) if copier is not None else copy_message(msg)
+            elif isinstance(msg, bytes):
                 local = deserialize_message(msg, self.msg_type)
             elif isinstance(msg, self.msg_type):
                 local = copy_message(msg)
             else:
                 text = f"Expected {self.msg_type}, got {type(msg)}"
                 raise TypeError(text)
-            if self.history is not None:
-                self.history.append(local)
+            if history is not None:
+                history.append(local)
             if self.local:
                 self._bus.enqueue(self.local, local)
         # a latched publisher always writes: its DDS history serves late readers outside
-        if self.history is not None or self._outside_readers(time.monotonic()):
+        if history is not None:
+            self.real.publish(msg)
+            return
+        now = time.monotonic()
+        if now >= self._ask_at:
+            self._outside_readers(now, ask=True)
+        if self._outside:
             self.real.publish(msg)
 
     def destroy(self) -> bool:
@@ -512,7 +531,7 @@ class LocalBus:
     def enqueue(self, subs: list[LocalSubscription], msg: Any) -> None:
         """Queue ``msg`` for each of ``subs`` (KEEP_LAST: drop that subscription's oldest)."""
         raw: bytes | None = None
-        fifo = self._fifo
+        append = self._fifo.append
         for sub in subs:
             if sub.raw:
                 if raw is None:
@@ -527,7 +546,7 @@ class LocalBus:
                 pending.popleft()[1] = False
                 self.dropped += 1
             pending.append(entry)
-            fifo.append((sub, entry))
+            append((sub, entry))
         if not self._scheduled and self._wake is not None:
             self._scheduled = True
             self._wake(True)
@@ -561,13 +580,18 @@ class LocalBus:
         its turn (timers, services, DDS) between rounds of a chain of in-process messages.
         """
         fifo = self._fifo
+        popleft = fifo.popleft
         n = 0
         for _ in range(len(fifo)):
-            sub, entry = fifo.popleft()
+            sub, entry = popleft()
             if not entry[1]:
                 continue
             sub.pending.popleft()
-            sub.deliver(entry[0])
+            if sub.with_info:
+                sub.deliver(entry[0])
+            else:  # LocalSubscription.deliver without its call (one per message)
+                sub.received += 1
+                sub.callback(entry[0])
             n += 1
         self.delivered += n
         return n
