@@ -422,3 +422,65 @@ def test_cdr_of_the_graphs_types_is_what_dds_hands_a_raw_reader() -> None:
     rows = [line.split() for line in proc.stdout.splitlines()]
     assert len(rows) == 8
     assert all(ok == "True" for _, ok in rows), rows
+
+
+_CLOCK_SCRIPT = textwrap.dedent("""
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+    from piezo_ros.nodes.local_bus import LocalBus, _ClockRun
+
+    rclpy.init()
+    bus = LocalBus()
+
+    class BusNode(Node):  # as the container's nodes: every endpoint on the bus
+        def create_publisher(self, *a, **k):
+            return bus.add_publisher(self, super().create_publisher(*a, **k))
+
+        def create_subscription(self, t, topic, cb, *a, **k):
+            real = super().create_subscription(t, topic, cb, *a, **k)
+            return bus.add_subscription(self, real, cb)
+
+    sim = [Parameter("use_sim_time", value=True)]
+    a = BusNode("a", parameter_overrides=sim)
+    b = BusNode("b", parameter_overrides=sim)
+    seen = []
+    c = BusNode("c")  # its own /clock callback, between b's and d's TimeSource
+    def clocks():
+        return [n.get_clock().now().nanoseconds for n in (a, b, d)]
+
+    c.create_subscription(Clock, "/clock", lambda m: seen.append(clocks()), 1)
+    d = BusNode("d", parameter_overrides=sim)
+    plant = BusNode("plant")
+    pub = plant.create_publisher(Clock, "/clock", 10)
+    print("plan", [type(x).__name__ for x in pub.plan])
+    msg = Clock()
+    msg.clock.sec, msg.clock.nanosec = 1, 500_000_000
+    pub.publish(msg)
+    print("before", clocks())
+    print("drained", bus.drain(), bus.delivered)
+    print("after", clocks())
+    print("seen", seen)
+    bus.remove_node(a)
+    msg.clock.sec = 2
+    pub.publish(msg)
+    bus.drain()
+    print("removed", clocks())
+""")
+
+
+def test_time_sources_in_a_row_share_one_clock_delivery() -> None:
+    """Nodes with use_sim_time on the bus: consecutive TimeSource subscriptions of /clock are
+    one delivery (a _ClockRun), another /clock subscriber between them keeps its place (it sees
+    the clocks of the nodes before it set, those after it not yet), every node's clock reads
+    the message's time, and a removed node's clock stays where it was."""
+    proc = run_code(_CLOCK_SCRIPT, timeout=120.0)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = dict(line.split(" ", 1) for line in proc.stdout.splitlines())
+    assert ast.literal_eval(out["plan"]) == ["_ClockRun", "LocalSubscription", "LocalSubscription"]
+    assert ast.literal_eval(out["before"]) == [0, 0, 0]
+    assert out["drained"] == "3 4"  # three deliveries, four callbacks (a and b as one)
+    assert ast.literal_eval(out["after"]) == [1_500_000_000] * 3
+    assert ast.literal_eval(out["seen"]) == [[1_500_000_000, 1_500_000_000, 0]]
+    assert ast.literal_eval(out["removed"]) == [1_500_000_000, 2_500_000_000, 2_500_000_000]

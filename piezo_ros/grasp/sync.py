@@ -18,6 +18,8 @@ from typing import Any, NamedTuple
 
 __all__ = ["Joined", "StampJoin", "needs_recovery"]
 
+_NEVER = -(2**63)  # the newest stamp of a channel that delivered nothing
+
 
 class Joined(NamedTuple):
     """One released sample: its stamp [ns], channel -> value (missing channels absent)."""
@@ -81,10 +83,6 @@ class StampJoin:
         self._pending.setdefault(stamp, {})[channel] = value
         return self._release()
 
-    def _lost(self, stamp: int, values: dict[str, Any]) -> bool:
-        """Every missing required channel has moved past ``stamp`` (its message will not come)."""
-        return all(self._newest.get(c, -(2**63)) > stamp for c in self.required if c not in values)
-
     def _release(self) -> list[Joined]:
         # per message of every sample: the usual case (one complete sample) without generators
         out: list[Joined] = []
@@ -94,8 +92,13 @@ class StampJoin:
             stamp = min(pending) if len(pending) > 1 else next(iter(pending))
             values = pending[stamp]
             complete = required <= values.keys()
-            if not (complete or self._lost(stamp, values) or len(pending) > self.depth):
-                break
+            if not complete and len(pending) <= self.depth:
+                # it waits while a missing channel has not moved past its stamp (the
+                # message may still come); released once every missing one has (lost)
+                newest = self._newest
+                for c in self.required:
+                    if c not in values and newest.get(c, _NEVER) <= stamp:
+                        return out
             out.append(self._pop(stamp, complete))
         return out
 

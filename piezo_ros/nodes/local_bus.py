@@ -44,6 +44,8 @@ from typing import Any
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSCompatibility, qos_check_compatible
 from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
+from rclpy.time import Time
+from rclpy.time_source import TimeSource
 from rosidl_parser.definition import (  # type: ignore[import-untyped]
     AbstractNestedType,
     AbstractString,
@@ -328,6 +330,56 @@ def _can_connect(pub_qos: Any, sub_qos: Any) -> bool:
     return bool(compat != QoSCompatibility.ERROR)
 
 
+def _time_source(callback: Callable[..., Any]) -> Any:
+    """The rclpy TimeSource whose ``clock_callback`` ``callback`` is (None for any other)."""
+    owner = getattr(callback, "__self__", None)
+    if not isinstance(owner, TimeSource) or getattr(callback, "__func__", None) is not (
+        TimeSource.clock_callback
+    ):
+        return None
+    if not hasattr(owner, "_associated_clocks"):  # another rclpy: one delivery each
+        return None
+    return owner
+
+
+class _ClockRun:
+    """Consecutive TimeSource subscriptions of one /clock publisher in the process (every node
+    with ``use_sim_time``), delivered as one: one Time for all, then each member's clocks set
+    as its own ``TimeSource.clock_callback`` sets them, members in order.  Five nodes took a
+    delivery, a Time and a callback each per sample (6 % of the composed graph's time)."""
+
+    raw = False
+    with_info = False
+
+    def __init__(self, bus: LocalBus, members: list[LocalSubscription]) -> None:
+        self._bus = bus
+        self.members = members
+        self.depth = members[0].depth
+        self.pending: deque[list[Any]] = deque()
+        self.received = 0
+
+    @property
+    def count(self) -> int:
+        """Callbacks per delivery (the members)."""
+        return len(self.members)
+
+    def callback(self, msg: Any) -> None:
+        """TimeSource.clock_callback of every member, the Time made once."""
+        t = Time.from_msg(msg.clock)
+        for sub in self.members:
+            sub.received += 1
+            source = sub.clock_source
+            source._last_time_set = t
+            for clock in source._associated_clocks:
+                clock.set_ros_time_override(t)
+        self._bus.delivered += len(self.members) - 1
+
+    def deliver(self, msg: Any) -> None:
+        """As LocalSubscription.deliver."""
+        self.received += 1
+        self.callback(msg)
+
+
 class LocalSubscription:
     """An rclpy Subscription of a container node with its in-process queue.
 
@@ -350,6 +402,12 @@ class LocalSubscription:
         self.local_publishers = 0  # connected in-process publishers
         self.with_info = real._callback_type == Subscription.CallbackType.WithMessageInfo
         self.received = 0
+        self.count = 1  # callbacks per delivery
+        # a node's TimeSource on /clock: consecutive ones share one delivery (_ClockRun)
+        self.clock_source: Any = (
+            _time_source(callback) if not self.raw and not self.with_info else None
+        )
+        self.runs: list[_ClockRun] = []  # the runs this subscription is a member of
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.real, name)
@@ -393,6 +451,8 @@ class LocalPublisher:
         latched = self.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
         self.history: deque[Any] | None = deque(maxlen=max(1, self.qos.depth)) if latched else None
         self.local: list[LocalSubscription] = []  # connected in-process subscriptions
+        # what one publish queues: ``local``, consecutive TimeSource subscriptions as one run
+        self.plan: list[LocalSubscription | _ClockRun] = []
         self._lifecycle = hasattr(real, "is_activated")  # a LifecyclePublisher
         self._outside = 0  # DDS-matched readers (outside the process), as last asked
         self._ask_at = 0.0  # monotonic time [s] from which publish asks the RMW again
@@ -433,7 +493,7 @@ class LocalPublisher:
             if history is not None:
                 history.append(local)
             if self.local:
-                self._bus.enqueue(self.local, local)
+                self._bus.enqueue(self.plan, local)
         # a latched publisher always writes: its DDS history serves late readers outside
         if history is not None:
             self.real.publish(msg)
@@ -456,7 +516,7 @@ class LocalBus:
     def __init__(self) -> None:
         self.publishers: list[LocalPublisher] = []
         self.subscriptions: list[LocalSubscription] = []
-        self._fifo: deque[tuple[LocalSubscription, list[Any]]] = deque()
+        self._fifo: deque[tuple[LocalSubscription | _ClockRun, list[Any]]] = deque()
         self.delivered = 0
         self.dropped = 0  # KEEP_LAST overflow, over all subscriptions
         self._cdr: CdrSerializer | None = None  # made for the first raw subscription
@@ -492,6 +552,7 @@ class LocalBus:
             )
             return
         pub.local.append(sub)
+        self._replan(pub)
         sub.local_publishers += 1
         if (
             latched
@@ -501,6 +562,32 @@ class LocalBus:
             for msg in pub.history:
                 self.enqueue([sub], msg)
 
+    def _replan(self, pub: LocalPublisher) -> None:
+        """``pub.plan`` from ``pub.local``: each stretch of consecutive TimeSource
+        subscriptions with one depth becomes one :class:`_ClockRun` (same order of effects)."""
+        plan: list[LocalSubscription | _ClockRun] = []
+        stretch: list[LocalSubscription] = []
+
+        def close() -> None:
+            if len(stretch) > 1:
+                run = _ClockRun(self, list(stretch))
+                for member in stretch:
+                    member.runs.append(run)
+                plan.append(run)
+            else:
+                plan.extend(stretch)
+            stretch.clear()
+
+        for sub in pub.local:
+            if sub.clock_source is None or (stretch and sub.depth != stretch[0].depth):
+                close()
+            if sub.clock_source is None:
+                plan.append(sub)
+            else:
+                stretch.append(sub)
+        close()
+        pub.plan = plan
+
     def remove_publisher(self, pub: LocalPublisher) -> None:
         """Disconnect a publisher (its node destroys the DDS one)."""
         if pub in self.publishers:
@@ -508,6 +595,7 @@ class LocalBus:
         for sub in pub.local:
             sub.local_publishers -= 1
         pub.local = []
+        pub.plan = []
 
     def remove_subscription(self, sub: LocalSubscription) -> None:
         """Disconnect a subscription; what is queued for it is dropped."""
@@ -516,6 +604,13 @@ class LocalBus:
         for pub in self.publishers:
             if sub in pub.local:
                 pub.local.remove(sub)
+                self._replan(pub)
+        for run in sub.runs:  # queued clock deliveries go on for the other members
+            run.members.remove(sub)
+            if not run.members:
+                for entry in run.pending:
+                    entry[1] = False
+        sub.runs = []
         for entry in sub.pending:
             entry[1] = False
         sub.pending.clear()
@@ -528,7 +623,9 @@ class LocalBus:
             self.remove_publisher(pub)
 
     # -- delivery ----------------------------------------------------------------------
-    def enqueue(self, subs: list[LocalSubscription], msg: Any) -> None:
+    def enqueue(
+        self, subs: list[LocalSubscription] | list[LocalSubscription | _ClockRun], msg: Any
+    ) -> None:
         """Queue ``msg`` for each of ``subs`` (KEEP_LAST: drop that subscription's oldest)."""
         raw: bytes | None = None
         append = self._fifo.append
@@ -544,7 +641,7 @@ class LocalBus:
             pending = sub.pending
             if sub.depth and len(pending) >= sub.depth:
                 pending.popleft()[1] = False
-                self.dropped += 1
+                self.dropped += sub.count
             pending.append(entry)
             append((sub, entry))
         if not self._scheduled and self._wake is not None:
