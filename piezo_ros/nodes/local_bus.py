@@ -23,7 +23,9 @@ for rclpy nodes:
   drops none, a TRANSIENT_LOCAL publisher hands its last ``depth`` messages to a
   TRANSIENT_LOCAL subscription created later (and always writes to DDS too, whose history
   serves late readers outside the process).  A raw subscription (the recorder) gets the CDR
-  bytes, serialised once per message (:class:`CdrSerializer`).
+  bytes, serialised once per message (:class:`CdrSerializer`);
+- /clock to the TimeSources of several nodes (``use_sim_time``) subscribed one after the other
+  is one delivery that sets each node's clocks in turn (:class:`_ClockRun`).
 
 Services, actions, parameters, timers and the graph (``count_publishers``, ...) stay on the
 executor and the RMW; the graph still lists every endpoint of the process.
