@@ -23,7 +23,9 @@ for rclpy nodes:
   drops none, a TRANSIENT_LOCAL publisher hands its last ``depth`` messages to a
   TRANSIENT_LOCAL subscription created later (and always writes to DDS too, whose history
   serves late readers outside the process).  A raw subscription (the recorder) gets the CDR
-  bytes, serialised once per message (:class:`CdrSerializer`).
+  bytes, serialised once per message (:class:`CdrSerializer`);
+- /clock to the TimeSources of several nodes (``use_sim_time``) subscribed one after the other
+  is one delivery that sets each node's clocks in turn (:class:`_ClockRun`).
 
 Services, actions, parameters, timers and the graph (``count_publishers``, ...) stay on the
 executor and the RMW; the graph still lists every endpoint of the process.
@@ -44,6 +46,8 @@ from typing import Any
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSCompatibility, qos_check_compatible
 from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
+from rclpy.time import Time
+from rclpy.time_source import TimeSource
 from rosidl_parser.definition import (  # type: ignore[import-untyped]
     AbstractNestedType,
     AbstractString,
@@ -180,18 +184,22 @@ def _make_writer(cls: type) -> Callable[[Any, bytearray], None]:
     """A CDR writer for one message class, generated from its field types.
 
     Fixed-size fields in a row (nested messages flattened: a Header's stamp, a Time, the
-    doubles and bools of a state message) are written by one precompiled ``struct.Struct``
-    per start offset modulo 8, padding included: one pack call instead of one pack and one
-    alignment test per field (the recorder's copies were a tenth of the composed graph's time).
+    doubles and bools of a state message), and the uint32 length before each string and
+    sequence, are written by one precompiled ``struct.Struct`` per start offset modulo 8,
+    padding included: one pack call instead of one pack and one alignment test per field.
+    Fields are read through the message's slots (``m._header``), not its properties: a
+    property is a Python call, and the recorder's copies of every sample were a tenth of the
+    composed graph's time.
     """
     lines = ["def write(m, b):"]
     run: list[tuple[str, str]] = []  # fixed-size fields not yet written: (expression, format)
     structs: list[list[struct.Struct]] = []  # per run: one Struct per start offset mod 8
+    names = iter(range(1 << 30))  # local variable numbers
 
-    def align(n: int, indent: str) -> None:
-        if n > 1:
-            lines.append(f"{indent}r = (len(b) - 4) % {n}")
-            lines.append(f"{indent}if r: b += pad[{n} - r]")
+    def local(expr: str, indent: str = "    ") -> str:
+        name = f"v{next(names)}"
+        lines.append(f"{indent}{name} = {expr}")
+        return name
 
     def flush() -> None:
         if not run:
@@ -201,60 +209,65 @@ def _make_writer(cls: type) -> Callable[[Any, bytearray], None]:
         lines.append(f"    b += runs[{len(structs) - 1}][(len(b) - 4) & 7].pack({args})")
         run.clear()
 
-    def string(v: str, indent: str) -> None:
-        align(4, indent)
-        lines.append(f"{indent}e = {v}.encode()")
-        lines.append(f"{indent}b += pack('<I', len(e) + 1); b += e; b += b'\\x00'")
-
     def fields(c: type, prefix: str) -> None:
-        names = list(c.get_fields_and_field_types())  # type: ignore[attr-defined]
-        if not names:
+        names_ = list(c.get_fields_and_field_types())  # type: ignore[attr-defined]
+        if not names_:
             run.append(("0", "B"))  # an empty message holds one dummy byte
-        for name, t in zip(names, c.SLOT_TYPES, strict=True):  # type: ignore[attr-defined]
-            v = f"{prefix}.{name}"
+        for name, t in zip(names_, c.SLOT_TYPES, strict=True):  # type: ignore[attr-defined]
+            v = f"{prefix}._{name}"
             if isinstance(t, BasicType) and t.typename != "octet":
                 run.append((v, _BASIC[t.typename]))
-                continue
-            if isinstance(t, NamespacedType):
+            elif isinstance(t, NamespacedType):
                 fields(_message_class(t), v)
-                continue
-            flush()
-            if isinstance(t, BasicType):  # octet
+            elif isinstance(t, BasicType):  # octet
+                flush()
                 lines.append(f"    b += {v}")
             elif isinstance(t, AbstractNestedType):
                 sequence(c, name, t, v)
             elif isinstance(t, AbstractString) and not isinstance(t, AbstractWString):
-                string(v, "    ")
+                e = local(f"{v}.encode()")
+                run.append((f"len({e}) + 1", "I"))  # the length joins the run
+                flush()
+                lines.append(f"    b += {e}; b += nul")
             else:
                 msg = f"{c.__name__}.{name}: no CDR writer for {type(t).__name__}"
                 raise TypeError(msg)
 
     def sequence(c: type, name: str, t: Any, v: str) -> None:
         vt = t.value_type
+        seq = local(v)
         if not isinstance(t, Array):
-            align(4, "    ")
-            lines.append(f"    b += pack('<I', len({v}))")
+            run.append((f"len({seq})", "I"))
+        flush()
         if isinstance(vt, BasicType) and vt.typename == "octet":
-            lines.append(f"    b += b''.join({v})")
+            lines.append(f"    b += b''.join({seq})")
         elif isinstance(vt, BasicType) and vt.typename == "boolean":
-            lines.append(f"    b += bytes({v})")
+            lines.append(f"    b += bytes({seq})")
         elif isinstance(vt, BasicType):
             size = struct.calcsize(_BASIC[vt.typename])
-            lines.append(f"    if len({v}):")
-            align(size, "        ")
-            lines.append(f"        b += {v}.tobytes()")  # array.array / numpy, native LE
+            lines.append(f"    if len({seq}):")
+            if size > 1:
+                lines.append(f"        b += pad[(4 - len(b)) & {size - 1}]")
+            lines.append(f"        b += {seq}.tobytes()")  # array.array / numpy, native LE
         elif isinstance(vt, NamespacedType):
-            lines.append(f"    for x in {v}: cdr(x, b)")
+            lines.append(f"    for x in {seq}: cdr(x, b)")
         elif isinstance(vt, AbstractString) and not isinstance(vt, AbstractWString):
-            lines.append(f"    for x in {v}:")
-            string("x", "        ")
+            lines.append(f"    for x in {seq}:")
+            lines.append("        e = x.encode()")
+            lines.append("        b += pad[-len(b) & 3]; b += u32(len(e) + 1); b += e; b += nul")
         else:
             msg = f"{c.__name__}.{name}: no CDR writer for {type(vt).__name__}"
             raise TypeError(msg)
 
     fields(cls, "m")
     flush()
-    scope: dict[str, Any] = {"pack": struct.pack, "pad": _PAD, "cdr": _write_cdr, "runs": structs}
+    scope: dict[str, Any] = {
+        "u32": struct.Struct("<I").pack,
+        "pad": _PAD,
+        "nul": b"\x00",
+        "cdr": _write_cdr,
+        "runs": structs,
+    }
     exec("\n".join(lines), scope)  # code from the message's own field list
     write: Callable[[Any, bytearray], None] = scope["write"]
     return write
@@ -319,6 +332,56 @@ def _can_connect(pub_qos: Any, sub_qos: Any) -> bool:
     return bool(compat != QoSCompatibility.ERROR)
 
 
+def _time_source(callback: Callable[..., Any]) -> Any:
+    """The rclpy TimeSource whose ``clock_callback`` ``callback`` is (None for any other)."""
+    owner = getattr(callback, "__self__", None)
+    if not isinstance(owner, TimeSource) or getattr(callback, "__func__", None) is not (
+        TimeSource.clock_callback
+    ):
+        return None
+    if not hasattr(owner, "_associated_clocks"):  # another rclpy: one delivery each
+        return None
+    return owner
+
+
+class _ClockRun:
+    """Consecutive TimeSource subscriptions of one /clock publisher in the process (every node
+    with ``use_sim_time``), delivered as one: one Time for all, then each member's clocks set
+    as its own ``TimeSource.clock_callback`` sets them, members in order.  Five nodes took a
+    delivery, a Time and a callback each per sample (6 % of the composed graph's time)."""
+
+    raw = False
+    with_info = False
+
+    def __init__(self, bus: LocalBus, members: list[LocalSubscription]) -> None:
+        self._bus = bus
+        self.members = members
+        self.depth = members[0].depth
+        self.pending: deque[list[Any]] = deque()
+        self.received = 0
+
+    @property
+    def count(self) -> int:
+        """Callbacks per delivery (the members)."""
+        return len(self.members)
+
+    def callback(self, msg: Any) -> None:
+        """TimeSource.clock_callback of every member, the Time made once."""
+        t = Time.from_msg(msg.clock)
+        for sub in self.members:
+            sub.received += 1
+            source = sub.clock_source
+            source._last_time_set = t
+            for clock in source._associated_clocks:
+                clock.set_ros_time_override(t)
+        self._bus.delivered += len(self.members) - 1
+
+    def deliver(self, msg: Any) -> None:
+        """As LocalSubscription.deliver."""
+        self.received += 1
+        self.callback(msg)
+
+
 class LocalSubscription:
     """An rclpy Subscription of a container node with its in-process queue.
 
@@ -341,6 +404,12 @@ class LocalSubscription:
         self.local_publishers = 0  # connected in-process publishers
         self.with_info = real._callback_type == Subscription.CallbackType.WithMessageInfo
         self.received = 0
+        self.count = 1  # callbacks per delivery
+        # a node's TimeSource on /clock: consecutive ones share one delivery (_ClockRun)
+        self.clock_source: Any = (
+            _time_source(callback) if not self.raw and not self.with_info else None
+        )
+        self.runs: list[_ClockRun] = []  # the runs this subscription is a member of
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.real, name)
@@ -384,6 +453,8 @@ class LocalPublisher:
         latched = self.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
         self.history: deque[Any] | None = deque(maxlen=max(1, self.qos.depth)) if latched else None
         self.local: list[LocalSubscription] = []  # connected in-process subscriptions
+        # what one publish queues: ``local``, consecutive TimeSource subscriptions as one run
+        self.plan: list[LocalSubscription | _ClockRun] = []
         self._lifecycle = hasattr(real, "is_activated")  # a LifecyclePublisher
         self._outside = 0  # DDS-matched readers (outside the process), as last asked
         self._ask_at = 0.0  # monotonic time [s] from which publish asks the RMW again
@@ -409,20 +480,30 @@ class LocalPublisher:
         if self._lifecycle and not self.real.is_activated:
             self.real.publish(msg)  # an inactive lifecycle publisher: rclpy logs and drops
             return
-        if self.local or self.history is not None:
-            if isinstance(msg, bytes):
+        history = self.history
+        if self.local or history is not None:
+            if type(msg) is self.msg_type:
+                copier = _COPIERS.get(type(msg))
+                local = copier(msg) if copier is not None else copy_message(msg)
+            elif isinstance(msg, bytes):
                 local = deserialize_message(msg, self.msg_type)
             elif isinstance(msg, self.msg_type):
                 local = copy_message(msg)
             else:
                 text = f"Expected {self.msg_type}, got {type(msg)}"
                 raise TypeError(text)
-            if self.history is not None:
-                self.history.append(local)
+            if history is not None:
+                history.append(local)
             if self.local:
-                self._bus.enqueue(self.local, local)
+                self._bus.enqueue(self.plan, local)
         # a latched publisher always writes: its DDS history serves late readers outside
-        if self.history is not None or self._outside_readers(time.monotonic()):
+        if history is not None:
+            self.real.publish(msg)
+            return
+        now = time.monotonic()
+        if now >= self._ask_at:
+            self._outside_readers(now, ask=True)
+        if self._outside:
             self.real.publish(msg)
 
     def destroy(self) -> bool:
@@ -437,7 +518,7 @@ class LocalBus:
     def __init__(self) -> None:
         self.publishers: list[LocalPublisher] = []
         self.subscriptions: list[LocalSubscription] = []
-        self._fifo: deque[tuple[LocalSubscription, list[Any]]] = deque()
+        self._fifo: deque[tuple[LocalSubscription | _ClockRun, list[Any]]] = deque()
         self.delivered = 0
         self.dropped = 0  # KEEP_LAST overflow, over all subscriptions
         self._cdr: CdrSerializer | None = None  # made for the first raw subscription
@@ -473,6 +554,7 @@ class LocalBus:
             )
             return
         pub.local.append(sub)
+        self._replan(pub)
         sub.local_publishers += 1
         if (
             latched
@@ -482,6 +564,32 @@ class LocalBus:
             for msg in pub.history:
                 self.enqueue([sub], msg)
 
+    def _replan(self, pub: LocalPublisher) -> None:
+        """``pub.plan`` from ``pub.local``: each stretch of consecutive TimeSource
+        subscriptions with one depth becomes one :class:`_ClockRun` (same order of effects)."""
+        plan: list[LocalSubscription | _ClockRun] = []
+        stretch: list[LocalSubscription] = []
+
+        def close() -> None:
+            if len(stretch) > 1:
+                run = _ClockRun(self, list(stretch))
+                for member in stretch:
+                    member.runs.append(run)
+                plan.append(run)
+            else:
+                plan.extend(stretch)
+            stretch.clear()
+
+        for sub in pub.local:
+            if sub.clock_source is None or (stretch and sub.depth != stretch[0].depth):
+                close()
+            if sub.clock_source is None:
+                plan.append(sub)
+            else:
+                stretch.append(sub)
+        close()
+        pub.plan = plan
+
     def remove_publisher(self, pub: LocalPublisher) -> None:
         """Disconnect a publisher (its node destroys the DDS one)."""
         if pub in self.publishers:
@@ -489,6 +597,7 @@ class LocalBus:
         for sub in pub.local:
             sub.local_publishers -= 1
         pub.local = []
+        pub.plan = []
 
     def remove_subscription(self, sub: LocalSubscription) -> None:
         """Disconnect a subscription; what is queued for it is dropped."""
@@ -497,6 +606,13 @@ class LocalBus:
         for pub in self.publishers:
             if sub in pub.local:
                 pub.local.remove(sub)
+                self._replan(pub)
+        for run in sub.runs:  # queued clock deliveries go on for the other members
+            run.members.remove(sub)
+            if not run.members:
+                for entry in run.pending:
+                    entry[1] = False
+        sub.runs = []
         for entry in sub.pending:
             entry[1] = False
         sub.pending.clear()
@@ -509,10 +625,12 @@ class LocalBus:
             self.remove_publisher(pub)
 
     # -- delivery ----------------------------------------------------------------------
-    def enqueue(self, subs: list[LocalSubscription], msg: Any) -> None:
+    def enqueue(
+        self, subs: list[LocalSubscription] | list[LocalSubscription | _ClockRun], msg: Any
+    ) -> None:
         """Queue ``msg`` for each of ``subs`` (KEEP_LAST: drop that subscription's oldest)."""
         raw: bytes | None = None
-        fifo = self._fifo
+        append = self._fifo.append
         for sub in subs:
             if sub.raw:
                 if raw is None:
@@ -525,9 +643,9 @@ class LocalBus:
             pending = sub.pending
             if sub.depth and len(pending) >= sub.depth:
                 pending.popleft()[1] = False
-                self.dropped += 1
+                self.dropped += sub.count
             pending.append(entry)
-            fifo.append((sub, entry))
+            append((sub, entry))
         if not self._scheduled and self._wake is not None:
             self._scheduled = True
             self._wake(True)
@@ -561,13 +679,18 @@ class LocalBus:
         its turn (timers, services, DDS) between rounds of a chain of in-process messages.
         """
         fifo = self._fifo
+        popleft = fifo.popleft
         n = 0
         for _ in range(len(fifo)):
-            sub, entry = fifo.popleft()
+            sub, entry = popleft()
             if not entry[1]:
                 continue
             sub.pending.popleft()
-            sub.deliver(entry[0])
+            if sub.with_info:
+                sub.deliver(entry[0])
+            else:  # LocalSubscription.deliver without its call (one per message)
+                sub.received += 1
+                sub.callback(entry[0])
             n += 1
         self.delivered += n
         return n
