@@ -43,6 +43,7 @@ def run(tmp_path_factory):
         "status_period": 0.1,
     }
     samples: list[tuple[int, float]] = []
+    applied: list[tuple[int, float]] = []
     status: list[dict[str, str]] = []
     rec: dict = {}
     with node_process("plant_node", params, NS, log) as plant, harness("driver", NS) as h:
@@ -65,6 +66,12 @@ def run(tmp_path_factory):
 
         # KEEP_ALL: this node takes samples slower than 2 kHz on a loaded machine (probe_qos)
         h.node.create_subscription(JointState, "joint_states", on_sample, probe_qos())
+        h.node.create_subscription(
+            Command,
+            "applied_command",
+            lambda m: applied.append((m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, m.data)),
+            probe_qos(),
+        )
 
         def on_status(m: DiagnosticArray) -> None:
             v = status_values(m)
@@ -95,7 +102,7 @@ def run(tmp_path_factory):
         rec["mismatch_seen"] = ok
         rec["log"] = plant.text()
         rec["exit"] = plant.stop()
-    rec["samples"], rec["status"] = samples, status
+    rec["samples"], rec["status"], rec["applied"] = samples, status, applied
     return rec
 
 
@@ -128,8 +135,8 @@ def test_every_sample_published_at_the_wall_clock_rate(run):
     assert int(run["status"][-1]["late_samples"]) >= 0
 
 
-def test_zero_order_hold_samples_equal_simulate_of_a_step(run):
-    """Samples == simulate([0]*k0 + [U]*...) for the one k0 at which the first command landed."""
+def _switch_indices(run) -> list[int]:
+    """Every k0 for which simulate([0]*k0 + [U]*...) reproduces the free-running samples."""
     from piezo_ros.physics import Plant, load_preset
 
     desc = load_preset(PRESET)
@@ -146,7 +153,24 @@ def test_zero_order_hold_samples_equal_simulate_of_a_step(run):
         sim = plant.simulate(u).position[k_first:]
         if np.allclose(pos, sim, rtol=0, atol=1e-12 * np.max(np.abs(sim))):
             matches.append(k0)
-    assert len(matches) == 1, "no single switch index reproduces the free-running samples"
+    return matches
+
+
+def test_zero_order_hold_samples_equal_simulate_of_a_step(run):
+    """Samples == simulate([0]*k0 + [U]*...) for the one k0 at which the first command landed."""
+    assert len(_switch_indices(run)) == 1, "no single switch index reproduces the samples"
+
+
+def test_applied_command_is_the_one_held_over_the_period_before_its_sample(run):
+    """applied_command stamped t_m carries the command held over [t_m-1, t_m) (as in lock-step
+    and the hardware driver): the first one at U is stamped k0 + 1, k0 the switch index that
+    reproduces the positions (an independent record: the plant's samples)."""
+    from piezo_ros.physics import load_preset
+
+    (k0,) = _switch_indices(run)
+    T_ns = round(load_preset(PRESET).sample_time * 1e9)
+    first = next(t for t, u in run["applied"] if u == U_STEP)
+    assert first == (k0 + 1) * T_ns, (first / T_ns, k0)
 
 
 def test_silence_reported_as_timeout_while_holding(run):

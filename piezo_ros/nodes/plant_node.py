@@ -540,9 +540,10 @@ class PlantNode(ManagedNode):
             u = [pipe.apply(self.k) for pipe in self._pipes]  # for sample k - latency_steps
             if self._silent:
                 u = self._held_command(u)
+            held_before = self._u_applied  # the command held over [t_k-1, t_k)
             outs = [plant.step(u_j) for plant, u_j in zip(self._plants, u, strict=True)]
             self._note_output(outs)
-            self._publish_sample(outs)
+            self._publish_sample(outs, held_before)
         if self._max_samples and self.k + 1 >= self._max_samples:
             self._finish()
 
@@ -562,7 +563,12 @@ class PlantNode(ManagedNode):
                 )
                 self._event(f"saturated at sample {self.k}")
 
-    def _publish_sample(self, outs: Sequence[Any]) -> None:
+    def _publish_sample(
+        self, outs: Sequence[Any], held_before: Sequence[float] | None = None
+    ) -> None:
+        """Publish sample k; ``applied_command`` carries the command held over the period
+        before it (``held_before``; default the last applied one, as in lock-step, where
+        sample k is published after the step that held it)."""
         t_ns = s_to_ns(self.k * self._T)
         # /clock first, so sim-time nodes see t_k before sample k; skipped while nobody
         # listens (the count is a cheap local lookup, the publish is not).
@@ -576,7 +582,7 @@ class PlantNode(ManagedNode):
         if has_subscribers(self._pub_applied):
             applied = self._applied_msg
             applied.header.stamp = js.header.stamp
-            fill_command(applied, self._u_applied)
+            fill_command(applied, self._u_applied if held_before is None else held_before)
             self._pub_applied.publish(applied)
         for j, out in enumerate(outs):
             self._js_pos[j] = out.position
