@@ -3,11 +3,20 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
+from piezo_ros.diagnose import select
 from piezo_ros.diagnose.align import Recording
 from piezo_ros.diagnose.ident import fit_arx
-from piezo_ros.diagnose.model import DiscreteLinear
-from piezo_ros.diagnose.select import _numerator_fit
+from piezo_ros.diagnose.model import ChainModel, DiscreteLinear
+from piezo_ros.diagnose.select import (
+    CandidateFit,
+    Scorer,
+    SelectionSettings,
+    _linear_sensitivities,
+    _numerator_fit,
+    refit_with_linear,
+)
 
 
 def _record(rng: np.random.Generator, n: int = 6000) -> Recording:
@@ -53,3 +62,75 @@ def test_numerator_fit_recovers_the_numerators_for_known_poles(rng: np.random.Ge
     fit = _numerator_fit(true, rec.u[:5000], rec.y[:5000], idx)
     assert fit is not None
     np.testing.assert_allclose(fit.b, true.b, atol=3e-3)
+
+
+def test_linear_sensitivities_are_the_difference_quotients_of_the_simulation(
+    rng: np.random.Generator,
+) -> None:
+    """The exact Jacobian of the Hammerstein refit's linear part against central differences
+    of ``DiscreteLinear.simulate`` (a record not at rest at its start, rows with gaps)."""
+    n = 3000
+    x = rng.normal(size=(n, 2)).cumsum(axis=0) * 0.05 + np.array([0.7, -0.4])
+    b0 = np.array([[0.0, 0.3, -0.1, 0.05], [0.0, -0.2, 0.25, 0.1]])
+    a0 = np.array([1.0, -1.2, 0.5, -0.05])
+    idx = np.flatnonzero(rng.random(n) > 0.1)
+    jac = _linear_sensitivities(DiscreteLinear(b0, a0, 1e-3), x, idx)
+
+    def sim(theta: np.ndarray) -> np.ndarray:
+        b = np.zeros_like(b0)
+        b[:, 1:] = theta[3:].reshape(2, 3)
+        return DiscreteLinear(b, np.concatenate([[1.0], theta[:3]]), 1e-3).simulate(x)[idx]
+
+    theta = np.concatenate([a0[1:], b0[:, 1:].ravel()])
+    h = 1e-6
+    ref = np.column_stack(
+        [
+            (sim(theta + h * np.eye(9)[k]) - sim(theta - h * np.eye(9)[k])) / (2 * h)
+            for k in range(9)
+        ]
+    )
+    np.testing.assert_allclose(jac, ref, rtol=1e-6, atol=1e-8 * np.max(np.abs(ref)))
+
+
+class _Limits:
+    """A two-parameter input block (amplifier limits) for the joint refit, without evidence."""
+
+    name = "limits"
+    stage = "input"
+
+    def bounds(self, ev: object) -> tuple[np.ndarray, np.ndarray]:
+        return np.array([-2.0, 0.2]), np.array([-0.2, 2.0])
+
+    def apply(self, model: ChainModel, theta: np.ndarray) -> ChainModel:
+        return model.replace(limits=(float(theta[0]), float(theta[1])))
+
+
+def test_joint_refit_with_exact_linear_jacobian_matches_difference_quotients(
+    rng: np.random.Generator, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The Hammerstein refit (block + linear coefficients) reaches the same optimum with the
+    exact linear sensitivities as with scipy's difference quotients, and finds the true
+    limits and poles from a distorted start (a record not at rest at its start)."""
+    n = 4000
+    true = DiscreteLinear(np.array([[0.0, 0.2, 0.1]]), np.array([1.0, -1.3, 0.45]), 1e-3)
+    u = np.convolve(rng.normal(size=n), np.ones(5) / 5, mode="same") * 2.0 + 0.3
+    plant = ChainModel(true, limits=(-0.6, 0.9))
+    y = plant.simulate(u[:, None]) + 1e-3 * rng.normal(size=n)
+    rec = Recording(np.arange(n) * 1e-3, u[:, None], y, np.ones(n, bool), 1e-3)
+    idx = np.arange(n)
+    fit_mask, hold_mask = (idx >= 50) & (idx < 3000), idx >= 3000
+    scorer = Scorer(rec, fit_mask, hold_mask, 1e-3)
+    start_lin = DiscreteLinear(np.array([[0.0, 0.25, 0.05]]), np.array([1.0, -1.25, 0.4]), 1e-3)
+    cand = _Limits()
+    theta = np.array([-0.8, 1.1])
+    model = cand.apply(ChainModel(start_lin), theta)
+    e = scorer.error(model)
+    start = CandidateFit(cand, theta, np.full(2, np.inf), model, *scorer.mse(e), e)  # type: ignore[arg-type]
+    settings = SelectionSettings()
+    exact = refit_with_linear(start, ChainModel(start_lin), scorer, None, settings)  # type: ignore[arg-type]
+    monkeypatch.setattr(select, "_plain_output_gain", lambda m: None)
+    numeric = refit_with_linear(start, ChainModel(start_lin), scorer, None, settings)  # type: ignore[arg-type]
+    assert exact.fit_mse < 0.01 * start.fit_mse
+    assert exact.fit_mse == pytest.approx(numeric.fit_mse, rel=0.02)
+    np.testing.assert_allclose(exact.theta, [-0.6, 0.9], atol=0.01)
+    np.testing.assert_allclose(exact.model.linear.a, true.a, atol=0.01)

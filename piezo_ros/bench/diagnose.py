@@ -2,7 +2,8 @@
 tuning and sealed seeds), run time vs length, the FSM real data.
 
     python -m piezo_ros.bench.diagnose [--cases N] [--independent 19,57] [--lengths 10000,50000]
-      [--parts cases,independent,scaling,timing,fsm] [--no-fsm] -> bench_output/diagnose.json
+      [--parts cases,independent,scaling,timing,fsm_timing,fsm] [--no-fsm]
+      -> bench_output/diagnose.json
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ __all__ = [
     "main",
     "parts_summary",
     "run_cases",
+    "run_fsm_timing",
     "run_independent",
     "run_independent_parts",
     "run_timing",
@@ -392,20 +394,29 @@ def _reference_workload(n: int) -> float:
     return time.perf_counter() - t0
 
 
+def _timed_runs(sim: Any, real: Any, repeats: int) -> tuple[Any, list, list, list, list]:
+    """``repeats`` diagnoses with defaults: the last result, wall and CPU seconds per run, the
+    reference workload timed before and after each, the 1-min load average around them."""
+    wall, cpu, base, load = [], [], [], [os.getloadavg()[0]]
+    res = None
+    for _ in range(repeats):
+        base.append(_reference_workload(real.n))
+        t0, c0 = time.perf_counter(), time.process_time()
+        res = diagnose(sim, real)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+        base.append(_reference_workload(real.n))
+        load.append(os.getloadavg()[0])
+    return res, wall, cpu, base, load
+
+
 def run_timing(n: int = 50_000, repeats: int = 3) -> dict:
     """The speed goal as a benchmark case: a SISO pair of ``n`` samples (open-loop creep,
     5 kHz), diagnosed ``repeats`` times; medians, and the ratio to the reference workload timed
     around each run in the same process."""
     case = make_case(4242, "open:creep", n=n, messy=False)
     sim, real = case.recordings()
-    wall, cpu, base = [], [], []
-    for _ in range(repeats):
-        base.append(_reference_workload(n))
-        t0, c0 = time.perf_counter(), time.process_time()
-        res = diagnose(sim, real)
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
-        base.append(_reference_workload(n))
+    res, wall, cpu, base, _ = _timed_runs(sim, real, repeats)
     out = {
         "samples": n,
         "repeats": repeats,
@@ -420,6 +431,51 @@ def run_timing(n: int = 50_000, repeats: int = 3) -> dict:
     print(
         f"timing: {n} samples median {out['median_seconds']:.1f} s wall "
         f"({out['median_cpu_seconds']:.1f} s cpu, {out['ratio_to_baseline']:.0f}x the baseline)",
+        file=sys.stderr,
+        flush=True,
+    )
+    return out
+
+
+def run_fsm_timing(repeats: int = 3, realisations: int = 2, warmup: int = 1) -> dict:
+    """The speed goal on real data: the single mirror pair (sim = the 100 mV linear model
+    driven by the 200 mV inputs, real = the 200 mV recording; ``realisations`` with ``warmup``
+    periods each: 49 152 samples per side by default) diagnosed with defaults ``repeats``
+    times; medians, the reference-workload ratio and the load average around the runs.
+
+    Why beside ``run_timing``: the generated SISO pair leaves out what makes a real record
+    slow (three inputs, a high-order nominal model, the nominal-stage block search)."""
+    from piezo_ros.bench.diagnose_fsm import _nrmse, fsm_pairs, fsm_simulator
+    from piezo_ros.data import load_fsm
+    from piezo_ros.ident import frequency as fq
+
+    sim_model, _ = fsm_simulator(0)
+    noise = float(fq.period_noise_std(load_fsm("100mV", "train").y[:, 0])[0])
+    ((sim, real),) = fsm_pairs(("200mV",), sim_model, realisations, 0, noise, 11, warmup)
+    n = real.n
+    res, wall, cpu, base, load = _timed_runs(sim, real, repeats)
+    hold = np.arange(n) >= round(res.split_time / res.sample_time)
+    out = {
+        "samples": n,
+        "repeats": repeats,
+        "median_seconds": float(np.median(wall)),
+        "median_cpu_seconds": float(np.median(cpu)),
+        "seconds": wall,
+        "cpu_seconds": cpu,
+        "load_average_1min": load,
+        "baseline_median_seconds": float(np.median(base)),
+        "ratio_to_baseline": float(np.median(wall) / np.median(base)),
+        "found": res.names,
+        "nominal_source": res.nominal_source,
+        "nrmse_200_before_pct": _nrmse(real, res.nominal.simulate(real.u), hold),
+        "nrmse_200_after_pct": _nrmse(real, res.patched.simulate(real.u), hold),
+        "goal_seconds": 60.0,
+        "goal_met": bool(np.median(wall) < 60.0),
+    }
+    print(
+        f"fsm_timing: {n} samples median {out['median_seconds']:.1f} s wall "
+        f"({out['median_cpu_seconds']:.1f} s cpu, {out['ratio_to_baseline']:.0f}x the baseline, "
+        f"load {min(load):.1f}-{max(load):.1f}), found {res.names}",
         file=sys.stderr,
         flush=True,
     )
@@ -514,7 +570,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument(
         "--parts",
         default="cases,independent,scaling,timing,fsm",
-        help="comma-separated parts to run: cases, independent, scaling, timing, fsm (default all)",
+        help="comma-separated parts to run: cases, independent, scaling, timing, fsm_timing "
+        "(the single mirror pair, median of 3), fsm (default all but fsm_timing)",
     )
     p.add_argument("--output", default=str(OUT), help=f"JSON path (default {OUT})")
     args = p.parse_args(argv)
@@ -535,10 +592,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     single_thread_blas()
     parts = {x.strip() for x in args.parts.split(",") if x.strip()}
-    if not parts <= {"cases", "independent", "scaling", "timing", "fsm"}:
-        p.error(
-            f"--parts: unknown part in {args.parts!r} (cases, independent, scaling, timing, fsm)"
-        )
+    known = {"cases", "independent", "scaling", "timing", "fsm_timing", "fsm"}
+    if not parts <= known:
+        p.error(f"--parts: unknown part in {args.parts!r} ({', '.join(sorted(known))})")
     t0 = time.perf_counter()
     out = Path(args.output)
     result: dict = json.loads(out.read_text(encoding="utf-8")) if out.exists() else {}
@@ -553,6 +609,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         result["scaling"] = run_scaling(lengths)
     if "timing" in parts:
         result["timing"] = run_timing()
+    if "fsm_timing" in parts and FSM.exists():
+        result["fsm_timing"] = run_fsm_timing()
     if "fsm" in parts and not args.no_fsm and FSM.exists():
         result["fsm"] = _fsm_section()
     result["total_seconds"] = time.perf_counter() - t0

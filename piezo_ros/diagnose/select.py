@@ -18,7 +18,7 @@ from scipy import optimize, signal
 from piezo_ros.diagnose.align import Recording
 from piezo_ros.diagnose.candidates import Candidate, Evidence
 from piezo_ros.diagnose.locate import spectral_peaks
-from piezo_ros.diagnose.model import ChainModel, DiscreteLinear
+from piezo_ros.diagnose.model import ChainModel, DiscreteLinear, delay_split
 
 __all__ = [
     "CandidateFit",
@@ -209,9 +209,38 @@ def refit_with_linear(
             np.where(np.isfinite(lo), lo + 1e-9 * np.abs(lo), lo),
             np.where(np.isfinite(hi), hi - 1e-9 * np.abs(hi), hi),
         )
+
+    # a block after the linear part (creep, a mode, a loop): the difference quotients
+    # of every coefficient (scipy's own)
+    gain = _plain_output_gain(build(theta0))
+
+    def jac(theta: np.ndarray) -> np.ndarray:
+        """Exact in the linear coefficients, forward differences in the block's."""
+        m = build(theta)
+        with np.errstate(all="ignore"):
+            d_lin = _linear_sensitivities(m.linear, m.actuator(u), fit_idx)
+        r0 = resid(theta)
+        d_block = np.empty((r0.size, pc))
+        for k in range(pc):
+            i = theta.size - pc + k
+            h = _SQRT_EPS * max(1.0, abs(theta[i]))
+            if theta[i] + h > hi[i]:
+                h = -h
+            step = theta.copy()
+            step[i] += h
+            d_block[:, k] = (resid(step) - r0) / (step[i] - theta[i])
+        out = np.hstack([-float(gain or 0.0) / scorer.scale * d_lin, d_block])
+        return np.where(np.isfinite(out), out, 0.0)
+
     try:
         sol = optimize.least_squares(
-            resid, theta0, bounds=(lo, hi), x_scale="jac", method="trf", max_nfev=5 * theta0.size
+            resid,
+            theta0,
+            jac=jac if gain is not None else "2-point",
+            bounds=(lo, hi),
+            x_scale="jac",
+            method="trf",
+            max_nfev=5 * theta0.size,
         )
     except (ValueError, np.linalg.LinAlgError):
         return fit
@@ -224,6 +253,56 @@ def refit_with_linear(
         return fit
     sigma = _sigma(sol.jac, sol.fun, scorer.scale)[-pc:]
     return CandidateFit(cand, sol.x[-pc:], sigma, model, fit_mse, hold_mse, e)
+
+
+_SQRT_EPS = float(np.sqrt(np.finfo(float).eps))
+
+
+def _plain_output_gain(model: ChainModel) -> float | None:
+    """The measured output's gain on the linear part's output when nothing but a gain and
+    additive terms (drift, offset) act after it; None otherwise."""
+    m = model
+    if m.feedback is not None or m.contact_dynamics is not None or m.contact is not None:
+        return None
+    if m.delay > 0.0 and delay_split(m.delay / m.sample_time)[1] > 0.0:
+        return None
+    if (m.creep is not None and m.creep[0] != 0.0) or (m.mode is not None and m.mode[2] != 0.0):
+        return None
+    return float(m.sensor_gain)
+
+
+def _linear_sensitivities(lin: DiscreteLinear, x: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """d y / d (a_1..a_na, b_j,1..b_j,nb) of y = lin.simulate(x) at the rows idx, exact.
+
+    Why: the linear part's coefficients are most of a Hammerstein refit's parameters, and a
+    difference quotient costs one simulation per coefficient; these cost one filter per input.
+    lin.simulate starts at rest at x[0]: y = sum_j B_j/A (x_j - x_j[0]) + C, C = sum_j
+    x_j[0] B_j(1)/A(1), so d y/d b_ji = q^-i (x_j - x_j[0]) / A + x_j[0] / A(1) and
+    d y/d a_k = -q^-k (y - C) / A - C / A(1).
+    """
+    a, b = lin.a, lin.b
+    na, nb, n_in = a.size - 1, b.shape[1] - 1, b.shape[0]
+    a1 = float(np.sum(a))
+    x0 = x[0]
+    dc = float(np.sum(x0 * np.sum(b, axis=1))) / a1
+    v = np.zeros(x.shape[0])
+    out = np.empty((idx.size, na + n_in * nb))
+
+    def shifted(s: np.ndarray, k: int) -> np.ndarray:
+        """s delayed by k samples (zero before the start) at the rows idx."""
+        rows = idx - k
+        return np.where(rows >= 0, s[np.maximum(rows, 0)], 0.0)
+
+    for j in range(n_in):
+        z = x[:, j] - x0[j]
+        v += signal.lfilter(b[j], a, z)
+        zf = signal.lfilter([1.0], a, z)
+        for i in range(1, nb + 1):
+            out[:, na + j * nb + i - 1] = shifted(zf, i) + x0[j] / a1
+    vf = signal.lfilter([1.0], a, v)
+    for k in range(1, na + 1):
+        out[:, k - 1] = -shifted(vf, k) - dc / a1
+    return out
 
 
 def _numerator_fit(
