@@ -64,6 +64,24 @@ def test_numerator_fit_recovers_the_numerators_for_known_poles(rng: np.random.Ge
     np.testing.assert_allclose(fit.b, true.b, atol=3e-3)
 
 
+def test_numerator_fit_recovers_the_numerators_of_a_record_that_does_not_start_at_rest(
+    rng: np.random.Generator,
+) -> None:
+    """A record whose inputs start away from zero (a constant column per input in the fit):
+    the numerators are still found (a constant column scaled by its spread, ~0, swamped the
+    others and the fit returned ~0 numerators)."""
+    true = DiscreteLinear(
+        np.array([[0.0, 0.3, -0.1], [0.0, -0.2, 0.25]]), np.array([1.0, -1.2, 0.5]), 1e-3
+    )
+    n = 6000
+    u = rng.normal(size=(n, 2)) + np.array([1.5, -0.8])
+    y = true.simulate(u) + 0.01 * rng.normal(size=n)
+    idx = np.arange(50, 5000)
+    fit = _numerator_fit(true, u[:5000], y[:5000], idx)
+    assert fit is not None
+    np.testing.assert_allclose(fit.b, true.b, atol=3e-3)
+
+
 def test_linear_sensitivities_are_the_difference_quotients_of_the_simulation(
     rng: np.random.Generator,
 ) -> None:

@@ -322,7 +322,10 @@ def _numerator_fit(
     # the steady start at w[0]: its constant response is dc * w[0]; absorbed by a DC column
     dc_cols = np.column_stack([np.full(idx.size, w[0, j]) for j in range(w.shape[1])])
     full = np.column_stack([phi, dc_cols])
-    scale = np.maximum(np.std(full, axis=0), 1e-300)
+    # columns scaled by their RMS, not their spread: a DC column has none, and scaling it by
+    # ~0 would make it swamp every other column (lstsq's cut-off then drops those)
+    rms = np.sqrt(np.mean(full**2, axis=0))
+    scale = np.where(rms > 0.0, rms, 1.0)
     try:
         theta, *_ = np.linalg.lstsq(full / scale, y[idx], rcond=None)
     except np.linalg.LinAlgError:
