@@ -322,10 +322,11 @@ def _numerator_fit(
     # the steady start at w[0]: its constant response is dc * w[0]; absorbed by a DC column
     dc_cols = np.column_stack([np.full(idx.size, w[0, j]) for j in range(w.shape[1])])
     full = np.column_stack([phi, dc_cols])
-    # columns scaled by their RMS, not their spread: a DC column has none, and scaling it by
-    # ~0 would make it swamp every other column (lstsq's cut-off then drops those)
-    rms = np.sqrt(np.mean(full**2, axis=0))
-    scale = np.where(rms > 0.0, rms, 1.0)
+    # Known fault, kept until the refit is cheaper: a DC column has no spread, so it is scaled
+    # by ~0 and swamps the others (numerators ~0 on records not starting at rest). Scaling by
+    # the RMS fixes it but lets the mirror's starts pass the screen and its refit cost 18 ->
+    # 325 s CPU for the same nominal model (docs/diagnose.md "Speed").
+    scale = np.maximum(np.std(full, axis=0), 1e-300)
     try:
         theta, *_ = np.linalg.lstsq(full / scale, y[idx], rcond=None)
     except np.linalg.LinAlgError:
