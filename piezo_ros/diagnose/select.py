@@ -195,10 +195,18 @@ def refit_with_linear(
         m = base.replace(linear=DiscreteLinear(b, a, lin.sample_time))
         return cand.apply(m, theta[na + n_in * nb :])
 
+    # the last residual: least_squares passes a callable jac no residual, and jac needs the
+    # one just computed at the same theta (a whole simulation)
+    last: list[tuple[np.ndarray, np.ndarray]] = []
+
     def resid(theta: np.ndarray) -> np.ndarray:
+        if last and np.array_equal(last[0][0], theta):
+            return last[0][1].copy()
         with np.errstate(all="ignore"):
             r = (y - build(theta).simulate(u))[fit_idx] / scorer.scale
-        return np.where(np.isfinite(r), np.clip(r, -1e6, 1e6), 1e6)
+        r = np.where(np.isfinite(r), np.clip(r, -1e6, 1e6), 1e6)
+        last[:] = [(theta.copy(), r.copy())]
+        return r
 
     theta0 = np.concatenate([lin.a[1:], lin.b[:, 1:].ravel(), fit.theta])
     lo = np.concatenate([np.full(theta0.size - pc, -np.inf), lo_c])
@@ -210,8 +218,8 @@ def refit_with_linear(
             np.where(np.isfinite(hi), hi - 1e-9 * np.abs(hi), hi),
         )
 
-    # a block after the linear part (creep, a mode, a loop): the difference quotients
-    # of every coefficient (scipy's own)
+    # None when a block acts after the linear part (creep, a mode, a loop): then the
+    # difference quotients of every coefficient (scipy's own "2-point")
     gain = _plain_output_gain(build(theta0))
 
     def jac(theta: np.ndarray) -> np.ndarray:
