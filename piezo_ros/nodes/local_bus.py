@@ -482,13 +482,10 @@ class LocalPublisher:
             return
         history = self.history
         if self.local or history is not None:
-            if type(msg) is self.msg_type:
-                copier = _COPIERS.get(type(msg))
-                local = copier(msg) if copier is not None else copy_message(msg)
+            if isinstance(msg, self.msg_type):
+                local = copy_message(msg)
             elif isinstance(msg, bytes):
                 local = deserialize_message(msg, self.msg_type)
-            elif isinstance(msg, self.msg_type):
-                local = copy_message(msg)
             else:
                 text = f"Expected {self.msg_type}, got {type(msg)}"
                 raise TypeError(text)
@@ -497,13 +494,7 @@ class LocalPublisher:
             if self.local:
                 self._bus.enqueue(self.plan, local)
         # a latched publisher always writes: its DDS history serves late readers outside
-        if history is not None:
-            self.real.publish(msg)
-            return
-        now = time.monotonic()
-        if now >= self._ask_at:
-            self._outside_readers(now, ask=True)
-        if self._outside:
+        if history is not None or self._outside_readers(time.monotonic()):
             self.real.publish(msg)
 
     def destroy(self) -> bool:
