@@ -9,6 +9,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager, suppress
 from pathlib import Path
@@ -203,6 +204,14 @@ def probe_qos() -> Any:
 def status_values(msg: Any) -> dict[str, str]:
     """KeyValues of the first DiagnosticStatus of a DiagnosticArray."""
     return {kv.key: kv.value for kv in msg.status[0].values}
+
+
+def latency_histogram(status: Mapping[str, str] | None) -> Counter[int]:
+    """A status's ``latency_seen`` ("1: 5998, 2: 3", hardware.latency) as latency -> count."""
+    if not status or not status.get("latency_seen"):
+        return Counter()
+    pairs = (kv.split(":") for kv in status["latency_seen"].split(","))
+    return Counter({int(a): int(b) for a, b in pairs})
 
 
 def sample_index(msg: Any, sample_time: float) -> int:

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from nodes_support import harness, node_process
+from nodes_support import harness, latency_histogram, node_process
 
 pytestmark = pytest.mark.ros
 
@@ -184,13 +184,10 @@ def test_commands_answer_samples_with_one_sample_latency(run) -> None:
 
 def test_driver_reports_the_latency_it_saw(run) -> None:
     vals = _driver_status(run)
-    assert min(int(a.split(":")[0]) for a in vals["latency_seen"].split(",")) >= 1
+    hist = latency_histogram(vals)
+    assert min(hist) >= 1, hist  # never applied before its declared tick
     _require_realtime(run)
     assert vals["mode"] == "hardware" and vals["latency_steps"] == "1"
-    hist = dict(
-        (int(a), int(b)) for a, b in (kv.split(":") for kv in vals["latency_seen"].split(","))
-    )
-    assert min(hist) >= 1, hist  # never applied before its declared tick
     assert hist.get(1, 0) >= 0.5 * sum(hist.values()), hist
     assert vals["tripped"] == "false" and vals["clamped"] == "0"
 

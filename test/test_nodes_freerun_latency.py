@@ -30,7 +30,14 @@ import numpy as np
 import pytest
 
 from conftest import CONFIG
-from nodes_support import Launcher, harness, probe_qos, sample_index, status_values
+from nodes_support import (
+    Launcher,
+    harness,
+    latency_histogram,
+    probe_qos,
+    sample_index,
+    status_values,
+)
 
 pytestmark = pytest.mark.ros
 
@@ -131,15 +138,6 @@ def _record(bringup: Path, ns: str, seconds: float, timeout: float, commands: bo
     return rec
 
 
-def _histogram(status: dict[str, str] | None) -> Counter[int]:
-    """plant_status ``latency_seen`` ("1: 5998, 2: 3") as latency -> count."""
-    if not status or not status.get("latency_seen"):
-        return Counter()
-    return Counter(
-        {int(a): int(b) for a, b in (i.split(": ") for i in status["latency_seen"].split(", "))}
-    )
-
-
 def _window_latency(run: dict) -> tuple[Counter[int], int, int]:
     """Over the window (two of the plant's status snapshots, one before it and one after): the
     latencies at which the plant applied commands, the ticks at which no new command had come,
@@ -149,7 +147,7 @@ def _window_latency(run: dict) -> tuple[Counter[int], int, int]:
     def diff(key: str) -> int:
         return int(after[key]) - (int(before[key]) if before else 0)
 
-    return _histogram(after) - _histogram(before), diff("late_ticks"), diff("sample")
+    return latency_histogram(after) - latency_histogram(before), diff("late_ticks"), diff("sample")
 
 
 def _graph(
