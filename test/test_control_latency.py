@@ -20,16 +20,18 @@ from piezo_ros.control import (
 )
 from piezo_ros.control._base import ControllerKind
 from piezo_ros.control.closed_loop import run_closed_loop
-from piezo_ros.control.delay import DelayCompensated, latency_taps
+from piezo_ros.control.delay import (
+    DelayCompensated,
+    latency_taps,
+    loop_polynomial,
+    plain_predictor_suits,
+    ramp_error,
+)
 from piezo_ros.control.design import latency_filter
 from piezo_ros.physics import Plant, load_preset
 
 from conftest import CONFIG
 
-# Known misses of the 2x goal (stable, the ratio larger): DSMC on the slow ch3_bimorph triangle
-# (0.5 Hz, 25-35 um, seed 7: 0.089 -> 0.26 um), a transient of 5-40 samples after each reversal
-# of the hysteresis; the plain predictor gives 1.38x there but 26-30x for IODSMC on ch4_stage.
-MISSES_2X = {("ch3_triangle", "dsmc")}
 PAIRS = [(c, k) for c in CASES for k in c.controllers]
 
 
@@ -38,10 +40,8 @@ def _id(pair: tuple[FreerunCase, str]) -> str:
 
 
 @pytest.mark.parametrize("pair", PAIRS, ids=[_id(p) for p in PAIRS])
-def test_free_running_within_twice_lockstep(pair, request):
+def test_free_running_within_twice_lockstep(pair):
     case, kind = pair
-    if (case.name, kind) in MISSES_2X:
-        request.applymarker(pytest.mark.xfail(strict=True, reason="known 2x miss, see MISSES_2X"))
     lock = run_case(case, kind, 0)
     free = run_case(case, kind, 1)
     assert not_diverged(free, lock), (free, lock)
@@ -234,3 +234,135 @@ def test_latency_steps_round_trips_and_validates():
     for bad in (-1, 1.5, "x"):
         with pytest.raises(ConfigError, match="latency_steps"):
             model.replace(latency_steps=bad)
+
+
+def _law(kind: str, name: str, latency: int = 1, **gains):
+    """The law of a config without command limits (and without its pipeline delay)."""
+    model, config = load_controller_config(CONFIG / name)
+    wide = model.replace(u_min=-1e9, u_max=1e9, delay_steps=0, latency_steps=latency)
+    ctrl = make_controller(kind, wide, {**config.get(kind, {}), **gains})
+    return ctrl, wide
+
+
+@pytest.mark.parametrize(
+    "kind,name,gains",
+    [
+        ("dsmc", "controller_ch3_bimorph.yaml", {}),
+        ("dsmc", "controller_ch7.yaml", {"ks": 0.0}),  # PI surface, s_{k+1} = 0
+        ("iodsmc", "controller_ch3_bimorph.yaml", {"ks": 0.0}),  # PID surface, Delta s = 0
+        ("iodsmc", "controller_ch4.yaml", {"ks": 0.0}),  # PID surface, s_{k+1} = 0
+        ("dsmpc", "controller_ch6.yaml", {}),  # predictive first move
+        ("mpoidsmc", "controller_ch6.yaml", {}),
+    ],
+)
+def test_linear_polynomials_hold_on_the_law_sample_by_sample(kind, name, gains):
+    """P_u(q) u + P_y(q) y = 0 along the law's own commands for a random measurement (r = 0,
+    no limits, no switching term): the linear form the latency rule analyses is the code's."""
+    ctrl, _ = _law(kind, name, 0, **gains)
+    p_u, p_y = ctrl.linear_polynomials()
+    rng = np.random.default_rng(5)
+    y = 1e-7 * rng.standard_normal(400)
+    ctrl.reset(0.0, 0.0)
+    u = np.array([ctrl.update(0.0, float(v), 0.0).u for v in y])
+    res = np.convolve(p_u, u)[: y.size] + np.convolve(p_y, y)[: y.size]
+    scale = np.abs(np.convolve(np.abs(p_u), np.abs(u))[: y.size]).max()
+    assert np.max(np.abs(res[p_u.size + 2 :])) < 1e-9 * scale
+
+
+def _linear_loop(ctrl, model, gain: float, latency: int, n: int, dist=None, command=False):
+    """The controller on gain x its ARX model with the latency: the errors y_k (or commands)."""
+    al, b = list(model.alpha), list(model.arx_b)
+    ys = [0.0] * len(al)
+    applied = [0.0] * (len(b) + latency)
+    rng = np.random.default_rng(3)
+    ctrl.reset(0.0, 0.0)
+    out = np.empty(n)
+    for k in range(n):
+        p = 0.0 if dist is None else dist[k]
+        y = ys[0] + p
+        u = ctrl.update(0.0, y, 0.0).u + (1e-6 * rng.standard_normal() if k < 20 else 0.0)
+        applied.insert(0, u)
+        applied.pop()
+        ub = applied[latency : latency + len(b)]
+        ys.insert(0, sum(map(float.__mul__, al, ys)) + gain * sum(map(float.__mul__, b, ub)))
+        ys.pop()
+        out[k] = u if command else y
+        if abs(y) > 1.0:  # growing: stop well before the (wide) command limits
+            return out[: k + 1]
+    return out
+
+
+@pytest.mark.parametrize(
+    "kind,name,taps_plain,gain",
+    [
+        ("iodsmc", "controller_ch4.yaml", True, 0.65),  # plain: unstable below 0.73
+        ("iodsmc", "controller_ch4.yaml", True, 0.85),
+        ("iodsmc", "controller_ch4.yaml", False, 0.65),  # filtered: stable down to 0.14
+        ("dsmc", "controller_ch3_bimorph.yaml", True, 0.4),  # plain: unstable below 0.49
+        ("dsmc", "controller_ch3_bimorph.yaml", True, 0.7),
+    ],
+)
+def test_closed_loop_poles_match_the_loop_with_latency(kind, name, taps_plain, gain):
+    """The largest closed-loop pole of loop_polynomial is the decay (or growth) rate per sample
+    of the law in the loop with one sample of latency on gain x the model (simulated)."""
+    ctrl, model = _law(kind, name, 1, ks=0.0)
+    assert isinstance(ctrl, DelayCompensated)
+    if taps_plain:
+        ctrl.taps = None
+    elif ctrl.taps is None:
+        ctrl.taps = latency_taps(ctrl.kind, 1, model.alpha)
+    p_u, p_y = ctrl.inner.linear_polynomials()
+    delta = loop_polynomial(p_u, p_y, model.alpha, model.arx_b, 1, ctrl.taps, gain)
+    c = np.trim_zeros(delta, "b")
+    radius = float(np.max(np.abs(np.roots(c))))
+    # the command: the law's inverse of the sampling zero is a pole the output does not show
+    e = np.abs(_linear_loop(ctrl, model, gain, 1, 3000, command=True))
+    n = e.size
+    w = n // 10
+    a, b = e[n // 2 : n // 2 + w].max(), e[n - w :].max()
+    measured = (b / a) ** (1.0 / (n - n // 2 - w))
+    assert measured == pytest.approx(radius, abs=2e-3)
+
+
+def test_ramp_error_is_the_steady_error_of_an_output_ramp():
+    """ch3_bimorph DSMC on its exact model, output ramp disturbance of slope s per sample: the
+    steady error is ramp_error * s lock-step and with one sample of latency (plain predictor)."""
+    for latency in (0, 1):
+        ctrl, model = _law("dsmc", "controller_ch3_bimorph.yaml", latency)
+        if latency:
+            ctrl.taps = None
+        inner = ctrl.inner if latency else ctrl
+        p_u, p_y = inner.linear_polynomials()
+        slope = 1e-9
+        n = 6000
+        e = _linear_loop(ctrl, model, 1.0, latency, n, dist=slope * np.arange(n, dtype=float))
+        expected = ramp_error(p_u, p_y, model.alpha, model.arx_b, latency, None)
+        assert np.mean(e[-500:]) / slope == pytest.approx(expected, rel=1e-3)
+
+
+def test_plain_predictor_rule():
+    """Slow, gain-robust laws keep the plain predictor: ch3_bimorph DSMC (Delta s = 0 with
+    lambda_i / lambda_p = 0.1: one sample adds 2.6 % to its ramp error, the plain loop stable
+    down to 0.49 of the model's gain); the others keep the filter (ch3 IODSMC +21 %, ch4 DSMC
+    +24 %, the deadbeat laws and ch7's +100 %, a double integrator infinitely), as do the
+    state-space laws and a lock-step model."""
+    ch3 = load_controller_config(CONFIG / "controller_ch3_bimorph.yaml")[0].replace(latency_steps=1)
+    dsmc = make_controller("dsmc", ch3)
+    assert isinstance(dsmc, DelayCompensated) and dsmc.taps is None
+    assert plain_predictor_suits(dsmc.inner, ch3)
+    assert not plain_predictor_suits(dsmc.inner, ch3.replace(latency_steps=0))
+    for kind, name in (
+        ("iodsmc", "controller_ch3_bimorph.yaml"),
+        ("mpoidsmc", "controller_ch3_bimorph.yaml"),
+        ("dsmc", "controller_ch4.yaml"),
+        ("iodsmc", "controller_ch4.yaml"),
+        ("mpoidsmc", "controller_ch4.yaml"),
+        ("mpdtsmc", "controller_ch4.yaml"),
+        ("dsmc", "controller_ch6.yaml"),
+        ("dsmc", "controller_ch7.yaml"),
+        ("mpoidsmc", "controller_ch7.yaml"),
+        ("dsmc", "controller_ch11.yaml"),
+    ):
+        model, gains = load_controller_config(CONFIG / name)
+        ctrl = make_controller(kind, model.replace(latency_steps=1), gains.get(kind))
+        assert isinstance(ctrl, DelayCompensated) and ctrl.taps is not None, (kind, name)

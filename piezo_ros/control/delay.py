@@ -31,6 +31,14 @@ F therefore also predicts each such mode's ringing exactly across the latency
 that of the 8-tap filter without modes (the extra constraints cost no extra sensor noise), so
 presets without such a mode keep the 8 taps.  See :func:`latency_taps`.
 
+The filter is not for every law: its lead makes up for the latency in a law that rejects a
+disturbance fast, and costs averaging lag (and a noise path unlike the lock-step loop's).  A law
+that rejects slowly loses little to one stale sample: the plain predictor raises its steady
+error under a ramp disturbance by (e + L) / e, e that error lock-step.  So the plain predictor is
+kept where that factor is at most PLAIN_RAMP_COST and its linear loop stays stable for plant
+gains over PLAIN_GAIN_RANGE (closed-loop poles of the linear model with the latency,
+:func:`loop_polynomial`, from the law's own linear form); see :func:`plain_predictor_suits`.
+
 The PID is not compensated for the latency (only for ``delay_steps``): a low-bandwidth law loses
 little phase to one sample at its crossover, and a predictor would replace the measured,
 hysteretic response that holds its gains by the linear model's (ch7_stage's book-tuned gains are
@@ -52,10 +60,15 @@ from piezo_ros.control.design import latency_filter
 __all__ = [
     "LATENCY_FILTER_TAPS",
     "LATENCY_UNCOMPENSATED",
+    "PLAIN_GAIN_RANGE",
+    "PLAIN_RAMP_COST",
     "RINGING_POLE_RADIUS",
     "DelayCompensated",
     "compensate",
     "latency_taps",
+    "loop_polynomial",
+    "plain_predictor_suits",
+    "ramp_error",
     "ringing_modes",
 ]
 
@@ -67,6 +80,12 @@ LATENCY_UNCOMPENSATED = frozenset({ControllerKind.PID, ControllerKind.FORCE_PID}
 LATENCY_FILTER_TAPS = 8
 # A model pole beyond this radius decays by less than 1 % per sample: its ringing is predicted.
 RINGING_POLE_RADIUS = 0.99
+# The plain predictor is kept where it costs the loop less than 10 % of its rejection of a
+# slowly varying (ramp) disturbance ...
+PLAIN_RAMP_COST = 1.1
+# ... and its linear loop stays stable for plant gains over this range of the model's (the
+# hysteresis lowers the incremental gain after each reversal; 0.5: a 6 dB gain margin).
+PLAIN_GAIN_RANGE = (0.5, 1.0)
 
 
 class DelayCompensated(ControllerBase):
@@ -196,6 +215,93 @@ def latency_taps(
         n += 1
 
 
+def loop_polynomial(
+    p_u: Sequence[float],
+    p_y: Sequence[float],
+    alpha: Sequence[float],
+    b: Sequence[float],
+    delay: int,
+    taps: Sequence[float] | None,
+    gain: float = 1.0,
+) -> np.ndarray:
+    """Closed-loop characteristic polynomial in q = z^-1 (coefficients of q^0, q^1, ...).
+
+    Law P_u u + P_y y* = 0 on the predicted output y* = F y + (1 - F q^d) (B/A) u, plant
+    y = gain q^d (B/A) u (A = 1 - sum alpha_i q^i, B = sum b_j q^j):
+    Delta = P_u A + P_y B (1 + (gain - 1) F q^d).  ``delay`` 0 is the loop without predictor
+    (P_u A + gain P_y B); ``taps`` None is the plain predictor (F = 1).
+    """
+    poly = np.polynomial.polynomial
+    a_q = poly.polysub([1.0], poly.polymulx(np.asarray(alpha, dtype=float)))
+    b_q = poly.polymulx(np.asarray(b, dtype=float))
+    base = poly.polymul(p_u, a_q)
+    if delay == 0:
+        return np.asarray(poly.polyadd(base, gain * poly.polymul(p_y, b_q)), dtype=float)
+    f_qd = np.concatenate([np.zeros(delay), [1.0] if taps is None else np.asarray(taps, float)])
+    factor = poly.polyadd([1.0], (gain - 1.0) * f_qd)
+    return np.asarray(poly.polyadd(base, poly.polymul(poly.polymul(p_y, b_q), factor)), float)
+
+
+def ramp_error(
+    p_u: Sequence[float],
+    p_y: Sequence[float],
+    alpha: Sequence[float],
+    b: Sequence[float],
+    delay: int,
+    taps: Sequence[float] | None,
+) -> float:
+    """Steady error per unit slope [samples] of an output ramp disturbance on the exact model.
+
+    The error's transfer function from an output disturbance is
+    E = (P_u A + P_y B (1 - F q^d)) / (P_u A + P_y B) (E = P_u A / (...) without predictor);
+    with integral action E(1) = 0 and the ramp error is -E'(1).  0 for a loop that follows a
+    ramp without error (a double integrator; a predictor with a ramp lead keeps it).
+    """
+    poly = np.polynomial.polynomial
+    a_q = poly.polysub([1.0], poly.polymulx(np.asarray(alpha, dtype=float)))
+    b_q = poly.polymulx(np.asarray(b, dtype=float))
+    pyb = poly.polymul(p_y, b_q)
+    num = poly.polymul(p_u, a_q)
+    if delay:
+        f_qd = np.concatenate([np.zeros(delay), [1.0] if taps is None else np.asarray(taps, float)])
+        num = poly.polyadd(num, poly.polymul(pyb, poly.polysub([1.0], f_qd)))
+    den = poly.polyadd(poly.polymul(p_u, a_q), pyb)
+    return float(-poly.polyval(1.0, poly.polyder(num)) / poly.polyval(1.0, den))
+
+
+def _pole_radius(delta: Sequence[float] | np.ndarray) -> float:
+    c = np.trim_zeros(np.asarray(delta, dtype=float), "b")
+    return float(np.max(np.abs(np.roots(c)))) if c.size > 1 else 0.0
+
+
+def plain_predictor_suits(inner: ControllerBase, model: Any) -> bool:
+    """Whether ``inner`` keeps the plain predictor (F = 1) for the model's latency.
+
+    The filter buys a ramp lead (and robustness at Nyquist) with averaging; a law that rejects a
+    disturbance slowly gains little from the lead: one sample of latency raises its steady ramp
+    error e by a factor (e + L) / e.  The plain predictor is kept when that factor is at most
+    PLAIN_RAMP_COST and its linear loop is stable for every plant gain in PLAIN_GAIN_RANGE
+    times the model's.  Decided for the input-output SMC engine (DSMC, IODSMC, DSMPC, the ARX
+    MPOIDSMC), whose linear form is known; the state-space laws keep the filter.
+    """
+    latency = int(getattr(model, "latency_steps", 0))
+    polys = getattr(inner, "linear_polynomials", None)
+    if latency <= 0 or polys is None or inner.kind in LATENCY_UNCOMPENSATED:
+        return False
+    p_u, p_y = polys()
+    d0 = int(model.delay_steps)
+    alpha, b = model.alpha, model.arx_b
+    e_lock = ramp_error(p_u, p_y, alpha, b, d0, None)
+    e_plain = ramp_error(p_u, p_y, alpha, b, d0 + latency, None)
+    if not e_lock > 0.0 or e_plain > PLAIN_RAMP_COST * e_lock:
+        return False
+    lo, hi = PLAIN_GAIN_RANGE
+    return all(
+        _pole_radius(loop_polynomial(p_u, p_y, alpha, b, d0 + latency, None, g)) < 1.0
+        for g in np.linspace(lo, hi, 21)
+    )
+
+
 def compensate(inner: ControllerBase, model: Any) -> ControllerBase:
     """``inner`` behind the predictor for ``model.delay_steps + model.latency_steps`` (or as is).
 
@@ -207,6 +313,7 @@ def compensate(inner: ControllerBase, model: Any) -> ControllerBase:
     delay = int(model.delay_steps) + latency
     if delay <= 0:
         return inner
-    return DelayCompensated(
-        inner, model.alpha, model.arx_b, delay, latency_taps(inner.kind, latency, model.alpha)
-    )
+    taps = None
+    if latency and not plain_predictor_suits(inner, model):
+        taps = latency_taps(inner.kind, latency, model.alpha)
+    return DelayCompensated(inner, model.alpha, model.arx_b, delay, taps)

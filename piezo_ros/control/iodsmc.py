@@ -28,6 +28,7 @@ from operator import mul
 
 import numpy as np
 
+from piezo_ros._typing import Float1D
 from piezo_ros.control._base import ControllerBase, ControllerKind, check_finite, check_positive
 from piezo_ros.errors import ConfigError, ControlError
 
@@ -252,6 +253,44 @@ class InputOutputSMC(ControllerBase):
         self._e2 = 0.0
         self._p_prev = 0.0
         self._pending: tuple[float, float, float, float, float] | None = None
+
+    def linear_polynomials(self) -> tuple[Float1D, Float1D]:
+        """(P_u, P_y), coefficients of q^0, q^1, ... (q = z^-1): P_u(q) u_k + P_y(q) y_k = 0.
+
+        The law as a linear controller for r = 0 (e = y), so that a latency design can place
+        the closed-loop poles of the linear model (control/delay.py).  With alpha(q) =
+        alpha_1 + alpha_2 q + ..., beta(q) = b_1 + b_2 q + ..., A = 1 - q alpha: the disturbance
+        estimate (7.23) is p_hat = A y - q beta u and the prediction of y_{k+1} alpha y + beta u
+        + p_hat is set to r_{k+1} + e_next (7.36), so (1 - q) beta u + (alpha + A) y = e_next
+        + b_1 u_pc, times (1 - q) to clear the integrator of xi or s ((6.13), (7.29)).  The
+        switching term (7.49) is left out (bounded, and a constant outside its layer), the
+        predictive move (8.59) kept; anti-windup inactive.  A factor (1 - q) common to both
+        (no second integrator) is divided out.
+        """
+        poly = np.polynomial.polynomial
+        one_q = np.array([1.0, -1.0])
+        beta = self.b.copy()
+        a_q = poly.polysub([1.0], poly.polymulx(self.alpha))
+        if self._pi:
+            n_s = poly.polyadd(self.lam_p * one_q, [self.k_int])  # (1 - q) s, (6.12)-(6.13)
+            n_h = np.array([self.k_int])  # (1 - q) h
+        else:
+            n_s = np.array([self.k1, self.k2, self.k3])  # (1 - q) s, (7.29)
+            n_h = poly.polyadd(n_s, poly.polymul(one_q, [self.k2, self.k3]))  # (7.34)
+        target = n_s if self._delta_s else np.zeros(1)  # (6.14) / (7.33)
+        n_next = poly.polysub(target, n_h) / self.k1  # (1 - q) e_next
+        b1 = self._b1
+        c_p = self.gamma2 * self.k1  # (8.59): -gamma1 s + gamma2 K1 (p_hat_{k-1} - p_hat_k)
+        one_q2 = poly.polymul(one_q, one_q)
+        p_u = poly.polymul(poly.polymul(one_q2, beta), [1.0, -c_p * b1])
+        p_y = poly.polymul(one_q, poly.polyadd(self.alpha, a_q))
+        p_y = poly.polysub(p_y, n_next)
+        p_y = poly.polyadd(p_y, b1 * self.gamma1 * n_s)
+        p_y = poly.polyadd(p_y, b1 * c_p * poly.polymul(one_q2, a_q))
+        if abs(poly.polyval(1.0, p_y)) <= 1e-12 * float(np.max(np.abs(p_y))):
+            p_u = poly.polydiv(p_u, one_q)[0]
+            p_y = poly.polydiv(p_y, one_q)[0]
+        return np.asarray(p_u, dtype=float), np.asarray(p_y, dtype=float)
 
     # -- helpers ------------------------------------------------------------------------
     # The sums over past samples are formed once the command is known (in _commit), so that
