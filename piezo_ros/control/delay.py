@@ -215,6 +215,24 @@ def latency_taps(
         n += 1
 
 
+def _loop_terms(
+    p_u: Sequence[float],
+    p_y: Sequence[float],
+    alpha: Sequence[float],
+    b: Sequence[float],
+    delay: int,
+    taps: Sequence[float] | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """P_u A, P_y B and F q^d (0 for ``delay`` 0: no predictor) in q = z^-1."""
+    poly = np.polynomial.polynomial
+    a_q = poly.polysub([1.0], poly.polymulx(np.asarray(alpha, dtype=float)))
+    b_q = poly.polymulx(np.asarray(b, dtype=float))
+    f_qd = np.zeros(1)
+    if delay:
+        f_qd = np.concatenate([np.zeros(delay), [1.0] if taps is None else np.asarray(taps, float)])
+    return poly.polymul(p_u, a_q), poly.polymul(p_y, b_q), f_qd
+
+
 def loop_polynomial(
     p_u: Sequence[float],
     p_y: Sequence[float],
@@ -232,14 +250,9 @@ def loop_polynomial(
     (P_u A + gain P_y B); ``taps`` None is the plain predictor (F = 1).
     """
     poly = np.polynomial.polynomial
-    a_q = poly.polysub([1.0], poly.polymulx(np.asarray(alpha, dtype=float)))
-    b_q = poly.polymulx(np.asarray(b, dtype=float))
-    base = poly.polymul(p_u, a_q)
-    if delay == 0:
-        return np.asarray(poly.polyadd(base, gain * poly.polymul(p_y, b_q)), dtype=float)
-    f_qd = np.concatenate([np.zeros(delay), [1.0] if taps is None else np.asarray(taps, float)])
-    factor = poly.polyadd([1.0], (gain - 1.0) * f_qd)
-    return np.asarray(poly.polyadd(base, poly.polymul(poly.polymul(p_y, b_q), factor)), float)
+    pua, pyb, f_qd = _loop_terms(p_u, p_y, alpha, b, delay, taps)
+    factor = [gain] if not delay else poly.polyadd([1.0], (gain - 1.0) * f_qd)
+    return np.asarray(poly.polyadd(pua, poly.polymul(pyb, factor)), dtype=float)
 
 
 def ramp_error(
@@ -258,14 +271,9 @@ def ramp_error(
     ramp without error (a double integrator; a predictor with a ramp lead keeps it).
     """
     poly = np.polynomial.polynomial
-    a_q = poly.polysub([1.0], poly.polymulx(np.asarray(alpha, dtype=float)))
-    b_q = poly.polymulx(np.asarray(b, dtype=float))
-    pyb = poly.polymul(p_y, b_q)
-    num = poly.polymul(p_u, a_q)
-    if delay:
-        f_qd = np.concatenate([np.zeros(delay), [1.0] if taps is None else np.asarray(taps, float)])
-        num = poly.polyadd(num, poly.polymul(pyb, poly.polysub([1.0], f_qd)))
-    den = poly.polyadd(poly.polymul(p_u, a_q), pyb)
+    pua, pyb, f_qd = _loop_terms(p_u, p_y, alpha, b, delay, taps)
+    num = poly.polyadd(pua, poly.polymul(pyb, poly.polysub([1.0], f_qd))) if delay else pua
+    den = poly.polyadd(pua, pyb)
     return float(-poly.polyval(1.0, poly.polyder(num)) / poly.polyval(1.0, den))
 
 
