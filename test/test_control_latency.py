@@ -22,10 +22,9 @@ from piezo_ros.control._base import ControllerKind
 from piezo_ros.control.closed_loop import run_closed_loop
 from piezo_ros.control.delay import (
     DelayCompensated,
+    LinearLoop,
     latency_taps,
-    loop_polynomial,
     plain_predictor_suits,
-    ramp_error,
 )
 from piezo_ros.control.design import latency_filter
 from piezo_ros.physics import Plant, load_preset
@@ -303,8 +302,8 @@ def _linear_loop(ctrl, model, gain: float, latency: int, n: int, dist=None, comm
     ],
 )
 def test_closed_loop_poles_match_the_loop_with_latency(kind, name, taps_plain, gain):
-    """The largest closed-loop pole of loop_polynomial is the decay (or growth) rate per sample
-    of the law in the loop with one sample of latency on gain x the model (simulated)."""
+    """The largest closed-loop pole of LinearLoop.characteristic is the decay (or growth) rate
+    per sample of the law in the loop with one sample of latency on gain x the model."""
     ctrl, model = _law(kind, name, 1, ks=0.0)
     assert isinstance(ctrl, DelayCompensated)
     if taps_plain:
@@ -312,7 +311,8 @@ def test_closed_loop_poles_match_the_loop_with_latency(kind, name, taps_plain, g
     elif ctrl.taps is None:
         ctrl.taps = latency_taps(ctrl.kind, 1, model.alpha)
     p_u, p_y = ctrl.inner.linear_polynomials()
-    delta = loop_polynomial(p_u, p_y, model.alpha, model.arx_b, 1, ctrl.taps, gain)
+    loop = LinearLoop(tuple(p_u), tuple(p_y), tuple(model.alpha), tuple(model.arx_b), 1, ctrl.taps)
+    delta = loop.characteristic(gain)
     c = np.trim_zeros(delta, "b")
     radius = float(np.max(np.abs(np.roots(c))))
     # the command: the law's inverse of the sampling zero is a pole the output does not show
@@ -336,7 +336,8 @@ def test_ramp_error_is_the_steady_error_of_an_output_ramp():
         slope = 1e-9
         n = 6000
         e = _linear_loop(ctrl, model, 1.0, latency, n, dist=slope * np.arange(n, dtype=float))
-        expected = ramp_error(p_u, p_y, model.alpha, model.arx_b, latency, None)
+        loop = LinearLoop(tuple(p_u), tuple(p_y), tuple(model.alpha), tuple(model.arx_b), latency)
+        expected = loop.ramp_error()
         assert np.mean(e[-500:]) / slope == pytest.approx(expected, rel=1e-3)
 
 

@@ -37,7 +37,7 @@ that rejects slowly loses little to one stale sample: the plain predictor raises
 error under a ramp disturbance by (e + L) / e, e that error lock-step.  So the plain predictor is
 kept where that factor is at most PLAIN_RAMP_COST and its linear loop stays stable for plant
 gains over PLAIN_GAIN_RANGE (closed-loop poles of the linear model with the latency,
-:func:`loop_polynomial`, from the law's own linear form); see :func:`plain_predictor_suits`.
+:class:`LinearLoop`, from the law's own linear form); see :func:`plain_predictor_suits`.
 
 The PID is not compensated for the latency (only for ``delay_steps``): a low-bandwidth law loses
 little phase to one sample at its crossover, and a predictor would replace the measured,
@@ -47,7 +47,9 @@ unstable on the linear model: with the predictor its triangle error grows 4x).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
+from dataclasses import dataclass
 from math import isfinite
 from operator import mul
 from typing import Any
@@ -64,11 +66,10 @@ __all__ = [
     "PLAIN_RAMP_COST",
     "RINGING_POLE_RADIUS",
     "DelayCompensated",
+    "LinearLoop",
     "compensate",
     "latency_taps",
-    "loop_polynomial",
     "plain_predictor_suits",
-    "ramp_error",
     "ringing_modes",
 ]
 
@@ -215,71 +216,59 @@ def latency_taps(
         n += 1
 
 
-def _loop_terms(
-    p_u: Sequence[float],
-    p_y: Sequence[float],
-    alpha: Sequence[float],
-    b: Sequence[float],
-    delay: int,
-    taps: Sequence[float] | None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """P_u A, P_y B and F q^d (0 for ``delay`` 0: no predictor) in q = z^-1."""
-    poly = np.polynomial.polynomial
-    a_q = poly.polysub([1.0], poly.polymulx(np.asarray(alpha, dtype=float)))
-    b_q = poly.polymulx(np.asarray(b, dtype=float))
-    f_qd = np.zeros(1)
-    if delay:
-        f_qd = np.concatenate([np.zeros(delay), [1.0] if taps is None else np.asarray(taps, float)])
-    return poly.polymul(p_u, a_q), poly.polymul(p_y, b_q), f_qd
+@dataclass(frozen=True)
+class LinearLoop:
+    """A law's linear form in the loop with the (filtered) predictor, on the ARX model.
 
-
-def loop_polynomial(
-    p_u: Sequence[float],
-    p_y: Sequence[float],
-    alpha: Sequence[float],
-    b: Sequence[float],
-    delay: int,
-    taps: Sequence[float] | None,
-    gain: float = 1.0,
-) -> np.ndarray:
-    """Closed-loop characteristic polynomial in q = z^-1 (coefficients of q^0, q^1, ...).
-
-    Law P_u u + P_y y* = 0 on the predicted output y* = F y + (1 - F q^d) (B/A) u, plant
-    y = gain q^d (B/A) u (A = 1 - sum alpha_i q^i, B = sum b_j q^j):
-    Delta = P_u A + P_y B (1 + (gain - 1) F q^d).  ``delay`` 0 is the loop without predictor
-    (P_u A + gain P_y B); ``taps`` None is the plain predictor (F = 1).
+    The law P_u(q) u + P_y(q) y* = 0 (q = z^-1; coefficients of q^0, q^1, ...) acts on the
+    predicted output y* = F y + (1 - F q^d) (B/A) u; the plant is y = gain q^d (B/A) u with
+    A = 1 - sum alpha_i q^i, B = sum b_j q^j.  ``delay`` 0: no predictor; ``taps`` None: the
+    plain predictor (F = 1).
     """
-    poly = np.polynomial.polynomial
-    pua, pyb, f_qd = _loop_terms(p_u, p_y, alpha, b, delay, taps)
-    factor = [gain] if not delay else poly.polyadd([1.0], (gain - 1.0) * f_qd)
-    return np.asarray(poly.polyadd(pua, poly.polymul(pyb, factor)), dtype=float)
 
+    p_u: tuple[float, ...]
+    p_y: tuple[float, ...]
+    alpha: tuple[float, ...]
+    b: tuple[float, ...]
+    delay: int
+    taps: tuple[float, ...] | None = None
 
-def ramp_error(
-    p_u: Sequence[float],
-    p_y: Sequence[float],
-    alpha: Sequence[float],
-    b: Sequence[float],
-    delay: int,
-    taps: Sequence[float] | None,
-) -> float:
-    """Steady error per unit slope [samples] of an output ramp disturbance on the exact model.
+    def _terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """P_u A, P_y B and F q^d (0 without predictor)."""
+        poly = np.polynomial.polynomial
+        a_q = poly.polysub([1.0], poly.polymulx(np.asarray(self.alpha, dtype=float)))
+        b_q = poly.polymulx(np.asarray(self.b, dtype=float))
+        f_qd = np.zeros(1)
+        if self.delay:
+            f = [1.0] if self.taps is None else list(self.taps)
+            f_qd = np.concatenate([np.zeros(self.delay), f])
+        return poly.polymul(self.p_u, a_q), poly.polymul(self.p_y, b_q), f_qd
 
-    The error's transfer function from an output disturbance is
-    E = (P_u A + P_y B (1 - F q^d)) / (P_u A + P_y B) (E = P_u A / (...) without predictor);
-    with integral action E(1) = 0 and the ramp error is -E'(1).  0 for a loop that follows a
-    ramp without error (a double integrator; a predictor with a ramp lead keeps it).
-    """
-    poly = np.polynomial.polynomial
-    pua, pyb, f_qd = _loop_terms(p_u, p_y, alpha, b, delay, taps)
-    num = poly.polyadd(pua, poly.polymul(pyb, poly.polysub([1.0], f_qd))) if delay else pua
-    den = poly.polyadd(pua, pyb)
-    return float(-poly.polyval(1.0, poly.polyder(num)) / poly.polyval(1.0, den))
+    def characteristic(self, gain: float = 1.0) -> np.ndarray:
+        """Delta = P_u A + P_y B (1 + (gain - 1) F q^d) (P_u A + gain P_y B without predictor)."""
+        poly = np.polynomial.polynomial
+        pua, pyb, f_qd = self._terms()
+        factor = [gain] if not self.delay else poly.polyadd([1.0], (gain - 1.0) * f_qd)
+        return np.asarray(poly.polyadd(pua, poly.polymul(pyb, factor)), dtype=float)
 
+    def pole_radius(self, gain: float = 1.0) -> float:
+        """The largest |z| of the closed-loop poles (the roots of Delta in z)."""
+        c = np.trim_zeros(self.characteristic(gain), "b")
+        return float(np.max(np.abs(np.roots(c)))) if c.size > 1 else 0.0
 
-def _pole_radius(delta: Sequence[float] | np.ndarray) -> float:
-    c = np.trim_zeros(np.asarray(delta, dtype=float), "b")
-    return float(np.max(np.abs(np.roots(c)))) if c.size > 1 else 0.0
+    def ramp_error(self) -> float:
+        """Steady error per unit slope [samples] of an output ramp disturbance (gain 1).
+
+        The error's transfer function from an output disturbance is
+        E = (P_u A + P_y B (1 - F q^d)) / (P_u A + P_y B) (P_u A / (...) without predictor);
+        with integral action E(1) = 0 and the ramp error is -E'(1).  0 for a loop that
+        follows a ramp without error (a second integrator; a ramp lead of F keeps it).
+        """
+        poly = np.polynomial.polynomial
+        pua, pyb, f_qd = self._terms()
+        num = poly.polyadd(pua, poly.polymul(pyb, poly.polysub([1.0], f_qd))) if self.delay else pua
+        den = poly.polyadd(pua, pyb)
+        return float(-poly.polyval(1.0, poly.polyder(num)) / poly.polyval(1.0, den))
 
 
 def plain_predictor_suits(inner: ControllerBase, model: Any) -> bool:
@@ -298,16 +287,13 @@ def plain_predictor_suits(inner: ControllerBase, model: Any) -> bool:
         return False
     p_u, p_y = polys()
     d0 = int(model.delay_steps)
-    alpha, b = model.alpha, model.arx_b
-    e_lock = ramp_error(p_u, p_y, alpha, b, d0, None)
-    e_plain = ramp_error(p_u, p_y, alpha, b, d0 + latency, None)
-    if not e_lock > 0.0 or e_plain > PLAIN_RAMP_COST * e_lock:
+    lock = LinearLoop(tuple(p_u), tuple(p_y), tuple(model.alpha), tuple(model.arx_b), d0)
+    plain = dataclasses.replace(lock, delay=d0 + latency)
+    e_lock = lock.ramp_error()
+    if not e_lock > 0.0 or plain.ramp_error() > PLAIN_RAMP_COST * e_lock:
         return False
     lo, hi = PLAIN_GAIN_RANGE
-    return all(
-        _pole_radius(loop_polynomial(p_u, p_y, alpha, b, d0 + latency, None, g)) < 1.0
-        for g in np.linspace(lo, hi, 21)
-    )
+    return all(plain.pole_radius(g) < 1.0 for g in np.linspace(lo, hi, 21))
 
 
 def compensate(inner: ControllerBase, model: Any) -> ControllerBase:
