@@ -9,15 +9,18 @@ import numpy as np
 import pytest
 
 from piezo_ros.bench.control_book import (
+    CH2_BANDS_HZ,
     CH2_PID_MARGIN,
     CH10_KS_BAND,
     _pid_spectral_radius,
+    band_rms,
     ch2_fourth_reference,
     ch2_pid_gains,
     ch2_sealed_reference,
     ch2_test_reference,
     ch2_third_reference,
     ch10_band_gamma,
+    ch10_layer,
     ch10_run,
 )
 from piezo_ros.control import ControllerModel
@@ -86,3 +89,52 @@ def test_ch10_band_gamma_is_the_largest_rate_that_keeps_ks_in_the_band() -> None
     assert CH10_KS_BAND[0] * ks0 <= lo and hi <= CH10_KS_BAND[1] * ks0 * (1 + 1e-9)
     lo, hi = ch10_run({"adaptive": True, "gamma": 1.03 * gamma})["ks_range"]
     assert hi > CH10_KS_BAND[1] * ks0 or lo < CH10_KS_BAND[0] * ks0
+
+
+def test_band_rms_splits_the_error_by_frequency_and_adds_up_to_its_variance() -> None:
+    """Sines with whole periods in the record: each lands in its band with RMS a / sqrt 2,
+    the mean in none; Parseval: the bands' squares add up to the variance."""
+    dt = 5e-4
+    t = np.arange(20000) * dt  # 10 s
+    e = 3e-7 + 2e-6 * np.sin(2 * np.pi * 3.0 * t) + 5e-7 * np.sin(2 * np.pi * 15.0 * t + 1.0)
+    bands = band_rms(e, dt, CH2_BANDS_HZ)
+    expect = [0.0, 2e-6 / math.sqrt(2), 0.0, 5e-7 / math.sqrt(2), 0.0, 0.0]
+    np.testing.assert_allclose(bands, expect, atol=1e-15)
+    noise = np.random.default_rng(3).normal(0.0, 1e-8, t.size)
+    total = np.sum(np.square(band_rms(e + noise, dt, CH2_BANDS_HZ)))
+    assert total == pytest.approx(np.var(e + noise), rel=1e-9)
+
+
+def test_ch10_layer_gives_the_requested_contraction() -> None:
+    """delta for a contraction c = K_ K_S / (k_ delta), from ADSMGICParams' own values: the
+    defaults' delta gives the defaults' contraction back, and c scales as 1 / delta."""
+    from piezo_ros.control.adsmgic import ADSMGIC, ADSMGICParams
+
+    p = ADSMGICParams()
+    c0 = ADSMGIC(p, 0.02, -1.0, 1.0).contraction
+    assert ch10_layer(c0) == pytest.approx(p.delta, rel=1e-12)
+    delta = ch10_layer(1.5)
+    assert delta == pytest.approx(p.delta * c0 / 1.5, rel=1e-12)
+    assert ADSMGIC(ADSMGICParams(delta=delta), 0.02, -1.0, 1.0).contraction == pytest.approx(1.5)
+    with pytest.raises(ValueError, match="contraction"):
+        ch10_layer(0.0)
+
+
+def test_ch10_adaptive_gain_in_the_default_layer_acts_as_a_larger_fixed_gain() -> None:
+    """With the defaults' layer s keeps its sign in most steps, so (10.33) raises K_S;
+    a larger fixed K_S lowers the position error and raises the force error, and the
+    adaptive run lands on that trade-off (not below it): it cannot beat the fixed gain on
+    both errors."""
+    ks0 = 2e-4
+    fixed = [ch10_run({"ks": f * ks0}) for f in (1.0, 1.1, 1.2)]
+    ad = ch10_run({"adaptive": True})
+    assert ad["s_sign_change_fraction"] < 0.5
+    assert ad["ks_range"][0] > 0.99 * ks0 and ad["ks_mean"] > 1.05 * ks0
+    pos = [r["rmse_m"] for r in fixed]
+    force = [r["force_rmse_n"] for r in fixed]
+    assert pos[0] > pos[1] > pos[2] and force[0] < force[1] < force[2]
+    # the fixed curve's force error at the adaptive run's position error (linear between
+    # the two bracketing gains): the adaptive force error is not below it
+    assert pos[2] < ad["rmse_m"] < pos[0]
+    f_curve = float(np.interp(ad["rmse_m"], pos[::-1], force[::-1]))
+    assert ad["force_rmse_n"] >= 0.99 * f_curve

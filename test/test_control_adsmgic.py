@@ -112,9 +112,24 @@ def test_default_boundary_layer_has_the_books_unit_free_contraction():
     imp_book = 1 / T**2 + 2 * wn / T + wn**2
     c_book = imp_book * 3800.0 / (kb_book * 1e5)
     ctrl = ADSMGIC(ADSMGICParams(), T, -2.0, 5.0)
-    c_ours = ctrl.Kb * ctrl.params.ks / (ctrl.kb * ctrl.params.delta)
     assert c_book == pytest.approx(0.065, abs=1e-3)
-    assert c_ours == pytest.approx(c_book, rel=2e-3)
+    assert ctrl.contraction == pytest.approx(c_book, rel=2e-3)
+
+
+@pytest.mark.parametrize("c", [0.5, 1.5])
+def test_contraction_is_the_share_of_s_removed_per_step_inside_the_layer(c: float) -> None:
+    """(10.28) with (10.32) on the exact model (P = 0): s_k = (1 - c) s_{k-1} while |s| <=
+    delta, so c = 1.5 makes s change sign every step (the chattering of Fig. 10.6h)."""
+    c0 = ADSMGIC(ADSMGICParams(), T, -50.0, 50.0)
+    ks = 0.05
+    p = ADSMGICParams(ks=ks, delta=c0.Kb * ks / (c0.kb * c), k5=0.43)
+    ctrl, _, ss, _ = _grasp(p, n=120)
+    assert ctrl.contraction == pytest.approx(c, rel=1e-12)
+    k = np.arange(ss.size - 1)
+    big = np.abs(ss[:-1]) > 1e-6 * np.max(np.abs(ss))  # ratios above rounding
+    inside = np.flatnonzero((k >= 3) & (np.abs(ss[:-1]) <= p.delta) & big)  # past the start
+    assert inside.size > 8
+    np.testing.assert_allclose(ss[inside + 1] / ss[inside], 1.0 - c, rtol=1e-6)
 
 
 def test_k5_trades_position_error_against_force_error():

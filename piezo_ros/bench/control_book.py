@@ -9,6 +9,7 @@ Rows carry the keys of bench.control plus ``mae_m`` (ch. 2), ``bandwidth_hz`` (c
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Callable
@@ -226,7 +227,14 @@ def ch2_cases(quick: bool = False, seed: int = 1) -> list[Row]:
 # that leave the first 20 % and 60 % of the range after a reversal (2r) marked, chosen on the
 # test reference among (0.1), (0.1, 0.3), (1/3, 2/3), (1/4, 1/2, 3/4) (docs/control.md)
 CH2_PLAY_FRACTIONS = (0.1, 0.3)
-_CH2_PACED_KEYS = ("rmse_percent", "mae_percent", "book_rmse_percent", "rmse_over_pid")
+_CH2_PACED_KEYS = (
+    "rmse_percent",
+    "mae_percent",
+    "book_rmse_percent",
+    "rmse_over_pid",
+    "mean_error_m",
+    "band_rmse_m",
+)
 # Table 2.5 (MAE, RMSE) in % of the motion range
 CH2_BOOK = {
     "ff_bw": (1.199, 1.660),
@@ -266,7 +274,8 @@ def _ch2_rows(
         else:
             ctrl = make_controller("ff", model, {"feedforward": spec})
         res = run_closed_loop(Plant(desc, seed=seed), ctrl, ref, duration)
-        e_rms, e_mae, e_max, span = _metrics(res, round(CH2_SETTLE * time_scale / dt))
+        k0 = round(CH2_SETTLE * time_scale / dt)
+        e_rms, e_mae, e_max, span = _metrics(res, k0)
         b_mae, b_rms = CH2_BOOK.get(label, (None, None))
         rows.append(
             {
@@ -285,6 +294,10 @@ def _ch2_rows(
                 "step_time_s": float(np.median(res.compute_time_s)),
                 "sample_period_s": dt,
                 "_saturated": int(res.saturated.sum()),
+                # what the feedback acts on: the mean (integral action removes it) and the
+                # rest per frequency band (Parseval: their squares add up to the MSE)
+                "mean_error_m": float(np.mean(res.error[k0:])),
+                "band_rmse_m": band_rms(res.error[k0:], dt, CH2_BANDS_HZ),
             }
         )
     # the loop's strength against the reference is not in the text, the stand-alone PID's
@@ -294,6 +307,22 @@ def _ch2_rows(
         if r["book_rmse_percent"] is not None:
             r["book_rmse_over_pid"] = r["book_rmse_percent"] / rows[0]["book_rmse_percent"]
     return rows
+
+
+# band edges [Hz] of the ch. 2 error decomposition: below the swings' harmonics, the loop's
+# 5-50 Hz where the PID rejects only part of the error, and above
+CH2_BANDS_HZ = (0.0, 2.0, 5.0, 10.0, 20.0, 50.0, math.inf)
+
+
+def band_rms(e: Any, dt: float, edges: tuple[float, ...]) -> list[float]:
+    """RMS of ``e`` minus its mean in each band [edges[i], edges[i+1]) [Hz] (periodogram,
+    no window: the squares of the bands add up to the variance of ``e``)."""
+    ea = np.asarray(e, dtype=float)
+    f, p = signal.periodogram(ea, fs=1.0 / dt, window="boxcar", detrend="constant")
+    df = f[1] - f[0]
+    return [
+        float(np.sqrt(np.sum(p[(f >= lo) & (f < hi)]) * df)) for lo, hi in itertools.pairwise(edges)
+    ]
 
 
 # stability margin of the ch. 2 PID: every gain scaled by this factor still gives a stable loop
@@ -670,7 +699,9 @@ def ch10_plan(
 def ch10_run(params: dict[str, Any], duration: float = 10.0, seed: int = 1) -> dict[str, Any]:
     """One ADSMGIC grasp on the ch10_gripper preset: position and force RMSE (the measured
     position and the observed force, what the book had, against the planned trajectories,
-    after CH10_SETTLE), and the command's variation."""
+    after CH10_SETTLE), the command's variation, and how s moves: the share of steps in
+    which it changes sign (what (10.33) counts), the share outside the layer (10.32), its
+    lag-1 correlation, and the layer's contraction c (:attr:`ADSMGIC.contraction`)."""
     from piezo_ros.control.adsmgic import ADSMGIC, ADSMGICParams
     from piezo_ros.physics import Plant, load_preset
 
@@ -682,7 +713,7 @@ def ch10_run(params: dict[str, Any], duration: float = 10.0, seed: int = 1) -> d
     plant = Plant(desc, seed=seed)
     n = min(round(duration / dt), r_all.size - 1)
     ctrl.reset(plant.peek().position, 0.0)
-    xs, fs, us, ks, fh, tc = (np.empty(n) for _ in range(6))
+    xs, fs, us, ks, fh, tc, ss = (np.empty(n) for _ in range(7))
     fr = f_all[:n]
     for k in range(n):
         meas = plant.peek()
@@ -692,7 +723,7 @@ def ch10_run(params: dict[str, Any], duration: float = 10.0, seed: int = 1) -> d
         tc[k] = time.perf_counter() - t0
         plant.step(o.u)
         xs[k], fs[k], us[k] = meas.position, meas.force_true, o.u
-        ks[k], fh[k] = ctrl.ks, ctrl.last_force
+        ks[k], fh[k], ss[k] = ctrl.ks, ctrl.last_force, o.sliding_variable
     k0 = round(CH10_SETTLE / dt)
     ex = xs[k0:] - r_all[k0:n]
     ef = fh[k0:] - fr[k0:]  # the observed force, as the book evaluates it (no force sensor)
@@ -708,11 +739,40 @@ def ch10_run(params: dict[str, Any], duration: float = 10.0, seed: int = 1) -> d
         "step_time_s": float(np.median(tc)),
         "u_total_variation": float(np.sum(np.abs(np.diff(us)))),
         "ks_range": [float(ks.min()), float(ks.max())],
+        "contraction": ctrl.contraction,
+        "s_sign_change_fraction": float(np.mean(ss[1:] * ss[:-1] < 0.0)),
+        "s_outside_layer_fraction": float(np.mean(np.abs(ss) > p.delta)),
+        "s_lag1_correlation": float(np.corrcoef(ss[1:], ss[:-1])[0, 1]),
     }
 
 
 CH10_K5 = (0.1, 0.3, 0.5, 0.7, 0.9)
+# Fig. 10.8: "for each K_5 value, the experiment is conducted five times" (plant seeds)
+CH10_SWEEP_SEEDS = (1, 2, 3, 4, 5)
 CH10_BOOK = {"adsmgic_fixed": (0.252e-6, 0.88e-3), "adsmgic_adaptive": (0.250e-6, 0.86e-3)}
+
+
+def ch10_k5_sweep(
+    params: dict[str, Any], k5s: tuple[float, ...] = CH10_K5, seeds: tuple[int, ...] = (1,)
+) -> list[dict[str, Any]]:
+    """Fig. 10.8: relative position and force RMSE per K_5, the mean over ``seeds`` runs
+    and their range (the book's error bars)."""
+    out = []
+    for k5 in k5s:
+        runs = [ch10_run({**params, "k5": k5}, seed=sd) for sd in seeds]
+        pos = [r["position_relative"] for r in runs]
+        force = [r["force_relative"] for r in runs]
+        out.append(
+            {
+                "k5": k5,
+                "position_relative": float(np.mean(pos)),
+                "force_relative": float(np.mean(force)),
+                "position_relative_range": [min(pos), max(pos)],
+                "force_relative_range": [min(force), max(force)],
+                "runs": len(runs),
+            }
+        )
+    return out
 
 
 def ch10_cases(quick: bool = False, seed: int = 1) -> list[Row]:
@@ -746,34 +806,35 @@ def ch10_cases(quick: bool = False, seed: int = 1) -> list[Row]:
                         "observer_rmse_n",
                         "u_total_variation",
                         "ks_range",
+                        "ks_mean",
+                        "contraction",
+                        "s_sign_change_fraction",
+                        "s_outside_layer_fraction",
+                        "s_lag1_correlation",
                     )
                 },
             }
         )
-    sweep = []
-    for k5 in CH10_K5[::2] if quick else CH10_K5:
-        res = ch10_run({"adaptive": True, "k5": k5}, seed=seed)
-        sweep.append(
-            {
-                "k5": k5,
-                "position_relative": res["position_relative"],
-                "force_relative": res["force_relative"],
-            }
-        )
-    rows[-1]["k5_sweep"] = sweep
+    rows[-1]["k5_sweep"] = ch10_k5_sweep(
+        {"adaptive": True},
+        CH10_K5[::2] if quick else CH10_K5,
+        (seed,) if quick else CH10_SWEEP_SEEDS,
+    )
     rows[0]["planning"] = planning
     if not quick:
-        rows[-1]["chattering_layer"] = ch10_chattering_layer(seed)
+        rows[0]["fixed_gain_curve"] = ch10_fixed_gain_curve(seed)
+        rows[-1]["contraction_scan"] = ch10_contraction_scan(seed)
     return rows
 
 
 # Fig. 10.7g's axis around the fixed 3800: the band the adaptive K_S moves in
 CH10_KS_BAND = (3000.0 / 3800.0, 5000.0 / 3800.0)
-# diagnostic (not the default): a layer whose contraction (10.28) per step lies in (1, 2), so
-# the fixed gain's s overshoots zero every step inside the layer, the oscillation of Fig. 10.6h
-CH10_CHATTER_CONTRACTION = 1.5
-# the contraction c = K_ K_S / (k_ delta) of the defaults (the book's 1.711 x 3800 / 1e5)
-CH10_CONTRACTION = 0.065
+# diagnostic (not the default): contractions (10.28) of the layer to compare, the defaults'
+# (the book's 1.711 x 3800 / 1e5) first; in (1, 2) the fixed gain's s overshoots zero every
+# step inside the layer, the oscillation of Fig. 10.6h
+CH10_SCAN_CONTRACTIONS = (None, 0.3, 0.5, 1.0, 1.5)
+# fixed switching gains of the diagnostic trade-off curve, times the default bound (10.31)
+CH10_KS_FACTORS = (0.8, 0.9, 1.0, 1.1, 1.2, 1.3)
 
 
 def ch10_band_gamma(params: dict[str, Any], seed: int = 1) -> float:
@@ -791,15 +852,39 @@ def ch10_band_gamma(params: dict[str, Any], seed: int = 1) -> float:
     return lo
 
 
-def ch10_chattering_layer(seed: int = 1) -> dict[str, Any]:
-    """Fixed vs adaptive K_S and the K_5 sweep with the layer delta for a contraction of
-    :data:`CH10_CHATTER_CONTRACTION` instead of the book's 0.065 (gamma by the band rule)."""
+def ch10_layer(contraction: float, params: dict[str, Any] | None = None) -> float:
+    """The layer delta [m/s^2] that gives ``contraction`` with the other parameters of
+    ``params`` (c is inversely proportional to delta, :attr:`ADSMGIC.contraction`)."""
+    from piezo_ros.control._base import check_positive
+    from piezo_ros.control.adsmgic import ADSMGIC, ADSMGICParams
+    from piezo_ros.physics import load_preset
+
+    p = ADSMGICParams(**(params or {}))
+    c0 = ADSMGIC(p, load_preset("ch10_gripper").sample_time, -1.0, 1.0).contraction
+    return p.delta * c0 / check_positive("contraction", contraction)
+
+
+def ch10_fixed_gain_curve(seed: int = 1) -> dict[str, Any]:
+    """Fixed K_S at :data:`CH10_KS_FACTORS` times the default, and the adaptive run beside
+    them: with the default layer (10.33) only raises K_S, and the adaptive errors are those
+    of a fixed gain near its mean K_S (a point on the same trade-off, not below it)."""
     from piezo_ros.control.adsmgic import ADSMGICParams
 
-    p = ADSMGICParams()
-    delta = p.delta * CH10_CONTRACTION / CH10_CHATTER_CONTRACTION
-    gamma = ch10_band_gamma({"delta": delta}, seed)
-    out: dict[str, Any] = {"contraction": CH10_CHATTER_CONTRACTION, "delta": delta, "gamma": gamma}
+    ks0 = ADSMGICParams().ks
+    keys = ("rmse_m", "force_rmse_n", "ks_mean")
+    fixed = [
+        {"ks_factor": f, **{k: ch10_run({"ks": f * ks0}, seed=seed)[k] for k in keys[:2]}}
+        for f in CH10_KS_FACTORS
+    ]
+    ad = ch10_run({"adaptive": True}, seed=seed)
+    return {"fixed": fixed, "adaptive": {k: ad[k] for k in keys}, "ks0": ks0}
+
+
+def ch10_contraction_scan(seed: int = 1) -> list[dict[str, Any]]:
+    """Per layer of :data:`CH10_SCAN_CONTRACTIONS` (gamma by the band rule): fixed vs adaptive
+    K_S, how the fixed gain's s moves, and the K_5 sweep (adaptive, one run per K_5)."""
+    from piezo_ros.control.adsmgic import ADSMGICParams
+
     keys = (
         "rmse_m",
         "force_rmse_n",
@@ -807,21 +892,43 @@ def ch10_chattering_layer(seed: int = 1) -> dict[str, Any]:
         "force_relative",
         "ks_range",
         "u_total_variation",
+        "s_sign_change_fraction",
+        "s_outside_layer_fraction",
+        "s_lag1_correlation",
     )
-    for name, extra in (("fixed", {}), ("adaptive", {"adaptive": True, "gamma": gamma})):
-        res = ch10_run({"delta": delta, **extra}, seed=seed)
-        out[name] = {k: res[k] for k in keys}
-    sweep = []
-    for k5 in CH10_K5:
-        res = ch10_run({"delta": delta, "adaptive": True, "gamma": gamma, "k5": k5}, seed=seed)
-        sweep.append({"k5": k5, **{k: res[k] for k in keys[2:4]}})
-    out["k5_sweep"] = sweep
+    out = []
+    for c in CH10_SCAN_CONTRACTIONS:
+        delta = ADSMGICParams().delta if c is None else ch10_layer(c)
+        gamma = ch10_band_gamma({"delta": delta}, seed)
+        fx = ch10_run({"delta": delta}, seed=seed)
+        ad = ch10_run({"delta": delta, "adaptive": True, "gamma": gamma}, seed=seed)
+        sweep = ch10_k5_sweep({"delta": delta, "adaptive": True, "gamma": gamma}, seeds=(seed,))
+        out.append(
+            {
+                "contraction": fx["contraction"],
+                "delta": delta,
+                "gamma": gamma,
+                "fixed": {k: fx[k] for k in keys},
+                "adaptive": {k: ad[k] for k in keys},
+                "k5_sweep": [
+                    {k: s[k] for k in ("k5", "position_relative", "force_relative")} for s in sweep
+                ],
+            }
+        )
     return out
 
 
-def book_cases(quick: bool = False) -> list[Row]:
-    """All rows of ch. 2, 3, 9 and 10."""
-    return [*ch2_cases(quick), *ch3_cases(quick), *ch9_cases(quick), *ch10_cases(quick)]
+CHAPTER_CASES: dict[int, Callable[[bool], list[Row]]] = {
+    2: ch2_cases,
+    3: ch3_cases,
+    9: ch9_cases,
+    10: ch10_cases,
+}
+
+
+def book_cases(quick: bool = False, chapters: tuple[int, ...] = (2, 3, 9, 10)) -> list[Row]:
+    """The rows of ``chapters`` (default all of ch. 2, 3, 9 and 10)."""
+    return [row for ch in chapters for row in CHAPTER_CASES[ch](quick)]
 
 
 def print_book_table(rows: list[Row]) -> bool:
@@ -851,124 +958,181 @@ def print_book_table(rows: list[Row]) -> bool:
             f"{r.get('book_rmse_percent') or math.nan:7.3f} {extra:>30}"
         )
     goals: list[tuple[str, bool]] = []
-    ff = {n: get(n, 2)["rmse_m"] for n in ("ff_bw", "ff_mpi", "ff_lssvm")}
-    fb = {n: get(n + "+pid", 2)["rmse_m"] for n in ff}
-    pid2 = get("pid", 2)
-    print(
-        f"ch2 stand-alone PID {pid2['rmse_percent']:.3f} % (book, from sec. 2.5: "
-        f"{pid2['book_rmse_percent']:.3f} %); RMSE / stand-alone PID, ours (book): "
-        + ", ".join(
-            f"{n}+pid {get(n + '+pid', 2)['rmse_over_pid']:.3f} "
-            f"({get(n + '+pid', 2)['book_rmse_over_pid']:.3f})"
-            for n in ff
-        )
-        + f", ff_lssvm_play+pid {get('ff_lssvm_play+pid', 2)['rmse_over_pid']:.3f} (-)"
-    )
-    sealed = pid2.get("sealed_reference")
-    if sealed:
+    chapters = {r["chapter"] for r in rows}
+    if 2 in chapters:
+        ff = {n: get(n, 2)["rmse_m"] for n in ("ff_bw", "ff_mpi", "ff_lssvm")}
+        fb = {n: get(n + "+pid", 2)["rmse_m"] for n in ff}
+        pid2 = get("pid", 2)
         print(
-            "ch2 sealed reference (2 / 1.25 / 3 Hz swings, seed "
-            f"{sealed['seed']}), RMSE % ours (book): "
+            f"ch2 stand-alone PID {pid2['rmse_percent']:.3f} % (book, from sec. 2.5: "
+            f"{pid2['book_rmse_percent']:.3f} %); RMSE / stand-alone PID, ours (book): "
             + ", ".join(
-                f"{n} {v['rmse_percent']:.3f} ({v['book_rmse_percent'] or math.nan:.3f})"
-                for n, v in sealed["rows"].items()
+                f"{n}+pid {get(n + '+pid', 2)['rmse_over_pid']:.3f} "
+                f"({get(n + '+pid', 2)['book_rmse_over_pid']:.3f})"
+                for n in ff
             )
+            + f", ff_lssvm_play+pid {get('ff_lssvm_play+pid', 2)['rmse_over_pid']:.3f} (-)"
         )
-    third = pid2.get("third_reference")
-    if third:
-        print(
-            "ch2 third sealed reference (2.5 / 1 / 1.5 / 3.5 Hz swings, seed "
-            f"{third['seed']}), RMSE % ours (book): "
-            + ", ".join(
-                f"{n} {v['rmse_percent']:.3f} ({v['book_rmse_percent'] or math.nan:.3f})"
-                for n, v in third["rows"].items()
+        bands = "/".join(f"{lo:g}" for lo in CH2_BANDS_HZ[:-1]) + " Hz and up"
+        for n in ff:
+            a, b = get(n, 2), get(n + "+pid", 2)
+            print(
+                f"ch2 {n} error, FF -> FF+FB: mean {a['mean_error_m'] * 1e9:.0f} -> "
+                f"{b['mean_error_m'] * 1e9:.1f} nm, rest per band from {bands} "
+                + " ".join(
+                    f"{x * 1e9:.0f}->{y * 1e9:.1f}"
+                    for x, y in zip(a["band_rmse_m"], b["band_rmse_m"], strict=True)
+                )
+                + " nm"
             )
-        )
-    fourth = pid2.get("fourth_reference")
-    if fourth:
-        print(
-            "ch2 fourth sealed reference (1.25 / 2 / 3 / 2 Hz swings, seed "
-            f"{fourth['seed']}), RMSE % ours (book): "
-            + ", ".join(
-                f"{n} {v['rmse_percent']:.3f} ({v['book_rmse_percent'] or math.nan:.3f})"
-                for n, v in fourth["rows"].items()
-            )
-        )
-    paced = pid2.get("paced_reference")
-    if paced:
-        print(
-            f"ch2 diagnostic, reference slowed {paced['time_scale']:.2f}x (stand-alone PID at "
-            "the book's error), RMSE % ours (book): "
-            + ", ".join(
-                f"{n} {v['rmse_percent']:.3f} ({v['book_rmse_percent'] or math.nan:.3f})"
-                for n, v in paced["rows"].items()
-            )
-        )
-    goals.append(("ch2 LSSVM FF best", ff["ff_lssvm"] == min(ff.values())))
-    goals.append(("ch2 LSSVM FF+FB best", fb["ff_lssvm"] == min(fb.values())))
-    goals.append(("ch2 FF+FB >= 10x below FF", all(ff[n] >= 10 * fb[n] for n in ff)))
-    goals.append(
-        (
-            "ch2 FF+FB within 2x of book",
-            all(get(n + "+pid", 2)["rmse_m"] <= 2 * get(n + "+pid", 2)["book_rmse_m"] for n in ff),
-        )
-    )
-    c3 = {n: get(n, 3)["rmse_m"] for n in ("ff_bw", "ff_lssvm_h", "ff_bw+pid", "ff_lssvm_h+pid")}
-    goals.append(
-        ("ch3 ordering", c3["ff_bw"] > c3["ff_lssvm_h"] > c3["ff_bw+pid"] > c3["ff_lssvm_h+pid"])
-    )
-    goals.append(("ch3 within 2x", all(c3[n] <= 2 * get(n, 3)["book_rmse_m"] for n in c3)))
-    bw_pid, bw_mr = get("pid", 9)["bandwidth_hz"], get("mracpe", 9)["bandwidth_hz"]
-    goals.append(("ch9 MRACPE >= 5x PID bandwidth", bool(bw_mr >= 5 * bw_pid)))
-    fx, ad = get("adsmgic_fixed", 10), get("adsmgic_adaptive", 10)
-    goals.append(
-        (
-            "ch10 adaptive beats fixed",
-            ad["rmse_m"] < fx["rmse_m"] and ad["force_rmse_n"] < fx["force_rmse_n"],
-        )
-    )
-    goals.append(
-        (
-            "ch10 within 2x",
-            all(
-                r["rmse_m"] <= 2 * r["book_rmse_m"]
-                and r["force_rmse_n"] <= 2 * r["book_force_rmse_n"]
-                for r in (fx, ad)
+        for key, label in (
+            ("sealed_reference", "sealed reference (2 / 1.25 / 3 Hz swings, seed {seed})"),
+            (
+                "third_reference",
+                "third sealed reference (2.5 / 1 / 1.5 / 3.5 Hz swings, seed {seed})",
             ),
+            (
+                "fourth_reference",
+                "fourth sealed reference (1.25 / 2 / 3 / 2 Hz swings, seed {seed})",
+            ),
+            (
+                "paced_reference",
+                "diagnostic, reference slowed {time_scale:.2f}x (stand-alone PID at the "
+                "book's error)",
+            ),
+        ):
+            other = pid2.get(key)
+            if other:
+                print(
+                    f"ch2 {label.format(**other)}, RMSE % ours (book): "
+                    + ", ".join(
+                        f"{n} {v['rmse_percent']:.3f} ({v['book_rmse_percent'] or math.nan:.3f})"
+                        for n, v in other["rows"].items()
+                    )
+                )
+        goals.append(("ch2 LSSVM FF best", ff["ff_lssvm"] == min(ff.values())))
+        goals.append(("ch2 LSSVM FF+FB best", fb["ff_lssvm"] == min(fb.values())))
+        goals.append(("ch2 FF+FB >= 10x below FF", all(ff[n] >= 10 * fb[n] for n in ff)))
+        goals.append(
+            (
+                "ch2 FF+FB within 2x of book",
+                all(
+                    get(n + "+pid", 2)["rmse_m"] <= 2 * get(n + "+pid", 2)["book_rmse_m"]
+                    for n in ff
+                ),
+            )
         )
-    )
-    sweep = ad["k5_sweep"]
-    pos = [s["position_relative"] for s in sweep]
-    force = [s["force_relative"] for s in sweep]
-    trade = bool(np.all(np.diff(pos) < 0) and np.all(np.diff(force) > 0))
-    goals.append(("ch10 K5 trade-off (position falls, force rises)", trade))
-    print(
-        "K5 sweep (adaptive): "
-        + ", ".join(
-            f"{s['k5']}: {100 * s['position_relative']:.2f} % / {100 * s['force_relative']:.2f} %"
-            for s in sweep
+    if 3 in chapters:
+        c3 = {
+            n: get(n, 3)["rmse_m"] for n in ("ff_bw", "ff_lssvm_h", "ff_bw+pid", "ff_lssvm_h+pid")
+        }
+        goals.append(
+            (
+                "ch3 ordering",
+                c3["ff_bw"] > c3["ff_lssvm_h"] > c3["ff_bw+pid"] > c3["ff_lssvm_h+pid"],
+            )
         )
-    )
-    chat = ad.get("chattering_layer")
-    if chat:
-        cf, ca = chat["fixed"], chat["adaptive"]
+        goals.append(("ch3 within 2x", all(c3[n] <= 2 * get(n, 3)["book_rmse_m"] for n in c3)))
+    if 9 in chapters:
+        bw_pid, bw_mr = get("pid", 9)["bandwidth_hz"], get("mracpe", 9)["bandwidth_hz"]
+        goals.append(("ch9 MRACPE >= 5x PID bandwidth", bool(bw_mr >= 5 * bw_pid)))
+    if 10 in chapters:
+        fx, ad = get("adsmgic_fixed", 10), get("adsmgic_adaptive", 10)
+        goals.append(
+            (
+                "ch10 adaptive beats fixed",
+                ad["rmse_m"] < fx["rmse_m"] and ad["force_rmse_n"] < fx["force_rmse_n"],
+            )
+        )
+        goals.append(
+            (
+                "ch10 within 2x",
+                all(
+                    r["rmse_m"] <= 2 * r["book_rmse_m"]
+                    and r["force_rmse_n"] <= 2 * r["book_force_rmse_n"]
+                    for r in (fx, ad)
+                ),
+            )
+        )
+        sweep = ad["k5_sweep"]
+        pos = [s["position_relative"] for s in sweep]
+        force = [s["force_relative"] for s in sweep]
+        trade = bool(np.all(np.diff(pos) < 0) and np.all(np.diff(force) > 0))
+        goals.append(("ch10 K5 trade-off (position falls, force rises)", trade))
         print(
-            f"ch10 diagnostic, layer for a contraction of {chat['contraction']} (the fixed "
-            f"gain chatters inside it): fixed {cf['rmse_m'] * 1e6:.4f} um / "
-            f"{cf['force_rmse_n'] * 1e3:.3f} mN, adaptive {ca['rmse_m'] * 1e6:.4f} um / "
-            f"{ca['force_rmse_n'] * 1e3:.3f} mN; K5 sweep position % "
-            + " ".join(f"{100 * s['position_relative']:.2f}" for s in chat["k5_sweep"])
+            f"K5 sweep (adaptive, mean of {sweep[0]['runs']} runs), position % / force %: "
+            + ", ".join(
+                f"{s['k5']}: {100 * s['position_relative']:.2f} / {100 * s['force_relative']:.2f}"
+                for s in sweep
+            )
         )
-    ad9 = get("mracpe", 9).get("adaptation", {})
-    if ad9:
         print(
-            f"MRACPE adaptation over {ad9['duration_s']:.0f} s: max relative gain drift in "
-            f"the second half {max(ad9['max_relative_drift_second_half']):.3f}, RMSE first "
-            f"s {ad9['rmse_first_s_m'] * 1e6:.3f} um, last s "
-            f"{ad9['rmse_last_s_m'] * 1e6:.3f} um, projected samples "
-            f"{ad9['projected_samples']}"
+            f"ch10 s (fixed / adaptive): contraction {fx['contraction']:.3f}, sign changes "
+            f"{fx['s_sign_change_fraction']:.2f} / {ad['s_sign_change_fraction']:.2f}, outside the "
+            f"layer {fx['s_outside_layer_fraction']:.2f} / {ad['s_outside_layer_fraction']:.2f}, "
+            f"lag-1 correlation {fx['s_lag1_correlation']:.2f} / {ad['s_lag1_correlation']:.2f}; "
+            f"adaptive K_S {ad['ks_range'][0]:.3g}-{ad['ks_range'][1]:.3g} N"
         )
+        curve = fx.get("fixed_gain_curve")
+        if curve:
+            print(
+                "ch10 diagnostic, fixed K_S x "
+                + ", ".join(
+                    f"{c['ks_factor']}: {c['rmse_m'] * 1e6:.4f} um / "
+                    f"{c['force_rmse_n'] * 1e3:.3f} mN"
+                    for c in curve["fixed"]
+                )
+                + f"; adaptive (mean K_S x {curve['adaptive']['ks_mean'] / curve['ks0']:.3f}): "
+                f"{curve['adaptive']['rmse_m'] * 1e6:.4f} um / "
+                f"{curve['adaptive']['force_rmse_n'] * 1e3:.3f} mN"
+            )
+        for sc in ad.get("contraction_scan", []):
+            cf, ca = sc["fixed"], sc["adaptive"]
+            print(
+                f"ch10 diagnostic, contraction {sc['contraction']:.3f}: adaptive / fixed - 1 "
+                f"position {100 * (ca['rmse_m'] / cf['rmse_m'] - 1):+.1f} %, force "
+                f"{100 * (ca['force_rmse_n'] / cf['force_rmse_n'] - 1):+.1f} %; fixed s: sign "
+                f"changes {cf['s_sign_change_fraction']:.2f}, outside the layer "
+                f"{cf['s_outside_layer_fraction']:.2f}, lag-1 correlation "
+                f"{cf['s_lag1_correlation']:+.2f}; K5 sweep position % "
+                + " ".join(f"{100 * s['position_relative']:.2f}" for s in sc["k5_sweep"])
+                + ", force % "
+                + " ".join(f"{100 * s['force_relative']:.2f}" for s in sc["k5_sweep"])
+            )
+    if 9 in chapters:
+        ad9 = get("mracpe", 9).get("adaptation", {})
+        if ad9:
+            print(
+                f"MRACPE adaptation over {ad9['duration_s']:.0f} s: max relative gain drift in "
+                f"the second half {max(ad9['max_relative_drift_second_half']):.3f}, RMSE first "
+                f"s {ad9['rmse_first_s_m'] * 1e6:.3f} um, last s "
+                f"{ad9['rmse_last_s_m'] * 1e6:.3f} um, projected samples "
+                f"{ad9['projected_samples']}"
+            )
     for text, ok in goals:
         print(f"goal {text}: {'met' if ok else 'NOT met'}")
         ok_all &= ok
     return ok_all
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m piezo_ros.bench.control_book [--chapters 2 10] [--quick] [-o rows.json]``:
+    the book chapters' rows alone (``make bench-control`` runs them with the other cases)."""
+    import argparse
+    import json
+    from pathlib import Path
+
+    parser = argparse.ArgumentParser(description=main.__doc__)
+    parser.add_argument("--chapters", type=int, nargs="+", choices=sorted(CHAPTER_CASES))
+    parser.add_argument("--quick", action="store_true", help="shorter runs (smoke test)")
+    parser.add_argument("-o", "--output", type=Path, help="write the rows as JSON")
+    args = parser.parse_args(argv)
+    chapters = tuple(args.chapters or sorted(CHAPTER_CASES))
+    rows = book_cases(args.quick, chapters)
+    if args.output:
+        args.output.write_text(json.dumps(rows, indent=1, default=float))
+    return 0 if print_book_table(rows) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

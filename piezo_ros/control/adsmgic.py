@@ -189,6 +189,14 @@ class ADSMGIC(ControllerBase):
         self.last_force = 0.0
         self._reseed(0.0, 0.0)
 
+    @property
+    def contraction(self) -> float:
+        """c = K_ K_S / (k_ delta) with the starting K_S: the share of s that (10.28) with
+        (10.32) removes per step inside the layer, s_k = (1 - c) s_{k-1} - (K_/k_) P~_k.
+        c < 1 lets s decay with its sign kept; c in (1, 2) makes it overshoot zero every
+        step (the fixed gain chatters inside the layer); c > 2 leaves the layer."""
+        return self.Kb * self.params.ks / (self.kb * self.params.delta)
+
     def set_force(self, force: float | None) -> None:
         """Use a force sensor reading for the next update (None: the observer (10.42))."""
         self._f_ext = force
