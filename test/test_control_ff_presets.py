@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -26,6 +28,35 @@ def test_ch2_stage_loop_widens_with_frequency_over_about_90_um():
     assert 0.10 <= w1 <= 0.15  # ch. 1: 10-15 % of travel
     assert w10 > w1 + 0.02  # Fig. 2.3: wider at higher frequency
     assert travel == pytest.approx(90e-6, rel=0.05)  # Table 2.4 percentages: ~87-90 um
+
+
+def test_ch2_stage_preisach_meets_the_targets_written_in_its_yaml():
+    """The family-neutral ch. 2 stage: the targets it was fixed from (its YAML comments)."""
+    w1, travel = _loop("ch2_stage_preisach", 1.0, 0.0, 8.0, 3)
+    assert w1 == pytest.approx(0.129, abs=0.003)  # ch2_stage's 12.9 % at 1 Hz, 0-8 V
+    assert travel == pytest.approx(90e-6, rel=0.02)  # Table 2.4 percentages: ~87-90 um
+    w10, _ = _loop("ch2_stage_preisach", 10.0, 0.0, 8.0, 3)
+    assert w10 > w1 + 0.02  # Fig. 2.3: wider at higher frequency
+    # Fig. 2.2c: the loop widens with the amplitude (loops from 0 V)
+    widths = [_loop("ch2_stage_preisach", 1.0, 0.0, hi, 3)[0] for hi in (2.0, 4.0, 6.0, 8.0)]
+    assert all(b > a for a, b in itertools.pairwise(widths))
+    assert widths[0] < 0.5 * widths[-1]
+
+
+def test_ch2_stage_preisach_loop_is_asymmetric_widest_in_the_upper_half():
+    """Not point-symmetric about its centre as a PI loop is: the branches' gap at 6 V is
+    well above the gap at 2 V (1 Hz, 0-8 V, the last of three periods)."""
+    desc = load_preset("ch2_stage_preisach")
+    dt = desc.sample_time
+    n = round(3.0 / dt)
+    t = np.arange(n) * dt
+    u = 4.0 * (1 - np.cos(2 * np.pi * t))
+    x = Plant(desc).simulate(u).position_true[-round(1.0 / dt) :]
+    u = u[-round(1.0 / dt) :]
+    up = np.gradient(u) > 0
+    order = np.argsort(u[~up])
+    gap = np.interp([2.0, 6.0], u[~up][order], x[~up][order]) - np.interp([2.0, 6.0], u[up], x[up])
+    assert gap[1] > 1.3 * gap[0] > 0
 
 
 def test_ch3_hysteresis_travel_exceeds_the_small_signal_gain_as_the_text_implies():

@@ -88,7 +88,7 @@ def test_negative_gain_names_file_line_key_value_and_rule(tmp_path: Path) -> Non
             r":\d+: amplifier\.gian: unknown key\(s\) gian; allowed: gain, v_max, v_min",
         ),
         ("  beta: 0.03", "  beta: fast", r"hysteresis\.beta = 'fast', must be a number"),
-        ("  type: bouc_wen", "  type: preisach", r"hysteresis\.type = 'preisach', must be one of"),
+        ("  type: bouc_wen", "  type: duhem", r"hysteresis\.type = 'duhem', must be one of"),
         (
             "  den: [1.0, 183.7, 1.076e7]",
             "  den: [1.0, -183.7, 1.076e7]",

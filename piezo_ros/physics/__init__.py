@@ -40,6 +40,7 @@ from piezo_ros.physics.hysteresis import (
 from piezo_ros.physics.linear import dc_gain, linear_model, zoh
 from piezo_ros.physics.metrics import hysteresis_loop_width
 from piezo_ros.physics.plant import Plant, PlantOutput, SimResult
+from piezo_ros.physics.preisach import Preisach, PreisachMemory
 
 __all__ = [
     "Amplifier",
@@ -57,6 +58,8 @@ __all__ = [
     "PlantDescription",
     "PlantOutput",
     "PrandtlIshlinskii",
+    "Preisach",
+    "PreisachMemory",
     "Sensor",
     "SimResult",
     "bouc_wen_h",

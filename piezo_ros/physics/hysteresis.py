@@ -23,6 +23,7 @@ import numpy as np
 
 from piezo_ros._typing import Float1D
 from piezo_ros.errors import ConfigError
+from piezo_ros.physics.preisach import Preisach, preisach_from_mapping
 from piezo_ros.validation import (
     as_tuples,
     check_keys,
@@ -421,7 +422,7 @@ class InverseModifiedPI:
         return self.pi.apply(y, states)
 
 
-Hysteresis = BoucWen | PrandtlIshlinskii | ModifiedPI
+Hysteresis = BoucWen | PrandtlIshlinskii | ModifiedPI | Preisach
 
 _TYPES: dict[str, type] = {
     "bouc_wen": BoucWen,
@@ -435,11 +436,14 @@ _FLOATS = {"alpha", "beta", "gamma"}
 def hysteresis_from_mapping(
     data: Any, source: str = _CODE, prefix: str = "hysteresis"
 ) -> Hysteresis:
-    """Read ``{type: bouc_wen|prandtl_ishlinskii|modified_pi, ...}``."""
+    """Read ``{type: bouc_wen|prandtl_ishlinskii|modified_pi|preisach, ...}``."""
     mapping = get_mapping(data, source, prefix)
     kind = mapping.get("type")
+    if kind == "preisach":
+        return preisach_from_mapping(mapping, source, prefix)
     if kind not in _TYPES:
-        raise config_error(source, f"{prefix}.type", kind, f"must be one of {sorted(_TYPES)}")
+        names = sorted([*_TYPES, "preisach"])
+        raise config_error(source, f"{prefix}.type", kind, f"must be one of {names}")
     cls = _TYPES[kind]
     names = list(cls.__dataclass_fields__)  # type: ignore[attr-defined]  # cls is a dataclass (a TypeVar cannot say so)
     check_keys(mapping, ["type", *names], source, prefix)
@@ -460,6 +464,8 @@ def hysteresis_from_mapping(
 
 def hysteresis_to_mapping(h: Hysteresis) -> dict[str, Any]:
     """The inverse of :func:`hysteresis_from_mapping`."""
+    if isinstance(h, Preisach):
+        return h.to_mapping()
     kind = _NAMES[type(h)]
     out: dict[str, Any] = {"type": kind}
     for name in type(h).__dataclass_fields__:

@@ -27,6 +27,7 @@ from piezo_ros.physics.hysteresis import (
     bouc_wen_update,
 )
 from piezo_ros.physics.linear import combined, discretise_parts, zoh
+from piezo_ros.physics.preisach import Preisach
 
 __all__ = ["Plant", "PlantOutput", "SimResult"]
 
@@ -251,6 +252,7 @@ class Plant:
         self._h = 0.0
         hyst = self._desc.hysteresis
         self._plays = hyst.states0() if isinstance(hyst, (PrandtlIshlinskii, ModifiedPI)) else []
+        self._relays = hyst.memory() if isinstance(hyst, Preisach) else None
         self._cache: tuple[float, float, float, float, float, bool] | None = None
         self._u_last = math.nan
 
@@ -294,6 +296,10 @@ class Plant:
                 self._h, ve - self._v_eff_prev, hyst.alpha, hyst.beta, hyst.gamma
             )
             return ve - self._h
+        relays = self._relays
+        if relays is not None:
+            return relays.update(ve)
+        assert not isinstance(hyst, Preisach)  # its relay state is made in reset()
         plays = self._plays
         for i, r in enumerate(hyst.thresholds):
             y = plays[i]
