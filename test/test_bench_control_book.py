@@ -3,6 +3,7 @@ the ch. 10 bench's rule for the adaptation rate."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -10,11 +11,14 @@ import pytest
 
 from piezo_ros.bench.control_book import (
     CH2_BANDS_HZ,
+    CH2_OTHER_PRESETS,
     CH2_PID_MARGIN,
+    CH2_PRESET,
     CH10_KS_BAND,
     _pid_spectral_radius,
     band_rms,
     ch2_fourth_reference,
+    ch2_goals,
     ch2_pid_gains,
     ch2_sealed_reference,
     ch2_test_reference,
@@ -24,7 +28,7 @@ from piezo_ros.bench.control_book import (
     ch10_run,
 )
 from piezo_ros.control import ControllerModel
-from piezo_ros.physics import load_preset
+from piezo_ros.physics import ModifiedPI, Preisach, load_preset
 
 
 @pytest.fixture(scope="module")
@@ -138,3 +142,36 @@ def test_ch10_adaptive_gain_in_the_default_layer_acts_as_a_larger_fixed_gain() -
     assert pos[2] < ad["rmse_m"] < pos[0]
     f_curve = float(np.interp(ad["rmse_m"], pos[::-1], force[::-1]))
     assert ad["force_rmse_n"] >= 0.99 * f_curve
+
+
+def test_table_2_5_runs_on_the_family_neutral_stage_and_reports_mpis_own_beside_it() -> None:
+    """The headline preset's hysteresis is none of the three candidates' forms; the preset
+    beside it is the same stage with a modified PI loop (MPI's own family): every other
+    block is identical, so the two rows differ by the hysteresis alone."""
+    head = load_preset(CH2_PRESET)
+    assert isinstance(head.hysteresis, Preisach)
+    for name in CH2_OTHER_PRESETS:
+        other = load_preset(name)
+        assert isinstance(other.hysteresis, ModifiedPI)
+        same = dataclasses.replace(
+            head, name=other.name, source=other.source, hysteresis=other.hysteresis
+        )
+        assert same == other
+
+
+def _rows(ff: tuple[float, float, float], fb: tuple[float, float, float]) -> dict:
+    book = {"ff_bw": 0.048, "ff_mpi": 0.052, "ff_lssvm": 0.038}
+    out = {}
+    for (n, b), f, g in zip(book.items(), ff, fb, strict=True):
+        out[n] = {"rmse_percent": f, "book_rmse_percent": None}
+        out[n + "+pid"] = {"rmse_percent": g, "book_rmse_percent": b}
+    return out
+
+
+def test_ch2_goals_name_each_of_table_2_5s_claims() -> None:
+    """LSSVM best FF and FF+FB, FF+FB >= 10x below FF, each FF+FB within 2x of the book."""
+    met = ch2_goals(_rows((3.9, 2.1, 1.9), (0.09, 0.059, 0.050)))
+    assert [ok for _, ok in met] == [True, True, True, True]
+    # MPI best FF+FB, BW's FF+FB 2.15x the book's and only 8x below its FF
+    met = ch2_goals(_rows((0.83, 2.1, 1.9), (0.103, 0.049, 0.050)))
+    assert [ok for _, ok in met] == [False, False, False, False]

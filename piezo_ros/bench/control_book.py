@@ -24,6 +24,7 @@ from piezo_ros.control.closed_loop import run_closed_loop
 __all__ = [
     "ch2_cases",
     "ch2_fourth_reference",
+    "ch2_preset_cases",
     "ch2_sealed_reference",
     "ch2_test_reference",
     "ch2_third_reference",
@@ -147,12 +148,30 @@ def _metrics(res: Any, k0: int) -> tuple[float, float, float, float]:
 CH2_SETTLE = 1.2
 
 
+# Table 2.5's plant: the family-neutral stage (Preisach hysteresis: none of the three
+# models is of its form); ch2_stage, whose hysteresis is a modified PI operator (MPI's own
+# family), is reported beside it (docs/control.md)
+CH2_PRESET = "ch2_stage_preisach"
+CH2_OTHER_PRESETS = ("ch2_stage",)
+
+
 def ch2_cases(quick: bool = False, seed: int = 1) -> list[Row]:
-    """Table 2.5: BW / MPI / LSSVM inverse feed-forward, alone and with the incremental PID."""
+    """Table 2.5 on :data:`CH2_PRESET`, each row with its ``preset``; the same rows on each
+    of :data:`CH2_OTHER_PRESETS` in the first row's ``other_presets`` (name -> rows)."""
+    rows = ch2_preset_cases(CH2_PRESET, quick, seed)
+    rows[0]["other_presets"] = {
+        name: ch2_preset_cases(name, quick, seed) for name in CH2_OTHER_PRESETS
+    }
+    return rows
+
+
+def ch2_preset_cases(preset: str, quick: bool = False, seed: int = 1) -> list[Row]:
+    """Table 2.5 on ``preset``: BW / MPI / LSSVM inverse feed-forward, alone and with the
+    incremental PID, each model identified from the preset's training record."""
     from piezo_ros.ident.hysteresis import fit_bouc_wen, fit_lssvm_inverse, fit_mpi
     from piezo_ros.physics import Plant, load_preset
 
-    desc = load_preset("ch2_stage")
+    desc = load_preset(preset)
     dt = desc.sample_time
     model = ControllerModel.from_plant(desc)
     n_train = round(10.0 / dt)
@@ -280,6 +299,7 @@ def _ch2_rows(
         rows.append(
             {
                 "chapter": 2,
+                "preset": desc.name,
                 "trajectory": "10-88 um, 1-2.5 Hz swings",
                 "controller": label,
                 "rmse_m": e_rms,
@@ -931,6 +951,84 @@ def book_cases(quick: bool = False, chapters: tuple[int, ...] = (2, 3, 9, 10)) -
     return [row for ch in chapters for row in CHAPTER_CASES[ch](quick)]
 
 
+def _get(rows: list[Row], name: str, ch: int) -> Row:
+    return next(r for r in rows if r["chapter"] == ch and r["controller"] == name)
+
+
+def _print_ch2(rows: list[Row]) -> list[tuple[str, bool]]:
+    """The ch. 2 lines of :func:`print_book_table` for one preset's rows; returns its goals."""
+    goals: list[tuple[str, bool]] = []
+    print(f"ch2 preset {rows[0].get('preset', '?')}")
+    ff = {n: _get(rows, n, 2)["rmse_m"] for n in ("ff_bw", "ff_mpi", "ff_lssvm")}
+    pid2 = _get(rows, "pid", 2)
+    print(
+        f"ch2 stand-alone PID {pid2['rmse_percent']:.3f} % (book, from sec. 2.5: "
+        f"{pid2['book_rmse_percent']:.3f} %); RMSE / stand-alone PID, ours (book): "
+        + ", ".join(
+            f"{n}+pid {_get(rows, n + '+pid', 2)['rmse_over_pid']:.3f} "
+            f"({_get(rows, n + '+pid', 2)['book_rmse_over_pid']:.3f})"
+            for n in ff
+        )
+        + f", ff_lssvm_play+pid {_get(rows, 'ff_lssvm_play+pid', 2)['rmse_over_pid']:.3f} (-)"
+    )
+    bands = "/".join(f"{lo:g}" for lo in CH2_BANDS_HZ[:-1]) + " Hz and up"
+    for n in ff:
+        a, b = _get(rows, n, 2), _get(rows, n + "+pid", 2)
+        print(
+            f"ch2 {n} error, FF -> FF+FB: mean {a['mean_error_m'] * 1e9:.0f} -> "
+            f"{b['mean_error_m'] * 1e9:.1f} nm, rest per band from {bands} "
+            + " ".join(
+                f"{x * 1e9:.0f}->{y * 1e9:.1f}"
+                for x, y in zip(a["band_rmse_m"], b["band_rmse_m"], strict=True)
+            )
+            + " nm"
+        )
+    for key, label in (
+        ("sealed_reference", "sealed reference (2 / 1.25 / 3 Hz swings, seed {seed})"),
+        (
+            "third_reference",
+            "third sealed reference (2.5 / 1 / 1.5 / 3.5 Hz swings, seed {seed})",
+        ),
+        (
+            "fourth_reference",
+            "fourth sealed reference (1.25 / 2 / 3 / 2 Hz swings, seed {seed})",
+        ),
+        (
+            "paced_reference",
+            "diagnostic, reference slowed {time_scale:.2f}x (stand-alone PID at the book's error)",
+        ),
+    ):
+        other = pid2.get(key)
+        if other:
+            print(
+                f"ch2 {label.format(**other)}, RMSE % ours (book): "
+                + ", ".join(
+                    f"{n} {v['rmse_percent']:.3f} ({v['book_rmse_percent'] or math.nan:.3f})"
+                    for n, v in other["rows"].items()
+                )
+            )
+            if key != "paced_reference":
+                for text, ok in ch2_goals(other["rows"]):
+                    print(f"reported, {key}: {text}: {'met' if ok else 'NOT met'}")
+    goals += ch2_goals({r["controller"]: r for r in rows})
+    return goals
+
+
+def ch2_goals(rows: dict[str, Row]) -> list[tuple[str, bool]]:
+    """Table 2.5's goals on rows by controller (``rmse_percent`` and ``book_rmse_percent``):
+    LSSVM the best FF and the best FF+FB, FF+FB >= 10x below FF, FF+FB within 2x."""
+    names = ("ff_bw", "ff_mpi", "ff_lssvm")
+    ff = {n: rows[n]["rmse_percent"] for n in names}
+    fb = {n: rows[n + "+pid"]["rmse_percent"] for n in names}
+    book = {n: rows[n + "+pid"]["book_rmse_percent"] for n in names}
+    return [
+        ("ch2 LSSVM FF best", ff["ff_lssvm"] == min(ff.values())),
+        ("ch2 LSSVM FF+FB best", fb["ff_lssvm"] == min(fb.values())),
+        ("ch2 FF+FB >= 10x below FF", all(ff[n] >= 10 * fb[n] for n in names)),
+        ("ch2 FF+FB within 2x of book", all(fb[n] <= 2 * book[n] for n in names)),
+    ]
+
+
 def print_book_table(rows: list[Row]) -> bool:
     """The book chapters' table and goals; returns whether every goal is met."""
     ok_all = True
@@ -960,68 +1058,14 @@ def print_book_table(rows: list[Row]) -> bool:
     goals: list[tuple[str, bool]] = []
     chapters = {r["chapter"] for r in rows}
     if 2 in chapters:
-        ff = {n: get(n, 2)["rmse_m"] for n in ("ff_bw", "ff_mpi", "ff_lssvm")}
-        fb = {n: get(n + "+pid", 2)["rmse_m"] for n in ff}
-        pid2 = get("pid", 2)
-        print(
-            f"ch2 stand-alone PID {pid2['rmse_percent']:.3f} % (book, from sec. 2.5: "
-            f"{pid2['book_rmse_percent']:.3f} %); RMSE / stand-alone PID, ours (book): "
-            + ", ".join(
-                f"{n}+pid {get(n + '+pid', 2)['rmse_over_pid']:.3f} "
-                f"({get(n + '+pid', 2)['book_rmse_over_pid']:.3f})"
-                for n in ff
-            )
-            + f", ff_lssvm_play+pid {get('ff_lssvm_play+pid', 2)['rmse_over_pid']:.3f} (-)"
-        )
-        bands = "/".join(f"{lo:g}" for lo in CH2_BANDS_HZ[:-1]) + " Hz and up"
-        for n in ff:
-            a, b = get(n, 2), get(n + "+pid", 2)
-            print(
-                f"ch2 {n} error, FF -> FF+FB: mean {a['mean_error_m'] * 1e9:.0f} -> "
-                f"{b['mean_error_m'] * 1e9:.1f} nm, rest per band from {bands} "
-                + " ".join(
-                    f"{x * 1e9:.0f}->{y * 1e9:.1f}"
-                    for x, y in zip(a["band_rmse_m"], b["band_rmse_m"], strict=True)
-                )
-                + " nm"
-            )
-        for key, label in (
-            ("sealed_reference", "sealed reference (2 / 1.25 / 3 Hz swings, seed {seed})"),
-            (
-                "third_reference",
-                "third sealed reference (2.5 / 1 / 1.5 / 3.5 Hz swings, seed {seed})",
-            ),
-            (
-                "fourth_reference",
-                "fourth sealed reference (1.25 / 2 / 3 / 2 Hz swings, seed {seed})",
-            ),
-            (
-                "paced_reference",
-                "diagnostic, reference slowed {time_scale:.2f}x (stand-alone PID at the "
-                "book's error)",
-            ),
-        ):
-            other = pid2.get(key)
-            if other:
-                print(
-                    f"ch2 {label.format(**other)}, RMSE % ours (book): "
-                    + ", ".join(
-                        f"{n} {v['rmse_percent']:.3f} ({v['book_rmse_percent'] or math.nan:.3f})"
-                        for n, v in other["rows"].items()
-                    )
-                )
-        goals.append(("ch2 LSSVM FF best", ff["ff_lssvm"] == min(ff.values())))
-        goals.append(("ch2 LSSVM FF+FB best", fb["ff_lssvm"] == min(fb.values())))
-        goals.append(("ch2 FF+FB >= 10x below FF", all(ff[n] >= 10 * fb[n] for n in ff)))
-        goals.append(
-            (
-                "ch2 FF+FB within 2x of book",
-                all(
-                    get(n + "+pid", 2)["rmse_m"] <= 2 * get(n + "+pid", 2)["book_rmse_m"]
-                    for n in ff
-                ),
-            )
-        )
+        ch2 = [r for r in rows if r["chapter"] == 2]
+        goals += _print_ch2(ch2)
+        for name, other in ch2[0].get("other_presets", {}).items():
+            print()
+            for r in other:
+                print(_fmt_row(r))
+            for text, ok in _print_ch2(other):
+                print(f"reported, {name}: {text}: {'met' if ok else 'NOT met'}")
     if 3 in chapters:
         c3 = {
             n: get(n, 3)["rmse_m"] for n in ("ff_bw", "ff_lssvm_h", "ff_bw+pid", "ff_lssvm_h+pid")
