@@ -15,6 +15,7 @@ from piezo_ros.bench.control_book import (
     CH2_PID_MARGIN,
     CH2_PRESET,
     CH10_KS_BAND,
+    _ch2_rows,
     _pid_spectral_radius,
     band_rms,
     ch2_fourth_reference,
@@ -175,3 +176,18 @@ def test_ch2_goals_name_each_of_table_2_5s_claims() -> None:
     # MPI best FF+FB, BW's FF+FB 2.15x the book's and only 8x below its FF
     met = ch2_goals(_rows((0.83, 2.1, 1.9), (0.103, 0.049, 0.050)))
     assert [ok for _, ok in met] == [False, False, False, False]
+
+
+def test_ch2_rows_keep_their_keys_and_name_their_preset() -> None:
+    """The rows of bench_output/control.json keep the keys they had, plus ``preset``."""
+    desc = load_preset(CH2_PRESET)
+    model = ControllerModel.from_plant(desc)
+    (row,) = _ch2_rows(desc, model, {}, ch2_test_reference(88e-6), 1.5, 1)
+    keys = {
+        "chapter", "trajectory", "controller", "rmse_m", "mae_m", "max_error_m", "book_rmse_m",
+        "book_mae_m", "rmse_percent", "mae_percent", "book_rmse_percent", "book_mae_percent",
+        "step_time_s", "sample_period_s", "mean_error_m", "band_rmse_m",
+    }  # fmt: skip
+    assert keys <= set(row)
+    assert row["preset"] == CH2_PRESET
+    assert row["controller"] == "pid"
