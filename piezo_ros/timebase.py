@@ -33,8 +33,14 @@ def split_ns(t_ns: int) -> tuple[int, int]:
 
 
 def stamp_to_ns(stamp: Any) -> int:
-    """builtin_interfaces/Time-like object (``sec``, ``nanosec``) -> int nanoseconds."""
-    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+    """builtin_interfaces/Time-like object (``sec``, ``nanosec``) -> int nanoseconds.
+
+    An rclpy message is read through its slots (``_sec``): its properties are Python calls,
+    and the graph reads a dozen stamps per sample (0.39 -> 0.22 us a call)."""
+    try:
+        return int(stamp._sec) * NS_PER_S + int(stamp._nanosec)
+    except AttributeError:  # rosbags' messages, other Time-likes
+        return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
 
 
 def set_stamp(stamp: Any, t_ns: int) -> None:

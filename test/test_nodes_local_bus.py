@@ -167,6 +167,54 @@ def test_a_refilled_message_does_not_change_what_was_published() -> None:
     assert list(m.velocity) == [2.0] and m.header.frame_id == "g"
 
 
+def _mutable_parts(msg: Any) -> list[Any]:
+    """Every message object, list and array inside ``msg`` (``msg`` included), by walking
+    its slots (not the copier's field list)."""
+    import array
+
+    out = [msg]
+    for slot in getattr(type(msg), "__slots__", ()):
+        value = getattr(msg, slot)
+        if hasattr(type(value), "__slots__") and hasattr(value, "get_fields_and_field_types"):
+            out += _mutable_parts(value)
+        elif isinstance(value, (list, array.array)):
+            out.append(value)
+            for item in value:
+                if hasattr(item, "get_fields_and_field_types"):
+                    out += _mutable_parts(item)
+    return out
+
+
+def test_a_copy_equals_the_message_and_shares_no_mutable_part_with_it() -> None:
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from geometry_msgs.msg import Vector3, WrenchStamped
+    from sensor_msgs.msg import JointState
+
+    from piezo_msgs.msg import ControllerState, GraspStatus
+    from piezo_ros.nodes.local_bus import copy_message
+
+    w = WrenchStamped()
+    w.header.stamp.sec, w.header.frame_id = 7, "g"
+    w.wrench.force.x, w.wrench.torque.z = 1.5, -2.0
+    js = JointState(name=["a", "b"], position=[1.0, 2.0], velocity=[3.0, 4.0])
+    diag = DiagnosticArray(status=[DiagnosticStatus(name="s", values=[KeyValue(key="k")])])
+    state = ControllerState(status="ok", error=0.25)
+    status = GraspStatus(event="e")
+    status.phase.id = 3
+
+    class Vector3Plus(Vector3):  # a nested value of another class than its field's
+        pass
+
+    odd = WrenchStamped()
+    odd.wrench.force = Vector3Plus(x=5.0)
+    for msg in (w, js, diag, state, status, odd):
+        copy = copy_message(msg)
+        assert copy == msg and type(copy) is type(msg)
+        ids = {id(x) for x in _mutable_parts(msg)}
+        assert not ids & {id(x) for x in _mutable_parts(copy)}, type(msg).__name__
+    assert type(copy_message(odd).wrench.force) is Vector3Plus
+
+
 def test_dds_gets_the_message_only_while_a_reader_outside_listens() -> None:
     from piezo_ros.nodes.local_bus import LocalBus
 

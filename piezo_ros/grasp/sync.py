@@ -62,9 +62,10 @@ class StampJoin:
     def set_required(self, required: Iterable[str]) -> list[Joined]:
         """Change which channels a sample waits for (a source appeared or went away); return
         the samples that this decides, oldest first."""
-        req = self._checked(required)
-        if req == self.required:
+        req = tuple(required)
+        if req == self.required:  # per sample in the nodes: the usual answer, checked once
             return []
+        req = self._checked(req)
         self.required = req
         self._required_set = frozenset(req)
         return self._release()

@@ -33,7 +33,7 @@ import contextlib
 import math
 import time
 from collections import deque
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from typing import Any
 
 from geometry_msgs.msg import WrenchStamped
@@ -314,12 +314,17 @@ class ReferenceBuffer:
         return first[1], first[2], nxt[1], nxt[2], first[3]
 
 
+_NO_LAW = object()  # no law looked up yet (_impedance_target)
+
+
 class ControllerNode(ManagedNode):
     """Adapter: measurement callback -> Controller.update -> command + state."""
 
     PARAMS = PARAMS
     _deferred: JointState | None  # sync_inputs: the sample waiting for inputs
     _last_meas_wall: float | None  # wall time of the last measurement (watchdog)
+    _impedance_of: Any = _NO_LAW  # the law _impedance was found in
+    _impedance: Any = None
 
     def __init__(self) -> None:
         super().__init__("controller_node")
@@ -381,12 +386,14 @@ class ControllerNode(ManagedNode):
             setattr(self, name, value)
         self._joint_index = j
 
-    def _each_joint(self) -> Iterator[int]:
+    def _each_joint(self) -> Iterable[int]:
         """Run the loop body once per joint with that joint's state in place (one joint:
-        once, nothing swapped).  Between samples joint 0's state is in place."""
-        if not self._multi:
-            yield 0
-            return
+        once, nothing swapped; a tuple, not a generator: it runs several times a sample).
+        Between samples joint 0's state is in place."""
+        return _ONE_JOINT if not self._multi else self._joints_swapped()
+
+    def _joints_swapped(self) -> Iterator[int]:
+        """:meth:`_each_joint` of a stage with several joints."""
         self._save_joint(0)
         try:
             for j in range(len(self._joints)):
@@ -754,7 +761,8 @@ class ControllerNode(ManagedNode):
                     throttle_duration_sec=1.0,
                 )
             return False
-        if not finite(pos) and not finite(force):
+        pos_ok, force_ok = finite(pos), finite(force)
+        if not pos_ok and not force_ok:
             self.rejected_references += 1
             self.get_logger().error(
                 f"reference{joint} rejected: position {pos!r} not finite (set-point ignored, "
@@ -762,8 +770,8 @@ class ControllerNode(ManagedNode):
                 throttle_duration_sec=1.0,
             )
             return False
-        if (finite(pos) and abs(pos) > self._position_limit) or (
-            finite(force) and abs(force) > self._force_limit
+        if (pos_ok and abs(pos) > self._position_limit) or (
+            force_ok and abs(force) > self._force_limit
         ):
             self.rejected_references += 1
             self.get_logger().error(
@@ -772,7 +780,7 @@ class ControllerNode(ManagedNode):
                 throttle_duration_sec=1.0,
             )
             return False
-        reason = self._refs.push(t_ns, float(pos), float(force) if finite(force) else math.nan)
+        reason = self._refs.push(t_ns, float(pos), float(force) if force_ok else math.nan)
         if reason is not None:
             self.rejected_references += 1
             self.get_logger().error(
@@ -870,8 +878,11 @@ class ControllerNode(ManagedNode):
             # relay) whose endpoints matched first: wait until the plant's held or applied
             # command is known, so the first command starts from it (no jump)
             return False
-        stamps = [s for _ in self._each_joint() if (s := self._refs.newest_stamp) is not None]
-        newest = max(stamps) if stamps else None  # several joints: a set-point for any of them
+        if self._multi:
+            stamps = [s for _ in self._each_joint() if (s := self._refs.newest_stamp) is not None]
+            newest = max(stamps) if stamps else None  # a set-point for any of the joints
+        else:
+            newest = self._refs.newest_stamp
         if newest is None or newest < t_ns + self._period_ns:
             return False  # r_next still in flight
         if not self._forces and not self._sub_force.get_publisher_count():
@@ -1013,7 +1024,7 @@ class ControllerNode(ManagedNode):
         stuck = self._update_stuck(y)
         r, f_ref, r_next, f_next, hold = self._refs.lookup_full(t_ns, self._period_ns)
         # an impedance law (ADSMGIC, ch. 10) takes the force beside the position as its F_r
-        impedance = _force_reference_target(self._pos_ctrl) if math.isfinite(r) else None
+        impedance = self._impedance_target() if math.isfinite(r) else None
         if not hold:
             self._select_mode(math.nan if impedance is not None else f_ref)
         if self._force_mode:
@@ -1063,6 +1074,15 @@ class ControllerNode(ManagedNode):
         self._y_last = y
         self._u = u
         return ref, meas, u, out, stuck, status, requested
+
+    def _impedance_target(self) -> Any:
+        """:func:`_force_reference_target` of the position law, looked up once per law object
+        (the walk probes the wrappers' attributes: it ran every sample)."""
+        ctrl = self._pos_ctrl
+        if self._impedance_of is not ctrl:
+            self._impedance_of = ctrl
+            self._impedance = _force_reference_target(ctrl)
+        return self._impedance
 
     def _update_stuck(self, y: float) -> bool:
         if self._stuck_samples <= 0:
@@ -1206,6 +1226,9 @@ class ControllerNode(ManagedNode):
         s.status = status
         s.joint = joint
         self._pub_state.publish(s)
+
+
+_ONE_JOINT = (0,)  # _each_joint of a one-joint stage
 
 
 def _force_reference_target(ctrl: Any) -> Any:

@@ -350,11 +350,12 @@ class ForceObserverNode(ParameterizedNode):
         # a sample whose force message never came (lock-step timeout, lost message) counts as
         # "absent" for that sample only; a NaN *reading* is a sensor fault and stays flagged
         # fault_hold_samples
-        reading = force if self._sensor_active() else None
+        active = self._sensor_active()
+        reading = force if active else None
         est = self._obs.update(x, u, reading)
         self.samples += 1
         fault = est.sensor_fault
-        if reading is None and self._sensor_active():
+        if reading is None and active:
             self.missing += 1
             self.get_logger().warning(
                 f"no force reading for sample {t_ns} ns; model estimate used "

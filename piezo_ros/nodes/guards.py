@@ -13,6 +13,8 @@ __all__ = ["TopicTypeGuard", "finite", "make_event_callbacks", "type_name"]
 
 def finite(value: Any) -> bool:
     """True for a real finite number (bools and non-numbers are not)."""
+    if type(value) is float:  # the usual case first: a dozen calls per sample of the graph
+        return math.isfinite(value)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         return False
     return math.isfinite(value)

@@ -114,37 +114,61 @@ def copy_message(msg: Any) -> Any:
     The copy function of each message class is generated once from its field types (a
     generic per-value walk took twice as long: it is on every in-process message).
     """
-    cls = type(msg)
-    copier = _COPIERS.get(cls)
-    if copier is None:
-        copier = _COPIERS[cls] = _make_copier(cls)
-    return copier(msg)
+    return copier(type(msg))(msg)
+
+
+def copier(cls: type) -> Callable[[Any], Any]:
+    """The copy function of message class ``cls`` (made once; a publisher keeps its own)."""
+    copy = _COPIERS.get(cls)
+    if copy is None:
+        copy = _COPIERS[cls] = _make_copier(cls)
+    return copy
 
 
 _COPIERS: dict[type, Callable[[Any], Any]] = {}
 
 
 def _make_copier(cls: type) -> Callable[[Any], Any]:
+    """The copy function of ``cls``; nested message fields (a Header and its Time, a Wrench
+    and its two Vector3) are copied inline, not by a call each (a WrenchStamped made six); a
+    nested value of another class than its field's goes through :func:`copy_message`."""
+    lines = ["def copy(m):"]
+    scope: dict[str, Any] = {"copy_message": copy_message}
+    names = iter(range(1 << 30))  # local variable numbers
 
-    slots = list(cls.__slots__)  # type: ignore[attr-defined]
-    types = dict(zip(slots, cls.SLOT_TYPES, strict=False))  # type: ignore[attr-defined]
-    lines = ["def copy(m):", "    n = new(cls)"]
-    for slot in slots:
-        t = types.get(slot)  # _check_fields has none: a bool
-        if isinstance(t, NamespacedType):
-            expr = f"copy_message(m.{slot})"
-        elif isinstance(t, AbstractNestedType):
-            if isinstance(t.value_type, NamespacedType):
-                expr = f"[copy_message(x) for x in m.{slot}]"
-            elif isinstance(t, Array):
-                expr = f"m.{slot}.copy()"  # numpy array, or list of strings
+    def emit(c: type, src: str, dst: str, indent: str) -> None:
+        """``dst = copy of src``, ``src`` known to be a ``c``."""
+        i = next(names)
+        scope[f"C{i}"], scope[f"new{i}"] = c, c.__new__
+        lines.append(f"{indent}{dst} = new{i}(C{i})")
+        slots = list(c.__slots__)  # type: ignore[attr-defined]
+        types = dict(zip(slots, c.SLOT_TYPES, strict=False))  # type: ignore[attr-defined]
+        for slot in slots:
+            t = types.get(slot)  # _check_fields has none: a bool
+            if isinstance(t, NamespacedType):
+                sub = _message_class(t)
+                j, v, n = next(names), f"v{next(names)}", f"n{next(names)}"
+                scope[f"T{j}"] = sub
+                lines.append(f"{indent}{v} = {src}.{slot}")
+                lines.append(f"{indent}if type({v}) is T{j}:")
+                emit(sub, v, n, indent + "    ")
+                lines.append(f"{indent}else:")
+                lines.append(f"{indent}    {n} = copy_message({v})")
+                lines.append(f"{indent}{dst}.{slot} = {n}")
+                continue
+            if isinstance(t, AbstractNestedType):
+                if isinstance(t.value_type, NamespacedType):
+                    expr = f"[copy_message(x) for x in {src}.{slot}]"
+                elif isinstance(t, Array):
+                    expr = f"{src}.{slot}.copy()"  # numpy array, or list of strings
+                else:
+                    expr = f"{src}.{slot}[:]"  # array.array or list
             else:
-                expr = f"m.{slot}[:]"  # array.array or list
-        else:
-            expr = f"m.{slot}"
-        lines.append(f"    n.{slot} = {expr}")
+                expr = f"{src}.{slot}"
+            lines.append(f"{indent}{dst}.{slot} = {expr}")
+
+    emit(cls, "m", "n", "    ")
     lines.append("    return n")
-    scope: dict[str, Any] = {"new": cls.__new__, "cls": cls, "copy_message": copy_message}
     exec("\n".join(lines), scope)  # code from the message's own field list
     copier: Callable[[Any], Any] = scope["copy"]
     return copier
@@ -339,8 +363,8 @@ def _time_source(callback: Callable[..., Any]) -> Any:
         TimeSource.clock_callback
     ):
         return None
-    if not hasattr(owner, "_associated_clocks"):  # another rclpy: one delivery each
-        return None
+    if not hasattr(owner, "_associated_clocks") or not hasattr(Time(), "_time_handle"):
+        return None  # another rclpy: one delivery each
     return owner
 
 
@@ -359,6 +383,7 @@ class _ClockRun:
         self.depth = members[0].depth
         self.pending: deque[list[Any]] = deque()
         self.received = 0
+        self.dispatch = self.callback  # what the drain calls with a queued message
 
     @property
     def count(self) -> int:
@@ -366,14 +391,16 @@ class _ClockRun:
         return len(self.members)
 
     def callback(self, msg: Any) -> None:
-        """TimeSource.clock_callback of every member, the Time made once."""
+        """TimeSource.clock_callback of every member, the Time made once.  Each clock is set
+        through its rcl handle, as ``Clock.set_ros_time_override`` does after its type check
+        and use count (1.8 -> 0.5 us a clock; the executor runs the nodes in one thread)."""
         t = Time.from_msg(msg.clock)
+        handle = t._time_handle
         for sub in self.members:
-            sub.received += 1
             source = sub.clock_source
             source._last_time_set = t
             for clock in source._associated_clocks:
-                clock.set_ros_time_override(t)
+                clock.handle.set_ros_time_override(handle)
         self._bus.delivered += len(self.members) - 1
 
     def deliver(self, msg: Any) -> None:
@@ -400,10 +427,13 @@ class LocalSubscription:
         qos = real.qos_profile
         self.qos = qos
         self.depth = qos.depth if qos.history != HistoryPolicy.KEEP_ALL else 0
-        self.pending: deque[list[Any]] = deque()  # [message, alive] entries, oldest first
+        # queued [message, alive, pending, dispatch] entries (LocalBus.enqueue), oldest first
+        self.pending: deque[list[Any]] = deque()
         self.local_publishers = 0  # connected in-process publishers
         self.with_info = real._callback_type == Subscription.CallbackType.WithMessageInfo
-        self.received = 0
+        self.received = 0  # messages given with a MessageInfo (its sequence numbers)
+        # what the drain calls with a queued message: the callback itself, one call less
+        self.dispatch: Callable[[Any], None] = self.deliver if self.with_info else callback
         self.count = 1  # callbacks per delivery
         # a node's TimeSource on /clock: consecutive ones share one delivery (_ClockRun)
         self.clock_source: Any = (
@@ -424,9 +454,10 @@ class LocalSubscription:
         return bool(self.node.destroy_subscription(self.real))
 
     def deliver(self, msg: Any) -> None:
-        """Run the callback on one queued message (called by :meth:`LocalBus.drain`)."""
-        self.received += 1
+        """Run the callback on one queued message (the drain calls ``dispatch``: this for a
+        callback that takes a MessageInfo, the callback itself for any other)."""
         if self.with_info:
+            self.received += 1
             now = time.time_ns()
             info = {
                 "source_timestamp": now,
@@ -452,6 +483,7 @@ class LocalPublisher:
         self.qos = real.qos_profile
         latched = self.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
         self.history: deque[Any] | None = deque(maxlen=max(1, self.qos.depth)) if latched else None
+        self._copy = copier(self.msg_type)
         self.local: list[LocalSubscription] = []  # connected in-process subscriptions
         # what one publish queues: ``local``, consecutive TimeSource subscriptions as one run
         self.plan: list[LocalSubscription | _ClockRun] = []
@@ -482,7 +514,9 @@ class LocalPublisher:
             return
         history = self.history
         if self.local or history is not None:
-            if isinstance(msg, self.msg_type):
+            if type(msg) is self.msg_type:
+                local = self._copy(msg)
+            elif isinstance(msg, self.msg_type):
                 local = copy_message(msg)
             elif isinstance(msg, bytes):
                 local = deserialize_message(msg, self.msg_type)
@@ -509,7 +543,10 @@ class LocalBus:
     def __init__(self) -> None:
         self.publishers: list[LocalPublisher] = []
         self.subscriptions: list[LocalSubscription] = []
-        self._fifo: deque[tuple[LocalSubscription | _ClockRun, list[Any]]] = deque()
+        # [message, alive, the subscription's pending, its dispatch] per delivery, in publish
+        # order; the subscription's ``pending`` holds the same lists (KEEP_LAST marks its
+        # oldest dead)
+        self._fifo: deque[list[Any]] = deque()
         self.delivered = 0
         self.dropped = 0  # KEEP_LAST overflow, over all subscriptions
         self._cdr: CdrSerializer | None = None  # made for the first raw subscription
@@ -623,20 +660,20 @@ class LocalBus:
         raw: bytes | None = None
         append = self._fifo.append
         for sub in subs:
+            pending = sub.pending
             if sub.raw:
                 if raw is None:
                     if self._cdr is None:
                         self._cdr = CdrSerializer()
                     raw = self._cdr(msg)
-                entry = [raw, True]
+                entry = [raw, True, pending, sub.dispatch]
             else:
-                entry = [msg, True]
-            pending = sub.pending
+                entry = [msg, True, pending, sub.dispatch]
             if sub.depth and len(pending) >= sub.depth:
                 pending.popleft()[1] = False
                 self.dropped += sub.count
             pending.append(entry)
-            append((sub, entry))
+            append(entry)
         if not self._scheduled and self._wake is not None:
             self._scheduled = True
             self._wake(True)
@@ -673,15 +710,11 @@ class LocalBus:
         popleft = fifo.popleft
         n = 0
         for _ in range(len(fifo)):
-            sub, entry = popleft()
-            if not entry[1]:
+            msg, alive, pending, dispatch = popleft()
+            if not alive:
                 continue
-            sub.pending.popleft()
-            if sub.with_info:
-                sub.deliver(entry[0])
-            else:  # LocalSubscription.deliver without its call (one per message)
-                sub.received += 1
-                sub.callback(entry[0])
+            pending.popleft()
+            dispatch(msg)
             n += 1
         self.delivered += n
         return n

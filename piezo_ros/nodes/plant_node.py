@@ -354,7 +354,7 @@ class PlantNode(ManagedNode):
                 reason = f"no joint names (joints: {', '.join(self._joints)})"
             else:
                 u = got
-        if reason is None and not all(finite(x) for x in u):
+        if reason is None and not all([finite(x) for x in u]):
             reason = "not finite"
         if reason is not None:
             self.rejected_commands += 1
@@ -550,7 +550,7 @@ class PlantNode(ManagedNode):
     # ---------------------------------------------------------------- outputs
     def _note_output(self, outs: Sequence[Any]) -> None:
         self._u_applied = [float(out.u_applied) for out in outs]
-        sat = any(bool(out.saturated) for out in outs)
+        sat = any([out.saturated for out in outs])
         was = self._saturated
         self._saturated = sat
         if sat:

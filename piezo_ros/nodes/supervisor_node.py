@@ -788,19 +788,29 @@ class SupervisorNode(ParameterizedNode):
         m = self._ref
         set_stamp(m.header.stamp, stamp_ns)
         target = math.nan
-        m.hold = []
-        m.force = []
+        force: list[float] = []
+        hold: list[bool] = []
         if mode is ControlMode.POSITION:
             target = float(self._sup.position_target_at(ns_to_s(stamp_ns)))
-            m.position = [target]
+            position = target
         elif mode is ControlMode.FORCE:
-            m.position = [self._x]
-            m.force = [float(self._sup.active_params.grip_force)]
+            position = self._x
+            force = [float(self._sup.active_params.grip_force)]
         elif self._hold_fallback:
-            m.position = [float(self._hold_x)]
+            position = float(self._hold_x)
         else:
-            m.position = [math.nan]
-            m.hold = [True]
+            position = math.nan
+            hold = [True]
+        # refilled in place where the lengths stay (a setter makes a new array each time;
+        # the bus copies what is published)
+        if len(m.position) == 1:
+            m.position[0] = position
+        else:
+            m.position = [position]
+        if len(m.force) != len(force) or force:
+            m.force = force
+        if len(m.hold) != len(hold) or hold:
+            m.hold = hold
         self._pub_ref.publish(m)
         self._targets[stamp_ns] = target
         self._last_ref_ns = stamp_ns
