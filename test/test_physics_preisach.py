@@ -50,10 +50,9 @@ def test_uniform_density_major_loop_is_the_analytic_one() -> None:
     assert op.loop_width(0.0, 100.0) == pytest.approx(20.0, rel=1e-9)
 
 
-def _relay_reference(op: Preisach, v: np.ndarray, sub: int) -> np.ndarray:
-    """Explicit relays: sub x sub per cell at the sub-cells' centroids, each with the cell's
-    density times its area; up when v >= alpha, down when v <= beta.  For inputs on the
-    sub-grid every sub-cell lies wholly on one side of the staircase: exact."""
+def _sub_relays(op: Preisach, sub: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(alpha, beta, weight) of explicit relays: sub x sub per cell at the sub-cells'
+    centroids, each with the cell's density times its area."""
     n, h = op.cells, op.step_size
     dens = op.cell_density()
     hs = h / sub
@@ -65,6 +64,13 @@ def _relay_reference(op: Preisach, v: np.ndarray, sub: int) -> np.ndarray:
     alpha = op.v_min + (i + 0.5) * hs + np.where(diag, hs / 6.0, 0.0)
     beta = op.v_min + (j + 0.5) * hs - np.where(diag, hs / 6.0, 0.0)
     weight = dens[i // sub, j // sub] * np.where(diag, 0.5, 1.0) * hs * hs
+    return alpha, beta, weight
+
+
+def _relay_reference(op: Preisach, v: np.ndarray, sub: int) -> np.ndarray:
+    """Explicit relays (:func:`_sub_relays`): up when v >= alpha, down when v <= beta.  For
+    inputs on the sub-grid every sub-cell lies wholly on one side of the staircase: exact."""
+    alpha, beta, weight = _sub_relays(op, sub)
     state = np.zeros(alpha.size, dtype=bool)
     for x in (op.v_min, 0.0):  # rest: up from v_min to 0 V
         state = np.where(x >= alpha, True, np.where(x <= beta, False, state))
@@ -100,6 +106,30 @@ def test_wiping_out_erases_the_history_inside_a_larger_excursion() -> None:
     wb = [mem_b.update(x) for x in np.linspace(0, 70, 50)][-1]
     assert wa == pytest.approx(wb, abs=1e-12)
     assert mem_a.turning_points == mem_b.turning_points == (0.0, 70.0)
+
+
+def test_swings_that_stop_above_v_min_keep_the_relays_below_their_floor_up() -> None:
+    """Return-point memory (why the ch. 2 feed-forwards, identified on swings back to 0 V,
+    err upwards on a reference that turns at a floor): after 0 -> M -> m, the rising branch
+    from m lies above the one from rest by the mass of the relays with beta < m and
+    v < alpha <= M (summed over explicit relays); a return to v_min erases it."""
+    op = _gauss()
+    sub = 3
+    hs = op.step_size / sub
+    big, floor = 15 * hs, 2 * hs
+    rise = hs * np.arange(2, 16)  # the branch from the floor up to the maximum, on the sub-grid
+    up = np.linspace(0.0, big, 40)
+    down = np.linspace(big, floor, 40)
+    w_floor = op.apply(np.concatenate([up, down, rise]))[-rise.size :]
+    w_rest = op.apply(rise)
+    w_back = op.apply(np.concatenate([up, up[::-1], rise]))[-rise.size :]
+    alpha, beta, weight = _sub_relays(op, sub)
+    stuck = [
+        float(weight @ ((beta < floor) & (alpha > v + 1e-9) & (alpha < big + 1e-9))) for v in rise
+    ]
+    np.testing.assert_allclose(w_floor - w_rest, stuck, atol=1e-12)
+    assert stuck[0] > 0.05 * op.mass  # not a vanishing effect on this density
+    np.testing.assert_allclose(w_back, w_rest, atol=1e-12)
 
 
 def test_minor_loops_with_the_same_extrema_are_congruent() -> None:

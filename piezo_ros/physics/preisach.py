@@ -22,6 +22,9 @@ w = sum over the staircase's rising segments of F(M_k, m_{k-1}) minus its fallin
 F(M_k, m_k), with m_0 = v_min.
 
 Rest state: the input came up from v_min (all relays down) to 0 V (or v_min if above).
+With v_min = 0 every return to 0 V erases the memory (the loops close there); an input
+that stays above a floor m keeps the relays with beta < m up (return-point memory), so its
+branches lie above those from rest at the same input.
 """
 
 from __future__ import annotations
