@@ -7,21 +7,94 @@ import pytest
 from scipy import signal
 
 from piezo_ros.diagnose import ChainModel, DiscreteLinear, align, diagnose, make_case
+from piezo_ros.diagnose.candidates import Hysteresis
 from piezo_ros.diagnose.cases import ChainStepper
 from piezo_ros.diagnose.model import play_operators
+from piezo_ros.diagnose.select import _ResponseMemo
 
 
-def test_play_operator_scan_matches_the_sample_loop(rng: np.random.Generator) -> None:
-    """The log-depth scan equals y_k = clip(y_{k-1}, x_k - r, x_k + r) computed sample by sample."""
-    x = np.cumsum(rng.normal(size=3000))
-    radii = np.array([0.3, 1.0, 4.0])
-    ref = np.zeros((3, x.size))
+@pytest.mark.parametrize("n", [1, 5, 31, 1000, 3001])
+def test_play_operator_scan_matches_the_sample_loop(rng: np.random.Generator, n: int) -> None:
+    """The blocked scan equals y_k = clip(y_{k-1}, x_k - r, x_k + r) computed sample by
+    sample, bit for bit (min / max do not round), also where the last block is partial."""
+    x = np.cumsum(rng.normal(size=n))
+    radii = np.array([0.0, 0.3, 1.0, 4.0])
+    ref = np.zeros((radii.size, x.size))
     for i, r in enumerate(radii):
         yk = 0.0
         for k, xk in enumerate(x):
             yk = min(max(yk, xk - r), xk + r)
             ref[i, k] = yk
-    np.testing.assert_allclose(play_operators(x, radii), ref, atol=1e-12)
+    np.testing.assert_array_equal(play_operators(x, radii), ref)
+
+
+def _three_input_chain(rng: np.random.Generator, **blocks: object) -> tuple[ChainModel, np.ndarray]:
+    b = np.array([[0, 0.2, 0.1], [0, -0.1, 0.3], [0, 0.05, 0.02]])
+    base = ChainModel(DiscreteLinear(b, np.array([1, -1.2, 0.4]), 1e-4), **blocks)  # type: ignore[arg-type]
+    u = np.cumsum(rng.normal(0, 0.05, (3000, 3)), axis=0)
+    u[:, 2] = 2.0 * np.sin(np.arange(3000) / 40.0)
+    return base, u
+
+
+@pytest.mark.parametrize("n_sets", [3, 1])
+def test_hysteresis_jacobian_equals_central_differences(
+    rng: np.random.Generator, n_sets: int
+) -> None:
+    """The Bouc-Wen candidate's exact Jacobian (loop sensitivities through the linear rest of
+    the chain, the gain column by the loop's scaling) against central differences of the
+    simulation, with a delay, channel gains, creep, a mode and a sensor gain in the chain."""
+    base, u = _three_input_chain(
+        rng,
+        creep=(0.1, 0.05),
+        mode=(300.0, 0.1, 0.2),
+        sensor_gain=1.3,
+        drift=1e-3,
+        offset=2.0,
+        delay=2.5e-4,
+        input_gains=(1.0, 0.8, 1.2),
+        amp_gain=1.4,
+    )
+    cand = Hysteresis(n_sets, 2.0)
+    theta = np.array([1.1, 0.3, 0.8, 0.4, 0.2, 1.5, -0.5, 0.5, 0.3, 0.1][: 1 + 3 * n_sets])
+    jac = cand.jacobian(base, theta, u, np.arange(u.shape[0]) * 1e-4)
+    assert jac is not None
+    for k in range(theta.size):
+        step = np.zeros(theta.size)
+        step[k] = 1e-6 * max(1.0, abs(theta[k]))
+        up = cand.apply(base, theta + step).simulate(u)
+        down = cand.apply(base, theta - step).simulate(u)
+        ref = (up - down) / (2 * step[k])
+        np.testing.assert_allclose(jac[:, k], ref, rtol=0, atol=1e-6 * np.max(np.abs(ref)))
+
+
+def test_hysteresis_jacobian_declines_a_chain_it_cannot_differentiate(
+    rng: np.random.Generator,
+) -> None:
+    """Amplifier limits before the loop (not linear in the gain) or contact after it: None,
+    so the fit falls back to difference quotients."""
+    cand = Hysteresis(3, 2.0)
+    theta = np.array([1.1, 0.3, 0.8, 0.4, 0.2, 1.5, -0.5, 0.5, 0.3, 0.1])
+    for blocks in ({"limits": (-1.0, 1.0)}, {"contact": (0.1, 0.5)}):
+        base, u = _three_input_chain(rng, **blocks)
+        assert cand.jacobian(base, theta, u, np.arange(u.shape[0]) * 1e-4) is None
+
+
+def test_response_memo_equals_the_simulation_and_skips_the_response(
+    rng: np.random.Generator,
+) -> None:
+    """The joint refit's simulations: bit for bit ``simulate``; a change of an output-side
+    block reuses the response, a change before the output side does not."""
+    base, u = _three_input_chain(rng, bouc_wen=(0.3, 0.8, 0.2), creep=(0.1, 0.05))
+    memo = _ResponseMemo(u)
+    calls = []
+    for m in (
+        base,
+        base.replace(creep=(0.2, 0.05), drift=1e-3),
+        base.replace(bouc_wen=(0.3, 0.9, 0.2)),
+    ):
+        calls.append(len(memo.memo))
+        np.testing.assert_array_equal(memo(m), m.simulate(u))
+    assert calls == [0, 1, 1] and len(memo.memo) == 2
 
 
 def test_zoh_model_matches_scipy_and_resamples_exactly() -> None:

@@ -3,6 +3,7 @@ state-space loop, sample by sample (code independent of ``diagnose.feedback``)."
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -333,6 +334,27 @@ def test_own_response_features_agree_in_time_and_periodic_steady_state() -> None
     v_time = lin.simulate(np.tile(u_per[:, :, 0], (5, 1)))
     y_time = loop.close(v_time, np.tile(u_per[:, :, 0], (5, 1)))
     np.testing.assert_allclose(y_time[-N:], y_per[:, 0], atol=1e-7 * np.abs(y_per).max())
+
+
+def test_input_part_memo_keeps_the_features_not_the_numerators() -> None:
+    """The loop's input part remembers the features of an input, not E/A of them: a second
+    loop with other numerators on the same input gets its own filters (the hand-written
+    reference), and the periodic features come back equal and read-only."""
+    lin = _linear()
+    rng = np.random.default_rng(8)
+    loop = _own_response_loop(lin, rng)
+    u = np.tile(_multisine(rng, 1)[:, :, 0], (3, 1))
+    u[0] = 0.0
+    first = loop.to_plant_loop().input_part(u)
+    other = dataclasses.replace(loop, e=-2.0 * loop.e)
+    second = other.to_plant_loop().input_part(u)
+    ref = _input_part_by_hand(other, lin, u)
+    np.testing.assert_allclose(second, ref, rtol=0, atol=1e-9 * np.max(np.abs(ref)))
+    np.testing.assert_allclose(second, -2.0 * first, rtol=1e-12, atol=0)
+    x = _multisine(rng, 2)
+    feats = loop.input_features(x)
+    np.testing.assert_array_equal(feats, loop._input_features(x))
+    assert loop.input_features(x.copy()) is feats and not feats.flags.writeable
 
 
 def test_own_response_loop_round_trips_through_a_plant_file(tmp_path: Path) -> None:

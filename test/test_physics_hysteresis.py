@@ -19,6 +19,7 @@ from piezo_ros.physics import (
     dead_zone_superposition,
     play_operator,
 )
+from piezo_ros.physics.hysteresis import BoucWenRuns
 
 
 def _euler_bw(v: np.ndarray, alpha: float, beta: float, gamma: float, sub: int) -> np.ndarray:
@@ -65,6 +66,38 @@ def test_bouc_wen_vectorised_equals_scalar_updates(rng: np.random.Generator) -> 
         prev = vk
         ref.append(h)
     np.testing.assert_allclose(bouc_wen_h(v, 0.0, 0.0, a, b, g), ref, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("alpha", "beta", "gamma", "h0"),
+    [(0.34, 0.8, 0.3, 0.0), (0.19, 3.4, -2.9, 0.0), (0.5, 1.0, 0.9, -0.2), (0.05, 2.0, -0.5, 0.1)],
+)
+def test_bouc_wen_sensitivities_equal_central_differences(
+    rng: np.random.Generator, alpha: float, beta: float, gamma: float, h0: float
+) -> None:
+    """d h / d (alpha, beta, gamma) from the runs (closed form inside a run, carried across
+    runs by the scan) against central differences of bouc_wen_h: a flipped sign, a dropped
+    carry from earlier runs or a wrong zero-crossing term is off by the column's size."""
+    v = np.concatenate(
+        [
+            np.cumsum(rng.normal(0, 0.3, 1500)),  # reversals every 1-3 samples
+            np.full(7, 0.4),  # held input: runs of their own
+            4.0 * np.sin(np.linspace(0, 12 * np.pi, 900)) / beta,  # full loops: h crosses 0
+        ]
+    )
+    runs = BoucWenRuns.of(v, 0.1, h0, alpha, beta, gamma)
+    np.testing.assert_array_equal(runs.h(), bouc_wen_h(v, 0.1, h0, alpha, beta, gamma))
+    assert np.any(runs.path > runs.thr[runs.run_id])  # the second segment is exercised
+    jac = runs.sensitivities()
+    theta = np.array([alpha, beta, gamma])
+    for k in range(3):
+        step = np.zeros(3)
+        step[k] = 1e-6 * max(1.0, abs(theta[k]))
+        up = bouc_wen_h(v, 0.1, h0, *(theta + step))
+        down = bouc_wen_h(v, 0.1, h0, *(theta - step))
+        ref = (up - down) / (2 * step[k])
+        assert np.max(np.abs(ref)) > 1e-3  # the parameter moves h
+        np.testing.assert_allclose(jac[:, k], ref, rtol=0, atol=1e-6 * np.max(np.abs(ref)))
 
 
 def test_bouc_wen_saturates_at_its_closed_form_limit() -> None:

@@ -261,6 +261,37 @@ class Hysteresis(_Described):
     def explain(self, p: dict[str, float], ev: Evidence) -> str:
         return "rising and falling branches split at equal command (a gain error would not)"
 
+    def jacobian(
+        self, base: ChainModel, theta: np.ndarray, u: np.ndarray, t: np.ndarray
+    ) -> np.ndarray | None:
+        """d y / d theta (N, p) of ``apply(base, theta).simulate(u)``, exact: the loops'
+        sensitivities (``ChainModel.bouc_wen_tangents``) through the linear rest of the
+        chain, one filter per input and column instead of a simulation per column; None
+        when the chain is not linear after the actuator or not in the loop's gain."""
+        m = self.apply(base, theta)
+        tangents = m.bouc_wen_tangents(u)
+        if tangents is None:
+            return None
+        d_bw, d_gain = tangents
+        rows = np.asarray(theta[1:], dtype=float).reshape(-1, 3)
+        out = np.zeros((u.shape[0], theta.size))
+        for j in range(d_bw.shape[1]):
+            k = j % rows.shape[0]
+            beta, ratio = rows[k, 1], rows[k, 2]
+            # theta: gain ratio (times amp_gain), alpha, beta, gamma / beta of the row
+            cols = (
+                (0, d_gain[:, j] * base.amp_gain),
+                (1 + 3 * k, d_bw[:, j, 0]),
+                (2 + 3 * k, d_bw[:, j, 1] + ratio * d_bw[:, j, 2]),
+                (3 + 3 * k, beta * d_bw[:, j, 2]),
+            )
+            for col, dx in cols:
+                dy = m.output_tangent(dx, j, t)
+                if dy is None:
+                    return None
+                out[:, col] += dy
+        return out
+
     def report(self, model: ChainModel, theta: np.ndarray, ev: Evidence) -> dict[str, float]:
         out = dict(zip(self.param_names, map(float, theta), strict=False))
         bw = np.asarray(theta[1:], dtype=float).reshape(-1, 3)

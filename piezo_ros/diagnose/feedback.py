@@ -19,6 +19,7 @@ correlations: no regressor matrix, O(m^2 N log N) a step for m features.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from types import MappingProxyType
@@ -65,6 +66,10 @@ def _strictly_proper(c: np.ndarray, a0: float) -> np.ndarray:
     c = np.atleast_2d(np.asarray(c, dtype=float)).copy()
     c[:, 0] = 0.0  # d_0 = 0: no algebraic loop (e_0 = 0 like the linear part's b_0)
     return c / a0
+
+
+# memo of ``OutputFeedback.input_features`` (periodic data of one fit)
+_INPUT_FEATURES: dict[tuple[object, ...], np.ndarray] = {}
 
 
 @dataclass(frozen=True, eq=False)
@@ -141,7 +146,35 @@ class OutputFeedback:
         return out
 
     def input_features(self, x: np.ndarray) -> np.ndarray:
-        """The input features of periodic inputs x (N, n_in, R) in steady state: (N, rows, R)."""
+        """The input features of periodic inputs x (N, n_in, R) in steady state: (N, rows, R).
+
+        Memoised (last few inputs, read-only result): a loop's fit asks for the features of
+        the same data at every step, and only the numerators change between steps."""
+        assert self.input_scale is not None
+        xc = np.ascontiguousarray(x, dtype=float)
+        key = (
+            hashlib.blake2b(xc.tobytes(), digest_size=16).digest(),
+            xc.shape,
+            *(
+                None if v is None else np.asarray(v, dtype=float).tobytes()
+                for v in (self.a, self.input_scale, self.partial_b, self.partial_scale,
+                          self.partial_radii)
+            ),
+            None if self.partial_radii is None else np.shape(self.partial_radii),
+            None if self.partial_b is None else np.shape(self.partial_b),
+            self.input_cube,
+            self.input_linear,
+        )  # fmt: skip
+        hit = _INPUT_FEATURES.get(key)
+        if hit is None:
+            hit = self._input_features(xc)
+            hit.setflags(write=False)
+            if len(_INPUT_FEATURES) >= 4:
+                _INPUT_FEATURES.pop(next(iter(_INPUT_FEATURES)))
+            _INPUT_FEATURES[key] = hit
+        return hit
+
+    def _input_features(self, x: np.ndarray) -> np.ndarray:
         assert self.input_scale is not None
         partial = None
         if self.partial_b is not None:

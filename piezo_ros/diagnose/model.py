@@ -30,6 +30,7 @@ from scipy import linalg, signal
 
 from piezo_ros.diagnose.contact import ContactDynamics
 from piezo_ros.errors import ModelError
+from piezo_ros.physics.hysteresis import BoucWenRuns
 from piezo_ros.physics.output_loop import lfilter_from_rest, play_operators
 
 if TYPE_CHECKING:
@@ -68,31 +69,66 @@ def bouc_wen(x: np.ndarray, alpha: float, beta: float, gamma: float) -> np.ndarr
 # loop over the command's monotone runs, ~100x an lfilter) are looked up, not recomputed.
 _BW_CACHE: OrderedDict[tuple[Any, ...], np.ndarray] = OrderedDict()
 _BW_CACHE_SIZE = 24
+# the runs behind the latest loops (larger than h; a few): an analytic Jacobian at the theta
+# a residual was just computed at takes its sensitivities from them without the loop
+_BW_RUNS: OrderedDict[tuple[Any, ...], BoucWenRuns] = OrderedDict()
+_BW_RUNS_SIZE = 6
 _BW_LOCK = threading.Lock()  # batch workers may run diagnoses in threads
+
+
+def _bw_key(xc: np.ndarray, alpha: float, beta: float, gamma: float) -> tuple[Any, ...]:
+    digest = hashlib.blake2b(xc.tobytes(), digest_size=20).digest()
+    return (xc.size, digest, float(alpha), float(beta), float(gamma))
+
+
+def _remember(
+    cache: OrderedDict[tuple[Any, ...], Any], key: tuple[Any, ...], value: Any, size: int
+) -> None:
+    cache[key] = value
+    while len(cache) > size:
+        cache.popitem(last=False)
+
+
+def _bw_runs(xc: np.ndarray, key: tuple[Any, ...]) -> tuple[BoucWenRuns, np.ndarray]:
+    """The loop's runs from rest at x[0] (as ``bouc_wen``) and h, both remembered."""
+    runs = BoucWenRuns.of(xc, float(xc[0]), 0.0, *key[2:])
+    h = runs.h()  # bit for bit ``bouc_wen``
+    h.setflags(write=False)
+    with _BW_LOCK:
+        _remember(_BW_CACHE, key, h, _BW_CACHE_SIZE)
+        _remember(_BW_RUNS, key, runs, _BW_RUNS_SIZE)
+    return runs, h
 
 
 def _bouc_wen_cached(x: np.ndarray, alpha: float, beta: float, gamma: float) -> np.ndarray:
     """``bouc_wen`` through a small LRU cache keyed by the input's bytes (read-only result)."""
     xc = np.ascontiguousarray(x, dtype=float)
-    key = (
-        xc.size,
-        hashlib.blake2b(xc.tobytes(), digest_size=20).digest(),
-        float(alpha),
-        float(beta),
-        float(gamma),
-    )
+    if xc.size == 0:
+        return np.zeros(0)
+    key = _bw_key(xc, alpha, beta, gamma)
     with _BW_LOCK:
         hit = _BW_CACHE.get(key)
         if hit is not None:
             _BW_CACHE.move_to_end(key)
             return hit
-    h = bouc_wen(xc, alpha, beta, gamma)
-    h.setflags(write=False)
+    return _bw_runs(xc, key)[1]
+
+
+def bouc_wen_sensitivities(
+    x: np.ndarray, alpha: float, beta: float, gamma: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """``bouc_wen`` (h) and its exact d h / d (alpha, beta, gamma), (N, 3), from the cached
+    runs when the loop was just computed at these parameters (``BoucWenRuns.sensitivities``)."""
+    xc = np.ascontiguousarray(x, dtype=float)
+    if xc.size == 0:
+        return np.zeros(0), np.zeros((0, 3))
+    key = _bw_key(xc, alpha, beta, gamma)
     with _BW_LOCK:
-        _BW_CACHE[key] = h
-        while len(_BW_CACHE) > _BW_CACHE_SIZE:
-            _BW_CACHE.popitem(last=False)
-    return h
+        runs = _BW_RUNS.get(key)
+        h = _BW_CACHE.get(key)
+    if runs is None or h is None:
+        runs, h = _bw_runs(xc, key)
+    return h, runs.sensitivities()
 
 
 def dead_zone(x: np.ndarray, half_width: float) -> np.ndarray:
@@ -362,14 +398,19 @@ class ChainModel:
             return y
         return lagrange_delay(y, delay_split(self.delay / self.sample_time)[1])
 
-    def actuator(self, u: np.ndarray) -> np.ndarray:
-        """The input side up to the linear dynamics: (N, n_inputs) -> (N, n_inputs) [V]."""
+    def _gained(self, u: np.ndarray) -> np.ndarray:
+        """The delayed command times the amplifier and channel gains (N, n_inputs) [V]."""
         x = np.asarray(u, dtype=float).reshape(u.shape[0], -1)
         if self.delay > 0.0:
             x = fractional_delay(x, delay_split(self.delay / self.sample_time)[0])
         x = self.amp_gain * x
         if self.input_gains is not None:
             x = x * self.channel_gains()[None, :]
+        return x
+
+    def actuator(self, u: np.ndarray) -> np.ndarray:
+        """The input side up to the linear dynamics: (N, n_inputs) -> (N, n_inputs) [V]."""
+        x = self._gained(u)
         if self.limits is not None:
             x = np.clip(x, self.limits[0], self.limits[1])
         if self.dead_zone > 0.0:
@@ -392,6 +433,49 @@ class ChainModel:
                 cols.append(x[:, j] + self.pi_weights[j] @ (p - x[:, j][None, :]))
             x = np.column_stack(cols)
         return x
+
+    def bouc_wen_tangents(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """Exact derivatives of the actuator signal x (N, n_in) for the Bouc-Wen loops:
+        (d x_j / d (alpha_j, beta_j, gamma_j) as (N, n_in, 3), d x / d amp_gain as (N, n_in));
+        None when another block makes x nonlinear in the gain (limits, dead zone, plays) or
+        a loop has alpha = 0 (from rest h is then 0, and alpha's column not its derivative).
+
+        The gain column: from rest, h(g c; alpha, beta, gamma) = g h(c; alpha, g beta,
+        g gamma) (substitute x = g c, h = g k in (2.2)), so d h / d g = (h + beta dh/dbeta
+        + gamma dh/dgamma) / g, and x = g c gives d x / d g = (x - that) / g.
+        """
+        if self.bouc_wen is None or self.amp_gain == 0.0:
+            return None
+        if self.limits is not None or self.dead_zone > 0.0:
+            return None
+        if len(self.pi_radii) and np.any(self.pi_weights):
+            return None
+        bw = np.asarray(self.bouc_wen, dtype=float).reshape(-1, 3)
+        x = self._gained(u)
+        d_bw = np.zeros((*x.shape, 3))
+        d_gain = x / self.amp_gain
+        for j in range(x.shape[1]):
+            al, be, ga = bw[j % bw.shape[0]]
+            if not np.any(bw[j % bw.shape[0]]):
+                continue
+            if al == 0.0:
+                return None
+            h, dh = bouc_wen_sensitivities(x[:, j], al, be, ga)
+            d_bw[:, j] = -dh
+            d_gain[:, j] = (x[:, j] - h - be * dh[:, 1] - ga * dh[:, 2]) / self.amp_gain
+        return d_bw, d_gain
+
+    def output_tangent(self, dx: np.ndarray, j: int, t: np.ndarray) -> np.ndarray | None:
+        """The measured output's change for a change dx (N,) of input j's actuator signal:
+        exact when every block after the actuator is linear (the linear part, the output
+        delay, creep, a mode, the sensor gain; additive drift and offset drop out); None
+        when one is not (a feedback loop, contact)."""
+        if self.feedback is not None or self.contact is not None:
+            return None
+        if self.contact_dynamics is not None:
+            return None
+        dy = self._delay_output(lfilter_from_rest(self.linear.b[j], self.linear.a, dx))
+        return self.replace(drift=0.0, offset=0.0, drift_exp=None).output_side(dy, t)
 
     def output_side(self, y: np.ndarray, t: np.ndarray) -> np.ndarray:
         """The blocks after the linear dynamics, applied to its output y [m]."""

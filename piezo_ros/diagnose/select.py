@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import pickle
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -101,6 +102,19 @@ def fit_candidate(
         return np.where(np.isfinite(r), np.clip(r, -1e6, 1e6), 1e6)
 
     lo, hi = cand.bounds(ev)
+    jac: Callable[[np.ndarray], np.ndarray] | str = "2-point"
+    exact = getattr(cand, "jacobian", None)
+    if exact is not None and cached is None:
+
+        def jac(theta: np.ndarray) -> np.ndarray:
+            """The candidate's exact Jacobian at the theta the residual was just computed
+            at (its loops are cached there), differences where it has none."""
+            d = exact(base, theta, u, t)
+            if d is None:
+                return _difference_columns(resid, theta, resid(theta), range(theta.size), hi)
+            out = -d[fit_idx] / scorer.scale
+            return np.where(np.isfinite(out), out, 0.0)
+
     span = hi - lo
     starts = np.atleast_2d(cand.initial_guess(ev))
     starts = np.clip(starts, lo + 1e-6 * span, hi - 1e-6 * span)
@@ -129,6 +143,7 @@ def fit_candidate(
             sol = optimize.least_squares(
                 resid,
                 starts[i],
+                jac=jac,
                 bounds=(lo, hi),
                 x_scale="jac",
                 method="trf",
@@ -188,12 +203,14 @@ def refit_with_linear(
     pc = fit.theta.size
     lo_c, hi_c = cand.bounds(ev)
 
-    def build(theta: np.ndarray) -> ChainModel:
+    def with_linear(theta: np.ndarray) -> ChainModel:
         a = np.concatenate([[1.0], theta[:na]])
         b = np.zeros((n_in, nb + 1))
         b[:, 1:] = theta[na : na + n_in * nb].reshape(n_in, nb)
-        m = base.replace(linear=DiscreteLinear(b, a, lin.sample_time))
-        return cand.apply(m, theta[na + n_in * nb :])
+        return base.replace(linear=DiscreteLinear(b, a, lin.sample_time))
+
+    def build(theta: np.ndarray) -> ChainModel:
+        return cand.apply(with_linear(theta), theta[na + n_in * nb :])
 
     # the last residual: least_squares passes a callable jac no residual, and jac needs the
     # one just computed at the same theta (a whole simulation)
@@ -222,21 +239,25 @@ def refit_with_linear(
     # difference quotients of every coefficient (scipy's own "2-point")
     gain = _plain_output_gain(build(theta0))
 
+    exact = getattr(cand, "jacobian", None)
+    t = rec.t[:stop]
+
     def jac(theta: np.ndarray) -> np.ndarray:
-        """Exact in the linear coefficients, forward differences in the block's."""
+        """Exact in the linear coefficients; in the block's, the candidate's exact Jacobian
+        where it has one, forward differences otherwise."""
         m = build(theta)
         with np.errstate(all="ignore"):
             d_lin = _linear_sensitivities(m.linear, m.actuator(u), fit_idx)
         r0 = resid(theta)
-        d_block = np.empty((r0.size, pc))
-        for k in range(pc):
-            i = theta.size - pc + k
-            h = _SQRT_EPS * max(1.0, abs(theta[i]))
-            if theta[i] + h > hi[i]:
-                h = -h
-            step = theta.copy()
-            step[i] += h
-            d_block[:, k] = (resid(step) - r0) / (step[i] - theta[i])
+        d = None
+        if exact is not None:
+            with np.errstate(all="ignore"):
+                d = exact(with_linear(theta), theta[-pc:], u, t)
+        if d is not None:
+            d_block = -d[fit_idx] / scorer.scale
+        else:
+            cols = range(theta.size - pc, theta.size)
+            d_block = _difference_columns(resid, theta, r0, cols, hi)
         out = np.hstack([-float(gain or 0.0) / scorer.scale * d_lin, d_block])
         return np.where(np.isfinite(out), out, 0.0)
 
@@ -264,6 +285,26 @@ def refit_with_linear(
 
 
 _SQRT_EPS = float(np.sqrt(np.finfo(float).eps))
+
+
+def _difference_columns(
+    resid: Callable[[np.ndarray], np.ndarray],
+    theta: np.ndarray,
+    r0: np.ndarray,
+    cols: Sequence[int],
+    hi: np.ndarray,
+) -> np.ndarray:
+    """Forward-difference Jacobian columns ``cols`` of ``resid`` at theta (r0 = resid(theta)),
+    a step of sqrt(eps) * max(1, |theta_i|), backwards at the upper bound (scipy's "2-point")."""
+    out = np.empty((r0.size, len(cols)))
+    for k, i in enumerate(cols):
+        h = _SQRT_EPS * max(1.0, abs(theta[i]))
+        if theta[i] + h > hi[i]:
+            h = -h
+        step = theta.copy()
+        step[i] += h
+        out[:, k] = (resid(step) - r0) / (step[i] - theta[i])
+    return out
 
 
 def _plain_output_gain(model: ChainModel) -> float | None:
@@ -436,6 +477,46 @@ class Step:
     all_fits: list[CandidateFit]
 
 
+# the blocks ``ChainModel.output_side`` applies (everything else shapes the response)
+_OUTPUT_SIDE = {
+    "creep": None,
+    "mode": None,
+    "contact": None,
+    "sensor_gain": 1.0,
+    "drift": 0.0,
+    "offset": 0.0,
+    "drift_exp": None,
+}
+
+
+class _ResponseMemo:
+    """``model.simulate(u)`` with the response before the output-side blocks remembered for
+    the last few models that differ only there (keyed by the pickled rest of the model).
+
+    Why: a joint refit's difference quotients change one block's parameters per column; for
+    an output-side block (creep, a mode, a drift) the response, with a loop sample by sample
+    the cost of a simulation, is the same, and a loop's integer index column leaves the
+    whole model unchanged. Bit for bit ``model.simulate(u)``."""
+
+    def __init__(self, u: np.ndarray, size: int = 4) -> None:
+        self.u = np.asarray(u, dtype=float).reshape(np.shape(u)[0], -1)
+        self.t = np.arange(self.u.shape[0])
+        self.size = size
+        self.memo: dict[bytes, np.ndarray] = {}
+
+    def __call__(self, model: ChainModel) -> np.ndarray:
+        if self.u.shape[1] != model.n_inputs:
+            return model.simulate(self.u)  # its own error message
+        key = pickle.dumps(model.replace(**_OUTPUT_SIDE), protocol=5)
+        y = self.memo.get(key)
+        if y is None:
+            y = model.respond(model.actuator(self.u))
+            if len(self.memo) >= self.size:
+                self.memo.pop(next(iter(self.memo)))
+            self.memo[key] = y
+        return model.output_side(y, self.t * model.sample_time)
+
+
 def fit_joint(
     fits: Sequence[CandidateFit],
     base: ChainModel,
@@ -465,9 +546,11 @@ def fit_joint(
             m = c.apply(m, theta[cuts[k] : cuts[k + 1]])
         return m
 
+    simulate = _ResponseMemo(u)
+
     def resid(theta: np.ndarray) -> np.ndarray:
         with np.errstate(all="ignore"):
-            r = (y - build(theta).simulate(u))[fit_idx] / scorer.scale
+            r = (y - simulate(build(theta)))[fit_idx] / scorer.scale
         return np.where(np.isfinite(r), np.clip(r, -1e6, 1e6), 1e6)
 
     theta0 = np.clip(

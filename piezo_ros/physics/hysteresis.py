@@ -15,6 +15,7 @@ dynamics (the Hammerstein cascade of Fig. 1.5b):
 from __future__ import annotations
 
 import math
+from array import array
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -37,6 +38,7 @@ from piezo_ros.validation import (
 
 __all__ = [
     "BoucWen",
+    "BoucWenRuns",
     "Hysteresis",
     "InverseModifiedPI",
     "ModifiedPI",
@@ -111,89 +113,223 @@ def bouc_wen_h(
     the samples with one exp. Zero increments form runs of their own that leave h unchanged.
     """
     v = np.asarray(v, dtype=float)
-    n = v.size
-    if n == 0:
+    if v.size == 0:
         return np.empty(0)
-    dv = np.diff(v, prepend=v_prev)
-    sgn = np.sign(dv)
-    change = np.empty(n, dtype=bool)
-    change[0] = True
-    np.not_equal(sgn[1:], sgn[:-1], out=change[1:])
-    starts = np.flatnonzero(change)
-    run_id = np.cumsum(change)
-    run_id -= 1
-    path = np.cumsum(np.abs(dv))
-    base = np.concatenate(([0.0], path))[starts]  # path before each run
-    run_end = np.append(path[starts[1:] - 1], path[-1]) if starts.size > 1 else path[-1:]
-    n_runs = starts.size
-    # two segments per run: (A, B, L, O) with h = A + B exp(-L (P - O)); thr = switch path.
-    # The loop over runs is the cost (a multisine changes direction every 1-3 samples): it
-    # works on Python lists and constants per direction, the same float operations as
-    # ``_bw_segment`` in the same order (bit-identical to it).
-    seg_a = [0.0] * (2 * n_runs)
-    seg_b = [0.0] * (2 * n_runs)
-    seg_l = [0.0] * (2 * n_runs)
-    seg_o = [0.0] * (2 * n_runs)
-    thr = [math.inf] * n_runs
-    s_runs = sgn[starts].tolist()
-    bases = base.tolist()
-    lengths = (run_end - base).tolist()
-    exp, log, copysign = math.exp, math.log, math.copysign
-    lam_same = beta + gamma  # h moving away from zero: beta + gamma s sigma with s sigma = 1
-    lam1, lam2 = beta - gamma, beta + gamma
-    # per direction s = +1 / -1: the asymptotes s alpha / lambda of the three segment kinds
-    consts = {
-        s: (s * alpha / lam_same, s * alpha / lam1, s * alpha / lam2) if alpha != 0.0 else None
-        for s in (1.0, -1.0)
-    }
-    h = float(h0)
-    for r in range(n_runs):
-        s = s_runs[r]
-        i = 2 * r
-        b0 = bases[r]
-        seg_o[i] = b0
-        if s == 0.0:  # held input: h constant
-            seg_a[i] = h
-            continue
-        c = consts.get(s)
-        if c is None:  # alpha == 0 or a non-finite step: the general form
+    return BoucWenRuns.of(v, v_prev, h0, alpha, beta, gamma).h()
+
+
+@dataclass(frozen=True, eq=False)
+class BoucWenRuns:
+    """The exact n = 1 loop along one input sequence: closed-form segments per monotone run.
+
+    Why a value of its own: h and its parameter sensitivities are both cheap numpy passes
+    over these segments, while finding them is the Python loop over the runs; a fit that
+    needs both (a least-squares residual and its Jacobian) runs that loop once.
+    Segment i of run r (i = 2r, 2r + 1): h = seg_a + seg_b exp(-seg_l (P - seg_o)); the
+    second segment starts at path ``thr[r]`` (inf: none). ``h_start`` is h before each run.
+    """
+
+    alpha: float
+    beta: float
+    gamma: float
+    path: np.ndarray  # cumulative path length P_k after sample k
+    run_id: np.ndarray  # run of each sample
+    starts: np.ndarray  # first sample of each run
+    s_runs: np.ndarray  # direction of each run (+1, -1; 0 held)
+    h_start: np.ndarray
+    seg_a: np.ndarray
+    seg_b: np.ndarray
+    seg_l: np.ndarray
+    seg_o: np.ndarray
+    thr: np.ndarray
+
+    @classmethod
+    def of(
+        cls, v: Float1D, v_prev: float, h0: float, alpha: float, beta: float, gamma: float
+    ) -> BoucWenRuns:
+        """The runs of ``v`` (at least one sample) from h0 at v_prev."""
+        v = np.asarray(v, dtype=float)
+        n = v.size
+        dv = np.diff(v, prepend=v_prev)
+        sgn = np.sign(dv)
+        change = np.empty(n, dtype=bool)
+        change[0] = True
+        np.not_equal(sgn[1:], sgn[:-1], out=change[1:])
+        starts = np.flatnonzero(change)
+        run_id = np.cumsum(change)
+        run_id -= 1
+        path = np.cumsum(np.abs(dv))
+        base = np.concatenate(([0.0], path))[starts]  # path before each run
+        run_end = np.append(path[starts[1:] - 1], path[-1]) if starts.size > 1 else path[-1:]
+        n_runs = starts.size
+        # two segments per run: (A, B, L, O) with h = A + B exp(-L (P - O)); thr = switch
+        # path. The loop over runs is the cost (a multisine changes direction every 1-3
+        # samples): it works on Python lists and constants per direction, the same float
+        # operations as ``_bw_segment`` in the same order (bit-identical to it).
+        # C doubles (array.array): item stores as cheap as a list's, and numpy takes the
+        # buffer without a conversion
+        seg_a = array("d", bytes(16 * n_runs))
+        seg_b = array("d", bytes(16 * n_runs))
+        seg_l = array("d", bytes(16 * n_runs))
+        seg_o = array("d", bytes(16 * n_runs))
+        thr = array("d", [math.inf]) * n_runs
+        h_start = array("d", bytes(8 * n_runs))
+        s_np = sgn[starts]
+        s_runs = s_np.tolist()
+        bases = base.tolist()
+        lengths = (run_end - base).tolist()
+        exp, log, copysign = math.exp, math.log, math.copysign
+        lam_same = beta + gamma  # h moving away from zero: beta + gamma s sigma, s sigma = 1
+        lam1, lam2 = beta - gamma, beta + gamma
+        # per direction s = +1 / -1: the asymptotes s alpha / lambda of the three segment kinds
+        consts = {
+            s: (s * alpha / lam_same, s * alpha / lam1, s * alpha / lam2) if alpha != 0.0 else None
+            for s in (1.0, -1.0)
+        }
+        h = float(h0)
+        for r in range(n_runs):
+            s = s_runs[r]
+            i = 2 * r
+            b0 = bases[r]
+            seg_o[i] = b0
+            h_start[r] = h
+            if s == 0.0:  # held input: h constant
+                seg_a[i] = h
+                continue
+            c = consts.get(s)
+            if c is None:  # alpha == 0 or a non-finite step: the general form
+                sigma = s if h == 0.0 else copysign(1.0, h)
+                if sigma == s or alpha == 0.0:
+                    lam = beta + gamma * s * sigma
+                    hs = s * alpha / lam
+                    seg_a[i], seg_b[i], seg_l[i] = hs, h - hs, lam
+                else:
+                    hs1 = s * alpha / lam1
+                    p0 = log((h - hs1) / (-hs1)) / lam1
+                    hs2 = s * alpha / lam2
+                    seg_a[i], seg_b[i], seg_l[i] = hs1, h - hs1, lam1
+                    seg_a[i + 1], seg_b[i + 1], seg_l[i + 1] = hs2, -hs2, lam2
+                    seg_o[i + 1] = b0 + p0
+                    thr[r] = b0 + p0
+                h = _bw_segment(h, lengths[r], s, alpha, beta, gamma)
+                continue
             sigma = s if h == 0.0 else copysign(1.0, h)
-            if sigma == s or alpha == 0.0:
-                lam = beta + gamma * s * sigma
-                hs = s * alpha / lam
-                seg_a[i], seg_b[i], seg_l[i] = hs, h - hs, lam
+            if sigma == s:
+                hs = c[0]
+                seg_a[i], seg_b[i], seg_l[i] = hs, h - hs, lam_same
+                h = hs + (h - hs) * exp(-lam_same * lengths[r])
+                continue
+            hs1, hs2 = c[1], c[2]
+            p0 = log((h - hs1) / (-hs1)) / lam1
+            seg_a[i], seg_b[i], seg_l[i] = hs1, h - hs1, lam1
+            seg_a[i + 1], seg_b[i + 1], seg_l[i + 1] = hs2, -hs2, lam2
+            seg_o[i + 1] = b0 + p0
+            thr[r] = b0 + p0
+            p = lengths[r]
+            if p <= p0:
+                h = hs1 + (h - hs1) * exp(-lam1 * p)
             else:
-                hs1 = s * alpha / lam1
-                p0 = log((h - hs1) / (-hs1)) / lam1
-                hs2 = s * alpha / lam2
-                seg_a[i], seg_b[i], seg_l[i] = hs1, h - hs1, lam1
-                seg_a[i + 1], seg_b[i + 1], seg_l[i + 1] = hs2, -hs2, lam2
-                seg_o[i + 1] = b0 + p0
-                thr[r] = b0 + p0
-            h = _bw_segment(h, lengths[r], s, alpha, beta, gamma)
-            continue
-        sigma = s if h == 0.0 else copysign(1.0, h)
-        if sigma == s:
-            hs = c[0]
-            seg_a[i], seg_b[i], seg_l[i] = hs, h - hs, lam_same
-            h = hs + (h - hs) * exp(-lam_same * lengths[r])
-            continue
-        hs1, hs2 = c[1], c[2]
-        p0 = log((h - hs1) / (-hs1)) / lam1
-        seg_a[i], seg_b[i], seg_l[i] = hs1, h - hs1, lam1
-        seg_a[i + 1], seg_b[i + 1], seg_l[i + 1] = hs2, -hs2, lam2
-        seg_o[i + 1] = b0 + p0
-        thr[r] = b0 + p0
-        p = lengths[r]
-        if p <= p0:
-            h = hs1 + (h - hs1) * exp(-lam1 * p)
-        else:
-            h = hs2 * (1.0 - exp(-lam2 * (p - p0)))
-    seg_a_np, seg_b_np = np.asarray(seg_a), np.asarray(seg_b)
-    seg_l_np, seg_o_np, thr_np = np.asarray(seg_l), np.asarray(seg_o), np.asarray(thr)
-    seg = 2 * run_id
-    seg += path > thr_np[run_id]
-    return seg_a_np[seg] + seg_b_np[seg] * np.exp(-seg_l_np[seg] * (path - seg_o_np[seg]))
+                h = hs2 * (1.0 - exp(-lam2 * (p - p0)))
+
+        def buf(a: array[float]) -> np.ndarray:
+            return np.frombuffer(a, dtype=float)
+
+        return cls(
+            float(alpha),
+            float(beta),
+            float(gamma),
+            path,
+            run_id,
+            starts,
+            s_np,
+            buf(h_start),
+            buf(seg_a),
+            buf(seg_b),
+            buf(seg_l),
+            buf(seg_o),
+            buf(thr),
+        )
+
+    def _segments(self) -> np.ndarray:
+        """The segment index of each sample."""
+        seg = 2 * self.run_id
+        seg += self.path > self.thr[self.run_id]
+        return seg
+
+    def h(self) -> Float1D:
+        """h_k after each sample (what ``bouc_wen_h`` returns)."""
+        seg = self._segments()
+        return self.seg_a[seg] + self.seg_b[seg] * np.exp(
+            -self.seg_l[seg] * (self.path - self.seg_o[seg])
+        )
+
+    def sensitivities(self) -> np.ndarray:
+        """d h_k / d (alpha, beta, gamma), shape (N, 3), exact (h0 and v held fixed).
+
+        Inside a segment h = A + B exp(-L p) is differentiated in closed form; the run-start
+        value h0 carries the earlier runs' sensitivities, d h = G d h0 + D, so across runs
+        they follow the affine recursion d h0_{r+1} = G_r d h0_r + D_r (G_r, D_r at the run's
+        end), solved by a log-depth scan of affine maps instead of a loop over the runs.
+        """
+        seg = self._segments()
+        r = self.run_id
+        n = self.path.size
+        g = np.ones(n)  # d h / d h0: 1 while held
+        d = np.zeros((n, 3))
+        sr, h0 = self.s_runs, self.h_start  # per run
+        a1, b1, l1, o1 = (x[0::2] for x in (self.seg_a, self.seg_b, self.seg_l, self.seg_o))
+        a2, o2 = self.seg_a[1::2], self.seg_o[1::2]
+        beta, gamma = self.beta, self.gamma
+        lam2 = beta + gamma
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            # first segment: L = beta + gamma s sigma, A = s alpha / L, B = h0 - A, O = base;
+            # d A = (s / L, -A / L, -A s sigma / L), d L = (0, 1, s sigma)
+            ssig = np.where((h0 == 0.0) | (np.sign(h0) == sr), 1.0, -1.0)
+            da1 = (sr / l1, -a1 / l1, -a1 * ssig / l1)
+            i1 = np.flatnonzero((seg == 2 * r) & (sr[r] != 0.0))
+            k1 = r[i1]
+            p = self.path[i1] - o1[k1]
+            e1 = np.exp(-l1[k1] * p)
+            g[i1] = e1
+            bpe = b1[k1] * p * e1
+            om = 1.0 - e1
+            d[i1, 0] = da1[0][k1] * om
+            d[i1, 1] = da1[1][k1] * om - bpe
+            d[i1, 2] = da1[2][k1] * om - bpe * ssig[k1]
+            # second segment (h crossed zero at p0 = log(1 - h0 / A1) / L1): A = s alpha /
+            # lam2, B = -A, O = base + p0; d p0 = -p0 d L1 / L1 + (h0 d A1 / A1 - d h0) /
+            # (L1 (A1 - h0))
+            i2 = np.flatnonzero(seg != 2 * r)
+            if i2.size:
+                k2 = r[i2]
+                den = l1 * (a1 - h0)
+                p0 = o2 - o1
+                dl1 = (0.0, 1.0, ssig)
+                dp0 = [
+                    -p0 * dl / l1 + h0 * da / (a1 * den) for da, dl in zip(da1, dl1, strict=True)
+                ]
+                da2 = (sr / lam2, -a2 / lam2, -a2 / lam2)
+                q = self.path[i2] - o2[k2]
+                e2 = np.exp(-lam2 * q)
+                ale = a2[k2] * e2 * lam2
+                g[i2] = ale / den[k2]
+                om2 = 1.0 - e2
+                d[i2, 0] = da2[0][k2] * om2 - ale * dp0[0][k2]
+                for c in (1, 2):  # d lam2 / d beta = d lam2 / d gamma = 1
+                    d[i2, c] = da2[c][k2] * om2 + a2[k2] * q * e2 - ale * dp0[c][k2]
+        # the run-end maps, scanned: after the scan, (m_r, c_r) maps d h0 of run 0 (zero)
+        # to d h at the end of run r, so c_r is d h0 of run r + 1
+        ends = np.append(self.starts[1:] - 1, self.path.size - 1)
+        m = g[ends].copy()
+        c = d[ends].copy()
+        shift = 1
+        while shift < m.size:
+            c[shift:] = m[shift:, None] * c[:-shift] + c[shift:]
+            m[shift:] = m[shift:] * m[:-shift]
+            shift *= 2
+        dh0 = np.zeros_like(c)
+        dh0[1:] = c[:-1]
+        return g[:, None] * dh0[r] + d
 
 
 @dataclass(frozen=True, slots=True)

@@ -68,6 +68,8 @@ _KEYS = (
 
 BLOCK = 32  # samples a block of ``close_output_loop``
 _INPUT_PARTS: dict[tuple[Any, ...], np.ndarray] = {}  # memo of ``OutputLoop.input_part``
+# and of its feature rows (a loop's fit changes E often, the inputs rarely)
+_INPUT_ROWS: dict[tuple[Any, ...], np.ndarray] = {}
 
 
 def _block_matrices(
@@ -157,22 +159,50 @@ def play_operators(x: np.ndarray, radii: np.ndarray) -> np.ndarray:
     """Backlash (play) operators of the given radii on x, shape (len(radii), N).
 
     y_k = clip(y_{k-1}, x_k - r, x_k + r), y_{-1} = 0 (Prandtl-Ishlinskii operators, ch. 2).
-    A composition of clips is a clip, so the recursion is an associative scan: log2(N) numpy
-    passes instead of a Python loop over samples.
+    A composition of clips is a clip (clip(clip(y, l1, h1), l2, h2) = clip(y, clip(l1, l2,
+    h2), clip(h1, l2, h2))), and min / max do not round, so any order of composing gives the
+    recursion's values exactly. Here in blocks of B samples: the clips composed along each
+    block (B numpy steps over all blocks at once), the blocks' totals composed by a log-depth
+    scan, then each sample clipped from its block's entry value: O(N) work in ~B + log2(N / B)
+    numpy passes instead of a Python loop over samples.
     """
     x = np.asarray(x, dtype=float)
     r = np.asarray(radii, dtype=float)[:, None]
-    lo = x[None, :] - r
-    hi = x[None, :] + r
     n = x.size
+    if n == 0 or r.size == 0:
+        return np.zeros((r.size, n))
+    block = max(1, min(32, int(np.sqrt(n))))
+    n_blocks = -(-n // block)
+    pad = n_blocks * block - n
+    # (B, rows, blocks): step i of every block at once; padding clips nothing. Updated in
+    # place (slab buffers only): large temporaries cost more in page faults than in work
+    xp = np.concatenate([x, np.zeros(pad)]).reshape(n_blocks, block).T
+    lo = xp[:, None, :] - r[None, :, :]
+    hi = xp[:, None, :] + r[None, :, :]
+    if pad:
+        lo[block - pad :, :, -1] = -np.inf
+        hi[block - pad :, :, -1] = np.inf
+    # composed clips from each block's start: (L_i, H_i) = clip((L_{i-1}, H_{i-1}), l_i, h_i)
+    b_lo, b_hi = np.empty_like(lo[0]), np.empty_like(hi[0])
+    for i in range(1, block):
+        np.minimum(np.maximum(lo[i - 1], lo[i], out=b_lo), hi[i], out=b_lo)
+        np.minimum(np.maximum(hi[i - 1], lo[i], out=b_hi), hi[i], out=b_hi)
+        lo[i] = b_lo
+        hi[i] = b_hi
+    # each block's total, composed over the blocks (inclusive scan, later block outside)
+    t_lo, t_hi = lo[-1].copy(), hi[-1].copy()  # (rows, blocks)
     shift = 1
-    while shift < n:
-        new_lo = np.clip(lo[:, :-shift], lo[:, shift:], hi[:, shift:])
-        new_hi = np.clip(hi[:, :-shift], lo[:, shift:], hi[:, shift:])
-        lo[:, shift:] = new_lo
-        hi[:, shift:] = new_hi
+    while shift < n_blocks:
+        m = n_blocks - shift
+        a_lo = np.minimum(np.maximum(t_lo[:, :m], t_lo[:, shift:]), t_hi[:, shift:])
+        a_hi = np.minimum(np.maximum(t_hi[:, :m], t_lo[:, shift:]), t_hi[:, shift:])
+        t_lo[:, shift:] = a_lo
+        t_hi[:, shift:] = a_hi
         shift *= 2
-    return np.clip(0.0, lo, hi)
+    entry = np.zeros((r.size, n_blocks))  # y before each block: y_{-1} = 0, then totals
+    entry[:, 1:] = np.minimum(np.maximum(0.0, t_lo[:, :-1]), t_hi[:, :-1])
+    np.minimum(np.maximum(entry[None, :, :], lo, out=lo), hi, out=lo)  # y, (B, rows, blocks)
+    return lo.transpose(1, 2, 0).reshape(r.size, n_blocks * block)[:, :n]
 
 
 def input_feature_rows(
@@ -333,13 +363,33 @@ class OutputLoop:
         )
         hit = _INPUT_PARTS.get(key)
         if hit is None:
-            hit = self._input_part(x)
+            rows_key = key[:3] + key[4:]  # the features do not depend on E (input_num)
+            rows = _INPUT_ROWS.get(rows_key)
+            if rows is None:
+                rows = self._feature_rows(x)
+                if len(_INPUT_ROWS) >= 3:
+                    _INPUT_ROWS.pop(next(iter(_INPUT_ROWS)))
+                _INPUT_ROWS[rows_key] = rows
+            hit = self._filtered_rows(rows)
             if len(_INPUT_PARTS) >= 4:
                 _INPUT_PARTS.pop(next(iter(_INPUT_PARTS)))
             _INPUT_PARTS[key] = hit
         return hit.copy()
 
     def _input_part(self, x: np.ndarray) -> np.ndarray:
+        return self._filtered_rows(self._feature_rows(x))
+
+    def _filtered_rows(self, rows: np.ndarray) -> np.ndarray:
+        """sum_j E_j/A of the feature rows (N, n_rows), from rest."""
+        den = np.asarray(self.den, dtype=float)
+        assert self.input_num is not None
+        return np.sum(
+            [lfilter_from_rest(np.asarray(e, float), den, rows[:, j])
+             for j, e in enumerate(self.input_num)], axis=0,
+        )  # fmt: skip
+
+    def _feature_rows(self, x: np.ndarray) -> np.ndarray:
+        """The input features of x (N, n_in): (N, n_rows), the plant file's row order."""
         den = np.asarray(self.den, dtype=float)
         assert self.input_num is not None and self.input_scale is not None
         x3 = np.asarray(x, dtype=float)[:, :, None]
@@ -349,7 +399,7 @@ class OutputLoop:
                 [lfilter_from_rest(np.asarray(b, float), den, x3[:, i, 0]) for i, b in
                  enumerate(self.partial_num)], axis=1,
             )[:, :, None]  # fmt: skip
-        rows = input_feature_rows(
+        return input_feature_rows(
             x3,
             np.asarray(self.input_scale),
             self.input_cube,
@@ -360,10 +410,6 @@ class OutputLoop:
             else [np.asarray(r, dtype=float) for r in self.partial_radii],
             linear=self.input_linear,
         )[:, :, 0]
-        return np.sum(
-            [lfilter_from_rest(np.asarray(e, float), den, rows[:, j])
-             for j, e in enumerate(self.input_num)], axis=0,
-        )  # fmt: skip
 
     def close(self, v: np.ndarray, x: np.ndarray) -> np.ndarray:
         """Output for the linear part's output v (N,) and its inputs x (N, n_in), from rest."""
