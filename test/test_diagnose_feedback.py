@@ -433,3 +433,26 @@ def test_reweighting_weighs_realisations_by_their_own_error_variance() -> None:
     ml = err(np.ones(3), 3)
     assert oracle < 0.5 * alike  # the weighting matters on these data
     assert ml < 1.2 * oracle
+
+
+def test_fit_feedback_memo_answers_equal_data_only() -> None:
+    """The loop's fit is remembered by its arguments' content: equal data (another copy)
+    return the remembered fit, other weights or other data a fit of their own."""
+    from dataclasses import replace
+
+    from piezo_ros.diagnose.feedback import periodic_data
+
+    lin = _linear()
+    data = periodic_data(ChainModel(lin), _record(np.random.default_rng(21), 2))
+    assert data is not None
+    nd = lin.a.size - 1
+    first = fit_feedback(lin.a, [data], [RADIUS], nd, S, steps=3)
+    copy = replace(data, v=data.v.copy(), y=data.y.copy())
+    assert fit_feedback(lin.a.copy(), [copy], [RADIUS], nd, S, steps=3) is first
+    weighted = fit_feedback(
+        lin.a, [replace(data, weight=np.array([1.0, 3.0]))], [RADIUS], nd, S, steps=3
+    )
+    assert weighted is not first and not np.array_equal(weighted.block.d, first.block.d)
+    shifted = replace(data, y=data.y * 1.01)
+    moved = fit_feedback(lin.a, [shifted], [RADIUS], nd, S, steps=3)
+    assert not np.array_equal(moved.block.d, first.block.d)

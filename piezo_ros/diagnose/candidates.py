@@ -239,6 +239,13 @@ class Hysteresis(_Described):
         adds three parameters and every evaluation is a simulation of all of them)."""
         return 60 if self.n_inputs == 1 else 15
 
+    @property
+    def refinements(self) -> int | None:
+        """Starts refined by least squares (None: the fit's default): the best one only for
+        several inputs (its refinement is ten parameters over every input's loop; on the
+        mirror pair the two best starts end at the same optimum to 2e-9 of the cost)."""
+        return 1 if self.n_inputs > 1 else None
+
     def initial_guess(self, ev: Evidence) -> np.ndarray:
         a = ev.x_span / 2
         rows = []

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import pickle
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from types import MappingProxyType
@@ -68,6 +69,8 @@ def _strictly_proper(c: np.ndarray, a0: float) -> np.ndarray:
     return c / a0
 
 
+# memo of ``fit_feedback`` (whole fits, by their arguments' content)
+_FITS: dict[bytes, FeedbackFit] = {}
 # memo of ``OutputFeedback.input_features`` (periodic data of one fit)
 _INPUT_FEATURES: dict[tuple[object, ...], np.ndarray] = {}
 
@@ -480,7 +483,41 @@ def fit_feedback(
     Gaussian likelihood with the variances concentrated out).  Why: the loop's residual is
     mostly model error, several times the measured noise, so the noise floor does not say how
     much a realisation's error scatters, and a weight of 1 / the output RMS (the data's own)
-    is a choice of relative error, not a noise model."""
+    is a choice of relative error, not a noise model.
+
+    Memoised (the last few argument sets, by content): a branch of the effect selection
+    whose first block acts after the loop (a mode, creep) offers the loop the same periodic
+    data as the first round, and the fit is a deterministic function of them."""
+    args = (a, list(data), radii, nd, scale, absq, input_scale, steps, ridge, input_cube,
+            partial_b, partial_scale, partial_radii, input_linear, reweight)  # fmt: skip
+    key = hashlib.blake2b(pickle.dumps(args, protocol=5), digest_size=20).digest()
+    hit = _FITS.get(key)
+    if hit is None:
+        hit = _reweighted(*args)
+        if len(_FITS) >= 4:
+            _FITS.pop(next(iter(_FITS)))
+        _FITS[key] = hit
+    return hit
+
+
+def _reweighted(
+    a: np.ndarray,
+    data: list[PeriodicData],
+    radii: Sequence[float] | np.ndarray,
+    nd: int,
+    scale: float,
+    absq: bool,
+    input_scale: np.ndarray | None,
+    steps: int,
+    ridge: float,
+    input_cube: bool,
+    partial_b: np.ndarray | None,
+    partial_scale: np.ndarray | None,
+    partial_radii: np.ndarray | None,
+    input_linear: bool,
+    reweight: int,
+) -> FeedbackFit:
+    """``fit_feedback`` itself (see there)."""
 
     def run(dats: Sequence[PeriodicData]) -> FeedbackFit:
         return _fit_feedback(

@@ -136,7 +136,8 @@ def fit_candidate(
             more = np.clip(more, lo + 1e-6 * span, hi - 1e-6 * span)
             costs += [float(np.sum(resid(s) ** 2)) for s in more]
             starts = np.vstack([starts, more])
-    order = np.argsort(costs)[: min(len(starts), 3 if len(starts) > 12 else 2)]
+    refine = getattr(cand, "refinements", None) or (3 if len(starts) > 12 else 2)
+    order = np.argsort(costs)[: min(len(starts), refine)]
     best = None
     for i in order:
         try:
