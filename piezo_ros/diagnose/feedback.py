@@ -492,32 +492,8 @@ def fit_feedback(
             partial_b, partial_scale, partial_radii, input_linear, reweight)  # fmt: skip
     key = hashlib.blake2b(pickle.dumps(args, protocol=5), digest_size=20).digest()
     hit = _FITS.get(key)
-    if hit is None:
-        hit = _reweighted(*args)
-        if len(_FITS) >= 4:
-            _FITS.pop(next(iter(_FITS)))
-        _FITS[key] = hit
-    return hit
-
-
-def _reweighted(
-    a: np.ndarray,
-    data: list[PeriodicData],
-    radii: Sequence[float] | np.ndarray,
-    nd: int,
-    scale: float,
-    absq: bool,
-    input_scale: np.ndarray | None,
-    steps: int,
-    ridge: float,
-    input_cube: bool,
-    partial_b: np.ndarray | None,
-    partial_scale: np.ndarray | None,
-    partial_radii: np.ndarray | None,
-    input_linear: bool,
-    reweight: int,
-) -> FeedbackFit:
-    """``fit_feedback`` itself (see there)."""
+    if hit is not None:
+        return hit
 
     def run(dats: Sequence[PeriodicData]) -> FeedbackFit:
         return _fit_feedback(
@@ -527,16 +503,28 @@ def _reweighted(
 
     fit = run(data)
     for _ in range(reweight):
-        weighted = []
-        for dat in data:
-            y = fit.block.close_periodic(dat.v, dat.x)
-            if y is None:
-                return fit
-            rms = np.sqrt(np.mean((dat.y - y) ** 2, axis=0))
-            weighted.append(replace(dat, weight=1.0 / np.maximum(rms, 1e-300)))
+        weighted = _ml_weights(fit.block, data)
+        if weighted is None:
+            break
         data = weighted
         fit = run(data)
+    if len(_FITS) >= 4:
+        _FITS.pop(next(iter(_FITS)))
+    _FITS[key] = fit
     return fit
+
+
+def _ml_weights(block: OutputFeedback, data: Sequence[PeriodicData]) -> list[PeriodicData] | None:
+    """The data with each column weighted by 1 / its closed-loop residual RMS under the loop
+    (None if the loop does not close on some data)."""
+    weighted = []
+    for dat in data:
+        y = block.close_periodic(dat.v, dat.x)
+        if y is None:
+            return None
+        rms = np.sqrt(np.mean((dat.y - y) ** 2, axis=0))
+        weighted.append(replace(dat, weight=1.0 / np.maximum(rms, 1e-300)))
+    return weighted
 
 
 def _fit_feedback(
