@@ -76,9 +76,7 @@ def test_hysteresis_jacobian_declines_a_chain_it_cannot_differentiate(
     theta = np.array([1.1, 0.3, 0.8, 0.4, 0.2, 1.5, -0.5, 0.5, 0.3, 0.1])
     for blocks in ({"limits": (-1.0, 1.0)}, {"contact": (0.1, 0.5)}):
         base, u = _three_input_chain(rng, **blocks)
-        assert not base.differentiable_in_loops()  # the fit keeps scipy's differences
         assert cand.jacobian(base, theta, u, np.arange(u.shape[0]) * 1e-4) is None
-    assert _three_input_chain(rng, creep=(0.1, 0.05))[0].differentiable_in_loops()
 
 
 def test_response_memo_equals_the_simulation_and_skips_the_response(

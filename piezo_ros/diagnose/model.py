@@ -434,15 +434,6 @@ class ChainModel:
             x = np.column_stack(cols)
         return x
 
-    def differentiable_in_loops(self) -> bool:
-        """Whether ``bouc_wen_tangents`` and ``output_tangent`` apply to this chain's blocks:
-        nothing but gains and delays before the loops, nothing but linear blocks after them."""
-        if self.amp_gain == 0.0 or self.limits is not None or self.dead_zone > 0.0:
-            return False
-        if len(self.pi_radii) and np.any(self.pi_weights):
-            return False
-        return self.feedback is None and self.contact is None and self.contact_dynamics is None
-
     def bouc_wen_tangents(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         """Exact derivatives of the actuator signal x (N, n_in) for the Bouc-Wen loops:
         (d x_j / d (alpha_j, beta_j, gamma_j) as (N, n_in, 3), d x / d amp_gain as (N, n_in));
@@ -453,7 +444,11 @@ class ChainModel:
         g gamma) (substitute x = g c, h = g k in (2.2)), so d h / d g = (h + beta dh/dbeta
         + gamma dh/dgamma) / g, and x = g c gives d x / d g = (x - that) / g.
         """
-        if self.bouc_wen is None or not self.differentiable_in_loops():
+        if self.bouc_wen is None or self.amp_gain == 0.0:
+            return None
+        if self.limits is not None or self.dead_zone > 0.0:
+            return None
+        if len(self.pi_radii) and np.any(self.pi_weights):
             return None
         bw = np.asarray(self.bouc_wen, dtype=float).reshape(-1, 3)
         x = self._gained(u)
@@ -478,7 +473,7 @@ class ChainModel:
         if self.feedback is not None or self.contact is not None:
             return None
         if self.contact_dynamics is not None:
-            return None  # (``differentiable_in_loops`` holds these too)
+            return None
         dy = self._delay_output(lfilter_from_rest(self.linear.b[j], self.linear.a, dx))
         return self.replace(drift=0.0, offset=0.0, drift_exp=None).output_side(dy, t)
 

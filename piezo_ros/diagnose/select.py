@@ -102,9 +102,9 @@ def fit_candidate(
         return np.where(np.isfinite(r), np.clip(r, -1e6, 1e6), 1e6)
 
     lo, hi = cand.bounds(ev)
-    jac: Callable[[np.ndarray], np.ndarray] | str = "2-point"  # scipy's, as without one
+    jac: Callable[[np.ndarray], np.ndarray] | str = "2-point"
     exact = getattr(cand, "jacobian", None)
-    if exact is not None and cached is None and base.differentiable_in_loops():
+    if exact is not None and cached is None:
 
         def jac(theta: np.ndarray) -> np.ndarray:
             """The candidate's exact Jacobian at the theta the residual was just computed
