@@ -382,9 +382,9 @@ def test_cached_bouc_wen_loops_equal_the_uncached_chain(rng: np.random.Generator
 def test_hysteresis_fit_is_the_same_with_and_without_the_loop_cache(
     rng: np.random.Generator, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """A three-input Bouc-Wen fit (finite-difference Jacobian: one input's loop per column)
-    reaches the same parameters and errors with the cache as with every loop computed, with
-    fewer loops computed."""
+    """A three-input Bouc-Wen fit (exact Jacobian from the loops' runs) reaches the same
+    parameters and errors with the caches as with every loop computed, with fewer loops
+    computed (the Jacobian takes the runs its residual just computed)."""
     from piezo_ros.diagnose import model as chain
     from piezo_ros.diagnose.align import Recording
     from piezo_ros.diagnose.candidates import Hysteresis
@@ -411,21 +411,23 @@ def test_hysteresis_fit_is_the_same_with_and_without_the_loop_cache(
     e0 = scorer.error(base)
     ev = _evidence(base, rec, e0, 1e-9, y - e0, "m", fit)
     calls = [0]
-    loop = chain.bouc_wen
+    runs_of = chain.BoucWenRuns.of
 
-    def counted(*args: float | np.ndarray) -> np.ndarray:
+    def counted(*args: float | np.ndarray) -> chain.BoucWenRuns:
         calls[0] += 1
-        return loop(*args)  # type: ignore[arg-type]  # the loop's own arguments
+        return runs_of(*args)  # type: ignore[arg-type]  # the loop's own arguments
 
-    monkeypatch.setattr(chain, "bouc_wen", counted)
+    monkeypatch.setattr(chain.BoucWenRuns, "of", counted)
     fits, counts = [], []
-    for size in (0, chain._BW_CACHE_SIZE):
+    for size, runs in ((0, 0), (chain._BW_CACHE_SIZE, chain._BW_RUNS_SIZE)):
         chain._BW_CACHE.clear()
+        chain._BW_RUNS.clear()
         monkeypatch.setattr(chain, "_BW_CACHE_SIZE", size)
+        monkeypatch.setattr(chain, "_BW_RUNS_SIZE", runs)
         calls[0] = 0
         fits.append(fit_candidate(Hysteresis(3, ev.x_span), base, scorer, ev, SelectionSettings()))
         counts.append(calls[0])
     assert np.array_equal(fits[0].theta, fits[1].theta)
     assert fits[0].hold_mse == fits[1].hold_mse and fits[0].fit_mse == fits[1].fit_mse
-    assert counts[1] < 0.6 * counts[0]
+    assert counts[1] < 0.75 * counts[0]
     assert fits[1].hold_mse < 0.1 * float(np.mean(e0[~fit] ** 2))  # the loops are found
