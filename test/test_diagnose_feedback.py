@@ -456,3 +456,18 @@ def test_fit_feedback_memo_answers_equal_data_only() -> None:
     shifted = replace(data, y=data.y * 1.01)
     moved = fit_feedback(lin.a, [shifted], [RADIUS], nd, S, steps=3)
     assert not np.array_equal(moved.block.d, first.block.d)
+
+
+def test_training_error_from_the_prefix_equals_the_whole_record() -> None:
+    """``Scorer.fit_mse`` simulates only up to the last training sample: with a loop sample
+    by sample, input features and plays, the same value as the whole record's error there."""
+    from piezo_ros.diagnose.select import Scorer
+
+    lin = _linear()
+    rng = np.random.default_rng(5)
+    rec = _record(rng, 2)
+    model = ChainModel(lin, feedback=_own_response_loop(lin, rng), creep=(0.05, 0.01))
+    fit = np.zeros(rec.y.size, bool)
+    fit[300:2500] = True  # ends inside a loop block
+    scorer = Scorer(rec, fit, ~fit, 1e-9)
+    assert scorer.fit_mse(model) == scorer.mse(scorer.error(model))[0]

@@ -699,7 +699,7 @@ class FeedbackHysteresis(_Described):
             )
             theta = np.array([0.0, -0.5])
             model = base
-            nominal = best = float(np.mean(scorer.error(base)[scorer.fit_mask] ** 2))
+            nominal = best = scorer.fit_mse(base)
             # the periodic fit may settle on an orbit the time-domain loop does not hold
             # (unstable sample by sample, or bursts): of the loops on the fit's path, the one
             # with the lowest time-domain error on the training span, if below the nominal's;
@@ -722,7 +722,7 @@ class FeedbackHysteresis(_Described):
                     th = np.array([1.0, len(self._loops) - 1.0])
                     trial = self.apply(base, th)
                     with np.errstate(over="ignore", invalid="ignore"):
-                        mse = float(np.mean(scorer.error(trial)[scorer.fit_mask] ** 2))
+                        mse = scorer.fit_mse(trial)
                     if np.isfinite(mse) and mse < best:
                         theta, model, best = th, trial, mse
                 if theta[0] > 0 and (not absq or best < 0.5 * nominal):

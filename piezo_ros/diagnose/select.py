@@ -62,6 +62,15 @@ class Scorer:
     def mse(self, e: np.ndarray) -> tuple[float, float]:
         return float(np.mean(e[self.fit_mask] ** 2)), float(np.mean(e[self.hold_mask] ** 2))
 
+    def fit_mse(self, model: ChainModel) -> float:
+        """``mse(error(model))[0]`` from a simulation of the record up to the last training
+        sample only (every block is causal: the same values there)."""
+        stop = int(np.flatnonzero(self.fit_mask)[-1]) + 1
+        with np.errstate(all="ignore"):
+            e = self.rec.y[:stop] - model.simulate(self.rec.u[:stop])
+        e = np.where(np.isfinite(e), e, 1e3 * self.scale)
+        return float(np.mean(e[self.fit_mask[:stop]] ** 2))
+
 
 @dataclass(eq=False)
 class CandidateFit:
