@@ -305,7 +305,8 @@ def _difference_columns(
     hi: np.ndarray,
 ) -> np.ndarray:
     """Forward-difference Jacobian columns ``cols`` of ``resid`` at theta (r0 = resid(theta)),
-    a step of sqrt(eps) * max(1, |theta_i|), backwards at the upper bound (scipy's "2-point")."""
+    a step of sqrt(eps) * max(1, |theta_i|), backwards at the upper bound (scipy's "2-point"
+    step for theta_i >= 0; scipy steps backwards from a negative theta_i)."""
     out = np.empty((r0.size, len(cols)))
     for k, i in enumerate(cols):
         h = _SQRT_EPS * max(1.0, abs(theta[i]))
