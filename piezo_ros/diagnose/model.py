@@ -69,10 +69,10 @@ def bouc_wen(x: np.ndarray, alpha: float, beta: float, gamma: float) -> np.ndarr
 # loop over the command's monotone runs, ~100x an lfilter) are looked up, not recomputed.
 _BW_CACHE: OrderedDict[tuple[Any, ...], np.ndarray] = OrderedDict()
 _BW_CACHE_SIZE = 24
-# the runs behind the latest loops (larger than h; a few): an analytic Jacobian at the theta
-# a residual was just computed at takes its sensitivities from them without the loop
+# the runs behind the latest loops (~8x the size of h; one per input of a three-input fit):
+# the exact Jacobian at the theta a residual was just computed at takes them without the loop
 _BW_RUNS: OrderedDict[tuple[Any, ...], BoucWenRuns] = OrderedDict()
-_BW_RUNS_SIZE = 6
+_BW_RUNS_SIZE = 4
 _BW_LOCK = threading.Lock()  # batch workers may run diagnoses in threads
 
 

@@ -367,7 +367,7 @@ class OutputLoop:
             rows = _INPUT_ROWS.get(rows_key)
             if rows is None:
                 rows = self._feature_rows(x)
-                if len(_INPUT_ROWS) >= 3:
+                if len(_INPUT_ROWS) >= 2:
                     _INPUT_ROWS.pop(next(iter(_INPUT_ROWS)))
                 _INPUT_ROWS[rows_key] = rows
             hit = self._filtered_rows(rows)
