@@ -7,21 +7,94 @@ import pytest
 from scipy import signal
 
 from piezo_ros.diagnose import ChainModel, DiscreteLinear, align, diagnose, make_case
+from piezo_ros.diagnose.candidates import Hysteresis
 from piezo_ros.diagnose.cases import ChainStepper
 from piezo_ros.diagnose.model import play_operators
+from piezo_ros.diagnose.select import _ResponseMemo
 
 
-def test_play_operator_scan_matches_the_sample_loop(rng: np.random.Generator) -> None:
-    """The log-depth scan equals y_k = clip(y_{k-1}, x_k - r, x_k + r) computed sample by sample."""
-    x = np.cumsum(rng.normal(size=3000))
-    radii = np.array([0.3, 1.0, 4.0])
-    ref = np.zeros((3, x.size))
+@pytest.mark.parametrize("n", [1, 5, 31, 1000, 3001])
+def test_play_operator_scan_matches_the_sample_loop(rng: np.random.Generator, n: int) -> None:
+    """The blocked scan equals y_k = clip(y_{k-1}, x_k - r, x_k + r) computed sample by
+    sample, bit for bit (min / max do not round), also where the last block is partial."""
+    x = np.cumsum(rng.normal(size=n))
+    radii = np.array([0.0, 0.3, 1.0, 4.0])
+    ref = np.zeros((radii.size, x.size))
     for i, r in enumerate(radii):
         yk = 0.0
         for k, xk in enumerate(x):
             yk = min(max(yk, xk - r), xk + r)
             ref[i, k] = yk
-    np.testing.assert_allclose(play_operators(x, radii), ref, atol=1e-12)
+    np.testing.assert_array_equal(play_operators(x, radii), ref)
+
+
+def _three_input_chain(rng: np.random.Generator, **blocks: object) -> tuple[ChainModel, np.ndarray]:
+    b = np.array([[0, 0.2, 0.1], [0, -0.1, 0.3], [0, 0.05, 0.02]])
+    base = ChainModel(DiscreteLinear(b, np.array([1, -1.2, 0.4]), 1e-4), **blocks)  # type: ignore[arg-type]
+    u = np.cumsum(rng.normal(0, 0.05, (3000, 3)), axis=0)
+    u[:, 2] = 2.0 * np.sin(np.arange(3000) / 40.0)
+    return base, u
+
+
+@pytest.mark.parametrize("n_sets", [3, 1])
+def test_hysteresis_jacobian_equals_central_differences(
+    rng: np.random.Generator, n_sets: int
+) -> None:
+    """The Bouc-Wen candidate's exact Jacobian (loop sensitivities through the linear rest of
+    the chain, the gain column by the loop's scaling) against central differences of the
+    simulation, with a delay, channel gains, creep, a mode and a sensor gain in the chain."""
+    base, u = _three_input_chain(
+        rng,
+        creep=(0.1, 0.05),
+        mode=(300.0, 0.1, 0.2),
+        sensor_gain=1.3,
+        drift=1e-3,
+        offset=2.0,
+        delay=2.5e-4,
+        input_gains=(1.0, 0.8, 1.2),
+        amp_gain=1.4,
+    )
+    cand = Hysteresis(n_sets, 2.0)
+    theta = np.array([1.1, 0.3, 0.8, 0.4, 0.2, 1.5, -0.5, 0.5, 0.3, 0.1][: 1 + 3 * n_sets])
+    jac = cand.jacobian(base, theta, u, np.arange(u.shape[0]) * 1e-4)
+    assert jac is not None
+    for k in range(theta.size):
+        step = np.zeros(theta.size)
+        step[k] = 1e-6 * max(1.0, abs(theta[k]))
+        up = cand.apply(base, theta + step).simulate(u)
+        down = cand.apply(base, theta - step).simulate(u)
+        ref = (up - down) / (2 * step[k])
+        np.testing.assert_allclose(jac[:, k], ref, rtol=0, atol=1e-6 * np.max(np.abs(ref)))
+
+
+def test_hysteresis_jacobian_declines_a_chain_it_cannot_differentiate(
+    rng: np.random.Generator,
+) -> None:
+    """Amplifier limits before the loop (not linear in the gain) or contact after it: None,
+    so the fit falls back to difference quotients."""
+    cand = Hysteresis(3, 2.0)
+    theta = np.array([1.1, 0.3, 0.8, 0.4, 0.2, 1.5, -0.5, 0.5, 0.3, 0.1])
+    for blocks in ({"limits": (-1.0, 1.0)}, {"contact": (0.1, 0.5)}):
+        base, u = _three_input_chain(rng, **blocks)
+        assert cand.jacobian(base, theta, u, np.arange(u.shape[0]) * 1e-4) is None
+
+
+def test_response_memo_equals_the_simulation_and_skips_the_response(
+    rng: np.random.Generator,
+) -> None:
+    """The joint refit's simulations: bit for bit ``simulate``; a change of an output-side
+    block reuses the response, a change before the output side does not."""
+    base, u = _three_input_chain(rng, bouc_wen=(0.3, 0.8, 0.2), creep=(0.1, 0.05))
+    memo = _ResponseMemo(u)
+    calls = []
+    for m in (
+        base,
+        base.replace(creep=(0.2, 0.05), drift=1e-3),
+        base.replace(bouc_wen=(0.3, 0.9, 0.2)),
+    ):
+        calls.append(len(memo.memo))
+        np.testing.assert_array_equal(memo(m), m.simulate(u))
+    assert calls == [0, 1, 1] and len(memo.memo) == 2
 
 
 def test_zoh_model_matches_scipy_and_resamples_exactly() -> None:
@@ -309,9 +382,9 @@ def test_cached_bouc_wen_loops_equal_the_uncached_chain(rng: np.random.Generator
 def test_hysteresis_fit_is_the_same_with_and_without_the_loop_cache(
     rng: np.random.Generator, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """A three-input Bouc-Wen fit (finite-difference Jacobian: one input's loop per column)
-    reaches the same parameters and errors with the cache as with every loop computed, with
-    fewer loops computed."""
+    """A three-input Bouc-Wen fit (exact Jacobian from the loops' runs) reaches the same
+    parameters and errors with the caches as with every loop computed, with fewer loops
+    computed (the Jacobian takes the runs its residual just computed)."""
     from piezo_ros.diagnose import model as chain
     from piezo_ros.diagnose.align import Recording
     from piezo_ros.diagnose.candidates import Hysteresis
@@ -338,21 +411,23 @@ def test_hysteresis_fit_is_the_same_with_and_without_the_loop_cache(
     e0 = scorer.error(base)
     ev = _evidence(base, rec, e0, 1e-9, y - e0, "m", fit)
     calls = [0]
-    loop = chain.bouc_wen
+    runs_of = chain.BoucWenRuns.of
 
-    def counted(*args: float | np.ndarray) -> np.ndarray:
+    def counted(*args: float | np.ndarray) -> chain.BoucWenRuns:
         calls[0] += 1
-        return loop(*args)  # type: ignore[arg-type]  # the loop's own arguments
+        return runs_of(*args)  # type: ignore[arg-type]  # the loop's own arguments
 
-    monkeypatch.setattr(chain, "bouc_wen", counted)
+    monkeypatch.setattr(chain.BoucWenRuns, "of", counted)
     fits, counts = [], []
-    for size in (0, chain._BW_CACHE_SIZE):
+    for size, runs in ((0, 0), (chain._BW_CACHE_SIZE, chain._BW_RUNS_SIZE)):
         chain._BW_CACHE.clear()
+        chain._BW_RUNS.clear()
         monkeypatch.setattr(chain, "_BW_CACHE_SIZE", size)
+        monkeypatch.setattr(chain, "_BW_RUNS_SIZE", runs)
         calls[0] = 0
         fits.append(fit_candidate(Hysteresis(3, ev.x_span), base, scorer, ev, SelectionSettings()))
         counts.append(calls[0])
     assert np.array_equal(fits[0].theta, fits[1].theta)
     assert fits[0].hold_mse == fits[1].hold_mse and fits[0].fit_mse == fits[1].fit_mse
-    assert counts[1] < 0.6 * counts[0]
+    assert counts[1] < 0.75 * counts[0]
     assert fits[1].hold_mse < 0.1 * float(np.mean(e0[~fit] ** 2))  # the loops are found

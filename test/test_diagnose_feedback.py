@@ -3,6 +3,7 @@ state-space loop, sample by sample (code independent of ``diagnose.feedback``)."
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -335,6 +336,27 @@ def test_own_response_features_agree_in_time_and_periodic_steady_state() -> None
     np.testing.assert_allclose(y_time[-N:], y_per[:, 0], atol=1e-7 * np.abs(y_per).max())
 
 
+def test_input_part_memo_keeps_the_features_not_the_numerators() -> None:
+    """The loop's input part remembers the features of an input, not E/A of them: a second
+    loop with other numerators on the same input gets its own filters (the hand-written
+    reference), and the periodic features come back equal and read-only."""
+    lin = _linear()
+    rng = np.random.default_rng(8)
+    loop = _own_response_loop(lin, rng)
+    u = np.tile(_multisine(rng, 1)[:, :, 0], (3, 1))
+    u[0] = 0.0
+    first = loop.to_plant_loop().input_part(u)
+    other = dataclasses.replace(loop, e=-2.0 * loop.e)
+    second = other.to_plant_loop().input_part(u)
+    ref = _input_part_by_hand(other, lin, u)
+    np.testing.assert_allclose(second, ref, rtol=0, atol=1e-9 * np.max(np.abs(ref)))
+    np.testing.assert_allclose(second, -2.0 * first, rtol=1e-12, atol=0)
+    x = _multisine(rng, 2)
+    feats = loop.input_features(x)
+    np.testing.assert_array_equal(feats, loop._input_features(x))
+    assert loop.input_features(x.copy()) is feats and not feats.flags.writeable
+
+
 def test_own_response_loop_round_trips_through_a_plant_file(tmp_path: Path) -> None:
     lin = _linear()
     rng = np.random.default_rng(6)
@@ -411,3 +433,41 @@ def test_reweighting_weighs_realisations_by_their_own_error_variance() -> None:
     ml = err(np.ones(3), 3)
     assert oracle < 0.5 * alike  # the weighting matters on these data
     assert ml < 1.2 * oracle
+
+
+def test_fit_feedback_memo_answers_equal_data_only() -> None:
+    """The loop's fit is remembered by its arguments' content: equal data (another copy)
+    return the remembered fit, other weights or other data a fit of their own."""
+    from dataclasses import replace
+
+    from piezo_ros.diagnose.feedback import periodic_data
+
+    lin = _linear()
+    data = periodic_data(ChainModel(lin), _record(np.random.default_rng(21), 2))
+    assert data is not None
+    nd = lin.a.size - 1
+    first = fit_feedback(lin.a, [data], [RADIUS], nd, S, steps=3)
+    copy = replace(data, v=data.v.copy(), y=data.y.copy())
+    assert fit_feedback(lin.a.copy(), [copy], [RADIUS], nd, S, steps=3) is first
+    weighted = fit_feedback(
+        lin.a, [replace(data, weight=np.array([1.0, 3.0]))], [RADIUS], nd, S, steps=3
+    )
+    assert weighted is not first and not np.array_equal(weighted.block.d, first.block.d)
+    shifted = replace(data, y=data.y * 1.01)
+    moved = fit_feedback(lin.a, [shifted], [RADIUS], nd, S, steps=3)
+    assert not np.array_equal(moved.block.d, first.block.d)
+
+
+def test_training_error_from_the_prefix_equals_the_whole_record() -> None:
+    """``Scorer.fit_mse`` simulates only up to the last training sample: with a loop sample
+    by sample, input features and plays, the same value as the whole record's error there."""
+    from piezo_ros.diagnose.select import Scorer
+
+    lin = _linear()
+    rng = np.random.default_rng(5)
+    rec = _record(rng, 2)
+    model = ChainModel(lin, feedback=_own_response_loop(lin, rng), creep=(0.05, 0.01))
+    fit = np.zeros(rec.y.size, bool)
+    fit[300:2500] = True  # ends inside a loop block
+    scorer = Scorer(rec, fit, ~fit, 1e-9)
+    assert scorer.fit_mse(model) == scorer.mse(scorer.error(model))[0]

@@ -19,6 +19,8 @@ correlations: no regressor matrix, O(m^2 N log N) a step for m features.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import pickle
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from types import MappingProxyType
@@ -65,6 +67,12 @@ def _strictly_proper(c: np.ndarray, a0: float) -> np.ndarray:
     c = np.atleast_2d(np.asarray(c, dtype=float)).copy()
     c[:, 0] = 0.0  # d_0 = 0: no algebraic loop (e_0 = 0 like the linear part's b_0)
     return c / a0
+
+
+# memo of ``fit_feedback`` (whole fits, by their arguments' content)
+_FITS: dict[bytes, FeedbackFit] = {}
+# memo of ``OutputFeedback.input_features`` (periodic data of one fit)
+_INPUT_FEATURES: dict[tuple[object, ...], np.ndarray] = {}
 
 
 @dataclass(frozen=True, eq=False)
@@ -141,7 +149,35 @@ class OutputFeedback:
         return out
 
     def input_features(self, x: np.ndarray) -> np.ndarray:
-        """The input features of periodic inputs x (N, n_in, R) in steady state: (N, rows, R)."""
+        """The input features of periodic inputs x (N, n_in, R) in steady state: (N, rows, R).
+
+        Memoised (last few inputs, read-only result): a loop's fit asks for the features of
+        the same data at every step, and only the numerators change between steps."""
+        assert self.input_scale is not None
+        xc = np.ascontiguousarray(x, dtype=float)
+        key = (
+            hashlib.blake2b(xc.tobytes(), digest_size=16).digest(),
+            xc.shape,
+            *(
+                None if v is None else np.asarray(v, dtype=float).tobytes()
+                for v in (self.a, self.input_scale, self.partial_b, self.partial_scale,
+                          self.partial_radii)
+            ),
+            None if self.partial_radii is None else np.shape(self.partial_radii),
+            None if self.partial_b is None else np.shape(self.partial_b),
+            self.input_cube,
+            self.input_linear,
+        )  # fmt: skip
+        hit = _INPUT_FEATURES.get(key)
+        if hit is None:
+            hit = self._input_features(xc)
+            hit.setflags(write=False)
+            if len(_INPUT_FEATURES) >= 4:
+                _INPUT_FEATURES.pop(next(iter(_INPUT_FEATURES)))
+            _INPUT_FEATURES[key] = hit
+        return hit
+
+    def _input_features(self, x: np.ndarray) -> np.ndarray:
         assert self.input_scale is not None
         partial = None
         if self.partial_b is not None:
@@ -447,7 +483,17 @@ def fit_feedback(
     Gaussian likelihood with the variances concentrated out).  Why: the loop's residual is
     mostly model error, several times the measured noise, so the noise floor does not say how
     much a realisation's error scatters, and a weight of 1 / the output RMS (the data's own)
-    is a choice of relative error, not a noise model."""
+    is a choice of relative error, not a noise model.
+
+    Memoised (the last few argument sets, by content): a branch of the effect selection
+    whose first block acts after the loop (a mode, creep) offers the loop the same periodic
+    data as the first round, and the fit is a deterministic function of them."""
+    args = (a, list(data), radii, nd, scale, absq, input_scale, steps, ridge, input_cube,
+            partial_b, partial_scale, partial_radii, input_linear, reweight)  # fmt: skip
+    key = hashlib.blake2b(pickle.dumps(args, protocol=5), digest_size=20).digest()
+    hit = _FITS.get(key)
+    if hit is not None:
+        return hit
 
     def run(dats: Sequence[PeriodicData]) -> FeedbackFit:
         return _fit_feedback(
@@ -457,16 +503,28 @@ def fit_feedback(
 
     fit = run(data)
     for _ in range(reweight):
-        weighted = []
-        for dat in data:
-            y = fit.block.close_periodic(dat.v, dat.x)
-            if y is None:
-                return fit
-            rms = np.sqrt(np.mean((dat.y - y) ** 2, axis=0))
-            weighted.append(replace(dat, weight=1.0 / np.maximum(rms, 1e-300)))
+        weighted = _ml_weights(fit.block, data)
+        if weighted is None:
+            break
         data = weighted
         fit = run(data)
+    if len(_FITS) >= 4:
+        _FITS.pop(next(iter(_FITS)))
+    _FITS[key] = fit
     return fit
+
+
+def _ml_weights(block: OutputFeedback, data: Sequence[PeriodicData]) -> list[PeriodicData] | None:
+    """The data with each column weighted by 1 / its closed-loop residual RMS under the loop
+    (None if the loop does not close on some data)."""
+    weighted = []
+    for dat in data:
+        y = block.close_periodic(dat.v, dat.x)
+        if y is None:
+            return None
+        rms = np.sqrt(np.mean((dat.y - y) ** 2, axis=0))
+        weighted.append(replace(dat, weight=1.0 / np.maximum(rms, 1e-300)))
+    return weighted
 
 
 def _fit_feedback(
@@ -641,7 +699,7 @@ class FeedbackHysteresis(_Described):
             )
             theta = np.array([0.0, -0.5])
             model = base
-            nominal = best = float(np.mean(scorer.error(base)[scorer.fit_mask] ** 2))
+            nominal = best = scorer.fit_mse(base)
             # the periodic fit may settle on an orbit the time-domain loop does not hold
             # (unstable sample by sample, or bursts): of the loops on the fit's path, the one
             # with the lowest time-domain error on the training span, if below the nominal's;
@@ -664,7 +722,7 @@ class FeedbackHysteresis(_Described):
                     th = np.array([1.0, len(self._loops) - 1.0])
                     trial = self.apply(base, th)
                     with np.errstate(over="ignore", invalid="ignore"):
-                        mse = float(np.mean(scorer.error(trial)[scorer.fit_mask] ** 2))
+                        mse = scorer.fit_mse(trial)
                     if np.isfinite(mse) and mse < best:
                         theta, model, best = th, trial, mse
                 if theta[0] > 0 and (not absq or best < 0.5 * nominal):
