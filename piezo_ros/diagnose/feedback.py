@@ -34,6 +34,7 @@ from piezo_ros.diagnose.ident import periodic_blocks
 from piezo_ros.diagnose.model import ChainModel, play_operators
 from piezo_ros.diagnose.select import CandidateFit, Scorer, SelectionSettings
 from piezo_ros.ident import frequency as fq
+from piezo_ros.memo import BoundedMemo
 from piezo_ros.physics.output_loop import OutputLoop, close_output_loop, input_feature_rows
 
 __all__ = [
@@ -70,9 +71,9 @@ def _strictly_proper(c: np.ndarray, a0: float) -> np.ndarray:
 
 
 # memo of ``fit_feedback`` (whole fits, by their arguments' content)
-_FITS: dict[bytes, FeedbackFit] = {}
+_FITS: BoundedMemo[FeedbackFit] = BoundedMemo(4)
 # memo of ``OutputFeedback.input_features`` (periodic data of one fit)
-_INPUT_FEATURES: dict[tuple[object, ...], np.ndarray] = {}
+_INPUT_FEATURES: BoundedMemo[np.ndarray] = BoundedMemo(4)
 
 
 @dataclass(frozen=True, eq=False)
@@ -172,9 +173,7 @@ class OutputFeedback:
         if hit is None:
             hit = self._input_features(xc)
             hit.setflags(write=False)
-            if len(_INPUT_FEATURES) >= 4:
-                _INPUT_FEATURES.pop(next(iter(_INPUT_FEATURES)))
-            _INPUT_FEATURES[key] = hit
+            _INPUT_FEATURES.put(key, hit)
         return hit
 
     def _input_features(self, x: np.ndarray) -> np.ndarray:
@@ -508,9 +507,7 @@ def fit_feedback(
             break
         data = weighted
         fit = run(data)
-    if len(_FITS) >= 4:
-        _FITS.pop(next(iter(_FITS)))
-    _FITS[key] = fit
+    _FITS.put(key, fit)
     return fit
 
 

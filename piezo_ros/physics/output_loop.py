@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 from scipy import signal
 
+from piezo_ros.memo import BoundedMemo
 from piezo_ros.validation import check_keys, config_error, get_float, get_mapping, require
 
 __all__ = [
@@ -67,9 +68,9 @@ _KEYS = (
 
 
 BLOCK = 32  # samples a block of ``close_output_loop``
-_INPUT_PARTS: dict[tuple[Any, ...], np.ndarray] = {}  # memo of ``OutputLoop.input_part``
+_INPUT_PARTS: BoundedMemo[np.ndarray] = BoundedMemo(4)  # memo of ``OutputLoop.input_part``
 # and of its feature rows (a loop's fit changes E often, the inputs rarely)
-_INPUT_ROWS: dict[tuple[Any, ...], np.ndarray] = {}
+_INPUT_ROWS: BoundedMemo[np.ndarray] = BoundedMemo(2)
 
 
 def _block_matrices(
@@ -367,13 +368,9 @@ class OutputLoop:
             rows = _INPUT_ROWS.get(rows_key)
             if rows is None:
                 rows = self._feature_rows(x)
-                if len(_INPUT_ROWS) >= 2:
-                    _INPUT_ROWS.pop(next(iter(_INPUT_ROWS)))
-                _INPUT_ROWS[rows_key] = rows
+                _INPUT_ROWS.put(rows_key, rows)
             hit = self._filtered_rows(rows)
-            if len(_INPUT_PARTS) >= 4:
-                _INPUT_PARTS.pop(next(iter(_INPUT_PARTS)))
-            _INPUT_PARTS[key] = hit
+            _INPUT_PARTS.put(key, hit)
         return hit.copy()
 
     def _input_part(self, x: np.ndarray) -> np.ndarray:

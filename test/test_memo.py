@@ -1,0 +1,50 @@
+"""BoundedMemo: the last few values by key, oldest out first, shared safely between threads."""
+
+from __future__ import annotations
+
+import threading
+
+import pytest
+
+from piezo_ros.memo import BoundedMemo
+
+
+def test_keeps_the_last_size_values_and_drops_the_oldest_first() -> None:
+    memo: BoundedMemo[int] = BoundedMemo(2)
+    memo.put("a", 1)
+    memo.put("b", 2)
+    memo.put("c", 3)
+    assert (memo.get("a"), memo.get("b"), memo.get("c")) == (None, 2, 3)
+    assert len(memo) == 2
+    memo.clear()
+    assert len(memo) == 0 and memo.get("b") is None
+
+
+def test_a_size_below_one_is_refused() -> None:
+    with pytest.raises(ValueError, match="size"):
+        BoundedMemo(0)
+
+
+def test_threads_putting_at_once_never_break_it_nor_exceed_its_size() -> None:
+    memo: BoundedMemo[int] = BoundedMemo(4)
+    errors: list[BaseException] = []
+    start = threading.Barrier(8)
+
+    def work(offset: int) -> None:
+        try:
+            start.wait()
+            for i in range(5000):
+                memo.put((offset, i), i)
+                hit = memo.get((offset, i))
+                assert hit is None or hit == i
+                assert len(memo) <= 4
+        except BaseException as exc:  # reported to the main thread
+            errors.append(exc)
+
+    threads = [threading.Thread(target=work, args=(k,)) for k in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == []
+    assert len(memo) == 4
