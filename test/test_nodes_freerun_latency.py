@@ -47,11 +47,14 @@ RUN = 3.0  # [s] of samples after the settling span
 LATENCY = 1  # [samples] the plant's latency_steps in the bringup
 REALTIME_SHARE = 0.95  # a free-running window counts as real time with this share at LATENCY
 PROBE = "latency_probe"
-# lockstep_latency: the plant waits for this test's node; a stalled controller pauses simulated
-# time (a timeout would hold a sample and say nothing about the design)
+# lockstep_latency: the plant waits for this test's `gate`, which comes once the test's
+# subscriptions have matched their publishers (a node that is up may not have matched yet: its
+# first commands were lost); a stalled controller pauses simulated time (a timeout would hold a
+# sample and say nothing about the design)
 PACED = (
     "mode: lockstep_latency, latency_steps: 1, lockstep_timeout: 10.0, status_period: 0.1, "
-    f"wait_for_nodes: [controller_node, reference_node, {PROBE}], wait_for_topics: [reference]"
+    f"wait_for_nodes: [controller_node, reference_node, {PROBE}], wait_for_topics: [reference], "
+    "wait_for_publishers: [gate]"
 )
 FREE = "mode: free_running, latency_steps: 1, status_period: 0.1"
 
@@ -89,6 +92,7 @@ def _record(bringup: Path, ns: str, seconds: float, timeout: float, commands: bo
     """
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
+    from std_msgs.msg import Empty
 
     from piezo_msgs.msg import Command
     from piezo_ros.nodes.qos import STATUS_QOS
@@ -115,10 +119,12 @@ def _record(bringup: Path, ns: str, seconds: float, timeout: float, commands: bo
             def on_command(m: Command) -> None:
                 rec["cmd"][sample_index(m, T)] = m.data
 
-            n.create_subscription(JointState, "joint_states", on_js, probe_qos())
-            n.create_subscription(Command, "applied_command", on_applied, probe_qos())
+            subs = [
+                n.create_subscription(JointState, "joint_states", on_js, probe_qos()),
+                n.create_subscription(Command, "applied_command", on_applied, probe_qos()),
+            ]
             if commands:
-                n.create_subscription(Command, "command", on_command, probe_qos())
+                subs.append(n.create_subscription(Command, "command", on_command, probe_qos()))
             n.create_subscription(
                 DiagnosticArray,
                 "plant_status",
@@ -126,6 +132,11 @@ def _record(bringup: Path, ns: str, seconds: float, timeout: float, commands: bo
                 STATUS_QOS,
             )
             rec.update(complete=False, k0=0, end=0)
+            if commands:  # lockstep_latency: sample 0 waits for the gate
+                matched = h.spin_until(lambda: all(s.get_publisher_count() for s in subs), 60.0)
+                assert matched, launcher.lines[-20:]
+                h.spin_for(0.3)  # let the writers' side of the match settle
+                n.create_publisher(Empty, "gate", 1)
             if h.spin_until(lambda: rec["first_cmd"] is not None, 60.0):
                 k0 = rec["first_cmd"]
                 end = k0 + round(seconds / T)
