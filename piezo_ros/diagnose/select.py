@@ -20,6 +20,7 @@ from piezo_ros.diagnose.align import Recording
 from piezo_ros.diagnose.candidates import Candidate, Evidence
 from piezo_ros.diagnose.locate import spectral_peaks
 from piezo_ros.diagnose.model import ChainModel, DiscreteLinear, delay_split
+from piezo_ros.memo import BoundedMemo
 
 __all__ = [
     "CandidateFit",
@@ -512,8 +513,7 @@ class _ResponseMemo:
     def __init__(self, u: np.ndarray, size: int = 4) -> None:
         self.u = np.asarray(u, dtype=float).reshape(np.shape(u)[0], -1)
         self.t = np.arange(self.u.shape[0])
-        self.size = size
-        self.memo: dict[bytes, np.ndarray] = {}
+        self.memo: BoundedMemo[np.ndarray] = BoundedMemo(size)
 
     def __call__(self, model: ChainModel) -> np.ndarray:
         if self.u.shape[1] != model.n_inputs:
@@ -522,9 +522,7 @@ class _ResponseMemo:
         y = self.memo.get(key)
         if y is None:
             y = model.respond(model.actuator(self.u))
-            if len(self.memo) >= self.size:
-                self.memo.pop(next(iter(self.memo)))
-            self.memo[key] = y
+            self.memo.put(key, y)
         return model.output_side(y, self.t * model.sample_time)
 
 
