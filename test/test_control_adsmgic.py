@@ -19,20 +19,28 @@ def _ref(n):
     return 9e-6 * 0.5 * (1 - np.cos(np.pi * np.clip(t / 2.0, 0, 1)))
 
 
-def _grasp(p: ADSMGICParams, n: int = 200, f_const: float = 4e-3, f_ref: float = 5e-3):
-    """Closed loop on the exact backward-Euler model (10.4) with P = 0 and a known force."""
+def _grasp(
+    p: ADSMGICParams,
+    n: int = 200,
+    f_const: float = 4e-3,
+    f_ref: float = 5e-3,
+    f_rate: float = 0.0,
+):
+    """Closed loop on the exact backward-Euler model (10.4) with P = 0 and a known force
+    F = f_const + f_rate j at sample j (the sensor reads the force of the sample it reads)."""
     c = ADSMGIC(p, T, -50.0, 50.0)
     r = _ref(n)
     xs = [0.0, 0.0, 0.0]  # book x_{k-3}, x_{k-2}, x_{k-1}
     c.reset(0.0, 0.0)
     es, ss = [], []
     for k in range(len(r) - 1):
-        c.set_force(f_const)
+        c.set_force(f_const + f_rate * (len(xs) - 1))
         c.set_force_reference(f_ref, f_ref)
         o = c.update(r[k], xs[-1], r[k + 1])
         es.append(xs[-1] - r[k])
         ss.append(o.sliding_variable)
-        xs.append((c.db * o.u - f_const - c.mb * xs[-2] - c.bb * xs[-1]) / c.kb)
+        f_new = f_const + f_rate * len(xs)
+        xs.append((c.db * o.u - f_new - c.mb * xs[-2] - c.bb * xs[-1]) / c.kb)
     es = np.array(es)
     imp = c.Mb * es[:-2] + c.Bb * es[1:-1] + c.Kb * es[2:] + c.Kfb * (f_const - f_ref)
     return c, es, np.array(ss), imp
@@ -57,6 +65,33 @@ def test_switching_reaches_the_surface_and_the_impedance_then_holds():
     assert np.max(np.abs(imp[-100:])) < 1e-6 * scale
     # steady state (10.38): K (x - x_r) = K_f (F_r - F)
     assert es[-1] == pytest.approx(p.kf_ratio * (5e-3 - 4e-3), rel=1e-4)
+
+
+def test_delayed_force_increment_keeps_s_on_a_force_ramp_and_the_held_one_leaves_its_error():
+    """(10.25) needs F_k, not measured yet.  Held at F_{k-1}, a force rising by rho per
+    sample leaves P~ = (1 - Kf_ k_/K_) rho in (10.28) every step (from (10.22) and
+    (10.21)); estimated by its one-step-delayed increment it is exact on a ramp, and the
+    equivalent control keeps s constant again (K_S = 0, P = 0)."""
+    rho = 2e-5  # N per sample
+    held, _, s_held, _ = _grasp(ADSMGICParams(ks=0.0, k5=0.43), f_rate=rho)
+    p_tilde = held.estimation_error(s_held, np.zeros(s_held.size))  # fixed K_S = 0
+    expect = (1.0 - held.Kfb * held.kb / held.Kb) * rho
+    assert 0.5 * rho < expect < rho
+    np.testing.assert_allclose(p_tilde[4:], expect, rtol=1e-6)
+    delayed, _, s_del, _ = _grasp(
+        ADSMGICParams(ks=0.0, k5=0.43, delayed_force_increment=True), f_rate=rho
+    )
+    scale = delayed.Kb * 9e-6
+    assert np.max(np.abs(np.diff(s_del[4:]))) < 1e-9 * scale
+    # with switching inside the layer (c = 0.5) the estimate is the same P~
+    c0 = ADSMGIC(ADSMGICParams(), T, -50.0, 50.0)
+    sw = ADSMGICParams(ks=0.05, delta=c0.Kb * 0.05 / (c0.kb * 0.5), k5=0.43)
+    held_sw, _, s_sw, _ = _grasp(sw, f_rate=rho)
+    p_sw = held_sw.estimation_error(s_sw, np.full(s_sw.size, sw.ks))
+    assert np.max(np.abs(s_sw)) > 1e-3 * sw.delta  # the switching term acts
+    np.testing.assert_allclose(p_sw[4:], expect, rtol=1e-6)
+    # the held one drifts by (10.28): Delta s = -(K_/k_) P~
+    np.testing.assert_allclose(np.diff(s_held[4:]), -held.Kb / held.kb * expect, rtol=1e-6)
 
 
 def test_force_observer_recovers_a_static_contact_force():

@@ -14,11 +14,14 @@ position for the same voltage (a free-motion model stepped with the applied comm
 a force sensor (:meth:`ADSMGIC.set_force`).
 
 Time alignment (the book's backward-Euler model makes x_k depend on u_k): the sample read at
-tick k is the book's x_{k-1}, F_{k-1}; F_k is replaced by F_{k-1}; u_k is held over the next
-period.  Units are SI (m, N, V): s and ``delta`` are in m/s^2 (K_ e_x), ``ks`` and ``gamma``
-in N.  The book's K_S = 3800 and delta = 1e5 belong to its mass-normalised model (m = 1 in
-(10.1)); what carries over unchanged is their unit-free ratio, the step of s inside the
-boundary layer (10.28) with (10.32): s_k = (1 - c) s_{k-1} - (K_/k_) P~_k with
+tick k is the book's x_{k-1}, F_{k-1}; u_k is held over the next period.  F_k of (10.25) is
+not measured yet: by default it is held at F_{k-1} (the term F_k - F_{k-1} drops out and its
+error, (1 - Kf_ k_/K_) (F_k - F_{k-1}), enters P~_k); ``delayed_force_increment`` estimates
+the increment by its one-step-delayed value F_{k-1} - F_{k-2}, the device (10.6) uses for P.
+Units are SI (m, N, V): s and ``delta`` are in m/s^2 (K_ e_x), ``ks`` and ``gamma`` in N.
+The book's K_S = 3800 and delta = 1e5 belong to its mass-normalised model (m = 1 in (10.1));
+what carries over unchanged is their unit-free ratio, the step of s inside the boundary
+layer (10.28) with (10.32): s_k = (1 - c) s_{k-1} - (K_/k_) P~_k with
 c = K_ K_S / (k_ delta) = 1.711 * 3800 / 1e5 = 0.065 (T = 0.02 s, (10.11), (10.43)).  So s
 decays smoothly inside the layer (Figs. 10.6f/10.7f: "well constrained by the boundary
 layer"); c > 2 would make it chatter across the layer instead.  K_S itself follows the rule
@@ -54,6 +57,8 @@ class ADSMGICParams:
     largest rate that keeps K_S inside the band of Fig. 10.7g (3000-5000 around 3800) over
     the 10 s run: 3800 -> 5000 in 500 samples is 6.3e-4 K_S per sample.  ``force_per_m``,
     ``contact_m``: F_r = force_per_m max(0, r - contact_m) when no force reference is given.
+    ``delayed_force_increment``: F_k - F_{k-1} in (10.25) by F_{k-1} - F_{k-2} (one-step
+    delayed, as (10.6) estimates P) instead of 0 (F_k held at F_{k-1}).
     """
 
     stiffness: float = 2170.0
@@ -70,6 +75,7 @@ class ADSMGICParams:
     gamma: float = 1.26e-7
     force_per_m: float = 2000.0
     contact_m: float = 0.0
+    delayed_force_increment: bool = False
 
     def __post_init__(self) -> None:
         for name in (
@@ -197,6 +203,14 @@ class ADSMGIC(ControllerBase):
         step (the fixed gain chatters inside the layer); c > 2 leaves the layer."""
         return self.Kb * self.params.ks / (self.kb * self.params.delta)
 
+    def estimation_error(self, s: Any, ks: Any) -> np.ndarray:
+        """P~ of (10.28) along a run, from the s and K_S of each update (unclipped commands):
+        P~ = -(k_/K_)(s_k - s_{k-1}) - K_S,k sat(s_{k-1}), one value per step (n - 1)."""
+        sv = np.asarray(s, dtype=float)
+        kv = np.asarray(ks, dtype=float)[:-1]
+        layer = np.clip(sv[:-1] / self.params.delta, -1.0, 1.0)
+        return -(self.kb / self.Kb) * np.diff(sv) - kv * layer
+
     def set_force(self, force: float | None) -> None:
         """Use a force sensor reading for the next update (None: the observer (10.42))."""
         self._f_ext = force
@@ -215,6 +229,7 @@ class ADSMGIC(ControllerBase):
         self._ex = [0.0, 0.0]  # e_{x,k-2}, e_{x,k-3}
         self._s1 = 0.0  # s_{k-2}
         self._u2 = u_last  # u_{k-2}
+        self._f2: float | None = None  # F_{k-2}, the force read one tick before
         self.ks = self.params.ks
         self.observer.reset(u_last)
         self._pend: tuple[Any, ...] | None = None
@@ -238,7 +253,11 @@ class ADSMGIC(ControllerBase):
         ks = self.ks
         if p.adaptive:
             ks = max(0.0, ks + p.gamma * math.copysign(1.0, s * self._s1))  # (10.33)
-        efk = f - fr_next
+        # F_k - F_{k-1}: 0 (F_k held at F_{k-1}) or its one-step-delayed value (10.6)
+        df = 0.0
+        if p.delayed_force_increment and self._f2 is not None:
+            df = f - self._f2
+        efk = f + df - fr_next
         ueq = (
             self._u_last
             + self.kb
@@ -249,23 +268,25 @@ class ADSMGIC(ControllerBase):
                 + (self.bb - self.mb) * self._x[0]
                 + (self.kb - self.bb) * y
                 - self.kb * r_next
+                - df
             )
             / self.db
         )  # (10.25)
         usw = -ks / self.db * sat(s, p.delta)  # (10.27)
-        self._pend = (y, ex, s, ks, dxx1)
+        self._pend = (y, ex, s, ks, dxx1, f)
         self.last_force = f
         return ueq + usw, s, ueq, usw, f
 
     def _commit(self, u: float) -> None:
         if self._pend is None:
             return
-        y, ex, s, ks, dxx1 = self._pend
+        y, ex, s, ks, dxx1, f = self._pend
         self._x = [y, self._x[0]]
         self._ex = [ex, self._ex[0]]
         self._s1 = s
         self.ks = ks
         self._u2 = self._u_last
+        self._f2 = f
         self.observer.commit(dxx1, u)
         self._f_ext = None
         self._fr = None

@@ -126,6 +126,13 @@ _BY_KIND: dict[str, dict[str, _Info]] = {
             (),
         ),
         "contact_m": ("contact position of the planned force", "m", None, None, ()),
+        "delayed_force_increment": (
+            "F_k - F_{k-1} of (10.25) by its one-step-delayed value (false: 0)",
+            "",
+            None,
+            None,
+            (),
+        ),
     },
 }
 _PID_NOTE = " (0 = designed from the model at configure when no gain is given)"
