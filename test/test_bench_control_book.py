@@ -25,6 +25,7 @@ from piezo_ros.bench.control_book import (
     ch2_test_reference,
     ch2_third_reference,
     ch10_band_gamma,
+    ch10_book_comparison,
     ch10_layer,
     ch10_run,
 )
@@ -94,6 +95,31 @@ def test_ch10_band_gamma_is_the_largest_rate_that_keeps_ks_in_the_band() -> None
     assert CH10_KS_BAND[0] * ks0 <= lo and hi <= CH10_KS_BAND[1] * ks0 * (1 + 1e-9)
     lo, hi = ch10_run({"adaptive": True, "gamma": 1.03 * gamma})["ks_range"]
     assert hi > CH10_KS_BAND[1] * ks0 or lo < CH10_KS_BAND[0] * ks0
+
+
+def test_ch10_book_case_i_turns_on_the_force_increment_of_10_25() -> None:
+    """The book's case I: fixed K_S at the bound (10.31) of a calibration run, adaptive from
+    zero.  With F_k - F_{k-1} held (0), P~ carries (1 - Kf_ k_/K_) times the force's rise per
+    sample, s keeps its sign, (10.33) takes K_S past the bound and adaptive loses; the K_5
+    sweep trades (it weighs that slow s).  Estimated one step delayed, P~ is mostly noise, s
+    changes sign about every other step, (10.33) settles below the bound and adaptive beats
+    fixed on both errors; K_5 then only weighs noise and both errors rise with it."""
+    held = ch10_book_comparison({}, seeds=(1,))
+    delayed = ch10_book_comparison({"delayed_force_increment": True}, seeds=(1,))
+    for bc in (held, delayed):
+        assert bc["gamma"] == pytest.approx(bc["bound_n"] * 0.02 / 3.0, rel=1e-12)
+    h, d = held["per_seed"][0], delayed["per_seed"][0]
+    assert held["adaptive_beats_fixed_on_both"] == 0
+    assert h["adaptive"]["ks_final"] > held["bound_n"]
+    assert delayed["adaptive_beats_fixed_on_both"] == 1
+    assert d["adaptive"]["ks_final"] < 0.8 * delayed["bound_n"]
+    # the slow s of the held increment: several times the delayed one's (noise only)
+    assert h["fixed"]["s_rms"] > 2.5 * d["fixed"]["s_rms"]
+    pos_h = [s["position_relative"] for s in held["k5_sweep"]]
+    force_h = [s["force_relative"] for s in held["k5_sweep"]]
+    pos_d = [s["position_relative"] for s in delayed["k5_sweep"]]
+    assert all(np.diff(pos_h) < 0) and all(np.diff(force_h) > 0)
+    assert all(np.diff(pos_d) > 0)
 
 
 def test_band_rms_splits_the_error_by_frequency_and_adds_up_to_its_variance() -> None:

@@ -721,7 +721,9 @@ def ch10_run(params: dict[str, Any], duration: float = 10.0, seed: int = 1) -> d
     position and the observed force, what the book had, against the planned trajectories,
     after CH10_SETTLE), the command's variation, and how s moves: the share of steps in
     which it changes sign (what (10.33) counts), the share outside the layer (10.32), its
-    lag-1 correlation, and the layer's contraction c (:attr:`ADSMGIC.contraction`)."""
+    lag-1 correlation, the layer's contraction c (:attr:`ADSMGIC.contraction`), the RMS of
+    s and the RMS and maximum of the estimation error P~ of (10.28)
+    (:meth:`ADSMGIC.estimation_error`)."""
     from piezo_ros.control.adsmgic import ADSMGIC, ADSMGICParams
     from piezo_ros.physics import Plant, load_preset
 
@@ -745,6 +747,7 @@ def ch10_run(params: dict[str, Any], duration: float = 10.0, seed: int = 1) -> d
         xs[k], fs[k], us[k] = meas.position, meas.force_true, o.u
         ks[k], fh[k], ss[k] = ctrl.ks, ctrl.last_force, o.sliding_variable
     k0 = round(CH10_SETTLE / dt)
+    p_tilde = np.abs(ctrl.estimation_error(ss, ks)[3:])  # past the seeded histories
     ex = xs[k0:] - r_all[k0:n]
     ef = fh[k0:] - fr[k0:]  # the observed force, as the book evaluates it (no force sensor)
     return {
@@ -759,10 +762,14 @@ def ch10_run(params: dict[str, Any], duration: float = 10.0, seed: int = 1) -> d
         "step_time_s": float(np.median(tc)),
         "u_total_variation": float(np.sum(np.abs(np.diff(us)))),
         "ks_range": [float(ks.min()), float(ks.max())],
+        "ks_final": float(ks[-1]),
         "contraction": ctrl.contraction,
         "s_sign_change_fraction": float(np.mean(ss[1:] * ss[:-1] < 0.0)),
         "s_outside_layer_fraction": float(np.mean(np.abs(ss) > p.delta)),
         "s_lag1_correlation": float(np.corrcoef(ss[1:], ss[:-1])[0, 1]),
+        "s_rms": rmse(ss),
+        "p_tilde_rms_n": rmse(p_tilde),
+        "p_tilde_max_n": float(np.max(p_tilde)),
     }
 
 
@@ -844,6 +851,9 @@ def ch10_cases(quick: bool = False, seed: int = 1) -> list[Row]:
     if not quick:
         rows[0]["fixed_gain_curve"] = ch10_fixed_gain_curve(seed)
         rows[-1]["contraction_scan"] = ch10_contraction_scan(seed)
+        rows[-1]["book_comparison"] = [
+            ch10_book_comparison({"delayed_force_increment": d}) for d in (False, True)
+        ]
     return rows
 
 
@@ -938,6 +948,65 @@ def ch10_contraction_scan(seed: int = 1) -> list[dict[str, Any]]:
     return out
 
 
+# the calibration run of the bound (10.31): a plant seed neither the bench's (1-5) nor the
+# sealed ones use, so the fixed gain is chosen without knowing the runs it is compared on
+CH10_BOUND_SEED = 100
+# the grasp's rise (grasp_shape): K_S from zero could reach the bound within it
+CH10_RISE_S = 3.0
+
+
+def ch10_bound(params: dict[str, Any], seed: int = CH10_BOUND_SEED) -> float:
+    """The bound (10.31) K_S >= |P~_k| as the book asks for it ("only an upper bound K_S
+    ... of perturbation estimation error is required"): the largest |P~_k| of a fixed-gain
+    calibration run with ``params`` on plant ``seed``."""
+    return float(ch10_run({**params, "adaptive": False}, seed=seed)["p_tilde_max_n"])
+
+
+def ch10_book_comparison(
+    params: dict[str, Any], seeds: tuple[int, ...] = CH10_SWEEP_SEEDS
+) -> dict[str, Any]:
+    """Case I the book's way: the fixed gain at the bound (10.31) (:func:`ch10_bound`)
+    against the adaptive gain started at zero ("the switching gain can be set as zero
+    initially because it is automatically adjusted online"), gamma = bound T / rise (it
+    could reach the bound within the grasp's rise were s to keep its sign); per seed, their
+    means, and the K_5 sweep of the adaptive gain (mean over ``seeds``)."""
+    from piezo_ros.physics import load_preset
+
+    dt = load_preset("ch10_gripper").sample_time
+    bound = ch10_bound(params)
+    gamma = bound * dt / CH10_RISE_S
+    keys = ("rmse_m", "force_rmse_n", "position_relative", "force_relative")
+    fixed_p = {**params, "ks": bound, "adaptive": False}
+    adapt_p = {**params, "ks": 0.0, "adaptive": True, "gamma": gamma}
+    per_seed: list[dict[str, Any]] = []
+    for sd in seeds:
+        fx, ad = ch10_run(fixed_p, seed=sd), ch10_run(adapt_p, seed=sd)
+        per_seed.append(
+            {
+                "seed": sd,
+                "fixed": {k: fx[k] for k in (*keys, "s_rms", "p_tilde_max_n")},
+                "adaptive": {k: ad[k] for k in (*keys, "ks_mean", "ks_final", "s_rms")},
+            }
+        )
+    mean = {
+        side: {k: float(np.mean([r[side][k] for r in per_seed])) for k in keys}
+        for side in ("fixed", "adaptive")
+    }
+    return {
+        "params": dict(params),
+        "bound_n": bound,
+        "gamma": gamma,
+        "per_seed": per_seed,
+        "mean": mean,
+        "adaptive_beats_fixed_on_both": sum(
+            r["adaptive"]["rmse_m"] < r["fixed"]["rmse_m"]
+            and r["adaptive"]["force_rmse_n"] < r["fixed"]["force_rmse_n"]
+            for r in per_seed
+        ),
+        "k5_sweep": ch10_k5_sweep(adapt_p, CH10_K5, seeds),
+    }
+
+
 CHAPTER_CASES: dict[int, Callable[[bool], list[Row]]] = {
     2: ch2_cases,
     3: ch3_cases,
@@ -1027,6 +1096,27 @@ def ch2_goals(rows: dict[str, Row]) -> list[tuple[str, bool]]:
         ("ch2 FF+FB >= 10x below FF", all(ff[n] >= 10 * fb[n] for n in names)),
         ("ch2 FF+FB within 2x of book", all(fb[n] <= 2 * book[n] for n in names)),
     ]
+
+
+def _print_ch10_book_comparison(bc: dict[str, Any]) -> None:
+    """One line per force-increment estimate: fixed at the bound vs adaptive from zero."""
+    fx, ad = bc["mean"]["fixed"], bc["mean"]["adaptive"]
+    finals = [r["adaptive"]["ks_final"] / bc["bound_n"] for r in bc["per_seed"]]
+    s_book = [r["fixed"]["s_rms"] * 1e6 for r in bc["per_seed"]]  # um/s^2, Figs. 10.6f/10.7f
+    name = "delayed" if bc["params"].get("delayed_force_increment") else "held"
+    print(
+        f"ch10 book's case I, F_k - F_(k-1) {name}: bound (10.31) {bc['bound_n']:.3g} N, "
+        f"fixed {fx['rmse_m'] * 1e6:.4f} um / {fx['force_rmse_n'] * 1e3:.3f} mN, adaptive from 0 "
+        f"{ad['rmse_m'] * 1e6:.4f} um / {ad['force_rmse_n'] * 1e3:.3f} mN "
+        f"({100 * (ad['rmse_m'] / fx['rmse_m'] - 1):+.1f} % / "
+        f"{100 * (ad['force_rmse_n'] / fx['force_rmse_n'] - 1):+.1f} %, better on both in "
+        f"{bc['adaptive_beats_fixed_on_both']} of {len(bc['per_seed'])} runs), final K_S "
+        f"{min(finals):.2f}-{max(finals):.2f} x the bound, fixed s RMS "
+        f"{np.median(s_book):.2g} um/s^2 (book's plot: within 1e5); K5 sweep position % "
+        + " ".join(f"{100 * s['position_relative']:.2f}" for s in bc["k5_sweep"])
+        + ", force % "
+        + " ".join(f"{100 * s['force_relative']:.2f}" for s in bc["k5_sweep"])
+    )
 
 
 def print_book_table(rows: list[Row]) -> bool:
@@ -1143,6 +1233,8 @@ def print_book_table(rows: list[Row]) -> bool:
                 + ", force % "
                 + " ".join(f"{100 * s['force_relative']:.2f}" for s in sc["k5_sweep"])
             )
+        for bc in ad.get("book_comparison", []):
+            _print_ch10_book_comparison(bc)
     if 9 in chapters:
         ad9 = get("mracpe", 9).get("adaptation", {})
         if ad9:
