@@ -1112,11 +1112,15 @@ def _print_ch10_book_comparison(bc: dict[str, Any]) -> None:
         f"{100 * (ad['force_rmse_n'] / fx['force_rmse_n'] - 1):+.1f} %, better on both in "
         f"{bc['adaptive_beats_fixed_on_both']} of {len(bc['per_seed'])} runs), final K_S "
         f"{min(finals):.2f}-{max(finals):.2f} x the bound, fixed s RMS "
-        f"{np.median(s_book):.2g} um/s^2 (book's plot: within 1e5); K5 sweep position % "
-        + " ".join(f"{100 * s['position_relative']:.2f}" for s in bc["k5_sweep"])
-        + ", force % "
-        + " ".join(f"{100 * s['force_relative']:.2f}" for s in bc["k5_sweep"])
+        f"{np.median(s_book):.2g} um/s^2 (book's plot: within 1e5); " + _k5_text(bc["k5_sweep"])
     )
+
+
+def _k5_text(sweep: list[dict[str, Any]]) -> str:
+    """'K5 sweep position % ..., force % ...' of a K_5 sweep."""
+    pos = " ".join(f"{100 * s['position_relative']:.2f}" for s in sweep)
+    force = " ".join(f"{100 * s['force_relative']:.2f}" for s in sweep)
+    return f"K5 sweep position % {pos}, force % {force}"
 
 
 def print_book_table(rows: list[Row]) -> bool:
@@ -1228,10 +1232,7 @@ def print_book_table(rows: list[Row]) -> bool:
                 f"{100 * (ca['force_rmse_n'] / cf['force_rmse_n'] - 1):+.1f} %; fixed s: sign "
                 f"changes {cf['s_sign_change_fraction']:.2f}, outside the layer "
                 f"{cf['s_outside_layer_fraction']:.2f}, lag-1 correlation "
-                f"{cf['s_lag1_correlation']:+.2f}; K5 sweep position % "
-                + " ".join(f"{100 * s['position_relative']:.2f}" for s in sc["k5_sweep"])
-                + ", force % "
-                + " ".join(f"{100 * s['force_relative']:.2f}" for s in sc["k5_sweep"])
+                f"{cf['s_lag1_correlation']:+.2f}; " + _k5_text(sc["k5_sweep"])
             )
         for bc in ad.get("book_comparison", []):
             _print_ch10_book_comparison(bc)
