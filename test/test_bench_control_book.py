@@ -122,6 +122,17 @@ def test_ch10_book_case_i_turns_on_the_force_increment_of_10_25() -> None:
     assert all(np.diff(pos_d) > 0)
 
 
+def test_ch10_delayed_force_increment_is_unstable_without_the_force_term() -> None:
+    """The delayed increment answers the force the arm's own motion makes (F = K_e x) with
+    more voltage; the force term of (10.21) (K_f) takes back 1 - Kf_ k_/K_ of it.  Without
+    it (case III of Table 10.2, K_f = 0) the loop runs to the voltage limit; held, it tracks."""
+    held = ch10_run({"kf_ratio": 0.0})
+    delayed = ch10_run({"kf_ratio": 0.0, "delayed_force_increment": True})
+    assert held["rmse_m"] < 1e-6
+    assert delayed["rmse_m"] > 10e-6
+    assert ch10_run({"delayed_force_increment": True})["rmse_m"] < 0.3e-6  # K_f = K/5
+
+
 def test_band_rms_splits_the_error_by_frequency_and_adds_up_to_its_variance() -> None:
     """Sines with whole periods in the record: each lands in its band with RMS a / sqrt 2,
     the mean in none; Parseval: the bands' squares add up to the variance."""

@@ -58,7 +58,10 @@ class ADSMGICParams:
     the 10 s run: 3800 -> 5000 in 500 samples is 6.3e-4 K_S per sample.  ``force_per_m``,
     ``contact_m``: F_r = force_per_m max(0, r - contact_m) when no force reference is given.
     ``delayed_force_increment``: F_k - F_{k-1} in (10.25) by F_{k-1} - F_{k-2} (one-step
-    delayed, as (10.6) estimates P) instead of 0 (F_k held at F_{k-1}).
+    delayed, as (10.6) estimates P) instead of 0 (F_k held at F_{k-1}).  In contact the
+    increment is the arm's own doing (F = K_e x), and answering it with voltage is positive
+    feedback that only the K_f term holds back: on ch10_gripper the loop runs away for
+    ``kf_ratio`` <= 5e-5 m/N, the book's case III (K_f = 0) included.
     """
 
     stiffness: float = 2170.0
