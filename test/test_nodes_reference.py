@@ -189,3 +189,49 @@ def test_diagnostics_namespace_level_and_ros_time(run):
     values = {kv.key: kv.value for kv in st.values}
     assert values["kind"] == "step" and values["signal"] == "force"
     assert arr.header.stamp.sec * 10**9 + arr.header.stamp.nanosec == run["last_clock_ns"]
+
+
+def test_ready_once_clock_and_a_reader_are_matched(tmp_path):
+    """``~/ready`` (a stage bringup's plant waits for it before sample 0) appears only once the
+    node hears a /clock publisher and its set-points reach a reader: not with neither, not with
+    a reader alone; with both it comes, and the first /clock then brings that reader every
+    set-point from sample 0 on.  Without it the plant could start while this node's /clock
+    reader was still unmatched: the trajectory began hundreds of samples late."""
+    from rosgraph_msgs.msg import Clock
+
+    from piezo_msgs.msg import Reference
+    from piezo_ros.nodes.local_bus import has_subscribers
+    from piezo_ros.nodes.qos import CLOCK_QOS, SAMPLE_QOS
+    from piezo_ros.nodes.ready import matches_every_reader
+
+    ns = "/ref_ready_test"
+    ready = f"{ns}/reference_node/ready"
+    params = {"kind": "sine", "params": SINE, "rate": RATE, "lead_time": LEAD, "use_sim_time": True}
+    got: list[int] = []
+    with (
+        node_process("reference_node", params, ns, tmp_path / "ref.log") as ref,
+        harness("ready_probe", ns) as h,
+    ):
+        assert h.spin_until(lambda: h.node.count_publishers(f"{ns}/reference") > 0, 60.0)
+        h.spin_for(1.0)  # the node's checks run every 20 ms: time to (wrongly) say ready
+        assert h.node.count_publishers(ready) == 0, "ready with no reader and no /clock"
+        sub = h.node.create_subscription(
+            Reference,
+            "reference",
+            lambda m: got.append(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec),
+            SAMPLE_QOS,
+        )
+        assert h.spin_until(lambda: sub.get_publisher_count() > 0, 60.0), ref.text()
+        h.spin_for(1.0)
+        assert h.node.count_publishers(ready) == 0, "ready without a /clock publisher"
+        clock = h.node.create_publisher(Clock, "/clock", CLOCK_QOS)
+        assert h.spin_until(lambda: h.node.count_publishers(ready) > 0, 60.0), ref.text()
+        assert not got  # nothing before the first /clock
+        # the writer's side too (this node's /clock reader and its time source's)
+        assert h.spin_until(
+            lambda: has_subscribers(clock) and matches_every_reader(h.node, clock), 60.0
+        )
+        clock.publish(Clock())  # t = 0
+        n = round(LEAD * RATE) + 1  # samples 0 .. lead
+        assert h.spin_until(lambda: len(got) >= n, 30.0), ref.text()
+    assert got[:n] == [round(k / RATE * 1e9) for k in range(n)]

@@ -6,6 +6,12 @@ of it (CONTRACTS.md), so the controller always finds the set-point for the measu
 Time follows ``/clock`` (the plant is the time master); ``time_source: wall`` uses the wall
 clock instead.  ``signal: force`` puts the set-point in ``force`` [N] (force mode).
 
+``~/ready`` appears once the set-points can be heard: the ``/clock`` reader has matched the
+plant's writer (time_source clock) and the ``reference`` writer has matched every reader the
+graph shows (at least one).  A lock-step plant that waits for it (``wait_for_publishers``) starts
+sample 0 only then: the first ``/clock`` starts the trajectory and its first batch (``lead_time``
+of set-points) goes out at once, to the readers matched at that moment only.
+
 ``joints`` names several joints (a stage with several joints): each sample's message carries a
 set-point per joint, from the trajectory ``kind`` with that joint's entry of ``joint_params``
 (e.g. X and Y sines of different amplitude and frequency), or ``params`` for every joint.
@@ -28,7 +34,9 @@ from piezo_ros.config import find_config
 from piezo_ros.errors import ConfigError
 from piezo_ros.nodes.diagnostics import OK, WARN, DiagnosticsReporter
 from piezo_ros.nodes.guards import TopicTypeGuard
+from piezo_ros.nodes.local_bus import has_subscribers
 from piezo_ros.nodes.params import ParameterizedNode, ParamSpec
+from piezo_ros.nodes.ready import advertise_ready, all_matched, matches_every_reader
 from piezo_ros.nodes.run import run_node
 from piezo_ros.nodes.yaml_text import parse_yaml_mapping, reason_from
 from piezo_ros.physics.joints import stage_from_name
@@ -155,12 +163,14 @@ class ReferenceNode(ParameterizedNode):
         self._pub = self.watched_publisher(Reference, "reference")
         self._type_guard = TopicTypeGuard(self, {"reference": Reference})
         self._diag = DiagnosticsReporter(self, self._report)
+        self._clock_sub: Any = None
+        self._ready_pub: Any = None
         if v["time_source"] == "clock":
             # Best effort, as rclpy's own time source: compatible with any /clock publisher;
             # a missed /clock only makes the next batch larger.
             from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-            self.create_subscription(
+            self._clock_sub = self.create_subscription(
                 ClockMsg,
                 "/clock",
                 self._on_clock,
@@ -169,6 +179,9 @@ class ReferenceNode(ParameterizedNode):
         else:
             self._t0 = time.monotonic()
             self.create_timer(0.002, self._on_wall, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._ready_timer = self.create_timer(
+            0.02, self._advertise_ready, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
         self.get_logger().info(
             f"{v['kind']} {_params_text(v)} ({v['signal']}), T = {self._T * 1e6:.1f} us, "
             f"lead {v['lead_time'] * 1e3:g} ms"
@@ -202,6 +215,19 @@ class ReferenceNode(ParameterizedNode):
         self._copy_values(v)
         if changed & {"kind", "params", "joint_params"}:
             self.get_logger().info(f"trajectory now {v['kind']} {_params_text(v)}")
+
+    def _advertise_ready(self) -> None:
+        """``~/ready`` once /clock is heard from a writer and the set-points reach every reader
+        the graph shows (module docstring).  Without it a lock-step graph could run hundreds of
+        samples before this node heard its first /clock, the controller holding meanwhile."""
+        if self._ready_pub is not None:
+            return
+        if self._clock_sub is not None and not all_matched([self._clock_sub]):
+            return
+        if not (has_subscribers(self._pub) and matches_every_reader(self, self._pub)):
+            return
+        self._ready_pub = advertise_ready(self, "set-points")
+        self.destroy_timer(self._ready_timer)
 
     def _on_clock(self, msg: ClockMsg) -> None:
         self._publish_until(ns_to_s(stamp_to_ns(msg.clock)))
