@@ -47,6 +47,7 @@ from piezo_ros.nodes.local_bus import has_subscribers
 from piezo_ros.nodes.managed import AUTOSTART, ManagedNode
 from piezo_ros.nodes.params import ParamSpec
 from piezo_ros.nodes.qos import CLOCK_QOS, STATUS_QOS
+from piezo_ros.nodes.ready import matches_every_reader
 from piezo_ros.nodes.run import run_node
 from piezo_ros.physics.joints import stage_from_name
 from piezo_ros.timebase import s_to_ns, set_stamp, stamp_to_ns
@@ -461,7 +462,13 @@ class PlantNode(ManagedNode):
             return False
         if not self._wait_for_peers:
             return True
-        return self._pub_js.get_subscription_count() > 0 and self._sub_cmd.get_publisher_count() > 0
+        if not (self._pub_js.get_subscription_count() > 0 and self._sub_cmd.get_publisher_count()):
+            return False
+        # the writers' side too: a volatile writer sends only to the readers it has matched, and
+        # a peer's ~/ready says that its readers matched us, not that we matched them (a
+        # reference node that missed the first /clock messages started its trajectory late)
+        writers = [self._pub_js, self._pub_clock] if self._publish_clock else [self._pub_js]
+        return all(matches_every_reader(self, pub) for pub in writers)
 
     def _supervise(self) -> None:
         now = time.monotonic()
