@@ -8,7 +8,10 @@ parameters:                     # given to every node (after its params file)
 nodes:
   - executable: plant_node
     params_file: plant_params.yaml
-    parameters: {wait_for_nodes: [controller_node, reference_node], wait_for_topics: [reference]}   # sample 0 once all are up and connected
+    # sample 0 once all are up and connected, and the controller and the reference node say
+    # their endpoints matched (~/ready): the first /clock starts the set-points
+    parameters: {wait_for_nodes: [controller_node, reference_node], wait_for_topics: [reference],
+                 wait_for_publishers: [controller_node/ready, reference_node/ready]}
     required: true
   - executable: controller_node
     params_file: controller_xy_stage_params.yaml

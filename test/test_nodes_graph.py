@@ -21,6 +21,8 @@ import pytest
 
 from conftest import CONFIG
 from nodes_support import (
+    STAGE_PLANT_PARAMS,
+    STAGE_READY,
     Launcher,
     alive,
     assert_plant_holds_last_command,
@@ -93,13 +95,13 @@ def run(tmp_path_factory):
     text = (
         (CONFIG / "bringup_stage.yaml").read_text().replace("namespace: stage", f"namespace: {NS}")
     )
+    assert STAGE_PLANT_PARAMS in text
     text = text.replace(
-        "parameters: {wait_for_nodes: [controller_node, reference_node], "
-        "wait_for_topics: [reference]}",
+        STAGE_PLANT_PARAMS,
         f"parameters: {{lockstep_timeout: {TIMEOUT}, status_period: 0.1, "
         "wait_for_nodes: [controller_node, reference_node, observer], "
         # this test's controller_state subscription too: it sees the first set-point
-        "wait_for_topics: [reference, controller_state]}",
+        f"wait_for_topics: [reference, controller_state], wait_for_publishers: [{STAGE_READY}]}}",
     )
     assert f"lockstep_timeout: {TIMEOUT}" in text  # the plant also waits for this test
     bringup.write_text(text)

@@ -25,7 +25,14 @@ import pytest
 import yaml
 
 from conftest import CONFIG
-from nodes_support import Launcher, harness, node_process, sample_index
+from nodes_support import (
+    STAGE_PLANT_PARAMS,
+    STAGE_READY,
+    Launcher,
+    harness,
+    node_process,
+    sample_index,
+)
 
 pytestmark = pytest.mark.ros
 
@@ -117,21 +124,17 @@ def graph(tmp_path_factory):
     ns = "xy_graph_test"
     text = (CONFIG / "bringup_xy_stage.yaml").read_text()
     text = text.replace("namespace: stage", f"namespace: {ns}")
-    old = (
-        "parameters: {wait_for_nodes: [controller_node, reference_node], "
-        "wait_for_topics: [reference]}"
-    )
-    assert old in text
+    assert STAGE_PLANT_PARAMS in text
     # no timeout (a timeout holds a command at a wall-clock moment); sample 0 once this test's
     # `gate` is up: it comes when its subscriptions have matched their publishers.  No
     # max_samples: a graph that stops takes the messages it has not sent yet along
     new = (
         "parameters: {lockstep_timeout: 20.0, "
         "wait_for_nodes: [controller_node, reference_node], wait_for_topics: [reference], "
-        "wait_for_publishers: [gate]}"
+        f"wait_for_publishers: [gate, {STAGE_READY}]}}"
     )
     bringup = tmp_path_factory.mktemp("xy") / "bringup.yaml"
-    bringup.write_text(text.replace(old, new))
+    bringup.write_text(text.replace(STAGE_PLANT_PARAMS, new))
     rec: dict[str, Any] = {"js": {}, "cmd": {}, "applied": {}, "state": {}}
     la = Launcher(bringup)
     try:

@@ -27,7 +27,15 @@ import numpy as np
 import pytest
 
 from conftest import CONFIG
-from nodes_support import Launcher, alive, harness, kill_safe_transport, status_values
+from nodes_support import (
+    STAGE_PLANT_PARAMS,
+    STAGE_READY,
+    Launcher,
+    alive,
+    harness,
+    kill_safe_transport,
+    status_values,
+)
 
 pytestmark = pytest.mark.ros
 
@@ -55,16 +63,13 @@ def _bringup(tmp: Path) -> Path:
     text = (
         (CONFIG / "bringup_stage.yaml").read_text().replace("namespace: stage", f"namespace: {NS}")
     )
-    old = (
-        "parameters: {wait_for_nodes: [controller_node, reference_node], "
-        "wait_for_topics: [reference]}"
-    )
-    assert old in text
+    assert STAGE_PLANT_PARAMS in text
     text = text.replace(
-        old,
+        STAGE_PLANT_PARAMS,
         f"parameters: {{max_samples: {N}, status_period: 0.1, "
         "wait_for_nodes: [controller_node, reference_node, rec_kill, rec_int], "
-        "wait_for_topics: [reference], wait_for_publishers: [rec_kill/ready, rec_int/ready]}",
+        f"wait_for_topics: [reference], wait_for_publishers: [rec_kill/ready, rec_int/ready, "
+        f"{STAGE_READY}]}}",
     )
     text = text.replace(
         "    required: true\n", ""

@@ -33,7 +33,7 @@ import numpy as np
 import pytest
 
 from conftest import CONFIG
-from nodes_support import Launcher, harness, kill_safe_transport, status_values
+from nodes_support import STAGE_PLANT_PARAMS, Launcher, harness, kill_safe_transport, status_values
 
 pytestmark = pytest.mark.ros
 
@@ -62,10 +62,7 @@ def _bringup(tmp: Path) -> Path:
     # cores
     text = text.replace("  plant: ch4_stage", f"  plant: {PLANT}")
     assert f"plant: {PLANT}" in text
-    old = (
-        "    parameters: {wait_for_nodes: [controller_node, reference_node], "
-        "wait_for_topics: [reference]}   # sample 0 once all are up and connected"
-    )
+    old = f"    {STAGE_PLANT_PARAMS}"
     assert old in text, text
     text = text.replace(
         old,
