@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import signal
 import subprocess
 import time
@@ -33,9 +34,9 @@ from conftest import CONFIG
 from nodes_support import (
     Launcher,
     assert_plant_holds_last_command,
-    first_new_command,
     harness,
     kill_safe_transport,
+    probe_qos,
     sample_index,
     status_values,
 )
@@ -98,8 +99,9 @@ class _World:
     def __init__(self, h: Any) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import WrenchStamped
+        from sensor_msgs.msg import JointState
 
-        from piezo_msgs.msg import Command, ControllerState, ForceEstimate, GraspStatus
+        from piezo_msgs.msg import Command, ControllerState, ForceEstimate, GraspStatus, Reference
         from piezo_msgs.srv import Grasp
         from piezo_ros.nodes.grasp_codes import Named
         from piezo_ros.nodes.qos import SAMPLE_QOS, STATUS_QOS
@@ -127,6 +129,24 @@ class _World:
             SAMPLE_QOS,
         )
         n.create_subscription(Command, "applied_command", self._on_applied, SAMPLE_QOS)
+        # what the controller computes from, by sample (a restarted controller's commands are
+        # replayed on the pure law): the measurement and the supervisor's set-points
+        self.positions: dict[int, float] = {}
+        self.setpoints: dict[int, float] = {}
+        n.create_subscription(
+            JointState,
+            "joint_states",
+            lambda m: self.positions.setdefault(sample_index(m, T), m.position[0]),
+            probe_qos(),
+        )
+        n.create_subscription(
+            Reference,
+            "reference",
+            lambda m: self.setpoints.setdefault(
+                sample_index(m, T), m.position[0] if len(m.position) else math.nan
+            ),
+            probe_qos(),
+        )
         # enumerations read as names (obs.sensor_fault == "stuck", status.phase == "hold")
         n.create_subscription(
             ForceEstimate, "force_observer_state", lambda m: self.obs.append(Named(m)), SAMPLE_QOS
@@ -323,6 +343,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     tmp = tmp_path_factory.mktemp("rel_gripper")
     bringup = _bringup(tmp)
     rec: dict[str, Any] = _Rec()
+    rec["bringup"] = bringup
     la = Launcher(bringup)
     procs: list[subprocess.Popen[bytes]] = []
     try:
@@ -390,20 +411,68 @@ def _trace(states: list[Any], i: int) -> str:
     )
 
 
+def _first_sample(log: str) -> int:
+    """The sample a (re)started controller answered first (its log line says so)."""
+    m = re.search(r"first sample t = ([0-9.]+) s: starting from", log)
+    assert m, log[-2000:]
+    return round(float(m.group(1)) / T)
+
+
+def _replay(run: dict[str, Any], k1: int, m: int, u0: float, *, late: bool) -> float:
+    """The command the restarted controller sends for sample m, by the pure law: DSMC on the
+    gripper's model with the bringup's gains, seeded (reset, the no-jump rule) with the
+    measurement of its first sample k1 and ``u0``, then one update per sample k1 .. m with
+    that sample's measurement and set-points (r_k, r_k+1), as the node computes it.  ``late``:
+    the set-point of k1 was sent before the controller's reader had matched (the supervisor
+    sends it with sample k1 - 1), so at k1 it had only r_k1+1, which its buffer then gives for
+    both (ReferenceBuffer.lookup_full: everything in the future -> the newest)."""
+    from piezo_ros.bringup import load_bringup
+    from piezo_ros.control import ControllerModel, make_controller
+    from piezo_ros.nodes.gains import gains_of
+    from piezo_ros.physics.description import plant_from_name
+
+    spec = next(n for n in load_bringup(run["bringup"]).nodes if n.executable == "controller_node")
+    assert spec.parameters["algorithm"] == "dsmc" and "feedforward" not in spec.parameters
+    model = ControllerModel.from_plant(plant_from_name(spec.parameters["plant"]))
+    ctrl = make_controller("dsmc", model, gains_of(spec.parameters, "dsmc"))
+    y, r = run["world"].positions, run["world"].setpoints
+    missing = [k for k in range(k1, m + 2) if k not in r or (k <= m and k not in y)]
+    assert not missing, f"samples not recorded: {missing[:5]}"
+    ctrl.reset(y[k1], u0)
+    u = math.nan
+    for k in range(k1, m + 1):
+        r_k = r[k + 1] if late and k == k1 else r[k]
+        u = ctrl.update(r_k, y[k], r[k + 1]).u
+    return float(u)
+
+
 def test_restarted_controller_resumes_without_a_command_jump(run) -> None:
-    """The first command of the new controller differs from the held one by no more than the
-    per-sample steps the same controller makes afterwards in the same (opening) phase; an
-    unseeded controller would start from 0 V, about 5 V away."""
+    """The new controller starts from the command the plant holds: its first command that the
+    plant applied equals the pure law seeded with the held command at the controller's first
+    sample (and run on to the sample that command answered) to 1e-9 V, and differs by volts
+    from the same law started from 0 V, as an unseeded controller would.
+
+    Decided by sample stamps, whenever the restart lands: the opening ramp runs on while no
+    controller answers (one sample per lock-step timeout, so the more wall time the restart
+    takes, the farther the set-point has moved from the held position: 17-33 samples, 1.0-1.9
+    um, measured) and the first command catches up by what the law asks for, beyond the steps
+    of the opening itself; the plant may also time out the first answers (stale)."""
     states = run["restart_states"]
     assert len(states) > 100, run["ctrl2_log"][-2000:]
     assert "starting from it" in run["ctrl2_log"]
-    step = _normal_step(states[20:])
-    held = float(run["plant_held"]["u_applied"])
-    # as the plant applied it: the first controller_state messages of the new controller can go
-    # out before this test's subscription to them is matched
-    first = first_new_command(run["world"].efforts, int(run["plant_held"]["sample"]), held)
-    assert abs(first - held) <= step, (first, held, step, _trace(states, 0))
-    assert abs(held) > 5 * step  # a jump to 0 V would have been seen
+    efforts = run["world"].efforts
+    k_held = int(run["plant_held"]["sample"])
+    held = efforts[k_held]  # exact (plant_status prints 9 digits)
+    assert float(run["plant_held"]["u_applied"]) == pytest.approx(held, rel=1e-8)
+    k1 = _first_sample(run["ctrl2_log"])
+    assert k1 > k_held
+    # the first sample whose applied command (the one answering the sample before) is new
+    m1 = next(k for k in sorted(efforts) if k > k1 and efforts[k] != held)
+    first = efforts[m1]
+    seeded = [_replay(run, k1, m1 - 1, held, late=late) for late in (False, True)]
+    assert min(abs(first - u) for u in seeded) <= 1e-9, (first, seeded, k1, m1, held)
+    unseeded = [_replay(run, k1, m1 - 1, 0.0, late=late) for late in (False, True)]
+    assert min(abs(first - u) for u in unseeded) > 1.0, (unseeded, first)  # a start from 0 V
     assert run["phase_after_restart"] == "aborted"
     assert run["plant_after_restart"]["holding"] == "false"
 
