@@ -143,7 +143,8 @@ PARAMS = (
         "wait_for_peers",
         True,
         "lock-step: publish sample 0 only once joint_states has a subscriber and command a "
-        "publisher",
+        "publisher, and the joint_states and /clock writers have matched every reader the graph "
+        "shows",
     ),
     ParamSpec(
         "wait_for_nodes",
