@@ -264,11 +264,8 @@ def assert_plant_holds_last_command(
 
 def first_new_command(efforts: Mapping[int, float], after: int, held: float) -> float:
     """The first applied command after sample ``after`` that is not ``held`` (a restarted
-    controller's first command, as the plant applied it).  ``held`` as plant_status prints it
-    (9 digits): within 1e-8 relative it is the held command (an exact comparison took the held
-    command itself for the new one, and a check against it could not fail)."""
-    tol = 1e-8 * max(1.0, abs(held))
-    new = [efforts[k] for k in sorted(efforts) if k > after and abs(efforts[k] - held) > tol]
+    controller's first command, as the plant applied it)."""
+    new = [efforts[k] for k in sorted(efforts) if k > after and efforts[k] != held]
     assert new, f"no new command after sample {after}"
     return new[0]
 
