@@ -48,6 +48,10 @@ LOCKSTEP_TIMEOUT = 0.3  # [s] plant: hold the last command after this long witho
 LIVENESS = 0.02  # [s] supervisor: abort once the samples went 40 past the newest controller_state
 # (at a supervisor restart the samples' arrival was seen to run 10 ahead of controller_state's)
 T = 5e-4  # [s] ch11 gripper sample time (2 kHz)
+# [s] plant: while the controller restarts, it waits this long for each command: the new
+# process's first answers come late on a loaded machine, and each the plant timed out was held
+# instead of applied while the controller's law went on from it (7 in a row were seen)
+RESTART_TIMEOUT = 10.0
 # [s] wall: no new sample for this long means the graph is stuck (a step's own limit is in
 # simulated time: lock-step, so it does not depend on how loaded the machine is)
 STALL = 60.0
@@ -278,9 +282,11 @@ def _sequence(
     h.spin_for(0.5)
     rec["plant_held"] = dict(w.plant[-1])
     n_states = len(w.states)
+    _set_plant_timeout(h, RESTART_TIMEOUT)
     ctrl2 = _start_by_hand(bringup, "controller_node", tmp / "controller2.log")
     procs.append(ctrl2)
     w.until(lambda: w.phase() == "aborted", 10.0)
+    _set_plant_timeout(h, LOCKSTEP_TIMEOUT)
     rec["ctrl2_log"] = (tmp / "controller2.log").read_text()
     rec["restart_states"] = w.states[n_states:]
     rec["phase_after_restart"] = w.phase()
@@ -315,6 +321,18 @@ def _sequence(
     w.until(lambda: w.phase() in ("open", "aborted"), 10.0)
     rec["status_after_release"] = w.status[n_status:]
     rec["states_after_sup_restart"] = w.states[n_states:]
+
+
+def _set_plant_timeout(h: Any, seconds: float) -> None:
+    """The plant's lockstep_timeout, set at run time."""
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
+    client = AsyncParameterClient(h.node, f"/{NS}/plant_node")
+    assert h.spin_until(client.services_are_ready, STALL), "plant parameter service"
+    fut = client.set_parameters([Parameter("lockstep_timeout", value=seconds)])
+    assert h.spin_until(fut.done, STALL), "plant parameter set: no answer"
+    assert all(r.successful for r in fut.result().results), fut.result()
 
 
 class _Rec(dict):
@@ -456,7 +474,8 @@ def test_restarted_controller_resumes_without_a_command_jump(run) -> None:
     controller answers (one sample per lock-step timeout, so the more wall time the restart
     takes, the farther the set-point has moved from the held position: 17-33 samples, 1.0-1.9
     um, measured) and the first command catches up by what the law asks for, beyond the steps
-    of the opening itself; the plant may also time out the first answers (stale)."""
+    of the opening itself.  While it restarts the plant waits RESTART_TIMEOUT for each command,
+    so every answer is applied (none held after a timeout while the law went on)."""
     states = run["restart_states"]
     assert len(states) > 100, run["ctrl2_log"][-2000:]
     assert "starting from it" in run["ctrl2_log"]
