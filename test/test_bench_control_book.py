@@ -10,7 +10,11 @@ import numpy as np
 import pytest
 
 from piezo_ros.bench.control_book import (
+    _CH2_TRAIN,
     CH2_BANDS_HZ,
+    CH2_DRAW_AMPLITUDES,
+    CH2_DRAW_FREQUENCIES,
+    CH2_FLOOR_M,
     CH2_OTHER_PRESETS,
     CH2_PID_MARGIN,
     CH2_PRESET,
@@ -18,12 +22,15 @@ from piezo_ros.bench.control_book import (
     _ch2_rows,
     _pid_spectral_radius,
     band_rms,
+    ch2_drawn_reference,
+    ch2_drawn_swings,
     ch2_fourth_reference,
     ch2_goals,
     ch2_pid_gains,
     ch2_sealed_reference,
     ch2_test_reference,
     ch2_third_reference,
+    ch2_training_input,
     ch10_band_gamma,
     ch10_layer,
     ch10_run,
@@ -83,6 +90,41 @@ def test_ch2_references_ramp_to_the_floor_then_swing_to_their_peak(
     assert r(first_peak_s) == pytest.approx(10e-6 + peak_fraction * 78e-6, rel=1e-9)
     t = np.arange(0.0, 10.0, 1e-3)
     assert np.max(r(t)) == pytest.approx(10e-6 + peak_fraction * 78e-6, rel=1e-6)
+
+
+def test_ch2_training_turns_at_the_floor_command_and_peaks_where_it_did() -> None:
+    """With ``u_floor`` the swings run u_floor -> a 8 V -> u_floor after a 0.5 s ramp; with
+    none they are the swings from 0 V as before (no ramp)."""
+    dt = 5e-4
+    t = np.arange(round(10.0 / dt)) * dt
+    u0 = ch2_training_input(t)
+    u1 = ch2_training_input(t, 0.8)
+    f0, a0 = _CH2_TRAIN[0]
+    assert u0[0] == 0.0 and u0[round(0.5 / f0 / dt)] == pytest.approx(8.0 * a0, rel=1e-12)
+    assert u1[round(0.25 / dt)] == pytest.approx(0.4, rel=1e-12)
+    assert u1[round(0.5 / dt)] == pytest.approx(0.8, rel=1e-12)
+    assert u1[round((0.5 + 0.5 / f0) / dt)] == pytest.approx(8.0 * a0, rel=1e-9)
+    assert u1[round((0.5 + 1.0 / f0) / dt)] == pytest.approx(0.8, rel=1e-9)
+    assert np.min(u1[round(0.5 / dt) :]) == pytest.approx(0.8, rel=1e-9)
+    assert np.max(u1) == pytest.approx(np.max(u0), rel=1e-6)
+
+
+def test_ch2_drawn_references_come_from_the_hand_written_family() -> None:
+    """Seeded draws: the same swings every time, frequencies of the hand-written references,
+    amplitudes in their range, whole periods, at least 9.5 s; floor and ramp as theirs."""
+    for seed in (1301, 1302, 1303):
+        parts = ch2_drawn_swings(seed)
+        assert parts == ch2_drawn_swings(seed)
+        assert sum(d for d, _, _ in parts) >= 9.5
+        for d, f, a in parts:
+            assert f in CH2_DRAW_FREQUENCIES
+            assert CH2_DRAW_AMPLITUDES[0] <= a <= CH2_DRAW_AMPLITUDES[1]
+            assert d * f == pytest.approx(round(d * f), abs=1e-9) and 2 <= round(d * f) <= 5
+    assert ch2_drawn_swings(1301) != ch2_drawn_swings(1302)
+    r = ch2_drawn_reference(88e-6, 1301)
+    assert r(0.25) == pytest.approx(CH2_FLOOR_M / 2, rel=1e-12)
+    d, f, a = ch2_drawn_swings(1301)[0]
+    assert r(0.5 + 0.5 / f) == pytest.approx(CH2_FLOOR_M + a * (88e-6 - CH2_FLOOR_M), rel=1e-9)
 
 
 def test_ch10_band_gamma_is_the_largest_rate_that_keeps_ks_in_the_band() -> None:
@@ -176,6 +218,14 @@ def test_ch2_goals_name_each_of_table_2_5s_claims() -> None:
     # MPI best FF+FB, BW's FF+FB 2.15x the book's and only 8x below its FF
     met = ch2_goals(_rows((0.83, 2.1, 1.9), (0.103, 0.049, 0.050)))
     assert [ok for _, ok in met] == [False, False, False, False]
+    # a variant row stands for the LSSVM, judged against ff_lssvm's book value
+    rows = _rows((3.9, 2.1, 1.9), (0.09, 0.059, 0.080))
+    rows["ff_lssvm_acc"] = {"rmse_percent": 1.5, "book_rmse_percent": None}
+    rows["ff_lssvm_acc+pid"] = {"rmse_percent": 0.05, "book_rmse_percent": None}
+    assert [ok for _, ok in ch2_goals(rows)] == [True, False, True, False]
+    assert [ok for _, ok in ch2_goals(rows, "ff_lssvm_acc")] == [True, True, True, True]
+    rows["ff_lssvm_acc+pid"]["rmse_percent"] = 0.077  # > 2 x 0.038
+    assert [ok for _, ok in ch2_goals(rows, "ff_lssvm_acc")] == [True, False, True, False]
 
 
 def test_ch2_rows_keep_their_keys_and_name_their_preset() -> None:

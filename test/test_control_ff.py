@@ -145,6 +145,32 @@ def test_inverse_lssvm_feedforward_takes_the_2_41_velocity_over_its_interval():
     assert abs(out[30] - one_sample) > 1e-3
 
 
+def test_inverse_lssvm_feedforward_with_acceleration_takes_the_second_difference():
+    """``acceleration: true``: inputs (y_d, y_d' over T_v, (y_d(t) - 2 y_d(t - T_v) +
+    y_d(t - 2 T_v)) / T_v^2) at mid-interval, computed here in closed form from the sine."""
+    rng = np.random.default_rng(5)
+    x = rng.uniform(-1.0, 1.0, (80, 3))
+    m = fit_lssvm(x, np.sin(x @ np.array([1.0, 0.5, 0.8])), 100.0, 0.8)
+    dt, lag = 0.02, 4
+    spec = {"type": "lssvm_inverse", "velocity_interval": lag * dt, "acceleration": True}
+    ff = make_feedforward({**spec, "lssvm": m.to_mapping()}, SimpleNamespace(sample_time=dt))
+    w, a = 3.0, 0.8
+    k = np.arange(80)
+    r = a * np.sin(w * k * dt)
+    mid = a * (np.sin(w * k * dt) + np.sin(w * (k + 1) * dt)) / 2.0
+    out = []
+    for i in range(79):
+        out.append(ff.peek(r[i], r[i + 1]))
+        ff.commit()
+    span = lag * dt
+    for i in range(2 * lag, 79):
+        vel = (mid[i] - mid[i - lag]) / span
+        acc = (mid[i] - 2.0 * mid[i - lag] + mid[i - 2 * lag]) / span**2
+        assert out[i] == pytest.approx(m.predict_one((mid[i], vel, acc)), abs=1e-12)
+    with pytest.raises(ConfigError, match=r"needs 3 inputs \(position, velocity, acceleration\)"):
+        LSSVMInverseFF(fit_lssvm(x[:, :2], x[:, 0], 100.0, 0.8), dt, span, acceleration=True)
+
+
 def test_lssvm_play_feedforward_adds_the_play_states_of_the_reference():
     """lssvm_play: inputs (y_d, y_d' over T_v, y_d - P_r[y_d] per threshold) at mid-interval,
     P_r the play (2.4) from 0; the plays here come from the physics core's operator on the

@@ -9,17 +9,20 @@ import pytest
 import yaml
 
 from piezo_ros.control.feedforward import make_feedforward
+from piezo_ros.errors import ModelError
 from piezo_ros.ident.hysteresis import (
     first_reversal,
     fit_bouc_wen,
     fit_lssvm_inverse,
     fit_mpi,
+    floor_command,
     hysteresis_target,
     midpoints,
     prefilter,
     simulate_bouc_wen,
 )
 from piezo_ros.physics import Plant, plant_from_mapping
+from piezo_ros.physics.hysteresis import play_operator
 
 DT = 5e-4
 WN = 2 * np.pi * 400.0
@@ -314,3 +317,42 @@ def test_inverse_lssvm_trains_from_the_first_reversal_where_the_virgin_curve_end
         m_all.support.shape[0] - (0.25 / spacing - 1.0), abs=1.0
     )
     assert info["loo_rmse"] < 0.8 * all_info["loo_rmse"]
+
+
+def test_floor_command_reads_the_descending_branch_not_the_rising_one():
+    """A play (backlash) y = k P_r[u]: on the way down y = k (u + r), on the way up
+    k (u - r), so the command where the falling branches pass y_f is y_f / k - r exactly
+    (the rising crossings, y_f / k + r, must not count)."""
+    k, r, y_f = 1e-6, 8.0, 30e-6
+    t = np.arange(12000) * DT
+    u = 50.0 + 45.0 * np.sin(2 * np.pi * 1.0 * t) * (0.8 + 0.2 * np.cos(2 * np.pi * 0.25 * t))
+    y = k * play_operator(u, r, 50.0)
+    assert floor_command(u, y, DT, y_f) == pytest.approx(y_f / k - r, abs=0.05)
+    with pytest.raises(ModelError, match="no descending branch"):
+        floor_command(u, y, DT, 2.0 * np.max(y))
+
+
+def test_inverse_lssvm_acceleration_is_the_second_backward_difference_over_t_v():
+    """A command that is an exact function of the filtered mid-interval position and its
+    second backward difference over T_v: with ``acceleration`` the map fits it to well
+    under 1 % of its range; with (y, y') alone it cannot (the curvature is not in them)."""
+    t = np.arange(8000) * DT
+    y = 40e-6 * (1 - np.cos(2 * np.pi * 1.0 * t)) * (0.6 + 0.4 * np.sin(2 * np.pi * 0.7 * t))
+    ym = midpoints(prefilter(y, DT), DT)[0]
+    lag = 16  # 7999 mid-interval samples, at most 500 kept: every 16th
+    acc = np.zeros_like(ym)
+    acc[2 * lag :] = (ym[2 * lag :] - 2 * ym[lag:-lag] + ym[: -2 * lag]) / (lag * DT) ** 2
+    u = np.append(ym / 1e-6 + 2e4 * acc * 1e-6 / 40e-6, 0.0)
+    grid = {"gammas": (1e4, 1e6), "sigmas": (0.5, 1.0)}
+    m_acc, info = fit_lssvm_inverse(u, y, DT, acceleration=True, skip_virgin=False, **grid)
+    m_two, _ = fit_lssvm_inverse(u, y, DT, skip_virgin=False, **grid)
+    assert info["velocity_interval"] == pytest.approx(lag * DT, rel=1e-12)
+    assert info["acceleration"] is True and m_acc.dim == 3 and m_two.dim == 2
+    assert info["train_start"] == pytest.approx(2 * lag * DT, rel=1e-12)
+    idx = np.arange(2 * lag, ym.size, lag)
+    vel = (ym[idx] - ym[idx - lag]) / (lag * DT)
+    err_acc = m_acc.predict(np.column_stack([ym[idx], vel, acc[idx]])) - u[idx]
+    err_two = m_two.predict(np.column_stack([ym[idx], vel])) - u[idx]
+    span = np.ptp(u[idx])
+    assert np.sqrt(np.mean(err_acc**2)) < 0.005 * span
+    assert np.sqrt(np.mean(err_two**2)) > 4 * np.sqrt(np.mean(err_acc**2))

@@ -23,6 +23,8 @@ from piezo_ros.control.closed_loop import run_closed_loop
 
 __all__ = [
     "ch2_cases",
+    "ch2_drawn_reference",
+    "ch2_drawn_swings",
     "ch2_fourth_reference",
     "ch2_preset_cases",
     "ch2_sealed_reference",
@@ -32,6 +34,10 @@ __all__ = [
 ]
 
 Row = dict[str, Any]
+
+# the bottom of the ch. 2 references' operating range [m]: their floor, and where the
+# training swings turn (through ident.hysteresis.floor_command)
+CH2_FLOOR_M = 10e-6
 
 
 def _segments(t: np.ndarray, parts: list[tuple[float, float, float]], scale: float) -> np.ndarray:
@@ -64,11 +70,19 @@ _CH2_TRAIN = (
 )
 
 
-def ch2_training_input(t: np.ndarray) -> np.ndarray:
+def ch2_training_input(t: np.ndarray, u_floor: float = 0.0, lead_in: float = 0.5) -> np.ndarray:
     """Training command [V] (the book's (2.37) is missing): 0-8 V swings whose amplitude
     (40-100 %) and frequency (0.5-3 Hz) change swing by swing over ~10 s, with a low, slow
-    swing early on as the text describes."""
-    return _segments(t, [(1.0 / f, f, a) for f, a in _CH2_TRAIN], 8.0)
+    swing early on as the text describes.
+
+    ``u_floor`` > 0: a ramp to ``u_floor`` over ``lead_in`` s, then the same swings each
+    from ``u_floor`` to their peak and back (cut at the end of ``t``): lower reversals at
+    the command where the stage's descending branch reaches the bottom of the operating
+    range (:func:`piezo_ros.ident.hysteresis.floor_command`), as the references turn."""
+    if u_floor <= 0.0:
+        return _segments(t, [(1.0 / f, f, a) for f, a in _CH2_TRAIN], 8.0)
+    parts = [(1.0 / f, f, a - u_floor / 8.0) for f, a in _CH2_TRAIN]
+    return u_floor * np.clip(t / lead_in, 0.0, 1.0) + _segments(t - lead_in, parts, 8.0)
 
 
 def _floored_swings(
@@ -87,7 +101,7 @@ def _floored_swings(
 
 
 def ch2_test_reference(
-    range_m: float, floor_m: float = 10e-6, lead_in: float = 0.5
+    range_m: float, floor_m: float = CH2_FLOOR_M, lead_in: float = 0.5
 ) -> Callable[[Any], Any]:
     """Test reference [m]: a ramp to ``floor_m`` over ``lead_in`` s, then swings from the
     floor to ~``range_m`` with other amplitudes and frequencies than the training input
@@ -99,7 +113,7 @@ def ch2_test_reference(
 
 
 def ch2_sealed_reference(
-    range_m: float, floor_m: float = 10e-6, lead_in: float = 0.5
+    range_m: float, floor_m: float = CH2_FLOOR_M, lead_in: float = 0.5
 ) -> Callable[[Any], Any]:
     """Sealed second test reference [m], never run while a method was chosen: the floor
     and range of :func:`ch2_test_reference`, other swings (2 Hz, 1.25 Hz, 3 Hz)."""
@@ -109,7 +123,7 @@ def ch2_sealed_reference(
 
 
 def ch2_third_reference(
-    range_m: float, floor_m: float = 10e-6, lead_in: float = 0.5
+    range_m: float, floor_m: float = CH2_FLOOR_M, lead_in: float = 0.5
 ) -> Callable[[Any], Any]:
     """Third sealed test reference [m], fixed before the leave-one-out choice of the
     velocity interval was first run on it: the floor and range of
@@ -123,7 +137,7 @@ def ch2_third_reference(
 
 
 def ch2_fourth_reference(
-    range_m: float, floor_m: float = 10e-6, lead_in: float = 0.5
+    range_m: float, floor_m: float = CH2_FLOOR_M, lead_in: float = 0.5
 ) -> Callable[[Any], Any]:
     """Fourth sealed test reference [m], fixed before the inverse LSSVM with play states
     (``ff_lssvm_play``) and training swings with reversals over the range were first run on
@@ -135,6 +149,39 @@ def ch2_fourth_reference(
         floor_m,
         lead_in,
     )
+
+
+# the frequencies of the hand-written references' swings [Hz] and the range of their
+# amplitudes (fractions of range - floor): the family :func:`ch2_drawn_reference` draws from
+CH2_DRAW_FREQUENCIES = (1.0, 1.25, 1.5, 2.0, 2.5, 3.0, 3.5)
+CH2_DRAW_AMPLITUDES = (0.5, 1.0)
+# sealed references drawn by these seeds (reference and plant seed alike), fixed before
+# any was run, and run once (docs/control.md)
+CH2_DRAWN_SEEDS = (1301, 1302, 1303)
+
+
+def ch2_drawn_swings(draw_seed: int, duration: float = 9.5) -> list[tuple[float, float, float]]:
+    """(duration, f, a) swings drawn from the hand-written references' family: f from
+    :data:`CH2_DRAW_FREQUENCIES`, a uniform in :data:`CH2_DRAW_AMPLITUDES`, 2-5 whole
+    periods each, until ``duration`` s are filled."""
+    rng = np.random.default_rng(draw_seed)
+    parts: list[tuple[float, float, float]] = []
+    total = 0.0
+    while total < duration:
+        f = float(rng.choice(CH2_DRAW_FREQUENCIES))
+        a = round(float(rng.uniform(*CH2_DRAW_AMPLITUDES)), 2)
+        dur = int(rng.integers(2, 6)) / f
+        parts.append((dur, f, a))
+        total += dur
+    return parts
+
+
+def ch2_drawn_reference(
+    range_m: float, draw_seed: int, floor_m: float = CH2_FLOOR_M, lead_in: float = 0.5
+) -> Callable[[Any], Any]:
+    """A test reference [m] of :func:`ch2_drawn_swings` (``draw_seed``), with the floor,
+    range and lead-in of :func:`ch2_test_reference`."""
+    return _floored_swings(ch2_drawn_swings(draw_seed), range_m, floor_m, lead_in)
 
 
 def _metrics(res: Any, k0: int) -> tuple[float, float, float, float]:
@@ -168,7 +215,12 @@ def ch2_cases(quick: bool = False, seed: int = 1) -> list[Row]:
 def ch2_preset_cases(preset: str, quick: bool = False, seed: int = 1) -> list[Row]:
     """Table 2.5 on ``preset``: BW / MPI / LSSVM inverse feed-forward, alone and with the
     incremental PID, each model identified from the preset's training record."""
-    from piezo_ros.ident.hysteresis import fit_bouc_wen, fit_lssvm_inverse, fit_mpi
+    from piezo_ros.ident.hysteresis import (
+        fit_bouc_wen,
+        fit_lssvm_inverse,
+        fit_mpi,
+        floor_command,
+    )
     from piezo_ros.physics import Plant, load_preset
 
     desc = load_preset(preset)
@@ -176,7 +228,12 @@ def ch2_preset_cases(preset: str, quick: bool = False, seed: int = 1) -> list[Ro
     model = ControllerModel.from_plant(desc)
     n_train = round(10.0 / dt)
     t = np.arange(n_train) * dt
-    u_train = ch2_training_input(t)
+    # two records: swings from 0 V give the command at which the stage's descending
+    # branches reach the operating range's floor; the training record turns there
+    u_first = ch2_training_input(t)
+    first = Plant(desc, seed=seed + 100).simulate(u_first).position
+    u_floor = floor_command(u_first, first, dt, CH2_FLOOR_M)
+    u_train = ch2_training_input(t, u_floor)
     rec = Plant(desc, seed=seed + 100).simulate(u_train)
     y_train = rec.position
     (_, den2) = model.second_order()
@@ -185,6 +242,7 @@ def ch2_preset_cases(preset: str, quick: bool = False, seed: int = 1) -> list[Ro
     mpi = fit_mpi(u_train, y_train)
     lssvm, info = fit_lssvm_inverse(u_train, y_train, dt)
     play, play_info = fit_lssvm_inverse(u_train, y_train, dt, play_fractions=CH2_PLAY_FRACTIONS)
+    acc, acc_info = fit_lssvm_inverse(u_train, y_train, dt, acceleration=True)
     ffs = {
         "ff_bw": bw.to_mapping(),
         "ff_mpi": {"type": "modified_pi", **_mpi_map(mpi)},
@@ -200,6 +258,13 @@ def ch2_preset_cases(preset: str, quick: bool = False, seed: int = 1) -> list[Ro
             "play_thresholds": play_info["play_thresholds"],
             "lssvm": play.to_mapping(),
         },
+        # not the book's either: the inverse LSSVM with the curvature y'' as a third input
+        "ff_lssvm_acc": {
+            "type": "lssvm_inverse",
+            "velocity_interval": acc_info["velocity_interval"],
+            "acceleration": True,
+            "lssvm": acc.to_mapping(),
+        },
     }
     range_m = 88.0e-6
     rows = _ch2_rows(desc, model, ffs, ch2_test_reference(range_m), 5.0 if quick else 10.0, seed)
@@ -208,6 +273,8 @@ def ch2_preset_cases(preset: str, quick: bool = False, seed: int = 1) -> list[Ro
         "bw": bw.to_mapping(),
         "lssvm": info,
         "lssvm_play": play_info,
+        "lssvm_acc": acc_info,
+        "u_floor_v": u_floor,
     }
     if not quick:
         # diagnostic, not a goal case: the same reference slowed by the factor by which the
@@ -235,6 +302,18 @@ def ch2_preset_cases(preset: str, quick: bool = False, seed: int = 1) -> list[Ro
             "seed": seed + 20,
             "rows": {r["controller"]: {k: r[k] for k in _CH2_PACED_KEYS if k in r} for r in fourth},
         }
+        # sealed: drawn from the same family by seeds fixed before any was run
+        rows[0]["drawn_references"] = [
+            {
+                "seed": ds,
+                "swings": ch2_drawn_swings(ds),
+                "rows": {
+                    r["controller"]: {k: r[k] for k in _CH2_PACED_KEYS if k in r}
+                    for r in _ch2_rows(desc, model, ffs, ch2_drawn_reference(range_m, ds), 10.0, ds)
+                },
+            }
+            for ds in CH2_DRAWN_SEEDS
+        ]
         rows[0]["paced_reference"] = {
             "time_scale": pace,
             "rows": {r["controller"]: {k: r[k] for k in _CH2_PACED_KEYS if k in r} for r in paced},
@@ -969,7 +1048,11 @@ def _print_ch2(rows: list[Row]) -> list[tuple[str, bool]]:
             f"({_get(rows, n + '+pid', 2)['book_rmse_over_pid']:.3f})"
             for n in ff
         )
-        + f", ff_lssvm_play+pid {_get(rows, 'ff_lssvm_play+pid', 2)['rmse_over_pid']:.3f} (-)"
+        + "".join(
+            f", {n}+pid {_get(rows, n + '+pid', 2)['rmse_over_pid']:.3f} (-)"
+            for n in ("ff_lssvm_play", "ff_lssvm_acc")
+            if any(r["controller"] == n + "+pid" for r in rows)
+        )
     )
     bands = "/".join(f"{lo:g}" for lo in CH2_BANDS_HZ[:-1]) + " Hz and up"
     for n in ff:
@@ -983,22 +1066,24 @@ def _print_ch2(rows: list[Row]) -> list[tuple[str, bool]]:
             )
             + " nm"
         )
-    for key, label in (
-        ("sealed_reference", "sealed reference (2 / 1.25 / 3 Hz swings, seed {seed})"),
-        (
-            "third_reference",
-            "third sealed reference (2.5 / 1 / 1.5 / 3.5 Hz swings, seed {seed})",
-        ),
-        (
-            "fourth_reference",
-            "fourth sealed reference (1.25 / 2 / 3 / 2 Hz swings, seed {seed})",
-        ),
+    others: list[tuple[str, str, int | None]] = [
+        ("sealed_reference", "seen reference (2 / 1.25 / 3 Hz swings, seed {seed})", None),
+        ("third_reference", "seen reference (2.5 / 1 / 1.5 / 3.5 Hz swings, seed {seed})", None),
+        ("fourth_reference", "seen reference (1.25 / 2 / 3 / 2 Hz swings, seed {seed})", None),
+    ]
+    others += [
+        ("drawn_references", "sealed drawn reference (seed {seed})", i)
+        for i in range(len(pid2.get("drawn_references", [])))
+    ]
+    others.append(
         (
             "paced_reference",
             "diagnostic, reference slowed {time_scale:.2f}x (stand-alone PID at the book's error)",
-        ),
-    ):
-        other = pid2.get(key)
+            None,
+        )
+    )
+    for key, label, i in others:
+        other = pid2.get(key) if i is None else pid2["drawn_references"][i]
         if other:
             print(
                 f"ch2 {label.format(**other)}, RMSE % ours (book): "
@@ -1008,22 +1093,35 @@ def _print_ch2(rows: list[Row]) -> list[tuple[str, bool]]:
                 )
             )
             if key != "paced_reference":
+                tag = key if i is None else f"{key}[{i}]"
                 for text, ok in ch2_goals(other["rows"]):
-                    print(f"reported, {key}: {text}: {'met' if ok else 'NOT met'}")
-    goals += ch2_goals({r["controller"]: r for r in rows})
+                    print(f"reported, {tag}: {text}: {'met' if ok else 'NOT met'}")
+                if "ff_lssvm_acc+pid" in other["rows"]:
+                    for text, ok in ch2_goals(other["rows"], "ff_lssvm_acc"):
+                        verdict = "met" if ok else "NOT met"
+                        print(f"reported, {tag}, with ff_lssvm_acc: {text}: {verdict}")
+    by_name = {r["controller"]: r for r in rows}
+    goals += ch2_goals(by_name)
+    if "ff_lssvm_acc+pid" in by_name:
+        for text, ok in ch2_goals(by_name, "ff_lssvm_acc"):
+            print(
+                f"reported, test reference, with ff_lssvm_acc: {text}: {'met' if ok else 'NOT met'}"
+            )
     return goals
 
 
-def ch2_goals(rows: dict[str, Row]) -> list[tuple[str, bool]]:
+def ch2_goals(rows: dict[str, Row], lssvm: str = "ff_lssvm") -> list[tuple[str, bool]]:
     """Table 2.5's goals on rows by controller (``rmse_percent`` and ``book_rmse_percent``):
-    LSSVM the best FF and the best FF+FB, FF+FB >= 10x below FF, FF+FB within 2x."""
-    names = ("ff_bw", "ff_mpi", "ff_lssvm")
+    LSSVM the best FF and the best FF+FB, FF+FB >= 10x below FF, FF+FB within 2x.
+    ``lssvm`` names the row that stands for the LSSVM (its book value is ff_lssvm's)."""
+    names = ("ff_bw", "ff_mpi", lssvm)
     ff = {n: rows[n]["rmse_percent"] for n in names}
     fb = {n: rows[n + "+pid"]["rmse_percent"] for n in names}
-    book = {n: rows[n + "+pid"]["book_rmse_percent"] for n in names}
+    book = {n: rows[n + "+pid"]["book_rmse_percent"] for n in names[:2]}
+    book[lssvm] = rows["ff_lssvm+pid"]["book_rmse_percent"]
     return [
-        ("ch2 LSSVM FF best", ff["ff_lssvm"] == min(ff.values())),
-        ("ch2 LSSVM FF+FB best", fb["ff_lssvm"] == min(fb.values())),
+        ("ch2 LSSVM FF best", ff[lssvm] == min(ff.values())),
+        ("ch2 LSSVM FF+FB best", fb[lssvm] == min(fb.values())),
         ("ch2 FF+FB >= 10x below FF", all(ff[n] >= 10 * fb[n] for n in names)),
         ("ch2 FF+FB within 2x of book", all(fb[n] <= 2 * book[n] for n in names)),
     ]

@@ -206,6 +206,10 @@ class LSSVMInverseFF:
     y_d - P_r[y_d] for each threshold r, P_r the play (2.4) run on y_d from 0.  A memoryless
     f(y_d, y_d') can only blend the branches at a reversal; for 2r after it y_d - P_r[y_d] is
     the distance from the turning point (then +-r), the memory a PI operator keeps.
+
+    ``acceleration`` (not the book's): y_d'' = (y_d(t) - 2 y_d(t - T_v) + y_d(t - 2 T_v)) /
+    T_v^2 joins the inputs after the velocity (as ``fit_lssvm_inverse(acceleration=True)``
+    trains it): the curvature tells the map how far the path is past its last turning point.
     """
 
     def __init__(
@@ -214,11 +218,15 @@ class LSSVMInverseFF:
         dt: float,
         velocity_interval: float | None = None,
         play_thresholds: Sequence[float] = (),
+        acceleration: bool = False,
     ) -> None:
         self._r = np.asarray([float(v) for v in play_thresholds], dtype=float)
-        if model.dim != 2 + self._r.size:
+        self._acc = bool(acceleration)
+        n_in = 2 + int(self._acc) + self._r.size
+        if model.dim != n_in:
             msg = (
-                f"inverse LSSVM needs {2 + self._r.size} inputs (position, velocity"
+                f"inverse LSSVM needs {n_in} inputs (position, velocity"
+                f"{', acceleration' if self._acc else ''}"
                 f"{', a play state per threshold' if self._r.size else ''}), got {model.dim}"
             )
             raise ConfigError(msg)
@@ -231,26 +239,37 @@ class LSSVMInverseFF:
         if velocity_interval is not None:
             check_positive("velocity_interval", velocity_interval)
             self._lag = max(1, round(velocity_interval / dt))
+        elif self._acc:
+            self._lag = 1  # the one-sample differences, as the velocity without an interval
         self._span = self._lag * float(dt)
         self.reset()
 
     def reset(self) -> None:
         self._d.reset()
-        self._past: deque[float] = deque(maxlen=self._lag)
+        self._past: deque[float] = deque(maxlen=(2 if self._acc else 1) * self._lag)
         self._plays = np.zeros(self._r.size)
         self._pend = (0.0, self._plays)
 
+    def _back(self, n_lags: int, rm: float) -> float:
+        """The mid-interval reference ``n_lags`` T_v ago (from rest: the oldest known)."""
+        past = self._past
+        if not past:
+            return rm
+        return past[max(0, len(past) - n_lags * self._lag)]
+
     def peek(self, r: float, r_next: float) -> float:
-        rm, dr, _ = self._d.derivatives(r, r_next)
+        rm, dr, ddr = self._d.derivatives(r, r_next)
         if self._lag:  # (2.41) over T_v; from rest the history is the first sample
-            oldest = self._past[0] if self._past else rm
-            dr = (rm - oldest) / self._span
+            y1 = self._back(1, rm)
+            dr = (rm - y1) / self._span
+            ddr = (dr - (y1 - self._back(2, rm)) / self._span) / self._span
+        head = (rm, dr, ddr) if self._acc else (rm, dr)
         if not self._r.size:
             self._pend = (rm, self._plays)
-            return self.model.predict_one((rm, dr))
+            return self.model.predict_one(head)
         plays = np.maximum(rm - self._r, np.minimum(rm + self._r, self._plays))  # (2.4)
         self._pend = (rm, plays)
-        return self.model.predict_one((rm, dr, *(rm - plays)))
+        return self.model.predict_one((*head, *(rm - plays)))
 
     def commit(self) -> None:
         self._d.commit()
@@ -501,7 +520,11 @@ def make_feedforward(spec: Any, model: Any, base: Path | None = None) -> Feedfor
                 msg = "feedforward lssvm_play: play_thresholds must list at least one [m]"
                 raise ConfigError(msg)
             return LSSVMInverseFF(
-                _load_lssvm(spec, base), dt, None if vi is None else float(vi), plays
+                _load_lssvm(spec, base),
+                dt,
+                None if vi is None else float(vi),
+                plays,
+                bool(spec.get("acceleration", False)),
             )
         if kind == "lssvm_h":
             a1, a0, b0 = _second_order(model)

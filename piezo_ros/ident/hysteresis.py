@@ -46,6 +46,7 @@ __all__ = [
     "fit_lssvm_h",
     "fit_lssvm_inverse",
     "fit_mpi",
+    "floor_command",
     "hysteresis_target",
     "midpoints",
     "prefilter",
@@ -239,6 +240,25 @@ def first_reversal(y: Any, tol: float = 0.02) -> int:
     return int(np.argmax(z[: back[0]]))
 
 
+def floor_command(u: Any, y: Any, dt: float, floor_m: float, cutoff: float = 50.0) -> float:
+    """The command [V] at which the record's descending branches pass the position
+    ``floor_m`` (median over every downward crossing of the ``cutoff`` filtered position
+    while the command falls; linear between samples).
+
+    The level a training excitation should turn at so that its lower reversals lie where
+    those of an operating range starting at ``floor_m`` do: a memoryless inverse learns
+    only the branches its training runs (``ch2_training_input`` with ``u_floor``)."""
+    ua, ya = _check(u, y)
+    yf = prefilter(ya, dt, cutoff)
+    falling = np.diff(ua) < 0.0
+    k = np.flatnonzero(falling[:-1] & (yf[:-2] > floor_m) & (yf[1:-1] <= floor_m))
+    if k.size == 0:
+        msg = f"floor_command: no descending branch of the record passes {floor_m!r} m"
+        raise ModelError(msg)
+    w = (yf[k] - floor_m) / (yf[k] - yf[k + 1])
+    return float(np.median(ua[k] + w * (ua[k + 1] - ua[k])))
+
+
 # candidate velocity intervals of (2.41) for a leave-one-out choice, in training spacings.
 # Not the default: on ch2_stage leave-one-out picks 4 (0.08 s), and the feed-forward is then
 # worse on every closed-loop reference than with the book's one spacing (docs/control.md)
@@ -254,6 +274,7 @@ def fit_lssvm_inverse(
     velocity_steps: Sequence[int] = (1,),
     play_fractions: Sequence[float] = (),
     skip_virgin: bool = True,
+    acceleration: bool = False,
     **grid: Any,
 ) -> tuple[LSSVM, dict[str, Any]]:
     """Inverse LSSVM: (y_f, y_f') -> u, y_f the zero-phase ``cutoff`` filtered position.
@@ -280,6 +301,13 @@ def fit_lssvm_inverse(
     memoryless f(y, y') it is the same (y, y') as later ascending branches with another u
     (on ch2_stage those samples have the largest leave-one-out residuals, 0.3-0.6 V against
     0.11 V RMS).  ``info["train_start"]`` [s] is the first training sample's time.
+
+    ``acceleration`` (not the book's; the feed-forward's ``acceleration: true``): the second
+    backward difference over the same T_v, (y(t) - 2 y(t - T_v) + y(t - 2 T_v)) / T_v^2,
+    joins the inputs after the velocity.  Near a turning point y_turn - y = y'^2 / (2 |y''|),
+    so with the curvature the memoryless map knows how far the path is past its last
+    reversal whatever the swing's rate; with (y, y') alone it infers that distance from the
+    curvature the training's swings had at that level (docs/control.md, ch. 2).
     """
     ua, ya = _check(u, y)
     steps = sorted({int(j) for j in velocity_steps})
@@ -294,7 +322,8 @@ def fit_lssvm_inverse(
     states = [ym - play_operator(ym, r, 0.0) for r in r_play]
     step = _decimate_step(ym.size, n_max)
     start = first_reversal(ym) if skip_virgin else 0
-    idx = np.arange(max(steps[-1] * step, start), ym.size, step)
+    reach = (2 if acceleration else 1) * steps[-1] * step  # the oldest sample an input needs
+    idx = np.arange(max(reach, start), ym.size, step)
     if idx.size < 3:
         msg = f"fit_lssvm_inverse: the record is too short for a {steps[-1]}-spacing velocity"
         raise ModelError(msg)
@@ -303,7 +332,9 @@ def fit_lssvm_inverse(
     for j in steps:
         lag = j * step
         vel = (ym[idx] - ym[idx - lag]) / (lag * dt)  # (2.41)
-        x = np.column_stack([ym[idx], vel, *(st[idx] for st in states)])
+        acc = [(vel - (ym[idx - lag] - ym[idx - 2 * lag]) / (lag * dt)) / (lag * dt)]
+        cols = [ym[idx], vel, *(acc if acceleration else []), *(st[idx] for st in states)]
+        x = np.column_stack(cols)
         model, info = select_lssvm(x, ua[:-1][idx], **grid)
         per_interval[lag * dt] = info["loo_rmse"]
         if best is None or info["loo_rmse"] < best[1]["loo_rmse"]:
@@ -314,6 +345,7 @@ def fit_lssvm_inverse(
         "velocity_loo": per_interval,
         "play_thresholds": r_play,
         "train_start": float(idx[0] * dt),
+        "acceleration": bool(acceleration),
     }
 
 
