@@ -14,6 +14,7 @@ from piezo_ros.bench.control_book import (
     CH2_BANDS_HZ,
     CH2_DRAW_AMPLITUDES,
     CH2_DRAW_FREQUENCIES,
+    CH2_DRAWN_SEEDS,
     CH2_FLOOR_M,
     CH2_OTHER_PRESETS,
     CH2_PID_MARGIN,
@@ -112,7 +113,7 @@ def test_ch2_training_turns_at_the_floor_command_and_peaks_where_it_did() -> Non
 def test_ch2_drawn_references_come_from_the_hand_written_family() -> None:
     """Seeded draws: the same swings every time, frequencies of the hand-written references,
     amplitudes in their range, whole periods, at least 9.5 s; floor and ramp as theirs."""
-    for seed in (1301, 1302, 1303):
+    for seed in (*CH2_DRAWN_SEEDS, 1301):
         parts = ch2_drawn_swings(seed)
         assert parts == ch2_drawn_swings(seed)
         assert sum(d for d, _, _ in parts) >= 9.5

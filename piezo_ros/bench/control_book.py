@@ -156,8 +156,9 @@ def ch2_fourth_reference(
 CH2_DRAW_FREQUENCIES = (1.0, 1.25, 1.5, 2.0, 2.5, 3.0, 3.5)
 CH2_DRAW_AMPLITUDES = (0.5, 1.0)
 # sealed references drawn by these seeds (reference and plant seed alike), fixed before
-# any was run, and run once (docs/control.md)
-CH2_DRAWN_SEEDS = (1301, 1302, 1303)
+# any was run, and run once (docs/control.md; 1301-1303 were run once before the blocked
+# cross-validation was adopted, so they count as seen)
+CH2_DRAWN_SEEDS = (1304, 1305, 1306)
 
 
 def ch2_drawn_swings(draw_seed: int, duration: float = 9.5) -> list[tuple[float, float, float]]:
@@ -242,7 +243,6 @@ def ch2_preset_cases(preset: str, quick: bool = False, seed: int = 1) -> list[Ro
     mpi = fit_mpi(u_train, y_train)
     lssvm, info = fit_lssvm_inverse(u_train, y_train, dt)
     play, play_info = fit_lssvm_inverse(u_train, y_train, dt, play_fractions=CH2_PLAY_FRACTIONS)
-    acc, acc_info = fit_lssvm_inverse(u_train, y_train, dt, acceleration=True)
     ffs = {
         "ff_bw": bw.to_mapping(),
         "ff_mpi": {"type": "modified_pi", **_mpi_map(mpi)},
@@ -258,13 +258,6 @@ def ch2_preset_cases(preset: str, quick: bool = False, seed: int = 1) -> list[Ro
             "play_thresholds": play_info["play_thresholds"],
             "lssvm": play.to_mapping(),
         },
-        # not the book's either: the inverse LSSVM with the curvature y'' as a third input
-        "ff_lssvm_acc": {
-            "type": "lssvm_inverse",
-            "velocity_interval": acc_info["velocity_interval"],
-            "acceleration": True,
-            "lssvm": acc.to_mapping(),
-        },
     }
     range_m = 88.0e-6
     rows = _ch2_rows(desc, model, ffs, ch2_test_reference(range_m), 5.0 if quick else 10.0, seed)
@@ -273,7 +266,6 @@ def ch2_preset_cases(preset: str, quick: bool = False, seed: int = 1) -> list[Ro
         "bw": bw.to_mapping(),
         "lssvm": info,
         "lssvm_play": play_info,
-        "lssvm_acc": acc_info,
         "u_floor_v": u_floor,
     }
     if not quick:
@@ -325,6 +317,8 @@ def ch2_preset_cases(preset: str, quick: bool = False, seed: int = 1) -> list[Ro
 # that leave the first 20 % and 60 % of the range after a reversal (2r) marked, chosen on the
 # test reference among (0.1), (0.1, 0.3), (1/3, 2/3), (1/4, 1/2, 3/4) (docs/control.md)
 CH2_PLAY_FRACTIONS = (0.1, 0.3)
+# rows that are not the book's, each also judged by Table 2.5's goals standing for the LSSVM
+CH2_VARIANTS = ("ff_lssvm_play",)
 _CH2_PACED_KEYS = (
     "rmse_percent",
     "mae_percent",
@@ -1050,7 +1044,7 @@ def _print_ch2(rows: list[Row]) -> list[tuple[str, bool]]:
         )
         + "".join(
             f", {n}+pid {_get(rows, n + '+pid', 2)['rmse_over_pid']:.3f} (-)"
-            for n in ("ff_lssvm_play", "ff_lssvm_acc")
+            for n in CH2_VARIANTS
             if any(r["controller"] == n + "+pid" for r in rows)
         )
     )
@@ -1096,17 +1090,16 @@ def _print_ch2(rows: list[Row]) -> list[tuple[str, bool]]:
                 tag = key if i is None else f"{key}[{i}]"
                 for text, ok in ch2_goals(other["rows"]):
                     print(f"reported, {tag}: {text}: {'met' if ok else 'NOT met'}")
-                if "ff_lssvm_acc+pid" in other["rows"]:
-                    for text, ok in ch2_goals(other["rows"], "ff_lssvm_acc"):
+                for n in (v for v in CH2_VARIANTS if v + "+pid" in other["rows"]):
+                    for text, ok in ch2_goals(other["rows"], n):
                         verdict = "met" if ok else "NOT met"
-                        print(f"reported, {tag}, with ff_lssvm_acc: {text}: {verdict}")
+                        print(f"reported, {tag}, with {n}: {text}: {verdict}")
     by_name = {r["controller"]: r for r in rows}
     goals += ch2_goals(by_name)
-    if "ff_lssvm_acc+pid" in by_name:
-        for text, ok in ch2_goals(by_name, "ff_lssvm_acc"):
-            print(
-                f"reported, test reference, with ff_lssvm_acc: {text}: {'met' if ok else 'NOT met'}"
-            )
+    for n in (v for v in CH2_VARIANTS if v + "+pid" in by_name):
+        for text, ok in ch2_goals(by_name, n):
+            verdict = "met" if ok else "NOT met"
+            print(f"reported, test reference, with {n}: {text}: {verdict}")
     return goals
 
 

@@ -10,7 +10,8 @@ min-max normalised to [0, 1] with the training ranges (2.42).
 
 The book tunes (gamma, sigma) by Bayesian inference; here they are chosen on a grid by the
 exact leave-one-out error, which for an LSSVM costs one matrix inverse per grid point
-(r_i = a_i / (C^-1)_ii, Cawley & Talbot 2004), so no tenfold refitting is needed.
+(r_i = a_i / (C^-1)_ii, Cawley & Talbot 2004), or by blocked cross-validation (contiguous
+folds), the score for samples along one record (neighbours on the same path).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from scipy import linalg
 
 from piezo_ros.errors import ModelError
 
-__all__ = ["LSSVM", "fit_lssvm", "loo_residuals", "select_lssvm"]
+__all__ = ["LSSVM", "blocked_cv_residuals", "fit_lssvm", "loo_residuals", "select_lssvm"]
 
 
 def _kernel(a: np.ndarray, b: np.ndarray, sigma: float) -> np.ndarray:
@@ -182,21 +183,45 @@ def loo_residuals(x: Any, y: Any, gamma: float, sigma: float) -> np.ndarray:
     return sol[1:] / np.diag(cinv)[1:] * y_span
 
 
+def blocked_cv_residuals(x: Any, y: Any, gamma: float, sigma: float, folds: int) -> np.ndarray:
+    """Residuals y_i - y^(-B)(x_i) of ``folds`` contiguous blocks B, each predicted by the
+    model trained on the rest (its own min-max scaling), in the units of ``y``.
+
+    For samples along one record, whose neighbours lie on the same path: a left-out block
+    is a stretch of path the model did not see, as a new reference is."""
+    xa, ya = _check(x, y)
+    if not 2 <= folds <= ya.size // 2:
+        msg = f"LSSVM: {folds} folds for {ya.size} samples (2 .. N/2)"
+        raise ModelError(msg)
+    out = np.empty_like(ya)
+    for block in np.array_split(np.arange(ya.size), folds):
+        keep = np.ones(ya.size, dtype=bool)
+        keep[block] = False
+        out[block] = ya[block] - fit_lssvm(xa[keep], ya[keep], gamma, sigma).predict(xa[block])
+    return out
+
+
 def select_lssvm(
     x: Any,
     y: Any,
     gammas: Sequence[float] = (10.0, 100.0, 741.57, 1e4, 1e5),
     sigmas: Sequence[float] = (0.1, 0.2, 0.5, 1.0, 2.72, 7.39),
+    folds: int | None = None,
 ) -> tuple[LSSVM, dict[str, float]]:
-    """Fit with the (gamma, sigma) of smallest leave-one-out RMSE on the grid.
+    """Fit with the (gamma, sigma) of smallest leave-one-out RMSE on the grid, or with
+    ``folds`` the smallest blocked cross-validation RMSE (:func:`blocked_cv_residuals`).
 
     The defaults include the book's initial (100, 1) and optimum (741.57, 7.39 read as sigma
-    and as sigma^2 = 7.39, i.e. sigma = 2.72).  Returns the model and the grid's best score.
-    """
+    and as sigma^2 = 7.39, i.e. sigma = 2.72).  Returns the model and the grid's best score
+    (``loo_rmse``; with ``folds`` also ``cv_rmse``, the score chosen by, and ``loo_rmse`` at
+    the chosen point)."""
     best: tuple[float, float, float] | None = None
     for g in gammas:
         for s in sigmas:
-            r = loo_residuals(x, y, g, s)
+            if folds is None:
+                r = loo_residuals(x, y, g, s)
+            else:
+                r = blocked_cv_residuals(x, y, g, s, folds)
             score = float(np.sqrt(np.mean(r * r)))
             if best is None or score < best[0]:
                 best = (score, g, s)
@@ -204,4 +229,8 @@ def select_lssvm(
         msg = "select_lssvm: empty grid"
         raise ModelError(msg)
     score, g, s = best
-    return fit_lssvm(x, y, g, s), {"loo_rmse": score, "gamma": g, "sigma": s}
+    if folds is None:
+        return fit_lssvm(x, y, g, s), {"loo_rmse": score, "gamma": g, "sigma": s}
+    loo = loo_residuals(x, y, g, s)
+    info = {"cv_rmse": score, "loo_rmse": float(np.sqrt(np.mean(loo * loo)))}
+    return fit_lssvm(x, y, g, s), {**info, "gamma": g, "sigma": s, "folds": float(folds)}

@@ -247,7 +247,7 @@ def floor_command(u: Any, y: Any, dt: float, floor_m: float, cutoff: float = 50.
 
     The level a training excitation should turn at so that its lower reversals lie where
     those of an operating range starting at ``floor_m`` do: a memoryless inverse learns
-    only the branches its training runs (``ch2_training_input`` with ``u_floor``)."""
+    only the branches its training runs."""
     ua, ya = _check(u, y)
     yf = prefilter(ya, dt, cutoff)
     falling = np.diff(ua) < 0.0
@@ -275,6 +275,7 @@ def fit_lssvm_inverse(
     play_fractions: Sequence[float] = (),
     skip_virgin: bool = True,
     acceleration: bool = False,
+    folds: int | None = 10,
     **grid: Any,
 ) -> tuple[LSSVM, dict[str, Any]]:
     """Inverse LSSVM: (y_f, y_f') -> u, y_f the zero-phase ``cutoff`` filtered position.
@@ -284,11 +285,16 @@ def fit_lssvm_inverse(
     command's hold interval (:func:`midpoints`, as the feed-forward takes the reference)
     over T_v = j training spacings (default j = 1, the book's); with several j in
     ``velocity_steps`` (e.g. :data:`VELOCITY_STEPS`) j is chosen with (gamma, sigma) by the
-    smallest leave-one-out error (T_v decides how much of the path's past the memoryless
-    map sees).  Every candidate trains on the same samples (those with the longest
-    candidate's history), so their errors compare.
+    smallest validation error (T_v decides how much of the path's past the memoryless
+    map sees).  The validation (the book's Bayesian inference is not reproduced): ``folds``
+    contiguous blocks of the training samples (default 10, blocked cross-validation,
+    ``info["cv_rmse"]``), or ``folds=None`` exact leave-one-out (``info["loo_rmse"]``, given
+    at the chosen point either way).  Leave-one-out on samples 0.02 s apart along one record
+    scores interpolation between neighbours of the same path and picks narrow kernels
+    whose ripple a new reference meets (docs/control.md, ch. 2).  Every candidate trains on
+    the same samples (those with the longest candidate's history), so their errors compare.
     ``info["velocity_interval"]`` = T_v, which the feed-forward must use;
-    ``info["velocity_loo"]`` the best error per candidate T_v.
+    ``info["velocity_loo"]`` the best validation error per candidate T_v.
 
     ``play_fractions`` (not the book's; the feed-forward type ``lssvm_play``): thresholds
     r_i = f_i max|y_f| ((2.38) applied to the position) whose play states y_f - P_r[y_f]
@@ -335,9 +341,10 @@ def fit_lssvm_inverse(
         acc = [(vel - (ym[idx - lag] - ym[idx - 2 * lag]) / (lag * dt)) / (lag * dt)]
         cols = [ym[idx], vel, *(acc if acceleration else []), *(st[idx] for st in states)]
         x = np.column_stack(cols)
-        model, info = select_lssvm(x, ua[:-1][idx], **grid)
-        per_interval[lag * dt] = info["loo_rmse"]
-        if best is None or info["loo_rmse"] < best[1]["loo_rmse"]:
+        model, info = select_lssvm(x, ua[:-1][idx], folds=folds, **grid)
+        info["score"] = info.get("cv_rmse", info["loo_rmse"])
+        per_interval[lag * dt] = info["score"]
+        if best is None or info["score"] < best[1]["score"]:
             best = (model, {**info, "velocity_interval": lag * dt})
     assert best is not None
     return best[0], {
