@@ -18,8 +18,14 @@ from piezo_ros.control.feedforward import (
     ModifiedPIFF,
     make_feedforward,
 )
-from piezo_ros.control.lssvm import LSSVM, fit_lssvm, loo_residuals, select_lssvm
-from piezo_ros.errors import ConfigError
+from piezo_ros.control.lssvm import (
+    LSSVM,
+    blocked_cv_residuals,
+    fit_lssvm,
+    loo_residuals,
+    select_lssvm,
+)
+from piezo_ros.errors import ConfigError, ModelError
 from piezo_ros.physics.hysteresis import BoucWen, ModifiedPI, play_operator
 
 T = 5e-4
@@ -73,6 +79,36 @@ def test_loo_residuals_equal_refitting_without_each_sample():
         k = np.exp(-np.sum((xn[keep] - xn[i]) ** 2, axis=1) / sigma**2)
         pred = (k @ sol[1:] + sol[0]) * np.ptp(y) + y.min()
         assert r[i] == pytest.approx(y[i] - pred, rel=1e-7, abs=1e-10)
+
+
+def test_blocked_cv_predicts_each_contiguous_block_from_a_model_of_the_rest():
+    """Blocked cross-validation against refits built by hand (each block's model on the other
+    samples, scaled on them), and select_lssvm(folds=...) picks its grid minimum."""
+    x, y = _data(40)
+    res = blocked_cv_residuals(x, y, 100.0, 0.8, 4)
+    for b in range(4):
+        blk = np.arange(10 * b, 10 * b + 10)
+        rest = np.setdiff1d(np.arange(40), blk)
+        lo, span = x[rest].min(axis=0), np.ptp(x[rest], axis=0)
+        ylo, yspan = y[rest].min(), np.ptp(y[rest])
+        sol = _dual_solve((x[rest] - lo) / span, (y[rest] - ylo) / yspan, 100.0, 0.8)
+        xb = (x[blk] - lo) / span
+        k = np.exp(
+            -(((xb[:, None, :] - (x[rest] - lo)[None, :, :] / span) ** 2).sum(axis=2)) / 0.64
+        )
+        want = y[blk] - ((k @ sol[1:] + sol[0]) * yspan + ylo)
+        np.testing.assert_allclose(res[blk], want, atol=1e-9)
+    grid = {"gammas": (10.0, 1e3), "sigmas": (0.3, 0.8, 2.0)}
+    _, info = select_lssvm(x, y, folds=4, **grid)
+    scores = {
+        (g, s): float(np.sqrt(np.mean(blocked_cv_residuals(x, y, g, s, 4) ** 2)))
+        for g in grid["gammas"]
+        for s in grid["sigmas"]
+    }
+    assert (info["gamma"], info["sigma"]) == min(scores, key=scores.__getitem__)
+    assert info["cv_rmse"] == pytest.approx(min(scores.values()), rel=1e-12)
+    with pytest.raises(ModelError, match="folds"):
+        blocked_cv_residuals(x, y, 100.0, 0.8, 1)
 
 
 def test_select_lssvm_picks_the_grid_point_of_smallest_loo_error_and_round_trips():

@@ -146,7 +146,8 @@ def test_inverse_lssvm_velocity_interval_is_the_brute_force_leave_one_out_choice
     u = _excitation(4000)
     y = _bouc_wen_response(u, 0.4)
     steps, grid = (1, 2, 4), {"gammas": (1e2, 1e4), "sigmas": (0.2, 0.5)}
-    _, info = fit_lssvm_inverse(u, y, DT, n_max=80, velocity_steps=steps, skip_virgin=False, **grid)
+    kw = {"n_max": 80, "velocity_steps": steps, "skip_virgin": False, "folds": None}
+    _, info = fit_lssvm_inverse(u, y, DT, **kw, **grid)
     # independent construction of the training set: 4000 samples, every 50th kept, the
     # first ones dropped so that every candidate has its 4 spacings of history
     ym = midpoints(prefilter(y, DT), DT)[0]
@@ -304,7 +305,7 @@ def test_inverse_lssvm_trains_from_the_first_reversal_where_the_virgin_curve_end
     pts = [0, 100, 0, 80, 0, 95, 0, 60, 0, 90, 0, 70, 0, 85, 0]
     u = _turning_points([float(v) for v in pts], 0.25, 7000)
     y = _plant(hyst).simulate(u).position_true
-    grid = {"gammas": (1e3, 1e5), "sigmas": (0.2, 0.5)}
+    grid = {"gammas": (1e3, 1e5), "sigmas": (0.2, 0.5), "folds": None}  # leave-one-out
     m_all, all_info = fit_lssvm_inverse(u, y, DT, skip_virgin=False, **grid)
     m_skip, info = fit_lssvm_inverse(u, y, DT, **grid)
     spacing = all_info["velocity_interval"]  # 7000 samples, at most 500: every 14th
