@@ -190,14 +190,10 @@ def test_inverse_lssvm_feedforward_with_acceleration_takes_the_second_difference
     dt, lag = 0.02, 4
     spec = {"type": "lssvm_inverse", "velocity_interval": lag * dt, "acceleration": True}
     ff = make_feedforward({**spec, "lssvm": m.to_mapping()}, SimpleNamespace(sample_time=dt))
-    w, a = 3.0, 0.8
-    k = np.arange(80)
+    w, a, k = 3.0, 0.8, np.arange(80)
     r = a * np.sin(w * k * dt)
     mid = a * (np.sin(w * k * dt) + np.sin(w * (k + 1) * dt)) / 2.0
-    out = []
-    for i in range(79):
-        out.append(ff.peek(r[i], r[i + 1]))
-        ff.commit()
+    out = _run_ff(ff, r)
     span = lag * dt
     for i in range(2 * lag, 79):
         vel = (mid[i] - mid[i - lag]) / span

@@ -11,7 +11,7 @@
   the scale; the forward dead zone follows from the involution (2.16)-(2.18).
 * :func:`fit_lssvm_inverse` - inverse LSSVM (Fig. 2.16b): inputs the 50 Hz zero-phase
   filtered position and its velocity (2.41), output the command; (gamma, sigma) and
-  optionally the velocity interval by leave-one-out.
+  optionally the velocity interval by blocked cross-validation (or leave-one-out).
 * :func:`fit_lssvm_h` - ch. 3 LSSVM model of h (3.6), (3.8)-(3.15).
 """
 
