@@ -11,7 +11,7 @@
   the scale; the forward dead zone follows from the involution (2.16)-(2.18).
 * :func:`fit_lssvm_inverse` - inverse LSSVM (Fig. 2.16b): inputs the 50 Hz zero-phase
   filtered position and its velocity (2.41), output the command; (gamma, sigma) and
-  optionally the velocity interval by leave-one-out.
+  optionally the velocity interval by blocked cross-validation (or leave-one-out).
 * :func:`fit_lssvm_h` - ch. 3 LSSVM model of h (3.6), (3.8)-(3.15).
 """
 
@@ -46,6 +46,7 @@ __all__ = [
     "fit_lssvm_h",
     "fit_lssvm_inverse",
     "fit_mpi",
+    "floor_command",
     "hysteresis_target",
     "midpoints",
     "prefilter",
@@ -239,6 +240,25 @@ def first_reversal(y: Any, tol: float = 0.02) -> int:
     return int(np.argmax(z[: back[0]]))
 
 
+def floor_command(u: Any, y: Any, dt: float, floor_m: float, cutoff: float = 50.0) -> float:
+    """The command [V] at which the record's descending branches pass the position
+    ``floor_m`` (median over every downward crossing of the ``cutoff`` filtered position
+    while the command falls; linear between samples).
+
+    The level a training excitation should turn at so that its lower reversals lie where
+    those of an operating range starting at ``floor_m`` do: a memoryless inverse learns
+    only the branches its training runs."""
+    ua, ya = _check(u, y)
+    yf = prefilter(ya, dt, cutoff)
+    falling = np.diff(ua) < 0.0
+    k = np.flatnonzero(falling[:-1] & (yf[:-2] > floor_m) & (yf[1:-1] <= floor_m))
+    if k.size == 0:
+        msg = f"floor_command: no descending branch of the record passes {floor_m!r} m"
+        raise ModelError(msg)
+    w = (yf[k] - floor_m) / (yf[k] - yf[k + 1])
+    return float(np.median(ua[k] + w * (ua[k + 1] - ua[k])))
+
+
 # candidate velocity intervals of (2.41) for a leave-one-out choice, in training spacings.
 # Not the default: on ch2_stage leave-one-out picks 4 (0.08 s), and the feed-forward is then
 # worse on every closed-loop reference than with the book's one spacing (docs/control.md)
@@ -254,6 +274,8 @@ def fit_lssvm_inverse(
     velocity_steps: Sequence[int] = (1,),
     play_fractions: Sequence[float] = (),
     skip_virgin: bool = True,
+    acceleration: bool = False,
+    folds: int | None = 10,
     **grid: Any,
 ) -> tuple[LSSVM, dict[str, Any]]:
     """Inverse LSSVM: (y_f, y_f') -> u, y_f the zero-phase ``cutoff`` filtered position.
@@ -263,11 +285,16 @@ def fit_lssvm_inverse(
     command's hold interval (:func:`midpoints`, as the feed-forward takes the reference)
     over T_v = j training spacings (default j = 1, the book's); with several j in
     ``velocity_steps`` (e.g. :data:`VELOCITY_STEPS`) j is chosen with (gamma, sigma) by the
-    smallest leave-one-out error (T_v decides how much of the path's past the memoryless
-    map sees).  Every candidate trains on the same samples (those with the longest
-    candidate's history), so their errors compare.
+    smallest validation error (T_v decides how much of the path's past the memoryless
+    map sees).  The validation (the book's Bayesian inference is not reproduced): ``folds``
+    contiguous blocks of the training samples (default 10, blocked cross-validation,
+    ``info["cv_rmse"]``), or ``folds=None`` exact leave-one-out (``info["loo_rmse"]``, given
+    at the chosen point either way).  Leave-one-out on samples 0.02 s apart along one record
+    scores interpolation between neighbours of the same path and picks narrow kernels
+    whose ripple a new reference meets (docs/control.md, ch. 2).  Every candidate trains on
+    the same samples (those with the longest candidate's history), so their errors compare.
     ``info["velocity_interval"]`` = T_v, which the feed-forward must use;
-    ``info["velocity_loo"]`` the best error per candidate T_v.
+    ``info["velocity_loo"]`` the best validation error per candidate T_v.
 
     ``play_fractions`` (not the book's; the feed-forward type ``lssvm_play``): thresholds
     r_i = f_i max|y_f| ((2.38) applied to the position) whose play states y_f - P_r[y_f]
@@ -280,6 +307,13 @@ def fit_lssvm_inverse(
     memoryless f(y, y') it is the same (y, y') as later ascending branches with another u
     (on ch2_stage those samples have the largest leave-one-out residuals, 0.3-0.6 V against
     0.11 V RMS).  ``info["train_start"]`` [s] is the first training sample's time.
+
+    ``acceleration`` (not the book's; the feed-forward's ``acceleration: true``): the second
+    backward difference over the same T_v, (y(t) - 2 y(t - T_v) + y(t - 2 T_v)) / T_v^2,
+    joins the inputs after the velocity.  Near a turning point y_turn - y = y'^2 / (2 |y''|),
+    so with the curvature the memoryless map knows how far the path is past its last
+    reversal whatever the swing's rate; with (y, y') alone it infers that distance from the
+    curvature the training's swings had at that level (docs/control.md, ch. 2).
     """
     ua, ya = _check(u, y)
     steps = sorted({int(j) for j in velocity_steps})
@@ -294,7 +328,8 @@ def fit_lssvm_inverse(
     states = [ym - play_operator(ym, r, 0.0) for r in r_play]
     step = _decimate_step(ym.size, n_max)
     start = first_reversal(ym) if skip_virgin else 0
-    idx = np.arange(max(steps[-1] * step, start), ym.size, step)
+    reach = (2 if acceleration else 1) * steps[-1] * step  # the oldest sample an input needs
+    idx = np.arange(max(reach, start), ym.size, step)
     if idx.size < 3:
         msg = f"fit_lssvm_inverse: the record is too short for a {steps[-1]}-spacing velocity"
         raise ModelError(msg)
@@ -303,10 +338,13 @@ def fit_lssvm_inverse(
     for j in steps:
         lag = j * step
         vel = (ym[idx] - ym[idx - lag]) / (lag * dt)  # (2.41)
-        x = np.column_stack([ym[idx], vel, *(st[idx] for st in states)])
-        model, info = select_lssvm(x, ua[:-1][idx], **grid)
-        per_interval[lag * dt] = info["loo_rmse"]
-        if best is None or info["loo_rmse"] < best[1]["loo_rmse"]:
+        acc = [(vel - (ym[idx - lag] - ym[idx - 2 * lag]) / (lag * dt)) / (lag * dt)]
+        cols = [ym[idx], vel, *(acc if acceleration else []), *(st[idx] for st in states)]
+        x = np.column_stack(cols)
+        model, info = select_lssvm(x, ua[:-1][idx], folds=folds, **grid)
+        info["score"] = info.get("cv_rmse", info["loo_rmse"])
+        per_interval[lag * dt] = info["score"]
+        if best is None or info["score"] < best[1]["score"]:
             best = (model, {**info, "velocity_interval": lag * dt})
     assert best is not None
     return best[0], {
@@ -314,6 +352,7 @@ def fit_lssvm_inverse(
         "velocity_loo": per_interval,
         "play_thresholds": r_play,
         "train_start": float(idx[0] * dt),
+        "acceleration": bool(acceleration),
     }
 
 
