@@ -97,6 +97,22 @@ def test_response_memo_equals_the_simulation_and_skips_the_response(
     assert calls == [0, 1, 1] and len(memo.memo) == 2
 
 
+def test_miso_simulation_is_the_sum_of_each_inputs_own_filter(rng: np.random.Generator) -> None:
+    """Several inputs share the denominator and run as one recursion: the same output as
+    each input's B_j/A started in its own steady state (scipy's lfilter with lfilter_zi),
+    to rounding, for a slow pole (0.9998) and for records not starting at zero."""
+    from scipy.signal import lfilter, lfilter_zi
+
+    a = np.poly([0.9998, 0.95 * np.exp(0.3j), 0.95 * np.exp(-0.3j), -0.5]).real
+    b = np.column_stack([np.zeros(3), rng.normal(size=(3, 4))])
+    lin = DiscreteLinear(b, a, 1e-4)
+    u = 0.3 + np.cumsum(rng.normal(0, 0.05, (5000, 3)), axis=0)
+    ref = sum(lfilter(b[j], a, u[:, j], zi=lfilter_zi(b[j], a) * u[0, j])[0] for j in range(3))
+    y = lin.simulate(u)
+    np.testing.assert_allclose(y, ref, rtol=0, atol=1e-10 * float(np.std(ref)))
+    assert abs(y[0] - ref[0]) <= 1e-12 * abs(ref[0])  # the steady start itself
+
+
 def test_zoh_model_matches_scipy_and_resamples_exactly() -> None:
     """DiscreteLinear.from_tf equals scipy's cont2discrete step response; d2c -> c2d round-trips."""
     w, z, g, T = 2 * np.pi * 300, 0.2, 2e-6, 2e-4
