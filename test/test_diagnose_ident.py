@@ -7,7 +7,7 @@ import pytest
 
 from piezo_ros.diagnose import select
 from piezo_ros.diagnose.align import Recording
-from piezo_ros.diagnose.ident import fit_arx
+from piezo_ros.diagnose.ident import fit_arx, solve_tall
 from piezo_ros.diagnose.model import ChainModel, DiscreteLinear
 from piezo_ros.diagnose.select import (
     CandidateFit,
@@ -50,6 +50,39 @@ def test_arx_is_the_least_squares_solution_over_rows_with_valid_lags(
     np.testing.assert_allclose(fit.b[:, 1:].ravel(), theta[na:], rtol=1e-8, atol=1e-12)
     # the data's own system is found (noise 1 %)
     np.testing.assert_allclose(fit.a[1:3], [-1.2, 0.5], atol=0.05)
+
+
+@pytest.mark.parametrize("cond", [10.0, 1e3, 3e4])
+def test_solve_tall_is_the_svd_least_squares_solution(
+    rng: np.random.Generator, cond: float
+) -> None:
+    """The scaled normal equations with refinement give lstsq's (SVD) solution to 1e-12-1e-9,
+    for collinear columns too (condition up to 3e4, where the normal equations alone are off
+    by ~1e-8 and more)."""
+    n, p = 4000, 24
+    q, _ = np.linalg.qr(rng.normal(size=(n, p)))
+    v, _ = np.linalg.qr(rng.normal(size=(p, p)))
+    phi = (q * np.geomspace(1.0, 1.0 / cond, p)) @ v.T * rng.uniform(0.5, 3.0, p)
+    y = phi @ rng.normal(size=p) + 0.1 * rng.normal(size=n)
+    s = np.std(phi, axis=0)
+    ref = np.linalg.lstsq(phi / s, y, rcond=None)[0] / s
+    np.testing.assert_allclose(solve_tall(phi, y), ref, rtol=2e-9, atol=0)
+
+
+def test_solve_tall_leaves_degenerate_columns_to_lstsq(rng: np.random.Generator) -> None:
+    """A column without spread (constant) or two equal columns: the same numbers as lstsq of
+    the scaled matrix (its rank truncation decides, the normal equations would not)."""
+    n = 500
+    base = rng.normal(size=(n, 3))
+    y = rng.normal(size=n)
+    for phi in (
+        np.column_stack([base, np.full(n, 0.3)]),
+        np.column_stack([base, base[:, 1]]),
+        np.column_stack([base, np.zeros(n)]),
+    ):
+        s = np.maximum(np.std(phi, axis=0), 1e-300)
+        ref = np.linalg.lstsq(phi / s, y, rcond=None)[0] / s
+        np.testing.assert_array_equal(solve_tall(phi, y), ref)
 
 
 def test_numerator_fit_recovers_the_numerators_for_known_poles(rng: np.random.Generator) -> None:

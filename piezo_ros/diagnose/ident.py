@@ -16,7 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import optimize
+from scipy import linalg, optimize
 
 from piezo_ros.diagnose.align import Recording
 from piezo_ros.diagnose.model import DiscreteLinear
@@ -29,6 +29,7 @@ __all__ = [
     "fit_arx",
     "identify_linear",
     "periodic_blocks",
+    "solve_tall",
     "split_index",
 ]
 
@@ -37,6 +38,39 @@ _MAX_OE_PARAMS = 40  # beyond this the time-domain refinement (numerical Jacobia
 _PATIENCE = 3  # orders in a row without a held-out gain of ``tolerance`` end the search
 _REPRODUCES = 1.5  # held-out RMSE / noise RMS up to which the model "reproduces" the recording
 FREQUENCY_ORDERS = (2, 4, 6, 8, 10, 12, 14, 16, 20, 24, 28, 32, 36, 40, 48, 56, 64)
+_NORMAL_RCOND = 1e-10  # reciprocal condition of the scaled Gram matrix the fast route accepts
+
+
+def solve_tall(phi: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Least-squares theta of phi theta = y for a tall phi (rows >> columns), columns scaled
+    to unit RMS spread as ``np.linalg.lstsq(phi / s, y) / s`` does.
+
+    Why not lstsq itself: its SVD costs ~10x the scaled normal equations at the diagnosis's
+    sizes (16k x 128).  The normal equations square the condition number, so the Cholesky
+    solution gets two steps of iterative refinement on the true residual (each step shrinks
+    the error by ~cond^2 eps); a Gram matrix with a reciprocal condition below 1e-10 (cond of
+    phi above ~1e5), a column without spread or a failed factorisation go to lstsq, whose
+    rank truncation then decides."""
+    scale = np.std(phi, axis=0)
+    if np.all(scale > 1e-300) and phi.shape[0] >= phi.shape[1]:
+        gram = phi.T @ phi / scale[:, None] / scale[None, :]
+        try:
+            chol = linalg.cho_factor(gram, check_finite=False)
+            uplo = "L" if chol[1] else "U"
+            rcond = linalg.lapack.dpocon(chol[0], np.linalg.norm(gram, 1), uplo=uplo)[0]
+        except (linalg.LinAlgError, ValueError):
+            rcond = 0.0
+        if np.isfinite(rcond) and rcond >= _NORMAL_RCOND:
+            theta = linalg.cho_solve(chol, phi.T @ y / scale, check_finite=False) / scale
+            for _ in range(2):
+                r = y - phi @ theta
+                theta = (
+                    theta + linalg.cho_solve(chol, phi.T @ r / scale, check_finite=False) / scale
+                )
+            return theta
+    scale = np.maximum(scale, 1e-300)
+    theta, *_ = np.linalg.lstsq(phi / scale, y, rcond=None)
+    return theta / scale
 
 
 def split_index(n: int, start: int, fraction: float) -> int:
@@ -82,9 +116,7 @@ def fit_arx(rec: Recording, na: int, nb: int, stop: int) -> DiscreteLinear:
     for j in range(rec.n_inputs):
         for i in range(1, nb + 1):
             phi[:, na + j * nb + i - 1] = u[k - i, j]
-    scale = np.maximum(np.std(phi, axis=0), 1e-300)
-    theta, *_ = np.linalg.lstsq(phi / scale, y[k], rcond=None)
-    theta = theta / scale
+    theta = solve_tall(phi, y[k])
     a = np.concatenate([[1.0], theta[:na]])
     b = np.zeros((rec.n_inputs, nb + 1))
     for j in range(rec.n_inputs):
