@@ -379,7 +379,7 @@ def test_cached_bouc_wen_loops_equal_the_uncached_chain(rng: np.random.Generator
     for params in (bw, bw, bw + np.r_[0.0, 1e-3, 0.0, 0, 0, 0, 0, 0, 0], bw):
         m = ChainModel(lin, bouc_wen=tuple(params))
         assert np.array_equal(m.simulate(u), fresh(params))
-    assert 0 < len(chain._BW_CACHE) <= chain._BW_CACHE_SIZE
+    assert 0 < len(chain._BW_CACHE) <= chain._BW_CACHE.size
     # a changed command is a new key, never a stale loop
     m = ChainModel(lin, bouc_wen=tuple(bw))
     assert np.array_equal(
@@ -435,11 +435,11 @@ def test_hysteresis_fit_is_the_same_with_and_without_the_loop_cache(
 
     monkeypatch.setattr(chain.BoucWenRuns, "of", counted)
     fits, counts = [], []
-    for size, runs in ((0, 0), (chain._BW_CACHE_SIZE, chain._BW_RUNS_SIZE)):
+    for size, runs in ((0, 0), (chain._BW_CACHE.size, chain._BW_RUNS.size)):
         chain._BW_CACHE.clear()
         chain._BW_RUNS.clear()
-        monkeypatch.setattr(chain, "_BW_CACHE_SIZE", size)
-        monkeypatch.setattr(chain, "_BW_RUNS_SIZE", runs)
+        monkeypatch.setattr(chain._BW_CACHE, "size", size)
+        monkeypatch.setattr(chain._BW_RUNS, "size", runs)
         calls[0] = 0
         fits.append(fit_candidate(Hysteresis(3, ev.x_span), base, scorer, ev, SelectionSettings()))
         counts.append(calls[0])

@@ -1,4 +1,5 @@
-"""BoundedMemo: the last few values by key, oldest out first, shared safely between threads."""
+"""BoundedMemo: the last few values by key, oldest (or least recently used) out first, shared
+safely between threads."""
 
 from __future__ import annotations
 
@@ -20,9 +21,31 @@ def test_keeps_the_last_size_values_and_drops_the_oldest_first() -> None:
     assert len(memo) == 0 and memo.get("b") is None
 
 
-def test_a_size_below_one_is_refused() -> None:
+def test_a_negative_size_is_refused_and_size_zero_keeps_nothing() -> None:
     with pytest.raises(ValueError, match="size"):
-        BoundedMemo(0)
+        BoundedMemo(-1)
+    memo: BoundedMemo[int] = BoundedMemo(0)
+    memo.put("a", 1)
+    assert memo.get("a") is None and len(memo) == 0
+
+
+def test_lru_keeps_the_value_last_asked_for_and_fifo_does_not() -> None:
+    for lru, kept in ((True, "a"), (False, "b")):
+        memo: BoundedMemo[int] = BoundedMemo(2, lru=lru)
+        memo.put("a", 1)
+        memo.put("b", 2)
+        assert memo.get("a") == 1  # a use: under LRU "b" is now the oldest
+        memo.put("c", 3)
+        assert memo.get(kept) is not None
+        assert memo.get("b" if lru else "a") is None
+        assert memo.get("c") == 3
+        # a put of a key already held is a use under LRU only
+        memo = BoundedMemo(2, lru=lru)
+        memo.put("a", 1)
+        memo.put("b", 2)
+        memo.put("a", 10)
+        memo.put("c", 3)
+        assert (memo.get("a") is not None) is lru
 
 
 def test_threads_putting_at_once_never_break_it_nor_exceed_its_size() -> None:

@@ -19,10 +19,8 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
-import threading
-from collections import OrderedDict
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -30,6 +28,7 @@ from scipy import linalg, signal
 
 from piezo_ros.diagnose.contact import ContactDynamics
 from piezo_ros.errors import ModelError
+from piezo_ros.memo import BoundedMemo
 from piezo_ros.physics.hysteresis import BoucWenRuns
 from piezo_ros.physics.output_loop import lfilter_from_rest, play_operators
 
@@ -67,13 +66,10 @@ def bouc_wen(x: np.ndarray, alpha: float, beta: float, gamma: float) -> np.ndarr
 # Bouc-Wen loops computed lately, by (input digest, parameters): a fit's finite-difference
 # Jacobian changes one input's parameters per column, so the other inputs' loops (a Python
 # loop over the command's monotone runs, ~100x an lfilter) are looked up, not recomputed.
-_BW_CACHE: OrderedDict[tuple[Any, ...], np.ndarray] = OrderedDict()
-_BW_CACHE_SIZE = 24
+_BW_CACHE: BoundedMemo[np.ndarray] = BoundedMemo(24, lru=True)
 # the runs behind the latest loops (~8x the size of h; one per input of a three-input fit):
 # the exact Jacobian at the theta a residual was just computed at takes them without the loop
-_BW_RUNS: OrderedDict[tuple[Any, ...], BoucWenRuns] = OrderedDict()
-_BW_RUNS_SIZE = 4
-_BW_LOCK = threading.Lock()  # batch workers may run diagnoses in threads
+_BW_RUNS: BoundedMemo[BoucWenRuns] = BoundedMemo(4)
 
 
 def _bw_key(xc: np.ndarray, alpha: float, beta: float, gamma: float) -> tuple[Any, ...]:
@@ -81,36 +77,25 @@ def _bw_key(xc: np.ndarray, alpha: float, beta: float, gamma: float) -> tuple[An
     return (xc.size, digest, float(alpha), float(beta), float(gamma))
 
 
-def _remember(
-    cache: OrderedDict[tuple[Any, ...], Any], key: tuple[Any, ...], value: Any, size: int
-) -> None:
-    cache[key] = value
-    while len(cache) > size:
-        cache.popitem(last=False)
-
-
 def _bw_runs(xc: np.ndarray, key: tuple[Any, ...]) -> tuple[BoucWenRuns, np.ndarray]:
     """The loop's runs from rest at x[0] (as ``bouc_wen``) and h, both remembered."""
     runs = BoucWenRuns.of(xc, float(xc[0]), 0.0, *key[2:])
     h = runs.h()  # bit for bit ``bouc_wen``
     h.setflags(write=False)
-    with _BW_LOCK:
-        _remember(_BW_CACHE, key, h, _BW_CACHE_SIZE)
-        _remember(_BW_RUNS, key, runs, _BW_RUNS_SIZE)
+    _BW_CACHE.put(key, h)
+    _BW_RUNS.put(key, runs)
     return runs, h
 
 
 def _bouc_wen_cached(x: np.ndarray, alpha: float, beta: float, gamma: float) -> np.ndarray:
-    """``bouc_wen`` through a small LRU cache keyed by the input's bytes (read-only result)."""
+    """``bouc_wen`` through a small LRU memo keyed by the input's bytes (read-only result)."""
     xc = np.ascontiguousarray(x, dtype=float)
     if xc.size == 0:
         return np.zeros(0)
     key = _bw_key(xc, alpha, beta, gamma)
-    with _BW_LOCK:
-        hit = _BW_CACHE.get(key)
-        if hit is not None:
-            _BW_CACHE.move_to_end(key)
-            return hit
+    hit = _BW_CACHE.get(key)
+    if hit is not None:
+        return hit
     return _bw_runs(xc, key)[1]
 
 
@@ -123,9 +108,8 @@ def bouc_wen_sensitivities(
     if xc.size == 0:
         return np.zeros(0), np.zeros((0, 3))
     key = _bw_key(xc, alpha, beta, gamma)
-    with _BW_LOCK:
-        runs = _BW_RUNS.get(key)
-        h = _BW_CACHE.get(key)
+    runs = _BW_RUNS.get(key)
+    h = _BW_CACHE.get(key)
     if runs is None or h is None:
         runs, h = _bw_runs(xc, key)
     return h, runs.sensitivities()
