@@ -97,6 +97,48 @@ def test_response_memo_equals_the_simulation_and_skips_the_response(
     assert calls == [0, 1, 1] and len(memo.memo) == 2
 
 
+def test_output_side_fields_are_exactly_the_blocks_output_side_applies(
+    rng: np.random.Generator,
+) -> None:
+    """``ChainModel.OUTPUT_SIDE`` (the response memo's key leaves them out) is read off the
+    blocks, not restated: each listed block, set, changes ``output_side``; every other block,
+    set, leaves it as it is; with all of them at their defaults it is the identity."""
+    import dataclasses
+
+    base, _ = _three_input_chain(rng)
+    y = np.cumsum(rng.normal(0.0, 1e-7, 600))
+    t = np.arange(y.size) * base.sample_time
+    set_to = {
+        "creep": (0.1, 0.01),
+        "mode": (300.0, 0.1, 0.5),
+        "contact": (float(np.median(y)), 0.5),
+        "sensor_gain": 1.1,
+        "drift": 1e-3,
+        "offset": 1e-6,
+        "drift_exp": (1e-6, 0.01),
+        "delay": 1.5 * base.sample_time,
+        "amp_gain": 1.3,
+        "input_gains": (1.0, 0.9, 1.1),
+        "limits": (-1.0, 1.0),
+        "dead_zone": 0.01,
+        "pi_radii": (0.1,),
+        "pi_weights": np.full((3, 1), 0.2),
+        "bouc_wen": (0.3, 0.8, 0.2),
+        "stiffness": 2e6,
+    }
+    changes = {
+        name: not np.array_equal(base.replace(**{name: v}).output_side(y, t), y)
+        for name, v in set_to.items()
+    }
+    listed = set(ChainModel.OUTPUT_SIDE)
+    assert listed <= set(set_to)
+    assert {name for name, changed in changes.items() if changed} == listed
+    fields = {f.name for f in dataclasses.fields(ChainModel)}
+    assert listed <= fields
+    full = base.replace(**{name: set_to[name] for name in listed})
+    np.testing.assert_array_equal(full.without_output_side().output_side(y, t), y)
+
+
 def test_miso_simulation_is_the_sum_of_each_inputs_own_filter(rng: np.random.Generator) -> None:
     """Several inputs share the denominator and run as one recursion: the same output as
     each input's B_j/A started in its own steady state (scipy's lfilter with lfilter_zi),

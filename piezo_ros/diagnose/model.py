@@ -475,8 +475,26 @@ class ChainModel:
         dy = self._delay_output(lfilter_from_rest(self.linear.b[j], self.linear.a, dx))
         return self.replace(drift=0.0, offset=0.0, drift_exp=None).output_side(dy, t)
 
+    # the fields ``output_side`` reads: the blocks after the response (``respond``)
+    OUTPUT_SIDE: ClassVar[tuple[str, ...]] = (
+        "creep",
+        "mode",
+        "contact",
+        "sensor_gain",
+        "drift",
+        "offset",
+        "drift_exp",
+    )
+
+    def without_output_side(self) -> ChainModel:
+        """The model with every ``OUTPUT_SIDE`` block at its default (absent): what the
+        response before them depends on."""
+        return self.replace(
+            **{f.name: f.default for f in dataclasses.fields(self) if f.name in self.OUTPUT_SIDE}
+        )
+
     def output_side(self, y: np.ndarray, t: np.ndarray) -> np.ndarray:
-        """The blocks after the linear dynamics, applied to its output y [m]."""
+        """The blocks after the linear dynamics (``OUTPUT_SIDE``), applied to its output y [m]."""
         if self.creep is not None and self.creep[0] != 0.0:
             k, tau = self.creep
             alpha = math.exp(-self.sample_time / tau)

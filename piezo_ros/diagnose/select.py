@@ -489,18 +489,6 @@ class Step:
     all_fits: list[CandidateFit]
 
 
-# the blocks ``ChainModel.output_side`` applies (everything else shapes the response)
-_OUTPUT_SIDE = {
-    "creep": None,
-    "mode": None,
-    "contact": None,
-    "sensor_gain": 1.0,
-    "drift": 0.0,
-    "offset": 0.0,
-    "drift_exp": None,
-}
-
-
 class _ResponseMemo:
     """``model.simulate(u)`` with the response before the output-side blocks remembered for
     the last few models that differ only there (keyed by the pickled rest of the model).
@@ -518,7 +506,7 @@ class _ResponseMemo:
     def __call__(self, model: ChainModel) -> np.ndarray:
         if self.u.shape[1] != model.n_inputs:
             return model.simulate(self.u)  # its own error message
-        key = pickle.dumps(model.replace(**_OUTPUT_SIDE), protocol=5)
+        key = pickle.dumps(model.without_output_side(), protocol=5)
         y = self.memo.get(key)
         if y is None:
             y = model.respond(model.actuator(self.u))
