@@ -395,12 +395,14 @@ def _normal_equations(
     shifted by k samples (periodic), so every inner product is a circular correlation:
     <q^-k z_j, q^-k' z_l> = c_jl[k - k'],  <q^-k z_j, e> = c_je[k],  c = irfft(conj(F) G)."""
     m = zf.shape[1]
-    cross = np.fft.irfft(np.einsum("kjr,klr->kjl", np.conj(zf), zf), n=n, axis=0)  # (n, m, m)
+    # lags last: the inverse transforms run along contiguous rows (half the time of the
+    # same transforms along the first axis, the same values)
+    cross = np.fft.irfft(np.einsum("kjr,klr->jlk", np.conj(zf), zf), n=n, axis=-1)  # (m, m, n)
     rhs_c = np.fft.irfft(np.einsum("kjr,kr->kj", np.conj(zf), ef), n=n, axis=0)  # (n, m)
     k = np.arange(1, nd + 1)
-    # <q^-k z_j, q^-k' z_l> = sum_s z_j[s] z_l[s + k - k'] = cross[(k - k') % n, j, l]
-    g = cross[(k[:, None] - k[None, :]) % n]  # (nd, nd, m, m) indexed [k, k', j, l]
-    gram = g.transpose(2, 0, 3, 1).reshape(m * nd, m * nd)
+    # <q^-k z_j, q^-k' z_l> = sum_s z_j[s] z_l[s + k - k'] = cross[j, l, (k - k') % n]
+    g = cross[:, :, (k[:, None] - k[None, :]) % n]  # (m, m, nd, nd) indexed [j, l, k, k']
+    gram = g.transpose(0, 2, 1, 3).reshape(m * nd, m * nd)
     rhs = rhs_c[k].T.reshape(m * nd)  # [j, k]
     return gram, rhs
 
