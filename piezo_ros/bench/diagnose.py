@@ -376,38 +376,45 @@ def run_scaling(lengths: Sequence[int]) -> list[dict]:
     return out
 
 
-def _reference_workload(n: int) -> float:
-    """Seconds of a fixed numerical workload of the diagnosis's kind (40 free-run simulations
-    of a 4th-order model over n samples and 10 least-squares solves of n x 20): the baseline
-    the timing case is divided by, so its ratio does not move with the machine's load."""
+def _reference_workload(n: int) -> tuple[float, float]:
+    """(wall, CPU) seconds of a fixed numerical workload of the diagnosis's kind (40 free-run
+    simulations of a 4th-order model over n samples and 10 least-squares solves of n x 20):
+    the baseline the timing case is divided by, so its ratio does not move with the
+    machine's speed.  Both clocks: on a loaded machine the wall time also holds the waits for
+    a core, the CPU time only the work."""
     from scipy import signal
 
     rng = np.random.default_rng(0)
     u = rng.standard_normal(n)
     b, a = signal.butter(4, 0.1)
     phi = rng.standard_normal((n, 20))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(40):
         signal.lfilter(b, a, u)
     for _ in range(10):
         np.linalg.lstsq(phi, u, rcond=None)
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, time.process_time() - c0
 
 
-def _timed_runs(sim: Any, real: Any, repeats: int) -> tuple[Any, list, list, list, list]:
+def _timed_runs(sim: Any, real: Any, repeats: int) -> tuple[Any, list, list, list, list, list]:
     """``repeats`` diagnoses with defaults: the last result, wall and CPU seconds per run, the
-    reference workload timed before and after each, the 1-min load average around them."""
-    wall, cpu, base, load = [], [], [], [os.getloadavg()[0]]
+    reference workload timed before and after each (wall and CPU), the 1-min load average
+    around them."""
+    wall, cpu, base, base_cpu, load = [], [], [], [], [os.getloadavg()[0]]
     res = None
     for _ in range(repeats):
-        base.append(_reference_workload(real.n))
+        t = _reference_workload(real.n)
+        base.append(t[0])
+        base_cpu.append(t[1])
         t0, c0 = time.perf_counter(), time.process_time()
         res = diagnose(sim, real)
         wall.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
-        base.append(_reference_workload(real.n))
+        t = _reference_workload(real.n)
+        base.append(t[0])
+        base_cpu.append(t[1])
         load.append(os.getloadavg()[0])
-    return res, wall, cpu, base, load
+    return res, wall, cpu, base, base_cpu, load
 
 
 def run_timing(n: int = 50_000, repeats: int = 3) -> dict:
@@ -416,7 +423,7 @@ def run_timing(n: int = 50_000, repeats: int = 3) -> dict:
     around each run in the same process."""
     case = make_case(4242, "open:creep", n=n, messy=False)
     sim, real = case.recordings()
-    res, wall, cpu, base, _ = _timed_runs(sim, real, repeats)
+    res, wall, cpu, base, base_cpu, _ = _timed_runs(sim, real, repeats)
     out = {
         "samples": n,
         "repeats": repeats,
@@ -424,6 +431,8 @@ def run_timing(n: int = 50_000, repeats: int = 3) -> dict:
         "median_cpu_seconds": float(np.median(cpu)),
         "baseline_median_seconds": float(np.median(base)),
         "ratio_to_baseline": float(np.median(wall) / np.median(base)),
+        "baseline_median_cpu_seconds": float(np.median(base_cpu)),
+        "cpu_ratio_to_baseline": float(np.median(cpu) / np.median(base_cpu)),
         "found": res.names,
         "goal_seconds": 60.0,
         "goal_met": bool(np.median(wall) < 60.0),
@@ -453,7 +462,7 @@ def run_fsm_timing(repeats: int = 3, realisations: int = 2, warmup: int = 1) -> 
     noise = float(fq.period_noise_std(load_fsm("100mV", "train").y[:, 0])[0])
     ((sim, real),) = fsm_pairs(("200mV",), sim_model, realisations, 0, noise, 11, warmup)
     n = real.n
-    res, wall, cpu, base, load = _timed_runs(sim, real, repeats)
+    res, wall, cpu, base, base_cpu, load = _timed_runs(sim, real, repeats)
     hold = np.arange(n) >= round(res.split_time / res.sample_time)
     out = {
         "samples": n,
@@ -465,6 +474,8 @@ def run_fsm_timing(repeats: int = 3, realisations: int = 2, warmup: int = 1) -> 
         "load_average_1min": load,
         "baseline_median_seconds": float(np.median(base)),
         "ratio_to_baseline": float(np.median(wall) / np.median(base)),
+        "baseline_cpu_seconds": base_cpu,
+        "cpu_ratio_to_baseline": float(np.median(cpu) / np.median(base_cpu)),
         "found": res.names,
         "nominal_source": res.nominal_source,
         "nrmse_200_before_pct": _nrmse(real, res.nominal.simulate(real.u), hold),
@@ -475,6 +486,7 @@ def run_fsm_timing(repeats: int = 3, realisations: int = 2, warmup: int = 1) -> 
     print(
         f"fsm_timing: {n} samples median {out['median_seconds']:.1f} s wall "
         f"({out['median_cpu_seconds']:.1f} s cpu, {out['ratio_to_baseline']:.0f}x the baseline, "
+        f"cpu {out['cpu_ratio_to_baseline']:.0f}x the baseline's cpu, "
         f"load {min(load):.1f}-{max(load):.1f}), found {res.names}",
         file=sys.stderr,
         flush=True,
