@@ -153,6 +153,11 @@ def test_miso_simulation_is_the_sum_of_each_inputs_own_filter(rng: np.random.Gen
     y = lin.simulate(u)
     np.testing.assert_allclose(y, ref, rtol=0, atol=1e-10 * float(np.std(ref)))
     assert abs(y[0] - ref[0]) <= 1e-12 * abs(ref[0])  # the steady start itself
+    # the shared helper (also the output loop's input part) with an unnormalised denominator
+    from piezo_ros.physics.output_loop import lfilter_sum_from_rest
+
+    y2 = lfilter_sum_from_rest(3.0 * b, 3.0 * a, u)
+    np.testing.assert_allclose(y2, ref, rtol=0, atol=1e-10 * float(np.std(ref)))
 
 
 def test_zoh_model_matches_scipy_and_resamples_exactly() -> None:

@@ -30,7 +30,11 @@ from piezo_ros.diagnose.contact import ContactDynamics
 from piezo_ros.errors import ModelError
 from piezo_ros.memo import BoundedMemo
 from piezo_ros.physics.hysteresis import BoucWenRuns
-from piezo_ros.physics.output_loop import lfilter_from_rest, play_operators
+from piezo_ros.physics.output_loop import (
+    lfilter_from_rest,
+    lfilter_sum_from_rest,
+    play_operators,
+)
 
 if TYPE_CHECKING:
     from piezo_ros.diagnose.feedback import OutputFeedback
@@ -210,25 +214,9 @@ class DiscreteLinear:
         return bool(np.all(np.abs(np.roots(self.a)) < 1.0)) if self.a.size > 1 else True
 
     def simulate(self, u: np.ndarray) -> np.ndarray:
-        """Output for input u (N, n_inputs), started in steady state for u[0].
-
-        Why one recursion: the inputs share the denominator, so y = (1/A) sum_j B_j (u_j -
-        u_j[0]) + sum_j B_j(1) u_j[0] / A(1): the numerators as convolutions (vectorised)
-        and one recursive filter instead of one per input (0.64x the time for the mirror's
-        three inputs at order 32; the same output to ~1e-11 of its RMS, rounding only)."""
-        a_dc = float(np.sum(self.a))
-        if self.n_inputs == 1 or a_dc == 0.0 or u.shape[0] == 0:
-            out = np.zeros(u.shape[0])
-            for j in range(self.n_inputs):
-                out += lfilter_from_rest(self.b[j], self.a, u[:, j])
-            return out
-        n = u.shape[0]
-        x0 = u[0]
-        s = np.zeros(n)
-        for j in range(self.n_inputs):
-            s += np.convolve(self.b[j], u[:, j] - x0[j])[:n]
-        dc = float(np.sum(np.sum(self.b, axis=1) * x0)) / a_dc
-        return signal.lfilter([1.0], self.a, s) + dc
+        """Output for input u (N, n_inputs), started in steady state for u[0] (the inputs
+        through one recursion: ``lfilter_sum_from_rest``)."""
+        return lfilter_sum_from_rest(self.b, self.a, u)
 
     def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Observable canonical form (A, B, C) of the common-denominator MISO model."""

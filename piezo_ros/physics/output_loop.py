@@ -47,6 +47,7 @@ __all__ = [
     "close_output_loop",
     "input_feature_rows",
     "lfilter_from_rest",
+    "lfilter_sum_from_rest",
     "output_loop_from_mapping",
     "play_operators",
 ]
@@ -135,6 +136,7 @@ def close_output_loop(
     inv_scale = 1.0 / scale
     s = np.zeros(order)
     w = np.zeros(block * m)
+    wv = memoryview(w)  # item stores through the buffer: ~half an ndarray item store
     dots = [row.dot for row in conv]  # bound methods: the cheapest call per sample
     slots = [(i, i * m, dots[i]) for i in range(block)]
     last = m - 1
@@ -149,9 +151,9 @@ def close_output_loop(
                 pj = play[j]
                 pj = yk - r if pj < yk - r else (yk + r if pj > yk + r else pj)
                 play[j] = pj
-                w[base + j] = pj - yk
+                wv[base + j] = pj - yk
             if absq:
-                w[base + last] = yk * abs(yk) * inv_scale
+                wv[base + last] = yk * abs(yk) * inv_scale
         s = f_block @ s + gam @ w
     return np.array(y[: v.size])
 
@@ -380,10 +382,7 @@ class OutputLoop:
         """sum_j E_j/A of the feature rows (N, n_rows), from rest."""
         den = np.asarray(self.den, dtype=float)
         assert self.input_num is not None
-        return np.sum(
-            [lfilter_from_rest(np.asarray(e, float), den, rows[:, j])
-             for j, e in enumerate(self.input_num)], axis=0,
-        )  # fmt: skip
+        return lfilter_sum_from_rest(np.array(self.input_num, dtype=float), den, rows)
 
     def _feature_rows(self, x: np.ndarray) -> np.ndarray:
         """The input features of x (N, n_in): (N, n_rows), the plant file's row order."""
@@ -446,6 +445,31 @@ def lfilter_from_rest(b: np.ndarray, a: np.ndarray, x: np.ndarray) -> np.ndarray
     except (ValueError, np.linalg.LinAlgError):
         zi = np.zeros(max(len(a), len(b)) - 1)
     return signal.lfilter(b, a, x, zi=zi)[0]
+
+
+def lfilter_sum_from_rest(b: np.ndarray, a: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """sum_j B_j/A x_j, each started in the steady state of x_j[0]: b (n, nb), x (N, n).
+
+    Why one recursion: the signals share the denominator, so the sum is (1/A) sum_j B_j
+    (x_j - x_j[0]) + sum_j B_j(1) x_j[0] / A(1): the numerators as convolutions (vectorised)
+    and one recursive filter instead of one per signal (0.64x the time for three at order
+    32, 24 feature rows ~3x faster; the same output as ``lfilter_from_rest`` summed to
+    rounding, ~1e-11 of its RMS)."""
+    b = np.atleast_2d(np.asarray(b, dtype=float))
+    a = np.asarray(a, dtype=float)
+    n = x.shape[0]
+    a_dc = float(np.sum(a))
+    if b.shape[0] == 1 or a_dc == 0.0 or n == 0:
+        out = np.zeros(n)
+        for j in range(b.shape[0]):
+            out += lfilter_from_rest(b[j], a, x[:, j])
+        return out
+    x0 = x[0]
+    s = np.zeros(n)
+    for j in range(b.shape[0]):
+        s += np.convolve(b[j], x[:, j] - x0[j])[:n]
+    dc = float(np.sum(np.sum(b, axis=1) * x0)) / a_dc
+    return signal.lfilter([1.0], a, s) + dc
 
 
 def _rows(value: Any, source: str, key: str) -> tuple[tuple[float, ...], ...]:
