@@ -136,7 +136,7 @@ def close_output_loop(
     inv_scale = 1.0 / scale
     s = np.zeros(order)
     w = np.zeros(block * m)
-    wv = memoryview(w)  # item stores through the buffer: ~half an ndarray item store
+    wv = w.data  # item stores through the buffer (a memoryview): ~half an ndarray item store
     dots = [row.dot for row in conv]  # bound methods: the cheapest call per sample
     slots = [(i, i * m, dots[i]) for i in range(block)]
     last = m - 1
