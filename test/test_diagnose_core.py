@@ -97,6 +97,69 @@ def test_response_memo_equals_the_simulation_and_skips_the_response(
     assert calls == [0, 1, 1] and len(memo.memo) == 2
 
 
+def test_output_side_fields_are_exactly_the_blocks_output_side_applies(
+    rng: np.random.Generator,
+) -> None:
+    """``ChainModel.OUTPUT_SIDE`` (the response memo's key leaves them out) is read off the
+    blocks, not restated: each listed block, set, changes ``output_side``; every other block,
+    set, leaves it as it is; with all of them at their defaults it is the identity."""
+    import dataclasses
+
+    base, _ = _three_input_chain(rng)
+    y = np.cumsum(rng.normal(0.0, 1e-7, 600))
+    t = np.arange(y.size) * base.sample_time
+    set_to = {
+        "creep": (0.1, 0.01),
+        "mode": (300.0, 0.1, 0.5),
+        "contact": (float(np.median(y)), 0.5),
+        "sensor_gain": 1.1,
+        "drift": 1e-3,
+        "offset": 1e-6,
+        "drift_exp": (1e-6, 0.01),
+        "delay": 1.5 * base.sample_time,
+        "amp_gain": 1.3,
+        "input_gains": (1.0, 0.9, 1.1),
+        "limits": (-1.0, 1.0),
+        "dead_zone": 0.01,
+        "pi_radii": (0.1,),
+        "pi_weights": np.full((3, 1), 0.2),
+        "bouc_wen": (0.3, 0.8, 0.2),
+        "stiffness": 2e6,
+    }
+    changes = {
+        name: not np.array_equal(base.replace(**{name: v}).output_side(y, t), y)
+        for name, v in set_to.items()
+    }
+    listed = set(ChainModel.OUTPUT_SIDE)
+    assert listed <= set(set_to)
+    assert {name for name, changed in changes.items() if changed} == listed
+    fields = {f.name for f in dataclasses.fields(ChainModel)}
+    assert listed <= fields
+    full = base.replace(**{name: set_to[name] for name in listed})
+    np.testing.assert_array_equal(full.without_output_side().output_side(y, t), y)
+
+
+def test_miso_simulation_is_the_sum_of_each_inputs_own_filter(rng: np.random.Generator) -> None:
+    """Several inputs share the denominator and run as one recursion: the same output as
+    each input's B_j/A started in its own steady state (scipy's lfilter with lfilter_zi),
+    to rounding, for a slow pole (0.9998) and for records not starting at zero."""
+    from scipy.signal import lfilter, lfilter_zi
+
+    a = np.poly([0.9998, 0.95 * np.exp(0.3j), 0.95 * np.exp(-0.3j), -0.5]).real
+    b = np.column_stack([np.zeros(3), rng.normal(size=(3, 4))])
+    lin = DiscreteLinear(b, a, 1e-4)
+    u = 0.3 + np.cumsum(rng.normal(0, 0.05, (5000, 3)), axis=0)
+    ref = sum(lfilter(b[j], a, u[:, j], zi=lfilter_zi(b[j], a) * u[0, j])[0] for j in range(3))
+    y = lin.simulate(u)
+    np.testing.assert_allclose(y, ref, rtol=0, atol=1e-10 * float(np.std(ref)))
+    assert abs(y[0] - ref[0]) <= 1e-12 * abs(ref[0])  # the steady start itself
+    # the shared helper (also the output loop's input part) with an unnormalised denominator
+    from piezo_ros.physics.output_loop import lfilter_sum_from_rest
+
+    y2 = lfilter_sum_from_rest(3.0 * b, 3.0 * a, u)
+    np.testing.assert_allclose(y2, ref, rtol=0, atol=1e-10 * float(np.std(ref)))
+
+
 def test_zoh_model_matches_scipy_and_resamples_exactly() -> None:
     """DiscreteLinear.from_tf equals scipy's cont2discrete step response; d2c -> c2d round-trips."""
     w, z, g, T = 2 * np.pi * 300, 0.2, 2e-6, 2e-4
@@ -363,7 +426,7 @@ def test_cached_bouc_wen_loops_equal_the_uncached_chain(rng: np.random.Generator
     for params in (bw, bw, bw + np.r_[0.0, 1e-3, 0.0, 0, 0, 0, 0, 0, 0], bw):
         m = ChainModel(lin, bouc_wen=tuple(params))
         assert np.array_equal(m.simulate(u), fresh(params))
-    assert 0 < len(chain._BW_CACHE) <= chain._BW_CACHE_SIZE
+    assert 0 < len(chain._BW_CACHE) <= chain._BW_CACHE.size
     # a changed command is a new key, never a stale loop
     m = ChainModel(lin, bouc_wen=tuple(bw))
     assert np.array_equal(
@@ -419,11 +482,11 @@ def test_hysteresis_fit_is_the_same_with_and_without_the_loop_cache(
 
     monkeypatch.setattr(chain.BoucWenRuns, "of", counted)
     fits, counts = [], []
-    for size, runs in ((0, 0), (chain._BW_CACHE_SIZE, chain._BW_RUNS_SIZE)):
+    for size, runs in ((0, 0), (chain._BW_CACHE.size, chain._BW_RUNS.size)):
         chain._BW_CACHE.clear()
         chain._BW_RUNS.clear()
-        monkeypatch.setattr(chain, "_BW_CACHE_SIZE", size)
-        monkeypatch.setattr(chain, "_BW_RUNS_SIZE", runs)
+        monkeypatch.setattr(chain._BW_CACHE, "size", size)
+        monkeypatch.setattr(chain._BW_RUNS, "size", runs)
         calls[0] = 0
         fits.append(fit_candidate(Hysteresis(3, ev.x_span), base, scorer, ev, SelectionSettings()))
         counts.append(calls[0])

@@ -19,10 +19,8 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
-import threading
-from collections import OrderedDict
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -30,8 +28,13 @@ from scipy import linalg, signal
 
 from piezo_ros.diagnose.contact import ContactDynamics
 from piezo_ros.errors import ModelError
+from piezo_ros.memo import BoundedMemo
 from piezo_ros.physics.hysteresis import BoucWenRuns
-from piezo_ros.physics.output_loop import lfilter_from_rest, play_operators
+from piezo_ros.physics.output_loop import (
+    lfilter_from_rest,
+    lfilter_sum_from_rest,
+    play_operators,
+)
 
 if TYPE_CHECKING:
     from piezo_ros.diagnose.feedback import OutputFeedback
@@ -67,13 +70,10 @@ def bouc_wen(x: np.ndarray, alpha: float, beta: float, gamma: float) -> np.ndarr
 # Bouc-Wen loops computed lately, by (input digest, parameters): a fit's finite-difference
 # Jacobian changes one input's parameters per column, so the other inputs' loops (a Python
 # loop over the command's monotone runs, ~100x an lfilter) are looked up, not recomputed.
-_BW_CACHE: OrderedDict[tuple[Any, ...], np.ndarray] = OrderedDict()
-_BW_CACHE_SIZE = 24
+_BW_CACHE: BoundedMemo[np.ndarray] = BoundedMemo(24, lru=True)
 # the runs behind the latest loops (~8x the size of h; one per input of a three-input fit):
 # the exact Jacobian at the theta a residual was just computed at takes them without the loop
-_BW_RUNS: OrderedDict[tuple[Any, ...], BoucWenRuns] = OrderedDict()
-_BW_RUNS_SIZE = 4
-_BW_LOCK = threading.Lock()  # batch workers may run diagnoses in threads
+_BW_RUNS: BoundedMemo[BoucWenRuns] = BoundedMemo(4)
 
 
 def _bw_key(xc: np.ndarray, alpha: float, beta: float, gamma: float) -> tuple[Any, ...]:
@@ -81,36 +81,25 @@ def _bw_key(xc: np.ndarray, alpha: float, beta: float, gamma: float) -> tuple[An
     return (xc.size, digest, float(alpha), float(beta), float(gamma))
 
 
-def _remember(
-    cache: OrderedDict[tuple[Any, ...], Any], key: tuple[Any, ...], value: Any, size: int
-) -> None:
-    cache[key] = value
-    while len(cache) > size:
-        cache.popitem(last=False)
-
-
 def _bw_runs(xc: np.ndarray, key: tuple[Any, ...]) -> tuple[BoucWenRuns, np.ndarray]:
     """The loop's runs from rest at x[0] (as ``bouc_wen``) and h, both remembered."""
     runs = BoucWenRuns.of(xc, float(xc[0]), 0.0, *key[2:])
     h = runs.h()  # bit for bit ``bouc_wen``
     h.setflags(write=False)
-    with _BW_LOCK:
-        _remember(_BW_CACHE, key, h, _BW_CACHE_SIZE)
-        _remember(_BW_RUNS, key, runs, _BW_RUNS_SIZE)
+    _BW_CACHE.put(key, h)
+    _BW_RUNS.put(key, runs)
     return runs, h
 
 
 def _bouc_wen_cached(x: np.ndarray, alpha: float, beta: float, gamma: float) -> np.ndarray:
-    """``bouc_wen`` through a small LRU cache keyed by the input's bytes (read-only result)."""
+    """``bouc_wen`` through a small LRU memo keyed by the input's bytes (read-only result)."""
     xc = np.ascontiguousarray(x, dtype=float)
     if xc.size == 0:
         return np.zeros(0)
     key = _bw_key(xc, alpha, beta, gamma)
-    with _BW_LOCK:
-        hit = _BW_CACHE.get(key)
-        if hit is not None:
-            _BW_CACHE.move_to_end(key)
-            return hit
+    hit = _BW_CACHE.get(key)
+    if hit is not None:
+        return hit
     return _bw_runs(xc, key)[1]
 
 
@@ -123,9 +112,8 @@ def bouc_wen_sensitivities(
     if xc.size == 0:
         return np.zeros(0), np.zeros((0, 3))
     key = _bw_key(xc, alpha, beta, gamma)
-    with _BW_LOCK:
-        runs = _BW_RUNS.get(key)
-        h = _BW_CACHE.get(key)
+    runs = _BW_RUNS.get(key)
+    h = _BW_CACHE.get(key)
     if runs is None or h is None:
         runs, h = _bw_runs(xc, key)
     return h, runs.sensitivities()
@@ -226,11 +214,9 @@ class DiscreteLinear:
         return bool(np.all(np.abs(np.roots(self.a)) < 1.0)) if self.a.size > 1 else True
 
     def simulate(self, u: np.ndarray) -> np.ndarray:
-        """Output for input u (N, n_inputs), started in steady state for u[0]."""
-        out = np.zeros(u.shape[0])
-        for j in range(self.n_inputs):
-            out += lfilter_from_rest(self.b[j], self.a, u[:, j])
-        return out
+        """Output for input u (N, n_inputs), started in steady state for u[0] (the inputs
+        through one recursion: ``lfilter_sum_from_rest``)."""
+        return lfilter_sum_from_rest(self.b, self.a, u)
 
     def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Observable canonical form (A, B, C) of the common-denominator MISO model."""
@@ -477,8 +463,26 @@ class ChainModel:
         dy = self._delay_output(lfilter_from_rest(self.linear.b[j], self.linear.a, dx))
         return self.replace(drift=0.0, offset=0.0, drift_exp=None).output_side(dy, t)
 
+    # the fields ``output_side`` reads: the blocks after the response (``respond``)
+    OUTPUT_SIDE: ClassVar[tuple[str, ...]] = (
+        "creep",
+        "mode",
+        "contact",
+        "sensor_gain",
+        "drift",
+        "offset",
+        "drift_exp",
+    )
+
+    def without_output_side(self) -> ChainModel:
+        """The model with every ``OUTPUT_SIDE`` block at its default (absent): what the
+        response before them depends on."""
+        return self.replace(
+            **{f.name: f.default for f in dataclasses.fields(self) if f.name in self.OUTPUT_SIDE}
+        )
+
     def output_side(self, y: np.ndarray, t: np.ndarray) -> np.ndarray:
-        """The blocks after the linear dynamics, applied to its output y [m]."""
+        """The blocks after the linear dynamics (``OUTPUT_SIDE``), applied to its output y [m]."""
         if self.creep is not None and self.creep[0] != 0.0:
             k, tau = self.creep
             alpha = math.exp(-self.sample_time / tau)
