@@ -9,13 +9,16 @@ take a lock.
 from __future__ import annotations
 
 import threading
+import weakref
 from collections import OrderedDict
 from collections.abc import Hashable
 from typing import Generic, TypeVar
 
-__all__ = ["BoundedMemo"]
+__all__ = ["BoundedMemo", "clear_all"]
 
 V = TypeVar("V")
+
+_ALL: weakref.WeakSet[BoundedMemo] = weakref.WeakSet()  # every memo, for clear_all
 
 
 class BoundedMemo(Generic[V]):
@@ -33,6 +36,7 @@ class BoundedMemo(Generic[V]):
         self.lru = lru
         self._items: OrderedDict[Hashable, V] = OrderedDict()
         self._lock = threading.Lock()
+        _ALL.add(self)
 
     def get(self, key: Hashable) -> V | None:
         """The value stored under ``key``, or None."""
@@ -59,3 +63,10 @@ class BoundedMemo(Generic[V]):
     def __len__(self) -> int:
         with self._lock:  # never seen between a put's insertion and its eviction
             return len(self._items)
+
+
+def clear_all() -> None:
+    """Empty every memo: a timing run starts cold, as a user's first diagnosis does (the memos
+    are keyed by content, so a repeat of the same pair would find its results kept)."""
+    for memo in list(_ALL):
+        memo.clear()

@@ -7,7 +7,7 @@ import threading
 
 import pytest
 
-from piezo_ros.memo import BoundedMemo
+from piezo_ros.memo import BoundedMemo, clear_all
 
 
 def test_keeps_the_last_size_values_and_drops_the_oldest_first() -> None:
@@ -71,3 +71,16 @@ def test_threads_putting_at_once_never_break_it_nor_exceed_its_size() -> None:
         t.join()
     assert errors == []
     assert len(memo) == 4
+
+
+def test_clear_all_empties_every_memo_the_diagnosis_keeps() -> None:
+    """A timing run clears them all before each repeat: the package's own module-level memos
+    are among those cleared, and a new one too."""
+    from piezo_ros.diagnose import feedback, model
+
+    mine: BoundedMemo[int] = BoundedMemo(2)
+    mine.put("a", 1)
+    model._BW_RUNS.put(("probe",), None)  # type: ignore[arg-type]
+    feedback._FITS.put(("probe",), 1)  # type: ignore[arg-type]
+    clear_all()
+    assert len(mine) == 0 and len(model._BW_RUNS) == 0 and len(feedback._FITS) == 0
