@@ -8,12 +8,18 @@ nodes:
   - executable: plant_node
     params_file: plant_params.yaml
     # sample 0 once all are up and connected, and the controller and the reference node say
-    # their endpoints matched (~/ready): the first /clock starts the set-points
-    parameters: {wait_for_nodes: [controller_node, reference_node], wait_for_topics: [reference],
+    # their endpoints matched (~/ready): the first /clock starts the set-points.
+    # lockstep_timeout: a lock-step graph waits for every command (a timeout would hold a
+    # command at a wall-clock moment, different on every run); 10 s still reports a lost node
+    parameters: {lockstep_timeout: 10.0,
+                 wait_for_nodes: [controller_node, reference_node], wait_for_topics: [reference],
                  wait_for_publishers: [controller_node/ready, reference_node/ready]}
     required: true
   - executable: controller_node
     params_file: controller_params.yaml
+    # each sample waits for the set-point of the next (the reference node's, sent on /clock):
+    # the same commands on every run, whatever the arrival order
+    parameters: {sync_inputs: true}
   - executable: reference_node
     params_file: reference_params.yaml
     # lock-step runs faster or slower than real time: 0.5 s of simulated time (1000 samples) ahead

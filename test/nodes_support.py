@@ -21,7 +21,8 @@ REPO = Path(__file__).resolve().parents[1]
 # The plant's parameters line of config/bringup_stage.yaml and bringup_xy_stage.yaml, as the tests
 # that rewrite it for their own graph find it (each keeps the two ~/ready waits)
 STAGE_PLANT_PARAMS = (
-    "parameters: {wait_for_nodes: [controller_node, reference_node], "
+    "parameters: {lockstep_timeout: 10.0,\n"
+    "                 wait_for_nodes: [controller_node, reference_node], "
     "wait_for_topics: [reference],\n"
     "                 wait_for_publishers: [controller_node/ready, reference_node/ready]}"
 )

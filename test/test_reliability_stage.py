@@ -70,12 +70,9 @@ def _bringup(tmp: Path) -> Path:
         f"safe_after_timeouts: 1, safe_command: {SAFE}}}\n"
         "    remappings: {joint_states: joint_states_raw}",
     )
-    text = text.replace(
-        "  - executable: controller_node\n    params_file: controller_params.yaml",
-        "  - executable: controller_node\n    params_file: controller_params.yaml\n"
-        f"    parameters: {{stuck_samples: {STUCK}}}",
-    )
-    assert f"stuck_samples: {STUCK}" in text
+    old = "    parameters: {sync_inputs: true}\n"  # the controller's line (one key per node)
+    assert text.count(old) == 1, text
+    text = text.replace(old, f"    parameters: {{sync_inputs: true, stuck_samples: {STUCK}}}\n")
     path = tmp / "bringup_rel_stage.yaml"
     path.write_text(text)
     return path
