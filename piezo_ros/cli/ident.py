@@ -615,8 +615,13 @@ def run_hysteresis(args: argparse.Namespace) -> int:
         print(
             f"inverse LSSVM: {model.support.shape[0]} support vectors, velocity interval "
             f"{info['velocity_interval'] * 1e3:g} ms, gamma = "
-            f"{info['gamma']:g}, sigma = {info['sigma']:g}, leave-one-out RMSE "
-            f"{info['loo_rmse']:.4g} V"
+            f"{info['gamma']:g}, sigma = {info['sigma']:g}"
+            + (
+                f" (chosen by blocked cross-validation, RMSE {info['cv_rmse']:.4g} V)"
+                if "cv_rmse" in info
+                else ""
+            )
+            + f", leave-one-out RMSE {info['loo_rmse']:.4g} V"
         )
     else:
         model, reg, info = hy.fit_lssvm_h(u, y, dt, a1, a0, b0, cutoff=args.cutoff)
