@@ -50,14 +50,28 @@ def test_the_ready_nodes_are_found():
     assert {"controller_node", "reference_node", "recorder_node"} <= _ready_executables()
 
 
-@pytest.mark.parametrize("path", sorted(CONFIG.glob("bringup_*.yaml")), ids=lambda p: p.name)
+def _plant(path: Path) -> Any:
+    return next(n for n in load_bringup(path).nodes if n.executable == "plant_node")
+
+
+# a free-running plant does not wait for its peers: only the lock-step bringups are checked
+LOCKSTEP = [
+    p for p in sorted(CONFIG.glob("bringup_*.yaml")) if _plant_mode(_plant(p)) == "lockstep"
+]
+
+
+def test_the_lockstep_bringups_are_found():
+    """The filter keeps the shipped lock-step bringups (it cannot come back empty)."""
+    names = {p.name for p in LOCKSTEP}
+    assert {"bringup_stage.yaml", "bringup_xy_stage.yaml", "bringup_gripper.yaml"} <= names
+
+
+@pytest.mark.parametrize("path", LOCKSTEP, ids=lambda p: p.name)
 def test_a_lockstep_plant_waits_for_every_ready_node_of_its_bringup(path):
     """The lock-step plant's ``wait_for_publishers`` lists ``<name>/ready`` of every node of the
     bringup (same namespace) whose executable advertises ``~/ready``."""
     nodes = load_bringup(path).nodes
-    plant = next(n for n in nodes if n.executable == "plant_node")
-    if _plant_mode(plant) != "lockstep":
-        pytest.skip(f"{path.name}: the plant runs {_plant_mode(plant)}, it does not wait")
+    plant = _plant(path)
     ready = _ready_executables()
     waits = set(plant.parameters.get("wait_for_publishers", ()))
     missing = [
