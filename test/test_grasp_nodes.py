@@ -319,6 +319,21 @@ def _call(rig: Rig, action: str, scheme: str = "") -> Grasp.Response:
     return fut.result()
 
 
+def _abort_opening(rig: Rig) -> Any:
+    """The first grasp status in phase ``opening`` whose event is an abort, or None."""
+    from piezo_ros.grasp import GraspPhase
+    from piezo_ros.nodes.grasp_codes import name_of
+
+    return next(
+        (
+            m
+            for m in rig.got["grasp_status"]
+            if name_of(GraspPhase, m.phase.id) == "opening" and m.event.startswith("abort")
+        ),
+        None,
+    )
+
+
 def _phase(rig: Rig) -> str:
     from piezo_ros.grasp import GraspPhase
     from piezo_ros.nodes.grasp_codes import name_of
@@ -355,8 +370,10 @@ def test_supervisor_node_grasp_switch_to_force_and_force_limit_abort(sup_rig) ->
     for _ in range(3):  # above the 30 mN limit
         rig.sample(x, fe=40e-3, u=1.0, algorithm="force_pid")
         rig.spin(0.002)
-    rig.spin(until=lambda: _phase(rig) == "opening")
-    assert rig.got["grasp_status"][-1].event.startswith("abort: force 40.00 mN > limit 30.00 mN")
+    # the abort opens the gripper; at x = 0 (home) the next sample already ends the grasp
+    # (aborted): look for the opening status among those received, not only at the newest
+    rig.spin(until=lambda: _abort_opening(rig) is not None)
+    assert _abort_opening(rig).event.startswith("abort: force 40.00 mN > limit 30.00 mN")
 
 
 @pytest.mark.parametrize("reports", [True, False], ids=["controller_holds", "controller_ignores"])
