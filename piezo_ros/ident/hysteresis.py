@@ -338,9 +338,10 @@ def fit_lssvm_inverse(
     for j in steps:
         lag = j * step
         vel = (ym[idx] - ym[idx - lag]) / (lag * dt)  # (2.41)
-        acc = [(vel - (ym[idx - lag] - ym[idx - 2 * lag]) / (lag * dt)) / (lag * dt)]
-        cols = [ym[idx], vel, *(acc if acceleration else []), *(st[idx] for st in states)]
-        x = np.column_stack(cols)
+        cols = [ym[idx], vel]
+        if acceleration:  # idx >= 2 lag (reach): the second difference has its history
+            cols.append((vel - (ym[idx - lag] - ym[idx - 2 * lag]) / (lag * dt)) / (lag * dt))
+        x = np.column_stack([*cols, *(st[idx] for st in states)])
         model, info = select_lssvm(x, ua[:-1][idx], folds=folds, **grid)
         info["score"] = info.get("cv_rmse", info["loo_rmse"])
         per_interval[lag * dt] = info["score"]
