@@ -402,21 +402,43 @@ def _timed_runs(sim: Any, real: Any, repeats: int) -> tuple[Any, list, list, lis
     reference workload timed before and after each (wall and CPU), the 1-min load average
     around them."""
     wall, cpu, base, base_cpu, load = [], [], [], [], [os.getloadavg()[0]]
+
+    def baseline() -> None:
+        t_wall, t_cpu = _reference_workload(real.n)
+        base.append(t_wall)
+        base_cpu.append(t_cpu)
+
     res = None
     for _ in range(repeats):
         clear_all()  # each run cold: the memos would hand a repeat the last run's fits
-        t = _reference_workload(real.n)
-        base.append(t[0])
-        base_cpu.append(t[1])
+        baseline()
         t0, c0 = time.perf_counter(), time.process_time()
         res = diagnose(sim, real)
         wall.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
-        t = _reference_workload(real.n)
-        base.append(t[0])
-        base_cpu.append(t[1])
+        baseline()
         load.append(os.getloadavg()[0])
     return res, wall, cpu, base, base_cpu, load
+
+
+def _timing_summary(n: int, repeats: int, res: Any, wall: list, cpu: list, base: list,
+                    base_cpu: list) -> dict:  # fmt: skip
+    """The figures both timing cases report: medians, ratios to the reference workload, the
+    effects found and the 60 s goal."""
+    return {
+        "samples": n,
+        "repeats": repeats,
+        "median_seconds": float(np.median(wall)),
+        "median_cpu_seconds": float(np.median(cpu)),
+        "baseline_median_seconds": float(np.median(base)),
+        "ratio_to_baseline": float(np.median(wall) / np.median(base)),
+        "cpu_ratio_to_baseline": float(np.median(cpu) / np.median(base_cpu)),
+        "found": res.names,
+        "goal_seconds": 60.0,
+        # CPU seconds: the pair's own cost; wall time on a shared machine adds the waits for a
+        # core (about 800 s wall for 42 s CPU at load 20)
+        "goal_met": bool(np.median(cpu) < 60.0),
+    }
 
 
 def run_timing(n: int = 50_000, repeats: int = 3) -> dict:
@@ -426,21 +448,8 @@ def run_timing(n: int = 50_000, repeats: int = 3) -> dict:
     case = make_case(4242, "open:creep", n=n, messy=False)
     sim, real = case.recordings()
     res, wall, cpu, base, base_cpu, _ = _timed_runs(sim, real, repeats)
-    out = {
-        "samples": n,
-        "repeats": repeats,
-        "median_seconds": float(np.median(wall)),
-        "median_cpu_seconds": float(np.median(cpu)),
-        "baseline_median_seconds": float(np.median(base)),
-        "ratio_to_baseline": float(np.median(wall) / np.median(base)),
-        "baseline_median_cpu_seconds": float(np.median(base_cpu)),
-        "cpu_ratio_to_baseline": float(np.median(cpu) / np.median(base_cpu)),
-        "found": res.names,
-        "goal_seconds": 60.0,
-        # CPU seconds: the pair's own cost; wall time on a shared machine adds the waits for a
-        # core (about 800 s wall for 42 s CPU at load 20)
-        "goal_met": bool(np.median(cpu) < 60.0),
-    }
+    out = _timing_summary(n, repeats, res, wall, cpu, base, base_cpu)
+    out["baseline_median_cpu_seconds"] = float(np.median(base_cpu))
     print(
         f"timing: {n} samples median {out['median_seconds']:.1f} s wall "
         f"({out['median_cpu_seconds']:.1f} s cpu, {out['ratio_to_baseline']:.0f}x the baseline)",
@@ -469,25 +478,14 @@ def run_fsm_timing(repeats: int = 3, realisations: int = 2, warmup: int = 1) -> 
     res, wall, cpu, base, base_cpu, load = _timed_runs(sim, real, repeats)
     hold = np.arange(n) >= round(res.split_time / res.sample_time)
     out = {
-        "samples": n,
-        "repeats": repeats,
-        "median_seconds": float(np.median(wall)),
-        "median_cpu_seconds": float(np.median(cpu)),
+        **_timing_summary(n, repeats, res, wall, cpu, base, base_cpu),
         "seconds": wall,
         "cpu_seconds": cpu,
         "load_average_1min": load,
-        "baseline_median_seconds": float(np.median(base)),
-        "ratio_to_baseline": float(np.median(wall) / np.median(base)),
         "baseline_cpu_seconds": base_cpu,
-        "cpu_ratio_to_baseline": float(np.median(cpu) / np.median(base_cpu)),
-        "found": res.names,
         "nominal_source": res.nominal_source,
         "nrmse_200_before_pct": _nrmse(real, res.nominal.simulate(real.u), hold),
         "nrmse_200_after_pct": _nrmse(real, res.patched.simulate(real.u), hold),
-        "goal_seconds": 60.0,
-        # CPU seconds: the pair's own cost; wall time on a shared machine adds the waits for a
-        # core (about 800 s wall for 42 s CPU at load 20)
-        "goal_met": bool(np.median(cpu) < 60.0),
     }
     print(
         f"fsm_timing: {n} samples median {out['median_seconds']:.1f} s wall "
