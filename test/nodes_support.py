@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import signal
@@ -27,6 +28,37 @@ STAGE_PLANT_PARAMS = (
     "                 wait_for_publishers: [controller_node/ready, reference_node/ready]}"
 )
 STAGE_READY = "controller_node/ready, reference_node/ready"
+# the stage bringup's set-points (config/reference_params.yaml, the reference node's defaults)
+STAGE_SINE = {"amplitude": 1.0e-5, "frequency": 2.0, "offset": 1.0e-5}
+
+
+def stage_pid_loop(n: int, k_first_ref: int = 0) -> tuple[Any, Any]:
+    """(positions, commands) of the stage bringup's loop on the pure cores: PID defaults on
+    ch4_stage, :data:`STAGE_SINE`, plant seed 0.  Before sample ``k_first_ref`` the controller
+    has no set-point yet and holds (a NaN set-point, as the node's)."""
+    import numpy as np
+
+    from piezo_ros.control import ControllerModel, make_controller
+    from piezo_ros.control.references import make_reference
+    from piezo_ros.physics import Plant, load_preset
+
+    desc = load_preset("ch4_stage")
+    plant = Plant(desc, seed=0)
+    ctrl = make_controller("pid", ControllerModel.from_plant(desc), None)
+    ref = make_reference("sine", **STAGE_SINE)
+    T = desc.sample_time
+    ys, us = [], []
+    for k in range(n):
+        y = plant.peek().position
+        o = (
+            ctrl.update(ref(k * T), y, ref((k + 1) * T))
+            if k >= k_first_ref
+            else ctrl.update(math.nan, y)
+        )
+        plant.step(o.u)
+        ys.append(y)
+        us.append(o.u)
+    return np.asarray(ys), np.asarray(us)
 
 
 class NodeProcess:

@@ -23,6 +23,7 @@ from conftest import CONFIG
 from nodes_support import (
     STAGE_PLANT_PARAMS,
     STAGE_READY,
+    STAGE_SINE,
     Launcher,
     alive,
     assert_plant_holds_last_command,
@@ -31,6 +32,7 @@ from nodes_support import (
     kill_safe_transport,
     node_process,
     sample_index,
+    stage_pid_loop,
     status_values,
 )
 
@@ -54,32 +56,20 @@ def _t(m: Any) -> float:
 
 
 def _rms_offline(n: int, t_from: float, k_first_ref: int = 0) -> float:
-    """The same closed loop with the pure cores: PID defaults, the bringup's sine, seed 0.
+    """RMS tracking error from ``t_from`` of the same closed loop on the pure cores
+    (nodes_support.stage_pid_loop).
 
     Before sample ``k_first_ref`` the controller had no set-point yet (its subscription to the
     reference node was matched late, as DDS discovery on a loaded machine can be) and held: the
     core sees a NaN set-point there too.
     """
-    from piezo_ros.control import ControllerModel, make_controller
     from piezo_ros.control.references import make_reference
-    from piezo_ros.physics import Plant, load_preset
 
-    desc = load_preset("ch4_stage")
-    plant = Plant(desc, seed=0)
-    ctrl = make_controller("pid", ControllerModel.from_plant(desc), None)
-    ref = make_reference("sine", amplitude=1.0e-5, frequency=2.0, offset=1.0e-5)
-    T = desc.sample_time
-    err = []
-    for k in range(n):
-        y = plant.peek().position
-        o = (
-            ctrl.update(ref(k * T), y, ref((k + 1) * T))
-            if k >= k_first_ref
-            else ctrl.update(math.nan, y)
-        )
-        plant.step(o.u)
-        if k * T >= t_from:
-            err.append(y - ref(k * T))
+    ys, _ = stage_pid_loop(n, k_first_ref)
+    ref = make_reference("sine", **STAGE_SINE)
+    k = np.arange(n)
+    keep = k * T >= t_from
+    err = ys[keep] - np.array([ref(kk * T) for kk in k[keep]])
     return float(np.sqrt(np.mean(np.square(err))))
 
 

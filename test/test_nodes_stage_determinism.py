@@ -16,33 +16,19 @@ import numpy as np
 import pytest
 
 from conftest import CONFIG
-from nodes_support import STAGE_PLANT_PARAMS, STAGE_READY, Launcher, harness, sample_index
+from nodes_support import (
+    STAGE_PLANT_PARAMS,
+    STAGE_READY,
+    Launcher,
+    harness,
+    sample_index,
+    stage_pid_loop,
+)
 
 pytestmark = pytest.mark.ros
 
 T = 5e-4  # [s] ch4_stage sample time
 N = 1000  # samples compared (0.5 s)
-
-
-def _offline(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """(positions, commands) of the loop on the pure cores: the bringup's PID defaults on the
-    ch4_stage model, the reference node's sine (config/reference_params.yaml), plant seed 0."""
-    from piezo_ros.control import ControllerModel, make_controller
-    from piezo_ros.control.references import make_reference
-    from piezo_ros.physics import Plant, load_preset
-
-    desc = load_preset("ch4_stage")
-    plant = Plant(desc, seed=0)
-    ctrl = make_controller("pid", ControllerModel.from_plant(desc), None)
-    ref = make_reference("sine", amplitude=1.0e-5, frequency=2.0, offset=1.0e-5)
-    ys, us = [], []
-    for k in range(n):
-        y = plant.peek().position
-        u = ctrl.update(ref(k * T), y, ref((k + 1) * T)).u
-        plant.step(u)
-        ys.append(y)
-        us.append(u)
-    return np.asarray(ys), np.asarray(us)
 
 
 @pytest.fixture(scope="module")
@@ -98,7 +84,7 @@ def test_every_sample_equals_the_offline_loop_from_sample_0(graph: dict[str, Any
     """Sample 0 is answered with the set-point of sample 1 already in, and every received
     sample's position and command equal the pure loop's to 1e-9 (the reader may lose a few
     messages on a loaded machine: what it received is compared, most of it and sample 0)."""
-    ys, us = _offline(N)
+    ys, us = stage_pid_loop(N)
     for key, want in (("js", ys), ("cmd", us)):
         ks = [k for k in range(N) if k in graph[key]]
         assert 0 in ks and len(ks) >= N // 2, (key, len(ks), ks[:3])
