@@ -176,6 +176,65 @@ def test_ch10_delayed_force_increment_is_unstable_without_the_force_term() -> No
     assert ch10_run({"delayed_force_increment": True})["rmse_m"] < 0.3e-6  # K_f = K/5
 
 
+def test_ch10_book_layer_case_i_adaptive_removes_the_fixed_gains_oscillation() -> None:
+    """Table 10.2 case I in the book's layer, delta = 1e5 um/s^2 (Figs. 10.6f/10.7f) =
+    0.1 m/s^2, the fixed gain at the bound (10.31) of the estimator alone (K_S = 0 run):
+    that gain overshoots the layer, s crosses zero in most steps and the command
+    oscillates sample to sample (Fig. 10.6h); the adaptive gain from zero settles below the
+    bound ("a much smaller control gain"), the oscillation goes (Fig. 10.7h) and both errors
+    fall, each within 2x of Table 10.2.  Case III (K_f = 0) stays bounded."""
+    from piezo_ros.bench.control_book import CH10_BOOK, CH10_CASE_I, ch10_case_i_params
+
+    bound, gamma, fixed_p, adapt_p = ch10_case_i_params(CH10_CASE_I)
+    assert fixed_p["delta"] == adapt_p["delta"] == pytest.approx(1e5 * 1e-6)
+    assert bound == ch10_run({**CH10_CASE_I, "ks": 0.0}, seed=100)["p_tilde_max_n"]
+    assert gamma == pytest.approx(bound * 0.02 / 3.0, rel=1e-12)
+    for sd in (1, 2):
+        fx, ad = ch10_run(fixed_p, seed=sd), ch10_run(adapt_p, seed=sd)
+        assert fx["contraction"] > 2.0  # a step of K_S leaves the layer
+        assert fx["s_sign_change_fraction"] > 0.8 and ad["s_sign_change_fraction"] < 0.5
+        assert fx["u_oscillation_v"] > 5.0 * ad["u_oscillation_v"]
+        assert ad["ks_final"] < 0.6 * bound
+        assert ad["rmse_m"] < fx["rmse_m"] and ad["force_rmse_n"] < fx["force_rmse_n"]
+        for r, (b_pos, b_force) in (
+            (fx, CH10_BOOK["adsmgic_fixed"]),
+            (ad, CH10_BOOK["adsmgic_adaptive"]),
+        ):
+            assert 0.5 < r["rmse_m"] / b_pos < 2.0 and 0.5 < r["force_rmse_n"] / b_force < 2.0
+    for p in (fixed_p, adapt_p):
+        case_iii = ch10_run({**p, "kf_ratio": 0.0})
+        assert case_iii["rmse_m"] < 1e-6 and case_iii["force_rmse_n"] < 5e-3
+
+
+def test_ch10_book_layer_k5_trades_position_against_force_with_the_fixed_gain() -> None:
+    """Fig. 10.8 in the book's layer, fixed gain of Fig. 10.6 (mean of two runs): from
+    K_5 = 0.1 to 0.9 the position error falls and the force error rises.  The position's
+    share is small here (about 7 % of it over the sweep, against 37 % for the force)."""
+    from piezo_ros.bench.control_book import CH10_CASE_I, ch10_case_i_params, ch10_k5_sweep
+
+    _, _, fixed_p, _ = ch10_case_i_params(CH10_CASE_I)
+    lo, hi = ch10_k5_sweep(fixed_p, (0.1, 0.9), (1, 2))
+    assert hi["position_relative"] < lo["position_relative"]
+    assert hi["force_relative"] > 1.2 * lo["force_relative"]
+
+
+def test_u_oscillation_is_the_sample_to_sample_part_in_the_close_up_window() -> None:
+    """About its centred 5-sample mean: a line leaves nothing, a +-b alternation 4b/5 (the
+    mean of five alternating samples is +-b/5); only 6-7 s counts."""
+    from piezo_ros.bench.control_book import u_oscillation
+
+    dt = 0.02
+    k = np.arange(501)
+    line = 0.9 + 1e-3 * k
+    assert u_oscillation(line, dt) == pytest.approx(0.0, abs=1e-15)
+    b = 4e-3
+    alt = line + b * (-1.0) ** k
+    assert u_oscillation(alt, dt) == pytest.approx(0.8 * b, rel=1e-12)
+    outside = alt.copy()
+    outside[:290] += 0.1 * np.sin(k[:290])  # before the window (and its 5-sample edge)
+    assert u_oscillation(outside, dt) == pytest.approx(0.8 * b, rel=1e-12)
+
+
 def test_band_rms_splits_the_error_by_frequency_and_adds_up_to_its_variance() -> None:
     """Sines with whole periods in the record: each lands in its band with RMS a / sqrt 2,
     the mean in none; Parseval: the bands' squares add up to the variance."""

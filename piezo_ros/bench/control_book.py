@@ -789,14 +789,28 @@ def ch10_plan(
     return x_r, f_r, dt, planning
 
 
+# Fig. 10.6h / 10.7h: the close-up of the control input, 6-7 s
+CH10_CLOSE_UP_S = (6.0, 7.0)
+
+
+def u_oscillation(u: Any, dt: float, window: tuple[float, float] = CH10_CLOSE_UP_S) -> float:
+    """RMS of the command about its centred 5-sample mean inside ``window`` [s]: the
+    sample-to-sample oscillation a close-up like Fig. 10.6h shows, without the slow grasp."""
+    uv = np.asarray(u, dtype=float)
+    mean5 = np.convolve(uv, np.ones(5) / 5.0, mode="same")
+    a, b = (round(t / dt) for t in window)
+    return rmse((uv - mean5)[a:b])
+
+
 def ch10_run(params: dict[str, Any], duration: float = 10.0, seed: int = 1) -> dict[str, Any]:
     """One ADSMGIC grasp on the ch10_gripper preset: position and force RMSE (the measured
     position and the observed force, what the book had, against the planned trajectories,
     after CH10_SETTLE), the command's variation, and how s moves: the share of steps in
     which it changes sign (what (10.33) counts), the share outside the layer (10.32), its
     lag-1 correlation, the layer's contraction c (:attr:`ADSMGIC.contraction`), the RMS of
-    s and the RMS and maximum of the estimation error P~ of (10.28)
-    (:meth:`ADSMGIC.estimation_error`)."""
+    s, the RMS and maximum of the estimation error P~ of (10.28)
+    (:meth:`ADSMGIC.estimation_error`) and the command's oscillation in the close-up window
+    of Figs. 10.6h/10.7h (:func:`u_oscillation`)."""
     from piezo_ros.control.adsmgic import ADSMGIC, ADSMGICParams
     from piezo_ros.physics import Plant, load_preset
 
@@ -843,6 +857,7 @@ def ch10_run(params: dict[str, Any], duration: float = 10.0, seed: int = 1) -> d
         "s_rms": rmse(ss),
         "p_tilde_rms_n": rmse(p_tilde),
         "p_tilde_max_n": float(np.max(p_tilde)),
+        "u_oscillation_v": u_oscillation(us, dt),
     }
 
 
@@ -876,13 +891,15 @@ def ch10_k5_sweep(
 
 
 def ch10_cases(quick: bool = False, seed: int = 1) -> list[Row]:
-    """Table 10.2: fixed vs adaptive switching gain (K_5 = 0.43), and the K_5 sweep."""
+    """Table 10.2 case I in the book's layer (:data:`CH10_CASE_I`): fixed vs adaptive
+    switching gain (K_5 = 0.43), and the K_5 sweep of each."""
     rows: list[Row] = []
     x_r, f_r, _, planning = ch10_plan()
     trajectory = (
         f"grasp-hold-release {np.ptp(x_r) * 1e6:.1f} um / {np.ptp(f_r) * 1e3:.1f} mN (planned)"
     )
-    for name, extra in (("adsmgic_fixed", {}), ("adsmgic_adaptive", {"adaptive": True})):
+    bound, _, fixed_p, adapt_p = ch10_case_i_params(CH10_CASE_I)
+    for name, extra in (("adsmgic_fixed", fixed_p), ("adsmgic_adaptive", adapt_p)):
         res = ch10_run(extra, seed=seed)
         b_pos, b_force = CH10_BOOK[name]
         rows.append(
@@ -911,21 +928,23 @@ def ch10_cases(quick: bool = False, seed: int = 1) -> list[Row]:
                         "s_sign_change_fraction",
                         "s_outside_layer_fraction",
                         "s_lag1_correlation",
+                        "u_oscillation_v",
                     )
                 },
+                "delta": CH10_BOOK_DELTA,
+                "ks_bound_n": bound,
             }
         )
-    rows[-1]["k5_sweep"] = ch10_k5_sweep(
-        {"adaptive": True},
-        CH10_K5[::2] if quick else CH10_K5,
-        (seed,) if quick else CH10_SWEEP_SEEDS,
-    )
+    for row, p in zip(rows, (fixed_p, adapt_p), strict=True):
+        row["k5_sweep"] = ch10_k5_sweep(
+            p, CH10_K5[::2] if quick else CH10_K5, (seed,) if quick else CH10_SWEEP_SEEDS
+        )
     rows[0]["planning"] = planning
     if not quick:
         rows[0]["fixed_gain_curve"] = ch10_fixed_gain_curve(seed)
         rows[-1]["contraction_scan"] = ch10_contraction_scan(seed)
         rows[-1]["book_comparison"] = [
-            ch10_book_comparison({"delayed_force_increment": d}) for d in (False, True)
+            ch10_book_comparison(p) for p in (CH10_CASE_I, {}, {"delayed_force_increment": True})
         ]
     return rows
 
@@ -1035,30 +1054,49 @@ def ch10_bound(params: dict[str, Any], seed: int = CH10_BOUND_SEED) -> float:
     return float(ch10_run({**params, "adaptive": False}, seed=seed)["p_tilde_max_n"])
 
 
-def ch10_book_comparison(
-    params: dict[str, Any], seeds: tuple[int, ...] = CH10_SWEEP_SEEDS
-) -> dict[str, Any]:
-    """Case I the book's way: the fixed gain at the bound (10.31) (:func:`ch10_bound`)
-    against the adaptive gain started at zero ("the switching gain can be set as zero
-    initially because it is automatically adjusted online"), gamma = bound T / rise (it
-    could reach the bound within the grasp's rise were s to keep its sign); per seed, their
-    means, and the K_5 sweep of the adaptive gain (mean over ``seeds``)."""
+# Table 10.2's case I in the book's own layer: Figs. 10.6f/10.7f give delta = 1e5 for s in
+# the book's um/s^2 (s = K_ e_x + Kf_ e_f holds no mass, unlike K_S, so it converts without
+# the missing Table 10.1): 0.1 m/s^2.  ks 0: the bound (10.31) is calibrated on the
+# estimator alone (no switching), so it does not depend on the gain it sets.
+CH10_BOOK_DELTA = 0.1
+CH10_CASE_I: dict[str, Any] = {"delta": CH10_BOOK_DELTA, "ks": 0.0}
+
+
+def ch10_case_i_params(
+    params: dict[str, Any],
+) -> tuple[float, float, dict[str, Any], dict[str, Any]]:
+    """(bound, gamma, fixed, adaptive) of the book's case I with ``params``: the fixed gain
+    at the bound (10.31) (:func:`ch10_bound`), the adaptive gain started at zero ("the
+    switching gain can be set as zero initially because it is automatically adjusted
+    online") with gamma = bound T / rise (it could reach the bound within the grasp's rise
+    were s to keep its sign)."""
     from piezo_ros.physics import load_preset
 
     dt = load_preset("ch10_gripper").sample_time
     bound = ch10_bound(params)
     gamma = bound * dt / CH10_RISE_S
-    keys = ("rmse_m", "force_rmse_n", "position_relative", "force_relative")
     fixed_p = {**params, "ks": bound, "adaptive": False}
     adapt_p = {**params, "ks": 0.0, "adaptive": True, "gamma": gamma}
+    return bound, gamma, fixed_p, adapt_p
+
+
+def ch10_book_comparison(
+    params: dict[str, Any], seeds: tuple[int, ...] = CH10_SWEEP_SEEDS
+) -> dict[str, Any]:
+    """Case I the book's way (:func:`ch10_case_i_params`): fixed at the bound against
+    adaptive from zero; per seed, their means, and the K_5 sweeps of both gains (mean over
+    ``seeds``)."""
+    bound, gamma, fixed_p, adapt_p = ch10_case_i_params(params)
+    keys = ("rmse_m", "force_rmse_n", "position_relative", "force_relative")
+    both = ("s_rms", "s_sign_change_fraction", "u_oscillation_v")
     per_seed: list[dict[str, Any]] = []
     for sd in seeds:
         fx, ad = ch10_run(fixed_p, seed=sd), ch10_run(adapt_p, seed=sd)
         per_seed.append(
             {
                 "seed": sd,
-                "fixed": {k: fx[k] for k in (*keys, "s_rms", "p_tilde_max_n")},
-                "adaptive": {k: ad[k] for k in (*keys, "ks_mean", "ks_final", "s_rms")},
+                "fixed": {k: fx[k] for k in (*keys, *both, "p_tilde_max_n")},
+                "adaptive": {k: ad[k] for k in (*keys, *both, "ks_mean", "ks_final")},
             }
         )
     mean = {
@@ -1077,6 +1115,7 @@ def ch10_book_comparison(
             for r in per_seed
         ),
         "k5_sweep": ch10_k5_sweep(adapt_p, CH10_K5, seeds),
+        "k5_sweep_fixed": ch10_k5_sweep(fixed_p, CH10_K5, seeds),
     }
 
 
@@ -1195,6 +1234,11 @@ def _print_ch10_book_comparison(bc: dict[str, Any]) -> None:
     finals = [r["adaptive"]["ks_final"] / bc["bound_n"] for r in bc["per_seed"]]
     s_book = [r["fixed"]["s_rms"] * 1e6 for r in bc["per_seed"]]  # um/s^2, Figs. 10.6f/10.7f
     name = "delayed" if bc["params"].get("delayed_force_increment") else "held"
+    layer = bc["params"].get("delta")
+    name += "" if layer is None else f", delta {layer:g} m/s^2"
+    osc = [
+        [r[side]["u_oscillation_v"] * 1e3 for r in bc["per_seed"]] for side in ("fixed", "adaptive")
+    ]
     print(
         f"ch10 book's case I, F_k - F_(k-1) {name}: bound (10.31) {bc['bound_n']:.3g} N, "
         f"fixed {fx['rmse_m'] * 1e6:.4f} um / {fx['force_rmse_n'] * 1e3:.3f} mN, adaptive from 0 "
@@ -1203,7 +1247,11 @@ def _print_ch10_book_comparison(bc: dict[str, Any]) -> None:
         f"{100 * (ad['force_rmse_n'] / fx['force_rmse_n'] - 1):+.1f} %, better on both in "
         f"{bc['adaptive_beats_fixed_on_both']} of {len(bc['per_seed'])} runs), final K_S "
         f"{min(finals):.2f}-{max(finals):.2f} x the bound, fixed s RMS "
-        f"{np.median(s_book):.2g} um/s^2 (book's plot: within 1e5); " + _k5_text(bc["k5_sweep"])
+        f"{np.median(s_book):.2g} um/s^2 (book's plot: within 1e5), command oscillation "
+        f"fixed / adaptive {np.median(osc[0]):.2f} / {np.median(osc[1]):.2f} mV; adaptive "
+        + _k5_text(bc["k5_sweep"])
+        + "; fixed "
+        + _k5_text(bc["k5_sweep_fixed"])
     )
 
 
@@ -1283,17 +1331,28 @@ def print_book_table(rows: list[Row]) -> bool:
                 ),
             )
         )
-        sweep = ad["k5_sweep"]
-        pos = [s["position_relative"] for s in sweep]
-        force = [s["force_relative"] for s in sweep]
-        trade = bool(np.all(np.diff(pos) < 0) and np.all(np.diff(force) > 0))
-        goals.append(("ch10 K5 trade-off (position falls, force rises)", trade))
-        print(
-            f"K5 sweep (adaptive, mean of {sweep[0]['runs']} runs), position % / force %: "
-            + ", ".join(
-                f"{s['k5']}: {100 * s['position_relative']:.2f} / {100 * s['force_relative']:.2f}"
-                for s in sweep
+        for r in (fx, ad):
+            sweep = r["k5_sweep"]
+            pos = [s["position_relative"] for s in sweep]
+            force = [s["force_relative"] for s in sweep]
+            trade = bool(np.all(np.diff(pos) < 0) and np.all(np.diff(force) > 0))
+            gain = "fixed" if r is fx else "adaptive"
+            print(
+                f"K5 sweep ({gain}, mean of {sweep[0]['runs']} runs), position % / force %: "
+                + ", ".join(
+                    f"{s['k5']}: {100 * s['position_relative']:.2f} / "
+                    f"{100 * s['force_relative']:.2f}"
+                    for s in sweep
+                )
             )
+            if r is fx:  # the goal: the gain of Fig. 10.6 (the sweep's gain is not printed)
+                goals.append(("ch10 K5 trade-off (position falls, force rises)", trade))
+            else:
+                print(f"reported: adaptive K5 trade-off {'met' if trade else 'NOT met'}")
+        print(
+            f"ch10 case I in the book's layer (delta {fx['delta']:g} m/s^2 = 1e5 um/s^2, fixed "
+            f"K_S = bound {fx['ks_bound_n']:.3g} N): command oscillation at 6-7 s (Fig. 10.6h / "
+            f"10.7h) {fx['u_oscillation_v'] * 1e3:.2f} / {ad['u_oscillation_v'] * 1e3:.2f} mV"
         )
         print(
             f"ch10 s (fixed / adaptive): contraction {fx['contraction']:.3f}, sign changes "
