@@ -1,8 +1,10 @@
 # Controller model and gains for the ch. 10 gripper arm (Xu & Tan 2016, ch. 10: ADSMGIC).
 # SI units. model = ControllerModel.from_plant(load_preset('ch10_gripper')) at 50 Hz.
 # adsmgic: target impedance M = 1, zeta = 1, wn = 1000 pi, K_f = K/5 (um/mN) = 2e-4 K
-# (m/N), K_5 = 0.43 (Table 10.2 case II); K_S and gamma in N, delta in m/s^2 (the units of s:
-# the book's per-step contraction 0.065 carried to SI, docs/control.md).
+# (m/N), K_5 = 0.43 (Table 10.2 case II); delta in m/s^2 (the units of s): the book's
+# 1e5 um/s^2 (Figs. 10.6f/10.7f); the adaptive gain (10.33) from zero ("can be set as zero
+# initially") at gamma [N per sample] = bound (10.31) T / 3 s, the bound 3.38e-4 N being
+# the largest |P~| of the estimator alone on ch10_gripper (Table 10.2 case I, docs/control.md).
 model:
   name: ch10_gripper
   sample_time: 0.02
@@ -28,10 +30,10 @@ model:
 controllers:
   adsmgic:
     k5: 0.43
-    ks: 0.0002
-    delta: 14.4
+    ks: 0.0
+    delta: 0.1
     adaptive: true
-    gamma: 1.26e-07
+    gamma: 2.254e-06
     kf_ratio: 0.0002
     imp_frequency: 500.0
     imp_damping: 1.0

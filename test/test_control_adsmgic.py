@@ -136,6 +136,11 @@ def test_ch10_config_builds_adsmgic_on_the_arm_dynamics_of_10_43():
     assert c.params.gain == pytest.approx(112.92 / 5.943e6, rel=1e-9)  # DC 19.0 um/V
     assert c.params.natural_frequency == pytest.approx(np.sqrt(5.943e6) / (2 * np.pi))
     assert c.params.adaptive
+    # Table 10.2 case I as the bench runs it: the book's layer, from zero, its rate rule
+    from piezo_ros.bench.control_book import CH10_BOOK_DELTA, CH10_CASE_I, ch10_case_i_params
+
+    assert c.params.delta == CH10_BOOK_DELTA and c.params.ks == 0.0
+    assert c.params.gamma == pytest.approx(ch10_case_i_params(CH10_CASE_I)[1], rel=1e-3)
 
 
 def test_default_boundary_layer_has_the_books_unit_free_contraction():

@@ -19,13 +19,14 @@ not measured yet: by default it is held at F_{k-1} (the term F_k - F_{k-1} drops
 error, (1 - Kf_ k_/K_) (F_k - F_{k-1}), enters P~_k); ``delayed_force_increment`` estimates
 the increment by its one-step-delayed value F_{k-1} - F_{k-2}, the device (10.6) uses for P.
 Units are SI (m, N, V): s and ``delta`` are in m/s^2 (K_ e_x), ``ks`` and ``gamma`` in N.
-The book's K_S = 3800 and delta = 1e5 belong to its mass-normalised model (m = 1 in (10.1));
-what carries over unchanged is their unit-free ratio, the step of s inside the boundary
-layer (10.28) with (10.32): s_k = (1 - c) s_{k-1} - (K_/k_) P~_k with
-c = K_ K_S / (k_ delta) = 1.711 * 3800 / 1e5 = 0.065 (T = 0.02 s, (10.11), (10.43)).  So s
-decays smoothly inside the layer (Figs. 10.6f/10.7f: "well constrained by the boundary
-layer"); c > 2 would make it chatter across the layer instead.  K_S itself follows the rule
-(10.31), K_S >= |P~_k|, on the plant at hand (docs/control.md).
+The book's K_S = 3800 belongs to its mass-normalised model (m = 1 in (10.1)) and needs the
+missing mass to convert; K_S follows the rule (10.31), K_S >= |P~_k|, on the plant at hand.
+s holds no mass (K_ e_x + Kf_ e_f), so the book's delta = 1e5 um/s^2 is 0.1 m/s^2: with the
+bound it makes c = K_ K_S / (k_ delta) > 2, the fixed gain chatters across the layer (Fig.
+10.6h) and (10.33) lowers it (Table 10.2 case I in the bench, ``config/controller_ch10.yaml``).
+The defaults keep the book's ratio instead, c = 1.711 * 3800 / 1e5 = 0.065 (T = 0.02 s,
+(10.11), (10.43)): s then decays smoothly inside the layer, s_k = (1 - c) s_{k-1} - (K_/k_)
+P~_k by (10.28) with (10.32), and the fixed gain never chatters (docs/control.md).
 """
 
 from __future__ import annotations
@@ -52,7 +53,8 @@ class ADSMGICParams:
     (book K_f = K/5 in um/mN = 2e-4 m/N).  ``ks`` [N]: the bound (10.31) of the perturbation
     estimation error (on ch10_gripper |P~_k| has 95th percentile 1.3e-4 N, maximum
     2.6e-4 N).  ``delta`` [m/s^2]: the layer with the book's contraction
-    c = K_ K_S / (k_ delta) = 0.065 for the defaults at T = 0.02 s.
+    c = K_ K_S / (k_ delta) = 0.065 for the defaults at T = 0.02 s (the book's delta read
+    in its own units is 0.1 m/s^2, the shipped ch. 10 config's).
     ``adaptive`` switches (10.33) on, starting from ``ks``; ``gamma`` [N per sample] is the
     largest rate that keeps K_S inside the band of Fig. 10.7g (3000-5000 around 3800) over
     the 10 s run: 3800 -> 5000 in 500 samples is 6.3e-4 K_S per sample.  ``force_per_m``,

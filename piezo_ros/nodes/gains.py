@@ -113,9 +113,9 @@ _BY_KIND: dict[str, dict[str, _Info]] = {
         "imp_frequency": ("target-impedance natural frequency", "Hz", _POS, None, ()),
         "imp_damping": ("target-impedance damping ratio", "", _POS, None, ()),
         "kf_ratio": ("K_f / K of the generalised impedance", "m/N", _POS, None, ()),
-        "k5": ("force-error weight K_5", "", 0.0, 1.0, ()),
+        "k5": ("momentum weight K_5 of s_(k-1) in (10.21)", "", 0.0, 1.0, ()),
         "ks": ("switching gain (start value when adaptive)", "N", _POS, None, ()),
-        "delta": ("boundary layer", "N", _POS, None, ()),
+        "delta": ("boundary layer (10.32), in the units of s", "m/s^2", _POS, None, ()),
         "adaptive": ("adaptive switching gain (10.33)", "", None, None, ()),
         "gamma": ("adaptation rate of the switching gain (10.33)", "N", _POS, None, ()),
         "force_per_m": (
