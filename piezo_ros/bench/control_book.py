@@ -156,9 +156,9 @@ def ch2_fourth_reference(
 CH2_DRAW_FREQUENCIES = (1.0, 1.25, 1.5, 2.0, 2.5, 3.0, 3.5)
 CH2_DRAW_AMPLITUDES = (0.5, 1.0)
 # sealed references drawn by these seeds (reference and plant seed alike), fixed before
-# any was run, and run once (docs/control.md; 1301-1303 were run once before the blocked
-# cross-validation was adopted, so they count as seen)
-CH2_DRAWN_SEEDS = (1304, 1305, 1306)
+# any was run, and run once with the final method (docs/control.md; 1301-1303 and 1304-1306
+# were each run once with an earlier method and looked at since, so they count as seen)
+CH2_DRAWN_SEEDS = (1307, 1308, 1309)
 
 
 def ch2_drawn_swings(draw_seed: int, duration: float = 9.5) -> list[tuple[float, float, float]]:
