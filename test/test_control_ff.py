@@ -148,6 +148,23 @@ def test_inverse_bouc_wen_composed_with_the_forward_model_is_the_identity():
     assert np.max(np.abs(w - target)) < 1e-9
 
 
+def test_inverse_bouc_wen_with_its_own_dynamics_solves_3_4_exactly():
+    """A mapping with identified (a1, a0) (ch. 2's seven parameters): the factory uses them,
+    not the model's G(s), and the forward loop applied to the commands gives (3.4)'s target
+    (y_d'' + a1 y_d' + a0 y_d) / (a0 D), built here from the reference, to 1e-9 V."""
+    bw = BoucWen(0.35, 0.4, 0.15)
+    gain, a1, a0 = 1.2e-5, 60.0, 4.0e4
+    spec = {"type": "bouc_wen", "alpha": 0.35, "beta": 0.4, "gamma": 0.15, "gain": gain}
+    r = _ref()
+    v = _run_ff(make_feedforward({**spec, "dynamic": True, "a1": a1, "a0": a0}, MODEL), r)
+    rm, dr = 0.5 * (r[:-1] + r[1:]), np.diff(r) / T
+    ddr = np.concatenate(([0.0], (r[2:] - 2.0 * r[1:-1] + r[:-2]) / T**2))  # none at k = 0
+    target = (ddr + a1 * dr + a0 * rm) / (a0 * gain)
+    assert np.max(np.abs(bw.apply(v, v_prev=0.0) - target)) < 1e-9
+    v_model = _run_ff(make_feedforward({**spec, "dynamic": True}, MODEL), r)  # G(s)'s a1, a0
+    assert np.max(np.abs(v_model - v)) > 1e-3
+
+
 def test_inverse_mpi_composed_with_the_forward_model_is_the_identity():
     mpi = ModifiedPI(
         (0.0, 5e-7, 1.2e-6, 2.5e-6), (4e-6, 1.5e-6, 1e-6, 5e-7), (0.0, 3e-5, 6e-5), (1.0, 0.2, 0.15)

@@ -28,7 +28,8 @@ DT = 5e-4
 WN = 2 * np.pi * 400.0
 
 
-def _plant(hysteresis: dict) -> Plant:
+def _plant(hysteresis: dict, mode: tuple[float, float] = (400.0, 0.1)) -> Plant:
+    """The test plant: ``hysteresis``, one mode (natural frequency [Hz], damping ratio)."""
     desc = plant_from_mapping(
         {
             "name": "ident-test",
@@ -36,7 +37,7 @@ def _plant(hysteresis: dict) -> Plant:
             "amplifier": {"gain": 1.0, "v_min": -200.0, "v_max": 200.0},
             "hysteresis": hysteresis,
             "dynamics": {
-                "modes": [{"dc_gain": 1e-6, "natural_frequency": 400.0, "damping_ratio": 0.1}]
+                "modes": [{"dc_gain": 1e-6, "natural_frequency": mode[0], "damping_ratio": mode[1]}]
             },
             "sensor": {"noise_std": 0.0},
         }
@@ -77,6 +78,27 @@ def test_bouc_wen_fit_recovers_the_plant_parameters():
         fit.a0,
     )
     assert np.max(np.abs(sim - y)) < 1e-3 * np.ptp(y)
+
+
+def test_bouc_wen_fit_with_identify_dynamics_recovers_the_mode_from_a_wrong_start():
+    """ch. 2's seven parameters: started from a wrong second-order model (8 Hz, zeta 0.5),
+    the joint fit finds the plant's 5 Hz, zeta 0.3 mode and its loop (the plant's own
+    ZOH simulation is the reference); the fixed-dynamics fit from that start cannot."""
+    wn = 2 * np.pi * 5.0
+    hyst = {"type": "bouc_wen", "alpha": 0.3, "beta": 0.03, "gamma": 0.01}
+    u = _excitation()
+    y = _plant(hyst, (5.0, 0.3)).simulate(u).position_true
+    w0 = 2 * np.pi * 8.0
+    fixed = fit_bouc_wen(u, y, DT, a1=2 * 0.5 * w0, a0=w0 * w0)
+    fit = fit_bouc_wen(u, y, DT, a1=2 * 0.5 * w0, a0=w0 * w0, identify_dynamics=True)
+    assert fixed.rmse > 1e-3 * np.ptp(y)
+    assert fit.rmse < 1e-4 * np.ptp(y)
+    assert fit.a0 == pytest.approx(wn * wn, rel=1e-3)
+    assert fit.a1 == pytest.approx(2 * 0.3 * wn, rel=1e-3)
+    assert fit.hysteresis.alpha == pytest.approx(0.3, rel=1e-3)
+    assert fit.gain == pytest.approx(1e-6, rel=1e-3)
+    spec = fit.to_mapping()
+    assert (spec["a1"], spec["a0"]) == (fit.a1, fit.a0)
 
 
 def test_mpi_fit_generalises_on_a_pi_plant_to_a_new_input():

@@ -239,7 +239,8 @@ def ch2_preset_cases(preset: str, quick: bool = False, seed: int = 1) -> list[Ro
     y_train = rec.position
     (_, den2) = model.second_order()
     a1, a0 = den2[1] / den2[0], den2[2] / den2[0]
-    bw = fit_bouc_wen(u_train, y_train, dt, a1, a0)
+    # ch. 2 identifies the seven parameters (m, b, k, d, alpha, beta, gamma) together
+    bw = fit_bouc_wen(u_train, y_train, dt, a1, a0, identify_dynamics=True)
     mpi = fit_mpi(u_train, y_train)
     lssvm, info = fit_lssvm_inverse(u_train, y_train, dt)
     play, play_info = fit_lssvm_inverse(u_train, y_train, dt, play_fractions=CH2_PLAY_FRACTIONS)

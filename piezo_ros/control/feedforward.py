@@ -470,7 +470,8 @@ def _load_lssvm(spec: Mapping[str, Any], base: Path | None) -> LSSVM:
 def make_feedforward(spec: Any, model: Any, base: Path | None = None) -> Feedforward:
     """A feed-forward from a model object or a mapping ``{type: ..., ...}``.
 
-    Types: ``bouc_wen`` (alpha, beta, gamma, gain [m/V], optional dynamic: true),
+    Types: ``bouc_wen`` (alpha, beta, gamma, gain [m/V], optional dynamic: true with the
+    model's G(s) or its own ``a1`` [1/s], ``a0`` [1/s^2]),
     ``modified_pi`` (thresholds, weights, dz_thresholds, dz_weights, volts -> metres),
     ``lssvm_inverse``, ``lssvm_play`` and ``lssvm_h`` (``lssvm:`` inline or ``file:``;
     ``lssvm_inverse`` also ``velocity_interval`` [s], ``lssvm_play`` that and
@@ -502,8 +503,9 @@ def make_feedforward(spec: Any, model: Any, base: Path | None = None) -> Feedfor
         if kind == "bouc_wen":
             bw = BoucWen(float(spec["alpha"]), float(spec["beta"]), float(spec["gamma"]))
             a1 = a0 = 0.0
-            if spec.get("dynamic", False):
+            if spec.get("dynamic", False):  # identified (a1, a0) if given, else the model's
                 a1, a0, _ = _second_order(model)
+                a1, a0 = float(spec.get("a1", a1)), float(spec.get("a0", a0))
             return BoucWenFF(bw, float(spec["gain"]), dt, a1, a0)
         if kind == "modified_pi":
             mpi = ModifiedPI(

@@ -2,9 +2,10 @@
 
 * :func:`fit_bouc_wen` - Bouc-Wen (2.1)-(2.3), n = 1, in two steps as in ch. 3: the linear
   dynamics (a1, a0) come from the small-signal model, then (D, alpha, beta, gamma) minimise the
-  mean squared output error (2.3)/(3.3).  The book searches with PSO; a multi-start
-  trust-region least squares on the exact (ZOH) forward simulation finds the same minimum
-  deterministically.
+  mean squared output error (2.3)/(3.3); with ``identify_dynamics`` ch. 2's seven parameters
+  (m, b, k, d, alpha, beta, gamma: the dynamics too) minimise (2.3) together.  The book
+  searches with PSO; a multi-start trust-region least squares on the exact (ZOH) forward
+  simulation finds the same minimum deterministically.
 * :func:`fit_mpi` - modified PI (2.10) with the book's thresholds (2.38)-(2.39), zero initial
   states, and the weights w_h, w*_s that minimise the error model (2.40); the error model is
   linear in the weights, so a bounded linear least squares replaces PSO.  w*_s0 = 1 fixes
@@ -90,8 +91,9 @@ class BoucWenFit:
     rmse: float
 
     def to_mapping(self) -> dict[str, Any]:
-        """The ``feedforward`` mapping of make_feedforward (type bouc_wen)."""
-        return {
+        """The ``feedforward`` mapping of make_feedforward (type bouc_wen); a dynamic model
+        carries its own (a1, a0), which may be identified rather than the stage model's."""
+        out: dict[str, Any] = {
             "type": "bouc_wen",
             "alpha": self.hysteresis.alpha,
             "beta": self.hysteresis.beta,
@@ -99,6 +101,9 @@ class BoucWenFit:
             "gain": self.gain,
             "dynamic": self.a0 > 0.0,
         }
+        if self.a0 > 0.0:
+            out |= {"a1": self.a1, "a0": self.a0}
+        return out
 
 
 def simulate_bouc_wen(
@@ -121,49 +126,64 @@ def simulate_bouc_wen(
 
 
 def fit_bouc_wen(
-    u: Any, y: Any, dt: float, a1: float = 0.0, a0: float = 0.0, starts: int = 6
+    u: Any,
+    y: Any,
+    dt: float,
+    a1: float = 0.0,
+    a0: float = 0.0,
+    starts: int = 6,
+    identify_dynamics: bool = False,
 ) -> BoucWenFit:
     """(D, alpha, beta, gamma) minimising (2.3) with the dynamics (a1, a0) fixed.
 
     beta = |gamma| + exp(p) keeps the loop bounded; alpha >= 0.  Starts spread over the
     loop-shape space (gamma/beta from -0.9 to 0.9), the best final error wins.
+
+    ``identify_dynamics`` (needs a0 > 0, the starting model): ch. 2's seven parameters (m,
+    b, k, d, alpha, beta, gamma; m, b, k up to their common scale) minimise (2.3) together,
+    from the same starts: the book's ch. 2 fits the dynamics to the record too (ch. 3 takes
+    them from the linear model, the default here).  The dynamics are searched as b/k and
+    m/k (a1 = (b/k) / (m/k), a0 = 1 / (m/k)): far below the mode the response is nearly
+    linear in them (y ~ D (w - (b/k) w' - (m/k) w'')), where (wn, zeta) stall the trust
+    region.  On a record of slow swings the identified (a1, a0) are what best carries the
+    stage's rate dependence (creep, viscoelastic lag), not its resonance.
     """
     ua, ya = _check(u, y)
+    if identify_dynamics and a0 <= 0.0:
+        msg = "fit_bouc_wen: identify_dynamics needs a starting second-order model (a0 > 0)"
+        raise ModelError(msg)
     span = float(np.ptp(ua)) or 1.0
     d0 = float(np.polyfit(ua, ya, 1)[0]) or 1e-6
+    dyn0 = [a1 / a0, 1.0 / a0] if identify_dynamics else []
 
-    def model(p: np.ndarray) -> np.ndarray:
-        d, alpha, g, lp = p
-        beta = abs(g) + math.exp(lp)
-        return simulate_bouc_wen(ua, dt, d, alpha, beta, g, a1, a0)
+    def unpack(p: np.ndarray) -> tuple[float, float, float, float, float, float]:
+        d, alpha, g, lp = (float(v) for v in p[:4])
+        dyn = (a1, a0) if not identify_dynamics else (float(p[4] / p[5]), float(1.0 / p[5]))
+        return d, alpha, abs(g) + math.exp(lp), g, *dyn
 
     def resid(p: np.ndarray) -> np.ndarray:
-        return (model(p) - ya) / (abs(d0) * span)
+        return (simulate_bouc_wen(ua, dt, *unpack(p)) - ya) / (abs(d0) * span)
 
+    lo = [-np.inf, 0.0, -np.inf, -30.0, *([0.0, 1e-6 * dyn0[1]] if dyn0 else [])]
+    hi = [np.inf, 5.0, np.inf, 30.0, *([np.inf, np.inf] if dyn0 else [])]
     best: Any = None
     for i in range(starts):
         ratio = -0.9 + 1.8 * i / max(starts - 1, 1)
         beta0 = 3.0 / span
-        p0 = np.array([d0, 0.3, ratio * beta0, math.log(beta0 * (1 - abs(ratio)) + 1e-3 / span)])
+        lp0 = math.log(beta0 * (1 - abs(ratio)) + 1e-3 / span)
+        p0 = np.array([d0, 0.3, ratio * beta0, lp0, *dyn0])
         res = optimize.least_squares(
             resid,
             p0,
-            bounds=([-np.inf, 0.0, -np.inf, -30.0], [np.inf, 5.0, np.inf, 30.0]),
-            x_scale=np.array([abs(d0), 0.1, beta0, 1.0]),
+            bounds=(lo, hi),
+            x_scale=np.array([abs(d0), 0.1, beta0, 1.0, *dyn0]),
             max_nfev=400,
         )
         if best is None or res.cost < best.cost:
             best = res
-    d, alpha, g, lp = best.x
-    beta = abs(g) + math.exp(lp)
-    err = model(best.x) - ya
-    return BoucWenFit(
-        BoucWen(float(alpha), float(beta), float(g)),
-        float(d),
-        float(a1),
-        float(a0),
-        float(np.sqrt(np.mean(err * err))),
-    )
+    d, alpha, beta, g, fa1, fa0 = unpack(best.x)
+    err = simulate_bouc_wen(ua, dt, d, alpha, beta, g, fa1, fa0) - ya
+    return BoucWenFit(BoucWen(alpha, beta, g), d, fa1, fa0, float(np.sqrt(np.mean(err * err))))
 
 
 # --------------------------------------------------------------------------- MPI
