@@ -15,16 +15,22 @@ from piezo_ros.bench.control_book import (
     CH2_DRAW_AMPLITUDES,
     CH2_DRAW_FREQUENCIES,
     CH2_DRAWN_SEEDS,
+    CH2_ENVELOPE_F_MAX,
+    CH2_ENVELOPE_LEVELS,
+    CH2_ENVELOPE_RATE,
+    CH2_ENVELOPE_RATES,
     CH2_FLOOR_M,
     CH2_OTHER_PRESETS,
     CH2_PID_MARGIN,
     CH2_PRESET,
+    CH2_VALIDATION_SEEDS,
     CH10_KS_BAND,
     _ch2_rows,
     _pid_spectral_radius,
     band_rms,
     ch2_drawn_reference,
     ch2_drawn_swings,
+    ch2_envelope_swings,
     ch2_fourth_reference,
     ch2_goals,
     ch2_pid_gains,
@@ -32,6 +38,7 @@ from piezo_ros.bench.control_book import (
     ch2_test_reference,
     ch2_third_reference,
     ch2_training_input,
+    ch2_validation_swings,
     ch10_band_gamma,
     ch10_book_comparison,
     ch10_layer,
@@ -109,6 +116,42 @@ def test_ch2_training_turns_at_the_floor_command_and_peaks_where_it_did() -> Non
     assert u1[round((0.5 + 1.0 / f0) / dt)] == pytest.approx(0.8, rel=1e-9)
     assert np.min(u1[round(0.5 / dt) :]) == pytest.approx(0.8, rel=1e-9)
     assert np.max(u1) == pytest.approx(np.max(u0), rel=1e-6)
+
+
+def test_ch2_envelope_training_turns_at_every_level_at_every_rate_up_to_the_book_s() -> None:
+    """Each turning level at CH2_ENVELOPE_RATES rates from 1 Hz; the command's steepest
+    slope, read off the sampled command itself, reaches the book's 100 V/s (Fig. 2.11) and
+    never exceeds it; no swing is faster than 5 Hz."""
+    dt, u_floor = 5e-4, 0.8
+    sw = ch2_envelope_swings(u_floor)
+    t = np.arange(round(12.0 / dt)) * dt
+    u = ch2_training_input(t, u_floor, swings=sw)
+    rate = np.max(np.abs(np.diff(u))) / dt
+    assert 0.999 * CH2_ENVELOPE_RATE <= rate <= 1.0001 * CH2_ENVELOPE_RATE
+    assert {a for _, a in sw} == set(CH2_ENVELOPE_LEVELS)
+    for level in CH2_ENVELOPE_LEVELS:
+        fs = sorted(f for f, a in sw if a == level)
+        assert len(fs) == CH2_ENVELOPE_RATES and fs[0] == 1.0
+        assert len(set(fs)) == len(fs) and fs[-1] <= CH2_ENVELOPE_F_MAX
+    # the peaks are where the levels say, from the floor
+    assert np.max(u) == pytest.approx(8.0 * max(CH2_ENVELOPE_LEVELS), rel=1e-6)
+    assert np.min(u[round(0.5 / dt) :]) == pytest.approx(u_floor, rel=1e-9)
+
+
+def test_ch2_validation_records_stay_inside_the_training_envelope() -> None:
+    """The drawn validation swings: the same every time, one whole period each, levels in the
+    envelope's range, the sampled command's steepest slope within the book's 100 V/s."""
+    dt, u_floor = 5e-4, 0.8
+    t = np.arange(round(10.0 / dt)) * dt
+    for seed in CH2_VALIDATION_SEEDS:
+        sw = ch2_validation_swings(seed, u_floor)
+        assert sw == ch2_validation_swings(seed, u_floor)
+        assert sum(1.0 / f for f, _ in sw) >= 9.5
+        assert all(min(CH2_ENVELOPE_LEVELS) <= a <= max(CH2_ENVELOPE_LEVELS) for _, a in sw)
+        assert all(0.5 <= f <= CH2_ENVELOPE_F_MAX for f, _ in sw)
+        u = ch2_training_input(t, u_floor, swings=sw)
+        assert np.max(np.abs(np.diff(u))) / dt <= 1.0001 * CH2_ENVELOPE_RATE
+    assert ch2_validation_swings(4001, u_floor) != ch2_validation_swings(4002, u_floor)
 
 
 def test_ch2_drawn_references_come_from_the_hand_written_family() -> None:

@@ -25,12 +25,15 @@ __all__ = [
     "ch2_cases",
     "ch2_drawn_reference",
     "ch2_drawn_swings",
+    "ch2_envelope_swings",
     "ch2_fourth_reference",
+    "ch2_inverse_generalisation",
     "ch2_preset_cases",
     "ch2_sealed_reference",
     "ch2_test_reference",
     "ch2_third_reference",
     "ch2_training_input",
+    "ch2_validation_swings",
 ]
 
 Row = dict[str, Any]
@@ -70,19 +73,50 @@ _CH2_TRAIN = (
 )
 
 
-def ch2_training_input(t: np.ndarray, u_floor: float = 0.0, lead_in: float = 0.5) -> np.ndarray:
+def ch2_training_input(
+    t: np.ndarray,
+    u_floor: float = 0.0,
+    lead_in: float = 0.5,
+    swings: tuple[tuple[float, float], ...] = _CH2_TRAIN,
+) -> np.ndarray:
     """Training command [V] (the book's (2.37) is missing): 0-8 V swings whose amplitude
     (40-100 %) and frequency (0.5-3 Hz) change swing by swing over ~10 s, with a low, slow
-    swing early on as the text describes.
+    swing early on as the text describes; or the (frequency [Hz], amplitude [fraction of 8
+    V]) ``swings`` given (:func:`ch2_envelope_swings`).
 
     ``u_floor`` > 0: a ramp to ``u_floor`` over ``lead_in`` s, then the same swings each
     from ``u_floor`` to their peak and back (cut at the end of ``t``): lower reversals at
     the command where the stage's descending branch reaches the bottom of the operating
     range (:func:`piezo_ros.ident.hysteresis.floor_command`), as the references turn."""
     if u_floor <= 0.0:
-        return _segments(t, [(1.0 / f, f, a) for f, a in _CH2_TRAIN], 8.0)
-    parts = [(1.0 / f, f, a - u_floor / 8.0) for f, a in _CH2_TRAIN]
+        return _segments(t, [(1.0 / f, f, a) for f, a in swings], 8.0)
+    parts = [(1.0 / f, f, a - u_floor / 8.0) for f, a in swings]
     return u_floor * np.clip(t / lead_in, 0.0, 1.0) + _segments(t - lead_in, parts, 8.0)
+
+
+# the operating envelope the ch. 2 training covers: upper turns at these fractions of 8 V
+# (the training's 40-100 %), each at CH2_ENVELOPE_RATES turn rates from 1 Hz up to the
+# book's training command rate (Fig. 2.11: within +-100 V/s) or CH2_ENVELOPE_F_MAX, whichever
+# is lower; the levels in an order that puts each after a higher and a lower one
+CH2_ENVELOPE_LEVELS = (0.7, 1.0, 0.4, 0.85, 0.55)
+CH2_ENVELOPE_RATE = 100.0  # [V/s]
+CH2_ENVELOPE_F_MAX = 5.0  # [Hz]: at least 10 of the book's 0.02 s training samples per swing
+CH2_ENVELOPE_RATES = 4
+
+
+def ch2_envelope_swings(u_floor: float = 0.0) -> tuple[tuple[float, float], ...]:
+    """(frequency [Hz], amplitude [fraction of 8 V]) of a training that crosses every turning
+    level of :data:`CH2_ENVELOPE_LEVELS` with every turn rate up to the envelope's: for a
+    swing from ``u_floor`` to 8 a V its largest command rate is pi f (8 a - u_floor), so f runs
+    evenly from 1 Hz to min(rate / (pi (8 a - u_floor)), f_max), alternately up and down.  A
+    memoryless inverse learns only the (level, rate) pairs its training visits; these are
+    fixed by the stage's command range and the book's training rate, not by a reference."""
+    out: list[tuple[float, float]] = []
+    for i, a in enumerate(CH2_ENVELOPE_LEVELS):
+        f_top = min(CH2_ENVELOPE_RATE / (math.pi * (8.0 * a - u_floor)), CH2_ENVELOPE_F_MAX)
+        fs = [float(f) for f in np.linspace(1.0, f_top, CH2_ENVELOPE_RATES)]
+        out += [(f, a) for f in (fs if i % 2 else fs[::-1])]
+    return tuple(out)
 
 
 def _floored_swings(
@@ -213,6 +247,64 @@ def ch2_cases(quick: bool = False, seed: int = 1) -> list[Row]:
     return rows
 
 
+# open-loop validation records of the training's envelope (Table 2.4's practice: a new input
+# identifies nothing and scores the models), drawn by these seeds (record and plant seed)
+CH2_VALIDATION_SEEDS = (4001, 4002, 4003)
+
+
+def ch2_validation_swings(
+    draw_seed: int, u_floor: float, duration: float = 9.5
+) -> tuple[tuple[float, float], ...]:
+    """(frequency [Hz], amplitude [fraction of 8 V]) swings drawn inside the training's
+    envelope: level uniform in 40-100 % of 8 V, frequency uniform in 0.5 Hz ...
+    :data:`CH2_ENVELOPE_F_MAX` with the steepest slope pi f (8 a - u_floor) at most
+    :data:`CH2_ENVELOPE_RATE` (redrawn otherwise), one period each until ``duration`` s."""
+    rng = np.random.default_rng(draw_seed)
+    out: list[tuple[float, float]] = []
+    total = 0.0
+    while total < duration:
+        a = float(rng.uniform(min(CH2_ENVELOPE_LEVELS), max(CH2_ENVELOPE_LEVELS)))
+        f = float(rng.uniform(0.5, CH2_ENVELOPE_F_MAX))
+        while math.pi * f * (8.0 * a - u_floor) > CH2_ENVELOPE_RATE:
+            f = float(rng.uniform(0.5, CH2_ENVELOPE_F_MAX))
+        out.append((f, a))
+        total += 1.0 / f
+    return tuple(out)
+
+
+def ch2_inverse_generalisation(
+    desc: Any, model: ControllerModel, ffs: dict[str, Any], u_floor: float
+) -> dict[str, list[tuple[float, float]]]:
+    """Per feed-forward and validation record (:data:`CH2_VALIDATION_SEEDS`): RMS of the
+    inverse's command minus the recorded command [V] when driven by the record's 50 Hz
+    filtered position, over the whole record after :data:`CH2_SETTLE` and in 2-50 Hz (the
+    bands the PID rejects only in part, :data:`CH2_BANDS_HZ`).  A training-side figure: it
+    needs no reference and no closed loop."""
+    from piezo_ros.control.feedforward import make_feedforward
+    from piezo_ros.ident.hysteresis import prefilter
+    from piezo_ros.physics import Plant
+
+    dt = desc.sample_time
+    t = np.arange(round(10.0 / dt)) * dt
+    k0 = round(CH2_SETTLE / dt)
+    band = [i for i, lo in enumerate(CH2_BANDS_HZ[:-1]) if 2.0 <= lo < 50.0]
+    out: dict[str, list[tuple[float, float]]] = {name: [] for name in ffs}
+    for vs in CH2_VALIDATION_SEEDS:
+        u = ch2_training_input(t, u_floor, swings=ch2_validation_swings(vs, u_floor))
+        yf = prefilter(Plant(desc, seed=vs).simulate(u).position, dt)
+        for name, spec in ffs.items():
+            ff = make_feedforward(spec, model)
+            ff.reset()
+            u_ff = np.empty(t.size - 1)
+            for k in range(t.size - 1):
+                u_ff[k] = ff.peek(yf[k], yf[k + 1])
+                ff.commit()
+            e = u_ff[k0:] - u[k0:-1]
+            b = band_rms(e, dt, CH2_BANDS_HZ)
+            out[name].append((rmse(e), float(np.sqrt(sum(b[i] ** 2 for i in band)))))
+    return out
+
+
 def ch2_preset_cases(preset: str, quick: bool = False, seed: int = 1) -> list[Row]:
     """Table 2.5 on ``preset``: BW / MPI / LSSVM inverse feed-forward, alone and with the
     incremental PID, each model identified from the preset's training record."""
@@ -231,10 +323,10 @@ def ch2_preset_cases(preset: str, quick: bool = False, seed: int = 1) -> list[Ro
     t = np.arange(n_train) * dt
     # two records: swings from 0 V give the command at which the stage's descending
     # branches reach the operating range's floor; the training record turns there
-    u_first = ch2_training_input(t)
+    u_first = ch2_training_input(t, swings=ch2_envelope_swings())
     first = Plant(desc, seed=seed + 100).simulate(u_first).position
     u_floor = floor_command(u_first, first, dt, CH2_FLOOR_M)
-    u_train = ch2_training_input(t, u_floor)
+    u_train = ch2_training_input(t, u_floor, swings=ch2_envelope_swings(u_floor))
     rec = Plant(desc, seed=seed + 100).simulate(u_train)
     y_train = rec.position
     (_, den2) = model.second_order()
@@ -270,6 +362,10 @@ def ch2_preset_cases(preset: str, quick: bool = False, seed: int = 1) -> list[Ro
         "u_floor_v": u_floor,
     }
     if not quick:
+        # the training-side figure the envelope was chosen by: each inverse on new records
+        rows[0]["_ident"]["generalisation_v"] = ch2_inverse_generalisation(
+            desc, model, ffs, u_floor
+        )
         # diagnostic, not a goal case: the same reference slowed by the factor by which the
         # stand-alone PID misses the book's, i.e. at the book's pace relative to the loop
         pace = rows[0]["rmse_percent"] / rows[0]["book_rmse_percent"]
@@ -1118,6 +1214,17 @@ def _print_ch2(rows: list[Row]) -> list[tuple[str, bool]]:
             if any(r["controller"] == n + "+pid" for r in rows)
         )
     )
+    gen = pid2.get("_ident", {}).get("generalisation_v")
+    if gen:
+        print(
+            "ch2 inverse on the validation records (training side), command RMS error V "
+            "(2-50 Hz): "
+            + ", ".join(
+                f"{n} {float(np.mean([a for a, _ in v])):.4f} "
+                f"({float(np.mean([b for _, b in v])):.4f})"
+                for n, v in gen.items()
+            )
+        )
     bands = "/".join(f"{lo:g}" for lo in CH2_BANDS_HZ[:-1]) + " Hz and up"
     for n in ff:
         a, b = _get(rows, n, 2), _get(rows, n + "+pid", 2)
