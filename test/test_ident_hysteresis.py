@@ -86,11 +86,11 @@ def test_bouc_wen_fit_with_identify_dynamics_recovers_the_mode_from_a_wrong_star
     ZOH simulation is the reference); the fixed-dynamics fit from that start cannot."""
     wn = 2 * np.pi * 5.0
     hyst = {"type": "bouc_wen", "alpha": 0.3, "beta": 0.03, "gamma": 0.01}
-    u = _excitation()
+    u = _excitation(n=4000)
     y = _plant(hyst, (5.0, 0.3)).simulate(u).position_true
     w0 = 2 * np.pi * 8.0
-    fixed = fit_bouc_wen(u, y, DT, a1=2 * 0.5 * w0, a0=w0 * w0)
-    fit = fit_bouc_wen(u, y, DT, a1=2 * 0.5 * w0, a0=w0 * w0, identify_dynamics=True)
+    fixed = fit_bouc_wen(u, y, DT, a1=2 * 0.5 * w0, a0=w0 * w0, starts=2)
+    fit = fit_bouc_wen(u, y, DT, a1=2 * 0.5 * w0, a0=w0 * w0, starts=2, identify_dynamics=True)
     assert fixed.rmse > 1e-3 * np.ptp(y)
     assert fit.rmse < 1e-4 * np.ptp(y)
     assert fit.a0 == pytest.approx(wn * wn, rel=1e-3)
