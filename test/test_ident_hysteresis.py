@@ -232,7 +232,22 @@ def test_piezo_ident_hysteresis_writes_a_feedforward_the_factory_loads(tmp_path,
         ]
     )
     assert rc == 0
-    assert "alpha = 0.3" in capsys.readouterr().out
+    fixed_text = capsys.readouterr().out
+    assert "alpha = 0.3" in fixed_text
+    # the seven-parameter fit starts from G(s) and can only lower the fit error; its file
+    # carries the identified dynamics, which the feed-forward then uses
+    joint = tmp_path / "ff_joint.yaml"
+    base = ["hysteresis", str(csv), "--model", "bouc_wen", "--identify-dynamics"]
+    assert main([*base, "--controller-model", str(cm), "-o", str(joint)]) == 0
+    joint_text = capsys.readouterr().out
+    assert "(identified)" in joint_text
+    rmse = [float(t.split("RMSE ")[1].split(" um")[0]) for t in (fixed_text, joint_text)]
+    assert rmse[1] <= rmse[0] * (1.0 + 1e-6)
+    spec = yaml.safe_load(joint.read_text())
+    fixed = yaml.safe_load(out.read_text())
+    assert spec["dynamic"] is True and spec["a0"] > 0.0 and spec["a1"] > 0.0
+    assert (spec["a1"], spec["a0"]) != (fixed["a1"], fixed["a0"])  # fitted, not copied
+    assert main(base) == 1  # no G(s) to start from
     ctrl = make_controller("pid", model, {"ki": 1e3, "feedforward": {"file": str(out)}})
     ctrl.reset(0.0, 0.0)
     assert np.isfinite(ctrl.update(1e-6, 0.0, 1e-6).u)

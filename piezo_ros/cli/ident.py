@@ -186,6 +186,13 @@ def build_hysteresis_parser() -> argparse.ArgumentParser:
         help="feedforward YAML to write (default: print the summary only)",
     )
     p.add_argument(
+        "--identify-dynamics",
+        action="store_true",
+        help="bouc_wen with --controller-model: fit the dynamics (a1, a0) to the recording "
+        "too, from the model's G(s) (the book's ch. 2 seven parameters; default: keep G(s), "
+        "as ch. 3)",
+    )
+    p.add_argument(
         "--cutoff",
         type=positive_float,
         default=50.0,
@@ -573,12 +580,19 @@ def run_hysteresis(args: argparse.Namespace) -> int:
         raise _Fail("--model lssvm_h needs --controller-model (its G(s) defines h (3.6))")
     out: dict[str, Any]
     if args.model == "bouc_wen":
-        fit = hy.fit_bouc_wen(u, y, dt, a1, a0)
+        if args.identify_dynamics and a0 <= 0.0:
+            raise _Fail("--identify-dynamics needs --controller-model (its G(s) is the start)")
+        fit = hy.fit_bouc_wen(u, y, dt, a1, a0, identify_dynamics=args.identify_dynamics)
         out = fit.to_mapping()
+        dynamics = (
+            f", dynamics a1 = {fit.a1:.6g} 1/s, a0 = {fit.a0:.6g} 1/s^2 (identified)"
+            if args.identify_dynamics
+            else ""
+        )
         print(
             f"Bouc-Wen: D = {fit.gain:.6g} m/V, alpha = {fit.hysteresis.alpha:.5g}, beta = "
             f"{fit.hysteresis.beta:.5g} 1/V, gamma = {fit.hysteresis.gamma:.5g} 1/V, "
-            f"RMSE {fit.rmse * 1e6:.4f} um"
+            f"RMSE {fit.rmse * 1e6:.4f} um{dynamics}"
         )
     elif args.model == "modified_pi":
         mpi = hy.fit_mpi(u, y)
