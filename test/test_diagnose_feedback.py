@@ -435,6 +435,35 @@ def test_reweighting_weighs_realisations_by_their_own_error_variance() -> None:
     assert ml < 1.2 * oracle
 
 
+def test_one_realisation_skips_the_reweighting_passes_they_would_not_move_the_fit() -> None:
+    """One column in all the data: the maximum-likelihood passes are skipped (the fit is the
+    unweighted one, bit for bit), and what they would have returned, the fit with the weight
+    they compute (a scalar), is the same loop to rounding (the reason for the skip)."""
+    from piezo_ros.diagnose.feedback import _fit_feedback, _ml_weights, periodic_data
+
+    lin = _linear()
+    data = periodic_data(ChainModel(lin), _record(np.random.default_rng(23), 1))
+    assert data is not None and data.y.shape[1] == 1
+    nd = lin.a.size - 1
+    plain = fit_feedback(lin.a, [data], [RADIUS], nd, S, steps=4)
+    skipped = fit_feedback(lin.a, [data], [RADIUS], nd, S, steps=4, reweight=3)
+    assert skipped is not plain  # a fit of its own (another memo key), not a memo hit
+    np.testing.assert_array_equal(skipped.block.d, plain.block.d)
+    weighted = _ml_weights(plain.block, [data])
+    assert weighted is not None
+    assert not np.allclose(weighted[0].weight, data.weight, rtol=0.1)  # another weight
+    args = ([RADIUS], nd, S, True, None, 4, 1e-9, False, None, None, None, False)
+    passed = _fit_feedback(lin.a, weighted, *args)
+    assert len(passed.path) == len(plain.path)
+    np.testing.assert_allclose(passed.block.d, plain.block.d, rtol=1e-9, atol=0)
+    # two realisations: the passes run and move the fit
+    two = periodic_data(ChainModel(lin), _record(np.random.default_rng(23), 2))
+    assert two is not None
+    a = fit_feedback(lin.a, [two], [RADIUS], nd, S, steps=4)
+    b = fit_feedback(lin.a, [two], [RADIUS], nd, S, steps=4, reweight=1)
+    assert not np.array_equal(a.block.d, b.block.d)
+
+
 def test_fit_feedback_memo_answers_equal_data_only() -> None:
     """The loop's fit is remembered by its arguments' content: equal data (another copy)
     return the remembered fit, other weights or other data a fit of their own."""

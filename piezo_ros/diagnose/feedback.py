@@ -484,7 +484,8 @@ def fit_feedback(
     Gaussian likelihood with the variances concentrated out).  Why: the loop's residual is
     mostly model error, several times the measured noise, so the noise floor does not say how
     much a realisation's error scatters, and a weight of 1 / the output RMS (the data's own)
-    is a choice of relative error, not a noise model.
+    is a choice of relative error, not a noise model.  None with a single column in all the
+    data (one realisation): a weight that is one scalar cannot change the fit.
 
     Memoised (the last few argument sets, by content): a branch of the effect selection
     whose first block acts after the loop (a mode, creep) offers the loop the same periodic
@@ -503,6 +504,11 @@ def fit_feedback(
         )  # fmt: skip
 
     fit = run(data)
+    # one column in all the data: its weight is one scalar, which scales the cost and leaves
+    # the least-squares steps and the line search's choices as they are (the passes would
+    # repeat the fit to rounding)
+    if sum(np.shape(dat.y)[1] for dat in data) == 1:
+        reweight = 0
     for _ in range(reweight):
         weighted = _ml_weights(fit.block, data)
         if weighted is None:
