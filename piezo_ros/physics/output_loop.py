@@ -226,11 +226,13 @@ def input_feature_rows(
     ``linear``: last the rows x_i / input_scale_i."""
     s = np.asarray(input_scale, dtype=float)[None, :, None]
     rows = [x * np.abs(x) / s]
+    # cubes as products: numpy's power takes a slow path for negative bases (~20x the
+    # product's time here); the two differ by at most an ulp or two
     if cube:
-        rows.append(x**3 / s**2)
+        rows.append(x * x * x / s**2)
     if partial is not None and partial_scale is not None:
         sv = np.asarray(partial_scale, dtype=float)[None, :, None]
-        rows += [partial * np.abs(partial) / sv, partial**3 / sv**2]
+        rows += [partial * np.abs(partial) / sv, partial * partial * partial / sv**2]
         radii = np.zeros((partial.shape[1], 0)) if partial_radii is None else partial_radii
         n = partial.shape[0]
         for i in range(partial.shape[1]):
