@@ -20,6 +20,7 @@ from piezo_ros.diagnose.feedback import (
 )
 from piezo_ros.diagnose.model import ChainModel, DiscreteLinear
 from piezo_ros.diagnose.patch import chain_to_plant, plant_to_chain
+from piezo_ros.diagnose.select import Scorer, SelectionSettings
 from piezo_ros.errors import DiagnosisError
 from piezo_ros.ident import frequency as fq
 from piezo_ros.physics import load_plant, save_plant
@@ -462,6 +463,55 @@ def test_one_realisation_skips_the_reweighting_passes_they_would_not_move_the_fi
     a = fit_feedback(lin.a, [two], [RADIUS], nd, S, steps=4)
     b = fit_feedback(lin.a, [two], [RADIUS], nd, S, steps=4, reweight=1)
     assert not np.array_equal(a.block.d, b.block.d)
+
+
+def test_joint_refit_with_the_loop_stops_once_a_step_gains_little(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """``select.fit_joint`` with the sample-by-sample loop in the pair stops at
+    ``_LOOP_FTOL``: at a training cost within 1 % of the refit run to scipy's 1e-8, in no
+    more evaluations; a pair without a loop keeps scipy's tolerance."""
+    from piezo_ros.diagnose import select
+    from piezo_ros.diagnose.candidates import GainMismatch, Resonance
+    from piezo_ros.diagnose.pipeline import _evidence
+    from piezo_ros.memo import clear_all
+
+    lin = _linear()
+    rng = np.random.default_rng(31)
+    rec = _record(rng, 2)
+    rec = dataclasses.replace(rec, y=1.04 * rec.y)  # a gain error beside the loop
+    base = ChainModel(lin)
+    fit = rec.valid & (np.arange(rec.n) < 4 * N)
+    scorer = Scorer(rec, fit, rec.valid & ~fit, 1e-9)
+    e0 = scorer.error(base)
+    ev = _evidence(base, rec, e0, 1e-9, rec.y - e0, "m", fit)
+    settings = SelectionSettings()
+    first = FeedbackHysteresis(radii_of_rms=(0.5,)).fit(base, scorer, ev, settings)
+    assert first.model.feedback is not None
+    second = select.fit_candidate(GainMismatch(), first.model, scorer, ev, settings)
+    solved = []
+    least_squares = select.optimize.least_squares
+
+    def spy(*args: object, **kwargs: object) -> object:
+        sol = least_squares(*args, **kwargs)  # type: ignore[arg-type]
+        solved.append((kwargs.get("ftol"), sol.nfev, sol.cost))
+        return sol
+
+    monkeypatch.setattr(select.optimize, "least_squares", spy)
+    early = select.fit_joint([first, second], base, scorer, ev, settings)
+    clear_all()
+    monkeypatch.setattr(select, "_LOOP_FTOL", 1e-8)
+    full = select.fit_joint([first, second], base, scorer, ev, settings)
+    (ftol_early, nfev_early, cost_early), (ftol_full, nfev_full, cost_full) = solved
+    assert ftol_early == 1e-3 and ftol_full == 1e-8
+    assert nfev_early <= nfev_full
+    assert cost_early <= 1.01 * cost_full
+    assert early[-1].fit_mse <= 1.01 * full[-1].fit_mse
+    # no loop in the pair: scipy's tolerance
+    gain = select.fit_candidate(GainMismatch(), base, scorer, ev, settings)
+    mode = select.fit_candidate(Resonance(), gain.model, scorer, ev, settings)
+    select.fit_joint([gain, mode], base, scorer, ev, settings)
+    assert solved[-1][0] == 1e-8
 
 
 def test_fit_feedback_memo_answers_equal_data_only() -> None:

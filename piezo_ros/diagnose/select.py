@@ -514,6 +514,12 @@ class _ResponseMemo:
         return model.output_side(y, self.t * model.sample_time)
 
 
+# relative cost gain per step below which a joint refit with a sample-by-sample loop stops:
+# on the mirror pair (resonance + the loop) the last ~36 of 46 steps gained 0.15 % together
+# (the resonance's damping crawling towards zero) at one loop run each (~0.05 s)
+_LOOP_FTOL = 1e-3
+
+
 def fit_joint(
     fits: Sequence[CandidateFit],
     base: ChainModel,
@@ -553,6 +559,9 @@ def fit_joint(
     theta0 = np.clip(
         np.concatenate([f.theta for f in fits]), lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo)
     )
+    # with a loop run sample by sample every evaluation costs that loop: stop once a step
+    # gains less than _LOOP_FTOL of the cost (scipy's 1e-8 otherwise)
+    ftol = _LOOP_FTOL if build(theta0).feedback is not None else 1e-8
     try:
         sol = optimize.least_squares(
             resid,
@@ -560,6 +569,7 @@ def fit_joint(
             bounds=(lo, hi),
             x_scale="jac",
             method="trf",
+            ftol=ftol,
             max_nfev=settings.max_nfev * theta0.size,
         )
     except (ValueError, np.linalg.LinAlgError):
