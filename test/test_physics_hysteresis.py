@@ -68,6 +68,30 @@ def test_bouc_wen_vectorised_equals_scalar_updates(rng: np.random.Generator) -> 
     np.testing.assert_allclose(bouc_wen_h(v, 0.0, 0.0, a, b, g), ref, rtol=0, atol=1e-12)
 
 
+@pytest.mark.parametrize(("alpha", "gamma"), [(0.34, 0.3), (0.19, -2.9), (0.0, 0.5)])
+def test_bouc_wen_runs_end_bit_for_bit_where_the_scalar_segment_does(
+    rng: np.random.Generator, alpha: float, gamma: float
+) -> None:
+    """Each run of ``BoucWenRuns.of`` starts exactly (not to rounding) where
+    ``_bw_segment`` ends the run before it: the same float operations in the same order, so
+    the loop's bookkeeping (origins, lengths, directions, held runs) is that of the runs."""
+    from piezo_ros.physics.hysteresis import _bw_segment
+
+    v = np.concatenate(
+        [np.cumsum(rng.normal(0, 0.3, 2000)), np.full(6, 0.7), 5.0 * np.sin(np.arange(400) / 9)]
+    )
+    beta, h = 3.4, -0.05
+    runs = BoucWenRuns.of(v, 0.2, h, alpha, beta, gamma)
+    assert np.any(runs.s_runs == 0.0) and runs.starts.size > 500
+    ends = np.append(runs.starts[1:], v.size) - 1
+    lengths = runs.path[ends] - np.concatenate(([0.0], runs.path))[runs.starts]
+    np.testing.assert_array_equal(runs.seg_o[0::2], np.concatenate(([0.0], runs.path))[runs.starts])
+    for r, (s, length) in enumerate(zip(runs.s_runs.tolist(), lengths.tolist(), strict=True)):
+        assert runs.h_start[r] == h
+        if s != 0.0:
+            h = _bw_segment(h, length, s, alpha, beta, gamma)
+
+
 @pytest.mark.parametrize(
     ("alpha", "beta", "gamma", "h0"),
     [(0.34, 0.8, 0.3, 0.0), (0.19, 3.4, -2.9, 0.0), (0.5, 1.0, 0.9, -0.2), (0.05, 2.0, -0.5, 0.1)],

@@ -188,11 +188,11 @@ class BoucWenRuns:
             for s in (1.0, -1.0)
         }
         h = float(h0)
-        for r in range(n_runs):
-            s = s_runs[r]
-            i = 2 * r
-            b0 = bases[r]
-            seg_o[i] = b0
+        # the first segment's origin is the run's start: stored at once (the same values)
+        np.frombuffer(seg_o, dtype=float)[0::2] = base
+        i = -2
+        for r, s, b0, length in zip(range(n_runs), s_runs, bases, lengths, strict=True):
+            i += 2
             h_start[r] = h
             if s == 0.0:  # held input: h constant
                 seg_a[i] = h
@@ -212,13 +212,13 @@ class BoucWenRuns:
                     seg_a[i + 1], seg_b[i + 1], seg_l[i + 1] = hs2, -hs2, lam2
                     seg_o[i + 1] = b0 + p0
                     thr[r] = b0 + p0
-                h = _bw_segment(h, lengths[r], s, alpha, beta, gamma)
+                h = _bw_segment(h, length, s, alpha, beta, gamma)
                 continue
             sigma = s if h == 0.0 else copysign(1.0, h)
             if sigma == s:
                 hs = c[0]
                 seg_a[i], seg_b[i], seg_l[i] = hs, h - hs, lam_same
-                h = hs + (h - hs) * exp(-lam_same * lengths[r])
+                h = hs + (h - hs) * exp(-lam_same * length)
                 continue
             hs1, hs2 = c[1], c[2]
             p0 = log((h - hs1) / (-hs1)) / lam1
@@ -226,7 +226,7 @@ class BoucWenRuns:
             seg_a[i + 1], seg_b[i + 1], seg_l[i + 1] = hs2, -hs2, lam2
             seg_o[i + 1] = b0 + p0
             thr[r] = b0 + p0
-            p = lengths[r]
+            p = length
             if p <= p0:
                 h = hs1 + (h - hs1) * exp(-lam1 * p)
             else:
