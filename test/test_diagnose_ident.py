@@ -120,6 +120,37 @@ def test_numerator_fit_recovers_the_numerators_of_a_record_that_does_not_start_a
     np.testing.assert_allclose(fit.b, true.b, atol=3e-3)
 
 
+def test_numerator_fit_skips_the_solve_only_where_lstsq_keeps_rank_one(
+    rng: np.random.Generator, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A record whose start sits away from zero with constant columns of rounding-size spread:
+    ``_swamped`` holds and the fit returns zero numerators without solving; lstsq on the same
+    matrix (the check switched off) returns numerators whose response is below 1e-12 of the
+    data, so both give the same free-run error to the last bit. A record at rest is solved."""
+    true = DiscreteLinear(
+        np.array([[0.0, 0.3, -0.1], [0.0, -0.2, 0.25]]), np.array([1.0, -1.2, 0.5]), 1e-3
+    )
+    n = 6000
+    u = rng.normal(size=(n, 2)) + 0.3
+    u[0] = 0.3  # np.std of 4950 copies of 0.3 is 5.6e-17, not zero
+    y = true.simulate(u) + 0.01 * rng.normal(size=n)
+    idx = np.arange(50, 5000)
+    skipped = _numerator_fit(true, u[:5000], y[:5000], idx)
+    assert skipped is not None and not np.any(skipped.b)
+    monkeypatch.setattr(select, "_swamped", lambda *args: False)
+    solved = _numerator_fit(true, u[:5000], y[:5000], idx)
+    assert solved is not None and np.any(solved.b)
+    response = solved.simulate(u[:5000])
+    assert np.max(np.abs(response)) < 1e-12 * np.std(y)
+    np.testing.assert_array_equal(y[:5000] - response, y[:5000] - skipped.simulate(u[:5000]))
+    monkeypatch.undo()
+    u[0] = 0.0  # at rest: the constant columns are zero and the numerators are solved for
+    y = true.simulate(u)
+    at_rest = _numerator_fit(true, u[:5000], y[:5000], idx)
+    assert at_rest is not None
+    np.testing.assert_allclose(at_rest.b, true.b, atol=1e-9)
+
+
 def test_linear_sensitivities_are_the_difference_quotients_of_the_simulation(
     rng: np.random.Generator,
 ) -> None:

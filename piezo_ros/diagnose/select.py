@@ -366,6 +366,22 @@ def _linear_sensitivities(lin: DiscreteLinear, x: np.ndarray, idx: np.ndarray) -
     return out
 
 
+def _swamped(w0: np.ndarray, dc_scale: np.ndarray, rows: int, n_phi: int, cols: int) -> bool:
+    """Whether lstsq (rcond=None) keeps rank one of the numerator fit's scaled matrix: its
+    constant columns w0 / dc_scale (rank one together) against n_phi columns of unit spread.
+
+    Why it holds: the matrix is a rank-one part (the constants and every column's mean) plus
+    the centred columns, whose largest singular value is at most their Frobenius norm
+    sqrt(rows n_phi); so the second singular value is below that (Weyl), the first above the
+    constants' norm, and lstsq cuts at eps max(rows, cols) times the first (half of it here:
+    a margin for its rounding).  Rank one leaves numerators of ~1e-26 of the output's scale
+    (the mirror's: 1e-35 m/V or less), a model whose output rounds away against the data."""
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        dc = float(np.sqrt(rows) * np.linalg.norm(w0 / dc_scale))
+    cut = 0.5 * float(np.finfo(float).eps) * max(rows, cols)
+    return bool(np.isfinite(dc) and np.sqrt(rows * n_phi) < cut * dc)
+
+
 def _numerator_fit(
     lin: DiscreteLinear, w: np.ndarray, y: np.ndarray, idx: np.ndarray
 ) -> DiscreteLinear | None:
@@ -388,6 +404,9 @@ def _numerator_fit(
     # the RMS fixes it but lets the mirror's starts pass the screen and its refit cost 18 ->
     # 325 s CPU for the same nominal model (docs/diagnose.md "Speed").
     scale = np.maximum(np.std(full, axis=0), 1e-300)
+    if _swamped(w[0], scale[phi.shape[1] :], idx.size, phi.shape[1], full.shape[1]):
+        # the fault's outcome without its singular value decomposition (~50 ms at 16k x 99)
+        return DiscreteLinear(np.zeros((w.shape[1], nb + 1)), lin.a, lin.sample_time)
     try:
         theta, *_ = np.linalg.lstsq(full / scale, y[idx], rcond=None)
     except np.linalg.LinAlgError:
