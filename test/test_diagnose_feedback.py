@@ -514,6 +514,43 @@ def test_joint_refit_with_the_loop_stops_once_a_step_gains_little(
     assert solved[-1][0] == 1e-8
 
 
+def test_periodic_loop_gives_up_on_an_iteration_that_grows_at_its_smallest_step(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The loop with its numerators' sign flipped: the damped fixed point moves away from the
+    orbit at the smallest step, and ``close_periodic`` refuses it after _DIVERGING such steps,
+    in fewer iterations than it takes to exceed 1e3 times the size (the same answer, None);
+    the true loop converges to the same orbit, the rule never acting."""
+    from piezo_ros.diagnose import feedback as fb
+    from piezo_ros.diagnose.feedback import periodic_data
+
+    lin = _linear()
+    data = periodic_data(ChainModel(lin), _record(np.random.default_rng(3), 1))
+    assert data is not None
+    calls = [0]
+    features = OutputFeedback.features
+
+    def counted(self: OutputFeedback, y: np.ndarray) -> np.ndarray:
+        calls[0] += 1
+        return features(self, y)
+
+    monkeypatch.setattr(OutputFeedback, "features", counted)
+    runs, rule_in_use = {}, fb._DIVERGING
+    for rule in (rule_in_use, 10**9):
+        monkeypatch.setattr(fb, "_DIVERGING", rule)
+        for sign in (1.0, -1.0):
+            calls[0] = 0
+            loop = OutputFeedback(lin.a, sign * _true_d(lin), [RADIUS], S, True)
+            runs[rule, sign] = (loop.close_periodic(data.v), calls[0])
+    (y_rule, n_rule), (y_full, n_full) = runs[rule_in_use, 1.0], runs[10**9, 1.0]
+    assert y_rule is not None and y_full is not None
+    np.testing.assert_array_equal(y_rule, y_full)
+    assert n_rule == n_full
+    (y_rule, n_rule), (y_full, n_full) = runs[rule_in_use, -1.0], runs[10**9, -1.0]
+    assert y_rule is None and y_full is None
+    assert n_rule < 0.5 * n_full
+
+
 def test_fit_feedback_memo_answers_equal_data_only() -> None:
     """The loop's fit is remembered by its arguments' content: equal data (another copy)
     return the remembered fit, other weights or other data a fit of their own."""

@@ -54,6 +54,14 @@ RADII_OF_RMS = (0.3, 0.8, 1.5)  # play radii in units of the output's RMS
 ML_PASSES = 3  # reweighting passes of the candidate's fit (``fit_feedback(reweight=)``)
 
 
+_RELAX_MIN = 0.05  # smallest step of ``OutputFeedback.close_periodic``'s fixed point
+# corrections grown in a row at that step after which it gives up: in the mirror pair's fits
+# the 8 trial loops that ran the 200 iterations without converging grew at it in every
+# iteration from their 9th or 10th on (191 in a row); the 50 that converged, or ended
+# below 1e-4, never grew at it once
+_DIVERGING = 20
+
+
 def _bins(n: int) -> np.ndarray:
     """q^-1 at the rfft bins of a period of n samples."""
     return np.exp(-2j * np.pi * np.arange(n // 2 + 1) / n)
@@ -212,13 +220,16 @@ class OutputFeedback:
         v (N, R) and its input x (N, n_in, R).
 
         Fixed-point iteration with a step that halves when the correction grows (a stiff loop)
-        and recovers when it shrinks; None if it does not converge."""
+        and recovers when it shrinks; None if it does not converge, or once the correction
+        has grown ``_DIVERGING`` times in a row at the smallest step (the iteration moves
+        away from the orbit even so: such trial loops of a fit never came back within
+        ``iters``, they ran all 200 iterations to be refused)."""
         v = self._input_part_periodic(v, x)
         n = v.shape[0]
         lp = self.loop(n)
         y = v.copy()
         size = float(np.std(v)) or 1.0
-        relax, last = 1.0, np.inf
+        relax, last, growing = 1.0, np.inf, 0
         for _ in range(iters):
             f = np.fft.rfft(self.features(y), axis=0)
             step = np.fft.irfft(np.einsum("km,kmr->kr", lp, f), n=n, axis=0) + v - y
@@ -227,7 +238,10 @@ class OutputFeedback:
                 return None
             if norm < tol * size:
                 return y + step
-            relax = max(relax * 0.5, 0.05) if norm > last else min(relax * 1.5, 1.0)
+            growing = growing + 1 if norm > last and relax == _RELAX_MIN else 0
+            if growing >= _DIVERGING:
+                return None
+            relax = max(relax * 0.5, _RELAX_MIN) if norm > last else min(relax * 1.5, 1.0)
             last = norm
             y = y + relax * step
         return y if last < 1e-4 * size else None
