@@ -20,6 +20,7 @@ from piezo_ros.diagnose.feedback import (
 )
 from piezo_ros.diagnose.model import ChainModel, DiscreteLinear
 from piezo_ros.diagnose.patch import chain_to_plant, plant_to_chain
+from piezo_ros.diagnose.select import Scorer, SelectionSettings
 from piezo_ros.errors import DiagnosisError
 from piezo_ros.ident import frequency as fq
 from piezo_ros.physics import load_plant, save_plant
@@ -433,6 +434,121 @@ def test_reweighting_weighs_realisations_by_their_own_error_variance() -> None:
     ml = err(np.ones(3), 3)
     assert oracle < 0.5 * alike  # the weighting matters on these data
     assert ml < 1.2 * oracle
+
+
+def test_one_realisation_skips_the_reweighting_passes_they_would_not_move_the_fit() -> None:
+    """One column in all the data: the maximum-likelihood passes are skipped (the fit is the
+    unweighted one, bit for bit), and what they would have returned, the fit with the weight
+    they compute (a scalar), is the same loop to rounding (the reason for the skip)."""
+    from piezo_ros.diagnose.feedback import _fit_feedback, _ml_weights, periodic_data
+
+    lin = _linear()
+    data = periodic_data(ChainModel(lin), _record(np.random.default_rng(23), 1))
+    assert data is not None and data.y.shape[1] == 1
+    nd = lin.a.size - 1
+    plain = fit_feedback(lin.a, [data], [RADIUS], nd, S, steps=4)
+    skipped = fit_feedback(lin.a, [data], [RADIUS], nd, S, steps=4, reweight=3)
+    assert skipped is not plain  # a fit of its own (another memo key), not a memo hit
+    np.testing.assert_array_equal(skipped.block.d, plain.block.d)
+    weighted = _ml_weights(plain.block, [data])
+    assert weighted is not None
+    assert not np.allclose(weighted[0].weight, data.weight, rtol=0.1)  # another weight
+    args = ([RADIUS], nd, S, True, None, 4, 1e-9, False, None, None, None, False)
+    passed = _fit_feedback(lin.a, weighted, *args)
+    assert len(passed.path) == len(plain.path)
+    np.testing.assert_allclose(passed.block.d, plain.block.d, rtol=1e-9, atol=0)
+    # two realisations: the passes run and move the fit
+    two = periodic_data(ChainModel(lin), _record(np.random.default_rng(23), 2))
+    assert two is not None
+    a = fit_feedback(lin.a, [two], [RADIUS], nd, S, steps=4)
+    b = fit_feedback(lin.a, [two], [RADIUS], nd, S, steps=4, reweight=1)
+    assert not np.array_equal(a.block.d, b.block.d)
+
+
+def test_joint_refit_with_the_loop_stops_once_a_step_gains_little(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """``select.fit_joint`` with the sample-by-sample loop in the pair stops at
+    ``_LOOP_FTOL``: at a training cost within 1 % of the refit run to scipy's 1e-8, in no
+    more evaluations; a pair without a loop keeps scipy's tolerance."""
+    from piezo_ros.diagnose import select
+    from piezo_ros.diagnose.candidates import GainMismatch, Resonance
+    from piezo_ros.diagnose.pipeline import _evidence
+    from piezo_ros.memo import clear_all
+
+    lin = _linear()
+    rng = np.random.default_rng(31)
+    rec = _record(rng, 2)
+    rec = dataclasses.replace(rec, y=1.04 * rec.y)  # a gain error beside the loop
+    base = ChainModel(lin)
+    fit = rec.valid & (np.arange(rec.n) < 4 * N)
+    scorer = Scorer(rec, fit, rec.valid & ~fit, 1e-9)
+    e0 = scorer.error(base)
+    ev = _evidence(base, rec, e0, 1e-9, rec.y - e0, "m", fit)
+    settings = SelectionSettings()
+    first = FeedbackHysteresis(radii_of_rms=(0.5,)).fit(base, scorer, ev, settings)
+    assert first.model.feedback is not None
+    second = select.fit_candidate(GainMismatch(), first.model, scorer, ev, settings)
+    solved = []
+    least_squares = select.optimize.least_squares
+
+    def spy(*args: object, **kwargs: object) -> object:
+        sol = least_squares(*args, **kwargs)  # type: ignore[arg-type]
+        solved.append((kwargs.get("ftol"), sol.nfev, sol.cost))
+        return sol
+
+    monkeypatch.setattr(select.optimize, "least_squares", spy)
+    early = select.fit_joint([first, second], base, scorer, ev, settings)
+    clear_all()
+    monkeypatch.setattr(select, "_LOOP_FTOL", 1e-8)
+    full = select.fit_joint([first, second], base, scorer, ev, settings)
+    (ftol_early, nfev_early, cost_early), (ftol_full, nfev_full, cost_full) = solved
+    assert ftol_early == 1e-3 and ftol_full == 1e-8
+    assert nfev_early <= nfev_full
+    assert cost_early <= 1.01 * cost_full
+    assert early[-1].fit_mse <= 1.01 * full[-1].fit_mse
+    # no loop in the pair: scipy's tolerance
+    gain = select.fit_candidate(GainMismatch(), base, scorer, ev, settings)
+    mode = select.fit_candidate(Resonance(), gain.model, scorer, ev, settings)
+    select.fit_joint([gain, mode], base, scorer, ev, settings)
+    assert solved[-1][0] == 1e-8
+
+
+def test_periodic_loop_gives_up_on_an_iteration_that_grows_at_its_smallest_step(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The loop with its numerators' sign flipped: the damped fixed point moves away from the
+    orbit at the smallest step, and ``close_periodic`` refuses it after _DIVERGING such steps,
+    in fewer iterations than it takes to exceed 1e3 times the size (the same answer, None);
+    the true loop converges to the same orbit, the rule never acting."""
+    from piezo_ros.diagnose import feedback as fb
+    from piezo_ros.diagnose.feedback import periodic_data
+
+    lin = _linear()
+    data = periodic_data(ChainModel(lin), _record(np.random.default_rng(3), 1))
+    assert data is not None
+    calls = [0]
+    features = OutputFeedback.features
+
+    def counted(self: OutputFeedback, y: np.ndarray) -> np.ndarray:
+        calls[0] += 1
+        return features(self, y)
+
+    monkeypatch.setattr(OutputFeedback, "features", counted)
+    runs, rule_in_use = {}, fb._DIVERGING
+    for rule in (rule_in_use, 10**9):
+        monkeypatch.setattr(fb, "_DIVERGING", rule)
+        for sign in (1.0, -1.0):
+            calls[0] = 0
+            loop = OutputFeedback(lin.a, sign * _true_d(lin), [RADIUS], S, True)
+            runs[rule, sign] = (loop.close_periodic(data.v), calls[0])
+    (y_rule, n_rule), (y_full, n_full) = runs[rule_in_use, 1.0], runs[10**9, 1.0]
+    assert y_rule is not None and y_full is not None
+    np.testing.assert_array_equal(y_rule, y_full)
+    assert n_rule == n_full
+    (y_rule, n_rule), (y_full, n_full) = runs[rule_in_use, -1.0], runs[10**9, -1.0]
+    assert y_rule is None and y_full is None
+    assert n_rule < 0.5 * n_full
 
 
 def test_fit_feedback_memo_answers_equal_data_only() -> None:
